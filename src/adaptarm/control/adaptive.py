@@ -1,0 +1,131 @@
+"""The paper's adaptive controller with a fixed actuator guess, Eqs. (17), (18), (23)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import ModelError
+from ..models.base import RobotModel
+from .base import Controller, Reference
+from .filters import ErrorFilter
+from .gains import finite_vector, gain_matrix
+
+
+def gamma_matrix(Gamma, p: int) -> np.ndarray:
+    """Adaptation gain as a (p, p) symmetric positive definite matrix (scalar, vector or matrix)."""
+    return gain_matrix("Gamma (gamma)", Gamma, p, definite=True)
+
+
+class AdaptiveController(Controller):
+    r"""Slotine-Li-type adaptive law with fixed A_hat and integral action.
+
+    Output, Eqs. (17)-(18):
+
+    .. math:: \tau = \hat A^{-1}\left[\Psi(q, \dot q, \dot q_r, \ddot q_r)\hat P + K r
+              + K_i \int_0^t r\,dt\right]
+
+    Adaptation, Eq. (23): :math:`\dot{\hat P} = \Gamma \Psi^T r`.
+
+    With ``adapt=False`` the estimate is frozen at P_hat(0): the paper's non-adaptive control of
+    Sec. 4.2 (Gamma = 0).
+
+    Parameters
+    ----------
+    model : RobotModel
+        Gives the regressor Psi (its true parameters are not used).
+    A_hat : array_like, shape (n,) or scalar
+        Fixed diagonal guess of A, never adapted.
+    K : array_like
+        Symmetric positive definite (n, n); a vector is a diagonal, a scalar a multiple of I.
+    Ki : array_like, default 0
+        Symmetric positive semidefinite (n, n); zero turns the integral action off (plain
+        Slotine-Li).
+    Gamma : array_like
+        Symmetric positive definite (p, p) adaptation gain (scalar or per-parameter vector for a
+        diagonal). Ignored when ``adapt=False``.
+    P_hat0 : array_like, shape (p,)
+        Initial estimate P_hat(0) (default zeros).
+    filter : ErrorFilter, optional
+        H(s) of Eq. (2); default 1/(s + 5).
+    adapt : bool, default True
+
+    Notes
+    -----
+    Theorem 3.1 (i) asks A A_hat^-1 K symmetric positive definite and A A_hat^-1 K_i symmetric
+    positive semidefinite; for diagonal gains and diagonal A, A_hat > 0 this holds whatever the
+    true A. The closed loop is Eq. (19); along it the Lyapunov function of Eq. (A1) satisfies
+    V' = -r^T A A_hat^-1 K r (A2)-(A4), and under persistent excitation
+    P_hat -> M(A_hat A^-1) P (Eq. 24).
+    """
+
+    law = "adaptive"
+
+    def __init__(
+        self,
+        model: RobotModel,
+        *,
+        A_hat=1.0,
+        K,
+        Ki=0.0,
+        Gamma=1.0,
+        P_hat0=None,
+        filter: ErrorFilter | None = None,
+        adapt: bool = True,
+    ):
+        super().__init__(model, A_hat=A_hat, filter=filter)
+        n, p = self.dof, self.n_parameters
+        self.K = gain_matrix("K", K, n, definite=True)
+        self.Ki = gain_matrix("Ki", Ki, n, definite=False)
+        self.adapt = bool(adapt)
+        if self.adapt:
+            self.Gamma = gamma_matrix(Gamma, p)
+        else:
+            self.Gamma = np.zeros((p, p))
+        self._gamma_diag = np.diag(self.Gamma).copy() if _is_diagonal(self.Gamma) else None
+        self.P_hat0 = (
+            np.zeros(p) if P_hat0 is None else finite_vector("P_hat0 (initial_parameters)", P_hat0, p)
+        )
+        if not self.adapt:
+            self.law = "non-adaptive"
+
+    def evaluate(self, t, q, qd, ref: Reference, x):
+        z = x[self.slice_z]
+        P_hat = x[self.slice_P_hat]
+        e, ed, r, qr_d, qr_dd = self.signals(q, qd, ref, x)
+        Psi = self.model.regressor(q, qd, qr_d, qr_dd)
+        # Eq. (17)-(18)
+        tau = self.A_hat_inv * (Psi @ P_hat + self.K @ r + self.Ki @ z)
+        dx = np.empty(self.n_states)
+        dx[self.slice_z] = r
+        # Eq. (23)
+        if not self.adapt:
+            dx[self.slice_P_hat] = 0.0
+        elif self._gamma_diag is not None:
+            dx[self.slice_P_hat] = self._gamma_diag * (Psi.T @ r)
+        else:
+            dx[self.slice_P_hat] = self.Gamma @ (Psi.T @ r)
+        dx[self.slice_x_f] = self.filter.state_derivative(e, x[self.slice_x_f])
+        return tau, dx
+
+    def describe(self) -> dict:
+        out = super().describe()
+        out.update(
+            K=self.K.tolist(),
+            Ki=self.Ki.tolist(),
+            Gamma=(self._gamma_diag.tolist() if self._gamma_diag is not None else self.Gamma.tolist()),
+            P_hat0=self.P_hat0.tolist(),
+        )
+        return out
+
+
+def _is_diagonal(M: np.ndarray) -> bool:
+    return bool(np.all(M == np.diag(np.diag(M))))
+
+
+def non_adaptive(model: RobotModel, **kwargs) -> AdaptiveController:
+    """The paper's non-adaptive control (Sec. 4.2): Eq. (17) with P_hat frozen at P_hat(0)."""
+    kwargs.pop("Gamma", None)
+    return AdaptiveController(model, adapt=False, **kwargs)
+
+
+__all__ = ["AdaptiveController", "non_adaptive", "gamma_matrix", "ModelError"]

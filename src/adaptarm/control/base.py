@@ -1,0 +1,113 @@
+"""Common structure of adaptarm's controllers.
+
+A controller is a system with its own state
+
+    x = [z, P_hat, x_f],   z = integral_0^t r,  P_hat the parameter estimate,  x_f the filter state,
+
+and two pure functions of (t, measurement, reference, state): its output ``tau`` and its state
+derivative. Gains are fixed when it is made; it never mutates itself while a run goes on.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ..models.base import RobotModel
+from .filters import ErrorFilter
+from .gains import positive_vector
+
+
+class Reference(NamedTuple):
+    """Desired trajectory at one instant: q_d, q_d', q_d''."""
+
+    q_d: np.ndarray
+    qd_d: np.ndarray
+    qdd_d: np.ndarray
+
+
+class Signals(NamedTuple):
+    """Error signals of Eqs. (1)-(3) at one instant."""
+
+    e: np.ndarray
+    ed: np.ndarray
+    r: np.ndarray
+    qr_d: np.ndarray
+    qr_dd: np.ndarray
+
+
+class Controller:
+    """Base class: state layout, error signals and the fixed actuator guess A_hat.
+
+    Parameters
+    ----------
+    model : RobotModel
+        The controller's own model (structure and regressor); its ``parameters`` are the truth
+        and are NOT used by the adaptive law.
+    A_hat : array_like, shape (n,) or scalar
+        Fixed diagonal guess of the input scaling A, never adapted (Eq. 17).
+    filter : ErrorFilter, optional
+        H(s) of Eq. (2); default 1/(s + 5).
+    """
+
+    law = "base"
+
+    def __init__(self, model: RobotModel, *, A_hat=1.0, filter: ErrorFilter | None = None):
+        self.model = model
+        self.dof = n = model.dof
+        self.n_parameters = p = model.n_parameters
+        self.A_hat = positive_vector("A_hat (input_scaling_estimate)", A_hat, n)
+        self.A_hat_inv = 1.0 / self.A_hat
+        self.filter = filter if filter is not None else ErrorFilter.first_order(5.0, n)
+        if self.filter.dof != n:
+            raise ValueError(f"filter has {self.filter.dof} channels, model has {n} joints")
+        m = self.filter.order
+        self.slice_z = slice(0, n)
+        self.slice_P_hat = slice(n, n + p)
+        self.slice_x_f = slice(n + p, n + p + m)
+        self.n_states = n + p + m
+
+    # ------------------------------------------------------------------------------ state
+    def initial_state(self) -> np.ndarray:
+        """x(0) = [z = 0, P_hat(0), x_f = 0]."""
+        x = np.zeros(self.n_states)
+        x[self.slice_P_hat] = self.P_hat0
+        return x
+
+    def split(self, x):
+        """(z, P_hat, x_f) views of a state vector."""
+        return x[self.slice_z], x[self.slice_P_hat], x[self.slice_x_f]
+
+    # ---------------------------------------------------------------------------- signals
+    def signals(self, q, qd, ref: Reference, x) -> Signals:
+        """e = q_d - q (Eq. 1), r = h^-1 e (Eq. 2), q_r' = q' + r and q_r'' (Eq. 3)."""
+        x_f = x[self.slice_x_f]
+        e = ref.q_d - q
+        ed = ref.qd_d - qd
+        r = self.filter.composite_error(e, ed, x_f)
+        qr_d, qr_dd = self.filter.reference(ref.q_d, ref.qd_d, ref.qdd_d, e, ed, x_f)
+        return Signals(e, ed, r, qr_d, qr_dd)
+
+    # ------------------------------------------------------------------------- the system
+    def evaluate(self, t, q, qd, ref: Reference, x):
+        """Output and state derivative together, sharing one regressor evaluation.
+
+        Returns
+        -------
+        tau : ndarray, shape (n,)
+        dx : ndarray, shape (n_states,)
+        """
+        raise NotImplementedError
+
+    def output(self, t, q, qd, ref: Reference, x) -> np.ndarray:
+        """Commanded torque tau."""
+        return self.evaluate(t, q, qd, ref, x)[0]
+
+    def derivative(self, t, q, qd, ref: Reference, x) -> np.ndarray:
+        """State derivative x'."""
+        return self.evaluate(t, q, qd, ref, x)[1]
+
+    def describe(self) -> dict:
+        """Gains and settings, for reports and results."""
+        return {"law": self.law, "A_hat": self.A_hat.tolist(), "filter": self.filter.description}

@@ -1,0 +1,73 @@
+"""Computed torque with a guessed actuator scaling, Eq. (14) (no stability proof if A_hat != A)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..models.base import RobotModel
+from .base import Controller, Reference
+from .filters import ErrorFilter
+from .gains import finite_vector, gain_matrix
+
+
+class ComputedTorqueController(Controller):
+    r"""Computed torque with A_hat, Eq. (14).
+
+    .. math:: \tau = \hat A^{-1}\left[D(q)(\ddot q_d + K_v \dot e + K_p e) + C(q, \dot q)\dot q
+              + G(q)\right]
+
+    evaluated with a model parameter vector (default: the model's true P) through the regressor,
+    since Psi(q, q', q', a) P = D a + C q' + G.
+
+    The state layout is the common one, with P_hat held at ``model_parameters`` and z the
+    integral of r (computed for reporting; the law does not use it).
+
+    Parameters
+    ----------
+    model : RobotModel
+    A_hat : array_like
+        Fixed diagonal guess of A.
+    Kp, Kv : array_like
+        Symmetric positive definite (n, n) position and velocity gains.
+    model_parameters : array_like, shape (p,), optional
+        Parameters used in D, C, G (default ``model.parameters``: exact dynamics but for A).
+    filter : ErrorFilter, optional
+        Only used to report r.
+    """
+
+    law = "computed-torque"
+
+    def __init__(
+        self,
+        model: RobotModel,
+        *,
+        A_hat=1.0,
+        Kp,
+        Kv,
+        model_parameters=None,
+        filter: ErrorFilter | None = None,
+    ):
+        super().__init__(model, A_hat=A_hat, filter=filter)
+        n, p = self.dof, self.n_parameters
+        self.Kp = gain_matrix("Kp", Kp, n, definite=True)
+        self.Kv = gain_matrix("Kv", Kv, n, definite=True)
+        self.P_hat0 = (
+            np.array(model.parameters, dtype=float)
+            if model_parameters is None
+            else finite_vector("model_parameters", model_parameters, p)
+        )
+
+    def evaluate(self, t, q, qd, ref: Reference, x):
+        P = x[self.slice_P_hat]
+        e, ed, r, _, _ = self.signals(q, qd, ref, x)
+        a = ref.qdd_d + self.Kv @ ed + self.Kp @ e
+        tau = self.A_hat_inv * (self.model.regressor(q, qd, qd, a) @ P)
+        dx = np.zeros(self.n_states)
+        dx[self.slice_z] = r
+        dx[self.slice_x_f] = self.filter.state_derivative(e, x[self.slice_x_f])
+        return tau, dx
+
+    def describe(self) -> dict:
+        out = super().describe()
+        out.update(Kp=self.Kp.tolist(), Kv=self.Kv.tolist(), model_parameters=self.P_hat0.tolist())
+        return out

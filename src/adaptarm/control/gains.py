@@ -1,0 +1,60 @@
+"""Validation of controller gains: one-line errors naming the offending gain."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import ModelError
+
+
+def gain_matrix(name: str, value, n: int, *, definite: bool, allow_scalar: bool = True) -> np.ndarray:
+    """Return ``value`` as a symmetric (n, n) matrix, checked.
+
+    ``value`` may be a scalar (times identity), a length-n vector (diagonal) or an (n, n)
+    matrix. ``definite=True`` asks positive definite, otherwise positive semidefinite.
+    """
+    arr = np.array(value, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise ModelError(f"{name} must be finite, got {arr.tolist()}")
+    if arr.ndim == 0 and allow_scalar:
+        arr = np.full(n, float(arr))
+    if arr.ndim == 1:
+        if arr.shape != (n,):
+            raise ModelError(f"{name} must have {n} diagonal entries or be {n}x{n}, got {arr.size}")
+        mat = np.diag(arr)
+    elif arr.ndim == 2:
+        if arr.shape != (n, n):
+            raise ModelError(f"{name} must be {n}x{n}, got {arr.shape[0]}x{arr.shape[1]}")
+        if not np.allclose(arr, arr.T, rtol=1e-12, atol=1e-12):
+            raise ModelError(f"{name} must be symmetric")
+        mat = 0.5 * (arr + arr.T)
+    else:
+        raise ModelError(f"{name} must be a scalar, a vector or a matrix")
+    eig = np.linalg.eigvalsh(mat) if n else np.zeros(0)
+    if definite and np.any(eig <= 0):
+        raise ModelError(f"{name} must be positive definite, has eigenvalue {eig.min():.6g}")
+    if not definite and np.any(eig < -1e-12 * max(1.0, np.abs(eig).max(initial=0.0))):
+        raise ModelError(f"{name} must be positive semidefinite, has eigenvalue {eig.min():.6g}")
+    return mat
+
+
+def positive_vector(name: str, value, n: int) -> np.ndarray:
+    """A length-n vector of finite positive numbers (a scalar is repeated)."""
+    arr = np.array(value, dtype=float).reshape(-1)
+    if arr.size == 1 and n > 1:
+        arr = np.full(n, arr[0])
+    if arr.shape != (n,):
+        raise ModelError(f"{name} must have {n} entries, got {arr.size}")
+    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ModelError(f"{name} must be finite and positive, got {arr.tolist()}")
+    return arr
+
+
+def finite_vector(name: str, value, n: int) -> np.ndarray:
+    """A length-n vector of finite numbers."""
+    arr = np.array(value, dtype=float).reshape(-1)
+    if arr.shape != (n,):
+        raise ModelError(f"{name} must have {n} entries, got {arr.size}")
+    if not np.all(np.isfinite(arr)):
+        raise ModelError(f"{name} must be finite, got {arr.tolist()}")
+    return arr

@@ -1,0 +1,51 @@
+"""Robot models: what a robot *is* (structure and true parameters), behind one interface.
+
+Use :func:`get_model` to build a built-in robot by name and :func:`available_models` to list
+them.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+from ..errors import ModelError
+from .base import RobotModel
+from .two_link import PAPER_PARAMETERS, TwoLinkPlanar
+
+#: name -> (constructor, one-line description)
+_REGISTRY: dict[str, tuple[Callable[[], RobotModel], str]] = {
+    "two-link-paper": (
+        TwoLinkPlanar.paper,
+        "planar two-link arm of the paper's Section 4 (Table 1), analytic",
+    ),
+}
+
+
+def register_model(name: str, factory: Callable[[], RobotModel], description: str) -> None:
+    """Add a built-in robot under ``name``."""
+    _REGISTRY[name] = (factory, description)
+
+
+def available_models() -> dict[str, str]:
+    """Names of the built-in robots and a one-line description of each."""
+    return {name: desc for name, (_, desc) in _REGISTRY.items()}
+
+
+def get_model(name: str) -> RobotModel:
+    """Build the built-in robot ``name`` (see :func:`available_models`)."""
+    try:
+        factory, _ = _REGISTRY[name]
+    except KeyError:
+        known = ", ".join(sorted(_REGISTRY))
+        raise ModelError(f"unknown robot model {name!r} (known: {known})") from None
+    return factory()
+
+
+__all__ = [
+    "RobotModel",
+    "TwoLinkPlanar",
+    "PAPER_PARAMETERS",
+    "get_model",
+    "available_models",
+    "register_model",
+]

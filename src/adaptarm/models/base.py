@@ -1,0 +1,108 @@
+"""The robot-model interface shared by every model in adaptarm.
+
+A model is what a robot *is*: its structure and its true parameters. It is immutable and holds no
+per-run state, so one model can serve a plant and a controller at once.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+
+class RobotModel(ABC):
+    r"""Rigid serial robot in the row-decoupled form of the paper.
+
+    The dynamics, Eq. (4), are
+
+    .. math:: D(q)\ddot q + C(q, \dot q)\dot q + G(q) = A\tau,
+
+    and the left side is linear in the parameters, row by row, Eqs. (5)-(7):
+
+    .. math:: D\ddot q_r + C\dot q_r + G = \Psi(q, \dot q, \dot q_r, \ddot q_r) P,
+              \quad \Psi = \mathrm{blockdiag}(\psi_1^T, \dots, \psi_n^T).
+
+    Subclasses provide the attributes and methods below with exactly these names so that models
+    stay interchangeable.
+
+    Attributes
+    ----------
+    dof : int
+        Number of joints n.
+    parameters : ndarray, shape (p,)
+        True row-decoupled parameter vector P = [p_1; ...; p_n] (a physical parameter shared by
+        several rows appears once per row).
+    blocks : tuple of slice
+        ``blocks[i]`` is the slice of P (and of the columns of Psi) that belongs to row i.
+    parameter_names : tuple of str
+        One label per entry of P.
+    """
+
+    name: str = "robot"
+
+    @property
+    @abstractmethod
+    def dof(self) -> int:
+        """Number of joints n."""
+
+    @property
+    @abstractmethod
+    def parameters(self) -> np.ndarray:
+        """True row-decoupled parameter vector P, shape (p,)."""
+
+    @property
+    @abstractmethod
+    def blocks(self) -> tuple[slice, ...]:
+        """One slice of P per joint (row)."""
+
+    @property
+    def n_parameters(self) -> int:
+        """Length p of P."""
+        return int(self.parameters.shape[0])
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        """Labels of the entries of P (default ``p{row}_{k}``, 1-based)."""
+        names = []
+        for i, blk in enumerate(self.blocks):
+            names += [f"p{i + 1}_{k + 1}" for k in range(blk.stop - blk.start)]
+        return tuple(names)
+
+    @abstractmethod
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """Inertia matrix D(q), symmetric positive definite (Property 1), shape (n, n)."""
+
+    @abstractmethod
+    def coriolis_matrix(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Christoffel Coriolis matrix C(q, q'), with D' - 2C skew (Property 2), shape (n, n)."""
+
+    @abstractmethod
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """Gravity vector G(q), shape (n,)."""
+
+    @abstractmethod
+    def regressor(
+        self, q: np.ndarray, qd: np.ndarray, qr_d: np.ndarray, qr_dd: np.ndarray
+    ) -> np.ndarray:
+        """Row-decoupled regressor Psi(q, q', q_r', q_r''), Eqs. (5)-(7), shape (n, p).
+
+        ``regressor(q, qd, qr_d, qr_dd) @ parameters`` equals
+        ``D(q) qr_dd + C(q, qd) qr_d + G(q)``; row i is zero outside ``blocks[i]``.
+        """
+
+    # ----------------------------------------------------------------- derived, shared helpers
+    def bias(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """C(q, q') q' + G(q): everything but the inertial term of Eq. (4)."""
+        return self.coriolis_matrix(q, qd) @ qd + self.gravity(q)
+
+    def block_scaling(self, scale: np.ndarray) -> np.ndarray:
+        """Diagonal of M(L) of Eq. (10) for L = diag(scale): l_i repeated over block i, shape (p,)."""
+        scale = np.asarray(scale, dtype=float)
+        out = np.empty(self.n_parameters)
+        for i, blk in enumerate(self.blocks):
+            out[blk] = scale[i]
+        return out
+
+    def __repr__(self) -> str:
+        return f"<{type(self).__name__} {self.name!r}: dof={self.dof}, parameters={self.n_parameters}>"

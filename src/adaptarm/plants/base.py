@@ -1,0 +1,42 @@
+"""The plant interface: the physics a controller drives.
+
+A plant returns the joint accelerations of Eq. (4) for a state and a commanded torque,
+
+    q'' = D(q)^-1 (A tau - C(q, q') q' - G(q) - friction),
+
+with the TRUE input scaling A, which the controller never sees.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+
+class Plant(ABC):
+    """A robot's true dynamics, driven by a commanded torque.
+
+    Attributes
+    ----------
+    dof : int
+        Number of joints.
+    input_scaling : ndarray, shape (n,)
+        True A = diag(a_i) of Eq. (4) (its value at t = 0 where it changes over time).
+    """
+
+    dof: int
+    input_scaling: np.ndarray
+
+    @abstractmethod
+    def acceleration(self, t: float, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Joint accelerations q'' for state (q, q') under commanded torque ``tau``, shape (n,)."""
+
+    def input_scaling_at(self, t: float) -> np.ndarray:
+        """True A at time t (constant unless a plant models drifting actuators)."""
+        return self.input_scaling
+
+    @property
+    def breakpoints(self) -> tuple[float, ...]:
+        """Times where the plant's right-hand side is not smooth (integration is split there)."""
+        return ()

@@ -1,0 +1,460 @@
+"""Scenario files (TOML) and dicts: schema, validation with one-line errors, and building the
+objects of a run (model, plant, controller, trajectory).
+
+A scenario has the sections ``[robot]``, ``[plant]``, ``[controller]``, ``[trajectory]`` and
+``[simulation]``. :func:`load_scenario` validates it and fills every default, so that the
+:class:`Scenario` it returns says exactly what will run.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import math
+import os
+import tomllib
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from .errors import AdaptarmError, ModelError, ScenarioError
+
+REQUIRED = object()
+SECTIONS = ("robot", "plant", "controller", "trajectory", "simulation")
+
+
+# ------------------------------------------------------------------------------ value checks
+def _fmt(v) -> str:
+    s = repr(v)
+    return s if len(s) <= 60 else s[:57] + "..."
+
+
+class Section:
+    """Reads one table of a scenario, tracks the keys used, and rejects unknown ones."""
+
+    def __init__(self, data: Any, path: str):
+        if data is None:
+            data = {}
+        if not isinstance(data, Mapping):
+            raise ScenarioError(f"{path}: must be a table, got {_fmt(data)}")
+        self.data = dict(data)
+        self.path = path
+        self.out: dict[str, Any] = {}
+
+    def key(self, name: str) -> str:
+        return f"{self.path}.{name}"
+
+    def error(self, name: str, msg: str) -> ScenarioError:
+        return ScenarioError(f"{self.key(name)}: {msg}")
+
+    def has(self, name: str) -> bool:
+        return name in self.data
+
+    def raw(self, name: str, default=REQUIRED):
+        if name in self.data:
+            return self.data[name]
+        if default is REQUIRED:
+            raise ScenarioError(f"{self.key(name)}: missing required key")
+        return default
+
+    def take(self, name: str, check: Callable[[str, Any], Any], default=REQUIRED):
+        """Validate key ``name`` with ``check(keypath, value)`` and store it in the output."""
+        if name not in self.data:
+            if default is REQUIRED:
+                raise ScenarioError(f"{self.key(name)}: missing required key")
+            self.out[name] = copy.deepcopy(default)
+            return self.out[name]
+        self.out[name] = check(self.key(name), self.data[name])
+        return self.out[name]
+
+    def finish(self) -> dict[str, Any]:
+        unknown = [k for k in self.data if k not in self.out]
+        if unknown:
+            k = unknown[0]
+            hint = difflib.get_close_matches(k, list(self.out), n=1)
+            extra = f" (did you mean {hint[0]!r}?)" if hint else ""
+            raise ScenarioError(f"{self.key(k)}: unknown key{extra}")
+        return self.out
+
+
+def number(*, positive=False, nonneg=False, integer=False) -> Callable:
+    def check(path, v):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ScenarioError(f"{path}: must be a number, got {_fmt(v)}")
+        if not math.isfinite(v):
+            raise ScenarioError(f"{path}: must be finite, got {v}")
+        if integer and int(v) != v:
+            raise ScenarioError(f"{path}: must be a whole number, got {v}")
+        if positive and v <= 0:
+            raise ScenarioError(f"{path}: must be positive, got {v}")
+        if nonneg and v < 0:
+            raise ScenarioError(f"{path}: must not be negative, got {v}")
+        return int(v) if integer else float(v)
+
+    return check
+
+
+def choice(*options: str) -> Callable:
+    def check(path, v):
+        if not isinstance(v, str) or v not in options:
+            opts = ", ".join(repr(o) for o in options)
+            hint = difflib.get_close_matches(str(v), options, n=1)
+            extra = f" (did you mean {hint[0]!r}?)" if hint else ""
+            raise ScenarioError(f"{path}: must be one of {opts}, got {_fmt(v)}{extra}")
+        return v
+
+    return check
+
+
+def string(path, v):
+    if not isinstance(v, str) or not v:
+        raise ScenarioError(f"{path}: must be a non-empty string, got {_fmt(v)}")
+    return v
+
+
+def boolean(path, v):
+    if not isinstance(v, bool):
+        raise ScenarioError(f"{path}: must be true or false, got {_fmt(v)}")
+    return v
+
+
+def vector(n: int | None = None, *, positive=False, nonneg=False, min_len=1) -> Callable:
+    """A list of finite numbers (length n where given)."""
+
+    def check(path, v):
+        if isinstance(v, (str, bytes, Mapping)) or not hasattr(v, "__len__"):
+            raise ScenarioError(f"{path}: must be a list of numbers, got {_fmt(v)}")
+        vals = [number(positive=positive, nonneg=nonneg)(f"{path}[{i}]", x) for i, x in enumerate(v)]
+        if n is not None and len(vals) != n:
+            raise ScenarioError(f"{path}: must have {n} entries, got {len(vals)}")
+        if len(vals) < min_len:
+            raise ScenarioError(f"{path}: must have at least {min_len} entries")
+        return vals
+
+    return check
+
+
+def matrix_or_vector(n: int, *, allow_scalar=True) -> Callable:
+    """A scalar, a length-n list (diagonal) or an n x n nested list, all finite."""
+
+    def check(path, v):
+        if allow_scalar and not isinstance(v, (list, tuple)):
+            return number()(path, v)
+        if isinstance(v, (list, tuple)) and v and all(isinstance(x, (list, tuple)) for x in v):
+            rows = [vector(n)(f"{path}[{i}]", row) for i, row in enumerate(v)]
+            if len(rows) != n:
+                raise ScenarioError(f"{path}: must be {n}x{n}, got {len(rows)} rows")
+            return rows
+        return vector(n)(path, v)
+
+    return check
+
+
+def nested_lists(n: int) -> Callable:
+    """One list of numbers per joint (n lists)."""
+
+    def check(path, v):
+        if not isinstance(v, (list, tuple)) or len(v) != n:
+            raise ScenarioError(f"{path}: must be a list of {n} lists (one per joint)")
+        return [vector(None, min_len=0)(f"{path}[{i}]", row) for i, row in enumerate(v)]
+
+    return check
+
+
+def table(path, v):
+    if not isinstance(v, Mapping):
+        raise ScenarioError(f"{path}: must be a table, got {_fmt(v)}")
+    return dict(v)
+
+
+def _wrap_model_error(path: str, exc: Exception) -> ScenarioError:
+    return ScenarioError(f"{path}: {exc}")
+
+
+# --------------------------------------------------------------------------------- the schema
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario: every section with all defaults filled in.
+
+    Attributes
+    ----------
+    data : dict
+        Normalised sections (plain Python types: suitable for TOML/JSON and for sweeps).
+    source : str or None
+        File it came from.
+    """
+
+    data: dict[str, Any]
+    source: str | None = None
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __getitem__(self, section: str) -> dict[str, Any]:
+        return self.data[section]
+
+    @property
+    def dof(self) -> int:
+        return self.model().dof
+
+    def to_dict(self) -> dict[str, Any]:
+        """A deep copy of the normalised sections."""
+        return copy.deepcopy(self.data)
+
+    def model(self):
+        """The robot model (built once per scenario)."""
+        if "model" not in self._cache:
+            self._cache["model"] = build_model(self.data["robot"])
+        return self._cache["model"]
+
+
+def _validate_robot(raw) -> tuple[dict, Any]:
+    sec = Section(raw, "robot")
+    sec.take("model", string, default="two-link-paper")
+    out = sec.finish()
+    try:
+        model = build_model(out)
+    except ModelError as exc:
+        raise ScenarioError(f"robot.model: {exc}") from None
+    return out, model
+
+
+def build_model(robot: Mapping[str, Any]):
+    """The robot model of a validated ``[robot]`` section."""
+    from .models import get_model
+
+    return get_model(robot["model"])
+
+
+def _validate_plant(raw, model) -> dict:
+    n = model.dof
+    sec = Section(raw, "plant")
+    sec.take("input_scaling", vector(n, positive=True), default=[1.0] * n)
+    sec.take("initial_q", vector(n), default=None)
+    sec.take("initial_qd", vector(n), default=None)
+    sec.take("engine", choice("analytic"), default="analytic")
+    return sec.finish()
+
+
+def _validate_filter(path: str, v, n: int) -> dict:
+    sec = Section(v, path)
+    if sec.has("lambda") and (sec.has("num") or sec.has("den")):
+        raise ScenarioError(f"{path}: give either lambda or num/den, not both")
+    if sec.has("num") or sec.has("den"):
+        sec.take("num", nested_lists(n))
+        sec.take("den", nested_lists(n))
+    else:
+        lam = sec.raw("lambda", 5.0)
+        if isinstance(lam, (list, tuple)):
+            sec.take("lambda", vector(n, positive=True))
+        else:
+            sec.take("lambda", number(positive=True), default=5.0)
+    out = sec.finish()
+    try:
+        build_filter(out, n)
+    except ModelError as exc:
+        raise ScenarioError(f"{path}: {exc}") from None
+    return out
+
+
+def build_filter(spec: Mapping[str, Any], n: int):
+    """The ErrorFilter H(s) of a validated filter table."""
+    from .control.filters import ErrorFilter
+
+    if "num" in spec:
+        return ErrorFilter.transfer_functions(spec["num"], spec["den"])
+    return ErrorFilter.first_order(spec["lambda"], n)
+
+
+LAWS = ("adaptive", "non-adaptive", "computed-torque")
+
+
+def _validate_controller(raw, model) -> dict:
+    n, p = model.dof, model.n_parameters
+    sec = Section(raw, "controller")
+    law = sec.take("law", choice(*LAWS), default="adaptive")
+    sec.take("input_scaling_estimate", vector(n, positive=True), default=[1.0] * n)
+    sec.take("filter", lambda path, v: _validate_filter(path, v, n), default={"lambda": 5.0})
+    if law == "computed-torque":
+        sec.take("Kp", matrix_or_vector(n))
+        sec.take("Kv", matrix_or_vector(n))
+        sec.take("model_parameters", vector(p), default=None)
+    else:
+        sec.take("K", matrix_or_vector(n))
+        sec.take("Ki", matrix_or_vector(n), default=0.0)
+        if law == "adaptive":
+            sec.take("gamma", matrix_or_vector(p), default=1.0)
+        else:
+            sec.take("gamma", matrix_or_vector(p), default=None)
+        sec.take("initial_parameters", vector(p), default=[0.0] * p)
+    out = sec.finish()
+    try:
+        build_controller(out, model)
+    except ModelError as exc:
+        raise ScenarioError(f"controller: {exc}") from None
+    return out
+
+
+def build_controller(ctrl: Mapping[str, Any], model):
+    """The controller of a validated ``[controller]`` section."""
+    from .control import AdaptiveController, ComputedTorqueController
+
+    filt = build_filter(ctrl["filter"], model.dof)
+    A_hat = ctrl["input_scaling_estimate"]
+    if ctrl["law"] == "computed-torque":
+        return ComputedTorqueController(
+            model, A_hat=A_hat, Kp=ctrl["Kp"], Kv=ctrl["Kv"],
+            model_parameters=ctrl["model_parameters"], filter=filt,
+        )
+    return AdaptiveController(
+        model, A_hat=A_hat, K=ctrl["K"], Ki=ctrl["Ki"],
+        Gamma=ctrl["gamma"] if ctrl["law"] == "adaptive" else 1.0,
+        P_hat0=ctrl["initial_parameters"], filter=filt, adapt=ctrl["law"] == "adaptive",
+    )
+
+
+def _validate_trajectory(raw, model) -> dict:
+    n = model.dof
+    sec = Section(raw, "trajectory")
+    kind = sec.take("kind", choice("cubic", "sines"), default="cubic")
+    if kind == "cubic":
+        sec.take("q0", vector(n), default=[0.0] * n)
+        sec.take("qf", vector(n))
+        sec.take("tf", number(positive=True))
+    else:
+        sec.take("offset", vector(n), default=[0.0] * n)
+        amp = sec.take("amplitude", nested_lists(n))
+        freq = sec.take("frequency", nested_lists(n))
+        for i, (a, f) in enumerate(zip(amp, freq)):
+            if len(a) != len(f):
+                raise ScenarioError(
+                    f"trajectory.frequency[{i}]: must have as many harmonics as amplitude[{i}] "
+                    f"({len(a)}), got {len(f)}"
+                )
+            if any(x < 0 for x in f):
+                raise ScenarioError(f"trajectory.frequency[{i}]: frequencies must not be negative")
+    return sec.finish()
+
+
+def build_trajectory(traj: Mapping[str, Any]):
+    """The trajectory of a validated ``[trajectory]`` section."""
+    from .trajectories import Cubic, Sines
+
+    if traj["kind"] == "cubic":
+        return Cubic(traj["q0"], traj["qf"], traj["tf"])
+    return Sines(traj["offset"], traj["amplitude"], traj["frequency"])
+
+
+METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
+
+
+def _validate_simulation(raw, model) -> dict:
+    sec = Section(raw, "simulation")
+    duration = sec.take("duration", number(positive=True), default=5.0)
+    dt = sec.take("output_dt", number(positive=True), default=1e-3)
+    if dt > duration:
+        raise ScenarioError(f"simulation.output_dt: must not exceed duration ({duration}), got {dt}")
+    if duration / dt > 5e7:
+        raise ScenarioError("simulation.output_dt: too many output samples (over 5e7)")
+    mode = sec.take("mode", choice("continuous", "sampled"), default="continuous")
+    if mode == "sampled":
+        rate = sec.take("rate_hz", number(positive=True), default=1000.0)
+        sec.take("substeps", number(positive=True, integer=True), default=4)
+        if abs(round(duration * rate) - duration * rate) > 1e-6:
+            raise ScenarioError(
+                f"simulation.rate_hz: duration {duration} s must be a whole number of samples"
+            )
+    sec.take("method", choice(*METHODS), default="DOP853")
+    sec.take("rtol", number(positive=True), default=1e-8)
+    sec.take("atol", number(positive=True), default=1e-10)
+    return sec.finish()
+
+
+def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
+    """Validate a scenario mapping; raise :class:`ScenarioError` with a one-line message."""
+    if not isinstance(data, Mapping):
+        raise ScenarioError(f"scenario must be a table of sections, got {_fmt(data)}")
+    for key in data:
+        if key not in SECTIONS:
+            hint = difflib.get_close_matches(str(key), SECTIONS, n=1)
+            extra = f" (did you mean {hint[0]!r}?)" if hint else ""
+            raise ScenarioError(f"{key}: unknown section{extra}")
+    robot, model = _validate_robot(data.get("robot"))
+    out = {
+        "robot": robot,
+        "plant": _validate_plant(data.get("plant"), model),
+        "controller": _validate_controller(data.get("controller"), model),
+        "trajectory": _validate_trajectory(data.get("trajectory"), model),
+        "simulation": _validate_simulation(data.get("simulation"), model),
+    }
+    scn = Scenario(out, source)
+    scn._cache["model"] = model
+    return scn
+
+
+def read_toml(path: str | os.PathLike) -> dict[str, Any]:
+    """Read a TOML file; a missing or malformed file is a ScenarioError."""
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ScenarioError(f"scenario file not found: {path}") from None
+    except IsADirectoryError:
+        raise ScenarioError(f"scenario path is a directory, not a file: {path}") from None
+    except PermissionError:
+        raise ScenarioError(f"scenario file cannot be read (permission denied): {path}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"scenario file {path} is not valid TOML: {exc}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(f"scenario file {path} is not UTF-8 text") from None
+
+
+def load_scenario(path_or_dict) -> Scenario:
+    """Load and validate a scenario from a TOML path or a dict (or return a Scenario as is).
+
+    Raises
+    ------
+    ScenarioError
+        With a one-line message naming the key at fault.
+    """
+    if isinstance(path_or_dict, Scenario):
+        return path_or_dict
+    if isinstance(path_or_dict, Mapping):
+        return validate(path_or_dict)
+    if isinstance(path_or_dict, (str, os.PathLike)):
+        return validate(read_toml(path_or_dict), source=os.fspath(path_or_dict))
+    raise ScenarioError(f"scenario must be a path or a dict, got {type(path_or_dict).__name__}")
+
+
+@dataclass
+class RunObjects:
+    """Everything one run needs, built from a Scenario."""
+
+    model: Any
+    plant: Any
+    controller: Any
+    trajectory: Any
+
+
+def build_plant(scn: Scenario, model):
+    """The plant of a validated scenario."""
+    from .plants import AnalyticPlant
+
+    plant = scn["plant"]
+    return AnalyticPlant(model, plant["input_scaling"])
+
+
+def build(scn: Scenario) -> RunObjects:
+    """Model, plant, controller and trajectory of a validated scenario."""
+    model = scn.model()
+    try:
+        return RunObjects(
+            model=model,
+            plant=build_plant(scn, model),
+            controller=build_controller(scn["controller"], model),
+            trajectory=build_trajectory(scn["trajectory"]),
+        )
+    except ModelError as exc:
+        raise ScenarioError(str(exc)) from None
+
+
+__all__ = ["Scenario", "load_scenario", "validate", "build", "read_toml", "AdaptarmError"]

@@ -1,0 +1,129 @@
+"""Sampled-data closed loop: the controller runs at a fixed rate with zero-order hold and
+integrates its own states in discrete time; the plant is integrated accurately between samples.
+
+At each sample t_k = k h (h = 1 / rate):
+
+1. the controller reads the measurement (q_k, q'_k) and the reference at t_k;
+2. it computes tau_k and its state derivative f(t_k, ...), then updates its state by one
+   forward-Euler step, x_{k+1} = x_k + h f (as an embedded implementation does);
+3. the plant is integrated over [t_k, t_{k+1}] with tau_k held, by ``substeps`` classical RK4
+   steps (split where the plant has a breakpoint inside the interval). The held torque makes
+   the plant's right-hand side smooth on each interval, so fixed-step RK4 keeps its fourth
+   order; trajectory breakpoints only matter at the samples themselves.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..control.base import Controller
+from ..errors import SimulationError
+from ..models.base import RobotModel
+from ..plants.base import Plant
+from ..trajectories import Trajectory
+from .continuous import assemble_result
+from .result import Result
+
+
+def rk4_hold(plant: Plant, a: float, b: float, y: np.ndarray, tau: np.ndarray, substeps: int):
+    """Integrate the plant from a to b with torque ``tau`` held: ``substeps`` RK4 steps."""
+    n = plant.dof
+    dt = (b - a) / substeps
+
+    def f(t, s):
+        out = np.empty(2 * n)
+        out[:n] = s[n:]
+        out[n:] = plant.acceleration(t, s[:n], s[n:], tau)
+        return out
+
+    t = a
+    for _ in range(substeps):
+        k1 = f(t, y)
+        k2 = f(t + 0.5 * dt, y + 0.5 * dt * k1)
+        k3 = f(t + 0.5 * dt, y + 0.5 * dt * k2)
+        k4 = f(t + dt, y + dt * k3)
+        y = y + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        t += dt
+    return y
+
+
+def sample_plan(duration: float, rate_hz: float, output_dt: float) -> tuple[int, int, float]:
+    """Number of samples, samples per output point, and the sample period h."""
+    h = 1.0 / rate_hz
+    n_samples = int(round(duration * rate_hz))
+    if abs(n_samples * h - duration) > 1e-9 * max(1.0, duration):
+        raise SimulationError(f"duration {duration} s is not a whole number of samples at {rate_hz} Hz")
+    every = max(1, int(round(output_dt * rate_hz)))
+    return n_samples, every, h
+
+
+def simulate_sampled(
+    plant: Plant,
+    controller: Controller,
+    trajectory: Trajectory,
+    *,
+    duration: float,
+    rate_hz: float = 1000.0,
+    output_dt: float = 1e-3,
+    initial_q=None,
+    initial_qd=None,
+    substeps: int = 4,
+    true_model: RobotModel | None = None,
+    scenario: dict | None = None,
+) -> Result:
+    """Simulate the sampled-data closed loop (zero-order hold at ``rate_hz``).
+
+    The output grid is every ``round(output_dt * rate_hz)``-th sample; ``tau`` in the result is
+    the torque held from each output time to the next sample.
+
+    Raises
+    ------
+    SimulationError
+        If the plant integration fails or the state becomes non-finite.
+    """
+    from .. import __version__
+
+    n = plant.dof
+    n_samples, every, h = sample_plan(duration, rate_hz, output_dt)
+    ref0 = trajectory(0.0)
+    q = ref0.q_d.copy() if initial_q is None else np.array(initial_q, float)
+    qd = np.zeros(n) if initial_qd is None else np.array(initial_qd, float)
+    x = controller.initial_state()
+    plant_bps = tuple(plant.breakpoints)
+
+    n_out = n_samples // every + 1
+    T = np.empty(n_out)
+    Y = np.empty((n_out, 2 * n + controller.n_states))
+    TAU = np.empty((n_out, n))
+    nfev = 0
+    y = np.concatenate((q, qd))
+    j = 0
+    for k in range(n_samples + 1):
+        t_k = k * h
+        q, qd = y[:n], y[n:]
+        ref = trajectory(t_k)
+        tau, dx = controller.evaluate(t_k, q, qd, ref, x)
+        if k % every == 0:
+            T[j] = t_k
+            Y[j, : 2 * n] = y
+            Y[j, 2 * n :] = x
+            TAU[j] = tau
+            j += 1
+        if k == n_samples:
+            break
+        x = x + h * dx
+
+        edges = [t_k, *[b for b in plant_bps if t_k < b < t_k + h], t_k + h]
+        for a, b in zip(edges[:-1], edges[1:]):
+            y = rk4_hold(plant, a, b, y, tau, substeps)
+            nfev += 4 * substeps
+        if not (np.all(np.isfinite(y)) and np.all(np.isfinite(x))):
+            raise SimulationError(f"state became non-finite at t = {t_k + h:g} s")
+    solver = {
+        "mode": "sampled", "rate_hz": rate_hz, "method": "RK4", "substeps": substeps,
+        "nfev": nfev, "success": True, "message": "integration successful",
+    }
+    return assemble_result(
+        T[:j], Y[:j], plant, controller, trajectory, true_model=true_model, scenario=scenario,
+        solver=solver, version=__version__, tau=TAU[:j],
+    )
