@@ -1,0 +1,1 @@
+"""Subcommands of the ``adaptarm`` command line, one module each (see :mod:`adaptarm.cli`)."""

@@ -1,0 +1,27 @@
+"""``adaptarm run SCENARIO.toml --out DIR``: one scenario, its metrics, time series and figures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("run", help="run one scenario file", description=__doc__)
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--out", required=True, help="output folder (replaced atomically)")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    import adaptarm
+    from adaptarm.io import atomic_output_dir
+
+    from ._outputs import write_run
+
+    scn = adaptarm.load_scenario(args.scenario)
+    result = adaptarm.simulate(scn)
+    with atomic_output_dir(args.out) as tmp:
+        write_run(Path(tmp), result, plots=not args.no_plots)
+    print(f"adaptarm: wrote {args.out}")
+    return 0
