@@ -21,6 +21,17 @@ _REGISTRY: dict[str, tuple[Callable[[], RobotModel], str]] = {
 }
 
 
+def _register_builtin_urdf_robots() -> None:
+    # lazy: the factories import Pinocchio only when a robot is built
+    from .robots import BUILTIN_ROBOTS, factory
+
+    for _name, (_, _, _desc) in BUILTIN_ROBOTS.items():
+        _REGISTRY[_name] = (factory(_name), _desc)
+
+
+_register_builtin_urdf_robots()
+
+
 def register_model(name: str, factory: Callable[[], RobotModel], description: str) -> None:
     """Add a built-in robot under ``name``."""
     _REGISTRY[name] = (factory, description)
@@ -41,7 +52,15 @@ def get_model(name: str) -> RobotModel:
     return factory()
 
 
+def from_urdf(path, *, locked_joints=(), base_parameters=True):
+    """Robot model of a URDF file (see :func:`adaptarm.models.urdf.from_urdf`)."""
+    from .urdf import from_urdf as _from_urdf
+
+    return _from_urdf(path, locked_joints=locked_joints, base_parameters=base_parameters)
+
+
 __all__ = [
+    "from_urdf",
     "RobotModel",
     "TwoLinkPlanar",
     "PAPER_PARAMETERS",

@@ -1,0 +1,62 @@
+"""Plant from a URDF robot's own rigid-body dynamics: Pinocchio's articulated-body algorithm."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..control.gains import positive_vector
+from ..errors import ModelError
+from ..models.friction import DEFAULT_COULOMB_SMOOTHING, _nonneg, coulomb_law
+from .base import Plant
+
+
+class PinocchioPlant(Plant):
+    r"""q'' from Pinocchio's ABA with input scaling, friction and armature.
+
+    .. math:: (D(q) + \mathrm{diag}\,I_a)\ddot q + C(q, \dot q)\dot q + G(q)
+              = A\tau - F_v\dot q - F_c\tanh(\dot q/\varepsilon)
+
+    The armature is Pinocchio's own ``model.armature`` (used by ``aba``); friction is the law of
+    :mod:`adaptarm.models.friction`.
+
+    Parameters
+    ----------
+    robot : UrdfRobot
+        The true robot (its ``pin_model`` holds the true inertias).
+    input_scaling : array_like, shape (n,)
+        True diagonal A > 0.
+    viscous, coulomb, armature : array_like, shape (n,), default 0
+        F_v, F_c, I_a per joint.
+    coulomb_smoothing : float
+        epsilon of the tanh Coulomb law, rad/s.
+    """
+
+    def __init__(self, robot, input_scaling, *, viscous=0.0, coulomb=0.0, armature=0.0,
+                 coulomb_smoothing: float = DEFAULT_COULOMB_SMOOTHING):
+        base = getattr(robot, "base", robot)
+        if not hasattr(base, "pin_model"):
+            raise ModelError(
+                f"the pinocchio plant needs a URDF robot, got {type(base).__name__} "
+                "(use engine 'analytic' or 'mujoco')"
+            )
+        import pinocchio as pin
+
+        self.model = robot
+        self.dof = n = base.dof
+        self.input_scaling = positive_vector("plant input_scaling", input_scaling, n)
+        self.input_scaling.setflags(write=False)
+        self.viscous = _nonneg("plant viscous", viscous, n)
+        self.coulomb = _nonneg("plant coulomb", coulomb, n)
+        self.armature = _nonneg("plant armature", armature, n)
+        self.coulomb_smoothing = float(coulomb_smoothing)
+        self._pin = pin
+        self.pin_model = pin.Model(base.pin_model)  # own copy: the armature is set on it
+        self.pin_model.armature = np.array(self.armature, dtype=float)
+        self._data = self.pin_model.createData()
+
+    def acceleration(self, t, q, qd, tau):
+        qd = np.asarray(qd, float)
+        u = self.input_scaling_at(t) * tau - self.viscous * qd
+        if np.any(self.coulomb):
+            u = u - self.coulomb * coulomb_law(qd, self.coulomb_smoothing)
+        return self._pin.aba(self.pin_model, self._data, np.asarray(q, float), qd, u).copy()
