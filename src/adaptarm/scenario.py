@@ -207,22 +207,59 @@ class Scenario:
         return self._cache["model"]
 
 
-def _validate_robot(raw) -> tuple[dict, Any]:
+def string_list(path, v):
+    if isinstance(v, str) or not isinstance(v, (list, tuple)):
+        raise ScenarioError(f"{path}: must be a list of strings, got {_fmt(v)}")
+    return [string(f"{path}[{i}]", x) for i, x in enumerate(v)]
+
+
+def _validate_robot(raw, base_dir: str | None = None) -> tuple[dict, Any]:
+    """``model = "<built-in>"`` or ``urdf = "<path>"`` (relative to the scenario file), with
+    ``locked_joints`` and ``base_parameters`` for URDFs."""
     sec = Section(raw, "robot")
-    sec.take("model", string, default="two-link-paper")
+    if sec.has("model") and sec.has("urdf"):
+        raise ScenarioError("robot: give either model or urdf, not both")
+    if sec.has("urdf"):
+        path = sec.take("urdf", string)
+        if not os.path.isabs(path):
+            path = os.path.join(base_dir or os.getcwd(), path)
+        sec.out["urdf"] = os.path.normpath(path)
+        sec.take("locked_joints", string_list, default=[])
+        sec.take("base_parameters", boolean, default=True)
+        key = "urdf"
+    else:
+        sec.take("model", string, default="two-link-paper")
+        for name in ("locked_joints", "base_parameters"):
+            if sec.has(name):
+                raise sec.error(name, "only allowed with robot.urdf")
+        key = "model"
     out = sec.finish()
     try:
         model = build_model(out)
     except ModelError as exc:
-        raise ScenarioError(f"robot.model: {exc}") from None
+        if key == "urdf" and "locked joint" in str(exc):
+            key = "locked_joints"
+        raise ScenarioError(f"robot.{key}: {exc}") from None
     return out, model
 
 
 def build_model(robot: Mapping[str, Any]):
     """The robot model of a validated ``[robot]`` section."""
-    from .models import get_model
+    from .models import from_urdf, get_model
 
+    if "urdf" in robot:
+        return from_urdf(
+            robot["urdf"], locked_joints=tuple(robot["locked_joints"]),
+            base_parameters=robot["base_parameters"],
+        )
     return get_model(robot["model"])
+
+
+ENGINES = ("analytic", "pinocchio", "mujoco")
+
+
+def _is_urdf(model) -> bool:
+    return hasattr(model, "pin_model")
 
 
 def _validate_plant(raw, model) -> dict:
@@ -231,8 +268,29 @@ def _validate_plant(raw, model) -> dict:
     sec.take("input_scaling", vector(n, positive=True), default=[1.0] * n)
     sec.take("initial_q", vector(n), default=None)
     sec.take("initial_qd", vector(n), default=None)
-    sec.take("engine", choice("analytic"), default="analytic")
+    engine = sec.take(
+        "engine", choice(*ENGINES), default="pinocchio" if _is_urdf(model) else "analytic"
+    )
+    if engine == "analytic" and _is_urdf(model):
+        raise sec.error("engine", "'analytic' is for analytic models; use 'pinocchio' or 'mujoco'")
+    if engine == "pinocchio" and not _is_urdf(model):
+        raise sec.error("engine", f"'pinocchio' needs a URDF robot, {model.name!r} is analytic")
+    if engine == "mujoco" and not _is_urdf(model) and getattr(model, "physical", None) is None:
+        raise sec.error("engine", f"'mujoco' needs a URDF robot or physical link data ({model.name!r})")
+    for name in ("viscous", "coulomb", "armature"):
+        sec.take(name, vector(n, nonneg=True), default=[0.0] * n)
+    sec.take("coulomb_smoothing", number(positive=True), default=0.05)
     return sec.finish()
+
+
+def friction_model(model, plant: Mapping[str, Any]):
+    """``model`` with the friction and armature columns of a validated ``[plant]`` section."""
+    from .models.friction import WithFriction
+
+    return WithFriction(
+        model, viscous=plant["viscous"], coulomb=plant["coulomb"], armature=plant["armature"],
+        coulomb_smoothing=plant["coulomb_smoothing"],
+    )
 
 
 def _validate_filter(path: str, v, n: int) -> dict:
@@ -268,9 +326,13 @@ def build_filter(spec: Mapping[str, Any], n: int):
 LAWS = ("adaptive", "non-adaptive", "computed-torque")
 
 
-def _validate_controller(raw, model) -> dict:
-    n, p = model.dof, model.n_parameters
+def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None) -> dict:
     sec = Section(raw, "controller")
+    if sec.take("friction", boolean, default=False):
+        if plant is None:
+            raise sec.error("friction", "needs the [plant] section's friction values")
+        model = friction_model(model, plant)
+    n, p = model.dof, model.n_parameters
     law = sec.take("law", choice(*LAWS), default="adaptive")
     sec.take("input_scaling_estimate", vector(n, positive=True), default=[1.0] * n)
     sec.take("filter", lambda path, v: _validate_filter(path, v, n), default={"lambda": 5.0})
@@ -285,7 +347,15 @@ def _validate_controller(raw, model) -> dict:
             sec.take("gamma", matrix_or_vector(p), default=1.0)
         else:
             sec.take("gamma", matrix_or_vector(p), default=None)
-        sec.take("initial_parameters", vector(p), default=[0.0] * p)
+        if sec.has("initial_parameters") and sec.has("initial_parameter_scale"):
+            raise sec.error(
+                "initial_parameter_scale", "give either it or initial_parameters, not both"
+            )
+        if isinstance(sec.raw("initial_parameters", None), str):
+            sec.take("initial_parameters", choice("zeros"))
+        else:
+            sec.take("initial_parameters", vector(p), default=[0.0] * p)
+        sec.take("initial_parameter_scale", number(), default=None)
     out = sec.finish()
     try:
         build_controller(out, model)
@@ -300,6 +370,11 @@ def build_controller(ctrl: Mapping[str, Any], model):
 
     filt = build_filter(ctrl["filter"], model.dof)
     A_hat = ctrl["input_scaling_estimate"]
+    P_hat0 = ctrl.get("initial_parameters")
+    if ctrl.get("initial_parameter_scale") is not None:
+        P_hat0 = ctrl["initial_parameter_scale"] * np.asarray(model.parameters, float)
+    elif isinstance(P_hat0, str):  # "zeros"
+        P_hat0 = None
     if ctrl["law"] == "computed-torque":
         return ComputedTorqueController(
             model, A_hat=A_hat, Kp=ctrl["Kp"], Kv=ctrl["Kv"],
@@ -308,7 +383,7 @@ def build_controller(ctrl: Mapping[str, Any], model):
     return AdaptiveController(
         model, A_hat=A_hat, K=ctrl["K"], Ki=ctrl["Ki"],
         Gamma=ctrl["gamma"] if ctrl["law"] == "adaptive" else 1.0,
-        P_hat0=ctrl["initial_parameters"], filter=filt, adapt=ctrl["law"] == "adaptive",
+        P_hat0=P_hat0, filter=filt, adapt=ctrl["law"] == "adaptive",
     )
 
 
@@ -378,11 +453,13 @@ def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
             hint = difflib.get_close_matches(str(key), SECTIONS, n=1)
             extra = f" (did you mean {hint[0]!r}?)" if hint else ""
             raise ScenarioError(f"{key}: unknown section{extra}")
-    robot, model = _validate_robot(data.get("robot"))
+    base_dir = os.path.dirname(os.path.abspath(source)) if source else None
+    robot, model = _validate_robot(data.get("robot"), base_dir)
+    plant = _validate_plant(data.get("plant"), model)
     out = {
         "robot": robot,
-        "plant": _validate_plant(data.get("plant"), model),
-        "controller": _validate_controller(data.get("controller"), model),
+        "plant": plant,
+        "controller": _validate_controller(data.get("controller"), model, plant),
         "trajectory": _validate_trajectory(data.get("trajectory"), model),
         "simulation": _validate_simulation(data.get("simulation"), model),
     }
@@ -429,7 +506,7 @@ def load_scenario(path_or_dict) -> Scenario:
 class RunObjects:
     """Everything one run needs, built from a Scenario."""
 
-    model: Any
+    model: Any  # the controller's model (with friction columns where asked): true P, V
     plant: Any
     controller: Any
     trajectory: Any
@@ -440,6 +517,19 @@ def build_plant(scn: Scenario, model):
     from .plants import AnalyticPlant
 
     plant = scn["plant"]
+    engine = plant.get("engine", "analytic")
+    fric = {k: plant.get(k, 0.0) for k in ("viscous", "coulomb", "armature")}
+    if engine == "mujoco":
+        from .plants.mujoco import MujocoPlant
+
+        return MujocoPlant(model, plant["input_scaling"], **fric)
+    if engine == "pinocchio":
+        from .plants.pinocchio import PinocchioPlant
+
+        return PinocchioPlant(model, plant["input_scaling"], **fric,
+                              coulomb_smoothing=plant["coulomb_smoothing"])
+    if any(np.any(np.asarray(v) != 0) for v in fric.values()):
+        model = friction_model(model, plant)
     return AnalyticPlant(model, plant["input_scaling"])
 
 
@@ -447,10 +537,11 @@ def build(scn: Scenario) -> RunObjects:
     """Model, plant, controller and trajectory of a validated scenario."""
     model = scn.model()
     try:
+        cmodel = friction_model(model, scn["plant"]) if scn["controller"].get("friction") else model
         return RunObjects(
-            model=model,
+            model=cmodel,
             plant=build_plant(scn, model),
-            controller=build_controller(scn["controller"], model),
+            controller=build_controller(scn["controller"], cmodel),
             trajectory=build_trajectory(scn["trajectory"]),
         )
     except ModelError as exc:

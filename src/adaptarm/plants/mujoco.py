@@ -217,8 +217,20 @@ class MujocoPlant(Plant):
         self.mj_data = mujoco.MjData(self.mj_model)
         self._mujoco = mujoco
 
+    #: MuJoCo resets its state (and warns) when a position, velocity or control exceeds this
+    HUGE = 1e10
+
     def acceleration(self, t, q, qd, tau):
+        """MuJoCo's qacc for (q, q', tau) (``mj_forward``).
+
+        Non-finite or huge (> 1e10) inputs, which only an integrator's rejected trial step can
+        produce, give NaN accelerations instead of MuJoCo's reset-and-warn, so that the step is
+        rejected rather than continued from a reset state.
+        """
         m, d = self.mj_model, self.mj_data
+        for v in (q, qd, tau):
+            if not np.all(np.abs(v) < self.HUGE):  # also catches NaN
+                return np.full(self.dof, np.nan)
         d.qpos[:] = q
         d.qvel[:] = qd
         # the gear is the true A; a time-varying A would need the gear changed here
