@@ -1,0 +1,288 @@
+"""URDF robots through Pinocchio: the row-decoupled Slotine-Li regressor against Pinocchio's own
+dynamics, the base-parameter reduction, Property 2, built-ins, scenarios and bad input."""
+
+import os
+import pickle
+
+import numpy as np
+import pytest
+
+pin = pytest.importorskip("pinocchio")
+
+import adaptarm  # noqa: E402
+from adaptarm import cli  # noqa: E402
+from adaptarm.errors import ModelError, ScenarioError  # noqa: E402
+from adaptarm.models import available_models, from_urdf, get_model  # noqa: E402
+from adaptarm.models.robots import BUILTIN_ROBOTS, urdf_path  # noqa: E402
+
+ROBOTS = sorted(BUILTIN_ROBOTS)
+
+
+def _states(rng, n, k=15):
+    for _ in range(k):
+        yield (rng.uniform(-np.pi, np.pi, n), rng.normal(0, 2, n), rng.normal(0, 2, n),
+               rng.normal(0, 5, n))
+
+
+def _pinocchio_dynamics(robot, q, qd, qr_d, qr_dd):
+    """M(q) qr'' + C(q, q') qr' + g(q) straight from Pinocchio's algorithms."""
+    m = robot.pin_model
+    d = m.createData()
+    M = pin.crba(m, d, q)
+    M = np.triu(M) + np.triu(M, 1).T
+    C = pin.computeCoriolisMatrix(m, d, q, qd)
+    g = pin.computeGeneralizedGravity(m, d, q)
+    return M @ qr_dd + C @ qr_d + g
+
+
+def test_builtins_are_listed_with_expected_joint_counts():
+    names = available_models()
+    for name in ("panda", "ur5", "double-pendulum"):
+        assert name in names
+    assert get_model("panda").dof == 7  # fingers locked
+    assert get_model("panda").locked_joints == ("panda_finger_joint1", "panda_finger_joint2")
+    assert get_model("ur5").dof == 6
+    assert get_model("double-pendulum").dof == 2
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+@pytest.mark.parametrize("base", [True, False])
+def test_regressor_times_parameters_is_pinocchio_dynamics(name, base):
+    robot = get_model(name) if base else from_urdf(
+        urdf_path(name), locked_joints=BUILTIN_ROBOTS[name][1], base_parameters=False)
+    rng = np.random.default_rng(7)
+    for q, qd, qr_d, qr_dd in _states(rng, robot.dof):
+        lhs = robot.regressor(q, qd, qr_d, qr_dd) @ robot.parameters
+        rhs = _pinocchio_dynamics(robot, q, qd, qr_d, qr_dd)
+        np.testing.assert_allclose(lhs, rhs, rtol=1e-9, atol=1e-9 * np.abs(rhs).max())
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_rows_see_only_their_own_block(name):
+    robot = get_model(name)
+    rng = np.random.default_rng(3)
+    assert robot.blocks[0].start == 0 and robot.blocks[-1].stop == robot.n_parameters
+    for a, b in zip(robot.blocks[:-1], robot.blocks[1:]):
+        assert a.stop == b.start
+    for q, qd, qr_d, qr_dd in _states(rng, robot.dof, k=5):
+        Psi = robot.regressor(q, qd, qr_d, qr_dd)
+        for i, blk in enumerate(robot.blocks):
+            outside = np.delete(Psi[i], np.arange(blk.start, blk.stop))
+            assert np.all(outside == 0.0)
+            assert np.any(Psi[i, blk] != 0.0)
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_base_parameters_lose_nothing_and_are_independent(name):
+    locked = BUILTIN_ROBOTS[name][1]
+    full = from_urdf(urdf_path(name), locked_joints=locked, base_parameters=False)
+    base = from_urdf(urdf_path(name), locked_joints=locked, base_parameters=True)
+    assert base.n_parameters < full.n_parameters
+    rng = np.random.default_rng(11)  # not the seed used to find the base parameters
+    W = []
+    for q, qd, qr_d, qr_dd in _states(rng, base.dof, k=30):
+        Psi_b = base.regressor(q, qd, qr_d, qr_dd)
+        Psi_f = full.regressor(q, qd, qr_d, qr_dd)
+        scale = np.abs(Psi_f @ full.parameters).max()
+        np.testing.assert_allclose(Psi_b @ base.parameters, Psi_f @ full.parameters,
+                                   rtol=0, atol=1e-10 * scale)
+        W.append(Psi_b)
+    # every row's base columns are linearly independent over states: full column rank per block
+    W = np.array(W)
+    for i, blk in enumerate(base.blocks):
+        Wi = W[:, i, blk]
+        if Wi.shape[0] >= Wi.shape[1]:
+            assert np.linalg.matrix_rank(Wi) == Wi.shape[1]
+
+
+def test_base_parameter_reduction_is_reproducible():
+    path = urdf_path("ur5")
+    a = from_urdf(path, base_parameters=True)
+    from adaptarm.models.urdf import UrdfRobot
+
+    b = UrdfRobot(a.pin_model, source=a.source)  # rebuilt, not the cached object
+    assert a.parameter_names == b.parameter_names
+    np.testing.assert_array_equal(a.parameters, b.parameters)
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_coriolis_property_2_skew(name):
+    """D' - 2C is skew-symmetric; D' by central differences along q'."""
+    robot = get_model(name)
+    rng = np.random.default_rng(5)
+    h = 1e-6
+    for q, qd, _, _ in _states(rng, robot.dof, k=5):
+        Dd = (robot.mass_matrix(q + h * qd) - robot.mass_matrix(q - h * qd)) / (2 * h)
+        N = Dd - 2 * robot.coriolis_matrix(q, qd)
+        np.testing.assert_allclose(N + N.T, 0.0, atol=1e-6 * np.abs(Dd).max())
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_mass_matrix_symmetric_positive_definite(name):
+    robot = get_model(name)
+    q = np.random.default_rng(2).uniform(-np.pi, np.pi, robot.dof)
+    D = robot.mass_matrix(q)
+    np.testing.assert_array_equal(D, D.T)
+    assert np.linalg.eigvalsh(D).min() > 0
+
+
+def test_locked_fingers_merge_into_hand():
+    path = urdf_path("panda")
+    free = pin.buildModelFromUrdf(path)
+    robot = get_model("panda")
+    mass = lambda m: sum(m.inertias[j].mass for j in range(1, m.njoints))  # noqa: E731
+    assert free.nv == 9 and robot.dof == 7
+    assert mass(robot.pin_model) == pytest.approx(mass(free), rel=1e-12)
+
+
+def test_model_is_cached_and_pickles():
+    path = urdf_path("double-pendulum")
+    assert from_urdf(path) is from_urdf(path)
+    assert get_model("panda") is get_model("panda")
+    robot = get_model("double-pendulum")
+    clone = pickle.loads(pickle.dumps(robot))
+    assert clone.name == "double-pendulum" and clone.dof == 2
+    np.testing.assert_array_equal(clone.parameters, robot.parameters)
+
+
+# ------------------------------------------------------------------------------ bad URDFs
+def _write(tmp_path, name, text):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+FIXED_ONLY = """<robot name="bolted"><link name="a"/><link name="b"/>
+<joint name="j" type="fixed"><parent link="a"/><child link="b"/></joint></robot>"""
+
+
+def test_missing_urdf(tmp_path):
+    with pytest.raises(ModelError, match="not found"):
+        from_urdf(tmp_path / "nope.urdf")
+
+
+def test_malformed_urdf_one_line_error(tmp_path, capfd):
+    p = _write(tmp_path, "bad.urdf", "<robot name='x'><link name='a'>")
+    with pytest.raises(ModelError, match="not a valid URDF") as exc:
+        from_urdf(p)
+    assert "\n" not in str(exc.value)
+    assert capfd.readouterr().err == ""  # urdfdom's own messages are captured, not printed
+
+
+def test_urdf_without_movable_joints(tmp_path):
+    p = _write(tmp_path, "fixed.urdf", FIXED_ONLY)
+    with pytest.raises(ModelError, match="no movable joints"):
+        from_urdf(p)
+
+
+def test_unknown_locked_joint():
+    with pytest.raises(ModelError, match="locked joint 'panda_joint9' is not a joint"):
+        from_urdf(urdf_path("panda"), locked_joints=["panda_joint9"])
+
+
+def test_locking_every_joint_leaves_nothing():
+    with pytest.raises(ModelError, match="no movable joints left"):
+        from_urdf(urdf_path("double-pendulum"), locked_joints=["joint1", "joint2"])
+
+
+# ----------------------------------------------------------------------------- scenarios
+def _scenario(robot, **plant):
+    n = 2
+    return {
+        "robot": robot,
+        "plant": {"input_scaling": [0.6, 1.4], **plant},
+        "controller": {"K": 0.5, "gamma": 1.0, "initial_parameter_scale": 0.5},
+        "trajectory": {"q0": [0.0] * n, "qf": [0.5, -0.5], "tf": 1.0},
+        "simulation": {"duration": 1.0, "output_dt": 0.05, "rtol": 1e-6, "atol": 1e-8},
+    }
+
+
+def test_scenario_urdf_relative_to_file(tmp_path):
+    import shutil
+
+    shutil.copy(urdf_path("double-pendulum"), tmp_path / "dp.urdf")
+    toml = tmp_path / "s.toml"
+    toml.write_text('[robot]\nurdf = "dp.urdf"\n[controller]\nK = 1.0\n'
+                    '[trajectory]\nqf = [0.1, 0.2]\ntf = 1.0\n')
+    scn = adaptarm.load_scenario(toml)
+    assert scn["robot"]["urdf"] == os.path.normpath(tmp_path / "dp.urdf")
+    assert scn["robot"]["base_parameters"] is True
+    assert scn["plant"]["engine"] == "pinocchio"  # the default for URDF robots
+    assert scn.model().dof == 2
+
+
+def test_scenario_initial_parameter_scale_and_zeros():
+    scn = adaptarm.load_scenario(_scenario({"model": "double-pendulum"}))
+    objs = adaptarm.scenario.build(scn)
+    np.testing.assert_allclose(objs.controller.P_hat0, 0.5 * objs.model.parameters)
+    raw = _scenario({"model": "double-pendulum"})
+    raw["controller"].pop("initial_parameter_scale")
+    raw["controller"]["initial_parameters"] = "zeros"
+    objs = adaptarm.scenario.build(adaptarm.load_scenario(raw))
+    np.testing.assert_array_equal(objs.controller.P_hat0, 0.0)
+
+
+@pytest.mark.parametrize(
+    "mutate, key",
+    [
+        (lambda d: d["robot"].update(urdf="x.urdf"), "robot"),
+        (lambda d: d["robot"].update(locked_joints=["joint1"]), "robot.locked_joints"),
+        (lambda d: d["plant"].update(engine="analytic"), "plant.engine"),
+        (lambda d: d["plant"].update(engine="bullet"), "plant.engine"),
+        (lambda d: d["plant"].update(viscous=[0.1, -1.0]), "plant.viscous[1]"),
+        (lambda d: d["plant"].update(armature=[0.1]), "plant.armature"),
+        (lambda d: d["controller"].update(initial_parameters="ones", initial_parameter_scale=None)
+         or d["controller"].pop("initial_parameter_scale"), "controller.initial_parameters"),
+        (lambda d: d["controller"].update(initial_parameters=[0.0]), "controller.initial_parameter_scale"),
+        (lambda d: d["controller"].update(friction="yes"), "controller.friction"),
+    ],
+)
+def test_scenario_errors_name_the_key(mutate, key):
+    raw = _scenario({"model": "double-pendulum"})
+    mutate(raw)
+    with pytest.raises(ScenarioError) as exc:
+        adaptarm.load_scenario(raw)
+    assert str(exc.value).startswith(key)
+    assert "\n" not in str(exc.value)
+
+
+def test_pinocchio_engine_rejects_analytic_model():
+    raw = _scenario({"model": "two-link-paper"}, engine="pinocchio")
+    with pytest.raises(ScenarioError, match="plant.engine"):
+        adaptarm.load_scenario(raw)
+
+
+@pytest.mark.parametrize(
+    "urdf_text, locked, needle",
+    [
+        (None, [], "not found"),
+        ("<robot name='x'><link name='a'>", [], "not a valid URDF"),
+        (FIXED_ONLY, [], "no movable joints"),
+        ("DP", ["elbow"], "locked joint 'elbow'"),
+    ],
+)
+def test_cli_bad_urdf_exit_2_one_line(tmp_path, capsys, monkeypatch, urdf_text, locked, needle):
+    urdf = tmp_path / "robot.urdf"
+    if urdf_text == "DP":
+        urdf.write_text(open(urdf_path("double-pendulum")).read())
+    elif urdf_text is not None:
+        urdf.write_text(urdf_text)
+    toml = tmp_path / "s.toml"
+    toml.write_text(f'[robot]\nurdf = "robot.urdf"\nlocked_joints = {locked!r}\n'
+                    '[controller]\nK = 1.0\n[trajectory]\nqf = [0.1, 0.2]\ntf = 1.0\n'
+                    .replace("'", '"'))
+    monkeypatch.setattr(cli, "COMMANDS", ["run", "robots"])
+    status = cli.main(["run", str(toml), "--out", str(tmp_path / "out"), "--no-plots"])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert err.count("\n") == 1 and needle in err and err.startswith("adaptarm: error: robot.")
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_robots_lists_builtins(capsys, monkeypatch):
+    monkeypatch.setattr(cli, "COMMANDS", ["run", "robots"])
+    assert cli.main(["robots"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    rows = {line.split()[0]: line.split()[1:3] for line in out[1:]}
+    assert rows["panda"] == ["7", str(get_model("panda").n_parameters)]
+    assert rows["two-link-paper"] == ["2", "8"]
