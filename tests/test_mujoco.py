@@ -136,7 +136,7 @@ def _panda(engine, law):
     raw = {
         "robot": {"model": "panda"},
         "plant": {"engine": engine, "input_scaling": A.tolist(), "initial_q": PANDA_Q0},
-        "controller": {"law": law, "K": 40.0, "filter": {"lambda": 10.0},
+        "controller": {"law": law, "K": [40.0, 40.0, 20.0, 20.0, 5.0, 5.0, 2.0], "filter": {"lambda": 10.0},
                        "initial_parameter_scale": 0.5},
         "trajectory": {"kind": "cubic", "q0": PANDA_Q0, "qf": PANDA_QF, "tf": TF},
         "simulation": {"duration": T, "output_dt": 0.01, "rtol": 1e-6, "atol": 1e-8},

@@ -286,3 +286,22 @@ def test_cli_robots_lists_builtins(capsys, monkeypatch):
     rows = {line.split()[0]: line.split()[1:3] for line in out[1:]}
     assert rows["panda"] == ["7", str(get_model("panda").n_parameters)]
     assert rows["two-link-paper"] == ["2", "8"]
+
+
+# ------------------------------------------------------------------------------ examples
+EXAMPLES_DIR = os.path.join(os.path.dirname(__file__), os.pardir, "examples")
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_every_builtin_robot_has_a_valid_example(name):
+    scn = adaptarm.load_scenario(os.path.join(EXAMPLES_DIR, f"{name}.toml"))
+    assert scn["robot"]["model"] == name
+    assert scn.dof == get_model(name).dof
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["panda", "ur5", "xarm7"])
+def test_robot_examples_track(name):
+    res = adaptarm.simulate(os.path.join(EXAMPLES_DIR, f"{name}.toml"))
+    assert np.all(np.abs(res.e[-1]) < 1e-3)
+    assert np.all(np.abs(res.e[res.t >= res.t[-1] - 1.0]).max(axis=0) < 1e-3)
