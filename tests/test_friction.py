@@ -90,7 +90,7 @@ P_HAT0_PAPER = [2.0, 1.0, 0.5, 3.0, 1.6, 1.0, 0.5, 1.6]
 
 
 def _paper_arm_with_friction(friction_columns, *, duration=6.0, output_dt=0.01, K=5.0,
-                             gamma=0.5, rigid_P_hat0=P_HAT0_PAPER):
+                             gamma=0.5, rigid_P_hat0=P_HAT0_PAPER, rtol=1e-9):
     """The paper's arm (A = 0.6 I) on a persistently exciting sines trajectory, with viscous
     and Coulomb friction and armature in the plant; the friction columns start at zero."""
     from adaptarm.trajectories import Sines
@@ -109,7 +109,7 @@ def _paper_arm_with_friction(friction_columns, *, duration=6.0, output_dt=0.01, 
         "controller": {"K": K, "gamma": gamma, "friction": friction_columns,
                        "filter": {"lambda": 5.0}, "initial_parameters": P0},
         "trajectory": traj,
-        "simulation": {"duration": duration, "output_dt": output_dt, "rtol": 1e-9, "atol": 1e-11},
+        "simulation": {"duration": duration, "output_dt": output_dt, "rtol": rtol, "atol": rtol * 1e-2},
     }
 
 
@@ -135,7 +135,8 @@ P_RIGID = [1.66, 0.42, 0.63, 3.75, 1.25, 0.42, 0.63, 1.25]
 def test_friction_columns_reduce_the_final_error():
     """Rigid-body estimates start at their scaled true values, friction is unknown: with the
     friction columns the error keeps shrinking; without them it stays at the friction level."""
-    kw = dict(duration=10.0, K=20.0, gamma=20.0, rigid_P_hat0=(np.array(P_RIGID) / 0.6).tolist())
+    kw = dict(duration=10.0, K=20.0, gamma=20.0, rigid_P_hat0=(np.array(P_RIGID) / 0.6).tolist(),
+              rtol=1e-7)
     without = adaptarm.simulate(_paper_arm_with_friction(False, **kw))
     with_cols = adaptarm.simulate(_paper_arm_with_friction(True, **kw))
     last = without.t >= without.t[-1] - 2.0
@@ -153,7 +154,8 @@ def test_friction_columns_help_on_mujoco_too():
     """The same comparison on the MuJoCo plant (damping, frictionloss, armature), whose Coulomb
     friction is MuJoCo's soft constraint rather than the controller's tanh law."""
     pytest.importorskip("mujoco")
-    kw = dict(duration=10.0, K=20.0, gamma=20.0, rigid_P_hat0=(np.array(P_RIGID) / 0.6).tolist())
+    kw = dict(duration=10.0, K=20.0, gamma=20.0, rigid_P_hat0=(np.array(P_RIGID) / 0.6).tolist(),
+              rtol=1e-7)
     runs = []
     for cols in (False, True):
         raw = _paper_arm_with_friction(cols, **kw)
