@@ -1,0 +1,92 @@
+"""The paper's Section 4 study: the two-link arm with A = 0.6 I and A_hat = I, run without and
+with adaptation (Figs. 1-7), as data, figures and a report."""
+
+from __future__ import annotations
+
+import copy
+from importlib import resources
+from pathlib import Path
+
+from .scenario import Scenario, load_scenario, read_toml
+
+#: figure file -> (run, kind, caption)
+PAPER_FIGURES = {
+    "fig1_position_non_adaptive.png": ("non_adaptive", "position", "Fig. 1: positions, non-adaptive"),
+    "fig2_velocity_non_adaptive.png": ("non_adaptive", "velocity", "Fig. 2: velocities, non-adaptive"),
+    "fig3_control_non_adaptive.png": ("non_adaptive", "torque", "Fig. 3: control torques, non-adaptive"),
+    "fig4_position_adaptive.png": ("adaptive", "position", "Fig. 4: positions, adaptive"),
+    "fig5_velocity_adaptive.png": ("adaptive", "velocity", "Fig. 5: velocities, adaptive"),
+    "fig6_control_adaptive.png": ("adaptive", "torque", "Fig. 6: control torques, adaptive"),
+    "fig7_parameters_adaptive.png": ("adaptive", "parameters", "Fig. 7: parameter estimates, adaptive"),
+}
+
+
+def paper_scenario_path() -> Path:
+    """The packaged scenario file of the paper's study (adaptive run)."""
+    return Path(str(resources.files("adaptarm") / "scenarios" / "paper.toml"))
+
+
+def paper_scenarios(duration: float | None = None) -> dict[str, Scenario]:
+    """The two runs of Section 4: ``adaptive`` (Eqs. 17, 23) and ``non_adaptive`` (Sec. 4.2)."""
+    raw = read_toml(paper_scenario_path())
+    if duration is not None:
+        raw["simulation"]["duration"] = float(duration)
+    non = copy.deepcopy(raw)
+    non["controller"]["law"] = "non-adaptive"
+    non["controller"].pop("gamma", None)
+    return {
+        "adaptive": load_scenario(raw),
+        "non_adaptive": load_scenario(non),
+    }
+
+
+def run_paper(duration: float | None = None) -> dict:
+    """Simulate both runs; returns {"adaptive": Result, "non_adaptive": Result}."""
+    from . import simulate
+
+    return {name: simulate(scn) for name, scn in paper_scenarios(duration).items()}
+
+
+def write_paper(folder: Path, results: dict, *, plots: bool = True) -> dict:
+    """Write figures, metrics.json, time series and report.md of the study into ``folder``."""
+    from . import plots as P
+    from .io import write_csv, write_json, write_text
+    from .report import paper_report
+
+    folder = Path(folder)
+    metrics = {
+        "study": "paper Section 4: two-link arm, A = diag(0.6, 0.6), A_hat = I",
+        "runs": {name: res.metrics() for name, res in results.items()},
+    }
+    metrics["comparison"] = {
+        "rms_error_ratio_adaptive_over_non_adaptive": [
+            a / b if b else None
+            for a, b in zip(metrics["runs"]["adaptive"]["rms_error"],
+                            metrics["runs"]["non_adaptive"]["rms_error"])
+        ]
+    }
+    write_json(folder / "metrics.json", metrics)
+    for name, res in results.items():
+        header, table = res.columns()
+        write_csv(folder / f"timeseries_{name}.csv", header, table)
+    figures = {}
+    if plots:
+        makers = {
+            "position": P.position_figure,
+            "velocity": P.velocity_figure,
+            "torque": P.torque_figure,
+            "parameters": P.parameter_figure,
+        }
+        for fname, (run, kind, caption) in PAPER_FIGURES.items():
+            P.save(makers[kind](results[run], title=caption), folder / fname)
+            figures[fname] = caption
+        P.save(P.lyapunov_figure({"adaptive": results["adaptive"]}), folder / "lyapunov.png")
+        figures["lyapunov.png"] = "Lyapunov function V(t) of Eq. (A1), adaptive run"
+        P.save(P.error_figure(results["adaptive"], title="Tracking error, adaptive"),
+               folder / "error_adaptive.png")
+        P.save(P.error_figure(results["non_adaptive"], title="Tracking error, non-adaptive"),
+               folder / "error_non_adaptive.png")
+        figures["error_adaptive.png"] = "|e(t)|, adaptive"
+        figures["error_non_adaptive.png"] = "|e(t)|, non-adaptive"
+    write_text(folder / "report.md", paper_report(results, metrics, figures))
+    return metrics

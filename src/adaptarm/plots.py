@@ -1,0 +1,125 @@
+"""Figures of a run and of the paper's Section 4 study (Matplotlib, Agg backend)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def _joint_plot(t, actual, desired, ylabel: str, title: str):
+    n = actual.shape[1]
+    fig, axes = plt.subplots(n, 1, figsize=(7, 2.2 * n + 0.6), sharex=True, squeeze=False)
+    for i, ax in enumerate(axes[:, 0]):
+        ax.plot(t, actual[:, i], label=f"joint {i + 1}")
+        if desired is not None:
+            ax.plot(t, desired[:, i], "--", color="0.4", label="desired")
+        ax.set_ylabel(ylabel.format(i=i + 1))
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    axes[-1, 0].set_xlabel("t [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def position_figure(result, title="Joint positions"):
+    """q_i(t) against q_d,i(t)."""
+    return _joint_plot(result.t, result.q, result.q_d, "q{i} [rad]", title)
+
+
+def velocity_figure(result, title="Joint velocities"):
+    """q'_i(t) against q_d,i'(t)."""
+    return _joint_plot(result.t, result.qd, result.qd_d, "q{i}' [rad/s]", title)
+
+
+def torque_figure(result, title="Control torques"):
+    """tau_i(t)."""
+    return _joint_plot(result.t, result.tau, None, "tau{i} [N m]", title)
+
+
+def error_figure(result, title="Tracking error"):
+    """|e_i(t)| on a log scale."""
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    for i in range(result.dof):
+        ax.semilogy(result.t, np.abs(result.e[:, i]) + 1e-16, label=f"|e{i + 1}|")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("|e| [rad]")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def parameter_figure(result, title="Parameter estimates"):
+    """P_hat_j(t) with the limit M(A_hat A^-1) P of Eq. (24) dashed and the true P dotted."""
+    p = result.n_parameters
+    cols = 2 if p > 4 else 1
+    rows = int(np.ceil(p / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(7 * cols / 1.4, 1.6 * rows + 0.8), sharex=True,
+                             squeeze=False)
+    for j in range(rows * cols):
+        ax = axes[j % rows, j // rows]
+        if j >= p:
+            ax.set_visible(False)
+            continue
+        ax.plot(result.t, result.P_hat[:, j], label="estimate")
+        if np.isfinite(result.target_parameters[j]):
+            ax.axhline(result.target_parameters[j], ls="--", color="C1", lw=1,
+                       label="M(A_hat A^-1) P")
+            ax.axhline(result.true_parameters[j], ls=":", color="0.3", lw=1, label="true P")
+        ax.set_ylabel(result.parameter_names[j])
+        ax.grid(alpha=0.3)
+        if j == 0:
+            ax.legend(fontsize=7, loc="best")
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def lyapunov_figure(results: dict, title="Lyapunov function V(t), Eq. (A1)"):
+    """V(t) of each run that has one (adaptive runs)."""
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    for label, res in results.items():
+        if np.all(np.isfinite(res.V)):
+            ax.plot(res.t, res.V, label=label)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("V")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def save(fig, path: Path) -> None:
+    """Save a figure as PNG and close it."""
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run_figures(result, folder: Path, prefix: str = "") -> list[str]:
+    """The standard figures of one run, written into ``folder``; returns the file names."""
+    folder = Path(folder)
+    names = []
+    figs = {
+        "position": position_figure(result),
+        "velocity": velocity_figure(result),
+        "torque": torque_figure(result),
+        "error": error_figure(result),
+        "parameters": parameter_figure(result),
+    }
+    if np.all(np.isfinite(result.V)):
+        figs["lyapunov"] = lyapunov_figure({result.controller.get("law", "run"): result})
+    for key, fig in figs.items():
+        name = f"{prefix}{key}.png"
+        save(fig, folder / name)
+        names.append(name)
+    return names
