@@ -60,7 +60,9 @@ class Section:
 
     def take(self, name: str, check: Callable[[str, Any], Any], default=REQUIRED):
         """Validate key ``name`` with ``check(keypath, value)`` and store it in the output."""
-        if name not in self.data:
+        if name not in self.data or (self.data[name] is None and default is None):
+            # None (never written in TOML) stands for "default" so that a normalised
+            # scenario validates again unchanged
             if default is REQUIRED:
                 raise ScenarioError(f"{self.key(name)}: missing required key")
             self.out[name] = copy.deepcopy(default)
