@@ -15,14 +15,23 @@ def _fmt(x, digits=4) -> str:
     return str(x)
 
 
+def _gain(g) -> str:
+    """A gain as written in a scenario: scalar -> 's I', vector -> diag(...), matrix as is."""
+    if isinstance(g, (int, float)):
+        return f"{_fmt(float(g))} I"
+    if g and isinstance(g[0], (list, tuple)):
+        return _fmt(g)
+    return "diag(" + ", ".join(_fmt(float(v)) for v in g) + ")"
+
+
 def metrics_table(metrics_by_run: dict) -> str:
     """A Markdown table: one column per run, one row per metric."""
     runs = list(metrics_by_run)
     rows = [
         ("RMS error e [rad]", "rms_error"),
-        ("max |e| [rad]", "max_abs_error"),
-        ("final |e| [rad]", "final_error"),
-        ("max |tau| [N m]", "max_abs_torque"),
+        ("max \\|e\\| [rad]", "max_abs_error"),
+        ("final \\|e\\| [rad]", "final_error"),
+        ("max \\|tau\\| [N m]", "max_abs_torque"),
     ]
     out = ["| metric | " + " | ".join(runs) + " |", "|---|" + "---|" * len(runs)]
     for label, key in rows:
@@ -65,8 +74,8 @@ def paper_report(results: dict, metrics: dict, figures: dict) -> str:
         "",
         f"- true P = {_fmt(adaptive.true_parameters.tolist())}, true A = {_fmt(adaptive.input_scaling.tolist())}",
         f"- P_hat(0) = {_fmt(ctrl['initial_parameters'])}, A_hat = {_fmt(ctrl['input_scaling_estimate'])}",
-        f"- Gamma = {_fmt(ctrl['gamma'])} I (adaptive run only)",
-        f"- K = diag({_fmt(ctrl['K'])}), K_i = diag({_fmt(ctrl['Ki'])}), "
+        f"- Gamma = {_gain(ctrl['gamma'])} (adaptive run only)",
+        f"- K = {_gain(ctrl['K'])}, K_i = {_gain(ctrl['Ki'])}, "
         f"H(s) = 1/(s + {_fmt(ctrl['filter'].get('lambda'))}): not given in the paper, adaptarm's defaults",
         f"- desired: cubic of Eq. (27) from {scn['trajectory']['q0']} to {scn['trajectory']['qf']} rad "
         f"in t_f = {scn['trajectory']['tf']} s, then held",
