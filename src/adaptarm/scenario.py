@@ -43,15 +43,19 @@ class Section:
         self.out: dict[str, Any] = {}
 
     def key(self, name: str) -> str:
+        """Dotted path of key ``name`` in this section."""
         return f"{self.path}.{name}"
 
     def error(self, name: str, msg: str) -> ScenarioError:
+        """A ScenarioError about key ``name``."""
         return ScenarioError(f"{self.key(name)}: {msg}")
 
     def has(self, name: str) -> bool:
+        """Whether the key was given."""
         return name in self.data
 
     def raw(self, name: str, default=REQUIRED):
+        """The unvalidated value of a key (or ``default``)."""
         if name in self.data:
             return self.data[name]
         if default is REQUIRED:
@@ -71,6 +75,7 @@ class Section:
         return self.out[name]
 
     def finish(self) -> dict[str, Any]:
+        """The validated section; rejects unknown keys (with a did-you-mean)."""
         unknown = [k for k in self.data if k not in self.out]
         if unknown:
             k = unknown[0]
@@ -81,6 +86,7 @@ class Section:
 
 
 def number(*, positive=False, nonneg=False, integer=False) -> Callable:
+    """Check: a finite number (optionally positive, non-negative or whole)."""
     def check(path, v):
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise ScenarioError(f"{path}: must be a number, got {_fmt(v)}")
@@ -98,6 +104,7 @@ def number(*, positive=False, nonneg=False, integer=False) -> Callable:
 
 
 def choice(*options: str) -> Callable:
+    """Check: one of the given strings."""
     def check(path, v):
         if not isinstance(v, str) or v not in options:
             opts = ", ".join(repr(o) for o in options)
@@ -110,12 +117,14 @@ def choice(*options: str) -> Callable:
 
 
 def string(path, v):
+    """Check: a non-empty string."""
     if not isinstance(v, str) or not v:
         raise ScenarioError(f"{path}: must be a non-empty string, got {_fmt(v)}")
     return v
 
 
 def boolean(path, v):
+    """Check: true or false."""
     if not isinstance(v, bool):
         raise ScenarioError(f"{path}: must be true or false, got {_fmt(v)}")
     return v
@@ -165,6 +174,7 @@ def nested_lists(n: int) -> Callable:
 
 
 def table(path, v):
+    """Check: a TOML table."""
     if not isinstance(v, Mapping):
         raise ScenarioError(f"{path}: must be a table, got {_fmt(v)}")
     return dict(v)

@@ -7,6 +7,7 @@ from pathlib import Path
 
 
 def add_parser(sub) -> None:
+    """Register the ``paper`` subcommand."""
     p = sub.add_parser("paper", help="reproduce the paper's Section 4 study", description=__doc__)
     p.add_argument("--out", default="paper-out", help="output folder (default: paper-out)")
     p.add_argument("--duration", type=float, default=None, help="horizon in s (default 5)")
@@ -15,6 +16,7 @@ def add_parser(sub) -> None:
 
 
 def main(args) -> int:
+    """Run the ``paper`` subcommand; returns the exit status."""
     from adaptarm.errors import ScenarioError
     from adaptarm.io import atomic_output_dir
     from adaptarm.paper import run_paper, write_paper

@@ -6,6 +6,7 @@ from pathlib import Path
 
 
 def add_parser(sub) -> None:
+    """Register the ``run`` subcommand."""
     p = sub.add_parser("run", help="run one scenario file", description=__doc__)
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--out", required=True, help="output folder (replaced atomically)")
@@ -14,6 +15,7 @@ def add_parser(sub) -> None:
 
 
 def main(args) -> int:
+    """Run the ``run`` subcommand; returns the exit status."""
     import adaptarm
     from adaptarm.io import atomic_output_dir
 
