@@ -305,3 +305,14 @@ def test_robot_examples_track(name):
     res = adaptarm.simulate(os.path.join(EXAMPLES_DIR, f"{name}.toml"))
     assert np.all(np.abs(res.e[-1]) < 1e-3)
     assert np.all(np.abs(res.e[res.t >= res.t[-1] - 1.0]).max(axis=0) < 1e-3)
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_normalised_example_scenarios_validate_again(name):
+    """A validated scenario (every default filled in) is itself a valid scenario."""
+    scn = adaptarm.load_scenario(os.path.join(EXAMPLES_DIR, f"{name}.toml"))
+    again = adaptarm.load_scenario(scn.to_dict())
+    assert again.to_dict() == scn.to_dict()
+    a = adaptarm.scenario.build(scn).controller
+    b = adaptarm.scenario.build(again).controller
+    np.testing.assert_array_equal(a.P_hat0, b.P_hat0)

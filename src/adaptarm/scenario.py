@@ -220,6 +220,7 @@ class Scenario:
 
 
 def string_list(path, v):
+    """A list of non-empty strings."""
     if isinstance(v, str) or not isinstance(v, (list, tuple)):
         raise ScenarioError(f"{path}: must be a list of strings, got {_fmt(v)}")
     return [string(f"{path}[{i}]", x) for i, x in enumerate(v)]
@@ -359,15 +360,21 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None) -> 
             sec.take("gamma", matrix_or_vector(p), default=1.0)
         else:
             sec.take("gamma", matrix_or_vector(p), default=None)
-        if sec.has("initial_parameters") and sec.has("initial_parameter_scale"):
+        P_hat0 = sec.raw("initial_parameters", None)
+        scale = sec.raw("initial_parameter_scale", None)
+        if P_hat0 is not None and scale is not None:
             raise sec.error(
                 "initial_parameter_scale", "give either it or initial_parameters, not both"
             )
-        if isinstance(sec.raw("initial_parameters", None), str):
-            sec.take("initial_parameters", choice("zeros"))
+        if scale is not None:  # P_hat(0) = scale * P (the true row-decoupled P)
+            sec.take("initial_parameter_scale", number())
+            sec.take("initial_parameters", vector(p), default=None)
         else:
-            sec.take("initial_parameters", vector(p), default=[0.0] * p)
-        sec.take("initial_parameter_scale", number(), default=None)
+            sec.take("initial_parameter_scale", number(), default=None)
+            if isinstance(P_hat0, str):
+                sec.take("initial_parameters", choice("zeros"))
+            else:
+                sec.take("initial_parameters", vector(p), default=[0.0] * p)
     out = sec.finish()
     try:
         build_controller(out, model)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 
 def add_parser(sub) -> None:
+    """Register ``adaptarm robots`` (with ``--markdown``)."""
     p = sub.add_parser("robots", help="list the built-in robots", description=__doc__)
     p.add_argument(
         "--markdown", action="store_true", help="print a Markdown table (for the README)"
@@ -26,6 +27,7 @@ def robot_table() -> list[tuple[str, int, int, str]]:
 
 
 def main(args) -> int:
+    """Print the table of built-in robots; exit status 0."""
     rows = robot_table()
     if args.markdown:
         print("| robot | joints | parameters | description |")
