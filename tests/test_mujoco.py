@@ -177,3 +177,16 @@ def test_panda_engines_agree_and_non_adaptive_is_worse(panda_runs):
     worse = _settled_error(frozen).max()
     assert worse > 1e-3
     assert worse > 5 * _settled_error(pin_run).max()
+
+
+@pytest.mark.parametrize("engine", ["pinocchio", "mujoco"])
+def test_plants_pickle_for_parallel_sweeps(engine):
+    import pickle
+
+    robot = get_model("double-pendulum")
+    cls = PinocchioPlant if engine == "pinocchio" else MujocoPlant
+    plant = cls(robot, [0.7, 1.3], viscous=[0.1, 0.2], armature=[0.01, 0.02])
+    clone = pickle.loads(pickle.dumps(plant))
+    args = (0.0, np.array([0.3, -0.2]), np.array([1.0, 0.5]), np.array([0.2, -0.1]))
+    np.testing.assert_array_equal(clone.acceleration(*args), plant.acceleration(*args))
+    np.testing.assert_array_equal(clone.input_scaling, plant.input_scaling)

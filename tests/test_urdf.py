@@ -180,6 +180,17 @@ def test_unknown_locked_joint():
         from_urdf(urdf_path("panda"), locked_joints=["panda_joint9"])
 
 
+def test_continuous_joints_are_rejected_clearly():
+    """Continuous joints have nq = 2 (cos, sin) and nv = 1: not the q of Eq. (4)."""
+    from adaptarm.models.robots import robots_directory
+
+    path = os.path.join(robots_directory(),
+                        "double_pendulum_description/urdf/double_pendulum_continuous.urdf")
+    with pytest.raises(ModelError, match="only 1-DoF revolute or prismatic joints") as exc:
+        from_urdf(path)
+    assert "\n" not in str(exc.value)
+
+
 def test_locking_every_joint_leaves_nothing():
     with pytest.raises(ModelError, match="no movable joints left"):
         from_urdf(urdf_path("double-pendulum"), locked_joints=["joint1", "joint2"])

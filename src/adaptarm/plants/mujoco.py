@@ -217,6 +217,12 @@ class MujocoPlant(Plant):
         self.mj_data = mujoco.MjData(self.mj_model)
         self._mujoco = mujoco
 
+    def __reduce__(self):
+        """Pickle as the constructor call (the engine's buffers are rebuilt), e.g. for Dask."""
+        return (_rebuild, (MujocoPlant, self.model, self.input_scaling.copy(),
+                           dict(viscous=self.viscous.copy(), coulomb=self.coulomb.copy(),
+                                armature=self.armature.copy())))
+
     #: MuJoCo resets its state (and warns) when a position, velocity or control exceeds this
     HUGE = 1e10
 
@@ -246,6 +252,10 @@ class MujocoPlant(Plant):
         M = np.zeros((m.nv, m.nv))
         self._mujoco.mj_fullM(m, d, M)
         return M
+
+
+def _rebuild(cls, model, input_scaling, kwargs):
+    return cls(model, input_scaling, **kwargs)
 
 
 __all__ = ["MujocoPlant", "BodySpec", "build_mjcf", "tree_from_pinocchio", "tree_from_two_link"]

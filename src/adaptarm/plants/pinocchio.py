@@ -54,9 +54,20 @@ class PinocchioPlant(Plant):
         self.pin_model.armature = np.array(self.armature, dtype=float)
         self._data = self.pin_model.createData()
 
+    def __reduce__(self):
+        """Pickle as the constructor call (the engine's buffers are rebuilt), e.g. for Dask."""
+        return (_rebuild, (PinocchioPlant, self.model, self.input_scaling.copy(),
+                           dict(viscous=self.viscous.copy(), coulomb=self.coulomb.copy(),
+                                armature=self.armature.copy(), coulomb_smoothing=self.coulomb_smoothing)))
+
     def acceleration(self, t, q, qd, tau):
         qd = np.asarray(qd, float)
         u = self.input_scaling_at(t) * tau - self.viscous * qd
         if np.any(self.coulomb):
             u = u - self.coulomb * coulomb_law(qd, self.coulomb_smoothing)
         return self._pin.aba(self.pin_model, self._data, np.asarray(q, float), qd, u).copy()
+
+
+def _rebuild(cls, model, input_scaling, kwargs):
+    return cls(model, input_scaling, **kwargs)
+
