@@ -190,3 +190,36 @@ def test_plants_pickle_for_parallel_sweeps(engine):
     args = (0.0, np.array([0.3, -0.2]), np.array([1.0, 0.5]), np.array([0.2, -0.1]))
     np.testing.assert_array_equal(clone.acceleration(*args), plant.acceleration(*args))
     np.testing.assert_array_equal(clone.input_scaling, plant.input_scaling)
+
+
+def test_prismatic_joints_unlocked_panda_fingers():
+    """With the fingers free the Panda has 9 joints, 2 prismatic (slide joints in MuJoCo)."""
+    from adaptarm.models import from_urdf
+    from adaptarm.models.robots import urdf_path
+
+    robot = from_urdf(urdf_path("panda"))
+    assert robot.dof == 9
+    plant = MujocoPlant(robot, np.linspace(0.5, 1.5, 9), viscous=0.3, armature=0.01)
+    assert [plant.mj_model.jnt_type[j] for j in (7, 8)] == [2, 2]  # mjJNT_SLIDE
+    rng = np.random.default_rng(8)
+    _compare(plant, PinocchioPlant(robot, np.linspace(0.5, 1.5, 9), viscous=0.3, armature=0.01),
+             rng, 9, k=5)
+    q, qd, qr_d, qr_dd = (rng.normal(size=9) for _ in range(4))
+    rhs = robot.mass_matrix(q) @ qr_dd + robot.coriolis_matrix(q, qd) @ qr_d + robot.gravity(q)
+    np.testing.assert_allclose(robot.regressor(q, qd, qr_d, qr_dd) @ robot.parameters, rhs,
+                               rtol=1e-9, atol=1e-9 * np.abs(rhs).max())
+
+
+def test_time_varying_input_scaling_moves_the_gear():
+    robot = get_model("double-pendulum")
+
+    class Drifting(MujocoPlant):
+        def input_scaling_at(self, t):
+            return self.input_scaling * (1.0 + t)
+
+    plant = Drifting(robot, [0.7, 1.3])
+    args = (np.array([0.3, -0.2]), np.zeros(2))
+    tau = np.array([0.2, -0.1])
+    da = plant.acceleration(1.0, *args, tau) - plant.acceleration(1.0, *args, 0 * tau)
+    np.testing.assert_allclose(robot.mass_matrix(args[0]) @ da, 2.0 * plant.input_scaling * tau,
+                               rtol=1e-9)

@@ -239,7 +239,9 @@ class MujocoPlant(Plant):
                 return np.full(self.dof, np.nan)
         d.qpos[:] = q
         d.qvel[:] = qd
-        # the gear is the true A; a time-varying A would need the gear changed here
+        A = self.input_scaling_at(t)
+        if A is not self.input_scaling:  # a plant whose A drifts: the gear follows it
+            m.actuator_gear[:, 0] = A
         d.ctrl[:] = tau
         self._mujoco.mj_forward(m, d)
         return d.qacc.copy()
