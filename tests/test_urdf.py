@@ -1,6 +1,7 @@
 """URDF robots through Pinocchio: the row-decoupled Slotine-Li regressor against Pinocchio's own
 dynamics, the base-parameter reduction, Property 2, built-ins, scenarios and bad input."""
 
+import copy
 import os
 import pickle
 
@@ -308,6 +309,24 @@ def test_every_builtin_robot_has_a_valid_example(name):
     scn = adaptarm.load_scenario(os.path.join(EXAMPLES_DIR, f"{name}.toml"))
     assert scn["robot"]["model"] == name
     assert scn.dof == get_model(name).dof
+
+
+def test_every_example_scenario_validates():
+    files = sorted(f for f in os.listdir(EXAMPLES_DIR) if f.endswith(".toml"))
+    assert {f"{name}.toml" for name in ROBOTS} <= set(files)
+    for f in files:
+        adaptarm.load_scenario(os.path.join(EXAMPLES_DIR, f))
+
+
+def test_paper_example_on_mujoco_matches_analytic_plant():
+    mj = adaptarm.load_scenario(os.path.join(EXAMPLES_DIR, "paper-mujoco.toml")).to_dict()
+    assert mj["plant"]["engine"] == "mujoco"
+    mj["simulation"].update(duration=1.5, output_dt=0.01)
+    ana = copy.deepcopy(mj)
+    ana["plant"]["engine"] = "analytic"
+    a, m = adaptarm.simulate(ana), adaptarm.simulate(mj)
+    np.testing.assert_allclose(m.q, a.q, atol=1e-7)
+    np.testing.assert_allclose(m.tau, a.tau, atol=1e-5 * np.abs(a.tau).max())
 
 
 @pytest.mark.slow
