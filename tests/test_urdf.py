@@ -346,3 +346,29 @@ def test_normalised_example_scenarios_validate_again(name):
     a = adaptarm.scenario.build(scn).controller
     b = adaptarm.scenario.build(again).controller
     np.testing.assert_array_equal(a.P_hat0, b.P_hat0)
+
+
+def test_shared_model_is_safe_across_threads():
+    """The cached model is shared; each thread gets its own Pinocchio work buffers, so runs in
+    threads (e.g. a threaded Dask scheduler) cannot overwrite each other's intermediate results."""
+    import threading
+
+    robot = get_model("ur5")
+    rng = np.random.default_rng(12)
+    state = tuple(rng.normal(size=6) for _ in range(4))
+    expected = robot.regressor(*state) @ robot.parameters
+    barrier = threading.Barrier(2)
+    seen = {}
+
+    def work(k):
+        barrier.wait()  # both threads alive at once
+        seen[k] = (robot._data, robot.regressor(*state) @ robot.parameters)
+
+    threads = [threading.Thread(target=work, args=(k,)) for k in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert seen[0][0] is not seen[1][0] and seen[0][0] is not robot._data
+    for _, value in seen.values():
+        np.testing.assert_array_equal(value, expected)

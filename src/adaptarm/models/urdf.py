@@ -32,6 +32,7 @@ import contextlib
 import functools
 import os
 import tempfile
+import threading
 
 import numpy as np
 import scipy.linalg
@@ -168,7 +169,7 @@ class UrdfRobot(RobotModel):
                  name: str | None = None, description: str = ""):
         _check_structure(pin_model, source, locked_joints)
         self.pin_model = pin_model
-        self._data = pin_model.createData()
+        self._local = threading.local()  # one pinocchio.Data per thread (shared, cached model)
         self.source = source
         self.locked_joints = tuple(locked_joints)
         self.base_parameters = bool(base_parameters)
@@ -182,6 +183,15 @@ class UrdfRobot(RobotModel):
         pi.setflags(write=False)
         self.inertial_parameters = pi
         self._build_blocks()
+
+    @property
+    def _data(self):
+        """This thread's Pinocchio work buffers (the model is shared by every run and thread)."""
+        try:
+            return self._local.data
+        except AttributeError:
+            self._local.data = self.pin_model.createData()
+            return self._local.data
 
     # ------------------------------------------------------------------ construction helpers
     def _random_state(self, rng):
