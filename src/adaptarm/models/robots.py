@@ -69,8 +69,9 @@ def load(name: str):
     """Build built-in robot ``name`` (a cached :class:`~adaptarm.models.urdf.UrdfRobot`)."""
     from .urdf import _named, from_urdf
 
-    rel, locked, desc = BUILTIN_ROBOTS[name] if name in BUILTIN_ROBOTS else (None, (), "")
-    robot = from_urdf(urdf_path(name), locked_joints=locked)
+    path = urdf_path(name)  # ModelError for an unknown name
+    _, locked, desc = BUILTIN_ROBOTS[name]
+    robot = from_urdf(path, locked_joints=locked)
     return _named(robot, name, desc)
 
 
