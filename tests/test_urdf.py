@@ -237,7 +237,7 @@ def test_scenario_initial_parameter_scale_and_zeros():
 @pytest.mark.parametrize(
     "mutate, key",
     [
-        (lambda d: d["robot"].update(urdf="x.urdf"), "robot"),
+        (lambda d: d["robot"].update(urdf="x.urdf"), "robot.urdf"),
         (lambda d: d["robot"].update(locked_joints=["joint1"]), "robot.locked_joints"),
         (lambda d: d["plant"].update(engine="analytic"), "plant.engine"),
         (lambda d: d["plant"].update(engine="bullet"), "plant.engine"),

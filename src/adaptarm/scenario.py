@@ -231,7 +231,7 @@ def _validate_robot(raw, base_dir: str | None = None) -> tuple[dict, Any]:
     ``locked_joints`` and ``base_parameters`` for URDFs."""
     sec = Section(raw, "robot")
     if sec.has("model") and sec.has("urdf"):
-        raise ScenarioError("robot: give either model or urdf, not both")
+        raise ScenarioError("robot.urdf: give either robot.model or robot.urdf, not both")
     if sec.has("urdf"):
         path = sec.take("urdf", string)
         if not os.path.isabs(path):
