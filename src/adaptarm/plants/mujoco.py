@@ -7,6 +7,9 @@ paper's "uncertainty in the transmission" (Eq. 4, A tau) is literally MuJoCo's g
 rotor inertia. Accelerations come from ``mujoco.mj_forward`` (``qacc``), which a continuous or
 sampled closed loop integrates like any other plant.
 
+Joint limits are not modelled (no ``range``), as in the paper and the Pinocchio plant, so the
+only constraint MuJoCo ever solves is ``frictionloss``.
+
 MuJoCo's Coulomb friction (``frictionloss``) is a soft constraint solved by MuJoCo, not the tanh
 law of the analytic and Pinocchio plants: the two agree only approximately, so exact comparisons
 between plants use viscous friction and armature only.
