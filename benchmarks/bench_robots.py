@@ -26,6 +26,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=2000, help="calls per timing run")
     args = ap.parse_args(argv)
 
+    import pinocchio  # noqa: F401  (imported first so that its import time is not counted)
+
     from adaptarm.control import AdaptiveController
     from adaptarm.models.robots import BUILTIN_ROBOTS, urdf_path
     from adaptarm.models.urdf import UrdfRobot, _load_pinocchio_model, _lock_joints
