@@ -56,9 +56,20 @@ def error_figure(result, title="Tracking error"):
     return fig
 
 
+#: above this many parameters, estimates are drawn one panel per joint block (ratios)
+MAX_PANELS = 16
+
+
 def parameter_figure(result, title="Parameter estimates"):
-    """P_hat_j(t) with the limit M(A_hat A^-1) P of Eq. (24) dashed and the true P dotted."""
+    """P_hat_j(t) with the limit M(A_hat A^-1) P of Eq. (24) dashed and the true P dotted.
+
+    For models with more than ``MAX_PANELS`` parameters (URDF robots), one panel per joint
+    block shows P_hat_j / (M(A_hat A^-1) P)_j for every parameter of that block, which tends
+    to 1 under persistent excitation.
+    """
     p = result.n_parameters
+    if p > MAX_PANELS and sum(result.block_sizes) == p:
+        return _block_parameter_figure(result, title)
     cols = 2 if p > 4 else 1
     rows = int(np.ceil(p / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(7 * cols / 1.4, 1.6 * rows + 0.8), sharex=True,
@@ -79,6 +90,27 @@ def parameter_figure(result, title="Parameter estimates"):
             ax.legend(fontsize=7, loc="best")
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def _block_parameter_figure(result, title):
+    n = result.dof
+    target = result.target_parameters
+    sizes = result.block_sizes
+    fig, axes = plt.subplots(n, 1, figsize=(7, 1.5 * n + 0.8), sharex=True, squeeze=False)
+    start = 0
+    for i, ax in enumerate(axes[:, 0]):
+        idx = [j for j in range(start, start + sizes[i]) if abs(target[j]) > 1e-9]
+        start += sizes[i]
+        if idx and np.all(np.isfinite(target[idx])):
+            ax.plot(result.t, result.P_hat[:, idx] / target[idx], lw=0.7)
+            ax.axhline(1.0, ls="--", color="0.3", lw=1)
+        ax.set_ylabel(f"row {i + 1}")
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_title("P_hat / M(A_hat A^-1) P, one line per parameter", fontsize=9)
+    axes[-1, 0].set_xlabel("t [s]")
     fig.suptitle(title)
     fig.tight_layout()
     return fig

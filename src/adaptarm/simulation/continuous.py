@@ -169,15 +169,18 @@ def assemble_result(
         P = np.asarray(model.parameters, float)
         target = P * model.block_scaling(controller.A_hat / A)
         names = tuple(model.parameter_names)
+        sizes = tuple(blk.stop - blk.start for blk in model.blocks)
     else:
         V = np.full(N, np.nan)
         P = np.full(controller.n_parameters, np.nan)
         target = P
         names = tuple(f"p{j + 1}" for j in range(controller.n_parameters))
+        sizes = tuple(blk.stop - blk.start for blk in controller.model.blocks)
     return Result(
         t=t, q=q, qd=qd, q_d=ref.q_d, qd_d=ref.qd_d, qdd_d=ref.qdd_d, e=e, r=r, tau=tau_out,
         P_hat=P_hat, z=z, V=V, parameter_names=names, true_parameters=P,
         target_parameters=target, input_scaling=np.asarray(A, float),
         input_scaling_estimate=controller.A_hat, controller=controller.describe(),
         scenario=scenario, solver=dict(solver or {}), extra=dict(extra or {}), version=version,
+        block_sizes=sizes,
     )

@@ -33,6 +33,7 @@ class Result:
     z : integral of r
     V : Lyapunov function of Eq. (A1) (NaN where it is not defined: no adaptation)
     parameter_names : labels of P
+    block_sizes : number of parameters of each row's block p_i (Eq. 7)
     true_parameters : the plant's true P (row-decoupled)
     target_parameters : M(A_hat A^-1) P, the limit of P_hat under persistent excitation (Eq. 24)
     input_scaling : true A at t = 0
@@ -66,6 +67,7 @@ class Result:
     solver: dict[str, Any] = field(default_factory=dict)
     extra: dict[str, np.ndarray] = field(default_factory=dict)
     version: str = ""
+    block_sizes: tuple[int, ...] = ()
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
