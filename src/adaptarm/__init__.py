@@ -18,7 +18,7 @@ from .simulation.result import Result
 
 def simulate(scenario) -> Result:
     """Run a scenario (path, dict or :class:`Scenario`) and return its :class:`Result`."""
-    from .scenario import build
+    from .scenario import build, build_sensor
     from .simulation.continuous import simulate_continuous
     from .simulation.sampled import simulate_sampled
 
@@ -31,8 +31,8 @@ def simulate(scenario) -> Result:
     if sim["mode"] == "sampled":
         engine = simulate_sampled
         extra = {}
-        extra.update(rate_hz=sim["rate_hz"], substeps=sim["substeps"])
-    return engine(
+        extra.update(rate_hz=sim["rate_hz"], substeps=sim["substeps"], sensor=build_sensor(scn))
+    result = engine(
         objs.plant,
         objs.controller,
         objs.trajectory,
@@ -44,6 +44,9 @@ def simulate(scenario) -> Result:
         true_model=objs.model,
         scenario=scn.to_dict(),
     )
+    from .analysis.drift import attach_drift_monitor
+
+    return attach_drift_monitor(result, objs.model, scn["drift_monitor"])
 
 
 __all__ = [

@@ -21,7 +21,7 @@ import numpy as np
 from .errors import AdaptarmError, ModelError, ScenarioError
 
 REQUIRED = object()
-SECTIONS = ("robot", "plant", "controller", "trajectory", "simulation")
+SECTIONS = ("robot", "plant", "controller", "trajectory", "simulation", "drift_monitor")
 
 
 # ------------------------------------------------------------------------------ value checks
@@ -232,7 +232,67 @@ def _validate_plant(raw, model) -> dict:
     sec.take("initial_q", vector(n), default=None)
     sec.take("initial_qd", vector(n), default=None)
     sec.take("engine", choice("analytic"), default="analytic")
+    _validate_faults(sec, n)
     return sec.finish()
+
+
+#: [plant] keys that model the sensor (they act once per sample: sampled mode only)
+SENSOR_KEYS = ("noise", "encoder_counts", "velocity", "delay_samples")
+
+
+def _validate_faults(sec: Section, n: int) -> None:
+    """The fault keys of ``[plant]`` (plants/faults.py), each off by default."""
+
+    def noise(path, v):
+        s = Section(v, path)
+        s.take("position", number(nonneg=True), default=0.0)
+        s.take("velocity", number(nonneg=True), default=0.0)
+        s.take("seed", number(nonneg=True, integer=True), default=0)
+        return s.finish()
+
+    def disturbance(path, v):
+        s = Section(v, path)
+        kind = s.take("kind", choice("sine", "constant"))
+        s.take("amplitude", vector(n))
+        if kind == "sine":
+            s.take("frequency", number(positive=True))
+        return s.finish()
+
+    def scaling_change(path, v):
+        s = Section(v, path)
+        kind = s.take("kind", choice("step", "ramp"))
+        s.take("at", number(nonneg=True))
+        s.take("to", vector(n, positive=True))
+        if kind == "ramp":
+            s.take("duration", number(positive=True))
+        return s.finish()
+
+    sec.take("noise", noise, default=None)
+    sec.take("encoder_counts", number(positive=True, integer=True), default=None)
+    vel = sec.take("velocity", choice("measured", "differentiated"), default="measured")
+    sec.take("delay_samples", number(nonneg=True, integer=True), default=0)
+    sec.take("torque_limit", vector(n, positive=True), default=None)
+    sec.take("disturbance", disturbance, default=None)
+    sec.take("input_scaling_change", scaling_change, default=None)
+    nz = sec.out["noise"]
+    if vel == "differentiated" and nz is not None and nz["velocity"] > 0:
+        raise ScenarioError(
+            "plant.noise.velocity: unused with plant.velocity = 'differentiated' (the velocity "
+            "comes from the quantised position); set it to 0 or remove it"
+        )
+
+
+def _sensor_in_use(plant: Mapping[str, Any]) -> str | None:
+    """The first sensor key that is switched on, or None."""
+    if plant.get("noise") is not None:
+        return "noise"
+    if plant.get("encoder_counts") is not None:
+        return "encoder_counts"
+    if plant.get("velocity", "measured") != "measured":
+        return "velocity"
+    if plant.get("delay_samples", 0):
+        return "delay_samples"
+    return None
 
 
 def _validate_filter(path: str, v, n: int) -> dict:
@@ -286,17 +346,51 @@ def _validate_controller(raw, model) -> dict:
         else:
             sec.take("gamma", matrix_or_vector(p), default=None)
         sec.take("initial_parameters", vector(p), default=[0.0] * p)
+        sec.take("robust", lambda path, v: _validate_robust(path, v, law, n, p), default=None)
+        sec.take("anti_windup", choice("none", "conditional"), default="none")
     out = sec.finish()
     try:
-        build_controller(out, model)
+        build_controller(out, model, torque_limit=[1.0] * n)
     except ModelError as exc:
         raise ScenarioError(f"controller: {exc}") from None
     return out
 
 
-def build_controller(ctrl: Mapping[str, Any], model):
-    """The controller of a validated ``[controller]`` section."""
+ROBUST_KINDS = {"sigma": "sigma", "e-mod": "nu", "projection": None, "deadzone": "width"}
+
+
+def _validate_robust(path: str, v, law: str, n: int, p: int) -> dict:
+    """``[controller] robust = { kind = ..., ... }`` (control/robust.py)."""
+    if law != "adaptive":
+        raise ScenarioError(f"{path}: only for law = 'adaptive', got law = {law!r}")
+    sec = Section(v, path)
+    kind = sec.take("kind", choice(*ROBUST_KINDS))
+    if kind in ("sigma", "e-mod"):
+        sec.take(ROBUST_KINDS[kind], number(positive=True))
+    elif kind == "deadzone":
+        w = sec.raw("width")
+        sec.take("width", vector(n, positive=True) if isinstance(w, (list, tuple)) else number(positive=True))
+    else:
+        lo = sec.take("lower", vector(p))
+        hi = sec.take("upper", vector(p))
+        for j, (a, b) in enumerate(zip(lo, hi)):
+            if not a < b:
+                raise ScenarioError(f"{path}.upper[{j}]: must exceed lower[{j}] ({a}), got {b}")
+    out = sec.finish()
+    try:
+        from .control.robust import make_robust
+
+        make_robust(out, n)
+    except ModelError as exc:
+        raise ScenarioError(f"{path}: {exc}") from None
+    return out
+
+
+def build_controller(ctrl: Mapping[str, Any], model, *, torque_limit=None):
+    """The controller of a validated ``[controller]`` section (``torque_limit``: the plant's,
+    for anti-windup)."""
     from .control import AdaptiveController, ComputedTorqueController
+    from .control.robust import make_robust
 
     filt = build_filter(ctrl["filter"], model.dof)
     A_hat = ctrl["input_scaling_estimate"]
@@ -309,6 +403,9 @@ def build_controller(ctrl: Mapping[str, Any], model):
         model, A_hat=A_hat, K=ctrl["K"], Ki=ctrl["Ki"],
         Gamma=ctrl["gamma"] if ctrl["law"] == "adaptive" else 1.0,
         P_hat0=ctrl["initial_parameters"], filter=filt, adapt=ctrl["law"] == "adaptive",
+        robust=make_robust(ctrl.get("robust"), model.dof),
+        torque_limit=torque_limit if ctrl.get("anti_windup", "none") != "none" else None,
+        anti_windup=ctrl.get("anti_windup", "none"),
     )
 
 
@@ -369,6 +466,36 @@ def _validate_simulation(raw, model) -> dict:
     return sec.finish()
 
 
+def _validate_drift_monitor(raw, model) -> dict:
+    """``[drift_monitor]``: the input-scaling drift monitor (analysis/drift.py)."""
+    n, p = model.dof, model.n_parameters
+    sec = Section(raw, "drift_monitor")
+    sec.take("enabled", boolean, default=True)
+    sec.take("tolerance", number(positive=True), default=None)
+    sec.take("expected_ratio", vector(n, positive=True), default=None)
+    sec.take("nominal_parameters", vector(p), default=None)
+    return sec.finish()
+
+
+def _cross_check(out: dict) -> None:
+    """Checks that span sections."""
+    plant, ctrl, sim = out["plant"], out["controller"], out["simulation"]
+    key = _sensor_in_use(plant)
+    if key is not None and sim["mode"] != "sampled":
+        raise ScenarioError(
+            f"plant.{key}: a sensor fault acts once per sample; it needs "
+            f"simulation.mode = 'sampled', got {sim['mode']!r}"
+        )
+    if ctrl.get("anti_windup", "none") != "none" and plant["torque_limit"] is None:
+        raise ScenarioError("controller.anti_windup: needs plant.torque_limit (the limits it acts on)")
+    change = plant["input_scaling_change"]
+    if change is not None and change["at"] >= sim["duration"]:
+        raise ScenarioError(
+            f"plant.input_scaling_change.at: must be inside the run (duration {sim['duration']} s), "
+            f"got {change['at']}"
+        )
+
+
 def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
     """Validate a scenario mapping; raise :class:`ScenarioError` with a one-line message."""
     if not isinstance(data, Mapping):
@@ -385,7 +512,9 @@ def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
         "controller": _validate_controller(data.get("controller"), model),
         "trajectory": _validate_trajectory(data.get("trajectory"), model),
         "simulation": _validate_simulation(data.get("simulation"), model),
+        "drift_monitor": _validate_drift_monitor(data.get("drift_monitor"), model),
     }
+    _cross_check(out)
     scn = Scenario(out, source)
     scn._cache["model"] = model
     return scn
@@ -439,8 +568,38 @@ def build_plant(scn: Scenario, model):
     """The plant of a validated scenario."""
     from .plants import AnalyticPlant
 
+    from .plants.faults import Disturbance, FaultyPlant, InputScalingChange
+
     plant = scn["plant"]
-    return AnalyticPlant(model, plant["input_scaling"])
+    base = AnalyticPlant(model, plant["input_scaling"])
+    dist, change = plant.get("disturbance"), plant.get("input_scaling_change")
+    if plant.get("torque_limit") is None and dist is None and change is None:
+        return base
+    return FaultyPlant(
+        base,
+        torque_limit=plant.get("torque_limit"),
+        disturbance=None if dist is None else Disturbance(
+            dist["kind"], dist["amplitude"], dist.get("frequency")
+        ),
+        input_scaling_change=None if change is None else InputScalingChange(
+            change["kind"], change["at"], change["to"], change.get("duration")
+        ),
+    )
+
+
+def build_sensor(scn: Scenario):
+    """The measurement model of a sampled scenario, or None if every sensor fault is off."""
+    from .plants.faults import Sensor
+
+    plant, sim = scn["plant"], scn["simulation"]
+    if sim["mode"] != "sampled" or _sensor_in_use(plant) is None:
+        return None
+    nz = plant.get("noise") or {"position": 0.0, "velocity": 0.0, "seed": 0}
+    return Sensor(
+        scn.model().dof, 1.0 / sim["rate_hz"], position_noise=nz["position"],
+        velocity_noise=nz["velocity"], seed=nz["seed"], encoder_counts=plant["encoder_counts"],
+        velocity=plant["velocity"], delay_samples=plant["delay_samples"],
+    )
 
 
 def build(scn: Scenario) -> RunObjects:
@@ -450,7 +609,9 @@ def build(scn: Scenario) -> RunObjects:
         return RunObjects(
             model=model,
             plant=build_plant(scn, model),
-            controller=build_controller(scn["controller"], model),
+            controller=build_controller(
+                scn["controller"], model, torque_limit=scn["plant"].get("torque_limit")
+            ),
             trajectory=build_trajectory(scn["trajectory"]),
         )
     except ModelError as exc:

@@ -56,4 +56,9 @@ def compute_metrics(result) -> dict[str, Any]:
         "controller": result.controller.get("law"),
         "duration": float(result.t[-1]),
     }
+    from .drift import drift_summary
+
+    drift = drift_summary(result)
+    if drift is not None:
+        out["drift_monitor"] = drift
     return _clean(out)

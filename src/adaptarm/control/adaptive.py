@@ -8,7 +8,7 @@ from ..errors import ModelError
 from ..models.base import RobotModel
 from .base import Controller, Reference
 from .filters import ErrorFilter
-from .gains import finite_vector, gain_matrix
+from .gains import finite_vector, gain_matrix, positive_vector
 
 
 def gamma_matrix(Gamma, p: int) -> np.ndarray:
@@ -48,6 +48,16 @@ class AdaptiveController(Controller):
     filter : ErrorFilter, optional
         H(s) of Eq. (2); default 1/(s + 5).
     adapt : bool, default True
+    robust : RobustModification, optional
+        A modification of Eq. (23) against parameter drift (:mod:`adaptarm.control.robust`):
+        sigma, e-modification, projection onto a box, or a dead zone on r.
+    torque_limit : array_like, shape (n,), optional
+        The actuators' limits |tau_i| <= torque_limit_i, needed by ``anti_windup``.
+    anti_windup : {"none", "conditional"}
+        ``"conditional"``: conditional integration (clamping; K. J. Astrom and T. Hagglund,
+        Advanced PID Control, 2006, Sec. 3.5): z_i' = 0 while the commanded tau_i is beyond its
+        limit and K_i r pushes it further out (r_i (K_i)_ii tau_i > 0); otherwise z' = r.
+        Needs a diagonal K_i.
 
     Notes
     -----
@@ -71,6 +81,9 @@ class AdaptiveController(Controller):
         P_hat0=None,
         filter: ErrorFilter | None = None,
         adapt: bool = True,
+        robust=None,
+        torque_limit=None,
+        anti_windup: str = "none",
     ):
         super().__init__(model, A_hat=A_hat, filter=filter)
         n, p = self.dof, self.n_parameters
@@ -87,6 +100,25 @@ class AdaptiveController(Controller):
         )
         if not self.adapt:
             self.law = "non-adaptive"
+        if robust is not None:
+            if not self.adapt:
+                raise ModelError("robust adaptation needs adaptation on (law 'adaptive')")
+            robust.check(p, self.P_hat0, self.Gamma)
+            if getattr(robust, "width", None) is not None and robust.width.shape != (n,):
+                raise ModelError(f"robust width must have {n} entries")
+        self.robust = robust
+        self.torque_limit = (
+            None if torque_limit is None else positive_vector("torque_limit", torque_limit, n)
+        )
+        if anti_windup not in ("none", "conditional"):
+            raise ModelError(f"anti_windup must be 'none' or 'conditional', got {anti_windup!r}")
+        if anti_windup != "none":
+            if self.torque_limit is None:
+                raise ModelError("anti_windup needs the torque limit (plant torque_limit)")
+            if not _is_diagonal(self.Ki):
+                raise ModelError("anti_windup 'conditional' needs a diagonal Ki")
+        self.anti_windup = anti_windup
+        self._ki_diag = np.diag(self.Ki).copy()
 
     def evaluate(self, t, q, qd, ref: Reference, x):
         z = x[self.slice_z]
@@ -97,18 +129,36 @@ class AdaptiveController(Controller):
         tau = self.A_hat_inv * (Psi @ P_hat + self.K @ r + self.Ki @ z)
         dx = np.empty(self.n_states)
         dx[self.slice_z] = r
-        # Eq. (23)
+        if self.anti_windup == "conditional":
+            wind = (np.abs(tau) > self.torque_limit) & (r * self._ki_diag * tau > 0)
+            if wind.any():
+                dx[self.slice_z] = np.where(wind, 0.0, r)
+        # Eq. (23), with a robust modification where one is set
         if not self.adapt:
             dx[self.slice_P_hat] = 0.0
-        elif self._gamma_diag is not None:
-            dx[self.slice_P_hat] = self._gamma_diag * (Psi.T @ r)
         else:
-            dx[self.slice_P_hat] = self.Gamma @ (Psi.T @ r)
+            rob = self.robust
+            g = Psi.T @ (r if rob is None else rob.adaptation_error(r))
+            if rob is not None:
+                leak = rob.leakage(r, P_hat, self.P_hat0)
+                if leak is not None:
+                    g = g - leak
+            rate = self._gamma_diag * g if self._gamma_diag is not None else self.Gamma @ g
+            dx[self.slice_P_hat] = rate if rob is None else rob.project_rate(P_hat, rate)
         dx[self.slice_x_f] = self.filter.state_derivative(e, x[self.slice_x_f])
         return tau, dx
 
+    def post_update(self, x: np.ndarray) -> None:
+        """After a discrete-time update of the state: project P_hat onto the robust box."""
+        if self.robust is not None:
+            self.robust.project(x[self.slice_P_hat])
+
     def describe(self) -> dict:
         out = super().describe()
+        if self.robust is not None:
+            out["robust"] = self.robust.describe()
+        if self.anti_windup != "none":
+            out["anti_windup"] = self.anti_windup
         out.update(
             K=self.K.tolist(),
             Ki=self.Ki.tolist(),

@@ -108,6 +108,10 @@ class Controller:
         """State derivative x'."""
         return self.evaluate(t, q, qd, ref, x)[1]
 
+    def post_update(self, x: np.ndarray) -> None:
+        """Hook called, in place, after each discrete-time (sampled) update of the state x;
+        the default does nothing (robust projection clips P_hat here)."""
+
     def describe(self) -> dict:
         """Gains and settings, for reports and results."""
         return {"law": self.law, "A_hat": self.A_hat.tolist(), "filter": self.filter.description}

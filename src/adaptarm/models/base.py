@@ -91,6 +91,23 @@ class RobotModel(ABC):
         ``D(q) qr_dd + C(q, qd) qr_d + G(q)``; row i is zero outside ``blocks[i]``.
         """
 
+    @property
+    def shared_parameters(self) -> tuple[tuple[int, ...], ...]:
+        """Groups of indices into P (0-based) that are copies of one physical parameter.
+
+        The row decoupling of Eq. (7) duplicates a physical parameter once per row that sees it;
+        each tuple lists those copies (in different blocks). Under persistent excitation the copy
+        in row i converges to (ahat_i / a_i) times the truth (Eq. 24), so ratios of copies reveal
+        ratios of actuator gains (:mod:`adaptarm.analysis.drift`). Default: none known.
+        """
+        return ()
+
+    def regressor_into(self, q, qd, qr_d, qr_dd, out: np.ndarray) -> np.ndarray:
+        """:meth:`regressor` written into a preallocated ``out`` (n, p); models may override
+        this to avoid the allocation (the real-time controller calls it every step)."""
+        out[...] = self.regressor(q, qd, qr_d, qr_dd)
+        return out
+
     # ----------------------------------------------------------------- derived, shared helpers
     def bias(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """C(q, q') q' + G(q): everything but the inertial term of Eq. (4)."""

@@ -168,6 +168,14 @@ class TwoLinkPlanar(RobotModel):
     def parameter_names(self) -> tuple[str, ...]:
         return tuple(f"P{j}" for j in range(1, 9))
 
+    @property
+    def shared_parameters(self) -> tuple[tuple[int, ...], ...]:
+        """P2/P6, P3/P7 and P5/P8 (0-based (1, 5), (2, 6), (4, 7)) are one physical parameter."""
+        return ((1, 5), (2, 6), (4, 7))
+
+    def regressor_into(self, q, qd, qr_d, qr_dd, out):
+        return two_link_regressor(q, qd, qr_d, qr_dd, out)
+
     def mass_matrix(self, q):
         return two_link_mass_matrix(np.asarray(q, float), self._P, np.empty((2, 2)))
 

@@ -160,6 +160,12 @@ def assemble_result(
         r[k] = sig.r
         if tau is None:
             tau_out[k] = controller.output(t[k], q[k], qd[k], rk, X[k])
+    saturate = getattr(plant, "saturate", None)
+    if tau is None and saturate is not None:
+        tau_out = saturate(tau_out)
+    extra = dict(extra or {})
+    if getattr(plant, "input_scaling_change", None) is not None:
+        extra["input_scaling"] = np.array([plant.input_scaling_at(float(tk)) for tk in t])
     z = X[:, controller.slice_z]
     P_hat = X[:, controller.slice_P_hat]
     model = true_model if true_model is not None else getattr(plant, "model", None)
@@ -179,5 +185,5 @@ def assemble_result(
         P_hat=P_hat, z=z, V=V, parameter_names=names, true_parameters=P,
         target_parameters=target, input_scaling=np.asarray(A, float),
         input_scaling_estimate=controller.A_hat, controller=controller.describe(),
-        scenario=scenario, solver=dict(solver or {}), extra=dict(extra or {}), version=version,
+        scenario=scenario, solver=dict(solver or {}), extra=extra, version=version,
     )

@@ -10,6 +10,12 @@ At each sample t_k = k h (h = 1 / rate):
    steps (split where the plant has a breakpoint inside the interval). The held torque makes
    the plant's right-hand side smooth on each interval, so fixed-step RK4 keeps its fourth
    order; trajectory breakpoints only matter at the samples themselves.
+
+With a :class:`~adaptarm.plants.faults.Sensor` the controller sees the sensor's measurement
+(noise, quantisation, differentiated velocity, delay) instead of the true state in step 1, and
+after the Euler update of step 2 the controller's ``post_update`` hook runs (robust projection
+clips P_hat to its box there, so the box holds at every sample). Torque limits, disturbances and
+a changing A belong to the plant (:class:`~adaptarm.plants.faults.FaultyPlant`).
 """
 
 from __future__ import annotations
@@ -30,21 +36,23 @@ def rk4_hold(plant: Plant, a: float, b: float, y: np.ndarray, tau: np.ndarray, s
     n = plant.dof
     dt = (b - a) / substeps
 
-    def f(t, s):
-        out = np.empty(2 * n)
-        out[:n] = s[n:]
-        out[n:] = plant.acceleration(t, s[:n], s[n:], tau)
-        return out
-
+    acc = plant.acceleration
+    half = 0.5 * dt
     t = a
+    q, qd = y[:n], y[n:]
     for _ in range(substeps):
-        k1 = f(t, y)
-        k2 = f(t + 0.5 * dt, y + 0.5 * dt * k1)
-        k3 = f(t + 0.5 * dt, y + 0.5 * dt * k2)
-        k4 = f(t + dt, y + dt * k3)
-        y = y + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        t += dt
-    return y
+        # classical RK4 on (q, q'), written out to avoid per-stage concatenations
+        a1 = acc(t, q, qd, tau)
+        q2, qd2 = q + half * qd, qd + half * a1
+        a2 = acc(t + half, q2, qd2, tau)
+        q3, qd3 = q + half * qd2, qd + half * a2
+        a3 = acc(t + half, q3, qd3, tau)
+        q4, qd4 = q + dt * qd3, qd + dt * a3
+        a4 = acc(t + dt, q4, qd4, tau)
+        q = q + (dt / 6.0) * (qd + 2.0 * qd2 + 2.0 * qd3 + qd4)
+        qd = qd + (dt / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        t = a + (_ + 1) * dt
+    return np.concatenate((q, qd))
 
 
 def sample_plan(duration: float, rate_hz: float, output_dt: float) -> tuple[int, int, float]:
@@ -70,11 +78,19 @@ def simulate_sampled(
     substeps: int = 4,
     true_model: RobotModel | None = None,
     scenario: dict | None = None,
+    sensor=None,
 ) -> Result:
     """Simulate the sampled-data closed loop (zero-order hold at ``rate_hz``).
 
     The output grid is every ``round(output_dt * rate_hz)``-th sample; ``tau`` in the result is
-    the torque held from each output time to the next sample.
+    the torque held from each output time to the next sample, after the plant's torque limit
+    (``plant.saturate``) where it has one.
+
+    Parameters
+    ----------
+    sensor : Sensor, optional
+        Measurement model (:class:`adaptarm.plants.faults.Sensor`); default the true state.
+        It is reset at the start, so a run is repeatable.
 
     Raises
     ------
@@ -98,20 +114,27 @@ def simulate_sampled(
     nfev = 0
     y = np.concatenate((q, qd))
     j = 0
+    if sensor is not None:
+        sensor.reset()
+    saturate = getattr(plant, "saturate", None)
+    post_update = controller.post_update
     for k in range(n_samples + 1):
         t_k = k * h
         q, qd = y[:n], y[n:]
+        if sensor is not None:
+            q, qd = sensor.measure(q, qd)
         ref = trajectory(t_k)
         tau, dx = controller.evaluate(t_k, q, qd, ref, x)
         if k % every == 0:
             T[j] = t_k
             Y[j, : 2 * n] = y
             Y[j, 2 * n :] = x
-            TAU[j] = tau
+            TAU[j] = tau if saturate is None else saturate(tau)
             j += 1
         if k == n_samples:
             break
         x = x + h * dx
+        post_update(x)
 
         edges = [t_k, *[b for b in plant_bps if t_k < b < t_k + h], t_k + h]
         for a, b in zip(edges[:-1], edges[1:]):
@@ -123,6 +146,8 @@ def simulate_sampled(
         "mode": "sampled", "rate_hz": rate_hz, "method": "RK4", "substeps": substeps,
         "nfev": nfev, "success": True, "message": "integration successful",
     }
+    if sensor is not None:
+        solver["sensor"] = sensor.describe()
     return assemble_result(
         T[:j], Y[:j], plant, controller, trajectory, true_model=true_model, scenario=scenario,
         solver=solver, version=__version__, tau=TAU[:j],
