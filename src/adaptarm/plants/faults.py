@@ -21,6 +21,7 @@ with delta = 2 pi / encoder_counts, d = ``delay_samples``, and Gaussian noise n 
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -133,6 +134,21 @@ class FaultyPlant(Plant):
         self.disturbance = disturbance
         self.input_scaling_change = input_scaling_change
         self._A0_inv = 1.0 / self.input_scaling
+        self._A_piece = None
+
+    def piece(self, a: float, b: float) -> "FaultyPlant":
+        """This plant on one integration interval [a, b] that contains no breakpoint inside.
+
+        A step of A is resolved by the interval's midpoint, so that integrator stages evaluated
+        at the interval's ends (RK4's last stage at b, say) see the value that holds inside it,
+        as a real actuator whose gain changes at the start of a sample period would.
+        """
+        change = self.input_scaling_change
+        if change is None or change.kind != "step":
+            return self
+        out = copy.copy(self)
+        out._A_piece = change(0.5 * (a + b), self.input_scaling)
+        return out
 
     def saturate(self, tau: np.ndarray) -> np.ndarray:
         """sat(tau): the torque the actuator actually produces (before A)."""
@@ -141,6 +157,8 @@ class FaultyPlant(Plant):
         return np.clip(tau, -self.torque_limit, self.torque_limit)
 
     def input_scaling_at(self, t: float) -> np.ndarray:
+        if self._A_piece is not None:
+            return self._A_piece
         if self.input_scaling_change is None:
             return self.input_scaling
         return self.input_scaling_change(t, self.input_scaling)

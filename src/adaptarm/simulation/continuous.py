@@ -112,6 +112,8 @@ def simulate_continuous(
         keep = t_eval.size
         if not last or t_eval.size == 0 or t_eval[-1] < b:
             t_eval = np.append(t_eval, b)
+        if hasattr(plant, "piece"):  # a step of the plant: the value inside [a, b] holds
+            rhs = closed_loop_rhs(plant.piece(a, b), controller, trajectory)
         sol = scipy.integrate.solve_ivp(
             rhs, (a, b), y, method=method, rtol=rtol, atol=atol, t_eval=t_eval,
             **solver_options,

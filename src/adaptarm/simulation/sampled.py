@@ -118,6 +118,7 @@ def simulate_sampled(
         sensor.reset()
     saturate = getattr(plant, "saturate", None)
     post_update = controller.post_update
+    has_pieces = hasattr(plant, "piece")  # plants with steps: resolve them per interval
     for k in range(n_samples + 1):
         t_k = k * h
         q, qd = y[:n], y[n:]
@@ -138,7 +139,8 @@ def simulate_sampled(
 
         edges = [t_k, *[b for b in plant_bps if t_k < b < t_k + h], t_k + h]
         for a, b in zip(edges[:-1], edges[1:]):
-            y = rk4_hold(plant, a, b, y, tau, substeps)
+            piece = plant.piece(a, b) if has_pieces else plant
+            y = rk4_hold(piece, a, b, y, tau, substeps)
             nfev += 4 * substeps
         if not (np.all(np.isfinite(y)) and np.all(np.isfinite(x))):
             raise SimulationError(f"state became non-finite at t = {t_k + h:g} s")
