@@ -117,12 +117,13 @@ def test_step_of_a1_alone_is_recovered_and_detected():
     assert m["ratio_estimate"][1] == pytest.approx(R[-1])
     assert m["true_ratio"] == [1.0, 2.0]
     assert m["flagged"] == [False, True]
-    assert 50.0 < m["flagged_since"][1] < 100.0
+    assert 50.0 < m["flagged_since"][1] < 100.0            # measured 64.1 s
 
 
 @pytest.mark.slow
 def test_common_step_of_every_gain_leaves_the_ratio():
-    # a_1 = a_2: 0.6 -> 0.3 at 50 s; the ratio stays near 1, and is not flagged
+    # a_1 = a_2: 0.6 -> 0.3 at 50 s; the ratio stays near 1 (measured 1.000 at 150 s, within
+    # [0.92, 1.09] after 100 s) and is not flagged
     res = _step_run([0.3, 0.3])
     R = res.extra["drift_ratio"][:, 1]
     assert R[-1] == pytest.approx(1.0, rel=0.2)
