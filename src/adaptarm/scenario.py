@@ -348,6 +348,14 @@ def _validate_controller(raw, model) -> dict:
         sec.take("initial_parameters", vector(p), default=[0.0] * p)
         sec.take("robust", lambda path, v: _validate_robust(path, v, law, n, p), default=None)
         sec.take("anti_windup", choice("none", "conditional"), default="none")
+        rob = sec.out["robust"]
+        if rob is not None and rob["kind"] == "projection":
+            for j, (v, lo, hi) in enumerate(zip(sec.out["initial_parameters"], rob["lower"], rob["upper"])):
+                if not lo <= v <= hi:
+                    raise ScenarioError(
+                        f"controller.initial_parameters[{j}]: must lie in the projection box of "
+                        f"controller.robust ([{lo}, {hi}]), got {v}"
+                    )
     out = sec.finish()
     try:
         build_controller(out, model, torque_limit=[1.0] * n)
