@@ -106,8 +106,8 @@ def test_time_going_backwards_or_nan_is_a_measurement_error():
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
 def test_non_finite_torque_is_never_returned():
-    ctrl = _ctrl()
-    ctrl.torque_limit = None          # let the huge command through to the finiteness check
+    # no torque limit, so the huge command reaches the finiteness check
+    ctrl = Controller(TwoLinkPlanar.paper(), Cubic([0, 0], [1.0, 2.0], 1.0), K=20.0, Ki=5.0, Gamma=5.0, P_hat0=P_HAT0)
     ctrl.step(0.0, [0.0, 0.0], [0.0, 0.0])
     before = ctrl.state()
     with pytest.raises(ControllerFault):

@@ -136,6 +136,7 @@ class Controller:
             raise AdaptarmError(f"trajectory has {trajectory.dof} joints, the controller {n}")
         self.trajectory = trajectory
         self.torque_limit = None if torque_limit is None else positive_vector("torque_limit", torque_limit, n)
+        self._neg_limit = None if self.torque_limit is None else -self.torque_limit
         m = law.n_states
         # preallocated buffers: measurement scratch, committed state, candidate state
         self._q = np.empty(n)
@@ -247,7 +248,7 @@ class Controller:
             self.law.post_update(x)
         tau, dx = self.law.evaluate(t, q, qd, self.trajectory(t), x)
         if self.torque_limit is not None:
-            tau = np.clip(tau, -self.torque_limit, self.torque_limit)
+            tau = np.minimum(np.maximum(tau, self._neg_limit), self.torque_limit)
         if not (np.isfinite(tau).all() and np.isfinite(dx).all()):
             raise ControllerFault(f"control law gave a non-finite torque or state derivative at t = {t} s")
         self._x_new, self._x = self._x, x

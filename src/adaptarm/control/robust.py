@@ -142,13 +142,13 @@ class BoxProjection(RobustModification):
             raise ModelError("robust projection needs a diagonal gamma")
 
     def project_rate(self, P_hat, rate):
-        out = (P_hat >= self.upper) & (rate > 0) | (P_hat <= self.lower) & (rate < 0)
+        out = ((P_hat >= self.upper) & (rate > 0)) | ((P_hat <= self.lower) & (rate < 0))
         if out.any():
             rate = np.where(out, 0.0, rate)
         return rate
 
     def project(self, P_hat):
-        np.clip(P_hat, self.lower, self.upper, out=P_hat)
+        np.minimum(np.maximum(P_hat, self.lower, out=P_hat), self.upper, out=P_hat)
 
     def describe(self):
         return {"kind": self.kind, "lower": self.lower.tolist(), "upper": self.upper.tolist()}

@@ -154,7 +154,7 @@ class FaultyPlant(Plant):
         """sat(tau): the torque the actuator actually produces (before A)."""
         if self.torque_limit is None:
             return tau
-        return np.clip(tau, -self.torque_limit, self.torque_limit)
+        return np.minimum(np.maximum(tau, -self.torque_limit), self.torque_limit)
 
     def input_scaling_at(self, t: float) -> np.ndarray:
         if self._A_piece is not None:
