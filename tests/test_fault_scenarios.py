@@ -111,6 +111,13 @@ def test_defaults_switch_every_fault_off():
     assert adaptarm.scenario.build_sensor(scn) is None
 
 
+def test_normalised_scenario_validates_again_unchanged():
+    scn = adaptarm.load_scenario(FULL)
+    assert adaptarm.load_scenario(scn.to_dict()).data == scn.data
+    plain = adaptarm.load_scenario(GOOD)
+    assert adaptarm.load_scenario(plain.to_dict()).data == plain.data
+
+
 def _toml(d) -> str:
     lines = []
     for sec, body in d.items():
@@ -156,8 +163,9 @@ def test_cli_bad_key_exits_2_with_one_line(tmp_path, run_cli):
 def test_cli_runs_every_fault_and_reports_the_drift_monitor(tmp_path, run_cli):
     path = tmp_path / "full.toml"
     path.write_text(_toml(FULL))
-    code, out = run_cli(["run", str(path), "--out", str(tmp_path / "out"), "--no-plots"])
+    code, out = run_cli(["run", str(path), "--out", str(tmp_path / "out")])
     assert code == 0, out.err
+    assert (tmp_path / "out" / "drift_monitor.png").stat().st_size > 0
     metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
     drift = metrics["drift_monitor"]
     assert len(drift["ratio_estimate"]) == 2 and drift["tolerance"] == 0.2

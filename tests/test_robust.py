@@ -101,12 +101,13 @@ DRIFT = {
     # regulation: no persistent excitation, the classical setting of parameter drift
     "trajectory": {"kind": "cubic", "q0": [0.0, 0.0], "qf": [0.5, 1.0], "tf": 1.0},
     # 250 Hz and one RK4 substep keep 200 s of simulated time to about 8 s per run
-    "simulation": {"duration": 200.0, "mode": "sampled", "rate_hz": 250.0, "substeps": 1, "output_dt": 0.004},
+    "simulation": {"duration": 200.0, "mode": "sampled", "rate_hz": 250.0, "substeps": 1},
 }
 
 
-def _drift_run(robust):
+def _drift_run(robust, output_dt=0.02):
     s = copy.deepcopy(DRIFT)
+    s["simulation"]["output_dt"] = output_dt
     if robust is not None:
         s["controller"]["robust"] = robust
     res = adaptarm.simulate(s)
@@ -122,7 +123,7 @@ def test_plain_gradient_adaptation_drifts_under_a_bounded_disturbance():
     assert at[100.0] > at[50.0] + 1.0
     assert at[150.0] > at[100.0] + 0.8
     assert at[200.0] > at[150.0] + 0.6
-    assert np.all(np.diff(dist[res.t >= 20.0][::500]) > 0)      # monotone, once per 2 s period
+    assert np.all(np.diff(dist[res.t >= 20.0][::100]) > 0)      # monotone, once per 2 s period
     assert np.all(np.isfinite(res.q)) and np.abs(res.e[res.t > 100]).max() < 0.05
 
 
@@ -138,7 +139,7 @@ def test_sigma_modification_keeps_the_estimate_bounded():
 
 @pytest.mark.slow
 def test_projection_keeps_the_estimate_in_its_box_at_every_sample():
-    res, dist, at = _drift_run({"kind": "projection", "lower": LOWER, "upper": UPPER})
+    res, dist, at = _drift_run({"kind": "projection", "lower": LOWER, "upper": UPPER}, output_dt=0.004)
     assert res.t.size == 200 * 250 + 1                           # every sample is in the result
     assert np.all(res.P_hat >= LOWER) and np.all(res.P_hat <= UPPER)
     assert np.any(res.P_hat == np.array(UPPER))                  # the box is active

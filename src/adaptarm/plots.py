@@ -118,6 +118,10 @@ def run_figures(result, folder: Path, prefix: str = "") -> list[str]:
     }
     if np.all(np.isfinite(result.V)):
         figs["lyapunov"] = lyapunov_figure({result.controller.get("law", "run"): result})
+    if "drift_ratio" in result.extra:  # input-scaling drift monitor (analysis/drift.py)
+        from .analysis.drift import plot_drift
+
+        figs["drift_monitor"] = plot_drift(result)
     for key, fig in figs.items():
         name = f"{prefix}{key}.png"
         save(fig, folder / name)

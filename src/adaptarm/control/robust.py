@@ -61,6 +61,7 @@ class RobustModification:
         """Raise ModelError if the modification does not fit p parameters, P_hat(0) and Gamma."""
 
     def describe(self) -> dict:
+        """Kind and settings, for results and reports."""
         return {"kind": self.kind}
 
 

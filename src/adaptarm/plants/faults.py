@@ -264,6 +264,7 @@ class Sensor:
         return self._buf[src, 0].copy(), self._buf[src, 1].copy()
 
     def describe(self) -> dict:
+        """Settings of the sensor, for the result's solver statistics."""
         return {
             "position_noise": self.position_noise, "velocity_noise": self.velocity_noise,
             "seed": self.seed, "resolution": self.resolution, "velocity": self.velocity,
