@@ -4,6 +4,7 @@ gives a one-line ScenarioError naming its key path, and exit status 2 from the c
 import copy
 import json
 
+import numpy as np
 import pytest
 
 import adaptarm
@@ -109,6 +110,18 @@ def test_defaults_switch_every_fault_off():
     assert scn["controller"]["robust"] is None and scn["controller"]["anti_windup"] == "none"
     assert type(adaptarm.scenario.build_plant(scn, scn.model())).__name__ == "AnalyticPlant"
     assert adaptarm.scenario.build_sensor(scn) is None
+
+
+def test_example_real_robot_scenario_runs():
+    from pathlib import Path
+
+    scn = adaptarm.load_scenario(Path(__file__).parents[1] / "examples" / "real_robot.toml")
+    d = scn.to_dict()
+    d["simulation"]["duration"] = 0.5
+    d["plant"]["input_scaling_change"]["at"] = 0.25
+    res = adaptarm.simulate(d)
+    assert res.solver["sensor"]["delay_samples"] == 1 and np.abs(res.tau).max() <= 60.0
+    assert res.controller["robust"] == {"kind": "sigma", "sigma": 0.002}
 
 
 def test_normalised_scenario_validates_again_unchanged():

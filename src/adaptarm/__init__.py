@@ -14,6 +14,7 @@ __version__ = "0.1.0"
 from .errors import AdaptarmError, ModelError, ScenarioError, SimulationError
 from .scenario import Scenario, load_scenario
 from .simulation.result import Result
+from . import realtime  # noqa: E402  (adaptarm.realtime.Controller: the controller for your loop)
 
 
 def simulate(scenario) -> Result:
