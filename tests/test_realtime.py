@@ -149,6 +149,7 @@ def test_controller_from_python_arguments_and_from_toml(tmp_path):
         q, qd = [0.01 * k, 0.02 * k], [0.1, -0.1]
         np.testing.assert_array_equal(a.step(k * 1e-3, q, qd), b.step(k * 1e-3, q, qd))
     assert a.ratio_estimate().shape == (2,)
+    assert a.drifted(1e9).tolist() == [False, False]
 
 
 def _load_example():

@@ -102,6 +102,20 @@ def test_sensor_noise_statistics():
     assert np.all(np.abs(samples.mean(axis=0)) < 4 * np.array([1e-4, 1e-4, 1e-3, 1e-3]) / np.sqrt(20000))
 
 
+def test_engine_feeds_the_controller_the_sensor_output():
+    scn = copy.deepcopy(PAPER)
+    scn["simulation"].update(duration=0.2, output_dt=1e-3)
+    res = adaptarm.simulate(_sampled(scn, 1000, noise={"position": 1e-4, "velocity": 0.0, "seed": 1},
+                                     encoder_counts=65536, delay_samples=1))
+    qm, q = res.extra["q_measured"], res.q
+    delta = 2 * math.pi / 65536
+    np.testing.assert_allclose(qm / delta, np.round(qm / delta), atol=1e-6)       # on counts
+    dq = qm[1:] - q[:-1]                                                          # one sample late
+    assert np.abs(dq).max() < 5 * 1e-4 + delta / 2
+    assert 0.7e-4 < dq.std() < 1.3e-4                                             # the noise
+    np.testing.assert_array_equal(res.extra["qd_measured"][1:], res.qd[:-1])       # exact velocity
+
+
 # ---------------------------------------------------------------------- actuator-side faults
 def test_faulty_plant_is_eq4_with_faults():
     arm = TwoLinkPlanar.paper()

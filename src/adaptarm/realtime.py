@@ -191,6 +191,15 @@ class Controller:
 
         return ratio_estimate(self._x[self.law.slice_P_hat], self.model, self.law.A_hat)
 
+    def drifted(self, tolerance: float, expected_ratio=None) -> np.ndarray:
+        """Drift monitor flags: True for a joint whose estimated a_i / a_1 differs from
+        ``expected_ratio`` (default the controller's belief ahat_i / ahat_1) by more than
+        ``tolerance`` (relative). A joint without an estimate is not flagged."""
+        A_hat = self.law.A_hat
+        expected = A_hat / A_hat[0] if expected_ratio is None else np.asarray(expected_ratio, float)
+        with np.errstate(invalid="ignore"):
+            return np.abs(self.ratio_estimate() / expected - 1.0) > tolerance
+
     # --------------------------------------------------------------------------------- step
     def step(self, t: float, q, qd) -> np.ndarray:
         """One control step: the torque to apply from t until the next step.

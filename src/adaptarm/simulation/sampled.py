@@ -90,7 +90,8 @@ def simulate_sampled(
     ----------
     sensor : Sensor, optional
         Measurement model (:class:`adaptarm.plants.faults.Sensor`); default the true state.
-        It is reset at the start, so a run is repeatable.
+        It is reset at the start, so a run is repeatable. The measurements the controller saw
+        are in ``result.extra["q_measured"]`` and ``["qd_measured"]``.
 
     Raises
     ------
@@ -111,6 +112,7 @@ def simulate_sampled(
     T = np.empty(n_out)
     Y = np.empty((n_out, 2 * n + controller.n_states))
     TAU = np.empty((n_out, n))
+    QM = np.empty((n_out, 2 * n)) if sensor is not None else None
     nfev = 0
     y = np.concatenate((q, qd))
     j = 0
@@ -131,6 +133,9 @@ def simulate_sampled(
             Y[j, : 2 * n] = y
             Y[j, 2 * n :] = x
             TAU[j] = tau if saturate is None else saturate(tau)
+            if QM is not None:
+                QM[j, :n] = q
+                QM[j, n:] = qd
             j += 1
         if k == n_samples:
             break
@@ -153,4 +158,5 @@ def simulate_sampled(
     return assemble_result(
         T[:j], Y[:j], plant, controller, trajectory, true_model=true_model, scenario=scenario,
         solver=solver, version=__version__, tau=TAU[:j],
+        extra=None if QM is None else {"q_measured": QM[:j, :n], "qd_measured": QM[:j, n:]},
     )
