@@ -74,6 +74,7 @@ BAD = [
     (_with(C, "robust", 0.1), "controller.robust: must be a table"),
     (_with(C, "anti_windup", "yes"), "controller.anti_windup: must be one of"),
     (_with(C, "anti_windup", "conditional"), "controller.anti_windup: needs plant.torque_limit"),
+    (_with(C, "Ki", [[5.0, 1.0], [1.0, 5.0]], _with(C, "anti_windup", "conditional")), "controller.anti_windup: 'conditional' needs a diagonal Ki"),
     (_with(P, "delay_samples", 1, {**GOOD, "simulation": {"duration": 0.5}}), "plant.delay_samples: a sensor fault acts once per sample"),
     (_with(P, "velocity", "differentiated", _with(P, "noise", {"velocity": 1e-3})), "plant.noise.velocity: unused with plant.velocity = 'differentiated'"),
     (_with("drift_monitor", "tolerance", -0.1), "drift_monitor.tolerance: must be positive"),

@@ -128,10 +128,22 @@ def test_plain_gradient_adaptation_drifts_under_a_bounded_disturbance():
 
 
 @pytest.mark.slow
-def test_sigma_modification_keeps_the_estimate_bounded():
-    # measured |P_hat - P_hat0| = 1.01 at most (during the move), 0.405 from 50 s on
-    res, dist, at = _drift_run({"kind": "sigma", "sigma": 0.1})
-    assert dist.max() < 1.5
+@pytest.mark.parametrize(
+    "robust, bound",
+    [
+        # measured |P_hat - P_hat0|: at most 1.01 (during the move), 0.405 from 50 s on
+        ({"kind": "sigma", "sigma": 0.1}, 1.5),
+        # measured: at most 1.06, 0.590 from 50 s on
+        ({"kind": "e-mod", "nu": 0.5}, 1.5),
+        # a dead zone wider than the disturbance's |r| (max 0.16 rad/s here) stops adaptation:
+        # measured 0.337 from 50 s on (a width of 0.1 still drifts: 1.8, 2.1, 2.4, 2.5)
+        ({"kind": "deadzone", "width": 0.2}, 1.0),
+    ],
+    ids=["sigma", "e-mod", "deadzone"],
+)
+def test_robust_modifications_keep_the_estimate_bounded(robust, bound):
+    res, dist, at = _drift_run(robust)
+    assert dist.max() < bound
     assert dist[res.t >= 100.0].max() <= dist[res.t < 100.0].max()
     assert abs(at[200.0] - at[100.0]) < 0.01
     assert np.abs(res.e[res.t > 100]).max() < 0.05

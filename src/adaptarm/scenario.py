@@ -360,6 +360,10 @@ def _validate_controller(raw, model) -> dict:
         sec.take("initial_parameters", vector(p), default=[0.0] * p)
         sec.take("robust", lambda path, v: _validate_robust(path, v, law, n, p), default=None)
         sec.take("anti_windup", choice("none", "conditional"), default="none")
+        Ki = sec.out["Ki"]
+        if sec.out["anti_windup"] != "none" and isinstance(Ki, list) and isinstance(Ki[0], list):
+            if any(Ki[i][j] != 0 for i in range(n) for j in range(n) if i != j):
+                raise ScenarioError("controller.anti_windup: 'conditional' needs a diagonal Ki")
         rob = sec.out["robust"]
         if rob is not None and rob["kind"] == "projection":
             for j, (v, lo, hi) in enumerate(zip(sec.out["initial_parameters"], rob["lower"], rob["upper"])):
