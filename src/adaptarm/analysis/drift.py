@@ -14,6 +14,10 @@ with log a_1 = 0, which gives a_i / a_1 for every joint connected to joint 1 by 
 With a nominal P (a guess of the truth) each block alone gives c_i = ahat_i / a_i by least
 squares, c_i = <P_i, P_hat_i> / <P_i, P_i>, hence an estimate of each a_i.
 
+The estimates rest on the convergence of Eq. (24), so they need persistent excitation and time:
+early in a run, on a trajectory that does not excite every parameter, or with a leakage
+(sigma, e-modification) that pulls P_hat towards P_hat(0), they are biased.
+
 A joint is flagged when its estimated ratio a_i / a_1 differs from the expected one (by default
 the controller's belief ahat_i / ahat_1) by more than ``tolerance`` (relative); with a nominal
 P, also when a_i differs from ahat_i by more than ``tolerance``.

@@ -40,3 +40,13 @@ class Plant(ABC):
     def breakpoints(self) -> tuple[float, ...]:
         """Times where the plant's right-hand side is not smooth (integration is split there)."""
         return ()
+
+    def saturate(self, tau: np.ndarray) -> np.ndarray:
+        """The torque the actuators actually produce for a command (default: all of it)."""
+        return tau
+
+    def piece(self, a: float, b: float) -> "Plant":
+        """This plant on one integration interval [a, b] with no breakpoint inside; a plant
+        with a step in its right-hand side returns a copy that holds the inside value there
+        (:class:`~adaptarm.plants.faults.FaultyPlant`). Default: itself."""
+        return self

@@ -196,6 +196,7 @@ class Sensor:
         measurement until then).
 
     Call :meth:`measure` exactly once per sample, in time order; :meth:`reset` starts over.
+    The differentiated velocity of the first sample is 0 (no earlier position).
     """
 
     def __init__(

@@ -99,7 +99,6 @@ def simulate_continuous(
     qd0 = np.zeros(n) if initial_qd is None else np.asarray(initial_qd, float)
     y0 = np.concatenate((q0, qd0, controller.initial_state()))
     t_out = output_grid(duration, output_dt)
-    rhs = closed_loop_rhs(plant, controller, trajectory)
 
     ts, ys = [], []
     stats = {"method": method, "rtol": rtol, "atol": atol, "nfev": 0, "njev": 0, "nlu": 0}
@@ -112,8 +111,8 @@ def simulate_continuous(
         keep = t_eval.size
         if not last or t_eval.size == 0 or t_eval[-1] < b:
             t_eval = np.append(t_eval, b)
-        if hasattr(plant, "piece"):  # a step of the plant: the value inside [a, b] holds
-            rhs = closed_loop_rhs(plant.piece(a, b), controller, trajectory)
+        # a step of the plant at a segment edge: the value inside [a, b] holds on it
+        rhs = closed_loop_rhs(plant.piece(a, b), controller, trajectory)
         sol = scipy.integrate.solve_ivp(
             rhs, (a, b), y, method=method, rtol=rtol, atol=atol, t_eval=t_eval,
             **solver_options,
@@ -162,9 +161,8 @@ def assemble_result(
         r[k] = sig.r
         if tau is None:
             tau_out[k] = controller.output(t[k], q[k], qd[k], rk, X[k])
-    saturate = getattr(plant, "saturate", None)
-    if tau is None and saturate is not None:
-        tau_out = saturate(tau_out)
+    if tau is None:
+        tau_out = plant.saturate(tau_out)
     extra = dict(extra or {})
     if getattr(plant, "input_scaling_change", None) is not None:
         extra["input_scaling"] = np.array([plant.input_scaling_at(float(tk)) for tk in t])

@@ -118,9 +118,8 @@ def simulate_sampled(
     j = 0
     if sensor is not None:
         sensor.reset()
-    saturate = getattr(plant, "saturate", None)
+    saturate = plant.saturate
     post_update = controller.post_update
-    has_pieces = hasattr(plant, "piece")  # plants with steps: resolve them per interval
     for k in range(n_samples + 1):
         t_k = k * h
         q, qd = y[:n], y[n:]
@@ -132,7 +131,7 @@ def simulate_sampled(
             T[j] = t_k
             Y[j, : 2 * n] = y
             Y[j, 2 * n :] = x
-            TAU[j] = tau if saturate is None else saturate(tau)
+            TAU[j] = saturate(tau)
             if QM is not None:
                 QM[j, :n] = q
                 QM[j, n:] = qd
@@ -144,8 +143,8 @@ def simulate_sampled(
 
         edges = [t_k, *[b for b in plant_bps if t_k < b < t_k + h], t_k + h]
         for a, b in zip(edges[:-1], edges[1:]):
-            piece = plant.piece(a, b) if has_pieces else plant
-            y = rk4_hold(piece, a, b, y, tau, substeps)
+            # plant.piece: a step of the plant at an edge takes the value inside [a, b]
+            y = rk4_hold(plant.piece(a, b), a, b, y, tau, substeps)
             nfev += 4 * substeps
         if not (np.all(np.isfinite(y)) and np.all(np.isfinite(x))):
             raise SimulationError(f"state became non-finite at t = {t_k + h:g} s")
