@@ -24,7 +24,8 @@ class AdaptiveController(Controller):
     .. math:: \tau = \hat A^{-1}\left[\Psi(q, \dot q, \dot q_r, \ddot q_r)\hat P + K r
               + K_i \int_0^t r\,dt\right]
 
-    Adaptation, Eq. (23): :math:`\dot{\hat P} = \Gamma \Psi^T r`.
+    Adaptation, Eq. (23): :math:`\dot{\hat P} = \Gamma \Psi^T r`, or its robust modification
+    (``robust=``, :mod:`adaptarm.control.robust`).
 
     With ``adapt=False`` the estimate is frozen at P_hat(0): the paper's non-adaptive control of
     Sec. 4.2 (Gamma = 0).
@@ -55,7 +56,7 @@ class AdaptiveController(Controller):
         The actuators' limits |tau_i| <= torque_limit_i, needed by ``anti_windup``.
     anti_windup : {"none", "conditional"}
         ``"conditional"``: conditional integration (clamping; K. J. Astrom and T. Hagglund,
-        Advanced PID Control, 2006, Sec. 3.5): z_i' = 0 while the commanded tau_i is beyond its
+        Advanced PID Control, ISA, 2006, on integrator windup): z_i' = 0 while the commanded tau_i is beyond its
         limit and K_i r pushes it further out (r_i (K_i)_ii tau_i > 0); otherwise z' = r.
         Needs a diagonal K_i.
 

@@ -20,12 +20,13 @@ Which one, and its reference:
   adaptive law for robust adaptation without persistent excitation", IEEE TAC 32(2), 1987.
 - :class:`BoxProjection`: P_hat kept in lower <= P_hat <= upper. In continuous time the standard
   projection operator (J.-B. Pomet and L. Praly, IEEE TAC 37(6), 1992; P. A. Ioannou and J. Sun,
-  Robust Adaptive Control, 1996, Sec. 4.11.3): a component at its bound stops moving outwards,
+  Robust Adaptive Control, Prentice Hall, 1996): a component at its bound stops moving outwards,
   exact for diagonal Gamma (required). In a sampled-data controller the Euler update is followed
   by a clip to the box (:meth:`BoxProjection.project`), so the box holds at every sample.
 - :class:`DeadZone`: r_a,i = r_i - w_i sat(r_i / w_i), no adaptation while |r_i| <= w_i, a
-  continuous dead zone (B. B. Peterson and K. S. Narendra, IEEE TAC 27(6), 1982; J.-J. E. Slotine
-  and W. Li, Applied Nonlinear Control, 1991, Sec. 8.7).
+  continuous dead zone (B. B. Peterson and K. S. Narendra, "Bounded error adaptive control",
+  IEEE TAC 27(6), 1982; J.-J. E. Slotine and W. Li, Applied Nonlinear Control, Prentice Hall,
+  1991, chapter 8 on robust adaptation).
 """
 
 from __future__ import annotations
