@@ -372,3 +372,22 @@ def test_shared_model_is_safe_across_threads():
     assert seen[0][0] is not seen[1][0] and seen[0][0] is not robot._data
     for _, value in seen.values():
         np.testing.assert_array_equal(value, expected)
+
+
+@pytest.mark.parametrize("name", ["double-pendulum", "ur5", "panda"])
+def test_shared_copies_feed_the_drift_monitor_exactly_at_eq24_limit(name):
+    """Single-body columns repeated across rows are copies of one physical parameter; at the
+    Eq. (24) limit P_hat = M(A_hat A^-1) P their ratios give a_i / a_1 for every joint."""
+    from adaptarm.analysis.drift import ratio_estimate
+    from adaptarm.models import get_model
+
+    model = get_model(name)
+    groups = model.shared_parameters
+    assert groups
+    for g in groups:
+        np.testing.assert_allclose(model.parameters[list(g)], model.parameters[g[0]])
+    rng = np.random.default_rng(3)
+    A = rng.uniform(0.4, 1.6, model.dof)
+    A_hat = rng.uniform(0.8, 1.2, model.dof)
+    P_hat = model.parameters * model.block_scaling(A_hat / A)
+    np.testing.assert_allclose(ratio_estimate(P_hat, model, A_hat), A / A[0], rtol=1e-9)

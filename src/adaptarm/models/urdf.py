@@ -271,6 +271,29 @@ class UrdfRobot(RobotModel):
         that absorbs other columns (p_i = pi_b + beta pi_d)."""
         return self._names
 
+    @property
+    def shared_parameters(self) -> tuple[tuple[int, ...], ...]:
+        """Copies of one physical inertial parameter in several rows (for the drift monitor).
+
+        A column that is a single body parameter (no ``+``: not combined with others by the
+        base-parameter reduction) and appears in several rows' blocks is the same physical
+        parameter duplicated by the row decoupling of Eq. (7); those indices form a group.
+        Groups are kept only where the true values agree, as they must.
+        """
+        if not hasattr(self, "_shared"):
+            groups: dict[str, list[int]] = {}
+            for j, name in enumerate(self._names):
+                if not name.endswith("+"):
+                    groups.setdefault(name.split("|", 1)[1], []).append(j)
+            P = self._P
+            shared = []
+            for idx in groups.values():
+                if len(idx) > 1 and np.allclose(P[idx], P[idx[0]], rtol=1e-9, atol=0.0) \
+                        and abs(P[idx[0]]) > 1e-12:
+                    shared.append(tuple(idx))
+            self._shared = tuple(shared)
+        return self._shared
+
     def mass_matrix(self, q):
         import pinocchio as pin
 
