@@ -22,6 +22,7 @@ import mujoco
 import numpy as np
 
 from adaptarm.models import TwoLinkPlanar
+from adaptarm.plants.mujoco import build_mjcf, tree_from_two_link
 from adaptarm.realtime import Controller
 from adaptarm.trajectories import Sines
 
@@ -30,34 +31,12 @@ P_HAT0 = [2.0, 1.0, 0.5, 3.0, 1.6, 1.0, 0.5, 1.6]
 
 
 def two_link_mjcf(physical: dict, gear, timestep: float) -> str:
-    """MJCF of the planar two-link arm: joints about -y (q up from the horizontal x axis),
-    gravity -z, link inertias about the joint-parallel axis, no contacts or damping."""
-    p = physical
-    g1, g2 = (float(a) for a in gear)
-    return f"""
-<mujoco model="two-link-paper">
-  <compiler angle="radian" inertiafromgeom="false"/>
-  <option timestep="{timestep!r}" integrator="RK4" gravity="0 0 {-p['g']!r}">
-    <flag contact="disable"/>
-  </option>
-  <worldbody>
-    <body name="link1" pos="0 0 0">
-      <joint name="j1" type="hinge" axis="0 -1 0"/>
-      <inertial pos="{p['lc1']!r} 0 0" mass="{p['m1']!r}" diaginertia="{p['I1']!r} {p['I1']!r} {p['I1']!r}"/>
-      <geom type="capsule" fromto="0 0 0 {p['l1']!r} 0 0" size="0.03" contype="0" conaffinity="0"/>
-      <body name="link2" pos="{p['l1']!r} 0 0">
-        <joint name="j2" type="hinge" axis="0 -1 0"/>
-        <inertial pos="{p['lc2']!r} 0 0" mass="{p['m2']!r}" diaginertia="{p['I2']!r} {p['I2']!r} {p['I2']!r}"/>
-        <geom type="capsule" fromto="0 0 0 {p['l2']!r} 0 0" size="0.025" contype="0" conaffinity="0"/>
-      </body>
-    </body>
-  </worldbody>
-  <actuator>
-    <motor name="m1" joint="j1" gear="{g1!r}"/>
-    <motor name="m2" joint="j2" gear="{g2!r}"/>
-  </actuator>
-</mujoco>
-"""
+    """MJCF of the paper's planar arm from adaptarm's MuJoCo plant builder (gear = a_i), with
+    MuJoCo's RK4 integrator for ``mj_step``."""
+    bodies, gravity = tree_from_two_link(physical)
+    zero = np.zeros(len(bodies))
+    return build_mjcf(bodies, gravity, gear=gear, damping=zero, frictionloss=zero, armature=zero,
+                      name="two-link-paper", timestep=timestep, integrator="RK4")
 
 
 def exciting_trajectory() -> Sines:

@@ -121,15 +121,20 @@ def tree_from_two_link(physical: dict) -> tuple[list[BodySpec], np.ndarray]:
 
 
 def build_mjcf(bodies, gravity, *, gear, damping, frictionloss, armature, name="adaptarm",
-               timestep: float = 1e-3) -> str:
-    """MJCF text of a tree of bodies with one motor per joint (gear a_i), no geometry."""
+               timestep: float = 1e-3, integrator: str = "Euler") -> str:
+    """MJCF text of a tree of bodies with one motor per joint (gear a_i), no geometry.
+
+    ``timestep`` and ``integrator`` (MuJoCo's ``Euler``, ``RK4``, ``implicit``, ...) matter only
+    to code that steps the model with ``mj_step`` (the plant itself only asks for
+    accelerations).
+    """
     children: dict[int, list[int]] = {}
     for k, b in enumerate(bodies):
         children.setdefault(b.parent, []).append(k)
     lines = [
         f"<mujoco model={quoteattr(name)}>",
         '  <compiler angle="radian" autolimits="true"/>',
-        f'  <option gravity="{_f(gravity)}" timestep="{timestep!r}">',
+        f'  <option gravity="{_f(gravity)}" timestep="{timestep!r}" integrator="{integrator}">',
         '    <flag contact="disable"/>',
         "  </option>",
         "  <worldbody>",
