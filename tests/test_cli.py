@@ -63,9 +63,9 @@ BAD = [
     ("[controller]\nlaw = \"adaptive\"\nK = [20.0, 20.0]\ngama = 0.5\n", "controller.gama: unknown key (did you mean 'gamma'?)"),
     ("[controller]\nlaw = \"adaptive\"\n", "controller.K: missing required key"),
     ("[plant]\ninput_scaling = [0.6]\n[controller]\nK = [1.0, 1.0]\n", "plant.input_scaling: must have 2 entries"),
-    ("[controller]\nK = [20.0, -1.0]\n", "K must be positive definite"),
-    ("[controller]\nK = [20.0, 20.0]\nKi = [-1.0, 0.0]\n", "Ki must be positive semidefinite"),
-    ("[controller]\nK = [20.0, 20.0]\ngamma = 0.0\n", "Gamma (gamma) must be positive definite"),
+    ("[controller]\nK = [20.0, -1.0]\n", "controller.K: must be positive definite"),
+    ("[controller]\nK = [20.0, 20.0]\nKi = [-1.0, 0.0]\n", "controller.Ki: must be positive semidefinite"),
+    ("[controller]\nK = [20.0, 20.0]\ngamma = 0.0\n", "controller.gamma: must be positive definite"),
     ("[plant]\ninput_scaling = [0.6, 0.0]\n[controller]\nK = [1.0, 1.0]\n", "plant.input_scaling[1]: must be positive"),
     ("[controller]\nK = [20.0, nan]\n", "controller.K[1]: must be finite"),
     ("[controller]\nK = [20.0, 20.0]\nlaw = \"magic\"\n", "controller.law: must be one of"),
@@ -111,6 +111,7 @@ def test_failed_run_leaves_existing_output_untouched(tmp_path, capsys, monkeypat
     scn = _write(tmp_path, PAPER_TOML.replace("duration = 5.0", "duration = 0.2"))
     out = tmp_path / "out"
     out.mkdir()
+    (out / ".adaptarm-output").write_text("")  # an earlier adaptarm output: may be replaced
     (out / "keep.txt").write_text("old")
     import adaptarm.commands._outputs as outputs
 
@@ -122,6 +123,26 @@ def test_failed_run_leaves_existing_output_untouched(tmp_path, capsys, monkeypat
         main(["run", str(scn), "--out", str(out), "--no-plots"])
     assert (out / "keep.txt").read_text() == "old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "s.toml"]
+
+
+def test_out_never_replaces_a_folder_that_is_not_adaptarm_output(tmp_path, capsys, monkeypatch):
+    proj = tmp_path / "proj"
+    proj.mkdir()
+    scn = _write(proj, PAPER_TOML.replace("duration = 5.0", "duration = 0.2"), name="scn.toml")
+    (proj / "notes.txt").write_text("mine")
+    code, _, err = _run_cli(capsys, "run", str(scn), "--out", str(proj))
+    assert code == 2 and "not adaptarm output" in err
+    assert sorted(p.name for p in proj.iterdir()) == ["notes.txt", "scn.toml"]
+    monkeypatch.chdir(proj)
+    for bad in (".", "", str(tmp_path)):
+        code, _, err = _run_cli(capsys, "run", "scn.toml", "--out", bad)
+        assert code == 2 and len(err.strip().splitlines()) == 1, (bad, err)
+    # an earlier output is replaced by the next run
+    code, _, _ = _run_cli(capsys, "run", "scn.toml", "--out", "o", "--no-plots")
+    code2, _, _ = _run_cli(capsys, "run", "scn.toml", "--out", "o", "--no-plots")
+    assert code == code2 == 0
+    assert (proj / "o" / "scenario.json").exists() and (proj / "o" / "run.json").exists()
+    assert sorted(p.name for p in proj.iterdir()) == ["notes.txt", "o", "scn.toml"]
 
 
 def test_subprocess_exit_status_and_no_traceback(tmp_path):

@@ -133,7 +133,7 @@ def test_common_step_of_every_gain_leaves_the_ratio():
 
 def test_monitor_in_results_metrics_and_plot():
     s = copy.deepcopy(BASE)
-    s["simulation"].update(duration=2.0, output_dt=0.05)
+    s["simulation"].update(duration=2.0, output_dt=0.04)
     s["drift_monitor"] = {"tolerance": 0.1, "nominal_parameters": list(TwoLinkPlanar.paper().parameters)}
     res = adaptarm.simulate(s)
     assert res.extra["drift_ratio"].shape == (res.t.size, 2)

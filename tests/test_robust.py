@@ -76,7 +76,7 @@ def test_projection_operator_stops_only_outward_motion():
         AdaptiveController(TwoLinkPlanar.paper(), K=20.0, P_hat0=np.array(UPPER) + 0.1, robust=box)
     with pytest.raises(ModelError, match="diagonal gamma"):
         AdaptiveController(TwoLinkPlanar.paper(), K=20.0, P_hat0=P_HAT0, robust=box,
-                           Gamma=np.eye(8) + 0.01 * (np.ones((8, 8)) - np.eye(8)))
+                           Gamma=np.eye(8) + np.pad(0.01 * (np.ones((5, 5)) - np.eye(5)), (0, 3)))
 
 
 def test_continuous_projection_keeps_the_box():

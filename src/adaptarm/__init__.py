@@ -27,7 +27,8 @@ def simulate(scenario) -> Result:
     objs = build(scn)
     sim = scn["simulation"]
     plant = scn["plant"]
-    extra = {"method": sim["method"], "rtol": sim["rtol"], "atol": sim["atol"]}
+    extra = {"method": sim["method"], "rtol": sim["rtol"], "atol": sim["atol"],
+             "max_evaluations": sim["max_evaluations"]}
     engine = simulate_continuous
     if sim["mode"] == "sampled":
         engine = simulate_sampled

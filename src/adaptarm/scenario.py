@@ -90,6 +90,8 @@ def number(*, positive=False, nonneg=False, integer=False) -> Callable:
     def check(path, v):
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise ScenarioError(f"{path}: must be a number, got {_fmt(v)}")
+        if isinstance(v, int) and abs(v) > 1e300:
+            raise ScenarioError(f"{path}: must be finite, got an integer of {len(str(abs(v)))} digits")
         if not math.isfinite(v):
             raise ScenarioError(f"{path}: must be finite, got {v}")
         if integer and int(v) != v:
@@ -455,8 +457,29 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None) -> 
     try:
         build_controller(out, model, torque_limit=[1.0] * n)
     except ModelError as exc:
-        raise ScenarioError(f"controller: {exc}") from None
+        raise ScenarioError(_controller_message(str(exc))) from None
     return out
+
+
+#: how the controller classes name a gain -> the scenario key it comes from
+_GAIN_KEYS = {
+    "Gamma (gamma)": "controller.gamma",
+    "A_hat (input_scaling_estimate)": "controller.input_scaling_estimate",
+    "P_hat0 (initial_parameters)": "controller.initial_parameters",
+    "model_parameters": "controller.model_parameters",
+    "Ki": "controller.Ki",
+    "Kp": "controller.Kp",
+    "Kv": "controller.Kv",
+    "K": "controller.K",
+}
+
+
+def _controller_message(msg: str) -> str:
+    """'K must be ...' -> 'controller.K: must be ...' (the key path first, as elsewhere)."""
+    for label, key in _GAIN_KEYS.items():
+        if msg.startswith(label + " "):
+            return f"{key}: {msg[len(label) + 1:]}"
+    return f"controller: {msg}"
 
 
 ROBUST_KINDS = {"sigma": "sigma", "e-mod": "nu", "projection": None, "deadzone": "width"}
@@ -552,6 +575,12 @@ def build_trajectory(traj: Mapping[str, Any]):
 METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 
 
+#: limits that keep a mistyped number from running for days
+MAX_SAMPLES = 1e8
+MAX_SUBSTEPS = 1000
+DEFAULT_MAX_EVALUATIONS = 5_000_000
+
+
 def _validate_simulation(raw, model) -> dict:
     sec = Section(raw, "simulation")
     duration = sec.take("duration", number(positive=True), default=5.0)
@@ -563,14 +592,36 @@ def _validate_simulation(raw, model) -> dict:
     mode = sec.take("mode", choice("continuous", "sampled"), default="continuous")
     if mode == "sampled":
         rate = sec.take("rate_hz", number(positive=True), default=1000.0)
-        sec.take("substeps", number(positive=True, integer=True), default=4)
+        substeps = sec.take("substeps", number(positive=True, integer=True), default=4)
         if abs(round(duration * rate) - duration * rate) > 1e-6:
             raise ScenarioError(
                 f"simulation.rate_hz: duration {duration} s must be a whole number of samples"
             )
+        if duration * rate > MAX_SAMPLES:
+            raise ScenarioError(
+                f"simulation.rate_hz: {duration * rate:.3g} samples is over the limit of "
+                f"{MAX_SAMPLES:.0e}; shorten the run or lower the rate"
+            )
+        if substeps > MAX_SUBSTEPS:
+            raise ScenarioError(f"simulation.substeps: must be at most {MAX_SUBSTEPS}, got {substeps}")
+        every = dt * rate
+        if abs(every - round(every)) > 1e-6 * max(1.0, every) or round(every) < 1:
+            raise ScenarioError(
+                f"simulation.output_dt: must be a whole number of sample periods (1/rate_hz = "
+                f"{1.0 / rate:g} s) in sampled mode, got {dt}"
+            )
+        n_out = duration / dt
+        if abs(n_out - round(n_out)) > 1e-6 * max(1.0, n_out):
+            raise ScenarioError(
+                f"simulation.output_dt: duration {duration} s must be a whole number of output "
+                f"steps in sampled mode, got output_dt = {dt}"
+            )
     sec.take("method", choice(*METHODS), default="DOP853")
-    sec.take("rtol", number(positive=True), default=1e-8)
+    rtol = sec.take("rtol", number(positive=True), default=1e-8)
+    if rtol >= 1.0:
+        raise ScenarioError(f"simulation.rtol: must be below 1, got {rtol}")
     sec.take("atol", number(positive=True), default=1e-10)
+    sec.take("max_evaluations", number(positive=True, integer=True), default=DEFAULT_MAX_EVALUATIONS)
     return sec.finish()
 
 

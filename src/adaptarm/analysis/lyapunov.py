@@ -31,6 +31,8 @@ def lyapunov(model: RobotModel, controller, A, q, r, z, P_hat, P=None) -> np.nda
     Returns
     -------
     V : ndarray, shape (N,)
+        NaN throughout where V is not defined: no adaptation, or A A_hat^-1 K_i or
+        M(A A_hat^-1) Gamma not symmetric (full gains outside Theorem 3.1 (i)).
     """
     N = q.shape[0]
     if not getattr(controller, "adapt", False) or not hasattr(controller, "Gamma"):
@@ -40,6 +42,9 @@ def lyapunov(model: RobotModel, controller, A, q, r, z, P_hat, P=None) -> np.nda
     LKi = L[:, None] * controller.Ki
     ML = model.block_scaling(L)
     Q = ML[:, None] * controller.Gamma
+    if not (np.allclose(LKi, LKi.T, rtol=1e-12, atol=1e-14) and np.allclose(Q, Q.T, rtol=1e-12, atol=1e-14)):
+        # a full K_i or Gamma with this A: outside Theorem 3.1 (A1 is not a Lyapunov function)
+        return np.full(N, np.nan)
     Q_inv = np.linalg.inv(Q)
     eta = P[None, :] - ML[None, :] * P_hat
     V = np.empty(N)

@@ -17,10 +17,11 @@ def add_parser(sub) -> None:
 def main(args) -> int:
     """Run the ``run`` subcommand; returns the exit status."""
     import adaptarm
-    from adaptarm.io import atomic_output_dir
+    from adaptarm.io import atomic_output_dir, check_output_dir
 
     from ._outputs import write_run
 
+    check_output_dir(args.out)
     scn = adaptarm.load_scenario(args.scenario)
     result = adaptarm.simulate(scn)
     with atomic_output_dir(args.out) as tmp:

@@ -11,6 +11,19 @@ from .filters import ErrorFilter
 from .gains import finite_vector, gain_matrix, positive_vector
 
 
+def _check_block_diagonal(Gamma: np.ndarray, blocks) -> None:
+    """Theorem 3.1 needs Q = M(A A_hat^-1) Gamma symmetric for the unknown diagonal A, which
+    holds for every A only if Gamma does not couple parameters of different rows."""
+    for i, bi in enumerate(blocks):
+        for j, bj in enumerate(blocks):
+            if i != j and np.any(Gamma[bi, bj] != 0):
+                raise ModelError(
+                    f"Gamma (gamma) couples the parameter blocks of rows {i + 1} and {j + 1}; "
+                    "Theorem 3.1 needs M(A A_hat^-1) Gamma symmetric for any diagonal A, so "
+                    "Gamma must be block-diagonal by rows"
+                )
+
+
 def gamma_matrix(Gamma, p: int) -> np.ndarray:
     """Adaptation gain as a (p, p) symmetric positive definite matrix (scalar, vector or matrix)."""
     return gain_matrix("Gamma (gamma)", Gamma, p, definite=True)
@@ -93,6 +106,7 @@ class AdaptiveController(Controller):
         self.adapt = bool(adapt)
         if self.adapt:
             self.Gamma = gamma_matrix(Gamma, p)
+            _check_block_diagonal(self.Gamma, model.blocks)
         else:
             self.Gamma = np.zeros((p, p))
         self._gamma_diag = np.diag(self.Gamma).copy() if _is_diagonal(self.Gamma) else None

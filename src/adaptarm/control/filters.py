@@ -87,7 +87,7 @@ class ErrorFilter:
                     f"filter H_{i + 1}(s) must be strictly proper of relative degree 1 "
                     f"(deg den = deg num + 1), got deg num {N.size - 1}, deg den {D.size - 1}"
                 )
-            if not np.isclose(N[0], D[0]):
+            if not np.isclose(N[0], D[0], rtol=1e-9, atol=0.0):
                 raise ModelError(
                     f"filter H_{i + 1}(s) must have high-frequency gain 1 (equal leading "
                     f"coefficients of num and den), got {N[0]} and {D[0]}"

@@ -112,7 +112,9 @@ def _lock_joints(model, locked_joints, path: str):
         locked_joints = (locked_joints,)
     names = list(model.names)[1:]
     ids = []
-    for name in locked_joints:
+    for k, name in enumerate(locked_joints):
+        if name in list(locked_joints)[:k]:
+            raise ModelError(f"locked joint {name!r} is listed twice")
         if not isinstance(name, str) or name not in names:
             raise ModelError(
                 f"locked joint {name!r} is not a joint of {path} (joints: {', '.join(names)})"
@@ -121,6 +123,23 @@ def _lock_joints(model, locked_joints, path: str):
     if not ids:
         return model
     return pin.buildReducedModel(model, ids, pin.neutral(model))
+
+
+def _check_inertias(model, path: str) -> None:
+    """Each body's mass must be positive and its rotational inertia positive semidefinite and
+    physically consistent (triangle inequality of the principal moments)."""
+    for j in range(1, model.njoints):
+        inertia = model.inertias[j]
+        body = model.names[j]
+        if not np.isfinite(inertia.mass) or inertia.mass <= 0:
+            raise ModelError(f"URDF {path}: the body moved by joint {body!r} has mass {inertia.mass}; it must be positive")
+        eig = np.linalg.eigvalsh(np.asarray(inertia.inertia))
+        tol = 1e-12 * max(1.0, float(np.abs(eig).max()))
+        if not np.all(np.isfinite(eig)) or eig.min() < -tol or 2 * eig.max() > eig.sum() + tol:
+            raise ModelError(
+                f"URDF {path}: the body moved by joint {body!r} has a physically impossible "
+                f"inertia (principal moments {np.round(eig, 9).tolist()})"
+            )
 
 
 def _check_structure(model, path: str, locked) -> None:
@@ -168,6 +187,7 @@ class UrdfRobot(RobotModel):
     def __init__(self, pin_model, *, source: str, locked_joints=(), base_parameters=True,
                  name: str | None = None, description: str = ""):
         _check_structure(pin_model, source, locked_joints)
+        _check_inertias(pin_model, source)
         self.pin_model = pin_model
         self._local = threading.local()  # one pinocchio.Data per thread (shared, cached model)
         self.source = source

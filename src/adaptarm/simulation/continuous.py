@@ -3,6 +3,8 @@ integrated by :func:`scipy.integrate.solve_ivp`, piecewise between breakpoints."
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import scipy.integrate
 
@@ -31,11 +33,37 @@ def segments(duration: float, *breakpoint_sets) -> list[tuple[float, float]]:
     return list(zip(edges[:-1], edges[1:]))
 
 
-def closed_loop_rhs(plant: Plant, controller: Controller, trajectory: Trajectory):
-    """The closed-loop vector field f(t, y), y = [q, q', x_controller]."""
+class _Budget:
+    """Counts right-hand-side evaluations across segments and stops a runaway integration."""
+
+    def __init__(self, limit: float):
+        self.limit = limit
+        self.count = 0
+
+    def spend(self, t: float) -> None:
+        self.count += 1
+        if self.count > self.limit:
+            raise SimulationError(
+                f"over {self.limit:.3g} right-hand-side evaluations by t = {t:.6g} s: the closed "
+                "loop is too stiff or diverging (lower the gains, loosen rtol, or raise "
+                "simulation.max_evaluations)"
+            )
+
+
+def closed_loop_rhs(plant: Plant, controller: Controller, trajectory: Trajectory, budget=None):
+    """The closed-loop vector field f(t, y), y = [q, q', x_controller].
+
+    A non-finite state (a solver's rejected trial step far off) gives a NaN derivative, which
+    makes the integrator shrink its step, instead of reaching the model's math.
+    """
     n = plant.dof
+    nan = np.full(2 * n + controller.n_states, np.nan)
 
     def rhs(t, y):
+        if budget is not None:
+            budget.spend(t)
+        if not np.isfinite(y).all():
+            return nan
         q = y[:n]
         qd = y[n : 2 * n]
         x = y[2 * n :]
@@ -61,6 +89,7 @@ def simulate_continuous(
     atol: float = 1e-10,
     true_model: RobotModel | None = None,
     scenario: dict | None = None,
+    max_evaluations: float = 5e6,
     **solver_options,
 ) -> Result:
     """Simulate the continuous-time closed loop and return a :class:`Result`.
@@ -81,11 +110,14 @@ def simulate_continuous(
         The plant's true model, for V of Eq. (A1) (default ``plant.model`` where it exists).
     scenario : dict, optional
         Stored in the result.
+    max_evaluations : float
+        Budget of right-hand-side evaluations over the whole run.
 
     Raises
     ------
     SimulationError
-        If the integrator fails on any segment (the message says why and when).
+        If the integrator fails on any segment, the state diverges, or the budget is spent
+        (the message says why and when).
     """
     from .. import __version__
 
@@ -100,6 +132,7 @@ def simulate_continuous(
     y0 = np.concatenate((q0, qd0, controller.initial_state()))
     t_out = output_grid(duration, output_dt)
 
+    budget = _Budget(max_evaluations)
     ts, ys = [], []
     stats = {"method": method, "rtol": rtol, "atol": atol, "nfev": 0, "njev": 0, "nlu": 0}
     y = y0
@@ -112,13 +145,20 @@ def simulate_continuous(
         if not last or t_eval.size == 0 or t_eval[-1] < b:
             t_eval = np.append(t_eval, b)
         # a step of the plant at a segment edge: the value inside [a, b] holds on it
-        rhs = closed_loop_rhs(plant.piece(a, b), controller, trajectory)
-        sol = scipy.integrate.solve_ivp(
-            rhs, (a, b), y, method=method, rtol=rtol, atol=atol, t_eval=t_eval,
-            **solver_options,
-        )
+        rhs = closed_loop_rhs(plant.piece(a, b), controller, trajectory, budget)
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            # overflow in rejected trial steps is expected; failure is reported below
+            warnings.simplefilter("ignore", RuntimeWarning)
+            sol = scipy.integrate.solve_ivp(
+                rhs, (a, b), y, method=method, rtol=rtol, atol=atol, t_eval=t_eval,
+                **solver_options,
+            )
         if not sol.success:
-            raise SimulationError(f"integration failed on [{a:g}, {b:g}] s: {sol.message}")
+            where = f" near t = {sol.t[-1]:.6g} s" if sol.t.size else ""
+            raise SimulationError(
+                f"integration failed on [{a:g}, {b:g}] s{where}: {sol.message} (the closed loop "
+                "diverged or is too stiff for these gains and tolerances)"
+            )
         if not np.all(np.isfinite(sol.y)):
             raise SimulationError(f"integration produced non-finite values on [{a:g}, {b:g}] s")
         for key in ("nfev", "njev", "nlu"):

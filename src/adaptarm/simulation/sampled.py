@@ -120,34 +120,44 @@ def simulate_sampled(
         sensor.reset()
     saturate = plant.saturate
     post_update = controller.post_update
-    for k in range(n_samples + 1):
-        t_k = k * h
-        q, qd = y[:n], y[n:]
-        if sensor is not None:
-            q, qd = sensor.measure(q, qd)
-        ref = trajectory(t_k)
-        tau, dx = controller.evaluate(t_k, q, qd, ref, x)
-        if k % every == 0:
-            T[j] = t_k
-            Y[j, : 2 * n] = y
-            Y[j, 2 * n :] = x
-            TAU[j] = saturate(tau)
-            if QM is not None:
-                QM[j, :n] = q
-                QM[j, n:] = qd
-            j += 1
-        if k == n_samples:
-            break
-        x = x + h * dx
-        post_update(x)
+    t_k = 0.0
+    try:
+        with np.errstate(all="ignore"):
+            for k in range(n_samples + 1):
+                t_k = k * h
+                q, qd = y[:n], y[n:]
+                if sensor is not None:
+                    q, qd = sensor.measure(q, qd)
+                ref = trajectory(t_k)
+                tau, dx = controller.evaluate(t_k, q, qd, ref, x)
+                if k % every == 0:
+                    T[j] = t_k
+                    Y[j, : 2 * n] = y
+                    Y[j, 2 * n :] = x
+                    TAU[j] = saturate(tau)
+                    if QM is not None:
+                        QM[j, :n] = q
+                        QM[j, n:] = qd
+                    j += 1
+                if k == n_samples:
+                    break
+                x = x + h * dx
+                post_update(x)
 
-        edges = [t_k, *[b for b in plant_bps if t_k < b < t_k + h], t_k + h]
-        for a, b in zip(edges[:-1], edges[1:]):
-            # plant.piece: a step of the plant at an edge takes the value inside [a, b]
-            y = rk4_hold(plant.piece(a, b), a, b, y, tau, substeps)
-            nfev += 4 * substeps
-        if not (np.all(np.isfinite(y)) and np.all(np.isfinite(x))):
-            raise SimulationError(f"state became non-finite at t = {t_k + h:g} s")
+                edges = [t_k, *[b for b in plant_bps if t_k < b < t_k + h], t_k + h]
+                for a, b in zip(edges[:-1], edges[1:]):
+                    # plant.piece: a step of the plant at an edge takes the value inside [a, b]
+                    y = rk4_hold(plant.piece(a, b), a, b, y, tau, substeps)
+                    nfev += 4 * substeps
+                if not (np.all(np.isfinite(y)) and np.all(np.isfinite(x))):
+                    raise SimulationError(
+                        f"the closed loop diverged: the state became non-finite at t = {t_k + h:g} s"
+                    )
+    except (ValueError, FloatingPointError, OverflowError, np.linalg.LinAlgError) as exc:
+        # a diverging state reaches the model's math (cos of inf, a singular D): say so
+        raise SimulationError(
+            f"the closed loop diverged at t = {t_k:g} s ({type(exc).__name__}: {exc})"
+        ) from None
     solver = {
         "mode": "sampled", "rate_hz": rate_hz, "method": "RK4", "substeps": substeps,
         "nfev": nfev, "success": True, "message": "integration successful",
