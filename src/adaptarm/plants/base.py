@@ -28,6 +28,20 @@ class Plant(ABC):
     dof: int
     input_scaling: np.ndarray
 
+    def _set_physics(self, robot, input_scaling, viscous=0.0, coulomb=0.0, armature=0.0) -> int:
+        """Store the true model, A and the joint friction/armature (validated); returns n."""
+        from ..control.gains import positive_vector
+        from ..models.friction import _nonneg
+
+        self.model = robot
+        self.dof = n = robot.dof
+        self.input_scaling = positive_vector("plant input_scaling", input_scaling, n)
+        self.input_scaling.setflags(write=False)
+        self.viscous = _nonneg("plant viscous", viscous, n)
+        self.coulomb = _nonneg("plant coulomb", coulomb, n)
+        self.armature = _nonneg("plant armature", armature, n)
+        return n
+
     @abstractmethod
     def acceleration(self, t: float, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Joint accelerations q'' for state (q, q') under commanded torque ``tau``, shape (n,)."""

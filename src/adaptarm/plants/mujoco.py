@@ -22,9 +22,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from ..control.gains import positive_vector
 from ..errors import ModelError
-from ..models.friction import _nonneg
 from .base import Plant
 
 
@@ -204,13 +202,7 @@ class MujocoPlant(Plant):
                 f"the mujoco plant needs a URDF robot or physical link data, got "
                 f"{type(base).__name__} without them"
             )
-        self.model = robot
-        self.dof = n = base.dof
-        self.input_scaling = positive_vector("plant input_scaling", input_scaling, n)
-        self.input_scaling.setflags(write=False)
-        self.viscous = _nonneg("plant viscous", viscous, n)
-        self.coulomb = _nonneg("plant coulomb", coulomb, n)
-        self.armature = _nonneg("plant armature", armature, n)
+        n = self._set_physics(robot, input_scaling, viscous, coulomb, armature)
         self.xml = build_mjcf(
             bodies, gravity, gear=self.input_scaling, damping=self.viscous,
             frictionloss=self.coulomb, armature=self.armature, name=base.name,

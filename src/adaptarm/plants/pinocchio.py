@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..control.gains import positive_vector
 from ..errors import ModelError
-from ..models.friction import DEFAULT_COULOMB_SMOOTHING, _nonneg, coulomb_law
+from ..models.friction import DEFAULT_COULOMB_SMOOTHING, coulomb_law
 from .base import Plant
 
 
@@ -41,13 +40,7 @@ class PinocchioPlant(Plant):
             )
         import pinocchio as pin
 
-        self.model = robot
-        self.dof = n = base.dof
-        self.input_scaling = positive_vector("plant input_scaling", input_scaling, n)
-        self.input_scaling.setflags(write=False)
-        self.viscous = _nonneg("plant viscous", viscous, n)
-        self.coulomb = _nonneg("plant coulomb", coulomb, n)
-        self.armature = _nonneg("plant armature", armature, n)
+        n = self._set_physics(robot, input_scaling, viscous, coulomb, armature)
         self.coulomb_smoothing = float(coulomb_smoothing)
         self._pin = pin
         self.pin_model = pin.Model(base.pin_model)  # own copy: the armature is set on it
