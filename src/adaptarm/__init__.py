@@ -29,7 +29,9 @@ def simulate(scenario) -> Result:
     extra = {"method": sim["method"], "rtol": sim["rtol"], "atol": sim["atol"]}
     engine = simulate_continuous
     if sim["mode"] == "sampled":
-        engine = simulate_sampled
+        from .compiled.engine import choose_engine
+
+        engine = choose_engine(scn, objs, simulate_sampled)
         extra = {}
         extra.update(rate_hz=sim["rate_hz"], substeps=sim["substeps"])
     return engine(

@@ -53,16 +53,15 @@ class Cubic(Trajectory):
         self._dq = self.qf - self.q0
 
     def __call__(self, t: float) -> Reference:
-        if t >= self.tf:
-            z = np.zeros(self.dof)
-            return Reference(self.qf.copy(), z, z.copy())
-        if t <= 0.0:
-            s, sd, sdd = 0.0, 0.0, 6.0 / self.tf**2
-        else:
-            u = t / self.tf
-            s = 3 * u**2 - 2 * u**3
-            sd = (6 * u - 6 * u**2) / self.tf
-            sdd = (6 - 12 * u) / self.tf**2
+        return Reference(*(a[0] for a in self.sample(np.array([float(t)]))))
+
+    def sample(self, t) -> Reference:
+        """Eq. (27) on a time grid, vectorised; q_d'' = 0 from t_f on (held at q_f)."""
+        t = np.asarray(t, dtype=float).reshape(-1)
+        u = np.clip(t / self.tf, 0.0, 1.0)[:, None]
+        s = 3 * u**2 - 2 * u**3
+        sd = (6 * u - 6 * u**2) / self.tf
+        sdd = np.where(t[:, None] >= self.tf, 0.0, (6 - 12 * u) / self.tf**2)
         return Reference(self.q0 + s * self._dq, sd * self._dq, sdd * self._dq)
 
 
@@ -103,10 +102,15 @@ class Sines(Trajectory):
             self._W[i, : f.size] = 2 * np.pi * f
 
     def __call__(self, t: float) -> Reference:
-        ph = self._W * t
+        return Reference(*(a[0] for a in self.sample(np.array([float(t)]))))
+
+    def sample(self, t) -> Reference:
+        """q_d, q_d', q_d'' on a time grid, vectorised over t."""
+        t = np.asarray(t, dtype=float).reshape(-1)
+        ph = self._W[None, :, :] * t[:, None, None]
         s, c = np.sin(ph), np.cos(ph)
         return Reference(
-            self.offset + (self._A * s).sum(axis=1),
-            (self._A * self._W * c).sum(axis=1),
-            -(self._A * self._W**2 * s).sum(axis=1),
+            self.offset + (self._A * s).sum(axis=2),
+            (self._A * self._W * c).sum(axis=2),
+            -(self._A * self._W**2 * s).sum(axis=2),
         )

@@ -4,6 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..compiled.laws import (
+    GAMMA_DIAGONAL,
+    GAMMA_FROZEN,
+    GAMMA_FULL,
+    adaptive_law_jit,
+    filter_signals_jit,
+)
 from ..errors import ModelError
 from ..models.base import RobotModel
 from .base import Controller, Reference
@@ -89,23 +96,30 @@ class AdaptiveController(Controller):
             self.law = "non-adaptive"
 
     def evaluate(self, t, q, qd, ref: Reference, x):
-        z = x[self.slice_z]
-        P_hat = x[self.slice_P_hat]
-        e, ed, r, qr_d, qr_dd = self.signals(q, qd, ref, x)
-        Psi = self.model.regressor(q, qd, qr_d, qr_dd)
-        # Eq. (17)-(18)
-        tau = self.A_hat_inv * (Psi @ P_hat + self.K @ r + self.Ki @ z)
+        # Eqs. (1)-(3), (17)-(18), (23): the shared kernels of adaptarm.compiled.laws
+        n, p = self.dof, self.n_parameters
+        f = self.filter
+        q = np.ascontiguousarray(q, dtype=float)
+        qd = np.ascontiguousarray(qd, dtype=float)
+        x = np.ascontiguousarray(x, dtype=float)
+        sig = np.empty((5, n))
+        tau = np.empty(n)
         dx = np.empty(self.n_states)
-        dx[self.slice_z] = r
-        # Eq. (23)
-        if not self.adapt:
-            dx[self.slice_P_hat] = 0.0
-        elif self._gamma_diag is not None:
-            dx[self.slice_P_hat] = self._gamma_diag * (Psi.T @ r)
-        else:
-            dx[self.slice_P_hat] = self.Gamma @ (Psi.T @ r)
-        dx[self.slice_x_f] = self.filter.state_derivative(e, x[self.slice_x_f])
+        filter_signals_jit(q, qd, np.ascontiguousarray(ref.q_d, dtype=float),
+                           np.ascontiguousarray(ref.qd_d, dtype=float),
+                           np.ascontiguousarray(ref.qdd_d, dtype=float), x[n + p:], f.c, f.A_f,
+                           f.B_f, f.C_f, sig, dx[n + p:])
+        Psi = np.ascontiguousarray(self.model.regressor(q, qd, sig[3], sig[4]), dtype=float)
+        adaptive_law_jit(Psi, sig[2], x[:n], x[n:n + p], self.A_hat_inv, self.K, self.Ki,
+                         self.gamma_mode, self.Gamma, tau, dx[:n], dx[n:n + p])
         return tau, dx
+
+    @property
+    def gamma_mode(self) -> int:
+        """How Eq. (23) reads Gamma: 0 adaptation off, 1 diagonal, 2 full (see ``laws``)."""
+        if not self.adapt:
+            return GAMMA_FROZEN
+        return GAMMA_DIAGONAL if self._gamma_diag is not None else GAMMA_FULL
 
     def describe(self) -> dict:
         out = super().describe()

@@ -1,0 +1,1 @@
+"""Compiled (Numba) closed loops, batches of runs, and the shared controller kernels."""

@@ -1,0 +1,279 @@
+"""The compiled sampled-data closed loop, generic over one model's kernel set.
+
+This module is written once. As it stands it is bound to the two-link kernels (the import
+marked ``KERNELS`` below); :func:`adaptarm.compiled.engine.loop_module` binds it to another
+model's kernels by writing a copy of this source with only that line changed into the cache
+folder and importing it, so every kernel set gets its own on-disk Numba cache (a second process
+pays no compilation). Only absolute imports may appear here.
+
+Semantics are those of :func:`adaptarm.simulation.sampled.simulate_sampled`: at each sample
+t_k = k h the controller evaluates tau_k and its state derivative f, updates its state by
+x_{k+1} = x_k + h f (forward Euler), and the plant of Eq. (4) is integrated over [t_k, t_{k+1}]
+by ``substeps`` classical RK4 steps with tau_k held (split at plant breakpoints).
+"""
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from adaptarm.compiled.laws import adaptive_law_jit as adaptive_law
+from adaptarm.compiled.laws import filter_signals_jit as filter_signals
+from adaptarm.compiled.laws import spd_solve_jit as spd_solve
+from adaptarm.compiled.kernels_two_link import coriolis_matrix, gravity, mass_matrix, regressor  # KERNELS
+
+#: status codes of :func:`simulate_run`
+OK, NONFINITE, NOT_DEFINITE = 0, 1, 2
+#: layout of a row of run metrics, n = dof: sum e^2 (n), max |e| (n), |e(T)| (n), max |tau| (n),
+#: V(0), V(T), largest rise of V between output points
+N_EXTRA_METRICS = 3
+
+
+@njit(cache=True, inline="always")
+def adaptive_step(q, qd, q_d, qd_d, qdd_d, x, geom, A_hat_inv, K, Ki, gamma_mode, Gamma, c, A_f,
+                  B_f, C_f, sig, Psi, tau, dx):
+    """One controller step: signals (Eqs. 1-3), regressor Psi (5-7), tau (17-18), x' (23).
+
+    Writes tau (n,) and dx = [z', P_hat', x_f'] (n + p + m,); ``sig`` (5, n) receives
+    e, e', r, q_r', q_r'' and ``Psi`` (n, p) the regressor. Allocates nothing: suitable for a
+    real-time loop. x = [z, P_hat, x_f].
+    """
+    n = q.shape[0]
+    p = Psi.shape[1]
+    filter_signals(q, qd, q_d, qd_d, qdd_d, x[n + p:], c, A_f, B_f, C_f, sig, dx[n + p:])
+    regressor(q, qd, sig[3], sig[4], geom, Psi)
+    adaptive_law(Psi, sig[2], x[:n], x[n:n + p], A_hat_inv, K, Ki, gamma_mode, Gamma, tau,
+                 dx[:n], dx[n:n + p])
+
+
+@njit(cache=True, inline="always")
+def plant_derivative(s, tau, P, geom, A, D, Cm, G, L, rhs, out):
+    """out = [q', q''] with q'' = D^-1 (A tau - C q' - G), Eq. (4); False if D is not SPD."""
+    n = A.shape[0]
+    q = s[:n]
+    qd = s[n:]
+    mass_matrix(q, P, geom, D)
+    coriolis_matrix(q, qd, P, geom, Cm)
+    gravity(q, P, geom, G)
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += Cm[i, j] * qd[j]
+        rhs[i] = A[i] * tau[i] - (acc + G[i])
+        out[i] = qd[i]
+    return spd_solve(D, rhs, L, out[n:])
+
+
+@njit(cache=True)
+def rk4_hold(y, tau, a, b, substeps, P, geom, A, work, D, Cm, G, L, rhs):
+    """``substeps`` RK4 steps of the plant from a to b with tau held, in place on y."""
+    dt = (b - a) / substeps
+    k1 = work[0]
+    k2 = work[1]
+    k3 = work[2]
+    k4 = work[3]
+    ys = work[4]
+    N = y.shape[0]
+    ok = True
+    for _ in range(substeps):
+        ok &= plant_derivative(y, tau, P, geom, A, D, Cm, G, L, rhs, k1)
+        for i in range(N):
+            ys[i] = y[i] + 0.5 * dt * k1[i]
+        ok &= plant_derivative(ys, tau, P, geom, A, D, Cm, G, L, rhs, k2)
+        for i in range(N):
+            ys[i] = y[i] + 0.5 * dt * k2[i]
+        ok &= plant_derivative(ys, tau, P, geom, A, D, Cm, G, L, rhs, k3)
+        for i in range(N):
+            ys[i] = y[i] + dt * k3[i]
+        ok &= plant_derivative(ys, tau, P, geom, A, D, Cm, G, L, rhs, k4)
+        for i in range(N):
+            y[i] = y[i] + (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    return ok
+
+
+@njit(cache=True)
+def lyapunov_value(q, r, z, P_hat, P, geom, LKi, ML, Q_inv, D, eta):
+    """V of Eq. (A1): 1/2 (r^T D r + z^T A A_hat^-1 Ki z + eta^T Q^-1 eta), eta = P - M P_hat."""
+    n = q.shape[0]
+    p = P.shape[0]
+    mass_matrix(q, P, geom, D)
+    v = 0.0
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += D[i, j] * r[j]
+        v += r[i] * acc
+    w = 0.0
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += LKi[i, j] * z[j]
+        w += z[i] * acc
+    for j in range(p):
+        eta[j] = P[j] - ML[j] * P_hat[j]
+    u = 0.0
+    for i in range(p):
+        acc = 0.0
+        for j in range(p):
+            acc += Q_inv[i, j] * eta[j]
+        u += eta[i] * acc
+    return 0.5 * (v + w + u)
+
+
+@njit(cache=True)
+def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, P, geom,
+                 A, A_hat_inv, K, Ki, gamma_mode, Gamma, c, A_f, B_f, C_f, want_V, LKi, ML,
+                 Q_inv, store, T, Y, TAU, E, R, V, metrics):
+    """One sampled-data run. ``x`` (controller state) is updated in place to x at the end.
+
+    Qd, QDd, QDDd (n_samples + 1, n): reference at the samples. With ``store`` the output grid
+    (every ``every``-th sample) is written to T, Y = [q, q', x], TAU, E, R, V; ``metrics``
+    (4 n + 3,) always receives the run's metrics (see ``N_EXTRA_METRICS``).
+
+    Returns
+    -------
+    status : int
+        OK, NONFINITE or NOT_DEFINITE.
+    k : int
+        Number of samples completed.
+    nfev : int
+        Plant right-hand-side evaluations.
+    """
+    n = q0.shape[0]
+    p = P.shape[0]
+    ns = x.shape[0]
+    y = np.empty(2 * n)
+    for i in range(n):
+        y[i] = q0[i]
+        y[n + i] = qd0[i]
+    sig = np.empty((5, n))
+    Psi = np.empty((n, p))
+    tau = np.empty(n)
+    dx = np.empty(ns)
+    work = np.empty((5, 2 * n))
+    D = np.empty((n, n))
+    Cm = np.empty((n, n))
+    G = np.empty(n)
+    L = np.empty((n, n))
+    rhs = np.empty(n)
+    eta = np.empty(p)
+    for i in range(4 * n + N_EXTRA_METRICS):
+        metrics[i] = 0.0
+    n_out = 0
+    V_prev = 0.0
+    rise = 0.0
+    nfev = 0
+    status = OK
+    k_done = 0
+    for k in range(n_samples + 1):
+        t_k = k * h
+        adaptive_step(y[:n], y[n:], Qd[k], QDd[k], QDDd[k], x, geom, A_hat_inv, K, Ki,
+                      gamma_mode, Gamma, c, A_f, B_f, C_f, sig, Psi, tau, dx)
+        if k % every == 0:
+            if want_V:
+                v = lyapunov_value(y[:n], sig[2], x[:n], x[n:n + p], P, geom, LKi, ML, Q_inv,
+                                   D, eta)
+            else:
+                v = np.nan
+            for i in range(n):
+                e = sig[0, i]
+                metrics[i] += e * e
+                metrics[n + i] = max(metrics[n + i], abs(e))
+                metrics[2 * n + i] = abs(e)
+                metrics[3 * n + i] = max(metrics[3 * n + i], abs(tau[i]))
+            if n_out == 0:
+                metrics[4 * n] = v
+            else:
+                rise = max(rise, v - V_prev)
+            V_prev = v
+            if store:
+                T[n_out] = t_k
+                for i in range(2 * n):
+                    Y[n_out, i] = y[i]
+                for i in range(ns):
+                    Y[n_out, 2 * n + i] = x[i]
+                for i in range(n):
+                    TAU[n_out, i] = tau[i]
+                    E[n_out, i] = sig[0, i]
+                    R[n_out, i] = sig[2, i]
+                V[n_out] = v
+            n_out += 1
+        if k == n_samples:
+            k_done = k
+            break
+        for i in range(ns):
+            x[i] = x[i] + h * dx[i]
+        a = t_k
+        t_next = t_k + h
+        ok = True
+        for bp in plant_bps:
+            if a < bp < t_next:
+                ok &= rk4_hold(y, tau, a, bp, substeps, P, geom, A, work, D, Cm, G, L, rhs)
+                nfev += 4 * substeps
+                a = bp
+        ok &= rk4_hold(y, tau, a, t_next, substeps, P, geom, A, work, D, Cm, G, L, rhs)
+        nfev += 4 * substeps
+        finite = True
+        for i in range(2 * n):
+            finite &= math.isfinite(y[i])
+        for i in range(ns):
+            finite &= math.isfinite(x[i])
+        if not finite:
+            status = NONFINITE
+        elif not ok:
+            status = NOT_DEFINITE
+        if status != OK:
+            k_done = k + 1
+            break
+    for i in range(n):
+        metrics[i] = math.sqrt(metrics[i] / n_out)
+    metrics[4 * n + 1] = V_prev
+    metrics[4 * n + 2] = rise
+    return status, k_done, nfev
+
+
+@njit(cache=True, parallel=True)
+def simulate_batch(q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps,
+                   P, geom, A, A_hat_inv, K, Ki, gamma_mode, Gamma, c, A_f, B_f, C_f, want_V, LKi,
+                   ML, Q_inv, metrics, X_final, status, k_done):
+    """Runs r = 0..R-1 of :func:`simulate_run` in parallel (Numba threads), metrics only.
+
+    Per-run arrays carry a leading run axis; ``ref_id[r]`` selects the run's reference from
+    Qd, QDd, QDDd (U, n_samples + 1, n). Writes metrics (R, 4 n + 3), the final controller state
+    X_final (R, n_states), status (R,) and the samples completed (R,). Each run is computed
+    exactly as alone, so results do not depend on how runs are grouped or threaded.
+    """
+    R = q0.shape[0]
+    e0 = np.empty(0)
+    e2 = np.empty((0, 0))
+    for r in prange(R):
+        X_final[r] = X0[r]
+        u = ref_id[r]
+        st, kd, nf = simulate_run(
+            q0[r], qd0[r], X_final[r], Qd[u], QDd[u], QDDd[u], h, n_samples, every, substeps,
+            plant_bps, P[r], geom, A[r], A_hat_inv[r], K[r], Ki[r], gamma_mode[r], Gamma[r], c[r],
+            A_f[r], B_f[r], C_f[r], want_V[r], LKi[r], ML[r], Q_inv[r], False, e0, e2, e2, e2,
+            e2, e0, metrics[r])
+        status[r] = st
+        k_done[r] = kd
+
+
+@njit(cache=True)
+def simulate_batch_serial(q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every, substeps,
+                          plant_bps, P, geom, A, A_hat_inv, K, Ki, gamma_mode, Gamma, c, A_f, B_f,
+                          C_f, want_V, LKi, ML, Q_inv, metrics, X_final, status, k_done):
+    """:func:`simulate_batch` on the calling thread only (for process and Dask workers, whose
+    own threads must not launch Numba's thread pool concurrently)."""
+    R = q0.shape[0]
+    e0 = np.empty(0)
+    e2 = np.empty((0, 0))
+    for r in range(R):
+        X_final[r] = X0[r]
+        u = ref_id[r]
+        st, kd, nf = simulate_run(
+            q0[r], qd0[r], X_final[r], Qd[u], QDd[u], QDDd[u], h, n_samples, every, substeps,
+            plant_bps, P[r], geom, A[r], A_hat_inv[r], K[r], Ki[r], gamma_mode[r], Gamma[r], c[r],
+            A_f[r], B_f[r], C_f[r], want_V[r], LKi[r], ML[r], Q_inv[r], False, e0, e2, e2, e2,
+            e2, e0, metrics[r])
+        status[r] = st
+        k_done[r] = kd

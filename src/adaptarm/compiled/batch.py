@@ -1,0 +1,194 @@
+"""Batches of closed-loop runs that differ only in numbers, as one compiled call.
+
+:func:`run_batch` takes many scenarios (true A, P_hat(0), gains, filters, trajectories, ...),
+groups the ones the compiled loop supports by their array shapes and sample plan, and runs each
+group with one call of :func:`adaptarm.compiled._loop.simulate_batch` (Numba threads over the
+runs, no Python-level loop per control step). The per-run metrics are those of
+:func:`adaptarm.analysis.metrics.compute_metrics` (``metrics.json``), computed inside the kernel
+on the same output grid, flattened by :func:`flatten_metrics`. Runs the compiled loop does not
+support are simulated one by one through :func:`adaptarm.simulate`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from ..errors import AdaptarmError
+from .engine import kernels_for, loop_module, pack_run, unsupported_reason
+
+
+def flatten_metrics(metrics: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """metrics.json as one flat row: nested keys joined by ``_``, list entries numbered from 1.
+
+    ``{"rms_error": [a, b], "lyapunov": {"V0": v}}`` gives ``rms_error_1, rms_error_2,
+    lyapunov_V0``; None (a NaN in metrics.json) becomes NaN.
+    """
+    out: dict[str, Any] = {}
+    for key, val in metrics.items():
+        name = f"{prefix}{key}"
+        if isinstance(val, dict):
+            out.update(flatten_metrics(val, prefix=f"{name}_"))
+        elif isinstance(val, (list, tuple)):
+            for i, v in enumerate(val):
+                out[f"{name}_{i + 1}"] = math.nan if v is None else float(v)
+        elif val is None:
+            out[name] = math.nan
+        elif isinstance(val, str):
+            out[name] = val
+        else:
+            out[name] = float(val)
+    return out
+
+
+def metric_columns(n: int, p: int) -> list[str]:
+    """Names of the numeric columns of :func:`flatten_metrics` for n joints, p parameters."""
+    cols = []
+    for key in ("rms_error", "max_abs_error", "final_error", "max_abs_torque"):
+        cols += [f"{key}_{i + 1}" for i in range(n)]
+    cols += [f"final_parameters_{j + 1}" for j in range(p)]
+    cols += ["parameter_error_to_true", "parameter_error_to_scaled_true", "lyapunov_V0",
+             "lyapunov_V_final", "lyapunov_max_increase", "duration"]
+    return cols
+
+
+def _kernel_metrics(row, x_final, controller, model, A, n_out, last_t) -> dict[str, Any]:
+    """The metrics.json dict of one run from the kernel's metric row and final state."""
+    from ..analysis.metrics import _clean
+
+    n = controller.dof
+    P_final = x_final[controller.slice_P_hat]
+    P = np.asarray(model.parameters, float)
+    target = P * model.block_scaling(controller.A_hat / np.asarray(A, float))
+    V0, VT, rise = row[4 * n], row[4 * n + 1], row[4 * n + 2]
+    if controller.adapt and n_out > 1 and math.isfinite(V0) and math.isfinite(VT):
+        lyap = {"V0": V0, "V_final": VT, "max_increase": float(max(0.0, rise))}
+    else:
+        lyap = {"V0": None, "V_final": None, "max_increase": None}
+    return _clean({
+        "rms_error": row[:n], "max_abs_error": row[n:2 * n], "final_error": row[2 * n:3 * n],
+        "max_abs_torque": row[3 * n:4 * n], "final_parameters": P_final,
+        "parameter_error": {"to_true": float(np.linalg.norm(P_final - P)),
+                            "to_scaled_true": float(np.linalg.norm(P_final - target))},
+        "lyapunov": lyap, "controller": controller.law, "duration": float(last_t),
+    })
+
+
+def _sim_kwargs(scn) -> dict[str, Any]:
+    sim, plant = scn["simulation"], scn["plant"]
+    return dict(duration=sim["duration"], rate_hz=sim["rate_hz"], output_dt=sim["output_dt"],
+                substeps=sim["substeps"], initial_q=plant["initial_q"],
+                initial_qd=plant["initial_qd"])
+
+
+def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, Any]]:
+    """Simulate many scenarios; one flat row per scenario, in order.
+
+    Parameters
+    ----------
+    scenarios : iterable of Scenario, dict or path
+        Sampled-mode scenarios (``simulation.mode = "sampled"``) that the compiled loop supports
+        run as compiled batches; any other scenario runs through :func:`adaptarm.simulate`.
+    parallel : bool
+        Spread each compiled batch over Numba's threads (all cores). Workers that are
+        themselves threads (Dask) or processes pass False.
+
+    Returns
+    -------
+    list of dict
+        :func:`flatten_metrics` of each run's metrics.json, plus ``status`` (``"ok"`` or the
+        one-line error) and ``engine`` (``"compiled"`` or ``"scipy"``). A failed run has NaN
+        metrics.
+    """
+    import adaptarm
+    from ..scenario import build, load_scenario
+
+    rows: list[dict[str, Any] | None] = []
+    groups: dict[tuple, list] = {}
+    refs: dict[str, int] = {}
+    ref_arrays: list = []
+    for idx, spec in enumerate(scenarios):
+        rows.append(None)
+        try:
+            scn = load_scenario(spec)
+            objs = build(scn)
+        except AdaptarmError as exc:
+            rows[idx] = {"status": f"error: {exc}", "engine": ""}
+            continue
+        sim = scn["simulation"]
+        reason = unsupported_reason(objs.plant, objs.controller, scn.to_dict())
+        if sim["mode"] != "sampled" or sim.get("engine") == "scipy" or reason is not None:
+            try:
+                res = adaptarm.simulate(scn)
+                row = flatten_metrics(res.metrics())
+                row.update(status="ok", engine=res.solver.get("engine", "scipy"))
+            except AdaptarmError as exc:
+                row = {"status": f"error: {exc}", "engine": "scipy"}
+            rows[idx] = row
+            continue
+        kw = _sim_kwargs(scn)
+        ref_key = json.dumps([scn["trajectory"], sim["duration"], sim["rate_hz"]], sort_keys=True)
+        try:
+            if ref_key not in refs:
+                h = 1.0 / sim["rate_hz"]
+                n_samples = int(round(sim["duration"] * sim["rate_hz"]))
+                ref = objs.trajectory.sample(np.arange(n_samples + 1) * h)
+                refs[ref_key] = len(ref_arrays)
+                ref_arrays.append(tuple(np.ascontiguousarray(a, float) for a in ref))
+            ra = pack_run(objs.plant, objs.controller, objs.trajectory, true_model=objs.model,
+                          ref=ref_arrays[refs[ref_key]], **kw)
+        except AdaptarmError as exc:
+            rows[idx] = {"status": f"error: {exc}", "engine": "compiled"}
+            continue
+        key = (kernels_for(objs.model).module, ra.geom.tobytes(), objs.controller.dof,
+               objs.controller.n_parameters, objs.controller.filter.order, ra.n_samples,
+               ra.every, ra.h, ra.substeps, ra.plant_bps.tobytes())
+        groups.setdefault(key, []).append((idx, ra, refs[ref_key], objs))
+
+    for key, members in groups.items():
+        _run_group(members, ref_arrays, rows, parallel=parallel)
+    return rows  # type: ignore[return-value]
+
+
+def _run_group(members: Sequence, ref_arrays, rows, *, parallel: bool) -> None:
+    ra0 = members[0][1]
+    loop = ra0.loop
+    R = len(members)
+    used = sorted({m[2] for m in members})
+    local = {u: i for i, u in enumerate(used)}
+    Qd, QDd, QDDd = (np.stack([ref_arrays[u][k] for u in used]) for k in range(3))
+    stack = lambda get: np.ascontiguousarray(np.stack([get(m[1]) for m in members]))  # noqa: E731
+    ctrl = {k: stack(lambda ra, k=k: np.asarray(ra.ctrl[k]))
+            for k in ("A_hat_inv", "K", "Ki", "Gamma", "c", "A_f", "B_f", "C_f")}
+    ctrl["gamma_mode"] = np.array([m[1].ctrl["gamma_mode"] for m in members], dtype=np.int64)
+    lyap = {k: stack(lambda ra, k=k: np.asarray(ra.lyap[k], float)) for k in ("LKi", "ML", "Q_inv")}
+    lyap["want_V"] = np.array([m[1].lyap["want_V"] for m in members], dtype=np.bool_)
+    X0 = stack(lambda ra: ra.x0)
+    metrics = np.empty((R, 4 * ra0.q0.size + loop.N_EXTRA_METRICS))
+    X_final = np.empty_like(X0)
+    status = np.zeros(R, dtype=np.int64)
+    k_done = np.zeros(R, dtype=np.int64)
+    fn = loop.simulate_batch if parallel else loop.simulate_batch_serial
+    fn(stack(lambda ra: ra.q0), stack(lambda ra: ra.qd0), X0,
+       np.array([local[m[2]] for m in members], dtype=np.int64), Qd, QDd, QDDd, ra0.h,
+       ra0.n_samples, ra0.every, ra0.substeps, ra0.plant_bps, stack(lambda ra: ra.P), ra0.geom,
+       stack(lambda ra: ra.A), ctrl["A_hat_inv"], ctrl["K"], ctrl["Ki"], ctrl["gamma_mode"],
+       ctrl["Gamma"], ctrl["c"], ctrl["A_f"], ctrl["B_f"], ctrl["C_f"], lyap["want_V"],
+       lyap["LKi"], lyap["ML"], lyap["Q_inv"], metrics, X_final, status, k_done)
+    n_out = ra0.n_out
+    last_t = ((n_out - 1) * ra0.every) * ra0.h
+    from .engine import _STATUS
+
+    for r, (idx, ra, _, objs) in enumerate(members):
+        if status[r]:
+            rows[idx] = {"status": f"error: {_STATUS[int(status[r])]} at t = "
+                                   f"{k_done[r] * ra.h:g} s", "engine": "compiled"}
+            continue
+        row = flatten_metrics(_kernel_metrics(metrics[r], X_final[r], objs.controller,
+                                              objs.model, objs.plant.input_scaling, n_out,
+                                              last_t))
+        row.update(status="ok", engine="compiled")
+        rows[idx] = row

@@ -1,0 +1,47 @@
+"""Compiled kernels of the paper's two-link arm in the uniform signature of the compiled loop.
+
+The equations are those of :mod:`adaptarm.models.two_link` (``two_link_*``), compiled as they
+are; the thin wrappers only add the ``geom`` argument (structural constants, unused here) that
+every kernel set shares:
+
+- ``mass_matrix(q, P, geom, out)``: D(q), (n, n)
+- ``coriolis_matrix(q, qd, P, geom, out)``: C(q, q'), (n, n)
+- ``gravity(q, P, geom, out)``: G(q), (n,)
+- ``regressor(q, qd, qr_d, qr_dd, geom, out)``: Psi, (n, p)
+"""
+
+from __future__ import annotations
+
+import numba
+
+from adaptarm.models.two_link import (
+    two_link_coriolis_matrix,
+    two_link_gravity,
+    two_link_mass_matrix,
+    two_link_regressor,
+)
+
+_mass = numba.njit(cache=True, inline="always")(two_link_mass_matrix)
+_coriolis = numba.njit(cache=True, inline="always")(two_link_coriolis_matrix)
+_gravity = numba.njit(cache=True, inline="always")(two_link_gravity)
+_regressor = numba.njit(cache=True, inline="always")(two_link_regressor)
+
+
+@numba.njit(cache=True, inline="always")
+def mass_matrix(q, P, geom, out):
+    _mass(q, P, out)
+
+
+@numba.njit(cache=True, inline="always")
+def coriolis_matrix(q, qd, P, geom, out):
+    _coriolis(q, qd, P, out)
+
+
+@numba.njit(cache=True, inline="always")
+def gravity(q, P, geom, out):
+    _gravity(q, P, out)
+
+
+@numba.njit(cache=True, inline="always")
+def regressor(q, qd, qr_d, qr_dd, geom, out):
+    _regressor(q, qd, qr_d, qr_dd, out)

@@ -1,0 +1,210 @@
+"""The compiled closed loop against the Python/NumPy sampled loop, and its kernels against
+independent expressions of the paper's equations."""
+
+from __future__ import annotations
+
+import copy
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import adaptarm
+from adaptarm.compiled import laws
+from adaptarm.compiled.batch import flatten_metrics, run_batch
+from adaptarm.compiled.engine import simulate_compiled, unsupported_reason
+from adaptarm.control.adaptive import AdaptiveController
+from adaptarm.control.filters import ErrorFilter
+from adaptarm.errors import ScenarioError
+from adaptarm.models import TwoLinkPlanar
+from adaptarm.plants import AnalyticPlant
+from adaptarm.scenario import build, load_scenario
+from adaptarm.simulation.sampled import simulate_sampled
+from adaptarm.trajectories import Cubic, Sines
+
+PHAT0 = [2.0, 1.0, 0.5, 3.0, 1.6, 1.0, 0.5, 1.6]
+PAPER = dict(
+    controller=dict(K=[20.0, 20.0], Ki=[5.0, 5.0], gamma=0.5, initial_parameters=PHAT0),
+    plant=dict(input_scaling=[0.6, 0.6]),
+    trajectory=dict(qf=[1.0, 2.0], tf=1.0),
+    simulation=dict(mode="sampled", duration=1.5, rate_hz=1000.0),
+)
+
+
+def _both(plant, controller, trajectory, **kw):
+    return (simulate_compiled(plant, controller, trajectory, **kw),
+            simulate_sampled(plant, controller, trajectory, **kw))
+
+
+def _max_diff(a, b, keys=("q", "qd", "e", "r", "tau", "P_hat", "z", "V", "q_d", "qd_d", "qdd_d")):
+    return {k: float(np.max(np.abs(getattr(a, k) - getattr(b, k)))) for k in keys}
+
+
+def test_paper_scenario_matches_sampled_loop():
+    """Paper's adaptive run across the cubic's breakpoint t_f = 1 s: the compiled loop and
+    simulate_sampled agree to rounding (measured: q 2e-16 rad, tau 7e-14 N m over 5 s)."""
+    scn = load_scenario(PAPER)
+    o = build(scn)
+    kw = dict(duration=1.5, rate_hz=1000.0, output_dt=1e-3, substeps=4)
+    fast, ref = _both(o.plant, o.controller, o.trajectory, **kw)
+    d = _max_diff(fast, ref)
+    assert d["q"] < 1e-12 and d["qd"] < 1e-11 and d["P_hat"] < 1e-11, d
+    assert d["tau"] < 1e-9 and d["V"] < 1e-11 and d["q_d"] == 0.0, d
+    np.testing.assert_array_equal(fast.t, ref.t)
+    assert fast.solver["nfev"] == ref.solver["nfev"]
+    # the same metrics.json, to rounding
+    mf, mr = flatten_metrics(fast.metrics()), flatten_metrics(ref.metrics())
+    for k in mr:
+        if isinstance(mr[k], str):
+            assert mf[k] == mr[k]
+        else:
+            np.testing.assert_allclose(mf[k], mr[k], rtol=1e-9, atol=1e-12, err_msg=k)
+
+
+def test_general_filter_full_gamma_and_frozen_law_match():
+    """A second-order H(s) (filter state x_f), a full Gamma and the non-adaptive law, on a
+    persistently exciting trajectory with output every 2nd sample."""
+    model = TwoLinkPlanar.paper()
+    plant = AnalyticPlant(model, [0.8, 1.3])
+    filt = ErrorFilter.transfer_functions([[1.0, 3.0], [1.0, 2.0]], [[1.0, 8.0, 12.0], [1.0, 7.0, 10.0]])
+    rng = np.random.default_rng(3)
+    M = rng.normal(size=(8, 8))
+    Gamma = 0.05 * (M @ M.T) + 0.2 * np.eye(8)
+    traj = Sines([0.2, -0.3], [[0.5, 0.2], [0.4]], [[0.4, 1.1], [0.7]])
+    kw = dict(duration=0.6, rate_hz=500.0, output_dt=2e-3, substeps=2, initial_q=[0.1, -0.2])
+    for ctrl in (
+        AdaptiveController(model, A_hat=[1.1, 0.9], K=[[15.0, 1.0], [1.0, 12.0]], Ki=[2.0, 3.0],
+                           Gamma=Gamma, P_hat0=PHAT0, filter=filt),
+        AdaptiveController(model, K=10.0, P_hat0=PHAT0, filter=filt, adapt=False),
+    ):
+        fast, ref = _both(plant, ctrl, traj, **kw)
+        d = _max_diff(fast, ref, keys=("q", "qd", "e", "r", "tau", "P_hat", "z"))
+        assert max(d.values()) < 1e-10, d
+        np.testing.assert_allclose(fast.V, ref.V, rtol=1e-10, atol=1e-12, equal_nan=True)
+
+
+def test_rk4_substeps_converge_at_fourth_order():
+    """The held-torque plant integration is classical RK4: halving the substep divides the
+    error (against 64 substeps) by about 2^4."""
+    scn = load_scenario(dict(PAPER, simulation=dict(mode="sampled", duration=0.5, rate_hz=200.0)))
+    o = build(scn)
+    kw = dict(duration=0.5, rate_hz=200.0, output_dt=5e-3)
+    ref = simulate_compiled(o.plant, o.controller, o.trajectory, substeps=64, **kw).q
+    errs = [np.abs(simulate_compiled(o.plant, o.controller, o.trajectory, substeps=s, **kw).q
+                   - ref).max() for s in (1, 2, 4)]
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all(orders > 3.8) and np.all(orders < 4.2), (errs, orders)
+
+
+def test_adaptive_law_kernel_is_eq_17_23():
+    """The shared law kernel (interpreted and compiled) against Eqs. (17), (18), (23) written
+    with NumPy."""
+    rng = np.random.default_rng(0)
+    n, p = 3, 7
+    Psi, r, z, P_hat = rng.normal(size=(n, p)), rng.normal(size=n), rng.normal(size=n), rng.normal(size=p)
+    A_hat_inv = rng.uniform(0.5, 2.0, n)
+    K, Ki = rng.normal(size=(n, n)), rng.normal(size=(n, n))
+    M = rng.normal(size=(p, p))
+    for mode, Gamma in ((0, np.eye(p)), (1, np.diag(rng.uniform(0.1, 2, p))), (2, M @ M.T)):
+        tau_np = A_hat_inv * (Psi @ P_hat + K @ r + Ki @ z)
+        dP_np = np.zeros(p) if mode == 0 else Gamma @ (Psi.T @ r)
+        for fn in (laws.adaptive_law, laws.adaptive_law_jit):
+            tau, dz, dP = np.empty(n), np.empty(n), np.empty(p)
+            fn(Psi, r, z, P_hat, A_hat_inv, K, Ki, mode, Gamma, tau, dz, dP)
+            np.testing.assert_allclose(tau, tau_np, rtol=1e-13, atol=1e-13)
+            np.testing.assert_allclose(dP, dP_np, rtol=1e-13, atol=1e-13)
+            np.testing.assert_array_equal(dz, r)
+
+
+def test_filter_kernel_matches_error_filter():
+    """filter_signals against the ErrorFilter methods (Eqs. 1-3) for first- and second-order H."""
+    rng = np.random.default_rng(1)
+    for filt in (ErrorFilter.first_order([3.0, 5.0], 2),
+                 ErrorFilter.transfer_functions([[1.0, 3.0], [1.0, 2.0]],
+                                                [[1.0, 8.0, 12.0], [1.0, 7.0, 10.0]])):
+        q, qd, q_d, qd_d, qdd_d = rng.normal(size=(5, 2))
+        x_f = rng.normal(size=filt.order)
+        sig, dx_f = np.empty((5, 2)), np.empty(filt.order)
+        laws.filter_signals_jit(q, qd, q_d, qd_d, qdd_d, x_f, filt.c, filt.A_f, filt.B_f,
+                                filt.C_f, sig, dx_f)
+        e, ed = q_d - q, qd_d - qd
+        qr_d, qr_dd = filt.reference(q_d, qd_d, qdd_d, e, ed, x_f)
+        np.testing.assert_allclose(sig, [e, ed, filt.composite_error(e, ed, x_f), qr_d, qr_dd],
+                                   rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(dx_f, filt.state_derivative(e, x_f), rtol=1e-13, atol=1e-13)
+
+
+def test_spd_solve():
+    rng = np.random.default_rng(2)
+    for n in (1, 2, 3, 7):
+        M = rng.normal(size=(n, n))
+        D = M @ M.T + 0.1 * np.eye(n)
+        b, out = rng.normal(size=n), np.empty(n)
+        assert laws.spd_solve_jit(D, b, np.empty((n, n)), out)
+        np.testing.assert_allclose(D @ out, b, rtol=1e-10, atol=1e-10)
+    assert not laws.spd_solve_jit(np.diag([1.0, -1.0]), np.ones(2), np.empty((2, 2)), np.empty(2))
+
+
+def test_engine_selection():
+    res = adaptarm.simulate(PAPER)
+    assert res.solver["engine"] == "compiled"
+    scipy = copy.deepcopy(PAPER)
+    scipy["simulation"]["engine"] = "scipy"
+    assert "engine" not in adaptarm.simulate(scipy).solver
+    ct = copy.deepcopy(PAPER)
+    ct["controller"] = dict(law="computed-torque", Kp=100.0, Kv=20.0)
+    assert "engine" not in adaptarm.simulate(ct).solver  # falls back: no compiled kernel
+    ct["simulation"]["engine"] = "compiled"
+    with pytest.raises(ScenarioError, match="simulation.engine"):
+        adaptarm.simulate(ct)
+    with pytest.raises(ScenarioError, match="simulation.engine"):
+        load_scenario(dict(PAPER, simulation=dict(mode="sampled", engine="fast")))
+    o = build(load_scenario(PAPER))
+    scn = load_scenario(PAPER).to_dict()
+    assert unsupported_reason(o.plant, o.controller, scn) is None
+    # keys the compiled loop does not know (a fault, a robust term) send runs to the SciPy path
+    assert "faults" in unsupported_reason(o.plant, o.controller, dict(scn, faults={"noise": 0.01}))
+    assert unsupported_reason(o.plant, o.controller, dict(scn, faults={"noise": 0.0})) is None
+    scn["controller"]["robust"] = {"kind": "sigma", "sigma": 0.1}
+    assert "robust" in unsupported_reason(o.plant, o.controller, scn)
+    scn["controller"]["robust"] = {"kind": "none"}
+    assert unsupported_reason(o.plant, o.controller, scn) is None
+
+
+def test_batch_rows_equal_single_runs():
+    """A batch gives, bit for bit, the metrics of each run simulated alone (serial or
+    threaded), and failed runs are reported, not raised."""
+    rng = np.random.default_rng(4)
+    scns = []
+    for _ in range(6):
+        s = copy.deepcopy(PAPER)
+        s["simulation"]["duration"] = 0.5
+        s["plant"]["input_scaling"] = rng.uniform(0.3, 1.5, 2).tolist()
+        s["controller"]["gamma"] = float(rng.uniform(0.1, 2.0))
+        scns.append(s)
+    bad = copy.deepcopy(scns[0])
+    bad["controller"]["K"] = [-1.0, 1.0]
+    scns.append(bad)
+    rows = run_batch(scns)
+    assert rows == run_batch(scns, parallel=False)
+    for s, row in zip(scns[:6], rows):
+        assert row == dict(flatten_metrics(adaptarm.simulate(s).metrics()), status="ok",
+                           engine="compiled")
+    assert rows[-1]["status"].startswith("error: controller") and "K" in rows[-1]["status"]
+
+
+def test_second_process_loads_compiled_code_from_disk_cache():
+    """Compilation is cached on disk: a fresh process finds every loop kernel in the cache."""
+    adaptarm.simulate(PAPER)  # make sure the cache is filled
+    code = (
+        "import adaptarm; from adaptarm.compiled import _loop;"
+        f"adaptarm.simulate({PAPER!r});"
+        "print(sum(_loop.simulate_run.stats.cache_misses.values()),"
+        " sum(_loop.simulate_run.stats.cache_hits.values()))"
+    )
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         check=True).stdout.split()
+    assert out == ["0", "1"], out
