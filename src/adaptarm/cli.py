@@ -14,7 +14,7 @@ import sys
 from .errors import AdaptarmError
 
 #: subcommand modules under adaptarm.commands, in help order
-COMMANDS = ["paper", "run"]
+COMMANDS = ["paper", "run", "sweep"]
 
 
 class _Parser(argparse.ArgumentParser):

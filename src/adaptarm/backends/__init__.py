@@ -1,0 +1,132 @@
+"""Where the chunks of a sweep run: processes on this machine, or a Dask cluster.
+
+A backend is a context manager with ``map_unordered(fn, payloads)``, which yields
+``fn(payload)`` for every payload as each finishes (in any order). ``fn`` must be an importable
+top-level function (it is pickled by reference) and its results must not depend on where it
+ran, so every backend gives the same table.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing
+import os
+from typing import Any, Callable, Iterable, Iterator
+
+from ..errors import AdaptarmError
+
+
+class BackendError(AdaptarmError):
+    """A backend cannot be started or reached."""
+
+
+class LocalBackend:
+    """Worker processes on this machine (``spawn`` start: no state inherited from the caller).
+
+    Parameters
+    ----------
+    workers : int, optional
+        Number of processes (default: the number of CPUs). ``workers=1`` runs in the calling
+        process, without starting any.
+    """
+
+    name = "local"
+
+    def __init__(self, workers: int | None = None):
+        workers = (os.cpu_count() or 1) if workers is None else int(workers)
+        if workers < 1:
+            raise BackendError(f"--workers must be at least 1, got {workers}")
+        self.workers = workers
+        self._pool: cf.ProcessPoolExecutor | None = None
+
+    def __enter__(self):
+        if self.workers > 1:
+            self._pool = cf.ProcessPoolExecutor(
+                max_workers=self.workers, mp_context=multiprocessing.get_context("spawn")
+            )
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if self._pool is not None:
+            # on an interruption do not wait for queued chunks; finished ones are kept
+            self._pool.shutdown(wait=exc_type is None, cancel_futures=exc_type is not None)
+            self._pool = None
+        return False
+
+    def map_unordered(self, fn: Callable[[Any], Any], payloads: Iterable[Any]) -> Iterator[Any]:
+        if self._pool is None:
+            for p in payloads:
+                yield fn(p)
+            return
+        futures = [self._pool.submit(fn, p) for p in payloads]
+        try:
+            for fut in cf.as_completed(futures):
+                yield fut.result()
+        finally:
+            for fut in futures:
+                fut.cancel()
+
+
+class DaskBackend:
+    """An existing dask.distributed cluster.
+
+    Parameters
+    ----------
+    scheduler : str or distributed.Client
+        Scheduler address (``tcp://HOST:PORT``) or a connected client.
+    timeout : float
+        Seconds to wait for the scheduler.
+    """
+
+    name = "dask"
+
+    def __init__(self, scheduler, *, timeout: float = 10.0):
+        if not scheduler:
+            raise BackendError("--backend dask needs --scheduler tcp://HOST:PORT")
+        self.scheduler = scheduler
+        self.timeout = timeout
+        self.client = None
+        self._own = False
+
+    def __enter__(self):
+        from distributed import Client
+
+        if isinstance(self.scheduler, Client):
+            self.client = self.scheduler
+        else:
+            try:
+                self.client = Client(self.scheduler, timeout=self.timeout)
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise BackendError(
+                    f"--scheduler {self.scheduler}: cannot connect to the Dask scheduler ({exc})"
+                ) from None
+            self._own = True
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if self._own and self.client is not None:
+            self.client.close()
+        self.client = None
+        return False
+
+    def map_unordered(self, fn, payloads):
+        from distributed import as_completed
+
+        futures = self.client.map(fn, list(payloads), pure=False)
+        try:
+            for fut in as_completed(futures):
+                yield fut.result()
+        finally:
+            self.client.cancel(futures)
+
+
+def make_backend(name: str, *, workers: int | None = None, scheduler=None, timeout: float = 10.0):
+    """``local`` or ``dask`` backend by name."""
+    if name == "local":
+        return LocalBackend(workers)
+    if name == "dask":
+        return DaskBackend(scheduler, timeout=timeout)
+    raise BackendError(f"--backend must be 'local' or 'dask', got {name!r}")
+
+
+__all__ = ["LocalBackend", "DaskBackend", "BackendError", "make_backend"]

@@ -1,0 +1,43 @@
+"""``adaptarm sweep SWEEP.toml --out DIR``: many runs of a base scenario with numbers drawn from
+distributions or grids; one row per run in DIR/runs.parquet, summary.json and figures."""
+
+from __future__ import annotations
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("sweep", help="Monte Carlo / grid study over scenario numbers",
+                       description=__doc__)
+    p.add_argument("sweep", help="sweep TOML file")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--backend", choices=("local", "dask"), default="local",
+                   help="local processes (default) or an existing Dask cluster")
+    p.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default: number of CPUs)")
+    p.add_argument("--scheduler", default=None, help="Dask scheduler address tcp://HOST:PORT")
+    p.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
+                   help="seconds to wait for the Dask scheduler (default 10)")
+    p.add_argument("--resume", action="store_true", help="run only the chunks not yet written")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    import sys
+
+    from adaptarm.backends import make_backend
+    from adaptarm.sweep import load_sweep, run_sweep
+
+    spec = load_sweep(args.sweep)
+    backend = make_backend(args.backend, workers=args.workers, scheduler=args.scheduler,
+                           timeout=args.connect_timeout)
+    try:
+        res = run_sweep(spec, args.out, backend=backend, resume=args.resume,
+                        progress=not args.no_progress, plots=not args.no_plots)
+    except KeyboardInterrupt:
+        print(f"adaptarm: sweep interrupted; finished chunks are kept in {args.out}/chunks, "
+              f"rerun with --resume to finish", file=sys.stderr)
+        raise
+    print(f"adaptarm: wrote {res.out} ({res.runs} runs: {res.ran} run now, {res.reused} "
+          f"resumed, {res.failed} failed)")
+    return 0

@@ -1,0 +1,517 @@
+"""Monte Carlo and grid studies: a base scenario, distributions or grids over numeric keys,
+N runs, one row per run in ``runs.parquet``.
+
+A sweep file::
+
+    base = "paper.toml"                    # relative to this file; or an inline [scenario] table
+    runs = 10000
+    seed = 0
+    [vary]
+    "plant.input_scaling" = { uniform = [0.3, 1.5] }                    # each element drawn
+    "controller.initial_parameters" = { scale_uniform = [0.5, 1.5] }   # times the base value
+    "controller.gamma" = { loguniform = [0.1, 10.0] }
+    "controller.K" = { grid = [[10.0, 10.0], [20.0, 20.0]] }           # cycled through
+
+Distributions: ``uniform``, ``loguniform``, ``normal = [mean, std]``, ``scale_uniform``,
+``scale_loguniform`` (times the base value), ``grid`` (run i takes entry i mod len) and
+``choice`` (one entry drawn). A drawn value has the shape of the base value (a scalar for a
+scalar, one draw per element of a list).
+
+Reproducibility: run i draws its inputs from ``numpy.random.default_rng(SeedSequence(seed,
+spawn_key=(i,)))``, keys in file order, so the table depends on (file, seed) only, never on the
+number or kind of workers. Runs are grouped in fixed chunks of ``chunk_size`` (default 100);
+each finished chunk is written atomically to ``DIR/chunks/`` and ``--resume`` runs only the
+chunks that are missing.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from .errors import AdaptarmError, ScenarioError
+from .scenario import Section, load_scenario, number, read_toml, string
+
+DISTRIBUTIONS = ("uniform", "loguniform", "normal", "scale_uniform", "scale_loguniform", "grid",
+                 "choice")
+STATE_FILE = "sweep.json"
+CHUNK_DIR = "chunks"
+TABLE = "runs.parquet"
+
+
+class SweepError(AdaptarmError):
+    """A sweep cannot run or resume (output folder state, interrupted worker, ...)."""
+
+
+# --------------------------------------------------------------------------------- the spec
+@dataclass(frozen=True)
+class Vary:
+    """One varied key: dotted path into the scenario, distribution name and its arguments."""
+
+    key: str
+    dist: str
+    args: Any
+    shape: tuple[int, ...]
+
+    def columns(self) -> list[str]:
+        if not self.shape:
+            return [self.key]
+        return [self.key + "_" + "_".join(str(i + 1) for i in idx) for idx in np.ndindex(*self.shape)]
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A validated sweep: the base scenario (all defaults filled), runs, seed, varied keys."""
+
+    base: dict[str, Any]
+    runs: int
+    seed: int
+    vary: tuple[Vary, ...]
+    chunk_size: int = 100
+    seed_key: str | None = None
+    worst: int = 3
+    source: str | None = None
+    extra: dict = field(default_factory=dict, compare=False)
+
+    @property
+    def input_columns(self) -> list[str]:
+        return [c for v in self.vary for c in v.columns()]
+
+    def fingerprint(self) -> str:
+        """Hash of everything that determines the table (not chunk layout or workers)."""
+        data = dict(base=self.base, runs=self.runs, seed=self.seed, chunk_size=self.chunk_size,
+                    seed_key=self.seed_key,
+                    vary=[[v.key, v.dist, v.args, list(v.shape)] for v in self.vary])
+        return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
+
+    def chunks(self) -> list[tuple[int, int]]:
+        return [(a, min(a + self.chunk_size, self.runs)) for a in range(0, self.runs, self.chunk_size)]
+
+
+def _get(d: Mapping, path: list[str]):
+    for k in path:
+        if not isinstance(d, Mapping) or k not in d:
+            return KeyError
+        d = d[k]
+    return d
+
+
+def _set(d: dict, path: list[str], value) -> None:
+    for k in path[:-1]:
+        d = d.setdefault(k, {})
+    d[path[-1]] = value
+
+
+def _numeric_shape(path: str, value) -> tuple[int, ...]:
+    arr = np.asarray(value, dtype=object)
+    if arr.dtype == object and arr.size and not all(
+        isinstance(x, (int, float)) and not isinstance(x, bool) for x in arr.reshape(-1)
+    ):
+        raise ScenarioError(f"{path}: the base value {value!r} is not numeric")
+    return tuple(arr.shape)
+
+
+def _validate_vary(path: str, key: str, spec, base: dict) -> Vary:
+    if not isinstance(spec, Mapping) or len(spec) != 1:
+        raise ScenarioError(
+            f"{path}: must be a table with one distribution ({', '.join(DISTRIBUTIONS)})"
+        )
+    (dist, args), = spec.items()
+    kpath = f"{path}.{dist}"
+    if dist not in DISTRIBUTIONS:
+        import difflib
+
+        hint = difflib.get_close_matches(str(dist), DISTRIBUTIONS, n=1)
+        extra = f" (did you mean {hint[0]!r}?)" if hint else ""
+        raise ScenarioError(f"{kpath}: unknown distribution{extra}")
+    base_val = _get(base, key.split("."))
+    if base_val is KeyError:
+        raise ScenarioError(f"{path}: the base scenario has no key {key!r}")
+    if dist in ("grid", "choice"):
+        if not isinstance(args, list) or not args:
+            raise ScenarioError(f"{kpath}: must be a non-empty list of values")
+        shapes = {_numeric_shape(f"{kpath}[{i}]", a) for i, a in enumerate(args)}
+        if len(shapes) != 1:
+            raise ScenarioError(f"{kpath}: all entries must have the same shape")
+        return Vary(key, dist, args, shapes.pop())
+    if base_val is None:
+        raise ScenarioError(f"{path}: the base scenario gives {key} no value to take a shape from")
+    shape = _numeric_shape(path, base_val)
+    if not (isinstance(args, list) and len(args) == 2):
+        raise ScenarioError(f"{kpath}: must be a list of two numbers")
+    lo, hi = (number()(f"{kpath}[{i}]", a) for i, a in enumerate(args))
+    if dist == "normal":
+        if hi < 0:
+            raise ScenarioError(f"{kpath}[1]: the standard deviation must not be negative")
+    elif lo > hi:
+        raise ScenarioError(f"{kpath}: lower bound {lo} exceeds upper bound {hi}")
+    if dist in ("loguniform", "scale_loguniform") and lo <= 0:
+        raise ScenarioError(f"{kpath}[0]: must be positive for a log-uniform distribution")
+    return Vary(key, dist, [lo, hi], shape)
+
+
+def load_sweep(path_or_dict, *, source: str | None = None) -> SweepSpec:
+    """Read and validate a sweep (TOML path or dict); ScenarioError names the key at fault."""
+    if isinstance(path_or_dict, (str, os.PathLike)):
+        source = os.fspath(path_or_dict)
+        raw = read_toml(path_or_dict)
+    else:
+        raw = dict(path_or_dict)
+    sec = Section(raw, "sweep")
+    if sec.has("base") and sec.has("scenario"):
+        raise ScenarioError("sweep: give either base or [scenario], not both")
+    if sec.has("scenario"):
+        base_raw = sec.take("scenario", lambda p, v: v)
+        if not isinstance(base_raw, Mapping):
+            raise ScenarioError("sweep.scenario: must be a table")
+        base_src = None
+    else:
+        base_file = sec.take("base", string)
+        folder = Path(source).parent if source else Path.cwd()
+        base_src = str((folder / base_file))
+        base_raw = read_toml(base_src)
+    try:
+        base = load_scenario(base_raw).to_dict()
+    except ScenarioError as exc:
+        raise ScenarioError(f"sweep base scenario: {exc}") from None
+    runs = sec.take("runs", number(positive=True, integer=True))
+    seed = sec.take("seed", number(nonneg=True, integer=True), default=0)
+    chunk = sec.take("chunk_size", number(positive=True, integer=True), default=100)
+    worst = sec.take("worst", number(nonneg=True, integer=True), default=3)
+    seed_key = sec.take("seed_key", string, default=None)
+    vary_raw = sec.take("vary", lambda p, v: v, default={})
+    if not isinstance(vary_raw, Mapping):
+        raise ScenarioError("sweep.vary: must be a table of key = {distribution = ...}")
+    sec.finish()
+    vary = tuple(_validate_vary(f'sweep.vary."{k}"', k, v, base) for k, v in vary_raw.items())
+    if seed_key is not None and _get(base, seed_key.split(".")) is KeyError:
+        raise ScenarioError(f"sweep.seed_key: the base scenario has no key {seed_key!r}")
+    spec = SweepSpec(base=base, runs=runs, seed=seed, vary=vary, chunk_size=chunk,
+                     seed_key=seed_key, worst=worst, source=source,
+                     extra={"base_file": base_src})
+    # every varied key must give a valid scenario: check the first run now, not 10,000 later
+    load_scenario(run_scenario(spec, *draw_inputs(spec, 0)))
+    return spec
+
+
+# ------------------------------------------------------------------------------ the draws
+def run_rng(seed: int, run: int) -> np.random.Generator:
+    """Run ``run``'s generator: SeedSequence(seed) spawned at index ``run`` (worker-free)."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(run,)))
+
+
+def draw_inputs(spec: SweepSpec, run: int) -> tuple[int, dict[str, Any]]:
+    """(run seed, {key: value}) of run ``run``: values are floats or nested lists of floats."""
+    ss = np.random.SeedSequence(spec.seed, spawn_key=(run,))
+    rng = np.random.default_rng(ss)
+    run_seed = int(ss.generate_state(1, np.uint32)[0])
+    out: dict[str, Any] = {}
+    for v in spec.vary:
+        if v.dist == "grid":
+            val = np.asarray(v.args[run % len(v.args)], dtype=float)
+        elif v.dist == "choice":
+            val = np.asarray(v.args[int(rng.integers(len(v.args)))], dtype=float)
+        else:
+            lo, hi = v.args
+            if v.dist in ("uniform", "scale_uniform"):
+                val = rng.uniform(lo, hi, size=v.shape)
+            elif v.dist in ("loguniform", "scale_loguniform"):
+                val = np.exp(rng.uniform(math.log(lo), math.log(hi), size=v.shape))
+            else:
+                val = rng.normal(lo, hi, size=v.shape)
+            if v.dist.startswith("scale_"):
+                val = np.asarray(_get(spec.base, v.key.split(".")), dtype=float) * val
+        out[v.key] = val.tolist() if val.ndim else float(val)
+    return run_seed, out
+
+
+def run_scenario(spec: SweepSpec, run_seed: int, inputs: Mapping[str, Any]) -> dict[str, Any]:
+    """The scenario dict of one run: the base with the run's inputs (and seed) put in."""
+    scn = copy.deepcopy(spec.base)
+    for key, val in inputs.items():
+        _set(scn, key.split("."), val)
+    if spec.seed_key:
+        _set(scn, spec.seed_key.split("."), run_seed)
+    return scn
+
+
+# ------------------------------------------------------------------------------ the chunks
+def run_chunk(payload: dict[str, Any]) -> dict[str, Any]:
+    """Worker entry point: simulate one chunk, return its columns (plain lists).
+
+    ``payload`` holds ``base``, ``seed_key``, ``start``, ``stop``, ``seeds``, ``inputs`` (one
+    dict per run), ``input_columns``, ``vary`` shapes, ``n`` and ``p``.
+    """
+    from .compiled.batch import metric_columns, run_batch
+
+    spec = SweepSpec(base=payload["base"], runs=0, seed=0, vary=(), seed_key=payload["seed_key"])
+    scenarios = [run_scenario(spec, s, inp) for s, inp in zip(payload["seeds"], payload["inputs"])]
+    rows = run_batch(scenarios, parallel=False)
+    runs = list(range(payload["start"], payload["stop"]))
+    cols: dict[str, list] = {"run": runs, "seed": list(payload["seeds"])}
+    for name in payload["input_columns"]:
+        cols[name] = []
+    for inp in payload["inputs"]:
+        for key, shape in payload["vary"]:
+            vals = np.asarray(inp[key], dtype=float).reshape(-1).tolist()
+            names = Vary(key, "", None, tuple(shape)).columns()
+            for name, x in zip(names, vals):
+                cols[name].append(x)
+    mcols = metric_columns(payload["n"], payload["p"])
+    for name in mcols:
+        cols[name] = [row.get(name, math.nan) for row in rows]
+    cols["controller"] = [row.get("controller", payload["law"]) for row in rows]
+    cols["status"] = [row["status"] for row in rows]
+    cols["engine"] = [row["engine"] for row in rows]
+    return {"start": payload["start"], "stop": payload["stop"], "columns": cols}
+
+
+def _schema(spec: SweepSpec, n: int, p: int):
+    import pyarrow as pa
+
+    from .compiled.batch import metric_columns
+
+    fields = [pa.field("run", pa.int64()), pa.field("seed", pa.int64())]
+    fields += [pa.field(c, pa.float64()) for c in spec.input_columns]
+    fields += [pa.field(c, pa.float64()) for c in metric_columns(n, p)]
+    fields += [pa.field(c, pa.string()) for c in ("controller", "status", "engine")]
+    return pa.schema(fields)
+
+
+def _chunk_path(out: Path, a: int, b: int) -> Path:
+    return out / CHUNK_DIR / f"runs-{a:07d}-{b:07d}.parquet"
+
+
+def _write_parquet_atomic(table, path: Path) -> None:
+    import pyarrow.parquet as pq
+
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    pq.write_table(table, tmp)
+    os.replace(tmp, path)
+
+
+@dataclass
+class SweepOutcome:
+    """What :func:`run_sweep` did."""
+
+    out: Path
+    runs: int
+    ran: int
+    reused: int
+    failed: int
+
+
+def _prepare_out(spec: SweepSpec, out: Path, resume: bool) -> set[tuple[int, int]]:
+    state = out / STATE_FILE
+    fp = spec.fingerprint()
+    if state.exists():
+        if not resume:
+            raise SweepError(
+                f"--out {out}: holds a sweep already; pass --resume to finish it or choose "
+                f"another folder"
+            )
+        try:
+            old = json.loads(state.read_text())
+        except (OSError, ValueError):
+            raise SweepError(f"--out {out}: {STATE_FILE} is unreadable; cannot resume") from None
+        if old.get("fingerprint") != fp:
+            raise SweepError(
+                f"--out {out}: was made by a different sweep (file, base scenario or seed "
+                f"changed); cannot resume it"
+            )
+    elif out.exists() and any(out.iterdir()) and not resume:
+        raise SweepError(f"--out {out}: exists and is not empty")
+    (out / CHUNK_DIR).mkdir(parents=True, exist_ok=True)
+    from .io import write_json
+
+    write_json(state, {"fingerprint": fp, "runs": spec.runs, "seed": spec.seed,
+                       "chunk_size": spec.chunk_size, "source": spec.source,
+                       "base": spec.base})
+    return {(a, b) for a, b in spec.chunks() if _chunk_path(out, a, b).exists()}
+
+
+def run_sweep(spec: SweepSpec, out, *, backend=None, resume: bool = False,
+              progress: bool = True, plots: bool = True) -> SweepOutcome:
+    """Run (or finish) a sweep into folder ``out``.
+
+    Writes ``chunks/runs-START-STOP.parquet`` as chunks finish, then ``runs.parquet`` (all
+    runs, ordered by run), ``summary.json`` and, with ``plots``, figures under ``plots/``.
+    An interruption keeps the chunks written so far; ``resume=True`` runs only missing chunks.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    from tqdm import tqdm
+
+    from .backends import LocalBackend
+
+    out = Path(out)
+    backend = backend if backend is not None else LocalBackend()
+    done = _prepare_out(spec, out, resume)
+    model = load_scenario(spec.base).model()
+    n, p = model.dof, model.n_parameters
+    schema = _schema(spec, n, p)
+    todo = [(a, b) for a, b in spec.chunks() if (a, b) not in done]
+    reused = sum(b - a for a, b in done)
+
+    def payloads():
+        for a, b in todo:
+            draws = [draw_inputs(spec, i) for i in range(a, b)]
+            yield dict(base=spec.base, seed_key=spec.seed_key, start=a, stop=b,
+                       seeds=[d[0] for d in draws], inputs=[d[1] for d in draws],
+                       input_columns=spec.input_columns,
+                       vary=[(v.key, list(v.shape)) for v in spec.vary], n=n, p=p,
+                       law=spec.base["controller"]["law"])
+
+    bar = tqdm(total=spec.runs, initial=reused, unit="run", desc="sweep", file=sys.stderr,
+               disable=not progress, dynamic_ncols=True, smoothing=0.05)
+    ran = 0
+    try:
+        with backend:
+            for res in backend.map_unordered(run_chunk, list(payloads())):
+                table = pa.Table.from_pydict(res["columns"], schema=schema)
+                _write_parquet_atomic(table, _chunk_path(out, res["start"], res["stop"]))
+                ran += res["stop"] - res["start"]
+                bar.update(res["stop"] - res["start"])
+    finally:
+        bar.close()
+    tables = [pq.read_table(_chunk_path(out, a, b), schema=schema) for a, b in spec.chunks()]
+    table = pa.concat_tables(tables)
+    _write_parquet_atomic(table, out / TABLE)
+    summary = summarize(table, spec)
+    from .io import write_json
+
+    write_json(out / "summary.json", summary)
+    if plots:
+        sweep_figures(table, spec, out / "plots", summary)
+    return SweepOutcome(out=out, runs=spec.runs, ran=ran, reused=reused,
+                        failed=summary["failed"])
+
+
+# --------------------------------------------------------------------------- summary, plots
+def _final_error_norm(table) -> np.ndarray:
+    cols = [c for c in table.column_names if c.startswith("final_error_")]
+    F = np.column_stack([table[c].to_numpy(zero_copy_only=False) for c in cols])
+    return np.sqrt((F**2).sum(axis=1))
+
+
+def summarize(table, spec: SweepSpec) -> dict[str, Any]:
+    """Counts, per-column statistics (mean, std, min, 5/50/95 % quantiles, max) over the
+    successful runs, and the worst runs by the norm of the final error."""
+    from .analysis.metrics import _clean
+    from .compiled.batch import metric_columns
+
+    status = table["status"].to_pylist()
+    ok = np.array([s == "ok" for s in status])
+    stats = {}
+    numeric = spec.input_columns + [c for c in table.column_names
+                                    if c in set(metric_columns(*_dims(table)))]
+    for c in numeric:
+        x = table[c].to_numpy(zero_copy_only=False)[ok]
+        x = x[np.isfinite(x)]
+        if x.size == 0:
+            stats[c] = None
+            continue
+        q = np.quantile(x, [0.05, 0.5, 0.95])
+        stats[c] = dict(mean=x.mean(), std=x.std(), min=x.min(), p05=q[0], p50=q[1], p95=q[2],
+                        max=x.max())
+    fe = _final_error_norm(table)
+    good = ok & np.isfinite(fe)
+    order = [i for i in np.argsort(-np.where(good, fe, 0.0), kind="stable") if good[i]]
+    worst = [int(table["run"][int(i)].as_py()) for i in order[: spec.worst]]
+    failures = [(int(r), s) for r, s in zip(table["run"].to_pylist(), status) if s != "ok"]
+    return _clean({
+        "runs": int(table.num_rows), "ok": int(ok.sum()), "failed": int((~ok).sum()),
+        "seed": spec.seed, "inputs": spec.input_columns, "statistics": stats,
+        "worst_runs_by_final_error": worst, "first_failures": failures[:10],
+    })
+
+
+def _dims(table) -> tuple[int, int]:
+    n = sum(1 for c in table.column_names if c.startswith("final_error_"))
+    p = sum(1 for c in table.column_names if c.startswith("final_parameters_"))
+    return n, p
+
+
+def sweep_figures(table, spec: SweepSpec, folder: Path, summary: dict) -> list[Path]:
+    """final_error_vs_inputs.png, distributions.png and worst_runs.png (the worst runs re-run
+    with every signal kept)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    import adaptarm
+
+    folder.mkdir(parents=True, exist_ok=True)
+    n, _ = _dims(table)
+    ok = np.array([s == "ok" for s in table["status"].to_pylist()])
+    col = lambda c: table[c].to_numpy(zero_copy_only=False)[ok]  # noqa: E731
+    paths = []
+    inputs = spec.input_columns
+    if inputs:
+        fig, axes = plt.subplots(len(inputs), n, figsize=(4.0 * n, 2.6 * len(inputs)),
+                                 squeeze=False)
+        for r, c in enumerate(inputs):
+            for i in range(n):
+                ax = axes[r, i]
+                ax.scatter(col(c), col(f"final_error_{i + 1}"), s=3, alpha=0.4)
+                ax.set_yscale("log")
+                ax.set_xlabel(c)
+                ax.set_ylabel(f"|e_{i + 1}(T)| (rad)")
+        fig.suptitle("final tracking error against each varied input")
+        fig.tight_layout()
+        paths.append(folder / "final_error_vs_inputs.png")
+        fig.savefig(paths[-1], dpi=90)
+        plt.close(fig)
+    names = ([f"rms_error_{i + 1}" for i in range(n)] + [f"final_error_{i + 1}" for i in range(n)]
+             + [f"max_abs_torque_{i + 1}" for i in range(n)] + ["parameter_error_to_scaled_true"])
+    fig, axes = plt.subplots(4, n, figsize=(4.0 * n, 9.0), squeeze=False)
+    for k, name in enumerate(names):
+        ax = axes.flat[k]
+        x = col(name)
+        x = x[np.isfinite(x)]
+        if x.size:
+            ax.hist(x, bins=50)
+        ax.set_xlabel(name)
+    for ax in list(axes.flat)[len(names):]:
+        ax.set_visible(False)
+    fig.suptitle(f"distributions over {int(ok.sum())} runs")
+    fig.tight_layout()
+    paths.append(folder / "distributions.png")
+    fig.savefig(paths[-1], dpi=90)
+    plt.close(fig)
+    worst = summary.get("worst_runs_by_final_error") or []
+    if worst:
+        fig, axes = plt.subplots(2, n, figsize=(4.5 * n, 6.0), squeeze=False)
+        for run in worst:
+            seed, inputs_ = draw_inputs(spec, run)
+            try:
+                res = adaptarm.simulate(run_scenario(spec, seed, inputs_))
+            except AdaptarmError:
+                continue
+            for i in range(n):
+                axes[0, i].plot(res.t, res.e[:, i], label=f"run {run}")
+                axes[1, i].plot(res.t, res.tau[:, i], label=f"run {run}")
+                axes[0, i].set_ylabel(f"e_{i + 1} (rad)")
+                axes[1, i].set_ylabel(f"tau_{i + 1} (N m)")
+                axes[1, i].set_xlabel("t (s)")
+        axes[0, 0].legend(fontsize=8)
+        fig.suptitle("worst runs by final error")
+        fig.tight_layout()
+        paths.append(folder / "worst_runs.png")
+        fig.savefig(paths[-1], dpi=90)
+        plt.close(fig)
+    return paths
+
+
+__all__ = ["SweepSpec", "load_sweep", "draw_inputs", "run_scenario", "run_chunk", "run_sweep",
+           "summarize", "SweepError"]

@@ -1,0 +1,185 @@
+"""Sweeps: reproducible draws, identical tables whatever the workers or backend, resume after
+an interruption, one-line errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from adaptarm import cli
+from adaptarm.backends import DaskBackend, LocalBackend
+from adaptarm.errors import ScenarioError
+from adaptarm.sweep import SweepError, draw_inputs, load_sweep, run_sweep
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "sweep"
+
+
+def _identical(a, b) -> bool:
+    """Same schema and the same bits in every cell (NaN included)."""
+    if a.schema != b.schema or a.num_rows != b.num_rows:
+        return False
+    for name in a.column_names:
+        x = a[name].to_numpy(zero_copy_only=False)
+        y = b[name].to_numpy(zero_copy_only=False)
+        if x.dtype.kind == "f":
+            if not np.array_equal(x.view(np.int64), y.view(np.int64)):
+                return False
+        elif x.tolist() != y.tolist():
+            return False
+    return True
+
+
+def _spec_dict(runs=40, duration=0.4, chunk_size=10, **vary):
+    base = {
+        "plant": {"input_scaling": [0.6, 0.6]},
+        "controller": {"K": [20.0, 20.0], "Ki": [5.0, 5.0], "gamma": 0.5,
+                       "initial_parameters": [2.0, 1.0, 0.5, 3.0, 1.6, 1.0, 0.5, 1.6]},
+        "trajectory": {"qf": [1.0, 2.0], "tf": 1.0},
+        "simulation": {"mode": "sampled", "duration": duration, "substeps": 1},
+    }
+    vary = vary or {
+        "plant.input_scaling": {"uniform": [0.3, 1.5]},
+        "controller.initial_parameters": {"scale_uniform": [0.5, 1.5]},
+        "controller.gamma": {"loguniform": [0.1, 10.0]},
+        "controller.K": {"grid": [[10.0, 10.0], [20.0, 20.0]]},
+    }
+    return {"scenario": base, "runs": runs, "seed": 7, "chunk_size": chunk_size, "vary": vary}
+
+
+def test_draws_follow_their_distributions_and_depend_only_on_run_index():
+    spec = load_sweep(_spec_dict(runs=2000))
+    draws = [draw_inputs(spec, i)[1] for i in range(2000)]
+    A = np.array([d["plant.input_scaling"] for d in draws])
+    assert A.shape == (2000, 2) and A.min() >= 0.3 and A.max() < 1.5
+    assert abs(A.mean() - 0.9) < 0.02  # uniform mean, 2000 x 2 draws: std of mean 0.0055
+    g = np.log([d["controller.gamma"] for d in draws])
+    assert abs(g.mean() - 0.5 * (np.log(0.1) + np.log(10.0))) < 0.1
+    ratio = np.array([d["controller.initial_parameters"] for d in draws]) / np.array(
+        spec.base["controller"]["initial_parameters"])
+    assert ratio.min() >= 0.5 and ratio.max() < 1.5
+    assert [d["controller.K"] for d in draws[:4]] == [[10.0, 10.0], [20.0, 20.0]] * 2
+    # run i's inputs come from its own stream: the same whatever else is drawn
+    spec2 = load_sweep(_spec_dict(runs=5))
+    assert draw_inputs(spec2, 3) == draw_inputs(spec, 3)
+    assert draw_inputs(spec, 3) != draw_inputs(spec, 4)
+
+
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        ({"runz": 3}, r"sweep.runz: unknown key \(did you mean 'runs'\?\)"),
+        ({"vary": {"plant.input_scaling": {"uniformm": [0, 1]}}}, "did you mean 'uniform'"),
+        ({"vary": {"plant.gain": {"uniform": [0, 1]}}}, "no key 'plant.gain'"),
+        ({"vary": {"controller.gamma": {"loguniform": [0.0, 1.0]}}}, "must be positive"),
+        ({"vary": {"controller.gamma": {"uniform": [2.0, 1.0]}}}, "exceeds upper bound"),
+        ({"vary": {"controller.K": {"grid": [[1.0, 1.0], [2.0]]}}}, "same shape"),
+        ({"vary": {"controller.gamma": {"uniform": [-2.0, -1.0]}}}, "controller: Gamma"),
+        ({"runs": 0}, "sweep.runs: must be positive"),
+    ],
+)
+def test_bad_sweep_files_give_one_line_errors(change, match):
+    with pytest.raises(ScenarioError, match=match) as info:
+        load_sweep({**_spec_dict(), **change})
+    assert "\n" not in str(info.value)
+
+
+def test_same_table_whatever_the_workers_and_resume(tmp_path):
+    """1 worker and 2 worker processes write identical tables; --resume after a lost chunk
+    reruns only that chunk and gives the same table again; failed runs are rows, not crashes."""
+    d = _spec_dict(runs=40)
+    d["vary"]["controller.K"] = {"grid": [[10.0, 10.0], [20.0, 20.0], [-1.0, 5.0], [15.0, 15.0]]}
+    spec = load_sweep(d)
+    r1 = run_sweep(spec, tmp_path / "w1", backend=LocalBackend(1), progress=False, plots=False)
+    r2 = run_sweep(spec, tmp_path / "w2", backend=LocalBackend(2), progress=False)
+    t1 = pq.read_table(tmp_path / "w1" / "runs.parquet")
+    t2 = pq.read_table(tmp_path / "w2" / "runs.parquet")
+    assert _identical(t1, t2)
+    assert t1.num_rows == 40 and t1["run"].to_pylist() == list(range(40))
+    status = t1["status"].to_pylist()
+    assert r1.failed == r2.failed == 10
+    assert all(s.startswith("error: controller") for s in status[2::4])
+    assert np.isnan(t1["rms_error_1"].to_numpy()[2::4]).all()
+    assert set(t1["engine"].to_pylist()[:2]) == {"compiled"}
+    summary = json.loads((tmp_path / "w2" / "summary.json").read_text())
+    assert summary["ok"] == 30 and summary["failed"] == 10
+    assert {p.name for p in (tmp_path / "w2" / "plots").iterdir()} == {
+        "final_error_vs_inputs.png", "distributions.png", "worst_runs.png"}
+
+    chunk = tmp_path / "w1" / "chunks" / "runs-0000010-0000020.parquet"
+    chunk.unlink()
+    with pytest.raises(SweepError, match="--resume"):
+        run_sweep(spec, tmp_path / "w1", backend=LocalBackend(1), progress=False, plots=False)
+    r3 = run_sweep(spec, tmp_path / "w1", backend=LocalBackend(1), resume=True, progress=False,
+                   plots=False)
+    assert (r3.ran, r3.reused) == (10, 30)
+    assert _identical(pq.read_table(tmp_path / "w1" / "runs.parquet"), t1)
+    other = load_sweep({**d, "seed": 8})
+    with pytest.raises(SweepError, match="different sweep"):
+        run_sweep(other, tmp_path / "w1", resume=True, progress=False, plots=False)
+
+
+def test_dask_cluster_gives_the_local_table(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    spec = load_sweep(_spec_dict(runs=30))
+    run_sweep(spec, tmp_path / "local", backend=LocalBackend(1), progress=False, plots=False)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp",
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
+        run_sweep(spec, tmp_path / "dask", backend=DaskBackend(cluster.scheduler_address),
+                  progress=False, plots=False)
+    assert _identical(pq.read_table(tmp_path / "dask" / "runs.parquet"),
+                      pq.read_table(tmp_path / "local" / "runs.parquet"))
+
+
+def test_cli_errors_exit_2(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(cli, "COMMANDS", ["sweep"])
+    bad = tmp_path / "bad.toml"
+    bad.write_text('base = "missing.toml"\nruns = 3\n')
+    assert cli.main(["sweep", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("adaptarm: error: scenario file not found") and "\n" not in err
+    good = tmp_path / "good.toml"
+    good.write_text(f'base = "{EXAMPLES / "paper.toml"}"\nruns = 2\n')
+    assert cli.main(["sweep", str(good), "--out", str(tmp_path / "o"), "--backend", "dask"]) == 2
+    assert "--scheduler" in capsys.readouterr().err
+    assert cli.main(["sweep", str(good), "--out", str(tmp_path / "o"), "--backend", "dask",
+                     "--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "1"]) == 2
+    assert "cannot connect" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_interrupted_sweep_keeps_chunks_and_resumes(tmp_path):
+    """SIGINT in the middle of a sweep: exit 130, the chunks written so far stay, and --resume
+    finishes to the same table as an uninterrupted sweep."""
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(
+        f'base = "{EXAMPLES / "paper.toml"}"\nruns = 400\nseed = 1\nchunk_size = 20\n'
+        '[vary]\n"plant.input_scaling" = { uniform = [0.3, 1.5] }\n'
+    )
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-c", "import sys; from adaptarm import cli; cli.COMMANDS = ['sweep'];"
+           " sys.exit(cli.main(sys.argv[1:]))", "sweep", str(sweep), "--out", str(out),
+           "--workers", "1", "--no-plots"]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.time() + 60
+    while time.time() < deadline and not list((out / "chunks").glob("runs-*.parquet")):
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err.decode()
+    kept = list((out / "chunks").glob("runs-*.parquet"))
+    assert 1 <= len(kept) < 20 and not (out / "runs.parquet").exists()
+    assert subprocess.run(cmd + ["--resume", "--no-progress"], env=env).returncode == 0
+    assert subprocess.run(cmd[:4] + [str(sweep), "--out", str(tmp_path / "fresh"), "--workers",
+                                     "1", "--no-plots", "--no-progress"], env=env).returncode == 0
+    assert _identical(pq.read_table(out / "runs.parquet"),
+                      pq.read_table(tmp_path / "fresh" / "runs.parquet"))
