@@ -128,7 +128,7 @@ def test_filter_kernel_matches_error_filter():
         x_f = rng.normal(size=filt.order)
         sig, dx_f = np.empty((5, 2)), np.empty(filt.order)
         laws.filter_signals_jit(q, qd, q_d, qd_d, qdd_d, x_f, filt.c, filt.A_f, filt.B_f,
-                                filt.C_f, sig, dx_f)
+                                filt.C_f, *sig, dx_f)
         e, ed = q_d - q, qd_d - qd
         qr_d, qr_dd = filt.reference(q_d, qd_d, qdd_d, e, ed, x_f)
         np.testing.assert_allclose(sig, [e, ed, filt.composite_error(e, ed, x_f), qr_d, qr_dd],

@@ -30,28 +30,25 @@ N_EXTRA_METRICS = 3
 
 
 @njit(cache=True, inline="always")
-def adaptive_step(q, qd, q_d, qd_d, qdd_d, x, geom, A_hat_inv, K, Ki, gamma_mode, Gamma, c, A_f,
-                  B_f, C_f, sig, Psi, tau, dx):
+def adaptive_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, A_hat_inv, K, Ki, gamma_mode, Gamma,
+                  c, A_f, B_f, C_f, e, ed, r, qr_d, qr_dd, Psi, tau, dz, dP_hat, dx_f):
     """One controller step: signals (Eqs. 1-3), regressor Psi (5-7), tau (17-18), x' (23).
 
-    Writes tau (n,) and dx = [z', P_hat', x_f'] (n + p + m,); ``sig`` (5, n) receives
-    e, e', r, q_r', q_r'' and ``Psi`` (n, p) the regressor. Allocates nothing: suitable for a
-    real-time loop. x = [z, P_hat, x_f].
+    Inputs: measurement q, qd; reference q_d, qd_d, qdd_d; controller state z (n), P_hat (p),
+    x_f (m); the gains (see :func:`adaptarm.compiled.engine.controller_arrays`). Outputs, all
+    preallocated: e, ed, r, qr_d, qr_dd (n), Psi (n, p), tau (n) and the state derivative
+    dz, dP_hat, dx_f. Allocates nothing and takes no array slices (each slice would cost an
+    atomic reference count): suitable for a real-time loop.
     """
-    n = q.shape[0]
-    p = Psi.shape[1]
-    filter_signals(q, qd, q_d, qd_d, qdd_d, x[n + p:], c, A_f, B_f, C_f, sig, dx[n + p:])
-    regressor(q, qd, sig[3], sig[4], geom, Psi)
-    adaptive_law(Psi, sig[2], x[:n], x[n:n + p], A_hat_inv, K, Ki, gamma_mode, Gamma, tau,
-                 dx[:n], dx[n:n + p])
+    filter_signals(q, qd, q_d, qd_d, qdd_d, x_f, c, A_f, B_f, C_f, e, ed, r, qr_d, qr_dd, dx_f)
+    regressor(q, qd, qr_d, qr_dd, geom, Psi)
+    adaptive_law(Psi, r, z, P_hat, A_hat_inv, K, Ki, gamma_mode, Gamma, tau, dz, dP_hat)
 
 
 @njit(cache=True, inline="always")
-def plant_derivative(s, tau, P, geom, A, D, Cm, G, L, rhs, out):
-    """out = [q', q''] with q'' = D^-1 (A tau - C q' - G), Eq. (4); False if D is not SPD."""
+def plant_derivative(q, qd, tau, P, geom, A, D, Cm, G, L, rhs, qdd):
+    """q'' = D^-1 (A tau - C q' - G), Eq. (4), into ``qdd``; False if D is not positive definite."""
     n = A.shape[0]
-    q = s[:n]
-    qd = s[n:]
     mass_matrix(q, P, geom, D)
     coriolis_matrix(q, qd, P, geom, Cm)
     gravity(q, P, geom, G)
@@ -60,38 +57,42 @@ def plant_derivative(s, tau, P, geom, A, D, Cm, G, L, rhs, out):
         for j in range(n):
             acc += Cm[i, j] * qd[j]
         rhs[i] = A[i] * tau[i] - (acc + G[i])
-        out[i] = qd[i]
-    return spd_solve(D, rhs, L, out[n:])
+    return spd_solve(D, rhs, L, qdd)
 
 
 @njit(cache=True)
-def rk4_hold(y, tau, a, b, substeps, P, geom, A, work, D, Cm, G, L, rhs):
-    """``substeps`` RK4 steps of the plant from a to b with tau held, in place on y."""
+def rk4_hold(q, qd, tau, a, b, substeps, P, geom, A, a1, a2, a3, a4, qs, vs, D, Cm, G, L, rhs):
+    """``substeps`` classical RK4 steps of the plant from a to b with tau held, in place on
+    (q, qd); a1..a4 (n) receive the stage accelerations, qs, vs the stage states."""
+    n = q.shape[0]
     dt = (b - a) / substeps
-    k1 = work[0]
-    k2 = work[1]
-    k3 = work[2]
-    k4 = work[3]
-    ys = work[4]
-    N = y.shape[0]
     ok = True
     for _ in range(substeps):
-        ok &= plant_derivative(y, tau, P, geom, A, D, Cm, G, L, rhs, k1)
-        for i in range(N):
-            ys[i] = y[i] + 0.5 * dt * k1[i]
-        ok &= plant_derivative(ys, tau, P, geom, A, D, Cm, G, L, rhs, k2)
-        for i in range(N):
-            ys[i] = y[i] + 0.5 * dt * k2[i]
-        ok &= plant_derivative(ys, tau, P, geom, A, D, Cm, G, L, rhs, k3)
-        for i in range(N):
-            ys[i] = y[i] + dt * k3[i]
-        ok &= plant_derivative(ys, tau, P, geom, A, D, Cm, G, L, rhs, k4)
-        for i in range(N):
-            y[i] = y[i] + (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        # stage velocities are the stage states' qd: k1 = qd, k2 = qd + dt/2 a1, ...
+        ok &= plant_derivative(q, qd, tau, P, geom, A, D, Cm, G, L, rhs, a1)
+        for i in range(n):
+            qs[i] = q[i] + 0.5 * dt * qd[i]
+            vs[i] = qd[i] + 0.5 * dt * a1[i]
+        ok &= plant_derivative(qs, vs, tau, P, geom, A, D, Cm, G, L, rhs, a2)
+        for i in range(n):
+            qs[i] = q[i] + 0.5 * dt * (qd[i] + 0.5 * dt * a1[i])
+            vs[i] = qd[i] + 0.5 * dt * a2[i]
+        ok &= plant_derivative(qs, vs, tau, P, geom, A, D, Cm, G, L, rhs, a3)
+        for i in range(n):
+            qs[i] = q[i] + dt * (qd[i] + 0.5 * dt * a2[i])
+            vs[i] = qd[i] + dt * a3[i]
+        ok &= plant_derivative(qs, vs, tau, P, geom, A, D, Cm, G, L, rhs, a4)
+        for i in range(n):
+            v1 = qd[i]
+            v2 = qd[i] + 0.5 * dt * a1[i]
+            v3 = qd[i] + 0.5 * dt * a2[i]
+            v4 = qd[i] + dt * a3[i]
+            q[i] = q[i] + (dt / 6.0) * (v1 + 2.0 * v2 + 2.0 * v3 + v4)
+            qd[i] = qd[i] + (dt / 6.0) * (a1[i] + 2.0 * a2[i] + 2.0 * a3[i] + a4[i])
     return ok
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def lyapunov_value(q, r, z, P_hat, P, geom, LKi, ML, Q_inv, D, eta):
     """V of Eq. (A1): 1/2 (r^T D r + z^T A A_hat^-1 Ki z + eta^T Q^-1 eta), eta = P - M P_hat."""
     n = q.shape[0]
@@ -124,7 +125,8 @@ def lyapunov_value(q, r, z, P_hat, P, geom, LKi, ML, Q_inv, D, eta):
 def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, P, geom,
                  A, A_hat_inv, K, Ki, gamma_mode, Gamma, c, A_f, B_f, C_f, want_V, LKi, ML,
                  Q_inv, store, T, Y, TAU, E, R, V, metrics):
-    """One sampled-data run. ``x`` (controller state) is updated in place to x at the end.
+    """One sampled-data run. ``x`` (controller state [z, P_hat, x_f]) is updated in place to
+    its value at the end.
 
     Qd, QDd, QDDd (n_samples + 1, n): reference at the samples. With ``store`` the output grid
     (every ``every``-th sample) is written to T, Y = [q, q', x], TAU, E, R, V; ``metrics``
@@ -141,16 +143,32 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
     """
     n = q0.shape[0]
     p = P.shape[0]
+    m = x.shape[0] - n - p
     ns = x.shape[0]
-    y = np.empty(2 * n)
-    for i in range(n):
-        y[i] = q0[i]
-        y[n + i] = qd0[i]
-    sig = np.empty((5, n))
+    q = q0.copy()
+    qd = qd0.copy()
+    z = x[:n].copy()
+    P_hat = x[n:n + p].copy()
+    x_f = x[n + p:].copy()
+    dz = np.empty(n)
+    dP_hat = np.empty(p)
+    dx_f = np.empty(m)
+    e = np.empty(n)
+    ed = np.empty(n)
+    r = np.empty(n)
+    qr_d = np.empty(n)
+    qr_dd = np.empty(n)
+    q_d = np.empty(n)
+    qd_d = np.empty(n)
+    qdd_d = np.empty(n)
     Psi = np.empty((n, p))
     tau = np.empty(n)
-    dx = np.empty(ns)
-    work = np.empty((5, 2 * n))
+    a1 = np.empty(n)
+    a2 = np.empty(n)
+    a3 = np.empty(n)
+    a4 = np.empty(n)
+    qs = np.empty(n)
+    vs = np.empty(n)
     D = np.empty((n, n))
     Cm = np.empty((n, n))
     G = np.empty(n)
@@ -167,19 +185,21 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
     k_done = 0
     for k in range(n_samples + 1):
         t_k = k * h
-        adaptive_step(y[:n], y[n:], Qd[k], QDd[k], QDDd[k], x, geom, A_hat_inv, K, Ki,
-                      gamma_mode, Gamma, c, A_f, B_f, C_f, sig, Psi, tau, dx)
+        for i in range(n):
+            q_d[i] = Qd[k, i]
+            qd_d[i] = QDd[k, i]
+            qdd_d[i] = QDDd[k, i]
+        adaptive_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, A_hat_inv, K, Ki, gamma_mode,
+                      Gamma, c, A_f, B_f, C_f, e, ed, r, qr_d, qr_dd, Psi, tau, dz, dP_hat, dx_f)
         if k % every == 0:
             if want_V:
-                v = lyapunov_value(y[:n], sig[2], x[:n], x[n:n + p], P, geom, LKi, ML, Q_inv,
-                                   D, eta)
+                v = lyapunov_value(q, r, z, P_hat, P, geom, LKi, ML, Q_inv, D, eta)
             else:
                 v = np.nan
             for i in range(n):
-                e = sig[0, i]
-                metrics[i] += e * e
-                metrics[n + i] = max(metrics[n + i], abs(e))
-                metrics[2 * n + i] = abs(e)
+                metrics[i] += e[i] * e[i]
+                metrics[n + i] = max(metrics[n + i], abs(e[i]))
+                metrics[2 * n + i] = abs(e[i])
                 metrics[3 * n + i] = max(metrics[3 * n + i], abs(tau[i]))
             if n_out == 0:
                 metrics[4 * n] = v
@@ -188,36 +208,47 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
             V_prev = v
             if store:
                 T[n_out] = t_k
-                for i in range(2 * n):
-                    Y[n_out, i] = y[i]
-                for i in range(ns):
-                    Y[n_out, 2 * n + i] = x[i]
                 for i in range(n):
+                    Y[n_out, i] = q[i]
+                    Y[n_out, n + i] = qd[i]
+                    Y[n_out, 2 * n + i] = z[i]
                     TAU[n_out, i] = tau[i]
-                    E[n_out, i] = sig[0, i]
-                    R[n_out, i] = sig[2, i]
+                    E[n_out, i] = e[i]
+                    R[n_out, i] = r[i]
+                for j in range(p):
+                    Y[n_out, 3 * n + j] = P_hat[j]
+                for j in range(m):
+                    Y[n_out, 3 * n + p + j] = x_f[j]
                 V[n_out] = v
             n_out += 1
         if k == n_samples:
             k_done = k
             break
-        for i in range(ns):
-            x[i] = x[i] + h * dx[i]
+        for i in range(n):
+            z[i] = z[i] + h * dz[i]
+        for j in range(p):
+            P_hat[j] = P_hat[j] + h * dP_hat[j]
+        for j in range(m):
+            x_f[j] = x_f[j] + h * dx_f[j]
         a = t_k
         t_next = t_k + h
         ok = True
         for bp in plant_bps:
             if a < bp < t_next:
-                ok &= rk4_hold(y, tau, a, bp, substeps, P, geom, A, work, D, Cm, G, L, rhs)
+                ok &= rk4_hold(q, qd, tau, a, bp, substeps, P, geom, A, a1, a2, a3, a4, qs, vs,
+                               D, Cm, G, L, rhs)
                 nfev += 4 * substeps
                 a = bp
-        ok &= rk4_hold(y, tau, a, t_next, substeps, P, geom, A, work, D, Cm, G, L, rhs)
+        ok &= rk4_hold(q, qd, tau, a, t_next, substeps, P, geom, A, a1, a2, a3, a4, qs, vs, D,
+                       Cm, G, L, rhs)
         nfev += 4 * substeps
         finite = True
-        for i in range(2 * n):
-            finite &= math.isfinite(y[i])
-        for i in range(ns):
-            finite &= math.isfinite(x[i])
+        for i in range(n):
+            finite &= math.isfinite(q[i]) and math.isfinite(qd[i]) and math.isfinite(z[i])
+        for j in range(p):
+            finite &= math.isfinite(P_hat[j])
+        for j in range(m):
+            finite &= math.isfinite(x_f[j])
         if not finite:
             status = NONFINITE
         elif not ok:
@@ -227,6 +258,11 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
             break
     for i in range(n):
         metrics[i] = math.sqrt(metrics[i] / n_out)
+        x[i] = z[i]
+    for j in range(p):
+        x[n + j] = P_hat[j]
+    for j in range(m):
+        x[n + p + j] = x_f[j]
     metrics[4 * n + 1] = V_prev
     metrics[4 * n + 2] = rise
     return status, k_done, nfev

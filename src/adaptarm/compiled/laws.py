@@ -17,7 +17,7 @@ import math
 import numba
 
 
-def filter_signals(q, qd, q_d, qd_d, qdd_d, x_f, c, A_f, B_f, C_f, sig, dx_f):
+def filter_signals(q, qd, q_d, qd_d, qdd_d, x_f, c, A_f, B_f, C_f, e, ed, r, qr_d, qr_dd, dx_f):
     r"""Error signals of Eqs. (1)-(3) and the filter state derivative.
 
     e = q_d - q (1); r = e' + c e + C_f x_f (2); q_r' = q_d' + c e + C_f x_f and
@@ -32,33 +32,33 @@ def filter_signals(q, qd, q_d, qd_d, qdd_d, x_f, c, A_f, B_f, C_f, sig, dx_f):
         Filter state.
     c : ndarray, shape (n,)
     A_f, B_f, C_f : ndarray, shapes (m, m), (m, n), (n, m)
-    sig : ndarray, shape (5, n), output
-        Rows e, e', r, q_r', q_r''.
+    e, ed, r, qr_d, qr_dd : ndarray, shape (n,), outputs
+        e, e', r, q_r', q_r''.
     dx_f : ndarray, shape (m,), output
         x_f'.
     """
     n = q.shape[0]
     m = x_f.shape[0]
     for i in range(n):
-        e = q_d[i] - q[i]
-        ed = qd_d[i] - qd[i]
-        sig[0, i] = e
-        sig[1, i] = ed
-        sig[2, i] = ed + c[i] * e
-        sig[3, i] = qd_d[i] + c[i] * e
-        sig[4, i] = qdd_d[i] + c[i] * ed
+        ei = q_d[i] - q[i]
+        edi = qd_d[i] - qd[i]
+        e[i] = ei
+        ed[i] = edi
+        r[i] = edi + c[i] * ei
+        qr_d[i] = qd_d[i] + c[i] * ei
+        qr_dd[i] = qdd_d[i] + c[i] * edi
     for k in range(m):
         acc = 0.0
         for j in range(m):
             acc += A_f[k, j] * x_f[j]
         for i in range(n):
-            acc += B_f[k, i] * sig[0, i]
+            acc += B_f[k, i] * e[i]
         dx_f[k] = acc
     for i in range(n):
         for k in range(m):
-            sig[2, i] += C_f[i, k] * x_f[k]
-            sig[3, i] += C_f[i, k] * x_f[k]
-            sig[4, i] += C_f[i, k] * dx_f[k]
+            r[i] += C_f[i, k] * x_f[k]
+            qr_d[i] += C_f[i, k] * x_f[k]
+            qr_dd[i] += C_f[i, k] * dx_f[k]
 
 
 #: ``gamma_mode`` values of :func:`adaptive_law`
@@ -108,22 +108,23 @@ def adaptive_law(Psi, r, z, P_hat, A_hat_inv, K, Ki, gamma_mode, Gamma, tau, dz,
                 acc += Psi[i, k] * r[i]
             for j in range(p):
                 dP_hat[j] += Gamma[j, k] * acc
+    elif gamma_mode == GAMMA_DIAGONAL:
+        for j in range(p):
+            acc = 0.0
+            for i in range(n):
+                acc += Psi[i, j] * r[i]
+            dP_hat[j] = Gamma[j, j] * acc
     else:
         for j in range(p):
             dP_hat[j] = 0.0
-        if gamma_mode == GAMMA_DIAGONAL:
-            for i in range(n):
-                for j in range(p):
-                    dP_hat[j] += Psi[i, j] * r[i]
-            for j in range(p):
-                dP_hat[j] *= Gamma[j, j]
 
 
 def spd_solve(D, b, L, out):
     """Solve D out = b for symmetric positive definite D by an LDL^T factorisation, into ``out``.
 
-    ``L`` (n, n) is workspace: its strict lower triangle receives the unit factor, its diagonal
-    the reciprocals of the pivots. Written out (rather than ``numpy.linalg.solve``) because the
+    ``L`` (n, n) is workspace: its strict lower triangle receives the unit factor, its strict
+    upper triangle the same entries times their pivot, its diagonal the reciprocals of the
+    pivots (one division per pivot). Written out (rather than ``numpy.linalg.solve``) because the
     compiled plant solves Eq. (4) four times per RK4 step and must neither allocate nor pay
     LAPACK's call overhead for n = 2..7. Returns False when a pivot is not positive (D not
     positive definite).
@@ -132,7 +133,7 @@ def spd_solve(D, b, L, out):
     for j in range(n):
         d = D[j, j]
         for k in range(j):
-            d -= L[j, k] * L[j, k] / L[k, k]
+            d -= L[j, k] * L[k, j]
         if not d > 0.0:
             return False
         inv = 1.0 / d
@@ -140,7 +141,8 @@ def spd_solve(D, b, L, out):
         for i in range(j + 1, n):
             s = D[i, j]
             for k in range(j):
-                s -= L[i, k] * L[j, k] / L[k, k]
+                s -= L[i, k] * L[k, j]
+            L[j, i] = s  # d_j L_ij, kept in the upper triangle: no division in the updates
             L[i, j] = s * inv
     for i in range(n):
         s = b[i]

@@ -102,15 +102,15 @@ class AdaptiveController(Controller):
         q = np.ascontiguousarray(q, dtype=float)
         qd = np.ascontiguousarray(qd, dtype=float)
         x = np.ascontiguousarray(x, dtype=float)
-        sig = np.empty((5, n))
+        e, ed, r, qr_d, qr_dd = np.empty((5, n))
         tau = np.empty(n)
         dx = np.empty(self.n_states)
         filter_signals_jit(q, qd, np.ascontiguousarray(ref.q_d, dtype=float),
                            np.ascontiguousarray(ref.qd_d, dtype=float),
                            np.ascontiguousarray(ref.qdd_d, dtype=float), x[n + p:], f.c, f.A_f,
-                           f.B_f, f.C_f, sig, dx[n + p:])
-        Psi = np.ascontiguousarray(self.model.regressor(q, qd, sig[3], sig[4]), dtype=float)
-        adaptive_law_jit(Psi, sig[2], x[:n], x[n:n + p], self.A_hat_inv, self.K, self.Ki,
+                           f.B_f, f.C_f, e, ed, r, qr_d, qr_dd, dx[n + p:])
+        Psi = np.ascontiguousarray(self.model.regressor(q, qd, qr_d, qr_dd), dtype=float)
+        adaptive_law_jit(Psi, r, x[:n], x[n:n + p], self.A_hat_inv, self.K, self.Ki,
                          self.gamma_mode, self.Gamma, tau, dx[:n], dx[n:n + p])
         return tau, dx
 

@@ -1,0 +1,244 @@
+"""adaptarm benchmarks: one command, one table.
+
+    PYTHONPATH=src python benchmarks/run.py            # full table (about 3 minutes on 2 cores)
+    PYTHONPATH=src python benchmarks/run.py --quick    # smaller sweep, fewer repeats
+
+Every figure is a median over repeats and stands next to a baseline measured in the same run, so
+that ratios hold on a noisy machine. The baseline is a plain SciPy closed loop of the same
+scenario written below (``scipy_baseline``): the controller of Eqs. (17), (18), (23) in NumPy at
+1 kHz with zero-order hold and forward Euler, and the plant of Eq. (4) integrated over each
+sample by :func:`scipy.integrate.solve_ivp` (RK45, rtol 1e-8, atol 1e-10).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import os
+import resource
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import scipy.integrate
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+import adaptarm  # noqa: E402
+from adaptarm.scenario import build, load_scenario, read_toml  # noqa: E402
+
+PAPER_TOML = ROOT / "examples" / "sweep" / "paper.toml"
+SWEEP_TOML = ROOT / "examples" / "sweep" / "sweep.toml"
+
+
+def paper(substeps: int = 1, duration: float = 5.0) -> dict:
+    scn = read_toml(PAPER_TOML)
+    scn["simulation"].update(substeps=substeps, duration=duration, engine="compiled")
+    return scn
+
+
+def median_time(fn, repeats: int, number: int = 1) -> float:
+    """Median over ``repeats`` of the mean time of ``number`` calls, s."""
+    fn()
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(number):
+            fn()
+        out.append((time.perf_counter() - t0) / number)
+    return statistics.median(out)
+
+
+# ------------------------------------------------------------------------- the SciPy baseline
+def scipy_baseline(scn: dict):
+    """Plain SciPy sampled-data closed loop of ``scn`` (first-order H(s), diagonal gains)."""
+    s = load_scenario(scn)
+    o = build(s)
+    model, ctrl, traj = o.model, o.controller, o.trajectory
+    A = np.asarray(s["plant"]["input_scaling"], float)
+    lam = ctrl.filter.c
+    A_hat_inv, K, Ki, Gamma = ctrl.A_hat_inv, ctrl.K, ctrl.Ki, ctrl.Gamma
+    sim = s["simulation"]
+    h = 1.0 / sim["rate_hz"]
+    N = int(round(sim["duration"] * sim["rate_hz"]))
+    n = model.dof
+    y = np.zeros(2 * n)
+    z = np.zeros(n)
+    P_hat = ctrl.P_hat0.copy()
+    Q = np.empty((N + 1, n))
+
+    def plant(t, yy, tau):
+        q, qd = yy[:n], yy[n:]
+        D = model.mass_matrix(q)
+        b = model.coriolis_matrix(q, qd) @ qd + model.gravity(q)
+        return np.concatenate((qd, np.linalg.solve(D, A * tau - b)))
+
+    for k in range(N + 1):
+        t = k * h
+        q_d, qd_d, qdd_d = traj(t)
+        q, qd = y[:n], y[n:]
+        e, ed = q_d - q, qd_d - qd
+        r = ed + lam * e
+        Psi = model.regressor(q, qd, qd_d + lam * e, qdd_d + lam * ed)
+        tau = A_hat_inv * (Psi @ P_hat + K @ r + Ki @ z)
+        Q[k] = q
+        if k == N:
+            break
+        z = z + h * r
+        P_hat = P_hat + h * (Gamma @ (Psi.T @ r))
+        sol = scipy.integrate.solve_ivp(plant, (t, t + h), y, args=(tau,), rtol=1e-8, atol=1e-10)
+        y = sol.y[:, -1]
+    return Q
+
+
+# ------------------------------------------------------------------------------------- rows
+def row(name, value, unit, baseline=None, target=""):
+    ratio = "" if baseline is None or value is None else f"{baseline / value:,.0f}x"
+    fmt = lambda v: "n/a" if v is None else f"{v:,.3g} {unit}"  # noqa: E731
+    return (name, fmt(value), "" if baseline is None else fmt(baseline), ratio, target)
+
+
+def bench_paper(repeats: int, base_repeats: int):
+    rows = []
+    base = median_time(lambda: scipy_baseline(paper(1)), base_repeats)
+    for sub in (1, 4):
+        scn = load_scenario(paper(sub))
+        t = median_time(lambda: adaptarm.simulate(scn), repeats)
+        target = ">= 20x and < 5 ms" if sub == 1 else ""
+        rows.append(row(f"paper 5 s @ 1 kHz, RK4 x{sub}/sample: compiled", t * 1e3, "ms",
+                        base * 1e3, target))
+    py = load_scenario(dict(paper(1), simulation=dict(paper(1)["simulation"], engine="scipy")))
+    tp = median_time(lambda: adaptarm.simulate(py), base_repeats)
+    rows.append(row("paper 5 s @ 1 kHz, RK4 x1: adaptarm Python path", tp * 1e3, "ms",
+                    base * 1e3))
+    # agreement of the compiled run with the baseline (same scenario, different integrator)
+    q_c = adaptarm.simulate(load_scenario(paper(1))).q
+    q_b = scipy_baseline(paper(1))
+    agree = float(np.abs(q_c - q_b).max())
+    return rows, base, agree
+
+
+def bench_step(repeats: int, base_per_step: float):
+    import numba
+
+    from adaptarm.compiled.engine import loop_module, pack_run
+
+    scn = load_scenario(paper(1))
+    o = build(scn)
+    ra = pack_run(o.plant, o.controller, o.trajectory, duration=5.0, rate_hz=1000.0,
+                  output_dt=1e-3, substeps=1)
+    loop = loop_module("adaptarm.compiled.kernels_two_link")
+    step = loop.adaptive_step
+
+    @numba.njit
+    def many(N, q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, A_hat_inv, K, Ki, gm, Gamma, c, A_f,
+             B_f, C_f, e, ed, r, qr_d, qr_dd, Psi, tau, dz, dP_hat, dx_f):
+        acc = 0.0
+        for k in range(N):
+            q[0] = 1e-7 * k  # a new measurement each step
+            step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, A_hat_inv, K, Ki, gm, Gamma, c,
+                 A_f, B_f, C_f, e, ed, r, qr_d, qr_dd, Psi, tau, dz, dP_hat, dx_f)
+            acc += tau[0] + dP_hat[3]
+        return acc
+
+    c = ra.ctrl
+    n, p = 2, 8
+    x0 = ra.x0.copy()
+    args = [np.array([0.1, 0.2]), np.array([0.3, 0.4]), np.array([0.5, 0.6]),
+            np.array([0.1, 0.1]), np.array([0.2, 0.2]), x0[:n].copy(), x0[n:n + p].copy(),
+            x0[n + p:].copy(), ra.geom, c["A_hat_inv"], c["K"], c["Ki"], c["gamma_mode"],
+            c["Gamma"], c["c"], c["A_f"], c["B_f"], c["C_f"], *np.empty((5, n)),
+            np.empty((n, p)), np.empty(n), np.empty(n), np.empty(p), np.empty(0)]
+    N = 200_000
+    t = median_time(lambda: many(N, *args), repeats) / N
+    tp = median_time(lambda: step(*args), repeats, number=2000)
+    py = median_time(lambda: o.controller.evaluate(0.1, args[0], args[1],
+                                                   o.trajectory(0.1), ra.x0), repeats, 200)
+    return [
+        row("one controller step in the compiled loop (2-link)", t * 1e9, "ns",
+            base_per_step * 1e9, "< 100 ns"),
+        row("one compiled step called from Python (2-link)", tp * 1e6, "us",
+            base_per_step * 1e6, "< 5 us (real-time API)"),
+        row("one AdaptiveController.evaluate (Python, 2-link)", py * 1e6, "us",
+            base_per_step * 1e6),
+    ]
+
+
+def bench_sweep(runs: int, workers: int, base_run: float):
+    from adaptarm.backends import LocalBackend
+    from adaptarm.sweep import load_sweep, run_sweep
+
+    raw = read_toml(SWEEP_TOML)
+    raw["runs"] = runs
+    raw["base"] = str(PAPER_TOML)
+    spec = load_sweep(raw)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        res = run_sweep(spec, Path(tmp) / "out", backend=LocalBackend(workers), progress=False,
+                        plots=False)
+        t = time.perf_counter() - t0
+    peak_self = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    peak_child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    est = base_run * runs / workers
+    return [
+        row(f"sweep: {runs} paper runs, {workers} processes, table written", t, "s", est,
+            "< 60 s for 10,000" + (" (extrapolated baseline)")),
+        (f"sweep: peak resident memory (parent / largest worker)",
+         f"{peak_self:,.0f} / {peak_child:,.0f} MB", "", "", "< 2 GB"),
+        (f"sweep: failed runs", f"{res.failed} of {runs}", "", "", ""),
+    ]
+
+
+def bench_panda(repeats: int):
+    from adaptarm.models import available_models, get_model
+
+    if "panda" not in available_models():
+        return [("panda 10 s @ 1 kHz (7 joints)", "n/a (model not available)", "", "", "< 3 s")]
+    model = get_model("panda")
+    n = model.dof
+    scn = {
+        "robot": {"model": "panda"},
+        "controller": {"K": [20.0] * n, "Ki": [0.0] * n, "gamma": 0.1},
+        "trajectory": {"q0": [0.0] * n, "qf": [0.3] * n, "tf": 2.0},
+        "simulation": {"mode": "sampled", "duration": 10.0, "rate_hz": 1000.0, "substeps": 1},
+    }
+    s = load_scenario(scn)
+    t = median_time(lambda: adaptarm.simulate(s), repeats)
+    res = adaptarm.simulate(s)
+    return [(f"panda 10 s @ 1 kHz (7 joints), engine {res.solver.get('engine', 'scipy')}",
+             f"{t:,.3g} s", "", "", "< 3 s")]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="1,000-run sweep, fewer repeats")
+    ap.add_argument("--sweep-runs", type=int, default=None)
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    args = ap.parse_args(argv)
+    repeats, base_repeats = (5, 1) if args.quick else (15, 3)
+    runs = args.sweep_runs or (1000 if args.quick else 10000)
+
+    rows, base, agree = bench_paper(repeats, base_repeats)
+    rows += bench_step(repeats, base / 5001)
+    rows += bench_sweep(runs, args.workers, base)
+    rows += bench_panda(1 if args.quick else 3)
+
+    head = ("benchmark (median)", "adaptarm", "SciPy baseline", "speed-up", "target")
+    widths = [max(len(str(r[i])) for r in rows + [head]) for i in range(5)]
+    line = lambda r: "| " + " | ".join(str(c).ljust(w) for c, w in zip(r, widths)) + " |"  # noqa: E731
+    print(line(head))
+    print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
+    for r in rows:
+        print(line(r))
+    print(f"\ncompiled vs SciPy baseline, same scenario: max |q difference| = {agree:.1e} rad")
+    print(f"machine: {os.cpu_count()} CPUs, numpy {np.__version__}, scipy {scipy.__version__}, "
+          f"adaptarm {adaptarm.__version__}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
