@@ -85,6 +85,23 @@ def test_general_filter_full_gamma_and_frozen_law_match():
         np.testing.assert_allclose(fast.V, ref.V, rtol=1e-10, atol=1e-12, equal_nan=True)
 
 
+def test_generated_loop_for_a_three_link_chain_matches_sampled_loop():
+    """The loop bound to a second model's kernels (generated module, own disk cache)."""
+    scn = load_scenario(dict(
+        robot=dict(model="planar-3link"),
+        controller=dict(K=[6.0, 3.0, 1.0], Ki=[1.0, 1.0, 1.0], gamma=0.5),
+        plant=dict(input_scaling=[0.6, 0.8, 1.2]),
+        trajectory=dict(qf=[0.5, 1.0, -0.5], tf=0.5),
+        simulation=dict(mode="sampled", duration=0.8),
+    ))
+    o = build(scn)
+    kw = dict(duration=0.8, rate_hz=1000.0, output_dt=1e-3, substeps=2)
+    fast, ref = _both(o.plant, o.controller, o.trajectory, **kw)
+    assert fast.solver["engine"] == "compiled"
+    d = _max_diff(fast, ref)
+    assert d["q"] < 1e-12 and d["tau"] < 1e-9 and d["P_hat"] < 1e-11 and d["V"] < 1e-11, d
+
+
 def test_rk4_substeps_converge_at_fourth_order():
     """The held-torque plant integration is classical RK4: halving the substep divides the
     error (against 64 substeps) by about 2^4."""

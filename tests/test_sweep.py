@@ -92,6 +92,7 @@ def test_bad_sweep_files_give_one_line_errors(change, match):
     assert "\n" not in str(info.value)
 
 
+@pytest.mark.slow
 def test_same_table_whatever_the_workers_and_resume(tmp_path):
     """1 worker and 2 worker processes write identical tables; --resume after a lost chunk
     reruns only that chunk and gives the same table again; failed runs are rows, not crashes."""

@@ -62,7 +62,11 @@ def kernels_for(model: RobotModel) -> KernelSet | None:
 def _register_builtin():
     from ..models.two_link import TwoLinkPlanar
 
+    from ..models.planar_chain import PlanarChain
+
     register_kernels(TwoLinkPlanar, _DEFAULT_KERNELS, lambda model: np.zeros(0))
+    register_kernels(PlanarChain, "adaptarm.compiled.kernels_planar_chain",
+                     lambda model: np.asarray(model.geometry, float))
 
 
 _register_builtin()

@@ -10,6 +10,7 @@ from typing import Callable
 
 from ..errors import ModelError
 from .base import RobotModel
+from .planar_chain import PlanarChain
 from .two_link import PAPER_PARAMETERS, TwoLinkPlanar
 
 #: name -> (constructor, one-line description)
@@ -17,6 +18,10 @@ _REGISTRY: dict[str, tuple[Callable[[], RobotModel], str]] = {
     "two-link-paper": (
         TwoLinkPlanar.paper,
         "planar two-link arm of the paper's Section 4 (Table 1), analytic",
+    ),
+    "planar-3link": (
+        lambda: PlanarChain.example(3),
+        "planar three-link chain in a vertical plane (example link data), analytic",
     ),
 }
 
@@ -44,6 +49,7 @@ def get_model(name: str) -> RobotModel:
 __all__ = [
     "RobotModel",
     "TwoLinkPlanar",
+    "PlanarChain",
     "PAPER_PARAMETERS",
     "get_model",
     "available_models",

@@ -1,0 +1,18 @@
+"""Compiled kernels of :class:`adaptarm.models.planar_chain.PlanarChain` for the compiled loop:
+the model's own ``planar_chain_*`` functions, compiled as they are (geom = [l_0..l_{n-1}, g])."""
+
+from __future__ import annotations
+
+import numba
+
+from adaptarm.models.planar_chain import (
+    planar_chain_coriolis_matrix,
+    planar_chain_gravity,
+    planar_chain_mass_matrix,
+    planar_chain_regressor,
+)
+
+mass_matrix = numba.njit(cache=True, inline="always")(planar_chain_mass_matrix)
+coriolis_matrix = numba.njit(cache=True, inline="always")(planar_chain_coriolis_matrix)
+gravity = numba.njit(cache=True, inline="always")(planar_chain_gravity)
+regressor = numba.njit(cache=True, inline="always")(planar_chain_regressor)
