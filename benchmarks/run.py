@@ -31,13 +31,14 @@ sys.path.insert(0, str(ROOT / "src"))
 import adaptarm  # noqa: E402
 from adaptarm.scenario import build, load_scenario, read_toml  # noqa: E402
 
-PAPER_TOML = ROOT / "examples" / "sweep" / "paper.toml"
-SWEEP_TOML = ROOT / "examples" / "sweep" / "sweep.toml"
+PAPER_TOML = ROOT / "examples" / "paper.toml"
+SWEEP_TOML = ROOT / "examples" / "sweep.toml"
 
 
 def paper(substeps: int = 1, duration: float = 5.0) -> dict:
     scn = read_toml(PAPER_TOML)
-    scn["simulation"].update(substeps=substeps, duration=duration, engine="compiled")
+    scn["simulation"].update(mode="sampled", rate_hz=1000.0, substeps=substeps, duration=duration,
+                             engine="compiled")
     return scn
 
 

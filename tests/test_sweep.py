@@ -20,7 +20,7 @@ from adaptarm.backends import DaskBackend, LocalBackend
 from adaptarm.errors import ScenarioError
 from adaptarm.sweep import SweepError, draw_inputs, load_sweep, run_sweep
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "sweep"
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
 def _identical(a, b) -> bool:
@@ -140,6 +140,15 @@ def test_dask_cluster_gives_the_local_table(tmp_path):
                       pq.read_table(tmp_path / "local" / "runs.parquet"))
 
 
+def test_example_sweep_file_and_fixed_settings():
+    spec = load_sweep(EXAMPLES / "sweep.toml")
+    assert spec.runs == 10000 and spec.base["simulation"]["mode"] == "sampled"
+    assert spec.base["plant"]["input_scaling"] == [0.6, 0.6]  # from examples/paper.toml
+    assert len(spec.input_columns) == 2 + 8 + 1 + 2
+    with pytest.raises(ScenarioError, match="sweep base scenario: simulation.mode"):
+        load_sweep({**_spec_dict(), "set": {"simulation.mode": "fast"}})
+
+
 def test_cli_errors_exit_2(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(cli, "COMMANDS", ["sweep"])
     bad = tmp_path / "bad.toml"
@@ -148,7 +157,8 @@ def test_cli_errors_exit_2(tmp_path, monkeypatch, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("adaptarm: error: scenario file not found") and "\n" not in err
     good = tmp_path / "good.toml"
-    good.write_text(f'base = "{EXAMPLES / "paper.toml"}"\nruns = 2\n')
+    good.write_text(f'base = "{EXAMPLES / "paper.toml"}"\nruns = 2\n'
+                    '[set]\n"simulation.mode" = "sampled"\n')
     assert cli.main(["sweep", str(good), "--out", str(tmp_path / "o"), "--backend", "dask"]) == 2
     assert "--scheduler" in capsys.readouterr().err
     assert cli.main(["sweep", str(good), "--out", str(tmp_path / "o"), "--backend", "dask",
@@ -163,6 +173,7 @@ def test_interrupted_sweep_keeps_chunks_and_resumes(tmp_path):
     sweep = tmp_path / "s.toml"
     sweep.write_text(
         f'base = "{EXAMPLES / "paper.toml"}"\nruns = 400\nseed = 1\nchunk_size = 20\n'
+        '[set]\n"simulation.mode" = "sampled"\n"simulation.substeps" = 1\n'
         '[vary]\n"plant.input_scaling" = { uniform = [0.3, 1.5] }\n'
     )
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))

@@ -6,6 +6,8 @@ A sweep file::
     base = "paper.toml"                    # relative to this file; or an inline [scenario] table
     runs = 10000
     seed = 0
+    [set]                                  # fixed changes to the base, same for every run
+    "simulation.mode" = "sampled"
     [vary]
     "plant.input_scaling" = { uniform = [0.3, 1.5] }                    # each element drawn
     "controller.initial_parameters" = { scale_uniform = [0.5, 1.5] }   # times the base value
@@ -39,6 +41,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .errors import AdaptarmError, ScenarioError
+from .scenario import SECTIONS as _SECTIONS
 from .scenario import Section, load_scenario, number, read_toml, string
 
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "scale_uniform", "scale_loguniform", "grid",
@@ -63,6 +66,7 @@ class Vary:
     shape: tuple[int, ...]
 
     def columns(self) -> list[str]:
+        """Table column names of this key: ``key`` or ``key_1``, ``key_1_2``, ... per element."""
         if not self.shape:
             return [self.key]
         return [self.key + "_" + "_".join(str(i + 1) for i in idx) for idx in np.ndindex(*self.shape)]
@@ -94,6 +98,7 @@ class SweepSpec:
         return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
     def chunks(self) -> list[tuple[int, int]]:
+        """Fixed (start, stop) run ranges of ``chunk_size`` runs (independent of workers)."""
         return [(a, min(a + self.chunk_size, self.runs)) for a in range(0, self.runs, self.chunk_size)]
 
 
@@ -179,6 +184,16 @@ def load_sweep(path_or_dict, *, source: str | None = None) -> SweepSpec:
         folder = Path(source).parent if source else Path.cwd()
         base_src = str((folder / base_file))
         base_raw = read_toml(base_src)
+    fixed = sec.take("set", lambda p, v: v, default={})
+    if not isinstance(fixed, Mapping):
+        raise ScenarioError("sweep.set: must be a table of \"section.key\" = value")
+    base_raw = copy.deepcopy(dict(base_raw))
+    for key, val in fixed.items():
+        parts = str(key).split(".")
+        if len(parts) < 2 or parts[0] not in base_raw and parts[0] not in _SECTIONS:
+            raise ScenarioError(f'sweep.set."{key}": must be a dotted scenario key such as '
+                                f'"simulation.mode"')
+        _set(base_raw, parts, val)
     try:
         base = load_scenario(base_raw).to_dict()
     except ScenarioError as exc:

@@ -54,6 +54,7 @@ class LocalBackend:
         return False
 
     def map_unordered(self, fn: Callable[[Any], Any], payloads: Iterable[Any]) -> Iterator[Any]:
+        """Yield ``fn(payload)`` for each payload as it finishes (in the caller with 1 worker)."""
         if self._pool is None:
             for p in payloads:
                 yield fn(p)
@@ -110,6 +111,7 @@ class DaskBackend:
         return False
 
     def map_unordered(self, fn, payloads):
+        """Yield ``fn(payload)`` for each payload as the cluster finishes it."""
         from distributed import as_completed
 
         futures = self.client.map(fn, list(payloads), pure=False)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 
 def add_parser(sub) -> None:
+    """Register ``adaptarm sweep``."""
     p = sub.add_parser("sweep", help="Monte Carlo / grid study over scenario numbers",
                        description=__doc__)
     p.add_argument("sweep", help="sweep TOML file")
@@ -23,6 +24,7 @@ def add_parser(sub) -> None:
 
 
 def main(args) -> int:
+    """Run or resume the sweep of ``args.sweep`` into ``args.out``."""
     import sys
 
     from adaptarm.backends import make_backend
