@@ -189,6 +189,14 @@ def test_engine_selection():
     scn["controller"]["robust"] = {"kind": "none"}
     assert unsupported_reason(o.plant, o.controller, scn) is None
 
+    class Robust(AdaptiveController):  # a variant the kernels do not know
+        pass
+
+    variant = Robust(o.model, K=10.0, P_hat0=PHAT0)
+    assert "Robust" in unsupported_reason(o.plant, variant)
+    o.controller.describe = lambda: dict(AdaptiveController.describe(o.controller), sigma=0.1)
+    assert "sigma" in unsupported_reason(o.plant, o.controller)
+
 
 def test_batch_rows_equal_single_runs():
     """A batch gives, bit for bit, the metrics of each run simulated alone (serial or

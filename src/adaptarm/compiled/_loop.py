@@ -29,7 +29,7 @@ OK, NONFINITE, NOT_DEFINITE = 0, 1, 2
 N_EXTRA_METRICS = 3
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def adaptive_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, A_hat_inv, K, Ki, gamma_mode, Gamma,
                   c, A_f, B_f, C_f, e, ed, r, qr_d, qr_dd, Psi, tau, dz, dP_hat, dx_f):
     """One controller step: signals (Eqs. 1-3), regressor Psi (5-7), tau (17-18), x' (23).
@@ -45,7 +45,7 @@ def adaptive_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, A_hat_inv, K, Ki
     adaptive_law(Psi, r, z, P_hat, A_hat_inv, K, Ki, gamma_mode, Gamma, tau, dz, dP_hat)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def plant_derivative(q, qd, tau, P, geom, A, D, Cm, G, L, rhs, qdd):
     """q'' = D^-1 (A tau - C q' - G), Eq. (4), into ``qdd``; False if D is not positive definite."""
     n = A.shape[0]
@@ -92,7 +92,7 @@ def rk4_hold(q, qd, tau, a, b, substeps, P, geom, A, a1, a2, a3, a4, qs, vs, D, 
     return ok
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def lyapunov_value(q, r, z, P_hat, P, geom, LKi, ML, Q_inv, D, eta):
     """V of Eq. (A1): 1/2 (r^T D r + z^T A A_hat^-1 Ki z + eta^T Q^-1 eta), eta = P - M P_hat."""
     n = q.shape[0]

@@ -138,6 +138,8 @@ SUPPORTED_KEYS = {
                    "atol", "engine"},
 }
 _OFF = (None, False, 0, 0.0, "none", "off", "")
+#: what AdaptiveController.describe() reports that the kernels reproduce
+_DESCRIBED = {"law", "A_hat", "filter", "K", "Ki", "Gamma", "P_hat0"}
 
 
 def _is_off(v) -> bool:
@@ -159,6 +161,12 @@ def unsupported_reason(plant, controller, scenario: dict | None = None) -> str |
         return f"plant {type(plant).__name__} is not the analytic plant"
     if type(controller) is not AdaptiveController:
         return f"controller {type(controller).__name__} has no compiled kernel"
+    desc = controller.describe()
+    if desc.get("law") not in ("adaptive", "non-adaptive"):
+        return f"controller law {desc.get('law')!r} has no compiled kernel"
+    for key, value in desc.items():
+        if key not in _DESCRIBED and not _is_off(value):
+            return f"controller option {key!r} is not supported by the compiled loop"
     if kernels_for(plant.model) is None:
         return f"robot model {type(plant.model).__name__} has no compiled kernels"
     if kernels_for(controller.model) is None or type(controller.model) is not type(plant.model):

@@ -159,7 +159,8 @@ def spd_solve(D, b, L, out):
     return True
 
 
-# inline="always": the compiled loop pays no call overhead for these small kernels
+# inline="always" (leaf kernels only): the compiled loop pays no call overhead for them, while
+# the mid-level functions of the loop stay separate so that compilation stays short
 filter_signals_jit = numba.njit(cache=True, inline="always")(filter_signals)
 adaptive_law_jit = numba.njit(cache=True, inline="always")(adaptive_law)
 spd_solve_jit = numba.njit(cache=True, inline="always")(spd_solve)

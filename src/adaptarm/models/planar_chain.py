@@ -18,7 +18,7 @@ copy per row). For n = 2 this is the paper's arm with P4, P5 split into (m, h) t
 
 The equations are scalar kernels ``planar_chain_*`` (indexing and ``math`` only) in the uniform
 signature of :mod:`adaptarm.compiled`; the model calls their compiled versions, and the compiled
-closed loop inlines the same functions.
+closed loop compiles the same functions.
 """
 
 from __future__ import annotations
