@@ -116,10 +116,16 @@ def bench_paper(repeats: int, base_repeats: int):
     tp = median_time(lambda: adaptarm.simulate(py), base_repeats)
     rows.append(row("paper 5 s @ 1 kHz, RK4 x1: adaptarm Python path", tp * 1e3, "ms",
                     base * 1e3))
-    # agreement of the compiled run with the baseline (same scenario, different integrator)
-    q_c = adaptarm.simulate(load_scenario(paper(1))).q
-    q_b = scipy_baseline(paper(1))
-    agree = float(np.abs(q_c - q_b).max())
+    # agreement: compiled vs the SciPy baseline (same scenario, RK45 plant) and vs adaptarm's
+    # Python sampled loop (same semantics), for RK4 x1 and x4
+    rc = adaptarm.simulate(load_scenario(paper(1)))
+    agree = {"baseline q": float(np.abs(rc.q - scipy_baseline(paper(1))).max())}
+    for sub in (1, 4):
+        a = adaptarm.simulate(load_scenario(paper(sub)))
+        b = adaptarm.simulate(load_scenario(dict(
+            paper(sub), simulation=dict(paper(sub)["simulation"], engine="scipy"))))
+        for key in ("q", "qd", "tau", "P_hat", "V"):
+            agree[f"python x{sub} {key}"] = float(np.abs(getattr(a, key) - getattr(b, key)).max())
     return rows, base, agree
 
 
@@ -235,7 +241,10 @@ def main(argv=None) -> int:
     print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
     for r in rows:
         print(line(r))
-    print(f"\ncompiled vs SciPy baseline, same scenario: max |q difference| = {agree:.1e} rad")
+    print(f"\ncompiled vs SciPy baseline (RK45 plant), same scenario: max |q difference| = "
+          f"{agree.pop('baseline q'):.1e} rad")
+    print("compiled vs adaptarm's Python sampled loop, max differences over 5 s: "
+          + ", ".join(f"{k} {v:.1e}" for k, v in agree.items()))
     print(f"machine: {os.cpu_count()} CPUs, numpy {np.__version__}, scipy {scipy.__version__}, "
           f"adaptarm {adaptarm.__version__}")
     return 0

@@ -29,7 +29,7 @@ OK, NONFINITE, NOT_DEFINITE = 0, 1, 2
 N_EXTRA_METRICS = 3
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def adaptive_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, A_hat_inv, K, Ki, gamma_mode, Gamma,
                   c, A_f, B_f, C_f, e, ed, r, qr_d, qr_dd, Psi, tau, dz, dP_hat, dx_f):
     """One controller step: signals (Eqs. 1-3), regressor Psi (5-7), tau (17-18), x' (23).
