@@ -221,15 +221,24 @@ def test_batch_rows_equal_single_runs():
 
 
 def test_second_process_loads_compiled_code_from_disk_cache():
-    """Compilation is cached on disk: a fresh process finds every loop kernel in the cache."""
+    """Compilation is cached on disk: a fresh process finds the loop kernel in the cache."""
     adaptarm.simulate(PAPER)  # make sure the cache is filled
     code = (
-        "import adaptarm; from adaptarm.compiled import _loop;"
+        "import adaptarm; from adaptarm.compiled.engine import loop_module;"
         f"adaptarm.simulate({PAPER!r});"
-        "print(sum(_loop.simulate_run.stats.cache_misses.values()),"
-        " sum(_loop.simulate_run.stats.cache_hits.values()))"
+        "f = loop_module('adaptarm.compiled.kernels_two_link').simulate_run;"
+        "print(sum(f.stats.cache_misses.values()), sum(f.stats.cache_hits.values()))"
     )
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                          check=True).stdout.split()
     assert out == ["0", "1"], out
+
+
+def test_loop_module_name_follows_the_sources():
+    """An edited kernel gets a new loop module (so never a stale disk cache)."""
+    from adaptarm.compiled.engine import _source_digest, loop_module
+
+    mod = loop_module("adaptarm.compiled.kernels_two_link")
+    assert mod.__name__.endswith(_source_digest("adaptarm.compiled.kernels_two_link"))
+    assert mod.simulate_run._cache.__class__.__name__ != "NullCache"

@@ -20,6 +20,14 @@ class BackendError(AdaptarmError):
     """A backend cannot be started or reached."""
 
 
+def _ignore_sigint() -> None:
+    """Workers leave Ctrl-C to the parent, which cancels the queued chunks and keeps the
+    finished ones."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 class LocalBackend:
     """Worker processes on this machine (``spawn`` start: no state inherited from the caller).
 
@@ -42,7 +50,8 @@ class LocalBackend:
     def __enter__(self):
         if self.workers > 1:
             self._pool = cf.ProcessPoolExecutor(
-                max_workers=self.workers, mp_context=multiprocessing.get_context("spawn")
+                max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+                initializer=_ignore_sigint,
             )
         return self
 

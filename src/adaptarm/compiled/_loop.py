@@ -1,10 +1,12 @@
 """The compiled sampled-data closed loop, generic over one model's kernel set.
 
-This module is written once. As it stands it is bound to the two-link kernels (the import
-marked ``KERNELS`` below); :func:`adaptarm.compiled.engine.loop_module` binds it to another
-model's kernels by writing a copy of this source with only that line changed into the cache
-folder and importing it, so every kernel set gets its own on-disk Numba cache (a second process
-pays no compilation). Only absolute imports may appear here.
+This module is written once, as a template bound to the two-link kernels (the import marked
+``KERNELS`` below). :func:`adaptarm.compiled.engine.loop_module` binds it to a model's kernels
+by writing a copy of this source, with only that line changed, into the cache folder under a
+name that hashes every source file the loop depends on, and importing it: each kernel set and
+each version of the equations gets its own on-disk Numba cache (a second process pays no
+compilation, and an edited kernel is never served from a stale cache). Only absolute imports
+may appear here.
 
 Semantics are those of :func:`adaptarm.simulation.sampled.simulate_sampled`: at each sample
 t_k = k h the controller evaluates tau_k and its state derivative f, updates its state by
@@ -22,6 +24,11 @@ from adaptarm.compiled.laws import filter_signals_jit as filter_signals
 from adaptarm.compiled.laws import spd_solve_jit as spd_solve
 from adaptarm.compiled.kernels_two_link import coriolis_matrix, gravity, mass_matrix, regressor  # KERNELS
 
+#: Numba's disk cache keys a function on its own file only, not on the files of the kernels it
+#: inlines, so only the generated copies (whose file names hash every source they depend on,
+#: see adaptarm.compiled.engine.loop_module) are cached; this template itself never is.
+_CACHE = __name__ != "adaptarm.compiled._loop"
+
 #: status codes of :func:`simulate_run`
 OK, NONFINITE, NOT_DEFINITE = 0, 1, 2
 #: layout of a row of run metrics, n = dof: sum e^2 (n), max |e| (n), |e(T)| (n), max |tau| (n),
@@ -29,7 +36,7 @@ OK, NONFINITE, NOT_DEFINITE = 0, 1, 2
 N_EXTRA_METRICS = 3
 
 
-@njit(cache=True, inline="always")
+@njit(cache=_CACHE, inline="always")
 def adaptive_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, A_hat_inv, K, Ki, gamma_mode, Gamma,
                   c, A_f, B_f, C_f, e, ed, r, qr_d, qr_dd, Psi, tau, dz, dP_hat, dx_f):
     """One controller step: signals (Eqs. 1-3), regressor Psi (5-7), tau (17-18), x' (23).
@@ -45,7 +52,7 @@ def adaptive_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, A_hat_inv, K, Ki
     adaptive_law(Psi, r, z, P_hat, A_hat_inv, K, Ki, gamma_mode, Gamma, tau, dz, dP_hat)
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def plant_derivative(q, qd, tau, P, geom, A, D, Cm, G, L, rhs, qdd):
     """q'' = D^-1 (A tau - C q' - G), Eq. (4), into ``qdd``; False if D is not positive definite."""
     n = A.shape[0]
@@ -60,7 +67,7 @@ def plant_derivative(q, qd, tau, P, geom, A, D, Cm, G, L, rhs, qdd):
     return spd_solve(D, rhs, L, qdd)
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def rk4_hold(q, qd, tau, a, b, substeps, P, geom, A, a1, a2, a3, a4, qs, vs, D, Cm, G, L, rhs):
     """``substeps`` classical RK4 steps of the plant from a to b with tau held, in place on
     (q, qd); a1..a4 (n) receive the stage accelerations, qs, vs the stage states."""
@@ -92,7 +99,7 @@ def rk4_hold(q, qd, tau, a, b, substeps, P, geom, A, a1, a2, a3, a4, qs, vs, D, 
     return ok
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def lyapunov_value(q, r, z, P_hat, P, geom, LKi, ML, Q_inv, D, eta):
     """V of Eq. (A1): 1/2 (r^T D r + z^T A A_hat^-1 Ki z + eta^T Q^-1 eta), eta = P - M P_hat."""
     n = q.shape[0]
@@ -121,7 +128,7 @@ def lyapunov_value(q, r, z, P_hat, P, geom, LKi, ML, Q_inv, D, eta):
     return 0.5 * (v + w + u)
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, P, geom,
                  A, A_hat_inv, K, Ki, gamma_mode, Gamma, c, A_f, B_f, C_f, want_V, LKi, ML,
                  Q_inv, store, T, Y, TAU, E, R, V, metrics):
@@ -268,7 +275,7 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
     return status, k_done, nfev
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=_CACHE, parallel=True)
 def simulate_batch(q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps,
                    P, geom, A, A_hat_inv, K, Ki, gamma_mode, Gamma, c, A_f, B_f, C_f, want_V, LKi,
                    ML, Q_inv, metrics, X_final, status, k_done):
@@ -294,7 +301,7 @@ def simulate_batch(q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every, subs
         k_done[r] = kd
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def simulate_batch_serial(q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every, substeps,
                           plant_bps, P, geom, A, A_hat_inv, K, Ki, gamma_mode, Gamma, c, A_f, B_f,
                           C_f, want_V, LKi, ML, Q_inv, metrics, X_final, status, k_done):

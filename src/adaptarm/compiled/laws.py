@@ -126,10 +126,22 @@ def spd_solve(D, b, L, out):
     upper triangle the same entries times their pivot, its diagonal the reciprocals of the
     pivots (one division per pivot). Written out (rather than ``numpy.linalg.solve``) because the
     compiled plant solves Eq. (4) four times per RK4 step and must neither allocate nor pay
-    LAPACK's call overhead for n = 2..7. Returns False when a pivot is not positive (D not
-    positive definite).
+    LAPACK's call overhead for n = 2..7; n = 2 (the paper's arm) uses the closed form. Returns
+    False when D is not positive definite.
     """
     n = D.shape[0]
+    if n == 2:
+        # closed form (Cramer's rule): one division instead of the factorisation's chain
+        a = D[0, 0]
+        det = a * D[1, 1] - D[0, 1] * D[1, 0]
+        if not (a > 0.0 and det > 0.0):
+            return False
+        inv = 1.0 / det
+        b0 = b[0]
+        b1 = b[1]
+        out[0] = (D[1, 1] * b0 - D[0, 1] * b1) * inv
+        out[1] = (a * b1 - D[1, 0] * b0) * inv
+        return True
     for j in range(n):
         d = D[j, j]
         for k in range(j):
