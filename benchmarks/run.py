@@ -112,6 +112,8 @@ def bench_paper(repeats: int, base_repeats: int):
         target = ">= 20x and < 5 ms" if sub == 1 else ""
         rows.append(row(f"paper 5 s @ 1 kHz, RK4 x{sub}/sample: compiled", t * 1e3, "ms",
                         base * 1e3, target))
+    rows.append(row("paper 5 s @ 1 kHz, RK4 x1: compiled loop kernel only", kernel_time(repeats)
+                    * 1e3, "ms", base * 1e3, "(no packing, no Result)"))
     py = load_scenario(dict(paper(1), simulation=dict(paper(1)["simulation"], engine="scipy")))
     tp = median_time(lambda: adaptarm.simulate(py), base_repeats)
     rows.append(row("paper 5 s @ 1 kHz, RK4 x1: adaptarm Python path", tp * 1e3, "ms",
@@ -127,6 +129,26 @@ def bench_paper(repeats: int, base_repeats: int):
         for key in ("q", "qd", "tau", "P_hat", "V"):
             agree[f"python x{sub} {key}"] = float(np.abs(getattr(a, key) - getattr(b, key)).max())
     return rows, base, agree
+
+
+def kernel_time(repeats: int) -> float:
+    """The compiled loop alone (arrays packed once, output buffers reused)."""
+    from adaptarm.compiled.engine import pack_run
+
+    o = build(load_scenario(paper(1)))
+    ra = pack_run(o.plant, o.controller, o.trajectory, duration=5.0, rate_hz=1000.0,
+                  output_dt=1e-3, substeps=1)
+    n, N = 2, ra.n_out
+    out = dict(T=np.empty(N), Y=np.empty((N, 2 * n + o.controller.n_states)),
+               TAU=np.empty((N, n)), E=np.empty((N, n)), R=np.empty((N, n)), V=np.empty(N),
+               metrics=np.empty(4 * n + ra.loop.N_EXTRA_METRICS))
+
+    def run():
+        ra.loop.simulate_run(ra.q0, ra.qd0, ra.x0.copy(), *ra.ref, ra.h, ra.n_samples, ra.every,
+                             ra.substeps, ra.plant_bps, ra.P, ra.geom, ra.A, **ra.ctrl, **ra.lyap,
+                             store=True, **out)
+
+    return median_time(run, repeats)
 
 
 def bench_step(repeats: int, base_per_step: float):
