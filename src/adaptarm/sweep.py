@@ -472,6 +472,8 @@ def sweep_figures(table, spec: SweepSpec, folder: Path, summary: dict) -> list[P
     col = lambda c: table[c].to_numpy(zero_copy_only=False)[ok]  # noqa: E731
     paths = []
     inputs = spec.input_columns
+    log_inputs = {c for v in spec.vary if v.dist in ("loguniform", "scale_loguniform")
+                  for c in v.columns()}
     if inputs:
         fig, axes = plt.subplots(len(inputs), n, figsize=(4.0 * n, 2.6 * len(inputs)),
                                  squeeze=False)
@@ -480,10 +482,12 @@ def sweep_figures(table, spec: SweepSpec, folder: Path, summary: dict) -> list[P
                 ax = axes[r, i]
                 ax.scatter(col(c), col(f"final_error_{i + 1}"), s=3, alpha=0.4)
                 ax.set_yscale("log")
+                if c in log_inputs:
+                    ax.set_xscale("log")
                 ax.set_xlabel(c)
                 ax.set_ylabel(f"|e_{i + 1}(T)| (rad)")
         fig.suptitle("final tracking error against each varied input")
-        fig.tight_layout()
+        fig.tight_layout(rect=(0, 0, 1, 1 - 0.3 / (2.6 * len(inputs))))
         paths.append(folder / "final_error_vs_inputs.png")
         fig.savefig(paths[-1], dpi=90)
         plt.close(fig)
@@ -494,7 +498,11 @@ def sweep_figures(table, spec: SweepSpec, folder: Path, summary: dict) -> list[P
         ax = axes.flat[k]
         x = col(name)
         x = x[np.isfinite(x)]
-        if x.size:
+        if x.size and "error" in name and np.all(x > 0) and x.max() > 100 * x.min():
+            # errors span decades: log-spaced bins on a log axis
+            ax.hist(x, bins=np.geomspace(x.min(), x.max(), 50))
+            ax.set_xscale("log")
+        elif x.size:
             ax.hist(x, bins=50)
         ax.set_xlabel(name)
     for ax in list(axes.flat)[len(names):]:
