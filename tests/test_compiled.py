@@ -181,21 +181,30 @@ def test_engine_selection():
     o = build(load_scenario(PAPER))
     scn = load_scenario(PAPER).to_dict()
     assert unsupported_reason(o.plant, o.controller, scn) is None
-    # keys the compiled loop does not know (a fault, a robust term) send runs to the SciPy path
+    # a section the compiled loop does not know sends runs to the SciPy path unless it is off
     assert "faults" in unsupported_reason(o.plant, o.controller, dict(scn, faults={"noise": 0.01}))
     assert unsupported_reason(o.plant, o.controller, dict(scn, faults={"noise": 0.0})) is None
-    scn["controller"]["robust"] = {"kind": "sigma", "sigma": 0.1}
-    assert "robust" in unsupported_reason(o.plant, o.controller, scn)
-    scn["controller"]["robust"] = {"kind": "none"}
-    assert unsupported_reason(o.plant, o.controller, scn) is None
 
-    class Robust(AdaptiveController):  # a variant the kernels do not know
+    class Variant(AdaptiveController):  # a subclass the kernels do not know
         pass
 
-    variant = Robust(o.model, K=10.0, P_hat0=PHAT0)
-    assert "Robust" in unsupported_reason(o.plant, variant)
+    assert "Variant" in unsupported_reason(o.plant, Variant(o.model, K=10.0, P_hat0=PHAT0))
     o.controller.describe = lambda: dict(AdaptiveController.describe(o.controller), sigma=0.1)
     assert "sigma" in unsupported_reason(o.plant, o.controller)
+    # features of the scenario that the kernels do not have: the Python loop runs them
+    for section, extra in (
+        ("controller", {"robust": {"kind": "sigma", "sigma": 0.1}}),
+        ("plant", {"noise": {"position": 1e-4, "velocity": 1e-3, "seed": 1}}),
+        ("plant", {"torque_limit": [30.0, 30.0]}),
+        ("plant", {"viscous": [0.1, 0.1]}),
+    ):
+        s = copy.deepcopy(PAPER)
+        s["simulation"]["duration"] = 0.05
+        s[section].update(extra)
+        assert "engine" not in adaptarm.simulate(s).solver, extra
+        s["simulation"]["engine"] = "compiled"
+        with pytest.raises(ScenarioError, match="simulation.engine"):
+            adaptarm.simulate(s)
 
 
 def test_batch_rows_equal_single_runs():

@@ -14,11 +14,12 @@ __version__ = "0.1.0"
 from .errors import AdaptarmError, ModelError, ScenarioError, SimulationError
 from .scenario import Scenario, load_scenario
 from .simulation.result import Result
+from . import realtime  # noqa: E402  (adaptarm.realtime.Controller: the controller for your loop)
 
 
 def simulate(scenario) -> Result:
     """Run a scenario (path, dict or :class:`Scenario`) and return its :class:`Result`."""
-    from .scenario import build
+    from .scenario import build, build_sensor
     from .simulation.continuous import simulate_continuous
     from .simulation.sampled import simulate_sampled
 
@@ -33,8 +34,8 @@ def simulate(scenario) -> Result:
 
         engine = choose_engine(scn, objs, simulate_sampled)
         extra = {}
-        extra.update(rate_hz=sim["rate_hz"], substeps=sim["substeps"])
-    return engine(
+        extra.update(rate_hz=sim["rate_hz"], substeps=sim["substeps"], sensor=build_sensor(scn))
+    result = engine(
         objs.plant,
         objs.controller,
         objs.trajectory,
@@ -46,6 +47,9 @@ def simulate(scenario) -> Result:
         true_model=objs.model,
         scenario=scn.to_dict(),
     )
+    from .analysis.drift import attach_drift_monitor
+
+    return attach_drift_monitor(result, objs.model, scn["drift_monitor"])
 
 
 __all__ = [

@@ -21,7 +21,7 @@ import numpy as np
 from .errors import AdaptarmError, ModelError, ScenarioError
 
 REQUIRED = object()
-SECTIONS = ("robot", "plant", "controller", "trajectory", "simulation")
+SECTIONS = ("robot", "plant", "controller", "trajectory", "simulation", "drift_monitor")
 
 
 # ------------------------------------------------------------------------------ value checks
@@ -223,22 +223,60 @@ class Scenario:
         return self._cache["model"]
 
 
-def _validate_robot(raw) -> tuple[dict, Any]:
+def string_list(path, v):
+    """A list of non-empty strings."""
+    if isinstance(v, str) or not isinstance(v, (list, tuple)):
+        raise ScenarioError(f"{path}: must be a list of strings, got {_fmt(v)}")
+    return [string(f"{path}[{i}]", x) for i, x in enumerate(v)]
+
+
+def _validate_robot(raw, base_dir: str | None = None) -> tuple[dict, Any]:
+    """``model = "<built-in>"`` or ``urdf = "<path>"`` (relative to the scenario file), with
+    ``locked_joints`` and ``base_parameters`` for URDFs."""
     sec = Section(raw, "robot")
-    sec.take("model", string, default="two-link-paper")
+    if sec.has("model") and sec.has("urdf"):
+        raise ScenarioError("robot.urdf: give either robot.model or robot.urdf, not both")
+    if sec.has("urdf"):
+        path = sec.take("urdf", string)
+        if not os.path.isabs(path):
+            path = os.path.join(base_dir or os.getcwd(), path)
+        sec.out["urdf"] = os.path.normpath(path)
+        sec.take("locked_joints", string_list, default=[])
+        sec.take("base_parameters", boolean, default=True)
+        key = "urdf"
+    else:
+        sec.take("model", string, default="two-link-paper")
+        for name in ("locked_joints", "base_parameters"):
+            if sec.has(name):
+                raise sec.error(name, "only allowed with robot.urdf")
+        key = "model"
     out = sec.finish()
     try:
         model = build_model(out)
     except ModelError as exc:
-        raise ScenarioError(f"robot.model: {exc}") from None
+        if key == "urdf" and "locked joint" in str(exc):
+            key = "locked_joints"
+        raise ScenarioError(f"robot.{key}: {exc}") from None
     return out, model
 
 
 def build_model(robot: Mapping[str, Any]):
     """The robot model of a validated ``[robot]`` section."""
-    from .models import get_model
+    from .models import from_urdf, get_model
 
+    if "urdf" in robot:
+        return from_urdf(
+            robot["urdf"], locked_joints=tuple(robot["locked_joints"]),
+            base_parameters=robot["base_parameters"],
+        )
     return get_model(robot["model"])
+
+
+ENGINES = ("analytic", "pinocchio", "mujoco")
+
+
+def _is_urdf(model) -> bool:
+    return hasattr(model, "pin_model")
 
 
 def _validate_plant(raw, model) -> dict:
@@ -247,8 +285,89 @@ def _validate_plant(raw, model) -> dict:
     sec.take("input_scaling", vector(n, positive=True), default=[1.0] * n)
     sec.take("initial_q", vector(n), default=None)
     sec.take("initial_qd", vector(n), default=None)
-    sec.take("engine", choice("analytic"), default="analytic")
+    engine = sec.take(
+        "engine", choice(*ENGINES), default="pinocchio" if _is_urdf(model) else "analytic"
+    )
+    if engine == "analytic" and _is_urdf(model):
+        raise sec.error("engine", "'analytic' is for analytic models; use 'pinocchio' or 'mujoco'")
+    if engine == "pinocchio" and not _is_urdf(model):
+        raise sec.error("engine", f"'pinocchio' needs a URDF robot, {model.name!r} is analytic")
+    if engine == "mujoco" and not _is_urdf(model) and getattr(model, "physical", None) is None:
+        raise sec.error("engine", f"'mujoco' needs a URDF robot or physical link data ({model.name!r})")
+    for name in ("viscous", "coulomb", "armature"):
+        sec.take(name, vector(n, nonneg=True), default=[0.0] * n)
+    sec.take("coulomb_smoothing", number(positive=True), default=0.05)
+    _validate_faults(sec, n)
     return sec.finish()
+
+
+def friction_model(model, plant: Mapping[str, Any]):
+    """``model`` with the friction and armature columns of a validated ``[plant]`` section."""
+    from .models.friction import WithFriction
+
+    return WithFriction(
+        model, viscous=plant["viscous"], coulomb=plant["coulomb"], armature=plant["armature"],
+        coulomb_smoothing=plant["coulomb_smoothing"],
+    )
+
+
+#: [plant] keys that model the sensor (they act once per sample: sampled mode only)
+SENSOR_KEYS = ("noise", "encoder_counts", "velocity", "delay_samples")
+
+
+def _validate_faults(sec: Section, n: int) -> None:
+    """The fault keys of ``[plant]`` (plants/faults.py), each off by default."""
+
+    def noise(path, v):
+        s = Section(v, path)
+        s.take("position", number(nonneg=True), default=0.0)
+        s.take("velocity", number(nonneg=True), default=0.0)
+        s.take("seed", number(nonneg=True, integer=True), default=0)
+        return s.finish()
+
+    def disturbance(path, v):
+        s = Section(v, path)
+        kind = s.take("kind", choice("sine", "constant"))
+        s.take("amplitude", vector(n))
+        if kind == "sine":
+            s.take("frequency", number(positive=True))
+        return s.finish()
+
+    def scaling_change(path, v):
+        s = Section(v, path)
+        kind = s.take("kind", choice("step", "ramp"))
+        s.take("at", number(nonneg=True))
+        s.take("to", vector(n, positive=True))
+        if kind == "ramp":
+            s.take("duration", number(positive=True))
+        return s.finish()
+
+    sec.take("noise", noise, default=None)
+    sec.take("encoder_counts", number(positive=True, integer=True), default=None)
+    vel = sec.take("velocity", choice("measured", "differentiated"), default="measured")
+    sec.take("delay_samples", number(nonneg=True, integer=True), default=0)
+    sec.take("torque_limit", vector(n, positive=True), default=None)
+    sec.take("disturbance", disturbance, default=None)
+    sec.take("input_scaling_change", scaling_change, default=None)
+    nz = sec.out["noise"]
+    if vel == "differentiated" and nz is not None and nz["velocity"] > 0:
+        raise ScenarioError(
+            "plant.noise.velocity: unused with plant.velocity = 'differentiated' (the velocity "
+            "comes from the quantised position); set it to 0 or remove it"
+        )
+
+
+def _sensor_in_use(plant: Mapping[str, Any]) -> str | None:
+    """The first sensor key that is switched on, or None."""
+    if plant.get("noise") is not None:
+        return "noise"
+    if plant.get("encoder_counts") is not None:
+        return "encoder_counts"
+    if plant.get("velocity", "measured") != "measured":
+        return "velocity"
+    if plant.get("delay_samples", 0):
+        return "delay_samples"
+    return None
 
 
 def _validate_filter(path: str, v, n: int) -> dict:
@@ -284,9 +403,13 @@ def build_filter(spec: Mapping[str, Any], n: int):
 LAWS = ("adaptive", "non-adaptive", "computed-torque")
 
 
-def _validate_controller(raw, model) -> dict:
-    n, p = model.dof, model.n_parameters
+def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None) -> dict:
     sec = Section(raw, "controller")
+    if sec.take("friction", boolean, default=False):
+        if plant is None:
+            raise sec.error("friction", "needs the [plant] section's friction values")
+        model = friction_model(model, plant)
+    n, p = model.dof, model.n_parameters
     law = sec.take("law", choice(*LAWS), default="adaptive")
     sec.take("input_scaling_estimate", vector(n, positive=True), default=[1.0] * n)
     sec.take("filter", lambda path, v: _validate_filter(path, v, n), default={"lambda": 5.0})
@@ -301,21 +424,88 @@ def _validate_controller(raw, model) -> dict:
             sec.take("gamma", matrix_or_vector(p), default=1.0)
         else:
             sec.take("gamma", matrix_or_vector(p), default=None)
-        sec.take("initial_parameters", vector(p), default=[0.0] * p)
+        P_hat0 = sec.raw("initial_parameters", None)
+        scale = sec.raw("initial_parameter_scale", None)
+        if P_hat0 is not None and scale is not None:
+            raise sec.error(
+                "initial_parameter_scale", "give either it or initial_parameters, not both"
+            )
+        if scale is not None:  # P_hat(0) = scale * P (the true row-decoupled P)
+            sec.take("initial_parameter_scale", number())
+            sec.take("initial_parameters", vector(p), default=None)
+        else:
+            sec.take("initial_parameter_scale", number(), default=None)
+            if isinstance(P_hat0, str):
+                sec.take("initial_parameters", choice("zeros"))
+            else:
+                sec.take("initial_parameters", vector(p), default=[0.0] * p)
+        sec.take("robust", lambda path, v: _validate_robust(path, v, law, n, p), default=None)
+        sec.take("anti_windup", choice("none", "conditional"), default="none")
+        Ki = sec.out["Ki"]
+        if sec.out["anti_windup"] != "none" and isinstance(Ki, list) and isinstance(Ki[0], list):
+            if any(Ki[i][j] != 0 for i in range(n) for j in range(n) if i != j):
+                raise ScenarioError("controller.anti_windup: 'conditional' needs a diagonal Ki")
+        rob = sec.out["robust"]
+        if rob is not None and rob["kind"] == "projection" and isinstance(
+            sec.out["initial_parameters"], list
+        ):
+            for j, (v, lo, hi) in enumerate(zip(sec.out["initial_parameters"], rob["lower"], rob["upper"])):
+                if not lo <= v <= hi:
+                    raise ScenarioError(
+                        f"controller.initial_parameters[{j}]: must lie in the projection box of "
+                        f"controller.robust ([{lo}, {hi}]), got {v}"
+                    )
     out = sec.finish()
     try:
-        build_controller(out, model)
+        build_controller(out, model, torque_limit=[1.0] * n)
     except ModelError as exc:
         raise ScenarioError(f"controller: {exc}") from None
     return out
 
 
-def build_controller(ctrl: Mapping[str, Any], model):
-    """The controller of a validated ``[controller]`` section."""
+ROBUST_KINDS = {"sigma": "sigma", "e-mod": "nu", "projection": None, "deadzone": "width"}
+
+
+def _validate_robust(path: str, v, law: str, n: int, p: int) -> dict:
+    """``[controller] robust = { kind = ..., ... }`` (control/robust.py)."""
+    if law != "adaptive":
+        raise ScenarioError(f"{path}: only for law = 'adaptive', got law = {law!r}")
+    sec = Section(v, path)
+    kind = sec.take("kind", choice(*ROBUST_KINDS))
+    if kind in ("sigma", "e-mod"):
+        sec.take(ROBUST_KINDS[kind], number(positive=True))
+    elif kind == "deadzone":
+        w = sec.raw("width")
+        sec.take("width", vector(n, positive=True) if isinstance(w, (list, tuple)) else number(positive=True))
+    else:
+        lo = sec.take("lower", vector(p))
+        hi = sec.take("upper", vector(p))
+        for j, (a, b) in enumerate(zip(lo, hi)):
+            if not a < b:
+                raise ScenarioError(f"{path}.upper[{j}]: must exceed lower[{j}] ({a}), got {b}")
+    out = sec.finish()
+    try:
+        from .control.robust import make_robust
+
+        make_robust(out, n)
+    except ModelError as exc:
+        raise ScenarioError(f"{path}: {exc}") from None
+    return out
+
+
+def build_controller(ctrl: Mapping[str, Any], model, *, torque_limit=None):
+    """The controller of a validated ``[controller]`` section (``torque_limit``: the plant's,
+    for anti-windup)."""
     from .control import AdaptiveController, ComputedTorqueController
+    from .control.robust import make_robust
 
     filt = build_filter(ctrl["filter"], model.dof)
     A_hat = ctrl["input_scaling_estimate"]
+    P_hat0 = ctrl.get("initial_parameters")
+    if ctrl.get("initial_parameter_scale") is not None:
+        P_hat0 = ctrl["initial_parameter_scale"] * np.asarray(model.parameters, float)
+    elif isinstance(P_hat0, str):  # "zeros"
+        P_hat0 = None
     if ctrl["law"] == "computed-torque":
         return ComputedTorqueController(
             model, A_hat=A_hat, Kp=ctrl["Kp"], Kv=ctrl["Kv"],
@@ -324,7 +514,10 @@ def build_controller(ctrl: Mapping[str, Any], model):
     return AdaptiveController(
         model, A_hat=A_hat, K=ctrl["K"], Ki=ctrl["Ki"],
         Gamma=ctrl["gamma"] if ctrl["law"] == "adaptive" else 1.0,
-        P_hat0=ctrl["initial_parameters"], filter=filt, adapt=ctrl["law"] == "adaptive",
+        P_hat0=P_hat0, filter=filt, adapt=ctrl["law"] == "adaptive",
+        robust=make_robust(ctrl.get("robust"), model.dof),
+        torque_limit=torque_limit if ctrl.get("anti_windup", "none") != "none" else None,
+        anti_windup=ctrl.get("anti_windup", "none"),
     )
 
 
@@ -387,6 +580,36 @@ def _validate_simulation(raw, model) -> dict:
     return sec.finish()
 
 
+def _validate_drift_monitor(raw, model) -> dict:
+    """``[drift_monitor]``: the input-scaling drift monitor (analysis/drift.py)."""
+    n, p = model.dof, model.n_parameters
+    sec = Section(raw, "drift_monitor")
+    sec.take("enabled", boolean, default=True)
+    sec.take("tolerance", number(positive=True), default=None)
+    sec.take("expected_ratio", vector(n, positive=True), default=None)
+    sec.take("nominal_parameters", vector(p), default=None)
+    return sec.finish()
+
+
+def _cross_check(out: dict) -> None:
+    """Checks that span sections."""
+    plant, ctrl, sim = out["plant"], out["controller"], out["simulation"]
+    key = _sensor_in_use(plant)
+    if key is not None and sim["mode"] != "sampled":
+        raise ScenarioError(
+            f"plant.{key}: a sensor fault acts once per sample; it needs "
+            f"simulation.mode = 'sampled', got {sim['mode']!r}"
+        )
+    if ctrl.get("anti_windup", "none") != "none" and plant["torque_limit"] is None:
+        raise ScenarioError("controller.anti_windup: needs plant.torque_limit (the limits it acts on)")
+    change = plant["input_scaling_change"]
+    if change is not None and change["at"] >= sim["duration"]:
+        raise ScenarioError(
+            f"plant.input_scaling_change.at: must be inside the run (duration {sim['duration']} s), "
+            f"got {change['at']}"
+        )
+
+
 def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
     """Validate a scenario mapping; raise :class:`ScenarioError` with a one-line message."""
     if not isinstance(data, Mapping):
@@ -396,14 +619,18 @@ def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
             hint = difflib.get_close_matches(str(key), SECTIONS, n=1)
             extra = f" (did you mean {hint[0]!r}?)" if hint else ""
             raise ScenarioError(f"{key}: unknown section{extra}")
-    robot, model = _validate_robot(data.get("robot"))
+    base_dir = os.path.dirname(os.path.abspath(source)) if source else None
+    robot, model = _validate_robot(data.get("robot"), base_dir)
+    plant = _validate_plant(data.get("plant"), model)
     out = {
         "robot": robot,
-        "plant": _validate_plant(data.get("plant"), model),
-        "controller": _validate_controller(data.get("controller"), model),
+        "plant": plant,
+        "controller": _validate_controller(data.get("controller"), model, plant),
         "trajectory": _validate_trajectory(data.get("trajectory"), model),
         "simulation": _validate_simulation(data.get("simulation"), model),
+        "drift_monitor": _validate_drift_monitor(data.get("drift_monitor"), model),
     }
+    _cross_check(out)
     scn = Scenario(out, source)
     scn._cache["model"] = model
     return scn
@@ -447,7 +674,7 @@ def load_scenario(path_or_dict) -> Scenario:
 class RunObjects:
     """Everything one run needs, built from a Scenario."""
 
-    model: Any
+    model: Any  # the controller's model (with friction columns where asked): true P, V
     plant: Any
     controller: Any
     trajectory: Any
@@ -457,18 +684,65 @@ def build_plant(scn: Scenario, model):
     """The plant of a validated scenario."""
     from .plants import AnalyticPlant
 
+    from .plants.faults import Disturbance, FaultyPlant, InputScalingChange
+
     plant = scn["plant"]
-    return AnalyticPlant(model, plant["input_scaling"])
+    engine = plant.get("engine", "analytic")
+    fric = {k: plant.get(k, 0.0) for k in ("viscous", "coulomb", "armature")}
+    if engine == "mujoco":
+        from .plants.mujoco import MujocoPlant
+
+        base = MujocoPlant(model, plant["input_scaling"], **fric)
+    elif engine == "pinocchio":
+        from .plants.pinocchio import PinocchioPlant
+
+        base = PinocchioPlant(model, plant["input_scaling"], **fric,
+                              coulomb_smoothing=plant["coulomb_smoothing"])
+    else:
+        if any(np.any(np.asarray(v) != 0) for v in fric.values()):
+            model = friction_model(model, plant)
+        base = AnalyticPlant(model, plant["input_scaling"])
+    dist, change = plant.get("disturbance"), plant.get("input_scaling_change")
+    if plant.get("torque_limit") is None and dist is None and change is None:
+        return base
+    return FaultyPlant(
+        base,
+        torque_limit=plant.get("torque_limit"),
+        disturbance=None if dist is None else Disturbance(
+            dist["kind"], dist["amplitude"], dist.get("frequency")
+        ),
+        input_scaling_change=None if change is None else InputScalingChange(
+            change["kind"], change["at"], change["to"], change.get("duration")
+        ),
+    )
+
+
+def build_sensor(scn: Scenario):
+    """The measurement model of a sampled scenario, or None if every sensor fault is off."""
+    from .plants.faults import Sensor
+
+    plant, sim = scn["plant"], scn["simulation"]
+    if sim["mode"] != "sampled" or _sensor_in_use(plant) is None:
+        return None
+    nz = plant.get("noise") or {"position": 0.0, "velocity": 0.0, "seed": 0}
+    return Sensor(
+        scn.model().dof, 1.0 / sim["rate_hz"], position_noise=nz["position"],
+        velocity_noise=nz["velocity"], seed=nz["seed"], encoder_counts=plant["encoder_counts"],
+        velocity=plant["velocity"], delay_samples=plant["delay_samples"],
+    )
 
 
 def build(scn: Scenario) -> RunObjects:
     """Model, plant, controller and trajectory of a validated scenario."""
     model = scn.model()
     try:
+        cmodel = friction_model(model, scn["plant"]) if scn["controller"].get("friction") else model
         return RunObjects(
-            model=model,
+            model=cmodel,
             plant=build_plant(scn, model),
-            controller=build_controller(scn["controller"], model),
+            controller=build_controller(
+                scn["controller"], cmodel, torque_limit=scn["plant"].get("torque_limit")
+            ),
             trajectory=build_trajectory(scn["trajectory"]),
         )
     except ModelError as exc:

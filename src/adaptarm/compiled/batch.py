@@ -119,7 +119,9 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
             rows[idx] = {"status": f"error: {exc}", "engine": ""}
             continue
         sim = scn["simulation"]
-        reason = unsupported_reason(objs.plant, objs.controller, scn.to_dict())
+        from ..scenario import build_sensor
+
+        reason = unsupported_reason(objs.plant, objs.controller, scn.to_dict(), build_sensor(scn))
         if sim["mode"] != "sampled" or sim.get("engine") == "scipy" or reason is not None:
             try:
                 res = adaptarm.simulate(scn)

@@ -145,17 +145,10 @@ def loop_module(kernels: KernelSet | str):
 
 
 # ----------------------------------------------------------------------------- applicability
-#: Keys of each scenario section that the compiled loop reproduces; any other key (a fault, a
-#: robust modification, ...) sends the run to the SciPy path unless it is switched off.
-SUPPORTED_KEYS = {
-    "robot": {"model"},
-    "plant": {"input_scaling", "initial_q", "initial_qd", "engine"},
-    "controller": {"law", "input_scaling_estimate", "filter", "K", "Ki", "gamma",
-                   "initial_parameters"},
-    "trajectory": {"kind", "q0", "qf", "tf", "offset", "amplitude", "frequency"},
-    "simulation": {"duration", "output_dt", "mode", "rate_hz", "substeps", "method", "rtol",
-                   "atol", "engine"},
-}
+#: Scenario sections whose effect the built objects carry (plant class, model class, controller
+#: options) or that only post-process a Result (drift_monitor); a section added later is
+#: reproduced only when it is switched off.
+KNOWN_SECTIONS = {"robot", "plant", "controller", "trajectory", "simulation", "drift_monitor"}
 _OFF = (None, False, 0, 0.0, "none", "off", "")
 #: what AdaptiveController.describe() reports that the kernels reproduce
 _DESCRIBED = {"law", "A_hat", "filter", "K", "Ki", "Gamma", "P_hat0"}
@@ -174,12 +167,23 @@ def _is_off(v) -> bool:
     return any(v is o or (type(v) is type(o) and v == o) for o in _OFF)
 
 
-def unsupported_reason(plant, controller, scenario: dict | None = None) -> str | None:
-    """Why the compiled loop cannot run this closed loop (None when it can)."""
+def unsupported_reason(plant, controller, scenario: dict | None = None,
+                       sensor=None) -> str | None:
+    """Why the compiled loop cannot run this closed loop (None when it can).
+
+    It runs the analytic plant of Eq. (4) (no friction, faults or torque limit: those come as
+    other plant or model classes) under :class:`AdaptiveController` without robust
+    modification or anti-windup, with exact measurements (``sensor`` None), for a model with
+    registered kernels.
+    """
     if type(plant) is not AnalyticPlant:
         return f"plant {type(plant).__name__} is not the analytic plant"
     if type(controller) is not AdaptiveController:
         return f"controller {type(controller).__name__} has no compiled kernel"
+    if getattr(controller, "robust", None) is not None:
+        return "robust adaptation is not in the compiled kernels"
+    if getattr(controller, "anti_windup", "none") != "none":
+        return "anti-windup is not in the compiled kernels"
     desc = controller.describe()
     if desc.get("law") not in ("adaptive", "non-adaptive"):
         return f"controller law {desc.get('law')!r} has no compiled kernel"
@@ -190,15 +194,12 @@ def unsupported_reason(plant, controller, scenario: dict | None = None) -> str |
         return f"robot model {type(plant.model).__name__} has no compiled kernels"
     if kernels_for(controller.model) is None or type(controller.model) is not type(plant.model):
         return "the controller's model has no compiled kernels"
+    if sensor is not None:
+        return "sensor faults (noise, quantisation, delay) are not in the compiled loop"
     if scenario is not None:
         for section, value in scenario.items():
-            if section not in SUPPORTED_KEYS:
-                if not _is_off(value):
-                    return f"scenario section [{section}] is not supported by the compiled loop"
-                continue
-            for key, v in (value or {}).items():
-                if key not in SUPPORTED_KEYS[section] and not _is_off(v):
-                    return f"{section}.{key} is not supported by the compiled loop"
+            if section not in KNOWN_SECTIONS and not _is_off(value):
+                return f"scenario section [{section}] is not supported by the compiled loop"
         if scenario.get("simulation", {}).get("mode", "sampled") != "sampled":
             return "the compiled loop is sampled-data only (simulation.mode = 'sampled')"
     return None
@@ -303,7 +304,7 @@ _STATUS = {1: "state became non-finite", 2: "inertia matrix D(q) lost positive d
 def simulate_compiled(plant, controller, trajectory, *, duration: float, rate_hz: float = 1000.0,
                       output_dt: float = 1e-3, initial_q=None, initial_qd=None,
                       substeps: int = 4, true_model: RobotModel | None = None,
-                      scenario: dict | None = None) -> Result:
+                      scenario: dict | None = None, sensor=None) -> Result:
     """Sampled-data closed loop in compiled code; same semantics and Result as
     :func:`adaptarm.simulation.sampled.simulate_sampled`.
 
@@ -314,6 +315,8 @@ def simulate_compiled(plant, controller, trajectory, *, duration: float, rate_hz
     """
     from .. import __version__
 
+    if sensor is not None:
+        raise SimulationError("compiled engine: sensor faults are not in the compiled loop")
     ra = pack_run(plant, controller, trajectory, duration=duration, rate_hz=rate_hz,
                   output_dt=output_dt, initial_q=initial_q, initial_qd=initial_qd,
                   substeps=substeps, true_model=true_model)
@@ -365,7 +368,9 @@ def choose_engine(scn, objs, fallback):
     choice = scn["simulation"].get("engine", "auto")
     if choice == "scipy":
         return fallback
-    reason = unsupported_reason(objs.plant, objs.controller, scn.to_dict())
+    from ..scenario import build_sensor
+
+    reason = unsupported_reason(objs.plant, objs.controller, scn.to_dict(), build_sensor(scn))
     if reason is None:
         return simulate_compiled
     if choice == "compiled":

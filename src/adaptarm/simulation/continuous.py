@@ -99,7 +99,6 @@ def simulate_continuous(
     qd0 = np.zeros(n) if initial_qd is None else np.asarray(initial_qd, float)
     y0 = np.concatenate((q0, qd0, controller.initial_state()))
     t_out = output_grid(duration, output_dt)
-    rhs = closed_loop_rhs(plant, controller, trajectory)
 
     ts, ys = [], []
     stats = {"method": method, "rtol": rtol, "atol": atol, "nfev": 0, "njev": 0, "nlu": 0}
@@ -112,6 +111,8 @@ def simulate_continuous(
         keep = t_eval.size
         if not last or t_eval.size == 0 or t_eval[-1] < b:
             t_eval = np.append(t_eval, b)
+        # a step of the plant at a segment edge: the value inside [a, b] holds on it
+        rhs = closed_loop_rhs(plant.piece(a, b), controller, trajectory)
         sol = scipy.integrate.solve_ivp(
             rhs, (a, b), y, method=method, rtol=rtol, atol=atol, t_eval=t_eval,
             **solver_options,
@@ -160,6 +161,11 @@ def assemble_result(
         r[k] = sig.r
         if tau is None:
             tau_out[k] = controller.output(t[k], q[k], qd[k], rk, X[k])
+    if tau is None:
+        tau_out = plant.saturate(tau_out)
+    extra = dict(extra or {})
+    if getattr(plant, "input_scaling_change", None) is not None:
+        extra["input_scaling"] = np.array([plant.input_scaling_at(float(tk)) for tk in t])
     z = X[:, controller.slice_z]
     P_hat = X[:, controller.slice_P_hat]
     model = true_model if true_model is not None else getattr(plant, "model", None)
@@ -169,15 +175,18 @@ def assemble_result(
         P = np.asarray(model.parameters, float)
         target = P * model.block_scaling(controller.A_hat / A)
         names = tuple(model.parameter_names)
+        sizes = tuple(blk.stop - blk.start for blk in model.blocks)
     else:
         V = np.full(N, np.nan)
         P = np.full(controller.n_parameters, np.nan)
         target = P
         names = tuple(f"p{j + 1}" for j in range(controller.n_parameters))
+        sizes = tuple(blk.stop - blk.start for blk in controller.model.blocks)
     return Result(
         t=t, q=q, qd=qd, q_d=ref.q_d, qd_d=ref.qd_d, qdd_d=ref.qdd_d, e=e, r=r, tau=tau_out,
         P_hat=P_hat, z=z, V=V, parameter_names=names, true_parameters=P,
         target_parameters=target, input_scaling=np.asarray(A, float),
         input_scaling_estimate=controller.A_hat, controller=controller.describe(),
-        scenario=scenario, solver=dict(solver or {}), extra=dict(extra or {}), version=version,
+        scenario=scenario, solver=dict(solver or {}), extra=extra, version=version,
+        block_sizes=sizes,
     )
