@@ -32,7 +32,7 @@ import adaptarm  # noqa: E402
 from adaptarm.scenario import build, load_scenario, read_toml  # noqa: E402
 
 PAPER_TOML = ROOT / "examples" / "paper.toml"
-SWEEP_TOML = ROOT / "examples" / "sweep.toml"
+SWEEP_TOML = ROOT / "examples" / "sweeps" / "paper.toml"
 
 
 def paper(substeps: int = 1, duration: float = 5.0) -> dict:
@@ -223,23 +223,19 @@ def bench_sweep(runs: int, workers: int, base_run: float):
 
 
 def bench_panda(repeats: int):
-    from adaptarm.models import available_models, get_model
+    """examples/panda.toml (Pinocchio plant) sampled at 1 kHz for 10 s, one RK4 step a sample."""
+    from adaptarm.models import available_models
 
     if "panda" not in available_models():
         return [("panda 10 s @ 1 kHz (7 joints)", "n/a (model not available)", "", "", "< 3 s")]
-    model = get_model("panda")
-    n = model.dof
-    scn = {
-        "robot": {"model": "panda"},
-        "controller": {"K": [20.0] * n, "Ki": [0.0] * n, "gamma": 0.1},
-        "trajectory": {"q0": [0.0] * n, "qf": [0.3] * n, "tf": 2.0},
-        "simulation": {"mode": "sampled", "duration": 10.0, "rate_hz": 1000.0, "substeps": 1},
-    }
-    s = load_scenario(scn)
+    raw = read_toml(ROOT / "examples" / "panda.toml")
+    raw.setdefault("simulation", {}).update(mode="sampled", duration=10.0, rate_hz=1000.0,
+                                            substeps=1, output_dt=1e-3)
+    s = load_scenario(raw)
     t = median_time(lambda: adaptarm.simulate(s), repeats)
     res = adaptarm.simulate(s)
-    return [(f"panda 10 s @ 1 kHz (7 joints), engine {res.solver.get('engine', 'scipy')}",
-             f"{t:,.3g} s", "", "", "< 3 s")]
+    return [(f"panda 10 s @ 1 kHz (7 joints), {res.solver.get('engine', 'Python/Pinocchio')} "
+             f"path", f"{t:,.3g} s", "", "", "< 3 s")]
 
 
 def main(argv=None) -> int:

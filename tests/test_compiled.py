@@ -218,6 +218,7 @@ def test_batch_rows_equal_single_runs():
         s["plant"]["input_scaling"] = rng.uniform(0.3, 1.5, 2).tolist()
         s["controller"]["gamma"] = float(rng.uniform(0.1, 2.0))
         scns.append(s)
+    scns[5]["drift_monitor"] = {"tolerance": 0.05}  # needs the history: run alone, same row
     bad = copy.deepcopy(scns[0])
     bad["controller"]["K"] = [-1.0, 1.0]
     scns.append(bad)

@@ -141,7 +141,7 @@ def test_dask_cluster_gives_the_local_table(tmp_path):
 
 
 def test_example_sweep_file_and_fixed_settings():
-    spec = load_sweep(EXAMPLES / "sweep.toml")
+    spec = load_sweep(EXAMPLES / "sweeps" / "paper.toml")
     assert spec.runs == 10000 and spec.base["simulation"]["mode"] == "sampled"
     assert spec.base["plant"]["input_scaling"] == [0.6, 0.6]  # from examples/paper.toml
     assert len(spec.input_columns) == 2 + 8 + 1 + 2

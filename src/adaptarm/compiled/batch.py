@@ -52,10 +52,44 @@ def metric_columns(n: int, p: int) -> list[str]:
     cols += [f"final_parameters_{j + 1}" for j in range(p)]
     cols += ["parameter_error_to_true", "parameter_error_to_scaled_true", "lyapunov_V0",
              "lyapunov_V_final", "lyapunov_max_increase", "duration"]
+    for key in DRIFT_VECTORS:
+        cols += [f"drift_monitor_{key}_{i + 1}" for i in range(n)]
+    cols.append("drift_monitor_tolerance")
     return cols
 
 
-def _kernel_metrics(row, x_final, controller, model, A, n_out, last_t) -> dict[str, Any]:
+#: per-joint entries of metrics.json's ``drift_monitor`` (NaN where the monitor is off)
+DRIFT_VECTORS = ("ratio_estimate", "expected_ratio", "true_ratio", "flagged", "flagged_since",
+                 "input_scaling_estimate")
+
+
+def _drift_entry(scn, objs, P_final, last_t):
+    """metrics.json's ``drift_monitor`` entry from the final estimate alone (valid when the
+    monitor has no tolerance: then it reads only the last sample), or None."""
+    from ..analysis.drift import attach_drift_monitor, drift_summary
+    from ..simulation.result import Result
+
+    n, p = objs.controller.dof, objs.controller.n_parameters
+    z1, zp = np.zeros((1, n)), np.zeros(p)
+    last = Result(
+        t=np.array([last_t]), q=z1, qd=z1, q_d=z1, qd_d=z1, qdd_d=z1, e=z1, r=z1, tau=z1,
+        P_hat=np.asarray(P_final, float)[None, :], z=z1, V=np.zeros(1),
+        parameter_names=tuple(objs.model.parameter_names), true_parameters=zp,
+        target_parameters=zp, input_scaling=np.asarray(objs.plant.input_scaling, float),
+        input_scaling_estimate=objs.controller.A_hat, controller=objs.controller.describe(),
+        scenario=scn.to_dict(),
+    )
+    return drift_summary(attach_drift_monitor(last, objs.model, scn["drift_monitor"]))
+
+
+def _needs_history(scn) -> bool:
+    """The drift monitor's flags (a tolerance) need every sample: run such scenarios alone."""
+    dm = scn.data.get("drift_monitor") or {}
+    return bool(dm.get("enabled", True)) and dm.get("tolerance") is not None
+
+
+def _kernel_metrics(row, x_final, controller, model, A, n_out, last_t,
+                    drift=None) -> dict[str, Any]:
     """The metrics.json dict of one run from the kernel's metric row and final state."""
     from ..analysis.metrics import _clean
 
@@ -74,6 +108,7 @@ def _kernel_metrics(row, x_final, controller, model, A, n_out, last_t) -> dict[s
         "parameter_error": {"to_true": float(np.linalg.norm(P_final - P)),
                             "to_scaled_true": float(np.linalg.norm(P_final - target))},
         "lyapunov": lyap, "controller": controller.law, "duration": float(last_t),
+        **({} if drift is None else {"drift_monitor": drift}),
     })
 
 
@@ -122,7 +157,8 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
         from ..scenario import build_sensor
 
         reason = unsupported_reason(objs.plant, objs.controller, scn.to_dict(), build_sensor(scn))
-        if sim["mode"] != "sampled" or sim.get("engine") == "scipy" or reason is not None:
+        if (sim["mode"] != "sampled" or sim.get("engine") == "scipy" or reason is not None
+                or _needs_history(scn)):
             try:
                 res = adaptarm.simulate(scn)
                 row = flatten_metrics(res.metrics())
@@ -148,7 +184,7 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
         key = (kernels_for(objs.model).module, ra.geom.tobytes(), objs.controller.dof,
                objs.controller.n_parameters, objs.controller.filter.order, ra.n_samples,
                ra.every, ra.h, ra.substeps, ra.plant_bps.tobytes())
-        groups.setdefault(key, []).append((idx, ra, refs[ref_key], objs))
+        groups.setdefault(key, []).append((idx, ra, refs[ref_key], objs, scn))
 
     for key, members in groups.items():
         _run_group(members, ref_arrays, rows, parallel=parallel)
@@ -184,13 +220,14 @@ def _run_group(members: Sequence, ref_arrays, rows, *, parallel: bool) -> None:
     last_t = ((n_out - 1) * ra0.every) * ra0.h
     from .engine import _STATUS
 
-    for r, (idx, ra, _, objs) in enumerate(members):
+    for r, (idx, ra, _, objs, scn) in enumerate(members):
         if status[r]:
             rows[idx] = {"status": f"error: {_STATUS[int(status[r])]} at t = "
                                    f"{k_done[r] * ra.h:g} s", "engine": "compiled"}
             continue
+        drift = _drift_entry(scn, objs, X_final[r][objs.controller.slice_P_hat], last_t)
         row = flatten_metrics(_kernel_metrics(metrics[r], X_final[r], objs.controller,
                                               objs.model, objs.plant.input_scaling, n_out,
-                                              last_t))
+                                              last_t, drift))
         row.update(status="ok", engine="compiled")
         rows[idx] = row

@@ -129,7 +129,10 @@ class AdaptiveController(Controller):
         self._ki_diag = np.diag(self.Ki).copy()
 
     def evaluate(self, t, q, qd, ref: Reference, x):
-        # Eqs. (1)-(3), (17)-(18), (23): the shared kernels of adaptarm.compiled.laws
+        if self.robust is not None or self.anti_windup != "none":
+            return self._evaluate_modified(q, qd, ref, x)
+        # Eqs. (1)-(3), (17)-(18), (23): the shared kernels of adaptarm.compiled.laws, which the
+        # compiled closed loop runs too
         n, p = self.dof, self.n_parameters
         f = self.filter
         q = np.ascontiguousarray(q, dtype=float)
@@ -145,20 +148,36 @@ class AdaptiveController(Controller):
         Psi = np.ascontiguousarray(self.model.regressor(q, qd, qr_d, qr_dd), dtype=float)
         adaptive_law_jit(Psi, r, x[:n], x[n:n + p], self.A_hat_inv, self.K, self.Ki,
                          self.gamma_mode, self.Gamma, tau, dx[:n], dx[n:n + p])
+        return tau, dx
+
+    def _evaluate_modified(self, q, qd, ref: Reference, x):
+        """Eqs. (17), (18) and (23) with anti-windup and/or a robust modification (NumPy; the
+        compiled kernels do not have these)."""
+        z = x[self.slice_z]
+        P_hat = x[self.slice_P_hat]
+        e, ed, r, qr_d, qr_dd = self.signals(q, qd, ref, x)
+        Psi = self.model.regressor(q, qd, qr_d, qr_dd)
+        # Eq. (17)-(18)
+        tau = self.A_hat_inv * (Psi @ P_hat + self.K @ r + self.Ki @ z)
+        dx = np.empty(self.n_states)
+        dx[self.slice_z] = r
         if self.anti_windup == "conditional":
             wind = (np.abs(tau) > self.torque_limit) & (r * self._ki_diag * tau > 0)
             if wind.any():
                 dx[self.slice_z] = np.where(wind, 0.0, r)
-        if self.robust is not None:
-            # Eq. (23) with a robust modification (adaptation is on: checked when made)
-            P_hat = x[self.slice_P_hat]
+        # Eq. (23), with a robust modification where one is set
+        if not self.adapt:
+            dx[self.slice_P_hat] = 0.0
+        else:
             rob = self.robust
-            g = Psi.T @ rob.adaptation_error(r)
-            leak = rob.leakage(r, P_hat, self.P_hat0)
-            if leak is not None:
-                g = g - leak
+            g = Psi.T @ (r if rob is None else rob.adaptation_error(r))
+            if rob is not None:
+                leak = rob.leakage(r, P_hat, self.P_hat0)
+                if leak is not None:
+                    g = g - leak
             rate = self._gamma_diag * g if self._gamma_diag is not None else self.Gamma @ g
-            dx[self.slice_P_hat] = rob.project_rate(P_hat, rate)
+            dx[self.slice_P_hat] = rate if rob is None else rob.project_rate(P_hat, rate)
+        dx[self.slice_x_f] = self.filter.state_derivative(e, x[self.slice_x_f])
         return tau, dx
 
     @property
