@@ -71,10 +71,6 @@ class Section:
                 raise ScenarioError(f"{self.key(name)}: missing required key")
             self.out[name] = copy.deepcopy(default)
             return self.out[name]
-        if self.data[name] is None and default is None:
-            # an optional key left unset (as Scenario.to_dict() writes it): keeps round trips
-            self.out[name] = None
-            return None
         self.out[name] = check(self.key(name), self.data[name])
         return self.out[name]
 
