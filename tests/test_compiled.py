@@ -70,8 +70,10 @@ def test_general_filter_full_gamma_and_frozen_law_match():
     plant = AnalyticPlant(model, [0.8, 1.3])
     filt = ErrorFilter.transfer_functions([[1.0, 3.0], [1.0, 2.0]], [[1.0, 8.0, 12.0], [1.0, 7.0, 10.0]])
     rng = np.random.default_rng(3)
-    M = rng.normal(size=(8, 8))
-    Gamma = 0.05 * (M @ M.T) + 0.2 * np.eye(8)
+    Gamma = np.zeros((8, 8))  # full within each row's block (Theorem 3.1 needs no coupling)
+    for blk in model.blocks:
+        M = rng.normal(size=(blk.stop - blk.start,) * 2)
+        Gamma[blk, blk] = 0.05 * (M @ M.T) + 0.2 * np.eye(blk.stop - blk.start)
     traj = Sines([0.2, -0.3], [[0.5, 0.2], [0.4]], [[0.4, 1.1], [0.7]])
     kw = dict(duration=0.6, rate_hz=500.0, output_dt=2e-3, substeps=2, initial_q=[0.1, -0.2])
     for ctrl in (
@@ -105,7 +107,8 @@ def test_generated_loop_for_a_three_link_chain_matches_sampled_loop():
 def test_rk4_substeps_converge_at_fourth_order():
     """The held-torque plant integration is classical RK4: halving the substep divides the
     error (against 64 substeps) by about 2^4."""
-    scn = load_scenario(dict(PAPER, simulation=dict(mode="sampled", duration=0.5, rate_hz=200.0)))
+    scn = load_scenario(dict(PAPER, simulation=dict(mode="sampled", duration=0.5, rate_hz=200.0,
+                                                    output_dt=5e-3)))
     o = build(scn)
     kw = dict(duration=0.5, rate_hz=200.0, output_dt=5e-3)
     ref = simulate_compiled(o.plant, o.controller, o.trajectory, substeps=64, **kw).q

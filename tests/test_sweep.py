@@ -82,7 +82,7 @@ def test_draws_follow_their_distributions_and_depend_only_on_run_index():
         ({"vary": {"controller.gamma": {"loguniform": [0.0, 1.0]}}}, "must be positive"),
         ({"vary": {"controller.gamma": {"uniform": [2.0, 1.0]}}}, "exceeds upper bound"),
         ({"vary": {"controller.K": {"grid": [[1.0, 1.0], [2.0]]}}}, "same shape"),
-        ({"vary": {"controller.gamma": {"uniform": [-2.0, -1.0]}}}, "controller: Gamma"),
+        ({"vary": {"controller.gamma": {"uniform": [-2.0, -1.0]}}}, "controller.gamma"),
         ({"runs": 0}, "sweep.runs: must be positive"),
     ],
 )

@@ -226,8 +226,8 @@ def controller_arrays(controller: AdaptiveController) -> dict[str, Any]:
 def lyapunov_arrays(model: RobotModel, controller: AdaptiveController, A) -> dict[str, Any]:
     """Weights of V, Eq. (A1): A A_hat^-1 Ki, M(A A_hat^-1) and Q^-1 = (M(A A_hat^-1) Gamma)^-1.
 
-    ``want_V`` is False without adaptation (V is then undefined, as in
-    :func:`adaptarm.analysis.lyapunov.lyapunov`).
+    ``want_V`` is False without adaptation, or when A A_hat^-1 Ki or M(A A_hat^-1) Gamma is not
+    symmetric (V is then undefined, as in :func:`adaptarm.analysis.lyapunov.lyapunov`).
     """
     n, p = controller.dof, controller.n_parameters
     L = np.asarray(A, float) * controller.A_hat_inv
@@ -235,7 +235,12 @@ def lyapunov_arrays(model: RobotModel, controller: AdaptiveController, A) -> dic
     if not controller.adapt:
         return dict(want_V=False, LKi=np.zeros((n, n)), ML=ML, Q_inv=np.zeros((p, p)))
     Q = ML[:, None] * controller.Gamma
-    return dict(want_V=True, LKi=np.ascontiguousarray(L[:, None] * controller.Ki), ML=ML,
+    LKi = L[:, None] * controller.Ki
+    if not (np.allclose(LKi, LKi.T, rtol=1e-12, atol=1e-14)
+            and np.allclose(Q, Q.T, rtol=1e-12, atol=1e-14)):
+        # outside Theorem 3.1 (i): V of Eq. (A1) is undefined, as in analysis.lyapunov
+        return dict(want_V=False, LKi=np.zeros((n, n)), ML=ML, Q_inv=np.zeros((p, p)))
+    return dict(want_V=True, LKi=np.ascontiguousarray(LKi), ML=ML,
                 Q_inv=np.ascontiguousarray(np.linalg.inv(Q)))
 
 
@@ -298,7 +303,8 @@ def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, ini
     )
 
 
-_STATUS = {1: "state became non-finite", 2: "inertia matrix D(q) lost positive definiteness"}
+_STATUS = {1: "the closed loop diverged: the state became non-finite",
+           2: "the closed loop diverged: the inertia matrix D(q) lost positive definiteness"}
 
 
 def simulate_compiled(plant, controller, trajectory, *, duration: float, rate_hz: float = 1000.0,
