@@ -77,7 +77,8 @@ def test_general_filter_full_gamma_and_frozen_law_match():
     traj = Sines([0.2, -0.3], [[0.5, 0.2], [0.4]], [[0.4, 1.1], [0.7]])
     kw = dict(duration=0.6, rate_hz=500.0, output_dt=2e-3, substeps=2, initial_q=[0.1, -0.2])
     for ctrl in (
-        AdaptiveController(model, A_hat=[1.1, 0.9], K=[[15.0, 1.0], [1.0, 12.0]], Ki=[2.0, 3.0],
+        AdaptiveController(model, A_hat=[1.1, 0.9], K=[[15.0, 1.0], [1.0, 12.0]],
+                           Ki=[[2.0, 0.5], [0.5, 3.0]],
                            Gamma=Gamma, P_hat0=PHAT0, filter=filt),
         AdaptiveController(model, K=10.0, P_hat0=PHAT0, filter=filt, adapt=False),
     ):
@@ -85,6 +86,8 @@ def test_general_filter_full_gamma_and_frozen_law_match():
         d = _max_diff(fast, ref, keys=("q", "qd", "e", "r", "tau", "P_hat", "z"))
         assert max(d.values()) < 1e-10, d
         np.testing.assert_allclose(fast.V, ref.V, rtol=1e-10, atol=1e-12, equal_nan=True)
+        # a full Ki with A A_hat^-1 not a multiple of I, or no adaptation: V is undefined
+        assert np.all(np.isnan(fast.V))
 
 
 def test_generated_loop_for_a_three_link_chain_matches_sampled_loop():
