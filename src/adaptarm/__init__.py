@@ -31,7 +31,9 @@ def simulate(scenario) -> Result:
              "max_evaluations": sim["max_evaluations"]}
     engine = simulate_continuous
     if sim["mode"] == "sampled":
-        engine = simulate_sampled
+        from .compiled.engine import choose_engine
+
+        engine = choose_engine(scn, objs, simulate_sampled)
         extra = {}
         extra.update(rate_hz=sim["rate_hz"], substeps=sim["substeps"], sensor=build_sensor(scn))
     result = engine(

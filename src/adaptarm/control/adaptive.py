@@ -4,6 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..compiled.laws import (
+    GAMMA_DIAGONAL,
+    GAMMA_FROZEN,
+    GAMMA_FULL,
+    adaptive_law_jit,
+    filter_signals_jit,
+)
 from ..errors import ModelError
 from ..models.base import RobotModel
 from .base import Controller, Reference
@@ -136,6 +143,30 @@ class AdaptiveController(Controller):
         self._ki_diag = np.diag(self.Ki).copy()
 
     def evaluate(self, t, q, qd, ref: Reference, x):
+        if self.robust is not None or self.anti_windup != "none":
+            return self._evaluate_modified(q, qd, ref, x)
+        # Eqs. (1)-(3), (17)-(18), (23): the shared kernels of adaptarm.compiled.laws, which the
+        # compiled closed loop runs too
+        n, p = self.dof, self.n_parameters
+        f = self.filter
+        q = np.ascontiguousarray(q, dtype=float)
+        qd = np.ascontiguousarray(qd, dtype=float)
+        x = np.ascontiguousarray(x, dtype=float)
+        e, ed, r, qr_d, qr_dd = np.empty((5, n))
+        tau = np.empty(n)
+        dx = np.empty(self.n_states)
+        filter_signals_jit(q, qd, np.ascontiguousarray(ref.q_d, dtype=float),
+                           np.ascontiguousarray(ref.qd_d, dtype=float),
+                           np.ascontiguousarray(ref.qdd_d, dtype=float), x[n + p:], f.c, f.A_f,
+                           f.B_f, f.C_f, e, ed, r, qr_d, qr_dd, dx[n + p:])
+        Psi = np.ascontiguousarray(self.model.regressor(q, qd, qr_d, qr_dd), dtype=float)
+        adaptive_law_jit(Psi, r, x[:n], x[n:n + p], self.A_hat_inv, self.K, self.Ki,
+                         self.gamma_mode, self.Gamma, tau, dx[:n], dx[n:n + p])
+        return tau, dx
+
+    def _evaluate_modified(self, q, qd, ref: Reference, x):
+        """Eqs. (17), (18) and (23) with anti-windup and/or a robust modification (NumPy; the
+        compiled kernels do not have these)."""
         z = x[self.slice_z]
         P_hat = x[self.slice_P_hat]
         e, ed, r, qr_d, qr_dd = self.signals(q, qd, ref, x)
@@ -162,6 +193,13 @@ class AdaptiveController(Controller):
             dx[self.slice_P_hat] = rate if rob is None else rob.project_rate(P_hat, rate)
         dx[self.slice_x_f] = self.filter.state_derivative(e, x[self.slice_x_f])
         return tau, dx
+
+    @property
+    def gamma_mode(self) -> int:
+        """How Eq. (23) reads Gamma: 0 adaptation off, 1 diagonal, 2 full (see ``laws``)."""
+        if not self.adapt:
+            return GAMMA_FROZEN
+        return GAMMA_DIAGONAL if self._gamma_diag is not None else GAMMA_FULL
 
     def post_update(self, x: np.ndarray) -> None:
         """After a discrete-time update of the state: project P_hat onto the robust box."""
