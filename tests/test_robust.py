@@ -154,7 +154,9 @@ def test_projection_keeps_the_estimate_in_its_box_at_every_sample():
     res, dist, at = _drift_run({"kind": "projection", "lower": LOWER, "upper": UPPER}, output_dt=0.004)
     assert res.t.size == 200 * 250 + 1                           # every sample is in the result
     assert np.all(res.P_hat >= LOWER) and np.all(res.P_hat <= UPPER)
-    assert np.any(res.P_hat == np.array(UPPER))                  # the box is active
+    # the box is active: the estimate reaches the (smooth projection's) boundary layer
+    width = np.array(UPPER) - np.array(LOWER)
+    assert np.any(res.P_hat >= np.array(UPPER) - 1e-3 * width)
     assert np.abs(res.e[res.t > 100]).max() < 0.05
 
 

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 
 from .control.base import Reference
@@ -32,6 +35,38 @@ class Trajectory:
         return Reference(*(np.array([getattr(r, f) for r in refs]) for f in Reference._fields))
 
 
+@numba.njit(cache=True)
+def _cubic_kernel(t, q0, dq, tf, out):  # pragma: no cover - compiled
+    """Eq. (27) at time t into ``out`` (3, n): rows q_d, q_d', q_d''."""
+    u = min(max(t / tf, 0.0), 1.0)
+    s = 3.0 * u * u - 2.0 * u * u * u
+    sd = (6.0 * u - 6.0 * u * u) / tf
+    sdd = 0.0 if t >= tf else (6.0 - 12.0 * u) / (tf * tf)
+    for i in range(q0.size):
+        out[0, i] = q0[i] + s * dq[i]
+        out[1, i] = sd * dq[i]
+        out[2, i] = sdd * dq[i]
+
+
+@numba.njit(cache=True)
+def _sines_kernel(t, offset, A, W, out):  # pragma: no cover - compiled
+    """Sum of sines at time t into ``out`` (3, n), amplitudes A and angular frequencies W (n, k)."""
+    for i in range(offset.size):
+        q = offset[i]
+        qd = 0.0
+        qdd = 0.0
+        for j in range(A.shape[1]):
+            ph = W[i, j] * t
+            s = math.sin(ph)
+            c = math.cos(ph)
+            q += A[i, j] * s
+            qd += A[i, j] * W[i, j] * c
+            qdd -= A[i, j] * W[i, j] * W[i, j] * s
+        out[0, i] = q
+        out[1, i] = qd
+        out[2, i] = qdd
+
+
 class Cubic(Trajectory):
     """Cubic Hermite rest-to-rest move, Eq. (27), held at q_f after t_f.
 
@@ -53,16 +88,17 @@ class Cubic(Trajectory):
         self._dq = self.qf - self.q0
 
     def __call__(self, t: float) -> Reference:
-        return Reference(*(a[0] for a in self.sample(np.array([float(t)]))))
+        out = np.empty((3, self.dof))
+        _cubic_kernel(float(t), self.q0, self._dq, self.tf, out)
+        return Reference(out[0], out[1], out[2])
 
     def sample(self, t) -> Reference:
-        """Eq. (27) on a time grid, vectorised; q_d'' = 0 from t_f on (held at q_f)."""
+        """Eq. (27) on a time grid; q_d'' = 0 from t_f on (held at q_f)."""
         t = np.asarray(t, dtype=float).reshape(-1)
-        u = np.clip(t / self.tf, 0.0, 1.0)[:, None]
-        s = 3 * u**2 - 2 * u**3
-        sd = (6 * u - 6 * u**2) / self.tf
-        sdd = np.where(t[:, None] >= self.tf, 0.0, (6 - 12 * u) / self.tf**2)
-        return Reference(self.q0 + s * self._dq, sd * self._dq, sdd * self._dq)
+        out = np.empty((t.size, 3, self.dof))
+        for k in range(t.size):
+            _cubic_kernel(t[k], self.q0, self._dq, self.tf, out[k])
+        return Reference(out[:, 0], out[:, 1], out[:, 2])
 
 
 class Sines(Trajectory):
@@ -102,15 +138,14 @@ class Sines(Trajectory):
             self._W[i, : f.size] = 2 * np.pi * f
 
     def __call__(self, t: float) -> Reference:
-        return Reference(*(a[0] for a in self.sample(np.array([float(t)]))))
+        out = np.empty((3, self.dof))
+        _sines_kernel(float(t), self.offset, self._A, self._W, out)
+        return Reference(out[0], out[1], out[2])
 
     def sample(self, t) -> Reference:
-        """q_d, q_d', q_d'' on a time grid, vectorised over t."""
+        """q_d, q_d', q_d'' on a time grid."""
         t = np.asarray(t, dtype=float).reshape(-1)
-        ph = self._W[None, :, :] * t[:, None, None]
-        s, c = np.sin(ph), np.cos(ph)
-        return Reference(
-            self.offset + (self._A * s).sum(axis=2),
-            (self._A * self._W * c).sum(axis=2),
-            -(self._A * self._W**2 * s).sum(axis=2),
-        )
+        out = np.empty((t.size, 3, self.dof))
+        for k in range(t.size):
+            _sines_kernel(t[k], self.offset, self._A, self._W, out[k])
+        return Reference(out[:, 0], out[:, 1], out[:, 2])

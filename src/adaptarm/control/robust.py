@@ -115,15 +115,24 @@ class EModification(RobustModification):
 class BoxProjection(RobustModification):
     """Projection of P_hat onto the box lower <= P_hat <= upper (Pomet & Praly 1992).
 
+    In continuous time the outward component of the rate is scaled down linearly over a thin
+    boundary layer inside the box (width ``layer`` times the box width) and vanishes on the
+    boundary: the smooth (Lipschitz) projection operator, so the solution cannot leave the box
+    and an adaptive integrator does not overshoot a discontinuous switch. For any P in the
+    inner box, (P_hat - P)^T (projected rate - rate) <= 0, which keeps the Lyapunov argument
+    of Eq. (A1). In sampled time P_hat is also clipped to the box after every update.
+
     Parameters
     ----------
     lower, upper : array_like, shape (p,)
         Bounds, one per parameter, lower < upper; P_hat(0) must lie in the box.
+    layer : float, default 1e-3
+        Boundary-layer width as a fraction of each side of the box.
     """
 
     kind = "projection"
 
-    def __init__(self, lower, upper):
+    def __init__(self, lower, upper, layer: float = 1e-3):
         self.lower = np.array(lower, dtype=float).reshape(-1)
         self.upper = np.array(upper, dtype=float).reshape(-1)
         if self.lower.shape != self.upper.shape:
@@ -133,6 +142,7 @@ class BoxProjection(RobustModification):
         if np.any(self.lower >= self.upper):
             j = int(np.flatnonzero(self.lower >= self.upper)[0])
             raise ModelError(f"robust lower[{j}] must be below upper[{j}]")
+        self._eps = layer * (self.upper - self.lower)
 
     def check(self, p, P_hat0, Gamma):
         if self.lower.shape != (p,):
@@ -144,9 +154,13 @@ class BoxProjection(RobustModification):
             raise ModelError("robust projection needs a diagonal gamma")
 
     def project_rate(self, P_hat, rate):
-        out = ((P_hat >= self.upper) & (rate > 0)) | ((P_hat <= self.lower) & (rate < 0))
-        if out.any():
-            rate = np.where(out, 0.0, rate)
+        up = (rate > 0) & (P_hat > self.upper - self._eps)
+        down = (rate < 0) & (P_hat < self.lower + self._eps)
+        if up.any() or down.any():
+            scale = np.ones_like(rate)
+            scale[up] = np.clip((self.upper[up] - P_hat[up]) / self._eps[up], 0.0, 1.0)
+            scale[down] = np.clip((P_hat[down] - self.lower[down]) / self._eps[down], 0.0, 1.0)
+            rate = rate * scale
         return rate
 
     def project(self, P_hat):
