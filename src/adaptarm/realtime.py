@@ -144,7 +144,57 @@ class Controller:
         self._x = np.empty(m)
         self._x_new = np.empty(m)
         self._dx = np.empty(m)
+        self._dx_new = np.empty(m)
+        self._fast = self._compiled_step()
         self.reset()
+
+    def _compiled_step(self):
+        """The compiled guarded step (``realtime_step`` of :mod:`adaptarm.compiled`) where it
+        applies: an adaptive or non-adaptive law on a model with compiled kernels, without a
+        robust modification or anti-windup. Returns a callable ``(t, q, qd) -> tau or None``
+        bound to preallocated buffers, or None where it does not apply."""
+        law = self.law
+        if (type(law).__name__ != "AdaptiveController" or law.robust is not None
+                or law.anti_windup != "none"):
+            return None
+        try:
+            from .compiled import controller_arrays, kernels_for, loop_module
+
+            ks = kernels_for(law.model)
+            if ks is None:
+                return None
+            kernel = loop_module(ks).realtime_step
+        except (ImportError, AdaptarmError):
+            return None
+        n, p = law.dof, law.n_parameters
+        a = controller_arrays(law)
+        geom = np.ascontiguousarray(ks.geometry(law.model), dtype=float)
+        limit = np.zeros(0) if self.torque_limit is None else self.torque_limit
+        work = [np.empty(n) for _ in range(5)] + [np.empty((n, p))]
+        tau = np.empty(n)
+        traj = self.trajectory
+        asc = np.ascontiguousarray
+        consts = (n, p, geom, a["A_hat_inv"], a["K"], a["Ki"], a["gamma_mode"], a["Gamma"], a["c"],
+                  a["A_f"], a["B_f"], a["C_f"], limit, *work, tau)
+
+        def fast(t, q, qd):
+            ref = traj(t)
+            dt = -1.0 if self._t is None else t - self._t
+            code = kernel(q, qd, asc(ref.q_d, dtype=float), asc(ref.qd_d, dtype=float),
+                          asc(ref.qdd_d, dtype=float), dt, self._x, self._dx, self._x_new,
+                          self._dx_new, *consts)
+            if code == 1:
+                raise MeasurementError("measurement t, q or qd contains NaN or inf")
+            if code == 2:
+                raise ControllerFault(
+                    f"control law gave a non-finite torque or state derivative at t = {t} s"
+                )
+            self._x_new, self._x = self._x, self._x_new
+            self._dx_new, self._dx = self._dx, self._dx_new
+            self._t = t
+            return tau.copy()
+
+        return fast
 
     # -------------------------------------------------------------------------------- state
     def reset(self) -> None:
@@ -236,10 +286,16 @@ class Controller:
             raise
         except (TypeError, ValueError) as exc:
             raise MeasurementError(f"measurement must be a number t and two sequences of {n} numbers ({exc})") from None
-        if not (math.isfinite(t) and np.isfinite(self._q).all() and np.isfinite(self._qd).all()):
+        if self._fast is None and not (
+            math.isfinite(t) and np.isfinite(self._q).all() and np.isfinite(self._qd).all()
+        ):
             raise MeasurementError("measurement t, q or qd contains NaN or inf")
         if self._t is not None and t < self._t:
             raise MeasurementError(f"t = {t} s is earlier than the last step ({self._t} s)")
+        if self._fast is not None:  # one compiled call: guard, Euler, Eqs. (17), (18), (23)
+            if not math.isfinite(t):
+                raise MeasurementError("measurement t, q or qd contains NaN or inf")
+            return self._fast(t, self._q, self._qd)
         return self._core(t, self._q, self._qd)
 
     def _core(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:

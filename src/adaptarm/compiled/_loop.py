@@ -53,6 +53,43 @@ def adaptive_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, A_hat_inv, K, Ki
 
 
 @njit(cache=_CACHE)
+def realtime_step(q, qd, q_d, qd_d, qdd_d, dt, x, dx, x_new, dx_new, n, p, geom, A_hat_inv, K, Ki,
+                  gamma_mode, Gamma, c, A_f, B_f, C_f, torque_limit, e, ed, r, qr_d, qr_dd, Psi,
+                  tau):
+    """The guarded step of :class:`adaptarm.realtime.Controller` in one compiled call.
+
+    Checks the measurement, advances the state over the time since the last step by forward
+    Euler (x_new = x + dt dx; dt < 0 on the first step: x_new = x), runs :func:`adaptive_step`
+    on x_new into dx_new and tau, clips tau to ``torque_limit`` (an empty array: no limit).
+    Returns 0 on success, 1 for a non-finite measurement, 2 for a non-finite torque or state
+    derivative; the caller commits x_new, dx_new only on 0.
+    """
+    for i in range(n):
+        if not (math.isfinite(q[i]) and math.isfinite(qd[i])):
+            return 1
+    m = x.shape[0]
+    if dt >= 0.0:
+        for k in range(m):
+            x_new[k] = x[k] + dt * dx[k]
+    else:
+        for k in range(m):
+            x_new[k] = x[k]
+    adaptive_step(q, qd, q_d, qd_d, qdd_d, x_new[:n], x_new[n:n + p], x_new[n + p:], geom,
+                  A_hat_inv, K, Ki, gamma_mode, Gamma, c, A_f, B_f, C_f, e, ed, r, qr_d, qr_dd,
+                  Psi, tau, dx_new[:n], dx_new[n:n + p], dx_new[n + p:])
+    if torque_limit.shape[0] == n:
+        for i in range(n):
+            tau[i] = min(max(tau[i], -torque_limit[i]), torque_limit[i])
+    for i in range(n):
+        if not math.isfinite(tau[i]):
+            return 2
+    for k in range(m):
+        if not math.isfinite(dx_new[k]):
+            return 2
+    return 0
+
+
+@njit(cache=_CACHE)
 def plant_derivative(q, qd, tau, P, geom, A, D, Cm, G, L, rhs, qdd):
     """q'' = D^-1 (A tau - C q' - G), Eq. (4), into ``qdd``; False if D is not positive definite."""
     n = A.shape[0]
