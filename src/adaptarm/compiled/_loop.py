@@ -312,6 +312,23 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
     return status, k_done, nfev
 
 
+@njit(cache=_CACHE)
+def _batch_member(r, e0, e2, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every, substeps,
+                  plant_bps, P,
+                  geom, A, A_hat_inv, K, Ki, gamma_mode, Gamma, c, A_f, B_f, C_f, want_V, LKi, ML,
+                  Q_inv, metrics, X_final, status, k_done):
+    """Run ``r`` of a batch, exactly as alone (shared by the parallel and the serial batch)."""
+    X_final[r] = X0[r]
+    u = ref_id[r]
+    st, kd, nf = simulate_run(
+        q0[r], qd0[r], X_final[r], Qd[u], QDd[u], QDDd[u], h, n_samples, every, substeps,
+        plant_bps, P[r], geom, A[r], A_hat_inv[r], K[r], Ki[r], gamma_mode[r], Gamma[r], c[r],
+        A_f[r], B_f[r], C_f[r], want_V[r], LKi[r], ML[r], Q_inv[r], False, e0, e2, e2, e2,
+        e2, e0, metrics[r])
+    status[r] = st
+    k_done[r] = kd
+
+
 @njit(cache=_CACHE, parallel=True)
 def simulate_batch(q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps,
                    P, geom, A, A_hat_inv, K, Ki, gamma_mode, Gamma, c, A_f, B_f, C_f, want_V, LKi,
@@ -327,15 +344,9 @@ def simulate_batch(q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every, subs
     e0 = np.empty(0)
     e2 = np.empty((0, 0))
     for r in prange(R):
-        X_final[r] = X0[r]
-        u = ref_id[r]
-        st, kd, nf = simulate_run(
-            q0[r], qd0[r], X_final[r], Qd[u], QDd[u], QDDd[u], h, n_samples, every, substeps,
-            plant_bps, P[r], geom, A[r], A_hat_inv[r], K[r], Ki[r], gamma_mode[r], Gamma[r], c[r],
-            A_f[r], B_f[r], C_f[r], want_V[r], LKi[r], ML[r], Q_inv[r], False, e0, e2, e2, e2,
-            e2, e0, metrics[r])
-        status[r] = st
-        k_done[r] = kd
+        _batch_member(r, e0, e2, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, P,
+                geom, A, A_hat_inv, K, Ki, gamma_mode, Gamma, c, A_f, B_f, C_f, want_V, LKi, ML,
+                Q_inv, metrics, X_final, status, k_done)
 
 
 @njit(cache=_CACHE)
@@ -348,12 +359,6 @@ def simulate_batch_serial(q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, ever
     e0 = np.empty(0)
     e2 = np.empty((0, 0))
     for r in range(R):
-        X_final[r] = X0[r]
-        u = ref_id[r]
-        st, kd, nf = simulate_run(
-            q0[r], qd0[r], X_final[r], Qd[u], QDd[u], QDDd[u], h, n_samples, every, substeps,
-            plant_bps, P[r], geom, A[r], A_hat_inv[r], K[r], Ki[r], gamma_mode[r], Gamma[r], c[r],
-            A_f[r], B_f[r], C_f[r], want_V[r], LKi[r], ML[r], Q_inv[r], False, e0, e2, e2, e2,
-            e2, e0, metrics[r])
-        status[r] = st
-        k_done[r] = kd
+        _batch_member(r, e0, e2, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, P,
+                geom, A, A_hat_inv, K, Ki, gamma_mode, Gamma, c, A_f, B_f, C_f, want_V, LKi, ML,
+                Q_inv, metrics, X_final, status, k_done)
