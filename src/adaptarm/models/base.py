@@ -123,3 +123,25 @@ class RobotModel(ABC):
 
     def __repr__(self) -> str:
         return f"<{type(self).__name__} {self.name!r}: dof={self.dof}, parameters={self.n_parameters}>"
+
+
+class StoredModel(RobotModel):
+    """A :class:`RobotModel` whose structure is computed once at construction and stored:
+    subclasses set ``_n`` (joints), ``_P`` (true P), ``_blocks`` (one slice per row) and
+    ``_names`` (labels of P); this class serves them through the interface."""
+
+    @property
+    def dof(self) -> int:
+        return self._n
+
+    @property
+    def parameters(self) -> np.ndarray:
+        return self._P
+
+    @property
+    def blocks(self) -> tuple[slice, ...]:
+        return self._blocks
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        return self._names

@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ModelError
-from .base import RobotModel
+from .base import RobotModel, StoredModel
 
 #: Extra columns per joint, in order.
 FRICTION_TERMS = ("armature", "viscous", "coulomb")
@@ -52,7 +52,7 @@ def coulomb_law(qd, smoothing: float) -> np.ndarray:
     return np.tanh(np.asarray(qd, float) / smoothing)
 
 
-class WithFriction(RobotModel):
+class WithFriction(StoredModel):
     """A robot model with per-joint armature, viscous and Coulomb friction (module docstring).
 
     Parameters
@@ -98,6 +98,7 @@ class WithFriction(RobotModel):
             names += list(base_names[blk]) + [f"{t}_{i + 1}" for t in FRICTION_TERMS]
             base_cols.append(np.arange(start, start + m))
             start += m + k
+        self._n = model.dof
         self._blocks = tuple(blocks)
         P = np.concatenate(P)
         P.setflags(write=False)
@@ -106,21 +107,6 @@ class WithFriction(RobotModel):
         self._base_cols = np.concatenate(base_cols)
         self._fric_cols = np.array([[b.stop - k + j for j in range(k)] for b in blocks])
 
-    @property
-    def dof(self) -> int:
-        return self.base.dof
-
-    @property
-    def parameters(self) -> np.ndarray:
-        return self._P
-
-    @property
-    def blocks(self) -> tuple[slice, ...]:
-        return self._blocks
-
-    @property
-    def parameter_names(self) -> tuple[str, ...]:
-        return self._names
 
     def __getattr__(self, name):  # pin_model, physical, source, ... of the base model
         if name == "base":

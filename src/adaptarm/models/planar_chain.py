@@ -29,7 +29,7 @@ import numba
 import numpy as np
 
 from ..errors import ModelError
-from .base import RobotModel
+from .base import StoredModel
 
 
 # ----------------------------------------------------------------------------- scalar kernels
@@ -194,7 +194,7 @@ _regressor_jit = numba.njit(cache=True)(planar_chain_regressor)
 
 
 # ----------------------------------------------------------------------------------- the model
-class PlanarChain(RobotModel):
+class PlanarChain(StoredModel):
     """n revolute links in a vertical plane (see the module docstring for the equations).
 
     Parameters
@@ -250,21 +250,6 @@ class PlanarChain(RobotModel):
         m = np.linspace(3.0, 1.0, n) if n > 1 else np.array([3.0])
         return cls(l, m, l / 2, m * l**2 / 12, name=f"planar-{n}link")
 
-    @property
-    def dof(self) -> int:
-        return self._n
-
-    @property
-    def parameters(self) -> np.ndarray:
-        return self._P
-
-    @property
-    def blocks(self) -> tuple[slice, ...]:
-        return self._blocks
-
-    @property
-    def parameter_names(self) -> tuple[str, ...]:
-        return self._names
 
     def _q(self, v):
         return np.ascontiguousarray(v, dtype=float)

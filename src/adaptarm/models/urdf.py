@@ -38,7 +38,7 @@ import numpy as np
 import scipy.linalg
 
 from ..errors import ModelError
-from .base import RobotModel
+from .base import StoredModel
 
 #: Pinocchio's order of a body's 10 inertial parameters (``Inertia.toDynamicParameters``).
 DYNAMIC_PARAMETER_NAMES = ("m", "mx", "my", "mz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
@@ -158,7 +158,7 @@ def _check_structure(model, path: str, locked) -> None:
         )
 
 
-class UrdfRobot(RobotModel):
+class UrdfRobot(StoredModel):
     r"""A fixed-base serial (or tree) robot loaded from a URDF, backed by Pinocchio.
 
     Build with :func:`from_urdf`. D, C and G come from Pinocchio's ``crba`` (symmetrised),
@@ -182,6 +182,11 @@ class UrdfRobot(RobotModel):
         Pinocchio's stacked dynamic parameters pi (not row-decoupled).
     columns : tuple of ndarray
         ``columns[i]``: the columns of the full regressor Y that row i keeps.
+
+    Notes
+    -----
+    ``parameter_names`` read ``"<row joint>|<body joint>.<parameter>"``; a trailing ``+``
+    marks a base parameter that absorbs other columns (p_i = pi_b + beta pi_d).
     """
 
     def __init__(self, pin_model, *, source: str, locked_joints=(), base_parameters=True,
@@ -273,23 +278,6 @@ class UrdfRobot(RobotModel):
         self._psi_cols = np.arange(P.size)
 
     # -------------------------------------------------------------------------- interface
-    @property
-    def dof(self) -> int:
-        return self._n
-
-    @property
-    def parameters(self) -> np.ndarray:
-        return self._P
-
-    @property
-    def blocks(self) -> tuple[slice, ...]:
-        return self._blocks
-
-    @property
-    def parameter_names(self) -> tuple[str, ...]:
-        """``"<row joint>|<body joint>.<parameter>"``; a trailing ``+`` marks a base parameter
-        that absorbs other columns (p_i = pi_b + beta pi_d)."""
-        return self._names
 
     @property
     def shared_parameters(self) -> tuple[tuple[int, ...], ...]:
