@@ -26,9 +26,14 @@ def _states(rng, n, k=15):
 
 
 def _pinocchio_dynamics(robot, q, qd, qr_d, qr_dd):
-    """M(q) qr'' + C(q, q') qr' + g(q) straight from Pinocchio's algorithms."""
+    """M(q) qr'' + C(q, q') qr' + g(q) straight from Pinocchio's algorithms.
+
+    q holds one coordinate per joint; Pinocchio's own ``integrate`` from the neutral
+    configuration turns it into a configuration vector ((cos, sin) for a continuous joint).
+    """
     m = robot.pin_model
     d = m.createData()
+    q = pin.integrate(m, pin.neutral(m), np.asarray(q, float))
     M = pin.crba(m, d, q)
     M = np.triu(M) + np.triu(M, 1).T
     C = pin.computeCoriolisMatrix(m, d, q, qd)
@@ -179,17 +184,6 @@ def test_urdf_without_movable_joints(tmp_path):
 def test_unknown_locked_joint():
     with pytest.raises(ModelError, match="locked joint 'panda_joint9' is not a joint"):
         from_urdf(urdf_path("panda"), locked_joints=["panda_joint9"])
-
-
-def test_continuous_joints_are_rejected_clearly():
-    """Continuous joints have nq = 2 (cos, sin) and nv = 1: not the q of Eq. (4)."""
-    from adaptarm.models.robots import robots_directory
-
-    path = os.path.join(robots_directory(),
-                        "double_pendulum_description/urdf/double_pendulum_continuous.urdf")
-    with pytest.raises(ModelError, match="only 1-DoF revolute or prismatic joints") as exc:
-        from_urdf(path)
-    assert "\n" not in str(exc.value)
 
 
 def test_locking_every_joint_leaves_nothing():

@@ -31,6 +31,11 @@ BUILTIN_ROBOTS: dict[str, tuple[str, tuple[str, ...], str]] = {
         (),
         "UFactory xArm7, 7 joints, example-robot-data URDF",
     ),
+    "kinova": (
+        "kinova_description/robots/kinova.urdf",
+        (),
+        "Kinova Jaco 2 (j2s6s200), 6 joints of which 3 continuous, example-robot-data URDF",
+    ),
     "double-pendulum": (
         "double_pendulum_description/urdf/double_pendulum.urdf",
         (),

@@ -24,6 +24,15 @@ default, that row's *base parameters*: a rank-revealing QR with column pivoting
 reproducible) picks independent columns Y_b and expresses the others as Y_d = Y_b beta; the
 block of P for row i is then p_i = pi_b + beta pi_d, and psi_i^T = Y_b. Every physical parameter
 that several rows see is duplicated, one copy per row, exactly as in the paper's two-link arm.
+
+Continuous joints
+-----------------
+A URDF ``continuous`` joint (an unbounded revolute joint) is Pinocchio's JointModelRUBX/Y/Z or
+JointModelRevoluteUnboundedUnaligned, configured by (cos theta, sin theta): nq = 2, nv = 1.
+adaptarm keeps its angle theta as the joint's single coordinate of q (unbounded: q = theta and
+q = theta + 2 pi are the same pose), so q, q', q'' all have one entry per joint. Every call into
+Pinocchio goes through :class:`JointCoordinates`, which maps q to Pinocchio's configuration
+vector; velocities and accelerations need no conversion.
 """
 
 from __future__ import annotations
@@ -33,6 +42,7 @@ import functools
 import os
 import tempfile
 import threading
+from collections.abc import Mapping
 
 import numpy as np
 import scipy.linalg
@@ -104,25 +114,110 @@ def _load_pinocchio_model(path: str):
     return model
 
 
+def is_continuous(joint_model) -> bool:
+    """Whether a Pinocchio joint is a continuous (unbounded revolute) joint: nq = 2, nv = 1."""
+    kind = joint_model.shortname()
+    return (joint_model.nq == 2 and joint_model.nv == 1
+            and ("RUB" in kind or "RevoluteUnbounded" in kind))
+
+
+class JointCoordinates:
+    r"""The map from adaptarm's q (one coordinate per joint) to Pinocchio's configuration vector.
+
+    A 1-DoF revolute or prismatic joint's coordinate is copied; a continuous joint's angle
+    theta becomes (cos theta, sin theta) at the joint's ``idx_q`` (module docstring). Built from
+    the joints' ``idx_q``, ``idx_v`` and ``nq``; when a model has no continuous joint, q *is*
+    the configuration and the map is the identity.
+
+    Parameters
+    ----------
+    pin_model : pinocchio.Model
+        A model whose joints are all 1-DoF (nv = 1).
+    """
+
+    def __init__(self, pin_model):
+        self.nq = int(pin_model.nq)
+        self.nv = int(pin_model.nv)
+        plain_q, plain_v, angle_q, angle_v = [], [], [], []
+        for j in range(1, pin_model.njoints):
+            jm = pin_model.joints[j]
+            if is_continuous(jm):
+                angle_q.append(jm.idx_q)
+                angle_v.append(jm.idx_v)
+            else:
+                plain_q.append(jm.idx_q)
+                plain_v.append(jm.idx_v)
+        self._plain_q = np.array(plain_q, dtype=np.intp)
+        self._plain_v = np.array(plain_v, dtype=np.intp)
+        self._cos_q = np.array(angle_q, dtype=np.intp)
+        self._sin_q = self._cos_q + 1
+        self._angle_v = np.array(angle_v, dtype=np.intp)
+        #: whether q is Pinocchio's configuration as it is (no continuous joint)
+        self.identity = not angle_q and self.nq == self.nv
+        #: positions in q of the continuous joints' angles
+        self.continuous = self._angle_v.copy()
+        self.continuous.setflags(write=False)
+
+    def __call__(self, q) -> np.ndarray:
+        """Pinocchio's configuration vector, shape (nq,), for q, shape (nv,)."""
+        q = np.asarray(q, dtype=float)
+        if self.identity:
+            return q
+        cfg = np.empty(self.nq)
+        cfg[self._plain_q] = q[self._plain_v]
+        theta = q[self._angle_v]
+        cfg[self._cos_q] = np.cos(theta)
+        cfg[self._sin_q] = np.sin(theta)
+        return cfg
+
+    def angles(self, cfg) -> np.ndarray:
+        """The inverse map: q, shape (nv,), of a configuration (continuous angles in (-pi, pi])."""
+        cfg = np.asarray(cfg, dtype=float)
+        if self.identity:
+            return cfg.copy()
+        q = np.empty(self.nv)
+        q[self._plain_v] = cfg[self._plain_q]
+        q[self._angle_v] = np.arctan2(cfg[self._sin_q], cfg[self._cos_q])
+        return q
+
+
 def _lock_joints(model, locked_joints, path: str):
-    """Reduce ``model`` with the named joints locked at their neutral position."""
+    """Reduce ``model`` with the named joints locked (at their neutral position by default).
+
+    ``locked_joints`` (from :func:`_locked_spec`) holds names, or ``(name, position)`` pairs: a
+    1-DoF joint is locked at that coordinate, a continuous joint at that angle, (cos, sin).
+    """
     import pinocchio as pin
 
-    if isinstance(locked_joints, str):
-        locked_joints = (locked_joints,)
     names = list(model.names)[1:]
-    ids = []
-    for k, name in enumerate(locked_joints):
-        if name in list(locked_joints)[:k]:
+    ids, seen = [], []
+    reference = pin.neutral(model)
+    for item in locked_joints:
+        name, position = item if isinstance(item, tuple) else (item, None)
+        if name in seen:
             raise ModelError(f"locked joint {name!r} is listed twice")
         if not isinstance(name, str) or name not in names:
             raise ModelError(
                 f"locked joint {name!r} is not a joint of {path} (joints: {', '.join(names)})"
             )
-        ids.append(model.getJointId(name))
+        seen.append(name)
+        j = model.getJointId(name)
+        ids.append(j)
+        if position is None:
+            continue
+        jm = model.joints[j]
+        if is_continuous(jm):
+            reference[jm.idx_q:jm.idx_q + 2] = np.cos(position), np.sin(position)
+        elif jm.nq == 1 and jm.nv == 1:
+            reference[jm.idx_q] = position
+        else:
+            raise ModelError(
+                f"locked joint {name!r} ({jm.shortname()}) has several coordinates: it can "
+                "only be locked at its neutral position"
+            )
     if not ids:
         return model
-    return pin.buildReducedModel(model, ids, pin.neutral(model))
+    return pin.buildReducedModel(model, ids, reference)
 
 
 def _check_inertias(model, path: str) -> None:
@@ -149,11 +244,11 @@ def _check_structure(model, path: str, locked) -> None:
     bad = [
         f"{model.names[j]} ({model.joints[j].shortname()})"
         for j in range(1, model.njoints)
-        if model.nqs[j] != 1 or model.nvs[j] != 1
+        if model.nvs[j] != 1 or (model.nqs[j] != 1 and not is_continuous(model.joints[j]))
     ]
     if bad:
         raise ModelError(
-            f"URDF {path}: only 1-DoF revolute or prismatic joints are supported, got "
+            f"URDF {path}: only 1-DoF revolute, continuous or prismatic joints are supported, got "
             f"{', '.join(bad)} (lock them with locked_joints)"
         )
 
@@ -172,9 +267,15 @@ class UrdfRobot(StoredModel):
         The (reduced) Pinocchio model holding the true inertias. Treat as read-only.
     joint_names : tuple of str
         Names of the n movable joints, in the order of q.
+    coordinates : JointCoordinates
+        q -> Pinocchio's configuration vector (a continuous joint's angle becomes (cos, sin));
+        every call into Pinocchio goes through it.
     source : str
         Absolute path of the URDF.
     locked_joints : tuple of str
+    locked_positions : dict
+        Position (coordinate, or a continuous joint's angle) of each locked joint locked
+        elsewhere than at its neutral position.
     base_parameters : bool
         Whether each row's block holds that row's base parameters (True) or every column the
         row sees (False).
@@ -194,9 +295,12 @@ class UrdfRobot(StoredModel):
         _check_structure(pin_model, source, locked_joints)
         _check_inertias(pin_model, source)
         self.pin_model = pin_model
+        self.coordinates = JointCoordinates(pin_model)
         self._local = threading.local()  # one pinocchio.Data per thread (shared, cached model)
         self.source = source
-        self.locked_joints = tuple(locked_joints)
+        spec = tuple(locked_joints)
+        self.locked_joints = tuple(k[0] if isinstance(k, tuple) else k for k in spec)
+        self.locked_positions = {k[0]: k[1] for k in spec if isinstance(k, tuple)}
         self.base_parameters = bool(base_parameters)
         self.name = name if name is not None else pin_model.name or os.path.basename(source)
         self.description = description
@@ -236,7 +340,7 @@ class UrdfRobot(StoredModel):
         columns, blocks, P, names = [], [], [], []
         start = 0
         for i in range(n):
-            joint = i + 1  # 1-DoF joints only: row i belongs to Pinocchio joint i + 1
+            joint = i + 1  # nv = 1 for every joint: row i belongs to Pinocchio joint i + 1
             seen = np.concatenate(
                 [np.arange(10 * (j - 1), 10 * j) for j in sorted(model.subtrees[joint])]
             )
@@ -305,26 +409,26 @@ class UrdfRobot(StoredModel):
     def mass_matrix(self, q):
         import pinocchio as pin
 
-        M = pin.crba(self.pin_model, self._data, np.asarray(q, float))
+        M = pin.crba(self.pin_model, self._data, self.coordinates(q))
         return np.triu(M) + np.triu(M, 1).T  # crba fills the upper triangle only
 
     def coriolis_matrix(self, q, qd):
         import pinocchio as pin
 
         return pin.computeCoriolisMatrix(
-            self.pin_model, self._data, np.asarray(q, float), np.asarray(qd, float)
+            self.pin_model, self._data, self.coordinates(q), np.asarray(qd, float)
         ).copy()
 
     def gravity(self, q):
         import pinocchio as pin
 
-        return pin.computeGeneralizedGravity(self.pin_model, self._data, np.asarray(q, float)).copy()
+        return pin.computeGeneralizedGravity(self.pin_model, self._data, self.coordinates(q)).copy()
 
     def bias(self, q, qd):
         import pinocchio as pin
 
         return pin.nonLinearEffects(
-            self.pin_model, self._data, np.asarray(q, float), np.asarray(qd, float)
+            self.pin_model, self._data, self.coordinates(q), np.asarray(qd, float)
         ).copy()
 
     def full_regressor(self, q, qd, qr_d, qr_dd) -> np.ndarray:
@@ -336,7 +440,7 @@ class UrdfRobot(StoredModel):
         import pinocchio as pin
 
         m, d = self.pin_model, self._data
-        q = np.asarray(q, float)
+        q = self.coordinates(q)
         qd = np.asarray(qd, float)
         qr_d = np.asarray(qr_d, float)
         zero = np.zeros(self._n)
@@ -352,8 +456,13 @@ class UrdfRobot(StoredModel):
         Psi[self._rows, self._psi_cols] = Y[self._rows, self._cols]
         return Psi
 
+    def _locked_spec(self) -> tuple:
+        """``locked_joints`` as :func:`from_urdf` takes it (names, or (name, position) pairs)."""
+        pos = self.locked_positions
+        return tuple((k, pos[k]) if k in pos else k for k in self.locked_joints)
+
     def __reduce__(self):
-        return (_rebuild, (self.source, self.locked_joints, self.base_parameters, self.name,
+        return (_rebuild, (self.source, self._locked_spec(), self.base_parameters, self.name,
                            self.description))
 
 
@@ -366,7 +475,7 @@ def _rebuild(source, locked_joints, base_parameters, name, description):
 
 @functools.lru_cache(maxsize=64)
 def _named(robot: UrdfRobot, name: str, description: str) -> UrdfRobot:
-    return UrdfRobot(robot.pin_model, source=robot.source, locked_joints=robot.locked_joints,
+    return UrdfRobot(robot.pin_model, source=robot.source, locked_joints=robot._locked_spec(),
                      base_parameters=robot.base_parameters, name=name, description=description)
 
 
@@ -376,6 +485,38 @@ def _cached(path: str, stamp: tuple, locked: tuple, base_parameters: bool) -> Ur
     return UrdfRobot(model, source=path, locked_joints=locked, base_parameters=base_parameters)
 
 
+def _locked_spec(locked_joints) -> tuple:
+    """Names (locked at neutral) and hashable (name, position) pairs, from what the user gave:
+    a name, a sequence of names or (name, position) pairs, or a mapping name -> position."""
+    if isinstance(locked_joints, str):
+        return (locked_joints,)
+    if isinstance(locked_joints, Mapping):
+        items = list(locked_joints.items())
+    else:
+        try:
+            items = list(locked_joints)
+        except TypeError:
+            raise ModelError("locked_joints must be a list of joint names") from None
+    spec = []
+    for item in items:
+        if not isinstance(item, tuple):
+            spec.append(item)
+            continue
+        if len(item) != 2:
+            raise ModelError(f"locked joint {item!r}: give a name or a (name, position) pair")
+        name, position = item
+        if position is None:
+            spec.append(name)
+        elif isinstance(position, bool) or not isinstance(position, (int, float, np.number)) \
+                or not np.isfinite(position):
+            raise ModelError(
+                f"locked joint {name!r}: the position must be a finite number, got {position!r}"
+            )
+        else:
+            spec.append((name, float(position)))
+    return tuple(spec)
+
+
 def from_urdf(path, *, locked_joints=(), base_parameters: bool = True) -> UrdfRobot:
     """Robot model of a URDF file: D, C, G and the row-decoupled regressor of Eqs. (5)-(7).
 
@@ -383,9 +524,11 @@ def from_urdf(path, *, locked_joints=(), base_parameters: bool = True) -> UrdfRo
     ----------
     path : str or os.PathLike
         URDF file. Only kinematics and inertials are read: mesh files are not needed.
-    locked_joints : sequence of str, optional
-        Joints to lock at their neutral position (e.g. a gripper's fingers); their links are
-        merged into the parent body (``pinocchio.buildReducedModel``).
+    locked_joints : sequence of str, or mapping of str to float, optional
+        Joints to lock (e.g. a gripper's fingers); their links are merged into the parent body
+        (``pinocchio.buildReducedModel``). Named in a sequence, a joint is locked at its neutral
+        position (0); a mapping ``{name: position}`` locks a 1-DoF joint at that coordinate and
+        a continuous joint at that angle, (cos q, sin q) (``None``: neutral).
     base_parameters : bool, default True
         Reduce each row's block to that row's identifiable combinations (module docstring);
         with False the block holds every inertial parameter the row sees.
@@ -412,12 +555,7 @@ def from_urdf(path, *, locked_joints=(), base_parameters: bool = True) -> UrdfRo
         stamp = None
     if stamp is None:
         _load_pinocchio_model(path)  # raises the right one-line error
-    if isinstance(locked_joints, str):
-        locked_joints = (locked_joints,)
-    try:
-        locked = tuple(locked_joints)
-    except TypeError:
-        raise ModelError("locked_joints must be a list of joint names") from None
+    locked = _locked_spec(locked_joints)
     return _cached(path, stamp, locked, bool(base_parameters))
 
 

@@ -16,7 +16,8 @@ class PinocchioPlant(Plant):
               = A\tau - F_v\dot q - F_c\tanh(\dot q/\varepsilon)
 
     The armature is Pinocchio's own ``model.armature`` (used by ``aba``); friction is the law of
-    :mod:`adaptarm.models.friction`.
+    :mod:`adaptarm.models.friction`. q holds one coordinate per joint (a continuous joint's
+    angle); the robot's ``coordinates`` map it to Pinocchio's configuration vector.
 
     Parameters
     ----------
@@ -46,6 +47,7 @@ class PinocchioPlant(Plant):
         self.pin_model = pin.Model(base.pin_model)  # own copy: the armature is set on it
         self.pin_model.armature = np.array(self.armature, dtype=float)
         self._data = self.pin_model.createData()
+        self._configuration = base.coordinates  # q -> Pinocchio's configuration vector
 
     def __reduce__(self):
         """Pickle as the constructor call (the engine's buffers are rebuilt), e.g. for Dask."""
@@ -58,7 +60,7 @@ class PinocchioPlant(Plant):
         u = self.input_scaling_at(t) * tau - self.viscous * qd
         if np.any(self.coulomb):
             u = u - self.coulomb * coulomb_law(qd, self.coulomb_smoothing)
-        return self._pin.aba(self.pin_model, self._data, np.asarray(q, float), qd, u).copy()
+        return self._pin.aba(self.pin_model, self._data, self._configuration(q), qd, u).copy()
 
 
 def _rebuild(cls, model, input_scaling, kwargs):
