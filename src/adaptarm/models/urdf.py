@@ -559,4 +559,4 @@ def from_urdf(path, *, locked_joints=(), base_parameters: bool = True) -> UrdfRo
     return _cached(path, stamp, locked, bool(base_parameters))
 
 
-__all__ = ["UrdfRobot", "from_urdf", "DYNAMIC_PARAMETER_NAMES"]
+__all__ = ["UrdfRobot", "from_urdf", "JointCoordinates", "is_continuous", "DYNAMIC_PARAMETER_NAMES"]

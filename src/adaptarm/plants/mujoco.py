@@ -8,7 +8,9 @@ rotor inertia. Accelerations come from ``mujoco.mj_forward`` (``qacc``), which a
 sampled closed loop integrates like any other plant.
 
 Joint limits are not modelled (no ``range``), as in the paper and the Pinocchio plant, so the
-only constraint MuJoCo ever solves is ``frictionloss``.
+only constraint MuJoCo ever solves is ``frictionloss``. A continuous (unbounded revolute) URDF
+joint becomes a hinge marked ``limited="false"``: its ``qpos`` is the joint angle, which is
+adaptarm's q for that joint directly (Pinocchio's (cos, sin) configuration is never needed).
 
 MuJoCo's Coulomb friction (``frictionloss``) is a soft constraint solved by MuJoCo, not the tanh
 law of the analytic and Pinocchio plants: the two agree only approximately, so exact comparisons
@@ -42,6 +44,8 @@ class BodySpec:
     mass : kg
     com : (3,) centre of mass in the body frame, m
     inertia : (3, 3) rotational inertia about the centre of mass, body axes, kg m^2
+    continuous : bool
+        A continuous (unbounded revolute) joint: an unlimited hinge whose angle is q.
     """
 
     name: str
@@ -53,6 +57,7 @@ class BodySpec:
     mass: float
     com: tuple
     inertia: tuple
+    continuous: bool = False
 
 
 def _f(x) -> str:
@@ -62,6 +67,8 @@ def _f(x) -> str:
 def tree_from_pinocchio(pin_model) -> tuple[list[BodySpec], np.ndarray]:
     """Bodies (one per 1-DoF joint, in Pinocchio's order, which is q's order) and gravity."""
     import pinocchio as pin
+
+    from ..models.urdf import is_continuous
 
     q0 = pin.neutral(pin_model)
     bodies = []
@@ -92,6 +99,7 @@ def tree_from_pinocchio(pin_model) -> tuple[list[BodySpec], np.ndarray]:
             mass=float(Y.mass),
             com=tuple(Y.lever),
             inertia=tuple(map(tuple, np.array(Y.inertia))),
+            continuous=is_continuous(jm),
         ))
     return bodies, np.array(pin_model.gravity.linear, dtype=float)
 
@@ -145,8 +153,9 @@ def build_mjcf(bodies, gravity, *, gear, damping, frictionloss, armature, name="
         full = (I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2])
         lines.append(f'{pad}<body name={quoteattr(b.name)} pos="{_f(b.pos)}" quat="{_f(b.quat)}">')
         lines.append(f'{pad}  <inertial pos="{_f(b.com)}" mass="{b.mass!r}" fullinertia="{_f(full)}"/>')
+        unlimited = ' limited="false"' if b.continuous else ""
         lines.append(
-            f'{pad}  <joint name={quoteattr(b.name)} type="{b.joint}" axis="{_f(b.axis)}" '
+            f'{pad}  <joint name={quoteattr(b.name)} type="{b.joint}" axis="{_f(b.axis)}"{unlimited} '
             f'damping="{float(damping[k])!r}" frictionloss="{float(frictionloss[k])!r}" '
             f'armature="{float(armature[k])!r}"/>'
         )
