@@ -381,6 +381,24 @@ def test_bad_locked_positions_one_line_errors(arm_path, locked, match):
     assert "\n" not in str(exc.value)
 
 
+def test_scenario_locks_a_continuous_joint_at_an_angle(arm_path, tmp_path):
+    from adaptarm.errors import ScenarioError
+
+    toml = tmp_path / "s.toml"
+    toml.write_text(f'[robot]\nurdf = "{arm_path}"\nlocked_joints = {{ roll = 1.1 }}\n'
+                    '[controller]\nK = 1.0\n[trajectory]\nqf = [7.0, 0.2, 0.01]\ntf = 1.0\n')
+    scn = adaptarm.load_scenario(toml)
+    assert scn["robot"]["locked_joints"] == {"roll": 1.1}
+    assert scn.model() is from_urdf(arm_path, locked_joints={"roll": 1.1})
+    assert adaptarm.load_scenario(scn.to_dict()).to_dict() == scn.to_dict()
+    for bad, match in [({"roll": "x"}, r"robot.locked_joints.roll: must be a number"),
+                       ({"elbow": 0.0}, r"robot.locked_joints: locked joint 'elbow'")]:
+        d = scn.to_dict()
+        d["robot"]["locked_joints"] = bad
+        with pytest.raises(ScenarioError, match=match):
+            adaptarm.load_scenario(d)
+
+
 # --------------------------------------------------------------------------- multi-DoF joints
 def _multi(kind):
     axis = "0 0 1"

@@ -228,6 +228,14 @@ def string_list(path, v):
     return [string(f"{path}[{i}]", x) for i, x in enumerate(v)]
 
 
+def _locked_joints(path, v):
+    """A list of joint names (locked at neutral), or a table name = position (a continuous
+    joint's angle), rad or m."""
+    if isinstance(v, Mapping):
+        return {string(path, k): number()(f"{path}.{k}", x) for k, x in v.items()}
+    return string_list(path, v)
+
+
 def _validate_robot(raw, base_dir: str | None = None) -> tuple[dict, Any]:
     """``model = "<built-in>"`` or ``urdf = "<path>"`` (relative to the scenario file), with
     ``locked_joints`` and ``base_parameters`` for URDFs."""
@@ -239,7 +247,7 @@ def _validate_robot(raw, base_dir: str | None = None) -> tuple[dict, Any]:
         if not os.path.isabs(path):
             path = os.path.join(base_dir or os.getcwd(), path)
         sec.out["urdf"] = os.path.normpath(path)
-        sec.take("locked_joints", string_list, default=[])
+        sec.take("locked_joints", _locked_joints, default=[])
         sec.take("base_parameters", boolean, default=True)
         key = "urdf"
     else:
@@ -264,7 +272,9 @@ def build_model(robot: Mapping[str, Any]):
 
     if "urdf" in robot:
         return from_urdf(
-            robot["urdf"], locked_joints=tuple(robot["locked_joints"]),
+            robot["urdf"], locked_joints=(dict(robot["locked_joints"])
+                                          if isinstance(robot["locked_joints"], Mapping)
+                                          else tuple(robot["locked_joints"])),
             base_parameters=robot["base_parameters"],
         )
     return get_model(robot["model"])

@@ -152,6 +152,12 @@ class JointCoordinates:
         self._cos_q = np.array(angle_q, dtype=np.intp)
         self._sin_q = self._cos_q + 1
         self._angle_v = np.array(angle_v, dtype=np.intp)
+        # configuration entry k is built from q[_source[k]] (a continuous angle fills two)
+        source = np.empty(self.nq, dtype=np.intp)
+        source[self._plain_q] = self._plain_v
+        source[self._cos_q] = self._angle_v
+        source[self._sin_q] = self._angle_v
+        self._source = source
         #: whether q is Pinocchio's configuration as it is (no continuous joint)
         self.identity = not angle_q and self.nq == self.nv
         #: positions in q of the continuous joints' angles
@@ -163,9 +169,8 @@ class JointCoordinates:
         q = np.asarray(q, dtype=float)
         if self.identity:
             return q
-        cfg = np.empty(self.nq)
-        cfg[self._plain_q] = q[self._plain_v]
-        theta = q[self._angle_v]
+        cfg = q[self._source]
+        theta = cfg[self._cos_q]
         cfg[self._cos_q] = np.cos(theta)
         cfg[self._sin_q] = np.sin(theta)
         return cfg
@@ -543,7 +548,8 @@ def from_urdf(path, *, locked_joints=(), base_parameters: bool = True) -> UrdfRo
     ------
     ModelError
         If the file is missing or not a valid URDF, names a locked joint it does not have,
-        has no movable joints, or has joints other than 1-DoF revolute/prismatic ones.
+        has no movable joints, or has joints other than revolute, continuous or prismatic
+        ones (floating and planar joints must be locked).
     """
     if not isinstance(path, (str, os.PathLike)):
         raise ModelError(f"URDF path must be a string, got {type(path).__name__}")
