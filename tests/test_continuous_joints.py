@@ -220,7 +220,6 @@ def test_pinocchio_and_mujoco_plants_agree_over_several_turns(name, arm_path):
     pp, mp = PinocchioPlant(robot, A, **extra), MujocoPlant(robot, A, **extra)
     assert mp.mj_model.jnt_limited.tolist() == [False] * n
     m = robot.pin_model
-    d = m.createData()
     for q, qd, tau, _ in _states(n):
         a_pin = pp.acceleration(0.0, q, qd, tau)
         a_mj = mp.acceleration(0.0, q, qd, tau)
@@ -232,7 +231,6 @@ def test_pinocchio_and_mujoco_plants_agree_over_several_turns(name, arm_path):
         np.testing.assert_allclose(lhs, rhs, rtol=0, atol=1e-10 * np.abs(rhs).max())
         np.testing.assert_allclose(mp.mass_matrix(q), M + np.diag(extra["armature"]),
                                    rtol=0, atol=1e-12 * np.abs(M).max())
-    del d
 
 
 def test_models_and_plants_pickle(arm_path):
