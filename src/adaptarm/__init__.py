@@ -11,15 +11,43 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
+from typing import TYPE_CHECKING
+
 from .errors import AdaptarmError, ModelError, ScenarioError, SimulationError
-from .scenario import Scenario, load_scenario
-from .simulation.result import Result
-from . import realtime  # noqa: E402  (adaptarm.realtime.Controller: the controller for your loop)
+
+if TYPE_CHECKING:  # imported on first use (PEP 562 __getattr__ below): `import adaptarm` is fast
+    from . import realtime
+    from .scenario import Scenario, load_scenario
+    from .simulation.result import Result
+
+#: public name -> (module, attribute or None for the module itself), imported on first access
+_LAZY = {
+    "Scenario": (".scenario", "Scenario"),
+    "load_scenario": (".scenario", "load_scenario"),
+    "Result": (".simulation.result", "Result"),
+    "realtime": (".realtime", None),  # adaptarm.realtime.Controller: the controller for your loop
+}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        module, attr = _LAZY[name]
+        mod = importlib.import_module(module, __name__)
+        value = mod if attr is None else getattr(mod, attr)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
 
 
 def simulate(scenario) -> Result:
     """Run a scenario (path, dict or :class:`Scenario`) and return its :class:`Result`."""
-    from .scenario import build, build_sensor
+    from .scenario import build, build_sensor, load_scenario
     from .simulation.continuous import simulate_continuous
     from .simulation.sampled import simulate_sampled
 

@@ -91,6 +91,9 @@ class DaskBackend:
     name = "dask"
 
     def __init__(self, scheduler, *, timeout: float = 10.0):
+        from .._extras import require
+
+        require("distributed", "dask", "--backend dask")
         if not scheduler:
             raise BackendError("--backend dask needs --scheduler tcp://HOST:PORT")
         self.scheduler = scheduler

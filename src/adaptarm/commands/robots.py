@@ -2,21 +2,42 @@
 
 from __future__ import annotations
 
+#: (name, joints n, row-decoupled parameters p, description) of every built-in robot, as
+#: :func:`robot_table` computes them (``compute=True``; tests/test_startup.py holds the two
+#: equal). Listing them needs neither NumPy nor Pinocchio, so ``adaptarm robots`` starts fast and
+#: works on the core install.
+BUILTIN_TABLE: tuple[tuple[str, int, int, str], ...] = (
+    ("two-link-paper", 2, 8, "planar two-link arm of the paper's Section 4 (Table 1), analytic"),
+    ("planar-3link", 3, 15,
+     "planar three-link chain in a vertical plane (example link data), analytic"),
+    ("panda", 7, 185, "Franka Emika Panda, 7 arm joints (fingers locked), example-robot-data URDF"),
+    ("ur5", 6, 136, "Universal Robots UR5, 6 joints, example-robot-data URDF"),
+    ("xarm7", 7, 188, "UFactory xArm7, 7 joints, example-robot-data URDF"),
+    ("double-pendulum", 2, 9, "2-DoF double pendulum in a vertical plane, example-robot-data URDF"),
+)
+
 
 def add_parser(sub) -> None:
-    """Register ``adaptarm robots`` (with ``--markdown``)."""
+    """Register ``adaptarm robots`` (with ``--markdown`` and ``--compute``)."""
     p = sub.add_parser("robots", help="list the built-in robots", description=__doc__)
     p.add_argument(
         "--markdown", action="store_true", help="print a Markdown table (for the README)"
     )
+    p.add_argument(
+        "--compute", action="store_true",
+        help="build every robot and count its parameters (needs the urdf extra; slower)",
+    )
     p.set_defaults(func=main)
 
 
-def robot_table() -> list[tuple[str, int, int, str]]:
+def robot_table(compute: bool = False) -> list[tuple[str, int, int, str]]:
     """(name, joints n, row-decoupled parameters p, description) of every built-in robot.
 
-    URDF robots are counted after the per-row base-parameter reduction (the default).
+    URDF robots are counted after the per-row base-parameter reduction (the default). Without
+    ``compute`` the stored :data:`BUILTIN_TABLE`; with it, every robot is built (Pinocchio).
     """
+    if not compute:
+        return list(BUILTIN_TABLE)
     from adaptarm.models import available_models, get_model
 
     rows = []
@@ -28,7 +49,7 @@ def robot_table() -> list[tuple[str, int, int, str]]:
 
 def main(args) -> int:
     """Print the table of built-in robots; exit status 0."""
-    rows = robot_table()
+    rows = robot_table(compute=getattr(args, "compute", False))
     if args.markdown:
         print("| robot | joints | parameters | description |")
         print("|---|---|---|---|")

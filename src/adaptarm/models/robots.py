@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 
+from .._extras import missing, require
 from ..errors import ModelError
 
 _ROBOTS_DIR = "cmeel.prefix/share/example-robot-data/robots"
@@ -39,17 +40,15 @@ BUILTIN_ROBOTS: dict[str, tuple[str, tuple[str, ...], str]] = {
 }
 
 
-def robots_directory() -> str:
-    """Folder of example-robot-data's robot descriptions in the installed package."""
+def robots_directory(what: str = "the built-in URDF robots") -> str:
+    """Folder of example-robot-data's robot descriptions in the installed package
+    (:class:`~adaptarm._extras.MissingExtraError` naming ``what`` where it is not installed)."""
     from importlib import metadata
 
     try:
         dist = metadata.distribution("example-robot-data")
     except metadata.PackageNotFoundError:
-        raise ModelError(
-            "built-in URDF robots need the example-robot-data package (pip install "
-            "example-robot-data)"
-        ) from None
+        raise missing("urdf", what) from None
     folder = os.fspath(dist.locate_file(_ROBOTS_DIR))
     if not os.path.isdir(folder):
         raise ModelError(f"example-robot-data is installed but has no robots folder at {folder}")
@@ -62,7 +61,7 @@ def urdf_path(name: str) -> str:
         rel = BUILTIN_ROBOTS[name][0]
     except KeyError:
         raise ModelError(f"unknown built-in URDF robot {name!r}") from None
-    return os.path.join(robots_directory(), rel)
+    return os.path.join(robots_directory(f"robot {name!r}"), rel)
 
 
 def load(name: str):
@@ -70,6 +69,7 @@ def load(name: str):
     from .urdf import _named, from_urdf
 
     path = urdf_path(name)  # ModelError for an unknown name
+    require("pinocchio", "urdf", f"robot {name!r}")
     _, locked, desc = BUILTIN_ROBOTS[name]
     robot = from_urdf(path, locked_joints=locked)
     return _named(robot, name, desc)

@@ -81,7 +81,9 @@ def _first_error_line(text: str) -> str:
 
 def _load_pinocchio_model(path: str):
     """``pinocchio.buildModelFromUrdf`` with one-line errors (no meshes, no geometry)."""
-    import pinocchio as pin
+    from .._extras import require
+
+    pin = require("pinocchio", "urdf", f"URDF robot {path}")
 
     if not os.path.exists(path):
         raise ModelError(f"URDF file not found: {path}")

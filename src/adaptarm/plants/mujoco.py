@@ -190,7 +190,9 @@ class MujocoPlant(Plant):
     """
 
     def __init__(self, robot, input_scaling, *, viscous=0.0, coulomb=0.0, armature=0.0):
-        import mujoco
+        from .._extras import require
+
+        mujoco = require("mujoco", "mujoco", "plant engine 'mujoco'")
 
         base = getattr(robot, "base", robot)
         if hasattr(base, "pin_model"):

@@ -38,7 +38,9 @@ class PinocchioPlant(Plant):
                 f"the pinocchio plant needs a URDF robot, got {type(base).__name__} "
                 "(use engine 'analytic' or 'mujoco')"
             )
-        import pinocchio as pin
+        from .._extras import require
+
+        pin = require("pinocchio", "urdf", "plant engine 'pinocchio'")
 
         n = self._set_physics(robot, input_scaling, viscous, coulomb, armature)
         self.coulomb_smoothing = float(coulomb_smoothing)
