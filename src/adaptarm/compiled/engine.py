@@ -136,6 +136,9 @@ def loop_module(kernels: KernelSet | str):
                 f"compiled engine: cache folder {folder} is not writable ({exc}); set "
                 f"ADAPTARM_CACHE_DIR"
             ) from None
+        if not any((folder / "__pycache__").glob(f"{modname}.*.nbi")):  # Numba's cache index
+            print(f"adaptarm: compiling the closed loop for {name} (first run with these "
+                  f"sources, cached in {folder})", file=sys.stderr, flush=True)
         spec = importlib.util.spec_from_file_location(modname, path)
         mod = importlib.util.module_from_spec(spec)
         sys.modules[modname] = mod

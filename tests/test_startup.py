@@ -1,0 +1,90 @@
+"""A fast start: `import adaptarm`, `adaptarm --help` and `adaptarm robots` load neither NumPy
+nor any heavy dependency (benchmarks/startup.py times them); the stored robot table matches
+the robots as built."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+HEAVY = ("numpy", "scipy", "matplotlib", "numba", "pinocchio", "mujoco", "dask", "pyarrow",
+         "tqdm")
+
+
+def _loaded_after(code: str) -> list[str]:
+    """Heavy modules imported by running ``code`` in a fresh interpreter."""
+    script = (
+        "import sys, json\n"
+        "try:\n"
+        + "".join(f"    {line}\n" for line in code.splitlines())
+        + "except SystemExit:\n    pass\n"
+        f"sys.stderr.write('\\nLOADED ' + json.dumps([m for m in {HEAVY!r} if m in sys.modules]))\n"
+    )
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
+    proc = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stderr.rsplit("LOADED ", 1)[1])
+
+
+@pytest.mark.parametrize("code", [
+    "import adaptarm",
+    "from adaptarm.cli import main\nmain(['--help'])",
+    "from adaptarm.cli import main\nmain(['robots'])",
+    "from adaptarm.cli import main\nmain(['run', '--help'])",
+])
+def test_fast_paths_import_nothing_heavy(code):
+    assert _loaded_after(code) == []
+
+
+def test_lazy_surface_resolves():
+    import adaptarm
+
+    for name in ("Scenario", "load_scenario", "Result", "realtime", "simulate"):
+        assert name in dir(adaptarm)
+        assert getattr(adaptarm, name) is not None
+    from adaptarm.realtime import Controller
+    from adaptarm.scenario import load_scenario
+    from adaptarm.simulation.result import Result
+
+    assert adaptarm.realtime.Controller is Controller
+    assert adaptarm.load_scenario is load_scenario and adaptarm.Result is Result
+    with pytest.raises(AttributeError):
+        adaptarm.no_such_name  # noqa: B018
+
+
+def test_stored_robot_table_matches_the_built_robots():
+    pytest.importorskip("pinocchio")
+    from adaptarm.commands.robots import BUILTIN_TABLE, robot_table
+
+    assert robot_table(compute=True) == list(BUILTIN_TABLE)
+
+
+def _loop_module_stderr(cache: Path) -> str:
+    code = ("from adaptarm.compiled.engine import loop_module\n"
+            "loop_module('adaptarm.compiled.kernels_two_link')\n")
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), ADAPTARM_CACHE_DIR=str(cache))
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stderr
+
+
+def test_cold_compile_cache_says_it_is_compiling(tmp_path):
+    """On a cold Numba cache (no index file beside the generated loop) one line says the loop
+    is being compiled; once Numba has written its index, nothing is said."""
+    err = _loop_module_stderr(tmp_path)
+    assert err.startswith("adaptarm: compiling the closed loop for adaptarm.compiled.kernels_two_link")
+    assert err.count("\n") == 1
+    loops = tmp_path / "loops"
+    (generated,) = loops.glob("adaptarm_loop_*.py")
+    (loops / "__pycache__").mkdir(exist_ok=True)
+    # the name Numba gives the index of simulate_run (as it writes it on the first call)
+    (loops / "__pycache__" / f"{generated.stem}.simulate_run-169.py311.nbi").write_bytes(b"")
+    assert _loop_module_stderr(tmp_path) == ""
