@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import shlex
 import sys
 
 from .errors import AdaptarmError
 
 #: subcommand modules under adaptarm.commands, in help order
-COMMANDS = ["paper", "run", "robots", "sweep"]
+COMMANDS = ["paper", "run", "robots", "sweep", "animate"]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -41,7 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status (0 ok, 2 bad input)."""
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else [str(a) for a in argv]
     args = parser.parse_args(argv)
+    args.command_line = shlex.join(["adaptarm", *argv])  # recorded in report.html
     try:
         return int(args.func(args) or 0)
     except AdaptarmError as exc:

@@ -11,7 +11,11 @@ def add_parser(sub) -> None:
     p = sub.add_parser("paper", help="reproduce the paper's Section 4 study", description=__doc__)
     p.add_argument("--out", default="paper-out", help="output folder (default: paper-out)")
     p.add_argument("--duration", type=float, default=None, help="horizon in s (default 5)")
-    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures (and animation)")
+    p.add_argument("--no-animation", action="store_true",
+                   help="skip animation.gif (the adaptive run's motion)")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress bar (shown on a terminal for runs longer than 2 s)")
     p.set_defaults(func=main)
 
 
@@ -21,14 +25,35 @@ def main(args) -> int:
     from adaptarm.io import atomic_output_dir, check_output_dir
     from adaptarm.paper import run_paper, write_paper
 
+    from ._progress import progress_bar
+
     if args.duration is not None and not (args.duration > 0 and args.duration < float("inf")):
         raise ScenarioError(f"--duration must be positive and finite, got {args.duration}")
     check_output_dir(args.out)
-    results = run_paper(args.duration)
+    with progress_bar(args.quiet):
+        results = run_paper(args.duration)
     with atomic_output_dir(args.out) as tmp:
         metrics = write_paper(Path(tmp), results, plots=not args.no_plots)
+        _report(Path(tmp), results, animate=not (args.no_plots or args.no_animation),
+                command=getattr(args, "command_line", None))
     a = metrics["runs"]["adaptive"]["rms_error"]
     b = metrics["runs"]["non_adaptive"]["rms_error"]
     print(f"adaptarm: RMS tracking error  adaptive {a}  non-adaptive {b} rad")
-    print(f"adaptarm: wrote {args.out} (report.md, metrics.json, figures)")
+    print(f"adaptarm: wrote {args.out} (report.html, report.md, metrics.json, figures)")
     return 0
+
+
+def _report(folder: Path, results: dict, *, animate: bool, command: str | None) -> None:
+    """animation.gif of the adaptive run and report.html (everything embedded, offline)."""
+    from adaptarm.paper import PAPER_FIGURES
+    from adaptarm.report_html import write_report
+
+    if animate:
+        from adaptarm.animate import read_run, render
+
+        render(read_run(folder, "adaptive"), folder / "animation.gif")
+    captions = {fname: caption for fname, (_, _, caption) in PAPER_FIGURES.items()}
+    captions.update({"lyapunov.png": "Lyapunov function V(t) of Eq. (A1), adaptive run",
+                     "error_adaptive.png": "|e(t)|, adaptive",
+                     "error_non_adaptive.png": "|e(t)|, non-adaptive"})
+    write_report(folder, "paper", results=results, figures=captions, command=command)

@@ -11,6 +11,8 @@ def add_parser(sub) -> None:
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--out", required=True, help="output folder (replaced atomically)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress bar (shown on a terminal for runs longer than 2 s)")
     p.set_defaults(func=main)
 
 
@@ -20,11 +22,21 @@ def main(args) -> int:
     from adaptarm.io import atomic_output_dir, check_output_dir
 
     from ._outputs import write_run
+    from ._progress import progress_bar
 
     check_output_dir(args.out)
     scn = adaptarm.load_scenario(args.scenario)
-    result = adaptarm.simulate(scn)
+    with progress_bar(args.quiet):
+        result = adaptarm.simulate(scn)
     with atomic_output_dir(args.out) as tmp:
         write_run(Path(tmp), result, plots=not args.no_plots)
+        _report(Path(tmp), getattr(args, "command_line", None))
     print(f"adaptarm: wrote {args.out}")
     return 0
+
+
+def _report(folder: Path, command: str | None) -> None:
+    """report.html: figures, metrics, scenario and gains of the run, in one offline file."""
+    from adaptarm.report_html import write_report
+
+    write_report(folder, "run", command=command)

@@ -40,6 +40,9 @@ def main(args) -> int:
         print(f"adaptarm: sweep interrupted; finished chunks are kept in {args.out}/chunks, "
               f"rerun with --resume to finish", file=sys.stderr)
         raise
+    from adaptarm.report_html import write_report
+
+    write_report(res.out, "sweep", command=getattr(args, "command_line", None))  # report.html: statistics, figures, base scenario, offline
     print(f"adaptarm: wrote {res.out} ({res.runs} runs: {res.ran} run now, {res.reused} "
           f"resumed, {res.failed} failed)")
     return 0

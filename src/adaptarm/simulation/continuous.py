@@ -14,6 +14,7 @@ from ..errors import SimulationError
 from ..models.base import RobotModel
 from ..plants.base import Plant
 from ..trajectories import Trajectory
+from . import progress
 from .result import Result
 
 
@@ -137,6 +138,9 @@ def simulate_continuous(
     stats = {"method": method, "rtol": rtol, "atol": atol, "nfev": 0, "njev": 0, "nlu": 0}
     y = y0
     segs = segments(duration, trajectory.breakpoints, plant.breakpoints)
+    hook = progress.current()
+    if hook is not None:
+        hook.start(float(duration))
     for k, (a, b) in enumerate(segs):
         last = k == len(segs) - 1
         mask = (t_out >= a) & ((t_out <= b) if last else (t_out < b))
@@ -146,6 +150,8 @@ def simulate_continuous(
             t_eval = np.append(t_eval, b)
         # a step of the plant at a segment edge: the value inside [a, b] holds on it
         rhs = closed_loop_rhs(plant.piece(a, b), controller, trajectory, budget)
+        if hook is not None:
+            rhs = progress.tracking(rhs, hook)
         with np.errstate(all="ignore"), warnings.catch_warnings():
             # overflow in rejected trial steps is expected; failure is reported below
             warnings.simplefilter("ignore", RuntimeWarning)

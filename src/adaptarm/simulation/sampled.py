@@ -27,6 +27,7 @@ from ..errors import SimulationError
 from ..models.base import RobotModel
 from ..plants.base import Plant
 from ..trajectories import Trajectory
+from . import progress
 from .continuous import assemble_result
 from .result import Result
 
@@ -121,6 +122,9 @@ def simulate_sampled(
     saturate = plant.saturate
     post_update = controller.post_update
     t_k = 0.0
+    hook = progress.current()
+    if hook is not None:
+        hook.start(float(duration))
     try:
         with np.errstate(all="ignore"):
             for k in range(n_samples + 1):
@@ -139,6 +143,8 @@ def simulate_sampled(
                         QM[j, :n] = q
                         QM[j, n:] = qd
                     j += 1
+                    if hook is not None:
+                        hook.update(t_k)
                 if k == n_samples:
                     break
                 x = x + h * dx

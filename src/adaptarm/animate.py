@@ -1,0 +1,316 @@
+"""Animation of a run: the arm's motion q(t), with the desired motion q_d(t) as a ghost.
+
+Planar arms (the two-link arm of Eq. 25 and :class:`~adaptarm.models.PlanarChain`) are drawn
+in their plane from the forward kinematics of their link lengths (absolute link angles
+theta_j = q_1 + ... + q_j, joint j+1 at sum_k l_k (cos theta_k, sin theta_k)); URDF robots as a
+3-D stick figure through the joint origins that Pinocchio's forward kinematics places
+(``data.oMi``). The run is read back from its folder (``timeseries.csv`` and ``scenario.json``),
+so any earlier run folder can be animated. GIF through Matplotlib's PillowWriter; MP4 where
+ffmpeg is installed. Real time by default: ``fps`` frames per second of wall time, each
+``speed / fps`` seconds of simulated time apart.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import AdaptarmError
+
+
+class AnimationError(AdaptarmError):
+    """A run folder cannot be animated (missing files, unknown robot, no encoder)."""
+
+
+#: frames per second of the animation (wall time)
+FPS = 25
+#: at most this many frames (longer runs are shown faster than real time would need)
+MAX_FRAMES = 400
+
+
+@dataclass(frozen=True)
+class Motion:
+    """What an animation needs from a run: time, actual and desired joint positions."""
+
+    t: np.ndarray
+    q: np.ndarray
+    q_d: np.ndarray
+    robot: dict
+    label: str
+
+
+def read_run(folder, run: str | None = None) -> Motion:
+    """Read a run folder: ``timeseries.csv`` + ``scenario.json`` (``adaptarm run``), or the
+    paper study's ``timeseries_<run>.csv`` (``run`` default ``adaptive``)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise AnimationError(f"{folder}: not a folder")
+    if run is None and (folder / "timeseries.csv").exists():
+        csv, label = folder / "timeseries.csv", folder.name
+        scn_path = folder / "scenario.json"
+        if not scn_path.exists():
+            raise AnimationError(f"{folder}: has no scenario.json (needed for the robot)")
+        robot = json.loads(scn_path.read_text())["robot"]
+    else:
+        run = run or "adaptive"
+        csv, label = folder / f"timeseries_{run}.csv", run
+        if not csv.exists():
+            raise AnimationError(f"{folder}: has neither timeseries.csv nor timeseries_{run}.csv")
+        scn_path = folder / f"scenario_{run}.json"
+        robot = (json.loads(scn_path.read_text())["robot"] if scn_path.exists()
+                 else {"model": "two-link-paper"})  # the paper study's arm
+    with open(csv) as fh:
+        header = fh.readline().strip().split(",")
+    try:
+        data = np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2)
+    except ValueError as exc:
+        raise AnimationError(f"{csv}: not a numeric table ({exc})") from None
+    col = {name: i for i, name in enumerate(header)}
+    n = sum(1 for h in header if h.startswith("q_") and h[2:].isdigit())
+    if "t" not in col or n == 0 or any(f"q_d_{i}" not in col for i in range(1, n + 1)):
+        raise AnimationError(f"{csv}: needs columns t, q_1.., q_d_1..")
+    q = data[:, [col[f"q_{i}"] for i in range(1, n + 1)]]
+    q_d = data[:, [col[f"q_d_{i}"] for i in range(1, n + 1)]]
+    return Motion(t=data[:, col["t"]], q=q, q_d=q_d, robot=robot, label=label)
+
+
+# ---------------------------------------------------------------------------------- kinematics
+def planar_points(lengths, q) -> np.ndarray:
+    """Joint positions of a planar chain, shape (N, n + 1, 2): base, joints 2..n, tip.
+
+    theta_j = q_1 + ... + q_j (relative joint angles, measured from the x axis; gravity along
+    -y, as in Eq. 25), p_{j+1} = p_j + l_j (cos theta_j, sin theta_j).
+    """
+    q = np.atleast_2d(np.asarray(q, float))
+    theta = np.cumsum(q, axis=1)
+    steps = np.stack((np.cos(theta), np.sin(theta)), axis=-1) * np.asarray(lengths, float)[:, None]
+    base = np.zeros((q.shape[0], 1, 2))
+    return np.concatenate((base, np.cumsum(steps, axis=1)), axis=1)
+
+
+def link_lengths(model) -> np.ndarray | None:
+    """Link lengths of a planar model (None when it is not planar or has no geometry)."""
+    from .models import PlanarChain, TwoLinkPlanar
+
+    if isinstance(model, PlanarChain):
+        return np.asarray(model.lengths, float)
+    if isinstance(model, TwoLinkPlanar):
+        phys = model.physical or {}
+        if "l1" in phys:
+            return np.array([phys["l1"], phys.get("l2", 2.0 * phys["lc2"])], float)
+        return np.ones(2)  # parameters only: unit links show the angles
+    return None
+
+
+def spatial_points(model, q) -> tuple[np.ndarray, list[int]]:
+    """Joint origins of a URDF robot from Pinocchio's forward kinematics, (N, n + 1, 3), with
+    the base (the universe frame's origin) first; and each joint's parent index."""
+    from ._extras import require
+
+    pin = require("pinocchio", "urdf", "animating a URDF robot")
+    base = getattr(model, "base", model)
+    pm = base.pin_model
+    data = pm.createData()
+    q = np.atleast_2d(np.asarray(q, float))
+    out = np.zeros((q.shape[0], pm.njoints, 3))
+    for k, qk in enumerate(q):
+        pin.forwardKinematics(pm, data, qk)
+        for j in range(1, pm.njoints):
+            out[k, j] = data.oMi[j].translation
+    return out, [int(p) for p in pm.parents]
+
+
+# -------------------------------------------------------------------------------------- frames
+def frame_times(t: np.ndarray, speed: float = 1.0, fps: int = FPS,
+                max_frames: int = MAX_FRAMES) -> tuple[np.ndarray, float]:
+    """Indices into ``t`` of the frames (``speed / fps`` s of simulated time apart) and the
+    speed actually used (raised where the run would need more than ``max_frames``)."""
+    span = float(t[-1] - t[0])
+    if span <= 0:
+        return np.array([0]), speed
+    speed = max(speed, span * fps / max(max_frames - 1, 1))
+    times = t[0] + np.arange(0.0, span + 1e-12, speed / fps)
+    idx = np.clip(np.searchsorted(t, times - 1e-12), 0, t.size - 1)
+    return idx, speed
+
+
+def _check_out(path: Path) -> str:
+    import shutil
+
+    suffix = path.suffix.lower()
+    if suffix == ".gif":
+        return "gif"
+    if suffix == ".mp4":
+        if shutil.which("ffmpeg") is None:
+            raise AnimationError(f"--out {path}: MP4 needs ffmpeg, which is not installed "
+                                 "(write a .gif instead)")
+        return "mp4"
+    raise AnimationError(f"--out {path}: the animation must be a .gif or an .mp4 file")
+
+
+def _save_gif(frames: list[np.ndarray], path: str, fps: int) -> None:
+    """Frames (H, W, 3 uint8) as a looping GIF with one shared palette (Pillow)."""
+    from PIL import Image
+
+    images = [Image.fromarray(f) for f in frames]
+    sample = np.concatenate([frames[0], frames[len(frames) // 2], frames[-1]], axis=0)
+    palette = Image.fromarray(sample).quantize(colors=64, method=Image.Quantize.MEDIANCUT)
+    quant = [im.quantize(palette=palette, dither=Image.Dither.NONE) for im in images]
+    quant[0].save(path, format="GIF", save_all=True, append_images=quant[1:],
+                  duration=round(1000 / fps), loop=0, optimize=False)
+
+
+def _save_mp4(frames: list[np.ndarray], path: str, fps: int) -> None:
+    """Frames as H.264 MP4 through ffmpeg (raw RGB on its standard input)."""
+    import subprocess
+
+    h, w = frames[0].shape[:2]
+    h2, w2 = h - h % 2, w - w % 2  # yuv420p needs even sizes
+    cmd = ["ffmpeg", "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24",
+           "-s", f"{w2}x{h2}", "-r", str(fps), "-i", "-", "-an", "-c:v", "libx264",
+           "-pix_fmt", "yuv420p", "-f", "mp4", path]
+    data = b"".join(np.ascontiguousarray(f[:h2, :w2]).tobytes() for f in frames)
+    proc = subprocess.run(cmd, input=data, capture_output=True)
+    if proc.returncode:
+        msg = proc.stderr.decode(errors="replace").strip().splitlines()
+        raise AnimationError(f"ffmpeg failed: {msg[-1] if msg else proc.returncode}")
+
+
+def render(motion: Motion, out, *, speed: float = 1.0, fps: int = FPS, model=None) -> dict:
+    """Render ``motion`` into ``out`` (.gif or .mp4), atomically; returns what was drawn
+    (frames, fps, speed, kind).
+
+    The static part of the figure (axes, grid, legend) is drawn once; each frame redraws only
+    the arm, its ghost and the time (Matplotlib blitting), then the frames are encoded.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not (speed > 0 and np.isfinite(speed)):
+        raise AnimationError(f"--speed must be positive and finite, got {speed}")
+    out = Path(out)
+    fmt = _check_out(out)
+    if model is None:
+        from .scenario import build_model
+
+        robot = dict(motion.robot)
+        robot.setdefault("locked_joints", [])
+        robot.setdefault("base_parameters", True)
+        model = build_model(robot)
+    if model.dof != motion.q.shape[1]:
+        raise AnimationError(f"the robot has {model.dof} joints, the time series "
+                             f"{motion.q.shape[1]}")
+    idx, used_speed = frame_times(motion.t, speed, fps)
+    lengths = link_lengths(model)
+    if lengths is not None:
+        P, Pd = planar_points(lengths, motion.q[idx]), planar_points(lengths, motion.q_d[idx])
+        kind = "planar"
+        fig, ax = plt.subplots(figsize=(3.6, 3.6), dpi=72)
+        reach = float(np.sum(lengths)) * 1.08
+        ax.set_xlim(-reach, reach)
+        ax.set_ylim(-reach, reach)
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.3)
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ghost, = ax.plot([], [], "o--", color="0.6", lw=3, alpha=0.6, label="desired")
+        arm, = ax.plot([], [], "o-", color="C0", lw=4, label="actual")
+        moving = [ghost, arm]
+
+        def draw(k):
+            ghost.set_data(Pd[k, :, 0], Pd[k, :, 1])
+            arm.set_data(P[k, :, 0], P[k, :, 1])
+    else:
+        kind = "spatial"
+        P, parents = spatial_points(model, motion.q[idx])
+        Pd, _ = spatial_points(model, motion.q_d[idx])
+        fig = plt.figure(figsize=(3.8, 3.8), dpi=72)
+        ax = fig.add_subplot(projection="3d")
+        allp = np.concatenate((P.reshape(-1, 3), Pd.reshape(-1, 3)))
+        c = 0.5 * (allp.max(0) + allp.min(0))
+        r = 0.55 * float(np.max(allp.max(0) - allp.min(0))) + 1e-3
+        ax.set_xlim(c[0] - r, c[0] + r)
+        ax.set_ylim(c[1] - r, c[1] + r)
+        ax.set_zlim(c[2] - r, c[2] + r)
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_zlabel("z [m]")
+        # one polyline per chain from the base: walk each leaf up to the root
+        leaves = [j for j in range(len(parents)) if j not in parents[1:]]
+        chains = []
+        for leaf in leaves:
+            path, j = [leaf], leaf
+            while j != 0:
+                j = parents[j]
+                path.append(j)
+            chains.append(path[::-1])
+        ghosts = [ax.plot([], [], [], "o--", color="0.6", lw=2, alpha=0.6, ms=3)[0]
+                  for _ in chains]
+        arms = [ax.plot([], [], [], "o-", color="C0", lw=3, ms=4)[0] for _ in chains]
+        ghosts[0].set_label("desired")
+        arms[0].set_label("actual")
+        moving = ghosts + arms
+
+        def draw(k):
+            for ch, g, a in zip(chains, ghosts, arms):
+                g.set_data_3d(Pd[k, ch, 0], Pd[k, ch, 1], Pd[k, ch, 2])
+                a.set_data_3d(P[k, ch, 0], P[k, ch, 1], P[k, ch, 2])
+
+    ax.legend(loc="upper right", fontsize=7)
+    stamp = fig.text(0.02, 0.97, "", fontsize=8, va="top")
+    fig.tight_layout()
+    for artist in (*moving, stamp):
+        artist.set_animated(True)
+    canvas = fig.canvas
+    canvas.draw()
+    background = canvas.copy_from_bbox(fig.bbox)
+    frames = []
+    rate = f"  ({used_speed:.3g}x)" if abs(used_speed - 1.0) > 1e-9 else ""
+    for k in range(len(idx)):
+        canvas.restore_region(background)
+        draw(k)
+        stamp.set_text(f"{motion.label}  t = {motion.t[idx[k]]:.2f} s{rate}")
+        for artist in moving:
+            ax.draw_artist(artist)
+        fig.draw_artist(stamp)
+        frames.append(np.array(canvas.buffer_rgba())[:, :, :3])
+    plt.close(fig)
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=out.suffix, dir=out.parent)
+    os.close(fd)
+    try:
+        (_save_gif if fmt == "gif" else _save_mp4)(frames, tmp, fps)
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, out)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    return {"frames": int(len(idx)), "fps": fps, "speed": used_speed, "kind": kind,
+            "file": str(out)}
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def animate_folder(folder, *, out=None, speed: float = 1.0, run: str | None = None) -> dict:
+    """Animate the run in ``folder`` into ``out`` (default ``folder/animation.gif``)."""
+    motion = read_run(folder, run)
+    out = Path(out) if out is not None else Path(folder) / "animation.gif"
+    if not out.parent.is_dir():
+        raise AnimationError(f"--out {out}: folder {out.parent} does not exist")
+    return render(motion, out, speed=speed)
+
+
+__all__ = ["animate_folder", "render", "read_run", "planar_points", "spatial_points",
+           "frame_times", "Motion", "AnimationError", "FPS"]
