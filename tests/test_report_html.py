@@ -89,18 +89,23 @@ class _Cells(HTMLParser):
         self.cells: dict[tuple[str, str], str] = {}
         self._cur = None
 
+        self._summary = False
+
     def handle_starttag(self, tag, attrs):
         a = dict(attrs)
         if tag == "td" and "data-key" in a:
             self._cur = (a["data-run"], a["data-key"])
             self.cells[self._cur] = ""
+        self._summary = self._summary or tag == "summary"
 
     def handle_endtag(self, tag):
         if tag == "td":
             self._cur = None
+        if tag == "summary":
+            self._summary = False
 
     def handle_data(self, data):
-        if self._cur is not None:
+        if self._cur is not None and not self._summary:  # a folded list's label is no value
             self.cells[self._cur] += data
 
 
@@ -253,3 +258,15 @@ def test_animate_refreshes_report(folders, tmp_path):
     strip = lambda t: re.sub(r"<!-- adaptarm:animation -->.*<!-- /adaptarm:animation -->",
                              "", t, flags=re.S)  # noqa: E731
     assert strip(after) == strip(before)  # the rest of the report is unchanged
+
+
+def test_metrics_table_holds_every_number_folded_or_not():
+    from adaptarm.report_html import metrics_table
+
+    m = {"run": {"final_parameters": [0.1 * k - 1.0 for k in range(20)], "V": {"V0": 7.25},
+                 "law": "adaptive", "missing": None}}
+    table = metrics_table(m)
+    assert "<details><summary>20 values</summary>" in table
+    assert_table_matches(table, m)
+    with pytest.raises(AssertionError):
+        assert_table_matches(table, {"run": dict(m["run"], V={"V0": 7.26})})

@@ -34,7 +34,7 @@ pre{background:#f6f8fa;padding:.8em;overflow:auto;font-size:.85em;border-radius:
 table{border-collapse:collapse;font-size:.88em;margin:.5em 0}
 th,td{border:1px solid #d0d7de;padding:.25em .55em;text-align:left;vertical-align:top}
 th{background:#f6f8fa}td.num{font-family:ui-monospace,Menlo,Consolas,monospace;
-max-width:48em;word-break:break-word}
+max-width:48em;word-break:break-word}summary{cursor:pointer;color:#0550ae}
 figure{margin:1em 0;display:inline-block;vertical-align:top}
 figure img{max-width:100%;border:1px solid #eee}figcaption{font-size:.9em;color:#444}
 """
@@ -140,6 +140,17 @@ def command_line(argv: Iterable[str] | None = None) -> str:
     return shlex.join(argv)
 
 
+#: lists longer than this are folded (``<details>``) in the metrics table
+FOLD = 12
+
+
+def _cell(v) -> str:
+    text = _e(fmt_value(v))
+    if isinstance(v, (list, tuple)) and len(v) > FOLD:
+        return f"<details><summary>{len(v)} values</summary>{text}</details>"
+    return text
+
+
 def metrics_table(columns: dict[str, dict]) -> str:
     """One column per run, one row per (flattened) metric; cells carry ``data-run`` and
     ``data-key`` so the numbers can be found again."""
@@ -151,8 +162,8 @@ def metrics_table(columns: dict[str, dict]) -> str:
            + "".join(f"<th>{_e(c)}</th>" for c in flat) + "</tr></thead><tbody>"]
     for k in keys:
         cells = "".join(
-            f'<td class="num" data-run="{_e(c)}" data-key="{_e(k)}">'
-            f'{_e(fmt_value(m.get(k)))}</td>' for c, m in flat.items()
+            f'<td class="num" data-run="{_e(c)}" data-key="{_e(k)}">{_cell(m.get(k))}</td>'
+            for c, m in flat.items()
         )
         out.append(f"<tr><th>{_e(k)}</th>{cells}</tr>")
     out.append("</tbody></table>")
@@ -273,12 +284,13 @@ def run_report(folder, *, command: str | None = None) -> str:
     scenario = _read_json(folder / "scenario.json")
     run = _read_json(folder / "run.json") or {}
     law = metrics.get("controller") or "run"
+    mode = (scenario or {}).get("simulation", {}).get("mode", "")
     robot = (scenario or {}).get("robot", {})
     what = robot.get("model") or robot.get("urdf") or "robot"
     return build_html(
         title=f"adaptarm run: {what}, {law}",
         summary=(f"One run of {what} under the {law} law, {fmt_number(metrics.get('duration'))} s "
-                 f"({(run.get('solver') or {}).get('mode', '')} simulation)."),
+                 f"({mode} simulation)." if mode else "."),
         metrics={law: metrics}, scenarios={"": scenario} if scenario else {},
         gains={law: run["controller"]} if run.get("controller") else {},
         figures=_figures(folder), animation=_animation(folder),
