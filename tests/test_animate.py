@@ -1,0 +1,119 @@
+"""Animation: forward kinematics of the drawn arm, real-time frame timing, the GIF written from
+a run folder, and one-line errors."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from adaptarm import cli
+from adaptarm.animate import FPS, Motion, frame_times, planar_points, read_run, render
+
+
+def test_planar_forward_kinematics():
+    l = np.array([1.0, 1.2])
+    P = planar_points(l, [[0.0, 0.0], [np.pi / 2, -np.pi / 2], [np.pi / 2, np.pi / 2]])
+    np.testing.assert_allclose(P[0], [[0, 0], [1, 0], [2.2, 0]], atol=1e-15)
+    np.testing.assert_allclose(P[1], [[0, 0], [0, 1], [1.2, 1]], atol=1e-15)
+    np.testing.assert_allclose(P[2], [[0, 0], [0, 1], [-1.2, 1]], atol=1e-15)
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-np.pi, np.pi, (50, 3))
+    P = planar_points([0.5, 0.4, 0.3], q)
+    # rigid links: every segment keeps its length; the last link's direction is sum(q)
+    np.testing.assert_allclose(np.linalg.norm(np.diff(P, axis=1), axis=-1),
+                               np.tile([0.5, 0.4, 0.3], (50, 1)), rtol=1e-13)
+    d = P[:, 3] - P[:, 2]
+    np.testing.assert_allclose(np.arctan2(d[:, 1], d[:, 0]),
+                               np.angle(np.exp(1j * q.sum(axis=1))), atol=1e-12)
+
+
+def test_spatial_points_are_rigid_and_rooted():
+    pytest.importorskip("pinocchio")
+    from adaptarm.animate import spatial_points
+    from adaptarm.models import get_model
+
+    model = get_model("double-pendulum")
+    q = np.random.default_rng(1).uniform(-2, 2, (20, model.dof))
+    P, parents = spatial_points(model, q)
+    assert P.shape == (20, model.dof + 1, 3) and parents[0] == 0
+    np.testing.assert_array_equal(P[:, 0], 0.0)
+    seg = np.linalg.norm(P[:, 1:] - P[:, [parents[j] for j in range(1, model.dof + 1)]], axis=-1)
+    np.testing.assert_allclose(seg, np.tile(seg[0], (20, 1)), rtol=1e-12)  # joint origins rigid
+
+
+def test_frames_are_real_time_by_default():
+    t = np.linspace(0.0, 5.0, 5001)
+    idx, speed = frame_times(t)
+    assert speed == 1.0 and idx.size == 5 * FPS + 1
+    np.testing.assert_allclose(np.diff(t[idx]), 1.0 / FPS, atol=1e-9)
+    idx2, _ = frame_times(t, speed=2.0)
+    assert idx2.size == 5 * FPS // 2 + 1
+    long_t = np.linspace(0.0, 200.0, 20001)
+    idx3, speed3 = frame_times(long_t)
+    assert idx3.size <= 400 and speed3 > 1.0  # long runs are shown faster, not with 5000 frames
+
+
+@pytest.fixture()
+def run_dir(tmp_path):
+    """A small run folder as adaptarm run writes it (scenario.json, timeseries.csv)."""
+    t = np.linspace(0.0, 1.0, 101)
+    q_d = np.column_stack((t, 2 * t))
+    q = q_d - 0.1 * np.exp(-3 * t)[:, None]
+    header = "t,q_1,q_d_1,q_2,q_d_2"
+    np.savetxt(tmp_path / "timeseries.csv", np.column_stack((t, q[:, 0], q_d[:, 0], q[:, 1],
+                                                              q_d[:, 1])),
+               delimiter=",", header=header, comments="")
+    (tmp_path / "scenario.json").write_text(json.dumps({"robot": {"model": "two-link-paper"}}))
+    return tmp_path
+
+
+def test_animate_command_writes_a_real_time_gif(run_dir, capsys):
+    from PIL import Image
+
+    motion = read_run(run_dir)
+    assert motion.q.shape == (101, 2) and motion.robot["model"] == "two-link-paper"
+    assert cli.main(["animate", str(run_dir)]) == 0
+    gif = Image.open(run_dir / "animation.gif")
+    assert gif.n_frames == FPS + 1 and gif.info["duration"] == 1000 // FPS
+    frames = []
+    for k in (0, gif.n_frames - 1):
+        gif.seek(k)
+        frames.append(np.asarray(gif.convert("RGB"), float))
+    assert np.abs(frames[0] - frames[1]).mean() > 0.5  # the arm moved
+    assert "wrote" in capsys.readouterr().out
+    out = run_dir / "slow.gif"
+    assert cli.main(["animate", str(run_dir), "--speed", "0.5", "--out", str(out)]) == 0
+    assert Image.open(out).n_frames == 2 * FPS + 1
+    assert not [p for p in run_dir.iterdir() if p.name.startswith(".")]  # no temporary left
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--speed", "0"], "--speed must be positive"),
+    (["--out", "x.png"], "must be a .gif or an .mp4"),
+])
+def test_animate_errors_are_one_line(run_dir, capsys, argv, needle):
+    assert cli.main(["animate", str(run_dir), *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("adaptarm: error: ") and needle in err and err.count("\n") == 1
+
+
+def test_animate_missing_folder_and_mp4_without_ffmpeg(tmp_path, run_dir, capsys, monkeypatch):
+    assert cli.main(["animate", str(tmp_path / "nope")]) == 2
+    assert "not a folder" in capsys.readouterr().err
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    assert cli.main(["animate", str(run_dir), "--out", str(run_dir / "a.mp4")]) == 2
+    assert "needs ffmpeg" in capsys.readouterr().err
+    assert not (run_dir / "a.mp4").exists()
+
+
+def test_render_checks_joint_count(run_dir):
+    from adaptarm.animate import AnimationError
+    from adaptarm.models import get_model
+
+    m = read_run(run_dir)
+    bad = Motion(m.t, np.hstack((m.q, m.q)), m.q_d, m.robot, "x")
+    with pytest.raises(AnimationError, match="joints"):
+        render(bad, run_dir / "a.gif", model=get_model("two-link-paper"))
