@@ -144,8 +144,8 @@ def command_line(argv: Iterable[str] | None = None) -> str:
 FOLD = 12
 
 
-def _cell(v) -> str:
-    text = _e(fmt_value(v))
+def _cell(v, text: str | None = None) -> str:
+    text = _e(fmt_value(v) if text is None else text)
     if isinstance(v, (list, tuple)) and len(v) > FOLD:
         return f"<details><summary>{len(v)} values</summary>{text}</details>"
     return text
@@ -179,6 +179,15 @@ def _gain_text(v) -> str:
     return fmt_value(v)
 
 
+def _gain_cell(v) -> str:
+    text = _gain_text(v)
+    if text.startswith("diag(") or not isinstance(v, (list, tuple)):
+        return _e(text)
+    if v and all(not isinstance(x, (list, tuple)) and x == v[0] for x in v):
+        return _e(f"{fmt_number(v[0])} (each of {len(v)})")
+    return _cell(v, text)
+
+
 def gains_table(gains: dict[str, dict]) -> str:
     """The controller as it ran (``run.json``'s ``controller``), one column per run."""
     keys: list[str] = []
@@ -188,7 +197,7 @@ def gains_table(gains: dict[str, dict]) -> str:
            + "".join(f"<th>{_e(c)}</th>" for c in gains) + "</tr></thead><tbody>"]
     for k in keys:
         out.append(f"<tr><th>{_e(k)}</th>" + "".join(
-            f'<td class="num">{_e(_gain_text(g.get(k)))}</td>' for g in gains.values()) + "</tr>")
+            f'<td class="num">{_gain_cell(g.get(k))}</td>' for g in gains.values()) + "</tr>")
     out.append("</tbody></table>")
     return "\n".join(out)
 
