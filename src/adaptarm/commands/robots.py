@@ -13,6 +13,8 @@ BUILTIN_TABLE: tuple[tuple[str, int, int, str], ...] = (
     ("panda", 7, 185, "Franka Emika Panda, 7 arm joints (fingers locked), example-robot-data URDF"),
     ("ur5", 6, 136, "Universal Robots UR5, 6 joints, example-robot-data URDF"),
     ("xarm7", 7, 188, "UFactory xArm7, 7 joints, example-robot-data URDF"),
+    ("kinova", 6, 137,
+     "Kinova Jaco 2 (j2s6s200), 6 joints of which 3 continuous, example-robot-data URDF"),
     ("double-pendulum", 2, 9, "2-DoF double pendulum in a vertical plane, example-robot-data URDF"),
 )
 
