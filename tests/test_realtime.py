@@ -97,21 +97,22 @@ def test_bad_measurement_raises_and_leaves_the_state_untouched(q, qd):
 def test_time_going_backwards_or_nan_is_a_measurement_error():
     ctrl = _ctrl()
     ctrl.step(0.0, [0, 0], [0, 0])
-    ctrl.step(0.01, [0, 0], [0, 0])
-    for t in (0.005, math.nan, math.inf):
+    ctrl.step(0.004, [0, 0], [0, 0])
+    for t in (0.002, math.nan, math.inf):
         with pytest.raises(MeasurementError):
             ctrl.step(t, [0, 0], [0, 0])
-    assert ctrl.t == 0.01
+    assert ctrl.t == 0.004
 
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
 def test_non_finite_torque_is_never_returned():
-    # no torque limit, so the huge command reaches the finiteness check
-    ctrl = Controller(TwoLinkPlanar.paper(), Cubic([0, 0], [1.0, 2.0], 1.0), K=20.0, Ki=5.0, Gamma=5.0, P_hat0=P_HAT0)
+    # no torque limit, so the huge command reaches the finiteness check: a plausible
+    # measurement (1e3 rad), a legal but enormous gain, an overflowing law
+    ctrl = Controller(TwoLinkPlanar.paper(), Cubic([0, 0], [1.0, 2.0], 1.0), K=1e306, Ki=5.0, Gamma=5.0, P_hat0=P_HAT0)
     ctrl.step(0.0, [0.0, 0.0], [0.0, 0.0])
     before = ctrl.state()
     with pytest.raises(ControllerFault):
-        ctrl.step(1e-3, [1e308, 0.0], [-1e308, 0.0])      # finite input, overflowing law
+        ctrl.step(1e-3, [1e3, 0.0], [-1e3, 0.0])
     np.testing.assert_array_equal(ctrl.state().x, before.x)
     assert ctrl.t == before.t
     assert np.all(np.isfinite(ctrl.step(1e-3, [0.0, 0.0], [0.0, 0.0])))

@@ -4,8 +4,20 @@ r"""A controller object for your own control loop (a real robot at 1 kHz, or ano
 Eqs. 17, 18, 23, optionally with a robust modification and anti-windup) and a desired
 trajectory. Each call ``tau = ctrl.step(t, q, qd)``
 
-1. checks the measurement (guard): a wrong-length or non-finite q or qd, or a time earlier than
-   the last step, raises :class:`MeasurementError` and leaves the controller untouched;
+1. checks the measurement (guard), and on any failure raises :class:`MeasurementError` and
+   leaves the controller untouched:
+
+   - t, q and qd must be real numbers (Python float or int, NumPy real scalars; q and qd
+     NumPy real arrays or lists/tuples of real numbers, shape (n,)): strings, booleans,
+     complex numbers and object arrays are refused, not converted;
+   - every entry must be finite and plausible: within ``q_bounds`` and ``qd_limit``, by default
+     the joint limits of a URDF model where the URDF gives them, and in any case within
+     +-:data:`MEASUREMENT_LIMIT` (1e6 rad, m, rad/s or m/s: a larger reading is a corrupted
+     value, not a robot);
+   - t must be later than the last step and at most ``max_dt`` after it (default
+     :data:`MAX_DT_PERIODS` = 5 sample periods of the loop's ``rate_hz``): a clock glitch or a
+     pause is not integrated over. After a pause, :meth:`Controller.resume` re-anchors the
+     clock explicitly;
 2. advances the controller's own state over the time since its last step by forward Euler,
    x(t_k) = x(t_{k-1}) + (t_k - t_{k-1}) f(t_{k-1}, ...), then applies the law's
    ``post_update`` hook (robust projection); the first step only initialises;
@@ -14,12 +26,15 @@ trajectory. Each call ``tau = ctrl.step(t, q, qd)``
 
 This is exactly the discrete-time controller of the sampled-data engine
 (:func:`adaptarm.simulation.sampled.simulate_sampled`), so a loop driving a simulator with it
-reproduces that engine. A non-finite torque is never returned: if tau or the state derivative
-is non-finite, :class:`ControllerFault` is raised and the state is left as it was.
+reproduces that engine. A non-finite torque is never returned: if tau, the state derivative
+or the new state is non-finite, :class:`ControllerFault` is raised and the state is left as it
+was.
 
-Its state (:class:`ControllerState`: the time of the last step, x = [z, P_hat, x_f] and the
-pending derivative) can be read with :meth:`Controller.state` and put back with
-:meth:`Controller.restore`, so a loop can checkpoint and resume exactly.
+Its state (:class:`ControllerState`: the time of the last step, x = [z, P_hat, x_f], the
+pending derivative and the fingerprint of the controller) can be read with
+:meth:`Controller.state` and put back with :meth:`Controller.restore`, which refuses a
+checkpoint of another controller (other gains, filter, law options, model or clock) and any
+malformed field, so a loop can checkpoint and resume exactly.
 
 Examples
 --------
@@ -31,9 +46,11 @@ Examples
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -43,13 +60,39 @@ from .control.base import Reference
 from .errors import AdaptarmError
 from .models.base import RobotModel
 
+#: default ``max_dt``: this many sample periods (1 / ``rate_hz``)
+MAX_DT_PERIODS = 5
+#: the loop rate assumed when none is given (Hz), also the scenario default
+DEFAULT_RATE_HZ = 1000.0
+#: no entry of q or qd may exceed this magnitude (rad, m, rad/s, m/s), whatever the bounds
+MEASUREMENT_LIMIT = 1e6
+
+_F64 = np.dtype(np.float64)
+_REAL_KINDS = "fiu"
+_SCALAR_TYPES = (float, int, np.floating, np.integer)
+
 
 class MeasurementError(AdaptarmError, ValueError):
     """A measurement passed to :meth:`Controller.step` is unusable (the state is untouched)."""
 
 
 class ControllerFault(AdaptarmError, ArithmeticError):
-    """The law produced a non-finite torque or state derivative (the state is untouched)."""
+    """The law produced a non-finite torque or state (the state is untouched)."""
+
+
+class CheckpointError(AdaptarmError, ValueError):
+    """A checkpoint given to :meth:`Controller.restore` does not fit this controller."""
+
+
+def _is_real(v) -> bool:
+    """A real scalar: Python float or int, NumPy floating or integer; never bool or complex."""
+    return isinstance(v, _SCALAR_TYPES) and not isinstance(v, bool)
+
+
+def _type_name(v) -> str:
+    if isinstance(v, np.ndarray):
+        return f"array of dtype {v.dtype}"
+    return type(v).__name__
 
 
 @dataclass(frozen=True)
@@ -59,24 +102,50 @@ class ControllerState:
     Attributes
     ----------
     t : float or None
-        Time of the last step, s (None before the first step).
+        Time of the last step (or of :meth:`Controller.resume`), s; None before the first step.
     x : ndarray
         Controller state [z, P_hat, x_f] at that step.
     dx : ndarray
         Its derivative at that step, applied over the interval to the next step.
+    fingerprint : str or None
+        :attr:`Controller.fingerprint` of the controller that made the checkpoint.
     """
 
     t: float | None
     x: np.ndarray
     dx: np.ndarray
+    fingerprint: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-Python form (JSON-serialisable)."""
-        return {"t": self.t, "x": self.x.tolist(), "dx": self.dx.tolist()}
+        return {"t": self.t, "x": np.asarray(self.x).tolist(), "dx": np.asarray(self.dx).tolist(),
+                "fingerprint": self.fingerprint}
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "ControllerState":
-        return cls(None if d["t"] is None else float(d["t"]), np.array(d["x"], float), np.array(d["dx"], float))
+    def from_dict(cls, d: Mapping[str, Any]) -> "ControllerState":
+        """Inverse of :meth:`to_dict`; a malformed field raises :class:`CheckpointError`."""
+        if not isinstance(d, Mapping):
+            raise CheckpointError(f"checkpoint must be a mapping, got {type(d).__name__}")
+        missing = [k for k in ("t", "x", "dx", "fingerprint") if k not in d]
+        if missing:
+            raise CheckpointError(f"checkpoint lacks {', '.join(missing)}")
+        t = d["t"]
+        if t is not None and not _is_real(t):
+            raise CheckpointError(f"checkpoint t must be a real number or null, got {_type_name(t)}")
+        arrays = []
+        for key in ("x", "dx"):
+            v = d[key]
+            if not isinstance(v, (list, tuple)) or not all(_is_real(e) for e in v):
+                raise CheckpointError(f"checkpoint {key} must be a list of real numbers")
+            arrays.append(np.array(v, dtype=float))
+        fp = d["fingerprint"]
+        if fp is not None and not isinstance(fp, str):
+            raise CheckpointError(f"checkpoint fingerprint must be a string, got {type(fp).__name__}")
+        return cls(None if t is None else float(t), arrays[0], arrays[1], fp)
+
+
+def _digest(obj) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:12]
 
 
 class Controller:
@@ -92,6 +161,18 @@ class Controller:
         As for :class:`adaptarm.control.AdaptiveController` (Eqs. 17, 18, 23).
     torque_limit : array_like, shape (n,), optional
         The returned tau is clipped to +-torque_limit (and anti-windup acts on it).
+    rate_hz : float, optional
+        The loop's nominal rate, Hz (default 1000); sets the default ``max_dt``.
+    max_dt : float, optional
+        Longest accepted time between two steps, s (default ``MAX_DT_PERIODS / rate_hz``,
+        5 ms at 1 kHz; ``math.inf`` turns the check off). A longer gap raises
+        :class:`MeasurementError`; call :meth:`resume` to go on after a pause.
+    q_bounds : (lower, upper), optional
+        Plausible joint positions (scalars or length-n arrays; -inf/inf for none). Default:
+        ``model.joint_limits`` where the model knows them (a URDF's position limits), else none.
+    qd_limit : float or array_like, optional
+        Plausible |qd| per joint (default none). Outside the bounds, or beyond
+        +-:data:`MEASUREMENT_LIMIT` in any case, a measurement raises :class:`MeasurementError`.
 
     See :meth:`from_scenario` and :meth:`from_law` for the other ways to make one.
     """
@@ -99,34 +180,45 @@ class Controller:
     def __init__(
         self, model: RobotModel, trajectory: Callable[[float], Reference], *, A_hat=1.0, K,
         Ki=0.0, Gamma=1.0, P_hat0=None, filter=None, adapt=True, robust=None, torque_limit=None,
-        anti_windup="none",
+        anti_windup="none", rate_hz=None, max_dt=None, q_bounds=None, qd_limit=None,
     ):
         law = AdaptiveController(
             model, A_hat=A_hat, K=K, Ki=Ki, Gamma=Gamma, P_hat0=P_hat0, filter=filter,
             adapt=adapt, robust=robust, torque_limit=torque_limit, anti_windup=anti_windup,
         )
-        self._setup(law, trajectory, torque_limit)
+        self._setup(law, trajectory, torque_limit, rate_hz=rate_hz, max_dt=max_dt,
+                    q_bounds=q_bounds, qd_limit=qd_limit)
 
     @classmethod
-    def from_law(cls, law: ControlLaw, trajectory, *, torque_limit=None) -> "Controller":
-        """Wrap an already built control law (adaptive, non-adaptive, computed torque)."""
+    def from_law(cls, law: ControlLaw, trajectory, *, torque_limit=None, rate_hz=None, max_dt=None,
+                 q_bounds=None, qd_limit=None) -> "Controller":
+        """Wrap an already built control law (adaptive, non-adaptive, computed torque); the
+        keywords as for the constructor."""
         self = cls.__new__(cls)
-        self._setup(law, trajectory, torque_limit)
+        self._setup(law, trajectory, torque_limit, rate_hz=rate_hz, max_dt=max_dt,
+                    q_bounds=q_bounds, qd_limit=qd_limit)
         return self
 
     @classmethod
-    def from_scenario(cls, scenario) -> "Controller":
+    def from_scenario(cls, scenario, *, rate_hz=None, max_dt=None, q_bounds=None,
+                      qd_limit=None) -> "Controller":
         """From a scenario (TOML path, dict or Scenario): its ``[controller]`` and
-        ``[trajectory]`` sections and ``plant.torque_limit`` (the other plant keys describe the
-        robot, not the controller, and are ignored)."""
+        ``[trajectory]`` sections, ``plant.torque_limit`` and ``simulation.rate_hz`` (the
+        loop rate, default 1000 Hz, which sets the default ``max_dt``); the other plant keys
+        describe the robot, not the controller, and are ignored. The keywords as for the
+        constructor (``rate_hz`` overrides the scenario's)."""
         from .scenario import build_controller, build_trajectory, load_scenario
 
         scn = load_scenario(scenario)
         limit = scn["plant"].get("torque_limit")
+        if rate_hz is None:
+            rate_hz = scn["simulation"].get("rate_hz", DEFAULT_RATE_HZ)
         law = build_controller(scn["controller"], scn.model(), torque_limit=limit)
-        return cls.from_law(law, build_trajectory(scn["trajectory"]), torque_limit=limit)
+        return cls.from_law(law, build_trajectory(scn["trajectory"]), torque_limit=limit,
+                            rate_hz=rate_hz, max_dt=max_dt, q_bounds=q_bounds, qd_limit=qd_limit)
 
-    def _setup(self, law: ControlLaw, trajectory, torque_limit) -> None:
+    def _setup(self, law: ControlLaw, trajectory, torque_limit, *, rate_hz, max_dt, q_bounds,
+               qd_limit) -> None:
         from .control.gains import positive_vector
 
         self.law = law
@@ -137,7 +229,9 @@ class Controller:
         self.trajectory = trajectory
         self.torque_limit = None if torque_limit is None else positive_vector("torque_limit", torque_limit, n)
         self._neg_limit = None if self.torque_limit is None else -self.torque_limit
+        self._setup_guard(rate_hz, max_dt, q_bounds, qd_limit)
         m = law.n_states
+        self._shape = (n,)
         # preallocated buffers: measurement scratch, committed state, candidate state
         self._q = np.empty(n)
         self._qd = np.empty(n)
@@ -145,8 +239,69 @@ class Controller:
         self._x_new = np.empty(m)
         self._dx = np.empty(m)
         self._dx_new = np.empty(m)
+        self.fingerprint = self._fingerprint()
         self._fast = self._compiled_step()
         self.reset()
+
+    def _setup_guard(self, rate_hz, max_dt, q_bounds, qd_limit) -> None:
+        """Check and store the clock (rate_hz, max_dt) and the plausibility bounds."""
+        n = self.dof
+
+        def positive(name, v, allow_inf):
+            if not _is_real(v) or not (float(v) > 0) or (not allow_inf and not math.isfinite(v)):
+                raise AdaptarmError(f"{name} must be a positive{'' if allow_inf else ' finite'} number, got {v!r}")
+            return float(v)
+
+        def vector(name, v):
+            a = np.asarray(v)
+            if a.dtype.kind not in _REAL_KINDS or a.ndim > 1 or (a.ndim == 1 and a.shape != (n,)):
+                raise AdaptarmError(f"{name} must be a number or {n} numbers, got {v!r}")
+            a = np.broadcast_to(np.asarray(a, dtype=float), (n,)).copy()
+            if np.isnan(a).any():
+                raise AdaptarmError(f"{name} must not be NaN, got {a.tolist()}")
+            return a
+
+        self.rate_hz = positive("rate_hz", DEFAULT_RATE_HZ if rate_hz is None else rate_hz, False)
+        self.max_dt = (MAX_DT_PERIODS / self.rate_hz if max_dt is None
+                       else positive("max_dt", max_dt, True))
+        if q_bounds is None:
+            q_bounds = getattr(self.model, "joint_limits", None)
+        if q_bounds is None:
+            lo, hi = np.full(n, -np.inf), np.full(n, np.inf)
+        else:
+            if not (isinstance(q_bounds, (tuple, list)) and len(q_bounds) == 2):
+                raise AdaptarmError("q_bounds must be a pair (lower, upper)")
+            lo, hi = vector("q_bounds lower", q_bounds[0]), vector("q_bounds upper", q_bounds[1])
+            if np.any(lo > hi):
+                raise AdaptarmError(f"q_bounds: lower {lo.tolist()} exceeds upper {hi.tolist()}")
+        vlim = np.full(n, np.inf) if qd_limit is None else vector("qd_limit", qd_limit)
+        if np.any(vlim <= 0):
+            raise AdaptarmError(f"qd_limit must be positive, got {vlim.tolist()}")
+        for a in (lo, hi, vlim):
+            a.setflags(write=False)
+        self.q_bounds, self.qd_limit = (lo, hi), vlim
+        # what step() compares with (plain floats: a Python loop beats NumPy for n ~ 2..7)
+        big = MEASUREMENT_LIMIT
+        self._q_lo = [max(v, -big) for v in lo.tolist()]
+        self._q_hi = [min(v, big) for v in hi.tolist()]
+        self._qd_lim = [min(v, big) for v in vlim.tolist()]
+
+    def _fingerprint(self) -> str:
+        """What a checkpoint must have been made by: digests of the model, the gains, the
+        filter, the law's options and the clock, ``"model:<hex>;gains:<hex>;..."``."""
+        law, model = self.law, self.model
+        d = dict(law.describe())
+        parts = {
+            "model": [getattr(model, "name", type(model).__name__), self.dof,
+                      getattr(law, "n_parameters", None), law.n_states],
+            "gains": [d.pop(k, None) for k in ("K", "Ki", "Gamma", "A_hat")],
+            "filter": d.pop("filter", None),
+            "law options": [d.get(k) for k in ("law", "robust", "anti_windup")]
+                           + [None if self.torque_limit is None else self.torque_limit.tolist()],
+            "clock": [self.rate_hz, self.max_dt],
+        }
+        return ";".join(f"{k}:{_digest(v)}" for k, v in parts.items())
+
 
     def _compiled_step(self):
         """The compiled guarded step (``realtime_step`` of :mod:`adaptarm.compiled`) where it
@@ -202,22 +357,67 @@ class Controller:
         self._x[:] = self.law.initial_state()
         self._dx[:] = 0.0
         self._t = None
+        self._resumed = False
+
+    def resume(self, t: float) -> None:
+        """Go on after a pause: re-anchor the clock at t without integrating over the gap.
+
+        Keeps z, P_hat and the filter state x_f, drops the pending derivative (the one of the
+        last step before the pause), and sets the time of the last step to t (any finite
+        time, also earlier, e.g. after a clock reset). The next step may be at t itself or up
+        to ``max_dt`` later; it integrates nothing and evaluates the law at its measurement,
+        like the first step after :meth:`reset`.
+        """
+        if type(t) is not float:
+            t = self._time(t)
+        if not math.isfinite(t):
+            raise MeasurementError(f"resume: t = {t} is not finite")
+        self._dx[:] = 0.0
+        self._t = t
+        self._resumed = True
 
     def state(self) -> ControllerState:
         """A copy of the current state (a checkpoint)."""
-        return ControllerState(self._t, self._x.copy(), self._dx.copy())
+        return ControllerState(self._t, self._x.copy(), self._dx.copy(), self.fingerprint)
 
     def restore(self, state: ControllerState) -> None:
-        """Resume from a checkpoint made by :meth:`state` (of a controller of the same shape)."""
-        x = np.asarray(state.x, float)
-        dx = np.asarray(state.dx, float)
-        if x.shape != self._x.shape or dx.shape != self._dx.shape:
-            raise AdaptarmError(f"state has {x.size} entries, this controller {self._x.size}")
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(dx))):
-            raise AdaptarmError("state to restore is not finite")
-        self._x[:] = x
-        self._dx[:] = dx
-        self._t = None if state.t is None else float(state.t)
+        """Resume from a checkpoint made by :meth:`state` of an identical controller.
+
+        Refuses (:class:`CheckpointError`, one line naming what differs, nothing changes) a
+        checkpoint without this controller's :attr:`fingerprint` (other model, gains, filter,
+        law options or clock), a t that is not a finite real number or None, and x, dx that are
+        not finite float64 arrays of this controller's shape. The controller copies the arrays.
+        """
+        if not isinstance(state, ControllerState):
+            raise CheckpointError(f"checkpoint must be a ControllerState, got {type(state).__name__}")
+        fp = state.fingerprint
+        if fp != self.fingerprint:
+            if not isinstance(fp, str):
+                raise CheckpointError("checkpoint has no controller fingerprint")
+            mine = dict(p.split(":", 1) for p in self.fingerprint.split(";"))
+            theirs = dict(p.split(":", 1) for p in fp.split(";") if ":" in p)
+            differ = [k for k in mine if theirs.get(k) != mine[k]] or ["fingerprint"]
+            raise CheckpointError(
+                f"checkpoint was made by another controller: its {', '.join(differ)} differ"
+            )
+        t = state.t
+        if t is not None:
+            if not _is_real(t):
+                raise CheckpointError(f"checkpoint t must be a real number or None, got {_type_name(t)}")
+            t = float(t)
+            if not math.isfinite(t):
+                raise CheckpointError(f"checkpoint t = {t} is not finite")
+        for name, a, mine in (("x", state.x, self._x), ("dx", state.dx, self._dx)):
+            if not isinstance(a, np.ndarray) or a.dtype != _F64:
+                raise CheckpointError(f"checkpoint {name} must be a float64 array, got {_type_name(a)}")
+            if a.shape != mine.shape:
+                raise CheckpointError(f"checkpoint {name} has shape {a.shape}, this controller {mine.shape}")
+            if not np.isfinite(a).all():
+                raise CheckpointError(f"checkpoint {name} is not finite")
+        self._x[:] = state.x
+        self._dx[:] = state.dx
+        self._t = t
+        self._resumed = False
 
     @property
     def t(self) -> float | None:
@@ -250,6 +450,71 @@ class Controller:
         with np.errstate(invalid="ignore"):
             return np.abs(self.ratio_estimate() / expected - 1.0) > tolerance
 
+    # ------------------------------------------------------------------------------- guard
+    def _time(self, t) -> float:
+        """t as a float, or MeasurementError (strings, booleans, complex, arrays refused)."""
+        if not _is_real(t):
+            raise MeasurementError(f"t must be a real number, got {_type_name(t)}")
+        try:
+            return float(t)
+        except OverflowError:
+            raise MeasurementError(f"t = {t} is out of the float range") from None
+
+    def _vector(self, v, name: str, buf: np.ndarray) -> np.ndarray:
+        """The general path of the measurement check: v as a float64 array of shape (n,)
+        (in ``buf``), or MeasurementError. Only real numbers: no strings, booleans, complex
+        numbers or objects, which NumPy would otherwise convert."""
+        n = self.dof
+        if isinstance(v, (list, tuple)):
+            if len(v) != n:
+                raise MeasurementError(f"{name} must have {n} entries, got {len(v)}")
+            for i, e in enumerate(v):
+                if type(e) is not float and not _is_real(e):
+                    raise MeasurementError(f"{name}[{i}] must be a real number, got {_type_name(e)}")
+            try:
+                buf[:] = v
+            except OverflowError:
+                raise MeasurementError(f"{name} is out of the float range") from None
+            return buf
+        if isinstance(v, (str, bytes)):
+            raise MeasurementError(f"{name} must be {n} real numbers, got {type(v).__name__}")
+        try:
+            a = np.asarray(v)
+        except Exception:  # an object NumPy cannot read: not a measurement
+            raise MeasurementError(f"{name} must be {n} real numbers, got {_type_name(v)}") from None
+        if a.dtype.kind not in _REAL_KINDS:
+            raise MeasurementError(f"{name} must hold real numbers, got {_type_name(a)}")
+        if a.shape != self._shape:
+            raise MeasurementError(f"{name} must have shape ({n},), got {a.shape}")
+        with np.errstate(over="ignore"):  # float128 beyond float64 becomes inf, refused below
+            buf[:] = a
+        return buf
+
+    def _range_error(self, q, qd) -> MeasurementError:
+        """The message for a measurement outside the plausible range (first offending entry)."""
+        for name, v, lo, hi, unit in (("q", q, self._q_lo, self._q_hi, "rad"),
+                                      ("qd", qd, [-x for x in self._qd_lim], self._qd_lim, "rad/s")):
+            for i, (e, a, b) in enumerate(zip(v.tolist(), lo, hi)):
+                if not math.isfinite(e):
+                    return MeasurementError(f"measurement {name}[{i}] = {e} is not finite")
+                if not a <= e <= b:
+                    return MeasurementError(
+                        f"measurement {name}[{i}] = {e:.6g} {unit} is outside the plausible range "
+                        f"[{a:.6g}, {b:.6g}]"
+                    )
+        return MeasurementError("measurement out of range")  # not reached
+
+    def _time_error(self, t: float, last: float) -> MeasurementError:
+        if not math.isfinite(t):
+            return MeasurementError(f"measurement t = {t} is not finite")
+        if t <= last:
+            word = "the time of" if t == last else "earlier than"
+            return MeasurementError(f"t = {t} s is {word} the last step ({last} s)")
+        return MeasurementError(
+            f"t = {t} s is {t - last:.6g} s after the last step ({last} s), more than max_dt = "
+            f"{self.max_dt:.6g} s: a clock glitch or a pause (call resume(t) to go on after a pause)"
+        )
+
     # --------------------------------------------------------------------------------- step
     def step(self, t: float, q, qd) -> np.ndarray:
         """One control step: the torque to apply from t until the next step.
@@ -257,9 +522,11 @@ class Controller:
         Parameters
         ----------
         t : float
-            Time of the measurement, s (not earlier than the last step).
+            Time of the measurement, s: later than the last step by at most ``max_dt``
+            (after :meth:`resume`, the resume time itself is also accepted).
         q, qd : array_like, shape (n,)
-            Measured joint positions (rad) and velocities (rad/s).
+            Measured joint positions (rad) and velocities (rad/s): real numbers (NumPy real
+            arrays or lists of real numbers), finite and within the plausible bounds.
 
         Returns
         -------
@@ -269,57 +536,65 @@ class Controller:
         Raises
         ------
         MeasurementError
-            Wrong length or non-finite q, qd or t, or t before the last step; nothing changes.
+            t, q or qd not real, of the wrong length, non-finite or implausible, t not after
+            the last step or more than ``max_dt`` after it; nothing changes.
         ControllerFault
             The law produced a non-finite value; nothing changes.
         """
-        n = self.dof
-        try:
-            t = float(t)
-            if len(q) != n or len(qd) != n:
-                raise MeasurementError(
-                    f"q and qd must have {n} entries each, got {len(q)} and {len(qd)}"
-                )
-            self._q[:] = q
-            self._qd[:] = qd
-        except MeasurementError:
-            raise
-        except (TypeError, ValueError) as exc:
-            raise MeasurementError(f"measurement must be a number t and two sequences of {n} numbers ({exc})") from None
-        if self._fast is None and not (
-            math.isfinite(t) and np.isfinite(self._q).all() and np.isfinite(self._qd).all()
-        ):
-            raise MeasurementError("measurement t, q or qd contains NaN or inf")
-        if self._t is not None and t < self._t:
-            raise MeasurementError(f"t = {t} s is earlier than the last step ({self._t} s)")
-        if self._fast is not None:  # one compiled call: guard, Euler, Eqs. (17), (18), (23)
+        # the cheap checks first: exact types, then one pass over the plain floats
+        if type(t) is not float:
+            t = self._time(t)
+        if not (type(q) is np.ndarray and q.dtype is _F64 and q.shape == self._shape
+                and q.flags.c_contiguous):
+            q = self._vector(q, "q", self._q)
+        if not (type(qd) is np.ndarray and qd.dtype is _F64 and qd.shape == self._shape
+                and qd.flags.c_contiguous):
+            qd = self._vector(qd, "qd", self._qd)
+        for e, lo, hi in zip(q.tolist(), self._q_lo, self._q_hi):
+            if not lo <= e <= hi:  # also False for NaN
+                raise self._range_error(q, qd)
+        for e, lim in zip(qd.tolist(), self._qd_lim):
+            if not -lim <= e <= lim:
+                raise self._range_error(q, qd)
+        last = self._t
+        if last is None:
             if not math.isfinite(t):
-                raise MeasurementError("measurement t, q or qd contains NaN or inf")
-            return self._fast(t, self._q, self._qd)
-        return self._core(t, self._q, self._qd)
+                raise MeasurementError(f"measurement t = {t} is not finite")
+        elif not 0.0 < t - last <= self.max_dt and not (self._resumed and t == last):
+            raise self._time_error(t, last)
+        if self._fast is not None:  # one compiled call: guard, Euler, Eqs. (17), (18), (23)
+            tau = self._fast(t, q, qd)
+        else:
+            tau = self._core(t, q, qd)
+        self._resumed = False
+        return tau
 
     def _core(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """The numeric step on checked inputs: Euler update, projection, law, clip, commit.
 
-        Writes the candidate state into a scratch buffer and commits it only when the torque
-        and the derivative are finite. This is the one place a compiled kernel would replace.
+        Writes the candidate state into a scratch buffer and commits it only when the torque,
+        the derivative and the state are finite. This is the one place a compiled kernel
+        would replace (the compiled step checks tau and the derivative; a non-finite candidate
+        state always gives a non-finite tau there, since Psi_j * inf is inf or NaN).
         """
         x = self._x_new
-        if self._t is None:
-            x[:] = self._x
-        else:
-            np.multiply(self._dx, t - self._t, out=x)
-            x += self._x
-            self.law.post_update(x)
-        tau, dx = self.law.evaluate(t, q, qd, self.trajectory(t), x)
-        if self.torque_limit is not None:
-            tau = np.minimum(np.maximum(tau, self._neg_limit), self.torque_limit)
-        if not (np.isfinite(tau).all() and np.isfinite(dx).all()):
-            raise ControllerFault(f"control law gave a non-finite torque or state derivative at t = {t} s")
+        with np.errstate(all="ignore"):  # overflow is caught below as a fault, not a warning
+            if self._t is None:
+                x[:] = self._x
+            else:
+                np.multiply(self._dx, t - self._t, out=x)
+                x += self._x
+                self.law.post_update(x)
+            tau, dx = self.law.evaluate(t, q, qd, self.trajectory(t), x)
+            if self.torque_limit is not None:
+                tau = np.minimum(np.maximum(tau, self._neg_limit), self.torque_limit)
+        if not (np.isfinite(tau).all() and np.isfinite(dx).all() and np.isfinite(x).all()):
+            raise ControllerFault(f"control law gave a non-finite torque or state at t = {t} s")
         self._x_new, self._x = self._x, x
         self._dx[:] = dx
         self._t = t
         return tau
 
 
-__all__ = ["Controller", "ControllerState", "MeasurementError", "ControllerFault"]
+__all__ = ["Controller", "ControllerState", "MeasurementError", "ControllerFault", "CheckpointError",
+           "MAX_DT_PERIODS", "MEASUREMENT_LIMIT"]

@@ -280,6 +280,21 @@ class UrdfRobot(StoredModel):
     # -------------------------------------------------------------------------- interface
 
     @property
+    def joint_limits(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Position limits (lower, upper) of the n joints from the URDF (rad or m), read-only
+        arrays; a joint whose limits are infinite or of zero width (the URDF gives none) has
+        -inf, inf. None when no joint has limits."""
+        lo = np.array(self.pin_model.lowerPositionLimit, dtype=float)
+        hi = np.array(self.pin_model.upperPositionLimit, dtype=float)
+        unknown = ~(np.isfinite(lo) & np.isfinite(hi) & (hi > lo)) | (np.abs(lo) > 1e300) | (np.abs(hi) > 1e300)
+        if unknown.all():
+            return None
+        lo[unknown], hi[unknown] = -np.inf, np.inf
+        lo.setflags(write=False)
+        hi.setflags(write=False)
+        return lo, hi
+
+    @property
     def shared_parameters(self) -> tuple[tuple[int, ...], ...]:
         """Copies of one physical inertial parameter in several rows (for the drift monitor).
 
