@@ -136,6 +136,71 @@ def test_checkpoint_and_resume_are_exact():
         resumed.restore(ControllerState(0.0, np.zeros(3), np.zeros(3)))
 
 
+def test_restore_refuses_a_checkpoint_of_another_controller_or_a_malformed_one():
+    ctrl = _ctrl()
+    for k in range(20):
+        ctrl.step(k * 1e-3, [0.01 * k, 0.0], [0.1, 0.0])
+    good = ctrl.state()
+    other_scn = copy.deepcopy(SCENARIO)
+    other_scn["controller"].update(K=[30.0, 30.0], gamma=2.0)
+    other = Controller.from_scenario(other_scn)
+    fresh = other.state()
+    with pytest.raises(AdaptarmError, match="gains") as info:   # same shapes, other K and Gamma
+        other.restore(good)
+    assert "\n" not in str(info.value)
+    _same_state(other.state(), fresh)
+    slow = copy.deepcopy(SCENARIO)
+    slow["simulation"].update(rate_hz=100.0, output_dt=0.01)
+    with pytest.raises(AdaptarmError, match="clock"):
+        Controller.from_scenario(slow).restore(good)
+    fine = _ctrl()
+    n_x = good.x.size
+    bad = [
+        ControllerState(math.nan, good.x, good.dx, good.fingerprint),
+        ControllerState(math.inf, good.x, good.dx, good.fingerprint),
+        ControllerState("0.02", good.x, good.dx, good.fingerprint),
+        ControllerState(True, good.x, good.dx, good.fingerprint),
+        ControllerState(good.t, good.x.astype(np.float32), good.dx, good.fingerprint),
+        ControllerState(good.t, good.x.tolist(), good.dx, good.fingerprint),
+        ControllerState(good.t, good.x, np.full(n_x, np.nan), good.fingerprint),
+        ControllerState(good.t, good.x.reshape(1, -1), good.dx, good.fingerprint),
+        ControllerState(good.t, good.x, good.dx, None),
+        ControllerState(good.t, good.x, good.dx, "forged"),
+        {"t": good.t, "x": good.x, "dx": good.dx},
+    ]
+    for state in bad:
+        with pytest.raises(AdaptarmError) as info:
+            fine.restore(state)
+        assert "\n" not in str(info.value)
+        assert fine.t is None
+        np.testing.assert_array_equal(fine.P_hat, P_HAT0)
+    d = good.to_dict()
+    for key, value in [("t", "0.02"), ("t", math.nan), ("x", "12"), ("x", [True] * n_x), ("fingerprint", 3)]:
+        broken = dict(d, **{key: value})
+        with pytest.raises(AdaptarmError):
+            fine.restore(ControllerState.from_dict(broken))
+    with pytest.raises(AdaptarmError):
+        ControllerState.from_dict({"t": 0.0})
+
+
+def test_restored_controller_and_checkpoints_hold_their_own_copies():
+    ctrl = _ctrl()
+    for k in range(20):
+        ctrl.step(k * 1e-3, [0.01 * k, 0.0], [0.1, 0.0])
+    saved = ctrl.state()
+    x0 = saved.x.copy()
+    twin = _ctrl()
+    twin.restore(saved)
+    saved.x[:] = 1e6                                         # the caller edits its checkpoint
+    saved.dx[:] = 1e6
+    np.testing.assert_array_equal(twin.state().x, x0)
+    np.testing.assert_array_equal(twin.step(0.02, [0.2, 0.0], [0.1, 0.0]), ctrl.step(0.02, [0.2, 0.0], [0.1, 0.0]))
+    snap = ctrl.state()
+    kept = snap.x.copy()
+    snap.x[:] = 0.0                                          # and a state() it was given
+    np.testing.assert_array_equal(ctrl.state().x, kept)
+
+
 def test_controller_from_python_arguments_and_from_toml(tmp_path):
     arm = TwoLinkPlanar.paper()
     traj = Cubic([0, 0], [1.0, 2.0], 1.0)
@@ -150,7 +215,190 @@ def test_controller_from_python_arguments_and_from_toml(tmp_path):
         q, qd = [0.01 * k, 0.02 * k], [0.1, -0.1]
         np.testing.assert_array_equal(a.step(k * 1e-3, q, qd), b.step(k * 1e-3, q, qd))
     assert a.ratio_estimate().shape == (2,)
-    assert a.drifted(1e9).tolist() == [False, False]
+
+
+def test_drift_monitor_flags_a_changed_gain_ratio_and_only_that():
+    # P_hat at the limit of Eq. (24) for a plant with A = diag(0.6, 0.3) and A_hat = I:
+    # P_hat = M(A_hat A^-1) P, so the shared copies give a_2 / a_1 = 0.5 where the controller
+    # believes 1
+    ctrl = Controller(TwoLinkPlanar.paper(), Cubic([0, 0], [1.0, 2.0], 1.0), K=20.0, Ki=5.0, Gamma=5.0, P_hat0=P_HAT0)
+    arm = ctrl.model
+    x = ctrl.state().x.copy()
+    x[ctrl.law.slice_P_hat] = arm.parameters * arm.block_scaling(1.0 / np.array([0.6, 0.3]))
+    ctrl.restore(ControllerState(None, x, np.zeros_like(x), ctrl.fingerprint))
+    np.testing.assert_allclose(ctrl.ratio_estimate(), [1.0, 0.5], rtol=1e-12)
+    assert ctrl.drifted(0.2).tolist() == [False, True]       # 50 % off: flagged
+    assert ctrl.drifted(0.6).tolist() == [False, False]      # within a 60 % tolerance
+    assert ctrl.drifted(0.2, expected_ratio=[1.0, 0.5]).tolist() == [False, False]
+    assert ctrl.drifted(0.2, expected_ratio=[1.0, 0.8]).tolist() == [False, True]
+    ctrl.reset()                                             # P_hat(0) of Eq. (28): no drift
+    assert ctrl.drifted(0.05).tolist() == [False, False]
+
+
+# ------------------------------------------------------------------ the guard of a real robot
+def _plain(**kw):
+    # the compiled path applies (no robust modification, no anti-windup)
+    return Controller(TwoLinkPlanar.paper(), Cubic([0, 0], [1.0, 2.0], 1.0), K=20.0, Ki=5.0,
+                      Gamma=5.0, P_hat0=P_HAT0, **kw)
+
+
+def _same_state(a, b):
+    assert a.t == b.t
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.dx, b.dx)
+
+
+@pytest.mark.parametrize("make", [_ctrl, _plain], ids=["python", "compiled"])
+def test_a_clock_glitch_is_refused_and_resume_goes_on_without_integrating_the_gap(make):
+    ctrl = make()
+    assert (ctrl._fast is None) == (make is _ctrl)
+    assert ctrl.max_dt == pytest.approx(5e-3)                # 5 periods at 1 kHz
+    y = np.array([0.01, -0.02, 0.3, 0.1])
+    ctrl.step(0.0, y[:2], y[2:])
+    ctrl.step(1e-3, y[:2], y[2:])
+    before = ctrl.state()
+    for t in (1e9, 1e-3 + 5.1e-3, 1e-3):                     # glitch, a late sample, a repeat
+        with pytest.raises(MeasurementError, match="max_dt|the time of") as info:
+            ctrl.step(t, y[:2], y[2:])
+        assert "\n" not in str(info.value)
+        _same_state(ctrl.state(), before)
+    tau = ctrl.step(1e-3 + 5e-3, y[:2], y[2:])               # max_dt itself is accepted
+    assert np.all(np.abs(tau) < 100.0)
+    # a pause: refused, then resumed explicitly; the estimate is kept, nothing is integrated
+    held = ctrl.state()
+    with pytest.raises(MeasurementError):
+        ctrl.step(30.0, y[:2], y[2:])
+    ctrl.resume(30.0)
+    tau = ctrl.step(30.0, y[:2], y[2:])
+    np.testing.assert_array_equal(ctrl.P_hat, held.x[ctrl.law.slice_P_hat])
+    np.testing.assert_array_equal(ctrl.state().x, held.x)
+    # which is the torque of a controller that starts from that state at t = 30 s
+    twin = make()
+    twin.restore(ControllerState(None, held.x, np.zeros_like(held.x), twin.fingerprint))
+    np.testing.assert_array_equal(tau, twin.step(30.0, y[:2], y[2:]))
+    with pytest.raises(MeasurementError):                    # only once: then time must advance
+        ctrl.step(30.0, y[:2], y[2:])
+    ctrl.step(30.001, y[:2], y[2:])
+
+
+def test_max_dt_follows_the_rate_and_can_be_set():
+    scn = copy.deepcopy(SCENARIO)
+    scn["simulation"].update(rate_hz=100.0, output_dt=0.01)
+    assert Controller.from_scenario(scn).max_dt == pytest.approx(0.05)
+    assert Controller.from_scenario(SCENARIO, max_dt=0.2).max_dt == 0.2
+    assert _plain(rate_hz=250.0).max_dt == pytest.approx(0.02)
+    free = _plain(max_dt=math.inf)
+    free.step(0.0, [0.0, 0.0], [0.0, 0.0])
+    assert np.all(np.isfinite(free.step(0.5, [0.0, 0.0], [0.0, 0.0])))
+    for bad in (0.0, -1.0, math.nan, "1", True):
+        with pytest.raises(AdaptarmError):
+            _plain(max_dt=bad)
+
+
+@pytest.mark.parametrize("make", [_ctrl, _plain], ids=["python", "compiled"])
+@pytest.mark.parametrize(
+    "t, q, qd",
+    [
+        (5e-3, [1e300, 0.0], [0.0, 0.0]),                    # finite, but no robot's
+        (5e-3, [0.0, 0.0], [0.0, -2e6]),
+        (5e-3, "12", [0.0, 0.0]),                            # NumPy would make [1.0, 2.0]
+        (5e-3, [0.0, 0.0], b"12"),
+        (True, [0.0, 0.0], [0.0, 0.0]),                      # NumPy would make 1.0
+        (5e-3 + 0j, [0.0, 0.0], [0.0, 0.0]),
+        ("0.005", [0.0, 0.0], [0.0, 0.0]),
+        (np.array([5e-3]), [0.0, 0.0], [0.0, 0.0]),
+        (5e-3, [True, False], [0.0, 0.0]),
+        (5e-3, np.array([True, False]), [0.0, 0.0]),
+        (5e-3, [0.0, 0.0], [1j, 0.0]),
+        (5e-3, [0.0, 0.0], np.array([0.0, 1.0 + 0j])),
+        (5e-3, np.array([0.0, 0.0], dtype=object), [0.0, 0.0]),
+        (5e-3, [[0.0], [0.0]], [0.0, 0.0]),
+        (5e-3, np.zeros((2, 1)), [0.0, 0.0]),
+        (5e-3, [0.0, None], [0.0, 0.0]),
+        (5e-3, {0: 0.0, 1: 0.0}, [0.0, 0.0]),
+        (5e-3, [10**400, 0], [0.0, 0.0]),
+        (10**400, [0.0, 0.0], [0.0, 0.0]),
+        (5e-3, np.array([1e4000, 0.0], dtype=np.longdouble), [0.0, 0.0]),
+    ],
+    ids=["q-1e300", "qd-2e6", "q-str", "qd-bytes", "t-bool", "t-complex", "t-str", "t-array",
+         "q-bools", "q-bool-array", "qd-complex", "qd-complex-array", "q-object-array",
+         "q-nested", "q-column", "q-None", "q-dict", "q-huge-int", "t-huge-int", "q-longdouble-inf"],
+)
+def test_only_real_finite_plausible_numbers_are_measurements(make, t, q, qd):
+    ctrl = make()
+    y = np.array([0.01, -0.02, 0.3, 0.1])
+    for k in range(5):
+        ctrl.step(k * 1e-3, y[:2], y[2:])
+    before = ctrl.state()
+    with pytest.raises(MeasurementError) as info:
+        ctrl.step(t, q, qd)
+    assert "\n" not in str(info.value)
+    _same_state(ctrl.state(), before)
+
+
+@pytest.mark.parametrize("make", [_ctrl, _plain], ids=["python", "compiled"])
+def test_numpy_numbers_are_measurements(make):
+    y = np.array([0.01, -0.02, 0.3, 0.1])
+    forms = [
+        lambda t: (t, y[:2], y[2:]),                                          # the reference
+        lambda t: (np.float64(t), list(y[:2]), tuple(y[2:])),
+        lambda t: (np.longdouble(t), [np.float64(v) for v in y[:2]], y[2:].astype(np.longdouble)),
+        lambda t: (t, np.array([0.0, 1.0, *y[:2]])[2:], np.array([y[2], 9.0, y[3]])[::2]),
+    ]
+    ctrls = [make() for _ in forms]
+    for k in range(4):
+        taus = [c.step(*f(k * 1e-3)) for c, f in zip(ctrls, forms)]
+        for tau in taus[1:]:
+            np.testing.assert_array_equal(tau, taus[0])
+    for t, q, qd in [                                       # integers: exact in float64
+        (np.int64(0), np.array([0, 1], dtype=np.int32), [np.int64(0), 1]),
+        (0, [0, np.float32(0.5)], np.array([0.25, 0.5], dtype=np.float32)),
+        (np.uint8(0), np.array([0, 1], dtype=np.uint16), [np.int8(-1), 0]),
+    ]:
+        c, ref = make(), make()
+        np.testing.assert_array_equal(
+            c.step(t, q, qd), ref.step(0.0, np.asarray(q, float), np.asarray(qd, float))
+        )
+
+
+def test_plausibility_bounds_on_q_and_qd():
+    ctrl = _plain(q_bounds=([-1.0, -2.0], [1.0, 2.0]), qd_limit=3.0)
+    ctrl.step(0.0, [0.9, -1.9], [2.9, -2.9])
+    before = ctrl.state()
+    for q, qd, word in [([1.1, 0.0], [0.0, 0.0], "q\\[0\\]"), ([0.0, -2.5], [0.0, 0.0], "q\\[1\\]"),
+                        ([0.0, 0.0], [0.0, -3.5], "qd\\[1\\]")]:
+        with pytest.raises(MeasurementError, match=word):
+            ctrl.step(1e-3, q, qd)
+        _same_state(ctrl.state(), before)
+    for bad in ((1.0, -1.0), (0.0,), ([0.0, math.nan], 1.0), "ab"):
+        with pytest.raises(AdaptarmError):
+            _plain(q_bounds=bad)
+    for bad in (0.0, -1.0, [1.0, 2.0, 3.0], "3"):
+        with pytest.raises(AdaptarmError):
+            _plain(qd_limit=bad)
+
+
+def test_urdf_joint_limits_are_the_default_position_bounds():
+    from adaptarm.models import get_model
+
+    panda = get_model("panda")
+    lo, hi = panda.joint_limits
+    assert lo.shape == hi.shape == (7,) and np.all(lo < hi)
+    assert lo[3] == pytest.approx(-3.0718) and hi[3] == pytest.approx(-0.0698)
+    with pytest.raises(ValueError):
+        lo[0] = 0.0
+    assert get_model("double-pendulum").joint_limits is None     # its URDF gives none
+    assert not hasattr(TwoLinkPlanar.paper(), "joint_limits")
+    scn = {"robot": {"model": "panda"}, "controller": {"K": 10.0},
+           "trajectory": {"kind": "cubic", "q0": [0, 0, 0, -1.5, 0, 1.5, 0], "qf": [0, 0, 0, -1.5, 0, 1.5, 0], "tf": 1.0}}
+    ctrl = Controller.from_scenario(scn)
+    np.testing.assert_array_equal(ctrl.q_bounds[0], lo)
+    q = np.array([0, 0, 0, -1.5, 0, 1.5, 0.0])
+    assert np.all(np.isfinite(ctrl.step(0.0, q, np.zeros(7))))
+    with pytest.raises(MeasurementError, match="q\\[3\\]"):
+        ctrl.step(1e-3, np.zeros(7), np.zeros(7))            # joint 4 of a Panda cannot be at 0
+    free = Controller.from_scenario(scn, q_bounds=(-np.inf, np.inf))
+    assert np.all(np.isfinite(free.step(0.0, np.zeros(7), np.zeros(7))))
 
 
 def _load_example():
