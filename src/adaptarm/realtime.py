@@ -285,6 +285,9 @@ class Controller:
         self._q_lo = [max(v, -big) for v in lo.tolist()]
         self._q_hi = [min(v, big) for v in hi.tolist()]
         self._qd_lim = [min(v, big) for v in vlim.tolist()]
+        # the same bounds for every joint (the default): compare min and max only
+        same = all(len(set(v)) == 1 for v in (self._q_lo, self._q_hi, self._qd_lim))
+        self._same_bounds = (self._q_lo[0], self._q_hi[0], self._qd_lim[0]) if same else None
 
     def _fingerprint(self) -> str:
         """What a checkpoint must have been made by: digests of the model, the gains, the
@@ -550,12 +553,20 @@ class Controller:
         if not (type(qd) is np.ndarray and qd.dtype is _F64 and qd.shape == self._shape
                 and qd.flags.c_contiguous):
             qd = self._vector(qd, "qd", self._qd)
-        for e, lo, hi in zip(q.tolist(), self._q_lo, self._q_hi):
-            if not lo <= e <= hi:  # also False for NaN
+        same = self._same_bounds
+        if same is not None and self._fast is not None:
+            # min/max may pass a NaN next to a plausible entry: the compiled step refuses it
+            ql, qdl = q.tolist(), qd.tolist()
+            lo, hi, lim = same
+            if not (lo <= min(ql) and max(ql) <= hi and -lim <= min(qdl) and max(qdl) <= lim):
                 raise self._range_error(q, qd)
-        for e, lim in zip(qd.tolist(), self._qd_lim):
-            if not -lim <= e <= lim:
-                raise self._range_error(q, qd)
+        else:
+            for e, lo, hi in zip(q.tolist(), self._q_lo, self._q_hi):
+                if not lo <= e <= hi:  # also False for NaN
+                    raise self._range_error(q, qd)
+            for e, lim in zip(qd.tolist(), self._qd_lim):
+                if not -lim <= e <= lim:
+                    raise self._range_error(q, qd)
         last = self._t
         if last is None:
             if not math.isfinite(t):
