@@ -1,18 +1,94 @@
-"""The result of a closed-loop run: every signal, the scenario that made it, solver statistics."""
+"""The result of a closed-loop run: every signal, the scenario that made it, solver statistics.
+
+A :class:`Result` is immutable all the way down: its arrays are read-only views of an
+immutable buffer (``setflags(write=True)`` raises ValueError), and its mappings (``scenario``,
+``controller``, ``solver``, ``extra``) are :class:`FrozenDict` with tuples in place of lists.
+:func:`to_plain` gives an ordinary, mutable copy (dicts, lists, arrays).
+"""
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 
-def _readonly(a) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
+class FrozenDict(dict):
+    """A read-only dict: every method that would change it raises TypeError.
+
+    A ``dict`` subclass, so ``isinstance(d, dict)``, ``json.dumps`` and ``dict(d)`` work as
+    for a plain dict; ``dict(d)`` or ``d.copy()`` gives a mutable (shallow) copy.
+    """
+
+    __slots__ = ()
+
+    def _read_only(self, *args, **kwargs):
+        raise TypeError("this mapping of a Result is read-only (dict(m) gives a mutable copy)")
+
+    __setitem__ = __delitem__ = __ior__ = _read_only
+    clear = pop = popitem = setdefault = update = _read_only
+
+    def copy(self) -> dict:
+        return dict(self)
+
+    def __reduce__(self):
+        return (FrozenDict, (dict(self),))
+
+
+def _is_frozen(a: np.ndarray) -> bool:
+    """True if no array on the chain of bases is writeable and the memory is a bytes object
+    (then NumPy refuses ``setflags(write=True)``)."""
+    b = a
+    while isinstance(b, np.ndarray):
+        if b.flags.writeable:
+            return False
+        b = b.base
+    return isinstance(b, bytes)
+
+
+def frozen_array(a, dtype=float) -> np.ndarray:
+    """``a`` as an array that cannot be made writable again: a view of an immutable bytes copy
+    (one copy; none if ``a`` is already such an array of that dtype)."""
+    a = np.asarray(a, dtype=dtype)
+    if _is_frozen(a):
+        return a
+    out = np.frombuffer(a.tobytes(order="C"), dtype=a.dtype).reshape(a.shape)
+    if not out.flags.aligned:  # not seen with CPython's allocator, but then keep speed
+        own = np.array(a, order="C")
+        own.setflags(write=False)
+        out = own.view()
+    return out
+
+
+def freeze(value):
+    """A read-only copy of a plain value: mappings become :class:`FrozenDict`, lists and tuples
+    tuples, arrays :func:`frozen_array` (dtype kept); other values are returned as they are."""
+    if isinstance(value, Mapping):
+        return FrozenDict({k: freeze(v) for k, v in value.items()})
+    if isinstance(value, (list, tuple)):
+        return tuple(freeze(v) for v in value)
+    if isinstance(value, (set, frozenset)):
+        return frozenset(freeze(v) for v in value)
+    if isinstance(value, np.ndarray):
+        return frozen_array(value, dtype=None)
+    return value
+
+
+def to_plain(value):
+    """A plain, mutable copy of a (frozen) value: dicts, lists, and writable arrays."""
+    if isinstance(value, Mapping):
+        return {k: to_plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [to_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return np.array(value)
+    return value
+
+
+_MAPPINGS = ("controller", "scenario", "solver")
 
 
 @dataclass(frozen=True)
@@ -38,10 +114,10 @@ class Result:
     target_parameters : M(A_hat A^-1) P, the limit of P_hat under persistent excitation (Eq. 24)
     input_scaling : true A at t = 0
     input_scaling_estimate : A_hat
-    controller : gains and settings of the controller
-    scenario : the validated scenario (plain dict) that made the run, or None
-    solver : integrator statistics (method, nfev, success, message, ...)
-    extra : further named time series that an engine or analysis adds
+    controller : gains and settings of the controller (read-only mapping)
+    scenario : the validated scenario (read-only mapping) that made the run, or None
+    solver : integrator statistics (method, nfev, success, message, ...; read-only)
+    extra : further named time series that an engine or analysis adds (read-only mapping)
     version : adaptarm version
     """
 
@@ -73,8 +149,16 @@ class Result:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
             if isinstance(v, np.ndarray):
-                object.__setattr__(self, f.name, _readonly(v))
-        object.__setattr__(self, "extra", {k: _readonly(v) for k, v in self.extra.items()})
+                object.__setattr__(self, f.name, frozen_array(v))
+            elif f.name in _MAPPINGS and v is not None:
+                object.__setattr__(self, f.name, freeze(v))
+        object.__setattr__(self, "extra", FrozenDict({k: frozen_array(v) for k, v in self.extra.items()}))
+        object.__setattr__(self, "parameter_names", tuple(self.parameter_names))
+        object.__setattr__(self, "block_sizes", tuple(self.block_sizes))
+
+    def __reduce__(self):
+        # through __init__, so that an unpickled or copied Result is frozen too
+        return (type(self), tuple(getattr(self, f.name) for f in dataclasses.fields(self)))
 
     @property
     def dof(self) -> int:

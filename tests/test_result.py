@@ -1,0 +1,101 @@
+"""A Result is immutable all the way down (arrays that cannot be made writable again, read-only
+mappings), and everything that reads one still works: metrics, columns, JSON writers, rerunning
+its scenario, pickling, the drift monitor."""
+
+import copy
+import dataclasses
+import json
+import pickle
+
+import numpy as np
+import pytest
+
+import adaptarm
+from adaptarm.commands._outputs import write_run
+from adaptarm.simulation.result import FrozenDict, frozen_array, to_plain
+
+SCENARIO = {
+    "controller": {"K": [20.0, 20.0], "Ki": [5.0, 5.0], "gamma": 5.0},
+    "trajectory": {"kind": "cubic", "q0": [0.0, 0.0], "qf": [1.0, 2.0], "tf": 1.0},
+    "simulation": {"duration": 0.2},
+    "drift_monitor": {"tolerance": 0.2},
+}
+
+
+@pytest.fixture(scope="module")
+def res():
+    return adaptarm.simulate(SCENARIO)
+
+
+def _arrays(res):
+    out = {f.name: getattr(res, f.name) for f in dataclasses.fields(res)
+           if isinstance(getattr(res, f.name), np.ndarray)}
+    out.update({f"extra.{k}": v for k, v in res.extra.items()})
+    return out
+
+
+def test_arrays_cannot_be_made_writable_again(res):
+    arrays = _arrays(res)
+    assert {"q", "tau", "P_hat", "V", "extra.drift_ratio"} <= set(arrays)
+    for name, a in arrays.items():
+        with pytest.raises(ValueError):
+            a[...] = 0.0
+        with pytest.raises(ValueError):
+            a.setflags(write=True)
+        base = a.base
+        while isinstance(base, np.ndarray):               # nor any array it is a view of
+            with pytest.raises(ValueError):
+                base.setflags(write=True)
+            base = base.base
+
+
+def test_mappings_are_read_only_all_the_way_down(res):
+    for name in ("scenario", "controller", "solver", "extra"):
+        m = getattr(res, name)
+        assert isinstance(m, dict) and isinstance(m, FrozenDict)
+        for change in (lambda m: m.__setitem__("new", 1), lambda m: m.pop(next(iter(m))),
+                       lambda m: m.update(new=1), m.clear, lambda m: m.setdefault("new", 1),
+                       lambda m: m.__delitem__(next(iter(m)))):
+            with pytest.raises(TypeError):
+                change(m)
+    ctrl = res.scenario["controller"]
+    with pytest.raises(TypeError):
+        ctrl["K"] = [1.0, 1.0]
+    assert isinstance(ctrl["K"], tuple) and isinstance(res.controller["K"], tuple)
+    assert isinstance(res.parameter_names, tuple)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        res.q = np.zeros(3)
+    plain = to_plain(res.scenario)                         # a mutable copy on request
+    plain["controller"]["K"][0] = 1.0
+    assert type(plain) is dict and res.scenario["controller"]["K"][0] == 20.0
+
+
+def test_a_result_does_not_alias_the_arrays_it_was_made_from(res):
+    q = np.array(res.q)
+    r = dataclasses.replace(res, q=q)
+    q[:] = 99.0
+    np.testing.assert_array_equal(r.q, res.q)
+    # an already frozen array is not copied again (the drift monitor replaces results)
+    r2 = dataclasses.replace(res, extra=dict(res.extra))
+    assert r2.q is res.q and r2.extra["drift_ratio"] is res.extra["drift_ratio"]
+    assert frozen_array(res.tau) is res.tau
+
+
+def test_readers_of_a_result_still_work(res, tmp_path):
+    assert res.metrics()["controller"] == "adaptive"
+    header, table = res.columns()
+    assert table.shape == (res.t.size, len(header))
+    assert "drift_flagged" in res.extra                    # attach_drift_monitor ran
+    json.dumps(res.scenario)
+    json.dumps(res.controller)
+    write_run(tmp_path, res, plots=False)
+    assert json.loads((tmp_path / "scenario.json").read_text()) == json.loads(json.dumps(to_plain(res.scenario)))
+    again = adaptarm.simulate(res.scenario)                # reruns unchanged from the record
+    np.testing.assert_array_equal(again.tau, res.tau)
+    for other in (pickle.loads(pickle.dumps(res)), copy.deepcopy(res), copy.copy(res)):
+        np.testing.assert_array_equal(other.P_hat, res.P_hat)
+        assert other.scenario == res.scenario and isinstance(other.scenario, FrozenDict)
+        with pytest.raises(ValueError):
+            other.q.setflags(write=True)
+        with pytest.raises(TypeError):
+            other.extra["x"] = 1
