@@ -248,9 +248,13 @@ class Controller:
         n = self.dof
 
         def positive(name, v, allow_inf):
-            if not _is_real(v) or not (float(v) > 0) or (not allow_inf and not math.isfinite(v)):
+            try:
+                f = float(v) if _is_real(v) else math.nan
+            except OverflowError:
+                f = math.inf
+            if not f > 0 or (not allow_inf and not math.isfinite(f)):
                 raise AdaptarmError(f"{name} must be a positive{'' if allow_inf else ' finite'} number, got {v!r}")
-            return float(v)
+            return f
 
         def vector(name, v):
             a = np.asarray(v)
@@ -424,7 +428,7 @@ class Controller:
 
     @property
     def t(self) -> float | None:
-        """Time of the last step."""
+        """Time of the last step (or of :meth:`resume`), s; None after :meth:`reset`."""
         return self._t
 
     @property
@@ -475,7 +479,8 @@ class Controller:
                 if type(e) is not float and not _is_real(e):
                     raise MeasurementError(f"{name}[{i}] must be a real number, got {_type_name(e)}")
             try:
-                buf[:] = v
+                with np.errstate(over="ignore"):  # a float128 beyond float64: inf, refused below
+                    buf[:] = v
             except OverflowError:
                 raise MeasurementError(f"{name} is out of the float range") from None
             return buf

@@ -26,12 +26,14 @@ class FrozenDict(dict):
     __slots__ = ()
 
     def _read_only(self, *args, **kwargs):
+        """Refused: raises TypeError (the mapping is read-only)."""
         raise TypeError("this mapping of a Result is read-only (dict(m) gives a mutable copy)")
 
     __setitem__ = __delitem__ = __ior__ = _read_only
     clear = pop = popitem = setdefault = update = _read_only
 
     def copy(self) -> dict:
+        """A mutable shallow copy (a plain dict)."""
         return dict(self)
 
     def __reduce__(self):
