@@ -6,7 +6,7 @@ call leaves the controller exactly as it was."""
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -59,24 +59,39 @@ def arrays(draw):
 
 
 plausible = st.lists(st.floats(-3.0, 3.0), min_size=2, max_size=2)
-vectors = st.one_of(
-    plausible.map(np.array),                          # the usual measurement, most often
-    plausible.map(np.array),
-    plausible,
+
+
+def _mostly(usual, other, share=8):
+    """``usual`` in ``share`` of 10 draws, else ``other``."""
+    return st.integers(0, 9).flatmap(lambda k: usual if k < share else other)
+
+
+wild_vectors = st.one_of(
+    # nearly a measurement: two entries, one of them perhaps a bool, a string, a complex, ...
+    st.lists(_mostly(st.floats(-3.0, 3.0), scalars, 5), min_size=2, max_size=2),
+    # plausible values in any dtype (bool, complex, object, strings, ...)
+    st.tuples(dtypes, plausible).map(lambda d: np.array(d[1]).astype(d[0])),
     st.lists(scalars, min_size=0, max_size=4),
     st.lists(st.lists(st.floats(-1, 1), max_size=2), min_size=2, max_size=2),
     arrays(),
     st.text(max_size=3),
     scalars,
 )
-# the time of the next call: usually a sample period on, else a glitch or garbage
-advance = st.one_of(
-    st.just(1e-3), st.just(1e-3), st.just(1e-3),
+# usually a plausible measurement (so that runs of accepted steps build up a state), else garbage
+vectors = _mostly(st.one_of(plausible.map(np.array), plausible), wild_vectors)
+# the time of the next call: usually a sample period on, else a glitch, the right time in the
+# wrong type, or a raw scalar
+glitch = st.one_of(
     st.sampled_from([0.0, -1e-3, 4.99e-3, 5e-3, 5.01e-3, 1e9, -1e9, 1e300, np.nan, np.inf, -np.inf]),
     st.floats(-1.0, 1.0),
 )
+TYPED = {"float32": np.float32, "longdouble": np.longdouble, "float64": np.float64,
+         "complex": complex, "str": str, "bool": bool, "array": lambda t: np.array([t]),
+         "0-d array": np.array, "int": lambda t: int(round(t))}
+typed = st.sampled_from(sorted(TYPED))
+advance = _mostly(st.just(1e-3), st.one_of(glitch, typed, st.tuples(scalars)))
 calls = st.lists(
-    st.tuples(st.one_of(advance, st.tuples(scalars)), vectors, vectors, st.booleans()),
+    st.tuples(advance, vectors, vectors, st.integers(0, 9).map(lambda k: k == 0)),
     min_size=1, max_size=15,
 )
 
@@ -129,10 +144,15 @@ def _unchanged(ctrl, before):
 def test_step_returns_a_safe_torque_or_an_adaptarm_error(which, sequence):
     ctrl = CONTROLLERS[which]
     ctrl.reset()
-    clock, resumed = 0.0, False
+    clock, resumed, accepted = 0.0, False, 0
     for when, q, qd, resume in sequence:
         # a time: the loop's clock advanced (by a period or a glitch), or a raw scalar
-        t = when[0] if isinstance(when, tuple) else clock + when
+        if isinstance(when, tuple):
+            t = when[0]
+        elif isinstance(when, str):
+            t = TYPED[when](clock + 1e-3)
+        else:
+            t = clock + when
         if resume and isinstance(t, float) and np.isfinite(t):
             ctrl.resume(t)                           # the loop's explicit way on after a pause
             resumed = True
@@ -154,4 +174,5 @@ def test_step_returns_a_safe_torque_or_an_adaptarm_error(which, sequence):
         assert np.all(np.isfinite(tau)) and np.all(np.abs(tau) <= LIMIT)
         assert ctrl.t == tf
         assert np.all(np.isfinite(ctrl.state().x)) and np.all(np.isfinite(ctrl.state().dx))
-        clock, resumed = tf, False
+        clock, resumed, accepted = tf, False, accepted + 1
+    event(f"steps accepted: {min(accepted, 5)}{'+' if accepted >= 5 else ''}")
