@@ -286,7 +286,8 @@ class UrdfRobot(StoredModel):
         -inf, inf. None when no joint has limits."""
         lo = np.array(self.pin_model.lowerPositionLimit, dtype=float)
         hi = np.array(self.pin_model.upperPositionLimit, dtype=float)
-        unknown = ~(np.isfinite(lo) & np.isfinite(hi) & (hi > lo)) | (np.abs(lo) > 1e300) | (np.abs(hi) > 1e300)
+        # Pinocchio writes +-inf or +-max double where the URDF has no limit, 0, 0 where absent
+        unknown = ~((np.abs(lo) < 1e300) & (np.abs(hi) < 1e300) & (hi > lo))
         if unknown.all():
             return None
         lo[unknown], hi[unknown] = -np.inf, np.inf
