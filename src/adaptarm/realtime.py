@@ -241,6 +241,8 @@ class Controller:
         self._dx_new = np.empty(m)
         self.fingerprint = self._fingerprint()
         self._fast = self._compiled_step()
+        # where the compiled step refuses NaN itself, uniform bounds need only min and max
+        self._quick_bounds = self._same_bounds if self._fast is not None else None
         self.reset()
 
     def _setup_guard(self, rate_hz, max_dt, q_bounds, qd_limit) -> None:
@@ -552,14 +554,15 @@ class Controller:
         # the cheap checks first: exact types, then one pass over the plain floats
         if type(t) is not float:
             t = self._time(t)
-        if not (type(q) is np.ndarray and q.dtype is _F64 and q.shape == self._shape
+        shape = self._shape
+        if not (type(q) is np.ndarray and q.dtype is _F64 and q.shape == shape
                 and q.flags.c_contiguous):
             q = self._vector(q, "q", self._q)
-        if not (type(qd) is np.ndarray and qd.dtype is _F64 and qd.shape == self._shape
+        if not (type(qd) is np.ndarray and qd.dtype is _F64 and qd.shape == shape
                 and qd.flags.c_contiguous):
             qd = self._vector(qd, "qd", self._qd)
-        same = self._same_bounds
-        if same is not None and self._fast is not None:
+        same = self._quick_bounds
+        if same is not None:
             # min/max may pass a NaN next to a plausible entry: the compiled step refuses it
             ql, qdl = q.tolist(), qd.tolist()
             lo, hi, lim = same
