@@ -138,7 +138,11 @@ def test_monitor_in_results_metrics_and_plot():
     res = adaptarm.simulate(s)
     assert res.extra["drift_ratio"].shape == (res.t.size, 2)
     assert res.extra["drift_input_scaling"].shape == (res.t.size, 2)
-    np.testing.assert_array_equal(res.extra["drift_ratio"], ratio_estimate(res.P_hat, TwoLinkPlanar.paper(), 1.0))
+    # the ratio uses a pair of copies only once both rows have been excited (analysis.excitation)
+    excited = res.extra["drift_excited"] > 0.5
+    np.testing.assert_array_equal(
+        res.extra["drift_ratio"], ratio_estimate(res.P_hat, TwoLinkPlanar.paper(), 1.0, excited)
+    )
     summary = res.metrics()["drift_monitor"]
     assert set(summary) >= {"ratio_estimate", "flagged", "input_scaling_estimate", "tolerance"}
     assert summary["tolerance"] == 0.1

@@ -60,16 +60,59 @@ def error_figure(result, title="Tracking error"):
 MAX_PANELS = 16
 
 
+def _excited_rows(result):
+    """(N, n) bool, where the window ending at t excites each row's parameters
+    (:mod:`adaptarm.analysis.excitation`), from the drift monitor or the run's scenario; or
+    None where neither gives it."""
+    if "excited" in result.extra:
+        return np.asarray(result.extra["excited"]) > 0.5
+    scn = result.scenario
+    if not scn or "robot" not in scn or "controller" not in scn:
+        return None
+    from .analysis.excitation import excitation
+    from .errors import AdaptarmError
+    from .scenario import build_model, friction_model
+
+    try:
+        model = build_model(scn["robot"])
+        if scn["controller"].get("friction"):
+            model = friction_model(model, scn["plant"])
+        if model.n_parameters != result.n_parameters or model.dof != result.dof:
+            return None
+        return excitation(result, model).excited
+    except (AdaptarmError, KeyError):
+        return None
+
+
+def _shade_excited(ax, t, flags, label: bool) -> None:
+    from .analysis.excitation import spans_of
+
+    for k, (a, b) in enumerate(spans_of(t, flags)):
+        ax.axvspan(a, b, color="C2", alpha=0.12, lw=0,
+                   label="row excited (window)" if label and k == 0 else None)
+
+
+def _row_of_parameter(result) -> list[int]:
+    rows = []
+    for i, m in enumerate(result.block_sizes):
+        rows += [i] * m
+    return rows
+
+
 def parameter_figure(result, title="Parameter estimates"):
-    """P_hat_j(t) with the limit M(A_hat A^-1) P of Eq. (24) dashed and the true P dotted.
+    """P_hat_j(t) with the limit M(A_hat A^-1) P of Eq. (24) dashed and the true P dotted;
+    shaded where the motion excites the row of P_hat_j over the window ending at t
+    (:mod:`adaptarm.analysis.excitation`), so where the estimate can be identified at all.
 
     For models with more than ``MAX_PANELS`` parameters (URDF robots), one panel per joint
     block shows P_hat_j / (M(A_hat A^-1) P)_j for every parameter of that block, which tends
     to 1 under persistent excitation.
     """
     p = result.n_parameters
+    excited = _excited_rows(result)
     if p > MAX_PANELS and sum(result.block_sizes) == p:
-        return _block_parameter_figure(result, title)
+        return _block_parameter_figure(result, title, excited)
+    row = _row_of_parameter(result) if sum(result.block_sizes) == p else None
     cols = 2 if p > 4 else 1
     rows = int(np.ceil(p / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(7 * cols / 1.4, 1.6 * rows + 0.8), sharex=True,
@@ -80,6 +123,8 @@ def parameter_figure(result, title="Parameter estimates"):
             ax.set_visible(False)
             continue
         ax.plot(result.t, result.P_hat[:, j], label="estimate")
+        if excited is not None and row is not None:
+            _shade_excited(ax, result.t, excited[:, row[j]], label=j == 0)
         if np.isfinite(result.target_parameters[j]):
             ax.axhline(result.target_parameters[j], ls="--", color="C1", lw=1,
                        label="M(A_hat A^-1) P")
@@ -95,7 +140,7 @@ def parameter_figure(result, title="Parameter estimates"):
     return fig
 
 
-def _block_parameter_figure(result, title):
+def _block_parameter_figure(result, title, excited=None):
     n = result.dof
     target = result.target_parameters
     sizes = result.block_sizes
@@ -107,6 +152,8 @@ def _block_parameter_figure(result, title):
         if idx and np.all(np.isfinite(target[idx])):
             ax.plot(result.t, result.P_hat[:, idx] / target[idx], lw=0.7)
             ax.axhline(1.0, ls="--", color="0.3", lw=1)
+        if excited is not None:
+            _shade_excited(ax, result.t, excited[:, i], label=i == 0)
         ax.set_ylabel(f"row {i + 1}")
         ax.grid(alpha=0.3)
     axes[0, 0].set_title("P_hat / M(A_hat A^-1) P, one line per parameter", fontsize=9)

@@ -234,17 +234,28 @@ class Controller:
         """Current integral of r (a copy)."""
         return self._x[self.law.slice_z].copy()
 
+    def excited(self) -> np.ndarray:
+        """Per row: whether the desired trajectory has excited its parameters by the last step
+        (some window of :mod:`adaptarm.analysis.excitation` ending by then), shape (n,)."""
+        if getattr(self, "_excitation", None) is None:
+            from .analysis.excitation import ExcitationTracker
+
+            self._excitation = ExcitationTracker(self.trajectory, self.model)
+        return self._excitation.update(0.0 if self._t is None else self._t)
+
     def ratio_estimate(self) -> np.ndarray:
         """Drift monitor: the current estimate of a_i / a_1 from the shared copies in P_hat
-        (Eq. 24; :func:`adaptarm.analysis.drift.ratio_estimate`)."""
+        (Eq. 24; :func:`adaptarm.analysis.drift.ratio_estimate`); NaN for a joint not linked
+        to joint 1 by copies whose rows have both been excited (:meth:`excited`)."""
         from .analysis.drift import ratio_estimate
 
-        return ratio_estimate(self._x[self.law.slice_P_hat], self.model, self.law.A_hat)
+        return ratio_estimate(self._x[self.law.slice_P_hat], self.model, self.law.A_hat,
+                              self.excited())
 
     def drifted(self, tolerance: float, expected_ratio=None) -> np.ndarray:
         """Drift monitor flags: True for a joint whose estimated a_i / a_1 differs from
         ``expected_ratio`` (default the controller's belief ahat_i / ahat_1) by more than
-        ``tolerance`` (relative). A joint without an estimate is not flagged."""
+        ``tolerance`` (relative). A joint without an estimate (not excited) is not flagged."""
         A_hat = self.law.A_hat
         expected = A_hat / A_hat[0] if expected_ratio is None else np.asarray(expected_ratio, float)
         with np.errstate(invalid="ignore"):

@@ -553,11 +553,20 @@ def build_controller(ctrl: Mapping[str, Any], model, *, torque_limit=None):
 def _validate_trajectory(raw, model) -> dict:
     n = model.dof
     sec = Section(raw, "trajectory")
-    kind = sec.take("kind", choice("cubic", "sines"), default="cubic")
+    kind = sec.take("kind", choice("cubic", "waypoints", "sines"), default="cubic")
     if kind == "cubic":
         sec.take("q0", vector(n), default=[0.0] * n)
         sec.take("qf", vector(n))
         sec.take("tf", number(positive=True))
+    elif kind == "waypoints":
+        sec.take("q0", vector(n), default=[0.0] * n)
+        pts = sec.take("points", _waypoint_list(n))
+        durations = sec.take("durations", vector(positive=True))
+        if len(durations) != len(pts):
+            raise sec.error(
+                "durations", f"must have one entry per point ({len(pts)}), got {len(durations)}"
+            )
+        sec.take("dwell", number(nonneg=True), default=0.0)
     else:
         sec.take("offset", vector(n), default=[0.0] * n)
         amp = sec.take("amplitude", nested_lists(n))
@@ -573,12 +582,25 @@ def _validate_trajectory(raw, model) -> dict:
     return sec.finish()
 
 
+def _waypoint_list(n: int) -> Callable:
+    """A non-empty list of joint vectors of n entries each."""
+
+    def check(path, v):
+        if isinstance(v, (str, bytes, Mapping)) or not isinstance(v, (list, tuple)) or not v:
+            raise ScenarioError(f"{path}: must be a non-empty list of joint vectors, got {_fmt(v)}")
+        return [vector(n)(f"{path}[{i}]", x) for i, x in enumerate(v)]
+
+    return check
+
+
 def build_trajectory(traj: Mapping[str, Any]):
     """The trajectory of a validated ``[trajectory]`` section."""
-    from .trajectories import Cubic, Sines
+    from .trajectories import Cubic, Sines, Waypoints
 
     if traj["kind"] == "cubic":
         return Cubic(traj["q0"], traj["qf"], traj["tf"])
+    if traj["kind"] == "waypoints":
+        return Waypoints(traj["q0"], traj["points"], traj["durations"], traj["dwell"])
     return Sines(traj["offset"], traj["amplitude"], traj["frequency"])
 
 

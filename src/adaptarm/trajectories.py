@@ -1,4 +1,5 @@
-"""Desired trajectories q_d(t): the paper's cubic (Eq. 27) and persistently exciting sines."""
+"""Desired trajectories q_d(t): the paper's cubic (Eq. 27), a sequence of such cubic moves
+through waypoints, and persistently exciting sines."""
 
 from __future__ import annotations
 
@@ -148,4 +149,99 @@ class Sines(Trajectory):
         out = np.empty((t.size, 3, self.dof))
         for k in range(t.size):
             _sines_kernel(t[k], self.offset, self._A, self._W, out[k])
+        return Reference(out[:, 0], out[:, 1], out[:, 2])
+
+
+@numba.njit(cache=True)
+def _waypoints_kernel(t, Q, starts, durations, out):  # pragma: no cover - compiled
+    """Cubic moves of Eq. (27) through the rows of Q (m + 1, n), move k from Q[k] to Q[k + 1]
+    over [starts[k], starts[k] + durations[k]], at time t into ``out`` (3, n)."""
+    m = starts.size
+    k = -1
+    for j in range(m):
+        if t >= starts[j]:
+            k = j
+    n = Q.shape[1]
+    if k < 0:  # before the first move: at q0
+        for i in range(n):
+            out[0, i] = Q[0, i]
+            out[1, i] = 0.0
+            out[2, i] = 0.0
+        return
+    T = durations[k]
+    u = (t - starts[k]) / T
+    if u >= 1.0:  # resting at Q[k + 1] (a dwell, or held after the last move)
+        for i in range(n):
+            out[0, i] = Q[k + 1, i]
+            out[1, i] = 0.0
+            out[2, i] = 0.0
+        return
+    s = 3.0 * u * u - 2.0 * u * u * u
+    sd = (6.0 * u - 6.0 * u * u) / T
+    sdd = (6.0 - 12.0 * u) / (T * T)
+    for i in range(n):
+        dq = Q[k + 1, i] - Q[k, i]
+        out[0, i] = Q[k, i] + s * dq
+        out[1, i] = sd * dq
+        out[2, i] = sdd * dq
+
+
+class Waypoints(Trajectory):
+    """A sequence of rest-to-rest cubic moves of Eq. (27) through waypoints, held at the last.
+
+    Move k goes from q_k to q_{k+1} (q_0 = ``q0``, then the rows of ``points``) over
+    ``durations[k]`` seconds, q_d(t) = q_k + (3 s^2 - 2 s^3)(q_{k+1} - q_k),
+    s = (t - t_k) / T_k, with zero velocity at both ends; the arm then rests ``dwell`` seconds
+    at q_{k+1} before the next move starts, and is held at the last point after the last move.
+
+    Parameters
+    ----------
+    q0 : array_like, shape (n,)
+    points : array_like, shape (m, n)
+        The waypoints, one joint vector per move.
+    durations : array_like, shape (m,)
+        T_k of each move, s, positive.
+    dwell : float
+        Rest at each waypoint, s, not negative.
+    """
+
+    kind = "waypoints"
+
+    def __init__(self, q0, points, durations, dwell: float = 0.0):
+        self.q0 = np.array(q0, dtype=float).reshape(-1)
+        n = self.q0.size
+        pts = np.array(points, dtype=float)
+        if pts.ndim != 2 or pts.shape[0] < 1 or pts.shape[1] != n:
+            raise ModelError(f"trajectory points must be a list of joint vectors of {n} entries each")
+        self.points = pts
+        self.durations = np.array(durations, dtype=float).reshape(-1)
+        if self.durations.size != pts.shape[0]:
+            raise ModelError(
+                f"trajectory durations must have one entry per point ({pts.shape[0]}), "
+                f"got {self.durations.size}"
+            )
+        if not np.all(np.isfinite(self.durations) & (self.durations > 0)):
+            raise ModelError(f"trajectory durations must be finite and positive, got {self.durations.tolist()}")
+        if not (np.isfinite(dwell) and dwell >= 0):
+            raise ModelError(f"trajectory dwell must be finite and not negative, got {dwell}")
+        self.dwell = float(dwell)
+        self.dof = n
+        self._Q = np.ascontiguousarray(np.vstack([self.q0, pts]))
+        ends = np.cumsum(self.durations + self.dwell) - self.dwell
+        self.starts = np.ascontiguousarray(ends - self.durations)
+        self.ends = ends
+        # every move's start and end (a dwell ends where the next move starts)
+        self.breakpoints = tuple(sorted({float(b) for b in (*self.starts, *ends) if b > 0}))
+
+    def __call__(self, t: float) -> Reference:
+        out = np.empty((3, self.dof))
+        _waypoints_kernel(float(t), self._Q, self.starts, self.durations, out)
+        return Reference(out[0], out[1], out[2])
+
+    def sample(self, t) -> Reference:
+        """The moves on a time grid; q_d' = q_d'' = 0 while resting."""
+        t = np.asarray(t, dtype=float).reshape(-1)
+        out = np.empty((t.size, 3, self.dof))
+        for k in range(t.size):
+            _waypoints_kernel(t[k], self._Q, self.starts, self.durations, out[k])
         return Reference(out[:, 0], out[:, 1], out[:, 2])

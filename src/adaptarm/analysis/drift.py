@@ -18,6 +18,13 @@ The estimates rest on the convergence of Eq. (24), so they need persistent excit
 early in a run, on a trajectory that does not excite every parameter, or with a leakage
 (sigma, e-modification) that pulls P_hat towards P_hat(0), they are biased.
 
+Honest estimates: a copy says something about a_i only where the motion has excited its row
+(:mod:`adaptarm.analysis.excitation`: the windowed information matrix of psi_i is well
+conditioned). The monitor uses a pair of copies only from the time both their rows have been
+excited (some window so far); a joint with no such pair gets no estimate: NaN in the time series,
+``"not excited"`` in metrics.json, and it is never flagged. On the paper's single cubic, row 1 is
+never excited (q_2 = 2 q_1 makes q_r1'' and q_r2'' proportional), so a_2 / a_1 is not reported.
+
 A joint is flagged when its estimated ratio a_i / a_1 differs from the expected one (by default
 the controller's belief ahat_i / ahat_1) by more than ``tolerance`` (relative); with a nominal
 P, also when a_i differs from ahat_i by more than ``tolerance``.
@@ -32,6 +39,9 @@ from typing import Any
 import numpy as np
 
 from ..models.base import RobotModel
+
+#: what metrics.json says instead of an estimate whose rows the motion has not excited
+NOT_EXCITED = "not excited"
 
 DEFAULTS = {"enabled": True, "tolerance": None, "expected_ratio": None, "nominal_parameters": None}
 
@@ -55,7 +65,7 @@ def shared_pairs(model: RobotModel) -> list[tuple[int, int, int, int]]:
     return pairs
 
 
-def ratio_estimate(P_hat: np.ndarray, model: RobotModel, A_hat) -> np.ndarray:
+def ratio_estimate(P_hat: np.ndarray, model: RobotModel, A_hat, excited=None) -> np.ndarray:
     """Estimates of a_i / a_1 from the shared copies in P_hat, Eq. (24).
 
     Parameters
@@ -65,6 +75,9 @@ def ratio_estimate(P_hat: np.ndarray, model: RobotModel, A_hat) -> np.ndarray:
         Gives ``blocks`` and ``shared_parameters``.
     A_hat : array_like, shape (n,)
         The controller's fixed guess of A.
+    excited : array_like of bool, shape (N, n) or (n,), optional
+        Per sample and row, whether the row has been excited; a pair of copies counts only
+        where both its rows have (default: every pair counts).
 
     Returns
     -------
@@ -89,6 +102,10 @@ def ratio_estimate(P_hat: np.ndarray, model: RobotModel, A_hat) -> np.ndarray:
             B[m, i] -= 1.0
             ratio = P_hat[:, j] / P_hat[:, k]
             y[:, m] = np.where(ratio > 0, np.log(np.abs(ratio)), np.nan) + math.log(A_hat[l] / A_hat[i])
+    if excited is not None:
+        G = np.broadcast_to(np.asarray(excited, bool), (N, n))
+        for m, (j, k, i, l) in enumerate(pairs):
+            y[~(G[:, i] & G[:, l]), m] = np.nan
     valid = np.isfinite(y)
     patterns, inverse = np.unique(valid, axis=0, return_inverse=True)
     inverse = np.asarray(inverse).reshape(-1)
@@ -106,10 +123,12 @@ def ratio_estimate(P_hat: np.ndarray, model: RobotModel, A_hat) -> np.ndarray:
     return out[0] if single else out
 
 
-def input_scaling_estimate(P_hat: np.ndarray, model: RobotModel, A_hat, nominal) -> np.ndarray:
+def input_scaling_estimate(P_hat: np.ndarray, model: RobotModel, A_hat, nominal,
+                           excited=None) -> np.ndarray:
     """Estimates of each a_i given a nominal P: a_i = ahat_i / c_i, c_i = <P_i, P_hat_i>/<P_i, P_i>.
 
-    Returns NaN for a joint whose c_i is not positive.
+    Returns NaN for a joint whose c_i is not positive, or (with ``excited``, (N, n) or (n,)
+    bool) whose row has not been excited.
     """
     P_hat = np.atleast_2d(np.asarray(P_hat, float))
     nominal = np.asarray(nominal, float)
@@ -123,6 +142,8 @@ def input_scaling_estimate(P_hat: np.ndarray, model: RobotModel, A_hat, nominal)
         c = P_hat[:, blk] @ pn / denom
         with np.errstate(divide="ignore"):
             out[:, i] = np.where(c > 0, A_hat[i] / np.where(c > 0, c, 1.0), np.nan)
+    if excited is not None:
+        out[~np.broadcast_to(np.asarray(excited, bool), out.shape)] = np.nan
     return out
 
 
@@ -146,13 +167,18 @@ def _flags(result, cfg) -> np.ndarray | None:
     return flag
 
 
-def attach_drift_monitor(result, model: RobotModel, config: dict | None = None):
+def attach_drift_monitor(result, model: RobotModel, config: dict | None = None, excited=None):
     """Return ``result`` with the drift monitor's time series in ``extra``.
 
-    ``extra["drift_ratio"]`` (N, n): a_i / a_1 estimates; ``extra["drift_input_scaling"]``
-    (N, n): a_i estimates (only with ``nominal_parameters``); ``extra["drift_flagged"]``
-    (N, n): 1 where a joint is flagged (only with ``tolerance``). The result is unchanged when
-    the monitor is disabled, the law does not adapt, or the model has no shared parameters.
+    ``extra["drift_ratio"]`` (N, n): a_i / a_1 estimates, NaN where no pair of copies has both
+    rows excited; ``extra["drift_input_scaling"]`` (N, n): a_i estimates (only with
+    ``nominal_parameters``); ``extra["drift_flagged"]`` (N, n): 1 where a joint is flagged (only
+    with ``tolerance``); ``extra["excitation"]`` (N, n): the measure of
+    :func:`adaptarm.analysis.excitation.excitation` per row, ``extra["excited"]`` (N, n): 1
+    where the window ending at t excites the row, ``extra["drift_excited"]``: 1 from the time
+    the row has been excited. ``excited`` (N, n) bool may give the last of these instead (then
+    the other two are not stored). The result is unchanged when the monitor is disabled, the law
+    does not adapt, or the model has no shared parameters.
     """
     cfg = dict(DEFAULTS)
     cfg.update(config or {})
@@ -160,10 +186,19 @@ def attach_drift_monitor(result, model: RobotModel, config: dict | None = None):
         return result
     A_hat = result.input_scaling_estimate
     extra = dict(result.extra)
-    extra["drift_ratio"] = ratio_estimate(result.P_hat, model, A_hat)
+    if excited is None:
+        from .excitation import excitation
+
+        exc = excitation(result, model)
+        excited = exc.excited_so_far
+        extra["excitation"] = exc.measure
+        extra["excited"] = exc.excited.astype(float)
+    excited = np.broadcast_to(np.asarray(excited, bool), result.q.shape)
+    extra["drift_excited"] = excited.astype(float)
+    extra["drift_ratio"] = ratio_estimate(result.P_hat, model, A_hat, excited)
     if cfg.get("nominal_parameters") is not None:
         extra["drift_input_scaling"] = input_scaling_estimate(
-            result.P_hat, model, A_hat, cfg["nominal_parameters"]
+            result.P_hat, model, A_hat, cfg["nominal_parameters"], excited
         )
     out = dataclasses.replace(result, extra=extra)
     flags = _flags(out, cfg)
@@ -176,27 +211,46 @@ def attach_drift_monitor(result, model: RobotModel, config: dict | None = None):
 def drift_summary(result) -> dict[str, Any] | None:
     """The ``drift_monitor`` entry of metrics.json, or None when the result has no monitor.
 
-    Keys: ``ratio_estimate`` (final a_i / a_1 per joint), ``expected_ratio``, ``true_ratio`` (of
-    the simulated plant at the end), ``tolerance``, ``flagged`` (per joint, at the end),
-    ``flagged_since`` (the time from which each flagged joint stayed flagged),
-    ``input_scaling_estimate`` (final a_i, with a nominal P).
+    Keys: ``ratio_estimate`` (final a_i / a_1 per joint, or ``"not excited"`` where no pair of
+    copies linking the joint to joint 1 has both rows excited), ``expected_ratio``,
+    ``true_ratio`` (of the simulated plant at the end), ``tolerance``, ``flagged`` (per joint,
+    at the end; only excited joints), ``flagged_since`` (the time from which each flagged joint
+    stayed flagged), ``input_scaling_estimate`` (final a_i, with a nominal P, or
+    ``"not excited"``), ``excited`` (per row: excited by the end) and the excitation measure's
+    ``excitation_window`` and ``excitation_threshold``.
     """
     if "drift_ratio" not in result.extra:
         return None
+    from .excitation import DEFAULT_THRESHOLD, DEFAULT_WINDOW
+
     cfg = _config(result)
     A_hat = np.asarray(result.input_scaling_estimate, float)
     A_end = result.extra["input_scaling"][-1] if "input_scaling" in result.extra else result.input_scaling
     A_end = np.asarray(A_end, float)
+    ratio = result.extra["drift_ratio"][-1].tolist()
+    abs_est = None
+    if "drift_input_scaling" in result.extra:
+        abs_est = result.extra["drift_input_scaling"][-1].tolist()
+    if "drift_excited" in result.extra:
+        G = result.extra["drift_excited"][-1] > 0.5
+        excited_rows = [bool(b) for b in G]
+        if not G.all():  # an estimate missing where a row has not been excited
+            ratio = [NOT_EXCITED if not math.isfinite(v) else v for v in ratio]
+        if abs_est is not None:
+            abs_est = [v if G[i] else NOT_EXCITED for i, v in enumerate(abs_est)]
+    else:
+        excited_rows = None
     out: dict[str, Any] = {
-        "ratio_estimate": result.extra["drift_ratio"][-1],
+        "ratio_estimate": ratio,
         "expected_ratio": cfg.get("expected_ratio") or (A_hat / A_hat[0]),
         "true_ratio": A_end / A_end[0],
         "tolerance": cfg.get("tolerance"),
         "flagged": None,
         "flagged_since": None,
-        "input_scaling_estimate": (
-            result.extra["drift_input_scaling"][-1] if "drift_input_scaling" in result.extra else None
-        ),
+        "input_scaling_estimate": abs_est,
+        "excited": excited_rows,
+        "excitation_window": DEFAULT_WINDOW,
+        "excitation_threshold": DEFAULT_THRESHOLD,
     }
     if "drift_flagged" in result.extra:
         F = result.extra["drift_flagged"] > 0.5

@@ -25,7 +25,8 @@ def flatten_metrics(metrics: dict[str, Any], prefix: str = "") -> dict[str, Any]
     """metrics.json as one flat row: nested keys joined by ``_``, list entries numbered from 1.
 
     ``{"rms_error": [a, b], "lyapunov": {"V0": v}}`` gives ``rms_error_1, rms_error_2,
-    lyapunov_V0``; None (a NaN in metrics.json) becomes NaN.
+    lyapunov_V0``; None (a NaN in metrics.json) and a string entry of a list (the drift
+    monitor's ``"not excited"``) become NaN.
     """
     out: dict[str, Any] = {}
     for key, val in metrics.items():
@@ -34,7 +35,7 @@ def flatten_metrics(metrics: dict[str, Any], prefix: str = "") -> dict[str, Any]
             out.update(flatten_metrics(val, prefix=f"{name}_"))
         elif isinstance(val, (list, tuple)):
             for i, v in enumerate(val):
-                out[f"{name}_{i + 1}"] = math.nan if v is None else float(v)
+                out[f"{name}_{i + 1}"] = math.nan if v is None or isinstance(v, str) else float(v)
         elif val is None:
             out[name] = math.nan
         elif isinstance(val, str):
@@ -60,13 +61,14 @@ def metric_columns(n: int, p: int) -> list[str]:
 
 #: per-joint entries of metrics.json's ``drift_monitor`` (NaN where the monitor is off)
 DRIFT_VECTORS = ("ratio_estimate", "expected_ratio", "true_ratio", "flagged", "flagged_since",
-                 "input_scaling_estimate")
+                 "input_scaling_estimate", "excited")
 
 
-def _drift_entry(scn, objs, P_final, last_t):
+def _drift_entry(scn, objs, P_final, last_t, excited=None):
     """metrics.json's ``drift_monitor`` entry from the final estimate alone (valid when the
-    monitor has no tolerance: then it reads only the last sample), or None."""
-    from ..analysis.drift import attach_drift_monitor, drift_summary
+    monitor has no tolerance: then it reads only the last sample), or None. ``excited``: a
+    callable giving the rows excited by the end (the monitor's excitation gate)."""
+    from ..analysis.drift import attach_drift_monitor, drift_summary, shared_pairs
     from ..simulation.result import Result
 
     n, p = objs.controller.dof, objs.controller.n_parameters
@@ -79,7 +81,24 @@ def _drift_entry(scn, objs, P_final, last_t):
         input_scaling_estimate=objs.controller.A_hat, controller=objs.controller.describe(),
         scenario=scn.to_dict(),
     )
-    return drift_summary(attach_drift_monitor(last, objs.model, scn["drift_monitor"]))
+    gate = None
+    if (excited is not None and scn["drift_monitor"].get("enabled", True)
+            and objs.controller.adapt and shared_pairs(objs.model)):
+        gate = excited()[None, :]
+    return drift_summary(attach_drift_monitor(last, objs.model, scn["drift_monitor"], gate))
+
+
+def _reference_excited(ra, model, cache: dict, key) -> np.ndarray:
+    """Rows excited by the end along the desired motion on the output grid (as
+    :func:`adaptarm.analysis.excitation.excitation` finds on the run's Result), cached per
+    reference and robot."""
+    if key not in cache:
+        from ..analysis.excitation import reference_excitation
+
+        idx = np.arange(ra.n_out) * ra.every
+        exc = reference_excitation(idx * ra.h, model, ra.ref[0][idx], ra.ref[1][idx], ra.ref[2][idx])
+        cache[key] = exc.excited_so_far[-1]
+    return cache[key]
 
 
 def _needs_history(scn) -> bool:
@@ -220,12 +239,17 @@ def _run_group(members: Sequence, ref_arrays, rows, *, parallel: bool) -> None:
     last_t = ((n_out - 1) * ra0.every) * ra0.h
     from .engine import _STATUS
 
+    gates: dict = {}
     for r, (idx, ra, _, objs, scn) in enumerate(members):
         if status[r]:
             rows[idx] = {"status": f"error: {_STATUS[int(status[r])]} at t = "
                                    f"{k_done[r] * ra.h:g} s", "engine": "compiled"}
             continue
-        drift = _drift_entry(scn, objs, X_final[r][objs.controller.slice_P_hat], last_t)
+        gate_key = (members[r][2], ra.every, json.dumps(scn["robot"], sort_keys=True))
+        drift = _drift_entry(
+            scn, objs, X_final[r][objs.controller.slice_P_hat], last_t,
+            excited=lambda ra=ra, objs=objs, k=gate_key: _reference_excited(ra, objs.model, gates, k),
+        )
         row = flatten_metrics(_kernel_metrics(metrics[r], X_final[r], objs.controller,
                                               objs.model, objs.plant.input_scaling, n_out,
                                               last_t, drift))

@@ -1,0 +1,288 @@
+r"""Excitation of each row's parameters: can the motion identify p_i at all?
+
+The adaptive law sees P only through Psi P (Eq. 5). Row i of the row-decoupled regressor
+(Eq. 7) is psi_i^T, restricted to its own block p_i, so p_i is identifiable from a stretch of
+motion only if the windowed information matrix of that row
+
+.. math:: W_i(t) = \int_{t-T}^{t} \psi_i \psi_i^T \, dt
+
+is non-singular. The measure here is scale-free, the inverse condition number
+
+.. math:: \mu_i(t) = \lambda_{\min}(W_i(t)) / \lambda_{\max}(W_i(t)) \in [0, 1],
+
+(0 where W_i = 0), and the row counts as *excited* over the window where mu_i reaches the
+threshold (default 1e-3: W_i better conditioned than 1000). Over the first T seconds the window
+is [0, t].
+
+Which signals. By default psi_i is evaluated along the desired motion,
+Psi(q_d, q_d', q_d', q_d''), i.e. Eqs. (1)-(3) with e = 0: the regressor that the closed loop's
+tends to as e -> 0, on which persistent excitation (and so the convergence of Eq. 24) is stated.
+It depends only on the motion and the robot's structure, not on the gains or the run, so every
+engine (the compiled batch included, which keeps no history of q) gives the same answer.
+``signals="closed-loop"`` evaluates Psi(q, q', q_r', q_r'') with the controller's own error
+signals (:meth:`adaptarm.control.base.Controller.signals`, Eqs. 1-3), i.e. what the adaptation
+law of Eq. (23) actually saw; the tracking error then adds a little excitation of its own
+(transient, decaying with e). On the paper's single cubic (Eq. 27) the columns q_r1'' and
+q_r2'' of row 1 are proportional along the desired motion (q_2 = 2 q_1), so row 1 is never
+excited: lambda_min about 1e-14 of lambda_max 183 over the run.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import AdaptarmError
+from ..models.base import RobotModel
+
+#: default sliding window T, s
+DEFAULT_WINDOW = 5.0
+#: default threshold on lambda_min / lambda_max of W_i (a condition number below 1000)
+DEFAULT_THRESHOLD = 1e-3
+
+SIGNALS = ("desired", "closed-loop")
+
+
+@dataclass(frozen=True)
+class Excitation:
+    """Per-row excitation over a sliding window.
+
+    Attributes
+    ----------
+    t : ndarray, shape (N,)
+    measure : ndarray, shape (N, n)
+        lambda_min / lambda_max of W_i over [max(t0, t - window), t].
+    lambda_min, lambda_max : ndarray, shape (N, n)
+        The extreme eigenvalues of W_i (units of psi_i squared times s).
+    excited : ndarray of bool, shape (N, n)
+        measure >= threshold: the window ending at t excites row i.
+    excited_so_far : ndarray of bool, shape (N, n)
+        Some window ending at or before t excited row i (the estimate of p_i has had data that
+        identify it).
+    window, threshold : float
+    signals : str
+        "desired" or "closed-loop".
+    """
+
+    t: np.ndarray
+    measure: np.ndarray
+    lambda_min: np.ndarray
+    lambda_max: np.ndarray
+    excited: np.ndarray
+    excited_so_far: np.ndarray
+    window: float
+    threshold: float
+    signals: str = "desired"
+
+    @property
+    def excited_at_end(self) -> np.ndarray:
+        """Per row: whether the last window excites it, shape (n,)."""
+        return self.excited[-1].copy()
+
+    @property
+    def spans(self) -> list[list[tuple[float, float]]]:
+        """Per row, the time spans [a, b] (s) over which the window ending at t excites it."""
+        return [spans_of(self.t, self.excited[:, i]) for i in range(self.excited.shape[1])]
+
+    def summary(self) -> dict:
+        """JSON-ready: window, threshold, signals and per row excited (so far, at the end),
+        the largest measure and the spans."""
+        return {
+            "window": self.window,
+            "threshold": self.threshold,
+            "signals": self.signals,
+            "excited": [bool(b) for b in self.excited_so_far[-1]],
+            "excited_at_end": [bool(b) for b in self.excited_at_end],
+            "max_measure": [float(x) for x in self.measure.max(axis=0)],
+            "spans": [[list(s) for s in row] for row in self.spans],
+        }
+
+
+def spans_of(t, flags) -> list[tuple[float, float]]:
+    """The spans [t_a, t_b] of the grid ``t`` over which ``flags`` stays true."""
+    x = np.concatenate(([0], np.asarray(flags, bool).astype(np.int8), [0]))
+    d = np.diff(x)
+    starts, stops = np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1
+    return [(float(t[a]), float(t[b])) for a, b in zip(starts, stops)]
+
+
+def _check(window, threshold, signals) -> None:
+    if not (np.isfinite(window) and window > 0):
+        raise AdaptarmError(f"excitation window must be finite and positive, got {window}")
+    if not (np.isfinite(threshold) and 0 < threshold <= 1):
+        raise AdaptarmError(f"excitation threshold must lie in (0, 1], got {threshold}")
+    if signals not in SIGNALS:
+        raise AdaptarmError(f"excitation signals must be one of {SIGNALS}, got {signals!r}")
+
+
+def regressor_history(model: RobotModel, q, qd, qr_d, qr_dd) -> np.ndarray:
+    """Psi(q, q', q_r', q_r'') of Eqs. (5)-(7) at every sample, shape (N, n, p), through the
+    model's own regressor."""
+    N = np.shape(q)[0]
+    out = np.empty((N, model.dof, model.n_parameters))
+    for k in range(N):
+        model.regressor_into(q[k], qd[k], qr_d[k], qr_dd[k], out[k])
+    return out
+
+
+def windowed_measure(t, Psi, blocks, window: float):
+    """lambda_min and lambda_max of W_i(t) of every row on the grid ``t``.
+
+    W_i is integrated by the trapezoidal rule over the samples in [max(t_0, t - window), t].
+
+    Returns
+    -------
+    lambda_min, lambda_max : ndarray, shape (N, n)
+    """
+    t = np.asarray(t, float)
+    N, n = t.size, len(blocks)
+    lmin = np.zeros((N, n))
+    lmax = np.zeros((N, n))
+    start = np.searchsorted(t, t - window * (1.0 + 1e-9), side="left")
+    dt = np.diff(t)
+    for i, blk in enumerate(blocks):
+        F = Psi[:, i, blk]
+        O = F[:, :, None] * F[:, None, :]
+        S = np.zeros_like(O)
+        if N > 1:
+            np.cumsum(0.5 * (O[1:] + O[:-1]) * dt[:, None, None], axis=0, out=S[1:])
+        W = S - S[start]
+        W = 0.5 * (W + np.swapaxes(W, 1, 2))
+        ev = np.linalg.eigvalsh(W)
+        lmax[:, i] = np.maximum(ev[:, -1], 0.0)
+        lmin[:, i] = np.clip(ev[:, 0], 0.0, None)
+    return lmin, lmax
+
+
+def excitation_of(t, model: RobotModel, q, qd, qr_d, qr_dd, *, window: float = DEFAULT_WINDOW,
+                  threshold: float = DEFAULT_THRESHOLD, signals: str = "desired") -> Excitation:
+    """:class:`Excitation` of the regressor Psi(q, q', q_r', q_r'') sampled on the grid ``t``."""
+    _check(window, threshold, signals)
+    Psi = regressor_history(model, np.asarray(q, float), np.asarray(qd, float),
+                            np.asarray(qr_d, float), np.asarray(qr_dd, float))
+    lmin, lmax = windowed_measure(t, Psi, model.blocks, window)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mu = np.where(lmax > 0, lmin / np.where(lmax > 0, lmax, 1.0), 0.0)
+    exc = mu >= threshold
+    return Excitation(
+        t=np.asarray(t, float), measure=mu, lambda_min=lmin, lambda_max=lmax, excited=exc,
+        excited_so_far=np.logical_or.accumulate(exc, axis=0), window=float(window),
+        threshold=float(threshold), signals=signals,
+    )
+
+
+def reference_excitation(t, model: RobotModel, q_d, qd_d, qdd_d, **kwargs) -> Excitation:
+    """Excitation along a desired motion: Psi(q_d, q_d', q_d', q_d''), Eqs. (1)-(3) at e = 0."""
+    return excitation_of(t, model, q_d, qd_d, qd_d, qdd_d, signals="desired", **kwargs)
+
+
+def _reference_on(trajectory, t):
+    if hasattr(trajectory, "sample"):
+        return trajectory.sample(t)
+    refs = [trajectory(float(tk)) for tk in t]
+    return tuple(np.array([r[j] for r in refs]) for j in range(3))
+
+
+def trajectory_excitation(trajectory, model: RobotModel, t_end: float, *, dt: float | None = None,
+                          t_start: float = 0.0, **kwargs) -> Excitation:
+    """Excitation of a desired trajectory (a :class:`adaptarm.trajectories.Trajectory` or any
+    callable t -> (q_d, q_d', q_d'')) on the grid k dt inside [t_start, t_end] (default dt:
+    window / 500, at most 10 ms)."""
+    window = kwargs.get("window", DEFAULT_WINDOW)
+    dt = min(window / 500.0, 0.01) if dt is None else float(dt)
+    k0 = int(np.ceil(t_start / dt - 1e-9))
+    k1 = max(int(np.floor(t_end / dt + 1e-9)), k0)
+    t = np.arange(k0, k1 + 1) * dt
+    ref = _reference_on(trajectory, t)
+    return reference_excitation(t, model, ref[0], ref[1], ref[2], **kwargs)
+
+
+class ExcitationTracker:
+    """Whether each row has been excited so far along a desired trajectory, evaluated lazily
+    (for a real-time controller): :meth:`update` evaluates the trajectory only in chunks of
+    ``window / 10`` and stops once every row has been excited."""
+
+    def __init__(self, trajectory, model: RobotModel, *, window: float = DEFAULT_WINDOW,
+                 threshold: float = DEFAULT_THRESHOLD):
+        _check(window, threshold, "desired")
+        self.trajectory, self.model = trajectory, model
+        self.window, self.threshold = float(window), float(threshold)
+        self.dt = min(self.window / 500.0, 0.01)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to t = 0, nothing excited."""
+        self._t_done = 0.0
+        self._started = False
+        self._so_far = np.zeros(self.model.dof, dtype=bool)
+
+    def update(self, t: float) -> np.ndarray:
+        """Per row, whether some window ending at or before ``t`` excited it, shape (n,)."""
+        if t < self._t_done - 1e-12:  # back in time (a reset): start again
+            self.reset()
+        if self._so_far.all():
+            return self._so_far.copy()
+        if self._started and t < self._t_done + self.window / 10.0:
+            return self._so_far.copy()
+        start = 0.0 if not self._started else max(0.0, self._t_done - self.window)
+        exc = trajectory_excitation(self.trajectory, self.model, t, dt=self.dt, t_start=start,
+                                    window=self.window, threshold=self.threshold)
+        new = exc.t >= self._t_done if self._started else np.ones(exc.t.size, bool)
+        if new.any():
+            self._so_far |= exc.excited[new].any(axis=0)
+        self._t_done = float(exc.t[-1])
+        self._started = True
+        return self._so_far.copy()
+
+
+def excitation(result, model: RobotModel, window: float = DEFAULT_WINDOW,
+               threshold: float = DEFAULT_THRESHOLD, *, signals: str = "desired",
+               controller=None) -> Excitation:
+    """Per-row excitation of a run's regressor over a sliding window.
+
+    Parameters
+    ----------
+    result : adaptarm.simulation.Result
+    model : RobotModel
+        The controller's model (its regressor and blocks).
+    window : float
+        T, s.
+    threshold : float
+        On lambda_min / lambda_max of W_i, in (0, 1].
+    signals : {"desired", "closed-loop"}
+        Psi along the desired motion (default), or with the run's own error signals of
+        Eqs. (1)-(3), which needs ``controller`` (the law that made the run; its filter H(s)
+        must be static, as the Result keeps no filter state).
+
+    Returns
+    -------
+    Excitation
+    """
+    _check(window, threshold, signals)
+    if signals == "desired":
+        return reference_excitation(result.t, model, result.q_d, result.qd_d, result.qdd_d,
+                                    window=window, threshold=threshold)
+    if controller is None or not hasattr(controller, "signals"):
+        raise AdaptarmError("excitation with signals='closed-loop' needs the run's controller")
+    if controller.filter.order:
+        raise AdaptarmError("excitation with signals='closed-loop' needs a static H(s) "
+                            "(the result does not record the filter state)")
+    from ..control.base import Reference
+
+    N = result.t.size
+    qr_d = np.empty((N, model.dof))
+    qr_dd = np.empty((N, model.dof))
+    x = controller.initial_state()
+    for k in range(N):
+        sig = controller.signals(result.q[k], result.qd[k],
+                                 Reference(result.q_d[k], result.qd_d[k], result.qdd_d[k]), x)
+        qr_d[k], qr_dd[k] = sig.qr_d, sig.qr_dd
+    return excitation_of(result.t, model, result.q, result.qd, qr_d, qr_dd, window=window,
+                         threshold=threshold, signals="closed-loop")
+
+
+__all__ = [
+    "Excitation", "ExcitationTracker", "excitation", "excitation_of", "reference_excitation", "trajectory_excitation",
+    "windowed_measure", "regressor_history", "spans_of", "DEFAULT_WINDOW", "DEFAULT_THRESHOLD",
+]
