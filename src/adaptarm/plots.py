@@ -61,27 +61,37 @@ MAX_PANELS = 16
 
 
 def _excited_rows(result):
-    """(N, n) bool, where the window ending at t excites each row's parameters
-    (:mod:`adaptarm.analysis.excitation`), from the drift monitor or the run's scenario; or
-    None where neither gives it."""
-    if "excited" in result.extra:
-        return np.asarray(result.extra["excited"]) > 0.5
+    """(N, n) bool where the window ending at t excites each row's parameters
+    (:mod:`adaptarm.analysis.excitation`, from the drift monitor or the run's scenario), and
+    the row of each parameter; (None, None) where neither is known."""
+    sizes = tuple(result.block_sizes)
+    model = None
     scn = result.scenario
-    if not scn or "robot" not in scn or "controller" not in scn:
-        return None
-    from .analysis.excitation import excitation
-    from .errors import AdaptarmError
-    from .scenario import build_model, friction_model
+    if scn and "robot" in scn and "controller" in scn:
+        from .errors import AdaptarmError
+        from .scenario import build_model, friction_model
 
-    try:
-        model = build_model(scn["robot"])
-        if scn["controller"].get("friction"):
-            model = friction_model(model, scn["plant"])
-        if model.n_parameters != result.n_parameters or model.dof != result.dof:
-            return None
-        return excitation(result, model).excited
-    except (AdaptarmError, KeyError):
-        return None
+        try:
+            model = build_model(scn["robot"])
+            if scn["controller"].get("friction"):
+                model = friction_model(model, scn["plant"])
+        except (AdaptarmError, KeyError):
+            model = None
+        if model is not None and (model.n_parameters != result.n_parameters
+                                  or model.dof != result.dof):
+            model = None
+    if sum(sizes) != result.n_parameters and model is not None:
+        sizes = tuple(blk.stop - blk.start for blk in model.blocks)
+    if sum(sizes) != result.n_parameters:
+        return None, None
+    rows = [i for i, m in enumerate(sizes) for _ in range(m)]
+    if "excited" in result.extra:
+        return np.asarray(result.extra["excited"]) > 0.5, rows
+    if model is None:
+        return None, None
+    from .analysis.excitation import excitation
+
+    return excitation(result, model).excited, rows
 
 
 def _shade_excited(ax, t, flags, label: bool) -> None:
@@ -90,13 +100,6 @@ def _shade_excited(ax, t, flags, label: bool) -> None:
     for k, (a, b) in enumerate(spans_of(t, flags)):
         ax.axvspan(a, b, color="C2", alpha=0.12, lw=0,
                    label="row excited (window)" if label and k == 0 else None)
-
-
-def _row_of_parameter(result) -> list[int]:
-    rows = []
-    for i, m in enumerate(result.block_sizes):
-        rows += [i] * m
-    return rows
 
 
 def parameter_figure(result, title="Parameter estimates"):
@@ -109,10 +112,9 @@ def parameter_figure(result, title="Parameter estimates"):
     to 1 under persistent excitation.
     """
     p = result.n_parameters
-    excited = _excited_rows(result)
+    excited, row = _excited_rows(result)
     if p > MAX_PANELS and sum(result.block_sizes) == p:
         return _block_parameter_figure(result, title, excited)
-    row = _row_of_parameter(result) if sum(result.block_sizes) == p else None
     cols = 2 if p > 4 else 1
     rows = int(np.ceil(p / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(7 * cols / 1.4, 1.6 * rows + 0.8), sharex=True,

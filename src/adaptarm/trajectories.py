@@ -153,9 +153,9 @@ class Sines(Trajectory):
 
 
 @numba.njit(cache=True)
-def _waypoints_kernel(t, Q, starts, durations, out):  # pragma: no cover - compiled
+def _waypoints_kernel(t, Q, starts, ends, durations, out):  # pragma: no cover - compiled
     """Cubic moves of Eq. (27) through the rows of Q (m + 1, n), move k from Q[k] to Q[k + 1]
-    over [starts[k], starts[k] + durations[k]], at time t into ``out`` (3, n)."""
+    over [starts[k], ends[k]] (durations[k] long), at time t into ``out`` (3, n)."""
     m = starts.size
     k = -1
     for j in range(m):
@@ -170,7 +170,7 @@ def _waypoints_kernel(t, Q, starts, durations, out):  # pragma: no cover - compi
         return
     T = durations[k]
     u = (t - starts[k]) / T
-    if u >= 1.0:  # resting at Q[k + 1] (a dwell, or held after the last move)
+    if t >= ends[k] or u >= 1.0:  # resting at Q[k + 1] (a dwell, or held after the last move)
         for i in range(n):
             out[0, i] = Q[k + 1, i]
             out[1, i] = 0.0
@@ -227,15 +227,18 @@ class Waypoints(Trajectory):
         self.dwell = float(dwell)
         self.dof = n
         self._Q = np.ascontiguousarray(np.vstack([self.q0, pts]))
-        ends = np.cumsum(self.durations + self.dwell) - self.dwell
-        self.starts = np.ascontiguousarray(ends - self.durations)
-        self.ends = ends
+        starts = np.zeros(self.durations.size)
+        for k in range(1, starts.size):
+            starts[k] = starts[k - 1] + self.durations[k - 1] + self.dwell
+        self.starts = starts
+        self.ends = starts + self.durations
+        ends = self.ends
         # every move's start and end (a dwell ends where the next move starts)
         self.breakpoints = tuple(sorted({float(b) for b in (*self.starts, *ends) if b > 0}))
 
     def __call__(self, t: float) -> Reference:
         out = np.empty((3, self.dof))
-        _waypoints_kernel(float(t), self._Q, self.starts, self.durations, out)
+        _waypoints_kernel(float(t), self._Q, self.starts, self.ends, self.durations, out)
         return Reference(out[0], out[1], out[2])
 
     def sample(self, t) -> Reference:
@@ -243,5 +246,5 @@ class Waypoints(Trajectory):
         t = np.asarray(t, dtype=float).reshape(-1)
         out = np.empty((t.size, 3, self.dof))
         for k in range(t.size):
-            _waypoints_kernel(t[k], self._Q, self.starts, self.durations, out[k])
+            _waypoints_kernel(t[k], self._Q, self.starts, self.ends, self.durations, out[k])
         return Reference(out[:, 0], out[:, 1], out[:, 2])

@@ -190,7 +190,10 @@ def trajectory_excitation(trajectory, model: RobotModel, t_end: float, *, dt: fl
     callable t -> (q_d, q_d', q_d'')) on the grid k dt inside [t_start, t_end] (default dt:
     window / 500, at most 10 ms)."""
     window = kwargs.get("window", DEFAULT_WINDOW)
+    _check(window, kwargs.get("threshold", DEFAULT_THRESHOLD), "desired")
     dt = min(window / 500.0, 0.01) if dt is None else float(dt)
+    if not (np.isfinite(dt) and dt > 0):
+        raise AdaptarmError(f"excitation grid step dt must be finite and positive, got {dt}")
     k0 = int(np.ceil(t_start / dt - 1e-9))
     k1 = max(int(np.floor(t_end / dt + 1e-9)), k0)
     t = np.arange(k0, k1 + 1) * dt
