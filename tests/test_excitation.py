@@ -146,6 +146,10 @@ def test_parameter_figure_shades_only_the_excited_row(cubic):
     # P1..P5 are row 1 (never excited), P6..P8 row 2 (excited from the move on)
     assert [shaded[k] for k in names[:5]] == [0] * 5
     assert all(shaded[k] >= 1 for k in names[5:])
+    from adaptarm.analysis.drift import plot_drift
+
+    texts = [t.get_text() for t in plot_drift(cubic).axes[0].texts]
+    assert texts == ["a2/a1: not excited"]
 
 
 # ---------------------------------------------------------------------------- the waypoints

@@ -268,7 +268,8 @@ def drift_summary(result) -> dict[str, Any] | None:
 
 def plot_drift(result):
     """Figure of the drift monitor: estimated a_i / a_1 (and a_i with a nominal P) over time,
-    with the true values of the simulated plant dashed. Returns a Matplotlib Figure."""
+    with the true values of the simulated plant dashed; a gap where the rows were not excited
+    (a note for a joint never estimated). Returns a Matplotlib Figure."""
     from matplotlib.figure import Figure
 
     if "drift_ratio" not in result.extra:
@@ -284,6 +285,11 @@ def plot_drift(result):
     for i in range(1, result.dof):
         (line,) = ax.plot(t, result.extra["drift_ratio"][:, i], label=f"estimate a{i + 1}/a1")
         ax.plot(t, A_t[:, i] / A_t[:, 0], "--", color=line.get_color(), label=f"true a{i + 1}/a1")
+    missing = [i for i in range(1, result.dof) if "drift_excited" in result.extra
+               and not np.isfinite(result.extra["drift_ratio"][:, i]).any()]
+    if missing:  # no estimate at all: the motion never excited the rows it needs
+        ax.text(0.02, 0.95, ", ".join(f"a{i + 1}/a1" for i in missing) + ": not excited",
+                transform=ax.transAxes, va="top", fontsize="small")
     ax.set_ylabel("a_i / a_1")
     ax.set_title("Input-scaling drift monitor (Eq. 24)")
     ax.legend(loc="best", fontsize="small")
