@@ -55,21 +55,30 @@ def waypoints():
 
 
 # --------------------------------------------------------------------------- the measure itself
-def test_windowed_measure_is_the_eigenvalues_of_the_trapezoidal_information_matrix():
+def test_windowed_measure_is_the_eigenvalues_of_the_trapezoidal_information_matrix(monkeypatch):
+    import adaptarm.analysis.excitation as ex
+
     rng = np.random.default_rng(0)
     t = np.sort(rng.uniform(0.0, 3.0, 200))
-    Psi = rng.normal(size=(200, 2, 8))
-    lmin, lmax = windowed_measure(t, Psi, ARM.blocks, 1.0)
+    rows = [rng.normal(size=(200, 5)), rng.normal(size=(200, 3))]
+    lmin, lmax = windowed_measure(t, rows, 1.0)
     for k in (0, 10, 100, 199):
-        for i, blk in enumerate(ARM.blocks):
+        for i, F in enumerate(rows):
             sel = np.flatnonzero((t >= t[k] - 1.0) & (t <= t[k]))
-            W = np.zeros((blk.stop - blk.start,) * 2)
+            W = np.zeros((F.shape[1],) * 2)
             for a, b in zip(sel[:-1], sel[1:]):
-                Fa, Fb = Psi[a, i, blk], Psi[b, i, blk]
-                W += 0.5 * (np.outer(Fa, Fa) + np.outer(Fb, Fb)) * (t[b] - t[a])
+                W += 0.5 * (np.outer(F[a], F[a]) + np.outer(F[b], F[b])) * (t[b] - t[a])
             ev = np.linalg.eigvalsh(W) if sel.size > 1 else np.zeros(1)
             assert lmax[k, i] == pytest.approx(max(ev[-1], 0.0), rel=1e-9, abs=1e-12)
             assert lmin[k, i] == pytest.approx(max(ev[0], 0.0), rel=1e-6, abs=1e-9)
+    # past the memory budget (large blocks, long runs): the same W on a coarser grid, held
+    monkeypatch.setattr(ex, "MEMORY_BUDGET", 200 * 25 * 8.0)
+    cmin, cmax = windowed_measure(t, rows, 1.0)
+    changed = np.flatnonzero(np.diff(cmax[:, 0]) != 0) + 1
+    assert 0 < changed.size < 150                           # evaluated every few samples only
+    for k in changed:
+        assert cmax[k, 0] == pytest.approx(lmax[k, 0], rel=1e-9)
+        assert cmin[k, 0] == pytest.approx(lmin[k, 0], rel=1e-6, abs=1e-9)
 
 
 def test_measure_is_scale_free_and_spans_are_the_true_runs():
@@ -99,9 +108,8 @@ def test_measure_is_scale_free_and_spans_are_the_true_runs():
 def test_paper_cubic_never_excites_row_1(cubic):
     # along the move q_d2 = 2 q_d1, so q_r1'' and q_r2'' of row 1 are proportional
     move = cubic.t <= 1.0
-    Psi = regressor_history(ARM, cubic.q_d[move], cubic.qd_d[move], cubic.qd_d[move],
-                            cubic.qdd_d[move])
-    F = Psi[:, 0, ARM.blocks[0]]
+    F = regressor_history(ARM, cubic.q_d[move], cubic.qd_d[move], cubic.qd_d[move],
+                          cubic.qdd_d[move])[0]
     W = F.T @ F * 1e-3
     ev = np.linalg.eigvalsh(W)
     assert ev[-1] == pytest.approx(183.0, rel=0.01)       # measured 182.8

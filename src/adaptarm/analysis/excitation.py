@@ -15,8 +15,8 @@ threshold (default 1e-3: W_i better conditioned than 1000). Over the first T sec
 is [0, t].
 
 Which signals. By default psi_i is evaluated along the desired motion,
-Psi(q_d, q_d', q_d', q_d''), i.e. Eqs. (1)-(3) with e = 0: the regressor that the closed loop's
-tends to as e -> 0, on which persistent excitation (and so the convergence of Eq. 24) is stated.
+Psi(q_d, q_d', q_d', q_d''), i.e. Eqs. (1)-(3) with e = 0: the limit of the closed loop's
+regressor as e -> 0, on which persistent excitation (and so the convergence of Eq. 24) is stated.
 It depends only on the motion and the robot's structure, not on the gains or the run, so every
 engine (the compiled batch included, which keeps no history of q) gives the same answer.
 ``signals="closed-loop"`` evaluates Psi(q, q', q_r', q_r'') with the controller's own error
@@ -116,42 +116,88 @@ def _check(window, threshold, signals) -> None:
         raise AdaptarmError(f"excitation signals must be one of {SIGNALS}, got {signals!r}")
 
 
-def regressor_history(model: RobotModel, q, qd, qr_d, qr_dd) -> np.ndarray:
-    """Psi(q, q', q_r', q_r'') of Eqs. (5)-(7) at every sample, shape (N, n, p), through the
-    model's own regressor."""
+def regressor_history(model: RobotModel, q, qd, qr_d, qr_dd) -> list[np.ndarray]:
+    """The row regressors psi_i^T of Psi(q, q', q_r', q_r'') (Eqs. 5-7), each restricted to its
+    block p_i, at every sample, through the model's own regressor: one array (N, m_i) per row."""
     N = np.shape(q)[0]
-    out = np.empty((N, model.dof, model.n_parameters))
+    rows = [np.empty((N, blk.stop - blk.start)) for blk in model.blocks]
+    buf = np.empty((model.dof, model.n_parameters))
     for k in range(N):
-        model.regressor_into(q[k], qd[k], qr_d[k], qr_dd[k], out[k])
-    return out
+        model.regressor_into(q[k], qd[k], qr_d[k], qr_dd[k], buf)
+        for i, blk in enumerate(model.blocks):
+            rows[i][k] = buf[i, blk]
+    return rows
 
 
-def windowed_measure(t, Psi, blocks, window: float):
+#: memory (bytes) for the information matrices of one row; past it, W_i is evaluated on a
+#: coarser grid (still integrated over every sample) and held between its points
+MEMORY_BUDGET = 64e6
+
+
+def _chunk(F, w, a: int, b: int) -> np.ndarray:
+    """Trapezoidal integral of psi psi^T over the samples a..b (intervals a+1..b)."""
+    wa = w[a:b]
+    return (F[a:b].T * wa) @ F[a:b] + (F[a + 1:b + 1].T * wa) @ F[a + 1:b + 1]
+
+
+def windowed_measure(t, rows, window: float):
     """lambda_min and lambda_max of W_i(t) of every row on the grid ``t``.
 
     W_i is integrated by the trapezoidal rule over the samples in [max(t_0, t - window), t].
+    Where the N matrices of a row would exceed :data:`MEMORY_BUDGET`, they are evaluated at
+    every s-th sample only (s as small as the budget allows) and held until the next.
+
+    Parameters
+    ----------
+    t : array_like, shape (N,)
+    rows : list of ndarray, shape (N, m_i)
+        psi_i^T of each row (:func:`regressor_history`).
+    window : float
 
     Returns
     -------
     lambda_min, lambda_max : ndarray, shape (N, n)
     """
     t = np.asarray(t, float)
-    N, n = t.size, len(blocks)
+    N, n = t.size, len(rows)
     lmin = np.zeros((N, n))
     lmax = np.zeros((N, n))
     start = np.searchsorted(t, t - window * (1.0 + 1e-9), side="left")
     dt = np.diff(t)
-    for i, blk in enumerate(blocks):
-        F = Psi[:, i, blk]
-        O = F[:, :, None] * F[:, None, :]
-        S = np.zeros_like(O)
-        if N > 1:
-            np.cumsum(0.5 * (O[1:] + O[:-1]) * dt[:, None, None], axis=0, out=S[1:])
-        W = S - S[start]
+    for i, F in enumerate(rows):
+        m = F.shape[1]
+        if m == 0:
+            continue
+        if 2.0 * N * m * m * 8 <= MEMORY_BUDGET:
+            O = F[:, :, None] * F[:, None, :]
+            S = np.zeros_like(O)
+            if N > 1:
+                np.cumsum(0.5 * (O[1:] + O[:-1]) * dt[:, None, None], axis=0, out=S[1:])
+            W = S - S[start]
+            E = None
+        else:  # a coarser evaluation grid E; S only where W needs it
+            stride = int(np.ceil(4.0 * N * m * m * 8 / MEMORY_BUDGET))
+            E = np.unique(np.concatenate([np.arange(0, N, stride), [N - 1]]))
+            U = np.unique(np.concatenate([E, start[E]]))
+            SU = np.empty((U.size, m, m))
+            acc = np.zeros((m, m))
+            prev = 0
+            w = 0.5 * dt
+            for j, u in enumerate(U):
+                if u > prev:
+                    acc = acc + _chunk(F, w, prev, int(u))
+                    prev = int(u)
+                SU[j] = acc
+            W = SU[np.searchsorted(U, E)] - SU[np.searchsorted(U, start[E])]
         W = 0.5 * (W + np.swapaxes(W, 1, 2))
         ev = np.linalg.eigvalsh(W)
-        lmax[:, i] = np.maximum(ev[:, -1], 0.0)
-        lmin[:, i] = np.clip(ev[:, 0], 0.0, None)
+        hi = np.maximum(ev[:, -1], 0.0)
+        lo = np.clip(ev[:, 0], 0.0, None)
+        if E is not None:  # held from each evaluation point to the next
+            at = np.searchsorted(E, np.arange(N), side="right") - 1
+            hi, lo = hi[at], lo[at]
+        lmax[:, i] = hi
+        lmin[:, i] = lo
     return lmin, lmax
 
 
@@ -159,9 +205,9 @@ def excitation_of(t, model: RobotModel, q, qd, qr_d, qr_dd, *, window: float = D
                   threshold: float = DEFAULT_THRESHOLD, signals: str = "desired") -> Excitation:
     """:class:`Excitation` of the regressor Psi(q, q', q_r', q_r'') sampled on the grid ``t``."""
     _check(window, threshold, signals)
-    Psi = regressor_history(model, np.asarray(q, float), np.asarray(qd, float),
-                            np.asarray(qr_d, float), np.asarray(qr_dd, float))
-    lmin, lmax = windowed_measure(t, Psi, model.blocks, window)
+    rows = regressor_history(model, np.asarray(q, float), np.asarray(qd, float),
+                             np.asarray(qr_d, float), np.asarray(qr_dd, float))
+    lmin, lmax = windowed_measure(t, rows, window)
     with np.errstate(divide="ignore", invalid="ignore"):
         mu = np.where(lmax > 0, lmin / np.where(lmax > 0, lmax, 1.0), 0.0)
     exc = mu >= threshold
