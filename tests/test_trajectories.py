@@ -172,3 +172,25 @@ def test_cli_bad_waypoints_exit_2_with_one_line(tmp_path, monkeypatch, capsys):
     assert code == 2
     assert err == "adaptarm: error: trajectory.durations[1]: must be positive, got 0.0\n"
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_any_waypoint_sequence_is_c1_and_rests_at_its_points(seed):
+    rng = np.random.default_rng(seed)
+    m = int(rng.integers(1, 6))
+    pts = rng.uniform(-3.0, 3.0, (m, 3))
+    durations = rng.uniform(0.05, 3.0, m)
+    dwell = 0.0 if seed % 3 == 0 else float(rng.uniform(0.0, 2.0))
+    w = Waypoints([0.0, 0.0, 0.0], pts, durations, dwell=dwell)
+    Q = np.vstack([[0.0, 0.0, 0.0], pts])
+    for b in w.breakpoints:  # |q_d''| <= 6 |dq| / T^2: the jump in q_d' over 2e-9 s is tiny
+        lo, hi = w(b - 1e-9), w(b + 1e-9)
+        np.testing.assert_allclose(lo.q_d, hi.q_d, atol=1e-7)
+        np.testing.assert_allclose(lo.qd_d, hi.qd_d, atol=1e-4)
+    for k in range(m):
+        np.testing.assert_allclose(w(w.ends[k]).q_d, Q[k + 1], atol=1e-12)
+        np.testing.assert_array_equal(w(w.ends[k]).qd_d, np.zeros(3))
+        np.testing.assert_array_equal(w(w.starts[k]).qd_d, np.zeros(3))
+        np.testing.assert_allclose(w(w.starts[k] + durations[k] / 2).q_d, (Q[k] + Q[k + 1]) / 2,
+                                   atol=1e-12)
+    np.testing.assert_array_equal(w(w.ends[-1] + 10.0).q_d, Q[-1])
