@@ -215,7 +215,7 @@ def test_batch_rows_gate_like_single_runs():
 def test_realtime_ratio_only_for_excited_rows(name, excited):
     s = _sampled(name)
     res = adaptarm.simulate(s)
-    ctrl = Controller.from_scenario(s)
+    ctrl = Controller.from_scenario(s, max_dt=0.02)   # the replay below steps at 100 Hz
     assert ctrl.excited().tolist() == [False, False]
     for k in range(0, res.t.size, 10):          # replay the run's measurements at 100 Hz
         ctrl.step(res.t[k], res.q[k], res.qd[k])

@@ -124,8 +124,15 @@ def assert_table_matches(dom: str, expected: dict[str, dict]):
             if isinstance(value, str):
                 assert parser.cells[(run, key)] == value
                 continue
-            shown = _numbers(parser.cells[(run, key)])
+            cell = parser.cells[(run, key)]
             want = value if isinstance(value, list) else [value]
+            for w in want:  # words and flags in a list of numbers ("not excited", excited)
+                if isinstance(w, (str, bool)):
+                    assert str(w).lower() in cell.lower(), (run, key, cell, w)
+            want = [w for w in want if not isinstance(w, (str, bool))]
+            if not want:
+                continue
+            shown = _numbers(cell)
             assert len(shown) == len(want), (run, key, shown, want)
             for s, w in zip(shown, want):
                 if w is None or s is None:
