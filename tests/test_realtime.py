@@ -17,7 +17,7 @@ from adaptarm.plants import AnalyticPlant
 from adaptarm.plants.faults import FaultyPlant, InputScalingChange
 from adaptarm.realtime import Controller, ControllerFault, ControllerState, MeasurementError
 from adaptarm.simulation.sampled import rk4_hold, simulate_sampled
-from adaptarm.trajectories import Cubic
+from adaptarm.trajectories import Cubic, Waypoints
 
 P_HAT0 = [2.0, 1.0, 0.5, 3.0, 1.6, 1.0, 0.5, 1.6]
 ROOT = Path(__file__).resolve().parents[1]
@@ -220,19 +220,29 @@ def test_controller_from_python_arguments_and_from_toml(tmp_path):
 def test_drift_monitor_flags_a_changed_gain_ratio_and_only_that():
     # P_hat at the limit of Eq. (24) for a plant with A = diag(0.6, 0.3) and A_hat = I:
     # P_hat = M(A_hat A^-1) P, so the shared copies give a_2 / a_1 = 0.5 where the controller
-    # believes 1
-    ctrl = Controller(TwoLinkPlanar.paper(), Cubic([0, 0], [1.0, 2.0], 1.0), K=20.0, Ki=5.0, Gamma=5.0, P_hat0=P_HAT0)
+    # believes 1. Three moves in different directions excite both rows by t = 3 s, so the
+    # monitor reports a ratio (a single cubic would leave row 1 unexcited: no ratio, no flag).
+    moves = Waypoints([0, 0], [[1.0, 2.0], [-0.5, 1.0], [0.5, -1.0]], [1.0, 1.0, 1.0])
+    ctrl = Controller(TwoLinkPlanar.paper(), moves, K=20.0, Ki=5.0, Gamma=5.0, P_hat0=P_HAT0)
     arm = ctrl.model
-    x = ctrl.state().x.copy()
+    x0 = ctrl.state().x.copy()
+    x = x0.copy()
     x[ctrl.law.slice_P_hat] = arm.parameters * arm.block_scaling(1.0 / np.array([0.6, 0.3]))
-    ctrl.restore(ControllerState(None, x, np.zeros_like(x), ctrl.fingerprint))
+    ctrl.restore(ControllerState(3.0, x, np.zeros_like(x), ctrl.fingerprint))
+    assert ctrl.excited().tolist() == [True, True]
     np.testing.assert_allclose(ctrl.ratio_estimate(), [1.0, 0.5], rtol=1e-12)
     assert ctrl.drifted(0.2).tolist() == [False, True]       # 50 % off: flagged
     assert ctrl.drifted(0.6).tolist() == [False, False]      # within a 60 % tolerance
     assert ctrl.drifted(0.2, expected_ratio=[1.0, 0.5]).tolist() == [False, False]
     assert ctrl.drifted(0.2, expected_ratio=[1.0, 0.8]).tolist() == [False, True]
-    ctrl.reset()                                             # P_hat(0) of Eq. (28): no drift
+    # P_hat(0) of Eq. (28), its copies equal: no drift, though both rows are excited
+    ctrl.restore(ControllerState(3.0, x0, np.zeros_like(x0), ctrl.fingerprint))
+    assert ctrl.excited().tolist() == [True, True]
     assert ctrl.drifted(0.05).tolist() == [False, False]
+    # the same P_hat before any row was excited: no estimate, so nothing is flagged
+    ctrl.restore(ControllerState(0.0, x, np.zeros_like(x), ctrl.fingerprint))
+    assert ctrl.excited().tolist() == [False, False]
+    assert ctrl.drifted(0.2).tolist() == [False, False]
 
 
 # ------------------------------------------------------------------ the guard of a real robot
