@@ -19,6 +19,10 @@ def _scn(**sections):
     d = copy.deepcopy(BASE)
     for sec, vals in sections.items():
         d[sec].update(vals)
+    if d["simulation"].get("mode") == "sampled":  # the continuous solver's keys do not apply
+        for key in ("method", "rtol", "atol", "max_evaluations"):
+            if key not in sections.get("simulation", {}):
+                d["simulation"].pop(key)
     return d
 
 
@@ -39,7 +43,7 @@ def test_diverging_run_from_the_command_line_is_one_line(tmp_path, capsys):
     p.write_text(
         adaptarm.paper.paper_scenario_path().read_text()
         .replace("duration = 5.0", 'duration = 2.0\nmode = "sampled"\nrate_hz = 10.0')
-        .replace("output_dt = 0.001", "output_dt = 0.1")
+        .replace("output_dt = 0.001", "output_dt = 0.1").replace("rtol = 1e-8", "")
     )
     assert main(["run", str(p), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
@@ -122,3 +126,276 @@ def test_duplicate_locked_joint_is_rejected():
 
     with pytest.raises(ModelError, match="listed twice"):
         from_urdf(urdf_path("panda"), locked_joints=["panda_finger_joint1", "panda_finger_joint1"])
+
+
+# ------------------------------------------------------------------- keys mean what they say
+def _raw(**sections):
+    """The paper's scenario as written (not normalised), with sections updated."""
+    d = copy.deepcopy(BASE)
+    for sec in ("simulation",):
+        d[sec] = {"duration": 0.2, "output_dt": 0.01}
+    for sec, vals in sections.items():
+        d[sec].update(vals)
+    return d
+
+
+def _one_line_error(exc_type, fn, *args):
+    with pytest.raises(exc_type) as info:
+        fn(*args)
+    text = str(info.value)
+    assert "\n" not in text, text
+    return text
+
+
+@pytest.mark.parametrize("key, value", [("method", "RK45"), ("rtol", 1e-6), ("atol", 1e-9),
+                                        ("max_evaluations", 1000)])
+def test_continuous_solver_keys_are_refused_in_sampled_mode(key, value):
+    d = _raw(simulation={"mode": "sampled", key: value})
+    text = _one_line_error(ScenarioError, adaptarm.load_scenario, d)
+    assert text == f"simulation.{key}: only with mode = 'continuous'"
+    # a sampled scenario, normalised, holds none of them and validates again unchanged
+    del d["simulation"][key]
+    scn = adaptarm.load_scenario(d)
+    assert key not in scn["simulation"]
+    assert adaptarm.load_scenario(scn.to_dict()).to_dict() == scn.to_dict()
+
+
+@pytest.mark.parametrize("key, value", [("engine", "compiled"), ("rate_hz", 500.0), ("substeps", 2)])
+def test_sampled_keys_are_refused_in_continuous_mode_saying_where_they_apply(key, value):
+    text = _one_line_error(ScenarioError, adaptarm.load_scenario, _raw(simulation={key: value}))
+    assert text == f"simulation.{key}: only with mode = 'sampled'"
+
+
+@pytest.mark.parametrize(
+    "section, change, message",
+    [
+        ("controller", {"law": "computed-torque", "Kp": 100.0, "Kv": 20.0},
+         "controller.K: only with law = 'adaptive' or 'non-adaptive'"),
+        ("controller", {"Kp": 100.0}, "controller.Kp: only with law = 'computed-torque'"),
+        ("controller", {"law": "non-adaptive"}, "controller.gamma: only with law = 'adaptive'"),
+        ("trajectory", {"amplitude": [[0.1], [0.1]]}, "trajectory.amplitude: only with kind = 'sines'"),
+        ("controller", {"robust": {"kind": "sigma", "sigma": 0.1, "width": 0.01}},
+         "controller.robust.width: only with kind = 'deadzone'"),
+        ("plant", {"disturbance": {"kind": "constant", "amplitude": [0.1, 0.1], "frequency": 2.0}},
+         "plant.disturbance.frequency: only with kind = 'sine'"),
+    ],
+)
+def test_keys_of_another_choice_are_refused_saying_where_they_apply(section, change, message):
+    d = _raw(**{section: change})
+    if change.get("law") == "computed-torque":
+        for k in ("Ki", "gamma", "initial_parameters"):
+            d["controller"].pop(k)
+    text = _one_line_error(ScenarioError, adaptarm.load_scenario, d)
+    assert text.startswith(message), text
+
+
+def test_tolerance_below_what_the_solver_uses_is_refused():
+    text = _one_line_error(ScenarioError, adaptarm.load_scenario, _raw(simulation={"rtol": 1e-300}))
+    assert text.startswith("simulation.rtol: must be at least 2.22e-14")
+    assert adaptarm.load_scenario(_raw(simulation={"rtol": 1e-13}))["simulation"]["rtol"] == 1e-13
+
+
+# ----------------------------------------------------------------- the Python API takes NumPy
+def test_numpy_scalars_and_arrays_are_taken_as_numbers_and_lists():
+    plain = _raw(drift_monitor={"enabled": True})
+    d = copy.deepcopy(plain)
+    d["controller"].update(K=np.array([20.0, 20.0]), Ki=np.int64(40), gamma=np.float32(0.5) * np.eye(8),
+                           initial_parameters=np.asarray(plain["controller"]["initial_parameters"]))
+    d["plant"]["input_scaling"] = [np.float64(0.6), np.float16(0.6)]
+    d["simulation"]["duration"] = np.int32(2)
+    d["drift_monitor"]["enabled"] = np.bool_(True)
+    scn = adaptarm.load_scenario(d)
+    plain["controller"].update(K=[20.0, 20.0], Ki=40.0, gamma=(0.5 * np.eye(8)).tolist())
+    plain["plant"]["input_scaling"] = [0.6, float(np.float16(0.6))]
+    plain["simulation"]["duration"] = 2.0
+    assert scn.to_dict() == adaptarm.load_scenario(plain).to_dict()
+    import json
+
+    json.dumps(scn.to_dict())  # plain Python types only
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ({"K": [np.bool_(True), 20.0]}, "controller.K[0]: must be a number, got True"),
+        ({"K": [True, 20.0]}, "controller.K[0]: must be a number, got True"),
+        ({"gamma": np.complex128(0.5)}, "controller.gamma: must be a number"),
+        ({"K": np.array([20.0, 20.0 + 1j])}, "controller.K[0]: must be a number, got (20+0j)"),
+        ({"gamma": np.float64("nan")}, "controller.gamma: must be finite"),
+    ],
+)
+def test_numpy_values_that_are_not_real_numbers_are_refused(change, message):
+    text = _one_line_error(ScenarioError, adaptarm.load_scenario, _raw(controller=change))
+    assert text.startswith(message), text
+
+
+@pytest.mark.parametrize("where", ["top", "section", "nested"])
+def test_a_non_string_key_is_a_one_line_scenario_error(where):
+    d = _raw()
+    if where == "top":
+        d[1] = {}
+    elif where == "section":
+        d["controller"][("K",)] = 1.0
+    else:
+        d["controller"]["filter"] = {5.0: 1.0}
+    text = _one_line_error(ScenarioError, adaptarm.load_scenario, d)
+    assert "keys must be strings" in text
+
+
+def test_urdf_nan_mass_is_reported_as_nan(tmp_path):
+    from adaptarm.models import from_urdf
+
+    p = tmp_path / "r.urdf"
+    p.write_text(TWO_LINK_URDF.format(m2="nan", i=0.1))
+    with pytest.raises(ModelError, match=r"link 'l2' has mass 'nan'"):
+        from_urdf(str(p))
+    p.write_text(TWO_LINK_URDF.format(m2=1.0, i="inf"))
+    with pytest.raises(ModelError, match=r"link 'l2' has inertia ixx 'inf'"):
+        from_urdf(str(p))
+
+
+# ---------------------------------------------------------------------------- runaway inputs
+def test_output_samples_beyond_the_available_memory_are_refused(monkeypatch):
+    from adaptarm import scenario
+
+    monkeypatch.setattr(scenario, "available_memory", lambda: 2**30)  # 1 GiB free
+    # 2e6 samples x (17 n + 3 p + 2) x 8 bytes = 0.96 GB, over half of 1 GiB
+    d = _raw(simulation={"duration": 2000.0, "output_dt": 1e-3})
+    text = _one_line_error(ScenarioError, adaptarm.load_scenario, d)
+    assert text.startswith("simulation.output_dt: 2e+06 output samples need about 0.894 GiB")
+    assert "shorten simulation.duration" in text
+    d["simulation"]["output_dt"] = 1e-2  # 2e5 samples: 96 MB
+    adaptarm.load_scenario(d)
+    assert scenario.output_bytes(2_000_000, 2, 8) == 2_000_000 * 60 * 8
+
+
+def test_duration_is_bounded():
+    text = _one_line_error(ScenarioError, adaptarm.load_scenario,
+                           _raw(simulation={"duration": 1e308, "output_dt": 1e306}))
+    assert text.startswith("simulation.duration: must be at most 1e+06 s")
+
+
+@pytest.mark.parametrize("change", [{"K": [1e308, 1e308]}, {"gamma": 1e308},
+                                    {"filter": {"lambda": 1e308}}])
+def test_a_stalled_solver_stops_in_one_line_naming_the_cause(change):
+    # the budget would stop these only after 2e5 evaluations (about 10 s); the stall check
+    # sees after 1e4 that time no longer advances (it crept at t = 1e-305 s)
+    d = _raw(controller=change, simulation={"duration": 5.0, "max_evaluations": 200_000})
+    text = _one_line_error(SimulationError, adaptarm.simulate, d)
+    assert text.startswith("the solver stalled at t = ")
+    assert "gains (controller.K, Ki, gamma), the filter (lambda)" in text
+
+
+def test_a_slowly_stepping_but_advancing_solver_is_not_a_stall():
+    from adaptarm.simulation.continuous import STALL_WINDOW, _Budget
+
+    b = _Budget(1e9)
+    for k in range(3 * STALL_WINDOW):  # 1e-9 s a step: slow, but not stalled
+        b.spend(k * 1e-9)
+    with pytest.raises(SimulationError, match="stalled at t = 1e-05 s"):
+        for k in range(3 * STALL_WINDOW):
+            b.spend(1e-5 + 1e-300 * k)
+
+
+@pytest.mark.parametrize("mode", ["continuous", "sampled"])
+def test_the_wall_time_budget_stops_a_run(mode):
+    sim = {"duration": 5.0, "output_dt": 0.01, "max_wall_s": 1e-3}
+    if mode == "sampled":
+        sim.update(mode="sampled", engine="scipy")  # the Python loop checks it
+    text = _one_line_error(SimulationError, adaptarm.simulate, _raw(simulation=sim))
+    assert text.startswith("over simulation.max_wall_s = 0.001 s of wall time at t = ")
+
+
+def test_the_wall_time_budget_projects_the_pace(monkeypatch):
+    from adaptarm.simulation import continuous
+
+    monkeypatch.setattr(continuous, "PROJECT_AFTER_S", 0.0)
+    d = _raw(simulation={"duration": 1000.0, "output_dt": 1.0, "max_wall_s": 60.0})
+    text = _one_line_error(SimulationError, adaptarm.simulate, d)
+    assert text.startswith("at the pace so far (t = ") and "over simulation.max_wall_s = 60 s" in text
+
+
+@pytest.mark.parametrize("value", [0.0, -1.0, float("inf"), "1h", True])
+def test_the_wall_time_budget_must_be_positive_and_finite(value):
+    text = _one_line_error(ScenarioError, adaptarm.load_scenario, _raw(simulation={"max_wall_s": value}))
+    assert text.startswith("simulation.max_wall_s: must be")
+
+
+def test_a_solver_failing_before_its_first_output_is_one_line():
+    d = _raw(trajectory={"kind": "sines", "amplitude": [[1e300], [0.0]], "frequency": [[1.0], [1.0]]})
+    for k in ("q0", "qf", "tf"):
+        d["trajectory"].pop(k)
+    text = _one_line_error(SimulationError, adaptarm.simulate, d)
+    assert text.startswith("integration failed on [0, 0.2] s")
+
+
+# ------------------------------------------------------------------------------------ sweeps
+def _sweep(runs=4, **kw):
+    base = _raw(simulation={"mode": "sampled", "substeps": 1})
+    return dict(dict(scenario=base, runs=runs, seed=0, chunk_size=2), **kw)
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ({"runs": 10**12}, "sweep.runs: must be at most 1e+07, got 1e+12"),
+        ({"runs": 10**12 + 0.5}, "sweep.runs: must be a whole number"),
+        ({"runs": 10**7, "chunk_size": 1}, "sweep.chunk_size: 10000000 runs in chunks of 1 make"),
+        ({"chunk_size": 10**9}, "sweep.chunk_size: must be at most 100000"),
+        ({"worst": 10**6}, "sweep.worst: must be at most 50"),
+    ],
+)
+def test_sweep_sizes_are_bounded_before_anything_is_drawn(change, message):
+    from adaptarm.sweep import load_sweep
+
+    text = _one_line_error(ScenarioError, load_sweep, _sweep(**change))
+    assert text.startswith(message), text
+
+
+def test_sweep_of_1e12_runs_from_the_command_line_is_one_line_and_leaves_nothing(tmp_path, capsys):
+    p = tmp_path / "s.toml"
+    p.write_text(f'base = "{adaptarm.paper.paper_scenario_path()}"\nruns = 1e12\n')
+    assert main(["sweep", str(p), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and "sweep.runs: must be at most" in err
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["s.toml"]
+
+
+def test_a_failed_first_draw_names_the_run_and_its_inputs():
+    from adaptarm.sweep import load_sweep
+
+    spec = _sweep(vary={"controller.K": {"normal": [1.0, 5.0]}})  # seed 0: run 0 draws K[0] < 0
+    text = _one_line_error(ScenarioError, load_sweep, spec)
+    assert text.startswith("sweep: run 0 (controller.K = [")
+    assert "is not a valid scenario: controller.K: must be positive definite" in text
+
+
+def test_sweeps_plan_their_chunks_lazily(tmp_path, monkeypatch):
+    import types
+
+    from adaptarm import sweep
+
+    monkeypatch.setattr(sweep, "PLAN_WINDOW", 2)
+    spec = sweep.load_sweep(_sweep(runs=10, vary={"controller.gamma": {"uniform": [0.4, 0.6]}}))
+    assert isinstance(spec.chunks(), types.GeneratorType)
+    drawn, windows = [], []
+    real_draw = sweep.draw_inputs
+    monkeypatch.setattr(sweep, "draw_inputs", lambda s, i: drawn.append(i) or real_draw(s, i))
+
+    class Recording:
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+        def map_unordered(self, fn, payloads):
+            assert not isinstance(payloads, (list, tuple))
+            batch = list(payloads)
+            windows.append(len(batch))
+            assert len(drawn) <= 2 * 2 * len(windows)  # only this window's runs drawn so far
+            for p in batch:
+                yield fn(p)
+
+    outcome = sweep.run_sweep(spec, tmp_path / "o", backend=Recording(), progress=False, plots=False)
+    assert outcome.ran == 10 and windows == [2, 2, 1]

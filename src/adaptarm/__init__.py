@@ -27,15 +27,18 @@ def simulate(scenario) -> Result:
     objs = build(scn)
     sim = scn["simulation"]
     plant = scn["plant"]
-    extra = {"method": sim["method"], "rtol": sim["rtol"], "atol": sim["atol"],
-             "max_evaluations": sim["max_evaluations"]}
     engine = simulate_continuous
-    if sim["mode"] == "sampled":
+    if sim["mode"] == "continuous":
+        extra = {"method": sim["method"], "rtol": sim["rtol"], "atol": sim["atol"],
+                 "max_evaluations": sim["max_evaluations"], "max_wall_s": sim["max_wall_s"]}
+    else:
         from .compiled.engine import choose_engine
 
         engine = choose_engine(scn, objs, simulate_sampled)
         extra = {}
         extra.update(rate_hz=sim["rate_hz"], substeps=sim["substeps"], sensor=build_sensor(scn))
+        if engine is simulate_sampled:  # the compiled loop is one call: no budget to check
+            extra["max_wall_s"] = sim["max_wall_s"]
     result = engine(
         objs.plant,
         objs.controller,

@@ -27,7 +27,41 @@ SECTIONS = ("robot", "plant", "controller", "trajectory", "simulation", "drift_m
 # ------------------------------------------------------------------------------ value checks
 def _fmt(v) -> str:
     s = repr(v)
-    return s if len(s) <= 60 else s[:57] + "..."
+    s = s if len(s) <= 60 else s[:57] + "..."
+    return " ".join(s.split())  # one line whatever the value's repr holds
+
+
+#: deepest nesting a scenario value may have (a gain matrix is two deep)
+MAX_DEPTH = 16
+
+
+def plain(v, path: str = "scenario", depth: int = 0):
+    """``v`` in plain Python types: NumPy scalars become ``int``/``float``/``bool``, arrays
+    become (nested) lists, mappings become dicts with string keys.
+
+    Raises
+    ------
+    ScenarioError
+        For a non-string key or a value nested deeper than :data:`MAX_DEPTH`.
+    """
+    if depth > MAX_DEPTH:
+        raise ScenarioError(f"{path}: nested deeper than {MAX_DEPTH} levels")
+    if isinstance(v, np.ndarray):
+        v = v.tolist()
+    elif isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, Mapping):
+        out = {}
+        for k, x in v.items():
+            if isinstance(k, np.str_):
+                k = str(k)
+            if not isinstance(k, str):
+                raise ScenarioError(f"{path}: keys must be strings, got {_fmt(k)}")
+            out[k] = plain(x, f"{path}.{k}" if path != "scenario" else k, depth + 1)
+        return out
+    if isinstance(v, (list, tuple)):
+        return type(v)(plain(x, f"{path}[{i}]", depth + 1) for i, x in enumerate(v))
+    return v
 
 
 class Section:
@@ -38,9 +72,14 @@ class Section:
             data = {}
         if not isinstance(data, Mapping):
             raise ScenarioError(f"{path}: must be a table, got {_fmt(data)}")
+        for k in data:
+            if not isinstance(k, str):
+                raise ScenarioError(f"{path}: keys must be strings, got {_fmt(k)}")
         self.data = dict(data)
         self.path = path
         self.out: dict[str, Any] = {}
+        #: key -> where it applies, for keys that exist but not with this section's choices
+        self.elsewhere: dict[str, str] = {}
 
     def key(self, name: str) -> str:
         """Dotted path of key ``name`` in this section."""
@@ -74,11 +113,23 @@ class Section:
         self.out[name] = check(self.key(name), self.data[name])
         return self.out[name]
 
+    def only(self, names, where: str) -> None:
+        """Keys ``names`` apply only ``where`` (e.g. "with mode = 'sampled'"): refuse any of
+        them that is given (None, a normalised "not set", is dropped)."""
+        for name in names:
+            self.elsewhere[name] = where
+            if name in self.data:
+                if self.data[name] is not None:
+                    raise self.error(name, f"only {where}")
+                del self.data[name]
+
     def finish(self) -> dict[str, Any]:
         """The validated section; rejects unknown keys (with a did-you-mean)."""
         unknown = [k for k in self.data if k not in self.out]
         if unknown:
             k = unknown[0]
+            if k in self.elsewhere:
+                raise self.error(k, f"only {self.elsewhere[k]}")
             hint = difflib.get_close_matches(k, list(self.out), n=1)
             extra = f" (did you mean {hint[0]!r}?)" if hint else ""
             raise ScenarioError(f"{self.key(k)}: unknown key{extra}")
@@ -88,10 +139,12 @@ class Section:
 def number(*, positive=False, nonneg=False, integer=False) -> Callable:
     """Check: a finite number (optionally positive, non-negative or whole)."""
     def check(path, v):
+        v = plain(v, path)
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise ScenarioError(f"{path}: must be a number, got {_fmt(v)}")
         if isinstance(v, int) and abs(v) > 1e300:
-            raise ScenarioError(f"{path}: must be finite, got an integer of {len(str(abs(v)))} digits")
+            digits = int(abs(v).bit_length() * math.log10(2)) + 1
+            raise ScenarioError(f"{path}: must be finite, got an integer of about {digits} digits")
         if not math.isfinite(v):
             raise ScenarioError(f"{path}: must be finite, got {v}")
         if integer and int(v) != v:
@@ -108,6 +161,7 @@ def number(*, positive=False, nonneg=False, integer=False) -> Callable:
 def choice(*options: str) -> Callable:
     """Check: one of the given strings."""
     def check(path, v):
+        v = plain(v, path)
         if not isinstance(v, str) or v not in options:
             opts = ", ".join(repr(o) for o in options)
             hint = difflib.get_close_matches(str(v), options, n=1)
@@ -120,6 +174,7 @@ def choice(*options: str) -> Callable:
 
 def string(path, v):
     """Check: a non-empty string."""
+    v = plain(v, path)
     if not isinstance(v, str) or not v:
         raise ScenarioError(f"{path}: must be a non-empty string, got {_fmt(v)}")
     return v
@@ -127,6 +182,7 @@ def string(path, v):
 
 def boolean(path, v):
     """Check: true or false."""
+    v = plain(v, path)
     if not isinstance(v, bool):
         raise ScenarioError(f"{path}: must be true or false, got {_fmt(v)}")
     return v
@@ -136,6 +192,7 @@ def vector(n: int | None = None, *, positive=False, nonneg=False, min_len=1) -> 
     """A list of finite numbers (length n where given)."""
 
     def check(path, v):
+        v = plain(v, path)
         if isinstance(v, (str, bytes, Mapping)) or not hasattr(v, "__len__"):
             raise ScenarioError(f"{path}: must be a list of numbers, got {_fmt(v)}")
         vals = [number(positive=positive, nonneg=nonneg)(f"{path}[{i}]", x) for i, x in enumerate(v)]
@@ -152,6 +209,7 @@ def matrix_or_vector(n: int, *, allow_scalar=True) -> Callable:
     """A scalar, a length-n list (diagonal) or an n x n nested list, all finite."""
 
     def check(path, v):
+        v = plain(v, path)
         if allow_scalar and not isinstance(v, (list, tuple)):
             return number()(path, v)
         if isinstance(v, (list, tuple)) and v and all(isinstance(x, (list, tuple)) for x in v):
@@ -168,6 +226,7 @@ def nested_lists(n: int) -> Callable:
     """One list of numbers per joint (n lists)."""
 
     def check(path, v):
+        v = plain(v, path)
         if not isinstance(v, (list, tuple)) or len(v) != n:
             raise ScenarioError(f"{path}: must be a list of {n} lists (one per joint)")
         return [vector(None, min_len=0)(f"{path}[{i}]", row) for i, row in enumerate(v)]
@@ -177,6 +236,7 @@ def nested_lists(n: int) -> Callable:
 
 def table(path, v):
     """Check: a TOML table."""
+    v = plain(v, path)
     if not isinstance(v, Mapping):
         raise ScenarioError(f"{path}: must be a table, got {_fmt(v)}")
     return dict(v)
@@ -223,6 +283,7 @@ class Scenario:
 
 def string_list(path, v):
     """A list of non-empty strings."""
+    v = plain(v, path)
     if isinstance(v, str) or not isinstance(v, (list, tuple)):
         raise ScenarioError(f"{path}: must be a list of strings, got {_fmt(v)}")
     return [string(f"{path}[{i}]", x) for i, x in enumerate(v)]
@@ -329,6 +390,8 @@ def _validate_faults(sec: Section, n: int) -> None:
         s.take("amplitude", vector(n))
         if kind == "sine":
             s.take("frequency", number(positive=True))
+        else:
+            s.only(("frequency",), "with kind = 'sine'")
         return s.finish()
 
     def scaling_change(path, v):
@@ -338,6 +401,8 @@ def _validate_faults(sec: Section, n: int) -> None:
         s.take("to", vector(n, positive=True))
         if kind == "ramp":
             s.take("duration", number(positive=True))
+        else:
+            s.only(("duration",), "with kind = 'ramp'")
         return s.finish()
 
     sec.take("noise", noise, default=None)
@@ -412,16 +477,20 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None) -> 
     sec.take("input_scaling_estimate", vector(n, positive=True), default=[1.0] * n)
     sec.take("filter", lambda path, v: _validate_filter(path, v, n), default={"lambda": 5.0})
     if law == "computed-torque":
+        sec.only(("K", "Ki", "initial_parameters", "initial_parameter_scale", "anti_windup"),
+                 "with law = 'adaptive' or 'non-adaptive'")
+        sec.only(("gamma", "robust"), "with law = 'adaptive'")
         sec.take("Kp", matrix_or_vector(n))
         sec.take("Kv", matrix_or_vector(n))
         sec.take("model_parameters", vector(p), default=None)
     else:
+        sec.only(("Kp", "Kv", "model_parameters"), "with law = 'computed-torque'")
         sec.take("K", matrix_or_vector(n))
         sec.take("Ki", matrix_or_vector(n), default=0.0)
         if law == "adaptive":
             sec.take("gamma", matrix_or_vector(p), default=1.0)
-        else:
-            sec.take("gamma", matrix_or_vector(p), default=None)
+        else:  # the estimate is frozen: Gamma would change nothing
+            sec.only(("gamma",), "with law = 'adaptive' (law = 'non-adaptive' keeps P_hat(0))")
         P_hat0 = sec.raw("initial_parameters", None)
         scale = sec.raw("initial_parameter_scale", None)
         if P_hat0 is not None and scale is not None:
@@ -491,6 +560,10 @@ def _validate_robust(path: str, v, law: str, n: int, p: int) -> dict:
         raise ScenarioError(f"{path}: only for law = 'adaptive', got law = {law!r}")
     sec = Section(v, path)
     kind = sec.take("kind", choice(*ROBUST_KINDS))
+    for key, owner in (("sigma", "sigma"), ("nu", "e-mod"), ("width", "deadzone"),
+                       ("lower", "projection"), ("upper", "projection")):
+        if owner != kind:
+            sec.only((key,), f"with kind = {owner!r}")
     if kind in ("sigma", "e-mod"):
         sec.take(ROBUST_KINDS[kind], number(positive=True))
     elif kind == "deadzone":
@@ -545,10 +618,12 @@ def _validate_trajectory(raw, model) -> dict:
     sec = Section(raw, "trajectory")
     kind = sec.take("kind", choice("cubic", "sines"), default="cubic")
     if kind == "cubic":
+        sec.only(("offset", "amplitude", "frequency"), "with kind = 'sines'")
         sec.take("q0", vector(n), default=[0.0] * n)
         sec.take("qf", vector(n))
         sec.take("tf", number(positive=True))
     else:
+        sec.only(("q0", "qf", "tf"), "with kind = 'cubic'")
         sec.take("offset", vector(n), default=[0.0] * n)
         amp = sec.take("amplitude", nested_lists(n))
         freq = sec.take("frequency", nested_lists(n))
@@ -578,31 +653,86 @@ METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 #: limits that keep a mistyped number from running for days
 MAX_SAMPLES = 1e8
 MAX_SUBSTEPS = 1000
+MAX_OUTPUT_SAMPLES = 5e7
+MAX_DURATION = 1e6
 DEFAULT_MAX_EVALUATIONS = 5_000_000
+DEFAULT_MAX_WALL_S = 3600.0
+#: the smallest rtol solve_ivp uses (it raises a smaller one to this silently)
+MIN_RTOL = 100 * np.finfo(float).eps
+#: share of the available memory a run's output may take
+MEMORY_FRACTION = 0.5
+
+CONTINUOUS_KEYS = ("method", "rtol", "atol", "max_evaluations")
+SAMPLED_KEYS = ("rate_hz", "substeps", "engine")
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (``MemAvailable`` of /proc/meminfo, else
+    the free pages), or None where neither is known."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def output_bytes(n_out: int, n: int, p: int) -> int:
+    """Estimated peak bytes of a run's output: ``n_out`` samples of the Result's signals
+    (t, q, qd, q_d, qd_d, qdd_d, e, r, tau, z, V, P_hat: 9 n + p + 2 columns) plus the state
+    history twice (the solver's and the engine's copy, about 4 n + p columns each), 8 bytes a
+    number."""
+    return int(n_out) * (17 * n + 3 * p + 2) * 8
+
+
+def _check_output_memory(n_out: float, model) -> None:
+    need = output_bytes(int(n_out), model.dof, model.n_parameters)
+    avail = available_memory()
+    if avail is not None and need > MEMORY_FRACTION * avail:
+        raise ScenarioError(
+            f"simulation.output_dt: {n_out:.3g} output samples need about {need / 2**30:.3g} GiB, "
+            f"over {MEMORY_FRACTION:.0%} of the {avail / 2**30:.3g} GiB available; raise "
+            f"simulation.output_dt or shorten simulation.duration"
+        )
 
 
 def _validate_simulation(raw, model) -> dict:
     sec = Section(raw, "simulation")
     duration = sec.take("duration", number(positive=True), default=5.0)
+    if duration > MAX_DURATION:
+        raise ScenarioError(
+            f"simulation.duration: must be at most {MAX_DURATION:.0e} s (about "
+            f"{MAX_DURATION / 86400:.3g} days), got {duration:g}"
+        )
     dt = sec.take("output_dt", number(positive=True), default=1e-3)
     if dt > duration:
         raise ScenarioError(f"simulation.output_dt: must not exceed duration ({duration}), got {dt}")
-    if duration / dt > 5e7:
-        raise ScenarioError("simulation.output_dt: too many output samples (over 5e7)")
+    if duration / dt > MAX_OUTPUT_SAMPLES:
+        raise ScenarioError(
+            f"simulation.output_dt: too many output samples (over {MAX_OUTPUT_SAMPLES:.0e})"
+        )
     mode = sec.take("mode", choice("continuous", "sampled"), default="continuous")
+    sec.take("max_wall_s", number(positive=True), default=DEFAULT_MAX_WALL_S)
+    n_out = math.floor(duration / dt + 1e-9) + 2
     if mode == "sampled":
+        sec.only(CONTINUOUS_KEYS, "with mode = 'continuous'")
         rate = sec.take("rate_hz", number(positive=True), default=1000.0)
         substeps = sec.take("substeps", number(positive=True, integer=True), default=4)
         # "auto": the compiled loop (adaptarm.compiled) wherever it applies, else SciPy/NumPy
         sec.take("engine", choice("auto", "compiled", "scipy"), default="auto")
-        if abs(round(duration * rate) - duration * rate) > 1e-6:
-            raise ScenarioError(
-                f"simulation.rate_hz: duration {duration} s must be a whole number of samples"
-            )
         if duration * rate > MAX_SAMPLES:
             raise ScenarioError(
                 f"simulation.rate_hz: {duration * rate:.3g} samples is over the limit of "
                 f"{MAX_SAMPLES:.0e}; shorten the run or lower the rate"
+            )
+        if abs(round(duration * rate) - duration * rate) > 1e-6:
+            raise ScenarioError(
+                f"simulation.rate_hz: duration {duration} s must be a whole number of samples"
             )
         if substeps > MAX_SUBSTEPS:
             raise ScenarioError(f"simulation.substeps: must be at most {MAX_SUBSTEPS}, got {substeps}")
@@ -618,13 +748,24 @@ def _validate_simulation(raw, model) -> dict:
                 f"simulation.output_dt: duration {duration} s must be a whole number of output "
                 f"steps in sampled mode, got output_dt = {dt}"
             )
-    sec.take("method", choice(*METHODS), default="DOP853")
-    rtol = sec.take("rtol", number(positive=True), default=1e-8)
-    if rtol >= 1.0:
-        raise ScenarioError(f"simulation.rtol: must be below 1, got {rtol}")
-    sec.take("atol", number(positive=True), default=1e-10)
-    sec.take("max_evaluations", number(positive=True, integer=True), default=DEFAULT_MAX_EVALUATIONS)
-    return sec.finish()
+        n_out = round(n_out) + 1
+    else:
+        sec.only(SAMPLED_KEYS, "with mode = 'sampled'")
+        sec.take("method", choice(*METHODS), default="DOP853")
+        rtol = sec.take("rtol", number(positive=True), default=1e-8)
+        if rtol >= 1.0:
+            raise ScenarioError(f"simulation.rtol: must be below 1, got {rtol}")
+        if rtol < MIN_RTOL:
+            raise ScenarioError(
+                f"simulation.rtol: must be at least {MIN_RTOL:.3g} (100 x machine epsilon, the "
+                f"smallest solve_ivp uses), got {rtol:g}"
+            )
+        sec.take("atol", number(positive=True), default=1e-10)
+        sec.take("max_evaluations", number(positive=True, integer=True),
+                 default=DEFAULT_MAX_EVALUATIONS)
+    out = sec.finish()
+    _check_output_memory(n_out, model)
+    return out
 
 
 def _validate_drift_monitor(raw, model) -> dict:
@@ -661,6 +802,7 @@ def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
     """Validate a scenario mapping; raise :class:`ScenarioError` with a one-line message."""
     if not isinstance(data, Mapping):
         raise ScenarioError(f"scenario must be a table of sections, got {_fmt(data)}")
+    data = plain(data)
     for key in data:
         if key not in SECTIONS:
             hint = difflib.get_close_matches(str(key), SECTIONS, n=1)

@@ -17,7 +17,10 @@ A sweep file::
 Distributions: ``uniform``, ``loguniform``, ``normal = [mean, std]``, ``scale_uniform``,
 ``scale_loguniform`` (times the base value), ``grid`` (run i takes entry i mod len) and
 ``choice`` (one entry drawn). A drawn value has the shape of the base value (a scalar for a
-scalar, one draw per element of a list).
+scalar, one draw per element of a list). Setting ``"simulation.mode"`` in ``[set]`` drops the
+base's keys that apply only to the other mode (``rtol`` ... or ``rate_hz`` ...). A run whose
+draw makes an invalid scenario is recorded as failed (its ``status`` says why); if run 0 does,
+the sweep is refused with its drawn inputs. Limits: ``runs`` at most 1e7, at most 1e5 chunks.
 
 Reproducibility: run i draws its inputs from ``numpy.random.default_rng(SeedSequence(seed,
 spawn_key=(i,)))``, keys in file order, so the table depends on (file, seed) only, never on the
@@ -30,22 +33,31 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import itertools
 import json
 import math
 import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterable, Iterator, Mapping
 
 import numpy as np
 
 from .errors import AdaptarmError, ScenarioError
 from .scenario import SECTIONS as _SECTIONS
-from .scenario import Section, load_scenario, number, read_toml, string
+from .scenario import CONTINUOUS_KEYS, SAMPLED_KEYS, Section, load_scenario, number, plain, read_toml, string
 
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "scale_uniform", "scale_loguniform", "grid",
                  "choice")
+#: limits checked before anything is drawn or allocated (a run is a table row; a chunk is a file
+#: and one worker task; the worst runs are simulated again for the figures)
+MAX_RUNS = 10_000_000
+MAX_CHUNKS = 100_000
+MAX_CHUNK_SIZE = 100_000
+MAX_WORST = 50
+#: chunks handed to the backend at a time: the draws of only these are held in memory
+PLAN_WINDOW = 64
 STATE_FILE = "sweep.json"
 CHUNK_DIR = "chunks"
 TABLE = "runs.parquet"
@@ -97,9 +109,10 @@ class SweepSpec:
                     vary=[[v.key, v.dist, v.args, list(v.shape)] for v in self.vary])
         return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
-    def chunks(self) -> list[tuple[int, int]]:
-        """Fixed (start, stop) run ranges of ``chunk_size`` runs (independent of workers)."""
-        return [(a, min(a + self.chunk_size, self.runs)) for a in range(0, self.runs, self.chunk_size)]
+    def chunks(self) -> Iterator[tuple[int, int]]:
+        """Fixed (start, stop) run ranges of ``chunk_size`` runs (independent of workers),
+        generated one at a time."""
+        return ((a, min(a + self.chunk_size, self.runs)) for a in range(0, self.runs, self.chunk_size))
 
 
 def _get(d: Mapping, path: list[str]):
@@ -170,7 +183,9 @@ def load_sweep(path_or_dict, *, source: str | None = None) -> SweepSpec:
         source = os.fspath(path_or_dict)
         raw = read_toml(path_or_dict)
     else:
-        raw = dict(path_or_dict)
+        if not isinstance(path_or_dict, Mapping):
+            raise ScenarioError(f"sweep must be a path or a table, got {type(path_or_dict).__name__}")
+        raw = plain(path_or_dict, "sweep")
     sec = Section(raw, "sweep")
     if sec.has("base") and sec.has("scenario"):
         raise ScenarioError("sweep: give either base or [scenario], not both")
@@ -194,14 +209,31 @@ def load_sweep(path_or_dict, *, source: str | None = None) -> SweepSpec:
             raise ScenarioError(f'sweep.set."{key}": must be a dotted scenario key such as '
                                 f'"simulation.mode"')
         _set(base_raw, parts, val)
+    mode = fixed.get("simulation.mode")
+    if isinstance(base_raw.get("simulation"), dict) and mode in ("continuous", "sampled"):
+        # a new mode drops the base's keys of the other mode (rtol means nothing when sampled)
+        for k in SAMPLED_KEYS if mode == "continuous" else CONTINUOUS_KEYS:
+            if f"simulation.{k}" not in fixed:
+                base_raw["simulation"].pop(k, None)
     try:
         base = load_scenario(base_raw).to_dict()
     except ScenarioError as exc:
         raise ScenarioError(f"sweep base scenario: {exc}") from None
     runs = sec.take("runs", number(positive=True, integer=True))
+    if runs > MAX_RUNS:
+        raise ScenarioError(f"sweep.runs: must be at most {MAX_RUNS:.0e}, got {runs:.3g}")
     seed = sec.take("seed", number(nonneg=True, integer=True), default=0)
     chunk = sec.take("chunk_size", number(positive=True, integer=True), default=100)
+    if chunk > MAX_CHUNK_SIZE:
+        raise ScenarioError(f"sweep.chunk_size: must be at most {MAX_CHUNK_SIZE}, got {chunk:.3g}")
+    if -(-runs // chunk) > MAX_CHUNKS:
+        raise ScenarioError(
+            f"sweep.chunk_size: {runs} runs in chunks of {chunk} make {-(-runs // chunk)} chunk "
+            f"files, over the limit of {MAX_CHUNKS}; raise chunk_size"
+        )
     worst = sec.take("worst", number(nonneg=True, integer=True), default=3)
+    if worst > MAX_WORST:
+        raise ScenarioError(f"sweep.worst: must be at most {MAX_WORST}, got {worst}")
     seed_key = sec.take("seed_key", string, default=None)
     vary_raw = sec.take("vary", lambda p, v: v, default={})
     if not isinstance(vary_raw, Mapping):
@@ -214,8 +246,26 @@ def load_sweep(path_or_dict, *, source: str | None = None) -> SweepSpec:
                      seed_key=seed_key, worst=worst, source=source,
                      extra={"base_file": base_src})
     # every varied key must give a valid scenario: check the first run now, not 10,000 later
-    load_scenario(run_scenario(spec, *draw_inputs(spec, 0)))
+    run_seed, inputs = draw_inputs(spec, 0)
+    try:
+        load_scenario(run_scenario(spec, run_seed, inputs))
+    except ScenarioError as exc:
+        raise ScenarioError(
+            f"sweep: run 0 ({describe_inputs(inputs)}) is not a valid scenario: {exc}; check "
+            f"the ranges in [vary]"
+        ) from None
     return spec
+
+
+def describe_inputs(inputs: Mapping[str, Any]) -> str:
+    """``key = value, ...`` of a run's drawn inputs, numbers to 4 significant digits."""
+
+    def fmt(v):
+        if isinstance(v, list):
+            return "[" + ", ".join(fmt(x) for x in v) + "]"
+        return f"{v:.4g}" if isinstance(v, float) else repr(v)
+
+    return ", ".join(f"{k} = {fmt(v)}" for k, v in inputs.items()) or "no varied inputs"
 
 
 # ------------------------------------------------------------------------------ the draws
@@ -314,6 +364,13 @@ def _write_parquet_atomic(table, path: Path) -> None:
     os.replace(tmp, path)
 
 
+def _windows(items: Iterable, size: int) -> Iterator[list]:
+    """``items`` in lists of at most ``size``, taken lazily."""
+    it = iter(items)
+    while batch := list(itertools.islice(it, size)):
+        yield batch
+
+
 @dataclass
 class SweepOutcome:
     """What :func:`run_sweep` did."""
@@ -374,11 +431,12 @@ def run_sweep(spec: SweepSpec, out, *, backend=None, resume: bool = False,
     model = load_scenario(spec.base).model()
     n, p = model.dof, model.n_parameters
     schema = _schema(spec, n, p)
-    todo = [(a, b) for a, b in spec.chunks() if (a, b) not in done]
+    todo = ((a, b) for a, b in spec.chunks() if (a, b) not in done)
     reused = sum(b - a for a, b in done)
 
-    def payloads():
-        for a, b in todo:
+    def payloads(window):
+        # drawn when handed to the backend, PLAN_WINDOW chunks at a time (never all runs)
+        for a, b in window:
             draws = [draw_inputs(spec, i) for i in range(a, b)]
             yield dict(base=spec.base, seed_key=spec.seed_key, start=a, stop=b,
                        seeds=[d[0] for d in draws], inputs=[d[1] for d in draws],
@@ -391,11 +449,12 @@ def run_sweep(spec: SweepSpec, out, *, backend=None, resume: bool = False,
     ran = 0
     try:
         with backend:
-            for res in backend.map_unordered(run_chunk, list(payloads())):
-                table = pa.Table.from_pydict(res["columns"], schema=schema)
-                _write_parquet_atomic(table, _chunk_path(out, res["start"], res["stop"]))
-                ran += res["stop"] - res["start"]
-                bar.update(res["stop"] - res["start"])
+            for window in _windows(todo, PLAN_WINDOW):
+                for res in backend.map_unordered(run_chunk, payloads(window)):
+                    table = pa.Table.from_pydict(res["columns"], schema=schema)
+                    _write_parquet_atomic(table, _chunk_path(out, res["start"], res["stop"]))
+                    ran += res["stop"] - res["start"]
+                    bar.update(res["stop"] - res["start"])
     finally:
         bar.close()
     tables = [pq.read_table(_chunk_path(out, a, b), schema=schema) for a, b in spec.chunks()]

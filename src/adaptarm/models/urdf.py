@@ -101,7 +101,38 @@ def _load_pinocchio_model(path: str):
             f"URDF file {path} is not a valid URDF model"
             + (f" ({detail})" if detail else f" ({msg})")
         )
+    _check_inertial_numbers(path)
     return model
+
+
+def _check_inertial_numbers(path: str) -> None:
+    """Every number of every ``<inertial>`` must be finite as written: the URDF parser reads
+    "nan" or "inf" as 0 or keeps it, so the model's own check would report a wrong value."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError):  # the URDF parser accepted it: nothing more to say here
+        return
+    for link in root.iter("link"):
+        for inertial in link.findall("inertial"):
+            for tag, attrs in (("mass", ("value",)), ("origin", ("xyz", "rpy")),
+                               ("inertia", ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"))):
+                for el in inertial.findall(tag):
+                    for attr in attrs:
+                        text = el.get(attr)
+                        if text is None:
+                            continue
+                        try:
+                            ok = all(np.isfinite(float(x)) for x in text.split())
+                        except ValueError:
+                            ok = False
+                        if not ok:
+                            what = tag if tag == "mass" else f"{tag} {attr}"
+                            raise ModelError(
+                                f"URDF {path}: link {link.get('name')!r} has {what} "
+                                f"{text.strip()!r}; it must be a finite number"
+                            )
 
 
 def _lock_joints(model, locked_joints, path: str):

@@ -3,6 +3,8 @@ integrated by :func:`scipy.integrate.solve_ivp`, piecewise between breakpoints."
 
 from __future__ import annotations
 
+import math
+import time
 import warnings
 
 import numpy as np
@@ -33,21 +35,87 @@ def segments(duration: float, *breakpoint_sets) -> list[tuple[float, float]]:
     return list(zip(edges[:-1], edges[1:]))
 
 
-class _Budget:
-    """Counts right-hand-side evaluations across segments and stops a runaway integration."""
+#: a stall: this many right-hand-side evaluations that move time by less than
+#: STALL_TOLERANCE * max(1, |t|) (about 400 DOP853 steps of under 1e-14 s each)
+STALL_WINDOW = 5000
+STALL_TOLERANCE = 1e-12
+#: wall time after which the pace so far is projected to the end of the run
+PROJECT_AFTER_S = 5.0
 
-    def __init__(self, limit: float):
+
+class WallClock:
+    """The wall-time budget of a run (``simulation.max_wall_s``), shared by the engines.
+
+    :meth:`check` raises when the budget is spent, or (after :data:`PROJECT_AFTER_S`) when the
+    pace so far projects the run to more than twice the budget.
+    """
+
+    def __init__(self, max_wall_s: float = math.inf, duration: float | None = None):
+        self.max_wall_s = float(max_wall_s)
+        self.duration = duration
+        self.start = time.monotonic()
+
+    def check(self, t: float) -> None:
+        """Raise :class:`SimulationError` if the run at simulated time ``t`` is over budget."""
+        elapsed = time.monotonic() - self.start
+        if elapsed > self.max_wall_s:
+            raise SimulationError(
+                f"over simulation.max_wall_s = {self.max_wall_s:g} s of wall time at t = {t:.6g} s: "
+                "the closed loop is too stiff or too long to finish (gains, filter or rates too "
+                "large, or the duration too long); raise simulation.max_wall_s to wait longer"
+            )
+        if elapsed > PROJECT_AFTER_S and self.duration:
+            projected = elapsed * self.duration / t if t > 0 else math.inf
+            if projected > 2.0 * self.max_wall_s:
+                raise SimulationError(
+                    f"at the pace so far (t = {t:.6g} s of {self.duration:g} s in {elapsed:.3g} s "
+                    f"of wall time) the run would take about {projected:.3g} s, over "
+                    f"simulation.max_wall_s = {self.max_wall_s:g} s: gains, filter or rates too "
+                    "large, or the duration too long"
+                )
+
+
+class _Budget:
+    """Counts right-hand-side evaluations across segments and stops a runaway integration:
+    past ``limit`` evaluations, a stalled solver (time no longer advancing), or past the
+    wall-time budget."""
+
+    def __init__(self, limit: float, clock: WallClock | None = None):
         self.limit = limit
         self.count = 0
+        self.clock = clock
+        self.t_max = -math.inf
+        self.t_low = math.inf  # the lowest time of this window's evaluations
+        self.t_mark = None
 
     def spend(self, t: float) -> None:
         self.count += 1
+        if t > self.t_max:
+            self.t_max = t
+        if t < self.t_low:
+            self.t_low = t
         if self.count > self.limit:
             raise SimulationError(
                 f"over {self.limit:.3g} right-hand-side evaluations by t = {t:.6g} s: the closed "
                 "loop is too stiff or diverging (lower the gains, loosen rtol, or raise "
                 "simulation.max_evaluations)"
             )
+        if self.count % 500 == 0 and self.clock is not None:
+            self.clock.check(self.t_max)
+        if self.count % STALL_WINDOW == 0:
+            # the lowest evaluation time of a window is about the step accepted at its start
+            # (trial stages lie ahead of it): compare one window's with the previous one's
+            if self.t_mark is not None:
+                moved = self.t_low - self.t_mark
+                if moved < STALL_TOLERANCE * max(1.0, abs(self.t_low)):
+                    raise SimulationError(
+                        f"the solver stalled at t = {self.t_low:.3g} s ({STALL_WINDOW} "
+                        f"right-hand-side evaluations moved time by {moved:.2g} s): the closed "
+                        "loop is too stiff to integrate; the gains (controller.K, Ki, gamma), "
+                        "the filter (lambda) or the trajectory's rates are likely too large"
+                    )
+            self.t_mark = self.t_low
+            self.t_low = math.inf
 
 
 def closed_loop_rhs(plant: Plant, controller: Controller, trajectory: Trajectory, budget=None):
@@ -90,6 +158,7 @@ def simulate_continuous(
     true_model: RobotModel | None = None,
     scenario: dict | None = None,
     max_evaluations: float = 5e6,
+    max_wall_s: float = math.inf,
     **solver_options,
 ) -> Result:
     """Simulate the continuous-time closed loop and return a :class:`Result`.
@@ -112,12 +181,14 @@ def simulate_continuous(
         Stored in the result.
     max_evaluations : float
         Budget of right-hand-side evaluations over the whole run.
+    max_wall_s : float
+        Budget of wall time, s (``simulation.max_wall_s``).
 
     Raises
     ------
     SimulationError
-        If the integrator fails on any segment, the state diverges, or the budget is spent
-        (the message says why and when).
+        If the integrator fails on any segment, the state diverges, the solver stalls (time no
+        longer advancing), or a budget is spent (the message says why and when).
     """
     from .. import __version__
 
@@ -132,7 +203,7 @@ def simulate_continuous(
     y0 = np.concatenate((q0, qd0, controller.initial_state()))
     t_out = output_grid(duration, output_dt)
 
-    budget = _Budget(max_evaluations)
+    budget = _Budget(max_evaluations, WallClock(max_wall_s, duration))
     ts, ys = [], []
     stats = {"method": method, "rtol": rtol, "atol": atol, "nfev": 0, "njev": 0, "nlu": 0}
     y = y0
@@ -149,14 +220,25 @@ def simulate_continuous(
         with np.errstate(all="ignore"), warnings.catch_warnings():
             # overflow in rejected trial steps is expected; failure is reported below
             warnings.simplefilter("ignore", RuntimeWarning)
-            sol = scipy.integrate.solve_ivp(
-                rhs, (a, b), y, method=method, rtol=rtol, atol=atol, t_eval=t_eval,
-                **solver_options,
-            )
+            try:
+                sol = scipy.integrate.solve_ivp(
+                    rhs, (a, b), y, method=method, rtol=rtol, atol=atol, t_eval=t_eval,
+                    **solver_options,
+                )
+            except (FloatingPointError, OverflowError, ZeroDivisionError,
+                    np.linalg.LinAlgError) as exc:
+                # a diverging state reaching the model's math (a singular D, an overflow)
+                raise SimulationError(
+                    f"the closed loop diverged near t = {budget.t_max:.6g} s "
+                    f"({type(exc).__name__}: {' '.join(str(exc).split())})"
+                ) from None
         if not sol.success:
-            where = f" near t = {sol.t[-1]:.6g} s" if sol.t.size else ""
+            # sol.t is a list, not an array, when the solver fails before its first output
+            reached = np.asarray(sol.t, dtype=float).reshape(-1)
+            t_fail = reached[-1] if reached.size else budget.t_max
+            where = f" near t = {t_fail:.6g} s" if math.isfinite(t_fail) else ""
             raise SimulationError(
-                f"integration failed on [{a:g}, {b:g}] s{where}: {sol.message} (the closed loop "
+                f"integration failed on [{a:g}, {b:g}] s{where}: {' '.join(str(sol.message).split())} (the closed loop "
                 "diverged or is too stiff for these gains and tolerances)"
             )
         if not np.all(np.isfinite(sol.y)):

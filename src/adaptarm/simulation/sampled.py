@@ -27,7 +27,7 @@ from ..errors import SimulationError
 from ..models.base import RobotModel
 from ..plants.base import Plant
 from ..trajectories import Trajectory
-from .continuous import assemble_result
+from .continuous import WallClock, assemble_result
 from .result import Result
 
 
@@ -79,6 +79,7 @@ def simulate_sampled(
     true_model: RobotModel | None = None,
     scenario: dict | None = None,
     sensor=None,
+    max_wall_s: float = float("inf"),
 ) -> Result:
     """Simulate the sampled-data closed loop (zero-order hold at ``rate_hz``).
 
@@ -92,11 +93,14 @@ def simulate_sampled(
         Measurement model (:class:`adaptarm.plants.faults.Sensor`); default the true state.
         It is reset at the start, so a run is repeatable. The measurements the controller saw
         are in ``result.extra["q_measured"]`` and ``["qd_measured"]``.
+    max_wall_s : float
+        Budget of wall time, s (``simulation.max_wall_s``), checked every 1000 samples.
 
     Raises
     ------
     SimulationError
-        If the plant integration fails or the state becomes non-finite.
+        If the plant integration fails, the state becomes non-finite or the wall-time budget
+        is spent.
     """
     from .. import __version__
 
@@ -121,6 +125,7 @@ def simulate_sampled(
     saturate = plant.saturate
     post_update = controller.post_update
     t_k = 0.0
+    clock = WallClock(max_wall_s, duration)
     try:
         with np.errstate(all="ignore"):
             for k in range(n_samples + 1):
@@ -141,6 +146,8 @@ def simulate_sampled(
                     j += 1
                 if k == n_samples:
                     break
+                if k % 1000 == 999:
+                    clock.check(t_k)
                 x = x + h * dx
                 post_update(x)
 
