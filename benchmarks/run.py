@@ -39,6 +39,8 @@ def paper(substeps: int = 1, duration: float = 5.0) -> dict:
     scn = read_toml(PAPER_TOML)
     scn["simulation"].update(mode="sampled", rate_hz=1000.0, substeps=substeps, duration=duration,
                              engine="compiled")
+    for key in ("method", "rtol", "atol", "max_evaluations"):  # continuous-only keys
+        scn["simulation"].pop(key, None)
     return scn
 
 
@@ -231,6 +233,8 @@ def bench_panda(repeats: int):
     raw = read_toml(ROOT / "examples" / "panda.toml")
     raw.setdefault("simulation", {}).update(mode="sampled", duration=10.0, rate_hz=1000.0,
                                             substeps=1, output_dt=1e-3)
+    for key in ("method", "rtol", "atol", "max_evaluations"):  # continuous-only keys
+        raw["simulation"].pop(key, None)
     s = load_scenario(raw)
     t = median_time(lambda: adaptarm.simulate(s), repeats)
     res = adaptarm.simulate(s)

@@ -25,6 +25,8 @@ PAPER = {
 def _sampled(scn, rate, substeps=1, **plant):
     s = copy.deepcopy(scn)
     s["simulation"].update(mode="sampled", rate_hz=rate, substeps=substeps)
+    for key in ("rtol", "atol"):  # the continuous solver's tolerances do not apply
+        s["simulation"].pop(key, None)
     s["plant"].update(plant)
     return s
 
