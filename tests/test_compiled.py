@@ -187,9 +187,15 @@ def test_engine_selection():
     o = build(load_scenario(PAPER))
     scn = load_scenario(PAPER).to_dict()
     assert unsupported_reason(o.plant, o.controller, scn) is None
-    # a section the compiled loop does not know sends runs to the SciPy path unless it is off
-    assert "faults" in unsupported_reason(o.plant, o.controller, dict(scn, faults={"noise": 0.01}))
-    assert unsupported_reason(o.plant, o.controller, dict(scn, faults={"noise": 0.0})) is None
+    # a scenario option the compiled loop does not have sends runs to the Python loop unless
+    # it is off: a sensor delay (plant.delay_samples) of one sample, and of none
+    from adaptarm.scenario import build_sensor
+
+    for delay, reason in ((1, "sensor faults"), (0, None)):
+        s = load_scenario(dict(PAPER, plant=dict(PAPER["plant"], delay_samples=delay)))
+        o = build(s)
+        got = unsupported_reason(o.plant, o.controller, s.to_dict(), build_sensor(s))
+        assert got is None if reason is None else reason in got, (delay, got)
 
     class Variant(AdaptiveController):  # a subclass the kernels do not know
         pass
@@ -251,10 +257,50 @@ def test_second_process_loads_compiled_code_from_disk_cache():
     assert out == ["0", "1"], out
 
 
-def test_loop_module_name_follows_the_sources():
-    """An edited kernel gets a new loop module (so never a stale disk cache)."""
+def test_loop_module_name_follows_the_sources(tmp_path):
+    """An edited kernel gets a new loop module (so never a stale disk cache): the package is
+    copied, a kernel edited in the copy, and the copy names its loop module in a subprocess."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
     from adaptarm.compiled.engine import _source_digest, loop_module
 
-    mod = loop_module("adaptarm.compiled.kernels_two_link")
-    assert mod.__name__.endswith(_source_digest("adaptarm.compiled.kernels_two_link"))
+    kernels = "adaptarm.compiled.kernels_two_link"
+    mod = loop_module(kernels)
+    assert mod.__name__.endswith(_source_digest(kernels))
     assert mod.simulate_run._cache.__class__.__name__ != "NullCache"
+
+    pkg = tmp_path / "src" / "adaptarm"
+    shutil.copytree(Path(adaptarm.__file__).parent, pkg,
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    env = dict(os.environ, PYTHONPATH=str(tmp_path / "src"),
+               ADAPTARM_CACHE_DIR=str(tmp_path / "cache"))
+    code = ("import adaptarm; from adaptarm.compiled.engine import loop_module; "
+            f"print(adaptarm.__file__); print(loop_module({kernels!r}).__name__)")
+
+    def name_in_copy():
+        out = subprocess.run([sys.executable, "-c", code], env=env, cwd=tmp_path,
+                             capture_output=True, text=True, check=True).stdout.split()
+        assert out[0] == str(pkg / "__init__.py")  # the copy, not the installed package
+        return out[1]
+
+    # an edit of a kernel's code: the paper's arm's gravity kernel gets one more statement
+    src = pkg / "compiled" / "kernels_two_link.py"
+    text = src.read_text()
+    line = "    _gravity(q, P, out)\n"
+    assert text.count(line) == 1
+    src.write_text(text.replace(line, line + "    out *= 1.0\n"))
+    after_kernel = name_in_copy()
+    assert after_kernel != mod.__name__
+    # an edit of the model module the loop inlines gives yet another module
+    model_src = pkg / "models" / "two_link.py"
+    model_src.write_text(model_src.read_text() + "\n# edited\n")
+    after_model = name_in_copy()
+    assert len({mod.__name__, after_kernel, after_model}) == 3
+    # and the untouched sources give back the module the package uses
+    src.write_text(text)
+    shutil.copy(Path(adaptarm.__file__).parent / "models" / "two_link.py", model_src)
+    assert name_in_copy() == mod.__name__
