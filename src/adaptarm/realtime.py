@@ -88,11 +88,15 @@ class Controller:
         The controller's model (gives the regressor Psi; its true parameters are not used).
     trajectory : Trajectory or callable
         ``trajectory(t)`` returns the Reference (q_d, q_d', q_d'') at time t.
-    A_hat, K, Ki, Gamma, P_hat0, filter, adapt, robust, anti_windup
+    A_hat, K, Ki, Gamma, P_hat0, filter, adapt, robust
         As for :class:`adaptarm.control.AdaptiveController` (Eqs. 17, 18, 23).
     torque_limit : array_like, shape (n,), optional
         The returned tau is clipped to +-torque_limit (and anti-windup acts on it).
+    anti_windup : {"none", "conditional"}
+        As for :class:`adaptarm.control.AdaptiveController`.
 
+    Notes
+    -----
     See :meth:`from_scenario` and :meth:`from_law` for the other ways to make one.
     """
 

@@ -102,7 +102,7 @@ class Cubic(Trajectory):
 
 
 class Sines(Trajectory):
-    """Sum of sines, persistently exciting for parameter convergence:
+    """Sum of sines, persistently exciting for parameter convergence.
 
     q_d,i(t) = offset_i + sum_k amplitude_ik sin(2 pi frequency_ik t).
 

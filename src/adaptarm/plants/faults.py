@@ -195,6 +195,8 @@ class Sensor:
         The controller sees the measurement taken ``delay_samples`` samples earlier (the first
         measurement until then).
 
+    Notes
+    -----
     Call :meth:`measure` exactly once per sample, in time order; :meth:`reset` starts over.
     The differentiated velocity of the first sample is 0 (no earlier position).
     """

@@ -173,7 +173,7 @@ def simulate_continuous(
         Spacing of the output grid, s.
     initial_q, initial_qd : array_like, optional
         Initial state; default the trajectory's start, at rest.
-    method, rtol, atol, **solver_options
+    method, rtol, atol
         Passed to :func:`scipy.integrate.solve_ivp` (``t_eval`` is the output grid).
     true_model : RobotModel, optional
         The plant's true model, for V of Eq. (A1) (default ``plant.model`` where it exists).
@@ -183,6 +183,8 @@ def simulate_continuous(
         Budget of right-hand-side evaluations over the whole run.
     max_wall_s : float
         Budget of wall time, s (``simulation.max_wall_s``).
+    **solver_options
+        Further options of :func:`scipy.integrate.solve_ivp`.
 
     Raises
     ------
