@@ -31,6 +31,14 @@ def _fmt(v) -> str:
     return " ".join(s.split())  # one line whatever the value's repr holds
 
 
+def keyname(k: str) -> str:
+    """A key as written in a message: as is, or quoted where it holds spaces, control
+    characters or dots (so a message stays one line and the key is unambiguous)."""
+    if k and k.isprintable() and not any(c.isspace() or c in '."' for c in k):
+        return k
+    return repr(k)
+
+
 #: deepest nesting a scenario value may have (a gain matrix is two deep)
 MAX_DEPTH = 16
 
@@ -57,7 +65,7 @@ def plain(v, path: str = "scenario", depth: int = 0):
                 k = str(k)
             if not isinstance(k, str):
                 raise ScenarioError(f"{path}: keys must be strings, got {_fmt(k)}")
-            out[k] = plain(x, f"{path}.{k}" if path != "scenario" else k, depth + 1)
+            out[k] = plain(x, f"{path}.{keyname(k)}" if path != "scenario" else keyname(k), depth + 1)
         return out
     if isinstance(v, (list, tuple)):
         return type(v)(plain(x, f"{path}[{i}]", depth + 1) for i, x in enumerate(v))
@@ -83,7 +91,7 @@ class Section:
 
     def key(self, name: str) -> str:
         """Dotted path of key ``name`` in this section."""
-        return f"{self.path}.{name}"
+        return f"{self.path}.{keyname(name)}"
 
     def error(self, name: str, msg: str) -> ScenarioError:
         """A ScenarioError about key ``name``."""
@@ -807,7 +815,7 @@ def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
         if key not in SECTIONS:
             hint = difflib.get_close_matches(str(key), SECTIONS, n=1)
             extra = f" (did you mean {hint[0]!r}?)" if hint else ""
-            raise ScenarioError(f"{key}: unknown section{extra}")
+            raise ScenarioError(f"{keyname(key)}: unknown section{extra}")
     base_dir = os.path.dirname(os.path.abspath(source)) if source else None
     robot, model = _validate_robot(data.get("robot"), base_dir)
     plant = _validate_plant(data.get("plant"), model)
