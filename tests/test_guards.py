@@ -309,10 +309,17 @@ def test_the_wall_time_budget_stops_a_run(mode):
 def test_the_wall_time_budget_projects_the_pace(monkeypatch):
     from adaptarm.simulation import continuous
 
+    # 1e6 s of the paper's arm take about 30 min here (600 simulated s a second): the pace
+    # after the first 500 evaluations projects that, and the run stops at once (it would
+    # otherwise spend its 5e6 evaluations, about 3 min, first)
     monkeypatch.setattr(continuous, "PROJECT_AFTER_S", 0.0)
-    d = _raw(simulation={"duration": 1000.0, "output_dt": 1.0, "max_wall_s": 60.0})
+    d = _raw(simulation={"duration": 1e6, "output_dt": 1000.0, "max_wall_s": 60.0})
     text = _one_line_error(SimulationError, adaptarm.simulate, d)
     assert text.startswith("at the pace so far (t = ") and "over simulation.max_wall_s = 60 s" in text
+    d["simulation"].update(max_wall_s=1e9, max_evaluations=100_000)
+    text = _one_line_error(SimulationError, adaptarm.simulate, d)
+    assert text.startswith("at the pace so far (t = ")
+    assert "over simulation.max_evaluations = 1e+05" in text
 
 
 @pytest.mark.parametrize("value", [0.0, -1.0, float("inf"), "1h", True])

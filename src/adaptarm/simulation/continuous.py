@@ -102,6 +102,7 @@ class _Budget:
             )
         if self.count % 500 == 0 and self.clock is not None:
             self.clock.check(self.t_max)
+            self._project()
         if self.count % STALL_WINDOW == 0:
             # the lowest evaluation time of a window is about the step accepted at its start
             # (trial stages lie ahead of it): compare one window's with the previous one's
@@ -116,6 +117,21 @@ class _Budget:
                     )
             self.t_mark = self.t_low
             self.t_low = math.inf
+
+    def _project(self) -> None:
+        """After PROJECT_AFTER_S of wall time: stop a run whose pace so far needs more than
+        twice the evaluation budget (rather than spending all of it first)."""
+        clock = self.clock
+        if not clock.duration or time.monotonic() - clock.start <= PROJECT_AFTER_S:
+            return
+        needed = self.count * clock.duration / self.t_max if self.t_max > 0 else math.inf
+        if needed > 2.0 * self.limit:
+            raise SimulationError(
+                f"at the pace so far (t = {self.t_max:.6g} s of {clock.duration:g} s in "
+                f"{self.count} right-hand-side evaluations) the run needs about {needed:.3g}, over "
+                f"simulation.max_evaluations = {self.limit:.3g}: gains, filter or rates too large, "
+                "or the duration too long"
+            )
 
 
 def closed_loop_rhs(plant: Plant, controller: Controller, trajectory: Trajectory, budget=None):
