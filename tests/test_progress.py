@@ -32,6 +32,8 @@ class Recorder:
 def _short(tmp_path, extra=""):
     toml = tmp_path / "short.toml"
     text = (EXAMPLES / "paper.toml").read_text().replace("duration = 5.0", "duration = 0.3" + extra)
+    if "sampled" in extra:  # the continuous solver's tolerance does not apply
+        text = text.replace("rtol = 1e-8", "")
     toml.write_text(text)
     return toml
 

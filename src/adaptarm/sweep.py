@@ -46,7 +46,8 @@ import numpy as np
 
 from .errors import AdaptarmError, ScenarioError
 from .scenario import SECTIONS as _SECTIONS
-from .scenario import CONTINUOUS_KEYS, SAMPLED_KEYS, Section, load_scenario, number, plain, read_toml, string
+from .scenario import (CONTINUOUS_KEYS, SAMPLED_KEYS, Section, load_scenario, number, plain,
+                       read_toml, string)
 
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "scale_uniform", "scale_loguniform", "grid",
                  "choice")
