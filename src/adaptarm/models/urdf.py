@@ -422,6 +422,30 @@ class UrdfRobot(StoredModel):
     # -------------------------------------------------------------------------- interface
 
     @property
+    def joint_limits(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Position limits (lower, upper) of the n joints from the URDF (rad or m), read-only
+        arrays; a joint whose limits are infinite or of zero width (the URDF gives none) has
+        -inf, inf, and so does every continuous joint (its angle is unbounded). None when no
+        joint has limits."""
+        # Pinocchio's limits are per configuration entry (nq): read each joint's at its idx_q
+        # (a continuous joint's two (cos, sin) entries carry no angle limit)
+        lo = np.full(self.dof, -np.inf)
+        hi = np.full(self.dof, np.inf)
+        for j in range(1, self.pin_model.njoints):
+            jm = self.pin_model.joints[j]
+            if not is_continuous(jm):
+                lo[jm.idx_v] = self.pin_model.lowerPositionLimit[jm.idx_q]
+                hi[jm.idx_v] = self.pin_model.upperPositionLimit[jm.idx_q]
+        # Pinocchio writes +-inf or +-max double where the URDF has no limit, 0, 0 where absent
+        unknown = ~((np.abs(lo) < 1e300) & (np.abs(hi) < 1e300) & (hi > lo))
+        if unknown.all():
+            return None
+        lo[unknown], hi[unknown] = -np.inf, np.inf
+        lo.setflags(write=False)
+        hi.setflags(write=False)
+        return lo, hi
+
+    @property
     def shared_parameters(self) -> tuple[tuple[int, ...], ...]:
         """Copies of one physical inertial parameter in several rows (for the drift monitor).
 
