@@ -41,6 +41,8 @@ def _sampled(name):
     """An example scenario run in sampled mode at 1 kHz (the compiled loop: quick)."""
     s = read_toml(ROOT / "examples" / name)
     s["simulation"].update(mode="sampled", rate_hz=1000.0)
+    for key in ("method", "rtol", "atol", "max_evaluations"):  # continuous-only keys
+        s["simulation"].pop(key, None)
     return s
 
 

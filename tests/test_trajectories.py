@@ -147,7 +147,7 @@ BAD_WAYPOINTS = [
     (_bad("dwell", -0.5), "trajectory.dwell: must not be negative, got -0.5"),
     (_bad("dwell", float("inf")), "trajectory.dwell: must be finite, got inf"),
     (_bad("q0", [0.0]), "trajectory.q0: must have 2 entries, got 1"),
-    (_bad("qf", [1.0, 2.0]), "trajectory.qf: unknown key"),
+    (_bad("qf", [1.0, 2.0]), "trajectory.qf: only with kind = 'cubic'"),
     (_bad("kind", "waypoint"), "trajectory.kind: must be one of 'cubic', 'waypoints', 'sines', "
                                "got 'waypoint' (did you mean 'waypoints'?)"),
 ]
