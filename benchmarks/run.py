@@ -114,7 +114,7 @@ def bench_paper(repeats: int, base_repeats: int):
                         base * 1e3, target))
     rows.append(row("paper 5 s @ 1 kHz, RK4 x1: compiled loop kernel only", kernel_time(repeats)
                     * 1e3, "ms", base * 1e3, "(no packing, no Result)"))
-    py = load_scenario(dict(paper(1), simulation=dict(paper(1)["simulation"], engine="scipy")))
+    py = load_scenario(dict(paper(1), simulation=dict(paper(1)["simulation"], engine="python")))
     tp = median_time(lambda: adaptarm.simulate(py), base_repeats)
     rows.append(row("paper 5 s @ 1 kHz, RK4 x1: adaptarm Python path", tp * 1e3, "ms",
                     base * 1e3))
@@ -125,7 +125,7 @@ def bench_paper(repeats: int, base_repeats: int):
     for sub in (1, 4):
         a = adaptarm.simulate(load_scenario(paper(sub)))
         b = adaptarm.simulate(load_scenario(dict(
-            paper(sub), simulation=dict(paper(sub)["simulation"], engine="scipy"))))
+            paper(sub), simulation=dict(paper(sub)["simulation"], engine="python"))))
         for key in ("q", "qd", "tau", "P_hat", "V"):
             agree[f"python x{sub} {key}"] = float(np.abs(getattr(a, key) - getattr(b, key)).max())
     return rows, base, agree
@@ -134,6 +134,7 @@ def bench_paper(repeats: int, base_repeats: int):
 def kernel_time(repeats: int) -> float:
     """The compiled loop alone (arrays packed once, output buffers reused)."""
     from adaptarm.compiled.engine import pack_run
+    from adaptarm.simulation.summary import row_size
 
     o = build(load_scenario(paper(1)))
     ra = pack_run(o.plant, o.controller, o.trajectory, duration=5.0, rate_hz=1000.0,
@@ -141,11 +142,11 @@ def kernel_time(repeats: int) -> float:
     n, N = 2, ra.n_out
     out = dict(T=np.empty(N), Y=np.empty((N, 2 * n + o.controller.n_states)),
                TAU=np.empty((N, n)), E=np.empty((N, n)), R=np.empty((N, n)), V=np.empty(N),
-               metrics=np.empty(4 * n + ra.loop.N_EXTRA_METRICS))
+               metrics=np.empty(row_size(n)))
 
     def run():
         ra.loop.simulate_run(ra.q0, ra.qd0, ra.x0.copy(), *ra.ref, ra.h, ra.n_samples, ra.every,
-                             ra.substeps, ra.plant_bps, ra.P, ra.geom, ra.A, **ra.ctrl, **ra.lyap,
+                             ra.substeps, ra.plant_bps, ra.P, ra.geom, ra.A, ra.law, **ra.lyap,
                              store=True, **out)
 
     return median_time(run, repeats)
@@ -161,26 +162,24 @@ def bench_step(repeats: int, base_per_step: float):
     ra = pack_run(o.plant, o.controller, o.trajectory, duration=5.0, rate_hz=1000.0,
                   output_dt=1e-3, substeps=1)
     loop = loop_module("adaptarm.compiled.kernels_two_link")
-    step = loop.adaptive_step
+    step = loop.controller_step
 
     @numba.njit
-    def many(N, q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, A_hat_inv, K, Ki, gm, Gamma, c, A_f,
-             B_f, C_f, e, ed, r, qr_d, qr_dd, Psi, tau, dz, dP_hat, dx_f):
+    def many(N, q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd, a, Psi,
+             tau, dz, dP_hat, dx_f):
         acc = 0.0
         for k in range(N):
             q[0] = 1e-7 * k  # a new measurement each step
-            step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, A_hat_inv, K, Ki, gm, Gamma, c,
-                 A_f, B_f, C_f, e, ed, r, qr_d, qr_dd, Psi, tau, dz, dP_hat, dx_f)
+            step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd, a, Psi,
+                 tau, dz, dP_hat, dx_f)
             acc += tau[0] + dP_hat[3]
         return acc
 
-    c = ra.ctrl
     n, p = 2, 8
     x0 = ra.x0.copy()
     args = [np.array([0.1, 0.2]), np.array([0.3, 0.4]), np.array([0.5, 0.6]),
             np.array([0.1, 0.1]), np.array([0.2, 0.2]), x0[:n].copy(), x0[n:n + p].copy(),
-            x0[n + p:].copy(), ra.geom, c["A_hat_inv"], c["K"], c["Ki"], c["gamma_mode"],
-            c["Gamma"], c["c"], c["A_f"], c["B_f"], c["C_f"], *np.empty((5, n)),
+            x0[n + p:].copy(), ra.geom, ra.law, *np.empty((6, n)),
             np.empty((n, p)), np.empty(n), np.empty(n), np.empty(p), np.empty(0)]
     N = 200_000
     t = median_time(lambda: many(N, *args), repeats) / N

@@ -12,15 +12,16 @@ import numpy as np
 import pytest
 
 import adaptarm
-from adaptarm.compiled import laws
 from adaptarm.compiled.batch import flatten_metrics, run_batch
-from adaptarm.compiled.engine import simulate_compiled, unsupported_reason
+from adaptarm.compiled.engine import simulate_compiled
+from adaptarm.control import kernels as laws
 from adaptarm.control.adaptive import AdaptiveController
 from adaptarm.control.filters import ErrorFilter
 from adaptarm.errors import ScenarioError
 from adaptarm.models import TwoLinkPlanar
 from adaptarm.plants import AnalyticPlant
 from adaptarm.scenario import build, load_scenario
+from adaptarm.simulation.capability import supports
 from adaptarm.simulation.sampled import simulate_sampled
 from adaptarm.trajectories import Cubic, Sines
 
@@ -121,24 +122,78 @@ def test_rk4_substeps_converge_at_fourth_order():
     assert np.all(orders > 3.8) and np.all(orders < 4.2), (errs, orders)
 
 
+def _law_arrays(n, p, **kw):
+    z = lambda *shape: np.zeros(shape)  # noqa: E731
+    fields = dict(law=laws.LAW_ADAPTIVE, A_hat_inv=np.ones(n), K=z(n, n), Ki=z(n, n),
+                  Kp=z(n, n), Kv=z(n, n), gamma_mode=laws.GAMMA_FROZEN, Gamma=z(p, p),
+                  robust=laws.ROBUST_NONE, robust_gain=0.0, P_hat0=z(p), lower=z(p), upper=z(p),
+                  eps=z(p), width=z(n), windup=laws.WINDUP_NONE, torque_limit=np.full(n, np.inf),
+                  c=z(n), A_f=z(0, 0), B_f=z(0, n), C_f=z(n, 0))
+    fields.update(kw)
+    return laws.LawArrays(**fields)
+
+
 def test_adaptive_law_kernel_is_eq_17_23():
-    """The shared law kernel (interpreted and compiled) against Eqs. (17), (18), (23) written
-    with NumPy."""
+    """The shared law kernel (interpreted and compiled) against Eqs. (17), (18), (23) and each
+    robust modification written with NumPy."""
     rng = np.random.default_rng(0)
     n, p = 3, 7
     Psi, r, z, P_hat = rng.normal(size=(n, p)), rng.normal(size=n), rng.normal(size=n), rng.normal(size=p)
     A_hat_inv = rng.uniform(0.5, 2.0, n)
     K, Ki = rng.normal(size=(n, n)), rng.normal(size=(n, n))
     M = rng.normal(size=(p, p))
+    P0 = rng.normal(size=p)
     for mode, Gamma in ((0, np.eye(p)), (1, np.diag(rng.uniform(0.1, 2, p))), (2, M @ M.T)):
         tau_np = A_hat_inv * (Psi @ P_hat + K @ r + Ki @ z)
-        dP_np = np.zeros(p) if mode == 0 else Gamma @ (Psi.T @ r)
-        for fn in (laws.adaptive_law, laws.adaptive_law_jit):
-            tau, dz, dP = np.empty(n), np.empty(n), np.empty(p)
-            fn(Psi, r, z, P_hat, A_hat_inv, K, Ki, mode, Gamma, tau, dz, dP)
-            np.testing.assert_allclose(tau, tau_np, rtol=1e-13, atol=1e-13)
-            np.testing.assert_allclose(dP, dP_np, rtol=1e-13, atol=1e-13)
-            np.testing.assert_array_equal(dz, r)
+        L = _law_arrays(n, p, A_hat_inv=A_hat_inv, K=K, Ki=Ki, gamma_mode=mode, Gamma=Gamma)
+        cases = [(L, np.zeros(p) if mode == 0 else Gamma @ (Psi.T @ r))]
+        if mode:
+            w = np.abs(r) * np.array([0.5, 2.0, 0.9])
+            cases += [
+                (L._replace(robust=laws.ROBUST_SIGMA, robust_gain=0.3, P_hat0=P0),
+                 Gamma @ (Psi.T @ r - 0.3 * (P_hat - P0))),
+                (L._replace(robust=laws.ROBUST_EMOD, robust_gain=0.2, P_hat0=P0),
+                 Gamma @ (Psi.T @ r - 0.2 * np.linalg.norm(r) * (P_hat - P0))),
+                (L._replace(robust=laws.ROBUST_DEADZONE, width=w),
+                 Gamma @ (Psi.T @ (r - np.clip(r, -w, w)))),
+            ]
+        for La, dP_np in cases:
+            for fn in (laws.adaptive_law, laws.adaptive_law_jit):
+                tau, dz, dP = np.empty(n), np.empty(n), np.empty(p)
+                fn(Psi, r, z, P_hat, La, tau, dz, dP)
+                np.testing.assert_allclose(tau, tau_np, rtol=1e-13, atol=1e-13)
+                np.testing.assert_allclose(dP, dP_np, rtol=1e-13, atol=1e-13)
+                np.testing.assert_array_equal(dz, r)
+
+
+def test_anti_windup_and_projection_in_the_law_kernel():
+    """Conditional integration stops z' exactly where |tau_i| > limit and r_i Ki_ii tau_i > 0;
+    the projected rate vanishes outward on the box boundary and is unchanged inside."""
+    rng = np.random.default_rng(5)
+    n, p = 2, 4
+    Psi, P_hat = rng.normal(size=(n, p)), rng.uniform(0.5, 1.5, p)
+    Ki = np.diag([2.0, 3.0])
+    limit = np.array([0.1, 100.0])
+    for r in (np.array([1.0, 1.0]), np.array([-1.0, 0.5])):
+        z = np.sign(r) * 5.0
+        L = _law_arrays(n, p, K=np.eye(n), Ki=Ki, windup=laws.WINDUP_CONDITIONAL,
+                        torque_limit=limit, gamma_mode=laws.GAMMA_DIAGONAL, Gamma=np.eye(p))
+        tau, dz, dP = np.empty(n), np.empty(n), np.empty(p)
+        laws.adaptive_law_jit(Psi, r, z, P_hat, L, tau, dz, dP)
+        wind = (np.abs(tau) > limit) & (r * np.diag(Ki) * tau > 0)
+        assert wind[0] and not wind[1]
+        np.testing.assert_array_equal(dz, np.where(wind, 0.0, r))
+    lower, upper = np.zeros(p), P_hat.copy()
+    upper[:2] += 1.0  # parameters 2, 3 sit on their upper bound
+    eps = 1e-3 * (upper - lower)
+    L = _law_arrays(n, p, gamma_mode=laws.GAMMA_DIAGONAL, Gamma=np.eye(p),
+                    robust=laws.ROBUST_PROJECTION, lower=lower, upper=upper, eps=eps)
+    r = np.array([0.7, -0.4])
+    tau, dz, dP = np.empty(n), np.empty(n), np.empty(p)
+    laws.adaptive_law_jit(Psi, r, np.zeros(n), P_hat, L, tau, dz, dP)
+    free = Psi.T @ r
+    np.testing.assert_allclose(dP[:2], free[:2], rtol=1e-14)
+    np.testing.assert_array_equal(dP[2:], np.where(free[2:] > 0, 0.0, free[2:]))
 
 
 def test_filter_kernel_matches_error_filter():
@@ -152,11 +207,14 @@ def test_filter_kernel_matches_error_filter():
         sig, dx_f = np.empty((5, 2)), np.empty(filt.order)
         laws.filter_signals_jit(q, qd, q_d, qd_d, qdd_d, x_f, filt.c, filt.A_f, filt.B_f,
                                 filt.C_f, *sig, dx_f)
+        # Eqs. (1)-(3) in NumPy: r = e' + c e + C_f x_f, x_f' = A_f x_f + B_f e, ...
         e, ed = q_d - q, qd_d - qd
-        qr_d, qr_dd = filt.reference(q_d, qd_d, qdd_d, e, ed, x_f)
-        np.testing.assert_allclose(sig, [e, ed, filt.composite_error(e, ed, x_f), qr_d, qr_dd],
-                                   rtol=1e-13, atol=1e-13)
-        np.testing.assert_allclose(dx_f, filt.state_derivative(e, x_f), rtol=1e-13, atol=1e-13)
+        dx_np = filt.A_f @ x_f + filt.B_f @ e
+        r = ed + filt.c * e + filt.C_f @ x_f
+        qr_d = qd_d + filt.c * e + filt.C_f @ x_f
+        qr_dd = qdd_d + filt.c * ed + filt.C_f @ dx_np
+        np.testing.assert_allclose(sig, [e, ed, r, qr_d, qr_dd], rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(dx_f, dx_np, rtol=1e-13, atol=1e-13)
 
 
 def test_spd_solve():
@@ -173,33 +231,32 @@ def test_spd_solve():
 def test_engine_selection():
     res = adaptarm.simulate(PAPER)
     assert res.solver["engine"] == "compiled"
-    scipy = copy.deepcopy(PAPER)
-    scipy["simulation"]["engine"] = "scipy"
-    assert "engine" not in adaptarm.simulate(scipy).solver
+    py = copy.deepcopy(PAPER)
+    py["simulation"]["engine"] = "python"
+    assert adaptarm.simulate(py).solver["engine"] == "python"
     ct = copy.deepcopy(PAPER)
     ct["controller"] = dict(law="computed-torque", Kp=100.0, Kv=20.0)
-    assert "engine" not in adaptarm.simulate(ct).solver  # falls back: no compiled kernel
-    ct["simulation"]["engine"] = "compiled"
-    with pytest.raises(ScenarioError, match="simulation.engine"):
-        adaptarm.simulate(ct)
+    ct["simulation"]["duration"] = 0.05
+    assert adaptarm.simulate(ct).solver["engine"] == "compiled"  # Eq. (14) has its kernel
     with pytest.raises(ScenarioError, match="simulation.engine"):
         load_scenario(dict(PAPER, simulation=dict(mode="sampled", engine="fast")))
+    with pytest.raises(ScenarioError, match="simulation.engine"):
+        load_scenario(dict(PAPER, simulation=dict(mode="sampled", engine="scipy")))
     o = build(load_scenario(PAPER))
-    scn = load_scenario(PAPER).to_dict()
-    assert unsupported_reason(o.plant, o.controller, scn) is None
-    # a section the compiled loop does not know sends runs to the SciPy path unless it is off
-    assert "faults" in unsupported_reason(o.plant, o.controller, dict(scn, faults={"noise": 0.01}))
-    assert unsupported_reason(o.plant, o.controller, dict(scn, faults={"noise": 0.0})) is None
+    assert supports(o.plant, o.controller) is None
+    assert "sampled-data only" in supports(o.plant, o.controller, mode="continuous")
 
-    class Variant(AdaptiveController):  # a subclass the kernels do not know
+    class Variant(AdaptiveController):  # a subclass with its own law is not the kernel
+        def evaluate(self, t, q, qd, ref, x):
+            return super().evaluate(t, q, qd, ref, x)
+
+    class Quiet(AdaptiveController):  # a subclass that declares nothing either
         pass
 
-    assert "Variant" in unsupported_reason(o.plant, Variant(o.model, K=10.0, P_hat0=PHAT0))
-    o.controller.describe = lambda: dict(AdaptiveController.describe(o.controller), sigma=0.1)
-    assert "sigma" in unsupported_reason(o.plant, o.controller)
+    assert "Variant" in supports(o.plant, Variant(o.model, K=10.0, P_hat0=PHAT0))
+    assert "Quiet" in supports(o.plant, Quiet(o.model, K=10.0, P_hat0=PHAT0))
     # features of the scenario that the kernels do not have: the Python loop runs them
     for section, extra in (
-        ("controller", {"robust": {"kind": "sigma", "sigma": 0.1}}),
         ("plant", {"noise": {"position": 1e-4, "velocity": 1e-3, "seed": 1}}),
         ("plant", {"torque_limit": [30.0, 30.0]}),
         ("plant", {"viscous": [0.1, 0.1]}),
@@ -207,7 +264,7 @@ def test_engine_selection():
         s = copy.deepcopy(PAPER)
         s["simulation"]["duration"] = 0.05
         s[section].update(extra)
-        assert "engine" not in adaptarm.simulate(s).solver, extra
+        assert adaptarm.simulate(s).solver["engine"] == "python", extra
         s["simulation"]["engine"] = "compiled"
         with pytest.raises(ScenarioError, match="simulation.engine"):
             adaptarm.simulate(s)

@@ -23,7 +23,9 @@ def _inverse_from_realisation(f: ErrorFilter, i: int, s: complex) -> complex:
 def test_first_order_is_e_dot_plus_lambda_e():
     f = ErrorFilter.first_order([3.0, 7.0], 2)
     e, ed = np.array([0.1, -0.2]), np.array([1.0, 2.0])
-    np.testing.assert_allclose(f.composite_error(e, ed, np.zeros(0)), ed + [0.3, -1.4])
+    # measurement q = q_d - e, q' = q_d' - e'
+    sig, _ = f.signals(-e, -ed, (np.zeros(2), np.zeros(2), np.zeros(2)), np.zeros(0))
+    np.testing.assert_allclose(sig[2], ed + [0.3, -1.4])
     assert f.order == 0
 
 
@@ -49,10 +51,14 @@ def test_general_filter_reference_needs_no_acceleration():
     x = np.array([0.37])
     qd_d = lambda t: np.array([np.cos(t)])
     qdd_d = lambda t: np.array([-np.sin(t)])
-    qr_d0, qr_dd0 = f.reference(None, qd_d(t0), qdd_d(t0), e_fn(t0), ed_fn(t0), x)
-    xdot = f.state_derivative(e_fn(t0), x)
-    qr_d1, _ = f.reference(None, qd_d(t0 + h), qdd_d(t0 + h), e_fn(t0 + h), ed_fn(t0 + h), x + h * xdot)
-    qr_dm, _ = f.reference(None, qd_d(t0 - h), qdd_d(t0 - h), e_fn(t0 - h), ed_fn(t0 - h), x - h * xdot)
+    def reference(t, x_f):
+        """(q_r', q_r'', x_f') for the error e_fn: q = q_d - e, q' = q_d' - e' (q_d = 0)."""
+        sig, dx_f = f.signals(-e_fn(t), qd_d(t) - ed_fn(t), (np.zeros(1), qd_d(t), qdd_d(t)), x_f)
+        return sig[3], sig[4], dx_f
+
+    qr_d0, qr_dd0, xdot = reference(t0, x)
+    qr_d1, _, _ = reference(t0 + h, x + h * xdot)
+    qr_dm, _, _ = reference(t0 - h, x - h * xdot)
     np.testing.assert_allclose((qr_d1 - qr_dm) / (2 * h), qr_dd0, rtol=1e-6)
 
 

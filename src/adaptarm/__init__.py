@@ -9,7 +9,7 @@ The small public surface::
 
 from __future__ import annotations
 
-__version__ = "0.1.0"
+from ._version import __version__
 
 from .errors import AdaptarmError, ModelError, ScenarioError, SimulationError
 from .scenario import Scenario, load_scenario

@@ -40,6 +40,7 @@ import numpy as np
 from .control.adaptive import AdaptiveController
 from .control.base import Controller as ControlLaw
 from .control.base import Reference
+from .control.kernels import euler_update_jit
 from .errors import AdaptarmError
 from .models.base import RobotModel
 
@@ -149,33 +150,31 @@ class Controller:
         self.reset()
 
     def _compiled_step(self):
-        """The compiled guarded step (``realtime_step`` of :mod:`adaptarm.compiled`) where it
-        applies: an adaptive or non-adaptive law on a model with compiled kernels, without a
-        robust modification or anti-windup. Returns a callable ``(t, q, qd) -> tau or None``
-        bound to preallocated buffers, or None where it does not apply."""
+        """The compiled guarded step (``realtime_step`` of the compiled loop) where
+        :func:`adaptarm.simulation.capability.supports` finds that the law's kernels reproduce
+        it. Returns a callable ``(t, q, qd) -> tau`` bound to preallocated buffers, or None
+        where it does not apply."""
+        from .simulation.capability import supports
+
         law = self.law
-        if (type(law).__name__ != "AdaptiveController" or law.robust is not None
-                or law.anti_windup != "none"):
+        if supports(None, law) is not None:
             return None
         try:
-            from .compiled import controller_arrays, kernels_for, loop_module
+            from .compiled import kernels_for, loop_module
 
             ks = kernels_for(law.model)
-            if ks is None:
-                return None
             kernel = loop_module(ks).realtime_step
         except (ImportError, AdaptarmError):
             return None
         n, p = law.dof, law.n_parameters
-        a = controller_arrays(law)
+        L = law.arrays()
         geom = np.ascontiguousarray(ks.geometry(law.model), dtype=float)
         limit = np.zeros(0) if self.torque_limit is None else self.torque_limit
-        work = [np.empty(n) for _ in range(5)] + [np.empty((n, p))]
+        work = [np.empty(n) for _ in range(6)] + [np.empty((n, p))]
         tau = np.empty(n)
         traj = self.trajectory
         asc = np.ascontiguousarray
-        consts = (n, p, geom, a["A_hat_inv"], a["K"], a["Ki"], a["gamma_mode"], a["Gamma"], a["c"],
-                  a["A_f"], a["B_f"], a["C_f"], limit, *work, tau)
+        consts = (n, p, geom, L, limit, *work, tau)
 
         def fast(t, q, qd):
             ref = traj(t)
@@ -308,8 +307,7 @@ class Controller:
         if self._t is None:
             x[:] = self._x
         else:
-            np.multiply(self._dx, t - self._t, out=x)
-            x += self._x
+            euler_update_jit(self._x, self._dx, t - self._t, x)
             self.law.post_update(x)
         tau, dx = self.law.evaluate(t, q, qd, self.trajectory(t), x)
         if self.torque_limit is not None:

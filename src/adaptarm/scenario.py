@@ -593,8 +593,8 @@ def _validate_simulation(raw, model) -> dict:
     if mode == "sampled":
         rate = sec.take("rate_hz", number(positive=True), default=1000.0)
         substeps = sec.take("substeps", number(positive=True, integer=True), default=4)
-        # "auto": the compiled loop (adaptarm.compiled) wherever it applies, else SciPy/NumPy
-        sec.take("engine", choice("auto", "compiled", "scipy"), default="auto")
+        # "auto": the compiled loop wherever it applies, else the Python sampled loop
+        sec.take("engine", choice("auto", "compiled", "python"), default="auto")
         if abs(round(duration * rate) - duration * rate) > 1e-6:
             raise ScenarioError(
                 f"simulation.rate_hz: duration {duration} s must be a whole number of samples"

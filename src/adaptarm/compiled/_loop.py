@@ -10,8 +10,31 @@ may appear here.
 
 Semantics are those of :func:`adaptarm.simulation.sampled.simulate_sampled`: at each sample
 t_k = k h the controller evaluates tau_k and its state derivative f, updates its state by
-x_{k+1} = x_k + h f (forward Euler), and the plant of Eq. (4) is integrated over [t_k, t_{k+1}]
-by ``substeps`` classical RK4 steps with tau_k held (split at plant breakpoints).
+x_{k+1} = x_k + h f (forward Euler) and applies its post-update (projection clip), and the
+plant of Eq. (4) is integrated over [t_k, t_{k+1}] by ``substeps`` classical RK4 steps with
+tau_k held (split at plant breakpoints).
+
+Kernel interface
+----------------
+Every equation is a kernel owned by its concept's module; this template only composes them:
+
+- model kernels (the ``KERNELS`` import; one module per model type, registered with
+  :func:`adaptarm.compiled.engine.register_kernels`): ``mass_matrix(q, P, geom, out)``,
+  ``coriolis_matrix(q, qd, P, geom, out)``, ``gravity(q, P, geom, out)``,
+  ``regressor(q, qd, qr_d, qr_dd, geom, out)``; ``geom`` is the model's structural constants.
+- law kernels (:mod:`adaptarm.control.kernels`): ``filter_signals`` (Eqs. 1-3),
+  ``adaptive_law`` (17, 18, 23 with every robust modification and anti-windup),
+  ``ct_acceleration`` + ``computed_torque`` (14), ``euler_update``, ``post_update``,
+  ``all_finite``, ``lyapunov_value`` (A1), ``spd_solve``. A law passes all its numbers as one
+  ``LawArrays`` namedtuple ``L`` (``law.arrays()``; :func:`controller_step` dispatches on
+  ``L.law``); a batch passes them stacked and takes run r with ``law_at(S, r)``.
+- metrics (:mod:`adaptarm.simulation.summary`): ``metrics_add`` per output point,
+  ``metrics_finish`` at the end, the row layout of ``row_size(n)``.
+- plant: :func:`plant_derivative` (Eq. 4) and :func:`rk4_hold` (tau held over a sample);
+  plant faults, friction and a sensor are added here as further kernels taking their own
+  packed arrays, called from :func:`simulate_run` around :func:`controller_step` (the
+  controller sees the measurement; the Result's e and r are those of the TRUE state, as in
+  the Python loop's assemble_result, and its tau is the torque the plant applies).
 """
 
 import math
@@ -19,9 +42,19 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from adaptarm.compiled.laws import adaptive_law_jit as adaptive_law
-from adaptarm.compiled.laws import filter_signals_jit as filter_signals
-from adaptarm.compiled.laws import spd_solve_jit as spd_solve
+from adaptarm.control.kernels import adaptive_law_jit as adaptive_law
+from adaptarm.control.kernels import all_finite_jit as all_finite
+from adaptarm.control.kernels import computed_torque_jit as computed_torque
+from adaptarm.control.kernels import ct_acceleration_jit as ct_acceleration
+from adaptarm.control.kernels import euler_update_jit as euler_update
+from adaptarm.control.kernels import filter_signals_jit as filter_signals
+from adaptarm.control.kernels import law_at
+from adaptarm.control.kernels import lyapunov_value_jit as lyapunov_kernel
+from adaptarm.control.kernels import post_update_jit as post_update
+from adaptarm.control.kernels import spd_solve_jit as spd_solve
+from adaptarm.control.kernels import LAW_COMPUTED_TORQUE
+from adaptarm.simulation.summary import metrics_add_jit as metrics_add
+from adaptarm.simulation.summary import metrics_finish_jit as metrics_finish
 from adaptarm.compiled.kernels_two_link import coriolis_matrix, gravity, mass_matrix, regressor  # KERNELS
 
 #: Numba's disk cache keys a function on its own file only, not on the files of the kernels it
@@ -31,61 +64,57 @@ _CACHE = __name__ != "adaptarm.compiled._loop"
 
 #: status codes of :func:`simulate_run`
 OK, NONFINITE, NOT_DEFINITE = 0, 1, 2
-#: layout of a row of run metrics, n = dof: sum e^2 (n), max |e| (n), |e(T)| (n), max |tau| (n),
-#: V(0), V(T), largest rise of V between output points
-N_EXTRA_METRICS = 3
 
 
 @njit(cache=_CACHE, inline="always")
-def adaptive_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, A_hat_inv, K, Ki, gamma_mode, Gamma,
-                  c, A_f, B_f, C_f, e, ed, r, qr_d, qr_dd, Psi, tau, dz, dP_hat, dx_f):
-    """One controller step: signals (Eqs. 1-3), regressor Psi (5-7), tau (17-18), x' (23).
+def controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd, a,
+                    Psi, tau, dz, dP_hat, dx_f):
+    """One controller evaluation: signals (Eqs. 1-3), regressor Psi (5-7), then the law:
+    tau and x' of Eqs. (17), (18), (23) or of computed torque (14), by ``L.law``.
 
     Inputs: measurement q, qd; reference q_d, qd_d, qdd_d; controller state z (n), P_hat (p),
-    x_f (m); the gains (see :func:`adaptarm.compiled.engine.controller_arrays`). Outputs, all
-    preallocated: e, ed, r, qr_d, qr_dd (n), Psi (n, p), tau (n) and the state derivative
-    dz, dP_hat, dx_f. Allocates nothing and takes no array slices (each slice would cost an
-    atomic reference count): suitable for a real-time loop.
+    x_f (m); ``L`` the law's LawArrays. Outputs, all preallocated: e, ed, r, qr_d, qr_dd, a
+    (n), Psi (n, p), tau (n) and the state derivative dz, dP_hat, dx_f. Allocates nothing.
     """
-    filter_signals(q, qd, q_d, qd_d, qdd_d, x_f, c, A_f, B_f, C_f, e, ed, r, qr_d, qr_dd, dx_f)
-    regressor(q, qd, qr_d, qr_dd, geom, Psi)
-    adaptive_law(Psi, r, z, P_hat, A_hat_inv, K, Ki, gamma_mode, Gamma, tau, dz, dP_hat)
+    filter_signals(q, qd, q_d, qd_d, qdd_d, x_f, L.c, L.A_f, L.B_f, L.C_f, e, ed, r, qr_d,
+                   qr_dd, dx_f)
+    if L.law == LAW_COMPUTED_TORQUE:
+        ct_acceleration(qdd_d, e, ed, L.Kp, L.Kv, a)
+        regressor(q, qd, qd, a, geom, Psi)
+        computed_torque(Psi, r, P_hat, L, tau, dz, dP_hat)
+    else:
+        regressor(q, qd, qr_d, qr_dd, geom, Psi)
+        adaptive_law(Psi, r, z, P_hat, L, tau, dz, dP_hat)
 
 
 @njit(cache=_CACHE)
-def realtime_step(q, qd, q_d, qd_d, qdd_d, dt, x, dx, x_new, dx_new, n, p, geom, A_hat_inv, K, Ki,
-                  gamma_mode, Gamma, c, A_f, B_f, C_f, torque_limit, e, ed, r, qr_d, qr_dd, Psi,
-                  tau):
+def realtime_step(q, qd, q_d, qd_d, qdd_d, dt, x, dx, x_new, dx_new, n, p, geom, L, torque_limit,
+                  e, ed, r, qr_d, qr_dd, a, Psi, tau):
     """The guarded step of :class:`adaptarm.realtime.Controller` in one compiled call.
 
     Checks the measurement, advances the state over the time since the last step by forward
-    Euler (x_new = x + dt dx; dt < 0 on the first step: x_new = x), runs :func:`adaptive_step`
-    on x_new into dx_new and tau, clips tau to ``torque_limit`` (an empty array: no limit).
-    Returns 0 on success, 1 for a non-finite measurement, 2 for a non-finite torque or state
-    derivative; the caller commits x_new, dx_new only on 0.
+    Euler and the law's post-update (x_new = x + dt dx, then the projection clip; dt < 0 on
+    the first step: x_new = x), runs :func:`controller_step` on x_new into dx_new and tau,
+    clips tau to ``torque_limit`` (an empty array: no limit). Returns 0 on success, 1 for a
+    non-finite measurement, 2 for a non-finite torque or state derivative; the caller commits
+    x_new, dx_new only on 0.
     """
-    for i in range(n):
-        if not (math.isfinite(q[i]) and math.isfinite(qd[i])):
-            return 1
-    m = x.shape[0]
+    if not (all_finite(q) and all_finite(qd)):
+        return 1
     if dt >= 0.0:
-        for k in range(m):
-            x_new[k] = x[k] + dt * dx[k]
+        euler_update(x, dx, dt, x_new)
+        post_update(x_new[n:n + p], L)
     else:
-        for k in range(m):
+        for k in range(x.shape[0]):
             x_new[k] = x[k]
-    adaptive_step(q, qd, q_d, qd_d, qdd_d, x_new[:n], x_new[n:n + p], x_new[n + p:], geom,
-                  A_hat_inv, K, Ki, gamma_mode, Gamma, c, A_f, B_f, C_f, e, ed, r, qr_d, qr_dd,
-                  Psi, tau, dx_new[:n], dx_new[n:n + p], dx_new[n + p:])
+    controller_step(q, qd, q_d, qd_d, qdd_d, x_new[:n], x_new[n:n + p], x_new[n + p:], geom, L,
+                    e, ed, r, qr_d, qr_dd, a, Psi, tau, dx_new[:n], dx_new[n:n + p],
+                    dx_new[n + p:])
     if torque_limit.shape[0] == n:
         for i in range(n):
             tau[i] = min(max(tau[i], -torque_limit[i]), torque_limit[i])
-    for i in range(n):
-        if not math.isfinite(tau[i]):
-            return 2
-    for k in range(m):
-        if not math.isfinite(dx_new[k]):
-            return 2
+    if not (all_finite(tau) and all_finite(dx_new)):
+        return 2
     return 0
 
 
@@ -138,43 +167,21 @@ def rk4_hold(q, qd, tau, a, b, substeps, P, geom, A, a1, a2, a3, a4, qs, vs, D, 
 
 @njit(cache=_CACHE)
 def lyapunov_value(q, r, z, P_hat, P, geom, LKi, ML, Q_inv, D, eta):
-    """V of Eq. (A1): 1/2 (r^T D r + z^T A A_hat^-1 Ki z + eta^T Q^-1 eta), eta = P - M P_hat."""
-    n = q.shape[0]
-    p = P.shape[0]
+    """V of Eq. (A1) at one instant: D(q) from the model's kernel, then the law's kernel."""
     mass_matrix(q, P, geom, D)
-    v = 0.0
-    for i in range(n):
-        acc = 0.0
-        for j in range(n):
-            acc += D[i, j] * r[j]
-        v += r[i] * acc
-    w = 0.0
-    for i in range(n):
-        acc = 0.0
-        for j in range(n):
-            acc += LKi[i, j] * z[j]
-        w += z[i] * acc
-    for j in range(p):
-        eta[j] = P[j] - ML[j] * P_hat[j]
-    u = 0.0
-    for i in range(p):
-        acc = 0.0
-        for j in range(p):
-            acc += Q_inv[i, j] * eta[j]
-        u += eta[i] * acc
-    return 0.5 * (v + w + u)
+    return lyapunov_kernel(D, r, z, P_hat, P, LKi, ML, Q_inv, eta)
 
 
 @njit(cache=_CACHE)
 def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, P, geom,
-                 A, A_hat_inv, K, Ki, gamma_mode, Gamma, c, A_f, B_f, C_f, want_V, LKi, ML,
-                 Q_inv, store, T, Y, TAU, E, R, V, metrics):
+                 A, L, want_V, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V, metrics):
     """One sampled-data run. ``x`` (controller state [z, P_hat, x_f]) is updated in place to
     its value at the end.
 
-    Qd, QDd, QDDd (n_samples + 1, n): reference at the samples. With ``store`` the output grid
-    (every ``every``-th sample) is written to T, Y = [q, q', x], TAU, E, R, V; ``metrics``
-    (4 n + 3,) always receives the run's metrics (see ``N_EXTRA_METRICS``).
+    Qd, QDd, QDDd (n_samples + 1, n): reference at the samples; ``L`` the law's LawArrays.
+    With ``store`` the output grid (every ``every``-th sample) is written to T, Y = [q, q', x],
+    TAU, E, R, V; ``metrics`` (``row_size(n)``) always receives the run's metric row
+    (:mod:`adaptarm.simulation.summary`).
 
     Returns
     -------
@@ -188,7 +195,6 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
     n = q0.shape[0]
     p = P.shape[0]
     m = x.shape[0] - n - p
-    ns = x.shape[0]
     q = q0.copy()
     qd = qd0.copy()
     z = x[:n].copy()
@@ -202,6 +208,7 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
     r = np.empty(n)
     qr_d = np.empty(n)
     qr_dd = np.empty(n)
+    acc = np.empty(n)
     q_d = np.empty(n)
     qd_d = np.empty(n)
     qdd_d = np.empty(n)
@@ -216,14 +223,10 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
     D = np.empty((n, n))
     Cm = np.empty((n, n))
     G = np.empty(n)
-    L = np.empty((n, n))
+    Lw = np.empty((n, n))
     rhs = np.empty(n)
     eta = np.empty(p)
-    for i in range(4 * n + N_EXTRA_METRICS):
-        metrics[i] = 0.0
     n_out = 0
-    V_prev = 0.0
-    rise = 0.0
     nfev = 0
     status = OK
     k_done = 0
@@ -233,23 +236,14 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
             q_d[i] = Qd[k, i]
             qd_d[i] = QDd[k, i]
             qdd_d[i] = QDDd[k, i]
-        adaptive_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, A_hat_inv, K, Ki, gamma_mode,
-                      Gamma, c, A_f, B_f, C_f, e, ed, r, qr_d, qr_dd, Psi, tau, dz, dP_hat, dx_f)
+        controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd,
+                        acc, Psi, tau, dz, dP_hat, dx_f)
         if k % every == 0:
             if want_V:
                 v = lyapunov_value(q, r, z, P_hat, P, geom, LKi, ML, Q_inv, D, eta)
             else:
                 v = np.nan
-            for i in range(n):
-                metrics[i] += e[i] * e[i]
-                metrics[n + i] = max(metrics[n + i], abs(e[i]))
-                metrics[2 * n + i] = abs(e[i])
-                metrics[3 * n + i] = max(metrics[3 * n + i], abs(tau[i]))
-            if n_out == 0:
-                metrics[4 * n] = v
-            else:
-                rise = max(rise, v - V_prev)
-            V_prev = v
+            metrics_add(metrics, n_out, e, tau, v)
             if store:
                 T[n_out] = t_k
                 for i in range(n):
@@ -268,31 +262,24 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
         if k == n_samples:
             k_done = k
             break
-        for i in range(n):
-            z[i] = z[i] + h * dz[i]
-        for j in range(p):
-            P_hat[j] = P_hat[j] + h * dP_hat[j]
-        for j in range(m):
-            x_f[j] = x_f[j] + h * dx_f[j]
+        euler_update(z, dz, h, z)
+        euler_update(P_hat, dP_hat, h, P_hat)
+        euler_update(x_f, dx_f, h, x_f)
+        post_update(P_hat, L)
         a = t_k
         t_next = t_k + h
         ok = True
         for bp in plant_bps:
             if a < bp < t_next:
                 ok &= rk4_hold(q, qd, tau, a, bp, substeps, P, geom, A, a1, a2, a3, a4, qs, vs,
-                               D, Cm, G, L, rhs)
+                               D, Cm, G, Lw, rhs)
                 nfev += 4 * substeps
                 a = bp
         ok &= rk4_hold(q, qd, tau, a, t_next, substeps, P, geom, A, a1, a2, a3, a4, qs, vs, D,
-                       Cm, G, L, rhs)
+                       Cm, G, Lw, rhs)
         nfev += 4 * substeps
-        finite = True
-        for i in range(n):
-            finite &= math.isfinite(q[i]) and math.isfinite(qd[i]) and math.isfinite(z[i])
-        for j in range(p):
-            finite &= math.isfinite(P_hat[j])
-        for j in range(m):
-            finite &= math.isfinite(x_f[j])
+        finite = (all_finite(q) and all_finite(qd) and all_finite(z) and all_finite(P_hat)
+                  and all_finite(x_f))
         if not finite:
             status = NONFINITE
         elif not ok:
@@ -300,65 +287,61 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
         if status != OK:
             k_done = k + 1
             break
+    metrics_finish(metrics, n, n_out)
     for i in range(n):
-        metrics[i] = math.sqrt(metrics[i] / n_out)
         x[i] = z[i]
     for j in range(p):
         x[n + j] = P_hat[j]
     for j in range(m):
         x[n + p + j] = x_f[j]
-    metrics[4 * n + 1] = V_prev
-    metrics[4 * n + 2] = rise
     return status, k_done, nfev
 
 
 @njit(cache=_CACHE)
 def _batch_member(r, e0, e2, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every, substeps,
-                  plant_bps, P,
-                  geom, A, A_hat_inv, K, Ki, gamma_mode, Gamma, c, A_f, B_f, C_f, want_V, LKi, ML,
-                  Q_inv, metrics, X_final, status, k_done):
+                  plant_bps, P, geom, A, S, want_V, LKi, ML, Q_inv, metrics, X_final, status,
+                  k_done):
     """Run ``r`` of a batch, exactly as alone (shared by the parallel and the serial batch)."""
     X_final[r] = X0[r]
     u = ref_id[r]
     st, kd, nf = simulate_run(
         q0[r], qd0[r], X_final[r], Qd[u], QDd[u], QDDd[u], h, n_samples, every, substeps,
-        plant_bps, P[r], geom, A[r], A_hat_inv[r], K[r], Ki[r], gamma_mode[r], Gamma[r], c[r],
-        A_f[r], B_f[r], C_f[r], want_V[r], LKi[r], ML[r], Q_inv[r], False, e0, e2, e2, e2,
-        e2, e0, metrics[r])
+        plant_bps, P[r], geom, A[r], law_at(S, r), want_V[r], LKi[r], ML[r], Q_inv[r], False,
+        e0, e2, e2, e2, e2, e0, metrics[r])
     status[r] = st
     k_done[r] = kd
 
 
 @njit(cache=_CACHE, parallel=True)
 def simulate_batch(q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps,
-                   P, geom, A, A_hat_inv, K, Ki, gamma_mode, Gamma, c, A_f, B_f, C_f, want_V, LKi,
-                   ML, Q_inv, metrics, X_final, status, k_done):
+                   P, geom, A, S, want_V, LKi, ML, Q_inv, metrics, X_final, status, k_done):
     """Runs r = 0..R-1 of :func:`simulate_run` in parallel (Numba threads), metrics only.
 
-    Per-run arrays carry a leading run axis; ``ref_id[r]`` selects the run's reference from
-    Qd, QDd, QDDd (U, n_samples + 1, n). Writes metrics (R, 4 n + 3), the final controller state
-    X_final (R, n_states), status (R,) and the samples completed (R,). Each run is computed
-    exactly as alone, so results do not depend on how runs are grouped or threaded.
+    Per-run arrays carry a leading run axis (``S``: the stacked LawArrays); ``ref_id[r]``
+    selects the run's reference from Qd, QDd, QDDd (U, n_samples + 1, n). Writes metric rows
+    (R, row_size(n)), the final controller state X_final (R, n_states), status (R,) and the
+    samples completed (R,). Each run is computed exactly as alone, so results do not depend on
+    how runs are grouped or threaded.
     """
     R = q0.shape[0]
     e0 = np.empty(0)
     e2 = np.empty((0, 0))
     for r in prange(R):
-        _batch_member(r, e0, e2, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, P,
-                geom, A, A_hat_inv, K, Ki, gamma_mode, Gamma, c, A_f, B_f, C_f, want_V, LKi, ML,
-                Q_inv, metrics, X_final, status, k_done)
+        _batch_member(r, e0, e2, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every,
+                      substeps, plant_bps, P, geom, A, S, want_V, LKi, ML, Q_inv, metrics,
+                      X_final, status, k_done)
 
 
 @njit(cache=_CACHE)
 def simulate_batch_serial(q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every, substeps,
-                          plant_bps, P, geom, A, A_hat_inv, K, Ki, gamma_mode, Gamma, c, A_f, B_f,
-                          C_f, want_V, LKi, ML, Q_inv, metrics, X_final, status, k_done):
+                          plant_bps, P, geom, A, S, want_V, LKi, ML, Q_inv, metrics, X_final,
+                          status, k_done):
     """:func:`simulate_batch` on the calling thread only (for process and Dask workers, whose
     own threads must not launch Numba's thread pool concurrently)."""
     R = q0.shape[0]
     e0 = np.empty(0)
     e2 = np.empty((0, 0))
     for r in range(R):
-        _batch_member(r, e0, e2, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, P,
-                geom, A, A_hat_inv, K, Ki, gamma_mode, Gamma, c, A_f, B_f, C_f, want_V, LKi, ML,
-                Q_inv, metrics, X_final, status, k_done)
+        _batch_member(r, e0, e2, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every,
+                      substeps, plant_bps, P, geom, A, S, want_V, LKi, ML, Q_inv, metrics,
+                      X_final, status, k_done)

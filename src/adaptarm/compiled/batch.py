@@ -18,7 +18,11 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from ..errors import AdaptarmError
-from .engine import kernels_for, loop_module, pack_run, unsupported_reason
+from ..control.kernels import stack_laws
+from ..simulation.capability import supports
+from ..simulation.sampled import sample_plan, sample_times
+from ..simulation.summary import ROW_FIELDS, metrics_dict, row_size
+from .engine import STATUS, kernels_for, pack_run
 
 
 def flatten_metrics(metrics: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -47,7 +51,7 @@ def flatten_metrics(metrics: dict[str, Any], prefix: str = "") -> dict[str, Any]
 def metric_columns(n: int, p: int) -> list[str]:
     """Names of the numeric columns of :func:`flatten_metrics` for n joints, p parameters."""
     cols = []
-    for key in ("rms_error", "max_abs_error", "final_error", "max_abs_torque"):
+    for key in ROW_FIELDS:
         cols += [f"{key}_{i + 1}" for i in range(n)]
     cols += [f"final_parameters_{j + 1}" for j in range(p)]
     cols += ["parameter_error_to_true", "parameter_error_to_scaled_true", "lyapunov_V0",
@@ -82,34 +86,16 @@ def _drift_entry(scn, objs, P_final, last_t):
     return drift_summary(attach_drift_monitor(last, objs.model, scn["drift_monitor"]))
 
 
-def _needs_history(scn) -> bool:
-    """The drift monitor's flags (a tolerance) need every sample: run such scenarios alone."""
-    dm = scn.data.get("drift_monitor") or {}
-    return bool(dm.get("enabled", True)) and dm.get("tolerance") is not None
-
-
 def _kernel_metrics(row, x_final, controller, model, A, n_out, last_t,
                     drift=None) -> dict[str, Any]:
-    """The metrics.json dict of one run from the kernel's metric row and final state."""
-    from ..analysis.metrics import _clean
-
-    n = controller.dof
-    P_final = x_final[controller.slice_P_hat]
+    """The metrics.json dict of one run from the kernel's metric row and final state (the
+    same :func:`adaptarm.simulation.summary.metrics_dict` as for a Result)."""
     P = np.asarray(model.parameters, float)
-    target = P * model.block_scaling(controller.A_hat / np.asarray(A, float))
-    V0, VT, rise = row[4 * n], row[4 * n + 1], row[4 * n + 2]
-    if controller.adapt and n_out > 1 and math.isfinite(V0) and math.isfinite(VT):
-        lyap = {"V0": V0, "V_final": VT, "max_increase": float(max(0.0, rise))}
-    else:
-        lyap = {"V0": None, "V_final": None, "max_increase": None}
-    return _clean({
-        "rms_error": row[:n], "max_abs_error": row[n:2 * n], "final_error": row[2 * n:3 * n],
-        "max_abs_torque": row[3 * n:4 * n], "final_parameters": P_final,
-        "parameter_error": {"to_true": float(np.linalg.norm(P_final - P)),
-                            "to_scaled_true": float(np.linalg.norm(P_final - target))},
-        "lyapunov": lyap, "controller": controller.law, "duration": float(last_t),
-        **({} if drift is None else {"drift_monitor": drift}),
-    })
+    return metrics_dict(
+        row, n_out, P_final=x_final[controller.slice_P_hat], true_parameters=P,
+        target_parameters=P * model.block_scaling(controller.A_hat / np.asarray(A, float)),
+        law=controller.law, duration=last_t, drift=drift,
+    )
 
 
 def _sim_kwargs(scn) -> dict[str, Any]:
@@ -135,7 +121,7 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
     -------
     list of dict
         :func:`flatten_metrics` of each run's metrics.json, plus ``status`` (``"ok"`` or the
-        one-line error) and ``engine`` (``"compiled"`` or ``"scipy"``). A failed run has NaN
+        one-line error) and ``engine`` (``"compiled"`` or ``"python"``). A failed run has NaN
         metrics.
     """
     import adaptarm
@@ -156,24 +142,23 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
         sim = scn["simulation"]
         from ..scenario import build_sensor
 
-        reason = unsupported_reason(objs.plant, objs.controller, scn.to_dict(), build_sensor(scn))
-        if (sim["mode"] != "sampled" or sim.get("engine") == "scipy" or reason is not None
-                or _needs_history(scn)):
+        reason = supports(objs.plant, objs.controller, build_sensor(scn), mode=sim["mode"],
+                          metrics_only=True, drift_monitor=scn.data.get("drift_monitor"))
+        if sim.get("engine") == "python" or reason is not None:
             try:
                 res = adaptarm.simulate(scn)
                 row = flatten_metrics(res.metrics())
-                row.update(status="ok", engine=res.solver.get("engine", "scipy"))
+                row.update(status="ok", engine=res.solver.get("engine", "python"))
             except AdaptarmError as exc:
-                row = {"status": f"error: {exc}", "engine": "scipy"}
+                row = {"status": f"error: {exc}", "engine": "python"}
             rows[idx] = row
             continue
         kw = _sim_kwargs(scn)
         ref_key = json.dumps([scn["trajectory"], sim["duration"], sim["rate_hz"]], sort_keys=True)
         try:
             if ref_key not in refs:
-                h = 1.0 / sim["rate_hz"]
-                n_samples = int(round(sim["duration"] * sim["rate_hz"]))
-                ref = objs.trajectory.sample(np.arange(n_samples + 1) * h)
+                n_samples, _, h = sample_plan(sim["duration"], sim["rate_hz"], sim["output_dt"])
+                ref = objs.trajectory.sample(sample_times(n_samples, h))
                 refs[ref_key] = len(ref_arrays)
                 ref_arrays.append(tuple(np.ascontiguousarray(a, float) for a in ref))
             ra = pack_run(objs.plant, objs.controller, objs.trajectory, true_model=objs.model,
@@ -199,13 +184,11 @@ def _run_group(members: Sequence, ref_arrays, rows, *, parallel: bool) -> None:
     local = {u: i for i, u in enumerate(used)}
     Qd, QDd, QDDd = (np.stack([ref_arrays[u][k] for u in used]) for k in range(3))
     stack = lambda get: np.ascontiguousarray(np.stack([get(m[1]) for m in members]))  # noqa: E731
-    ctrl = {k: stack(lambda ra, k=k: np.asarray(ra.ctrl[k]))
-            for k in ("A_hat_inv", "K", "Ki", "Gamma", "c", "A_f", "B_f", "C_f")}
-    ctrl["gamma_mode"] = np.array([m[1].ctrl["gamma_mode"] for m in members], dtype=np.int64)
+    S = stack_laws([m[1].law for m in members])
     lyap = {k: stack(lambda ra, k=k: np.asarray(ra.lyap[k], float)) for k in ("LKi", "ML", "Q_inv")}
     lyap["want_V"] = np.array([m[1].lyap["want_V"] for m in members], dtype=np.bool_)
     X0 = stack(lambda ra: ra.x0)
-    metrics = np.empty((R, 4 * ra0.q0.size + loop.N_EXTRA_METRICS))
+    metrics = np.empty((R, row_size(ra0.q0.size)))
     X_final = np.empty_like(X0)
     status = np.zeros(R, dtype=np.int64)
     k_done = np.zeros(R, dtype=np.int64)
@@ -213,16 +196,13 @@ def _run_group(members: Sequence, ref_arrays, rows, *, parallel: bool) -> None:
     fn(stack(lambda ra: ra.q0), stack(lambda ra: ra.qd0), X0,
        np.array([local[m[2]] for m in members], dtype=np.int64), Qd, QDd, QDDd, ra0.h,
        ra0.n_samples, ra0.every, ra0.substeps, ra0.plant_bps, stack(lambda ra: ra.P), ra0.geom,
-       stack(lambda ra: ra.A), ctrl["A_hat_inv"], ctrl["K"], ctrl["Ki"], ctrl["gamma_mode"],
-       ctrl["Gamma"], ctrl["c"], ctrl["A_f"], ctrl["B_f"], ctrl["C_f"], lyap["want_V"],
+       stack(lambda ra: ra.A), S, lyap["want_V"],
        lyap["LKi"], lyap["ML"], lyap["Q_inv"], metrics, X_final, status, k_done)
     n_out = ra0.n_out
     last_t = ((n_out - 1) * ra0.every) * ra0.h
-    from .engine import _STATUS
-
     for r, (idx, ra, _, objs, scn) in enumerate(members):
         if status[r]:
-            rows[idx] = {"status": f"error: {_STATUS[int(status[r])]} at t = "
+            rows[idx] = {"status": f"error: {STATUS[int(status[r])]} at t = "
                                    f"{k_done[r] * ra.h:g} s", "engine": "compiled"}
             continue
         drift = _drift_entry(scn, objs, X_final[r][objs.controller.slice_P_hat], last_t)

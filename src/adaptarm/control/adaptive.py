@@ -4,15 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..compiled.laws import (
-    GAMMA_DIAGONAL,
-    GAMMA_FROZEN,
-    GAMMA_FULL,
-    adaptive_law_jit,
-    filter_signals_jit,
-)
 from ..errors import ModelError
 from ..models.base import RobotModel
+from . import kernels as kn
 from .base import Controller, Reference
 from .filters import ErrorFilter
 from .gains import finite_vector, gain_matrix, positive_vector
@@ -125,6 +119,8 @@ class AdaptiveController(Controller):
         if robust is not None:
             if not self.adapt:
                 raise ModelError("robust adaptation needs adaptation on (law 'adaptive')")
+            if getattr(robust, "code", None) is None:
+                raise ModelError(f"robust modification {type(robust).__name__} has no kernel")
             robust.check(p, self.P_hat0, self.Gamma)
             if getattr(robust, "width", None) is not None and robust.width.shape != (n,):
                 raise ModelError(f"robust width must have {n} entries")
@@ -142,69 +138,65 @@ class AdaptiveController(Controller):
         self.anti_windup = anti_windup
         self._ki_diag = np.diag(self.Ki).copy()
 
+    has_kernels = True
+
     def evaluate(self, t, q, qd, ref: Reference, x):
-        if self.robust is not None or self.anti_windup != "none":
-            return self._evaluate_modified(q, qd, ref, x)
-        # Eqs. (1)-(3), (17)-(18), (23): the shared kernels of adaptarm.compiled.laws, which the
-        # compiled closed loop runs too
+        # Eqs. (1)-(3), (17)-(18), (23) with the robust modification and anti-windup: the
+        # kernels of adaptarm.control.kernels, which every compiled engine runs too
         n, p = self.dof, self.n_parameters
-        f = self.filter
+        L = self.arrays()
         q = np.ascontiguousarray(q, dtype=float)
         qd = np.ascontiguousarray(qd, dtype=float)
         x = np.ascontiguousarray(x, dtype=float)
         e, ed, r, qr_d, qr_dd = np.empty((5, n))
         tau = np.empty(n)
         dx = np.empty(self.n_states)
-        filter_signals_jit(q, qd, np.ascontiguousarray(ref.q_d, dtype=float),
-                           np.ascontiguousarray(ref.qd_d, dtype=float),
-                           np.ascontiguousarray(ref.qdd_d, dtype=float), x[n + p:], f.c, f.A_f,
-                           f.B_f, f.C_f, e, ed, r, qr_d, qr_dd, dx[n + p:])
+        kn.filter_signals_jit(q, qd, np.ascontiguousarray(ref.q_d, dtype=float),
+                              np.ascontiguousarray(ref.qd_d, dtype=float),
+                              np.ascontiguousarray(ref.qdd_d, dtype=float), x[n + p:], L.c,
+                              L.A_f, L.B_f, L.C_f, e, ed, r, qr_d, qr_dd, dx[n + p:])
         Psi = np.ascontiguousarray(self.model.regressor(q, qd, qr_d, qr_dd), dtype=float)
-        adaptive_law_jit(Psi, r, x[:n], x[n:n + p], self.A_hat_inv, self.K, self.Ki,
-                         self.gamma_mode, self.Gamma, tau, dx[:n], dx[n:n + p])
-        return tau, dx
-
-    def _evaluate_modified(self, q, qd, ref: Reference, x):
-        """Eqs. (17), (18) and (23) with anti-windup and/or a robust modification (NumPy; the
-        compiled kernels do not have these)."""
-        z = x[self.slice_z]
-        P_hat = x[self.slice_P_hat]
-        e, ed, r, qr_d, qr_dd = self.signals(q, qd, ref, x)
-        Psi = self.model.regressor(q, qd, qr_d, qr_dd)
-        # Eq. (17)-(18)
-        tau = self.A_hat_inv * (Psi @ P_hat + self.K @ r + self.Ki @ z)
-        dx = np.empty(self.n_states)
-        dx[self.slice_z] = r
-        if self.anti_windup == "conditional":
-            wind = (np.abs(tau) > self.torque_limit) & (r * self._ki_diag * tau > 0)
-            if wind.any():
-                dx[self.slice_z] = np.where(wind, 0.0, r)
-        # Eq. (23), with a robust modification where one is set
-        if not self.adapt:
-            dx[self.slice_P_hat] = 0.0
-        else:
-            rob = self.robust
-            g = Psi.T @ (r if rob is None else rob.adaptation_error(r))
-            if rob is not None:
-                leak = rob.leakage(r, P_hat, self.P_hat0)
-                if leak is not None:
-                    g = g - leak
-            rate = self._gamma_diag * g if self._gamma_diag is not None else self.Gamma @ g
-            dx[self.slice_P_hat] = rate if rob is None else rob.project_rate(P_hat, rate)
-        dx[self.slice_x_f] = self.filter.state_derivative(e, x[self.slice_x_f])
+        kn.adaptive_law_jit(Psi, r, x[:n], x[n:n + p], L, tau, dx[:n], dx[n:n + p])
         return tau, dx
 
     @property
     def gamma_mode(self) -> int:
-        """How Eq. (23) reads Gamma: 0 adaptation off, 1 diagonal, 2 full (see ``laws``)."""
+        """How Eq. (23) reads Gamma: 0 adaptation off, 1 diagonal, 2 full (see ``kernels``)."""
         if not self.adapt:
-            return GAMMA_FROZEN
-        return GAMMA_DIAGONAL if self._gamma_diag is not None else GAMMA_FULL
+            return kn.GAMMA_FROZEN
+        return kn.GAMMA_DIAGONAL if self._gamma_diag is not None else kn.GAMMA_FULL
+
+    def _make_arrays(self) -> kn.LawArrays:
+        p = self.n_parameters
+        fields = dict(law=kn.LAW_ADAPTIVE, K=self.K, Ki=self.Ki, gamma_mode=self.gamma_mode,
+                      Gamma=self.Gamma, P_hat0=self.P_hat0)
+        if self.robust is not None:
+            fields.update(self.robust.arrays(self.dof, p))
+        if self.anti_windup == "conditional":
+            fields.update(windup=kn.WINDUP_CONDITIONAL, torque_limit=self.torque_limit)
+        return self._pack(**fields)
 
     def post_update(self, x: np.ndarray) -> None:
-        """After a discrete-time update of the state: project P_hat onto the robust box."""
+        """After a discrete-time update of the state: clip P_hat to the robust box (kernel
+        :func:`adaptarm.control.kernels.post_update`)."""
         if self.robust is not None:
-            self.robust.project(x[self.slice_P_hat])
+            kn.post_update_jit(x[self.slice_P_hat], self.arrays())
+
+    def lyapunov_weights(self, model: RobotModel, A):
+        """(LKi, ML, Q_inv) of V, Eq. (A1): A A_hat^-1 Ki, the diagonal of M(A A_hat^-1) and
+        (M(A A_hat^-1) Gamma)^-1; None without adaptation, or where A A_hat^-1 Ki or
+        M(A A_hat^-1) Gamma is not symmetric (outside Theorem 3.1 (i): V is undefined)."""
+        if not self.adapt:
+            return None
+        L = np.asarray(A, float) * self.A_hat_inv
+        LKi = L[:, None] * self.Ki
+        ML = model.block_scaling(L)
+        Q = ML[:, None] * self.Gamma
+        if not (np.allclose(LKi, LKi.T, rtol=1e-12, atol=1e-14)
+                and np.allclose(Q, Q.T, rtol=1e-12, atol=1e-14)):
+            return None
+        return (np.ascontiguousarray(LKi), np.ascontiguousarray(ML, dtype=float),
+                np.ascontiguousarray(np.linalg.inv(Q)))
 
     def describe(self) -> dict:
         out = super().describe()

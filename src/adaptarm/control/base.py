@@ -15,6 +15,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..models.base import RobotModel
+from . import kernels as kn
 from .filters import ErrorFilter
 from .gains import positive_vector
 
@@ -81,13 +82,66 @@ class Controller:
 
     # ---------------------------------------------------------------------------- signals
     def signals(self, q, qd, ref: Reference, x) -> Signals:
-        """e = q_d - q (Eq. 1), r = h^-1 e (Eq. 2), q_r' = q' + r and q_r'' (Eq. 3)."""
-        x_f = x[self.slice_x_f]
-        e = ref.q_d - q
-        ed = ref.qd_d - qd
-        r = self.filter.composite_error(e, ed, x_f)
-        qr_d, qr_dd = self.filter.reference(ref.q_d, ref.qd_d, ref.qdd_d, e, ed, x_f)
-        return Signals(e, ed, r, qr_d, qr_dd)
+        """e = q_d - q (Eq. 1), r = h^-1 e (Eq. 2), q_r' = q' + r and q_r'' (Eq. 3), by the
+        kernel :func:`adaptarm.control.kernels.filter_signals`."""
+        out, _ = self.filter.signals(q, qd, ref, np.asarray(x, float)[self.slice_x_f])
+        return Signals(*out)
+
+    # ------------------------------------------------------------------ kernels and packing
+    #: True on a class whose ``evaluate`` is exactly its kernels (``arrays()`` packs them)
+    has_kernels = False
+
+    def kernel_support(self) -> str | None:
+        """None when the compiled engines run this law exactly (its kernels and ``arrays()``),
+        otherwise the reason. A subclass that overrides ``evaluate`` is not its parent's
+        kernel, so it is refused unless it declares ``has_kernels`` itself."""
+        cls = type(self)
+        if not cls.__dict__.get("has_kernels", False):
+            return f"controller {cls.__name__} has no compiled kernel"
+        return None
+
+    def _pack(self, **fields) -> kn.LawArrays:
+        """A :data:`~adaptarm.control.kernels.LawArrays` with this law's filter and A_hat;
+        every other field is zero (or off) unless given."""
+        n, p = self.dof, self.n_parameters
+        f = self.filter
+        c = np.ascontiguousarray
+        zn, zp, znn = np.zeros(n), np.zeros(p), np.zeros((n, n))
+        base = dict(
+            law=kn.LAW_ADAPTIVE, A_hat_inv=c(self.A_hat_inv, dtype=float), K=znn, Ki=znn,
+            Kp=znn, Kv=znn, gamma_mode=kn.GAMMA_FROZEN, Gamma=np.zeros((p, p)),
+            robust=kn.ROBUST_NONE, robust_gain=0.0, P_hat0=zp, lower=zp, upper=zp, eps=zp,
+            width=zn, windup=kn.WINDUP_NONE, torque_limit=np.full(n, np.inf),
+            c=c(f.c, dtype=float), A_f=c(f.A_f, dtype=float).reshape(f.order, f.order),
+            B_f=c(f.B_f, dtype=float).reshape(f.order, n),
+            C_f=c(f.C_f, dtype=float).reshape(n, f.order),
+        )
+        base.update(fields)
+        for k, v in base.items():
+            if isinstance(v, np.ndarray):
+                v = np.ascontiguousarray(v, dtype=float)
+                v.setflags(write=False)
+                base[k] = v
+            elif k in ("law", "gamma_mode", "robust", "windup"):
+                base[k] = int(v)
+            else:
+                base[k] = float(v)
+        return kn.LawArrays(**base)
+
+    def arrays(self) -> kn.LawArrays:
+        """The law's numbers for its kernels (computed once; the gains never change)."""
+        cached = self.__dict__.get("_arrays")
+        if cached is None:
+            cached = self._arrays = self._make_arrays()
+        return cached
+
+    def _make_arrays(self) -> kn.LawArrays:
+        raise NotImplementedError(f"{type(self).__name__} has no kernel arrays")
+
+    def lyapunov_weights(self, model: RobotModel, A):
+        """Weights (LKi, ML, Q_inv) of V, Eq. (A1), for the true model and A; None where V is
+        not defined for this law (the default: no adaptation)."""
+        return None
 
     # ------------------------------------------------------------------------- the system
     def evaluate(self, t, q, qd, ref: Reference, x):

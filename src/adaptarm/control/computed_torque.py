@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..models.base import RobotModel
+from . import kernels as kn
 from .base import Controller, Reference
 from .filters import ErrorFilter
 from .gains import finite_vector, gain_matrix
@@ -57,15 +58,29 @@ class ComputedTorqueController(Controller):
             else finite_vector("model_parameters", model_parameters, p)
         )
 
+    has_kernels = True
+
     def evaluate(self, t, q, qd, ref: Reference, x):
-        P = x[self.slice_P_hat]
-        e, ed, r, _, _ = self.signals(q, qd, ref, x)
-        a = ref.qdd_d + self.Kv @ ed + self.Kp @ e
-        tau = self.A_hat_inv * (self.model.regressor(q, qd, qd, a) @ P)
-        dx = np.zeros(self.n_states)
-        dx[self.slice_z] = r
-        dx[self.slice_x_f] = self.filter.state_derivative(e, x[self.slice_x_f])
+        # Eqs. (1)-(3) and (14): the kernels of adaptarm.control.kernels, as in every engine
+        n, p = self.dof, self.n_parameters
+        L = self.arrays()
+        q = np.ascontiguousarray(q, dtype=float)
+        qd = np.ascontiguousarray(qd, dtype=float)
+        x = np.ascontiguousarray(x, dtype=float)
+        e, ed, r, qr_d, qr_dd, a = np.empty((6, n))
+        tau = np.empty(n)
+        dx = np.empty(self.n_states)
+        qdd_d = np.ascontiguousarray(ref.qdd_d, dtype=float)
+        kn.filter_signals_jit(q, qd, np.ascontiguousarray(ref.q_d, dtype=float),
+                              np.ascontiguousarray(ref.qd_d, dtype=float), qdd_d, x[n + p:],
+                              L.c, L.A_f, L.B_f, L.C_f, e, ed, r, qr_d, qr_dd, dx[n + p:])
+        kn.ct_acceleration_jit(qdd_d, e, ed, L.Kp, L.Kv, a)
+        Psi = np.ascontiguousarray(self.model.regressor(q, qd, qd, a), dtype=float)
+        kn.computed_torque_jit(Psi, r, x[n:n + p], L, tau, dx[:n], dx[n:n + p])
         return tau, dx
+
+    def _make_arrays(self) -> kn.LawArrays:
+        return self._pack(law=kn.LAW_COMPUTED_TORQUE, Kp=self.Kp, Kv=self.Kv)
 
     def describe(self) -> dict:
         out = super().describe()

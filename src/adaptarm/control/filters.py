@@ -50,6 +50,9 @@ class ErrorFilter:
         m = self.A_f.shape[0]
         self.B_f = np.zeros((m, n)) if B_f is None else np.asarray(B_f, float)
         self.C_f = np.zeros((n, m)) if C_f is None else np.asarray(C_f, float)
+        self.A_f = np.ascontiguousarray(self.A_f.reshape(m, m))
+        self.B_f = np.ascontiguousarray(self.B_f.reshape(m, n))
+        self.C_f = np.ascontiguousarray(self.C_f.reshape(n, m))
         self.order = m
         self.description = description
 
@@ -123,27 +126,35 @@ class ErrorFilter:
             k += o
         return cls(cs, A_f, B_f, C_f, description=f"H(s) = N(s)/D(s), num = {num}, den = {den}")
 
-    def composite_error(self, e, ed, x_f):
-        """r = e' + c e + C_f x_f, Eq. (2)."""
-        r = ed + self.c * e
-        if self.order:
-            r = r + self.C_f @ x_f
-        return r
+    def signals(self, q, qd, ref, x_f):
+        """Eqs. (1)-(3) at one instant by the kernel
+        :func:`adaptarm.control.kernels.filter_signals`.
 
-    def state_derivative(self, e, x_f):
-        """x_f' = A_f x_f + B_f e."""
-        if not self.order:
-            return np.zeros(0)
-        return self.A_f @ x_f + self.B_f @ e
+        Parameters
+        ----------
+        q, qd : array_like, shape (n,)
+        ref : Reference
+            (q_d, q_d', q_d'').
+        x_f : array_like, shape (m,)
+            Filter state.
 
-    def reference(self, q_d, qd_d, qdd_d, e, ed, x_f):
-        """q_r' = q_d' + c e + C_f x_f and q_r'' = q_d'' + c e' + C_f x_f', Eq. (3)."""
-        qr_d = qd_d + self.c * e
-        qr_dd = qdd_d + self.c * ed
-        if self.order:
-            qr_d = qr_d + self.C_f @ x_f
-            qr_dd = qr_dd + self.C_f @ (self.A_f @ x_f + self.B_f @ e)
-        return qr_d, qr_dd
+        Returns
+        -------
+        signals : ndarray, shape (5, n)
+            Rows e, e', r, q_r', q_r''.
+        dx_f : ndarray, shape (m,)
+            x_f' = A_f x_f + B_f e.
+        """
+        from .kernels import filter_signals_jit
+
+        asc = np.ascontiguousarray
+        out = np.empty((5, self.dof))
+        dx_f = np.empty(self.order)
+        filter_signals_jit(asc(q, dtype=float), asc(qd, dtype=float), asc(ref[0], dtype=float),
+                           asc(ref[1], dtype=float), asc(ref[2], dtype=float),
+                           asc(x_f, dtype=float), self.c, self.A_f, self.B_f, self.C_f, *out,
+                           dx_f)
+        return out, dx_f
 
     def __repr__(self) -> str:
         return f"<ErrorFilter {self.description}>"

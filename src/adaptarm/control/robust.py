@@ -8,7 +8,10 @@ sigma-modification as the remedy). Each modification here changes Eq. (23) to
 .. math:: \dot{\hat P} = \mathrm{Proj}\left(\Gamma\left[\Psi^T r_a - \ell(r, \hat P)\right]\right)
 
 where r_a is the error that drives adaptation (r, or r through a dead zone), l a leakage term
-and Proj a projection; :class:`AdaptiveController` applies them (``robust=``).
+and Proj a projection; :class:`AdaptiveController` applies them (``robust=``). The equations
+themselves are kernels (:func:`adaptarm.control.kernels.adaptive_law`, ``project_rate``,
+``clip_box``, ``dead_zone_error``); each modification here validates its settings and packs
+them for the kernels (:meth:`RobustModification.arrays`).
 
 Which one, and its reference:
 
@@ -36,24 +39,20 @@ import math
 import numpy as np
 
 from ..errors import ModelError
+from . import kernels as kn
 
 
 class RobustModification:
-    """Base: the identity modification (plain Eq. 23). Subclasses override the hooks."""
+    """Base of the modifications of Eq. (23); subclasses set ``kind`` and ``code`` (the
+    :data:`~adaptarm.control.kernels.LawArrays` ``robust`` code) and pack their settings."""
 
     kind = "none"
+    #: the kernel code of this modification (None: no kernel, refused by the law)
+    code: int | None = None
 
-    def adaptation_error(self, r: np.ndarray) -> np.ndarray:
-        """r_a, the error that drives adaptation."""
-        return r
-
-    def leakage(self, r: np.ndarray, P_hat: np.ndarray, P_hat0: np.ndarray):
-        """l(r, P_hat) with P_hat' = Gamma (Psi^T r_a - l), or None for no leakage."""
-        return None
-
-    def project_rate(self, P_hat: np.ndarray, rate: np.ndarray) -> np.ndarray:
-        """Continuous-time projection of the rate P_hat' (identity unless a box)."""
-        return rate
+    def arrays(self, n: int, p: int) -> dict:
+        """The :data:`~adaptarm.control.kernels.LawArrays` fields of this modification."""
+        return {"robust": kn.ROBUST_NONE}
 
     def project(self, P_hat: np.ndarray) -> None:
         """Discrete-time projection of P_hat, in place, after a sampled update."""
@@ -76,14 +75,15 @@ class SigmaModification(RobustModification):
     """
 
     kind = "sigma"
+    code = kn.ROBUST_SIGMA
 
     def __init__(self, sigma: float):
         if not (math.isfinite(sigma) and sigma > 0):
             raise ModelError(f"robust sigma must be finite and positive, got {sigma}")
         self.sigma = float(sigma)
 
-    def leakage(self, r, P_hat, P_hat0):
-        return self.sigma * (P_hat - P_hat0)
+    def arrays(self, n, p):
+        return {"robust": self.code, "robust_gain": self.sigma}
 
     def describe(self):
         return {"kind": self.kind, "sigma": self.sigma}
@@ -99,14 +99,15 @@ class EModification(RobustModification):
     """
 
     kind = "e-mod"
+    code = kn.ROBUST_EMOD
 
     def __init__(self, nu: float):
         if not (math.isfinite(nu) and nu > 0):
             raise ModelError(f"robust nu must be finite and positive, got {nu}")
         self.nu = float(nu)
 
-    def leakage(self, r, P_hat, P_hat0):
-        return (self.nu * math.sqrt(float(r @ r))) * (P_hat - P_hat0)
+    def arrays(self, n, p):
+        return {"robust": self.code, "robust_gain": self.nu}
 
     def describe(self):
         return {"kind": self.kind, "nu": self.nu}
@@ -131,6 +132,7 @@ class BoxProjection(RobustModification):
     """
 
     kind = "projection"
+    code = kn.ROBUST_PROJECTION
 
     def __init__(self, lower, upper, layer: float = 1e-3):
         self.lower = np.array(lower, dtype=float).reshape(-1)
@@ -154,17 +156,18 @@ class BoxProjection(RobustModification):
             raise ModelError("robust projection needs a diagonal gamma")
 
     def project_rate(self, P_hat, rate):
-        up = (rate > 0) & (P_hat > self.upper - self._eps)
-        down = (rate < 0) & (P_hat < self.lower + self._eps)
-        if up.any() or down.any():
-            scale = np.ones_like(rate)
-            scale[up] = np.clip((self.upper[up] - P_hat[up]) / self._eps[up], 0.0, 1.0)
-            scale[down] = np.clip((P_hat[down] - self.lower[down]) / self._eps[down], 0.0, 1.0)
-            rate = rate * scale
-        return rate
+        """The continuous-time projected rate (kernel ``project_rate``), a new array."""
+        out = np.array(rate, dtype=float)
+        kn.project_rate_jit(np.ascontiguousarray(P_hat, dtype=float), out, self.lower,
+                            self.upper, self._eps)
+        return out
 
     def project(self, P_hat):
-        np.minimum(np.maximum(P_hat, self.lower, out=P_hat), self.upper, out=P_hat)
+        """Clip P_hat to the box in place (kernel ``clip_box``)."""
+        kn.clip_box_jit(P_hat, self.lower, self.upper)
+
+    def arrays(self, n, p):
+        return {"robust": self.code, "lower": self.lower, "upper": self.upper, "eps": self._eps}
 
     def describe(self):
         return {"kind": self.kind, "lower": self.lower.tolist(), "upper": self.upper.tolist()}
@@ -180,6 +183,7 @@ class DeadZone(RobustModification):
     """
 
     kind = "deadzone"
+    code = kn.ROBUST_DEADZONE
 
     def __init__(self, width):
         self.width = np.array(width, dtype=float).reshape(-1)
@@ -190,7 +194,14 @@ class DeadZone(RobustModification):
         pass
 
     def adaptation_error(self, r):
-        return r - np.clip(r, -self.width, self.width)
+        """r_a = r - w sat(r / w) (kernel ``dead_zone_error``), a new array."""
+        r = np.ascontiguousarray(r, dtype=float)
+        out = np.empty_like(r)
+        kn.dead_zone_error_jit(r, self.width, out)
+        return out
+
+    def arrays(self, n, p):
+        return {"robust": self.code, "width": self.width}
 
     def describe(self):
         return {"kind": self.kind, "width": self.width.tolist()}

@@ -27,6 +27,14 @@ class AnalyticPlant(Plant):
         self.input_scaling = positive_vector("plant input_scaling", input_scaling, model.dof)
         self.input_scaling.setflags(write=False)
 
+    def kernel_support(self) -> str | None:
+        """None: the compiled loop's plant kernels are exactly Eq. (4) of a model with
+        registered kernels (:func:`adaptarm.simulation.capability.supports` checks the model);
+        a subclass with its own physics is not."""
+        if type(self).acceleration is not AnalyticPlant.acceleration:
+            return f"plant {type(self).__name__} has no compiled kernels"
+        return None
+
     def acceleration(self, t, q, qd, tau):
         D = self.model.mass_matrix(q)
         rhs = self.input_scaling_at(t) * tau - self.model.bias(q, qd)

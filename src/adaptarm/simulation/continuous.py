@@ -8,13 +8,13 @@ import warnings
 import numpy as np
 import scipy.integrate
 
-from ..analysis.lyapunov import lyapunov
 from ..control.base import Controller
+from ..control.lyapunov import lyapunov
 from ..errors import SimulationError
 from ..models.base import RobotModel
 from ..plants.base import Plant
 from ..trajectories import Trajectory
-from .result import Result
+from .result import Result, build_result
 
 
 def output_grid(duration: float, output_dt: float) -> np.ndarray:
@@ -119,7 +119,7 @@ def simulate_continuous(
         If the integrator fails on any segment, the state diverges, or the budget is spent
         (the message says why and when).
     """
-    from .. import __version__
+    from .._version import __version__
 
     n = plant.dof
     if controller.dof != n or trajectory.dof != n:
@@ -180,10 +180,12 @@ def assemble_result(
     t, Y, plant, controller, trajectory, *, true_model=None, scenario=None, solver=None,
     version="", tau=None, extra=None,
 ) -> Result:
-    """Recompute every signal on the output grid from the states ``Y`` (N, 2n + n_states).
+    """Recompute every signal on the output grid from the states ``Y`` (N, 2n + n_states) and
+    build the Result (:func:`adaptarm.simulation.result.build_result`).
 
     ``tau`` may be given (sampled-data runs hold it between samples); otherwise the controller's
-    output is re-evaluated at each output time.
+    output is re-evaluated at each output time. e and r come from the filter kernel, V from the
+    kernel of Eq. (A1), as in the compiled loop.
     """
     n = plant.dof
     N = t.size
@@ -203,30 +205,14 @@ def assemble_result(
             tau_out[k] = controller.output(t[k], q[k], qd[k], rk, X[k])
     if tau is None:
         tau_out = plant.saturate(tau_out)
-    extra = dict(extra or {})
-    if getattr(plant, "input_scaling_change", None) is not None:
-        extra["input_scaling"] = np.array([plant.input_scaling_at(float(tk)) for tk in t])
-    z = X[:, controller.slice_z]
-    P_hat = X[:, controller.slice_P_hat]
     model = true_model if true_model is not None else getattr(plant, "model", None)
-    A = plant.input_scaling
     if model is not None:
-        V = lyapunov(model, controller, A, q, r, z, P_hat)
-        P = np.asarray(model.parameters, float)
-        target = P * model.block_scaling(controller.A_hat / A)
-        names = tuple(model.parameter_names)
-        sizes = tuple(blk.stop - blk.start for blk in model.blocks)
+        V = lyapunov(model, controller, plant.input_scaling, q, r, X[:, controller.slice_z],
+                     X[:, controller.slice_P_hat])
     else:
         V = np.full(N, np.nan)
-        P = np.full(controller.n_parameters, np.nan)
-        target = P
-        names = tuple(f"p{j + 1}" for j in range(controller.n_parameters))
-        sizes = tuple(blk.stop - blk.start for blk in controller.model.blocks)
-    return Result(
-        t=t, q=q, qd=qd, q_d=ref.q_d, qd_d=ref.qd_d, qdd_d=ref.qdd_d, e=e, r=r, tau=tau_out,
-        P_hat=P_hat, z=z, V=V, parameter_names=names, true_parameters=P,
-        target_parameters=target, input_scaling=np.asarray(A, float),
-        input_scaling_estimate=controller.A_hat, controller=controller.describe(),
-        scenario=scenario, solver=dict(solver or {}), extra=extra, version=version,
-        block_sizes=sizes,
+    return build_result(
+        t=t, q=q, qd=qd, X=X, ref=ref, e=e, r=r, tau=tau_out, V=V, plant=plant,
+        controller=controller, true_model=true_model, scenario=scenario, solver=solver,
+        version=version, extra=extra,
     )

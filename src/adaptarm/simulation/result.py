@@ -108,3 +108,57 @@ class Result:
         names.append("V")
         cols.append(self.V[:, None])
         return names, np.hstack(cols)
+
+
+def build_result(
+    *, t, q, qd, X, ref, e, r, tau, V, plant, controller, true_model=None, scenario=None,
+    solver=None, version: str = "", extra=None,
+) -> Result:
+    """The one :class:`Result` builder every engine calls with its raw arrays.
+
+    Parameters
+    ----------
+    t : ndarray, shape (N,)
+        Output grid.
+    q, qd : ndarray, shape (N, n)
+        Plant state on the grid.
+    X : ndarray, shape (N, n_states)
+        Controller state [z, P_hat, x_f] on the grid.
+    ref : tuple of ndarray, shape (N, n)
+        (q_d, q_d', q_d'') on the grid.
+    e, r, tau : ndarray, shape (N, n)
+        Error signals (Eqs. 1, 2) of the true state and the torque applied from each point on.
+    V : ndarray, shape (N,)
+        V of Eq. (A1) (NaN where undefined).
+    plant, controller
+        The objects that ran; the metadata (true and target parameters, names, block sizes, A,
+        A_hat, the controller's description, a changing A in ``extra["input_scaling"]``) is
+        taken from them here and only here, so it cannot differ by engine.
+    true_model : RobotModel, optional
+        The plant's true model (default ``plant.model`` where it exists).
+    scenario, solver, version, extra
+        Stored as they are (``extra`` gains ``input_scaling`` for a plant whose A changes).
+    """
+    extra = dict(extra or {})
+    if getattr(plant, "input_scaling_change", None) is not None:
+        extra["input_scaling"] = np.array([plant.input_scaling_at(float(tk)) for tk in t])
+    model = true_model if true_model is not None else getattr(plant, "model", None)
+    A = np.asarray(plant.input_scaling, float)
+    if model is not None:
+        P = np.asarray(model.parameters, float)
+        target = P * model.block_scaling(controller.A_hat / A)
+        names = tuple(model.parameter_names)
+        sizes = tuple(blk.stop - blk.start for blk in model.blocks)
+    else:
+        P = np.full(controller.n_parameters, np.nan)
+        target = P
+        names = tuple(f"p{j + 1}" for j in range(controller.n_parameters))
+        sizes = tuple(blk.stop - blk.start for blk in controller.model.blocks)
+    return Result(
+        t=t, q=q, qd=qd, q_d=ref[0], qd_d=ref[1], qdd_d=ref[2], e=e, r=r, tau=tau,
+        P_hat=X[:, controller.slice_P_hat], z=X[:, controller.slice_z], V=V,
+        parameter_names=names, true_parameters=P, target_parameters=target, input_scaling=A,
+        input_scaling_estimate=controller.A_hat, controller=controller.describe(),
+        scenario=scenario, solver=dict(solver or {}), extra=extra, version=version,
+        block_sizes=sizes,
+    )

@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..control.base import Controller
+from ..control.kernels import all_finite_jit, euler_update_jit
 from ..errors import SimulationError
 from ..models.base import RobotModel
 from ..plants.base import Plant
@@ -56,13 +57,28 @@ def rk4_hold(plant: Plant, a: float, b: float, y: np.ndarray, tau: np.ndarray, s
 
 
 def sample_plan(duration: float, rate_hz: float, output_dt: float) -> tuple[int, int, float]:
-    """Number of samples, samples per output point, and the sample period h."""
+    """Number of samples, samples per output point, and the sample period h (every sampled
+    engine, the compiled loop and the batch runner plan their samples here)."""
     h = 1.0 / rate_hz
     n_samples = int(round(duration * rate_hz))
     if abs(n_samples * h - duration) > 1e-9 * max(1.0, duration):
         raise SimulationError(f"duration {duration} s is not a whole number of samples at {rate_hz} Hz")
     every = max(1, int(round(output_dt * rate_hz)))
     return n_samples, every, h
+
+
+def sample_times(n_samples: int, h: float) -> np.ndarray:
+    """The sample instants t_k = k h, k = 0..n_samples."""
+    return np.arange(n_samples + 1) * h
+
+
+def discrete_update(controller: Controller, x: np.ndarray, dx: np.ndarray, h: float) -> np.ndarray:
+    """x_{k+1} = x_k + h x' (kernel ``euler_update``), then the law's ``post_update`` (the
+    projection clip): the controller's update of the sampled loop and the real-time step."""
+    x_new = np.empty_like(x)
+    euler_update_jit(x, dx, h, x_new)
+    controller.post_update(x_new)
+    return x_new
 
 
 def simulate_sampled(
@@ -98,7 +114,7 @@ def simulate_sampled(
     SimulationError
         If the plant integration fails or the state becomes non-finite.
     """
-    from .. import __version__
+    from .._version import __version__
 
     n = plant.dof
     n_samples, every, h = sample_plan(duration, rate_hz, output_dt)
@@ -119,7 +135,6 @@ def simulate_sampled(
     if sensor is not None:
         sensor.reset()
     saturate = plant.saturate
-    post_update = controller.post_update
     t_k = 0.0
     try:
         with np.errstate(all="ignore"):
@@ -141,15 +156,14 @@ def simulate_sampled(
                     j += 1
                 if k == n_samples:
                     break
-                x = x + h * dx
-                post_update(x)
+                x = discrete_update(controller, x, dx, h)
 
                 edges = [t_k, *[b for b in plant_bps if t_k < b < t_k + h], t_k + h]
                 for a, b in zip(edges[:-1], edges[1:]):
                     # plant.piece: a step of the plant at an edge takes the value inside [a, b]
                     y = rk4_hold(plant.piece(a, b), a, b, y, tau, substeps)
                     nfev += 4 * substeps
-                if not (np.all(np.isfinite(y)) and np.all(np.isfinite(x))):
+                if not (all_finite_jit(y) and all_finite_jit(x)):
                     raise SimulationError(
                         f"the closed loop diverged: the state became non-finite at t = {t_k + h:g} s"
                     )
@@ -159,7 +173,8 @@ def simulate_sampled(
             f"the closed loop diverged at t = {t_k:g} s ({type(exc).__name__}: {exc})"
         ) from None
     solver = {
-        "mode": "sampled", "rate_hz": rate_hz, "method": "RK4", "substeps": substeps,
+        "mode": "sampled", "engine": "python", "rate_hz": rate_hz, "method": "RK4",
+        "substeps": substeps,
         "nfev": nfev, "success": True, "message": "integration successful",
     }
     if sensor is not None:
