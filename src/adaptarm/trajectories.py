@@ -67,6 +67,20 @@ def _sines_kernel(t, offset, A, W, out):  # pragma: no cover - compiled
         out[2, i] = qdd
 
 
+@numba.njit(cache=True)
+def _cubic_grid(t, q0, dq, tf, out):  # pragma: no cover - compiled
+    """Eq. (27) on a time grid into ``out`` (N, 3, n)."""
+    for k in range(t.shape[0]):
+        _cubic_kernel(t[k], q0, dq, tf, out[k])
+
+
+@numba.njit(cache=True)
+def _sines_grid(t, offset, A, W, out):  # pragma: no cover - compiled
+    """The sum of sines on a time grid into ``out`` (N, 3, n)."""
+    for k in range(t.shape[0]):
+        _sines_kernel(t[k], offset, A, W, out[k])
+
+
 class Cubic(Trajectory):
     """Cubic Hermite rest-to-rest move, Eq. (27), held at q_f after t_f.
 
@@ -96,8 +110,7 @@ class Cubic(Trajectory):
         """Eq. (27) on a time grid; q_d'' = 0 from t_f on (held at q_f)."""
         t = np.asarray(t, dtype=float).reshape(-1)
         out = np.empty((t.size, 3, self.dof))
-        for k in range(t.size):
-            _cubic_kernel(t[k], self.q0, self._dq, self.tf, out[k])
+        _cubic_grid(np.ascontiguousarray(t), self.q0, self._dq, self.tf, out)
         return Reference(out[:, 0], out[:, 1], out[:, 2])
 
 
@@ -146,6 +159,5 @@ class Sines(Trajectory):
         """q_d, q_d', q_d'' on a time grid."""
         t = np.asarray(t, dtype=float).reshape(-1)
         out = np.empty((t.size, 3, self.dof))
-        for k in range(t.size):
-            _sines_kernel(t[k], self.offset, self._A, self._W, out[k])
+        _sines_grid(np.ascontiguousarray(t), self.offset, self._A, self._W, out)
         return Reference(out[:, 0], out[:, 1], out[:, 2])

@@ -90,10 +90,16 @@ def ratio_estimate(P_hat: np.ndarray, model: RobotModel, A_hat) -> np.ndarray:
             ratio = P_hat[:, j] / P_hat[:, k]
             y[:, m] = np.where(ratio > 0, np.log(np.abs(ratio)), np.nan) + math.log(A_hat[l] / A_hat[i])
     valid = np.isfinite(y)
-    patterns, inverse = np.unique(valid, axis=0, return_inverse=True)
-    inverse = np.asarray(inverse).reshape(-1)
-    for u, mask in enumerate(patterns):
-        rows = inverse == u
+    if valid.all():  # the usual case: one pattern, no sort
+        patterns, groups = valid[:1], [slice(None)]
+    else:
+        # rows grouped by their pattern of valid pairs, each pattern packed into bytes
+        codes = np.packbits(valid, axis=1)
+        key = codes.view(np.dtype((np.void, codes.shape[1]))).reshape(-1)
+        _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+        patterns = valid[first]
+        groups = [np.asarray(inverse).reshape(-1) == u for u in range(first.size)]
+    for mask, rows in zip(patterns, groups):
         if not mask.any():
             continue
         Bv = B[mask][:, 1:]
@@ -102,7 +108,7 @@ def ratio_estimate(P_hat: np.ndarray, model: RobotModel, A_hat) -> np.ndarray:
         x = y[rows][:, mask] @ pinv.T
         est = np.exp(x)
         est[:, ~known] = np.nan
-        out[np.ix_(rows, np.arange(1, n))] = est
+        out[rows, 1:] = est
     return out[0] if single else out
 
 
