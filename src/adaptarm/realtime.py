@@ -40,7 +40,7 @@ import numpy as np
 from .control.adaptive import AdaptiveController
 from .control.base import Controller as ControlLaw
 from .control.base import Reference
-from .control.kernels import euler_update_jit
+from .control.kernels import euler_update_jit, flatten_law
 from .errors import AdaptarmError
 from .models.base import RobotModel
 
@@ -167,14 +167,14 @@ class Controller:
         except (ImportError, AdaptarmError):
             return None
         n, p = law.dof, law.n_parameters
-        L = law.arrays()
+        ints, F = flatten_law(law.arrays())
         geom = np.ascontiguousarray(ks.geometry(law.model), dtype=float)
         limit = np.zeros(0) if self.torque_limit is None else self.torque_limit
-        work = [np.empty(n) for _ in range(6)] + [np.empty((n, p))]
+        work = (np.empty((6, n)), np.empty((n, p)))
         tau = np.empty(n)
         traj = self.trajectory
         asc = np.ascontiguousarray
-        consts = (n, p, geom, L, limit, *work, tau)
+        consts = (n, p, geom, ints, F, limit, *work, tau)
 
         def fast(t, q, qd):
             ref = traj(t)

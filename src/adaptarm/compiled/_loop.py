@@ -48,7 +48,7 @@ from adaptarm.control.kernels import computed_torque_jit as computed_torque
 from adaptarm.control.kernels import ct_acceleration_jit as ct_acceleration
 from adaptarm.control.kernels import euler_update_jit as euler_update
 from adaptarm.control.kernels import filter_signals_jit as filter_signals
-from adaptarm.control.kernels import law_at
+from adaptarm.control.kernels import law_at, unflatten_law
 from adaptarm.control.kernels import lyapunov_value_jit as lyapunov_kernel
 from adaptarm.control.kernels import post_update_jit as post_update
 from adaptarm.control.kernels import spd_solve_jit as spd_solve
@@ -88,17 +88,26 @@ def controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, q
 
 
 @njit(cache=_CACHE)
-def realtime_step(q, qd, q_d, qd_d, qdd_d, dt, x, dx, x_new, dx_new, n, p, geom, L, torque_limit,
-                  e, ed, r, qr_d, qr_dd, a, Psi, tau):
+def realtime_step(q, qd, q_d, qd_d, qdd_d, dt, x, dx, x_new, dx_new, n, p, geom, ints, F,
+                  torque_limit, W, Psi, tau):
     """The guarded step of :class:`adaptarm.realtime.Controller` in one compiled call.
 
     Checks the measurement, advances the state over the time since the last step by forward
     Euler and the law's post-update (x_new = x + dt dx, then the projection clip; dt < 0 on
     the first step: x_new = x), runs :func:`controller_step` on x_new into dx_new and tau,
-    clips tau to ``torque_limit`` (an empty array: no limit). Returns 0 on success, 1 for a
-    non-finite measurement, 2 for a non-finite torque or state derivative; the caller commits
-    x_new, dx_new only on 0.
+    clips tau to ``torque_limit`` (an empty array: no limit). The law comes flattened
+    (``ints, F = flatten_law(law.arrays())``: two arguments are cheaper to pass from Python
+    than a namedtuple); ``W`` (6, n) and ``Psi`` (n, p) are workspace. Returns 0 on success, 1
+    for a non-finite measurement, 2 for a non-finite torque or state derivative; the caller
+    commits x_new, dx_new only on 0.
     """
+    L = unflatten_law(ints, F, n, p, x.shape[0] - n - p)
+    e = W[0]
+    ed = W[1]
+    r = W[2]
+    qr_d = W[3]
+    qr_dd = W[4]
+    a = W[5]
     if not (all_finite(q) and all_finite(qd)):
         return 1
     if dt >= 0.0:

@@ -156,7 +156,9 @@ class AdaptiveController(Controller):
                               np.ascontiguousarray(ref.qdd_d, dtype=float), x[n + p:], L.c,
                               L.A_f, L.B_f, L.C_f, e, ed, r, qr_d, qr_dd, dx[n + p:])
         Psi = np.ascontiguousarray(self.model.regressor(q, qd, qr_d, qr_dd), dtype=float)
-        kn.adaptive_law_jit(Psi, r, x[:n], x[n:n + p], L, tau, dx[:n], dx[n:n + p])
+        ints, F = self.flat_arrays()
+        kn.adaptive_law_flat(Psi, r, x[:n], x[n:n + p], ints, F, self.filter.order, tau, dx[:n],
+                             dx[n:n + p])
         return tau, dx
 
     @property

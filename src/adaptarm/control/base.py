@@ -135,6 +135,14 @@ class Controller:
             cached = self._arrays = self._make_arrays()
         return cached
 
+    def flat_arrays(self):
+        """``arrays()`` flattened (:func:`~adaptarm.control.kernels.flatten_law`), computed once:
+        what the NumPy path passes to the kernels (cheaper to box than the namedtuple)."""
+        cached = self.__dict__.get("_flat")
+        if cached is None:
+            cached = self._flat = kn.flatten_law(self.arrays())
+        return cached
+
     def _make_arrays(self) -> kn.LawArrays:
         raise NotImplementedError(f"{type(self).__name__} has no kernel arrays")
 

@@ -76,7 +76,9 @@ class ComputedTorqueController(Controller):
                               L.c, L.A_f, L.B_f, L.C_f, e, ed, r, qr_d, qr_dd, dx[n + p:])
         kn.ct_acceleration_jit(qdd_d, e, ed, L.Kp, L.Kv, a)
         Psi = np.ascontiguousarray(self.model.regressor(q, qd, qd, a), dtype=float)
-        kn.computed_torque_jit(Psi, r, x[n:n + p], L, tau, dx[:n], dx[n:n + p])
+        ints, F = self.flat_arrays()
+        kn.computed_torque_flat(Psi, r, x[n:n + p], ints, F, self.filter.order, tau, dx[:n],
+                                dx[n:n + p])
         return tau, dx
 
     def _make_arrays(self) -> kn.LawArrays:

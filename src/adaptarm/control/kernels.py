@@ -389,3 +389,73 @@ def stack_laws(laws) -> LawArrays:
         else:
             out[name] = np.ascontiguousarray(np.stack(vals), dtype=float)
     return LawArrays(**out)
+
+
+def flatten_law(L: LawArrays):
+    """A :data:`LawArrays` as one int64 array of its codes and one float64 buffer of its numbers
+    (``robust_gain``, then every array field in order, flattened): two arguments instead of a
+    namedtuple, whose boxing costs microseconds per call from Python (the real-time step)."""
+    import numpy as np
+
+    ints = np.array([L.law, L.gamma_mode, L.robust, L.windup], dtype=np.int64)
+    parts = [np.array([L.robust_gain], float)]
+    parts += [np.ravel(getattr(L, f)) for f in _ARRAY_FIELDS]
+    return ints, np.ascontiguousarray(np.concatenate(parts), dtype=float)
+
+
+_ARRAY_FIELDS = ("A_hat_inv", "K", "Ki", "Kp", "Kv", "Gamma", "P_hat0", "lower", "upper", "eps",
+                 "width", "torque_limit", "c", "A_f", "B_f", "C_f")
+
+
+@numba.njit(cache=True, inline="always")
+def unflatten_law(ints, F, n, p, m):  # pragma: no cover - compiled
+    """The :data:`LawArrays` of :func:`flatten_law` for n joints, p parameters and m filter
+    states, as views of ``F`` (nothing copied)."""
+    o = 1
+    A_hat_inv = F[o:o + n]
+    o += n
+    K = F[o:o + n * n].reshape((n, n))
+    o += n * n
+    Ki = F[o:o + n * n].reshape((n, n))
+    o += n * n
+    Kp = F[o:o + n * n].reshape((n, n))
+    o += n * n
+    Kv = F[o:o + n * n].reshape((n, n))
+    o += n * n
+    Gamma = F[o:o + p * p].reshape((p, p))
+    o += p * p
+    P_hat0 = F[o:o + p]
+    o += p
+    lower = F[o:o + p]
+    o += p
+    upper = F[o:o + p]
+    o += p
+    eps = F[o:o + p]
+    o += p
+    width = F[o:o + n]
+    o += n
+    torque_limit = F[o:o + n]
+    o += n
+    c = F[o:o + n]
+    o += n
+    A_f = F[o:o + m * m].reshape((m, m))
+    o += m * m
+    B_f = F[o:o + m * n].reshape((m, n))
+    o += m * n
+    C_f = F[o:o + n * m].reshape((n, m))
+    return LawArrays(ints[0], A_hat_inv, K, Ki, Kp, Kv, ints[1], Gamma, ints[2], F[0], P_hat0,
+                     lower, upper, eps, width, ints[3], torque_limit, c, A_f, B_f, C_f)
+
+
+@numba.njit(cache=True)
+def adaptive_law_flat(Psi, r, z, P_hat, ints, F, m, tau, dz, dP_hat):  # pragma: no cover
+    """:func:`adaptive_law` with the law flattened (:func:`flatten_law`; the NumPy path)."""
+    adaptive_law_jit(Psi, r, z, P_hat, unflatten_law(ints, F, Psi.shape[0], Psi.shape[1], m),
+                     tau, dz, dP_hat)
+
+
+@numba.njit(cache=True)
+def computed_torque_flat(Psi, r, P_hat, ints, F, m, tau, dz, dP_hat):  # pragma: no cover
+    """:func:`computed_torque` with the law flattened (:func:`flatten_law`)."""
+    computed_torque_jit(Psi, r, P_hat, unflatten_law(ints, F, Psi.shape[0], Psi.shape[1], m),
+                        tau, dz, dP_hat)
