@@ -315,3 +315,39 @@ def test_loop_module_name_follows_the_sources():
     mod = loop_module("adaptarm.compiled.kernels_two_link")
     assert mod.__name__.endswith(_source_digest("adaptarm.compiled.kernels_two_link"))
     assert mod.simulate_run._cache.__class__.__name__ != "NullCache"
+
+
+def test_kernel_sources_are_exactly_the_dependencies():
+    """Each kernel set's cache key hashes the sources it imports, transitively, and no others
+    (so editing one model's kernels does not recompile another model's loop)."""
+    from adaptarm.compiled.engine import kernel_sources
+
+    two = {f.name for f in kernel_sources("adaptarm.compiled.kernels_two_link")}
+    chain = {f.name for f in kernel_sources("adaptarm.compiled.kernels_planar_chain")}
+    common = {"_loop.py", "kernels.py", "summary.py"}
+    assert common | {"kernels_two_link.py", "two_link.py"} <= two
+    assert common | {"kernels_planar_chain.py", "planar_chain.py"} <= chain
+    for other in ("planar_chain.py", "kernels_planar_chain.py"):
+        assert other not in two
+    for other in ("two_link.py", "kernels_two_link.py"):
+        assert other not in chain
+    for unrelated in ("engine.py", "adaptive.py", "scenario.py", "sampled.py"):
+        assert unrelated not in two | chain
+
+
+def test_stale_generated_files_are_removed(tmp_path):
+    """A newer digest of a kernel set removes the older generated files and their Numba cache
+    entries, and leaves other kernel sets alone."""
+    from adaptarm.compiled.engine import _remove_stale
+
+    prefix = "adaptarm_loop_adaptarm_compiled_kernels_two_link_"
+    (tmp_path / "__pycache__").mkdir()
+    old, new = prefix + "0123456789abcdef", prefix + "fedcba9876543210"
+    other = "adaptarm_loop_adaptarm_compiled_kernels_planar_chain_0123456789abcdef"
+    for stem in (old, new, other):
+        (tmp_path / f"{stem}.py").write_text("")
+        (tmp_path / "__pycache__" / f"{stem}.simulate_run-1.py311.nbi").write_text("")
+    _remove_stale(tmp_path, prefix, new)
+    left = sorted(p.name for p in tmp_path.rglob("*") if p.is_file())
+    assert left == sorted([f"{new}.py", f"{other}.py", f"{new}.simulate_run-1.py311.nbi",
+                           f"{other}.simulate_run-1.py311.nbi"])

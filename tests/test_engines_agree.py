@@ -21,6 +21,7 @@ from adaptarm.control.filters import ErrorFilter
 from adaptarm.control.robust import BoxProjection, DeadZone, EModification, SigmaModification
 from adaptarm.errors import ScenarioError
 from adaptarm.models import PlanarChain, TwoLinkPlanar
+from adaptarm.models.friction import WithFriction
 from adaptarm.plants import AnalyticPlant
 from adaptarm.scenario import build, build_sensor, load_scenario, read_toml
 from adaptarm.simulation.capability import supports
@@ -124,7 +125,11 @@ PHAT0 = np.array([2.0, 1.0, 0.5, 3.0, 1.6, 1.0, 0.5, 1.6])
 
 
 def _model(name):
-    return TwoLinkPlanar.paper() if name == "two-link" else PlanarChain.example(3)
+    base = PlanarChain.example(3) if name.startswith("planar-3") else TwoLinkPlanar.paper()
+    if name.endswith("+friction"):  # friction and armature columns in plant and regressor
+        return WithFriction(base, viscous=[0.3, 0.1, 0.2][:base.dof], coulomb=0.2,
+                            armature=0.05)
+    return base
 
 
 def _robust(kind, n, P_hat0):
@@ -148,7 +153,7 @@ def _filter(kind, n):
 def _case(law, robust, windup, filt, model_name):
     model = _model(model_name)
     n, p = model.dof, model.n_parameters
-    P_hat0 = PHAT0 if model_name == "two-link" else np.asarray(model.parameters) * 1.3
+    P_hat0 = PHAT0 if model_name == "two-link" else np.asarray(model.parameters) * 1.3 + 0.01
     f = _filter(filt, n)
     if law == "computed-torque":
         ctrl = ComputedTorqueController(model, A_hat=1.0, Kp=60.0, Kv=12.0, filter=f,
@@ -168,7 +173,7 @@ def _case(law, robust, windup, filt, model_name):
 
 MATRIX = [
     (law, robust, windup, filt, model)
-    for model in ("two-link", "planar-3")
+    for model in ("two-link", "planar-3", "two-link+friction", "planar-3+friction")
     for filt in ("first-order", "second-order")
     for law in ("adaptive", "non-adaptive", "computed-torque")
     for robust in (("none", "sigma", "e-mod", "projection", "deadzone")

@@ -21,7 +21,10 @@ Every equation is a kernel owned by its concept's module; this template only com
 - model kernels (the ``KERNELS`` import; one module per model type, registered with
   :func:`adaptarm.compiled.engine.register_kernels`): ``mass_matrix(q, P, geom, out)``,
   ``coriolis_matrix(q, qd, P, geom, out)``, ``gravity(q, P, geom, out)``,
+  ``friction(qd, P, geom, out)`` (joint friction torques, zero for rigid models),
   ``regressor(q, qd, qr_d, qr_dd, geom, out)``; ``geom`` is the model's structural constants.
+  A model with friction columns gets its set from :mod:`adaptarm.compiled.kernels_friction`
+  over its base model's set.
 - law kernels (:mod:`adaptarm.control.kernels`): ``filter_signals`` (Eqs. 1-3),
   ``adaptive_law`` (17, 18, 23 with every robust modification and anti-windup),
   ``ct_acceleration`` + ``computed_torque`` (14), ``euler_update``, ``post_update``,
@@ -55,7 +58,7 @@ from adaptarm.control.kernels import spd_solve_jit as spd_solve
 from adaptarm.control.kernels import LAW_COMPUTED_TORQUE
 from adaptarm.simulation.summary import metrics_add_jit as metrics_add
 from adaptarm.simulation.summary import metrics_finish_jit as metrics_finish
-from adaptarm.compiled.kernels_two_link import coriolis_matrix, gravity, mass_matrix, regressor  # KERNELS
+from adaptarm.compiled.kernels_two_link import coriolis_matrix, friction, gravity, mass_matrix, regressor  # KERNELS
 
 #: Numba's disk cache keys a function on its own file only, not on the files of the kernels it
 #: inlines, so only the generated copies (whose file names hash every source they depend on,
@@ -129,16 +132,18 @@ def realtime_step(q, qd, q_d, qd_d, qdd_d, dt, x, dx, x_new, dx_new, n, p, geom,
 
 @njit(cache=_CACHE)
 def plant_derivative(q, qd, tau, P, geom, A, D, Cm, G, L, rhs, qdd):
-    """q'' = D^-1 (A tau - C q' - G), Eq. (4), into ``qdd``; False if D is not positive definite."""
+    """q'' = D^-1 (A tau - C q' - G - F(q')), Eq. (4) with the model's joint friction F, into
+    ``qdd``; False if D is not positive definite."""
     n = A.shape[0]
     mass_matrix(q, P, geom, D)
     coriolis_matrix(q, qd, P, geom, Cm)
     gravity(q, P, geom, G)
+    friction(qd, P, geom, qdd)  # qdd is scratch until the solve
     for i in range(n):
         acc = 0.0
         for j in range(n):
             acc += Cm[i, j] * qd[j]
-        rhs[i] = A[i] * tau[i] - (acc + G[i])
+        rhs[i] = A[i] * tau[i] - (acc + G[i] + qdd[i])
     return spd_solve(D, rhs, L, qdd)
 
 

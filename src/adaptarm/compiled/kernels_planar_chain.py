@@ -16,3 +16,11 @@ mass_matrix = numba.njit(cache=True, inline="always")(planar_chain_mass_matrix)
 coriolis_matrix = numba.njit(cache=True, inline="always")(planar_chain_coriolis_matrix)
 gravity = numba.njit(cache=True, inline="always")(planar_chain_gravity)
 regressor = numba.njit(cache=True, inline="always")(planar_chain_regressor)
+
+
+
+@numba.njit(cache=True, inline="always")
+def friction(qd, P, geom, out):
+    """Joint friction torques: none in the rigid model."""
+    for i in range(qd.shape[0]):
+        out[i] = 0.0

@@ -8,6 +8,7 @@ every kernel set shares:
 - ``coriolis_matrix(q, qd, P, geom, out)``: C(q, q'), (n, n)
 - ``gravity(q, P, geom, out)``: G(q), (n,)
 - ``regressor(q, qd, qr_d, qr_dd, geom, out)``: Psi, (n, p)
+- ``friction(qd, P, geom, out)``: joint friction torques, (n,) (zero for the rigid arm)
 """
 
 from __future__ import annotations
@@ -45,3 +46,10 @@ def gravity(q, P, geom, out):
 @numba.njit(cache=True, inline="always")
 def regressor(q, qd, qr_d, qr_dd, geom, out):
     _regressor(q, qd, qr_d, qr_dd, out)
+
+
+@numba.njit(cache=True, inline="always")
+def friction(qd, P, geom, out):
+    """Joint friction torques: none in the rigid model."""
+    for i in range(qd.shape[0]):
+        out[i] = 0.0

@@ -23,6 +23,9 @@ skew (Property 2) with the base model's C.
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 
 from ..errors import ModelError
@@ -50,6 +53,33 @@ def _nonneg(name: str, value, n: int) -> np.ndarray:
 def coulomb_law(qd, smoothing: float) -> np.ndarray:
     """sigma(qd) = tanh(qd / epsilon), the smoothed sign of the Coulomb friction law."""
     return np.tanh(np.asarray(qd, float) / smoothing)
+
+
+def friction_columns(qd, qr_d, qr_dd, eps, fric_cols, out):
+    """The friction columns of Psi, into ``out`` (n, p): [qr_dd_i, qr_d_i, sigma(qd_i)] at
+    ``fric_cols[i]`` of row i (the other entries of ``out`` are left as they are)."""
+    for i in range(qd.shape[0]):
+        out[i, fric_cols[i, 0]] = qr_dd[i]
+        out[i, fric_cols[i, 1]] = qr_d[i]
+        out[i, fric_cols[i, 2]] = math.tanh(qd[i] / eps)
+
+
+def friction_torque(qd, P, eps, fric_cols, out):
+    """F_v q' + F_c sigma(q') per joint, with F_v, F_c read from P at ``fric_cols``."""
+    for i in range(qd.shape[0]):
+        out[i] = P[fric_cols[i, 1]] * qd[i] + P[fric_cols[i, 2]] * math.tanh(qd[i] / eps)
+
+
+def add_armature(P, fric_cols, D):
+    """D + diag(I_a), in place, with I_a read from P at ``fric_cols``."""
+    for i in range(D.shape[0]):
+        D[i, i] += P[fric_cols[i, 0]]
+
+
+_jit = numba.njit(cache=True, inline="always")
+friction_columns_jit = _jit(friction_columns)
+friction_torque_jit = _jit(friction_torque)
+add_armature_jit = _jit(add_armature)
 
 
 class WithFriction(StoredModel):
@@ -105,7 +135,8 @@ class WithFriction(StoredModel):
         self._P = P
         self._names = tuple(names)
         self._base_cols = np.concatenate(base_cols)
-        self._fric_cols = np.array([[b.stop - k + j for j in range(k)] for b in blocks])
+        self._fric_cols = np.array([[b.stop - k + j for j in range(k)] for b in blocks],
+                                   dtype=np.int64).reshape(n, k)
 
 
     def __getattr__(self, name):  # pin_model, physical, source, ... of the base model
@@ -114,8 +145,10 @@ class WithFriction(StoredModel):
         return getattr(self.base, name)
 
     def mass_matrix(self, q):
-        """D(q) + diag(I_a)."""
-        return self.base.mass_matrix(q) + np.diag(self.armature)
+        """D(q) + diag(I_a) (kernel :func:`add_armature`)."""
+        D = np.array(self.base.mass_matrix(q), dtype=float)
+        add_armature_jit(self._P, self._fric_cols, D)
+        return D
 
     def coriolis_matrix(self, q, qd):
         """The base model's Christoffel C(q, q') (armature is constant)."""
@@ -125,8 +158,11 @@ class WithFriction(StoredModel):
         return self.base.gravity(q)
 
     def friction(self, qd) -> np.ndarray:
-        """F_v q' + F_c sigma(q'), per joint."""
-        return self.viscous * qd + self.coulomb * coulomb_law(qd, self.coulomb_smoothing)
+        """F_v q' + F_c sigma(q'), per joint (kernel :func:`friction_torque`)."""
+        out = np.empty(self.dof)
+        friction_torque_jit(np.ascontiguousarray(qd, dtype=float), self._P,
+                            self.coulomb_smoothing, self._fric_cols, out)
+        return out
 
     def bias(self, q, qd):
         """C(q, q') q' + G(q) + F_v q' + F_c sigma(q'): all but the inertial term."""
@@ -143,11 +179,17 @@ class WithFriction(StoredModel):
         n = self.dof
         Psi = np.zeros((n, self._P.size))
         Psi[:, self._base_cols] = self.base.regressor(q, qd, qr_d, qr_dd)
-        rows = np.arange(n)
-        Psi[rows, self._fric_cols[:, 0]] = qr_dd
-        Psi[rows, self._fric_cols[:, 1]] = qr_d
-        Psi[rows, self._fric_cols[:, 2]] = coulomb_law(qd, self.coulomb_smoothing)
+        asc = np.ascontiguousarray
+        friction_columns_jit(asc(qd, dtype=float), asc(qr_d, dtype=float), asc(qr_dd, dtype=float),
+                             self.coulomb_smoothing, self._fric_cols, Psi)
         return Psi
+
+    def kernel_geometry(self, base_geom) -> np.ndarray:
+        """``geom`` of the compiled friction kernels (:mod:`adaptarm.compiled.kernels_friction`):
+        [len(base_geom), base_geom, epsilon, p_base, base_cols, fric_cols] as floats."""
+        return np.concatenate(([len(base_geom)], base_geom, [self.coulomb_smoothing],
+                               [self._base_cols.size], self._base_cols,
+                               self._fric_cols.ravel())).astype(float)
 
     def __repr__(self) -> str:
         return f"<WithFriction of {self.base!r}: parameters={self.n_parameters}>"

@@ -57,7 +57,8 @@ def supports(plant, controller, sensor=None, *, mode: str = "sampled",
     ks = kernels_for(pm) if pm is not None else None
     if ks is None:
         return f"robot model {type(pm).__name__} has no compiled kernels"
-    if kernels_for(cm) is not ks:
+    kc = kernels_for(cm)
+    if kc is None or kc.module != ks.module:
         return f"the controller's model {type(cm).__name__} has no kernels shared with the plant's"
     if controller.dof != plant.dof:
         return f"joint counts differ: plant {plant.dof}, controller {controller.dof}"
