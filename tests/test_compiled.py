@@ -351,3 +351,31 @@ def test_stale_generated_files_are_removed(tmp_path):
     left = sorted(p.name for p in tmp_path.rglob("*") if p.is_file())
     assert left == sorted([f"{new}.py", f"{other}.py", f"{new}.simulate_run-1.py311.nbi",
                            f"{other}.simulate_run-1.py311.nbi"])
+
+
+def test_batch_runs_every_law_compiled():
+    """Robust modifications, computed torque and the non-adaptive law run in one compiled batch
+    group (their options are numbers in the stacked law arrays) and give each run's metrics."""
+    variants = [
+        {"robust": {"kind": "sigma", "sigma": 0.1}},
+        {"robust": {"kind": "e-mod", "nu": 0.2}},
+        {"robust": {"kind": "projection", "lower": [0.1] * 8,
+                    "upper": [2.05, 1.05, 0.55, 3.05, 1.65, 1.05, 0.55, 1.65]}},
+        {"robust": {"kind": "deadzone", "width": 0.05}},
+        {"law": "non-adaptive"},
+        {"law": "computed-torque", "Kp": 100.0, "Kv": 20.0},
+    ]
+    scns = []
+    for extra in variants:
+        s = copy.deepcopy(PAPER)
+        s["simulation"]["duration"] = 0.3
+        if extra.get("law") == "computed-torque":
+            s["controller"] = dict(extra)
+        else:
+            s["controller"].update(extra)
+        scns.append(s)
+    rows = run_batch(scns, parallel=False)
+    for s, row in zip(scns, rows):
+        single = adaptarm.simulate(s)
+        assert single.solver["engine"] == "compiled"
+        assert row == dict(flatten_metrics(single.metrics()), status="ok", engine="compiled")
