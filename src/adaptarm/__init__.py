@@ -18,39 +18,11 @@ from . import realtime  # noqa: E402  (adaptarm.realtime.Controller: the control
 
 
 def simulate(scenario) -> Result:
-    """Run a scenario (path, dict or :class:`Scenario`) and return its :class:`Result`."""
-    from .scenario import build, build_sensor
-    from .simulation.continuous import simulate_continuous
-    from .simulation.sampled import simulate_sampled
+    """Run a scenario (path, dict or :class:`Scenario`) and return its :class:`Result`
+    (:func:`adaptarm.runner.simulate`)."""
+    from .runner import simulate as run
 
-    scn = load_scenario(scenario)
-    objs = build(scn)
-    sim = scn["simulation"]
-    plant = scn["plant"]
-    extra = {"method": sim["method"], "rtol": sim["rtol"], "atol": sim["atol"],
-             "max_evaluations": sim["max_evaluations"]}
-    engine = simulate_continuous
-    if sim["mode"] == "sampled":
-        from .compiled.engine import choose_engine
-
-        engine = choose_engine(scn, objs, simulate_sampled)
-        extra = {}
-        extra.update(rate_hz=sim["rate_hz"], substeps=sim["substeps"], sensor=build_sensor(scn))
-    result = engine(
-        objs.plant,
-        objs.controller,
-        objs.trajectory,
-        **extra,
-        duration=sim["duration"],
-        output_dt=sim["output_dt"],
-        initial_q=plant["initial_q"],
-        initial_qd=plant["initial_qd"],
-        true_model=objs.model,
-        scenario=scn.to_dict(),
-    )
-    from .analysis.drift import attach_drift_monitor
-
-    return attach_drift_monitor(result, objs.model, scn["drift_monitor"])
+    return run(scenario)
 
 
 __all__ = [

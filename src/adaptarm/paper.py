@@ -42,7 +42,7 @@ def paper_scenarios(duration: float | None = None) -> dict[str, Scenario]:
 
 def run_paper(duration: float | None = None) -> dict:
     """Simulate both runs; returns {"adaptive": Result, "non_adaptive": Result}."""
-    from . import simulate
+    from .runner import simulate
 
     return {name: simulate(scn) for name, scn in paper_scenarios(duration).items()}
 

@@ -464,7 +464,7 @@ def sweep_figures(table, spec: SweepSpec, folder: Path, summary: dict) -> list[P
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    import adaptarm
+    from .runner import simulate
 
     folder.mkdir(parents=True, exist_ok=True)
     n, _ = _dims(table)
@@ -518,7 +518,7 @@ def sweep_figures(table, spec: SweepSpec, folder: Path, summary: dict) -> list[P
         for run in worst:
             seed, inputs_ = draw_inputs(spec, run)
             try:
-                res = adaptarm.simulate(run_scenario(spec, seed, inputs_))
+                res = simulate(run_scenario(spec, seed, inputs_))
             except AdaptarmError:
                 continue
             for i in range(n):

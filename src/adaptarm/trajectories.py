@@ -7,7 +7,7 @@ import math
 import numba
 import numpy as np
 
-from .control.base import Reference
+from .signals import Reference
 from .errors import ModelError
 
 

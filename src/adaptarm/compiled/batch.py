@@ -6,7 +6,7 @@ group with one call of :func:`adaptarm.compiled._loop.simulate_batch` (Numba thr
 runs, no Python-level loop per control step). The per-run metrics are those of
 :func:`adaptarm.analysis.metrics.compute_metrics` (``metrics.json``), computed inside the kernel
 on the same output grid, flattened by :func:`flatten_metrics`. Runs the compiled loop does not
-support are simulated one by one through :func:`adaptarm.simulate`.
+support are simulated one by one through :func:`adaptarm.runner.simulate`.
 """
 
 from __future__ import annotations
@@ -112,7 +112,7 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
     ----------
     scenarios : iterable of Scenario, dict or path
         Sampled-mode scenarios (``simulation.mode = "sampled"``) that the compiled loop supports
-        run as compiled batches; any other scenario runs through :func:`adaptarm.simulate`.
+        run as compiled batches; any other scenario runs through :func:`adaptarm.runner.simulate`.
     parallel : bool
         Spread each compiled batch over Numba's threads (all cores). Workers that are
         themselves threads (Dask) or processes pass False.
@@ -124,7 +124,7 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
         one-line error) and ``engine`` (``"compiled"`` or ``"python"``). A failed run has NaN
         metrics.
     """
-    import adaptarm
+    from ..runner import simulate
     from ..scenario import build, load_scenario
 
     rows: list[dict[str, Any] | None] = []
@@ -140,13 +140,13 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
             rows[idx] = {"status": f"error: {exc}", "engine": ""}
             continue
         sim = scn["simulation"]
-        from ..scenario import build_sensor
+        from ..scenario import build_sensor  # noqa: I001
 
         reason = supports(objs.plant, objs.controller, build_sensor(scn), mode=sim["mode"],
                           metrics_only=True, drift_monitor=scn.data.get("drift_monitor"))
         if sim.get("engine") == "python" or reason is not None:
             try:
-                res = adaptarm.simulate(scn)
+                res = simulate(scn)
                 row = flatten_metrics(res.metrics())
                 row.update(status="ok", engine=res.solver.get("engine", "python"))
             except AdaptarmError as exc:

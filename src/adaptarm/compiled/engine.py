@@ -25,62 +25,7 @@ from ..simulation.result import Result, build_result
 from ..simulation.sampled import sample_plan, sample_times
 from ..simulation.summary import row_size
 
-_DEFAULT_KERNELS = "adaptarm.compiled.kernels_two_link"
-
-
-@dataclass(frozen=True)
-class KernelSet:
-    """Where a model's compiled kernels live and the structural constants they read.
-
-    Attributes
-    ----------
-    module : str
-        Importable module defining ``mass_matrix(q, P, geom, out)``,
-        ``coriolis_matrix(q, qd, P, geom, out)``, ``gravity(q, P, geom, out)`` and
-        ``regressor(q, qd, qr_d, qr_dd, geom, out)`` as Numba functions.
-    geometry : callable
-        ``geometry(model) -> ndarray``: the ``geom`` array (lengths, g, ...) of one model.
-    """
-
-    module: str
-    geometry: Callable[[RobotModel], np.ndarray]
-
-
-_KERNELS: dict[type, KernelSet] = {}
-
-
-def register_kernels(model_type: type, module: str, geometry: Callable[[RobotModel], np.ndarray]):
-    """Declare the compiled kernels of ``model_type`` (an analytic :class:`RobotModel`)."""
-    _KERNELS[model_type] = KernelSet(module, geometry)
-
-
-def kernels_for(model: RobotModel) -> KernelSet | None:
-    """The kernel set of ``model``'s exact type, or None if it has none. A model with friction
-    columns (:class:`~adaptarm.models.friction.WithFriction`) over a base model with kernels
-    gets the friction kernels bound to the base set (:mod:`adaptarm.compiled.kernels_friction`)."""
-    from ..models.friction import WithFriction
-
-    if type(model) is WithFriction:
-        base = kernels_for(model.base)
-        if base is None:
-            return None
-        return KernelSet(_friction_module(base.module),
-                         lambda m, g=base.geometry: m.kernel_geometry(
-                             np.asarray(g(m.base), dtype=float)))
-    return _KERNELS.get(type(model))
-
-
-def _register_builtin():
-    from ..models.two_link import TwoLinkPlanar
-
-    from ..models.planar_chain import PlanarChain
-
-    register_kernels(TwoLinkPlanar, _DEFAULT_KERNELS, lambda model: np.zeros(0))
-    register_kernels(PlanarChain, "adaptarm.compiled.kernels_planar_chain",
-                     lambda model: np.asarray(model.geometry, float))
-
-
-_register_builtin()
+from ..models.kernels import KernelSet, kernels_for, register_kernels  # noqa: F401  (re-exported)
 
 # ------------------------------------------------------------------- binding loop to kernels
 _LOOPS: dict[str, Any] = {}
@@ -193,12 +138,15 @@ def loop_module(kernels: KernelSet | str):
             return _LOOPS[name]
         from . import _loop
 
+        if isinstance(kernels, KernelSet) and kernels.base is not None:
+            name = _friction_module(kernels.base)
+
         src = inspect.getsource(_loop)
         mod = _generate(
             _loop, "from adaptarm.compiled.kernels_two_link import",
             f"from {name} import coriolis_matrix, friction, gravity, mass_matrix, regressor"
             "  # KERNELS", "adaptarm_loop_" + _stable(name).replace(".", "_") + "_", name)
-        _LOOPS[name] = mod
+        _LOOPS[kernels.module if isinstance(kernels, KernelSet) else kernels] = mod
         return mod
 
 
@@ -387,7 +335,7 @@ def simulate_compiled(plant, controller, trajectory, *, duration: float, rate_hz
 ENGINES = ("auto", "compiled", "python")
 
 
-def choose_engine(scn, objs, fallback):
+def choose_engine(scn, objs, fallback, sensor=None):
     """The sampled-mode engine a validated scenario asks for (``simulation.engine``).
 
     ``"auto"`` picks :func:`simulate_compiled` where
@@ -401,10 +349,7 @@ def choose_engine(scn, objs, fallback):
     choice = scn["simulation"].get("engine", "auto")
     if choice == "python":
         return fallback
-    from ..scenario import build_sensor
-
-    reason = supports(objs.plant, objs.controller, build_sensor(scn),
-                      mode=scn["simulation"]["mode"])
+    reason = supports(objs.plant, objs.controller, sensor, mode=scn["simulation"]["mode"])
     if reason is None:
         return simulate_compiled
     if choice == "compiled":

@@ -15,17 +15,10 @@ from typing import NamedTuple
 import numpy as np
 
 from ..models.base import RobotModel
+from ..signals import Reference
 from . import kernels as kn
 from .filters import ErrorFilter
 from .gains import positive_vector
-
-
-class Reference(NamedTuple):
-    """Desired trajectory at one instant: q_d, q_d', q_d''."""
-
-    q_d: np.ndarray
-    qd_d: np.ndarray
-    qdd_d: np.ndarray
 
 
 class Signals(NamedTuple):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..control.gains import positive_vector
+from .._checks import positive_vector
 from ..models.base import RobotModel
 from .base import Plant
 

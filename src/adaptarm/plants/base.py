@@ -30,7 +30,7 @@ class Plant(ABC):
 
     def _set_physics(self, robot, input_scaling, viscous=0.0, coulomb=0.0, armature=0.0) -> int:
         """Store the true model, A and the joint friction/armature (validated); returns n."""
-        from ..control.gains import positive_vector
+        from .._checks import positive_vector
         from ..models.friction import _nonneg
 
         self.model = robot

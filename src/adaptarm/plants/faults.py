@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from ..control.gains import positive_vector
+from .._checks import positive_vector
 from ..errors import ModelError
 from .base import Plant
 

@@ -5,7 +5,7 @@
 :class:`adaptarm.realtime.Controller` all ask it. It decides by what the objects declare, never
 by class names or descriptions: each law, plant and sensor answers ``kernel_support()`` (None
 when its kernels reproduce it exactly, otherwise the reason) and packs its own arrays, and each
-model type registers its kernel set (:func:`adaptarm.compiled.engine.register_kernels`). An
+model type registers its kernel set (:func:`adaptarm.models.kernels.register_kernels`). An
 object that declares nothing is refused, so a new option or a subclass can never silently run
 an older compiled law.
 """
@@ -39,7 +39,7 @@ def supports(plant, controller, sensor=None, *, mode: str = "sampled",
     drift_monitor : dict, optional
         The scenario's ``[drift_monitor]`` section.
     """
-    from ..compiled.engine import kernels_for
+    from ..models.kernels import kernels_for
 
     if mode != "sampled":
         return "the compiled loop is sampled-data only (simulation.mode = 'sampled')"

@@ -1,0 +1,53 @@
+"""Run one scenario: build its objects, pick the engine, simulate, post-process.
+
+:func:`simulate` is what ``adaptarm.simulate`` and the studies (batch, sweep, paper) call; it
+sits above the scenario and analysis layers and below the studies.
+"""
+
+from __future__ import annotations
+
+from .scenario import load_scenario
+from .simulation.result import Result
+
+
+def simulate(scenario) -> Result:
+    """Run a scenario (path, dict or :class:`~adaptarm.scenario.Scenario`) and return its
+    :class:`~adaptarm.simulation.result.Result`.
+
+    The sampled-data engine is the one ``simulation.engine`` asks for (``"auto"``: the compiled
+    loop where :func:`adaptarm.simulation.capability.supports` finds nothing against it).
+    """
+    from .compiled.engine import choose_engine
+    from .scenario import build, build_sensor
+    from .simulation.continuous import simulate_continuous
+    from .simulation.sampled import simulate_sampled
+
+    scn = load_scenario(scenario)
+    objs = build(scn)
+    sim = scn["simulation"]
+    plant = scn["plant"]
+    extra = {"method": sim["method"], "rtol": sim["rtol"], "atol": sim["atol"],
+             "max_evaluations": sim["max_evaluations"]}
+    engine = simulate_continuous
+    if sim["mode"] == "sampled":
+        sensor = build_sensor(scn)
+        engine = choose_engine(scn, objs, simulate_sampled, sensor)
+        extra = dict(rate_hz=sim["rate_hz"], substeps=sim["substeps"], sensor=sensor)
+    result = engine(
+        objs.plant,
+        objs.controller,
+        objs.trajectory,
+        **extra,
+        duration=sim["duration"],
+        output_dt=sim["output_dt"],
+        initial_q=plant["initial_q"],
+        initial_qd=plant["initial_qd"],
+        true_model=objs.model,
+        scenario=scn.to_dict(),
+    )
+    from .analysis.drift import attach_drift_monitor
+
+    return attach_drift_monitor(result, objs.model, scn["drift_monitor"])
+
+
+__all__ = ["simulate"]
