@@ -164,23 +164,22 @@ def bench_step(repeats: int, base_per_step: float):
     loop = loop_module("adaptarm.compiled.kernels_two_link")
     step = loop.controller_step
 
-    @numba.njit
-    def many(N, q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd, a, Psi,
-             tau, dz, dP_hat, dx_f):
-        acc = 0.0
-        for k in range(N):
-            q[0] = 1e-7 * k  # a new measurement each step
-            step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd, a, Psi,
-                 tau, dz, dP_hat, dx_f)
-            acc += tau[0] + dP_hat[3]
-        return acc
-
     n, p = 2, 8
     x0 = ra.x0.copy()
-    args = [np.array([0.1, 0.2]), np.array([0.3, 0.4]), np.array([0.5, 0.6]),
-            np.array([0.1, 0.1]), np.array([0.2, 0.2]), x0[:n].copy(), x0[n:n + p].copy(),
-            x0[n + p:].copy(), ra.geom, ra.law, *np.empty((6, n)),
-            np.empty((n, p)), np.empty(n), np.empty(n), np.empty(p), np.empty(0)]
+    q = np.array([0.1, 0.2])
+    rest = (np.array([0.3, 0.4]), np.array([0.5, 0.6]), np.array([0.1, 0.1]),
+            np.array([0.2, 0.2]), x0[:n].copy(), x0[n:n + p].copy(), x0[n + p:].copy(), ra.geom,
+            ra.law, *np.empty((6, n)), np.empty((n, p)), np.empty(n), np.empty(n), np.empty(p),
+            np.empty(0))
+    args = [q, *rest]
+    # the step's argument list written out (a jitted closure cannot take *args)
+    names = [f"a{i}" for i in range(len(args))]
+    src = (f"def many(N, {', '.join(names)}):\n    acc = 0.0\n    for k in range(N):\n"
+           f"        a0[0] = 1e-7 * k\n        step({', '.join(names)})\n"
+           f"        acc += {names[-4]}[0] + {names[-2]}[3]\n    return acc\n")
+    scope = {"step": step}
+    exec(src, scope)  # noqa: S102
+    many = numba.njit(scope["many"])
     N = 200_000
     t = median_time(lambda: many(N, *args), repeats) / N
     tp = median_time(lambda: step(*args), repeats, number=2000)

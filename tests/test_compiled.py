@@ -160,7 +160,7 @@ def test_adaptive_law_kernel_is_eq_17_23():
         for La, dP_np in cases:
             for fn in (laws.adaptive_law, laws.adaptive_law_jit):
                 tau, dz, dP = np.empty(n), np.empty(n), np.empty(p)
-                fn(Psi, r, z, P_hat, La, tau, dz, dP)
+                fn(Psi, r, z, P_hat, *laws.adaptive_args(La), tau, dz, dP)
                 np.testing.assert_allclose(tau, tau_np, rtol=1e-13, atol=1e-13)
                 np.testing.assert_allclose(dP, dP_np, rtol=1e-13, atol=1e-13)
                 np.testing.assert_array_equal(dz, r)
@@ -179,7 +179,7 @@ def test_anti_windup_and_projection_in_the_law_kernel():
         L = _law_arrays(n, p, K=np.eye(n), Ki=Ki, windup=laws.WINDUP_CONDITIONAL,
                         torque_limit=limit, gamma_mode=laws.GAMMA_DIAGONAL, Gamma=np.eye(p))
         tau, dz, dP = np.empty(n), np.empty(n), np.empty(p)
-        laws.adaptive_law_jit(Psi, r, z, P_hat, L, tau, dz, dP)
+        laws.adaptive_law_jit(Psi, r, z, P_hat, *laws.adaptive_args(L), tau, dz, dP)
         wind = (np.abs(tau) > limit) & (r * np.diag(Ki) * tau > 0)
         assert wind[0] and not wind[1]
         np.testing.assert_array_equal(dz, np.where(wind, 0.0, r))
@@ -190,7 +190,7 @@ def test_anti_windup_and_projection_in_the_law_kernel():
                     robust=laws.ROBUST_PROJECTION, lower=lower, upper=upper, eps=eps)
     r = np.array([0.7, -0.4])
     tau, dz, dP = np.empty(n), np.empty(n), np.empty(p)
-    laws.adaptive_law_jit(Psi, r, np.zeros(n), P_hat, L, tau, dz, dP)
+    laws.adaptive_law_jit(Psi, r, np.zeros(n), P_hat, *laws.adaptive_args(L), tau, dz, dP)
     free = Psi.T @ r
     np.testing.assert_allclose(dP[:2], free[:2], rtol=1e-14)
     np.testing.assert_array_equal(dP[2:], np.where(free[2:] > 0, 0.0, free[2:]))

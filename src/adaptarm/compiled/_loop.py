@@ -28,9 +28,12 @@ Every equation is a kernel owned by its concept's module; this template only com
 - law kernels (:mod:`adaptarm.control.kernels`): ``filter_signals`` (Eqs. 1-3),
   ``adaptive_law`` (17, 18, 23 with every robust modification and anti-windup),
   ``ct_acceleration`` + ``computed_torque`` (14), ``euler_update``, ``post_update``,
-  ``all_finite``, ``lyapunov_value`` (A1), ``spd_solve``. A law passes all its numbers as one
-  ``LawArrays`` namedtuple ``L`` (``law.arrays()``; :func:`controller_step` dispatches on
-  ``L.law``); a batch passes them stacked and takes run r with ``law_at(S, r)``.
+  ``all_finite``, ``lyapunov_value`` (A1), ``spd_solve``. A law packs all its numbers as one
+  ``LawArrays`` namedtuple ``L`` (``law.arrays()``); :func:`controller_step` takes it whole
+  and hands the law kernels the fields they read (at most 30 arguments per call: CPython
+  compiles longer calls to a star-args call, which Numba cannot inline); a batch passes the
+  laws stacked and takes run r with ``law_at(S, r)``; the real-time step takes the law
+  flattened (``flatten_law``), two arguments cheaper to box from Python than a namedtuple.
 - metrics (:mod:`adaptarm.simulation.summary`): ``metrics_add`` per output point,
   ``metrics_finish`` at the end, the row layout of ``row_size(n)``.
 - plant: :func:`plant_derivative` (Eq. 4) and :func:`rk4_hold` (tau held over a sample);
@@ -84,10 +87,12 @@ def controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, q
     if L.law == LAW_COMPUTED_TORQUE:
         ct_acceleration(qdd_d, e, ed, L.Kp, L.Kv, a)
         regressor(q, qd, qd, a, geom, Psi)
-        computed_torque(Psi, r, P_hat, L, tau, dz, dP_hat)
+        computed_torque(Psi, r, P_hat, L.A_hat_inv, tau, dz, dP_hat)
     else:
         regressor(q, qd, qr_d, qr_dd, geom, Psi)
-        adaptive_law(Psi, r, z, P_hat, L, tau, dz, dP_hat)
+        adaptive_law(Psi, r, z, P_hat, L.A_hat_inv, L.K, L.Ki, L.gamma_mode, L.Gamma, L.robust,
+                     L.robust_gain, L.P_hat0, L.lower, L.upper, L.eps, L.width, L.windup,
+                     L.torque_limit, tau, dz, dP_hat)
 
 
 @njit(cache=_CACHE)
@@ -115,7 +120,7 @@ def realtime_step(q, qd, q_d, qd_d, qdd_d, dt, x, dx, x_new, dx_new, n, p, geom,
         return 1
     if dt >= 0.0:
         euler_update(x, dx, dt, x_new)
-        post_update(x_new[n:n + p], L)
+        post_update(x_new[n:n + p], L.robust, L.lower, L.upper)
     else:
         for k in range(x.shape[0]):
             x_new[k] = x[k]
@@ -209,6 +214,7 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
     n = q0.shape[0]
     p = P.shape[0]
     m = x.shape[0] - n - p
+    robust, lower, upper = L.robust, L.lower, L.upper
     q = q0.copy()
     qd = qd0.copy()
     z = x[:n].copy()
@@ -279,7 +285,7 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
         euler_update(z, dz, h, z)
         euler_update(P_hat, dP_hat, h, P_hat)
         euler_update(x_f, dx_f, h, x_f)
-        post_update(P_hat, L)
+        post_update(P_hat, robust, lower, upper)
         a = t_k
         t_next = t_k + h
         ok = True

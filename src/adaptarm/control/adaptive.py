@@ -182,7 +182,8 @@ class AdaptiveController(Controller):
         """After a discrete-time update of the state: clip P_hat to the robust box (kernel
         :func:`adaptarm.control.kernels.post_update`)."""
         if self.robust is not None:
-            kn.post_update_jit(x[self.slice_P_hat], self.arrays())
+            L = self.arrays()
+            kn.post_update_jit(x[self.slice_P_hat], L.robust, L.lower, L.upper)
 
     def lyapunov_weights(self, model: RobotModel, A):
         """(LKi, ML, Q_inv) of V, Eq. (A1): A A_hat^-1 Ki, the diagonal of M(A A_hat^-1) and

@@ -131,7 +131,8 @@ def clip_box(P_hat, lower, upper):
         P_hat[j] = min(max(P_hat[j], lower[j]), upper[j])
 
 
-def adaptive_law(Psi, r, z, P_hat, L, tau, dz, dP_hat):
+def adaptive_law(Psi, r, z, P_hat, A_hat_inv, K, Ki, gamma_mode, Gamma, robust, robust_gain,
+                 P_hat0, lower, upper, eps, width, windup, torque_limit, tau, dz, dP_hat):
     r"""Output and state derivative of the paper's controller, Eqs. (17), (18) and (23).
 
     tau = A_hat^-1 [Psi P_hat + K r + Ki z] (17)-(18); z' = r, or with conditional
@@ -149,14 +150,15 @@ def adaptive_law(Psi, r, z, P_hat, L, tau, dz, dP_hat):
     r, z : ndarray, shape (n,)
         Composite error (Eq. 2) and its integral.
     P_hat : ndarray, shape (p,)
-    L : LawArrays
+    A_hat_inv, K, Ki, gamma_mode, Gamma, robust, robust_gain, P_hat0, lower, upper, eps, width,
+    windup, torque_limit
+        The fields of the law's :data:`LawArrays` (:func:`adaptive_args`), passed one by one:
+        the compiled loop unpacks them once per run (a namedtuple read inside the sample loop
+        would cost reference counting on every step).
     tau, dz, dP_hat : ndarray, outputs, shapes (n,), (n,), (p,)
     """
     n = Psi.shape[0]
     p = Psi.shape[1]
-    A_hat_inv = L.A_hat_inv
-    K = L.K
-    Ki = L.Ki
     for i in range(n):
         s_psi = 0.0
         for j in range(p):
@@ -168,30 +170,26 @@ def adaptive_law(Psi, r, z, P_hat, L, tau, dz, dP_hat):
             s_ki += Ki[i, j] * z[j]
         tau[i] = A_hat_inv[i] * (s_psi + s_k + s_ki)
         dz[i] = r[i]
-    if L.windup == WINDUP_CONDITIONAL:
-        lim = L.torque_limit
+    if windup == WINDUP_CONDITIONAL:
         for i in range(n):
-            if abs(tau[i]) > lim[i] and r[i] * Ki[i, i] * tau[i] > 0.0:
+            if abs(tau[i]) > torque_limit[i] and r[i] * Ki[i, i] * tau[i] > 0.0:
                 dz[i] = 0.0
-    mode = L.gamma_mode
+    mode = gamma_mode
     if mode == GAMMA_FROZEN:
         for j in range(p):
             dP_hat[j] = 0.0
         return
-    kind = L.robust
-    width = L.width
+    kind = robust
     # leakage coefficient s of l = s (P_hat - P_hat0)
     s = 0.0
     if kind == ROBUST_SIGMA:
-        s = L.robust_gain
+        s = robust_gain
     elif kind == ROBUST_EMOD:
         rr = 0.0
         for i in range(n):
             rr += r[i] * r[i]
-        s = L.robust_gain * math.sqrt(rr)
+        s = robust_gain * math.sqrt(rr)
     leak = kind == ROBUST_SIGMA or kind == ROBUST_EMOD
-    P_hat0 = L.P_hat0
-    Gamma = L.Gamma
     if mode == GAMMA_FULL:
         for j in range(p):
             dP_hat[j] = 0.0
@@ -210,7 +208,7 @@ def adaptive_law(Psi, r, z, P_hat, L, tau, dz, dP_hat):
         else:
             dP_hat[k] = Gamma[k, k] * g
     if kind == ROBUST_PROJECTION:
-        project_rate_jit(P_hat, dP_hat, L.lower, L.upper, L.eps)
+        project_rate_jit(P_hat, dP_hat, lower, upper, eps)
 
 
 def ct_acceleration(qdd_d, e, ed, Kp, Kv, a):
@@ -225,7 +223,7 @@ def ct_acceleration(qdd_d, e, ed, Kp, Kv, a):
         a[i] = qdd_d[i] + s_v + s_p
 
 
-def computed_torque(Psi, r, P_hat, L, tau, dz, dP_hat):
+def computed_torque(Psi, r, P_hat, A_hat_inv, tau, dz, dP_hat):
     r"""Computed torque with A_hat, Eq. (14), and its (reporting) state derivative.
 
     tau = A_hat^-1 Psi(q, q', q', a) P = A_hat^-1 [D(q) a + C(q, q') q' + G(q)] with
@@ -238,7 +236,7 @@ def computed_torque(Psi, r, P_hat, L, tau, dz, dP_hat):
         acc = 0.0
         for j in range(p):
             acc += Psi[i, j] * P_hat[j]
-        tau[i] = L.A_hat_inv[i] * acc
+        tau[i] = A_hat_inv[i] * acc
         dz[i] = r[i]
     for j in range(p):
         dP_hat[j] = 0.0
@@ -250,10 +248,11 @@ def euler_update(x, dx, h, out):
         out[k] = x[k] + h * dx[k]
 
 
-def post_update(P_hat, L):
-    """After a discrete-time update: clip P_hat to the projection box (if the law has one)."""
-    if L.robust == ROBUST_PROJECTION:
-        clip_box_jit(P_hat, L.lower, L.upper)
+def post_update(P_hat, robust, lower, upper):
+    """After a discrete-time update: clip P_hat to the projection box (if the law has one:
+    ``robust`` is the law's robust code)."""
+    if robust == ROBUST_PROJECTION:
+        clip_box_jit(P_hat, lower, upper)
 
 
 def all_finite(a):
@@ -450,12 +449,20 @@ def unflatten_law(ints, F, n, p, m):  # pragma: no cover - compiled
 @numba.njit(cache=True)
 def adaptive_law_flat(Psi, r, z, P_hat, ints, F, m, tau, dz, dP_hat):  # pragma: no cover
     """:func:`adaptive_law` with the law flattened (:func:`flatten_law`; the NumPy path)."""
-    adaptive_law_jit(Psi, r, z, P_hat, unflatten_law(ints, F, Psi.shape[0], Psi.shape[1], m),
-                     tau, dz, dP_hat)
+    L = unflatten_law(ints, F, Psi.shape[0], Psi.shape[1], m)
+    adaptive_law_jit(Psi, r, z, P_hat, L.A_hat_inv, L.K, L.Ki, L.gamma_mode, L.Gamma, L.robust,
+                     L.robust_gain, L.P_hat0, L.lower, L.upper, L.eps, L.width, L.windup,
+                     L.torque_limit, tau, dz, dP_hat)
 
 
 @numba.njit(cache=True)
 def computed_torque_flat(Psi, r, P_hat, ints, F, m, tau, dz, dP_hat):  # pragma: no cover
     """:func:`computed_torque` with the law flattened (:func:`flatten_law`)."""
-    computed_torque_jit(Psi, r, P_hat, unflatten_law(ints, F, Psi.shape[0], Psi.shape[1], m),
-                        tau, dz, dP_hat)
+    L = unflatten_law(ints, F, Psi.shape[0], Psi.shape[1], m)
+    computed_torque_jit(Psi, r, P_hat, L.A_hat_inv, tau, dz, dP_hat)
+
+
+def adaptive_args(L: LawArrays) -> tuple:
+    """The gain arguments of :func:`adaptive_law` from a :data:`LawArrays`, in order."""
+    return (L.A_hat_inv, L.K, L.Ki, L.gamma_mode, L.Gamma, L.robust, L.robust_gain, L.P_hat0,
+            L.lower, L.upper, L.eps, L.width, L.windup, L.torque_limit)
