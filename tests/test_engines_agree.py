@@ -43,11 +43,11 @@ def assert_results_agree(a, b, tol=TOL):
             for k in va:
                 _close(va[k], vb[k], tol, f"extra[{k!r}]")
         elif f.name == "solver":
-            sa, sb = dict(va), dict(vb)
+            sa, sb = _plain(va), _plain(vb)
             assert {sa.pop("engine"), sb.pop("engine")} == {"python", "compiled"}
             assert sa == sb
         elif f.name == "scenario" and va is not None:
-            sa, sb = copy.deepcopy(va), copy.deepcopy(vb)
+            sa, sb = _plain(va), _plain(vb)
             sa["simulation"].pop("engine", None)
             sb["simulation"].pop("engine", None)
             assert sa == sb
@@ -62,6 +62,15 @@ def assert_results_agree(a, b, tol=TOL):
             assert ma[k] == mb[k], k
         else:
             _close(np.array(ma[k]), np.array(mb[k]), tol, f"metrics {k}")
+
+
+def _plain(d):
+    """A mutable deep copy of a Result's mapping (read-only where Results are immutable)."""
+    if isinstance(d, dict):
+        return {k: _plain(v) for k, v in d.items()}
+    if isinstance(d, (list, tuple)):
+        return [_plain(v) for v in d]
+    return d
 
 
 def _close(x, y, tol, what):

@@ -228,6 +228,14 @@ def string_list(path, v):
     return [string(f"{path}[{i}]", x) for i, x in enumerate(v)]
 
 
+def _locked_joints(path, v):
+    """A list of joint names (locked at neutral), or a table name = position (a continuous
+    joint's angle), rad or m."""
+    if isinstance(v, Mapping):
+        return {string(path, k): number()(f"{path}.{k}", x) for k, x in v.items()}
+    return string_list(path, v)
+
+
 def _validate_robot(raw, base_dir: str | None = None) -> tuple[dict, Any]:
     """``model = "<built-in>"`` or ``urdf = "<path>"`` (relative to the scenario file), with
     ``locked_joints`` and ``base_parameters`` for URDFs."""
@@ -239,7 +247,7 @@ def _validate_robot(raw, base_dir: str | None = None) -> tuple[dict, Any]:
         if not os.path.isabs(path):
             path = os.path.join(base_dir or os.getcwd(), path)
         sec.out["urdf"] = os.path.normpath(path)
-        sec.take("locked_joints", string_list, default=[])
+        sec.take("locked_joints", _locked_joints, default=[])
         sec.take("base_parameters", boolean, default=True)
         key = "urdf"
     else:
@@ -264,7 +272,9 @@ def build_model(robot: Mapping[str, Any]):
 
     if "urdf" in robot:
         return from_urdf(
-            robot["urdf"], locked_joints=tuple(robot["locked_joints"]),
+            robot["urdf"], locked_joints=(dict(robot["locked_joints"])
+                                          if isinstance(robot["locked_joints"], Mapping)
+                                          else tuple(robot["locked_joints"])),
             base_parameters=robot["base_parameters"],
         )
     return get_model(robot["model"])
@@ -543,11 +553,20 @@ def build_controller(ctrl: Mapping[str, Any], model, *, torque_limit=None):
 def _validate_trajectory(raw, model) -> dict:
     n = model.dof
     sec = Section(raw, "trajectory")
-    kind = sec.take("kind", choice("cubic", "sines"), default="cubic")
+    kind = sec.take("kind", choice("cubic", "waypoints", "sines"), default="cubic")
     if kind == "cubic":
         sec.take("q0", vector(n), default=[0.0] * n)
         sec.take("qf", vector(n))
         sec.take("tf", number(positive=True))
+    elif kind == "waypoints":
+        sec.take("q0", vector(n), default=[0.0] * n)
+        pts = sec.take("points", _waypoint_list(n))
+        durations = sec.take("durations", vector(positive=True))
+        if len(durations) != len(pts):
+            raise sec.error(
+                "durations", f"must have one entry per point ({len(pts)}), got {len(durations)}"
+            )
+        sec.take("dwell", number(nonneg=True), default=0.0)
     else:
         sec.take("offset", vector(n), default=[0.0] * n)
         amp = sec.take("amplitude", nested_lists(n))
@@ -563,12 +582,25 @@ def _validate_trajectory(raw, model) -> dict:
     return sec.finish()
 
 
+def _waypoint_list(n: int) -> Callable:
+    """A non-empty list of joint vectors of n entries each."""
+
+    def check(path, v):
+        if isinstance(v, (str, bytes, Mapping)) or not isinstance(v, (list, tuple)) or not v:
+            raise ScenarioError(f"{path}: must be a non-empty list of joint vectors, got {_fmt(v)}")
+        return [vector(n)(f"{path}[{i}]", x) for i, x in enumerate(v)]
+
+    return check
+
+
 def build_trajectory(traj: Mapping[str, Any]):
     """The trajectory of a validated ``[trajectory]`` section."""
-    from .trajectories import Cubic, Sines
+    from .trajectories import Cubic, Sines, Waypoints
 
     if traj["kind"] == "cubic":
         return Cubic(traj["q0"], traj["qf"], traj["tf"])
+    if traj["kind"] == "waypoints":
+        return Waypoints(traj["q0"], traj["points"], traj["durations"], traj["dwell"])
     return Sines(traj["offset"], traj["amplitude"], traj["frequency"])
 
 

@@ -141,7 +141,6 @@ def loop_module(kernels: KernelSet | str):
         if isinstance(kernels, KernelSet) and kernels.base is not None:
             name = _friction_module(kernels.base)
 
-        src = inspect.getsource(_loop)
         mod = _generate(
             _loop, "from adaptarm.compiled.kernels_two_link import",
             f"from {name} import coriolis_matrix, friction, gravity, mass_matrix, regressor"
@@ -184,6 +183,10 @@ def _generate(template, marker: str, replacement: str, prefix: str, kernel_modul
             f"compiled engine: cache folder {folder} is not writable ({exc}); set "
             f"ADAPTARM_CACHE_DIR"
         ) from None
+    if template.__name__.endswith("._loop") and not any(
+            (folder / "__pycache__").glob(f"{modname}.*.nbi")):  # Numba's cache index
+        print(f"adaptarm: compiling the closed loop for {kernel_module} (first run with these "
+              f"sources, cached in {folder})", file=sys.stderr, flush=True)
     spec = importlib.util.spec_from_file_location(modname, path)
     mod = importlib.util.module_from_spec(spec)
     sys.modules[modname] = mod
