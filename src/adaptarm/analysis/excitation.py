@@ -121,6 +121,24 @@ def regressor_history(model: RobotModel, q, qd, qr_d, qr_dd) -> list[np.ndarray]
     block p_i, at every sample, through the model's own regressor: one array (N, m_i) per row."""
     N = np.shape(q)[0]
     rows = [np.empty((N, blk.stop - blk.start)) for blk in model.blocks]
+    from ..models.kernels import kernels_for
+
+    ks = kernels_for(model)
+    if ks is not None:  # the model's compiled regressor over the series, in chunks
+        from ..compiled.engine import loop_module
+
+        grid = loop_module(ks).regressor_grid
+        geom = np.ascontiguousarray(ks.geometry(model), dtype=float)
+        asc = np.ascontiguousarray
+        step = 4096
+        buf = np.empty((min(N, step), model.dof, model.n_parameters))
+        for a in range(0, N, step):
+            b = min(N, a + step)
+            grid(asc(q[a:b], dtype=float), asc(qd[a:b], dtype=float),
+                 asc(qr_d[a:b], dtype=float), asc(qr_dd[a:b], dtype=float), geom, buf[:b - a])
+            for i, blk in enumerate(model.blocks):
+                rows[i][a:b] = buf[:b - a, i, blk]
+        return rows
     buf = np.empty((model.dof, model.n_parameters))
     for k in range(N):
         model.regressor_into(q[k], qd[k], qr_d[k], qr_dd[k], buf)

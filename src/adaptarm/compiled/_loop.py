@@ -365,3 +365,12 @@ def simulate_batch_serial(q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, ever
         _batch_member(r, e0, e2, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every,
                       substeps, plant_bps, P, geom, A, S, want_V, LKi, ML, Q_inv, metrics,
                       X_final, status, k_done)
+
+
+@njit(cache=_CACHE)
+def regressor_grid(q, qd, qr_d, qr_dd, geom, out):
+    """Psi(q, q', q_r', q_r'') at every row of the (N, n) inputs into ``out`` (N, n, p): the
+    model's regressor kernel over a whole time series in one call (the drift monitor's
+    excitation measure reads it)."""
+    for k in range(q.shape[0]):
+        regressor(q[k], qd[k], qr_d[k], qr_dd[k], geom, out[k])
