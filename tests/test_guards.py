@@ -301,7 +301,7 @@ def test_a_slowly_stepping_but_advancing_solver_is_not_a_stall():
 def test_the_wall_time_budget_stops_a_run(mode):
     sim = {"duration": 5.0, "output_dt": 0.01, "max_wall_s": 1e-3}
     if mode == "sampled":
-        sim.update(mode="sampled", engine="scipy")  # the Python loop checks it
+        sim.update(mode="sampled", engine="python")  # the Python loop checks it
     text = _one_line_error(SimulationError, adaptarm.simulate, _raw(simulation=sim))
     assert text.startswith("over simulation.max_wall_s = 0.001 s of wall time at t = ")
 

@@ -38,7 +38,7 @@ def _short(tmp_path, extra=""):
     return toml
 
 
-@pytest.mark.parametrize("extra", ["", '\nmode = "sampled"\nengine = "scipy"\nrate_hz = 1000.0'])
+@pytest.mark.parametrize("extra", ["", '\nmode = "sampled"\nengine = "python"\nrate_hz = 1000.0'])
 def test_python_loops_report_simulated_time(tmp_path, extra):
     rec = Recorder()
     with reporting(rec):

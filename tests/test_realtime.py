@@ -258,10 +258,18 @@ def _same_state(a, b):
     np.testing.assert_array_equal(a.dx, b.dx)
 
 
-@pytest.mark.parametrize("make", [_ctrl, _plain], ids=["python", "compiled"])
+def _python():
+    # projection and anti-windup have kernels too: switch the compiled step off to test the
+    # Python path
+    ctrl = _ctrl()
+    ctrl._fast = None
+    return ctrl
+
+
+@pytest.mark.parametrize("make", [_python, _plain], ids=["python", "compiled"])
 def test_a_clock_glitch_is_refused_and_resume_goes_on_without_integrating_the_gap(make):
     ctrl = make()
-    assert (ctrl._fast is None) == (make is _ctrl)
+    assert (ctrl._fast is None) == (make is _python)
     assert ctrl.max_dt == pytest.approx(5e-3)                # 5 periods at 1 kHz
     y = np.array([0.01, -0.02, 0.3, 0.1])
     ctrl.step(0.0, y[:2], y[2:])

@@ -9,7 +9,7 @@ The small public surface::
 
 from __future__ import annotations
 
-__version__ = "0.1.0"
+from ._version import __version__
 
 from typing import TYPE_CHECKING
 
@@ -46,42 +46,11 @@ def __dir__():
 
 
 def simulate(scenario) -> Result:
-    """Run a scenario (path, dict or :class:`Scenario`) and return its :class:`Result`."""
-    from .scenario import build, build_sensor, load_scenario
-    from .simulation.continuous import simulate_continuous
-    from .simulation.sampled import simulate_sampled
+    """Run a scenario (path, dict or :class:`Scenario`) and return its :class:`Result`
+    (:func:`adaptarm.runner.simulate`)."""
+    from .runner import simulate as run
 
-    scn = load_scenario(scenario)
-    objs = build(scn)
-    sim = scn["simulation"]
-    plant = scn["plant"]
-    engine = simulate_continuous
-    if sim["mode"] == "continuous":
-        extra = {"method": sim["method"], "rtol": sim["rtol"], "atol": sim["atol"],
-                 "max_evaluations": sim["max_evaluations"], "max_wall_s": sim["max_wall_s"]}
-    else:
-        from .compiled.engine import choose_engine
-
-        engine = choose_engine(scn, objs, simulate_sampled)
-        extra = {}
-        extra.update(rate_hz=sim["rate_hz"], substeps=sim["substeps"], sensor=build_sensor(scn))
-        if engine is simulate_sampled:  # the compiled loop is one call: no budget to check
-            extra["max_wall_s"] = sim["max_wall_s"]
-    result = engine(
-        objs.plant,
-        objs.controller,
-        objs.trajectory,
-        **extra,
-        duration=sim["duration"],
-        output_dt=sim["output_dt"],
-        initial_q=plant["initial_q"],
-        initial_qd=plant["initial_qd"],
-        true_model=objs.model,
-        scenario=scn.to_dict(),
-    )
-    from .analysis.drift import attach_drift_monitor
-
-    return attach_drift_monitor(result, objs.model, scn["drift_monitor"])
+    return run(scenario)
 
 
 __all__ = [

@@ -769,8 +769,12 @@ def _validate_simulation(raw, model) -> dict:
         sec.only(CONTINUOUS_KEYS, "with mode = 'continuous'")
         rate = sec.take("rate_hz", number(positive=True), default=1000.0)
         substeps = sec.take("substeps", number(positive=True, integer=True), default=4)
-        # "auto": the compiled loop (adaptarm.compiled) wherever it applies, else SciPy/NumPy
-        sec.take("engine", choice("auto", "compiled", "scipy"), default="auto")
+        # "auto": the compiled loop wherever it applies, else the Python sampled loop
+        sec.take("engine", choice("auto", "compiled", "python"), default="auto")
+        if abs(round(duration * rate) - duration * rate) > 1e-6:
+            raise ScenarioError(
+                f"simulation.rate_hz: duration {duration} s must be a whole number of samples"
+            )
         if duration * rate > MAX_SAMPLES:
             raise ScenarioError(
                 f"simulation.rate_hz: {duration * rate:.3g} samples is over the limit of "

@@ -1,6 +1,7 @@
-"""Python side of the compiled closed loop: which runs it applies to, packing a run into
-arrays, binding the loop to a model's kernels, and turning the kernel's arrays into a
-:class:`~adaptarm.simulation.result.Result`.
+"""Python side of the compiled closed loop: the models' kernel sets, binding the loop to them,
+packing a run into arrays (each object packs its own: ``law.arrays()``,
+``law.lyapunov_weights``), and handing the kernel's arrays to the one Result builder. Which runs
+it applies to is :func:`adaptarm.simulation.capability.supports`.
 """
 
 from __future__ import annotations
@@ -18,62 +19,17 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..control.adaptive import AdaptiveController
 from ..errors import SimulationError
 from ..models.base import RobotModel
-from ..plants.analytic import AnalyticPlant
-from ..simulation.result import Result
-from ..simulation.sampled import sample_plan
+from ..simulation.result import Result, build_result
+from ..simulation.sampled import sample_plan, sample_times
+from ..simulation.summary import row_size
 
-_DEFAULT_KERNELS = "adaptarm.compiled.kernels_two_link"
-
-
-@dataclass(frozen=True)
-class KernelSet:
-    """Where a model's compiled kernels live and the structural constants they read.
-
-    Attributes
-    ----------
-    module : str
-        Importable module defining ``mass_matrix(q, P, geom, out)``,
-        ``coriolis_matrix(q, qd, P, geom, out)``, ``gravity(q, P, geom, out)`` and
-        ``regressor(q, qd, qr_d, qr_dd, geom, out)`` as Numba functions.
-    geometry : callable
-        ``geometry(model) -> ndarray``: the ``geom`` array (lengths, g, ...) of one model.
-    """
-
-    module: str
-    geometry: Callable[[RobotModel], np.ndarray]
-
-
-_KERNELS: dict[type, KernelSet] = {}
-
-
-def register_kernels(model_type: type, module: str, geometry: Callable[[RobotModel], np.ndarray]):
-    """Declare the compiled kernels of ``model_type`` (an analytic :class:`RobotModel`)."""
-    _KERNELS[model_type] = KernelSet(module, geometry)
-
-
-def kernels_for(model: RobotModel) -> KernelSet | None:
-    """The kernel set of ``model``'s exact type, or None if it has none."""
-    return _KERNELS.get(type(model))
-
-
-def _register_builtin():
-    from ..models.two_link import TwoLinkPlanar
-
-    from ..models.planar_chain import PlanarChain
-
-    register_kernels(TwoLinkPlanar, _DEFAULT_KERNELS, lambda model: np.zeros(0))
-    register_kernels(PlanarChain, "adaptarm.compiled.kernels_planar_chain",
-                     lambda model: np.asarray(model.geometry, float))
-
-
-_register_builtin()
+from ..models.kernels import KernelSet, kernels_for, register_kernels  # noqa: F401  (re-exported)
 
 # ------------------------------------------------------------------- binding loop to kernels
 _LOOPS: dict[str, Any] = {}
-_LOCK = threading.Lock()
+_LOCK = threading.RLock()
 
 
 def cache_dir() -> Path:
@@ -84,19 +40,89 @@ def cache_dir() -> Path:
     return Path(root) / "loops"
 
 
-def _source_digest(kernel_module: str) -> str:
-    """Hash of every source the compiled loop inlines: adaptarm's compiled/ and models/
-    packages and the kernel module's own file."""
-    root = Path(__file__).resolve().parents[1]
-    files = sorted((root / "compiled").glob("*.py")) + sorted((root / "models").glob("*.py"))
-    spec = importlib.util.find_spec(kernel_module)
-    if spec is not None and spec.origin and spec.origin.endswith(".py"):
-        files.append(Path(spec.origin))
+def _adaptarm_imports(path: Path) -> list[str]:
+    """The adaptarm modules one source file imports (absolute and relative, at any depth)."""
+    import ast
+
+    text = path.read_text()
+    tree = ast.parse(text)
+    lines = text.splitlines()
+    root = Path(__file__).resolve().parents[2]  # src/
+    if path.resolve().is_relative_to(root):
+        parts = list(path.resolve().relative_to(root).with_suffix("").parts)
+        pkg = parts[:-1] if parts[-1] != "__init__" else parts
+    else:  # a generated module: top level, absolute imports only
+        pkg = []
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out += [a.name for a in node.names if a.name.split(".")[0] == "adaptarm"]
+        elif isinstance(node, ast.ImportFrom):
+            if lines[node.lineno - 1].rstrip().endswith(("# KERNELS", "# BASE")):
+                continue  # a template's placeholder, replaced when it is bound
+            if node.level:
+                base = pkg[: len(pkg) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            if mod.split(".")[0] == "adaptarm":
+                out.append(mod)
+                # "from adaptarm.x import y" may name a submodule y
+                out += [f"{mod}.{a.name}" for a in node.names]
+    return out
+
+
+def _module_file(name: str) -> Path | None:
+    try:
+        spec = importlib.util.find_spec(name)
+    except (ImportError, ValueError):
+        return None
+    if spec is None or not spec.origin or not spec.origin.endswith(".py"):
+        return None
+    return Path(spec.origin)
+
+
+def kernel_sources(kernel_module: str, template=None) -> list[Path]:
+    """Every source a template (default the loop) bound to ``kernel_module`` depends on: the
+    template, the kernel module, and the adaptarm modules they import, transitively (and
+    nothing else)."""
+    if template is None:
+        from . import _loop as template
+
+    todo = [Path(template.__file__), _module_file(kernel_module)]
+    seen: dict[Path, None] = {}
+    while todo:
+        f = todo.pop()
+        if f is None or f in seen:
+            continue
+        seen[f] = None
+        todo += [_module_file(m) for m in _adaptarm_imports(f)]
+    root = Path(__file__).resolve().parents[2]
+    return sorted(seen, key=lambda f: str(f.resolve().relative_to(root))
+                  if f.resolve().is_relative_to(root) else str(f))
+
+
+def _source_digest(kernel_module: str, template=None) -> str:
+    """Hash of exactly the sources the loop (or another template) bound to ``kernel_module``
+    depends on (:func:`kernel_sources`)."""
     h = hashlib.sha1()
-    for f in dict.fromkeys(files):
+    for f in kernel_sources(kernel_module, template):
         h.update(f.name.encode())
         h.update(f.read_bytes())
     return h.hexdigest()[:16]
+
+
+def _remove_stale(folder: Path, prefix: str, keep: str) -> None:
+    """Delete generated loop files of one kernel set other than ``keep`` (older digests), with
+    their Numba cache entries."""
+    for old in folder.glob(f"{prefix}*.py"):
+        if old.stem == keep or not old.stem[len(prefix):].isalnum():
+            continue
+        for f in [old, *(folder / "__pycache__").glob(f"{old.stem}.*")]:
+            try:
+                f.unlink()
+            except OSError:
+                pass
 
 
 def loop_module(kernels: KernelSet | str):
@@ -112,139 +138,85 @@ def loop_module(kernels: KernelSet | str):
             return _LOOPS[name]
         from . import _loop
 
-        src = inspect.getsource(_loop)
-        marker = "from adaptarm.compiled.kernels_two_link import"
-        lines = [
-            f"from {name} import coriolis_matrix, gravity, mass_matrix, regressor  # KERNELS"
-            if line.startswith(marker) else line
-            for line in src.splitlines()
-        ]
-        digest = _source_digest(name)
-        text = f"# generated by adaptarm.compiled.engine.loop_module; sources {digest}\n"
-        text += "\n".join(lines) + "\n"
-        modname = "adaptarm_loop_" + name.replace(".", "_") + "_" + digest
-        folder = cache_dir()
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            path = folder / f"{modname}.py"
-            if not path.exists() or path.read_text() != text:
-                tmp = path.with_suffix(f".{os.getpid()}.tmp")
-                tmp.write_text(text)
-                os.replace(tmp, path)
-        except OSError as exc:
-            raise SimulationError(
-                f"compiled engine: cache folder {folder} is not writable ({exc}); set "
-                f"ADAPTARM_CACHE_DIR"
-            ) from None
-        if not any((folder / "__pycache__").glob(f"{modname}.*.nbi")):  # Numba's cache index
-            print(f"adaptarm: compiling the closed loop for {name} (first run with these "
-                  f"sources, cached in {folder})", file=sys.stderr, flush=True)
-        spec = importlib.util.spec_from_file_location(modname, path)
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[modname] = mod
-        spec.loader.exec_module(mod)
-        _LOOPS[name] = mod
+        if isinstance(kernels, KernelSet) and kernels.base is not None:
+            name = _friction_module(kernels.base)
+
+        mod = _generate(
+            _loop, "from adaptarm.compiled.kernels_two_link import",
+            f"from {name} import coriolis_matrix, friction, gravity, mass_matrix, regressor"
+            "  # KERNELS", "adaptarm_loop_" + _stable(name).replace(".", "_") + "_", name)
+        _LOOPS[kernels.module if isinstance(kernels, KernelSet) else kernels] = mod
         return mod
 
 
-# ----------------------------------------------------------------------------- applicability
-#: Scenario sections whose effect the built objects carry (plant class, model class, controller
-#: options) or that only post-process a Result (drift_monitor); a section added later is
-#: reproduced only when it is switched off.
-KNOWN_SECTIONS = {"robot", "plant", "controller", "trajectory", "simulation", "drift_monitor"}
-_OFF = (None, False, 0, 0.0, "none", "off", "")
-#: what AdaptiveController.describe() reports that the kernels reproduce
-_DESCRIBED = {"law", "A_hat", "filter", "K", "Ki", "Gamma", "P_hat0"}
+def _stable(name: str) -> str:
+    """A kernel module's name without the digest of a generated module (so that a newer
+    digest replaces the older loop files)."""
+    import re
+
+    return re.sub(r"_[0-9a-f]{16}$", "", name)
 
 
-def _is_off(v) -> bool:
-    if isinstance(v, dict):
-        if v.get("enabled") is False:
-            return True
-        for tag in ("kind", "type", "law"):
-            if tag in v:
-                return _is_off(v[tag])
-        return all(_is_off(x) for x in v.values())
-    if isinstance(v, (list, tuple)):
-        return len(v) == 0
-    return any(v is o or (type(v) is type(o) and v == o) for o in _OFF)
+def _generate(template, marker: str, replacement: str, prefix: str, kernel_module: str):
+    """Write ``template``'s source with its marked import line replaced into the cache folder
+    under ``prefix`` + the digest of its sources (stale digests of the same prefix removed),
+    and import it."""
+    src = inspect.getsource(template)
+    lines = [replacement if line.startswith(marker) else line for line in src.splitlines()]
+    digest = _source_digest(kernel_module, template)
+    text = f"# generated by adaptarm.compiled.engine from {template.__name__}; sources {digest}\n"
+    text += "\n".join(lines) + "\n"
+    modname = prefix + digest
+    if modname in sys.modules:
+        return sys.modules[modname]
+    folder = cache_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / f"{modname}.py"
+        if not path.exists() or path.read_text() != text:
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(text)
+            os.replace(tmp, path)
+        _remove_stale(folder, prefix, modname)
+    except OSError as exc:
+        raise SimulationError(
+            f"compiled engine: cache folder {folder} is not writable ({exc}); set "
+            f"ADAPTARM_CACHE_DIR"
+        ) from None
+    if template.__name__.endswith("._loop") and not any(
+            (folder / "__pycache__").glob(f"{modname}.*.nbi")):  # Numba's cache index
+        print(f"adaptarm: compiling the closed loop for {kernel_module} (first run with these "
+              f"sources, cached in {folder})", file=sys.stderr, flush=True)
+    spec = importlib.util.spec_from_file_location(modname, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[modname] = mod
+    spec.loader.exec_module(mod)
+    return mod
 
 
-def unsupported_reason(plant, controller, scenario: dict | None = None,
-                       sensor=None) -> str | None:
-    """Why the compiled loop cannot run this closed loop (None when it can).
+def _friction_module(base_module: str) -> str:
+    """Name of the friction kernel module bound to ``base_module`` (generated, imported)."""
+    from . import kernels_friction
 
-    It runs the analytic plant of Eq. (4) (no friction, faults or torque limit: those come as
-    other plant or model classes) under :class:`AdaptiveController` without robust
-    modification or anti-windup, with exact measurements (``sensor`` None), for a model with
-    registered kernels.
-    """
-    if type(plant) is not AnalyticPlant:
-        return f"plant {type(plant).__name__} is not the analytic plant"
-    if type(controller) is not AdaptiveController:
-        return f"controller {type(controller).__name__} has no compiled kernel"
-    if getattr(controller, "robust", None) is not None:
-        return "robust adaptation is not in the compiled kernels"
-    if getattr(controller, "anti_windup", "none") != "none":
-        return "anti-windup is not in the compiled kernels"
-    desc = controller.describe()
-    if desc.get("law") not in ("adaptive", "non-adaptive"):
-        return f"controller law {desc.get('law')!r} has no compiled kernel"
-    for key, value in desc.items():
-        if key not in _DESCRIBED and not _is_off(value):
-            return f"controller option {key!r} is not supported by the compiled loop"
-    if kernels_for(plant.model) is None:
-        return f"robot model {type(plant.model).__name__} has no compiled kernels"
-    if kernels_for(controller.model) is None or type(controller.model) is not type(plant.model):
-        return "the controller's model has no compiled kernels"
-    if sensor is not None:
-        return "sensor faults (noise, quantisation, delay) are not in the compiled loop"
-    if scenario is not None:
-        for section, value in scenario.items():
-            if section not in KNOWN_SECTIONS and not _is_off(value):
-                return f"scenario section [{section}] is not supported by the compiled loop"
-        if scenario.get("simulation", {}).get("mode", "sampled") != "sampled":
-            return "the compiled loop is sampled-data only (simulation.mode = 'sampled')"
-    return None
+    with _LOCK:
+        mod = _generate(
+            kernels_friction, "from adaptarm.compiled.kernels_two_link import",
+            f"from {base_module} import coriolis_matrix as base_coriolis, gravity as "
+            "base_gravity, mass_matrix as base_mass, regressor as base_regressor  # BASE",
+            "adaptarm_kernels_friction_" + base_module.replace(".", "_") + "_", base_module)
+    return mod.__name__
 
 
 # ----------------------------------------------------------------------------------- packing
-def controller_arrays(controller: AdaptiveController) -> dict[str, Any]:
-    """The numbers of Eqs. (17), (18), (23) and of H(s) as contiguous arrays for the kernels."""
-    f = controller.filter
-    c = np.ascontiguousarray
-    return dict(
-        A_hat_inv=c(controller.A_hat_inv, dtype=float),
-        K=c(controller.K, dtype=float),
-        Ki=c(controller.Ki, dtype=float),
-        gamma_mode=int(controller.gamma_mode),
-        Gamma=c(controller.Gamma, dtype=float),
-        c=c(f.c, dtype=float),
-        A_f=c(f.A_f, dtype=float).reshape(f.order, f.order),
-        B_f=c(f.B_f, dtype=float).reshape(f.order, controller.dof),
-        C_f=c(f.C_f, dtype=float).reshape(controller.dof, f.order),
-    )
-
-
-def lyapunov_arrays(model: RobotModel, controller: AdaptiveController, A) -> dict[str, Any]:
-    """Weights of V, Eq. (A1): A A_hat^-1 Ki, M(A A_hat^-1) and Q^-1 = (M(A A_hat^-1) Gamma)^-1.
-
-    ``want_V`` is False without adaptation, or when A A_hat^-1 Ki or M(A A_hat^-1) Gamma is not
-    symmetric (V is then undefined, as in :func:`adaptarm.analysis.lyapunov.lyapunov`).
-    """
+def lyapunov_arrays(model: RobotModel, controller, A) -> dict[str, Any]:
+    """Weights of V, Eq. (A1), for the loop, from the law's ``lyapunov_weights`` (``want_V``
+    False where V is undefined)."""
     n, p = controller.dof, controller.n_parameters
-    L = np.asarray(A, float) * controller.A_hat_inv
-    ML = model.block_scaling(L)
-    if not controller.adapt:
-        return dict(want_V=False, LKi=np.zeros((n, n)), ML=ML, Q_inv=np.zeros((p, p)))
-    Q = ML[:, None] * controller.Gamma
-    LKi = L[:, None] * controller.Ki
-    if not (np.allclose(LKi, LKi.T, rtol=1e-12, atol=1e-14)
-            and np.allclose(Q, Q.T, rtol=1e-12, atol=1e-14)):
-        # outside Theorem 3.1 (i): V of Eq. (A1) is undefined, as in analysis.lyapunov
-        return dict(want_V=False, LKi=np.zeros((n, n)), ML=ML, Q_inv=np.zeros((p, p)))
-    return dict(want_V=True, LKi=np.ascontiguousarray(LKi), ML=ML,
-                Q_inv=np.ascontiguousarray(np.linalg.inv(Q)))
+    w = controller.lyapunov_weights(model, A)
+    if w is None:
+        return dict(want_V=False, LKi=np.zeros((n, n)), ML=np.zeros(p), Q_inv=np.zeros((p, p)))
+    LKi, ML, Q_inv = w
+    return dict(want_V=True, LKi=LKi, ML=ML, Q_inv=Q_inv)
 
 
 @dataclass
@@ -264,7 +236,7 @@ class RunArrays:
     P: np.ndarray
     geom: np.ndarray
     A: np.ndarray
-    ctrl: dict[str, Any]
+    law: Any
     lyap: dict[str, Any]
 
     @property
@@ -273,23 +245,25 @@ class RunArrays:
 
 
 def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, initial_q=None,
-             initial_qd=None, substeps=4, true_model=None, ref=None) -> RunArrays:
+             initial_qd=None, substeps=4, true_model=None, ref=None, sensor=None) -> RunArrays:
     """Arrays of one run (raises SimulationError where the compiled loop does not apply).
 
     ``ref`` may pass the reference (q_d, q_d', q_d'') at the samples when already computed.
     """
-    reason = unsupported_reason(plant, controller)
-    if reason:
-        raise SimulationError(f"compiled engine: {reason}")
+    from ..simulation.capability import supports
+
     n = plant.dof
     if controller.dof != n or trajectory.dof != n:
         raise SimulationError(
             f"joint counts differ: plant {n}, controller {controller.dof}, trajectory {trajectory.dof}"
         )
+    reason = supports(plant, controller, sensor)
+    if reason:
+        raise SimulationError(f"compiled engine: {reason}")
     n_samples, every, h = sample_plan(duration, rate_hz, output_dt)
     ks = kernels_for(plant.model)
     if ref is None:
-        ref = trajectory.sample(np.arange(n_samples + 1) * h)
+        ref = trajectory.sample(sample_times(n_samples, h))
     q0 = np.array(ref[0][0], float) if initial_q is None else np.array(initial_q, float)
     qd0 = np.zeros(n) if initial_qd is None else np.array(initial_qd, float)
     model = true_model if true_model is not None else plant.model
@@ -301,13 +275,14 @@ def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, ini
         P=np.ascontiguousarray(plant.model.parameters, dtype=float),
         geom=np.ascontiguousarray(ks.geometry(plant.model), dtype=float),
         A=np.ascontiguousarray(plant.input_scaling, dtype=float),
-        ctrl=controller_arrays(controller),
+        law=controller.arrays(),
         lyap=lyapunov_arrays(model, controller, plant.input_scaling),
     )
 
 
-_STATUS = {1: "the closed loop diverged: the state became non-finite",
-           2: "the closed loop diverged: the inertia matrix D(q) lost positive definiteness"}
+STATUS = {1: "the closed loop diverged: the state became non-finite",
+          2: "the closed loop diverged: the inertia matrix D(q) lost positive definiteness"}
+_STATUS = STATUS
 
 
 def simulate_compiled(plant, controller, trajectory, *, duration: float, rate_hz: float = 1000.0,
@@ -320,15 +295,14 @@ def simulate_compiled(plant, controller, trajectory, *, duration: float, rate_hz
     Raises
     ------
     SimulationError
-        If the compiled loop does not apply to these objects, or the state becomes non-finite.
+        If the compiled loop does not apply to these objects (the message names why), or the
+        state becomes non-finite.
     """
-    from .. import __version__
+    from .._version import __version__
 
-    if sensor is not None:
-        raise SimulationError("compiled engine: sensor faults are not in the compiled loop")
     ra = pack_run(plant, controller, trajectory, duration=duration, rate_hz=rate_hz,
                   output_dt=output_dt, initial_q=initial_q, initial_qd=initial_qd,
-                  substeps=substeps, true_model=true_model)
+                  substeps=substeps, true_model=true_model, sensor=sensor)
     n = plant.dof
     N = ra.n_out
     T = np.empty(N)
@@ -337,49 +311,48 @@ def simulate_compiled(plant, controller, trajectory, *, duration: float, rate_hz
     E = np.empty((N, n))
     R = np.empty((N, n))
     V = np.empty(N)
-    metrics = np.empty(4 * n + ra.loop.N_EXTRA_METRICS)
+    metrics = np.empty(row_size(n))
     x = ra.x0.copy()
     status, k_done, nfev = ra.loop.simulate_run(
         ra.q0, ra.qd0, x, *ra.ref, ra.h, ra.n_samples, ra.every, ra.substeps, ra.plant_bps, ra.P,
-        ra.geom, ra.A, **ra.ctrl, **ra.lyap, store=True, T=T, Y=Y, TAU=TAU, E=E, R=R, V=V,
+        ra.geom, ra.A, ra.law, **ra.lyap, store=True, T=T, Y=Y, TAU=TAU, E=E, R=R, V=V,
         metrics=metrics,
     )
     if status:
-        raise SimulationError(f"{_STATUS[status]} at t = {k_done * ra.h:g} s")
-    model = true_model if true_model is not None else plant.model
+        raise SimulationError(f"{STATUS[status]} at t = {k_done * ra.h:g} s")
     idx = np.arange(N) * ra.every
-    A = plant.input_scaling
-    P = np.asarray(model.parameters, float)
     solver = {
         "mode": "sampled", "engine": "compiled", "rate_hz": rate_hz, "method": "RK4",
         "substeps": substeps, "nfev": int(nfev), "success": True,
         "message": "integration successful",
     }
-    return Result(
-        t=T, q=Y[:, :n], qd=Y[:, n:2 * n], q_d=ra.ref[0][idx], qd_d=ra.ref[1][idx],
-        qdd_d=ra.ref[2][idx], e=E, r=R, tau=TAU, P_hat=Y[:, 2 * n:][:, controller.slice_P_hat],
-        z=Y[:, 2 * n:][:, controller.slice_z], V=V, parameter_names=tuple(model.parameter_names),
-        true_parameters=P, target_parameters=P * model.block_scaling(controller.A_hat / A),
-        input_scaling=np.asarray(A, float), input_scaling_estimate=controller.A_hat,
-        controller=controller.describe(), scenario=scenario, solver=solver, version=__version__,
+    return build_result(
+        t=T, q=Y[:, :n], qd=Y[:, n:2 * n], X=Y[:, 2 * n:],
+        ref=tuple(a[idx] for a in ra.ref), e=E, r=R, tau=TAU, V=V, plant=plant,
+        controller=controller, true_model=true_model, scenario=scenario, solver=solver,
+        version=__version__,
     )
 
 
-def choose_engine(scn, objs, fallback):
+#: values of ``simulation.engine`` for sampled runs
+ENGINES = ("auto", "compiled", "python")
+
+
+def choose_engine(scn, objs, fallback, sensor=None):
     """The sampled-mode engine a validated scenario asks for (``simulation.engine``).
 
-    ``"auto"`` picks :func:`simulate_compiled` where :func:`unsupported_reason` finds nothing,
-    otherwise ``fallback``; ``"scipy"`` always ``fallback``; ``"compiled"`` raises a
-    ScenarioError naming the reason when the compiled loop does not apply.
+    ``"auto"`` picks :func:`simulate_compiled` where
+    :func:`adaptarm.simulation.capability.supports` finds nothing, otherwise ``fallback``;
+    ``"python"`` always ``fallback``; ``"compiled"`` raises a ScenarioError naming the reason
+    when the compiled loop does not apply.
     """
     from ..errors import ScenarioError
+    from ..simulation.capability import supports
 
     choice = scn["simulation"].get("engine", "auto")
-    if choice == "scipy":
+    if choice == "python":
         return fallback
-    from ..scenario import build_sensor
-
-    reason = unsupported_reason(objs.plant, objs.controller, scn.to_dict(), build_sensor(scn))
+    reason = supports(objs.plant, objs.controller, sensor, mode=scn["simulation"]["mode"])
     if reason is None:
         return simulate_compiled
     if choice == "compiled":
