@@ -43,7 +43,7 @@ def test_run_writes_metrics_timeseries_and_figures(tmp_path, capsys):
     data = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1)
     assert data.shape == (1501, 1 + 7 * 2 + 8 + 1)
     assert (out / "position.png").stat().st_size > 1000
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out.")]  # no temp left
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp left
 
 
 def test_paper_command_writes_study(tmp_path, capsys):
@@ -110,18 +110,20 @@ def test_unwritable_out_path(tmp_path, capsys):
 def test_failed_run_leaves_existing_output_untouched(tmp_path, capsys, monkeypatch):
     scn = _write(tmp_path, PAPER_TOML.replace("duration = 5.0", "duration = 0.2"))
     out = tmp_path / "out"
-    out.mkdir()
-    (out / ".adaptarm-output").write_text("")  # an earlier adaptarm output: may be replaced
-    (out / "keep.txt").write_text("old")
+    assert main(["run", str(scn), "--out", str(out), "--no-plots"]) == 0  # an earlier output
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    import errno
+
     import adaptarm.commands._outputs as outputs
 
     def boom(*a, **k):
-        raise OSError("disk full")
+        raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(outputs, "write_csv", boom)
-    with pytest.raises(OSError):
-        main(["run", str(scn), "--out", str(out), "--no-plots"])
-    assert (out / "keep.txt").read_text() == "old"
+    capsys.readouterr()
+    code, _, err = _run_cli(capsys, "run", str(scn), "--out", str(out), "--no-plots")
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "No space left" in err
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "s.toml"]
 
 

@@ -18,7 +18,8 @@ import pytest
 from adaptarm import cli
 from adaptarm.backends import DaskBackend, LocalBackend
 from adaptarm.errors import ScenarioError
-from adaptarm.sweep import SweepError, draw_inputs, load_sweep, run_sweep
+from adaptarm.io import OutputError
+from adaptarm.sweep import draw_inputs, load_sweep, run_sweep
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -117,14 +118,14 @@ def test_same_table_whatever_the_workers_and_resume(tmp_path):
 
     chunk = tmp_path / "w1" / "chunks" / "runs-0000010-0000020.parquet"
     chunk.unlink()
-    with pytest.raises(SweepError, match="--resume"):
+    with pytest.raises(OutputError, match="--resume"):
         run_sweep(spec, tmp_path / "w1", backend=LocalBackend(1), progress=False, plots=False)
     r3 = run_sweep(spec, tmp_path / "w1", backend=LocalBackend(1), resume=True, progress=False,
                    plots=False)
     assert (r3.ran, r3.reused) == (10, 30)
     assert _identical(pq.read_table(tmp_path / "w1" / "runs.parquet"), t1)
     other = load_sweep({**d, "seed": 8})
-    with pytest.raises(SweepError, match="different sweep"):
+    with pytest.raises(OutputError, match="different sweep"):
         run_sweep(other, tmp_path / "w1", resume=True, progress=False, plots=False)
 
 

@@ -302,16 +302,8 @@ def _schema(spec: SweepSpec, n: int, p: int):
     return pa.schema(fields)
 
 
-def _chunk_path(out: Path, a: int, b: int) -> Path:
-    return out / CHUNK_DIR / f"runs-{a:07d}-{b:07d}.parquet"
-
-
-def _write_parquet_atomic(table, path: Path) -> None:
-    import pyarrow.parquet as pq
-
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    pq.write_table(table, tmp)
-    os.replace(tmp, path)
+def _chunk_rel(a: int, b: int) -> str:
+    return f"{CHUNK_DIR}/runs-{a:07d}-{b:07d}.parquet"
 
 
 @dataclass
@@ -325,33 +317,15 @@ class SweepOutcome:
     failed: int
 
 
-def _prepare_out(spec: SweepSpec, out: Path, resume: bool) -> set[tuple[int, int]]:
-    state = out / STATE_FILE
-    fp = spec.fingerprint()
-    if state.exists():
-        if not resume:
-            raise SweepError(
-                f"--out {out}: holds a sweep already; pass --resume to finish it or choose "
-                f"another folder"
-            )
-        try:
-            old = json.loads(state.read_text())
-        except (OSError, ValueError):
-            raise SweepError(f"--out {out}: {STATE_FILE} is unreadable; cannot resume") from None
-        if old.get("fingerprint") != fp:
-            raise SweepError(
-                f"--out {out}: was made by a different sweep (file, base scenario or seed "
-                f"changed); cannot resume it"
-            )
-    elif out.exists() and any(out.iterdir()) and not resume:
-        raise SweepError(f"--out {out}: exists and is not empty")
-    (out / CHUNK_DIR).mkdir(parents=True, exist_ok=True)
-    from .io import write_json
-
-    write_json(state, {"fingerprint": fp, "runs": spec.runs, "seed": spec.seed,
-                       "chunk_size": spec.chunk_size, "source": spec.source,
-                       "base": spec.base})
-    return {(a, b) for a, b in spec.chunks() if _chunk_path(out, a, b).exists()}
+def _prepare_out(spec: SweepSpec, folder) -> set[tuple[int, int]]:
+    """Record the spec in ``sweep.json`` and return the chunks already written (verified
+    against the folder's manifest by :func:`adaptarm.io.output_folder`)."""
+    if not folder.has(STATE_FILE):
+        folder.write_json(STATE_FILE, {"fingerprint": spec.fingerprint(), "runs": spec.runs,
+                                       "seed": spec.seed, "chunk_size": spec.chunk_size,
+                                       "source": spec.source, "base": spec.base})
+    folder.ensure_dir(CHUNK_DIR)
+    return {(a, b) for a, b in spec.chunks() if folder.has(_chunk_rel(a, b))}
 
 
 def run_sweep(spec: SweepSpec, out, *, backend=None, resume: bool = False,
@@ -360,54 +334,59 @@ def run_sweep(spec: SweepSpec, out, *, backend=None, resume: bool = False,
 
     Writes ``chunks/runs-START-STOP.parquet`` as chunks finish, then ``runs.parquet`` (all
     runs, ordered by run), ``summary.json`` and, with ``plots``, figures under ``plots/``.
-    An interruption keeps the chunks written so far; ``resume=True`` runs only missing chunks.
+    An interruption keeps the chunks written so far; ``resume=True`` runs only missing chunks,
+    and only in a folder of the same sweep (its manifest holds the spec's fingerprint). The
+    folder is locked while the sweep runs: a second sweep on it is refused.
     """
     import pyarrow as pa
     import pyarrow.parquet as pq
     from tqdm import tqdm
 
     from .backends import LocalBackend
+    from .io import output_folder, write_json
 
-    out = Path(out)
     backend = backend if backend is not None else LocalBackend()
-    done = _prepare_out(spec, out, resume)
-    model = load_scenario(spec.base).model()
-    n, p = model.dof, model.n_parameters
-    schema = _schema(spec, n, p)
-    todo = [(a, b) for a, b in spec.chunks() if (a, b) not in done]
-    reused = sum(b - a for a, b in done)
+    with output_folder(out, "sweep", fingerprint=spec.fingerprint(), resume=resume) as folder:
+        done = _prepare_out(spec, folder)
+        model = load_scenario(spec.base).model()
+        n, p = model.dof, model.n_parameters
+        schema = _schema(spec, n, p)
+        todo = [(a, b) for a, b in spec.chunks() if (a, b) not in done]
+        reused = sum(b - a for a, b in done)
 
-    def payloads():
-        for a, b in todo:
-            draws = [draw_inputs(spec, i) for i in range(a, b)]
-            yield dict(base=spec.base, seed_key=spec.seed_key, start=a, stop=b,
-                       seeds=[d[0] for d in draws], inputs=[d[1] for d in draws],
-                       input_columns=spec.input_columns,
-                       vary=[(v.key, list(v.shape)) for v in spec.vary], n=n, p=p,
-                       law=spec.base["controller"]["law"])
+        def payloads():
+            for a, b in todo:
+                draws = [draw_inputs(spec, i) for i in range(a, b)]
+                yield dict(base=spec.base, seed_key=spec.seed_key, start=a, stop=b,
+                           seeds=[d[0] for d in draws], inputs=[d[1] for d in draws],
+                           input_columns=spec.input_columns,
+                           vary=[(v.key, list(v.shape)) for v in spec.vary], n=n, p=p,
+                           law=spec.base["controller"]["law"])
 
-    bar = tqdm(total=spec.runs, initial=reused, unit="run", desc="sweep", file=sys.stderr,
-               disable=not progress, dynamic_ncols=True, smoothing=0.05)
-    ran = 0
-    try:
-        with backend:
-            for res in backend.map_unordered(run_chunk, list(payloads())):
-                table = pa.Table.from_pydict(res["columns"], schema=schema)
-                _write_parquet_atomic(table, _chunk_path(out, res["start"], res["stop"]))
-                ran += res["stop"] - res["start"]
-                bar.update(res["stop"] - res["start"])
-    finally:
-        bar.close()
-    tables = [pq.read_table(_chunk_path(out, a, b), schema=schema) for a, b in spec.chunks()]
-    table = pa.concat_tables(tables)
-    _write_parquet_atomic(table, out / TABLE)
-    summary = summarize(table, spec)
-    from .io import write_json
-
-    write_json(out / "summary.json", summary)
-    if plots:
-        sweep_figures(table, spec, out / "plots", summary)
-    return SweepOutcome(out=out, runs=spec.runs, ran=ran, reused=reused,
+        bar = tqdm(total=spec.runs, initial=reused, unit="run", desc="sweep", file=sys.stderr,
+                   disable=not progress, dynamic_ncols=True, smoothing=0.05)
+        ran = 0
+        try:
+            with backend:
+                for res in backend.map_unordered(run_chunk, list(payloads())):
+                    table = pa.Table.from_pydict(res["columns"], schema=schema)
+                    folder.write_with(_chunk_rel(res["start"], res["stop"]),
+                                      lambda path: pq.write_table(table, path))
+                    folder.keep = True  # finished chunks are kept for --resume
+                    ran += res["stop"] - res["start"]
+                    bar.update(res["stop"] - res["start"])
+        finally:
+            bar.close()
+        tables = [pq.read_table(folder.path / _chunk_rel(a, b), schema=schema)
+                  for a, b in spec.chunks()]
+        table = pa.concat_tables(tables)
+        summary = summarize(table, spec)
+        with folder.staged() as stage:  # the final products, installed when all are written
+            pq.write_table(table, stage / TABLE)
+            write_json(stage / "summary.json", summary)
+            if plots:
+                sweep_figures(table, spec, stage / "plots", summary)
+    return SweepOutcome(out=Path(out), runs=spec.runs, ran=ran, reused=reused,
                         failed=summary["failed"])
 
 

@@ -20,12 +20,47 @@ class BackendError(AdaptarmError):
     """A backend cannot be started or reached."""
 
 
-def _ignore_sigint() -> None:
-    """Workers leave Ctrl-C to the parent, which cancels the queued chunks and keeps the
-    finished ones."""
+def _worker_init(parent_pid: int) -> None:
+    """Set up a worker process: leave Ctrl-C to the parent (which cancels the queued chunks
+    and keeps the finished ones), and end when the parent ends, ``kill -9`` included."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(parent_pid)
+
+
+def die_with_parent(parent_pid: int, *, poll_s: float = 0.25) -> None:
+    """End this process as soon as process ``parent_pid`` (its parent) is gone.
+
+    On Linux the kernel sends SIGKILL when the parent dies (``prctl(PR_SET_PDEATHSIG)``), even
+    while the worker is inside compiled code that holds the GIL. Everywhere, a daemon thread
+    also polls ``os.getppid()``: a parent's death re-parents the worker, so its parent pid
+    changes. A parent that died before this call is caught by the first check.
+    """
+    import sys
+    import threading
+    import time
+
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+            import signal
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            PR_SET_PDEATHSIG = 1
+            libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent_pid:
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(poll_s)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="adaptarm-parent-watch", daemon=True).start()
 
 
 class LocalBackend:
@@ -51,7 +86,7 @@ class LocalBackend:
         if self.workers > 1:
             self._pool = cf.ProcessPoolExecutor(
                 max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
-                initializer=_ignore_sigint,
+                initializer=_worker_init, initargs=(os.getpid(),),
             )
         return self
 

@@ -18,14 +18,14 @@ def add_parser(sub) -> None:
 def main(args) -> int:
     """Run the ``paper`` subcommand; returns the exit status."""
     from adaptarm.errors import ScenarioError
-    from adaptarm.io import atomic_output_dir, check_output_dir
+    from adaptarm.io import check_output_dir, output_folder
     from adaptarm.paper import run_paper, write_paper
 
     if args.duration is not None and not (args.duration > 0 and args.duration < float("inf")):
         raise ScenarioError(f"--duration must be positive and finite, got {args.duration}")
-    check_output_dir(args.out)
+    check_output_dir(args.out, "paper")
     results = run_paper(args.duration)
-    with atomic_output_dir(args.out) as tmp:
+    with output_folder(args.out, "paper") as tmp:
         metrics = write_paper(Path(tmp), results, plots=not args.no_plots)
     a = metrics["runs"]["adaptive"]["rms_error"]
     b = metrics["runs"]["non_adaptive"]["rms_error"]

@@ -17,14 +17,14 @@ def add_parser(sub) -> None:
 def main(args) -> int:
     """Run the ``run`` subcommand; returns the exit status."""
     import adaptarm
-    from adaptarm.io import atomic_output_dir, check_output_dir
+    from adaptarm.io import check_output_dir, output_folder
 
     from ._outputs import write_run
 
-    check_output_dir(args.out)
+    check_output_dir(args.out, "run")
     scn = adaptarm.load_scenario(args.scenario)
     result = adaptarm.simulate(scn)
-    with atomic_output_dir(args.out) as tmp:
+    with output_folder(args.out, "run") as tmp:
         write_run(Path(tmp), result, plots=not args.no_plots)
     print(f"adaptarm: wrote {args.out}")
     return 0
