@@ -356,3 +356,8 @@ def test_files_added_to_an_earlier_output_keep_it_adaptarms(tmp_path, scn, capsy
             with add_to_output(bad):
                 pass
     assert _tree(victim) == {"a.txt": b"x"} and not (tmp_path / "none").exists()
+    with add_to_output(out):  # while another command adds files there, a run does not replace it
+        before = _tree(out)
+        code, err = _cli(capsys, "run", scn, "--out", out, "--no-plots")
+        assert _one_line_error(code, err) and "another adaptarm command" in err
+        assert _tree(out) == before

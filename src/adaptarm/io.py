@@ -411,6 +411,8 @@ def _lock_holder(out: Path) -> int | None:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         return _read_pid(fd)
+    except OSError:  # no locks here (some network file systems): taking it will tell
+        return None
     finally:
         os.close(fd)  # closing releases a lock taken here
     return None
@@ -528,6 +530,38 @@ def _swap_in(tmp: Path, out: Path, shown: str, old: Manifest | None) -> None:
             where = _keep_aside(tmp, out)
             raise OutputError(f"--out {shown}: something appeared there while adaptarm was "
                               f"writing and was left as it is; {_kept(where)}") from None
+    with _held_lock(out) as busy:  # an adaptarm command adding files there: leave it be
+        if busy is not None:
+            where = _keep_aside(tmp, out)
+            raise OutputError(f"{_busy_error(shown, busy)}; {_kept(where)}")
+        return _swap_over(tmp, out, shown, old)
+
+
+@contextlib.contextmanager
+def _held_lock(out: Path):
+    """Hold the lock of the folder ``out`` if it has a lock file; yield None, or the pid of
+    the process that holds it."""
+    import fcntl
+
+    try:
+        fd = os.open(out / LOCK, os.O_RDONLY | os.O_NOFOLLOW)
+    except OSError:
+        yield None
+        return
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            yield _read_pid(fd) or 0
+            return
+        except OSError:
+            pass
+        yield None
+    finally:
+        os.close(fd)
+
+
+def _swap_over(tmp: Path, out: Path, shown: str, old: Manifest) -> None:
     aside = _mkdtemp(f"{TMP}{out.name}-old-", out.parent)
     prev = aside / "prev"
     try:

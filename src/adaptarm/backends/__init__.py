@@ -35,7 +35,9 @@ def die_with_parent(parent_pid: int, *, poll_s: float = 0.25) -> None:
     On Linux the kernel sends SIGKILL when the parent dies (``prctl(PR_SET_PDEATHSIG)``), even
     while the worker is inside compiled code that holds the GIL. Everywhere, a daemon thread
     also polls ``os.getppid()``: a parent's death re-parents the worker, so its parent pid
-    changes. A parent that died before this call is caught by the first check.
+    changes. A parent that died before this call is caught by the first check. (The kernel's
+    notion of parent is the thread that started the worker: :class:`LocalBackend` starts them
+    from the thread that maps the chunks, which outlives its pool.)
     """
     import sys
     import threading
