@@ -92,6 +92,14 @@ def test_a_bare_marker_does_not_make_a_folder_adaptarm_output(tmp_path, scn, cap
     assert _one_line_error(code, err) and "thesis.tex" in err
     assert sorted(p.name for p in victim.iterdir()) == [".adaptarm-output", "thesis.tex"]
     assert (victim / "thesis.tex").read_text() == "chapter 1"
+    old = tmp_path / "old"  # the marker of an adaptarm without manifests, a user's file beside
+    old.mkdir()
+    (old / ".adaptarm-output").write_text("written by adaptarm; this folder may be replaced\n")
+    (old / "notes.txt").write_text("mine")
+    before = _tree(old)
+    code, err = _cli(capsys, "run", scn, "--out", old, "--no-plots")
+    assert _one_line_error(code, err) and "without manifests" in err
+    assert _tree(old) == before
 
 
 def test_out_must_not_be_cwd_root_home_a_parent_or_a_file(tmp_path, scn, capsys, monkeypatch):
@@ -361,3 +369,25 @@ def test_files_added_to_an_earlier_output_keep_it_adaptarms(tmp_path, scn, capsy
         code, err = _cli(capsys, "run", scn, "--out", out, "--no-plots")
         assert _one_line_error(code, err) and "another adaptarm command" in err
         assert _tree(out) == before
+
+
+def test_a_killed_runs_staging_folder_is_cleared_by_the_next_run(tmp_path, scn, capsys):
+    import fcntl
+
+    stale = tmp_path / ".adaptarm-tmp-o-killed"  # a run killed while writing: lock not held
+    stale.mkdir()
+    (stale / ".adaptarm-lock").write_text("12345\n")
+    (stale / "metrics.json").write_text("{}")
+    busy = tmp_path / ".adaptarm-tmp-o-running"  # a run still writing: its lock is held
+    busy.mkdir()
+    fd = os.open(busy / ".adaptarm-lock", os.O_RDWR | os.O_CREAT)
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    aside = tmp_path / ".adaptarm-tmp-o-old-x"  # an earlier output moved aside: no lock
+    (aside / "prev").mkdir(parents=True)
+    try:
+        assert _cli(capsys, "run", scn, "--out", tmp_path / "o", "--no-plots")[0] == 0
+    finally:
+        os.close(fd)
+    assert not stale.exists() and busy.exists() and (aside / "prev").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".adaptarm-tmp-o-")
+                and p not in (busy, aside)]

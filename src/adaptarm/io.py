@@ -251,7 +251,7 @@ def _scan(root: Path) -> tuple[dict, set]:
         for d in dirnames:
             dirs.add(prefix + d)
         for f in filenames:
-            if not prefix and f == MANIFEST:
+            if not prefix and f in (MANIFEST, LOCK):
                 continue
             files[prefix + f] = [_digest(Path(dirpath) / f)]
     return files, dirs
@@ -313,6 +313,14 @@ def _foreign_error(out, entries: list[str]) -> OutputError:
     )
 
 
+def _old_marker(path: Path) -> bool:
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(64).startswith(b"written by adaptarm")
+    except OSError:
+        return False
+
+
 def _inspect(out: Path, shown):
     """('absent' | 'empty' | 'output', manifest, listing) of ``out``; OutputError if it holds
     anything adaptarm did not write."""
@@ -328,6 +336,10 @@ def _inspect(out: Path, shown):
         return "empty", None, None
     manifest = Manifest.read(out)
     if manifest is None:
+        if _old_marker(out / MANIFEST):
+            raise OutputError(
+                f"--out {shown}: was written by an adaptarm without manifests, which cannot tell "
+                "your files from its own there; move it away or choose another folder")
         raise _foreign_error(shown, entries)
     listing = _list(out, manifest)
     if listing.foreign:
@@ -893,8 +905,11 @@ def output_folder(out: str | os.PathLike, kind: str, *, fingerprint: str | None 
     path, shown, state, old = _check(out, kind)
     created = _make_parents(path.parent)
     tmp = None
+    lock = None
     try:
+        _clear_stale(path.parent, f"{TMP}{path.name}-")
         tmp = _mkdtemp(f"{TMP}{path.name}-", path.parent)
+        lock = _lock_new(tmp)
         yield tmp
         files, dirs = _scan(tmp)
         m = Manifest(_header(kind), files, dirs)
@@ -902,6 +917,8 @@ def output_folder(out: str | os.PathLike, kind: str, *, fingerprint: str | None 
         with os.fdopen(fdm, "w") as fh:
             fh.write(m.text())
         _swap_in(tmp, path, shown, old)
+        with contextlib.suppress(OSError):
+            os.unlink(path / LOCK)  # in place now: no longer a staging folder
     except BaseException as exc:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -909,6 +926,49 @@ def output_folder(out: str | os.PathLike, kind: str, *, fingerprint: str | None 
         if isinstance(exc, OSError) and not isinstance(exc, OutputError):
             raise _as_output_error(exc, shown) from None
         raise
+    finally:
+        if lock is not None:
+            os.close(lock)
+
+
+def _lock_new(folder: Path) -> int:
+    """Create ``folder/.adaptarm-lock`` already locked (flock, then rename into place), so
+    that :func:`_clear_stale` never sees it unlocked; return its descriptor."""
+    import fcntl
+
+    tmp = folder / f"{TMP}lock"
+    fd = os.open(tmp, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o666)
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    os.rename(tmp, folder / LOCK)
+    return fd
+
+
+def _clear_stale(parent: Path, prefix: str) -> None:
+    """Remove staging folders ``prefix*`` of runs that were killed: those whose lock file is
+    no longer held (a run holds it until its folder is in place). A folder without a lock file
+    (the earlier output moved aside during a swap) is never touched."""
+    import fcntl
+
+    try:
+        entries = [e for e in os.scandir(parent) if e.name.startswith(prefix)
+                   and e.is_dir(follow_symlinks=False)]
+    except OSError:
+        return
+    for e in entries:
+        try:
+            fd = os.open(Path(e.path) / LOCK, os.O_RDONLY | os.O_NOFOLLOW)
+        except OSError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            continue
+        try:
+            shutil.rmtree(e.path, ignore_errors=True)
+        finally:
+            os.close(fd)
 
 
 @contextlib.contextmanager
