@@ -338,55 +338,65 @@ def run_sweep(spec: SweepSpec, out, *, backend=None, resume: bool = False,
     and only in a folder of the same sweep (its manifest holds the spec's fingerprint). The
     folder is locked while the sweep runs: a second sweep on it is refused.
     """
+    from .io import output_folder
+
+    with output_folder(out, "sweep", fingerprint=spec.fingerprint(), resume=resume) as folder:
+        outcome = _run_sweep(spec, folder, backend=backend, progress=progress, plots=plots)
+    outcome.out = Path(out)
+    return outcome
+
+
+def _run_sweep(spec: SweepSpec, folder, *, backend, progress: bool,
+               plots: bool) -> SweepOutcome:
+    """The sweep itself, writing through ``folder`` (an :class:`adaptarm.io.ResumableFolder`)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
     from tqdm import tqdm
 
     from .backends import LocalBackend
-    from .io import output_folder, write_json
+    from .io import write_json
 
+    out = Path(folder.path)
     backend = backend if backend is not None else LocalBackend()
-    with output_folder(out, "sweep", fingerprint=spec.fingerprint(), resume=resume) as folder:
-        done = _prepare_out(spec, folder)
-        model = load_scenario(spec.base).model()
-        n, p = model.dof, model.n_parameters
-        schema = _schema(spec, n, p)
-        todo = [(a, b) for a, b in spec.chunks() if (a, b) not in done]
-        reused = sum(b - a for a, b in done)
+    done = _prepare_out(spec, folder)
+    model = load_scenario(spec.base).model()
+    n, p = model.dof, model.n_parameters
+    schema = _schema(spec, n, p)
+    todo = [(a, b) for a, b in spec.chunks() if (a, b) not in done]
+    reused = sum(b - a for a, b in done)
 
-        def payloads():
-            for a, b in todo:
-                draws = [draw_inputs(spec, i) for i in range(a, b)]
-                yield dict(base=spec.base, seed_key=spec.seed_key, start=a, stop=b,
-                           seeds=[d[0] for d in draws], inputs=[d[1] for d in draws],
-                           input_columns=spec.input_columns,
-                           vary=[(v.key, list(v.shape)) for v in spec.vary], n=n, p=p,
-                           law=spec.base["controller"]["law"])
+    def payloads():
+        for a, b in todo:
+            draws = [draw_inputs(spec, i) for i in range(a, b)]
+            yield dict(base=spec.base, seed_key=spec.seed_key, start=a, stop=b,
+                       seeds=[d[0] for d in draws], inputs=[d[1] for d in draws],
+                       input_columns=spec.input_columns,
+                       vary=[(v.key, list(v.shape)) for v in spec.vary], n=n, p=p,
+                       law=spec.base["controller"]["law"])
 
-        bar = tqdm(total=spec.runs, initial=reused, unit="run", desc="sweep", file=sys.stderr,
-                   disable=not progress, dynamic_ncols=True, smoothing=0.05)
-        ran = 0
-        try:
-            with backend:
-                for res in backend.map_unordered(run_chunk, list(payloads())):
-                    table = pa.Table.from_pydict(res["columns"], schema=schema)
-                    folder.write_with(_chunk_rel(res["start"], res["stop"]),
-                                      lambda path: pq.write_table(table, path))
-                    folder.keep = True  # finished chunks are kept for --resume
-                    ran += res["stop"] - res["start"]
-                    bar.update(res["stop"] - res["start"])
-        finally:
-            bar.close()
-        tables = [pq.read_table(folder.path / _chunk_rel(a, b), schema=schema)
-                  for a, b in spec.chunks()]
-        table = pa.concat_tables(tables)
-        summary = summarize(table, spec)
-        with folder.staged() as stage:  # the final products, installed when all are written
-            pq.write_table(table, stage / TABLE)
-            write_json(stage / "summary.json", summary)
-            if plots:
-                sweep_figures(table, spec, stage / "plots", summary)
-    return SweepOutcome(out=Path(out), runs=spec.runs, ran=ran, reused=reused,
+    bar = tqdm(total=spec.runs, initial=reused, unit="run", desc="sweep", file=sys.stderr,
+               disable=not progress, dynamic_ncols=True, smoothing=0.05)
+    ran = 0
+    try:
+        with backend:
+            for res in backend.map_unordered(run_chunk, list(payloads())):
+                table = pa.Table.from_pydict(res["columns"], schema=schema)
+                folder.write_with(_chunk_rel(res["start"], res["stop"]),
+                                  lambda path: pq.write_table(table, path))
+                folder.keep = True  # finished chunks are kept for --resume
+                ran += res["stop"] - res["start"]
+                bar.update(res["stop"] - res["start"])
+    finally:
+        bar.close()
+    tables = [pq.read_table(out / _chunk_rel(a, b), schema=schema) for a, b in spec.chunks()]
+    table = pa.concat_tables(tables)
+    summary = summarize(table, spec)
+    with folder.staged() as stage:  # the final products, installed once all are written
+        pq.write_table(table, stage / TABLE)
+        write_json(stage / "summary.json", summary)
+        if plots:
+            sweep_figures(table, spec, stage / "plots", summary)
+    return SweepOutcome(out=out, runs=spec.runs, ran=ran, reused=reused,
                         failed=summary["failed"])
 
 
