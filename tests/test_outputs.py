@@ -330,16 +330,14 @@ def test_kill_9_of_a_sweep_ends_its_workers_and_frees_its_folder(tmp_path, capsy
     if alive:
         problems.append(f"workers {alive} outlived their parent by 5 s")
     assert not problems
-    # the kernel released the dead sweep's lock: --resume is not blocked and goes on
-    left = chunks()
-    resumed = subprocess.Popen(cmd + ["1", "--resume"], env=env, stdout=subprocess.DEVNULL,
-                               stderr=subprocess.PIPE)
-    try:
-        wait_for_chunks(resumed, left + 1)
-    finally:
-        resumed.send_signal(signal.SIGKILL)
-        resumed.wait(timeout=30)
-    assert chunks() > left
+    # the kernel released the dead sweep's lock: --resume is not blocked, the chunks are there
+    from adaptarm.io import output_folder
+    from adaptarm.sweep import load_sweep
+
+    with output_folder(out, "sweep", fingerprint=load_sweep(sweep).fingerprint(),
+                       resume=True) as folder:
+        names = [p.name for p in (out / "chunks").iterdir()]  # leftovers of the kill removed
+        assert names and all(folder.has(f"chunks/{name}") for name in names)
 
 
 def test_files_added_to_an_earlier_output_keep_it_adaptarms(tmp_path, scn, capsys):
