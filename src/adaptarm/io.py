@@ -1,8 +1,6 @@
 """Output folders and atomic files: one rule for every command that writes a folder.
 
-The rule
---------
-adaptarm writes into, replaces or resumes only a folder it made. Such a folder holds a
+**The rule.** adaptarm writes into, replaces or resumes only a folder it made. Such a folder holds a
 *manifest*, ``.adaptarm-output``: JSON lines, a header (adaptarm version, command kind, for a
 sweep the fingerprint of its spec) and one line per file (relative path, size, SHA-256) or
 folder it wrote. A folder is adaptarm's only while every entry in it is in its manifest with the
@@ -15,7 +13,11 @@ Two ways to write, both through :func:`output_folder`:
 
 * **Staged** (``run``, ``paper``): everything is written into a fresh sibling folder
   ``.adaptarm-tmp-<name>-*``; on success its manifest is written and it is swapped into place.
-  An earlier ``run``/``paper`` output there is replaced (never a sweep folder).
+  An earlier ``run``/``paper`` output there is replaced (never a sweep folder). The staging
+  folder holds a lock while it is written, so the next run into the same ``--out`` removes
+  the staging folders of killed runs (lock free) and never one still being written.
+* **Added to** (:func:`add_to_output`): files added later to an earlier output (an animation
+  of a run) are installed and recorded as in a sweep folder, under its lock.
 * **In place, resumable** (``sweep``): the folder itself is the work space, so that an
   interrupted sweep keeps its finished chunks. Each file is written to a temporary name and
   installed without clobbering (below); the manifest line is appended *before* the file is put
@@ -24,9 +26,7 @@ Two ways to write, both through :func:`output_folder`:
   folder is refused, and the kernel releases the lock when its holder dies, so a stale lock
   never blocks. The sweep's fingerprint is in the header; ``--resume`` needs a matching one.
 
-Why the swap is race-free (the mechanism chosen)
-------------------------------------------------
-Renames, and a second look after the rename, never a delete of something not looked at:
+**Why the swap is race-free (the mechanism chosen).** Renames, and a second look after the rename, never a delete of something not looked at:
 
 * Into a folder that was absent or empty at the check: ``rename(tmp, out)``. On POSIX a folder
   is renamed over an existing one only if that one is *empty*; anything that appeared at
@@ -97,12 +97,24 @@ def _umask() -> int:
 
 
 def file_mode() -> int:
-    """Mode of a new file: 0666 less the umask (as ``open`` would give)."""
+    """Mode of a new file: 0666 less the umask (as ``open`` would give).
+
+    Returns
+    -------
+    int
+        The permission bits.
+    """
     return 0o666 & ~_umask()
 
 
 def dir_mode() -> int:
-    """Mode of a new folder: 0777 less the umask (as ``mkdir`` would give)."""
+    """Mode of a new folder: 0777 less the umask (as ``mkdir`` would give).
+
+    Returns
+    -------
+    int
+        The permission bits.
+    """
     return 0o777 & ~_umask()
 
 
@@ -128,18 +140,44 @@ def _atomic_write(path, write) -> None:
 
 
 def write_json(path: str | os.PathLike, data) -> None:
-    """Write JSON atomically (temporary file, then rename)."""
+    """Write JSON atomically (temporary file, then rename), with the user's permissions.
+
+    Parameters
+    ----------
+    path : path
+        The file.
+    data : object
+        JSON-serialisable data (no NaN).
+    """
     text = json.dumps(data, indent=2, sort_keys=False, allow_nan=False) + "\n"
     _atomic_write(path, lambda fh: fh.write(text))
 
 
 def write_text(path: str | os.PathLike, text: str) -> None:
-    """Write text atomically."""
+    """Write text atomically, with the user's permissions.
+
+    Parameters
+    ----------
+    path : path
+        The file.
+    text : str
+        Its content.
+    """
     _atomic_write(path, lambda fh: fh.write(text))
 
 
 def write_csv(path: str | os.PathLike, header: list[str], table: np.ndarray) -> None:
-    """Write a numeric table with a header row, atomically."""
+    """Write a numeric table with a header row, atomically, with the user's permissions.
+
+    Parameters
+    ----------
+    path : path
+        The file.
+    header : list of str
+        Column names.
+    table : numpy.ndarray
+        Rows of numbers.
+    """
     _atomic_write(path, lambda fh: np.savetxt(fh, table, delimiter=",", header=",".join(header),
                                               comments="", fmt="%.10g"))
 
@@ -174,7 +212,17 @@ def _safe_rel(rel) -> bool:
 
 
 class Manifest:
-    """A parsed manifest: header, the recorded digests of each file, the recorded folders."""
+    """A parsed manifest: header, the recorded digests of each file, the recorded folders.
+
+    Parameters
+    ----------
+    header : dict
+        Format, adaptarm version, command kind and (in place) the spec's fingerprint.
+    files : dict, optional
+        Relative path -> list of recorded digests (``{"size", "sha256"}``).
+    dirs : set of str, optional
+        Relative paths of the folders adaptarm made.
+    """
 
     def __init__(self, header: dict, files: dict | None = None, dirs: set | None = None):
         self.header = header
@@ -192,24 +240,60 @@ class Manifest:
         return self.header.get("fingerprint")
 
     def add_file(self, rel: str, digest: dict) -> None:
-        """Record ``digest`` (size, SHA-256) for the file ``rel``."""
+        """Record ``digest`` (size, SHA-256) for the file ``rel``.
+
+        Parameters
+        ----------
+        rel : str
+            Relative path with ``/``.
+        digest : dict
+            ``{"size": int, "sha256": str}``.
+        """
         self.files.setdefault(rel, []).append(digest)
 
     def text(self) -> str:
-        """The manifest as JSON lines (header first)."""
+        """The manifest as JSON lines (header first).
+
+        Returns
+        -------
+        str
+            The file's content.
+        """
         lines = [_line(self.header)]
         lines += [_line({"dir": d}) for d in sorted(self.dirs)]
         lines += [_line({"file": f, **d}) for f in sorted(self.files) for d in self.files[f]]
         return "".join(lines)
 
     def same(self, other: "Manifest") -> bool:
-        """Whether ``other`` records exactly the same output."""
+        """Whether ``other`` records exactly the same output.
+
+        Parameters
+        ----------
+        other : Manifest
+            The manifest to compare with.
+
+        Returns
+        -------
+        bool
+            True if header, files and folders are the same.
+        """
         return (self.header == other.header and self.files == other.files
                 and self.dirs == other.dirs)
 
     @classmethod
     def read(cls, folder: Path) -> "Manifest | None":
-        """The manifest of ``folder``, or None if it has none or it is not one of adaptarm's."""
+        """The manifest of ``folder``, or None if it has none or it is not one of adaptarm's.
+
+        Parameters
+        ----------
+        folder : path
+            The folder.
+
+        Returns
+        -------
+        Manifest or None
+            The parsed manifest (a last line cut short by a kill is ignored).
+        """
         path = Path(folder) / MANIFEST
         try:
             if path.is_symlink() or not path.is_file():
@@ -454,8 +538,15 @@ def check_output_dir(out: str | os.PathLike, kind: str = "run", *, resume: bool 
     kind : str
         What will write it: ``"run"``, ``"paper"`` (staged, may replace an earlier run or
         paper output) or ``"sweep"`` (in place).
-    resume, fingerprint
-        For an in-place kind: whether ``--resume`` was given, and the spec's fingerprint.
+    resume : bool
+        For an in-place kind: whether ``--resume`` was given.
+    fingerprint : str, optional
+        For an in-place kind: the fingerprint of the validated spec.
+
+    Returns
+    -------
+    Path
+        The folder (``~`` expanded).
 
     Raises
     ------
@@ -616,8 +707,21 @@ def _swap_over(tmp: Path, out: Path, shown: str, old: Manifest) -> None:
 
 # ------------------------------------------------------------------------------ in place
 class ResumableFolder:
-    """An in-place output folder (a sweep's): files are installed one by one, each recorded in
-    the manifest before it is put in place and never written over anything foreign.
+    """An in-place output folder (a sweep's), made by :func:`output_folder`.
+
+    Files are installed one by one, each recorded in the manifest before it is put in place
+    and never written over anything foreign.
+
+    Parameters
+    ----------
+    path : Path
+        The folder.
+    shown : str
+        The folder as the user wrote it (for messages).
+    manifest : Manifest
+        Its manifest.
+    present : set of str
+        Files of an earlier, interrupted run that are present and verified.
 
     Attributes
     ----------
@@ -640,7 +744,18 @@ class ResumableFolder:
         return os.fspath(self.path)
 
     def has(self, rel: str) -> bool:
-        """Whether ``rel`` is a file of this folder that adaptarm wrote (and verified)."""
+        """Whether ``rel`` is a file of this folder that adaptarm wrote (and verified).
+
+        Parameters
+        ----------
+        rel : str
+            Relative path with ``/``.
+
+        Returns
+        -------
+        bool
+            True if present with a recorded digest.
+        """
         return rel in self.present
 
     def _append(self, entry: dict) -> None:
@@ -651,7 +766,18 @@ class ResumableFolder:
             os.close(fd)
 
     def ensure_dir(self, rel: str) -> Path:
-        """Create the folder ``rel`` (and its parents) inside, recorded in the manifest."""
+        """Create the folder ``rel`` (and its parents) inside, recorded in the manifest.
+
+        Parameters
+        ----------
+        rel : str
+            Relative path with ``/``.
+
+        Returns
+        -------
+        Path
+            The folder.
+        """
         parts = [p for p in rel.split("/") if p]
         for k in range(1, len(parts) + 1):
             sub = "/".join(parts[:k])
@@ -669,13 +795,32 @@ class ResumableFolder:
         return self.path / rel
 
     def temp_path(self, rel: str) -> Path:
-        """A fresh temporary name beside ``rel`` (same file system) for :meth:`install`."""
+        """A fresh temporary name beside ``rel`` (same file system) for :meth:`install`.
+
+        Parameters
+        ----------
+        rel : str
+            Relative path with ``/`` of the file to be.
+
+        Returns
+        -------
+        Path
+            A name that does not exist yet.
+        """
         parent = self.ensure_dir(str(Path(rel).parent)) if "/" in rel else self.path
         self._count += 1
         return parent / f"{TMP}{Path(rel).name}.{os.getpid()}.{self._count}"
 
     def write_with(self, rel: str, write) -> None:
-        """``write(path)`` writes a temporary file, which is then installed as ``rel``."""
+        """``write(path)`` writes a temporary file, which is then installed as ``rel``.
+
+        Parameters
+        ----------
+        rel : str
+            Relative path with ``/``.
+        write : callable
+            ``write(path)`` writes the whole file at ``path``.
+        """
         tmp = self.temp_path(rel)
         try:
             write(tmp)
@@ -685,13 +830,36 @@ class ResumableFolder:
                 os.unlink(tmp)
 
     def write_json(self, rel: str, data) -> None:
-        """Write JSON as ``rel`` (atomic, recorded)."""
+        """Write JSON as ``rel`` (atomic, recorded).
+
+        Parameters
+        ----------
+        rel : str
+            Relative path with ``/``.
+        data : object
+            JSON-serialisable data (no NaN).
+        """
         text = json.dumps(data, indent=2, sort_keys=False, allow_nan=False) + "\n"
         self.write_with(rel, lambda p: Path(p).write_text(text))
 
     def install(self, tmp: Path, rel: str) -> None:
-        """Put the finished file ``tmp`` (inside this folder) at ``rel``: a new name without
-        clobbering, an earlier adaptarm file only after checking it is unchanged."""
+        """Put the finished file ``tmp`` (inside this folder) at ``rel``.
+
+        A new name is made without clobbering; an earlier adaptarm file is replaced only after
+        checking that it is unchanged.
+
+        Parameters
+        ----------
+        tmp : Path
+            The finished file, on this folder's file system; it is moved.
+        rel : str
+            Relative path with ``/``.
+
+        Raises
+        ------
+        OutputError
+            Something adaptarm did not write appeared at ``rel``, or its file there changed.
+        """
         if not _safe_rel(rel):
             raise ValueError(f"not a relative path inside the folder: {rel!r}")
         if "/" in rel:
@@ -741,8 +909,16 @@ class ResumableFolder:
 
     @contextlib.contextmanager
     def staged(self):
-        """Yield a temporary folder inside; on success every file in it is installed (same
-        relative path), so a writer that only knows paths writes into this folder safely."""
+        """Yield a temporary folder inside; on success every file in it is installed.
+
+        Each file keeps its relative path, so a writer that only knows paths writes into this
+        folder safely.
+
+        Yields
+        ------
+        Path
+            The temporary folder (removed afterwards).
+        """
         stage = _mkdtemp(f"{TMP}stage-", self.path)
         try:
             yield stage
@@ -973,9 +1149,15 @@ def _clear_stale(parent: Path, prefix: str) -> None:
 
 @contextlib.contextmanager
 def add_to_output(out: str | os.PathLike):
-    """Add files to an earlier adaptarm output (an animation of a run, say), keeping it
-    adaptarm's: the folder must match its manifest; each file is installed and recorded as by a
-    sweep (:class:`ResumableFolder`), under the folder's lock.
+    """Add files to an earlier adaptarm output (an animation of a run, say).
+
+    The folder must match its manifest; each file is installed and recorded as by a sweep
+    (:class:`ResumableFolder`), under the folder's lock, so it stays adaptarm's.
+
+    Parameters
+    ----------
+    out : path
+        The earlier output folder.
 
     Yields
     ------

@@ -38,6 +38,13 @@ def die_with_parent(parent_pid: int, *, poll_s: float = 0.25) -> None:
     changes. A parent that died before this call is caught by the first check. (The kernel's
     notion of parent is the thread that started the worker: :class:`LocalBackend` starts them
     from the thread that maps the chunks, which outlives its pool.)
+
+    Parameters
+    ----------
+    parent_pid : int
+        The pid of the parent, taken in the parent (``os.getpid()`` there).
+    poll_s : float
+        Seconds between two looks at the parent pid.
     """
     import sys
     import threading
