@@ -37,8 +37,14 @@ def main(args) -> int:
         res = run_sweep(spec, args.out, backend=backend, resume=args.resume,
                         progress=not args.no_progress, plots=not args.no_plots)
     except KeyboardInterrupt:
-        print(f"adaptarm: sweep interrupted; finished chunks are kept in {args.out}/chunks, "
-              f"rerun with --resume to finish", file=sys.stderr)
+        from pathlib import Path
+
+        if (Path(args.out).expanduser() / "chunks").is_dir():
+            print(f"adaptarm: sweep interrupted; finished chunks are kept in {args.out}/chunks, "
+                  f"rerun with --resume to finish", file=sys.stderr)
+        else:
+            print("adaptarm: sweep interrupted before a chunk finished; nothing was written",
+                  file=sys.stderr)
         raise
     print(f"adaptarm: wrote {res.out} ({res.runs} runs: {res.ran} run now, {res.reused} "
           f"resumed, {res.failed} failed)")
