@@ -80,7 +80,7 @@ def test_only_a_folder_matching_its_manifest_is_replaced(tmp_path, scn, capsys):
     head = json.loads(lines[0])
     assert head["kind"] == "run" and head["adaptarm"]
     listed = {json.loads(x).get("file") for x in lines[1:]}
-    assert listed == {"metrics.json", "timeseries.csv", "scenario.json", "run.json"}
+    assert listed == {"metrics.json", "timeseries.csv", "scenario.json", "run.json", "report.html"}
 
 
 def test_a_bare_marker_does_not_make_a_folder_adaptarm_output(tmp_path, scn, capsys):
@@ -389,3 +389,16 @@ def test_a_killed_runs_staging_folder_is_cleared_by_the_next_run(tmp_path, scn, 
     assert not stale.exists() and busy.exists() and (aside / "prev").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".adaptarm-tmp-o-")
                 and p not in (busy, aside)]
+
+
+def test_an_animation_added_to_a_run_keeps_it_adaptarms(tmp_path, scn, capsys):
+    pytest.importorskip("PIL")
+    out = tmp_path / "o"
+    assert _cli(capsys, "run", scn, "--out", out, "--no-plots")[0] == 0
+    code, err = _cli(capsys, "animate", out, "--speed", "4")
+    assert code == 0, err
+    listed = {json.loads(x).get("file") for x in (out / ".adaptarm-output").read_text().splitlines()}
+    assert {"animation.gif", "report.html"} <= listed
+    assert b"image/gif" in (out / "report.html").read_bytes()  # embedded in the report
+    assert not [p for p in out.iterdir() if p.name.startswith(".adaptarm-tmp-")]
+    assert _cli(capsys, "run", scn, "--out", out, "--no-plots")[0] == 0  # still replaceable

@@ -46,6 +46,14 @@ def main(args) -> int:
             print("adaptarm: sweep interrupted before a chunk finished; nothing was written",
                   file=sys.stderr)
         raise
+    from pathlib import Path
+
+    from adaptarm.io import add_to_output
+    from adaptarm.report_html import REPORT, sweep_report
+
+    with add_to_output(res.out) as folder:  # report.html, recorded in the sweep's manifest
+        text = sweep_report(res.out, command=getattr(args, "command_line", None))
+        folder.write_with(REPORT, lambda p: Path(p).write_text(text))
     print(f"adaptarm: wrote {res.out} ({res.runs} runs: {res.ran} run now, {res.reused} "
           f"resumed, {res.failed} failed)")
     return 0
