@@ -30,7 +30,8 @@ def _cli(capsys, *argv):
 
 
 def _one_line_error(code, err):
-    lines = err.strip().splitlines()
+    # the one-off notice of a cold compile cache is not part of the error
+    lines = [ln for ln in err.strip().splitlines() if not ln.startswith("adaptarm: compiling")]
     return code == 2 and len(lines) == 1 and lines[0].startswith("adaptarm: error: ")
 
 

@@ -28,7 +28,7 @@ from ..models.base import RobotModel
 from ..plants.base import Plant
 from ..trajectories import Trajectory
 from . import progress
-from .continuous import assemble_result
+from .continuous import WallClock, assemble_result
 from .result import Result
 
 
@@ -80,6 +80,7 @@ def simulate_sampled(
     true_model: RobotModel | None = None,
     scenario: dict | None = None,
     sensor=None,
+    max_wall_s: float = float("inf"),
 ) -> Result:
     """Simulate the sampled-data closed loop (zero-order hold at ``rate_hz``).
 
@@ -93,11 +94,14 @@ def simulate_sampled(
         Measurement model (:class:`adaptarm.plants.faults.Sensor`); default the true state.
         It is reset at the start, so a run is repeatable. The measurements the controller saw
         are in ``result.extra["q_measured"]`` and ``["qd_measured"]``.
+    max_wall_s : float
+        Budget of wall time, s (``simulation.max_wall_s``), checked every 1000 samples.
 
     Raises
     ------
     SimulationError
-        If the plant integration fails or the state becomes non-finite.
+        If the plant integration fails, the state becomes non-finite or the wall-time budget
+        is spent.
     """
     from .. import __version__
 
@@ -122,6 +126,7 @@ def simulate_sampled(
     saturate = plant.saturate
     post_update = controller.post_update
     t_k = 0.0
+    clock = WallClock(max_wall_s, duration)
     hook = progress.current()
     if hook is not None:
         hook.start(float(duration))
@@ -147,6 +152,8 @@ def simulate_sampled(
                         hook.update(t_k)
                 if k == n_samples:
                     break
+                if k % 1000 == 999:
+                    clock.check(t_k)
                 x = x + h * dx
                 post_update(x)
 
