@@ -26,11 +26,36 @@ def main(args) -> int:
     from adaptarm.report_html import ANIMATION, REPORT, refresh_animation
 
     folder = Path(args.run_dir)
-    info = animate_folder(folder, out=args.out, speed=args.speed, run=args.run)
-    out = Path(info["file"])
+    target = Path(args.out) if args.out is not None else folder / ANIMATION
+    embed = target.name == ANIMATION and (folder / REPORT).exists()
+    if _own_output(folder) and target.parent.resolve() == folder.resolve():
+        # into an adaptarm output: installed and recorded in its manifest, so it stays adaptarm's
+        import shutil
+
+        from adaptarm.io import add_to_output
+
+        with add_to_output(folder) as own, own.staged() as stage:
+            info = animate_folder(folder, out=stage / target.name, speed=args.speed,
+                                  run=args.run)
+            if embed:
+                shutil.copyfile(folder / REPORT, stage / REPORT)
+                refresh_animation(stage)
+        out = target
+    else:
+        info = animate_folder(folder, out=args.out, speed=args.speed, run=args.run)
+        out = Path(info["file"])
+        embed = out.resolve() == (folder / ANIMATION).resolve() and (folder / REPORT).exists()
+        if embed:
+            refresh_animation(folder)
     print(f"adaptarm: wrote {out} ({info['frames']} frames at {info['fps']} fps, "
           f"{info['speed']:.3g}x real time)")
-    if out.resolve() == (folder / ANIMATION).resolve() and (folder / REPORT).exists():
-        refresh_animation(folder)
+    if embed:
         print(f"adaptarm: embedded it in {folder / REPORT}")
     return 0
+
+
+def _own_output(folder) -> bool:
+    """Whether ``folder`` is an adaptarm output (it has a manifest)."""
+    from adaptarm.io import Manifest
+
+    return Manifest.read(folder) is not None

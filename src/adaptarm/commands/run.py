@@ -19,16 +19,16 @@ def add_parser(sub) -> None:
 def main(args) -> int:
     """Run the ``run`` subcommand; returns the exit status."""
     import adaptarm
-    from adaptarm.io import atomic_output_dir, check_output_dir
+    from adaptarm.io import check_output_dir, output_folder
 
     from ._outputs import write_run
     from ._progress import progress_bar
 
-    check_output_dir(args.out)
+    check_output_dir(args.out, "run")
     scn = adaptarm.load_scenario(args.scenario)
     with progress_bar(args.quiet):
         result = adaptarm.simulate(scn)
-    with atomic_output_dir(args.out) as tmp:
+    with output_folder(args.out, "run") as tmp:
         write_run(Path(tmp), result, plots=not args.no_plots)
         _report(Path(tmp), getattr(args, "command_line", None))
     print(f"adaptarm: wrote {args.out}")

@@ -37,12 +37,23 @@ def main(args) -> int:
         res = run_sweep(spec, args.out, backend=backend, resume=args.resume,
                         progress=not args.no_progress, plots=not args.no_plots)
     except KeyboardInterrupt:
-        print(f"adaptarm: sweep interrupted; finished chunks are kept in {args.out}/chunks, "
-              f"rerun with --resume to finish", file=sys.stderr)
-        raise
-    from adaptarm.report_html import write_report
+        from pathlib import Path
 
-    write_report(res.out, "sweep", command=getattr(args, "command_line", None))  # report.html: statistics, figures, base scenario, offline
+        if (Path(args.out).expanduser() / "chunks").is_dir():
+            print(f"adaptarm: sweep interrupted; finished chunks are kept in {args.out}/chunks, "
+                  f"rerun with --resume to finish", file=sys.stderr)
+        else:
+            print("adaptarm: sweep interrupted before a chunk finished; nothing was written",
+                  file=sys.stderr)
+        raise
+    from pathlib import Path
+
+    from adaptarm.io import add_to_output
+    from adaptarm.report_html import REPORT, sweep_report
+
+    with add_to_output(res.out) as folder:  # report.html, recorded in the sweep's manifest
+        text = sweep_report(res.out, command=getattr(args, "command_line", None))
+        folder.write_with(REPORT, lambda p: Path(p).write_text(text))
     print(f"adaptarm: wrote {res.out} ({res.runs} runs: {res.ran} run now, {res.reused} "
           f"resumed, {res.failed} failed)")
     return 0
