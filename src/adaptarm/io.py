@@ -194,7 +194,7 @@ def _digest(path) -> dict:
 
 
 def _header(kind: str, fingerprint: str | None = None) -> dict:
-    from . import __version__
+    from ._version import __version__
 
     head = {"adaptarm_output": FORMAT, "adaptarm": __version__, "kind": kind}
     if fingerprint is not None:

@@ -150,11 +150,14 @@ def adaptive_law(Psi, r, z, P_hat, A_hat_inv, K, Ki, gamma_mode, Gamma, robust, 
     r, z : ndarray, shape (n,)
         Composite error (Eq. 2) and its integral.
     P_hat : ndarray, shape (p,)
-    A_hat_inv, K, Ki, gamma_mode, Gamma, robust, robust_gain, P_hat0, lower, upper, eps, width,
-    windup, torque_limit
-        The fields of the law's :data:`LawArrays` (:func:`adaptive_args`), passed one by one:
-        the compiled loop unpacks them once per run (a namedtuple read inside the sample loop
-        would cost reference counting on every step).
+    A_hat_inv, K, Ki, gamma_mode, Gamma, robust, robust_gain, P_hat0, lower, upper, eps : ndarray or int
+        The law's gains and robust settings: fields of its :data:`LawArrays`
+        (:func:`adaptive_args`), passed one by one (the compiled loop unpacks them once per
+        run: a namedtuple read inside the sample loop would cost reference counting on every
+        step).
+    width, windup, torque_limit : ndarray or int
+        Dead-zone width, anti-windup code and torque limit, fields of the same
+        :data:`LawArrays`.
     tau, dz, dP_hat : ndarray, outputs, shapes (n,), (n,), (p,)
     """
     n = Psi.shape[0]
