@@ -2,12 +2,18 @@
 
     PYTHONPATH=src python benchmarks/run.py            # full table (about 3 minutes on 2 cores)
     PYTHONPATH=src python benchmarks/run.py --quick    # smaller sweep, fewer repeats
+    PYTHONPATH=src python benchmarks/run.py --c-only   # only the table against the C loop
 
 Every figure is a median over repeats and stands next to a baseline measured in the same run, so
 that ratios hold on a noisy machine. The baseline is a plain SciPy closed loop of the same
 scenario written below (``scipy_baseline``): the controller of Eqs. (17), (18), (23) in NumPy at
 1 kHz with zero-order hold and forward Euler, and the plant of Eq. (4) integrated over each
 sample by :func:`scipy.integrate.solve_ivp` (RK45, rtol 1e-8, atol 1e-10).
+
+A second table sets adaptarm against ``benchmarks/c/paper_loop.c``, a plain C implementation of
+the same sampled paper loop (built here with the system's ``cc -O2``; it times its own loop with
+``clock_gettime`` and prints the median and its final state, which must agree with
+``adaptarm.simulate`` of the same scenario to 1e-12).
 """
 
 from __future__ import annotations
@@ -16,7 +22,9 @@ import argparse
 import copy
 import os
 import resource
+import shutil
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -238,13 +246,117 @@ def bench_panda(repeats: int):
              f"path", f"{t:,.3g} s", "", "", "< 3 s")]
 
 
+# ------------------------------------------------------------------- the plain C reference loop
+C_SOURCE = ROOT / "benchmarks" / "c" / "paper_loop.c"
+REAL_ROBOT_TOML = ROOT / "examples" / "real_robot.toml"
+
+
+def build_c_loop(folder: Path) -> tuple[Path | None, str]:
+    """Compile ``benchmarks/c/paper_loop.c`` with the system C compiler (``cc -O2``) into
+    ``folder``; (path, "") or (None, why not)."""
+    cc = shutil.which("cc")
+    if cc is None:
+        return None, "no C compiler (cc) on PATH"
+    exe = folder / "paper_loop"
+    proc = subprocess.run([cc, "-O2", "-o", str(exe), str(C_SOURCE), "-lm"],
+                          capture_output=True, text=True)
+    if proc.returncode != 0:
+        return None, f"cc failed: {proc.stderr.strip().splitlines()[-1:]}"
+    return exe, ""
+
+
+def run_c_loop(exe: Path, substeps: int, repeats: int, grid: Path | None = None) -> dict:
+    """One invocation of the C loop: its median loop time (s), final state and metrics, and
+    with ``grid`` its output grid (t, q, qd, tau, P_hat per row) as an array."""
+    argv = [str(exe), str(substeps), str(repeats)] + ([str(grid)] if grid else [])
+    out = subprocess.run(argv, capture_output=True, text=True, check=True).stdout
+    vals = {}
+    for line in out.splitlines():
+        key, *rest = line.split()
+        vals[key] = np.array([float(v) for v in rest])
+    res = {"time": float(vals["time_s"][0]), **{k: vals[k] for k in
+                                                ("q", "qd", "z", "P_hat", "tau", "metrics")}}
+    if grid is not None:
+        res["grid"] = np.fromfile(grid).reshape(-1, 15)
+    return res
+
+
+def real_robot(duration: float = 5.0) -> dict:
+    """examples/real_robot.toml (every fault, sigma-modification) cut to ``duration``, with its
+    step of A moved to the middle of the run so that every fault acts."""
+    raw = read_toml(REAL_ROBOT_TOML)
+    raw["simulation"]["duration"] = duration
+    raw["plant"]["input_scaling_change"]["at"] = duration / 2
+    return raw
+
+
+def bench_c(repeats: int) -> tuple[list, list[str], bool]:
+    """Rows of adaptarm against the C loop, measured in this run; (rows, notes, agreed)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        exe, why = build_c_loop(Path(tmp))
+        if exe is None:
+            return [("C reference loop, paper 5 s @ 1 kHz", f"n/a ({why})", "", "", "")], [], True
+        c = {sub: run_c_loop(exe, sub, max(21, 2 * repeats), Path(tmp) / f"grid{sub}.bin")
+             for sub in (1, 4)}
+    rows, notes, agreed = [], [], True
+    fmt = lambda v: f"{v * 1e3:,.3g} ms"  # noqa: E731
+    for sub in (1, 4):
+        rows.append((f"C reference loop, paper 5 s @ 1 kHz, RK4 x{sub}", fmt(c[sub]["time"]),
+                     fmt(c[sub]["time"]), "1.0x", ""))
+    for sub in (1, 4):
+        scn = load_scenario(paper(sub))
+        t = median_time(lambda: adaptarm.simulate(scn), repeats)
+        res = adaptarm.simulate(scn)
+        rows.append((f"adaptarm.simulate paper 5 s @ 1 kHz, RK4 x{sub} "
+                     f"({res.solver.get('engine', 'python')})", fmt(t), fmt(c[sub]["time"]),
+                     f"{t / c[sub]['time']:.2f}x", "<= 1.5x" if sub == 1 else ""))
+        g = c[sub]["grid"]
+        diff = {"q": np.abs(g[:, 1:3] - res.q).max(), "qd": np.abs(g[:, 3:5] - res.qd).max(),
+                "tau": np.abs(g[:, 5:7] - res.tau).max(),
+                "P_hat": np.abs(g[:, 7:15] - res.P_hat).max()}
+        final = max(np.abs(c[sub]["q"] - res.q[-1]).max(),
+                    np.abs(c[sub]["P_hat"] - res.P_hat[-1]).max())
+        ok = final <= 1e-12 and diff["q"] <= 1e-12 and diff["P_hat"] <= 1e-12
+        agreed &= ok
+        notes.append(f"C loop vs adaptarm.simulate, RK4 x{sub}: final q/P_hat {final:.1e}, over "
+                     f"the grid " + ", ".join(f"{k} {v:.1e}" for k, v in diff.items())
+                     + ("" if ok else "  MISMATCH (> 1e-12)"))
+    scn = load_scenario(real_robot(5.0))
+    t = median_time(lambda: adaptarm.simulate(scn), max(3, repeats // 3))
+    engine = adaptarm.simulate(scn).solver.get("engine", "python")
+    rows.append((f"adaptarm.simulate examples/real_robot.toml 5 s, every fault + sigma ({engine})",
+                 fmt(t), fmt(c[1]["time"]), f"{t / c[1]['time']:.2f}x", "<= 2.5x"))
+    return rows, notes, agreed
+
+
+def print_table(head, rows):
+    widths = [max(len(str(r[i])) for r in rows + [head]) for i in range(len(head))]
+    line = lambda r: "| " + " | ".join(str(c).ljust(w) for c, w in zip(r, widths)) + " |"  # noqa: E731
+    print(line(head))
+    print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
+    for r in rows:
+        print(line(r))
+
+
+def main_c(repeats: int) -> int:
+    """The table against the C loop; exit 1 when the C loop and adaptarm disagree."""
+    rows, notes, agreed = bench_c(repeats)
+    print_table(("benchmark (median)", "time", "C loop", "ratio to C", "target"), rows)
+    for note in notes:
+        print(note)
+    return 0 if agreed else 1
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="1,000-run sweep, fewer repeats")
     ap.add_argument("--sweep-runs", type=int, default=None)
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--c-only", action="store_true", help="only the table against the C loop")
     args = ap.parse_args(argv)
     repeats, base_repeats = (5, 1) if args.quick else (15, 3)
+    if args.c_only:
+        return main_c(repeats)
     runs = args.sweep_runs or (1000 if args.quick else 10000)
 
     rows, base, agree = bench_paper(repeats, base_repeats)
@@ -263,9 +375,11 @@ def main(argv=None) -> int:
           f"{agree.pop('baseline q'):.1e} rad")
     print("compiled vs adaptarm's Python sampled loop, max differences over 5 s: "
           + ", ".join(f"{k} {v:.1e}" for k, v in agree.items()))
+    print()
+    c_status = main_c(repeats)
     print(f"machine: {os.cpu_count()} CPUs, numpy {np.__version__}, scipy {scipy.__version__}, "
           f"adaptarm {adaptarm.__version__}")
-    return 0
+    return c_status
 
 
 if __name__ == "__main__":
