@@ -19,10 +19,17 @@ in the Slotine-Li form (q_r' in the viscous column, so the closed loop, Eq. (19)
 dissipative term F_v r; q' in the Coulomb column, where it cancels exactly against the plant).
 The armature keeps D symmetric positive definite and constant on the diagonal, so D' - 2C stays
 skew (Property 2) with the base model's C.
+
+The friction law and the armature are kernels (:func:`coulomb_sigma`, :func:`friction_torque`,
+:func:`add_armature`), compiled by Numba: this module's NumPy methods call them, and so do the
+compiled closed loop's plant and regressor.
 """
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 
 from ..errors import ModelError
@@ -47,9 +54,40 @@ def _nonneg(name: str, value, n: int) -> np.ndarray:
     return arr
 
 
+# ----------------------------------------------------------------------------------- kernels
+@numba.njit(cache=True, inline="always")
+def coulomb_sigma(v, smoothing):
+    """sigma(v) = tanh(v / epsilon), the smoothed sign of the Coulomb law, for one joint."""
+    return math.tanh(v / smoothing)
+
+
+@numba.njit(cache=True, inline="always")
+def friction_torque(qd, viscous, coulomb, smoothing, out):
+    """F_v q' + F_c sigma(q') per joint into ``out`` (n,)."""
+    for i in range(qd.shape[0]):
+        out[i] = viscous[i] * qd[i] + coulomb[i] * coulomb_sigma(qd[i], smoothing)
+
+
+@numba.njit(cache=True, inline="always")
+def add_armature(D, armature):
+    """D + diag(I_a), in place on D (n, n)."""
+    for i in range(armature.shape[0]):
+        D[i, i] = D[i, i] + armature[i]
+
+
+@numba.njit(cache=True)
+def _coulomb_law_flat(v, smoothing, out):
+    for i in range(v.shape[0]):
+        out[i] = coulomb_sigma(v[i], smoothing)
+
+
 def coulomb_law(qd, smoothing: float) -> np.ndarray:
-    """sigma(qd) = tanh(qd / epsilon), the smoothed sign of the Coulomb friction law."""
-    return np.tanh(np.asarray(qd, float) / smoothing)
+    """sigma(qd) = tanh(qd / epsilon), the smoothed sign of the Coulomb friction law
+    (elementwise, :func:`coulomb_sigma`)."""
+    v = np.asarray(qd, float)
+    out = np.empty(v.size)
+    _coulomb_law_flat(np.ascontiguousarray(v).reshape(-1), float(smoothing), out)
+    return out.reshape(v.shape)
 
 
 class WithFriction(StoredModel):
@@ -115,7 +153,9 @@ class WithFriction(StoredModel):
 
     def mass_matrix(self, q):
         """D(q) + diag(I_a)."""
-        return self.base.mass_matrix(q) + np.diag(self.armature)
+        D = np.array(self.base.mass_matrix(q), dtype=float)
+        add_armature(D, self.armature)
+        return D
 
     def coriolis_matrix(self, q, qd):
         """The base model's Christoffel C(q, q') (armature is constant)."""
@@ -125,8 +165,11 @@ class WithFriction(StoredModel):
         return self.base.gravity(q)
 
     def friction(self, qd) -> np.ndarray:
-        """F_v q' + F_c sigma(q'), per joint."""
-        return self.viscous * qd + self.coulomb * coulomb_law(qd, self.coulomb_smoothing)
+        """F_v q' + F_c sigma(q'), per joint (:func:`friction_torque`)."""
+        out = np.empty(self.dof)
+        friction_torque(np.ascontiguousarray(qd, dtype=float), self.viscous, self.coulomb,
+                        self.coulomb_smoothing, out)
+        return out
 
     def bias(self, q, qd):
         """C(q, q') q' + G(q) + F_v q' + F_c sigma(q'): all but the inertial term."""
@@ -153,4 +196,5 @@ class WithFriction(StoredModel):
         return f"<WithFriction of {self.base!r}: parameters={self.n_parameters}>"
 
 
-__all__ = ["WithFriction", "FRICTION_TERMS", "coulomb_law", "DEFAULT_COULOMB_SMOOTHING"]
+__all__ = ["WithFriction", "FRICTION_TERMS", "coulomb_law", "coulomb_sigma", "friction_torque",
+           "add_armature", "DEFAULT_COULOMB_SMOOTHING"]

@@ -50,6 +50,20 @@ class Plant(ABC):
         """True A at time t (constant unless a plant models drifting actuators)."""
         return self.input_scaling
 
+    def acceleration_of_joint_torque(self, t: float, q: np.ndarray, qd: np.ndarray,
+                                     u: np.ndarray) -> np.ndarray:
+        """q'' under the joint torque u the actuators already produce (u = A tau): by default
+        :meth:`acceleration` of tau = A^-1 u; plants that can take u directly override this."""
+        return self.acceleration(t, q, qd, np.asarray(u, float) / self.input_scaling)
+
+    #: True when the plant's equations are kernels the compiled loop runs (it then packs them
+    #: with :meth:`arrays` and names the model whose kernels it uses in ``kernel_model``)
+    has_kernels: bool = False
+
+    def arrays(self) -> dict:
+        """The plant's numbers as the compiled loop's arrays (plants with ``has_kernels``)."""
+        raise NotImplementedError(f"{type(self).__name__} has no compiled kernels")
+
     @property
     def breakpoints(self) -> tuple[float, ...]:
         """Times where the plant's right-hand side is not smooth (integration is split there)."""

@@ -17,17 +17,21 @@ Measurement side, :class:`Sensor` (sampled runs only: it acts once per sample):
 
 with delta = 2 pi / encoder_counts, d = ``delay_samples``, and Gaussian noise n drawn from a
 :class:`numpy.random.Generator` seeded from the scenario, so every run is repeatable.
+
+The equations are the kernels of :mod:`adaptarm.plants.kernels`; these classes validate their
+settings, pack them as arrays (``arrays()``) and call the kernels, exactly as the compiled loop
+does.
 """
 
 from __future__ import annotations
 
-import copy
 import math
 
 import numpy as np
 
 from ..control.gains import positive_vector
 from ..errors import ModelError
+from . import kernels as K
 from .base import Plant
 
 
@@ -64,6 +68,7 @@ class InputScalingChange:
             self.duration = float(duration)
         else:
             self.duration = 0.0
+        self.code = K.A_STEP if kind == "step" else K.A_RAMP
 
     @property
     def breakpoints(self) -> tuple[float, ...]:
@@ -71,12 +76,11 @@ class InputScalingChange:
         return (self.at,) if self.kind == "step" else (self.at, self.at + self.duration)
 
     def __call__(self, t: float, A0: np.ndarray) -> np.ndarray:
-        if t < self.at:
-            return A0
-        if self.kind == "step" or t >= self.at + self.duration:
-            return self.to
-        s = (t - self.at) / self.duration
-        return A0 + s * (self.to - A0)
+        """A(t) for the value A0 before the change (:func:`~adaptarm.plants.kernels.input_scaling_at`)."""
+        out = np.empty(self.to.shape[0])
+        K.input_scaling_at(float(t), np.asarray(A0, float), self.code, self.at, self.to,
+                           self.duration, out)
+        return out
 
 
 class Disturbance:
@@ -98,11 +102,13 @@ class Disturbance:
             self.omega = 2.0 * math.pi * float(frequency)
         else:
             self.omega = 0.0
+        self.code = K.D_SINE if kind == "sine" else K.D_CONSTANT
 
     def __call__(self, t: float) -> np.ndarray:
-        if self.kind == "constant":
-            return self.amplitude
-        return self.amplitude * math.sin(self.omega * t)
+        """d(t) (:func:`~adaptarm.plants.kernels.disturbance`)."""
+        out = np.empty(self.amplitude.shape[0])
+        K.disturbance(float(t), self.code, self.amplitude, self.omega, out)
+        return out
 
 
 class FaultyPlant(Plant):
@@ -133,8 +139,42 @@ class FaultyPlant(Plant):
             raise ModelError(f"input_scaling_change to must have {n} entries")
         self.disturbance = disturbance
         self.input_scaling_change = input_scaling_change
-        self._A0_inv = 1.0 / self.input_scaling
-        self._A_piece = None
+        self._act = self.actuator_arrays()
+        self._t_A = None
+        self._w = np.empty(n)
+
+    @property
+    def has_kernels(self) -> bool:
+        """The faults are kernels; the whole plant is when the wrapped physics is."""
+        return self.plant.has_kernels
+
+    @property
+    def kernel_model(self):
+        return self.plant.kernel_model
+
+    def actuator_arrays(self) -> dict:
+        """The actuator faults as the arguments of
+        :func:`~adaptarm.plants.kernels.actuator_torque` (A0 and the A(t), sat, d(t) settings)."""
+        n = self.dof
+        ch, dist = self.input_scaling_change, self.disturbance
+        return dict(
+            A0=np.ascontiguousarray(self.input_scaling, dtype=float),
+            torque_limit=np.zeros(0) if self.torque_limit is None
+            else np.ascontiguousarray(self.torque_limit, dtype=float),
+            a_kind=K.A_CONSTANT if ch is None else ch.code,
+            a_at=0.0 if ch is None else ch.at,
+            a_to=np.ascontiguousarray(self.input_scaling if ch is None else ch.to, dtype=float),
+            a_duration=0.0 if ch is None else ch.duration,
+            d_kind=K.D_NONE if dist is None else dist.code,
+            d_amplitude=np.zeros(n) if dist is None else dist.amplitude,
+            d_omega=0.0 if dist is None else dist.omega,
+        )
+
+    def arrays(self) -> dict:
+        """The wrapped plant's arrays with the actuator faults in place of its constant A."""
+        out = self.plant.arrays()
+        out.update(self._act)
+        return out
 
     def piece(self, a: float, b: float) -> "FaultyPlant":
         """This plant on one integration interval [a, b] that contains no breakpoint inside.
@@ -146,28 +186,38 @@ class FaultyPlant(Plant):
         change = self.input_scaling_change
         if change is None or change.kind != "step":
             return self
-        out = copy.copy(self)
-        out._A_piece = change(0.5 * (a + b), self.input_scaling)
+        out = object.__new__(type(self))
+        out.__dict__.update(self.__dict__)
+        out._t_A = 0.5 * (a + b)
         return out
 
     def saturate(self, tau: np.ndarray) -> np.ndarray:
         """sat(tau): the torque the actuator actually produces (before A)."""
         if self.torque_limit is None:
             return tau
-        return np.minimum(np.maximum(tau, -self.torque_limit), self.torque_limit)
+        out = np.empty(self.dof)
+        K.saturate(np.asarray(tau, float), self._act["torque_limit"], out)
+        return out
 
     def input_scaling_at(self, t: float) -> np.ndarray:
-        if self._A_piece is not None:
-            return self._A_piece
-        if self.input_scaling_change is None:
-            return self.input_scaling
-        return self.input_scaling_change(t, self.input_scaling)
+        a = self._act
+        out = np.empty(self.dof)
+        K.input_scaling_at(float(t) if self._t_A is None else self._t_A, a["A0"], a["a_kind"],
+                           a["a_at"], a["a_to"], a["a_duration"], out)
+        return out
+
+    def joint_torque(self, t: float, tau: np.ndarray) -> np.ndarray:
+        """u = A(t) sat(tau) + d(t) (:func:`~adaptarm.plants.kernels.actuator_torque`)."""
+        a = self._act
+        t = float(t)
+        u = np.empty(self.dof)
+        K.actuator_torque(t, t if self._t_A is None else self._t_A, np.asarray(tau, float),
+                          a["A0"], a["torque_limit"], a["a_kind"], a["a_at"], a["a_to"],
+                          a["a_duration"], a["d_kind"], a["d_amplitude"], a["d_omega"], self._w, u)
+        return u
 
     def acceleration(self, t, q, qd, tau):
-        u = self.input_scaling_at(t) * self.saturate(tau)
-        if self.disturbance is not None:
-            u = u + self.disturbance(t)
-        return self.plant.acceleration(t, q, qd, u * self._A0_inv)
+        return self.plant.acceleration_of_joint_torque(t, q, qd, self.joint_torque(t, tau))
 
     @property
     def breakpoints(self) -> tuple[float, ...]:
@@ -222,6 +272,30 @@ class Sensor:
         self.delay_samples = int(delay_samples)
         self.reset()
 
+    #: the sensor's equation is a kernel (:func:`~adaptarm.plants.kernels.sensor_measure`)
+    has_kernels = True
+    #: samples of noise drawn at a time by :meth:`measure`
+    _CHUNK = 1024
+
+    def _draws(self) -> tuple[bool, bool]:
+        """Which noise this sensor draws per sample: (position, velocity)."""
+        return bool(self.position_noise), bool(self.velocity_noise) and self.velocity == "measured"
+
+    def arrays(self, n_samples: int) -> dict:
+        """The arguments of :func:`~adaptarm.plants.kernels.sensor_measure` for a run of
+        ``n_samples`` + 1 samples from a reset: settings, fresh state, and the run's noise drawn
+        up front from ``default_rng(seed)`` (the numbers :meth:`measure` would draw)."""
+        n = self.dof
+        Zq, Zqd = K.draw_noise(np.random.default_rng(self.seed), int(n_samples) + 1, n,
+                               *self._draws())
+        return dict(
+            Zq=Zq, Zqd=Zqd, position_noise=self.position_noise,
+            velocity_noise=self.velocity_noise,
+            resolution=0.0 if self.resolution is None else self.resolution,
+            differentiated=self.velocity == "differentiated", period=self.period,
+            buf=np.zeros((self.delay_samples + 1, 2, n)), q_prev=np.zeros(n),
+        )
+
     @property
     def ideal(self) -> bool:
         """True when the sensor returns the true state unchanged."""
@@ -233,36 +307,29 @@ class Sensor:
     def reset(self) -> None:
         """Back to the state before the first sample (same noise sequence again)."""
         self.rng = np.random.default_rng(self.seed)
-        d = self.delay_samples + 1
-        self._buf = np.zeros((d, 2, self.dof))
+        self._state = self.arrays(-1)  # settings and fresh state; noise is drawn in chunks
         self._k = 0
-        self._q_prev = None
+        self._j = 0
+        self._rows = 0
 
     def measure(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(q_m, qd_m) for the current sample, from the true (q, qd)."""
+        """(q_m, qd_m) for the current sample, from the true (q, qd)
+        (:func:`~adaptarm.plants.kernels.sensor_measure`)."""
         n = self.dof
-        q_m = np.array(q, dtype=float)
-        if self.position_noise:
-            q_m += self.rng.normal(0.0, self.position_noise, n)
-        if self.resolution is not None:
-            q_m = self.resolution * np.round(q_m / self.resolution)
-        if self.velocity == "measured":
-            qd_m = np.array(qd, dtype=float)
-            if self.velocity_noise:
-                qd_m += self.rng.normal(0.0, self.velocity_noise, n)
-        else:
-            qd_m = np.zeros(n) if self._q_prev is None else (q_m - self._q_prev) / self.period
-            self._q_prev = q_m
-        d = self.delay_samples
-        if d == 0:
-            self._k += 1
-            return q_m, qd_m
-        slot = self._k % (d + 1)
-        self._buf[slot, 0] = q_m
-        self._buf[slot, 1] = qd_m
-        src = 0 if self._k < d else (self._k - d) % (d + 1)
+        st = self._state
+        if self._j == self._rows and any(self._draws()):
+            # the next rows of the one noise stream (chunked draws equal one long draw)
+            st["Zq"], st["Zqd"] = K.draw_noise(self.rng, self._CHUNK, n, *self._draws())
+            self._j, self._rows = 0, self._CHUNK
+        q_m = np.empty(n)
+        qd_m = np.empty(n)
+        K.sensor_measure(np.asarray(q, float), np.asarray(qd, float), self._k, st["Zq"],
+                         st["Zqd"], self._j, st["position_noise"], st["velocity_noise"],
+                         st["resolution"], st["differentiated"], st["period"], st["buf"],
+                         st["q_prev"], q_m, qd_m)
         self._k += 1
-        return self._buf[src, 0].copy(), self._buf[src, 1].copy()
+        self._j += 1
+        return q_m, qd_m
 
     def describe(self) -> dict:
         """Settings of the sensor, for the result's solver statistics."""
