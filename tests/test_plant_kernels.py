@@ -80,11 +80,12 @@ def test_analytic_plant_arrays_hold_the_rigid_model_and_its_friction():
     plant = AnalyticPlant(fm, [0.6, 0.7])
     a = plant.arrays()
     assert plant.kernel_model is arm and plant.has_kernels
-    np.testing.assert_array_equal(a["P"], arm.parameters)
-    np.testing.assert_array_equal(a["armature"], [0.05, 0.02])
-    assert a["friction"] and a["a_kind"] == K.A_CONSTANT and a["torque_limit"].size == 0
+    np.testing.assert_array_equal(a.P, arm.parameters)
+    np.testing.assert_array_equal(a.armature, [0.05, 0.02])
+    assert a.friction and a.a_kind == K.A_CONSTANT and a.torque_limit.size == 0
     faulty = FaultyPlant(plant, torque_limit=[3.0, 3.0])
-    assert faulty.has_kernels and faulty.arrays()["torque_limit"].tolist() == [3.0, 3.0]
+    assert faulty.has_kernels and faulty.arrays().torque_limit.tolist() == [3.0, 3.0]
+    assert not AnalyticPlant(arm, [0.6, 0.7]).arrays().friction
 
 
 # ------------------------------------------------------------------------------------ friction
@@ -172,9 +173,8 @@ def test_sensor_kernel_equals_the_numpy_sensor_bit_for_bit(opts):
     qm, qdm = np.empty(n), np.empty(n)
     whole = np.empty((N, 2 * n))
     for k in range(N):
-        K.sensor_measure(Q[k], QD[k], k, a["Zq"], a["Zqd"], k, a["position_noise"],
-                         a["velocity_noise"], a["resolution"], a["differentiated"], a["period"],
-                         a["buf"], a["q_prev"], qm, qdm)
+        K.sensor_measure(Q[k], QD[k], k, a.Zq, a.Zqd, k, a.position_noise, a.velocity_noise,
+                         a.resolution, a.differentiated, a.period, a.buf, a.q_prev, qm, qdm)
         whole[k, :n], whole[k, n:] = qm, qdm
     np.testing.assert_array_equal(whole, want)
 

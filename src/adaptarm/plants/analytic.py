@@ -6,7 +6,7 @@ import numpy as np
 
 from ..control.gains import positive_vector
 from ..models.base import RobotModel
-from ..models.friction import DEFAULT_COULOMB_SMOOTHING, WithFriction
+from ..models.friction import WithFriction
 from . import kernels as K
 from .base import Plant
 
@@ -39,24 +39,15 @@ class AnalyticPlant(Plant):
         friction columns of a WithFriction model)."""
         return self.model.base if isinstance(self.model, WithFriction) else self.model
 
-    def arrays(self) -> dict:
-        """P (of :attr:`kernel_model`), the actuators as constant A (the arguments of
-        :func:`~adaptarm.plants.kernels.actuator_torque` with every fault off), armature and
-        friction (zeros without), for the compiled loop."""
-        n, m = self.dof, self.model
-        fric = isinstance(m, WithFriction)
-        c = np.ascontiguousarray
-        return dict(
-            P=c(self.kernel_model.parameters, dtype=float),
-            A0=c(self.input_scaling, dtype=float), torque_limit=np.zeros(0),
-            a_kind=K.A_CONSTANT, a_at=0.0, a_to=c(self.input_scaling, dtype=float),
-            a_duration=0.0, d_kind=K.D_NONE, d_amplitude=np.zeros(n), d_omega=0.0,
-            friction=fric,
-            armature=c(m.armature, dtype=float) if fric else np.zeros(n),
-            viscous=c(m.viscous, dtype=float) if fric else np.zeros(n),
-            coulomb=c(m.coulomb, dtype=float) if fric else np.zeros(n),
-            coulomb_smoothing=m.coulomb_smoothing if fric else DEFAULT_COULOMB_SMOOTHING,
-        )
+    def arrays(self) -> K.PlantArrays:
+        """P (of :attr:`kernel_model`), the actuators as a constant A (every fault off), and
+        armature and friction where the model has them, for the compiled loop."""
+        m = self.model
+        fric = {}
+        if isinstance(m, WithFriction):
+            fric = dict(armature=m.armature, viscous=m.viscous, coulomb=m.coulomb,
+                        coulomb_smoothing=m.coulomb_smoothing)
+        return K.plant_arrays(self.kernel_model.parameters, self.input_scaling, **fric)
 
     def acceleration_of_joint_torque(self, t, q, qd, u):
         """q'' = D^-1 (u - C q' - G), Eq. (4) for the joint torque u = A tau."""

@@ -155,26 +155,21 @@ class FaultyPlant(Plant):
     def actuator_arrays(self) -> dict:
         """The actuator faults as the arguments of
         :func:`~adaptarm.plants.kernels.actuator_torque` (A0 and the A(t), sat, d(t) settings)."""
-        n = self.dof
         ch, dist = self.input_scaling_change, self.disturbance
-        return dict(
-            A0=np.ascontiguousarray(self.input_scaling, dtype=float),
-            torque_limit=np.zeros(0) if self.torque_limit is None
-            else np.ascontiguousarray(self.torque_limit, dtype=float),
-            a_kind=K.A_CONSTANT if ch is None else ch.code,
-            a_at=0.0 if ch is None else ch.at,
-            a_to=np.ascontiguousarray(self.input_scaling if ch is None else ch.to, dtype=float),
-            a_duration=0.0 if ch is None else ch.duration,
+        a = K.plant_arrays(
+            np.zeros(0), self.input_scaling, torque_limit=self.torque_limit,
+            a_kind=K.A_CONSTANT if ch is None else ch.code, a_at=0.0 if ch is None else ch.at,
+            a_to=None if ch is None else ch.to, a_duration=0.0 if ch is None else ch.duration,
             d_kind=K.D_NONE if dist is None else dist.code,
-            d_amplitude=np.zeros(n) if dist is None else dist.amplitude,
+            d_amplitude=None if dist is None else dist.amplitude,
             d_omega=0.0 if dist is None else dist.omega,
         )
+        return {f: getattr(a, f) for f in ("A0", "torque_limit", "a_kind", "a_at", "a_to",
+                                           "a_duration", "d_kind", "d_amplitude", "d_omega")}
 
-    def arrays(self) -> dict:
+    def arrays(self) -> K.PlantArrays:
         """The wrapped plant's arrays with the actuator faults in place of its constant A."""
-        out = self.plant.arrays()
-        out.update(self._act)
-        return out
+        return self.plant.arrays()._replace(**self._act)
 
     def piece(self, a: float, b: float) -> "FaultyPlant":
         """This plant on one integration interval [a, b] that contains no breakpoint inside.
@@ -281,19 +276,18 @@ class Sensor:
         """Which noise this sensor draws per sample: (position, velocity)."""
         return bool(self.position_noise), bool(self.velocity_noise) and self.velocity == "measured"
 
-    def arrays(self, n_samples: int) -> dict:
+    def arrays(self, n_samples: int) -> K.SensorArrays:
         """The arguments of :func:`~adaptarm.plants.kernels.sensor_measure` for a run of
         ``n_samples`` + 1 samples from a reset: settings, fresh state, and the run's noise drawn
         up front from ``default_rng(seed)`` (the numbers :meth:`measure` would draw)."""
         n = self.dof
         Zq, Zqd = K.draw_noise(np.random.default_rng(self.seed), int(n_samples) + 1, n,
                                *self._draws())
-        return dict(
-            Zq=Zq, Zqd=Zqd, position_noise=self.position_noise,
-            velocity_noise=self.velocity_noise,
+        return K.sensor_arrays(
+            n, Zq, Zqd, position_noise=self.position_noise, velocity_noise=self.velocity_noise,
             resolution=0.0 if self.resolution is None else self.resolution,
             differentiated=self.velocity == "differentiated", period=self.period,
-            buf=np.zeros((self.delay_samples + 1, 2, n)), q_prev=np.zeros(n),
+            delay_samples=self.delay_samples,
         )
 
     @property
@@ -319,14 +313,14 @@ class Sensor:
         st = self._state
         if self._j == self._rows and any(self._draws()):
             # the next rows of the one noise stream (chunked draws equal one long draw)
-            st["Zq"], st["Zqd"] = K.draw_noise(self.rng, self._CHUNK, n, *self._draws())
+            Zq, Zqd = K.draw_noise(self.rng, self._CHUNK, n, *self._draws())
+            st = self._state = st._replace(Zq=Zq, Zqd=Zqd)
             self._j, self._rows = 0, self._CHUNK
         q_m = np.empty(n)
         qd_m = np.empty(n)
-        K.sensor_measure(np.asarray(q, float), np.asarray(qd, float), self._k, st["Zq"],
-                         st["Zqd"], self._j, st["position_noise"], st["velocity_noise"],
-                         st["resolution"], st["differentiated"], st["period"], st["buf"],
-                         st["q_prev"], q_m, qd_m)
+        K.sensor_measure(np.asarray(q, float), np.asarray(qd, float), self._k, st.Zq, st.Zqd,
+                         self._j, st.position_noise, st.velocity_noise, st.resolution,
+                         st.differentiated, st.period, st.buf, st.q_prev, q_m, qd_m)
         self._k += 1
         self._j += 1
         return q_m, qd_m

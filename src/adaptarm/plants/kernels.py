@@ -27,6 +27,7 @@ until the delay has passed).
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numba
 import numpy as np
@@ -38,6 +39,63 @@ _jit = numba.njit(cache=True, inline="always")
 A_CONSTANT, A_STEP, A_RAMP = 0, 1, 2
 #: kinds of d(t) for :func:`disturbance`
 D_NONE, D_SINE, D_CONSTANT = 0, 1, 2
+
+#: A plant as the compiled loop sees it (``plant.arrays()``): the rigid model's true P (its
+#: kernels give D, C, G), the actuators (the arguments of :func:`actuator_torque`) and the
+#: joint friction and armature of :mod:`adaptarm.models.friction` (``friction`` False: none).
+PlantArrays = namedtuple("PlantArrays", (
+    "P", "A0", "torque_limit", "a_kind", "a_at", "a_to", "a_duration", "d_kind", "d_amplitude",
+    "d_omega", "friction", "armature", "viscous", "coulomb", "coulomb_smoothing",
+))
+
+#: A sensor as the compiled loop sees it (``sensor.arrays(n_samples)``): the arguments of
+#: :func:`sensor_measure`, with the run's noise and fresh state; ``enabled`` False: the
+#: controller reads the true state (:func:`no_sensor`).
+SensorArrays = namedtuple("SensorArrays", (
+    "enabled", "Zq", "Zqd", "position_noise", "velocity_noise", "resolution", "differentiated",
+    "period", "buf", "q_prev",
+))
+
+
+def plant_arrays(P, A0, *, torque_limit=None, a_kind=A_CONSTANT, a_at=0.0, a_to=None,
+                 a_duration=0.0, d_kind=D_NONE, d_amplitude=None, d_omega=0.0, armature=None,
+                 viscous=None, coulomb=None, coulomb_smoothing=1.0) -> PlantArrays:
+    """A :data:`PlantArrays` with fixed types (contiguous float arrays, int kinds, float
+    times): one compiled signature for every plant."""
+    def vec(v, default):
+        return np.array(default if v is None else v, dtype=float).reshape(-1)
+
+    A0 = vec(A0, None)
+    n = A0.shape[0]
+    friction = armature is not None or viscous is not None or coulomb is not None
+    return PlantArrays(
+        P=vec(P, None), A0=A0, torque_limit=vec(torque_limit, np.zeros(0)),
+        a_kind=int(a_kind), a_at=float(a_at), a_to=vec(a_to, A0), a_duration=float(a_duration),
+        d_kind=int(d_kind), d_amplitude=vec(d_amplitude, np.zeros(n)), d_omega=float(d_omega),
+        friction=bool(friction), armature=vec(armature, np.zeros(n)),
+        viscous=vec(viscous, np.zeros(n)), coulomb=vec(coulomb, np.zeros(n)),
+        coulomb_smoothing=float(coulomb_smoothing),
+    )
+
+
+def sensor_arrays(n, Zq, Zqd, *, position_noise, velocity_noise, resolution, differentiated,
+                  period, delay_samples) -> SensorArrays:
+    """A :data:`SensorArrays` with fixed types and fresh state (ring buffer, previous q_m)."""
+    return SensorArrays(
+        enabled=True, Zq=np.ascontiguousarray(Zq, dtype=float),
+        Zqd=np.ascontiguousarray(Zqd, dtype=float), position_noise=float(position_noise),
+        velocity_noise=float(velocity_noise), resolution=float(resolution),
+        differentiated=bool(differentiated), period=float(period),
+        buf=np.zeros((int(delay_samples) + 1, 2, n)), q_prev=np.zeros(n),
+    )
+
+
+def no_sensor(n: int) -> SensorArrays:
+    """The :data:`SensorArrays` of exact measurement (the controller reads the true state)."""
+    out = sensor_arrays(n, np.zeros((0, n)), np.zeros((0, n)), position_noise=0.0,
+                        velocity_noise=0.0, resolution=0.0, differentiated=False, period=1.0,
+                        delay_samples=0)
+    return out._replace(enabled=False)
 
 
 @_jit
@@ -182,6 +240,6 @@ def draw_noise(rng, rows: int, n: int, position: bool, velocity: bool):
 
 
 __all__ = [
-    "A_CONSTANT", "A_STEP", "A_RAMP", "D_NONE", "D_SINE", "D_CONSTANT", "input_scaling_at",
+    "PlantArrays", "SensorArrays", "plant_arrays", "sensor_arrays", "no_sensor", "A_CONSTANT", "A_STEP", "A_RAMP", "D_NONE", "D_SINE", "D_CONSTANT", "input_scaling_at",
     "disturbance", "saturate", "actuator_torque", "sensor_measure", "draw_noise",
 ]
