@@ -79,12 +79,12 @@ def test_analytic_plant_arrays_hold_the_rigid_model_and_its_friction():
     fm = WithFriction(arm, viscous=[0.3, 0.2], coulomb=[0.2, 0.1], armature=[0.05, 0.02])
     plant = AnalyticPlant(fm, [0.6, 0.7])
     a = plant.arrays()
-    assert plant.kernel_model is arm and plant.has_kernels
+    assert plant.kernel_model is arm and plant.kernel_support() is None
     np.testing.assert_array_equal(a.P, arm.parameters)
     np.testing.assert_array_equal(a.armature, [0.05, 0.02])
     assert a.friction and a.a_kind == K.A_CONSTANT and a.torque_limit.size == 0
     faulty = FaultyPlant(plant, torque_limit=[3.0, 3.0])
-    assert faulty.has_kernels and faulty.arrays().torque_limit.tolist() == [3.0, 3.0]
+    assert faulty.kernel_support() is None and faulty.arrays().torque_limit.tolist() == [3.0, 3.0]
     assert not AnalyticPlant(arm, [0.6, 0.7]).arrays().friction
 
 

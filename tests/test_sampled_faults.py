@@ -168,3 +168,119 @@ def test_paper_arm_tracks_under_noise_quantisation_delay_and_torque_limits():
     m_a, m_n = adaptive.metrics(), non_adaptive.metrics()
     assert np.all(np.array(m_a["rms_error"]) < 0.8 * np.array(m_n["rms_error"]))
     assert np.all(np.array(m_a["final_error"]) < np.array(m_n["final_error"]))
+
+
+# ------------------------------------------- the compiled loop runs every fault, as Python
+EXAMPLES = __import__("pathlib").Path(__file__).resolve().parents[1] / "examples"
+
+#: each fault alone (paper arm values; the chain's are extended below)
+FAULTS = {
+    "noise": {"noise": {"position": 1e-4, "velocity": 1e-3, "seed": 3}},
+    "encoder": {"encoder_counts": 4096},
+    "differentiated": {"velocity": "differentiated", "encoder_counts": 65536},
+    "delay": {"delay_samples": 2},
+    "torque_limit": {"torque_limit": [30.0, 8.0]},
+    "sine": {"disturbance": {"kind": "sine", "amplitude": [0.5, 0.25], "frequency": 0.7}},
+    "constant": {"disturbance": {"kind": "constant", "amplitude": [0.5, -0.25]}},
+    "step": {"input_scaling_change": {"kind": "step", "at": 0.2005, "to": [0.3, 0.9]}},
+    "ramp": {"input_scaling_change": {"kind": "ramp", "at": 0.1, "to": [0.3, 0.9],
+                                      "duration": 0.2503}},
+    "friction": {"viscous": [0.3, 0.2], "coulomb": [0.2, 0.1], "armature": [0.05, 0.02]},
+}
+
+
+def _fault_case(model, fault):
+    s = copy.deepcopy(PAPER)
+    s["simulation"].update(mode="sampled", rate_hz=1000.0, substeps=2, duration=0.4,
+                           output_dt=0.002)
+    f = copy.deepcopy(FAULTS[fault])
+    if model == "chain":
+        s["robot"] = {"model": "planar-3link"}
+        s["plant"]["input_scaling"] = [0.6, 0.8, 0.7]
+        s["controller"] = {"K": 3.0, "Ki": 1.0, "gamma": 0.5}
+        s["trajectory"] = {"kind": "cubic", "q0": [0.0] * 3, "qf": [0.5, 1.0, -0.5], "tf": 1.0}
+        for key in ("torque_limit", "viscous", "coulomb", "armature"):
+            if key in f:
+                f[key] = f[key] + [0.1 if key != "torque_limit" else 2.0]
+        if "disturbance" in f:
+            f["disturbance"]["amplitude"] += [0.1]
+        if "input_scaling_change" in f:
+            f["input_scaling_change"]["to"] = [0.3, 0.9, 0.5]
+    s["plant"].update(f)
+    return s
+
+
+def _assert_same_result(a, b, tol=1e-12):
+    """Every array of two Results within ``tol`` of their scale; every other field equal but the
+    engine's name and its count of evaluations."""
+    import dataclasses
+
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray):
+            scale = max(1.0, float(np.nanmax(np.abs(x)))) if x.size else 1.0
+            np.testing.assert_allclose(y, x, rtol=0, atol=tol * scale, err_msg=f.name)
+        elif f.name == "extra":
+            assert x.keys() == y.keys()
+            for k in x:
+                xa, ya = np.asarray(x[k]), np.asarray(y[k])
+                if xa.dtype.kind == "f":
+                    scale = max(1.0, float(np.nanmax(np.abs(xa)))) if xa.size else 1.0
+                    np.testing.assert_allclose(ya, xa, rtol=0, atol=tol * scale, err_msg=k)
+                else:
+                    np.testing.assert_array_equal(ya, xa, err_msg=k)
+        elif f.name == "solver":
+            drop = ("engine", "nfev")
+            assert {k: v for k, v in x.items() if k not in drop} == \
+                   {k: v for k, v in y.items() if k not in drop}
+        elif f.name != "scenario":
+            assert x == y, f.name
+
+
+def _both_engines(scn):
+    py, comp = copy.deepcopy(scn), copy.deepcopy(scn)
+    py["simulation"]["engine"] = "python"
+    comp["simulation"]["engine"] = "compiled"
+    a, b = adaptarm.simulate(py), adaptarm.simulate(comp)
+    assert (a.solver["engine"], b.solver["engine"]) == ("python", "compiled")
+    return a, b
+
+
+@pytest.mark.parametrize("model", ["paper", "chain"])
+@pytest.mark.parametrize("fault", sorted(FAULTS))
+def test_compiled_loop_runs_each_fault_as_the_python_loop(model, fault):
+    a, b = _both_engines(_fault_case(model, fault))
+    _assert_same_result(a, b)
+
+
+def test_compiled_loop_runs_the_real_robot_example_as_the_python_loop():
+    # every fault at once, sigma-modification; its step of A moved inside the 1.5 s
+    raw = __import__("adaptarm.scenario", fromlist=["read_toml"]).read_toml(
+        EXAMPLES / "real_robot.toml")
+    raw["simulation"]["duration"] = 1.5
+    raw["plant"]["input_scaling_change"]["at"] = 0.75
+    a, b = _both_engines(raw)
+    _assert_same_result(a, b)
+    assert np.any(np.abs(a.tau) == 60.0) or np.abs(a.tau).max() < 60.0
+    np.testing.assert_array_equal(b.extra["q_measured"], a.extra["q_measured"])  # same noise
+    raw["plant"].update(velocity="differentiated", input_scaling_change={
+        "kind": "ramp", "at": 0.5, "to": [0.3, 0.6], "duration": 0.8})
+    raw["plant"]["noise"]["velocity"] = 0.0
+    _assert_same_result(*_both_engines(raw))
+
+
+def test_compiled_loop_measures_as_the_sensor_class():
+    # the compiled loop draws the same noise as Sensor.measure: the measured velocity minus the
+    # true one a sample earlier (one sample of delay) is the same noise sequence in both
+    scn = _fault_case("paper", "noise")
+    scn["plant"].update(encoder_counts=65536, delay_samples=1)
+    scn["simulation"]["output_dt"] = 0.001
+    a, b = _both_engines(scn)
+    noise_a = a.extra["qd_measured"][1:] - a.qd[:-1]
+    noise_b = b.extra["qd_measured"][1:] - b.qd[:-1]
+    assert 0.8e-3 < noise_a.std() < 1.2e-3
+    np.testing.assert_allclose(noise_b, noise_a, rtol=0, atol=1e-14)
+    other = copy.deepcopy(scn)
+    other["plant"]["noise"]["seed"] = 4
+    c = adaptarm.simulate(dict(other, simulation=dict(other["simulation"], engine="compiled")))
+    assert np.abs(c.extra["qd_measured"][1:] - c.qd[:-1] - noise_a).max() > 1e-3

@@ -24,9 +24,6 @@ class AnalyticPlant(Plant):
         True diagonal A > 0.
     """
 
-    #: the compiled loop runs this plant for a model with compiled kernels (``kernel_model``)
-    has_kernels = True
-
     def __init__(self, model: RobotModel, input_scaling):
         self.model = model
         self.dof = model.dof
@@ -52,6 +49,17 @@ class AnalyticPlant(Plant):
     def acceleration_of_joint_torque(self, t, q, qd, u):
         """q'' = D^-1 (u - C q' - G), Eq. (4) for the joint torque u = A tau."""
         return np.linalg.solve(self.model.mass_matrix(q), u - self.model.bias(q, qd))
+
+    def kernel_support(self) -> str | None:
+        """None: the compiled loop's plant kernels are exactly Eq. (4) of a model with
+        registered kernels (:func:`adaptarm.simulation.capability.supports` checks
+        :attr:`kernel_model`), with the friction and armature of a WithFriction model;
+        a subclass with its own physics is not."""
+        cls = type(self)
+        if (cls.acceleration is not AnalyticPlant.acceleration
+                or cls.acceleration_of_joint_torque is not AnalyticPlant.acceleration_of_joint_torque):
+            return f"plant {type(self).__name__} has no compiled kernels"
+        return None
 
     def acceleration(self, t, q, qd, tau):
         return self.acceleration_of_joint_torque(t, q, qd, self.input_scaling_at(t) * tau)

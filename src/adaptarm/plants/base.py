@@ -56,12 +56,10 @@ class Plant(ABC):
         :meth:`acceleration` of tau = A^-1 u; plants that can take u directly override this."""
         return self.acceleration(t, q, qd, np.asarray(u, float) / self.input_scaling)
 
-    #: True when the plant's equations are kernels the compiled loop runs (it then packs them
-    #: with :meth:`arrays` and names the model whose kernels it uses in ``kernel_model``)
-    has_kernels: bool = False
-
-    def arrays(self) -> dict:
-        """The plant's numbers as the compiled loop's arrays (plants with ``has_kernels``)."""
+    def arrays(self):
+        """The plant's numbers as the compiled loop's arguments
+        (:data:`~adaptarm.plants.kernels.PlantArrays`), for plants whose ``kernel_support()``
+        is None; they name the model whose D, C, G kernels they use in ``kernel_model``."""
         raise NotImplementedError(f"{type(self).__name__} has no compiled kernels")
 
     @property

@@ -143,10 +143,12 @@ class FaultyPlant(Plant):
         self._t_A = None
         self._w = np.empty(n)
 
-    @property
-    def has_kernels(self) -> bool:
+    def kernel_support(self) -> str | None:
         """The faults are kernels; the whole plant is when the wrapped physics is."""
-        return self.plant.has_kernels
+        ask = getattr(self.plant, "kernel_support", None)
+        if ask is None:
+            return f"plant {type(self.plant).__name__} declares no compiled kernels"
+        return ask()
 
     @property
     def kernel_model(self):
@@ -267,8 +269,9 @@ class Sensor:
         self.delay_samples = int(delay_samples)
         self.reset()
 
-    #: the sensor's equation is a kernel (:func:`~adaptarm.plants.kernels.sensor_measure`)
-    has_kernels = True
+    def kernel_support(self) -> str | None:
+        """None: the sensor is one kernel (:func:`~adaptarm.plants.kernels.sensor_measure`)."""
+        return None
     #: samples of noise drawn at a time by :meth:`measure`
     _CHUNK = 1024
 
