@@ -44,6 +44,7 @@ Every equation is a kernel owned by its concept's module; this template only com
 """
 
 import math
+import sys
 
 import numpy as np
 from numba import njit, prange
@@ -127,24 +128,28 @@ def realtime_step(q, qd, q_d, qd_d, qdd_d, dt, x, dx, x_new, dx_new, n, p, geom,
     return 0
 
 
-@njit(cache=_CACHE)
-def plant_derivative(t, t_A, q, qd, tau, geom, PA, D, Cm, G, Lw, u, w, f, rhs, qdd):
+@njit(cache=_CACHE, inline="always")
+def plant_derivative(t, t_A, q, qd, tau, geom, P, A0, torque_limit, a_kind, a_at, a_to,
+                     a_duration, d_kind, d_amplitude, d_omega, friction, armature, viscous,
+                     coulomb, coulomb_smoothing, D, Cm, G, Lw, u, w, f, rhs, qdd):
     """q'' of Eq. (4) with the plant's faults, friction and armature, into ``qdd``:
 
     (D(q) + diag I_a) q'' = u - C(q, q') q' - G(q) - (F_v q' + F_c sigma(q')),
     u = A(t_A) sat(tau) + d(t) (``actuator_torque``; t_A is t except on a step of A).
 
-    D, Cm, G, Lw, u, w, f, rhs are workspace. Returns False if D is not positive definite.
+    The plant's numbers are the fields of its PlantArrays, passed one by one (taking arrays
+    out of a tuple inside the hot loop costs reference counts); D, Cm, G, Lw, u, w, f, rhs are
+    workspace. Returns False if D is not positive definite.
     """
     n = q.shape[0]
-    mass_matrix(q, PA.P, geom, D)
-    coriolis_matrix(q, qd, PA.P, geom, Cm)
-    gravity(q, PA.P, geom, G)
-    actuator_torque(t, t_A, tau, PA.A0, PA.torque_limit, PA.a_kind, PA.a_at, PA.a_to,
-                    PA.a_duration, PA.d_kind, PA.d_amplitude, PA.d_omega, w, u)
-    if PA.friction:
-        add_armature(D, PA.armature)
-        friction_torque(qd, PA.viscous, PA.coulomb, PA.coulomb_smoothing, f)
+    mass_matrix(q, P, geom, D)
+    coriolis_matrix(q, qd, P, geom, Cm)
+    gravity(q, P, geom, G)
+    actuator_torque(t, t_A, tau, A0, torque_limit, a_kind, a_at, a_to, a_duration, d_kind,
+                    d_amplitude, d_omega, w, u)
+    if friction:
+        add_armature(D, armature)
+        friction_torque(qd, viscous, coulomb, coulomb_smoothing, f)
         for i in range(n):
             acc = 0.0
             for j in range(n):
@@ -159,11 +164,20 @@ def plant_derivative(t, t_A, q, qd, tau, geom, PA, D, Cm, G, Lw, u, w, f, rhs, q
     return spd_solve(D, rhs, Lw, qdd)
 
 
-@njit(cache=_CACHE)
-def rk4_hold(q, qd, tau, a, b, substeps, geom, PA, a1, a2, a3, a4, qs, vs, D, Cm, G, Lw, u, w,
-             f, rhs):
+#: Where the model's kernels allocate nothing (their module says ``ALLOCATES = False``),
+#: rk4_hold runs without Numba's reference counting (``_nrt=False``): the plant's arrays bound
+#: inside its inlined kernels would otherwise cost atomic increments in every RK4 stage
+#: (measured on the paper arm: 2.5x the plant's time per stage).
+_KERNELS_ALLOCATE = getattr(sys.modules.get(mass_matrix.py_func.__module__), "ALLOCATES", True)
+
+
+@njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE)
+def rk4_hold(q, qd, tau, a, b, substeps, geom, P, A0, torque_limit, a_kind, a_at, a_to,
+             a_duration, d_kind, d_amplitude, d_omega, friction, armature, viscous, coulomb,
+             coulomb_smoothing, a1, a2, a3, a4, qs, vs, D, Cm, G, Lw, u, w, f, rhs):
     """``substeps`` classical RK4 steps of the plant from a to b with tau held, in place on
-    (q, qd); a1..a4 (n) receive the stage accelerations, qs, vs the stage states.
+    (q, qd); a1..a4 (n) receive the stage accelerations, qs, vs the stage states. The plant is
+    given by the fields of its PlantArrays (see :func:`plant_derivative`).
 
     [a, b] holds no plant breakpoint inside; a step of A is read at its midpoint, as
     :meth:`adaptarm.plants.faults.FaultyPlant.piece` does.
@@ -171,7 +185,7 @@ def rk4_hold(q, qd, tau, a, b, substeps, geom, PA, a1, a2, a3, a4, qs, vs, D, Cm
     n = q.shape[0]
     dt = (b - a) / substeps
     half = 0.5 * dt
-    step = PA.a_kind == A_STEP
+    step = a_kind == A_STEP
     mid = 0.5 * (a + b)
     ok = True
     for s in range(substeps):
@@ -179,23 +193,31 @@ def rk4_hold(q, qd, tau, a, b, substeps, geom, PA, a1, a2, a3, a4, qs, vs, D, Cm
         t2 = t + half
         t4 = t + dt
         # stage velocities are the stage states' qd: k1 = qd, k2 = qd + dt/2 a1, ...
-        ok &= plant_derivative(t, mid if step else t, q, qd, tau, geom, PA, D, Cm, G, Lw, u, w,
-                               f, rhs, a1)
+        ok &= plant_derivative(t, mid if step else t, q, qd, tau, geom, P, A0, torque_limit,
+                               a_kind, a_at, a_to, a_duration, d_kind, d_amplitude, d_omega,
+                               friction, armature, viscous, coulomb, coulomb_smoothing, D, Cm, G,
+                               Lw, u, w, f, rhs, a1)
         for i in range(n):
             qs[i] = q[i] + 0.5 * dt * qd[i]
             vs[i] = qd[i] + 0.5 * dt * a1[i]
-        ok &= plant_derivative(t2, mid if step else t2, qs, vs, tau, geom, PA, D, Cm, G, Lw, u,
-                               w, f, rhs, a2)
+        ok &= plant_derivative(t2, mid if step else t2, qs, vs, tau, geom, P, A0, torque_limit,
+                               a_kind, a_at, a_to, a_duration, d_kind, d_amplitude, d_omega,
+                               friction, armature, viscous, coulomb, coulomb_smoothing, D, Cm, G,
+                               Lw, u, w, f, rhs, a2)
         for i in range(n):
             qs[i] = q[i] + 0.5 * dt * (qd[i] + 0.5 * dt * a1[i])
             vs[i] = qd[i] + 0.5 * dt * a2[i]
-        ok &= plant_derivative(t2, mid if step else t2, qs, vs, tau, geom, PA, D, Cm, G, Lw, u,
-                               w, f, rhs, a3)
+        ok &= plant_derivative(t2, mid if step else t2, qs, vs, tau, geom, P, A0, torque_limit,
+                               a_kind, a_at, a_to, a_duration, d_kind, d_amplitude, d_omega,
+                               friction, armature, viscous, coulomb, coulomb_smoothing, D, Cm, G,
+                               Lw, u, w, f, rhs, a3)
         for i in range(n):
             qs[i] = q[i] + dt * (qd[i] + 0.5 * dt * a2[i])
             vs[i] = qd[i] + dt * a3[i]
-        ok &= plant_derivative(t4, mid if step else t4, qs, vs, tau, geom, PA, D, Cm, G, Lw, u,
-                               w, f, rhs, a4)
+        ok &= plant_derivative(t4, mid if step else t4, qs, vs, tau, geom, P, A0, torque_limit,
+                               a_kind, a_at, a_to, a_duration, d_kind, d_amplitude, d_omega,
+                               friction, armature, viscous, coulomb, coulomb_smoothing, D, Cm, G,
+                               Lw, u, w, f, rhs, a4)
         for i in range(n):
             v1 = qd[i]
             v2 = qd[i] + 0.5 * dt * a1[i]
@@ -288,6 +310,11 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
     qr_dd_t = np.empty(n)
     dx_f_t = np.empty(m)
     sensed = SA.enabled
+    # the plant's fields, taken out of their tuple once
+    pP, pA0, plim, pak, pat, pato = PA.P, PA.A0, PA.torque_limit, PA.a_kind, PA.a_at, PA.a_to
+    padur, pdk, pdamp, pdom = PA.a_duration, PA.d_kind, PA.d_amplitude, PA.d_omega
+    pfric, parm, pvisc, pcoul, peps = (PA.friction, PA.armature, PA.viscous, PA.coulomb,
+                                       PA.coulomb_smoothing)
     n_out = 0
     nfev = 0
     status = OK
@@ -320,7 +347,7 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
                                    D, eta)
             else:
                 v = np.nan
-            saturate(tau, PA.torque_limit, tau_s)
+            saturate(tau, plim, tau_s)
             metrics_add(metrics, n_out, e_t, tau_s, v)
             if store:
                 T[n_out] = t_k
@@ -353,12 +380,14 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
         ok = True
         for bp in plant_bps:
             if a < bp < t_next:
-                ok &= rk4_hold(q, qd, tau, a, bp, substeps, geom, PA, a1, a2, a3, a4, qs, vs, D,
-                               Cm, G, Lw, u, w, f, rhs)
+                ok &= rk4_hold(q, qd, tau, a, bp, substeps, geom, pP, pA0, plim, pak, pat, pato,
+                               padur, pdk, pdamp, pdom, pfric, parm, pvisc, pcoul, peps, a1, a2,
+                               a3, a4, qs, vs, D, Cm, G, Lw, u, w, f, rhs)
                 nfev += 4 * substeps
                 a = bp
-        ok &= rk4_hold(q, qd, tau, a, t_next, substeps, geom, PA, a1, a2, a3, a4, qs, vs, D, Cm,
-                       G, Lw, u, w, f, rhs)
+        ok &= rk4_hold(q, qd, tau, a, t_next, substeps, geom, pP, pA0, plim, pak, pat, pato,
+                       padur, pdk, pdamp, pdom, pfric, parm, pvisc, pcoul, peps, a1, a2, a3, a4,
+                       qs, vs, D, Cm, G, Lw, u, w, f, rhs)
         nfev += 4 * substeps
         finite = (all_finite(q) and all_finite(qd) and all_finite(z) and all_finite(P_hat)
                   and all_finite(x_f))

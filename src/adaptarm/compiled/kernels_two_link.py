@@ -21,6 +21,9 @@ from adaptarm.models.two_link import (
     two_link_regressor,
 )
 
+#: the kernels allocate nothing (the compiled loop's RK4 then skips reference counting)
+ALLOCATES = False
+
 _mass = numba.njit(cache=True, inline="always")(two_link_mass_matrix)
 _coriolis = numba.njit(cache=True, inline="always")(two_link_coriolis_matrix)
 _gravity = numba.njit(cache=True, inline="always")(two_link_gravity)
