@@ -160,7 +160,7 @@ def test_adaptive_law_kernel_is_eq_17_23():
         for La, dP_np in cases:
             for fn in (laws.adaptive_law, laws.adaptive_law_jit):
                 tau, dz, dP = np.empty(n), np.empty(n), np.empty(p)
-                fn(Psi, r, z, P_hat, La, tau, dz, dP)
+                fn(Psi, r, z, P_hat, *laws.adaptive_args(La), tau, dz, dP)
                 np.testing.assert_allclose(tau, tau_np, rtol=1e-13, atol=1e-13)
                 np.testing.assert_allclose(dP, dP_np, rtol=1e-13, atol=1e-13)
                 np.testing.assert_array_equal(dz, r)
@@ -179,7 +179,7 @@ def test_anti_windup_and_projection_in_the_law_kernel():
         L = _law_arrays(n, p, K=np.eye(n), Ki=Ki, windup=laws.WINDUP_CONDITIONAL,
                         torque_limit=limit, gamma_mode=laws.GAMMA_DIAGONAL, Gamma=np.eye(p))
         tau, dz, dP = np.empty(n), np.empty(n), np.empty(p)
-        laws.adaptive_law_jit(Psi, r, z, P_hat, L, tau, dz, dP)
+        laws.adaptive_law_jit(Psi, r, z, P_hat, *laws.adaptive_args(L), tau, dz, dP)
         wind = (np.abs(tau) > limit) & (r * np.diag(Ki) * tau > 0)
         assert wind[0] and not wind[1]
         np.testing.assert_array_equal(dz, np.where(wind, 0.0, r))
@@ -190,7 +190,7 @@ def test_anti_windup_and_projection_in_the_law_kernel():
                     robust=laws.ROBUST_PROJECTION, lower=lower, upper=upper, eps=eps)
     r = np.array([0.7, -0.4])
     tau, dz, dP = np.empty(n), np.empty(n), np.empty(p)
-    laws.adaptive_law_jit(Psi, r, np.zeros(n), P_hat, L, tau, dz, dP)
+    laws.adaptive_law_jit(Psi, r, np.zeros(n), P_hat, *laws.adaptive_args(L), tau, dz, dP)
     free = Psi.T @ r
     np.testing.assert_allclose(dP[:2], free[:2], rtol=1e-14)
     np.testing.assert_array_equal(dP[2:], np.where(free[2:] > 0, 0.0, free[2:]))
@@ -265,11 +265,16 @@ def test_engine_selection():
         s["simulation"]["duration"] = 0.05
         s[section].update(extra)
         assert adaptarm.simulate(s).solver["engine"] == "compiled", extra
-    # a feature of the scenario that the kernels do not have: the Python loop runs it
-    s = copy.deepcopy(PAPER)
+    s = copy.deepcopy(PAPER)  # friction columns in the controller too (the friction kernel set)
     s["simulation"]["duration"] = 0.05
     s["plant"]["viscous"] = [0.1, 0.1]
     s["controller"].update(friction=True, initial_parameters=[0.0] * 14)
+    assert adaptarm.simulate(s).solver["engine"] == "compiled"
+    # a plant without kernels (MuJoCo): the Python loop runs it, "compiled" names why not
+    pytest.importorskip("mujoco")
+    s = copy.deepcopy(PAPER)
+    s["simulation"]["duration"] = 0.05
+    s["plant"]["engine"] = "mujoco"
     assert adaptarm.simulate(s).solver["engine"] == "python"
     s["simulation"]["engine"] = "compiled"
     with pytest.raises(ScenarioError, match="simulation.engine"):
@@ -321,3 +326,67 @@ def test_loop_module_name_follows_the_sources():
     mod = loop_module("adaptarm.compiled.kernels_two_link")
     assert mod.__name__.endswith(_source_digest("adaptarm.compiled.kernels_two_link"))
     assert mod.simulate_run._cache.__class__.__name__ != "NullCache"
+
+
+def test_kernel_sources_are_exactly_the_dependencies():
+    """Each kernel set's cache key hashes the sources it imports, transitively, and no others
+    (so editing one model's kernels does not recompile another model's loop)."""
+    from adaptarm.compiled.engine import kernel_sources
+
+    two = {f.name for f in kernel_sources("adaptarm.compiled.kernels_two_link")}
+    chain = {f.name for f in kernel_sources("adaptarm.compiled.kernels_planar_chain")}
+    common = {"_loop.py", "kernels.py", "summary.py"}
+    assert common | {"kernels_two_link.py", "two_link.py"} <= two
+    assert common | {"kernels_planar_chain.py", "planar_chain.py"} <= chain
+    for other in ("planar_chain.py", "kernels_planar_chain.py"):
+        assert other not in two
+    for other in ("two_link.py", "kernels_two_link.py"):
+        assert other not in chain
+    for unrelated in ("engine.py", "adaptive.py", "scenario.py", "sampled.py"):
+        assert unrelated not in two | chain
+
+
+def test_stale_generated_files_are_removed(tmp_path):
+    """A newer digest of a kernel set removes the older generated files and their Numba cache
+    entries, and leaves other kernel sets alone."""
+    from adaptarm.compiled.engine import _remove_stale
+
+    prefix = "adaptarm_loop_adaptarm_compiled_kernels_two_link_"
+    (tmp_path / "__pycache__").mkdir()
+    old, new = prefix + "0123456789abcdef", prefix + "fedcba9876543210"
+    other = "adaptarm_loop_adaptarm_compiled_kernels_planar_chain_0123456789abcdef"
+    for stem in (old, new, other):
+        (tmp_path / f"{stem}.py").write_text("")
+        (tmp_path / "__pycache__" / f"{stem}.simulate_run-1.py311.nbi").write_text("")
+    _remove_stale(tmp_path, prefix, new)
+    left = sorted(p.name for p in tmp_path.rglob("*") if p.is_file())
+    assert left == sorted([f"{new}.py", f"{other}.py", f"{new}.simulate_run-1.py311.nbi",
+                           f"{other}.simulate_run-1.py311.nbi"])
+
+
+def test_batch_runs_every_law_compiled():
+    """Robust modifications, computed torque and the non-adaptive law run in one compiled batch
+    group (their options are numbers in the stacked law arrays) and give each run's metrics."""
+    variants = [
+        {"robust": {"kind": "sigma", "sigma": 0.1}},
+        {"robust": {"kind": "e-mod", "nu": 0.2}},
+        {"robust": {"kind": "projection", "lower": [0.1] * 8,
+                    "upper": [2.05, 1.05, 0.55, 3.05, 1.65, 1.05, 0.55, 1.65]}},
+        {"robust": {"kind": "deadzone", "width": 0.05}},
+        {"law": "non-adaptive"},
+        {"law": "computed-torque", "Kp": 100.0, "Kv": 20.0},
+    ]
+    scns = []
+    for extra in variants:
+        s = copy.deepcopy(PAPER)
+        s["simulation"]["duration"] = 0.3
+        if extra.get("law") == "computed-torque":
+            s["controller"] = dict(extra)
+        else:
+            s["controller"].update(extra)
+        scns.append(s)
+    rows = run_batch(scns, parallel=False)
+    for s, row in zip(scns, rows):
+        single = adaptarm.simulate(s)
+        assert single.solver["engine"] == "compiled"
+        assert row == dict(flatten_metrics(single.metrics()), status="ok", engine="compiled")

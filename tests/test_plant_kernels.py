@@ -8,12 +8,7 @@ import numpy as np
 import pytest
 
 from adaptarm.models import TwoLinkPlanar
-from adaptarm.models.friction import (
-    WithFriction,
-    add_armature,
-    coulomb_law,
-    friction_torque,
-)
+from adaptarm.models.friction import WithFriction, coulomb_law
 from adaptarm.plants import AnalyticPlant
 from adaptarm.plants import kernels as K
 from adaptarm.plants.faults import Disturbance, FaultyPlant, InputScalingChange, Sensor
@@ -78,33 +73,30 @@ def test_analytic_plant_arrays_hold_the_rigid_model_and_its_friction():
     arm = TwoLinkPlanar.paper()
     fm = WithFriction(arm, viscous=[0.3, 0.2], coulomb=[0.2, 0.1], armature=[0.05, 0.02])
     plant = AnalyticPlant(fm, [0.6, 0.7])
-    a = plant.arrays()
+    a = plant.arrays(arm)  # a loop with the rigid arm's kernels: friction from the arrays
     assert plant.kernel_model is arm and plant.kernel_support() is None
     np.testing.assert_array_equal(a.P, arm.parameters)
-    np.testing.assert_array_equal(a.armature, [0.05, 0.02])
+    np.testing.assert_array_equal(a.fric_P, fm.parameters)
     assert a.friction and a.a_kind == K.A_CONSTANT and a.torque_limit.size == 0
+    assert not plant.arrays(fm).friction  # the friction model's own kernels carry it
+    np.testing.assert_array_equal(plant.arrays(fm).P, fm.parameters)
     faulty = FaultyPlant(plant, torque_limit=[3.0, 3.0])
     assert faulty.kernel_support() is None and faulty.arrays().torque_limit.tolist() == [3.0, 3.0]
     assert not AnalyticPlant(arm, [0.6, 0.7]).arrays().friction
 
 
 # ------------------------------------------------------------------------------------ friction
-def test_friction_kernels_are_the_tanh_law_and_the_diagonal_armature():
+def test_friction_model_is_the_tanh_law_and_the_diagonal_armature():
     rng = np.random.default_rng(2)
-    n, eps = 4, 0.05
-    Fv, Fc = rng.uniform(0, 1, n), rng.uniform(0, 1, n)
-    out = np.empty(n)
+    arm = TwoLinkPlanar.paper()
+    Fv, Fc, Ia, eps = rng.uniform(0, 1, 2), rng.uniform(0, 1, 2), rng.uniform(0, 1, 2), 0.05
+    fm = WithFriction(arm, viscous=Fv, coulomb=Fc, armature=Ia, coulomb_smoothing=eps)
     for _ in range(50):
-        qd = rng.normal(0, 0.2, n)
-        friction_torque(qd, Fv, Fc, eps, out)
-        np.testing.assert_allclose(out, Fv * qd + Fc * np.tanh(qd / eps), rtol=1e-15, atol=1e-17)
-        np.testing.assert_allclose(coulomb_law(qd, eps), np.tanh(qd / eps), rtol=1e-15, atol=1e-17)
-    D = rng.normal(size=(n, n))
-    Ia = rng.uniform(0, 1, n)
-    ref = D + np.diag(Ia)
-    add_armature(D, Ia)
-    np.testing.assert_array_equal(D, ref)
-    assert coulomb_law(np.zeros((2, 3)), eps).shape == (2, 3)
+        q, qd = rng.normal(size=2), rng.normal(0, 0.2, 2)
+        np.testing.assert_allclose(fm.friction(qd), Fv * qd + Fc * np.tanh(qd / eps),
+                                   rtol=1e-15, atol=1e-17)
+        np.testing.assert_array_equal(fm.mass_matrix(q), arm.mass_matrix(q) + np.diag(Ia))
+    np.testing.assert_allclose(coulomb_law(np.array([-1.0, 1.0]), 1e-3), [-1.0, 1.0])
 
 
 # -------------------------------------------------------------------------------------- sensor

@@ -21,13 +21,19 @@ Every equation is a kernel owned by its concept's module; this template only com
 - model kernels (the ``KERNELS`` import; one module per model type, registered with
   :func:`adaptarm.compiled.engine.register_kernels`): ``mass_matrix(q, P, geom, out)``,
   ``coriolis_matrix(q, qd, P, geom, out)``, ``gravity(q, P, geom, out)``,
+  ``friction(qd, P, geom, out)`` (joint friction torques, zero for rigid models),
   ``regressor(q, qd, qr_d, qr_dd, geom, out)``; ``geom`` is the model's structural constants.
+  A model with friction columns gets its set from :mod:`adaptarm.compiled.kernels_friction`
+  over its base model's set.
 - law kernels (:mod:`adaptarm.control.kernels`): ``filter_signals`` (Eqs. 1-3),
   ``adaptive_law`` (17, 18, 23 with every robust modification and anti-windup),
   ``ct_acceleration`` + ``computed_torque`` (14), ``euler_update``, ``post_update``,
-  ``all_finite``, ``lyapunov_value`` (A1), ``spd_solve``. A law passes all its numbers as one
-  ``LawArrays`` namedtuple ``L`` (``law.arrays()``; :func:`controller_step` dispatches on
-  ``L.law``); a batch passes them stacked and takes run r with ``law_at(S, r)``.
+  ``all_finite``, ``lyapunov_value`` (A1), ``spd_solve``. A law packs all its numbers as one
+  ``LawArrays`` namedtuple ``L`` (``law.arrays()``); :func:`controller_step` takes it whole
+  and hands the law kernels the fields they read (at most 30 arguments per call: CPython
+  compiles longer calls to a star-args call, which Numba cannot inline); a batch passes the
+  laws stacked and takes run r with ``law_at(S, r)``; the real-time step takes the law
+  flattened (``flatten_law``), two arguments cheaper to box from Python than a namedtuple.
 - metrics (:mod:`adaptarm.simulation.summary`): ``metrics_add`` per output point,
   ``metrics_finish`` at the end, the row layout of ``row_size(n)``.
 - plant kernels (:mod:`adaptarm.plants.kernels`, :mod:`adaptarm.models.friction`):
@@ -55,17 +61,18 @@ from adaptarm.control.kernels import computed_torque_jit as computed_torque
 from adaptarm.control.kernels import ct_acceleration_jit as ct_acceleration
 from adaptarm.control.kernels import euler_update_jit as euler_update
 from adaptarm.control.kernels import filter_signals_jit as filter_signals
-from adaptarm.control.kernels import law_at
+from adaptarm.control.kernels import law_at, unflatten_law
 from adaptarm.control.kernels import lyapunov_value_jit as lyapunov_kernel
 from adaptarm.control.kernels import post_update_jit as post_update
 from adaptarm.control.kernels import spd_solve_jit as spd_solve
 from adaptarm.control.kernels import LAW_COMPUTED_TORQUE
-from adaptarm.models.friction import add_armature, friction_torque
+from adaptarm.models.friction import add_armature_jit as add_armature
+from adaptarm.models.friction import friction_torque_jit as friction_torque
 from adaptarm.plants.kernels import A_CONSTANT, A_STEP, D_NONE, PlantArrays, SensorArrays
 from adaptarm.plants.kernels import actuator_torque, saturate, sensor_measure
 from adaptarm.simulation.summary import metrics_add_jit as metrics_add
 from adaptarm.simulation.summary import metrics_finish_jit as metrics_finish
-from adaptarm.compiled.kernels_two_link import coriolis_matrix, gravity, mass_matrix, regressor  # KERNELS
+from adaptarm.compiled.kernels_two_link import coriolis_matrix, friction, gravity, mass_matrix, regressor  # KERNELS
 
 #: Numba's disk cache keys a function on its own file only, not on the files of the kernels it
 #: inlines, so only the generated copies (whose file names hash every source they depend on,
@@ -91,29 +98,40 @@ def controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, q
     if L.law == LAW_COMPUTED_TORQUE:
         ct_acceleration(qdd_d, e, ed, L.Kp, L.Kv, a)
         regressor(q, qd, qd, a, geom, Psi)
-        computed_torque(Psi, r, P_hat, L, tau, dz, dP_hat)
+        computed_torque(Psi, r, P_hat, L.A_hat_inv, tau, dz, dP_hat)
     else:
         regressor(q, qd, qr_d, qr_dd, geom, Psi)
-        adaptive_law(Psi, r, z, P_hat, L, tau, dz, dP_hat)
+        adaptive_law(Psi, r, z, P_hat, L.A_hat_inv, L.K, L.Ki, L.gamma_mode, L.Gamma, L.robust,
+                     L.robust_gain, L.P_hat0, L.lower, L.upper, L.eps, L.width, L.windup,
+                     L.torque_limit, tau, dz, dP_hat)
 
 
 @njit(cache=_CACHE)
-def realtime_step(q, qd, q_d, qd_d, qdd_d, dt, x, dx, x_new, dx_new, n, p, geom, L, torque_limit,
-                  e, ed, r, qr_d, qr_dd, a, Psi, tau):
+def realtime_step(q, qd, q_d, qd_d, qdd_d, dt, x, dx, x_new, dx_new, n, p, geom, ints, F,
+                  torque_limit, W, Psi, tau):
     """The guarded step of :class:`adaptarm.realtime.Controller` in one compiled call.
 
     Checks the measurement, advances the state over the time since the last step by forward
     Euler and the law's post-update (x_new = x + dt dx, then the projection clip; dt < 0 on
     the first step: x_new = x), runs :func:`controller_step` on x_new into dx_new and tau,
-    clips tau to ``torque_limit`` (an empty array: no limit). Returns 0 on success, 1 for a
-    non-finite measurement, 2 for a non-finite torque or state derivative; the caller commits
-    x_new, dx_new only on 0.
+    clips tau to ``torque_limit`` (an empty array: no limit). The law comes flattened
+    (``ints, F = flatten_law(law.arrays())``: two arguments are cheaper to pass from Python
+    than a namedtuple); ``W`` (6, n) and ``Psi`` (n, p) are workspace. Returns 0 on success, 1
+    for a non-finite measurement, 2 for a non-finite torque or state derivative; the caller
+    commits x_new, dx_new only on 0.
     """
+    L = unflatten_law(ints, F, n, p, x.shape[0] - n - p)
+    e = W[0]
+    ed = W[1]
+    r = W[2]
+    qr_d = W[3]
+    qr_dd = W[4]
+    a = W[5]
     if not (all_finite(q) and all_finite(qd)):
         return 1
     if dt >= 0.0:
         euler_update(x, dx, dt, x_new)
-        post_update(x_new[n:n + p], L)
+        post_update(x_new[n:n + p], L.robust, L.lower, L.upper)
     else:
         for k in range(x.shape[0]):
             x_new[k] = x[k]
@@ -130,37 +148,41 @@ def realtime_step(q, qd, q_d, qd_d, qdd_d, dt, x, dx, x_new, dx_new, n, p, geom,
 
 @njit(cache=_CACHE, inline="always")
 def plant_derivative(t, t_A, q, qd, tau, geom, P, A0, torque_limit, a_kind, a_at, a_to,
-                     a_duration, d_kind, d_amplitude, d_omega, friction, armature, viscous,
-                     coulomb, coulomb_smoothing, D, Cm, G, Lw, u, w, f, rhs, qdd):
+                     a_duration, d_kind, d_amplitude, d_omega, friction_on, fric_P, fric_cols,
+                     coulomb_smoothing, D, Cm, G, Lw, u, w, f, rhs, qdd):
     """q'' of Eq. (4) with the plant's faults, friction and armature, into ``qdd``:
 
     (D(q) + diag I_a) q'' = u - C(q, q') q' - G(q) - (F_v q' + F_c sigma(q')),
     u = A(t_A) sat(tau) + d(t) (``actuator_torque``; t_A is t except on a step of A).
 
-    The plant's numbers are the fields of its PlantArrays, passed one by one (taking arrays
-    out of a tuple inside the hot loop costs reference counts); D, Cm, G, Lw, u, w, f, rhs are
+    D, C, G and the model's own friction come from the loop's kernel set with P; a plant whose
+    friction model is not the loop's (a rigid controller on a plant with friction) brings it
+    as ``friction_on`` with ``fric_P``, ``fric_cols`` (the friction model's kernels). The
+    plant's numbers are the fields of its PlantArrays, passed one by one (taking arrays out of
+    a tuple inside the hot loop costs reference counts); D, Cm, G, Lw, u, w, f, rhs are
     workspace. Returns False if D is not positive definite.
     """
     n = q.shape[0]
     mass_matrix(q, P, geom, D)
     coriolis_matrix(q, qd, P, geom, Cm)
     gravity(q, P, geom, G)
+    friction(qd, P, geom, qdd)  # qdd is scratch until the solve
     actuator_torque(t, t_A, tau, A0, torque_limit, a_kind, a_at, a_to, a_duration, d_kind,
                     d_amplitude, d_omega, w, u)
-    if friction:
-        add_armature(D, armature)
-        friction_torque(qd, viscous, coulomb, coulomb_smoothing, f)
+    if friction_on:
+        add_armature(fric_P, fric_cols, D)
+        friction_torque(qd, fric_P, coulomb_smoothing, fric_cols, f)
         for i in range(n):
             acc = 0.0
             for j in range(n):
                 acc += Cm[i, j] * qd[j]
-            rhs[i] = u[i] - ((acc + G[i]) + f[i])
+            rhs[i] = u[i] - ((acc + G[i] + qdd[i]) + f[i])
     else:
         for i in range(n):
             acc = 0.0
             for j in range(n):
                 acc += Cm[i, j] * qd[j]
-            rhs[i] = u[i] - (acc + G[i])
+            rhs[i] = u[i] - (acc + G[i] + qdd[i])
     return spd_solve(D, rhs, Lw, qdd)
 
 
@@ -173,7 +195,7 @@ _KERNELS_ALLOCATE = getattr(sys.modules.get(mass_matrix.py_func.__module__), "AL
 
 @njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE)
 def rk4_hold(q, qd, tau, a, b, substeps, geom, P, A0, torque_limit, a_kind, a_at, a_to,
-             a_duration, d_kind, d_amplitude, d_omega, friction, armature, viscous, coulomb,
+             a_duration, d_kind, d_amplitude, d_omega, friction_on, fric_P, fric_cols,
              coulomb_smoothing, a1, a2, a3, a4, qs, vs, D, Cm, G, Lw, u, w, f, rhs):
     """``substeps`` classical RK4 steps of the plant from a to b with tau held, in place on
     (q, qd); a1..a4 (n) receive the stage accelerations, qs, vs the stage states. The plant is
@@ -195,28 +217,28 @@ def rk4_hold(q, qd, tau, a, b, substeps, geom, P, A0, torque_limit, a_kind, a_at
         # stage velocities are the stage states' qd: k1 = qd, k2 = qd + dt/2 a1, ...
         ok &= plant_derivative(t, mid if step else t, q, qd, tau, geom, P, A0, torque_limit,
                                a_kind, a_at, a_to, a_duration, d_kind, d_amplitude, d_omega,
-                               friction, armature, viscous, coulomb, coulomb_smoothing, D, Cm, G,
+                               friction_on, fric_P, fric_cols, coulomb_smoothing, D, Cm, G,
                                Lw, u, w, f, rhs, a1)
         for i in range(n):
             qs[i] = q[i] + 0.5 * dt * qd[i]
             vs[i] = qd[i] + 0.5 * dt * a1[i]
         ok &= plant_derivative(t2, mid if step else t2, qs, vs, tau, geom, P, A0, torque_limit,
                                a_kind, a_at, a_to, a_duration, d_kind, d_amplitude, d_omega,
-                               friction, armature, viscous, coulomb, coulomb_smoothing, D, Cm, G,
+                               friction_on, fric_P, fric_cols, coulomb_smoothing, D, Cm, G,
                                Lw, u, w, f, rhs, a2)
         for i in range(n):
             qs[i] = q[i] + 0.5 * dt * (qd[i] + 0.5 * dt * a1[i])
             vs[i] = qd[i] + 0.5 * dt * a2[i]
         ok &= plant_derivative(t2, mid if step else t2, qs, vs, tau, geom, P, A0, torque_limit,
                                a_kind, a_at, a_to, a_duration, d_kind, d_amplitude, d_omega,
-                               friction, armature, viscous, coulomb, coulomb_smoothing, D, Cm, G,
+                               friction_on, fric_P, fric_cols, coulomb_smoothing, D, Cm, G,
                                Lw, u, w, f, rhs, a3)
         for i in range(n):
             qs[i] = q[i] + dt * (qd[i] + 0.5 * dt * a2[i])
             vs[i] = qd[i] + dt * a3[i]
         ok &= plant_derivative(t4, mid if step else t4, qs, vs, tau, geom, P, A0, torque_limit,
                                a_kind, a_at, a_to, a_duration, d_kind, d_amplitude, d_omega,
-                               friction, armature, viscous, coulomb, coulomb_smoothing, D, Cm, G,
+                               friction_on, fric_P, fric_cols, coulomb_smoothing, D, Cm, G,
                                Lw, u, w, f, rhs, a4)
         for i in range(n):
             v1 = qd[i]
@@ -229,25 +251,21 @@ def rk4_hold(q, qd, tau, a, b, substeps, geom, P, A0, torque_limit, a_kind, a_at
 
 
 @njit(cache=_CACHE)
-def lyapunov_value(q, r, z, P_hat, P, D_P, D_armature, geom, LKi, ML, Q_inv, D, eta):
-    """V of Eq. (A1) at one instant: D(q) of the true model (the rigid model's kernel with P =
-    ``D_P``, plus its armature), then the law's kernel with the true P."""
-    mass_matrix(q, D_P, geom, D)
-    add_armature(D, D_armature)
+def lyapunov_value(q, r, z, P_hat, P, geom, LKi, ML, Q_inv, D, eta):
+    """V of Eq. (A1) at one instant: D(q) from the model's kernel, then the law's kernel."""
+    mass_matrix(q, P, geom, D)
     return lyapunov_kernel(D, r, z, P_hat, P, LKi, ML, Q_inv, eta)
 
 
 @njit(cache=_CACHE)
 def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, geom, PA,
-                 SA, L, want_V, P, D_P, D_armature, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V,
-                 QM, metrics):
+                 SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V, QM, metrics):
     """One sampled-data run. ``x`` (controller state [z, P_hat, x_f]) is updated in place to
     its value at the end.
 
     Qd, QDd, QDDd (n_samples + 1, n): reference at the samples; ``PA`` the plant's PlantArrays,
     ``SA`` the sensor's SensorArrays (its ring buffer is state: pass fresh ones), ``L`` the
-    law's LawArrays; ``P`` the true parameters in the controller's layout and ``D_P``,
-    ``D_armature`` those of the true D(q), for V. With ``store`` the output grid (every
+    law's LawArrays; ``P`` the true parameters in the controller's layout, for V. With ``store`` the output grid (every
     ``every``-th sample) is written to T, Y = [q, q', x], TAU (sat(tau)), E, R, V (of the true
     state) and, with a sensor, QM = [q_m, qd_m] (the measurement the controller saw);
     ``metrics`` (``row_size(n)``) always receives the run's metric row
@@ -265,6 +283,7 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
     n = q0.shape[0]
     p = P.shape[0]
     m = x.shape[0] - n - p
+    robust, lower, upper = L.robust, L.lower, L.upper
     q = q0.copy()
     qd = qd0.copy()
     z = x[:n].copy()
@@ -313,8 +332,7 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
     # the plant's fields, taken out of their tuple once
     pP, pA0, plim, pak, pat, pato = PA.P, PA.A0, PA.torque_limit, PA.a_kind, PA.a_at, PA.a_to
     padur, pdk, pdamp, pdom = PA.a_duration, PA.d_kind, PA.d_amplitude, PA.d_omega
-    pfric, parm, pvisc, pcoul, peps = (PA.friction, PA.armature, PA.viscous, PA.coulomb,
-                                       PA.coulomb_smoothing)
+    pfric, pfP, pfcols, peps = PA.friction, PA.fric_P, PA.fric_cols, PA.coulomb_smoothing
     n_out = 0
     nfev = 0
     status = OK
@@ -343,8 +361,7 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
                     e_t[i] = e[i]
                     r_t[i] = r[i]
             if want_V:
-                v = lyapunov_value(q, r_t, z, P_hat, P, D_P, D_armature, geom, LKi, ML, Q_inv,
-                                   D, eta)
+                v = lyapunov_value(q, r_t, z, P_hat, P, geom, LKi, ML, Q_inv, D, eta)
             else:
                 v = np.nan
             saturate(tau, plim, tau_s)
@@ -374,20 +391,19 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
         euler_update(z, dz, h, z)
         euler_update(P_hat, dP_hat, h, P_hat)
         euler_update(x_f, dx_f, h, x_f)
-        post_update(P_hat, L)
+        post_update(P_hat, robust, lower, upper)
         a = t_k
         t_next = t_k + h
         ok = True
         for bp in plant_bps:
             if a < bp < t_next:
                 ok &= rk4_hold(q, qd, tau, a, bp, substeps, geom, pP, pA0, plim, pak, pat, pato,
-                               padur, pdk, pdamp, pdom, pfric, parm, pvisc, pcoul, peps, a1, a2,
-                               a3, a4, qs, vs, D, Cm, G, Lw, u, w, f, rhs)
+                               padur, pdk, pdamp, pdom, pfric, pfP, pfcols, peps, a1, a2, a3,
+                               a4, qs, vs, D, Cm, G, Lw, u, w, f, rhs)
                 nfev += 4 * substeps
                 a = bp
         ok &= rk4_hold(q, qd, tau, a, t_next, substeps, geom, pP, pA0, plim, pak, pat, pato,
-                       padur, pdk, pdamp, pdom, pfric, parm, pvisc, pcoul, peps, a1, a2, a3, a4,
-                       qs, vs, D, Cm, G, Lw, u, w, f, rhs)
+                       padur, pdk, pdamp, pdom, pfric, pfP, pfcols, peps, a1, a2, a3, a4, qs, vs, D, Cm, G, Lw, u, w, f, rhs)
         nfev += 4 * substeps
         finite = (all_finite(q) and all_finite(qd) and all_finite(z) and all_finite(P_hat)
                   and all_finite(x_f))
@@ -414,7 +430,7 @@ def _plain_plant(P, A):
     friction (a batch runs only these)."""
     n = A.shape[0]
     return PlantArrays(P, A, np.empty(0), A_CONSTANT, 0.0, A, 0.0, D_NONE, np.zeros(n), 0.0,
-                       False, np.zeros(n), np.zeros(n), np.zeros(n), 1.0)
+                       False, np.zeros(0), np.zeros((n, 3), dtype=np.int64), 1.0)
 
 
 @njit(cache=_CACHE)
@@ -435,8 +451,7 @@ def _batch_member(r, e0, e2, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, e
     st, kd, nf = simulate_run(
         q0[r], qd0[r], X_final[r], Qd[u], QDd[u], QDDd[u], h, n_samples, every, substeps,
         plant_bps, geom, _plain_plant(P[r], A[r]), _no_sensor(n), law_at(S, r), want_V[r],
-        P[r], P[r], np.zeros(n), LKi[r], ML[r], Q_inv[r], False, e0, e2, e2, e2, e2, e0, e2,
-        metrics[r])
+        P[r], LKi[r], ML[r], Q_inv[r], False, e0, e2, e2, e2, e2, e0, e2, metrics[r])
     status[r] = st
     k_done[r] = kd
 

@@ -25,55 +25,11 @@ from ..simulation.result import Result, build_result
 from ..simulation.sampled import sample_plan, sample_times
 from ..simulation.summary import row_size
 
-_DEFAULT_KERNELS = "adaptarm.compiled.kernels_two_link"
-
-
-@dataclass(frozen=True)
-class KernelSet:
-    """Where a model's compiled kernels live and the structural constants they read.
-
-    Attributes
-    ----------
-    module : str
-        Importable module defining ``mass_matrix(q, P, geom, out)``,
-        ``coriolis_matrix(q, qd, P, geom, out)``, ``gravity(q, P, geom, out)`` and
-        ``regressor(q, qd, qr_d, qr_dd, geom, out)`` as Numba functions.
-    geometry : callable
-        ``geometry(model) -> ndarray``: the ``geom`` array (lengths, g, ...) of one model.
-    """
-
-    module: str
-    geometry: Callable[[RobotModel], np.ndarray]
-
-
-_KERNELS: dict[type, KernelSet] = {}
-
-
-def register_kernels(model_type: type, module: str, geometry: Callable[[RobotModel], np.ndarray]):
-    """Declare the compiled kernels of ``model_type`` (an analytic :class:`RobotModel`)."""
-    _KERNELS[model_type] = KernelSet(module, geometry)
-
-
-def kernels_for(model: RobotModel) -> KernelSet | None:
-    """The kernel set of ``model``'s exact type, or None if it has none."""
-    return _KERNELS.get(type(model))
-
-
-def _register_builtin():
-    from ..models.two_link import TwoLinkPlanar
-
-    from ..models.planar_chain import PlanarChain
-
-    register_kernels(TwoLinkPlanar, _DEFAULT_KERNELS, lambda model: np.zeros(0))
-    register_kernels(PlanarChain, "adaptarm.compiled.kernels_planar_chain",
-                     lambda model: np.asarray(model.geometry, float))
-
-
-_register_builtin()
+from ..models.kernels import KernelSet, kernels_for, register_kernels  # noqa: F401  (re-exported)
 
 # ------------------------------------------------------------------- binding loop to kernels
 _LOOPS: dict[str, Any] = {}
-_LOCK = threading.Lock()
+_LOCK = threading.RLock()
 
 
 def cache_dir() -> Path:
@@ -88,20 +44,22 @@ def _adaptarm_imports(path: Path) -> list[str]:
     """The adaptarm modules one source file imports (absolute and relative, at any depth)."""
     import ast
 
-    tree = ast.parse(path.read_text())
-    pkg = None
-    rel = path.resolve().relative_to(Path(__file__).resolve().parents[2])  # under src/
-    parts = list(rel.with_suffix("").parts)
-    if parts[-1] == "__init__":
-        parts = parts[:-1]
-    else:
-        pkg = parts[:-1]
-    pkg = parts if pkg is None else pkg
+    text = path.read_text()
+    tree = ast.parse(text)
+    lines = text.splitlines()
+    root = Path(__file__).resolve().parents[2]  # src/
+    if path.resolve().is_relative_to(root):
+        parts = list(path.resolve().relative_to(root).with_suffix("").parts)
+        pkg = parts[:-1] if parts[-1] != "__init__" else parts
+    else:  # a generated module: top level, absolute imports only
+        pkg = []
     out = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             out += [a.name for a in node.names if a.name.split(".")[0] == "adaptarm"]
         elif isinstance(node, ast.ImportFrom):
+            if lines[node.lineno - 1].rstrip().endswith(("# KERNELS", "# BASE")):
+                continue  # a template's placeholder, replaced when it is bound
             if node.level:
                 base = pkg[: len(pkg) - node.level + 1]
                 mod = ".".join(base + ([node.module] if node.module else []))
@@ -124,12 +82,14 @@ def _module_file(name: str) -> Path | None:
     return Path(spec.origin)
 
 
-def kernel_sources(kernel_module: str) -> list[Path]:
-    """Every source the loop bound to ``kernel_module`` depends on: the loop template, the
-    kernel module, and the adaptarm modules they import, transitively (and nothing else)."""
-    from . import _loop
+def kernel_sources(kernel_module: str, template=None) -> list[Path]:
+    """Every source a template (default the loop) bound to ``kernel_module`` depends on: the
+    template, the kernel module, and the adaptarm modules they import, transitively (and
+    nothing else)."""
+    if template is None:
+        from . import _loop as template
 
-    todo = [Path(_loop.__file__), _module_file(kernel_module)]
+    todo = [Path(template.__file__), _module_file(kernel_module)]
     seen: dict[Path, None] = {}
     while todo:
         f = todo.pop()
@@ -142,11 +102,11 @@ def kernel_sources(kernel_module: str) -> list[Path]:
                   if f.resolve().is_relative_to(root) else str(f))
 
 
-def _source_digest(kernel_module: str) -> str:
-    """Hash of exactly the sources the loop bound to ``kernel_module`` depends on
-    (:func:`kernel_sources`)."""
+def _source_digest(kernel_module: str, template=None) -> str:
+    """Hash of exactly the sources the loop (or another template) bound to ``kernel_module``
+    depends on (:func:`kernel_sources`)."""
     h = hashlib.sha1()
-    for f in kernel_sources(kernel_module):
+    for f in kernel_sources(kernel_module, template):
         h.update(f.name.encode())
         h.update(f.read_bytes())
     return h.hexdigest()[:16]
@@ -178,38 +138,70 @@ def loop_module(kernels: KernelSet | str):
             return _LOOPS[name]
         from . import _loop
 
+        if isinstance(kernels, KernelSet) and kernels.base is not None:
+            name = _friction_module(kernels.base)
+
         src = inspect.getsource(_loop)
-        marker = "from adaptarm.compiled.kernels_two_link import"
-        lines = [
-            f"from {name} import coriolis_matrix, gravity, mass_matrix, regressor  # KERNELS"
-            if line.startswith(marker) else line
-            for line in src.splitlines()
-        ]
-        digest = _source_digest(name)
-        text = f"# generated by adaptarm.compiled.engine.loop_module; sources {digest}\n"
-        text += "\n".join(lines) + "\n"
-        prefix = "adaptarm_loop_" + name.replace(".", "_") + "_"
-        modname = prefix + digest
-        folder = cache_dir()
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            path = folder / f"{modname}.py"
-            if not path.exists() or path.read_text() != text:
-                tmp = path.with_suffix(f".{os.getpid()}.tmp")
-                tmp.write_text(text)
-                os.replace(tmp, path)
-            _remove_stale(folder, prefix, modname)
-        except OSError as exc:
-            raise SimulationError(
-                f"compiled engine: cache folder {folder} is not writable ({exc}); set "
-                f"ADAPTARM_CACHE_DIR"
-            ) from None
-        spec = importlib.util.spec_from_file_location(modname, path)
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[modname] = mod
-        spec.loader.exec_module(mod)
-        _LOOPS[name] = mod
+        mod = _generate(
+            _loop, "from adaptarm.compiled.kernels_two_link import",
+            f"from {name} import coriolis_matrix, friction, gravity, mass_matrix, regressor"
+            "  # KERNELS", "adaptarm_loop_" + _stable(name).replace(".", "_") + "_", name)
+        _LOOPS[kernels.module if isinstance(kernels, KernelSet) else kernels] = mod
         return mod
+
+
+def _stable(name: str) -> str:
+    """A kernel module's name without the digest of a generated module (so that a newer
+    digest replaces the older loop files)."""
+    import re
+
+    return re.sub(r"_[0-9a-f]{16}$", "", name)
+
+
+def _generate(template, marker: str, replacement: str, prefix: str, kernel_module: str):
+    """Write ``template``'s source with its marked import line replaced into the cache folder
+    under ``prefix`` + the digest of its sources (stale digests of the same prefix removed),
+    and import it."""
+    src = inspect.getsource(template)
+    lines = [replacement if line.startswith(marker) else line for line in src.splitlines()]
+    digest = _source_digest(kernel_module, template)
+    text = f"# generated by adaptarm.compiled.engine from {template.__name__}; sources {digest}\n"
+    text += "\n".join(lines) + "\n"
+    modname = prefix + digest
+    if modname in sys.modules:
+        return sys.modules[modname]
+    folder = cache_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / f"{modname}.py"
+        if not path.exists() or path.read_text() != text:
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(text)
+            os.replace(tmp, path)
+        _remove_stale(folder, prefix, modname)
+    except OSError as exc:
+        raise SimulationError(
+            f"compiled engine: cache folder {folder} is not writable ({exc}); set "
+            f"ADAPTARM_CACHE_DIR"
+        ) from None
+    spec = importlib.util.spec_from_file_location(modname, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[modname] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _friction_module(base_module: str) -> str:
+    """Name of the friction kernel module bound to ``base_module`` (generated, imported)."""
+    from . import kernels_friction
+
+    with _LOCK:
+        mod = _generate(
+            kernels_friction, "from adaptarm.compiled.kernels_two_link import",
+            f"from {base_module} import coriolis_matrix as base_coriolis, gravity as "
+            "base_gravity, mass_matrix as base_mass, regressor as base_regressor  # BASE",
+            "adaptarm_kernels_friction_" + base_module.replace(".", "_") + "_", base_module)
+    return mod.__name__
 
 
 # ----------------------------------------------------------------------------------- packing
@@ -276,8 +268,10 @@ def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, ini
     if reason:
         raise SimulationError(f"compiled engine: {reason}")
     n_samples, every, h = sample_plan(duration, rate_hz, output_dt)
-    rigid = plant.kernel_model
-    ks = kernels_for(rigid)
+    from ..simulation.capability import plant_kernel_model
+
+    pm = plant_kernel_model(plant, controller.model)
+    ks = kernels_for(pm)
     if ref is None:
         ref = trajectory.sample(sample_times(n_samples, h))
     q0 = np.array(ref[0][0], float) if initial_q is None else np.array(initial_q, float)
@@ -288,26 +282,19 @@ def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, ini
             f"compiled engine: the true model has {model.n_parameters} parameters and the "
             f"controller {controller.n_parameters}; pass true_model in the controller's layout"
         )
-    from ..models.friction import WithFriction
     from ..plants.kernels import no_sensor
 
-    fric = isinstance(model, WithFriction)
-    lyap = lyapunov_arrays(model, controller, plant.input_scaling)
-    lyap.update(  # the true D(q) of V: the rigid model's kernel, plus the armature
-        D_P=np.ascontiguousarray((model.base if fric else model).parameters, dtype=float),
-        D_armature=np.array(model.armature if fric else np.zeros(n), dtype=float),
-    )
     return RunArrays(
         loop=loop_module(ks), q0=q0, qd0=qd0, x0=controller.initial_state(),
         ref=tuple(np.ascontiguousarray(a, dtype=float) for a in ref), h=h,
         n_samples=n_samples, every=every, substeps=int(substeps),
         plant_bps=np.array(sorted(float(b) for b in plant.breakpoints), dtype=float),
         P=np.ascontiguousarray(model.parameters, dtype=float),
-        geom=np.ascontiguousarray(ks.geometry(rigid), dtype=float),
+        geom=np.ascontiguousarray(ks.geometry(pm), dtype=float),
         A=np.ascontiguousarray(plant.input_scaling, dtype=float),
         law=controller.arrays(),
-        lyap=lyap,
-        plant=plant.arrays(),
+        lyap=lyapunov_arrays(model, controller, plant.input_scaling),
+        plant=plant.arrays(pm),
         sensor=no_sensor(n) if sensor is None else sensor.arrays(n_samples),
     )
 
@@ -374,7 +361,7 @@ def simulate_compiled(plant, controller, trajectory, *, duration: float, rate_hz
 ENGINES = ("auto", "compiled", "python")
 
 
-def choose_engine(scn, objs, fallback):
+def choose_engine(scn, objs, fallback, sensor=None):
     """The sampled-mode engine a validated scenario asks for (``simulation.engine``).
 
     ``"auto"`` picks :func:`simulate_compiled` where
@@ -388,10 +375,7 @@ def choose_engine(scn, objs, fallback):
     choice = scn["simulation"].get("engine", "auto")
     if choice == "python":
         return fallback
-    from ..scenario import build_sensor
-
-    reason = supports(objs.plant, objs.controller, build_sensor(scn),
-                      mode=scn["simulation"]["mode"])
+    reason = supports(objs.plant, objs.controller, sensor, mode=scn["simulation"]["mode"])
     if reason is None:
         return simulate_compiled
     if choice == "compiled":

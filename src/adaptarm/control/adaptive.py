@@ -156,7 +156,9 @@ class AdaptiveController(Controller):
                               np.ascontiguousarray(ref.qdd_d, dtype=float), x[n + p:], L.c,
                               L.A_f, L.B_f, L.C_f, e, ed, r, qr_d, qr_dd, dx[n + p:])
         Psi = np.ascontiguousarray(self.model.regressor(q, qd, qr_d, qr_dd), dtype=float)
-        kn.adaptive_law_jit(Psi, r, x[:n], x[n:n + p], L, tau, dx[:n], dx[n:n + p])
+        ints, F = self.flat_arrays()
+        kn.adaptive_law_flat(Psi, r, x[:n], x[n:n + p], ints, F, self.filter.order, tau, dx[:n],
+                             dx[n:n + p])
         return tau, dx
 
     @property
@@ -180,7 +182,8 @@ class AdaptiveController(Controller):
         """After a discrete-time update of the state: clip P_hat to the robust box (kernel
         :func:`adaptarm.control.kernels.post_update`)."""
         if self.robust is not None:
-            kn.post_update_jit(x[self.slice_P_hat], self.arrays())
+            L = self.arrays()
+            kn.post_update_jit(x[self.slice_P_hat], L.robust, L.lower, L.upper)
 
     def lyapunov_weights(self, model: RobotModel, A):
         """(LKi, ML, Q_inv) of V, Eq. (A1): A A_hat^-1 Ki, the diagonal of M(A A_hat^-1) and

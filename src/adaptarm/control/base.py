@@ -15,17 +15,10 @@ from typing import NamedTuple
 import numpy as np
 
 from ..models.base import RobotModel
+from ..signals import Reference
 from . import kernels as kn
 from .filters import ErrorFilter
 from .gains import positive_vector
-
-
-class Reference(NamedTuple):
-    """Desired trajectory at one instant: q_d, q_d', q_d''."""
-
-    q_d: np.ndarray
-    qd_d: np.ndarray
-    qdd_d: np.ndarray
 
 
 class Signals(NamedTuple):
@@ -133,6 +126,14 @@ class Controller:
         cached = self.__dict__.get("_arrays")
         if cached is None:
             cached = self._arrays = self._make_arrays()
+        return cached
+
+    def flat_arrays(self):
+        """``arrays()`` flattened (:func:`~adaptarm.control.kernels.flatten_law`), computed once:
+        what the NumPy path passes to the kernels (cheaper to box than the namedtuple)."""
+        cached = self.__dict__.get("_flat")
+        if cached is None:
+            cached = self._flat = kn.flatten_law(self.arrays())
         return cached
 
     def _make_arrays(self) -> kn.LawArrays:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..control.gains import positive_vector
+from .._checks import positive_vector
 from ..models.base import RobotModel
 from ..models.friction import WithFriction
 from . import kernels as K
@@ -36,15 +36,16 @@ class AnalyticPlant(Plant):
         friction columns of a WithFriction model)."""
         return self.model.base if isinstance(self.model, WithFriction) else self.model
 
-    def arrays(self) -> K.PlantArrays:
-        """P (of :attr:`kernel_model`), the actuators as a constant A (every fault off), and
-        armature and friction where the model has them, for the compiled loop."""
+    def arrays(self, kernel_model: RobotModel | None = None) -> K.PlantArrays:
+        """The plant for the compiled loop whose D, C, G kernels are those of ``kernel_model``
+        (default the plant's own model): its true P, the actuators as a constant A (every
+        fault off), and, where ``kernel_model`` is the rigid base of a friction model, that
+        model's P and friction columns for the friction kernels."""
         m = self.model
-        fric = {}
-        if isinstance(m, WithFriction):
-            fric = dict(armature=m.armature, viscous=m.viscous, coulomb=m.coulomb,
-                        coulomb_smoothing=m.coulomb_smoothing)
-        return K.plant_arrays(self.kernel_model.parameters, self.input_scaling, **fric)
+        if kernel_model is None or kernel_model is m or not isinstance(m, WithFriction):
+            return K.plant_arrays(m.parameters, self.input_scaling)
+        return K.plant_arrays(m.base.parameters, self.input_scaling, fric_P=m.parameters,
+                              fric_cols=m._fric_cols, coulomb_smoothing=m.coulomb_smoothing)
 
     def acceleration_of_joint_torque(self, t, q, qd, u):
         """q'' = D^-1 (u - C q' - G), Eq. (4) for the joint torque u = A tau."""

@@ -30,7 +30,7 @@ class Plant(ABC):
 
     def _set_physics(self, robot, input_scaling, viscous=0.0, coulomb=0.0, armature=0.0) -> int:
         """Store the true model, A and the joint friction/armature (validated); returns n."""
-        from ..control.gains import positive_vector
+        from .._checks import positive_vector
         from ..models.friction import _nonneg
 
         self.model = robot
@@ -56,10 +56,11 @@ class Plant(ABC):
         :meth:`acceleration` of tau = A^-1 u; plants that can take u directly override this."""
         return self.acceleration(t, q, qd, np.asarray(u, float) / self.input_scaling)
 
-    def arrays(self):
+    def arrays(self, kernel_model=None):
         """The plant's numbers as the compiled loop's arguments
         (:data:`~adaptarm.plants.kernels.PlantArrays`), for plants whose ``kernel_support()``
-        is None; they name the model whose D, C, G kernels they use in ``kernel_model``."""
+        is None, given the model whose D, C, G kernels the loop uses (their own model, or its
+        rigid ``kernel_model``)."""
         raise NotImplementedError(f"{type(self).__name__} has no compiled kernels")
 
     @property

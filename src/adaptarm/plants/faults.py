@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 
-from ..control.gains import positive_vector
+from .._checks import positive_vector
 from ..errors import ModelError
 from . import kernels as K
 from .base import Plant
@@ -169,9 +169,9 @@ class FaultyPlant(Plant):
         return {f: getattr(a, f) for f in ("A0", "torque_limit", "a_kind", "a_at", "a_to",
                                            "a_duration", "d_kind", "d_amplitude", "d_omega")}
 
-    def arrays(self) -> K.PlantArrays:
+    def arrays(self, kernel_model=None) -> K.PlantArrays:
         """The wrapped plant's arrays with the actuator faults in place of its constant A."""
-        return self.plant.arrays()._replace(**self._act)
+        return self.plant.arrays(kernel_model)._replace(**self._act)
 
     def piece(self, a: float, b: float) -> "FaultyPlant":
         """This plant on one integration interval [a, b] that contains no breakpoint inside.

@@ -40,12 +40,13 @@ A_CONSTANT, A_STEP, A_RAMP = 0, 1, 2
 #: kinds of d(t) for :func:`disturbance`
 D_NONE, D_SINE, D_CONSTANT = 0, 1, 2
 
-#: A plant as the compiled loop sees it (``plant.arrays()``): the rigid model's true P (its
-#: kernels give D, C, G), the actuators (the arguments of :func:`actuator_torque`) and the
-#: joint friction and armature of :mod:`adaptarm.models.friction` (``friction`` False: none).
+#: A plant as the compiled loop sees it (``plant.arrays(kernel_model)``): the true P of the
+#: model whose kernels give D, C, G, the actuators (the arguments of :func:`actuator_torque`)
+#: and, where that model is the rigid base of a friction model, the friction model's P and
+#: columns for its kernels in :mod:`adaptarm.models.friction` (``friction`` False: none).
 PlantArrays = namedtuple("PlantArrays", (
     "P", "A0", "torque_limit", "a_kind", "a_at", "a_to", "a_duration", "d_kind", "d_amplitude",
-    "d_omega", "friction", "armature", "viscous", "coulomb", "coulomb_smoothing",
+    "d_omega", "friction", "fric_P", "fric_cols", "coulomb_smoothing",
 ))
 
 #: A sensor as the compiled loop sees it (``sensor.arrays(n_samples)``): the arguments of
@@ -58,8 +59,8 @@ SensorArrays = namedtuple("SensorArrays", (
 
 
 def plant_arrays(P, A0, *, torque_limit=None, a_kind=A_CONSTANT, a_at=0.0, a_to=None,
-                 a_duration=0.0, d_kind=D_NONE, d_amplitude=None, d_omega=0.0, armature=None,
-                 viscous=None, coulomb=None, coulomb_smoothing=1.0) -> PlantArrays:
+                 a_duration=0.0, d_kind=D_NONE, d_amplitude=None, d_omega=0.0, fric_P=None,
+                 fric_cols=None, coulomb_smoothing=1.0) -> PlantArrays:
     """A :data:`PlantArrays` with fixed types (contiguous float arrays, int kinds, float
     times): one compiled signature for every plant."""
     def vec(v, default):
@@ -67,13 +68,14 @@ def plant_arrays(P, A0, *, torque_limit=None, a_kind=A_CONSTANT, a_at=0.0, a_to=
 
     A0 = vec(A0, None)
     n = A0.shape[0]
-    friction = armature is not None or viscous is not None or coulomb is not None
+    friction = fric_P is not None
     return PlantArrays(
         P=vec(P, None), A0=A0, torque_limit=vec(torque_limit, np.zeros(0)),
         a_kind=int(a_kind), a_at=float(a_at), a_to=vec(a_to, A0), a_duration=float(a_duration),
         d_kind=int(d_kind), d_amplitude=vec(d_amplitude, np.zeros(n)), d_omega=float(d_omega),
-        friction=bool(friction), armature=vec(armature, np.zeros(n)),
-        viscous=vec(viscous, np.zeros(n)), coulomb=vec(coulomb, np.zeros(n)),
+        friction=bool(friction), fric_P=vec(fric_P, np.zeros(0)),
+        fric_cols=np.array(np.zeros((n, 3)) if fric_cols is None else fric_cols,
+                           dtype=np.int64).reshape(n, 3),
         coulomb_smoothing=float(coulomb_smoothing),
     )
 

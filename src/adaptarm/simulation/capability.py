@@ -5,7 +5,7 @@
 :class:`adaptarm.realtime.Controller` all ask it. It decides by what the objects declare, never
 by class names or descriptions: each law, plant and sensor answers ``kernel_support()`` (None
 when its kernels reproduce it exactly, otherwise the reason) and packs its own arrays, and each
-model type registers its kernel set (:func:`adaptarm.compiled.engine.register_kernels`). An
+model type registers its kernel set (:func:`adaptarm.models.kernels.register_kernels`). An
 object that declares nothing is refused, so a new option or a subclass can never silently run
 an older compiled law.
 """
@@ -20,6 +20,23 @@ def _declared(obj, what: str) -> str | None:
     if ask is None:
         return f"{what} {type(obj).__name__} declares no compiled kernels"
     return ask()
+
+
+def plant_kernel_model(plant, controller_model):
+    """The model whose kernels give the plant's D, C, G in a loop shared with the controller:
+    the plant's own model where it has the controller's kernel set (friction columns
+    included), otherwise its rigid ``kernel_model`` (the plant's friction then comes in its
+    arrays, :meth:`adaptarm.plants.AnalyticPlant.arrays`)."""
+    from ..models.kernels import kernels_for
+
+    full = getattr(plant, "model", None)
+    rigid = getattr(plant, "kernel_model", full)
+    if full is None or full is rigid:
+        return rigid
+    kf, kc = kernels_for(full), kernels_for(controller_model)
+    if kf is not None and kc is not None and kf.module == kc.module:
+        return full
+    return rigid
 
 
 def supports(plant, controller, sensor=None, *, mode: str = "sampled",
@@ -39,7 +56,7 @@ def supports(plant, controller, sensor=None, *, mode: str = "sampled",
     drift_monitor : dict, optional
         The scenario's ``[drift_monitor]`` section.
     """
-    from ..compiled.engine import kernels_for
+    from ..models.kernels import kernels_for
 
     if mode != "sampled":
         return "the compiled loop is sampled-data only (simulation.mode = 'sampled')"
@@ -53,11 +70,12 @@ def supports(plant, controller, sensor=None, *, mode: str = "sampled",
         if kernels_for(cm) is None:
             return f"robot model {type(cm).__name__} has no compiled kernels"
         return None
-    pm = getattr(plant, "kernel_model", None)  # the rigid model under friction and faults
+    pm = plant_kernel_model(plant, cm)
     ks = kernels_for(pm) if pm is not None else None
     if ks is None:
         return f"robot model {type(pm).__name__} has no compiled kernels"
-    if kernels_for(cm) is not ks:
+    kc = kernels_for(cm)
+    if kc is None or kc.module != ks.module:
         return f"the controller's model {type(cm).__name__} has no kernels shared with the plant's"
     if controller.dof != plant.dof:
         return f"joint counts differ: plant {plant.dof}, controller {controller.dof}"
@@ -69,4 +87,4 @@ def supports(plant, controller, sensor=None, *, mode: str = "sampled",
     return None
 
 
-__all__ = ["supports"]
+__all__ = ["supports", "plant_kernel_model"]
