@@ -255,7 +255,7 @@ def test_engine_selection():
 
     assert "Variant" in supports(o.plant, Variant(o.model, K=10.0, P_hat0=PHAT0))
     assert "Quiet" in supports(o.plant, Quiet(o.model, K=10.0, P_hat0=PHAT0))
-    # features of the scenario that the kernels do not have: the Python loop runs them
+    # faults, friction and sensors are kernels now: the compiled loop runs them
     for section, extra in (
         ("plant", {"noise": {"position": 1e-4, "velocity": 1e-3, "seed": 1}}),
         ("plant", {"delay_samples": 1}),
@@ -265,10 +265,21 @@ def test_engine_selection():
         s = copy.deepcopy(PAPER)
         s["simulation"]["duration"] = 0.05
         s[section].update(extra)
-        assert adaptarm.simulate(s).solver["engine"] == "python", extra
-        s["simulation"]["engine"] = "compiled"
-        with pytest.raises(ScenarioError, match="simulation.engine"):
-            adaptarm.simulate(s)
+        assert adaptarm.simulate(s).solver["engine"] == "compiled", extra
+    s = copy.deepcopy(PAPER)  # friction columns in the controller too (the friction kernel set)
+    s["simulation"]["duration"] = 0.05
+    s["plant"]["viscous"] = [0.1, 0.1]
+    s["controller"].update(friction=True, initial_parameters=[0.0] * 14)
+    assert adaptarm.simulate(s).solver["engine"] == "compiled"
+    # a plant without kernels (MuJoCo): the Python loop runs it, "compiled" names why not
+    pytest.importorskip("mujoco")
+    s = copy.deepcopy(PAPER)
+    s["simulation"]["duration"] = 0.05
+    s["plant"]["engine"] = "mujoco"
+    assert adaptarm.simulate(s).solver["engine"] == "python"
+    s["simulation"]["engine"] = "compiled"
+    with pytest.raises(ScenarioError, match="simulation.engine"):
+        adaptarm.simulate(s)
 
 
 def test_batch_rows_equal_single_runs():

@@ -36,14 +36,21 @@ Every equation is a kernel owned by its concept's module; this template only com
   flattened (``flatten_law``), two arguments cheaper to box from Python than a namedtuple.
 - metrics (:mod:`adaptarm.simulation.summary`): ``metrics_add`` per output point,
   ``metrics_finish`` at the end, the row layout of ``row_size(n)``.
-- plant: :func:`plant_derivative` (Eq. 4) and :func:`rk4_hold` (tau held over a sample);
-  plant faults, friction and a sensor are added here as further kernels taking their own
-  packed arrays, called from :func:`simulate_run` around :func:`controller_step` (the
-  controller sees the measurement; the Result's e and r are those of the TRUE state, as in
-  the Python loop's assemble_result, and its tau is the torque the plant applies).
+- plant kernels (:mod:`adaptarm.plants.kernels`, :mod:`adaptarm.models.friction`):
+  ``actuator_torque`` (u = A(t) sat(tau) + d(t)), ``saturate``, ``friction_torque``,
+  ``add_armature``; a plant passes its numbers as one ``PlantArrays`` namedtuple ``PA``
+  (``plant.arrays()``), composed here with the model kernels into :func:`plant_derivative`
+  (Eq. 4 with faults, friction and armature) and :func:`rk4_hold` (tau held over a sample).
+- sensor kernel: ``sensor_measure`` with the sensor's ``SensorArrays`` ``SA``
+  (``sensor.arrays(n_samples)``: the run's noise drawn up front from the seeded generator, so
+  the measurements equal the Python loop's bit for bit), called before
+  :func:`controller_step`: the controller sees the measurement; the Result's e, r, V and the
+  metrics are those of the TRUE state, as in the Python loop, and its tau is sat(tau), the
+  torque the actuators apply.
 """
 
 import math
+import sys
 
 import numpy as np
 from numba import njit, prange
@@ -59,6 +66,10 @@ from adaptarm.control.kernels import lyapunov_value_jit as lyapunov_kernel
 from adaptarm.control.kernels import post_update_jit as post_update
 from adaptarm.control.kernels import spd_solve_jit as spd_solve
 from adaptarm.control.kernels import LAW_COMPUTED_TORQUE
+from adaptarm.models.friction import add_armature_jit as add_armature
+from adaptarm.models.friction import friction_torque_jit as friction_torque
+from adaptarm.plants.kernels import A_CONSTANT, A_STEP, D_NONE, PlantArrays, SensorArrays
+from adaptarm.plants.kernels import actuator_torque, saturate, sensor_measure
 from adaptarm.simulation.summary import metrics_add_jit as metrics_add
 from adaptarm.simulation.summary import metrics_finish_jit as metrics_finish
 from adaptarm.compiled.kernels_two_link import coriolis_matrix, friction, gravity, mass_matrix, regressor  # KERNELS
@@ -135,45 +146,100 @@ def realtime_step(q, qd, q_d, qd_d, qdd_d, dt, x, dx, x_new, dx_new, n, p, geom,
     return 0
 
 
-@njit(cache=_CACHE)
-def plant_derivative(q, qd, tau, P, geom, A, D, Cm, G, L, rhs, qdd):
-    """q'' = D^-1 (A tau - C q' - G - F(q')), Eq. (4) with the model's joint friction F, into
-    ``qdd``; False if D is not positive definite."""
-    n = A.shape[0]
+@njit(cache=_CACHE, inline="always")
+def plant_derivative(t, t_A, q, qd, tau, geom, P, A0, torque_limit, a_kind, a_at, a_to,
+                     a_duration, d_kind, d_amplitude, d_omega, friction_on, fric_P, fric_cols,
+                     coulomb_smoothing, D, Cm, G, Lw, u, w, f, rhs, qdd):
+    """q'' of Eq. (4) with the plant's faults, friction and armature, into ``qdd``:
+
+    (D(q) + diag I_a) q'' = u - C(q, q') q' - G(q) - (F_v q' + F_c sigma(q')),
+    u = A(t_A) sat(tau) + d(t) (``actuator_torque``; t_A is t except on a step of A).
+
+    D, C, G and the model's own friction come from the loop's kernel set with P; a plant whose
+    friction model is not the loop's (a rigid controller on a plant with friction) brings it
+    as ``friction_on`` with ``fric_P``, ``fric_cols`` (the friction model's kernels). The
+    plant's numbers are the fields of its PlantArrays, passed one by one (taking arrays out of
+    a tuple inside the hot loop costs reference counts); D, Cm, G, Lw, u, w, f, rhs are
+    workspace. Returns False if D is not positive definite.
+    """
+    n = q.shape[0]
     mass_matrix(q, P, geom, D)
     coriolis_matrix(q, qd, P, geom, Cm)
     gravity(q, P, geom, G)
     friction(qd, P, geom, qdd)  # qdd is scratch until the solve
-    for i in range(n):
-        acc = 0.0
-        for j in range(n):
-            acc += Cm[i, j] * qd[j]
-        rhs[i] = A[i] * tau[i] - (acc + G[i] + qdd[i])
-    return spd_solve(D, rhs, L, qdd)
+    actuator_torque(t, t_A, tau, A0, torque_limit, a_kind, a_at, a_to, a_duration, d_kind,
+                    d_amplitude, d_omega, w, u)
+    if friction_on:
+        add_armature(fric_P, fric_cols, D)
+        friction_torque(qd, fric_P, coulomb_smoothing, fric_cols, f)
+        for i in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += Cm[i, j] * qd[j]
+            rhs[i] = u[i] - ((acc + G[i] + qdd[i]) + f[i])
+    else:
+        for i in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += Cm[i, j] * qd[j]
+            rhs[i] = u[i] - (acc + G[i] + qdd[i])
+    return spd_solve(D, rhs, Lw, qdd)
 
 
-@njit(cache=_CACHE)
-def rk4_hold(q, qd, tau, a, b, substeps, P, geom, A, a1, a2, a3, a4, qs, vs, D, Cm, G, L, rhs):
+#: Where the model's kernels allocate nothing (their module says ``ALLOCATES = False``),
+#: rk4_hold runs without Numba's reference counting (``_nrt=False``): the plant's arrays bound
+#: inside its inlined kernels would otherwise cost atomic increments in every RK4 stage
+#: (measured on the paper arm: 2.5x the plant's time per stage).
+_KERNELS_ALLOCATE = getattr(sys.modules.get(mass_matrix.py_func.__module__), "ALLOCATES", True)
+
+
+@njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE)
+def rk4_hold(q, qd, tau, a, b, substeps, geom, P, A0, torque_limit, a_kind, a_at, a_to,
+             a_duration, d_kind, d_amplitude, d_omega, friction_on, fric_P, fric_cols,
+             coulomb_smoothing, a1, a2, a3, a4, qs, vs, D, Cm, G, Lw, u, w, f, rhs):
     """``substeps`` classical RK4 steps of the plant from a to b with tau held, in place on
-    (q, qd); a1..a4 (n) receive the stage accelerations, qs, vs the stage states."""
+    (q, qd); a1..a4 (n) receive the stage accelerations, qs, vs the stage states. The plant is
+    given by the fields of its PlantArrays (see :func:`plant_derivative`).
+
+    [a, b] holds no plant breakpoint inside; a step of A is read at its midpoint, as
+    :meth:`adaptarm.plants.faults.FaultyPlant.piece` does.
+    """
     n = q.shape[0]
     dt = (b - a) / substeps
+    half = 0.5 * dt
+    step = a_kind == A_STEP
+    mid = 0.5 * (a + b)
     ok = True
-    for _ in range(substeps):
+    for s in range(substeps):
+        t = a + s * dt
+        t2 = t + half
+        t4 = t + dt
         # stage velocities are the stage states' qd: k1 = qd, k2 = qd + dt/2 a1, ...
-        ok &= plant_derivative(q, qd, tau, P, geom, A, D, Cm, G, L, rhs, a1)
+        ok &= plant_derivative(t, mid if step else t, q, qd, tau, geom, P, A0, torque_limit,
+                               a_kind, a_at, a_to, a_duration, d_kind, d_amplitude, d_omega,
+                               friction_on, fric_P, fric_cols, coulomb_smoothing, D, Cm, G,
+                               Lw, u, w, f, rhs, a1)
         for i in range(n):
             qs[i] = q[i] + 0.5 * dt * qd[i]
             vs[i] = qd[i] + 0.5 * dt * a1[i]
-        ok &= plant_derivative(qs, vs, tau, P, geom, A, D, Cm, G, L, rhs, a2)
+        ok &= plant_derivative(t2, mid if step else t2, qs, vs, tau, geom, P, A0, torque_limit,
+                               a_kind, a_at, a_to, a_duration, d_kind, d_amplitude, d_omega,
+                               friction_on, fric_P, fric_cols, coulomb_smoothing, D, Cm, G,
+                               Lw, u, w, f, rhs, a2)
         for i in range(n):
             qs[i] = q[i] + 0.5 * dt * (qd[i] + 0.5 * dt * a1[i])
             vs[i] = qd[i] + 0.5 * dt * a2[i]
-        ok &= plant_derivative(qs, vs, tau, P, geom, A, D, Cm, G, L, rhs, a3)
+        ok &= plant_derivative(t2, mid if step else t2, qs, vs, tau, geom, P, A0, torque_limit,
+                               a_kind, a_at, a_to, a_duration, d_kind, d_amplitude, d_omega,
+                               friction_on, fric_P, fric_cols, coulomb_smoothing, D, Cm, G,
+                               Lw, u, w, f, rhs, a3)
         for i in range(n):
             qs[i] = q[i] + dt * (qd[i] + 0.5 * dt * a2[i])
             vs[i] = qd[i] + dt * a3[i]
-        ok &= plant_derivative(qs, vs, tau, P, geom, A, D, Cm, G, L, rhs, a4)
+        ok &= plant_derivative(t4, mid if step else t4, qs, vs, tau, geom, P, A0, torque_limit,
+                               a_kind, a_at, a_to, a_duration, d_kind, d_amplitude, d_omega,
+                               friction_on, fric_P, fric_cols, coulomb_smoothing, D, Cm, G,
+                               Lw, u, w, f, rhs, a4)
         for i in range(n):
             v1 = qd[i]
             v2 = qd[i] + 0.5 * dt * a1[i]
@@ -192,14 +258,17 @@ def lyapunov_value(q, r, z, P_hat, P, geom, LKi, ML, Q_inv, D, eta):
 
 
 @njit(cache=_CACHE)
-def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, P, geom,
-                 A, L, want_V, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V, metrics):
+def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, geom, PA,
+                 SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V, QM, metrics):
     """One sampled-data run. ``x`` (controller state [z, P_hat, x_f]) is updated in place to
     its value at the end.
 
-    Qd, QDd, QDDd (n_samples + 1, n): reference at the samples; ``L`` the law's LawArrays.
-    With ``store`` the output grid (every ``every``-th sample) is written to T, Y = [q, q', x],
-    TAU, E, R, V; ``metrics`` (``row_size(n)``) always receives the run's metric row
+    Qd, QDd, QDDd (n_samples + 1, n): reference at the samples; ``PA`` the plant's PlantArrays,
+    ``SA`` the sensor's SensorArrays (its ring buffer is state: pass fresh ones), ``L`` the
+    law's LawArrays; ``P`` the true parameters in the controller's layout, for V. With ``store`` the output grid (every
+    ``every``-th sample) is written to T, Y = [q, q', x], TAU (sat(tau)), E, R, V (of the true
+    state) and, with a sensor, QM = [q_m, qd_m] (the measurement the controller saw);
+    ``metrics`` (``row_size(n)``) always receives the run's metric row
     (:mod:`adaptarm.simulation.summary`).
 
     Returns
@@ -244,8 +313,26 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
     Cm = np.empty((n, n))
     G = np.empty(n)
     Lw = np.empty((n, n))
+    u = np.empty(n)
+    w = np.empty(n)
+    f = np.empty(n)
     rhs = np.empty(n)
     eta = np.empty(p)
+    tau_s = np.empty(n)
+    # the sensor's measurement, and the true state's signals at output points (with a sensor)
+    q_m = np.empty(n)
+    qd_m = np.empty(n)
+    e_t = np.empty(n)
+    ed_t = np.empty(n)
+    r_t = np.empty(n)
+    qr_d_t = np.empty(n)
+    qr_dd_t = np.empty(n)
+    dx_f_t = np.empty(m)
+    sensed = SA.enabled
+    # the plant's fields, taken out of their tuple once
+    pP, pA0, plim, pak, pat, pato = PA.P, PA.A0, PA.torque_limit, PA.a_kind, PA.a_at, PA.a_to
+    padur, pdk, pdamp, pdom = PA.a_duration, PA.d_kind, PA.d_amplitude, PA.d_omega
+    pfric, pfP, pfcols, peps = PA.friction, PA.fric_P, PA.fric_cols, PA.coulomb_smoothing
     n_out = 0
     nfev = 0
     status = OK
@@ -256,28 +343,47 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
             q_d[i] = Qd[k, i]
             qd_d[i] = QDd[k, i]
             qdd_d[i] = QDDd[k, i]
-        controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd,
-                        acc, Psi, tau, dz, dP_hat, dx_f)
+        if sensed:
+            sensor_measure(q, qd, k, SA.Zq, SA.Zqd, k, SA.position_noise, SA.velocity_noise,
+                           SA.resolution, SA.differentiated, SA.period, SA.buf, SA.q_prev,
+                           q_m, qd_m)
+            controller_step(q_m, qd_m, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r,
+                            qr_d, qr_dd, acc, Psi, tau, dz, dP_hat, dx_f)
+        else:
+            controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d,
+                            qr_dd, acc, Psi, tau, dz, dP_hat, dx_f)
         if k % every == 0:
+            if sensed:  # e, r of the true state (Eqs. 1-2), as the Python loop reports them
+                filter_signals(q, qd, q_d, qd_d, qdd_d, x_f, L.c, L.A_f, L.B_f, L.C_f, e_t,
+                               ed_t, r_t, qr_d_t, qr_dd_t, dx_f_t)
+            else:
+                for i in range(n):
+                    e_t[i] = e[i]
+                    r_t[i] = r[i]
             if want_V:
-                v = lyapunov_value(q, r, z, P_hat, P, geom, LKi, ML, Q_inv, D, eta)
+                v = lyapunov_value(q, r_t, z, P_hat, P, geom, LKi, ML, Q_inv, D, eta)
             else:
                 v = np.nan
-            metrics_add(metrics, n_out, e, tau, v)
+            saturate(tau, plim, tau_s)
+            metrics_add(metrics, n_out, e_t, tau_s, v)
             if store:
                 T[n_out] = t_k
                 for i in range(n):
                     Y[n_out, i] = q[i]
                     Y[n_out, n + i] = qd[i]
                     Y[n_out, 2 * n + i] = z[i]
-                    TAU[n_out, i] = tau[i]
-                    E[n_out, i] = e[i]
-                    R[n_out, i] = r[i]
+                    TAU[n_out, i] = tau_s[i]
+                    E[n_out, i] = e_t[i]
+                    R[n_out, i] = r_t[i]
                 for j in range(p):
                     Y[n_out, 3 * n + j] = P_hat[j]
                 for j in range(m):
                     Y[n_out, 3 * n + p + j] = x_f[j]
                 V[n_out] = v
+                if sensed:
+                    for i in range(n):
+                        QM[n_out, i] = q_m[i]
+                        QM[n_out, n + i] = qd_m[i]
             n_out += 1
         if k == n_samples:
             k_done = k
@@ -291,12 +397,13 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
         ok = True
         for bp in plant_bps:
             if a < bp < t_next:
-                ok &= rk4_hold(q, qd, tau, a, bp, substeps, P, geom, A, a1, a2, a3, a4, qs, vs,
-                               D, Cm, G, Lw, rhs)
+                ok &= rk4_hold(q, qd, tau, a, bp, substeps, geom, pP, pA0, plim, pak, pat, pato,
+                               padur, pdk, pdamp, pdom, pfric, pfP, pfcols, peps, a1, a2, a3,
+                               a4, qs, vs, D, Cm, G, Lw, u, w, f, rhs)
                 nfev += 4 * substeps
                 a = bp
-        ok &= rk4_hold(q, qd, tau, a, t_next, substeps, P, geom, A, a1, a2, a3, a4, qs, vs, D,
-                       Cm, G, Lw, rhs)
+        ok &= rk4_hold(q, qd, tau, a, t_next, substeps, geom, pP, pA0, plim, pak, pat, pato,
+                       padur, pdk, pdamp, pdom, pfric, pfP, pfcols, peps, a1, a2, a3, a4, qs, vs, D, Cm, G, Lw, u, w, f, rhs)
         nfev += 4 * substeps
         finite = (all_finite(q) and all_finite(qd) and all_finite(z) and all_finite(P_hat)
                   and all_finite(x_f))
@@ -318,16 +425,33 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
 
 
 @njit(cache=_CACHE)
+def _plain_plant(P, A):
+    """The PlantArrays of the analytic plant of Eq. (4): true P, constant A, no fault or
+    friction (a batch runs only these)."""
+    n = A.shape[0]
+    return PlantArrays(P, A, np.empty(0), A_CONSTANT, 0.0, A, 0.0, D_NONE, np.zeros(n), 0.0,
+                       False, np.zeros(0), np.zeros((n, 3), dtype=np.int64), 1.0)
+
+
+@njit(cache=_CACHE)
+def _no_sensor(n):
+    """The SensorArrays of exact measurement."""
+    return SensorArrays(False, np.empty((0, n)), np.empty((0, n)), 0.0, 0.0, 0.0, False, 1.0,
+                        np.zeros((1, 2, n)), np.zeros(n))
+
+
+@njit(cache=_CACHE)
 def _batch_member(r, e0, e2, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every, substeps,
                   plant_bps, P, geom, A, S, want_V, LKi, ML, Q_inv, metrics, X_final, status,
                   k_done):
     """Run ``r`` of a batch, exactly as alone (shared by the parallel and the serial batch)."""
     X_final[r] = X0[r]
     u = ref_id[r]
+    n = q0.shape[1]
     st, kd, nf = simulate_run(
         q0[r], qd0[r], X_final[r], Qd[u], QDd[u], QDDd[u], h, n_samples, every, substeps,
-        plant_bps, P[r], geom, A[r], law_at(S, r), want_V[r], LKi[r], ML[r], Q_inv[r], False,
-        e0, e2, e2, e2, e2, e0, metrics[r])
+        plant_bps, geom, _plain_plant(P[r], A[r]), _no_sensor(n), law_at(S, r), want_V[r],
+        P[r], LKi[r], ML[r], Q_inv[r], False, e0, e2, e2, e2, e2, e0, e2, metrics[r])
     status[r] = st
     k_done[r] = kd
 

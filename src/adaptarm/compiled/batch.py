@@ -161,16 +161,11 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
         sim = scn["simulation"]
         from ..scenario import build_sensor  # noqa: I001
 
-        reason = supports(objs.plant, objs.controller, build_sensor(scn), mode=sim["mode"],
+        sensor = build_sensor(scn)
+        reason = supports(objs.plant, objs.controller, sensor, mode=sim["mode"],
                           metrics_only=True, drift_monitor=scn.data.get("drift_monitor"))
         if sim.get("engine") == "python" or reason is not None:
-            try:
-                res = simulate(scn)
-                row = flatten_metrics(res.metrics())
-                row.update(status="ok", engine=res.solver.get("engine", "python"))
-            except AdaptarmError as exc:
-                row = {"status": f"error: {exc}", "engine": "python"}
-            rows[idx] = row
+            rows[idx] = _simulate_row(scn)
             continue
         kw = _sim_kwargs(scn)
         ref_key = json.dumps([scn["trajectory"], sim["duration"], sim["rate_hz"]], sort_keys=True)
@@ -185,6 +180,9 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
         except AdaptarmError as exc:
             rows[idx] = {"status": f"error: {exc}", "engine": "compiled"}
             continue
+        if not ra.plain:  # faults, friction or a sensor: one (compiled) run at a time
+            rows[idx] = _simulate_row(scn)
+            continue
         key = (kernels_for(objs.model).module, ra.geom.tobytes(), objs.controller.dof,
                objs.controller.n_parameters, objs.controller.filter.order, ra.n_samples,
                ra.every, ra.h, ra.substeps, ra.plant_bps.tobytes())
@@ -193,6 +191,19 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
     for key, members in groups.items():
         _run_group(members, ref_arrays, rows, parallel=parallel)
     return rows  # type: ignore[return-value]
+
+
+def _simulate_row(scn) -> dict[str, Any]:
+    """The metric row of one run by :func:`adaptarm.runner.simulate` (its own engine choice)."""
+    from ..runner import simulate
+
+    try:
+        res = simulate(scn)
+        row = flatten_metrics(res.metrics())
+        row.update(status="ok", engine=res.solver.get("engine", "python"))
+    except AdaptarmError as exc:
+        row = {"status": f"error: {exc}", "engine": "python"}
+    return row
 
 
 def _run_group(members: Sequence, ref_arrays, rows, *, parallel: bool) -> None:

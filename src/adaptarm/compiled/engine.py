@@ -238,10 +238,20 @@ class RunArrays:
     A: np.ndarray
     law: Any
     lyap: dict[str, Any]
+    plant: Any = None
+    sensor: Any = None
 
     @property
     def n_out(self) -> int:
         return self.n_samples // self.every + 1
+
+    @property
+    def plain(self) -> bool:
+        """The analytic plant of Eq. (4) with exact measurements: no actuator fault, friction,
+        armature or sensor (what a batch runs; ``P`` and ``A`` then say all of the plant)."""
+        pa = self.plant
+        return (not self.sensor.enabled and pa.a_kind == 0 and pa.d_kind == 0
+                and pa.torque_limit.size == 0 and not pa.friction)
 
 
 def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, initial_q=None,
@@ -261,22 +271,34 @@ def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, ini
     if reason:
         raise SimulationError(f"compiled engine: {reason}")
     n_samples, every, h = sample_plan(duration, rate_hz, output_dt)
-    ks = kernels_for(plant.model)
+    from ..simulation.capability import plant_kernel_model
+
+    pm = plant_kernel_model(plant, controller.model)
+    ks = kernels_for(pm)
     if ref is None:
         ref = trajectory.sample(sample_times(n_samples, h))
     q0 = np.array(ref[0][0], float) if initial_q is None else np.array(initial_q, float)
     qd0 = np.zeros(n) if initial_qd is None else np.array(initial_qd, float)
     model = true_model if true_model is not None else plant.model
+    if model.n_parameters != controller.n_parameters:
+        raise SimulationError(
+            f"compiled engine: the true model has {model.n_parameters} parameters and the "
+            f"controller {controller.n_parameters}; pass true_model in the controller's layout"
+        )
+    from ..plants.kernels import no_sensor
+
     return RunArrays(
         loop=loop_module(ks), q0=q0, qd0=qd0, x0=controller.initial_state(),
         ref=tuple(np.ascontiguousarray(a, dtype=float) for a in ref), h=h,
         n_samples=n_samples, every=every, substeps=int(substeps),
         plant_bps=np.array(sorted(float(b) for b in plant.breakpoints), dtype=float),
-        P=np.ascontiguousarray(plant.model.parameters, dtype=float),
-        geom=np.ascontiguousarray(ks.geometry(plant.model), dtype=float),
+        P=np.ascontiguousarray(model.parameters, dtype=float),
+        geom=np.ascontiguousarray(ks.geometry(pm), dtype=float),
         A=np.ascontiguousarray(plant.input_scaling, dtype=float),
         law=controller.arrays(),
         lyap=lyapunov_arrays(model, controller, plant.input_scaling),
+        plant=plant.arrays(pm),
+        sensor=no_sensor(n) if sensor is None else sensor.arrays(n_samples),
     )
 
 
@@ -311,12 +333,13 @@ def simulate_compiled(plant, controller, trajectory, *, duration: float, rate_hz
     E = np.empty((N, n))
     R = np.empty((N, n))
     V = np.empty(N)
+    QM = np.empty((N, 2 * n)) if sensor is not None else np.empty((0, 0))
     metrics = np.empty(row_size(n))
     x = ra.x0.copy()
     status, k_done, nfev = ra.loop.simulate_run(
-        ra.q0, ra.qd0, x, *ra.ref, ra.h, ra.n_samples, ra.every, ra.substeps, ra.plant_bps, ra.P,
-        ra.geom, ra.A, ra.law, **ra.lyap, store=True, T=T, Y=Y, TAU=TAU, E=E, R=R, V=V,
-        metrics=metrics,
+        ra.q0, ra.qd0, x, *ra.ref, ra.h, ra.n_samples, ra.every, ra.substeps, ra.plant_bps,
+        ra.geom, ra.plant, ra.sensor, ra.law, P=ra.P, **ra.lyap, store=True, T=T, Y=Y,
+        TAU=TAU, E=E, R=R, V=V, QM=QM, metrics=metrics,
     )
     if status:
         raise SimulationError(f"{STATUS[status]} at t = {k_done * ra.h:g} s")
@@ -326,11 +349,14 @@ def simulate_compiled(plant, controller, trajectory, *, duration: float, rate_hz
         "substeps": substeps, "nfev": int(nfev), "success": True,
         "message": "integration successful",
     }
+    if sensor is not None:
+        solver["sensor"] = sensor.describe()
     return build_result(
         t=T, q=Y[:, :n], qd=Y[:, n:2 * n], X=Y[:, 2 * n:],
         ref=tuple(a[idx] for a in ra.ref), e=E, r=R, tau=TAU, V=V, plant=plant,
         controller=controller, true_model=true_model, scenario=scenario, solver=solver,
         version=__version__,
+        extra=None if sensor is None else {"q_measured": QM[:, :n], "qd_measured": QM[:, n:]},
     )
 
 

@@ -6,8 +6,9 @@ import numpy as np
 
 from .._checks import positive_vector
 from ..models.base import RobotModel
+from ..models.friction import WithFriction
+from . import kernels as K
 from .base import Plant
-
 
 
 class AnalyticPlant(Plant):
@@ -16,7 +17,9 @@ class AnalyticPlant(Plant):
     Parameters
     ----------
     model : RobotModel
-        The true robot (its ``parameters`` are the true P).
+        The true robot (its ``parameters`` are the true P). A
+        :class:`~adaptarm.models.friction.WithFriction` model adds its armature to D and its
+        friction torques to the bias.
     input_scaling : array_like, shape (n,)
         True diagonal A > 0.
     """
@@ -27,15 +30,37 @@ class AnalyticPlant(Plant):
         self.input_scaling = positive_vector("plant input_scaling", input_scaling, model.dof)
         self.input_scaling.setflags(write=False)
 
+    @property
+    def kernel_model(self) -> RobotModel:
+        """The rigid-body model whose D, C, G kernels the compiled loop uses (without the
+        friction columns of a WithFriction model)."""
+        return self.model.base if isinstance(self.model, WithFriction) else self.model
+
+    def arrays(self, kernel_model: RobotModel | None = None) -> K.PlantArrays:
+        """The plant for the compiled loop whose D, C, G kernels are those of ``kernel_model``
+        (default the plant's own model): its true P, the actuators as a constant A (every
+        fault off), and, where ``kernel_model`` is the rigid base of a friction model, that
+        model's P and friction columns for the friction kernels."""
+        m = self.model
+        if kernel_model is None or kernel_model is m or not isinstance(m, WithFriction):
+            return K.plant_arrays(m.parameters, self.input_scaling)
+        return K.plant_arrays(m.base.parameters, self.input_scaling, fric_P=m.parameters,
+                              fric_cols=m._fric_cols, coulomb_smoothing=m.coulomb_smoothing)
+
+    def acceleration_of_joint_torque(self, t, q, qd, u):
+        """q'' = D^-1 (u - C q' - G), Eq. (4) for the joint torque u = A tau."""
+        return np.linalg.solve(self.model.mass_matrix(q), u - self.model.bias(q, qd))
+
     def kernel_support(self) -> str | None:
         """None: the compiled loop's plant kernels are exactly Eq. (4) of a model with
-        registered kernels (:func:`adaptarm.simulation.capability.supports` checks the model);
+        registered kernels (:func:`adaptarm.simulation.capability.supports` checks
+        :attr:`kernel_model`), with the friction and armature of a WithFriction model;
         a subclass with its own physics is not."""
-        if type(self).acceleration is not AnalyticPlant.acceleration:
+        cls = type(self)
+        if (cls.acceleration is not AnalyticPlant.acceleration
+                or cls.acceleration_of_joint_torque is not AnalyticPlant.acceleration_of_joint_torque):
             return f"plant {type(self).__name__} has no compiled kernels"
         return None
 
     def acceleration(self, t, q, qd, tau):
-        D = self.model.mass_matrix(q)
-        rhs = self.input_scaling_at(t) * tau - self.model.bias(q, qd)
-        return np.linalg.solve(D, rhs)
+        return self.acceleration_of_joint_torque(t, q, qd, self.input_scaling_at(t) * tau)

@@ -50,6 +50,19 @@ class Plant(ABC):
         """True A at time t (constant unless a plant models drifting actuators)."""
         return self.input_scaling
 
+    def acceleration_of_joint_torque(self, t: float, q: np.ndarray, qd: np.ndarray,
+                                     u: np.ndarray) -> np.ndarray:
+        """q'' under the joint torque u the actuators already produce (u = A tau): by default
+        :meth:`acceleration` of tau = A^-1 u; plants that can take u directly override this."""
+        return self.acceleration(t, q, qd, np.asarray(u, float) / self.input_scaling)
+
+    def arrays(self, kernel_model=None):
+        """The plant's numbers as the compiled loop's arguments
+        (:data:`~adaptarm.plants.kernels.PlantArrays`), for plants whose ``kernel_support()``
+        is None, given the model whose D, C, G kernels the loop uses (their own model, or its
+        rigid ``kernel_model``)."""
+        raise NotImplementedError(f"{type(self).__name__} has no compiled kernels")
+
     @property
     def breakpoints(self) -> tuple[float, ...]:
         """Times where the plant's right-hand side is not smooth (integration is split there)."""

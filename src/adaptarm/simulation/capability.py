@@ -22,6 +22,23 @@ def _declared(obj, what: str) -> str | None:
     return ask()
 
 
+def plant_kernel_model(plant, controller_model):
+    """The model whose kernels give the plant's D, C, G in a loop shared with the controller:
+    the plant's own model where it has the controller's kernel set (friction columns
+    included), otherwise its rigid ``kernel_model`` (the plant's friction then comes in its
+    arrays, :meth:`adaptarm.plants.AnalyticPlant.arrays`)."""
+    from ..models.kernels import kernels_for
+
+    full = getattr(plant, "model", None)
+    rigid = getattr(plant, "kernel_model", full)
+    if full is None or full is rigid:
+        return rigid
+    kf, kc = kernels_for(full), kernels_for(controller_model)
+    if kf is not None and kc is not None and kf.module == kc.module:
+        return full
+    return rigid
+
+
 def supports(plant, controller, sensor=None, *, mode: str = "sampled",
              metrics_only: bool = False, drift_monitor: dict | None = None) -> str | None:
     """Why the compiled loop cannot run this closed loop, or None when it can.
@@ -53,7 +70,7 @@ def supports(plant, controller, sensor=None, *, mode: str = "sampled",
         if kernels_for(cm) is None:
             return f"robot model {type(cm).__name__} has no compiled kernels"
         return None
-    pm = getattr(plant, "model", None)
+    pm = plant_kernel_model(plant, cm)
     ks = kernels_for(pm) if pm is not None else None
     if ks is None:
         return f"robot model {type(pm).__name__} has no compiled kernels"
@@ -70,4 +87,4 @@ def supports(plant, controller, sensor=None, *, mode: str = "sampled",
     return None
 
 
-__all__ = ["supports"]
+__all__ = ["supports", "plant_kernel_model"]
