@@ -195,6 +195,8 @@ def _fault_case(model, fault):
     s = copy.deepcopy(PAPER)
     s["simulation"].update(mode="sampled", rate_hz=1000.0, substeps=2, duration=0.4,
                            output_dt=0.002)
+    for key in ("rtol", "atol"):  # the continuous solver's tolerances do not apply
+        s["simulation"].pop(key, None)
     f = copy.deepcopy(FAULTS[fault])
     if model == "chain":
         s["robot"] = {"model": "planar-3link"}
