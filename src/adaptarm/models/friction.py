@@ -49,7 +49,7 @@ def _nonneg(name: str, value, n: int) -> np.ndarray:
 
 def coulomb_law(qd, smoothing: float) -> np.ndarray:
     """sigma(qd) = tanh(qd / epsilon), the smoothed sign of the Coulomb friction law."""
-    return np.tanh(np.asarray(qd, float) / smoothing)
+    return np.tanh(np.asarray(qd, np.float64) / smoothing)
 
 
 class WithFriction(StoredModel):
