@@ -154,3 +154,8 @@ def test_arrays_are_packed_once_and_private_copies_have_own_buffers():
 def test_kernel_arrays_reject_an_analytic_model():
     with pytest.raises(ModelError, match="URDF kernels need a URDF robot"):
         K.kernel_arrays(get_model("two-link-paper"))
+
+
+def test_robot_method_delegates_to_the_packed_arrays():
+    robot = get_model("double-pendulum")
+    assert robot.kernel_arrays() is K.kernel_arrays(robot)

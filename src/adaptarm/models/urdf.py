@@ -487,6 +487,13 @@ class UrdfRobot(StoredModel):
         Psi[self._rows, self._psi_cols] = Y[self._rows, self._cols]
         return Psi
 
+    def kernel_arrays(self, *, private: bool = False):
+        """This robot packed for the compiled kernels of :mod:`adaptarm.models.urdf_kernels`
+        (D, C, G, Psi and forward dynamics; see :func:`~adaptarm.models.urdf_kernels.kernel_arrays`)."""
+        from .urdf_kernels import kernel_arrays
+
+        return kernel_arrays(self, private=private)
+
     def _locked_spec(self) -> tuple:
         """``locked_joints`` as :func:`from_urdf` takes it (names, or (name, position) pairs)."""
         pos = self.locked_positions

@@ -50,6 +50,7 @@ The work arrays live in the packed structure: a kernel call is not thread-safe o
 from __future__ import annotations
 
 import threading
+import weakref
 from typing import NamedTuple
 
 import numba
@@ -99,7 +100,7 @@ class KernelArrays(NamedTuple):
     u: np.ndarray           # (n,) effective torque (plant)
 
 
-_cache: dict = {}
+_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # robot -> packed arrays
 _cache_lock = threading.Lock()
 
 
@@ -183,18 +184,16 @@ def kernel_arrays(robot, *, private: bool = False) -> KernelArrays:
     base = getattr(robot, "base", robot)
     if not hasattr(base, "pin_model") or not hasattr(base, "columns"):
         raise ModelError(f"URDF kernels need a URDF robot, got {type(base).__name__}")
-    key = id(base)
     with _cache_lock:
-        hit = _cache.get(key)
-        if hit is None or hit[0] is not base:
-            hit = (base, _pack(base))
-            _cache[key] = hit
-    return _fresh_work(hit[1]) if private else hit[1]
+        arrays = _cache.get(base)
+        if arrays is None:
+            arrays = _cache[base] = _pack(base)
+    return _fresh_work(arrays) if private else arrays
 
 
 # ----------------------------------------------------------------------------- spatial algebra
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _cross_motion(a, b, out):
     """out = a x b for motion vectors [v; w] (out distinct from a and b)."""
     out[0] = a[4] * b[2] - a[5] * b[1] + a[1] * b[5] - a[2] * b[4]
@@ -205,7 +204,7 @@ def _cross_motion(a, b, out):
     out[5] = a[3] * b[4] - a[4] * b[3]
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _cross_force(a, f, out, scale):
     """out += scale * (a x* f) for a motion a = [v; w] and a force f = [f; n]."""
     out[0] += scale * (a[4] * f[2] - a[5] * f[1])
@@ -216,12 +215,12 @@ def _cross_force(a, f, out, scale):
     out[5] += scale * (a[3] * f[4] - a[4] * f[3] + a[0] * f[1] - a[1] * f[0])
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _dot6(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _mul66(Mx, x, out):
     for r in range(6):
         s = 0.0
@@ -515,7 +514,7 @@ def _bias_from_kinematics(qd, arrays, out):
 
 # ------------------------------------------------------------------------------- regressor
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _inertia_block(R0, p0, k, x, blk, b):
     """blk[b] (6, 10): I_k x as a linear map of body k's 10 parameters (joint frame), for x a
     motion vector in world coordinates; the block's rows are in body coordinates."""
