@@ -1,6 +1,7 @@
 """Compiled URDF kernels (adaptarm.models.urdf_kernels) against Pinocchio, per robot: a table.
 
-    PYTHONPATH=src python benchmarks/bench_urdf_kernels.py [--repeat N] [--robots a,b] [--no-compile]
+    PYTHONPATH=src python benchmarks/bench_urdf_kernels.py [--repeat N] [--robots a,b]
+        [--no-compile]
 
 First the Numba compile of the kernels, once (one compiled signature serves every robot):
 cold (a fresh, empty cache directory, in a subprocess) and cached (the on-disk cache loaded by a
@@ -128,7 +129,8 @@ def main(argv=None) -> int:
 
     robots = {name: (urdf_path(name), locked) for name, (_, locked, _) in BUILTIN_ROBOTS.items()}
     folder = robots_directory()
-    robots.update({name: (os.path.join(folder, rel), locked) for name, (rel, locked) in EXTRA.items()})
+    robots.update({name: (os.path.join(folder, rel), locked)
+                   for name, (rel, locked) in EXTRA.items()})
     if args.robots:
         robots = {k: robots[k] for k in args.robots.split(",")}
 
@@ -167,15 +169,17 @@ def main(argv=None) -> int:
             pin.computeJointTorqueRegressor(m, d, cfg, qm, zero)
 
         inner = 200
-        t_psi = _per_call_us(lambda: psi_loop(q, qd, qr_d, qr_dd, arrays, psi, inner), k // inner + 1) / inner
+        outer = k // inner + 1
+        t_psi = _per_call_us(lambda: psi_loop(q, qd, qr_d, qr_dd, arrays, psi, inner),
+                             outer) / inner
         t_step = _per_call_us(
             lambda: step_loop(q, qd, qr_d, qr_dd, P_hat, r, arrays, rows, psi, y, grad, inner),
-            k // inner + 1) / inner
+            outer) / inner
         t_pin3 = _per_call_us(three_regs, k)
         t_psi_py = _per_call_us(lambda: robot.regressor(q, qd, qr_d, qr_dd), k)
-        t_D = _per_call_us(lambda: mass_loop(q, arrays, D, inner), k // inner + 1) / inner
+        t_D = _per_call_us(lambda: mass_loop(q, arrays, D, inner), outer) / inner
         t_crba = _per_call_us(lambda: pin.crba(m, d, cfg), k)
-        t_fd = _per_call_us(lambda: fd_loop(q, qd, u, arm, arrays, out, inner), k // inner + 1) / inner
+        t_fd = _per_call_us(lambda: fd_loop(q, qd, u, arm, arrays, out, inner), outer) / inner
         t_aba = _per_call_us(lambda: pin.aba(m, d, cfg, qd, u), k)
         t_fd_py = _per_call_us(lambda: K.forward_dynamics(q, qd, u, arm, arrays, out), k)
         print(f"{name:<16} {n:>2} {p:>4} {build_ms:>9.1f} {pack_ms:>8.2f} {t_psi:>6.1f} "

@@ -14,7 +14,9 @@ continuous joints, whose coordinate is the angle; or prismatic) and axes, joint 
 (rotation and translation in the parent joint frame), body inertias (mass, lever, rotational
 inertia about the centre of mass, in the joint frame), gravity, the gather indices of Psi
 (``UrdfRobot.columns``) and the work arrays of the recursions. The kernels take it as their
-``arrays`` argument (a named tuple of arrays, one compiled signature for every robot).
+``arrays`` argument: one contiguous float64 buffer (integers stored bitwise), so that one
+compiled signature serves every robot and a call from Python unboxes one array (a named tuple
+of 29 arrays cost about 10 us per call to unbox, 8 arrays about 4 us, one array 0.3 us).
 
 Algorithms (spatial vectors [linear; angular] at the world origin, Featherstone's notation)
 -------------------------------------------------------------------------------------------
@@ -339,7 +341,8 @@ def _kinematics(q, arrays):
                     R0[k, r, cc] = lR[r, cc]
         else:
             for r in range(3):
-                p0[k, r] = p0[i, r] + R0[i, r, 0] * lp[0] + R0[i, r, 1] * lp[1] + R0[i, r, 2] * lp[2]
+                p0[k, r] = (p0[i, r] + R0[i, r, 0] * lp[0] + R0[i, r, 1] * lp[1]
+                            + R0[i, r, 2] * lp[2])
                 for cc in range(3):
                     R0[k, r, cc] = (R0[i, r, 0] * lR[0, cc] + R0[i, r, 1] * lR[1, cc]
                                     + R0[i, r, 2] * lR[2, cc])
@@ -360,7 +363,7 @@ def _kinematics(q, arrays):
 @numba.njit(cache=True)
 def _spatial_inertias(arrays):
     """I0[k]: body k's spatial inertia at the world origin, [[m, -[h]x], [[h]x, I_o]]."""
-    R0, p0, I0 = arrays.R0, arrays.p0, arrays.I0
+    R0, p0, I0, Ic = arrays.R0, arrays.p0, arrays.I0, arrays.inertia
     n = R0.shape[0]
     for k in range(n):
         m = arrays.mass[k]
@@ -372,8 +375,8 @@ def _spatial_inertias(arrays):
         RI = arrays.m3[1]
         for r in range(3):
             for cc in range(3):
-                RI[r, cc] = (R0[k, r, 0] * arrays.inertia[k, 0, cc] + R0[k, r, 1] * arrays.inertia[k, 1, cc]
-                             + R0[k, r, 2] * arrays.inertia[k, 2, cc])
+                RI[r, cc] = (R0[k, r, 0] * Ic[k, 0, cc] + R0[k, r, 1] * Ic[k, 1, cc]
+                             + R0[k, r, 2] * Ic[k, 2, cc])
         c2 = c[0] * c[0] + c[1] * c[1] + c[2] * c[2]
         for r in range(3):
             for cc in range(3):
@@ -447,9 +450,10 @@ def _gravity(q, arrays, out):
     for k in range(n):
         m = arrays.mass[k]
         # F_k = I_k [-g; 0] = [-m g; h x (-g)], h = m c
-        cx = p0[k, 0] + R0[k, 0, 0] * arrays.lever[k, 0] + R0[k, 0, 1] * arrays.lever[k, 1] + R0[k, 0, 2] * arrays.lever[k, 2]
-        cy = p0[k, 1] + R0[k, 1, 0] * arrays.lever[k, 0] + R0[k, 1, 1] * arrays.lever[k, 1] + R0[k, 1, 2] * arrays.lever[k, 2]
-        cz = p0[k, 2] + R0[k, 2, 0] * arrays.lever[k, 0] + R0[k, 2, 1] * arrays.lever[k, 1] + R0[k, 2, 2] * arrays.lever[k, 2]
+        lx, ly, lz = arrays.lever[k, 0], arrays.lever[k, 1], arrays.lever[k, 2]
+        cx = p0[k, 0] + R0[k, 0, 0] * lx + R0[k, 0, 1] * ly + R0[k, 0, 2] * lz
+        cy = p0[k, 1] + R0[k, 1, 0] * lx + R0[k, 1, 1] * ly + R0[k, 1, 2] * lz
+        cz = p0[k, 2] + R0[k, 2, 0] * lx + R0[k, 2, 1] * ly + R0[k, 2, 2] * lz
         gx, gy, gz = -m * g[0], -m * g[1], -m * g[2]
         F[k, 0], F[k, 1], F[k, 2] = gx, gy, gz
         F[k, 3] = cy * gz - cz * gy
@@ -658,9 +662,12 @@ def _full_regressor(q, qd, qr_d, qr_dd, arrays, out):
             fy = R0[k, 1, 0] * col[0] + R0[k, 1, 1] * col[1] + R0[k, 1, 2] * col[2]
             fz = R0[k, 2, 0] * col[0] + R0[k, 2, 1] * col[1] + R0[k, 2, 2] * col[2]
             px, py, pz = p0[k, 0], p0[k, 1], p0[k, 2]
-            nx = R0[k, 0, 0] * col[3] + R0[k, 0, 1] * col[4] + R0[k, 0, 2] * col[5] + py * fz - pz * fy
-            ny = R0[k, 1, 0] * col[3] + R0[k, 1, 1] * col[4] + R0[k, 1, 2] * col[5] + pz * fx - px * fz
-            nz = R0[k, 2, 0] * col[3] + R0[k, 2, 1] * col[4] + R0[k, 2, 2] * col[5] + px * fy - py * fx
+            nx = (R0[k, 0, 0] * col[3] + R0[k, 0, 1] * col[4] + R0[k, 0, 2] * col[5]
+                  + py * fz - pz * fy)
+            ny = (R0[k, 1, 0] * col[3] + R0[k, 1, 1] * col[4] + R0[k, 1, 2] * col[5]
+                  + pz * fx - px * fz)
+            nz = (R0[k, 2, 0] * col[3] + R0[k, 2, 1] * col[4] + R0[k, 2, 2] * col[5]
+                  + px * fy - py * fx)
             j = k
             while j >= 0:
                 out[j, 10 * k + c] = (S[j, 0] * fx + S[j, 1] * fy + S[j, 2] * fz
@@ -800,10 +807,12 @@ def forward_dynamics(q, qd, u, armature, arrays, out):
 
 
 @numba.njit(cache=True)
-def plant_acceleration(q, qd, tau, input_scaling, viscous, coulomb, coulomb_smoothing, armature, arrays, out):
+def plant_acceleration(q, qd, tau, input_scaling, viscous, coulomb, coulomb_smoothing, armature,
+                       arrays, out):
     r"""The plant's q'' into ``out``: (D + diag I_a) q'' + C q' + G = A tau - F_v q'
     - F_c tanh(q'/eps), as :class:`adaptarm.plants.PinocchioPlant` computes it with ABA."""
-    _plant_acceleration(q, qd, tau, input_scaling, viscous, coulomb, coulomb_smoothing, armature, _views(arrays), out)
+    _plant_acceleration(q, qd, tau, input_scaling, viscous, coulomb, coulomb_smoothing, armature,
+                        _views(arrays), out)
 
 
 __all__ = [
