@@ -488,8 +488,8 @@ class UrdfRobot(StoredModel):
         return Psi
 
     def kernel_arrays(self, *, private: bool = False):
-        """This robot packed for the compiled kernels of :mod:`adaptarm.models.urdf_kernels`
-        (D, C, G, Psi and forward dynamics; see :func:`~adaptarm.models.urdf_kernels.kernel_arrays`)."""
+        """This robot packed for the compiled kernels of :mod:`adaptarm.models.urdf_kernels`:
+        D, C, G, Psi and forward dynamics (:func:`.urdf_kernels.kernel_arrays`)."""
         from .urdf_kernels import kernel_arrays
 
         return kernel_arrays(self, private=private)
