@@ -82,7 +82,8 @@ def _loops():
             K.regressor_entries(q, qd, qr_d, qr_dd, arrays, out)
 
     @numba.njit
-    def step_loop(q, qd, qr_d, qr_dd, P_hat, r, arrays, rows, psi, y, grad, reps):
+    def step_loop(q, qd, qr_d, qr_dd, P_hat, r, arrays, psi, y, grad, reps):
+        rows = arrays.psi_rows
         for k in range(reps):
             q[0] += 1e-9
             K.regressor_entries(q, qd, qr_d, qr_dd, arrays, psi)
@@ -153,10 +154,9 @@ def main(argv=None) -> int:
         arm = np.zeros(n)
         psi, grad, y, P_hat = np.empty(p), np.empty(p), np.empty(n), robot.parameters.copy()
         D, out = np.empty((n, n)), np.empty(n)
-        rows = K.psi_rows(arrays).copy()  # row of Psi of each entry
         # warm up (the loops compile once for the first robot)
         psi_loop(q, qd, qr_d, qr_dd, arrays, psi, 1)
-        step_loop(q, qd, qr_d, qr_dd, P_hat, r, arrays, rows, psi, y, grad, 1)
+        step_loop(q, qd, qr_d, qr_dd, P_hat, r, arrays, psi, y, grad, 1)
         mass_loop(q, arrays, D, 1)
         fd_loop(q, qd, u, arm, arrays, out, 1)
         m, d = robot.pin_model, robot.pin_model.createData()
@@ -173,7 +173,7 @@ def main(argv=None) -> int:
         t_psi = _per_call_us(lambda: psi_loop(q, qd, qr_d, qr_dd, arrays, psi, inner),
                              outer) / inner
         t_step = _per_call_us(
-            lambda: step_loop(q, qd, qr_d, qr_dd, P_hat, r, arrays, rows, psi, y, grad, inner),
+            lambda: step_loop(q, qd, qr_d, qr_dd, P_hat, r, arrays, psi, y, grad, inner),
             outer) / inner
         t_pin3 = _per_call_us(three_regs, k)
         t_psi_py = _per_call_us(lambda: robot.regressor(q, qd, qr_d, qr_dd), k)

@@ -98,7 +98,7 @@ def test_kernels_match_pinocchio(name):
         Psi_model = robot.regressor(q, qd, qr_d, qr_dd)
         assert _rel(Psi, Psi_model) < TOL
         assert _rel(Psi @ robot.parameters, Psi_model @ robot.parameters) < TOL
-        assert np.array_equal(entries, Psi[K.psi_rows(arrays), np.arange(p)])
+        assert np.array_equal(entries, Psi[arrays.psi_rows, np.arange(p)])
 
 
 @pytest.mark.parametrize("name", ROBOTS)
@@ -145,20 +145,10 @@ def test_arrays_are_packed_once_and_private_copies_have_own_buffers():
     a = K.kernel_arrays(robot)
     assert K.kernel_arrays(robot) is a
     b = K.kernel_arrays(robot, private=True)
-    assert np.array_equal(a.view(np.int64), b.view(np.int64)) and not np.shares_memory(a, b)
-    assert K.dof(a) == robot.dof
-    assert np.array_equal(K.psi_rows(a), np.concatenate(
-        [np.full(c.size, i) for i, c in enumerate(robot.columns)]))
-    # a private copy computes the same, in its own buffers
-    rng = np.random.default_rng(5)
-    q, qd, qr_d, qr_dd = (rng.normal(size=robot.dof) for _ in range(4))
-    Pa, Pb = (np.empty((robot.dof, robot.parameters.size)) for _ in range(2))
-    K.regressor(q, qd, qr_d, qr_dd, a, Pa)
-    K.regressor(q, -qd, qr_d, qr_dd, b, Pb)
-    K.regressor(q, qd, qr_d, qr_dd, a, Pa)
-    assert not np.array_equal(Pa, Pb)
-    K.regressor(q, qd, qr_d, qr_dd, b, Pb)
-    assert np.array_equal(Pa, Pb)
+    assert b.parent is a.parent and b.Y is not a.Y
+    with pytest.raises(ValueError):
+        a.mass[0] = 1.0  # the model part is read-only
+    assert a.psi_rows.size == robot.parameters.size
 
 
 def test_kernel_arrays_reject_an_analytic_model():

@@ -14,9 +14,10 @@ continuous joints, whose coordinate is the angle; or prismatic) and axes, joint 
 (rotation and translation in the parent joint frame), body inertias (mass, lever, rotational
 inertia about the centre of mass, in the joint frame), gravity, the gather indices of Psi
 (``UrdfRobot.columns``) and the work arrays of the recursions. The kernels take it as their
-``arrays`` argument: one contiguous float64 buffer (integers stored bitwise), so that one
-compiled signature serves every robot and a call from Python unboxes one array (a named tuple
-of 29 arrays cost about 10 us per call to unbox, 8 arrays about 4 us, one array 0.3 us).
+``arrays`` argument (a named tuple of arrays: one compiled signature serves every robot).
+Measured alternative: one flat float64 buffer with named views is cheaper to pass from Python
+(0.3 us to unbox against 5-10 us for the tuple) but 3-4 us slower per call inside a compiled
+loop (building the views, and aliasing), so the tuple was kept: the compiled loop is the caller.
 
 Algorithms (spatial vectors [linear; angular] at the world origin, Featherstone's notation)
 -------------------------------------------------------------------------------------------
@@ -51,9 +52,9 @@ The work arrays live in the packed structure: a kernel call is not thread-safe o
 
 from __future__ import annotations
 
-import collections
 import threading
 import weakref
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -67,111 +68,46 @@ REVOLUTE = 0
 PRISMATIC = 1
 
 
-_Views = collections.namedtuple("_Views", [
-    "parent", "kind", "psi_rows", "psi_cols", "axis", "place_R", "place_p", "mass", "lever",
-    "inertia", "gravity", "R0", "p0", "S", "Sd", "V", "W", "Acc", "I0", "B0", "F", "Y", "blk",
-    "M", "h", "v6", "m3", "v3", "u"])
+class KernelArrays(NamedTuple):
+    """The packed model of one URDF robot and the kernels' work arrays (module docstring)."""
 
-#: size in float64 words of each field of the packed buffer after its 2-word header (n, p),
-#: as (count of n**2, count of n, count of p, constant)
-_LAYOUT = (
-    ("parent", 0, 1, 0, 0), ("kind", 0, 1, 0, 0), ("psi_rows", 0, 0, 1, 0),
-    ("psi_cols", 0, 0, 1, 0), ("axis", 0, 3, 0, 0), ("place_R", 0, 9, 0, 0),
-    ("place_p", 0, 3, 0, 0), ("mass", 0, 1, 0, 0), ("lever", 0, 3, 0, 0),
-    ("inertia", 0, 9, 0, 0), ("gravity", 0, 0, 0, 3),
-)
-
-
-def _size(n: int, p: int) -> int:
-    model = sum(a * n * n + b * n + c * p + d for _, a, b, c, d in _LAYOUT)
-    work = (9 + 3 + 6 * 5 + 36 * 2 + 6 + 2) * n + 10 * n * n + 180 + n * n + 24 + 18 + 3
-    return 2 + model + work
-
-
-@numba.njit(cache=True)
-def _views(buf):
-    """Named views of the packed buffer (the order of :data:`_LAYOUT`, then the work arrays)."""
-    n = buf[0:1].view(np.int64)[0]
-    p = buf[1:2].view(np.int64)[0]
-    o = 2
-    parent = buf[o:o + n].view(np.int64)
-    o += n
-    kind = buf[o:o + n].view(np.int64)
-    o += n
-    psi_rows = buf[o:o + p].view(np.int64)
-    o += p
-    psi_cols = buf[o:o + p].view(np.int64)
-    o += p
-    axis = buf[o:o + 3 * n].reshape((n, 3))
-    o += 3 * n
-    place_R = buf[o:o + 9 * n].reshape((n, 3, 3))
-    o += 9 * n
-    place_p = buf[o:o + 3 * n].reshape((n, 3))
-    o += 3 * n
-    mass = buf[o:o + n]
-    o += n
-    lever = buf[o:o + 3 * n].reshape((n, 3))
-    o += 3 * n
-    inertia = buf[o:o + 9 * n].reshape((n, 3, 3))
-    o += 9 * n
-    gravity = buf[o:o + 3]
-    o += 3
-    R0 = buf[o:o + 9 * n].reshape((n, 3, 3))
-    o += 9 * n
-    p0 = buf[o:o + 3 * n].reshape((n, 3))
-    o += 3 * n
-    S = buf[o:o + 6 * n].reshape((n, 6))
-    o += 6 * n
-    Sd = buf[o:o + 6 * n].reshape((n, 6))
-    o += 6 * n
-    V = buf[o:o + 6 * n].reshape((n, 6))
-    o += 6 * n
-    W = buf[o:o + 6 * n].reshape((n, 6))
-    o += 6 * n
-    Acc = buf[o:o + 6 * n].reshape((n, 6))
-    o += 6 * n
-    I0 = buf[o:o + 36 * n].reshape((n, 6, 6))
-    o += 36 * n
-    B0 = buf[o:o + 36 * n].reshape((n, 6, 6))
-    o += 36 * n
-    F = buf[o:o + 6 * n].reshape((n, 6))
-    o += 6 * n
-    Y = buf[o:o + 10 * n * n].reshape((n, 10 * n))
-    o += 10 * n * n
-    blk = buf[o:o + 180].reshape((18, 10))
-    o += 180
-    M = buf[o:o + n * n].reshape((n, n))
-    o += n * n
-    h = buf[o:o + n]
-    o += n
-    v6 = buf[o:o + 24].reshape((4, 6))
-    o += 24
-    m3 = buf[o:o + 18].reshape((2, 3, 3))
-    o += 18
-    v3 = buf[o:o + 3]
-    o += 3
-    u = buf[o:o + n]
-    return _Views(parent, kind, psi_rows, psi_cols, axis, place_R, place_p, mass, lever, inertia,
-                  gravity, R0, p0, S, Sd, V, W, Acc, I0, B0, F, Y, blk, M, h, v6, m3, v3, u)
-
-
-def dof(arrays: np.ndarray) -> int:
-    """Number of joints n of a packed buffer."""
-    return int(arrays[0:1].view(np.int64)[0])
-
-
-def psi_rows(arrays: np.ndarray) -> np.ndarray:
-    """Row of Psi of each parameter of a packed buffer (each column of Psi has one non-zero
-    row, Eq. (7)), shape (p,)."""
-    n, p = dof(arrays), int(arrays[1:2].view(np.int64)[0])
-    return arrays[2 + 2 * n:2 + 2 * n + p].view(np.int64)
+    parent: np.ndarray      # (n,) int64: parent joint, -1 for the root
+    kind: np.ndarray        # (n,) int64: REVOLUTE or PRISMATIC
+    axis: np.ndarray        # (n, 3): joint axis in the joint frame
+    place_R: np.ndarray     # (n, 3, 3): joint placement in the parent joint frame
+    place_p: np.ndarray     # (n, 3)
+    mass: np.ndarray        # (n,)
+    lever: np.ndarray       # (n, 3): centre of mass in the joint frame
+    inertia: np.ndarray     # (n, 3, 3): rotational inertia about the centre of mass
+    gravity: np.ndarray     # (3,)
+    psi_rows: np.ndarray    # (p,) int64: row of Psi of each entry of P
+    psi_cols: np.ndarray    # (p,) int64: column of the full regressor Y it takes
+    # work arrays
+    R0: np.ndarray          # (n, 3, 3) world placements
+    p0: np.ndarray          # (n, 3)
+    S: np.ndarray           # (n, 6) motion subspaces in world coordinates
+    Sd: np.ndarray          # (n, 6) their time derivatives V_i x S_i
+    V: np.ndarray           # (n, 6) body velocities
+    W: np.ndarray           # (n, 6) second body velocities (regressor)
+    Acc: np.ndarray         # (n, 6) body accelerations
+    I0: np.ndarray          # (n, 6, 6) world spatial inertias (composites after CRBA)
+    B0: np.ndarray          # (n, 6, 6) Coriolis factors B_k (composites)
+    F: np.ndarray           # (n, 6) body forces (composites)
+    Y: np.ndarray           # (n, 10 n) full regressor
+    blk: np.ndarray         # (3, 6, 10) regressor blocks of one body
+    M: np.ndarray           # (n, n) mass matrix / Cholesky factor
+    h: np.ndarray           # (n,) bias / right-hand side
+    v6: np.ndarray          # (4, 6) small vectors
+    m3: np.ndarray          # (2, 3, 3) small matrices
+    v3: np.ndarray          # (3,) small vector
+    u: np.ndarray           # (n,) effective torque (plant)
 
 
 _cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # robot -> packed arrays
 _cache_lock = threading.Lock()
 
 
-def _pack(robot) -> np.ndarray:
+def _pack(robot) -> KernelArrays:
     import pinocchio as pin
 
     model = robot.pin_model
@@ -215,22 +151,26 @@ def _pack(robot) -> np.ndarray:
         inertia[k] = inert.inertia
     rows = np.concatenate([np.full(c.size, i, np.int64) for i, c in enumerate(robot.columns)])
     cols = np.concatenate([np.asarray(c, np.int64) for c in robot.columns])
-    p = rows.size
-    fields = dict(parent=parent, kind=kind, psi_rows=rows, psi_cols=cols, axis=axis,
-                  place_R=place_R, place_p=place_p, mass=mass, lever=lever, inertia=inertia,
-                  gravity=np.array(model.gravity.linear, dtype=float))
-    buf = np.zeros(_size(n, p))
-    buf[0:2] = np.array([n, p], np.int64).view(np.float64)
-    o = 2
-    for name, a, b, c, d in _LAYOUT:
-        size = a * n * n + b * n + c * p + d
-        x = np.ascontiguousarray(fields[name]).reshape(-1)
-        buf[o:o + size] = x.view(np.float64) if x.dtype == np.int64 else x
-        o += size
-    return buf
+    arrays = KernelArrays(
+        parent, kind, axis, place_R, place_p, mass, lever, inertia,
+        np.array(model.gravity.linear, dtype=float), rows, cols,
+        np.zeros((n, 3, 3)), np.zeros((n, 3)), np.zeros((n, 6)), np.zeros((n, 6)),
+        np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6, 6)),
+        np.zeros((n, 6, 6)), np.zeros((n, 6)), np.zeros((n, 10 * n)), np.zeros((3, 6, 10)),
+        np.zeros((n, n)), np.zeros(n), np.zeros((4, 6)), np.zeros((2, 3, 3)), np.zeros(3),
+        np.zeros(n),
+    )
+    for a in arrays[:11]:
+        a.setflags(write=False)
+    return arrays
 
 
-def kernel_arrays(robot, *, private: bool = False) -> np.ndarray:
+def _fresh_work(arrays: KernelArrays) -> KernelArrays:
+    work = KernelArrays._fields[11:]
+    return arrays._replace(**{f: np.zeros_like(getattr(arrays, f)) for f in work})
+
+
+def kernel_arrays(robot, *, private: bool = False) -> KernelArrays:
     """The packed arrays of a URDF robot for the kernels of this module (module docstring).
 
     Parameters
@@ -243,11 +183,7 @@ def kernel_arrays(robot, *, private: bool = False) -> np.ndarray:
 
     Returns
     -------
-    ndarray, float64, 1-D
-        One contiguous buffer: a header (n, p), the model (parents, joint kinds, psi gather
-        indices, axes, placements, inertias, gravity; integers stored bitwise) and the work
-        arrays. One array, so that a call from Python unboxes little; treat it as opaque
-        (:func:`dof`, :func:`psi_rows` read it).
+    KernelArrays
     """
     base = getattr(robot, "base", robot)
     if not hasattr(base, "pin_model") or not hasattr(base, "columns"):
@@ -256,7 +192,7 @@ def kernel_arrays(robot, *, private: bool = False) -> np.ndarray:
         arrays = _cache.get(base)
         if arrays is None:
             arrays = _cache[base] = _pack(base)
-    return arrays.copy() if private else arrays
+    return _fresh_work(arrays) if private else arrays
 
 
 # ----------------------------------------------------------------------------- spatial algebra
@@ -433,7 +369,8 @@ def _zero_unrelated(parent, out):
 
 
 @numba.njit(cache=True)
-def _mass_matrix(q, arrays, out):
+def mass_matrix(q, arrays, out):
+    """D(q) into ``out`` (n, n): composite-rigid-body algorithm (Property 1: symmetric > 0)."""
     _kinematics(q, arrays)
     _spatial_inertias(arrays)
     _zero_unrelated(arrays.parent, out)
@@ -441,7 +378,8 @@ def _mass_matrix(q, arrays, out):
 
 
 @numba.njit(cache=True)
-def _gravity(q, arrays, out):
+def gravity(q, arrays, out):
+    """G(q) into ``out`` (n,)."""
     _kinematics(q, arrays)
     parent, S, F = arrays.parent, arrays.S, arrays.F
     n = parent.shape[0]
@@ -478,7 +416,8 @@ def _velocities(qd, arrays, V):
 
 
 @numba.njit(cache=True)
-def _coriolis_matrix(q, qd, arrays, out):
+def coriolis_matrix(q, qd, arrays, out):
+    """The Christoffel C(q, q') into ``out`` (n, n) (module docstring; Property 2)."""
     _kinematics(q, arrays)
     _spatial_inertias(arrays)
     parent, S, Sd, V, I0, B0 = arrays.parent, arrays.S, arrays.Sd, arrays.V, arrays.I0, arrays.B0
@@ -544,7 +483,8 @@ def _coriolis_matrix(q, qd, arrays, out):
 
 
 @numba.njit(cache=True)
-def _bias(q, qd, arrays, out):
+def bias(q, qd, arrays, out):
+    """C(q, q') q' + G(q) into ``out`` (n,): recursive Newton-Euler with q'' = 0."""
     _kinematics(q, arrays)
     _spatial_inertias(arrays)
     _bias_from_kinematics(qd, arrays, out)
@@ -596,7 +536,7 @@ def _inertia_block(R0, p0, k, x, blk, b):
     aw0 = R0[k, 0, 0] * wx + R0[k, 1, 0] * wy + R0[k, 2, 0] * wz
     aw1 = R0[k, 0, 1] * wx + R0[k, 1, 1] * wy + R0[k, 2, 1] * wz
     aw2 = R0[k, 0, 2] * wx + R0[k, 1, 2] * wy + R0[k, 2, 2] * wz
-    B = blk[6 * b:6 * b + 6]
+    B = blk[b]
     for r in range(6):
         for c in range(10):
             B[r, c] = 0.0
@@ -617,7 +557,9 @@ def _inertia_block(R0, p0, k, x, blk, b):
 
 
 @numba.njit(cache=True)
-def _full_regressor(q, qd, qr_d, qr_dd, arrays, out):
+def full_regressor(q, qd, qr_d, qr_dd, arrays, out):
+    """The Slotine-Li regressor Y of all bodies' inertial parameters into ``out`` (n, 10 n):
+    ``out @ inertial_parameters = D qr_dd + C(q, qd) qr_d + G`` (module docstring)."""
     _kinematics(q, arrays)
     parent, S, U, W, Acc = arrays.parent, arrays.S, arrays.V, arrays.W, arrays.Acc
     n = parent.shape[0]
@@ -650,9 +592,9 @@ def _full_regressor(q, qd, qr_d, qr_dd, arrays, out):
         for c in range(10):
             # f = I a + 1/2 (U x* (I W) + W x* (I U)), in body coordinates
             for r in range(6):
-                col[r] = blk[r, c]
-                t1[r] = blk[12 + r, c]   # I W column
-                t2[r] = blk[6 + r, c]   # I U column
+                col[r] = blk[0, r, c]
+                t1[r] = blk[2, r, c]   # I W column
+                t2[r] = blk[1, r, c]   # I U column
             _cross_force(ub, t1, col, 0.5)
             ub[0], ub[1], ub[2], ub[3], ub[4], ub[5] = w0, w1, w2, w3, w4, w5
             _cross_force(ub, t2, col, 0.5)
@@ -676,16 +618,20 @@ def _full_regressor(q, qd, qr_d, qr_dd, arrays, out):
 
 
 @numba.njit(cache=True)
-def _regressor_entries(q, qd, qr_d, qr_dd, arrays, out):
-    _full_regressor(q, qd, qr_d, qr_dd, arrays, arrays.Y)
+def regressor_entries(q, qd, qr_d, qr_dd, arrays, out):
+    """The non-zero entries of Psi into ``out`` (p,): entry c sits in row ``arrays.psi_rows[c]``
+    of Psi (each column of Psi has exactly one non-zero row, Eq. (7))."""
+    full_regressor(q, qd, qr_d, qr_dd, arrays, arrays.Y)
     Y, rows, cols = arrays.Y, arrays.psi_rows, arrays.psi_cols
     for c in range(rows.shape[0]):
         out[c] = Y[rows[c], cols[c]]
 
 
 @numba.njit(cache=True)
-def _regressor(q, qd, qr_d, qr_dd, arrays, out):
-    _full_regressor(q, qd, qr_d, qr_dd, arrays, arrays.Y)
+def regressor(q, qd, qr_d, qr_dd, arrays, out):
+    """The row-decoupled, base-reduced Psi(q, q', q_r', q_r'') of Eqs. (5)-(7) into ``out``
+    (n, p), as :meth:`adaptarm.models.urdf.UrdfRobot.regressor` builds it."""
+    full_regressor(q, qd, qr_d, qr_dd, arrays, arrays.Y)
     Y, rows, cols = arrays.Y, arrays.psi_rows, arrays.psi_cols
     for r in range(out.shape[0]):
         for c in range(out.shape[1]):
@@ -697,7 +643,11 @@ def _regressor(q, qd, qr_d, qr_dd, arrays, out):
 # -------------------------------------------------------------------------- forward dynamics
 
 @numba.njit(cache=True)
-def _forward_dynamics(q, qd, u, armature, arrays, out):
+def forward_dynamics(q, qd, u, armature, arrays, out):
+    """q'' = (D(q) + diag I_a)^-1 (u - C(q, q') q' - G(q)) into ``out`` (n,), by Cholesky.
+
+    ``u`` is the effective joint torque (A tau less friction), ``armature`` I_a (n,).
+    """
     _kinematics(q, arrays)
     _spatial_inertias(arrays)
     h, M = arrays.h, arrays.M
@@ -735,8 +685,10 @@ def _forward_dynamics(q, qd, u, armature, arrays, out):
 
 
 @numba.njit(cache=True)
-def _plant_acceleration(q, qd, tau, input_scaling, viscous, coulomb, coulomb_smoothing,
+def plant_acceleration(q, qd, tau, input_scaling, viscous, coulomb, coulomb_smoothing,
                        armature, arrays, out):
+    r"""The plant's q'' into ``out``: (D + diag I_a) q'' + C q' + G = A tau - F_v q'
+    - F_c tanh(q'/eps), as :class:`adaptarm.plants.PinocchioPlant` computes it with ABA."""
     n = q.shape[0]
     u = arrays.u
     for k in range(n):
@@ -747,75 +699,10 @@ def _plant_acceleration(q, qd, tau, input_scaling, viscous, coulomb, coulomb_smo
             for i in range(n):
                 u[i] -= coulomb[i] * sigma[i]
             break
-    _forward_dynamics(q, qd, u, armature, arrays, out)
-
-
-# ------------------------------------------------------------------------- public kernels
-
-@numba.njit(cache=True)
-def mass_matrix(q, arrays, out):
-    """D(q) into ``out`` (n, n): composite-rigid-body algorithm (Property 1: symmetric > 0)."""
-    _mass_matrix(q, _views(arrays), out)
-
-
-@numba.njit(cache=True)
-def gravity(q, arrays, out):
-    """G(q) into ``out`` (n,)."""
-    _gravity(q, _views(arrays), out)
-
-
-@numba.njit(cache=True)
-def coriolis_matrix(q, qd, arrays, out):
-    """The Christoffel C(q, q') into ``out`` (n, n) (module docstring; Property 2)."""
-    _coriolis_matrix(q, qd, _views(arrays), out)
-
-
-@numba.njit(cache=True)
-def bias(q, qd, arrays, out):
-    """C(q, q') q' + G(q) into ``out`` (n,): recursive Newton-Euler with q'' = 0."""
-    _bias(q, qd, _views(arrays), out)
-
-
-@numba.njit(cache=True)
-def full_regressor(q, qd, qr_d, qr_dd, arrays, out):
-    """The Slotine-Li regressor Y of all bodies' inertial parameters into ``out`` (n, 10 n):
-    ``out @ inertial_parameters = D qr_dd + C(q, qd) qr_d + G`` (module docstring)."""
-    _full_regressor(q, qd, qr_d, qr_dd, _views(arrays), out)
-
-
-@numba.njit(cache=True)
-def regressor_entries(q, qd, qr_d, qr_dd, arrays, out):
-    """The non-zero entries of Psi into ``out`` (p,): entry c sits in row ``arrays.psi_rows[c]``
-    of Psi (each column of Psi has exactly one non-zero row, Eq. (7))."""
-    _regressor_entries(q, qd, qr_d, qr_dd, _views(arrays), out)
-
-
-@numba.njit(cache=True)
-def regressor(q, qd, qr_d, qr_dd, arrays, out):
-    """The row-decoupled, base-reduced Psi(q, q', q_r', q_r'') of Eqs. (5)-(7) into ``out``
-    (n, p), as :meth:`adaptarm.models.urdf.UrdfRobot.regressor` builds it."""
-    _regressor(q, qd, qr_d, qr_dd, _views(arrays), out)
-
-
-@numba.njit(cache=True)
-def forward_dynamics(q, qd, u, armature, arrays, out):
-    """q'' = (D(q) + diag I_a)^-1 (u - C(q, q') q' - G(q)) into ``out`` (n,), by Cholesky.
-
-    ``u`` is the effective joint torque (A tau less friction), ``armature`` I_a (n,).
-    """
-    _forward_dynamics(q, qd, u, armature, _views(arrays), out)
-
-
-@numba.njit(cache=True)
-def plant_acceleration(q, qd, tau, input_scaling, viscous, coulomb, coulomb_smoothing, armature,
-                       arrays, out):
-    r"""The plant's q'' into ``out``: (D + diag I_a) q'' + C q' + G = A tau - F_v q'
-    - F_c tanh(q'/eps), as :class:`adaptarm.plants.PinocchioPlant` computes it with ABA."""
-    _plant_acceleration(q, qd, tau, input_scaling, viscous, coulomb, coulomb_smoothing, armature,
-                        _views(arrays), out)
+    forward_dynamics(q, qd, u, armature, arrays, out)
 
 
 __all__ = [
-    "kernel_arrays", "dof", "psi_rows", "mass_matrix", "coriolis_matrix", "gravity", "bias",
+    "KernelArrays", "kernel_arrays", "mass_matrix", "coriolis_matrix", "gravity", "bias",
     "full_regressor", "regressor", "regressor_entries", "forward_dynamics", "plant_acceleration",
 ]
