@@ -4,6 +4,7 @@ robot and on example-robot-data URDFs that are not built-ins (trees, prismatic a
 joints, locked joints)."""
 
 import os
+import zlib
 
 import numpy as np
 import pytest
@@ -48,8 +49,8 @@ def _rel(x, ref):
     return np.abs(np.asarray(x) - ref).max() / max(np.abs(ref).max(), 1e-300)
 
 
-def _states(robot, k=3):
-    rng = np.random.default_rng(abs(hash(robot.name)) % 2**32)
+def _states(robot, k=3, seed=None):
+    rng = np.random.default_rng(seed if seed is not None else zlib.crc32(robot.name.encode()))
     n = robot.dof
     for _ in range(k):
         # angles beyond +-pi too (continuous joints are unbounded)
@@ -87,13 +88,16 @@ def test_kernels_match_pinocchio(name):
         assert _rel(C, Cp) < TOL
         assert _rel(G, Gp) < TOL
         assert _rel(h, pin.nonLinearEffects(m, d, cfg, qd)) < TOL
-        # Eq. (5): Psi P = D qr'' + C(q, q') qr' + G, with Pinocchio's D, C, G; the inertial
-        # parameters are exact, the base parameters carry the reduction's own rounding (~5e-12)
+        # Eq. (5): Psi P = D qr'' + C(q, q') qr' + G, with Pinocchio's D, C, G. Exact for the
+        # full regressor and the inertial parameters; the rows' blocks carry the model's own
+        # rounding (~5e-12 on the Kinova, whose URDF writes pi to 12 digits, so some columns
+        # are ~1e-11 instead of 0): there the kernel must equal UrdfRobot.regressor
         rhs = M @ qr_dd + Cp @ qr_d + Gp
         K.full_regressor(q, qd, qr_d, qr_dd, arrays, Y)
         assert _rel(Y @ robot.inertial_parameters, rhs) < TOL
         K.regressor(q, qd, qr_d, qr_dd, full_arrays, Psi_full)
-        assert _rel(Psi_full @ full.parameters, rhs) < TOL
+        assert _rel(Psi_full, full.regressor(q, qd, qr_d, qr_dd)) < TOL
+        assert _rel(Psi_full @ full.parameters, rhs) < 1e-10
         assert _rel(Psi @ robot.parameters, rhs) < 1e-10
         Psi_model = robot.regressor(q, qd, qr_d, qr_dd)
         assert _rel(Psi, Psi_model) < TOL
