@@ -29,6 +29,8 @@ excited: lambda_min about 1e-14 of lambda_max 183 over the run.
 
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -221,19 +223,58 @@ def windowed_measure(t, rows, window: float):
 
 def excitation_of(t, model: RobotModel, q, qd, qr_d, qr_dd, *, window: float = DEFAULT_WINDOW,
                   threshold: float = DEFAULT_THRESHOLD, signals: str = "desired") -> Excitation:
-    """:class:`Excitation` of the regressor Psi(q, q', q_r', q_r'') sampled on the grid ``t``."""
+    """:class:`Excitation` of the regressor Psi(q, q', q_r', q_r'') sampled on the grid ``t``.
+
+    For a model with compiled kernels the answer is remembered (its arrays read-only) for the
+    last few inputs, keyed by the model's kernels and geometry and the exact bytes of the
+    signals: a sweep over gains or faults along one desired motion computes it once."""
     _check(window, threshold, signals)
-    rows = regressor_history(model, np.asarray(q, float), np.asarray(qd, float),
-                             np.asarray(qr_d, float), np.asarray(qr_dd, float))
+    arrays = [np.ascontiguousarray(x, dtype=float) for x in (t, q, qd, qr_d, qr_dd)]
+    key = _cache_key(model, arrays, window, threshold, signals)
+    if key is not None and key in _CACHE:
+        _CACHE.move_to_end(key)
+        return _CACHE[key]
+    t, q, qd, qr_d, qr_dd = arrays
+    rows = regressor_history(model, q, qd, qr_d, qr_dd)
     lmin, lmax = windowed_measure(t, rows, window)
     with np.errstate(divide="ignore", invalid="ignore"):
         mu = np.where(lmax > 0, lmin / np.where(lmax > 0, lmax, 1.0), 0.0)
     exc = mu >= threshold
-    return Excitation(
-        t=np.asarray(t, float), measure=mu, lambda_min=lmin, lambda_max=lmax, excited=exc,
+    out = Excitation(
+        t=np.array(t, float), measure=mu, lambda_min=lmin, lambda_max=lmax, excited=exc,
         excited_so_far=np.logical_or.accumulate(exc, axis=0), window=float(window),
         threshold=float(threshold), signals=signals,
     )
+    if key is not None:
+        for a in (out.t, out.measure, out.lambda_min, out.lambda_max, out.excited,
+                  out.excited_so_far):
+            a.setflags(write=False)
+        _CACHE[key] = out
+        while len(_CACHE) > CACHE_SIZE:
+            _CACHE.popitem(last=False)
+    return out
+
+
+#: how many answers of :func:`excitation_of` are remembered
+CACHE_SIZE = 8
+_CACHE: OrderedDict = OrderedDict()
+
+
+def _cache_key(model: RobotModel, arrays, window, threshold, signals):
+    """The key of one call of :func:`excitation_of`, or None where the model's regressor is not
+    fixed by its kernels and geometry (no compiled kernels)."""
+    from ..models.kernels import kernels_for
+
+    ks = kernels_for(model)
+    if ks is None:
+        return None
+    h = hashlib.blake2b(digest_size=20)
+    h.update(np.ascontiguousarray(ks.geometry(model), dtype=float).tobytes())
+    for a in arrays:
+        h.update(repr(a.shape).encode())
+        h.update(memoryview(a).cast("B"))
+    blocks = tuple((b.start, b.stop) for b in model.blocks)
+    return (type(model), ks.module, blocks, h.digest(), float(window), float(threshold), signals)
 
 
 def reference_excitation(t, model: RobotModel, q_d, qd_d, qdd_d, **kwargs) -> Excitation:
