@@ -250,6 +250,17 @@ def rk4_hold(q, qd, tau, a, b, substeps, geom, P, A0, torque_limit, a_kind, a_at
     return ok
 
 
+#: :func:`controller_step` as the sampled loop calls it: out of line and, where the model's
+#: kernels allocate nothing (the law kernels never do), without reference counting, so the
+#: law's fields read from ``L`` cost no atomic increments at every sample.
+@njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE)
+def loop_controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd,
+                         a, Psi, tau, dz, dP_hat, dx_f):
+    """:func:`controller_step`, compiled on its own for :func:`simulate_run`."""
+    controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd, a,
+                    Psi, tau, dz, dP_hat, dx_f)
+
+
 @njit(cache=_CACHE)
 def lyapunov_value(q, r, z, P_hat, P, geom, LKi, ML, Q_inv, D, eta):
     """V of Eq. (A1) at one instant: D(q) from the model's kernel, then the law's kernel."""
@@ -347,11 +358,11 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
             sensor_measure(q, qd, k, SA.Zq, SA.Zqd, k, SA.position_noise, SA.velocity_noise,
                            SA.resolution, SA.differentiated, SA.period, SA.buf, SA.q_prev,
                            q_m, qd_m)
-            controller_step(q_m, qd_m, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r,
+            loop_controller_step(q_m, qd_m, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r,
                             qr_d, qr_dd, acc, Psi, tau, dz, dP_hat, dx_f)
         else:
-            controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d,
-                            qr_dd, acc, Psi, tau, dz, dP_hat, dx_f)
+            loop_controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r,
+                                 qr_d, qr_dd, acc, Psi, tau, dz, dP_hat, dx_f)
         if k % every == 0:
             if sensed:  # e, r of the true state (Eqs. 1-2), as the Python loop reports them
                 filter_signals(q, qd, q_d, qd_d, qdd_d, x_f, L.c, L.A_f, L.B_f, L.C_f, e_t,
