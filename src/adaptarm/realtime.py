@@ -246,8 +246,6 @@ class Controller:
         self._dx_new = np.empty(m)
         self.fingerprint = self._fingerprint()
         self._fast = self._compiled_step()
-        # where the compiled step refuses NaN itself, uniform bounds need only min and max
-        self._quick_bounds = self._same_bounds if self._fast is not None else None
         self.reset()
 
     def _setup_guard(self, rate_hz, max_dt, q_bounds, qd_limit) -> None:
@@ -296,9 +294,6 @@ class Controller:
         self._q_lo = [max(v, -big) for v in lo.tolist()]
         self._q_hi = [min(v, big) for v in hi.tolist()]
         self._qd_lim = [min(v, big) for v in vlim.tolist()]
-        # the same bounds for every joint (the default): compare min and max only
-        same = all(len(set(v)) == 1 for v in (self._q_lo, self._q_hi, self._qd_lim))
-        self._same_bounds = (self._q_lo[0], self._q_hi[0], self._qd_lim[0]) if same else None
 
     def _fingerprint(self) -> str:
         """What a checkpoint must have been made by: digests of the model, the gains, the
@@ -320,44 +315,88 @@ class Controller:
     def _compiled_step(self):
         """The compiled guarded step (``realtime_step`` of the compiled loop) where
         :func:`adaptarm.simulation.capability.supports` finds that the law's kernels reproduce
-        it. Returns a callable ``(t, q, qd) -> tau`` bound to preallocated buffers, or None
-        where it does not apply."""
+        it. Returns a callable ``(t, q, qd) -> tau`` on t a float, q and qd C-contiguous
+        float64 arrays of shape (n,) (what :meth:`step` checks), or None where it does not
+        apply.
+
+        Every number the step reads or writes lives in one preallocated float64 buffer ``B``
+        (the state x, dx and its candidates are views of it: :attr:`_x`, :attr:`_dx`), the
+        sizes and offsets in one int64 buffer, so a call unboxes four arrays; the trajectory
+        is evaluated inside the call where :func:`adaptarm.trajectories.flat_trajectory`
+        knows its class, and the compiled overload is called through its entry point, without
+        the dispatcher's type resolution (the types are those :meth:`step` has checked).
+        """
         from .simulation.capability import supports
+        from .trajectories import TRAJ_PYTHON, flat_trajectory
 
         law = self.law
         if supports(None, law) is not None:
             return None
         try:
+            import numba
+
             from .compiled import kernels_for, loop_module
 
             ks = kernels_for(law.model)
-            kernel = loop_module(ks).realtime_step
+            mod = loop_module(ks)
         except (ImportError, AdaptarmError):
             return None
-        n, p = law.dof, law.n_parameters
+        n, p, m = law.dof, law.n_parameters, law.n_states
         ints, F = flatten_law(law.arrays())
         geom = np.ascontiguousarray(ks.geometry(law.model), dtype=float)
-        limit = np.zeros(0) if self.torque_limit is None else self.torque_limit
-        work = (np.empty((6, n)), np.empty((n, p)))
-        tau = np.empty(n)
-        traj = self.trajectory
-        asc = np.ascontiguousarray
-        consts = (n, p, geom, ints, F, limit, *work, tau)
+        code, T = flat_trajectory(self.trajectory)
+        has_limit = self.torque_limit is not None
+        limit = self.torque_limit if has_limit else np.zeros(n)
+        bounds = np.concatenate([self._q_lo, self._q_hi, self._qd_lim])
+        parts = [("x", m), ("dx", m), ("xn", m), ("dxn", m), ("tau", n), ("W", 6 * n),
+                 ("Psi", n * p), ("ref", 3 * n), ("F", F.size), ("lim", n), ("bounds", 3 * n),
+                 ("T", T.size)]
+        off, o = {}, 0
+        for name, size in parts:
+            off[name] = o
+            o += size
+        B = np.zeros(o)
+        B[off["F"]:off["F"] + F.size] = F
+        B[off["lim"]:off["lim"] + n] = limit
+        B[off["bounds"]:off["bounds"] + 3 * n] = bounds
+        B[off["T"]:off["T"] + T.size] = T
+        I = np.zeros(mod.RT_SIZE + 1, dtype=np.int64)
+        I[:4] = ints
+        for k, v in ((mod.RT_N, n), (mod.RT_P, p), (mod.RT_M, m - n - p), (mod.RT_X, off["x"]),
+                     (mod.RT_DX, off["dx"]), (mod.RT_XN, off["xn"]), (mod.RT_DXN, off["dxn"]),
+                     (mod.RT_TAU, off["tau"]), (mod.RT_W, off["W"]), (mod.RT_PSI, off["Psi"]),
+                     (mod.RT_REF, off["ref"]), (mod.RT_F, off["F"]), (mod.RT_LIM, off["lim"]),
+                     (mod.RT_HAS_LIM, int(has_limit)), (mod.RT_BOUNDS, off["bounds"]),
+                     (mod.RT_TRAJ, code), (mod.RT_T, off["T"]), (mod.RT_SIZE, T.size)):
+            I[k] = v
+        # the state lives in B: x and dx are views (restore and reset write into them)
+        self._x = B[off["x"]:off["x"] + m]
+        self._dx = B[off["dx"]:off["dx"] + m]
+        self._x_new = B[off["xn"]:off["xn"] + m]
+        self._dx_new = B[off["dxn"]:off["dxn"] + m]
+        tau = B[off["tau"]:off["tau"] + n]
+        ref = B[off["ref"]:off["ref"] + 3 * n].reshape(3, n)
+        self._B, self._I, self._geom = B, I, geom
+        vec = numba.types.float64[::1]
+        sig = (numba.types.float64, numba.types.float64, vec, vec, vec,
+               numba.types.int64[::1], numba.typeof(geom))
+        kernel = mod.realtime_step
+        kernel.compile(sig)
+        entry = kernel.overloads[tuple(sig)].entry_point
+        traj = self.trajectory if code == TRAJ_PYTHON else None
 
         def fast(t, q, qd):
-            ref = traj(t)
-            dt = -1.0 if self._t is None else t - self._t
-            code = kernel(q, qd, asc(ref.q_d, dtype=float), asc(ref.qd_d, dtype=float),
-                          asc(ref.qdd_d, dtype=float), dt, self._x, self._dx, self._x_new,
-                          self._dx_new, *consts)
-            if code == 1:
-                raise MeasurementError("measurement t, q or qd contains NaN or inf")
-            if code == 2:
-                raise ControllerFault(
-                    f"control law gave a non-finite torque or state derivative at t = {t} s"
-                )
-            self._x_new, self._x = self._x, self._x_new
-            self._dx_new, self._dx = self._dx, self._dx_new
+            if traj is not None:  # a trajectory of its own: evaluated in Python, passed in B
+                r = traj(t)
+                ref[0], ref[1], ref[2] = r.q_d, r.qd_d, r.qdd_d
+            last = self._t
+            code = entry(t, -1.0 if last is None else t - last, q, qd, B, I, geom)
+            if code:
+                if code == 2:
+                    raise ControllerFault(
+                        f"control law gave a non-finite torque or state derivative at t = {t} s"
+                    )
+                raise self._range_error(q, qd)
             self._t = t
             return tau.copy()
 
@@ -528,6 +567,15 @@ class Controller:
                     )
         return MeasurementError("measurement out of range")  # not reached
 
+    def _check_range(self, q, qd) -> None:
+        """Raise the range error of a measurement outside the plausible bounds (or not finite)."""
+        for e, lo, hi in zip(q.tolist(), self._q_lo, self._q_hi):
+            if not lo <= e <= hi:  # also False for NaN
+                raise self._range_error(q, qd)
+        for e, lim in zip(qd.tolist(), self._qd_lim):
+            if not -lim <= e <= lim:
+                raise self._range_error(q, qd)
+
     def _time_error(self, t: float, last: float) -> MeasurementError:
         if not math.isfinite(t):
             return MeasurementError(f"measurement t = {t} is not finite")
@@ -575,28 +623,19 @@ class Controller:
         if not (type(qd) is np.ndarray and qd.dtype is _F64 and qd.shape == shape
                 and qd.flags.c_contiguous):
             qd = self._vector(qd, "qd", self._qd)
-        same = self._quick_bounds
-        if same is not None:
-            # min/max may pass a NaN next to a plausible entry: the compiled step refuses it
-            ql, qdl = q.tolist(), qd.tolist()
-            lo, hi, lim = same
-            if not (lo <= min(ql) and max(ql) <= hi and -lim <= min(qdl) and max(qdl) <= lim):
-                raise self._range_error(q, qd)
-        else:
-            for e, lo, hi in zip(q.tolist(), self._q_lo, self._q_hi):
-                if not lo <= e <= hi:  # also False for NaN
-                    raise self._range_error(q, qd)
-            for e, lim in zip(qd.tolist(), self._qd_lim):
-                if not -lim <= e <= lim:
-                    raise self._range_error(q, qd)
+        fast = self._fast
+        if fast is None:  # the compiled step checks the bounds itself
+            self._check_range(q, qd)
         last = self._t
         if last is None:
             if not math.isfinite(t):
                 raise MeasurementError(f"measurement t = {t} is not finite")
         elif not 0.0 < t - last <= self.max_dt and not (self._resumed and t == last):
+            if fast is not None:  # the bounds come first, as on the Python path
+                self._check_range(q, qd)
             raise self._time_error(t, last)
-        if self._fast is not None:  # one compiled call: guard, Euler, Eqs. (17), (18), (23)
-            tau = self._fast(t, q, qd)
+        if fast is not None:  # one compiled call: bounds, reference, Euler, Eqs. (17), (18), (23)
+            tau = fast(t, q, qd)
         else:
             tau = self._core(t, q, qd)
         self._resumed = False

@@ -82,6 +82,10 @@ def _sines_grid(t, offset, A, W, out):  # pragma: no cover - compiled
         _sines_kernel(t[k], offset, A, W, out[k])
 
 
+#: how a trajectory is evaluated inside a compiled call (:func:`flat_trajectory`)
+TRAJ_PYTHON, TRAJ_CUBIC, TRAJ_SINES, TRAJ_WAYPOINTS = 0, 1, 2, 3
+
+
 class Cubic(Trajectory):
     """Cubic Hermite rest-to-rest move, Eq. (27), held at q_f after t_f.
 
@@ -260,3 +264,41 @@ class Waypoints(Trajectory):
         for k in range(t.size):
             _waypoints_kernel(t[k], self._Q, self.starts, self.ends, self.durations, out[k])
         return Reference(out[:, 0], out[:, 1], out[:, 2])
+
+
+def flat_trajectory(traj) -> tuple[int, np.ndarray]:
+    """The trajectory as (code, T) for :func:`reference_flat`: one float64 buffer of its numbers,
+    so a compiled caller (the real-time step) evaluates it without a Python call. Only the
+    exact classes Cubic, Sines and Waypoints (a subclass may override ``__call__``); any other
+    gives ``(TRAJ_PYTHON, empty)``. The numbers are copied: later edits of the object's
+    attributes are not seen."""
+    n = getattr(traj, "dof", 0)
+    if type(traj) is Cubic:
+        return TRAJ_CUBIC, np.concatenate([[traj.tf], traj.q0, traj._dq])
+    if type(traj) is Sines:
+        k = traj._A.shape[1]
+        return TRAJ_SINES, np.concatenate([[k], traj.offset, traj._A.ravel(), traj._W.ravel()])
+    if type(traj) is Waypoints:
+        m = traj.durations.size
+        return TRAJ_WAYPOINTS, np.concatenate([[m], traj._Q.ravel(), traj.starts, traj.ends,
+                                               traj.durations])
+    return TRAJ_PYTHON, np.zeros(0)
+
+
+@numba.njit(cache=True, inline="always")
+def reference_flat(code, T, t, n, out):  # pragma: no cover - compiled
+    """The reference of a :func:`flat_trajectory` at time t into ``out`` (3, n), by the kernel
+    of its class (:func:`_cubic_kernel`, :func:`_sines_kernel`, :func:`_waypoints_kernel`);
+    ``TRAJ_PYTHON`` leaves ``out`` as the caller filled it."""
+    if code == TRAJ_CUBIC:
+        _cubic_kernel(t, T[1:1 + n], T[1 + n:1 + 2 * n], T[0], out)
+    elif code == TRAJ_SINES:
+        k = int(T[0])
+        A = T[1 + n:1 + n + n * k].reshape((n, k))
+        W = T[1 + n + n * k:1 + n + 2 * n * k].reshape((n, k))
+        _sines_kernel(t, T[1:1 + n], A, W, out)
+    elif code == TRAJ_WAYPOINTS:
+        m = int(T[0])
+        o = 1 + (m + 1) * n
+        Q = T[1:o].reshape((m + 1, n))
+        _waypoints_kernel(t, Q, T[o:o + m], T[o + m:o + 2 * m], T[o + 2 * m:o + 3 * m], out)

@@ -33,7 +33,9 @@ Every equation is a kernel owned by its concept's module; this template only com
   and hands the law kernels the fields they read (at most 30 arguments per call: CPython
   compiles longer calls to a star-args call, which Numba cannot inline); a batch passes the
   laws stacked and takes run r with ``law_at(S, r)``; the real-time step takes the law
-  flattened (``flatten_law``), two arguments cheaper to box from Python than a namedtuple.
+  flattened (``flatten_law``) inside one float64 buffer with its state, workspace, bounds
+  and the trajectory's numbers (``flat_trajectory``, evaluated by
+  :func:`adaptarm.trajectories.reference_flat`): every argument costs its unboxing from Python.
 - metrics (:mod:`adaptarm.simulation.summary`): ``metrics_add`` per output point,
   ``metrics_finish`` at the end, the row layout of ``row_size(n)``.
 - plant kernels (:mod:`adaptarm.plants.kernels`, :mod:`adaptarm.models.friction`):
@@ -72,6 +74,7 @@ from adaptarm.plants.kernels import A_CONSTANT, A_STEP, D_NONE, PlantArrays, Sen
 from adaptarm.plants.kernels import actuator_torque, saturate, sensor_measure
 from adaptarm.simulation.summary import metrics_add_jit as metrics_add
 from adaptarm.simulation.summary import metrics_finish_jit as metrics_finish
+from adaptarm.trajectories import reference_flat
 from adaptarm.compiled.kernels_two_link import coriolis_matrix, friction, gravity, mass_matrix, regressor  # KERNELS
 
 #: Numba's disk cache keys a function on its own file only, not on the files of the kernels it
@@ -106,43 +109,69 @@ def controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, q
                      L.torque_limit, tau, dz, dP_hat)
 
 
+#: layout of the int buffer ``I`` of :func:`realtime_step` (after the law's 4 codes): sizes,
+#: then offsets into the float buffer ``B`` (see :func:`adaptarm.realtime.Controller`)
+RT_N, RT_P, RT_M, RT_X, RT_DX, RT_XN, RT_DXN, RT_TAU, RT_W, RT_PSI, RT_REF, RT_F, RT_LIM, \
+    RT_HAS_LIM, RT_BOUNDS, RT_TRAJ, RT_T, RT_SIZE = range(4, 22)
+
+
 @njit(cache=_CACHE)
-def realtime_step(q, qd, q_d, qd_d, qdd_d, dt, x, dx, x_new, dx_new, n, p, geom, ints, F,
-                  torque_limit, W, Psi, tau):
+def realtime_step(t, dt, q, qd, B, I, geom):
     """The guarded step of :class:`adaptarm.realtime.Controller` in one compiled call.
 
-    Checks the measurement, advances the state over the time since the last step by forward
-    Euler and the law's post-update (x_new = x + dt dx, then the projection clip; dt < 0 on
-    the first step: x_new = x), runs :func:`controller_step` on x_new into dx_new and tau,
-    clips tau to ``torque_limit`` (an empty array: no limit). The law comes flattened
-    (``ints, F = flatten_law(law.arrays())``: two arguments are cheaper to pass from Python
-    than a namedtuple); ``W`` (6, n) and ``Psi`` (n, p) are workspace. Returns 0 on success, 1
-    for a non-finite measurement, 2 for a non-finite torque or state derivative; the caller
-    commits x_new, dx_new only on 0.
+    Checks the measurement (finite, within the plausible bounds), evaluates the reference
+    at t (:func:`adaptarm.trajectories.reference_flat`), advances the state over the time
+    since the last step by forward Euler and the law's post-update (x_new = x + dt dx, then
+    the projection clip; dt < 0 on the first step: x_new = x), runs :func:`controller_step` on
+    x_new into dx_new and tau, clips tau to the torque limit, and commits x_new, dx_new to
+    x, dx only when tau and dx_new are finite. Everything lives in two preallocated buffers
+    (each argument costs its unboxing from Python): ``B`` float64 holds x, dx, the
+    candidates, tau, the workspace, the reference, the flattened law (``flatten_law``), the
+    limit, the bounds and the trajectory's numbers; ``I`` int64 the law's codes, the sizes
+    and the offsets (``RT_*``). Returns 0 on success (tau in B), 1 for a non-finite
+    measurement, 2 for a non-finite torque or state derivative, 3 for a measurement outside
+    its bounds; nothing changes unless 0.
     """
-    L = unflatten_law(ints, F, n, p, x.shape[0] - n - p)
-    e = W[0]
-    ed = W[1]
-    r = W[2]
-    qr_d = W[3]
-    qr_dd = W[4]
-    a = W[5]
+    n = I[RT_N]
+    p = I[RT_P]
+    m = I[RT_M]
+    s = n + p + m
+    if q.shape[0] != n or qd.shape[0] != n:
+        return 1
     if not (all_finite(q) and all_finite(qd)):
         return 1
+    o = I[RT_BOUNDS]
+    for i in range(n):
+        if not (B[o + i] <= q[i] <= B[o + n + i] and -B[o + 2 * n + i] <= qd[i] <= B[o + 2 * n + i]):
+            return 3
+    x = B[I[RT_X]:I[RT_X] + s]
+    dx = B[I[RT_DX]:I[RT_DX] + s]
+    x_new = B[I[RT_XN]:I[RT_XN] + s]
+    dx_new = B[I[RT_DXN]:I[RT_DXN] + s]
+    tau = B[I[RT_TAU]:I[RT_TAU] + n]
+    W = B[I[RT_W]:I[RT_W] + 6 * n].reshape((6, n))
+    Psi = B[I[RT_PSI]:I[RT_PSI] + n * p].reshape((n, p))
+    ref = B[I[RT_REF]:I[RT_REF] + 3 * n].reshape((3, n))
+    L = unflatten_law(I[:4], B[I[RT_F]:I[RT_LIM]], n, p, m)
+    reference_flat(I[RT_TRAJ], B[I[RT_T]:I[RT_T] + I[RT_SIZE]], t, n, ref)
     if dt >= 0.0:
         euler_update(x, dx, dt, x_new)
         post_update(x_new[n:n + p], L.robust, L.lower, L.upper)
     else:
-        for k in range(x.shape[0]):
+        for k in range(s):
             x_new[k] = x[k]
-    controller_step(q, qd, q_d, qd_d, qdd_d, x_new[:n], x_new[n:n + p], x_new[n + p:], geom, L,
-                    e, ed, r, qr_d, qr_dd, a, Psi, tau, dx_new[:n], dx_new[n:n + p],
-                    dx_new[n + p:])
-    if torque_limit.shape[0] == n:
+    controller_step(q, qd, ref[0], ref[1], ref[2], x_new[:n], x_new[n:n + p], x_new[n + p:],
+                    geom, L, W[0], W[1], W[2], W[3], W[4], W[5], Psi, tau, dx_new[:n],
+                    dx_new[n:n + p], dx_new[n + p:])
+    if I[RT_HAS_LIM] != 0:
+        lim = B[I[RT_LIM]:I[RT_LIM] + n]
         for i in range(n):
-            tau[i] = min(max(tau[i], -torque_limit[i]), torque_limit[i])
+            tau[i] = min(max(tau[i], -lim[i]), lim[i])
     if not (all_finite(tau) and all_finite(dx_new)):
         return 2
+    for k in range(s):
+        x[k] = x_new[k]
+        dx[k] = dx_new[k]
     return 0
 
 
