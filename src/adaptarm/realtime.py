@@ -52,12 +52,14 @@ import math
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping
 
+import numba
 import numpy as np
+from numba.experimental import structref
 
 from .control.adaptive import AdaptiveController
 from .control.base import Controller as ControlLaw
 from .control.base import Reference
-from .control.kernels import euler_update_jit, flatten_law
+from .control.kernels import euler_update_jit
 from .errors import AdaptarmError
 from .models.base import RobotModel
 
@@ -69,6 +71,33 @@ DEFAULT_RATE_HZ = 1000.0
 MEASUREMENT_LIMIT = 1e6
 
 _F64 = np.dtype(np.float64)
+
+
+@structref.register
+class _StepBuffersType(numba.types.StructRef):
+    def preprocess_fields(self, fields):
+        return tuple((name, numba.types.unliteral(typ)) for name, typ in fields)
+
+
+class StepBuffers(structref.StructRefProxy):
+    """Everything the compiled real-time step (``realtime_step`` of the compiled loop) reads
+    and writes, preallocated once: the state x, dx and the candidates x_new, dx_new; tau;
+    the workspace e, ed, r, qr_d, qr_dd, a (n) and Psi (n, p); the reference (3, n); the
+    model's geom; the law's LawArrays ``L``; the torque limit (empty: none); the bounds
+    q_lo, q_hi, qd_lim; the trajectory's ``flat_trajectory`` tuple."""
+
+
+_STEP_FIELDS = ("x", "dx", "x_new", "dx_new", "tau", "e", "ed", "r", "qr_d", "qr_dd", "a", "Psi",
+                "ref", "geom", "L", "torque_limit", "q_lo", "q_hi", "qd_lim", "traj")
+structref.define_proxy(StepBuffers, _StepBuffersType, list(_STEP_FIELDS))
+
+
+@numba.njit(cache=True)
+def _new_step_buffers(x, dx, x_new, dx_new, tau, e, ed, r, qr_d, qr_dd, a, Psi, ref, geom, L,
+                      torque_limit, q_lo, q_hi, qd_lim, traj):  # pragma: no cover - compiled
+    """A :class:`StepBuffers` (the proxy's own constructor compiles anew in each process)."""
+    return StepBuffers(x, dx, x_new, dx_new, tau, e, ed, r, qr_d, qr_dd, a, Psi, ref, geom, L,
+                       torque_limit, q_lo, q_hi, qd_lim, traj)
 _REAL_KINDS = "fiu"
 _SCALAR_TYPES = (float, int, np.floating, np.integer)
 
@@ -319,12 +348,13 @@ class Controller:
         float64 arrays of shape (n,) (what :meth:`step` checks), or None where it does not
         apply.
 
-        Every number the step reads or writes lives in one preallocated float64 buffer ``B``
-        (the state x, dx and its candidates are views of it: :attr:`_x`, :attr:`_dx`), the
-        sizes and offsets in one int64 buffer, so a call unboxes four arrays; the trajectory
-        is evaluated inside the call where :func:`adaptarm.trajectories.flat_trajectory`
-        knows its class, and the compiled overload is called through its entry point, without
-        the dispatcher's type resolution (the types are those :meth:`step` has checked).
+        Every array the step reads or writes is preallocated once in one
+        :class:`StepBuffers` (the state x, dx and its candidates are this controller's
+        :attr:`_x`, :attr:`_dx`, written in place), so a call unboxes three arrays and one
+        structure and makes no views; the trajectory is evaluated inside the call where
+        :func:`adaptarm.trajectories.flat_trajectory` knows its class, and the compiled
+        overload is called through its entry point, without the dispatcher's type resolution
+        (the types are those :meth:`step` has checked).
         """
         from .simulation.capability import supports
         from .trajectories import TRAJ_PYTHON, flat_trajectory
@@ -333,8 +363,6 @@ class Controller:
         if supports(None, law) is not None:
             return None
         try:
-            import numba
-
             from .compiled import kernels_for, loop_module
 
             ks = kernels_for(law.model)
@@ -342,55 +370,30 @@ class Controller:
         except (ImportError, AdaptarmError):
             return None
         n, p, m = law.dof, law.n_parameters, law.n_states
-        ints, F = flatten_law(law.arrays())
-        geom = np.ascontiguousarray(ks.geometry(law.model), dtype=float)
-        code, T = flat_trajectory(self.trajectory)
-        has_limit = self.torque_limit is not None
-        limit = self.torque_limit if has_limit else np.zeros(n)
-        bounds = np.concatenate([self._q_lo, self._q_hi, self._qd_lim])
-        parts = [("x", m), ("dx", m), ("xn", m), ("dxn", m), ("tau", n), ("W", 6 * n),
-                 ("Psi", n * p), ("ref", 3 * n), ("F", F.size), ("lim", n), ("bounds", 3 * n),
-                 ("T", T.size)]
-        off, o = {}, 0
-        for name, size in parts:
-            off[name] = o
-            o += size
-        B = np.zeros(o)
-        B[off["F"]:off["F"] + F.size] = F
-        B[off["lim"]:off["lim"] + n] = limit
-        B[off["bounds"]:off["bounds"] + 3 * n] = bounds
-        B[off["T"]:off["T"] + T.size] = T
-        I = np.zeros(mod.RT_SIZE + 1, dtype=np.int64)
-        I[:4] = ints
-        for k, v in ((mod.RT_N, n), (mod.RT_P, p), (mod.RT_M, m - n - p), (mod.RT_X, off["x"]),
-                     (mod.RT_DX, off["dx"]), (mod.RT_XN, off["xn"]), (mod.RT_DXN, off["dxn"]),
-                     (mod.RT_TAU, off["tau"]), (mod.RT_W, off["W"]), (mod.RT_PSI, off["Psi"]),
-                     (mod.RT_REF, off["ref"]), (mod.RT_F, off["F"]), (mod.RT_LIM, off["lim"]),
-                     (mod.RT_HAS_LIM, int(has_limit)), (mod.RT_BOUNDS, off["bounds"]),
-                     (mod.RT_TRAJ, code), (mod.RT_T, off["T"]), (mod.RT_SIZE, T.size)):
-            I[k] = v
-        # the state lives in B: x and dx are views (restore and reset write into them)
-        self._x = B[off["x"]:off["x"] + m]
-        self._dx = B[off["dx"]:off["dx"] + m]
-        self._x_new = B[off["xn"]:off["xn"] + m]
-        self._dx_new = B[off["dxn"]:off["dxn"] + m]
-        tau = B[off["tau"]:off["tau"] + n]
-        ref = B[off["ref"]:off["ref"] + 3 * n].reshape(3, n)
-        self._B, self._I, self._geom = B, I, geom
-        vec = numba.types.float64[::1]
-        sig = (numba.types.float64, numba.types.float64, vec, vec, vec,
-               numba.types.int64[::1], numba.typeof(geom))
+        code, *flat = flat_trajectory(self.trajectory)
+        v = np.empty
+        tau, ref = v(n), v((3, n))  # the structure holds these very arrays (shared memory)
+        S = _new_step_buffers(
+            self._x, self._dx, self._x_new, self._dx_new, tau, v(n), v(n), v(n), v(n), v(n),
+            v(n), v((n, p)), ref, np.ascontiguousarray(ks.geometry(law.model), dtype=float),
+            law.arrays(), np.zeros(0) if self.torque_limit is None else self.torque_limit.copy(),
+            np.array(self._q_lo), np.array(self._q_hi), np.array(self._qd_lim),
+            (np.int64(code), *flat),
+        )
         kernel = mod.realtime_step
+        vec = numba.types.float64[::1]
+        sig = (numba.types.float64, numba.types.float64, vec, vec, numba.typeof(S))
         kernel.compile(sig)
-        entry = kernel.overloads[tuple(sig)].entry_point
+        entry = kernel.overloads[sig].entry_point
         traj = self.trajectory if code == TRAJ_PYTHON else None
+        self._buffers = S
 
         def fast(t, q, qd):
-            if traj is not None:  # a trajectory of its own: evaluated in Python, passed in B
+            if traj is not None:  # a trajectory of its own: evaluated in Python into S.ref
                 r = traj(t)
                 ref[0], ref[1], ref[2] = r.q_d, r.qd_d, r.qdd_d
             last = self._t
-            code = entry(t, -1.0 if last is None else t - last, q, qd, B, I, geom)
+            code = entry(t, -1.0 if last is None else t - last, q, qd, S)
             if code:
                 if code == 2:
                     raise ControllerFault(

@@ -266,39 +266,33 @@ class Waypoints(Trajectory):
         return Reference(out[:, 0], out[:, 1], out[:, 2])
 
 
-def flat_trajectory(traj) -> tuple[int, np.ndarray]:
-    """The trajectory as (code, T) for :func:`reference_flat`: one float64 buffer of its numbers,
-    so a compiled caller (the real-time step) evaluates it without a Python call. Only the
-    exact classes Cubic, Sines and Waypoints (a subclass may override ``__call__``); any other
-    gives ``(TRAJ_PYTHON, empty)``. The numbers are copied: later edits of the object's
-    attributes are not seen."""
-    n = getattr(traj, "dof", 0)
+def flat_trajectory(traj) -> tuple:
+    """The trajectory as ``(code, s, v0, v1, v2, A, W)`` for :func:`reference_flat`, so a
+    compiled caller (the real-time step) evaluates it without a Python call: Cubic
+    (tf, q0, q_f - q0), Sines (offset; amplitudes and angular frequencies (n, k)), Waypoints
+    (starts, ends, durations; the points (m + 1, n)). Only these exact classes (a subclass may
+    override ``__call__``); any other gives code ``TRAJ_PYTHON``. The arrays are copies: later
+    edits of the object's attributes are not seen."""
+    e1, e2 = np.zeros(0), np.zeros((0, 0))
+    c = np.ascontiguousarray
     if type(traj) is Cubic:
-        return TRAJ_CUBIC, np.concatenate([[traj.tf], traj.q0, traj._dq])
+        return TRAJ_CUBIC, traj.tf, c(traj.q0, float), c(traj._dq, float), e1, e2, e2
     if type(traj) is Sines:
-        k = traj._A.shape[1]
-        return TRAJ_SINES, np.concatenate([[k], traj.offset, traj._A.ravel(), traj._W.ravel()])
+        return TRAJ_SINES, 0.0, c(traj.offset, float), e1, e1, c(traj._A, float), c(traj._W, float)
     if type(traj) is Waypoints:
-        m = traj.durations.size
-        return TRAJ_WAYPOINTS, np.concatenate([[m], traj._Q.ravel(), traj.starts, traj.ends,
-                                               traj.durations])
-    return TRAJ_PYTHON, np.zeros(0)
+        return (TRAJ_WAYPOINTS, 0.0, c(traj.starts, float), c(traj.ends, float),
+                c(traj.durations, float), c(traj._Q, float), e2)
+    return TRAJ_PYTHON, 0.0, e1, e1, e1, e2, e2
 
 
 @numba.njit(cache=True, inline="always")
-def reference_flat(code, T, t, n, out):  # pragma: no cover - compiled
+def reference_flat(code, s, v0, v1, v2, A, W, t, out):  # pragma: no cover - compiled
     """The reference of a :func:`flat_trajectory` at time t into ``out`` (3, n), by the kernel
     of its class (:func:`_cubic_kernel`, :func:`_sines_kernel`, :func:`_waypoints_kernel`);
     ``TRAJ_PYTHON`` leaves ``out`` as the caller filled it."""
     if code == TRAJ_CUBIC:
-        _cubic_kernel(t, T[1:1 + n], T[1 + n:1 + 2 * n], T[0], out)
+        _cubic_kernel(t, v0, v1, s, out)
     elif code == TRAJ_SINES:
-        k = int(T[0])
-        A = T[1 + n:1 + n + n * k].reshape((n, k))
-        W = T[1 + n + n * k:1 + n + 2 * n * k].reshape((n, k))
-        _sines_kernel(t, T[1:1 + n], A, W, out)
+        _sines_kernel(t, v0, A, W, out)
     elif code == TRAJ_WAYPOINTS:
-        m = int(T[0])
-        o = 1 + (m + 1) * n
-        Q = T[1:o].reshape((m + 1, n))
-        _waypoints_kernel(t, Q, T[o:o + m], T[o + m:o + 2 * m], T[o + 2 * m:o + 3 * m], out)
+        _waypoints_kernel(t, A, v0, v1, v2, out)

@@ -32,10 +32,10 @@ Every equation is a kernel owned by its concept's module; this template only com
   ``LawArrays`` namedtuple ``L`` (``law.arrays()``); :func:`controller_step` takes it whole
   and hands the law kernels the fields they read (at most 30 arguments per call: CPython
   compiles longer calls to a star-args call, which Numba cannot inline); a batch passes the
-  laws stacked and takes run r with ``law_at(S, r)``; the real-time step takes the law
-  flattened (``flatten_law``) inside one float64 buffer with its state, workspace, bounds
-  and the trajectory's numbers (``flat_trajectory``, evaluated by
-  :func:`adaptarm.trajectories.reference_flat`): every argument costs its unboxing from Python.
+  laws stacked and takes run r with ``law_at(S, r)``; the real-time step takes the law,
+  its state, workspace, bounds and the trajectory's arrays (``flat_trajectory``, evaluated
+  by :func:`adaptarm.trajectories.reference_flat`) in one structure (``StepBuffers``): every
+  argument costs its unboxing from Python, and every view made in the call its refcount.
 - metrics (:mod:`adaptarm.simulation.summary`): ``metrics_add`` per output point,
   ``metrics_finish`` at the end, the row layout of ``row_size(n)``.
 - plant kernels (:mod:`adaptarm.plants.kernels`, :mod:`adaptarm.models.friction`):
@@ -109,51 +109,45 @@ def controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, q
                      L.torque_limit, tau, dz, dP_hat)
 
 
-#: layout of the int buffer ``I`` of :func:`realtime_step` (after the law's 4 codes): sizes,
-#: then offsets into the float buffer ``B`` (see :func:`adaptarm.realtime.Controller`)
-RT_N, RT_P, RT_M, RT_X, RT_DX, RT_XN, RT_DXN, RT_TAU, RT_W, RT_PSI, RT_REF, RT_F, RT_LIM, \
-    RT_HAS_LIM, RT_BOUNDS, RT_TRAJ, RT_T, RT_SIZE = range(4, 22)
-
-
 @njit(cache=_CACHE)
-def realtime_step(t, dt, q, qd, B, I, geom):
+def realtime_step(t, dt, q, qd, S):
     """The guarded step of :class:`adaptarm.realtime.Controller` in one compiled call.
 
-    Checks the measurement (finite, within the plausible bounds), evaluates the reference
-    at t (:func:`adaptarm.trajectories.reference_flat`), advances the state over the time
+    Checks the measurement (finite, within the plausible bounds ``S.q_lo``, ``S.q_hi``,
+    ``S.qd_lim``), evaluates the reference at t (:func:`adaptarm.trajectories.reference_flat`
+    on ``S.traj``, or as the caller put it in ``S.ref``), advances the state over the time
     since the last step by forward Euler and the law's post-update (x_new = x + dt dx, then
-    the projection clip; dt < 0 on the first step: x_new = x), runs :func:`controller_step` on
-    x_new into dx_new and tau, clips tau to the torque limit, and commits x_new, dx_new to
-    x, dx only when tau and dx_new are finite. Everything lives in two preallocated buffers
-    (each argument costs its unboxing from Python): ``B`` float64 holds x, dx, the
-    candidates, tau, the workspace, the reference, the flattened law (``flatten_law``), the
-    limit, the bounds and the trajectory's numbers; ``I`` int64 the law's codes, the sizes
-    and the offsets (``RT_*``). Returns 0 on success (tau in B), 1 for a non-finite
-    measurement, 2 for a non-finite torque or state derivative, 3 for a measurement outside
-    its bounds; nothing changes unless 0.
+    the projection clip; dt < 0 on the first step: x_new = x), runs :func:`controller_step`
+    on x_new into dx_new and tau, clips tau to ``S.torque_limit`` (an empty array: no limit),
+    and commits x_new, dx_new to x, dx only when tau and dx_new are finite. ``S`` is one
+    structure (:class:`adaptarm.realtime.StepBuffers`) holding every preallocated array and
+    the law's ``LawArrays``: one argument to unbox from Python, no views made per call.
+    Returns 0 on success (tau in ``S.tau``), 1 for a non-finite measurement, 2 for a
+    non-finite torque or state derivative, 3 for a measurement outside its bounds; nothing
+    changes unless 0.
     """
-    n = I[RT_N]
-    p = I[RT_P]
-    m = I[RT_M]
-    s = n + p + m
+    x = S.x
+    s = x.shape[0]
+    n = S.tau.shape[0]
+    p = S.Psi.shape[1]
     if q.shape[0] != n or qd.shape[0] != n:
         return 1
     if not (all_finite(q) and all_finite(qd)):
         return 1
-    o = I[RT_BOUNDS]
+    lo = S.q_lo
+    hi = S.q_hi
+    lim = S.qd_lim
     for i in range(n):
-        if not (B[o + i] <= q[i] <= B[o + n + i] and -B[o + 2 * n + i] <= qd[i] <= B[o + 2 * n + i]):
+        if not (lo[i] <= q[i] <= hi[i] and -lim[i] <= qd[i] <= lim[i]):
             return 3
-    x = B[I[RT_X]:I[RT_X] + s]
-    dx = B[I[RT_DX]:I[RT_DX] + s]
-    x_new = B[I[RT_XN]:I[RT_XN] + s]
-    dx_new = B[I[RT_DXN]:I[RT_DXN] + s]
-    tau = B[I[RT_TAU]:I[RT_TAU] + n]
-    W = B[I[RT_W]:I[RT_W] + 6 * n].reshape((6, n))
-    Psi = B[I[RT_PSI]:I[RT_PSI] + n * p].reshape((n, p))
-    ref = B[I[RT_REF]:I[RT_REF] + 3 * n].reshape((3, n))
-    L = unflatten_law(I[:4], B[I[RT_F]:I[RT_LIM]], n, p, m)
-    reference_flat(I[RT_TRAJ], B[I[RT_T]:I[RT_T] + I[RT_SIZE]], t, n, ref)
+    dx = S.dx
+    x_new = S.x_new
+    dx_new = S.dx_new
+    tau = S.tau
+    L = S.L
+    ref = S.ref
+    T = S.traj
+    reference_flat(T[0], T[1], T[2], T[3], T[4], T[5], T[6], t, ref)
     if dt >= 0.0:
         euler_update(x, dx, dt, x_new)
         post_update(x_new[n:n + p], L.robust, L.lower, L.upper)
@@ -161,12 +155,12 @@ def realtime_step(t, dt, q, qd, B, I, geom):
         for k in range(s):
             x_new[k] = x[k]
     controller_step(q, qd, ref[0], ref[1], ref[2], x_new[:n], x_new[n:n + p], x_new[n + p:],
-                    geom, L, W[0], W[1], W[2], W[3], W[4], W[5], Psi, tau, dx_new[:n],
+                    S.geom, L, S.e, S.ed, S.r, S.qr_d, S.qr_dd, S.a, S.Psi, tau, dx_new[:n],
                     dx_new[n:n + p], dx_new[n + p:])
-    if I[RT_HAS_LIM] != 0:
-        lim = B[I[RT_LIM]:I[RT_LIM] + n]
+    tl = S.torque_limit
+    if tl.shape[0] == n:
         for i in range(n):
-            tau[i] = min(max(tau[i], -lim[i]), lim[i])
+            tau[i] = min(max(tau[i], -tl[i]), tl[i])
     if not (all_finite(tau) and all_finite(dx_new)):
         return 2
     for k in range(s):
