@@ -387,23 +387,35 @@ class Controller:
         entry = kernel.overloads[sig].entry_point
         traj = self.trajectory if code == TRAJ_PYTHON else None
         self._buffers = S
+        # what step() calls itself (a Python call less per step); fast is the same step
+        self._entry, self._tau, self._ref, self._own_traj = entry, tau, ref, traj
 
         def fast(t, q, qd):
-            if traj is not None:  # a trajectory of its own: evaluated in Python into S.ref
-                r = traj(t)
-                ref[0], ref[1], ref[2] = r.q_d, r.qd_d, r.qdd_d
             last = self._t
-            code = entry(t, -1.0 if last is None else t - last, q, qd, S)
-            if code:
-                if code == 2:
-                    raise ControllerFault(
-                        f"control law gave a non-finite torque or state derivative at t = {t} s"
-                    )
-                raise self._range_error(q, qd)
-            self._t = t
-            return tau.copy()
+            return self._compiled_core(t, -1.0 if last is None else t - last, q, qd)
 
         return fast
+
+    def _compiled_core(self, t, dt, q, qd):
+        """The compiled step on checked inputs (``dt`` < 0 on the first step): raises on a
+        non-zero code, else commits the time and returns a copy of tau."""
+        traj = self._own_traj
+        if traj is not None:  # a trajectory of its own: evaluated in Python into the buffer
+            r = traj(t)
+            ref = self._ref
+            ref[0], ref[1], ref[2] = r.q_d, r.qd_d, r.qdd_d
+        code = self._entry(t, dt, q, qd, self._buffers)
+        if code:
+            self._compiled_error(code, t, q, qd)
+        self._t = t
+        return self._tau.copy()
+
+    def _compiled_error(self, code, t, q, qd):
+        if code == 2:
+            raise ControllerFault(
+                f"control law gave a non-finite torque or state derivative at t = {t} s"
+            )
+        raise self._range_error(q, qd)
 
     # -------------------------------------------------------------------------------- state
     def reset(self) -> None:
@@ -633,12 +645,22 @@ class Controller:
         if last is None:
             if not math.isfinite(t):
                 raise MeasurementError(f"measurement t = {t} is not finite")
-        elif not 0.0 < t - last <= self.max_dt and not (self._resumed and t == last):
-            if fast is not None:  # the bounds come first, as on the Python path
-                self._check_range(q, qd)
-            raise self._time_error(t, last)
+            dt = -1.0
+        else:
+            dt = t - last
+            if not 0.0 < dt <= self.max_dt and not (self._resumed and t == last):
+                if fast is not None:  # the bounds come first, as on the Python path
+                    self._check_range(q, qd)
+                raise self._time_error(t, last)
         if fast is not None:  # one compiled call: bounds, reference, Euler, Eqs. (17), (18), (23)
-            tau = fast(t, q, qd)
+            if self._own_traj is None:
+                code = self._entry(t, dt, q, qd, self._buffers)
+                if code:
+                    self._compiled_error(code, t, q, qd)
+                self._t = t
+                tau = self._tau.copy()
+            else:
+                tau = self._compiled_core(t, dt, q, qd)
         else:
             tau = self._core(t, q, qd)
         self._resumed = False
