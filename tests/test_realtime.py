@@ -17,7 +17,7 @@ from adaptarm.plants import AnalyticPlant
 from adaptarm.plants.faults import FaultyPlant, InputScalingChange
 from adaptarm.realtime import Controller, ControllerFault, ControllerState, MeasurementError
 from adaptarm.simulation.sampled import rk4_hold, simulate_sampled
-from adaptarm.trajectories import Cubic, Waypoints
+from adaptarm.trajectories import Cubic, Sines, Waypoints
 
 P_HAT0 = [2.0, 1.0, 0.5, 3.0, 1.6, 1.0, 0.5, 1.6]
 ROOT = Path(__file__).resolve().parents[1]
@@ -441,3 +441,22 @@ def test_example_mujoco_loop_agrees_with_the_analytic_sampled_engine():
     np.testing.assert_allclose(out["q"], res.q, rtol=0, atol=1e-9)
     np.testing.assert_allclose(out["tau"], res.tau, rtol=0, atol=1e-7)
     np.testing.assert_allclose(out["P_hat"], res.P_hat, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("traj", [
+    Cubic([0.1, -0.2], [1.0, 2.0], 0.04),
+    Waypoints([0.0, 0.0], [[0.5, 1.0], [0.2, -0.3]], [0.02, 0.015], dwell=0.005),
+    Sines([0.3, 0.8], [[0.8, 0.4], [0.7]], [[2.5, 6.0], [3.5]]),
+], ids=["cubic", "waypoints", "sines"])
+def test_the_reference_evaluated_in_the_compiled_step_is_the_trajectorys(traj):
+    # the compiled step evaluates these classes itself; a wrapper (any callable) goes through
+    # Python: both must give the same torques and states over moves, dwells and the hold
+    ctrls = [Controller(TwoLinkPlanar.paper(), tr, K=20.0, Ki=5.0, Gamma=5.0, P_hat0=P_HAT0)
+             for tr in (traj, lambda t: traj(t))]
+    assert all(c._fast is not None for c in ctrls)
+    rng = np.random.default_rng(3)
+    for k in range(60):
+        q, qd = rng.normal(0, 0.3, 2), rng.normal(0, 0.5, 2)
+        a, b = (c.step(k * 1e-3, q, qd) for c in ctrls)
+        np.testing.assert_array_equal(a, b)
+    _same_state(ctrls[0].state(), ctrls[1].state())
