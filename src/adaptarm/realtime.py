@@ -52,12 +52,14 @@ import math
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping
 
+import numba
 import numpy as np
+from numba.experimental import structref
 
 from .control.adaptive import AdaptiveController
 from .control.base import Controller as ControlLaw
 from .control.base import Reference
-from .control.kernels import euler_update_jit, flatten_law
+from .control.kernels import euler_update_jit
 from .errors import AdaptarmError
 from .models.base import RobotModel
 
@@ -69,6 +71,33 @@ DEFAULT_RATE_HZ = 1000.0
 MEASUREMENT_LIMIT = 1e6
 
 _F64 = np.dtype(np.float64)
+
+
+@structref.register
+class _StepBuffersType(numba.types.StructRef):
+    def preprocess_fields(self, fields):
+        return tuple((name, numba.types.unliteral(typ)) for name, typ in fields)
+
+
+class StepBuffers(structref.StructRefProxy):
+    """Everything the compiled real-time step (``realtime_step`` of the compiled loop) reads
+    and writes, preallocated once: the state x, dx and the candidates x_new, dx_new; tau;
+    the workspace e, ed, r, qr_d, qr_dd, a (n) and Psi (n, p); the reference (3, n); the
+    model's geom; the law's LawArrays ``L``; the torque limit (empty: none); the bounds
+    q_lo, q_hi, qd_lim; the trajectory's ``flat_trajectory`` tuple."""
+
+
+_STEP_FIELDS = ("x", "dx", "x_new", "dx_new", "tau", "e", "ed", "r", "qr_d", "qr_dd", "a", "Psi",
+                "ref", "geom", "L", "torque_limit", "q_lo", "q_hi", "qd_lim", "traj")
+structref.define_proxy(StepBuffers, _StepBuffersType, list(_STEP_FIELDS))
+
+
+@numba.njit(cache=True)
+def _new_step_buffers(x, dx, x_new, dx_new, tau, e, ed, r, qr_d, qr_dd, a, Psi, ref, geom, L,
+                      torque_limit, q_lo, q_hi, qd_lim, traj):  # pragma: no cover - compiled
+    """A :class:`StepBuffers` (the proxy's own constructor compiles anew in each process)."""
+    return StepBuffers(x, dx, x_new, dx_new, tau, e, ed, r, qr_d, qr_dd, a, Psi, ref, geom, L,
+                       torque_limit, q_lo, q_hi, qd_lim, traj)
 _REAL_KINDS = "fiu"
 _SCALAR_TYPES = (float, int, np.floating, np.integer)
 
@@ -246,8 +275,6 @@ class Controller:
         self._dx_new = np.empty(m)
         self.fingerprint = self._fingerprint()
         self._fast = self._compiled_step()
-        # where the compiled step refuses NaN itself, uniform bounds need only min and max
-        self._quick_bounds = self._same_bounds if self._fast is not None else None
         self.reset()
 
     def _setup_guard(self, rate_hz, max_dt, q_bounds, qd_limit) -> None:
@@ -296,9 +323,6 @@ class Controller:
         self._q_lo = [max(v, -big) for v in lo.tolist()]
         self._q_hi = [min(v, big) for v in hi.tolist()]
         self._qd_lim = [min(v, big) for v in vlim.tolist()]
-        # the same bounds for every joint (the default): compare min and max only
-        same = all(len(set(v)) == 1 for v in (self._q_lo, self._q_hi, self._qd_lim))
-        self._same_bounds = (self._q_lo[0], self._q_hi[0], self._qd_lim[0]) if same else None
 
     def _fingerprint(self) -> str:
         """What a checkpoint must have been made by: digests of the model, the gains, the
@@ -320,9 +344,20 @@ class Controller:
     def _compiled_step(self):
         """The compiled guarded step (``realtime_step`` of the compiled loop) where
         :func:`adaptarm.simulation.capability.supports` finds that the law's kernels reproduce
-        it. Returns a callable ``(t, q, qd) -> tau`` bound to preallocated buffers, or None
-        where it does not apply."""
+        it. Returns a callable ``(t, q, qd) -> tau`` on t a float, q and qd C-contiguous
+        float64 arrays of shape (n,) (what :meth:`step` checks), or None where it does not
+        apply.
+
+        Every array the step reads or writes is preallocated once in one
+        :class:`StepBuffers` (the state x, dx and its candidates are this controller's
+        :attr:`_x`, :attr:`_dx`, written in place), so a call unboxes three arrays and one
+        structure and makes no views; the trajectory is evaluated inside the call where
+        :func:`adaptarm.trajectories.flat_trajectory` knows its class, and the compiled
+        overload is called through its entry point, without the dispatcher's type resolution
+        (the types are those :meth:`step` has checked).
+        """
         from .simulation.capability import supports
+        from .trajectories import TRAJ_PYTHON, flat_trajectory
 
         law = self.law
         if supports(None, law) is not None:
@@ -331,37 +366,56 @@ class Controller:
             from .compiled import kernels_for, loop_module
 
             ks = kernels_for(law.model)
-            kernel = loop_module(ks).realtime_step
+            mod = loop_module(ks)
         except (ImportError, AdaptarmError):
             return None
-        n, p = law.dof, law.n_parameters
-        ints, F = flatten_law(law.arrays())
-        geom = np.ascontiguousarray(ks.geometry(law.model), dtype=float)
-        limit = np.zeros(0) if self.torque_limit is None else self.torque_limit
-        work = (np.empty((6, n)), np.empty((n, p)))
-        tau = np.empty(n)
-        traj = self.trajectory
-        asc = np.ascontiguousarray
-        consts = (n, p, geom, ints, F, limit, *work, tau)
+        n, p, m = law.dof, law.n_parameters, law.n_states
+        code, *flat = flat_trajectory(self.trajectory)
+        v = np.empty
+        tau, ref = v(n), v((3, n))  # the structure holds these very arrays (shared memory)
+        S = _new_step_buffers(
+            self._x, self._dx, self._x_new, self._dx_new, tau, v(n), v(n), v(n), v(n), v(n),
+            v(n), v((n, p)), ref, np.ascontiguousarray(ks.geometry(law.model), dtype=float),
+            law.arrays(), np.zeros(0) if self.torque_limit is None else self.torque_limit.copy(),
+            np.array(self._q_lo), np.array(self._q_hi), np.array(self._qd_lim),
+            (np.int64(code), *flat),
+        )
+        kernel = mod.realtime_step
+        vec = numba.types.float64[::1]
+        sig = (numba.types.float64, numba.types.float64, vec, vec, numba.typeof(S))
+        kernel.compile(sig)
+        entry = kernel.overloads[sig].entry_point
+        traj = self.trajectory if code == TRAJ_PYTHON else None
+        self._buffers = S
+        # what step() calls itself (a Python call less per step); fast is the same step
+        self._entry, self._tau, self._ref, self._own_traj = entry, tau, ref, traj
 
         def fast(t, q, qd):
-            ref = traj(t)
-            dt = -1.0 if self._t is None else t - self._t
-            code = kernel(q, qd, asc(ref.q_d, dtype=float), asc(ref.qd_d, dtype=float),
-                          asc(ref.qdd_d, dtype=float), dt, self._x, self._dx, self._x_new,
-                          self._dx_new, *consts)
-            if code == 1:
-                raise MeasurementError("measurement t, q or qd contains NaN or inf")
-            if code == 2:
-                raise ControllerFault(
-                    f"control law gave a non-finite torque or state derivative at t = {t} s"
-                )
-            self._x_new, self._x = self._x, self._x_new
-            self._dx_new, self._dx = self._dx, self._dx_new
-            self._t = t
-            return tau.copy()
+            last = self._t
+            return self._compiled_core(t, -1.0 if last is None else t - last, q, qd)
 
         return fast
+
+    def _compiled_core(self, t, dt, q, qd):
+        """The compiled step on checked inputs (``dt`` < 0 on the first step): raises on a
+        non-zero code, else commits the time and returns a copy of tau."""
+        traj = self._own_traj
+        if traj is not None:  # a trajectory of its own: evaluated in Python into the buffer
+            r = traj(t)
+            ref = self._ref
+            ref[0], ref[1], ref[2] = r.q_d, r.qd_d, r.qdd_d
+        code = self._entry(t, dt, q, qd, self._buffers)
+        if code:
+            self._compiled_error(code, t, q, qd)
+        self._t = t
+        return self._tau.copy()
+
+    def _compiled_error(self, code, t, q, qd):
+        if code == 2:
+            raise ControllerFault(
+                f"control law gave a non-finite torque or state derivative at t = {t} s"
+            )
+        raise self._range_error(q, qd)
 
     # -------------------------------------------------------------------------------- state
     def reset(self) -> None:
@@ -528,6 +582,15 @@ class Controller:
                     )
         return MeasurementError("measurement out of range")  # not reached
 
+    def _check_range(self, q, qd) -> None:
+        """Raise the range error of a measurement outside the plausible bounds (or not finite)."""
+        for e, lo, hi in zip(q.tolist(), self._q_lo, self._q_hi):
+            if not lo <= e <= hi:  # also False for NaN
+                raise self._range_error(q, qd)
+        for e, lim in zip(qd.tolist(), self._qd_lim):
+            if not -lim <= e <= lim:
+                raise self._range_error(q, qd)
+
     def _time_error(self, t: float, last: float) -> MeasurementError:
         if not math.isfinite(t):
             return MeasurementError(f"measurement t = {t} is not finite")
@@ -575,28 +638,29 @@ class Controller:
         if not (type(qd) is np.ndarray and qd.dtype is _F64 and qd.shape == shape
                 and qd.flags.c_contiguous):
             qd = self._vector(qd, "qd", self._qd)
-        same = self._quick_bounds
-        if same is not None:
-            # min/max may pass a NaN next to a plausible entry: the compiled step refuses it
-            ql, qdl = q.tolist(), qd.tolist()
-            lo, hi, lim = same
-            if not (lo <= min(ql) and max(ql) <= hi and -lim <= min(qdl) and max(qdl) <= lim):
-                raise self._range_error(q, qd)
-        else:
-            for e, lo, hi in zip(q.tolist(), self._q_lo, self._q_hi):
-                if not lo <= e <= hi:  # also False for NaN
-                    raise self._range_error(q, qd)
-            for e, lim in zip(qd.tolist(), self._qd_lim):
-                if not -lim <= e <= lim:
-                    raise self._range_error(q, qd)
+        fast = self._fast
+        if fast is None:  # the compiled step checks the bounds itself
+            self._check_range(q, qd)
         last = self._t
         if last is None:
             if not math.isfinite(t):
                 raise MeasurementError(f"measurement t = {t} is not finite")
-        elif not 0.0 < t - last <= self.max_dt and not (self._resumed and t == last):
-            raise self._time_error(t, last)
-        if self._fast is not None:  # one compiled call: guard, Euler, Eqs. (17), (18), (23)
-            tau = self._fast(t, q, qd)
+            dt = -1.0
+        else:
+            dt = t - last
+            if not 0.0 < dt <= self.max_dt and not (self._resumed and t == last):
+                if fast is not None:  # the bounds come first, as on the Python path
+                    self._check_range(q, qd)
+                raise self._time_error(t, last)
+        if fast is not None:  # one compiled call: bounds, reference, Euler, Eqs. (17), (18), (23)
+            if self._own_traj is None:
+                code = self._entry(t, dt, q, qd, self._buffers)
+                if code:
+                    self._compiled_error(code, t, q, qd)
+                self._t = t
+                tau = self._tau.copy()
+            else:
+                tau = self._compiled_core(t, dt, q, qd)
         else:
             tau = self._core(t, q, qd)
         self._resumed = False

@@ -82,6 +82,10 @@ def _sines_grid(t, offset, A, W, out):  # pragma: no cover - compiled
         _sines_kernel(t[k], offset, A, W, out[k])
 
 
+#: how a trajectory is evaluated inside a compiled call (:func:`flat_trajectory`)
+TRAJ_PYTHON, TRAJ_CUBIC, TRAJ_SINES, TRAJ_WAYPOINTS = 0, 1, 2, 3
+
+
 class Cubic(Trajectory):
     """Cubic Hermite rest-to-rest move, Eq. (27), held at q_f after t_f.
 
@@ -260,3 +264,35 @@ class Waypoints(Trajectory):
         for k in range(t.size):
             _waypoints_kernel(t[k], self._Q, self.starts, self.ends, self.durations, out[k])
         return Reference(out[:, 0], out[:, 1], out[:, 2])
+
+
+def flat_trajectory(traj) -> tuple:
+    """The trajectory as ``(code, s, v0, v1, v2, A, W)`` for :func:`reference_flat`, so a
+    compiled caller (the real-time step) evaluates it without a Python call: Cubic
+    (tf, q0, q_f - q0), Sines (offset; amplitudes and angular frequencies (n, k)), Waypoints
+    (starts, ends, durations; the points (m + 1, n)). Only these exact classes (a subclass may
+    override ``__call__``); any other gives code ``TRAJ_PYTHON``. The arrays are copies: later
+    edits of the object's attributes are not seen."""
+    e1, e2 = np.zeros(0), np.zeros((0, 0))
+    c = np.ascontiguousarray
+    if type(traj) is Cubic:
+        return TRAJ_CUBIC, traj.tf, c(traj.q0, float), c(traj._dq, float), e1, e2, e2
+    if type(traj) is Sines:
+        return TRAJ_SINES, 0.0, c(traj.offset, float), e1, e1, c(traj._A, float), c(traj._W, float)
+    if type(traj) is Waypoints:
+        return (TRAJ_WAYPOINTS, 0.0, c(traj.starts, float), c(traj.ends, float),
+                c(traj.durations, float), c(traj._Q, float), e2)
+    return TRAJ_PYTHON, 0.0, e1, e1, e1, e2, e2
+
+
+@numba.njit(cache=True, inline="always")
+def reference_flat(code, s, v0, v1, v2, A, W, t, out):  # pragma: no cover - compiled
+    """The reference of a :func:`flat_trajectory` at time t into ``out`` (3, n), by the kernel
+    of its class (:func:`_cubic_kernel`, :func:`_sines_kernel`, :func:`_waypoints_kernel`);
+    ``TRAJ_PYTHON`` leaves ``out`` as the caller filled it."""
+    if code == TRAJ_CUBIC:
+        _cubic_kernel(t, v0, v1, s, out)
+    elif code == TRAJ_SINES:
+        _sines_kernel(t, v0, A, W, out)
+    elif code == TRAJ_WAYPOINTS:
+        _waypoints_kernel(t, A, v0, v1, v2, out)

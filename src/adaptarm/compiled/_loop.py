@@ -32,8 +32,10 @@ Every equation is a kernel owned by its concept's module; this template only com
   ``LawArrays`` namedtuple ``L`` (``law.arrays()``); :func:`controller_step` takes it whole
   and hands the law kernels the fields they read (at most 30 arguments per call: CPython
   compiles longer calls to a star-args call, which Numba cannot inline); a batch passes the
-  laws stacked and takes run r with ``law_at(S, r)``; the real-time step takes the law
-  flattened (``flatten_law``), two arguments cheaper to box from Python than a namedtuple.
+  laws stacked and takes run r with ``law_at(S, r)``; the real-time step takes the law,
+  its state, workspace, bounds and the trajectory's arrays (``flat_trajectory``, evaluated
+  by :func:`adaptarm.trajectories.reference_flat`) in one structure (``StepBuffers``): every
+  argument costs its unboxing from Python, and every view made in the call its refcount.
 - metrics (:mod:`adaptarm.simulation.summary`): ``metrics_add`` per output point,
   ``metrics_finish`` at the end, the row layout of ``row_size(n)``.
 - plant kernels (:mod:`adaptarm.plants.kernels`, :mod:`adaptarm.models.friction`):
@@ -72,6 +74,7 @@ from adaptarm.plants.kernels import A_CONSTANT, A_STEP, D_NONE, PlantArrays, Sen
 from adaptarm.plants.kernels import actuator_torque, saturate, sensor_measure
 from adaptarm.simulation.summary import metrics_add_jit as metrics_add
 from adaptarm.simulation.summary import metrics_finish_jit as metrics_finish
+from adaptarm.trajectories import reference_flat
 from adaptarm.compiled.kernels_two_link import coriolis_matrix, friction, gravity, mass_matrix, regressor  # KERNELS
 
 #: Numba's disk cache keys a function on its own file only, not on the files of the kernels it
@@ -107,42 +110,62 @@ def controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, q
 
 
 @njit(cache=_CACHE)
-def realtime_step(q, qd, q_d, qd_d, qdd_d, dt, x, dx, x_new, dx_new, n, p, geom, ints, F,
-                  torque_limit, W, Psi, tau):
+def realtime_step(t, dt, q, qd, S):
     """The guarded step of :class:`adaptarm.realtime.Controller` in one compiled call.
 
-    Checks the measurement, advances the state over the time since the last step by forward
-    Euler and the law's post-update (x_new = x + dt dx, then the projection clip; dt < 0 on
-    the first step: x_new = x), runs :func:`controller_step` on x_new into dx_new and tau,
-    clips tau to ``torque_limit`` (an empty array: no limit). The law comes flattened
-    (``ints, F = flatten_law(law.arrays())``: two arguments are cheaper to pass from Python
-    than a namedtuple); ``W`` (6, n) and ``Psi`` (n, p) are workspace. Returns 0 on success, 1
-    for a non-finite measurement, 2 for a non-finite torque or state derivative; the caller
-    commits x_new, dx_new only on 0.
+    Checks the measurement (finite, within the plausible bounds ``S.q_lo``, ``S.q_hi``,
+    ``S.qd_lim``), evaluates the reference at t (:func:`adaptarm.trajectories.reference_flat`
+    on ``S.traj``, or as the caller put it in ``S.ref``), advances the state over the time
+    since the last step by forward Euler and the law's post-update (x_new = x + dt dx, then
+    the projection clip; dt < 0 on the first step: x_new = x), runs :func:`controller_step`
+    on x_new into dx_new and tau, clips tau to ``S.torque_limit`` (an empty array: no limit),
+    and commits x_new, dx_new to x, dx only when tau and dx_new are finite. ``S`` is one
+    structure (:class:`adaptarm.realtime.StepBuffers`) holding every preallocated array and
+    the law's ``LawArrays``: one argument to unbox from Python, no views made per call.
+    Returns 0 on success (tau in ``S.tau``), 1 for a non-finite measurement, 2 for a
+    non-finite torque or state derivative, 3 for a measurement outside its bounds; nothing
+    changes unless 0.
     """
-    L = unflatten_law(ints, F, n, p, x.shape[0] - n - p)
-    e = W[0]
-    ed = W[1]
-    r = W[2]
-    qr_d = W[3]
-    qr_dd = W[4]
-    a = W[5]
+    x = S.x
+    s = x.shape[0]
+    n = S.tau.shape[0]
+    p = S.Psi.shape[1]
+    if q.shape[0] != n or qd.shape[0] != n:
+        return 1
     if not (all_finite(q) and all_finite(qd)):
         return 1
+    lo = S.q_lo
+    hi = S.q_hi
+    lim = S.qd_lim
+    for i in range(n):
+        if not (lo[i] <= q[i] <= hi[i] and -lim[i] <= qd[i] <= lim[i]):
+            return 3
+    dx = S.dx
+    x_new = S.x_new
+    dx_new = S.dx_new
+    tau = S.tau
+    L = S.L
+    ref = S.ref
+    T = S.traj
+    reference_flat(T[0], T[1], T[2], T[3], T[4], T[5], T[6], t, ref)
     if dt >= 0.0:
         euler_update(x, dx, dt, x_new)
         post_update(x_new[n:n + p], L.robust, L.lower, L.upper)
     else:
-        for k in range(x.shape[0]):
+        for k in range(s):
             x_new[k] = x[k]
-    controller_step(q, qd, q_d, qd_d, qdd_d, x_new[:n], x_new[n:n + p], x_new[n + p:], geom, L,
-                    e, ed, r, qr_d, qr_dd, a, Psi, tau, dx_new[:n], dx_new[n:n + p],
-                    dx_new[n + p:])
-    if torque_limit.shape[0] == n:
+    controller_step(q, qd, ref[0], ref[1], ref[2], x_new[:n], x_new[n:n + p], x_new[n + p:],
+                    S.geom, L, S.e, S.ed, S.r, S.qr_d, S.qr_dd, S.a, S.Psi, tau, dx_new[:n],
+                    dx_new[n:n + p], dx_new[n + p:])
+    tl = S.torque_limit
+    if tl.shape[0] == n:
         for i in range(n):
-            tau[i] = min(max(tau[i], -torque_limit[i]), torque_limit[i])
+            tau[i] = min(max(tau[i], -tl[i]), tl[i])
     if not (all_finite(tau) and all_finite(dx_new)):
         return 2
+    for k in range(s):
+        x[k] = x_new[k]
+        dx[k] = dx_new[k]
     return 0
 
 
