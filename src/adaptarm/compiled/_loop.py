@@ -63,7 +63,7 @@ from adaptarm.control.kernels import computed_torque_jit as computed_torque
 from adaptarm.control.kernels import ct_acceleration_jit as ct_acceleration
 from adaptarm.control.kernels import euler_update_jit as euler_update
 from adaptarm.control.kernels import filter_signals_jit as filter_signals
-from adaptarm.control.kernels import law_at, unflatten_law
+from adaptarm.control.kernels import law_at
 from adaptarm.control.kernels import lyapunov_value_jit as lyapunov_kernel
 from adaptarm.control.kernels import post_update_jit as post_update
 from adaptarm.control.kernels import spd_solve_jit as spd_solve

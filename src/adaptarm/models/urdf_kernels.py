@@ -378,6 +378,18 @@ def mass_matrix(q, arrays, out):
 
 
 @numba.njit(cache=True)
+def _project_forces(parent, S, F, out):
+    """Backward pass of the recursions: out_k = S_k^T F_k, each body's force F_k (world
+    coordinates) added into its parent's, leaves first (bodies are numbered parents first)."""
+    for k in range(S.shape[0] - 1, -1, -1):
+        out[k] = _dot6(S[k], F[k])
+        i = parent[k]
+        if i >= 0:
+            for r in range(6):
+                F[i, r] += F[k, r]
+
+
+@numba.njit(cache=True)
 def gravity(q, arrays, out):
     """G(q) into ``out`` (n,)."""
     _kinematics(q, arrays)
@@ -397,12 +409,7 @@ def gravity(q, arrays, out):
         F[k, 3] = cy * gz - cz * gy
         F[k, 4] = cz * gx - cx * gz
         F[k, 5] = cx * gy - cy * gx
-    for k in range(n - 1, -1, -1):
-        out[k] = _dot6(S[k], F[k])
-        i = parent[k]
-        if i >= 0:
-            for r in range(6):
-                F[i, r] += F[k, r]
+    _project_forces(parent, S, F, out)
 
 
 @numba.njit(cache=True)
@@ -510,12 +517,7 @@ def _bias_from_kinematics(qd, arrays, out):
         _mul66(I0[k], Acc[k], F[k])
         _mul66(I0[k], V[k], iv)
         _cross_force(V[k], iv, F[k], 1.0)
-    for k in range(n - 1, -1, -1):
-        out[k] = _dot6(S[k], F[k])
-        i = parent[k]
-        if i >= 0:
-            for r in range(6):
-                F[i, r] += F[k, r]
+    _project_forces(parent, S, F, out)
 
 
 # ------------------------------------------------------------------------------- regressor
