@@ -143,7 +143,7 @@ def bench_paper(repeats: int, base_repeats: int):
 
 def kernel_time(repeats: int) -> float:
     """The compiled loop alone (arrays packed once, output buffers reused)."""
-    from adaptarm.compiled.engine import pack_run
+    from adaptarm.simulation.compiled.engine import pack_run
     from adaptarm.simulation.summary import row_size
 
     o = build(load_scenario(paper(1)))
@@ -165,13 +165,13 @@ def kernel_time(repeats: int) -> float:
 def bench_step(repeats: int, base_per_step: float):
     import numba
 
-    from adaptarm.compiled.engine import loop_module, pack_run
+    from adaptarm.simulation.compiled.engine import loop_module, pack_run
 
     scn = load_scenario(paper(1))
     o = build(scn)
     ra = pack_run(o.plant, o.controller, o.trajectory, duration=5.0, rate_hz=1000.0,
                   output_dt=1e-3, substeps=1)
-    loop = loop_module("adaptarm.compiled.kernels_two_link")
+    loop = loop_module("adaptarm.models.kernels_two_link")
     step = loop.controller_step
 
     n, p = 2, 8

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 import adaptarm
-from adaptarm.compiled.batch import flatten_metrics, run_batch
-from adaptarm.compiled.engine import simulate_compiled
+from adaptarm.batch import flatten_metrics, run_batch
+from adaptarm.simulation.compiled.engine import simulate_compiled
 from adaptarm.control import kernels as laws
 from adaptarm.control.adaptive import AdaptiveController
 from adaptarm.control.filters import ErrorFilter
@@ -309,9 +309,9 @@ def test_second_process_loads_compiled_code_from_disk_cache():
     """Compilation is cached on disk: a fresh process finds the loop kernel in the cache."""
     adaptarm.simulate(PAPER)  # make sure the cache is filled
     code = (
-        "import adaptarm; from adaptarm.compiled.engine import loop_module;"
+        "import adaptarm; from adaptarm.simulation.compiled.engine import loop_module;"
         f"adaptarm.simulate({PAPER!r});"
-        "f = loop_module('adaptarm.compiled.kernels_two_link').simulate_run;"
+        "f = loop_module('adaptarm.models.kernels_two_link').simulate_run;"
         "print(sum(f.stats.cache_misses.values()), sum(f.stats.cache_hits.values()))"
     )
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
@@ -329,9 +329,9 @@ def test_loop_module_name_follows_the_sources(tmp_path):
     import sys
     from pathlib import Path
 
-    from adaptarm.compiled.engine import _source_digest, loop_module
+    from adaptarm.simulation.compiled.engine import _source_digest, loop_module
 
-    kernels = "adaptarm.compiled.kernels_two_link"
+    kernels = "adaptarm.models.kernels_two_link"
     mod = loop_module(kernels)
     assert mod.__name__.endswith(_source_digest(kernels))
     assert mod.simulate_run._cache.__class__.__name__ != "NullCache"
@@ -341,7 +341,7 @@ def test_loop_module_name_follows_the_sources(tmp_path):
                     ignore=shutil.ignore_patterns("__pycache__"))
     env = dict(os.environ, PYTHONPATH=str(tmp_path / "src"),
                ADAPTARM_CACHE_DIR=str(tmp_path / "cache"))
-    code = ("import adaptarm; from adaptarm.compiled.engine import loop_module; "
+    code = ("import adaptarm; from adaptarm.simulation.compiled.engine import loop_module; "
             f"print(adaptarm.__file__); print(loop_module({kernels!r}).__name__)")
 
     def name_in_copy():
@@ -351,7 +351,7 @@ def test_loop_module_name_follows_the_sources(tmp_path):
         return out[1]
 
     # an edit of a kernel's code: the paper's arm's gravity kernel gets one more statement
-    src = pkg / "compiled" / "kernels_two_link.py"
+    src = pkg / "models" / "kernels_two_link.py"
     text = src.read_text()
     line = "    _gravity(q, P, out)\n"
     assert text.count(line) == 1
@@ -371,10 +371,10 @@ def test_loop_module_name_follows_the_sources(tmp_path):
 def test_kernel_sources_are_exactly_the_dependencies():
     """Each kernel set's cache key hashes the sources it imports, transitively, and no others
     (so editing one model's kernels does not recompile another model's loop)."""
-    from adaptarm.compiled.engine import kernel_sources
+    from adaptarm.simulation.compiled.engine import kernel_sources
 
-    two = {f.name for f in kernel_sources("adaptarm.compiled.kernels_two_link")}
-    chain = {f.name for f in kernel_sources("adaptarm.compiled.kernels_planar_chain")}
+    two = {f.name for f in kernel_sources("adaptarm.models.kernels_two_link")}
+    chain = {f.name for f in kernel_sources("adaptarm.models.kernels_planar_chain")}
     common = {"_loop.py", "kernels.py", "summary.py"}
     assert common | {"kernels_two_link.py", "two_link.py"} <= two
     assert common | {"kernels_planar_chain.py", "planar_chain.py"} <= chain
@@ -389,7 +389,7 @@ def test_kernel_sources_are_exactly_the_dependencies():
 def test_stale_generated_files_are_removed(tmp_path):
     """A newer digest of a kernel set removes the older generated files and their Numba cache
     entries, and leaves other kernel sets alone."""
-    from adaptarm.compiled.engine import _remove_stale
+    from adaptarm.simulation.compiled.engine import _remove_stale
 
     prefix = "adaptarm_loop_adaptarm_compiled_kernels_two_link_"
     (tmp_path / "__pycache__").mkdir()

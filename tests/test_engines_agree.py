@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 import adaptarm
-from adaptarm.compiled.batch import flatten_metrics
-from adaptarm.compiled.engine import simulate_compiled
+from adaptarm.batch import flatten_metrics
+from adaptarm.simulation.compiled.engine import simulate_compiled
 from adaptarm.control import AdaptiveController, ComputedTorqueController
 from adaptarm.control.filters import ErrorFilter
 from adaptarm.control.robust import BoxProjection, DeadZone, EModification, SigmaModification

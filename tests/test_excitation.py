@@ -25,7 +25,7 @@ from adaptarm.analysis.excitation import (
     trajectory_excitation,
     windowed_measure,
 )
-from adaptarm.compiled.batch import flatten_metrics, run_batch
+from adaptarm.batch import flatten_metrics, run_batch
 from adaptarm.errors import AdaptarmError
 from adaptarm.models import TwoLinkPlanar
 from adaptarm.realtime import Controller

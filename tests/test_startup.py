@@ -67,8 +67,8 @@ def test_stored_robot_table_matches_the_built_robots():
 
 
 def _loop_module_stderr(cache: Path) -> str:
-    code = ("from adaptarm.compiled.engine import loop_module\n"
-            "loop_module('adaptarm.compiled.kernels_two_link')\n")
+    code = ("from adaptarm.simulation.compiled.engine import loop_module\n"
+            "loop_module('adaptarm.models.kernels_two_link')\n")
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), ADAPTARM_CACHE_DIR=str(cache))
     proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                           timeout=120)
@@ -80,7 +80,7 @@ def test_cold_compile_cache_says_it_is_compiling(tmp_path):
     """On a cold Numba cache (no index file beside the generated loop) one line says the loop
     is being compiled; once Numba has written its index, nothing is said."""
     err = _loop_module_stderr(tmp_path)
-    assert err.startswith("adaptarm: compiling the closed loop for adaptarm.compiled.kernels_two_link")
+    assert err.startswith("adaptarm: compiling the closed loop for adaptarm.models.kernels_two_link")
     assert err.count("\n") == 1
     loops = tmp_path / "loops"
     (generated,) = loops.glob("adaptarm_loop_*.py")

@@ -363,7 +363,7 @@ class Controller:
         if supports(None, law) is not None:
             return None
         try:
-            from .compiled import kernels_for, loop_module
+            from .simulation.compiled import kernels_for, loop_module
 
             ks = kernels_for(law.model)
             mod = loop_module(ks)

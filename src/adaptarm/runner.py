@@ -17,7 +17,7 @@ def simulate(scenario) -> Result:
     The sampled-data engine is the one ``simulation.engine`` asks for (``"auto"``: the compiled
     loop where :func:`adaptarm.simulation.capability.supports` finds nothing against it).
     """
-    from .compiled.engine import choose_engine
+    from .simulation.compiled.engine import choose_engine
     from .scenario import build, build_sensor
     from .simulation.continuous import simulate_continuous
     from .simulation.sampled import simulate_sampled

@@ -317,7 +317,7 @@ def run_chunk(payload: dict[str, Any]) -> dict[str, Any]:
     ``payload`` holds ``base``, ``seed_key``, ``start``, ``stop``, ``seeds``, ``inputs`` (one
     dict per run), ``input_columns``, ``vary`` shapes, ``n`` and ``p``.
     """
-    from .compiled.batch import metric_columns, run_batch
+    from .batch import metric_columns, run_batch
 
     spec = SweepSpec(base=payload["base"], runs=0, seed=0, vary=(), seed_key=payload["seed_key"])
     scenarios = [run_scenario(spec, s, inp) for s, inp in zip(payload["seeds"], payload["inputs"])]
@@ -344,7 +344,7 @@ def run_chunk(payload: dict[str, Any]) -> dict[str, Any]:
 def _schema(spec: SweepSpec, n: int, p: int):
     import pyarrow as pa
 
-    from .compiled.batch import metric_columns
+    from .batch import metric_columns
 
     fields = [pa.field("run", pa.int64()), pa.field("seed", pa.int64())]
     fields += [pa.field(c, pa.float64()) for c in spec.input_columns]
@@ -471,7 +471,7 @@ def summarize(table, spec: SweepSpec) -> dict[str, Any]:
     """Counts, per-column statistics (mean, std, min, 5/50/95 % quantiles, max) over the
     successful runs, and the worst runs by the norm of the final error."""
     from .analysis.metrics import _clean
-    from .compiled.batch import metric_columns
+    from .batch import metric_columns
 
     status = table["status"].to_pylist()
     ok = np.array([s == "ok" for s in status])

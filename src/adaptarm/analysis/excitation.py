@@ -127,7 +127,7 @@ def regressor_history(model: RobotModel, q, qd, qr_d, qr_dd) -> list[np.ndarray]
 
     ks = kernels_for(model)
     if ks is not None:  # the model's compiled regressor over the series, in chunks
-        from ..compiled.engine import loop_module
+        from ..simulation.compiled.engine import loop_module
 
         grid = loop_module(ks).regressor_grid
         geom = np.ascontiguousarray(ks.geometry(model), dtype=float)

@@ -185,7 +185,7 @@ class WithFriction(StoredModel):
         return Psi
 
     def kernel_geometry(self, base_geom) -> np.ndarray:
-        """``geom`` of the compiled friction kernels (:mod:`adaptarm.compiled.kernels_friction`):
+        """``geom`` of the compiled friction kernels (:mod:`adaptarm.models.kernels_friction`):
         [len(base_geom), base_geom, epsilon, p_base, base_cols, fric_cols] as floats."""
         return np.concatenate(([len(base_geom)], base_geom, [self.coulomb_smoothing],
                                [self._base_cols.size], self._base_cols,

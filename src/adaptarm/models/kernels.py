@@ -68,9 +68,9 @@ def _register_builtin() -> None:
     from .planar_chain import PlanarChain
     from .two_link import TwoLinkPlanar
 
-    register_kernels(TwoLinkPlanar, "adaptarm.compiled.kernels_two_link",
+    register_kernels(TwoLinkPlanar, "adaptarm.models.kernels_two_link",
                      lambda model: np.zeros(0))
-    register_kernels(PlanarChain, "adaptarm.compiled.kernels_planar_chain",
+    register_kernels(PlanarChain, "adaptarm.models.kernels_planar_chain",
                      lambda model: np.asarray(model.geometry, float))
 
 

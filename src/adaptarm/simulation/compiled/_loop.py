@@ -1,7 +1,7 @@
 """The compiled sampled-data closed loop, generic over one model's kernel set.
 
 This module is written once, as a template bound to the two-link kernels (the import marked
-``KERNELS`` below). :func:`adaptarm.compiled.engine.loop_module` binds it to a model's kernels
+``KERNELS`` below). :func:`adaptarm.simulation.compiled.engine.loop_module` binds it to a model's kernels
 by writing a copy of this source, with only that line changed, into the cache folder under a
 name that hashes every source file the loop depends on, and importing it: each kernel set and
 each version of the equations gets its own on-disk Numba cache (a second process pays no
@@ -19,11 +19,11 @@ Kernel interface
 Every equation is a kernel owned by its concept's module; this template only composes them:
 
 - model kernels (the ``KERNELS`` import; one module per model type, registered with
-  :func:`adaptarm.compiled.engine.register_kernels`): ``mass_matrix(q, P, geom, out)``,
+  :func:`adaptarm.simulation.compiled.engine.register_kernels`): ``mass_matrix(q, P, geom, out)``,
   ``coriolis_matrix(q, qd, P, geom, out)``, ``gravity(q, P, geom, out)``,
   ``friction(qd, P, geom, out)`` (joint friction torques, zero for rigid models),
   ``regressor(q, qd, qr_d, qr_dd, geom, out)``; ``geom`` is the model's structural constants.
-  A model with friction columns gets its set from :mod:`adaptarm.compiled.kernels_friction`
+  A model with friction columns gets its set from :mod:`adaptarm.models.kernels_friction`
   over its base model's set.
 - law kernels (:mod:`adaptarm.control.kernels`): ``filter_signals`` (Eqs. 1-3),
   ``adaptive_law`` (17, 18, 23 with every robust modification and anti-windup),
@@ -75,12 +75,12 @@ from adaptarm.plants.kernels import actuator_torque, saturate, sensor_measure
 from adaptarm.simulation.summary import metrics_add_jit as metrics_add
 from adaptarm.simulation.summary import metrics_finish_jit as metrics_finish
 from adaptarm.trajectories import reference_flat
-from adaptarm.compiled.kernels_two_link import coriolis_matrix, friction, gravity, mass_matrix, regressor  # KERNELS
+from adaptarm.models.kernels_two_link import coriolis_matrix, friction, gravity, mass_matrix, regressor  # KERNELS
 
 #: Numba's disk cache keys a function on its own file only, not on the files of the kernels it
 #: inlines, so only the generated copies (whose file names hash every source they depend on,
-#: see adaptarm.compiled.engine.loop_module) are cached; this template itself never is.
-_CACHE = __name__ != "adaptarm.compiled._loop"
+#: see adaptarm.simulation.compiled.engine.loop_module) are cached; this template itself never is.
+_CACHE = __name__ != "adaptarm.simulation.compiled._loop"
 
 #: status codes of :func:`simulate_run`
 OK, NONFINITE, NOT_DEFINITE = 0, 1, 2

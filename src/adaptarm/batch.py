@@ -2,7 +2,7 @@
 
 :func:`run_batch` takes many scenarios (true A, P_hat(0), gains, filters, trajectories, ...),
 groups the ones the compiled loop supports by their array shapes and sample plan, and runs each
-group with one call of :func:`adaptarm.compiled._loop.simulate_batch` (Numba threads over the
+group with one call of :func:`adaptarm.simulation.compiled._loop.simulate_batch` (Numba threads over the
 runs, no Python-level loop per control step). The per-run metrics are those of
 :func:`adaptarm.analysis.metrics.compute_metrics` (``metrics.json``), computed inside the kernel
 on the same output grid, flattened by :func:`flatten_metrics`. Runs the compiled loop does not
@@ -17,12 +17,12 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from ..errors import AdaptarmError
-from ..control.kernels import stack_laws
-from ..simulation.capability import supports
-from ..simulation.sampled import sample_plan, sample_times
-from ..simulation.summary import ROW_FIELDS, metrics_dict, row_size
-from .engine import STATUS, kernels_for, pack_run
+from .errors import AdaptarmError
+from .control.kernels import stack_laws
+from .simulation.capability import supports
+from .simulation.sampled import sample_plan, sample_times
+from .simulation.summary import ROW_FIELDS, metrics_dict, row_size
+from .simulation.compiled.engine import STATUS, kernels_for, pack_run
 
 
 def flatten_metrics(metrics: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -72,8 +72,8 @@ def _drift_entry(scn, objs, P_final, last_t, excited=None):
     """metrics.json's ``drift_monitor`` entry from the final estimate alone (valid when the
     monitor has no tolerance: then it reads only the last sample), or None. ``excited``: a
     callable giving the rows excited by the end (the monitor's excitation gate)."""
-    from ..analysis.drift import attach_drift_monitor, drift_summary, shared_pairs
-    from ..simulation.result import Result
+    from .analysis.drift import attach_drift_monitor, drift_summary, shared_pairs
+    from .simulation.result import Result
 
     n, p = objs.controller.dof, objs.controller.n_parameters
     z1, zp = np.zeros((1, n)), np.zeros(p)
@@ -97,7 +97,7 @@ def _reference_excited(ra, model, cache: dict, key) -> np.ndarray:
     :func:`adaptarm.analysis.excitation.excitation` finds on the run's Result), cached per
     reference and robot."""
     if key not in cache:
-        from ..analysis.excitation import reference_excitation
+        from .analysis.excitation import reference_excitation
 
         idx = np.arange(ra.n_out) * ra.every
         exc = reference_excitation(idx * ra.h, model, ra.ref[0][idx], ra.ref[1][idx], ra.ref[2][idx])
@@ -143,8 +143,8 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
         one-line error) and ``engine`` (``"compiled"`` or ``"python"``). A failed run has NaN
         metrics.
     """
-    from ..runner import simulate
-    from ..scenario import build, load_scenario
+    from .runner import simulate
+    from .scenario import build, load_scenario
 
     rows: list[dict[str, Any] | None] = []
     groups: dict[tuple, list] = {}
@@ -159,7 +159,7 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
             rows[idx] = {"status": f"error: {exc}", "engine": ""}
             continue
         sim = scn["simulation"]
-        from ..scenario import build_sensor  # noqa: I001
+        from .scenario import build_sensor  # noqa: I001
 
         sensor = build_sensor(scn)
         reason = supports(objs.plant, objs.controller, sensor, mode=sim["mode"],
@@ -195,7 +195,7 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
 
 def _simulate_row(scn) -> dict[str, Any]:
     """The metric row of one run by :func:`adaptarm.runner.simulate` (its own engine choice)."""
-    from ..runner import simulate
+    from .runner import simulate
 
     try:
         res = simulate(scn)

@@ -9,7 +9,7 @@
 - :func:`register_kernels`: give another analytic model a compiled loop.
 
 Compilation is cached on disk (``numba.njit(cache=True)``; generated loop modules for models
-other than the paper's arm live in :func:`adaptarm.compiled.engine.cache_dir`).
+other than the paper's arm live in :func:`adaptarm.simulation.compiled.engine.cache_dir`).
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ def controller_step_for(model):
 
     ks = kernels_for(model)
     if ks is None:
-        from ..errors import ModelError
+        from ...errors import ModelError
 
         raise ModelError(f"robot model {type(model).__name__} has no compiled kernels")
     return loop_module(ks).controller_step

@@ -1,7 +1,7 @@
 """Compiled kernels of a model with friction columns (:class:`adaptarm.models.friction.
 WithFriction`), in the uniform signature of the compiled loop, over a base model's kernels.
 
-A template like the loop: :func:`adaptarm.compiled.engine.kernels_for` binds it to the base
+A template like the loop: :func:`adaptarm.simulation.compiled.engine.kernels_for` binds it to the base
 model's kernel set by rewriting the import marked ``BASE`` (generated module in the cache
 folder). ``geom`` is :meth:`WithFriction.kernel_geometry`: [len(base geom), base geom, epsilon,
 p_base, base_cols, fric_cols]. The friction equations are the model's own kernels
@@ -13,9 +13,9 @@ import numpy as np
 from numba import njit
 
 from adaptarm.models.friction import add_armature_jit, friction_columns_jit, friction_torque_jit
-from adaptarm.compiled.kernels_two_link import coriolis_matrix as base_coriolis, gravity as base_gravity, mass_matrix as base_mass, regressor as base_regressor  # BASE
+from adaptarm.models.kernels_two_link import coriolis_matrix as base_coriolis, gravity as base_gravity, mass_matrix as base_mass, regressor as base_regressor  # BASE
 
-_CACHE = __name__ != "adaptarm.compiled.kernels_friction"
+_CACHE = __name__ != "adaptarm.models.kernels_friction"
 
 
 @njit(cache=_CACHE, inline="always")
