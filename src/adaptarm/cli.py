@@ -15,7 +15,7 @@ import sys
 from .errors import AdaptarmError
 
 #: subcommand modules under adaptarm.commands, in help order
-COMMANDS = ["paper", "run", "robots", "sweep", "animate"]
+COMMANDS = ["paper", "run", "robots", "sweep", "compare", "animate"]
 
 
 class _Parser(argparse.ArgumentParser):

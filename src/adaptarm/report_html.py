@@ -232,8 +232,12 @@ def refresh_animation(folder) -> None:
 def build_html(*, title: str, summary: str, metrics: dict[str, dict], scenarios: dict[str, dict],
                gains: dict[str, dict], figures: list[tuple[Path, str]],
                animation: Path | None, version: str, command: str,
-               metrics_caption: str = "Metrics") -> str:
-    """The report page: a standalone HTML document (no external resource of any kind)."""
+               metrics_caption: str = "Metrics",
+               sections: Iterable[tuple[str, str]] = ()) -> str:
+    """The report page: a standalone HTML document (no external resource of any kind).
+
+    ``sections``: (heading, HTML body) pairs shown after the metrics (bodies are trusted
+    HTML made by adaptarm, e.g. a comparison's ranked tables)."""
     parts = [
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8">',
@@ -247,6 +251,8 @@ def build_html(*, title: str, summary: str, metrics: dict[str, dict], scenarios:
     ]
     if metrics:
         parts += [f"<h2>{_e(metrics_caption)}</h2>", metrics_table(metrics)]
+    for heading, body in sections:
+        parts += [f"<h2>{_e(heading)}</h2>", body]
     parts.append(animation_section(animation))
     if gains:
         parts += ["<h2>Controller gains</h2>", gains_table(gains)]

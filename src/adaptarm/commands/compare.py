@@ -1,0 +1,54 @@
+"""``adaptarm compare SUITE.toml --out DIR`` (or ``--suite standard``): control laws x robots x
+conditions x seeds; DIR/runs.parquet (every run), ranking.parquet (laws ranked per robot and
+condition), summary.json, report.md, report.html and figures."""
+
+from __future__ import annotations
+
+
+def add_parser(sub) -> None:
+    """Register ``adaptarm compare``."""
+    p = sub.add_parser("compare", help="compare control laws over robots, conditions and seeds",
+                       description=__doc__)
+    p.add_argument("suite_file", nargs="?", metavar="SUITE.toml", help="suite TOML file")
+    p.add_argument("--suite", default=None, metavar="NAME",
+                   help="a built-in suite instead of a file (e.g. 'standard')")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--backend", choices=("local", "dask"), default="local",
+                   help="local processes (default) or an existing Dask cluster")
+    p.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default: number of CPUs)")
+    p.add_argument("--scheduler", default=None, help="Dask scheduler address tcp://HOST:PORT")
+    p.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
+                   help="seconds to wait for the Dask scheduler (default 10)")
+    p.add_argument("--resume", action="store_true", help="run only the chunks not yet written")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    """Run or resume the comparison of ``args.suite_file`` or ``--suite`` into ``args.out``."""
+    import sys
+
+    from adaptarm.backends import make_backend
+    from adaptarm.compare import CompareError, load_suite, run_compare, suite_path
+
+    if (args.suite_file is None) == (args.suite is None):
+        raise CompareError("give either a suite file or --suite NAME (e.g. --suite standard)")
+    spec = load_suite(args.suite_file if args.suite is None else suite_path(args.suite))
+    backend = make_backend(args.backend, workers=args.workers, scheduler=args.scheduler,
+                           timeout=args.connect_timeout)
+    try:
+        res = run_compare(spec, args.out, backend=backend, resume=args.resume,
+                          progress=not args.no_progress, plots=not args.no_plots,
+                          command=getattr(args, "command_line", None))
+    except KeyboardInterrupt:
+        from pathlib import Path
+
+        if (Path(args.out).expanduser() / "chunks").is_dir():
+            print(f"adaptarm: compare interrupted; finished chunks are kept in {args.out}/chunks, "
+                  f"rerun with --resume to finish", file=sys.stderr)
+        raise
+    print(f"adaptarm: wrote {res.out} ({res.runs} runs: {res.ran} run now, {res.reused} "
+          f"resumed, {res.failed} failed)")
+    return 0

@@ -1,0 +1,1 @@
+"""Built-in comparison suites (``adaptarm compare --suite NAME``): ``<NAME>.toml`` here."""

@@ -1,0 +1,285 @@
+"""adaptarm compare: a reduced suite end to end through the command line (table, ranking,
+reports, resume), one-line errors for bad suites, the recovery time on synthetic traces, and
+failures counted as rows."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from adaptarm import cli
+from adaptarm.compare import (builtin_suites, failure_kind, load_suite, rank, recovery_time,
+                              run_compare_chunk, suite_path)
+from adaptarm.errors import ScenarioError
+
+LAWS = """
+[laws.adaptive]
+K = 20.0
+Ki = 0.0
+gamma = 1.0
+initial_parameter_scale = 0.5
+
+[laws.frozen]
+law = "non-adaptive"
+K = 20.0
+initial_parameter_scale = 0.5
+
+[laws.later]
+enabled = false
+law = "a-law-not-yet-written"
+"""
+
+ROBOT = """
+[robots.two-link]
+robot = { model = "two-link-paper" }
+plant = { input_scaling = [0.6, 0.6] }
+controller = { filter = { lambda = 5.0 } }
+trajectory = { kind = "cubic", q0 = [0.0, 0.0], qf = [0.5, 1.0], tf = 0.5 }
+simulation = { mode = "sampled", duration = 1.2, rate_hz = 1000.0, output_dt = 0.01, substeps = 1 }
+gains = { K = [25.0, 15.0] }
+"""
+
+CONDITIONS = """
+[conditions.scaling]
+vary = { "plant.input_scaling" = { uniform = [0.5, 1.5] } }
+
+[conditions.drift]
+step = { joint = 1, factor = 0.5, at = 0.6 }
+set = { "plant.torque_limit" = { each = 500.0 } }
+"""
+
+
+def _suite(tmp_path: Path, text: str | None = None, name="suite.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text if text is not None else
+                    "seeds = 2\nseed = 3\nchunk_size = 2\nrecovery_threshold = 0.01\nworst = 2\n"
+                    + LAWS + ROBOT + CONDITIONS)
+    return path
+
+
+def _cli(*args) -> int:
+    return cli.main(["compare", *map(str, args), "--no-progress", "--workers", "1"])
+
+
+def test_reduced_suite_end_to_end(tmp_path, capsys):
+    """2 laws x 1 robot x 2 conditions (one random, 2 seeds): every run is a row with the
+    expected labels and metrics; both laws meet the same drawn A; the ranking is the order of
+    the metrics; the reports and figures are written; --resume reruns only a lost chunk."""
+    suite = _suite(tmp_path)
+    out = tmp_path / "out"
+    assert _cli(suite, "--out", out) == 0
+    assert "6 runs: 6 run now" in capsys.readouterr().out
+    t = pq.read_table(out / "runs.parquet")
+    rows = t.to_pylist()
+    # scaling is random (2 seeds), drift deterministic (1 run): 2 laws x (2 + 1)
+    assert t.num_rows == 6 and [r["run"] for r in rows] == list(range(6))
+    for c in ("law", "robot", "condition", "seed", "rms_error", "final_error", "peak_torque",
+              "rms_torque", "parameter_error", "recovery_time", "recovery", "status", "failure",
+              "rms_error_joints"):
+        assert c in t.column_names
+    assert {(r["law"], r["condition"], r["seed_index"]) for r in rows} == {
+        (lw, "scaling", k) for lw in ("adaptive", "frozen") for k in (0, 1)} | {
+        ("adaptive", "drift", 0), ("frozen", "drift", 0)}
+    assert all(r["status"] == "ok" and r["failure"] == "" for r in rows)
+    scaling = [r for r in rows if r["condition"] == "scaling"]
+    for k in (0, 1):  # the same draw (seed and inputs) for every law
+        same = [r for r in scaling if r["seed_index"] == k]
+        assert len({r["inputs"] for r in same}) == 1 and len({r["seed"] for r in same}) == 1
+        assert same[0]["inputs"].startswith("plant.input_scaling = [")
+    assert scaling[0]["inputs"] != [r for r in scaling if r["seed_index"] == 1][0]["inputs"]
+    # the metrics are those of the run: the RMS error norm from the per-joint RMS errors
+    for r in rows:
+        assert r["rms_error"] == pytest.approx(np.linalg.norm(r["rms_error_joints"]))
+        assert r["peak_torque"] == pytest.approx(max(r["peak_torque_joints"]))
+        assert r["peak_torque"] >= r["rms_torque"] > 0
+    # recovery time only where something changes
+    for r in rows:
+        if r["condition"] == "drift":
+            assert r["change_at"] == 0.6 and r["recovery"] in ("recovered", "never")
+        else:
+            assert math.isnan(r["change_at"]) and r["recovery"] == "n/a"
+    # the adaptive law tracks better than the frozen estimate, seed by seed
+    for k in (0, 1):
+        a, f = ([r["rms_error"] for r in scaling if r["seed_index"] == k and r["law"] == lw][0]
+                for lw in ("adaptive", "frozen"))
+        assert a < f
+
+    ranking = pq.read_table(out / "ranking.parquet").to_pylist()
+    assert [(e["condition"], e["rank"]) for e in ranking] == [
+        ("scaling", 1), ("scaling", 2), ("drift", 1), ("drift", 2)]
+    for e in ranking:  # the mean over the runs of that law and condition, recomputed here
+        mine = [r["rms_error"] for r in rows if r["law"] == e["law"]
+                and r["condition"] == e["condition"]]
+        assert e["rms_error"] == pytest.approx(np.mean(mine))
+        assert e["runs"] == len(mine) and e["failed"] == 0
+    for c in ("scaling", "drift"):
+        group = [e for e in ranking if e["condition"] == c]
+        assert group[0]["rms_error"] <= group[1]["rms_error"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["runs"] == 6 and summary["failed"] == 0
+    assert summary["skipped"] == {"laws": ["later"], "conditions": []}
+    assert [o["law"] for o in summary["overall"]][0] == ranking[0]["law"]
+    md = (out / "report.md").read_text()
+    assert "## two-link, scaling" in md and "| 1 | adaptive |" in md
+    html = (out / "report.html").read_text()
+    assert "<table class=\"ranking\">" in html and "two-link, drift" in html
+    assert "http://" not in html and "https://" not in html and "src=\"plots" not in html
+    assert {p.name for p in (out / "plots").iterdir()} == {"box_rms_error.png", "worst_runs.png"}
+
+    # resume: a lost chunk is run again, and only that one; the table is the same
+    (out / "chunks" / "runs-0000002-0000004.parquet").unlink()
+    assert _cli(suite, "--out", out) == 2  # a finished compare is not overwritten
+    assert "--resume" in capsys.readouterr().err
+    assert _cli(suite, "--out", out, "--resume", "--no-plots") == 0
+    assert "2 run now, 4 resumed" in capsys.readouterr().out
+    again = pq.read_table(out / "runs.parquet")
+    assert again.schema == t.schema
+    for name in t.column_names:  # the same bits in every cell, NaN included
+        x, y = (tab[name].to_numpy(zero_copy_only=False) for tab in (t, again))
+        if x.dtype.kind == "f":
+            assert np.array_equal(x.view(np.int64), y.view(np.int64)), name
+        else:
+            assert [list(v) if isinstance(v, np.ndarray) else v for v in x] == [
+                list(v) if isinstance(v, np.ndarray) else v for v in y], name
+    # a changed suite does not resume this folder
+    other = _suite(tmp_path, _suite(tmp_path).read_text().replace("seed = 3", "seed = 4"),
+                   name="other.toml")
+    assert _cli(other, "--out", out, "--resume") == 2
+    assert "different compare" in capsys.readouterr().err
+
+
+BAD = [
+    # (replace this, with this, message part)
+    ('K = 20.0\nKi = 0.0', 'K = 20.0\nKi = 0.0\nlaw = "pd-gravityy"',
+     "suite.laws.adaptive: unknown law 'pd-gravityy'"),
+    ('gamma = 1.0', 'gamma = -1.0',
+     "law 'adaptive' on robot 'two-link' under condition 'scaling': controller.gamma"),
+    ('step = { joint = 1,', 'step = { joint = 3,', "conditions.drift.step.joint: must be at most 2"),
+    ('set = { "plant.torque_limit" = { each = 500.0 } }',
+     'set = { "plant.payloadd" = { at = 0.5, mass = 1.0 } }',
+     "under condition 'drift': plant.payloadd: unknown key"),
+    ('[conditions.drift]', '[conditions.drift]\nrobots.three-link = { set = {} }',
+     "suite.conditions.drift.robots.three-link: unknown robot 'three-link'"),
+    ('[conditions.drift]', '[conditions.drift]\nwobble = 1', "suite.conditions.drift.wobble: unknown key"),
+    ('seeds = 2', 'seeds = -2', "suite.seeds: must be positive"),
+    ('uniform = [0.5, 1.5]', 'uniform = [1.5, 0.5]', "lower bound 1.5 exceeds upper bound 0.5"),
+    ('"plant.input_scaling" = { uniform', '"plant.input_scalin" = { uniform',
+     "the base scenario has no key 'plant.input_scalin'"),
+    ('robot = { model = "two-link-paper" }', 'robot = { model = "two-link-papr" }', "robot.model"),
+]
+
+
+@pytest.mark.parametrize("old,new,message", BAD)
+def test_bad_suites_exit_2_with_one_line_and_no_folder(tmp_path, capsys, old, new, message):
+    text = _suite(tmp_path).read_text()
+    assert old in text
+    suite = _suite(tmp_path, text.replace(old, new, 1))
+    out = tmp_path / "deep" / "out"
+    assert _cli(suite, "--out", out) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err, err
+    assert not (tmp_path / "deep").exists()
+
+
+def test_suite_choice_and_builtin_suite(tmp_path, capsys):
+    assert "standard" in builtin_suites()
+    assert _cli("--suite", "standrd", "--out", tmp_path / "o") == 2
+    assert "did you mean 'standard'" in capsys.readouterr().err
+    assert _cli(_suite(tmp_path), "--suite", "standard", "--out", tmp_path / "o") == 2
+    assert "either a suite file or --suite" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow
+def test_standard_suite_validates_every_enabled_cell():
+    """The shipped suite loads: every robot, law and enabled condition makes valid scenarios;
+    the laws and conditions this adaptarm cannot run yet are listed as skipped."""
+    spec = load_suite(suite_path("standard"))
+    assert set(spec.robots) == {"two-link", "three-link", "panda"}
+    assert {"adaptive", "non-adaptive", "computed-torque"} <= set(spec.laws)
+    assert {"nominal", "scaling", "noise", "quantisation", "delay", "torque-limit",
+            "drift"} <= set(spec.conditions)
+    listed = set(spec.laws) | set(spec.skipped["laws"])
+    assert {"pd-gravity", "slotine-li", "composite", "concurrent-learning"} <= listed
+    assert "payload" in set(spec.conditions) | set(spec.skipped["conditions"])
+    for r in spec.runs:
+        if r.condition == "drift":
+            ch = r.scenario["plant"]["input_scaling_change"]
+            A = r.scenario["plant"]["input_scaling"]
+            assert r.change_at == ch["at"]
+            assert sum(a != b for a, b in zip(A, ch["to"])) == 1  # one a_i steps
+
+
+def test_recovery_time_on_synthetic_traces():
+    t = np.linspace(0.0, 5.0, 5001)  # 1 ms
+    decay = np.where(t < 2.0, 0.0, 0.1 * np.exp(-(t - 2.0) / 0.5))
+    # the norm of a two-joint error: each joint carries decay / sqrt(2)
+    e = np.column_stack([decay, decay]) / np.sqrt(2.0)
+    expect = 0.5 * math.log(10.0)  # 0.1 exp(-s / 0.5) = 0.01
+    assert recovery_time(t, e, 2.0, 0.01) == pytest.approx(expect, abs=1.5e-3)
+    # a second excursion after the first recovery: recovered only after it
+    bump = e.copy()
+    bump[(t > 4.0) & (t < 4.2)] = 0.05
+    assert recovery_time(t, bump, 2.0, 0.01) == pytest.approx(4.2 - 2.0, abs=1.5e-3)
+    # never below the threshold at the end: NaN ("never")
+    assert math.isnan(recovery_time(t, e + 0.02, 2.0, 0.01))
+    # never above it after the change: 0
+    assert recovery_time(t, e, 2.0, 1.0) == 0.0
+    # the error before the change does not count
+    early = e.copy()
+    early[t < 1.0] = 1.0
+    assert recovery_time(t, early, 2.0, 0.01) == pytest.approx(expect, abs=1.5e-3)
+    # a non-finite error is not a recovery
+    nan = e.copy()
+    nan[-1] = np.nan
+    assert math.isnan(recovery_time(t, nan, 2.0, 0.01))
+
+
+def test_failures_are_rows_with_their_kind():
+    """A run that diverges is a row with its failure kind and NaN metrics, not a crash."""
+    spec = load_suite({"laws": {"wild": {"law": "adaptive", "K": 5000.0, "gamma": 1.0}},
+                       "robots": {"arm": {"robot": {"model": "two-link-paper"},
+                                          "trajectory": {"qf": [1.0, 2.0], "tf": 0.5},
+                                          "simulation": {"mode": "sampled", "duration": 0.5,
+                                                         "output_dt": 0.01, "substeps": 1}}},
+                       "conditions": {"nominal": {}}})
+    r = spec.runs[0]
+    out = run_compare_chunk({"start": 0, "stop": 1, "unstable_error": 1.0, "runs": [{
+        "index": 0, "law": r.law, "robot": r.robot, "condition": r.condition, "seed_index": 0,
+        "seed": r.seed, "scenario": r.scenario, "change_at": None, "threshold": 0.01,
+        "inputs": ""}]})["columns"]
+    assert out["failure"][0] in ("non-finite", "unstable"), out["status"]
+    assert out["status"][0] != "ok" and math.isnan(out["rms_error"][0]) == (
+        out["failure"][0] == "non-finite")
+    assert failure_kind("error: the closed loop diverged: the state became non-finite at t = 1 s"
+                        ) == "non-finite"
+    assert failure_kind("error: the closed loop diverged: the inertia matrix D(q) lost positive "
+                        "definiteness at t = 1 s") == "not-definite"
+    assert failure_kind("unstable: the tracking error norm reached 3 rad") == "unstable"
+    assert failure_kind("error: controller.K: must be positive") == "error"
+    assert failure_kind("ok") == ""
+
+
+def test_ranking_puts_failed_runs_last():
+    import pyarrow as pa
+
+    def row(law, rms, status="ok"):
+        return {"law": law, "robot": "r", "condition": "c", "status": status,
+                "failure": "" if status == "ok" else "unstable", "recovery": "n/a",
+                **{k: rms for k in ("rms_error", "final_error", "max_error", "peak_torque",
+                                    "rms_torque", "parameter_error")},
+                "recovery_time": math.nan}
+
+    t = pa.Table.from_pylist([row("a", 0.5), row("a", 0.1, "unstable: x"), row("b", 0.3),
+                              row("b", 0.2), row("c", 0.1)])
+    ranked = rank(t)
+    assert [e["law"] for e in ranked] == ["c", "b", "a"]
+    assert ranked[2]["failed"] == 1 and ranked[2]["rms_error"] == 0.5
+    assert ranked[1]["rms_error"] == pytest.approx(0.25)
+    with pytest.raises(ScenarioError, match="no law is enabled"):
+        load_suite({"laws": {"x": {"enabled": False}}, "robots": {"a": {}}, "conditions": {"n": {}}})
