@@ -7,6 +7,9 @@ A suite file (TOML) holds the laws, robots and conditions as data::
     recovery_threshold = 0.02      # rad, on the norm of the tracking error (recovery time)
     unstable_error = 1.0           # rad: a finished run whose error norm ever exceeds it failed
     rank_by = "rms_error"          # the metric that ranks the laws of a robot and condition
+    worst = 3                      # per law, the worst runs listed in summary.json (0: none,
+                                   # and no figure of the worst run of each law)
+    chunk_size = 6                 # runs per chunk file (the unit of --resume)
     [laws.adaptive]                # name -> the [controller] table of a scenario
     law = "adaptive"               # (default: the name); enabled = false skips a law
     K = 20.0
@@ -820,6 +823,20 @@ def overall(ranking: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
+def by_condition(ranking: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per law (in the order of :func:`overall`), its mean rank over the robots under each
+    condition (a column per condition)."""
+    conds = list(dict.fromkeys(e["condition"] for e in ranking))
+    out = []
+    for o in overall(ranking):
+        row: dict[str, Any] = {"law": o["law"]}
+        for c in conds:
+            ranks = [e["rank"] for e in ranking if e["law"] == o["law"] and e["condition"] == c]
+            row[c] = float(np.mean(ranks)) if ranks else math.nan
+        out.append(row)
+    return out
+
+
 def summarize(table, ranking, spec: CompareSpec) -> dict[str, Any]:
     """summary.json: counts, the laws, robots and conditions (and the ones skipped), the
     overall ranking and the worst runs by ``rank_by``."""
@@ -839,17 +856,23 @@ def summarize(table, ranking, spec: CompareSpec) -> dict[str, Any]:
         "conditions": list(spec.conditions), "skipped": spec.skipped,
         "unstable_error": spec.unstable_error,
         "recovery_threshold": sorted({r.threshold for r in spec.runs}),
-        "overall": overall(ranking), "worst_runs": worst, "failures": failures[:50],
+        "overall": overall(ranking), "by_condition": by_condition(ranking),
+        "worst_runs": worst, "failures": failures[:50],
     })
 
 
 def worst_runs(table, rank_by: str, k: int) -> list[int]:
-    """The ``k`` successful runs with the largest ``rank_by`` (NaN last)."""
+    """Per law, its ``k`` successful runs with the largest ``rank_by`` (``rms_error`` when
+    ranking by recovery time), the laws in table order."""
     ok = np.array([s == "ok" for s in table["status"].to_pylist()])
     x = _col(table, rank_by if rank_by != "recovery_time" else "rms_error").astype(float)
-    good = ok & np.isfinite(x)
-    order = [i for i in np.argsort(-np.where(good, x, -np.inf), kind="stable") if good[i]]
-    return [int(table["run"][int(i)].as_py()) for i in order[:k]]
+    law = table["law"].to_pylist()
+    out: list[int] = []
+    for lw in dict.fromkeys(law):
+        good = ok & np.isfinite(x) & np.array([v == lw for v in law])
+        order = [i for i in np.argsort(-np.where(good, x, -np.inf), kind="stable") if good[i]]
+        out += [int(table["run"][int(i)].as_py()) for i in order[:k]]
+    return out
 
 
 # --------------------------------------------------------------------------------- figures
@@ -900,7 +923,7 @@ def compare_figures(table, spec: CompareSpec, folder: Path) -> list[tuple[Path, 
         fig.savefig(path, dpi=80)
         plt.close(fig)
         out.append((path, f"{metric} per law, robot and condition (box plots over seeds)"))
-    worst = worst_runs(table, spec.rank_by, spec.worst)
+    worst = worst_runs(table, spec.rank_by, 1 if spec.worst else 0)
     if worst:
         fig, ax = plt.subplots(figsize=(8.0, 4.0))
         for run_i in worst:
@@ -918,13 +941,13 @@ def compare_figures(table, spec: CompareSpec, folder: Path) -> list[tuple[Path, 
         ax.set_xlabel("t (s)")
         ax.set_ylabel("|e| (rad)")
         ax.legend(fontsize=7)
-        ax.set_title(f"worst runs by {spec.rank_by}: tracking error norm (dotted: the change, "
-                     "dashed: recovery threshold)", fontsize=9)
+        ax.set_title(f"each law's worst run by {spec.rank_by}: tracking error norm (dotted: the "
+                     "change, dashed: recovery threshold)", fontsize=9)
         fig.tight_layout()
         path = folder / "worst_runs.png"
         fig.savefig(path, dpi=80)
         plt.close(fig)
-        out.append((path, "the worst runs' tracking error norm over time"))
+        out.append((path, "each law's worst run: tracking error norm over time"))
     return out
 
 
@@ -973,7 +996,9 @@ def report_markdown(summary: dict, ranking: list[dict], figures, spec: CompareSp
               "rms_torque the RMS of |tau| (N m); parameter_error |P_hat(T) - M(A_hat A^-1) P| "
               "(Eq. 24); recovery_time the median time after the change until |e| stays below "
               "the threshold (s), never_recovered the runs where it does not.", "",
-              "## Overall", "", markdown_table(summary["overall"], OVERALL_COLUMNS), ""]
+              "## Overall", "", markdown_table(summary["overall"], OVERALL_COLUMNS), "",
+              "Mean rank over the robots under each condition:", "",
+              markdown_table(summary["by_condition"], ["law", *spec.conditions]), ""]
     for r in spec.robots:
         for c in spec.conditions:
             rows = [e for e in ranking if e["robot"] == r and e["condition"] == c]
@@ -1008,7 +1033,9 @@ def report_html(summary: dict, ranking: list[dict], figures, spec: CompareSpec, 
     ranking, the ranked table of each robot and condition, the failed runs and the figures."""
     from .report_html import _e, _version, build_html, command_line
 
-    sections = [("Overall ranking", html_table(summary["overall"], OVERALL_COLUMNS))]
+    sections = [("Overall ranking", html_table(summary["overall"], OVERALL_COLUMNS)),
+                ("Mean rank over the robots under each condition",
+                 html_table(summary["by_condition"], ["law", *spec.conditions]))]
     for r in spec.robots:
         for c in spec.conditions:
             rows = [e for e in ranking if e["robot"] == r and e["condition"] == c]
