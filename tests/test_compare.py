@@ -283,3 +283,27 @@ def test_ranking_puts_failed_runs_last():
     assert ranked[1]["rms_error"] == pytest.approx(0.25)
     with pytest.raises(ScenarioError, match="no law is enabled"):
         load_suite({"laws": {"x": {"enabled": False}}, "robots": {"a": {}}, "conditions": {"n": {}}})
+
+
+def test_parameter_error_is_to_the_target_of_the_A_at_the_end():
+    """After a step of a_1 the limit of Eq. (24) is M(A_hat A(T)^-1) P: the comparison measures
+    P_hat(T) against it, not against the target of the A before the step."""
+    from adaptarm.compare import run_metrics
+    from adaptarm.runner import simulate
+
+    scn = {"robot": {"model": "two-link-paper"},
+           "plant": {"input_scaling": [0.6, 0.6], "input_scaling_change": {
+               "kind": "step", "at": 0.5, "to": [0.3, 0.6]}},
+           "controller": {"K": 20.0, "gamma": 1.0, "initial_parameter_scale": 0.5},
+           "trajectory": {"qf": [1.0, 2.0], "tf": 0.8},
+           "simulation": {"mode": "sampled", "duration": 1.0, "output_dt": 0.01}}
+    res = simulate(scn)
+    row = run_metrics(res, 0.5, 0.01, 10.0)
+    P = np.asarray(res.true_parameters)
+    from adaptarm.models import get_model
+
+    model = get_model("two-link-paper")
+    after = P * model.block_scaling(np.array([1.0, 1.0]) / np.array([0.3, 0.6]))
+    before = P * model.block_scaling(np.array([1.0, 1.0]) / np.array([0.6, 0.6]))
+    assert row["parameter_error"] == pytest.approx(np.linalg.norm(res.P_hat[-1] - after))
+    assert abs(row["parameter_error"] - np.linalg.norm(res.P_hat[-1] - before)) > 0.1

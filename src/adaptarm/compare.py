@@ -542,9 +542,11 @@ JOINT_LISTS = ("rms_error_joints", "final_error_joints", "peak_torque_joints")
 
 
 def _target_at_end(res) -> np.ndarray:
-    """M(A_hat A^-1) P (Eq. 24) for the A in force at the end of the run: the Result's
-    target, rescaled where A changed during the run (block_scaling of Eq. 10)."""
-    target = np.asarray(res.target_parameters, float)
+    """M(A_hat A^-1) P (Eq. 24) at the end of the run: the Result's target at T (after a
+    payload change where the Result gives ``target_parameters_at``), rescaled from the A before
+    a change of A to the A in force at T (M(L) of Eq. 10 is diagonal: the factors multiply)."""
+    at = getattr(res, "target_parameters_at", None)
+    target = np.asarray(at(res.t[-1]) if at is not None else res.target_parameters, float)
     A_t = (res.extra or {}).get("input_scaling")
     if A_t is None:
         return target
