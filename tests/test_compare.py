@@ -137,15 +137,7 @@ def test_reduced_suite_end_to_end(tmp_path, capsys):
     assert "--resume" in capsys.readouterr().err
     assert _cli(suite, "--out", out, "--resume", "--no-plots") == 0
     assert "2 run now, 4 resumed" in capsys.readouterr().out
-    again = pq.read_table(out / "runs.parquet")
-    assert again.schema == t.schema
-    for name in t.column_names:  # the same bits in every cell, NaN included
-        x, y = (tab[name].to_numpy(zero_copy_only=False) for tab in (t, again))
-        if x.dtype.kind == "f":
-            assert np.array_equal(x.view(np.int64), y.view(np.int64)), name
-        else:
-            assert [list(v) if isinstance(v, np.ndarray) else v for v in x] == [
-                list(v) if isinstance(v, np.ndarray) else v for v in y], name
+    _same_table(t, pq.read_table(out / "runs.parquet"))  # the same bits, NaN included
     # a changed suite does not resume this folder
     other = _suite(tmp_path, _suite(tmp_path).read_text().replace("seed = 3", "seed = 4"),
                    name="other.toml")
@@ -307,3 +299,35 @@ def test_parameter_error_is_to_the_target_of_the_A_at_the_end():
     before = P * model.block_scaling(np.array([1.0, 1.0]) / np.array([0.6, 0.6]))
     assert row["parameter_error"] == pytest.approx(np.linalg.norm(res.P_hat[-1] - after))
     assert abs(row["parameter_error"] - np.linalg.norm(res.P_hat[-1] - before)) > 0.1
+
+
+def _same_table(a, b) -> None:
+    assert a.schema == b.schema and a.num_rows == b.num_rows
+    for name in a.column_names:
+        if name == "engine":
+            continue
+        x, y = (t[name].to_numpy(zero_copy_only=False) for t in (a, b))
+        if x.dtype.kind == "f":
+            assert np.array_equal(x.view(np.int64), y.view(np.int64)), name
+        else:
+            assert [list(v) if isinstance(v, np.ndarray) else v for v in x] == [
+                list(v) if isinstance(v, np.ndarray) else v for v in y], name
+
+
+@pytest.mark.slow
+def test_two_processes_and_dask_give_the_one_worker_table(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    from adaptarm.backends import DaskBackend, LocalBackend
+    from adaptarm.compare import run_compare
+
+    spec = load_suite(_suite(tmp_path))
+    run_compare(spec, tmp_path / "one", backend=LocalBackend(1), progress=False, plots=False)
+    run_compare(spec, tmp_path / "two", backend=LocalBackend(2), progress=False, plots=False)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                  protocol="tcp", host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        run_compare(spec, tmp_path / "dask", backend=DaskBackend(cluster.scheduler_address),
+                    progress=False, plots=False)
+    one = pq.read_table(tmp_path / "one" / "runs.parquet")
+    for other in ("two", "dask"):
+        _same_table(one, pq.read_table(tmp_path / other / "runs.parquet"))
