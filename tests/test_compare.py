@@ -331,3 +331,33 @@ def test_two_processes_and_dask_give_the_one_worker_table(tmp_path):
     one = pq.read_table(tmp_path / "one" / "runs.parquet")
     for other in ("two", "dask"):
         _same_table(one, pq.read_table(tmp_path / other / "runs.parquet"))
+
+
+def test_enabling_a_listed_law_or_condition_runs_it_or_names_it():
+    """The standard suite's entries with enabled = false: switched on, each loads (the law or
+    plant key exists in this adaptarm) or is refused by a one-line error naming that law or
+    condition (the one the suite needs and this adaptarm lacks)."""
+    import tomllib
+
+    std = tomllib.loads(Path(suite_path("standard")).read_text())
+    small = {"seeds": 1, "robots": {"two-link": std["robots"]["two-link"]}}
+    off_laws = [k for k, v in std["laws"].items() if v.get("enabled") is False]
+    off_conds = [k for k, v in std["conditions"].items() if v.get("enabled") is False]
+    assert off_laws or off_conds
+    for name in off_laws:
+        law = {**std["laws"][name], "enabled": True}
+        d = {**small, "laws": {name: law}, "conditions": {"nominal": {}}}
+        try:
+            assert load_suite(d).laws == (name,)
+        except ScenarioError as exc:
+            assert str(exc).startswith(f"suite.laws.{name}: unknown law {law['law']!r}") or (
+                f"law {name!r} on robot 'two-link'" in str(exc)), exc
+            assert "\n" not in str(exc)
+    for name in off_conds:
+        cond = {k: v for k, v in std["conditions"][name].items() if k != "robots"}
+        cond["enabled"] = True
+        d = {**small, "laws": {"adaptive": std["laws"]["adaptive"]}, "conditions": {name: cond}}
+        try:
+            assert load_suite(d).conditions == (name,)
+        except ScenarioError as exc:
+            assert f"under condition {name!r}: plant." in str(exc) and "\n" not in str(exc), exc
