@@ -107,6 +107,9 @@ def _short(raw, duration):
         change["at"] = duration / 2
         if "duration" in change:
             change["duration"] = duration / 4
+    payload = raw.get("plant", {}).get("payload")
+    if payload is not None:  # and the payload's attachment
+        payload["at"] = duration / 2
     return raw
 
 

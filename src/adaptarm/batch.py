@@ -92,15 +92,18 @@ def _drift_entry(scn, objs, P_final, last_t, excited=None):
     return drift_summary(attach_drift_monitor(last, objs.model, scn["drift_monitor"], gate))
 
 
-def _reference_excited(ra, model, cache: dict, key) -> np.ndarray:
+def _reference_excited(ra, model, cache: dict, key, drift_monitor=None) -> np.ndarray:
     """Rows excited by the end along the desired motion on the output grid (as
     :func:`adaptarm.analysis.excitation.excitation` finds on the run's Result), cached per
     reference and robot."""
     if key not in cache:
+        from .analysis.drift import excitation_settings
         from .analysis.excitation import reference_excitation
 
         idx = np.arange(ra.n_out) * ra.every
-        exc = reference_excitation(idx * ra.h, model, ra.ref[0][idx], ra.ref[1][idx], ra.ref[2][idx])
+        window, threshold = excitation_settings(drift_monitor)
+        exc = reference_excitation(idx * ra.h, model, ra.ref[0][idx], ra.ref[1][idx],
+                                   ra.ref[2][idx], window=window, threshold=threshold)
         cache[key] = exc.excited_so_far[-1]
     return cache[key]
 
@@ -236,10 +239,13 @@ def _run_group(members: Sequence, ref_arrays, rows, *, parallel: bool) -> None:
             rows[idx] = {"status": f"error: {STATUS[int(status[r])]} at t = "
                                    f"{k_done[r] * ra.h:g} s", "engine": "compiled"}
             continue
-        gate_key = (members[r][2], ra.every, json.dumps(scn["robot"], sort_keys=True))
+        dm = scn["drift_monitor"]
+        gate_key = (members[r][2], ra.every, json.dumps(scn["robot"], sort_keys=True),
+                    dm.get("excitation_window"), dm.get("excitation_threshold"))
         drift = _drift_entry(
             scn, objs, X_final[r][objs.controller.slice_P_hat], last_t,
-            excited=lambda ra=ra, objs=objs, k=gate_key: _reference_excited(ra, objs.model, gates, k),
+            excited=lambda ra=ra, objs=objs, k=gate_key, dm=dm: _reference_excited(
+                ra, objs.model, gates, k, dm),
         )
         row = flatten_metrics(_kernel_metrics(metrics[r], X_final[r], objs.controller,
                                               objs.model, objs.plant.input_scaling, n_out,

@@ -247,9 +247,13 @@ class Controller:
         limit = scn["plant"].get("torque_limit")
         if rate_hz is None:
             rate_hz = scn["simulation"].get("rate_hz", DEFAULT_RATE_HZ)
+        from .analysis.drift import excitation_settings
+
         law = build_controller(scn["controller"], scn.model(), torque_limit=limit)
-        return cls.from_law(law, build_trajectory(scn["trajectory"]), torque_limit=limit,
-                            rate_hz=rate_hz, max_dt=max_dt, q_bounds=q_bounds, qd_limit=qd_limit)
+        out = cls.from_law(law, build_trajectory(scn["trajectory"]), torque_limit=limit,
+                           rate_hz=rate_hz, max_dt=max_dt, q_bounds=q_bounds, qd_limit=qd_limit)
+        out._excitation_settings = excitation_settings(scn["drift_monitor"])
+        return out
 
     def _setup(self, law: ControlLaw, trajectory, torque_limit, *, rate_hz, max_dt, q_bounds,
                qd_limit) -> None:
@@ -502,11 +506,14 @@ class Controller:
 
     def excited(self) -> np.ndarray:
         """Per row: whether the desired trajectory has excited its parameters by the last step
-        (some window of :mod:`adaptarm.analysis.excitation` ending by then), shape (n,)."""
+        (some window of :mod:`adaptarm.analysis.excitation` ending by then; a scenario's
+        ``drift_monitor.excitation_window`` and ``excitation_threshold``), shape (n,)."""
         if getattr(self, "_excitation", None) is None:
             from .analysis.excitation import ExcitationTracker
 
-            self._excitation = ExcitationTracker(self.trajectory, self.model)
+            window, threshold = getattr(self, "_excitation_settings", (None, None))
+            kw = {} if window is None else dict(window=window, threshold=threshold)
+            self._excitation = ExcitationTracker(self.trajectory, self.model, **kw)
         return self._excitation.update(0.0 if self._t is None else self._t)
 
     def ratio_estimate(self) -> np.ndarray:

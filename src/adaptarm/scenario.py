@@ -375,7 +375,51 @@ def _validate_plant(raw, model) -> dict:
         sec.take(name, vector(n, nonneg=True), default=[0.0] * n)
     sec.take("coulomb_smoothing", number(positive=True), default=0.05)
     _validate_faults(sec, n)
+    sec.take("payload", lambda path, v: _validate_payload(path, v, model), default=None)
     return sec.finish()
+
+
+def _payload_inertia(path, v):
+    """A 3x3 matrix (nested lists) or 6 numbers [ixx, ixy, ixz, iyy, iyz, izz]."""
+    v = plain(v, path)
+    if isinstance(v, (list, tuple)) and v and all(isinstance(x, (list, tuple)) for x in v):
+        if len(v) != 3:
+            raise ScenarioError(f"{path}: must be 3x3, got {len(v)} rows")
+        return [vector(3)(f"{path}[{i}]", row) for i, row in enumerate(v)]
+    if isinstance(v, (list, tuple)) and len(v) != 6:
+        raise ScenarioError(f"{path}: must be a 3x3 matrix or 6 numbers [ixx, ixy, ixz, iyy, "
+                            f"iyz, izz], got {len(v)} numbers")
+    return vector(6)(path, v)
+
+
+def _validate_payload(path: str, v, model) -> dict:
+    """``payload = { at, mass, com, inertia }``: a rigid payload on the last link
+    (:class:`adaptarm.models.payload.Payload`), checked against the model that carries it."""
+    from .models.payload import payload_parameters
+
+    s = Section(v, path)
+    s.take("at", number(nonneg=True))
+    s.take("mass", number(positive=True))
+    s.take("com", vector(3))
+    s.take("inertia", _payload_inertia, default=None)
+    out = s.finish()
+    try:
+        payload_parameters(model, build_payload(out))
+    except ModelError as exc:
+        msg = str(exc)
+        if msg.startswith("payload "):  # "payload <key>: ..." names the key at fault
+            raise ScenarioError(f"{path}.{msg[len('payload '):]}") from None
+        raise ScenarioError(f"{path}: {msg}") from None
+    return out
+
+
+def build_payload(spec: Mapping[str, Any] | None):
+    """The :class:`~adaptarm.models.payload.Payload` of a validated ``plant.payload`` (or None)."""
+    if spec is None:
+        return None
+    from .models.payload import Payload
+
+    return Payload(spec["mass"], tuple(spec["com"]), spec["inertia"], at=spec["at"])
 
 
 def friction_model(model, plant: Mapping[str, Any]):
@@ -826,6 +870,13 @@ def _validate_drift_monitor(raw, model) -> dict:
     sec.take("tolerance", number(positive=True), default=None)
     sec.take("expected_ratio", vector(n, positive=True), default=None)
     sec.take("nominal_parameters", vector(p), default=None)
+    # the excitation gate (analysis/excitation.py): sliding window T, s, and the threshold on
+    # lambda_min / lambda_max of each row's windowed information matrix
+    sec.take("excitation_window", number(positive=True), default=5.0)
+    threshold = sec.take("excitation_threshold", number(positive=True), default=1e-3)
+    if threshold > 1.0:
+        raise sec.error("excitation_threshold",
+                        f"must lie in (0, 1] (a ratio of eigenvalues), got {threshold}")
     return sec.finish()
 
 
@@ -840,6 +891,12 @@ def _cross_check(out: dict) -> None:
         )
     if ctrl.get("anti_windup", "none") != "none" and plant["torque_limit"] is None:
         raise ScenarioError("controller.anti_windup: needs plant.torque_limit (the limits it acts on)")
+    payload = plant["payload"]
+    if payload is not None and payload["at"] >= sim["duration"]:
+        raise ScenarioError(
+            f"plant.payload.at: must be inside the run [0, {sim['duration']}) s, got "
+            f"{payload['at']}"
+        )
     change = plant["input_scaling_change"]
     if change is not None and change["at"] >= sim["duration"]:
         raise ScenarioError(
@@ -928,19 +985,20 @@ def build_plant(scn: Scenario, model):
     plant = scn["plant"]
     engine = plant.get("engine", "analytic")
     fric = {k: plant.get(k, 0.0) for k in ("viscous", "coulomb", "armature")}
+    payload = build_payload(plant.get("payload"))
     if engine == "mujoco":
         from .plants.mujoco import MujocoPlant
 
-        base = MujocoPlant(model, plant["input_scaling"], **fric)
+        base = MujocoPlant(model, plant["input_scaling"], **fric, payload=payload)
     elif engine == "pinocchio":
         from .plants.pinocchio import PinocchioPlant
 
         base = PinocchioPlant(model, plant["input_scaling"], **fric,
-                              coulomb_smoothing=plant["coulomb_smoothing"])
+                              coulomb_smoothing=plant["coulomb_smoothing"], payload=payload)
     else:
         if any(np.any(np.asarray(v) != 0) for v in fric.values()):
             model = friction_model(model, plant)
-        base = AnalyticPlant(model, plant["input_scaling"])
+        base = AnalyticPlant(model, plant["input_scaling"], payload=payload)
     dist, change = plant.get("disturbance"), plant.get("input_scaling_change")
     if plant.get("torque_limit") is None and dist is None and change is None:
         return base

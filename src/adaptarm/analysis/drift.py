@@ -43,7 +43,19 @@ from ..models.base import RobotModel
 #: what metrics.json says instead of an estimate whose rows the motion has not excited
 NOT_EXCITED = "not excited"
 
-DEFAULTS = {"enabled": True, "tolerance": None, "expected_ratio": None, "nominal_parameters": None}
+DEFAULTS = {"enabled": True, "tolerance": None, "expected_ratio": None, "nominal_parameters": None,
+            "excitation_window": None, "excitation_threshold": None}
+
+
+def excitation_settings(config: dict | None) -> tuple[float, float]:
+    """(window, threshold) of the excitation gate (:mod:`adaptarm.analysis.excitation`) from a
+    ``[drift_monitor]`` table: ``excitation_window`` (s) and ``excitation_threshold``."""
+    from .excitation import DEFAULT_THRESHOLD, DEFAULT_WINDOW
+
+    cfg = config or {}
+    w, th = cfg.get("excitation_window"), cfg.get("excitation_threshold")
+    return (DEFAULT_WINDOW if w is None else float(w),
+            DEFAULT_THRESHOLD if th is None else float(th))
 
 
 def _row_of(model: RobotModel, j: int) -> int:
@@ -195,7 +207,7 @@ def attach_drift_monitor(result, model: RobotModel, config: dict | None = None, 
     if excited is None:
         from .excitation import excitation
 
-        exc = excitation(result, model)
+        exc = excitation(result, model, *excitation_settings(cfg))
         excited = exc.excited_so_far
         extra["excitation"] = exc.measure
         extra["excited"] = exc.excited.astype(float)
@@ -223,13 +235,13 @@ def drift_summary(result) -> dict[str, Any] | None:
     at the end; only excited joints), ``flagged_since`` (the time from which each flagged joint
     stayed flagged), ``input_scaling_estimate`` (final a_i, with a nominal P, or
     ``"not excited"``), ``excited`` (per row: excited by the end) and the excitation measure's
-    ``excitation_window`` and ``excitation_threshold``.
+    ``excitation_window`` and ``excitation_threshold`` (``[drift_monitor]`` keys, defaults 5 s
+    and 1e-3).
     """
     if "drift_ratio" not in result.extra:
         return None
-    from .excitation import DEFAULT_THRESHOLD, DEFAULT_WINDOW
-
     cfg = _config(result)
+    window, threshold = excitation_settings(cfg)
     A_hat = np.asarray(result.input_scaling_estimate, float)
     A_end = result.extra["input_scaling"][-1] if "input_scaling" in result.extra else result.input_scaling
     A_end = np.asarray(A_end, float)
@@ -255,8 +267,8 @@ def drift_summary(result) -> dict[str, Any] | None:
         "flagged_since": None,
         "input_scaling_estimate": abs_est,
         "excited": excited_rows,
-        "excitation_window": DEFAULT_WINDOW,
-        "excitation_threshold": DEFAULT_THRESHOLD,
+        "excitation_window": window,
+        "excitation_threshold": threshold,
     }
     if "drift_flagged" in result.extra:
         F = result.extra["drift_flagged"] > 0.5
@@ -312,5 +324,5 @@ def plot_drift(result):
 
 __all__ = [
     "ratio_estimate", "input_scaling_estimate", "shared_pairs", "attach_drift_monitor",
-    "drift_summary", "plot_drift",
+    "drift_summary", "plot_drift", "excitation_settings",
 ]

@@ -17,7 +17,8 @@ def compute_metrics(result) -> dict[str, Any]:
     dict
         ``rms_error``, ``max_abs_error``, ``final_error`` (per joint, rad), ``max_abs_torque``
         (per joint, N m), ``final_parameters`` (P_hat(T)), ``parameter_error`` (distance of
-        P_hat(T) to P and to M(A_hat A^-1) P, Eq. 24) and ``lyapunov`` with ``V0``,
+        P_hat(T) to P and to M(A_hat A^-1) P at the end, Eq. 24, after a payload change
+        where there is one) and ``lyapunov`` with ``V0``,
         ``V_final`` and ``max_increase`` (largest rise of V between consecutive samples); see
         :func:`adaptarm.simulation.summary.metrics_dict`.
     """
@@ -25,8 +26,9 @@ def compute_metrics(result) -> dict[str, Any]:
 
     return metrics_dict(
         series_row(result.e, result.tau, result.V), result.t.size,
-        P_final=result.P_hat[-1], true_parameters=result.true_parameters,
-        target_parameters=result.target_parameters, law=result.controller.get("law"),
+        P_final=result.P_hat[-1], true_parameters=result.true_parameters_at(result.t[-1]),
+        target_parameters=result.target_parameters_at(result.t[-1]),
+        law=result.controller.get("law"),
         duration=float(result.t[-1]), drift=drift_summary(result),
     )
 

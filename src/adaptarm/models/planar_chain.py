@@ -251,6 +251,37 @@ class PlanarChain(StoredModel):
         return cls(l, m, l / 2, m * l**2 / 12, name=f"planar-{n}link")
 
 
+    # ------------------------------------------------------------------------------ payload
+    def payload_delta(self, payload) -> np.ndarray:
+        """dP of a payload on the last link (:class:`~adaptarm.models.payload.Payload`), linear
+        in its inertial parameters (m, m c_x, I_zz at the link frame's origin): the last
+        link's m, h = m lc and J = I + m lc^2 grow by exactly these, and every row's block
+        holds one copy of each (``row{i}_m{n}`` for rows i < n, ``row{i}_h{n}``,
+        ``row{i}_J{n}``)."""
+        m, h, J = payload.planar(f"the planar chain {self.name!r}")
+        n = self._n
+        add = {f"_m{n}": m, f"_h{n}": h, f"_J{n}": J}
+        dP = np.zeros(self._P.size)
+        for j, name in enumerate(self._names):
+            dP[j] = add.get(name[name.index("_"):], 0.0)
+        return dP
+
+    def payload_parameters(self, payload) -> np.ndarray:
+        """P' = P + dP with a payload on the last link (:meth:`payload_delta`)."""
+        return self._P + self.payload_delta(payload)
+
+    def with_payload(self, payload) -> "PlanarChain":
+        """The chain with the payload rigidly attached to its last link (its mass, centre of
+        mass and inertia combined; same lengths and g)."""
+        m, h, J = payload.planar(f"the planar chain {self.name!r}")
+        masses, com, inertias = self.masses.copy(), self.com.copy(), self.inertias.copy()
+        mk, lck, Ik = masses[-1], com[-1], inertias[-1]
+        mn = mk + m
+        lcn = (mk * lck + h) / mn
+        masses[-1], com[-1] = mn, lcn
+        inertias[-1] = max(0.0, Ik + mk * lck**2 + J - mn * lcn**2)
+        return PlanarChain(self.lengths, masses, com, inertias, g=self.g, name=self.name)
+
     def _q(self, v):
         return np.ascontiguousarray(v, dtype=float)
 

@@ -176,6 +176,47 @@ class TwoLinkPlanar(RobotModel):
     def regressor_into(self, q, qd, qr_d, qr_dd, out):
         return two_link_regressor(q, qd, qr_d, qr_dd, out)
 
+    # ------------------------------------------------------------------------------ payload
+    def _link_data(self) -> dict:
+        """The physical link data (the paper's realisation for the paper's P given alone)."""
+        if self.physical is not None:
+            return self.physical
+        if np.allclose(self._P, PAPER_PARAMETERS, rtol=0.0, atol=1e-15):
+            return dict(PAPER_PHYSICAL)
+        raise ModelError("two-link model: a payload needs the arm's link data (l1, g): build "
+                         "it with TwoLinkPlanar.from_physical")
+
+    def payload_delta(self, payload) -> np.ndarray:
+        """dP of a payload on link 2 (:class:`~adaptarm.models.payload.Payload`), linear in
+        its inertial parameters (m, m c_x, I_zz at the link frame's origin):
+
+        link 2's m2 -> m2 + m, m2 lc2 -> m2 lc2 + m c_x, J2 = I2 + m2 lc2^2 -> J2 + I_zz, so
+        with P1 = J1 + m2 l1^2 + J2, P2 = J2, P3 = l1 m2 lc2, P4 = g (m1 lc1 + m2 l1),
+        P5 = g m2 lc2:
+        dP = [m l1^2 + I_zz, I_zz, l1 m c_x, g l1 m, g m c_x] and the same for P6, P7, P8.
+        """
+        phys = self._link_data()
+        m, h, J = payload.planar("the two-link arm")
+        l1, g = float(phys["l1"]), float(phys["g"])
+        d2, d3, d5 = J, l1 * h, g * h
+        return np.array([m * l1**2 + J, d2, d3, g * l1 * m, d5, d2, d3, d5])
+
+    def payload_parameters(self, payload) -> np.ndarray:
+        """P' = P + dP with a payload on link 2 (:meth:`payload_delta`)."""
+        return self._P + self.payload_delta(payload)
+
+    def with_payload(self, payload) -> "TwoLinkPlanar":
+        """The arm with the payload rigidly attached to link 2: parameters P + dP, link data
+        m2, lc2, I2 of the combined link 2 (for plants that need the geometry)."""
+        phys = dict(self._link_data())
+        m, h, J = payload.planar("the two-link arm")
+        m2, lc2, I2 = float(phys["m2"]), float(phys["lc2"]), float(phys["I2"])
+        m2n = m2 + m
+        lc2n = (m2 * lc2 + h) / m2n
+        phys.update(m2=m2n, lc2=lc2n, I2=max(0.0, I2 + m2 * lc2**2 + J - m2n * lc2n**2))
+        phys.setdefault("l2", 2.0 * lc2)
+        return TwoLinkPlanar(self.payload_parameters(payload), physical=phys)
+
     def mass_matrix(self, q):
         return two_link_mass_matrix(np.asarray(q, float), self._P, np.empty((2, 2)))
 

@@ -7,6 +7,7 @@ import numpy as np
 from .._checks import positive_vector
 from ..models.base import RobotModel
 from ..models.friction import WithFriction
+from ..models.payload import with_payload
 from . import kernels as K
 from .base import Plant
 
@@ -22,13 +23,25 @@ class AnalyticPlant(Plant):
         friction torques to the bias.
     input_scaling : array_like, shape (n,)
         True diagonal A > 0.
+    payload : Payload, optional
+        A rigid payload attached to the last link at ``payload.at``: from then on the plant is
+        the model with the payload (:func:`adaptarm.models.payload.with_payload`, true P').
     """
 
-    def __init__(self, model: RobotModel, input_scaling):
+    payload_kernels = True  # the compiled loop switches its P at payload.at (arrays())
+
+    def __init__(self, model: RobotModel, input_scaling, payload=None):
         self.model = model
         self.dof = model.dof
         self.input_scaling = positive_vector("plant input_scaling", input_scaling, model.dof)
         self.input_scaling.setflags(write=False)
+        self.payload = payload
+        #: the true model once the payload is attached (None without a payload)
+        self.model_after = None if payload is None else with_payload(model, payload)
+
+    def model_at(self, t: float) -> RobotModel:
+        """The true model at time t: with the payload from ``payload.at`` on."""
+        return self.model_after if self.payload_attached(t) else self.model
 
     @property
     def kernel_model(self) -> RobotModel:
@@ -41,15 +54,23 @@ class AnalyticPlant(Plant):
         (default the plant's own model): its true P, the actuators as a constant A (every
         fault off), and, where ``kernel_model`` is the rigid base of a friction model, that
         model's P and friction columns for the friction kernels."""
-        m = self.model
+        m, after = self.model, self.model_after
+        change = {}
         if kernel_model is None or kernel_model is m or not isinstance(m, WithFriction):
-            return K.plant_arrays(m.parameters, self.input_scaling)
+            if after is not None:
+                change = dict(P_after=after.parameters, payload_at=self.payload.at)
+            return K.plant_arrays(m.parameters, self.input_scaling, **change)
+        if after is not None:  # the payload changes the rigid part; friction stays
+            change = dict(P_after=after.base.parameters, payload_at=self.payload.at)
         return K.plant_arrays(m.base.parameters, self.input_scaling, fric_P=m.parameters,
-                              fric_cols=m._fric_cols, coulomb_smoothing=m.coulomb_smoothing)
+                              fric_cols=m._fric_cols, coulomb_smoothing=m.coulomb_smoothing,
+                              **change)
 
     def acceleration_of_joint_torque(self, t, q, qd, u):
-        """q'' = D^-1 (u - C q' - G), Eq. (4) for the joint torque u = A tau."""
-        return np.linalg.solve(self.model.mass_matrix(q), u - self.model.bias(q, qd))
+        """q'' = D^-1 (u - C q' - G), Eq. (4) for the joint torque u = A tau (the model with
+        the payload from ``payload.at`` on)."""
+        m = self.model_at(t)
+        return np.linalg.solve(m.mass_matrix(q), u - m.bias(q, qd))
 
     def kernel_support(self) -> str | None:
         """None: the compiled loop's plant kernels are exactly Eq. (4) of a model with

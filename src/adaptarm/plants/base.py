@@ -27,6 +27,14 @@ class Plant(ABC):
 
     dof: int
     input_scaling: np.ndarray
+    #: a rigid payload (:class:`~adaptarm.models.payload.Payload`) attached to the last link at
+    #: ``payload.at``, or None
+    payload = None
+    #: whether the compiled loop's plant arrays carry the payload change (``arrays()`` gives
+    #: ``P_after`` and ``payload_at``); plants that do not run payload changes in Python only
+    payload_kernels = False
+    #: the time that decides the payload on a :meth:`piece` (None: each call's own t)
+    _t_piece = None
 
     def _set_physics(self, robot, input_scaling, viscous=0.0, coulomb=0.0, armature=0.0) -> int:
         """Store the true model, A and the joint friction/armature (validated); returns n."""
@@ -65,8 +73,17 @@ class Plant(ABC):
 
     @property
     def breakpoints(self) -> tuple[float, ...]:
-        """Times where the plant's right-hand side is not smooth (integration is split there)."""
-        return ()
+        """Times where the plant's right-hand side is not smooth (integration is split there):
+        the payload's attachment time, if any."""
+        return () if self.payload is None else (self.payload.at,)
+
+    def payload_attached(self, t: float) -> bool:
+        """Whether the payload is on the last link at time t (t >= ``payload.at``; on a
+        :meth:`piece`, decided by the piece's midpoint)."""
+        p = self.payload
+        if p is None:
+            return False
+        return (t if self._t_piece is None else self._t_piece) >= p.at
 
     def saturate(self, tau: np.ndarray) -> np.ndarray:
         """The torque the actuators actually produce for a command (default: all of it)."""
@@ -75,5 +92,12 @@ class Plant(ABC):
     def piece(self, a: float, b: float) -> "Plant":
         """This plant on one integration interval [a, b] with no breakpoint inside; a plant
         with a step in its right-hand side returns a copy that holds the inside value there
-        (:class:`~adaptarm.plants.faults.FaultyPlant`). Default: itself."""
-        return self
+        (:class:`~adaptarm.plants.faults.FaultyPlant`), as does a plant with a payload
+        (attached on the piece when its midpoint is at or after ``payload.at``). Default:
+        itself."""
+        if self.payload is None:
+            return self
+        out = object.__new__(type(self))
+        out.__dict__.update(self.__dict__)
+        out._t_piece = 0.5 * (a + b)
+        return out

@@ -173,19 +173,33 @@ class FaultyPlant(Plant):
         """The wrapped plant's arrays with the actuator faults in place of its constant A."""
         return self.plant.arrays(kernel_model)._replace(**self._act)
 
+    @property
+    def payload(self):
+        """The wrapped plant's payload (None: none)."""
+        return self.plant.payload
+
+    @property
+    def payload_kernels(self) -> bool:
+        return self.plant.payload_kernels
+
     def piece(self, a: float, b: float) -> "FaultyPlant":
         """This plant on one integration interval [a, b] that contains no breakpoint inside.
 
         A step of A is resolved by the interval's midpoint, so that integrator stages evaluated
         at the interval's ends (RK4's last stage at b, say) see the value that holds inside it,
-        as a real actuator whose gain changes at the start of a sample period would.
+        as a real actuator whose gain changes at the start of a sample period would; the
+        wrapped plant is its own piece (a payload decided the same way).
         """
         change = self.input_scaling_change
-        if change is None or change.kind != "step":
+        step = change is not None and change.kind == "step"
+        inner = self.plant.piece(a, b)
+        if not step and inner is self.plant:
             return self
         out = object.__new__(type(self))
         out.__dict__.update(self.__dict__)
-        out._t_A = 0.5 * (a + b)
+        out.plant = inner
+        if step:
+            out._t_A = 0.5 * (a + b)
         return out
 
     def saturate(self, tau: np.ndarray) -> np.ndarray:

@@ -43,10 +43,11 @@ D_NONE, D_SINE, D_CONSTANT = 0, 1, 2
 #: A plant as the compiled loop sees it (``plant.arrays(kernel_model)``): the true P of the
 #: model whose kernels give D, C, G, the actuators (the arguments of :func:`actuator_torque`)
 #: and, where that model is the rigid base of a friction model, the friction model's P and
-#: columns for its kernels in :mod:`adaptarm.models.friction` (``friction`` False: none).
+#: columns for its kernels in :mod:`adaptarm.models.friction` (``friction`` False: none),
+#: and a payload change: the true P becomes ``P_after`` from ``payload_at`` on (inf: never).
 PlantArrays = namedtuple("PlantArrays", (
     "P", "A0", "torque_limit", "a_kind", "a_at", "a_to", "a_duration", "d_kind", "d_amplitude",
-    "d_omega", "friction", "fric_P", "fric_cols", "coulomb_smoothing",
+    "d_omega", "friction", "fric_P", "fric_cols", "coulomb_smoothing", "P_after", "payload_at",
 ))
 
 #: A sensor as the compiled loop sees it (``sensor.arrays(n_samples)``): the arguments of
@@ -60,9 +61,10 @@ SensorArrays = namedtuple("SensorArrays", (
 
 def plant_arrays(P, A0, *, torque_limit=None, a_kind=A_CONSTANT, a_at=0.0, a_to=None,
                  a_duration=0.0, d_kind=D_NONE, d_amplitude=None, d_omega=0.0, fric_P=None,
-                 fric_cols=None, coulomb_smoothing=1.0) -> PlantArrays:
+                 fric_cols=None, coulomb_smoothing=1.0, P_after=None,
+                 payload_at=math.inf) -> PlantArrays:
     """A :data:`PlantArrays` with fixed types (contiguous float arrays, int kinds, float
-    times): one compiled signature for every plant."""
+    times): one compiled signature for every plant (``P_after`` defaults to P: no change)."""
     def vec(v, default):
         return np.array(default if v is None else v, dtype=float).reshape(-1)
 
@@ -76,7 +78,8 @@ def plant_arrays(P, A0, *, torque_limit=None, a_kind=A_CONSTANT, a_at=0.0, a_to=
         friction=bool(friction), fric_P=vec(fric_P, np.zeros(0)),
         fric_cols=np.array(np.zeros((n, 3)) if fric_cols is None else fric_cols,
                            dtype=np.int64).reshape(n, 3),
-        coulomb_smoothing=float(coulomb_smoothing),
+        coulomb_smoothing=float(coulomb_smoothing), P_after=vec(P_after, P),
+        payload_at=float(payload_at),
     )
 
 

@@ -190,6 +190,9 @@ class MujocoPlant(Plant):
         True a_i, MuJoCo's motor gear.
     viscous, coulomb, armature : array_like, shape (n,), default 0
         MuJoCo joint ``damping``, ``frictionloss`` and ``armature``.
+    payload : Payload, optional
+        A rigid payload combined into the last body (``body_mass``, ``body_ipos``,
+        ``body_inertia``, ``body_iquat`` of the MjModel) from ``payload.at`` on.
 
     Attributes
     ----------
@@ -198,7 +201,8 @@ class MujocoPlant(Plant):
         The generated MJCF.
     """
 
-    def __init__(self, robot, input_scaling, *, viscous=0.0, coulomb=0.0, armature=0.0):
+    def __init__(self, robot, input_scaling, *, viscous=0.0, coulomb=0.0, armature=0.0,
+                 payload=None):
         from .._extras import require
 
         mujoco = require("mujoco", "mujoco", "plant engine 'mujoco'")
@@ -227,12 +231,63 @@ class MujocoPlant(Plant):
             raise ModelError(f"mujoco plant: expected {n} joints, MuJoCo built {self.mj_model.nv}")
         self.mj_data = mujoco.MjData(self.mj_model)
         self._mujoco = mujoco
+        self.payload = payload
+        if payload is not None:
+            self._last_body = mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_BODY,
+                                                bodies[-1].name)
+            self._inertial = (self._body_inertial(), self._combined_inertial(payload))
+            self._attached = [False]  # shared by this plant's pieces, as the MjModel is
+
+    def _body_inertial(self) -> tuple:
+        """(mass, ipos, inertia, iquat) of the last body as the MjModel holds them."""
+        m, b = self.mj_model, self._last_body
+        return (float(m.body_mass[b]), m.body_ipos[b].copy(), m.body_inertia[b].copy(),
+                m.body_iquat[b].copy())
+
+    def _combined_inertial(self, payload) -> tuple:
+        """(mass, ipos, principal inertia, iquat) of the last body with the payload rigidly
+        attached: masses add, the centre of mass is their weighted mean, and the inertias,
+        each moved to it by the parallel-axis theorem, add; MuJoCo keeps the principal
+        moments and the quaternion of the principal axes."""
+        mujoco = self._mujoco
+        m0, c0, d0, quat0 = self._body_inertial()
+        R0 = np.empty(9)
+        mujoco.mju_quat2Mat(R0, quat0)
+        R0 = R0.reshape(3, 3)
+        I0 = R0 @ np.diag(d0) @ R0.T
+        mp, cp, Ip = payload.mass, np.array(payload.com), payload.inertia_matrix
+        m = m0 + mp
+        c = (m0 * c0 + mp * cp) / m
+
+        def shift(mass, r):
+            return mass * (float(r @ r) * np.eye(3) - np.outer(r, r))
+
+        I = I0 + shift(m0, c0 - c) + Ip + shift(mp, cp - c)
+        w, V = np.linalg.eigh(0.5 * (I + I.T))
+        if np.linalg.det(V) < 0:
+            V[:, 0] = -V[:, 0]
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, V.reshape(-1))
+        return m, c, np.maximum(w, 1e-12), quat
+
+    def _set_payload(self, attached: bool) -> None:
+        """Write the last body's inertial data with or without the payload (once per change)."""
+        if attached == self._attached[0]:
+            return
+        m, b = self.mj_model, self._last_body
+        mass, ipos, inertia, iquat = self._inertial[int(attached)]
+        m.body_mass[b] = mass
+        m.body_ipos[b] = ipos
+        m.body_inertia[b] = inertia
+        m.body_iquat[b] = iquat
+        self._mujoco.mj_setConst(m, self.mj_data)
+        self._attached[0] = attached
 
     def __reduce__(self):
         """Pickle as the constructor call (the engine's buffers are rebuilt), e.g. for Dask."""
         return (_rebuild, (MujocoPlant, self.model, self.input_scaling.copy(),
                            dict(viscous=self.viscous.copy(), coulomb=self.coulomb.copy(),
-                                armature=self.armature.copy())))
+                                armature=self.armature.copy(), payload=self.payload)))
 
     #: MuJoCo resets its state (and warns) when a position, velocity or control exceeds this
     HUGE = 1e10
@@ -248,6 +303,8 @@ class MujocoPlant(Plant):
         for v in (q, qd, tau):
             if not np.all(np.abs(v) < self.HUGE):  # also catches NaN
                 return np.full(self.dof, np.nan)
+        if self.payload is not None:
+            self._set_payload(self.payload_attached(t))
         d.qpos[:] = q
         d.qvel[:] = qd
         A = self.input_scaling_at(t)

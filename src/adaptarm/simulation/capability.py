@@ -65,6 +65,8 @@ def supports(plant, controller, sensor=None, *, mode: str = "sampled",
             reason = _declared(obj, what)
             if reason:
                 return reason
+    if getattr(plant, "payload", None) is not None and not getattr(plant, "payload_kernels", False):
+        return f"plant {type(plant).__name__} has no compiled payload change"
     cm = controller.model
     if plant is None:
         if kernels_for(cm) is None:

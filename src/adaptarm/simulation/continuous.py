@@ -315,6 +315,14 @@ def assemble_result(
     if model is not None:
         V = lyapunov(model, controller, plant.input_scaling, q, r, X[:, controller.slice_z],
                      X[:, controller.slice_P_hat])
+        payload = getattr(plant, "payload", None)
+        after = np.zeros(N, bool) if payload is None else t >= payload.at
+        if after.any():  # with the payload attached: D and P of the model that carries it
+            from ..models.payload import with_payload
+
+            V[after] = lyapunov(with_payload(model, payload), controller, plant.input_scaling,
+                                q[after], r[after], X[after][:, controller.slice_z],
+                                X[after][:, controller.slice_P_hat])
     else:
         V = np.full(N, np.nan)
     return build_result(

@@ -115,6 +115,12 @@ class Result:
     true_parameters : the plant's true P (row-decoupled)
     target_parameters : M(A_hat A^-1) P, the limit of P_hat under persistent excitation (Eq. 24)
     input_scaling : true A at t = 0
+    parameter_change_at : time from which the true parameters are ``true_parameters_after``
+        (a payload attached to the last link), or None; ``true_parameters`` and
+        ``target_parameters`` then hold before it (:meth:`true_parameters_at`,
+        :meth:`target_parameters_at` give the piecewise values)
+    true_parameters_after, target_parameters_after : P' and M(A_hat A^-1) P' from
+        ``parameter_change_at`` on (None without a change)
     input_scaling_estimate : A_hat
     controller : gains and settings of the controller (read-only mapping)
     scenario : the validated scenario (read-only mapping) that made the run, or None
@@ -146,6 +152,9 @@ class Result:
     extra: dict[str, np.ndarray] = field(default_factory=dict)
     version: str = ""
     block_sizes: tuple[int, ...] = ()
+    parameter_change_at: float | None = None
+    true_parameters_after: np.ndarray | None = None
+    target_parameters_after: np.ndarray | None = None
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -161,6 +170,21 @@ class Result:
     def __reduce__(self):
         # through __init__, so that an unpickled or copied Result is frozen too
         return (type(self), tuple(getattr(self, f.name) for f in dataclasses.fields(self)))
+
+    def _piecewise(self, before, after, t):
+        t = np.asarray(t, float)
+        if self.parameter_change_at is None:
+            return np.broadcast_to(before, t.shape + before.shape).copy()
+        return np.where((t >= self.parameter_change_at)[..., None], after, before)
+
+    def true_parameters_at(self, t) -> np.ndarray:
+        """The true P at time(s) t, shape (p,) or (N, p): ``true_parameters`` before
+        ``parameter_change_at``, ``true_parameters_after`` from then on."""
+        return self._piecewise(self.true_parameters, self.true_parameters_after, t)
+
+    def target_parameters_at(self, t) -> np.ndarray:
+        """M(A_hat A^-1) P at time(s) t (Eq. 24), piecewise like :meth:`true_parameters_at`."""
+        return self._piecewise(self.target_parameters, self.target_parameters_after, t)
 
     @property
     def dof(self) -> int:
@@ -224,8 +248,13 @@ def build_result(
         The plant's true model (default ``plant.model`` where it exists).
     scenario, solver, version, extra
         Stored as they are (``extra`` gains ``input_scaling`` for a plant whose A changes).
+
+    A plant with a payload (``plant.payload``) gives ``parameter_change_at`` and the true and
+    target parameters after it, in the true model's layout
+    (:func:`adaptarm.models.payload.with_payload`).
     """
     extra = dict(extra or {})
+    change = {}
     if getattr(plant, "input_scaling_change", None) is not None:
         extra["input_scaling"] = np.array([plant.input_scaling_at(float(tk)) for tk in t])
     model = true_model if true_model is not None else getattr(plant, "model", None)
@@ -235,6 +264,13 @@ def build_result(
         target = P * model.block_scaling(controller.A_hat / A)
         names = tuple(model.parameter_names)
         sizes = tuple(blk.stop - blk.start for blk in model.blocks)
+        payload = getattr(plant, "payload", None)
+        if payload is not None:
+            from ..models.payload import with_payload
+
+            P_after = np.asarray(with_payload(model, payload).parameters, float)
+            change = dict(parameter_change_at=payload.at, true_parameters_after=P_after,
+                          target_parameters_after=P_after * model.block_scaling(controller.A_hat / A))
     else:
         P = np.full(controller.n_parameters, np.nan)
         target = P
@@ -246,5 +282,5 @@ def build_result(
         parameter_names=names, true_parameters=P, target_parameters=target, input_scaling=A,
         input_scaling_estimate=controller.A_hat, controller=controller.describe(),
         scenario=scenario, solver=dict(solver or {}), extra=extra, version=version,
-        block_sizes=sizes,
+        block_sizes=sizes, **change,
     )

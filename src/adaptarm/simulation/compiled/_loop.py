@@ -367,6 +367,8 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
     pP, pA0, plim, pak, pat, pato = PA.P, PA.A0, PA.torque_limit, PA.a_kind, PA.a_at, PA.a_to
     padur, pdk, pdamp, pdom = PA.a_duration, PA.d_kind, PA.d_amplitude, PA.d_omega
     pfric, pfP, pfcols, peps = PA.friction, PA.fric_P, PA.fric_cols, PA.coulomb_smoothing
+    # a payload change: the true P (plant and V) is PA.P_after from PA.payload_at on
+    pPa, ppat = PA.P_after, PA.payload_at
     n_out = 0
     nfev = 0
     status = OK
@@ -395,7 +397,8 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
                     e_t[i] = e[i]
                     r_t[i] = r[i]
             if want_V:
-                v = lyapunov_value(q, r_t, z, P_hat, P, geom, LKi, ML, Q_inv, D, eta)
+                Pv = P if t_k < ppat else pPa
+                v = lyapunov_value(q, r_t, z, P_hat, Pv, geom, LKi, ML, Q_inv, D, eta)
             else:
                 v = np.nan
             saturate(tau, plim, tau_s)
@@ -431,12 +434,14 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
         ok = True
         for bp in plant_bps:
             if a < bp < t_next:
-                ok &= rk4_hold(q, qd, tau, a, bp, substeps, geom, pP, pA0, plim, pak, pat, pato,
+                Pk = pP if 0.5 * (a + bp) < ppat else pPa
+                ok &= rk4_hold(q, qd, tau, a, bp, substeps, geom, Pk, pA0, plim, pak, pat, pato,
                                padur, pdk, pdamp, pdom, pfric, pfP, pfcols, peps, a1, a2, a3,
                                a4, qs, vs, D, Cm, G, Lw, u, w, f, rhs)
                 nfev += 4 * substeps
                 a = bp
-        ok &= rk4_hold(q, qd, tau, a, t_next, substeps, geom, pP, pA0, plim, pak, pat, pato,
+        Pk = pP if 0.5 * (a + t_next) < ppat else pPa
+        ok &= rk4_hold(q, qd, tau, a, t_next, substeps, geom, Pk, pA0, plim, pak, pat, pato,
                        padur, pdk, pdamp, pdom, pfric, pfP, pfcols, peps, a1, a2, a3, a4, qs, vs, D, Cm, G, Lw, u, w, f, rhs)
         nfev += 4 * substeps
         finite = (all_finite(q) and all_finite(qd) and all_finite(z) and all_finite(P_hat)
@@ -464,7 +469,7 @@ def _plain_plant(P, A):
     friction (a batch runs only these)."""
     n = A.shape[0]
     return PlantArrays(P, A, np.empty(0), A_CONSTANT, 0.0, A, 0.0, D_NONE, np.zeros(n), 0.0,
-                       False, np.zeros(0), np.zeros((n, 3), dtype=np.int64), 1.0)
+                       False, np.zeros(0), np.zeros((n, 3), dtype=np.int64), 1.0, P, np.inf)
 
 
 @njit(cache=_CACHE)

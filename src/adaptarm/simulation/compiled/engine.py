@@ -251,7 +251,7 @@ class RunArrays:
         armature or sensor (what a batch runs; ``P`` and ``A`` then say all of the plant)."""
         pa = self.plant
         return (not self.sensor.enabled and pa.a_kind == 0 and pa.d_kind == 0
-                and pa.torque_limit.size == 0 and not pa.friction)
+                and pa.torque_limit.size == 0 and not pa.friction and pa.payload_at == np.inf)
 
 
 def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, initial_q=None,
@@ -287,17 +287,27 @@ def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, ini
         )
     from ...plants.kernels import no_sensor
 
+    pa = plant.arrays(pm)
+    P = np.ascontiguousarray(model.parameters, dtype=float)
+    payload = getattr(plant, "payload", None)
+    if payload is not None:  # V reads the plant's P and P_after: one layout for both
+        from ...models.payload import with_payload
+
+        if not (np.array_equal(P, pa.P)
+                and np.array_equal(with_payload(model, payload).parameters, pa.P_after)):
+            raise SimulationError("compiled engine: with a payload the true model's parameters "
+                                  "must be the plant's kernel parameters")
     return RunArrays(
         loop=loop_module(ks), q0=q0, qd0=qd0, x0=controller.initial_state(),
         ref=tuple(np.ascontiguousarray(a, dtype=float) for a in ref), h=h,
         n_samples=n_samples, every=every, substeps=int(substeps),
         plant_bps=np.array(sorted(float(b) for b in plant.breakpoints), dtype=float),
-        P=np.ascontiguousarray(model.parameters, dtype=float),
+        P=P,
         geom=np.ascontiguousarray(ks.geometry(pm), dtype=float),
         A=np.ascontiguousarray(plant.input_scaling, dtype=float),
         law=controller.arrays(),
         lyap=lyapunov_arrays(model, controller, plant.input_scaling),
-        plant=plant.arrays(pm),
+        plant=pa,
         sensor=no_sensor(n) if sensor is None else sensor.arrays(n_samples),
     )
 
