@@ -249,9 +249,12 @@ def build_result(
     scenario, solver, version, extra
         Stored as they are (``extra`` gains ``input_scaling`` for a plant whose A changes).
 
-    A plant with a payload (``plant.payload``) gives ``parameter_change_at`` and the true and
-    target parameters after it, in the true model's layout
-    (:func:`adaptarm.models.payload.with_payload`).
+    Returns
+    -------
+    Result
+        With ``parameter_change_at`` and the true and target parameters after it (in the true
+        model's layout, :func:`adaptarm.models.payload.with_payload`) for a plant with a
+        payload (``plant.payload``).
     """
     extra = dict(extra or {})
     change = {}
