@@ -127,7 +127,13 @@ def parameter_figure(result, title="Parameter estimates"):
         ax.plot(result.t, result.P_hat[:, j], label="estimate")
         if excited is not None and row is not None:
             _shade_excited(ax, result.t, excited[:, row[j]], label=j == 0)
-        if np.isfinite(result.target_parameters[j]):
+        if np.isfinite(result.target_parameters[j]) and result.parameter_change_at is not None:
+            # a payload change: the truth is piecewise constant
+            ax.plot(result.t, result.target_parameters_at(result.t)[:, j], ls="--", color="C1",
+                    lw=1, label="M(A_hat A^-1) P")
+            ax.plot(result.t, result.true_parameters_at(result.t)[:, j], ls=":", color="0.3",
+                    lw=1, label="true P")
+        elif np.isfinite(result.target_parameters[j]):
             ax.axhline(result.target_parameters[j], ls="--", color="C1", lw=1,
                        label="M(A_hat A^-1) P")
             ax.axhline(result.true_parameters[j], ls=":", color="0.3", lw=1, label="true P")
@@ -152,7 +158,11 @@ def _block_parameter_figure(result, title, excited=None):
         idx = [j for j in range(start, start + sizes[i]) if abs(target[j]) > 1e-9]
         start += sizes[i]
         if idx and np.all(np.isfinite(target[idx])):
-            ax.plot(result.t, result.P_hat[:, idx] / target[idx], lw=0.7)
+            ref = target[idx]
+            if result.parameter_change_at is not None:  # relative to the piecewise truth
+                ref = result.target_parameters_at(result.t)[:, idx]
+                ref = np.where(np.abs(ref) > 1e-9, ref, np.nan)
+            ax.plot(result.t, result.P_hat[:, idx] / ref, lw=0.7)
             ax.axhline(1.0, ls="--", color="0.3", lw=1)
         if excited is not None:
             _shade_excited(ax, result.t, excited[:, i], label=i == 0)
