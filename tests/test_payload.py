@@ -303,6 +303,26 @@ def test_compiled_and_python_loops_agree_with_a_payload():
     assert cc.parameter_change_at == 1.2345
 
 
+def test_compiled_and_python_loops_agree_on_a_planar_chain_with_a_payload():
+    raw = {
+        "robot": {"model": "planar-3link"},
+        "plant": {"input_scaling": [0.8, 1.1, 0.9],
+                  "payload": {"at": 0.5, "mass": 0.7, "com": [0.35, 0.0, 0.0],
+                              "inertia": [[1e-3, 0, 0], [0, 2e-3, 0], [0, 0, 2.5e-3]]}},
+        "controller": {"law": "adaptive", "K": [20.0, 10.0, 5.0], "Ki": [5.0, 2.0, 1.0],
+                       "gamma": 0.5, "initial_parameter_scale": 0.8},
+        "trajectory": {"kind": "sines", "offset": [0.2, -0.3, 0.4],
+                       "amplitude": [[0.4], [0.3], [0.5]], "frequency": [[0.4], [0.6], [0.9]]},
+        "simulation": {"duration": 1.0, "mode": "sampled", "rate_hz": 1000.0, "output_dt": 0.01},
+    }
+    py = adaptarm.simulate(dict(raw, simulation=dict(raw["simulation"], engine="python")))
+    cc = adaptarm.simulate(dict(raw, simulation=dict(raw["simulation"], engine="compiled")))
+    assert_results_agree(cc, py)
+    chain = get_model("planar-3link")
+    np.testing.assert_allclose(cc.true_parameters_after, with_payload(chain, Payload(
+        0.7, (0.35, 0.0, 0.0), [[1e-3, 0, 0], [0, 2e-3, 0], [0, 0, 2.5e-3]])).parameters, atol=0)
+
+
 def test_batch_runs_payload_scenarios_with_their_change():
     raw = _example(duration=4.0, output_dt=0.01)
     plain = copy.deepcopy(raw)
