@@ -55,7 +55,7 @@ def test_two_link_dP_matches_the_arm_rebuilt_from_modified_link_data(payload):
         after = with_payload(arm, payload)
         np.testing.assert_allclose(after.parameters, direct, rtol=0, atol=1e-12)
     # the paper's example: a 1.5 kg point mass at twice lc2 on the paper's arm
-    if payload.inertia_matrix.any() == 0:
+    if not payload.inertia_matrix.any():
         P = payload_parameters(TwoLinkPlanar(), payload)
         np.testing.assert_allclose(P[:5], [1.66 + 1.5 * 2.44, 0.42 + 2.16, 0.63 + 1.8,
                                            3.75 + 1.5 * phys["g"], 1.25 + 1.8 * phys["g"]],
@@ -285,9 +285,13 @@ def test_lyapunov_function_falls_on_each_side_of_the_change_and_balances():
         W = dissipation(ctrl, res.input_scaling, tp, res.r[piece])
         assert abs((Vp[0] - Vp[-1]) - W[-1]) <= 5e-5 * W[-1]  # the trapezoid's error
         assert W[-1] > 0.03 * Vp[0]
-    # at the change eta = P' - M(A A_hat^-1) P_hat jumps: V rises once, by the new truth
+    # at the change eta = P' - M(A A_hat^-1) P_hat jumps: V rises once, by the new truth,
+    # which metrics.json's max_increase does not count as a rise of V
     k = np.flatnonzero(t >= 2.5)[0]
     assert V[k] > 2 * V[k - 1]
+    lyap = res.metrics()["lyapunov"]
+    assert 0.0 <= lyap["max_increase"] <= 1e-8 * V[0]
+    assert lyap["V_final"] == pytest.approx(V[-1])
 
 
 def test_compiled_and_python_loops_agree_with_a_payload():

@@ -74,7 +74,8 @@ class Payload:
 
     def __post_init__(self):
         m = self.mass
-        if isinstance(m, bool) or not isinstance(m, (int, float, np.number)) or not math.isfinite(m):
+        if isinstance(m, bool) or not isinstance(m, (int, float, np.number)) \
+                or not math.isfinite(m):
             raise ModelError(f"payload mass: must be a finite number, got {m!r}")
         if m <= 0:
             raise ModelError(f"payload mass: must be positive, got {m}")
