@@ -1,6 +1,16 @@
 """Per-call cost of the URDF pieces, per built-in robot: a table on stdout.
 
     PYTHONPATH=src python benchmarks/bench_robots.py [--repeat N]
+    PYTHONPATH=src python benchmarks/bench_robots.py --loop [--sweep] [--repeat N]
+
+With ``--loop``: the URDF robots in the compiled loop instead (the Panda; min of N runs):
+the 10 s run at 1 kHz through ``adaptarm.simulate`` (compiled, and the Python loop once),
+one controller step inside the compiled loop against the three Pinocchio regressor calls it
+replaces (same run), ``realtime.Controller.step`` compiled and in Python, the model build
+(``from_urdf`` with the base-parameter reduction, uncached), the cold compile of the URDF loop
+(a fresh cache folder, in a new process) and the first run of a new URDF robot in a new process
+with the cache filled; with ``--sweep`` also the 1,000-run Panda sweep of 5 s runs
+(examples/sweeps/panda.toml) on the machine's cores, once.
 
 Columns: model build (URDF parse + per-row base parameters; first build, uncached), the
 row-decoupled regressor Psi (three Pinocchio regressor calls, polarisation identity), the
@@ -11,9 +21,16 @@ right-hand side (adaptive law + Pinocchio plant), in microseconds per call (best
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import textwrap
 import time
 import timeit
+from pathlib import Path
 
+import numba
 import numpy as np
 
 
@@ -24,7 +41,11 @@ def _per_call_us(fn, number: int) -> float:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=2000, help="calls per timing run")
+    ap.add_argument("--loop", action="store_true", help="the compiled-loop table (module doc)")
+    ap.add_argument("--sweep", action="store_true", help="with --loop: the 1,000-run sweep")
     args = ap.parse_args(argv)
+    if args.loop:
+        return main_loop(args.repeat, args.sweep)
 
     import pinocchio  # noqa: F401  (imported first so that its import time is not counted)
 
@@ -61,6 +82,187 @@ def main(argv=None) -> int:
               f"{_per_call_us(lambda: mj.acceleration(0.0, q, qd, tau), k):>9.1f} "
               f"{_per_call_us(lambda: rhs(0.5, y), k):>8.1f}")
     return 0
+
+
+# ----------------------------------------------------------------------- the compiled loop
+ROOT = Path(__file__).resolve().parents[1]
+
+_NEW_PROCESS = textwrap.dedent("""
+    import sys, time
+    t0 = time.perf_counter()
+    import adaptarm
+    from adaptarm.scenario import read_toml
+    raw = read_toml(sys.argv[1])
+    raw["plant"]["engine"] = "pinocchio"
+    for k in ("method", "rtol", "atol", "max_evaluations"):
+        raw["simulation"].pop(k, None)
+    raw["simulation"].update(mode="sampled", duration=0.01, substeps=1, engine="compiled")
+    t1 = time.perf_counter()
+    adaptarm.simulate(raw)
+    t2 = time.perf_counter()
+    adaptarm.simulate(raw)
+    t3 = time.perf_counter()
+    print(t2 - t1 - (t3 - t2))
+""")
+
+
+def _first_run_seconds(toml: Path, cache: str | None) -> float:
+    """Time of the first compiled run in a new process less that of the second (what the
+    compile, or loading it from the disk cache, costs)."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
+    if cache is not None:
+        env["ADAPTARM_CACHE_DIR"] = cache
+    out = subprocess.run([sys.executable, "-c", _NEW_PROCESS, str(toml)], env=env, check=True,
+                         capture_output=True, text=True).stdout
+    return float(out.split()[-1])
+
+
+def _panda(duration: float, engine: str) -> dict:
+    from adaptarm.scenario import read_toml
+
+    raw = read_toml(ROOT / "examples" / "panda.toml")
+    for key in ("method", "rtol", "atol", "max_evaluations"):
+        raw["simulation"].pop(key, None)
+    raw["simulation"].update(mode="sampled", duration=duration, rate_hz=1000.0, substeps=1,
+                             output_dt=1e-3, engine=engine)
+    return raw
+
+
+def _step_harness(mod):
+    """A compiled loop of ``reps`` controller steps of the bound loop ``mod`` (a new state
+    each call), and one of ``reps`` calls of the three Pinocchio regressors' worth of work
+    is timed from Python."""
+    step = mod.loop_controller_step
+
+    @numba.njit
+    def steps(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd, a, Psi,
+              tau, dz, dP_hat, dx_f, reps):
+        for k in range(reps):
+            q[0] += 1e-9
+            step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd, a,
+                 Psi, tau, dz, dP_hat, dx_f)
+
+    return steps
+
+
+def main_loop(repeat: int, sweep: bool) -> int:
+    import pinocchio as pin
+
+    import adaptarm
+    from adaptarm.models.kernels import kernels_for, pack_geometry
+    from adaptarm.models.robots import BUILTIN_ROBOTS, urdf_path
+    from adaptarm.models.urdf import UrdfRobot, _load_pinocchio_model, _lock_joints
+    from adaptarm.realtime import Controller
+    from adaptarm.scenario import build, load_scenario
+    from adaptarm.simulation.compiled.engine import loop_module
+
+    rows = []
+    # the 10 s run
+    raw = _panda(10.0, "compiled")
+    scn = load_scenario(raw)
+    adaptarm.simulate(scn)  # compiled (or loaded) once
+    t_c = min(_timed(lambda: adaptarm.simulate(scn)) for _ in range(5))
+    t_py = _timed(lambda: adaptarm.simulate(_panda(10.0, "python")))
+    rows.append(("Panda 10 s @ 1 kHz, 1 RK4 substep, adaptive (adaptarm.simulate)",
+                 f"{t_c:.3f} s", f"{t_py:.2f} s (Python loop)", "< 0.3 s"))
+
+    # one controller step in the compiled loop vs the three Pinocchio regressor calls
+    objs = build(scn)
+    law, robot = objs.controller, objs.model
+    n, p, m = law.dof, law.n_parameters, law.n_states
+    mod = loop_module(kernels_for(robot))
+    geom = pack_geometry(kernels_for(robot).geometry(robot))
+    steps = _step_harness(mod)
+    x = law.initial_state()
+    rng = np.random.default_rng(0)
+    q, qd, q_d, qd_d, qdd_d = (rng.normal(size=n) for _ in range(5))
+    bufs = [np.empty(n) for _ in range(6)]
+    args = (q, qd, q_d, qd_d, qdd_d, x[:n].copy(), x[n:n + p].copy(), x[n + p:].copy(), geom,
+            law.arrays(), *bufs, np.empty((n, p)), np.empty(n), np.empty(n), np.empty(p),
+            np.empty(m - n - p))
+    steps(*args, 10)
+    k = max(repeat, 1000)
+    t_step = min(_timed(lambda: steps(*args, k)) for _ in range(5)) / k
+    model, data = robot.pin_model, robot.pin_model.createData()
+    cfg = robot.coordinates(q)
+    z = np.zeros(n)
+
+    def three():
+        pin.computeJointTorqueRegressor(model, data, cfg, z, qdd_d)
+        pin.computeJointTorqueRegressor(model, data, cfg, qd + qd_d, z)
+        pin.computeJointTorqueRegressor(model, data, cfg, qd - qd_d, z)
+
+    t_pin = _per_call_us(three, k) * 1e-6
+    rows.append(("Panda: one controller step inside the compiled loop",
+                 f"{t_step * 1e6:.1f} us", f"{t_pin * 1e6:.1f} us (3 Pinocchio regressors)",
+                 f"<= 2x ({t_step / t_pin:.2f}x)"))
+
+    # the real-time step
+    fast = Controller.from_scenario(raw)
+    slow = Controller.from_scenario(raw)
+    slow._fast = None
+    qq = np.array(raw["trajectory"]["q0"], float)
+    vv = np.zeros(n)
+    for c in (fast, slow):
+        c.step(0.0, qq, vv)
+    clock = {"t": 0.0}
+
+    def rt(c):
+        clock["t"] += 1e-3
+        c.step(clock["t"], qq, vv)
+
+    t_rt = _per_call_us(lambda: rt(fast), k)
+    clock["t"] = 0.0
+    t_rt_py = _per_call_us(lambda: rt(slow), max(k // 10, 100))
+    rows.append(("Panda: realtime.Controller.step", f"{t_rt:.1f} us",
+                 f"{t_rt_py:.1f} us (Python step)", "< 12 us"))
+
+    # model build and compile
+    name = "panda"
+    path = urdf_path(name)
+    locked = BUILTIN_ROBOTS[name][1]
+
+    def build_robot():
+        UrdfRobot(_lock_joints(_load_pinocchio_model(path), locked, path), source=path,
+                  locked_joints=locked)
+
+    t_build = min(_timed(build_robot) for _ in range(3))
+    rows.append(("Panda: model build (from_urdf, base parameters; uncached)",
+                 f"{t_build * 1e3:.0f} ms", "", ""))
+    with tempfile.TemporaryDirectory() as tmp:
+        cold = _first_run_seconds(ROOT / "examples" / "panda.toml", tmp)
+    new = _first_run_seconds(ROOT / "examples" / "xarm7.toml", None)
+    rows.append(("URDF loop: cold compile (new process, empty cache)", f"{cold:.1f} s", "",
+                 "once per kernel set"))
+    rows.append(("URDF loop: first run of another URDF robot (new process, cache filled)",
+                 f"{new:.2f} s", "", "no compile"))
+
+    if sweep:
+        with tempfile.TemporaryDirectory() as tmp:
+            env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "adaptarm", "sweep",
+                            str(ROOT / "examples" / "sweeps" / "panda.toml"), "--out",
+                            os.path.join(tmp, "out"), "--no-plots", "--no-progress"], env=env, check=True,
+                           capture_output=True)
+            t_sweep = time.perf_counter() - t0
+        rows.append((f"Panda sweep: 1,000 runs of 5 s on {os.cpu_count()} cores (adaptarm sweep)",
+                     f"{t_sweep:.0f} s", "", "< 120 s"))
+
+    head = ("benchmark (min of N)", "compiled", "reference", "target")
+    widths = [max(len(str(r[i])) for r in rows + [head]) for i in range(4)]
+    line = lambda r: "| " + " | ".join(str(c).ljust(w) for c, w in zip(r, widths)) + " |"  # noqa: E731
+    print(line(head))
+    print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
+    for r in rows:
+        print(line(r))
+    return 0
+
+
+def _timed(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
 
 
 if __name__ == "__main__":

@@ -183,7 +183,8 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
         if not ra.plain:  # faults, friction or a sensor: one (compiled) run at a time
             rows[idx] = _simulate_row(scn)
             continue
-        key = (kernels_for(objs.model).module, ra.geom.tobytes(), objs.controller.dof,
+        ks = kernels_for(objs.model)
+        key = (ks.module, ks.geometry_key(ra.geom), objs.controller.dof,
                objs.controller.n_parameters, objs.controller.filter.order, ra.n_samples,
                ra.every, ra.h, ra.substeps, ra.plant_bps.tobytes())
         groups.setdefault(key, []).append((idx, ra, refs[ref_key], objs, scn))

@@ -363,6 +363,7 @@ class Controller:
         if supports(None, law) is not None:
             return None
         try:
+            from .models.kernels import pack_geometry
             from .simulation.compiled import kernels_for, loop_module
 
             ks = kernels_for(law.model)
@@ -375,7 +376,7 @@ class Controller:
         tau, ref = v(n), v((3, n))  # the structure holds these very arrays (shared memory)
         S = _new_step_buffers(
             self._x, self._dx, self._x_new, self._dx_new, tau, v(n), v(n), v(n), v(n), v(n),
-            v(n), v((n, p)), ref, np.ascontiguousarray(ks.geometry(law.model), dtype=float),
+            v(n), v((n, p)), ref, pack_geometry(ks.geometry(law.model)),
             law.arrays(), np.zeros(0) if self.torque_limit is None else self.torque_limit.copy(),
             np.array(self._q_lo), np.array(self._q_hi), np.array(self._qd_lim),
             (np.int64(code), *flat),

@@ -130,7 +130,9 @@ def regressor_history(model: RobotModel, q, qd, qr_d, qr_dd) -> list[np.ndarray]
         from ..simulation.compiled.engine import loop_module
 
         grid = loop_module(ks).regressor_grid
-        geom = np.ascontiguousarray(ks.geometry(model), dtype=float)
+        from ..models.kernels import pack_geometry
+
+        geom = pack_geometry(ks.geometry(model))
         asc = np.ascontiguousarray
         step = 4096
         buf = np.empty((min(N, step), model.dof, model.n_parameters))
@@ -269,7 +271,7 @@ def _cache_key(model: RobotModel, arrays, window, threshold, signals):
     if ks is None:
         return None
     h = hashlib.blake2b(digest_size=20)
-    h.update(np.ascontiguousarray(ks.geometry(model), dtype=float).tobytes())
+    h.update(ks.geometry_key(ks.geometry(model)))
     for a in arrays:
         h.update(repr(a.shape).encode())
         h.update(memoryview(a).cast("B"))

@@ -629,4 +629,23 @@ def from_urdf(path, *, locked_joints=(), base_parameters: bool = True) -> UrdfRo
     return _cached(path, stamp, locked, bool(base_parameters))
 
 
+def _geometry(robot: UrdfRobot):
+    """The compiled loop's ``geom`` of a URDF robot (:mod:`adaptarm.models.kernels_urdf`)."""
+    from .urdf_kernels import kernel_arrays
+
+    return kernel_arrays(robot, private=True)
+
+
+def _geometry_key(geom) -> bytes:
+    """The robot a ``geom`` packs (:func:`.urdf_kernels.structure_key`)."""
+    from .urdf_kernels import structure_key
+
+    return structure_key(geom)
+
+
+from .kernels import register_kernels  # noqa: E402  (the model registers its kernel set)
+
+register_kernels(UrdfRobot, "adaptarm.models.kernels_urdf", _geometry, key=_geometry_key,
+                 friction="adaptarm.models.kernels_urdf_friction")
+
 __all__ = ["UrdfRobot", "from_urdf", "JointCoordinates", "is_continuous", "DYNAMIC_PARAMETER_NAMES"]

@@ -103,6 +103,9 @@ class KernelArrays(NamedTuple):
     u: np.ndarray           # (n,) effective torque (plant)
 
 
+#: the leading fields of KernelArrays that say the robot (the rest are work arrays)
+STRUCTURE = 11
+
 _cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # robot -> packed arrays
 _cache_lock = threading.Lock()
 
@@ -160,14 +163,21 @@ def _pack(robot) -> KernelArrays:
         np.zeros((n, n)), np.zeros(n), np.zeros((4, 6)), np.zeros((2, 3, 3)), np.zeros(3),
         np.zeros(n),
     )
-    for a in arrays[:11]:
+    for a in arrays[:STRUCTURE]:
         a.setflags(write=False)
     return arrays
 
 
 def _fresh_work(arrays: KernelArrays) -> KernelArrays:
-    work = KernelArrays._fields[11:]
+    work = KernelArrays._fields[STRUCTURE:]
     return arrays._replace(**{f: np.zeros_like(getattr(arrays, f)) for f in work})
+
+
+def structure_key(arrays: KernelArrays) -> bytes:
+    """What identifies the robot packed in ``arrays``: its kinematic tree, inertias and Psi
+    layout as bytes (the work arrays left out); equal keys, equal kernels' results."""
+    return b"".join(np.ascontiguousarray(a).tobytes() + str(np.shape(a)).encode()
+                    for a in arrays[:STRUCTURE])
 
 
 def kernel_arrays(robot, *, private: bool = False) -> KernelArrays:
@@ -645,18 +655,26 @@ def regressor(q, qd, qr_d, qr_dd, arrays, out):
 # -------------------------------------------------------------------------- forward dynamics
 
 @numba.njit(cache=True)
+def mass_and_bias(q, qd, arrays, D, h):
+    """D(q) into ``D`` (n, n) and C(q, q') q' + G(q) into ``h`` (n,) from one kinematics pass:
+    the recursive Newton-Euler algorithm with q'' = 0 (which leaves the body inertias in
+    place), then the composite-rigid-body algorithm."""
+    _kinematics(q, arrays)
+    _spatial_inertias(arrays)
+    _bias_from_kinematics(qd, arrays, h)
+    _zero_unrelated(arrays.parent, D)
+    _mass_from_kinematics(arrays, D)
+
+
+@numba.njit(cache=True)
 def forward_dynamics(q, qd, u, armature, arrays, out):
     """q'' = (D(q) + diag I_a)^-1 (u - C(q, q') q' - G(q)) into ``out`` (n,), by Cholesky.
 
     ``u`` is the effective joint torque (A tau less friction), ``armature`` I_a (n,).
     """
-    _kinematics(q, arrays)
-    _spatial_inertias(arrays)
     h, M = arrays.h, arrays.M
     n = h.shape[0]
-    _bias_from_kinematics(qd, arrays, h)  # uses F; leaves I0 as body inertias
-    _zero_unrelated(arrays.parent, M)
-    _mass_from_kinematics(arrays, M)
+    mass_and_bias(q, qd, arrays, M, h)
     for k in range(n):
         M[k, k] += armature[k]
         out[k] = u[k] - h[k]
@@ -706,5 +724,6 @@ def plant_acceleration(q, qd, tau, input_scaling, viscous, coulomb, coulomb_smoo
 
 __all__ = [
     "KernelArrays", "kernel_arrays", "mass_matrix", "coriolis_matrix", "gravity", "bias",
-    "full_regressor", "regressor", "regressor_entries", "forward_dynamics", "plant_acceleration",
+    "full_regressor", "regressor", "regressor_entries", "mass_and_bias", "forward_dynamics",
+    "plant_acceleration",
 ]

@@ -57,6 +57,58 @@ class PinocchioPlant(Plant):
                            dict(viscous=self.viscous.copy(), coulomb=self.coulomb.copy(),
                                 armature=self.armature.copy(), coulomb_smoothing=self.coulomb_smoothing)))
 
+    @property
+    def kernel_model(self):
+        """The rigid URDF robot whose D, C, G kernels the compiled loop uses
+        (:mod:`adaptarm.models.kernels_urdf`: the Featherstone recursions of its Pinocchio
+        model, so the compiled plant is this plant's physics, with ABA's q'' from CRBA, RNEA
+        and a Cholesky solve)."""
+        return getattr(self.model, "base", self.model)
+
+    @property
+    def friction_model(self):
+        """This plant's physics as a model with friction columns
+        (:class:`~adaptarm.models.friction.WithFriction` of :attr:`kernel_model` with this
+        plant's F_v, F_c, I_a and epsilon): the model whose kernels the compiled loop uses
+        where the controller's model has friction columns."""
+        fm = getattr(self, "_friction_model", None)
+        if fm is None:
+            from ..models.friction import WithFriction
+
+            fm = self._friction_model = WithFriction(
+                self.kernel_model, viscous=self.viscous, coulomb=self.coulomb,
+                armature=self.armature, coulomb_smoothing=self.coulomb_smoothing)
+        return fm
+
+    def kernel_support(self) -> str | None:
+        """None: the compiled loop's URDF kernels are exactly this plant's q'' (Eq. 4 with
+        A, friction and armature; tests/test_urdf_kernels.py holds them to Pinocchio), which
+        :func:`adaptarm.simulation.capability.supports` pairs with the controller's kernels;
+        a subclass with its own physics is not."""
+        if type(self).acceleration is not PinocchioPlant.acceleration:
+            return f"plant {type(self).__name__} has no compiled kernels"
+        return None
+
+    def arrays(self, kernel_model=None):
+        """The plant for the compiled loop (:data:`~adaptarm.plants.kernels.PlantArrays`):
+        constant A, and the friction and armature either as the P of ``kernel_model`` where
+        that is :attr:`friction_model` (the controller's model has friction columns), or as
+        the plant's own friction arrays [I_a,i, F_v,i, F_c,i] (row i at columns 3i..3i+2)
+        over the rigid :attr:`kernel_model`. P is the robot's true parameter vector (the
+        URDF kernels read the inertias themselves, :mod:`adaptarm.models.kernels_urdf`)."""
+        from . import kernels as K
+
+        if kernel_model is not None and kernel_model is getattr(self, "_friction_model", None):
+            return K.plant_arrays(kernel_model.parameters, self.input_scaling)
+        P = self.kernel_model.parameters
+        if not (np.any(self.viscous) or np.any(self.coulomb) or np.any(self.armature)):
+            return K.plant_arrays(P, self.input_scaling)
+        n = self.dof
+        fric = np.column_stack((self.armature, self.viscous, self.coulomb)).ravel()
+        return K.plant_arrays(P, self.input_scaling, fric_P=fric,
+                              fric_cols=np.arange(3 * n).reshape(n, 3),
+                              coulomb_smoothing=self.coulomb_smoothing)
+
     def acceleration(self, t, q, qd, tau):
         qd = np.asarray(qd, float)
         u = self.input_scaling_at(t) * tau - self.viscous * qd

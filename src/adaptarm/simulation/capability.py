@@ -31,6 +31,13 @@ def plant_kernel_model(plant, controller_model):
 
     full = getattr(plant, "model", None)
     rigid = getattr(plant, "kernel_model", full)
+    # a plant whose friction is its own (the Pinocchio plant) offers it as a model with
+    # friction columns, for a controller whose model has them (a fault wrapper's inner plant)
+    fm = getattr(getattr(plant, "plant", plant), "friction_model", None)
+    if fm is not None:
+        kf, kc = kernels_for(fm), kernels_for(controller_model)
+        if kf is not None and kc is not None and kf.module == kc.module:
+            return fm
     if full is None or full is rigid:
         return rigid
     kf, kc = kernels_for(full), kernels_for(controller_model)
@@ -79,7 +86,7 @@ def supports(plant, controller, sensor=None, *, mode: str = "sampled",
         return f"the controller's model {type(cm).__name__} has no kernels shared with the plant's"
     if controller.dof != plant.dof:
         return f"joint counts differ: plant {plant.dof}, controller {controller.dof}"
-    if not np.array_equal(ks.geometry(pm), ks.geometry(cm)):
+    if ks.geometry_key(ks.geometry(pm)) != ks.geometry_key(ks.geometry(cm)):
         return "the controller's model has another geometry than the plant's"
     if metrics_only and drift_monitor:
         if drift_monitor.get("enabled", True) and drift_monitor.get("tolerance") is not None:

@@ -169,6 +169,43 @@ def realtime_step(t, dt, q, qd, S):
     return 0
 
 
+#: the kernel set's module, and its optional hooks (models/kernels.py): ``mass_bias`` (D and
+#: C q' + G in one pass of its recursions) and ``workspace`` (geom with private work arrays)
+_KSET = sys.modules.get(mass_matrix.py_func.__module__)
+_OWN_MASS_BIAS = hasattr(_KSET, "mass_bias")
+
+
+@njit(cache=_CACHE, inline="always")
+def _no_mass_bias(q, qd, P, geom, D, h):  # pragma: no cover - never called
+    pass
+
+
+@njit(cache=_CACHE, inline="always")
+def _same_workspace(geom):
+    return geom
+
+
+own_mass_bias = getattr(_KSET, "mass_bias", _no_mass_bias)
+workspace = getattr(_KSET, "workspace", _same_workspace)
+
+
+@njit(cache=_CACHE, inline="always")
+def mass_and_bias(q, qd, P, geom, D, Cm, h):
+    """D(q) into ``D`` and C(q, q') q' + G(q) into ``h``: the kernel set's own ``mass_bias``
+    where it has one, otherwise C (into ``Cm``) and G from its kernels."""
+    if _OWN_MASS_BIAS:
+        own_mass_bias(q, qd, P, geom, D, h)
+    else:
+        mass_matrix(q, P, geom, D)
+        coriolis_matrix(q, qd, P, geom, Cm)
+        gravity(q, P, geom, h)
+        for i in range(q.shape[0]):
+            acc = 0.0
+            for j in range(q.shape[0]):
+                acc += Cm[i, j] * qd[j]
+            h[i] = acc + h[i]
+
+
 @njit(cache=_CACHE, inline="always")
 def plant_derivative(t, t_A, q, qd, tau, geom, P, A0, torque_limit, a_kind, a_at, a_to,
                      a_duration, d_kind, d_amplitude, d_omega, friction_on, fric_P, fric_cols,
@@ -186,9 +223,7 @@ def plant_derivative(t, t_A, q, qd, tau, geom, P, A0, torque_limit, a_kind, a_at
     workspace. Returns False if D is not positive definite.
     """
     n = q.shape[0]
-    mass_matrix(q, P, geom, D)
-    coriolis_matrix(q, qd, P, geom, Cm)
-    gravity(q, P, geom, G)
+    mass_and_bias(q, qd, P, geom, D, Cm, G)  # G holds C q' + G
     friction(qd, P, geom, qdd)  # qdd is scratch until the solve
     actuator_torque(t, t_A, tau, A0, torque_limit, a_kind, a_at, a_to, a_duration, d_kind,
                     d_amplitude, d_omega, w, u)
@@ -196,16 +231,10 @@ def plant_derivative(t, t_A, q, qd, tau, geom, P, A0, torque_limit, a_kind, a_at
         add_armature(fric_P, fric_cols, D)
         friction_torque(qd, fric_P, coulomb_smoothing, fric_cols, f)
         for i in range(n):
-            acc = 0.0
-            for j in range(n):
-                acc += Cm[i, j] * qd[j]
-            rhs[i] = u[i] - ((acc + G[i] + qdd[i]) + f[i])
+            rhs[i] = u[i] - ((G[i] + qdd[i]) + f[i])
     else:
         for i in range(n):
-            acc = 0.0
-            for j in range(n):
-                acc += Cm[i, j] * qd[j]
-            rhs[i] = u[i] - (acc + G[i] + qdd[i])
+            rhs[i] = u[i] - (G[i] + qdd[i])
     return spd_solve(D, rhs, Lw, qdd)
 
 
@@ -317,6 +346,7 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
     n = q0.shape[0]
     p = P.shape[0]
     m = x.shape[0] - n - p
+    geom = workspace(geom)  # the run's own work arrays, where the kernel set has any
     robust, lower, upper = L.robust, L.lower, L.upper
     q = q0.copy()
     qd = qd0.copy()

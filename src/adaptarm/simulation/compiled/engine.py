@@ -25,7 +25,7 @@ from ..result import Result, build_result
 from ..sampled import sample_plan, sample_times
 from ..summary import row_size
 
-from ...models.kernels import KernelSet, kernels_for, register_kernels  # noqa: F401  (re-exported)
+from ...models.kernels import KernelSet, kernels_for, pack_geometry, register_kernels  # noqa: F401  (re-exported)
 
 # ------------------------------------------------------------------- binding loop to kernels
 _LOOPS: dict[str, Any] = {}
@@ -234,7 +234,7 @@ class RunArrays:
     substeps: int
     plant_bps: np.ndarray
     P: np.ndarray
-    geom: np.ndarray
+    geom: Any  # the kernel set's geom (a float array, or a structure of arrays)
     A: np.ndarray
     law: Any
     lyap: dict[str, Any]
@@ -293,7 +293,7 @@ def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, ini
         n_samples=n_samples, every=every, substeps=int(substeps),
         plant_bps=np.array(sorted(float(b) for b in plant.breakpoints), dtype=float),
         P=np.ascontiguousarray(model.parameters, dtype=float),
-        geom=np.ascontiguousarray(ks.geometry(pm), dtype=float),
+        geom=pack_geometry(ks.geometry(pm)),
         A=np.ascontiguousarray(plant.input_scaling, dtype=float),
         law=controller.arrays(),
         lyap=lyapunov_arrays(model, controller, plant.input_scaling),
