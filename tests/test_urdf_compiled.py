@@ -16,7 +16,6 @@ import numpy as np
 import pytest
 
 pytest.importorskip("pinocchio")
-pytest.importorskip("example_robot_data")
 
 import adaptarm  # noqa: E402
 from adaptarm.models import get_model  # noqa: E402
