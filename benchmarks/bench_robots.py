@@ -89,8 +89,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 _NEW_PROCESS = textwrap.dedent("""
     import sys, time
-    t0 = time.perf_counter()
-    import adaptarm
+    import adaptarm, adaptarm.runner, adaptarm.simulation.compiled.engine, numba, pinocchio
     from adaptarm.scenario import read_toml
     raw = read_toml(sys.argv[1])
     raw["plant"]["engine"] = "pinocchio"
@@ -107,8 +106,8 @@ _NEW_PROCESS = textwrap.dedent("""
 
 
 def _first_run_seconds(toml: Path, cache: str | None) -> float:
-    """Time of the first compiled run in a new process less that of the second (what the
-    compile, or loading it from the disk cache, costs)."""
+    """Time of the first compiled run in a new process (imports done) less that of the second:
+    what the compile, or loading it from the disk cache, costs."""
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
     if cache is not None:
         env["ADAPTARM_CACHE_DIR"] = cache
@@ -117,14 +116,14 @@ def _first_run_seconds(toml: Path, cache: str | None) -> float:
     return float(out.split()[-1])
 
 
-def _panda(duration: float, engine: str) -> dict:
+def _panda(duration: float, engine: str, output_dt: float = 0.01) -> dict:
     from adaptarm.scenario import read_toml
 
     raw = read_toml(ROOT / "examples" / "panda.toml")
     for key in ("method", "rtol", "atol", "max_evaluations"):
         raw["simulation"].pop(key, None)
     raw["simulation"].update(mode="sampled", duration=duration, rate_hz=1000.0, substeps=1,
-                             output_dt=1e-3, engine=engine)
+                             output_dt=output_dt, engine=engine)
     return raw
 
 
@@ -157,14 +156,20 @@ def main_loop(repeat: int, sweep: bool) -> int:
     from adaptarm.simulation.compiled.engine import loop_module
 
     rows = []
-    # the 10 s run
+    # the 10 s run: wall time and CPU time of this process (min of 5; the machine is shared)
+    for dt in (0.01, 1e-3):
+        raw = _panda(10.0, "compiled", dt)
+        scn = load_scenario(raw)
+        adaptarm.simulate(scn)  # compiled (or loaded) once
+        t_c = min(_timed(lambda: adaptarm.simulate(scn)) for _ in range(5))
+        c_c = min(_timed(lambda: adaptarm.simulate(scn), time.process_time) for _ in range(5))
+        slow = load_scenario(_panda(10.0, "python", dt))
+        t_py = _timed(lambda: adaptarm.simulate(slow))
+        rows.append((f"Panda 10 s @ 1 kHz, 1 RK4 substep, adaptive, output every {dt:g} s "
+                     "(adaptarm.simulate; wall / CPU)", f"{t_c:.3f} / {c_c:.3f} s",
+                     f"{t_py:.2f} s (Python loop, wall)", "< 0.3 s"))
     raw = _panda(10.0, "compiled")
     scn = load_scenario(raw)
-    adaptarm.simulate(scn)  # compiled (or loaded) once
-    t_c = min(_timed(lambda: adaptarm.simulate(scn)) for _ in range(5))
-    t_py = _timed(lambda: adaptarm.simulate(_panda(10.0, "python")))
-    rows.append(("Panda 10 s @ 1 kHz, 1 RK4 substep, adaptive (adaptarm.simulate)",
-                 f"{t_c:.3f} s", f"{t_py:.2f} s (Python loop)", "< 0.3 s"))
 
     # one controller step in the compiled loop vs the three Pinocchio regressor calls
     objs = build(scn)
@@ -234,8 +239,8 @@ def main_loop(repeat: int, sweep: bool) -> int:
     new = _first_run_seconds(ROOT / "examples" / "xarm7.toml", None)
     rows.append(("URDF loop: cold compile (new process, empty cache)", f"{cold:.1f} s", "",
                  "once per kernel set"))
-    rows.append(("URDF loop: first run of another URDF robot (new process, cache filled)",
-                 f"{new:.2f} s", "", "no compile"))
+    rows.append(("URDF loop: first run of another URDF robot, xArm7 (new process, cache "
+                 "filled)", f"{new:.2f} s", "", "no compile (cache load)"))
 
     if sweep:
         with tempfile.TemporaryDirectory() as tmp:
@@ -259,10 +264,10 @@ def main_loop(repeat: int, sweep: bool) -> int:
     return 0
 
 
-def _timed(fn) -> float:
-    t0 = time.perf_counter()
+def _timed(fn, clock=time.perf_counter) -> float:
+    t0 = clock()
     fn()
-    return time.perf_counter() - t0
+    return clock() - t0
 
 
 if __name__ == "__main__":

@@ -544,8 +544,14 @@ def _rebuild(source, locked_joints, base_parameters, name, description):
 
 @functools.lru_cache(maxsize=64)
 def _named(robot: UrdfRobot, name: str, description: str) -> UrdfRobot:
-    return UrdfRobot(robot.pin_model, source=robot.source, locked_joints=robot._locked_spec(),
-                     base_parameters=robot.base_parameters, name=name, description=description)
+    """``robot`` under another name and description: a copy that shares its (read-only)
+    model, blocks and P, so the base-parameter reduction is not done again."""
+    import copy
+
+    out = copy.copy(robot)
+    out.name, out.description = name, description
+    out._local = threading.local()
+    return out
 
 
 @functools.lru_cache(maxsize=64)
