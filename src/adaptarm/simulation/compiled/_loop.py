@@ -22,7 +22,11 @@ Every equation is a kernel owned by its concept's module; this template only com
   :func:`adaptarm.simulation.compiled.engine.register_kernels`): ``mass_matrix(q, P, geom, out)``,
   ``coriolis_matrix(q, qd, P, geom, out)``, ``gravity(q, P, geom, out)``,
   ``friction(qd, P, geom, out)`` (joint friction torques, zero for rigid models),
-  ``regressor(q, qd, qr_d, qr_dd, geom, out)``; ``geom`` is the model's structural constants.
+  ``regressor(q, qd, qr_d, qr_dd, geom, out)``; ``geom`` is the model's structural constants
+  (a float array, or a structure such as a URDF robot's arrays). Optional hooks, used where
+  the set has them: ``mass_bias(q, qd, P, geom, D, h)`` (D and C q' + G in one pass, so
+  :func:`plant_derivative` never forms C) and ``workspace(geom)`` (the run's own work arrays,
+  taken once in :func:`simulate_run`).
   A model with friction columns gets its set from :mod:`adaptarm.models.kernels_friction`
   over its base model's set.
 - law kernels (:mod:`adaptarm.control.kernels`): ``filter_signals`` (Eqs. 1-3),
