@@ -12,8 +12,6 @@ an older compiled law.
 
 from __future__ import annotations
 
-import numpy as np
-
 
 def _declared(obj, what: str) -> str | None:
     ask = getattr(obj, "kernel_support", None)
