@@ -34,8 +34,8 @@ import numba
 import numpy as np
 
 
-def _per_call_us(fn, number: int) -> float:
-    return min(timeit.repeat(fn, number=number, repeat=5)) / number * 1e6
+def _per_call_us(fn, number: int, timer=time.perf_counter) -> float:
+    return min(timeit.repeat(fn, number=number, repeat=5, timer=timer)) / number * 1e6
 
 
 def main(argv=None) -> int:
@@ -188,6 +188,7 @@ def main_loop(repeat: int, sweep: bool) -> int:
     steps(*args, 10)
     k = max(repeat, 1000)
     t_step = min(_timed(lambda: steps(*args, k)) for _ in range(5)) / k
+    c_step = min(_timed(lambda: steps(*args, k), time.process_time) for _ in range(5)) / k
     model, data = robot.pin_model, robot.pin_model.createData()
     cfg = robot.coordinates(q)
     z = np.zeros(n)
@@ -198,9 +199,11 @@ def main_loop(repeat: int, sweep: bool) -> int:
         pin.computeJointTorqueRegressor(model, data, cfg, qd - qd_d, z)
 
     t_pin = _per_call_us(three, k) * 1e-6
-    rows.append(("Panda: one controller step inside the compiled loop",
-                 f"{t_step * 1e6:.1f} us", f"{t_pin * 1e6:.1f} us (3 Pinocchio regressors)",
-                 f"<= 2x ({t_step / t_pin:.2f}x)"))
+    c_pin = _per_call_us(three, k, time.process_time) * 1e-6
+    rows.append(("Panda: one controller step inside the compiled loop (wall / CPU)",
+                 f"{t_step * 1e6:.1f} / {c_step * 1e6:.1f} us",
+                 f"{t_pin * 1e6:.1f} / {c_pin * 1e6:.1f} us (3 Pinocchio regressors)",
+                 f"<= 2x ({t_step / t_pin:.2f}x / {c_step / c_pin:.2f}x)"))
 
     # the real-time step
     fast = Controller.from_scenario(raw)
@@ -217,10 +220,11 @@ def main_loop(repeat: int, sweep: bool) -> int:
         c.step(clock["t"], qq, vv)
 
     t_rt = _per_call_us(lambda: rt(fast), k)
+    c_rt = _per_call_us(lambda: rt(fast), k, time.process_time)
     clock["t"] = 0.0
     t_rt_py = _per_call_us(lambda: rt(slow), max(k // 10, 100))
-    rows.append(("Panda: realtime.Controller.step", f"{t_rt:.1f} us",
-                 f"{t_rt_py:.1f} us (Python step)", "< 12 us"))
+    rows.append(("Panda: realtime.Controller.step (wall / CPU)", f"{t_rt:.1f} / {c_rt:.1f} us",
+                 f"{t_rt_py:.1f} us (Python step, wall)", "< 12 us"))
 
     # model build and compile
     name = "panda"
