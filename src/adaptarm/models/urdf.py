@@ -544,8 +544,14 @@ def _rebuild(source, locked_joints, base_parameters, name, description):
 
 @functools.lru_cache(maxsize=64)
 def _named(robot: UrdfRobot, name: str, description: str) -> UrdfRobot:
-    return UrdfRobot(robot.pin_model, source=robot.source, locked_joints=robot._locked_spec(),
-                     base_parameters=robot.base_parameters, name=name, description=description)
+    """``robot`` under another name and description: a copy that shares its (read-only)
+    model, blocks and P, so the base-parameter reduction is not done again."""
+    import copy
+
+    out = copy.copy(robot)
+    out.name, out.description = name, description
+    out._local = threading.local()
+    return out
 
 
 @functools.lru_cache(maxsize=64)
@@ -628,5 +634,24 @@ def from_urdf(path, *, locked_joints=(), base_parameters: bool = True) -> UrdfRo
     locked = _locked_spec(locked_joints)
     return _cached(path, stamp, locked, bool(base_parameters))
 
+
+def _geometry(robot: UrdfRobot):
+    """The compiled loop's ``geom`` of a URDF robot (:mod:`adaptarm.models.kernels_urdf`)."""
+    from .urdf_kernels import kernel_arrays
+
+    return kernel_arrays(robot, private=True)
+
+
+def _geometry_key(geom) -> bytes:
+    """The robot a ``geom`` packs (:func:`.urdf_kernels.structure_key`)."""
+    from .urdf_kernels import structure_key
+
+    return structure_key(geom)
+
+
+from .kernels import register_kernels  # noqa: E402  (the model registers its kernel set)
+
+register_kernels(UrdfRobot, "adaptarm.models.kernels_urdf", _geometry, key=_geometry_key,
+                 friction="adaptarm.models.kernels_urdf_friction")
 
 __all__ = ["UrdfRobot", "from_urdf", "JointCoordinates", "is_continuous", "DYNAMIC_PARAMETER_NAMES"]
