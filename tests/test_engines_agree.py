@@ -18,6 +18,8 @@ from adaptarm.batch import flatten_metrics
 from adaptarm.simulation.compiled.engine import simulate_compiled
 from adaptarm.control import AdaptiveController, ComputedTorqueController
 from adaptarm.control.filters import ErrorFilter
+from adaptarm.control.laws import (CompositeController, ConcurrentLearningController,
+                                   PDGravityController, SlotineLiController)
 from adaptarm.control.robust import BoxProjection, DeadZone, EModification, SigmaModification
 from adaptarm.errors import ScenarioError
 from adaptarm.models import PlanarChain, TwoLinkPlanar
@@ -166,9 +168,24 @@ def _case(law, robust, windup, filt, model_name):
     n, p = model.dof, model.n_parameters
     P_hat0 = PHAT0 if model_name == "two-link" else np.asarray(model.parameters) * 1.3 + 0.01
     f = _filter(filt, n)
+    gains = dict(A_hat=np.linspace(0.9, 1.1, n), K=np.linspace(20.0, 8.0, n), Ki=4.0,
+                 Gamma=np.linspace(0.5, 2.0, p), P_hat0=P_hat0, filter=f,
+                 robust=_robust(robust, n, P_hat0))
     if law == "computed-torque":
         ctrl = ComputedTorqueController(model, A_hat=1.0, Kp=60.0, Kv=12.0, filter=f,
                                         model_parameters=P_hat0)
+    elif law == "pd-gravity":
+        ctrl = PDGravityController(model, A_hat=np.linspace(0.9, 1.1, n), Kp=60.0, Kv=12.0,
+                                   filter=f, model_parameters=P_hat0)
+    elif law == "slotine-li":
+        ctrl = SlotineLiController(model, K=np.linspace(20.0, 8.0, n), Gamma=0.7, filter=f,
+                                   P_hat0=ctrl_theta0(model), robust=gains["robust"])
+    elif law in ("composite", "composite-ls"):
+        ctrl = CompositeController(model, least_squares=law == "composite-ls", kappa=5.0,
+                                   lam_f=12.0, **gains)
+    elif law == "concurrent-learning":
+        ctrl = ConcurrentLearningController(model, kappa=5.0, lam_f=12.0, stack_size=4,
+                                            record_tol=0.02, **gains)
     else:
         limit = np.full(n, 2.0) if windup == "conditional" else None
         ctrl = AdaptiveController(
@@ -182,6 +199,13 @@ def _case(law, robust, windup, filt, model_name):
     return plant, ctrl, traj
 
 
+def ctrl_theta0(model):
+    """theta_hat(0) of slotine-li: 1.3 times the ordinary parameters, plus 0.01."""
+    from adaptarm.control.laws import ordinary_parameter_map
+
+    return ordinary_parameter_map(model)[1] * 1.3 + 0.01
+
+
 MATRIX = [
     (law, robust, windup, filt, model)
     for model in ("two-link", "planar-3", "two-link+friction", "planar-3+friction")
@@ -190,6 +214,16 @@ MATRIX = [
     for robust in (("none", "sigma", "e-mod", "projection", "deadzone")
                    if law == "adaptive" else ("none",))
     for windup in (("none", "conditional") if law != "computed-torque" else ("none",))
+] + [
+    # the compared laws (adaptarm.control.laws): each law on both analytic models and both
+    # filters (their own states follow x_f), the gradient-type ones with a robust option
+    (law, robust, "none", filt, model)
+    for model in ("two-link", "planar-3")
+    for filt in ("first-order", "second-order")
+    for law, robust in (("pd-gravity", "none"), ("slotine-li", "none"), ("slotine-li", "e-mod"),
+                        ("composite", "none"), ("composite", "projection"),
+                        ("composite-ls", "sigma"), ("concurrent-learning", "none"),
+                        ("concurrent-learning", "deadzone"))
 ]
 
 

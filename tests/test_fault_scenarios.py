@@ -98,7 +98,7 @@ def test_robust_is_rejected_for_a_law_that_does_not_adapt():
     s = _with(C, "robust", {"kind": "sigma", "sigma": 0.1})
     s["controller"]["law"] = "non-adaptive"
     del s["controller"]["gamma"]
-    with pytest.raises(ScenarioError, match=r"^controller.robust: only for law = 'adaptive'"):
+    with pytest.raises(ScenarioError, match=r"^controller.robust: only with law = 'adaptive'"):
         adaptarm.load_scenario(s)
 
 

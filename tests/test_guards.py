@@ -170,9 +170,13 @@ def test_sampled_keys_are_refused_in_continuous_mode_saying_where_they_apply(key
     "section, change, message",
     [
         ("controller", {"law": "computed-torque", "Kp": 100.0, "Kv": 20.0},
-         "controller.K: only with law = 'adaptive' or 'non-adaptive'"),
-        ("controller", {"Kp": 100.0}, "controller.Kp: only with law = 'computed-torque'"),
-        ("controller", {"law": "non-adaptive"}, "controller.gamma: only with law = 'adaptive'"),
+         "controller.K: only with law = 'adaptive' or 'non-adaptive' or 'slotine-li' or "
+         "'composite' or 'concurrent-learning'"),
+        ("controller", {"Kp": 100.0},
+         "controller.Kp: only with law = 'computed-torque' or 'pd-gravity'"),
+        ("controller", {"law": "non-adaptive"},
+         "controller.gamma: only with law = 'adaptive' or 'slotine-li' or 'composite' or "
+         "'concurrent-learning'"),
         ("trajectory", {"amplitude": [[0.1], [0.1]]}, "trajectory.amplitude: only with kind = 'sines'"),
         ("controller", {"robust": {"kind": "sigma", "sigma": 0.1, "width": 0.01}},
          "controller.robust.width: only with kind = 'deadzone'"),

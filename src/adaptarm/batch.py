@@ -184,7 +184,7 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
             rows[idx] = _simulate_row(scn)
             continue
         key = (kernels_for(objs.model).module, ra.geom.tobytes(), objs.controller.dof,
-               objs.controller.n_parameters, objs.controller.filter.order, ra.n_samples,
+               objs.controller.n_parameters, objs.controller.n_states, ra.n_samples,
                ra.every, ra.h, ra.substeps, ra.plant_bps.tobytes())
         groups.setdefault(key, []).append((idx, ra, refs[ref_key], objs, scn))
 

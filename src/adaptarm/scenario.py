@@ -481,7 +481,30 @@ def build_filter(spec: Mapping[str, Any], n: int):
     return ErrorFilter.first_order(spec["lambda"], n)
 
 
-LAWS = ("adaptive", "non-adaptive", "computed-torque")
+LAWS = ("adaptive", "non-adaptive", "computed-torque", "pd-gravity", "slotine-li", "composite",
+        "concurrent-learning")
+#: the laws with gradient adaptation of P_hat: they take gamma and the robust options
+GRADIENT_LAWS = ("adaptive", "slotine-li", "composite", "concurrent-learning")
+#: keys of one law only, and where they belong
+_LAW_KEYS = {
+    "Kp": ("computed-torque", "pd-gravity"), "Kv": ("computed-torque", "pd-gravity"),
+    "model_parameters": ("computed-torque", "pd-gravity"),
+    "least_squares": ("composite",),
+    "prediction_filter": ("composite", "concurrent-learning"),
+    "prediction_gain": ("composite", "concurrent-learning"),
+    "stack_size": ("concurrent-learning",), "record_tol": ("concurrent-learning",),
+    "anti_windup": ("adaptive", "non-adaptive"),
+    "Ki": ("adaptive", "non-adaptive", "composite", "concurrent-learning"),
+    "input_scaling_estimate": tuple(x for x in LAWS if x != "slotine-li"),
+    "gamma": GRADIENT_LAWS, "robust": GRADIENT_LAWS,
+    "K": ("adaptive", "non-adaptive", "slotine-li", "composite", "concurrent-learning"),
+    "initial_parameters": ("adaptive", "non-adaptive", "slotine-li", "composite",
+                           "concurrent-learning"),
+}
+
+
+def _law_list(laws) -> str:
+    return "with law = " + " or ".join(repr(x) for x in laws)
 
 
 def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None) -> dict:
@@ -492,45 +515,69 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None) -> 
         model = friction_model(model, plant)
     n, p = model.dof, model.n_parameters
     law = sec.take("law", choice(*LAWS), default="adaptive")
-    sec.take("input_scaling_estimate", vector(n, positive=True), default=[1.0] * n)
+    for key, owners in _LAW_KEYS.items():
+        if law not in owners:
+            sec.only((key,), _law_list(owners))
+    if law not in _LAW_KEYS["initial_parameters"]:
+        sec.only(("initial_parameter_scale",), _law_list(_LAW_KEYS["initial_parameters"]))
+    if law != "slotine-li":  # slotine-li assumes A = I
+        sec.take("input_scaling_estimate", vector(n, positive=True), default=[1.0] * n)
     sec.take("filter", lambda path, v: _validate_filter(path, v, n), default={"lambda": 5.0})
-    if law == "computed-torque":
-        sec.only(("K", "Ki", "initial_parameters", "initial_parameter_scale", "anti_windup"),
-                 "with law = 'adaptive' or 'non-adaptive'")
-        sec.only(("gamma", "robust"), "with law = 'adaptive'")
+    if law in ("computed-torque", "pd-gravity"):
         sec.take("Kp", matrix_or_vector(n))
         sec.take("Kv", matrix_or_vector(n))
         sec.take("model_parameters", vector(p), default=None)
     else:
-        sec.only(("Kp", "Kv", "model_parameters"), "with law = 'computed-torque'")
         sec.take("K", matrix_or_vector(n))
-        sec.take("Ki", matrix_or_vector(n), default=0.0)
-        if law == "adaptive":
+        if law != "slotine-li":
+            sec.take("Ki", matrix_or_vector(n), default=0.0)
+        if law == "slotine-li":
+            from .control.laws import ordinary_parameter_map
+
+            try:
+                po = ordinary_parameter_map(model)[0].shape[1]
+            except ModelError as exc:
+                raise sec.error("law", str(exc)) from None
+            sec.take("gamma", matrix_or_vector(po), default=1.0)
+        elif law in GRADIENT_LAWS:
             sec.take("gamma", matrix_or_vector(p), default=1.0)
-        else:  # the estimate is frozen: Gamma would change nothing
-            sec.only(("gamma",), "with law = 'adaptive' (law = 'non-adaptive' keeps P_hat(0))")
         P_hat0 = sec.raw("initial_parameters", None)
         scale = sec.raw("initial_parameter_scale", None)
         if P_hat0 is not None and scale is not None:
             raise sec.error(
                 "initial_parameter_scale", "give either it or initial_parameters, not both"
             )
+        # slotine-li: the ordinary theta_hat(0), or a row-decoupled P_hat(0) (its classes check)
+        p0 = None if law == "slotine-li" else p
         if scale is not None:  # P_hat(0) = scale * P (the true row-decoupled P)
             sec.take("initial_parameter_scale", number())
-            sec.take("initial_parameters", vector(p), default=None)
+            sec.take("initial_parameters", vector(p0), default=None)
         else:
             sec.take("initial_parameter_scale", number(), default=None)
             if isinstance(P_hat0, str):
                 sec.take("initial_parameters", choice("zeros"))
             else:
-                sec.take("initial_parameters", vector(p), default=[0.0] * p)
-        sec.take("robust", lambda path, v: _validate_robust(path, v, law, n, p), default=None)
-        sec.take("anti_windup", choice("none", "conditional"), default="none")
-        Ki = sec.out["Ki"]
-        if sec.out["anti_windup"] != "none" and isinstance(Ki, list) and isinstance(Ki[0], list):
+                sec.take("initial_parameters", vector(p0),
+                         default=None if law == "slotine-li" else [0.0] * p)
+        if law in GRADIENT_LAWS:
+            sec.take("robust", lambda path, v: _validate_robust(path, v, law, n, p), default=None)
+        if law in ("adaptive", "non-adaptive"):
+            sec.take("anti_windup", choice("none", "conditional"), default="none")
+        if law == "composite":
+            sec.take("least_squares", boolean, default=True)
+        if law in ("composite", "concurrent-learning"):
+            sec.take("prediction_filter", number(positive=True), default=10.0)
+            sec.take("prediction_gain", number(positive=True), default=1.0)
+        if law == "concurrent-learning":
+            sec.take("stack_size", number(positive=True, integer=True),
+                     default=2 * max(b.stop - b.start for b in model.blocks))
+            sec.take("record_tol", number(positive=True), default=0.05)
+        Ki = sec.out.get("Ki", 0.0)
+        if sec.out.get("anti_windup", "none") != "none" and isinstance(Ki, list) \
+                and isinstance(Ki[0], list):
             if any(Ki[i][j] != 0 for i in range(n) for j in range(n) if i != j):
                 raise ScenarioError("controller.anti_windup: 'conditional' needs a diagonal Ki")
-        rob = sec.out["robust"]
+        rob = sec.out.get("robust")
         if rob is not None and rob["kind"] == "projection" and isinstance(
             sec.out["initial_parameters"], list
         ):
@@ -558,6 +605,10 @@ _GAIN_KEYS = {
     "Kp": "controller.Kp",
     "Kv": "controller.Kv",
     "K": "controller.K",
+    "prediction_filter": "controller.prediction_filter",
+    "prediction_gain": "controller.prediction_gain",
+    "stack_size": "controller.stack_size",
+    "record_tol": "controller.record_tol",
 }
 
 
@@ -574,10 +625,14 @@ ROBUST_KINDS = {"sigma": "sigma", "e-mod": "nu", "projection": None, "deadzone":
 
 def _validate_robust(path: str, v, law: str, n: int, p: int) -> dict:
     """``[controller] robust = { kind = ..., ... }`` (control/robust.py)."""
-    if law != "adaptive":
-        raise ScenarioError(f"{path}: only for law = 'adaptive', got law = {law!r}")
+    if law not in GRADIENT_LAWS:
+        raise ScenarioError(f"{path}: only for a gradient law ({', '.join(GRADIENT_LAWS)}), "
+                            f"got law = {law!r}")
     sec = Section(v, path)
     kind = sec.take("kind", choice(*ROBUST_KINDS))
+    if kind == "projection" and law == "slotine-li":
+        raise sec.error("kind", "projection acts on the row-decoupled copies: not for law "
+                                "'slotine-li' (use sigma, e-mod or deadzone)")
     for key, owner in (("sigma", "sigma"), ("nu", "e-mod"), ("width", "deadzone"),
                        ("lower", "projection"), ("upper", "projection")):
         if owner != kind:
@@ -607,27 +662,45 @@ def build_controller(ctrl: Mapping[str, Any], model, *, torque_limit=None):
     """The controller of a validated ``[controller]`` section (``torque_limit``: the plant's,
     for anti-windup)."""
     from .control import AdaptiveController, ComputedTorqueController
+    from .control import laws as extra
     from .control.robust import make_robust
 
+    law = ctrl["law"]
     filt = build_filter(ctrl["filter"], model.dof)
-    A_hat = ctrl["input_scaling_estimate"]
+    A_hat = ctrl.get("input_scaling_estimate", 1.0)
     P_hat0 = ctrl.get("initial_parameters")
     if ctrl.get("initial_parameter_scale") is not None:
         P_hat0 = ctrl["initial_parameter_scale"] * np.asarray(model.parameters, float)
     elif isinstance(P_hat0, str):  # "zeros"
         P_hat0 = None
-    if ctrl["law"] == "computed-torque":
+    if law == "computed-torque":
         return ComputedTorqueController(
             model, A_hat=A_hat, Kp=ctrl["Kp"], Kv=ctrl["Kv"],
             model_parameters=ctrl["model_parameters"], filter=filt,
         )
+    if law == "pd-gravity":
+        return extra.PDGravityController(
+            model, A_hat=A_hat, Kp=ctrl["Kp"], Kv=ctrl["Kv"],
+            model_parameters=ctrl["model_parameters"], filter=filt,
+        )
+    robust = make_robust(ctrl.get("robust"), model.dof)
+    if law == "slotine-li":
+        return extra.SlotineLiController(model, K=ctrl["K"], Gamma=ctrl["gamma"], P_hat0=P_hat0,
+                                         filter=filt, robust=robust)
+    common = dict(A_hat=A_hat, K=ctrl["K"], Ki=ctrl["Ki"], P_hat0=P_hat0, filter=filt)
+    if law in ("composite", "concurrent-learning"):
+        common.update(Gamma=ctrl["gamma"], robust=robust, lam_f=ctrl["prediction_filter"],
+                      kappa=ctrl["prediction_gain"])
+        if law == "composite":
+            return extra.CompositeController(model, least_squares=ctrl["least_squares"],
+                                             **common)
+        return extra.ConcurrentLearningController(
+            model, stack_size=ctrl["stack_size"], record_tol=ctrl["record_tol"], **common)
     return AdaptiveController(
-        model, A_hat=A_hat, K=ctrl["K"], Ki=ctrl["Ki"],
-        Gamma=ctrl["gamma"] if ctrl["law"] == "adaptive" else 1.0,
-        P_hat0=P_hat0, filter=filt, adapt=ctrl["law"] == "adaptive",
-        robust=make_robust(ctrl.get("robust"), model.dof),
+        model, Gamma=ctrl["gamma"] if law == "adaptive" else 1.0, adapt=law == "adaptive",
+        robust=robust,
         torque_limit=torque_limit if ctrl.get("anti_windup", "none") != "none" else None,
-        anti_windup=ctrl.get("anti_windup", "none"),
+        anti_windup=ctrl.get("anti_windup", "none"), **common,
     )
 
 
@@ -837,6 +910,11 @@ def _cross_check(out: dict) -> None:
         raise ScenarioError(
             f"plant.{key}: a sensor fault acts once per sample; it needs "
             f"simulation.mode = 'sampled', got {sim['mode']!r}"
+        )
+    if ctrl["law"] == "concurrent-learning" and sim["mode"] != "sampled":
+        raise ScenarioError(
+            "controller.law: 'concurrent-learning' records its history stack at the samples; it "
+            f"needs simulation.mode = 'sampled', got {sim['mode']!r}"
         )
     if ctrl.get("anti_windup", "none") != "none" and plant["torque_limit"] is None:
         raise ScenarioError("controller.anti_windup: needs plant.torque_limit (the limits it acts on)")

@@ -2,7 +2,8 @@
 
 A controller is a system with its own state
 
-    x = [z, P_hat, x_f],   z = integral_0^t r,  P_hat the parameter estimate,  x_f the filter state,
+    x = [z, P_hat, x_f, x_law],   z = integral_0^t r,  P_hat the parameter estimate,
+                                  x_f the filter state, x_law the law's own (often none),
 
 and two pure functions of (t, measurement, reference, state): its output ``tau`` and its state
 derivative. Gains are fixed when it is made; it never mutates itself while a run goes on.
@@ -60,7 +61,15 @@ class Controller:
         self.slice_z = slice(0, n)
         self.slice_P_hat = slice(n, n + p)
         self.slice_x_f = slice(n + p, n + p + m)
+        #: the law's own states after x_f (filters and stacks of the prediction-error laws)
+        self.slice_law = slice(n + p + m, n + p + m)
         self.n_states = n + p + m
+
+    def _law_states(self, k: int) -> None:
+        """Give the law k states of its own after x_f (x = [z, P_hat, x_f, x_law])."""
+        s = self.slice_x_f.stop
+        self.slice_law = slice(s, s + k)
+        self.n_states = s + k
 
     # ------------------------------------------------------------------------------ state
     def initial_state(self) -> np.ndarray:
@@ -100,7 +109,10 @@ class Controller:
         f = self.filter
         c = np.ascontiguousarray
         zn, zp, znn = np.zeros(n), np.zeros(p), np.zeros((n, n))
+        rows = np.array([b.start for b in self.model.blocks] + [p], dtype=float)
         base = dict(
+            lam_f=0.0, kappa=0.0, ls=0, n_stack=0, record_tol=0.0, rows=rows,
+            work=np.zeros(kn.work_size(n, p)),
             law=kn.LAW_ADAPTIVE, A_hat_inv=c(self.A_hat_inv, dtype=float), K=znn, Ki=znn,
             Kp=znn, Kv=znn, gamma_mode=kn.GAMMA_FROZEN, Gamma=np.zeros((p, p)),
             robust=kn.ROBUST_NONE, robust_gain=0.0, P_hat0=zp, lower=zp, upper=zp, eps=zp,
@@ -112,10 +124,11 @@ class Controller:
         base.update(fields)
         for k, v in base.items():
             if isinstance(v, np.ndarray):
-                v = np.ascontiguousarray(v, dtype=float)
-                v.setflags(write=False)
+                v = np.array(v, dtype=float, order="C")
+                if k != "work":  # the kernels' scratch stays writable
+                    v.setflags(write=False)
                 base[k] = v
-            elif k in ("law", "gamma_mode", "robust", "windup"):
+            elif k in ("law", "gamma_mode", "robust", "windup", "ls", "n_stack"):
                 base[k] = int(v)
             else:
                 base[k] = float(v)

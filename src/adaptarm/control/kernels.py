@@ -39,9 +39,10 @@ from collections import namedtuple
 
 import numba
 
-#: ``LawArrays.law``: the paper's law (Eqs. 17, 18, 23; adaptation off with GAMMA_FROZEN) or
-#: computed torque (Eq. 14)
-LAW_ADAPTIVE, LAW_COMPUTED_TORQUE = 0, 1
+#: ``LawArrays.law``: the paper's law (Eqs. 17, 18, 23; adaptation off with GAMMA_FROZEN; the
+#: Slotine-Li law is this kernel with a row-coupled Gamma), computed torque (Eq. 14), PD plus
+#: gravity, composite adaptation, concurrent learning (:mod:`adaptarm.control.laws`)
+LAW_ADAPTIVE, LAW_COMPUTED_TORQUE, LAW_PD_GRAVITY, LAW_COMPOSITE, LAW_CONCURRENT = 0, 1, 2, 3, 4
 #: ``LawArrays.gamma_mode``: how Eq. (23) reads Gamma
 GAMMA_FROZEN, GAMMA_DIAGONAL, GAMMA_FULL = 0, 1, 2
 #: ``LawArrays.robust``: the modification of Eq. (23) (:mod:`adaptarm.control.robust`)
@@ -57,11 +58,37 @@ WINDUP_NONE, WINDUP_CONDITIONAL = 0, 1
 #: - ``robust_gain``: sigma (1/s) or nu (s/rad); ``lower``, ``upper`` (p,): the box, ``eps``
 #:   (p,) its boundary layer; ``width`` (n,): the dead zone;
 #: - ``torque_limit`` (n,): the limit anti-windup acts on (inf: none);
-#: - ``c`` (n,), ``A_f`` (m, m), ``B_f`` (m, n), ``C_f`` (n, m): H(s) of Eq. (2).
+#: - ``c`` (n,), ``A_f`` (m, m), ``B_f`` (m, n), ``C_f`` (n, m): H(s) of Eq. (2);
+#: - the prediction-error laws (composite, concurrent learning): ``lam_f`` (1/s) the rate of
+#:   their filter lam_f / (s + lam_f), ``kappa`` the weight of the prediction error, ``ls`` 1 for
+#:   the least-squares gain, ``n_stack`` the history stack's size, ``record_tol`` its novelty
+#:   threshold; ``rows`` (n + 1,) the offsets of the row blocks in P (as floats);
+#: - ``work`` (:func:`work_size`): writable scratch of the law's kernels (nothing allocates).
 LawArrays = namedtuple("LawArrays", (
     "law", "A_hat_inv", "K", "Ki", "Kp", "Kv", "gamma_mode", "Gamma", "robust", "robust_gain",
     "P_hat0", "lower", "upper", "eps", "width", "windup", "torque_limit", "c", "A_f", "B_f", "C_f",
+    "lam_f", "kappa", "ls", "n_stack", "record_tol", "rows", "work",
 ))
+
+
+def work_size(n: int, p: int) -> int:
+    """Length of ``LawArrays.work`` for n joints and p parameters: the eleven regressor
+    evaluations of :func:`prediction_terms` and the filtered regressor W (n, p each), a (p, p)
+    matrix, two p-vectors (the last one g_x) and the evaluations' argument table (33
+    n-vectors, :func:`momentum_probes`)."""
+    return 12 * n * p + p * p + 2 * p + 33 * n
+
+
+def work_offsets(n: int, p: int):
+    """Offsets in ``work``: the k-th regressor at k n p, W, the (p, p) matrix, the p-vector,
+    g_x, then the argument table of :func:`momentum_probes`."""
+    np_ = n * p
+    oW = 11 * np_
+    oG = 12 * np_
+    ov = oG + p * p
+    og = ov + p
+    oz = og + p
+    return oW, oG, ov, og, oz
 
 
 def filter_signals(q, qd, q_d, qd_d, qdd_d, x_f, c, A_f, B_f, C_f, e, ed, r, qr_d, qr_dd, dx_f):
@@ -75,8 +102,8 @@ def filter_signals(q, qd, q_d, qd_d, qdd_d, x_f, c, A_f, B_f, C_f, e, ed, r, qr_
     ----------
     q, qd, q_d, qd_d, qdd_d : ndarray, shape (n,)
         Measurement and reference at one instant.
-    x_f : ndarray, shape (m,)
-        Filter state.
+    x_f : ndarray, shape (m,) or longer
+        Filter state (its first m entries, m the order of A_f).
     c : ndarray, shape (n,)
     A_f, B_f, C_f : ndarray, shapes (m, m), (m, n), (n, m)
     e, ed, r, qr_d, qr_dd : ndarray, shape (n,), outputs
@@ -85,7 +112,7 @@ def filter_signals(q, qd, q_d, qd_d, qdd_d, x_f, c, A_f, B_f, C_f, e, ed, r, qr_
         x_f'.
     """
     n = q.shape[0]
-    m = x_f.shape[0]
+    m = A_f.shape[0]  # x_f may run on into the law's own states: only its first m are H(s)'s
     for i in range(n):
         ei = q_d[i] - q[i]
         edi = qd_d[i] - qd[i]
@@ -132,13 +159,14 @@ def clip_box(P_hat, lower, upper):
 
 
 def adaptive_law(Psi, r, z, P_hat, A_hat_inv, K, Ki, gamma_mode, Gamma, robust, robust_gain,
-                 P_hat0, lower, upper, eps, width, windup, torque_limit, tau, dz, dP_hat):
+                 P_hat0, lower, upper, eps, width, windup, torque_limit, g_extra, tau, dz,
+                 dP_hat):
     r"""Output and state derivative of the paper's controller, Eqs. (17), (18) and (23).
 
     tau = A_hat^-1 [Psi P_hat + K r + Ki z] (17)-(18); z' = r, or with conditional
     anti-windup z_i' = 0 while |tau_i| > limit_i and r_i (Ki)_ii tau_i > 0;
 
-    P_hat' = Proj(Gamma [Psi^T r_a - l]) (23), with r_a = r, or r through the dead zone;
+    P_hat' = Proj(Gamma [Psi^T r_a - l + g_x]) (23), with r_a = r, or r through the dead zone;
     the leakage l = sigma (P_hat - P_hat0) (sigma-modification), nu |r| (P_hat - P_hat0)
     (e-modification) or 0; Proj the smooth box projection or the identity. Adaptation off
     (``gamma_mode`` GAMMA_FROZEN) gives P_hat' = 0 (Sec. 4.2).
@@ -158,6 +186,10 @@ def adaptive_law(Psi, r, z, P_hat, A_hat_inv, K, Ki, gamma_mode, Gamma, robust, 
     width, windup, torque_limit : ndarray or int
         Dead-zone width, anti-windup code and torque limit, fields of the same
         :data:`LawArrays`.
+    g_extra : ndarray, shape (p,)
+        g_x, a further gradient term inside Gamma and the projection: zero for Eq. (23), the
+        prediction-error term of composite adaptation or concurrent learning
+        (:func:`prediction_terms`). ``Gamma`` may then be the least-squares gain (a state).
     tau, dz, dP_hat : ndarray, outputs, shapes (n,), (n,), (p,)
     """
     n = Psi.shape[0]
@@ -205,6 +237,7 @@ def adaptive_law(Psi, r, z, P_hat, A_hat_inv, K, Ki, gamma_mode, Gamma, robust, 
             g += Psi[i, k] * ri
         if leak:
             g = g - s * (P_hat[k] - P_hat0[k])
+        g += g_extra[k]
         if mode == GAMMA_FULL:
             for j in range(p):
                 dP_hat[j] += Gamma[j, k] * g
@@ -243,6 +276,353 @@ def computed_torque(Psi, r, P_hat, A_hat_inv, tau, dz, dP_hat):
         dz[i] = r[i]
     for j in range(p):
         dP_hat[j] = 0.0
+
+
+def pd_gravity(Psi, e, ed, r, P_hat, A_hat_inv, Kp, Kv, tau, dz, dP_hat):
+    r"""PD plus gravity compensation (Takegaki & Arimoto 1981) with the nominal model and A_hat.
+
+    tau = A_hat^-1 [G_nom(q) + K_p e + K_v e'], G_nom(q) = Psi(q, 0, 0, 0) P_nom (``Psi`` is
+    that evaluation, ``P_hat`` holds P_nom); z' = r (reported), P' = 0.
+    """
+    n = Psi.shape[0]
+    p = Psi.shape[1]
+    for i in range(n):
+        acc = 0.0
+        for j in range(p):
+            acc += Psi[i, j] * P_hat[j]
+        for j in range(n):
+            acc += Kp[i, j] * e[j] + Kv[i, j] * ed[j]
+        tau[i] = A_hat_inv[i] * acc
+        dz[i] = r[i]
+    for j in range(p):
+        dP_hat[j] = 0.0
+
+
+#: number of regressor evaluations of :func:`prediction_terms`
+N_EVALUATIONS = 11
+
+
+def momentum_probes(q, qd, work, o):
+    r"""The argument table of the eleven regressor evaluations of :func:`prediction_terms`,
+    into ``work[o:]``, and the probe step s.
+
+    Evaluation k is Psi(X_k, Y_k, Y_k, Z_k) with X_k, Y_k, Z_k at ``work[o + 3 k n:]``,
+    ``[o + (3 k + 1) n:]``, ``[o + (3 k + 2) n:]``: (q, 0, q'), (q, 0, 0), (q, q', 0), then
+    (q_c, 0, q') and (q_c, 0, 0) at the probes q_c = q + c s q', c = 1, -1, 2, -2.
+    s = 1e-3 / max(1, max |q'_i|) (s), so the probes move q by at most 2e-3 rad; the
+    five-point central difference of :func:`prediction_terms` then errs by about s^4 / 30
+    (truncation) plus 1e-16 / s (rounding) relative: about 1e-13.
+    """
+    n = q.shape[0]
+    vmax = 1.0
+    for i in range(n):
+        vmax = max(vmax, abs(qd[i]))
+    s = 1e-3 / vmax
+    for k in range(11):
+        c = 0.0
+        if k >= 3:
+            c = (1.0, -1.0, 2.0, -2.0)[(k - 3) // 2] * s
+        vel = k == 0 or (k >= 3 and k % 2 == 1)
+        base = o + 3 * k * n
+        for i in range(n):
+            work[base + i] = q[i] + c * qd[i]
+            work[base + n + i] = qd[i] if k == 2 else 0.0
+            work[base + 2 * n + i] = qd[i] if vel else 0.0
+    return s
+
+
+def prediction_terms(law, work, n, p, step, lam_f, kappa, ls, n_stack, record_tol, rows,
+                     A_hat_inv, P_hat, xl, dxl):
+    r"""Filtered regressor, prediction error and the law-state rates of composite adaptation
+    and concurrent learning (:mod:`adaptarm.control.laws`); the gradient term goes to
+    ``work``'s g_x slot for :func:`adaptive_law`.
+
+    ``work`` holds eleven regressor evaluations (n, p each, flattened, in this order):
+    Psi(q, 0, 0, q'), Psi(q, 0, 0, 0), Psi(q, q', q', 0), then Psi(q_c, 0, 0, q') and
+    Psi(q_c, 0, 0, 0) at the probes q_c = q + c s q', c = 1, -1, 2, -2
+    (:func:`momentum_probes`). With the momentum regressor M(q, w) = Psi(q, 0, 0, w) -
+    Psi(q, 0, 0, 0) (M P = D(q) w, row by row), its derivative along the motion by the
+    five-point difference N = [8 (M_1 - M_-1) - (M_2 - M_-2)] / (12 s), M_c = M(q_c, q')
+    (N P = D'(q, q') q'), and B = Psi(q, q', q', 0) - N,
+    the dynamics are Psi(q, q', q', q'') = d/dt M(q, q') + B (exact: D q'' = d/dt(D q') - D' q').
+    Filtered by f = lam_f / (s + lam_f), with the state S' = lam_f (B - lam_f M - S), S(0) = 0:
+
+        W = lam_f M + S = f * Psi(q, q', q', q''),  tau_f' = lam_f (tau - tau_f)
+
+    (exact from a start at rest, q'(0) = 0; no q'' anywhere). Row i of Eq. (4) filtered gives
+    a_i tau_f,i = W_i P, so ahat_i tau_f,i = W_i M(A_hat A^-1) P: the prediction error
+    eps = W P_hat - A_hat tau_f vanishes at the point of Eq. (24).
+
+    Each row's error is normalised, nu_i = 1 / (1 + |W_i|^2) (Ioannou & Sun 1996, normalised
+    gradient), which bounds the law's stiffness whatever the size of W.
+    Composite (``law`` LAW_COMPOSITE): g_x = -kappa W^T nu eps; with ``ls`` the gain is the
+    state Gamma(t) (block-diagonal by rows, as W^T nu W is), Gamma' = -kappa Gamma W^T nu W Gamma.
+    Concurrent learning (LAW_CONCURRENT): first :func:`record_stack`, then
+    g_x = -kappa sum_k W_k^T nu_k (W_k P_hat - A_hat tau_f,k) over the recorded pairs of each
+    row.
+
+    ``xl`` / ``dxl`` are the law's states and their rates: [S (n p), tau_f (n), then Gamma
+    (p p) with ``ls``, or the stack: counts (n), last slots (n), W_k (n_stack n p),
+    A_hat tau_f,k (n_stack n)]; the rate of tau_f is :func:`torque_filter_rate`'s.
+    """
+    np_ = n * p
+    oW = 11 * np_
+    oG = 12 * np_
+    ov = oG + p * p
+    og = ov + p
+    inv12s = 1.0 / (12.0 * step)
+    for k in range(np_):
+        M = work[k] - work[np_ + k]
+        m1 = work[3 * np_ + k] - work[4 * np_ + k]
+        mm1 = work[5 * np_ + k] - work[6 * np_ + k]
+        m2 = work[7 * np_ + k] - work[8 * np_ + k]
+        mm2 = work[9 * np_ + k] - work[10 * np_ + k]
+        Nd = (8.0 * (m1 - mm1) - (m2 - mm2)) * inv12s
+        B = work[2 * np_ + k] - Nd
+        S = xl[k]
+        work[oW + k] = lam_f * M + S
+        dxl[k] = lam_f * (B - lam_f * M - S)
+    for j in range(p):
+        work[og + j] = 0.0
+    ot = np_
+    if law == LAW_COMPOSITE:
+        for i in range(n):
+            acc = 0.0
+            ww = 0.0
+            for j in range(p):
+                wij = work[oW + i * p + j]
+                acc += wij * P_hat[j]
+                ww += wij * wij
+            ei = (acc - xl[ot + i] / A_hat_inv[i]) / (1.0 + ww)
+            for j in range(p):
+                work[og + j] -= kappa * work[oW + i * p + j] * ei
+        if ls:
+            oP = np_ + n
+            pp = p * p
+            for k in range(pp):
+                dxl[oP + k] = 0.0
+            for i in range(n):
+                # u = Gamma w_i; Gamma' -= kappa nu_i u u^T
+                ww = 0.0
+                for a in range(p):
+                    acc = 0.0
+                    for b in range(p):
+                        acc += xl[oP + a * p + b] * work[oW + i * p + b]
+                    work[ov + a] = acc
+                    ww += work[oW + i * p + a] ** 2
+                for a in range(p):
+                    ua = kappa * work[ov + a] / (1.0 + ww)
+                    for b in range(p):
+                        dxl[oP + a * p + b] -= ua * work[ov + b]
+    elif law == LAW_CONCURRENT:
+        record_stack_jit(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl)
+        oc = np_ + n
+        oWs = oc + 2 * n
+        oYs = oWs + n_stack * np_
+        for k in range(oc, oYs + n_stack * n):
+            dxl[k] = 0.0
+        for i in range(n):
+            b0 = int(rows[i])
+            b1 = int(rows[i + 1])
+            cnt = int(xl[oc + i])
+            for k in range(cnt):
+                base = oWs + (k * n + i) * p
+                acc = 0.0
+                ww = 0.0
+                for j in range(b0, b1):
+                    acc += xl[base + j] * P_hat[j]
+                    ww += xl[base + j] ** 2
+                ek = (acc - xl[oYs + k * n + i]) / (1.0 + ww)
+                for j in range(b0, b1):
+                    work[og + j] -= kappa * xl[base + j] * ek
+
+
+def torque_filter_rate(tau, xl, lam_f, n, p, dxl):
+    """tau_f' = lam_f (tau - tau_f): the filtered commanded torque of :func:`prediction_terms`."""
+    o = n * p
+    for i in range(n):
+        dxl[o + i] = lam_f * (tau[i] - xl[o + i])
+
+
+def prediction_law(Psi, r, z, P_hat, xl, dxl, step, L, tau, dz, dP_hat):
+    r"""Composite adaptation or concurrent learning after their regressor evaluations.
+
+    ``Psi`` = Psi(q, q', q_r', q_r'') and ``L.work`` holding the eleven evaluations of
+    :func:`prediction_terms` (probe step ``step``): :func:`prediction_terms`, then
+    :func:`adaptive_law` with its g_x (and the least-squares gain Gamma(t) from the state when
+    ``L.ls``), then :func:`torque_filter_rate`. ``xl``, ``dxl``: the law's states and rates.
+    """
+    n = Psi.shape[0]
+    p = Psi.shape[1]
+    work = L.work
+    prediction_terms_jit(L.law, work, n, p, step, L.lam_f, L.kappa, L.ls, L.n_stack,
+                         L.record_tol, L.rows, L.A_hat_inv, P_hat, xl, dxl)
+    og = 12 * n * p + p * p + p
+    gx = work[og:og + p]
+    if L.ls:
+        o = n * p + n
+        Gam = xl[o:o + p * p].reshape((p, p))
+        adaptive_law_jit(Psi, r, z, P_hat, L.A_hat_inv, L.K, L.Ki, GAMMA_FULL, Gam, L.robust,
+                         L.robust_gain, L.P_hat0, L.lower, L.upper, L.eps, L.width, L.windup,
+                         L.torque_limit, gx, tau, dz, dP_hat)
+    else:
+        adaptive_law_jit(Psi, r, z, P_hat, L.A_hat_inv, L.K, L.Ki, L.gamma_mode, L.Gamma,
+                         L.robust, L.robust_gain, L.P_hat0, L.lower, L.upper, L.eps, L.width,
+                         L.windup, L.torque_limit, gx, tau, dz, dP_hat)
+    torque_filter_rate_jit(tau, xl, L.lam_f, n, p, dxl)
+
+
+def sym_eigenvalues(A, o, m):
+    """The eigenvalues of the symmetric (m, m) matrix stored row-major in A[o:o + m m], by
+    cyclic Jacobi rotations, in place: they end on its diagonal A[o + a (m + 1)]."""
+    for sweep in range(60):
+        off = 0.0
+        diag = 0.0
+        for a in range(m):
+            diag += A[o + a * m + a] ** 2
+            for b in range(a + 1, m):
+                off += A[o + a * m + b] ** 2
+        if off <= 1e-30 * diag:
+            break
+        for a in range(m):
+            for b in range(a + 1, m):
+                apq = A[o + a * m + b]
+                if apq == 0.0:
+                    continue
+                theta = (A[o + b * m + b] - A[o + a * m + a]) / (2.0 * apq)
+                t = 1.0 / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                if theta < 0.0:
+                    t = -t
+                c = 1.0 / math.sqrt(t * t + 1.0)
+                s = t * c
+                for k in range(m):
+                    akp = A[o + k * m + a]
+                    akq = A[o + k * m + b]
+                    A[o + k * m + a] = c * akp - s * akq
+                    A[o + k * m + b] = s * akp + c * akq
+                for k in range(m):
+                    apk = A[o + a * m + k]
+                    aqk = A[o + b * m + k]
+                    A[o + a * m + k] = c * apk - s * aqk
+                    A[o + b * m + k] = s * apk + c * aqk
+
+
+def sym_min_eig(A, o, m):
+    """Smallest eigenvalue of the symmetric (m, m) matrix at A[o:o + m m] (destroyed)."""
+    sym_eigenvalues_jit(A, o, m)
+    lo = math.inf
+    for a in range(m):
+        lo = min(lo, A[o + a * m + a])
+    return lo
+
+
+def rank_and_floor(A, o, m, delta):
+    """(rank, smallest eigenvalue above ``delta``) of the symmetric (m, m) matrix at
+    A[o:o + m m] (destroyed): the rank counts the eigenvalues above delta (0, inf if none)."""
+    sym_eigenvalues_jit(A, o, m)
+    rank = 0
+    lo = math.inf
+    for a in range(m):
+        v = A[o + a * m + a]
+        if v > delta:
+            rank += 1
+            lo = min(lo, v)
+    return rank, lo
+
+
+def _stack_information(work, xl, n, p, i, b0, b1, oWs, n_stack, skip, use_new, delta):
+    """Information matrix of row i's stack, sum_k w_k w_k^T over its block (slot ``skip``
+    left out; with ``use_new`` the candidate in work's W slot added), into work's (p, p) slot
+    as an (m, m) row-major matrix; returns its :func:`rank_and_floor` at ``delta``."""
+    np_ = n * p
+    oW = 11 * np_
+    oG = 12 * np_
+    m = b1 - b0
+    for a in range(m * m):
+        work[oG + a] = 0.0
+    for k in range(n_stack):
+        if k == skip:
+            continue
+        base = oWs + (k * n + i) * p + b0
+        for a in range(m):
+            wa = xl[base + a]
+            for b in range(m):
+                work[oG + a * m + b] += wa * xl[base + b]
+    if use_new:
+        base = oW + i * p + b0
+        for a in range(m):
+            wa = work[base + a]
+            for b in range(m):
+                work[oG + a * m + b] += wa * work[base + b]
+    return rank_and_floor_jit(work, oG, m, delta)
+
+
+def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
+    r"""The history stack's recording rule (Chowdhary & Johnson 2011), row by row, in place.
+
+    The candidate of row i is its block of the filtered regressor W_i (work's W slot) with
+    the torque ahat_i tau_f,i. It is new enough when ||w - w_last||^2 >= ``record_tol`` ||w||^2
+    (w_last the row's last recorded point). A new point fills a free slot; with the stack full
+    it replaces the slot whose replacement most increases first the rank, then the smallest
+    (non-zero) eigenvalue of the row's information matrix sum_k w_k w_k^T, and is dropped if
+    none does: the singular-value maximising rule, so the stack's rank and excitation never
+    decrease (eigenvalues below 1e-9 of the trace count as zero, and a gain must exceed 1e-6
+    relative, so that rounding never decides).
+    """
+    np_ = n * p
+    oW = 11 * np_
+    ot = np_
+    oc = np_ + n
+    ol = oc + n
+    oWs = ol + n
+    oYs = oWs + n_stack * np_
+    for i in range(n):
+        b0 = int(rows[i])
+        b1 = int(rows[i + 1])
+        nw2 = 0.0
+        for j in range(b0, b1):
+            nw2 += work[oW + i * p + j] ** 2
+        if not nw2 > 0.0:
+            continue
+        cnt = int(xl[oc + i])
+        if cnt > 0:
+            last = int(xl[ol + i])
+            base = oWs + (last * n + i) * p
+            d2 = 0.0
+            for j in range(b0, b1):
+                d2 += (work[oW + i * p + j] - xl[base + j]) ** 2
+            if d2 < record_tol * nw2:
+                continue
+        if cnt < n_stack:
+            slot = cnt
+            xl[oc + i] = cnt + 1.0
+        else:
+            # eigenvalues below delta = 1e-9 of the information's trace count as zero, and a
+            # replacement must gain clearly (1e-6 relative): a tie decided by rounding would
+            # make engines that round differently record differently
+            tr = nw2
+            for k in range(n_stack):
+                base = oWs + (k * n + i) * p
+                for j in range(b0, b1):
+                    tr += xl[base + j] ** 2
+            delta = 1e-9 * tr
+            rank, best = _stack_information_jit(work, xl, n, p, i, b0, b1, oWs, n_stack, -1,
+                                                False, delta)
+            slot = -1
+            for k in range(n_stack):
+                rk, v = _stack_information_jit(work, xl, n, p, i, b0, b1, oWs, n_stack, k, True,
+                                               delta)
+                if rk > rank or (rk == rank and v > best * (1.0 + 1e-6) + delta):
+                    rank = rk
+                    best = v
+                    slot = k
+            if slot < 0:
+                continue
+        base = oWs + (slot * n + i) * p
+        for j in range(b0, b1):
+            xl[base + j] = work[oW + i * p + j]
+        xl[oYs + slot * n + i] = xl[ot + i] / A_hat_inv[i]
+        xl[ol + i] = slot
 
 
 def euler_update(x, dx, h, out):
@@ -360,6 +740,17 @@ clip_box_jit = _jit(clip_box)
 adaptive_law_jit = _jit(adaptive_law)
 ct_acceleration_jit = _jit(ct_acceleration)
 computed_torque_jit = _jit(computed_torque)
+pd_gravity_jit = _jit(pd_gravity)
+momentum_probes_jit = _jit(momentum_probes)
+torque_filter_rate_jit = _jit(torque_filter_rate)
+# mid-level (not inlined: compiled once, called by the inlined ones)
+sym_eigenvalues_jit = numba.njit(cache=True)(sym_eigenvalues)
+sym_min_eig_jit = numba.njit(cache=True)(sym_min_eig)
+rank_and_floor_jit = numba.njit(cache=True)(rank_and_floor)
+_stack_information_jit = numba.njit(cache=True)(_stack_information)
+record_stack_jit = numba.njit(cache=True)(record_stack)
+prediction_terms_jit = numba.njit(cache=True)(prediction_terms)
+prediction_law_jit = numba.njit(cache=True)(prediction_law)
 euler_update_jit = _jit(euler_update)
 post_update_jit = _jit(post_update)
 all_finite_jit = _jit(all_finite)
@@ -374,6 +765,7 @@ def law_at(S, r):  # pragma: no cover - compiled
         S.law[r], S.A_hat_inv[r], S.K[r], S.Ki[r], S.Kp[r], S.Kv[r], S.gamma_mode[r], S.Gamma[r],
         S.robust[r], S.robust_gain[r], S.P_hat0[r], S.lower[r], S.upper[r], S.eps[r],
         S.width[r], S.windup[r], S.torque_limit[r], S.c[r], S.A_f[r], S.B_f[r], S.C_f[r],
+        S.lam_f[r], S.kappa[r], S.ls[r], S.n_stack[r], S.record_tol[r], S.rows[r], S.work[r],
     )
 
 
@@ -399,21 +791,21 @@ def flatten_law(L: LawArrays):
     namedtuple, whose boxing costs microseconds per call from Python (the real-time step)."""
     import numpy as np
 
-    ints = np.array([L.law, L.gamma_mode, L.robust, L.windup], dtype=np.int64)
-    parts = [np.array([L.robust_gain], float)]
+    ints = np.array([L.law, L.gamma_mode, L.robust, L.windup, L.ls, L.n_stack], dtype=np.int64)
+    parts = [np.array([L.robust_gain, L.lam_f, L.kappa, L.record_tol], float)]
     parts += [np.ravel(getattr(L, f)) for f in _ARRAY_FIELDS]
     return ints, np.ascontiguousarray(np.concatenate(parts), dtype=float)
 
 
 _ARRAY_FIELDS = ("A_hat_inv", "K", "Ki", "Kp", "Kv", "Gamma", "P_hat0", "lower", "upper", "eps",
-                 "width", "torque_limit", "c", "A_f", "B_f", "C_f")
+                 "width", "torque_limit", "c", "A_f", "B_f", "C_f", "rows", "work")
 
 
 @numba.njit(cache=True, inline="always")
 def unflatten_law(ints, F, n, p, m):  # pragma: no cover - compiled
     """The :data:`LawArrays` of :func:`flatten_law` for n joints, p parameters and m filter
     states, as views of ``F`` (nothing copied)."""
-    o = 1
+    o = 4
     A_hat_inv = F[o:o + n]
     o += n
     K = F[o:o + n * n].reshape((n, n))
@@ -445,8 +837,20 @@ def unflatten_law(ints, F, n, p, m):  # pragma: no cover - compiled
     B_f = F[o:o + m * n].reshape((m, n))
     o += m * n
     C_f = F[o:o + n * m].reshape((n, m))
+    o += n * m
+    rows = F[o:o + n + 1]
+    o += n + 1
+    work = F[o:o + 12 * n * p + p * p + 2 * p + 33 * n]
     return LawArrays(ints[0], A_hat_inv, K, Ki, Kp, Kv, ints[1], Gamma, ints[2], F[0], P_hat0,
-                     lower, upper, eps, width, ints[3], torque_limit, c, A_f, B_f, C_f)
+                     lower, upper, eps, width, ints[3], torque_limit, c, A_f, B_f, C_f, F[1],
+                     F[2], ints[4], ints[5], F[3], rows, work)
+
+
+@numba.njit(cache=True, inline="always")
+def _zero_gradient(work, n, p):  # pragma: no cover - compiled
+    """g_x = 0 for Eq. (23): the work's g_x slot, which only the prediction-error laws write."""
+    og = 12 * n * p + p * p + p
+    return work[og:og + p]
 
 
 @numba.njit(cache=True)
@@ -455,7 +859,8 @@ def adaptive_law_flat(Psi, r, z, P_hat, ints, F, m, tau, dz, dP_hat):  # pragma:
     L = unflatten_law(ints, F, Psi.shape[0], Psi.shape[1], m)
     adaptive_law_jit(Psi, r, z, P_hat, L.A_hat_inv, L.K, L.Ki, L.gamma_mode, L.Gamma, L.robust,
                      L.robust_gain, L.P_hat0, L.lower, L.upper, L.eps, L.width, L.windup,
-                     L.torque_limit, tau, dz, dP_hat)
+                     L.torque_limit, _zero_gradient(L.work, Psi.shape[0], Psi.shape[1]), tau, dz,
+                     dP_hat)
 
 
 @numba.njit(cache=True)
@@ -465,7 +870,46 @@ def computed_torque_flat(Psi, r, P_hat, ints, F, m, tau, dz, dP_hat):  # pragma:
     computed_torque_jit(Psi, r, P_hat, L.A_hat_inv, tau, dz, dP_hat)
 
 
+@numba.njit(cache=True)
+def pd_gravity_flat(Psi, e, ed, r, P_hat, ints, F, m, tau, dz, dP_hat):  # pragma: no cover
+    """:func:`pd_gravity` with the law flattened (:func:`flatten_law`)."""
+    L = unflatten_law(ints, F, Psi.shape[0], Psi.shape[1], m)
+    pd_gravity_jit(Psi, e, ed, r, P_hat, L.A_hat_inv, L.Kp, L.Kv, tau, dz, dP_hat)
+
+
+@numba.njit(cache=True)
+def prediction_law_flat(R7, Psi, r, z, P_hat, xl, dxl, step, ints, F, m, tau, dz,
+                        dP_hat):  # pragma: no cover
+    """:func:`prediction_law` with the law flattened and its eleven regressor evaluations
+    given as ``R7`` (11, n, p) (the NumPy path evaluates them with the model's methods)."""
+    n = Psi.shape[0]
+    p = Psi.shape[1]
+    L = unflatten_law(ints, F, n, p, m)
+    work = L.work
+    for k in range(11):
+        for i in range(n):
+            for j in range(p):
+                work[(k * n + i) * p + j] = R7[k, i, j]
+    prediction_law_jit(Psi, r, z, P_hat, xl, dxl, step, L, tau, dz, dP_hat)
+
+
 def adaptive_args(L: LawArrays) -> tuple:
-    """The gain arguments of :func:`adaptive_law` from a :data:`LawArrays`, in order."""
+    """The gain arguments of :func:`adaptive_law` from a :data:`LawArrays`, in order, with
+    g_x = 0 (Eq. 23 itself)."""
+    import numpy as np
+
     return (L.A_hat_inv, L.K, L.Ki, L.gamma_mode, L.Gamma, L.robust, L.robust_gain, L.P_hat0,
-            L.lower, L.upper, L.eps, L.width, L.windup, L.torque_limit)
+            L.lower, L.upper, L.eps, L.width, L.windup, L.torque_limit,
+            np.zeros(L.P_hat0.shape[0]))
+
+
+def composite_state_size(n: int, p: int, ls: bool) -> int:
+    """Length of composite adaptation's own states: S (n p), tau_f (n), Gamma(t) (p p) with
+    the least-squares gain."""
+    return n * p + n + (p * p if ls else 0)
+
+
+def concurrent_state_size(n: int, p: int, n_stack: int) -> int:
+    """Length of concurrent learning's own states: S (n p), tau_f (n), counts and last slots
+    (n each), the stack's W_k (n_stack n p) and torques (n_stack n)."""
+    return n * p + 3 * n + n_stack * (n * p + n)

@@ -222,6 +222,9 @@ def simulate_continuous(
     y0 = np.concatenate((q0, qd0, controller.initial_state()))
     t_out = output_grid(duration, output_dt)
 
+    if getattr(controller, "sampled_only", False):  # a law with sample-time events
+        raise SimulationError(f"law {controller.law!r} updates its state at the samples: it "
+                              "needs the sampled-data loop (simulation.mode = 'sampled')")
     budget = _Budget(max_evaluations, WallClock(max_wall_s, duration))
     ts, ys = [], []
     stats = {"method": method, "rtol": rtol, "atol": atol, "nfev": 0, "njev": 0, "nlu": 0}

@@ -226,6 +226,9 @@ def build_result(
         Stored as they are (``extra`` gains ``input_scaling`` for a plant whose A changes).
     """
     extra = dict(extra or {})
+    law_extra = getattr(controller, "result_extra", None)  # signals of the law's own states
+    if law_extra is not None:
+        extra.update(law_extra(X, t))
     if getattr(plant, "input_scaling_change", None) is not None:
         extra["input_scaling"] = np.array([plant.input_scaling_at(float(tk)) for tk in t])
     model = true_model if true_model is not None else getattr(plant, "model", None)

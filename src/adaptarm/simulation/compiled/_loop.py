@@ -67,7 +67,10 @@ from adaptarm.control.kernels import law_at
 from adaptarm.control.kernels import lyapunov_value_jit as lyapunov_kernel
 from adaptarm.control.kernels import post_update_jit as post_update
 from adaptarm.control.kernels import spd_solve_jit as spd_solve
-from adaptarm.control.kernels import LAW_COMPUTED_TORQUE
+from adaptarm.control.kernels import momentum_probes_jit as momentum_probes
+from adaptarm.control.kernels import pd_gravity_jit as pd_gravity
+from adaptarm.control.kernels import prediction_law_jit as prediction_law
+from adaptarm.control.kernels import LAW_COMPOSITE, LAW_COMPUTED_TORQUE, LAW_PD_GRAVITY
 from adaptarm.models.friction import add_armature_jit as add_armature
 from adaptarm.models.friction import friction_torque_jit as friction_torque
 from adaptarm.plants.kernels import A_CONSTANT, A_STEP, D_NONE, PlantArrays, SensorArrays
@@ -89,24 +92,63 @@ OK, NONFINITE, NOT_DEFINITE = 0, 1, 2
 @njit(cache=_CACHE, inline="always")
 def controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd, a,
                     Psi, tau, dz, dP_hat, dx_f):
-    """One controller evaluation: signals (Eqs. 1-3), regressor Psi (5-7), then the law:
-    tau and x' of Eqs. (17), (18), (23) or of computed torque (14), by ``L.law``.
+    """One controller evaluation: signals (Eqs. 1-3), regressor Psi (5-7), then the law by
+    ``L.law``: tau and x' of Eqs. (17), (18), (23) (the paper's law, non-adaptive, Slotine-Li),
+    of computed torque (14), of PD plus gravity, or of composite adaptation / concurrent
+    learning (their filtered regressor from eleven more regressor evaluations into ``L.work``,
+    :func:`adaptarm.control.kernels.prediction_law`).
 
     Inputs: measurement q, qd; reference q_d, qd_d, qdd_d; controller state z (n), P_hat (p),
-    x_f (m); ``L`` the law's LawArrays. Outputs, all preallocated: e, ed, r, qr_d, qr_dd, a
-    (n), Psi (n, p), tau (n) and the state derivative dz, dP_hat, dx_f. Allocates nothing.
+    x_f (m: the filter's states, then the law's own, which concurrent learning's recording
+    rule updates in place); ``L`` the law's LawArrays. Outputs, all preallocated: e, ed, r,
+    qr_d, qr_dd, a (n), Psi (n, p), tau (n) and the state derivative dz, dP_hat, dx_f.
+    Allocates nothing.
     """
     filter_signals(q, qd, q_d, qd_d, qdd_d, x_f, L.c, L.A_f, L.B_f, L.C_f, e, ed, r, qr_d,
                    qr_dd, dx_f)
-    if L.law == LAW_COMPUTED_TORQUE:
+    law = L.law
+    # one call site of the (inlined) regressor kernel for every law's Psi: the arguments
+    # (q, q', q_r', q_r'') of Eqs. (5)-(7); (q, q', q', a) for computed torque; (q, 0, 0, 0)
+    # for PD plus gravity, whose G_nom(q) = Psi(q, 0, 0, 0) P_nom
+    u = qd
+    v = qr_d
+    w = qr_dd
+    if law == LAW_COMPUTED_TORQUE:
         ct_acceleration(qdd_d, e, ed, L.Kp, L.Kv, a)
-        regressor(q, qd, qd, a, geom, Psi)
+        v = qd
+        w = a
+    elif law == LAW_PD_GRAVITY:
+        for i in range(a.shape[0]):
+            a[i] = 0.0
+        u = a
+        v = a
+        w = a
+    regressor(q, u, v, w, geom, Psi)
+    if law == LAW_COMPUTED_TORQUE:
         computed_torque(Psi, r, P_hat, L.A_hat_inv, tau, dz, dP_hat)
+    elif law == LAW_PD_GRAVITY:
+        pd_gravity(Psi, e, ed, r, P_hat, L.A_hat_inv, L.Kp, L.Kv, tau, dz, dP_hat)
+    elif law >= LAW_COMPOSITE:
+        n = q.shape[0]
+        p = P_hat.shape[0]
+        np_ = n * p
+        wk = L.work
+        oz = 12 * np_ + p * p + 2 * p
+        s = momentum_probes(q, qd, wk, oz)
+        for k in range(11):  # the evaluations of prediction_terms, one call site
+            o = oz + 3 * k * n
+            regressor(wk[o:o + n], wk[o + n:o + 2 * n], wk[o + n:o + 2 * n],
+                      wk[o + 2 * n:o + 3 * n], geom, wk[k * np_:(k + 1) * np_].reshape((n, p)))
+        mf = L.A_f.shape[0]
+        prediction_law(Psi, r, z, P_hat, x_f[mf:], dx_f[mf:], s, L, tau, dz, dP_hat)
     else:
-        regressor(q, qd, qr_d, qr_dd, geom, Psi)
+        # g_x = 0: the work's g_x slot, which only the prediction-error laws ever write
+        n = q.shape[0]
+        p = P_hat.shape[0]
+        og = 12 * n * p + p * p + p
         adaptive_law(Psi, r, z, P_hat, L.A_hat_inv, L.K, L.Ki, L.gamma_mode, L.Gamma, L.robust,
                      L.robust_gain, L.P_hat0, L.lower, L.upper, L.eps, L.width, L.windup,
-                     L.torque_limit, tau, dz, dP_hat)
+                     L.torque_limit, L.work[og:og + p], tau, dz, dP_hat)
 
 
 @njit(cache=_CACHE)
