@@ -128,7 +128,8 @@ def _law_arrays(n, p, **kw):
                   Kp=z(n, n), Kv=z(n, n), gamma_mode=laws.GAMMA_FROZEN, Gamma=z(p, p),
                   robust=laws.ROBUST_NONE, robust_gain=0.0, P_hat0=z(p), lower=z(p), upper=z(p),
                   eps=z(p), width=z(n), windup=laws.WINDUP_NONE, torque_limit=np.full(n, np.inf),
-                  c=z(n), A_f=z(0, 0), B_f=z(0, n), C_f=z(n, 0))
+                  c=z(n), A_f=z(0, 0), B_f=z(0, n), C_f=z(n, 0), lam_f=0.0, kappa=0.0, ls=0,
+                  n_stack=0, record_tol=0.0, rows=z(n + 1), work=z(laws.work_size(n, p)))
     fields.update(kw)
     return laws.LawArrays(**fields)
 

@@ -378,3 +378,32 @@ def test_each_law_runs_from_a_scenario(law, extra):
     assert res.controller["law"] == law
     assert np.all(np.isfinite(res.q))
     assert res.solver["engine"] == "compiled"
+
+
+@pytest.mark.parametrize("make", [
+    lambda: PDGravityController(PAPER, Kp=[30.0, 20.0], Kv=[15.0, 8.0]),
+    lambda: SlotineLiController(PAPER, K=[20.0, 10.0], Gamma=0.5, P_hat0=PHAT0),
+    lambda: CompositeController(PAPER, K=[20.0, 10.0], Gamma=5.0, P_hat0=PHAT0, kappa=5.0),
+    lambda: ConcurrentLearningController(PAPER, K=[20.0, 10.0], Gamma=2.0, P_hat0=PHAT0,
+                                         kappa=5.0, stack_size=4),
+], ids=["pd-gravity", "slotine-li", "composite", "concurrent-learning"])
+def test_each_law_runs_in_the_real_time_controller_compiled_and_python_alike(make):
+    """adaptarm.realtime.Controller runs each law in its compiled step; the Python path (the
+    law's evaluate and post_update) gives the same torques and state to 1e-12."""
+    from adaptarm.realtime import Controller
+
+    traj = EXCITING
+    fast = Controller.from_law(make(), traj)
+    slow = Controller.from_law(make(), traj)
+    assert fast._fast is not None
+    slow._fast = None
+    rng = np.random.default_rng(2)
+    for k in range(400):
+        t = k * 1e-3
+        ref = traj(t)
+        q = ref.q_d + 0.01 * np.sin(3 * t + np.arange(2))
+        qd = ref.qd_d + 0.02 * rng.normal(size=2)
+        np.testing.assert_allclose(fast.step(t, q, qd), slow.step(t, q, qd), rtol=1e-12,
+                                   atol=1e-12)
+    a, b = fast.state(), slow.state()
+    np.testing.assert_allclose(a.x, b.x, rtol=1e-12, atol=1e-12)
