@@ -487,19 +487,19 @@ LAWS = ("adaptive", "non-adaptive", "computed-torque", "pd-gravity", "slotine-li
 GRADIENT_LAWS = ("adaptive", "slotine-li", "composite", "concurrent-learning")
 #: keys of one law only, and where they belong
 _LAW_KEYS = {
+    "K": ("adaptive", "non-adaptive", "slotine-li", "composite", "concurrent-learning"),
+    "Ki": ("adaptive", "non-adaptive", "composite", "concurrent-learning"),
+    "initial_parameters": ("adaptive", "non-adaptive", "slotine-li", "composite",
+                           "concurrent-learning"),
+    "anti_windup": ("adaptive", "non-adaptive"),
+    "gamma": GRADIENT_LAWS, "robust": GRADIENT_LAWS,
     "Kp": ("computed-torque", "pd-gravity"), "Kv": ("computed-torque", "pd-gravity"),
     "model_parameters": ("computed-torque", "pd-gravity"),
+    "input_scaling_estimate": tuple(x for x in LAWS if x != "slotine-li"),
     "least_squares": ("composite",),
     "prediction_filter": ("composite", "concurrent-learning"),
     "prediction_gain": ("composite", "concurrent-learning"),
     "stack_size": ("concurrent-learning",), "record_tol": ("concurrent-learning",),
-    "anti_windup": ("adaptive", "non-adaptive"),
-    "Ki": ("adaptive", "non-adaptive", "composite", "concurrent-learning"),
-    "input_scaling_estimate": tuple(x for x in LAWS if x != "slotine-li"),
-    "gamma": GRADIENT_LAWS, "robust": GRADIENT_LAWS,
-    "K": ("adaptive", "non-adaptive", "slotine-li", "composite", "concurrent-learning"),
-    "initial_parameters": ("adaptive", "non-adaptive", "slotine-li", "composite",
-                           "concurrent-learning"),
 }
 
 
@@ -518,8 +518,8 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None) -> 
     for key, owners in _LAW_KEYS.items():
         if law not in owners:
             sec.only((key,), _law_list(owners))
-    if law not in _LAW_KEYS["initial_parameters"]:
-        sec.only(("initial_parameter_scale",), _law_list(_LAW_KEYS["initial_parameters"]))
+            if key == "initial_parameters":
+                sec.only(("initial_parameter_scale",), _law_list(owners))
     if law != "slotine-li":  # slotine-li assumes A = I
         sec.take("input_scaling_estimate", vector(n, positive=True), default=[1.0] * n)
     sec.take("filter", lambda path, v: _validate_filter(path, v, n), default={"lambda": 5.0})

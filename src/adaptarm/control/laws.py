@@ -146,6 +146,23 @@ def ordinary_parameter_map(model: RobotModel) -> tuple[np.ndarray, np.ndarray]:
     ``row<i>_<name>`` of the planar chain) form one column. Raises ModelError when the true P
     is not T theta for any theta (the model gives no ordinary parameter vector).
     """
+    hit = _MAPS.get(id(model))
+    if hit is not None and hit[0] is model:
+        return hit[1], hit[2]
+    T, theta = _ordinary_parameter_map(model)
+    T.setflags(write=False)
+    theta.setflags(write=False)
+    if len(_MAPS) >= 16:
+        _MAPS.pop(next(iter(_MAPS)))
+    _MAPS[id(model)] = (model, T, theta)
+    return T, theta
+
+
+#: recent maps by model (a URDF robot's takes seconds), holding the model itself
+_MAPS: dict[int, tuple] = {}
+
+
+def _ordinary_parameter_map(model: RobotModel) -> tuple[np.ndarray, np.ndarray]:
     P = np.asarray(model.parameters, float)
     p = P.size
     T = None
@@ -164,7 +181,7 @@ def ordinary_parameter_map(model: RobotModel) -> tuple[np.ndarray, np.ndarray]:
         if (np.allclose(Ps @ Tn, Ys, rtol=0, atol=1e-8 * max(1.0, np.abs(Ys).max()))
                 and np.allclose(Tn @ theta, P, rtol=1e-8, atol=1e-10)):
             Tn[np.abs(Tn) < 1e-12] = 0.0
-            return Tn, theta
+            return Tn, theta.copy()
     parent = list(range(p))
 
     def find(i):
@@ -416,8 +433,9 @@ class CompositeController(_PredictionErrorController):
     has_kernels = True
     _code = kn.LAW_COMPOSITE
 
-    def __init__(self, model: RobotModel, *, least_squares: bool = False, **kwargs):
-        super().__init__(model, **kwargs)
+    def __init__(self, model: RobotModel, *, least_squares: bool = False, lam_f=10.0,
+                 kappa=1.0, **kwargs):
+        super().__init__(model, lam_f=lam_f, kappa=kappa, **kwargs)
         self.least_squares = bool(least_squares)
         if self.least_squares and self.robust is not None and self.robust.kind == "projection":
             raise ModelError("robust projection needs a constant diagonal Gamma: not with the "
@@ -502,8 +520,12 @@ class ConcurrentLearningController(_PredictionErrorController):
         Slots per row (>= the largest row block for full rank).
     record_tol : float
         Novelty threshold, relative (> 0).
-    lam_f, kappa, **kwargs
-        As :class:`CompositeController` (without ``least_squares``).
+    lam_f : float
+        Rate of the prediction filter, 1/s (``prediction_filter``).
+    kappa : float
+        Weight of the recorded prediction errors (``prediction_gain``).
+    **kwargs
+        As :class:`AdaptiveController` (A_hat, K, Ki, Gamma, P_hat0, filter, robust).
     """
 
     law = "concurrent-learning"
@@ -512,8 +534,8 @@ class ConcurrentLearningController(_PredictionErrorController):
     _code = kn.LAW_CONCURRENT
 
     def __init__(self, model: RobotModel, *, stack_size: int | None = None, record_tol=0.05,
-                 **kwargs):
-        super().__init__(model, **kwargs)
+                 lam_f=10.0, kappa=1.0, **kwargs):
+        super().__init__(model, lam_f=lam_f, kappa=kappa, **kwargs)
         widths = [b.stop - b.start for b in model.blocks]
         size = 2 * max(widths) if stack_size is None else stack_size
         if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 1:
