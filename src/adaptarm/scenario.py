@@ -569,8 +569,10 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None) -> 
             sec.take("prediction_filter", number(positive=True), default=10.0)
             sec.take("prediction_gain", number(positive=True), default=1.0)
         if law == "concurrent-learning":
+            from .control.laws import default_stack_size
+
             sec.take("stack_size", number(positive=True, integer=True),
-                     default=2 * max(b.stop - b.start for b in model.blocks))
+                     default=default_stack_size(model))
             sec.take("record_tol", number(positive=True), default=0.05)
         Ki = sec.out.get("Ki", 0.0)
         if sec.out.get("anti_windup", "none") != "none" and isinstance(Ki, list) \

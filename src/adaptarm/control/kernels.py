@@ -362,8 +362,8 @@ def prediction_terms(law, work, n, p, step, lam_f, kappa, ls, n_stack, record_to
     row.
 
     ``xl`` / ``dxl`` are the law's states and their rates: [S (n p), tau_f (n), then Gamma
-    (p p) with ``ls``, or the stack: counts (n), last slots (n), W_k (n_stack n p),
-    A_hat tau_f,k (n_stack n)]; the rate of tau_f is :func:`torque_filter_rate`'s.
+    (p p) with ``ls``, or the stack: counts (n), last slots (n), W_k (n_stack p: each row's
+    block at its place in P), A_hat tau_f,k (n_stack n)]; the rate of tau_f is :func:`torque_filter_rate`'s.
     """
     np_ = n * p
     oW = 11 * np_
@@ -418,7 +418,7 @@ def prediction_terms(law, work, n, p, step, lam_f, kappa, ls, n_stack, record_to
         record_stack_jit(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl)
         oc = np_ + n
         oWs = oc + 2 * n
-        oYs = oWs + n_stack * np_
+        oYs = oWs + n_stack * p
         for k in range(oc, oYs + n_stack * n):
             dxl[k] = 0.0
         for i in range(n):
@@ -426,7 +426,7 @@ def prediction_terms(law, work, n, p, step, lam_f, kappa, ls, n_stack, record_to
             b1 = int(rows[i + 1])
             cnt = int(xl[oc + i])
             for k in range(cnt):
-                base = oWs + (k * n + i) * p
+                base = oWs + k * p
                 acc = 0.0
                 ww = 0.0
                 for j in range(b0, b1):
@@ -543,7 +543,7 @@ def _stack_information(work, xl, n, p, i, b0, b1, oWs, n_stack, skip, use_new, d
     for k in range(n_stack):
         if k == skip:
             continue
-        base = oWs + (k * n + i) * p + b0
+        base = oWs + k * p + b0
         for a in range(m):
             wa = xl[base + a]
             for b in range(m):
@@ -575,7 +575,7 @@ def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
     oc = np_ + n
     ol = oc + n
     oWs = ol + n
-    oYs = oWs + n_stack * np_
+    oYs = oWs + n_stack * p
     for i in range(n):
         b0 = int(rows[i])
         b1 = int(rows[i + 1])
@@ -587,7 +587,7 @@ def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
         cnt = int(xl[oc + i])
         if cnt > 0:
             last = int(xl[ol + i])
-            base = oWs + (last * n + i) * p
+            base = oWs + last * p
             d2 = 0.0
             for j in range(b0, b1):
                 d2 += (work[oW + i * p + j] - xl[base + j]) ** 2
@@ -602,7 +602,7 @@ def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
             # make engines that round differently record differently
             tr = nw2
             for k in range(n_stack):
-                base = oWs + (k * n + i) * p
+                base = oWs + k * p
                 for j in range(b0, b1):
                     tr += xl[base + j] ** 2
             delta = 1e-9 * tr
@@ -618,7 +618,7 @@ def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
                     slot = k
             if slot < 0:
                 continue
-        base = oWs + (slot * n + i) * p
+        base = oWs + slot * p
         for j in range(b0, b1):
             xl[base + j] = work[oW + i * p + j]
         xl[oYs + slot * n + i] = xl[ot + i] / A_hat_inv[i]
@@ -911,5 +911,6 @@ def composite_state_size(n: int, p: int, ls: bool) -> int:
 
 def concurrent_state_size(n: int, p: int, n_stack: int) -> int:
     """Length of concurrent learning's own states: S (n p), tau_f (n), counts and last slots
-    (n each), the stack's W_k (n_stack n p) and torques (n_stack n)."""
-    return n * p + 3 * n + n_stack * (n * p + n)
+    (n each), the stack's regressors (n_stack p: slot k holds each row's block of W_k at that
+    row's place in P) and torques (n_stack n)."""
+    return n * p + 3 * n + n_stack * (p + n)

@@ -490,6 +490,12 @@ class CompositeController(_PredictionErrorController):
         return out
 
 
+def default_stack_size(model: RobotModel) -> int:
+    """Slots per row by default: twice the largest row block, at most 20 more than it."""
+    m = max(b.stop - b.start for b in model.blocks)
+    return min(2 * m, m + 20)
+
+
 class ConcurrentLearningController(_PredictionErrorController):
     r"""Concurrent learning: gradient adaptation plus a recorded history stack.
 
@@ -516,8 +522,9 @@ class ConcurrentLearningController(_PredictionErrorController):
 
     Parameters
     ----------
-    stack_size : int
-        Slots per row (>= the largest row block for full rank).
+    stack_size : int, optional
+        Slots per row (>= the largest row block for full rank; default
+        :func:`default_stack_size`).
     record_tol : float
         Novelty threshold, relative (> 0).
     lam_f : float
@@ -537,7 +544,7 @@ class ConcurrentLearningController(_PredictionErrorController):
                  lam_f=10.0, kappa=1.0, **kwargs):
         super().__init__(model, lam_f=lam_f, kappa=kappa, **kwargs)
         widths = [b.stop - b.start for b in model.blocks]
-        size = 2 * max(widths) if stack_size is None else stack_size
+        size = default_stack_size(model) if stack_size is None else stack_size
         if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 1:
             raise ModelError(f"stack_size must be a positive whole number, got {stack_size!r}")
         self.stack_size = int(size)
@@ -551,14 +558,18 @@ class ConcurrentLearningController(_PredictionErrorController):
         return {"n_stack": self.stack_size, "record_tol": self.record_tol}
 
     def stack(self, x):
-        """(counts (n,), W_k (stack_size, n, p), A_hat tau_f,k (stack_size, n)) of a state x."""
+        """(counts (n,), W_k (stack_size, n, p), A_hat tau_f,k (stack_size, n)) of a state x
+        (W_k row i zero outside its block)."""
         n, p, s = self.dof, self.n_parameters, self.stack_size
         xl = np.asarray(x, float)[self.slice_law]
         o = n * p + n
         counts = xl[o:o + n].astype(int)
         o += 2 * n
-        W = xl[o:o + s * n * p].reshape(s, n, p)
-        Y = xl[o + s * n * p:o + s * n * p + s * n].reshape(s, n)
+        flat = xl[o:o + s * p].reshape(s, p)
+        W = np.zeros((s, n, p))
+        for i, b in enumerate(self.model.blocks):
+            W[:, i, b] = flat[:, b]
+        Y = xl[o + s * p:o + s * p + s * n].reshape(s, n)
         return counts, W, Y
 
     def result_extra(self, X, t=None) -> dict:
@@ -574,10 +585,10 @@ class ConcurrentLearningController(_PredictionErrorController):
         o = n * p + n
         counts = xl[:, o:o + n]
         o += 2 * n
-        W = xl[:, o:o + s * n * p].reshape(N, s, n, p)
+        W = xl[:, o:o + s * p].reshape(N, s, p)
         out = np.empty((N, n))
         for i, b in enumerate(self.model.blocks):
-            w = W[:, :, i, b]
+            w = W[:, :, b]
             nu = 1.0 / (1.0 + np.einsum("tka,tka->tk", w, w))
             info = np.einsum("tk,tka,tkb->tab", nu, w, w)
             Lc = np.linalg.cholesky(self.Gamma[b, b])
