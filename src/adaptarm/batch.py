@@ -83,7 +83,7 @@ def _drift_entry(scn, objs, P_final, last_t, excited=None):
         parameter_names=tuple(objs.model.parameter_names), true_parameters=zp,
         target_parameters=zp, input_scaling=np.asarray(objs.plant.input_scaling, float),
         input_scaling_estimate=objs.controller.A_hat, controller=objs.controller.describe(),
-        scenario=scn.to_dict(),
+        scenario={"drift_monitor": scn["drift_monitor"]},  # all the monitor's summary reads
     )
     gate = None
     if (excited is not None and scn["drift_monitor"].get("enabled", True)

@@ -40,8 +40,7 @@ import numpy as np
 
 from ..models.base import RobotModel
 
-#: what metrics.json says instead of an estimate whose rows the motion has not excited
-NOT_EXCITED = "not excited"
+from ..simulation.summary import NOT_EXCITED, drift_summary  # noqa: F401  (metrics.json's entry)
 
 DEFAULTS = {"enabled": True, "tolerance": None, "expected_ratio": None, "nominal_parameters": None}
 
@@ -107,8 +106,15 @@ def ratio_estimate(P_hat: np.ndarray, model: RobotModel, A_hat, excited=None) ->
         for m, (j, k, i, l) in enumerate(pairs):
             y[~(G[:, i] & G[:, l]), m] = np.nan
     valid = np.isfinite(y)
-    if valid.all():  # the usual case: one pattern, no sort
-        patterns, groups = valid[:1], [slice(None)]
+    if not valid.any():  # no pair usable anywhere (rows never excited)
+        return out[0] if single else out
+    change = np.flatnonzero((valid[1:] != valid[:-1]).any(axis=1)) + 1
+    if change.size < 64:
+        # few runs of one pattern each (the excitation gate only switches pairs on): each run
+        # a slice, each pattern's pseudo-inverse once
+        bounds = np.concatenate(([0], change, [N]))
+        patterns = [valid[a] for a in bounds[:-1]]
+        groups = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
     else:
         # rows grouped by their pattern of valid pairs, each pattern packed into bytes
         codes = np.packbits(valid, axis=1)
@@ -116,12 +122,16 @@ def ratio_estimate(P_hat: np.ndarray, model: RobotModel, A_hat, excited=None) ->
         _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
         patterns = valid[first]
         groups = [np.asarray(inverse).reshape(-1) == u for u in range(first.size)]
+    solved: dict[bytes, tuple] = {}
     for mask, rows in zip(patterns, groups):
         if not mask.any():
             continue
-        Bv = B[mask][:, 1:]
-        pinv = np.linalg.pinv(Bv)
-        known = np.isclose(np.diag(pinv @ Bv), 1.0, atol=1e-9)
+        code = mask.tobytes()
+        if code not in solved:
+            Bv = B[mask][:, 1:]
+            pinv = np.linalg.pinv(Bv)
+            solved[code] = pinv, np.isclose(np.diag(pinv @ Bv), 1.0, atol=1e-9)
+        pinv, known = solved[code]
         x = y[rows][:, mask] @ pinv.T
         est = np.exp(x)
         est[:, ~known] = np.nan
@@ -153,28 +163,21 @@ def input_scaling_estimate(P_hat: np.ndarray, model: RobotModel, A_hat, nominal,
     return out
 
 
-def _config(result) -> dict:
-    cfg = dict(DEFAULTS)
-    if result.scenario and isinstance(result.scenario.get("drift_monitor"), dict):
-        cfg.update(result.scenario["drift_monitor"])
-    return cfg
-
-
-def _flags(result, cfg) -> np.ndarray | None:
+def _flags(extra, cfg, A_hat) -> np.ndarray | None:
     tol = cfg.get("tolerance")
-    if tol is None or "drift_ratio" not in result.extra:
+    if tol is None or "drift_ratio" not in extra:
         return None
-    A_hat = np.asarray(result.input_scaling_estimate, float)
+    A_hat = np.asarray(A_hat, float)
     expected = np.asarray(cfg.get("expected_ratio") or (A_hat / A_hat[0]), float)
     with np.errstate(invalid="ignore"):
-        flag = np.abs(result.extra["drift_ratio"] / expected - 1.0) > tol
-        if "drift_input_scaling" in result.extra:
-            flag |= np.abs(result.extra["drift_input_scaling"] / A_hat - 1.0) > tol
+        flag = np.abs(extra["drift_ratio"] / expected - 1.0) > tol
+        if "drift_input_scaling" in extra:
+            flag |= np.abs(extra["drift_input_scaling"] / A_hat - 1.0) > tol
     return flag
 
 
 def attach_drift_monitor(result, model: RobotModel, config: dict | None = None, excited=None):
-    """Return ``result`` with the drift monitor's time series in ``extra``.
+    """Return ``result`` with the drift monitor's time series in ``extra`` (one new Result).
 
     ``extra["drift_ratio"]`` (N, n): a_i / a_1 estimates, NaN where no pair of copies has both
     rows excited; ``extra["drift_input_scaling"]`` (N, n): a_i estimates (only with
@@ -206,70 +209,10 @@ def attach_drift_monitor(result, model: RobotModel, config: dict | None = None, 
         extra["drift_input_scaling"] = input_scaling_estimate(
             result.P_hat, model, A_hat, cfg["nominal_parameters"], excited
         )
-    out = dataclasses.replace(result, extra=extra)
-    flags = _flags(out, cfg)
+    flags = _flags(extra, cfg, A_hat)
     if flags is not None:
         extra["drift_flagged"] = flags.astype(float)
-        out = dataclasses.replace(result, extra=extra)
-    return out
-
-
-def drift_summary(result) -> dict[str, Any] | None:
-    """The ``drift_monitor`` entry of metrics.json, or None when the result has no monitor.
-
-    Keys: ``ratio_estimate`` (final a_i / a_1 per joint, or ``"not excited"`` where no pair of
-    copies linking the joint to joint 1 has both rows excited), ``expected_ratio``,
-    ``true_ratio`` (of the simulated plant at the end), ``tolerance``, ``flagged`` (per joint,
-    at the end; only excited joints), ``flagged_since`` (the time from which each flagged joint
-    stayed flagged), ``input_scaling_estimate`` (final a_i, with a nominal P, or
-    ``"not excited"``), ``excited`` (per row: excited by the end) and the excitation measure's
-    ``excitation_window`` and ``excitation_threshold``.
-    """
-    if "drift_ratio" not in result.extra:
-        return None
-    from .excitation import DEFAULT_THRESHOLD, DEFAULT_WINDOW
-
-    cfg = _config(result)
-    A_hat = np.asarray(result.input_scaling_estimate, float)
-    A_end = result.extra["input_scaling"][-1] if "input_scaling" in result.extra else result.input_scaling
-    A_end = np.asarray(A_end, float)
-    ratio = result.extra["drift_ratio"][-1].tolist()
-    abs_est = None
-    if "drift_input_scaling" in result.extra:
-        abs_est = result.extra["drift_input_scaling"][-1].tolist()
-    if "drift_excited" in result.extra:
-        G = result.extra["drift_excited"][-1] > 0.5
-        excited_rows = [bool(b) for b in G]
-        if not G.all():  # an estimate missing where a row has not been excited
-            ratio = [NOT_EXCITED if not math.isfinite(v) else v for v in ratio]
-        if abs_est is not None:
-            abs_est = [v if G[i] else NOT_EXCITED for i, v in enumerate(abs_est)]
-    else:
-        excited_rows = None
-    out: dict[str, Any] = {
-        "ratio_estimate": ratio,
-        "expected_ratio": cfg.get("expected_ratio") or (A_hat / A_hat[0]),
-        "true_ratio": A_end / A_end[0],
-        "tolerance": cfg.get("tolerance"),
-        "flagged": None,
-        "flagged_since": None,
-        "input_scaling_estimate": abs_est,
-        "excited": excited_rows,
-        "excitation_window": DEFAULT_WINDOW,
-        "excitation_threshold": DEFAULT_THRESHOLD,
-    }
-    if "drift_flagged" in result.extra:
-        F = result.extra["drift_flagged"] > 0.5
-        out["flagged"] = [bool(b) for b in F[-1]]
-        since = []
-        for i in range(F.shape[1]):
-            if not F[-1, i]:
-                since.append(None)
-                continue
-            clear = np.flatnonzero(~F[:, i])
-            since.append(float(result.t[clear[-1] + 1]) if clear.size else float(result.t[0]))
-        out["flagged_since"] = since
-    return out
+    return dataclasses.replace(result, extra=extra)
 
 
 def plot_drift(result):

@@ -38,10 +38,12 @@ import numpy as np
 from ..errors import AdaptarmError
 from ..models.base import RobotModel
 
+from ..simulation.summary import EXCITATION_THRESHOLD, EXCITATION_WINDOW
+
 #: default sliding window T, s
-DEFAULT_WINDOW = 5.0
+DEFAULT_WINDOW = EXCITATION_WINDOW
 #: default threshold on lambda_min / lambda_max of W_i (a condition number below 1000)
-DEFAULT_THRESHOLD = 1e-3
+DEFAULT_THRESHOLD = EXCITATION_THRESHOLD
 
 SIGNALS = ("desired", "closed-loop")
 
@@ -268,11 +270,15 @@ def _cache_key(model: RobotModel, arrays, window, threshold, signals):
     ks = kernels_for(model)
     if ks is None:
         return None
-    h = hashlib.blake2b(digest_size=20)
+    h = hashlib.sha1()  # the fastest of hashlib's digests here (hardware SHA)
     h.update(np.ascontiguousarray(ks.geometry(model), dtype=float).tobytes())
-    for a in arrays:
+    for k, a in enumerate(arrays):
         h.update(repr(a.shape).encode())
-        h.update(memoryview(a).cast("B"))
+        same = next((j for j in range(k) if arrays[j] is a), None)
+        if same is None:
+            h.update(memoryview(a).cast("B"))
+        else:  # the same array again (q_r' = q_d' along the desired motion): its index only
+            h.update(f"={same}".encode())
     blocks = tuple((b.start, b.stop) for b in model.blocks)
     return (type(model), ks.module, blocks, h.digest(), float(window), float(threshold), signals)
 

@@ -6,29 +6,24 @@ from __future__ import annotations
 from typing import Any
 
 from ..simulation.summary import clean as _clean
-from ..simulation.summary import metrics_dict, series_row
+from ..simulation.summary import result_metrics
 
 
 def compute_metrics(result) -> dict[str, Any]:
-    """Metrics over the output grid.
+    """Metrics over the output grid: :meth:`Result.metrics()
+    <adaptarm.simulation.result.Result.metrics>`, defined once in
+    :func:`adaptarm.simulation.summary.result_metrics`.
 
     Returns
     -------
     dict
         ``rms_error``, ``max_abs_error``, ``final_error`` (per joint, rad), ``max_abs_torque``
         (per joint, N m), ``final_parameters`` (P_hat(T)), ``parameter_error`` (distance of
-        P_hat(T) to P and to M(A_hat A^-1) P, Eq. 24) and ``lyapunov`` with ``V0``,
-        ``V_final`` and ``max_increase`` (largest rise of V between consecutive samples); see
-        :func:`adaptarm.simulation.summary.metrics_dict`.
+        P_hat(T) to P and to M(A_hat A^-1) P, Eq. 24), ``lyapunov`` with ``V0``,
+        ``V_final`` and ``max_increase`` (largest rise of V between consecutive samples) and
+        the drift monitor's entry; see :func:`adaptarm.simulation.summary.metrics_dict`.
     """
-    from .drift import drift_summary
-
-    return metrics_dict(
-        series_row(result.e, result.tau, result.V), result.t.size,
-        P_final=result.P_hat[-1], true_parameters=result.true_parameters,
-        target_parameters=result.target_parameters, law=result.controller.get("law"),
-        duration=float(result.t[-1]), drift=drift_summary(result),
-    )
+    return result_metrics(result)
 
 
 __all__ = ["compute_metrics", "_clean"]

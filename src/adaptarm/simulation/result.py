@@ -41,14 +41,23 @@ class FrozenDict(dict):
 
 
 def _is_frozen(a: np.ndarray) -> bool:
-    """True if no array on the chain of bases is writeable and the memory is a bytes object
-    (then NumPy refuses ``setflags(write=True)``)."""
+    """True if no array on the chain of bases is writeable and the memory is a bytes object or
+    a read-only memoryview (then NumPy refuses ``setflags(write=True)``)."""
     b = a
     while isinstance(b, np.ndarray):
         if b.flags.writeable:
             return False
         b = b.base
-    return isinstance(b, bytes)
+    return isinstance(b, bytes) or (isinstance(b, memoryview) and b.readonly)
+
+
+def frozen_buffer(nbytes: int) -> tuple[np.ndarray, memoryview]:
+    """A writable buffer (uninitialised bytes) for an engine to fill, and the read-only view to
+    hand out over it: ``np.frombuffer(view, ...)`` arrays cannot be made writable
+    (:func:`frozen_array` keeps them without a copy); the engine drops the writable buffer once
+    it has filled it."""
+    buf = np.empty(nbytes, dtype=np.uint8)
+    return buf, memoryview(buf).toreadonly()
 
 
 def frozen_array(a, dtype=float) -> np.ndarray:
@@ -65,11 +74,20 @@ def frozen_array(a, dtype=float) -> np.ndarray:
     return out
 
 
+class _Frozen(FrozenDict):
+    """A :class:`FrozenDict` made by :func:`freeze`: everything in it is frozen already."""
+
+    __slots__ = ()
+
+
 def freeze(value):
     """A read-only copy of a plain value: mappings become :class:`FrozenDict`, lists and tuples
-    tuples, arrays :func:`frozen_array` (dtype kept); other values are returned as they are."""
+    tuples, arrays :func:`frozen_array` (dtype kept); other values are returned as they are.
+    What ``freeze`` made is returned as it is (freezing again copies nothing)."""
+    if type(value) is _Frozen:
+        return value
     if isinstance(value, Mapping):
-        return FrozenDict({k: freeze(v) for k, v in value.items()})
+        return _Frozen({k: freeze(v) for k, v in value.items()})
     if isinstance(value, (list, tuple)):
         return tuple(freeze(v) for v in value)
     if isinstance(value, (set, frozenset)):
@@ -121,6 +139,7 @@ class Result:
     solver : integrator statistics (method, nfev, success, message, ...; read-only)
     extra : further named time series that an engine or analysis adds (read-only mapping)
     version : adaptarm version
+    block_sizes : number of parameters of each row's block
     """
 
     t: np.ndarray
@@ -154,7 +173,8 @@ class Result:
                 object.__setattr__(self, f.name, frozen_array(v))
             elif f.name in _MAPPINGS and v is not None:
                 object.__setattr__(self, f.name, freeze(v))
-        object.__setattr__(self, "extra", FrozenDict({k: frozen_array(v) for k, v in self.extra.items()}))
+        if type(self.extra) is not _Frozen:
+            object.__setattr__(self, "extra", _Frozen({k: frozen_array(v) for k, v in self.extra.items()}))
         object.__setattr__(self, "parameter_names", tuple(self.parameter_names))
         object.__setattr__(self, "block_sizes", tuple(self.block_sizes))
 
@@ -171,10 +191,11 @@ class Result:
         return int(self.P_hat.shape[1])
 
     def metrics(self) -> dict[str, Any]:
-        """Summary metrics (see :func:`adaptarm.analysis.metrics.compute_metrics`)."""
-        from ..analysis.metrics import compute_metrics
+        """Summary metrics, the content of metrics.json
+        (:func:`adaptarm.simulation.summary.result_metrics`)."""
+        from .summary import result_metrics
 
-        return compute_metrics(self)
+        return result_metrics(self)
 
     def columns(self) -> tuple[list[str], np.ndarray]:
         """Header and (N, columns) table in the order of ``timeseries.csv``.
@@ -194,6 +215,38 @@ class Result:
         names.append("V")
         cols.append(self.V[:, None])
         return names, np.hstack(cols)
+
+
+def _input_scaling_series(plant, t) -> np.ndarray:
+    """A(t) of a plant whose A changes on the grid ``t``, (N, n): ``plant.input_scaling_at``
+    at every point, or (a fault plant's actuators, same kernel) in one compiled call."""
+    act = getattr(plant, "_act", None)
+    if act is None or getattr(plant, "_t_A", True) is not None:
+        return np.array([plant.input_scaling_at(float(tk)) for tk in t])
+    out = np.empty((len(t), plant.dof))
+    _scaling_grid(np.ascontiguousarray(t, dtype=float), act["A0"], act["a_kind"], act["a_at"],
+                  act["a_to"], act["a_duration"], out)
+    return out
+
+
+def _scaling_grid(t, A0, a_kind, a_at, a_to, a_duration, out):
+    """:func:`adaptarm.plants.kernels.input_scaling_at` at every point of ``t`` into ``out``."""
+    global _scaling_grid_jit
+    if _scaling_grid_jit is None:
+        import numba
+
+        from ..plants.kernels import input_scaling_at
+
+        @numba.njit(cache=True)
+        def grid(t, A0, a_kind, a_at, a_to, a_duration, out):  # pragma: no cover - compiled
+            for k in range(t.shape[0]):
+                input_scaling_at(t[k], A0, a_kind, a_at, a_to, a_duration, out[k])
+
+        _scaling_grid_jit = grid
+    _scaling_grid_jit(t, A0, a_kind, a_at, a_to, a_duration, out)
+
+
+_scaling_grid_jit = None
 
 
 def build_result(
@@ -227,7 +280,7 @@ def build_result(
     """
     extra = dict(extra or {})
     if getattr(plant, "input_scaling_change", None) is not None:
-        extra["input_scaling"] = np.array([plant.input_scaling_at(float(tk)) for tk in t])
+        extra["input_scaling"] = _input_scaling_series(plant, t)
     model = true_model if true_model is not None else getattr(plant, "model", None)
     A = np.asarray(plant.input_scaling, float)
     if model is not None:

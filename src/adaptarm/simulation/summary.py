@@ -2,7 +2,7 @@
 one function turns the row into the metrics dict.
 
 The compiled batch accumulates the row inside its loop (it stores no time series), and
-:func:`adaptarm.analysis.metrics.compute_metrics` runs the same kernel over a Result's arrays,
+:func:`result_metrics` (``Result.metrics()``) runs the same kernel over a Result's arrays,
 so the two cannot differ.
 
 Row layout, n joints (:data:`ROW_FIELDS`): sum of e_i^2 (n; after :func:`metrics_finish` the
@@ -128,5 +128,88 @@ def metrics_dict(row, n_out: int, *, P_final, true_parameters, target_parameters
     return clean(out)
 
 
+def result_metrics(result) -> dict[str, Any]:
+    """metrics.json of a :class:`~adaptarm.simulation.result.Result`: the metric row over its
+    output grid (:func:`series_row`) through :func:`metrics_dict`, with the drift monitor's
+    entry (:func:`drift_summary`) where the drift monitor left its series in the Result."""
+    return metrics_dict(
+        series_row(result.e, result.tau, result.V), result.t.size,
+        P_final=result.P_hat[-1], true_parameters=result.true_parameters,
+        target_parameters=result.target_parameters, law=result.controller.get("law"),
+        duration=float(result.t[-1]), drift=drift_summary(result),
+    )
+
+
+#: what metrics.json says instead of an estimate whose rows the motion has not excited
+NOT_EXCITED = "not excited"
+#: the drift monitor's excitation gate (:mod:`adaptarm.analysis.excitation`): window T, s, and
+#: threshold on lambda_min / lambda_max of the windowed information matrix
+EXCITATION_WINDOW = 5.0
+EXCITATION_THRESHOLD = 1e-3
+
+
+def drift_summary(result) -> dict[str, Any] | None:
+    """The ``drift_monitor`` entry of metrics.json from the series that
+    :func:`adaptarm.analysis.drift.attach_drift_monitor` put in ``result.extra``, or None when
+    the result has no monitor.
+
+    Keys: ``ratio_estimate`` (final a_i / a_1 per joint, or ``"not excited"`` where no pair of
+    copies linking the joint to joint 1 has both rows excited), ``expected_ratio``,
+    ``true_ratio`` (of the simulated plant at the end), ``tolerance``, ``flagged`` (per joint,
+    at the end; only excited joints), ``flagged_since`` (the time from which each flagged joint
+    stayed flagged), ``input_scaling_estimate`` (final a_i, with a nominal P, or
+    ``"not excited"``), ``excited`` (per row: excited by the end) and the excitation measure's
+    ``excitation_window`` and ``excitation_threshold``.
+    """
+    extra = result.extra
+    if "drift_ratio" not in extra:
+        return None
+    cfg = {}
+    if result.scenario and isinstance(result.scenario.get("drift_monitor"), dict):
+        cfg = result.scenario["drift_monitor"]
+    A_hat = np.asarray(result.input_scaling_estimate, float)
+    A_end = extra["input_scaling"][-1] if "input_scaling" in extra else result.input_scaling
+    A_end = np.asarray(A_end, float)
+    ratio = extra["drift_ratio"][-1].tolist()
+    abs_est = None
+    if "drift_input_scaling" in extra:
+        abs_est = extra["drift_input_scaling"][-1].tolist()
+    if "drift_excited" in extra:
+        G = extra["drift_excited"][-1] > 0.5
+        excited_rows = [bool(b) for b in G]
+        if not G.all():  # an estimate missing where a row has not been excited
+            ratio = [NOT_EXCITED if not math.isfinite(v) else v for v in ratio]
+        if abs_est is not None:
+            abs_est = [v if G[i] else NOT_EXCITED for i, v in enumerate(abs_est)]
+    else:
+        excited_rows = None
+    out: dict[str, Any] = {
+        "ratio_estimate": ratio,
+        "expected_ratio": cfg.get("expected_ratio") or (A_hat / A_hat[0]),
+        "true_ratio": A_end / A_end[0],
+        "tolerance": cfg.get("tolerance"),
+        "flagged": None,
+        "flagged_since": None,
+        "input_scaling_estimate": abs_est,
+        "excited": excited_rows,
+        "excitation_window": EXCITATION_WINDOW,
+        "excitation_threshold": EXCITATION_THRESHOLD,
+    }
+    if "drift_flagged" in extra:
+        F = extra["drift_flagged"] > 0.5
+        out["flagged"] = [bool(b) for b in F[-1]]
+        since = []
+        for i in range(F.shape[1]):
+            if not F[-1, i]:
+                since.append(None)
+                continue
+            clear = np.flatnonzero(~F[:, i])
+            t = result.t
+            since.append(float(t[clear[-1] + 1]) if clear.size else float(t[0]))
+        out["flagged_since"] = since
+    return out
+
+
 __all__ = ["ROW_FIELDS", "ROW_SCALARS", "row_size", "metrics_add", "metrics_finish",
-           "metrics_of", "series_row", "metrics_dict", "clean"]
+           "metrics_of", "series_row", "metrics_dict", "result_metrics", "drift_summary",
+           "NOT_EXCITED", "EXCITATION_WINDOW", "EXCITATION_THRESHOLD", "clean"]

@@ -216,18 +216,22 @@ def plant_derivative(t, t_A, q, qd, tau, geom, P, A0, torque_limit, a_kind, a_at
 _KERNELS_ALLOCATE = getattr(sys.modules.get(mass_matrix.py_func.__module__), "ALLOCATES", True)
 
 
-@njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE)
-def rk4_hold(q, qd, tau, a, b, substeps, geom, P, A0, torque_limit, a_kind, a_at, a_to,
-             a_duration, d_kind, d_amplitude, d_omega, friction_on, fric_P, fric_cols,
-             coulomb_smoothing, a1, a2, a3, a4, qs, vs, D, Cm, G, Lw, u, w, f, rhs):
+@njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE, inline="always")
+def rk4_hold(q, qd, tau, a, b, substeps, geom, PA, a1, a2, a3, a4, qs, vs, D, Cm, G, Lw, u, w,
+             f, rhs):
     """``substeps`` classical RK4 steps of the plant from a to b with tau held, in place on
-    (q, qd); a1..a4 (n) receive the stage accelerations, qs, vs the stage states. The plant is
-    given by the fields of its PlantArrays (see :func:`plant_derivative`).
+    (q, qd); a1..a4 (n) receive the stage accelerations, qs, vs the stage states. ``PA`` is
+    the plant's PlantArrays (see :func:`plant_derivative`). Inlined into the sample loop
+    (at most 30 arguments, so that Numba can inline the call).
 
     [a, b] holds no plant breakpoint inside; a step of A is read at its midpoint, as
     :meth:`adaptarm.plants.faults.FaultyPlant.piece` does.
     """
     n = q.shape[0]
+    P, A0, torque_limit, a_kind, a_at, a_to = PA.P, PA.A0, PA.torque_limit, PA.a_kind, PA.a_at, PA.a_to
+    a_duration, d_kind, d_amplitude, d_omega = PA.a_duration, PA.d_kind, PA.d_amplitude, PA.d_omega
+    friction_on, fric_P, fric_cols = PA.friction, PA.fric_P, PA.fric_cols
+    coulomb_smoothing = PA.coulomb_smoothing
     dt = (b - a) / substeps
     half = 0.5 * dt
     step = a_kind == A_STEP
@@ -284,7 +288,7 @@ def loop_controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed,
                     Psi, tau, dz, dP_hat, dx_f)
 
 
-@njit(cache=_CACHE)
+@njit(cache=_CACHE, inline="always")
 def lyapunov_value(q, r, z, P_hat, P, geom, LKi, ML, Q_inv, D, eta):
     """V of Eq. (A1) at one instant: D(q) from the model's kernel, then the law's kernel."""
     mass_matrix(q, P, geom, D)
@@ -299,11 +303,14 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
 
     Qd, QDd, QDDd (n_samples + 1, n): reference at the samples; ``PA`` the plant's PlantArrays,
     ``SA`` the sensor's SensorArrays (its ring buffer is state: pass fresh ones), ``L`` the
-    law's LawArrays; ``P`` the true parameters in the controller's layout, for V. With ``store`` the output grid (every
-    ``every``-th sample) is written to T, Y = [q, q', x], TAU (sat(tau)), E, R, V (of the true
-    state) and, with a sensor, QM = [q_m, qd_m] (the measurement the controller saw);
-    ``metrics`` (``row_size(n)``) always receives the run's metric row
-    (:mod:`adaptarm.simulation.summary`).
+    law's LawArrays; ``P`` the true parameters in the controller's layout, for V. With
+    ``store`` the output grid (every ``every``-th sample) is written to T, Y = [q, q', x], TAU
+    (sat(tau)), E, R, V (of the true state) and, with a sensor, QM = [q_m, qd_m] (the
+    measurement the controller saw); ``metrics`` (``row_size(n)``) always receives the run's
+    metric row (:mod:`adaptarm.simulation.summary`).
+
+    The workspace is allocated here, once; the sample loop itself (:func:`sample_loop`) runs
+    without reference counting where the model's kernels allocate nothing.
 
     Returns
     -------
@@ -317,56 +324,48 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
     n = q0.shape[0]
     p = P.shape[0]
     m = x.shape[0] - n - p
-    robust, lower, upper = L.robust, L.lower, L.upper
-    q = q0.copy()
-    qd = qd0.copy()
-    z = x[:n].copy()
-    P_hat = x[n:n + p].copy()
-    x_f = x[n + p:].copy()
-    dz = np.empty(n)
-    dP_hat = np.empty(p)
-    dx_f = np.empty(m)
-    e = np.empty(n)
-    ed = np.empty(n)
-    r = np.empty(n)
-    qr_d = np.empty(n)
-    qr_dd = np.empty(n)
-    acc = np.empty(n)
-    q_d = np.empty(n)
-    qd_d = np.empty(n)
-    qdd_d = np.empty(n)
+    # the workspace: 33 vectors of n, 3 of p, 3 of m, 3 (n, n) matrices
+    Wn = np.empty((33, n))
+    Wp = np.empty((3, p))
+    Wm = np.empty((3, m))
+    Wnn = np.empty((3, n, n))
     Psi = np.empty((n, p))
-    tau = np.empty(n)
-    a1 = np.empty(n)
-    a2 = np.empty(n)
-    a3 = np.empty(n)
-    a4 = np.empty(n)
-    qs = np.empty(n)
-    vs = np.empty(n)
-    D = np.empty((n, n))
-    Cm = np.empty((n, n))
-    G = np.empty(n)
-    Lw = np.empty((n, n))
-    u = np.empty(n)
-    w = np.empty(n)
-    f = np.empty(n)
-    rhs = np.empty(n)
-    eta = np.empty(p)
-    tau_s = np.empty(n)
-    # the sensor's measurement, and the true state's signals at output points (with a sensor)
-    q_m = np.empty(n)
-    qd_m = np.empty(n)
-    e_t = np.empty(n)
-    ed_t = np.empty(n)
-    r_t = np.empty(n)
-    qr_d_t = np.empty(n)
-    qr_dd_t = np.empty(n)
-    dx_f_t = np.empty(m)
+    return sample_loop(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps,
+                       geom, PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V,
+                       QM, metrics, Wn, Wp, Wm, Wnn, Psi)
+
+
+@njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE)
+def sample_loop(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, geom, PA,
+                SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V, QM, metrics, Wn,
+                Wp, Wm, Wnn, Psi):
+    """The sample loop of :func:`simulate_run` on preallocated workspace (Wn (33, n), Wp
+    (3, p), Wm (3, m), Wnn (3, n, n), Psi (n, p)); allocates nothing."""
+    n = q0.shape[0]
+    p = P.shape[0]
+    m = x.shape[0] - n - p
+    robust, lower, upper = L.robust, L.lower, L.upper
+    q, qd, z = Wn[0], Wn[1], Wn[2]
+    dz, e, ed, r, qr_d, qr_dd = Wn[3], Wn[4], Wn[5], Wn[6], Wn[7], Wn[8]
+    acc, q_d, qd_d, qdd_d, tau = Wn[9], Wn[10], Wn[11], Wn[12], Wn[13]
+    a1, a2, a3, a4, qs, vs = Wn[14], Wn[15], Wn[16], Wn[17], Wn[18], Wn[19]
+    G, u, w, f, rhs, tau_s = Wn[20], Wn[21], Wn[22], Wn[23], Wn[24], Wn[25]
+    q_m, qd_m = Wn[26], Wn[27]
+    P_hat, dP_hat, eta = Wp[0], Wp[1], Wp[2]
+    x_f, dx_f, dx_f_t = Wm[0], Wm[1], Wm[2]
+    D, Cm, Lw = Wnn[0], Wnn[1], Wnn[2]
+    # the true state's signals at output points (with a sensor)
+    e_t, ed_t, r_t, qr_d_t, qr_dd_t = Wn[28], Wn[29], Wn[30], Wn[31], Wn[32]
+    for i in range(n):
+        q[i] = q0[i]
+        qd[i] = qd0[i]
+        z[i] = x[i]
+    for j in range(p):
+        P_hat[j] = x[n + j]
+    for j in range(m):
+        x_f[j] = x[n + p + j]
     sensed = SA.enabled
-    # the plant's fields, taken out of their tuple once
-    pP, pA0, plim, pak, pat, pato = PA.P, PA.A0, PA.torque_limit, PA.a_kind, PA.a_at, PA.a_to
-    padur, pdk, pdamp, pdom = PA.a_duration, PA.d_kind, PA.d_amplitude, PA.d_omega
-    pfric, pfP, pfcols, peps = PA.friction, PA.fric_P, PA.fric_cols, PA.coulomb_smoothing
+    plim = PA.torque_limit
     n_out = 0
     nfev = 0
     status = OK
@@ -381,11 +380,12 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
             sensor_measure(q, qd, k, SA.Zq, SA.Zqd, k, SA.position_noise, SA.velocity_noise,
                            SA.resolution, SA.differentiated, SA.period, SA.buf, SA.q_prev,
                            q_m, qd_m)
-            loop_controller_step(q_m, qd_m, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r,
-                            qr_d, qr_dd, acc, Psi, tau, dz, dP_hat, dx_f)
         else:
-            loop_controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r,
-                                 qr_d, qr_dd, acc, Psi, tau, dz, dP_hat, dx_f)
+            for i in range(n):
+                q_m[i] = q[i]
+                qd_m[i] = qd[i]
+        controller_step(q_m, qd_m, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d,
+                        qr_dd, acc, Psi, tau, dz, dP_hat, dx_f)
         if k % every == 0:
             if sensed:  # e, r of the true state (Eqs. 1-2), as the Python loop reports them
                 filter_signals(q, qd, q_d, qd_d, qdd_d, x_f, L.c, L.A_f, L.B_f, L.C_f, e_t,
@@ -426,19 +426,22 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
         euler_update(P_hat, dP_hat, h, P_hat)
         euler_update(x_f, dx_f, h, x_f)
         post_update(P_hat, robust, lower, upper)
+        # [t_k, t_k + h], split at the plant's breakpoints inside it (plant_bps is sorted)
         a = t_k
         t_next = t_k + h
         ok = True
-        for bp in plant_bps:
-            if a < bp < t_next:
-                ok &= rk4_hold(q, qd, tau, a, bp, substeps, geom, pP, pA0, plim, pak, pat, pato,
-                               padur, pdk, pdamp, pdom, pfric, pfP, pfcols, peps, a1, a2, a3,
-                               a4, qs, vs, D, Cm, G, Lw, u, w, f, rhs)
-                nfev += 4 * substeps
-                a = bp
-        ok &= rk4_hold(q, qd, tau, a, t_next, substeps, geom, pP, pA0, plim, pak, pat, pato,
-                       padur, pdk, pdamp, pdom, pfric, pfP, pfcols, peps, a1, a2, a3, a4, qs, vs, D, Cm, G, Lw, u, w, f, rhs)
-        nfev += 4 * substeps
+        while True:
+            b = t_next
+            for bp in plant_bps:
+                if a < bp < t_next:
+                    b = bp
+                    break
+            ok &= rk4_hold(q, qd, tau, a, b, substeps, geom, PA, a1, a2, a3, a4, qs, vs, D, Cm,
+                           G, Lw, u, w, f, rhs)
+            nfev += 4 * substeps
+            if b == t_next:
+                break
+            a = b
         finite = (all_finite(q) and all_finite(qd) and all_finite(z) and all_finite(P_hat)
                   and all_finite(x_f))
         if not finite:

@@ -21,7 +21,7 @@ import numpy as np
 
 from ...errors import SimulationError
 from ...models.base import RobotModel
-from ..result import Result, build_result
+from ..result import Result, build_result, frozen_buffer
 from ..sampled import sample_plan, sample_times
 from ..summary import row_size
 
@@ -327,37 +327,49 @@ def simulate_compiled(plant, controller, trajectory, *, duration: float, rate_hz
                   substeps=substeps, true_model=true_model, sensor=sensor)
     n = plant.dof
     N = ra.n_out
-    T = np.empty(N)
-    Y = np.empty((N, 2 * n + controller.n_states))
-    TAU = np.empty((N, n))
-    E = np.empty((N, n))
-    R = np.empty((N, n))
-    V = np.empty(N)
-    QM = np.empty((N, 2 * n)) if sensor is not None else np.empty((0, 0))
+    s = controller.n_states
+    sensed = sensor is not None
+    # every output series in one buffer that the Result keeps without a copy: the kernel
+    # writes through writable views, the Result reads through a read-only view of the same
+    # memory (frozen: the writable buffer is dropped here)
+    widths = (1, 2 * n + s, n, n, n, 1, 2 * n if sensed else 0, n, n, n)
+    buf, ro = frozen_buffer(8 * N * sum(widths))
+    views, frozen, o = [], [], 0
+    for w in widths:
+        views.append(np.frombuffer(buf, float, N * w, o).reshape(N, w))
+        frozen.append(np.frombuffer(ro, float, N * w, o).reshape(N, w))
+        o += 8 * N * w
+    T, Y, TAU, E, R, V, QM = views[:7]
+    for a, out in zip(ra.ref, views[7:]):  # the reference on the output grid
+        np.copyto(out, a[::ra.every])
     metrics = np.empty(row_size(n))
     x = ra.x0.copy()
     status, k_done, nfev = ra.loop.simulate_run(
         ra.q0, ra.qd0, x, *ra.ref, ra.h, ra.n_samples, ra.every, ra.substeps, ra.plant_bps,
-        ra.geom, ra.plant, ra.sensor, ra.law, P=ra.P, **ra.lyap, store=True, T=T, Y=Y,
-        TAU=TAU, E=E, R=R, V=V, QM=QM, metrics=metrics,
+        ra.geom, ra.plant, ra.sensor, ra.law, ra.lyap["want_V"], ra.P, ra.lyap["LKi"],
+        ra.lyap["ML"], ra.lyap["Q_inv"], True, T[:, 0], Y, TAU, E, R, V[:, 0],
+        QM if sensed else _NO_QM, metrics,
     )
+    del views, T, Y, TAU, E, R, V, QM, buf
     if status:
         raise SimulationError(f"{STATUS[status]} at t = {k_done * ra.h:g} s")
-    idx = np.arange(N) * ra.every
+    T, Y, TAU, E, R, V, QM = frozen[:7]
     solver = {
         "mode": "sampled", "engine": "compiled", "rate_hz": rate_hz, "method": "RK4",
         "substeps": substeps, "nfev": int(nfev), "success": True,
         "message": "integration successful",
     }
-    if sensor is not None:
+    if sensed:
         solver["sensor"] = sensor.describe()
     return build_result(
-        t=T, q=Y[:, :n], qd=Y[:, n:2 * n], X=Y[:, 2 * n:],
-        ref=tuple(a[idx] for a in ra.ref), e=E, r=R, tau=TAU, V=V, plant=plant,
-        controller=controller, true_model=true_model, scenario=scenario, solver=solver,
-        version=__version__,
-        extra=None if sensor is None else {"q_measured": QM[:, :n], "qd_measured": QM[:, n:]},
+        t=T[:, 0], q=Y[:, :n], qd=Y[:, n:2 * n], X=Y[:, 2 * n:], ref=tuple(frozen[7:]), e=E,
+        r=R, tau=TAU, V=V[:, 0], plant=plant, controller=controller, true_model=true_model,
+        scenario=scenario, solver=solver, version=__version__,
+        extra=None if not sensed else {"q_measured": QM[:, :n], "qd_measured": QM[:, n:]},
     )
+
+
+_NO_QM = np.empty((0, 0))
 
 
 #: values of ``simulation.engine`` for sampled runs
