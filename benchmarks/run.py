@@ -323,12 +323,94 @@ def bench_c(repeats: int) -> tuple[list, list[str], bool]:
         notes.append(f"C loop vs adaptarm.simulate, RK4 x{sub}: final q/P_hat {final:.1e}, over "
                      f"the grid " + ", ".join(f"{k} {v:.1e}" for k, v in diff.items())
                      + ("" if ok else "  MISMATCH (> 1e-12)"))
+    tk = min_time(_kernel_run(), 3 * repeats)
+    rows.append(("compiled kernel alone (simulate_run), paper RK4 x1, min of "
+                 f"{3 * repeats}", fmt(tk), fmt(c[1]["time"]), f"{tk / c[1]['time']:.2f}x",
+                 "~1-1.3x"))
+    for sub in (1,):
+        scn = load_scenario(paper(sub))
+        t = min_time(lambda: adaptarm.simulate(scn), 3 * repeats)
+        rows.append((f"adaptarm.simulate paper RK4 x{sub}, min of {3 * repeats}", fmt(t),
+                     fmt(c[sub]["time"]), f"{t / c[sub]['time']:.2f}x", "<= 1.5x"))
     scn = load_scenario(real_robot(5.0))
     t = median_time(lambda: adaptarm.simulate(scn), max(3, repeats // 3))
     engine = adaptarm.simulate(scn).solver.get("engine", "python")
     rows.append((f"adaptarm.simulate examples/real_robot.toml 5 s, every fault + sigma ({engine})",
                  fmt(t), fmt(c[1]["time"]), f"{t / c[1]['time']:.2f}x", "<= 2.5x"))
+    t = min_time(lambda: adaptarm.simulate(scn), 3 * repeats)
+    rows.append((f"adaptarm.simulate examples/real_robot.toml 5 s, min of {3 * repeats}", fmt(t),
+                 fmt(c[1]["time"]), f"{t / c[1]['time']:.2f}x", "<= 2.5x"))
+    cold, warm = cold_compile()
+    rows.append(("cold compile: first adaptarm.simulate of the paper in a new process, empty "
+                 "cache", f"{cold:,.1f} s", "", "", ""))
+    rows.append(("the same with the cache filled (a second process)", f"{warm * 1e3:,.3g} ms",
+                 fmt(c[1]["time"]), f"{warm / c[1]['time']:.2f}x", ""))
     return rows, notes, agreed
+
+
+def min_time(fn, repeats: int) -> float:
+    """Least time of one call over ``repeats`` (the machine is shared: the minimum is the
+    figure least disturbed by other load), s."""
+    fn()
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def _kernel_run():
+    """The compiled loop alone on the paper run (arrays packed once, output buffers reused)."""
+    from adaptarm.simulation.compiled.engine import pack_run
+    from adaptarm.simulation.summary import row_size
+
+    o = build(load_scenario(paper(1)))
+    ra = pack_run(o.plant, o.controller, o.trajectory, duration=5.0, rate_hz=1000.0,
+                  output_dt=1e-3, substeps=1)
+    n, N = 2, ra.n_out
+    out = (np.empty(N), np.empty((N, 2 * n + o.controller.n_states)), np.empty((N, n)),
+           np.empty((N, n)), np.empty((N, n)), np.empty(N), np.empty((0, 0)),
+           np.empty(row_size(n)))
+    lyap = ra.lyap
+
+    def run():
+        ra.loop.simulate_run(ra.q0, ra.qd0, ra.x0.copy(), *ra.ref, ra.h, ra.n_samples, ra.every,
+                             ra.substeps, ra.plant_bps, ra.geom, ra.plant, ra.sensor, ra.law,
+                             lyap["want_V"], ra.P, lyap["LKi"], lyap["ML"], lyap["Q_inv"], True,
+                             *out)
+
+    return run
+
+
+_COLD = """
+import sys, time
+t0 = time.perf_counter()
+import adaptarm
+from adaptarm.scenario import load_scenario
+sys.path.insert(0, {bench!r})
+from run import paper
+scn = load_scenario(paper(1))
+t1 = time.perf_counter()
+adaptarm.simulate(scn)
+print(time.perf_counter() - t1)
+"""
+
+
+def cold_compile() -> tuple[float, float]:
+    """Seconds of the first ``adaptarm.simulate`` of the paper run in a new process with an
+    empty cache (``ADAPTARM_CACHE_DIR`` a new folder: the loop is generated and compiled), and
+    of the same in a second process with that cache filled."""
+    code = _COLD.format(bench=str(ROOT / "benchmarks"))
+    with tempfile.TemporaryDirectory() as tmp:
+        env = dict(os.environ, ADAPTARM_CACHE_DIR=tmp, NUMBA_CACHE_DIR=str(Path(tmp) / "nb"),
+                   PYTHONPATH=str(ROOT / "src"))
+        times = []
+        for _ in range(2):
+            out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                                 text=True, check=True).stdout
+            times.append(float(out.split()[-1]))
+    return times[0], times[1]
 
 
 def print_table(head, rows):
