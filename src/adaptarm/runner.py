@@ -7,7 +7,7 @@ sits above the scenario and analysis layers and below the studies.
 from __future__ import annotations
 
 from .scenario import load_scenario
-from .simulation.result import Result
+from .simulation.result import Result, freeze
 
 
 def simulate(scenario) -> Result:
@@ -46,7 +46,7 @@ def simulate(scenario) -> Result:
         initial_q=plant["initial_q"],
         initial_qd=plant["initial_qd"],
         true_model=objs.model,
-        scenario=scn.to_dict(),
+        scenario=freeze(scn.data),  # the Result's read-only copy, made once
     )
     from .analysis.drift import attach_drift_monitor
 

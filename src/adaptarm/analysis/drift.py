@@ -93,6 +93,10 @@ def ratio_estimate(P_hat: np.ndarray, model: RobotModel, A_hat, excited=None) ->
     out[:, 0] = 1.0
     if not pairs:
         return out[0] if single else out
+    if excited is not None:
+        G = np.broadcast_to(np.asarray(excited, bool), (N, n))
+        if not any((G[:, i] & G[:, l]).any() for _, _, i, l in pairs):
+            return out[0] if single else out  # no pair has both rows excited anywhere
     B = np.zeros((len(pairs), n))
     y = np.empty((N, len(pairs)))
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -102,7 +106,6 @@ def ratio_estimate(P_hat: np.ndarray, model: RobotModel, A_hat, excited=None) ->
             ratio = P_hat[:, j] / P_hat[:, k]
             y[:, m] = np.where(ratio > 0, np.log(np.abs(ratio)), np.nan) + math.log(A_hat[l] / A_hat[i])
     if excited is not None:
-        G = np.broadcast_to(np.asarray(excited, bool), (N, n))
         for m, (j, k, i, l) in enumerate(pairs):
             y[~(G[:, i] & G[:, l]), m] = np.nan
     valid = np.isfinite(y)
