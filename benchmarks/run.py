@@ -276,7 +276,8 @@ def run_c_loop(exe: Path, substeps: int, repeats: int, grid: Path | None = None)
     for line in out.splitlines():
         key, *rest = line.split()
         vals[key] = np.array([float(v) for v in rest])
-    res = {"time": float(vals["time_s"][0]), **{k: vals[k] for k in
+    res = {"time": float(vals["time_s"][0]), "time_min": float(vals["time_min_s"][0]),
+           **{k: vals[k] for k in
                                                 ("q", "qd", "z", "P_hat", "tau", "metrics")}}
     if grid is not None:
         res["grid"] = np.fromfile(grid).reshape(-1, 15)
@@ -323,15 +324,16 @@ def bench_c(repeats: int) -> tuple[list, list[str], bool]:
         notes.append(f"C loop vs adaptarm.simulate, RK4 x{sub}: final q/P_hat {final:.1e}, over "
                      f"the grid " + ", ".join(f"{k} {v:.1e}" for k, v in diff.items())
                      + ("" if ok else "  MISMATCH (> 1e-12)"))
+    # minimum of N against the C loop's minimum (the figures least disturbed by other load)
+    cmin = c[1]["time_min"]
+    rows.append(("C reference loop, paper RK4 x1, min", fmt(cmin), fmt(cmin), "1.0x", ""))
     tk = min_time(_kernel_run(), 3 * repeats)
     rows.append(("compiled kernel alone (simulate_run), paper RK4 x1, min of "
-                 f"{3 * repeats}", fmt(tk), fmt(c[1]["time"]), f"{tk / c[1]['time']:.2f}x",
-                 "~1-1.3x"))
-    for sub in (1,):
-        scn = load_scenario(paper(sub))
-        t = min_time(lambda: adaptarm.simulate(scn), 3 * repeats)
-        rows.append((f"adaptarm.simulate paper RK4 x{sub}, min of {3 * repeats}", fmt(t),
-                     fmt(c[sub]["time"]), f"{t / c[sub]['time']:.2f}x", "<= 1.5x"))
+                 f"{3 * repeats}", fmt(tk), fmt(cmin), f"{tk / cmin:.2f}x", "~1-1.3x"))
+    scn = load_scenario(paper(1))
+    t = min_time(lambda: adaptarm.simulate(scn), 3 * repeats)
+    rows.append((f"adaptarm.simulate paper RK4 x1, min of {3 * repeats}", fmt(t), fmt(cmin),
+                 f"{t / cmin:.2f}x", "<= 1.5x"))
     scn = load_scenario(real_robot(5.0))
     t = median_time(lambda: adaptarm.simulate(scn), max(3, repeats // 3))
     engine = adaptarm.simulate(scn).solver.get("engine", "python")
@@ -339,12 +341,12 @@ def bench_c(repeats: int) -> tuple[list, list[str], bool]:
                  fmt(t), fmt(c[1]["time"]), f"{t / c[1]['time']:.2f}x", "<= 2.5x"))
     t = min_time(lambda: adaptarm.simulate(scn), 3 * repeats)
     rows.append((f"adaptarm.simulate examples/real_robot.toml 5 s, min of {3 * repeats}", fmt(t),
-                 fmt(c[1]["time"]), f"{t / c[1]['time']:.2f}x", "<= 2.5x"))
+                 fmt(cmin), f"{t / cmin:.2f}x", "<= 2.5x"))
     cold, warm = cold_compile()
     rows.append(("cold compile: first adaptarm.simulate of the paper in a new process, empty "
                  "cache", f"{cold:,.1f} s", "", "", ""))
     rows.append(("the same with the cache filled (a second process)", f"{warm * 1e3:,.3g} ms",
-                 fmt(c[1]["time"]), f"{warm / c[1]['time']:.2f}x", ""))
+                 "", "", ""))
     return rows, notes, agreed
 
 

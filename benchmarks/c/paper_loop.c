@@ -16,8 +16,8 @@
    compiled kernels operation by operation, so the two agree to rounding.
 
    Usage: paper_loop [substeps=1] [repeats=21] [grid.bin]
-   Prints the median wall time of one whole run (clock_gettime, CLOCK_MONOTONIC) over `repeats`
-   runs, then the final state and the metrics; with a third argument, writes the output grid as
+   Prints the median and the least wall time of one whole run (clock_gettime, CLOCK_MONOTONIC)
+   over `repeats` runs, then the final state and the metrics; with a third argument, writes the output grid as
    raw doubles, row by row: t, q (2), qd (2), tau (2), P_hat (8). */
 
 #include <math.h>
@@ -294,6 +294,7 @@ int main(int argc, char **argv) {
     double median = repeats % 2 ? times[repeats / 2]
                                 : 0.5 * (times[repeats / 2 - 1] + times[repeats / 2]);
     printf("time_s %.9g\n", median);
+    printf("time_min_s %.9g\n", times[0]);
     printf("substeps %d\nsamples %ld\n", substeps, n_out);
     print_vec("q", out.q_end, N);
     print_vec("qd", out.qd_end, N);
