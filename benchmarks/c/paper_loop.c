@@ -17,8 +17,8 @@
 
    Usage: paper_loop [substeps=1] [repeats=21] [grid.bin]
    Prints the median and the least wall time of one whole run (clock_gettime, CLOCK_MONOTONIC)
-   over `repeats` runs, then the final state and the metrics; with a third argument, writes the output grid as
-   raw doubles, row by row: t, q (2), qd (2), tau (2), P_hat (8). */
+   over `repeats` runs, then the final state and the metrics; with a third argument, writes the
+   output grid as raw doubles, row by row: t, q (2), qd (2), tau (2), P_hat (8). */
 
 #include <math.h>
 #include <stdio.h>

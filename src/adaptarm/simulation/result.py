@@ -174,7 +174,8 @@ class Result:
             elif f.name in _MAPPINGS and v is not None:
                 object.__setattr__(self, f.name, freeze(v))
         if type(self.extra) is not _Frozen:
-            object.__setattr__(self, "extra", _Frozen({k: frozen_array(v) for k, v in self.extra.items()}))
+            extra = _Frozen({k: frozen_array(v) for k, v in self.extra.items()})
+            object.__setattr__(self, "extra", extra)
         object.__setattr__(self, "parameter_names", tuple(self.parameter_names))
         object.__setattr__(self, "block_sizes", tuple(self.block_sizes))
 

@@ -228,8 +228,9 @@ def rk4_hold(q, qd, tau, a, b, substeps, geom, PA, a1, a2, a3, a4, qs, vs, D, Cm
     :meth:`adaptarm.plants.faults.FaultyPlant.piece` does.
     """
     n = q.shape[0]
-    P, A0, torque_limit, a_kind, a_at, a_to = PA.P, PA.A0, PA.torque_limit, PA.a_kind, PA.a_at, PA.a_to
-    a_duration, d_kind, d_amplitude, d_omega = PA.a_duration, PA.d_kind, PA.d_amplitude, PA.d_omega
+    P, A0, torque_limit, a_kind = PA.P, PA.A0, PA.torque_limit, PA.a_kind
+    a_at, a_to, a_duration = PA.a_at, PA.a_to, PA.a_duration
+    d_kind, d_amplitude, d_omega = PA.d_kind, PA.d_amplitude, PA.d_omega
     friction_on, fric_P, fric_cols = PA.friction, PA.fric_P, PA.fric_cols
     coulomb_smoothing = PA.coulomb_smoothing
     dt = (b - a) / substeps
