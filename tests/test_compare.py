@@ -193,12 +193,15 @@ def test_standard_suite_validates_every_enabled_cell():
     the laws and conditions this adaptarm cannot run yet are listed as skipped."""
     spec = load_suite(suite_path("standard"))
     assert set(spec.robots) == {"two-link", "three-link", "panda"}
-    assert {"adaptive", "non-adaptive", "computed-torque"} <= set(spec.laws)
-    assert {"nominal", "scaling", "noise", "quantisation", "delay", "torque-limit",
-            "drift"} <= set(spec.conditions)
-    listed = set(spec.laws) | set(spec.skipped["laws"])
-    assert {"pd-gravity", "slotine-li", "composite", "concurrent-learning"} <= listed
-    assert "payload" in set(spec.conditions) | set(spec.skipped["conditions"])
+    assert set(spec.laws) == {"adaptive", "adaptive-sigma", "non-adaptive", "computed-torque",
+                              "pd-gravity", "slotine-li", "composite", "concurrent-learning"}
+    assert set(spec.conditions) == {"nominal", "scaling", "noise", "quantisation", "delay",
+                                    "torque-limit", "drift", "payload"}
+    assert spec.skipped == {"laws": [], "conditions": []}
+    # every robot runs every law but concurrent learning on the Panda (minutes per run there)
+    for rob in spec.robots:
+        ran = {r.law for r in spec.runs if r.robot == rob}
+        assert ran == set(spec.laws) - ({"concurrent-learning"} if rob == "panda" else set())
     for r in spec.runs:
         if r.condition == "drift":
             ch = r.scenario["plant"]["input_scaling_change"]
@@ -333,31 +336,17 @@ def test_two_processes_and_dask_give_the_one_worker_table(tmp_path):
         _same_table(one, pq.read_table(tmp_path / other / "runs.parquet"))
 
 
-def test_enabling_a_listed_law_or_condition_runs_it_or_names_it():
-    """The standard suite's entries with enabled = false: switched on, each loads (the law or
-    plant key exists in this adaptarm) or is refused by a one-line error naming that law or
-    condition (the one the suite needs and this adaptarm lacks)."""
-    import tomllib
+def test_a_robot_can_leave_out_one_law(tmp_path):
+    """robots.<name>.laws.<law> = { enabled = false }: that robot runs every other law, the
+    other robots run it, and the suite still ranks what ran."""
+    text = ("seeds = 1\nseed = 3\nchunk_size = 2\n" + LAWS + ROBOT
+            + 'laws.frozen = { enabled = false }\n'
+            + ROBOT.replace("[robots.two-link]", "[robots.other]")
+            + "\n[conditions.nominal]\n")
+    spec = load_suite(_suite(tmp_path, text))
+    ran = {(r.robot, r.law) for r in spec.runs}
+    assert ran == {("two-link", "adaptive"), ("other", "adaptive"), ("other", "frozen")}
+    bad = text.replace("laws.frozen = { enabled = false }", "laws.frozen = { enabled = 3 }")
+    with pytest.raises(ScenarioError, match=r"suite.robots.two-link.laws.frozen.enabled"):
+        load_suite(_suite(tmp_path, bad, name="bad.toml"))
 
-    std = tomllib.loads(Path(suite_path("standard")).read_text())
-    small = {"seeds": 1, "robots": {"two-link": std["robots"]["two-link"]}}
-    off_laws = [k for k, v in std["laws"].items() if v.get("enabled") is False]
-    off_conds = [k for k, v in std["conditions"].items() if v.get("enabled") is False]
-    assert off_laws or off_conds
-    for name in off_laws:
-        law = {**std["laws"][name], "enabled": True}
-        d = {**small, "laws": {name: law}, "conditions": {"nominal": {}}}
-        try:
-            assert load_suite(d).laws == (name,)
-        except ScenarioError as exc:
-            assert str(exc).startswith(f"suite.laws.{name}: unknown law {law['law']!r}") or (
-                f"law {name!r} on robot 'two-link'" in str(exc)), exc
-            assert "\n" not in str(exc)
-    for name in off_conds:
-        cond = {k: v for k, v in std["conditions"][name].items() if k != "robots"}
-        cond["enabled"] = True
-        d = {**small, "laws": {"adaptive": std["laws"]["adaptive"]}, "conditions": {name: cond}}
-        try:
-            assert load_suite(d).conditions == (name,)
-        except ScenarioError as exc:
-            assert f"under condition {name!r}: plant." in str(exc) and "\n" not in str(exc), exc

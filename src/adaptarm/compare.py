@@ -22,6 +22,7 @@ A suite file (TOML) holds the laws, robots and conditions as data::
     controller = { filter = { lambda = 5.0 } }   # keys every law takes
     gains = { K = [20.0, 20.0] }  # this robot's value of a key, for each law whose table has it
     laws.computed-torque = { Kp = 100.0 }        # this robot's changes to one law
+    laws.composite = { enabled = false }         # a law this robot does not run
     [conditions.drift]             # name -> scenario overrides
     set = { "plant.delay_samples" = 2, "plant.torque_limit" = { each = 30.0 } }
     vary = { "plant.input_scaling" = { uniform = [0.5, 1.5] } }   # sweep distributions
@@ -226,9 +227,16 @@ def _read_robot(path: str, raw: Mapping, folder: Path) -> dict:
                             "scenario file")
     gains = sec.take("gains", _table, default={})
     laws = sec.take("laws", lambda p, v: _names(p, v), default={})
+    laws, skip = dict(laws), []
+    for lname, table in laws.items():  # robots.<name>.laws.<law> = { enabled = false }
+        table = dict(table)
+        if not _bool(f"{path}.laws.{lname}.enabled", table.pop("enabled", True)):
+            skip.append(lname)
+        laws[lname] = table
     threshold = sec.take("recovery_threshold", number(positive=True), default=None)
     sec.finish()
-    return {"base": base, "gains": gains, "laws": laws, "threshold": threshold}
+    return {"base": base, "gains": gains, "laws": laws, "skip": tuple(skip),
+            "threshold": threshold}
 
 
 def _read_condition(path: str, raw: Mapping, robots: Mapping) -> dict:
@@ -380,7 +388,7 @@ def load_suite(path_or_dict, *, source: str | None = None) -> CompareSpec:
                           or any(c["vary"] or c["seed_key"] for c in cond["robots"].values()))
             n_seeds = seeds if random else 1
             cells = {lname: _cell(lname, laws[lname], rname, rob, cname, cond, seed)
-                     for lname in laws}
+                     for lname in laws if lname not in rob["skip"]}
             for k in range(n_seeds):
                 for lname, (spec, body) in cells.items():
                     runs.append(_make_run(len(runs), lname, rname, cname, k, spec, body,

@@ -184,23 +184,6 @@ class WithFriction(StoredModel):
                              self.coulomb_smoothing, self._fric_cols, Psi)
         return Psi
 
-    def payload_parameters(self, payload) -> np.ndarray:
-        """P' with a payload on the last link: the base model's P' in its columns, the friction
-        columns unchanged (:func:`adaptarm.models.payload.payload_parameters`)."""
-        from .payload import payload_parameters
-
-        P = np.array(self._P)
-        P[self._base_cols] = payload_parameters(self.base, payload)
-        return P
-
-    def with_payload(self, payload) -> "WithFriction":
-        """This friction model around the base model with the payload attached."""
-        from .payload import with_payload
-
-        return WithFriction(with_payload(self.base, payload), viscous=self.viscous,
-                            coulomb=self.coulomb, armature=self.armature,
-                            coulomb_smoothing=self.coulomb_smoothing)
-
     def kernel_geometry(self, base_geom) -> np.ndarray:
         """``geom`` of the compiled friction kernels (:mod:`adaptarm.models.kernels_friction`):
         [len(base_geom), base_geom, epsilon, p_base, base_cols, fric_cols] as floats."""

@@ -173,6 +173,12 @@ def with_payload(model, payload: Payload):
         For a model that cannot carry a payload (an analytic model without the link data it
         needs, a planar arm with a centre of mass off the link's axis).
     """
+    from .friction import WithFriction
+
+    if isinstance(model, WithFriction):  # the base model carries it, the friction is unchanged
+        return WithFriction(with_payload(model.base, payload), viscous=model.viscous,
+                            coulomb=model.coulomb, armature=model.armature,
+                            coulomb_smoothing=model.coulomb_smoothing)
     own = getattr(type(model), "with_payload", None)
     if own is not None:
         return own(model, payload)
@@ -182,7 +188,15 @@ def with_payload(model, payload: Payload):
 
 
 def payload_parameters(model, payload: Payload) -> np.ndarray:
-    """P' = P + dP of ``model`` with ``payload`` on its last link (row-decoupled, Eq. 7)."""
+    """P' = P + dP of ``model`` with ``payload`` on its last link (row-decoupled, Eq. 7); for
+    a model with friction columns, the base model's P' in its columns and the friction columns
+    unchanged."""
+    from .friction import WithFriction
+
+    if isinstance(model, WithFriction):
+        P = np.array(model.parameters, dtype=float)
+        P[model._base_cols] = payload_parameters(model.base, payload)
+        return P
     own = getattr(type(model), "payload_parameters", None)
     if own is not None:
         return own(model, payload)
