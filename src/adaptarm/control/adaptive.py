@@ -144,17 +144,7 @@ class AdaptiveController(Controller):
         # Eqs. (1)-(3), (17)-(18), (23) with the robust modification and anti-windup: the
         # kernels of adaptarm.control.kernels, which every compiled engine runs too
         n, p = self.dof, self.n_parameters
-        L = self.arrays()
-        q = np.ascontiguousarray(q, dtype=float)
-        qd = np.ascontiguousarray(qd, dtype=float)
-        x = np.ascontiguousarray(x, dtype=float)
-        e, ed, r, qr_d, qr_dd = np.empty((5, n))
-        tau = np.empty(n)
-        dx = np.empty(self.n_states)
-        kn.filter_signals_jit(q, qd, np.ascontiguousarray(ref.q_d, dtype=float),
-                              np.ascontiguousarray(ref.qd_d, dtype=float),
-                              np.ascontiguousarray(ref.qdd_d, dtype=float), x[n + p:], L.c,
-                              L.A_f, L.B_f, L.C_f, e, ed, r, qr_d, qr_dd, dx[n + p:])
+        L, q, qd, x, e, ed, r, qr_d, qr_dd, tau, dx = self.kernel_signals(q, qd, ref, x)
         Psi = np.ascontiguousarray(self.model.regressor(q, qd, qr_d, qr_dd), dtype=float)
         ints, F = self.flat_arrays()
         kn.adaptive_law_flat(Psi, r, x[:n], x[n:n + p], ints, F, self.filter.order, tau, dx[:n],

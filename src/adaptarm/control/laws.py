@@ -95,17 +95,7 @@ class PDGravityController(Controller):
 
     def evaluate(self, t, q, qd, ref: Reference, x):
         n, p = self.dof, self.n_parameters
-        L = self.arrays()
-        q = np.ascontiguousarray(q, dtype=float)
-        qd = np.ascontiguousarray(qd, dtype=float)
-        x = np.ascontiguousarray(x, dtype=float)
-        e, ed, r, qr_d, qr_dd = np.empty((5, n))
-        tau = np.empty(n)
-        dx = np.empty(self.n_states)
-        kn.filter_signals_jit(q, qd, np.ascontiguousarray(ref.q_d, dtype=float),
-                              np.ascontiguousarray(ref.qd_d, dtype=float),
-                              np.ascontiguousarray(ref.qdd_d, dtype=float), x[n + p:], L.c,
-                              L.A_f, L.B_f, L.C_f, e, ed, r, qr_d, qr_dd, dx[n + p:])
+        L, q, qd, x, e, ed, r, qr_d, qr_dd, tau, dx = self.kernel_signals(q, qd, ref, x)
         z0 = np.zeros(n)
         Psi = np.ascontiguousarray(self.model.regressor(q, z0, z0, z0), dtype=float)
         ints, F = self.flat_arrays()
@@ -351,17 +341,7 @@ class _PredictionErrorController(AdaptiveController):
         # law's kernel (:func:`adaptarm.control.kernels.prediction_law`), as in every engine.
         # Concurrent learning's recording rule updates x in place (a sample-time event).
         n, p = self.dof, self.n_parameters
-        L = self.arrays()
-        q = np.ascontiguousarray(q, dtype=float)
-        qd = np.ascontiguousarray(qd, dtype=float)
-        x = np.ascontiguousarray(x, dtype=float)
-        e, ed, r, qr_d, qr_dd = np.empty((5, n))
-        tau = np.empty(n)
-        dx = np.empty(self.n_states)
-        kn.filter_signals_jit(q, qd, np.ascontiguousarray(ref.q_d, dtype=float),
-                              np.ascontiguousarray(ref.qd_d, dtype=float),
-                              np.ascontiguousarray(ref.qdd_d, dtype=float), x[n + p:], L.c,
-                              L.A_f, L.B_f, L.C_f, e, ed, r, qr_d, qr_dd, dx[n + p:])
+        L, q, qd, x, e, ed, r, qr_d, qr_dd, tau, dx = self.kernel_signals(q, qd, ref, x)
         reg = self.model.regressor
         Psi = np.ascontiguousarray(reg(q, qd, qr_d, qr_dd), dtype=float)
         table = np.empty(33 * n)
