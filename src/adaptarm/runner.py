@@ -6,6 +6,8 @@ sits above the scenario and analysis layers and below the studies.
 
 from __future__ import annotations
 
+import json
+
 from .scenario import load_scenario
 from .simulation.result import Result, freeze
 
@@ -50,7 +52,10 @@ def simulate(scenario) -> Result:
     )
     from .analysis.drift import attach_drift_monitor
 
-    return attach_drift_monitor(result, objs.model, scn["drift_monitor"])
+    # the desired motion by its specification (it was built from it): the drift monitor's
+    # excitation is then cached without hashing the reference's samples
+    motion = json.dumps(scn["trajectory"], sort_keys=True, default=str)
+    return attach_drift_monitor(result, objs.model, scn["drift_monitor"], motion_key=motion)
 
 
 __all__ = ["simulate"]

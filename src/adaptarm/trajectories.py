@@ -68,14 +68,16 @@ def _sines_kernel(t, offset, A, W, out):  # pragma: no cover - compiled
         out[2, i] = qdd
 
 
-@numba.njit(cache=True)
+# the grids allocate nothing: compiled without reference counting (each out[k] view would
+# otherwise cost two atomic operations)
+@numba.njit(cache=True, _nrt=False)
 def _cubic_grid(t, q0, dq, tf, out):  # pragma: no cover - compiled
     """Eq. (27) on a time grid into ``out`` (N, 3, n)."""
     for k in range(t.shape[0]):
         _cubic_kernel(t[k], q0, dq, tf, out[k])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def _sines_grid(t, offset, A, W, out):  # pragma: no cover - compiled
     """The sum of sines on a time grid into ``out`` (N, 3, n)."""
     for k in range(t.shape[0]):

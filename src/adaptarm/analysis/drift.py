@@ -180,7 +180,8 @@ def _flags(extra, cfg, A_hat) -> np.ndarray | None:
     return flag
 
 
-def attach_drift_monitor(result, model: RobotModel, config: dict | None = None, excited=None):
+def attach_drift_monitor(result, model: RobotModel, config: dict | None = None, excited=None,
+                         motion_key: str | None = None):
     """Return ``result`` with the drift monitor's time series in ``extra`` (one new Result).
 
     ``extra["drift_ratio"]`` (N, n): a_i / a_1 estimates, NaN where no pair of copies has both
@@ -191,7 +192,8 @@ def attach_drift_monitor(result, model: RobotModel, config: dict | None = None, 
     where the window ending at t excites the row, ``extra["drift_excited"]``: 1 from the time
     the row has been excited. ``excited`` (N, n) bool may give the last of these instead (then
     the other two are not stored). The result is unchanged when the monitor is disabled, the law
-    does not adapt, or the model has no shared parameters.
+    does not adapt, or the model has no shared parameters. ``motion_key`` names the run's
+    desired motion for the excitation's cache (:func:`adaptarm.analysis.excitation.excitation`).
     """
     cfg = dict(DEFAULTS)
     cfg.update(config or {})
@@ -202,7 +204,7 @@ def attach_drift_monitor(result, model: RobotModel, config: dict | None = None, 
     if excited is None:
         from .excitation import excitation
 
-        exc = excitation(result, model, *excitation_settings(cfg))
+        exc = excitation(result, model, *excitation_settings(cfg), motion_key=motion_key)
         excited = exc.excited_so_far
         extra["excitation"] = exc.measure
         extra["excited"] = exc.excited.astype(float)

@@ -226,15 +226,19 @@ def windowed_measure(t, rows, window: float):
 
 
 def excitation_of(t, model: RobotModel, q, qd, qr_d, qr_dd, *, window: float = DEFAULT_WINDOW,
-                  threshold: float = DEFAULT_THRESHOLD, signals: str = "desired") -> Excitation:
+                  threshold: float = DEFAULT_THRESHOLD, signals: str = "desired",
+                  motion_key: str | None = None) -> Excitation:
     """:class:`Excitation` of the regressor Psi(q, q', q_r', q_r'') sampled on the grid ``t``.
 
     For a model with compiled kernels the answer is remembered (its arrays read-only) for the
     last few inputs, keyed by the model's kernels and geometry and the exact bytes of the
-    signals: a sweep over gains or faults along one desired motion computes it once."""
+    signals: a sweep over gains or faults along one desired motion computes it once.
+    ``motion_key`` may stand for the bytes of the signals: a string naming the motion they are
+    sampled from exactly (a trajectory's specification, from the caller that built the
+    trajectory from it), the key then holding it and the bytes of ``t`` only."""
     _check(window, threshold, signals)
     arrays = [np.ascontiguousarray(x, dtype=float) for x in (t, q, qd, qr_d, qr_dd)]
-    key = _cache_key(model, arrays, window, threshold, signals)
+    key = _cache_key(model, arrays, window, threshold, signals, motion_key)
     if key is not None and key in _CACHE:
         _CACHE.move_to_end(key)
         return _CACHE[key]
@@ -264,7 +268,7 @@ CACHE_SIZE = 8
 _CACHE: OrderedDict = OrderedDict()
 
 
-def _cache_key(model: RobotModel, arrays, window, threshold, signals):
+def _cache_key(model: RobotModel, arrays, window, threshold, signals, motion_key=None):
     """The key of one call of :func:`excitation_of`, or None where the model's regressor is not
     fixed by its kernels and geometry (no compiled kernels)."""
     from ..models.kernels import kernels_for
@@ -274,6 +278,10 @@ def _cache_key(model: RobotModel, arrays, window, threshold, signals):
         return None
     h = hashlib.sha1()  # the fastest of hashlib's digests here (hardware SHA)
     h.update(ks.geometry_key(ks.geometry(model)))
+    if motion_key is not None:  # the motion by name, sampled on the grid t
+        h.update(motion_key.encode())
+        h.update(repr([a.shape for a in arrays]).encode())
+        arrays = arrays[:1]
     for k, a in enumerate(arrays):
         h.update(repr(a.shape).encode())
         same = next((j for j in range(k) if arrays[j] is a), None)
@@ -286,7 +294,8 @@ def _cache_key(model: RobotModel, arrays, window, threshold, signals):
 
 
 def reference_excitation(t, model: RobotModel, q_d, qd_d, qdd_d, **kwargs) -> Excitation:
-    """Excitation along a desired motion: Psi(q_d, q_d', q_d', q_d''), Eqs. (1)-(3) at e = 0."""
+    """Excitation along a desired motion: Psi(q_d, q_d', q_d', q_d''), Eqs. (1)-(3) at e = 0
+    (``kwargs``: those of :func:`excitation_of`)."""
     return excitation_of(t, model, q_d, qd_d, qd_d, qdd_d, signals="desired", **kwargs)
 
 
@@ -354,7 +363,7 @@ class ExcitationTracker:
 
 def excitation(result, model: RobotModel, window: float = DEFAULT_WINDOW,
                threshold: float = DEFAULT_THRESHOLD, *, signals: str = "desired",
-               controller=None) -> Excitation:
+               controller=None, motion_key: str | None = None) -> Excitation:
     """Per-row excitation of a run's regressor over a sliding window.
 
     Parameters
@@ -370,6 +379,9 @@ def excitation(result, model: RobotModel, window: float = DEFAULT_WINDOW,
         Psi along the desired motion (default), or with the run's own error signals of
         Eqs. (1)-(3), which needs ``controller`` (the law that made the run; its filter H(s)
         must be static, as the Result keeps no filter state).
+    motion_key : str, optional
+        With ``signals="desired"``: names the desired motion of ``result`` exactly (see
+        :func:`excitation_of`; the runner passes its trajectory's specification).
 
     Returns
     -------
@@ -378,7 +390,7 @@ def excitation(result, model: RobotModel, window: float = DEFAULT_WINDOW,
     _check(window, threshold, signals)
     if signals == "desired":
         return reference_excitation(result.t, model, result.q_d, result.qd_d, result.qdd_d,
-                                    window=window, threshold=threshold)
+                                    window=window, threshold=threshold, motion_key=motion_key)
     if controller is None or not hasattr(controller, "signals"):
         raise AdaptarmError("excitation with signals='closed-loop' needs the run's controller")
     if controller.filter.order:

@@ -185,8 +185,7 @@ class AdaptiveController(Controller):
         LKi = L[:, None] * self.Ki
         ML = model.block_scaling(L)
         Q = ML[:, None] * self.Gamma
-        if not (np.allclose(LKi, LKi.T, rtol=1e-12, atol=1e-14)
-                and np.allclose(Q, Q.T, rtol=1e-12, atol=1e-14)):
+        if not (_symmetric(LKi) and _symmetric(Q)):
             return None
         return (np.ascontiguousarray(LKi), np.ascontiguousarray(ML, dtype=float),
                 np.ascontiguousarray(np.linalg.inv(Q)))
@@ -204,6 +203,11 @@ class AdaptiveController(Controller):
             P_hat0=self.P_hat0.tolist(),
         )
         return out
+
+
+def _symmetric(M: np.ndarray) -> bool:
+    """M = M^T to rounding (exactly, as for diagonal gains, checked first)."""
+    return bool(np.array_equal(M, M.T) or np.allclose(M, M.T, rtol=1e-12, atol=1e-14))
 
 
 def _is_diagonal(M: np.ndarray) -> bool:

@@ -31,7 +31,8 @@ def gain_matrix(name: str, value, n: int, *, definite: bool, allow_scalar: bool 
         mat = 0.5 * (arr + arr.T)
     else:
         raise ModelError(f"{name} must be a scalar, a vector or a matrix")
-    eig = np.linalg.eigvalsh(mat) if n else np.zeros(0)
+    # a diagonal matrix's eigenvalues are its entries
+    eig = arr if arr.ndim == 1 else np.linalg.eigvalsh(mat) if n else np.zeros(0)
     if definite and np.any(eig <= 0):
         raise ModelError(f"{name} must be positive definite, has eigenvalue {eig.min():.6g}")
     if not definite and np.any(eig < -1e-12 * max(1.0, np.abs(eig).max(initial=0.0))):

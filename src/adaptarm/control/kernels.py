@@ -646,11 +646,13 @@ def all_finite(a):
     return True
 
 
-def lyapunov_value(D, r, z, P_hat, P, LKi, ML, Q_inv, eta):
+def lyapunov_value(D, r, z, P_hat, P, LKi, ML, Q_inv, q_diagonal, eta):
     r"""V of Eq. (A1): 1/2 (r^T D r + z^T A A_hat^-1 Ki z + eta^T Q^-1 eta), eta = P - M P_hat.
 
     ``D`` is D(q) of the true model; ``LKi`` = A A_hat^-1 Ki, ``ML`` the diagonal of
     M(A A_hat^-1), ``Q_inv`` = (M(A A_hat^-1) Gamma)^-1 (the law's ``lyapunov_weights``);
+    ``q_diagonal`` says that Q_inv is diagonal (:func:`is_diagonal`: then only its diagonal
+    is read, which gives the same number, the off-diagonal terms being exact zeros);
     ``eta`` (p,) is workspace.
     """
     n = r.shape[0]
@@ -670,12 +672,26 @@ def lyapunov_value(D, r, z, P_hat, P, LKi, ML, Q_inv, eta):
     for j in range(p):
         eta[j] = P[j] - ML[j] * P_hat[j]
     u = 0.0
-    for i in range(p):
-        acc = 0.0
-        for j in range(p):
-            acc += Q_inv[i, j] * eta[j]
-        u += eta[i] * acc
+    if q_diagonal:
+        for i in range(p):
+            u += eta[i] * (Q_inv[i, i] * eta[i])
+    else:
+        for i in range(p):
+            acc = 0.0
+            for j in range(p):
+                acc += Q_inv[i, j] * eta[j]
+            u += eta[i] * acc
     return 0.5 * (v + w + u)
+
+
+def is_diagonal(M):
+    """True when every off-diagonal entry of the square matrix ``M`` is zero."""
+    m = M.shape[0]
+    for i in range(m):
+        for j in range(m):
+            if i != j and M[i, j] != 0.0:
+                return False
+    return True
 
 
 def spd_solve(D, b, L, out):
@@ -755,6 +771,7 @@ euler_update_jit = _jit(euler_update)
 post_update_jit = _jit(post_update)
 all_finite_jit = _jit(all_finite)
 lyapunov_value_jit = _jit(lyapunov_value)
+is_diagonal_jit = _jit(is_diagonal)
 spd_solve_jit = _jit(spd_solve)
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..models.base import RobotModel
-from .kernels import lyapunov_value_jit
+from .kernels import is_diagonal_jit, lyapunov_value_jit
 
 
 def lyapunov(model: RobotModel, controller, A, q, r, z, P_hat, P=None) -> np.ndarray:
@@ -45,8 +45,10 @@ def lyapunov(model: RobotModel, controller, A, q, r, z, P_hat, P=None) -> np.nda
     asc = np.ascontiguousarray
     q, r, z, P_hat = (asc(a, dtype=float) for a in (q, r, z, P_hat))
     eta = np.empty(P.size)
+    diagonal = is_diagonal_jit(Q_inv)
     V = np.empty(N)
     for k in range(N):
         D = asc(model.mass_matrix(q[k]), dtype=float)
-        V[k] = lyapunov_value_jit(D, r[k], z[k], P_hat[k], P, LKi, ML, Q_inv, eta)
+        V[k] = lyapunov_value_jit(D, r[k], z[k], P_hat[k], P, LKi, ML, Q_inv, diagonal,
+                                  eta)
     return V

@@ -19,6 +19,11 @@ regressor = numba.njit(cache=True, inline="always")(planar_chain_regressor)
 
 
 
+#: the rigid model has no joint friction: :func:`friction` gives zeros, which the compiled loop
+#: then skips instead of adding
+FRICTION = False
+
+
 @numba.njit(cache=True, inline="always")
 def friction(qd, P, geom, out):
     """Joint friction torques: none in the rigid model."""

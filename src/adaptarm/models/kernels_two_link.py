@@ -9,6 +9,9 @@ every kernel set shares:
 - ``gravity(q, P, geom, out)``: G(q), (n,)
 - ``regressor(q, qd, qr_d, qr_dd, geom, out)``: Psi, (n, p)
 - ``friction(qd, P, geom, out)``: joint friction torques, (n,) (zero for the rigid arm)
+
+and the optional hook ``dynamics(q, qd, P, geom, D, Cm, G)``: D, C and G in one pass
+(:func:`adaptarm.models.two_link.two_link_dynamics`, each sine and cosine taken once).
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import numba
 
 from adaptarm.models.two_link import (
     two_link_coriolis_matrix,
+    two_link_dynamics,
     two_link_gravity,
     two_link_mass_matrix,
     two_link_regressor,
@@ -29,6 +33,7 @@ _mass = numba.njit(cache=True, inline="always")(two_link_mass_matrix)
 _coriolis = numba.njit(cache=True, inline="always")(two_link_coriolis_matrix)
 _gravity = numba.njit(cache=True, inline="always")(two_link_gravity)
 _regressor = numba.njit(cache=True, inline="always")(two_link_regressor)
+_dynamics = numba.njit(cache=True, inline="always")(two_link_dynamics)
 
 
 @numba.njit(cache=True, inline="always")
@@ -47,8 +52,19 @@ def gravity(q, P, geom, out):
 
 
 @numba.njit(cache=True, inline="always")
+def dynamics(q, qd, P, geom, D, Cm, G):
+    """D, C and G in one pass, each sine and cosine once (the loop's optional hook)."""
+    _dynamics(q, qd, P, D, Cm, G)
+
+
+@numba.njit(cache=True, inline="always")
 def regressor(q, qd, qr_d, qr_dd, geom, out):
     _regressor(q, qd, qr_d, qr_dd, out)
+
+
+#: the rigid model has no joint friction: :func:`friction` gives zeros, which the compiled loop
+#: then skips instead of adding
+FRICTION = False
 
 
 @numba.njit(cache=True, inline="always")

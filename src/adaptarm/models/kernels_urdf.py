@@ -66,6 +66,11 @@ def mass_bias(q, qd, P, geom, D, h):
     urdf_mass_and_bias(q, qd, geom, D, h)
 
 
+#: the rigid model has no joint friction: :func:`friction` gives zeros, which the compiled loop
+#: then skips instead of adding
+FRICTION = False
+
+
 @njit(cache=True, inline="always")
 def friction(qd, P, geom, out):
     """Joint friction torques: none in the rigid model."""

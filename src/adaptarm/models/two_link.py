@@ -10,7 +10,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba.extending import register_jitable
 
+from .._libm import sincos
 from ..errors import ModelError
 from .base import RobotModel
 
@@ -24,9 +26,16 @@ PAPER_PHYSICAL = dict(
 
 
 # ----------------------------------------------------------------------------- scalar kernels
+# (the ``*_at`` pieces are registered with Numba so that the compiled kernels may call them;
+# in plain Python they are the functions themselves)
 def two_link_mass_matrix(q, P, out):
     """D(q) of Eq. (25) into ``out`` (2, 2): [[P1 + 2 P3 c2, P2 + P3 c2], [P6 + P7 c2, P6]]."""
-    c2 = math.cos(q[1])
+    return two_link_mass_at(math.cos(q[1]), P, out)
+
+
+@register_jitable(inline="always")
+def two_link_mass_at(c2, P, out):
+    """D(q) of Eq. (25) from c2 = cos q2 (the equation of :func:`two_link_mass_matrix`)."""
     out[0, 0] = P[0] + 2.0 * P[2] * c2
     out[0, 1] = P[1] + P[2] * c2
     out[1, 0] = P[5] + P[6] * c2
@@ -36,7 +45,12 @@ def two_link_mass_matrix(q, P, out):
 
 def two_link_coriolis_matrix(q, qd, P, out):
     """Christoffel C(q, q') of Eq. (25) into ``out`` (2, 2)."""
-    s2 = math.sin(q[1])
+    return two_link_coriolis_at(math.sin(q[1]), qd, P, out)
+
+
+@register_jitable(inline="always")
+def two_link_coriolis_at(s2, qd, P, out):
+    """C(q, q') of Eq. (25) from s2 = sin q2 (the equation of :func:`two_link_coriolis_matrix`)."""
     out[0, 0] = -P[2] * qd[1] * s2
     out[0, 1] = -P[2] * (qd[0] + qd[1]) * s2
     out[1, 0] = P[6] * qd[0] * s2
@@ -46,11 +60,26 @@ def two_link_coriolis_matrix(q, qd, P, out):
 
 def two_link_gravity(q, P, out):
     """G(q) of Eq. (25) into ``out`` (2,): [P4 c1 + P5 c12, P8 c12]."""
-    c1 = math.cos(q[0])
-    c12 = math.cos(q[0] + q[1])
+    return two_link_gravity_at(math.cos(q[0]), math.cos(q[0] + q[1]), P, out)
+
+
+@register_jitable(inline="always")
+def two_link_gravity_at(c1, c12, P, out):
+    """G(q) of Eq. (25) from c1 = cos q1, c12 = cos(q1 + q2) (the equation of
+    :func:`two_link_gravity`)."""
     out[0] = P[3] * c1 + P[4] * c12
     out[1] = P[7] * c12
     return out
+
+
+def two_link_dynamics(q, qd, P, D, Cm, G):
+    """D(q), C(q, q') and G(q) of Eq. (25) into ``D``, ``Cm``, ``G`` with each sine and cosine
+    taken once (sin q2 and cos q2 in one :func:`adaptarm._libm.sincos`): what the plant of
+    Eq. (4) needs at every evaluation."""
+    s2, c2 = sincos(q[1])
+    two_link_mass_at(c2, P, D)
+    two_link_coriolis_at(s2, qd, P, Cm)
+    two_link_gravity_at(math.cos(q[0]), math.cos(q[0] + q[1]), P, G)
 
 
 def two_link_regressor(q, qd, qr_d, qr_dd, out):
@@ -61,8 +90,7 @@ def two_link_regressor(q, qd, qr_d, qr_dd, out):
     gamma = qr1'' c2 + q1' qr1' s2.
     """
     c1 = math.cos(q[0])
-    c2 = math.cos(q[1])
-    s2 = math.sin(q[1])
+    s2, c2 = sincos(q[1])
     c12 = math.cos(q[0] + q[1])
     a1 = qr_dd[0]
     a2 = qr_dd[1]

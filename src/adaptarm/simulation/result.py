@@ -80,12 +80,19 @@ class _Frozen(FrozenDict):
     __slots__ = ()
 
 
+#: types ``freeze`` returns as they are, tested first (most of a scenario's leaves)
+_SCALARS = frozenset((str, float, int, bool, type(None)))
+
+
 def freeze(value):
     """A read-only copy of a plain value: mappings become :class:`FrozenDict`, lists and tuples
     tuples, arrays :func:`frozen_array` (dtype kept); other values are returned as they are.
     What ``freeze`` made is returned as it is (freezing again copies nothing)."""
-    if type(value) is _Frozen:
+    kind = type(value)
+    if kind is _Frozen or kind in _SCALARS:
         return value
+    if kind is dict:
+        return _Frozen({k: freeze(v) for k, v in value.items()})
     if isinstance(value, Mapping):
         return _Frozen({k: freeze(v) for k, v in value.items()})
     if isinstance(value, (list, tuple)):

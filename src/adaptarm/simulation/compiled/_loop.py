@@ -25,7 +25,9 @@ Every equation is a kernel owned by its concept's module; this template only com
   ``regressor(q, qd, qr_d, qr_dd, geom, out)``; ``geom`` is the model's structural constants
   (a float array, or a structure such as a URDF robot's arrays). Optional hooks, used where
   the set has them: ``mass_bias(q, qd, P, geom, D, h)`` (D and C q' + G in one pass, so
-  :func:`plant_derivative` never forms C) and ``workspace(geom)`` (the run's own work arrays,
+  :func:`plant_derivative` never forms C), ``dynamics(q, qd, P, geom, D, Cm, G)`` (D, C, G in
+  one pass, sharing their sines and cosines), ``FRICTION = False`` (a rigid model: its zero
+  ``friction`` is skipped) and ``workspace(geom)`` (the run's own work arrays,
   taken once in :func:`simulate_run`).
   A model with friction columns gets its set from :mod:`adaptarm.models.kernels_friction`
   over its base model's set.
@@ -68,6 +70,7 @@ from adaptarm.control.kernels import ct_acceleration_jit as ct_acceleration
 from adaptarm.control.kernels import euler_update_jit as euler_update
 from adaptarm.control.kernels import filter_signals_jit as filter_signals
 from adaptarm.control.kernels import law_at
+from adaptarm.control.kernels import is_diagonal_jit as is_diagonal
 from adaptarm.control.kernels import lyapunov_value_jit as lyapunov_kernel
 from adaptarm.control.kernels import post_update_jit as post_update
 from adaptarm.control.kernels import spd_solve_jit as spd_solve
@@ -77,7 +80,7 @@ from adaptarm.control.kernels import prediction_law_jit as prediction_law
 from adaptarm.control.kernels import LAW_COMPOSITE, LAW_COMPUTED_TORQUE, LAW_PD_GRAVITY
 from adaptarm.models.friction import add_armature_jit as add_armature
 from adaptarm.models.friction import friction_torque_jit as friction_torque
-from adaptarm.plants.kernels import A_CONSTANT, A_STEP, D_NONE, PlantArrays, SensorArrays
+from adaptarm.plants.kernels import A_CONSTANT, A_RAMP, A_STEP, D_NONE, PlantArrays, SensorArrays
 from adaptarm.plants.kernels import actuator_torque, saturate, sensor_measure
 from adaptarm.simulation.summary import metrics_add_jit as metrics_add
 from adaptarm.simulation.summary import metrics_finish_jit as metrics_finish
@@ -231,20 +234,34 @@ def _same_workspace(geom):
     return geom
 
 
+@njit(cache=_CACHE, inline="always")
+def _no_dynamics(q, qd, P, geom, D, Cm, G):  # pragma: no cover - never called
+    pass
+
+
 own_mass_bias = getattr(_KSET, "mass_bias", _no_mass_bias)
+_OWN_DYNAMICS = hasattr(_KSET, "dynamics")
+own_dynamics = getattr(_KSET, "dynamics", _no_dynamics)
+#: whether the model's ``friction`` kernel can give anything but zeros (a rigid set says
+#: ``FRICTION = False``: the plant then skips it)
+_MODEL_FRICTION = getattr(_KSET, "FRICTION", True)
 workspace = getattr(_KSET, "workspace", _same_workspace)
 
 
 @njit(cache=_CACHE, inline="always")
 def mass_and_bias(q, qd, P, geom, D, Cm, h):
     """D(q) into ``D`` and C(q, q') q' + G(q) into ``h``: the kernel set's own ``mass_bias``
-    where it has one, otherwise C (into ``Cm``) and G from its kernels."""
+    where it has one, otherwise C (into ``Cm``) and G from its ``dynamics`` hook or its three
+    kernels."""
     if _OWN_MASS_BIAS:
         own_mass_bias(q, qd, P, geom, D, h)
     else:
-        mass_matrix(q, P, geom, D)
-        coriolis_matrix(q, qd, P, geom, Cm)
-        gravity(q, P, geom, h)
+        if _OWN_DYNAMICS:  # D, C, G in one pass (shared sines and cosines)
+            own_dynamics(q, qd, P, geom, D, Cm, h)
+        else:
+            mass_matrix(q, P, geom, D)
+            coriolis_matrix(q, qd, P, geom, Cm)
+            gravity(q, P, geom, h)
         for i in range(q.shape[0]):
             acc = 0.0
             for j in range(q.shape[0]):
@@ -253,13 +270,17 @@ def mass_and_bias(q, qd, P, geom, D, Cm, h):
 
 
 @njit(cache=_CACHE, inline="always")
-def plant_derivative(t, t_A, q, qd, tau, geom, P, A0, torque_limit, a_kind, a_at, a_to,
-                     a_duration, d_kind, d_amplitude, d_omega, friction_on, fric_P, fric_cols,
-                     coulomb_smoothing, D, Cm, G, Lw, u, w, f, rhs, qdd):
+def plant_derivative(t, t_A, q, qd, tau, u_held, geom, P, A0, torque_limit, a_kind, a_at,
+                     a_to, a_duration, d_kind, d_amplitude, d_omega, friction_on, fric_P,
+                     fric_cols, coulomb_smoothing, D, Cm, G, Lw, u, w, f, rhs, qdd):
     """q'' of Eq. (4) with the plant's faults, friction and armature, into ``qdd``:
 
     (D(q) + diag I_a) q'' = u - C(q, q') q' - G(q) - (F_v q' + F_c sigma(q')),
     u = A(t_A) sat(tau) + d(t) (``actuator_torque``; t_A is t except on a step of A).
+
+    With ``u_held`` the caller has put u into ``u`` already: over one sample tau is held, so
+    u is the same at every RK4 stage unless A ramps or d(t) acts (:func:`rk4_hold` evaluates
+    ``actuator_torque`` once per interval then).
 
     D, C, G and the model's own friction come from the loop's kernel set with P; a plant whose
     friction model is not the loop's (a rigid controller on a plant with friction) brings it
@@ -269,18 +290,22 @@ def plant_derivative(t, t_A, q, qd, tau, geom, P, A0, torque_limit, a_kind, a_at
     workspace. Returns False if D is not positive definite.
     """
     n = q.shape[0]
-    mass_and_bias(q, qd, P, geom, D, Cm, G)  # G holds C q' + G
-    friction(qd, P, geom, qdd)  # qdd is scratch until the solve
-    actuator_torque(t, t_A, tau, A0, torque_limit, a_kind, a_at, a_to, a_duration, d_kind,
-                    d_amplitude, d_omega, w, u)
+    mass_and_bias(q, qd, P, geom, D, Cm, G)  # G holds C q' + G (+ the model's friction)
+    if _MODEL_FRICTION:
+        friction(qd, P, geom, qdd)  # qdd is scratch until the solve
+        for i in range(n):
+            G[i] = G[i] + qdd[i]
+    if not u_held:
+        actuator_torque(t, t_A, tau, A0, torque_limit, a_kind, a_at, a_to, a_duration, d_kind,
+                        d_amplitude, d_omega, w, u)
     if friction_on:
         add_armature(fric_P, fric_cols, D)
         friction_torque(qd, fric_P, coulomb_smoothing, fric_cols, f)
         for i in range(n):
-            rhs[i] = u[i] - ((G[i] + qdd[i]) + f[i])
+            rhs[i] = u[i] - (G[i] + f[i])
     else:
         for i in range(n):
-            rhs[i] = u[i] - (G[i] + qdd[i])
+            rhs[i] = u[i] - G[i]
     return spd_solve(D, rhs, Lw, qdd)
 
 
@@ -313,37 +338,43 @@ def rk4_hold(q, qd, tau, a, b, substeps, geom, PA, P, a1, a2, a3, a4, qs, vs, D,
     half = 0.5 * dt
     step = a_kind == A_STEP
     mid = 0.5 * (a + b)
+    # u = A(t_A) sat(tau) + d(t) is constant over [a, b] unless A ramps or d(t) acts: then
+    # once here, otherwise at every stage
+    held = a_kind != A_RAMP and d_kind == D_NONE
+    if held:
+        actuator_torque(a, mid if step else a, tau, A0, torque_limit, a_kind, a_at, a_to,
+                        a_duration, d_kind, d_amplitude, d_omega, w, u)
     ok = True
     for s in range(substeps):
         t = a + s * dt
         t2 = t + half
         t4 = t + dt
         # stage velocities are the stage states' qd: k1 = qd, k2 = qd + dt/2 a1, ...
-        ok &= plant_derivative(t, mid if step else t, q, qd, tau, geom, P, A0, torque_limit,
-                               a_kind, a_at, a_to, a_duration, d_kind, d_amplitude, d_omega,
-                               friction_on, fric_P, fric_cols, coulomb_smoothing, D, Cm, G,
-                               Lw, u, w, f, rhs, a1)
+        ok &= plant_derivative(t, mid if step else t, q, qd, tau, held, geom, P, A0,
+                               torque_limit, a_kind, a_at, a_to, a_duration, d_kind,
+                               d_amplitude, d_omega, friction_on, fric_P, fric_cols,
+                               coulomb_smoothing, D, Cm, G, Lw, u, w, f, rhs, a1)
         for i in range(n):
             qs[i] = q[i] + 0.5 * dt * qd[i]
             vs[i] = qd[i] + 0.5 * dt * a1[i]
-        ok &= plant_derivative(t2, mid if step else t2, qs, vs, tau, geom, P, A0, torque_limit,
-                               a_kind, a_at, a_to, a_duration, d_kind, d_amplitude, d_omega,
-                               friction_on, fric_P, fric_cols, coulomb_smoothing, D, Cm, G,
-                               Lw, u, w, f, rhs, a2)
+        ok &= plant_derivative(t2, mid if step else t2, qs, vs, tau, held, geom, P, A0,
+                               torque_limit, a_kind, a_at, a_to, a_duration, d_kind,
+                               d_amplitude, d_omega, friction_on, fric_P, fric_cols,
+                               coulomb_smoothing, D, Cm, G, Lw, u, w, f, rhs, a2)
         for i in range(n):
             qs[i] = q[i] + 0.5 * dt * (qd[i] + 0.5 * dt * a1[i])
             vs[i] = qd[i] + 0.5 * dt * a2[i]
-        ok &= plant_derivative(t2, mid if step else t2, qs, vs, tau, geom, P, A0, torque_limit,
-                               a_kind, a_at, a_to, a_duration, d_kind, d_amplitude, d_omega,
-                               friction_on, fric_P, fric_cols, coulomb_smoothing, D, Cm, G,
-                               Lw, u, w, f, rhs, a3)
+        ok &= plant_derivative(t2, mid if step else t2, qs, vs, tau, held, geom, P, A0,
+                               torque_limit, a_kind, a_at, a_to, a_duration, d_kind,
+                               d_amplitude, d_omega, friction_on, fric_P, fric_cols,
+                               coulomb_smoothing, D, Cm, G, Lw, u, w, f, rhs, a3)
         for i in range(n):
             qs[i] = q[i] + dt * (qd[i] + 0.5 * dt * a2[i])
             vs[i] = qd[i] + dt * a3[i]
-        ok &= plant_derivative(t4, mid if step else t4, qs, vs, tau, geom, P, A0, torque_limit,
-                               a_kind, a_at, a_to, a_duration, d_kind, d_amplitude, d_omega,
-                               friction_on, fric_P, fric_cols, coulomb_smoothing, D, Cm, G,
-                               Lw, u, w, f, rhs, a4)
+        ok &= plant_derivative(t4, mid if step else t4, qs, vs, tau, held, geom, P, A0,
+                               torque_limit, a_kind, a_at, a_to, a_duration, d_kind,
+                               d_amplitude, d_omega, friction_on, fric_P, fric_cols,
+                               coulomb_smoothing, D, Cm, G, Lw, u, w, f, rhs, a4)
         for i in range(n):
             v1 = qd[i]
             v2 = qd[i] + 0.5 * dt * a1[i]
@@ -366,10 +397,10 @@ def loop_controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed,
 
 
 @njit(cache=_CACHE, inline="always")
-def lyapunov_value(q, r, z, P_hat, P, geom, LKi, ML, Q_inv, D, eta):
+def lyapunov_value(q, r, z, P_hat, P, geom, LKi, ML, Q_inv, q_diagonal, D, eta):
     """V of Eq. (A1) at one instant: D(q) from the model's kernel, then the law's kernel."""
     mass_matrix(q, P, geom, D)
-    return lyapunov_kernel(D, r, z, P_hat, P, LKi, ML, Q_inv, eta)
+    return lyapunov_kernel(D, r, z, P_hat, P, LKi, ML, Q_inv, q_diagonal, eta)
 
 
 @njit(cache=_CACHE)
@@ -423,6 +454,7 @@ def sample_loop(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_
     p = P.shape[0]
     m = x.shape[0] - n - p
     robust, lower, upper = L.robust, L.lower, L.upper
+    q_diag = is_diagonal(Q_inv)  # V reads only Q_inv's diagonal then (the paper's gains)
     q, qd, z = Wn[0], Wn[1], Wn[2]
     dz, e, ed, r, qr_d, qr_dd = Wn[3], Wn[4], Wn[5], Wn[6], Wn[7], Wn[8]
     acc, q_d, qd_d, qdd_d, tau = Wn[9], Wn[10], Wn[11], Wn[12], Wn[13]
@@ -476,7 +508,7 @@ def sample_loop(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_
                     r_t[i] = r[i]
             if want_V:
                 Pv = P if t_k < ppat else pPa
-                v = lyapunov_value(q, r_t, z, P_hat, Pv, geom, LKi, ML, Q_inv, D, eta)
+                v = lyapunov_value(q, r_t, z, P_hat, Pv, geom, LKi, ML, Q_inv, q_diag, D, eta)
             else:
                 v = np.nan
             saturate(tau, plim, tau_s)
