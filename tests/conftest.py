@@ -5,3 +5,95 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
+
+
+# ------------------------------------------------------------------ compiled loops, once each
+# On a cold Numba cache every kernel set's loop compiles once per process that first runs it
+# (about a minute each). Under pytest-xdist each worker would compile every set itself; here
+# the workers compile them in turn from different ends of one list before any test, each under
+# the loop module's lock file (adaptarm.simulation.compiled.engine.first_call), so every
+# function compiles once and the other worker loads it from the disk cache.
+import copy  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import pytest  # noqa: E402
+
+_EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def _short(raw, **sim):
+    raw = copy.deepcopy(raw)
+    s = raw.setdefault("simulation", {})
+    for key in ("method", "rtol", "atol", "max_evaluations"):
+        s.pop(key, None)
+    s.update(mode="sampled", duration=0.004, rate_hz=1000.0, output_dt=0.001, substeps=1, **sim)
+    return raw
+
+
+def _warm_simulate(name, drop=(), **edit):
+    def run():
+        import adaptarm
+        from adaptarm.scenario import read_toml
+
+        raw = read_toml(_EXAMPLES / name) if name else {}
+        for section, values in edit.items():
+            raw[section] = dict(raw.get(section, {}), **values)
+        for key in drop:
+            section, _, name_ = key.partition(".")
+            raw[section].pop(name_, None)
+        adaptarm.simulate(_short(raw, engine="compiled"))
+    return run
+
+
+def _warm_batch(parallel):
+    def run():
+        from adaptarm.batch import run_batch
+        from adaptarm.scenario import read_toml
+
+        raw = _short(read_toml(_EXAMPLES / "paper.toml"))
+        run_batch([raw, raw], parallel=parallel)
+    return run
+
+
+def _warm_realtime():
+    from adaptarm.models import get_model
+    from adaptarm.realtime import Controller
+    from adaptarm.trajectories import Cubic
+
+    ctrl = Controller(get_model("two-link-paper"), Cubic([0.0, 0.0], [1.0, 2.0], 1.0),
+                      A_hat=1.0, K=20.0, Ki=40.0, Gamma=0.5)
+    ctrl.step(0.0, [0.0, 0.0], [0.0, 0.0])
+
+
+_WARM = [
+    _warm_simulate("paper.toml"),
+    _warm_batch(False),
+    _warm_simulate("paper.toml", drop=("controller.initial_parameters",),
+                   controller={"friction": True}, plant={"viscous": [0.1, 0.1]}),
+    _warm_simulate("ur5.toml", plant={"engine": "pinocchio"}),
+    _warm_realtime,
+    _warm_simulate("ur5.toml", plant={"engine": "pinocchio"}, controller={"friction": False}),
+    _warm_batch(True),
+    _warm_simulate(None, robot={"model": "planar-3link"}, plant={"input_scaling": [1.0] * 3},
+                   controller={"K": 5.0, "gamma": 1.0},
+                   trajectory={"q0": [0.0] * 3, "qf": [0.5] * 3, "tf": 1.0}),
+]
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _compiled_loops_once():
+    """Each worker runs the warm-up list from its own starting point (a warm cache: each item
+    only loads). A failing item is left to the tests that need it to report."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1") or 1)
+    if not worker.startswith("gw") or count < 2:
+        yield
+        return
+    k = int(worker[2:]) % count
+    start = k * len(_WARM) // count
+    for item in _WARM[start:] + _WARM[:start]:
+        try:
+            item()
+        except Exception:  # noqa: BLE001 - a test of that feature reports it properly
+            pass
+    yield

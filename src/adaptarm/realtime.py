@@ -369,6 +369,7 @@ class Controller:
         try:
             from .models.kernels import pack_geometry
             from .simulation.compiled import kernels_for, loop_module
+            from .simulation.compiled.engine import first_call
 
             ks = kernels_for(law.model)
             mod = loop_module(ks)
@@ -388,7 +389,8 @@ class Controller:
         kernel = mod.realtime_step
         vec = numba.types.float64[::1]
         sig = (numba.types.float64, numba.types.float64, vec, vec, numba.typeof(S))
-        kernel.compile(sig)
+        with first_call(mod, kernel):
+            kernel.compile(sig)
         entry = kernel.overloads[sig].entry_point
         traj = self.trajectory if code == TRAJ_PYTHON else None
         self._buffers = S

@@ -72,16 +72,25 @@ def _sines_kernel(t, offset, A, W, out):  # pragma: no cover - compiled
 # otherwise cost two atomic operations)
 @numba.njit(cache=True, _nrt=False)
 def _cubic_grid(t, q0, dq, tf, out):  # pragma: no cover - compiled
-    """Eq. (27) on a time grid into ``out`` (N, 3, n)."""
+    """Eq. (27) on a time grid into ``out`` (3, N, n): q_d, q_d', q_d'' each contiguous."""
     for k in range(t.shape[0]):
-        _cubic_kernel(t[k], q0, dq, tf, out[k])
+        _cubic_kernel(t[k], q0, dq, tf, out[:, k])
 
 
 @numba.njit(cache=True, _nrt=False)
 def _sines_grid(t, offset, A, W, out):  # pragma: no cover - compiled
-    """The sum of sines on a time grid into ``out`` (N, 3, n)."""
+    """The sum of sines on a time grid into ``out`` (3, N, n)."""
     for k in range(t.shape[0]):
-        _sines_kernel(t[k], offset, A, W, out[k])
+        _sines_kernel(t[k], offset, A, W, out[:, k])
+
+
+def _on_grid(grid, t, dof: int, *args) -> "Reference":
+    """(q_d, q_d', q_d'') on the grid ``t`` by a compiled ``grid`` kernel: three contiguous
+    (N, n) arrays of one (3, N, n) block."""
+    t = np.ascontiguousarray(np.asarray(t, dtype=float).reshape(-1))
+    out = np.empty((3, t.size, dof))
+    grid(t, *args, out)
+    return Reference(out[0], out[1], out[2])
 
 
 #: how a trajectory is evaluated inside a compiled call (:func:`flat_trajectory`)
@@ -115,10 +124,7 @@ class Cubic(Trajectory):
 
     def sample(self, t) -> Reference:
         """Eq. (27) on a time grid; q_d'' = 0 from t_f on (held at q_f)."""
-        t = np.asarray(t, dtype=float).reshape(-1)
-        out = np.empty((t.size, 3, self.dof))
-        _cubic_grid(np.ascontiguousarray(t), self.q0, self._dq, self.tf, out)
-        return Reference(out[:, 0], out[:, 1], out[:, 2])
+        return _on_grid(_cubic_grid, t, self.dof, self.q0, self._dq, self.tf)
 
 
 class Sines(Trajectory):
@@ -164,10 +170,7 @@ class Sines(Trajectory):
 
     def sample(self, t) -> Reference:
         """q_d, q_d', q_d'' on a time grid."""
-        t = np.asarray(t, dtype=float).reshape(-1)
-        out = np.empty((t.size, 3, self.dof))
-        _sines_grid(np.ascontiguousarray(t), self.offset, self._A, self._W, out)
-        return Reference(out[:, 0], out[:, 1], out[:, 2])
+        return _on_grid(_sines_grid, t, self.dof, self.offset, self._A, self._W)
 
 
 @numba.njit(cache=True)
@@ -202,6 +205,13 @@ def _waypoints_kernel(t, Q, starts, ends, durations, out):  # pragma: no cover -
         out[0, i] = Q[k, i] + s * dq
         out[1, i] = sd * dq
         out[2, i] = sdd * dq
+
+
+@numba.njit(cache=True, _nrt=False)
+def _waypoints_grid(t, Q, starts, ends, durations, out):  # pragma: no cover - compiled
+    """The waypoint moves on a time grid into ``out`` (3, N, n)."""
+    for k in range(t.shape[0]):
+        _waypoints_kernel(t[k], Q, starts, ends, durations, out[:, k])
 
 
 class Waypoints(Trajectory):
@@ -261,11 +271,8 @@ class Waypoints(Trajectory):
 
     def sample(self, t) -> Reference:
         """The moves on a time grid; q_d' = q_d'' = 0 while resting."""
-        t = np.asarray(t, dtype=float).reshape(-1)
-        out = np.empty((t.size, 3, self.dof))
-        for k in range(t.size):
-            _waypoints_kernel(t[k], self._Q, self.starts, self.ends, self.durations, out[k])
-        return Reference(out[:, 0], out[:, 1], out[:, 2])
+        return _on_grid(_waypoints_grid, t, self.dof, self._Q, self.starts, self.ends,
+                        self.durations)
 
 
 def flat_trajectory(traj) -> tuple:

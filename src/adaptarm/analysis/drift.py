@@ -126,21 +126,32 @@ def ratio_estimate(P_hat: np.ndarray, model: RobotModel, A_hat, excited=None) ->
         _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
         patterns = valid[first]
         groups = [np.asarray(inverse).reshape(-1) == u for u in range(first.size)]
-    solved: dict[bytes, tuple] = {}
     for mask, rows in zip(patterns, groups):
         if not mask.any():
             continue
-        code = mask.tobytes()
-        if code not in solved:
-            Bv = B[mask][:, 1:]
-            pinv = np.linalg.pinv(Bv)
-            solved[code] = pinv, np.isclose(np.diag(pinv @ Bv), 1.0, atol=1e-9)
-        pinv, known = solved[code]
+        pinv, known = _pair_solve(B, mask)
         x = y[rows][:, mask] @ pinv.T
         est = np.exp(x)
         est[:, ~known] = np.nan
         out[rows, 1:] = est
     return out[0] if single else out
+
+
+_SOLVED: dict = {}
+
+
+def _pair_solve(B: np.ndarray, mask: np.ndarray):
+    """The least-squares solve of the log-ratios of the valid pairs ``mask`` of the incidence
+    ``B``: (pinv of B's valid rows without joint 1's column, which joints it determines),
+    remembered per (B, mask) (a few per robot)."""
+    code = (B.shape, B.tobytes(), mask.tobytes())
+    if code not in _SOLVED:
+        Bv = B[mask][:, 1:]
+        pinv = np.linalg.pinv(Bv)
+        if len(_SOLVED) > 256:
+            _SOLVED.clear()
+        _SOLVED[code] = pinv, np.isclose(np.diag(pinv @ Bv), 1.0, atol=1e-9)
+    return _SOLVED[code]
 
 
 def input_scaling_estimate(P_hat: np.ndarray, model: RobotModel, A_hat, nominal,

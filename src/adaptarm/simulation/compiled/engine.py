@@ -6,6 +6,7 @@ it applies to is :func:`adaptarm.simulation.capability.supports`.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib
 import importlib.util
@@ -16,6 +17,11 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
+
+try:  # POSIX: the cross-process compile lock of first_call
+    import fcntl
+except ImportError:  # pragma: no cover - Windows: no lock
+    fcntl = None
 
 import numpy as np
 
@@ -118,11 +124,35 @@ def _remove_stale(folder: Path, prefix: str, keep: str) -> None:
     for old in folder.glob(f"{prefix}*.py"):
         if old.stem == keep or not old.stem[len(prefix):].isalnum():
             continue
-        for f in [old, *(folder / "__pycache__").glob(f"{old.stem}.*")]:
+        for f in [old, *folder.glob(f"{old.stem}.*.lock"),
+                  *(folder / "__pycache__").glob(f"{old.stem}.*")]:
             try:
                 f.unlink()
             except OSError:
                 pass
+
+
+@contextlib.contextmanager
+def first_call(module, dispatcher):
+    """Around the first call of a compiled function of a generated loop ``module`` in this
+    process: hold its lock file (``<module>.<function>.lock`` beside it) so that processes
+    starting together on a cold cache (a process pool's workers, a parallel test run) compile
+    each function once, the others then loading it from Numba's disk cache. Once the function
+    has a compiled signature here, nothing is locked."""
+    if dispatcher.overloads or fcntl is None:
+        yield
+        return
+    try:
+        fh = open(Path(module.__file__).with_suffix(f".{dispatcher.py_func.__name__}.lock"), "a")
+    except OSError:  # a read-only cache folder: no lock, compile as before
+        yield
+        return
+    with fh:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
 
 
 def loop_module(kernels: KernelSet | str):
@@ -354,12 +384,13 @@ def simulate_compiled(plant, controller, trajectory, *, duration: float, rate_hz
         np.copyto(out, a[::ra.every])
     metrics = np.empty(row_size(n))
     x = ra.x0.copy()
-    status, k_done, nfev = ra.loop.simulate_run(
-        ra.q0, ra.qd0, x, *ra.ref, ra.h, ra.n_samples, ra.every, ra.substeps, ra.plant_bps,
-        ra.geom, ra.plant, ra.sensor, ra.law, ra.lyap["want_V"], ra.P, ra.lyap["LKi"],
-        ra.lyap["ML"], ra.lyap["Q_inv"], True, T[:, 0], Y, TAU, E, R, V[:, 0],
-        QM if sensed else _NO_QM, metrics,
-    )
+    with first_call(ra.loop, ra.loop.simulate_run):
+        status, k_done, nfev = ra.loop.simulate_run(
+            ra.q0, ra.qd0, x, *ra.ref, ra.h, ra.n_samples, ra.every, ra.substeps,
+            ra.plant_bps, ra.geom, ra.plant, ra.sensor, ra.law, ra.lyap["want_V"], ra.P,
+            ra.lyap["LKi"], ra.lyap["ML"], ra.lyap["Q_inv"], True, T[:, 0], Y, TAU, E, R,
+            V[:, 0], QM if sensed else _NO_QM, metrics,
+        )
     del views, T, Y, TAU, E, R, V, QM, buf
     if status:
         raise SimulationError(f"{STATUS[status]} at t = {k_done * ra.h:g} s")
