@@ -65,18 +65,32 @@ def _warm_realtime():
     ctrl.step(0.0, [0.0, 0.0], [0.0, 0.0])
 
 
+def _warm_batch_urdf():
+    from adaptarm.batch import run_batch
+    from adaptarm.scenario import read_toml
+
+    raw = _short(read_toml(_EXAMPLES / "panda.toml"))
+    run_batch([raw, raw], parallel=True)
+
+
+_PLANAR = dict(robot={"model": "planar-3link"}, plant={"input_scaling": [1.0] * 3},
+               controller={"K": 5.0, "gamma": 1.0},
+               trajectory={"q0": [0.0] * 3, "qf": [0.5] * 3, "tf": 1.0})
+
+# two halves of about equal compile time (worker gw0 starts at the first, gw1 at the second)
 _WARM = [
     _warm_simulate("paper.toml"),
     _warm_batch(False),
     _warm_simulate("paper.toml", drop=("controller.initial_parameters",),
                    controller={"friction": True}, plant={"viscous": [0.1, 0.1]}),
     _warm_simulate("ur5.toml", plant={"engine": "pinocchio"}),
+    _warm_simulate(None, **dict(_PLANAR, controller={"K": 5.0, "gamma": 1.0, "friction": True},
+                                plant={"input_scaling": [1.0] * 3, "viscous": [0.1] * 3})),
     _warm_realtime,
     _warm_simulate("ur5.toml", plant={"engine": "pinocchio"}, controller={"friction": False}),
     _warm_batch(True),
-    _warm_simulate(None, robot={"model": "planar-3link"}, plant={"input_scaling": [1.0] * 3},
-                   controller={"K": 5.0, "gamma": 1.0},
-                   trajectory={"q0": [0.0] * 3, "qf": [0.5] * 3, "tf": 1.0}),
+    _warm_simulate(None, **_PLANAR),
+    _warm_batch_urdf,
 ]
 
 
