@@ -196,3 +196,44 @@ def test_interrupted_sweep_keeps_chunks_and_resumes(tmp_path):
                                      "1", "--no-plots", "--no-progress"], env=env).returncode == 0
     assert _identical(pq.read_table(out / "runs.parquet"),
                       pq.read_table(tmp_path / "fresh" / "runs.parquet"))
+
+
+def test_chunk_rows_equal_single_runs_through_simulate():
+    """Each row of a chunk is, bit for bit, the metrics of its run simulated alone by
+    adaptarm.simulate; a run whose draw is invalid (gamma drawn negative) has the one-line
+    error of its scenario as status and NaN metrics."""
+    import math
+
+    import adaptarm
+    from adaptarm.batch import flatten_metrics, metric_columns
+    from adaptarm.scenario import load_scenario
+    from adaptarm.sweep import run_chunk, run_scenario
+
+    d = _spec_dict(runs=12, duration=0.3)
+    d["vary"]["controller.gamma"] = {"normal": [0.6, 0.5]}
+    spec = load_sweep(d)
+    n, p = 2, 8
+    draws = [draw_inputs(spec, i) for i in range(12)]
+    res = run_chunk(dict(base=spec.base, seed_key=spec.seed_key, start=0, stop=12,
+                         seeds=[s for s, _ in draws], inputs=[i for _, i in draws],
+                         input_columns=spec.input_columns,
+                         vary=[(v.key, list(v.shape)) for v in spec.vary], n=n, p=p,
+                         law="adaptive"))
+    cols = res["columns"]
+    failed = 0
+    for r, (seed, inputs) in enumerate(draws):
+        scn = run_scenario(spec, seed, inputs)
+        try:
+            load_scenario(scn)
+        except ScenarioError as exc:
+            failed += 1
+            assert cols["status"][r] == f"error: {exc}" and "controller.gamma" in str(exc)
+            assert all(math.isnan(cols[c][r]) for c in metric_columns(n, p))
+            continue
+        want = flatten_metrics(adaptarm.simulate(scn).metrics())
+        assert cols["status"][r] == "ok" and cols["engine"][r] == "compiled"
+        for c in metric_columns(n, p):
+            got, exp = cols[c][r], want.get(c, math.nan)
+            assert np.float64(got).view(np.int64) == np.float64(exp).view(np.int64), (r, c)
+        assert cols["controller"][r] == want["controller"]
+    assert 0 < failed < 12

@@ -17,6 +17,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from .analysis.drift import final_drift_summary
 from .errors import AdaptarmError
 from .control.kernels import stack_laws
 from .simulation.capability import supports
@@ -68,28 +69,14 @@ DRIFT_VECTORS = ("ratio_estimate", "expected_ratio", "true_ratio", "flagged", "f
                  "input_scaling_estimate", "excited")
 
 
-def _drift_entry(scn, objs, P_final, last_t, excited=None):
-    """metrics.json's ``drift_monitor`` entry from the final estimate alone (valid when the
-    monitor has no tolerance: then it reads only the last sample), or None. ``excited``: a
-    callable giving the rows excited by the end (the monitor's excitation gate)."""
-    from .analysis.drift import attach_drift_monitor, drift_summary, shared_pairs
-    from .simulation.result import Result
-
-    n, p = objs.controller.dof, objs.controller.n_parameters
-    z1, zp = np.zeros((1, n)), np.zeros(p)
-    last = Result(
-        t=np.array([last_t]), q=z1, qd=z1, q_d=z1, qd_d=z1, qdd_d=z1, e=z1, r=z1, tau=z1,
-        P_hat=np.asarray(P_final, float)[None, :], z=z1, V=np.zeros(1),
-        parameter_names=tuple(objs.model.parameter_names), true_parameters=zp,
-        target_parameters=zp, input_scaling=np.asarray(objs.plant.input_scaling, float),
-        input_scaling_estimate=objs.controller.A_hat, controller=objs.controller.describe(),
-        scenario={"drift_monitor": scn["drift_monitor"]},  # all the monitor's summary reads
-    )
-    gate = None
-    if (excited is not None and scn["drift_monitor"].get("enabled", True)
-            and getattr(objs.controller, "adapt", False) and shared_pairs(objs.model)):
-        gate = excited()[None, :]
-    return drift_summary(attach_drift_monitor(last, objs.model, scn["drift_monitor"], gate))
+def _json_key(obj, memo: dict) -> str:
+    """``json.dumps(obj, sort_keys=True)``, once per object (scenarios made by
+    :meth:`adaptarm.scenario.Scenario.updated` share their untouched sections); ``memo``
+    holds the object, so its id stays its own while the memo lives."""
+    hit = memo.get(id(obj))
+    if hit is None:
+        hit = memo[id(obj)] = (obj, json.dumps(obj, sort_keys=True))
+    return hit[1]
 
 
 def _reference_excited(ra, model, cache: dict, key, drift_monitor=None) -> np.ndarray:
@@ -153,13 +140,14 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
     groups: dict[tuple, list] = {}
     refs: dict[str, int] = {}
     ref_arrays: list = []
+    memo: dict = {}
     for idx, spec in enumerate(scenarios):
         rows.append(None)
         try:
             scn = load_scenario(spec)
             objs = build(scn)
         except AdaptarmError as exc:
-            rows[idx] = {"status": f"error: {exc}", "engine": ""}
+            rows[idx] = error_row(exc)
             continue
         sim = scn["simulation"]
         from .scenario import build_sensor  # noqa: I001
@@ -171,7 +159,7 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
             rows[idx] = _simulate_row(scn)
             continue
         kw = _sim_kwargs(scn)
-        ref_key = json.dumps([scn["trajectory"], sim["duration"], sim["rate_hz"]], sort_keys=True)
+        ref_key = (_json_key(scn["trajectory"], memo), sim["duration"], sim["rate_hz"])
         try:
             if ref_key not in refs:
                 n_samples, _, h = sample_plan(sim["duration"], sim["rate_hz"], sim["output_dt"])
@@ -195,6 +183,11 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
     for key, members in groups.items():
         _run_group(members, ref_arrays, rows, parallel=parallel)
     return rows  # type: ignore[return-value]
+
+
+def error_row(exc: Exception, engine: str = "") -> dict[str, Any]:
+    """The row of a run that failed with ``exc`` (its one-line message; NaN metrics)."""
+    return {"status": f"error: {exc}", "engine": engine}
 
 
 def _simulate_row(scn) -> dict[str, Any]:
@@ -235,16 +228,19 @@ def _run_group(members: Sequence, ref_arrays, rows, *, parallel: bool) -> None:
     n_out = ra0.n_out
     last_t = ((n_out - 1) * ra0.every) * ra0.h
     gates: dict = {}
+    memo: dict = {}
     for r, (idx, ra, _, objs, scn) in enumerate(members):
         if status[r]:
             rows[idx] = {"status": f"error: {STATUS[int(status[r])]} at t = "
                                    f"{k_done[r] * ra.h:g} s", "engine": "compiled"}
             continue
         dm = scn["drift_monitor"]
-        gate_key = (members[r][2], ra.every, json.dumps(scn["robot"], sort_keys=True),
+        ctrl = objs.controller
+        gate_key = (members[r][2], ra.every, _json_key(scn["robot"], memo),
                     dm.get("excitation_window"), dm.get("excitation_threshold"))
-        drift = _drift_entry(
-            scn, objs, X_final[r][objs.controller.slice_P_hat], last_t,
+        drift = final_drift_summary(
+            X_final[r][ctrl.slice_P_hat], objs.model, dm, law=ctrl.law, A_hat=ctrl.A_hat,
+            input_scaling=objs.plant.input_scaling,
             excited=lambda ra=ra, objs=objs, k=gate_key, dm=dm: _reference_excited(
                 ra, objs.model, gates, k, dm),
         )

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import difflib
+import functools
 import math
 import os
 import tomllib
@@ -31,6 +32,7 @@ def _fmt(v) -> str:
     return " ".join(s.split())  # one line whatever the value's repr holds
 
 
+@functools.lru_cache(maxsize=4096)
 def keyname(k: str) -> str:
     """A key as written in a message: as is, or quoted where it holds spaces, control
     characters or dots (so a message stays one line and the key is unambiguous)."""
@@ -41,6 +43,18 @@ def keyname(k: str) -> str:
 
 #: deepest nesting a scenario value may have (a gain matrix is two deep)
 MAX_DEPTH = 16
+#: the types that :func:`plain` returns as they are
+_SCALARS = frozenset({float, int, str, bool, type(None)})
+
+
+def _copy_default(v):
+    """A copy of a default value (a scalar as is, a list of scalars by one list copy)."""
+    t = type(v)
+    if t in _SCALARS:
+        return v
+    if t is list and all(type(x) in _SCALARS for x in v):
+        return list(v)
+    return copy.deepcopy(v)
 
 
 def plain(v, path: str = "scenario", depth: int = 0):
@@ -54,11 +68,23 @@ def plain(v, path: str = "scenario", depth: int = 0):
     """
     if depth > MAX_DEPTH:
         raise ScenarioError(f"{path}: nested deeper than {MAX_DEPTH} levels")
-    if isinstance(v, np.ndarray):
-        v = v.tolist()
-    elif isinstance(v, np.generic):
-        v = v.item()
-    if isinstance(v, Mapping):
+    t = type(v)
+    if t in _SCALARS:
+        return v  # already plain (the common case: checked before the slower isinstance tests)
+    if t is list:
+        if depth < MAX_DEPTH:
+            for x in v:
+                if type(x) not in _SCALARS:
+                    break
+            else:  # a list of plain scalars (a vector)
+                return list(v)
+        return [plain(x, f"{path}[{i}]", depth + 1) for i, x in enumerate(v)]
+    if t is not dict:
+        if isinstance(v, np.ndarray):
+            v = v.tolist()
+        elif isinstance(v, np.generic):
+            v = v.item()
+    if t is dict or isinstance(v, Mapping):
         out = {}
         for k, x in v.items():
             if isinstance(k, np.str_):
@@ -78,7 +104,7 @@ class Section:
     def __init__(self, data: Any, path: str):
         if data is None:
             data = {}
-        if not isinstance(data, Mapping):
+        if type(data) is not dict and not isinstance(data, Mapping):
             raise ScenarioError(f"{path}: must be a table, got {_fmt(data)}")
         for k in data:
             if not isinstance(k, str):
@@ -116,7 +142,7 @@ class Section:
             # scenario validates again unchanged
             if default is REQUIRED:
                 raise ScenarioError(f"{self.key(name)}: missing required key")
-            self.out[name] = copy.deepcopy(default)
+            self.out[name] = _copy_default(default)
             return self.out[name]
         self.out[name] = check(self.key(name), self.data[name])
         return self.out[name]
@@ -199,11 +225,14 @@ def boolean(path, v):
 def vector(n: int | None = None, *, positive=False, nonneg=False, min_len=1) -> Callable:
     """A list of finite numbers (length n where given)."""
 
+    num = number(positive=positive, nonneg=nonneg)
+
     def check(path, v):
         v = plain(v, path)
-        if isinstance(v, (str, bytes, Mapping)) or not hasattr(v, "__len__"):
+        if type(v) is not list and (isinstance(v, (str, bytes, Mapping))
+                                    or not hasattr(v, "__len__")):
             raise ScenarioError(f"{path}: must be a list of numbers, got {_fmt(v)}")
-        vals = [number(positive=positive, nonneg=nonneg)(f"{path}[{i}]", x) for i, x in enumerate(v)]
+        vals = [num(f"{path}[{i}]", x) for i, x in enumerate(v)]
         if n is not None and len(vals) != n:
             raise ScenarioError(f"{path}: must have {n} entries, got {len(vals)}")
         if len(vals) < min_len:
@@ -287,6 +316,82 @@ class Scenario:
         if "model" not in self._cache:
             self._cache["model"] = build_model(self.data["robot"])
         return self._cache["model"]
+
+    def __getstate__(self):
+        # the controller built while validating is for this process's first build() only
+        state = dict(self.__dict__)
+        state["_cache"] = {k: v for k, v in self._cache.items() if k != "controller"}
+        return state
+
+    def updated(self, values: Mapping[str, Any]) -> Scenario:
+        """This scenario with some keys set anew, validated: exactly
+        ``validate(merged, self.source)`` where ``merged`` is :attr:`data` with each value of
+        ``values`` put at its dotted path (``{"controller.gamma": 2.0}``; missing tables on the
+        path are created), and the same ScenarioError for a bad value.
+
+        Only the sections the keys touch are copied and validated again, with those that depend
+        on them (``[plant]`` -> ``[controller]``, then the checks across sections); the other
+        sections are shared with this scenario (read them, do not change them), and so is the
+        robot model unless a ``robot`` key is set (then everything is validated anew).
+        """
+        data = self.data
+        touched: dict[str, Any] = {}
+        for key, val in values.items():
+            parts = key.split(".") if isinstance(key, str) else []
+            sec = parts[0] if parts else None
+            if (len(parts) < 2 or sec == "robot" or sec not in SECTIONS
+                    or type(data.get(sec)) is not dict):
+                # a robot, a whole section or an unknown one: the whole scenario anew
+                return validate(_merged(data, values), self.source)
+            touched[sec] = _with_path(touched.get(sec, data[sec]), parts[1:], val, key)
+        if not touched:
+            return self
+        new = dict(data)
+        for sec in data:  # in the order validate() meets them (plain() of the whole dict)
+            if sec in touched:
+                new[sec] = plain(touched[sec], keyname(sec), 1)
+        model = self.model()
+        built: dict[str, Any] = {}
+        if "plant" in touched:
+            new["plant"] = _validate_plant(new["plant"], model)
+        if "plant" in touched or "controller" in touched:
+            new["controller"] = _validate_controller(new["controller"], model, new["plant"],
+                                                     built=built)
+        for sec, fn in (("trajectory", _validate_trajectory), ("simulation", _validate_simulation),
+                        ("drift_monitor", _validate_drift_monitor)):
+            if sec in touched:
+                new[sec] = fn(new[sec], model)
+        out = {sec: new[sec] for sec in SECTIONS}
+        _cross_check(out)
+        scn = Scenario(out, self.source)
+        scn._cache["model"] = model
+        scn._cache.update(built)
+        return scn
+
+
+def _with_path(d: Mapping[str, Any], parts: list[str], value, key: str) -> dict[str, Any]:
+    """A copy of table ``d`` with ``value`` at path ``parts`` (tables on the path copied,
+    missing ones created); ``key`` names the whole path in the error for a non-table."""
+    out = dict(d)
+    if len(parts) == 1:
+        out[parts[0]] = value
+        return out
+    sub = out.get(parts[0], {})
+    if not isinstance(sub, Mapping):
+        raise ScenarioError(f"{key}: {keyname(parts[0])} is not a table, got {_fmt(sub)}")
+    out[parts[0]] = _with_path(sub, parts[1:], value, key)
+    return out
+
+
+def _merged(data: Mapping[str, Any], values: Mapping[str, Any]) -> dict[str, Any]:
+    """``data`` with each value of ``values`` at its dotted path (see :meth:`Scenario.updated`)."""
+    out = dict(data)
+    for key, val in values.items():
+        if not isinstance(key, str) or not key:
+            raise ScenarioError(f"scenario update: keys must be dotted paths such as "
+                                f"'controller.gamma', got {_fmt(key)}")
+        out = _with_path(out, key.split("."), val, key)
+    return out
 
 
 def string_list(path, v):
@@ -495,7 +600,8 @@ def _sensor_in_use(plant: Mapping[str, Any]) -> str | None:
     return None
 
 
-def _validate_filter(path: str, v, n: int) -> dict:
+def _validate_filter(path: str, v, n: int, built: dict | None = None) -> dict:
+    """A filter table, checked by building the filter (given to ``built["filter"]``)."""
     sec = Section(v, path)
     if sec.has("lambda") and (sec.has("num") or sec.has("den")):
         raise ScenarioError(f"{path}: give either lambda or num/den, not both")
@@ -510,9 +616,11 @@ def _validate_filter(path: str, v, n: int) -> dict:
             sec.take("lambda", number(positive=True), default=5.0)
     out = sec.finish()
     try:
-        build_filter(out, n)
+        filt = build_filter(out, n)
     except ModelError as exc:
         raise ScenarioError(f"{path}: {exc}") from None
+    if built is not None:
+        built["filter"] = filt
     return out
 
 
@@ -551,7 +659,15 @@ def _law_list(laws) -> str:
     return "with law = " + " or ".join(repr(x) for x in laws)
 
 
-def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None) -> dict:
+#: where each key of _LAW_KEYS applies, as :meth:`Section.only` says it
+_LAW_WHERE = {key: _law_list(owners) for key, owners in _LAW_KEYS.items()}
+
+
+def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None, *,
+                         built: dict | None = None) -> dict:
+    """``[controller]``, checked by building the controller; ``built`` (a dict) receives
+    ``"controller"``: (its model, the controller) where :func:`build` may use that one (no
+    anti-windup, so the plant's torque limit does not enter it)."""
     sec = Section(raw, "controller")
     if sec.take("friction", boolean, default=False):
         if plant is None:
@@ -561,12 +677,13 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None) -> 
     law = sec.take("law", choice(*LAWS), default="adaptive")
     for key, owners in _LAW_KEYS.items():
         if law not in owners:
-            sec.only((key,), _law_list(owners))
+            sec.only((key,), _LAW_WHERE[key])
             if key == "initial_parameters":
-                sec.only(("initial_parameter_scale",), _law_list(owners))
+                sec.only(("initial_parameter_scale",), _LAW_WHERE[key])
     if law != "slotine-li":  # slotine-li assumes A = I
         sec.take("input_scaling_estimate", vector(n, positive=True), default=[1.0] * n)
-    sec.take("filter", lambda path, v: _validate_filter(path, v, n), default={"lambda": 5.0})
+    filt: dict[str, Any] = {}  # the filter built while checking the table
+    sec.take("filter", lambda path, v: _validate_filter(path, v, n, filt), default={"lambda": 5.0})
     if law in ("computed-torque", "pd-gravity"):
         sec.take("Kp", matrix_or_vector(n))
         sec.take("Kv", matrix_or_vector(n))
@@ -635,9 +752,12 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None) -> 
                     )
     out = sec.finish()
     try:
-        build_controller(out, model, torque_limit=[1.0] * n)
+        controller = build_controller(out, model, torque_limit=[1.0] * n,
+                                      filter=filt.get("filter"))
     except ModelError as exc:
         raise ScenarioError(_controller_message(str(exc))) from None
+    if built is not None and out.get("anti_windup", "none") == "none":
+        built["controller"] = (model, controller)
     return out
 
 
@@ -704,15 +824,15 @@ def _validate_robust(path: str, v, law: str, n: int, p: int) -> dict:
     return out
 
 
-def build_controller(ctrl: Mapping[str, Any], model, *, torque_limit=None):
+def build_controller(ctrl: Mapping[str, Any], model, *, torque_limit=None, filter=None):
     """The controller of a validated ``[controller]`` section (``torque_limit``: the plant's,
-    for anti-windup)."""
+    for anti-windup; ``filter``: the ErrorFilter of ``ctrl["filter"]`` where already built)."""
     from .control import AdaptiveController, ComputedTorqueController
     from .control import laws as extra
     from .control.robust import make_robust
 
     law = ctrl["law"]
-    filt = build_filter(ctrl["filter"], model.dof)
+    filt = build_filter(ctrl["filter"], model.dof) if filter is None else filter
     A_hat = ctrl.get("input_scaling_estimate", 1.0)
     P_hat0 = ctrl.get("initial_parameters")
     if ctrl.get("initial_parameter_scale") is not None:
@@ -998,10 +1118,11 @@ def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
     base_dir = os.path.dirname(os.path.abspath(source)) if source else None
     robot, model = _validate_robot(data.get("robot"), base_dir)
     plant = _validate_plant(data.get("plant"), model)
+    built: dict[str, Any] = {}
     out = {
         "robot": robot,
         "plant": plant,
-        "controller": _validate_controller(data.get("controller"), model, plant),
+        "controller": _validate_controller(data.get("controller"), model, plant, built=built),
         "trajectory": _validate_trajectory(data.get("trajectory"), model),
         "simulation": _validate_simulation(data.get("simulation"), model),
         "drift_monitor": _validate_drift_monitor(data.get("drift_monitor"), model),
@@ -1009,6 +1130,7 @@ def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
     _cross_check(out)
     scn = Scenario(out, source)
     scn._cache["model"] = model
+    scn._cache.update(built)
     return scn
 
 
@@ -1056,6 +1178,13 @@ class RunObjects:
     trajectory: Any
 
 
+def _nonzero(v) -> bool:
+    """Whether a validated number or list of numbers has an entry other than 0."""
+    if type(v) is list and all(type(x) is float or type(x) is int for x in v):
+        return any(x != 0 for x in v)
+    return bool(np.any(np.asarray(v) != 0))
+
+
 def build_plant(scn: Scenario, model):
     """The plant of a validated scenario."""
     from .plants import AnalyticPlant
@@ -1076,7 +1205,7 @@ def build_plant(scn: Scenario, model):
         base = PinocchioPlant(model, plant["input_scaling"], **fric,
                               coulomb_smoothing=plant["coulomb_smoothing"], payload=payload)
     else:
-        if any(np.any(np.asarray(v) != 0) for v in fric.values()):
+        if any(_nonzero(v) for v in fric.values()):
             model = friction_model(model, plant)
         base = AnalyticPlant(model, plant["input_scaling"], payload=payload)
     dist, change = plant.get("disturbance"), plant.get("input_scaling_change")
@@ -1112,14 +1241,21 @@ def build_sensor(scn: Scenario):
 def build(scn: Scenario) -> RunObjects:
     """Model, plant, controller and trajectory of a validated scenario."""
     model = scn.model()
+    # the controller that validation built (same section, model and, without anti-windup,
+    # no torque limit in it), taken by the first build only: each build has its own objects
+    validated = scn._cache.pop("controller", None)
     try:
-        cmodel = friction_model(model, scn["plant"]) if scn["controller"].get("friction") else model
+        if validated is not None:
+            cmodel, controller = validated
+        else:
+            cmodel = (friction_model(model, scn["plant"]) if scn["controller"].get("friction")
+                      else model)
+            controller = build_controller(scn["controller"], cmodel,
+                                          torque_limit=scn["plant"].get("torque_limit"))
         return RunObjects(
             model=cmodel,
             plant=build_plant(scn, model),
-            controller=build_controller(
-                scn["controller"], cmodel, torque_limit=scn["plant"].get("torque_limit")
-            ),
+            controller=controller,
             trajectory=build_trajectory(scn["trajectory"]),
         )
     except ModelError as exc:

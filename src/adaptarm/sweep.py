@@ -317,11 +317,27 @@ def run_chunk(payload: dict[str, Any]) -> dict[str, Any]:
     ``payload`` holds ``base``, ``seed_key``, ``start``, ``stop``, ``seeds``, ``inputs`` (one
     dict per run), ``input_columns``, ``vary`` shapes, ``n`` and ``p``.
     """
-    from .batch import metric_columns, run_batch
+    from .batch import error_row, metric_columns, run_batch
 
-    spec = SweepSpec(base=payload["base"], runs=0, seed=0, vary=(), seed_key=payload["seed_key"])
-    scenarios = [run_scenario(spec, s, inp) for s, inp in zip(payload["seeds"], payload["inputs"])]
-    rows = run_batch(scenarios, parallel=False)
+    # the base validated once; each run's scenario validates only the sections its keys touch
+    # (Scenario.updated: the same scenario and errors as validating run_scenario's dict)
+    base = load_scenario(payload["base"])
+    seed_key = payload["seed_key"]
+    rows: list = []
+    valid, at = [], []
+    for i, (s, inp) in enumerate(zip(payload["seeds"], payload["inputs"])):
+        values = dict(inp)
+        if seed_key:
+            values[seed_key] = s
+        try:
+            valid.append(base.updated(values))
+        except AdaptarmError as exc:
+            rows.append(error_row(exc))
+            continue
+        rows.append(None)
+        at.append(i)
+    for i, row in zip(at, run_batch(valid, parallel=False)):
+        rows[i] = row
     runs = list(range(payload["start"], payload["stop"]))
     cols: dict[str, list] = {"run": runs, "seed": list(payload["seeds"])}
     for name in payload["input_columns"]:
