@@ -170,9 +170,17 @@ class Section:
         return self.out
 
 
+def _fine_float(v, positive: bool, nonneg: bool) -> bool:
+    """Whether float ``v`` passes :func:`number` as it is (the common case, tested first)."""
+    return (type(v) is float and math.isfinite(v) and (not positive or v > 0)
+            and (not nonneg or v >= 0))
+
+
 def number(*, positive=False, nonneg=False, integer=False) -> Callable:
     """Check: a finite number (optionally positive, non-negative or whole)."""
     def check(path, v):
+        if not integer and _fine_float(v, positive, nonneg):
+            return v
         v = plain(v, path)
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise ScenarioError(f"{path}: must be a number, got {_fmt(v)}")
@@ -232,7 +240,8 @@ def vector(n: int | None = None, *, positive=False, nonneg=False, min_len=1) -> 
         if type(v) is not list and (isinstance(v, (str, bytes, Mapping))
                                     or not hasattr(v, "__len__")):
             raise ScenarioError(f"{path}: must be a list of numbers, got {_fmt(v)}")
-        vals = [num(f"{path}[{i}]", x) for i, x in enumerate(v)]
+        vals = [x if _fine_float(x, positive, nonneg) else num(f"{path}[{i}]", x)
+                for i, x in enumerate(v)]
         if n is not None and len(vals) != n:
             raise ScenarioError(f"{path}: must have {n} entries, got {len(vals)}")
         if len(vals) < min_len:

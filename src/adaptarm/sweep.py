@@ -342,11 +342,10 @@ def run_chunk(payload: dict[str, Any]) -> dict[str, Any]:
     cols: dict[str, list] = {"run": runs, "seed": list(payload["seeds"])}
     for name in payload["input_columns"]:
         cols[name] = []
+    names = [(key, Vary(key, "", None, tuple(shape)).columns()) for key, shape in payload["vary"]]
     for inp in payload["inputs"]:
-        for key, shape in payload["vary"]:
-            vals = np.asarray(inp[key], dtype=float).reshape(-1).tolist()
-            names = Vary(key, "", None, tuple(shape)).columns()
-            for name, x in zip(names, vals):
+        for key, keycols in names:
+            for name, x in zip(keycols, _flat(inp[key])):
                 cols[name].append(x)
     mcols = metric_columns(payload["n"], payload["p"])
     for name in mcols:
@@ -355,6 +354,15 @@ def run_chunk(payload: dict[str, Any]) -> dict[str, Any]:
     cols["status"] = [row["status"] for row in rows]
     cols["engine"] = [row["engine"] for row in rows]
     return {"start": payload["start"], "stop": payload["stop"], "columns": cols}
+
+
+def _flat(v) -> list[float]:
+    """A drawn value's elements in column order (a float, or nested lists of floats)."""
+    if type(v) is float:
+        return [v]
+    if type(v) is list and all(type(x) is float for x in v):
+        return v
+    return np.asarray(v, dtype=float).reshape(-1).tolist()
 
 
 def _schema(spec: SweepSpec, n: int, p: int):
