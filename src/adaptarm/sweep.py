@@ -57,7 +57,8 @@ MAX_RUNS = 10_000_000
 MAX_CHUNKS = 100_000
 MAX_CHUNK_SIZE = 100_000
 MAX_WORST = 50
-#: chunks handed to the backend at a time: the draws of only these are held in memory
+#: chunks handed at a time to a backend that takes them all at once (``lazy`` backends take
+#: them one by one as they go): the draws of only these are held in memory
 PLAN_WINDOW = 64
 STATE_FILE = "sweep.json"
 CHUNK_DIR = "chunks"
@@ -460,19 +461,26 @@ def _run_sweep(spec: SweepSpec, folder, *, backend, progress: bool,
     bar = tqdm(total=spec.runs, initial=reused, unit="run", desc="sweep", file=sys.stderr,
                disable=not progress, dynamic_ncols=True, smoothing=0.05)
     ran = 0
+    finished: dict[tuple[int, int], Any] = {}  # the chunks of this run, as written
     try:
         with backend:
-            for window in _windows(todo, PLAN_WINDOW):
+            # a lazy backend takes every chunk at once (no pause between windows)
+            window_size = spec.runs if getattr(backend, "lazy", False) else PLAN_WINDOW
+            for window in _windows(todo, window_size):
                 for res in backend.map_unordered(run_chunk, payloads(window)):
                     table = pa.Table.from_pydict(res["columns"], schema=schema)
                     folder.write_with(_chunk_rel(res["start"], res["stop"]),
                                       lambda path: pq.write_table(table, path))
                     folder.keep = True  # finished chunks are kept for --resume
+                    finished[res["start"], res["stop"]] = table
                     ran += res["stop"] - res["start"]
                     bar.update(res["stop"] - res["start"])
     finally:
         bar.close()
-    tables = [pq.read_table(out / _chunk_rel(a, b), schema=schema) for a, b in spec.chunks()]
+    tables = []
+    for a, b in spec.chunks():  # the resumed ones read back
+        t = finished.pop((a, b), None)
+        tables.append(t if t is not None else pq.read_table(out / _chunk_rel(a, b), schema=schema))
     table = pa.concat_tables(tables)
     summary = summarize(table, spec)
     with folder.staged() as stage:  # the final products, installed once all are written

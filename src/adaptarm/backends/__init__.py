@@ -3,12 +3,14 @@
 A backend is a context manager with ``map_unordered(fn, payloads)``, which yields
 ``fn(payload)`` for every payload as each finishes (in any order). ``fn`` must be an importable
 top-level function (it is pickled by reference) and its results must not depend on where it
-ran, so every backend gives the same table.
+ran, so every backend gives the same table. A backend whose ``map_unordered`` takes the
+payloads lazily, holding only a few at a time, says so by ``lazy = True``.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import itertools
 import multiprocessing
 import os
 from typing import Any, Callable, Iterable, Iterator
@@ -22,11 +24,16 @@ class BackendError(AdaptarmError):
 
 def _worker_init(parent_pid: int) -> None:
     """Set up a worker process: leave Ctrl-C to the parent (which cancels the queued chunks
-    and keeps the finished ones), and end when the parent ends, ``kill -9`` included."""
+    and keeps the finished ones), end when the parent ends, ``kill -9`` included, and end
+    quickly once the pool is shut down."""
+    import atexit
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     die_with_parent(parent_pid)
+    # a worker has nothing left to do at exit (its results went to the parent): end without
+    # the interpreter's teardown of the compiled-code modules (a few tenths of a second)
+    atexit.register(os._exit, 0)
 
 
 def die_with_parent(parent_pid: int, *, poll_s: float = 0.25) -> None:
@@ -72,8 +79,14 @@ def die_with_parent(parent_pid: int, *, poll_s: float = 0.25) -> None:
     threading.Thread(target=watch, name="adaptarm-parent-watch", daemon=True).start()
 
 
+#: payloads a :class:`LocalBackend` keeps submitted per worker
+IN_FLIGHT = 3
+
+
 class LocalBackend:
     """Worker processes on this machine (``spawn`` start: no state inherited from the caller).
+    ``map_unordered`` takes its payloads lazily (``lazy = True``), so the caller may hand it
+    every chunk at once.
 
     Parameters
     ----------
@@ -83,6 +96,7 @@ class LocalBackend:
     """
 
     name = "local"
+    lazy = True
 
     def __init__(self, workers: int | None = None):
         workers = (os.cpu_count() or 1) if workers is None else int(workers)
@@ -101,8 +115,10 @@ class LocalBackend:
 
     def __exit__(self, exc_type, exc, tb):
         if self._pool is not None:
-            # on an interruption do not wait for queued chunks; finished ones are kept
-            self._pool.shutdown(wait=exc_type is None, cancel_futures=exc_type is not None)
+            # on an interruption do not wait for queued chunks (finished ones are kept); after
+            # the last chunk the workers end while the caller writes what they computed (the
+            # interpreter joins them when it exits)
+            self._pool.shutdown(wait=False, cancel_futures=exc_type is not None)
             self._pool = None
         return False
 
@@ -112,12 +128,18 @@ class LocalBackend:
             for p in payloads:
                 yield fn(p)
             return
-        futures = [self._pool.submit(fn, p) for p in payloads]
+        # payloads taken lazily, a few per worker in flight: the workers never wait for the
+        # caller, and only the payloads in flight are held
+        it = iter(payloads)
+        pending = {self._pool.submit(fn, p) for p in itertools.islice(it, IN_FLIGHT * self.workers)}
         try:
-            for fut in cf.as_completed(futures):
-                yield fut.result()
+            while pending:
+                done, pending = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
+                pending |= {self._pool.submit(fn, p) for p in itertools.islice(it, len(done))}
+                for fut in done:
+                    yield fut.result()
         finally:
-            for fut in futures:
+            for fut in pending:
                 fut.cancel()
 
 
