@@ -34,20 +34,37 @@ def flatten_metrics(metrics: dict[str, Any], prefix: str = "") -> dict[str, Any]
     monitor's ``"not excited"``) become NaN.
     """
     out: dict[str, Any] = {}
+    _flatten_into(out, metrics, prefix)
+    return out
+
+
+#: (name, length) -> the column names of a list entry (the same few for every run)
+_LIST_NAMES: dict[tuple[str, int], tuple[str, ...]] = {}
+
+
+def _flatten_into(out: dict[str, Any], metrics: dict[str, Any], prefix: str) -> None:
     for key, val in metrics.items():
         name = f"{prefix}{key}"
-        if isinstance(val, dict):
-            out.update(flatten_metrics(val, prefix=f"{name}_"))
+        if type(val) is float:
+            out[name] = val
+        elif isinstance(val, dict):
+            _flatten_into(out, val, f"{name}_")
         elif isinstance(val, (list, tuple)):
-            for i, v in enumerate(val):
-                out[f"{name}_{i + 1}"] = math.nan if v is None or isinstance(v, str) else float(v)
+            names = _LIST_NAMES.get((name, len(val)))
+            if names is None:
+                if len(_LIST_NAMES) > 4096:
+                    _LIST_NAMES.clear()
+                names = _LIST_NAMES[name, len(val)] = tuple(
+                    f"{name}_{i + 1}" for i in range(len(val)))
+            for col, v in zip(names, val):
+                out[col] = (v if type(v) is float
+                            else math.nan if v is None or isinstance(v, str) else float(v))
         elif val is None:
             out[name] = math.nan
         elif isinstance(val, str):
             out[name] = val
         else:
             out[name] = float(val)
-    return out
 
 
 def metric_columns(n: int, p: int) -> list[str]:

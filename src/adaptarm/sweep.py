@@ -322,7 +322,7 @@ def run_chunk(payload: dict[str, Any]) -> dict[str, Any]:
 
     # the base validated once; each run's scenario validates only the sections its keys touch
     # (Scenario.updated: the same scenario and errors as validating run_scenario's dict)
-    base = load_scenario(payload["base"])
+    base = _validated_base(payload["base"])
     seed_key = payload["seed_key"]
     rows: list = []
     valid, at = [], []
@@ -355,6 +355,19 @@ def run_chunk(payload: dict[str, Any]) -> dict[str, Any]:
     cols["status"] = [row["status"] for row in rows]
     cols["engine"] = [row["engine"] for row in rows]
     return {"start": payload["start"], "stop": payload["stop"], "columns": cols}
+
+
+#: the last base a worker validated: (its JSON, the Scenario); the chunks of a sweep share it
+_BASE: list = [None, None]
+
+
+def _validated_base(base: dict[str, Any]):
+    """``load_scenario(base)``, once per worker for the chunks of one sweep."""
+    key = json.dumps(base, sort_keys=True)
+    if _BASE[0] != key:
+        _BASE[:] = [None, None]
+        _BASE[:] = [key, load_scenario(base)]
+    return _BASE[1]
 
 
 def _flat(v) -> list[float]:

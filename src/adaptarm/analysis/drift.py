@@ -301,7 +301,7 @@ def final_drift_summary(P_final, model: RobotModel, config: dict | None, *, law:
     """
     cfg = dict(DEFAULTS)
     cfg.update(config or {})
-    if not monitor_applies(config, law, model):
+    if not monitor_applies(cfg, law, model):
         return None
     if cfg.get("tolerance") is not None:
         raise ValueError("the drift monitor's flags (a tolerance) need every sample")
