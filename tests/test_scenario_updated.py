@@ -125,3 +125,17 @@ def test_anti_windup_controller_takes_the_plant_torque_limit():
     scn = aw.updated({"plant.torque_limit": [30.0, 40.0]})
     assert build(scn).controller.torque_limit.tolist() == [30.0, 40.0]
     assert build(validate(aw.to_dict())).controller.torque_limit.tolist() == [50.0, 50.0]
+
+
+@pytest.mark.parametrize("values", [
+    {"controller.robust": {1: 0.5}},                                   # a key that is no string
+    {"controller.gamma": np.float64(2.0), "plant.input_scaling": np.array([0.5, 0.7])},
+    {"controller.robust": {2: 0.5}, "plant.noise": {3: 0.1}},          # two: plant's comes first
+    {"trajectory.qf": [[[[[[[[[[[[[[[[[1.0]]]]]]]]]]]]]]]]]},          # nested too deep
+    {"controller": {"law": "adaptive", "K": 5.0}},                      # a whole section
+    {"sensor.noise": 1.0},                                              # no such section
+])
+def test_updated_odd_values_like_validate(values):
+    base = load_scenario(EXAMPLES / "paper.toml")
+    assert _outcome(lambda: base.updated(values)) == _outcome(
+        lambda: validate(_merged(base.data, values)))

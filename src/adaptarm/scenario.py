@@ -352,13 +352,15 @@ class Scenario:
                     or type(data.get(sec)) is not dict):
                 # a robot, a whole section or an unknown one: the whole scenario anew
                 return validate(_merged(data, values), self.source)
+            try:  # the rest of the data is plain already
+                val = plain(val, key, len(parts))
+            except ScenarioError:  # the message validate() gives (the first bad value in order)
+                return validate(_merged(data, values), self.source)
             touched[sec] = _with_path(touched.get(sec, data[sec]), parts[1:], val, key)
         if not touched:
             return self
         new = dict(data)
-        for sec in data:  # in the order validate() meets them (plain() of the whole dict)
-            if sec in touched:
-                new[sec] = plain(touched[sec], keyname(sec), 1)
+        new.update(touched)
         model = self.model()
         built: dict[str, Any] = {}
         if "plant" in touched:
