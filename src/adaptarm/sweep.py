@@ -38,6 +38,7 @@ import json
 import math
 import os
 import sys
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping
@@ -357,17 +358,18 @@ def run_chunk(payload: dict[str, Any]) -> dict[str, Any]:
     return {"start": payload["start"], "stop": payload["stop"], "columns": cols}
 
 
-#: the last base a worker validated: (its JSON, the Scenario); the chunks of a sweep share it
-_BASE: list = [None, None]
+#: per thread, the last base validated (``.last``: its JSON and the Scenario): the chunks of a
+#: sweep that a worker runs share it (threads of a Dask worker each have their own)
+_BASE = threading.local()
 
 
 def _validated_base(base: dict[str, Any]):
-    """``load_scenario(base)``, once per worker for the chunks of one sweep."""
+    """``load_scenario(base)``, once per worker thread for the chunks of one sweep."""
     key = json.dumps(base, sort_keys=True)
-    if _BASE[0] != key:
-        _BASE[:] = [None, None]
-        _BASE[:] = [key, load_scenario(base)]
-    return _BASE[1]
+    last = getattr(_BASE, "last", None)
+    if last is None or last[0] != key:
+        last = _BASE.last = (key, load_scenario(base))
+    return last[1]
 
 
 def _flat(v) -> list[float]:
