@@ -31,7 +31,7 @@ PROCESS_TARGET_S = 15.0
 
 
 def chunk_payload(spec, a: int, b: int) -> dict:
-    """The payload the sweep hands a worker for runs [a, b) (as :func:`adaptarm.sweep._run_sweep`)."""
+    """The payload the sweep hands a worker for runs [a, b) (as ``sweep._run_sweep`` does)."""
     from adaptarm.scenario import load_scenario
     from adaptarm.sweep import draw_inputs
 
