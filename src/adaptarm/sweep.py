@@ -38,6 +38,7 @@ import json
 import math
 import os
 import sys
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping
@@ -57,7 +58,8 @@ MAX_RUNS = 10_000_000
 MAX_CHUNKS = 100_000
 MAX_CHUNK_SIZE = 100_000
 MAX_WORST = 50
-#: chunks handed to the backend at a time: the draws of only these are held in memory
+#: chunks handed at a time to a backend that takes them all at once (``lazy`` backends take
+#: them one by one as they go): the draws of only these are held in memory
 PLAN_WINDOW = 64
 STATE_FILE = "sweep.json"
 CHUNK_DIR = "chunks"
@@ -317,20 +319,35 @@ def run_chunk(payload: dict[str, Any]) -> dict[str, Any]:
     ``payload`` holds ``base``, ``seed_key``, ``start``, ``stop``, ``seeds``, ``inputs`` (one
     dict per run), ``input_columns``, ``vary`` shapes, ``n`` and ``p``.
     """
-    from .batch import metric_columns, run_batch
+    from .batch import error_row, metric_columns, run_batch
 
-    spec = SweepSpec(base=payload["base"], runs=0, seed=0, vary=(), seed_key=payload["seed_key"])
-    scenarios = [run_scenario(spec, s, inp) for s, inp in zip(payload["seeds"], payload["inputs"])]
-    rows = run_batch(scenarios, parallel=False)
+    # the base validated once; each run's scenario validates only the sections its keys touch
+    # (Scenario.updated: the same scenario and errors as validating run_scenario's dict)
+    base = _validated_base(payload["base"])
+    seed_key = payload["seed_key"]
+    rows: list = []
+    valid, at = [], []
+    for i, (s, inp) in enumerate(zip(payload["seeds"], payload["inputs"])):
+        values = dict(inp)
+        if seed_key:
+            values[seed_key] = s
+        try:
+            valid.append(base.updated(values))
+        except AdaptarmError as exc:
+            rows.append(error_row(exc))
+            continue
+        rows.append(None)
+        at.append(i)
+    for i, row in zip(at, run_batch(valid, parallel=False)):
+        rows[i] = row
     runs = list(range(payload["start"], payload["stop"]))
     cols: dict[str, list] = {"run": runs, "seed": list(payload["seeds"])}
     for name in payload["input_columns"]:
         cols[name] = []
+    names = [(key, Vary(key, "", None, tuple(shape)).columns()) for key, shape in payload["vary"]]
     for inp in payload["inputs"]:
-        for key, shape in payload["vary"]:
-            vals = np.asarray(inp[key], dtype=float).reshape(-1).tolist()
-            names = Vary(key, "", None, tuple(shape)).columns()
-            for name, x in zip(names, vals):
+        for key, keycols in names:
+            for name, x in zip(keycols, _flat(inp[key])):
                 cols[name].append(x)
     mcols = metric_columns(payload["n"], payload["p"])
     for name in mcols:
@@ -339,6 +356,29 @@ def run_chunk(payload: dict[str, Any]) -> dict[str, Any]:
     cols["status"] = [row["status"] for row in rows]
     cols["engine"] = [row["engine"] for row in rows]
     return {"start": payload["start"], "stop": payload["stop"], "columns": cols}
+
+
+#: per thread, the last base validated (``.last``: its JSON and the Scenario): the chunks of a
+#: sweep that a worker runs share it (threads of a Dask worker each have their own)
+_BASE = threading.local()
+
+
+def _validated_base(base: dict[str, Any]):
+    """``load_scenario(base)``, once per worker thread for the chunks of one sweep."""
+    key = json.dumps(base, sort_keys=True)
+    last = getattr(_BASE, "last", None)
+    if last is None or last[0] != key:
+        last = _BASE.last = (key, load_scenario(base))
+    return last[1]
+
+
+def _flat(v) -> list[float]:
+    """A drawn value's elements in column order (a float, or nested lists of floats)."""
+    if type(v) is float:
+        return [v]
+    if type(v) is list and all(type(x) is float for x in v):
+        return v
+    return np.asarray(v, dtype=float).reshape(-1).tolist()
 
 
 def _schema(spec: SweepSpec, n: int, p: int):
@@ -436,19 +476,26 @@ def _run_sweep(spec: SweepSpec, folder, *, backend, progress: bool,
     bar = tqdm(total=spec.runs, initial=reused, unit="run", desc="sweep", file=sys.stderr,
                disable=not progress, dynamic_ncols=True, smoothing=0.05)
     ran = 0
+    finished: dict[tuple[int, int], Any] = {}  # the chunks of this run, as written
     try:
         with backend:
-            for window in _windows(todo, PLAN_WINDOW):
+            # a lazy backend takes every chunk at once (no pause between windows)
+            window_size = spec.runs if getattr(backend, "lazy", False) else PLAN_WINDOW
+            for window in _windows(todo, window_size):
                 for res in backend.map_unordered(run_chunk, payloads(window)):
                     table = pa.Table.from_pydict(res["columns"], schema=schema)
                     folder.write_with(_chunk_rel(res["start"], res["stop"]),
                                       lambda path: pq.write_table(table, path))
                     folder.keep = True  # finished chunks are kept for --resume
+                    finished[res["start"], res["stop"]] = table
                     ran += res["stop"] - res["start"]
                     bar.update(res["stop"] - res["start"])
     finally:
         bar.close()
-    tables = [pq.read_table(out / _chunk_rel(a, b), schema=schema) for a, b in spec.chunks()]
+    tables = []
+    for a, b in spec.chunks():  # the resumed ones read back
+        t = finished.pop((a, b), None)
+        tables.append(t if t is not None else pq.read_table(out / _chunk_rel(a, b), schema=schema))
     table = pa.concat_tables(tables)
     summary = summarize(table, spec)
     with folder.staged() as stage:  # the final products, installed once all are written
