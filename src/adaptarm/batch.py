@@ -23,7 +23,7 @@ from .control.kernels import stack_laws
 from .simulation.capability import supports
 from .simulation.sampled import sample_plan, sample_times
 from .simulation.summary import ROW_FIELDS, metrics_dict, row_size
-from .simulation.compiled.engine import STATUS, kernels_for, pack_run
+from .simulation.compiled.engine import STATUS, first_call, kernels_for, pack_run
 
 
 def flatten_metrics(metrics: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -237,11 +237,12 @@ def _run_group(members: Sequence, ref_arrays, rows, *, parallel: bool) -> None:
     status = np.zeros(R, dtype=np.int64)
     k_done = np.zeros(R, dtype=np.int64)
     fn = loop.simulate_batch if parallel else loop.simulate_batch_serial
-    fn(stack(lambda ra: ra.q0), stack(lambda ra: ra.qd0), X0,
-       np.array([local[m[2]] for m in members], dtype=np.int64), Qd, QDd, QDDd, ra0.h,
-       ra0.n_samples, ra0.every, ra0.substeps, ra0.plant_bps, stack(lambda ra: ra.P), ra0.geom,
-       stack(lambda ra: ra.A), S, lyap["want_V"],
-       lyap["LKi"], lyap["ML"], lyap["Q_inv"], metrics, X_final, status, k_done)
+    with first_call(loop, fn):  # a cold cache: one process compiles, the others load it
+        fn(stack(lambda ra: ra.q0), stack(lambda ra: ra.qd0), X0,
+           np.array([local[m[2]] for m in members], dtype=np.int64), Qd, QDd, QDDd, ra0.h,
+           ra0.n_samples, ra0.every, ra0.substeps, ra0.plant_bps, stack(lambda ra: ra.P),
+           ra0.geom, stack(lambda ra: ra.A), S, lyap["want_V"], lyap["LKi"], lyap["ML"],
+           lyap["Q_inv"], metrics, X_final, status, k_done)
     n_out = ra0.n_out
     last_t = ((n_out - 1) * ra0.every) * ra0.h
     gates: dict = {}

@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import numpy as np
-import scipy.integrate
 
 from ..control.lyapunov import lyapunov
 
@@ -17,6 +16,8 @@ def dissipation(controller, A, t, r) -> np.ndarray:
     L = np.asarray(A, float) * controller.A_hat_inv
     LK = L[:, None] * controller.K
     w = np.einsum("ki,ij,kj->k", r, LK, r)
+    import scipy.integrate  # on first use (its import is slow)
+
     return scipy.integrate.cumulative_trapezoid(w, t, initial=0.0)
 
 

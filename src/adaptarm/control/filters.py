@@ -13,7 +13,6 @@ H(s) = 1/(s + lambda) has c = lambda and no state: r = e' + lambda e.
 from __future__ import annotations
 
 import numpy as np
-import scipy.signal
 
 from ..errors import ModelError
 
@@ -108,6 +107,8 @@ class ErrorFilter:
             quot, rem = np.polydiv(D, N)
             cs.append(quot[1])
             if N.size > 1 and np.any(np.abs(rem) > 1e-14):
+                import scipy.signal  # only for a dynamic filter (its import is slow)
+
                 a, b, cc, d = scipy.signal.tf2ss(rem, N)
                 blocks.append((a, b[:, 0], cc[0, :]))
             else:

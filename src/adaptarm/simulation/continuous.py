@@ -8,7 +8,6 @@ import time
 import warnings
 
 import numpy as np
-import scipy.integrate
 
 from ..control.base import Controller
 from ..control.lyapunov import lyapunov
@@ -209,6 +208,8 @@ def simulate_continuous(
         If the integrator fails on any segment, the state diverges, the solver stalls (time no
         longer advancing), or a budget is spent (the message says why and when).
     """
+    import scipy.integrate  # here, not at import: slow to import, the sampled engines never need it
+
     from .._version import __version__
 
     n = plant.dof
