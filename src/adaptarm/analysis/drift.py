@@ -208,7 +208,7 @@ def attach_drift_monitor(result, model: RobotModel, config: dict | None = None, 
     """
     cfg = dict(DEFAULTS)
     cfg.update(config or {})
-    if not cfg["enabled"] or result.controller.get("law") != "adaptive" or not shared_pairs(model):
+    if not monitor_applies(cfg, result.controller.get("law"), model):
         return result
     A_hat = result.input_scaling_estimate
     extra = dict(result.extra)
@@ -277,9 +277,9 @@ __all__ = [
 
 
 def monitor_applies(config: dict | None, law: str | None, model: RobotModel) -> bool:
-    """Whether the drift monitor runs on a run of controller law ``law`` (the test of
-    :func:`attach_drift_monitor`): it is enabled, the law is ``"adaptive"`` and the model has
-    copies of a shared parameter in two rows."""
+    """Whether the drift monitor runs on a run of controller law ``law``
+    (:func:`attach_drift_monitor` and :func:`final_drift_summary` ask it): it is enabled, the
+    law is ``"adaptive"`` and the model has copies of a shared parameter in two rows."""
     cfg = dict(DEFAULTS)
     cfg.update(config or {})
     return bool(cfg["enabled"]) and law == "adaptive" and bool(shared_pairs(model))
