@@ -90,7 +90,8 @@ def two_link_regressor(q, qd, qr_d, qr_dd, out):
     gamma = qr1'' c2 + q1' qr1' s2.
     """
     c1 = math.cos(q[0])
-    s2, c2 = sincos(q[1])
+    c2 = math.cos(q[1])
+    s2 = math.sin(q[1])
     c12 = math.cos(q[0] + q[1])
     a1 = qr_dd[0]
     a2 = qr_dd[1]
