@@ -479,6 +479,7 @@ def sample_loop(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_
     # a payload change: the true P (plant and V) is PA.P_after from PA.payload_at on
     pPa, ppat = PA.P_after, PA.payload_at
     n_out = 0
+    to_out = 1  # samples until the next output point
     nfev = 0
     status = OK
     k_done = 0
@@ -498,7 +499,9 @@ def sample_loop(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_
                 qd_m[i] = qd[i]
         controller_step(q_m, qd_m, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d,
                         qr_dd, acc, Psi, tau, dz, dP_hat, dx_f)
-        if k % every == 0:
+        to_out -= 1
+        if to_out == 0:  # an output point (every ``every``-th sample, from k = 0)
+            to_out = every
             if sensed:  # e, r of the true state (Eqs. 1-2), as the Python loop reports them
                 filter_signals(q, qd, q_d, qd_d, qdd_d, x_f, L.c, L.A_f, L.B_f, L.C_f, e_t,
                                ed_t, r_t, qr_d_t, qr_dd_t, dx_f_t)
