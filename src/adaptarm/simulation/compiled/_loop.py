@@ -80,7 +80,7 @@ from adaptarm.control.kernels import prediction_law_jit as prediction_law
 from adaptarm.control.kernels import LAW_COMPOSITE, LAW_COMPUTED_TORQUE, LAW_PD_GRAVITY
 from adaptarm.models.friction import add_armature_jit as add_armature
 from adaptarm.models.friction import friction_torque_jit as friction_torque
-from adaptarm.plants.kernels import A_CONSTANT, A_RAMP, A_STEP, D_NONE, PlantArrays, SensorArrays
+from adaptarm.plants.kernels import A_CONSTANT, A_STEP, D_NONE, PlantArrays, SensorArrays
 from adaptarm.plants.kernels import actuator_torque, saturate, sensor_measure
 from adaptarm.simulation.summary import metrics_add_jit as metrics_add
 from adaptarm.simulation.summary import metrics_finish_jit as metrics_finish
@@ -270,17 +270,13 @@ def mass_and_bias(q, qd, P, geom, D, Cm, h):
 
 
 @njit(cache=_CACHE, inline="always")
-def plant_derivative(t, t_A, q, qd, tau, u_held, geom, P, A0, torque_limit, a_kind, a_at,
-                     a_to, a_duration, d_kind, d_amplitude, d_omega, friction_on, fric_P,
-                     fric_cols, coulomb_smoothing, D, Cm, G, Lw, u, w, f, rhs, qdd):
+def plant_derivative(t, t_A, q, qd, tau, geom, P, A0, torque_limit, a_kind, a_at, a_to,
+                     a_duration, d_kind, d_amplitude, d_omega, friction_on, fric_P, fric_cols,
+                     coulomb_smoothing, D, Cm, G, Lw, u, w, f, rhs, qdd):
     """q'' of Eq. (4) with the plant's faults, friction and armature, into ``qdd``:
 
     (D(q) + diag I_a) q'' = u - C(q, q') q' - G(q) - (F_v q' + F_c sigma(q')),
     u = A(t_A) sat(tau) + d(t) (``actuator_torque``; t_A is t except on a step of A).
-
-    With ``u_held`` the caller has put u into ``u`` already: over one sample tau is held, so
-    u is the same at every RK4 stage unless A ramps or d(t) acts (:func:`rk4_hold` evaluates
-    ``actuator_torque`` once per interval then).
 
     D, C, G and the model's own friction come from the loop's kernel set with P; a plant whose
     friction model is not the loop's (a rigid controller on a plant with friction) brings it
@@ -295,9 +291,8 @@ def plant_derivative(t, t_A, q, qd, tau, u_held, geom, P, A0, torque_limit, a_ki
         friction(qd, P, geom, qdd)  # qdd is scratch until the solve
         for i in range(n):
             G[i] = G[i] + qdd[i]
-    if not u_held:
-        actuator_torque(t, t_A, tau, A0, torque_limit, a_kind, a_at, a_to, a_duration, d_kind,
-                        d_amplitude, d_omega, w, u)
+    actuator_torque(t, t_A, tau, A0, torque_limit, a_kind, a_at, a_to, a_duration, d_kind,
+                    d_amplitude, d_omega, w, u)
     if friction_on:
         add_armature(fric_P, fric_cols, D)
         friction_torque(qd, fric_P, coulomb_smoothing, fric_cols, f)
@@ -338,40 +333,36 @@ def rk4_hold(q, qd, tau, a, b, substeps, geom, PA, P, a1, a2, a3, a4, qs, vs, D,
     half = 0.5 * dt
     step = a_kind == A_STEP
     mid = 0.5 * (a + b)
-    # u = A(t_A) sat(tau) + d(t) is constant over [a, b] unless A ramps or d(t) acts: then
-    # once here, otherwise at every stage
-    held = a_kind != A_RAMP and d_kind == D_NONE
-    if held:
-        actuator_torque(a, mid if step else a, tau, A0, torque_limit, a_kind, a_at, a_to,
-                        a_duration, d_kind, d_amplitude, d_omega, w, u)
+    # (u = A sat(tau) + d at every stage: computing it once per interval where it cannot
+    # change saves 1% of the loop and costs a fifth more compile time)
     ok = True
     for s in range(substeps):
         t = a + s * dt
         t2 = t + half
         t4 = t + dt
         # stage velocities are the stage states' qd: k1 = qd, k2 = qd + dt/2 a1, ...
-        ok &= plant_derivative(t, mid if step else t, q, qd, tau, held, geom, P, A0,
+        ok &= plant_derivative(t, mid if step else t, q, qd, tau, geom, P, A0,
                                torque_limit, a_kind, a_at, a_to, a_duration, d_kind,
                                d_amplitude, d_omega, friction_on, fric_P, fric_cols,
                                coulomb_smoothing, D, Cm, G, Lw, u, w, f, rhs, a1)
         for i in range(n):
             qs[i] = q[i] + 0.5 * dt * qd[i]
             vs[i] = qd[i] + 0.5 * dt * a1[i]
-        ok &= plant_derivative(t2, mid if step else t2, qs, vs, tau, held, geom, P, A0,
+        ok &= plant_derivative(t2, mid if step else t2, qs, vs, tau, geom, P, A0,
                                torque_limit, a_kind, a_at, a_to, a_duration, d_kind,
                                d_amplitude, d_omega, friction_on, fric_P, fric_cols,
                                coulomb_smoothing, D, Cm, G, Lw, u, w, f, rhs, a2)
         for i in range(n):
             qs[i] = q[i] + 0.5 * dt * (qd[i] + 0.5 * dt * a1[i])
             vs[i] = qd[i] + 0.5 * dt * a2[i]
-        ok &= plant_derivative(t2, mid if step else t2, qs, vs, tau, held, geom, P, A0,
+        ok &= plant_derivative(t2, mid if step else t2, qs, vs, tau, geom, P, A0,
                                torque_limit, a_kind, a_at, a_to, a_duration, d_kind,
                                d_amplitude, d_omega, friction_on, fric_P, fric_cols,
                                coulomb_smoothing, D, Cm, G, Lw, u, w, f, rhs, a3)
         for i in range(n):
             qs[i] = q[i] + dt * (qd[i] + 0.5 * dt * a2[i])
             vs[i] = qd[i] + dt * a3[i]
-        ok &= plant_derivative(t4, mid if step else t4, qs, vs, tau, held, geom, P, A0,
+        ok &= plant_derivative(t4, mid if step else t4, qs, vs, tau, geom, P, A0,
                                torque_limit, a_kind, a_at, a_to, a_duration, d_kind,
                                d_amplitude, d_omega, friction_on, fric_P, fric_cols,
                                coulomb_smoothing, D, Cm, G, Lw, u, w, f, rhs, a4)
