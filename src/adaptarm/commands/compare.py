@@ -4,6 +4,8 @@ condition), summary.json, report.md, report.html and figures."""
 
 from __future__ import annotations
 
+from ._study import add_study_options
+
 
 def add_parser(sub) -> None:
     """Register ``adaptarm compare``."""
@@ -13,16 +15,7 @@ def add_parser(sub) -> None:
     p.add_argument("--suite", default=None, metavar="NAME",
                    help="a built-in suite instead of a file (e.g. 'standard')")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--backend", choices=("local", "dask"), default="local",
-                   help="local processes (default) or an existing Dask cluster")
-    p.add_argument("--workers", type=int, default=None,
-                   help="local worker processes (default: number of CPUs)")
-    p.add_argument("--scheduler", default=None, help="Dask scheduler address tcp://HOST:PORT")
-    p.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
-                   help="seconds to wait for the Dask scheduler (default 10)")
-    p.add_argument("--resume", action="store_true", help="run only the chunks not yet written")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    add_study_options(p)
     p.set_defaults(func=main)
 
 

@@ -3,6 +3,8 @@ distributions or grids; one row per run in DIR/runs.parquet, summary.json and fi
 
 from __future__ import annotations
 
+from ._study import add_study_options
+
 
 def add_parser(sub) -> None:
     """Register ``adaptarm sweep``."""
@@ -10,16 +12,7 @@ def add_parser(sub) -> None:
                        description=__doc__)
     p.add_argument("sweep", help="sweep TOML file")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--backend", choices=("local", "dask"), default="local",
-                   help="local processes (default) or an existing Dask cluster")
-    p.add_argument("--workers", type=int, default=None,
-                   help="local worker processes (default: number of CPUs)")
-    p.add_argument("--scheduler", default=None, help="Dask scheduler address tcp://HOST:PORT")
-    p.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
-                   help="seconds to wait for the Dask scheduler (default 10)")
-    p.add_argument("--resume", action="store_true", help="run only the chunks not yet written")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    add_study_options(p)
     p.set_defaults(func=main)
 
 

@@ -17,10 +17,10 @@ from numba import njit
 from adaptarm.models.friction import add_armature_jit, friction_columns_jit, friction_torque_jit
 from adaptarm.models.kernels_urdf import workspace as urdf_workspace
 from adaptarm.models.urdf_kernels import coriolis_matrix as urdf_coriolis
-from adaptarm.models.urdf_kernels import full_regressor as urdf_full_regressor
 from adaptarm.models.urdf_kernels import gravity as urdf_gravity
 from adaptarm.models.urdf_kernels import mass_and_bias as urdf_mass_and_bias
 from adaptarm.models.urdf_kernels import mass_matrix as urdf_mass
+from adaptarm.models.urdf_kernels import regressor_at as urdf_regressor_at
 
 ALLOCATES = False
 
@@ -60,14 +60,7 @@ def friction(qd, P, geom, out):
 def regressor(q, qd, qr_d, qr_dd, geom, out):
     """Psi with [qr_dd_i, qr_d_i, sigma(qd_i)] appended to block i (the base robot's Psi of
     Eqs. (5)-(7) at the columns ``base_cols``)."""
-    arrays, base_cols = geom[0], geom[2]
-    urdf_full_regressor(q, qd, qr_d, qr_dd, arrays, arrays.Y)
-    Y, rows, cols = arrays.Y, arrays.psi_rows, arrays.psi_cols
-    for r in range(out.shape[0]):
-        for c in range(out.shape[1]):
-            out[r, c] = 0.0
-    for c in range(rows.shape[0]):
-        out[rows[c], base_cols[c]] = Y[rows[c], cols[c]]
+    urdf_regressor_at(q, qd, qr_d, qr_dd, geom[0], geom[2], out)
     friction_columns_jit(qd, qr_d, qr_dd, geom[1][0], geom[3], out)
 
 

@@ -643,13 +643,22 @@ def regressor_entries(q, qd, qr_d, qr_dd, arrays, out):
 def regressor(q, qd, qr_d, qr_dd, arrays, out):
     """The row-decoupled, base-reduced Psi(q, q', q_r', q_r'') of Eqs. (5)-(7) into ``out``
     (n, p), as :meth:`adaptarm.models.urdf.UrdfRobot.regressor` builds it."""
+    regressor_at(q, qd, qr_d, qr_dd, arrays, arrays.psi_rows[:0], out)
+
+
+@numba.njit(cache=True)
+def regressor_at(q, qd, qr_d, qr_dd, arrays, dest, out):
+    """:func:`regressor` with its column c written to column ``dest[c]`` of ``out`` (every other
+    entry zero; an empty ``dest``: column c itself), for a model that puts more columns
+    between the robot's (friction)."""
     full_regressor(q, qd, qr_d, qr_dd, arrays, arrays.Y)
     Y, rows, cols = arrays.Y, arrays.psi_rows, arrays.psi_cols
+    same = dest.shape[0] == 0
     for r in range(out.shape[0]):
         for c in range(out.shape[1]):
             out[r, c] = 0.0
     for c in range(rows.shape[0]):
-        out[rows[c], c] = Y[rows[c], cols[c]]
+        out[rows[c], c if same else dest[c]] = Y[rows[c], cols[c]]
 
 
 # -------------------------------------------------------------------------- forward dynamics
@@ -724,6 +733,7 @@ def plant_acceleration(q, qd, tau, input_scaling, viscous, coulomb, coulomb_smoo
 
 __all__ = [
     "KernelArrays", "kernel_arrays", "mass_matrix", "coriolis_matrix", "gravity", "bias",
-    "full_regressor", "regressor", "regressor_entries", "mass_and_bias", "forward_dynamics",
+    "full_regressor", "regressor", "regressor_at", "regressor_entries", "mass_and_bias",
+    "forward_dynamics",
     "plant_acceleration",
 ]
