@@ -81,6 +81,22 @@ def test_a_result_does_not_alias_the_arrays_it_was_made_from(res):
     assert frozen_array(res.tau) is res.tau
 
 
+def test_with_extra_is_replace_with_a_new_frozen_extra(res):
+    new = np.arange(3.0)
+    r = res.with_extra({**res.extra, "new": new})
+    assert type(r) is type(res) and r.q is res.q and r.scenario is res.scenario
+    assert r.extra["drift_ratio"] is res.extra["drift_ratio"] and "new" not in res.extra
+    new[:] = -1.0                                          # copied, and frozen
+    np.testing.assert_array_equal(r.extra["new"], [0.0, 1.0, 2.0])
+    with pytest.raises(ValueError):
+        r.extra["new"].setflags(write=True)
+    with pytest.raises(TypeError):
+        r.extra["x"] = 1
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        r.q = np.zeros(3)
+    assert r.metrics() == res.metrics()
+
+
 def test_readers_of_a_result_still_work(res, tmp_path):
     assert res.metrics()["controller"] == "adaptive"
     header, table = res.columns()

@@ -32,7 +32,6 @@ P, also when a_i differs from ahat_i by more than ``tolerance``.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import Any
 
@@ -229,7 +228,7 @@ def attach_drift_monitor(result, model: RobotModel, config: dict | None = None, 
     flags = _flags(extra, cfg, A_hat)
     if flags is not None:
         extra["drift_flagged"] = flags.astype(float)
-    return dataclasses.replace(result, extra=extra)
+    return result.with_extra(extra)
 
 
 def plot_drift(result):

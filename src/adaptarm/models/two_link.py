@@ -74,12 +74,14 @@ def two_link_gravity_at(c1, c12, P, out):
 
 def two_link_dynamics(q, qd, P, D, Cm, G):
     """D(q), C(q, q') and G(q) of Eq. (25) into ``D``, ``Cm``, ``G`` with each sine and cosine
-    taken once (sin q2 and cos q2 in one :func:`adaptarm._libm.sincos`): what the plant of
-    Eq. (4) needs at every evaluation."""
+    taken once (sin and cos of q1 and of q2 each in one :func:`adaptarm._libm.sincos`, and
+    cos(q1 + q2) = c1 c2 - s1 s2 from them): what the plant of Eq. (4) needs at every
+    evaluation."""
+    s1, c1 = sincos(q[0])
     s2, c2 = sincos(q[1])
     two_link_mass_at(c2, P, D)
     two_link_coriolis_at(s2, qd, P, Cm)
-    two_link_gravity_at(math.cos(q[0]), math.cos(q[0] + q[1]), P, G)
+    two_link_gravity_at(c1, c1 * c2 - s1 * s2, P, G)
 
 
 def two_link_regressor(q, qd, qr_d, qr_dd, out):

@@ -195,6 +195,15 @@ class Result:
         object.__setattr__(self, "parameter_names", tuple(self.parameter_names))
         object.__setattr__(self, "block_sizes", tuple(self.block_sizes))
 
+    def with_extra(self, extra: Mapping[str, Any]) -> "Result":
+        """This Result with ``extra`` in place of its own (what ``dataclasses.replace(self,
+        extra=extra)`` gives, without freezing again the fields that are frozen already:
+        only the new arrays of ``extra`` are copied)."""
+        out = object.__new__(type(self))
+        out.__dict__.update(self.__dict__)
+        object.__setattr__(out, "extra", _Frozen({k: frozen_array(v) for k, v in extra.items()}))
+        return out
+
     def __reduce__(self):
         # through __init__, so that an unpickled or copied Result is frozen too
         return (type(self), tuple(getattr(self, f.name) for f in dataclasses.fields(self)))

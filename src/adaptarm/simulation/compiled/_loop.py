@@ -378,8 +378,10 @@ def rk4_hold(q, qd, tau, a, b, substeps, geom, PA, P, a1, a2, a3, a4, qs, vs, D,
 
 #: :func:`controller_step` as the sampled loop calls it: out of line and, where the model's
 #: kernels allocate nothing (the law kernels never do), without reference counting, so the
-#: law's fields read from ``L`` cost no atomic increments at every sample.
-@njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE)
+#: law's fields read from ``L`` cost no atomic increments at every sample. ``error_model="numpy"``
+#: (here and on :func:`sample_loop`): a division by zero gives inf or nan instead of a branch
+#: to raise at every division; a non-finite state or torque is caught by the loop's guards.
+@njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE, error_model="numpy")
 def loop_controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd,
                          a, Psi, tau, dz, dP_hat, dx_f):
     """:func:`controller_step`, compiled on its own for :func:`simulate_run`."""
@@ -435,7 +437,7 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
                        QM, metrics, Wn, Wp, Wm, Wnn, Psi)
 
 
-@njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE)
+@njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE, error_model="numpy")
 def sample_loop(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, geom, PA,
                 SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V, QM, metrics, Wn,
                 Wp, Wm, Wnn, Psi):
