@@ -13,7 +13,9 @@ sample by :func:`scipy.integrate.solve_ivp` (RK45, rtol 1e-8, atol 1e-10).
 A second table sets adaptarm against ``benchmarks/c/paper_loop.c``, a plain C implementation of
 the same sampled paper loop (built here with the system's ``cc -O2``; it times its own loop with
 ``clock_gettime`` and prints the median and its final state, which must agree with
-``adaptarm.simulate`` of the same scenario to 1e-12).
+``adaptarm.simulate`` of the same scenario to 1e-12). The target rows are paired: in each round the
+C loop runs (median of 7) and then adaptarm (median of 7), and the row gives the median of the
+rounds' ratios, so that a change in the machine's load between the two does not enter a ratio.
 """
 
 from __future__ import annotations
@@ -299,8 +301,28 @@ def bench_c(repeats: int) -> tuple[list, list[str], bool]:
         exe, why = build_c_loop(Path(tmp))
         if exe is None:
             return [("C reference loop, paper 5 s @ 1 kHz", f"n/a ({why})", "", "", "")], [], True
-        c = {sub: run_c_loop(exe, sub, max(21, 2 * repeats), Path(tmp) / f"grid{sub}.bin")
-             for sub in (1, 4)}
+        return _bench_c(exe, Path(tmp), repeats)
+
+
+def paired(exe: Path, substeps: int, fn, rounds: int, per_round: int = 7):
+    """The C loop and ``fn`` measured back to back in each of ``rounds`` rounds (the C loop's
+    median of ``per_round`` runs, then the median of ``per_round`` calls of ``fn``), so that
+    both see the same load of a shared machine: (median time of fn, median C time, median of
+    the rounds' ratios), s."""
+    fn()
+    ts, cs, ratios = [], [], []
+    for _ in range(rounds):
+        tc = run_c_loop(exe, substeps, per_round)["time"]
+        t = median_time(fn, per_round)
+        ts.append(t)
+        cs.append(tc)
+        ratios.append(t / tc)
+    return statistics.median(ts), statistics.median(cs), statistics.median(ratios)
+
+
+def _bench_c(exe: Path, tmp: Path, repeats: int) -> tuple[list, list[str], bool]:
+    c = {sub: run_c_loop(exe, sub, max(21, 2 * repeats), tmp / f"grid{sub}.bin")
+         for sub in (1, 4)}
     rows, notes, agreed = [], [], True
     fmt = lambda v: f"{v * 1e3:,.3g} ms"  # noqa: E731
     for sub in (1, 4):
@@ -308,11 +330,17 @@ def bench_c(repeats: int) -> tuple[list, list[str], bool]:
                      fmt(c[sub]["time"]), "1.0x", ""))
     for sub in (1, 4):
         scn = load_scenario(paper(sub))
-        t = median_time(lambda: adaptarm.simulate(scn), repeats)
         res = adaptarm.simulate(scn)
-        rows.append((f"adaptarm.simulate paper 5 s @ 1 kHz, RK4 x{sub} "
-                     f"({res.solver.get('engine', 'python')})", fmt(t), fmt(c[sub]["time"]),
-                     f"{t / c[sub]['time']:.2f}x", "<= 1.5x" if sub == 1 else ""))
+        engine = res.solver.get("engine", "python")
+        if sub == 1:
+            t, tc, ratio = paired(exe, sub, lambda: adaptarm.simulate(scn), repeats)
+            rows.append((f"adaptarm.simulate paper 5 s @ 1 kHz, RK4 x1 ({engine}), paired "
+                         f"with the C loop, {repeats} rounds", fmt(t), fmt(tc), f"{ratio:.2f}x",
+                         "<= 1.5x"))
+        else:
+            t = median_time(lambda: adaptarm.simulate(scn), repeats)
+            rows.append((f"adaptarm.simulate paper 5 s @ 1 kHz, RK4 x4 ({engine})", fmt(t),
+                         fmt(c[sub]["time"]), f"{t / c[sub]['time']:.2f}x", ""))
         g = c[sub]["grid"]
         diff = {"q": np.abs(g[:, 1:3] - res.q).max(), "qd": np.abs(g[:, 3:5] - res.qd).max(),
                 "tau": np.abs(g[:, 5:7] - res.tau).max(),
@@ -335,10 +363,11 @@ def bench_c(repeats: int) -> tuple[list, list[str], bool]:
     rows.append((f"adaptarm.simulate paper RK4 x1, min of {3 * repeats}", fmt(t), fmt(cmin),
                  f"{t / cmin:.2f}x", "<= 1.5x"))
     scn = load_scenario(real_robot(5.0))
-    t = median_time(lambda: adaptarm.simulate(scn), max(3, repeats // 3))
     engine = adaptarm.simulate(scn).solver.get("engine", "python")
-    rows.append((f"adaptarm.simulate examples/real_robot.toml 5 s, every fault + sigma ({engine})",
-                 fmt(t), fmt(c[1]["time"]), f"{t / c[1]['time']:.2f}x", "<= 2.5x"))
+    t, tc, ratio = paired(exe, 1, lambda: adaptarm.simulate(scn), repeats)
+    rows.append((f"adaptarm.simulate examples/real_robot.toml 5 s, every fault + sigma ({engine}),"
+                 f" paired with the C loop's plain run, {repeats} rounds", fmt(t), fmt(tc),
+                 f"{ratio:.2f}x", "<= 2.5x"))
     t = min_time(lambda: adaptarm.simulate(scn), 3 * repeats)
     rows.append((f"adaptarm.simulate examples/real_robot.toml 5 s, min of {3 * repeats}", fmt(t),
                  fmt(cmin), f"{t / cmin:.2f}x", "<= 2.5x"))

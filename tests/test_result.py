@@ -115,3 +115,17 @@ def test_readers_of_a_result_still_work(res, tmp_path):
             other.q.setflags(write=True)
         with pytest.raises(TypeError):
             other.extra["x"] = 1
+
+
+def test_a_scenario_is_frozen_once_and_the_copy_is_its_data():
+    from pathlib import Path
+
+    from adaptarm.scenario import load_scenario
+
+    scn = load_scenario(Path(__file__).resolve().parents[1] / "examples" / "paper.toml")
+    f = scn.frozen()
+    assert scn.frozen() is f and to_plain(f) == scn.data
+    with pytest.raises(TypeError):
+        f["controller"]["gamma"] = 1.0
+    back = pickle.loads(pickle.dumps(scn))                  # made again, not pickled
+    assert "frozen" not in back._cache and to_plain(back.frozen()) == scn.data

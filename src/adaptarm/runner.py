@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 
 from .scenario import load_scenario
-from .simulation.result import Result, freeze
+from .simulation.result import Result
 
 
 def simulate(scenario) -> Result:
@@ -48,7 +48,7 @@ def simulate(scenario) -> Result:
         initial_q=plant["initial_q"],
         initial_qd=plant["initial_qd"],
         true_model=objs.model,
-        scenario=freeze(scn.data),  # the Result's read-only copy, made once
+        scenario=scn.frozen(),  # the Result's read-only copy, made once per scenario
     )
     from .analysis.drift import attach_drift_monitor
 

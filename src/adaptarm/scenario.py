@@ -326,10 +326,23 @@ class Scenario:
             self._cache["model"] = build_model(self.data["robot"])
         return self._cache["model"]
 
+    def frozen(self):
+        """:attr:`data` as one read-only copy (:func:`adaptarm.simulation.result.freeze`),
+        made once per scenario: what the Result of each of its runs records. Like
+        :meth:`model`, it assumes :attr:`data` is not changed in place (a new value is a new
+        scenario: :meth:`updated`)."""
+        if "frozen" not in self._cache:
+            from .simulation.result import freeze
+
+            self._cache["frozen"] = freeze(self.data)
+        return self._cache["frozen"]
+
     def __getstate__(self):
-        # the controller built while validating is for this process's first build() only
+        # the controller built while validating is for this process's first build() only;
+        # the frozen copy is made again where it is needed
         state = dict(self.__dict__)
-        state["_cache"] = {k: v for k, v in self._cache.items() if k != "controller"}
+        state["_cache"] = {k: v for k, v in self._cache.items()
+                           if k not in ("controller", "frozen")}
         return state
 
     def updated(self, values: Mapping[str, Any]) -> Scenario:
