@@ -54,8 +54,14 @@ def arrays(draw):
     shape = draw(st.sampled_from([(2,), (2,), (2,), (), (1,), (3,), (2, 1), (0,)]))
     if dtype in (object, "U3"):
         return np.array(draw(st.lists(scalars, min_size=2, max_size=2)), dtype=dtype)
-    return draw(hnp.arrays(dtype, shape, elements=hnp.from_dtype(np.dtype(dtype), allow_nan=True)
-                           if np.dtype(dtype).kind in "biuc" else wild_floats))
+    if np.dtype(dtype).kind in "biuc":
+        return draw(hnp.arrays(dtype, shape, elements=hnp.from_dtype(np.dtype(dtype),
+                                                                     allow_nan=True)))
+    # the wild floats drawn in float64 and cast (float32 rounds them, 1e300 becomes inf):
+    # hypothesis itself refuses elements that the dtype cannot hold exactly
+    wide = draw(hnp.arrays(np.float64, shape, elements=wild_floats))
+    with np.errstate(over="ignore", under="ignore"):
+        return wide.astype(dtype)
 
 
 plausible = st.lists(st.floats(-3.0, 3.0), min_size=2, max_size=2)

@@ -3,11 +3,10 @@ through waypoints, and persistently exciting sines."""
 
 from __future__ import annotations
 
-import math
-
 import numba
 import numpy as np
 
+from ._libm import sincos
 from .signals import Reference
 from .errors import ModelError
 
@@ -51,15 +50,14 @@ def _cubic_kernel(t, q0, dq, tf, out):  # pragma: no cover - compiled
 
 @numba.njit(cache=True)
 def _sines_kernel(t, offset, A, W, out):  # pragma: no cover - compiled
-    """Sum of sines at time t into ``out`` (3, n), amplitudes A and angular frequencies W (n, k)."""
+    """Sum of sines at time t into ``out`` (3, n), amplitudes A and angular frequencies W (n, k)
+    (the sine and cosine of each phase from one :func:`adaptarm._libm.sincos`)."""
     for i in range(offset.size):
         q = offset[i]
         qd = 0.0
         qdd = 0.0
         for j in range(A.shape[1]):
-            ph = W[i, j] * t
-            s = math.sin(ph)
-            c = math.cos(ph)
+            s, c = sincos(W[i, j] * t)
             q += A[i, j] * s
             qd += A[i, j] * W[i, j] * c
             qdd -= A[i, j] * W[i, j] * W[i, j] * s
