@@ -14,7 +14,7 @@ A second table sets adaptarm against ``benchmarks/c/paper_loop.c``, a plain C im
 the same sampled paper loop (built here with the system's ``cc -O2``; it times its own loop with
 ``clock_gettime`` and prints the median and its final state, which must agree with
 ``adaptarm.simulate`` of the same scenario to 1e-12). The target rows are paired: in each round the
-C loop runs (median of 7) and then adaptarm (median of 7), and the row gives the median of the
+C loop runs (least of 7) and then adaptarm (least of 7), and the row gives the median of the
 rounds' ratios, so that a change in the machine's load between the two does not enter a ratio.
 """
 
@@ -305,15 +305,15 @@ def bench_c(repeats: int) -> tuple[list, list[str], bool]:
 
 
 def paired(exe: Path, substeps: int, fn, rounds: int, per_round: int = 7):
-    """The C loop and ``fn`` measured back to back in each of ``rounds`` rounds (the C loop's
-    median of ``per_round`` runs, then the median of ``per_round`` calls of ``fn``), so that
-    both see the same load of a shared machine: (median time of fn, median C time, median of
-    the rounds' ratios), s."""
+    """The C loop and ``fn`` measured back to back in each of ``rounds`` rounds (the least of
+    ``per_round`` C loop runs, then the least of ``per_round`` calls of ``fn``), so that both
+    see the same load of a shared machine, the minimum in a round dropping its short spikes:
+    (median of fn's times, median of the C times, median of the rounds' ratios), s."""
     fn()
     ts, cs, ratios = [], [], []
     for _ in range(rounds):
-        tc = run_c_loop(exe, substeps, per_round)["time"]
-        t = median_time(fn, per_round)
+        tc = run_c_loop(exe, substeps, per_round)["time_min"]
+        t = min_time(fn, per_round)
         ts.append(t)
         cs.append(tc)
         ratios.append(t / tc)
@@ -334,9 +334,9 @@ def _bench_c(exe: Path, tmp: Path, repeats: int) -> tuple[list, list[str], bool]
         engine = res.solver.get("engine", "python")
         if sub == 1:
             t, tc, ratio = paired(exe, sub, lambda: adaptarm.simulate(scn), repeats)
-            rows.append((f"adaptarm.simulate paper 5 s @ 1 kHz, RK4 x1 ({engine}), paired "
-                         f"with the C loop, {repeats} rounds", fmt(t), fmt(tc), f"{ratio:.2f}x",
-                         "<= 1.5x"))
+            rows.append((f"adaptarm.simulate paper 5 s @ 1 kHz, RK4 x1 ({engine}), paired with "
+                         f"the C loop: {repeats} rounds of min of 7", fmt(t), fmt(tc),
+                         f"{ratio:.2f}x", "<= 1.5x"))
         else:
             t = median_time(lambda: adaptarm.simulate(scn), repeats)
             rows.append((f"adaptarm.simulate paper 5 s @ 1 kHz, RK4 x4 ({engine})", fmt(t),
@@ -366,8 +366,8 @@ def _bench_c(exe: Path, tmp: Path, repeats: int) -> tuple[list, list[str], bool]
     engine = adaptarm.simulate(scn).solver.get("engine", "python")
     t, tc, ratio = paired(exe, 1, lambda: adaptarm.simulate(scn), repeats)
     rows.append((f"adaptarm.simulate examples/real_robot.toml 5 s, every fault + sigma ({engine}),"
-                 f" paired with the C loop's plain run, {repeats} rounds", fmt(t), fmt(tc),
-                 f"{ratio:.2f}x", "<= 2.5x"))
+                 f" paired with the C loop's plain run: {repeats} rounds of min of 7", fmt(t),
+                 fmt(tc), f"{ratio:.2f}x", "<= 2.5x"))
     t = min_time(lambda: adaptarm.simulate(scn), 3 * repeats)
     rows.append((f"adaptarm.simulate examples/real_robot.toml 5 s, min of {3 * repeats}", fmt(t),
                  fmt(cmin), f"{t / cmin:.2f}x", "<= 2.5x"))
@@ -456,7 +456,7 @@ def print_table(head, rows):
 def main_c(repeats: int) -> int:
     """The table against the C loop; exit 1 when the C loop and adaptarm disagree."""
     rows, notes, agreed = bench_c(repeats)
-    print_table(("benchmark (median)", "time", "C loop", "ratio to C", "target"), rows)
+    print_table(("benchmark (median unless the row says min)", "time", "C loop", "ratio to C", "target"), rows)
     for note in notes:
         print(note)
     return 0 if agreed else 1
