@@ -170,10 +170,11 @@ def test_cli_errors_exit_2(tmp_path, monkeypatch, capsys):
 @pytest.mark.slow
 def test_interrupted_sweep_keeps_chunks_and_resumes(tmp_path):
     """SIGINT in the middle of a sweep: exit 130, the chunks written so far stay, and --resume
-    finishes to the same table as an uninterrupted sweep."""
+    finishes to the same table as an uninterrupted sweep. (2,000 runs, a few seconds: a sweep
+    of 400 could finish on a quick worker before a loaded parent's signal reached it.)"""
     sweep = tmp_path / "s.toml"
     sweep.write_text(
-        f'base = "{EXAMPLES / "paper.toml"}"\nruns = 400\nseed = 1\nchunk_size = 20\n'
+        f'base = "{EXAMPLES / "paper.toml"}"\nruns = 2000\nseed = 1\nchunk_size = 20\n'
         '[set]\n"simulation.mode" = "sampled"\n"simulation.substeps" = 1\n'
         '[vary]\n"plant.input_scaling" = { uniform = [0.3, 1.5] }\n'
     )
@@ -190,7 +191,7 @@ def test_interrupted_sweep_keeps_chunks_and_resumes(tmp_path):
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err.decode()
     kept = list((out / "chunks").glob("runs-*.parquet"))
-    assert 1 <= len(kept) < 20 and not (out / "runs.parquet").exists()
+    assert 1 <= len(kept) < 100 and not (out / "runs.parquet").exists()
     assert subprocess.run(cmd + ["--resume", "--no-progress"], env=env).returncode == 0
     assert subprocess.run(cmd[:4] + [str(sweep), "--out", str(tmp_path / "fresh"), "--workers",
                                      "1", "--no-plots", "--no-progress"], env=env).returncode == 0
