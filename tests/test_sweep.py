@@ -183,13 +183,22 @@ def test_interrupted_sweep_keeps_chunks_and_resumes(tmp_path):
     cmd = [sys.executable, "-c", "import sys; from adaptarm import cli; cli.COMMANDS = ['sweep'];"
            " sys.exit(cli.main(sys.argv[1:]))", "sweep", str(sweep), "--out", str(out),
            "--workers", "1", "--no-plots"]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    # Ctrl-C as a terminal sends it: SIGINT unblocked and at its default in the child, whatever
+    # the test process's thread inherited (a blocked or ignored SIGINT passes to a child)
+    inherited = (signal.pthread_sigmask(signal.SIG_BLOCK, []), signal.getsignal(signal.SIGINT))
+
+    def terminal_sigint():
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            preexec_fn=terminal_sigint)
     deadline = time.time() + 60
     while time.time() < deadline and not list((out / "chunks").glob("runs-*.parquet")):
         time.sleep(0.02)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err.decode()
+    assert proc.returncode == 130, f"{err.decode()[-2000:]} (test process: {inherited})"
     kept = list((out / "chunks").glob("runs-*.parquet"))
     assert 1 <= len(kept) < 100 and not (out / "runs.parquet").exists()
     assert subprocess.run(cmd + ["--resume", "--no-progress"], env=env).returncode == 0
