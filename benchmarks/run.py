@@ -456,7 +456,8 @@ def print_table(head, rows):
 def main_c(repeats: int) -> int:
     """The table against the C loop; exit 1 when the C loop and adaptarm disagree."""
     rows, notes, agreed = bench_c(repeats)
-    print_table(("benchmark (median unless the row says min)", "time", "C loop", "ratio to C", "target"), rows)
+    print_table(("benchmark (median unless the row says min)", "time", "C loop", "ratio to C",
+                 "target"), rows)
     for note in notes:
         print(note)
     return 0 if agreed else 1

@@ -170,8 +170,8 @@ def test_cli_errors_exit_2(tmp_path, monkeypatch, capsys):
 @pytest.mark.slow
 def test_interrupted_sweep_keeps_chunks_and_resumes(tmp_path):
     """SIGINT in the middle of a sweep: exit 130, the chunks written so far stay, and --resume
-    finishes to the same table as an uninterrupted sweep. (2,000 runs, a few seconds: a sweep
-    of 400 could finish on a quick worker before a loaded parent's signal reached it.)"""
+    finishes to the same table as an uninterrupted sweep (2,000 runs: seconds between the first
+    chunk and the last for the signal to arrive in)."""
     sweep = tmp_path / "s.toml"
     sweep.write_text(
         f'base = "{EXAMPLES / "paper.toml"}"\nruns = 2000\nseed = 1\nchunk_size = 20\n'

@@ -118,6 +118,11 @@ def to_plain(value):
 _MAPPINGS = ("controller", "scenario", "solver")
 
 
+def _frozen_extra(extra: Mapping[str, Any]) -> _Frozen:
+    """A Result's ``extra``: each series a :func:`frozen_array` (float)."""
+    return _Frozen({k: frozen_array(v) for k, v in extra.items()})
+
+
 @dataclass(frozen=True)
 class Result:
     """Immutable record of one closed-loop simulation.
@@ -190,8 +195,7 @@ class Result:
             elif f.name in _MAPPINGS and v is not None:
                 object.__setattr__(self, f.name, freeze(v))
         if type(self.extra) is not _Frozen:
-            extra = _Frozen({k: frozen_array(v) for k, v in self.extra.items()})
-            object.__setattr__(self, "extra", extra)
+            object.__setattr__(self, "extra", _frozen_extra(self.extra))
         object.__setattr__(self, "parameter_names", tuple(self.parameter_names))
         object.__setattr__(self, "block_sizes", tuple(self.block_sizes))
 
@@ -201,7 +205,7 @@ class Result:
         only the new arrays of ``extra`` are copied)."""
         out = object.__new__(type(self))
         out.__dict__.update(self.__dict__)
-        object.__setattr__(out, "extra", _Frozen({k: frozen_array(v) for k, v in extra.items()}))
+        object.__setattr__(out, "extra", _frozen_extra(extra))
         return out
 
     def __reduce__(self):
