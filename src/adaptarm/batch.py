@@ -236,11 +236,13 @@ def _run_group(members: Sequence, ref_arrays, rows, *, parallel: bool) -> None:
     X_final = np.empty_like(X0)
     status = np.zeros(R, dtype=np.int64)
     k_done = np.zeros(R, dtype=np.int64)
+    P = stack(lambda ra: ra.P)
+    P.setflags(write=False)  # as a single run's P: the batch shares that run's compiled loop
     fn = loop.simulate_batch if parallel else loop.simulate_batch_serial
     with first_call(loop, fn):  # a cold cache: one process compiles, the others load it
         fn(stack(lambda ra: ra.q0), stack(lambda ra: ra.qd0), X0,
            np.array([local[m[2]] for m in members], dtype=np.int64), Qd, QDd, QDDd, ra0.h,
-           ra0.n_samples, ra0.every, ra0.substeps, ra0.plant_bps, stack(lambda ra: ra.P),
+           ra0.n_samples, ra0.every, ra0.substeps, ra0.plant_bps, P,
            ra0.geom, stack(lambda ra: ra.A), S, lyap["want_V"], lyap["LKi"], lyap["ML"],
            lyap["Q_inv"], metrics, X_final, status, k_done)
     n_out = ra0.n_out

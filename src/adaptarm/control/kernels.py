@@ -799,6 +799,9 @@ def stack_laws(laws) -> LawArrays:
             out[name] = np.array(vals, dtype=float)
         else:
             out[name] = np.ascontiguousarray(np.stack(vals), dtype=float)
+            # read-only as each run's own arrays are (``work`` aside): a batch member then has
+            # the types of a single run, and the batch reuses that run's compiled loop
+            out[name].setflags(write=name == "work")
     return LawArrays(**out)
 
 

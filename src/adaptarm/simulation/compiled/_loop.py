@@ -338,34 +338,26 @@ def rk4_hold(q, qd, tau, a, b, substeps, geom, PA, P, a1, a2, a3, a4, qs, vs, D,
     ok = True
     for s in range(substeps):
         t = a + s * dt
-        t2 = t + half
-        t4 = t + dt
-        # stage velocities are the stage states' qd: k1 = qd, k2 = qd + dt/2 a1, ...
-        ok &= plant_derivative(t, mid if step else t, q, qd, tau, geom, P, A0,
-                               torque_limit, a_kind, a_at, a_to, a_duration, d_kind,
-                               d_amplitude, d_omega, friction_on, fric_P, fric_cols,
-                               coulomb_smoothing, D, Cm, G, Lw, u, w, f, rhs, a1)
-        for i in range(n):
-            qs[i] = q[i] + 0.5 * dt * qd[i]
-            vs[i] = qd[i] + 0.5 * dt * a1[i]
-        ok &= plant_derivative(t2, mid if step else t2, qs, vs, tau, geom, P, A0,
-                               torque_limit, a_kind, a_at, a_to, a_duration, d_kind,
-                               d_amplitude, d_omega, friction_on, fric_P, fric_cols,
-                               coulomb_smoothing, D, Cm, G, Lw, u, w, f, rhs, a2)
-        for i in range(n):
-            qs[i] = q[i] + 0.5 * dt * (qd[i] + 0.5 * dt * a1[i])
-            vs[i] = qd[i] + 0.5 * dt * a2[i]
-        ok &= plant_derivative(t2, mid if step else t2, qs, vs, tau, geom, P, A0,
-                               torque_limit, a_kind, a_at, a_to, a_duration, d_kind,
-                               d_amplitude, d_omega, friction_on, fric_P, fric_cols,
-                               coulomb_smoothing, D, Cm, G, Lw, u, w, f, rhs, a3)
-        for i in range(n):
-            qs[i] = q[i] + dt * (qd[i] + 0.5 * dt * a2[i])
-            vs[i] = qd[i] + dt * a3[i]
-        ok &= plant_derivative(t4, mid if step else t4, qs, vs, tau, geom, P, A0,
-                               torque_limit, a_kind, a_at, a_to, a_duration, d_kind,
-                               d_amplitude, d_omega, friction_on, fric_P, fric_cols,
-                               coulomb_smoothing, D, Cm, G, Lw, u, w, f, rhs, a4)
+        # the four stages through one call site of plant_derivative (inlined once, not four
+        # times: a quarter of the loop's code to type and lower); stage velocities are the
+        # stage states' qd: k1 = qd, k2 = qd + dt/2 a1, k3 = qd + dt/2 a2, k4 = qd + dt a3
+        for stage in range(4):
+            if stage == 0:
+                ts = t
+                qq, vv, out = q, qd, a1
+            else:
+                c = dt if stage == 3 else half
+                ts = t + c
+                prev = a1 if stage == 1 else (a2 if stage == 2 else a3)
+                for i in range(n):
+                    qs[i] = q[i] + c * (qd[i] if stage == 1 else vs[i])
+                    vs[i] = qd[i] + c * prev[i]
+                qq, vv = qs, vs
+                out = a2 if stage == 1 else (a3 if stage == 2 else a4)
+            ok &= plant_derivative(ts, mid if step else ts, qq, vv, tau, geom, P, A0,
+                                   torque_limit, a_kind, a_at, a_to, a_duration, d_kind,
+                                   d_amplitude, d_omega, friction_on, fric_P, fric_cols,
+                                   coulomb_smoothing, D, Cm, G, Lw, u, w, f, rhs, out)
         for i in range(n):
             v1 = qd[i]
             v2 = qd[i] + 0.5 * dt * a1[i]
@@ -376,15 +368,16 @@ def rk4_hold(q, qd, tau, a, b, substeps, geom, PA, P, a1, a2, a3, a4, qs, vs, D,
     return ok
 
 
-#: :func:`controller_step` as the sampled loop calls it: out of line and, where the model's
-#: kernels allocate nothing (the law kernels never do), without reference counting, so the
-#: law's fields read from ``L`` cost no atomic increments at every sample. ``error_model="numpy"``
-#: (here and on :func:`sample_loop`): a division by zero gives inf or nan instead of a branch
-#: to raise at every division; a non-finite state or torque is caught by the loop's guards.
+#: :func:`controller_step` compiled on its own (what ``benchmarks/bench_robots.py`` times one
+#: controller step with): where the model's kernels allocate nothing, without reference
+#: counting, so the law's fields read from ``L`` cost no atomic increments.
+#: ``error_model="numpy"`` (here and on :func:`sample_loop`): a division by zero gives inf or
+#: nan instead of a branch to raise at every division; a non-finite state or torque is caught
+#: by the loop's guards.
 @njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE, error_model="numpy")
 def loop_controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd,
                          a, Psi, tau, dz, dP_hat, dx_f):
-    """:func:`controller_step`, compiled on its own for :func:`simulate_run`."""
+    """:func:`controller_step`, compiled on its own."""
     controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd, a,
                     Psi, tau, dz, dP_hat, dx_f)
 
@@ -595,10 +588,12 @@ def _batch_member(r, e0, e2, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, e
     X_final[r] = X0[r]
     u = ref_id[r]
     n = q0.shape[1]
+    store = r < 0  # False, as a value: a literal False would type (and compile) a second loop
+    P_r = P[r]
     st, kd, nf = simulate_run(
         q0[r], qd0[r], X_final[r], Qd[u], QDd[u], QDDd[u], h, n_samples, every, substeps,
-        plant_bps, geom, _plain_plant(P[r], A[r]), _no_sensor(n), law_at(S, r), want_V[r],
-        P[r], LKi[r], ML[r], Q_inv[r], False, e0, e2, e2, e2, e2, e0, e2, metrics[r])
+        plant_bps, geom, _plain_plant(P_r.copy(), A[r]), _no_sensor(n), law_at(S, r),
+        want_V[r], P_r, LKi[r], ML[r], Q_inv[r], store, e0, e2, e2, e2, e2, e0, e2, metrics[r])
     status[r] = st
     k_done[r] = kd
 
