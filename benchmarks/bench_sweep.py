@@ -5,7 +5,7 @@ the whole ``adaptarm sweep`` process.
         [--repeat 3] [--process] [--runs 10000]
 
 Rows: one worker's ``run_chunk`` of ``--chunk`` runs (fastest of ``--repeat``), split into the
-compiled kernel (``simulate_batch_serial``, timed around its call) and the rest (validating,
+compiled kernel (``simulate_batch``, timed around its call) and the rest (validating,
 building and packing each run, its metric row); with ``--process`` also ``adaptarm sweep`` of
 ``--runs`` runs in a fresh process (wall time, CPU time and the largest resident set of the
 process and its workers, from ``/usr/bin/time -v`` where there is one). The machine's load
@@ -52,7 +52,7 @@ def bench_chunk(runs: int, repeat: int) -> list[tuple]:
     payload = chunk_payload(spec, 0, runs)
     run_chunk(chunk_payload(spec, 0, 4))  # compiled code loaded, caches warm
     module = loop_module("adaptarm.models.kernels_two_link")
-    kernel = module.simulate_batch_serial
+    kernel = module.simulate_batch
     spent: list[float] = []
 
     def timed(*args):
@@ -61,7 +61,8 @@ def bench_chunk(runs: int, repeat: int) -> list[tuple]:
         spent.append(time.perf_counter() - t0)
         return out
 
-    module.simulate_batch_serial = timed
+    timed.overloads, timed.py_func = kernel.overloads, kernel.py_func  # for first_call
+    module.simulate_batch = timed
     try:
         best = None
         for _ in range(repeat):
@@ -72,7 +73,7 @@ def bench_chunk(runs: int, repeat: int) -> list[tuple]:
             if best is None or total < best[0]:
                 best = (total, sum(spent))
     finally:
-        module.simulate_batch_serial = kernel
+        module.simulate_batch = kernel
     total, k = best
     ms = lambda x: f"{1e3 * x / runs:.3f} ms"  # noqa: E731
     return [

@@ -145,7 +145,7 @@ def bench_paper(repeats: int, base_repeats: int):
 
 def kernel_time(repeats: int) -> float:
     """The compiled loop alone (arrays packed once, output buffers reused)."""
-    from adaptarm.simulation.compiled.engine import pack_run
+    from adaptarm.simulation.compiled.engine import pack_run, run_arrays
     from adaptarm.simulation.summary import row_size
 
     o = build(load_scenario(paper(1)))
@@ -154,12 +154,10 @@ def kernel_time(repeats: int) -> float:
     n, N = 2, ra.n_out
     out = dict(T=np.empty(N), Y=np.empty((N, 2 * n + o.controller.n_states)),
                TAU=np.empty((N, n)), E=np.empty((N, n)), R=np.empty((N, n)), V=np.empty(N),
-               QM=np.empty((0, 0)), metrics=np.empty(row_size(n)))
+               QM=np.empty((0, 0)), REF=np.empty((3, N, n)), metrics=np.empty(row_size(n)))
 
     def run():
-        ra.loop.simulate_run(ra.q0, ra.qd0, ra.x0.copy(), *ra.ref, ra.h, ra.n_samples, ra.every,
-                             ra.substeps, ra.plant_bps, ra.geom, ra.plant, ra.sensor, ra.law,
-                             P=ra.P, **ra.lyap, store=True, **out)
+        run_arrays(ra, ra.x0.copy(), **out)
 
     return median_time(run, repeats)
 
@@ -393,7 +391,7 @@ def min_time(fn, repeats: int) -> float:
 
 def _kernel_run():
     """The compiled loop alone on the paper run (arrays packed once, output buffers reused)."""
-    from adaptarm.simulation.compiled.engine import pack_run
+    from adaptarm.simulation.compiled.engine import pack_run, run_arrays
     from adaptarm.simulation.summary import row_size
 
     o = build(load_scenario(paper(1)))
@@ -402,14 +400,10 @@ def _kernel_run():
     n, N = 2, ra.n_out
     out = (np.empty(N), np.empty((N, 2 * n + o.controller.n_states)), np.empty((N, n)),
            np.empty((N, n)), np.empty((N, n)), np.empty(N), np.empty((0, 0)),
-           np.empty(row_size(n)))
-    lyap = ra.lyap
+           np.empty((3, N, n)), np.empty(row_size(n)))
 
     def run():
-        ra.loop.simulate_run(ra.q0, ra.qd0, ra.x0.copy(), *ra.ref, ra.h, ra.n_samples, ra.every,
-                             ra.substeps, ra.plant_bps, ra.geom, ra.plant, ra.sensor, ra.law,
-                             lyap["want_V"], ra.P, lyap["LKi"], lyap["ML"], lyap["Q_inv"], True,
-                             *out)
+        run_arrays(ra, ra.x0.copy(), *out)
 
     return run
 

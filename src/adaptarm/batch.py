@@ -2,8 +2,8 @@
 
 :func:`run_batch` takes many scenarios (true A, P_hat(0), gains, filters, trajectories, ...),
 groups the ones the compiled loop supports by their array shapes and sample plan, and runs each
-group with one call of :func:`adaptarm.simulation.compiled._loop.simulate_batch` (Numba threads over the
-runs, no Python-level loop per control step). The per-run metrics are those of
+group with calls of :func:`adaptarm.simulation.compiled._loop.simulate_batch` (parts of the group
+over threads, no Python-level loop per control step). The per-run metrics are those of
 :func:`adaptarm.analysis.metrics.compute_metrics` (``metrics.json``), computed inside the kernel
 on the same output grid, flattened by :func:`flatten_metrics`. Runs the compiled loop does not
 support are simulated one by one through :func:`adaptarm.runner.simulate`.
@@ -22,6 +22,7 @@ from .errors import AdaptarmError
 from .control.kernels import stack_laws
 from .simulation.capability import supports
 from .simulation.sampled import sample_plan, sample_times
+from .trajectories import TRAJ_PYTHON
 from .simulation.summary import ROW_FIELDS, metrics_dict, row_size
 from .simulation.compiled.engine import STATUS, first_call, kernels_for, pack_run
 
@@ -140,7 +141,8 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
         Sampled-mode scenarios (``simulation.mode = "sampled"``) that the compiled loop supports
         run as compiled batches; any other scenario runs through :func:`adaptarm.runner.simulate`.
     parallel : bool
-        Spread each compiled batch over Numba's threads (all cores). Workers that are
+        Spread each compiled batch over threads, one per core (``NUMBA_NUM_THREADS``, the
+        core count by default; the compiled batch releases the GIL). Workers that are
         themselves threads (Dask) or processes pass False.
 
     Returns
@@ -238,13 +240,28 @@ def _run_group(members: Sequence, ref_arrays, rows, *, parallel: bool) -> None:
     k_done = np.zeros(R, dtype=np.int64)
     P = stack(lambda ra: ra.P)
     P.setflags(write=False)  # as a single run's P: the batch shares that run's compiled loop
-    fn = loop.simulate_batch if parallel else loop.simulate_batch_serial
+    args = (np.int64(TRAJ_PYTHON), 0.0, *(np.zeros(0),) * 3, *(np.zeros((0, 0)),) * 2)
+    args = (args, stack(lambda ra: ra.q0), stack(lambda ra: ra.qd0), X0,
+            np.array([local[m[2]] for m in members], dtype=np.int64), Qd, QDd, QDDd, ra0.h,
+            ra0.n_samples, ra0.every, ra0.substeps, ra0.plant_bps, P, ra0.geom,
+            stack(lambda ra: ra.A), S, lyap["want_V"], lyap["LKi"], lyap["ML"], lyap["Q_inv"],
+            metrics, X_final, status, k_done)
+    fn = loop.simulate_batch
+    from numba import config
+
+    threads = min(R, config.NUMBA_NUM_THREADS) if parallel else 1
     with first_call(loop, fn):  # a cold cache: one process compiles, the others load it
-        fn(stack(lambda ra: ra.q0), stack(lambda ra: ra.qd0), X0,
-           np.array([local[m[2]] for m in members], dtype=np.int64), Qd, QDd, QDDd, ra0.h,
-           ra0.n_samples, ra0.every, ra0.substeps, ra0.plant_bps, P,
-           ra0.geom, stack(lambda ra: ra.A), S, lyap["want_V"], lyap["LKi"], lyap["ML"],
-           lyap["Q_inv"], metrics, X_final, status, k_done)
+        # the first part on this thread (it compiles or loads the function), the rest in parts
+        # over a pool of threads: the kernel releases the GIL, and a run's numbers do not
+        # depend on the part it is in
+        cuts = np.linspace(0, R, 4 * threads + 1 if threads > 1 else 2).astype(int)
+        fn(cuts[0], cuts[1], *args)
+        if len(cuts) > 2:
+            from concurrent.futures import ThreadPoolExecutor
+
+            with ThreadPoolExecutor(threads) as pool:
+                for f in [pool.submit(fn, lo, hi, *args) for lo, hi in zip(cuts[1:-1], cuts[2:])]:
+                    f.result()
     n_out = ra0.n_out
     last_t = ((n_out - 1) * ra0.every) * ra0.h
     gates: dict = {}

@@ -281,9 +281,12 @@ def flat_trajectory(traj) -> tuple:
     override ``__call__``); any other gives code ``TRAJ_PYTHON``. The arrays are copies: later
     edits of the object's attributes are not seen."""
     e1, e2 = np.zeros(0), np.zeros((0, 0))
-    c = np.ascontiguousarray
+
+    def c(a, dtype):  # a writable contiguous copy: one compiled signature for every object
+        return np.array(a, dtype=dtype, order="C")
+
     if type(traj) is Cubic:
-        return TRAJ_CUBIC, traj.tf, c(traj.q0, float), c(traj._dq, float), e1, e2, e2
+        return TRAJ_CUBIC, float(traj.tf), c(traj.q0, float), c(traj._dq, float), e1, e2, e2
     if type(traj) is Sines:
         return TRAJ_SINES, 0.0, c(traj.offset, float), e1, e1, c(traj._A, float), c(traj._W, float)
     if type(traj) is Waypoints:

@@ -61,7 +61,7 @@ import math
 import sys
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from adaptarm.control.kernels import adaptive_law_jit as adaptive_law
 from adaptarm.control.kernels import all_finite_jit as all_finite
@@ -84,7 +84,7 @@ from adaptarm.plants.kernels import A_CONSTANT, A_STEP, D_NONE, PlantArrays, Sen
 from adaptarm.plants.kernels import actuator_torque, saturate, sensor_measure
 from adaptarm.simulation.summary import metrics_add_jit as metrics_add
 from adaptarm.simulation.summary import metrics_finish_jit as metrics_finish
-from adaptarm.trajectories import reference_flat
+from adaptarm.trajectories import TRAJ_PYTHON, reference_flat
 from adaptarm.models.kernels_two_link import coriolis_matrix, friction, gravity, mass_matrix, regressor  # KERNELS
 
 #: Numba's disk cache keys a function on its own file only, not on the files of the kernels it
@@ -390,17 +390,21 @@ def lyapunov_value(q, r, z, P_hat, P, geom, LKi, ML, Q_inv, q_diagonal, D, eta):
 
 
 @njit(cache=_CACHE)
-def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, geom, PA,
-                 SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V, QM, metrics):
+def simulate_run(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, geom,
+                 PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V, QM, REF,
+                 metrics):
     """One sampled-data run. ``x`` (controller state [z, P_hat, x_f]) is updated in place to
     its value at the end.
 
-    Qd, QDd, QDDd (n_samples + 1, n): reference at the samples; ``PA`` the plant's PlantArrays,
+    ``TR`` the trajectory as :func:`adaptarm.trajectories.flat_trajectory` gives it: the loop
+    evaluates the reference at each sample by its class's kernel; with code ``TRAJ_PYTHON``
+    (a trajectory without a kernel, or a batch's shared references) it reads Qd, QDd, QDDd
+    (n_samples + 1, n), the reference at the samples, instead. ``PA`` the plant's PlantArrays,
     ``SA`` the sensor's SensorArrays (its ring buffer is state: pass fresh ones), ``L`` the
     law's LawArrays; ``P`` the true parameters in the controller's layout, for V. With
     ``store`` the output grid (every ``every``-th sample) is written to T, Y = [q, q', x], TAU
-    (sat(tau)), E, R, V (of the true state) and, with a sensor, QM = [q_m, qd_m] (the
-    measurement the controller saw); ``metrics`` (``row_size(n)``) always receives the run's
+    (sat(tau)), E, R, V (of the true state), REF (3, ., n: q_d, q_d', q_d'') and, with a
+    sensor, QM = [q_m, qd_m] (the measurement the controller saw); ``metrics`` (``row_size(n)``) always receives the run's
     metric row (:mod:`adaptarm.simulation.summary`).
 
     The workspace is allocated here, once; the sample loop itself (:func:`sample_loop`) runs
@@ -425,15 +429,15 @@ def simulate_run(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant
     Wm = np.empty((3, m))
     Wnn = np.empty((3, n, n))
     Psi = np.empty((n, p))
-    return sample_loop(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps,
+    return sample_loop(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps,
                        geom, PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V,
-                       QM, metrics, Wn, Wp, Wm, Wnn, Psi)
+                       QM, REF, metrics, Wn, Wp, Wm, Wnn, Psi)
 
 
 @njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE, error_model="numpy")
-def sample_loop(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, geom, PA,
-                SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V, QM, metrics, Wn,
-                Wp, Wm, Wnn, Psi):
+def sample_loop(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, geom,
+                PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V, QM, REF, metrics,
+                Wn, Wp, Wm, Wnn, Psi):
     """The sample loop of :func:`simulate_run` on preallocated workspace (Wn (33, n), Wp
     (3, p), Wm (3, m), Wnn (3, n, n), Psi (n, p)); allocates nothing."""
     n = q0.shape[0]
@@ -444,6 +448,9 @@ def sample_loop(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_
     q, qd, z = Wn[0], Wn[1], Wn[2]
     dz, e, ed, r, qr_d, qr_dd = Wn[3], Wn[4], Wn[5], Wn[6], Wn[7], Wn[8]
     acc, q_d, qd_d, qdd_d, tau = Wn[9], Wn[10], Wn[11], Wn[12], Wn[13]
+    ref_k = Wn[10:13]  # (q_d, qd_d, qdd_d) as the (3, n) of reference_flat
+    tcode, ts, tv0, tv1, tv2, tA, tW = TR
+    own_ref = tcode != TRAJ_PYTHON
     a1, a2, a3, a4, qs, vs = Wn[14], Wn[15], Wn[16], Wn[17], Wn[18], Wn[19]
     G, u, w, f, rhs, tau_s = Wn[20], Wn[21], Wn[22], Wn[23], Wn[24], Wn[25]
     q_m, qd_m = Wn[26], Wn[27]
@@ -471,10 +478,13 @@ def sample_loop(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_
     k_done = 0
     for k in range(n_samples + 1):
         t_k = k * h
-        for i in range(n):
-            q_d[i] = Qd[k, i]
-            qd_d[i] = QDd[k, i]
-            qdd_d[i] = QDDd[k, i]
+        if own_ref:  # the trajectory's kernel at t_k (what trajectory(t_k) gives)
+            reference_flat(tcode, ts, tv0, tv1, tv2, tA, tW, t_k, ref_k)
+        else:
+            for i in range(n):
+                q_d[i] = Qd[k, i]
+                qd_d[i] = QDd[k, i]
+                qdd_d[i] = QDDd[k, i]
         if sensed:
             sensor_measure(q, qd, k, SA.Zq, SA.Zqd, k, SA.position_noise, SA.velocity_noise,
                            SA.resolution, SA.differentiated, SA.period, SA.buf, SA.q_prev,
@@ -511,6 +521,9 @@ def sample_loop(q0, qd0, x, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_
                     TAU[n_out, i] = tau_s[i]
                     E[n_out, i] = e_t[i]
                     R[n_out, i] = r_t[i]
+                    REF[0, n_out, i] = q_d[i]
+                    REF[1, n_out, i] = qd_d[i]
+                    REF[2, n_out, i] = qdd_d[i]
                 for j in range(p):
                     Y[n_out, 3 * n + j] = P_hat[j]
                 for j in range(m):
@@ -581,9 +594,9 @@ def _no_sensor(n):
 
 
 @njit(cache=_CACHE)
-def _batch_member(r, e0, e2, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every, substeps,
-                  plant_bps, P, geom, A, S, want_V, LKi, ML, Q_inv, metrics, X_final, status,
-                  k_done):
+def _batch_member(r, e0, e2, e3, TR, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every,
+                  substeps, plant_bps, P, geom, A, S, want_V, LKi, ML, Q_inv, metrics, X_final,
+                  status, k_done):
     """Run ``r`` of a batch, exactly as alone (shared by the parallel and the serial batch)."""
     X_final[r] = X0[r]
     u = ref_id[r]
@@ -591,45 +604,34 @@ def _batch_member(r, e0, e2, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, e
     store = r < 0  # False, as a value: a literal False would type (and compile) a second loop
     P_r = P[r]
     st, kd, nf = simulate_run(
-        q0[r], qd0[r], X_final[r], Qd[u], QDd[u], QDDd[u], h, n_samples, every, substeps,
+        q0[r], qd0[r], X_final[r], TR, Qd[u], QDd[u], QDDd[u], h, n_samples, every, substeps,
         plant_bps, geom, _plain_plant(P_r.copy(), A[r]), _no_sensor(n), law_at(S, r),
-        want_V[r], P_r, LKi[r], ML[r], Q_inv[r], store, e0, e2, e2, e2, e2, e0, e2, metrics[r])
+        want_V[r], P_r, LKi[r], ML[r], Q_inv[r], store, e0, e2, e2, e2, e2, e0, e2, e3,
+        metrics[r])
     status[r] = st
     k_done[r] = kd
 
 
-@njit(cache=_CACHE, parallel=True)
-def simulate_batch(q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps,
-                   P, geom, A, S, want_V, LKi, ML, Q_inv, metrics, X_final, status, k_done):
-    """Runs r = 0..R-1 of :func:`simulate_run` in parallel (Numba threads), metrics only.
+@njit(cache=_CACHE, nogil=True)
+def simulate_batch(lo, hi, TR, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every, substeps,
+                   plant_bps, P, geom, A, S, want_V, LKi, ML, Q_inv, metrics, X_final, status,
+                   k_done):
+    """Runs r = lo..hi-1 of :func:`simulate_run`, metrics only, without holding the GIL (the
+    batch runner spreads a batch over threads by calling this on parts of it).
 
     Per-run arrays carry a leading run axis (``S``: the stacked LawArrays); ``ref_id[r]``
-    selects the run's reference from Qd, QDd, QDDd (U, n_samples + 1, n). Writes metric rows
+    selects the run's reference from Qd, QDd, QDDd (U, n_samples + 1, n) (``TR`` the
+    ``TRAJ_PYTHON`` flat trajectory: the runs read these arrays). Writes metric rows
     (R, row_size(n)), the final controller state X_final (R, n_states), status (R,) and the
     samples completed (R,). Each run is computed exactly as alone, so results do not depend on
     how runs are grouped or threaded.
     """
-    R = q0.shape[0]
     e0 = np.empty(0)
     e2 = np.empty((0, 0))
-    for r in prange(R):
-        _batch_member(r, e0, e2, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every,
-                      substeps, plant_bps, P, geom, A, S, want_V, LKi, ML, Q_inv, metrics,
-                      X_final, status, k_done)
-
-
-@njit(cache=_CACHE)
-def simulate_batch_serial(q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every, substeps,
-                          plant_bps, P, geom, A, S, want_V, LKi, ML, Q_inv, metrics, X_final,
-                          status, k_done):
-    """:func:`simulate_batch` on the calling thread only (for process and Dask workers, whose
-    own threads must not launch Numba's thread pool concurrently)."""
-    R = q0.shape[0]
-    e0 = np.empty(0)
-    e2 = np.empty((0, 0))
-    for r in range(R):
-        _batch_member(r, e0, e2, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every,
-                      substeps, plant_bps, P, geom, A, S, want_V, LKi, ML, Q_inv, metrics,
+    e3 = np.empty((0, 0, 0))
+    for r in range(lo, hi):
+        _batch_member(r, e0, e2, e3, TR, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples,
+                      every, substeps, plant_bps, P, geom, A, S, want_V, LKi, ML, Q_inv, metrics,
                       X_final, status, k_done)
 
 

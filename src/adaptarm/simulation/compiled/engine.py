@@ -30,6 +30,7 @@ from ...models.base import RobotModel
 from ..result import Result, build_result, frozen_buffer
 from ..sampled import sample_plan, sample_times
 from ..summary import row_size
+from ...trajectories import TRAJ_PYTHON, flat_trajectory
 
 from ...models.kernels import KernelSet, kernels_for, pack_geometry, register_kernels  # noqa: F401  (re-exported)
 
@@ -257,7 +258,8 @@ class RunArrays:
     q0: np.ndarray
     qd0: np.ndarray
     x0: np.ndarray
-    ref: tuple[np.ndarray, np.ndarray, np.ndarray]
+    traj: tuple  # the trajectory for the loop (flat_trajectory; code TRAJ_PYTHON: read ``ref``)
+    ref: tuple[np.ndarray, np.ndarray, np.ndarray]  # (n_samples + 1, n) each, or (0, n)
     h: float
     n_samples: int
     every: int
@@ -289,6 +291,8 @@ def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, ini
     """Arrays of one run (raises SimulationError where the compiled loop does not apply).
 
     ``ref`` may pass the reference (q_d, q_d', q_d'') at the samples when already computed.
+    Otherwise a trajectory that :func:`adaptarm.trajectories.flat_trajectory` knows is
+    evaluated inside the loop, sample by sample, and any other is sampled here.
     """
     from ..capability import supports
 
@@ -305,7 +309,12 @@ def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, ini
 
     pm = plant_kernel_model(plant, controller.model)
     ks = kernels_for(pm)
-    if ref is None:
+    traj = flat_trajectory(trajectory) if ref is None else _SAMPLED
+    if traj[0] != TRAJ_PYTHON:
+        ref = (np.empty((0, n)),) * 3
+        if initial_q is None:
+            initial_q = trajectory(0.0)[0]
+    elif ref is None:
         ref = trajectory.sample(sample_times(n_samples, h))
     q0 = np.array(ref[0][0], float) if initial_q is None else np.array(initial_q, float)
     qd0 = np.zeros(n) if initial_qd is None else np.array(initial_qd, float)
@@ -328,7 +337,7 @@ def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, ini
             raise SimulationError("compiled engine: with a payload the true model's parameters "
                                   "must be the plant's kernel parameters")
     return RunArrays(
-        loop=loop_module(ks), q0=q0, qd0=qd0, x0=controller.initial_state(),
+        loop=loop_module(ks), q0=q0, qd0=qd0, x0=controller.initial_state(), traj=traj,
         ref=tuple(np.ascontiguousarray(a, dtype=float) for a in ref), h=h,
         n_samples=n_samples, every=every, substeps=int(substeps),
         plant_bps=np.array(sorted(float(b) for b in plant.breakpoints), dtype=float),
@@ -342,9 +351,27 @@ def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, ini
     )
 
 
+def run_arrays(ra: RunArrays, x, T, Y, TAU, E, R, V, QM, REF, metrics, store=True):
+    """The compiled loop on one run's arrays (``simulate_run`` of ``ra.loop``), with ``x``
+    the controller state, updated in place, and the output arrays it writes (T (N,), Y
+    (N, 2n + s), TAU, E, R (N, n), V (N,), QM (N, 2n) or (0, 0) without a sensor, REF
+    (3, N, n), metrics (``row_size(n)``); with ``store`` False only x and metrics are
+    written). Returns (status, samples completed, plant evaluations)."""
+    lyap = ra.lyap
+    with first_call(ra.loop, ra.loop.simulate_run):
+        return ra.loop.simulate_run(
+            ra.q0, ra.qd0, x, ra.traj, *ra.ref, ra.h, ra.n_samples, ra.every, ra.substeps,
+            ra.plant_bps, ra.geom, ra.plant, ra.sensor, ra.law, lyap["want_V"], ra.P,
+            lyap["LKi"], lyap["ML"], lyap["Q_inv"], store, T, Y, TAU, E, R, V, QM, REF, metrics)
+
+
 STATUS = {1: "the closed loop diverged: the state became non-finite",
           2: "the closed loop diverged: the inertia matrix D(q) lost positive definiteness"}
 _STATUS = STATUS
+
+
+#: the flat trajectory that has the loop read the reference from arrays
+_SAMPLED = flat_trajectory(None)
 
 
 def simulate_compiled(plant, controller, trajectory, *, duration: float, rate_hz: float = 1000.0,
@@ -380,18 +407,13 @@ def simulate_compiled(plant, controller, trajectory, *, duration: float, rate_hz
         frozen.append(np.frombuffer(ro, float, N * w, o).reshape(N, w))
         o += 8 * N * w
     T, Y, TAU, E, R, V, QM = views[:7]
-    for a, out in zip(ra.ref, views[7:]):  # the reference on the output grid
-        np.copyto(out, a[::ra.every])
+    # the reference on the output grid (written by the loop): q_d, q_d', q_d'' one block
+    REF = np.frombuffer(buf, float, 3 * N * n, 8 * N * sum(widths[:7])).reshape(3, N, n)
     metrics = np.empty(row_size(n))
     x = ra.x0.copy()
-    with first_call(ra.loop, ra.loop.simulate_run):
-        status, k_done, nfev = ra.loop.simulate_run(
-            ra.q0, ra.qd0, x, *ra.ref, ra.h, ra.n_samples, ra.every, ra.substeps,
-            ra.plant_bps, ra.geom, ra.plant, ra.sensor, ra.law, ra.lyap["want_V"], ra.P,
-            ra.lyap["LKi"], ra.lyap["ML"], ra.lyap["Q_inv"], True, T[:, 0], Y, TAU, E, R,
-            V[:, 0], QM if sensed else _NO_QM, metrics,
-        )
-    del views, T, Y, TAU, E, R, V, QM, buf
+    status, k_done, nfev = run_arrays(ra, x, T[:, 0], Y, TAU, E, R, V[:, 0],
+                                      QM if sensed else _NO_QM, REF, metrics)
+    del views, T, Y, TAU, E, R, V, QM, REF, buf
     if status:
         raise SimulationError(f"{STATUS[status]} at t = {k_done * ra.h:g} s")
     T, Y, TAU, E, R, V, QM = frozen[:7]
