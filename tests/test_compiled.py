@@ -433,3 +433,24 @@ def test_batch_runs_every_law_compiled():
         single = adaptarm.simulate(s)
         assert single.solver["engine"] == "compiled"
         assert row == dict(flatten_metrics(single.metrics()), status="ok", engine="compiled")
+
+
+def test_a_batch_member_has_the_types_of_a_single_run():
+    """The arrays a batch stacks give each member exactly the Numba types of the same run
+    alone (read-only law arrays with a writable work array, a read-only P), so the batch runs
+    the single run's compiled loop instead of compiling a second signature of it."""
+    import numba
+
+    from adaptarm.control.kernels import stack_laws
+    from adaptarm.scenario import build, load_scenario
+    from adaptarm.simulation.compiled.engine import pack_run
+
+    o = build(load_scenario(PAPER))
+    ra = pack_run(o.plant, o.controller, o.trajectory, duration=0.01, rate_hz=1000.0,
+                  output_dt=1e-3, substeps=1)
+    S = stack_laws([ra.law, ra.law])
+    for name, one in zip(ra.law._fields, ra.law):
+        member = getattr(S, name)[1]
+        assert numba.typeof(member) == numba.typeof(one), name
+        np.testing.assert_array_equal(member, one)
+    assert not ra.P.flags.writeable  # the batch passes its stacked P read-only to match
