@@ -241,3 +241,25 @@ def test_tracker_matches_the_whole_history():
         assert np.all(got <= whole.excited_so_far[k])
         k_lag = np.searchsorted(whole.t, t - tr.window / 10 - 1e-9) - 1
         assert k_lag < 0 or np.all(got >= whole.excited_so_far[k_lag])
+
+
+def test_a_motion_key_reuses_an_answer_only_on_the_same_grid():
+    """With ``motion_key`` the cache names the motion, not its samples' bytes; an answer is
+    reused only where its grid t is the same, so a run on another grid of the same length
+    gets its own measure."""
+    from adaptarm.analysis.excitation import excitation_of
+    from adaptarm.trajectories import Sines
+
+    model = TwoLinkPlanar()
+    traj = Sines([0.0, 0.0], [[0.5, 0.2], [0.3, 0.4]], [[0.5, 1.3], [0.7, 1.1]])
+    t1 = np.arange(2001) * 1e-3
+    t2 = t1 + 0.37  # same length, another stretch of the motion
+    r1, r2 = traj.sample(t1), traj.sample(t2)
+    a = excitation_of(t1, model, r1[0], r1[1], r1[1], r1[2], motion_key="m")
+    again = excitation_of(t1, model, r1[0], r1[1], r1[1], r1[2], motion_key="m")
+    b = excitation_of(t2, model, r2[0], r2[1], r2[1], r2[2], motion_key="m")
+    fresh = excitation_of(t2, model, r2[0], r2[1], r2[1], r2[2])  # no key: from the bytes
+    assert again is a
+    np.testing.assert_array_equal(b.t, t2)
+    np.testing.assert_array_equal(b.measure, fresh.measure)
+    assert not np.array_equal(b.measure, a.measure)

@@ -235,13 +235,15 @@ def excitation_of(t, model: RobotModel, q, qd, qr_d, qr_dd, *, window: float = D
     signals: a sweep over gains or faults along one desired motion computes it once.
     ``motion_key`` may stand for the bytes of the signals: a string naming the motion they are
     sampled from exactly (a trajectory's specification, from the caller that built the
-    trajectory from it), the key then holding it and the bytes of ``t`` only."""
+    trajectory from it), the key then holding it and the shapes only, and a remembered answer
+    is taken only where its grid equals ``t``."""
     _check(window, threshold, signals)
     arrays = [np.ascontiguousarray(x, dtype=float) for x in (t, q, qd, qr_d, qr_dd)]
     key = _cache_key(model, arrays, window, threshold, signals, motion_key)
-    if key is not None and key in _CACHE:
+    hit = _CACHE.get(key) if key is not None else None
+    if hit is not None and (motion_key is None or np.array_equal(hit.t, arrays[0])):
         _CACHE.move_to_end(key)
-        return _CACHE[key]
+        return hit
     t, q, qd, qr_d, qr_dd = arrays
     rows = regressor_history(model, q, qd, qr_d, qr_dd)
     lmin, lmax = windowed_measure(t, rows, window)
@@ -278,10 +280,10 @@ def _cache_key(model: RobotModel, arrays, window, threshold, signals, motion_key
         return None
     h = hashlib.sha1()  # the fastest of hashlib's digests here (hardware SHA)
     h.update(ks.geometry_key(ks.geometry(model)))
-    if motion_key is not None:  # the motion by name, sampled on the grid t
+    if motion_key is not None:  # the motion by name (its grid t is compared on a hit)
         h.update(motion_key.encode())
         h.update(repr([a.shape for a in arrays]).encode())
-        arrays = arrays[:1]
+        arrays = ()
     for k, a in enumerate(arrays):
         h.update(repr(a.shape).encode())
         same = next((j for j in range(k) if arrays[j] is a), None)

@@ -183,12 +183,18 @@ class AdaptiveController(Controller):
             return None
         L = np.asarray(A, float) * self.A_hat_inv
         LKi = L[:, None] * self.Ki
-        ML = model.block_scaling(L)
-        Q = ML[:, None] * self.Gamma
-        if not (_symmetric(LKi) and _symmetric(Q)):
+        ML = np.ascontiguousarray(model.block_scaling(L), dtype=float)
+        if not _symmetric(LKi):
             return None
-        return (np.ascontiguousarray(LKi), np.ascontiguousarray(ML, dtype=float),
-                np.ascontiguousarray(np.linalg.inv(Q)))
+        gd = self._gamma_diag
+        if gd is not None:  # a diagonal Gamma (the paper's): Q diagonal, its inverse 1 / q_jj
+            q = ML * gd
+            if np.all(q != 0):
+                return np.ascontiguousarray(LKi), ML, np.diag(1.0 / q)
+        Q = ML[:, None] * self.Gamma
+        if not _symmetric(Q):
+            return None
+        return np.ascontiguousarray(LKi), ML, np.ascontiguousarray(np.linalg.inv(Q))
 
     def describe(self) -> dict:
         out = super().describe()
