@@ -251,17 +251,22 @@ def _run_group(members: Sequence, ref_arrays, rows, *, parallel: bool) -> None:
 
     threads = min(R, config.NUMBA_NUM_THREADS) if parallel else 1
     with first_call(loop, fn):  # a cold cache: one process compiles, the others load it
-        # the first part on this thread (it compiles or loads the function), the rest in parts
-        # over a pool of threads: the kernel releases the GIL, and a run's numbers do not
-        # depend on the part it is in
+        # the batch in parts over a pool of threads (the kernel releases the GIL, and a run's
+        # numbers do not depend on the part it is in); in a process that has not called the
+        # function yet, the first part runs alone first (it compiles or loads the function)
         cuts = np.linspace(0, R, 4 * threads + 1 if threads > 1 else 2).astype(int)
-        fn(cuts[0], cuts[1], *args)
-        if len(cuts) > 2:
+        parts = list(zip(cuts[:-1], cuts[1:]))
+        if len(parts) == 1 or not fn.overloads:
+            fn(*parts.pop(0), *args)
+        if parts:
             from concurrent.futures import ThreadPoolExecutor
 
-            with ThreadPoolExecutor(threads) as pool:
-                for f in [pool.submit(fn, lo, hi, *args) for lo, hi in zip(cuts[1:-1], cuts[2:])]:
+            pool = ThreadPoolExecutor(threads)
+            try:
+                for f in [pool.submit(fn, lo, hi, *args) for lo, hi in parts]:
                     f.result()
+            finally:  # on Ctrl-C the parts not started are dropped (a running part finishes)
+                pool.shutdown(wait=True, cancel_futures=True)
     n_out = ra0.n_out
     last_t = ((n_out - 1) * ra0.every) * ra0.h
     gates: dict = {}
