@@ -14,7 +14,7 @@ def positive_vector(name: str, value, n: int) -> np.ndarray:
         arr = np.full(n, arr[0])
     if arr.shape != (n,):
         raise ModelError(f"{name} must have {n} entries, got {arr.size}")
-    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+    if not np.isfinite(arr).all() or (arr <= 0).any():
         raise ModelError(f"{name} must be finite and positive, got {arr.tolist()}")
     return arr
 
@@ -24,6 +24,6 @@ def finite_vector(name: str, value, n: int) -> np.ndarray:
     arr = np.array(value, dtype=float).reshape(-1)
     if arr.shape != (n,):
         raise ModelError(f"{name} must have {n} entries, got {arr.size}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ModelError(f"{name} must be finite, got {arr.tolist()}")
     return arr

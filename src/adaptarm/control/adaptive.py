@@ -17,7 +17,7 @@ def _check_block_diagonal(Gamma: np.ndarray, blocks) -> None:
     holds for every A only if Gamma does not couple parameters of different rows."""
     for i, bi in enumerate(blocks):
         for j, bj in enumerate(blocks):
-            if i != j and np.any(Gamma[bi, bj] != 0):
+            if i != j and (Gamma[bi, bj] != 0).any():
                 raise ModelError(
                     f"Gamma (gamma) couples the parameter blocks of rows {i + 1} and {j + 1}; "
                     "Theorem 3.1 needs M(A A_hat^-1) Gamma symmetric for any diagonal A, so "
@@ -217,7 +217,8 @@ def _symmetric(M: np.ndarray) -> bool:
 
 
 def _is_diagonal(M: np.ndarray) -> bool:
-    return bool(np.all(M == np.diag(np.diag(M))))
+    # every nonzero entry on the diagonal (NaN counts as nonzero)
+    return bool(np.count_nonzero(M) == np.count_nonzero(np.diagonal(M)))
 
 
 def non_adaptive(model: RobotModel, **kwargs) -> AdaptiveController:

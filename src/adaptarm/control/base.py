@@ -142,11 +142,19 @@ class Controller:
             B_f=c(f.B_f, dtype=float).reshape(f.order, n),
             C_f=c(f.C_f, dtype=float).reshape(n, f.order),
         )
+        # the zero defaults are this call's own arrays (read-only, shared between fields):
+        # only what the law and its filter give is copied before it is made read-only
+        fresh = {id(zn), id(zp), id(znn), id(rows), id(base["Gamma"]),
+                 id(base["torque_limit"])}
         base.update(fields)
         for k, v in base.items():
             if isinstance(v, np.ndarray):
-                v = np.array(v, dtype=float, order="C")
-                if k != "work":  # the kernels' scratch stays writable
+                if k == "work":  # the kernels' scratch stays writable
+                    v = np.array(v, dtype=float, order="C")
+                elif id(v) in fresh:
+                    v.setflags(write=False)
+                else:
+                    v = np.array(v, dtype=float, order="C")
                     v.setflags(write=False)
                 base[k] = v
             elif k in ("law", "gamma_mode", "robust", "windup", "ls", "n_stack"):

@@ -63,7 +63,7 @@ class ErrorFilter:
             lam = np.full(dof, lam[0])
         if lam.shape != (dof,):
             raise ModelError(f"filter lambda must have 1 or {dof} entries, got {lam.size}")
-        if not np.all(np.isfinite(lam)) or np.any(lam <= 0):
+        if not np.isfinite(lam).all() or (lam <= 0).any():
             raise ModelError(
                 f"filter lambda must be finite and positive (H(s) = 1/(s + lambda) stable), "
                 f"got {lam.tolist()}"

@@ -15,7 +15,7 @@ def gain_matrix(name: str, value, n: int, *, definite: bool, allow_scalar: bool 
     matrix. ``definite=True`` asks positive definite, otherwise positive semidefinite.
     """
     arr = np.array(value, dtype=float)
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ModelError(f"{name} must be finite, got {arr.tolist()}")
     if arr.ndim == 0 and allow_scalar:
         arr = np.full(n, float(arr))
@@ -33,9 +33,9 @@ def gain_matrix(name: str, value, n: int, *, definite: bool, allow_scalar: bool 
         raise ModelError(f"{name} must be a scalar, a vector or a matrix")
     # a diagonal matrix's eigenvalues are its entries
     eig = arr if arr.ndim == 1 else np.linalg.eigvalsh(mat) if n else np.zeros(0)
-    if definite and np.any(eig <= 0):
+    if definite and (eig <= 0).any():
         raise ModelError(f"{name} must be positive definite, has eigenvalue {eig.min():.6g}")
-    if not definite and np.any(eig < -1e-12 * max(1.0, np.abs(eig).max(initial=0.0))):
+    if not definite and (eig < -1e-12 * max(1.0, np.abs(eig).max(initial=0.0))).any():
         raise ModelError(f"{name} must be positive semidefinite, has eigenvalue {eig.min():.6g}")
     return mat
 
