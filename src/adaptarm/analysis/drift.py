@@ -104,14 +104,18 @@ def ratio_estimate(P_hat: np.ndarray, model: RobotModel, A_hat, excited=None) ->
             B[m, l] += 1.0
             B[m, i] -= 1.0
             ratio = P_hat[:, j] / P_hat[:, k]
-            y[:, m] = np.where(ratio > 0, np.log(np.abs(ratio)), np.nan) + math.log(A_hat[l] / A_hat[i])
-    if excited is not None:
-        for m, (j, k, i, l) in enumerate(pairs):
-            y[~(G[:, i] & G[:, l]), m] = np.nan
+            ok = ratio > 0
+            if excited is not None:  # a pair counts only where both its rows are excited
+                ok &= G[:, i] & G[:, l]
+            y[:, m] = np.where(ok, np.log(np.abs(ratio)), np.nan) + math.log(A_hat[l] / A_hat[i])
     valid = np.isfinite(y)
     if not valid.any():  # no pair usable anywhere (rows never excited)
         return out[0] if single else out
-    change = np.flatnonzero((valid[1:] != valid[:-1]).any(axis=1)) + 1
+    if len(pairs) < 63:  # each row's pattern of valid pairs as the bits of one integer
+        code = valid @ (np.int64(1) << np.arange(len(pairs), dtype=np.int64))
+        change = np.flatnonzero(code[1:] != code[:-1]) + 1
+    else:
+        change = np.flatnonzero((valid[1:] != valid[:-1]).any(axis=1)) + 1
     if change.size < 64:
         # few runs of one pattern each (the excitation gate only switches pairs on): each run
         # a slice, each pattern's pseudo-inverse once
