@@ -22,9 +22,9 @@ from .errors import AdaptarmError
 from .control.kernels import stack_laws
 from .simulation.capability import supports
 from .simulation.sampled import sample_plan, sample_times
-from .trajectories import TRAJ_PYTHON
 from .simulation.summary import ROW_FIELDS, metrics_dict, row_size
-from .simulation.compiled.engine import STATUS, first_call, kernels_for, pack_run
+from .simulation.compiled.engine import (SAMPLED_TRAJECTORY, STATUS, first_call, kernels_for,
+                                         pack_run)
 
 
 def flatten_metrics(metrics: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -240,8 +240,7 @@ def _run_group(members: Sequence, ref_arrays, rows, *, parallel: bool) -> None:
     k_done = np.zeros(R, dtype=np.int64)
     P = stack(lambda ra: ra.P)
     P.setflags(write=False)  # as a single run's P: the batch shares that run's compiled loop
-    args = (np.int64(TRAJ_PYTHON), 0.0, *(np.zeros(0),) * 3, *(np.zeros((0, 0)),) * 2)
-    args = (args, stack(lambda ra: ra.q0), stack(lambda ra: ra.qd0), X0,
+    args = (SAMPLED_TRAJECTORY, stack(lambda ra: ra.q0), stack(lambda ra: ra.qd0), X0,
             np.array([local[m[2]] for m in members], dtype=np.int64), Qd, QDd, QDDd, ra0.h,
             ra0.n_samples, ra0.every, ra0.substeps, ra0.plant_bps, P, ra0.geom,
             stack(lambda ra: ra.A), S, lyap["want_V"], lyap["LKi"], lyap["ML"], lyap["Q_inv"],

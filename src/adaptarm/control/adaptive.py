@@ -189,7 +189,7 @@ class AdaptiveController(Controller):
         gd = self._gamma_diag
         if gd is not None:  # a diagonal Gamma (the paper's): Q diagonal, its inverse 1 / q_jj
             q = ML * gd
-            if np.all(q != 0):
+            if (q != 0).all():
                 return np.ascontiguousarray(LKi), ML, np.diag(1.0 / q)
         Q = ML[:, None] * self.Gamma
         if not _symmetric(Q):

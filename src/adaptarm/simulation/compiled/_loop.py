@@ -404,8 +404,8 @@ def simulate_run(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, p
     law's LawArrays; ``P`` the true parameters in the controller's layout, for V. With
     ``store`` the output grid (every ``every``-th sample) is written to T, Y = [q, q', x], TAU
     (sat(tau)), E, R, V (of the true state), REF (3, ., n: q_d, q_d', q_d'') and, with a
-    sensor, QM = [q_m, qd_m] (the measurement the controller saw); ``metrics`` (``row_size(n)``) always receives the run's
-    metric row (:mod:`adaptarm.simulation.summary`).
+    sensor, QM = [q_m, qd_m] (the measurement the controller saw); ``metrics``
+    (``row_size(n)``) always receives the run's metric row (:mod:`adaptarm.simulation.summary`).
 
     The workspace is allocated here, once; the sample loop itself (:func:`sample_loop`) runs
     without reference counting where the model's kernels allocate nothing.
@@ -597,7 +597,7 @@ def _no_sensor(n):
 def _batch_member(r, e0, e2, e3, TR, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every,
                   substeps, plant_bps, P, geom, A, S, want_V, LKi, ML, Q_inv, metrics, X_final,
                   status, k_done):
-    """Run ``r`` of a batch, exactly as alone (shared by the parallel and the serial batch)."""
+    """Run ``r`` of a batch, exactly as alone (the body of :func:`simulate_batch`)."""
     X_final[r] = X0[r]
     u = ref_id[r]
     n = q0.shape[1]

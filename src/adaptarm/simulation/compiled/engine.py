@@ -309,7 +309,7 @@ def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, ini
 
     pm = plant_kernel_model(plant, controller.model)
     ks = kernels_for(pm)
-    traj = flat_trajectory(trajectory) if ref is None else _SAMPLED
+    traj = flat_trajectory(trajectory) if ref is None else SAMPLED_TRAJECTORY
     if traj[0] != TRAJ_PYTHON:
         ref = (np.empty((0, n)),) * 3
         if initial_q is None:
@@ -370,8 +370,9 @@ STATUS = {1: "the closed loop diverged: the state became non-finite",
 _STATUS = STATUS
 
 
-#: the flat trajectory that has the loop read the reference from arrays
-_SAMPLED = flat_trajectory(None)
+#: the flat trajectory that has the loop read the reference from arrays (a sampled reference,
+#: a batch's shared references)
+SAMPLED_TRAJECTORY = flat_trajectory(None)
 
 
 def simulate_compiled(plant, controller, trajectory, *, duration: float, rate_hz: float = 1000.0,
