@@ -362,6 +362,7 @@ def test_numpy_numbers_are_measurements(make):
         lambda t: (np.float64(t), list(y[:2]), tuple(y[2:])),
         lambda t: (np.longdouble(t), [np.float64(v) for v in y[:2]], y[2:].astype(np.longdouble)),
         lambda t: (t, np.array([0.0, 1.0, *y[:2]])[2:], np.array([y[2], 9.0, y[3]])[::2]),
+        lambda t: (t, np.array([y[1], y[0]])[::-1], np.array([[y[2], 0.0], [y[3], 0.0]])[:, 0]),  # strides
     ]
     ctrls = [make() for _ in forms]
     for k in range(4):

@@ -348,8 +348,8 @@ class Controller:
     def _compiled_step(self):
         """The compiled guarded step (``realtime_step`` of the compiled loop) where
         :func:`adaptarm.simulation.capability.supports` finds that the law's kernels reproduce
-        it. Returns a callable ``(t, q, qd) -> tau`` on t a float, q and qd C-contiguous
-        float64 arrays of shape (n,) (what :meth:`step` checks), or None where it does not
+        it. Returns a callable ``(t, q, qd) -> tau`` on t a float, q and qd float64 arrays
+        of shape (n,) of any strides (what :meth:`step` checks), or None where it does not
         apply.
 
         Every array the step reads or writes is preallocated once in one
@@ -387,7 +387,9 @@ class Controller:
             (np.int64(code), *flat),
         )
         kernel = mod.realtime_step
-        vec = numba.types.float64[::1]
+        # q, qd of any layout ('A'): a view such as q[::2] needs no copy, and step() does
+        # not read the arrays' flags (a flags object per array and call)
+        vec = numba.types.float64[:]
         sig = (numba.types.float64, numba.types.float64, vec, vec, numba.typeof(S))
         with first_call(mod, kernel):
             kernel.compile(sig)
@@ -638,15 +640,13 @@ class Controller:
         ControllerFault
             The law produced a non-finite value; nothing changes.
         """
-        # the cheap checks first: exact types, then one pass over the plain floats
+        # the cheap checks first: exact types (any strides), then one pass over the plain floats
         if type(t) is not float:
             t = self._time(t)
         shape = self._shape
-        if not (type(q) is np.ndarray and q.dtype is _F64 and q.shape == shape
-                and q.flags.c_contiguous):
+        if not (type(q) is np.ndarray and q.dtype is _F64 and q.shape == shape):
             q = self._vector(q, "q", self._q)
-        if not (type(qd) is np.ndarray and qd.dtype is _F64 and qd.shape == shape
-                and qd.flags.c_contiguous):
+        if not (type(qd) is np.ndarray and qd.dtype is _F64 and qd.shape == shape):
             qd = self._vector(qd, "qd", self._qd)
         fast = self._fast
         if fast is None:  # the compiled step checks the bounds itself
