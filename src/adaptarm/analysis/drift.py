@@ -87,7 +87,6 @@ def ratio_estimate(P_hat: np.ndarray, model: RobotModel, A_hat, excited=None) ->
     single = P_hat.ndim == 1
     P_hat = np.atleast_2d(P_hat)
     N, n = P_hat.shape[0], model.dof
-    A_hat = np.broadcast_to(np.asarray(A_hat, float), (n,))
     pairs = shared_pairs(model)
     out = np.full((N, n), np.nan)
     out[:, 0] = 1.0
@@ -95,8 +94,10 @@ def ratio_estimate(P_hat: np.ndarray, model: RobotModel, A_hat, excited=None) ->
         return out[0] if single else out
     if excited is not None:
         G = np.broadcast_to(np.asarray(excited, bool), (N, n))
-        if not any((G[:, i] & G[:, l]).any() for _, _, i, l in pairs):
+        rows_i, rows_l = [i for _, _, i, _ in pairs], [l for _, _, _, l in pairs]
+        if not (G[:, rows_i] & G[:, rows_l]).any():
             return out[0] if single else out  # no pair has both rows excited anywhere
+    A_hat = np.broadcast_to(np.asarray(A_hat, float), (n,))
     B = np.zeros((len(pairs), n))
     y = np.empty((N, len(pairs)))
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -221,9 +222,10 @@ def attach_drift_monitor(result, model: RobotModel, config: dict | None = None, 
         exc = excitation(result, model, *excitation_settings(cfg), motion_key=motion_key)
         excited = exc.excited_so_far
         extra["excitation"] = exc.measure
-        extra["excited"] = exc.excited.astype(float)
-    excited = np.broadcast_to(np.asarray(excited, bool), result.q.shape)
-    extra["drift_excited"] = excited.astype(float)
+        extra["excited"], extra["drift_excited"] = exc.series
+    else:
+        excited = np.broadcast_to(np.asarray(excited, bool), result.q.shape)
+        extra["drift_excited"] = excited.astype(float)
     extra["drift_ratio"] = ratio_estimate(result.P_hat, model, A_hat, excited)
     if cfg.get("nominal_parameters") is not None:
         extra["drift_input_scaling"] = input_scaling_estimate(

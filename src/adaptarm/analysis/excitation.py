@@ -32,12 +32,14 @@ from __future__ import annotations
 import hashlib
 from collections import OrderedDict
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 from ..errors import AdaptarmError
 from ..models.base import RobotModel
 
+from ..simulation.result import frozen_array
 from ..simulation.summary import EXCITATION_THRESHOLD, EXCITATION_WINDOW
 
 #: default sliding window T, s
@@ -78,6 +80,13 @@ class Excitation:
     window: float
     threshold: float
     signals: str = "desired"
+
+    @cached_property
+    def series(self) -> tuple[np.ndarray, np.ndarray]:
+        """``excited`` and ``excited_so_far`` as float 0/1 arrays that cannot be made writable
+        (what a Result's ``extra`` holds; made once per Excitation, so a remembered answer
+        hands out the same two arrays to every run)."""
+        return frozen_array(self.excited), frozen_array(self.excited_so_far)
 
     @property
     def excited_at_end(self) -> np.ndarray:
@@ -241,7 +250,7 @@ def excitation_of(t, model: RobotModel, q, qd, qr_d, qr_dd, *, window: float = D
     arrays = [np.ascontiguousarray(x, dtype=float) for x in (t, q, qd, qr_d, qr_dd)]
     key = _cache_key(model, arrays, window, threshold, signals, motion_key)
     hit = _CACHE.get(key) if key is not None else None
-    if hit is not None and (motion_key is None or np.array_equal(hit.t, arrays[0])):
+    if hit is not None and (motion_key is None or bool((hit.t == arrays[0]).all())):
         _CACHE.move_to_end(key)
         return hit
     t, q, qd, qr_d, qr_dd = arrays
@@ -255,10 +264,14 @@ def excitation_of(t, model: RobotModel, q, qd, qr_d, qr_dd, *, window: float = D
         excited_so_far=np.logical_or.accumulate(exc, axis=0), window=float(window),
         threshold=float(threshold), signals=signals,
     )
-    if key is not None:
-        for a in (out.t, out.measure, out.lambda_min, out.lambda_max, out.excited,
-                  out.excited_so_far):
-            a.setflags(write=False)
+    if key is not None:  # remembered: every array frozen (a Result's extra keeps them uncopied)
+        out = Excitation(
+            t=frozen_array(out.t), measure=frozen_array(out.measure),
+            lambda_min=frozen_array(out.lambda_min), lambda_max=frozen_array(out.lambda_max),
+            excited=frozen_array(out.excited, bool),
+            excited_so_far=frozen_array(out.excited_so_far, bool), window=out.window,
+            threshold=out.threshold, signals=out.signals,
+        )
         _CACHE[key] = out
         while len(_CACHE) > CACHE_SIZE:
             _CACHE.popitem(last=False)
@@ -278,21 +291,21 @@ def _cache_key(model: RobotModel, arrays, window, threshold, signals, motion_key
     ks = kernels_for(model)
     if ks is None:
         return None
-    h = hashlib.sha1()  # the fastest of hashlib's digests here (hardware SHA)
-    h.update(ks.geometry_key(ks.geometry(model)))
+    geometry = ks.geometry_key(ks.geometry(model))
     if motion_key is not None:  # the motion by name (its grid t is compared on a hit)
-        h.update(motion_key.encode())
-        h.update(repr([a.shape for a in arrays]).encode())
-        arrays = ()
-    for k, a in enumerate(arrays):
-        h.update(repr(a.shape).encode())
-        same = next((j for j in range(k) if arrays[j] is a), None)
-        if same is None:
-            h.update(memoryview(a).cast("B"))
-        else:  # the same array again (q_r' = q_d' along the desired motion): its index only
-            h.update(f"={same}".encode())
+        digest = (geometry, motion_key, tuple(a.shape for a in arrays))
+    else:  # the signals' bytes
+        h = hashlib.sha1(geometry)  # the fastest of hashlib's digests here (hardware SHA)
+        for k, a in enumerate(arrays):
+            h.update(repr(a.shape).encode())
+            same = next((j for j in range(k) if arrays[j] is a), None)
+            if same is None:
+                h.update(memoryview(a).cast("B"))
+            else:  # the same array again (q_r' = q_d' along the desired motion): its index only
+                h.update(f"={same}".encode())
+        digest = h.digest()
     blocks = tuple((b.start, b.stop) for b in model.blocks)
-    return (type(model), ks.module, blocks, h.digest(), float(window), float(threshold), signals)
+    return (type(model), ks.module, blocks, digest, float(window), float(threshold), signals)
 
 
 def reference_excitation(t, model: RobotModel, q_d, qd_d, qdd_d, **kwargs) -> Excitation:
