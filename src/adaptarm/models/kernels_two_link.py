@@ -65,6 +65,8 @@ def regressor(q, qd, qr_d, qr_dd, geom, out):
 #: the rigid model has no joint friction: :func:`friction` gives zeros, which the compiled loop
 #: then skips instead of adding
 FRICTION = False
+#: the arm's size (n, p): the compiled loop's work arrays take it when it compiles
+SHAPE = (2, 8)
 
 
 @numba.njit(cache=True, inline="always")
