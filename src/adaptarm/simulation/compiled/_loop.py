@@ -206,8 +206,15 @@ def realtime_step(t, dt, q, qd, S):
     else:
         for k in range(s):
             x_new[k] = x[k]
+    e, ed, r, qr_d, qr_dd, a, Psi = S.e, S.ed, S.r, S.qr_d, S.qr_dd, S.a, S.Psi
+    if _FIXED:  # the workspace in this call's frame (see sample_loop)
+        if n != _N or p != _P:
+            raise ValueError("the kernel set's SHAPE differs from the step's joints and parameters")
+        Wn = _stack_Wn()
+        e, ed, r, qr_d, qr_dd, a = Wn[0], Wn[1], Wn[2], Wn[3], Wn[4], Wn[5]
+        Psi = _stack_Psi()
     controller_step(q, qd, ref[0], ref[1], ref[2], x_new[:n], x_new[n:n + p], x_new[n + p:],
-                    S.geom, L, S.e, S.ed, S.r, S.qr_d, S.qr_dd, S.a, S.Psi, tau, dx_new[:n],
+                    S.geom, L, e, ed, r, qr_d, qr_dd, a, Psi, tau, dx_new[:n],
                     dx_new[n:n + p], dx_new[n + p:])
     tl = S.torque_limit
     if tl.shape[0] == n:
