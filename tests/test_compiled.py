@@ -454,3 +454,43 @@ def test_a_batch_member_has_the_types_of_a_single_run():
         assert numba.typeof(member) == numba.typeof(one), name
         np.testing.assert_array_equal(member, one)
     assert not ra.P.flags.writeable  # the batch passes its stacked P read-only to match
+
+
+def test_stack_arrays_are_fixed_shape_c_arrays_of_the_frame():
+    import numba
+
+    from adaptarm.simulation.compiled.stack import stack_array
+
+    make = stack_array((3, 2))
+
+    @numba.njit
+    def fill(x):
+        W = make()
+        for i in range(3):
+            for j in range(2):
+                W[i, j] = x * (2 * i + j)
+        row = W[1]  # a view of the frame's memory
+        row[0] += 0.5
+        out = np.empty((3, 2))
+        out[:] = W
+        return out, W.shape, W.strides
+
+    out, shape, strides = fill(1.0)
+    np.testing.assert_array_equal(out, [[0.0, 1.0], [2.5, 3.0], [4.0, 5.0]])
+    assert shape == (3, 2) and strides == (16, 8)
+    for bad in ((), (0, 2), (2, -1)):
+        with pytest.raises(ValueError, match="shape"):
+            stack_array(bad)
+
+
+def test_only_a_fixed_size_kernel_set_runs_on_stack_arrays():
+    """The two-link set fixes (n, p) = (2, 8), so its loop keeps its work in the frame; the
+    planar chain's (any n) does not. Both agree with the Python loop (tests above)."""
+    from adaptarm.models import PlanarChain
+    from adaptarm.models.kernels import kernels_for
+    from adaptarm.simulation.compiled.engine import loop_module
+
+    two = loop_module(kernels_for(TwoLinkPlanar.paper()))
+    assert two._FIXED and (two._N, two._P) == (2, 8)
+    chain = loop_module(kernels_for(PlanarChain.example(3)))
+    assert not chain._FIXED
