@@ -13,15 +13,18 @@ sample by :func:`scipy.integrate.solve_ivp` (RK45, rtol 1e-8, atol 1e-10).
 A second table sets adaptarm against ``benchmarks/c/paper_loop.c``, a plain C implementation of
 the same sampled paper loop (built here with the system's ``cc -O2``; it times its own loop with
 ``clock_gettime`` and prints the median and its final state, which must agree with
-``adaptarm.simulate`` of the same scenario to 1e-12). The target rows are paired: in each round the
-C loop runs (least of 7) and then adaptarm (least of 7), and the row gives the median of the
-rounds' ratios, so that a change in the machine's load between the two does not enter a ratio.
+``adaptarm.simulate`` of the same scenario to 1e-12). The target rows are paired: the same C
+file, built also as a shared library, is loaded into this process, and in each round single
+runs of the C loop and of adaptarm alternate seven times (the least of each kept); the row
+gives the median of the rounds' ratios, so that a change in the machine's load between the two
+does not enter a ratio.
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
+import math
 import os
 import resource
 import shutil
@@ -260,11 +263,32 @@ def build_c_loop(folder: Path) -> tuple[Path | None, str]:
     if cc is None:
         return None, "no C compiler (cc) on PATH"
     exe = folder / "paper_loop"
-    proc = subprocess.run([cc, "-O2", "-o", str(exe), str(C_SOURCE), "-lm"],
-                          capture_output=True, text=True)
-    if proc.returncode != 0:
-        return None, f"cc failed: {proc.stderr.strip().splitlines()[-1:]}"
+    for argv in ([cc, "-O2", "-o", str(exe), str(C_SOURCE), "-lm"],
+                 [cc, "-O2", "-shared", "-fPIC", "-o", str(exe.with_suffix(".so")), str(C_SOURCE),
+                  "-lm"]):
+        proc = subprocess.run(argv, capture_output=True, text=True)
+        if proc.returncode != 0:
+            return None, f"cc failed: {proc.stderr.strip().splitlines()[-1:]}"
     return exe, ""
+
+
+def c_loop_in_process(exe: Path):
+    """``f(substeps) -> s``: one run of the C loop in this process (the shared library that
+    :func:`build_c_loop` builds beside ``exe``), timed by the C code itself."""
+    import ctypes
+
+    lib = ctypes.CDLL(str(exe.with_suffix(".so")))
+    f = lib.paper_loop_time
+    f.argtypes = [ctypes.c_int]
+    f.restype = ctypes.c_double
+
+    def once(substeps: int) -> float:
+        t = f(substeps)
+        if t < 0:
+            raise RuntimeError("the C loop failed")
+        return t
+
+    return once
 
 
 def run_c_loop(exe: Path, substeps: int, repeats: int, grid: Path | None = None) -> dict:
@@ -303,15 +327,22 @@ def bench_c(repeats: int) -> tuple[list, list[str], bool]:
 
 
 def paired(exe: Path, substeps: int, fn, rounds: int, per_round: int = 7):
-    """The C loop and ``fn`` measured back to back in each of ``rounds`` rounds (the least of
-    ``per_round`` C loop runs, then the least of ``per_round`` calls of ``fn``), so that both
-    see the same load of a shared machine, the minimum in a round dropping its short spikes:
-    (median of fn's times, median of the C times, median of the rounds' ratios), s."""
+    """The C loop and ``fn`` alternated in this process: in each of ``rounds`` rounds,
+    ``per_round`` times one run of the C loop (:func:`c_loop_in_process`) then one call of
+    ``fn``, so that both see the same load of a shared machine at the same moment; the least
+    of each in a round drops its short spikes. Returns (median of fn's times, median of the
+    C times, median of the rounds' ratios), s."""
+    c_once = c_loop_in_process(exe)
     fn()
+    c_once(substeps)
     ts, cs, ratios = [], [], []
     for _ in range(rounds):
-        tc = run_c_loop(exe, substeps, per_round)["time_min"]
-        t = min_time(fn, per_round)
+        tc = t = math.inf
+        for _ in range(per_round):
+            tc = min(tc, c_once(substeps))
+            t0 = time.perf_counter()
+            fn()
+            t = min(t, time.perf_counter() - t0)
         ts.append(t)
         cs.append(tc)
         ratios.append(t / tc)
@@ -332,8 +363,8 @@ def _bench_c(exe: Path, tmp: Path, repeats: int) -> tuple[list, list[str], bool]
         engine = res.solver.get("engine", "python")
         if sub == 1:
             t, tc, ratio = paired(exe, sub, lambda: adaptarm.simulate(scn), repeats)
-            rows.append((f"adaptarm.simulate paper 5 s @ 1 kHz, RK4 x1 ({engine}), paired with "
-                         f"the C loop: {repeats} rounds of min of 7", fmt(t), fmt(tc),
+            rows.append((f"adaptarm.simulate paper 5 s @ 1 kHz, RK4 x1 ({engine}), alternated "
+                         f"with the C loop in one process: {repeats} rounds of min of 7", fmt(t), fmt(tc),
                          f"{ratio:.2f}x", "<= 1.5x"))
         else:
             t = median_time(lambda: adaptarm.simulate(scn), repeats)
@@ -364,7 +395,7 @@ def _bench_c(exe: Path, tmp: Path, repeats: int) -> tuple[list, list[str], bool]
     engine = adaptarm.simulate(scn).solver.get("engine", "python")
     t, tc, ratio = paired(exe, 1, lambda: adaptarm.simulate(scn), repeats)
     rows.append((f"adaptarm.simulate examples/real_robot.toml 5 s, every fault + sigma ({engine}),"
-                 f" paired with the C loop's plain run: {repeats} rounds of min of 7", fmt(t),
+                 f" alternated with the C loop's plain run: {repeats} rounds of min of 7", fmt(t),
                  fmt(tc), f"{ratio:.2f}x", "<= 2.5x"))
     t = min_time(lambda: adaptarm.simulate(scn), 3 * repeats)
     rows.append((f"adaptarm.simulate examples/real_robot.toml 5 s, min of {3 * repeats}", fmt(t),

@@ -18,7 +18,9 @@
    Usage: paper_loop [substeps=1] [repeats=21] [grid.bin]
    Prints the median and the least wall time of one whole run (clock_gettime, CLOCK_MONOTONIC)
    over `repeats` runs, then the final state and the metrics; with a third argument, writes the
-   output grid as raw doubles, row by row: t, q (2), qd (2), tau (2), P_hat (8). */
+   output grid as raw doubles, row by row: t, q (2), qd (2), tau (2), P_hat (8).
+   Built as a shared library (cc -O2 -shared -fPIC), paper_loop_time(substeps) times one run
+   for a caller in the same process. */
 
 #include <math.h>
 #include <stdio.h>
@@ -243,6 +245,35 @@ static long run(Run *out, int substeps) {
     }
     for (int j = 0; j < P; j++) out->P_hat_end[j] = P_hat[j];
     return n_samples + 1;
+}
+
+/* For a caller in the same process (benchmarks/run.py loads this file built as a shared
+   library, to alternate single runs of this loop with adaptarm's): the wall time (s) of one
+   whole run with `substeps`, its buffers allocated on the first call; negative if it fails. */
+double paper_loop_time(int substeps) {
+    static Run out;
+    static long n_out = 0;
+    if (n_out == 0) {
+        long n = lround(DURATION * RATE_HZ) + 1;
+        out.t = malloc(n * sizeof(double));
+        out.q = malloc(n * N * sizeof(double));
+        out.qd = malloc(n * N * sizeof(double));
+        out.tau = malloc(n * N * sizeof(double));
+        out.P_hat = malloc(n * P * sizeof(double));
+        out.e = malloc(n * N * sizeof(double));
+        out.r = malloc(n * N * sizeof(double));
+        out.V = malloc(n * sizeof(double));
+        if (!out.t || !out.q || !out.qd || !out.tau || !out.P_hat || !out.e || !out.r || !out.V)
+            return -1.0;
+        n_out = n;
+    }
+    if (substeps < 1) return -1.0;
+    struct timespec a, b;
+    clock_gettime(CLOCK_MONOTONIC, &a);
+    long k = run(&out, substeps);
+    clock_gettime(CLOCK_MONOTONIC, &b);
+    if (k != n_out) return -1.0;
+    return (b.tv_sec - a.tv_sec) + 1e-9 * (b.tv_nsec - a.tv_nsec);
 }
 
 static int cmp(const void *a, const void *b) {
