@@ -14,17 +14,16 @@ A second table sets adaptarm against ``benchmarks/c/paper_loop.c``, a plain C im
 the same sampled paper loop (built here with the system's ``cc -O2``; it times its own loop with
 ``clock_gettime`` and prints the median and its final state, which must agree with
 ``adaptarm.simulate`` of the same scenario to 1e-12). The target rows are paired: the same C
-file, built also as a shared library, is loaded into this process, and in each round single
-runs of the C loop and of adaptarm alternate seven times (the least of each kept); the row
-gives the median of the rounds' ratios, so that a change in the machine's load between the two
-does not enter a ratio.
+file, built also as a shared library, is loaded into this process, and each round runs the C
+loop seven times, then adaptarm seven times (the least of each kept); the row gives the median
+of the rounds' ratios, so that a change in the machine's load between the two does not enter a
+ratio.
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
-import math
 import os
 import resource
 import shutil
@@ -327,9 +326,10 @@ def bench_c(repeats: int) -> tuple[list, list[str], bool]:
 
 
 def paired(exe: Path, substeps: int, fn, rounds: int, per_round: int = 7):
-    """The C loop and ``fn`` alternated in this process: in each of ``rounds`` rounds,
-    ``per_round`` times one run of the C loop (:func:`c_loop_in_process`) then one call of
-    ``fn``, so that both see the same load of a shared machine at the same moment; the least
+    """The C loop and ``fn`` back to back in this process: in each of ``rounds`` rounds,
+    ``per_round`` runs of the C loop (:func:`c_loop_in_process`), then ``per_round`` calls of
+    ``fn``, so that both see the same load of a shared machine within some 30 ms, each in its
+    own steady state (a call right after the other's would find its caches taken); the least
     of each in a round drops its short spikes. Returns (median of fn's times, median of the
     C times, median of the rounds' ratios), s."""
     c_once = c_loop_in_process(exe)
@@ -337,12 +337,8 @@ def paired(exe: Path, substeps: int, fn, rounds: int, per_round: int = 7):
     c_once(substeps)
     ts, cs, ratios = [], [], []
     for _ in range(rounds):
-        tc = t = math.inf
-        for _ in range(per_round):
-            tc = min(tc, c_once(substeps))
-            t0 = time.perf_counter()
-            fn()
-            t = min(t, time.perf_counter() - t0)
+        tc = min(c_once(substeps) for _ in range(per_round))
+        t = min_time(fn, per_round)
         ts.append(t)
         cs.append(tc)
         ratios.append(t / tc)
@@ -363,7 +359,7 @@ def _bench_c(exe: Path, tmp: Path, repeats: int) -> tuple[list, list[str], bool]
         engine = res.solver.get("engine", "python")
         if sub == 1:
             t, tc, ratio = paired(exe, sub, lambda: adaptarm.simulate(scn), repeats)
-            rows.append((f"adaptarm.simulate paper 5 s @ 1 kHz, RK4 x1 ({engine}), alternated "
+            rows.append((f"adaptarm.simulate paper 5 s @ 1 kHz, RK4 x1 ({engine}), paired "
                          f"with the C loop in one process: {repeats} rounds of min of 7", fmt(t), fmt(tc),
                          f"{ratio:.2f}x", "<= 1.5x"))
         else:
@@ -395,8 +391,8 @@ def _bench_c(exe: Path, tmp: Path, repeats: int) -> tuple[list, list[str], bool]
     engine = adaptarm.simulate(scn).solver.get("engine", "python")
     t, tc, ratio = paired(exe, 1, lambda: adaptarm.simulate(scn), repeats)
     rows.append((f"adaptarm.simulate examples/real_robot.toml 5 s, every fault + sigma ({engine}),"
-                 f" alternated with the C loop's plain run: {repeats} rounds of min of 7", fmt(t),
-                 fmt(tc), f"{ratio:.2f}x", "<= 2.5x"))
+                 f" paired with the C loop's plain run in one process: {repeats} rounds of min "
+                 f"of 7", fmt(t), fmt(tc), f"{ratio:.2f}x", "<= 2.5x"))
     t = min_time(lambda: adaptarm.simulate(scn), 3 * repeats)
     rows.append((f"adaptarm.simulate examples/real_robot.toml 5 s, min of {3 * repeats}", fmt(t),
                  fmt(cmin), f"{t / cmin:.2f}x", "<= 2.5x"))
