@@ -247,24 +247,29 @@ static long run(Run *out, int substeps) {
     return n_samples + 1;
 }
 
+/* The output buffers of a run of n_out samples; 0 if out of memory. */
+static int alloc_run(Run *out, long n_out) {
+    out->t = malloc(n_out * sizeof(double));
+    out->q = malloc(n_out * N * sizeof(double));
+    out->qd = malloc(n_out * N * sizeof(double));
+    out->tau = malloc(n_out * N * sizeof(double));
+    out->P_hat = malloc(n_out * P * sizeof(double));
+    out->e = malloc(n_out * N * sizeof(double));
+    out->r = malloc(n_out * N * sizeof(double));
+    out->V = malloc(n_out * sizeof(double));
+    return out->t && out->q && out->qd && out->tau && out->P_hat && out->e && out->r && out->V;
+}
+
 /* For a caller in the same process (benchmarks/run.py loads this file built as a shared
-   library, to alternate single runs of this loop with adaptarm's): the wall time (s) of one
-   whole run with `substeps`, its buffers allocated on the first call; negative if it fails. */
+   library and times rounds of this loop beside rounds of adaptarm's): the wall time (s) of
+   one whole run with `substeps`, its buffers allocated on the first call; negative if it
+   fails. */
 double paper_loop_time(int substeps) {
     static Run out;
     static long n_out = 0;
     if (n_out == 0) {
         long n = lround(DURATION * RATE_HZ) + 1;
-        out.t = malloc(n * sizeof(double));
-        out.q = malloc(n * N * sizeof(double));
-        out.qd = malloc(n * N * sizeof(double));
-        out.tau = malloc(n * N * sizeof(double));
-        out.P_hat = malloc(n * P * sizeof(double));
-        out.e = malloc(n * N * sizeof(double));
-        out.r = malloc(n * N * sizeof(double));
-        out.V = malloc(n * sizeof(double));
-        if (!out.t || !out.q || !out.qd || !out.tau || !out.P_hat || !out.e || !out.r || !out.V)
-            return -1.0;
+        if (!alloc_run(&out, n)) return -1.0;
         n_out = n;
     }
     if (substeps < 1) return -1.0;
@@ -296,17 +301,9 @@ int main(int argc, char **argv) {
     }
     long n_out = lround(DURATION * RATE_HZ) + 1;
     Run out;
-    out.t = malloc(n_out * sizeof(double));
-    out.q = malloc(n_out * N * sizeof(double));
-    out.qd = malloc(n_out * N * sizeof(double));
-    out.tau = malloc(n_out * N * sizeof(double));
-    out.P_hat = malloc(n_out * P * sizeof(double));
-    out.e = malloc(n_out * N * sizeof(double));
-    out.r = malloc(n_out * N * sizeof(double));
-    out.V = malloc(n_out * sizeof(double));
+    int ok = alloc_run(&out, n_out);
     double *times = malloc(repeats * sizeof(double));
-    if (!out.t || !out.q || !out.qd || !out.tau || !out.P_hat || !out.e || !out.r || !out.V
-        || !times) {
+    if (!ok || !times) {
         fprintf(stderr, "paper_loop: out of memory\n");
         return 1;
     }
