@@ -300,8 +300,9 @@ class Sensor:
         ``n_samples`` + 1 samples from a reset: settings, fresh state, and the run's noise drawn
         up front from ``default_rng(seed)`` (the numbers :meth:`measure` would draw)."""
         n = self.dof
-        Zq, Zqd = K.draw_noise(np.random.default_rng(self.seed), int(n_samples) + 1, n,
-                               *self._draws())
+        rows = int(n_samples) + 1
+        rng = np.random.default_rng(self.seed) if rows > 0 else None  # none drawn: no generator
+        Zq, Zqd = K.draw_noise(rng, rows, n, *self._draws())
         return K.sensor_arrays(
             n, Zq, Zqd, position_noise=self.position_noise, velocity_noise=self.velocity_noise,
             resolution=0.0 if self.resolution is None else self.resolution,
@@ -319,7 +320,7 @@ class Sensor:
 
     def reset(self) -> None:
         """Back to the state before the first sample (same noise sequence again)."""
-        self.rng = np.random.default_rng(self.seed)
+        self.rng = None  # default_rng(seed), made by the first measure() that draws noise
         self._state = self.arrays(-1)  # settings and fresh state; noise is drawn in chunks
         self._k = 0
         self._j = 0
@@ -332,6 +333,8 @@ class Sensor:
         st = self._state
         if self._j == self._rows and any(self._draws()):
             # the next rows of the one noise stream (chunked draws equal one long draw)
+            if self.rng is None:
+                self.rng = np.random.default_rng(self.seed)
             Zq, Zqd = K.draw_noise(self.rng, self._CHUNK, n, *self._draws())
             st = self._state = st._replace(Zq=Zq, Zqd=Zqd)
             self._j, self._rows = 0, self._CHUNK

@@ -234,10 +234,11 @@ def draw_noise(rng, rows: int, n: int, position: bool, velocity: bool):
     Drawing them in one block gives the same numbers as drawing sample by sample (and as
     ``rng.normal(0, s, n) == s * rng.standard_normal(n)`` bit for bit), so the Python sensor,
     which draws in chunks, and the compiled loop, which draws the whole run up front, see the
-    same noise. Returns (Zq, Zqd), each (rows, n), or (0, n) where unused.
+    same noise. ``rng`` may be None where nothing is drawn (``rows`` 0). Returns (Zq, Zqd),
+    each (rows, n), or (0, n) where unused.
     """
     w = n * (int(position) + int(velocity))
-    Z = rng.standard_normal((rows, w)) if w else np.zeros((rows, 0))
+    Z = rng.standard_normal((rows, w)) if w and rows else np.zeros((rows, w))
     empty = np.zeros((0, n))
     Zq = np.ascontiguousarray(Z[:, :n]) if position else empty
     Zqd = np.ascontiguousarray(Z[:, n * int(position):]) if velocity else empty
