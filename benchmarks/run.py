@@ -360,8 +360,8 @@ def _bench_c(exe: Path, tmp: Path, repeats: int) -> tuple[list, list[str], bool]
         if sub == 1:
             t, tc, ratio = paired(exe, sub, lambda: adaptarm.simulate(scn), repeats)
             rows.append((f"adaptarm.simulate paper 5 s @ 1 kHz, RK4 x1 ({engine}), paired "
-                         f"with the C loop in one process: {repeats} rounds of min of 7", fmt(t), fmt(tc),
-                         f"{ratio:.2f}x", "<= 1.5x"))
+                         f"with the C loop in one process: {repeats} rounds of min of 7", fmt(t),
+                         fmt(tc), f"{ratio:.2f}x", "<= 1.5x"))
         else:
             t = median_time(lambda: adaptarm.simulate(scn), repeats)
             rows.append((f"adaptarm.simulate paper 5 s @ 1 kHz, RK4 x4 ({engine})", fmt(t),

@@ -446,12 +446,14 @@ def simulate_run(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, p
     if _FIXED and (n != _N or p != _P):
         raise ValueError("the kernel set's SHAPE differs from the run's joints and parameters")
     geom = workspace(geom)  # the run's own work arrays, where the kernel set has any
-    # the workspace: 33 vectors of n, 3 of p, 3 of m, 3 (n, n) matrices
-    Wn = np.empty((33, n))
-    Wp = np.empty((3, p))
+    # the workspace: 33 vectors of n, 3 of p, 3 of m, 3 (n, n) matrices (empty where the loop
+    # keeps all but the m-vectors in its own frame: a fixed-size kernel set)
+    e = 0 if _FIXED else 1
+    Wn = np.empty((33 * e, n))
+    Wp = np.empty((3 * e, p))
     Wm = np.empty((3, m))
-    Wnn = np.empty((3, n, n))
-    Psi = np.empty((n, p))
+    Wnn = np.empty((3 * e, n, n))
+    Psi = np.empty((n * e, p))
     return sample_loop(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps,
                        geom, PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V,
                        QM, REF, metrics, Wn, Wp, Wm, Wnn, Psi)
@@ -462,7 +464,8 @@ def sample_loop(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, pl
                 PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V, QM, REF, metrics,
                 Wn, Wp, Wm, Wnn, Psi):
     """The sample loop of :func:`simulate_run` on preallocated workspace (Wn (33, n), Wp
-    (3, p), Wm (3, m), Wnn (3, n, n), Psi (n, p)); allocates nothing."""
+    (3, p), Wm (3, m), Wnn (3, n, n), Psi (n, p); with a fixed-size kernel set, all but Wm are
+    taken from this function's stack frame instead); allocates nothing."""
     if _FIXED:  # the same work in this function's frame (the model's size, fixed)
         Wn = _stack_Wn()
         Wp = _stack_Wp()

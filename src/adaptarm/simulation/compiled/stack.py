@@ -37,9 +37,9 @@ def stack_array(shape: tuple[int, ...]):
         def codegen(context, builder, sig, args):
             ary = make_array(arrty)(context, builder)
             data = cgutils.alloca_once(builder, context.get_value_type(types.float64), size=size)
-            populate_array(ary, data=data, shape=[context.get_constant(types.intp, v) for v in shape],
-                           strides=[context.get_constant(types.intp, v) for v in strides],
-                           itemsize=context.get_constant(types.intp, 8), meminfo=None)
+            intp = lambda v: context.get_constant(types.intp, v)  # noqa: E731
+            populate_array(ary, data=data, shape=[intp(v) for v in shape],
+                           strides=[intp(v) for v in strides], itemsize=intp(8), meminfo=None)
             return ary._getvalue()
 
         return arrty(), codegen
