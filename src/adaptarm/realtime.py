@@ -376,6 +376,8 @@ class Controller:
         except (ImportError, AdaptarmError):
             return None
         n, p, m = law.dof, law.n_parameters, law.n_states
+        if mod._FIXED and (n, p) != (mod._N, mod._P):  # a fixed-size step of another size
+            return None
         code, *flat = flat_trajectory(self.trajectory)
         v = np.empty
         tau, ref = v(n), v((3, n))  # the structure holds these very arrays (shared memory)

@@ -207,9 +207,7 @@ def realtime_step(t, dt, q, qd, S):
         for k in range(s):
             x_new[k] = x[k]
     e, ed, r, qr_d, qr_dd, a, Psi = S.e, S.ed, S.r, S.qr_d, S.qr_dd, S.a, S.Psi
-    if _FIXED:  # the workspace in this call's frame (see sample_loop)
-        if n != _N or p != _P:
-            raise ValueError("the kernel set's SHAPE differs from the step's joints and parameters")
+    if _FIXED:  # the workspace in this call's frame (see sample_loop; the caller checks SHAPE)
         Wn = _stack_Wn()
         e, ed, r, qr_d, qr_dd, a = Wn[0], Wn[1], Wn[2], Wn[3], Wn[4], Wn[5]
         Psi = _stack_Psi()
