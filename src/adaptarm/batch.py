@@ -186,7 +186,7 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
                 refs[ref_key] = len(ref_arrays)
                 ref_arrays.append(tuple(np.ascontiguousarray(a, float) for a in ref))
             ra = pack_run(objs.plant, objs.controller, objs.trajectory, true_model=objs.model,
-                          ref=ref_arrays[refs[ref_key]], **kw)
+                          ref=ref_arrays[refs[ref_key]], checked=True, **kw)
         except AdaptarmError as exc:
             rows[idx] = {"status": f"error: {exc}", "engine": "compiled"}
             continue

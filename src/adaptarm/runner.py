@@ -6,8 +6,6 @@ sits above the scenario and analysis layers and below the studies.
 
 from __future__ import annotations
 
-import json
-
 from .scenario import load_scenario
 from .simulation.result import Result
 
@@ -38,6 +36,8 @@ def simulate(scenario) -> Result:
         extra = dict(rate_hz=sim["rate_hz"], substeps=sim["substeps"], sensor=sensor)
         if engine is simulate_sampled:  # the compiled loop is one call: no budget to check
             extra["max_wall_s"] = sim["max_wall_s"]
+        else:  # choose_engine has asked supports() about these very objects
+            extra["checked"] = True
     result = engine(
         objs.plant,
         objs.controller,
@@ -54,8 +54,8 @@ def simulate(scenario) -> Result:
 
     # the desired motion by its specification (it was built from it): the drift monitor's
     # excitation is then cached without hashing the reference's samples
-    motion = json.dumps(scn["trajectory"], sort_keys=True, default=str)
-    return attach_drift_monitor(result, objs.model, scn["drift_monitor"], motion_key=motion)
+    return attach_drift_monitor(result, objs.model, scn["drift_monitor"],
+                                motion_key=scn.motion_key())
 
 
 __all__ = ["simulate"]

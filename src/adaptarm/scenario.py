@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 import difflib
 import functools
+import json
 import math
 import os
 import tomllib
@@ -336,6 +337,16 @@ class Scenario:
 
             self._cache["frozen"] = freeze(self.data)
         return self._cache["frozen"]
+
+    def motion_key(self) -> str:
+        """The desired motion by its specification (the ``[trajectory]`` section as sorted
+        JSON), made once per scenario: the drift monitor caches the motion's excitation under
+        it (like :meth:`frozen`, it assumes :attr:`data` is not changed in place)."""
+        key = self._cache.get("motion_key")
+        if key is None:
+            key = self._cache["motion_key"] = json.dumps(self.data["trajectory"],
+                                                         sort_keys=True, default=str)
+        return key
 
     def __getstate__(self):
         # the controller built while validating is for this process's first build() only;
@@ -1204,6 +1215,8 @@ class RunObjects:
 
 def _nonzero(v) -> bool:
     """Whether a validated number or list of numbers has an entry other than 0."""
+    if type(v) is float or type(v) is int:
+        return v != 0
     if type(v) is list and all(type(x) is float or type(x) is int for x in v):
         return any(x != 0 for x in v)
     return bool(np.any(np.asarray(v) != 0))

@@ -53,7 +53,11 @@ def _row_of(model: RobotModel, j: int) -> int:
 
 
 def shared_pairs(model: RobotModel) -> list[tuple[int, int, int, int]]:
-    """(j, k, i, l): copy j in row i and copy k in row l (i != l) of one physical parameter."""
+    """(j, k, i, l): copy j in row i and copy k in row l (i != l) of one physical parameter
+    (found once per model: its structure never changes)."""
+    cached = model.__dict__.get("_shared_pairs")
+    if cached is not None:
+        return list(cached)
     pairs = []
     for group in model.shared_parameters:
         first = group[0]
@@ -61,7 +65,20 @@ def shared_pairs(model: RobotModel) -> list[tuple[int, int, int, int]]:
             i, l = _row_of(model, first), _row_of(model, other)
             if i != l:
                 pairs.append((first, other, i, l))
+    model.__dict__["_shared_pairs"] = tuple(pairs)
     return pairs
+
+
+def _no_estimate(N: int, n: int, single: bool, shared: bool) -> np.ndarray:
+    """The ratios where no pair of copies counts: 1 for joint 1, NaN for the others, at every
+    sample (``shared``: read-only, one frozen row repeated without N copies of it)."""
+    row = np.full(n, np.nan)
+    row[0] = 1.0
+    if single:
+        return row
+    if shared:
+        return np.broadcast_to(np.frombuffer(row.tobytes(), dtype=float), (N, n))
+    return np.tile(row, (N, 1))
 
 
 def ratio_estimate(P_hat: np.ndarray, model: RobotModel, A_hat, excited=None) -> np.ndarray:
@@ -83,20 +100,26 @@ def ratio_estimate(P_hat: np.ndarray, model: RobotModel, A_hat, excited=None) ->
     ndarray, shape (N, n) (or (n,))
         Column 0 is 1; NaN where a joint is not linked to joint 1 by copies with a positive ratio.
     """
+    return _ratio_estimate(P_hat, model, A_hat, excited, shared=False)
+
+
+def _ratio_estimate(P_hat, model: RobotModel, A_hat, excited, *, shared: bool) -> np.ndarray:
+    """:func:`ratio_estimate`; with ``shared``, where no pair of copies counts anywhere, one
+    read-only row repeated over the samples (what a Result keeps without a copy)."""
     P_hat = np.asarray(P_hat, float)
     single = P_hat.ndim == 1
     P_hat = np.atleast_2d(P_hat)
     N, n = P_hat.shape[0], model.dof
     pairs = shared_pairs(model)
-    out = np.full((N, n), np.nan)
-    out[:, 0] = 1.0
     if not pairs:
-        return out[0] if single else out
+        return _no_estimate(N, n, single, shared)
     if excited is not None:
         G = np.broadcast_to(np.asarray(excited, bool), (N, n))
         rows_i, rows_l = [i for _, _, i, _ in pairs], [l for _, _, _, l in pairs]
         if not (G[:, rows_i] & G[:, rows_l]).any():
-            return out[0] if single else out  # no pair has both rows excited anywhere
+            return _no_estimate(N, n, single, shared)  # no pair has both rows excited anywhere
+    out = np.full((N, n), np.nan)
+    out[:, 0] = 1.0
     A_hat = np.broadcast_to(np.asarray(A_hat, float), (n,))
     B = np.zeros((len(pairs), n))
     y = np.empty((N, len(pairs)))
@@ -226,7 +249,7 @@ def attach_drift_monitor(result, model: RobotModel, config: dict | None = None, 
     else:
         excited = np.broadcast_to(np.asarray(excited, bool), result.q.shape)
         extra["drift_excited"] = excited.astype(float)
-    extra["drift_ratio"] = ratio_estimate(result.P_hat, model, A_hat, excited)
+    extra["drift_ratio"] = _ratio_estimate(result.P_hat, model, A_hat, excited, shared=True)
     if cfg.get("nominal_parameters") is not None:
         extra["drift_input_scaling"] = input_scaling_estimate(
             result.P_hat, model, A_hat, cfg["nominal_parameters"], excited

@@ -107,10 +107,12 @@ class AdaptiveController(Controller):
         self.adapt = bool(adapt)
         if self.adapt:
             self.Gamma = gamma_matrix(Gamma, p)
-            _check_block_diagonal(self.Gamma, model.blocks)
         else:
             self.Gamma = np.zeros((p, p))
-        self._gamma_diag = np.diag(self.Gamma).copy() if _is_diagonal(self.Gamma) else None
+        diagonal = _is_diagonal(self.Gamma)
+        if self.adapt and not diagonal:  # (a diagonal Gamma couples no blocks)
+            _check_block_diagonal(self.Gamma, model.blocks)
+        self._gamma_diag = self.Gamma.diagonal().copy() if diagonal else None
         self.P_hat0 = (
             np.zeros(p) if P_hat0 is None else finite_vector("P_hat0 (initial_parameters)", P_hat0, p)
         )
@@ -136,7 +138,7 @@ class AdaptiveController(Controller):
             if not _is_diagonal(self.Ki):
                 raise ModelError("anti_windup 'conditional' needs a diagonal Ki")
         self.anti_windup = anti_windup
-        self._ki_diag = np.diag(self.Ki).copy()
+        self._ki_diag = self.Ki.diagonal().copy()
 
     has_kernels = True
 
@@ -190,7 +192,9 @@ class AdaptiveController(Controller):
         if gd is not None:  # a diagonal Gamma (the paper's): Q diagonal, its inverse 1 / q_jj
             q = ML * gd
             if (q != 0).all():
-                return np.ascontiguousarray(LKi), ML, np.diag(1.0 / q)
+                Q_inv = np.zeros((q.size, q.size))
+                Q_inv.flat[::q.size + 1] = 1.0 / q
+                return np.ascontiguousarray(LKi), ML, Q_inv
         Q = ML[:, None] * self.Gamma
         if not _symmetric(Q):
             return None
@@ -213,7 +217,7 @@ class AdaptiveController(Controller):
 
 def _symmetric(M: np.ndarray) -> bool:
     """M = M^T to rounding (exactly, as for diagonal gains, checked first)."""
-    return bool(np.array_equal(M, M.T) or np.allclose(M, M.T, rtol=1e-12, atol=1e-14))
+    return bool((M == M.T).all() or np.allclose(M, M.T, rtol=1e-12, atol=1e-14))
 
 
 def _is_diagonal(M: np.ndarray) -> bool:

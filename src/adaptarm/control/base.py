@@ -32,6 +32,29 @@ class Signals(NamedTuple):
     qr_dd: np.ndarray
 
 
+#: the integer fields of a LawArrays (the other scalars are floats)
+_INT_FIELDS = frozenset(("law", "gamma_mode", "robust", "windup", "ls", "n_stack"))
+_DEFAULTS: dict[tuple[int, int], dict] = {}
+
+
+def _law_defaults(n: int, p: int) -> dict:
+    """The zero (or off) fields of a LawArrays of n joints and p parameters: read-only arrays
+    that every law of that size shares (made once)."""
+    d = _DEFAULTS.get((n, p))
+    if d is None:
+        zn, zp, znn, zpp, tl = np.zeros(n), np.zeros(p), np.zeros((n, n)), np.zeros((p, p)), \
+            np.full(n, np.inf)
+        for a in (zn, zp, znn, zpp, tl):
+            a.setflags(write=False)
+        d = _DEFAULTS[(n, p)] = dict(
+            lam_f=0.0, kappa=0.0, ls=0, n_stack=0, record_tol=0.0, law=kn.LAW_ADAPTIVE,
+            K=znn, Ki=znn, Kp=znn, Kv=znn, gamma_mode=kn.GAMMA_FROZEN, Gamma=zpp,
+            robust=kn.ROBUST_NONE, robust_gain=0.0, P_hat0=zp, lower=zp, upper=zp, eps=zp,
+            width=zn, windup=kn.WINDUP_NONE, torque_limit=tl,
+        )
+    return d
+
+
 class Controller:
     """Base class: state layout, error signals and the fixed actuator guess A_hat.
 
@@ -128,39 +151,25 @@ class Controller:
         every other field is zero (or off) unless given."""
         n, p = self.dof, self.n_parameters
         f = self.filter
-        c = np.ascontiguousarray
-        zn, zp, znn = np.zeros(n), np.zeros(p), np.zeros((n, n))
-        rows = np.array([b.start for b in self.model.blocks] + [p], dtype=float)
-        base = dict(
-            lam_f=0.0, kappa=0.0, ls=0, n_stack=0, record_tol=0.0, rows=rows,
-            work=np.zeros(kn.work_size(n, p)),
-            law=kn.LAW_ADAPTIVE, A_hat_inv=c(self.A_hat_inv, dtype=float), K=znn, Ki=znn,
-            Kp=znn, Kv=znn, gamma_mode=kn.GAMMA_FROZEN, Gamma=np.zeros((p, p)),
-            robust=kn.ROBUST_NONE, robust_gain=0.0, P_hat0=zp, lower=zp, upper=zp, eps=zp,
-            width=zn, windup=kn.WINDUP_NONE, torque_limit=np.full(n, np.inf),
-            c=c(f.c, dtype=float), A_f=c(f.A_f, dtype=float).reshape(f.order, f.order),
-            B_f=c(f.B_f, dtype=float).reshape(f.order, n),
-            C_f=c(f.C_f, dtype=float).reshape(n, f.order),
+        base = dict(_law_defaults(n, p))
+        own = dict(
+            rows=[b.start for b in self.model.blocks] + [p], A_hat_inv=self.A_hat_inv, c=f.c,
+            A_f=f.A_f.reshape(f.order, f.order), B_f=f.B_f.reshape(f.order, n),
+            C_f=f.C_f.reshape(n, f.order),
         )
-        # the zero defaults are this call's own arrays (read-only, shared between fields):
-        # only what the law and its filter give is copied before it is made read-only
-        fresh = {id(zn), id(zp), id(znn), id(rows), id(base["Gamma"]),
-                 id(base["torque_limit"])}
-        base.update(fields)
-        for k, v in base.items():
-            if isinstance(v, np.ndarray):
-                if k == "work":  # the kernels' scratch stays writable
-                    v = np.array(v, dtype=float, order="C")
-                elif id(v) in fresh:
-                    v.setflags(write=False)
-                else:
-                    v = np.array(v, dtype=float, order="C")
-                    v.setflags(write=False)
-                base[k] = v
-            elif k in ("law", "gamma_mode", "robust", "windup", "ls", "n_stack"):
+        own.update(fields)
+        for k, v in own.items():
+            if k in _INT_FIELDS:
                 base[k] = int(v)
+            elif isinstance(v, (np.ndarray, list, tuple)):
+                # a copy of the law's own numbers, read-only (the zero defaults are shared)
+                v = np.array(v, dtype=float, order="C")
+                v.setflags(write=False)
+                base[k] = v
             else:
                 base[k] = float(v)
+        # the kernels' scratch: this law's own, writable
+        base["work"] = np.zeros(kn.work_size(n, p))
         return kn.LawArrays(**base)
 
     def arrays(self) -> kn.LawArrays:

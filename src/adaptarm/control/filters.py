@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._checks import all_positive, filled
 from ..errors import ModelError
 
 
@@ -60,10 +61,10 @@ class ErrorFilter:
         """H(s) = 1/(s + lambda) per joint: r = e' + lambda e (lambda scalar or one per joint)."""
         lam = np.array(lam, dtype=float).reshape(-1)
         if lam.size == 1:
-            lam = np.full(dof, lam[0])
+            lam = filled(dof, lam[0])
         if lam.shape != (dof,):
             raise ModelError(f"filter lambda must have 1 or {dof} entries, got {lam.size}")
-        if not np.isfinite(lam).all() or (lam <= 0).any():
+        if not all_positive(lam):
             raise ModelError(
                 f"filter lambda must be finite and positive (H(s) = 1/(s + lambda) stable), "
                 f"got {lam.tolist()}"

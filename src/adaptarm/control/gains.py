@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._checks import all_finite, diagonal_matrix, filled
 from .._checks import finite_vector, positive_vector  # noqa: F401  (re-exported)
 from ..errors import ModelError
 
@@ -15,14 +16,14 @@ def gain_matrix(name: str, value, n: int, *, definite: bool, allow_scalar: bool 
     matrix. ``definite=True`` asks positive definite, otherwise positive semidefinite.
     """
     arr = np.array(value, dtype=float)
-    if not np.isfinite(arr).all():
+    if not all_finite(arr):
         raise ModelError(f"{name} must be finite, got {arr.tolist()}")
     if arr.ndim == 0 and allow_scalar:
-        arr = np.full(n, float(arr))
+        arr = filled(n, float(arr))
     if arr.ndim == 1:
         if arr.shape != (n,):
             raise ModelError(f"{name} must have {n} diagonal entries or be {n}x{n}, got {arr.size}")
-        mat = np.diag(arr)
+        mat = diagonal_matrix(arr)
     elif arr.ndim == 2:
         if arr.shape != (n, n):
             raise ModelError(f"{name} must be {n}x{n}, got {arr.shape[0]}x{arr.shape[1]}")
@@ -33,9 +34,9 @@ def gain_matrix(name: str, value, n: int, *, definite: bool, allow_scalar: bool 
         raise ModelError(f"{name} must be a scalar, a vector or a matrix")
     # a diagonal matrix's eigenvalues are its entries
     eig = arr if arr.ndim == 1 else np.linalg.eigvalsh(mat) if n else np.zeros(0)
-    if definite and (eig <= 0).any():
+    low = eig.min(initial=np.inf)
+    if definite and low <= 0:
         raise ModelError(f"{name} must be positive definite, has eigenvalue {eig.min():.6g}")
-    if not definite and (eig < -1e-12 * max(1.0, np.abs(eig).max(initial=0.0))).any():
+    if not definite and low < 0 and low < -1e-12 * max(1.0, np.abs(eig).max(initial=0.0)):
         raise ModelError(f"{name} must be positive semidefinite, has eigenvalue {eig.min():.6g}")
     return mat
-

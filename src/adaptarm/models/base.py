@@ -115,11 +115,13 @@ class RobotModel(ABC):
 
     def block_scaling(self, scale: np.ndarray) -> np.ndarray:
         """Diagonal of M(L) of Eq. (10) for L = diag(scale): l_i repeated over block i, shape (p,)."""
-        scale = np.asarray(scale, dtype=float)
-        out = np.empty(self.n_parameters)
-        for i, blk in enumerate(self.blocks):
-            out[blk] = scale[i]
-        return out
+        rows = self.__dict__.get("_block_rows")
+        if rows is None:  # the row of each parameter, found once (the blocks never change)
+            rows = np.empty(self.n_parameters, dtype=np.intp)
+            for i, blk in enumerate(self.blocks):
+                rows[blk] = i
+            self.__dict__["_block_rows"] = rows
+        return np.asarray(scale, dtype=float)[rows]
 
     def __repr__(self) -> str:
         return f"<{type(self).__name__} {self.name!r}: dof={self.dof}, parameters={self.n_parameters}>"

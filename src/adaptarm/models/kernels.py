@@ -81,6 +81,9 @@ def pack_geometry(geom):
 
 def kernels_for(model: RobotModel) -> KernelSet | None:
     """The kernel set of ``model``'s exact type, or None if it has none."""
+    ks = _KERNELS.get(type(model))
+    if ks is not None:  # a registered type (a friction model never is)
+        return ks
     from .friction import WithFriction
 
     if type(model) is WithFriction:
@@ -96,7 +99,7 @@ def kernels_for(model: RobotModel) -> KernelSet | None:
                          lambda m, g=base.geometry: m.kernel_geometry(
                              np.asarray(g(m.base), dtype=float)),
                          base=base.module)
-    return _KERNELS.get(type(model))
+    return None
 
 
 def _register_builtin() -> None:

@@ -48,7 +48,7 @@ def _is_frozen(a: np.ndarray) -> bool:
         if b.flags.writeable:
             return False
         b = b.base
-    return isinstance(b, bytes) or (isinstance(b, memoryview) and b.readonly)
+    return type(b) is bytes or (type(b) is memoryview and b.readonly)
 
 
 def frozen_buffer(nbytes: int) -> tuple[np.ndarray, memoryview]:
@@ -63,7 +63,8 @@ def frozen_buffer(nbytes: int) -> tuple[np.ndarray, memoryview]:
 def frozen_array(a, dtype=float) -> np.ndarray:
     """``a`` as an array that cannot be made writable again: a view of an immutable bytes copy
     (one copy; none if ``a`` is already such an array of that dtype)."""
-    a = np.asarray(a, dtype=dtype)
+    if type(a) is not np.ndarray or (dtype is not None and a.dtype != dtype):
+        a = np.asarray(a, dtype=dtype)
     if _is_frozen(a):
         return a
     out = np.frombuffer(a.tobytes(order="C"), dtype=a.dtype).reshape(a.shape)
@@ -91,8 +92,10 @@ def freeze(value):
     kind = type(value)
     if kind is _Frozen or kind in _SCALARS:
         return value
-    if kind is dict:
-        return _Frozen({k: freeze(v) for k, v in value.items()})
+    if kind is dict:  # (scalar leaves, most of them, without a call each)
+        return _Frozen({k: v if type(v) in _SCALARS else freeze(v) for k, v in value.items()})
+    if kind is list or kind is tuple:
+        return tuple(v if type(v) in _SCALARS else freeze(v) for v in value)
     if isinstance(value, Mapping):
         return _Frozen({k: freeze(v) for k, v in value.items()})
     if isinstance(value, (list, tuple)):
@@ -188,16 +191,21 @@ class Result:
     target_parameters_after: np.ndarray | None = None
 
     def __post_init__(self):
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
+        d = self.__dict__  # a frozen dataclass: its fields are set through __dict__ here
+        for name in _ARRAY_FIELDS:
+            v = d[name]
             if isinstance(v, np.ndarray):
-                object.__setattr__(self, f.name, frozen_array(v))
-            elif f.name in _MAPPINGS and v is not None:
-                object.__setattr__(self, f.name, freeze(v))
+                d[name] = frozen_array(v)
+        for name in _MAPPINGS:
+            v = d[name]
+            if v is not None and type(v) is not _Frozen:
+                d[name] = freeze(v)
         if type(self.extra) is not _Frozen:
-            object.__setattr__(self, "extra", _frozen_extra(self.extra))
-        object.__setattr__(self, "parameter_names", tuple(self.parameter_names))
-        object.__setattr__(self, "block_sizes", tuple(self.block_sizes))
+            d["extra"] = _frozen_extra(self.extra)
+        if type(self.parameter_names) is not tuple:
+            d["parameter_names"] = tuple(self.parameter_names)
+        if type(self.block_sizes) is not tuple:
+            d["block_sizes"] = tuple(self.block_sizes)
 
     def with_extra(self, extra: Mapping[str, Any]) -> "Result":
         """This Result with ``extra`` in place of its own (what ``dataclasses.replace(self,
@@ -260,6 +268,12 @@ class Result:
         names.append("V")
         cols.append(self.V[:, None])
         return names, np.hstack(cols)
+
+
+#: the Result's array fields (each kept as a :func:`frozen_array`; the optional ones may be None)
+_ARRAY_FIELDS = ("t", "q", "qd", "q_d", "qd_d", "qdd_d", "e", "r", "tau", "P_hat", "z", "V",
+                 "true_parameters", "target_parameters", "input_scaling",
+                 "input_scaling_estimate", "true_parameters_after", "target_parameters_after")
 
 
 def _input_scaling_series(plant, t) -> np.ndarray:

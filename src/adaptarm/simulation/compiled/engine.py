@@ -287,8 +287,11 @@ class RunArrays:
 
 
 def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, initial_q=None,
-             initial_qd=None, substeps=4, true_model=None, ref=None, sensor=None) -> RunArrays:
-    """Arrays of one run (raises SimulationError where the compiled loop does not apply).
+             initial_qd=None, substeps=4, true_model=None, ref=None, sensor=None,
+             checked=False) -> RunArrays:
+    """Arrays of one run (raises SimulationError where the compiled loop does not apply;
+    ``checked``: the caller has had :func:`~adaptarm.simulation.capability.supports` find
+    nothing against these objects already, so it is not asked again).
 
     ``ref`` may pass the reference (q_d, q_d', q_d'') at the samples when already computed.
     Otherwise a trajectory that :func:`adaptarm.trajectories.flat_trajectory` knows is
@@ -301,7 +304,7 @@ def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, ini
         raise SimulationError(
             f"joint counts differ: plant {n}, controller {controller.dof}, trajectory {trajectory.dof}"
         )
-    reason = supports(plant, controller, sensor)
+    reason = None if checked else supports(plant, controller, sensor)
     if reason:
         raise SimulationError(f"compiled engine: {reason}")
     n_samples, every, h = sample_plan(duration, rate_hz, output_dt)
@@ -378,9 +381,10 @@ SAMPLED_TRAJECTORY = flat_trajectory(None)
 def simulate_compiled(plant, controller, trajectory, *, duration: float, rate_hz: float = 1000.0,
                       output_dt: float = 1e-3, initial_q=None, initial_qd=None,
                       substeps: int = 4, true_model: RobotModel | None = None,
-                      scenario: dict | None = None, sensor=None) -> Result:
+                      scenario: dict | None = None, sensor=None, checked: bool = False) -> Result:
     """Sampled-data closed loop in compiled code; same semantics and Result as
-    :func:`adaptarm.simulation.sampled.simulate_sampled`.
+    :func:`adaptarm.simulation.sampled.simulate_sampled` (``checked``: as for
+    :func:`pack_run`).
 
     Raises
     ------
@@ -392,7 +396,7 @@ def simulate_compiled(plant, controller, trajectory, *, duration: float, rate_hz
 
     ra = pack_run(plant, controller, trajectory, duration=duration, rate_hz=rate_hz,
                   output_dt=output_dt, initial_q=initial_q, initial_qd=initial_qd,
-                  substeps=substeps, true_model=true_model, sensor=sensor)
+                  substeps=substeps, true_model=true_model, sensor=sensor, checked=checked)
     n = plant.dof
     N = ra.n_out
     s = controller.n_states
