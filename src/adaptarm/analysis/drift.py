@@ -76,8 +76,8 @@ def _no_estimate(N: int, n: int, single: bool, shared: bool) -> np.ndarray:
     row[0] = 1.0
     if single:
         return row
-    if shared:
-        return np.broadcast_to(np.frombuffer(row.tobytes(), dtype=float), (N, n))
+    if shared:  # a view of immutable bytes: what frozen_array keeps as it is
+        return np.ndarray((N, n), dtype=float, buffer=row.tobytes(), strides=(0, 8))
     return np.tile(row, (N, 1))
 
 
@@ -114,32 +114,51 @@ def _ratio_estimate(P_hat, model: RobotModel, A_hat, excited, *, shared: bool) -
     if not pairs:
         return _no_estimate(N, n, single, shared)
     if excited is not None:
-        G = np.broadcast_to(np.asarray(excited, bool), (N, n))
-        rows_i, rows_l = [i for _, _, i, _ in pairs], [l for _, _, _, l in pairs]
-        if not (G[:, rows_i] & G[:, rows_l]).any():
-            return _no_estimate(N, n, single, shared)  # no pair has both rows excited anywhere
-    out = np.full((N, n), np.nan)
+        G = np.asarray(excited, bool)
+        if G.shape != (N, n):
+            G = np.broadcast_to(G, (N, n))
+        # no pair has both rows excited anywhere (each pair of rows asked once)
+        if not any((G[:, i] & G[:, l]).any() for i, l in {(i, l) for _, _, i, l in pairs}):
+            return _no_estimate(N, n, single, shared)
+    if shared:  # written here, then kept by the Result as it is (frozen_buffer)
+        from ..simulation.result import frozen_buffer
+
+        buf, ro = frozen_buffer(8 * N * n)
+        out = np.frombuffer(buf, float).reshape(N, n)
+        frozen = np.frombuffer(ro, float).reshape(N, n)
+    else:
+        out = frozen = np.empty((N, n))
+    out.fill(np.nan)
     out[:, 0] = 1.0
-    A_hat = np.broadcast_to(np.asarray(A_hat, float), (n,))
+    PT = np.ascontiguousarray(P_hat.T)  # each parameter's series contiguous
+    A_hat = np.asarray(A_hat, float)
+    if A_hat.shape != (n,):
+        A_hat = np.broadcast_to(A_hat, (n,))
     B = np.zeros((len(pairs), n))
-    y = np.empty((N, len(pairs)))
+    # the log-ratios pair by pair, each pair's series contiguous (y (N, pairs) is a view)
+    yT = np.empty((len(pairs), N))
     with np.errstate(divide="ignore", invalid="ignore"):
         for m, (j, k, i, l) in enumerate(pairs):
             B[m, l] += 1.0
             B[m, i] -= 1.0
-            ratio = P_hat[:, j] / P_hat[:, k]
+            ratio = PT[j] / PT[k]
             ok = ratio > 0
             if excited is not None:  # a pair counts only where both its rows are excited
                 ok &= G[:, i] & G[:, l]
-            y[:, m] = np.where(ok, np.log(np.abs(ratio)), np.nan) + math.log(A_hat[l] / A_hat[i])
-    valid = np.isfinite(y)
-    if not valid.any():  # no pair usable anywhere (rows never excited)
-        return out[0] if single else out
-    if len(pairs) < 63:  # each row's pattern of valid pairs as the bits of one integer
-        code = valid @ (np.int64(1) << np.arange(len(pairs), dtype=np.int64))
-        change = np.flatnonzero(code[1:] != code[:-1]) + 1
-    else:
-        change = np.flatnonzero((valid[1:] != valid[:-1]).any(axis=1)) + 1
+            # log a_l/a_i = log(ratio) + log(ahat_l/ahat_i) where ok, NaN elsewhere
+            row = yT[m]
+            np.log(ratio, out=row)
+            row += math.log(A_hat[l] / A_hat[i])
+            row[~ok] = np.nan
+    validT = np.isfinite(yT)
+    if not validT.any():  # no pair usable anywhere (rows never excited)
+        return out[0] if single else frozen
+    y, valid = yT.T, validT.T
+    # where a sample's pattern of valid pairs differs from the previous sample's
+    step = validT[0, 1:] != validT[0, :-1]
+    for m in range(1, len(pairs)):
+        step |= validT[m, 1:] != validT[m, :-1]
+    change = np.flatnonzero(step) + 1
     if change.size < 64:
         # few runs of one pattern each (the excitation gate only switches pairs on): each run
         # a slice, each pattern's pseudo-inverse once
@@ -161,7 +180,7 @@ def _ratio_estimate(P_hat, model: RobotModel, A_hat, excited, *, shared: bool) -
         est = np.exp(x)
         est[:, ~known] = np.nan
         out[rows, 1:] = est
-    return out[0] if single else out
+    return out[0] if single else frozen
 
 
 _SOLVED: dict = {}

@@ -38,6 +38,7 @@ import numpy as np
 
 from ..errors import AdaptarmError
 from ..models.base import RobotModel
+from ..models.kernels import kernels_for
 
 from ..simulation.result import frozen_array
 from ..simulation.summary import EXCITATION_THRESHOLD, EXCITATION_WINDOW
@@ -286,8 +287,6 @@ _CACHE: OrderedDict = OrderedDict()
 def _cache_key(model: RobotModel, arrays, window, threshold, signals, motion_key=None):
     """The key of one call of :func:`excitation_of`, or None where the model's regressor is not
     fixed by its kernels and geometry (no compiled kernels)."""
-    from ..models.kernels import kernels_for
-
     ks = kernels_for(model)
     if ks is None:
         return None
