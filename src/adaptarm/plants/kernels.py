@@ -96,11 +96,11 @@ def sensor_arrays(n, Zq, Zqd, *, position_noise, velocity_noise, resolution, dif
 
 
 def no_sensor(n: int) -> SensorArrays:
-    """The :data:`SensorArrays` of exact measurement (the controller reads the true state)."""
-    out = sensor_arrays(n, np.zeros((0, n)), np.zeros((0, n)), position_noise=0.0,
-                        velocity_noise=0.0, resolution=0.0, differentiated=False, period=1.0,
-                        delay_samples=0)
-    return out._replace(enabled=False)
+    """The :data:`SensorArrays` of exact measurement (the controller reads the true state):
+    the types of :func:`sensor_arrays`, no noise, ``enabled`` False."""
+    none = np.zeros((0, n))
+    return SensorArrays(False, none, none, 0.0, 0.0, 0.0, False, 1.0, np.zeros((1, 2, n)),
+                        np.zeros(n))
 
 
 @_jit

@@ -361,11 +361,14 @@ def run_arrays(ra: RunArrays, x, T, Y, TAU, E, R, V, QM, REF, metrics, store=Tru
     (3, N, n), metrics (``row_size(n)``); with ``store`` False only x and metrics are
     written). Returns (status, samples completed, plant evaluations)."""
     lyap = ra.lyap
-    with first_call(ra.loop, ra.loop.simulate_run):
-        return ra.loop.simulate_run(
-            ra.q0, ra.qd0, x, ra.traj, *ra.ref, ra.h, ra.n_samples, ra.every, ra.substeps,
+    run = ra.loop.simulate_run
+    args = (ra.q0, ra.qd0, x, ra.traj, *ra.ref, ra.h, ra.n_samples, ra.every, ra.substeps,
             ra.plant_bps, ra.geom, ra.plant, ra.sensor, ra.law, lyap["want_V"], ra.P,
             lyap["LKi"], lyap["ML"], lyap["Q_inv"], store, T, Y, TAU, E, R, V, QM, REF, metrics)
+    if run.overloads:  # compiled (or loaded) in this process already: nothing to lock
+        return run(*args)
+    with first_call(ra.loop, run):
+        return run(*args)
 
 
 STATUS = {1: "the closed loop diverged: the state became non-finite",
@@ -406,19 +409,21 @@ def simulate_compiled(plant, controller, trajectory, *, duration: float, rate_hz
     # memory (frozen: the writable buffer is dropped here)
     widths = (1, 2 * n + s, n, n, n, 1, 2 * n if sensed else 0, n, n, n)
     buf, ro = frozen_buffer(8 * N * sum(widths))
+    whole, whole_ro = np.frombuffer(buf, float), np.frombuffer(ro, float)
     views, frozen, o = [], [], 0
-    for w in widths:
-        views.append(np.frombuffer(buf, float, N * w, o).reshape(N, w))
-        frozen.append(np.frombuffer(ro, float, N * w, o).reshape(N, w))
-        o += 8 * N * w
+    for w in widths:  # (contiguous slices of the buffer: C arrays, the loop's types)
+        views.append(whole[o:o + N * w].reshape(N, w))
+        frozen.append(whole_ro[o:o + N * w].reshape(N, w))
+        o += N * w
     T, Y, TAU, E, R, V, QM = views[:7]
     # the reference on the output grid (written by the loop): q_d, q_d', q_d'' one block
-    REF = np.frombuffer(buf, float, 3 * N * n, 8 * N * sum(widths[:7])).reshape(3, N, n)
+    o = N * sum(widths[:7])
+    REF = whole[o:o + 3 * N * n].reshape(3, N, n)
     metrics = np.empty(row_size(n))
     x = ra.x0.copy()
     status, k_done, nfev = run_arrays(ra, x, T[:, 0], Y, TAU, E, R, V[:, 0],
                                       QM if sensed else _NO_QM, REF, metrics)
-    del views, T, Y, TAU, E, R, V, QM, REF, buf
+    del views, T, Y, TAU, E, R, V, QM, REF, buf, whole
     if status:
         raise SimulationError(f"{STATUS[status]} at t = {k_done * ra.h:g} s")
     T, Y, TAU, E, R, V, QM = frozen[:7]
