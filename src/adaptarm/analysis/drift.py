@@ -103,9 +103,13 @@ def ratio_estimate(P_hat: np.ndarray, model: RobotModel, A_hat, excited=None) ->
     return _ratio_estimate(P_hat, model, A_hat, excited, shared=False)
 
 
-def _ratio_estimate(P_hat, model: RobotModel, A_hat, excited, *, shared: bool) -> np.ndarray:
+def _ratio_estimate(P_hat, model: RobotModel, A_hat, excited, *, shared: bool,
+                    ever=None) -> np.ndarray:
     """:func:`ratio_estimate`; with ``shared``, where no pair of copies counts anywhere, one
-    read-only row repeated over the samples (what a Result keeps without a copy)."""
+    read-only row repeated over the samples (what a Result keeps without a copy). ``ever``
+    (n,) may say which rows ``excited`` has at some sample when it is a gate that only
+    switches rows on (``excited_so_far``: its last row): then no pair counts anywhere unless
+    both its rows are in ``ever``."""
     P_hat = np.asarray(P_hat, float)
     single = P_hat.ndim == 1
     P_hat = np.atleast_2d(P_hat)
@@ -118,7 +122,12 @@ def _ratio_estimate(P_hat, model: RobotModel, A_hat, excited, *, shared: bool) -
         if G.shape != (N, n):
             G = np.broadcast_to(G, (N, n))
         # no pair has both rows excited anywhere (each pair of rows asked once)
-        if not any((G[:, i] & G[:, l]).any() for i, l in {(i, l) for _, _, i, l in pairs}):
+        rows = {(i, l) for _, _, i, l in pairs}
+        if ever is not None:
+            both = any(ever[i] and ever[l] for i, l in rows)
+        else:
+            both = any((G[:, i] & G[:, l]).any() for i, l in rows)
+        if not both:
             return _no_estimate(N, n, single, shared)
     if shared:  # written here, then kept by the Result as it is (frozen_buffer)
         from ..simulation.result import frozen_buffer
@@ -263,12 +272,15 @@ def attach_drift_monitor(result, model: RobotModel, config: dict | None = None, 
 
         exc = excitation(result, model, *excitation_settings(cfg), motion_key=motion_key)
         excited = exc.excited_so_far
+        ever = excited[-1].tolist() if excited.shape[0] else None  # (a gate that only opens)
         extra["excitation"] = exc.measure
         extra["excited"], extra["drift_excited"] = exc.series
     else:
         excited = np.broadcast_to(np.asarray(excited, bool), result.q.shape)
         extra["drift_excited"] = excited.astype(float)
-    extra["drift_ratio"] = _ratio_estimate(result.P_hat, model, A_hat, excited, shared=True)
+        ever = None
+    extra["drift_ratio"] = _ratio_estimate(result.P_hat, model, A_hat, excited, shared=True,
+                                           ever=ever)
     if cfg.get("nominal_parameters") is not None:
         extra["drift_input_scaling"] = input_scaling_estimate(
             result.P_hat, model, A_hat, cfg["nominal_parameters"], excited
