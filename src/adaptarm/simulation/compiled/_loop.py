@@ -50,7 +50,8 @@ Every equation is a kernel owned by its concept's module; this template only com
   ``actuator_torque`` (u = A(t) sat(tau) + d(t)), ``saturate``, ``friction_torque``,
   ``add_armature``; a plant passes its numbers as one ``PlantArrays`` namedtuple ``PA``
   (``plant.arrays()``), composed here with the model kernels into :func:`plant_derivative`
-  (Eq. 4 with faults, friction and armature) and :func:`rk4_hold` (tau held over a sample).
+  (Eq. 4 with friction and armature) and :func:`rk4_hold` (tau held over a sample, u of
+  the actuators at each stage time).
 - sensor kernel: ``sensor_measure`` with the sensor's ``SensorArrays`` ``SA``
   (``sensor.arrays(n_samples)``: the run's noise drawn up front from the seeded generator, so
   the measurements equal the Python loop's bit for bit), called before
@@ -289,20 +290,21 @@ def mass_and_bias(q, qd, P, geom, D, Cm, h):
 
 
 @njit(cache=_CACHE, inline="always")
-def plant_derivative(t, t_A, q, qd, tau, geom, P, A0, torque_limit, a_kind, a_at, a_to,
-                     a_duration, d_kind, d_amplitude, d_omega, friction_on, fric_P, fric_cols,
-                     coulomb_smoothing, D, Cm, G, Lw, u, w, f, rhs, qdd):
-    """q'' of Eq. (4) with the plant's faults, friction and armature, into ``qdd``:
+def plant_derivative(q, qd, u, geom, P, friction_on, fric_P, fric_cols, coulomb_smoothing, D,
+                     Cm, G, Lw, f, rhs, qdd):
+    """q'' of Eq. (4) with the plant's friction and armature, into ``qdd``:
 
     (D(q) + diag I_a) q'' = u - C(q, q') q' - G(q) - (F_v q' + F_c sigma(q')),
-    u = A(t_A) sat(tau) + d(t) (``actuator_torque``; t_A is t except on a step of A).
+
+    for the joint torque u = A(t_A) sat(tau) + d(t) that the actuators produce
+    (``actuator_torque``, which :func:`rk4_hold` evaluates at each stage time).
 
     D, C, G and the model's own friction come from the loop's kernel set with P; a plant whose
     friction model is not the loop's (a rigid controller on a plant with friction) brings it
     as ``friction_on`` with ``fric_P``, ``fric_cols`` (the friction model's kernels). The
     plant's numbers are the fields of its PlantArrays, passed one by one (taking arrays out of
-    a tuple inside the hot loop costs reference counts); D, Cm, G, Lw, u, w, f, rhs are
-    workspace. Returns False if D is not positive definite.
+    a tuple inside the hot loop costs reference counts); D, Cm, G, Lw, f, rhs are workspace.
+    Returns False if D is not positive definite.
     """
     n = q.shape[0]
     mass_and_bias(q, qd, P, geom, D, Cm, G)  # G holds C q' + G (+ the model's friction)
@@ -310,8 +312,6 @@ def plant_derivative(t, t_A, q, qd, tau, geom, P, A0, torque_limit, a_kind, a_at
         friction(qd, P, geom, qdd)  # qdd is scratch until the solve
         for i in range(n):
             G[i] = G[i] + qdd[i]
-    actuator_torque(t, t_A, tau, A0, torque_limit, a_kind, a_at, a_to, a_duration, d_kind,
-                    d_amplitude, d_omega, w, u)
     if friction_on:
         add_armature(fric_P, fric_cols, D)
         friction_torque(qd, fric_P, coulomb_smoothing, fric_cols, f)
@@ -352,8 +352,8 @@ def rk4_hold(q, qd, tau, a, b, substeps, geom, PA, P, a1, a2, a3, a4, qs, vs, D,
     half = 0.5 * dt
     step = a_kind == A_STEP
     mid = 0.5 * (a + b)
-    # (u = A sat(tau) + d at every stage: computing it once per interval where it cannot
-    # change saves 1% of the loop and costs a fifth more compile time)
+    # u = A(t_A) sat(tau) + d(t) at each stage time: the second and third stages share
+    # t + dt/2, hence one u (a sine disturbance's sin taken 3 times per step, not 4)
     ok = True
     for s in range(substeps):
         t = a + s * dt
@@ -373,10 +373,11 @@ def rk4_hold(q, qd, tau, a, b, substeps, geom, PA, P, a1, a2, a3, a4, qs, vs, D,
                     vs[i] = qd[i] + c * prev[i]
                 qq, vv = qs, vs
                 out = a2 if stage == 1 else (a3 if stage == 2 else a4)
-            ok &= plant_derivative(ts, mid if step else ts, qq, vv, tau, geom, P, A0,
-                                   torque_limit, a_kind, a_at, a_to, a_duration, d_kind,
-                                   d_amplitude, d_omega, friction_on, fric_P, fric_cols,
-                                   coulomb_smoothing, D, Cm, G, Lw, u, w, f, rhs, out)
+            if stage != 2:  # (the third stage is at the second's time: the same u)
+                actuator_torque(ts, mid if step else ts, tau, A0, torque_limit, a_kind, a_at,
+                                a_to, a_duration, d_kind, d_amplitude, d_omega, w, u)
+            ok &= plant_derivative(qq, vv, u, geom, P, friction_on, fric_P, fric_cols,
+                                   coulomb_smoothing, D, Cm, G, Lw, f, rhs, out)
         for i in range(n):
             v1 = qd[i]
             v2 = qd[i] + 0.5 * dt * a1[i]
