@@ -152,3 +152,25 @@ def test_monitor_in_results_metrics_and_plot():
     s["drift_monitor"] = {"enabled": False}
     assert "drift_monitor" not in adaptarm.simulate(s).metrics()
     assert drift_summary(attach_drift_monitor(res, TwoLinkPlanar.paper(), {"enabled": False})) is not None
+
+
+def test_unexcited_ratio_series_is_frozen_in_a_result_and_writable_from_the_function():
+    # the paper's cubic never excites row 1: no pair counts, a_2 / a_1 is NaN throughout. The
+    # Result keeps one frozen row repeated; the public function returns an array of its own
+    s = copy.deepcopy(BASE)
+    s["trajectory"] = {"kind": "cubic", "q0": [0.0, 0.0], "qf": [1.0, 2.0], "tf": 1.0}
+    s["simulation"].update(duration=1.0, output_dt=0.008)
+    res = adaptarm.simulate(s)
+    R = res.extra["drift_ratio"]
+    assert R.shape == (res.t.size, 2) and not R.flags.writeable
+    with pytest.raises(ValueError):
+        R.setflags(write=True)
+    np.testing.assert_array_equal(R[:, 0], 1.0)
+    assert np.isnan(R[:, 1]).all()
+    excited = res.extra["drift_excited"] > 0.5
+    assert not excited[:, 0].any()
+    direct = ratio_estimate(res.P_hat, TwoLinkPlanar.paper(), 1.0, excited)
+    np.testing.assert_array_equal(direct, R)
+    assert direct.flags.writeable and direct.flags.c_contiguous
+    direct[0, 0] = 2.0  # its own memory
+    assert R[0, 0] == 1.0

@@ -54,6 +54,11 @@ def test_friction_parameters_sit_in_their_joint_block():
     assert model.parameter_names[model.blocks[1]][-3:] == ("armature_2", "viscous_2", "coulomb_2")
     # M(L) of Eq. (10) scales the friction columns with their joint
     np.testing.assert_array_equal(model.block_scaling([2.0, 3.0])[model.blocks[1]], 3.0)
+    for m in (base, model):  # each row's l_i over its block, every time it is asked
+        for scale in ([2.0, 3.0], np.array([0.5, 7.0]), [1.0, 1.0]):
+            want = np.concatenate([np.full(b.stop - b.start, float(l))
+                                   for b, l in zip(m.blocks, scale)])
+            np.testing.assert_array_equal(m.block_scaling(scale), want)
 
 
 def test_bad_friction_values():

@@ -410,3 +410,37 @@ def test_sweeps_plan_their_chunks_lazily(tmp_path, monkeypatch):
 
     outcome = sweep.run_sweep(spec, tmp_path / "o", backend=Recording(), progress=False, plots=False)
     assert outcome.ran == 10 and windows == [2, 2, 1]
+
+
+@pytest.mark.parametrize("size", [1, 3, 64, 65, 300])
+def test_small_vector_checks_agree_with_numpy(size):
+    # the value checks take a Python pass for small arrays and NumPy for large ones: both must
+    # say what NumPy says, NaN and infinities included
+    from adaptarm._checks import all_finite, all_positive, diagonal_matrix, filled
+
+    rng = np.random.default_rng(size)
+    specials = np.array([np.nan, np.inf, -np.inf, 0.0, -1.0, 1e-300, -0.0])
+    for trial in range(40):
+        a = rng.uniform(0.1, 10.0, size)
+        if trial % 2:
+            a[rng.integers(size)] = specials[trial % specials.size]
+        assert all_finite(a) == bool(np.isfinite(a).all())
+        assert all_positive(a) == bool(np.isfinite(a).all() and (a > 0).all())
+        assert all_finite(a.reshape(1, -1)) == all_finite(a)
+    d = rng.uniform(-1.0, 1.0, size)
+    np.testing.assert_array_equal(diagonal_matrix(d), np.diag(d))
+    np.testing.assert_array_equal(filled(size, 2.5), np.full(size, 2.5))
+
+
+def test_gain_checks_still_name_the_gain():
+    from adaptarm.control.gains import gain_matrix
+    from adaptarm.errors import ModelError
+
+    with pytest.raises(ModelError, match="K must be finite"):
+        gain_matrix("K", [1.0, np.nan], 2, definite=True)
+    with pytest.raises(ModelError, match="K must be positive definite, has eigenvalue 0"):
+        gain_matrix("K", [1.0, 0.0], 2, definite=True)
+    with pytest.raises(ModelError, match="Ki must be positive semidefinite, has eigenvalue -1"):
+        gain_matrix("Ki", [[1.0, 0.0], [0.0, -1.0]], 2, definite=False)
+    np.testing.assert_array_equal(gain_matrix("Ki", 0.0, 2, definite=False), np.zeros((2, 2)))
+    np.testing.assert_array_equal(gain_matrix("K", 3.0, 2, definite=True), 3.0 * np.eye(2))

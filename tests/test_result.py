@@ -129,3 +129,33 @@ def test_a_scenario_is_frozen_once_and_the_copy_is_its_data():
         f["controller"]["gamma"] = 1.0
     back = pickle.loads(pickle.dumps(scn))                  # made again, not pickled
     assert "frozen" not in back._cache and to_plain(back.frozen()) == scn.data
+
+
+def test_a_scenario_names_its_motion_once_and_by_its_trajectory():
+    import json
+    from pathlib import Path
+
+    from adaptarm.scenario import load_scenario
+
+    scn = load_scenario(Path(__file__).resolve().parents[1] / "examples" / "paper.toml")
+    key = scn.motion_key()
+    assert scn.motion_key() is key
+    assert key == json.dumps(scn.data["trajectory"], sort_keys=True, default=str)
+    other = scn.updated({"trajectory.qf": [1.0, 1.5]})
+    assert other.motion_key() != key
+    assert pickle.loads(pickle.dumps(scn)).motion_key() == key
+
+
+def test_freeze_keeps_values_and_nesting():
+    from adaptarm.simulation.result import freeze
+
+    value = {"law": "adaptive", "K": [[20.0, 0.0], [0.0, 20]], "gamma": [1.0, 2.0], "flag": True,
+             "robust": {"kind": "sigma", "sigma": 0.1, "rows": (1, [2, 3])}, "none": None,
+             "arr": np.arange(3.0)}
+    f = freeze(value)
+    assert f["K"] == ((20.0, 0.0), (0.0, 20)) and f["gamma"] == (1.0, 2.0)
+    assert f["robust"]["rows"] == (1, (2, 3)) and f["flag"] is True and f["none"] is None
+    assert not f["arr"].flags.writeable and freeze(f) is f
+    with pytest.raises(TypeError):
+        f["robust"]["kind"] = "e-mod"
+    assert to_plain(f)["K"] == [[20.0, 0.0], [0.0, 20]]

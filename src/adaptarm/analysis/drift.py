@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from ..models.base import RobotModel
+from ..simulation.result import frozen_buffer
 
 from ..simulation.summary import NOT_EXCITED, drift_summary, excitation_settings  # noqa: F401  (metrics.json's entry)
 
@@ -130,8 +131,6 @@ def _ratio_estimate(P_hat, model: RobotModel, A_hat, excited, *, shared: bool,
         if not both:
             return _no_estimate(N, n, single, shared)
     if shared:  # written here, then kept by the Result as it is (frozen_buffer)
-        from ..simulation.result import frozen_buffer
-
         buf, ro = frozen_buffer(8 * N * n)
         out = np.frombuffer(buf, float).reshape(N, n)
         frozen = np.frombuffer(ro, float).reshape(N, n)

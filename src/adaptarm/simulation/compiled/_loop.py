@@ -335,7 +335,8 @@ def rk4_hold(q, qd, tau, a, b, substeps, geom, PA, P, a1, a2, a3, a4, qs, vs, D,
              w, f, rhs):
     """``substeps`` classical RK4 steps of the plant from a to b with tau held, in place on
     (q, qd); a1..a4 (n) receive the stage accelerations, qs, vs the stage states. ``PA`` is
-    the plant's PlantArrays (see :func:`plant_derivative`) and ``P`` its true parameters over
+    the plant's PlantArrays (its actuators for ``actuator_torque`` at each stage time, its
+    friction for :func:`plant_derivative`) and ``P`` its true parameters over
     [a, b] (``PA.P``, or ``PA.P_after`` after a payload change). Inlined into the sample loop
     (at most 30 arguments, so that Numba can inline the call).
 
