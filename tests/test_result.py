@@ -159,3 +159,16 @@ def test_freeze_keeps_values_and_nesting():
     with pytest.raises(TypeError):
         f["robust"]["kind"] = "e-mod"
     assert to_plain(f)["K"] == [[20.0, 0.0], [0.0, 20]]
+
+
+def test_a_subclass_of_result_freezes_its_own_array_fields(res):
+    @dataclasses.dataclass(frozen=True)
+    class Tagged(type(res)):
+        marks: np.ndarray | None = None
+
+    fields = {f.name: getattr(res, f.name) for f in dataclasses.fields(res)}
+    t = Tagged(**fields, marks=np.arange(4.0))
+    assert not t.marks.flags.writeable
+    with pytest.raises(ValueError):
+        t.marks.setflags(write=True)
+    assert not t.q.flags.writeable and t.controller == res.controller

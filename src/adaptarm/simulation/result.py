@@ -192,7 +192,9 @@ class Result:
 
     def __post_init__(self):
         d = self.__dict__  # a frozen dataclass: its fields are set through __dict__ here
-        for name in _ARRAY_FIELDS:
+        names = (_ARRAY_FIELDS if type(self) is Result
+                 else [f.name for f in dataclasses.fields(self)])  # (a subclass's own fields)
+        for name in names:
             v = d[name]
             if isinstance(v, np.ndarray):
                 d[name] = frozen_array(v)
