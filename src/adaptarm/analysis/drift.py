@@ -39,7 +39,6 @@ import numpy as np
 
 from ..models.base import RobotModel
 from ..simulation.result import frozen_buffer
-
 from ..simulation.summary import NOT_EXCITED, drift_summary, excitation_settings  # noqa: F401  (metrics.json's entry)
 
 DEFAULTS = {"enabled": True, "tolerance": None, "expected_ratio": None, "nominal_parameters": None,

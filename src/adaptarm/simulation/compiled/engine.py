@@ -133,16 +133,25 @@ def _remove_stale(folder: Path, prefix: str, keep: str) -> None:
                 pass
 
 
-@contextlib.contextmanager
+#: what :func:`first_call` gives once a function has a compiled signature: no lock
+_NO_LOCK = contextlib.nullcontext()
+
+
 def first_call(module, dispatcher):
-    """Around the first call of a compiled function of a generated loop ``module`` in this
-    process: hold its lock file (``<module>.<function>.lock`` beside it) so that processes
-    starting together on a cold cache (a process pool's workers, a parallel test run) compile
-    each function once, the others then loading it from Numba's disk cache. Once the function
-    has a compiled signature here, nothing is locked."""
+    """A context for the first call of a compiled function of a generated loop ``module`` in
+    this process: it holds the function's lock file (``<module>.<function>.lock`` beside it),
+    so that processes starting together on a cold cache (a process pool's workers, a parallel
+    test run) compile each function once, the others then loading it from Numba's disk cache.
+    Once the function has a compiled signature here, nothing is locked (a context that does
+    nothing, without a generator per call)."""
     if dispatcher.overloads or fcntl is None:
-        yield
-        return
+        return _NO_LOCK
+    return _compile_lock(module, dispatcher)
+
+
+@contextlib.contextmanager
+def _compile_lock(module, dispatcher):
+    """The lock file of :func:`first_call`, held while the body runs."""
     try:
         fh = open(Path(module.__file__).with_suffix(f".{dispatcher.py_func.__name__}.lock"), "a")
     except OSError:  # a read-only cache folder: no lock, compile as before
@@ -365,8 +374,6 @@ def run_arrays(ra: RunArrays, x, T, Y, TAU, E, R, V, QM, REF, metrics, store=Tru
     args = (ra.q0, ra.qd0, x, ra.traj, *ra.ref, ra.h, ra.n_samples, ra.every, ra.substeps,
             ra.plant_bps, ra.geom, ra.plant, ra.sensor, ra.law, lyap["want_V"], ra.P,
             lyap["LKi"], lyap["ML"], lyap["Q_inv"], store, T, Y, TAU, E, R, V, QM, REF, metrics)
-    if run.overloads:  # compiled (or loaded) in this process already: nothing to lock
-        return run(*args)
     with first_call(ra.loop, run):
         return run(*args)
 
