@@ -403,3 +403,60 @@ def test_an_animation_added_to_a_run_keeps_it_adaptarms(tmp_path, scn, capsys):
     assert b"image/gif" in (out / "report.html").read_bytes()  # embedded in the report
     assert not [p for p in out.iterdir() if p.name.startswith(".adaptarm-tmp-")]
     assert _cli(capsys, "run", scn, "--out", out, "--no-plots")[0] == 0  # still replaceable
+
+
+# ----------------------------------------------------------------------- temporary names
+def test_only_temporary_names_adaptarm_recorded_are_removed(tmp_path, scn, capsys):
+    from adaptarm.io import add_to_output
+
+    out = tmp_path / "o1"
+    assert _cli(capsys, "run", scn, "--out", out, "--no-plots")[0] == 0
+    (out / ".adaptarm-tmp-notes").mkdir()  # named like adaptarm's, made by the user
+    (out / ".adaptarm-tmp-notes" / "thesis.txt").write_text("chapter 1")
+    before = _tree(out)
+    code, err = _cli(capsys, "run", scn, "--out", out, "--no-plots")
+    assert _one_line_error(code, err) and ".adaptarm-tmp-notes" in err
+    assert _tree(out) == before
+    with pytest.raises(Exception, match="adaptarm-tmp-notes"):
+        with add_to_output(out):
+            pass
+    assert _tree(out) == before
+    (out / ".adaptarm-tmp-notes" / "thesis.txt").unlink()
+    (out / ".adaptarm-tmp-notes").rmdir()
+
+    # a write cut short leaves a temporary name it recorded first: adaptarm's, removed later
+    with pytest.raises(KeyboardInterrupt):
+        with add_to_output(out) as folder:
+            folder.temp_path("animation.gif").write_bytes(b"GIF89a")
+            raise KeyboardInterrupt
+    assert [p.name for p in out.iterdir() if p.name.startswith(".adaptarm-tmp-")]
+    assert _cli(capsys, "run", scn, "--out", out, "--no-plots")[0] == 0
+    assert not [p for p in out.iterdir() if p.name.startswith(".adaptarm-tmp-")]
+
+    sweep = _sweep_file(tmp_path)
+    sw = tmp_path / "sw"
+    args = ["--workers", "1", "--no-progress", "--no-plots"]
+    assert _cli(capsys, "sweep", sweep, "--out", sw, *args)[0] == 0
+    (sw / "chunks" / ".adaptarm-tmp-notes.txt").write_text("mine")  # at any depth
+    before = _tree(sw)
+    code, err = _cli(capsys, "sweep", sweep, "--out", sw, "--resume", *args)
+    assert _one_line_error(code, err) and "chunks/.adaptarm-tmp-notes.txt" in err
+    assert _tree(sw) == before
+
+
+def test_a_parent_that_cannot_be_made_is_one_line(tmp_path, scn, capsys, monkeypatch):
+    if Path("/proc/self").is_dir():
+        code, err = _cli(capsys, "run", scn, "--out", "/proc/nope/out", "--no-plots")
+        assert _one_line_error(code, err) and "/proc/nope/out" in err
+    real = os.mkdir
+
+    def full(path, *a, **k):  # the disk fills between the check and the writing
+        if Path(path) == tmp_path / "deep" / "a":
+            raise OSError(28, "No space left on device", str(path))
+        return real(path, *a, **k)
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(os, "mkdir", full)
+    code, err = _cli(capsys, "run", scn, "--out", "deep/a/out", "--no-plots")
+    assert _one_line_error(code, err) and "No space left" in err and "deep/a/out" in err
+    assert not (tmp_path / "deep").exists()

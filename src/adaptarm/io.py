@@ -25,6 +25,9 @@ Two ways to write, both through :func:`output_folder`:
   sweep holds ``fcntl.flock`` on ``.adaptarm-lock`` in the folder: a second sweep on the same
   folder is refused, and the kernel releases the lock when its holder dies, so a stale lock
   never blocks. The sweep's fingerprint is in the header; ``--resume`` needs a matching one.
+  Every temporary name made inside (``.adaptarm-tmp-*``, at any depth) is recorded in the
+  manifest with its maker's pid *before* it is made; only names so recorded are removed as the
+  leftovers of a killed command. Any other ``.adaptarm-tmp-*`` entry is foreign like any file.
 
 **Why the swap is race-free (the mechanism chosen).** Renames, and a second look after the rename, never a delete of something not looked at:
 
@@ -118,6 +121,13 @@ def dir_mode() -> int:
     return 0o777 & ~_umask()
 
 
+def _tmp_prefix(name: str) -> str:
+    """Prefix of a temporary name made for ``name``: :data:`TMP` and at most 40 characters of
+    it, so that a temporary name stays within the file system's 255 bytes however long
+    ``name`` is."""
+    return f"{TMP}{name[:40]}"
+
+
 def _mkdtemp(prefix: str, parent: Path) -> Path:
     tmp = Path(tempfile.mkdtemp(prefix=prefix, dir=parent))
     os.chmod(tmp, dir_mode())  # mkdtemp makes 0700
@@ -127,7 +137,7 @@ def _mkdtemp(prefix: str, parent: Path) -> Path:
 # ------------------------------------------------------------------------------ atomic files
 def _atomic_write(path, write) -> None:
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f"{TMP}{path.name}.", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f"{_tmp_prefix(path.name)}.", dir=path.parent)
     try:
         os.fchmod(fd, file_mode())  # mkstemp makes 0600
         with os.fdopen(fd, "w") as fh:
@@ -222,12 +232,17 @@ class Manifest:
         Relative path -> list of recorded digests (``{"size", "sha256"}``).
     dirs : set of str, optional
         Relative paths of the folders adaptarm made.
+    tmps : dict, optional
+        Relative path -> pid of each temporary name adaptarm recorded before it made it (the
+        only ``.adaptarm-tmp-*`` entries it ever removes there).
     """
 
-    def __init__(self, header: dict, files: dict | None = None, dirs: set | None = None):
+    def __init__(self, header: dict, files: dict | None = None, dirs: set | None = None,
+                 tmps: dict | None = None):
         self.header = header
         self.files: dict[str, list[dict]] = files or {}  # every digest recorded for a path
         self.dirs: set[str] = dirs or set()
+        self.tmps: dict[str, int] = tmps or {}  # temporary names made here -> maker's pid
 
     @property
     def kind(self) -> str:
@@ -262,6 +277,7 @@ class Manifest:
         lines = [_line(self.header)]
         lines += [_line({"dir": d}) for d in sorted(self.dirs)]
         lines += [_line({"file": f, **d}) for f in sorted(self.files) for d in self.files[f]]
+        lines += [_line({"tmp": t, "pid": pid}) for t, pid in sorted(self.tmps.items())]
         return "".join(lines)
 
     def same(self, other: "Manifest") -> bool:
@@ -275,10 +291,10 @@ class Manifest:
         Returns
         -------
         bool
-            True if header, files and folders are the same.
+            True if header, files, folders and temporary names are the same.
         """
         return (self.header == other.header and self.files == other.files
-                and self.dirs == other.dirs)
+                and self.dirs == other.dirs and self.tmps == other.tmps)
 
     @classmethod
     def read(cls, folder: Path) -> "Manifest | None":
@@ -319,6 +335,10 @@ class Manifest:
                 elif ("file" in e and _safe_rel(e["file"]) and isinstance(e.get("size"), int)
                       and isinstance(e.get("sha256"), str)):
                     m.add_file(e["file"], {"size": e["size"], "sha256": e["sha256"]})
+                elif ("tmp" in e and _safe_rel(e["tmp"])
+                      and e["tmp"].rsplit("/", 1)[-1].startswith(TMP)
+                      and isinstance(e.get("pid"), int)):
+                    m.tmps[e["tmp"]] = e["pid"]
                 else:
                     return None
         except (ValueError, TypeError, AttributeError):
@@ -347,7 +367,7 @@ class _Listing:
     def __init__(self):
         self.foreign: list[str] = []   # entries adaptarm did not write (or changed since)
         self.present: set[str] = set()  # manifest files present with a recorded digest
-        self.leftovers: list[str] = []  # adaptarm's own temporary names (a killed write)
+        self.leftovers: list[str] = []  # temporary names recorded in the manifest (a killed write)
 
 
 def _list(root: Path, manifest: Manifest | None) -> _Listing:
@@ -361,7 +381,7 @@ def _list(root: Path, manifest: Manifest | None) -> _Listing:
             if (not prefix and e.name == LOCK and manifest is not None
                     and e.is_file(follow_symlinks=False)):
                 continue
-            if manifest is not None and e.name.startswith(TMP):
+            if manifest is not None and rel in manifest.tmps:  # recorded before it was made
                 out.leftovers.append(rel)
                 continue
             if manifest is None:
@@ -463,13 +483,12 @@ def _check_parent(path: Path, shown: str) -> None:
         anc = anc.parent
     if not anc.is_dir():
         raise OutputError(f"--out {shown}: cannot be written ({anc} is not a folder)")
-    if anc == path.parent:
-        try:
-            os.rmdir(tempfile.mkdtemp(prefix=f"{TMP}probe-", dir=anc))
-        except OSError as exc:
-            raise OutputError(f"--out {shown}: cannot be written ({exc.strerror or exc})") from None
-    elif not os.access(anc, os.W_OK | os.X_OK):
-        raise OutputError(f"--out {shown}: cannot be written (permission denied in {anc})")
+    try:  # a folder made and removed again: permissions, read-only and pseudo file systems
+        os.rmdir(tempfile.mkdtemp(prefix=f"{TMP}probe-", dir=anc))
+    except OSError as exc:
+        where = "" if anc == path.parent else f" in {anc}"
+        raise OutputError(f"--out {shown}: cannot be written ({exc.strerror or exc}{where})"
+                          ) from None
 
 
 def _rule(kind: str, shown: str, state: str, manifest: Manifest | None, *, resumable: bool,
@@ -572,21 +591,25 @@ def _check(out, kind: str, *, resume: bool = False, fingerprint: str | None = No
 
 
 # ------------------------------------------------------------------------------ parents
-def _make_parents(folder: Path) -> list[Path]:
+def _make_parents(folder: Path, shown: str) -> list[Path]:
     """Create the missing ancestors of a path (``folder`` included); return those created,
-    outermost first."""
-    missing = []
-    p = folder
-    while not p.exists():
-        missing.append(p)
-        p = p.parent
+    outermost first. OutputError (one line) if one cannot be made; none is left then."""
     created = []
-    for p in reversed(missing):
-        try:
-            os.mkdir(p)
-        except FileExistsError:
-            continue
-        created.append(p)
+    try:
+        missing = []
+        p = folder
+        while not p.exists():
+            missing.append(p)
+            p = p.parent
+        for p in reversed(missing):
+            try:
+                os.mkdir(p)
+            except FileExistsError:
+                continue
+            created.append(p)
+    except OSError as exc:
+        _remove_created(created)
+        raise _as_output_error(exc, shown) from None
     return created
 
 
@@ -665,7 +688,7 @@ def _held_lock(out: Path):
 
 
 def _swap_over(tmp: Path, out: Path, shown: str, old: Manifest) -> None:
-    aside = _mkdtemp(f"{TMP}{out.name}-old-", out.parent)
+    aside = _mkdtemp(f"{_tmp_prefix(out.name)}-old-", out.parent)
     prev = aside / "prev"
     try:
         os.rename(out, prev)
@@ -765,6 +788,19 @@ class ResumableFolder:
         finally:
             os.close(fd)
 
+    def _record_tmp(self, parent_rel: str, name: str) -> Path:
+        """Record the temporary name ``name`` in the folder ``parent_rel`` ("" for the top)
+        with this process's pid *before* it is made, and return its path: only names
+        recorded so are ever removed as adaptarm's leftovers."""
+        rel = f"{parent_rel}/{name}" if parent_rel else name
+        self._append({"tmp": rel, "pid": os.getpid()})
+        self.manifest.tmps[rel] = os.getpid()
+        return self.path / rel
+
+    def _tmp_name(self, name: str) -> str:
+        self._count += 1
+        return f"{_tmp_prefix(name)}.{os.getpid()}.{self._count}"
+
     def ensure_dir(self, rel: str) -> Path:
         """Create the folder ``rel`` (and its parents) inside, recorded in the manifest.
 
@@ -807,9 +843,10 @@ class ResumableFolder:
         Path
             A name that does not exist yet.
         """
-        parent = self.ensure_dir(str(Path(rel).parent)) if "/" in rel else self.path
-        self._count += 1
-        return parent / f"{TMP}{Path(rel).name}.{os.getpid()}.{self._count}"
+        parent_rel, _, name = rel.rpartition("/")
+        if parent_rel:
+            self.ensure_dir(parent_rel)
+        return self._record_tmp(parent_rel, self._tmp_name(name))
 
     def write_with(self, rel: str, write) -> None:
         """``write(path)`` writes a temporary file, which is then installed as ``rel``.
@@ -873,7 +910,7 @@ class ResumableFolder:
             if not recorded:
                 raise OutputError(f"--out {self._shown}: {rel} appeared while adaptarm was "
                                   "writing and was left as it is")
-            aside = target.with_name(f"{TMP}old-{target.name}.{os.getpid()}")
+            aside = self._record_tmp(rel.rpartition("/")[0], self._tmp_name(f"old-{target.name}"))
             os.rename(target, aside)
             if aside.is_symlink() or not aside.is_file() or _digest(aside) not in recorded:
                 try:
@@ -919,7 +956,8 @@ class ResumableFolder:
         Path
             The temporary folder (removed afterwards).
         """
-        stage = _mkdtemp(f"{TMP}stage-", self.path)
+        stage = self._record_tmp("", self._tmp_name("stage"))
+        os.mkdir(stage)  # 0777 less the umask
         try:
             yield stage
             for dirpath, dirnames, filenames in os.walk(stage):
@@ -974,7 +1012,7 @@ def _resumable(out, kind: str, fingerprint: str | None, resume: bool, extend: bo
         created = []
     else:
         path, shown, _, _ = _check(out, kind, resume=resume, fingerprint=fingerprint)
-        created = _make_parents(path.parent)
+        created = _make_parents(path.parent, shown)
     made = False
     fd = None
     folder = None
@@ -1005,7 +1043,7 @@ def _resumable(out, kind: str, fingerprint: str | None, resume: bool, extend: bo
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
         if state == "output":
-            for rel in listing.leftovers:  # temporary names of a killed run: adaptarm's own
+            for rel in listing.leftovers:  # recorded temporary names of a killed command
                 p = path / rel
                 if p.is_dir() and not p.is_symlink():
                     shutil.rmtree(p, ignore_errors=True)
@@ -1079,12 +1117,12 @@ def output_folder(out: str | os.PathLike, kind: str, *, fingerprint: str | None 
             yield folder
         return
     path, shown, state, old = _check(out, kind)
-    created = _make_parents(path.parent)
+    created = _make_parents(path.parent, shown)
     tmp = None
     lock = None
     try:
-        _clear_stale(path.parent, f"{TMP}{path.name}-")
-        tmp = _mkdtemp(f"{TMP}{path.name}-", path.parent)
+        _clear_stale(path.parent, f"{_tmp_prefix(path.name)}-")
+        tmp = _mkdtemp(f"{_tmp_prefix(path.name)}-", path.parent)
         lock = _lock_new(tmp)
         yield tmp
         files, dirs = _scan(tmp)
