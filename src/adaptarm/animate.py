@@ -8,14 +8,17 @@ theta_j = q_1 + ... + q_j, joint j+1 at sum_k l_k (cos theta_k, sin theta_k)); U
 so any earlier run folder can be animated. GIF through Matplotlib's PillowWriter; MP4 where
 ffmpeg is installed. Real time by default: ``fps`` frames per second of wall time, each
 ``speed / fps`` seconds of simulated time apart.
+
+The animation follows adaptarm's output rule (:mod:`adaptarm.io`): into an adaptarm output
+folder (the run's own, or another's) it is installed and recorded in that folder's manifest;
+anywhere else it is written atomically as a new file and never over an existing one.
 """
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
-import tempfile
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,11 +46,20 @@ class Motion:
     q_d: np.ndarray
     robot: dict
     label: str
+    #: the file the robot was read from ("" for the paper study's arm), named in errors
+    source: str = ""
 
 
 def read_run(folder, run: str | None = None) -> Motion:
     """Read a run folder: ``timeseries.csv`` + ``scenario.json`` (``adaptarm run``), or the
-    paper study's ``timeseries_<run>.csv`` (``run`` default ``adaptive``)."""
+    paper study's ``timeseries_<run>.csv`` (``run`` default ``adaptive``).
+
+    Raises
+    ------
+    AnimationError
+        One line naming the file and what is wrong with it (not JSON, no robot table, no rows,
+        a missing column, a time or joint angle that is not finite, time running backwards).
+    """
     folder = Path(folder)
     if not folder.is_dir():
         raise AnimationError(f"{folder}: not a folder")
@@ -56,28 +68,90 @@ def read_run(folder, run: str | None = None) -> Motion:
         scn_path = folder / "scenario.json"
         if not scn_path.exists():
             raise AnimationError(f"{folder}: has no scenario.json (needed for the robot)")
-        robot = json.loads(scn_path.read_text())["robot"]
+        robot, source = _read_robot(scn_path), str(scn_path)
     else:
         run = run or "adaptive"
         csv, label = folder / f"timeseries_{run}.csv", run
         if not csv.exists():
             raise AnimationError(f"{folder}: has neither timeseries.csv nor timeseries_{run}.csv")
         scn_path = folder / f"scenario_{run}.json"
-        robot = (json.loads(scn_path.read_text())["robot"] if scn_path.exists()
-                 else {"model": "two-link-paper"})  # the paper study's arm
-    with open(csv) as fh:
-        header = fh.readline().strip().split(",")
+        if scn_path.exists():
+            robot, source = _read_robot(scn_path), str(scn_path)
+        else:
+            robot, source = {"model": "two-link-paper"}, ""  # the paper study's arm
+    t, q, q_d = _read_table(csv)
+    return Motion(t=t, q=q, q_d=q_d, robot=robot, label=label, source=source)
+
+
+def _json_kind(v) -> str:
+    kinds = {dict: "an object", list: "an array", str: "a string", bool: "true or false",
+             type(None): "null", int: "a number", float: "a number"}
+    return kinds.get(type(v), type(v).__name__)
+
+
+def _read_robot(path: Path) -> dict:
+    """The ``robot`` table of a run's scenario JSON (validated when the model is built)."""
     try:
-        data = np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2)
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise AnimationError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    except UnicodeDecodeError:
+        raise AnimationError(f"{path}: is not text (UTF-8)") from None
+    try:
+        scn = json.loads(text)
     except ValueError as exc:
-        raise AnimationError(f"{csv}: not a numeric table ({exc})") from None
+        raise AnimationError(f"{path}: is not JSON ({exc})") from None
+    except RecursionError:
+        raise AnimationError(f"{path}: is nested too deeply to be a scenario") from None
+    if not isinstance(scn, dict):
+        raise AnimationError(f"{path}: must hold the scenario as a JSON object, not "
+                             f"{_json_kind(scn)}")
+    if "robot" not in scn:
+        raise AnimationError(f'{path}: has no "robot" (the scenario\'s robot table)')
+    robot = scn["robot"]
+    if not isinstance(robot, dict):
+        raise AnimationError(f'{path}: "robot" must be an object such as '
+                             f'{{"model": "two-link-paper"}}, not {_json_kind(robot)}')
+    return robot
+
+
+def _read_table(csv: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """t, q and q_d of a run's time series (finite, t never decreasing, at least one row)."""
+    try:
+        with open(csv, encoding="utf-8") as fh:
+            header = fh.readline().strip().split(",")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "input contained no data": reported below
+            data = np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2, encoding="utf-8")
+    except OSError as exc:
+        raise AnimationError(f"{csv}: cannot be read ({exc.strerror or exc})") from None
+    except ValueError as exc:  # a bad number, ragged rows or bytes that are not text
+        raise AnimationError(f"{csv}: not a numeric table ({str(exc).splitlines()[0]})"
+                             ) from None
     col = {name: i for i, name in enumerate(header)}
     n = sum(1 for h in header if h.startswith("q_") and h[2:].isdigit())
-    if "t" not in col or n == 0 or any(f"q_d_{i}" not in col for i in range(1, n + 1)):
+    if "t" not in col or n == 0 or any(f"q_{i}" not in col or f"q_d_{i}" not in col
+                                       for i in range(1, n + 1)):
         raise AnimationError(f"{csv}: needs columns t, q_1.., q_d_1..")
+    if data.shape[0] == 0:
+        raise AnimationError(f"{csv}: has a header but no rows")
+    if data.shape[1] != len(header):
+        raise AnimationError(f"{csv}: its rows have {data.shape[1]} columns, its header "
+                             f"{len(header)}")
+    t = data[:, col["t"]]
     q = data[:, [col[f"q_{i}"] for i in range(1, n + 1)]]
     q_d = data[:, [col[f"q_d_{i}"] for i in range(1, n + 1)]]
-    return Motion(t=data[:, col["t"]], q=q, q_d=q_d, robot=robot, label=label)
+    bad = ~(np.isfinite(t) & np.isfinite(q).all(axis=1) & np.isfinite(q_d).all(axis=1))
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise AnimationError(f"{csv}: line {k + 2} (t = {t[k]:g}) holds a time or joint angle "
+                             "that is not finite; it cannot be drawn")
+    back = np.diff(t) < 0
+    if back.any():
+        k = int(np.argmax(back)) + 1
+        raise AnimationError(f"{csv}: t decreases at line {k + 2} (t = {t[k]:g} after "
+                             f"{t[k - 1]:g})")
+    return t, q, q_d
 
 
 # ---------------------------------------------------------------------------------- kinematics
@@ -141,8 +215,20 @@ def frame_times(t: np.ndarray, speed: float = 1.0, fps: int = FPS,
 
 
 def _check_out(path: Path) -> str:
+    """The format of the animation file ``path`` (``"gif"`` or ``"mp4"``); AnimationError if
+    it cannot be one: a folder, a name the file system does not take, another suffix."""
     import shutil
 
+    if path.is_dir():
+        raise AnimationError(f"--out {path}: is a folder; give the animation's file name "
+                             "(.gif or .mp4)")
+    try:
+        limit = os.pathconf(path.parent if path.parent.is_dir() else ".", "PC_NAME_MAX")
+    except (OSError, ValueError):
+        limit = 255
+    if len(os.fsencode(path.name)) > limit:
+        raise AnimationError(f"--out {path.name[:40]}...: the file name is longer than the "
+                             f"{limit} bytes the file system allows")
     suffix = path.suffix.lower()
     if suffix == ".gif":
         return "gif"
@@ -182,9 +268,23 @@ def _save_mp4(frames: list[np.ndarray], path: str, fps: int) -> None:
         raise AnimationError(f"ffmpeg failed: {msg[-1] if msg else proc.returncode}")
 
 
+def _model(motion: Motion):
+    """The robot of ``motion``, its table validated as a scenario's ``[robot]``; errors name
+    the file it came from."""
+    from .errors import ModelError, ScenarioError
+    from .scenario import _validate_robot
+
+    base = os.path.dirname(motion.source) if motion.source else None
+    try:
+        return _validate_robot(motion.robot, base)[1]
+    except (ScenarioError, ModelError) as exc:
+        raise AnimationError(f"{motion.source or 'the robot'}: {exc}") from None
+
+
 def render(motion: Motion, out, *, speed: float = 1.0, fps: int = FPS, model=None) -> dict:
-    """Render ``motion`` into ``out`` (.gif or .mp4), atomically; returns what was drawn
-    (frames, fps, speed, kind).
+    """Render ``motion`` into the new file ``out`` (.gif or .mp4), atomically and never over an
+    existing file (:func:`adaptarm.io.write_new`); returns what was drawn (frames, fps, speed,
+    kind).
 
     The static part of the figure (axes, grid, legend) is drawn once; each frame redraws only
     the arm, its ghost and the time (Matplotlib blitting), then the frames are encoded.
@@ -196,15 +296,13 @@ def render(motion: Motion, out, *, speed: float = 1.0, fps: int = FPS, model=Non
 
     if not (speed > 0 and np.isfinite(speed)):
         raise AnimationError(f"--speed must be positive and finite, got {speed}")
+    from .io import check_new, write_new
+
     out = Path(out)
     fmt = _check_out(out)
+    check_new(out, f"--out {out}")
     if model is None:
-        from .scenario import build_model
-
-        robot = dict(motion.robot)
-        robot.setdefault("locked_joints", [])
-        robot.setdefault("base_parameters", True)
-        model = build_model(robot)
+        model = _model(motion)
     if model.dof != motion.q.shape[1]:
         raise AnimationError(f"the robot has {model.dof} joints, the time series "
                              f"{motion.q.shape[1]}")
@@ -283,33 +381,57 @@ def render(motion: Motion, out, *, speed: float = 1.0, fps: int = FPS, model=Non
         fig.draw_artist(stamp)
         frames.append(np.array(canvas.buffer_rgba())[:, :, :3])
     plt.close(fig)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=out.suffix, dir=out.parent)
-    os.close(fd)
-    try:
-        (_save_gif if fmt == "gif" else _save_mp4)(frames, tmp, fps)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, out)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+    write_new(out, lambda tmp: (_save_gif if fmt == "gif" else _save_mp4)(frames, tmp, fps))
     return {"frames": int(len(idx)), "fps": fps, "speed": used_speed, "kind": kind,
             "file": str(out)}
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
 def animate_folder(folder, *, out=None, speed: float = 1.0, run: str | None = None) -> dict:
-    """Animate the run in ``folder`` into ``out`` (default ``folder/animation.gif``)."""
+    """Animate the run in ``folder`` into ``out`` (default ``folder/animation.gif``).
+
+    Into an adaptarm output folder (``folder`` itself, or any other) the file is installed and
+    recorded in that folder's manifest (:func:`adaptarm.io.add_to_output`), replacing only an
+    animation adaptarm recorded there; beside the run's own report.html it is embedded into it.
+    Anywhere else ``out`` must be a new file.
+
+    Returns
+    -------
+    dict
+        frames, fps, speed, kind, file (as given) and embedded (whether report.html was
+        refreshed).
+
+    Raises
+    ------
+    AnimationError, OutputError
+        One line: the run folder cannot be read, or ``out`` is refused.
+    """
+    from .io import add_to_output, check_new, output_root
+    from .report_html import ANIMATION, REPORT, refresh_animation
+
     motion = read_run(folder, run)
-    out = Path(out) if out is not None else Path(folder) / "animation.gif"
-    if not out.parent.is_dir():
-        raise AnimationError(f"--out {out}: folder {out.parent} does not exist")
-    return render(motion, out, speed=speed)
+    folder = Path(folder)
+    target = Path(out) if out is not None else folder / ANIMATION
+    _check_out(target)
+    root = output_root(target)
+    if root is None:
+        if not target.parent.is_dir():
+            raise AnimationError(f"--out {target}: folder {target.parent} does not exist")
+        check_new(target, f"--out {target}")
+        info = render(motion, target, speed=speed, model=_model(motion))
+        return {**info, "embedded": False}
+    rel = Path(os.path.abspath(target)).relative_to(root).as_posix()
+    model = _model(motion)
+    with add_to_output(root) as own, own.staged() as stage:
+        embed = (rel == ANIMATION and own.has(REPORT)
+                 and os.path.samefile(root, folder))  # the run's own report, no other
+        (stage / rel).parent.mkdir(parents=True, exist_ok=True)
+        info = render(motion, stage / rel, speed=speed, model=model)
+        if embed:
+            import shutil
+
+            shutil.copyfile(root / REPORT, stage / REPORT)
+            refresh_animation(stage)
+    return {**info, "file": str(target), "embedded": embed}
 
 
 __all__ = ["animate_folder", "render", "read_run", "planar_points", "spatial_points",

@@ -149,6 +149,104 @@ def _atomic_write(path, write) -> None:
         raise
 
 
+def _link_new(tmp, target) -> None:
+    """Put the finished file ``tmp`` at ``target`` only if nothing is there (a hard link, which
+    fails if the name exists; where there are none, a check and a rename); FileExistsError if
+    something is."""
+    try:
+        os.link(tmp, target)  # fails if the name exists: never clobbers
+    except FileExistsError:
+        raise
+    except OSError as exc:
+        if exc.errno not in (errno.EPERM, errno.EOPNOTSUPP, errno.EXDEV, errno.EMLINK,
+                             errno.ENOSYS):
+            raise
+        if os.path.lexists(target):  # no hard links here: check, then rename
+            raise FileExistsError(errno.EEXIST, os.strerror(errno.EEXIST), str(target)) from None
+        os.rename(tmp, target)
+        return
+    os.unlink(tmp)
+
+
+def check_new(path: str | os.PathLike, shown: str | None = None) -> None:
+    """Refuse a file name that is taken: outside its own output folders adaptarm cannot tell a
+    file it wrote from the user's, so it writes only new files there.
+
+    Parameters
+    ----------
+    path : path
+        The file to be.
+    shown : str, optional
+        How to name it in the message (default: the path).
+
+    Raises
+    ------
+    OutputError
+        Something exists at ``path``.
+    """
+    if os.path.lexists(path):
+        raise OutputError(f"{shown or path}: exists and is not a file adaptarm recorded as its "
+                          "own, so it is not overwritten; remove it or choose another name")
+
+
+def write_new(path: str | os.PathLike, write) -> None:
+    """Write a new file atomically and never over anything: ``write(tmp)`` writes the whole
+    file at a temporary name beside ``path``, which is then linked into place.
+
+    Parameters
+    ----------
+    path : path
+        The file to make; it must not exist.
+    write : callable
+        ``write(tmp)`` writes the file at the path ``tmp``.
+
+    Raises
+    ------
+    OutputError
+        ``path`` exists (it is left as it is) or cannot be written; no temporary file is left.
+    """
+    path = Path(path)
+    check_new(path)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f"{_tmp_prefix(path.name)}.", dir=path.parent)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot be written ({exc.strerror or exc})") from None
+    os.close(fd)
+    try:
+        write(tmp)
+        os.chmod(tmp, file_mode())  # mkstemp makes 0600
+        _link_new(tmp, path)
+    except FileExistsError:
+        raise OutputError(f"{path}: appeared while adaptarm was writing and was left as it is; "
+                          "nothing was written") from None
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot be written ({exc.strerror or exc})") from None
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+
+
+def output_root(path: str | os.PathLike) -> Path | None:
+    """The nearest folder holding ``path`` that has a manifest (``.adaptarm-output``), or None:
+    a file written there must be recorded in it (:func:`add_to_output`) to keep it adaptarm's.
+
+    Parameters
+    ----------
+    path : path
+        A file or folder to be.
+
+    Returns
+    -------
+    Path or None
+        The folder (absolute), or None if no folder above ``path`` has a manifest.
+    """
+    p = Path(os.path.abspath(os.path.expanduser(str(path))))
+    for folder in p.parents:
+        if os.path.lexists(folder / MANIFEST):
+            return folder
+    return None
+
+
 def write_json(path: str | os.PathLike, data) -> None:
     """Write JSON atomically (temporary file, then rename), with the user's permissions.
 
@@ -929,20 +1027,10 @@ class ResumableFolder:
 
     def _place(self, tmp: Path, target: Path, rel: str) -> None:
         try:
-            os.link(tmp, target)  # fails if the name exists: never clobbers
+            _link_new(tmp, target)
         except FileExistsError:
             raise OutputError(f"--out {self._shown}: {rel} appeared while adaptarm was writing "
                               "and was left as it is") from None
-        except OSError as exc:
-            if exc.errno not in (errno.EPERM, errno.EOPNOTSUPP, errno.EXDEV, errno.EMLINK,
-                                 errno.ENOSYS):
-                raise
-            if os.path.lexists(target):  # no hard links here: check, then rename
-                raise OutputError(f"--out {self._shown}: {rel} appeared while adaptarm was "
-                                  "writing and was left as it is") from None
-            os.rename(tmp, target)
-            return
-        os.unlink(tmp)
 
     @contextlib.contextmanager
     def staged(self):
@@ -1212,5 +1300,5 @@ def atomic_output_dir(out: str | os.PathLike, kind: str = "run"):
 
 
 __all__ = ["OutputError", "output_folder", "add_to_output", "check_output_dir",
-           "ResumableFolder", "Manifest",
-           "write_json", "write_text", "write_csv", "MANIFEST", "LOCK"]
+           "ResumableFolder", "Manifest", "output_root", "check_new",
+           "write_json", "write_text", "write_csv", "write_new", "MANIFEST", "LOCK"]

@@ -1,6 +1,7 @@
 """``adaptarm animate RUN_DIR [--speed X] [--out FILE]``: the arm's motion with the desired
 motion as a ghost, from a run folder's timeseries.csv and scenario.json (GIF, or MP4 where
-ffmpeg is installed); a report.html in the folder is rewritten with the animation embedded."""
+ffmpeg is installed); in an adaptarm output folder it is recorded in the folder's manifest and
+embedded into its report.html; anywhere else FILE must be new (nothing is overwritten)."""
 
 from __future__ import annotations
 
@@ -19,43 +20,15 @@ def add_parser(sub) -> None:
 
 
 def main(args) -> int:
-    """Write the animation; refresh RUN_DIR/report.html when the animation goes beside it."""
+    """Write the animation (the output rule of :func:`adaptarm.animate.animate_folder`)."""
     from pathlib import Path
 
     from adaptarm.animate import animate_folder
-    from adaptarm.report_html import ANIMATION, REPORT, refresh_animation
+    from adaptarm.report_html import REPORT
 
-    folder = Path(args.run_dir)
-    target = Path(args.out) if args.out is not None else folder / ANIMATION
-    embed = target.name == ANIMATION and (folder / REPORT).exists()
-    if _own_output(folder) and target.parent.resolve() == folder.resolve():
-        # into an adaptarm output: installed and recorded in its manifest, so it stays adaptarm's
-        import shutil
-
-        from adaptarm.io import add_to_output
-
-        with add_to_output(folder) as own, own.staged() as stage:
-            info = animate_folder(folder, out=stage / target.name, speed=args.speed,
-                                  run=args.run)
-            if embed:
-                shutil.copyfile(folder / REPORT, stage / REPORT)
-                refresh_animation(stage)
-        out = target
-    else:
-        info = animate_folder(folder, out=args.out, speed=args.speed, run=args.run)
-        out = Path(info["file"])
-        embed = out.resolve() == (folder / ANIMATION).resolve() and (folder / REPORT).exists()
-        if embed:
-            refresh_animation(folder)
-    print(f"adaptarm: wrote {out} ({info['frames']} frames at {info['fps']} fps, "
+    info = animate_folder(args.run_dir, out=args.out, speed=args.speed, run=args.run)
+    print(f"adaptarm: wrote {info['file']} ({info['frames']} frames at {info['fps']} fps, "
           f"{info['speed']:.3g}x real time)")
-    if embed:
-        print(f"adaptarm: embedded it in {folder / REPORT}")
+    if info["embedded"]:
+        print(f"adaptarm: embedded it in {Path(args.run_dir) / REPORT}")
     return 0
-
-
-def _own_output(folder) -> bool:
-    """Whether ``folder`` is an adaptarm output (it has a manifest)."""
-    from adaptarm.io import Manifest
-
-    return Manifest.read(folder) is not None
