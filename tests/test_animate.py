@@ -117,3 +117,46 @@ def test_render_checks_joint_count(run_dir):
     bad = Motion(m.t, np.hstack((m.q, m.q)), m.q_d, m.robot, "x")
     with pytest.raises(AnimationError, match="joints"):
         render(bad, run_dir / "a.gif", model=get_model("two-link-paper"))
+
+
+def _one_line(err: str) -> bool:
+    return err.startswith("adaptarm: error: ") and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("name, content, needle", [
+    ("timeseries.csv", "t,q_1,q_d_1,q_2,q_d_2\n", "no rows"),
+    ("scenario.json", "{}", '"robot"'),
+    ("scenario.json", "not json", "not JSON"),
+    ("scenario.json", "[1, 2]", "not an array"),
+    ("scenario.json", '{"robot": "two-link-paper"}', "not a string"),
+    ("scenario.json", '{"robot": {"model": "nope"}}', "unknown robot model"),
+    ("scenario.json", '{"robot": {"model": ["two-link-paper"]}}', "robot.model"),
+    ("timeseries.csv", "t,q_1,q_d_1,q_2,q_d_2\n0,0,0,0,0\n0.5,0,0,0,0\nnan,0,0,0,0\n",
+     "not finite"),
+    ("timeseries.csv", "t,q_1,q_d_1,q_2,q_d_2\n0,0,0,0,0\n1,0,0,0,0\n0.5,0,0,0,0\n",
+     "t decreases"),
+    ("timeseries.csv", "t,q_1,q_d_1,q_2,q_d_2\n0,0,0\n1,0,0\n", "columns"),
+])
+def test_an_edited_run_folder_is_one_line_naming_the_file(run_dir, capsys, name, content, needle):
+    (run_dir / name).write_text(content)
+    assert cli.main(["animate", str(run_dir)]) == 2
+    err = capsys.readouterr().err
+    assert _one_line(err) and str(run_dir / name) in err and needle in err, err
+    assert not (run_dir / "animation.gif").exists()
+
+
+def test_animate_out_must_be_a_new_file_name(run_dir, capsys):
+    mine = run_dir / "mine.gif"
+    mine.write_bytes(b"my own animation")
+    sub = run_dir / "sub.gif"
+    sub.mkdir()
+    for out, needle in ((mine, "exists"), (sub, "is a folder"),
+                        (run_dir / ("a" * 300 + ".gif"), "longer than")):
+        assert cli.main(["animate", str(run_dir), "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert _one_line(err) and needle in err, err
+    assert mine.read_bytes() == b"my own animation" and not any(sub.iterdir())
+    long = run_dir / ("b" * 248 + ".gif")  # 252 characters: the file system takes it
+    assert cli.main(["animate", str(run_dir), "--speed", "4", "--out", str(long)]) == 0
+    assert long.read_bytes().startswith(b"GIF8")
+    assert not [p for p in run_dir.iterdir() if p.name.startswith(".")]  # no temporary left

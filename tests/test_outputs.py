@@ -460,3 +460,24 @@ def test_a_parent_that_cannot_be_made_is_one_line(tmp_path, scn, capsys, monkeyp
     code, err = _cli(capsys, "run", scn, "--out", "deep/a/out", "--no-plots")
     assert _one_line_error(code, err) and "No space left" in err and "deep/a/out" in err
     assert not (tmp_path / "deep").exists()
+
+
+def test_an_animation_into_another_runs_folder_is_recorded_there(tmp_path, scn, capsys):
+    pytest.importorskip("PIL")
+    c1, c2 = tmp_path / "c1", tmp_path / "c2"
+    for c in (c1, c2):
+        assert _cli(capsys, "run", scn, "--out", c, "--no-plots")[0] == 0
+    report = (c1 / "report.html").read_bytes()
+    for _ in range(2):  # the second replaces the animation adaptarm recorded
+        code, err = _cli(capsys, "animate", c2, "--speed", "4", "--out", c1 / "animation.gif")
+        assert code == 0, err
+    listed = {json.loads(x).get("file") for x in (c1 / ".adaptarm-output").read_text().splitlines()}
+    assert "animation.gif" in listed
+    assert (c1 / "report.html").read_bytes() == report  # c1's report does not show c2's motion
+    assert not [p for p in c1.iterdir() if p.name.startswith(".adaptarm-tmp-")]
+    (c1 / "notes.gif").write_bytes(b"mine")  # a file adaptarm did not write is never replaced
+    code, err = _cli(capsys, "animate", c2, "--speed", "4", "--out", c1 / "notes.gif")
+    assert _one_line_error(code, err) and "notes.gif" in err
+    assert (c1 / "notes.gif").read_bytes() == b"mine"
+    (c1 / "notes.gif").unlink()
+    assert _cli(capsys, "run", scn, "--out", c1, "--no-plots")[0] == 0  # still replaceable

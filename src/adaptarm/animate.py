@@ -61,7 +61,7 @@ def read_run(folder, run: str | None = None) -> Motion:
         a missing column, a time or joint angle that is not finite, time running backwards).
     """
     folder = Path(folder)
-    if not folder.is_dir():
+    if not os.path.isdir(folder):
         raise AnimationError(f"{folder}: not a folder")
     if run is None and (folder / "timeseries.csv").exists():
         csv, label = folder / "timeseries.csv", folder.name
@@ -219,16 +219,16 @@ def _check_out(path: Path) -> str:
     it cannot be one: a folder, a name the file system does not take, another suffix."""
     import shutil
 
-    if path.is_dir():
-        raise AnimationError(f"--out {path}: is a folder; give the animation's file name "
-                             "(.gif or .mp4)")
     try:
-        limit = os.pathconf(path.parent if path.parent.is_dir() else ".", "PC_NAME_MAX")
+        limit = os.pathconf(path.parent if os.path.isdir(path.parent) else ".", "PC_NAME_MAX")
     except (OSError, ValueError):
         limit = 255
     if len(os.fsencode(path.name)) > limit:
         raise AnimationError(f"--out {path.name[:40]}...: the file name is longer than the "
                              f"{limit} bytes the file system allows")
+    if os.path.isdir(path):
+        raise AnimationError(f"--out {path}: is a folder; give the animation's file name "
+                             "(.gif or .mp4)")
     suffix = path.suffix.lower()
     if suffix == ".gif":
         return "gif"
