@@ -383,13 +383,18 @@ def test_a_killed_runs_staging_folder_is_cleared_by_the_next_run(tmp_path, scn, 
     fcntl.flock(fd, fcntl.LOCK_EX)
     aside = tmp_path / ".adaptarm-tmp-o-old-x"  # an earlier output moved aside: no lock
     (aside / "prev").mkdir(parents=True)
+    mine = tmp_path / ".adaptarm-tmp-o-notes"  # the user's, with a file named like a lock
+    mine.mkdir()
+    (mine / ".adaptarm-lock").write_text("")
+    (mine / "thesis.txt").write_text("chapter 1")
     try:
         assert _cli(capsys, "run", scn, "--out", tmp_path / "o", "--no-plots")[0] == 0
     finally:
         os.close(fd)
     assert not stale.exists() and busy.exists() and (aside / "prev").exists()
+    assert (mine / "thesis.txt").read_text() == "chapter 1"
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".adaptarm-tmp-o-")
-                and p not in (busy, aside)]
+                and p not in (busy, aside, mine)]
 
 
 def test_an_animation_added_to_a_run_keeps_it_adaptarms(tmp_path, scn, capsys):

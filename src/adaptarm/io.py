@@ -1247,9 +1247,10 @@ def _lock_new(folder: Path) -> int:
 
 
 def _clear_stale(parent: Path, prefix: str) -> None:
-    """Remove staging folders ``prefix*`` of runs that were killed: those whose lock file is
-    no longer held (a run holds it until its folder is in place). A folder without a lock file
-    (the earlier output moved aside during a swap) is never touched."""
+    """Remove staging folders ``prefix*`` of runs that were killed: those whose lock file (with
+    the pid of the run that made it) is no longer held (a run holds it until its folder is in
+    place). A folder without such a lock file (the earlier output moved aside during a swap, a
+    folder of the user's) is never touched."""
     import fcntl
 
     try:
@@ -1265,6 +1266,9 @@ def _clear_stale(parent: Path, prefix: str) -> None:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
+            os.close(fd)
+            continue
+        if not _read_pid(fd):  # not a lock adaptarm wrote (it holds the maker's pid)
             os.close(fd)
             continue
         try:

@@ -1,7 +1,8 @@
 """``adaptarm animate RUN_DIR [--speed X] [--out FILE]``: the arm's motion with the desired
 motion as a ghost, from a run folder's timeseries.csv and scenario.json (GIF, or MP4 where
-ffmpeg is installed); in an adaptarm output folder it is recorded in the folder's manifest and
-embedded into its report.html; anywhere else FILE must be new (nothing is overwritten)."""
+ffmpeg is installed). Into an adaptarm output folder it is recorded in that folder's manifest
+(the run's own report.html gets it embedded); anywhere else FILE must be new (nothing is
+overwritten)."""
 
 from __future__ import annotations
 
