@@ -183,6 +183,22 @@ def test_restore_refuses_a_checkpoint_of_another_controller_or_a_malformed_one()
         ControllerState.from_dict({"t": 0.0})
 
 
+def test_a_checkpoint_beyond_the_float_range_is_a_checkpoint_error():
+    from adaptarm.realtime import CheckpointError
+
+    ctrl = _ctrl()
+    d = ctrl.state().to_dict()
+    d["t"] = 0.0
+    for key, value in [("t", 10**400), ("t", -10**400), ("x", [10**400] + d["x"][1:]),
+                       ("dx", d["dx"][:-1] + [-10**400])]:
+        with pytest.raises(CheckpointError, match=f"checkpoint {key} ") as info:
+            ControllerState.from_dict(dict(d, **{key: value}))
+        assert "\n" not in str(info.value)
+    with pytest.raises(CheckpointError, match="checkpoint t "):
+        ctrl.restore(ControllerState(10**400, ctrl.state().x, ctrl.state().dx, ctrl.fingerprint))
+    assert ctrl.t is None
+
+
 def test_restored_controller_and_checkpoints_hold_their_own_copies():
     ctrl = _ctrl()
     for k in range(20):
@@ -258,10 +274,10 @@ def _same_state(a, b):
     np.testing.assert_array_equal(a.dx, b.dx)
 
 
-def _python():
+def _python(**kw):
     # projection and anti-windup have kernels too: switch the compiled step off to test the
     # Python path
-    ctrl = _ctrl()
+    ctrl = Controller.from_scenario(SCENARIO, **kw)
     ctrl._fast = None
     return ctrl
 
@@ -395,6 +411,71 @@ def test_plausibility_bounds_on_q_and_qd():
     for bad in (0.0, -1.0, [1.0, 2.0, 3.0], "3"):
         with pytest.raises(AdaptarmError):
             _plain(qd_limit=bad)
+
+
+@pytest.mark.parametrize("make", [_python, _plain], ids=["python", "compiled"])
+def test_concurrent_steps_take_turns_and_integrate_each_interval_once(make):
+    import itertools
+    import sys
+    import threading
+
+    ctrl = make(max_dt=math.inf)
+    clock = itertools.count(1)
+    accepted = [[], []]
+    q, qd = np.array([0.01, -0.02]), np.array([0.3, 0.1])
+
+    def loop(me):
+        for _ in range(3000):
+            t = next(clock) * 1e-4
+            try:
+                ctrl.step(t, q, qd)
+            except MeasurementError:           # overtaken by the other thread: refused
+                continue
+            accepted[me].append(t)
+
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)                # switch threads as often as possible
+    try:
+        threads = [threading.Thread(target=loop, args=(k,)) for k in range(2)]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join(timeout=120)
+    finally:
+        sys.setswitchinterval(old)
+    times = sorted(accepted[0] + accepted[1])
+    assert len(times) > 100 and ctrl.t == times[-1]  # the clock never went back
+    twin = make(max_dt=math.inf)               # the accepted steps, one after the other
+    for t in times:
+        twin.step(t, q, qd)
+    _same_state(ctrl.state(), twin.state())
+
+
+@pytest.mark.parametrize("make", [_python, _plain], ids=["python", "compiled"])
+def test_copies_and_pickles_have_their_own_state_and_go_on_like_the_original(make):
+    import pickle
+
+    ctrl = make()
+    for k in range(10):
+        ctrl.step(k * 1e-3, [0.01 * k, 0.0], [0.1, 0.0])
+    copies = [copy.copy(ctrl), copy.deepcopy(ctrl), pickle.loads(pickle.dumps(ctrl))]
+    held = ctrl.state()
+    for other in copies:
+        _same_state(other.state(), held)
+        assert other.fingerprint == ctrl.fingerprint
+    for k in range(10, 20):                    # stepping a copy leaves the original alone
+        for other in copies:
+            other.step(k * 1e-3, [0.01 * k, 0.0], [0.1, 0.0])
+        _same_state(ctrl.state(), held)
+    for k in range(10, 20):                    # which then goes the same way
+        ctrl.step(k * 1e-3, [0.01 * k, 0.0], [0.1, 0.0])
+    for other in copies:
+        _same_state(other.state(), ctrl.state())
+    # a resumed controller: its copy accepts the resume time too
+    ctrl.resume(50.0)
+    again = pickle.loads(pickle.dumps(ctrl))
+    np.testing.assert_array_equal(again.step(50.0, [0.1, 0.0], [0.0, 0.0]),
+                                  ctrl.step(50.0, [0.1, 0.0], [0.0, 0.0]))
 
 
 def test_urdf_joint_limits_are_the_default_position_bounds():

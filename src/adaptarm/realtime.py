@@ -49,6 +49,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import threading
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping
 
@@ -160,18 +161,26 @@ class ControllerState:
         if missing:
             raise CheckpointError(f"checkpoint lacks {', '.join(missing)}")
         t = d["t"]
-        if t is not None and not _is_real(t):
-            raise CheckpointError(f"checkpoint t must be a real number or null, got {_type_name(t)}")
+        if t is not None:
+            if not _is_real(t):
+                raise CheckpointError(f"checkpoint t must be a real number or null, got {_type_name(t)}")
+            try:
+                t = float(t)
+            except OverflowError:  # a Python int beyond the float range
+                raise CheckpointError("checkpoint t is out of the float range") from None
         arrays = []
         for key in ("x", "dx"):
             v = d[key]
             if not isinstance(v, (list, tuple)) or not all(_is_real(e) for e in v):
                 raise CheckpointError(f"checkpoint {key} must be a list of real numbers")
-            arrays.append(np.array(v, dtype=float))
+            try:
+                arrays.append(np.array(v, dtype=float))
+            except OverflowError:
+                raise CheckpointError(f"checkpoint {key} is out of the float range") from None
         fp = d["fingerprint"]
         if fp is not None and not isinstance(fp, str):
             raise CheckpointError(f"checkpoint fingerprint must be a string, got {type(fp).__name__}")
-        return cls(None if t is None else float(t), arrays[0], arrays[1], fp)
+        return cls(t, arrays[0], arrays[1], fp)
 
 
 def _digest(obj) -> str:
@@ -279,6 +288,7 @@ class Controller:
         self._dx_new = np.empty(m)
         self.fingerprint = self._fingerprint()
         self._fast = self._compiled_step()
+        self._lock = threading.Lock()  # one step (or state change) at a time
         self.reset()
 
     def _setup_guard(self, rate_hz, max_dt, q_bounds, qd_limit) -> None:
@@ -380,11 +390,15 @@ class Controller:
             return None
         code, *flat = flat_trajectory(self.trajectory)
         v = np.empty
+
+        def own_work(L):  # the law's numbers, with a scratch of this controller's own
+            return L._replace(work=np.zeros_like(L.work))
+
         tau, ref = v(n), v((3, n))  # the structure holds these very arrays (shared memory)
         S = _new_step_buffers(
             self._x, self._dx, self._x_new, self._dx_new, tau, v(n), v(n), v(n), v(n), v(n),
             v(n), v((n, p)), ref, pack_geometry(ks.geometry(law.model)),
-            law.arrays(), np.zeros(0) if self.torque_limit is None else self.torque_limit.copy(),
+            own_work(law.arrays()), np.zeros(0) if self.torque_limit is None else self.torque_limit.copy(),
             np.array(self._q_lo), np.array(self._q_hi), np.array(self._qd_lim),
             (np.int64(code), *flat),
         )
@@ -431,10 +445,11 @@ class Controller:
     # -------------------------------------------------------------------------------- state
     def reset(self) -> None:
         """Back to the initial state x(0) = [0, P_hat(0), 0]; the next step initialises."""
-        self._x[:] = self.law.initial_state()
-        self._dx[:] = 0.0
-        self._t = None
-        self._resumed = False
+        with self._lock:
+            self._x[:] = self.law.initial_state()
+            self._dx[:] = 0.0
+            self._t = None
+            self._resumed = False
 
     def resume(self, t: float) -> None:
         """Go on after a pause: re-anchor the clock at t without integrating over the gap.
@@ -449,13 +464,15 @@ class Controller:
             t = self._time(t)
         if not math.isfinite(t):
             raise MeasurementError(f"resume: t = {t} is not finite")
-        self._dx[:] = 0.0
-        self._t = t
-        self._resumed = True
+        with self._lock:
+            self._dx[:] = 0.0
+            self._t = t
+            self._resumed = True
 
     def state(self) -> ControllerState:
         """A copy of the current state (a checkpoint)."""
-        return ControllerState(self._t, self._x.copy(), self._dx.copy(), self.fingerprint)
+        with self._lock:
+            return ControllerState(self._t, self._x.copy(), self._dx.copy(), self.fingerprint)
 
     def restore(self, state: ControllerState) -> None:
         """Resume from a checkpoint made by :meth:`state` of an identical controller.
@@ -481,7 +498,10 @@ class Controller:
         if t is not None:
             if not _is_real(t):
                 raise CheckpointError(f"checkpoint t must be a real number or None, got {_type_name(t)}")
-            t = float(t)
+            try:
+                t = float(t)
+            except OverflowError:  # a Python int beyond the float range
+                raise CheckpointError("checkpoint t is out of the float range") from None
             if not math.isfinite(t):
                 raise CheckpointError(f"checkpoint t = {t} is not finite")
         for name, a, mine in (("x", state.x, self._x), ("dx", state.dx, self._dx)):
@@ -491,10 +511,28 @@ class Controller:
                 raise CheckpointError(f"checkpoint {name} has shape {a.shape}, this controller {mine.shape}")
             if not np.isfinite(a).all():
                 raise CheckpointError(f"checkpoint {name} is not finite")
-        self._x[:] = state.x
-        self._dx[:] = state.dx
-        self._t = t
-        self._resumed = False
+        with self._lock:
+            self._x[:] = state.x
+            self._dx[:] = state.dx
+            self._t = t
+            self._resumed = False
+
+    def __reduce__(self):
+        """Copies and pickles are rebuilt from the configuration and :meth:`state`.
+
+        ``copy.copy``, ``copy.deepcopy`` and ``pickle`` give a controller with buffers of its
+        own (the compiled step's included), restored from :meth:`state` (and re-anchored by
+        :meth:`resume` where the original was), so it goes on exactly like the original and
+        stepping one never moves the other. A shallow copy shares the law, model and
+        trajectory, which the controller only reads.
+        """
+        options = dict(torque_limit=self.torque_limit, rate_hz=self.rate_hz, max_dt=self.max_dt,
+                       q_bounds=self.q_bounds, qd_limit=self.qd_limit)
+        with self._lock:
+            resumed = self._resumed
+            state = ControllerState(self._t, self._x.copy(), self._dx.copy(), self.fingerprint)
+        return (_rebuild, (self.law, self.trajectory, options,
+                           getattr(self, "_excitation_settings", None), state, resumed))
 
     @property
     def t(self) -> float | None:
@@ -641,42 +679,51 @@ class Controller:
             the last step or more than ``max_dt`` after it; nothing changes.
         ControllerFault
             The law produced a non-finite value; nothing changes.
+
+        Notes
+        -----
+        Safe under concurrent callers: a lock makes calls from several threads take turns
+        (the measurement check, the compiled step and the commit of the new state and time
+        are one unit), so each call sees the state and time the previous one committed and
+        the time guard applies across threads. :meth:`reset`, :meth:`resume`,
+        :meth:`restore` and :meth:`state` take the same lock.
         """
-        # the cheap checks first: exact types (any strides), then one pass over the plain floats
-        if type(t) is not float:
-            t = self._time(t)
-        shape = self._shape
-        if not (type(q) is np.ndarray and q.dtype is _F64 and q.shape == shape):
-            q = self._vector(q, "q", self._q)
-        if not (type(qd) is np.ndarray and qd.dtype is _F64 and qd.shape == shape):
-            qd = self._vector(qd, "qd", self._qd)
-        fast = self._fast
-        if fast is None:  # the compiled step checks the bounds itself
-            self._check_range(q, qd)
-        last = self._t
-        if last is None:
-            if not math.isfinite(t):
-                raise MeasurementError(f"measurement t = {t} is not finite")
-            dt = -1.0
-        else:
-            dt = t - last
-            if not 0.0 < dt <= self.max_dt and not (self._resumed and t == last):
-                if fast is not None:  # the bounds come first, as on the Python path
-                    self._check_range(q, qd)
-                raise self._time_error(t, last)
-        if fast is not None:  # one compiled call: bounds, reference, Euler, Eqs. (17), (18), (23)
-            if self._own_traj is None:
-                code = self._entry(t, dt, q, qd, self._buffers)
-                if code:
-                    self._compiled_error(code, t, q, qd)
-                self._t = t
-                tau = self._tau.copy()
+        with self._lock:  # concurrent callers take turns: each sees the last commit
+            # the cheap checks first: exact types (any strides), then one pass over the plain floats
+            if type(t) is not float:
+                t = self._time(t)
+            shape = self._shape
+            if not (type(q) is np.ndarray and q.dtype is _F64 and q.shape == shape):
+                q = self._vector(q, "q", self._q)
+            if not (type(qd) is np.ndarray and qd.dtype is _F64 and qd.shape == shape):
+                qd = self._vector(qd, "qd", self._qd)
+            fast = self._fast
+            if fast is None:  # the compiled step checks the bounds itself
+                self._check_range(q, qd)
+            last = self._t
+            if last is None:
+                if not math.isfinite(t):
+                    raise MeasurementError(f"measurement t = {t} is not finite")
+                dt = -1.0
             else:
-                tau = self._compiled_core(t, dt, q, qd)
-        else:
-            tau = self._core(t, q, qd)
-        self._resumed = False
-        return tau
+                dt = t - last
+                if not 0.0 < dt <= self.max_dt and not (self._resumed and t == last):
+                    if fast is not None:  # the bounds come first, as on the Python path
+                        self._check_range(q, qd)
+                    raise self._time_error(t, last)
+            if fast is not None:  # one compiled call: bounds, reference, Euler, Eqs. (17), (18), (23)
+                if self._own_traj is None:
+                    code = self._entry(t, dt, q, qd, self._buffers)
+                    if code:
+                        self._compiled_error(code, t, q, qd)
+                    self._t = t
+                    tau = self._tau.copy()
+                else:
+                    tau = self._compiled_core(t, dt, q, qd)
+            else:
+                tau = self._core(t, q, qd)
+            self._resumed = False
+            return tau
 
     def _core(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """The numeric step on checked inputs: Euler update, projection, law, clip, commit.
@@ -702,6 +749,18 @@ class Controller:
         self._dx[:] = dx
         self._t = t
         return tau
+
+
+def _rebuild(law, trajectory, options, excitation_settings, state, resumed) -> Controller:
+    """A :class:`Controller` of ``law`` in ``state`` (what :meth:`Controller.__reduce__` gives
+    copies and pickles): built by :meth:`Controller.from_law`, then restored."""
+    ctrl = Controller.from_law(law, trajectory, **options)
+    if excitation_settings is not None:
+        ctrl._excitation_settings = excitation_settings
+    ctrl.restore(state)
+    if resumed:
+        ctrl.resume(state.t)
+    return ctrl
 
 
 __all__ = ["Controller", "ControllerState", "MeasurementError", "ControllerFault", "CheckpointError",
