@@ -261,6 +261,38 @@ def test_drift_monitor_flags_a_changed_gain_ratio_and_only_that():
     assert ctrl.drifted(0.2).tolist() == [False, False]
 
 
+def test_excitation_and_ratio_cost_is_bounded_by_the_window_not_by_the_clock(monkeypatch):
+    import adaptarm.analysis.excitation as ex
+
+    spans = []
+    real = ex.trajectory_excitation
+
+    def spy(trajectory, model, t_end, *, t_start=0.0, **kw):
+        spans.append(t_end - t_start)
+        return real(trajectory, model, t_end, t_start=t_start, **kw)
+
+    monkeypatch.setattr(ex, "trajectory_excitation", spy)
+    sines = Sines([0.2, 0.5], [[0.5, 0.3], [0.4, 0.2]], [[0.3, 0.7], [0.5, 1.1]])
+    window = ex.DEFAULT_WINDOW
+
+    def started_at(t0):
+        ctrl = Controller(TwoLinkPlanar.paper(), sines, K=20.0, Ki=5.0, Gamma=5.0, P_hat0=P_HAT0)
+        ref = sines(t0)
+        ctrl.step(t0, ref.q_d, ref.qd_d)
+        return ctrl
+
+    # the sines excite every long enough window alike: what a controller started at 4 windows
+    # finds is what one on a Unix-time clock, or resumed late, finds
+    expected = started_at(4.0 * window).excited()
+    for t0 in (1.7e9, 1e5):
+        ctrl = started_at(t0)
+        np.testing.assert_array_equal(ctrl.excited(), expected)
+        assert ctrl.ratio_estimate().shape == (2,)
+        ctrl.resume(t0 + 3600.0)                  # an hour later
+        np.testing.assert_array_equal(ctrl.excited(), expected)
+    assert max(spans) <= 2.0 * window + 1e-6
+
+
 # ------------------------------------------------------------------ the guard of a real robot
 def _plain(**kw):
     # the compiled path applies (no robust modification, no anti-windup)

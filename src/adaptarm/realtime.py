@@ -552,7 +552,10 @@ class Controller:
     def excited(self) -> np.ndarray:
         """Per row: whether the desired trajectory has excited its parameters by the last step
         (some window of :mod:`adaptarm.analysis.excitation` ending by then; a scenario's
-        ``drift_monitor.excitation_window`` and ``excitation_threshold``), shape (n,)."""
+        ``drift_monitor.excitation_window`` and ``excitation_threshold``), shape (n,). A call
+        examines at most the windows ending in the last window before the last step
+        (:class:`~adaptarm.analysis.excitation.ExcitationTracker`): its cost is bounded by the
+        window, whatever the clock (a Unix time, a late :meth:`resume`)."""
         if getattr(self, "_excitation", None) is None:
             from .analysis.excitation import ExcitationTracker
 

@@ -340,7 +340,13 @@ def trajectory_excitation(trajectory, model: RobotModel, t_end: float, *, dt: fl
 class ExcitationTracker:
     """Whether each row has been excited so far along a desired trajectory, evaluated lazily
     (for a real-time controller): :meth:`update` evaluates the trajectory only in chunks of
-    ``window / 10`` and stops once every row has been excited."""
+    ``window / 10`` and stops once every row has been excited.
+
+    The cost of an update is bounded by the window, not by t: it examines the windows ending
+    since the previous update, but at most those ending in the last ``window`` before t (the
+    grid from t - 2 window on). A first update at a large t (a Unix-time clock, a controller
+    resumed late) or a long gap between updates therefore does not evaluate the trajectory
+    back to 0 or over the whole gap."""
 
     def __init__(self, trajectory, model: RobotModel, *, window: float = DEFAULT_WINDOW,
                  threshold: float = DEFAULT_THRESHOLD):
@@ -365,9 +371,13 @@ class ExcitationTracker:
         if self._started and t < self._t_done + self.window / 10.0:
             return self._so_far.copy()
         start = 0.0 if not self._started else max(0.0, self._t_done - self.window)
+        first = self._t_done if self._started else -np.inf  # the first window end not yet seen
+        if t - 2.0 * self.window > start:  # bounded: only the full windows ending in the last one
+            start = t - 2.0 * self.window
+            first = max(first, start + self.window)
         exc = trajectory_excitation(self.trajectory, self.model, t, dt=self.dt, t_start=start,
                                     window=self.window, threshold=self.threshold)
-        new = exc.t >= self._t_done if self._started else np.ones(exc.t.size, bool)
+        new = exc.t >= first
         if new.any():
             self._so_far |= exc.excited[new].any(axis=0)
         self._t_done = float(exc.t[-1])
