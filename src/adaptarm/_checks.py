@@ -58,6 +58,19 @@ def positive_vector(name: str, value, n: int) -> np.ndarray:
     return arr
 
 
+def limit_vector(name: str, value, n: int) -> np.ndarray:
+    """A length-n vector of per-entry limits (a scalar is repeated): positive numbers, inf
+    for an entry without a limit; NaN, zero and negative numbers are refused."""
+    arr = np.array(value, dtype=float).reshape(-1)
+    if arr.size == 1 and n > 1:
+        arr = filled(n, arr[0])
+    if arr.shape != (n,):
+        raise ModelError(f"{name} must have {n} entries, got {arr.size}")
+    if not all(x > 0.0 for x in arr.tolist()):  # also False for NaN
+        raise ModelError(f"{name} must be positive (inf: no limit), got {arr.tolist()}")
+    return arr
+
+
 def finite_vector(name: str, value, n: int) -> np.ndarray:
     """A length-n vector of finite numbers."""
     arr = np.array(value, dtype=float).reshape(-1)

@@ -198,8 +198,11 @@ class Controller:
         ``trajectory(t)`` returns the Reference (q_d, q_d', q_d'') at time t.
     A_hat, K, Ki, Gamma, P_hat0, filter, adapt, robust
         As for :class:`adaptarm.control.AdaptiveController` (Eqs. 17, 18, 23).
-    torque_limit : array_like, shape (n,), optional
-        The returned tau is clipped to +-torque_limit (and anti-windup acts on it).
+    torque_limit : array_like, shape (n,), or "none", optional
+        The returned tau is clipped to +-torque_limit (and anti-windup acts on it); inf for a
+        joint without a limit. Default: ``model.torque_limits`` where the model knows them (a
+        URDF's ``<limit effort>``; effort 0 or missing: no limit for that joint), else none;
+        ``"none"`` turns the limit off.
     anti_windup : {"none", "conditional"}
         As for :class:`adaptarm.control.AdaptiveController`.
     rate_hz : float, optional
@@ -225,6 +228,7 @@ class Controller:
         Ki=0.0, Gamma=1.0, P_hat0=None, filter=None, adapt=True, robust=None, torque_limit=None,
         anti_windup="none", rate_hz=None, max_dt=None, q_bounds=None, qd_limit=None,
     ):
+        torque_limit = _torque_limit(model, torque_limit)
         law = AdaptiveController(
             model, A_hat=A_hat, K=K, Ki=Ki, Gamma=Gamma, P_hat0=P_hat0, filter=filter,
             adapt=adapt, robust=robust, torque_limit=torque_limit, anti_windup=anti_windup,
@@ -246,35 +250,37 @@ class Controller:
     def from_scenario(cls, scenario, *, rate_hz=None, max_dt=None, q_bounds=None,
                       qd_limit=None) -> "Controller":
         """From a scenario (TOML path, dict or Scenario): its ``[controller]`` and
-        ``[trajectory]`` sections, ``plant.torque_limit`` and ``simulation.rate_hz`` (the
+        ``[trajectory]`` sections, ``plant.torque_limit`` (by default the robot's URDF
+        efforts: :func:`adaptarm.scenario.torque_limit_of`) and ``simulation.rate_hz`` (the
         loop rate, default 1000 Hz, which sets the default ``max_dt``); the other plant keys
         describe the robot, not the controller, and are ignored. The keywords as for the
         constructor (``rate_hz`` overrides the scenario's)."""
         from .scenario import build_controller, build_trajectory, load_scenario
 
+        from .scenario import torque_limit_of
+
         scn = load_scenario(scenario)
-        limit = scn["plant"].get("torque_limit")
+        limit = torque_limit_of(scn)
         if rate_hz is None:
             rate_hz = scn["simulation"].get("rate_hz", DEFAULT_RATE_HZ)
         from .analysis.drift import excitation_settings
 
         law = build_controller(scn["controller"], scn.model(), torque_limit=limit)
-        out = cls.from_law(law, build_trajectory(scn["trajectory"]), torque_limit=limit,
+        out = cls.from_law(law, build_trajectory(scn["trajectory"]),
+                           torque_limit="none" if limit is None else limit,
                            rate_hz=rate_hz, max_dt=max_dt, q_bounds=q_bounds, qd_limit=qd_limit)
         out._excitation_settings = excitation_settings(scn["drift_monitor"])
         return out
 
     def _setup(self, law: ControlLaw, trajectory, torque_limit, *, rate_hz, max_dt, q_bounds,
                qd_limit) -> None:
-        from .control.gains import positive_vector
-
         self.law = law
         self.model = law.model
         self.dof = n = law.dof
         if getattr(trajectory, "dof", n) != n:
             raise AdaptarmError(f"trajectory has {trajectory.dof} joints, the controller {n}")
         self.trajectory = trajectory
-        self.torque_limit = None if torque_limit is None else positive_vector("torque_limit", torque_limit, n)
+        self.torque_limit = _torque_limit(self.model, torque_limit)
         self._neg_limit = None if self.torque_limit is None else -self.torque_limit
         self._setup_guard(rate_hz, max_dt, q_bounds, qd_limit)
         m = law.n_states
@@ -526,13 +532,20 @@ class Controller:
         stepping one never moves the other. A shallow copy shares the law, model and
         trajectory, which the controller only reads.
         """
-        options = dict(torque_limit=self.torque_limit, rate_hz=self.rate_hz, max_dt=self.max_dt,
+        options = dict(torque_limit="none" if self.torque_limit is None else self.torque_limit, rate_hz=self.rate_hz, max_dt=self.max_dt,
                        q_bounds=self.q_bounds, qd_limit=self.qd_limit)
         with self._lock:
             resumed = self._resumed
             state = ControllerState(self._t, self._x.copy(), self._dx.copy(), self.fingerprint)
         return (_rebuild, (self.law, self.trajectory, options,
                            getattr(self, "_excitation_settings", None), state, resumed))
+
+    def __repr__(self) -> str:
+        limit = ("none" if self.torque_limit is None
+                 else "[" + ", ".join(f"{v:g}" for v in self.torque_limit.tolist()) + "]")
+        name = getattr(self.model, "name", type(self.model).__name__)
+        return (f"<Controller {name}: {self.dof} joints, {type(self.law).__name__}, "
+                f"rate_hz={self.rate_hz:g}, torque_limit={limit}>")
 
     @property
     def t(self) -> float | None:
@@ -752,6 +765,24 @@ class Controller:
         self._dx[:] = dx
         self._t = t
         return tau
+
+
+def _torque_limit(model, value) -> np.ndarray | None:
+    """The controller's torque limit: ``value`` (inf: none for that joint), by default the
+    model's ``torque_limits`` (a URDF's efforts) where it has them; None for ``"none"`` or
+    where no joint is limited."""
+    if value is None:
+        value = getattr(model, "torque_limits", None)
+    elif isinstance(value, str):
+        if value != "none":
+            raise AdaptarmError(f"torque_limit must be numbers or 'none', got {value!r}")
+        value = None
+    if value is None:
+        return None
+    from ._checks import limit_vector
+
+    limit = limit_vector("torque_limit", value, model.dof)
+    return None if np.isinf(limit).all() else limit
 
 
 def _rebuild(law, trajectory, options, excitation_settings, state, resumed) -> Controller:

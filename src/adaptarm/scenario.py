@@ -611,7 +611,15 @@ def _validate_faults(sec: Section, n: int) -> None:
     sec.take("encoder_counts", number(positive=True, integer=True), default=None)
     vel = sec.take("velocity", choice("measured", "differentiated"), default="measured")
     sec.take("delay_samples", number(nonneg=True, integer=True), default=0)
-    sec.take("torque_limit", vector(n, positive=True), default=None)
+    def torque_limit(path, v):
+        if isinstance(v, str):
+            if v != "none":
+                raise ScenarioError(f"{path}: must be {n} positive numbers or 'none', got {_fmt(v)}")
+            return v
+        return vector(n, positive=True)(path, v)
+
+    # absent: the robot's own limits (torque_limit_of); "none": no saturation
+    sec.take("torque_limit", torque_limit, default=None)
     sec.take("disturbance", disturbance, default=None)
     sec.take("input_scaling_change", scaling_change, default=None)
     nz = sec.out["noise"]
@@ -1124,7 +1132,7 @@ def _cross_check(out: dict) -> None:
             "controller.law: 'concurrent-learning' records its history stack at the samples; it "
             f"needs simulation.mode = 'sampled', got {sim['mode']!r}"
         )
-    if ctrl.get("anti_windup", "none") != "none" and plant["torque_limit"] is None:
+    if ctrl.get("anti_windup", "none") != "none" and plant["torque_limit"] in (None, "none"):
         raise ScenarioError("controller.anti_windup: needs plant.torque_limit (the limits it acts on)")
     payload = plant["payload"]
     if payload is not None and payload["at"] >= sim["duration"]:
@@ -1246,11 +1254,12 @@ def build_plant(scn: Scenario, model):
             model = friction_model(model, plant)
         base = AnalyticPlant(model, plant["input_scaling"], payload=payload)
     dist, change = plant.get("disturbance"), plant.get("input_scaling_change")
-    if plant.get("torque_limit") is None and dist is None and change is None:
+    limit = torque_limit_of(scn)
+    if limit is None and dist is None and change is None:
         return base
     return FaultyPlant(
         base,
-        torque_limit=plant.get("torque_limit"),
+        torque_limit=limit,
         disturbance=None if dist is None else Disturbance(
             dist["kind"], dist["amplitude"], dist.get("frequency")
         ),
@@ -1258,6 +1267,22 @@ def build_plant(scn: Scenario, model):
             change["kind"], change["at"], change["to"], change.get("duration")
         ),
     )
+
+
+def torque_limit_of(scn: Scenario) -> np.ndarray | None:
+    """The actuators' limits |tau_i| <= limit_i of a validated scenario (N m or N), or None.
+
+    ``plant.torque_limit`` where given (``"none"``: no limit); by default the robot's own,
+    ``model.torque_limits`` (a URDF's ``<limit effort>``, inf for a joint whose effort is 0 or
+    missing), as its position limits are the real-time controller's default ``q_bounds``. The
+    plant saturates tau to it and :meth:`adaptarm.realtime.Controller.from_scenario` clips to it.
+    """
+    value = scn["plant"].get("torque_limit")
+    if isinstance(value, str):  # "none"
+        return None
+    if value is None:
+        value = getattr(scn.model(), "torque_limits", None)
+    return None if value is None else np.array(value, dtype=float)
 
 
 def build_sensor(scn: Scenario):
@@ -1288,7 +1313,7 @@ def build(scn: Scenario) -> RunObjects:
             cmodel = (friction_model(model, scn["plant"]) if scn["controller"].get("friction")
                       else model)
             controller = build_controller(scn["controller"], cmodel,
-                                          torque_limit=scn["plant"].get("torque_limit"))
+                                          torque_limit=torque_limit_of(scn))
         return RunObjects(
             model=cmodel,
             plant=build_plant(scn, model),

@@ -2,14 +2,21 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
+
+import numpy as np
 
 from adaptarm.io import write_csv, write_json
 
 
-def write_run(folder: Path, result, *, plots: bool = True, prefix: str = "") -> dict:
+def write_run(folder: Path, result, *, plots: bool = True, prefix: str = "",
+              torque_limit=None) -> dict:
     """Write ``metrics.json``, ``timeseries.csv``, ``scenario.json`` (the validated scenario),
-    ``run.json`` (version, controller gains, solver statistics) and the figures of ``result``."""
+    ``run.json`` (version, controller gains, the plant's ``torque_limit``, solver statistics)
+    and the figures of ``result``. ``torque_limit``: the limit the plant saturated tau to
+    (:func:`adaptarm.scenario.torque_limit_of`), written per joint (null: that joint had none),
+    or null for none."""
     metrics = result.metrics()
     write_json(folder / f"{prefix}metrics.json", metrics)
     if result.scenario is not None:  # what made the run: it reruns unchanged
@@ -17,6 +24,9 @@ def write_run(folder: Path, result, *, plots: bool = True, prefix: str = "") -> 
     write_json(folder / f"{prefix}run.json", {
         "adaptarm_version": result.version,
         "controller": result.controller,
+        "torque_limit": None if torque_limit is None else [
+            float(v) if math.isfinite(v) else None for v in np.asarray(torque_limit, float).tolist()
+        ],
         "solver": result.solver,
     })
     header, table = result.columns()

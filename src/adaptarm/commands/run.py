@@ -20,6 +20,7 @@ def main(args) -> int:
     """Run the ``run`` subcommand; returns the exit status."""
     import adaptarm
     from adaptarm.io import check_output_dir, output_folder
+    from adaptarm.scenario import torque_limit_of
 
     from ._outputs import write_run
     from ._progress import progress_bar
@@ -29,7 +30,7 @@ def main(args) -> int:
     with progress_bar(args.quiet):
         result = adaptarm.simulate(scn)
     with output_folder(args.out, "run") as tmp:
-        write_run(Path(tmp), result, plots=not args.no_plots)
+        write_run(Path(tmp), result, plots=not args.no_plots, torque_limit=torque_limit_of(scn))
         _report(Path(tmp), getattr(args, "command_line", None))
     print(f"adaptarm: wrote {args.out}")
     return 0

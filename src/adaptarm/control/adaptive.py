@@ -9,7 +9,8 @@ from ..models.base import RobotModel
 from . import kernels as kn
 from .base import Controller, Reference
 from .filters import ErrorFilter
-from .gains import finite_vector, gain_matrix, positive_vector
+from .._checks import limit_vector
+from .gains import finite_vector, gain_matrix
 
 
 def _check_block_diagonal(Gamma: np.ndarray, blocks) -> None:
@@ -128,7 +129,7 @@ class AdaptiveController(Controller):
                 raise ModelError(f"robust width must have {n} entries")
         self.robust = robust
         self.torque_limit = (
-            None if torque_limit is None else positive_vector("torque_limit", torque_limit, n)
+            None if torque_limit is None else limit_vector("torque_limit", torque_limit, n)
         )
         if anti_windup not in ("none", "conditional"):
             raise ModelError(f"anti_windup must be 'none' or 'conditional', got {anti_windup!r}")

@@ -446,6 +446,20 @@ class UrdfRobot(StoredModel):
         return lo, hi
 
     @property
+    def torque_limits(self) -> np.ndarray | None:
+        """Actuator limits |tau_i| <= torque_limits[i] of the n joints from the URDF's
+        ``<limit effort>`` (N m or N), a read-only array; a joint whose effort is 0, missing or
+        not finite has inf (no limit). None when no joint has a limit. The default
+        ``torque_limit`` of :class:`adaptarm.realtime.Controller` and of a scenario's plant."""
+        eff = np.array(self.pin_model.effortLimit, dtype=float).reshape(-1)[: self.dof]
+        known = (eff > 0.0) & (eff < 1e300)
+        if eff.shape != (self.dof,) or not known.any():
+            return None
+        eff[~known] = np.inf
+        eff.setflags(write=False)
+        return eff
+
+    @property
     def shared_parameters(self) -> tuple[tuple[int, ...], ...]:
         """Copies of one physical inertial parameter in several rows (for the drift monitor).
 

@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 
-from .._checks import positive_vector
+from .._checks import limit_vector
 from ..errors import ModelError
 from . import kernels as K
 from .base import Plant
@@ -132,7 +132,7 @@ class FaultyPlant(Plant):
         self.model = getattr(plant, "model", None)
         self.dof = n = plant.dof
         self.input_scaling = np.asarray(plant.input_scaling, float)
-        self.torque_limit = None if torque_limit is None else positive_vector("torque_limit", torque_limit, n)
+        self.torque_limit = None if torque_limit is None else limit_vector("torque_limit", torque_limit, n)
         if disturbance is not None and disturbance.amplitude.shape != (n,):
             raise ModelError(f"disturbance amplitude must have {n} entries")
         if input_scaling_change is not None and input_scaling_change.to.shape != (n,):
