@@ -385,3 +385,49 @@ def test_shared_copies_feed_the_drift_monitor_exactly_at_eq24_limit(name):
     A_hat = rng.uniform(0.8, 1.2, model.dof)
     P_hat = model.parameters * model.block_scaling(A_hat / A)
     np.testing.assert_allclose(ratio_estimate(P_hat, model, A_hat), A / A[0], rtol=1e-9)
+
+
+def test_urdf_efforts_are_the_default_torque_limit_of_controller_and_plant(tmp_path, capsys):
+    import json
+    import xml.etree.ElementTree as ET
+
+    from adaptarm.plants.faults import FaultyPlant
+    from adaptarm.realtime import Controller
+    from adaptarm.scenario import build_plant, load_scenario, torque_limit_of
+
+    ur5 = get_model("ur5")
+    moving = [j for j in ET.parse(urdf_path("ur5")).getroot().findall("joint") if j.get("type") != "fixed"]
+    efforts = [float(j.find("limit").get("effort")) for j in moving]   # a serial chain, in order
+    np.testing.assert_array_equal(ur5.torque_limits, efforts)
+    assert get_model("double-pendulum").torque_limits is None     # effort 0: no limit
+    scn = {"robot": {"model": "ur5"}, "controller": {"K": 10.0},
+           "trajectory": {"kind": "cubic", "q0": [0.0] * 6, "qf": [0.1] * 6, "tf": 1.0}}
+    q, qd = np.full(6, 0.5), np.full(6, 20.0)                    # far off: a huge command
+    ctrl = Controller.from_scenario(scn)
+    tau = ctrl.step(0.0, q, qd)
+    assert np.all(np.abs(tau) <= ur5.torque_limits) and np.any(np.abs(tau) == ur5.torque_limits)
+    assert f"torque_limit=[{efforts[0]:g}" in repr(ctrl)
+    off = dict(scn, plant={"torque_limit": "none"})
+    free = Controller.from_scenario(off)
+    assert np.any(np.abs(free.step(0.0, q, qd)) > ur5.torque_limits)
+    assert "torque_limit=none" in repr(free)
+    python = Controller(ur5, ctrl.trajectory, K=10.0)             # the Python argument too
+    np.testing.assert_array_equal(python.torque_limit, ur5.torque_limits)
+    assert Controller(ur5, ctrl.trajectory, K=10.0, torque_limit="none").torque_limit is None
+    # the plant saturates to the same limits, unless switched off
+    plant = build_plant(load_scenario(scn), ur5)
+    assert isinstance(plant, FaultyPlant)
+    np.testing.assert_array_equal(plant.torque_limit, ur5.torque_limits)
+    np.testing.assert_array_equal(plant.saturate(np.full((3, 6), 1e4)), np.tile(efforts, (3, 1)))
+    assert torque_limit_of(load_scenario(off)) is None
+    assert not isinstance(build_plant(load_scenario(off), ur5), FaultyPlant)
+    with pytest.raises(ScenarioError, match="plant.torque_limit"):
+        load_scenario(dict(scn, plant={"torque_limit": "off"}))
+    # run.json reports the limit the plant used
+    toml = tmp_path / "s.toml"
+    toml.write_text('[plant]\ninput_scaling = [0.6, 0.6]\ntorque_limit = [30.0, 40.0]\n'
+                    '[controller]\nK = 20.0\n[trajectory]\nqf = [1.0, 2.0]\ntf = 0.2\n'
+                    '[simulation]\nduration = 0.2\n')
+    assert cli.main(["run", str(toml), "--out", str(tmp_path / "o"), "--no-plots", "--quiet"]) == 0
+    capsys.readouterr()
+    assert json.loads((tmp_path / "o" / "run.json").read_text())["torque_limit"] == [30.0, 40.0]

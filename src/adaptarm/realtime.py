@@ -228,10 +228,11 @@ class Controller:
         Ki=0.0, Gamma=1.0, P_hat0=None, filter=None, adapt=True, robust=None, torque_limit=None,
         anti_windup="none", rate_hz=None, max_dt=None, q_bounds=None, qd_limit=None,
     ):
-        torque_limit = _torque_limit(model, torque_limit)
+        limit = _torque_limit(model, torque_limit)
+        torque_limit = "none" if limit is None else limit  # resolved: _setup keeps it as is
         law = AdaptiveController(
             model, A_hat=A_hat, K=K, Ki=Ki, Gamma=Gamma, P_hat0=P_hat0, filter=filter,
-            adapt=adapt, robust=robust, torque_limit=torque_limit, anti_windup=anti_windup,
+            adapt=adapt, robust=robust, torque_limit=limit, anti_windup=anti_windup,
         )
         self._setup(law, trajectory, torque_limit, rate_hz=rate_hz, max_dt=max_dt,
                     q_bounds=q_bounds, qd_limit=qd_limit)

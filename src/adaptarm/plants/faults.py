@@ -203,11 +203,15 @@ class FaultyPlant(Plant):
         return out
 
     def saturate(self, tau: np.ndarray) -> np.ndarray:
-        """sat(tau): the torque the actuator actually produces (before A)."""
+        """sat(tau): the torque the actuator actually produces (before A); tau of shape (n,)
+        or a series (N, n), clipped sample by sample."""
         if self.torque_limit is None:
             return tau
-        out = np.empty(self.dof)
-        K.saturate(np.asarray(tau, float), self._act["torque_limit"], out)
+        tau = np.ascontiguousarray(tau, dtype=float)
+        out = np.empty_like(tau)
+        limit = self._act["torque_limit"]
+        for row, row_out in zip(tau.reshape(-1, self.dof), out.reshape(-1, self.dof)):
+            K.saturate(row, limit, row_out)
         return out
 
     def input_scaling_at(self, t: float) -> np.ndarray:
