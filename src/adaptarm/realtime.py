@@ -49,6 +49,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import threading
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping
 
@@ -160,18 +161,26 @@ class ControllerState:
         if missing:
             raise CheckpointError(f"checkpoint lacks {', '.join(missing)}")
         t = d["t"]
-        if t is not None and not _is_real(t):
-            raise CheckpointError(f"checkpoint t must be a real number or null, got {_type_name(t)}")
+        if t is not None:
+            if not _is_real(t):
+                raise CheckpointError(f"checkpoint t must be a real number or null, got {_type_name(t)}")
+            try:
+                t = float(t)
+            except OverflowError:  # a Python int beyond the float range
+                raise CheckpointError("checkpoint t is out of the float range") from None
         arrays = []
         for key in ("x", "dx"):
             v = d[key]
             if not isinstance(v, (list, tuple)) or not all(_is_real(e) for e in v):
                 raise CheckpointError(f"checkpoint {key} must be a list of real numbers")
-            arrays.append(np.array(v, dtype=float))
+            try:
+                arrays.append(np.array(v, dtype=float))
+            except OverflowError:
+                raise CheckpointError(f"checkpoint {key} is out of the float range") from None
         fp = d["fingerprint"]
         if fp is not None and not isinstance(fp, str):
             raise CheckpointError(f"checkpoint fingerprint must be a string, got {type(fp).__name__}")
-        return cls(None if t is None else float(t), arrays[0], arrays[1], fp)
+        return cls(t, arrays[0], arrays[1], fp)
 
 
 def _digest(obj) -> str:
@@ -189,8 +198,11 @@ class Controller:
         ``trajectory(t)`` returns the Reference (q_d, q_d', q_d'') at time t.
     A_hat, K, Ki, Gamma, P_hat0, filter, adapt, robust
         As for :class:`adaptarm.control.AdaptiveController` (Eqs. 17, 18, 23).
-    torque_limit : array_like, shape (n,), optional
-        The returned tau is clipped to +-torque_limit (and anti-windup acts on it).
+    torque_limit : array_like, shape (n,), or "none", optional
+        The returned tau is clipped to +-torque_limit (and anti-windup acts on it); inf for a
+        joint without a limit. Default: ``model.torque_limits`` where the model knows them (a
+        URDF's ``<limit effort>``; effort 0 or missing: no limit for that joint), else none;
+        ``"none"`` turns the limit off.
     anti_windup : {"none", "conditional"}
         As for :class:`adaptarm.control.AdaptiveController`.
     rate_hz : float, optional
@@ -216,9 +228,11 @@ class Controller:
         Ki=0.0, Gamma=1.0, P_hat0=None, filter=None, adapt=True, robust=None, torque_limit=None,
         anti_windup="none", rate_hz=None, max_dt=None, q_bounds=None, qd_limit=None,
     ):
+        limit = _torque_limit(model, torque_limit)
+        torque_limit = "none" if limit is None else limit  # resolved: _setup keeps it as is
         law = AdaptiveController(
             model, A_hat=A_hat, K=K, Ki=Ki, Gamma=Gamma, P_hat0=P_hat0, filter=filter,
-            adapt=adapt, robust=robust, torque_limit=torque_limit, anti_windup=anti_windup,
+            adapt=adapt, robust=robust, torque_limit=limit, anti_windup=anti_windup,
         )
         self._setup(law, trajectory, torque_limit, rate_hz=rate_hz, max_dt=max_dt,
                     q_bounds=q_bounds, qd_limit=qd_limit)
@@ -237,35 +251,37 @@ class Controller:
     def from_scenario(cls, scenario, *, rate_hz=None, max_dt=None, q_bounds=None,
                       qd_limit=None) -> "Controller":
         """From a scenario (TOML path, dict or Scenario): its ``[controller]`` and
-        ``[trajectory]`` sections, ``plant.torque_limit`` and ``simulation.rate_hz`` (the
+        ``[trajectory]`` sections, ``plant.torque_limit`` (by default the robot's URDF
+        efforts: :func:`adaptarm.scenario.torque_limit_of`) and ``simulation.rate_hz`` (the
         loop rate, default 1000 Hz, which sets the default ``max_dt``); the other plant keys
         describe the robot, not the controller, and are ignored. The keywords as for the
         constructor (``rate_hz`` overrides the scenario's)."""
         from .scenario import build_controller, build_trajectory, load_scenario
 
+        from .scenario import torque_limit_of
+
         scn = load_scenario(scenario)
-        limit = scn["plant"].get("torque_limit")
+        limit = torque_limit_of(scn)
         if rate_hz is None:
             rate_hz = scn["simulation"].get("rate_hz", DEFAULT_RATE_HZ)
         from .analysis.drift import excitation_settings
 
         law = build_controller(scn["controller"], scn.model(), torque_limit=limit)
-        out = cls.from_law(law, build_trajectory(scn["trajectory"]), torque_limit=limit,
+        out = cls.from_law(law, build_trajectory(scn["trajectory"]),
+                           torque_limit="none" if limit is None else limit,
                            rate_hz=rate_hz, max_dt=max_dt, q_bounds=q_bounds, qd_limit=qd_limit)
         out._excitation_settings = excitation_settings(scn["drift_monitor"])
         return out
 
     def _setup(self, law: ControlLaw, trajectory, torque_limit, *, rate_hz, max_dt, q_bounds,
                qd_limit) -> None:
-        from .control.gains import positive_vector
-
         self.law = law
         self.model = law.model
         self.dof = n = law.dof
         if getattr(trajectory, "dof", n) != n:
             raise AdaptarmError(f"trajectory has {trajectory.dof} joints, the controller {n}")
         self.trajectory = trajectory
-        self.torque_limit = None if torque_limit is None else positive_vector("torque_limit", torque_limit, n)
+        self.torque_limit = _torque_limit(self.model, torque_limit)
         self._neg_limit = None if self.torque_limit is None else -self.torque_limit
         self._setup_guard(rate_hz, max_dt, q_bounds, qd_limit)
         m = law.n_states
@@ -279,6 +295,7 @@ class Controller:
         self._dx_new = np.empty(m)
         self.fingerprint = self._fingerprint()
         self._fast = self._compiled_step()
+        self._lock = threading.Lock()  # one step (or state change) at a time
         self.reset()
 
     def _setup_guard(self, rate_hz, max_dt, q_bounds, qd_limit) -> None:
@@ -380,11 +397,15 @@ class Controller:
             return None
         code, *flat = flat_trajectory(self.trajectory)
         v = np.empty
+
+        def own_work(L):  # the law's numbers, with a scratch of this controller's own
+            return L._replace(work=np.zeros_like(L.work))
+
         tau, ref = v(n), v((3, n))  # the structure holds these very arrays (shared memory)
         S = _new_step_buffers(
             self._x, self._dx, self._x_new, self._dx_new, tau, v(n), v(n), v(n), v(n), v(n),
             v(n), v((n, p)), ref, pack_geometry(ks.geometry(law.model)),
-            law.arrays(), np.zeros(0) if self.torque_limit is None else self.torque_limit.copy(),
+            own_work(law.arrays()), np.zeros(0) if self.torque_limit is None else self.torque_limit.copy(),
             np.array(self._q_lo), np.array(self._q_hi), np.array(self._qd_lim),
             (np.int64(code), *flat),
         )
@@ -431,10 +452,11 @@ class Controller:
     # -------------------------------------------------------------------------------- state
     def reset(self) -> None:
         """Back to the initial state x(0) = [0, P_hat(0), 0]; the next step initialises."""
-        self._x[:] = self.law.initial_state()
-        self._dx[:] = 0.0
-        self._t = None
-        self._resumed = False
+        with self._lock:
+            self._x[:] = self.law.initial_state()
+            self._dx[:] = 0.0
+            self._t = None
+            self._resumed = False
 
     def resume(self, t: float) -> None:
         """Go on after a pause: re-anchor the clock at t without integrating over the gap.
@@ -449,13 +471,15 @@ class Controller:
             t = self._time(t)
         if not math.isfinite(t):
             raise MeasurementError(f"resume: t = {t} is not finite")
-        self._dx[:] = 0.0
-        self._t = t
-        self._resumed = True
+        with self._lock:
+            self._dx[:] = 0.0
+            self._t = t
+            self._resumed = True
 
     def state(self) -> ControllerState:
         """A copy of the current state (a checkpoint)."""
-        return ControllerState(self._t, self._x.copy(), self._dx.copy(), self.fingerprint)
+        with self._lock:
+            return ControllerState(self._t, self._x.copy(), self._dx.copy(), self.fingerprint)
 
     def restore(self, state: ControllerState) -> None:
         """Resume from a checkpoint made by :meth:`state` of an identical controller.
@@ -481,7 +505,10 @@ class Controller:
         if t is not None:
             if not _is_real(t):
                 raise CheckpointError(f"checkpoint t must be a real number or None, got {_type_name(t)}")
-            t = float(t)
+            try:
+                t = float(t)
+            except OverflowError:  # a Python int beyond the float range
+                raise CheckpointError("checkpoint t is out of the float range") from None
             if not math.isfinite(t):
                 raise CheckpointError(f"checkpoint t = {t} is not finite")
         for name, a, mine in (("x", state.x, self._x), ("dx", state.dx, self._dx)):
@@ -491,10 +518,35 @@ class Controller:
                 raise CheckpointError(f"checkpoint {name} has shape {a.shape}, this controller {mine.shape}")
             if not np.isfinite(a).all():
                 raise CheckpointError(f"checkpoint {name} is not finite")
-        self._x[:] = state.x
-        self._dx[:] = state.dx
-        self._t = t
-        self._resumed = False
+        with self._lock:
+            self._x[:] = state.x
+            self._dx[:] = state.dx
+            self._t = t
+            self._resumed = False
+
+    def __reduce__(self):
+        """Copies and pickles are rebuilt from the configuration and :meth:`state`.
+
+        ``copy.copy``, ``copy.deepcopy`` and ``pickle`` give a controller with buffers of its
+        own (the compiled step's included), restored from :meth:`state` (and re-anchored by
+        :meth:`resume` where the original was), so it goes on exactly like the original and
+        stepping one never moves the other. A shallow copy shares the law, model and
+        trajectory, which the controller only reads.
+        """
+        options = dict(torque_limit="none" if self.torque_limit is None else self.torque_limit, rate_hz=self.rate_hz, max_dt=self.max_dt,
+                       q_bounds=self.q_bounds, qd_limit=self.qd_limit)
+        with self._lock:
+            resumed = self._resumed
+            state = ControllerState(self._t, self._x.copy(), self._dx.copy(), self.fingerprint)
+        return (_rebuild, (self.law, self.trajectory, options,
+                           getattr(self, "_excitation_settings", None), state, resumed))
+
+    def __repr__(self) -> str:
+        limit = ("none" if self.torque_limit is None
+                 else "[" + ", ".join(f"{v:g}" for v in self.torque_limit.tolist()) + "]")
+        name = getattr(self.model, "name", type(self.model).__name__)
+        return (f"<Controller {name}: {self.dof} joints, {type(self.law).__name__}, "
+                f"rate_hz={self.rate_hz:g}, torque_limit={limit}>")
 
     @property
     def t(self) -> float | None:
@@ -514,7 +566,10 @@ class Controller:
     def excited(self) -> np.ndarray:
         """Per row: whether the desired trajectory has excited its parameters by the last step
         (some window of :mod:`adaptarm.analysis.excitation` ending by then; a scenario's
-        ``drift_monitor.excitation_window`` and ``excitation_threshold``), shape (n,)."""
+        ``drift_monitor.excitation_window`` and ``excitation_threshold``), shape (n,). A call
+        examines at most the windows ending in the last window before the last step
+        (:class:`~adaptarm.analysis.excitation.ExcitationTracker`): its cost is bounded by the
+        window, whatever the clock (a Unix time, a late :meth:`resume`)."""
         if getattr(self, "_excitation", None) is None:
             from .analysis.excitation import ExcitationTracker
 
@@ -641,42 +696,51 @@ class Controller:
             the last step or more than ``max_dt`` after it; nothing changes.
         ControllerFault
             The law produced a non-finite value; nothing changes.
+
+        Notes
+        -----
+        Safe under concurrent callers: a lock makes calls from several threads take turns
+        (the measurement check, the compiled step and the commit of the new state and time
+        are one unit), so each call sees the state and time the previous one committed and
+        the time guard applies across threads. :meth:`reset`, :meth:`resume`,
+        :meth:`restore` and :meth:`state` take the same lock.
         """
-        # the cheap checks first: exact types (any strides), then one pass over the plain floats
-        if type(t) is not float:
-            t = self._time(t)
-        shape = self._shape
-        if not (type(q) is np.ndarray and q.dtype is _F64 and q.shape == shape):
-            q = self._vector(q, "q", self._q)
-        if not (type(qd) is np.ndarray and qd.dtype is _F64 and qd.shape == shape):
-            qd = self._vector(qd, "qd", self._qd)
-        fast = self._fast
-        if fast is None:  # the compiled step checks the bounds itself
-            self._check_range(q, qd)
-        last = self._t
-        if last is None:
-            if not math.isfinite(t):
-                raise MeasurementError(f"measurement t = {t} is not finite")
-            dt = -1.0
-        else:
-            dt = t - last
-            if not 0.0 < dt <= self.max_dt and not (self._resumed and t == last):
-                if fast is not None:  # the bounds come first, as on the Python path
-                    self._check_range(q, qd)
-                raise self._time_error(t, last)
-        if fast is not None:  # one compiled call: bounds, reference, Euler, Eqs. (17), (18), (23)
-            if self._own_traj is None:
-                code = self._entry(t, dt, q, qd, self._buffers)
-                if code:
-                    self._compiled_error(code, t, q, qd)
-                self._t = t
-                tau = self._tau.copy()
+        with self._lock:  # concurrent callers take turns: each sees the last commit
+            # the cheap checks first: exact types (any strides), then one pass over the plain floats
+            if type(t) is not float:
+                t = self._time(t)
+            shape = self._shape
+            if not (type(q) is np.ndarray and q.dtype is _F64 and q.shape == shape):
+                q = self._vector(q, "q", self._q)
+            if not (type(qd) is np.ndarray and qd.dtype is _F64 and qd.shape == shape):
+                qd = self._vector(qd, "qd", self._qd)
+            fast = self._fast
+            if fast is None:  # the compiled step checks the bounds itself
+                self._check_range(q, qd)
+            last = self._t
+            if last is None:
+                if not math.isfinite(t):
+                    raise MeasurementError(f"measurement t = {t} is not finite")
+                dt = -1.0
             else:
-                tau = self._compiled_core(t, dt, q, qd)
-        else:
-            tau = self._core(t, q, qd)
-        self._resumed = False
-        return tau
+                dt = t - last
+                if not 0.0 < dt <= self.max_dt and not (self._resumed and t == last):
+                    if fast is not None:  # the bounds come first, as on the Python path
+                        self._check_range(q, qd)
+                    raise self._time_error(t, last)
+            if fast is not None:  # one compiled call: bounds, reference, Euler, Eqs. (17), (18), (23)
+                if self._own_traj is None:
+                    code = self._entry(t, dt, q, qd, self._buffers)
+                    if code:
+                        self._compiled_error(code, t, q, qd)
+                    self._t = t
+                    tau = self._tau.copy()
+                else:
+                    tau = self._compiled_core(t, dt, q, qd)
+            else:
+                tau = self._core(t, q, qd)
+            self._resumed = False
+            return tau
 
     def _core(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """The numeric step on checked inputs: Euler update, projection, law, clip, commit.
@@ -702,6 +766,36 @@ class Controller:
         self._dx[:] = dx
         self._t = t
         return tau
+
+
+def _torque_limit(model, value) -> np.ndarray | None:
+    """The controller's torque limit: ``value`` (inf: none for that joint), by default the
+    model's ``torque_limits`` (a URDF's efforts) where it has them; None for ``"none"`` or
+    where no joint is limited."""
+    if value is None:
+        value = getattr(model, "torque_limits", None)
+    elif isinstance(value, str):
+        if value != "none":
+            raise AdaptarmError(f"torque_limit must be numbers or 'none', got {value!r}")
+        value = None
+    if value is None:
+        return None
+    from ._checks import limit_vector
+
+    limit = limit_vector("torque_limit", value, model.dof)
+    return None if np.isinf(limit).all() else limit
+
+
+def _rebuild(law, trajectory, options, excitation_settings, state, resumed) -> Controller:
+    """A :class:`Controller` of ``law`` in ``state`` (what :meth:`Controller.__reduce__` gives
+    copies and pickles): built by :meth:`Controller.from_law`, then restored."""
+    ctrl = Controller.from_law(law, trajectory, **options)
+    if excitation_settings is not None:
+        ctrl._excitation_settings = excitation_settings
+    ctrl.restore(state)
+    if resumed:
+        ctrl.resume(state.t)
+    return ctrl
 
 
 __all__ = ["Controller", "ControllerState", "MeasurementError", "ControllerFault", "CheckpointError",
