@@ -143,15 +143,62 @@ class LocalBackend:
                 fut.cancel()
 
 
+#: Dask address schemes whose location is HOST:PORT
+DASK_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
+
+
+def _dask_address(address) -> str:
+    """``address`` if it is a ``SCHEME://HOST:PORT`` Dask scheduler address with a port in
+    1..65535, else a one-line :class:`BackendError` naming ``--scheduler``."""
+    text = str(address)
+    scheme, sep, loc = text.partition("://")
+    host, colon, port = loc.rpartition(":")
+    if host.startswith("[") and host.endswith("]"):  # IPv6 in brackets
+        host = host[1:-1]
+    if not sep or scheme not in DASK_SCHEMES or not colon or not host or not port.isdigit():
+        raise BackendError(f"--scheduler must be a Dask scheduler address such as "
+                           f"tcp://HOST:PORT, got {text!r}")
+    if not 1 <= int(port) <= 65535:
+        raise BackendError(f"--scheduler {text}: the port must be in 1..65535, got {int(port)}")
+    return text
+
+
+def _connect_timeout(timeout) -> float:
+    """``timeout`` as finite positive seconds, else a one-line :class:`BackendError`."""
+    import math
+
+    try:
+        t = float(timeout)
+    except (TypeError, ValueError):
+        t = math.nan
+    if not (math.isfinite(t) and t > 0):
+        raise BackendError(f"--connect-timeout must be a finite number of seconds > 0, "
+                           f"got {timeout!r}")
+    return t
+
+
+async def _handshake(address: str, timeout: float) -> None:
+    """Open a Dask comm to ``address`` (its handshake included) and close it."""
+    from distributed.comm import connect
+
+    comm = await connect(address, timeout=timeout)
+    await comm.close()
+
+
 class DaskBackend:
     """An existing dask.distributed cluster.
+
+    Entering the backend connects to the scheduler and waits for a worker, both within
+    ``timeout`` seconds in all: an address that accepts the connection and never answers, or
+    a scheduler without workers, is a one-line :class:`BackendError` after that time, not a
+    wait without end.
 
     Parameters
     ----------
     scheduler : str or distributed.Client
-        Scheduler address (``tcp://HOST:PORT``) or a connected client.
+        Scheduler address (``tcp://HOST:PORT``, port in 1..65535) or a connected client.
     timeout : float
-        Seconds to wait for the scheduler.
+        Seconds (finite, > 0) to wait for the scheduler and for its first worker.
     """
 
     name = "dask"
@@ -160,26 +207,54 @@ class DaskBackend:
         from .._extras import require
 
         require("distributed", "dask", "--backend dask")
-        if not scheduler:
+        if scheduler is None or (isinstance(scheduler, str) and not scheduler):
             raise BackendError("--backend dask needs --scheduler tcp://HOST:PORT")
-        self.scheduler = scheduler
-        self.timeout = timeout
+        from distributed import Client
+
+        self.scheduler = scheduler if isinstance(scheduler, Client) else _dask_address(scheduler)
+        self.timeout = _connect_timeout(timeout)
         self.client = None
         self._own = False
 
     def __enter__(self):
+        import asyncio
+        import time
+
         from distributed import Client
 
+        deadline = time.monotonic() + self.timeout
         if isinstance(self.scheduler, Client):
             self.client = self.scheduler
         else:
+            fail = f"--scheduler {self.scheduler}: cannot connect to the Dask scheduler"
+            # the handshake of distributed's connect has no deadline of its own: a server that
+            # accepts and never answers would hold Client() forever; run it under ours first
+            # (in a thread of its own, so a caller inside an event loop can use the backend)
+            with cf.ThreadPoolExecutor(1) as pool:
+                probe = pool.submit(asyncio.run, asyncio.wait_for(
+                    _handshake(self.scheduler, self.timeout), self.timeout))
+                try:
+                    probe.result()
+                except (OSError, TimeoutError, asyncio.TimeoutError, ValueError) as exc:
+                    reason = (f"no Dask scheduler answered within {self.timeout:g} s"
+                              if isinstance(exc, (TimeoutError, asyncio.TimeoutError)) else exc)
+                    raise BackendError(f"{fail} ({reason})") from None
             try:
-                self.client = Client(self.scheduler, timeout=self.timeout)
+                self.client = Client(self.scheduler,
+                                     timeout=max(deadline - time.monotonic(), 0.1))
             except (OSError, TimeoutError, ValueError) as exc:
-                raise BackendError(
-                    f"--scheduler {self.scheduler}: cannot connect to the Dask scheduler ({exc})"
-                ) from None
+                raise BackendError(f"{fail} ({exc})") from None
             self._own = True
+        try:
+            self.client.wait_for_workers(1, timeout=max(deadline - time.monotonic(), 0.1))
+        except (OSError, TimeoutError) as exc:
+            self.__exit__(None, None, None)
+            if not isinstance(exc, TimeoutError):  # (a TimeoutError is an OSError)
+                raise BackendError(f"--scheduler {self.scheduler}: lost the Dask scheduler "
+                                   f"({exc})") from None
+            raise BackendError(f"--scheduler {self.scheduler}: the Dask scheduler has no "
+                               f"worker after {self.timeout:g} s (--connect-timeout); start "
+                               "workers with dask worker ADDRESS") from None
         return self
 
     def __exit__(self, exc_type, exc, tb):
