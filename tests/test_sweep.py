@@ -167,6 +167,63 @@ def test_cli_errors_exit_2(tmp_path, monkeypatch, capsys):
     assert "cannot connect" in capsys.readouterr().err
 
 
+def _good_sweep(tmp_path: Path) -> Path:
+    good = tmp_path / "good.toml"
+    good.write_text(f'base = "{EXAMPLES / "paper.toml"}"\nruns = 2\n'
+                    '[set]\n"simulation.mode" = "sampled"\n')
+    return good
+
+
+def test_dask_scheduler_that_never_answers_or_has_no_worker_ends_in_the_timeout(
+        tmp_path, silent_server):
+    """A scheduler address that accepts and never answers, and a scheduler without workers:
+    each one line and exit 2 within about --connect-timeout, and no output folder."""
+    distributed = pytest.importorskip("distributed")
+    good = _good_sweep(tmp_path)
+
+    def sweep(address):  # in a process of its own, so that a wait without end fails the test
+        t0 = time.monotonic()
+        p = subprocess.run([sys.executable, "-m", "adaptarm", "sweep", str(good), "--out",
+                            str(tmp_path / "deep" / "o"), "--backend", "dask", "--scheduler",
+                            address, "--connect-timeout", "2", "--no-progress"],
+                           capture_output=True, text=True, timeout=120)
+        return p.returncode, time.monotonic() - t0, p.stderr
+
+    rc, took, err = sweep(silent_server)
+    assert rc == 2 and err.count("\n") == 1 and took < 30, (took, err)
+    assert err.startswith("adaptarm: error: --scheduler") and "cannot connect" in err
+    assert not (tmp_path / "deep").exists()
+    with distributed.LocalCluster(n_workers=0, processes=False, protocol="tcp",
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
+        rc, took, err = sweep(cluster.scheduler_address)
+    assert rc == 2 and err.count("\n") == 1 and took < 30, (took, err)
+    assert "no worker" in err and "--connect-timeout" in err
+    assert not (tmp_path / "deep").exists()
+
+
+@pytest.mark.parametrize("option,value,message", [
+    ("--connect-timeout", "nan", "--connect-timeout must be a finite number of seconds > 0"),
+    ("--connect-timeout", "inf", "--connect-timeout must be a finite number of seconds > 0"),
+    ("--connect-timeout", "-1", "--connect-timeout must be a finite number of seconds > 0"),
+    ("--connect-timeout", "0", "--connect-timeout must be a finite number of seconds > 0"),
+    ("--scheduler", "tcp://127.0.0.1:99999", "the port must be in 1..65535, got 99999"),
+    ("--scheduler", "tcp://127.0.0.1:0", "the port must be in 1..65535, got 0"),
+    ("--scheduler", "127.0.0.1", "--scheduler must be a Dask scheduler address"),
+    ("--scheduler", "tcp://127.0.0.1", "--scheduler must be a Dask scheduler address"),
+])
+def test_bad_connect_timeout_or_scheduler_address_is_one_line(tmp_path, capsys, monkeypatch,
+                                                               option, value, message):
+    pytest.importorskip("distributed")
+    monkeypatch.setattr(cli, "COMMANDS", ["sweep"])
+    args = {"--scheduler": "tcp://127.0.0.1:9", "--connect-timeout": "1", option: value}
+    rc = cli.main(["sweep", str(_good_sweep(tmp_path)), "--out", str(tmp_path / "o"),
+                   "--backend", "dask", *(x for kv in args.items() for x in kv)])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and err.startswith("adaptarm: error: ")
+    assert message in err, err
+    assert not (tmp_path / "o").exists()
+
+
 @pytest.mark.slow
 def test_interrupted_sweep_keeps_chunks_and_resumes(tmp_path):
     """SIGINT in the middle of a sweep: exit 130, the chunks written so far stay, and --resume

@@ -13,7 +13,7 @@ def add_study_options(p) -> None:
                    help="local worker processes (default: number of CPUs)")
     p.add_argument("--scheduler", default=None, help="Dask scheduler address tcp://HOST:PORT")
     p.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
-                   help="seconds to wait for the Dask scheduler (default 10)")
+                   help="seconds to wait for the Dask scheduler and its first worker (default 10)")
     p.add_argument("--resume", action="store_true", help="run only the chunks not yet written")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
