@@ -163,6 +163,22 @@ BAD = [
     ('"plant.input_scaling" = { uniform', '"plant.input_scalin" = { uniform',
      "the base scenario has no key 'plant.input_scalin'"),
     ('robot = { model = "two-link-paper" }', 'robot = { model = "two-link-papr" }', "robot.model"),
+    ('set = { "plant.torque_limit" = { each = 500.0 } }', 'set = { "controller.law" = "composite" }',
+     'suite.conditions.drift.set."controller.law": a condition cannot change the law'),
+    ('[conditions.drift]',
+     '[conditions.drift]\nrobots.two-link = { vary = { "controller.law" = { grid = ["a", "b"] } } }',
+     'suite.conditions.drift.robots.two-link.vary."controller.law": a condition cannot change'),
+    ('gains = { K = [25.0, 15.0] }', 'gains = { K = [25.0, 15.0], Kii = [1.0, 1.0] }',
+     "suite.robots.two-link.gains.Kii: unknown law key 'Kii' (did you mean 'Ki'?)"),
+    ('gains = { K = [25.0, 15.0] }', 'gains = { gama = 2.0 }',
+     "suite.robots.two-link.gains.gama: unknown law key 'gama' (did you mean 'gamma'?)"),
+    ('set = { "plant.torque_limit" = { each = 500.0 } }',
+     'set = { "plant.input_scaling_change" = { kind = "step", at = 0.3, to = [0.3, 0.6] } }',
+     "under condition 'drift': suite.conditions.drift.step: the scenario already has a "
+     "plant.input_scaling_change"),
+    ('step = { joint = 1, factor = 0.5, at = 0.6 }',
+     'step = { joint = 1, factor = 0.5, at = 0.6 }\nchange_at = 5.0',
+     "under condition 'drift': suite.conditions.drift.change_at: must be inside the run [0, 1.2) s"),
 ]
 
 

@@ -262,16 +262,25 @@ def _bool(path, v):
     return v
 
 
+def _condition_key(path: str, key: str) -> list[str]:
+    """A condition's dotted key; never the law (a run's law is its label in the table)."""
+    parts = _dotted(path, key)
+    if parts[:2] == ["controller", "law"]:
+        raise ScenarioError(f'{path}."{key}": a condition cannot change the law (the law '
+                            "comes from [laws]; add a law there instead)")
+    return parts
+
+
 def _condition_body(sec: Section, path: str) -> dict:
     fixed = sec.take("set", _table, default={})
     for k in fixed:
-        _dotted(f"{path}.set", k)
+        _condition_key(f"{path}.set", k)
     vary = sec.take("vary", _table, default={})
     for k in vary:
-        _dotted(f"{path}.vary", k)
+        _condition_key(f"{path}.vary", k)
     seed_key = sec.take("seed_key", string, default=None)
     if seed_key is not None:
-        _dotted(f"{path}.seed_key", seed_key)
+        _condition_key(f"{path}.seed_key", seed_key)
     step = sec.take("step", _table, default=None)
     if step is not None:
         s = Section(step, f"{path}.step")
@@ -367,10 +376,16 @@ def load_suite(path_or_dict, *, source: str | None = None) -> CompareSpec:
     if not laws:
         raise ScenarioError("suite.laws: no law is enabled")
     robots = {r: _read_robot(f"suite.robots.{r}", t, folder) for r, t in robots_raw.items()}
+    # a robot's gains replace the keys a law has: a key no law has would be ignored
+    law_keys = list(dict.fromkeys(k for t in laws_raw.values() for k in t
+                                  if k not in ("law", "enabled")))
     for r, rob in robots.items():
         for lname in rob["laws"]:
             if lname not in laws_raw:
                 raise _unknown(f"suite.robots.{r}.laws.{lname}", "law", lname, list(laws_raw))
+        for k in rob["gains"]:
+            if k not in law_keys:
+                raise _unknown(f"suite.robots.{r}.gains.{k}", "law key", k, law_keys)
     conditions: dict[str, dict] = {}
     for cname, table in conds_raw.items():
         cond = _read_condition(f"suite.conditions.{cname}", table, robots)
@@ -454,6 +469,10 @@ def _cell(lname, law, rname, rob, cname, cond, seed: int = 0):
     if body["step"] is not None and body["step"]["joint"] > n:
         raise ScenarioError(f"{where}: suite.conditions.{cname}.step.joint: must be at most "
                             f"{n} (the robot's joints), got {body['step']['joint']}")
+    if body["step"] is not None and base["plant"].get("input_scaling_change") is not None:
+        raise ScenarioError(f"{where}: suite.conditions.{cname}.step: the scenario already has a "
+                            "plant.input_scaling_change (from the condition's set or the robot); "
+                            "give one or the other")
     spec = SweepSpec(base=base, runs=1, seed=0, vary=vary, seed_key=body["seed_key"],
                      extra={"where": where, "key": [seed, rname, cname]})
     return spec, body
@@ -483,6 +502,10 @@ def _make_run(index, lname, rname, cname, k, spec: SweepSpec, body, threshold) -
     except ScenarioError as exc:
         raise ScenarioError(f"{spec.extra['where']} (seed {k}): {exc}") from None
     change_at = body["change_at"]
+    duration = float(scn["simulation"]["duration"])
+    if change_at is not None and change_at >= duration:
+        raise ScenarioError(f"{spec.extra['where']}: suite.conditions.{cname}.change_at: must be "
+                            f"inside the run [0, {duration:g}) s, got {change_at:g}")
     if change_at is None:
         plant = scn["plant"]
         for key in ("input_scaling_change", "payload"):
@@ -835,16 +858,25 @@ def overall(ranking: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 def by_condition(ranking: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Per law (in the order of :func:`overall`), its mean rank over the robots under each
-    condition (a column per condition)."""
+    condition: ``{"law": name, "mean_rank": {condition: mean rank}}`` (the conditions in a
+    table of their own, so that no condition name meets a field name)."""
     conds = list(dict.fromkeys(e["condition"] for e in ranking))
     out = []
     for o in overall(ranking):
-        row: dict[str, Any] = {"law": o["law"]}
+        ranks = {}
         for c in conds:
-            ranks = [e["rank"] for e in ranking if e["law"] == o["law"] and e["condition"] == c]
-            row[c] = float(np.mean(ranks)) if ranks else math.nan
-        out.append(row)
+            r = [e["rank"] for e in ranking if e["law"] == o["law"] and e["condition"] == c]
+            ranks[c] = float(np.mean(r)) if r else math.nan
+        out.append({"law": o["law"], "mean_rank": ranks})
     return out
+
+
+def _by_condition_table(summary: dict, conditions) -> tuple[list[dict], list, list[str]]:
+    """The rows, column keys and headers of the table of :func:`by_condition` (a law column,
+    then one per condition; the condition columns keyed apart from ``law``)."""
+    rows = [{"law": row["law"], **{("condition", c): v for c, v in row["mean_rank"].items()}}
+            for row in summary["by_condition"]]
+    return rows, ["law", *(("condition", c) for c in conditions)], ["law", *conditions]
 
 
 def summarize(table, ranking, spec: CompareSpec) -> dict[str, Any]:
@@ -886,6 +918,12 @@ def worst_runs(table, rank_by: str, k: int) -> list[int]:
 
 
 # --------------------------------------------------------------------------------- figures
+def _text(name) -> str:
+    """A law, robot or condition name as Matplotlib text shown as written (a ``$`` pair would
+    otherwise be parsed as mathtext)."""
+    return str(name).replace("$", r"\$")
+
+
 def compare_figures(table, spec: CompareSpec, folder: Path) -> list[tuple[Path, str]]:
     """Box plots of the RMS error (and of ``rank_by``) per law, one panel per robot and
     condition; the worst runs' error norms over time (re-run with every signal kept)."""
@@ -914,7 +952,7 @@ def compare_figures(table, spec: CompareSpec, folder: Path) -> list[tuple[Path, 
                 for lw in spec.laws:
                     sel = ok & (law == lw) & (robot == r) & (cond == c) & np.isfinite(x)
                     data.append(x[sel] if sel.any() else np.array([np.nan]))
-                    labels.append(lw)
+                    labels.append(_text(lw))
                 ax.boxplot(data, showfliers=True)
                 ax.set_xticks(range(1, len(labels) + 1), labels, rotation=60, ha="right",
                               fontsize=7)
@@ -922,9 +960,9 @@ def compare_figures(table, spec: CompareSpec, folder: Path) -> list[tuple[Path, 
                 if finite.size and np.all(finite > 0):
                     ax.set_yscale("log")
                 if i == 0:
-                    ax.set_title(c, fontsize=9)
+                    ax.set_title(_text(c), fontsize=9)
                 if j == 0:
-                    ax.set_ylabel(f"{r}\n{metric}", fontsize=8)
+                    ax.set_ylabel(f"{_text(r)}\n{metric}", fontsize=8)
                 ax.tick_params(axis="y", labelsize=7)
         fig.suptitle(f"{metric} per law (successful runs), rows robots, columns conditions",
                      fontsize=10)
@@ -943,7 +981,7 @@ def compare_figures(table, spec: CompareSpec, folder: Path) -> list[tuple[Path, 
             except AdaptarmError:
                 continue
             line, = ax.plot(res.t, np.linalg.norm(res.e, axis=1),
-                            label=f"run {run_i}: {r.law}, {r.robot}, {r.condition}")
+                            label=_text(f"run {run_i}: {r.law}, {r.robot}, {r.condition}"))
             if r.change_at is not None:
                 ax.axvline(r.change_at, color=line.get_color(), ls=":", lw=1)
                 ax.axhline(r.threshold, color=line.get_color(), ls="--", lw=0.8)
@@ -974,9 +1012,12 @@ RANK_COLUMNS = ("rank", "law", "runs", "failed", "rms_error", "final_error", "pe
 OVERALL_COLUMNS = ("law", "mean_rank", "wins", "cells", "runs", "failed", "median_rms_error")
 
 
-def markdown_table(rows: list[dict], columns) -> str:
-    """A Markdown table of ``rows`` (dicts) with ``columns``."""
-    lines = ["| " + " | ".join(columns) + " |", "|" + "|".join("---" for _ in columns) + "|"]
+def markdown_table(rows: list[dict], columns, headers=None) -> str:
+    """A Markdown table of ``rows`` (dicts) with ``columns`` (the keys; shown as ``headers``,
+    default the keys)."""
+    headers = list(columns) if headers is None else list(headers)
+    lines = ["| " + " | ".join(map(str, headers)) + " |",
+             "|" + "|".join("---" for _ in columns) + "|"]
     for r in rows:
         lines.append("| " + " | ".join(fmt(r.get(c)) for c in columns) + " |")
     return "\n".join(lines)
@@ -1008,7 +1049,7 @@ def report_markdown(summary: dict, ranking: list[dict], figures, spec: CompareSp
               "the threshold (s), never_recovered the runs where it does not.", "",
               "## Overall", "", markdown_table(summary["overall"], OVERALL_COLUMNS), "",
               "Mean rank over the robots under each condition:", "",
-              markdown_table(summary["by_condition"], ["law", *spec.conditions]), ""]
+              markdown_table(*_by_condition_table(summary, spec.conditions)), ""]
     for r in spec.robots:
         for c in spec.conditions:
             rows = [e for e in ranking if e["robot"] == r and e["condition"] == c]
@@ -1026,14 +1067,16 @@ def report_markdown(summary: dict, ranking: list[dict], figures, spec: CompareSp
     return "\n".join(parts)
 
 
-def html_table(rows: list[dict], columns) -> str:
-    """An HTML table of ``rows`` with ``columns`` (cells carry ``data-key``)."""
+def html_table(rows: list[dict], columns, headers=None) -> str:
+    """An HTML table of ``rows`` with ``columns`` (the keys; shown as ``headers``, default the
+    keys; cells carry ``data-key``, the header)."""
     from .report_html import _e
 
-    head = "".join(f"<th>{_e(c)}</th>" for c in columns)
+    headers = list(columns) if headers is None else list(headers)
+    head = "".join(f"<th>{_e(h)}</th>" for h in headers)
     body = "".join(
-        "<tr>" + "".join(f'<td class="num" data-key="{_e(c)}">{_e(fmt(r.get(c)))}</td>'
-                         for c in columns) + "</tr>" for r in rows)
+        "<tr>" + "".join(f'<td class="num" data-key="{_e(h)}">{_e(fmt(r.get(c)))}</td>'
+                         for c, h in zip(columns, headers)) + "</tr>" for r in rows)
     return f'<table class="ranking"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>'
 
 
@@ -1045,7 +1088,7 @@ def report_html(summary: dict, ranking: list[dict], figures, spec: CompareSpec, 
 
     sections = [("Overall ranking", html_table(summary["overall"], OVERALL_COLUMNS)),
                 ("Mean rank over the robots under each condition",
-                 html_table(summary["by_condition"], ["law", *spec.conditions]))]
+                 html_table(*_by_condition_table(summary, spec.conditions)))]
     for r in spec.robots:
         for c in spec.conditions:
             rows = [e for e in ranking if e["robot"] == r and e["condition"] == c]
