@@ -145,6 +145,43 @@ def test_reduced_suite_end_to_end(tmp_path, capsys):
     assert "different compare" in capsys.readouterr().err
 
 
+def test_names_like_law_or_with_dollars_reach_every_output(tmp_path, capsys):
+    """A condition named ``law`` keeps the law names in summary.json's by_condition and in
+    the reports; ``$...$`` in law, robot and condition names (not valid mathtext here) is drawn
+    as written: the figures and --resume finish."""
+    text = ("seeds = 1\nseed = 3\nchunk_size = 2\nworst = 1\n"
+            + LAWS.replace("[laws.adaptive]", "[laws.'$\\nolaw$']\nlaw = \"adaptive\"")
+            + ROBOT.replace("[robots.two-link]", "[robots.'$r$']")
+            + "\n[conditions.law]\n\n[conditions.'$c^$']\n"
+            "step = { joint = 1, factor = 0.5, at = 0.6 }\n")
+    suite = _suite(tmp_path, text)
+    out = tmp_path / "out"
+    assert _cli(suite, "--out", out) == 0, capsys.readouterr().err
+    capsys.readouterr()
+    summary = json.loads((out / "summary.json").read_text())
+    laws = ["$\\nolaw$", "frozen"]
+    assert sorted(row["law"] for row in summary["by_condition"]) == sorted(laws)
+    for row in summary["by_condition"]:
+        assert set(row["mean_rank"]) == {"law", "$c^$"}
+        assert all(rank in (1.0, 2.0) for rank in row["mean_rank"].values())
+    ranks = {(e["law"], e["condition"]): e["rank"] for e in
+             pq.read_table(out / "ranking.parquet").to_pylist()}
+    for row in summary["by_condition"]:  # one robot: the mean rank is the rank
+        for c, v in row["mean_rank"].items():
+            assert v == ranks[(row["law"], c)]
+    md = (out / "report.md").read_text()
+    table = md.split("Mean rank over the robots under each condition:")[1].split("\n## ")[0]
+    assert "| law | law | $c^$ |" in table
+    for lw in laws:
+        assert f"| {lw} |" in table
+    html = (out / "report.html").read_text()
+    assert "$\\nolaw$" in html and "$c^$" in html
+    assert {p.name for p in (out / "plots").iterdir()} == {"box_rms_error.png", "worst_runs.png"}
+    (out / "chunks" / "runs-0000000-0000002.parquet").unlink()
+    assert _cli(suite, "--out", out, "--resume") == 0, capsys.readouterr().err
+    assert "2 run now, 2 resumed" in capsys.readouterr().out
+
+
 BAD = [
     # (replace this, with this, message part)
     ('K = 20.0\nKi = 0.0', 'K = 20.0\nKi = 0.0\nlaw = "pd-gravityy"',
