@@ -21,28 +21,32 @@ A suite file (TOML) holds the laws, robots and conditions as data::
     simulation = { mode = "sampled", duration = 4.0, output_dt = 0.01 }
     controller = { filter = { lambda = 5.0 } }   # keys every law takes
     gains = { K = [20.0, 20.0] }  # this robot's value of a key, for each law whose table has it
+                                  # (a key no law of the suite has is refused)
     laws.computed-torque = { Kp = 100.0 }        # this robot's changes to one law
     laws.composite = { enabled = false }         # a law this robot does not run
     [conditions.drift]             # name -> scenario overrides
     set = { "plant.delay_samples" = 2, "plant.torque_limit" = { each = 30.0 } }
     vary = { "plant.input_scaling" = { uniform = [0.5, 1.5] } }   # sweep distributions
     seed_key = "plant.noise.seed"  # the run's seed goes there
-    step = { joint = 1, factor = 0.5, at = 2.0 }  # a_joint -> factor a_joint at t = at
-    change_at = 2.0                # time of the change for the recovery time (default: the
-                                   # plant's input_scaling_change.at or payload.at)
+    step = { joint = 1, factor = 0.5, at = 2.0 }  # a_joint -> factor a_joint at t = at (not
+                                   # beside a plant.input_scaling_change)
+    change_at = 2.0                # time of the change for the recovery time, inside the run
+                                   # (default: the plant's input_scaling_change.at or payload.at)
     robots.panda = { set = { ... } }               # this robot's changes to the condition
 
 Each run's scenario is the robot's base, the law's controller (over the robot's ``controller``,
 with the robot's ``gains`` and ``laws.<law>``), the condition's ``set`` (``{ each = x }`` is x
-for every joint), ``step`` and ``vary`` draws. The draws and the run seed depend on (suite
-seed, robot, condition, seed index) only, so every law meets the same drawn conditions.
+for every joint), ``step`` and ``vary`` draws. A condition never sets ``controller.law`` (a
+run's law is its label: a law is added in ``[laws]``). The draws and the run seed depend on
+(suite seed, robot, condition, seed index) only, so every law meets the same drawn conditions.
 A deterministic condition (no ``vary``, no ``seed_key``) runs once. Every cell is validated
 before anything runs; an unknown law, robot, condition or key is a one-line error naming the
 law, robot or condition at fault.
 
 The runs go through the sweep machinery (:mod:`adaptarm.backends`, the chunk files and manifest
 of :func:`adaptarm.io.output_folder`, ``--resume``). Outputs: ``runs.parquet`` (one row per
-run), ``ranking.parquet`` (per robot and condition, the laws ranked), ``summary.json``,
+run), ``ranking.parquet`` (per robot and condition, the laws ranked), ``summary.json`` (its
+``by_condition`` rows are ``{"law": name, "mean_rank": {condition: mean rank}}``),
 ``report.md``, ``report.html`` and ``plots/``.
 
 Metrics of a run: ``rms_error`` (RMS over the run of the tracking error norm |e|, rad),
