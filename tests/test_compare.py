@@ -145,6 +145,43 @@ def test_reduced_suite_end_to_end(tmp_path, capsys):
     assert "different compare" in capsys.readouterr().err
 
 
+def test_names_like_law_or_with_dollars_reach_every_output(tmp_path, capsys):
+    """A condition named ``law`` keeps the law names in summary.json's by_condition and in
+    the reports; ``$...$`` in law, robot and condition names (not valid mathtext here) is drawn
+    as written: the figures and --resume finish."""
+    text = ("seeds = 1\nseed = 3\nchunk_size = 2\nworst = 1\n"
+            + LAWS.replace("[laws.adaptive]", "[laws.'$\\nolaw$']\nlaw = \"adaptive\"")
+            + ROBOT.replace("[robots.two-link]", "[robots.'$r$']")
+            + "\n[conditions.law]\n\n[conditions.'$c^$']\n"
+            "step = { joint = 1, factor = 0.5, at = 0.6 }\n")
+    suite = _suite(tmp_path, text)
+    out = tmp_path / "out"
+    assert _cli(suite, "--out", out) == 0, capsys.readouterr().err
+    capsys.readouterr()
+    summary = json.loads((out / "summary.json").read_text())
+    laws = ["$\\nolaw$", "frozen"]
+    assert sorted(row["law"] for row in summary["by_condition"]) == sorted(laws)
+    for row in summary["by_condition"]:
+        assert set(row["mean_rank"]) == {"law", "$c^$"}
+        assert all(rank in (1.0, 2.0) for rank in row["mean_rank"].values())
+    ranks = {(e["law"], e["condition"]): e["rank"] for e in
+             pq.read_table(out / "ranking.parquet").to_pylist()}
+    for row in summary["by_condition"]:  # one robot: the mean rank is the rank
+        for c, v in row["mean_rank"].items():
+            assert v == ranks[(row["law"], c)]
+    md = (out / "report.md").read_text()
+    table = md.split("Mean rank over the robots under each condition:")[1].split("\n## ")[0]
+    assert "| law | law | $c^$ |" in table
+    for lw in laws:
+        assert f"| {lw} |" in table
+    html = (out / "report.html").read_text()
+    assert "$\\nolaw$" in html and "$c^$" in html
+    assert {p.name for p in (out / "plots").iterdir()} == {"box_rms_error.png", "worst_runs.png"}
+    (out / "chunks" / "runs-0000000-0000002.parquet").unlink()
+    assert _cli(suite, "--out", out, "--resume") == 0, capsys.readouterr().err
+    assert "2 run now, 2 resumed" in capsys.readouterr().out
+
+
 BAD = [
     # (replace this, with this, message part)
     ('K = 20.0\nKi = 0.0', 'K = 20.0\nKi = 0.0\nlaw = "pd-gravityy"',
@@ -163,6 +200,22 @@ BAD = [
     ('"plant.input_scaling" = { uniform', '"plant.input_scalin" = { uniform',
      "the base scenario has no key 'plant.input_scalin'"),
     ('robot = { model = "two-link-paper" }', 'robot = { model = "two-link-papr" }', "robot.model"),
+    ('set = { "plant.torque_limit" = { each = 500.0 } }', 'set = { "controller.law" = "composite" }',
+     'suite.conditions.drift.set."controller.law": a condition cannot change the law'),
+    ('[conditions.drift]',
+     '[conditions.drift]\nrobots.two-link = { vary = { "controller.law" = { grid = ["a", "b"] } } }',
+     'suite.conditions.drift.robots.two-link.vary."controller.law": a condition cannot change'),
+    ('gains = { K = [25.0, 15.0] }', 'gains = { K = [25.0, 15.0], Kii = [1.0, 1.0] }',
+     "suite.robots.two-link.gains.Kii: unknown law key 'Kii' (did you mean 'Ki'?)"),
+    ('gains = { K = [25.0, 15.0] }', 'gains = { gama = 2.0 }',
+     "suite.robots.two-link.gains.gama: unknown law key 'gama' (did you mean 'gamma'?)"),
+    ('set = { "plant.torque_limit" = { each = 500.0 } }',
+     'set = { "plant.input_scaling_change" = { kind = "step", at = 0.3, to = [0.3, 0.6] } }',
+     "under condition 'drift': suite.conditions.drift.step: the scenario already has a "
+     "plant.input_scaling_change"),
+    ('step = { joint = 1, factor = 0.5, at = 0.6 }',
+     'step = { joint = 1, factor = 0.5, at = 0.6 }\nchange_at = 5.0',
+     "under condition 'drift': suite.conditions.drift.change_at: must be inside the run [0, 1.2) s"),
 ]
 
 
@@ -334,6 +387,40 @@ def test_two_processes_and_dask_give_the_one_worker_table(tmp_path):
     one = pq.read_table(tmp_path / "one" / "runs.parquet")
     for other in ("two", "dask"):
         _same_table(one, pq.read_table(tmp_path / other / "runs.parquet"))
+
+
+def test_dask_scheduler_that_never_answers_or_has_no_worker_ends_in_the_timeout(
+        tmp_path, silent_server):
+    """compare --backend dask: a scheduler that never answers and one without workers each end
+    in one line, exit 2, within about --connect-timeout, and leave no folder."""
+    import subprocess
+    import sys
+    import time
+
+    distributed = pytest.importorskip("distributed")
+    suite = _suite(tmp_path)
+
+    def compare(address):  # in a process of its own, so that a wait without end fails the test
+        t0 = time.monotonic()
+        p = subprocess.run([sys.executable, "-m", "adaptarm", "compare", str(suite), "--out",
+                            str(tmp_path / "deep" / "o"), "--backend", "dask", "--scheduler",
+                            address, "--connect-timeout", "2", "--no-progress"],
+                           capture_output=True, text=True, timeout=120)
+        return p.returncode, time.monotonic() - t0, p.stderr
+
+    rc, took, err = compare(silent_server)
+    assert rc == 2 and err.count("\n") == 1 and took < 30, (took, err)
+    assert err.startswith("adaptarm: error: --scheduler") and "cannot connect" in err
+    assert not (tmp_path / "deep").exists()
+    with distributed.LocalCluster(n_workers=0, processes=False, protocol="tcp",
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
+        rc, took, err = compare(cluster.scheduler_address)
+    assert rc == 2 and err.count("\n") == 1 and took < 30, (took, err)
+    assert "no worker" in err and "--connect-timeout" in err
+    assert not (tmp_path / "deep").exists()
+    assert _cli(suite, "--out", tmp_path / "o", "--backend", "dask", "--scheduler",
+                "tcp://127.0.0.1:99999") == 2
+    assert not (tmp_path / "o").exists()
 
 
 def test_a_robot_can_leave_out_one_law(tmp_path):
