@@ -338,6 +338,8 @@ duration = 0.2
     ('law = "composite"\nK = 10.0\nstack_size = 4', "controller.stack_size: only with law"),
     ('law = "concurrent-learning"\nK = 10.0\nstack_size = 0', "controller.stack_size: must be"),
     ('law = "concurrent-learning"\nK = 10.0\nstack_size = 2.5', "controller.stack_size: must be"),
+    ('law = "concurrent-learning"\nK = 10.0\nstack_size = 1e9',
+     "controller.stack_size: must be at most 1000 slots per row"),
     ('law = "concurrent-learning"\nK = 10.0\nrecord_tol = 0.0', "controller.record_tol"),
     ('law = "concurrent-learning"\nK = -10.0', "controller.K"),
 ])
@@ -351,6 +353,17 @@ def test_bad_law_keys_get_one_line_error_and_exit_2(tmp_path, capsys, controller
     assert len(err) == 1 and err[0].startswith("adaptarm: error: "), err
     assert message in err[0], err[0]
     assert not out.exists()
+
+
+def test_concurrent_learning_stack_size_is_bounded_in_the_api():
+    from adaptarm.control.laws import MAX_STACK_SIZE
+
+    model = PAPER
+    with pytest.raises(ModelError, match=f"at most {MAX_STACK_SIZE} slots per row"):
+        ConcurrentLearningController(model, K=10.0, stack_size=10**9)
+    # the bound itself is a valid stack (its state is allocated, not refused)
+    ctrl = ConcurrentLearningController(model, K=10.0, stack_size=MAX_STACK_SIZE)
+    assert ctrl.stack_size == MAX_STACK_SIZE
 
 
 def test_concurrent_learning_in_continuous_mode_is_a_scenario_error():

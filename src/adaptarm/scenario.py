@@ -765,10 +765,14 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None, *,
             sec.take("prediction_filter", number(positive=True), default=10.0)
             sec.take("prediction_gain", number(positive=True), default=1.0)
         if law == "concurrent-learning":
-            from .control.laws import default_stack_size
+            from .control.laws import MAX_STACK_SIZE, default_stack_size
 
-            sec.take("stack_size", number(positive=True, integer=True),
-                     default=default_stack_size(model))
+            size = sec.take("stack_size", number(positive=True, integer=True),
+                            default=default_stack_size(model))
+            if size > MAX_STACK_SIZE:
+                m = max(b.stop - b.start for b in model.blocks)
+                raise sec.error("stack_size", f"must be at most {MAX_STACK_SIZE} slots per row "
+                                f"(full rank needs the largest row block, {m}), got {size:g}")
             sec.take("record_tol", number(positive=True), default=0.05)
         Ki = sec.out.get("Ki", 0.0)
         if sec.out.get("anti_windup", "none") != "none" and isinstance(Ki, list) \

@@ -470,6 +470,12 @@ class CompositeController(_PredictionErrorController):
         return out
 
 
+#: the most slots per row a stack may have: the state (and every output sample of it) grows
+#: with the stack, and the recording rule's search with its square; a stack of full rank
+#: needs only the row's block
+MAX_STACK_SIZE = 1000
+
+
 def default_stack_size(model: RobotModel) -> int:
     """Slots per row by default: twice the largest row block, at most 20 more than it."""
     m = max(b.stop - b.start for b in model.blocks)
@@ -503,8 +509,8 @@ class ConcurrentLearningController(_PredictionErrorController):
     Parameters
     ----------
     stack_size : int, optional
-        Slots per row (>= the largest row block for full rank; default
-        :func:`default_stack_size`).
+        Slots per row (>= the largest row block for full rank, at most
+        :data:`MAX_STACK_SIZE`; default :func:`default_stack_size`).
     record_tol : float
         Novelty threshold, relative (> 0).
     lam_f : float
@@ -527,6 +533,9 @@ class ConcurrentLearningController(_PredictionErrorController):
         size = default_stack_size(model) if stack_size is None else stack_size
         if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 1:
             raise ModelError(f"stack_size must be a positive whole number, got {stack_size!r}")
+        if size > MAX_STACK_SIZE:
+            raise ModelError(f"stack_size must be at most {MAX_STACK_SIZE} slots per row, got "
+                             f"{stack_size!r}")
         self.stack_size = int(size)
         self.record_tol = float(record_tol)
         if not (np.isfinite(self.record_tol) and self.record_tol > 0):
