@@ -247,3 +247,33 @@ def test_chunk_rows_equal_single_runs_through_simulate():
             assert np.float64(got).view(np.int64) == np.float64(exp).view(np.int64), (r, c)
         assert cols["controller"][r] == want["controller"]
     assert 0 < failed < 12
+
+
+def test_local_backend_starts_no_more_workers_than_chunks(monkeypatch, capsys):
+    """Workers are capped at the payloads: one chunk runs in this process, three chunks start
+    three processes whatever --workers asks; asking beyond the CPUs says so in one line."""
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    with LocalBackend(12) as backend:
+        assert list(backend.map_unordered(abs, [-4])) == [4]
+        assert backend._pool is None
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--workers 12 is more than the 2 CPUs" in err[0], err
+    with LocalBackend(12) as backend:
+        assert sorted(backend.map_unordered(abs, [-1, -2, -3])) == [1, 2, 3]
+        assert backend._pool._max_workers == 3
+    assert "starting 3 worker processes" in capsys.readouterr().err
+    with LocalBackend(2) as backend:  # within the CPUs: nothing said
+        assert list(backend.map_unordered(abs, [-5])) == [5]
+    assert capsys.readouterr().err == ""
+
+
+@pytest.mark.parametrize("workers", ["0", "-3"])
+def test_workers_below_one_is_a_one_line_error(tmp_path, capsys, workers):
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(f'base = "{EXAMPLES / "paper.toml"}"\nruns = 2\nseed = 1\n'
+                     '[vary]\n"plant.input_scaling" = { uniform = [0.3, 1.5] }\n')
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(sweep), "--out", str(out), "--workers", workers]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"adaptarm: error: --workers must be at least 1, got {workers}"]
+    assert not out.exists()

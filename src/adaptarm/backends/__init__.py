@@ -88,11 +88,15 @@ class LocalBackend:
     ``map_unordered`` takes its payloads lazily (``lazy = True``), so the caller may hand it
     every chunk at once.
 
+    The processes start with the first ``map_unordered``, never more than it has payloads
+    (chunks): a sweep of one chunk runs in the calling process, whatever ``workers`` says.
+    Asking for more workers than CPUs starts them (they share the CPUs), and says so on stderr.
+
     Parameters
     ----------
     workers : int, optional
-        Number of processes (default: the number of CPUs). ``workers=1`` runs in the calling
-        process, without starting any.
+        Number of processes at most (default: the number of CPUs). ``workers=1`` runs in the
+        calling process, without starting any.
     """
 
     name = "local"
@@ -104,16 +108,14 @@ class LocalBackend:
             raise BackendError(f"--workers must be at least 1, got {workers}")
         self.workers = workers
         self._pool: cf.ProcessPoolExecutor | None = None
+        self._entered = False
 
     def __enter__(self):
-        if self.workers > 1:
-            self._pool = cf.ProcessPoolExecutor(
-                max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
-                initializer=_worker_init, initargs=(os.getpid(),),
-            )
+        self._entered = True
         return self
 
     def __exit__(self, exc_type, exc, tb):
+        self._entered = False
         if self._pool is not None:
             # on an interruption do not wait for queued chunks (finished ones are kept); after
             # the last chunk the workers end while the caller writes what they computed (the
@@ -122,16 +124,39 @@ class LocalBackend:
             self._pool = None
         return False
 
+    def _start(self, n_items: int) -> None:
+        """Start the pool for ``n_items`` payloads: ``min(workers, n_items)`` processes (none
+        for one: the payload runs here)."""
+        import sys
+
+        count = min(self.workers, max(1, n_items))
+        cpus = os.cpu_count() or 1
+        if self.workers > cpus:
+            what = (f"starting {count} worker processes (at most one per chunk)" if count > 1
+                    else "one chunk: it runs in this process")
+            print(f"adaptarm: --workers {self.workers} is more than the {cpus} CPUs; {what}",
+                  file=sys.stderr, flush=True)
+        if count > 1:
+            self._pool = cf.ProcessPoolExecutor(
+                max_workers=count, mp_context=multiprocessing.get_context("spawn"),
+                initializer=_worker_init, initargs=(os.getpid(),),
+            )
+
     def map_unordered(self, fn: Callable[[Any], Any], payloads: Iterable[Any]) -> Iterator[Any]:
-        """Yield ``fn(payload)`` for each payload as it finishes (in the caller with 1 worker)."""
+        """Yield ``fn(payload)`` for each payload as it finishes (in the caller with 1 worker
+        or 1 payload)."""
+        it = iter(payloads)
+        first = list(itertools.islice(it, IN_FLIGHT * self.workers))
+        if self._pool is None and self.workers > 1 and self._entered:
+            # fewer payloads than workers only when the first batch took them all
+            self._start(len(first))
         if self._pool is None:
-            for p in payloads:
+            for p in itertools.chain(first, it):
                 yield fn(p)
             return
         # payloads taken lazily, a few per worker in flight: the workers never wait for the
         # caller, and only the payloads in flight are held
-        it = iter(payloads)
-        pending = {self._pool.submit(fn, p) for p in itertools.islice(it, IN_FLIGHT * self.workers)}
+        pending = {self._pool.submit(fn, p) for p in first}
         try:
             while pending:
                 done, pending = cf.wait(pending, return_when=cf.FIRST_COMPLETED)

@@ -10,7 +10,7 @@ def add_study_options(p) -> None:
     p.add_argument("--backend", choices=("local", "dask"), default="local",
                    help="local processes (default) or an existing Dask cluster")
     p.add_argument("--workers", type=int, default=None,
-                   help="local worker processes (default: number of CPUs)")
+                   help="local worker processes, at most one per chunk (default: number of CPUs)")
     p.add_argument("--scheduler", default=None, help="Dask scheduler address tcp://HOST:PORT")
     p.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
                    help="seconds to wait for the Dask scheduler (default 10)")
