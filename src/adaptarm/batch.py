@@ -238,13 +238,14 @@ def _run_group(members: Sequence, ref_arrays, rows, *, parallel: bool) -> None:
     X_final = np.empty_like(X0)
     status = np.zeros(R, dtype=np.int64)
     k_done = np.zeros(R, dtype=np.int64)
+    ctl = np.zeros(3, dtype=np.int64)  # ctl[0] = 1 stops the running parts (simulate_run)
     P = stack(lambda ra: ra.P)
     P.setflags(write=False)  # as a single run's P: the batch shares that run's compiled loop
     args = (SAMPLED_TRAJECTORY, stack(lambda ra: ra.q0), stack(lambda ra: ra.qd0), X0,
             np.array([local[m[2]] for m in members], dtype=np.int64), Qd, QDd, QDDd, ra0.h,
             ra0.n_samples, ra0.every, ra0.substeps, ra0.plant_bps, P, ra0.geom,
             stack(lambda ra: ra.A), S, lyap["want_V"], lyap["LKi"], lyap["ML"], lyap["Q_inv"],
-            metrics, X_final, status, k_done)
+            metrics, X_final, status, k_done, ctl)
     fn = loop.simulate_batch
     from numba import config
 
@@ -264,7 +265,10 @@ def _run_group(members: Sequence, ref_arrays, rows, *, parallel: bool) -> None:
             try:
                 for f in [pool.submit(fn, lo, hi, *args) for lo, hi in parts]:
                     f.result()
-            finally:  # on Ctrl-C the parts not started are dropped (a running part finishes)
+            except BaseException:  # Ctrl-C: the running parts stop at their next look at ctl
+                ctl[0] = 1
+                raise
+            finally:  # the parts not started are dropped
                 pool.shutdown(wait=True, cancel_futures=True)
     n_out = ra0.n_out
     last_t = ((n_out - 1) * ra0.every) * ra0.h

@@ -33,10 +33,9 @@ def simulate(scenario) -> Result:
     else:
         sensor = build_sensor(scn)
         engine = choose_engine(scn, objs, simulate_sampled, sensor)
-        extra = dict(rate_hz=sim["rate_hz"], substeps=sim["substeps"], sensor=sensor)
-        if engine is simulate_sampled:  # the compiled loop is one call: no budget to check
-            extra["max_wall_s"] = sim["max_wall_s"]
-        else:  # choose_engine has asked supports() about these very objects
+        extra = dict(rate_hz=sim["rate_hz"], substeps=sim["substeps"], sensor=sensor,
+                     max_wall_s=sim["max_wall_s"])
+        if engine is not simulate_sampled:  # choose_engine has asked supports() about these
             extra["checked"] = True
     result = engine(
         objs.plant,

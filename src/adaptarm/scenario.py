@@ -977,6 +977,8 @@ METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 #: limits that keep a mistyped number from running for days
 MAX_SAMPLES = 1e8
 MAX_SUBSTEPS = 1000
+#: plant RK4 steps of a sampled run: samples (duration x rate_hz) x substeps
+MAX_PLANT_STEPS = 1e9
 MAX_OUTPUT_SAMPLES = 5e7
 MAX_DURATION = 1e6
 DEFAULT_MAX_EVALUATIONS = 5_000_000
@@ -1064,6 +1066,13 @@ def _validate_simulation(raw, model) -> dict:
             )
         if substeps > MAX_SUBSTEPS:
             raise ScenarioError(f"simulation.substeps: must be at most {MAX_SUBSTEPS}, got {substeps}")
+        if duration * rate * substeps > MAX_PLANT_STEPS:
+            raise ScenarioError(
+                f"simulation.substeps: {duration * rate:.3g} samples (duration x rate_hz) x "
+                f"{substeps} substeps is {duration * rate * substeps:.3g} plant steps, over the "
+                f"limit of {MAX_PLANT_STEPS:.0e}; shorten simulation.duration or lower "
+                f"simulation.rate_hz or simulation.substeps"
+            )
         every = dt * rate
         if abs(every - round(every)) > 1e-6 * max(1.0, every) or round(every) < 1:
             raise ScenarioError(

@@ -96,8 +96,11 @@ from adaptarm.models.kernels_two_link import coriolis_matrix, friction, gravity,
 #: see adaptarm.simulation.compiled.engine.loop_module) are cached; this template itself never is.
 _CACHE = __name__ != "adaptarm.simulation.compiled._loop"
 
-#: status codes of :func:`simulate_run`
-OK, NONFINITE, NOT_DEFINITE = 0, 1, 2
+#: status codes of :func:`simulate_run` (STOPPED: the caller asked the loop to stop)
+OK, NONFINITE, NOT_DEFINITE, STOPPED = 0, 1, 2, 3
+#: plant RK4 steps between two looks of the sample loop at its control array ``ctl``: every
+#: 1000 samples with one substep, every sample with 1000
+CHECK_STEPS = 1000
 
 
 @njit(cache=_CACHE, inline="always")
@@ -410,10 +413,10 @@ def lyapunov_value(q, r, z, P_hat, P, geom, LKi, ML, Q_inv, q_diagonal, D, eta):
     return lyapunov_kernel(D, r, z, P_hat, P, LKi, ML, Q_inv, q_diagonal, eta)
 
 
-@njit(cache=_CACHE)
+@njit(cache=_CACHE, nogil=True)
 def simulate_run(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, geom,
                  PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V, QM, REF,
-                 metrics):
+                 metrics, ctl):
     """One sampled-data run. ``x`` (controller state [z, P_hat, x_f]) is updated in place to
     its value at the end.
 
@@ -428,13 +431,18 @@ def simulate_run(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, p
     sensor, QM = [q_m, qd_m] (the measurement the controller saw); ``metrics``
     (``row_size(n)``) always receives the run's metric row (:mod:`adaptarm.simulation.summary`).
 
+    ``ctl`` (3,) int64 is how the caller watches and stops the run while it holds no GIL: the
+    loop sets ``ctl[2] = 1`` when it starts, and every ``max(1, CHECK_STEPS // substeps)``
+    samples writes the samples completed to ``ctl[1]`` and, if ``ctl[0]`` is nonzero (set by
+    another thread: a wall-time budget spent, Ctrl-C), returns STOPPED.
+
     The workspace is allocated here, once; the sample loop itself (:func:`sample_loop`) runs
     without reference counting where the model's kernels allocate nothing.
 
     Returns
     -------
     status : int
-        OK, NONFINITE or NOT_DEFINITE.
+        OK, NONFINITE, NOT_DEFINITE or STOPPED.
     k : int
         Number of samples completed.
     nfev : int
@@ -456,13 +464,13 @@ def simulate_run(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, p
     Psi = np.empty((n * e, p))
     return sample_loop(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps,
                        geom, PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V,
-                       QM, REF, metrics, Wn, Wp, Wm, Wnn, Psi)
+                       QM, REF, metrics, ctl, Wn, Wp, Wm, Wnn, Psi)
 
 
 @njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE, error_model="numpy")
 def sample_loop(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, geom,
                 PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V, QM, REF, metrics,
-                Wn, Wp, Wm, Wnn, Psi):
+                ctl, Wn, Wp, Wm, Wnn, Psi):
     """The sample loop of :func:`simulate_run` on preallocated workspace (Wn (33, n), Wp
     (3, p), Wm (3, m), Wnn (3, n, n), Psi (n, p); with a fixed-size kernel set, all but Wm are
     taken from this function's stack frame instead); allocates nothing."""
@@ -507,6 +515,10 @@ def sample_loop(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, pl
     nfev = 0
     status = OK
     k_done = 0
+    # samples until the next look at ctl (a countdown: one compare per sample)
+    check_every = max(1, CHECK_STEPS // max(1, substeps))
+    to_check = check_every
+    ctl[2] = 1
     for k in range(n_samples + 1):
         t_k = k * h
         if own_ref:  # the trajectory's kernel at t_k (what trajectory(t_k) gives)
@@ -568,6 +580,14 @@ def sample_loop(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, pl
         if k == n_samples:
             k_done = k
             break
+        to_check -= 1
+        if to_check == 0:
+            to_check = check_every
+            ctl[1] = k
+            if ctl[0] != 0:
+                status = STOPPED
+                k_done = k
+                break
         euler_update(z, dz, h, z)
         euler_update(P_hat, dP_hat, h, P_hat)
         euler_update(x_f, dx_f, h, x_f)
@@ -627,7 +647,7 @@ def _no_sensor(n):
 @njit(cache=_CACHE)
 def _batch_member(r, e0, e2, e3, TR, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every,
                   substeps, plant_bps, P, geom, A, S, want_V, LKi, ML, Q_inv, metrics, X_final,
-                  status, k_done):
+                  status, k_done, ctl):
     """Run ``r`` of a batch, exactly as alone (the body of :func:`simulate_batch`)."""
     X_final[r] = X0[r]
     u = ref_id[r]
@@ -638,7 +658,7 @@ def _batch_member(r, e0, e2, e3, TR, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_sa
         q0[r], qd0[r], X_final[r], TR, Qd[u], QDd[u], QDDd[u], h, n_samples, every, substeps,
         plant_bps, geom, _plain_plant(P_r.copy(), A[r]), _no_sensor(n), law_at(S, r),
         want_V[r], P_r, LKi[r], ML[r], Q_inv[r], store, e0, e2, e2, e2, e2, e0, e2, e3,
-        metrics[r])
+        metrics[r], ctl)
     status[r] = st
     k_done[r] = kd
 
@@ -646,7 +666,7 @@ def _batch_member(r, e0, e2, e3, TR, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_sa
 @njit(cache=_CACHE, nogil=True)
 def simulate_batch(lo, hi, TR, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every, substeps,
                    plant_bps, P, geom, A, S, want_V, LKi, ML, Q_inv, metrics, X_final, status,
-                   k_done):
+                   k_done, ctl):
     """Runs r = lo..hi-1 of :func:`simulate_run`, metrics only, without holding the GIL (the
     batch runner spreads a batch over threads by calling this on parts of it).
 
@@ -654,7 +674,8 @@ def simulate_batch(lo, hi, TR, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples,
     selects the run's reference from Qd, QDd, QDDd (U, n_samples + 1, n) (``TR`` the
     ``TRAJ_PYTHON`` flat trajectory: the runs read these arrays). Writes metric rows
     (R, row_size(n)), the final controller state X_final (R, n_states), status (R,) and the
-    samples completed (R,). Each run is computed exactly as alone, so results do not depend on
+    samples completed (R,); ``ctl`` is shared by the runs (:func:`simulate_run`: a nonzero
+    ``ctl[0]`` stops the run in progress, and each later one at its first look). Each run is computed exactly as alone, so results do not depend on
     how runs are grouped or threaded.
     """
     e0 = np.empty(0)
@@ -663,7 +684,7 @@ def simulate_batch(lo, hi, TR, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples,
     for r in range(lo, hi):
         _batch_member(r, e0, e2, e3, TR, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples,
                       every, substeps, plant_bps, P, geom, A, S, want_V, LKi, ML, Q_inv, metrics,
-                      X_final, status, k_done)
+                      X_final, status, k_done, ctl)
 
 
 @njit(cache=_CACHE)

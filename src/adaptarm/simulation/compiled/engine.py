@@ -11,6 +11,7 @@ import hashlib
 import importlib
 import importlib.util
 import inspect
+import math
 import os
 import sys
 import threading
@@ -363,23 +364,91 @@ def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, ini
     )
 
 
-def run_arrays(ra: RunArrays, x, T, Y, TAU, E, R, V, QM, REF, metrics, store=True):
+#: a run of fewer plant RK4 steps (samples x substeps) than this is called directly: it ends
+#: within some tens of milliseconds; a longer one runs on a thread of its own, watched
+WATCH_STEPS = 200_000
+#: seconds between two looks of the watching thread at a running loop
+POLL_S = 0.02
+
+
+def run_arrays(ra: RunArrays, x, T, Y, TAU, E, R, V, QM, REF, metrics, store=True,
+               max_wall_s: float = math.inf):
     """The compiled loop on one run's arrays (``simulate_run`` of ``ra.loop``), with ``x``
     the controller state, updated in place, and the output arrays it writes (T (N,), Y
     (N, 2n + s), TAU, E, R (N, n), V (N,), QM (N, 2n) or (0, 0) without a sensor, REF
     (3, N, n), metrics (``row_size(n)``); with ``store`` False only x and metrics are
-    written). Returns (status, samples completed, plant evaluations)."""
+    written). Returns (status, samples completed, plant evaluations).
+
+    A long run (:data:`WATCH_STEPS`) runs watched (:func:`watched`): the wall-time budget
+    ``max_wall_s`` (``simulation.max_wall_s``) and Ctrl-C stop it.
+
+    Raises
+    ------
+    SimulationError
+        When the wall-time budget is spent (the message of
+        :class:`adaptarm.simulation.continuous.WallClock`, as in the Python loop).
+    KeyboardInterrupt
+        On Ctrl-C during the run (the loop stopped; its outputs are incomplete).
+    """
     lyap = ra.lyap
     run = ra.loop.simulate_run
+    ctl = np.zeros(3, dtype=np.int64)
     args = (ra.q0, ra.qd0, x, ra.traj, *ra.ref, ra.h, ra.n_samples, ra.every, ra.substeps,
             ra.plant_bps, ra.geom, ra.plant, ra.sensor, ra.law, lyap["want_V"], ra.P,
-            lyap["LKi"], lyap["ML"], lyap["Q_inv"], store, T, Y, TAU, E, R, V, QM, REF, metrics)
+            lyap["LKi"], lyap["ML"], lyap["Q_inv"], store, T, Y, TAU, E, R, V, QM, REF, metrics,
+            ctl)
     with first_call(ra.loop, run):
-        return run(*args)
+        if ra.n_samples * ra.substeps < WATCH_STEPS:
+            return run(*args)
+        return watched(run, args, ctl, h=ra.h, duration=ra.n_samples * ra.h,
+                       max_wall_s=max_wall_s)
+
+
+def watched(fn, args, ctl, *, h: float, duration: float, max_wall_s: float = math.inf):
+    """``fn(*args)``, a compiled loop that releases the GIL and takes the control array
+    ``ctl`` (see ``simulate_run``), on a thread of its own while this thread watches it.
+
+    From the moment the loop starts (``ctl[2]``: compilation is not counted) the wall time is
+    checked by :class:`adaptarm.simulation.continuous.WallClock` at the loop's progress
+    ``ctl[1] h``, every :data:`POLL_S`; when it raises, or this thread is interrupted (Ctrl-C
+    raises KeyboardInterrupt here, in the main thread), ``ctl[0]`` asks the loop to stop, it is
+    waited for and the exception goes on. An exception of ``fn`` is raised here.
+    """
+    from ..continuous import WallClock
+
+    out: dict[str, Any] = {}
+
+    def target():
+        try:
+            out["value"] = fn(*args)
+        except BaseException as exc:  # raised again in the caller's thread
+            out["error"] = exc
+
+    thread = threading.Thread(target=target, name="adaptarm-loop", daemon=True)
+    clock = None
+    thread.start()
+    try:
+        while True:
+            thread.join(POLL_S)
+            if not thread.is_alive():
+                break
+            if clock is None:
+                if ctl[2]:
+                    clock = WallClock(max_wall_s, duration)
+            else:
+                clock.check(int(ctl[1]) * h)
+    except BaseException:
+        ctl[0] = 1
+        thread.join()
+        raise
+    if "error" in out:
+        raise out["error"]
+    return out["value"]
 
 
 STATUS = {1: "the closed loop diverged: the state became non-finite",
-          2: "the closed loop diverged: the inertia matrix D(q) lost positive definiteness"}
+          2: "the closed loop diverged: the inertia matrix D(q) lost positive definiteness",
+          3: "the closed loop was stopped"}
 _STATUS = STATUS
 
 
@@ -391,16 +460,20 @@ SAMPLED_TRAJECTORY = flat_trajectory(None)
 def simulate_compiled(plant, controller, trajectory, *, duration: float, rate_hz: float = 1000.0,
                       output_dt: float = 1e-3, initial_q=None, initial_qd=None,
                       substeps: int = 4, true_model: RobotModel | None = None,
-                      scenario: dict | None = None, sensor=None, checked: bool = False) -> Result:
+                      scenario: dict | None = None, sensor=None, checked: bool = False,
+                      max_wall_s: float = math.inf) -> Result:
     """Sampled-data closed loop in compiled code; same semantics and Result as
     :func:`adaptarm.simulation.sampled.simulate_sampled` (``checked``: as for
-    :func:`pack_run`).
+    :func:`pack_run`; ``max_wall_s``: the budget of wall time, s, ``simulation.max_wall_s``,
+    checked as the loop runs, from when it starts: compilation is not counted).
 
     Raises
     ------
     SimulationError
-        If the compiled loop does not apply to these objects (the message names why), or the
-        state becomes non-finite.
+        If the compiled loop does not apply to these objects (the message names why), the
+        state becomes non-finite or the wall-time budget is spent.
+    KeyboardInterrupt
+        On Ctrl-C: the loop stops within a block of samples, and no Result is made.
     """
     from ..._version import __version__
 
@@ -429,7 +502,8 @@ def simulate_compiled(plant, controller, trajectory, *, duration: float, rate_hz
     metrics = np.empty(row_size(n))
     x = ra.x0.copy()
     status, k_done, nfev = run_arrays(ra, x, T[:, 0], Y, TAU, E, R, V[:, 0],
-                                      QM if sensed else _NO_QM, REF, metrics)
+                                      QM if sensed else _NO_QM, REF, metrics,
+                                      max_wall_s=max_wall_s)
     del views, T, Y, TAU, E, R, V, QM, REF, buf, whole
     if status:
         raise SimulationError(f"{STATUS[status]} at t = {k_done * ra.h:g} s")
