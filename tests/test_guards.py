@@ -2,6 +2,7 @@
 float range, gains outside Theorem 3.1, impossible URDF inertias. Each is a one-line error."""
 
 import copy
+import re
 
 import numpy as np
 import pytest
@@ -58,13 +59,15 @@ def test_diverging_run_from_the_command_line_is_one_line(tmp_path, capsys):
         ({"controller": {"K": [10**400, 1.0]}}, "controller.K[0]: must be finite"),
         ({"simulation": {"mode": "sampled", "substeps": 10**6}}, "simulation.substeps: must be at most"),
         ({"simulation": {"mode": "sampled", "rate_hz": 1e12, "duration": 1.0}}, "samples is over the limit"),
+        ({"simulation": {"mode": "sampled", "duration": 1e5, "output_dt": 10.0, "substeps": 1000}},
+         "1e+08 samples (duration x rate_hz) x 1000 substeps is 1e+11 plant steps, over the limit"),
         ({"simulation": {"mode": "sampled", "output_dt": 0.0025}}, "whole number of sample periods"),
         ({"simulation": {"mode": "sampled", "duration": 0.05, "output_dt": 0.003}}, "whole number of output"),
         ({"simulation": {"rtol": 10.0}}, "simulation.rtol: must be below 1"),
     ],
 )
 def test_out_of_range_numbers_are_scenario_errors(sections, message):
-    with pytest.raises(ScenarioError, match=message.replace("[", r"\[").replace("]", r"\]")):
+    with pytest.raises(ScenarioError, match=re.escape(message)):
         adaptarm.load_scenario(_scn(**sections))
 
 
@@ -308,6 +311,46 @@ def test_the_wall_time_budget_stops_a_run(mode):
         sim.update(mode="sampled", engine="python")  # the Python loop checks it
     text = _one_line_error(SimulationError, adaptarm.simulate, _raw(simulation=sim))
     assert text.startswith("over simulation.max_wall_s = 0.001 s of wall time at t = ")
+
+
+def _long_compiled(**sim):
+    """The paper's arm in the compiled sampled loop: 100 s at 1000 RK4 substeps a sample (some
+    20 s or more), after a short run of the same scenario (compiles or loads the loop)."""
+    d = _raw(simulation={"mode": "sampled", "engine": "compiled", "substeps": 1000,
+                         "duration": 0.01, "output_dt": 0.01})
+    assert adaptarm.simulate(d).solver["engine"] == "compiled"
+    d["simulation"].update({"duration": 100.0, **sim})
+    return d
+
+
+def test_the_wall_time_budget_stops_the_compiled_loop():
+    d = _long_compiled(max_wall_s=1.0)
+    text = _one_line_error(SimulationError, adaptarm.simulate, d)
+    assert text.startswith("over simulation.max_wall_s = 1 s of wall time at t = ")
+    t = float(text.split("at t = ")[1].split(" s")[0])
+    assert 0.0 < t < 100.0  # stopped inside the run, not at its end
+
+
+def test_ctrl_c_stops_the_compiled_loop():
+    import os
+    import signal
+    import subprocess
+    import time
+
+    d = _long_compiled(duration=400.0)  # a minute or more to its end
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        pytest.skip("SIGINT is not Python's KeyboardInterrupt in this process")
+    # Ctrl-C from outside, 1 s into the run (an outside process: this one is busy)
+    killer = subprocess.Popen(["sh", "-c", f"sleep 1; kill -INT {os.getpid()}"])
+    t0 = time.monotonic()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            adaptarm.simulate(d)
+            time.sleep(5)  # (a signal handled only after the run would land here)
+    finally:
+        killer.wait()
+    # the loop stopped within a block of samples (a millisecond), not at its end
+    assert time.monotonic() - t0 < 30.0
 
 
 def test_the_wall_time_budget_projects_the_pace(monkeypatch):
