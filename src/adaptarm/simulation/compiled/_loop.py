@@ -431,7 +431,9 @@ def simulate_run(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, p
     sensor, QM = [q_m, qd_m] (the measurement the controller saw); ``metrics``
     (``row_size(n)``) always receives the run's metric row (:mod:`adaptarm.simulation.summary`).
 
-    ``ctl`` (3,) int64 is how the caller watches and stops the run while it holds no GIL: the
+    ``ctl`` (3,) float64 is how the caller watches and stops the run while it holds no GIL
+    (floats, as every other array the loop writes: a store of an integer there would have the
+    compiler reload the loop's integer arrays after it, some 5 % of the paper's loop): the
     loop sets ``ctl[2] = 1`` when it starts, and every ``max(1, CHECK_STEPS // substeps)``
     samples writes the samples completed to ``ctl[1]`` and, if ``ctl[0]`` is nonzero (set by
     another thread: a wall-time budget spent, Ctrl-C), returns STOPPED.

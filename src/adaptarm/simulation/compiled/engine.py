@@ -392,7 +392,7 @@ def run_arrays(ra: RunArrays, x, T, Y, TAU, E, R, V, QM, REF, metrics, store=Tru
     """
     lyap = ra.lyap
     run = ra.loop.simulate_run
-    ctl = np.zeros(3, dtype=np.int64)
+    ctl = np.zeros(3)
     args = (ra.q0, ra.qd0, x, ra.traj, *ra.ref, ra.h, ra.n_samples, ra.every, ra.substeps,
             ra.plant_bps, ra.geom, ra.plant, ra.sensor, ra.law, lyap["want_V"], ra.P,
             lyap["LKi"], lyap["ML"], lyap["Q_inv"], store, T, Y, TAU, E, R, V, QM, REF, metrics,
