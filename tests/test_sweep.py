@@ -224,6 +224,20 @@ def test_bad_connect_timeout_or_scheduler_address_is_one_line(tmp_path, capsys, 
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("value", ["nan", "inf", "-1"])
+def test_bad_connect_timeout_is_refused_with_the_local_backend_too(tmp_path, capsys,
+                                                                   monkeypatch, value):
+    """A --connect-timeout that no backend could use is refused before any run, whichever
+    backend is asked for."""
+    monkeypatch.setattr(cli, "COMMANDS", ["sweep"])
+    rc = cli.main(["sweep", str(_good_sweep(tmp_path)), "--out", str(tmp_path / "o"),
+                   "--connect-timeout", value])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1, err
+    assert "--connect-timeout must be a finite number of seconds > 0" in err, err
+    assert not (tmp_path / "o").exists()
+
+
 @pytest.mark.slow
 def test_interrupted_sweep_keeps_chunks_and_resumes(tmp_path):
     """SIGINT in the middle of a sweep: exit 130, the chunks written so far stay, and --resume

@@ -301,7 +301,9 @@ class DaskBackend:
 
 
 def make_backend(name: str, *, workers: int | None = None, scheduler=None, timeout: float = 10.0):
-    """``local`` or ``dask`` backend by name."""
+    """``local`` or ``dask`` backend by name; ``timeout`` is checked whichever is chosen, so a
+    nonsense ``--connect-timeout`` is never accepted silently."""
+    timeout = _connect_timeout(timeout)
     if name == "local":
         return LocalBackend(workers)
     if name == "dask":
