@@ -57,6 +57,7 @@ import hashlib
 import json
 import os
 import shutil
+import stat
 import tempfile
 from pathlib import Path
 
@@ -122,6 +123,95 @@ def _mkdtemp(prefix: str, parent: Path) -> Path:
     tmp = Path(tempfile.mkdtemp(prefix=prefix, dir=parent))
     os.chmod(tmp, dir_mode())  # mkdtemp makes 0700
     return tmp
+
+
+# ------------------------------------------------------------------------------ input files
+#: what :func:`read_input` reports for each kind of file that is not a regular one
+_NOT_REGULAR = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a named pipe"),
+                (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                (stat.S_ISSOCK, "a socket"))
+
+
+def shown_path(path) -> str:
+    """``path`` for a one-line message (a name with a newline or other control character is
+    quoted)."""
+    text = os.fspath(path)
+    if isinstance(text, bytes):
+        text = os.fsdecode(text)
+    return text if text.isprintable() else repr(text)
+
+
+def _mib(limit: int) -> str:
+    return f"{limit / 2**20:g} MiB"
+
+
+def read_input(path: str | os.PathLike, *, what: str, limit: int,
+               error: type[AdaptarmError] = AdaptarmError) -> bytes:
+    """The bytes of an input file (scenario, sweep, suite, URDF), read safely.
+
+    Only a regular file is read (a symbolic link is followed): the file is opened with
+    ``O_NONBLOCK`` and checked with ``fstat`` before anything is read, so a named pipe never
+    blocks and a device (``/dev/zero``) is never read; at most ``limit`` bytes are read.
+
+    Parameters
+    ----------
+    path : path
+        The file.
+    what : str
+        What the file is, for the messages ("scenario file", "URDF file").
+    limit : int
+        Largest size accepted, bytes.
+    error : type, default AdaptarmError
+        The AdaptarmError subclass raised.
+
+    Returns
+    -------
+    bytes
+        The file's content.
+
+    Raises
+    ------
+    AdaptarmError
+        (``error``) One line naming the file: missing, not a regular file, larger than
+        ``limit``, or unreadable (the OS's reason: permission denied, a symbolic link loop,
+        a name too long, ...).
+    """
+    shown = shown_path(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    except FileNotFoundError:
+        raise error(f"{what} not found: {shown}") from None
+    except PermissionError:
+        raise error(f"{what} cannot be read (permission denied): {shown}") from None
+    except (OSError, ValueError) as exc:  # ValueError: a NUL in the name
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise error(f"{what} cannot be read ({reason.lower()}): {shown}") from None
+    try:
+        st = os.fstat(fd)
+        for test, kind in _NOT_REGULAR:
+            if test(st.st_mode):
+                if kind == "a directory":
+                    raise error(f"{what} path is a directory, not a file: {shown}")
+                raise error(f"{what} is not a regular file ({kind}): {shown}")
+        if not stat.S_ISREG(st.st_mode):
+            raise error(f"{what} is not a regular file: {shown}")
+        if st.st_size > limit:
+            raise error(f"{what} is larger than {_mib(limit)} ({st.st_size} bytes): {shown}")
+        chunks, total = [], 0
+        while total <= limit:  # a file that grows while it is read is bounded as well
+            block = os.read(fd, min(1 << 20, limit + 1 - total))
+            if not block:
+                break
+            chunks.append(block)
+            total += len(block)
+        if total > limit:
+            raise error(f"{what} is larger than {_mib(limit)}: {shown}")
+        return b"".join(chunks)
+    except OSError as exc:
+        raise error(f"{what} cannot be read ({(exc.strerror or str(exc)).lower()}): "
+                    f"{shown}") from None
+    finally:
+        os.close(fd)
 
 
 # ------------------------------------------------------------------------------ atomic files
@@ -1173,6 +1263,6 @@ def atomic_output_dir(out: str | os.PathLike, kind: str = "run"):
     return output_folder(out, kind)
 
 
-__all__ = ["OutputError", "output_folder", "add_to_output", "check_output_dir",
+__all__ = ["OutputError", "read_input", "output_folder", "add_to_output", "check_output_dir",
            "ResumableFolder", "Manifest",
            "write_json", "write_text", "write_csv", "MANIFEST", "LOCK"]

@@ -21,6 +21,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from .errors import AdaptarmError, ModelError, ScenarioError
+from .io import read_input, shown_path
 
 REQUIRED = object()
 SECTIONS = ("robot", "plant", "controller", "trajectory", "simulation", "drift_monitor")
@@ -447,7 +448,7 @@ def _locked_joints(path, v):
 
 def _validate_robot(raw, base_dir: str | None = None) -> tuple[dict, Any]:
     """``model = "<built-in>"`` or ``urdf = "<path>"`` (relative to the scenario file), with
-    ``locked_joints`` and ``base_parameters`` for URDFs."""
+    ``locked_joints``, ``base_parameters`` and ``balance_inertia`` for URDFs."""
     sec = Section(raw, "robot")
     if sec.has("model") and sec.has("urdf"):
         raise ScenarioError("robot.urdf: give either robot.model or robot.urdf, not both")
@@ -458,10 +459,11 @@ def _validate_robot(raw, base_dir: str | None = None) -> tuple[dict, Any]:
         sec.out["urdf"] = os.path.normpath(path)
         sec.take("locked_joints", _locked_joints, default=[])
         sec.take("base_parameters", boolean, default=True)
+        sec.take("balance_inertia", boolean, default=False)
         key = "urdf"
     else:
         sec.take("model", string, default="two-link-paper")
-        for name in ("locked_joints", "base_parameters"):
+        for name in ("locked_joints", "base_parameters", "balance_inertia"):
             if sec.has(name):
                 raise sec.error(name, "only allowed with robot.urdf")
         key = "model"
@@ -485,6 +487,7 @@ def build_model(robot: Mapping[str, Any]):
                                           if isinstance(robot["locked_joints"], Mapping)
                                           else tuple(robot["locked_joints"])),
             base_parameters=robot["base_parameters"],
+            balance_inertia=robot.get("balance_inertia", False),
         )
     return get_model(robot["model"])
 
@@ -1169,21 +1172,34 @@ def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
     return scn
 
 
-def read_toml(path: str | os.PathLike) -> dict[str, Any]:
-    """Read a TOML file; a missing or malformed file is a ScenarioError."""
+#: largest TOML file (scenario, sweep, suite) read, bytes
+TOML_LIMIT = 4 * 2**20
+
+
+def read_toml(path: str | os.PathLike, what: str = "TOML file") -> dict[str, Any]:
+    """Read a TOML file (scenario, sweep, suite); anything wrong with it is a ScenarioError.
+
+    Parameters
+    ----------
+    path : path
+        A regular file of at most ``TOML_LIMIT`` bytes (:func:`adaptarm.io.read_input`).
+    what : str, default "TOML file"
+        What the file is, for the messages ("scenario file", "sweep file").
+
+    Raises
+    ------
+    ScenarioError
+        One line naming the file: missing, not a regular file, too large, unreadable, not
+        UTF-8 or not valid TOML.
+    """
+    data = read_input(path, what=what, limit=TOML_LIMIT, error=ScenarioError)
+    shown = shown_path(path)
     try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise ScenarioError(f"scenario file not found: {path}") from None
-    except IsADirectoryError:
-        raise ScenarioError(f"scenario path is a directory, not a file: {path}") from None
-    except PermissionError:
-        raise ScenarioError(f"scenario file cannot be read (permission denied): {path}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"scenario file {path} is not valid TOML: {exc}") from None
+        return tomllib.loads(data.decode("utf-8"))
     except UnicodeDecodeError:
-        raise ScenarioError(f"scenario file {path} is not UTF-8 text") from None
+        raise ScenarioError(f"{what} {shown} is not UTF-8 text") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{what} {shown} is not valid TOML: {exc}") from None
 
 
 def load_scenario(path_or_dict) -> Scenario:
@@ -1199,7 +1215,7 @@ def load_scenario(path_or_dict) -> Scenario:
     if isinstance(path_or_dict, Mapping):
         return validate(path_or_dict)
     if isinstance(path_or_dict, (str, os.PathLike)):
-        return validate(read_toml(path_or_dict), source=os.fspath(path_or_dict))
+        return validate(read_toml(path_or_dict, "scenario file"), source=os.fspath(path_or_dict))
     raise ScenarioError(f"scenario must be a path or a dict, got {type(path_or_dict).__name__}")
 
 

@@ -184,7 +184,7 @@ def load_sweep(path_or_dict, *, source: str | None = None) -> SweepSpec:
     """Read and validate a sweep (TOML path or dict); ScenarioError names the key at fault."""
     if isinstance(path_or_dict, (str, os.PathLike)):
         source = os.fspath(path_or_dict)
-        raw = read_toml(path_or_dict)
+        raw = read_toml(path_or_dict, "sweep file")
     else:
         if not isinstance(path_or_dict, Mapping):
             raise ScenarioError(f"sweep must be a path or a table, got {type(path_or_dict).__name__}")
@@ -201,7 +201,7 @@ def load_sweep(path_or_dict, *, source: str | None = None) -> SweepSpec:
         base_file = sec.take("base", string)
         folder = Path(source).parent if source else Path.cwd()
         base_src = str((folder / base_file))
-        base_raw = read_toml(base_src)
+        base_raw = read_toml(base_src, "scenario file")
     fixed = sec.take("set", lambda p, v: v, default={})
     if not isinstance(fixed, Mapping):
         raise ScenarioError("sweep.set: must be a table of \"section.key\" = value")

@@ -57,11 +57,12 @@ def get_model(name: str) -> RobotModel:
     return factory()
 
 
-def from_urdf(path, *, locked_joints=(), base_parameters=True):
+def from_urdf(path, *, locked_joints=(), base_parameters=True, balance_inertia=False):
     """Robot model of a URDF file (see :func:`adaptarm.models.urdf.from_urdf`)."""
     from .urdf import from_urdf as _from_urdf
 
-    return _from_urdf(path, locked_joints=locked_joints, base_parameters=base_parameters)
+    return _from_urdf(path, locked_joints=locked_joints, base_parameters=base_parameters,
+                      balance_inertia=balance_inertia)
 
 
 __all__ = [

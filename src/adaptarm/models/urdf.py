@@ -42,6 +42,7 @@ import functools
 import os
 import tempfile
 import threading
+import warnings
 from collections.abc import Mapping
 
 import numpy as np
@@ -89,21 +90,45 @@ def _first_error_line(text: str) -> str:
     return ""
 
 
-def _load_pinocchio_model(path: str):
-    """``pinocchio.buildModelFromUrdf`` with one-line errors (no meshes, no geometry)."""
+#: largest URDF file read, bytes (meshes are separate files and never read)
+URDF_LIMIT = 64 * 2**20
+
+#: joint types that move (the ones with an axis and, but for continuous, limits)
+_MOVING = ("revolute", "continuous", "prismatic")
+
+
+def _load_pinocchio_model(path: str, locked: tuple = (), balance_inertia: bool = False):
+    """``pinocchio.buildModelFromXML`` of the file's text, with one-line errors (no meshes, no
+    geometry). The file is read once, by :func:`adaptarm.io.read_input` (a regular file of
+    at most ``URDF_LIMIT`` bytes), and its joints and inertials are checked as written."""
+    import xml.etree.ElementTree as ET
+
     from .._extras import require
+    from ..io import read_input
 
     pin = require("pinocchio", "urdf", f"URDF robot {path}")
 
-    if not os.path.exists(path):
-        raise ModelError(f"URDF file not found: {path}")
-    if os.path.isdir(path):
-        raise ModelError(f"URDF path is a directory, not a file: {path}")
-    if not os.access(path, os.R_OK):
-        raise ModelError(f"URDF file cannot be read (permission denied): {path}")
+    data = read_input(path, what="URDF file", limit=URDF_LIMIT, error=ModelError)
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        text = data.decode("latin-1")
+    model = _build(pin, text, path)
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError:  # the URDF parser accepted it: nothing more to say here
+        return model
+    _check_inertial_numbers(root, path)
+    _check_joints(root, path, {k[0] if isinstance(k, tuple) else k for k in locked})
+    if balance_inertia and _balance_inertias(root, path):
+        model = _build(pin, ET.tostring(root, encoding="unicode"), path)
+    return model
+
+
+def _build(pin, text: str, path: str):
     with _captured_stderr() as err:
         try:
-            model = pin.buildModelFromUrdf(path)
+            model = pin.buildModelFromXML(text)
         except (ValueError, RuntimeError) as exc:
             model = None
             msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
@@ -113,19 +138,22 @@ def _load_pinocchio_model(path: str):
             f"URDF file {path} is not a valid URDF model"
             + (f" ({detail})" if detail else f" ({msg})")
         )
-    _check_inertial_numbers(path)
     return model
 
 
-def _check_inertial_numbers(path: str) -> None:
+def _numbers(text: str | None) -> list[float] | None:
+    """The numbers of an attribute (None if it is absent or not numbers)."""
+    if text is None:
+        return None
+    try:
+        return [float(x) for x in text.split()]
+    except ValueError:
+        return None
+
+
+def _check_inertial_numbers(root, path: str) -> None:
     """Every number of every ``<inertial>`` must be finite as written: the URDF parser reads
     "nan" or "inf" as 0 or keeps it, so the model's own check would report a wrong value."""
-    import xml.etree.ElementTree as ET
-
-    try:
-        root = ET.parse(path).getroot()
-    except (ET.ParseError, OSError):  # the URDF parser accepted it: nothing more to say here
-        return
     for link in root.iter("link"):
         for inertial in link.findall("inertial"):
             for tag, attrs in (("mass", ("value",)), ("origin", ("xyz", "rpy")),
@@ -135,16 +163,104 @@ def _check_inertial_numbers(path: str) -> None:
                         text = el.get(attr)
                         if text is None:
                             continue
-                        try:
-                            ok = all(np.isfinite(float(x)) for x in text.split())
-                        except ValueError:
-                            ok = False
-                        if not ok:
+                        values = _numbers(text)
+                        if values is None or not all(np.isfinite(values)):
                             what = tag if tag == "mass" else f"{tag} {attr}"
                             raise ModelError(
                                 f"URDF {path}: link {link.get('name')!r} has {what} "
                                 f"{text.strip()!r}; it must be a finite number"
                             )
+
+
+def _check_joints(root, path: str, locked: set) -> None:
+    """Each moving joint that is not locked must have a non-zero finite axis, limits with
+    lower <= upper (a revolute or prismatic joint) and no ``<mimic>``: the URDF parser would
+    leave a joint that moves nothing, drop inverted limits (and with them the ``q_bounds``
+    guard) and make a mimic joint an independent actuated joint."""
+    for joint in root.iter("joint"):
+        name = joint.get("name")
+        if joint.get("type") not in _MOVING or name in locked:
+            continue
+        for axis in joint.findall("axis"):
+            xyz = _numbers(axis.get("xyz", "1 0 0"))
+            if xyz is None or len(xyz) != 3 or not all(np.isfinite(xyz)) \
+                    or not any(xyz):
+                raise ModelError(
+                    f"URDF {path}: joint {name!r} has axis xyz={axis.get('xyz')!r}; it must "
+                    "be three finite numbers, not all zero"
+                )
+        for limit in joint.findall("limit") if joint.get("type") != "continuous" else ():
+            lo, hi = (_numbers(limit.get(k, "0")) for k in ("lower", "upper"))
+            if lo is None or hi is None or len(lo) != 1 or len(hi) != 1 \
+                    or np.isnan(lo[0]) or np.isnan(hi[0]):
+                raise ModelError(
+                    f"URDF {path}: joint {name!r} has limit lower={limit.get('lower')!r} "
+                    f"upper={limit.get('upper')!r}; they must be numbers"
+                )
+            if lo[0] > hi[0]:
+                raise ModelError(
+                    f"URDF {path}: joint {name!r} has limit lower={lo[0]:g} > "
+                    f"upper={hi[0]:g}; give lower <= upper"
+                )
+        for mimic in joint.findall("mimic"):
+            raise ModelError(
+                f"URDF {path}: joint {name!r} mimics joint {mimic.get('joint')!r}; mimic "
+                "joints are not supported: lock it with locked_joints (or remove the <mimic>)"
+            )
+
+
+#: the six entries of a URDF ``<inertia>``, and where each sits in the matrix
+_INERTIA_ENTRIES = (("ixx", 0, 0), ("iyy", 1, 1), ("izz", 2, 2), ("ixy", 0, 1), ("ixz", 0, 2),
+                    ("iyz", 1, 2))
+
+
+def _inertia_tolerance(eig: np.ndarray) -> float:
+    """Rounding allowed in the checks of principal moments ``eig``, kg m^2."""
+    return 1e-12 * max(1.0, float(np.abs(eig).max()))
+
+
+def _violates_triangle(eig: np.ndarray) -> bool:
+    """Whether principal moments ``eig`` break the triangle inequality (each pair's sum at
+    least the third) beyond rounding."""
+    return bool(2 * eig.max() > eig.sum() + _inertia_tolerance(eig))
+
+
+def _balance_inertias(root, path: str) -> bool:
+    r"""Move every link inertia that breaks the triangle inequality to the nearest valid one.
+
+    With principal moments :math:`I_1 \le I_2 \le I_3` and :math:`I_1 + I_2 < I_3`, the nearest
+    inertia (Frobenius norm) with :math:`I_1 + I_2 \ge I_3` has the same principal axes and
+    moments :math:`I_1 + d, I_2 + d, I_3 - d`, :math:`d = (I_3 - I_1 - I_2) / 3`; it is written
+    back in the frame of the ``<inertial>``. Each change is reported in a warning naming the
+    link. An inertia that is not positive semidefinite is left as it is (it stays an error).
+
+    Returns
+    -------
+    bool
+        Whether any inertia was changed (``root`` is edited in place).
+    """
+    changed = False
+    for link in root.iter("link"):
+        for el in link.findall("inertial/inertia"):
+            inertia = np.zeros((3, 3))
+            for attr, r, c in _INERTIA_ENTRIES:
+                inertia[r, c] = inertia[c, r] = float(el.get(attr, "0"))
+            eig, axes = np.linalg.eigh(inertia)
+            if eig.min() < -_inertia_tolerance(eig) or not _violates_triangle(eig):
+                continue
+            d = (eig[2] - eig[0] - eig[1]) / 3.0
+            new = eig + d * np.array([1.0, 1.0, -1.0])
+            balanced = (axes * new) @ axes.T
+            for attr, r, c in _INERTIA_ENTRIES:
+                el.set(attr, repr(float(balanced[r, c])))
+            warnings.warn(
+                f"URDF {path}: link {link.get('name')!r}: inertia balanced to satisfy the "
+                f"triangle inequality, principal moments {np.round(eig, 9).tolist()} -> "
+                f"{np.round(new, 9).tolist()} kg m^2 (each moved by {d:.3g})",
+                stacklevel=2,
+            )
+            changed = True
+    return changed
 
 
 def is_continuous(joint_model) -> bool:
@@ -267,11 +383,17 @@ def _check_inertias(model, path: str) -> None:
         if not np.isfinite(inertia.mass) or inertia.mass <= 0:
             raise ModelError(f"URDF {path}: the body moved by joint {body!r} has mass {inertia.mass}; it must be positive")
         eig = np.linalg.eigvalsh(np.asarray(inertia.inertia))
-        tol = 1e-12 * max(1.0, float(np.abs(eig).max()))
-        if not np.all(np.isfinite(eig)) or eig.min() < -tol or 2 * eig.max() > eig.sum() + tol:
+        if not np.all(np.isfinite(eig)) or eig.min() < -_inertia_tolerance(eig):
             raise ModelError(
                 f"URDF {path}: the body moved by joint {body!r} has a physically impossible "
                 f"inertia (principal moments {np.round(eig, 9).tolist()})"
+            )
+        if _violates_triangle(eig):
+            raise ModelError(
+                f"URDF {path}: the body moved by joint {body!r} has a physically impossible "
+                f"inertia (principal moments {np.round(eig, 9).tolist()}, the largest more "
+                "than the sum of the other two); balance_inertia = true in [robot] "
+                "(from_urdf(..., balance_inertia=True)) moves it to the nearest valid one"
             )
 
 
@@ -317,6 +439,9 @@ class UrdfRobot(StoredModel):
     base_parameters : bool
         Whether each row's block holds that row's base parameters (True) or every column the
         row sees (False).
+    balance_inertia : bool
+        Whether link inertias that break the triangle inequality were moved to the nearest
+        valid ones (:func:`from_urdf`).
     inertial_parameters : ndarray, shape (10 * n_bodies,)
         Pinocchio's stacked dynamic parameters pi (not row-decoupled).
     columns : tuple of ndarray
@@ -329,7 +454,7 @@ class UrdfRobot(StoredModel):
     """
 
     def __init__(self, pin_model, *, source: str, locked_joints=(), base_parameters=True,
-                 name: str | None = None, description: str = ""):
+                 name: str | None = None, description: str = "", balance_inertia=False):
         _check_structure(pin_model, source, locked_joints)
         _check_inertias(pin_model, source)
         self.pin_model = pin_model
@@ -340,6 +465,7 @@ class UrdfRobot(StoredModel):
         self.locked_joints = tuple(k[0] if isinstance(k, tuple) else k for k in spec)
         self.locked_positions = {k[0]: k[1] for k in spec if isinstance(k, tuple)}
         self.base_parameters = bool(base_parameters)
+        self.balance_inertia = bool(balance_inertia)
         self.name = name if name is not None else pin_model.name or os.path.basename(source)
         self.description = description
         self._n = int(pin_model.nv)
@@ -532,11 +658,14 @@ class UrdfRobot(StoredModel):
 
     def __reduce__(self):
         return (_rebuild, (self.source, self._locked_spec(), self.base_parameters, self.name,
-                           self.description))
+                           self.description, self.balance_inertia))
 
 
-def _rebuild(source, locked_joints, base_parameters, name, description):
-    robot = from_urdf(source, locked_joints=locked_joints, base_parameters=base_parameters)
+def _rebuild(source, locked_joints, base_parameters, name, description, balance_inertia=False):
+    with warnings.catch_warnings():  # the balancing was reported where the robot was built
+        warnings.simplefilter("ignore")
+        robot = from_urdf(source, locked_joints=locked_joints, base_parameters=base_parameters,
+                          balance_inertia=balance_inertia)
     if robot.name == name and robot.description == description:
         return robot
     return _named(robot, name, description)
@@ -555,9 +684,11 @@ def _named(robot: UrdfRobot, name: str, description: str) -> UrdfRobot:
 
 
 @functools.lru_cache(maxsize=64)
-def _cached(path: str, stamp: tuple, locked: tuple, base_parameters: bool) -> UrdfRobot:
-    model = _lock_joints(_load_pinocchio_model(path), locked, path)
-    return UrdfRobot(model, source=path, locked_joints=locked, base_parameters=base_parameters)
+def _cached(path: str, stamp: tuple, locked: tuple, base_parameters: bool,
+            balance_inertia: bool) -> UrdfRobot:
+    model = _lock_joints(_load_pinocchio_model(path, locked, balance_inertia), locked, path)
+    return UrdfRobot(model, source=path, locked_joints=locked, base_parameters=base_parameters,
+                     balance_inertia=balance_inertia)
 
 
 def _locked_spec(locked_joints) -> tuple:
@@ -592,7 +723,8 @@ def _locked_spec(locked_joints) -> tuple:
     return tuple(spec)
 
 
-def from_urdf(path, *, locked_joints=(), base_parameters: bool = True) -> UrdfRobot:
+def from_urdf(path, *, locked_joints=(), base_parameters: bool = True,
+              balance_inertia: bool = False) -> UrdfRobot:
     """Robot model of a URDF file: D, C, G and the row-decoupled regressor of Eqs. (5)-(7).
 
     Parameters
@@ -607,19 +739,26 @@ def from_urdf(path, *, locked_joints=(), base_parameters: bool = True) -> UrdfRo
     base_parameters : bool, default True
         Reduce each row's block to that row's identifiable combinations (module docstring);
         with False the block holds every inertial parameter the row sees.
+    balance_inertia : bool, default False
+        Move each link inertia whose principal moments break the triangle inequality (the
+        largest more than the sum of the other two, often a vendor's rounding) to the nearest
+        valid one, as MuJoCo's ``balanceinertia`` does; each change is reported in a warning
+        naming the link. Without it such an inertia is a ModelError.
 
     Returns
     -------
     UrdfRobot
-        Cached per (file, modification time, locked joints, base_parameters): loading the same
-        robot again is free.
+        Cached per (file, modification time, locked joints, base_parameters,
+        balance_inertia): loading the same robot again is free.
 
     Raises
     ------
     ModelError
-        If the file is missing or not a valid URDF, names a locked joint it does not have,
-        has no movable joints, or has joints other than revolute, continuous or prismatic
-        ones (floating and planar joints must be locked).
+        If the file is missing, not a regular file, larger than ``URDF_LIMIT`` or not a valid
+        URDF, names a locked joint it does not have, has no movable joints, has joints other
+        than revolute, continuous or prismatic ones (floating and planar joints must be
+        locked), a joint with a zero axis or inverted limits (lower > upper), a ``<mimic>``
+        joint that is not locked, or an impossible inertia.
     """
     if not isinstance(path, (str, os.PathLike)):
         raise ModelError(f"URDF path must be a string, got {type(path).__name__}")
@@ -632,7 +771,7 @@ def from_urdf(path, *, locked_joints=(), base_parameters: bool = True) -> UrdfRo
     if stamp is None:
         _load_pinocchio_model(path)  # raises the right one-line error
     locked = _locked_spec(locked_joints)
-    return _cached(path, stamp, locked, bool(base_parameters))
+    return _cached(path, stamp, locked, bool(base_parameters), bool(balance_inertia))
 
 
 def _geometry(robot: UrdfRobot):
