@@ -99,8 +99,9 @@ _MOVING = ("revolute", "continuous", "prismatic")
 
 def _load_pinocchio_model(path: str, locked: tuple = (), balance_inertia: bool = False):
     """``pinocchio.buildModelFromXML`` of the file's text, with one-line errors (no meshes, no
-    geometry). The file is read once, by :func:`adaptarm.io.read_input` (a regular file of
-    at most ``URDF_LIMIT`` bytes), and its joints and inertials are checked as written."""
+    geometry), and its ``<mimic>`` joints (follower -> leader). The file is read once, by
+    :func:`adaptarm.io.read_input` (a regular file of at most ``URDF_LIMIT`` bytes), and its
+    joints and inertials are checked as written."""
     import xml.etree.ElementTree as ET
 
     from .._extras import require
@@ -117,12 +118,12 @@ def _load_pinocchio_model(path: str, locked: tuple = (), balance_inertia: bool =
     try:
         root = ET.fromstring(text)
     except ET.ParseError:  # the URDF parser accepted it: nothing more to say here
-        return model
+        return model, {}
     _check_inertial_numbers(root, path)
-    _check_joints(root, path, {k[0] if isinstance(k, tuple) else k for k in locked})
+    mimics = _check_joints(root, path, {k[0] if isinstance(k, tuple) else k for k in locked})
     if balance_inertia and _balance_inertias(root, path):
         model = _build(pin, ET.tostring(root, encoding="unicode"), path)
-    return model
+    return model, mimics
 
 
 def _build(pin, text: str, path: str):
@@ -172,11 +173,12 @@ def _check_inertial_numbers(root, path: str) -> None:
                             )
 
 
-def _check_joints(root, path: str, locked: set) -> None:
-    """Each moving joint that is not locked must have a non-zero finite axis, limits with
-    lower <= upper (a revolute or prismatic joint) and no ``<mimic>``: the URDF parser would
-    leave a joint that moves nothing, drop inverted limits (and with them the ``q_bounds``
-    guard) and make a mimic joint an independent actuated joint."""
+def _check_joints(root, path: str, locked: set) -> dict:
+    """Each moving joint that is not locked must have a non-zero finite axis and limits with
+    lower <= upper (a revolute or prismatic joint): the URDF parser would leave a joint that
+    moves nothing, or drop inverted limits and with them the ``q_bounds`` guard. Returns the
+    ``<mimic>`` joints, follower -> leader (:func:`_check_mimic`)."""
+    mimics = {}
     for joint in root.iter("joint"):
         name = joint.get("name")
         if joint.get("type") not in _MOVING or name in locked:
@@ -203,9 +205,19 @@ def _check_joints(root, path: str, locked: set) -> None:
                     f"upper={hi[0]:g}; give lower <= upper"
                 )
         for mimic in joint.findall("mimic"):
+            mimics[name] = mimic.get("joint")
+    return mimics
+
+
+def _check_mimic(model, mimics: dict, path: str) -> None:
+    """A ``<mimic>`` joint left movable after locking is refused: the URDF parser would make
+    it an independent actuated joint, which the real robot's is not."""
+    for j in range(1, model.njoints):
+        name = model.names[j]
+        if name in mimics:
             raise ModelError(
-                f"URDF {path}: joint {name!r} mimics joint {mimic.get('joint')!r}; mimic "
-                "joints are not supported: lock it with locked_joints (or remove the <mimic>)"
+                f"URDF {path}: joint {name!r} mimics joint {mimics[name]!r}; mimic joints are "
+                "not supported: lock it with locked_joints (or remove the <mimic>)"
             )
 
 
@@ -686,7 +698,9 @@ def _named(robot: UrdfRobot, name: str, description: str) -> UrdfRobot:
 @functools.lru_cache(maxsize=64)
 def _cached(path: str, stamp: tuple, locked: tuple, base_parameters: bool,
             balance_inertia: bool) -> UrdfRobot:
-    model = _lock_joints(_load_pinocchio_model(path, locked, balance_inertia), locked, path)
+    model, mimics = _load_pinocchio_model(path, locked, balance_inertia)
+    model = _lock_joints(model, locked, path)
+    _check_mimic(model, mimics, path)
     return UrdfRobot(model, source=path, locked_joints=locked, base_parameters=base_parameters,
                      balance_inertia=balance_inertia)
 
