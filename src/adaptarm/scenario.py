@@ -908,6 +908,21 @@ def build_controller(ctrl: Mapping[str, Any], model, *, torque_limit=None, filte
     )
 
 
+def _move_duration(check: Callable) -> Callable:
+    """``check``, then every value at least the shortest move, ``MIN_DURATION`` s."""
+    from .trajectories import MIN_DURATION
+
+    def bounded(path, v):
+        v = check(path, v)
+        for i, x in enumerate(v if isinstance(v, list) else [v]):
+            if x < MIN_DURATION:
+                where = f"{path}[{i}]" if isinstance(v, list) else path
+                raise ScenarioError(f"{where}: must be at least {MIN_DURATION:g} s, got {x}")
+        return v
+
+    return bounded
+
+
 def _validate_trajectory(raw, model) -> dict:
     n = model.dof
     sec = Section(raw, "trajectory")
@@ -922,11 +937,11 @@ def _validate_trajectory(raw, model) -> dict:
     if kind == "cubic":
         sec.take("q0", vector(n), default=[0.0] * n)
         sec.take("qf", vector(n))
-        sec.take("tf", number(positive=True))
+        sec.take("tf", _move_duration(number(positive=True)))
     elif kind == "waypoints":
         sec.take("q0", vector(n), default=[0.0] * n)
         pts = sec.take("points", _waypoint_list(n))
-        durations = sec.take("durations", vector(positive=True))
+        durations = sec.take("durations", _move_duration(vector(positive=True)))
         if len(durations) != len(pts):
             raise sec.error(
                 "durations", f"must have one entry per point ({len(pts)}), got {len(durations)}"

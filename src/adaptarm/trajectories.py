@@ -10,6 +10,10 @@ from ._libm import sincos
 from .signals import Reference
 from .errors import ModelError
 
+#: shortest move (Cubic's tf, a waypoint's duration), s: q_d'' of a move of T seconds scales as
+#: 1/T^2, which for a T near the smallest float is no longer a number
+MIN_DURATION = 1e-6
+
 
 class Trajectory:
     """A desired joint trajectory with two continuous derivatives almost everywhere.
@@ -110,6 +114,8 @@ class Cubic(Trajectory):
             raise ModelError(f"trajectory q0 and qf lengths differ ({self.q0.size} and {self.qf.size})")
         if not (np.isfinite(tf) and tf > 0):
             raise ModelError(f"trajectory tf must be finite and positive, got {tf}")
+        if tf < MIN_DURATION:
+            raise ModelError(f"trajectory tf must be at least {MIN_DURATION:g} s, got {tf}")
         self.tf = float(tf)
         self.dof = self.q0.size
         self.breakpoints = (self.tf,)
@@ -226,7 +232,7 @@ class Waypoints(Trajectory):
     points : array_like, shape (m, n)
         The waypoints, one joint vector per move.
     durations : array_like, shape (m,)
-        T_k of each move, s, positive.
+        T_k of each move, s, at least ``MIN_DURATION``.
     dwell : float
         Rest at each waypoint, s, not negative.
     """
@@ -248,6 +254,9 @@ class Waypoints(Trajectory):
             )
         if not np.all(np.isfinite(self.durations) & (self.durations > 0)):
             raise ModelError(f"trajectory durations must be finite and positive, got {self.durations.tolist()}")
+        if np.any(self.durations < MIN_DURATION):
+            raise ModelError(f"trajectory durations must be at least {MIN_DURATION:g} s, got "
+                             f"{self.durations.tolist()}")
         if not (np.isfinite(dwell) and dwell >= 0):
             raise ModelError(f"trajectory dwell must be finite and not negative, got {dwell}")
         self.dwell = float(dwell)

@@ -32,6 +32,11 @@ import numpy as np
 
 from ..errors import ModelError
 
+#: largest magnitude of a payload's inertial parameters (m in kg, m c in kg m, inertia in
+#: kg m^2): far beyond any real payload, and small enough that the dynamics built from them
+#: (products and squares of parameters) stay finite
+PAYLOAD_LIMIT = 1e12
+
 
 def _inertia_matrix(inertia) -> np.ndarray:
     """3x3 from a 3x3 nested list or 6 numbers ``[ixx, ixy, ixz, iyy, iyz, izz]`` (URDF's
@@ -55,14 +60,16 @@ class Payload:
     Parameters
     ----------
     mass : float
-        m > 0, kg.
+        m > 0, kg, at most ``PAYLOAD_LIMIT``.
     com : sequence of 3 floats
         Centre of mass in the last link's frame, m (planar arms: x along the link, y across it
-        in the plane of motion, z out of the plane).
+        in the plane of motion, z out of the plane); m |c| and m |c|^2 at most
+        ``PAYLOAD_LIMIT``.
     inertia : 3x3 or 6 numbers, optional
         Rotational inertia about the payload's centre of mass, link axes, kg m^2: symmetric
-        positive definite with principal moments obeying the triangle inequality; 6 numbers
-        are ``[ixx, ixy, ixz, iyy, iyz, izz]``. Default: a point mass (zero).
+        positive definite with principal moments obeying the triangle inequality, entries at
+        most ``PAYLOAD_LIMIT`` in magnitude; 6 numbers are ``[ixx, ixy, ixz, iyy, iyz, izz]``.
+        Default: a point mass (zero).
     at : float
         Time it is attached, s (>= 0).
     """
@@ -79,14 +86,26 @@ class Payload:
             raise ModelError(f"payload mass: must be a finite number, got {m!r}")
         if m <= 0:
             raise ModelError(f"payload mass: must be positive, got {m}")
+        if m > PAYLOAD_LIMIT:
+            raise ModelError(f"payload mass: must be at most {PAYLOAD_LIMIT:g} kg, got {m}")
         com = np.array(self.com, dtype=float).reshape(-1)
         if com.shape != (3,):
             raise ModelError(f"payload com: must have 3 entries (x, y, z), got {com.size}")
         if not np.all(np.isfinite(com)):
             raise ModelError(f"payload com: must be finite, got {com.tolist()}")
+        # m |c| and m |c|^2 in Python floats: an overflow is inf, without a RuntimeWarning
+        c2 = sum(x * x for x in com.tolist())
+        if float(m) * math.sqrt(c2) > PAYLOAD_LIMIT or float(m) * c2 > PAYLOAD_LIMIT:
+            raise ModelError(
+                f"payload com: puts m |c| or m |c|^2 of the payload beyond {PAYLOAD_LIMIT:g} "
+                f"(kg m, kg m^2), got {com.tolist()} with mass {m}"
+            )
         inertia = _inertia_matrix(self.inertia)
         if not np.all(np.isfinite(inertia)):
             raise ModelError("payload inertia: must be finite")
+        if float(np.abs(inertia).max()) > PAYLOAD_LIMIT:
+            raise ModelError(f"payload inertia: entries must be at most {PAYLOAD_LIMIT:g} kg m^2 "
+                             f"in magnitude, got {inertia.tolist()}")
         scale = max(1.0, float(np.abs(inertia).max()))
         if not np.allclose(inertia, inertia.T, rtol=0.0, atol=1e-12 * scale):
             raise ModelError("payload inertia: must be symmetric")
@@ -157,7 +176,8 @@ def urdf_with_payload(robot, payload: Payload):
     model.inertias[j] = model.inertias[j] + pin_inertia(payload)
     out = UrdfRobot(model, source=robot.source, locked_joints=robot._locked_spec(),
                     base_parameters=robot.base_parameters, name=robot.name,
-                    description=getattr(robot, "description", ""))
+                    description=getattr(robot, "description", ""),
+                    balance_inertia=getattr(robot, "balance_inertia", False))
     if out.parameter_names != robot.parameter_names:  # the reduction depends on kinematics only
         raise ModelError(f"{robot.name}: the payload changed the robot's base parameters")
     return out
