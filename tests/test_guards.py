@@ -3,11 +3,9 @@ float range, gains outside Theorem 3.1, impossible URDF inertias. Each is a one-
 
 import copy
 import os
-import stat
 import subprocess
 import sys
 import textwrap
-import threading
 
 import numpy as np
 import pytest
@@ -453,46 +451,17 @@ def test_gain_checks_still_name_the_gain():
 
 
 # ------------------------------------------------------------------------------ input files
+#: paths that are not readable regular files, and what the one-line error says of each
+REASONS = {"symlink-loop": "too many levels of symbolic links", "long-name": "name too long"}
+
+
 def _special_file(tmp_path, kind):
-    """A path that is not a readable regular file: a FIFO, a symbolic link loop, a name too
-    long for the file system."""
-    if kind == "fifo":
-        p = tmp_path / "input.toml"
-        os.mkfifo(p)
-    elif kind == "symlink-loop":
+    if kind == "symlink-loop":
         p = tmp_path / "input.toml"
         p.symlink_to(p)
     else:
         p = tmp_path / ("x" * 300 + ".toml")
     return p
-
-
-#: what the one-line error says of each such path
-REASONS = {"fifo": "not a regular file (a named pipe)",
-           "symlink-loop": "too many levels of symbolic links", "long-name": "name too long"}
-
-
-def _in_time(fn, path, timeout=30.0):
-    """fn() in a thread; fails (after unblocking a reader of a FIFO) if it does not return."""
-    box = {}
-
-    def call():
-        try:
-            box["value"] = fn()
-        except BaseException as exc:  # noqa: BLE001 - handed back to the test
-            box["error"] = exc
-
-    thread = threading.Thread(target=call, daemon=True)
-    thread.start()
-    thread.join(timeout)
-    if thread.is_alive():
-        if stat.S_ISFIFO(os.lstat(path).st_mode):  # a writer that closes gives the reader EOF
-            os.close(os.open(path, os.O_WRONLY | os.O_NONBLOCK))
-        thread.join(10.0)
-        pytest.fail(f"reading {path.name[:20]} did not return within {timeout} s")
-    if "error" in box:
-        raise box["error"]
-    return box["value"]
 
 
 ENTRIES = {
@@ -502,34 +471,41 @@ ENTRIES = {
 }
 
 
-@pytest.mark.parametrize("kind", ["fifo", "symlink-loop", "long-name"])
+@pytest.mark.parametrize("kind", sorted(REASONS))
 @pytest.mark.parametrize("command", sorted(ENTRIES))
-def test_input_files_that_are_not_regular_are_one_line_errors(tmp_path, capsys, kind, command):
+def test_input_files_that_cannot_be_opened_are_one_line_errors(tmp_path, capsys, kind, command):
     p = _special_file(tmp_path, kind)
     out = tmp_path / "out"
-    status = _in_time(lambda: main(ENTRIES[command](p, out)), p)
+    status = main(ENTRIES[command](p, out))
     err = capsys.readouterr().err
     assert status == 2
     assert err.count("\n") == 1 and err.startswith("adaptarm: error: ") and str(p) in err
-    assert REASONS[kind] in err
-    assert "Traceback" not in err and not out.exists()
+    assert REASONS[kind] in err and "Traceback" not in err and not out.exists()
 
 
-@pytest.mark.parametrize("kind", ["fifo", "symlink-loop", "long-name"])
-def test_urdf_files_that_are_not_regular_are_model_errors(tmp_path, kind):
+@pytest.mark.parametrize("kind", sorted(REASONS))
+def test_urdf_files_that_cannot_be_opened_are_model_errors(tmp_path, kind):
     from adaptarm.models import from_urdf
 
     p = _special_file(tmp_path, kind)
     with pytest.raises(ModelError, match="URDF file") as exc:
-        _in_time(lambda: from_urdf(p), p)
+        from_urdf(p)
     assert "\n" not in str(exc.value) and str(p) in str(exc.value)
     assert REASONS[kind] in str(exc.value)
 
 
-def test_a_device_given_as_an_input_file_is_refused_without_reading_it(tmp_path):
-    """/dev/zero never ends: read, it would take all the memory (bounded here, in a child)."""
-    code = textwrap.dedent("""
-        import resource, sys
+@pytest.mark.parametrize("kind", ["fifo", "device"])
+def test_a_fifo_or_a_device_given_as_an_input_file_is_refused_without_reading_it(tmp_path, kind):
+    """A FIFO with no writer blocks a reader for ever, /dev/zero never ends (read, it would
+    take all the memory): each loader refuses them at once. Run in a child process, with a
+    memory bound and a generous timeout (a blocked read in C++ holds the GIL)."""
+    if kind == "fifo":
+        path, what = tmp_path / "input.toml", "a named pipe"
+        os.mkfifo(path)
+    else:
+        path, what = "/dev/zero", "a character device"
+    code = textwrap.dedent(f"""
+        import resource
         resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))
         import adaptarm
         from adaptarm.compare import load_suite
@@ -537,16 +513,19 @@ def test_a_device_given_as_an_input_file_is_refused_without_reading_it(tmp_path)
         from adaptarm.sweep import load_sweep
         for load in (adaptarm.load_scenario, load_sweep, load_suite, from_urdf):
             try:
-                load("/dev/zero")
+                load({str(path)!r})
             except adaptarm.AdaptarmError as exc:
                 print(type(exc).__name__, exc)
     """)
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=300, env=env)
+                          timeout=120, env=env)
     assert done.returncode == 0, done.stderr[-500:]
     lines = done.stdout.splitlines()
-    assert len(lines) == 4 and all("not a regular file" in x and "/dev/zero" in x for x in lines)
+    assert len(lines) == 4
+    assert all(f"is not a regular file ({what}): {path}" in x for x in lines), lines
+    assert lines[0].startswith("ScenarioError scenario file")
+    assert lines[1].startswith("ScenarioError sweep file")
     assert lines[3].startswith("ModelError URDF file")
 
 
