@@ -110,6 +110,33 @@ def test_waypoints_constructor_rejects_bad_arguments(args, match):
         Waypoints(*args)
 
 
+@pytest.mark.parametrize("T", [5e-324, 1e-12])
+def test_moves_shorter_than_the_shortest_are_refused_saying_the_bound(T):
+    from adaptarm.trajectories import MIN_DURATION
+
+    with pytest.raises(ModelError, match=f"durations must be at least {MIN_DURATION:g} s"):
+        Waypoints([0, 0], POINTS, [1.0, T, 1.0])
+    with pytest.raises(ModelError, match=f"tf must be at least {MIN_DURATION:g} s"):
+        Cubic([0, 0], [1, 1], T)
+    # the shortest move allowed is a number everywhere, mid-move as at its ends
+    w = Waypoints([0, 0], POINTS, [1.0, MIN_DURATION, 1.0])
+    t = np.array([0.5, 1.0, 1.0 + MIN_DURATION / 2, 1.0 + MIN_DURATION, 1.5])
+    ref = w.sample(t)
+    assert all(np.isfinite(x).all() for x in ref)
+
+
+@pytest.mark.parametrize("key, value, message", [
+    ("durations", [1.0, 5e-324, 1.0], "trajectory.durations[1]: must be at least 1e-06 s"),
+    ("tf", 5e-324, "trajectory.tf: must be at least 1e-06 s"),
+])
+def test_scenario_moves_shorter_than_the_shortest_name_the_key(key, value, message):
+    traj = copy.deepcopy(WAYPOINTS) if key == "durations" else {"qf": [1.0, 1.0], "tf": 1.0}
+    traj[key] = value
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario({"controller": {"K": 20.0}, "trajectory": traj})
+    assert str(exc.value).startswith(message)
+
+
 WAYPOINTS = {"kind": "waypoints", "q0": [0.0, 0.0], "points": POINTS, "durations": [1.0, 1.0, 1.0],
              "dwell": 0.5}
 

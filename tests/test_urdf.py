@@ -385,3 +385,85 @@ def test_shared_copies_feed_the_drift_monitor_exactly_at_eq24_limit(name):
     A_hat = rng.uniform(0.8, 1.2, model.dof)
     P_hat = model.parameters * model.block_scaling(A_hat / A)
     np.testing.assert_allclose(ratio_estimate(P_hat, model, A_hat), A / A[0], rtol=1e-9)
+
+
+# ------------------------------------------------------------- joints and inertias as written
+ARM = """<robot name="arm">
+  <link name="base"/>
+  <link name="l1"><inertial><mass value="1"/><origin xyz="0.5 0 0"/>
+    <inertia ixx="0.01" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="l2"><inertial><mass value="1"/><origin xyz="0.5 0 0" rpy="0.3 -0.2 0.5"/>
+    <inertia ixx="{ixx}" iyy="{iyy}" izz="{izz}" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="10" velocity="5"/></joint>
+  <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="1 0 0"/>
+    <axis xyz="{axis}"/><limit lower="{lower}" upper="3" effort="10" velocity="5"/>{mimic}</joint>
+</robot>
+"""
+
+
+def _arm(tmp_path, **kw):
+    fields = dict(ixx=0.1, iyy=0.1, izz=0.1, axis="0 0 1", lower=-3, mimic="")
+    fields.update(kw)
+    return _write(tmp_path, "arm.urdf", ARM.format(**fields))
+
+
+@pytest.mark.parametrize("change, needle", [
+    ({"axis": "0 0 0"}, "joint 'j2' has axis xyz='0 0 0'"),
+    ({"lower": 3.5}, "joint 'j2' has limit lower=3.5 > upper=3"),
+    ({"mimic": '<mimic joint="j1" multiplier="1"/>'}, "joint 'j2' mimics joint 'j1'"),
+])
+def test_joints_the_urdf_parser_would_misread_are_refused_naming_the_joint(tmp_path, change,
+                                                                          needle):
+    with pytest.raises(ModelError, match=needle) as exc:
+        from_urdf(_arm(tmp_path, **change))
+    assert "\n" not in str(exc.value)
+
+
+def test_a_locked_mimic_joint_is_fine_and_limits_are_kept(tmp_path):
+    robot = from_urdf(_arm(tmp_path, mimic='<mimic joint="j1"/>'), locked_joints=["j2"])
+    assert robot.joint_names == ("j1",)
+    lo, hi = from_urdf(_arm(tmp_path, lower=-2.0)).joint_limits
+    np.testing.assert_array_equal(lo, [-3.0, -2.0])
+    np.testing.assert_array_equal(hi, [3.0, 3.0])
+
+
+# principal moments of pybullet's xArm6 link: 0.00306 + 0.02364 < 0.02690 by a rounding
+XARM = {"ixx": 0.00306, "iyy": 0.02364, "izz": 0.02690}
+
+
+def test_an_inertia_off_the_triangle_inequality_names_the_way_out(tmp_path):
+    with pytest.raises(ModelError, match="physically impossible inertia.*balance_inertia"):
+        from_urdf(_arm(tmp_path, **XARM))
+
+
+def test_balance_inertia_moves_it_to_the_nearest_valid_inertia_and_says_so(tmp_path):
+    import pinocchio as pin
+
+    with pytest.warns(UserWarning, match=r"link 'l2': inertia balanced") as record:
+        robot = from_urdf(_arm(tmp_path, **XARM), balance_inertia=True)
+    assert len(record) == 1 and "\n" not in str(record[0].message)
+    # the balanced inertia about the centre of mass, in the link's inertial frame
+    inertial = robot.pin_model.inertias[2]
+    R = pin.rpy.rpyToMatrix(0.3, -0.2, 0.5)
+    balanced = R.T @ np.asarray(inertial.inertia) @ R
+    eig = np.linalg.eigvalsh(balanced)
+    assert 2 * eig.max() <= eig.sum() * (1 + 1e-12)  # now on the triangle inequality's edge
+    np.testing.assert_allclose(eig.max(), eig[:2].sum(), rtol=1e-12)
+    # the nearest such inertia: the distance is that of the original to the plane I1 + I2 = I3
+    original = np.diag([XARM["ixx"], XARM["iyy"], XARM["izz"]])
+    gap = XARM["izz"] - XARM["ixx"] - XARM["iyy"]
+    np.testing.assert_allclose(np.linalg.norm(balanced - original), gap / np.sqrt(3), rtol=1e-9)
+    np.testing.assert_allclose(balanced - np.diag(np.diag(balanced)), 0.0, atol=1e-15)
+    assert robot.balance_inertia and pickle.loads(pickle.dumps(robot)).balance_inertia
+
+
+def test_scenario_balance_inertia_key(tmp_path):
+    urdf = str(_arm(tmp_path, **XARM))
+    with pytest.raises(ScenarioError, match="robot.urdf: .*balance_inertia = true"):
+        adaptarm.load_scenario(_scenario({"urdf": urdf}))
+    with pytest.warns(UserWarning, match="inertia balanced"):
+        scn = adaptarm.load_scenario(_scenario({"urdf": urdf, "balance_inertia": True}))
+    assert scn["robot"]["balance_inertia"] is True and scn.model().balance_inertia
+    with pytest.raises(ScenarioError, match="robot.balance_inertia: only allowed with robot.urdf"):
+        adaptarm.load_scenario(_scenario({"model": "two-link-paper", "balance_inertia": True}))
