@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import copy
 import pickle
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -373,6 +374,23 @@ def test_bad_payload_from_the_command_line_exits_2_and_writes_nothing(tmp_path, 
     err = capsys.readouterr().err.strip()
     assert "plant.payload.mass: must be positive" in err and "\n" not in err
     assert "Traceback" not in err and not out.exists()
+
+
+@pytest.mark.parametrize("change, key", [
+    ({"mass": 1e300}, "mass"),
+    ({"inertia": [1e300, 0.0, 0.0, 1e300, 0.0, 1e300]}, "inertia"),
+    ({"mass": 1e200, "com": [1e200, 0.0, 0.0]}, "mass"),
+    ({"com": [1e300, 0.0, 0.0]}, "com"),
+])
+def test_payload_values_beyond_float_range_name_the_key_without_warnings(change, key):
+    raw = _example()
+    raw["plant"]["payload"].update(change)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a RuntimeWarning would be an error here
+        with pytest.raises(ScenarioError) as err:
+            scn = load_scenario(raw)
+            build(scn)
+    assert str(err.value).startswith(f"plant.payload.{key}: ") and "\n" not in str(err.value)
 
 
 # ---------------------------------------------------------------- drift monitor's excitation
