@@ -2,7 +2,11 @@
 float range, gains outside Theorem 3.1, impossible URDF inertias. Each is a one-line error."""
 
 import copy
+import os
 import re
+import subprocess
+import sys
+import textwrap
 
 import numpy as np
 import pytest
@@ -487,3 +491,92 @@ def test_gain_checks_still_name_the_gain():
         gain_matrix("Ki", [[1.0, 0.0], [0.0, -1.0]], 2, definite=False)
     np.testing.assert_array_equal(gain_matrix("Ki", 0.0, 2, definite=False), np.zeros((2, 2)))
     np.testing.assert_array_equal(gain_matrix("K", 3.0, 2, definite=True), 3.0 * np.eye(2))
+
+
+# ------------------------------------------------------------------------------ input files
+#: paths that are not readable regular files, and what the one-line error says of each
+REASONS = {"symlink-loop": "too many levels of symbolic links", "long-name": "name too long"}
+
+
+def _special_file(tmp_path, kind):
+    if kind == "symlink-loop":
+        p = tmp_path / "input.toml"
+        p.symlink_to(p)
+    else:
+        p = tmp_path / ("x" * 300 + ".toml")
+    return p
+
+
+ENTRIES = {
+    "run": lambda p, out: ["run", str(p), "--out", str(out)],
+    "sweep": lambda p, out: ["sweep", str(p), "--out", str(out)],
+    "compare": lambda p, out: ["compare", str(p), "--out", str(out)],
+}
+
+
+@pytest.mark.parametrize("kind", sorted(REASONS))
+@pytest.mark.parametrize("command", sorted(ENTRIES))
+def test_input_files_that_cannot_be_opened_are_one_line_errors(tmp_path, capsys, kind, command):
+    p = _special_file(tmp_path, kind)
+    out = tmp_path / "out"
+    status = main(ENTRIES[command](p, out))
+    err = capsys.readouterr().err
+    assert status == 2
+    assert err.count("\n") == 1 and err.startswith("adaptarm: error: ") and str(p) in err
+    assert REASONS[kind] in err and "Traceback" not in err and not out.exists()
+
+
+@pytest.mark.parametrize("kind", sorted(REASONS))
+def test_urdf_files_that_cannot_be_opened_are_model_errors(tmp_path, kind):
+    from adaptarm.models import from_urdf
+
+    p = _special_file(tmp_path, kind)
+    with pytest.raises(ModelError, match="URDF file") as exc:
+        from_urdf(p)
+    assert "\n" not in str(exc.value) and str(p) in str(exc.value)
+    assert REASONS[kind] in str(exc.value)
+
+
+@pytest.mark.parametrize("kind", ["fifo", "device"])
+def test_a_fifo_or_a_device_given_as_an_input_file_is_refused_without_reading_it(tmp_path, kind):
+    """A FIFO with no writer blocks a reader for ever, /dev/zero never ends (read, it would
+    take all the memory): each loader refuses them at once. Run in a child process, with a
+    memory bound and a generous timeout (a blocked read in C++ holds the GIL)."""
+    if kind == "fifo":
+        path, what = tmp_path / "input.toml", "a named pipe"
+        os.mkfifo(path)
+    else:
+        path, what = "/dev/zero", "a character device"
+    code = textwrap.dedent(f"""
+        import resource
+        resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))
+        import adaptarm
+        from adaptarm.compare import load_suite
+        from adaptarm.models import from_urdf
+        from adaptarm.sweep import load_sweep
+        for load in (adaptarm.load_scenario, load_sweep, load_suite, from_urdf):
+            try:
+                load({str(path)!r})
+            except adaptarm.AdaptarmError as exc:
+                print(type(exc).__name__, exc)
+    """)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, env=env)
+    assert done.returncode == 0, done.stderr[-500:]
+    lines = done.stdout.splitlines()
+    assert len(lines) == 4
+    assert all(f"is not a regular file ({what}): {path}" in x for x in lines), lines
+    assert lines[0].startswith("ScenarioError scenario file")
+    assert lines[1].startswith("ScenarioError sweep file")
+    assert lines[3].startswith("ModelError URDF file")
+
+
+def test_an_input_file_larger_than_the_bound_is_refused_saying_the_bound(tmp_path):
+    from adaptarm.scenario import TOML_LIMIT
+
+    p = tmp_path / "big.toml"
+    p.write_text("# " + "x" * TOML_LIMIT + "\n")
+    with pytest.raises(ScenarioError, match=r"scenario file is larger than 4 MiB") as exc:
+        adaptarm.load_scenario(p)
+    assert str(p) in str(exc.value)
