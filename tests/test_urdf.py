@@ -513,3 +513,24 @@ def test_scenario_balance_inertia_key(tmp_path):
     assert scn["robot"]["balance_inertia"] is True and scn.model().balance_inertia
     with pytest.raises(ScenarioError, match="robot.balance_inertia: only allowed with robot.urdf"):
         adaptarm.load_scenario(_scenario({"model": "two-link-paper", "balance_inertia": True}))
+
+
+def test_the_balancing_warning_is_one_line_on_the_command_line(tmp_path, capsys):
+    """From the command line the inertia's change is one line, ``adaptarm: warning: ...``,
+    not Python's two-line warning with its source line."""
+    from adaptarm import cli
+
+    urdf = _arm(tmp_path, **XARM)
+    scn = tmp_path / "s.toml"
+    scn.write_text(
+        f'[robot]\nurdf = "{urdf}"\nbalance_inertia = true\n'
+        '[plant]\ninput_scaling = [0.6, 1.4]\n'
+        '[controller]\nK = 0.5\ngamma = 1.0\ninitial_parameter_scale = 0.5\n'
+        '[trajectory]\nq0 = [0.0, 0.0]\nqf = [0.5, -0.5]\ntf = 0.2\n'
+        '[simulation]\nduration = 0.2\noutput_dt = 0.05\n')
+    assert cli.main(["run", str(scn), "--out", str(tmp_path / "o")]) == 0
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if "inertia balanced" in ln]
+    assert len(lines) == 1 and lines[0].startswith("adaptarm: warning: URDF "), err
+    assert "link 'l2': inertia balanced" in lines[0]
+    assert "UserWarning" not in err and "warnings.warn" not in err, err

@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import shlex
 import sys
+import warnings
 
 from .errors import AdaptarmError
 
@@ -39,6 +41,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_PACKAGE = os.path.dirname(os.path.abspath(__file__))
+_default_showwarning = warnings.showwarning
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """A warning adaptarm gives (an inertia balanced, workers capped, ...) as one line
+    ``adaptarm: warning: ...``; other libraries' warnings in Python's own form."""
+    if not os.path.abspath(filename).startswith(_PACKAGE + os.sep):
+        _default_showwarning(message, category, filename, lineno, file, line)
+        return
+    text = " ".join(str(message).split()) or category.__name__
+    print(f"adaptarm: warning: {text}", file=sys.stderr if file is None else file)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status (0 ok, 2 bad input)."""
     parser = build_parser()
@@ -46,7 +62,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     args.command_line = shlex.join(["adaptarm", *argv])  # recorded in report.html
     try:
-        return int(args.func(args) or 0)
+        with warnings.catch_warnings():
+            warnings.showwarning = _show_warning
+            return int(args.func(args) or 0)
     except AdaptarmError as exc:
         print(f"adaptarm: error: {exc}", file=sys.stderr)
         return 2
