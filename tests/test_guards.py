@@ -524,6 +524,8 @@ def test_input_files_that_cannot_be_opened_are_one_line_errors(tmp_path, capsys,
     assert status == 2
     assert err.count("\n") == 1 and err.startswith("adaptarm: error: ") and str(p) in err
     assert REASONS[kind] in err and "Traceback" not in err and not out.exists()
+    what = {"run": "scenario file", "sweep": "sweep file", "compare": "suite file"}[command]
+    assert what in err, err
 
 
 @pytest.mark.parametrize("kind", sorted(REASONS))

@@ -215,7 +215,7 @@ def _read_robot(path: str, raw: Mapping, folder: Path) -> dict:
     base: dict = {}
     if sec.has("base"):
         file = sec.take("base", string)
-        base = read_toml(folder / file)
+        base = read_toml(folder / file, what="scenario file")
         if "controller" in base:
             base = dict(base)
             base["controller"] = {k: v for k, v in base["controller"].items() if k != "law"}
@@ -336,7 +336,7 @@ def load_suite(path_or_dict, *, source: str | None = None) -> CompareSpec:
     """
     if isinstance(path_or_dict, (str, os.PathLike)):
         source = os.fspath(path_or_dict)
-        raw = read_toml(path_or_dict)
+        raw = read_toml(path_or_dict, what="suite file")
     else:
         if not isinstance(path_or_dict, Mapping):
             raise ScenarioError(f"suite must be a path or a table, got "
