@@ -193,11 +193,12 @@ def test_plants_pickle_for_parallel_sweeps(engine):
 
 
 def test_prismatic_joints_unlocked_panda_fingers():
-    """With the fingers free the Panda has 9 joints, 2 prismatic (slide joints in MuJoCo)."""
+    """With the fingers free the Panda has 9 joints, 2 prismatic (slide joints in MuJoCo); the
+    second finger's <mimic> is kept as an independent joint, as the comparison needs."""
     from adaptarm.models import from_urdf
     from adaptarm.models.robots import urdf_path
 
-    robot = from_urdf(urdf_path("panda"))
+    robot = from_urdf(urdf_path("panda"), mimic="independent")
     assert robot.dof == 9
     plant = MujocoPlant(robot, np.linspace(0.5, 1.5, 9), viscous=0.3, armature=0.01)
     assert [plant.mj_model.jnt_type[j] for j in (7, 8)] == [2, 2]  # mjJNT_SLIDE

@@ -534,3 +534,18 @@ def test_the_balancing_warning_is_one_line_on_the_command_line(tmp_path, capsys)
     assert len(lines) == 1 and lines[0].startswith("adaptarm: warning: URDF "), err
     assert "link 'l2': inertia balanced" in lines[0]
     assert "UserWarning" not in err and "warnings.warn" not in err, err
+
+
+def test_a_mimic_joint_can_be_kept_independent_when_asked(tmp_path):
+    """The refusal names the way out; with mimic='independent' the follower stays a joint of
+    its own (as Pinocchio's parser makes it), and the option survives a pickle."""
+    import pickle
+
+    path = _arm(tmp_path, mimic='<mimic joint="j1" multiplier="1"/>')
+    with pytest.raises(ModelError, match="mimic='independent'"):
+        from_urdf(path)
+    robot = from_urdf(path, mimic="independent")
+    assert robot.dof == 2 and robot.mimic == "independent"
+    assert pickle.loads(pickle.dumps(robot)).mimic == "independent"
+    with pytest.raises(ModelError, match="mimic must be 'refuse' or 'independent'"):
+        from_urdf(path, mimic="follow")

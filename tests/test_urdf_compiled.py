@@ -57,7 +57,9 @@ def _ur5(**plant):
 def test_a_5_s_panda_run_is_the_same_compiled_and_in_python():
     raw = _sampled(read_toml(EXAMPLES / "panda.toml"), 5.0)
     o = build(load_scenario(raw))
-    assert isinstance(o.plant, PinocchioPlant)
+    # the Pinocchio plant, its torque limited to the URDF's efforts (the robot's default)
+    assert isinstance(getattr(o.plant, "plant", o.plant), PinocchioPlant)
+    np.testing.assert_array_equal(o.plant.torque_limit, o.model.torque_limits)
     assert supports(o.plant, o.controller) is None
     co, py = _both(raw)
     assert co.t.size == 5001

@@ -42,7 +42,9 @@ def _robot(name):
     if name in BUILTIN_ROBOTS:
         return get_model(name)
     rel, locked = OTHER_ROBOTS[name]
-    return from_urdf(os.path.join(robots_directory(), rel), locked_joints=locked)
+    # the fingers' <mimic> kept as independent joints: the dynamics are compared joint by joint
+    return from_urdf(os.path.join(robots_directory(), rel), locked_joints=locked,
+                     mimic="independent")
 
 
 def _rel(x, ref):
@@ -69,7 +71,8 @@ def test_kernels_match_pinocchio(name):
     G, h, entries = np.full(n, np.nan), np.full(n, np.nan), np.full(p, np.nan)
     Psi, Y = np.full((n, p), np.nan), np.full((n, 10 * n), np.nan)
     # every column each row sees (base_parameters=False): P is the inertial parameters exactly
-    full = from_urdf(robot.source, locked_joints=robot._locked_spec(), base_parameters=False)
+    full = from_urdf(robot.source, locked_joints=robot._locked_spec(), base_parameters=False,
+                     mimic=robot.mimic)
     full_arrays = K.kernel_arrays(full)
     Psi_full = np.full((n, full.parameters.size), np.nan)
     for q, qd, qr_d, qr_dd in _states(robot):

@@ -57,12 +57,13 @@ def get_model(name: str) -> RobotModel:
     return factory()
 
 
-def from_urdf(path, *, locked_joints=(), base_parameters=True, balance_inertia=False):
+def from_urdf(path, *, locked_joints=(), base_parameters=True, balance_inertia=False,
+              mimic="refuse"):
     """Robot model of a URDF file (see :func:`adaptarm.models.urdf.from_urdf`)."""
     from .urdf import from_urdf as _from_urdf
 
     return _from_urdf(path, locked_joints=locked_joints, base_parameters=base_parameters,
-                      balance_inertia=balance_inertia)
+                      balance_inertia=balance_inertia, mimic=mimic)
 
 
 __all__ = [

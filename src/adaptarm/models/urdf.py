@@ -217,7 +217,8 @@ def _check_mimic(model, mimics: dict, path: str) -> None:
         if name in mimics:
             raise ModelError(
                 f"URDF {path}: joint {name!r} mimics joint {mimics[name]!r}; mimic joints are "
-                "not supported: lock it with locked_joints (or remove the <mimic>)"
+                "not supported: lock it with locked_joints, or remove the <mimic> (to study the "
+                "dynamics with it as an independent joint: from_urdf(..., mimic='independent'))"
             )
 
 
@@ -478,6 +479,8 @@ class UrdfRobot(StoredModel):
         self.locked_positions = {k[0]: k[1] for k in spec if isinstance(k, tuple)}
         self.base_parameters = bool(base_parameters)
         self.balance_inertia = bool(balance_inertia)
+        #: how a movable ``<mimic>`` joint was taken (:func:`from_urdf`)
+        self.mimic = "refuse"
         self.name = name if name is not None else pin_model.name or os.path.basename(source)
         self.description = description
         self._n = int(pin_model.nv)
@@ -684,14 +687,15 @@ class UrdfRobot(StoredModel):
 
     def __reduce__(self):
         return (_rebuild, (self.source, self._locked_spec(), self.base_parameters, self.name,
-                           self.description, self.balance_inertia))
+                           self.description, self.balance_inertia, self.mimic))
 
 
-def _rebuild(source, locked_joints, base_parameters, name, description, balance_inertia=False):
+def _rebuild(source, locked_joints, base_parameters, name, description, balance_inertia=False,
+             mimic="refuse"):
     with warnings.catch_warnings():  # the balancing was reported where the robot was built
         warnings.simplefilter("ignore")
         robot = from_urdf(source, locked_joints=locked_joints, base_parameters=base_parameters,
-                          balance_inertia=balance_inertia)
+                          balance_inertia=balance_inertia, mimic=mimic)
     if robot.name == name and robot.description == description:
         return robot
     return _named(robot, name, description)
@@ -711,12 +715,15 @@ def _named(robot: UrdfRobot, name: str, description: str) -> UrdfRobot:
 
 @functools.lru_cache(maxsize=64)
 def _cached(path: str, stamp: tuple, locked: tuple, base_parameters: bool,
-            balance_inertia: bool) -> UrdfRobot:
+            balance_inertia: bool, mimic: str = "refuse") -> UrdfRobot:
     model, mimics = _load_pinocchio_model(path, locked, balance_inertia)
     model = _lock_joints(model, locked, path)
-    _check_mimic(model, mimics, path)
-    return UrdfRobot(model, source=path, locked_joints=locked, base_parameters=base_parameters,
-                     balance_inertia=balance_inertia)
+    if mimic == "refuse":
+        _check_mimic(model, mimics, path)
+    robot = UrdfRobot(model, source=path, locked_joints=locked, base_parameters=base_parameters,
+                      balance_inertia=balance_inertia)
+    robot.mimic = mimic
+    return robot
 
 
 def _locked_spec(locked_joints) -> tuple:
@@ -752,7 +759,7 @@ def _locked_spec(locked_joints) -> tuple:
 
 
 def from_urdf(path, *, locked_joints=(), base_parameters: bool = True,
-              balance_inertia: bool = False) -> UrdfRobot:
+              balance_inertia: bool = False, mimic: str = "refuse") -> UrdfRobot:
     """Robot model of a URDF file: D, C, G and the row-decoupled regressor of Eqs. (5)-(7).
 
     Parameters
@@ -772,6 +779,11 @@ def from_urdf(path, *, locked_joints=(), base_parameters: bool = True,
         largest more than the sum of the other two, often a vendor's rounding) to the nearest
         valid one, as MuJoCo's ``balanceinertia`` does; each change is reported in a warning
         naming the link. Without it such an inertia is a ModelError.
+    mimic : {"refuse", "independent"}, default "refuse"
+        A ``<mimic>`` joint left movable moves with its leader on the real robot, which this
+        model cannot say: ``"refuse"`` makes it a ModelError (lock it instead);
+        ``"independent"`` keeps it as an independent actuated joint, as Pinocchio's URDF parser
+        does, to study the dynamics of the joints one by one (not to control the robot).
 
     Returns
     -------
@@ -798,8 +810,10 @@ def from_urdf(path, *, locked_joints=(), base_parameters: bool = True,
         stamp = None
     if stamp is None:
         _load_pinocchio_model(path)  # raises the right one-line error
+    if mimic not in ("refuse", "independent"):
+        raise ModelError(f"mimic must be 'refuse' or 'independent', got {mimic!r}")
     locked = _locked_spec(locked_joints)
-    return _cached(path, stamp, locked, bool(base_parameters), bool(balance_inertia))
+    return _cached(path, stamp, locked, bool(base_parameters), bool(balance_inertia), mimic)
 
 
 def _geometry(robot: UrdfRobot):
