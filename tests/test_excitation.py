@@ -4,8 +4,8 @@ monitor's gate on it.
 Findings of issue 11 held here: on the paper's single cubic (q_2 = 2 q_1 throughout) row 1 of
 Psi is never excited (lambda_min ~1e-14 of lambda_max 183 over the move) and the drift monitor
 says "not excited" where it used to report a_2 / a_1 = 1.46 (truth 1.0); three moves through
-[1, 2], [-0.5, 1], [0.5, -1] excite both rows (condition numbers 428 and 195) and the ratio is
-reported; gradient adaptation on that finite motion does not reach M(A_hat A^-1) P.
+[1, 2], [-0.5, 1], [0.5, -1] excite both rows (condition numbers 428 and 195, 11 and 5.8 once
+normalised by the diagonal) and the ratio is reported; gradient adaptation on that finite motion does not reach M(A_hat A^-1) P.
 """
 
 import copy
@@ -63,7 +63,7 @@ def test_windowed_measure_is_the_eigenvalues_of_the_trapezoidal_information_matr
     rng = np.random.default_rng(0)
     t = np.sort(rng.uniform(0.0, 3.0, 200))
     rows = [rng.normal(size=(200, 5)), rng.normal(size=(200, 3))]
-    lmin, lmax = windowed_measure(t, rows, 1.0)
+    mu, lmin, lmax = windowed_measure(t, rows, 1.0)
     for k in (0, 10, 100, 199):
         for i, F in enumerate(rows):
             sel = np.flatnonzero((t >= t[k] - 1.0) & (t <= t[k]))
@@ -73,14 +73,21 @@ def test_windowed_measure_is_the_eigenvalues_of_the_trapezoidal_information_matr
             ev = np.linalg.eigvalsh(W) if sel.size > 1 else np.zeros(1)
             assert lmax[k, i] == pytest.approx(max(ev[-1], 0.0), rel=1e-9, abs=1e-12)
             assert lmin[k, i] == pytest.approx(max(ev[0], 0.0), rel=1e-6, abs=1e-9)
+            if sel.size > F.shape[1]:  # the measure: W normalised by its diagonal
+                d = np.sqrt(np.diag(W))
+                c = np.linalg.eigvalsh(W / np.outer(d, d))
+                assert mu[k, i] == pytest.approx(c[0] / c[-1], rel=1e-6)
+            else:  # fewer samples than columns: W is singular
+                assert mu[k, i] == 0.0
     # past the memory budget (large blocks, long runs): the same W on a coarser grid, held
     monkeypatch.setattr(ex, "MEMORY_BUDGET", 200 * 25 * 8.0)
-    cmin, cmax = windowed_measure(t, rows, 1.0)
+    cmu, cmin, cmax = windowed_measure(t, rows, 1.0)
     changed = np.flatnonzero(np.diff(cmax[:, 0]) != 0) + 1
     assert 0 < changed.size < 150                           # evaluated every few samples only
     for k in changed:
         assert cmax[k, 0] == pytest.approx(lmax[k, 0], rel=1e-9)
         assert cmin[k, 0] == pytest.approx(lmin[k, 0], rel=1e-6, abs=1e-9)
+        assert cmu[k, 0] == pytest.approx(mu[k, 0], rel=1e-6, abs=1e-12)
 
 
 def test_measure_is_scale_free_and_spans_are_the_true_runs():
@@ -125,7 +132,7 @@ def test_paper_cubic_never_excites_row_1(cubic):
     ctrl = build(adaptarm.load_scenario(_sampled("paper.toml"))).controller
     closed = excitation(cubic, ARM, signals="closed-loop", controller=ctrl)
     assert closed.excited_so_far[-1].tolist() == [False, True]
-    assert closed.measure[:, 0].max() < DEFAULT_THRESHOLD / 3   # measured 1.5e-4
+    assert closed.measure[:, 0].max() < DEFAULT_THRESHOLD   # measured 5.9e-4
     with pytest.raises(AdaptarmError, match="needs the run's controller"):
         excitation(cubic, ARM, signals="closed-loop")
 
@@ -166,9 +173,13 @@ def test_parameter_figure_shades_only_the_excited_row(cubic):
 def test_waypoint_moves_excite_both_rows_with_the_issues_condition_numbers():
     w = Waypoints([0.0, 0.0], POINTS, [1.0, 1.0, 1.0])
     exc = trajectory_excitation(w, ARM, 3.0, window=3.0, dt=1e-3)
+    raw = exc.lambda_max[-1] / exc.lambda_min[-1]         # W_i's own condition numbers
+    assert raw[0] == pytest.approx(428.0, rel=0.01)       # measured 427.2
+    assert raw[1] == pytest.approx(195.0, rel=0.01)       # measured 194.4
+    # normalised by the diagonal (the measure), the units of the columns drop out
     cond = 1.0 / exc.measure[-1]
-    assert cond[0] == pytest.approx(428.0, rel=0.01)      # measured 427.6
-    assert cond[1] == pytest.approx(195.0, rel=0.01)      # measured 194.5
+    assert cond[0] == pytest.approx(11.3, rel=0.01)       # measured 11.32
+    assert cond[1] == pytest.approx(5.8, rel=0.01)        # measured 5.79
     one_move = trajectory_excitation(Cubic([0.0, 0.0], [1.0, 2.0], 1.0), ARM, 1.0, window=1.0, dt=1e-3)
     assert one_move.measure[-1, 0] < 1e-12             # one move: row 1 singular
 
@@ -176,9 +187,9 @@ def test_waypoint_moves_excite_both_rows_with_the_issues_condition_numbers():
 def test_drift_ratio_is_reported_on_the_waypoints(waypoints):
     exc = excitation(waypoints, ARM)
     assert exc.excited_so_far[-1].all() and exc.excited_at_end.all()
-    # row 2 is excited once the first move is mostly done, row 1 only with the second move
+    # row 2 is excited within the first move, row 1 only with the second move
     first = [spans[0][0] for spans in exc.spans]
-    assert 1.0 < first[0] < 2.0 and 0.5 < first[1] < first[0]
+    assert 1.0 < first[0] < 2.0 and 0.0 < first[1] < 1.0
     drift = waypoints.metrics()["drift_monitor"]
     assert drift["excited"] == [True, True]
     assert isinstance(drift["ratio_estimate"][1], float)
@@ -263,3 +274,139 @@ def test_a_motion_key_reuses_an_answer_only_on_the_same_grid():
     np.testing.assert_array_equal(b.t, t2)
     np.testing.assert_array_equal(b.measure, fresh.measure)
     assert not np.array_equal(b.measure, a.measure)
+
+
+# ------------------------------------------------------- scale-free, structural, calibrated
+OFFSET = [0.3, 0.8]
+#: sines of 1 to 4 frequencies per joint (Hz), amplitudes 0.25 / f rad (alike velocities)
+FREQUENCIES = {
+    1: [[0.3], [0.5]],
+    2: [[0.3, 0.7], [0.5, 1.1]],
+    3: [[0.3, 0.7, 1.3], [0.5, 1.1, 1.7]],
+    4: [[0.3, 0.7, 1.3, 1.9], [0.5, 1.1, 1.7, 2.3]],
+}
+
+
+def _sines(k):
+    from adaptarm.trajectories import Sines
+
+    fr = FREQUENCIES[k]
+    return Sines(OFFSET, [[0.25 / f for f in row] for row in fr], fr)
+
+
+def test_measure_does_not_change_when_a_column_is_rescaled():
+    rng = np.random.default_rng(1)
+    t = np.linspace(0.0, 4.0, 400)
+    F = rng.normal(size=(400, 4)) + np.sin(t)[:, None] * [1.0, 2.0, 0.0, -1.0]
+    for j in range(4):
+        for c in (1e3, 1e-3):
+            G = F.copy()
+            G[:, j] *= c
+            (a, la, ha), (b, lb, hb) = windowed_measure(t, [F], 1.0), windowed_measure(t, [G], 1.0)
+            np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-12)
+            full = t >= 1.0
+            assert not np.allclose(lb[full] / hb[full], la[full] / ha[full])  # W's own moves
+
+    # a unit of the regressor's gravity column (P5, P8: g times masses and lengths) in mm
+    class Milli(TwoLinkPlanar):
+        def regressor_into(self, q, qd, qr_d, qr_dd, out):
+            super().regressor_into(q, qd, qr_d, qr_dd, out)
+            out[:, [4, 7]] *= 1e3
+            return out
+
+    a = trajectory_excitation(_sines(2), ARM, 30.0, dt=1e-2)
+    b = trajectory_excitation(_sines(2), Milli(ARM.parameters), 30.0, dt=1e-2)
+    np.testing.assert_allclose(b.measure, a.measure, rtol=1e-8, atol=1e-12)
+    np.testing.assert_array_equal(b.excited, a.excited)
+    assert a.excited[a.t >= 5.0].all()
+
+
+def test_dependent_or_zero_columns_are_never_excited_at_any_threshold():
+    import warnings
+
+    from adaptarm.analysis.excitation import excitation_of, information_measure
+
+    t = np.linspace(0.0, 6.0, 601)
+    rng = np.random.default_rng(2)
+    live = rng.normal(size=(601, 3))
+    zero_later = live.copy()
+    zero_later[t > 2.0, 1] = 0.0                         # a column that stops (a move ends)
+    collinear = live.copy()
+    collinear[:, 2] = 2.0 * collinear[:, 0]              # exactly collinear all along
+    zero = live.copy()
+    zero[:, 0] = 0.0                                     # identically zero
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                   # no division by zero, no warning
+        with np.errstate(all="raise"):
+            mu, _, _ = windowed_measure(t, [live, zero_later, collinear, zero], 1.0)
+            assert information_measure(np.zeros((2, 3, 3))).tolist() == [0.0, 0.0]
+    assert (mu[t >= 1.0, 0] > 0.1).all()                 # independent noise: well excited
+    assert (mu[t > 3.01, 1] == 0.0).all() and (mu[(t >= 1.0) & (t <= 2.0), 1] > 0.1).all()
+    assert (mu[:, 2] == 0.0).all() and (mu[:, 3] == 0.0).all()
+    # the paper's cubic: row 1 exactly 0, so not excited even at a threshold of 1e-300
+    w = Cubic([0.0, 0.0], [1.0, 2.0], 1.0)
+    t = np.arange(5001) * 1e-3
+    r = w.sample(t)
+    exc = excitation_of(t, ARM, r[0], r[1], r[1], r[2], threshold=1e-300)
+    assert (exc.measure[:, 0] == 0.0).all() and not exc.excited_so_far[-1, 0]
+
+
+def test_threshold_separates_motions_that_converge_from_those_that_cannot():
+    """The calibration of DEFAULT_THRESHOLD (analysis/excitation.py's table): structurally
+    singular rows give 0, the cubic's closed-loop Psi stays below it, and every window of
+    sines of 2-4 frequencies per joint lies well above it."""
+    cubic = trajectory_excitation(Cubic([0.0, 0.0], [1.0, 2.0], 1.0), ARM, 5.0, dt=1e-3)
+    assert (cubic.measure[:, 0] == 0.0).all()
+    for k in (2, 3, 4):
+        exc = trajectory_excitation(_sines(k), ARM, 150.0, dt=1e-2)
+        full = exc.t >= exc.window
+        assert (exc.measure[full] > 10 * DEFAULT_THRESHOLD).all()   # measured >= 0.017
+    one = trajectory_excitation(_sines(1), ARM, 150.0, dt=1e-2)
+    assert np.median(one.measure[one.t >= 5.0, 0]) > DEFAULT_THRESHOLD  # weak: 3e-3
+    w = Waypoints([0.0, 0.0], POINTS, [1.0, 1.0, 1.0], dwell=0.5)
+    assert trajectory_excitation(w, ARM, 6.0, dt=1e-3).excited_so_far[-1].all()
+
+
+@pytest.mark.slow
+def test_panda_waypoints_excite_only_the_rows_its_motion_can_identify():
+    """Rows 1-4 of the Panda's row-decoupled regressor (all ten inertial parameters of every
+    body beyond the joint) are dependent along any motion: 0, never excited."""
+    from adaptarm.trajectories import Waypoints as W
+
+    model = build(adaptarm.load_scenario(read_toml(ROOT / "examples" / "panda.toml"))).controller.model
+    q0 = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+    points = [q0 + d for d in ([0.5, 0.385, -0.4, 0.456, 0.5, -0.371, 0.615],
+                               [-0.4, 0.3, 0.4, 0.3, -0.5, 0.3, -0.6],
+                               [0.3, -0.2, -0.3, -0.4, 0.6, -0.4, 0.5], np.zeros(7))]
+    exc = trajectory_excitation(W(q0, points, [2.0] * 4, dwell=0.5), model, 10.0, dt=1e-2)
+    peak = exc.measure.max(axis=0)
+    assert (peak[:4] == 0.0).all()
+    assert exc.excited_so_far[-1].tolist() == [False] * 6 + [True]   # row 7: 9e-3
+
+
+@pytest.mark.slow
+def test_excited_rows_approach_the_eq24_limit_and_an_unexcited_row_does_not():
+    def run(trajectory, duration):
+        return adaptarm.simulate({
+            "plant": {"input_scaling": [0.6, 0.6]},
+            "controller": {"K": [20.0, 20.0], "Ki": [0.0, 0.0], "gamma": 5.0,
+                           "initial_parameters": [2.0, 1.0, 0.5, 3.0, 1.6, 1.0, 0.5, 1.6]},
+            "trajectory": trajectory,
+            "simulation": {"duration": duration, "mode": "sampled", "rate_hz": 1000.0,
+                           "substeps": 1, "output_dt": 0.02}})
+
+    def distance(res, t):
+        k = min(np.searchsorted(res.t, t), res.t.size - 1)
+        return np.array([np.linalg.norm(res.P_hat[k, b] - res.target_parameters[b])
+                         for b in ARM.blocks])
+
+    fr = FREQUENCIES[2]
+    sines = run({"kind": "sines", "offset": OFFSET, "frequency": fr,
+                 "amplitude": [[0.25 / f for f in row] for row in fr]}, 150.0)
+    assert sines.metrics()["drift_monitor"]["excited"] == [True, True]
+    d0, d1, d2 = distance(sines, 0.0), distance(sines, 75.0), distance(sines, 150.0)
+    assert (d2 < 0.25 * d0).all() and (d2 < d1).all()          # measured 3.43 -> 0.64, 0.79 -> 0.04
+    cubic = run({"kind": "cubic", "q0": [0.0, 0.0], "qf": [1.0, 2.0], "tf": 1.0}, 20.0)
+    assert cubic.metrics()["drift_monitor"]["excited"] == [False, True]
+    c0, c1, c2 = distance(cubic, 0.0), distance(cubic, 5.0), distance(cubic, 20.0)
+    assert c2[0] > 0.9 * c0[0] and c2[0] == pytest.approx(c1[0], rel=0.01)  # 3.43 -> 3.17, stays

@@ -174,12 +174,65 @@ def _chunk(F, w, a: int, b: int) -> np.ndarray:
     return (F[a:b].T * wa) @ F[a:b] + (F[a + 1:b + 1].T * wa) @ F[a + 1:b + 1]
 
 
-def windowed_measure(t, rows, window: float):
-    """lambda_min and lambda_max of W_i(t) of every row on the grid ``t``.
+def information_measure(W, noise=None) -> np.ndarray:
+    r"""The excitation measure of information matrices: scale-free and structural.
 
-    W_i is integrated by the trapezoidal rule over the samples in [max(t_0, t - window), t].
-    Where the N matrices of a row would exceed :data:`MEMORY_BUDGET`, they are evaluated at
-    every s-th sample only (s as small as the budget allows) and held until the next.
+    .. math:: \mu = \lambda_{\min}(C) / \lambda_{\max}(C), \quad
+              C = D^{-1/2} W D^{-1/2}, \quad D = \operatorname{diag}(W),
+
+    the inverse condition number of W normalised by its diagonal (C_jj = 1: the correlation
+    matrix of the columns of psi_i). It does not change when a column of psi_i is rescaled
+    (a gravity column of order 10 beside acceleration columns of order 1, or another unit), and
+    it is 0 exactly, not a rounding residue, where the columns are dependent over the window:
+
+    * a column whose window energy W_jj is not above its rounding ``noise`` (0 for a column
+      identically zero over the window) makes the matrix singular: mu = 0, no division by zero;
+    * lambda_min(C) within the rounding of C (the entries' relative rounding noise_j / W_jj,
+      and the eigensolver's, a few eps lambda_max(C)) is 0: columns collinear along the motion
+      give mu = 0, whatever the threshold.
+
+    Parameters
+    ----------
+    W : ndarray, shape (..., m, m)
+        Symmetric positive semi-definite information matrices.
+    noise : ndarray, shape (..., m), optional
+        The absolute rounding bound of each diagonal entry (a window of running sums: the number
+        of terms summed times eps times the running sum's diagonal, :func:`windowed_measure`).
+        Default: m eps diag(W), W's own rounding.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        mu in [0, 1].
+    """
+    W = np.asarray(W, float)
+    m = W.shape[-1]
+    d = np.diagonal(W, axis1=-2, axis2=-1)
+    eps = np.finfo(float).eps
+    noise = m * eps * np.abs(d) if noise is None else np.asarray(noise, float)
+    present = d > noise
+    full = present.all(axis=-1)
+    s = 1.0 / np.sqrt(np.where(present, d, 1.0))
+    C = W * s[..., :, None] * s[..., None, :]
+    ev = np.linalg.eigvalsh(0.5 * (C + np.swapaxes(C, -1, -2)))
+    hi = ev[..., -1]
+    rel = np.where(present, noise / np.where(present, d, 1.0), 0.0)
+    floor = rel.sum(axis=-1) + 8.0 * m * eps * hi
+    lo = ev[..., 0]
+    ok = full & (lo > floor) & (hi > 0)
+    return np.where(ok, lo / np.where(ok, hi, 1.0), 0.0)
+
+
+def windowed_measure(t, rows, window: float):
+    """The measure (:func:`information_measure`) and the extreme eigenvalues of W_i(t) of every
+    row on the grid ``t``.
+
+    W_i is integrated by the trapezoidal rule over the samples in [max(t_0, t - window), t], as
+    the difference of two running sums from t_0; the rounding of that difference (the number of
+    terms times eps times the running sum) is the floor below which a column counts as zero
+    over the window. Where the N matrices of a row would exceed :data:`MEMORY_BUDGET`, they are
+    evaluated at every s-th sample only (s as small as the budget allows) and held until the
+    next.
 
     Parameters
     ----------
@@ -190,14 +243,18 @@ def windowed_measure(t, rows, window: float):
 
     Returns
     -------
-    lambda_min, lambda_max : ndarray, shape (N, n)
+    measure, lambda_min, lambda_max : ndarray, shape (N, n)
+        mu_i of the diagonally normalised W_i (dimensionless, in [0, 1]) and the extreme
+        eigenvalues of W_i itself (units of psi_i squared times s).
     """
     t = np.asarray(t, float)
     N, n = t.size, len(rows)
+    mu = np.zeros((N, n))
     lmin = np.zeros((N, n))
     lmax = np.zeros((N, n))
     start = np.searchsorted(t, t - window * (1.0 + 1e-9), side="left")
     dt = np.diff(t)
+    eps = np.finfo(float).eps
     for i, F in enumerate(rows):
         m = F.shape[1]
         if m == 0:
@@ -207,7 +264,10 @@ def windowed_measure(t, rows, window: float):
             S = np.zeros_like(O)
             if N > 1:
                 np.cumsum(0.5 * (O[1:] + O[:-1]) * dt[:, None, None], axis=0, out=S[1:])
+            del O
             W = S - S[start]
+            running = np.diagonal(S, axis1=1, axis2=2)
+            terms = np.arange(N, dtype=float)
             E = None
         else:  # a coarser evaluation grid E; S only where W needs it
             stride = int(np.ceil(4.0 * N * m * m * 8 / MEMORY_BUDGET))
@@ -222,17 +282,23 @@ def windowed_measure(t, rows, window: float):
                     acc = acc + _chunk(F, w, prev, int(u))
                     prev = int(u)
                 SU[j] = acc
-            W = SU[np.searchsorted(U, E)] - SU[np.searchsorted(U, start[E])]
+            SE = SU[np.searchsorted(U, E)]
+            W = SE - SU[np.searchsorted(U, start[E])]
+            running = np.diagonal(SE, axis1=1, axis2=2)
+            terms = E.astype(float)
         W = 0.5 * (W + np.swapaxes(W, 1, 2))
         ev = np.linalg.eigvalsh(W)
         hi = np.maximum(ev[:, -1], 0.0)
         lo = np.clip(ev[:, 0], 0.0, None)
+        # each running sum's entries carry up to (terms + m) roundings of eps of it
+        ratio = information_measure(W, (terms + m + 1.0)[:, None] * eps * running)
         if E is not None:  # held from each evaluation point to the next
             at = np.searchsorted(E, np.arange(N), side="right") - 1
-            hi, lo = hi[at], lo[at]
+            hi, lo, ratio = hi[at], lo[at], ratio[at]
         lmax[:, i] = hi
         lmin[:, i] = lo
-    return lmin, lmax
+        mu[:, i] = ratio
+    return mu, lmin, lmax
 
 
 def excitation_of(t, model: RobotModel, q, qd, qr_d, qr_dd, *, window: float = DEFAULT_WINDOW,
@@ -256,9 +322,7 @@ def excitation_of(t, model: RobotModel, q, qd, qr_d, qr_dd, *, window: float = D
         return hit
     t, q, qd, qr_d, qr_dd = arrays
     rows = regressor_history(model, q, qd, qr_d, qr_dd)
-    lmin, lmax = windowed_measure(t, rows, window)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        mu = np.where(lmax > 0, lmin / np.where(lmax > 0, lmax, 1.0), 0.0)
+    mu, lmin, lmax = windowed_measure(t, rows, window)
     exc = mu >= threshold
     out = Excitation(
         t=np.array(t, float), measure=mu, lambda_min=lmin, lambda_max=lmax, excited=exc,
@@ -436,5 +500,5 @@ def excitation(result, model: RobotModel, window: float = DEFAULT_WINDOW,
 
 __all__ = [
     "Excitation", "ExcitationTracker", "excitation", "excitation_of", "reference_excitation", "trajectory_excitation",
-    "windowed_measure", "regressor_history", "spans_of", "DEFAULT_WINDOW", "DEFAULT_THRESHOLD",
+    "windowed_measure", "information_measure", "regressor_history", "spans_of", "DEFAULT_WINDOW", "DEFAULT_THRESHOLD",
 ]
