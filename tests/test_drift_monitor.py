@@ -174,3 +174,26 @@ def test_unexcited_ratio_series_is_frozen_in_a_result_and_writable_from_the_func
     assert direct.flags.writeable and direct.flags.c_contiguous
     direct[0, 0] = 2.0  # its own memory
     assert R[0, 0] == 1.0
+
+
+@pytest.mark.slow
+def test_step_of_a1_on_two_sines_per_joint_is_reported_within_10_percent():
+    # two sines per joint (0.3 + 0.7 Hz, 0.5 + 1.1 Hz): a gravity column of order 10 beside
+    # acceleration columns of order 1 left W_1 with lambda_min / lambda_max about 3e-4, and the
+    # monitor said "not excited"; the measure normalised by the diagonal is >= 0.03 on every
+    # window (analysis/excitation.py), so a_2 / a_1 (1 -> 2 at 50 s) is reported (measured 2.07)
+    s = copy.deepcopy(BASE)
+    s["trajectory"]["frequency"] = [[0.3, 0.7], [0.5, 1.1]]
+    s["plant"]["input_scaling_change"] = {"kind": "step", "at": 50.0, "to": [0.3, 0.6]}
+    s["drift_monitor"] = {}
+    res = adaptarm.simulate(s)
+    m = res.metrics()["drift_monitor"]
+    assert m["excited"] == [True, True]
+    assert m["true_ratio"] == [1.0, 2.0]
+    assert m["ratio_estimate"][1] == pytest.approx(2.0, rel=0.1)
+    # the paper's cubic, on the same monitor: row 1 is still not excited
+    s["trajectory"] = {"kind": "cubic", "q0": [0.0, 0.0], "qf": [1.0, 2.0], "tf": 1.0}
+    s["simulation"].update(duration=5.0)
+    s["plant"].pop("input_scaling_change")
+    cubic = adaptarm.simulate(s).metrics()["drift_monitor"]
+    assert cubic["excited"] == [False, True] and cubic["ratio_estimate"][1] == "not excited"
