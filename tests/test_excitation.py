@@ -369,8 +369,8 @@ def test_threshold_separates_motions_that_converge_from_those_that_cannot():
 
 @pytest.mark.slow
 def test_panda_waypoints_excite_only_the_rows_its_motion_can_identify():
-    """Rows 1-4 of the Panda's row-decoupled regressor (all ten inertial parameters of every
-    body beyond the joint) are dependent along any motion: 0, never excited."""
+    """Rows 1-4 of the Panda's row-decoupled regressor (the inertial parameters of every body
+    beyond the joint) are dependent along four waypoint moves: 0, never excited."""
     from adaptarm.trajectories import Waypoints as W
 
     model = build(adaptarm.load_scenario(read_toml(ROOT / "examples" / "panda.toml"))).controller.model

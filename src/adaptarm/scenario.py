@@ -1122,7 +1122,7 @@ def _validate_drift_monitor(raw, model) -> dict:
     sec.take("expected_ratio", vector(n, positive=True), default=None)
     sec.take("nominal_parameters", vector(p), default=None)
     # the excitation gate (analysis/excitation.py): sliding window T, s, and the threshold on
-    # lambda_min / lambda_max of each row's windowed information matrix
+    # lambda_min / lambda_max of each row's windowed information matrix normalised by its diagonal
     sec.take("excitation_window", number(positive=True), default=5.0)
     threshold = sec.take("excitation_threshold", number(positive=True), default=1e-3)
     if threshold > 1.0:

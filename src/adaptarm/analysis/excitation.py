@@ -6,13 +6,44 @@ motion only if the windowed information matrix of that row
 
 .. math:: W_i(t) = \int_{t-T}^{t} \psi_i \psi_i^T \, dt
 
-is non-singular. The measure here is scale-free, the inverse condition number
+is non-singular. The measure (:func:`information_measure`) is the inverse condition number of
+W_i normalised by its diagonal D_i = diag(W_i),
 
-.. math:: \mu_i(t) = \lambda_{\min}(W_i(t)) / \lambda_{\max}(W_i(t)) \in [0, 1],
+.. math:: \mu_i(t) = \lambda_{\min}(C_i) / \lambda_{\max}(C_i) \in [0, 1], \quad
+          C_i = D_i^{-1/2} W_i D_i^{-1/2},
 
-(0 where W_i = 0), and the row counts as *excited* over the window where mu_i reaches the
-threshold (default 1e-3: W_i better conditioned than 1000). Over the first T seconds the window
-is [0, t].
+so it does not depend on the units of psi_i's columns (rescaling a column rescales a row and a
+column of W_i, which D_i takes out): the plain lambda_min / lambda_max of W_i does, and on the
+two-link arm a gravity column of order 10 beside acceleration columns of order 1 made it some
+3e-4 on a motion that identifies every parameter. Dependence stays structural: a column that is
+zero over the window, or columns dependent along the motion, give mu_i = 0 exactly (what rounding
+leaves is cut off), so such a row is not excited at any threshold. The row counts as *excited*
+over the window where mu_i reaches the threshold (default 1e-3). Over the first T seconds the
+window is [0, t].
+
+Calibration (paper's arm, T = 5 s, along the desired motion; the distance is
+|P_hat_i - M(A_hat A^-1) P_i| of a 150 s sampled run at 1 kHz, K = 20, K_i = 0, Gamma = 5 I):
+
+=======================================  ===================  ==========  ===================
+motion                                   mu_1 (windows)       mu_2        distance row 1
+=======================================  ===================  ==========  ===================
+paper's cubic (examples/paper.toml)      0 (structural)       up to 0.36  3.43 -> 3.17, stays
+the same, closed-loop Psi                up to 5.9e-4
+waypoints (examples/waypoints.toml)      up to 0.16 (0 held)  up to 0.48  (finite motion)
+1 sine per joint, 0.3 / 0.5 Hz           4e-4 .. 3e-3         >= 0.038    3.43 -> 0.02
+2 sines, 0.3 + 0.7 / 0.5 + 1.1 Hz        >= 0.017             >= 0.099    3.43 -> 0.64
+3 sines (+ 1.3 / 1.7 Hz)                 >= 0.030             >= 0.081    3.43 -> 0.70
+4 sines (+ 1.9 / 2.3 Hz)                 >= 0.041             >= 0.086
+=======================================  ===================  ==========  ===================
+
+Sines are about q = [0.3, 0.8] rad with amplitudes 0.25 / f rad. On the Panda
+(examples/panda.toml's robot, four 2 s waypoint moves) rows 1-4 give 0 (their columns, the
+inertial parameters of every body beyond the joint, are dependent along this motion as along the
+example's cubic), rows 5 and 6 at most 9e-11 and 6e-6, row 7 9e-3. The threshold 1e-3 lies above everything a motion that cannot identify row i gives (0, and the cubic's
+closed-loop tracking transient, 5.9e-4) and below the windows of every motion on which the
+estimate converges (a single sine per joint, the weakest, sits at 3e-3 in most windows; several
+sines per joint stay above 1e-2 in every window). The measure says whether p_i is identifiable,
+not how fast it converges: that rate is lambda_min of Gamma W_i, in units (``lambda_min``).
 
 Which signals. By default psi_i is evaluated along the desired motion,
 Psi(q_d, q_d', q_d', q_d''), i.e. Eqs. (1)-(3) with e = 0: the limit of the closed loop's
@@ -24,7 +55,7 @@ signals (:meth:`adaptarm.control.base.Controller.signals`, Eqs. 1-3), i.e. what 
 law of Eq. (23) actually saw; the tracking error then adds a little excitation of its own
 (transient, decaying with e). On the paper's single cubic (Eq. 27) the columns q_r1'' and
 q_r2'' of row 1 are proportional along the desired motion (q_2 = 2 q_1), so row 1 is never
-excited: lambda_min about 1e-14 of lambda_max 183 over the run.
+excited: lambda_min about 1e-14 of lambda_max 183 over the run, mu_1 = 0.
 """
 
 from __future__ import annotations
@@ -45,7 +76,8 @@ from ..simulation.summary import EXCITATION_THRESHOLD, EXCITATION_WINDOW
 
 #: default sliding window T, s
 DEFAULT_WINDOW = EXCITATION_WINDOW
-#: default threshold on lambda_min / lambda_max of W_i (a condition number below 1000)
+#: default threshold on the measure mu_i of W_i normalised by its diagonal (a condition number
+#: below 1000; calibrated in the module's table)
 DEFAULT_THRESHOLD = EXCITATION_THRESHOLD
 
 SIGNALS = ("desired", "closed-loop")
@@ -59,7 +91,8 @@ class Excitation:
     ----------
     t : ndarray, shape (N,)
     measure : ndarray, shape (N, n)
-        lambda_min / lambda_max of W_i over [max(t0, t - window), t].
+        mu_i of W_i over [max(t0, t - window), t] (:func:`information_measure`: lambda_min /
+        lambda_max of W_i normalised by its diagonal).
     lambda_min, lambda_max : ndarray, shape (N, n)
         The extreme eigenvalues of W_i (units of psi_i squared times s).
     excited : ndarray of bool, shape (N, n)
@@ -462,7 +495,7 @@ def excitation(result, model: RobotModel, window: float = DEFAULT_WINDOW,
     window : float
         T, s.
     threshold : float
-        On lambda_min / lambda_max of W_i, in (0, 1].
+        On the measure mu_i (:func:`information_measure`), in (0, 1].
     signals : {"desired", "closed-loop"}
         Psi along the desired motion (default), or with the run's own error signals of
         Eqs. (1)-(3), which needs ``controller`` (the law that made the run; its filter H(s)

@@ -156,7 +156,8 @@ def result_metrics(result) -> dict[str, Any]:
 #: what metrics.json says instead of an estimate whose rows the motion has not excited
 NOT_EXCITED = "not excited"
 #: the drift monitor's excitation gate (:mod:`adaptarm.analysis.excitation`): window T, s, and
-#: threshold on lambda_min / lambda_max of the windowed information matrix
+#: threshold on lambda_min / lambda_max of the windowed information matrix normalised by its
+#: diagonal (calibrated in :mod:`adaptarm.analysis.excitation`)
 EXCITATION_WINDOW = 5.0
 EXCITATION_THRESHOLD = 1e-3
 
