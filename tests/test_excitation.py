@@ -410,3 +410,25 @@ def test_excited_rows_approach_the_eq24_limit_and_an_unexcited_row_does_not():
     assert cubic.metrics()["drift_monitor"]["excited"] == [False, True]
     c0, c1, c2 = distance(cubic, 0.0), distance(cubic, 5.0), distance(cubic, 20.0)
     assert c2[0] > 0.9 * c0[0] and c2[0] == pytest.approx(c1[0], rel=0.01)  # 3.43 -> 3.17, stays
+
+
+def test_tracker_and_batch_rows_use_the_scale_free_measure():
+    # two sines per joint: W_1's own lambda_min / lambda_max stays near 3e-4 (under the
+    # threshold), the measure normalised by its diagonal above 0.03; the real-time tracker and
+    # the batch runner's gate say what the single run says
+    from adaptarm.trajectories import Sines
+
+    sines = Sines(OFFSET, [[0.8, 0.4], [0.7, 0.4]], FREQUENCIES[2])
+    assert ExcitationTracker(sines, ARM).update(30.0).tolist() == [True, True]
+    s = _sampled("paper.toml")
+    s["trajectory"] = {"kind": "sines", "offset": OFFSET, "amplitude": [[0.8, 0.4], [0.7, 0.4]],
+                       "frequency": FREQUENCIES[2]}
+    s["simulation"]["duration"] = 12.0
+    res = adaptarm.simulate(s)
+    late = res.t >= 5.0
+    raw = excitation(res, ARM)
+    assert (raw.lambda_min[late, 0] / raw.lambda_max[late, 0] < DEFAULT_THRESHOLD).all()
+    assert (res.extra["excitation"][late] > 0.03).all()
+    row = run_batch([s], parallel=False)[0]
+    assert row["drift_monitor_excited_1"] == 1.0 and row["drift_monitor_excited_2"] == 1.0
+    assert res.metrics()["drift_monitor"]["excited"] == [True, True]

@@ -246,8 +246,9 @@ def information_measure(W, noise=None) -> np.ndarray:
     present = d > noise
     full = present.all(axis=-1)
     s = 1.0 / np.sqrt(np.where(present, d, 1.0))
-    C = W * s[..., :, None] * s[..., None, :]
-    ev = np.linalg.eigvalsh(0.5 * (C + np.swapaxes(C, -1, -2)))
+    C = W * s[..., :, None]
+    C *= s[..., None, :]
+    ev = np.linalg.eigvalsh(C)  # its lower triangle
     hi = ev[..., -1]
     rel = np.where(present, noise / np.where(present, d, 1.0), 0.0)
     floor = rel.sum(axis=-1) + 8.0 * m * eps * hi
