@@ -128,7 +128,7 @@ def _panda(duration: float, engine: str, output_dt: float = 0.01) -> dict:
 
 
 def _step_harness(mod):
-    """A compiled loop of ``reps`` controller steps of the bound loop ``mod`` (a new state
+    """A compiled loop of ``reps`` controller steps of the bound step module ``mod`` (a new state
     each call), and one of ``reps`` calls of the three Pinocchio regressors' worth of work
     is timed from Python."""
     step = mod.loop_controller_step
@@ -153,7 +153,7 @@ def main_loop(repeat: int, sweep: bool) -> int:
     from adaptarm.models.urdf import UrdfRobot, _load_pinocchio_model, _lock_joints
     from adaptarm.realtime import Controller
     from adaptarm.scenario import build, load_scenario
-    from adaptarm.simulation.compiled.engine import loop_module
+    from adaptarm.control.compiled import step_module
 
     rows = []
     # the 10 s run: wall time and CPU time of this process (min of 5; the machine is shared)
@@ -175,7 +175,7 @@ def main_loop(repeat: int, sweep: bool) -> int:
     objs = build(scn)
     law, robot = objs.controller, objs.model
     n, p, m = law.dof, law.n_parameters, law.n_states
-    mod = loop_module(kernels_for(robot))
+    mod = step_module(kernels_for(robot))
     geom = pack_geometry(kernels_for(robot).geometry(robot))
     steps = _step_harness(mod)
     x = law.initial_state()

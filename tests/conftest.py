@@ -12,7 +12,7 @@ matplotlib.use("Agg")
 # (35-60 s each on the 2-core machine; a batch reuses the single run's compiled loop). Under
 # pytest-xdist each worker would compile every set itself; here the workers compile them in
 # turn from different ends of one list before any test, each under the loop module's lock file
-# (adaptarm.simulation.compiled.engine.first_call), so every function compiles once and the
+# (adaptarm.jit.binding.first_call), so every function compiles once and the
 # other worker loads it from the disk cache.
 import copy  # noqa: E402
 from pathlib import Path  # noqa: E402

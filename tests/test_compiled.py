@@ -21,7 +21,7 @@ from adaptarm.errors import ScenarioError
 from adaptarm.models import TwoLinkPlanar
 from adaptarm.plants import AnalyticPlant
 from adaptarm.scenario import build, load_scenario
-from adaptarm.simulation.capability import supports
+from adaptarm.jit.capability import supports
 from adaptarm.simulation.sampled import simulate_sampled
 from adaptarm.trajectories import Cubic, Sines
 
@@ -330,11 +330,13 @@ def test_loop_module_name_follows_the_sources(tmp_path):
     import sys
     from pathlib import Path
 
-    from adaptarm.simulation.compiled.engine import _source_digest, loop_module
+    from adaptarm.jit.binding import source_digest
+    from adaptarm.simulation.compiled import _loop
+    from adaptarm.simulation.compiled.engine import loop_module
 
     kernels = "adaptarm.models.kernels_two_link"
     mod = loop_module(kernels)
-    assert mod.__name__.endswith(_source_digest(kernels))
+    assert mod.__name__.endswith(source_digest(kernels, _loop))
     assert mod.simulate_run._cache.__class__.__name__ != "NullCache"
 
     pkg = tmp_path / "src" / "adaptarm"
@@ -372,11 +374,13 @@ def test_loop_module_name_follows_the_sources(tmp_path):
 def test_kernel_sources_are_exactly_the_dependencies():
     """Each kernel set's cache key hashes the sources it imports, transitively, and no others
     (so editing one model's kernels does not recompile another model's loop)."""
-    from adaptarm.simulation.compiled.engine import kernel_sources
+    from adaptarm.jit.binding import kernel_sources
+    from adaptarm.simulation.compiled import _loop
 
-    two = {f.name for f in kernel_sources("adaptarm.models.kernels_two_link")}
-    chain = {f.name for f in kernel_sources("adaptarm.models.kernels_planar_chain")}
-    common = {"_loop.py", "kernels.py", "summary.py"}
+    two = {f.name for f in kernel_sources("adaptarm.models.kernels_two_link", _loop)}
+    chain = {f.name for f in kernel_sources("adaptarm.models.kernels_planar_chain", _loop)}
+    # the loop, the controller's step it inlines (its STEP import is followed), their kernels
+    common = {"_loop.py", "_step.py", "kernels.py", "summary.py", "stack.py"}
     assert common | {"kernels_two_link.py", "two_link.py"} <= two
     assert common | {"kernels_planar_chain.py", "planar_chain.py"} <= chain
     for other in ("planar_chain.py", "kernels_planar_chain.py"):
@@ -390,7 +394,7 @@ def test_kernel_sources_are_exactly_the_dependencies():
 def test_stale_generated_files_are_removed(tmp_path):
     """A newer digest of a kernel set removes the older generated files and their Numba cache
     entries, and leaves other kernel sets alone."""
-    from adaptarm.simulation.compiled.engine import _remove_stale
+    from adaptarm.jit.binding import _remove_stale
 
     prefix = "adaptarm_loop_adaptarm_compiled_kernels_two_link_"
     (tmp_path / "__pycache__").mkdir()
@@ -459,7 +463,7 @@ def test_a_batch_member_has_the_types_of_a_single_run():
 def test_stack_arrays_are_fixed_shape_c_arrays_of_the_frame():
     import numba
 
-    from adaptarm.simulation.compiled.stack import stack_array
+    from adaptarm.jit.stack import stack_array
 
     make = stack_array((3, 2))
 

@@ -26,7 +26,7 @@ from adaptarm.models import PlanarChain, TwoLinkPlanar
 from adaptarm.models.friction import WithFriction
 from adaptarm.plants import AnalyticPlant
 from adaptarm.scenario import CONTINUOUS_KEYS, build, build_sensor, load_scenario, read_toml
-from adaptarm.simulation.capability import supports
+from adaptarm.jit.capability import supports
 from adaptarm.simulation.sampled import simulate_sampled
 from adaptarm.trajectories import Sines
 

@@ -23,7 +23,7 @@ from adaptarm.models.payload import Payload, payload_parameters, with_payload
 from adaptarm.models.two_link import PAPER_PHYSICAL
 from adaptarm.plants import AnalyticPlant
 from adaptarm.scenario import build, build_sensor, load_scenario, read_toml
-from adaptarm.simulation.capability import supports
+from adaptarm.jit.capability import supports
 
 from test_engines_agree import assert_results_agree
 

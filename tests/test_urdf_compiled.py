@@ -22,7 +22,7 @@ from adaptarm.models import get_model  # noqa: E402
 from adaptarm.models.kernels import kernels_for  # noqa: E402
 from adaptarm.plants.pinocchio import PinocchioPlant  # noqa: E402
 from adaptarm.scenario import build, build_sensor, load_scenario, read_toml  # noqa: E402
-from adaptarm.simulation.capability import supports  # noqa: E402
+from adaptarm.jit.capability import supports  # noqa: E402
 
 from test_engines_agree import assert_results_agree  # noqa: E402
 

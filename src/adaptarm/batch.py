@@ -20,11 +20,11 @@ import numpy as np
 from .analysis.drift import final_drift_summary
 from .errors import AdaptarmError
 from .control.kernels import stack_laws
-from .simulation.capability import supports
+from .jit.binding import first_call
+from .jit.capability import supports
 from .simulation.sampled import sample_plan, sample_times
 from .simulation.summary import ROW_FIELDS, metrics_dict, row_size
-from .simulation.compiled.engine import (SAMPLED_TRAJECTORY, STATUS, first_call, kernels_for,
-                                         pack_run)
+from .simulation.compiled.engine import SAMPLED_TRAJECTORY, STATUS, kernels_for, pack_run
 
 
 def flatten_metrics(metrics: dict[str, Any], prefix: str = "") -> dict[str, Any]:

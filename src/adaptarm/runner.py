@@ -15,7 +15,7 @@ def simulate(scenario) -> Result:
     :class:`~adaptarm.simulation.result.Result`.
 
     The sampled-data engine is the one ``simulation.engine`` asks for (``"auto"``: the compiled
-    loop where :func:`adaptarm.simulation.capability.supports` finds nothing against it).
+    loop where :func:`adaptarm.jit.capability.supports` finds nothing against it).
     """
     from .simulation.compiled.engine import choose_engine
     from .scenario import build, build_sensor

@@ -139,9 +139,9 @@ def regressor_history(model: RobotModel, q, qd, qr_d, qr_dd) -> list[np.ndarray]
 
     ks = kernels_for(model)
     if ks is not None:  # the model's compiled regressor over the series, in chunks
-        from ..simulation.compiled.engine import loop_module
+        from ..control.compiled import step_module
 
-        grid = loop_module(ks).regressor_grid
+        grid = step_module(ks).regressor_grid
         from ..models.kernels import pack_geometry
 
         geom = pack_geometry(ks.geometry(model))

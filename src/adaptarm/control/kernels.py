@@ -21,8 +21,9 @@ kernel                    equation
                           P_hat' of Eq. (23) with sigma, e-mod, dead zone, box projection
 :func:`ct_acceleration`   a = q_d'' + K_v e' + K_p e, the reference of Eq. (14)
 :func:`computed_torque`   tau of Eq. (14) from Psi(q, q', q', a) P
-:func:`euler_update`      x_{k+1} = x_k + h x' (the sampled and real-time update)
+:func:`euler_update`      x_{k+1} = x_k + h x'
 :func:`post_update`       clip of P_hat to the projection box after an update
+:func:`discrete_update`   both: the sampled engines' and the real-time step's update
 :func:`all_finite`        the guard: every entry finite
 :func:`lyapunov_value`    V of Eq. (A1)
 :func:`spd_solve`         D x = b for the plant's Eq. (4)
@@ -631,6 +632,17 @@ def euler_update(x, dx, h, out):
         out[k] = x[k] + h * dx[k]
 
 
+def discrete_update(z, P_hat, x_f, dz, dP_hat, dx_f, h, robust, lower, upper, z_out, P_hat_out,
+                    x_f_out):
+    """The controller's update over one sample period h, in every sampled engine: forward
+    Euler x_{k+1} = x_k + h x' of each part of x = [z, P_hat, x_f] (:func:`euler_update`;
+    the outputs may be the inputs), then :func:`post_update` of P_hat (the projection clip)."""
+    euler_update_jit(z, dz, h, z_out)
+    euler_update_jit(P_hat, dP_hat, h, P_hat_out)
+    euler_update_jit(x_f, dx_f, h, x_f_out)
+    post_update_jit(P_hat_out, robust, lower, upper)
+
+
 def post_update(P_hat, robust, lower, upper):
     """After a discrete-time update: clip P_hat to the projection box (if the law has one:
     ``robust`` is the law's robust code)."""
@@ -769,6 +781,7 @@ prediction_terms_jit = numba.njit(cache=True)(prediction_terms)
 prediction_law_jit = numba.njit(cache=True)(prediction_law)
 euler_update_jit = _jit(euler_update)
 post_update_jit = _jit(post_update)
+discrete_update_jit = _jit(discrete_update)
 all_finite_jit = _jit(all_finite)
 lyapunov_value_jit = _jit(lyapunov_value)
 is_diagonal_jit = _jit(is_diagonal)

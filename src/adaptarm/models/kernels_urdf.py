@@ -11,7 +11,7 @@ How P relates: the plant kernels (``mass_matrix``, ``coriolis_matrix``, ``gravit
 model) and do not read ``P``; the robot's true parameter vector ``P = robot.parameters`` is the
 image of those inertias under the base-parameter map of Eqs. (5)-(7), so that
 Psi(q, q', q', q'') P = D q'' + C q' + G holds exactly (to rounding). Hence a loop whose plant
-and controller share ``geom`` (:func:`adaptarm.simulation.capability.supports` checks it) has
+and controller share ``geom`` (:func:`adaptarm.jit.capability.supports` checks it) has
 the plant of Eq. (4) of that robot, whatever P the plant's arrays carry.
 
 Optional hooks the loop uses where a kernel set has them: ``mass_bias`` (D and C q' + G in one

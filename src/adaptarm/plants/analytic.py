@@ -74,7 +74,7 @@ class AnalyticPlant(Plant):
 
     def kernel_support(self) -> str | None:
         """None: the compiled loop's plant kernels are exactly Eq. (4) of a model with
-        registered kernels (:func:`adaptarm.simulation.capability.supports` checks
+        registered kernels (:func:`adaptarm.jit.capability.supports` checks
         :attr:`kernel_model`), with the friction and armature of a WithFriction model;
         a subclass with its own physics is not."""
         cls = type(self)

@@ -96,7 +96,7 @@ class PinocchioPlant(Plant):
     def kernel_support(self) -> str | None:
         """None: the compiled loop's URDF kernels are exactly this plant's q'' (Eq. 4 with
         A, friction and armature; tests/test_urdf_kernels.py holds them to Pinocchio), which
-        :func:`adaptarm.simulation.capability.supports` pairs with the controller's kernels;
+        :func:`adaptarm.jit.capability.supports` pairs with the controller's kernels;
         a subclass with its own physics is not."""
         if type(self).acceleration is not PinocchioPlant.acceleration:
             return f"plant {type(self).__name__} has no compiled kernels"

@@ -2,8 +2,10 @@
 
 This module is written once, as a template bound to the two-link kernels (the import marked
 ``KERNELS`` below). :func:`adaptarm.simulation.compiled.engine.loop_module` binds it to a model's kernels
-by writing a copy of this source, with only that line changed, into the cache folder under a
-name that hashes every source file the loop depends on, and importing it: each kernel set and
+(:func:`adaptarm.jit.binding.bind`) by writing a copy of this source, with that line changed and
+the line marked ``STEP`` importing the controller's step bound to the same kernels
+(:mod:`adaptarm.control._step`), into the cache folder under a name that hashes every source
+file the loop depends on, and importing it: each kernel set and
 each version of the equations gets its own on-disk Numba cache (a second process pays no
 compilation, and an edited kernel is never served from a stale cache). Only absolute imports
 may appear here.
@@ -33,17 +35,14 @@ Every equation is a kernel owned by its concept's module; this template only com
   keep small vectors in registers; the paper's arm runs 18-36 % faster so).
   A model with friction columns gets its set from :mod:`adaptarm.models.kernels_friction`
   over its base model's set.
-- law kernels (:mod:`adaptarm.control.kernels`): ``filter_signals`` (Eqs. 1-3),
-  ``adaptive_law`` (17, 18, 23 with every robust modification and anti-windup),
-  ``ct_acceleration`` + ``computed_torque`` (14), ``euler_update``, ``post_update``,
-  ``all_finite``, ``lyapunov_value`` (A1), ``spd_solve``. A law packs all its numbers as one
-  ``LawArrays`` namedtuple ``L`` (``law.arrays()``); :func:`controller_step` takes it whole
-  and hands the law kernels the fields they read (at most 30 arguments per call: CPython
-  compiles longer calls to a star-args call, which Numba cannot inline); a batch passes the
-  laws stacked and takes run r with ``law_at(S, r)``; the real-time step takes the law,
-  its state, workspace, bounds and the trajectory's arrays (``flat_trajectory``, evaluated
-  by :func:`adaptarm.trajectories.reference_flat`) in one structure (``StepBuffers``): every
-  argument costs its unboxing from Python, and every view made in the call its refcount.
+- the controller (the ``STEP`` import, :mod:`adaptarm.control._step` bound to the same kernel
+  set): :func:`controller_step` (Eqs. 1-3, the regressor, the law) at each sample, and
+  :func:`adaptarm.control.kernels.discrete_update` (forward Euler and the projection clip),
+  the update the real-time step makes too; the loop also takes the kernel set's fixed shape
+  (``SHAPE``) and the work arrays in its frame from there. A law packs all its numbers as one
+  ``LawArrays`` namedtuple ``L`` (``law.arrays()``); a batch passes the laws stacked and takes
+  run r with ``law_at(S, r)``. Further law kernels read here: ``filter_signals`` (the true
+  state's signals with a sensor), ``all_finite``, ``lyapunov_value`` (A1), ``spd_solve``.
 - metrics (:mod:`adaptarm.simulation.summary`): ``metrics_add`` per output point,
   ``metrics_finish`` at the end, the row layout of ``row_size(n)``.
 - plant kernels (:mod:`adaptarm.plants.kernels`, :mod:`adaptarm.models.friction`):
@@ -66,29 +65,21 @@ import sys
 import numpy as np
 from numba import njit
 
-from adaptarm.control.kernels import adaptive_law_jit as adaptive_law
 from adaptarm.control.kernels import all_finite_jit as all_finite
-from adaptarm.control.kernels import computed_torque_jit as computed_torque
-from adaptarm.control.kernels import ct_acceleration_jit as ct_acceleration
-from adaptarm.control.kernels import euler_update_jit as euler_update
+from adaptarm.control.kernels import discrete_update_jit as discrete_update
 from adaptarm.control.kernels import filter_signals_jit as filter_signals
 from adaptarm.control.kernels import law_at
 from adaptarm.control.kernels import is_diagonal_jit as is_diagonal
 from adaptarm.control.kernels import lyapunov_value_jit as lyapunov_kernel
-from adaptarm.control.kernels import post_update_jit as post_update
 from adaptarm.control.kernels import spd_solve_jit as spd_solve
-from adaptarm.control.kernels import momentum_probes_jit as momentum_probes
-from adaptarm.control.kernels import pd_gravity_jit as pd_gravity
-from adaptarm.control.kernels import prediction_law_jit as prediction_law
-from adaptarm.control.kernels import LAW_COMPOSITE, LAW_COMPUTED_TORQUE, LAW_PD_GRAVITY
 from adaptarm.models.friction import add_armature_jit as add_armature
 from adaptarm.models.friction import friction_torque_jit as friction_torque
 from adaptarm.plants.kernels import A_CONSTANT, A_STEP, D_NONE, PlantArrays, SensorArrays
 from adaptarm.plants.kernels import actuator_torque, saturate, sensor_measure
-from adaptarm.simulation.compiled.stack import stack_array
 from adaptarm.simulation.summary import metrics_add_jit as metrics_add
 from adaptarm.simulation.summary import metrics_finish_jit as metrics_finish
 from adaptarm.trajectories import TRAJ_PYTHON, reference_flat
+from adaptarm.control._step import controller_step, regressor_grid, _FIXED, _N, _P, _KERNELS_ALLOCATE, _stack_Wn, _stack_Wp, _stack_Wnn, _stack_Psi  # STEP
 from adaptarm.models.kernels_two_link import coriolis_matrix, friction, gravity, mass_matrix, regressor  # KERNELS
 
 #: Numba's disk cache keys a function on its own file only, not on the files of the kernels it
@@ -101,133 +92,6 @@ OK, NONFINITE, NOT_DEFINITE, STOPPED = 0, 1, 2, 3
 #: plant RK4 steps between two looks of the sample loop at its control array ``ctl``: every
 #: 1000 samples with one substep, every sample with 1000
 CHECK_STEPS = 1000
-
-
-@njit(cache=_CACHE, inline="always")
-def controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd, a,
-                    Psi, tau, dz, dP_hat, dx_f):
-    """One controller evaluation: signals (Eqs. 1-3), regressor Psi (5-7), then the law by
-    ``L.law``: tau and x' of Eqs. (17), (18), (23) (the paper's law, non-adaptive, Slotine-Li),
-    of computed torque (14), of PD plus gravity, or of composite adaptation / concurrent
-    learning (their filtered regressor from eleven more regressor evaluations into ``L.work``,
-    :func:`adaptarm.control.kernels.prediction_law`).
-
-    Inputs: measurement q, qd; reference q_d, qd_d, qdd_d; controller state z (n), P_hat (p),
-    x_f (m: the filter's states, then the law's own, which concurrent learning's recording
-    rule updates in place); ``L`` the law's LawArrays. Outputs, all preallocated: e, ed, r,
-    qr_d, qr_dd, a (n), Psi (n, p), tau (n) and the state derivative dz, dP_hat, dx_f.
-    Allocates nothing.
-    """
-    filter_signals(q, qd, q_d, qd_d, qdd_d, x_f, L.c, L.A_f, L.B_f, L.C_f, e, ed, r, qr_d,
-                   qr_dd, dx_f)
-    law = L.law
-    # one call site of the (inlined) regressor kernel for every law's Psi: the arguments
-    # (q, q', q_r', q_r'') of Eqs. (5)-(7); (q, q', q', a) for computed torque; (q, 0, 0, 0)
-    # for PD plus gravity, whose G_nom(q) = Psi(q, 0, 0, 0) P_nom
-    u = qd
-    v = qr_d
-    w = qr_dd
-    if law == LAW_COMPUTED_TORQUE:
-        ct_acceleration(qdd_d, e, ed, L.Kp, L.Kv, a)
-        v = qd
-        w = a
-    elif law == LAW_PD_GRAVITY:
-        for i in range(a.shape[0]):
-            a[i] = 0.0
-        u = a
-        v = a
-        w = a
-    regressor(q, u, v, w, geom, Psi)
-    if law == LAW_COMPUTED_TORQUE:
-        computed_torque(Psi, r, P_hat, L.A_hat_inv, tau, dz, dP_hat)
-    elif law == LAW_PD_GRAVITY:
-        pd_gravity(Psi, e, ed, r, P_hat, L.A_hat_inv, L.Kp, L.Kv, tau, dz, dP_hat)
-    elif law >= LAW_COMPOSITE:
-        n = q.shape[0]
-        p = P_hat.shape[0]
-        np_ = n * p
-        wk = L.work
-        oz = 12 * np_ + p * p + 2 * p
-        s = momentum_probes(q, qd, wk, oz)
-        for k in range(11):  # the evaluations of prediction_terms, one call site
-            o = oz + 3 * k * n
-            regressor(wk[o:o + n], wk[o + n:o + 2 * n], wk[o + n:o + 2 * n],
-                      wk[o + 2 * n:o + 3 * n], geom, wk[k * np_:(k + 1) * np_].reshape((n, p)))
-        mf = L.A_f.shape[0]
-        prediction_law(Psi, r, z, P_hat, x_f[mf:], dx_f[mf:], s, L, tau, dz, dP_hat)
-    else:
-        # g_x = 0: the work's g_x slot, which only the prediction-error laws ever write
-        n = q.shape[0]
-        p = P_hat.shape[0]
-        og = 12 * n * p + p * p + p
-        adaptive_law(Psi, r, z, P_hat, L.A_hat_inv, L.K, L.Ki, L.gamma_mode, L.Gamma, L.robust,
-                     L.robust_gain, L.P_hat0, L.lower, L.upper, L.eps, L.width, L.windup,
-                     L.torque_limit, L.work[og:og + p], tau, dz, dP_hat)
-
-
-@njit(cache=_CACHE)
-def realtime_step(t, dt, q, qd, S):
-    """The guarded step of :class:`adaptarm.realtime.Controller` in one compiled call.
-
-    Checks the measurement (finite, within the plausible bounds ``S.q_lo``, ``S.q_hi``,
-    ``S.qd_lim``), evaluates the reference at t (:func:`adaptarm.trajectories.reference_flat`
-    on ``S.traj``, or as the caller put it in ``S.ref``), advances the state over the time
-    since the last step by forward Euler and the law's post-update (x_new = x + dt dx, then
-    the projection clip; dt < 0 on the first step: x_new = x), runs :func:`controller_step`
-    on x_new into dx_new and tau, clips tau to ``S.torque_limit`` (an empty array: no limit),
-    and commits x_new, dx_new to x, dx only when tau and dx_new are finite. ``S`` is one
-    structure (:class:`adaptarm.realtime.StepBuffers`) holding every preallocated array and
-    the law's ``LawArrays``: one argument to unbox from Python, no views made per call.
-    Returns 0 on success (tau in ``S.tau``), 1 for a non-finite measurement, 2 for a
-    non-finite torque or state derivative, 3 for a measurement outside its bounds; nothing
-    changes unless 0.
-    """
-    x = S.x
-    s = x.shape[0]
-    n = S.tau.shape[0]
-    p = S.Psi.shape[1]
-    if q.shape[0] != n or qd.shape[0] != n:
-        return 1
-    if not (all_finite(q) and all_finite(qd)):
-        return 1
-    lo = S.q_lo
-    hi = S.q_hi
-    lim = S.qd_lim
-    for i in range(n):
-        if not (lo[i] <= q[i] <= hi[i] and -lim[i] <= qd[i] <= lim[i]):
-            return 3
-    dx = S.dx
-    x_new = S.x_new
-    dx_new = S.dx_new
-    tau = S.tau
-    L = S.L
-    ref = S.ref
-    T = S.traj
-    reference_flat(T[0], T[1], T[2], T[3], T[4], T[5], T[6], t, ref)
-    if dt >= 0.0:
-        euler_update(x, dx, dt, x_new)
-        post_update(x_new[n:n + p], L.robust, L.lower, L.upper)
-    else:
-        for k in range(s):
-            x_new[k] = x[k]
-    e, ed, r, qr_d, qr_dd, a, Psi = S.e, S.ed, S.r, S.qr_d, S.qr_dd, S.a, S.Psi
-    if _FIXED:  # the workspace in this call's frame (see sample_loop; the caller checks SHAPE)
-        Wn = _stack_Wn()
-        e, ed, r, qr_d, qr_dd, a = Wn[0], Wn[1], Wn[2], Wn[3], Wn[4], Wn[5]
-        Psi = _stack_Psi()
-    controller_step(q, qd, ref[0], ref[1], ref[2], x_new[:n], x_new[n:n + p], x_new[n + p:],
-                    S.geom, L, e, ed, r, qr_d, qr_dd, a, Psi, tau, dx_new[:n],
-                    dx_new[n:n + p], dx_new[n + p:])
-    tl = S.torque_limit
-    if tl.shape[0] == n:
-        for i in range(n):
-            tau[i] = min(max(tau[i], -tl[i]), tl[i])
-    if not (all_finite(tau) and all_finite(dx_new)):
-        return 2
-    for k in range(s):
-        x[k] = x_new[k]
-        dx[k] = dx_new[k]
-    return 0
 
 
 #: the kernel set's module, and its optional hooks (models/kernels.py): ``mass_bias`` (D and
@@ -258,19 +122,6 @@ own_dynamics = getattr(_KSET, "dynamics", _no_dynamics)
 #: ``FRICTION = False``: the plant then skips it)
 _MODEL_FRICTION = getattr(_KSET, "FRICTION", True)
 workspace = getattr(_KSET, "workspace", _same_workspace)
-#: a set whose model has one size says so (``SHAPE = (n, p)``): the sample loop then takes its
-#: work vectors and matrices from its own stack frame, in shapes fixed when it compiles
-#: (:func:`adaptarm.simulation.compiled.stack.stack_array`), so that the compiler may keep
-#: their entries in registers
-_SHAPE = getattr(_KSET, "SHAPE", None)
-_FIXED = _SHAPE is not None
-_N, _P = _SHAPE if _FIXED else (1, 1)
-_stack_Wn = stack_array((33, _N))
-_stack_Wp = stack_array((3, _P))
-_stack_Wnn = stack_array((3, _N, _N))
-_stack_Psi = stack_array((_N, _P))
-
-
 @njit(cache=_CACHE, inline="always")
 def mass_and_bias(q, qd, P, geom, D, Cm, h):
     """D(q) into ``D`` and C(q, q') q' + G(q) into ``h``: the kernel set's own ``mass_bias``
@@ -324,13 +175,6 @@ def plant_derivative(q, qd, u, geom, P, friction_on, fric_P, fric_cols, coulomb_
         for i in range(n):
             rhs[i] = u[i] - G[i]
     return spd_solve(D, rhs, Lw, qdd)
-
-
-#: Where the model's kernels allocate nothing (their module says ``ALLOCATES = False``),
-#: rk4_hold runs without Numba's reference counting (``_nrt=False``): the plant's arrays bound
-#: inside its inlined kernels would otherwise cost atomic increments in every RK4 stage
-#: (measured on the paper arm: 2.5x the plant's time per stage).
-_KERNELS_ALLOCATE = getattr(sys.modules.get(mass_matrix.py_func.__module__), "ALLOCATES", True)
 
 
 @njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE, inline="always")
@@ -390,20 +234,6 @@ def rk4_hold(q, qd, tau, a, b, substeps, geom, PA, P, a1, a2, a3, a4, qs, vs, D,
             q[i] = q[i] + (dt / 6.0) * (v1 + 2.0 * v2 + 2.0 * v3 + v4)
             qd[i] = qd[i] + (dt / 6.0) * (a1[i] + 2.0 * a2[i] + 2.0 * a3[i] + a4[i])
     return ok
-
-
-#: :func:`controller_step` compiled on its own (what ``benchmarks/bench_robots.py`` times one
-#: controller step with): where the model's kernels allocate nothing, without reference
-#: counting, so the law's fields read from ``L`` cost no atomic increments.
-#: ``error_model="numpy"`` (here and on :func:`sample_loop`): a division by zero gives inf or
-#: nan instead of a branch to raise at every division; a non-finite state or torque is caught
-#: by the loop's guards.
-@njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE, error_model="numpy")
-def loop_controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd,
-                         a, Psi, tau, dz, dP_hat, dx_f):
-    """:func:`controller_step`, compiled on its own."""
-    controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd, a,
-                    Psi, tau, dz, dP_hat, dx_f)
 
 
 @njit(cache=_CACHE, inline="always")
@@ -590,10 +420,7 @@ def sample_loop(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, pl
                 status = STOPPED
                 k_done = k
                 break
-        euler_update(z, dz, h, z)
-        euler_update(P_hat, dP_hat, h, P_hat)
-        euler_update(x_f, dx_f, h, x_f)
-        post_update(P_hat, robust, lower, upper)
+        discrete_update(z, P_hat, x_f, dz, dP_hat, dx_f, h, robust, lower, upper, z, P_hat, x_f)
         # [t_k, t_k + h], split at the plant's breakpoints inside it (plant_bps is sorted)
         a = t_k
         t_next = t_k + h
@@ -687,12 +514,3 @@ def simulate_batch(lo, hi, TR, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples,
         _batch_member(r, e0, e2, e3, TR, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples,
                       every, substeps, plant_bps, P, geom, A, S, want_V, LKi, ML, Q_inv, metrics,
                       X_final, status, k_done, ctl)
-
-
-@njit(cache=_CACHE)
-def regressor_grid(q, qd, qr_d, qr_dd, geom, out):
-    """Psi(q, q', q_r', q_r'') at every row of the (N, n) inputs into ``out`` (N, n, p): the
-    model's regressor kernel over a whole time series in one call (the drift monitor's
-    excitation measure reads it)."""
-    for k in range(q.shape[0]):
-        regressor(q[k], qd[k], qr_d[k], qr_dd[k], geom, out[k])

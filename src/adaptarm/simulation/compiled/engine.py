@@ -1,28 +1,16 @@
 """Python side of the compiled closed loop: the models' kernel sets, binding the loop to them,
 packing a run into arrays (each object packs its own: ``law.arrays()``,
 ``law.lyapunov_weights``), and handing the kernel's arrays to the one Result builder. Which runs
-it applies to is :func:`adaptarm.simulation.capability.supports`.
+it applies to is :func:`adaptarm.jit.capability.supports`; the binding machinery is
+:mod:`adaptarm.jit.binding`.
 """
 
 from __future__ import annotations
 
-import contextlib
-import hashlib
-import importlib
-import importlib.util
-import inspect
 import math
-import os
-import sys
 import threading
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Any, Callable
-
-try:  # POSIX: the cross-process compile lock of first_call
-    import fcntl
-except ImportError:  # pragma: no cover - Windows: no lock
-    fcntl = None
+from typing import Any
 
 import numpy as np
 
@@ -33,219 +21,24 @@ from ..sampled import sample_plan, sample_times
 from ..summary import row_size
 from ...trajectories import TRAJ_PYTHON, flat_trajectory
 
+from ...jit.binding import bind, first_call
 from ...models.kernels import KernelSet, kernels_for, pack_geometry, register_kernels  # noqa: F401  (re-exported)
 
 # ------------------------------------------------------------------- binding loop to kernels
-_LOOPS: dict[str, Any] = {}
-_LOCK = threading.RLock()
-
-
-def cache_dir() -> Path:
-    """Folder for generated loop modules (``ADAPTARM_CACHE_DIR``, default ~/.cache/adaptarm)."""
-    root = os.environ.get("ADAPTARM_CACHE_DIR") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "adaptarm"
-    )
-    return Path(root) / "loops"
-
-
-def _adaptarm_imports(path: Path) -> list[str]:
-    """The adaptarm modules one source file imports (absolute and relative, at any depth)."""
-    import ast
-
-    text = path.read_text()
-    tree = ast.parse(text)
-    lines = text.splitlines()
-    root = Path(__file__).resolve().parents[3]  # src/
-    if path.resolve().is_relative_to(root):
-        parts = list(path.resolve().relative_to(root).with_suffix("").parts)
-        pkg = parts[:-1] if parts[-1] != "__init__" else parts
-    else:  # a generated module: top level, absolute imports only
-        pkg = []
-    out = []
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            out += [a.name for a in node.names if a.name.split(".")[0] == "adaptarm"]
-        elif isinstance(node, ast.ImportFrom):
-            if lines[node.lineno - 1].rstrip().endswith(("# KERNELS", "# BASE")):
-                continue  # a template's placeholder, replaced when it is bound
-            if node.level:
-                base = pkg[: len(pkg) - node.level + 1]
-                mod = ".".join(base + ([node.module] if node.module else []))
-            else:
-                mod = node.module or ""
-            if mod.split(".")[0] == "adaptarm":
-                out.append(mod)
-                # "from adaptarm.x import y" may name a submodule y
-                out += [f"{mod}.{a.name}" for a in node.names]
-    return out
-
-
-def _module_file(name: str) -> Path | None:
-    try:
-        spec = importlib.util.find_spec(name)
-    except (ImportError, ValueError):
-        return None
-    if spec is None or not spec.origin or not spec.origin.endswith(".py"):
-        return None
-    return Path(spec.origin)
-
-
-def kernel_sources(kernel_module: str, template=None) -> list[Path]:
-    """Every source a template (default the loop) bound to ``kernel_module`` depends on: the
-    template, the kernel module, and the adaptarm modules they import, transitively (and
-    nothing else)."""
-    if template is None:
-        from . import _loop as template
-
-    todo = [Path(template.__file__), _module_file(kernel_module)]
-    seen: dict[Path, None] = {}
-    while todo:
-        f = todo.pop()
-        if f is None or f in seen:
-            continue
-        seen[f] = None
-        todo += [_module_file(m) for m in _adaptarm_imports(f)]
-    root = Path(__file__).resolve().parents[3]
-    return sorted(seen, key=lambda f: str(f.resolve().relative_to(root))
-                  if f.resolve().is_relative_to(root) else str(f))
-
-
-def _source_digest(kernel_module: str, template=None) -> str:
-    """Hash of exactly the sources the loop (or another template) bound to ``kernel_module``
-    depends on (:func:`kernel_sources`)."""
-    h = hashlib.sha1()
-    for f in kernel_sources(kernel_module, template):
-        h.update(f.name.encode())
-        h.update(f.read_bytes())
-    return h.hexdigest()[:16]
-
-
-def _remove_stale(folder: Path, prefix: str, keep: str) -> None:
-    """Delete generated loop files of one kernel set other than ``keep`` (older digests), with
-    their Numba cache entries."""
-    for old in folder.glob(f"{prefix}*.py"):
-        if old.stem == keep or not old.stem[len(prefix):].isalnum():
-            continue
-        for f in [old, *folder.glob(f"{old.stem}.*.lock"),
-                  *(folder / "__pycache__").glob(f"{old.stem}.*")]:
-            try:
-                f.unlink()
-            except OSError:
-                pass
-
-
-#: what :func:`first_call` gives once a function has a compiled signature: no lock
-_NO_LOCK = contextlib.nullcontext()
-
-
-def first_call(module, dispatcher):
-    """A context for the first call of a compiled function of a generated loop ``module`` in
-    this process: it holds the function's lock file (``<module>.<function>.lock`` beside it),
-    so that processes starting together on a cold cache (a process pool's workers, a parallel
-    test run) compile each function once, the others then loading it from Numba's disk cache.
-    Once the function has a compiled signature here, nothing is locked (a context that does
-    nothing, without a generator per call)."""
-    if dispatcher.overloads or fcntl is None:
-        return _NO_LOCK
-    return _compile_lock(module, dispatcher)
-
-
-@contextlib.contextmanager
-def _compile_lock(module, dispatcher):
-    """The lock file of :func:`first_call`, held while the body runs."""
-    try:
-        fh = open(Path(module.__file__).with_suffix(f".{dispatcher.py_func.__name__}.lock"), "a")
-    except OSError:  # a read-only cache folder: no lock, compile as before
-        yield
-        return
-    with fh:
-        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
-
-
 def loop_module(kernels: KernelSet | str):
-    """The compiled loop (source :mod:`adaptarm.simulation.compiled._loop`) bound to a kernel set.
-
-    The source of ``_loop``, with its ``KERNELS`` import line pointing at the kernel module, is
-    written to :func:`cache_dir` under a name hashing every source it depends on (written only
-    when absent, so Numba's on-disk cache stays valid) and imported.
+    """The compiled loop (source :mod:`adaptarm.simulation.compiled._loop`) bound to a kernel
+    set, with the controller's step bound to the same set
+    (:func:`adaptarm.control.compiled.step_module`) in its ``STEP`` import: the source of
+    ``_loop`` with those lines pointing at the kernel module and the bound step is written to
+    :func:`adaptarm.jit.binding.cache_dir` under a name hashing every source it depends on
+    (written only when absent, so Numba's on-disk cache stays valid) and imported.
     """
-    name = kernels.module if isinstance(kernels, KernelSet) else kernels
-    with _LOCK:
-        if name in _LOOPS:
-            return _LOOPS[name]
-        from . import _loop
+    from ...control.compiled import step_module
+    from . import _loop
 
-        if isinstance(kernels, KernelSet) and kernels.base is not None:
-            name = _friction_module(kernels.base)
-
-        mod = _generate(
-            _loop, "from adaptarm.models.kernels_two_link import",
-            f"from {name} import coriolis_matrix, friction, gravity, mass_matrix, regressor"
-            "  # KERNELS", "adaptarm_loop_" + _stable(name).replace(".", "_") + "_", name)
-        _LOOPS[kernels.module if isinstance(kernels, KernelSet) else kernels] = mod
-        return mod
-
-
-def _stable(name: str) -> str:
-    """A kernel module's name without the digest of a generated module (so that a newer
-    digest replaces the older loop files)."""
-    import re
-
-    return re.sub(r"_[0-9a-f]{16}$", "", name)
-
-
-def _generate(template, marker: str, replacement: str, prefix: str, kernel_module: str):
-    """Write ``template``'s source with its marked import line replaced into the cache folder
-    under ``prefix`` + the digest of its sources (stale digests of the same prefix removed),
-    and import it."""
-    src = inspect.getsource(template)
-    lines = [replacement if line.startswith(marker) else line for line in src.splitlines()]
-    digest = _source_digest(kernel_module, template)
-    text = f"# generated by adaptarm.simulation.compiled.engine from {template.__name__}; sources {digest}\n"
-    text += "\n".join(lines) + "\n"
-    modname = prefix + digest
-    if modname in sys.modules:
-        return sys.modules[modname]
-    folder = cache_dir()
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        path = folder / f"{modname}.py"
-        if not path.exists() or path.read_text() != text:
-            tmp = path.with_suffix(f".{os.getpid()}.tmp")
-            tmp.write_text(text)
-            os.replace(tmp, path)
-        _remove_stale(folder, prefix, modname)
-    except OSError as exc:
-        raise SimulationError(
-            f"compiled engine: cache folder {folder} is not writable ({exc}); set "
-            f"ADAPTARM_CACHE_DIR"
-        ) from None
-    if template.__name__.endswith("._loop") and not any(
-            (folder / "__pycache__").glob(f"{modname}.*.nbi")):  # Numba's cache index
-        print(f"adaptarm: compiling the closed loop for {kernel_module} (first run with these "
-              f"sources, cached in {folder})", file=sys.stderr, flush=True)
-    spec = importlib.util.spec_from_file_location(modname, path)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[modname] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def _friction_module(base_module: str) -> str:
-    """Name of the friction kernel module bound to ``base_module`` (generated, imported)."""
-    from ...models import kernels_friction
-
-    with _LOCK:
-        mod = _generate(
-            kernels_friction, "from adaptarm.models.kernels_two_link import",
-            f"from {base_module} import coriolis_matrix as base_coriolis, gravity as "
-            "base_gravity, mass_matrix as base_mass, regressor as base_regressor  # BASE",
-            "adaptarm_kernels_friction_" + base_module.replace(".", "_") + "_", base_module)
-    return mod.__name__
+    step = step_module(kernels, announce=False)
+    return bind(_loop, kernels, "loop", extra={"STEP": step.__name__},
+                announce="the closed loop")
 
 
 # ----------------------------------------------------------------------------------- packing
@@ -300,14 +93,14 @@ def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, ini
              initial_qd=None, substeps=4, true_model=None, ref=None, sensor=None,
              checked=False) -> RunArrays:
     """Arrays of one run (raises SimulationError where the compiled loop does not apply;
-    ``checked``: the caller has had :func:`~adaptarm.simulation.capability.supports` find
+    ``checked``: the caller has had :func:`~adaptarm.jit.capability.supports` find
     nothing against these objects already, so it is not asked again).
 
     ``ref`` may pass the reference (q_d, q_d', q_d'') at the samples when already computed.
     Otherwise a trajectory that :func:`adaptarm.trajectories.flat_trajectory` knows is
     evaluated inside the loop, sample by sample, and any other is sampled here.
     """
-    from ..capability import supports
+    from ...jit.capability import supports
 
     n = plant.dof
     if controller.dof != n or trajectory.dof != n:
@@ -318,7 +111,7 @@ def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, ini
     if reason:
         raise SimulationError(f"compiled engine: {reason}")
     n_samples, every, h = sample_plan(duration, rate_hz, output_dt)
-    from ..capability import plant_kernel_model
+    from ...jit.capability import plant_kernel_model
 
     pm = plant_kernel_model(plant, controller.model)
     ks = kernels_for(pm)
@@ -534,12 +327,12 @@ def choose_engine(scn, objs, fallback, sensor=None):
     """The sampled-mode engine a validated scenario asks for (``simulation.engine``).
 
     ``"auto"`` picks :func:`simulate_compiled` where
-    :func:`adaptarm.simulation.capability.supports` finds nothing, otherwise ``fallback``;
+    :func:`adaptarm.jit.capability.supports` finds nothing, otherwise ``fallback``;
     ``"python"`` always ``fallback``; ``"compiled"`` raises a ScenarioError naming the reason
     when the compiled loop does not apply.
     """
     from ...errors import ScenarioError
-    from ..capability import supports
+    from ...jit.capability import supports
 
     choice = scn["simulation"].get("engine", "auto")
     if choice == "python":

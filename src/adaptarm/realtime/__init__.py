@@ -57,12 +57,12 @@ import numba
 import numpy as np
 from numba.experimental import structref
 
-from .control.adaptive import AdaptiveController
-from .control.base import Controller as ControlLaw
-from .control.base import Reference
-from .control.kernels import euler_update_jit
-from .errors import AdaptarmError
-from .models.base import RobotModel
+from ..control.adaptive import AdaptiveController
+from ..control.base import Controller as ControlLaw
+from ..control.base import Reference
+from ..control.kernels import euler_update_jit
+from ..errors import AdaptarmError
+from ..models.base import RobotModel
 
 #: default ``max_dt``: this many sample periods (1 / ``rate_hz``)
 MAX_DT_PERIODS = 5
@@ -81,7 +81,7 @@ class _StepBuffersType(numba.types.StructRef):
 
 
 class StepBuffers(structref.StructRefProxy):
-    """Everything the compiled real-time step (``realtime_step`` of the compiled loop) reads
+    """Everything the compiled real-time step (``realtime_step`` of :func:`step_module`) reads
     and writes, preallocated once: the state x, dx and the candidates x_new, dx_new; tau;
     the workspace e, ed, r, qr_d, qr_dd, a (n) and Psi (n, p); the reference (3, n); the
     model's geom; the law's LawArrays ``L``; the torque limit (empty: none); the bounds
@@ -113,6 +113,30 @@ class ControllerFault(AdaptarmError, ArithmeticError):
 
 class CheckpointError(AdaptarmError, ValueError):
     """A checkpoint given to :meth:`Controller.restore` does not fit this controller."""
+
+
+def step_module(kernels):
+    """The real-time step template (:mod:`adaptarm.realtime._step`) bound to a kernel set, with
+    the controller's step bound to the same set
+    (:func:`adaptarm.control.compiled.step_module`) in its ``STEP`` import (once per process).
+
+    Parameters
+    ----------
+    kernels : KernelSet or str
+        The law's model's kernel set (:func:`adaptarm.models.kernels.kernels_for`).
+
+    Returns
+    -------
+    module
+        The generated module; its ``realtime_step`` is what :meth:`Controller.step` calls.
+    """
+    from ..control.compiled import step_module as control_step
+    from ..jit.binding import bind
+    from . import _step
+
+    step = control_step(kernels, announce=False)
+    return bind(_step, kernels, "realtime", extra={"STEP": step.__name__},
+                announce="the real-time step")
 
 
 def _is_real(v) -> bool:
@@ -256,15 +280,15 @@ class Controller:
         loop rate, default 1000 Hz, which sets the default ``max_dt``); the other plant keys
         describe the robot, not the controller, and are ignored. The keywords as for the
         constructor (``rate_hz`` overrides the scenario's)."""
-        from .scenario import build_controller, build_trajectory, load_scenario
+        from ..scenario import build_controller, build_trajectory, load_scenario
 
-        from .scenario import torque_limit_of
+        from ..scenario import torque_limit_of
 
         scn = load_scenario(scenario)
         limit = torque_limit_of(scn)
         if rate_hz is None:
             rate_hz = scn["simulation"].get("rate_hz", DEFAULT_RATE_HZ)
-        from .analysis.drift import excitation_settings
+        from ..analysis.drift import excitation_settings
 
         law = build_controller(scn["controller"], scn.model(), torque_limit=limit)
         out = cls.from_law(law, build_trajectory(scn["trajectory"]),
@@ -363,8 +387,9 @@ class Controller:
 
 
     def _compiled_step(self):
-        """The compiled guarded step (``realtime_step`` of the compiled loop) where
-        :func:`adaptarm.simulation.capability.supports` finds that the law's kernels reproduce
+        """The compiled guarded step (``realtime_step`` of :mod:`adaptarm.realtime._step`, bound to
+        the law's kernel set by :func:`step_module`) where
+        :func:`adaptarm.jit.capability.supports` finds that the law's kernels reproduce
         it. Returns a callable ``(t, q, qd) -> tau`` on t a float, q and qd float64 arrays
         of shape (n,) of any strides (what :meth:`step` checks), or None where it does not
         apply.
@@ -377,19 +402,18 @@ class Controller:
         overload is called through its entry point, without the dispatcher's type resolution
         (the types are those :meth:`step` has checked).
         """
-        from .simulation.capability import supports
-        from .trajectories import TRAJ_PYTHON, flat_trajectory
+        from ..jit.capability import supports
+        from ..trajectories import TRAJ_PYTHON, flat_trajectory
 
         law = self.law
         if supports(None, law) is not None:
             return None
         try:
-            from .models.kernels import pack_geometry
-            from .simulation.compiled import kernels_for, loop_module
-            from .simulation.compiled.engine import first_call
+            from ..jit.binding import first_call
+            from ..models.kernels import kernels_for, pack_geometry
 
             ks = kernels_for(law.model)
-            mod = loop_module(ks)
+            mod = step_module(ks)
         except (ImportError, AdaptarmError):
             return None
         n, p, m = law.dof, law.n_parameters, law.n_states
@@ -571,7 +595,7 @@ class Controller:
         (:class:`~adaptarm.analysis.excitation.ExcitationTracker`): its cost is bounded by the
         window, whatever the clock (a Unix time, a late :meth:`resume`)."""
         if getattr(self, "_excitation", None) is None:
-            from .analysis.excitation import ExcitationTracker
+            from ..analysis.excitation import ExcitationTracker
 
             window, threshold = getattr(self, "_excitation_settings", (None, None))
             kw = {} if window is None else dict(window=window, threshold=threshold)
@@ -582,7 +606,7 @@ class Controller:
         """Drift monitor: the current estimate of a_i / a_1 from the shared copies in P_hat
         (Eq. 24; :func:`adaptarm.analysis.drift.ratio_estimate`); NaN for a joint not linked
         to joint 1 by copies whose rows have both been excited (:meth:`excited`)."""
-        from .analysis.drift import ratio_estimate
+        from ..analysis.drift import ratio_estimate
 
         return ratio_estimate(self._x[self.law.slice_P_hat], self.model, self.law.A_hat,
                               self.excited())
@@ -780,7 +804,7 @@ def _torque_limit(model, value) -> np.ndarray | None:
         value = None
     if value is None:
         return None
-    from ._checks import limit_vector
+    from .._checks import limit_vector
 
     limit = limit_vector("torque_limit", value, model.dof)
     return None if np.isinf(limit).all() else limit

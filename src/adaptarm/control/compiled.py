@@ -1,0 +1,55 @@
+"""The controller's compiled step bound to a model's kernel set.
+
+:func:`step_module` gives :mod:`adaptarm.control._step` (the controller's step, the regressor
+over a series) bound to a model's kernels by :func:`adaptarm.jit.binding.bind`: what the
+simulator's loop and the real-time controller's step inline at each sample.
+"""
+
+from __future__ import annotations
+
+from ..errors import ModelError
+from ..jit.binding import bind
+from ..models.kernels import KernelSet, kernels_for
+
+
+def step_module(kernels: KernelSet | str, *, announce: bool = True):
+    """The controller's step template bound to a kernel set (once per process).
+
+    Parameters
+    ----------
+    kernels : KernelSet or str
+        The model's kernel set (:func:`adaptarm.models.kernels.kernels_for`) or its module.
+    announce : bool
+        Say once on stderr that it compiles, on a cold cache (the simulator's loop, which
+        inlines it, says so for both).
+
+    Returns
+    -------
+    module
+        The generated module: ``controller_step``, ``loop_controller_step``,
+        ``regressor_grid``.
+    """
+    from . import _step
+
+    return bind(_step, kernels, "step", announce="the controller step" if announce else None)
+
+
+def controller_step_for(model):
+    """The compiled ``controller_step`` of ``model``'s kernel set.
+
+    Signature: ``controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r,
+    qr_d, qr_dd, a, Psi, tau, dz, dP_hat, dx_f)`` with ``L = law.arrays()``, every output
+    preallocated; ``geom`` is ``kernels_for(model).geometry(model)``.
+
+    Raises
+    ------
+    ModelError
+        The model has no compiled kernels.
+    """
+    ks = kernels_for(model)
+    if ks is None:
+        raise ModelError(f"robot model {type(model).__name__} has no compiled kernels")
+    return step_module(ks).controller_step
+
+
+__all__ = ["step_module", "controller_step_for"]

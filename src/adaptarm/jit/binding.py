@@ -1,0 +1,299 @@
+"""Binding compiled templates to a model's kernel set, and the disk cache they compile into.
+
+A *template* is a module written once against the two-link kernels (its import line marked
+``# KERNELS``); :func:`bind` writes a copy of its source with its marked lines replaced into
+:func:`cache_dir`, under a name that hashes every source the copy depends on
+(:func:`kernel_sources`), and imports it. Each kernel set and each version of the equations so
+gets its own on-disk Numba cache: a second process pays no compilation, and an edited kernel is
+never served from a stale cache (Numba keys a cached function on its own file only, not on the
+files of the kernels it inlines).
+
+The templates are the controller's step (:mod:`adaptarm.control._step`, bound by
+:func:`adaptarm.control.compiled.step_module`), the closed loop of the simulator
+(:mod:`adaptarm.simulation.compiled._loop`, bound by
+:func:`adaptarm.simulation.compiled.engine.loop_module`, which imports the bound step) and the
+friction columns over a base model's kernels (:mod:`adaptarm.models.kernels_friction`).
+:func:`first_call` serialises the first compilation of a bound function across processes.
+"""
+
+from __future__ import annotations
+
+import ast
+import contextlib
+import hashlib
+import importlib
+import importlib.util
+import inspect
+import os
+import re
+import sys
+import threading
+from pathlib import Path
+from types import ModuleType
+from typing import Mapping
+
+try:  # POSIX: the cross-process compile lock of first_call
+    import fcntl
+except ImportError:  # pragma: no cover - Windows: no lock
+    fcntl = None
+
+from ..errors import SimulationError
+from ..models.kernels import KernelSet
+
+#: the marks of a template's import lines that :func:`bind` replaces (``KERNELS``: the model's
+#: kernel set; ``BASE``: the base set under friction columns; ``STEP``: the bound controller
+#: step, which the digest follows through its unbound template)
+MARKS = ("KERNELS", "BASE", "STEP")
+#: marks whose unbound import is not followed when digesting (the replacement's module is the
+#: kernel module, hashed on its own)
+_NOT_FOLLOWED = ("# KERNELS", "# BASE")
+
+_LOCK = threading.RLock()
+_BOUND: dict[tuple[str, str], ModuleType] = {}
+_SRC = Path(__file__).resolve().parents[2]  # src/
+
+
+def cache_dir() -> Path:
+    """Folder for generated modules (``ADAPTARM_CACHE_DIR``, default ~/.cache/adaptarm)."""
+    root = os.environ.get("ADAPTARM_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "adaptarm"
+    )
+    return Path(root) / "loops"
+
+
+def _adaptarm_imports(path: Path) -> list[str]:
+    """The adaptarm modules one source file imports (absolute and relative, at any depth)."""
+    text = path.read_text()
+    tree = ast.parse(text)
+    lines = text.splitlines()
+    if path.resolve().is_relative_to(_SRC):
+        parts = list(path.resolve().relative_to(_SRC).with_suffix("").parts)
+        pkg = parts[:-1] if parts[-1] != "__init__" else parts
+    else:  # a generated module: top level, absolute imports only
+        pkg = []
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out += [a.name for a in node.names if a.name.split(".")[0] == "adaptarm"]
+        elif isinstance(node, ast.ImportFrom):
+            if lines[node.lineno - 1].rstrip().endswith(_NOT_FOLLOWED):
+                continue  # a template's placeholder, replaced when it is bound
+            if node.level:
+                base = pkg[: len(pkg) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            if mod.split(".")[0] == "adaptarm":
+                out.append(mod)
+                # "from adaptarm.x import y" may name a submodule y
+                out += [f"{mod}.{a.name}" for a in node.names]
+    return out
+
+
+def _module_file(name: str) -> Path | None:
+    try:
+        spec = importlib.util.find_spec(name)
+    except (ImportError, ValueError):
+        return None
+    if spec is None or not spec.origin or not spec.origin.endswith(".py"):
+        return None
+    return Path(spec.origin)
+
+
+def kernel_sources(kernel_module: str, template: ModuleType) -> list[Path]:
+    """Every source ``template`` bound to ``kernel_module`` depends on: the template, the
+    kernel module, and the adaptarm modules they import, transitively (and nothing else)."""
+    todo = [Path(template.__file__), _module_file(kernel_module)]
+    seen: dict[Path, None] = {}
+    while todo:
+        f = todo.pop()
+        if f is None or f in seen:
+            continue
+        seen[f] = None
+        todo += [_module_file(m) for m in _adaptarm_imports(f)]
+    return sorted(seen, key=lambda f: str(f.resolve().relative_to(_SRC))
+                  if f.resolve().is_relative_to(_SRC) else str(f))
+
+
+def source_digest(kernel_module: str, template: ModuleType) -> str:
+    """Hash of exactly the sources ``template`` bound to ``kernel_module`` depends on
+    (:func:`kernel_sources`)."""
+    h = hashlib.sha1()
+    for f in kernel_sources(kernel_module, template):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _remove_stale(folder: Path, prefix: str, keep: str) -> None:
+    """Delete generated files of one template and kernel set other than ``keep`` (older
+    digests), with their Numba cache entries."""
+    for old in folder.glob(f"{prefix}*.py"):
+        if old.stem == keep or not old.stem[len(prefix):].isalnum():
+            continue
+        for f in [old, *folder.glob(f"{old.stem}.*.lock"),
+                  *(folder / "__pycache__").glob(f"{old.stem}.*")]:
+            try:
+                f.unlink()
+            except OSError:
+                pass
+
+
+#: what :func:`first_call` gives once a function has a compiled signature: no lock
+_NO_LOCK = contextlib.nullcontext()
+
+
+def first_call(module, dispatcher):
+    """A context for the first call of a compiled function of a generated ``module`` in this
+    process: it holds the function's lock file (``<module>.<function>.lock`` beside it), so
+    that processes starting together on a cold cache (a process pool's workers, a parallel
+    test run) compile each function once, the others then loading it from Numba's disk cache.
+    Once the function has a compiled signature here, nothing is locked (a context that does
+    nothing, without a generator per call)."""
+    if dispatcher.overloads or fcntl is None:
+        return _NO_LOCK
+    return _compile_lock(module, dispatcher)
+
+
+@contextlib.contextmanager
+def _compile_lock(module, dispatcher):
+    """The lock file of :func:`first_call`, held while the body runs."""
+    try:
+        fh = open(Path(module.__file__).with_suffix(f".{dispatcher.py_func.__name__}.lock"), "a")
+    except OSError:  # a read-only cache folder: no lock, compile as before
+        yield
+        return
+    with fh:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+
+
+def _stable(name: str) -> str:
+    """A kernel module's name without the digest of a generated module (so that a newer
+    digest replaces the older files)."""
+    return re.sub(r"_[0-9a-f]{16}$", "", name)
+
+
+def generate(template: ModuleType, lines: Mapping[str, str], prefix: str,
+             kernel_module: str, *, announce: str | None = None) -> ModuleType:
+    """Write ``template``'s source with its marked import lines replaced into the cache folder
+    under ``prefix`` + the digest of its sources (stale digests of the same prefix removed),
+    and import it.
+
+    Parameters
+    ----------
+    template : module
+        The template (its source is read with :func:`inspect.getsource`).
+    lines : mapping
+        Mark (one of :data:`MARKS`) -> the import line that replaces the template's line
+        ending in ``# MARK``, or a module name: the same names imported from that module.
+    prefix : str
+        The generated module's name before its digest.
+    kernel_module : str
+        The kernel module the copy is bound to (its sources enter the digest).
+    announce : str, optional
+        What is compiling, said once on stderr when Numba has no cache of the module yet.
+    """
+    src = inspect.getsource(template)
+    out_lines = []
+    for line in src.splitlines():
+        for mark, new in lines.items():
+            if line.rstrip().endswith(f"# {mark}"):
+                if not new.startswith(("from ", "import ")):  # a module: the same names
+                    names = line.split(" import ", 1)[1].rsplit("#", 1)[0].strip()
+                    new = f"from {new} import {names}"
+                line = f"{new}  # {mark}"
+                break
+        out_lines.append(line)
+    digest = source_digest(kernel_module, template)
+    text = f"# generated by adaptarm.jit.binding from {template.__name__}; sources {digest}\n"
+    text += "\n".join(out_lines) + "\n"
+    modname = prefix + digest
+    if modname in sys.modules:
+        return sys.modules[modname]
+    folder = cache_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / f"{modname}.py"
+        if not path.exists() or path.read_text() != text:
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(text)
+            os.replace(tmp, path)
+        _remove_stale(folder, prefix, modname)
+    except OSError as exc:
+        raise SimulationError(
+            f"compiled engine: cache folder {folder} is not writable ({exc}); set "
+            f"ADAPTARM_CACHE_DIR"
+        ) from None
+    if announce and not any((folder / "__pycache__").glob(f"{modname}.*.nbi")):
+        print(f"adaptarm: compiling {announce} for {kernel_module} (first run with these "
+              f"sources, cached in {folder})", file=sys.stderr, flush=True)
+    spec = importlib.util.spec_from_file_location(modname, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[modname] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+#: the import line of a template bound to the two-link kernels
+_TWO_LINK = "from adaptarm.models.kernels_two_link import"
+
+
+def kernel_module(kernels: KernelSet | str) -> str:
+    """The module name of a kernel set's kernels: its own, or for a set of friction columns
+    over a base set the generated :mod:`adaptarm.models.kernels_friction` bound to the base."""
+    if isinstance(kernels, str):
+        return kernels
+    if kernels.base is None:
+        return kernels.module
+    from ..models import kernels_friction
+
+    with _LOCK:
+        mod = generate(
+            kernels_friction,
+            {"BASE": f"from {kernels.base} import coriolis_matrix as base_coriolis, gravity as "
+                     "base_gravity, mass_matrix as base_mass, regressor as base_regressor"},
+            "adaptarm_kernels_friction_" + kernels.base.replace(".", "_") + "_", kernels.base)
+    return mod.__name__
+
+
+def bind(template: ModuleType, kernels: KernelSet | str, name: str, *,
+         extra: Mapping[str, str] | None = None, announce: str | None = None) -> ModuleType:
+    """``template`` bound to a kernel set (once per process): its ``# KERNELS`` line imports
+    the set's ``coriolis_matrix, friction, gravity, mass_matrix, regressor``, and each mark of
+    ``extra`` gets its line.
+
+    Parameters
+    ----------
+    template : module
+        The template.
+    kernels : KernelSet or str
+        The kernel set (or its module's name).
+    name : str
+        A short name of the template for the generated module (``adaptarm_<name>_...``).
+    extra : mapping, optional
+        Further marks and their import lines (``STEP``: the bound controller step).
+    announce : str, optional
+        See :func:`generate`.
+    """
+    key_module = kernels.module if isinstance(kernels, KernelSet) else kernels
+    with _LOCK:
+        got = _BOUND.get((name, key_module))
+        if got is not None:
+            return got
+        mod_name = kernel_module(kernels)
+        lines = {"KERNELS": f"from {mod_name} import coriolis_matrix, friction, gravity, "
+                            "mass_matrix, regressor"}
+        lines.update(extra or {})
+        mod = generate(template, lines,
+                       f"adaptarm_{name}_" + _stable(mod_name).replace(".", "_") + "_",
+                       mod_name, announce=announce)
+        _BOUND[(name, key_module)] = mod
+        return mod
+
+
+__all__ = ["cache_dir", "kernel_sources", "source_digest", "first_call", "generate",
+           "kernel_module", "bind", "MARKS"]
