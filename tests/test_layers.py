@@ -19,3 +19,24 @@ def test_imports_point_down():
                          capture_output=True, text=True, env=env)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-2000:]
     assert "1 kept, 0 broken" in out.stdout
+
+
+def _packages():
+    """Every package of adaptarm (an ``__init__.py``), by module name."""
+    import adaptarm
+
+    root = Path(adaptarm.__file__).parent
+    for init in sorted(root.rglob("__init__.py")):
+        rel = init.parent.relative_to(root.parent)
+        yield ".".join(rel.parts)
+
+
+@pytest.mark.parametrize("package", list(_packages()))
+def test_every_name_a_package_promises_imports(package):
+    """Each name in a package's ``__all__`` resolves (a re-export of a module that does not
+    exist, or a lazy map naming a missing attribute, fails here, not in a user's code)."""
+    import importlib
+
+    mod = importlib.import_module(package)
+    for name in getattr(mod, "__all__", ()):
+        assert getattr(mod, name, None) is not None, f"{package}.{name}"
