@@ -10,12 +10,12 @@ from matplotlib.figure import Figure
 import adaptarm
 from adaptarm.analysis.drift import (
     attach_drift_monitor,
-    drift_summary,
     input_scaling_estimate,
     plot_drift,
     ratio_estimate,
     shared_pairs,
 )
+from adaptarm.simulation.summary import drift_summary
 from adaptarm.models import TwoLinkPlanar
 from adaptarm.models.base import RobotModel
 

@@ -1,5 +1,6 @@
 """The layer contract of pyproject.toml ([tool.importlinter]): imports point down only."""
 
+import re
 import shutil
 import subprocess
 import sys
@@ -18,7 +19,9 @@ def test_imports_point_down():
     out = subprocess.run([exe, "--config", str(ROOT / "pyproject.toml")], cwd=ROOT,
                          capture_output=True, text=True, env=env)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-2000:]
-    assert "1 kept, 0 broken" in out.stdout
+    assert re.search(r"Contracts: [1-9][0-9]* kept, 0 broken", out.stdout), out.stdout[-3000:]
+    # the real-time controller imports nothing of the simulator (runner, batch, loops)
+    assert "A controller that runs a robot never imports the simulator KEPT" in out.stdout
 
 
 def _packages():

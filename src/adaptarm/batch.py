@@ -17,13 +17,13 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from .analysis.drift import final_drift_summary
+from .analysis.drift import DEFAULTS, input_scaling_estimate, monitor_applies, ratio_estimate
 from .errors import AdaptarmError
 from .control.kernels import stack_laws
 from .jit.binding import first_call
 from .jit.capability import supports
 from .simulation.sampled import sample_plan, sample_times
-from .simulation.summary import ROW_FIELDS, metrics_dict, row_size
+from .simulation.summary import ROW_FIELDS, drift_summary, metrics_dict, row_size
 from .simulation.compiled.engine import SAMPLED_TRAJECTORY, STATUS, kernels_for, pack_run
 
 
@@ -294,3 +294,57 @@ def _run_group(members: Sequence, ref_arrays, rows, *, parallel: bool) -> None:
                                               last_t, drift))
         row.update(status="ok", engine="compiled")
         rows[idx] = row
+
+
+def final_drift_summary(P_final, model, config: dict | None, *, law: str | None,
+                        A_hat, input_scaling, excited) -> dict[str, Any] | None:
+    """metrics.json's ``drift_monitor`` entry of a run from its final estimate alone: what
+    :func:`adaptarm.simulation.summary.drift_summary` gives for the Result that
+    :func:`adaptarm.analysis.drift.attach_drift_monitor` returns,
+    for a monitor without ``tolerance`` (the one reading only the last sample; flags need
+    every sample). Used by the batch runner, which keeps no time series.
+
+    Parameters
+    ----------
+    P_final : array_like, shape (p,)
+        P_hat(T).
+    model : RobotModel
+        The controller's model.
+    config : dict or None
+        The scenario's ``[drift_monitor]`` section.
+    law : str
+        The controller's law (``describe()["law"]``).
+    A_hat, input_scaling : array_like, shape (n,)
+        The controller's A_hat and the plant's A (at the end).
+    excited : callable
+        Called (only when the monitor runs) for the rows excited by the end, shape (n,) bool.
+
+    Returns
+    -------
+    dict or None
+        None where the monitor does not run
+        (:func:`adaptarm.analysis.drift.monitor_applies`).
+    """
+    cfg = dict(DEFAULTS)
+    cfg.update(config or {})
+    if not monitor_applies(cfg, law, model):
+        return None
+    if cfg.get("tolerance") is not None:
+        raise ValueError("the drift monitor's flags (a tolerance) need every sample")
+    P_hat = np.asarray(P_final, float)[None, :]
+    A_hat = np.asarray(A_hat, float)
+    G = np.asarray(excited(), bool)[None, :]
+    extra = {"drift_excited": G.astype(float),
+             "drift_ratio": ratio_estimate(P_hat, model, A_hat, G)}
+    if cfg.get("nominal_parameters") is not None:
+        extra["drift_input_scaling"] = input_scaling_estimate(
+            P_hat, model, A_hat, cfg["nominal_parameters"], G)
+    from types import SimpleNamespace
+
+    # the fields of a one-sample Result that drift_summary reads
+    last = SimpleNamespace(extra=extra, scenario={"drift_monitor": config},
+                           input_scaling_estimate=A_hat,
+                           input_scaling=np.asarray(input_scaling, float))
+    return drift_summary(last)
+
+

@@ -334,7 +334,7 @@ class Scenario:
         :meth:`model`, it assumes :attr:`data` is not changed in place (a new value is a new
         scenario: :meth:`updated`)."""
         if "frozen" not in self._cache:
-            from .simulation.result import freeze
+            from ._frozen import freeze
 
             self._cache["frozen"] = freeze(self.data)
         return self._cache["frozen"]

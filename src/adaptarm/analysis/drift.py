@@ -38,8 +38,8 @@ from typing import Any
 import numpy as np
 
 from ..models.base import RobotModel
-from ..simulation.result import frozen_buffer
-from ..simulation.summary import NOT_EXCITED, drift_summary, excitation_settings  # noqa: F401  (metrics.json's entry)
+from .._frozen import frozen_buffer
+from ..control.identification import NOT_EXCITED, excitation_settings  # noqa: F401  (re-exported)
 
 DEFAULTS = {"enabled": True, "tolerance": None, "expected_ratio": None, "nominal_parameters": None,
             "excitation_window": None, "excitation_threshold": None}
@@ -329,7 +329,7 @@ def plot_drift(result):
 
 __all__ = [
     "ratio_estimate", "input_scaling_estimate", "shared_pairs", "attach_drift_monitor",
-    "drift_summary", "plot_drift", "excitation_settings",
+    "plot_drift", "excitation_settings",
 ]
 
 
@@ -342,54 +342,4 @@ def monitor_applies(config: dict | None, law: str | None, model: RobotModel) -> 
     return bool(cfg["enabled"]) and law == "adaptive" and bool(shared_pairs(model))
 
 
-def final_drift_summary(P_final, model: RobotModel, config: dict | None, *, law: str | None,
-                        A_hat, input_scaling, excited) -> dict[str, Any] | None:
-    """metrics.json's ``drift_monitor`` entry of a run from its final estimate alone: what
-    :func:`drift_summary` gives for the Result that :func:`attach_drift_monitor` returns,
-    for a monitor without ``tolerance`` (the one reading only the last sample; flags need
-    every sample). Used by the batch runner, which keeps no time series.
-
-    Parameters
-    ----------
-    P_final : array_like, shape (p,)
-        P_hat(T).
-    model : RobotModel
-        The controller's model.
-    config : dict or None
-        The scenario's ``[drift_monitor]`` section.
-    law : str
-        The controller's law (``describe()["law"]``).
-    A_hat, input_scaling : array_like, shape (n,)
-        The controller's A_hat and the plant's A (at the end).
-    excited : callable
-        Called (only when the monitor runs) for the rows excited by the end, shape (n,) bool.
-
-    Returns
-    -------
-    dict or None
-        None where the monitor does not run (:func:`monitor_applies`).
-    """
-    cfg = dict(DEFAULTS)
-    cfg.update(config or {})
-    if not monitor_applies(cfg, law, model):
-        return None
-    if cfg.get("tolerance") is not None:
-        raise ValueError("the drift monitor's flags (a tolerance) need every sample")
-    P_hat = np.asarray(P_final, float)[None, :]
-    A_hat = np.asarray(A_hat, float)
-    G = np.asarray(excited(), bool)[None, :]
-    extra = {"drift_excited": G.astype(float),
-             "drift_ratio": ratio_estimate(P_hat, model, A_hat, G)}
-    if cfg.get("nominal_parameters") is not None:
-        extra["drift_input_scaling"] = input_scaling_estimate(
-            P_hat, model, A_hat, cfg["nominal_parameters"], G)
-    from types import SimpleNamespace
-
-    # the fields of a one-sample Result that drift_summary reads
-    last = SimpleNamespace(extra=extra, scenario={"drift_monitor": config},
-                           input_scaling_estimate=A_hat,
-                           input_scaling=np.asarray(input_scaling, float))
-    return drift_summary(last)
-
-
-__all__ += ["monitor_applies", "final_drift_summary"]
+__all__ += ["monitor_applies"]

@@ -71,8 +71,8 @@ from ..errors import AdaptarmError
 from ..models.base import RobotModel
 from ..models.kernels import kernels_for
 
-from ..simulation.result import frozen_array
-from ..simulation.summary import EXCITATION_THRESHOLD, EXCITATION_WINDOW
+from .._frozen import frozen_array
+from ..control.identification import EXCITATION_THRESHOLD, EXCITATION_WINDOW
 
 #: default sliding window T, s
 DEFAULT_WINDOW = EXCITATION_WINDOW

@@ -18,6 +18,11 @@ from typing import Any
 import numba
 import numpy as np
 
+from ..control.identification import EXCITATION_THRESHOLD as EXCITATION_THRESHOLD
+from ..control.identification import EXCITATION_WINDOW as EXCITATION_WINDOW
+from ..control.identification import NOT_EXCITED as NOT_EXCITED
+from ..control.identification import excitation_settings as excitation_settings
+
 #: per-joint blocks of the row, in order, then the scalar entries
 ROW_FIELDS = ("rms_error", "max_abs_error", "final_error", "max_abs_torque")
 ROW_SCALARS = ("V0", "V_final", "max_increase", "V_nonfinite")
@@ -151,25 +156,6 @@ def result_metrics(result) -> dict[str, Any]:
         dV = np.delete(np.diff(np.asarray(result.V, float)), k - 1)
         lyap["max_increase"] = float(max(0.0, dV.max())) if dV.size else 0.0
     return out
-
-
-#: what metrics.json says instead of an estimate whose rows the motion has not excited
-NOT_EXCITED = "not excited"
-#: the drift monitor's excitation gate (:mod:`adaptarm.analysis.excitation`): window T, s, and
-#: threshold on lambda_min / lambda_max of the windowed information matrix normalised by its
-#: diagonal (calibrated in :mod:`adaptarm.analysis.excitation`)
-EXCITATION_WINDOW = 5.0
-EXCITATION_THRESHOLD = 1e-3
-
-
-def excitation_settings(config: dict | None) -> tuple[float, float]:
-    """(window, threshold) of the excitation gate (:mod:`adaptarm.analysis.excitation`) from a
-    ``[drift_monitor]`` table: ``excitation_window`` (s, default :data:`EXCITATION_WINDOW`) and
-    ``excitation_threshold`` (default :data:`EXCITATION_THRESHOLD`)."""
-    cfg = config or {}
-    w, th = cfg.get("excitation_window"), cfg.get("excitation_threshold")
-    return (EXCITATION_WINDOW if w is None else float(w),
-            EXCITATION_THRESHOLD if th is None else float(th))
 
 
 def drift_summary(result) -> dict[str, Any] | None:
