@@ -15,8 +15,9 @@ parameters, uncached), kernel packing (``kernel_arrays``), and per-call times in
   kernel replaces, from Python, in the same run; ``ratio`` = step k / 3 reg pin (target <= 2);
   ``Psi py``: ``UrdfRobot.regressor`` (Pinocchio, Python);
 - ``D k`` / ``crba``: the mass-matrix kernel in a compiled loop / Pinocchio's crba from Python;
-- ``FD k`` / ``aba``: forward dynamics (CRBA + RNEA + Cholesky) in a compiled loop /
-  Pinocchio's aba from Python; ``FD py``: the kernel called from Python (dispatch included).
+- ``FD k`` / ``aba``: forward dynamics (CRBA + RNEA + the LDL^T solve of the plant kernel
+  :func:`adaptarm.plants.dynamics.urdf_acceleration`) in a compiled loop / Pinocchio's aba
+  from Python; ``FD py``: the kernel called from Python (dispatch included).
 """
 
 from __future__ import annotations
@@ -47,14 +48,14 @@ _COMPILE_SNIPPET = textwrap.dedent("""
     import time, numpy as np
     t0 = time.perf_counter()
     from adaptarm.models import get_model, urdf_kernels as K
+    from adaptarm.plants.dynamics import urdf_acceleration_jit as FD
     r = get_model("double-pendulum"); a = K.kernel_arrays(r); n = r.dof
     z = np.zeros(n); D = np.empty((n, n)); Psi = np.empty((n, r.parameters.size))
     t1 = time.perf_counter()
     K.mass_matrix(z, a, D); K.coriolis_matrix(z, z, a, D); K.gravity(z, a, z.copy())
     K.bias(z, z, a, z.copy()); K.regressor(z, z, z, z, a, Psi)
     K.regressor_entries(z, z, z, z, a, np.empty(r.parameters.size))
-    K.forward_dynamics(z, z, z, z, a, z.copy())
-    K.plant_acceleration(z, z, z, z + 1, z, z, 0.05, z, a, z.copy())
+    FD(z, z, z, False, z[:0], np.zeros((n, 3), dtype=np.int64), 0.05, a, z.copy())
     print(time.perf_counter() - t1)
 """)
 
@@ -74,6 +75,7 @@ def _per_call_us(fn, number: int) -> float:
 
 def _loops():
     from adaptarm.models import urdf_kernels as K
+    from adaptarm.plants.dynamics import urdf_acceleration_jit as FD
 
     @numba.njit
     def psi_loop(q, qd, qr_d, qr_dd, arrays, out, reps):
@@ -100,10 +102,10 @@ def _loops():
             K.mass_matrix(q, arrays, out)
 
     @numba.njit
-    def fd_loop(q, qd, u, armature, arrays, out, reps):
+    def fd_loop(q, qd, u, fric_P, fric_cols, arrays, out, reps):
         for k in range(reps):
             q[0] += 1e-9
-            K.forward_dynamics(q, qd, u, armature, arrays, out)
+            FD(q, qd, u, False, fric_P, fric_cols, 0.05, arrays, out)
 
     return psi_loop, step_loop, mass_loop, fd_loop
 
@@ -151,14 +153,14 @@ def main(argv=None) -> int:
         n, p = robot.dof, robot.parameters.size
         rng = np.random.default_rng(0)
         q, qd, qr_d, qr_dd, u, r = (rng.normal(size=n) for _ in range(6))
-        arm = np.zeros(n)
+        fric_P, fric_cols = np.zeros(0), np.zeros((n, 3), dtype=np.int64)  # rigid
         psi, grad, y, P_hat = np.empty(p), np.empty(p), np.empty(n), robot.parameters.copy()
         D, out = np.empty((n, n)), np.empty(n)
         # warm up (the loops compile once for the first robot)
         psi_loop(q, qd, qr_d, qr_dd, arrays, psi, 1)
         step_loop(q, qd, qr_d, qr_dd, P_hat, r, arrays, psi, y, grad, 1)
         mass_loop(q, arrays, D, 1)
-        fd_loop(q, qd, u, arm, arrays, out, 1)
+        fd_loop(q, qd, u, fric_P, fric_cols, arrays, out, 1)
         m, d = robot.pin_model, robot.pin_model.createData()
         cfg, zero = robot.coordinates(q), np.zeros(n)
         qp, qm = qd + qr_d, qd - qr_d
@@ -179,9 +181,11 @@ def main(argv=None) -> int:
         t_psi_py = _per_call_us(lambda: robot.regressor(q, qd, qr_d, qr_dd), k)
         t_D = _per_call_us(lambda: mass_loop(q, arrays, D, inner), outer) / inner
         t_crba = _per_call_us(lambda: pin.crba(m, d, cfg), k)
-        t_fd = _per_call_us(lambda: fd_loop(q, qd, u, arm, arrays, out, inner), outer) / inner
+        t_fd = _per_call_us(lambda: fd_loop(q, qd, u, fric_P, fric_cols, arrays, out, inner),
+                            outer) / inner
         t_aba = _per_call_us(lambda: pin.aba(m, d, cfg, qd, u), k)
-        t_fd_py = _per_call_us(lambda: K.forward_dynamics(q, qd, u, arm, arrays, out), k)
+        t_fd_py = _per_call_us(lambda: FD(q, qd, u, False, fric_P, fric_cols, 0.05, arrays, out),
+                               k)
         print(f"{name:<16} {n:>2} {p:>4} {build_ms:>9.1f} {pack_ms:>8.2f} {t_psi:>6.1f} "
               f"{t_step:>6.1f} {t_pin3:>9.1f} {t_step / t_pin3:>5.2f} {t_psi_py:>6.1f} "
               f"{t_D:>5.1f} {t_crba:>5.1f} {t_fd:>5.1f} {t_aba:>5.1f} {t_fd_py:>5.1f}")

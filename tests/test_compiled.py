@@ -219,14 +219,16 @@ def test_filter_kernel_matches_error_filter():
 
 
 def test_spd_solve():
+    from adaptarm.plants.dynamics import spd_solve_jit
+
     rng = np.random.default_rng(2)
     for n in (1, 2, 3, 7):
         M = rng.normal(size=(n, n))
         D = M @ M.T + 0.1 * np.eye(n)
         b, out = rng.normal(size=n), np.empty(n)
-        assert laws.spd_solve_jit(D, b, np.empty((n, n)), out)
+        assert spd_solve_jit(D, b, np.empty((n, n)), out)
         np.testing.assert_allclose(D @ out, b, rtol=1e-10, atol=1e-10)
-    assert not laws.spd_solve_jit(np.diag([1.0, -1.0]), np.ones(2), np.empty((2, 2)), np.empty(2))
+    assert not spd_solve_jit(np.diag([1.0, -1.0]), np.ones(2), np.empty((2, 2)), np.empty(2))
 
 
 def test_engine_selection():

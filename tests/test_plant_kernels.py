@@ -190,3 +190,100 @@ def test_sensor_reset_repeats_the_noise():
     again = [s.measure(z, z) for _ in range(1500)]
     np.testing.assert_array_equal(np.array(first), np.array(again))
     assert np.std(np.array(first)[:, 0]) > 5e-4
+
+
+# ------------------------------------------------------------------- Eq. (4): the plant's q''
+def _oracle(rigid, q, qd, u, Ia, Fv, Fc, eps):
+    """q'' of Eq. (4) stated plainly in NumPy from the rigid model's D, C, G."""
+    D = rigid.mass_matrix(q) + np.diag(Ia)
+    friction = Fv * qd + Fc * np.tanh(qd / eps)
+    rhs = u - rigid.coriolis_matrix(q, qd) @ qd - rigid.gravity(q) - friction
+    return np.linalg.solve(D, rhs)
+
+
+def _loop_acceleration(plant, kernel_model):
+    """q'' as the compiled loop's plant computes it (its ``plant_derivative``, bound to the
+    kernels of ``kernel_model``, on the plant's arrays for them)."""
+    from adaptarm.models.kernels import kernels_for, pack_geometry
+    from adaptarm.simulation.compiled.engine import loop_module
+
+    ks = kernels_for(kernel_model)
+    loop = loop_module(ks)
+    geom = loop.workspace(pack_geometry(ks.geometry(kernel_model)))
+    pa = plant.arrays(kernel_model)
+    n = plant.dof
+
+    def qdd(q, qd, u):
+        W, M, out = np.empty((3, n)), np.empty((3, n, n)), np.full(n, np.nan)
+        assert loop.plant_derivative(q, qd, u, geom, pa.P, pa.friction, pa.fric_P, pa.fric_cols,
+                                     pa.coulomb_smoothing, M[0], M[1], W[0], M[2], W[1], W[2],
+                                     out)
+        return out
+
+    return qdd
+
+
+def _friction(n, seed):
+    rng = np.random.default_rng(seed)
+    return rng.uniform(0.1, 0.8, n), rng.uniform(0.1, 1.0, n), rng.uniform(0.01, 0.2, n), 0.05
+
+
+@pytest.mark.parametrize("case", [
+    "two-link", pytest.param("planar-3link-friction", marks=pytest.mark.slow)])
+def test_plant_acceleration_is_eq4_in_numpy(case):
+    """The compiled loop's plant (rigid kernels with the plant's friction arrays, and a
+    friction model's own kernels) and the analytic plant against
+    np.linalg.solve(D + diag I_a, u - C q' - G - F_v q' - F_c tanh(q'/eps))."""
+    rigid = TwoLinkPlanar.paper() if case == "two-link" else _chain3()
+    n = rigid.dof
+    if case == "two-link":
+        Fv = Fc = Ia = np.zeros(n)
+        eps = 1.0
+        model = rigid
+    else:
+        Fv, Fc, Ia, eps = _friction(n, 5)
+        model = WithFriction(rigid, viscous=Fv, coulomb=Fc, armature=Ia, coulomb_smoothing=eps)
+    plant = AnalyticPlant(model, np.full(n, 0.8))
+    engines = {"loop": _loop_acceleration(plant, rigid),
+               "analytic": lambda q, qd, u: plant.acceleration_of_joint_torque(0.0, q, qd, u)}
+    if model is not rigid:
+        engines["loop, friction kernels"] = _loop_acceleration(plant, model)
+    rng = np.random.default_rng(9)
+    for _ in range(20):
+        q, qd, u = rng.normal(0, 1.5, n), rng.normal(0, 0.3, n), rng.normal(0, 8.0, n)
+        ref = _oracle(rigid, q, qd, u, Ia, Fv, Fc, eps)
+        for name, f in engines.items():
+            np.testing.assert_allclose(f(q, qd, u), ref, rtol=1e-11,
+                                       atol=1e-11 * np.abs(ref).max(), err_msg=name)
+
+
+def test_urdf_plant_acceleration_is_pinocchio_aba():
+    """The compiled loop's plant of a URDF robot with friction and armature, and the URDF plant
+    kernel, against Pinocchio's ABA (armature in the model, friction taken off u) and the
+    NumPy statement of Eq. (4) from the robot's D, C, G."""
+    pin = pytest.importorskip("pinocchio")
+    from adaptarm.models import get_model
+    from adaptarm.models.urdf_kernels import kernel_arrays
+    from adaptarm.plants.dynamics import urdf_acceleration_jit
+    from adaptarm.plants.pinocchio import PinocchioPlant
+
+    robot = get_model("panda")
+    n = robot.dof
+    Fv, Fc, Ia, eps = _friction(n, 6)
+    plant = PinocchioPlant(robot, np.ones(n), viscous=Fv, coulomb=Fc, armature=Ia,
+                           coulomb_smoothing=eps)
+    m = pin.Model(robot.pin_model)
+    m.armature = Ia
+    d = m.createData()
+    loop = _loop_acceleration(plant, robot)
+    pa, arrays = plant.arrays(robot), kernel_arrays(robot, private=True)
+    out = np.empty(n)
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        q, qd, u = rng.normal(0, 1.0, n), rng.normal(0, 0.5, n), rng.normal(0, 5.0, n)
+        ref = pin.aba(m, d, robot.coordinates(q), qd, u - Fv * qd - Fc * np.tanh(qd / eps))
+        np.testing.assert_allclose(_oracle(robot, q, qd, u, Ia, Fv, Fc, eps), ref, rtol=1e-10,
+                                   atol=1e-10 * np.abs(ref).max())
+        assert urdf_acceleration_jit(q, qd, u, True, pa.fric_P, pa.fric_cols, eps, arrays, out)
+        for got in (loop(q, qd, u), out):
+            np.testing.assert_allclose(got, ref, rtol=1e-11, atol=1e-11 * np.abs(ref).max())

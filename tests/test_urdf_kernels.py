@@ -15,6 +15,7 @@ from adaptarm.errors import ModelError  # noqa: E402
 from adaptarm.models import from_urdf, get_model  # noqa: E402
 from adaptarm.models import urdf_kernels as K  # noqa: E402
 from adaptarm.models.robots import BUILTIN_ROBOTS, robots_directory  # noqa: E402
+from adaptarm.plants.dynamics import urdf_acceleration_jit  # noqa: E402
 from adaptarm.plants.pinocchio import PinocchioPlant  # noqa: E402
 
 #: URDFs of example-robot-data that are not built-ins: (path below robots/, locked joints)
@@ -118,16 +119,20 @@ def test_forward_dynamics_match_pinocchio_aba(name):
     m.armature = armature
     d = m.createData()
     out = np.full(n, np.nan)
+    cols = np.arange(3 * n).reshape(n, 3)
+    only_armature = np.column_stack((armature, np.zeros(n), np.zeros(n))).ravel()
+    pa = plant.arrays()  # [I_a, F_v, F_c] per joint, the compiled loop's plant
+    eps = plant.coulomb_smoothing
     for q, qd, _, _ in _states(robot):
         u = rng.normal(0, 5, n)
-        K.forward_dynamics(q, qd, u, armature, arrays, out)
+        assert urdf_acceleration_jit(q, qd, u, True, only_armature, cols, eps, arrays, out)
         assert _rel(out, pin.aba(m, d, robot.coordinates(q), qd, u)) < TOL
-        K.forward_dynamics(q, qd, u, np.zeros(n), arrays, out)
+        assert urdf_acceleration_jit(q, qd, u, False, pa.fric_P, cols, eps, arrays, out)
         assert _rel(out, pin.aba(robot.pin_model, robot.pin_model.createData(),
                                  robot.coordinates(q), qd, u)) < TOL
         tau = rng.normal(0, 5, n)
-        K.plant_acceleration(q, qd, tau, a, viscous, coulomb, plant.coulomb_smoothing,
-                             armature, arrays, out)
+        assert urdf_acceleration_jit(q, qd, a * tau, True, pa.fric_P, pa.fric_cols, eps,
+                                     arrays, out)
         assert _rel(out, plant.acceleration(0.0, q, qd, tau)) < TOL
 
 

@@ -25,7 +25,6 @@ kernel                    equation
 :func:`post_update`       clip of P_hat to the projection box after an update
 :func:`all_finite`        the guard: every entry finite
 :func:`lyapunov_value`    V of Eq. (A1)
-:func:`spd_solve`         D x = b for the plant's Eq. (4)
 ========================  ===========================================================
 
 Filter state-space form (see :mod:`adaptarm.control.filters`): H_i^-1(s) = s + c_i + R_i(s),
@@ -694,58 +693,6 @@ def is_diagonal(M):
     return True
 
 
-def spd_solve(D, b, L, out):
-    """Solve D out = b for symmetric positive definite D by an LDL^T factorisation, into ``out``.
-
-    ``L`` (n, n) is workspace: its strict lower triangle receives the unit factor, its strict
-    upper triangle the same entries times their pivot, its diagonal the reciprocals of the
-    pivots (one division per pivot). Written out (rather than ``numpy.linalg.solve``) because the
-    compiled plant solves Eq. (4) four times per RK4 step and must neither allocate nor pay
-    LAPACK's call overhead for n = 2..7; n = 2 (the paper's arm) uses the closed form. Returns
-    False when D is not positive definite.
-    """
-    n = D.shape[0]
-    if n == 2:
-        # closed form (Cramer's rule): one division instead of the factorisation's chain
-        a = D[0, 0]
-        det = a * D[1, 1] - D[0, 1] * D[1, 0]
-        if not (a > 0.0 and det > 0.0):
-            return False
-        inv = 1.0 / det
-        b0 = b[0]
-        b1 = b[1]
-        out[0] = (D[1, 1] * b0 - D[0, 1] * b1) * inv
-        out[1] = (a * b1 - D[1, 0] * b0) * inv
-        return True
-    for j in range(n):
-        d = D[j, j]
-        for k in range(j):
-            d -= L[j, k] * L[k, j]
-        if not d > 0.0:
-            return False
-        inv = 1.0 / d
-        L[j, j] = inv
-        for i in range(j + 1, n):
-            s = D[i, j]
-            for k in range(j):
-                s -= L[i, k] * L[k, j]
-            L[j, i] = s  # d_j L_ij, kept in the upper triangle: no division in the updates
-            L[i, j] = s * inv
-    for i in range(n):
-        s = b[i]
-        for k in range(i):
-            s -= L[i, k] * out[k]
-        out[i] = s
-    for i in range(n):
-        out[i] *= L[i, i]
-    for i in range(n - 1, -1, -1):
-        s = out[i]
-        for k in range(i + 1, n):
-            s -= L[k, i] * out[k]
-        out[i] = s
-    return True
-
-
 # inline="always" (leaf kernels only): the compiled loop pays no call overhead for them, while
 # its mid-level functions stay separate so that compilation stays short
 _jit = numba.njit(cache=True, inline="always")
@@ -772,7 +719,6 @@ post_update_jit = _jit(post_update)
 all_finite_jit = _jit(all_finite)
 lyapunov_value_jit = _jit(lyapunov_value)
 is_diagonal_jit = _jit(is_diagonal)
-spd_solve_jit = _jit(spd_solve)
 
 
 @numba.njit(cache=True)

@@ -51,8 +51,18 @@ def _nonneg(name: str, value, n: int) -> np.ndarray:
 
 
 def coulomb_law(qd, smoothing: float) -> np.ndarray:
-    """sigma(qd) = tanh(qd / epsilon), the smoothed sign of the Coulomb friction law."""
+    """sigma(qd) = tanh(qd / epsilon), the smoothed sign of the Coulomb friction law, over a
+    NumPy array (the Python plants; the compiled kernels use :func:`coulomb_sigma`, the same
+    law, whose libm tanh may differ from NumPy's in the last bit)."""
     return np.tanh(np.asarray(qd, np.float64) / smoothing)
+
+
+def coulomb_sigma(v, eps):
+    """sigma(v) = tanh(v / epsilon) of one joint velocity: the Coulomb law of every kernel."""
+    return math.tanh(v / eps)
+
+
+_coulomb_sigma = numba.njit(cache=True, inline="always")(coulomb_sigma)
 
 
 def friction_columns(qd, qr_d, qr_dd, eps, fric_cols, out):
@@ -61,13 +71,14 @@ def friction_columns(qd, qr_d, qr_dd, eps, fric_cols, out):
     for i in range(qd.shape[0]):
         out[i, fric_cols[i, 0]] = qr_dd[i]
         out[i, fric_cols[i, 1]] = qr_d[i]
-        out[i, fric_cols[i, 2]] = math.tanh(qd[i] / eps)
+        out[i, fric_cols[i, 2]] = _coulomb_sigma(qd[i], eps)
 
 
 def friction_torque(qd, P, eps, fric_cols, out):
-    """F_v q' + F_c sigma(q') per joint, with F_v, F_c read from P at ``fric_cols``."""
+    """F_v q' + F_c sigma(q') per joint, with F_v, F_c read from P at ``fric_cols``: the joint
+    friction of every plant kernel (:mod:`adaptarm.plants.dynamics`)."""
     for i in range(qd.shape[0]):
-        out[i] = P[fric_cols[i, 1]] * qd[i] + P[fric_cols[i, 2]] * math.tanh(qd[i] / eps)
+        out[i] = P[fric_cols[i, 1]] * qd[i] + P[fric_cols[i, 2]] * _coulomb_sigma(qd[i], eps)
 
 
 def add_armature(P, fric_cols, D):

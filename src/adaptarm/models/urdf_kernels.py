@@ -2,7 +2,7 @@ r"""Compiled (Numba) rigid-body kernels of a URDF robot, packed from its Pinocch
 
 They compute what :class:`adaptarm.models.urdf.UrdfRobot` computes with Pinocchio -- D(q),
 the Christoffel C(q, q'), G(q), the row-decoupled, base-reduced regressor Psi of Eqs. (5)-(7)
-and the plant's forward dynamics -- as allocation-free ``numba.njit(cache=True)`` functions of
+and D(q) with C q' + G in one pass for the plant -- as allocation-free ``numba.njit(cache=True)`` functions of
 plain arrays, so that a compiled loop can call them. Pinocchio stays the ground truth: the
 tests compare every kernel with it (tests/test_urdf_kernels.py).
 
@@ -42,9 +42,11 @@ each body's spatial inertia I_k (6 x 6) in world coordinates. Then
   inertia at the joint frame), which gives a 6 x 10 block, and Y_ik = S_i^T of that block for
   each joint i supporting k. Row i of Psi then keeps the columns ``UrdfRobot.columns[i]`` as
   ``UrdfRobot.regressor`` does (the base-parameter map lives in P, not in Psi).
-- Forward dynamics: q'' = (D + diag I_a)^-1 (u - C q' - G) by Cholesky, C q' + G from the
-  recursive Newton-Euler algorithm; u = A tau - F_v q' - F_c tanh(q'/eps) in
-  :func:`plant_acceleration`, as :class:`adaptarm.plants.PinocchioPlant` does with ABA.
+- D(q) and C q' + G for the plant (:func:`mass_and_bias`): the composite-rigid-body algorithm
+  and the recursive Newton-Euler algorithm with q'' = 0 from one kinematics pass; the plant's
+  q'' of Eq. (4) from them (friction, armature, the solve) is
+  :func:`adaptarm.plants.dynamics.urdf_acceleration`, what
+  :class:`adaptarm.plants.PinocchioPlant` computes with ABA.
 
 The work arrays live in the packed structure: a kernel call is not thread-safe on one
 ``arrays``; :func:`kernel_arrays` with ``private=True`` gives a thread its own.
@@ -60,9 +62,6 @@ import numba
 import numpy as np
 
 from ..errors import ModelError
-from .friction import coulomb_law
-
-_coulomb_law = numba.njit(cache=True)(coulomb_law)
 
 REVOLUTE = 0
 PRISMATIC = 1
@@ -661,7 +660,7 @@ def regressor_at(q, qd, qr_d, qr_dd, arrays, dest, out):
         out[rows[c], c if same else dest[c]] = Y[rows[c], cols[c]]
 
 
-# -------------------------------------------------------------------------- forward dynamics
+# ------------------------------------------------------------------- the plant's D and C q' + G
 
 @numba.njit(cache=True)
 def mass_and_bias(q, qd, arrays, D, h):
@@ -675,65 +674,7 @@ def mass_and_bias(q, qd, arrays, D, h):
     _mass_from_kinematics(arrays, D)
 
 
-@numba.njit(cache=True)
-def forward_dynamics(q, qd, u, armature, arrays, out):
-    """q'' = (D(q) + diag I_a)^-1 (u - C(q, q') q' - G(q)) into ``out`` (n,), by Cholesky.
-
-    ``u`` is the effective joint torque (A tau less friction), ``armature`` I_a (n,).
-    """
-    h, M = arrays.h, arrays.M
-    n = h.shape[0]
-    mass_and_bias(q, qd, arrays, M, h)
-    for k in range(n):
-        M[k, k] += armature[k]
-        out[k] = u[k] - h[k]
-    # Cholesky M = L L^T in the lower triangle (M is zero between branches: exploit it lightly)
-    for j in range(n):
-        s = M[j, j]
-        for t in range(j):
-            s -= M[j, t] * M[j, t]
-        if s <= 0.0:
-            s = np.nan
-        d = np.sqrt(s)
-        M[j, j] = d
-        for i in range(j + 1, n):
-            s = M[i, j]
-            for t in range(j):
-                s -= M[i, t] * M[j, t]
-            M[i, j] = s / d
-    for i in range(n):
-        s = out[i]
-        for t in range(i):
-            s -= M[i, t] * out[t]
-        out[i] = s / M[i, i]
-    for i in range(n - 1, -1, -1):
-        s = out[i]
-        for t in range(i + 1, n):
-            s -= M[t, i] * out[t]
-        out[i] = s / M[i, i]
-
-
-@numba.njit(cache=True)
-def plant_acceleration(q, qd, tau, input_scaling, viscous, coulomb, coulomb_smoothing,
-                       armature, arrays, out):
-    r"""The plant's q'' into ``out``: (D + diag I_a) q'' + C q' + G = A tau - F_v q'
-    - F_c tanh(q'/eps), as :class:`adaptarm.plants.PinocchioPlant` computes it with ABA."""
-    n = q.shape[0]
-    u = arrays.u
-    for k in range(n):
-        u[k] = input_scaling[k] * tau[k] - viscous[k] * qd[k]
-    for k in range(n):
-        if coulomb[k] != 0.0:
-            sigma = _coulomb_law(qd, coulomb_smoothing)  # Eq. of adaptarm.models.friction
-            for i in range(n):
-                u[i] -= coulomb[i] * sigma[i]
-            break
-    forward_dynamics(q, qd, u, armature, arrays, out)
-
-
 __all__ = [
     "KernelArrays", "kernel_arrays", "mass_matrix", "coriolis_matrix", "gravity", "bias",
     "full_regressor", "regressor", "regressor_at", "regressor_entries", "mass_and_bias",
-    "forward_dynamics",
-    "plant_acceleration",
 ]

@@ -9,6 +9,7 @@ from ..models.base import RobotModel
 from ..models.friction import WithFriction
 from ..models.payload import with_payload
 from . import kernels as K
+from .dynamics import acceleration as solve_acceleration
 from .base import Plant
 
 
@@ -68,9 +69,16 @@ class AnalyticPlant(Plant):
 
     def acceleration_of_joint_torque(self, t, q, qd, u):
         """q'' = D^-1 (u - C q' - G), Eq. (4) for the joint torque u = A tau (the model with
-        the payload from ``payload.at`` on)."""
+        the payload from ``payload.at`` on), by the plant kernel
+        :func:`adaptarm.plants.dynamics.acceleration` (the compiled loop's solve).
+
+        Raises
+        ------
+        numpy.linalg.LinAlgError
+            If D(q) is not positive definite.
+        """
         m = self.model_at(t)
-        return np.linalg.solve(m.mass_matrix(q), u - m.bias(q, qd))
+        return solve_acceleration(m.mass_matrix(q), m.bias(q, qd), u)
 
     def kernel_support(self) -> str | None:
         """None: the compiled loop's plant kernels are exactly Eq. (4) of a model with

@@ -27,34 +27,33 @@ from ..control.kernels import all_finite_jit, euler_update_jit
 from ..errors import SimulationError
 from ..models.base import RobotModel
 from ..plants.base import Plant
+from ..plants.dynamics import zoh_rk4
 from ..trajectories import Trajectory
 from . import progress
 from .continuous import WallClock, assemble_result
 from .result import Result
 
 
-def rk4_hold(plant: Plant, a: float, b: float, y: np.ndarray, tau: np.ndarray, substeps: int):
-    """Integrate the plant from a to b with torque ``tau`` held: ``substeps`` RK4 steps."""
-    n = plant.dof
-    dt = (b - a) / substeps
+def _plant_stage(t, stage, q, qd, tau, plant, out):
+    """The stage acceleration of :func:`~adaptarm.plants.dynamics.zoh_rk4` for any plant:
+    ``plant.acceleration`` (its actuators' u included) into ``out``."""
+    out[:] = plant.acceleration(t, q, qd, tau)
+    return True
 
-    acc = plant.acceleration
-    half = 0.5 * dt
-    t = a
-    q, qd = y[:n], y[n:]
-    for _ in range(substeps):
-        # classical RK4 on (q, q'), written out to avoid per-stage concatenations
-        a1 = acc(t, q, qd, tau)
-        q2, qd2 = q + half * qd, qd + half * a1
-        a2 = acc(t + half, q2, qd2, tau)
-        q3, qd3 = q + half * qd2, qd + half * a2
-        a3 = acc(t + half, q3, qd3, tau)
-        q4, qd4 = q + dt * qd3, qd + dt * a3
-        a4 = acc(t + dt, q4, qd4, tau)
-        q = q + (dt / 6.0) * (qd + 2.0 * qd2 + 2.0 * qd3 + qd4)
-        qd = qd + (dt / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-        t = a + (_ + 1) * dt
-    return np.concatenate((q, qd))
+
+#: the RK4 steps with tau held: the source the compiled loop compiles, run here as Python
+_rk4_steps = zoh_rk4(_plant_stage)
+
+
+def rk4_hold(plant: Plant, a: float, b: float, y: np.ndarray, tau: np.ndarray, substeps: int):
+    """Integrate the plant from a to b with torque ``tau`` held: ``substeps`` RK4 steps
+    (:func:`adaptarm.plants.dynamics.zoh_rk4`, the compiled loop's steps, over
+    ``plant.acceleration``). Returns the new y = [q, q']."""
+    n = plant.dof
+    y = np.array(y, dtype=float)
+    W = np.empty((6, n))
+    _rk4_steps(y[:n], y[n:], tau, a, b, substeps, plant, W[0], W[1], W[2], W[3], W[4], W[5])
+    return y
 
 
 def sample_plan(duration: float, rate_hz: float, output_dt: float) -> tuple[int, int, float]:

@@ -36,7 +36,7 @@ Every equation is a kernel owned by its concept's module; this template only com
 - law kernels (:mod:`adaptarm.control.kernels`): ``filter_signals`` (Eqs. 1-3),
   ``adaptive_law`` (17, 18, 23 with every robust modification and anti-windup),
   ``ct_acceleration`` + ``computed_torque`` (14), ``euler_update``, ``post_update``,
-  ``all_finite``, ``lyapunov_value`` (A1), ``spd_solve``. A law packs all its numbers as one
+  ``all_finite``, ``lyapunov_value`` (A1). A law packs all its numbers as one
   ``LawArrays`` namedtuple ``L`` (``law.arrays()``); :func:`controller_step` takes it whole
   and hands the law kernels the fields they read (at most 30 arguments per call: CPython
   compiles longer calls to a star-args call, which Numba cannot inline); a batch passes the
@@ -46,12 +46,13 @@ Every equation is a kernel owned by its concept's module; this template only com
   argument costs its unboxing from Python, and every view made in the call its refcount.
 - metrics (:mod:`adaptarm.simulation.summary`): ``metrics_add`` per output point,
   ``metrics_finish`` at the end, the row layout of ``row_size(n)``.
-- plant kernels (:mod:`adaptarm.plants.kernels`, :mod:`adaptarm.models.friction`):
-  ``actuator_torque`` (u = A(t) sat(tau) + d(t)), ``saturate``, ``friction_torque``,
-  ``add_armature``; a plant passes its numbers as one ``PlantArrays`` namedtuple ``PA``
-  (``plant.arrays()``), composed here with the model kernels into :func:`plant_derivative`
-  (Eq. 4 with friction and armature) and :func:`rk4_hold` (tau held over a sample, u of
-  the actuators at each stage time).
+- plant kernels (:mod:`adaptarm.plants.kernels`, :mod:`adaptarm.plants.dynamics`):
+  ``actuator_torque`` (u = A(t) sat(tau) + d(t)), ``saturate``, ``joint_acceleration``
+  (Eq. 4 with the plant's friction and armature, one SPD solve) and ``zoh_rk4`` (the RK4
+  steps with tau held, the source the Python sampled loop runs too); a plant passes its
+  numbers as one ``PlantArrays`` namedtuple ``PA`` (``plant.arrays()``), composed here with
+  the model kernels into :func:`plant_derivative` (D and C q' + G of the model, then
+  ``joint_acceleration``) and :func:`rk4_hold` (u of the actuators at each stage time).
 - sensor kernel: ``sensor_measure`` with the sensor's ``SensorArrays`` ``SA``
   (``sensor.arrays(n_samples)``: the run's noise drawn up front from the seeded generator, so
   the measurements equal the Python loop's bit for bit), called before
@@ -76,15 +77,14 @@ from adaptarm.control.kernels import law_at
 from adaptarm.control.kernels import is_diagonal_jit as is_diagonal
 from adaptarm.control.kernels import lyapunov_value_jit as lyapunov_kernel
 from adaptarm.control.kernels import post_update_jit as post_update
-from adaptarm.control.kernels import spd_solve_jit as spd_solve
 from adaptarm.control.kernels import momentum_probes_jit as momentum_probes
 from adaptarm.control.kernels import pd_gravity_jit as pd_gravity
 from adaptarm.control.kernels import prediction_law_jit as prediction_law
 from adaptarm.control.kernels import LAW_COMPOSITE, LAW_COMPUTED_TORQUE, LAW_PD_GRAVITY
-from adaptarm.models.friction import add_armature_jit as add_armature
-from adaptarm.models.friction import friction_torque_jit as friction_torque
 from adaptarm.plants.kernels import A_CONSTANT, A_STEP, D_NONE, PlantArrays, SensorArrays
 from adaptarm.plants.kernels import actuator_torque, saturate, sensor_measure
+from adaptarm.plants.dynamics import joint_acceleration_jit as joint_acceleration
+from adaptarm.plants.dynamics import zoh_rk4
 from adaptarm.simulation.compiled.stack import stack_array
 from adaptarm.simulation.summary import metrics_add_jit as metrics_add
 from adaptarm.simulation.summary import metrics_finish_jit as metrics_finish
@@ -307,6 +307,7 @@ def plant_derivative(q, qd, u, geom, P, friction_on, fric_P, fric_cols, coulomb_
     as ``friction_on`` with ``fric_P``, ``fric_cols`` (the friction model's kernels). The
     plant's numbers are the fields of its PlantArrays, passed one by one (taking arrays out of
     a tuple inside the hot loop costs reference counts); D, Cm, G, Lw, f, rhs are workspace.
+    The right-hand side and the solve are :func:`adaptarm.plants.dynamics.joint_acceleration`.
     Returns False if D is not positive definite.
     """
     n = q.shape[0]
@@ -315,15 +316,8 @@ def plant_derivative(q, qd, u, geom, P, friction_on, fric_P, fric_cols, coulomb_
         friction(qd, P, geom, qdd)  # qdd is scratch until the solve
         for i in range(n):
             G[i] = G[i] + qdd[i]
-    if friction_on:
-        add_armature(fric_P, fric_cols, D)
-        friction_torque(qd, fric_P, coulomb_smoothing, fric_cols, f)
-        for i in range(n):
-            rhs[i] = u[i] - (G[i] + f[i])
-    else:
-        for i in range(n):
-            rhs[i] = u[i] - G[i]
-    return spd_solve(D, rhs, Lw, qdd)
+    return joint_acceleration(qd, u, D, G, friction_on, fric_P, fric_cols, coulomb_smoothing,
+                              Lw, f, rhs, qdd)
 
 
 #: Where the model's kernels allocate nothing (their module says ``ALLOCATES = False``),
@@ -331,6 +325,27 @@ def plant_derivative(q, qd, u, geom, P, friction_on, fric_P, fric_cols, coulomb_
 #: inside its inlined kernels would otherwise cost atomic increments in every RK4 stage
 #: (measured on the paper arm: 2.5x the plant's time per stage).
 _KERNELS_ALLOCATE = getattr(sys.modules.get(mass_matrix.py_func.__module__), "ALLOCATES", True)
+
+
+@njit(cache=_CACHE, inline="always")
+def plant_stage(t, stage, q, qd, tau, S, out):
+    """q'' of one RK4 stage at time t into ``out`` (the stage acceleration of
+    :func:`adaptarm.plants.dynamics.zoh_rk4`): u = A(t_A) sat(tau) + d(t) of the actuators
+    (``actuator_torque``; stage 2 is at stage 1's time, whose u it reuses), then
+    :func:`plant_derivative`. ``S`` is (geom, PA, P, mid, D, Cm, G, Lw, u, w, f, rhs) of
+    :func:`rk4_hold`; a step of A is read at ``mid``, the interval's midpoint."""
+    geom, PA, P, mid, D, Cm, G, Lw, u, w, f, rhs = S
+    if stage != 2:
+        actuator_torque(t, mid if PA.a_kind == A_STEP else t, tau, PA.A0, PA.torque_limit,
+                        PA.a_kind, PA.a_at, PA.a_to, PA.a_duration, PA.d_kind, PA.d_amplitude,
+                        PA.d_omega, w, u)
+    return plant_derivative(q, qd, u, geom, P, PA.friction, PA.fric_P, PA.fric_cols,
+                            PA.coulomb_smoothing, D, Cm, G, Lw, f, rhs, out)
+
+
+#: the RK4 steps with tau held (:func:`adaptarm.plants.dynamics.zoh_rk4`, the source the
+#: Python sampled loop runs) over :func:`plant_stage`, inlined into :func:`rk4_hold`
+_rk4_steps = njit(_nrt=_KERNELS_ALLOCATE, inline="always")(zoh_rk4(plant_stage))
 
 
 @njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE, inline="always")
@@ -341,55 +356,14 @@ def rk4_hold(q, qd, tau, a, b, substeps, geom, PA, P, a1, a2, a3, a4, qs, vs, D,
     the plant's PlantArrays (its actuators for ``actuator_torque`` at each stage time, its
     friction for :func:`plant_derivative`) and ``P`` its true parameters over
     [a, b] (``PA.P``, or ``PA.P_after`` after a payload change). Inlined into the sample loop
-    (at most 30 arguments, so that Numba can inline the call).
+    (at most 30 arguments, so that Numba can inline the call). The steps are
+    :func:`adaptarm.plants.dynamics.zoh_rk4` over :func:`plant_stage`.
 
     [a, b] holds no plant breakpoint inside; a step of A is read at its midpoint, as
     :meth:`adaptarm.plants.faults.FaultyPlant.piece` does.
     """
-    n = q.shape[0]
-    A0, torque_limit, a_kind = PA.A0, PA.torque_limit, PA.a_kind
-    a_at, a_to, a_duration = PA.a_at, PA.a_to, PA.a_duration
-    d_kind, d_amplitude, d_omega = PA.d_kind, PA.d_amplitude, PA.d_omega
-    friction_on, fric_P, fric_cols = PA.friction, PA.fric_P, PA.fric_cols
-    coulomb_smoothing = PA.coulomb_smoothing
-    dt = (b - a) / substeps
-    half = 0.5 * dt
-    step = a_kind == A_STEP
-    mid = 0.5 * (a + b)
-    # u = A(t_A) sat(tau) + d(t) at each stage time: the second and third stages share
-    # t + dt/2, hence one u (a sine disturbance's sin taken 3 times per step, not 4)
-    ok = True
-    for s in range(substeps):
-        t = a + s * dt
-        # the four stages through one call site of plant_derivative (inlined once, not four
-        # times: a quarter of the loop's code to type and lower); stage velocities are the
-        # stage states' qd: k1 = qd, k2 = qd + dt/2 a1, k3 = qd + dt/2 a2, k4 = qd + dt a3
-        for stage in range(4):
-            if stage == 0:
-                ts = t
-                qq, vv, out = q, qd, a1
-            else:
-                c = dt if stage == 3 else half
-                ts = t + c
-                prev = a1 if stage == 1 else (a2 if stage == 2 else a3)
-                for i in range(n):
-                    qs[i] = q[i] + c * (qd[i] if stage == 1 else vs[i])
-                    vs[i] = qd[i] + c * prev[i]
-                qq, vv = qs, vs
-                out = a2 if stage == 1 else (a3 if stage == 2 else a4)
-            if stage != 2:  # (the third stage is at the second's time: the same u)
-                actuator_torque(ts, mid if step else ts, tau, A0, torque_limit, a_kind, a_at,
-                                a_to, a_duration, d_kind, d_amplitude, d_omega, w, u)
-            ok &= plant_derivative(qq, vv, u, geom, P, friction_on, fric_P, fric_cols,
-                                   coulomb_smoothing, D, Cm, G, Lw, f, rhs, out)
-        for i in range(n):
-            v1 = qd[i]
-            v2 = qd[i] + 0.5 * dt * a1[i]
-            v3 = qd[i] + 0.5 * dt * a2[i]
-            v4 = qd[i] + dt * a3[i]
-            q[i] = q[i] + (dt / 6.0) * (v1 + 2.0 * v2 + 2.0 * v3 + v4)
-            qd[i] = qd[i] + (dt / 6.0) * (a1[i] + 2.0 * a2[i] + 2.0 * a3[i] + a4[i])
-    return ok
+    S = (geom, PA, P, 0.5 * (a + b), D, Cm, G, Lw, u, w, f, rhs)
+    return _rk4_steps(q, qd, tau, a, b, substeps, S, a1, a2, a3, a4, qs, vs)
 
 
 #: :func:`controller_step` compiled on its own (what ``benchmarks/bench_robots.py`` times one
