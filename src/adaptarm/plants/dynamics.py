@@ -196,8 +196,8 @@ def zoh_rk4(stage_acceleration):
     ``rk4_hold`` takes ``substeps`` classical RK4 steps of (q, q') from a to b with tau held,
     in place on q and qd (n,); a1..a4 receive the stage accelerations, qs, vs the stage
     states (workspace, n each). Each stage calls
-    ``stage_acceleration(t, stage, q, qd, tau, S, out)`` (stage 0..3; the second and third
-    stages share t + dt/2, so a stage 2 may reuse the second's actuator torque), which writes
+    ``stage_acceleration(t, stage, q, qd, tau, S, out)`` (stage 0..3; stages 1 and 2 share
+    t + dt/2, so stage 2 may reuse the actuator torque of stage 1), which writes
     q'' into ``out`` and returns False where D is not positive definite; ``S`` is what it
     needs (the compiled loop: its plant arrays and workspace; the Python loop: the plant).
     ``rk4_hold`` returns True when every stage did.
