@@ -287,3 +287,21 @@ def test_urdf_plant_acceleration_is_pinocchio_aba():
         assert urdf_acceleration_jit(q, qd, u, True, pa.fric_P, pa.fric_cols, eps, arrays, out)
         for got in (loop(q, qd, u), out):
             np.testing.assert_allclose(got, ref, rtol=1e-11, atol=1e-11 * np.abs(ref).max())
+
+
+def test_analytic_plant_refuses_a_mass_matrix_that_is_not_positive_definite():
+    """The analytic plant solves Eq. (4) as the compiled loop does: an indefinite D(q) is an
+    error (which the loops report as a diverged run), not a number; a non-finite D (a
+    diverged state) gives a non-finite q''."""
+
+    class Indefinite(TwoLinkPlanar):
+        def mass_matrix(self, q):
+            return np.diag([1.0, -0.5])
+
+    arm = TwoLinkPlanar.paper()
+    bad = AnalyticPlant(Indefinite(arm.parameters), [1.0, 1.0])
+    q, qd, tau = np.array([0.2, 0.4]), np.zeros(2), np.array([1.0, 2.0])
+    with pytest.raises(np.linalg.LinAlgError, match="not positive definite"):
+        bad.acceleration(0.0, q, qd, tau)
+    assert not np.isfinite(AnalyticPlant(arm, [1.0, 1.0]).acceleration(
+        0.0, np.array([np.nan, 0.0]), qd, tau)).any()
