@@ -1,166 +1,25 @@
-"""Scenario files (TOML) and dicts: schema, validation with one-line errors, and building the
-objects of a run (model, plant, controller, trajectory).
+"""The scenario schema: one validator per section (``[robot]``, ``[plant]``, ``[controller]``,
+``[trajectory]``, ``[simulation]``, ``[drift_monitor]``) and the checks across sections.
 
-A scenario has the sections ``[robot]``, ``[plant]``, ``[controller]``, ``[trajectory]`` and
-``[simulation]``. :func:`load_scenario` validates it and fills every default, so that the
-:class:`Scenario` it returns says exactly what will run.
+Each validator takes the raw table and returns it normalised (plain Python types, every default
+filled in), or raises :class:`~adaptarm.errors.ScenarioError` with a one-line message that names
+the key at fault. Where a value is only checkable by building its object (the robot model, a
+filter, the controller), the validator builds it with :mod:`adaptarm.scenario.build`.
 """
 
 from __future__ import annotations
 
-import copy
-import difflib
-import json
 import math
 import os
-from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from .errors import AdaptarmError, ModelError, ScenarioError
-from .fields import (MAX_DEPTH, REQUIRED, TOML_LIMIT, Section, _fmt, boolean,  # noqa: F401
-                     choice, keyname, matrix_or_vector, nested_lists, number, plain, read_toml,
-                     string, string_list, table, vector)
-
-SECTIONS = ("robot", "plant", "controller", "trajectory", "simulation", "drift_monitor")
-
-
-# --------------------------------------------------------------------------------- the schema
-@dataclass(frozen=True)
-class Scenario:
-    """A validated scenario: every section with all defaults filled in.
-
-    Attributes
-    ----------
-    data : dict
-        Normalised sections (plain Python types: suitable for TOML/JSON and for sweeps).
-    source : str or None
-        File it came from.
-    """
-
-    data: dict[str, Any]
-    source: str | None = None
-    _cache: dict = field(default_factory=dict, repr=False, compare=False)
-
-    def __getitem__(self, section: str) -> dict[str, Any]:
-        return self.data[section]
-
-    @property
-    def dof(self) -> int:
-        return self.model().dof
-
-    def to_dict(self) -> dict[str, Any]:
-        """A deep copy of the normalised sections."""
-        return copy.deepcopy(self.data)
-
-    def model(self):
-        """The robot model (built once per scenario)."""
-        if "model" not in self._cache:
-            self._cache["model"] = build_model(self.data["robot"])
-        return self._cache["model"]
-
-    def frozen(self):
-        """:attr:`data` as one read-only copy (:func:`adaptarm.simulation.result.freeze`),
-        made once per scenario: what the Result of each of its runs records. Like
-        :meth:`model`, it assumes :attr:`data` is not changed in place (a new value is a new
-        scenario: :meth:`updated`)."""
-        if "frozen" not in self._cache:
-            from .simulation.result import freeze
-
-            self._cache["frozen"] = freeze(self.data)
-        return self._cache["frozen"]
-
-    def motion_key(self) -> str:
-        """The desired motion by its specification (the ``[trajectory]`` section as sorted
-        JSON), made once per scenario: the drift monitor caches the motion's excitation under
-        it (like :meth:`frozen`, it assumes :attr:`data` is not changed in place)."""
-        key = self._cache.get("motion_key")
-        if key is None:
-            key = self._cache["motion_key"] = json.dumps(self.data["trajectory"],
-                                                         sort_keys=True, default=str)
-        return key
-
-    def __getstate__(self):
-        # the controller built while validating is for this process's first build() only;
-        # the frozen copy is made again where it is needed
-        state = dict(self.__dict__)
-        state["_cache"] = {k: v for k, v in self._cache.items()
-                           if k not in ("controller", "frozen")}
-        return state
-
-    def updated(self, values: Mapping[str, Any]) -> Scenario:
-        """This scenario with some keys set anew, validated: exactly
-        ``validate(merged, self.source)`` where ``merged`` is :attr:`data` with each value of
-        ``values`` put at its dotted path (``{"controller.gamma": 2.0}``; missing tables on the
-        path are created), and the same ScenarioError for a bad value.
-
-        Only the sections the keys touch are copied and validated again, with those that depend
-        on them (``[plant]`` -> ``[controller]``, then the checks across sections); the other
-        sections are shared with this scenario (read them, do not change them), and so is the
-        robot model unless a ``robot`` key is set (then everything is validated anew).
-        """
-        data = self.data
-        touched: dict[str, Any] = {}
-        for key, val in values.items():
-            parts = key.split(".") if isinstance(key, str) else []
-            sec = parts[0] if parts else None
-            if (len(parts) < 2 or sec == "robot" or sec not in SECTIONS
-                    or type(data.get(sec)) is not dict):
-                # a robot, a whole section or an unknown one: the whole scenario anew
-                return validate(_merged(data, values), self.source)
-            try:  # the rest of the data is plain already
-                val = plain(val, key, len(parts))
-            except ScenarioError:  # the message validate() gives (the first bad value in order)
-                return validate(_merged(data, values), self.source)
-            touched[sec] = _with_path(touched.get(sec, data[sec]), parts[1:], val, key)
-        if not touched:
-            return self
-        new = dict(data)
-        new.update(touched)
-        model = self.model()
-        built: dict[str, Any] = {}
-        if "plant" in touched:
-            new["plant"] = _validate_plant(new["plant"], model)
-        if "plant" in touched or "controller" in touched:
-            new["controller"] = _validate_controller(new["controller"], model, new["plant"],
-                                                     built=built)
-        for sec, fn in (("trajectory", _validate_trajectory), ("simulation", _validate_simulation),
-                        ("drift_monitor", _validate_drift_monitor)):
-            if sec in touched:
-                new[sec] = fn(new[sec], model)
-        out = {sec: new[sec] for sec in SECTIONS}
-        _cross_check(out)
-        scn = Scenario(out, self.source)
-        scn._cache["model"] = model
-        scn._cache.update(built)
-        return scn
-
-
-def _with_path(d: Mapping[str, Any], parts: list[str], value, key: str) -> dict[str, Any]:
-    """A copy of table ``d`` with ``value`` at path ``parts`` (tables on the path copied,
-    missing ones created); ``key`` names the whole path in the error for a non-table."""
-    out = dict(d)
-    if len(parts) == 1:
-        out[parts[0]] = value
-        return out
-    sub = out.get(parts[0], {})
-    if not isinstance(sub, Mapping):
-        raise ScenarioError(f"{key}: {keyname(parts[0])} is not a table, got {_fmt(sub)}")
-    out[parts[0]] = _with_path(sub, parts[1:], value, key)
-    return out
-
-
-def _merged(data: Mapping[str, Any], values: Mapping[str, Any]) -> dict[str, Any]:
-    """``data`` with each value of ``values`` at its dotted path (see :meth:`Scenario.updated`)."""
-    out = dict(data)
-    for key, val in values.items():
-        if not isinstance(key, str) or not key:
-            raise ScenarioError(f"scenario update: keys must be dotted paths such as "
-                                f"'controller.gamma', got {_fmt(key)}")
-        out = _with_path(out, key.split("."), val, key)
-    return out
-
+from ..errors import ModelError, ScenarioError
+from ..fields import (Section, _fmt, boolean, choice, matrix_or_vector, nested_lists, number,
+                      plain, string, string_list, vector)
+from .build import (_sensor_in_use, build_controller, build_filter, build_model, build_payload,
+                    friction_model)
 
 def _locked_joints(path, v):
     """A list of joint names (locked at neutral), or a table name = position (a continuous
@@ -199,21 +58,6 @@ def _validate_robot(raw, base_dir: str | None = None) -> tuple[dict, Any]:
             key = "locked_joints"
         raise ScenarioError(f"robot.{key}: {exc}") from None
     return out, model
-
-
-def build_model(robot: Mapping[str, Any]):
-    """The robot model of a validated ``[robot]`` section."""
-    from .models import from_urdf, get_model
-
-    if "urdf" in robot:
-        return from_urdf(
-            robot["urdf"], locked_joints=(dict(robot["locked_joints"])
-                                          if isinstance(robot["locked_joints"], Mapping)
-                                          else tuple(robot["locked_joints"])),
-            base_parameters=robot["base_parameters"],
-            balance_inertia=robot.get("balance_inertia", False),
-        )
-    return get_model(robot["model"])
 
 
 ENGINES = ("analytic", "pinocchio", "mujoco")
@@ -262,7 +106,7 @@ def _payload_inertia(path, v):
 def _validate_payload(path: str, v, model) -> dict:
     """``payload = { at, mass, com, inertia }``: a rigid payload on the last link
     (:class:`adaptarm.models.payload.Payload`), checked against the model that carries it."""
-    from .models.payload import payload_parameters
+    from ..models.payload import payload_parameters
 
     s = Section(v, path)
     s.take("at", number(nonneg=True))
@@ -278,25 +122,6 @@ def _validate_payload(path: str, v, model) -> dict:
             raise ScenarioError(f"{path}.{msg[len('payload '):]}") from None
         raise ScenarioError(f"{path}: {msg}") from None
     return out
-
-
-def build_payload(spec: Mapping[str, Any] | None):
-    """The :class:`~adaptarm.models.payload.Payload` of a validated ``plant.payload`` (or None)."""
-    if spec is None:
-        return None
-    from .models.payload import Payload
-
-    return Payload(spec["mass"], tuple(spec["com"]), spec["inertia"], at=spec["at"])
-
-
-def friction_model(model, plant: Mapping[str, Any]):
-    """``model`` with the friction and armature columns of a validated ``[plant]`` section."""
-    from .models.friction import WithFriction
-
-    return WithFriction(
-        model, viscous=plant["viscous"], coulomb=plant["coulomb"], armature=plant["armature"],
-        coulomb_smoothing=plant["coulomb_smoothing"],
-    )
 
 
 #: [plant] keys that model the sensor (they act once per sample: sampled mode only)
@@ -357,19 +182,6 @@ def _validate_faults(sec: Section, n: int) -> None:
         )
 
 
-def _sensor_in_use(plant: Mapping[str, Any]) -> str | None:
-    """The first sensor key that is switched on, or None."""
-    if plant.get("noise") is not None:
-        return "noise"
-    if plant.get("encoder_counts") is not None:
-        return "encoder_counts"
-    if plant.get("velocity", "measured") != "measured":
-        return "velocity"
-    if plant.get("delay_samples", 0):
-        return "delay_samples"
-    return None
-
-
 def _validate_filter(path: str, v, n: int, built: dict | None = None) -> dict:
     """A filter table, checked by building the filter (given to ``built["filter"]``)."""
     sec = Section(v, path)
@@ -394,19 +206,14 @@ def _validate_filter(path: str, v, n: int, built: dict | None = None) -> dict:
     return out
 
 
-def build_filter(spec: Mapping[str, Any], n: int):
-    """The ErrorFilter H(s) of a validated filter table."""
-    from .control.filters import ErrorFilter
-
-    if "num" in spec:
-        return ErrorFilter.transfer_functions(spec["num"], spec["den"])
-    return ErrorFilter.first_order(spec["lambda"], n)
-
-
 LAWS = ("adaptive", "non-adaptive", "computed-torque", "pd-gravity", "slotine-li", "composite",
         "concurrent-learning")
+
+
 #: the laws with gradient adaptation of P_hat: they take gamma and the robust options
 GRADIENT_LAWS = ("adaptive", "slotine-li", "composite", "concurrent-learning")
+
+
 #: keys of one law only, and where they belong
 _LAW_KEYS = {
     "K": ("adaptive", "non-adaptive", "slotine-li", "composite", "concurrent-learning"),
@@ -463,7 +270,7 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None, *,
         if law != "slotine-li":
             sec.take("Ki", matrix_or_vector(n), default=0.0)
         if law == "slotine-li":
-            from .control.laws import ordinary_parameter_map
+            from ..control.laws import ordinary_parameter_map
 
             try:
                 po = ordinary_parameter_map(model)[0].shape[1]
@@ -500,7 +307,7 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None, *,
             sec.take("prediction_filter", number(positive=True), default=10.0)
             sec.take("prediction_gain", number(positive=True), default=1.0)
         if law == "concurrent-learning":
-            from .control.laws import MAX_STACK_SIZE, default_stack_size
+            from ..control.laws import MAX_STACK_SIZE, default_stack_size
 
             size = sec.take("stack_size", number(positive=True, integer=True),
                             default=default_stack_size(model))
@@ -590,7 +397,7 @@ def _validate_robust(path: str, v, law: str, n: int, p: int) -> dict:
                 raise ScenarioError(f"{path}.upper[{j}]: must exceed lower[{j}] ({a}), got {b}")
     out = sec.finish()
     try:
-        from .control.robust import make_robust
+        from ..control.robust import make_robust
 
         make_robust(out, n)
     except ModelError as exc:
@@ -598,55 +405,9 @@ def _validate_robust(path: str, v, law: str, n: int, p: int) -> dict:
     return out
 
 
-def build_controller(ctrl: Mapping[str, Any], model, *, torque_limit=None, filter=None):
-    """The controller of a validated ``[controller]`` section (``torque_limit``: the plant's,
-    for anti-windup; ``filter``: the ErrorFilter of ``ctrl["filter"]`` where already built)."""
-    from .control import AdaptiveController, ComputedTorqueController
-    from .control import laws as extra
-    from .control.robust import make_robust
-
-    law = ctrl["law"]
-    filt = build_filter(ctrl["filter"], model.dof) if filter is None else filter
-    A_hat = ctrl.get("input_scaling_estimate", 1.0)
-    P_hat0 = ctrl.get("initial_parameters")
-    if ctrl.get("initial_parameter_scale") is not None:
-        P_hat0 = ctrl["initial_parameter_scale"] * np.asarray(model.parameters, float)
-    elif isinstance(P_hat0, str):  # "zeros"
-        P_hat0 = None
-    if law == "computed-torque":
-        return ComputedTorqueController(
-            model, A_hat=A_hat, Kp=ctrl["Kp"], Kv=ctrl["Kv"],
-            model_parameters=ctrl["model_parameters"], filter=filt,
-        )
-    if law == "pd-gravity":
-        return extra.PDGravityController(
-            model, A_hat=A_hat, Kp=ctrl["Kp"], Kv=ctrl["Kv"],
-            model_parameters=ctrl["model_parameters"], filter=filt,
-        )
-    robust = make_robust(ctrl.get("robust"), model.dof)
-    if law == "slotine-li":
-        return extra.SlotineLiController(model, K=ctrl["K"], Gamma=ctrl["gamma"], P_hat0=P_hat0,
-                                         filter=filt, robust=robust)
-    common = dict(A_hat=A_hat, K=ctrl["K"], Ki=ctrl["Ki"], P_hat0=P_hat0, filter=filt)
-    if law in ("composite", "concurrent-learning"):
-        common.update(Gamma=ctrl["gamma"], robust=robust, lam_f=ctrl["prediction_filter"],
-                      kappa=ctrl["prediction_gain"])
-        if law == "composite":
-            return extra.CompositeController(model, least_squares=ctrl["least_squares"],
-                                             **common)
-        return extra.ConcurrentLearningController(
-            model, stack_size=ctrl["stack_size"], record_tol=ctrl["record_tol"], **common)
-    return AdaptiveController(
-        model, Gamma=ctrl["gamma"] if law == "adaptive" else 1.0, adapt=law == "adaptive",
-        robust=robust,
-        torque_limit=torque_limit if ctrl.get("anti_windup", "none") != "none" else None,
-        anti_windup=ctrl.get("anti_windup", "none"), **common,
-    )
-
-
 def _move_duration(check: Callable) -> Callable:
     """``check``, then every value at least the shortest move, ``MIN_DURATION`` s."""
-    from .trajectories import MIN_DURATION
+    from ..trajectories import MIN_DURATION
 
     def bounded(path, v):
         v = check(path, v)
@@ -710,35 +471,43 @@ def _waypoint_list(n: int) -> Callable:
     return check
 
 
-def build_trajectory(traj: Mapping[str, Any]):
-    """The trajectory of a validated ``[trajectory]`` section."""
-    from .trajectories import Cubic, Sines, Waypoints
-
-    if traj["kind"] == "cubic":
-        return Cubic(traj["q0"], traj["qf"], traj["tf"])
-    if traj["kind"] == "waypoints":
-        return Waypoints(traj["q0"], traj["points"], traj["durations"], traj["dwell"])
-    return Sines(traj["offset"], traj["amplitude"], traj["frequency"])
-
-
 METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 
 
 #: limits that keep a mistyped number from running for days
 MAX_SAMPLES = 1e8
+
+
 MAX_SUBSTEPS = 1000
+
+
 #: plant RK4 steps of a sampled run: samples (duration x rate_hz) x substeps
 MAX_PLANT_STEPS = 1e9
+
+
 MAX_OUTPUT_SAMPLES = 5e7
+
+
 MAX_DURATION = 1e6
+
+
 DEFAULT_MAX_EVALUATIONS = 5_000_000
+
+
 DEFAULT_MAX_WALL_S = 3600.0
+
+
 #: the smallest rtol solve_ivp uses (it raises a smaller one to this silently)
 MIN_RTOL = 100 * np.finfo(float).eps
+
+
 #: share of the available memory a run's output may take
 MEMORY_FRACTION = 0.5
 
+
 CONTINUOUS_KEYS = ("method", "rtol", "atol", "max_evaluations")
+
+
 SAMPLED_KEYS = ("rate_hz", "substeps", "engine")
 
 
@@ -767,6 +536,9 @@ def output_bytes(n_out: int, n: int, p: int) -> int:
 
 
 def _check_output_memory(n_out: float, model) -> None:
+    # available_memory as adaptarm.scenario holds it, where a caller may put its own
+    from . import available_memory
+
     need = output_bytes(int(n_out), model.dof, model.n_parameters)
     avail = available_memory()
     if avail is not None and need > MEMORY_FRACTION * avail:
@@ -901,165 +673,3 @@ def _cross_check(out: dict) -> None:
             f"plant.input_scaling_change.at: must be inside the run (duration {sim['duration']} s), "
             f"got {change['at']}"
         )
-
-
-def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
-    """Validate a scenario mapping; raise :class:`ScenarioError` with a one-line message."""
-    if not isinstance(data, Mapping):
-        raise ScenarioError(f"scenario must be a table of sections, got {_fmt(data)}")
-    data = plain(data)
-    for key in data:
-        if key not in SECTIONS:
-            hint = difflib.get_close_matches(str(key), SECTIONS, n=1)
-            extra = f" (did you mean {hint[0]!r}?)" if hint else ""
-            raise ScenarioError(f"{keyname(key)}: unknown section{extra}")
-    base_dir = os.path.dirname(os.path.abspath(source)) if source else None
-    robot, model = _validate_robot(data.get("robot"), base_dir)
-    plant = _validate_plant(data.get("plant"), model)
-    built: dict[str, Any] = {}
-    out = {
-        "robot": robot,
-        "plant": plant,
-        "controller": _validate_controller(data.get("controller"), model, plant, built=built),
-        "trajectory": _validate_trajectory(data.get("trajectory"), model),
-        "simulation": _validate_simulation(data.get("simulation"), model),
-        "drift_monitor": _validate_drift_monitor(data.get("drift_monitor"), model),
-    }
-    _cross_check(out)
-    scn = Scenario(out, source)
-    scn._cache["model"] = model
-    scn._cache.update(built)
-    return scn
-
-
-def load_scenario(path_or_dict) -> Scenario:
-    """Load and validate a scenario from a TOML path or a dict (or return a Scenario as is).
-
-    Raises
-    ------
-    ScenarioError
-        With a one-line message naming the key at fault.
-    """
-    if isinstance(path_or_dict, Scenario):
-        return path_or_dict
-    if isinstance(path_or_dict, Mapping):
-        return validate(path_or_dict)
-    if isinstance(path_or_dict, (str, os.PathLike)):
-        return validate(read_toml(path_or_dict, "scenario file"), source=os.fspath(path_or_dict))
-    raise ScenarioError(f"scenario must be a path or a dict, got {type(path_or_dict).__name__}")
-
-
-@dataclass
-class RunObjects:
-    """Everything one run needs, built from a Scenario."""
-
-    model: Any  # the controller's model (with friction columns where asked): true P, V
-    plant: Any
-    controller: Any
-    trajectory: Any
-
-
-def _nonzero(v) -> bool:
-    """Whether a validated number or list of numbers has an entry other than 0."""
-    if type(v) is float or type(v) is int:
-        return v != 0
-    if type(v) is list and all(type(x) is float or type(x) is int for x in v):
-        return any(x != 0 for x in v)
-    return bool(np.any(np.asarray(v) != 0))
-
-
-def build_plant(scn: Scenario, model):
-    """The plant of a validated scenario."""
-    from .plants import AnalyticPlant
-
-    from .plants.faults import Disturbance, FaultyPlant, InputScalingChange
-
-    plant = scn["plant"]
-    engine = plant.get("engine", "analytic")
-    fric = {k: plant.get(k, 0.0) for k in ("viscous", "coulomb", "armature")}
-    payload = build_payload(plant.get("payload"))
-    if engine == "mujoco":
-        from .plants.mujoco import MujocoPlant
-
-        base = MujocoPlant(model, plant["input_scaling"], **fric, payload=payload)
-    elif engine == "pinocchio":
-        from .plants.pinocchio import PinocchioPlant
-
-        base = PinocchioPlant(model, plant["input_scaling"], **fric,
-                              coulomb_smoothing=plant["coulomb_smoothing"], payload=payload)
-    else:
-        if any(_nonzero(v) for v in fric.values()):
-            model = friction_model(model, plant)
-        base = AnalyticPlant(model, plant["input_scaling"], payload=payload)
-    dist, change = plant.get("disturbance"), plant.get("input_scaling_change")
-    limit = torque_limit_of(scn)
-    if limit is None and dist is None and change is None:
-        return base
-    return FaultyPlant(
-        base,
-        torque_limit=limit,
-        disturbance=None if dist is None else Disturbance(
-            dist["kind"], dist["amplitude"], dist.get("frequency")
-        ),
-        input_scaling_change=None if change is None else InputScalingChange(
-            change["kind"], change["at"], change["to"], change.get("duration")
-        ),
-    )
-
-
-def torque_limit_of(scn: Scenario) -> np.ndarray | None:
-    """The actuators' limits |tau_i| <= limit_i of a validated scenario (N m or N), or None.
-
-    ``plant.torque_limit`` where given (``"none"``: no limit); by default the robot's own,
-    ``model.torque_limits`` (a URDF's ``<limit effort>``, inf for a joint whose effort is 0 or
-    missing), as its position limits are the real-time controller's default ``q_bounds``. The
-    plant saturates tau to it and :meth:`adaptarm.realtime.Controller.from_scenario` clips to it.
-    """
-    value = scn["plant"].get("torque_limit")
-    if isinstance(value, str):  # "none"
-        return None
-    if value is None:
-        value = getattr(scn.model(), "torque_limits", None)
-    return None if value is None else np.array(value, dtype=float)
-
-
-def build_sensor(scn: Scenario):
-    """The measurement model of a sampled scenario, or None if every sensor fault is off."""
-    from .plants.faults import Sensor
-
-    plant, sim = scn["plant"], scn["simulation"]
-    if sim["mode"] != "sampled" or _sensor_in_use(plant) is None:
-        return None
-    nz = plant.get("noise") or {"position": 0.0, "velocity": 0.0, "seed": 0}
-    return Sensor(
-        scn.model().dof, 1.0 / sim["rate_hz"], position_noise=nz["position"],
-        velocity_noise=nz["velocity"], seed=nz["seed"], encoder_counts=plant["encoder_counts"],
-        velocity=plant["velocity"], delay_samples=plant["delay_samples"],
-    )
-
-
-def build(scn: Scenario) -> RunObjects:
-    """Model, plant, controller and trajectory of a validated scenario."""
-    model = scn.model()
-    # the controller that validation built (same section, model and, without anti-windup,
-    # no torque limit in it), taken by the first build only: each build has its own objects
-    validated = scn._cache.pop("controller", None)
-    try:
-        if validated is not None:
-            cmodel, controller = validated
-        else:
-            cmodel = (friction_model(model, scn["plant"]) if scn["controller"].get("friction")
-                      else model)
-            controller = build_controller(scn["controller"], cmodel,
-                                          torque_limit=torque_limit_of(scn))
-        return RunObjects(
-            model=cmodel,
-            plant=build_plant(scn, model),
-            controller=controller,
-            trajectory=build_trajectory(scn["trajectory"]),
-        )
-    except ModelError as exc:
-        raise ScenarioError(str(exc)) from None
-
-
-__all__ = ["Scenario", "load_scenario", "validate", "build", "read_toml", "AdaptarmError"]

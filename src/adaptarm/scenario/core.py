@@ -1,0 +1,203 @@
+"""The :class:`Scenario` and its loading: :func:`load_scenario` reads a TOML file or a dict,
+:func:`validate` checks every section (:mod:`adaptarm.scenario.schema`) and fills every default,
+so that the :class:`Scenario` it returns says exactly what will run.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import json
+import os
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+from ..errors import ScenarioError
+from ..fields import _fmt, keyname, plain, read_toml
+from .build import build_model
+from .schema import (_cross_check, _validate_controller, _validate_drift_monitor, _validate_plant,
+                     _validate_robot, _validate_simulation, _validate_trajectory)
+
+SECTIONS = ("robot", "plant", "controller", "trajectory", "simulation", "drift_monitor")
+
+
+# --------------------------------------------------------------------------------- the schema
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario: every section with all defaults filled in.
+
+    Attributes
+    ----------
+    data : dict
+        Normalised sections (plain Python types: suitable for TOML/JSON and for sweeps).
+    source : str or None
+        File it came from.
+    """
+
+    data: dict[str, Any]
+    source: str | None = None
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __getitem__(self, section: str) -> dict[str, Any]:
+        return self.data[section]
+
+    @property
+    def dof(self) -> int:
+        return self.model().dof
+
+    def to_dict(self) -> dict[str, Any]:
+        """A deep copy of the normalised sections."""
+        return copy.deepcopy(self.data)
+
+    def model(self):
+        """The robot model (built once per scenario)."""
+        if "model" not in self._cache:
+            self._cache["model"] = build_model(self.data["robot"])
+        return self._cache["model"]
+
+    def frozen(self):
+        """:attr:`data` as one read-only copy (:func:`adaptarm.simulation.result.freeze`),
+        made once per scenario: what the Result of each of its runs records. Like
+        :meth:`model`, it assumes :attr:`data` is not changed in place (a new value is a new
+        scenario: :meth:`updated`)."""
+        if "frozen" not in self._cache:
+            from ..simulation.result import freeze
+
+            self._cache["frozen"] = freeze(self.data)
+        return self._cache["frozen"]
+
+    def motion_key(self) -> str:
+        """The desired motion by its specification (the ``[trajectory]`` section as sorted
+        JSON), made once per scenario: the drift monitor caches the motion's excitation under
+        it (like :meth:`frozen`, it assumes :attr:`data` is not changed in place)."""
+        key = self._cache.get("motion_key")
+        if key is None:
+            key = self._cache["motion_key"] = json.dumps(self.data["trajectory"],
+                                                         sort_keys=True, default=str)
+        return key
+
+    def __getstate__(self):
+        # the controller built while validating is for this process's first build() only;
+        # the frozen copy is made again where it is needed
+        state = dict(self.__dict__)
+        state["_cache"] = {k: v for k, v in self._cache.items()
+                           if k not in ("controller", "frozen")}
+        return state
+
+    def updated(self, values: Mapping[str, Any]) -> Scenario:
+        """This scenario with some keys set anew, validated: exactly
+        ``validate(merged, self.source)`` where ``merged`` is :attr:`data` with each value of
+        ``values`` put at its dotted path (``{"controller.gamma": 2.0}``; missing tables on the
+        path are created), and the same ScenarioError for a bad value.
+
+        Only the sections the keys touch are copied and validated again, with those that depend
+        on them (``[plant]`` -> ``[controller]``, then the checks across sections); the other
+        sections are shared with this scenario (read them, do not change them), and so is the
+        robot model unless a ``robot`` key is set (then everything is validated anew).
+        """
+        data = self.data
+        touched: dict[str, Any] = {}
+        for key, val in values.items():
+            parts = key.split(".") if isinstance(key, str) else []
+            sec = parts[0] if parts else None
+            if (len(parts) < 2 or sec == "robot" or sec not in SECTIONS
+                    or type(data.get(sec)) is not dict):
+                # a robot, a whole section or an unknown one: the whole scenario anew
+                return validate(_merged(data, values), self.source)
+            try:  # the rest of the data is plain already
+                val = plain(val, key, len(parts))
+            except ScenarioError:  # the message validate() gives (the first bad value in order)
+                return validate(_merged(data, values), self.source)
+            touched[sec] = _with_path(touched.get(sec, data[sec]), parts[1:], val, key)
+        if not touched:
+            return self
+        new = dict(data)
+        new.update(touched)
+        model = self.model()
+        built: dict[str, Any] = {}
+        if "plant" in touched:
+            new["plant"] = _validate_plant(new["plant"], model)
+        if "plant" in touched or "controller" in touched:
+            new["controller"] = _validate_controller(new["controller"], model, new["plant"],
+                                                     built=built)
+        for sec, fn in (("trajectory", _validate_trajectory), ("simulation", _validate_simulation),
+                        ("drift_monitor", _validate_drift_monitor)):
+            if sec in touched:
+                new[sec] = fn(new[sec], model)
+        out = {sec: new[sec] for sec in SECTIONS}
+        _cross_check(out)
+        scn = Scenario(out, self.source)
+        scn._cache["model"] = model
+        scn._cache.update(built)
+        return scn
+
+
+def _with_path(d: Mapping[str, Any], parts: list[str], value, key: str) -> dict[str, Any]:
+    """A copy of table ``d`` with ``value`` at path ``parts`` (tables on the path copied,
+    missing ones created); ``key`` names the whole path in the error for a non-table."""
+    out = dict(d)
+    if len(parts) == 1:
+        out[parts[0]] = value
+        return out
+    sub = out.get(parts[0], {})
+    if not isinstance(sub, Mapping):
+        raise ScenarioError(f"{key}: {keyname(parts[0])} is not a table, got {_fmt(sub)}")
+    out[parts[0]] = _with_path(sub, parts[1:], value, key)
+    return out
+
+
+def _merged(data: Mapping[str, Any], values: Mapping[str, Any]) -> dict[str, Any]:
+    """``data`` with each value of ``values`` at its dotted path (see :meth:`Scenario.updated`)."""
+    out = dict(data)
+    for key, val in values.items():
+        if not isinstance(key, str) or not key:
+            raise ScenarioError(f"scenario update: keys must be dotted paths such as "
+                                f"'controller.gamma', got {_fmt(key)}")
+        out = _with_path(out, key.split("."), val, key)
+    return out
+
+
+def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
+    """Validate a scenario mapping; raise :class:`ScenarioError` with a one-line message."""
+    if not isinstance(data, Mapping):
+        raise ScenarioError(f"scenario must be a table of sections, got {_fmt(data)}")
+    data = plain(data)
+    for key in data:
+        if key not in SECTIONS:
+            hint = difflib.get_close_matches(str(key), SECTIONS, n=1)
+            extra = f" (did you mean {hint[0]!r}?)" if hint else ""
+            raise ScenarioError(f"{keyname(key)}: unknown section{extra}")
+    base_dir = os.path.dirname(os.path.abspath(source)) if source else None
+    robot, model = _validate_robot(data.get("robot"), base_dir)
+    plant = _validate_plant(data.get("plant"), model)
+    built: dict[str, Any] = {}
+    out = {
+        "robot": robot,
+        "plant": plant,
+        "controller": _validate_controller(data.get("controller"), model, plant, built=built),
+        "trajectory": _validate_trajectory(data.get("trajectory"), model),
+        "simulation": _validate_simulation(data.get("simulation"), model),
+        "drift_monitor": _validate_drift_monitor(data.get("drift_monitor"), model),
+    }
+    _cross_check(out)
+    scn = Scenario(out, source)
+    scn._cache["model"] = model
+    scn._cache.update(built)
+    return scn
+
+
+def load_scenario(path_or_dict) -> Scenario:
+    """Load and validate a scenario from a TOML path or a dict (or return a Scenario as is).
+
+    Raises
+    ------
+    ScenarioError
+        With a one-line message naming the key at fault.
+    """
+    if isinstance(path_or_dict, Scenario):
+        return path_or_dict
+    if isinstance(path_or_dict, Mapping):
+        return validate(path_or_dict)
+    if isinstance(path_or_dict, (str, os.PathLike)):
+        return validate(read_toml(path_or_dict, "scenario file"), source=os.fspath(path_or_dict))
+    raise ScenarioError(f"scenario must be a path or a dict, got {type(path_or_dict).__name__}")
