@@ -307,9 +307,9 @@ def _unknown(path: str, what: str, name: str, known) -> ScenarioError:
 
 
 def _known_laws() -> tuple[str, ...]:
-    from . import scenario
+    from .control.catalogue import LAWS
 
-    return tuple(getattr(scenario, "LAWS", ()))
+    return tuple(LAWS)
 
 
 def suite_path(name: str) -> str:

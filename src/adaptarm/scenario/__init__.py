@@ -49,8 +49,6 @@ from .schema import CONTINUOUS_KEYS as CONTINUOUS_KEYS
 from .schema import DEFAULT_MAX_EVALUATIONS as DEFAULT_MAX_EVALUATIONS
 from .schema import DEFAULT_MAX_WALL_S as DEFAULT_MAX_WALL_S
 from .schema import ENGINES as ENGINES
-from .schema import GRADIENT_LAWS as GRADIENT_LAWS
-from .schema import LAWS as LAWS
 from .schema import MAX_DURATION as MAX_DURATION
 from .schema import MAX_OUTPUT_SAMPLES as MAX_OUTPUT_SAMPLES
 from .schema import MAX_PLANT_STEPS as MAX_PLANT_STEPS
@@ -59,7 +57,6 @@ from .schema import MAX_SUBSTEPS as MAX_SUBSTEPS
 from .schema import MEMORY_FRACTION as MEMORY_FRACTION
 from .schema import METHODS as METHODS
 from .schema import MIN_RTOL as MIN_RTOL
-from .schema import ROBUST_KINDS as ROBUST_KINDS
 from .schema import SAMPLED_KEYS as SAMPLED_KEYS
 from .schema import SENSOR_KEYS as SENSOR_KEYS
 from .schema import _validate_robot as _validate_robot
@@ -73,16 +70,34 @@ __all__ = [
     "build_model", "build_payload", "build_plant", "build_sensor", "build_trajectory",
     "friction_model", "torque_limit_of", "SECTIONS", "Scenario", "load_scenario", "validate",
     "CONTINUOUS_KEYS", "DEFAULT_MAX_EVALUATIONS", "DEFAULT_MAX_WALL_S", "ENGINES",
-    "GRADIENT_LAWS", "LAWS", "MAX_DURATION", "MAX_OUTPUT_SAMPLES", "MAX_PLANT_STEPS",
-    "MAX_SAMPLES", "MAX_SUBSTEPS", "MEMORY_FRACTION", "METHODS", "MIN_RTOL", "ROBUST_KINDS",
+    "MAX_DURATION", "MAX_OUTPUT_SAMPLES", "MAX_PLANT_STEPS",
+    "MAX_SAMPLES", "MAX_SUBSTEPS", "MEMORY_FRACTION", "METHODS", "MIN_RTOL",
     "SAMPLED_KEYS", "SENSOR_KEYS", "_validate_robot", "available_memory", "output_bytes",
 ]
+
+#: names of the law catalogue (adaptarm.control.catalogue), imported on first use (PEP 562
+#: __getattr__ below): importing the scenario package does not load the controllers
+_CATALOGUE_NAMES = ("LAWS", "GRADIENT_LAWS", "ROBUST_KINDS")
+__all__ += list(_CATALOGUE_NAMES)
+
+
+def __getattr__(name):
+    if name in _CATALOGUE_NAMES:
+        from ..control import catalogue
+
+        return getattr(catalogue, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_CATALOGUE_NAMES))
+
 
 # the public functions are adaptarm.scenario's wherever they are defined: their documentation
 # names them by the path users import them from (classes keep theirs: inspect finds a class's
 # source through its module)
 for _name in __all__:
-    _obj = globals()[_name]
+    _obj = globals().get(_name)
     if (not _name.startswith("_") and inspect.isfunction(_obj)
             and _obj.__module__.startswith(__name__ + ".")):
         _obj.__module__ = __name__

@@ -72,48 +72,13 @@ def build_filter(spec: Mapping[str, Any], n: int):
 
 def build_controller(ctrl: Mapping[str, Any], model, *, torque_limit=None, filter=None):
     """The controller of a validated ``[controller]`` section (``torque_limit``: the plant's,
-    for anti-windup; ``filter``: the ErrorFilter of ``ctrl["filter"]`` where already built)."""
-    from ..control import AdaptiveController, ComputedTorqueController
-    from ..control import laws as extra
-    from ..control.robust import make_robust
+    for anti-windup; ``filter``: the ErrorFilter of ``ctrl["filter"]`` where already built),
+    built by the law's entry of :data:`adaptarm.control.catalogue.CATALOGUE`."""
+    from ..control.catalogue import CATALOGUE
 
-    law = ctrl["law"]
+    law = CATALOGUE[ctrl["law"]]
     filt = build_filter(ctrl["filter"], model.dof) if filter is None else filter
-    A_hat = ctrl.get("input_scaling_estimate", 1.0)
-    P_hat0 = ctrl.get("initial_parameters")
-    if ctrl.get("initial_parameter_scale") is not None:
-        P_hat0 = ctrl["initial_parameter_scale"] * np.asarray(model.parameters, float)
-    elif isinstance(P_hat0, str):  # "zeros"
-        P_hat0 = None
-    if law == "computed-torque":
-        return ComputedTorqueController(
-            model, A_hat=A_hat, Kp=ctrl["Kp"], Kv=ctrl["Kv"],
-            model_parameters=ctrl["model_parameters"], filter=filt,
-        )
-    if law == "pd-gravity":
-        return extra.PDGravityController(
-            model, A_hat=A_hat, Kp=ctrl["Kp"], Kv=ctrl["Kv"],
-            model_parameters=ctrl["model_parameters"], filter=filt,
-        )
-    robust = make_robust(ctrl.get("robust"), model.dof)
-    if law == "slotine-li":
-        return extra.SlotineLiController(model, K=ctrl["K"], Gamma=ctrl["gamma"], P_hat0=P_hat0,
-                                         filter=filt, robust=robust)
-    common = dict(A_hat=A_hat, K=ctrl["K"], Ki=ctrl["Ki"], P_hat0=P_hat0, filter=filt)
-    if law in ("composite", "concurrent-learning"):
-        common.update(Gamma=ctrl["gamma"], robust=robust, lam_f=ctrl["prediction_filter"],
-                      kappa=ctrl["prediction_gain"])
-        if law == "composite":
-            return extra.CompositeController(model, least_squares=ctrl["least_squares"],
-                                             **common)
-        return extra.ConcurrentLearningController(
-            model, stack_size=ctrl["stack_size"], record_tol=ctrl["record_tol"], **common)
-    return AdaptiveController(
-        model, Gamma=ctrl["gamma"] if law == "adaptive" else 1.0, adapt=law == "adaptive",
-        robust=robust,
-        torque_limit=torque_limit if ctrl.get("anti_windup", "none") != "none" else None,
-        anti_windup=ctrl.get("anti_windup", "none"), **common,
-    )
+    return law.build(ctrl, model, filter=filt, torque_limit=torque_limit)
 
 
 def build_trajectory(traj: Mapping[str, Any]):

@@ -206,40 +206,6 @@ def _validate_filter(path: str, v, n: int, built: dict | None = None) -> dict:
     return out
 
 
-LAWS = ("adaptive", "non-adaptive", "computed-torque", "pd-gravity", "slotine-li", "composite",
-        "concurrent-learning")
-
-
-#: the laws with gradient adaptation of P_hat: they take gamma and the robust options
-GRADIENT_LAWS = ("adaptive", "slotine-li", "composite", "concurrent-learning")
-
-
-#: keys of one law only, and where they belong
-_LAW_KEYS = {
-    "K": ("adaptive", "non-adaptive", "slotine-li", "composite", "concurrent-learning"),
-    "Ki": ("adaptive", "non-adaptive", "composite", "concurrent-learning"),
-    "initial_parameters": ("adaptive", "non-adaptive", "slotine-li", "composite",
-                           "concurrent-learning"),
-    "anti_windup": ("adaptive", "non-adaptive"),
-    "gamma": GRADIENT_LAWS, "robust": GRADIENT_LAWS,
-    "Kp": ("computed-torque", "pd-gravity"), "Kv": ("computed-torque", "pd-gravity"),
-    "model_parameters": ("computed-torque", "pd-gravity"),
-    "input_scaling_estimate": tuple(x for x in LAWS if x != "slotine-li"),
-    "least_squares": ("composite",),
-    "prediction_filter": ("composite", "concurrent-learning"),
-    "prediction_gain": ("composite", "concurrent-learning"),
-    "stack_size": ("concurrent-learning",), "record_tol": ("concurrent-learning",),
-}
-
-
-def _law_list(laws) -> str:
-    return "with law = " + " or ".join(repr(x) for x in laws)
-
-
-#: where each key of _LAW_KEYS applies, as :meth:`Section.only` says it
-_LAW_WHERE = {key: _law_list(owners) for key, owners in _LAW_KEYS.items()}
-
-
 def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None, *,
                          built: dict | None = None) -> dict:
     """``[controller]``, checked by building the controller; ``built`` (a dict) receives
@@ -251,42 +217,47 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None, *,
             raise sec.error("friction", "needs the [plant] section's friction values")
         model = friction_model(model, plant)
     n, p = model.dof, model.n_parameters
+    from ..control.catalogue import CATALOGUE, LAW_KEYS, LAW_WHERE, LAWS
+
     law = sec.take("law", choice(*LAWS), default="adaptive")
-    for key, owners in _LAW_KEYS.items():
-        if law not in owners:
-            sec.only((key,), _LAW_WHERE[key])
+    entry = CATALOGUE[law]
+    keys = entry.keys
+    for key in LAW_KEYS:
+        if key not in keys:
+            sec.only((key,), LAW_WHERE[key])
             if key == "initial_parameters":
-                sec.only(("initial_parameter_scale",), _LAW_WHERE[key])
-    if law != "slotine-li":  # slotine-li assumes A = I
+                sec.only(("initial_parameter_scale",), LAW_WHERE[key])
+    if "input_scaling_estimate" in keys:  # not in a law that assumes A = I
         sec.take("input_scaling_estimate", vector(n, positive=True), default=[1.0] * n)
     filt: dict[str, Any] = {}  # the filter built while checking the table
     sec.take("filter", lambda path, v: _validate_filter(path, v, n, filt), default={"lambda": 5.0})
-    if law in ("computed-torque", "pd-gravity"):
+    if "Kp" in keys:
         sec.take("Kp", matrix_or_vector(n))
         sec.take("Kv", matrix_or_vector(n))
         sec.take("model_parameters", vector(p), default=None)
-    else:
+    if "K" in keys:
         sec.take("K", matrix_or_vector(n))
-        if law != "slotine-li":
-            sec.take("Ki", matrix_or_vector(n), default=0.0)
-        if law == "slotine-li":
-            from ..control.laws import ordinary_parameter_map
+    if "Ki" in keys:
+        sec.take("Ki", matrix_or_vector(n), default=0.0)
+    if "gamma" in keys and entry.ordinary:  # Gamma acts on the ordinary parameters
+        from ..control.laws import ordinary_parameter_map
 
-            try:
-                po = ordinary_parameter_map(model)[0].shape[1]
-            except ModelError as exc:
-                raise sec.error("law", str(exc)) from None
-            sec.take("gamma", matrix_or_vector(po), default=1.0)
-        elif law in GRADIENT_LAWS:
-            sec.take("gamma", matrix_or_vector(p), default=1.0)
+        try:
+            po = ordinary_parameter_map(model)[0].shape[1]
+        except ModelError as exc:
+            raise sec.error("law", str(exc)) from None
+        sec.take("gamma", matrix_or_vector(po), default=1.0)
+    elif "gamma" in keys:
+        sec.take("gamma", matrix_or_vector(p), default=1.0)
+    if "initial_parameters" in keys:
         P_hat0 = sec.raw("initial_parameters", None)
         scale = sec.raw("initial_parameter_scale", None)
         if P_hat0 is not None and scale is not None:
             raise sec.error(
                 "initial_parameter_scale", "give either it or initial_parameters, not both"
             )
-        # slotine-li: the ordinary theta_hat(0), or a row-decoupled P_hat(0) (its classes check)
-        p0 = None if law == "slotine-li" else p
+        # ordinary: theta_hat(0), or a row-decoupled P_hat(0) (its classes check)
+        p0 = None if entry.ordinary else p
         if scale is not None:  # P_hat(0) = scale * P (the true row-decoupled P)
             sec.take("initial_parameter_scale", number())
             sec.take("initial_parameters", vector(p0), default=None)
@@ -296,41 +267,43 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None, *,
                 sec.take("initial_parameters", choice("zeros"))
             else:
                 sec.take("initial_parameters", vector(p0),
-                         default=None if law == "slotine-li" else [0.0] * p)
-        if law in GRADIENT_LAWS:
-            sec.take("robust", lambda path, v: _validate_robust(path, v, law, n, p), default=None)
-        if law in ("adaptive", "non-adaptive"):
-            sec.take("anti_windup", choice("none", "conditional"), default="none")
-        if law == "composite":
-            sec.take("least_squares", boolean, default=True)
-        if law in ("composite", "concurrent-learning"):
-            sec.take("prediction_filter", number(positive=True), default=10.0)
-            sec.take("prediction_gain", number(positive=True), default=1.0)
-        if law == "concurrent-learning":
-            from ..control.laws import MAX_STACK_SIZE, default_stack_size
+                         default=None if entry.ordinary else [0.0] * p)
+    if "robust" in keys:
+        sec.take("robust", lambda path, v: _validate_robust(path, v, law, n, p), default=None)
+    if "anti_windup" in keys:
+        sec.take("anti_windup", choice("none", "conditional"), default="none")
+    if "least_squares" in keys:
+        sec.take("least_squares", boolean, default=True)
+    if "prediction_filter" in keys:
+        sec.take("prediction_filter", number(positive=True), default=10.0)
+    if "prediction_gain" in keys:
+        sec.take("prediction_gain", number(positive=True), default=1.0)
+    if "stack_size" in keys:
+        from ..control.laws import MAX_STACK_SIZE, default_stack_size
 
-            size = sec.take("stack_size", number(positive=True, integer=True),
-                            default=default_stack_size(model))
-            if size > MAX_STACK_SIZE:
-                m = max(b.stop - b.start for b in model.blocks)
-                raise sec.error("stack_size", f"must be at most {MAX_STACK_SIZE} slots per row "
-                                f"(full rank needs the largest row block, {m}), got {size:g}")
-            sec.take("record_tol", number(positive=True), default=0.05)
-        Ki = sec.out.get("Ki", 0.0)
-        if sec.out.get("anti_windup", "none") != "none" and isinstance(Ki, list) \
-                and isinstance(Ki[0], list):
-            if any(Ki[i][j] != 0 for i in range(n) for j in range(n) if i != j):
-                raise ScenarioError("controller.anti_windup: 'conditional' needs a diagonal Ki")
-        rob = sec.out.get("robust")
-        if rob is not None and rob["kind"] == "projection" and isinstance(
-            sec.out["initial_parameters"], list
-        ):
-            for j, (v, lo, hi) in enumerate(zip(sec.out["initial_parameters"], rob["lower"], rob["upper"])):
-                if not lo <= v <= hi:
-                    raise ScenarioError(
-                        f"controller.initial_parameters[{j}]: must lie in the projection box of "
-                        f"controller.robust ([{lo}, {hi}]), got {v}"
-                    )
+        size = sec.take("stack_size", number(positive=True, integer=True),
+                        default=default_stack_size(model))
+        if size > MAX_STACK_SIZE:
+            m = max(b.stop - b.start for b in model.blocks)
+            raise sec.error("stack_size", f"must be at most {MAX_STACK_SIZE} slots per row "
+                            f"(full rank needs the largest row block, {m}), got {size:g}")
+    if "record_tol" in keys:
+        sec.take("record_tol", number(positive=True), default=0.05)
+    Ki = sec.out.get("Ki", 0.0)
+    if sec.out.get("anti_windup", "none") != "none" and isinstance(Ki, list) \
+            and isinstance(Ki[0], list):
+        if any(Ki[i][j] != 0 for i in range(n) for j in range(n) if i != j):
+            raise ScenarioError("controller.anti_windup: 'conditional' needs a diagonal Ki")
+    rob = sec.out.get("robust")
+    if rob is not None and rob["kind"] == "projection" and isinstance(
+        sec.out["initial_parameters"], list
+    ):
+        for j, (v, lo, hi) in enumerate(zip(sec.out["initial_parameters"], rob["lower"], rob["upper"])):
+            if not lo <= v <= hi:
+                raise ScenarioError(
+                    f"controller.initial_parameters[{j}]: must lie in the projection box of "
+                    f"controller.robust ([{lo}, {hi}]), got {v}"
+                )
     out = sec.finish()
     try:
         controller = build_controller(out, model, torque_limit=[1.0] * n,
@@ -342,44 +315,28 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None, *,
     return out
 
 
-#: how the controller classes name a gain -> the scenario key it comes from
-_GAIN_KEYS = {
-    "Gamma (gamma)": "controller.gamma",
-    "A_hat (input_scaling_estimate)": "controller.input_scaling_estimate",
-    "P_hat0 (initial_parameters)": "controller.initial_parameters",
-    "model_parameters": "controller.model_parameters",
-    "Ki": "controller.Ki",
-    "Kp": "controller.Kp",
-    "Kv": "controller.Kv",
-    "K": "controller.K",
-    "prediction_filter": "controller.prediction_filter",
-    "prediction_gain": "controller.prediction_gain",
-    "stack_size": "controller.stack_size",
-    "record_tol": "controller.record_tol",
-}
-
-
 def _controller_message(msg: str) -> str:
     """'K must be ...' -> 'controller.K: must be ...' (the key path first, as elsewhere)."""
-    for label, key in _GAIN_KEYS.items():
+    from ..control.catalogue import GAIN_KEYS
+
+    for label, key in GAIN_KEYS.items():
         if msg.startswith(label + " "):
             return f"{key}: {msg[len(label) + 1:]}"
     return f"controller: {msg}"
 
 
-ROBUST_KINDS = {"sigma": "sigma", "e-mod": "nu", "projection": None, "deadzone": "width"}
-
-
 def _validate_robust(path: str, v, law: str, n: int, p: int) -> dict:
     """``[controller] robust = { kind = ..., ... }`` (control/robust.py)."""
+    from ..control.catalogue import CATALOGUE, GRADIENT_LAWS, ROBUST_KINDS
+
     if law not in GRADIENT_LAWS:
         raise ScenarioError(f"{path}: only for a gradient law ({', '.join(GRADIENT_LAWS)}), "
                             f"got law = {law!r}")
     sec = Section(v, path)
     kind = sec.take("kind", choice(*ROBUST_KINDS))
-    if kind == "projection" and law == "slotine-li":
+    if kind == "projection" and CATALOGUE[law].ordinary:
         raise sec.error("kind", "projection acts on the row-decoupled copies: not for law "
-                                "'slotine-li' (use sigma, e-mod or deadzone)")
+                                f"{law!r} (use sigma, e-mod or deadzone)")
     for key, owner in (("sigma", "sigma"), ("nu", "e-mod"), ("width", "deadzone"),
                        ("lower", "projection"), ("upper", "projection")):
         if owner != kind:
