@@ -420,3 +420,32 @@ def test_each_law_runs_in_the_real_time_controller_compiled_and_python_alike(mak
                                    atol=1e-12)
     a, b = fast.state(), slow.state()
     np.testing.assert_allclose(a.x, b.x, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("law", ["adaptive", "non-adaptive", "computed-torque", "pd-gravity",
+                                 "slotine-li", "composite", "concurrent-learning"])
+def test_controller_section_takes_the_keys_the_catalogue_declares(law):
+    """Each law's validated [controller] holds the common keys and exactly the keys its catalogue
+    entry declares; a key only other laws take is refused naming those laws."""
+    from adaptarm.control.catalogue import CATALOGUE, LAW_KEYS
+
+    entry = CATALOGUE[law]
+    gains = {"Kp": 25.0, "Kv": 10.0} if "Kp" in entry.keys else {"K": 10.0}
+    sim = ({"mode": "sampled", "duration": 1.0} if law == "concurrent-learning"
+           else {"duration": 1.0})
+    raw = {"controller": {"law": law, **gains}, "trajectory": {"qf": [0.5, 0.5], "tf": 0.5},
+           "simulation": sim}
+    ctrl = adaptarm.load_scenario(raw)["controller"]
+    extra = {"initial_parameter_scale"} if "initial_parameters" in entry.keys else set()
+    assert set(ctrl) == {"law", "friction", "filter"} | set(entry.keys) | extra
+    assert isinstance(adaptarm.scenario.build_controller(ctrl, TwoLinkPlanar.paper()),
+                      type(adaptarm.scenario.build(adaptarm.load_scenario(raw)).controller))
+    for key, owners in LAW_KEYS.items():
+        if key in entry.keys:
+            continue
+        bad = {"controller": {**raw["controller"], key: 1.0}}
+        with pytest.raises(ScenarioError) as info:
+            adaptarm.load_scenario({**raw, **bad})
+        assert str(info.value) == (f"controller.{key}: only with law = "
+                                   + " or ".join(repr(o) for o in owners))
+        assert law not in owners
