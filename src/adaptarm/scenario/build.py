@@ -11,8 +11,9 @@ import numpy as np
 
 from ..errors import ModelError, ScenarioError
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # (for annotations only: core imports this module)
     from .core import Scenario
+
 
 def build_model(robot: Mapping[str, Any]):
     """The robot model of a validated ``[robot]`` section."""
