@@ -155,3 +155,22 @@ def test_subprocess_exit_status_and_no_traceback(tmp_path):
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     assert proc.stderr.strip() == "adaptarm: error: controller.Ki: must be a number, got 'x'"
+
+
+def test_version_is_the_packages_one_version(capsys):
+    """``adaptarm --version`` prints adaptarm/_version.py's version, which pyproject takes as
+    its own (``dynamic``), so the wheel, the package and the command line cannot disagree."""
+    import tomllib
+    from pathlib import Path
+
+    import adaptarm
+    from adaptarm.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip() == f"adaptarm {adaptarm.__version__}"
+    project = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())
+    assert "version" not in project["project"] and "version" in project["project"]["dynamic"]
+    assert (project["tool"]["setuptools"]["dynamic"]["version"]["attr"]
+            == "adaptarm._version.__version__")
