@@ -184,14 +184,7 @@ class ControllerState:
         missing = [k for k in ("t", "x", "dx", "fingerprint") if k not in d]
         if missing:
             raise CheckpointError(f"checkpoint lacks {', '.join(missing)}")
-        t = d["t"]
-        if t is not None:
-            if not _is_real(t):
-                raise CheckpointError(f"checkpoint t must be a real number or null, got {_type_name(t)}")
-            try:
-                t = float(t)
-            except OverflowError:  # a Python int beyond the float range
-                raise CheckpointError("checkpoint t is out of the float range") from None
+        t = _checkpoint_time(d["t"], "null")
         arrays = []
         for key in ("x", "dx"):
             v = d[key]
@@ -205,6 +198,20 @@ class ControllerState:
         if fp is not None and not isinstance(fp, str):
             raise CheckpointError(f"checkpoint fingerprint must be a string, got {type(fp).__name__}")
         return cls(t, arrays[0], arrays[1], fp)
+
+
+def _checkpoint_time(t, none: str) -> float | None:
+    """A checkpoint's time as a float (None stays None); CheckpointError for anything but a
+    real number, or one beyond the float range (a Python int such as 10**400). ``none`` is how
+    the checkpoint's format spells the missing time (JSON's ``null``, Python's ``None``)."""
+    if t is None:
+        return None
+    if not _is_real(t):
+        raise CheckpointError(f"checkpoint t must be a real number or {none}, got {_type_name(t)}")
+    try:
+        return float(t)
+    except OverflowError:  # a Python int beyond the float range
+        raise CheckpointError("checkpoint t is out of the float range") from None
 
 
 def _digest(obj) -> str:
@@ -525,16 +532,9 @@ class Controller:
             raise CheckpointError(
                 f"checkpoint was made by another controller: its {', '.join(differ)} differ"
             )
-        t = state.t
-        if t is not None:
-            if not _is_real(t):
-                raise CheckpointError(f"checkpoint t must be a real number or None, got {_type_name(t)}")
-            try:
-                t = float(t)
-            except OverflowError:  # a Python int beyond the float range
-                raise CheckpointError("checkpoint t is out of the float range") from None
-            if not math.isfinite(t):
-                raise CheckpointError(f"checkpoint t = {t} is not finite")
+        t = _checkpoint_time(state.t, "None")
+        if t is not None and not math.isfinite(t):
+            raise CheckpointError(f"checkpoint t = {t} is not finite")
         for name, a, mine in (("x", state.x, self._x), ("dx", state.dx, self._dx)):
             if not isinstance(a, np.ndarray) or a.dtype != _F64:
                 raise CheckpointError(f"checkpoint {name} must be a float64 array, got {_type_name(a)}")
