@@ -81,8 +81,8 @@ import numpy as np
 
 from .errors import AdaptarmError, ScenarioError
 from .scenario import SECTIONS, Section, load_scenario, number, plain, read_toml, string
-from .sweep import (CHUNK_DIR, PLAN_WINDOW, SweepSpec, _validate_vary, _windows, describe_inputs,
-                    draw_inputs, run_scenario)
+from .sweep import (CHUNK_DIR, PLAN_WINDOW, SweepSpec, _flat, _validate_vary, _windows,
+                    describe_inputs, draw_inputs, run_scenario)
 
 #: the metrics that can rank laws (lower is better)
 RANK_METRICS = ("rms_error", "final_error", "max_error", "peak_torque", "rms_torque",
@@ -117,6 +117,7 @@ class Run:
     change_at: float | None
     threshold: float
     inputs: str = ""
+    input_values: dict = field(default_factory=dict, compare=False)
 
 
 @dataclass(frozen=True)
@@ -136,12 +137,14 @@ class CompareSpec:
     source: str | None = None
     name: str = "suite"
     skipped: dict = field(default_factory=dict, compare=False)
+    input_columns: tuple[str, ...] = ()
 
     def fingerprint(self) -> str:
         """Hash of everything that determines the table (not chunk layout or workers)."""
         data = dict(runs=[[r.law, r.robot, r.condition, r.seed_index, r.seed, r.scenario,
                            r.change_at, r.threshold] for r in self.runs],
-                    unstable_error=self.unstable_error, chunk_size=self.chunk_size)
+                    unstable_error=self.unstable_error, chunk_size=self.chunk_size,
+                    input_columns=list(self.input_columns))
         return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
     def chunks(self) -> list[tuple[int, int]]:
@@ -415,10 +418,11 @@ def load_suite(path_or_dict, *, source: str | None = None) -> CompareSpec:
                     if len(runs) > MAX_RUNS:
                         raise ScenarioError(f"suite: more than {MAX_RUNS} runs; fewer seeds, "
                                             "laws, robots or conditions")
+    input_columns = tuple(dict.fromkeys(c for r in runs for c in r.input_values))
     return CompareSpec(runs=tuple(runs), laws=tuple(laws), robots=tuple(robots),
                        conditions=tuple(conditions), seeds=seeds, seed=seed, rank_by=rank_by,
                        unstable_error=unstable, chunk_size=chunk, worst=worst, source=source,
-                       name=name, skipped=skipped)
+                       name=name, skipped=skipped, input_columns=input_columns)
 
 
 def _choice(path, v, options):
@@ -516,9 +520,10 @@ def _make_run(index, lname, rname, cname, k, spec: SweepSpec, body, threshold) -
             if isinstance(plant.get(key), Mapping) and "at" in plant[key]:
                 change_at = float(plant[key]["at"])
                 break
+    values = {c: x for v in spec.vary for c, x in zip(v.columns(), _flat(inputs[v.key]))}
     return Run(index=index, law=lname, robot=rname, condition=cname, seed_index=k,
                seed=run_seed, scenario=scn, change_at=change_at, threshold=float(threshold),
-               inputs=describe_inputs(inputs) if inputs else "")
+               inputs=describe_inputs(inputs) if inputs else "", input_values=values)
 
 
 # ----------------------------------------------------------------------------- the metrics
@@ -668,18 +673,24 @@ def run_compare_chunk(payload: dict[str, Any]) -> dict[str, Any]:
         row.update(run=r["index"], law=r["law"], robot=r["robot"], condition=r["condition"],
                    seed_index=r["seed_index"], seed=r["seed"], inputs=r["inputs"],
                    dof=len(r["scenario"]["plant"]["input_scaling"]))
+        values = r.get("input_values") or {}
+        row.update({c: float(values.get(c, math.nan)) for c in payload.get("input_columns", ())})
         rows.append(row)
-    cols = {name: [row[name] for row in rows] for name in _schema().names}
+    names = _schema(payload.get("input_columns", ())).names
+    cols = {name: [row[name] for row in rows] for name in names}
     return {"start": payload["start"], "stop": payload["stop"], "columns": cols}
 
 
-def _schema():
+def _schema(input_columns=()):
+    """runs.parquet: labels, the varied inputs (one float column per element, as in a sweep;
+    NaN in a run that does not vary it), the metrics, the status."""
     import pyarrow as pa
 
     fields = [pa.field("run", pa.int64()), pa.field("law", pa.string()),
               pa.field("robot", pa.string()), pa.field("condition", pa.string()),
               pa.field("seed_index", pa.int64()), pa.field("seed", pa.int64()),
               pa.field("dof", pa.int64())]
+    fields += [pa.field(c, pa.float64()) for c in input_columns]
     fields += [pa.field(c, pa.float64()) for c in SCALARS]
     fields += [pa.field(c, pa.list_(pa.float64())) for c in JOINT_LISTS]
     fields += [pa.field(c, pa.string()) for c in ("recovery", "status", "failure", "engine",
@@ -705,10 +716,12 @@ def _chunk_rel(a: int, b: int) -> str:
 
 def _payload(spec: CompareSpec, a: int, b: int) -> dict[str, Any]:
     return {"start": a, "stop": b, "unstable_error": spec.unstable_error,
+            "input_columns": list(spec.input_columns),
             "runs": [{"index": r.index, "law": r.law, "robot": r.robot,
                       "condition": r.condition, "seed_index": r.seed_index, "seed": r.seed,
                       "scenario": r.scenario, "change_at": r.change_at,
-                      "threshold": r.threshold, "inputs": r.inputs}
+                      "threshold": r.threshold, "inputs": r.inputs,
+                      "input_values": r.input_values}
                      for r in spec.runs[a:b]]}
 
 
@@ -730,7 +743,7 @@ def run_compare(spec: CompareSpec, out, *, backend=None, resume: bool = False,
     from .io import output_folder, write_json
 
     backend = backend if backend is not None else LocalBackend()
-    schema = _schema()
+    schema = _schema(spec.input_columns)
     with output_folder(out, "compare", fingerprint=spec.fingerprint(), resume=resume) as folder:
         if not folder.has(STATE_FILE):
             folder.write_json(STATE_FILE, {"fingerprint": spec.fingerprint(),
