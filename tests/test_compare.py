@@ -110,26 +110,43 @@ def test_reduced_suite_end_to_end(tmp_path, capsys):
         assert a < f
 
     ranking = pq.read_table(out / "ranking.parquet").to_pylist()
-    assert [(e["condition"], e["rank"]) for e in ranking] == [
-        ("scaling", 1), ("scaling", 2), ("drift", 1), ("drift", 2)]
-    for e in ranking:  # the mean over the runs of that law and condition, recomputed here
-        mine = [r["rms_error"] for r in rows if r["law"] == e["law"]
+    for c in ("robot", "condition", "law", "metric", "n", "mean", "ci_low", "ci_high", "rank",
+              "tied_with_best", "p_value"):
+        assert c in ranking[0]
+    assert {e["metric"] for e in ranking} == {"rms_error", "final_error", "parameter_error",
+                                              "rms_torque"}
+    for e in ranking:  # the statistics over the runs of that law and condition, recomputed here
+        mine = [r[e["metric"]] for r in rows if r["law"] == e["law"]
                 and r["condition"] == e["condition"]]
-        assert e["rms_error"] == pytest.approx(np.mean(mine))
-        assert e["runs"] == len(mine) and e["failed"] == 0
-    for c in ("scaling", "drift"):
-        group = [e for e in ranking if e["condition"] == c]
-        assert group[0]["rms_error"] <= group[1]["rms_error"]
+        assert e["mean"] == pytest.approx(np.mean(mine))
+        assert e["median"] == pytest.approx(np.median(mine))
+        assert e["runs"] == e["n"] == len(mine) and e["failed"] == 0
+        if len(mine) > 1:
+            assert e["ci_low"] < e["mean"] < e["ci_high"]
+    scaling = [e for e in ranking if e["condition"] == "scaling" and e["metric"] == "rms_error"]
+    # 2 seeds: no test; the adaptive law is the best, the frozen one not ranked
+    assert [(e["law"], e["rank"], e["tied_with_best"]) for e in scaling] == [
+        ("adaptive", 1, True), ("frozen", None, None)]
+    assert "not enough seeds" in scaling[1]["comparison"] and math.isnan(scaling[1]["p_value"])
+    drift = [e for e in ranking if e["condition"] == "drift" and e["metric"] == "rms_error"]
+    # deterministic: one run each, ranked by the values
+    assert [(e["law"], e["rank"]) for e in drift] == [("adaptive", 1), ("frozen", 2)]
+    assert drift[0]["mean"] <= drift[1]["mean"]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["runs"] == 6 and summary["failed"] == 0
     assert summary["skipped"] == {"laws": ["later"], "conditions": []}
     assert [o["law"] for o in summary["overall"]][0] == ranking[0]["law"]
+    assert summary["ranking"] == json.loads(json.dumps(summary["ranking"]))
+    assert len(summary["ranking"]) == len(ranking)
     md = (out / "report.md").read_text()
     assert "## two-link, scaling" in md and "| 1 | adaptive |" in md
+    assert "95 % CI of the mean (rad)" in md and "not enough seeds" in md
     html = (out / "report.html").read_text()
     assert "<table class=\"ranking\">" in html and "two-link, drift" in html
     assert "http://" not in html and "https://" not in html and "src=\"plots" not in html
-    assert {p.name for p in (out / "plots").iterdir()} == {"box_rms_error.png", "worst_runs.png"}
+    assert {p.name for p in (out / "plots").iterdir()} == {
+        "box_rms_error.png", "box_final_error.png", "box_parameter_error.png",
+        "box_rms_torque.png", "worst_runs.png"}
 
     # resume: a lost chunk is run again, and only that one; the table is the same
     (out / "chunks" / "runs-0000002-0000004.parquet").unlink()
@@ -165,18 +182,19 @@ def test_names_like_law_or_with_dollars_reach_every_output(tmp_path, capsys):
         assert set(row["mean_rank"]) == {"law", "$c^$"}
         assert all(rank in (1.0, 2.0) for rank in row["mean_rank"].values())
     ranks = {(e["law"], e["condition"]): e["rank"] for e in
-             pq.read_table(out / "ranking.parquet").to_pylist()}
+             pq.read_table(out / "ranking.parquet").to_pylist() if e["metric"] == "rms_error"}
     for row in summary["by_condition"]:  # one robot: the mean rank is the rank
         for c, v in row["mean_rank"].items():
             assert v == ranks[(row["law"], c)]
     md = (out / "report.md").read_text()
-    table = md.split("Mean rank over the robots under each condition:")[1].split("\n## ")[0]
+    table = md.split("Mean rank on rms_error over the robots under each condition")[1].split(
+        "\n## ")[0]
     assert "| law | law | $c^$ |" in table
     for lw in laws:
         assert f"| {lw} |" in table
     html = (out / "report.html").read_text()
     assert "$\\nolaw$" in html and "$c^$" in html
-    assert {p.name for p in (out / "plots").iterdir()} == {"box_rms_error.png", "worst_runs.png"}
+    assert "box_rms_error.png" in {p.name for p in (out / "plots").iterdir()}
     (out / "chunks" / "runs-0000000-0000002.parquet").unlink()
     assert _cli(suite, "--out", out, "--resume") == 0, capsys.readouterr().err
     assert "2 run now, 2 resumed" in capsys.readouterr().out
@@ -316,19 +334,20 @@ def test_failures_are_rows_with_their_kind():
 def test_ranking_puts_failed_runs_last():
     import pyarrow as pa
 
-    def row(law, rms, status="ok"):
-        return {"law": law, "robot": "r", "condition": "c", "status": status,
+    def row(law, rms, status="ok", seed=0):
+        return {"law": law, "robot": "r", "condition": "c", "status": status, "seed_index": seed,
                 "failure": "" if status == "ok" else "unstable", "recovery": "n/a",
                 **{k: rms for k in ("rms_error", "final_error", "max_error", "peak_torque",
                                     "rms_torque", "parameter_error")},
                 "recovery_time": math.nan}
 
-    t = pa.Table.from_pylist([row("a", 0.5), row("a", 0.1, "unstable: x"), row("b", 0.3),
-                              row("b", 0.2), row("c", 0.1)])
-    ranked = rank(t)
-    assert [e["law"] for e in ranked] == ["c", "b", "a"]
-    assert ranked[2]["failed"] == 1 and ranked[2]["rms_error"] == 0.5
-    assert ranked[1]["rms_error"] == pytest.approx(0.25)
+    t = pa.Table.from_pylist([row("a", 0.5), row("a", 0.1, "unstable: x", 1), row("b", 0.3),
+                              row("b", 0.2, seed=1), row("c", 0.1)])
+    ranked = rank(t, "rms_error", random_cells=set())
+    assert [(e["law"], e["rank"]) for e in ranked] == [("c", 1), ("b", 2), ("a", 3)]
+    assert ranked[2]["failed"] == 1 and ranked[2]["mean"] == 0.5 and ranked[2]["n"] == 1
+    assert ranked[2]["comparison"] == "more failed runs" and not ranked[2]["tied_with_best"]
+    assert ranked[1]["mean"] == pytest.approx(0.25)
     with pytest.raises(ScenarioError, match="no law is enabled"):
         load_suite({"laws": {"x": {"enabled": False}}, "robots": {"a": {}}, "conditions": {"n": {}}})
 

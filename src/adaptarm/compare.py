@@ -87,6 +87,16 @@ from .sweep import (CHUNK_DIR, PLAN_WINDOW, SweepSpec, _flat, _validate_vary, _w
 #: the metrics that can rank laws (lower is better)
 RANK_METRICS = ("rms_error", "final_error", "max_error", "peak_torque", "rms_torque",
                 "parameter_error", "recovery_time")
+#: the metrics ranked by default, each on its own
+DEFAULT_RANK_BY = ("rms_error", "final_error", "parameter_error", "rms_torque")
+#: units of the metrics of a run (parameter_error is a norm over the entries of P, whose units
+#: differ from entry to entry: kg m^2, kg m, ...)
+UNITS = {"rms_error": "rad", "final_error": "rad", "max_error": "rad", "peak_torque": "N m",
+         "rms_torque": "N m", "parameter_error": "units of P", "recovery_time": "s"}
+#: the fewest paired seeds for a test of a difference between two laws
+MIN_SEEDS = 5
+#: the level of the intervals (1 - ALPHA) and of the paired tests
+ALPHA = 0.05
 FAILURES = ("non-finite", "not-definite", "unstable", "error")
 MAX_RUNS = 100_000
 MAX_SEEDS = 1000
@@ -130,7 +140,7 @@ class CompareSpec:
     conditions: tuple[str, ...]
     seeds: int
     seed: int
-    rank_by: str = "rms_error"
+    rank_by: tuple[str, ...] = DEFAULT_RANK_BY
     unstable_error: float = 1.0
     chunk_size: int = 6
     worst: int = 3
@@ -138,6 +148,8 @@ class CompareSpec:
     name: str = "suite"
     skipped: dict = field(default_factory=dict, compare=False)
     input_columns: tuple[str, ...] = ()
+    tie_tolerance: float = 0.01
+    random_cells: frozenset = frozenset()
 
     def fingerprint(self) -> str:
         """Hash of everything that determines the table (not chunk layout or workers)."""
@@ -354,7 +366,11 @@ def load_suite(path_or_dict, *, source: str | None = None) -> CompareSpec:
     seed = sec.take("seed", number(nonneg=True, integer=True), default=0)
     threshold = sec.take("recovery_threshold", number(positive=True), default=0.02)
     unstable = sec.take("unstable_error", number(positive=True), default=1.0)
-    rank_by = sec.take("rank_by", lambda p, v: _choice(p, v, RANK_METRICS), default="rms_error")
+    rank_by = sec.take("rank_by", _rank_by, default=DEFAULT_RANK_BY)
+    tie_tolerance = sec.take("tie_tolerance", number(nonneg=True), default=0.01)
+    if tie_tolerance >= 1.0:
+        raise ScenarioError(f"suite.tie_tolerance: must be below 1 (a relative difference), got "
+                            f"{tie_tolerance:g}")
     chunk = sec.take("chunk_size", number(positive=True, integer=True), default=6)
     worst = sec.take("worst", number(nonneg=True, integer=True), default=3)
     if worst > 20:
@@ -404,10 +420,13 @@ def load_suite(path_or_dict, *, source: str | None = None) -> CompareSpec:
         raise ScenarioError("suite.conditions: no condition is enabled")
 
     runs: list[Run] = []
+    random_cells = set()
     for rname, rob in robots.items():
         for cname, cond in conditions.items():
             random = bool(cond["vary"] or cond["seed_key"]
                           or any(c["vary"] or c["seed_key"] for c in cond["robots"].values()))
+            if random:
+                random_cells.add((rname, cname))
             n_seeds = seeds if random else 1
             cells = {lname: _cell(lname, laws[lname], rname, rob, cname, cond, seed)
                      for lname in laws if lname not in rob["skip"]}
@@ -422,7 +441,21 @@ def load_suite(path_or_dict, *, source: str | None = None) -> CompareSpec:
     return CompareSpec(runs=tuple(runs), laws=tuple(laws), robots=tuple(robots),
                        conditions=tuple(conditions), seeds=seeds, seed=seed, rank_by=rank_by,
                        unstable_error=unstable, chunk_size=chunk, worst=worst, source=source,
-                       name=name, skipped=skipped, input_columns=input_columns)
+                       name=name, skipped=skipped, input_columns=input_columns,
+                       tie_tolerance=float(tie_tolerance), random_cells=frozenset(random_cells))
+
+
+def _rank_by(path, v) -> tuple[str, ...]:
+    """``rank_by``: one metric name or a list of them (each ranked on its own)."""
+    names = [v] if isinstance(v, str) else v
+    if not isinstance(names, (list, tuple)) or not names:
+        raise ScenarioError(f"{path}: must be a metric name or a non-empty list of them "
+                            f"({', '.join(map(repr, RANK_METRICS))}), got {v!r}")
+    for k, x in enumerate(names):
+        _choice(f"{path}[{k}]" if not isinstance(v, str) else path, x, RANK_METRICS)
+    if len(set(names)) != len(names):
+        raise ScenarioError(f"{path}: names a metric twice: {list(names)!r}")
+    return tuple(names)
 
 
 def _choice(path, v, options):
@@ -771,7 +804,8 @@ def run_compare(spec: CompareSpec, out, *, backend=None, resume: bool = False,
             bar.close()
         table = pa.concat_tables([pq.read_table(folder.path / _chunk_rel(a, b), schema=schema)
                                   for a, b in spec.chunks()])
-        ranking = rank(table, spec.rank_by)
+        ranking = rank(table, spec.rank_by, random_cells=spec.random_cells,
+                       tie_tolerance=spec.tie_tolerance)
         summary = summarize(table, ranking, spec)
         with folder.staged() as stage:
             pq.write_table(table, stage / TABLE)
@@ -791,98 +825,266 @@ def _col(table, name):
     return table[name].to_numpy(zero_copy_only=False)
 
 
-def rank(table, rank_by: str = "rms_error") -> list[dict[str, Any]]:
-    """Per robot and condition, the laws ranked: fewest failed runs first, then the lowest
-    mean of ``rank_by`` over the successful runs (a "never" recovery counts as infinite).
+def _metric_values(table, metric: str) -> np.ndarray:
+    """A metric's column as ranked: the recovery time of a run that never recovered is the
+    rest of the run after the change (censored at the end: the longest it could have been)."""
+    x = _col(table, metric).astype(float)
+    if metric == "recovery_time":
+        never = np.array([v == "never" for v in table["recovery"].to_pylist()])
+        rest = _col(table, "duration").astype(float) - _col(table, "change_at").astype(float)
+        x = np.where(never, rest, x)
+    return x
 
-    Returns one dict per (robot, condition, law) with ``rank`` (1 = best), ``runs``, ``ok``,
-    ``failed``, ``failures`` (kinds and counts), the means of the metrics over the successful
-    runs, the median recovery time and the number of runs that never recovered.
+
+def describe_values(x) -> dict[str, Any]:
+    """n, mean, median, standard deviation (ddof 1) and the 95 % t interval of the mean
+    (:func:`scipy.stats.t.interval`) of the finite values ``x``."""
+    from scipy import stats
+
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    n = int(x.size)
+    out = {"n": n, "mean": math.nan, "median": math.nan, "std": math.nan,
+           "ci_low": math.nan, "ci_high": math.nan}
+    if n == 0:
+        return out
+    out.update(mean=float(np.mean(x)), median=float(np.median(x)))
+    if n > 1:
+        sd = float(np.std(x, ddof=1))
+        out["std"] = sd
+        if sd > 0:
+            lo, hi = stats.t.interval(1.0 - ALPHA, n - 1, loc=out["mean"], scale=sd / math.sqrt(n))
+        else:
+            lo = hi = out["mean"]
+        out.update(ci_low=float(lo), ci_high=float(hi))
+    return out
+
+
+def paired_difference(x, y) -> dict[str, Any]:
+    """x - y paired element by element (the same seeds; pairs with a non-finite side dropped):
+    ``n_pairs``, the mean difference ``diff``, its 95 % t interval and the two-sided p value of
+    the paired t-test (:func:`scipy.stats.ttest_rel`; 1 for identical values, 0 for a constant
+    non-zero difference; NaN, no test, with fewer than :data:`MIN_SEEDS` pairs)."""
+    from scipy import stats
+
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    ok = np.isfinite(x) & np.isfinite(y)
+    x, y = x[ok], y[ok]
+    d = x - y
+    out = {"n_pairs": int(d.size), "diff": float(np.mean(d)) if d.size else math.nan,
+           "diff_ci_low": math.nan, "diff_ci_high": math.nan, "p_value": math.nan}
+    if d.size < 2:
+        return out
+    if np.all(d == d[0]):  # no spread: the difference is exact
+        out.update(diff_ci_low=float(d[0]), diff_ci_high=float(d[0]),
+                   p_value=1.0 if d[0] == 0 else 0.0)
+    else:
+        res = stats.ttest_rel(x, y)
+        ci = res.confidence_interval(1.0 - ALPHA)
+        out.update(diff_ci_low=float(ci.low), diff_ci_high=float(ci.high),
+                   p_value=float(res.pvalue))
+    if d.size < MIN_SEEDS:
+        out["p_value"] = math.nan
+    return out
+
+
+def _versus(a: dict, ref: dict, random: bool, tol: float) -> tuple[bool | None, str, dict]:
+    """Is law ``a`` tied with the law ``ref`` ranked above it (True, False, or None when no
+    test is possible)? With the comparison's words and the paired difference a - ref."""
+    pair = paired_difference(a["x"], ref["x"])
+    if a["failed"] * ref["runs"] > ref["failed"] * a["runs"]:
+        return False, "more failed runs", pair
+    ma, mr = a["stats"]["mean"], ref["stats"]["mean"]
+    if math.isnan(ma) and math.isnan(mr):
+        return True, "tied: no successful run on either side", pair
+    if math.isnan(ma) or math.isnan(mr):
+        return False, "no successful run", pair
+    if abs(ma - mr) <= tol * abs(mr):
+        return True, f"tied: within tie_tolerance ({tol:g} relative)", pair
+    if not random:
+        return False, "worse (deterministic condition: one run, no test)", pair
+    if pair["n_pairs"] < MIN_SEEDS:
+        return None, f"not enough seeds ({pair['n_pairs']} paired, a test needs {MIN_SEEDS})", pair
+    if pair["p_value"] >= ALPHA:
+        return True, f"indistinguishable (paired t-test, p = {pair['p_value']:.2g})", pair
+    return False, f"worse (paired t-test, p = {pair['p_value']:.2g})", pair
+
+
+def rank(table, rank_by=DEFAULT_RANK_BY, *, random_cells=None,
+         tie_tolerance: float = 0.01) -> list[dict[str, Any]]:
+    """Per robot, condition and metric of ``rank_by``, the laws ranked with ties.
+
+    The laws of a cell are ordered by their share of failed runs, then by the mean of the metric
+    over their successful runs; the first is the cell's best. Each law is compared with the
+    best paired by seed (every law meets the same draws): the mean difference, its 95 % t
+    interval and the two-sided p value of the paired t-test (:func:`paired_difference`). Ranks
+    come in groups down the order: the first law not yet ranked and every later law tied with
+    it share the rank 1 + the number of laws ranked above (1, 1, 3, ...). Tied: the relative
+    difference of the means is at most ``tie_tolerance`` (whatever the test says), or, in a
+    random condition with at least :data:`MIN_SEEDS` paired seeds, the paired test finds no
+    difference at level :data:`ALPHA`. A law with more failed runs is never tied. A
+    deterministic condition (one run per law) is ranked by its values, ties by the tolerance
+    only. In a random condition with fewer paired seeds no test is possible: the laws not tied
+    by the tolerance are not ranked (``rank`` None, comparison "not enough seeds").
+
+    Parameters
+    ----------
+    table : pyarrow.Table
+        runs.parquet.
+    rank_by : str or sequence of str
+        Metrics of :data:`RANK_METRICS` (lower is better), each ranked on its own. The
+        recovery time of a run that never recovered counts as the rest of the run.
+    random_cells : collection of (robot, condition), optional
+        The cells whose condition is drawn per seed (default: those with more than one seed).
+    tie_tolerance : float
+        Relative difference of two means below which two laws are tied.
+
+    Returns
+    -------
+    list of dict
+        One per (robot, condition, law, metric): ``robot, condition, law, metric, unit, runs,
+        ok, failed, failures, n, mean, median, std, ci_low, ci_high`` (over the successful
+        runs), ``best`` (the cell's best law), ``diff, diff_ci_low, diff_ci_high, p_value``
+        (paired, to the best), ``rank`` (None: not ranked), ``tied_with_best`` (None: no test
+        possible), ``comparison`` (in words) and ``never_recovered``.
     """
+    rank_by = (rank_by,) if isinstance(rank_by, str) else tuple(rank_by)
     law, robot, cond = (table[c].to_pylist() for c in ("law", "robot", "condition"))
     status = table["status"].to_pylist()
     failure = table["failure"].to_pylist()
     recovery = table["recovery"].to_pylist()
-    vals = {k: _col(table, k) for k in RANK_METRICS}
-    out: list[dict[str, Any]] = []
-    order_r = list(dict.fromkeys(robot))
-    order_c = list(dict.fromkeys(cond))
-    order_l = list(dict.fromkeys(law))
+    seed_index = table["seed_index"].to_pylist()
+    vals = {k: _metric_values(table, k) for k in rank_by}
     idx: dict[tuple, list[int]] = {}
     for i, key in enumerate(zip(robot, cond, law)):
         idx.setdefault(key, []).append(i)
-    for r in order_r:
-        for c in order_c:
-            group = []
-            for lw in order_l:
-                rows = idx.get((r, c, lw))
-                if not rows:
-                    continue
-                ok = [i for i in rows if status[i] == "ok"]
-                kinds: dict[str, int] = {}
-                for i in rows:
-                    if failure[i]:
-                        kinds[failure[i]] = kinds.get(failure[i], 0) + 1
-                entry: dict[str, Any] = {"robot": r, "condition": c, "law": lw,
-                                         "runs": len(rows), "ok": len(ok),
-                                         "failed": len(rows) - len(ok),
-                                         "failures": ", ".join(f"{k} {v}" for k, v in
-                                                               sorted(kinds.items()))}
-                for k in RANK_METRICS:
-                    x = vals[k][ok] if ok else np.array([])
-                    if k == "recovery_time":
-                        never = sum(1 for i in ok if recovery[i] == "never")
-                        fin = x[np.isfinite(x)]
-                        entry["recovery_time"] = float(np.median(fin)) if fin.size else math.nan
-                        entry["never_recovered"] = never
-                        entry["_key_recovery_time"] = (math.inf if never else
-                                                       (float(np.mean(fin)) if fin.size
-                                                        else math.nan))
-                    else:
-                        entry[k] = float(np.mean(x)) if x.size else math.nan
-                group.append(entry)
-
-            def key(e):
-                v = e["_key_recovery_time"] if rank_by == "recovery_time" else e[rank_by]
-                return (e["failed"] / e["runs"], math.inf if math.isnan(v) else v)
-
-            group.sort(key=key)
-            for k, e in enumerate(group):
-                e["rank"] = k + 1
-                del e["_key_recovery_time"]
-            out += group
-    cols = ["robot", "condition", "rank", "law", "runs", "ok", "failed", "failures",
-            *RANK_METRICS, "never_recovered"]
-    return [{c: e[c] for c in cols} for e in out]
-
-
-def overall(ranking: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Per law over every robot and condition: mean rank, wins (rank 1), cells, failed runs,
-    median of the per-cell mean RMS error; best mean rank first."""
-    laws = list(dict.fromkeys(e["law"] for e in ranking))
-    out = []
-    for lw in laws:
-        es = [e for e in ranking if e["law"] == lw]
-        rms = np.array([e["rms_error"] for e in es], float)
-        rms = rms[np.isfinite(rms)]
-        out.append({"law": lw, "mean_rank": float(np.mean([e["rank"] for e in es])),
-                    "wins": sum(e["rank"] == 1 for e in es), "cells": len(es),
-                    "runs": sum(e["runs"] for e in es), "failed": sum(e["failed"] for e in es),
-                    "median_rms_error": float(np.median(rms)) if rms.size else math.nan})
-    out.sort(key=lambda e: (e["mean_rank"], e["failed"]))
+    out: list[dict[str, Any]] = []
+    for r in dict.fromkeys(robot):
+        for c in dict.fromkeys(cond):
+            laws = [lw for lw in dict.fromkeys(law) if (r, c, lw) in idx]
+            if not laws:
+                continue
+            seeds = sorted({seed_index[i] for lw in laws for i in idx[(r, c, lw)]})
+            random = ((r, c) in random_cells if random_cells is not None else len(seeds) > 1)
+            for metric in rank_by:
+                group = []
+                for lw in laws:
+                    rows = idx[(r, c, lw)]
+                    by_seed = {seed_index[i]: i for i in rows}
+                    x = np.array([vals[metric][by_seed[k]] if k in by_seed
+                                  and status[by_seed[k]] == "ok" else math.nan for k in seeds])
+                    kinds: dict[str, int] = {}
+                    for i in rows:
+                        if failure[i]:
+                            kinds[failure[i]] = kinds.get(failure[i], 0) + 1
+                    ok = sum(status[i] == "ok" for i in rows)
+                    group.append({"law": lw, "x": x, "runs": len(rows), "ok": ok,
+                                  "failed": len(rows) - ok, "stats": describe_values(x),
+                                  "failures": ", ".join(f"{k} {v}"
+                                                        for k, v in sorted(kinds.items())),
+                                  "never": sum(1 for i in rows if status[i] == "ok"
+                                               and recovery[i] == "never")})
+                group.sort(key=lambda e: (e["failed"] / e["runs"],
+                                          math.inf if math.isnan(e["stats"]["mean"])
+                                          else e["stats"]["mean"]))
+                best = group[0]
+                for e in group:
+                    e["tied"], e["comparison"], e["pair"] = (
+                        (True, "best", {**paired_difference(e["x"], e["x"]),
+                                        "p_value": math.nan}) if e is best
+                        else _versus(e, best, random, tie_tolerance))
+                if any(e["tied"] is None for e in group):  # no test possible below the best
+                    for e in group:
+                        e["rank"] = 1 if e["tied"] else None
+                else:  # ranks in groups down the order (competition ranking: 1, 1, 3, ...)
+                    todo, above = list(group), 0
+                    while todo:
+                        ref = todo[0]
+                        members = [ref] + [e for e in todo[1:] if (
+                            e["tied"] if ref is best
+                            else _versus(e, ref, random, tie_tolerance)[0])]
+                        for e in members:
+                            e["rank"] = above + 1
+                        above += len(members)
+                        todo = [e for e in todo if all(e is not m for m in members)]
+                for e in group:
+                    out.append({"robot": r, "condition": c, "law": e["law"], "metric": metric,
+                                "unit": UNITS[metric], "runs": e["runs"], "ok": e["ok"],
+                                "failed": e["failed"], "failures": e["failures"],
+                                **e["stats"], "best": best["law"],
+                                **{k: e["pair"][k] for k in ("diff", "diff_ci_low",
+                                                             "diff_ci_high", "p_value")},
+                                "rank": e["rank"],
+                                "tied_with_best": e["tied"],
+                                "comparison": e["comparison"],
+                                "never_recovered": e["never"] if metric == "recovery_time"
+                                else 0})
     return out
 
 
-def by_condition(ranking: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Per law (in the order of :func:`overall`), its mean rank over the robots under each
-    condition: ``{"law": name, "mean_rank": {condition: mean rank}}`` (the conditions in a
-    table of their own, so that no condition name meets a field name)."""
-    conds = list(dict.fromkeys(e["condition"] for e in ranking))
+def _ranked(ranking, metric: str) -> list[dict[str, Any]]:
+    """The rows of ``metric`` in the cells where every law is ranked (no "not enough
+    seeds")."""
+    open_cells = {(e["robot"], e["condition"]) for e in ranking
+                  if e["metric"] == metric and e["rank"] is None}
+    return [e for e in ranking if e["metric"] == metric
+            and (e["robot"], e["condition"]) not in open_cells]
+
+
+def overall(ranking: list[dict[str, Any]], table, rank_by=DEFAULT_RANK_BY) -> list[dict[str, Any]]:
+    """Per law over every robot and condition: ``cells``, ``runs`` and ``failed`` runs, and
+    for each metric ``<metric>_mean_rank`` (the mean rank over the cells where every law is
+    ranked), ``<metric>_wins`` (those cells at rank 1, ties included) and ``<metric>_median``
+    (the median over the law's successful runs, every robot and condition); best mean rank on
+    the first metric first."""
+    rank_by = (rank_by,) if isinstance(rank_by, str) else tuple(rank_by)
+    laws = list(dict.fromkeys(e["law"] for e in ranking))
+    ok = np.array([s == "ok" for s in table["status"].to_pylist()], bool)
+    law_col = np.array(table["law"].to_pylist(), dtype=object)
+    values = {m: _metric_values(table, m) for m in rank_by}
+    ranked = {m: _ranked(ranking, m) for m in rank_by}
     out = []
-    for o in overall(ranking):
+    for lw in laws:
+        first = [e for e in ranking if e["law"] == lw and e["metric"] == rank_by[0]]
+        row: dict[str, Any] = {"law": lw, "cells": len(first),
+                               "runs": sum(e["runs"] for e in first),
+                               "failed": sum(e["failed"] for e in first)}
+        for m in rank_by:
+            ranks = [e["rank"] for e in ranked[m] if e["law"] == lw]
+            x = values[m][ok & (law_col == lw)]
+            x = x[np.isfinite(x)]
+            row[f"{m}_mean_rank"] = float(np.mean(ranks)) if ranks else math.nan
+            row[f"{m}_wins"] = sum(k == 1 for k in ranks)
+            row[f"{m}_median"] = float(np.median(x)) if x.size else math.nan
+        out.append(row)
+    key = f"{rank_by[0]}_mean_rank"
+    out.sort(key=lambda e: (math.inf if math.isnan(e[key]) else e[key], e["failed"]))
+    return out
+
+
+def overall_columns(rank_by) -> tuple[list[str], list[str]]:
+    """The columns of the overall table and their headers (saying what they aggregate)."""
+    cols, heads = ["law", "cells", "runs", "failed"], ["law", "cells", "runs", "failed runs"]
+    for m in rank_by:
+        cols += [f"{m}_mean_rank", f"{m}_wins", f"{m}_median"]
+        heads += [f"{m}: mean rank over ranked cells", f"{m}: ranked cells at rank 1",
+                  f"{m}: median over runs ({UNITS[m]})"]
+    return cols, heads
+
+
+def by_condition(ranking: list[dict[str, Any]], overall_rows, metric: str
+                 ) -> list[dict[str, Any]]:
+    """Per law (in the order of :func:`overall`), its mean rank on ``metric`` over the robots
+    under each condition (over the cells where every law is ranked; NaN where none is):
+    ``{"law": name, "mean_rank": {condition: mean rank}}`` (the conditions in a table of their
+    own, so that no condition name meets a field name)."""
+    conds = list(dict.fromkeys(e["condition"] for e in ranking))
+    ranked = _ranked(ranking, metric)
+    out = []
+    for o in overall_rows:
         ranks = {}
         for c in conds:
-            r = [e["rank"] for e in ranking if e["law"] == o["law"] and e["condition"] == c]
+            r = [e["rank"] for e in ranked if e["law"] == o["law"] and e["condition"] == c]
             ranks[c] = float(np.mean(r)) if r else math.nan
         out.append({"law": o["law"], "mean_rank": ranks})
     return out
@@ -896,14 +1098,34 @@ def _by_condition_table(summary: dict, conditions) -> tuple[list[dict], list, li
     return rows, ["law", *(("condition", c) for c in conditions)], ["law", *conditions]
 
 
+#: what the statistics of summary.json and the reports are
+STATISTICS = {
+    "mean, median, std": "over the successful runs (seeds) of a law, robot and condition "
+                         "(std with ddof 1)",
+    "ci_low, ci_high": "95 % t interval of that mean (scipy.stats.t)",
+    "diff, diff_ci_low, diff_ci_high": "mean difference to the best law of the cell, paired by "
+                                       "seed, and its 95 % t interval",
+    "p_value": "two-sided paired t-test of that difference (scipy.stats.ttest_rel); none in a "
+               f"deterministic condition (one run per law); a test needs {MIN_SEEDS} paired "
+               "seeds",
+    "rank": "1 + the laws ranked above; laws tied with the best of their group share its rank "
+            "(tied: relative difference of the means within tie_tolerance, or p >= 0.05)",
+    "mean_rank": "mean rank over the cells where every law is ranked",
+    "median": "median over the successful runs of every robot and condition",
+}
+
+
 def summarize(table, ranking, spec: CompareSpec) -> dict[str, Any]:
     """summary.json: counts, the laws, robots and conditions (and the ones skipped), the
-    overall ranking and the worst runs by ``rank_by``."""
+    settings, the units of the metrics, what each statistic is, the overall ranking, the
+    ranking per robot, condition, law and metric, and the worst runs by the first
+    ``rank_by``."""
     from .analysis.metrics import _clean
 
     status = table["status"].to_pylist()
     ok = np.array([s == "ok" for s in status])
-    worst = worst_runs(table, spec.rank_by, spec.worst)
+    worst = worst_runs(table, spec.rank_by[0], spec.worst)
+    rows = overall(ranking, table, spec.rank_by)
     failures = [{"run": int(r), "law": lw, "robot": ro, "condition": c, "status": s}
                 for r, lw, ro, c, s in zip(table["run"].to_pylist(), table["law"].to_pylist(),
                                            table["robot"].to_pylist(),
@@ -911,12 +1133,16 @@ def summarize(table, ranking, spec: CompareSpec) -> dict[str, Any]:
     return _clean({
         "name": spec.name, "runs": int(table.num_rows), "ok": int(ok.sum()),
         "failed": int((~ok).sum()), "seed": spec.seed, "seeds": spec.seeds,
-        "rank_by": spec.rank_by, "laws": list(spec.laws), "robots": list(spec.robots),
-        "conditions": list(spec.conditions), "skipped": spec.skipped,
-        "unstable_error": spec.unstable_error,
+        "rank_by": list(spec.rank_by), "tie_tolerance": spec.tie_tolerance,
+        "min_seeds": MIN_SEEDS, "alpha": ALPHA, "laws": list(spec.laws),
+        "robots": list(spec.robots), "conditions": list(spec.conditions),
+        "skipped": spec.skipped, "unstable_error": spec.unstable_error,
         "recovery_threshold": sorted({r.threshold for r in spec.runs}),
-        "overall": overall(ranking), "by_condition": by_condition(ranking),
-        "worst_runs": worst, "failures": failures[:50],
+        "units": {**{m: UNITS[m] for m in RANK_METRICS}, "unstable_error": "rad",
+                  "recovery_threshold": "rad"},
+        "statistics": STATISTICS,
+        "overall": rows, "by_condition": by_condition(ranking, rows, spec.rank_by[0]),
+        "ranking": ranking, "worst_runs": worst, "failures": failures[:50],
     })
 
 
@@ -956,9 +1182,9 @@ def compare_figures(table, spec: CompareSpec, folder: Path) -> list[tuple[Path, 
     ok = np.array([s == "ok" for s in table["status"].to_pylist()])
     law, robot, cond = (np.array(table[c].to_pylist(), dtype=object)
                         for c in ("law", "robot", "condition"))
-    metrics = ["rms_error"] + ([spec.rank_by] if spec.rank_by != "rms_error" else [])
+    metrics = list(dict.fromkeys(["rms_error", *spec.rank_by]))
     for metric in metrics:
-        x = _col(table, metric).astype(float)
+        x = _metric_values(table, metric)
         nr, nc = len(spec.robots), len(spec.conditions)
         fig, axes = plt.subplots(nr, nc, figsize=(2.2 * nc + 1.0, 2.6 * nr + 0.6),
                                  squeeze=False, sharey="row")
@@ -979,7 +1205,7 @@ def compare_figures(table, spec: CompareSpec, folder: Path) -> list[tuple[Path, 
                 if i == 0:
                     ax.set_title(_text(c), fontsize=9)
                 if j == 0:
-                    ax.set_ylabel(f"{_text(r)}\n{metric}", fontsize=8)
+                    ax.set_ylabel(f"{_text(r)}\n{metric} ({UNITS[metric]})", fontsize=8)
                 ax.tick_params(axis="y", labelsize=7)
         fig.suptitle(f"{metric} per law (successful runs), rows robots, columns conditions",
                      fontsize=10)
@@ -988,7 +1214,7 @@ def compare_figures(table, spec: CompareSpec, folder: Path) -> list[tuple[Path, 
         fig.savefig(path, dpi=80)
         plt.close(fig)
         out.append((path, f"{metric} per law, robot and condition (box plots over seeds)"))
-    worst = worst_runs(table, spec.rank_by, 1 if spec.worst else 0)
+    worst = worst_runs(table, spec.rank_by[0], 1 if spec.worst else 0)
     if worst:
         fig, ax = plt.subplots(figsize=(8.0, 4.0))
         for run_i in worst:
@@ -1006,7 +1232,7 @@ def compare_figures(table, spec: CompareSpec, folder: Path) -> list[tuple[Path, 
         ax.set_xlabel("t (s)")
         ax.set_ylabel("|e| (rad)")
         ax.legend(fontsize=7)
-        ax.set_title(f"each law's worst run by {spec.rank_by}: tracking error norm (dotted: the "
+        ax.set_title(f"each law's worst run by {spec.rank_by[0]}: tracking error norm (dotted: the "
                      "change, dashed: recovery threshold)", fontsize=9)
         fig.tight_layout()
         path = folder / "worst_runs.png"
@@ -1018,15 +1244,43 @@ def compare_figures(table, spec: CompareSpec, folder: Path) -> list[tuple[Path, 
 
 # ---------------------------------------------------------------------------------- report
 def fmt(x) -> str:
-    """A number for the tables: 3 significant digits, ``-`` for NaN."""
+    """A number for the tables: 3 significant digits, ``-`` for NaN or None."""
+    if x is None:
+        return "-"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
     if isinstance(x, float):
         return "-" if math.isnan(x) else f"{x:.3g}"
     return str(x)
 
 
-RANK_COLUMNS = ("rank", "law", "runs", "failed", "rms_error", "final_error", "peak_torque",
-                "rms_torque", "parameter_error", "recovery_time", "never_recovered")
-OVERALL_COLUMNS = ("law", "mean_rank", "wins", "cells", "runs", "failed", "median_rms_error")
+def _interval(lo, hi) -> str:
+    return "-" if lo is None or hi is None or math.isnan(lo) or math.isnan(hi) else \
+        f"[{fmt(lo)}, {fmt(hi)}]"
+
+
+def cell_rows(ranking: list[dict], robot: str, condition: str, metric: str) -> list[dict]:
+    """The rows of one robot, condition and metric for the report tables (intervals as
+    text, best first)."""
+    rows = [dict(e) for e in ranking
+            if e["robot"] == robot and e["condition"] == condition and e["metric"] == metric]
+    for e in rows:
+        e["ci"] = _interval(e["ci_low"], e["ci_high"])
+        e["diff_ci"] = _interval(e["diff_ci_low"], e["diff_ci_high"])
+        e["p"] = fmt(e["p_value"]) if e["p_value"] is not None else "-"
+    return rows
+
+
+RANK_COLUMNS = ("rank", "law", "n", "failed", "mean", "ci", "median", "std", "diff", "diff_ci",
+                "p", "tied_with_best", "comparison")
+
+
+def rank_headers(metric: str) -> list[str]:
+    """The headers of :data:`RANK_COLUMNS` for ``metric``, with its unit."""
+    u = UNITS[metric]
+    return ["rank", "law", "n (seeds)", "failed runs", f"mean ({u})", f"95 % CI of the mean ({u})",
+            f"median ({u})", f"std ({u})", f"paired diff to best ({u})",
+            f"95 % CI of the diff ({u})", "p (paired t-test)", "tied with best", "comparison"]
 
 
 def markdown_table(rows: list[dict], columns, headers=None) -> str:
@@ -1047,31 +1301,50 @@ def describe(summary: dict) -> str:
     return (f"{summary['runs']} runs ({summary['ok']} ok, {summary['failed']} failed): laws "
             f"{', '.join(summary['laws'])} on robots {', '.join(summary['robots'])} under "
             f"conditions {', '.join(summary['conditions'])}; {summary['seeds']} seed(s) for a "
-            f"random condition, seed {summary['seed']}. Per robot and condition the laws are "
-            f"ranked by fewest failed runs, then by the mean {summary['rank_by']} over the "
-            f"successful runs." + (f" ({skipped}.)" if skipped else ""))
+            f"random condition, seed {summary['seed']}. Per robot, condition and metric "
+            f"({', '.join(summary['rank_by'])}, each ranked on its own) the laws are ordered "
+            "by fewest failed runs, then by the mean over the successful runs, and compared with "
+            "the best paired by seed (every law meets the same draws): a paired t-test "
+            f"(scipy.stats.ttest_rel) with at least {summary['min_seeds']} seeds, 95 % t "
+            "intervals. Laws tied with the best of their group share its rank: within "
+            f"tie_tolerance = {summary['tie_tolerance']:g} (relative difference of the means) "
+            f"or p >= {summary['alpha']:g}; a deterministic condition runs once, ranked by its "
+            f"values with the tolerance; with fewer than {summary['min_seeds']} seeds only the "
+            "best and its tolerance ties are ranked (\"not enough seeds\")."
+            + (f" ({skipped}.)" if skipped else ""))
+
+
+METRIC_NOTES = (
+    "Metrics of a run: rms_error and final_error are the RMS over the run and the final value "
+    "of the tracking error norm |e| (rad); rms_torque the RMS of |tau| and peak_torque max "
+    "|tau_i| (N m); parameter_error |P_hat(T) - M(A_hat A^-1) P| (Eq. 24; units of P, which "
+    "differ from entry to entry); recovery_time the time after the change until |e| stays "
+    "below the threshold (s; a run that never recovers counts as the rest of the run).")
+
+
+def _cells(spec: CompareSpec, ranking):
+    have = {(e["robot"], e["condition"]) for e in ranking}
+    return [(r, c) for r in spec.robots for c in spec.conditions if (r, c) in have]
 
 
 def report_markdown(summary: dict, ranking: list[dict], figures, spec: CompareSpec, *,
                     command: str | None = None) -> str:
-    """report.md: the overall ranking, the ranked table per robot and condition, failures."""
+    """report.md: the overall ranking, per robot and condition each metric's laws with their
+    statistics and ranks, failures."""
     parts = [f"# adaptarm compare: {spec.name}", ""]
     if command:
         parts += [f"Made by `{command}`.", ""]
-    parts += [describe(summary), "",
-              "Metrics (means over successful runs): rms_error and final_error are the RMS and "
-              "the final value of the tracking error norm |e| (rad); peak_torque max |tau_i| and "
-              "rms_torque the RMS of |tau| (N m); parameter_error |P_hat(T) - M(A_hat A^-1) P| "
-              "(Eq. 24); recovery_time the median time after the change until |e| stays below "
-              "the threshold (s), never_recovered the runs where it does not.", "",
-              "## Overall", "", markdown_table(summary["overall"], OVERALL_COLUMNS), "",
-              "Mean rank over the robots under each condition:", "",
+    parts += [describe(summary), "", METRIC_NOTES, "",
+              "## Overall", "", markdown_table(summary["overall"], *overall_columns(spec.rank_by)),
+              "", f"Mean rank on {spec.rank_by[0]} over the robots under each condition (cells "
+              "where every law is ranked):", "",
               markdown_table(*_by_condition_table(summary, spec.conditions)), ""]
-    for r in spec.robots:
-        for c in spec.conditions:
-            rows = [e for e in ranking if e["robot"] == r and e["condition"] == c]
-            if rows:
-                parts += [f"## {r}, {c}", "", markdown_table(rows, RANK_COLUMNS), ""]
+    for r, c in _cells(spec, ranking):
+        parts += [f"## {r}, {c}", ""]
+        for m in spec.rank_by:
+            parts += [f"### {m} ({UNITS[m]})", "",
+                      markdown_table(cell_rows(ranking, r, c, m), RANK_COLUMNS, rank_headers(m)),
+                      ""]
     if summary.get("failures"):
         parts += ["## Failed runs", ""]
         parts += [f"- run {f['run']} ({f['law']}, {f['robot']}, {f['condition']}): "
@@ -1100,17 +1373,19 @@ def html_table(rows: list[dict], columns, headers=None) -> str:
 def report_html(summary: dict, ranking: list[dict], figures, spec: CompareSpec, *,
                 command: str | None = None) -> str:
     """report.html: the page of :func:`adaptarm.report_html.build_html` with the overall
-    ranking, the ranked table of each robot and condition, the failed runs and the figures."""
+    ranking, per robot and condition each metric's ranked laws with their statistics, the
+    failed runs and the figures."""
     from .report_html import _e, _version, build_html, command_line
 
-    sections = [("Overall ranking", html_table(summary["overall"], OVERALL_COLUMNS)),
-                ("Mean rank over the robots under each condition",
+    sections = [("Overall ranking", f"<p>{_e(METRIC_NOTES)}</p>"
+                 + html_table(summary["overall"], *overall_columns(spec.rank_by))),
+                (f"Mean rank on {spec.rank_by[0]} over the robots under each condition",
                  html_table(*_by_condition_table(summary, spec.conditions)))]
-    for r in spec.robots:
-        for c in spec.conditions:
-            rows = [e for e in ranking if e["robot"] == r and e["condition"] == c]
-            if rows:
-                sections.append((f"{r}, {c}", html_table(rows, RANK_COLUMNS)))
+    for r, c in _cells(spec, ranking):
+        sections.append((f"{r}, {c}", "".join(
+            f"<h3>{_e(m)} ({_e(UNITS[m])})</h3>"
+            + html_table(cell_rows(ranking, r, c, m), RANK_COLUMNS, rank_headers(m))
+            for m in spec.rank_by)))
     if summary.get("failures"):
         sections.append(("Failed runs", "<ul>" + "".join(
             f"<li>run {f['run']} ({_e(f['law'])}, {_e(f['robot'])}, {_e(f['condition'])}): "
@@ -1122,5 +1397,6 @@ def report_html(summary: dict, ranking: list[dict], figures, spec: CompareSpec, 
 
 
 __all__ = ["CompareSpec", "Run", "load_suite", "run_compare", "rank", "overall",
+           "paired_difference", "describe_values", "DEFAULT_RANK_BY", "UNITS",
            "recovery_time", "failure_kind", "run_compare_chunk", "builtin_suites", "suite_path",
            "CompareError"]
