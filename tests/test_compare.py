@@ -214,6 +214,10 @@ BAD = [
      "suite.conditions.drift.robots.three-link: unknown robot 'three-link'"),
     ('[conditions.drift]', '[conditions.drift]\nwobble = 1', "suite.conditions.drift.wobble: unknown key"),
     ('seeds = 2', 'seeds = -2', "suite.seeds: must be positive"),
+    ('seeds = 2', 'seeds = 2\nrank_by = ["rms_error", "rms_eror"]',
+     "suite.rank_by[1]: must be one of"),
+    ('seeds = 2', 'seeds = 2\nrank_by = []', "suite.rank_by: must be a metric name or a non-empty"),
+    ('seeds = 2', 'seeds = 2\ntie_tolerance = 1.5', "suite.tie_tolerance: must be below 1"),
     ('uniform = [0.5, 1.5]', 'uniform = [1.5, 0.5]', "lower bound 1.5 exceeds upper bound 0.5"),
     ('"plant.input_scaling" = { uniform', '"plant.input_scalin" = { uniform',
      "the base scenario has no key 'plant.input_scalin'"),
@@ -456,3 +460,72 @@ def test_a_robot_can_leave_out_one_law(tmp_path):
     with pytest.raises(ScenarioError, match=r"suite.robots.two-link.laws.frozen.enabled"):
         load_suite(_suite(tmp_path, bad, name="bad.toml"))
 
+
+
+def test_identically_configured_laws_are_always_tied(tmp_path):
+    """The same law under two names meets the same draws and gives the same runs: on every
+    metric, in a random condition with too few seeds for a test and in a deterministic one,
+    the two share rank 1 and are tied with the best; beside a third law they share whatever
+    rank and comparison to the best they get."""
+    import pyarrow as pa
+
+    from adaptarm.compare import run_compare
+
+    twin = LAWS.split("[laws.frozen]")[0].replace("[laws.adaptive]", "[laws.twin]\nlaw = \"adaptive\"")
+    text = ("seeds = 2\nseed = 3\nchunk_size = 4\nworst = 0\n" + LAWS + twin + ROBOT + CONDITIONS)
+    spec = load_suite(_suite(tmp_path, text))
+    run_compare(spec, tmp_path / "out", progress=False, plots=False)
+    table = pq.read_table(tmp_path / "out" / "runs.parquet")
+    twins = table.filter(pa.compute.not_equal(table["law"], "frozen"))
+    for ranking, alone in ((pq.read_table(tmp_path / "out" / "ranking.parquet").to_pylist(),
+                            False),
+                           (rank(twins, random_cells=spec.random_cells), True)):
+        pairs = {}
+        for e in ranking:
+            pairs.setdefault((e["condition"], e["metric"]), {})[e["law"]] = e
+        assert len(pairs) == 2 * 4
+        for (cond, metric), laws in pairs.items():
+            a, b = laws["adaptive"], laws["twin"]
+            assert a["mean"] == b["mean"] and a["rank"] == b["rank"], (cond, metric)
+            assert a["tied_with_best"] == b["tied_with_best"]
+            if alone:
+                assert a["rank"] == b["rank"] == 1 and a["tied_with_best"] is True
+                assert b["tied_with_best"] is True and "tied" in b["comparison"] + a["comparison"]
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["units"]["rms_error"] == "rad" and summary["units"]["rms_torque"] == "N m"
+    assert summary["rank_by"] == ["rms_error", "final_error", "parameter_error", "rms_torque"]
+
+
+def test_a_clearly_worse_law_ranks_below_with_five_seeds_and_not_with_fewer(tmp_path):
+    """Non-adaptive (P_hat frozen at 0.5 P) against the paper's law on the paper's arm with
+    A drawn per seed: with 5 seeds the paired t-test puts it below (p < 0.05, SciPy's
+    ttest_rel on the same numbers); with 3 of those seeds no test is possible."""
+    import pyarrow as pa
+    from scipy import stats
+
+    from adaptarm.compare import run_compare
+
+    text = ("seeds = 5\nseed = 3\nchunk_size = 5\nworst = 0\nrank_by = \"rms_error\"\n" + LAWS
+            + ROBOT + CONDITIONS.split("[conditions.drift]")[0])
+    spec = load_suite(_suite(tmp_path, text))
+    run_compare(spec, tmp_path / "out", progress=False, plots=False)
+    t = pq.read_table(tmp_path / "out" / "runs.parquet")
+    # the drawn A as numbers, one column per joint (the same for both laws of a seed)
+    a1 = t["plant.input_scaling_1"].to_pylist()
+    assert all(0.5 <= a <= 1.5 for a in a1) and len(set(a1)) == 5
+    ranking = {e["law"]: e for e in pq.read_table(tmp_path / "out" / "ranking.parquet").to_pylist()}
+    best, worse = ranking["adaptive"], ranking["frozen"]
+    assert (best["rank"], worse["rank"]) == (1, 2)
+    assert worse["tied_with_best"] is False and worse["p_value"] < 0.05
+    assert worse["diff_ci_low"] > 0 and worse["n"] == 5
+    rows = t.to_pylist()
+    x = [[r["rms_error"] for r in rows if r["law"] == lw] for lw in ("frozen", "adaptive")]
+    assert worse["p_value"] == pytest.approx(stats.ttest_rel(*x).pvalue)
+    assert best["ci_low"] == pytest.approx(stats.t.interval(
+        0.95, 4, loc=np.mean(x[1]), scale=stats.sem(x[1]))[0])
+    few = t.filter(pa.compute.less(t["seed_index"], 3))
+    ranked = {e["law"]: e for e in rank(few, "rms_error", random_cells=spec.random_cells)}
+    assert ranked["adaptive"]["rank"] == 1
+    assert ranked["frozen"]["rank"] is None and ranked["frozen"]["tied_with_best"] is None
+    assert ranked["frozen"]["comparison"].startswith("not enough seeds")
+    assert math.isnan(ranked["frozen"]["p_value"])
