@@ -436,3 +436,36 @@ def test_realtime_controller_uses_the_scenarios_excitation_keys():
         x = ctrl.state().x.copy()
         ctrl.restore(ControllerState(4.0, x, np.zeros_like(x), ctrl.fingerprint))
         assert ctrl.excited().tolist() == excited
+
+
+def test_written_metrics_carry_units_and_the_V_figure_marks_the_payload_change(tmp_path):
+    """metrics.json says the unit of each entry and that lyapunov.max_increase leaves out the
+    step of V at the payload change; the V figure marks the change where V jumps."""
+    import json
+
+    import matplotlib.pyplot as plt
+
+    from adaptarm.commands._outputs import write_run
+    from adaptarm.plots import lyapunov_figure
+
+    res = adaptarm.simulate(_example(duration=4.0, output_dt=0.01))
+    write_run(tmp_path, res, plots=False)
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["units"]["rms_error"] == "rad" and m["units"]["max_abs_torque"] == "N m"
+    assert m["units"]["duration"] == "s" and set(m["units"]) <= set(m)
+    note = m["lyapunov"]["max_increase_excludes"]
+    assert "payload change" in note and f"t = {res.parameter_change_at:g} s" in note
+    fig = lyapunov_figure({"adaptive": res})
+    marks = [ln for ln in fig.axes[0].get_lines() if "payload change" in ln.get_label()]
+    assert len(marks) == 1 and np.all(np.asarray(marks[0].get_xdata()) == res.parameter_change_at)
+    plt.close(fig)
+    # without a change: units, no note, no mark
+    raw = _example(duration=1.0, output_dt=0.01)
+    del raw["plant"]["payload"]
+    plain_run = adaptarm.simulate(raw)
+    write_run(tmp_path, plain_run, plots=False, prefix="plain_")
+    m = json.loads((tmp_path / "plain_metrics.json").read_text())
+    assert "units" in m and "max_increase_excludes" not in m["lyapunov"]
+    fig = lyapunov_figure({"adaptive": plain_run})
+    assert not [ln for ln in fig.axes[0].get_lines() if "payload" in ln.get_label()]
+    plt.close(fig)

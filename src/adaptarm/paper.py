@@ -52,11 +52,12 @@ def write_paper(folder: Path, results: dict, *, plots: bool = True) -> dict:
     from . import plots as P
     from .io import write_csv, write_json, write_text
     from .report import paper_report
+    from .simulation.summary import annotate_metrics
 
     folder = Path(folder)
     metrics = {
         "study": "paper Section 4: two-link arm, A = diag(0.6, 0.6), A_hat = I",
-        "runs": {name: res.metrics() for name, res in results.items()},
+        "runs": {name: annotate_metrics(res.metrics(), res) for name, res in results.items()},
     }
     metrics["comparison"] = {
         "rms_error_ratio_adaptive_over_non_adaptive": [
@@ -65,6 +66,7 @@ def write_paper(folder: Path, results: dict, *, plots: bool = True) -> dict:
                             metrics["runs"]["non_adaptive"]["rms_error"])
         ]
     }
+    metrics["units"] = {"rms_error_ratio_adaptive_over_non_adaptive": "1 (per joint)"}
     write_json(folder / "metrics.json", metrics)
     for name, res in results.items():
         header, table = res.columns()

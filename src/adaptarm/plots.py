@@ -176,13 +176,19 @@ def _block_parameter_figure(result, title, excited=None):
 
 
 def lyapunov_figure(results: dict, title="Lyapunov function V(t), Eq. (A1)"):
-    """V(t) of each run that has one (adaptive runs)."""
+    """V(t) of each run that has one (adaptive runs); a payload change is marked where V
+    jumps (from there V measures the distance to the new truth: the step is expected, and
+    metrics.json's ``lyapunov.max_increase`` leaves it out)."""
     fig, ax = plt.subplots(figsize=(7, 3.2))
     for label, res in results.items():
         if np.all(np.isfinite(res.V)):
-            ax.plot(res.t, res.V, label=label)
+            line, = ax.plot(res.t, res.V, label=label)
+            at = getattr(res, "parameter_change_at", None)
+            if at is not None:
+                ax.axvline(at, color=line.get_color(), ls=":", lw=1.0,
+                           label=f"payload change at t = {at:g} s (V jumps: new truth)")
     ax.set_xlabel("t [s]")
-    ax.set_ylabel("V")
+    ax.set_ylabel("V [J]")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(title)
