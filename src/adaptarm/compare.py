@@ -6,7 +6,9 @@ A suite file (TOML) holds the laws, robots and conditions as data::
     seed = 0
     recovery_threshold = 0.02      # rad, on the norm of the tracking error (recovery time)
     unstable_error = 1.0           # rad: a finished run whose error norm ever exceeds it failed
-    rank_by = "rms_error"          # the metric that ranks the laws of a robot and condition
+    rank_by = ["rms_error", "final_error", "parameter_error", "rms_torque"]   # the default:
+                                   # the metrics ranked side by side, each on its own
+    tie_tolerance = 0.01           # relative difference of two means that is a tie (1 %)
     worst = 3                      # per law, the worst runs listed in summary.json (0: none,
                                    # and no figure of the worst run of each law)
     chunk_size = 6                 # runs per chunk file (the unit of --resume)
@@ -45,9 +47,20 @@ law, robot or condition at fault.
 
 The runs go through the sweep machinery (:mod:`adaptarm.backends`, the chunk files and manifest
 of :func:`adaptarm.io.output_folder`, ``--resume``). Outputs: ``runs.parquet`` (one row per
-run), ``ranking.parquet`` (per robot and condition, the laws ranked), ``summary.json`` (its
-``by_condition`` rows are ``{"law": name, "mean_rank": {condition: mean rank}}``),
+run; the varied inputs as float columns, one per element as in a sweep), ``ranking.parquet``
+(per robot, condition, law and metric: :func:`rank`), ``summary.json`` (the units, what each
+statistic is, the ranking rows, the overall table of :func:`overall`; its ``by_condition``
+rows are ``{"law": name, "mean_rank": {condition: mean rank on the first rank_by metric}}``),
 ``report.md``, ``report.html`` and ``plots/``.
+
+Statistics: per law, robot, condition and metric the mean, median and standard deviation over
+the successful runs (seeds) and the 95 % t interval of the mean; each law's difference to the
+cell's best law paired by seed, its 95 % t interval and the two-sided paired t-test
+(``scipy.stats.ttest_rel``), which needs :data:`MIN_SEEDS` = 5 paired seeds (fewer: "not
+enough seeds", and only the best and its tolerance ties are ranked). Laws tied with the best
+of their group (relative difference of the means within ``tie_tolerance``, or p >= 0.05) share
+its rank; a deterministic condition (one run per law) is ranked by its values, ties by the
+tolerance only.
 
 Metrics of a run: ``rms_error`` (RMS over the run of the tracking error norm |e|, rad),
 ``final_error`` (|e(T)|), ``max_error`` (max |e|), ``peak_torque`` (max |tau_i|, N m),
