@@ -277,3 +277,18 @@ def test_metrics_table_holds_every_number_folded_or_not():
     assert_table_matches(table, m)
     with pytest.raises(AssertionError):
         assert_table_matches(table, {"run": dict(m["run"], V={"V0": 7.26})})
+
+
+def test_metrics_table_rows_say_their_units():
+    """A run's metrics with metrics.json's ``units``: each metric's row header carries its
+    unit; the cells keep their keys."""
+    from adaptarm.report_html import metrics_table
+    from adaptarm.analysis.metrics import METRIC_UNITS
+
+    m = {"rms_error": [0.1, 0.2], "max_abs_torque": [3.0, 4.0],
+         "lyapunov": {"V0": 1.0, "max_increase": 0.0}, "controller": "adaptive",
+         "units": {k: METRIC_UNITS[k] for k in ("rms_error", "max_abs_torque", "lyapunov")}}
+    table = metrics_table({"adaptive": m})
+    assert "<th>rms_error (rad)</th>" in table and "<th>max_abs_torque (N m)</th>" in table
+    assert "<th>lyapunov.V0 (J (V of Eq. A1))</th>" in table and "<th>controller</th>" in table
+    assert 'data-key="rms_error"' in table

@@ -52,7 +52,7 @@ def write_paper(folder: Path, results: dict, *, plots: bool = True) -> dict:
     from . import plots as P
     from .io import write_csv, write_json, write_text
     from .report import paper_report
-    from .simulation.summary import annotate_metrics
+    from .analysis.metrics import annotate_metrics
 
     folder = Path(folder)
     metrics = {

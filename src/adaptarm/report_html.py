@@ -153,11 +153,20 @@ def _cell(v, text: str | None = None) -> str:
 
 def metrics_table(columns: dict[str, dict]) -> str:
     """One column per run, one row per (flattened) metric; cells carry ``data-run`` and
-    ``data-key`` so the numbers can be found again."""
+    ``data-key`` so the numbers can be found again. A metric's row says its unit where the
+    run's metrics carry a ``units`` mapping (metrics.json's)."""
     flat = {name: flatten(m) for name, m in columns.items()}
+    units: dict[str, str] = {}
+    for m in columns.values():
+        units.update({k: v for k, v in (m.get("units") or {}).items() if isinstance(v, str)})
     keys: list[str] = []
     for m in flat.values():
         keys += [k for k in m if k not in keys]
+
+    def head(k: str) -> str:
+        unit = units.get(k.split(".")[0])
+        return f"{k} ({unit})" if unit and not k.startswith("units.") else k
+
     out = ['<table class="metrics"><thead><tr><th>metric</th>'
            + "".join(f"<th>{_e(c)}</th>" for c in flat) + "</tr></thead><tbody>"]
     for k in keys:
@@ -165,7 +174,7 @@ def metrics_table(columns: dict[str, dict]) -> str:
             f'<td class="num" data-run="{_e(c)}" data-key="{_e(k)}">{_cell(m.get(k))}</td>'
             for c, m in flat.items()
         )
-        out.append(f"<tr><th>{_e(k)}</th>{cells}</tr>")
+        out.append(f"<tr><th>{_e(head(k))}</th>{cells}</tr>")
     out.append("</tbody></table>")
     return "\n".join(out)
 

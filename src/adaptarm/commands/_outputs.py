@@ -17,7 +17,7 @@ def write_run(folder: Path, result, *, plots: bool = True, prefix: str = "",
     and the figures of ``result``. ``torque_limit``: the limit the plant saturated tau to
     (:func:`adaptarm.scenario.torque_limit_of`), written per joint (null: that joint had none),
     or null for none."""
-    from adaptarm.simulation.summary import annotate_metrics
+    from adaptarm.analysis.metrics import annotate_metrics
 
     metrics = annotate_metrics(result.metrics(), result)
     write_json(folder / f"{prefix}metrics.json", metrics)

@@ -158,31 +158,6 @@ def result_metrics(result) -> dict[str, Any]:
     return out
 
 
-#: units of the entries of metrics.json (``units`` beside the metrics); the parameters of P
-#: carry the units of their entries (kg m^2, kg m, ...: one per row of the model's layout)
-METRIC_UNITS = {
-    "rms_error": "rad", "max_abs_error": "rad", "final_error": "rad", "max_abs_torque": "N m",
-    "final_parameters": "units of the entries of P", "parameter_error": "units of P",
-    "lyapunov": "J (V of Eq. A1)", "duration": "s",
-    "drift_monitor": "1 (ratios and input scaling a_i), s (flagged_since, excitation_window)",
-}
-
-
-def annotate_metrics(metrics: dict[str, Any], result) -> dict[str, Any]:
-    """metrics.json as written: ``metrics`` with the ``units`` of its entries and, in a run
-    with a payload change, ``lyapunov.max_increase_excludes`` saying that the step of V at the
-    change (V of the new truth from there, :func:`result_metrics`) is not counted."""
-    out = dict(metrics)
-    out["units"] = {k: v for k, v in METRIC_UNITS.items() if k in metrics}
-    at = getattr(result, "parameter_change_at", None)
-    lyap = out.get("lyapunov")
-    if at is not None and isinstance(lyap, dict) and lyap.get("max_increase") is not None:
-        out["lyapunov"] = {**lyap, "max_increase_excludes": (
-            f"the step of V at the payload change at t = {float(at):g} s (expected: V measures "
-            "the distance to the new truth from there)")}
-    return out
-
-
 def drift_summary(result) -> dict[str, Any] | None:
     """The ``drift_monitor`` entry of metrics.json from the series that
     :func:`adaptarm.analysis.drift.attach_drift_monitor` put in ``result.extra``, or None when
@@ -249,5 +224,4 @@ def drift_summary(result) -> dict[str, Any] | None:
 
 __all__ = ["ROW_FIELDS", "ROW_SCALARS", "row_size", "metrics_add", "metrics_finish",
            "metrics_of", "series_row", "metrics_dict", "result_metrics", "drift_summary",
-           "annotate_metrics", "METRIC_UNITS",
            "NOT_EXCITED", "excitation_settings", "EXCITATION_WINDOW", "EXCITATION_THRESHOLD", "clean"]
