@@ -529,3 +529,52 @@ def test_a_clearly_worse_law_ranks_below_with_five_seeds_and_not_with_fewer(tmp_
     assert ranked["frozen"]["rank"] is None and ranked["frozen"]["tied_with_best"] is None
     assert ranked["frozen"]["comparison"].startswith("not enough seeds")
     assert math.isnan(ranked["frozen"]["p_value"])
+
+
+def test_standard_suite_runs_enough_seeds_for_a_test():
+    """Its random conditions run at least the seeds a paired test needs."""
+    from adaptarm.compare import MIN_SEEDS
+
+    spec = load_suite(suite_path("standard"))
+    assert spec.seeds >= MIN_SEEDS and spec.random_cells
+    assert spec.rank_by == ("rms_error", "final_error", "parameter_error", "rms_torque")
+    for r, c in spec.random_cells:
+        assert {x.seed_index for x in spec.runs if (x.robot, x.condition) == (r, c)} == set(
+            range(spec.seeds))
+
+
+@pytest.mark.slow
+def test_standard_suite_report_shows_intervals_and_ties(tmp_path):
+    """The standard suite on its two-link arm, nominal (deterministic) and scaling (random,
+    every seed): every law gets a 95 % interval and a paired test in the random cell, the
+    reports show them with their units, and ties are marked. Sigma-modification tracks as
+    well as the plain law over the run (a tie on rms_error) but its leakage leaves a larger
+    final error, a difference the side-by-side metrics show."""
+    from adaptarm.compare import run_compare
+    from adaptarm.scenario import read_toml
+
+    raw = read_toml(suite_path("standard"))
+    raw["robots"] = {"two-link": raw["robots"]["two-link"]}
+    raw["conditions"] = {k: raw["conditions"][k] for k in ("nominal", "scaling")}
+    raw["worst"] = 0
+    spec = load_suite(raw)
+    run_compare(spec, tmp_path / "out", progress=False, plots=False)
+    ranking = pq.read_table(tmp_path / "out" / "ranking.parquet").to_pylist()
+    scaling = [e for e in ranking if e["condition"] == "scaling"]
+    assert scaling and all(e["n"] == spec.seeds for e in scaling if e["failed"] == 0)
+    for e in scaling:
+        if e["failed"] == 0:
+            assert e["ci_low"] <= e["mean"] <= e["ci_high"]
+        if e["law"] != e["best"] and e["n"] >= 5:
+            assert 0.0 <= e["p_value"] <= 1.0 and e["rank"] is not None
+    assert not any("not enough seeds" in e["comparison"] for e in ranking)
+    assert any(e["tied_with_best"] and e["law"] != e["best"] for e in ranking)
+    nominal = {(e["law"], e["metric"]): e for e in ranking if e["condition"] == "nominal"}
+    assert nominal["adaptive-sigma", "rms_error"]["rank"] == nominal["adaptive", "rms_error"]["rank"]
+    assert nominal["adaptive", "final_error"]["rank"] < nominal["adaptive-sigma", "final_error"]["rank"]
+    md = (tmp_path / "out" / "report.md").read_text()
+    html = (tmp_path / "out" / "report.html").read_text()
+    for text in (md, html):
+        assert "95 % CI of the mean (rad)" in text and "p (paired t-test)" in text
+        assert "tied: within tie_tolerance" in text and "mean rank over ranked cells" in text
+        assert "median over runs (N m)" in text
