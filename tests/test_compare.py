@@ -471,7 +471,8 @@ def test_identically_configured_laws_are_always_tied(tmp_path):
 
     from adaptarm.compare import run_compare
 
-    twin = LAWS.split("[laws.frozen]")[0].replace("[laws.adaptive]", "[laws.twin]\nlaw = \"adaptive\"")
+    twin = LAWS.split("[laws.frozen]")[0].replace("[laws.adaptive]",
+                                                  "[laws.twin]\nlaw = \"adaptive\"")
     text = ("seeds = 2\nseed = 3\nchunk_size = 4\nworst = 0\n" + LAWS + twin + ROBOT + CONDITIONS)
     spec = load_suite(_suite(tmp_path, text))
     run_compare(spec, tmp_path / "out", progress=False, plots=False)
@@ -570,8 +571,9 @@ def test_standard_suite_report_shows_intervals_and_ties(tmp_path):
     assert not any("not enough seeds" in e["comparison"] for e in ranking)
     assert any(e["tied_with_best"] and e["law"] != e["best"] for e in ranking)
     nominal = {(e["law"], e["metric"]): e for e in ranking if e["condition"] == "nominal"}
-    assert nominal["adaptive-sigma", "rms_error"]["rank"] == nominal["adaptive", "rms_error"]["rank"]
-    assert nominal["adaptive", "final_error"]["rank"] < nominal["adaptive-sigma", "final_error"]["rank"]
+    rank_of = {k: e["rank"] for k, e in nominal.items()}
+    assert rank_of["adaptive-sigma", "rms_error"] == rank_of["adaptive", "rms_error"]
+    assert rank_of["adaptive", "final_error"] < rank_of["adaptive-sigma", "final_error"]
     md = (tmp_path / "out" / "report.md").read_text()
     html = (tmp_path / "out" / "report.html").read_text()
     for text in (md, html):

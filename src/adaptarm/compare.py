@@ -909,9 +909,10 @@ def _versus(a: dict, ref: dict, random: bool, tol: float) -> tuple[bool | None, 
         return False, "more failed runs", pair
     ma, mr = a["stats"]["mean"], ref["stats"]["mean"]
     if math.isnan(ma) and math.isnan(mr):
-        return True, "tied: no successful run on either side", pair
+        return True, "tied: no value on either side (the metric does not apply, or no run " \
+            "succeeded)", pair
     if math.isnan(ma) or math.isnan(mr):
-        return False, "no successful run", pair
+        return False, "no value (no successful run)", pair
     if abs(ma - mr) <= tol * abs(mr):
         return True, f"tied: within tie_tolerance ({tol:g} relative)", pair
     if not random:

@@ -12,7 +12,8 @@ from adaptarm.io import write_csv, write_json
 
 def write_run(folder: Path, result, *, plots: bool = True, prefix: str = "",
               torque_limit=None) -> dict:
-    """Write ``metrics.json`` (with the ``units`` of its entries), ``timeseries.csv``, ``scenario.json`` (the validated scenario),
+    """Write ``metrics.json`` (with the ``units`` of its entries), ``timeseries.csv``,
+    ``scenario.json`` (the validated scenario),
     ``run.json`` (version, controller gains, the plant's ``torque_limit``, solver statistics)
     and the figures of ``result``. ``torque_limit``: the limit the plant saturated tau to
     (:func:`adaptarm.scenario.torque_limit_of`), written per joint (null: that joint had none),
