@@ -110,26 +110,43 @@ def test_reduced_suite_end_to_end(tmp_path, capsys):
         assert a < f
 
     ranking = pq.read_table(out / "ranking.parquet").to_pylist()
-    assert [(e["condition"], e["rank"]) for e in ranking] == [
-        ("scaling", 1), ("scaling", 2), ("drift", 1), ("drift", 2)]
-    for e in ranking:  # the mean over the runs of that law and condition, recomputed here
-        mine = [r["rms_error"] for r in rows if r["law"] == e["law"]
+    for c in ("robot", "condition", "law", "metric", "n", "mean", "ci_low", "ci_high", "rank",
+              "tied_with_best", "p_value"):
+        assert c in ranking[0]
+    assert {e["metric"] for e in ranking} == {"rms_error", "final_error", "parameter_error",
+                                              "rms_torque"}
+    for e in ranking:  # the statistics over the runs of that law and condition, recomputed here
+        mine = [r[e["metric"]] for r in rows if r["law"] == e["law"]
                 and r["condition"] == e["condition"]]
-        assert e["rms_error"] == pytest.approx(np.mean(mine))
-        assert e["runs"] == len(mine) and e["failed"] == 0
-    for c in ("scaling", "drift"):
-        group = [e for e in ranking if e["condition"] == c]
-        assert group[0]["rms_error"] <= group[1]["rms_error"]
+        assert e["mean"] == pytest.approx(np.mean(mine))
+        assert e["median"] == pytest.approx(np.median(mine))
+        assert e["runs"] == e["n"] == len(mine) and e["failed"] == 0
+        if len(mine) > 1:
+            assert e["ci_low"] < e["mean"] < e["ci_high"]
+    scaling = [e for e in ranking if e["condition"] == "scaling" and e["metric"] == "rms_error"]
+    # 2 seeds: no test; the adaptive law is the best, the frozen one not ranked
+    assert [(e["law"], e["rank"], e["tied_with_best"]) for e in scaling] == [
+        ("adaptive", 1, True), ("frozen", None, None)]
+    assert "not enough seeds" in scaling[1]["comparison"] and math.isnan(scaling[1]["p_value"])
+    drift = [e for e in ranking if e["condition"] == "drift" and e["metric"] == "rms_error"]
+    # deterministic: one run each, ranked by the values
+    assert [(e["law"], e["rank"]) for e in drift] == [("adaptive", 1), ("frozen", 2)]
+    assert drift[0]["mean"] <= drift[1]["mean"]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["runs"] == 6 and summary["failed"] == 0
     assert summary["skipped"] == {"laws": ["later"], "conditions": []}
     assert [o["law"] for o in summary["overall"]][0] == ranking[0]["law"]
+    assert summary["ranking"] == json.loads(json.dumps(summary["ranking"]))
+    assert len(summary["ranking"]) == len(ranking)
     md = (out / "report.md").read_text()
     assert "## two-link, scaling" in md and "| 1 | adaptive |" in md
+    assert "95 % CI of the mean (rad)" in md and "not enough seeds" in md
     html = (out / "report.html").read_text()
     assert "<table class=\"ranking\">" in html and "two-link, drift" in html
     assert "http://" not in html and "https://" not in html and "src=\"plots" not in html
-    assert {p.name for p in (out / "plots").iterdir()} == {"box_rms_error.png", "worst_runs.png"}
+    assert {p.name for p in (out / "plots").iterdir()} == {
+        "box_rms_error.png", "box_final_error.png", "box_parameter_error.png",
+        "box_rms_torque.png", "worst_runs.png"}
 
     # resume: a lost chunk is run again, and only that one; the table is the same
     (out / "chunks" / "runs-0000002-0000004.parquet").unlink()
@@ -165,18 +182,19 @@ def test_names_like_law_or_with_dollars_reach_every_output(tmp_path, capsys):
         assert set(row["mean_rank"]) == {"law", "$c^$"}
         assert all(rank in (1.0, 2.0) for rank in row["mean_rank"].values())
     ranks = {(e["law"], e["condition"]): e["rank"] for e in
-             pq.read_table(out / "ranking.parquet").to_pylist()}
+             pq.read_table(out / "ranking.parquet").to_pylist() if e["metric"] == "rms_error"}
     for row in summary["by_condition"]:  # one robot: the mean rank is the rank
         for c, v in row["mean_rank"].items():
             assert v == ranks[(row["law"], c)]
     md = (out / "report.md").read_text()
-    table = md.split("Mean rank over the robots under each condition:")[1].split("\n## ")[0]
+    table = md.split("Mean rank on rms_error over the robots under each condition")[1].split(
+        "\n## ")[0]
     assert "| law | law | $c^$ |" in table
     for lw in laws:
         assert f"| {lw} |" in table
     html = (out / "report.html").read_text()
     assert "$\\nolaw$" in html and "$c^$" in html
-    assert {p.name for p in (out / "plots").iterdir()} == {"box_rms_error.png", "worst_runs.png"}
+    assert "box_rms_error.png" in {p.name for p in (out / "plots").iterdir()}
     (out / "chunks" / "runs-0000000-0000002.parquet").unlink()
     assert _cli(suite, "--out", out, "--resume") == 0, capsys.readouterr().err
     assert "2 run now, 2 resumed" in capsys.readouterr().out
@@ -196,6 +214,10 @@ BAD = [
      "suite.conditions.drift.robots.three-link: unknown robot 'three-link'"),
     ('[conditions.drift]', '[conditions.drift]\nwobble = 1', "suite.conditions.drift.wobble: unknown key"),
     ('seeds = 2', 'seeds = -2', "suite.seeds: must be positive"),
+    ('seeds = 2', 'seeds = 2\nrank_by = ["rms_error", "rms_eror"]',
+     "suite.rank_by[1]: must be one of"),
+    ('seeds = 2', 'seeds = 2\nrank_by = []', "suite.rank_by: must be a metric name or a non-empty"),
+    ('seeds = 2', 'seeds = 2\ntie_tolerance = 1.5', "suite.tie_tolerance: must be below 1"),
     ('uniform = [0.5, 1.5]', 'uniform = [1.5, 0.5]', "lower bound 1.5 exceeds upper bound 0.5"),
     ('"plant.input_scaling" = { uniform', '"plant.input_scalin" = { uniform',
      "the base scenario has no key 'plant.input_scalin'"),
@@ -316,19 +338,20 @@ def test_failures_are_rows_with_their_kind():
 def test_ranking_puts_failed_runs_last():
     import pyarrow as pa
 
-    def row(law, rms, status="ok"):
-        return {"law": law, "robot": "r", "condition": "c", "status": status,
+    def row(law, rms, status="ok", seed=0):
+        return {"law": law, "robot": "r", "condition": "c", "status": status, "seed_index": seed,
                 "failure": "" if status == "ok" else "unstable", "recovery": "n/a",
                 **{k: rms for k in ("rms_error", "final_error", "max_error", "peak_torque",
                                     "rms_torque", "parameter_error")},
                 "recovery_time": math.nan}
 
-    t = pa.Table.from_pylist([row("a", 0.5), row("a", 0.1, "unstable: x"), row("b", 0.3),
-                              row("b", 0.2), row("c", 0.1)])
-    ranked = rank(t)
-    assert [e["law"] for e in ranked] == ["c", "b", "a"]
-    assert ranked[2]["failed"] == 1 and ranked[2]["rms_error"] == 0.5
-    assert ranked[1]["rms_error"] == pytest.approx(0.25)
+    t = pa.Table.from_pylist([row("a", 0.5), row("a", 0.1, "unstable: x", 1), row("b", 0.3),
+                              row("b", 0.2, seed=1), row("c", 0.1)])
+    ranked = rank(t, "rms_error", random_cells=set())
+    assert [(e["law"], e["rank"]) for e in ranked] == [("c", 1), ("b", 2), ("a", 3)]
+    assert ranked[2]["failed"] == 1 and ranked[2]["mean"] == 0.5 and ranked[2]["n"] == 1
+    assert ranked[2]["comparison"] == "more failed runs" and not ranked[2]["tied_with_best"]
+    assert ranked[1]["mean"] == pytest.approx(0.25)
     with pytest.raises(ScenarioError, match="no law is enabled"):
         load_suite({"laws": {"x": {"enabled": False}}, "robots": {"a": {}}, "conditions": {"n": {}}})
 
@@ -437,3 +460,123 @@ def test_a_robot_can_leave_out_one_law(tmp_path):
     with pytest.raises(ScenarioError, match=r"suite.robots.two-link.laws.frozen.enabled"):
         load_suite(_suite(tmp_path, bad, name="bad.toml"))
 
+
+
+def test_identically_configured_laws_are_always_tied(tmp_path):
+    """The same law under two names meets the same draws and gives the same runs: on every
+    metric, in a random condition with too few seeds for a test and in a deterministic one,
+    the two share rank 1 and are tied with the best; beside a third law they share whatever
+    rank and comparison to the best they get."""
+    import pyarrow as pa
+
+    from adaptarm.compare import run_compare
+
+    twin = LAWS.split("[laws.frozen]")[0].replace("[laws.adaptive]",
+                                                  "[laws.twin]\nlaw = \"adaptive\"")
+    text = ("seeds = 2\nseed = 3\nchunk_size = 4\nworst = 0\n" + LAWS + twin + ROBOT + CONDITIONS)
+    spec = load_suite(_suite(tmp_path, text))
+    run_compare(spec, tmp_path / "out", progress=False, plots=False)
+    table = pq.read_table(tmp_path / "out" / "runs.parquet")
+    twins = table.filter(pa.compute.not_equal(table["law"], "frozen"))
+    for ranking, alone in ((pq.read_table(tmp_path / "out" / "ranking.parquet").to_pylist(),
+                            False),
+                           (rank(twins, random_cells=spec.random_cells), True)):
+        pairs = {}
+        for e in ranking:
+            pairs.setdefault((e["condition"], e["metric"]), {})[e["law"]] = e
+        assert len(pairs) == 2 * 4
+        for (cond, metric), laws in pairs.items():
+            a, b = laws["adaptive"], laws["twin"]
+            assert a["mean"] == b["mean"] and a["rank"] == b["rank"], (cond, metric)
+            assert a["tied_with_best"] == b["tied_with_best"]
+            if alone:
+                assert a["rank"] == b["rank"] == 1 and a["tied_with_best"] is True
+                assert b["tied_with_best"] is True and "tied" in b["comparison"] + a["comparison"]
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["units"]["rms_error"] == "rad" and summary["units"]["rms_torque"] == "N m"
+    assert summary["rank_by"] == ["rms_error", "final_error", "parameter_error", "rms_torque"]
+
+
+def test_a_clearly_worse_law_ranks_below_with_five_seeds_and_not_with_fewer(tmp_path):
+    """Non-adaptive (P_hat frozen at 0.5 P) against the paper's law on the paper's arm with
+    A drawn per seed: with 5 seeds the paired t-test puts it below (p < 0.05, SciPy's
+    ttest_rel on the same numbers); with 3 of those seeds no test is possible."""
+    import pyarrow as pa
+    from scipy import stats
+
+    from adaptarm.compare import run_compare
+
+    text = ("seeds = 5\nseed = 3\nchunk_size = 5\nworst = 0\nrank_by = \"rms_error\"\n" + LAWS
+            + ROBOT + CONDITIONS.split("[conditions.drift]")[0])
+    spec = load_suite(_suite(tmp_path, text))
+    run_compare(spec, tmp_path / "out", progress=False, plots=False)
+    t = pq.read_table(tmp_path / "out" / "runs.parquet")
+    # the drawn A as numbers, one column per joint (the same for both laws of a seed)
+    a1 = t["plant.input_scaling_1"].to_pylist()
+    assert all(0.5 <= a <= 1.5 for a in a1) and len(set(a1)) == 5
+    ranking = {e["law"]: e for e in pq.read_table(tmp_path / "out" / "ranking.parquet").to_pylist()}
+    best, worse = ranking["adaptive"], ranking["frozen"]
+    assert (best["rank"], worse["rank"]) == (1, 2)
+    assert worse["tied_with_best"] is False and worse["p_value"] < 0.05
+    assert worse["diff_ci_low"] > 0 and worse["n"] == 5
+    rows = t.to_pylist()
+    x = [[r["rms_error"] for r in rows if r["law"] == lw] for lw in ("frozen", "adaptive")]
+    assert worse["p_value"] == pytest.approx(stats.ttest_rel(*x).pvalue)
+    assert best["ci_low"] == pytest.approx(stats.t.interval(
+        0.95, 4, loc=np.mean(x[1]), scale=stats.sem(x[1]))[0])
+    few = t.filter(pa.compute.less(t["seed_index"], 3))
+    ranked = {e["law"]: e for e in rank(few, "rms_error", random_cells=spec.random_cells)}
+    assert ranked["adaptive"]["rank"] == 1
+    assert ranked["frozen"]["rank"] is None and ranked["frozen"]["tied_with_best"] is None
+    assert ranked["frozen"]["comparison"].startswith("not enough seeds")
+    assert math.isnan(ranked["frozen"]["p_value"])
+
+
+def test_standard_suite_runs_enough_seeds_for_a_test():
+    """Its random conditions run at least the seeds a paired test needs."""
+    from adaptarm.compare import MIN_SEEDS
+
+    spec = load_suite(suite_path("standard"))
+    assert spec.seeds >= MIN_SEEDS and spec.random_cells
+    assert spec.rank_by == ("rms_error", "final_error", "parameter_error", "rms_torque")
+    for r, c in spec.random_cells:
+        assert {x.seed_index for x in spec.runs if (x.robot, x.condition) == (r, c)} == set(
+            range(spec.seeds))
+
+
+@pytest.mark.slow
+def test_standard_suite_report_shows_intervals_and_ties(tmp_path):
+    """The standard suite on its two-link arm, nominal (deterministic) and scaling (random,
+    every seed): every law gets a 95 % interval and a paired test in the random cell, the
+    reports show them with their units, and ties are marked. Sigma-modification tracks as
+    well as the plain law over the run (a tie on rms_error) but its leakage leaves a larger
+    final error, a difference the side-by-side metrics show."""
+    from adaptarm.compare import run_compare
+    from adaptarm.scenario import read_toml
+
+    raw = read_toml(suite_path("standard"))
+    raw["robots"] = {"two-link": raw["robots"]["two-link"]}
+    raw["conditions"] = {k: raw["conditions"][k] for k in ("nominal", "scaling")}
+    raw["worst"] = 0
+    spec = load_suite(raw)
+    run_compare(spec, tmp_path / "out", progress=False, plots=False)
+    ranking = pq.read_table(tmp_path / "out" / "ranking.parquet").to_pylist()
+    scaling = [e for e in ranking if e["condition"] == "scaling"]
+    assert scaling and all(e["n"] == spec.seeds for e in scaling if e["failed"] == 0)
+    for e in scaling:
+        if e["failed"] == 0:
+            assert e["ci_low"] <= e["mean"] <= e["ci_high"]
+        if e["law"] != e["best"] and e["n"] >= 5:
+            assert 0.0 <= e["p_value"] <= 1.0 and e["rank"] is not None
+    assert not any("not enough seeds" in e["comparison"] for e in ranking)
+    assert any(e["tied_with_best"] and e["law"] != e["best"] for e in ranking)
+    nominal = {(e["law"], e["metric"]): e for e in ranking if e["condition"] == "nominal"}
+    rank_of = {k: e["rank"] for k, e in nominal.items()}
+    assert rank_of["adaptive-sigma", "rms_error"] == rank_of["adaptive", "rms_error"]
+    assert rank_of["adaptive", "final_error"] < rank_of["adaptive-sigma", "final_error"]
+    md = (tmp_path / "out" / "report.md").read_text()
+    html = (tmp_path / "out" / "report.html").read_text()
+    for text in (md, html):
+        assert "95 % CI of the mean (rad)" in text and "p (paired t-test)" in text
+        assert "tied: within tie_tolerance" in text and "mean rank over ranked cells" in text
+        assert "median over runs (N m)" in text
