@@ -135,3 +135,39 @@ def silent_server():
     srv.close()
     for c in conns:
         c.close()
+
+
+@pytest.fixture
+def dask_waits_end(tmp_path, silent_server):
+    """``check(command, study_file)``: ``adaptarm COMMAND FILE --backend dask`` against a
+    scheduler that accepts and never answers, then against one without workers, each in a
+    process of its own (a wait without end fails the test, not the suite): one line, exit 2,
+    within about ``--connect-timeout``, and no output folder left."""
+    import subprocess
+    import sys
+    import time
+
+    distributed = pytest.importorskip("distributed")
+
+    def run(command, study, address):
+        t0 = time.monotonic()
+        p = subprocess.run([sys.executable, "-m", "adaptarm", command, str(study), "--out",
+                            str(tmp_path / "deep" / "o"), "--backend", "dask", "--scheduler",
+                            address, "--connect-timeout", "2", "--no-progress"],
+                           capture_output=True, text=True, timeout=120)
+        return p.returncode, time.monotonic() - t0, p.stderr
+
+    def check(command, study):
+        rc, took, err = run(command, study, silent_server)
+        assert rc == 2 and err.count("\n") == 1 and took < 30, (took, err)
+        assert err.startswith("adaptarm: error: --scheduler") and "cannot connect" in err
+        assert not (tmp_path / "deep").exists()
+        with distributed.LocalCluster(n_workers=0, processes=False, protocol="tcp",
+                                      host="127.0.0.1", dashboard_address=None) as cluster:
+            rc, took, err = run(command, study, cluster.scheduler_address)
+        assert rc == 2 and err.count("\n") == 1 and took < 30, (took, err)
+        assert "no worker" in err and "--connect-timeout" in err
+        assert not (tmp_path / "deep").exists()
+
+    return check
+

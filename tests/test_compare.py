@@ -413,34 +413,11 @@ def test_two_processes_and_dask_give_the_one_worker_table(tmp_path):
 
 
 def test_dask_scheduler_that_never_answers_or_has_no_worker_ends_in_the_timeout(
-        tmp_path, silent_server):
+        tmp_path, dask_waits_end):
     """compare --backend dask: a scheduler that never answers and one without workers each end
     in one line, exit 2, within about --connect-timeout, and leave no folder."""
-    import subprocess
-    import sys
-    import time
-
-    distributed = pytest.importorskip("distributed")
     suite = _suite(tmp_path)
-
-    def compare(address):  # in a process of its own, so that a wait without end fails the test
-        t0 = time.monotonic()
-        p = subprocess.run([sys.executable, "-m", "adaptarm", "compare", str(suite), "--out",
-                            str(tmp_path / "deep" / "o"), "--backend", "dask", "--scheduler",
-                            address, "--connect-timeout", "2", "--no-progress"],
-                           capture_output=True, text=True, timeout=120)
-        return p.returncode, time.monotonic() - t0, p.stderr
-
-    rc, took, err = compare(silent_server)
-    assert rc == 2 and err.count("\n") == 1 and took < 30, (took, err)
-    assert err.startswith("adaptarm: error: --scheduler") and "cannot connect" in err
-    assert not (tmp_path / "deep").exists()
-    with distributed.LocalCluster(n_workers=0, processes=False, protocol="tcp",
-                                  host="127.0.0.1", dashboard_address=None) as cluster:
-        rc, took, err = compare(cluster.scheduler_address)
-    assert rc == 2 and err.count("\n") == 1 and took < 30, (took, err)
-    assert "no worker" in err and "--connect-timeout" in err
-    assert not (tmp_path / "deep").exists()
+    dask_waits_end("compare", suite)
     assert _cli(suite, "--out", tmp_path / "o", "--backend", "dask", "--scheduler",
                 "tcp://127.0.0.1:99999") == 2
     assert not (tmp_path / "o").exists()

@@ -175,30 +175,11 @@ def _good_sweep(tmp_path: Path) -> Path:
 
 
 def test_dask_scheduler_that_never_answers_or_has_no_worker_ends_in_the_timeout(
-        tmp_path, silent_server):
+        tmp_path, dask_waits_end):
     """A scheduler address that accepts and never answers, and a scheduler without workers:
     each one line and exit 2 within about --connect-timeout, and no output folder."""
-    distributed = pytest.importorskip("distributed")
     good = _good_sweep(tmp_path)
-
-    def sweep(address):  # in a process of its own, so that a wait without end fails the test
-        t0 = time.monotonic()
-        p = subprocess.run([sys.executable, "-m", "adaptarm", "sweep", str(good), "--out",
-                            str(tmp_path / "deep" / "o"), "--backend", "dask", "--scheduler",
-                            address, "--connect-timeout", "2", "--no-progress"],
-                           capture_output=True, text=True, timeout=120)
-        return p.returncode, time.monotonic() - t0, p.stderr
-
-    rc, took, err = sweep(silent_server)
-    assert rc == 2 and err.count("\n") == 1 and took < 30, (took, err)
-    assert err.startswith("adaptarm: error: --scheduler") and "cannot connect" in err
-    assert not (tmp_path / "deep").exists()
-    with distributed.LocalCluster(n_workers=0, processes=False, protocol="tcp",
-                                  host="127.0.0.1", dashboard_address=None) as cluster:
-        rc, took, err = sweep(cluster.scheduler_address)
-    assert rc == 2 and err.count("\n") == 1 and took < 30, (took, err)
-    assert "no worker" in err and "--connect-timeout" in err
-    assert not (tmp_path / "deep").exists()
+    dask_waits_end("sweep", good)
 
 
 @pytest.mark.parametrize("option,value,message", [

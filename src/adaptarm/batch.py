@@ -152,7 +152,6 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
         one-line error) and ``engine`` (``"compiled"`` or ``"python"``). A failed run has NaN
         metrics.
     """
-    from .runner import simulate
     from .scenario import build, load_scenario
 
     rows: list[dict[str, Any] | None] = []

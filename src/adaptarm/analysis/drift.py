@@ -33,7 +33,6 @@ P, also when a_i differs from ahat_i by more than ``tolerance``.
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 

@@ -5,8 +5,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
 from ..simulation.summary import clean as _clean
 from ..simulation.summary import result_metrics
 

@@ -423,7 +423,7 @@ class Controller:
             mod = step_module(ks)
         except (ImportError, AdaptarmError):
             return None
-        n, p, m = law.dof, law.n_parameters, law.n_states
+        n, p = law.dof, law.n_parameters
         if mod._FIXED and (n, p) != (mod._N, mod._P):  # a fixed-size step of another size
             return None
         code, *flat = flat_trajectory(self.trajectory)

@@ -60,7 +60,6 @@ Every equation is a kernel owned by its concept's module; this template only com
   torque the actuators apply.
 """
 
-import math
 import sys
 
 import numpy as np
@@ -79,7 +78,7 @@ from adaptarm.plants.dynamics import zoh_rk4
 from adaptarm.simulation.summary import metrics_add_jit as metrics_add
 from adaptarm.simulation.summary import metrics_finish_jit as metrics_finish
 from adaptarm.trajectories import TRAJ_PYTHON, reference_flat
-from adaptarm.control._step import controller_step, regressor_grid, _FIXED, _N, _P, _KERNELS_ALLOCATE, _stack_Wn, _stack_Wp, _stack_Wnn, _stack_Psi  # STEP
+from adaptarm.control._step import controller_step, _FIXED, _N, _P, _KERNELS_ALLOCATE, _stack_Wn, _stack_Wp, _stack_Wnn, _stack_Psi  # STEP
 from adaptarm.models.kernels_two_link import coriolis_matrix, friction, gravity, mass_matrix, regressor  # KERNELS
 
 #: Numba's disk cache keys a function on its own file only, not on the files of the kernels it
