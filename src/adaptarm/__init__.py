@@ -18,6 +18,7 @@ from .errors import AdaptarmError, ModelError, ScenarioError, SimulationError
 if TYPE_CHECKING:  # imported on first use (PEP 562 __getattr__ below): `import adaptarm` is fast
     from . import realtime
     from .scenario import Scenario, load_scenario
+    from .control.law import Key, Law
     from .simulation.result import Result
 
 #: public name -> (module, attribute or None for the module itself), imported on first access
@@ -26,6 +27,8 @@ _LAZY = {
     "load_scenario": (".scenario", "load_scenario"),
     "Result": (".simulation.result", "Result"),
     "realtime": (".realtime", None),  # adaptarm.realtime.Controller: the controller for your loop
+    "Law": (".control.law", "Law"),  # write your own law: adaptarm.control.law
+    "Key": (".control.law", "Key"),
 }
 
 
@@ -59,6 +62,8 @@ __all__ = [
     "simulate",
     "Scenario",
     "Result",
+    "Law",
+    "Key",
     "AdaptarmError",
     "ScenarioError",
     "ModelError",

@@ -193,7 +193,7 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
             rows[idx] = _simulate_row(scn)
             continue
         ks = kernels_for(objs.model)
-        key = (ks.module, ks.geometry_key(ra.geom), objs.controller.dof,
+        key = (ra.loop.__name__, ks.geometry_key(ra.geom), objs.controller.dof,
                objs.controller.n_parameters, objs.controller.n_states, ra.n_samples,
                ra.every, ra.h, ra.substeps, ra.plant_bps.tobytes())
         groups.setdefault(key, []).append((idx, ra, refs[ref_key], objs, scn))

@@ -404,7 +404,11 @@ def load_suite(path_or_dict, *, source: str | None = None) -> CompareSpec:
             skipped["laws"].append(lname)
             continue
         law = table["law"]
-        if not isinstance(law, str) or (known and law not in known):
+        if isinstance(law, str) and ":" in law:  # a law file (relative to the suite) or module
+            from .control.law import resolve_law
+
+            table["law"] = resolve_law(law, folder)
+        elif not isinstance(law, str) or (known and law not in known):
             raise ScenarioError(
                 f"suite.laws.{lname}: unknown law {law!r}; this adaptarm has "
                 f"{', '.join(map(repr, known))} (set enabled = false to keep it listed)")

@@ -218,8 +218,10 @@ def load_sweep(path_or_dict, *, source: str | None = None) -> SweepSpec:
         for k in SAMPLED_KEYS if mode == "continuous" else CONTINUOUS_KEYS:
             if f"simulation.{k}" not in fixed:
                 base_raw["simulation"].pop(k, None)
-    try:
-        base = load_scenario(base_raw).to_dict()
+    try:  # a law file's path is relative to the base scenario's file (or to the sweep's)
+        from .scenario import validate
+
+        base = validate(base_raw, base_src or source).to_dict()
     except ScenarioError as exc:
         raise ScenarioError(f"sweep base scenario: {exc}") from None
     runs = sec.take("runs", number(positive=True, integer=True))

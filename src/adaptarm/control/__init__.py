@@ -7,10 +7,14 @@ from .adaptive import AdaptiveController, non_adaptive
 from .base import Controller, Reference, Signals
 from .computed_torque import ComputedTorqueController
 from .filters import ErrorFilter
+from .law import Key, Law, LawError
 from .laws import (CompositeController, ConcurrentLearningController, PDGravityController,
                    SlotineLiController)
 
 __all__ = [
+    "Law",
+    "Key",
+    "LawError",
     "Controller",
     "Reference",
     "Signals",

@@ -37,6 +37,7 @@ from adaptarm.control.kernels import pd_gravity_jit as pd_gravity
 from adaptarm.control.kernels import prediction_law_jit as prediction_law
 from adaptarm.control.kernels import LAW_COMPOSITE, LAW_COMPUTED_TORQUE, LAW_PD_GRAVITY
 from adaptarm.jit.stack import stack_array
+from adaptarm.control._no_law import ALLOCATES, USER, law_at, user_point, user_rate  # LAW
 from adaptarm.models.kernels_two_link import coriolis_matrix, friction, gravity, mass_matrix, regressor  # KERNELS
 
 #: Numba's disk cache keys a function on its own file only, not on the files of the kernels it
@@ -66,7 +67,8 @@ _stack_Psi = stack_array((_N, _P))
 #: (``_nrt=False``): the arrays bound inside their inlined kernels would otherwise cost atomic
 #: increments in every RK4 stage (measured on the paper arm: 2.5x the plant's time per
 #: stage).
-_KERNELS_ALLOCATE = getattr(sys.modules.get(mass_matrix.py_func.__module__), "ALLOCATES", True)
+_KERNELS_ALLOCATE = (getattr(sys.modules.get(mass_matrix.py_func.__module__), "ALLOCATES", True)
+                     or ALLOCATES)  # or the law slot's function allocates (Law.allocates)
 
 
 
@@ -87,49 +89,57 @@ def controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, q
     """
     filter_signals(q, qd, q_d, qd_d, qdd_d, x_f, L.c, L.A_f, L.B_f, L.C_f, e, ed, r, qr_d,
                    qr_dd, dx_f)
-    law = L.law
-    # one call site of the (inlined) regressor kernel for every law's Psi: the arguments
-    # (q, q', q_r', q_r'') of Eqs. (5)-(7); (q, q', q', a) for computed torque; (q, 0, 0, 0)
-    # for PD plus gravity, whose G_nom(q) = Psi(q, 0, 0, 0) P_nom
-    u = qd
-    v = qr_d
-    w = qr_dd
-    if law == LAW_COMPUTED_TORQUE:
-        ct_acceleration(qdd_d, e, ed, L.Kp, L.Kv, a)
-        v = qd
-        w = a
-    elif law == LAW_PD_GRAVITY:
-        for i in range(a.shape[0]):
-            a[i] = 0.0
-        u = a
-        v = a
-        w = a
-    regressor(q, u, v, w, geom, Psi)
-    if law == LAW_COMPUTED_TORQUE:
-        computed_torque(Psi, r, P_hat, L.A_hat_inv, tau, dz, dP_hat)
-    elif law == LAW_PD_GRAVITY:
-        pd_gravity(Psi, e, ed, r, P_hat, L.A_hat_inv, L.Kp, L.Kv, tau, dz, dP_hat)
-    elif law >= LAW_COMPOSITE:
-        n = q.shape[0]
-        p = P_hat.shape[0]
-        np_ = n * p
-        wk = L.work
-        oz = 12 * np_ + p * p + 2 * p
-        s = momentum_probes(q, qd, wk, oz)
-        for k in range(11):  # the evaluations of prediction_terms, one call site
-            o = oz + 3 * k * n
-            regressor(wk[o:o + n], wk[o + n:o + 2 * n], wk[o + n:o + 2 * n],
-                      wk[o + 2 * n:o + 3 * n], geom, wk[k * np_:(k + 1) * np_].reshape((n, p)))
-        mf = L.A_f.shape[0]
-        prediction_law(Psi, r, z, P_hat, x_f[mf:], dx_f[mf:], s, L, tau, dz, dP_hat)
+    if USER:
+        # a law of the Law interface (adaptarm.control.law): its regressor point, one call
+        # site of the regressor kernel, then its function (the LAW line's module)
+        u, v, w = user_point(q, qd, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, a)
+        regressor(q, u, v, w, geom, Psi)
+        user_rate(q, qd, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, Psi, z, P_hat, x_f, L, tau, dz,
+                  dP_hat, dx_f)
     else:
-        # g_x = 0: the work's g_x slot, which only the prediction-error laws ever write
-        n = q.shape[0]
-        p = P_hat.shape[0]
-        og = 12 * n * p + p * p + p
-        adaptive_law(Psi, r, z, P_hat, L.A_hat_inv, L.K, L.Ki, L.gamma_mode, L.Gamma, L.robust,
-                     L.robust_gain, L.P_hat0, L.lower, L.upper, L.eps, L.width, L.windup,
-                     L.torque_limit, L.work[og:og + p], tau, dz, dP_hat)
+        law = L.law
+        # one call site of the (inlined) regressor kernel for every law's Psi: the arguments
+        # (q, q', q_r', q_r'') of Eqs. (5)-(7); (q, q', q', a) for computed torque; (q, 0, 0, 0)
+        # for PD plus gravity, whose G_nom(q) = Psi(q, 0, 0, 0) P_nom
+        u = qd
+        v = qr_d
+        w = qr_dd
+        if law == LAW_COMPUTED_TORQUE:
+            ct_acceleration(qdd_d, e, ed, L.Kp, L.Kv, a)
+            v = qd
+            w = a
+        elif law == LAW_PD_GRAVITY:
+            for i in range(a.shape[0]):
+                a[i] = 0.0
+            u = a
+            v = a
+            w = a
+        regressor(q, u, v, w, geom, Psi)
+        if law == LAW_COMPUTED_TORQUE:
+            computed_torque(Psi, r, P_hat, L.A_hat_inv, tau, dz, dP_hat)
+        elif law == LAW_PD_GRAVITY:
+            pd_gravity(Psi, e, ed, r, P_hat, L.A_hat_inv, L.Kp, L.Kv, tau, dz, dP_hat)
+        elif law >= LAW_COMPOSITE:
+            n = q.shape[0]
+            p = P_hat.shape[0]
+            np_ = n * p
+            wk = L.work
+            oz = 12 * np_ + p * p + 2 * p
+            s = momentum_probes(q, qd, wk, oz)
+            for k in range(11):  # the evaluations of prediction_terms, one call site
+                o = oz + 3 * k * n
+                regressor(wk[o:o + n], wk[o + n:o + 2 * n], wk[o + n:o + 2 * n],
+                          wk[o + 2 * n:o + 3 * n], geom, wk[k * np_:(k + 1) * np_].reshape((n, p)))
+            mf = L.A_f.shape[0]
+            prediction_law(Psi, r, z, P_hat, x_f[mf:], dx_f[mf:], s, L, tau, dz, dP_hat)
+        else:
+            # g_x = 0: the work's g_x slot, which only the prediction-error laws ever write
+            n = q.shape[0]
+            p = P_hat.shape[0]
+            og = 12 * n * p + p * p + p
+            adaptive_law(Psi, r, z, P_hat, L.A_hat_inv, L.K, L.Ki, L.gamma_mode, L.Gamma, L.robust,
+                         L.robust_gain, L.P_hat0, L.lower, L.upper, L.eps, L.width, L.windup,
+                         L.torque_limit, L.work[og:og + p], tau, dz, dP_hat)
 
 
 #: :func:`controller_step` compiled on its own (what ``benchmarks/bench_robots.py`` times one

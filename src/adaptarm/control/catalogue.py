@@ -51,7 +51,7 @@ class Law:
     ordinary: bool = False
 
 
-def _estimates(ctrl: Mapping[str, Any], model) -> tuple[Any, Any]:
+def initial_estimates(ctrl: Mapping[str, Any], model) -> tuple[Any, Any]:
     """A_hat and P_hat(0) of a validated ``[controller]`` table (``initial_parameter_scale``:
     P_hat(0) = scale * P, the true row-decoupled P; ``"zeros"``: the controller's zeros)."""
     A_hat = ctrl.get("input_scaling_estimate", 1.0)
@@ -64,14 +64,14 @@ def _estimates(ctrl: Mapping[str, Any], model) -> tuple[Any, Any]:
 
 
 def _computed_torque(cls, ctrl, model, *, filter: ErrorFilter, torque_limit=None) -> Controller:
-    A_hat, _ = _estimates(ctrl, model)
+    A_hat, _ = initial_estimates(ctrl, model)
     return cls(model, A_hat=A_hat, Kp=ctrl["Kp"], Kv=ctrl["Kv"],
                model_parameters=ctrl["model_parameters"], filter=filter)
 
 
 def _adaptive(ctrl, model, *, filter: ErrorFilter, torque_limit=None,
               adapt: bool = True) -> Controller:
-    A_hat, P_hat0 = _estimates(ctrl, model)
+    A_hat, P_hat0 = initial_estimates(ctrl, model)
     robust = make_robust(ctrl.get("robust"), model.dof)
     anti_windup = ctrl.get("anti_windup", "none")
     return AdaptiveController(
@@ -82,7 +82,7 @@ def _adaptive(ctrl, model, *, filter: ErrorFilter, torque_limit=None,
 
 
 def _slotine_li(ctrl, model, *, filter: ErrorFilter, torque_limit=None) -> Controller:
-    _, P_hat0 = _estimates(ctrl, model)
+    _, P_hat0 = initial_estimates(ctrl, model)
     robust = make_robust(ctrl.get("robust"), model.dof)
     return SlotineLiController(model, K=ctrl["K"], Gamma=ctrl["gamma"], P_hat0=P_hat0,
                                filter=filter, robust=robust)
@@ -90,7 +90,7 @@ def _slotine_li(ctrl, model, *, filter: ErrorFilter, torque_limit=None) -> Contr
 
 def _prediction_error(ctrl, model, *, filter: ErrorFilter, torque_limit=None) -> Controller:
     """Composite adaptation or concurrent learning (the laws with a prediction error)."""
-    A_hat, P_hat0 = _estimates(ctrl, model)
+    A_hat, P_hat0 = initial_estimates(ctrl, model)
     robust = make_robust(ctrl.get("robust"), model.dof)
     common = dict(A_hat=A_hat, K=ctrl["K"], Ki=ctrl["Ki"], P_hat0=P_hat0, filter=filter,
                   Gamma=ctrl["gamma"], robust=robust, lam_f=ctrl["prediction_filter"],

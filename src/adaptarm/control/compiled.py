@@ -12,7 +12,23 @@ from ..jit.binding import bind
 from ..models.kernels import KernelSet, kernels_for
 
 
-def step_module(kernels: KernelSet | str, *, announce: bool = True):
+def law_slot(law) -> tuple[str | None, str]:
+    """(the law slot's module, the tag of the modules bound to it) of a controller or law
+    class: a law of the :class:`adaptarm.control.Law` interface has a generated slot
+    (:func:`adaptarm.control.law.slot_module`); the built-in laws run in the template's own
+    (None, "")."""
+    from .law import Law
+
+    cls = law if isinstance(law, type) else type(law)
+    if law is None or not issubclass(cls, Law):
+        return None, ""
+    from .law import slot_module
+
+    mod = slot_module(cls)
+    return mod.__name__, mod.__name__.removeprefix("adaptarm_law_")
+
+
+def step_module(kernels: KernelSet | str, *, announce: bool = True, law=None):
     """The controller's step template bound to a kernel set (once per process).
 
     Parameters
@@ -22,6 +38,10 @@ def step_module(kernels: KernelSet | str, *, announce: bool = True):
     announce : bool
         Say once on stderr that it compiles, on a cold cache (the simulator's loop, which
         inlines it, says so for both).
+    law : Controller or type, optional
+        The law it runs: a law of the :class:`adaptarm.control.Law` interface binds the
+        template's ``LAW`` line to its slot (:func:`law_slot`); None or a built-in law: the
+        built-in laws.
 
     Returns
     -------
@@ -31,10 +51,12 @@ def step_module(kernels: KernelSet | str, *, announce: bool = True):
     """
     from . import _step
 
-    return bind(_step, kernels, "step", announce="the controller step" if announce else None)
+    slot, tag = law_slot(law)
+    return bind(_step, kernels, "step", extra={"LAW": slot} if slot else None, tag=tag,
+                announce="the controller step" if announce else None)
 
 
-def controller_step_for(model):
+def controller_step_for(model, law=None):
     """The compiled ``controller_step`` of ``model``'s kernel set.
 
     Signature: ``controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r,
@@ -49,7 +71,7 @@ def controller_step_for(model):
     ks = kernels_for(model)
     if ks is None:
         raise ModelError(f"robot model {type(model).__name__} has no compiled kernels")
-    return step_module(ks).controller_step
+    return step_module(ks, law=law).controller_step
 
 
-__all__ = ["step_module", "controller_step_for"]
+__all__ = ["step_module", "controller_step_for", "law_slot"]

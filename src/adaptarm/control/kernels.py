@@ -745,14 +745,18 @@ def law_at(S, r):  # pragma: no cover - compiled
     )
 
 
-def stack_laws(laws) -> LawArrays:
-    """Many runs' :data:`LawArrays` (same shapes) as one, each field with a leading run axis."""
+def stack_laws(laws):
+    """Many runs' :data:`LawArrays` (same shapes), or constants of one law of the
+    :class:`adaptarm.control.Law` interface, as one of the same type, each field with a
+    leading run axis."""
     import numpy as np
 
     out = {}
-    for name in LawArrays._fields:
+    for name in type(laws[0])._fields:
         vals = [getattr(a, name) for a in laws]
-        if isinstance(vals[0], int):
+        if isinstance(vals[0], (bool, np.bool_)):
+            out[name] = np.array(vals, dtype=np.bool_)
+        elif isinstance(vals[0], int):
             out[name] = np.array(vals, dtype=np.int64)
         elif isinstance(vals[0], float):
             out[name] = np.array(vals, dtype=float)
@@ -761,7 +765,7 @@ def stack_laws(laws) -> LawArrays:
             # read-only as each run's own arrays are (``work`` aside): a batch member then has
             # the types of a single run, and the batch reuses that run's compiled loop
             out[name].setflags(write=name == "work")
-    return LawArrays(**out)
+    return type(laws[0])(**out)
 
 
 def flatten_law(L: LawArrays):

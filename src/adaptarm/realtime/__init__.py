@@ -61,7 +61,7 @@ from ..control.adaptive import AdaptiveController
 from ..control.base import Controller as ControlLaw
 from ..control.base import Reference
 from ..control.kernels import euler_update_jit
-from ..errors import AdaptarmError
+from ..errors import AdaptarmError, ModelError
 from ..models.base import RobotModel
 
 #: default ``max_dt``: this many sample periods (1 / ``rate_hz``)
@@ -99,6 +99,13 @@ def _new_step_buffers(x, dx, x_new, dx_new, tau, e, ed, r, qr_d, qr_dd, a, Psi, 
     """A :class:`StepBuffers` (the proxy's own constructor compiles anew in each process)."""
     return StepBuffers(x, dx, x_new, dx_new, tau, e, ed, r, qr_d, qr_dd, a, Psi, ref, geom, L,
                        torque_limit, q_lo, q_hi, qd_lim, traj)
+
+
+#: the same, not cached on disk: for a law of the Law interface, whose constants' type lives in
+#: a generated module that a later process may not have (a stale entry in this module's cache
+#: index would name it)
+_new_own_step_buffers = numba.njit(_new_step_buffers.py_func)
+
 _REAL_KINDS = "fiu"
 _SCALAR_TYPES = (float, int, np.floating, np.integer)
 
@@ -115,7 +122,7 @@ class CheckpointError(AdaptarmError, ValueError):
     """A checkpoint given to :meth:`Controller.restore` does not fit this controller."""
 
 
-def step_module(kernels):
+def step_module(kernels, law=None):
     """The real-time step template (:mod:`adaptarm.realtime._step`) bound to a kernel set, with
     the controller's step bound to the same set
     (:func:`adaptarm.control.compiled.step_module`) in its ``STEP`` import (once per process).
@@ -124,19 +131,23 @@ def step_module(kernels):
     ----------
     kernels : KernelSet or str
         The law's model's kernel set (:func:`adaptarm.models.kernels.kernels_for`).
+    law : Controller or type, optional
+        The law (a law of the :class:`adaptarm.control.Law` interface gets a step bound to its
+        slot; None: the built-in laws').
 
     Returns
     -------
     module
         The generated module; its ``realtime_step`` is what :meth:`Controller.step` calls.
     """
+    from ..control.compiled import law_slot
     from ..control.compiled import step_module as control_step
     from ..jit.binding import bind
     from . import _step
 
-    step = control_step(kernels, announce=False)
+    step = control_step(kernels, announce=False, law=law)
     return bind(_step, kernels, "realtime", extra={"STEP": step.__name__},
-                announce="the real-time step")
+                tag=law_slot(law)[1], announce="the real-time step")
 
 
 def _is_real(v) -> bool:
@@ -270,9 +281,21 @@ class Controller:
 
     @classmethod
     def from_law(cls, law: ControlLaw, trajectory, *, torque_limit=None, rate_hz=None, max_dt=None,
-                 q_bounds=None, qd_limit=None) -> "Controller":
-        """Wrap an already built control law (adaptive, non-adaptive, computed torque); the
-        keywords as for the constructor."""
+                 q_bounds=None, qd_limit=None, model=None, **settings) -> "Controller":
+        """Wrap an already built control law (any of adaptarm's, or of the
+        :class:`adaptarm.control.Law` interface); the keywords as for the constructor.
+
+        ``law`` may also be a Law class: it is built on ``model`` with ``settings`` (its keys,
+        and ``A_hat``, ``filter``, ``P_hat0``), e.g. ``Controller.from_law(NormalizedGradient,
+        trajectory, model=model, K=20.0, gamma=4.0, nu=0.3)``."""
+        if isinstance(law, type):
+            if model is None:
+                raise ModelError(f"from_law({law.__qualname__}, ...): give the model= to build "
+                                 "the law on")
+            law = law(model, **settings)
+        elif model is not None or settings:
+            raise ModelError("from_law: model= and law settings are for a Law class, not a "
+                             "built law")
         self = cls.__new__(cls)
         self._setup(law, trajectory, torque_limit, rate_hz=rate_hz, max_dt=max_dt,
                     q_bounds=q_bounds, qd_limit=qd_limit)
@@ -420,7 +443,7 @@ class Controller:
             from ..models.kernels import kernels_for, pack_geometry
 
             ks = kernels_for(law.model)
-            mod = step_module(ks)
+            mod = step_module(ks, law)
         except (ImportError, AdaptarmError):
             return None
         n, p = law.dof, law.n_parameters
@@ -433,7 +456,10 @@ class Controller:
             return L._replace(work=np.zeros_like(L.work))
 
         tau, ref = v(n), v((3, n))  # the structure holds these very arrays (shared memory)
-        S = _new_step_buffers(
+        from ..control.law import Law
+
+        make = _new_own_step_buffers if isinstance(law, Law) else _new_step_buffers
+        S = make(
             self._x, self._dx, self._x_new, self._dx_new, tau, v(n), v(n), v(n), v(n), v(n),
             v(n), v((n, p)), ref, pack_geometry(ks.geometry(law.model)),
             own_work(law.arrays()), np.zeros(0) if self.torque_limit is None else self.torque_limit.copy(),

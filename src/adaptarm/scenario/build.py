@@ -77,9 +77,18 @@ def build_controller(ctrl: Mapping[str, Any], model, *, torque_limit=None, filte
     built by the law's entry of :data:`adaptarm.control.catalogue.CATALOGUE`."""
     from ..control.catalogue import CATALOGUE
 
-    law = CATALOGUE[ctrl["law"]]
     filt = build_filter(ctrl["filter"], model.dof) if filter is None else filter
-    return law.build(ctrl, model, filter=filt, torque_limit=torque_limit)
+    entry = CATALOGUE.get(ctrl["law"])
+    if entry is None:  # a law of the Law interface, by its origin
+        from ..control.law import law_class
+
+        from ..control.catalogue import initial_estimates
+
+        cls = law_class(ctrl["law"])
+        A_hat, P_hat0 = initial_estimates(ctrl, model)
+        return cls(model, A_hat=A_hat, filter=filt, P_hat0=P_hat0,
+                   **{k: ctrl[k] for k in cls.keys})
+    return entry.build(ctrl, model, filter=filt, torque_limit=torque_limit)
 
 
 def build_trajectory(traj: Mapping[str, Any]):

@@ -157,10 +157,27 @@ def _merged(data: Mapping[str, Any], values: Mapping[str, Any]) -> dict[str, Any
     return out
 
 
+def _law_classes_named(data: Mapping[str, Any]) -> Mapping[str, Any]:
+    """A scenario given in Python may name its law by the class (``controller.law =
+    MyLaw``, a subclass of :class:`adaptarm.control.Law`): that becomes the class's origin
+    (:func:`adaptarm.control.law.law_origin`), the name a scenario file would give."""
+    ctrl = data.get("controller")
+    law = ctrl.get("law") if isinstance(ctrl, Mapping) else None
+    if not isinstance(law, type):
+        return data
+    from ..control.law import Law, law_origin
+
+    if not issubclass(law, Law):
+        raise ScenarioError(f"controller.law: {law.__qualname__} is not a subclass of "
+                            "adaptarm.control.Law")
+    return {**data, "controller": {**ctrl, "law": law_origin(law)}}
+
+
 def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
     """Validate a scenario mapping; raise :class:`ScenarioError` with a one-line message."""
     if not isinstance(data, Mapping):
         raise ScenarioError(f"scenario must be a table of sections, got {_fmt(data)}")
+    data = _law_classes_named(data)
     data = plain(data)
     for key in data:
         if key not in SECTIONS:
@@ -174,7 +191,8 @@ def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
     out = {
         "robot": robot,
         "plant": plant,
-        "controller": _validate_controller(data.get("controller"), model, plant, built=built),
+        "controller": _validate_controller(data.get("controller"), model, plant, built=built,
+                                           base_dir=base_dir),
         "trajectory": _validate_trajectory(data.get("trajectory"), model),
         "simulation": _validate_simulation(data.get("simulation"), model),
         "drift_monitor": _validate_drift_monitor(data.get("drift_monitor"), model),

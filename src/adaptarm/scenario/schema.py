@@ -207,10 +207,11 @@ def _validate_filter(path: str, v, n: int, built: dict | None = None) -> dict:
 
 
 def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None, *,
-                         built: dict | None = None) -> dict:
+                         built: dict | None = None, base_dir: str | None = None) -> dict:
     """``[controller]``, checked by building the controller; ``built`` (a dict) receives
     ``"controller"``: (its model, the controller) where :func:`build` may use that one (no
-    anti-windup, so the plant's torque limit does not enter it)."""
+    anti-windup, so the plant's torque limit does not enter it). ``base_dir``: the folder a
+    law file's path is relative to (the scenario's)."""
     sec = Section(raw, "controller")
     if sec.take("friction", boolean, default=False):
         if plant is None:
@@ -219,6 +220,9 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None, *,
     n, p = model.dof, model.n_parameters
     from ..control.catalogue import CATALOGUE, LAW_KEYS, LAW_WHERE, LAWS
 
+    law_raw = sec.raw("law", "adaptive")
+    if isinstance(law_raw, str) and ":" in law_raw:
+        return _validate_own_law(sec, law_raw, model, n, p, built, base_dir)
     law = sec.take("law", choice(*LAWS), default="adaptive")
     entry = CATALOGUE[law]
     keys = entry.keys
@@ -311,6 +315,47 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None, *,
     except ModelError as exc:
         raise ScenarioError(_controller_message(str(exc))) from None
     if built is not None and out.get("anti_windup", "none") == "none":
+        built["controller"] = (model, controller)
+    return out
+
+
+def _validate_own_law(sec: Section, spec: str, model, n: int, p: int, built: dict | None,
+                      base_dir: str | None) -> dict:
+    """``[controller] law = "file.py:Class"`` or ``"package.module:Class"``: a law of the
+    :class:`adaptarm.control.Law` interface, whose keys (:attr:`~adaptarm.control.Law.keys`)
+    are checked here as the built-in keys are, and whose function is compiled once (a broken
+    file is one line naming it)."""
+    from ..control.law import REQUIRED, compile_check, law_class, resolve_law
+
+    origin = resolve_law(spec, base_dir)
+    cls = law_class(origin)
+    sec.take("law", lambda path, v: origin)
+    sec.take("input_scaling_estimate", vector(n, positive=True), default=[1.0] * n)
+    filt: dict[str, Any] = {}
+    sec.take("filter", lambda path, v: _validate_filter(path, v, n, filt), default={"lambda": 5.0})
+    scale = sec.raw("initial_parameter_scale", None)
+    if scale is not None:  # P_hat(0) = scale * P (the true row-decoupled P)
+        if sec.raw("initial_parameters", None) is not None:
+            raise sec.error("initial_parameter_scale",
+                            "give either it or initial_parameters, not both")
+        sec.take("initial_parameter_scale", number())
+        sec.take("initial_parameters", vector(p), default=None)
+    elif isinstance(sec.raw("initial_parameters", None), str):
+        sec.take("initial_parameter_scale", number(), default=None)
+        sec.take("initial_parameters", choice("zeros"))
+    else:
+        sec.take("initial_parameter_scale", number(), default=None)
+        sec.take("initial_parameters", vector(p), default=[0.0] * p)
+    for name, key in cls.keys.items():
+        sec.take(name, lambda path, v, key=key: key.check(path, v, n, p),
+                 default=key.default if key.default is not REQUIRED else REQUIRED)
+    out = sec.finish()
+    try:
+        controller = build_controller(out, model, filter=filt.get("filter"))
+        compile_check(controller)
+    except ModelError as exc:
+        raise ScenarioError(_controller_message(str(exc))) from None
+    if built is not None:
         built["controller"] = (model, controller)
     return out
 

@@ -68,7 +68,6 @@ from numba import njit
 from adaptarm.control.kernels import all_finite_jit as all_finite
 from adaptarm.control.kernels import discrete_update_jit as discrete_update
 from adaptarm.control.kernels import filter_signals_jit as filter_signals
-from adaptarm.control.kernels import law_at
 from adaptarm.control.kernels import is_diagonal_jit as is_diagonal
 from adaptarm.control.kernels import lyapunov_value_jit as lyapunov_kernel
 from adaptarm.plants.kernels import A_CONSTANT, A_STEP, D_NONE, PlantArrays, SensorArrays
@@ -78,7 +77,7 @@ from adaptarm.plants.dynamics import zoh_rk4
 from adaptarm.simulation.summary import metrics_add_jit as metrics_add
 from adaptarm.simulation.summary import metrics_finish_jit as metrics_finish
 from adaptarm.trajectories import TRAJ_PYTHON, reference_flat
-from adaptarm.control._step import controller_step, _FIXED, _N, _P, _KERNELS_ALLOCATE, _stack_Wn, _stack_Wp, _stack_Wnn, _stack_Psi  # STEP
+from adaptarm.control._step import controller_step, law_at, _FIXED, _N, _P, _KERNELS_ALLOCATE, _stack_Wn, _stack_Wp, _stack_Wnn, _stack_Psi  # STEP
 from adaptarm.models.kernels_two_link import coriolis_matrix, friction, gravity, mass_matrix, regressor  # KERNELS
 
 #: Numba's disk cache keys a function on its own file only, not on the files of the kernels it

@@ -25,20 +25,25 @@ from ...jit.binding import bind, first_call
 from ...models.kernels import KernelSet, kernels_for, pack_geometry, register_kernels  # noqa: F401  (re-exported)
 
 # ------------------------------------------------------------------- binding loop to kernels
-def loop_module(kernels: KernelSet | str):
+def loop_module(kernels: KernelSet | str, law=None):
     """The compiled loop (source :mod:`adaptarm.simulation.compiled._loop`) bound to a kernel
     set, with the controller's step bound to the same set
     (:func:`adaptarm.control.compiled.step_module`) in its ``STEP`` import: the source of
     ``_loop`` with those lines pointing at the kernel module and the bound step is written to
     :func:`adaptarm.jit.binding.cache_dir` under a name hashing every source it depends on
-    (written only when absent, so Numba's on-disk cache stays valid) and imported.
+    (written only when absent, so Numba's on-disk cache stays valid) and imported. ``law``
+    (a controller or Law class): a law of the :class:`adaptarm.control.Law` interface gets a
+    loop of its own, bound to its slot; None or a built-in law: the built-in laws' loop.
     """
-    from ...control.compiled import step_module
+    from ...control.compiled import law_slot, step_module
     from . import _loop
 
-    step = step_module(kernels, announce=False)
-    return bind(_loop, kernels, "loop", extra={"STEP": step.__name__},
-                announce="the closed loop")
+    step = step_module(kernels, announce=False, law=law)
+    tag = law_slot(law)[1]
+    what = "the closed loop"
+    if tag:
+        what += f" of law {(law if isinstance(law, type) else type(law)).__qualname__}"
+    return bind(_loop, kernels, "loop", extra={"STEP": step.__name__}, tag=tag, announce=what)
 
 
 # ----------------------------------------------------------------------------------- packing
@@ -143,7 +148,7 @@ def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, ini
             raise SimulationError("compiled engine: with a payload the true model's parameters "
                                   "must be the plant's kernel parameters")
     return RunArrays(
-        loop=loop_module(ks), q0=q0, qd0=qd0, x0=controller.initial_state(), traj=traj,
+        loop=loop_module(ks, controller), q0=q0, qd0=qd0, x0=controller.initial_state(), traj=traj,
         ref=tuple(np.ascontiguousarray(a, dtype=float) for a in ref), h=h,
         n_samples=n_samples, every=every, substeps=int(substeps),
         plant_bps=np.array(sorted(float(b) for b in plant.breakpoints), dtype=float),
