@@ -26,29 +26,42 @@ def paper_scenario_path() -> Path:
     return Path(str(resources.files("adaptarm") / "scenarios" / "paper.toml"))
 
 
-def paper_scenarios(duration: float | None = None) -> dict[str, Scenario]:
-    """The two runs of Section 4: ``adaptive`` (Eqs. 17, 23) and ``non_adaptive`` (Sec. 4.2)."""
+def paper_scenarios(duration: float | None = None, *, edit=None) -> dict[str, Scenario]:
+    """The two runs of Section 4: ``adaptive`` (Eqs. 17, 23) and ``non_adaptive`` (Sec. 4.2).
+
+    ``edit``: a function applied to the packaged scenario's tables (after ``duration``) before
+    the non-adaptive run is made from them (``adaptarm paper --set``): both runs share the
+    change, and the non-adaptive run then drops ``controller.gamma`` and sets its law."""
     raw = read_toml(paper_scenario_path())
     if duration is not None:
         raw["simulation"]["duration"] = float(duration)
+    if edit is not None:
+        raw = edit(raw)
     non = copy.deepcopy(raw)
-    non["controller"]["law"] = "non-adaptive"
-    non["controller"].pop("gamma", None)
+    if isinstance(non.get("controller"), dict):  # (else the adaptive run's error says why)
+        non["controller"]["law"] = "non-adaptive"
+        non["controller"].pop("gamma", None)
     return {
         "adaptive": load_scenario(raw),
         "non_adaptive": load_scenario(non),
     }
 
 
-def run_paper(duration: float | None = None) -> dict:
-    """Simulate both runs; returns {"adaptive": Result, "non_adaptive": Result}."""
+def run_paper(duration: float | None = None, *, scenarios: dict | None = None) -> dict:
+    """Simulate both runs (``scenarios``: those of :func:`paper_scenarios`, default made from
+    ``duration``); returns {"adaptive": Result, "non_adaptive": Result}."""
     from .runner import simulate
 
-    return {name: simulate(scn) for name, scn in paper_scenarios(duration).items()}
+    scenarios = paper_scenarios(duration) if scenarios is None else scenarios
+    return {name: simulate(scn) for name, scn in scenarios.items()}
 
 
-def write_paper(folder: Path, results: dict, *, plots: bool = True) -> dict:
-    """Write figures, metrics.json, time series and report.md of the study into ``folder``."""
+def write_paper(folder: Path, results: dict, *, plots: bool = True, settings=()) -> dict:
+    """Write figures, metrics.json, time series and report.md of the study into ``folder``.
+
+    ``settings``: the changes made to the packaged scenario (``adaptarm paper --set``), each
+    with ``record()`` giving ``{"key", "value"}``; listed in metrics.json's ``set`` and in
+    report.md."""
     from . import plots as P
     from .io import write_csv, write_json, write_text
     from .report import paper_report
@@ -67,6 +80,7 @@ def write_paper(folder: Path, results: dict, *, plots: bool = True) -> dict:
         ]
     }
     metrics["units"] = {"rms_error_ratio_adaptive_over_non_adaptive": "1 (per joint)"}
+    metrics["set"] = [s.record() for s in settings]
     write_json(folder / "metrics.json", metrics)
     for name, res in results.items():
         header, table = res.columns()
@@ -90,5 +104,6 @@ def write_paper(folder: Path, results: dict, *, plots: bool = True) -> dict:
                folder / "error_non_adaptive.png")
         figures["error_adaptive.png"] = "|e(t)|, adaptive"
         figures["error_non_adaptive.png"] = "|e(t)|, non-adaptive"
-    write_text(folder / "report.md", paper_report(results, metrics, figures))
+    write_text(folder / "report.md", paper_report(results, metrics, figures,
+                                                  settings=metrics["set"]))
     return metrics

@@ -57,8 +57,9 @@ def metrics_table(metrics_by_run: dict) -> str:
     return "\n".join(out)
 
 
-def paper_report(results: dict, metrics: dict, figures: dict) -> str:
-    """Report of the Section 4 study: setup, gains, metrics and figures."""
+def paper_report(results: dict, metrics: dict, figures: dict, settings=()) -> str:
+    """Report of the Section 4 study: setup, gains, metrics and figures; ``settings`` (``{"key",
+    "value"}`` records of ``adaptarm paper --set``) are listed under the setup."""
     adaptive = results["adaptive"]
     scn = adaptive.scenario
     ctrl = scn["controller"]
@@ -83,6 +84,8 @@ def paper_report(results: dict, metrics: dict, figures: dict) -> str:
         f"{scn['simulation']['method']} at rtol {scn['simulation']['rtol']:g}",
         f"- the limit of P_hat under persistent excitation, M(A_hat A^-1) P (Eq. 24) = "
         f"{_fmt(adaptive.target_parameters.tolist())}",
+        *([f"- changed from the paper's scenario by --set: "
+           + ", ".join(f"{s['key']} = {_fmt(s['value'])}" for s in settings)] if settings else []),
         "",
         "## Metrics",
         "",

@@ -127,8 +127,10 @@ def _get(d: Mapping, path: list[str]):
 
 
 def _set(d: dict, path: list[str], value) -> None:
-    for k in path[:-1]:
+    for i, k in enumerate(path[:-1]):
         d = d.setdefault(k, {})
+        if not isinstance(d, dict):  # (a [set] key through a value: one line, no TypeError)
+            raise ScenarioError(f"{'.'.join(path)}: {'.'.join(path[:i + 1])} is not a table")
     d[path[-1]] = value
 
 

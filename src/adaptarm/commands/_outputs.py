@@ -11,13 +11,15 @@ from adaptarm.io import write_csv, write_json
 
 
 def write_run(folder: Path, result, *, plots: bool = True, prefix: str = "",
-              torque_limit=None) -> dict:
+              torque_limit=None, settings=()) -> dict:
     """Write ``metrics.json`` (with the ``units`` of its entries), ``timeseries.csv``,
     ``scenario.json`` (the validated scenario),
     ``run.json`` (version, controller gains, the plant's ``torque_limit``, solver statistics)
     and the figures of ``result``. ``torque_limit``: the limit the plant saturated tau to
     (:func:`adaptarm.scenario.torque_limit_of`), written per joint (null: that joint had none),
-    or null for none."""
+    or null for none. ``settings``: the ``--set`` changes the scenario was read with
+    (:class:`~adaptarm.commands._overrides.Setting`), recorded in run.json's ``set`` in the
+    order given (empty: the file as it is)."""
     from adaptarm.analysis.metrics import annotate_metrics
 
     metrics = annotate_metrics(result.metrics(), result)
@@ -31,6 +33,7 @@ def write_run(folder: Path, result, *, plots: bool = True, prefix: str = "",
             float(v) if math.isfinite(v) else None for v in np.asarray(torque_limit, float).tolist()
         ],
         "solver": result.solver,
+        "set": [s.record() for s in settings],
     })
     header, table = result.columns()
     write_csv(folder / f"{prefix}timeseries.csv", header, table)

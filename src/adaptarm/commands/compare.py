@@ -4,6 +4,7 @@ condition), summary.json, report.md, report.html and figures."""
 
 from __future__ import annotations
 
+from ._overrides import add_set_option
 from ._study import add_study_options
 
 
@@ -15,6 +16,8 @@ def add_parser(sub) -> None:
     p.add_argument("--suite", default=None, metavar="NAME",
                    help="a built-in suite instead of a file (e.g. 'standard')")
     p.add_argument("--out", required=True, help="output folder")
+    add_set_option(p, "KEY is a key of the suite file's tables (seeds, laws.adaptive.gamma, "
+                      "robots.two-link.simulation.duration)")
     add_study_options(p)
     p.set_defaults(func=main)
 
@@ -24,11 +27,14 @@ def main(args) -> int:
     import sys
 
     from adaptarm.backends import make_backend
-    from adaptarm.compare import CompareError, load_suite, run_compare, suite_path
+    from adaptarm.compare import CompareError, run_compare, suite_path
+
+    from ._overrides import load_with_settings
 
     if (args.suite_file is None) == (args.suite is None):
         raise CompareError("give either a suite file or --suite NAME (e.g. --suite standard)")
-    spec = load_suite(args.suite_file if args.suite is None else suite_path(args.suite))
+    path = args.suite_file if args.suite is None else suite_path(args.suite)
+    spec, _ = load_with_settings(lambda edit: _load(path, edit), args.set)
     backend = make_backend(args.backend, workers=args.workers, scheduler=args.scheduler,
                            timeout=args.connect_timeout)
     try:
@@ -45,3 +51,14 @@ def main(args) -> int:
     print(f"adaptarm: wrote {res.out} ({res.runs} runs: {res.ran} run now, {res.reused} "
           f"resumed, {res.failed} failed)")
     return 0
+
+
+def _load(path: str, edit):
+    """The suite file at ``path`` (its tables passed through ``edit`` where given), validated
+    as :func:`adaptarm.compare.load_suite` validates the file."""
+    from adaptarm.compare import load_suite
+    from adaptarm.scenario import read_toml
+
+    if edit is None:
+        return load_suite(path)
+    return load_suite(edit(read_toml(path, what="suite file")), source=path)

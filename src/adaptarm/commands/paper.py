@@ -5,12 +5,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ._overrides import add_set_option
+
 
 def add_parser(sub) -> None:
     """Register the ``paper`` subcommand."""
     p = sub.add_parser("paper", help="reproduce the paper's Section 4 study", description=__doc__)
     p.add_argument("--out", default="paper-out", help="output folder (default: paper-out)")
     p.add_argument("--duration", type=float, default=None, help="horizon in s (default 5)")
+    add_set_option(p, "KEY is a key of the paper's scenario (src/adaptarm/scenarios/paper.toml), "
+                      "changed in both runs")
     p.add_argument("--no-plots", action="store_true", help="skip the figures (and animation)")
     p.add_argument("--no-animation", action="store_true",
                    help="skip animation.gif (the adaptive run's motion)")
@@ -23,17 +27,24 @@ def main(args) -> int:
     """Run the ``paper`` subcommand; returns the exit status."""
     from adaptarm.errors import ScenarioError
     from adaptarm.io import check_output_dir, output_folder
-    from adaptarm.paper import run_paper, write_paper
+    from adaptarm.paper import paper_scenarios, run_paper, write_paper
 
+    from ._overrides import load_with_settings, parse_setting
     from ._progress import progress_bar
 
     if args.duration is not None and not (args.duration > 0 and args.duration < float("inf")):
         raise ScenarioError(f"--duration must be positive and finite, got {args.duration}")
+    if args.duration is not None and any(
+            parse_setting(text).path == ("simulation", "duration") for text in args.set):
+        raise ScenarioError("give the horizon by --duration or by --set simulation.duration, "
+                            "not both")
     check_output_dir(args.out, "paper")
+    scenarios, settings = load_with_settings(
+        lambda edit: paper_scenarios(args.duration, edit=edit), args.set)
     with progress_bar(args.quiet):
-        results = run_paper(args.duration)
+        results = run_paper(scenarios=scenarios)
     with output_folder(args.out, "paper") as tmp:
-        metrics = write_paper(Path(tmp), results, plots=not args.no_plots)
+        metrics = write_paper(Path(tmp), results, plots=not args.no_plots, settings=settings)
         _report(Path(tmp), results, animate=not (args.no_plots or args.no_animation),
                 command=getattr(args, "command_line", None))
     a = metrics["runs"]["adaptive"]["rms_error"]

@@ -4,12 +4,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ._overrides import add_set_option
+
 
 def add_parser(sub) -> None:
     """Register the ``run`` subcommand."""
     p = sub.add_parser("run", help="run one scenario file", description=__doc__)
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--out", required=True, help="output folder (replaced atomically)")
+    add_set_option(p, "KEY is a key of the scenario file (controller.gamma, plant.payload.at)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--quiet", action="store_true",
                    help="no progress bar (shown on a terminal for runs longer than 2 s)")
@@ -23,17 +26,29 @@ def main(args) -> int:
     from adaptarm.scenario import torque_limit_of
 
     from ._outputs import write_run
+    from ._overrides import load_with_settings
     from ._progress import progress_bar
 
     check_output_dir(args.out, "run")
-    scn = adaptarm.load_scenario(args.scenario)
+    scn, settings = load_with_settings(lambda edit: _load(args.scenario, edit), args.set)
     with progress_bar(args.quiet):
         result = adaptarm.simulate(scn)
     with output_folder(args.out, "run") as tmp:
-        write_run(Path(tmp), result, plots=not args.no_plots, torque_limit=torque_limit_of(scn))
+        write_run(Path(tmp), result, plots=not args.no_plots, torque_limit=torque_limit_of(scn),
+                  settings=settings)
         _report(Path(tmp), getattr(args, "command_line", None))
     print(f"adaptarm: wrote {args.out}")
     return 0
+
+
+def _load(path: str, edit):
+    """The scenario file at ``path``, validated after ``edit`` (the ``--set`` changes) where
+    given: exactly :func:`adaptarm.load_scenario` of a file holding the changed tables."""
+    from adaptarm.scenario import load_scenario, read_toml, validate
+
+    if edit is None:
+        return load_scenario(path)
+    return validate(edit(read_toml(path, "scenario file")), source=path)
 
 
 def _report(folder: Path, command: str | None) -> None:

@@ -3,6 +3,7 @@ distributions or grids; one row per run in DIR/runs.parquet, summary.json and fi
 
 from __future__ import annotations
 
+from ._overrides import add_set_option
 from ._study import add_study_options
 
 
@@ -12,6 +13,9 @@ def add_parser(sub) -> None:
                        description=__doc__)
     p.add_argument("sweep", help="sweep TOML file")
     p.add_argument("--out", required=True, help="output folder")
+    add_set_option(p, "a scenario key (controller.gamma) changes the base scenario as the sweep's "
+                      "[set] does (over the file's own [set]), any other key the sweep file's "
+                      "tables (runs, seed, 'vary.\"controller.K\".grid')")
     add_study_options(p)
     p.set_defaults(func=main)
 
@@ -21,9 +25,12 @@ def main(args) -> int:
     import sys
 
     from adaptarm.backends import make_backend
-    from adaptarm.sweep import load_sweep, run_sweep
+    from adaptarm.sweep import run_sweep
 
-    spec = load_sweep(args.sweep)
+    from ._overrides import load_with_settings
+
+    spec, _ = load_with_settings(lambda edit: _load(args.sweep, edit), args.set,
+                                 route=_route)
     backend = make_backend(args.backend, workers=args.workers, scheduler=args.scheduler,
                            timeout=args.connect_timeout)
     try:
@@ -50,3 +57,22 @@ def main(args) -> int:
     print(f"adaptarm: wrote {res.out} ({res.runs} runs: {res.ran} run now, {res.reused} "
           f"resumed, {res.failed} failed)")
     return 0
+
+
+def _route(path: tuple[str, ...]) -> tuple[str, ...]:
+    """Where a ``--set`` key goes in a sweep file: a key of a scenario section into the
+    sweep's ``[set]`` table (a fixed change of the base scenario), any other as it is."""
+    from adaptarm.scenario import SECTIONS
+
+    return ("set", ".".join(path)) if len(path) > 1 and path[0] in SECTIONS else path
+
+
+def _load(path: str, edit):
+    """The sweep file at ``path`` (its tables passed through ``edit`` where given), validated
+    as :func:`adaptarm.sweep.load_sweep` validates the file."""
+    from adaptarm.scenario import read_toml
+    from adaptarm.sweep import load_sweep
+
+    if edit is None:
+        return load_sweep(path)
+    return load_sweep(edit(read_toml(path, "sweep file")), source=path)
