@@ -39,9 +39,13 @@ def test_run_writes_metrics_timeseries_and_figures(tmp_path, capsys):
     assert set(m["lyapunov"]) >= {"V0", "V_final", "max_increase"}
     header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
     assert header[:8] == ["t", "q_1", "qd_1", "q_d_1", "qd_d_1", "e_1", "r_1", "tau_1"]
-    assert header[-9:] == [f"P_hat_{j}" for j in range(1, 9)] + ["V"]
+    assert header[15:24] == [f"P_hat_{j}" for j in range(1, 9)] + ["V"]
+    assert header[24:] == (["z_1", "z_2", "a_1", "a_2"] + [f"P_true_{j}" for j in range(1, 9)]
+                           + [f"P_target_{j}" for j in range(1, 9)])
     data = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1)
-    assert data.shape == (1501, 1 + 7 * 2 + 8 + 1)
+    assert data.shape == (1501, 1 + 7 * 2 + 8 + 1 + 2 * 2 + 2 * 8)
+    assert m["changes"] == [] and "Before and after each change" not in (
+        out / "report.html").read_text()
     assert (out / "position.png").stat().st_size > 1000
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp left
 

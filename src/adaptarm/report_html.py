@@ -301,10 +301,43 @@ def _version() -> str:
     return __version__
 
 
+#: what the "Before and after each change" table shows: (key, label, unit)
+CHANGE_ROWS = (("rms_error", "RMS of |e|", "rad"), ("final_error", "|e| at the end", "rad"),
+               ("max_error", "max |e|", "rad"), ("peak_torque", "max |tau_i|", "N m"),
+               ("rms_torque", "RMS of |tau|", "N m"),
+               ("parameter_error", "|P_hat - M(A_hat A^-1) P| at the end", "units of P"))
+
+
+def changes_section(changes: list[dict], threshold) -> str:
+    """The metrics before and after each change (metrics.json's ``changes``) and the recovery
+    time: one table per change, one column per window."""
+    out = []
+    for c in changes:
+        rt = c.get("recovery_time")
+        rec = (f"recovery time {fmt_number(rt)} s" if rt is not None else
+               "not recovered by the end of the run")
+        out.append(f"<p><b>{_e(c.get('change'))} at t = {_e(fmt_number(c.get('at')))} s</b>: "
+                   f"{_e(rec)} (until |e| stays below {_e(fmt_number(threshold))} rad).</p>")
+        wins = [(name, c.get(name)) for name in ("before", "after")]
+        out.append('<table class="changes"><thead><tr><th>metric</th>' + "".join(
+            f"<th>{name} ({_e(fmt_number(w['from']))} to {_e(fmt_number(w['to']))} s)</th>"
+            if w else f"<th>{name} (no sample)</th>" for name, w in wins) + "</tr></thead><tbody>")
+        for key, label, unit in CHANGE_ROWS:
+            cells = "".join(f'<td class="num" data-window="{name}" data-key="{key}">'
+                            f"{_e(fmt_number((w or {}).get(key)))}</td>" for name, w in wins)
+            out.append(f"<tr><th>{_e(label)} ({_e(unit)})</th>{cells}</tr>")
+        out.append("</tbody></table>")
+    return "\n".join(out)
+
+
 def run_report(folder, *, command: str | None = None) -> str:
-    """report.html of an ``adaptarm run`` folder."""
+    """report.html of an ``adaptarm run`` folder (with the metrics before and after each
+    change of the plant where the run has one)."""
     folder = Path(folder)
     metrics = _read_json(folder / "metrics.json") or {}
+    changes = metrics.get("changes") or []
+    threshold = metrics.get("recovery_threshold")
+    metrics = {k: v for k, v in metrics.items() if k not in ("changes", "recovery_threshold")}
     scenario = _read_json(folder / "scenario.json")
     run = _read_json(folder / "run.json") or {}
     law = metrics.get("controller") or "run"
@@ -320,6 +353,8 @@ def run_report(folder, *, command: str | None = None) -> str:
         figures=_figures(folder), animation=_animation(folder),
         version=run.get("adaptarm_version") or _version(),
         command=command or command_line(),
+        sections=[("Before and after each change", changes_section(changes, threshold))]
+        if changes else (),
     )
 
 

@@ -1,9 +1,15 @@
-"""``adaptarm run SCENARIO.toml --out DIR``: one scenario, its metrics, time series and figures."""
+"""``adaptarm run SCENARIO.toml --out DIR``: one scenario, its metrics, time series and figures.
+
+metrics.json and report.html also give the metrics before and after each change of the plant
+(a payload, a step or ramp of the input scaling A) and the recovery time after it, as
+``adaptarm compare`` measures them; timeseries.csv holds every signal, z, P_hat, the true
+parameters and the target M(A_hat A^-1) P over time."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
+from ._outputs import RECOVERY_THRESHOLD
 from ._overrides import add_set_option
 
 
@@ -13,6 +19,9 @@ def add_parser(sub) -> None:
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--out", required=True, help="output folder (replaced atomically)")
     add_set_option(p, "KEY is a key of the scenario file (controller.gamma, plant.payload.at)")
+    p.add_argument("--recovery-threshold", type=float, default=RECOVERY_THRESHOLD, metavar="RAD",
+                   help="bound on |e| of the recovery time after a payload change or a step of "
+                        f"A (default {RECOVERY_THRESHOLD:g} rad, as adaptarm compare)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--quiet", action="store_true",
                    help="no progress bar (shown on a terminal for runs longer than 2 s)")
@@ -21,7 +30,10 @@ def add_parser(sub) -> None:
 
 def main(args) -> int:
     """Run the ``run`` subcommand; returns the exit status."""
+    import math
+
     import adaptarm
+    from adaptarm.errors import ScenarioError
     from adaptarm.io import check_output_dir, output_folder
     from adaptarm.scenario import torque_limit_of
 
@@ -29,13 +41,16 @@ def main(args) -> int:
     from ._overrides import load_with_settings
     from ._progress import progress_bar
 
+    if not (args.recovery_threshold > 0 and math.isfinite(args.recovery_threshold)):
+        raise ScenarioError(f"--recovery-threshold must be positive and finite (rad), got "
+                            f"{args.recovery_threshold:g}")
     check_output_dir(args.out, "run")
     scn, settings = load_with_settings(lambda edit: _load(args.scenario, edit), args.set)
     with progress_bar(args.quiet):
         result = adaptarm.simulate(scn)
     with output_folder(args.out, "run") as tmp:
         write_run(Path(tmp), result, plots=not args.no_plots, torque_limit=torque_limit_of(scn),
-                  settings=settings)
+                  settings=settings, recovery_threshold=args.recovery_threshold)
         _report(Path(tmp), getattr(args, "command_line", None))
     print(f"adaptarm: wrote {args.out}")
     return 0

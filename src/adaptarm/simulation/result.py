@@ -157,11 +157,37 @@ class Result:
 
         return result_metrics(self)
 
+    def input_scaling_series(self) -> np.ndarray:
+        """The true A (its diagonal) at every output time, shape (N, n): ``input_scaling``
+        throughout, or the plant's changing A where it has one (``extra["input_scaling"]``)."""
+        A_t = self.extra.get("input_scaling") if self.extra else None
+        if A_t is not None:
+            return np.array(A_t, dtype=float)
+        return np.broadcast_to(np.asarray(self.input_scaling, float),
+                               (self.t.size, self.dof)).copy()
+
+    def target_parameters_series(self) -> np.ndarray:
+        """M(A_hat A(t)^-1) P(t) (Eq. 24) at every output time, shape (N, p): the limit of
+        P_hat for the truth in force at t, piecewise after a payload change
+        (:meth:`target_parameters_at`) and rescaled, where A changes, from the A at t = 0 to
+        the A at t (M(L) of Eq. 10 scales block i by l_i: the factors multiply)."""
+        target = self.target_parameters_at(self.t)
+        if not (self.extra and "input_scaling" in self.extra) or not self.block_sizes:
+            return target
+        rows = np.repeat(np.arange(len(self.block_sizes)), self.block_sizes)
+        ratio = np.asarray(self.input_scaling, float)[None, :] / self.input_scaling_series()
+        return target * ratio[:, rows]
+
     def columns(self) -> tuple[list[str], np.ndarray]:
         """Header and (N, columns) table in the order of ``timeseries.csv``.
 
         ``t``, then per joint i: ``q_i, qd_i, q_d_i, qd_d_i, e_i, r_i, tau_i``, then ``P_hat_j``,
-        then ``V``.
+        then ``V``, then per joint ``z_i`` (the integral of r_i, rad) and ``a_i`` (the true
+        input scaling at t), then the true parameters ``P_true_j`` and the target
+        ``P_target_j`` = M(A_hat A^-1) P (Eq. 24) at t (both piecewise after a payload change,
+        the target also after a change of A; :meth:`target_parameters_series`). One table at
+        any size (3 p + 9 n + 2 columns: 464 for the UR5's 136 parameters), so that each
+        estimate sits beside its target.
         """
         n, p = self.dof, self.n_parameters
         names = ["t"]
@@ -174,6 +200,10 @@ class Result:
         cols.append(self.P_hat)
         names.append("V")
         cols.append(self.V[:, None])
+        names += [f"z_{i + 1}" for i in range(n)] + [f"a_{i + 1}" for i in range(n)]
+        cols += [self.z, self.input_scaling_series()]
+        names += [f"P_true_{j + 1}" for j in range(p)] + [f"P_target_{j + 1}" for j in range(p)]
+        cols += [self.true_parameters_at(self.t), self.target_parameters_series()]
         return names, np.hstack(cols)
 
 
