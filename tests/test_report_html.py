@@ -166,9 +166,10 @@ def folders(tmp_path_factory):
 def _expected_metrics(kind: str, folder: Path) -> dict[str, dict]:
     if kind == "paper":
         return json.loads((folder / "metrics.json").read_text())["runs"]
-    if kind == "run":
+    if kind == "run":  # the changes have a section of their own (tests/test_cli_changes.py)
         m = json.loads((folder / "metrics.json").read_text())
-        return {m["controller"]: m}
+        return {m["controller"]: {k: v for k, v in m.items()
+                                  if k not in ("changes", "recovery_threshold")}}
     stats = json.loads((folder / "summary.json").read_text())["statistics"]
     out: dict[str, dict] = {}
     for col, st in stats.items():
