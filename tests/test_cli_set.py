@@ -68,9 +68,11 @@ def test_a_malformed_setting_is_one_line_naming_it(text, message):
 def test_a_repeated_key_takes_the_last_value_in_order():
     out, _ = apply_settings(BASE, ["controller.K=[1, 1]", "controller.K=[2, 2]"])
     assert out["controller"]["K"] == [2, 2]
-    out, _ = apply_settings(BASE, ["controller.filter={ lambda = 3 }", "controller.filter.lambda=4"])
+    out, _ = apply_settings(BASE, ["controller.filter={ lambda = 3 }",
+                                   "controller.filter.lambda=4"])
     assert out["controller"]["filter"] == {"lambda": 4}
-    out, _ = apply_settings(BASE, ["controller.filter.lambda=4", "controller.filter={ lambda = 3 }"])
+    out, _ = apply_settings(BASE, ["controller.filter.lambda=4",
+                                   "controller.filter={ lambda = 3 }"])
     assert out["controller"]["filter"] == {"lambda": 3}
 
 

@@ -84,7 +84,7 @@ def paper_report(results: dict, metrics: dict, figures: dict, settings=()) -> st
         f"{scn['simulation']['method']} at rtol {scn['simulation']['rtol']:g}",
         f"- the limit of P_hat under persistent excitation, M(A_hat A^-1) P (Eq. 24) = "
         f"{_fmt(adaptive.target_parameters.tolist())}",
-        *([f"- changed from the paper's scenario by --set: "
+        *(["- changed from the paper's scenario by --set: "
            + ", ".join(f"{s['key']} = {_fmt(s['value'])}" for s in settings)] if settings else []),
         "",
         "## Metrics",

@@ -11,9 +11,8 @@ import numpy as np
 
 from adaptarm.io import write_csv, write_json
 
-#: |e| bound (rad) of the recovery time after a change: ``adaptarm compare``'s default
-#: ``recovery_threshold``
-RECOVERY_THRESHOLD = 0.02
+from ._study import RECOVERY_THRESHOLD
+
 #: time (s) within which two changes are one (and a sample is on a change's side), as
 #: :func:`adaptarm.compare.recovery_time` takes the samples from a change on
 _AT_TOL = 1e-9

@@ -22,9 +22,15 @@ from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Sequence, TypeVar
 
 from adaptarm.errors import ScenarioError
-from adaptarm.fields import keyname
 
 T = TypeVar("T")
+
+
+def keyname(k: str) -> str:
+    """:func:`adaptarm.fields.keyname` (imported on use: ``adaptarm --help`` loads no NumPy)."""
+    from adaptarm.fields import keyname as _keyname
+
+    return _keyname(k)
 
 #: what ``--help`` says of ``--set`` (each command adds what its keys address)
 HELP = ("change one key of the input before it is validated, e.g. --set controller.gamma=2.0 "

@@ -3,6 +3,10 @@ runs go (backend, workers, Dask scheduler), resuming, progress bar and figures."
 
 from __future__ import annotations
 
+#: |e| bound (rad) of the recovery time after a change: ``adaptarm compare``'s default
+#: ``recovery_threshold``, and ``adaptarm run --recovery-threshold``'s
+RECOVERY_THRESHOLD = 0.02
+
 
 def add_study_options(p) -> None:
     """Add ``--backend``, ``--workers``, ``--scheduler``, ``--connect-timeout``, ``--resume``,

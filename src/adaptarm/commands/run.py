@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ._outputs import RECOVERY_THRESHOLD
 from ._overrides import add_set_option
+from ._study import RECOVERY_THRESHOLD
 
 
 def add_parser(sub) -> None:
