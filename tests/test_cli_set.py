@@ -95,6 +95,14 @@ def test_values_are_toml_arrays_tables_strings_and_numbers(text, value):
     assert s.value == value and type(s.value) is type(value)
 
 
+def test_a_record_is_json_whatever_the_value():
+    rec = [parse_setting(t).record() for t in ("a.b=inf", "a.c=-inf", "a.d=nan",
+                                               "a.e=1979-05-27", "a.f={ x = [1, nan] }")]
+    assert [r["value"] for r in rec] == ["inf", "-inf", "nan", "1979-05-27",
+                                         {"x": [1, "nan"]}]
+    json.dumps(rec, allow_nan=False)
+
+
 def test_quoted_key_parts_may_hold_dots_and_equals_signs():
     s = parse_setting('vary."controller.gamma".loguniform=[0.1, 10]')
     assert s.path == ("vary", "controller.gamma", "loguniform") and s.value == [0.1, 10]

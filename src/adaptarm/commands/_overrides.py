@@ -16,6 +16,7 @@ created; a path through a value that is not a table is an error.
 from __future__ import annotations
 
 import copy
+import math
 import re
 import tomllib
 from dataclasses import dataclass
@@ -55,7 +56,8 @@ class Setting:
         return ".".join(keyname(p) for p in self.path)
 
     def record(self) -> dict[str, Any]:
-        """``{"key": ..., "value": ...}`` as written to run.json (JSON types)."""
+        """``{"key": ..., "value": ...}`` as written to run.json (JSON types: an infinite or
+        NaN number as the text ``"inf"``, ``"-inf"``, ``"nan"``)."""
         return {"key": self.key, "value": _jsonable(self.value)}
 
 
@@ -64,6 +66,8 @@ def _jsonable(v):
         return {k: _jsonable(x) for k, x in v.items()}
     if isinstance(v, list):
         return [_jsonable(x) for x in v]
+    if isinstance(v, float) and not math.isfinite(v):
+        return str(v)  # "inf", "-inf", "nan": JSON has no such number
     if v is None or isinstance(v, (bool, int, float, str)):
         return v
     return str(v)  # a TOML date or time (validation refuses it where a number is due)
