@@ -34,9 +34,9 @@ def keyname(k: str) -> str:
     return _keyname(k)
 
 #: what ``--help`` says of ``--set`` (each command adds what its keys address)
-HELP = ("change one key of the input before it is validated, e.g. --set controller.gamma=2.0 "
-        "or --set 'controller.K=[10, 10]' (VALUE is TOML; a bare word is a string); "
-        "repeatable, a later one of the same key wins")
+HELP = ("change one key of the input before it is validated (VALUE is TOML: 2.0, '[10, 10]', "
+        "'{ lambda = 5 }'; a bare word is a string); repeatable, a later one of the same key "
+        "wins")
 
 # a VALUE that starts like one of TOML's compound or quoted values is not taken as a word
 _NOT_A_WORD = tuple("[{\"'")

@@ -16,8 +16,8 @@ def add_parser(sub) -> None:
     p.add_argument("--suite", default=None, metavar="NAME",
                    help="a built-in suite instead of a file (e.g. 'standard')")
     p.add_argument("--out", required=True, help="output folder")
-    add_set_option(p, "KEY is a key of the suite file's tables (seeds, laws.adaptive.gamma, "
-                      "robots.two-link.simulation.duration)")
+    add_set_option(p, "KEY is a key of the suite file's tables: --set seeds=5, "
+                      "--set laws.adaptive.gamma=2.0")
     add_study_options(p)
     p.set_defaults(func=main)
 

@@ -13,8 +13,8 @@ def add_parser(sub) -> None:
     p = sub.add_parser("paper", help="reproduce the paper's Section 4 study", description=__doc__)
     p.add_argument("--out", default="paper-out", help="output folder (default: paper-out)")
     p.add_argument("--duration", type=float, default=None, help="horizon in s (default 5)")
-    add_set_option(p, "KEY is a key of the paper's scenario (src/adaptarm/scenarios/paper.toml), "
-                      "changed in both runs")
+    add_set_option(p, "KEY is a key of the paper's scenario (as examples/paper.toml), changed "
+                      "in both runs: --set 'controller.Ki=[0, 0]'")
     p.add_argument("--no-plots", action="store_true", help="skip the figures (and animation)")
     p.add_argument("--no-animation", action="store_true",
                    help="skip animation.gif (the adaptive run's motion)")

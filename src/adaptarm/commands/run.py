@@ -18,7 +18,8 @@ def add_parser(sub) -> None:
     p = sub.add_parser("run", help="run one scenario file", description=__doc__)
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--out", required=True, help="output folder (replaced atomically)")
-    add_set_option(p, "KEY is a key of the scenario file (controller.gamma, plant.payload.at)")
+    add_set_option(p, "KEY is a key of the scenario file: --set controller.gamma=2.0, "
+                      "--set 'controller.K=[10, 10]'")
     p.add_argument("--recovery-threshold", type=float, default=RECOVERY_THRESHOLD, metavar="RAD",
                    help="bound on |e| of the recovery time after a payload change or a step of "
                         f"A (default {RECOVERY_THRESHOLD:g} rad, as adaptarm compare)")

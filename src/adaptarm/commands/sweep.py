@@ -13,9 +13,9 @@ def add_parser(sub) -> None:
                        description=__doc__)
     p.add_argument("sweep", help="sweep TOML file")
     p.add_argument("--out", required=True, help="output folder")
-    add_set_option(p, "a scenario key (controller.gamma) changes the base scenario as the sweep's "
-                      "[set] does (over the file's own [set]), any other key the sweep file's "
-                      "tables (runs, seed, 'vary.\"controller.K\".grid')")
+    add_set_option(p, "a scenario key changes the base scenario as the sweep's [set] does "
+                      "(over the file's own [set]): --set controller.gamma=2.0; any other key "
+                      "the sweep file's tables: --set runs=100")
     add_study_options(p)
     p.set_defaults(func=main)
 
