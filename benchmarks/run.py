@@ -45,6 +45,7 @@ from adaptarm.scenario import build, load_scenario, read_toml  # noqa: E402
 
 PAPER_TOML = ROOT / "examples" / "paper.toml"
 SWEEP_TOML = ROOT / "examples" / "sweeps" / "paper.toml"
+OWN_LAW = ROOT / "examples" / "laws" / "normalized.py"
 
 
 def paper(substeps: int = 1, duration: float = 5.0) -> dict:
@@ -396,12 +397,38 @@ def _bench_c(exe: Path, tmp: Path, repeats: int) -> tuple[list, list[str], bool]
     t = min_time(lambda: adaptarm.simulate(scn), 3 * repeats)
     rows.append((f"adaptarm.simulate examples/real_robot.toml 5 s, min of {3 * repeats}", fmt(t),
                  fmt(cmin), f"{t / cmin:.2f}x", "<= 2.5x"))
+    rows += _own_law_rows(exe, repeats, fmt)
     cold, warm = cold_compile()
     rows.append(("cold compile: first adaptarm.simulate of the paper in a new process, empty "
                  "cache", f"{cold:,.1f} s", "", "", ""))
     rows.append(("the same with the cache filled (a second process)", f"{warm * 1e3:,.3g} ms",
                  "", "", ""))
     return rows, notes, agreed
+
+
+def own_law(substeps: int = 1) -> dict:
+    """The paper's run with the law of ``examples/laws/normalized.py`` (a user's law file, the
+    Law interface) in place of the built-in adaptive law: the same gains, gamma = 0.5, nu = 0.3."""
+    scn = paper(substeps)
+    scn["controller"]["law"] = f"{OWN_LAW}:NormalizedGradient"
+    scn["controller"]["nu"] = 0.3
+    return scn
+
+
+def _own_law_rows(exe: Path, repeats: int, fmt) -> list:
+    """A user's law against the built-in adaptive law on the same scenario, each paired with
+    the C loop in the same rounds: the cost of the Law interface (and of one normalisation)."""
+    mine, built_in = load_scenario(own_law(1)), load_scenario(paper(1))
+    engine = adaptarm.simulate(mine).solver.get("engine", "python")
+    t_b, tc_b, r_b = paired(exe, 1, lambda: adaptarm.simulate(built_in), repeats)
+    t_m, tc_m, r_m = paired(exe, 1, lambda: adaptarm.simulate(mine), repeats)
+    return [
+        (f"adaptarm.simulate paper 5 s, RK4 x1, built-in adaptive law, paired ({repeats} "
+         "rounds)", fmt(t_b), fmt(tc_b), f"{r_b:.2f}x", ""),
+        (f"adaptarm.simulate paper 5 s, RK4 x1, examples/laws/normalized.py ({engine}), paired "
+         f"({repeats} rounds)", fmt(t_m), fmt(tc_m), f"{r_m:.2f}x",
+         f"<= 1.3 x built-in: {r_m / r_b:.2f}"),
+    ]
 
 
 def min_time(fn, repeats: int) -> float:

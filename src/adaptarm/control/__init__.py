@@ -7,7 +7,7 @@ from .adaptive import AdaptiveController, non_adaptive
 from .base import Controller, Reference, Signals
 from .computed_torque import ComputedTorqueController
 from .filters import ErrorFilter
-from .law import Key, Law, LawError
+from .law import Key, Law, LawError, load_law
 from .laws import (CompositeController, ConcurrentLearningController, PDGravityController,
                    SlotineLiController)
 
@@ -15,6 +15,7 @@ __all__ = [
     "Law",
     "Key",
     "LawError",
+    "load_law",
     "Controller",
     "Reference",
     "Signals",

@@ -621,6 +621,18 @@ def resolve_law(spec: str, base_dir: str | os.PathLike | None = None) -> str:
     return spec
 
 
+def load_law(spec: str, base_dir: str | os.PathLike | None = None) -> type:
+    """The Law class that ``spec`` names as a scenario's ``law`` would: ``"file.py:Class"``
+    (relative to ``base_dir``, default the working folder) or ``"package.module:Class"``.
+
+    Raises
+    ------
+    LawError
+        One line naming the file and what is wrong with it.
+    """
+    return law_class(resolve_law(spec, base_dir))
+
+
 def law_class(origin: str) -> type:
     """The Law class of an origin (:func:`law_origin`, :func:`resolve_law`), loaded once per
     process (a file is loaded again when its content changes). Raises LawError."""
@@ -812,6 +824,6 @@ def compile_check(law: Law) -> None:
     _COMPILED[cls] = None
 
 
-__all__ = ["Law", "Key", "LawError", "REQUIRED", "SIGNALS", "POINTS", "law_class",
+__all__ = ["Law", "Key", "LawError", "REQUIRED", "SIGNALS", "POINTS", "load_law", "law_class",
            "law_origin", "resolve_law", "slot_module", "compile_check", "constants_type",
            "law_at"]

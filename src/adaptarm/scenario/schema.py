@@ -223,7 +223,7 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None, *,
     law_raw = sec.raw("law", "adaptive")
     if isinstance(law_raw, str) and ":" in law_raw:
         return _validate_own_law(sec, law_raw, model, n, p, built, base_dir)
-    law = sec.take("law", choice(*LAWS), default="adaptive")
+    law = sec.take("law", _law_name(LAWS), default="adaptive")
     entry = CATALOGUE[law]
     keys = entry.keys
     for key in LAW_KEYS:
@@ -317,6 +317,20 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None, *,
     if built is not None and out.get("anti_windup", "none") == "none":
         built["controller"] = (model, controller)
     return out
+
+
+def _law_name(laws) -> Callable:
+    """Check: a built-in law's name (the message also says how to name a law file)."""
+    check = choice(*laws)
+
+    def run(path, v):
+        try:
+            return check(path, v)
+        except ScenarioError as exc:
+            raise ScenarioError(f"{exc}; or a law of your own: 'file.py:Class' or "
+                                "'package.module:Class'") from None
+
+    return run
 
 
 def _validate_own_law(sec: Section, spec: str, model, n: int, p: int, built: dict | None,
