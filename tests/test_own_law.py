@@ -250,6 +250,8 @@ _BROKEN = {
                                        '\n    def initial(self):\n'
                                        '        return {"S": [1.0, 2.0, 3.0]}'),
                          "part 'S' of law 'normalized' has shape (2,)"),
+    "index outside": (_GOOD.replace("tau[i] = C.A_hat_inv[i] * acc", "tau[i + 1] = acc"),
+                      "output_rate does not compile or run: index is out of bounds"),
     "raises on load": (_GOOD + "\nraise RuntimeError('boom')\n", "RuntimeError while loading"),
 }
 

@@ -407,12 +407,13 @@ class Law(Controller):
         :func:`compile_check`)."""
         return None
 
-    def evaluate(self, t, q, qd, ref: Reference, x):
+    def evaluate(self, t, q, qd, ref: Reference, x, *, _checked: bool = False):
         """tau and x' by the law's compiled function (the one every engine runs), with the
         signals of Eqs. (1)-(3) and Psi at :attr:`regressor_at` from the model."""
         n, p = self.dof, self.n_parameters
         C = self.arrays()
         slot = slot_module(type(self))
+        rate = slot.user_rate_checked if _checked else slot.user_rate_py
         q = np.ascontiguousarray(q, dtype=float)
         qd = np.ascontiguousarray(qd, dtype=float)
         x = np.ascontiguousarray(x, dtype=float)
@@ -428,8 +429,8 @@ class Law(Controller):
                "zeros": np.zeros(n)}
         u, v, w = (sig[k] for k in type(self).regressor_at)
         Psi = np.ascontiguousarray(self.model.regressor(q, u, v, w), dtype=float)
-        slot.user_rate_py(q, qd, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, Psi, x[:n],
-                          x[n:n + p], x[n + p:], C, tau, dx[:n], dx[n:n + p], dx[n + p:])
+        rate(q, qd, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, Psi, x[:n], x[n:n + p], x[n + p:],
+             C, tau, dx[:n], dx[n:n + p], dx[n + p:])
         return tau, dx
 
     def describe(self) -> dict:
@@ -768,7 +769,10 @@ def slot_source(cls: type) -> str:
         L += [f"    o += {size}"]
     L += [f"    _rate({', '.join(args)})", "", "",
           f"@njit(cache=True, _nrt={bool(cls.allocates)})", f"def user_rate_py({head}):",
-          f"    user_rate({head})", ""]
+          f"    user_rate({head})", "", "",
+          "# the same with every index checked: what compile_check runs once",
+          f"@njit(cache=True, boundscheck=True, _nrt={bool(cls.allocates)})",
+          f"def user_rate_checked({head}):", f"    user_rate({head})", ""]
     return "\n".join(L) + "\n"
 
 
@@ -804,17 +808,19 @@ _COMPILED: dict[type, None] = {}
 
 
 def compile_check(law: Law) -> None:
-    """Compile the law's function for its state's types and run it once at x(0) on zero
-    signals, so that a function Numba cannot compile, or a wrong size, is one line (LawError
-    naming the file) when the law is named, not in the middle of a run."""
+    """Compile the law's function for its state's types and run it once at x(0) on small
+    signals with every index checked, so that a function Numba cannot compile, an index
+    outside an array or a wrong size is one line (LawError naming the file) when the law is
+    named, not in the middle of a run."""
     cls = type(law)
     if cls in _COMPILED:
         return
     n = law.dof
-    z = np.zeros(n)
-    ref = Reference(z, z, z)
+    rng = np.random.default_rng(0)
+    q, qd, q_d, qd_d, qdd_d = 0.1 * rng.standard_normal((5, n))
     try:
-        tau, dx = law.evaluate(0.0, z, z, ref, law.initial_state())
+        tau, dx = law.evaluate(0.0, q, qd, Reference(q_d, qd_d, qdd_d), law.initial_state(),
+                               _checked=True)
     except LawError:
         raise
     except Exception as exc:  # noqa: BLE001 - Numba's typing errors: the first line, named
