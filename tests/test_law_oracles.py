@@ -422,11 +422,7 @@ def test_projection(name):
         orc = adaptive_oracle(model, flt, A_hat, K, Ki, Gamma, q, qd, ref, x)  # tau moves
         assert_rel(orc["dP"], v)
         # the operator as the kernel documents it, next to the hand-placed expectation
-        rate = v.copy()
-        hi = (v > 0) & (P_hat > upper - eps)
-        lo = (v < 0) & (P_hat < lower + eps)
-        rate[hi] = v[hi] * np.clip((upper - P_hat)[hi] / eps[hi], 0.0, 1.0)
-        rate[lo] = v[lo] * np.clip((P_hat - lower)[lo] / eps[lo], 0.0, 1.0)
+        rate = project_oracle(P_hat, v, lower, upper, eps)
         assert_rel(rate, want, 1e-9)
         orc = dict(orc, dP=rate)
         check_law(ctrl, orc, q, qd, ref, x)
@@ -768,8 +764,19 @@ def check_prediction(ctrl, orc, q, qd, ref, x, model):
     return law
 
 
-@pytest.mark.parametrize("robust", [None, "sigma", "deadzone"])
-@pytest.mark.parametrize("gamma", ["diagonal", "block-diagonal", "least-squares"])
+def project_oracle(P_hat, v, lower, upper, eps):
+    """The smooth box projection of a rate v (Pomet & Praly 1992), as in test_projection."""
+    rate = v.copy()
+    hi = (v > 0) & (P_hat > upper - eps)
+    lo = (v < 0) & (P_hat < lower + eps)
+    rate[hi] = v[hi] * np.clip((upper - P_hat)[hi] / eps[hi], 0.0, 1.0)
+    rate[lo] = v[lo] * np.clip((P_hat - lower)[lo] / eps[lo], 0.0, 1.0)
+    return rate
+
+
+@pytest.mark.parametrize("gamma,robust", [
+    (g, r) for g in ("diagonal", "block-diagonal", "least-squares")
+    for r in (None, "sigma", "deadzone")] + [("diagonal", "e-mod"), ("diagonal", "projection")])
 @pytest.mark.parametrize("name", ["two-link", "chain3"])
 def test_composite(name, gamma, robust):
     """CompositeController: tau of Eq. (17), P_hat' = Gamma [Psi^T r - kappa W^T nu eps] (with
@@ -782,13 +789,19 @@ def test_composite(name, gamma, robust):
     P_hat0 = rng.uniform(0.5, 1.5, p)
     sigma = 0.3
     width = 0.5 * np.ones(n)
-    rob = {None: None, "sigma": SigmaModification(sigma), "deadzone": DeadZone(width)}[robust]
+    lower, upper, layer = np.full(p, 0.1), np.full(p, 2.1), 0.3
+    rob = {None: None, "sigma": SigmaModification(sigma), "deadzone": DeadZone(width),
+           "e-mod": EModification(sigma),
+           "projection": BoxProjection(lower, upper, layer=layer)}[robust]
     ctrl = CompositeController(model, A_hat=A_hat, K=K, Ki=Ki, Gamma=Gamma0, P_hat0=P_hat0,
                                filter=flt, lam_f=lam_f, kappa=kappa, robust=rob,
                                least_squares=gamma == "least-squares")
-    leak_fn = (lambda r, P: sigma * (P - P_hat0)) if robust == "sigma" else None
+    leak_fn = {"sigma": lambda r, P: sigma * (P - P_hat0),
+               "e-mod": lambda r, P: sigma * np.linalg.norm(r) * (P - P_hat0)}.get(robust)
     ra_fn = (lambda r: np.where(np.abs(r) <= width, 0.0, r - np.sign(r) * width)) \
         if robust == "deadzone" else None
+    if gamma == "least-squares":
+        assert np.array_equal(ctrl.gain(ctrl.initial_state()), Gamma0)  # Gamma(0) = Gamma
     for _ in range(4):
         q, qd, ref = random_point(rng, n)
         x = composite_state(rng, ctrl, model)
@@ -800,6 +813,10 @@ def test_composite(name, gamma, robust):
             assert np.array_equal(ctrl.gain(x), Gamma)
         orc = prediction_oracle(model, ctrl, flt, A_hat, K, Ki, Gamma, lam_f, kappa, q, qd, ref,
                                 x, leak_fn=leak_fn, ra_fn=ra_fn)
+        if robust == "projection":
+            P_hat = x[ctrl.slice_P_hat]
+            orc["dP"] = project_oracle(P_hat, orc["dP"], lower, upper, layer * (upper - lower))
+            assert ((P_hat > upper - 0.6) | (P_hat < lower + 0.6)).any()  # some in the layer
         law = check_prediction(ctrl, orc, q, qd, ref, x, model)
         if gamma == "least-squares":
             W = orc["W"]
@@ -975,3 +992,149 @@ def test_concurrent_full_stack():
         assert_rel(y, x2, RTOL_FD)
         assert_rel(dx[ctrl.slice_P_hat], orc["dP"], RTOL_FD)
     assert outcomes == {True, False}
+
+
+# ----------------------------------------------------------- Eq. (A1) and its derivative (A2)
+def true_dynamics(model):
+    """(D, C, G, D') of the true robot: written out for the two-link arm."""
+    if model is TWO:
+        P = model.parameters
+        return ((lambda q: tl_D(q, P)), (lambda q, qd: tl_C(q, qd, P)), (lambda q: tl_G(q, P)),
+                (lambda q, qd: tl_Ddot(q, qd, P)))
+    return (model.mass_matrix, model.coriolis_matrix, model.gravity,
+            (lambda q, qd: d_dot_fd(model.mass_matrix, q, qd)))
+
+
+def v_oracle(model, A, A_hat, Ki, Gamma, q, r, z, P_hat):
+    """V of Eq. (A1): 1/2 r^T D r + 1/2 z^T A A_hat^-1 Ki z + 1/2 eta^T Q^-1 eta,
+    eta = P - M(A A_hat^-1) P_hat (20), Q = M(A A_hat^-1) Gamma."""
+    L = A / A_hat
+    ML = np.concatenate([np.full(b.stop - b.start, L[i]) for i, b in enumerate(model.blocks)])
+    eta = model.parameters - ML * P_hat
+    Q = ML[:, None] * Gamma
+    D = true_dynamics(model)[0](q)
+    return 0.5 * (r @ D @ r + z @ (L[:, None] * Ki) @ z + eta @ np.linalg.solve(Q, eta))
+
+
+@pytest.mark.parametrize("gamma", ["diagonal", "block-diagonal"])
+@pytest.mark.parametrize("name", ["two-link", "chain3"])
+def test_lyapunov_value(name, gamma):
+    """V of Eq. (A1) as adaptarm.control.lyapunov computes it, against the oracle."""
+    from adaptarm.control.lyapunov import lyapunov
+
+    model, n, rng, flt, A_hat, K, _ = law_setup(name, "first-order", 151)
+    p = model.n_parameters
+    Ki = np.diag(rng.uniform(0.5, 3.0, n))
+    Gamma = np.diag(rng.uniform(0.1, 2.0, p)) if gamma == "diagonal" else block_spd(rng, model)
+    ctrl = AdaptiveController(model, A_hat=A_hat, K=K, Ki=Ki, Gamma=Gamma, filter=flt)
+    A = rng.uniform(0.4, 1.6, n)
+    N = 4
+    q, r, z = rng.normal(size=(3, N, n))
+    P_hat = rng.uniform(0.2, 2.0, (N, p))
+    V = lyapunov(model, ctrl, A, q, r, z, P_hat)
+    want = [v_oracle(model, A, A_hat, Ki, Gamma, q[k], r[k], z[k], P_hat[k]) for k in range(N)]
+    assert_rel(V, want)
+
+
+def v_dot(model, ctrl, A, A_hat, Ki, Gamma, q, qd, ref, x):
+    """dV/dt of Eq. (A1) along the closed loop of the true robot, Eq. (4), from what evaluate
+    gives (tau, z', P_hat', x_f'): r^T D r' + 1/2 r^T D' r + z^T A A_hat^-1 Ki z'
+    - eta^T Q^-1 M(A A_hat^-1) P_hat', with q'' = D^-1 (A tau - C q' - G) and
+    r' = q_d'' - q'' + c e' + C_f x_f'. Returns V' and the scale of its terms."""
+    n, p = model.dof, model.n_parameters
+    D, C, G, Dd = true_dynamics(model)
+    tau, dx = ctrl.evaluate(0.0, q, qd, ref, x.copy())
+    flt = ctrl.filter
+    e, ed, r, _, _, _ = signals_oracle(flt, q, qd, ref, x[ctrl.slice_x_f])
+    qdd = np.linalg.solve(D(q), A * tau - C(q, qd) @ qd - G(q))
+    rd = ref.qdd_d - qdd + flt.c * ed + flt.C_f @ dx[ctrl.slice_x_f]
+    L = A / A_hat
+    ML = np.concatenate([np.full(b.stop - b.start, L[i]) for i, b in enumerate(model.blocks)])
+    eta = model.parameters - ML * x[ctrl.slice_P_hat]
+    Q = ML[:, None] * Gamma
+    z = x[ctrl.slice_z]
+    terms = [r @ D(q) @ rd, 0.5 * r @ Dd(q, qd) @ r, z @ (L[:, None] * Ki) @ dx[ctrl.slice_z],
+             -eta @ np.linalg.solve(Q, ML * dx[ctrl.slice_P_hat])]
+    return sum(terms), max(abs(t) for t in terms), r, L
+
+
+@pytest.mark.parametrize("law", ["adaptive-diagonal", "adaptive-block", "composite",
+                                 "concurrent"])
+@pytest.mark.parametrize("which", ["first-order", "higher-order"])
+@pytest.mark.parametrize("name", ["two-link", "chain3"])
+def test_lyapunov_decrease(name, which, law):
+    """Theorem 3.1 against evaluate, with the unknown A != A_hat: along the closed loop
+    V' = -r^T A A_hat^-1 K r (A2)-(A4) for the paper's law; composite adaptation adds
+    -kappa eps^T L nu eps and concurrent learning -kappa sum_k nu_k eps_k^T L eps_k
+    (L = A A_hat^-1) when the filtered pairs are those of the true robot, a_i tau_f,i = W_i P."""
+    model, n, rng, flt, A_hat, _, _ = law_setup(name, which, 161)
+    p = model.n_parameters
+    K = np.diag(rng.uniform(2.0, 20.0, n))
+    Ki = np.diag(rng.uniform(0.5, 5.0, n))  # diagonal: A A_hat^-1 Ki symmetric (Thm 3.1 (i))
+    Gamma = np.diag(rng.uniform(0.1, 2.0, p)) if law == "adaptive-diagonal" \
+        else block_spd(rng, model)
+    A = rng.uniform(0.4, 1.6, n)
+    lam_f, kappa = 8.0, 1.3
+    kw = dict(A_hat=A_hat, K=K, Ki=Ki, Gamma=Gamma, filter=flt)
+    if law.startswith("adaptive"):
+        ctrl = AdaptiveController(model, **kw)
+    elif law == "composite":
+        ctrl = CompositeController(model, lam_f=lam_f, kappa=kappa, **kw)
+    else:
+        ctrl = ConcurrentLearningController(model, lam_f=lam_f, kappa=kappa, stack_size=4,
+                                            record_tol=1e12, **kw)
+    P = model.parameters
+    for _ in range(4):
+        q, qd, ref = random_point(rng, n)
+        x = random_state(rng, ctrl)
+        extra = 0.0
+        if law != "adaptive-diagonal" and law != "adaptive-block":
+            x = composite_state(rng, ctrl, model)
+            S, _ = ctrl.filtered_pairs(x)
+            W, _ = filtered_oracle(model, q, qd, S, lam_f)
+            o = ctrl.slice_law.start + n * p
+            x[o:o + n] = W @ P / A  # a_i tau_f,i = W_i P
+            L = A / A_hat
+            if law == "composite":
+                nu = 1.0 / (1.0 + np.sum(W ** 2, axis=1))
+                eps = W @ x[ctrl.slice_P_hat] - A_hat * x[o:o + n]
+                extra = -kappa * np.sum(L * nu * eps ** 2)
+            else:
+                s = ctrl.stack_size
+                counts = np.array([(i % s) + 1 for i in range(n)], float)
+                Ws = np.zeros((s, p))
+                Ys = np.zeros((s, n))
+                for i, b in enumerate(model.blocks):
+                    for k in range(int(counts[i])):
+                        Ws[k, b] = rng.normal(size=b.stop - b.start)
+                        Ys[k, i] = Ws[k, b] @ P[b] / L[i]  # A_hat tau_f,k of the true robot
+                        ek = Ws[k, b] @ x[ctrl.slice_P_hat][b] - Ys[k, i]
+                        extra -= kappa * L[i] * ek ** 2 / (1.0 + Ws[k, b] @ Ws[k, b])
+                put_stack(ctrl, model, x, counts, counts - 1, Ws, Ys)
+        vd, scale, r, L = v_dot(model, ctrl, A, A_hat, Ki, Gamma, q, qd, ref, x)
+        want = -r @ (L[:, None] * K) @ r + extra
+        assert_rel(vd, want, RTOL_FD, scale=max(scale, abs(want)))
+        assert vd < 0
+
+
+@pytest.mark.parametrize("name", ["two-link", "chain3"])
+def test_slotine_li_lyapunov_decrease(name):
+    """Slotine & Li with A = a I: V = 1/2 r^T D r + 1/(2a) eta^T Gamma_o^-1 eta,
+    eta = theta - a theta_hat, and V' = -a r^T K r along the closed loop."""
+    model, n, rng, flt, K, T, Gamma_o, theta0, ctrl = slotine_li_case(name, "higher-order",
+                                                                      None, seed=171)
+    D, C, G, Dd = true_dynamics(model)
+    theta_true = np.linalg.lstsq(T, model.parameters, rcond=None)[0]
+    assert_rel(T @ theta_true, model.parameters)
+    a = 0.7
+    for q, qd, ref, x, theta, r, Y, dx_f in slotine_li_points(model, n, rng, flt, T, ctrl, 4):
+        tau, dx = ctrl.evaluate(0.0, q, qd, ref, x.copy())
+        ed = ref.qd_d - qd
+        qdd = np.linalg.solve(D(q), a * tau - C(q, qd) @ qd - G(q))
+        rd = ref.qdd_d - qdd + flt.c * ed + flt.C_f @ dx[ctrl.slice_x_f]
+        eta = theta_true - a * theta
+        dtheta = np.linalg.lstsq(T, dx[ctrl.slice_P_hat], rcond=None)[0]
+        terms = [r @ D(q) @ rd, 0.5 * r @ Dd(q, qd) @ r,
+                 -eta @ np.linalg.solve(Gamma_o, a * dtheta) / a]
+        want = -a * r @ K @ r
+        assert_rel(sum(terms), want, RTOL_FD, scale=max(max(map(abs, terms)), abs(want)))
