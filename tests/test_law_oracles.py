@@ -4,8 +4,11 @@ The tests that make engines agree compare engines calling the same compiled kern
 wrong equation would agree with itself. Here each law's equations are written again, from the
 paper (equation numbers are the paper's) and from the laws' documented sources, as plain
 matrix algebra, and compared with ``Controller.evaluate(t, q, qd, ref, x)`` (tau and
-x' = [z', P_hat', x_f', the law's own state rates]) at seeded random states, to about 1e-12
-relative (one algorithm checked against another). For the two-link arm of Section 4 the
+x' = [z', P_hat', x_f', the law's own state rates]) at seeded random states, to 1e-12
+relative (1e-11 where a five-point difference of D(q) enters; one algorithm checked against
+another). Along the closed loop of the true robot, V of Eq. (A1) must then fall exactly as
+Theorem 3.1 says (A2)-(A4), which checks the laws against the theory, not only against
+their equations typed twice. For the two-link arm of Section 4 the
 model itself (D, C, G and Psi of Eq. 25) is written out here too; for the planar three-link
 chain the oracles use the model's regressor, checked first against its D, C and G (Eq. 5).
 """
@@ -27,8 +30,9 @@ from adaptarm.signals import Reference
 
 RTOL = 1e-12
 #: the prediction-error laws differentiate D(q) along q' by a five-point difference
-#: (about 1e-13 relative by their documentation): a looser bound there
-RTOL_FD = 1e-10
+#: (about 1e-13 relative by their documentation), as the chain's oracle does: a looser bound
+#: there (the largest error seen is 1.6e-12 relative)
+RTOL_FD = 1e-11
 
 TWO = get_model("two-link-paper")
 CHAIN = get_model("planar-3link")
@@ -351,7 +355,6 @@ def test_dead_zone(name):
     """Dead zone: r_a,i = 0 while |r_i| <= w_i, r_i - w_i sign(r_i) outside it;
     P_hat' = Gamma Psi^T r_a. Every joint inside gives P_hat' = 0 exactly; tau is Eq. (17)."""
     model, n, rng, flt, A_hat, K, Ki = law_setup(name, "higher-order", 41)
-    p = model.n_parameters
     Gamma = block_spd(rng, model)
     seen = set()
     for k in range(6):
@@ -371,7 +374,6 @@ def test_dead_zone(name):
         if inside.all():
             assert not dx[ctrl.slice_P_hat].any()
     assert {(False, 1.0), (False, -1.0), (True, 1.0), (True, -1.0)} <= seen
-    assert p == Gamma.shape[0]
 
 
 @pytest.mark.parametrize("name", ["two-link", "chain3"])
@@ -733,7 +735,7 @@ def prediction_oracle(model, ctrl, flt, A_hat, K, Ki, Gamma, lam_f, kappa, q, qd
     P_hat' = Gamma [Psi^T r_a - l - kappa W^T nu eps], tau_f' = lam_f (tau - tau_f);
     with ``pairs`` (concurrent learning) the prediction term is instead
     -kappa sum_k nu_k w_k (w_k p_i - y_k) over each row's recorded (w_k, y_k)."""
-    n, p = model.dof, model.n_parameters
+    p = model.n_parameters
     orc = adaptive_oracle(model, flt, A_hat, K, Ki, np.eye(p), q, qd, ref, x)
     S, tau_f = ctrl.filtered_pairs(x)
     W, dS = filtered_oracle(model, q, qd, S, lam_f)
@@ -881,7 +883,7 @@ def test_concurrent_given_stack(name):
         y = x.copy()
         law = check_prediction(ctrl, orc, q, qd, ref, y, model)
         assert not law[n * p + n:].any()
-        tau, dx = ctrl.evaluate(0.0, q, qd, ref, y)
+        ctrl.evaluate(0.0, q, qd, ref, y)
         assert np.array_equal(y, x)  # nothing recorded
 
 
@@ -1041,7 +1043,6 @@ def v_dot(model, ctrl, A, A_hat, Ki, Gamma, q, qd, ref, x):
     gives (tau, z', P_hat', x_f'): r^T D r' + 1/2 r^T D' r + z^T A A_hat^-1 Ki z'
     - eta^T Q^-1 M(A A_hat^-1) P_hat', with q'' = D^-1 (A tau - C q' - G) and
     r' = q_d'' - q'' + c e' + C_f x_f'. Returns V' and the scale of its terms."""
-    n, p = model.dof, model.n_parameters
     D, C, G, Dd = true_dynamics(model)
     tau, dx = ctrl.evaluate(0.0, q, qd, ref, x.copy())
     flt = ctrl.filter
