@@ -208,6 +208,18 @@ def test_filter_realisation(n):
     assert_rel(flt.c[:2], [2.0, 4.5])
 
 
+def test_filter_normalisation():
+    """H_i(s) = N_i/D_i is read up to a common factor (equal leading coefficients): 2/(2s + 8)
+    is 1/(s + 4), c = 4 and no state; 3(s + 3)/(3(s + 1)(s + 4)) the realisation of
+    (s + 3)/((s + 1)(s + 4)), whose H^-1 = s + 2 - 2/(s + 3)."""
+    f = ErrorFilter.transfer_functions([[2.0], [3.0, 9.0]], [[2.0, 8.0], [3.0, 15.0, 12.0]])
+    assert f.order == 1
+    assert_rel(f.c, [4.0, 2.0])
+    for s in (0.5 + 1.0j, -1.0 + 3.0j):
+        R = f.C_f @ np.linalg.solve(s * np.eye(1) - f.A_f, f.B_f)
+        assert abs(R[1, 1] - (-2.0 / (s + 3.0))) < 1e-13 and abs(R[0, 0]) == 0.0
+
+
 @pytest.mark.parametrize("which", ["first-order", "higher-order"])
 @pytest.mark.parametrize("name", ["two-link", "chain3"])
 def test_signals(name, which):
@@ -430,6 +442,17 @@ def test_projection(name):
         check_law(ctrl, orc, q, qd, ref, x)
         assert ctrl.robust.project_rate(P_hat, v).tolist() == \
             pytest.approx(rate.tolist(), rel=1e-14, abs=1e-300)
+        # the property that keeps Eq. (A1)'s argument: for any P in the inner box,
+        # (P_hat - P)^T (projected rate - rate) <= 0
+        dP = ctrl.evaluate(0.0, q, qd, ref, x.copy())[1][ctrl.slice_P_hat]
+        for P in rng.uniform(lower + eps, upper - eps, (20, p)):
+            assert (P_hat - P) @ (dP - v) <= 1e-12 * np.abs(v).max()
+        # after a sampled update: P_hat clipped to the box
+        y = x.copy()
+        ctrl.post_update(y)
+        assert np.array_equal(y[ctrl.slice_P_hat], np.minimum(np.maximum(P_hat, lower), upper))
+        assert np.array_equal(np.delete(y, np.r_[ctrl.slice_P_hat]),
+                              np.delete(x, np.r_[ctrl.slice_P_hat]))
     assert seen == set(places)
 
 
