@@ -1,10 +1,23 @@
 """Documentation checks: every public module, class and function has a docstring that passes
-numpydoc's validation, and the README's Quick start has exactly the two one-line commands."""
+numpydoc's validation, the README's Quick start has exactly the two one-line commands, and the
+documentation site's generated references agree with the code.
 
+The reference generators (``docs/_ext/scenario_keys.py``, ``docs/_ext/cli_reference.py``) are
+plain Python and are checked here without the docs tools: every key the scenario schema accepts
+is in the key reference with its unit, its defaults are what validation fills in, and every
+command-line option is in the command reference. The whole build (Sphinx, warnings as errors)
+is a slow test, skipped where Sphinx is not installed; ``.ci/docs`` builds it in CI.
+"""
+
+import ast
+import copy
 import importlib
+import importlib.util
 import inspect
 import pkgutil
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -136,3 +149,197 @@ def test_readme_quick_start_has_two_one_line_commands():
     assert "pytest" in lines[1] and "pip install" in lines[1]
     ci = (Path(__file__).parents[1] / ".ci" / "run").read_text()
     assert lines[1].strip() in ci
+
+
+# ------------------------------------------------------------------ the documentation site
+ROOT = Path(__file__).resolve().parents[1]
+EXT = ROOT / "docs" / "_ext"
+
+
+def _load(name: str):
+    spec = importlib.util.spec_from_file_location(name, EXT / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault(name, mod)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def keys_mod():
+    return _load("scenario_keys")
+
+
+@pytest.fixture(scope="module")
+def keys(keys_mod):
+    return keys_mod.collect()
+
+
+def _leaves(data: dict, tables: set[str], prefix: str = "") -> set[str]:
+    """Dotted paths of a normalised scenario, descending into the tables of the reference."""
+    out = set()
+    for k, v in data.items():
+        path = f"{prefix}{k}"
+        out.add(path)
+        if isinstance(v, dict) and path in tables:
+            out |= _leaves(v, tables, path + ".")
+    return out
+
+
+def _schema_literals() -> set[str]:
+    """Key names written in the schema's source: the first argument of each ``take``,
+    ``raw`` and ``has`` call, and the names of each ``only`` call and of each loop over a
+    tuple of names."""
+    import adaptarm.scenario.schema as schema
+
+    tree = ast.parse(Path(schema.__file__).read_text())
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.args:
+            arg = node.args[0]
+            if node.func.attr in ("take", "raw", "has") and isinstance(arg, ast.Constant):
+                names.add(arg.value)
+            if node.func.attr == "only" and isinstance(arg, (ast.Tuple, ast.List)):
+                names |= {e.value for e in arg.elts if isinstance(e, ast.Constant)}
+        if isinstance(node, ast.For) and isinstance(node.iter, ast.Tuple):
+            for e in node.iter.elts:
+                if isinstance(e, ast.Constant) and isinstance(e.value, str):
+                    names.add(e.value)
+                if isinstance(e, ast.Tuple) and isinstance(e.elts[0], ast.Constant):
+                    names.add(e.elts[0].value)
+    return names
+
+
+def test_reference_lists_every_key_of_the_examples(keys):
+    """Every key that load_scenario fills in for the shipped scenarios is in the reference."""
+    from adaptarm.errors import ScenarioError
+    from adaptarm.scenario import load_scenario
+
+    paths = {k.path for k in keys}
+    tables = {k.path for k in keys if k.table}
+    files = sorted((ROOT / "examples").glob("*.toml"))
+    files += sorted((ROOT / "src" / "adaptarm" / "scenarios").glob("*.toml"))
+    checked = 0
+    for f in files:
+        if f.name == "laws.toml":  # a suite, not a scenario
+            continue
+        try:
+            scn = load_scenario(f)
+        except ScenarioError as exc:
+            if "extra" in str(exc):  # a URDF robot without the urdf extra
+                continue
+            raise
+        checked += 1
+        missing = sorted(set().union(*(_leaves(sec, tables, f"{name}.")
+                                       for name, sec in scn.data.items())) - paths)
+        assert not missing, f"{f.name}: keys not in the reference: {missing}"
+    assert checked >= 3
+
+
+def test_reference_lists_every_key_named_in_the_schema(keys):
+    from adaptarm.control.catalogue import LAW_KEYS
+
+    names = {k.path.rsplit(".", 1)[1] for k in keys}
+    literal = _schema_literals()
+    assert len(literal) > 50  # the parse found the schema's keys
+    assert not sorted(literal - names), "schema keys missing from the reference"
+    law_keys = {k.path for k in keys if k.path.startswith("controller.")}
+    assert not sorted(f"controller.{k}" for k in LAW_KEYS if f"controller.{k}" not in law_keys)
+
+
+def test_every_key_in_the_reference_is_accepted(keys, keys_mod):
+    """No key in the reference is one the schema refuses as unknown: each is set, with the
+    choices the reference says it needs, and validation does not call it unknown."""
+    from adaptarm.errors import AdaptarmError
+    from adaptarm.scenario import build_model, validate
+
+    model = build_model({"model": keys_mod.PROBE_ROBOT})
+    dims = {"n": model.dof, "p": model.n_parameters}
+    by_path = {}
+    for s_path, seen in keys_mod._search(keys_mod.PROBE_ROBOT)[0].items():
+        by_path[s_path] = seen
+    for k in keys:
+        if k.path.startswith("robot."):
+            continue  # a URDF robot needs the urdf extra; its keys are read before the model
+        context = min(by_path[k.path].contexts, key=len)
+        rec, assign = keys_mod._probe({**context}, dims)
+        data: dict = {"robot": {"model": keys_mod.PROBE_ROBOT}}
+        for p, v in assign.items():
+            keys_mod._set(data, p, copy.deepcopy(v))
+        try:
+            validate(data)
+        except AdaptarmError as exc:
+            assert "unknown key" not in str(exc), (k.path, str(exc))
+        assert k.path in {p for p, _, _ in rec.takes}, k.path
+
+
+def test_defaults_are_what_validation_fills_in(keys, keys_mod):
+    from adaptarm.scenario import validate
+
+    data = validate({"robot": {"model": "two-link-paper"}, "controller": {"K": [1.0, 1.0]},
+                     "trajectory": {"qf": [1.0, 1.0], "tf": 1.0}}).data
+    dims = {"n": 2, "p": 8}
+    checked = 0
+    for k in keys:
+        section, *rest = k.path.split(".")
+        if len(rest) != 1 or rest[0] not in data[section] or k.default == "required":
+            continue
+        if k.path in ("controller.K", "trajectory.qf", "trajectory.tf"):
+            continue
+        value = data[section][rest[0]]
+        want = "unset" if value is None else keys_mod._toml(value, dims)
+        assert k.default.split(";")[0].split(" on ")[0] == want, k.path
+        checked += 1
+    assert checked > 30
+
+
+def test_every_key_has_a_unit_and_no_unit_is_stale(keys, keys_mod):
+    assert keys_mod.missing_units(keys) == []
+    assert keys_mod.stale_units(keys) == []
+    text = keys_mod.reference_rst(keys)
+    for k in keys:
+        assert f"``{k.path.split('.', 1)[1]}``" in text
+
+
+def test_where_a_key_applies_is_said(keys):
+    where = {k.path: k.where for k in keys}
+    assert where["simulation.rtol"] == 'with mode = "continuous"'
+    assert where["simulation.rate_hz"] == 'with mode = "sampled"'
+    assert "pd-gravity" in where["controller.Kp"] and "adaptive" not in where["controller.Kp"]
+    assert where["simulation.duration"] == "always"
+    assert where["trajectory.qf"] == 'with kind = "cubic"'
+
+
+def test_cli_reference_lists_every_command_and_option():
+    import argparse
+
+    cli = _load("cli_reference")
+    text = cli.reference_rst()
+    commands = cli.commands()
+    assert set(commands) >= {"paper", "run", "robots", "sweep", "compare", "animate"}
+    for name, parser in commands.items():
+        assert f"``adaptarm {name}``" in text
+        for action in parser._actions:
+            if isinstance(action, argparse._HelpAction):
+                continue
+            for opt in action.option_strings:
+                assert opt in text, (name, opt)
+
+
+@pytest.mark.slow
+def test_docs_build_with_warnings_as_errors(tmp_path):
+    """The site builds with -W (the command the README gives), offline."""
+    for tool in ("sphinx", "numpydoc", "sphinx-mathjax-offline"):
+        if importlib.util.find_spec(tool) is None:
+            pytest.skip(f"{tool} is not installed (the docs extra: pip install \".[docs]\")")
+    out = tmp_path / "html"
+    proc = subprocess.run(
+        [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
+         "-d", str(tmp_path / "doctrees"), str(ROOT / "docs"), str(out)],
+        capture_output=True, text=True, timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    for page in ("index.html", "theory.html", "reference/scenario.html"):
+        assert (out / page).stat().st_size > 1000
+    assert (out / "_static" / "mathjax" / "tex-chtml.js").exists()
+    html = (out / "reference" / "scenario.html").read_text()
+    assert "excitation_threshold" in html and "max_wall_s" in html
