@@ -17,6 +17,7 @@ from docutils.parsers.rst import Directive
 from docutils.statemachine import StringList
 from docutils import nodes
 from sphinx.util import logging
+from sphinx.util.nodes import nested_parse_with_titles
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
@@ -34,9 +35,10 @@ class _Generated(Directive):
 
     def run(self):
         env = self.state.document.settings.env
-        node = nodes.container()
+        node = nodes.section()
+        node.document = self.state.document
         lines = StringList(self.text().splitlines(), source=env.docname)
-        self.state.nested_parse(lines, self.content_offset, node, match_titles=True)
+        nested_parse_with_titles(self.state, lines, node)
         return node.children
 
 
