@@ -33,7 +33,8 @@ templates_path = []
 html_static_path = []
 html_theme = "alabaster"
 html_theme_options = {"description": "Adaptive control of robot manipulators with unknown "
-                                     "actuator gains", "fixed_sidebar": True}
+                                     "actuator gains", "fixed_sidebar": True,
+                      "page_width": "1240px", "sidebar_width": "230px"}
 html_show_sourcelink = False
 # the bundled MathJax (sphinx-mathjax-offline copies it into _static/mathjax)
 mathjax_path = "mathjax/tex-chtml.js"

@@ -211,7 +211,7 @@ def _schema_literals() -> set[str]:
 
 def test_reference_lists_every_key_of_the_examples(keys):
     """Every key that load_scenario fills in for the shipped scenarios is in the reference."""
-    from adaptarm.errors import ScenarioError
+    from adaptarm.errors import AdaptarmError
     from adaptarm.scenario import load_scenario
 
     paths = {k.path for k in keys}
@@ -220,11 +220,9 @@ def test_reference_lists_every_key_of_the_examples(keys):
     files += sorted((ROOT / "src" / "adaptarm" / "scenarios").glob("*.toml"))
     checked = 0
     for f in files:
-        if f.name == "laws.toml":  # a suite, not a scenario
-            continue
         try:
             scn = load_scenario(f)
-        except ScenarioError as exc:
+        except AdaptarmError as exc:
             if "extra" in str(exc):  # a URDF robot without the urdf extra
                 continue
             raise

@@ -384,9 +384,12 @@ def _search(robot: str):
 
 
 def _context(c: dict) -> str:
+    """A probe's choices in words: ``key = "option"`` for a choice or a flag, ``key given``
+    for a value the probe only had to give (a table, a path)."""
     if c == {URDF_CONTEXT[0]: URDF_CONTEXT[1]}:
         return "URDF robots"
-    return " and ".join(f"{k} = {_toml(v, {'n': -1, 'p': -1})}" for k, v in sorted(c.items()))
+    return " and ".join(f"{k} given" if k in HINTS or isinstance(v, (dict, list))
+                        else f"{k} = {_toml(v, {'n': -1, 'p': -1})}" for k, v in sorted(c.items()))
 
 
 def _default(path: str, s: _Seen, dims, other: _Seen | None, other_dims) -> str:
