@@ -341,3 +341,76 @@ def test_docs_build_with_warnings_as_errors(tmp_path):
     assert (out / "_static" / "mathjax" / "tex-chtml.js").exists()
     html = (out / "reference" / "scenario.html").read_text()
     assert "excitation_threshold" in html and "max_wall_s" in html
+
+
+def _shell_blocks() -> list[tuple[str, str]]:
+    """(page, command) of every line of every ``code-block:: sh`` in the docs."""
+    out = []
+    for page in sorted((ROOT / "docs").rglob("*.rst")):
+        lines = page.read_text().splitlines()
+        for i, line in enumerate(lines):
+            if line.strip() != ".. code-block:: sh":
+                continue
+            for body in lines[i + 1:]:
+                if body and not body.startswith(" "):
+                    break
+                if body.strip() and not body.strip().startswith("#"):
+                    out.append((page.relative_to(ROOT).as_posix(), body.strip()))
+    return out
+
+
+def test_tutorial_commands_parse_and_name_existing_files():
+    """Every ``adaptarm`` command the docs give parses with the real parser, and every file of
+    the repository a command or page names exists."""
+    import shlex
+
+    from adaptarm.cli import build_parser
+
+    commands = _shell_blocks()
+    assert len(commands) > 20
+    parser = build_parser()
+    seen = 0
+    for page, line in commands:
+        for part in line.split("&&"):
+            words = shlex.split(part.split(" #")[0].strip().rstrip("&").strip())
+            while words and "=" in words[0] and not words[0].startswith("-"):
+                words = words[1:]  # VAR=value before the command
+            if words[:1] == ["adaptarm"]:
+                try:
+                    parser.parse_args(words[1:])
+                except SystemExit:
+                    pytest.fail(f"{page}: the parser refuses {part.strip()!r}")
+                seen += 1
+    assert seen >= 15
+    named = set()
+    for page in (ROOT / "docs").rglob("*.rst"):
+        named |= set(re.findall(r"(?:examples|docs/tutorials/files|benchmarks)/[\w./-]+\.(?:toml|py)",
+                                page.read_text()))
+    named |= set(re.findall(r"\.\./\.\./(examples/[\w./-]+)", "\n".join(
+        p.read_text() for p in (ROOT / "docs").rglob("*.rst"))))
+    missing = sorted(n for n in named if "<" not in n and not (ROOT / n).exists())
+    assert len(named) > 10 and not missing, missing
+
+
+def test_tutorial_files_are_valid(tmp_path):
+    """The sweep, the suite and the URDF scenario the tutorials run validate as they are."""
+    import shutil
+
+    from adaptarm.compare import load_suite
+    from adaptarm.errors import AdaptarmError
+    from adaptarm.scenario import load_scenario
+    from adaptarm.sweep import load_sweep
+
+    files = ROOT / "docs" / "tutorials" / "files"
+    assert load_sweep(files / "sweep-small.toml").runs == 40
+    load_suite(files / "suite-small.toml")
+    try:
+        from adaptarm.models.robots import urdf_path
+
+        ur5 = urdf_path("ur5")
+    except AdaptarmError as exc:
+        pytest.skip(f"the URDF scenario needs the urdf extra ({exc})")
+    shutil.copy(ur5, tmp_path / "robot.urdf")
+    shutil.copy(files / "my-robot.toml", tmp_path / "scenario.toml")
+    scn = load_scenario(tmp_path / "scenario.toml")
+    assert scn.dof == 6 and scn["plant"]["payload"]["mass"] == 2.0
