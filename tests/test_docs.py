@@ -10,6 +10,7 @@ is a slow test, skipped where Sphinx is not installed; ``.ci/docs`` builds it in
 """
 
 import ast
+import contextlib
 import copy
 import importlib
 import importlib.util
@@ -414,3 +415,60 @@ def test_tutorial_files_are_valid(tmp_path):
     shutil.copy(files / "my-robot.toml", tmp_path / "scenario.toml")
     scn = load_scenario(tmp_path / "scenario.toml")
     assert scn.dof == 6 and scn["plant"]["payload"]["mass"] == 2.0
+
+
+#: shell lines of the docs that the tutorial run leaves out: installs, the test suite itself,
+#: and the line that stops the background Dask processes (the test stops them by their ids)
+_NOT_RUN = ("pip install", "pytest", "kill ")
+
+
+@pytest.mark.slow
+def test_tutorial_commands_run(tmp_path):
+    """Every shell command of the docs runs as written, from a folder that has the
+    repository's ``examples`` and ``docs`` (outputs land there): the tutorials' runs, sweeps
+    (locally and on a Dask scheduler and worker started as the docs say) and comparisons."""
+    import os
+    import shutil
+    import signal
+    import time
+
+    for name in ("examples", "docs"):
+        (tmp_path / name).symlink_to(ROOT / name)
+    env = dict(os.environ, PATH=os.path.dirname(sys.executable) + os.pathsep
+               + os.environ.get("PATH", ""), MPLBACKEND="Agg")
+    lines = list(dict.fromkeys(line for _, line in _shell_blocks()
+                               if not any(s in line for s in _NOT_RUN)))
+    assert any("dask worker" in ln for ln in lines) and any("my-robot" in ln for ln in lines)
+    background = []
+    try:
+        for line in lines:
+            if "dask" in line and shutil.which("dask", path=env["PATH"]) is None:
+                continue  # without the dask extra (checked where it is installed)
+            if line.endswith("&"):
+                log = open(tmp_path / f"background-{len(background)}.log", "w")
+                background.append(subprocess.Popen(
+                    ["bash", "-c", line.rstrip("&").strip()], cwd=tmp_path, env=env,
+                    stdout=log, stderr=subprocess.STDOUT, start_new_session=True))
+                continue
+            if "--backend dask" in line:  # once the worker has registered with the scheduler
+                deadline = time.monotonic() + 180
+                while time.monotonic() < deadline and not any(
+                        "Registered to" in p.read_text() for p in tmp_path.glob("background-*.log")):
+                    time.sleep(1)
+            proc = subprocess.run(["bash", "-c", line], cwd=tmp_path, env=env,
+                                  capture_output=True, text=True, timeout=900)
+            assert proc.returncode == 0, f"{line}\n{proc.stderr[-3000:]}"
+    finally:
+        for p in reversed(background):
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGTERM)
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+    outs = ["paper-out", "run-out", "sweep-out", "compare-out", "my-robot-out", "real-out"]
+    if shutil.which("dask", path=env["PATH"]) is not None:
+        outs.append("sweep-dask")
+    for out in outs:
+        assert (tmp_path / out / "report.html").is_file(), out

@@ -388,7 +388,8 @@ def _context(c: dict) -> str:
     for a value the probe only had to give (a table, a path)."""
     if c == {URDF_CONTEXT[0]: URDF_CONTEXT[1]}:
         return "URDF robots"
-    return " and ".join(f"{k} given" if k in HINTS or isinstance(v, (dict, list))
+    probed = {k for p in EXTRA_PROBES for k in p}
+    return " and ".join(f"{k} given" if k in HINTS or k in probed or isinstance(v, (dict, list))
                         else f"{k} = {_toml(v, {'n': -1, 'p': -1})}" for k, v in sorted(c.items()))
 
 
