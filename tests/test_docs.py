@@ -344,6 +344,23 @@ def test_docs_build_with_warnings_as_errors(tmp_path):
     assert "excitation_threshold" in html and "max_wall_s" in html
 
 
+def _python_blocks() -> list[tuple[str, str]]:
+    """(page, code) of every ``code-block:: python`` in the docs."""
+    out = []
+    for page in sorted((ROOT / "docs").rglob("*.rst")):
+        lines = page.read_text().splitlines()
+        for i, line in enumerate(lines):
+            if line.strip() != ".. code-block:: python":
+                continue
+            body = []
+            for ln in lines[i + 1:]:
+                if ln and not ln.startswith(" "):
+                    break
+                body.append(ln[3:])
+            out.append((page.relative_to(ROOT).as_posix(), "\n".join(body).strip() + "\n"))
+    return out
+
+
 def _shell_blocks() -> list[tuple[str, str]]:
     """(page, command) of every line of every ``code-block:: sh`` in the docs."""
     out = []
@@ -426,12 +443,16 @@ _NOT_RUN = ("pip install", "pytest", "kill ")
 def test_tutorial_commands_run(tmp_path):
     """Every shell command of the docs runs as written, from a folder that has the
     repository's ``examples`` and ``docs`` (outputs land there): the tutorials' runs, sweeps
-    (locally and on a Dask scheduler and worker started as the docs say) and comparisons."""
+    (locally and on a Dask scheduler and worker started as the docs say) and comparisons; then
+    every Python example of the docs, in the same folder."""
     import os
     import shutil
     import signal
     import time
 
+    for extra, module in (("urdf", "pinocchio"), ("mujoco", "mujoco")):
+        if importlib.util.find_spec(module) is None:
+            pytest.skip(f"the tutorials need the {extra} extra (pip install \".[all]\")")
     for name in ("examples", "docs"):
         (tmp_path / name).symlink_to(ROOT / name)
     env = dict(os.environ, PATH=os.path.dirname(sys.executable) + os.pathsep
@@ -458,6 +479,13 @@ def test_tutorial_commands_run(tmp_path):
             proc = subprocess.run(["bash", "-c", line], cwd=tmp_path, env=env,
                                   capture_output=True, text=True, timeout=900)
             assert proc.returncode == 0, f"{line}\n{proc.stderr[-3000:]}"
+        # then the Python examples, in the same folder (they read what the commands wrote)
+        blocks = _python_blocks()
+        assert len(blocks) >= 5
+        for page, code in blocks:
+            proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
+                                  capture_output=True, text=True, timeout=900)
+            assert proc.returncode == 0, f"{page}:\n{code}\n{proc.stderr[-3000:]}"
     finally:
         for p in reversed(background):
             with contextlib.suppress(ProcessLookupError):
