@@ -403,7 +403,6 @@ def _default(path: str, s: _Seen, dims, other: _Seen | None, other_dims) -> str:
     given = [(c, d) for c, d in s.defaults if d is not REQUIRED]
     if not given:
         return "required"
-    inside = [c for c, _ in given if not _own(path, c)]
     base = next((d for c, d in given if not _own(path, c)), given[0][1])
     text = shown(base, dims)
     if other is not None:
@@ -417,7 +416,6 @@ def _default(path: str, s: _Seen, dims, other: _Seen | None, other_dims) -> str:
             alts.setdefault(shown(d, dims), []).append(_context(c))
     for val, ctxs in alts.items():
         text += f"; {val} with " + " or ".join(dict.fromkeys(ctxs))
-    del inside
     return text
 
 

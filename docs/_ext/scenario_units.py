@@ -44,7 +44,7 @@ UNITS: dict[str, tuple[str, str]] = {
     "plant.payload": ("—", "a rigid payload attached to the last link during the run"),
     "plant.payload.at": ("s", "when it is attached, in [0, duration)"),
     "plant.payload.mass": ("kg", "its mass"),
-    "plant.payload.com": ("m", "its centre of mass in the last link's frame (planar arms: x along the link, y = 0)"),
+    "plant.payload.com": ("m", "its centre of mass in the last link's frame, the frame of the last joint (planar arms: x along the last link from its joint, y = 0)"),
     "plant.payload.inertia": ("kg m^2", "inertia about its centre of mass; unset: a point mass"),
     # [controller]
     "controller.friction": ("—", "add viscous, Coulomb and armature columns to each row's block of Psi"),
