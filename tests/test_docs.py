@@ -500,3 +500,15 @@ def test_tutorial_commands_run(tmp_path):
         outs.append("sweep-dask")
     for out in outs:
         assert (tmp_path / out / "report.html").is_file(), out
+
+
+def test_readme_is_short_and_links_to_pages_that_exist():
+    text = (ROOT / "README.md").read_text()
+    assert len(text.splitlines()) < 200
+    links = re.findall(r"\]\((docs/[^)#]+)\)", text)
+    assert len(links) >= 10
+    missing = [link for link in links if not (ROOT / link).is_file()]
+    assert not missing, missing
+    for page in ("getting-started", "theory", "reference/scenario", "reference/cli", "benchmarks"):
+        assert f"docs/{page}.rst" in links
+    assert "python -m sphinx -W --keep-going -b html docs docs/_build/html" in text
