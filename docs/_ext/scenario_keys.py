@@ -492,7 +492,7 @@ def reference_rst(keys: list[Key] | None = None) -> str:
         if not rows:
             continue
         out += [title, "-" * len(title), "",
-                ".. list-table::", "   :header-rows: 1", "   :widths: 22 22 14 8 16 18", "",
+                ".. list-table::", "   :header-rows: 1", "   :widths: 17 18 12 8 15 30", "",
                 "   * - key", "     - value", "     - default", "     - unit",
                 "     - applies", "     - meaning"]
         for k in rows:
