@@ -334,6 +334,19 @@ def _unknown(path: str, what: str, name: str, known) -> ScenarioError:
                          f"{', '.join(map(repr, known)) or 'none'}")
 
 
+def _load_quiet(scn):
+    """``load_scenario`` without its :class:`~adaptarm.errors.DefaultWarning`: a suite's law
+    table is partial by design (a robot's gains complete it) and the report lists every gain a
+    run used, so a default left to the law is no surprise there."""
+    import warnings
+
+    from .errors import DefaultWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DefaultWarning)
+        return load_scenario(scn)
+
+
 def _known_laws() -> tuple[str, ...]:
     from .control.catalogue import LAWS
 
@@ -507,13 +520,13 @@ def _cell(lname, law, rname, rob, cname, cond, seed: int = 0):
             if extra[k] is not None:
                 body[k] = extra[k]
     try:
-        n = load_scenario(scn).model().dof
+        n = _load_quiet(scn).model().dof
     except ScenarioError as exc:
         raise ScenarioError(f"{where}: {exc}") from None
     for key, val in body["set"].items():
         _set_path(scn, key.split("."), _expand(val, n))
     try:
-        base = load_scenario(scn).to_dict()
+        base = _load_quiet(scn).to_dict()
     except ScenarioError as exc:
         raise ScenarioError(f"{where}: {exc}") from None
     try:
@@ -556,7 +569,7 @@ def _make_run(index, lname, rname, cname, k, spec: SweepSpec, body, threshold) -
         to[step["joint"] - 1] *= step["factor"]
         scn["plant"]["input_scaling_change"] = {"kind": "step", "at": step["at"], "to": to}
     try:
-        scn = load_scenario(scn).to_dict()
+        scn = _load_quiet(scn).to_dict()
     except ScenarioError as exc:
         raise ScenarioError(f"{spec.extra['where']} (seed {k}): {exc}") from None
     change_at = body["change_at"]

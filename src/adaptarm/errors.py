@@ -21,3 +21,8 @@ class ModelError(AdaptarmError, ValueError):
 
 class SimulationError(AdaptarmError, RuntimeError):
     """A closed-loop integration failed; the message says why."""
+
+
+class DefaultWarning(UserWarning):
+    """A scenario left out a key whose default changes what the law does (``Ki`` off, Gamma =
+    I, P_hat(0) = 0): said once, in one line, so that a default is never a surprise."""

@@ -7,7 +7,7 @@ import numpy as np
 from ..errors import ModelError
 from ..models.base import RobotModel
 from . import kernels as kn
-from .base import Controller, Reference
+from .base import Controller, Reference, scenario_names
 from .filters import ErrorFilter
 from .._checks import limit_vector
 from .gains import finite_vector, gain_matrix
@@ -86,6 +86,7 @@ class AdaptiveController(Controller):
 
     law = "adaptive"
 
+    @scenario_names
     def __init__(
         self,
         model: RobotModel,

@@ -15,6 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..errors import ModelError
 from ..models.base import RobotModel
 from ..signals import Reference
 from . import kernels as kn
@@ -55,6 +56,31 @@ def _law_defaults(n: int, p: int) -> dict:
     return d
 
 
+#: the scenario's names of a controller's keywords -> the names the classes had first (both
+#: work; :func:`scenario_names`)
+ALIASES = {"gamma": "Gamma", "initial_parameters": "P_hat0", "input_scaling_estimate": "A_hat",
+           "prediction_filter": "lam_f", "prediction_gain": "kappa"}
+
+
+def scenario_names(init):
+    """Let a controller's ``__init__`` take the scenario's key names (``gamma``,
+    ``initial_parameters``, ``input_scaling_estimate``, ``prediction_filter``,
+    ``prediction_gain``) for its keywords ``Gamma``, ``P_hat0``, ``A_hat``, ``lam_f``,
+    ``kappa``; giving both names of one keyword is a ModelError."""
+    import functools
+
+    @functools.wraps(init)
+    def wrapper(self, *args, **kwargs):
+        for new, old in ALIASES.items():
+            if new in kwargs:
+                if old in kwargs:
+                    raise ModelError(f"give {new} or {old}, not both")
+                kwargs[old] = kwargs.pop(new)
+        return init(self, *args, **kwargs)
+
+    return wrapper
+
+
 class Controller:
     """Base class: state layout, error signals and the fixed actuator guess A_hat.
 
@@ -64,9 +90,11 @@ class Controller:
         The controller's own model (structure and regressor); its ``parameters`` are the truth
         and are NOT used by the adaptive law.
     A_hat : array_like, shape (n,) or scalar
-        Fixed diagonal guess of the input scaling A, never adapted (Eq. 17).
-    filter : ErrorFilter, optional
-        H(s) of Eq. (2); default 1/(s + 5).
+        Fixed diagonal guess of the input scaling A, never adapted (Eq. 17); also by the
+        scenario's name ``input_scaling_estimate``.
+    filter : ErrorFilter or dict, optional
+        H(s) of Eq. (2), or a scenario's filter table (``{"lambda": 5.0}``); default
+        1/(s + 5).
     """
 
     law = "base"
@@ -98,6 +126,8 @@ class Controller:
         self.n_parameters = p = model.n_parameters
         self.A_hat = positive_vector("A_hat (input_scaling_estimate)", A_hat, n)
         self.A_hat_inv = 1.0 / self.A_hat
+        if filter is not None and not isinstance(filter, ErrorFilter):
+            filter = ErrorFilter.from_table(filter, n)  # a scenario's table, {"lambda": 5.0}
         self.filter = filter if filter is not None else ErrorFilter.first_order(5.0, n)
         if self.filter.dof != n:
             raise ValueError(f"filter has {self.filter.dof} channels, model has {n} joints")

@@ -6,7 +6,7 @@ import numpy as np
 
 from ..models.base import RobotModel
 from . import kernels as kn
-from .base import Controller, Reference
+from .base import Controller, Reference, scenario_names
 from .filters import ErrorFilter
 from .gains import finite_vector, gain_matrix
 
@@ -38,6 +38,7 @@ class ComputedTorqueController(Controller):
 
     law = "computed-torque"
 
+    @scenario_names
     def __init__(
         self,
         model: RobotModel,

@@ -57,9 +57,30 @@ class ErrorFilter:
         self.description = description
 
     @classmethod
-    def first_order(cls, lam, dof: int) -> "ErrorFilter":
-        """H(s) = 1/(s + lambda) per joint: r = e' + lambda e (lambda scalar or one per joint)."""
+    def from_table(cls, table, dof: int | None = None) -> "ErrorFilter":
+        """The filter of a scenario's ``filter`` table: ``{"lambda": 5.0}`` (one or one per
+        joint: :meth:`first_order`) or ``{"num": [...], "den": [...]}``
+        (:meth:`transfer_functions`); ``dof`` for a single lambda."""
+        if not hasattr(table, "keys"):
+            raise ModelError(f"filter must be an ErrorFilter or a table such as "
+                             f"{{'lambda': 5.0}}, got {type(table).__name__}")
+        keys = set(table.keys())
+        if keys <= {"lambda"}:
+            return cls.first_order(table.get("lambda", 5.0), dof)
+        if keys == {"num", "den"}:
+            return cls.transfer_functions(table["num"], table["den"])
+        raise ModelError(f"filter table takes lambda, or num and den; got "
+                         f"{', '.join(sorted(map(str, keys)))}")
+
+    @classmethod
+    def first_order(cls, lam, dof: int | None = None) -> "ErrorFilter":
+        """H(s) = 1/(s + lambda) per joint: r = e' + lambda e (lambda scalar or one per joint;
+        ``dof`` may be left out for one lambda per joint)."""
         lam = np.array(lam, dtype=float).reshape(-1)
+        if dof is None:
+            if lam.size == 1:
+                raise ModelError("filter: give dof for a single lambda, or one lambda per joint")
+            dof = lam.size
         if lam.size == 1:
             lam = filled(dof, lam[0])
         if lam.shape != (dof,):

@@ -247,6 +247,19 @@ class Law(Controller):
             def output_rate(Psi, r, z, P_hat, C, tau, dz, dP_hat):
                 ...   # tau of Eqs. (17)-(18), z' = r, P_hat'
 
+    Parameters
+    ----------
+    model : RobotModel
+        The controller's model (structure and regressor).
+    A_hat : array_like, optional
+        Fixed diagonal guess of A (scenario ``input_scaling_estimate``; default 1).
+    filter : ErrorFilter or dict, optional
+        H(s) of Eq. (2), or a filter table (``{"lambda": 5.0}``); default 1/(s + 5).
+    P_hat0 : array_like, optional
+        P_hat(0) (scenario ``initial_parameters``; default zeros).
+    **settings
+        The law's keys (:attr:`keys`), by name.
+
     Attributes
     ----------
     name : str
@@ -269,19 +282,6 @@ class Law(Controller):
         Whether the function makes arrays of its own (``np.empty``, ...). False (the
         default) compiles the loop without reference counting, as the built-in laws are: use
         the scratch ``W`` for work arrays.
-
-    Parameters
-    ----------
-    model : RobotModel
-        The controller's model (structure and regressor).
-    A_hat : array_like, optional
-        Fixed diagonal guess of A (scenario ``input_scaling_estimate``; default 1).
-    filter : ErrorFilter, optional
-        H(s) of Eq. (2); default 1/(s + 5).
-    P_hat0 : array_like, optional
-        P_hat(0) (scenario ``initial_parameters``; default zeros).
-    **settings
-        The law's keys (:attr:`keys`), by name.
     """
 
     name: ClassVar[str] = ""
@@ -296,6 +296,13 @@ class Law(Controller):
                  **settings):
         cls = type(self)
         check_declaration(cls)
+        # the scenario's names of A_hat and P_hat(0) (a law's own keys keep their names)
+        if "input_scaling_estimate" in settings:
+            A_hat = settings.pop("input_scaling_estimate")
+        if "initial_parameters" in settings:
+            if P_hat0 is not None:
+                raise ModelError("give initial_parameters or P_hat0, not both")
+            P_hat0 = settings.pop("initial_parameters")
         self.law = cls.name
         Controller.__init__(self, model, A_hat=A_hat, filter=filter)
         n, p = self.dof, self.n_parameters

@@ -38,7 +38,7 @@ from ..errors import ModelError
 from ..models.base import RobotModel
 from . import kernels as kn
 from .adaptive import AdaptiveController
-from .base import Controller, Reference
+from .base import Controller, Reference, scenario_names
 from .filters import ErrorFilter
 from .gains import finite_vector, gain_matrix
 
@@ -84,6 +84,7 @@ class PDGravityController(Controller):
     law = "pd-gravity"
     has_kernels = True
 
+    @scenario_names
     def __init__(self, model: RobotModel, *, A_hat=1.0, Kp, Kv, model_parameters=None,
                  filter: ErrorFilter | None = None):
         super().__init__(model, A_hat=A_hat, filter=filter)
@@ -236,12 +237,17 @@ class SlotineLiController(AdaptiveController):
     filter : ErrorFilter, optional
     robust : RobustModification, optional
         sigma, e-modification or dead zone (a box projection acts on the row-decoupled copies
-        and would break P_hat = T theta_hat: refused).
+        and would break P_hat = T theta_hat: refused). The leakage of sigma and e-modification
+        acts on the row-decoupled copies too: in the ordinary parameters it is
+        theta_hat' = Gamma_o [Y^T r - s T^T T (theta_hat - theta_hat0)], so a parameter held by
+        k rows leaks at k times sigma (T^T T counts the copies); the textbook law has
+        s (theta_hat - theta_hat0).
     """
 
     law = "slotine-li"
     has_kernels = True
 
+    @scenario_names
     def __init__(self, model: RobotModel, *, K, Gamma=1.0, P_hat0=None,
                  filter: ErrorFilter | None = None, robust=None):
         Controller.__init__(self, model, A_hat=1.0, filter=filter)
@@ -324,6 +330,7 @@ class _PredictionErrorController(AdaptiveController):
 
     _code = kn.LAW_COMPOSITE
 
+    @scenario_names
     def __init__(self, model: RobotModel, *, lam_f=10.0, kappa=1.0, **kwargs):
         super().__init__(model, **kwargs)
         self.lam_f = float(lam_f)
@@ -413,6 +420,7 @@ class CompositeController(_PredictionErrorController):
     has_kernels = True
     _code = kn.LAW_COMPOSITE
 
+    @scenario_names
     def __init__(self, model: RobotModel, *, least_squares: bool = False, lam_f=10.0,
                  kappa=1.0, **kwargs):
         super().__init__(model, lam_f=lam_f, kappa=kappa, **kwargs)
@@ -526,6 +534,7 @@ class ConcurrentLearningController(_PredictionErrorController):
     sampled_only = True
     _code = kn.LAW_CONCURRENT
 
+    @scenario_names
     def __init__(self, model: RobotModel, *, stack_size: int | None = None, record_tol=0.05,
                  lam_f=10.0, kappa=1.0, **kwargs):
         super().__init__(model, lam_f=lam_f, kappa=kappa, **kwargs)

@@ -59,6 +59,7 @@ from numba.experimental import structref
 
 from ..control.adaptive import AdaptiveController
 from ..control.base import Controller as ControlLaw
+from ..control.base import scenario_names
 from ..control.base import Reference
 from ..control.kernels import euler_update_jit
 from ..errors import AdaptarmError, ModelError
@@ -265,6 +266,7 @@ class Controller:
     See :meth:`from_scenario` and :meth:`from_law` for the other ways to make one.
     """
 
+    @scenario_names
     def __init__(
         self, model: RobotModel, trajectory: Callable[[float], Reference], *, A_hat=1.0, K,
         Ki=0.0, Gamma=1.0, P_hat0=None, filter=None, adapt=True, robust=None, torque_limit=None,

@@ -66,9 +66,7 @@ def build_filter(spec: Mapping[str, Any], n: int):
     """The ErrorFilter H(s) of a validated filter table."""
     from ..control.filters import ErrorFilter
 
-    if "num" in spec:
-        return ErrorFilter.transfer_functions(spec["num"], spec["den"])
-    return ErrorFilter.first_order(spec["lambda"], n)
+    return ErrorFilter.from_table(spec, n)
 
 
 def build_controller(ctrl: Mapping[str, Any], model, *, torque_limit=None, filter=None):

@@ -126,6 +126,7 @@ class Scenario:
                 new[sec] = fn(new[sec], model)
         out = {sec: new[sec] for sec in SECTIONS}
         _cross_check(out)
+        built.pop("defaults_said", None)  # said when the scenario was first read
         scn = Scenario(out, self.source)
         scn._cache["model"] = model
         scn._cache.update(built)
@@ -198,6 +199,13 @@ def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
         "drift_monitor": _validate_drift_monitor(data.get("drift_monitor"), model),
     }
     _cross_check(out)
+    said = built.pop("defaults_said", None)
+    if said:  # the user's file left out a key whose default changes the law: say so once
+        import warnings
+
+        from ..errors import DefaultWarning
+
+        warnings.warn(said, DefaultWarning, stacklevel=3)
     scn = Scenario(out, source)
     scn._cache["model"] = model
     scn._cache.update(built)

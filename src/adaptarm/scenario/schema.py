@@ -226,6 +226,9 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None, *,
     law = sec.take("law", _law_name(LAWS), default="adaptive")
     entry = CATALOGUE[law]
     keys = entry.keys
+    said = _defaults_said(sec, keys)
+    if said and built is not None:
+        built["defaults_said"] = said
     for key in LAW_KEYS:
         if key not in keys:
             sec.only((key,), LAW_WHERE[key])
@@ -317,6 +320,25 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None, *,
     if built is not None and out.get("anti_windup", "none") == "none":
         built["controller"] = (model, controller)
     return out
+
+
+#: keys whose default changes what a law does, and what the default is
+DEFAULTS_SAID = {
+    "Ki": "Ki = 0 (no integral action)",
+    "gamma": "gamma = 1 (Gamma = I)",
+    "initial_parameters": "initial_parameters = 0 (P_hat(0) = 0)",
+}
+
+
+def _defaults_said(sec: Section, keys) -> str | None:
+    """The line that names the keys a law takes that the table leaves out and whose default
+    changes the law (:data:`DEFAULTS_SAID`), or None; :func:`adaptarm.scenario.validate`
+    says it (a :class:`~adaptarm.errors.DefaultWarning`) once the whole scenario is valid. A
+    validated scenario has every key, so it never says it again."""
+    left = [said for key, said in DEFAULTS_SAID.items()
+            if key in keys and not sec.has(key)
+            and not (key == "initial_parameters" and sec.has("initial_parameter_scale"))]
+    return f"controller: not given, so by default {'; '.join(left)}" if left else None
 
 
 def _law_name(laws) -> Callable:
