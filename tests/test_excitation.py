@@ -158,7 +158,9 @@ def test_parameter_figure_shades_only_the_excited_row(cubic):
     from adaptarm.plots import parameter_figure
 
     fig = parameter_figure(cubic)
-    shaded = {ax.get_ylabel(): len(ax.patches) for ax in fig.axes if ax.get_visible()}
+    # each axis says its parameter and its unit ("P1 [kg m²]", "P4 [N m]")
+    shaded = {ax.get_ylabel().split(" [")[0]: len(ax.patches) for ax in fig.axes
+              if ax.get_visible()}
     names = ARM.parameter_names
     # P1..P5 are row 1 (never excited), P6..P8 row 2 (excited from the move on)
     assert [shaded[k] for k in names[:5]] == [0] * 5

@@ -48,6 +48,9 @@ class Motion:
     label: str
     #: the file the robot was read from ("" for the paper study's arm), named in errors
     source: str = ""
+    #: the scenario's ``plant.payload`` (``at``, ``mass``, ``com`` in the last link's frame),
+    #: drawn from its time on; None without one
+    payload: dict | None = None
 
 
 def read_run(folder, run: str | None = None) -> Motion:
@@ -68,7 +71,7 @@ def read_run(folder, run: str | None = None) -> Motion:
         scn_path = folder / "scenario.json"
         if not scn_path.exists():
             raise AnimationError(f"{folder}: has no scenario.json (needed for the robot)")
-        robot, source = _read_robot(scn_path), str(scn_path)
+        (robot, payload), source = _read_scenario(scn_path), str(scn_path)
     else:
         run = run or "adaptive"
         csv, label = folder / f"timeseries_{run}.csv", run
@@ -76,11 +79,11 @@ def read_run(folder, run: str | None = None) -> Motion:
             raise AnimationError(f"{folder}: has neither timeseries.csv nor timeseries_{run}.csv")
         scn_path = folder / f"scenario_{run}.json"
         if scn_path.exists():
-            robot, source = _read_robot(scn_path), str(scn_path)
-        else:
-            robot, source = {"model": "two-link-paper"}, ""  # the paper study's arm
+            (robot, payload), source = _read_scenario(scn_path), str(scn_path)
+        else:  # the paper study's arm
+            robot, payload, source = {"model": "two-link-paper"}, None, ""
     t, q, q_d = _read_table(csv)
-    return Motion(t=t, q=q, q_d=q_d, robot=robot, label=label, source=source)
+    return Motion(t=t, q=q, q_d=q_d, robot=robot, label=label, source=source, payload=payload)
 
 
 def _json_kind(v) -> str:
@@ -89,8 +92,9 @@ def _json_kind(v) -> str:
     return kinds.get(type(v), type(v).__name__)
 
 
-def _read_robot(path: Path) -> dict:
-    """The ``robot`` table of a run's scenario JSON (validated when the model is built)."""
+def _read_scenario(path: Path) -> tuple[dict, dict | None]:
+    """The ``robot`` table of a run's scenario JSON (validated when the model is built) and
+    its ``plant.payload`` (None where there is none or it is not a table with a time)."""
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
@@ -112,7 +116,19 @@ def _read_robot(path: Path) -> dict:
     if not isinstance(robot, dict):
         raise AnimationError(f'{path}: "robot" must be an object such as '
                              f'{{"model": "two-link-paper"}}, not {_json_kind(robot)}')
-    return robot
+    plant = scn.get("plant")
+    payload = plant.get("payload") if isinstance(plant, dict) else None
+    if not (isinstance(payload, dict) and _payload_ok(payload)):
+        payload = None
+    return robot, payload
+
+
+def _payload_ok(payload: dict) -> bool:
+    """A payload table the animation can draw: a finite time and a com of 3 numbers."""
+    at, com = payload.get("at"), payload.get("com")
+    return (isinstance(at, (int, float)) and np.isfinite(at) and isinstance(com, list)
+            and len(com) == 3 and all(isinstance(c, (int, float)) and np.isfinite(c)
+                                      for c in com))
 
 
 def _read_table(csv: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -240,28 +256,40 @@ def _check_out(path: Path) -> str:
     raise AnimationError(f"--out {path}: the animation must be a .gif or an .mp4 file")
 
 
-def _save_gif(frames: list[np.ndarray], path: str, fps: int) -> None:
-    """Frames (H, W, 3 uint8) as a looping GIF with one shared palette (Pillow)."""
+def _rgb(canvas):
+    """The canvas's pixels now, as an RGB Pillow image (its own copy)."""
     from PIL import Image
 
-    images = [Image.fromarray(f) for f in frames]
-    sample = np.concatenate([frames[0], frames[len(frames) // 2], frames[-1]], axis=0)
-    palette = Image.fromarray(sample).quantize(colors=64, method=Image.Quantize.MEDIANCUT)
-    quant = [im.quantize(palette=palette, dither=Image.Dither.NONE) for im in images]
+    buf = canvas.buffer_rgba()
+    h, w = buf.shape[:2]
+    return Image.frombuffer("RGBA", (w, h), buf, "raw", "RGBA", 0, 1).convert("RGB")
+
+
+def _save_gif(frames: list, path: str, fps: int) -> None:
+    """Frames (RGB Pillow images) as a looping GIF with one shared palette (Pillow; each frame
+    stored as its difference from the one before)."""
+    from PIL import Image
+
+    w, h = frames[0].size
+    sample = Image.new("RGB", (w, 3 * h))
+    for k, f in enumerate((frames[0], frames[len(frames) // 2], frames[-1])):
+        sample.paste(f, (0, k * h))
+    palette = sample.quantize(colors=64, method=Image.Quantize.FASTOCTREE)
+    quant = [im.quantize(palette=palette, dither=Image.Dither.NONE) for im in frames]
     quant[0].save(path, format="GIF", save_all=True, append_images=quant[1:],
                   duration=round(1000 / fps), loop=0, optimize=False)
 
 
-def _save_mp4(frames: list[np.ndarray], path: str, fps: int) -> None:
-    """Frames as H.264 MP4 through ffmpeg (raw RGB on its standard input)."""
+def _save_mp4(frames: list, path: str, fps: int) -> None:
+    """Frames (RGB Pillow images) as H.264 MP4 through ffmpeg (raw RGB on its standard input)."""
     import subprocess
 
-    h, w = frames[0].shape[:2]
+    w, h = frames[0].size
     h2, w2 = h - h % 2, w - w % 2  # yuv420p needs even sizes
     cmd = ["ffmpeg", "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24",
            "-s", f"{w2}x{h2}", "-r", str(fps), "-i", "-", "-an", "-c:v", "libx264",
            "-pix_fmt", "yuv420p", "-f", "mp4", path]
-    data = b"".join(np.ascontiguousarray(f[:h2, :w2]).tobytes() for f in frames)
+    data = b"".join(f.crop((0, 0, w2, h2)).tobytes() for f in frames)
     proc = subprocess.run(cmd, input=data, capture_output=True)
     if proc.returncode:
         msg = proc.stderr.decode(errors="replace").strip().splitlines()
@@ -281,18 +309,66 @@ def _model(motion: Motion):
         raise AnimationError(f"{motion.source or 'the robot'}: {exc}") from None
 
 
+#: the animation's size, inches, and resolution: 660 x 660 pixels
+SIZE_IN = 6.6
+ANIM_DPI = 100
+#: the band above the axes that holds the title and the time, inches
+TITLE_BAND_IN = 0.55
+
+
+def payload_points(model, q, com, lengths=None) -> np.ndarray:
+    """Where a payload's centre of mass ``com`` (in the last link's frame, m) is at each row of
+    ``q``: (N, 2) for a planar arm (x along the last link from its joint, y across it),
+    (N, 3) for a URDF robot (the frame of its last joint, Pinocchio's ``oMi``)."""
+    q = np.atleast_2d(np.asarray(q, float))
+    com = np.asarray(com, float)
+    if lengths is not None:
+        P = planar_points(lengths, q)
+        theta = np.cumsum(q, axis=1)[:, -1]
+        c, s = np.cos(theta), np.sin(theta)
+        return P[:, -2] + np.stack((c * com[0] - s * com[1], s * com[0] + c * com[1]), axis=-1)
+    from ._extras import require
+
+    pin = require("pinocchio", "urdf", "animating a URDF robot")
+    pm = getattr(model, "base", model).pin_model
+    data = pm.createData()
+    out = np.zeros((q.shape[0], 3))
+    last = pm.njoints - 1
+    for k, qk in enumerate(q):
+        pin.forwardKinematics(pm, data, qk)
+        M = data.oMi[last]
+        out[k] = M.rotation @ com + M.translation
+    return out
+
+
+def _chains(parents: list[int]) -> list[list[int]]:
+    """One polyline per chain from the base: each leaf walked up to the root."""
+    leaves = [j for j in range(len(parents)) if j not in parents[1:]]
+    chains = []
+    for leaf in leaves:
+        path, j = [leaf], leaf
+        while j != 0:
+            j = parents[j]
+            path.append(j)
+        chains.append(path[::-1])
+    return chains
+
+
 def render(motion: Motion, out, *, speed: float = 1.0, fps: int = FPS, model=None) -> dict:
     """Render ``motion`` into the new file ``out`` (.gif or .mp4), atomically and never over an
     existing file (:func:`adaptarm.io.write_new`); returns what was drawn (frames, fps, speed,
-    kind).
+    kind, width and height in pixels).
 
-    The static part of the figure (axes, grid, legend) is drawn once; each frame redraws only
-    the arm, its ghost and the time (Matplotlib blitting), then the frames are encoded.
+    The frame is :data:`SIZE_IN` inches square at :data:`ANIM_DPI` (660 pixels), the title and
+    the time in a band of their own above the axes; planar arms in their plane, URDF robots in
+    3-D with equal axes. The payload (``motion.payload``) is drawn from its time on. The
+    static part of the figure (axes, grid, legend, title) is drawn once; each frame redraws
+    only the arm, its ghost, the payload and the time (Matplotlib blitting), then the frames
+    are encoded.
     """
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from . import style as S
 
     if not (speed > 0 and np.isfinite(speed)):
         raise AnimationError(f"--speed must be positive and finite, got {speed}")
@@ -308,82 +384,114 @@ def render(motion: Motion, out, *, speed: float = 1.0, fps: int = FPS, model=Non
                              f"{motion.q.shape[1]}")
     idx, used_speed = frame_times(motion.t, speed, fps)
     lengths = link_lengths(model)
-    if lengths is not None:
-        P, Pd = planar_points(lengths, motion.q[idx]), planar_points(lengths, motion.q_d[idx])
-        kind = "planar"
-        fig, ax = plt.subplots(figsize=(3.6, 3.6), dpi=72)
-        reach = float(np.sum(lengths)) * 1.08
-        ax.set_xlim(-reach, reach)
-        ax.set_ylim(-reach, reach)
-        ax.set_aspect("equal")
-        ax.grid(alpha=0.3)
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
-        ghost, = ax.plot([], [], "o--", color="0.6", lw=3, alpha=0.6, label="desired")
-        arm, = ax.plot([], [], "o-", color="C0", lw=4, label="actual")
-        moving = [ghost, arm]
+    pay = motion.payload
+    with S.context():
+        fig = Figure(figsize=(SIZE_IN, SIZE_IN), dpi=ANIM_DPI)
+        top = 1 - TITLE_BAND_IN / SIZE_IN
+        if lengths is not None:
+            P, Pd = planar_points(lengths, motion.q[idx]), planar_points(lengths, motion.q_d[idx])
+            kind = "planar"
+            ax = fig.add_axes((0.13, 0.09, 0.84, top - 0.11))
+            reach = float(np.sum(lengths)) * 1.08
+            if pay is not None:
+                reach = max(reach, float(np.sum(lengths[:-1]) + np.hypot(*pay["com"][:2])) * 1.08)
+            ax.set_xlim(-reach, reach)
+            ax.set_ylim(-reach, reach)
+            ax.set_aspect("equal", adjustable="box")
+            ax.set_xlabel("x [m]")
+            ax.set_ylabel("y [m]")
+            ghost, = ax.plot([], [], "o--", color="0.6", lw=3, alpha=0.6, label="desired")
+            arm, = ax.plot([], [], "o-", color="C0", lw=4, ms=7, label="actual")
+            moving = [ghost, arm]
 
-        def draw(k):
-            ghost.set_data(Pd[k, :, 0], Pd[k, :, 1])
-            arm.set_data(P[k, :, 0], P[k, :, 1])
-    else:
-        kind = "spatial"
-        P, parents = spatial_points(model, motion.q[idx])
-        Pd, _ = spatial_points(model, motion.q_d[idx])
-        fig = plt.figure(figsize=(3.8, 3.8), dpi=72)
-        ax = fig.add_subplot(projection="3d")
-        allp = np.concatenate((P.reshape(-1, 3), Pd.reshape(-1, 3)))
-        c = 0.5 * (allp.max(0) + allp.min(0))
-        r = 0.55 * float(np.max(allp.max(0) - allp.min(0))) + 1e-3
-        ax.set_xlim(c[0] - r, c[0] + r)
-        ax.set_ylim(c[1] - r, c[1] + r)
-        ax.set_zlim(c[2] - r, c[2] + r)
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
-        ax.set_zlabel("z [m]")
-        # one polyline per chain from the base: walk each leaf up to the root
-        leaves = [j for j in range(len(parents)) if j not in parents[1:]]
-        chains = []
-        for leaf in leaves:
-            path, j = [leaf], leaf
-            while j != 0:
-                j = parents[j]
-                path.append(j)
-            chains.append(path[::-1])
-        ghosts = [ax.plot([], [], [], "o--", color="0.6", lw=2, alpha=0.6, ms=3)[0]
-                  for _ in chains]
-        arms = [ax.plot([], [], [], "o-", color="C0", lw=3, ms=4)[0] for _ in chains]
-        ghosts[0].set_label("desired")
-        arms[0].set_label("actual")
-        moving = ghosts + arms
+            def draw(k):
+                ghost.set_data(Pd[k, :, 0], Pd[k, :, 1])
+                arm.set_data(P[k, :, 0], P[k, :, 1])
+        else:
+            kind = "spatial"
+            P, parents = spatial_points(model, motion.q[idx])
+            Pd, _ = spatial_points(model, motion.q_d[idx])
+            ax = fig.add_axes((0.0, 0.0, 1.0, top), projection="3d")
+            allp = np.concatenate((P.reshape(-1, 3), Pd.reshape(-1, 3)))
+            c = 0.5 * (allp.max(0) + allp.min(0))
+            r = 0.55 * float(np.max(allp.max(0) - allp.min(0))) + 1e-3
+            ax.set_xlim(c[0] - r, c[0] + r)
+            ax.set_ylim(c[1] - r, c[1] + r)
+            ax.set_zlim(c[2] - r, c[2] + r)
+            ax.set_box_aspect((1.0, 1.0, 1.0), zoom=0.82)  # equal axes, room for the labels
+            ax.set_xlabel("x [m]", labelpad=6)
+            ax.set_ylabel("y [m]", labelpad=6)
+            ax.set_zlabel("z [m]", labelpad=6)
+            chains = _chains(parents)
+            ghosts = [ax.plot([], [], [], "o--", color="0.6", lw=2, alpha=0.6, ms=3)[0]
+                      for _ in chains]
+            arms = [ax.plot([], [], [], "o-", color="C0", lw=3, ms=4)[0] for _ in chains]
+            ghosts[0].set_label("desired")
+            arms[0].set_label("actual")
+            moving = ghosts + arms
 
-        def draw(k):
-            for ch, g, a in zip(chains, ghosts, arms):
-                g.set_data_3d(Pd[k, ch, 0], Pd[k, ch, 1], Pd[k, ch, 2])
-                a.set_data_3d(P[k, ch, 0], P[k, ch, 1], P[k, ch, 2])
+            def draw(k):
+                for ch, g, a in zip(chains, ghosts, arms):
+                    g.set_data_3d(Pd[k, ch, 0], Pd[k, ch, 1], Pd[k, ch, 2])
+                    a.set_data_3d(P[k, ch, 0], P[k, ch, 1], P[k, ch, 2])
 
-    ax.legend(loc="upper right", fontsize=7)
-    stamp = fig.text(0.02, 0.97, "", fontsize=8, va="top")
-    fig.tight_layout()
-    for artist in (*moving, stamp):
-        artist.set_animated(True)
-    canvas = fig.canvas
-    canvas.draw()
-    background = canvas.copy_from_bbox(fig.bbox)
-    frames = []
-    rate = f"  ({used_speed:.3g}x)" if abs(used_speed - 1.0) > 1e-9 else ""
-    for k in range(len(idx)):
-        canvas.restore_region(background)
-        draw(k)
-        stamp.set_text(f"{motion.label}  t = {motion.t[idx[k]]:.2f} s{rate}")
-        for artist in moving:
-            ax.draw_artist(artist)
-        fig.draw_artist(stamp)
-        frames.append(np.array(canvas.buffer_rgba())[:, :, :3])
-    plt.close(fig)
+        if pay is not None:
+            at = float(pay["at"])
+            W = payload_points(model, motion.q[idx], pay["com"], lengths)
+            tip = P[:, -2] if kind == "planar" else P[:, -1]  # the last link's joint
+            mass = pay.get("mass")
+            text = f"payload{f' {mass:g} kg' if isinstance(mass, (int, float)) else ''}"
+            dims = 2 if kind == "planar" else 3
+            empty = [[]] * dims
+            rod = ax.plot(*empty, "-", color="C3", lw=2)[0]  # from the last joint to the payload
+            carried = ax.plot(*empty, "s", color="C3", ms=10 if dims == 2 else 8,
+                              label=f"{text} (t ≥ {at:g} s)")[0]
+            moving += [rod, carried]
+            shown = motion.t[idx] >= at
+            base_draw = draw
+
+            def put(line, xyz):
+                if dims == 2:
+                    line.set_data(*xyz)
+                else:
+                    line.set_data_3d(*xyz)
+
+            def draw(k):
+                base_draw(k)
+                if not shown[k]:
+                    put(rod, empty)
+                    put(carried, empty)
+                    return
+                put(rod, [np.array([tip[k, d], W[k, d]]) for d in range(dims)])
+                put(carried, [W[k, d:d + 1] for d in range(dims)])
+
+        ax.legend(loc="upper right", fontsize=8.5)
+        name = motion.robot.get("model") or Path(str(motion.robot.get("urdf", "robot"))).stem
+        fig.text(0.02, 1 - 0.1 / SIZE_IN, f"adaptarm: {name}, {motion.label}", fontsize=12,
+                 va="top", ha="left")
+        stamp = fig.text(0.98, 1 - 0.12 / SIZE_IN, "", fontsize=11, va="top", ha="right",
+                         family="monospace")
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+        canvas = FigureCanvasAgg(fig)
+        for artist in (*moving, stamp):
+            artist.set_animated(True)
+        canvas.draw()
+        background = canvas.copy_from_bbox(fig.bbox)
+        frames = []
+        rate = f"  ({used_speed:.3g}x)" if abs(used_speed - 1.0) > 1e-9 else ""
+        for k in range(len(idx)):
+            canvas.restore_region(background)
+            draw(k)
+            stamp.set_text(f"t = {motion.t[idx[k]]:5.2f} s{rate}")
+            for artist in moving:
+                ax.draw_artist(artist)
+            fig.draw_artist(stamp)
+            frames.append(_rgb(canvas))
     write_new(out, lambda tmp: (_save_gif if fmt == "gif" else _save_mp4)(frames, tmp, fps))
+    w, h = frames[0].size
     return {"frames": int(len(idx)), "fps": fps, "speed": used_speed, "kind": kind,
-            "file": str(out)}
+            "file": str(out), "width": int(w), "height": int(h)}
 
 
 def animate_folder(folder, *, out=None, speed: float = 1.0, run: str | None = None) -> dict:

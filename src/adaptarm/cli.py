@@ -19,6 +19,10 @@ from .errors import AdaptarmError
 #: subcommand modules under adaptarm.commands, in help order
 COMMANDS = ["paper", "run", "robots", "sweep", "compare", "animate"]
 
+#: the subcommands that write figures, and the formats they write (adaptarm.style.FORMATS)
+FIGURE_COMMANDS = ("paper", "run", "sweep", "compare")
+FIGURE_FORMATS = ("png", "svg", "pdf")
+
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # argparse's own usage errors: one line, exit 2
@@ -38,6 +42,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     for name in COMMANDS:
         importlib.import_module(f".commands.{name}", __package__).add_parser(sub)
+    for name in FIGURE_COMMANDS:
+        sub.choices[name].add_argument(
+            "--format", choices=FIGURE_FORMATS, default="png", dest="figure_format",
+            help="file format of the figures (default png; with pdf a PNG beside each figure "
+                 "for report.html)")
     return parser
 
 

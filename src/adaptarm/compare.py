@@ -772,14 +772,15 @@ def _payload(spec: CompareSpec, a: int, b: int) -> dict[str, Any]:
 
 
 def run_compare(spec: CompareSpec, out, *, backend=None, resume: bool = False,
-                progress: bool = True, plots: bool = True, command: str | None = None
-                ) -> CompareOutcome:
+                progress: bool = True, plots: bool = True, command: str | None = None,
+                fmt: str = "png") -> CompareOutcome:
     """Run (or finish, with ``resume``) a comparison into folder ``out``.
 
     Chunks of runs are written to ``chunks/`` as they finish (kept for ``--resume``), then
     ``runs.parquet``, ``ranking.parquet``, ``summary.json``, ``report.md``, ``report.html``
     and ``plots/``, all through :func:`adaptarm.io.output_folder` (atomic, recorded in the
-    folder's manifest; a failure before any chunk finished leaves no folder).
+    folder's manifest; a failure before any chunk finished leaves no folder). Figures in
+    format ``fmt`` (png, svg or pdf).
     """
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -824,7 +825,7 @@ def run_compare(spec: CompareSpec, out, *, backend=None, resume: bool = False,
             pq.write_table(table, stage / TABLE)
             pq.write_table(pa.Table.from_pylist(ranking), stage / RANKING)
             write_json(stage / "summary.json", summary)
-            figures = compare_figures(table, spec, stage / "plots") if plots else []
+            figures = compare_figures(table, spec, stage / "plots", fmt=fmt) if plots else []
             (stage / "report.md").write_text(report_markdown(summary, ranking, figures, spec,
                                                              command=command))
             (stage / "report.html").write_text(report_html(
@@ -1181,78 +1182,83 @@ def _text(name) -> str:
     return str(name).replace("$", r"\$")
 
 
-def compare_figures(table, spec: CompareSpec, folder: Path) -> list[tuple[Path, str]]:
+def compare_figures(table, spec: CompareSpec, folder: Path, *,
+                    fmt: str = "png") -> list[tuple[Path, str]]:
     """Box plots of the RMS error (and of ``rank_by``) per law, one panel per robot and
-    condition; the worst runs' error norms over time (re-run with every signal kept)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    condition; the worst runs' error norms over time (re-run with every signal kept), with
+    the look of :mod:`adaptarm.style`, in format ``fmt`` (:data:`adaptarm.style.FORMATS`)."""
+    from . import style as S
     from .runner import simulate
 
+    S.check_format(fmt)
     folder.mkdir(parents=True, exist_ok=True)
     out: list[tuple[Path, str]] = []
     ok = np.array([s == "ok" for s in table["status"].to_pylist()])
     law, robot, cond = (np.array(table[c].to_pylist(), dtype=object)
                         for c in ("law", "robot", "condition"))
     metrics = list(dict.fromkeys(["rms_error", *spec.rank_by]))
-    for metric in metrics:
-        x = _metric_values(table, metric)
-        nr, nc = len(spec.robots), len(spec.conditions)
-        fig, axes = plt.subplots(nr, nc, figsize=(2.2 * nc + 1.0, 2.6 * nr + 0.6),
-                                 squeeze=False, sharey="row")
-        for i, r in enumerate(spec.robots):
-            for j, c in enumerate(spec.conditions):
-                ax = axes[i, j]
-                data, labels = [], []
-                for lw in spec.laws:
-                    sel = ok & (law == lw) & (robot == r) & (cond == c) & np.isfinite(x)
-                    data.append(x[sel] if sel.any() else np.array([np.nan]))
-                    labels.append(_text(lw))
-                ax.boxplot(data, showfliers=True)
-                ax.set_xticks(range(1, len(labels) + 1), labels, rotation=60, ha="right",
-                              fontsize=7)
-                finite = np.concatenate([d[np.isfinite(d)] for d in data])
-                if finite.size and np.all(finite > 0):
-                    ax.set_yscale("log")
-                if i == 0:
-                    ax.set_title(_text(c), fontsize=9)
-                if j == 0:
-                    ax.set_ylabel(f"{_text(r)}\n{metric} ({UNITS[metric]})", fontsize=8)
-                ax.tick_params(axis="y", labelsize=7)
-        fig.suptitle(f"{metric} per law (successful runs), rows robots, columns conditions",
-                     fontsize=10)
-        fig.tight_layout()
-        path = folder / f"box_{metric}.png"
-        fig.savefig(path, dpi=80)
-        plt.close(fig)
-        out.append((path, f"{metric} per law, robot and condition (box plots over seeds)"))
-    worst = worst_runs(table, spec.rank_by[0], 1 if spec.worst else 0)
-    if worst:
-        fig, ax = plt.subplots(figsize=(8.0, 4.0))
-        for run_i in worst:
-            r = spec.runs[run_i]
-            try:
-                res = simulate(r.scenario)
-            except AdaptarmError:
-                continue
-            line, = ax.plot(res.t, np.linalg.norm(res.e, axis=1),
-                            label=_text(f"run {run_i}: {r.law}, {r.robot}, {r.condition}"))
-            if r.change_at is not None:
-                ax.axvline(r.change_at, color=line.get_color(), ls=":", lw=1)
-                ax.axhline(r.threshold, color=line.get_color(), ls="--", lw=0.8)
-        ax.set_yscale("log")
-        ax.set_xlabel("t (s)")
-        ax.set_ylabel("|e| (rad)")
-        ax.legend(fontsize=7)
-        ax.set_title(f"each law's worst run by {spec.rank_by[0]}: tracking error norm (dotted: the "
-                     "change, dashed: recovery threshold)", fontsize=9)
-        fig.tight_layout()
-        path = folder / "worst_runs.png"
-        fig.savefig(path, dpi=80)
-        plt.close(fig)
-        out.append((path, "each law's worst run: tracking error norm over time"))
+    longest = max((len(_text(lw)) for lw in spec.laws), default=4)
+    with S.context():
+        for metric in metrics:
+            x = _metric_values(table, metric)
+            nr, nc = len(spec.robots), len(spec.conditions)
+            panel_w = max(2.6, 0.42 * len(spec.laws) + 0.8)
+            bottom = 0.35 + 0.075 * longest  # room for the rotated law names
+            fig, axes = S.figure(nr, nc, width=panel_w * nc + 0.35 * (nc - 1) + 1.5,
+                                 row_height=2.8, sharey="row", xlabels_every_row=True,
+                                 title=f"{metric} per law (successful runs), rows robots, "
+                                       "columns conditions",
+                                 margin={"left": 1.25, "wspace": 0.35, "bottom": bottom,
+                                         "title": 0.85, "hspace_labels": bottom + 0.3})
+            for i, r in enumerate(spec.robots):
+                for j, c in enumerate(spec.conditions):
+                    ax = axes[i, j]
+                    data, labels = [], []
+                    for lw in spec.laws:
+                        sel = ok & (law == lw) & (robot == r) & (cond == c) & np.isfinite(x)
+                        data.append(x[sel] if sel.any() else np.array([np.nan]))
+                        labels.append(_text(lw))
+                    ax.boxplot(data, showfliers=True)
+                    ax.set_xticks(range(1, len(labels) + 1), labels, rotation=60, ha="right",
+                                  rotation_mode="anchor")
+                    finite = np.concatenate([d[np.isfinite(d)] for d in data])
+                    if finite.size and np.all(finite > 0):
+                        S.log_axis(ax)
+                    if i == 0:
+                        ax.set_title(_text(c))
+                    if j == 0:
+                        ax.set_ylabel(f"{_text(r)}\n{metric} [{UNITS[metric]}]")
+            path = S.save(fig, folder / f"box_{metric}", fmt)
+            out.append((path, f"{metric} per law, robot and condition (box plots over seeds)"))
+        worst = worst_runs(table, spec.rank_by[0], 1 if spec.worst else 0)
+        if worst:
+            fig, axes = S.figure(1, 1, width=8.5, row_height=3.4,
+                                 title=f"each law's worst run by {spec.rank_by[0]}: tracking "
+                                       "error norm")
+            ax = axes[0, 0]
+            for run_i in worst:
+                r = spec.runs[run_i]
+                try:
+                    res = simulate(r.scenario)
+                except AdaptarmError:
+                    continue
+                line, = S.plot(ax, res.t, np.linalg.norm(res.e, axis=1) + 1e-16,
+                               label=_text(f"run {run_i}: {r.law}, {r.robot}, {r.condition}"))
+                events = S.run_events(res)
+                if r.change_at is not None:
+                    ax.axhline(r.threshold, color=line.get_color(), ls="--", lw=0.9,
+                               label="recovery threshold")
+                    events = [e for e in events if e.kind != "payload"]
+                    ax.axvline(r.change_at, color=line.get_color(), ls=":", lw=1.4,
+                               label=f"the change, t = {r.change_at:g} s")
+                S.mark_events(ax, events)
+                ax.set_xlim(res.t[0], res.t[-1])
+            S.log_axis(ax)
+            ax.set_xlabel("t [s]")
+            ax.set_ylabel("|e| [rad]")
+            ax.legend(loc="best", fontsize=8)
+            path = S.save(fig, folder / "worst_runs", fmt)
+            out.append((path, "each law's worst run: tracking error norm over time"))
     return out
 
 

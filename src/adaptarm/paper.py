@@ -47,9 +47,41 @@ def run_paper(duration: float | None = None) -> dict:
     return {name: simulate(scn) for name, scn in paper_scenarios(duration).items()}
 
 
-def write_paper(folder: Path, results: dict, *, plots: bool = True) -> dict:
-    """Write figures, metrics.json, time series and report.md of the study into ``folder``."""
+def paper_figures(folder: Path, results: dict, *, fmt: str = "png") -> dict[str, str]:
+    """Figures 1-7 of the study, V(t), each run's |e(t)| and the adaptive run's parameter
+    distance, in format ``fmt`` (:data:`adaptarm.style.FORMATS`); returns file -> caption."""
     from . import plots as P
+
+    makers = {
+        "position": P.position_figure,
+        "velocity": P.velocity_figure,
+        "torque": P.torque_figure,
+        "parameters": P.parameter_figure,
+    }
+    figures = {}
+
+    def put(fig, name, caption):
+        path = P.save(fig, Path(folder) / name, fmt)
+        figures[path.name] = caption
+
+    for fname, (run, kind, caption) in PAPER_FIGURES.items():
+        put(makers[kind](results[run], title=caption), fname, caption)
+    put(P.lyapunov_figure({"adaptive": results["adaptive"]}), "lyapunov.png",
+        "Lyapunov function V(t) of Eq. (A1), adaptive run")
+    put(P.parameter_distance_figure(results["adaptive"],
+                                    title="Parameter estimates, adaptive: distance to the target"),
+        "parameter_distance_adaptive.png",
+        "each row's distance ||P_hat_i - M(A_hat A^-1) P_i|| / ||M(A_hat A^-1) P_i||, adaptive")
+    put(P.error_figure(results["adaptive"], title="Tracking error, adaptive"),
+        "error_adaptive.png", "|e(t)|, adaptive")
+    put(P.error_figure(results["non_adaptive"], title="Tracking error, non-adaptive"),
+        "error_non_adaptive.png", "|e(t)|, non-adaptive")
+    return figures
+
+
+def write_paper(folder: Path, results: dict, *, plots: bool = True, fmt: str = "png") -> dict:
+    """Write figures (in format ``fmt``), metrics.json, time series and report.md of the study
+    into ``folder``."""
     from .io import write_csv, write_json, write_text
     from .report import paper_report
     from .analysis.metrics import annotate_metrics
@@ -73,22 +105,6 @@ def write_paper(folder: Path, results: dict, *, plots: bool = True) -> dict:
         write_csv(folder / f"timeseries_{name}.csv", header, table)
     figures = {}
     if plots:
-        makers = {
-            "position": P.position_figure,
-            "velocity": P.velocity_figure,
-            "torque": P.torque_figure,
-            "parameters": P.parameter_figure,
-        }
-        for fname, (run, kind, caption) in PAPER_FIGURES.items():
-            P.save(makers[kind](results[run], title=caption), folder / fname)
-            figures[fname] = caption
-        P.save(P.lyapunov_figure({"adaptive": results["adaptive"]}), folder / "lyapunov.png")
-        figures["lyapunov.png"] = "Lyapunov function V(t) of Eq. (A1), adaptive run"
-        P.save(P.error_figure(results["adaptive"], title="Tracking error, adaptive"),
-               folder / "error_adaptive.png")
-        P.save(P.error_figure(results["non_adaptive"], title="Tracking error, non-adaptive"),
-               folder / "error_non_adaptive.png")
-        figures["error_adaptive.png"] = "|e(t)|, adaptive"
-        figures["error_non_adaptive.png"] = "|e(t)|, non-adaptive"
+        figures = paper_figures(folder, results, fmt=fmt)
     write_text(folder / "report.md", paper_report(results, metrics, figures))
     return metrics

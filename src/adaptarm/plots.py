@@ -1,62 +1,73 @@
-"""Figures of a run and of the paper's Section 4 study (Matplotlib, Agg backend)."""
+"""Figures of a run and of the paper's Section 4 study (Matplotlib; the look of
+:mod:`adaptarm.style`).
+
+Every time plot marks the run's events (:func:`adaptarm.style.mark_run`: a payload change, a
+step or ramp of A, where the desired motion comes to rest) and shades where a torque limit is
+hit; every axis says its unit; series are thinned for drawing to two points per pixel column
+(:func:`adaptarm.style.thin`), and each figure is laid out with fixed margins and drawn once,
+when it is saved (:func:`adaptarm.style.save`, PNG, SVG or PDF).
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from . import style as S
 
 
-def _joint_plot(t, actual, desired, ylabel: str, title: str):
+@S.styled
+def _joint_plot(result, actual, desired, quantity: str, unit: str, title: str, *,
+                tau_limit=None):
     n = actual.shape[1]
-    fig, axes = plt.subplots(n, 1, figsize=(7, 2.2 * n + 0.6), sharex=True, squeeze=False)
+    fig, axes = S.figure(n, 1, row_height=1.9, sharex=True, title=title)
     for i, ax in enumerate(axes[:, 0]):
-        ax.plot(t, actual[:, i], label=f"joint {i + 1}")
+        S.plot(ax, result.t, actual[:, i], color="C0", label=f"joint {i + 1}")
         if desired is not None:
-            ax.plot(t, desired[:, i], "--", color="0.4", label="desired")
-        ax.set_ylabel(ylabel.format(i=i + 1))
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
+            S.plot(ax, result.t, desired[:, i], "--", color="0.35", lw=1.1, label="desired")
+        ax.set_ylabel(S.label(quantity.format(i=i + 1), unit))
+    S.mark_run(axes[:, 0], result, tau_limit=tau_limit, per_joint=True)
+    for ax in axes[:, 0]:
+        ax.legend(loc="best")
     axes[-1, 0].set_xlabel("t [s]")
-    fig.suptitle(title)
-    fig.tight_layout()
+    axes[-1, 0].set_xlim(result.t[0], result.t[-1])
     return fig
 
 
-def position_figure(result, title="Joint positions"):
-    """q_i(t) against q_d,i(t)."""
-    return _joint_plot(result.t, result.q, result.q_d, "q{i} [rad]", title)
+def position_figure(result, title="Joint positions", *, tau_limit=None):
+    """q_i(t) against q_d,i(t), rad."""
+    return _joint_plot(result, result.q, result.q_d, "q{i}", "rad", title, tau_limit=tau_limit)
 
 
-def velocity_figure(result, title="Joint velocities"):
-    """q'_i(t) against q_d,i'(t)."""
-    return _joint_plot(result.t, result.qd, result.qd_d, "q{i}' [rad/s]", title)
+def velocity_figure(result, title="Joint velocities", *, tau_limit=None):
+    """q'_i(t) against q_d,i'(t), rad/s."""
+    return _joint_plot(result, result.qd, result.qd_d, "q{i}'", "rad/s", title,
+                       tau_limit=tau_limit)
 
 
-def torque_figure(result, title="Control torques"):
-    """tau_i(t)."""
-    return _joint_plot(result.t, result.tau, None, "tau{i} [N m]", title)
+def torque_figure(result, title="Control torques", *, tau_limit=None):
+    """tau_i(t), N m; shaded where tau_i is at its limit."""
+    return _joint_plot(result, result.tau, None, "τ{i}", "N m", title, tau_limit=tau_limit)
 
 
-def error_figure(result, title="Tracking error"):
-    """|e_i(t)| on a log scale."""
-    fig, ax = plt.subplots(figsize=(7, 3.2))
+@S.styled
+def error_figure(result, title="Tracking error", *, tau_limit=None):
+    """|e_i(t)| on a log scale, rad."""
+    fig, axes = S.figure(1, 1, row_height=2.8, title=title)
+    ax = axes[0, 0]
     for i in range(result.dof):
-        ax.semilogy(result.t, np.abs(result.e[:, i]) + 1e-16, label=f"|e{i + 1}|")
+        S.plot(ax, result.t, np.abs(result.e[:, i]) + 1e-16, label=f"|e{i + 1}|")
+    S.log_axis(ax)
+    S.mark_run([ax], result, tau_limit=tau_limit)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("|e| [rad]")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
-    ax.set_title(title)
-    fig.tight_layout()
+    ax.set_xlim(result.t[0], result.t[-1])
+    ax.legend(loc="best", ncol=2 if result.dof > 3 else 1)
     return fig
 
 
-#: above this many parameters, estimates are drawn one panel per joint block (ratios)
+#: above this many parameters, the estimates are shown as each row's distance to its target
 MAX_PANELS = 16
 
 
@@ -102,125 +113,184 @@ def _shade_excited(ax, t, flags, label: bool) -> None:
                    label="row excited (window)" if label and k == 0 else None)
 
 
-def parameter_figure(result, title="Parameter estimates"):
-    """P_hat_j(t) with the limit M(A_hat A^-1) P of Eq. (24) dashed and the true P dotted;
-    shaded where the motion excites the row of P_hat_j over the window ending at t
+def _broken(t, y, at):
+    """``(t, y)`` with a NaN row inserted at ``at`` (no segment drawn across it)."""
+    if at is None or not (t[0] < at <= t[-1]):
+        return t, y
+    k = int(np.searchsorted(t, at))
+    gap = np.full((1,) + y.shape[1:], np.nan)
+    return np.insert(t, k, at), np.concatenate((y[:k], gap, y[k:]))
+
+
+@S.styled
+def parameter_figure(result, title="Parameter estimates", *, tau_limit=None):
+    """P_hat_j(t) with the limit M(A_hat A^-1) P of Eq. (24) dashed and the true P dotted
+    (piecewise after a payload change), in the parameter's unit where it is known; shaded
+    where the motion excites the row of P_hat_j over the window ending at t
     (:mod:`adaptarm.analysis.excitation`), so where the estimate can be identified at all.
 
-    For models with more than ``MAX_PANELS`` parameters (URDF robots), one panel per joint
-    block shows P_hat_j / (M(A_hat A^-1) P)_j for every parameter of that block, which tends
-    to 1 under persistent excitation.
+    For models with more than ``MAX_PANELS`` parameters (URDF robots), the figure of
+    :func:`parameter_distance_figure`: per row the normalised distance to the target.
     """
     p = result.n_parameters
+    if p > MAX_PANELS:
+        if title == "Parameter estimates":
+            title = "Parameter estimates: distance to the target"
+        return parameter_distance_figure(result, title=title, tau_limit=tau_limit)
     excited, row = _excited_rows(result)
-    if p > MAX_PANELS and sum(result.block_sizes) == p:
-        return _block_parameter_figure(result, title, excited)
     cols = 2 if p > 4 else 1
     rows = int(np.ceil(p / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(7 * cols / 1.4, 1.6 * rows + 0.8), sharex=True,
-                             squeeze=False)
+    fig, axes = S.figure(rows, cols, width=9.8 if cols == 2 else 7.0, row_height=1.45,
+                         sharex=True, title=title)
+    robot = S.robot_name(result)
+    events = S.run_events(result)
+    change = result.parameter_change_at
     for j in range(rows * cols):
         ax = axes[j % rows, j // rows]
         if j >= p:
             ax.set_visible(False)
             continue
-        ax.plot(result.t, result.P_hat[:, j], label="estimate")
+        S.plot(ax, result.t, result.P_hat[:, j], color="C0", label="estimate")
         if excited is not None and row is not None:
             _shade_excited(ax, result.t, excited[:, row[j]], label=j == 0)
-        if np.isfinite(result.target_parameters[j]) and result.parameter_change_at is not None:
+        if np.isfinite(result.target_parameters[j]) and change is not None:
             # a payload change: the truth is piecewise constant
-            ax.plot(result.t, result.target_parameters_at(result.t)[:, j], ls="--", color="C1",
-                    lw=1, label="M(A_hat A^-1) P")
-            ax.plot(result.t, result.true_parameters_at(result.t)[:, j], ls=":", color="0.3",
-                    lw=1, label="true P")
+            tt = np.array([result.t[0], change, change, result.t[-1]])
+            for get, style in ((result.target_parameters_at, dict(ls="--", color="C1")),
+                               (result.true_parameters_at, dict(ls=":", color="0.3"))):
+                v = get(tt)[:, j]
+                v[1] = np.nan  # no vertical segment: the target switches, not the estimate
+                ax.plot(tt, v, lw=1.1,
+                        label="M(A_hat A^-1) P" if style["color"] == "C1" else "true P",
+                        **style)
         elif np.isfinite(result.target_parameters[j]):
-            ax.axhline(result.target_parameters[j], ls="--", color="C1", lw=1,
+            ax.axhline(result.target_parameters[j], ls="--", color="C1", lw=1.1,
                        label="M(A_hat A^-1) P")
-            ax.axhline(result.true_parameters[j], ls=":", color="0.3", lw=1, label="true P")
-        ax.set_ylabel(result.parameter_names[j])
-        ax.grid(alpha=0.3)
+            ax.axhline(result.true_parameters[j], ls=":", color="0.3", lw=1.1, label="true P")
+        unit = S.parameter_unit(result.parameter_names[j], robot)
+        ax.set_ylabel(S.label(result.parameter_names[j], unit))
+        S.mark_events(ax, events, legend=j == 0)
         if j == 0:
-            ax.legend(fontsize=7, loc="best")
-    for ax in axes[-1]:
-        ax.set_xlabel("t [s]")
-    fig.suptitle(title)
-    fig.tight_layout()
+            ax.legend(loc="best", fontsize=7.5)
+    for c in range(cols):
+        last = min(rows - 1, p - 1 - c * rows)
+        if last >= 0:
+            axes[last, c].set_xlabel("t [s]")
+            axes[last, c].xaxis.set_tick_params(labelbottom=True)
+    axes[0, 0].set_xlim(result.t[0], result.t[-1])
     return fig
 
 
-def _block_parameter_figure(result, title, excited=None):
-    n = result.dof
-    target = result.target_parameters
-    sizes = result.block_sizes
-    fig, axes = plt.subplots(n, 1, figsize=(7, 1.5 * n + 0.8), sharex=True, squeeze=False)
-    start = 0
-    for i, ax in enumerate(axes[:, 0]):
-        idx = [j for j in range(start, start + sizes[i]) if abs(target[j]) > 1e-9]
-        start += sizes[i]
-        if idx and np.all(np.isfinite(target[idx])):
-            ref = target[idx]
-            if result.parameter_change_at is not None:  # relative to the piecewise truth
-                ref = result.target_parameters_at(result.t)[:, idx]
-                ref = np.where(np.abs(ref) > 1e-9, ref, np.nan)
-            ax.plot(result.t, result.P_hat[:, idx] / ref, lw=0.7)
-            ax.axhline(1.0, ls="--", color="0.3", lw=1)
-        if excited is not None:
-            _shade_excited(ax, result.t, excited[:, i], label=i == 0)
-        ax.set_ylabel(f"row {i + 1}")
-        ax.grid(alpha=0.3)
-    axes[0, 0].set_title("P_hat / M(A_hat A^-1) P, one line per parameter", fontsize=9)
-    axes[-1, 0].set_xlabel("t [s]")
-    fig.suptitle(title)
-    fig.tight_layout()
+def parameter_distance(result) -> tuple[np.ndarray, list[int]]:
+    """Per row i, ||P_hat_i(t) - target_i(t)|| / ||target_i(t)|| (target M(A_hat A^-1) P of
+    Eq. 24, piecewise after a payload change), shape (N, n), and the rows it is defined for
+    (a known, non-zero target)."""
+    target = result.target_parameters_at(result.t)
+    sizes = tuple(result.block_sizes)
+    if sum(sizes) != result.n_parameters:
+        sizes = (result.n_parameters,)
+    out = np.full((result.t.size, len(sizes)), np.nan)
+    rows, start = [], 0
+    for i, m in enumerate(sizes):
+        sl = slice(start, start + m)
+        start += m
+        tg = target[:, sl]
+        if not np.all(np.isfinite(tg)):
+            continue
+        norm = np.linalg.norm(tg, axis=1)
+        if not np.all(norm > 0):
+            continue
+        out[:, i] = np.linalg.norm(result.P_hat[:, sl] - tg, axis=1) / norm
+        rows.append(i)
+    return out, rows
+
+
+@S.styled
+def parameter_distance_figure(result, title="Parameter estimates: distance to the target", *,
+                              tau_limit=None):
+    """Per row i of Eq. (7), ||P_hat_i - target_i|| / ||target_i|| over time (log scale),
+    target_i = M(A_hat A^-1) P of Eq. (24) for that row's block; after a payload change the
+    distance is to the new target and its line starts again there (the step is the target's,
+    not the estimate's). Readable at any number of parameters: one line per joint row."""
+    dist, rows = parameter_distance(result)
+    fig, axes = S.figure(1, 1, width=9.4, row_height=3.4, title=title,
+                         margin={"right": 2.6})  # the legend beside the axes
+    ax = axes[0, 0]
+    sizes = tuple(result.block_sizes) or (result.n_parameters,)
+    t, d = _broken(np.asarray(result.t), dist, result.parameter_change_at)
+    for i in rows:
+        m = sizes[i] if i < len(sizes) else result.n_parameters
+        S.plot(ax, t, np.maximum(d[:, i], 1e-16), color=f"C{i % 10}",
+               ls="-" if i < 10 else "--", label=f"row {i + 1} ({m} parameters)")
+    if not rows:
+        ax.text(0.5, 0.5, "no target known (the run has no true model)",
+                transform=ax.transAxes, ha="center", va="center")
+    else:
+        S.log_axis(ax)
+    S.mark_run([ax], result, tau_limit=tau_limit)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("‖P̂ᵢ − M(Â A⁻¹) Pᵢ‖ / ‖M(Â A⁻¹) Pᵢ‖ [1]")
+    ax.set_xlim(result.t[0], result.t[-1])
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, fontsize=8.5)
     return fig
 
 
-def lyapunov_figure(results: dict, title="Lyapunov function V(t), Eq. (A1)"):
-    """V(t) of each run that has one (adaptive runs); a payload change is marked where V
-    jumps (from there V measures the distance to the new truth: the step is expected, and
-    metrics.json's ``lyapunov.max_increase`` leaves it out)."""
-    fig, ax = plt.subplots(figsize=(7, 3.2))
+@S.styled
+def lyapunov_figure(results: dict, title="Lyapunov function V(t), Eq. (A1)", *, tau_limit=None):
+    """V(t), J, of each run that has one (adaptive runs), with each run's events; a payload
+    change is marked where V jumps (from there V measures the distance to the new truth: the
+    step is expected, and metrics.json's ``lyapunov.max_increase`` leaves it out)."""
+    fig, axes = S.figure(1, 1, row_height=2.8, title=title)
+    ax = axes[0, 0]
+    first = True
     for label, res in results.items():
         if np.all(np.isfinite(res.V)):
-            line, = ax.plot(res.t, res.V, label=label)
+            line, = S.plot(ax, res.t, res.V, label=label)
             at = getattr(res, "parameter_change_at", None)
             if at is not None:
-                ax.axvline(at, color=line.get_color(), ls=":", lw=1.0,
+                ax.axvline(at, color=line.get_color(), ls=":", lw=1.4,
                            label=f"payload change at t = {at:g} s (V jumps: new truth)")
+            events = [e for e in S.run_events(res) if e.kind != "payload"]
+            S.mark_events(ax, events, legend=first)
+            first = False
     ax.set_xlabel("t [s]")
     ax.set_ylabel("V [J]")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(title)
-    fig.tight_layout()
+    ax.legend(loc="best")
     return fig
 
 
-def save(fig, path: Path) -> None:
-    """Save a figure as PNG and close it."""
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+def save(fig, path: Path, fmt: str | None = None) -> Path:
+    """Save a figure (PNG, or ``fmt``: :data:`adaptarm.style.FORMATS`) and close it."""
+    return S.save(fig, path, fmt)
 
 
-def run_figures(result, folder: Path, prefix: str = "") -> list[str]:
-    """The standard figures of one run, written into ``folder``; returns the file names."""
+def run_figures(result, folder: Path, prefix: str = "", *, fmt: str = "png",
+                tau_limit=None) -> list[str]:
+    """The standard figures of one run, written into ``folder`` in format ``fmt``; returns
+    the file names. ``tau_limit``: the plant's torque limits (default: the scenario's)."""
     folder = Path(folder)
-    names = []
-    figs = {
-        "position": position_figure(result),
-        "velocity": velocity_figure(result),
-        "torque": torque_figure(result),
-        "error": error_figure(result),
-        "parameters": parameter_figure(result),
+    S.check_format(fmt)
+    if tau_limit is None:
+        tau_limit = S.torque_limit(result)
+    kw = {"tau_limit": tau_limit}
+    makers = {
+        "position": lambda: position_figure(result, **kw),
+        "velocity": lambda: velocity_figure(result, **kw),
+        "torque": lambda: torque_figure(result, **kw),
+        "error": lambda: error_figure(result, **kw),
+        "parameters": lambda: parameter_figure(result, **kw),
     }
+    if result.n_parameters <= MAX_PANELS:  # the per-parameter figure, and each row's distance
+        makers["parameter_distance"] = lambda: parameter_distance_figure(result, **kw)
     if np.all(np.isfinite(result.V)):
-        figs["lyapunov"] = lyapunov_figure({result.controller.get("law", "run"): result})
+        makers["lyapunov"] = lambda: lyapunov_figure(
+            {result.controller.get("law", "run"): result}, **kw)
     if "drift_ratio" in result.extra:  # input-scaling drift monitor (analysis/drift.py)
         from .analysis.drift import plot_drift
 
-        figs["drift_monitor"] = plot_drift(result)
-    for key, fig in figs.items():
-        name = f"{prefix}{key}.png"
-        save(fig, folder / name)
-        names.append(name)
+        makers["drift_monitor"] = lambda: plot_drift(result)
+    names = []
+    for key, make in makers.items():
+        path = save(make(), folder / f"{prefix}{key}.{fmt}", fmt)
+        names.append(path.name)
     return names

@@ -126,9 +126,16 @@ def _e(s) -> str:
     return html.escape(str(s), quote=True)
 
 
+_MIME = {".png": "image/png", ".gif": "image/gif", ".svg": "image/svg+xml"}
+
+
 def data_uri(path: Path) -> str:
-    """The file as a ``data:`` URI (PNG or GIF)."""
-    mime = {".png": "image/png", ".gif": "image/gif"}[path.suffix.lower()]
+    """The file as a ``data:`` URI (PNG, GIF or SVG; for a PDF figure, the PNG written beside
+    it, since a page cannot show a PDF as an image)."""
+    path = Path(path)
+    if path.suffix.lower() == ".pdf":
+        path = path.with_suffix(".png")
+    mime = _MIME[path.suffix.lower()]
     return f"data:{mime};base64," + base64.b64encode(path.read_bytes()).decode("ascii")
 
 
@@ -283,11 +290,15 @@ def _read_json(path: Path):
 
 
 def _figures(folder: Path, captions: dict[str, str] | None = None) -> list[tuple[Path, str]]:
-    captions = captions or {}
-    pngs = sorted(folder.glob("*.png"))
-    named = [folder / f for f in captions if (folder / f).exists()]
-    rest = [p for p in pngs if p.name not in captions]
-    return [(p, captions.get(p.name, p.stem.replace("_", " "))) for p in named + rest]
+    """The figures of ``folder``, one per name: the SVG where there is one (``--format svg``),
+    else the PNG (``png``, and the one written beside each PDF of ``--format pdf``); those
+    named in ``captions`` (by file name, whatever its suffix) first, in that order."""
+    by_stem = {p.stem: p for p in sorted(folder.glob("*.png"))}
+    by_stem.update({p.stem: p for p in sorted(folder.glob("*.svg"))})
+    caps = {Path(f).stem: c for f, c in (captions or {}).items()}
+    named = [by_stem[stem] for stem in caps if stem in by_stem]
+    rest = [p for stem, p in sorted(by_stem.items()) if stem not in caps]
+    return [(p, caps.get(p.stem, p.stem.replace("_", " "))) for p in named + rest]
 
 
 def _animation(folder: Path) -> Path | None:

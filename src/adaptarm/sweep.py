@@ -427,11 +427,12 @@ def _prepare_out(spec: SweepSpec, folder) -> set[tuple[int, int]]:
 
 
 def run_sweep(spec: SweepSpec, out, *, backend=None, resume: bool = False,
-              progress: bool = True, plots: bool = True) -> SweepOutcome:
+              progress: bool = True, plots: bool = True, fmt: str = "png") -> SweepOutcome:
     """Run (or finish) a sweep into folder ``out``.
 
     Writes ``chunks/runs-START-STOP.parquet`` as chunks finish, then ``runs.parquet`` (all
-    runs, ordered by run), ``summary.json`` and, with ``plots``, figures under ``plots/``.
+    runs, ordered by run), ``summary.json`` and, with ``plots``, figures under ``plots/`` (in
+    format ``fmt``: png, svg or pdf).
     An interruption keeps the chunks written so far; ``resume=True`` runs only missing chunks,
     and only in a folder of the same sweep (its manifest holds the spec's fingerprint). The
     folder is locked while the sweep runs: a second sweep on it is refused.
@@ -439,13 +440,14 @@ def run_sweep(spec: SweepSpec, out, *, backend=None, resume: bool = False,
     from .io import output_folder
 
     with output_folder(out, "sweep", fingerprint=spec.fingerprint(), resume=resume) as folder:
-        outcome = _run_sweep(spec, folder, backend=backend, progress=progress, plots=plots)
+        outcome = _run_sweep(spec, folder, backend=backend, progress=progress, plots=plots,
+                             fmt=fmt)
     outcome.out = Path(out)
     return outcome
 
 
 def _run_sweep(spec: SweepSpec, folder, *, backend, progress: bool,
-               plots: bool) -> SweepOutcome:
+               plots: bool, fmt: str = "png") -> SweepOutcome:
     """The sweep itself, writing through ``folder`` (an :class:`adaptarm.io.ResumableFolder`)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -502,7 +504,7 @@ def _run_sweep(spec: SweepSpec, folder, *, backend, progress: bool,
         pq.write_table(table, stage / TABLE)
         write_json(stage / "summary.json", summary)
         if plots:
-            sweep_figures(table, spec, stage / "plots", summary)
+            sweep_figures(table, spec, stage / "plots", summary, fmt=fmt)
     return SweepOutcome(out=out, runs=spec.runs, ran=ran, reused=reused,
                         failed=summary["failed"])
 
@@ -552,16 +554,15 @@ def _dims(table) -> tuple[int, int]:
     return n, p
 
 
-def sweep_figures(table, spec: SweepSpec, folder: Path, summary: dict) -> list[Path]:
-    """final_error_vs_inputs.png, distributions.png and worst_runs.png (the worst runs re-run
-    with every signal kept)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+def sweep_figures(table, spec: SweepSpec, folder: Path, summary: dict, *,
+                  fmt: str = "png") -> list[Path]:
+    """final_error_vs_inputs, distributions and worst_runs (the worst runs re-run with every
+    signal kept, their events marked) in format ``fmt`` (:data:`adaptarm.style.FORMATS`), with
+    the look of :mod:`adaptarm.style`."""
+    from . import style as S
     from .runner import simulate
 
+    S.check_format(fmt)
     folder.mkdir(parents=True, exist_ok=True)
     n, _ = _dims(table)
     ok = np.array([s == "ok" for s in table["status"].to_pylist()])
@@ -570,65 +571,69 @@ def sweep_figures(table, spec: SweepSpec, folder: Path, summary: dict) -> list[P
     inputs = spec.input_columns
     log_inputs = {c for v in spec.vary if v.dist in ("loguniform", "scale_loguniform")
                   for c in v.columns()}
-    if inputs:
-        fig, axes = plt.subplots(len(inputs), n, figsize=(4.0 * n, 2.6 * len(inputs)),
-                                 squeeze=False)
-        for r, c in enumerate(inputs):
-            for i in range(n):
-                ax = axes[r, i]
-                ax.scatter(col(c), col(f"final_error_{i + 1}"), s=3, alpha=0.4)
-                ax.set_yscale("log")
-                if c in log_inputs:
-                    ax.set_xscale("log")
-                ax.set_xlabel(c)
-                ax.set_ylabel(f"|e_{i + 1}(T)| (rad)")
-        fig.suptitle("final tracking error against each varied input")
-        fig.tight_layout(rect=(0, 0, 1, 1 - 0.3 / (2.6 * len(inputs))))
-        paths.append(folder / "final_error_vs_inputs.png")
-        fig.savefig(paths[-1], dpi=90)
-        plt.close(fig)
-    names = ([f"rms_error_{i + 1}" for i in range(n)] + [f"final_error_{i + 1}" for i in range(n)]
-             + [f"max_abs_torque_{i + 1}" for i in range(n)] + ["parameter_error_to_scaled_true"])
-    fig, axes = plt.subplots(4, n, figsize=(4.0 * n, 9.0), squeeze=False)
-    for k, name in enumerate(names):
-        ax = axes.flat[k]
-        x = col(name)
-        x = x[np.isfinite(x)]
-        if x.size and "error" in name and np.all(x > 0) and x.max() > 100 * x.min():
-            # errors span decades: log-spaced bins on a log axis
-            ax.hist(x, bins=np.geomspace(x.min(), x.max(), 50))
-            ax.set_xscale("log")
-        elif x.size:
-            ax.hist(x, bins=50)
-        ax.set_xlabel(name)
-    for ax in list(axes.flat)[len(names):]:
-        ax.set_visible(False)
-    fig.suptitle(f"distributions over {int(ok.sum())} runs")
-    fig.tight_layout()
-    paths.append(folder / "distributions.png")
-    fig.savefig(paths[-1], dpi=90)
-    plt.close(fig)
-    worst = summary.get("worst_runs_by_final_error") or []
-    if worst:
-        fig, axes = plt.subplots(2, n, figsize=(4.5 * n, 6.0), squeeze=False)
-        for run in worst:
-            seed, inputs_ = draw_inputs(spec, run)
-            try:
-                res = simulate(run_scenario(spec, seed, inputs_))
-            except AdaptarmError:
-                continue
-            for i in range(n):
-                axes[0, i].plot(res.t, res.e[:, i], label=f"run {run}")
-                axes[1, i].plot(res.t, res.tau[:, i], label=f"run {run}")
-                axes[0, i].set_ylabel(f"e_{i + 1} (rad)")
-                axes[1, i].set_ylabel(f"tau_{i + 1} (N m)")
-                axes[1, i].set_xlabel("t (s)")
-        axes[0, 0].legend(fontsize=8)
-        fig.suptitle("worst runs by final error")
-        fig.tight_layout()
-        paths.append(folder / "worst_runs.png")
-        fig.savefig(paths[-1], dpi=90)
-        plt.close(fig)
+    with S.context():
+        if inputs:
+            fig, axes = S.figure(len(inputs), n, width=4.2 * n + 0.4, row_height=2.4,
+                                 title="final tracking error against each varied input",
+                                 xlabels_every_row=True)
+            for r, c in enumerate(inputs):
+                for i in range(n):
+                    ax = axes[r, i]
+                    # one path of markers (not a scatter: 10,000 points draw at once)
+                    ax.plot(col(c), col(f"final_error_{i + 1}"), ".", ms=2.5, alpha=0.4,
+                            color="C0", lw=0)
+                    S.log_axis(ax)
+                    if c in log_inputs:
+                        S.log_axis(ax, "x")
+                    ax.set_xlabel(c)
+                    ax.set_ylabel(f"|e_{i + 1}(T)| [rad]")
+            paths.append(S.save(fig, folder / "final_error_vs_inputs", fmt))
+        names = ([f"rms_error_{i + 1}" for i in range(n)]
+                 + [f"final_error_{i + 1}" for i in range(n)]
+                 + [f"max_abs_torque_{i + 1}" for i in range(n)]
+                 + ["parameter_error_to_scaled_true"])
+        units = {"rms_error": "rad", "final_error": "rad", "max_abs_torque": "N m"}
+        fig, axes = S.figure(4, n, width=4.2 * n + 0.4, row_height=1.9,
+                             title=f"distributions over {int(ok.sum())} runs",
+                             xlabels_every_row=True, margin={"left": 0.8})
+        for k, name in enumerate(names):
+            ax = axes.flat[k]
+            x = col(name)
+            x = x[np.isfinite(x)]
+            if x.size and "error" in name and np.all(x > 0) and x.max() > 100 * x.min():
+                # errors span decades: log-spaced bins on a log axis
+                ax.hist(x, bins=np.geomspace(x.min(), x.max(), 50), histtype="stepfilled")
+                S.log_axis(ax, "x")
+            elif x.size:
+                ax.hist(x, bins=50, histtype="stepfilled")
+            ax.set_xlabel(S.label(name, units.get(name.rsplit("_", 1)[0], "1")))
+            ax.set_ylabel("runs")
+        for ax in list(axes.flat)[len(names):]:
+            ax.set_visible(False)
+        paths.append(S.save(fig, folder / "distributions", fmt))
+        worst = summary.get("worst_runs_by_final_error") or []
+        if worst:
+            fig, axes = S.figure(2, n, width=4.6 * n + 0.4, row_height=2.3, sharex=True,
+                                 title="worst runs by final error")
+            first = True
+            for run in worst:
+                seed, inputs_ = draw_inputs(spec, run)
+                try:
+                    res = simulate(run_scenario(spec, seed, inputs_))
+                except AdaptarmError:
+                    continue
+                for i in range(n):
+                    S.plot(axes[0, i], res.t, res.e[:, i], label=f"run {run}")
+                    S.plot(axes[1, i], res.t, res.tau[:, i], label=f"run {run}")
+                    axes[0, i].set_ylabel(f"e_{i + 1} [rad]")
+                    axes[1, i].set_ylabel(f"τ_{i + 1} [N m]")
+                    axes[1, i].set_xlabel("t [s]")
+                    axes[1, i].set_xlim(res.t[0], res.t[-1])
+                for k, ax in enumerate(axes.flat):
+                    S.mark_events(ax, S.run_events(res), legend=first and k == 0)
+                first = False
+            axes[0, 0].legend(loc="best")
+            paths.append(S.save(fig, folder / "worst_runs", fmt))
     return paths
 
 

@@ -291,38 +291,45 @@ def attach_drift_monitor(result, model: RobotModel, config: dict | None = None, 
 def plot_drift(result):
     """Figure of the drift monitor: estimated a_i / a_1 (and a_i with a nominal P) over time,
     with the true values of the simulated plant dashed; a gap where the rows were not excited
-    (a note for a joint never estimated). Returns a Matplotlib Figure."""
-    from matplotlib.figure import Figure
+    (a note for a joint never estimated); the run's events marked
+    (:func:`adaptarm.style.mark_run`). Returns a Matplotlib Figure."""
+    from .. import style as S
 
     if "drift_ratio" not in result.extra:
         raise ValueError("result has no drift monitor (extra['drift_ratio'])")
     has_abs = "drift_input_scaling" in result.extra
-    fig = Figure(figsize=(7.0, 5.5 if has_abs else 3.2), layout="constrained")
-    axes = fig.subplots(2 if has_abs else 1, 1, sharex=True, squeeze=False)[:, 0]
-    t = result.t
-    A_t = result.extra.get("input_scaling")
-    if A_t is None:
-        A_t = np.broadcast_to(result.input_scaling, (t.size, result.dof))
-    ax = axes[0]
-    for i in range(1, result.dof):
-        (line,) = ax.plot(t, result.extra["drift_ratio"][:, i], label=f"estimate a{i + 1}/a1")
-        ax.plot(t, A_t[:, i] / A_t[:, 0], "--", color=line.get_color(), label=f"true a{i + 1}/a1")
-    missing = [i for i in range(1, result.dof) if "drift_excited" in result.extra
-               and not np.isfinite(result.extra["drift_ratio"][:, i]).any()]
-    if missing:  # no estimate at all: the motion never excited the rows it needs
-        ax.text(0.02, 0.95, ", ".join(f"a{i + 1}/a1" for i in missing) + ": not excited",
-                transform=ax.transAxes, va="top", fontsize="small")
-    ax.set_ylabel("a_i / a_1")
-    ax.set_title("Input-scaling drift monitor (Eq. 24)")
-    ax.legend(loc="best", fontsize="small")
-    if has_abs:
-        ax = axes[1]
-        for i in range(result.dof):
-            (line,) = ax.plot(t, result.extra["drift_input_scaling"][:, i], label=f"estimate a{i + 1}")
-            ax.plot(t, A_t[:, i], "--", color=line.get_color(), label=f"true a{i + 1}")
-        ax.set_ylabel("a_i")
-        ax.legend(loc="best", fontsize="small")
-    axes[-1].set_xlabel("t [s]")
+    with S.context():
+        fig, axes = S.figure(2 if has_abs else 1, 1, row_height=2.4, sharex=True,
+                             title="Input-scaling drift monitor (Eq. 24)")
+        axes = axes[:, 0]
+        t = result.t
+        A_t = result.extra.get("input_scaling")
+        if A_t is None:
+            A_t = np.broadcast_to(result.input_scaling, (t.size, result.dof))
+        ax = axes[0]
+        for i in range(1, result.dof):
+            (line,) = S.plot(ax, t, result.extra["drift_ratio"][:, i],
+                             label=f"estimate a{i + 1}/a1")
+            S.plot(ax, t, A_t[:, i] / A_t[:, 0], "--", color=line.get_color(),
+                   label=f"true a{i + 1}/a1")
+        missing = [i for i in range(1, result.dof) if "drift_excited" in result.extra
+                   and not np.isfinite(result.extra["drift_ratio"][:, i]).any()]
+        if missing:  # no estimate at all: the motion never excited the rows it needs
+            ax.text(0.02, 0.95, ", ".join(f"a{i + 1}/a1" for i in missing) + ": not excited",
+                    transform=ax.transAxes, va="top", fontsize="small")
+        ax.set_ylabel("a_i / a_1 [1]")
+        if has_abs:
+            ax = axes[1]
+            for i in range(result.dof):
+                (line,) = S.plot(ax, t, result.extra["drift_input_scaling"][:, i],
+                                 label=f"estimate a{i + 1}")
+                S.plot(ax, t, A_t[:, i], "--", color=line.get_color(), label=f"true a{i + 1}")
+            ax.set_ylabel("a_i [1]")
+        S.mark_run(axes, result)
+        for ax in axes:
+            ax.legend(loc="best", fontsize="small")
+        axes[-1].set_xlabel("t [s]")
+        axes[-1].set_xlim(t[0], t[-1])
     return fig
 
 

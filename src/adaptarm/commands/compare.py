@@ -34,7 +34,8 @@ def main(args) -> int:
     try:
         res = run_compare(spec, args.out, backend=backend, resume=args.resume,
                           progress=not args.no_progress, plots=not args.no_plots,
-                          command=getattr(args, "command_line", None))
+                          command=getattr(args, "command_line", None),
+                          fmt=getattr(args, "figure_format", "png"))
     except KeyboardInterrupt:
         from pathlib import Path
 

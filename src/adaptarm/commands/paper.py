@@ -33,7 +33,8 @@ def main(args) -> int:
     with progress_bar(args.quiet):
         results = run_paper(args.duration)
     with output_folder(args.out, "paper") as tmp:
-        metrics = write_paper(Path(tmp), results, plots=not args.no_plots)
+        metrics = write_paper(Path(tmp), results, plots=not args.no_plots,
+                              fmt=getattr(args, "figure_format", "png"))
         _report(Path(tmp), results, animate=not (args.no_plots or args.no_animation),
                 command=getattr(args, "command_line", None))
     a = metrics["runs"]["adaptive"]["rms_error"]

@@ -30,7 +30,8 @@ def main(args) -> int:
     with progress_bar(args.quiet):
         result = adaptarm.simulate(scn)
     with output_folder(args.out, "run") as tmp:
-        write_run(Path(tmp), result, plots=not args.no_plots, torque_limit=torque_limit_of(scn))
+        write_run(Path(tmp), result, plots=not args.no_plots, torque_limit=torque_limit_of(scn),
+                  fmt=getattr(args, "figure_format", "png"))
         _report(Path(tmp), getattr(args, "command_line", None))
     print(f"adaptarm: wrote {args.out}")
     return 0

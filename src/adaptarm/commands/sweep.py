@@ -28,7 +28,8 @@ def main(args) -> int:
                            timeout=args.connect_timeout)
     try:
         res = run_sweep(spec, args.out, backend=backend, resume=args.resume,
-                        progress=not args.no_progress, plots=not args.no_plots)
+                        progress=not args.no_progress, plots=not args.no_plots,
+                        fmt=getattr(args, "figure_format", "png"))
     except KeyboardInterrupt:
         from pathlib import Path
 
