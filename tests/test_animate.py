@@ -160,3 +160,81 @@ def test_animate_out_must_be_a_new_file_name(run_dir, capsys):
     assert cli.main(["animate", str(run_dir), "--speed", "4", "--out", str(long)]) == 0
     assert long.read_bytes().startswith(b"GIF8")
     assert not [p for p in run_dir.iterdir() if p.name.startswith(".")]  # no temporary left
+
+
+# ------------------------------------------------------------------ size, title and payload
+def _frames(path, ks):
+    from PIL import Image
+
+    gif = Image.open(path)
+    out = []
+    for k in ks:
+        gif.seek(k if k >= 0 else gif.n_frames + k)
+        out.append(np.asarray(gif.convert("RGB")).astype(int))
+    return gif.size, out
+
+
+def test_animation_is_at_least_640_pixels_with_the_title_clear_of_the_axes(run_dir):
+    info = render(read_run(run_dir), run_dir / "a.gif")
+    assert info["width"] >= 640 and info["height"] >= 640
+    (w, h), (frame,) = _frames(run_dir / "a.gif", [0])
+    assert (w, h) == (info["width"], info["height"])
+    dark = (frame.sum(axis=2) < 300)
+    spine = np.flatnonzero(dark.mean(axis=1) > 0.5)[0]  # the axes' top edge
+    text_rows = np.flatnonzero(dark[:spine].any(axis=1))
+    assert text_rows.size  # the title and the time, above the axes
+    assert text_rows[-1] < spine - 5  # with blank rows between them and the axes' edge
+
+
+def test_the_payload_is_drawn_from_its_time_on(run_dir):
+    from adaptarm.animate import payload_points
+    from adaptarm.models import get_model
+
+    scn = {"robot": {"model": "two-link-paper"},
+           "plant": {"payload": {"at": 0.5, "mass": 1.5, "com": [1.2, 0.0, 0.0]}}}
+    (run_dir / "scenario.json").write_text(json.dumps(scn))
+    motion = read_run(run_dir)
+    assert motion.payload["at"] == 0.5
+    render(motion, run_dir / "p.gif")
+    _, (before, after) = _frames(run_dir / "p.gif", [int(0.4 * FPS), -1])
+    red = lambda f: int((np.abs(f - [214, 39, 40]).sum(axis=2) < 60).sum())  # noqa: E731
+    assert red(after) > red(before) + 50  # the payload and its rod appear at t = 0.5 s
+    # where it is drawn: com in the last link's frame, x along link 2 from joint 2
+    arm = get_model("two-link-paper")
+    from adaptarm.animate import link_lengths
+
+    lengths = link_lengths(arm)
+    q = np.array([[0.3, 0.7], [-1.0, 2.0]])
+    W = payload_points(arm, q, [1.2, 0.0, 0.0], lengths)
+    P = planar_points(lengths, q)
+    d = W - P[:, 1]
+    np.testing.assert_allclose(np.linalg.norm(d, axis=1), 1.2, rtol=1e-12)
+    np.testing.assert_allclose(np.arctan2(d[:, 1], d[:, 0]), q.sum(axis=1), atol=1e-12)
+    without = Motion(motion.t, motion.q, motion.q_d, motion.robot, "x")
+    render(without, run_dir / "n.gif")
+    _, (last,) = _frames(run_dir / "n.gif", [-1])
+    assert red(last) < red(after) - 50
+
+
+def test_urdf_robot_in_3d_with_equal_axes_and_the_payload_on_its_last_joint(tmp_path):
+    pytest.importorskip("pinocchio")
+    from adaptarm.animate import payload_points, spatial_points
+    from adaptarm.models import get_model
+
+    model = get_model("double-pendulum")
+    q = np.random.default_rng(2).uniform(-2, 2, (10, model.dof))
+    com = np.array([0.0, 0.05, 0.1])
+    W = payload_points(model, q, com)
+    P, _ = spatial_points(model, q)
+    np.testing.assert_allclose(np.linalg.norm(W - P[:, -1], axis=1), np.linalg.norm(com),
+                               rtol=1e-12)  # rigidly on the last joint's frame
+    t = np.linspace(0.0, 1.0, 51)
+    qs = np.column_stack((np.sin(t), np.cos(t)))
+    motion = Motion(t, qs, qs, {"model": "double-pendulum"}, "dp",
+                    payload={"at": 0.5, "mass": 1.0, "com": com.tolist()})
+    info = render(motion, tmp_path / "dp.gif")
+    assert info["kind"] == "spatial" and info["width"] >= 640
+    (w, h), (frame,) = _frames(tmp_path / "dp.gif", [-1])
+    # every label inside the frame: nothing drawn on the outermost pixels
+    border = np.concatenate((frame[0], frame[-1], frame[:, 0], frame[:, -1]))
+    assert (border.sum(axis=1) > 600).all()
