@@ -252,3 +252,50 @@ def test_a_format_that_is_not_known_is_one_line(tmp_path, capsys):
     assert not (tmp_path / "p").exists()
     with pytest.raises(ValueError, match="figure format must be one of png, svg, pdf"):
         style.check_format("eps")
+
+
+def test_figure_workers_write_the_same_files_as_one_process(tmp_path, monkeypatch, capsys):
+    """``adaptarm paper`` draws its figures and animation in worker processes where it can;
+    with ADAPTARM_FIGURE_WORKERS=1 in the command's own process: the same bytes either way."""
+    from adaptarm.figure_pool import default_workers
+
+    outs = {}
+    for workers in ("1", "2"):
+        monkeypatch.setenv("ADAPTARM_FIGURE_WORKERS", workers)
+        assert default_workers() == int(workers)
+        out = tmp_path / f"w{workers}"
+        assert main(["paper", "--out", str(out), "--duration", "1.2", "--quiet"]) == 0
+        outs[workers] = {p.name: p.read_bytes() for p in out.iterdir()
+                         if p.suffix in (".png", ".gif")}
+    assert len(outs["1"]) == 12 and "animation.gif" in outs["1"]
+    assert outs["1"] == outs["2"]
+    monkeypatch.setenv("ADAPTARM_FIGURE_WORKERS", "many")
+    assert main(["paper", "--out", str(tmp_path / "bad"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "ADAPTARM_FIGURE_WORKERS must be a positive integer" in err
+    assert not (tmp_path / "bad").exists()
+
+
+def test_a_failing_figure_job_is_raised_after_every_job_ended(tmp_path):
+    from adaptarm.errors import AdaptarmError
+    from adaptarm.figure_pool import FigurePool, wait_all
+
+    with FigurePool(workers=2) as pool:
+        jobs = [pool.submit(_write_after, tmp_path / "a", 0.3), pool.submit(_fail),
+                pool.submit(_write_after, tmp_path / "b", 0.0)]
+        with pytest.raises(AdaptarmError, match="no such figure"):
+            wait_all(jobs)
+        assert (tmp_path / "a").exists() and (tmp_path / "b").exists()
+
+
+def _write_after(path, delay):
+    import time
+
+    time.sleep(delay)
+    path.write_text("done")
+
+
+def _fail():
+    from adaptarm.errors import AdaptarmError
+
+    raise AdaptarmError("no such figure")

@@ -86,6 +86,27 @@ def read_run(folder, run: str | None = None) -> Motion:
     return Motion(t=t, q=q, q_d=q_d, robot=robot, label=label, source=source, payload=payload)
 
 
+def motion_of(result, label: str) -> Motion:
+    """The Motion of a :class:`~adaptarm.simulation.result.Result` (what :func:`read_run` reads
+    back from its folder): t, q, q_d, the scenario's robot (the paper's arm without one) and
+    its payload."""
+    scn = result.scenario or {}
+    robot = dict(scn.get("robot") or {"model": "two-link-paper"})
+    payload = (scn.get("plant") or {}).get("payload")
+    payload = _plain(payload) if payload is not None else None
+    return Motion(t=np.asarray(result.t), q=np.asarray(result.q), q_d=np.asarray(result.q_d),
+                  robot=_plain(robot), label=label, payload=payload)
+
+
+def _plain(v):
+    """A read-only mapping of a Result as plain dicts and lists."""
+    if hasattr(v, "items"):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    return v
+
+
 def _json_kind(v) -> str:
     kinds = {dict: "an object", list: "an array", str: "a string", bool: "true or false",
              type(None): "null", int: "a number", float: "a number"}
@@ -542,5 +563,5 @@ def animate_folder(folder, *, out=None, speed: float = 1.0, run: str | None = No
     return {**info, "file": str(target), "embedded": embed}
 
 
-__all__ = ["animate_folder", "render", "read_run", "planar_points", "spatial_points",
+__all__ = ["animate_folder", "render", "read_run", "motion_of", "payload_points", "planar_points", "spatial_points",
            "frame_times", "Motion", "AnimationError", "FPS"]

@@ -47,41 +47,47 @@ def run_paper(duration: float | None = None) -> dict:
     return {name: simulate(scn) for name, scn in paper_scenarios(duration).items()}
 
 
-def paper_figures(folder: Path, results: dict, *, fmt: str = "png") -> dict[str, str]:
+def paper_figures(folder: Path, results: dict, *, fmt: str = "png", pool=None
+                  ) -> dict[str, str]:
     """Figures 1-7 of the study, V(t), each run's |e(t)| and the adaptive run's parameter
-    distance, in format ``fmt`` (:data:`adaptarm.style.FORMATS`); returns file -> caption."""
+    distance, in format ``fmt`` (:data:`adaptarm.style.FORMATS`), drawn by ``pool`` (a
+    :class:`~adaptarm.figure_pool.FigurePool`; default one after the other, here); returns
+    file -> caption."""
     from . import plots as P
+    from . import style as S
+    from .figure_pool import FigurePool, wait_all
 
-    makers = {
-        "position": P.position_figure,
-        "velocity": P.velocity_figure,
-        "torque": P.torque_figure,
-        "parameters": P.parameter_figure,
-    }
-    figures = {}
+    limits = {name: S.torque_limit(res) for name, res in results.items()}
+    jobs = [(kind, results[run], fname, caption, {"title": caption, "tau_limit": limits[run]})
+            for fname, (run, kind, caption) in PAPER_FIGURES.items()]
+    adaptive = results["adaptive"]
+    jobs += [
+        ("lyapunov", {"adaptive": adaptive}, "lyapunov.png",
+         "Lyapunov function V(t) of Eq. (A1), adaptive run", {"tau_limit": limits["adaptive"]}),
+        ("parameter_distance", adaptive, "parameter_distance_adaptive.png",
+         "each row's distance ||P_hat_i - M(A_hat A^-1) P_i|| / ||M(A_hat A^-1) P_i||, adaptive",
+         {"title": "Parameter estimates, adaptive: distance to the target",
+          "tau_limit": limits["adaptive"]}),
+        ("error", adaptive, "error_adaptive.png", "|e(t)|, adaptive",
+         {"title": "Tracking error, adaptive", "tau_limit": limits["adaptive"]}),
+        ("error", results["non_adaptive"], "error_non_adaptive.png", "|e(t)|, non-adaptive",
+         {"title": "Tracking error, non-adaptive", "tau_limit": limits["non_adaptive"]}),
+    ]
+    own = pool is None
+    pool = FigurePool(enabled=False) if own else pool
+    try:
+        names = wait_all([pool.submit(P.draw, kind, data, Path(folder) / fname, fmt, **kw)
+                          for kind, data, fname, _, kw in jobs])
+    finally:
+        if own:
+            pool.close()
+    return {name: caption for name, (_, _, _, caption, _) in zip(names, jobs)}
 
-    def put(fig, name, caption):
-        path = P.save(fig, Path(folder) / name, fmt)
-        figures[path.name] = caption
 
-    for fname, (run, kind, caption) in PAPER_FIGURES.items():
-        put(makers[kind](results[run], title=caption), fname, caption)
-    put(P.lyapunov_figure({"adaptive": results["adaptive"]}), "lyapunov.png",
-        "Lyapunov function V(t) of Eq. (A1), adaptive run")
-    put(P.parameter_distance_figure(results["adaptive"],
-                                    title="Parameter estimates, adaptive: distance to the target"),
-        "parameter_distance_adaptive.png",
-        "each row's distance ||P_hat_i - M(A_hat A^-1) P_i|| / ||M(A_hat A^-1) P_i||, adaptive")
-    put(P.error_figure(results["adaptive"], title="Tracking error, adaptive"),
-        "error_adaptive.png", "|e(t)|, adaptive")
-    put(P.error_figure(results["non_adaptive"], title="Tracking error, non-adaptive"),
-        "error_non_adaptive.png", "|e(t)|, non-adaptive")
-    return figures
-
-
-def write_paper(folder: Path, results: dict, *, plots: bool = True, fmt: str = "png") -> dict:
-    """Write figures (in format ``fmt``), metrics.json, time series and report.md of the study
-    into ``folder``."""
+def write_paper(folder: Path, results: dict, *, plots: bool = True, fmt: str = "png",
+                pool=None) -> dict:
+    """Write figures (in format ``fmt``, drawn by ``pool``: :func:`paper_figures`),
+    metrics.json, time series and report.md of the study into ``folder``."""
     from .io import write_csv, write_json, write_text
     from .report import paper_report
     from .analysis.metrics import annotate_metrics
@@ -105,6 +111,6 @@ def write_paper(folder: Path, results: dict, *, plots: bool = True, fmt: str = "
         write_csv(folder / f"timeseries_{name}.csv", header, table)
     figures = {}
     if plots:
-        figures = paper_figures(folder, results, fmt=fmt)
+        figures = paper_figures(folder, results, fmt=fmt, pool=pool)
     write_text(folder / "report.md", paper_report(results, metrics, figures))
     return metrics

@@ -264,33 +264,54 @@ def save(fig, path: Path, fmt: str | None = None) -> Path:
     return S.save(fig, path, fmt)
 
 
+def _drift_figure(result, **_):
+    from .analysis.drift import plot_drift
+
+    return plot_drift(result)
+
+
+#: the figures :func:`draw` makes, by name
+MAKERS = {
+    "position": position_figure, "velocity": velocity_figure, "torque": torque_figure,
+    "error": error_figure, "parameters": parameter_figure,
+    "parameter_distance": parameter_distance_figure, "lyapunov": lyapunov_figure,
+    "drift_monitor": _drift_figure,
+}
+
+
+def draw(maker: str, data, path, fmt: str | None = None, **kwargs) -> str:
+    """Make the figure ``MAKERS[maker](data, **kwargs)`` and save it to ``path`` (format
+    ``fmt``); returns the name of the file written. A job of
+    :class:`adaptarm.figure_pool.FigurePool`: every argument pickles."""
+    return save(MAKERS[maker](data, **kwargs), path, fmt).name
+
+
 def run_figures(result, folder: Path, prefix: str = "", *, fmt: str = "png",
-                tau_limit=None) -> list[str]:
+                tau_limit=None, pool=None) -> list[str]:
     """The standard figures of one run, written into ``folder`` in format ``fmt``; returns
-    the file names. ``tau_limit``: the plant's torque limits (default: the scenario's)."""
+    the file names. ``tau_limit``: the plant's torque limits (default: the scenario's);
+    ``pool``: a :class:`~adaptarm.figure_pool.FigurePool` that draws them side by side
+    (default: one after the other, here)."""
+    from .figure_pool import FigurePool, wait_all
+
     folder = Path(folder)
     S.check_format(fmt)
     if tau_limit is None:
         tau_limit = S.torque_limit(result)
     kw = {"tau_limit": tau_limit}
-    makers = {
-        "position": lambda: position_figure(result, **kw),
-        "velocity": lambda: velocity_figure(result, **kw),
-        "torque": lambda: torque_figure(result, **kw),
-        "error": lambda: error_figure(result, **kw),
-        "parameters": lambda: parameter_figure(result, **kw),
-    }
+    jobs = [("position", result, kw), ("velocity", result, kw), ("torque", result, kw),
+            ("error", result, kw), ("parameters", result, kw)]
     if result.n_parameters <= MAX_PANELS:  # the per-parameter figure, and each row's distance
-        makers["parameter_distance"] = lambda: parameter_distance_figure(result, **kw)
+        jobs.append(("parameter_distance", result, kw))
     if np.all(np.isfinite(result.V)):
-        makers["lyapunov"] = lambda: lyapunov_figure(
-            {result.controller.get("law", "run"): result}, **kw)
+        jobs.append(("lyapunov", {result.controller.get("law", "run"): result}, kw))
     if "drift_ratio" in result.extra:  # input-scaling drift monitor (analysis/drift.py)
-        from .analysis.drift import plot_drift
-
-        makers["drift_monitor"] = lambda: plot_drift(result)
-    names = []
-    for key, make in makers.items():
-        path = save(make(), folder / f"{prefix}{key}.{fmt}", fmt)
-        names.append(path.name)
-    return names
+        jobs.append(("drift_monitor", result, {}))
+    own = pool is None
+    pool = FigurePool(enabled=False) if own else pool
+    try:
+        return wait_all([pool.submit(draw, key, data, folder / f"{prefix}{key}.{fmt}", fmt, **k)
+                         for key, data, k in jobs])
+    finally:
+        if own:
+            pool.close()

@@ -11,13 +11,14 @@ from adaptarm.io import write_csv, write_json
 
 
 def write_run(folder: Path, result, *, plots: bool = True, prefix: str = "",
-              torque_limit=None, fmt: str = "png") -> dict:
+              torque_limit=None, fmt: str = "png", pool=None) -> dict:
     """Write ``metrics.json`` (with the ``units`` of its entries), ``timeseries.csv``,
     ``scenario.json`` (the validated scenario),
     ``run.json`` (version, controller gains, the plant's ``torque_limit``, solver statistics)
     and the figures of ``result``. ``torque_limit``: the limit the plant saturated tau to
     (:func:`adaptarm.scenario.torque_limit_of`), written per joint (null: that joint had none),
-    or null for none. ``fmt``: the figures' format (png, svg or pdf)."""
+    or null for none. ``fmt``: the figures' format (png, svg or pdf); ``pool``: a
+    :class:`~adaptarm.figure_pool.FigurePool` that draws them side by side."""
     from adaptarm.analysis.metrics import annotate_metrics
 
     metrics = annotate_metrics(result.metrics(), result)
@@ -37,5 +38,6 @@ def write_run(folder: Path, result, *, plots: bool = True, prefix: str = "",
     if plots:
         from adaptarm import plots as _plots
 
-        _plots.run_figures(result, folder, prefix=prefix, fmt=fmt, tau_limit=torque_limit)
+        _plots.run_figures(result, folder, prefix=prefix, fmt=fmt, tau_limit=torque_limit,
+                           pool=pool)
     return metrics

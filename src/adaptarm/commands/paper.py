@@ -22,6 +22,7 @@ def add_parser(sub) -> None:
 def main(args) -> int:
     """Run the ``paper`` subcommand; returns the exit status."""
     from adaptarm.errors import ScenarioError
+    from adaptarm.figure_pool import FigurePool, wait_all
     from adaptarm.io import check_output_dir, output_folder
     from adaptarm.paper import run_paper, write_paper
 
@@ -30,13 +31,24 @@ def main(args) -> int:
     if args.duration is not None and not (args.duration > 0 and args.duration < float("inf")):
         raise ScenarioError(f"--duration must be positive and finite, got {args.duration}")
     check_output_dir(args.out, "paper")
-    with progress_bar(args.quiet):
-        results = run_paper(args.duration)
-    with output_folder(args.out, "paper") as tmp:
-        metrics = write_paper(Path(tmp), results, plots=not args.no_plots,
-                              fmt=getattr(args, "figure_format", "png"))
-        _report(Path(tmp), results, animate=not (args.no_plots or args.no_animation),
-                command=getattr(args, "command_line", None))
+    plots = not args.no_plots
+    # the figure workers load Matplotlib while the runs are simulated
+    with FigurePool(enabled=plots) as pool:
+        with progress_bar(args.quiet):
+            results = run_paper(args.duration)
+        with output_folder(args.out, "paper") as tmp:
+            animation = None
+            if plots and not args.no_animation:  # the longest job: first
+                from adaptarm.animate import motion_of, render
+
+                animation = pool.submit(render, motion_of(results["adaptive"], "adaptive"),
+                                        Path(tmp) / "animation.gif")
+            try:
+                metrics = write_paper(Path(tmp), results, plots=plots, pool=pool,
+                                      fmt=getattr(args, "figure_format", "png"))
+            finally:
+                wait_all([animation] if animation is not None else [])
+            _report(Path(tmp), results, command=getattr(args, "command_line", None))
     a = metrics["runs"]["adaptive"]["rms_error"]
     b = metrics["runs"]["non_adaptive"]["rms_error"]
     print(f"adaptarm: RMS tracking error  adaptive {a}  non-adaptive {b} rad")
@@ -44,15 +56,11 @@ def main(args) -> int:
     return 0
 
 
-def _report(folder: Path, results: dict, *, animate: bool, command: str | None) -> None:
-    """animation.gif of the adaptive run and report.html (everything embedded, offline)."""
+def _report(folder: Path, results: dict, *, command: str | None) -> None:
+    """report.html (everything embedded, offline: the figures and animation.gif)."""
     from adaptarm.paper import PAPER_FIGURES
     from adaptarm.report_html import write_report
 
-    if animate:
-        from adaptarm.animate import read_run, render
-
-        render(read_run(folder, "adaptive"), folder / "animation.gif")
     captions = {fname: caption for fname, (_, _, caption) in PAPER_FIGURES.items()}
     captions.update({"lyapunov.png": "Lyapunov function V(t) of Eq. (A1), adaptive run",
                      "error_adaptive.png": "|e(t)|, adaptive",

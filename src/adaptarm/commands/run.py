@@ -19,6 +19,7 @@ def add_parser(sub) -> None:
 def main(args) -> int:
     """Run the ``run`` subcommand; returns the exit status."""
     import adaptarm
+    from adaptarm.figure_pool import FigurePool
     from adaptarm.io import check_output_dir, output_folder
     from adaptarm.scenario import torque_limit_of
 
@@ -27,12 +28,15 @@ def main(args) -> int:
 
     check_output_dir(args.out, "run")
     scn = adaptarm.load_scenario(args.scenario)
-    with progress_bar(args.quiet):
-        result = adaptarm.simulate(scn)
-    with output_folder(args.out, "run") as tmp:
-        write_run(Path(tmp), result, plots=not args.no_plots, torque_limit=torque_limit_of(scn),
-                  fmt=getattr(args, "figure_format", "png"))
-        _report(Path(tmp), getattr(args, "command_line", None))
+    # the figure workers load Matplotlib while the run is simulated
+    with FigurePool(enabled=not args.no_plots) as pool:
+        with progress_bar(args.quiet):
+            result = adaptarm.simulate(scn)
+        with output_folder(args.out, "run") as tmp:
+            write_run(Path(tmp), result, plots=not args.no_plots,
+                      torque_limit=torque_limit_of(scn), pool=pool,
+                      fmt=getattr(args, "figure_format", "png"))
+            _report(Path(tmp), getattr(args, "command_line", None))
     print(f"adaptarm: wrote {args.out}")
     return 0
 
