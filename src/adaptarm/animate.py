@@ -286,31 +286,34 @@ def _rgb(canvas):
     return Image.frombuffer("RGBA", (w, h), buf, "raw", "RGBA", 0, 1).convert("RGB")
 
 
-def _save_gif(frames: list, path: str, fps: int) -> None:
-    """Frames (RGB Pillow images) as a looping GIF with one shared palette (Pillow; each frame
-    stored as its difference from the one before)."""
+def _save_gif(frames: "_Frames", path: str, fps: int) -> None:
+    """The frames as a looping GIF with one shared palette (Pillow; each frame stored as its
+    difference from the one before). The background is quantised once, each frame's regions
+    on their own."""
     from PIL import Image
 
-    w, h = frames[0].size
+    w, h = frames.width, frames.height
+    n = len(frames)
     sample = Image.new("RGB", (w, 3 * h))
-    for k, f in enumerate((frames[0], frames[len(frames) // 2], frames[-1])):
-        sample.paste(f, (0, k * h))
+    for k, i in enumerate((0, n // 2, n - 1)):
+        sample.paste(frames.image(i), (0, k * h))
     palette = sample.quantize(colors=64, method=Image.Quantize.FASTOCTREE)
-    quant = [im.quantize(palette=palette, dither=Image.Dither.NONE) for im in frames]
+    base = frames.background.quantize(palette=palette, dither=Image.Dither.NONE)
+    quant = [frames.image(k, base) for k in range(n)]
     quant[0].save(path, format="GIF", save_all=True, append_images=quant[1:],
                   duration=round(1000 / fps), loop=0, optimize=False)
 
 
-def _save_mp4(frames: list, path: str, fps: int) -> None:
-    """Frames (RGB Pillow images) as H.264 MP4 through ffmpeg (raw RGB on its standard input)."""
+def _save_mp4(frames: "_Frames", path: str, fps: int) -> None:
+    """The frames as H.264 MP4 through ffmpeg (raw RGB on its standard input)."""
     import subprocess
 
-    w, h = frames[0].size
+    w, h = frames.width, frames.height
     h2, w2 = h - h % 2, w - w % 2  # yuv420p needs even sizes
     cmd = ["ffmpeg", "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24",
            "-s", f"{w2}x{h2}", "-r", str(fps), "-i", "-", "-an", "-c:v", "libx264",
            "-pix_fmt", "yuv420p", "-f", "mp4", path]
-    data = b"".join(f.crop((0, 0, w2, h2)).tobytes() for f in frames)
+    data = b"".join(frames.image(k).crop((0, 0, w2, h2)).tobytes() for k in range(len(frames)))
     proc = subprocess.run(cmd, input=data, capture_output=True)
     if proc.returncode:
         msg = proc.stderr.decode(errors="replace").strip().splitlines()
@@ -499,7 +502,8 @@ def render(motion: Motion, out, *, speed: float = 1.0, fps: int = FPS, model=Non
             artist.set_animated(True)
         canvas.draw()
         background = canvas.copy_from_bbox(fig.bbox)
-        frames = []
+        frames = _Frames(canvas)
+        renderer = canvas.get_renderer()
         rate = f"  ({used_speed:.3g}x)" if abs(used_speed - 1.0) > 1e-9 else ""
         for k in range(len(idx)):
             canvas.restore_region(background)
@@ -508,11 +512,64 @@ def render(motion: Motion, out, *, speed: float = 1.0, fps: int = FPS, model=Non
             for artist in moving:
                 ax.draw_artist(artist)
             fig.draw_artist(stamp)
-            frames.append(_rgb(canvas))
+            frames.add([_union([a.get_window_extent(renderer) for a in moving]),
+                        stamp.get_window_extent(renderer)])
     write_new(out, lambda tmp: (_save_gif if fmt == "gif" else _save_mp4)(frames, tmp, fps))
-    w, h = frames[0].size
     return {"frames": int(len(idx)), "fps": fps, "speed": used_speed, "kind": kind,
-            "file": str(out), "width": int(w), "height": int(h)}
+            "file": str(out), "width": frames.width, "height": frames.height}
+
+
+def _union(boxes):
+    from matplotlib.transforms import Bbox
+
+    boxes = [b for b in boxes if np.all(np.isfinite(b.get_points())) and b.width >= 0]
+    return Bbox.union(boxes) if boxes else None
+
+
+class _Frames:
+    """The frames of an animation drawn by blitting: the background once, and of each frame
+    only the regions its moving artists cover (all else is the background)."""
+
+    #: pixels added around each region (line widths, markers, antialiasing)
+    PAD = 8
+
+    def __init__(self, canvas):
+        self.background = _rgb(canvas)
+        self.width, self.height = self.background.size
+        self.regions: list[list[tuple[tuple[int, int, int, int], object]]] = []
+        self._canvas = canvas
+
+    def _box(self, bbox) -> tuple[int, int, int, int] | None:
+        if bbox is None:
+            return None
+        (x0, y0), (x1, y1) = bbox.get_points()
+        p, w, h = self.PAD, self.width, self.height
+        box = (max(0, int(np.floor(x0)) - p), max(0, int(np.floor(h - y1)) - p),
+               min(w, int(np.ceil(x1)) + p), min(h, int(np.ceil(h - y0)) + p))
+        return box if box[2] > box[0] and box[3] > box[1] else None
+
+    def add(self, bboxes) -> None:
+        """Record the canvas now: the pixels inside ``bboxes`` (display coordinates)."""
+        from PIL import Image
+
+        buf = self._canvas.buffer_rgba()
+        whole = Image.frombuffer("RGBA", (self.width, self.height), buf, "raw", "RGBA", 0, 1)
+        boxes = [b for b in (self._box(bb) for bb in bboxes) if b is not None]
+        self.regions.append([(b, whole.crop(b).convert("RGB")) for b in boxes])
+
+    def __len__(self) -> int:
+        return len(self.regions)
+
+    def image(self, k: int, background=None):
+        """Frame ``k`` as a Pillow image (on ``background``: the RGB one by default, or the
+        same quantised, with the regions quantised to its palette)."""
+        base = self.background if background is None else background
+        out = base.copy()
+        for box, img in self.regions[k]:
+            if background is not None and base.mode == "P":
+                img = img.quantize(palette=base, dither=0)
+            out.paste(img, box[:2])
+        return out
 
 
 def animate_folder(folder, *, out=None, speed: float = 1.0, run: str | None = None) -> dict:
