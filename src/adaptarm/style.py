@@ -445,14 +445,36 @@ def _log_formatter():
     return LogText
 
 
+#: minor ticks of a log axis only over fewer decades than this (beyond, they are too dense
+#: to read and cost a tick object each)
+MINOR_DECADES = 3.0
+
+
+def _minor_locator():
+    from matplotlib.ticker import LogLocator
+
+    class FewMinor(LogLocator):
+        """Minor ticks 2..9 times each decade over less than :data:`MINOR_DECADES` decades,
+        none beyond."""
+
+        def __call__(self):
+            lo, hi = sorted(self.axis.get_view_interval())
+            if not (lo > 0 and math.log10(hi / lo) < MINOR_DECADES):
+                return []
+            return super().__call__()
+
+    return FewMinor(subs=np.arange(2.0, 10.0))
+
+
 def log_axis(ax, axis: str = "y") -> None:
     """A log scale whose ticks read 10⁻³ (and 2×10⁻³ over a short range): plain text, no
-    mathtext to typeset."""
+    mathtext to typeset; minor ticks only over a few decades."""
     (ax.set_yscale if axis == "y" else ax.set_xscale)("log")
     target = ax.yaxis if axis == "y" else ax.xaxis
     cls = _log_formatter()
     target.set_major_formatter(cls())
     target.set_minor_formatter(cls())
+    target.set_minor_locator(_minor_locator())
 
 
 # ----------------------------------------------------------------------------------- saving
@@ -471,11 +493,11 @@ def save(fig, path, fmt: str | None = None) -> Path:
     fmt = check_format(fmt or (path.suffix.lstrip(".").lower() or "png"))
     path = path.with_suffix("." + fmt)
     with context():
-        kw = {"pil_kwargs": {"compress_level": 4}} if fmt == "png" else {}
+        kw = {"pil_kwargs": {"compress_level": 3}} if fmt == "png" else {}
         fig.savefig(path, format=fmt, dpi=DPI, metadata=_metadata(fmt), **kw)
         if fmt == "pdf":
             fig.savefig(path.with_suffix(".png"), format="png", dpi=DPI,
-                        pil_kwargs={"compress_level": 4})
+                        pil_kwargs={"compress_level": 3})
     _close(fig)
     return path
 
