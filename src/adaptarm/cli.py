@@ -42,7 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     for name in COMMANDS:
         importlib.import_module(f".commands.{name}", __package__).add_parser(sub)
-    for name in FIGURE_COMMANDS:
+    for name in (n for n in FIGURE_COMMANDS if n in sub.choices):
         sub.choices[name].add_argument(
             "--format", choices=FIGURE_FORMATS, default="png", dest="figure_format",
             help="file format of the figures (default png; with pdf a PNG beside each figure "
