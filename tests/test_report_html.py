@@ -292,3 +292,21 @@ def test_metrics_table_rows_say_their_units():
     assert "<th>rms_error (rad)</th>" in table and "<th>max_abs_torque (N m)</th>" in table
     assert "<th>lyapunov.V0 (J (V of Eq. A1))</th>" in table and "<th>controller</th>" in table
     assert 'data-key="rms_error"' in table
+
+
+@pytest.mark.slow
+def test_svg_figures_show_in_headless_chromium(tmp_path):
+    """With --format svg the report embeds the SVG figures themselves, and Chromium draws
+    every one of them."""
+    _need_chromium()
+    scn = tmp_path / "short.toml"
+    scn.write_text((EXAMPLES / "paper.toml").read_text().replace("duration = 5.0",
+                                                                 "duration = 1.0"))
+    out = tmp_path / "svg"
+    assert cli.main(["run", str(scn), "--out", str(out), "--format", "svg", "--quiet"]) == 0
+    report = out / "report.html"
+    svgs = sorted(out.glob("*.svg"))
+    assert svgs and report.read_text().count('src="data:image/svg+xml;base64,') == len(svgs)
+    images, console, _ = browser_check(report, tmp_path)
+    assert console == [] and len(images) == len(svgs)
+    assert all(im["complete"] and im["w"] > 300 and im["h"] > 100 for im in images), images
