@@ -592,7 +592,8 @@ def sweep_figures(table, spec: SweepSpec, folder: Path, summary: dict, *,
                  + [f"final_error_{i + 1}" for i in range(n)]
                  + [f"max_abs_torque_{i + 1}" for i in range(n)]
                  + ["parameter_error_to_scaled_true"])
-        units = {"rms_error": "rad", "final_error": "rad", "max_abs_torque": "N m"}
+        units = {"rms_error": "rad", "final_error": "rad", "max_abs_torque": "N m",
+                 "parameter_error_to_scaled": "units of P"}  # (metrics.json's units)
         fig, axes = S.figure(4, n, width=4.2 * n + 0.4, row_height=1.9,
                              title=f"distributions over {int(ok.sum())} runs",
                              xlabels_every_row=True, margin={"left": 0.8})
@@ -606,7 +607,7 @@ def sweep_figures(table, spec: SweepSpec, folder: Path, summary: dict, *,
                 S.log_axis(ax, "x")
             elif x.size:
                 ax.hist(x, bins=50, histtype="stepfilled")
-            ax.set_xlabel(S.label(name, units.get(name.rsplit("_", 1)[0], "1")))
+            ax.set_xlabel(S.label(name, units[name.rsplit("_", 1)[0]]))
             ax.set_ylabel("runs")
         for ax in list(axes.flat)[len(names):]:
             ax.set_visible(False)
