@@ -299,3 +299,19 @@ def _fail():
     from adaptarm.errors import AdaptarmError
 
     raise AdaptarmError("no such figure")
+
+
+def test_sweep_writes_its_figures_as_svg(tmp_path, capsys):
+    scn = tmp_path / "short.toml"
+    scn.write_text((EXAMPLES / "paper.toml").read_text().replace("duration = 5.0",
+                                                                 "duration = 1.0"))
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text(f'base = "{scn}"\nruns = 4\nseed = 3\nchunk_size = 2\n'
+                     '[set]\n"simulation.mode" = "sampled"\n"simulation.duration" = 0.5\n'
+                     '[vary]\n"plant.input_scaling" = { uniform = [0.4, 1.2] }\n')
+    out = tmp_path / "sw"
+    assert main(["sweep", str(sweep), "--out", str(out), "--workers", "1", "--no-progress",
+                 "--format", "svg"]) == 0, capsys.readouterr().err
+    assert {p.name for p in (out / "plots").iterdir()} == {
+        "final_error_vs_inputs.svg", "distributions.svg", "worst_runs.svg"}
+    assert (out / "report.html").read_text().count('src="data:image/svg+xml;base64,') == 3
