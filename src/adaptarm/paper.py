@@ -7,6 +7,8 @@ import copy
 from importlib import resources
 from pathlib import Path
 
+import numpy as np
+
 from .scenario import Scenario, load_scenario, read_toml
 
 #: figure file -> (run, kind, caption)
@@ -57,7 +59,10 @@ def paper_figures(folder: Path, results: dict, *, fmt: str = "png", pool=None
     from . import style as S
     from .figure_pool import FigurePool, wait_all
 
-    limits = {name: S.torque_limit(res) for name, res in results.items()}
+    limits = {}
+    for name, res in results.items():  # inf: no limit (no job looks for one again)
+        lim = S.torque_limit(res)
+        limits[name] = lim if lim is not None else np.full(res.dof, np.inf)
     jobs = [(kind, results[run], fname, caption, {"title": caption, "tau_limit": limits[run]})
             for fname, (run, kind, caption) in PAPER_FIGURES.items()]
     adaptive = results["adaptive"]

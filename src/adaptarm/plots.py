@@ -298,6 +298,8 @@ def run_figures(result, folder: Path, prefix: str = "", *, fmt: str = "png",
     S.check_format(fmt)
     if tau_limit is None:
         tau_limit = S.torque_limit(result)
+    if tau_limit is None:  # none: said so, so that no job looks for the robot's own again
+        tau_limit = np.full(result.dof, np.inf)
     kw = {"tau_limit": tau_limit}
     jobs = [("position", result, kw), ("velocity", result, kw), ("torque", result, kw),
             ("error", result, kw), ("parameters", result, kw)]
