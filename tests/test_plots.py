@@ -132,6 +132,11 @@ def test_torque_limit_hits_are_shaded_on_the_joint_that_hits():
     assert not shaded[0] and shaded[1]
     fig = plots.error_figure(res)  # one axes for every joint: every joint's hits
     assert any(np.isclose(p.get_x(), a) for p in fig.axes[0].patches)
+    for name, fig in _time_figures(res).items():  # every time plot shows them
+        if name in ("position", "velocity", "torque"):
+            continue  # per joint, as above
+        axes = [ax for ax in fig.axes if ax.get_visible()]
+        assert all(any(np.isclose(p.get_x(), a) for p in ax.patches) for ax in axes), name
 
 
 def test_thin_keeps_every_columns_extremes():

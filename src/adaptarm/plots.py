@@ -144,6 +144,7 @@ def parameter_figure(result, title="Parameter estimates", *, tau_limit=None):
                          sharex=True, title=title)
     robot = S.robot_name(result)
     events = S.run_events(result)
+    hits = S.hits_of(result, tau_limit)
     change = result.parameter_change_at
     for j in range(rows * cols):
         ax = axes[j % rows, j // rows]
@@ -169,7 +170,7 @@ def parameter_figure(result, title="Parameter estimates", *, tau_limit=None):
             ax.axhline(result.true_parameters[j], ls=":", color="0.3", lw=1.1, label="true P")
         unit = S.parameter_unit(result.parameter_names[j], robot)
         ax.set_ylabel(S.label(result.parameter_names[j], unit))
-        S.mark_events(ax, events, legend=j == 0)
+        S.mark_events(ax, events, hits, legend=j == 0)
         if j == 0:
             ax.legend(loc="best", fontsize=7.5)
     for c in range(cols):
@@ -251,7 +252,7 @@ def lyapunov_figure(results: dict, title="Lyapunov function V(t), Eq. (A1)", *, 
                 ax.axvline(at, color=line.get_color(), ls=":", lw=1.4,
                            label=f"payload change at t = {at:g} s (V jumps: new truth)")
             events = [e for e in S.run_events(res) if e.kind != "payload"]
-            S.mark_events(ax, events, legend=first)
+            S.mark_events(ax, events, S.hits_of(res, tau_limit), legend=first)
             first = False
     ax.set_xlabel("t [s]")
     ax.set_ylabel("V [J]")

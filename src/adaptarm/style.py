@@ -379,6 +379,13 @@ def _merge(spans: list[list[tuple[float, float]]]) -> list[tuple[float, float]]:
     return [(a, b) for a, b in out]
 
 
+def hits_of(result, tau_limit=None) -> list[tuple[float, float]]:
+    """The spans where any joint of ``result`` is at its torque limit (``tau_limit``, default
+    the scenario's: :func:`torque_limit`), merged."""
+    limit = tau_limit if tau_limit is not None else torque_limit(result)
+    return _merge(limit_spans(result.t, result.tau, limit)) if limit is not None else []
+
+
 def mark_events(ax, events, spans=(), *, legend: bool = True) -> None:
     """Mark ``events`` (vertical lines; a ramp as a band) and shade ``spans`` (torque-limit
     hits) on ``ax``; with ``legend``, each kind is labelled once (for the axes' legend)."""
