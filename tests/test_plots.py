@@ -320,3 +320,19 @@ def test_sweep_writes_its_figures_as_svg(tmp_path, capsys):
     assert {p.name for p in (out / "plots").iterdir()} == {
         "final_error_vs_inputs.svg", "distributions.svg", "worst_runs.svg"}
     assert (out / "report.html").read_text().count('src="data:image/svg+xml;base64,') == 3
+
+
+def test_figure_workers_only_on_idle_cores(monkeypatch):
+    import adaptarm.figure_pool as fp
+
+    monkeypatch.delenv("ADAPTARM_FIGURE_WORKERS", raising=False)
+    monkeypatch.setattr(fp, "_can_fork", lambda: True)
+    monkeypatch.setattr(fp, "_usable_cores", lambda: 2)
+    monkeypatch.setattr(fp.os, "getloadavg", lambda: (0.2, 0.2, 0.2))
+    assert fp.default_workers() == 2
+    monkeypatch.setattr(fp.os, "getloadavg", lambda: (1.5, 1.0, 1.0))  # one core taken
+    assert fp.default_workers() == 1
+    monkeypatch.setattr(fp, "_usable_cores", lambda: 16)
+    assert fp.default_workers() == fp.MAX_WORKERS
+    monkeypatch.setattr(fp, "_can_fork", lambda: False)
+    assert fp.default_workers() == 1

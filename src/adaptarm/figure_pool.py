@@ -4,8 +4,9 @@ A command that writes figures (``adaptarm paper``, ``adaptarm run``) opens a
 :class:`FigurePool` before it simulates: its workers import Matplotlib and load the fonts on the
 other cores meanwhile, and then draw the figures and the animation side by side, each figure in
 one worker (a figure is independent of the others). Where processes cannot be forked (Windows,
-macOS's default), with one usable core, or with ``ADAPTARM_FIGURE_WORKERS=1``, each job runs
-in the calling process as it is submitted: the same files, one after the other.
+macOS's default), with one usable core, on a busy machine (:func:`default_workers`), or with
+``ADAPTARM_FIGURE_WORKERS=1``, each job runs in the calling process as it is submitted: the
+same files, one after the other.
 
 A job's exception is raised again by :meth:`Job.result` (an adaptarm error keeps its one-line
 message).
@@ -31,7 +32,9 @@ def _usable_cores() -> int:
 def default_workers() -> int:
     """Worker processes a pool uses: ``ADAPTARM_FIGURE_WORKERS`` where set (a positive
     integer), else the usable cores, at most :data:`MAX_WORKERS`; 1 (no workers: jobs run in
-    the calling process) where processes cannot be forked."""
+    the calling process) where processes cannot be forked or the machine is busy (its load
+    average over the last minute leaves less than one core free: each worker loads
+    Matplotlib itself, which only pays on idle cores)."""
     raw = os.environ.get("ADAPTARM_FIGURE_WORKERS", "").strip()
     if raw:
         try:
@@ -45,7 +48,14 @@ def default_workers() -> int:
         return n if _can_fork() else 1
     if not _can_fork():
         return 1
-    return max(1, min(MAX_WORKERS, _usable_cores()))
+    cores = _usable_cores()
+    try:
+        busy = os.getloadavg()[0]
+    except (AttributeError, OSError):
+        busy = 0.0
+    if busy + 1.0 > cores:  # the cores are taken: workers would only compete for them
+        return 1
+    return max(1, min(MAX_WORKERS, cores))
 
 
 def _can_fork() -> bool:
