@@ -336,3 +336,16 @@ def test_figure_workers_only_on_idle_cores(monkeypatch):
     assert fp.default_workers() == fp.MAX_WORKERS
     monkeypatch.setattr(fp, "_can_fork", lambda: False)
     assert fp.default_workers() == 1
+
+
+def test_compare_writes_pdf_figures_and_its_report_shows_their_pngs(tmp_path, capsys):
+    from test_compare import _cli, _suite
+
+    out = tmp_path / "cmp"
+    assert _cli(_suite(tmp_path), "--out", out, "--format", "pdf") == 0, capsys.readouterr().err
+    pdfs = sorted(p.stem for p in (out / "plots").glob("*.pdf"))
+    assert "box_rms_error" in pdfs and "worst_runs" in pdfs
+    assert sorted(p.stem for p in (out / "plots").glob("*.png")) == pdfs
+    html = (out / "report.html").read_text()
+    assert html.count('src="data:image/png;base64,') == len(pdfs)
+    assert "plots/box_rms_error.pdf" in (out / "report.md").read_text()
