@@ -7,6 +7,8 @@ import copy
 from importlib import resources
 from pathlib import Path
 
+import numpy as np
+
 from .scenario import Scenario, load_scenario, read_toml
 
 #: figure file -> (run, kind, caption)
@@ -56,13 +58,54 @@ def run_paper(duration: float | None = None, *, scenarios: dict | None = None) -
     return {name: simulate(scn) for name, scn in scenarios.items()}
 
 
-def write_paper(folder: Path, results: dict, *, plots: bool = True, settings=()) -> dict:
-    """Write figures, metrics.json, time series and report.md of the study into ``folder``.
+def paper_figures(folder: Path, results: dict, *, fmt: str = "png", pool=None
+                  ) -> dict[str, str]:
+    """Figures 1-7 of the study, V(t), each run's |e(t)| and the adaptive run's parameter
+    distance, in format ``fmt`` (:data:`adaptarm.style.FORMATS`), drawn by ``pool`` (a
+    :class:`~adaptarm.figure_pool.FigurePool`; default one after the other, here); returns
+    file -> caption."""
+    from . import plots as P
+    from . import style as S
+    from .figure_pool import FigurePool, wait_all
+
+    limits = {}
+    for name, res in results.items():  # inf: no limit (no job looks for one again)
+        lim = S.torque_limit(res)
+        limits[name] = lim if lim is not None else np.full(res.dof, np.inf)
+    jobs = [(kind, results[run], fname, caption, {"title": caption, "tau_limit": limits[run]})
+            for fname, (run, kind, caption) in PAPER_FIGURES.items()]
+    adaptive = results["adaptive"]
+    jobs += [
+        ("lyapunov", {"adaptive": adaptive}, "lyapunov.png",
+         "Lyapunov function V(t) of Eq. (A1), adaptive run", {"tau_limit": limits["adaptive"]}),
+        ("parameter_distance", adaptive, "parameter_distance_adaptive.png",
+         "each row's distance ||P_hat_i - M(A_hat A^-1) P_i|| / ||M(A_hat A^-1) P_i||, adaptive",
+         {"title": "Parameter estimates, adaptive: distance to the target",
+          "tau_limit": limits["adaptive"]}),
+        ("error", adaptive, "error_adaptive.png", "|e(t)|, adaptive",
+         {"title": "Tracking error, adaptive", "tau_limit": limits["adaptive"]}),
+        ("error", results["non_adaptive"], "error_non_adaptive.png", "|e(t)|, non-adaptive",
+         {"title": "Tracking error, non-adaptive", "tau_limit": limits["non_adaptive"]}),
+    ]
+    own = pool is None
+    pool = FigurePool(enabled=False) if own else pool
+    try:
+        names = wait_all([pool.submit(P.draw, kind, data, Path(folder) / fname, fmt, **kw)
+                          for kind, data, fname, _, kw in jobs])
+    finally:
+        if own:
+            pool.close()
+    return {name: caption for name, (_, _, _, caption, _) in zip(names, jobs)}
+
+
+def write_paper(folder: Path, results: dict, *, plots: bool = True, fmt: str = "png",
+                pool=None, settings=()) -> dict:
+    """Write figures (in format ``fmt``, drawn by ``pool``: :func:`paper_figures`),
+    metrics.json, time series and report.md of the study into ``folder``.
 
     ``settings``: the changes made to the packaged scenario (``adaptarm paper --set``), each
     with ``record()`` giving ``{"key", "value"}``; listed in metrics.json's ``set`` and in
     report.md."""
-    from . import plots as P
     from .io import write_csv, write_json, write_text
     from .report import paper_report
     from .analysis.metrics import annotate_metrics
@@ -87,23 +130,7 @@ def write_paper(folder: Path, results: dict, *, plots: bool = True, settings=())
         write_csv(folder / f"timeseries_{name}.csv", header, table)
     figures = {}
     if plots:
-        makers = {
-            "position": P.position_figure,
-            "velocity": P.velocity_figure,
-            "torque": P.torque_figure,
-            "parameters": P.parameter_figure,
-        }
-        for fname, (run, kind, caption) in PAPER_FIGURES.items():
-            P.save(makers[kind](results[run], title=caption), folder / fname)
-            figures[fname] = caption
-        P.save(P.lyapunov_figure({"adaptive": results["adaptive"]}), folder / "lyapunov.png")
-        figures["lyapunov.png"] = "Lyapunov function V(t) of Eq. (A1), adaptive run"
-        P.save(P.error_figure(results["adaptive"], title="Tracking error, adaptive"),
-               folder / "error_adaptive.png")
-        P.save(P.error_figure(results["non_adaptive"], title="Tracking error, non-adaptive"),
-               folder / "error_non_adaptive.png")
-        figures["error_adaptive.png"] = "|e(t)|, adaptive"
-        figures["error_non_adaptive.png"] = "|e(t)|, non-adaptive"
+        figures = paper_figures(folder, results, fmt=fmt, pool=pool)
     write_text(folder / "report.md", paper_report(results, metrics, figures,
                                                   settings=metrics["set"]))
     return metrics

@@ -103,8 +103,8 @@ def change_metrics(result, threshold: float = RECOVERY_THRESHOLD) -> list[dict[s
 
 
 def write_run(folder: Path, result, *, plots: bool = True, prefix: str = "",
-              torque_limit=None, settings=(), recovery_threshold: float = RECOVERY_THRESHOLD
-              ) -> dict:
+              torque_limit=None, settings=(), recovery_threshold: float = RECOVERY_THRESHOLD,
+              fmt: str = "png", pool=None) -> dict:
     """Write ``metrics.json`` (with the ``units`` of its entries, and ``changes``: the metrics
     before and after each change of the plant and the recovery time, :func:`change_metrics`
     with ``recovery_threshold`` in rad), ``timeseries.csv`` (the columns of
@@ -116,7 +116,8 @@ def write_run(folder: Path, result, *, plots: bool = True, prefix: str = "",
     (:func:`adaptarm.scenario.torque_limit_of`), written per joint (null: that joint had none),
     or null for none. ``settings``: the ``--set`` changes the scenario was read with
     (:class:`~adaptarm.commands._overrides.Setting`), recorded in run.json's ``set`` in the
-    order given (empty: the file as it is)."""
+    order given (empty: the file as it is). ``fmt``: the figures' format (png, svg or pdf);
+    ``pool``: a :class:`~adaptarm.figure_pool.FigurePool` that draws them side by side."""
     from adaptarm.analysis.metrics import annotate_metrics
 
     from adaptarm.compare import UNITS
@@ -144,5 +145,6 @@ def write_run(folder: Path, result, *, plots: bool = True, prefix: str = "",
     if plots:
         from adaptarm import plots as _plots
 
-        _plots.run_figures(result, folder, prefix=prefix)
+        _plots.run_figures(result, folder, prefix=prefix, fmt=fmt, tau_limit=torque_limit,
+                           pool=pool)
     return metrics

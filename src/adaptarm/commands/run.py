@@ -35,6 +35,7 @@ def main(args) -> int:
 
     import adaptarm
     from adaptarm.errors import ScenarioError
+    from adaptarm.figure_pool import FigurePool
     from adaptarm.io import check_output_dir, output_folder
     from adaptarm.scenario import torque_limit_of
 
@@ -47,12 +48,16 @@ def main(args) -> int:
                             f"{args.recovery_threshold:g}")
     check_output_dir(args.out, "run")
     scn, settings = load_with_settings(lambda edit: _load(args.scenario, edit), args.set)
-    with progress_bar(args.quiet):
-        result = adaptarm.simulate(scn)
-    with output_folder(args.out, "run") as tmp:
-        write_run(Path(tmp), result, plots=not args.no_plots, torque_limit=torque_limit_of(scn),
-                  settings=settings, recovery_threshold=args.recovery_threshold)
-        _report(Path(tmp), getattr(args, "command_line", None))
+    # the figure workers load Matplotlib while the run is simulated
+    with FigurePool(enabled=not args.no_plots) as pool:
+        with progress_bar(args.quiet):
+            result = adaptarm.simulate(scn)
+        with output_folder(args.out, "run") as tmp:
+            write_run(Path(tmp), result, plots=not args.no_plots,
+                      torque_limit=torque_limit_of(scn), settings=settings,
+                      recovery_threshold=args.recovery_threshold, pool=pool,
+                      fmt=getattr(args, "figure_format", "png"))
+            _report(Path(tmp), getattr(args, "command_line", None))
     print(f"adaptarm: wrote {args.out}")
     return 0
 
