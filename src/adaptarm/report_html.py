@@ -307,7 +307,7 @@ def _animation(folder: Path) -> Path | None:
 
 
 def _version() -> str:
-    from . import __version__
+    from ._version import __version__
 
     return __version__
 

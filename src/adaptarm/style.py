@@ -336,9 +336,9 @@ def torque_limit(result):
         from .errors import AdaptarmError
 
         try:
-            from .scenario import build_model
+            from .models import model_of
 
-            value = getattr(build_model(scn["robot"]), "torque_limits", None)
+            value = getattr(model_of(scn["robot"]), "torque_limits", None)
         except (AdaptarmError, KeyError, ImportError):
             return None
     if value is None:

@@ -6,7 +6,7 @@ them.
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Any, Callable, Mapping
 
 from ..errors import ModelError
 from .base import RobotModel
@@ -47,6 +47,21 @@ def available_models() -> dict[str, str]:
     return {name: desc for name, (_, desc) in _REGISTRY.items()}
 
 
+def model_of(robot: Mapping[str, Any]) -> RobotModel:
+    """The robot model of a validated ``[robot]`` table: ``{"model": name}`` (a built-in
+    robot, :func:`get_model`) or ``{"urdf": path, "locked_joints": ..., "base_parameters":
+    ..., "balance_inertia": ...}`` (:func:`from_urdf`)."""
+    if "urdf" in robot:
+        locked = robot.get("locked_joints", ())
+        return from_urdf(
+            robot["urdf"], locked_joints=(dict(locked) if isinstance(locked, Mapping)
+                                          else tuple(locked)),
+            base_parameters=robot.get("base_parameters", True),
+            balance_inertia=robot.get("balance_inertia", False),
+        )
+    return get_model(robot["model"])
+
+
 def get_model(name: str) -> RobotModel:
     """Build the built-in robot ``name`` (see :func:`available_models`)."""
     try:
@@ -73,6 +88,7 @@ __all__ = [
     "PlanarChain",
     "PAPER_PARAMETERS",
     "get_model",
+    "model_of",
     "available_models",
     "register_model",
 ]

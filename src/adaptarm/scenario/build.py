@@ -16,18 +16,11 @@ if TYPE_CHECKING:  # (for annotations only: core imports this module)
 
 
 def build_model(robot: Mapping[str, Any]):
-    """The robot model of a validated ``[robot]`` section."""
-    from ..models import from_urdf, get_model
+    """The robot model of a validated ``[robot]`` section
+    (:func:`adaptarm.models.model_of`)."""
+    from ..models import model_of
 
-    if "urdf" in robot:
-        return from_urdf(
-            robot["urdf"], locked_joints=(dict(robot["locked_joints"])
-                                          if isinstance(robot["locked_joints"], Mapping)
-                                          else tuple(robot["locked_joints"])),
-            base_parameters=robot["base_parameters"],
-            balance_inertia=robot.get("balance_inertia", False),
-        )
-    return get_model(robot["model"])
+    return model_of(robot)
 
 
 def build_payload(spec: Mapping[str, Any] | None):
