@@ -9,16 +9,15 @@ The small public surface::
 
 from __future__ import annotations
 
-from ._version import __version__
-
 from typing import TYPE_CHECKING
 
+from ._version import __version__
 from .errors import AdaptarmError, ModelError, ScenarioError, SimulationError
 
 if TYPE_CHECKING:  # imported on first use (PEP 562 __getattr__ below): `import adaptarm` is fast
     from . import realtime
-    from .scenario import Scenario, load_scenario
     from .control.law import Key, Law
+    from .scenario import Scenario, load_scenario
     from .simulation.result import Result
 
 #: public name -> (module, attribute or None for the module itself), imported on first access

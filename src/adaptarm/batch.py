@@ -13,18 +13,19 @@ from __future__ import annotations
 
 import json
 import math
-from typing import Any, Iterable, Sequence
+from collections.abc import Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
 from .analysis.drift import DEFAULTS, input_scaling_estimate, monitor_applies, ratio_estimate
-from .errors import AdaptarmError
 from .control.kernels import stack_laws
+from .errors import AdaptarmError
 from .jit.binding import first_call
 from .jit.capability import supports
+from .simulation.compiled.engine import SAMPLED_TRAJECTORY, STATUS, kernels_for, pack_run
 from .simulation.sampled import sample_plan, sample_times
 from .simulation.summary import ROW_FIELDS, drift_summary, metrics_dict, row_size
-from .simulation.compiled.engine import SAMPLED_TRAJECTORY, STATUS, kernels_for, pack_run
 
 
 def flatten_metrics(metrics: dict[str, Any], prefix: str = "") -> dict[str, Any]:

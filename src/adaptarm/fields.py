@@ -16,7 +16,8 @@ import functools
 import math
 import os
 import tomllib
-from typing import Any, Callable, Mapping
+from collections.abc import Callable, Mapping
+from typing import Any
 
 import numpy as np
 

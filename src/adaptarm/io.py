@@ -468,7 +468,7 @@ class Manifest:
         lines += [_line({"tmp": t, "pid": pid}) for t, pid in sorted(self.tmps.items())]
         return "".join(lines)
 
-    def same(self, other: "Manifest") -> bool:
+    def same(self, other: Manifest) -> bool:
         """Whether ``other`` records exactly the same output.
 
         Parameters
@@ -485,7 +485,7 @@ class Manifest:
                 and self.dirs == other.dirs and self.tmps == other.tmps)
 
     @classmethod
-    def read(cls, folder: Path) -> "Manifest | None":
+    def read(cls, folder: Path) -> Manifest | None:
         """The manifest of ``folder``, or None if it has none or it is not one of adaptarm's.
 
         Parameters

@@ -17,8 +17,8 @@ def simulate(scenario) -> Result:
     The sampled-data engine is the one ``simulation.engine`` asks for (``"auto"``: the compiled
     loop where :func:`adaptarm.jit.capability.supports` finds nothing against it).
     """
-    from .simulation.compiled.engine import choose_engine
     from .scenario import build, build_sensor
+    from .simulation.compiled.engine import choose_engine
     from .simulation.continuous import simulate_continuous
     from .simulation.sampled import simulate_sampled
 

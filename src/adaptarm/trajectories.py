@@ -7,8 +7,8 @@ import numba
 import numpy as np
 
 from ._libm import sincos
-from .signals import Reference
 from .errors import ModelError
+from .signals import Reference
 
 #: shortest move (Cubic's tf, a waypoint's duration), s: q_d'' of a move of T seconds scales as
 #: 1/T^2, which for a T near the smallest float is no longer a number
@@ -86,7 +86,7 @@ def _sines_grid(t, offset, A, W, out):  # pragma: no cover - compiled
         _sines_kernel(t[k], offset, A, W, out[:, k])
 
 
-def _on_grid(grid, t, dof: int, *args) -> "Reference":
+def _on_grid(grid, t, dof: int, *args) -> Reference:
     """(q_d, q_d', q_d'') on the grid ``t`` by a compiled ``grid`` kernel: three contiguous
     (N, n) arrays of one (3, N, n) block."""
     t = np.ascontiguousarray(np.asarray(t, dtype=float).reshape(-1))

@@ -67,12 +67,11 @@ from functools import cached_property
 
 import numpy as np
 
+from .._frozen import frozen_array
+from ..control.identification import EXCITATION_THRESHOLD, EXCITATION_WINDOW
 from ..errors import AdaptarmError
 from ..models.base import RobotModel
 from ..models.kernels import kernels_for
-
-from .._frozen import frozen_array
-from ..control.identification import EXCITATION_THRESHOLD, EXCITATION_WINDOW
 
 #: default sliding window T, s
 DEFAULT_WINDOW = EXCITATION_WINDOW

@@ -13,7 +13,8 @@ import concurrent.futures as cf
 import itertools
 import multiprocessing
 import os
-from typing import Any, Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
+from typing import Any
 
 from ..errors import AdaptarmError
 
@@ -260,7 +261,7 @@ class DaskBackend:
                     _handshake(self.scheduler, self.timeout), self.timeout))
                 try:
                     probe.result()
-                except (OSError, TimeoutError, asyncio.TimeoutError, ValueError) as exc:
+                except (OSError, TimeoutError, ValueError) as exc:
                     reason = (f"no Dask scheduler answered within {self.timeout:g} s"
                               if isinstance(exc, (TimeoutError, asyncio.TimeoutError)) else exc)
                     raise BackendError(f"{fail} ({reason})") from None

@@ -8,8 +8,12 @@ from .base import Controller, Reference, Signals
 from .computed_torque import ComputedTorqueController
 from .filters import ErrorFilter
 from .law import Key, Law, LawError, load_law
-from .laws import (CompositeController, ConcurrentLearningController, PDGravityController,
-                   SlotineLiController)
+from .laws import (
+    CompositeController,
+    ConcurrentLearningController,
+    PDGravityController,
+    SlotineLiController,
+)
 
 __all__ = [
     "Law",

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._checks import limit_vector
 from ..errors import ModelError
 from ..models.base import RobotModel
 from . import kernels as kn
 from .base import Controller, Reference
 from .filters import ErrorFilter
-from .._checks import limit_vector
 from .gains import finite_vector, gain_matrix
 
 

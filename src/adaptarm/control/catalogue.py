@@ -10,8 +10,9 @@ here, and :func:`adaptarm.scenario.build_controller` builds through the entry of
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -19,8 +20,12 @@ from .adaptive import AdaptiveController
 from .base import Controller
 from .computed_torque import ComputedTorqueController
 from .filters import ErrorFilter
-from .laws import (CompositeController, ConcurrentLearningController, PDGravityController,
-                   SlotineLiController)
+from .laws import (
+    CompositeController,
+    ConcurrentLearningController,
+    PDGravityController,
+    SlotineLiController,
+)
 from .robust import make_robust
 
 

@@ -57,7 +57,7 @@ class ErrorFilter:
         self.description = description
 
     @classmethod
-    def first_order(cls, lam, dof: int) -> "ErrorFilter":
+    def first_order(cls, lam, dof: int) -> ErrorFilter:
         """H(s) = 1/(s + lambda) per joint: r = e' + lambda e (lambda scalar or one per joint)."""
         lam = np.array(lam, dtype=float).reshape(-1)
         if lam.size == 1:
@@ -72,7 +72,7 @@ class ErrorFilter:
         return cls(lam, description=f"H(s) = 1/(s + lambda), lambda = {lam.tolist()}")
 
     @classmethod
-    def transfer_functions(cls, num, den) -> "ErrorFilter":
+    def transfer_functions(cls, num, den) -> ErrorFilter:
         """General diagonal H_i(s) = N_i(s)/D_i(s), coefficients highest power first.
 
         Requires deg D_i = deg N_i + 1 (strictly proper, relative degree one), equal leading

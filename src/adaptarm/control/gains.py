@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from .._checks import all_finite, diagonal_matrix, filled
-from .._checks import finite_vector, positive_vector  # noqa: F401  (re-exported)
+from .._checks import finite_vector as finite_vector  # re-exported
+from .._checks import positive_vector as positive_vector  # re-exported
 from ..errors import ModelError
 
 

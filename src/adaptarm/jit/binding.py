@@ -28,9 +28,9 @@ import os
 import re
 import sys
 import threading
+from collections.abc import Mapping
 from pathlib import Path
 from types import ModuleType
-from typing import Mapping
 
 try:  # POSIX: the cross-process compile lock of first_call
     import fcntl

@@ -6,7 +6,7 @@ them.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 from ..errors import ModelError
 from .base import RobotModel

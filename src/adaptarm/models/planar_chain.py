@@ -244,7 +244,7 @@ class PlanarChain(StoredModel):
         self.name = name or f"planar-{n}link"
 
     @classmethod
-    def example(cls, n: int = 3) -> "PlanarChain":
+    def example(cls, n: int = 3) -> PlanarChain:
         """A uniform-rod chain: l = 0.5, 0.4, ... m, m = 3, 2, ... kg (example numbers)."""
         l = np.linspace(0.5, 0.3, n) if n > 1 else np.array([0.5])
         m = np.linspace(3.0, 1.0, n) if n > 1 else np.array([3.0])
@@ -270,7 +270,7 @@ class PlanarChain(StoredModel):
         """P' = P + dP with a payload on the last link (:meth:`payload_delta`)."""
         return self._P + self.payload_delta(payload)
 
-    def with_payload(self, payload) -> "PlanarChain":
+    def with_payload(self, payload) -> PlanarChain:
         """The chain with the payload rigidly attached to its last link (its mass, centre of
         mass and inertia combined; same lengths and g)."""
         m, h, J = payload.planar(f"the planar chain {self.name!r}")

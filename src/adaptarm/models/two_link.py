@@ -184,7 +184,7 @@ class TwoLinkPlanar(RobotModel):
         return cls((P1, P2, P3, P4, P5, P2, P3, P5), physical=vals)
 
     @classmethod
-    def paper(cls) -> "TwoLinkPlanar":
+    def paper(cls) -> TwoLinkPlanar:
         """The paper's arm with its physical realisation (reduced gravity g = 1.25/0.63)."""
         return cls.from_physical(**PAPER_PHYSICAL)
 
@@ -236,7 +236,7 @@ class TwoLinkPlanar(RobotModel):
         """P' = P + dP with a payload on link 2 (:meth:`payload_delta`)."""
         return self._P + self.payload_delta(payload)
 
-    def with_payload(self, payload) -> "TwoLinkPlanar":
+    def with_payload(self, payload) -> TwoLinkPlanar:
         """The arm with the payload rigidly attached to link 2: parameters P + dP, link data
         m2, lc2, I2 of the combined link 2 (for plants that need the geometry)."""
         phys = dict(self._link_data())

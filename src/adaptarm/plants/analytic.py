@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import numpy as np
-
 from .._checks import positive_vector
 from ..models.base import RobotModel
 from ..models.friction import WithFriction
 from ..models.payload import with_payload
 from . import kernels as K
-from .dynamics import acceleration as solve_acceleration
 from .base import Plant
+from .dynamics import acceleration as solve_acceleration
 
 
 class AnalyticPlant(Plant):

@@ -89,7 +89,7 @@ class Plant(ABC):
         """The torque the actuators actually produce for a command (default: all of it)."""
         return tau
 
-    def piece(self, a: float, b: float) -> "Plant":
+    def piece(self, a: float, b: float) -> Plant:
         """This plant on one integration interval [a, b] with no breakpoint inside; a plant
         with a step in its right-hand side returns a copy that holds the inside value there
         (:class:`~adaptarm.plants.faults.FaultyPlant`), as does a plant with a payload

@@ -182,7 +182,7 @@ class FaultyPlant(Plant):
     def payload_kernels(self) -> bool:
         return self.plant.payload_kernels
 
-    def piece(self, a: float, b: float) -> "FaultyPlant":
+    def piece(self, a: float, b: float) -> FaultyPlant:
         """This plant on one integration interval [a, b] that contains no breakpoint inside.
 
         A step of A is resolved by the interval's midpoint, so that integrator stages evaluated

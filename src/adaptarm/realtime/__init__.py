@@ -50,8 +50,9 @@ import hashlib
 import json
 import math
 import threading
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numba
 import numpy as np
@@ -188,7 +189,7 @@ class ControllerState:
                 "fingerprint": self.fingerprint}
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "ControllerState":
+    def from_dict(cls, d: Mapping[str, Any]) -> ControllerState:
         """Inverse of :meth:`to_dict`; a malformed field raises :class:`CheckpointError`."""
         if not isinstance(d, Mapping):
             raise CheckpointError(f"checkpoint must be a mapping, got {type(d).__name__}")
@@ -281,7 +282,7 @@ class Controller:
 
     @classmethod
     def from_law(cls, law: ControlLaw, trajectory, *, torque_limit=None, rate_hz=None, max_dt=None,
-                 q_bounds=None, qd_limit=None, model=None, **settings) -> "Controller":
+                 q_bounds=None, qd_limit=None, model=None, **settings) -> Controller:
         """Wrap an already built control law (any of adaptarm's, or of the
         :class:`adaptarm.control.Law` interface); the keywords as for the constructor.
 
@@ -303,16 +304,14 @@ class Controller:
 
     @classmethod
     def from_scenario(cls, scenario, *, rate_hz=None, max_dt=None, q_bounds=None,
-                      qd_limit=None) -> "Controller":
+                      qd_limit=None) -> Controller:
         """From a scenario (TOML path, dict or Scenario): its ``[controller]`` and
         ``[trajectory]`` sections, ``plant.torque_limit`` (by default the robot's URDF
         efforts: :func:`adaptarm.scenario.torque_limit_of`) and ``simulation.rate_hz`` (the
         loop rate, default 1000 Hz, which sets the default ``max_dt``); the other plant keys
         describe the robot, not the controller, and are ignored. The keywords as for the
         constructor (``rate_hz`` overrides the scenario's)."""
-        from ..scenario import build_controller, build_trajectory, load_scenario
-
-        from ..scenario import torque_limit_of
+        from ..scenario import build_controller, build_trajectory, load_scenario, torque_limit_of
 
         scn = load_scenario(scenario)
         limit = torque_limit_of(scn)

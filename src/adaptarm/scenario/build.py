@@ -4,8 +4,9 @@ faults and sensor), the controller and the desired trajectory.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -80,9 +81,8 @@ def build_controller(ctrl: Mapping[str, Any], model, *, torque_limit=None, filte
     filt = build_filter(ctrl["filter"], model.dof) if filter is None else filter
     entry = CATALOGUE.get(ctrl["law"])
     if entry is None:  # a law of the Law interface, by its origin
-        from ..control.law import law_class
-
         from ..control.catalogue import initial_estimates
+        from ..control.law import law_class
 
         cls = law_class(ctrl["law"])
         A_hat, P_hat0 = initial_estimates(ctrl, model)
@@ -124,7 +124,6 @@ def _nonzero(v) -> bool:
 def build_plant(scn: Scenario, model):
     """The plant of a validated scenario."""
     from ..plants import AnalyticPlant
-
     from ..plants.faults import Disturbance, FaultyPlant, InputScalingChange
 
     plant = scn["plant"]

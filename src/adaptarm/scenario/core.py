@@ -9,14 +9,22 @@ import copy
 import difflib
 import json
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any
 
 from ..errors import ScenarioError
 from ..fields import _fmt, keyname, plain, read_toml
 from .build import build_model
-from .schema import (_cross_check, _validate_controller, _validate_drift_monitor, _validate_plant,
-                     _validate_robot, _validate_simulation, _validate_trajectory)
+from .schema import (
+    _cross_check,
+    _validate_controller,
+    _validate_drift_monitor,
+    _validate_plant,
+    _validate_robot,
+    _validate_simulation,
+    _validate_trajectory,
+)
 
 SECTIONS = ("robot", "plant", "controller", "trajectory", "simulation", "drift_monitor")
 

@@ -11,15 +11,34 @@ from __future__ import annotations
 
 import math
 import os
-from typing import Any, Callable, Mapping
+from collections.abc import Callable, Mapping
+from typing import Any
 
 import numpy as np
 
 from ..errors import ModelError, ScenarioError
-from ..fields import (Section, _fmt, boolean, choice, matrix_or_vector, nested_lists, number,
-                      plain, string, string_list, vector)
-from .build import (_sensor_in_use, build_controller, build_filter, build_model, build_payload,
-                    friction_model)
+from ..fields import (
+    Section,
+    _fmt,
+    boolean,
+    choice,
+    matrix_or_vector,
+    nested_lists,
+    number,
+    plain,
+    string,
+    string_list,
+    vector,
+)
+from .build import (
+    _sensor_in_use,
+    build_controller,
+    build_filter,
+    build_model,
+    build_payload,
+    friction_model,
+)
+
 
 def _locked_joints(path, v):
     """A list of joint names (locked at neutral), or a table name = position (a continuous

@@ -22,7 +22,6 @@ from .._frozen import frozen_array as frozen_array
 from .._frozen import frozen_buffer as frozen_buffer
 from .._frozen import to_plain as to_plain
 
-
 _MAPPINGS = ("controller", "scenario", "solver")
 
 
@@ -114,7 +113,7 @@ class Result:
         if type(self.block_sizes) is not tuple:
             d["block_sizes"] = tuple(self.block_sizes)
 
-    def with_extra(self, extra: Mapping[str, Any]) -> "Result":
+    def with_extra(self, extra: Mapping[str, Any]) -> Result:
         """This Result with ``extra`` in place of its own (what ``dataclasses.replace(self,
         extra=extra)`` gives, without freezing again the fields that are frozen already:
         only the new arrays of ``extra`` are copied)."""

@@ -15,14 +15,14 @@ from typing import Any
 import numpy as np
 
 from ...errors import SimulationError
+from ...jit.binding import bind, first_call
 from ...models.base import RobotModel
+from ...models.kernels import KernelSet, kernels_for, pack_geometry, register_kernels  # noqa: F401  (re-exported)
+from ...trajectories import TRAJ_PYTHON, flat_trajectory
 from ..result import Result, build_result, frozen_buffer
 from ..sampled import sample_plan, sample_times
 from ..summary import row_size
-from ...trajectories import TRAJ_PYTHON, flat_trajectory
 
-from ...jit.binding import bind, first_call
-from ...models.kernels import KernelSet, kernels_for, pack_geometry, register_kernels  # noqa: F401  (re-exported)
 
 # ------------------------------------------------------------------- binding loop to kernels
 def loop_module(kernels: KernelSet | str, law=None):
