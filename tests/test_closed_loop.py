@@ -1,11 +1,10 @@
 """Closed-loop theory on the paper's arm: Lyapunov balance (A1)-(A4), the paper's comparison,
 parameter convergence to M(A_hat A^-1) P (Eq. 24), and computed torque (Eq. 14)."""
 
-import copy
 
 import numpy as np
-import scipy.integrate
 import pytest
+import scipy.integrate
 
 import adaptarm
 from adaptarm.analysis import dissipation

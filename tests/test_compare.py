@@ -13,8 +13,15 @@ import pyarrow.parquet as pq
 import pytest
 
 from adaptarm import cli
-from adaptarm.compare import (builtin_suites, failure_kind, load_suite, rank, recovery_time,
-                              run_compare_chunk, suite_path)
+from adaptarm.compare import (
+    builtin_suites,
+    failure_kind,
+    load_suite,
+    rank,
+    recovery_time,
+    run_compare_chunk,
+    suite_path,
+)
 from adaptarm.errors import ScenarioError
 
 LAWS = """

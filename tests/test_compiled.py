@@ -13,17 +13,17 @@ import pytest
 
 import adaptarm
 from adaptarm.batch import flatten_metrics, run_batch
-from adaptarm.simulation.compiled.engine import simulate_compiled
 from adaptarm.control import kernels as laws
 from adaptarm.control.adaptive import AdaptiveController
 from adaptarm.control.filters import ErrorFilter
 from adaptarm.errors import ScenarioError
+from adaptarm.jit.capability import supports
 from adaptarm.models import TwoLinkPlanar
 from adaptarm.plants import AnalyticPlant
 from adaptarm.scenario import build, load_scenario
-from adaptarm.jit.capability import supports
+from adaptarm.simulation.compiled.engine import simulate_compiled
 from adaptarm.simulation.sampled import simulate_sampled
-from adaptarm.trajectories import Cubic, Sines
+from adaptarm.trajectories import Sines
 
 PHAT0 = [2.0, 1.0, 0.5, 3.0, 1.6, 1.0, 0.5, 1.6]
 PAPER = dict(

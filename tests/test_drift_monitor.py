@@ -15,9 +15,9 @@ from adaptarm.analysis.drift import (
     ratio_estimate,
     shared_pairs,
 )
-from adaptarm.simulation.summary import drift_summary
 from adaptarm.models import TwoLinkPlanar
 from adaptarm.models.base import RobotModel
+from adaptarm.simulation.summary import drift_summary
 
 P_HAT0 = [2.0, 1.0, 0.5, 3.0, 1.6, 1.0, 0.5, 1.6]
 

@@ -15,18 +15,22 @@ import pytest
 
 import adaptarm
 from adaptarm.batch import flatten_metrics
-from adaptarm.simulation.compiled.engine import simulate_compiled
 from adaptarm.control import AdaptiveController, ComputedTorqueController
 from adaptarm.control.filters import ErrorFilter
-from adaptarm.control.laws import (CompositeController, ConcurrentLearningController,
-                                   PDGravityController, SlotineLiController)
+from adaptarm.control.laws import (
+    CompositeController,
+    ConcurrentLearningController,
+    PDGravityController,
+    SlotineLiController,
+)
 from adaptarm.control.robust import BoxProjection, DeadZone, EModification, SigmaModification
 from adaptarm.errors import ScenarioError
+from adaptarm.jit.capability import supports
 from adaptarm.models import PlanarChain, TwoLinkPlanar
 from adaptarm.models.friction import WithFriction
 from adaptarm.plants import AnalyticPlant
 from adaptarm.scenario import CONTINUOUS_KEYS, build, build_sensor, load_scenario, read_toml
-from adaptarm.jit.capability import supports
+from adaptarm.simulation.compiled.engine import simulate_compiled
 from adaptarm.simulation.sampled import simulate_sampled
 from adaptarm.trajectories import Sines
 

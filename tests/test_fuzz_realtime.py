@@ -14,7 +14,6 @@ from adaptarm.errors import AdaptarmError
 from adaptarm.models import TwoLinkPlanar
 from adaptarm.realtime import MEASUREMENT_LIMIT, Controller, ControllerFault
 from adaptarm.trajectories import Cubic
-
 from test_realtime import P_HAT0, SCENARIO
 
 LIMIT = 25.0  # N m, the torque limit of both controllers

@@ -25,9 +25,13 @@ from adaptarm.analysis.lyapunov import lyapunov
 from adaptarm.cli import main
 from adaptarm.control import AdaptiveController
 from adaptarm.control import kernels as kn
-from adaptarm.control.laws import (CompositeController, ConcurrentLearningController,
-                                   PDGravityController, SlotineLiController,
-                                   ordinary_parameter_map)
+from adaptarm.control.laws import (
+    CompositeController,
+    ConcurrentLearningController,
+    PDGravityController,
+    SlotineLiController,
+    ordinary_parameter_map,
+)
 from adaptarm.errors import ModelError, ScenarioError, SimulationError
 from adaptarm.models import PlanarChain, TwoLinkPlanar
 from adaptarm.plants import AnalyticPlant

@@ -18,14 +18,13 @@ from adaptarm.analysis import dissipation
 from adaptarm.batch import run_batch
 from adaptarm.cli import main
 from adaptarm.errors import ModelError, ScenarioError
+from adaptarm.jit.capability import supports
 from adaptarm.models import PlanarChain, TwoLinkPlanar, get_model
 from adaptarm.models.friction import WithFriction
 from adaptarm.models.payload import Payload, payload_parameters, with_payload
 from adaptarm.models.two_link import PAPER_PHYSICAL
 from adaptarm.plants import AnalyticPlant
 from adaptarm.scenario import build, build_sensor, load_scenario, read_toml
-from adaptarm.jit.capability import supports
-
 from test_engines_agree import assert_results_agree
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "payload.toml"

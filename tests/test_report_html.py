@@ -283,8 +283,8 @@ def test_metrics_table_holds_every_number_folded_or_not():
 def test_metrics_table_rows_say_their_units():
     """A run's metrics with metrics.json's ``units``: each metric's row header carries its
     unit; the cells keep their keys."""
-    from adaptarm.report_html import metrics_table
     from adaptarm.analysis.metrics import METRIC_UNITS
+    from adaptarm.report_html import metrics_table
 
     m = {"rms_error": [0.1, 0.2], "max_abs_torque": [3.0, 4.0],
          "lyapunov": {"V0": 1.0, "max_increase": 0.0}, "controller": "adaptive",

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from adaptarm.models import TwoLinkPlanar
 from adaptarm.errors import ModelError
+from adaptarm.models import TwoLinkPlanar
 
 
 @pytest.fixture

@@ -18,12 +18,11 @@ import pytest
 pytest.importorskip("pinocchio")
 
 import adaptarm  # noqa: E402
+from adaptarm.jit.capability import supports  # noqa: E402
 from adaptarm.models import get_model  # noqa: E402
 from adaptarm.models.kernels import kernels_for  # noqa: E402
 from adaptarm.plants.pinocchio import PinocchioPlant  # noqa: E402
 from adaptarm.scenario import build, build_sensor, load_scenario, read_toml  # noqa: E402
-from adaptarm.jit.capability import supports  # noqa: E402
-
 from test_engines_agree import assert_results_agree  # noqa: E402
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
