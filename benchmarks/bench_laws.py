@@ -15,8 +15,12 @@ import time
 import numpy as np
 
 from adaptarm.control import AdaptiveController
-from adaptarm.control.laws import (CompositeController, ConcurrentLearningController,
-                                   PDGravityController, SlotineLiController)
+from adaptarm.control.laws import (
+    CompositeController,
+    ConcurrentLearningController,
+    PDGravityController,
+    SlotineLiController,
+)
 from adaptarm.models import TwoLinkPlanar
 from adaptarm.plants import AnalyticPlant
 from adaptarm.simulation.compiled.engine import simulate_compiled

@@ -148,12 +148,12 @@ def main_loop(repeat: int, sweep: bool) -> int:
     import pinocchio as pin
 
     import adaptarm
+    from adaptarm.control.compiled import step_module
     from adaptarm.models.kernels import kernels_for, pack_geometry
     from adaptarm.models.robots import BUILTIN_ROBOTS, urdf_path
     from adaptarm.models.urdf import UrdfRobot, _load_pinocchio_model, _lock_joints
     from adaptarm.realtime import Controller
     from adaptarm.scenario import build, load_scenario
-    from adaptarm.control.compiled import step_module
 
     rows = []
     # the 10 s run: wall time and CPU time of this process (min of 5; the machine is shared)

@@ -19,7 +19,6 @@ same machine.
 from __future__ import annotations
 
 import argparse
-import copy
 import dataclasses
 import hashlib
 import json

@@ -23,7 +23,6 @@ ratio.
 from __future__ import annotations
 
 import argparse
-import copy
 import os
 import resource
 import shutil
@@ -227,9 +226,9 @@ def bench_sweep(runs: int, workers: int, base_run: float):
     return [
         row(f"sweep: {runs} paper runs, {workers} processes, table written", t, "s", est,
             "< 60 s for 10,000" + (" (extrapolated baseline)")),
-        (f"sweep: peak resident memory (parent / largest worker)",
+        ("sweep: peak resident memory (parent / largest worker)",
          f"{peak_self:,.0f} / {peak_child:,.0f} MB", "", "", "< 2 GB"),
-        (f"sweep: failed runs", f"{res.failed} of {runs}", "", "", ""),
+        ("sweep: failed runs", f"{res.failed} of {runs}", "", "", ""),
     ]
 
 
