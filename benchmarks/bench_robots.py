@@ -77,10 +77,10 @@ def main(argv=None) -> int:
         y = np.concatenate((q, qd, ctrl.initial_state()))
         k = args.repeat
         print(f"{name:<16} {n:>2} {robot.n_parameters:>4} {build_ms:>9.1f} "
-              f"{_per_call_us(lambda: robot.regressor(q, qd, qr_d, qr_dd), k):>8.1f} "
-              f"{_per_call_us(lambda: pp.acceleration(0.0, q, qd, tau), k):>8.1f} "
-              f"{_per_call_us(lambda: mj.acceleration(0.0, q, qd, tau), k):>9.1f} "
-              f"{_per_call_us(lambda: rhs(0.5, y), k):>8.1f}")
+              f"{_per_call_us(lambda: robot.regressor(q, qd, qr_d, qr_dd), k):>8.1f} "  # noqa: B023
+              f"{_per_call_us(lambda: pp.acceleration(0.0, q, qd, tau), k):>8.1f} "  # noqa: B023
+              f"{_per_call_us(lambda: mj.acceleration(0.0, q, qd, tau), k):>9.1f} "  # noqa: B023
+              f"{_per_call_us(lambda: rhs(0.5, y), k):>8.1f}")  # noqa: B023
     return 0
 
 
@@ -136,7 +136,7 @@ def _step_harness(mod):
     @numba.njit
     def steps(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd, a, Psi,
               tau, dz, dP_hat, dx_f, reps):
-        for k in range(reps):
+        for _ in range(reps):
             q[0] += 1e-9
             step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd, a,
                  Psi, tau, dz, dP_hat, dx_f)
@@ -161,10 +161,10 @@ def main_loop(repeat: int, sweep: bool) -> int:
         raw = _panda(10.0, "compiled", dt)
         scn = load_scenario(raw)
         adaptarm.simulate(scn)  # compiled (or loaded) once
-        t_c = min(_timed(lambda: adaptarm.simulate(scn)) for _ in range(5))
-        c_c = min(_timed(lambda: adaptarm.simulate(scn), time.process_time) for _ in range(5))
+        t_c = min(_timed(lambda: adaptarm.simulate(scn)) for _ in range(5))  # noqa: B023
+        c_c = min(_timed(lambda: adaptarm.simulate(scn), time.process_time) for _ in range(5))  # noqa: B023
         slow = load_scenario(_panda(10.0, "python", dt))
-        t_py = _timed(lambda: adaptarm.simulate(slow))
+        t_py = _timed(lambda: adaptarm.simulate(slow))  # noqa: B023
         rows.append((f"Panda 10 s @ 1 kHz, 1 RK4 substep, adaptive, output every {dt:g} s "
                      "(adaptarm.simulate; wall / CPU)", f"{t_c:.3f} / {c_c:.3f} s",
                      f"{t_py:.2f} s (Python loop, wall)", "< 0.3 s"))
@@ -260,7 +260,7 @@ def main_loop(repeat: int, sweep: bool) -> int:
 
     head = ("benchmark (min of N)", "compiled", "reference", "target")
     widths = [max(len(str(r[i])) for r in rows + [head]) for i in range(4)]
-    line = lambda r: "| " + " | ".join(str(c).ljust(w) for c, w in zip(r, widths)) + " |"  # noqa: E731
+    line = lambda r: "| " + " | ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)) + " |"  # noqa: E731
     print(line(head))
     print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
     for r in rows:

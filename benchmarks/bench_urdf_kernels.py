@@ -79,14 +79,14 @@ def _loops():
 
     @numba.njit
     def psi_loop(q, qd, qr_d, qr_dd, arrays, out, reps):
-        for k in range(reps):
+        for _ in range(reps):
             q[0] += 1e-9  # a new state every call
             K.regressor_entries(q, qd, qr_d, qr_dd, arrays, out)
 
     @numba.njit
     def step_loop(q, qd, qr_d, qr_dd, P_hat, r, arrays, psi, y, grad, reps):
         rows = arrays.psi_rows
-        for k in range(reps):
+        for _ in range(reps):
             q[0] += 1e-9
             K.regressor_entries(q, qd, qr_d, qr_dd, arrays, psi)
             for i in range(y.shape[0]):
@@ -97,13 +97,13 @@ def _loops():
 
     @numba.njit
     def mass_loop(q, arrays, out, reps):
-        for k in range(reps):
+        for _ in range(reps):
             q[0] += 1e-9
             K.mass_matrix(q, arrays, out)
 
     @numba.njit
     def fd_loop(q, qd, u, fric_P, fric_cols, arrays, out, reps):
-        for k in range(reps):
+        for _ in range(reps):
             q[0] += 1e-9
             FD(q, qd, u, False, fric_P, fric_cols, 0.05, arrays, out)
 
@@ -122,6 +122,7 @@ def main(argv=None) -> int:
     from adaptarm.models import urdf_kernels as K
     from adaptarm.models.robots import BUILTIN_ROBOTS, robots_directory, urdf_path
     from adaptarm.models.urdf import UrdfRobot, _load_pinocchio_model, _lock_joints
+    from adaptarm.plants.dynamics import urdf_acceleration_jit as FD
 
     if not args.no_compile:
         with tempfile.TemporaryDirectory() as tmp:
@@ -166,25 +167,25 @@ def main(argv=None) -> int:
         qp, qm = qd + qr_d, qd - qr_d
 
         def three_regs():
-            pin.computeJointTorqueRegressor(m, d, cfg, zero, qr_dd)
-            pin.computeJointTorqueRegressor(m, d, cfg, qp, zero)
-            pin.computeJointTorqueRegressor(m, d, cfg, qm, zero)
+            pin.computeJointTorqueRegressor(m, d, cfg, zero, qr_dd)  # noqa: B023
+            pin.computeJointTorqueRegressor(m, d, cfg, qp, zero)  # noqa: B023
+            pin.computeJointTorqueRegressor(m, d, cfg, qm, zero)  # noqa: B023
 
         inner = 200
         outer = k // inner + 1
-        t_psi = _per_call_us(lambda: psi_loop(q, qd, qr_d, qr_dd, arrays, psi, inner),
+        t_psi = _per_call_us(lambda: psi_loop(q, qd, qr_d, qr_dd, arrays, psi, inner),  # noqa: B023
                              outer) / inner
         t_step = _per_call_us(
-            lambda: step_loop(q, qd, qr_d, qr_dd, P_hat, r, arrays, psi, y, grad, inner),
+            lambda: step_loop(q, qd, qr_d, qr_dd, P_hat, r, arrays, psi, y, grad, inner),  # noqa: B023
             outer) / inner
         t_pin3 = _per_call_us(three_regs, k)
-        t_psi_py = _per_call_us(lambda: robot.regressor(q, qd, qr_d, qr_dd), k)
-        t_D = _per_call_us(lambda: mass_loop(q, arrays, D, inner), outer) / inner
-        t_crba = _per_call_us(lambda: pin.crba(m, d, cfg), k)
-        t_fd = _per_call_us(lambda: fd_loop(q, qd, u, fric_P, fric_cols, arrays, out, inner),
+        t_psi_py = _per_call_us(lambda: robot.regressor(q, qd, qr_d, qr_dd), k)  # noqa: B023
+        t_D = _per_call_us(lambda: mass_loop(q, arrays, D, inner), outer) / inner  # noqa: B023
+        t_crba = _per_call_us(lambda: pin.crba(m, d, cfg), k)  # noqa: B023
+        t_fd = _per_call_us(lambda: fd_loop(q, qd, u, fric_P, fric_cols, arrays, out, inner),  # noqa: B023
                             outer) / inner
-        t_aba = _per_call_us(lambda: pin.aba(m, d, cfg, qd, u), k)
-        t_fd_py = _per_call_us(lambda: FD(q, qd, u, False, fric_P, fric_cols, 0.05, arrays, out),
+        t_aba = _per_call_us(lambda: pin.aba(m, d, cfg, qd, u), k)  # noqa: B023
+        t_fd_py = _per_call_us(lambda: FD(q, qd, u, False, fric_P, fric_cols, 0.05, arrays, out),  # noqa: B023
                                k)
         print(f"{name:<16} {n:>2} {p:>4} {build_ms:>9.1f} {pack_ms:>8.2f} {t_psi:>6.1f} "
               f"{t_step:>6.1f} {t_pin3:>9.1f} {t_step / t_pin3:>5.2f} {t_psi_py:>6.1f} "

@@ -122,7 +122,7 @@ def bench_paper(repeats: int, base_repeats: int):
     base = median_time(lambda: scipy_baseline(paper(1)), base_repeats)
     for sub in (1, 4):
         scn = load_scenario(paper(sub))
-        t = median_time(lambda: adaptarm.simulate(scn), repeats)
+        t = median_time(lambda: adaptarm.simulate(scn), repeats)  # noqa: B023
         target = ">= 20x and < 5 ms" if sub == 1 else ""
         rows.append(row(f"paper 5 s @ 1 kHz, RK4 x{sub}/sample: compiled", t * 1e3, "ms",
                         base * 1e3, target))
@@ -358,12 +358,12 @@ def _bench_c(exe: Path, tmp: Path, repeats: int) -> tuple[list, list[str], bool]
         res = adaptarm.simulate(scn)
         engine = res.solver.get("engine", "python")
         if sub == 1:
-            t, tc, ratio = paired(exe, sub, lambda: adaptarm.simulate(scn), repeats)
+            t, tc, ratio = paired(exe, sub, lambda: adaptarm.simulate(scn), repeats)  # noqa: B023
             rows.append((f"adaptarm.simulate paper 5 s @ 1 kHz, RK4 x1 ({engine}), paired "
                          f"with the C loop in one process: {repeats} rounds of min of 7", fmt(t),
                          fmt(tc), f"{ratio:.2f}x", "<= 1.5x"))
         else:
-            t = median_time(lambda: adaptarm.simulate(scn), repeats)
+            t = median_time(lambda: adaptarm.simulate(scn), repeats)  # noqa: B023
             rows.append((f"adaptarm.simulate paper 5 s @ 1 kHz, RK4 x4 ({engine})", fmt(t),
                          fmt(c[sub]["time"]), f"{t / c[sub]['time']:.2f}x", ""))
         g = c[sub]["grid"]
@@ -493,7 +493,7 @@ def cold_compile() -> tuple[float, float]:
 
 def print_table(head, rows):
     widths = [max(len(str(r[i])) for r in rows + [head]) for i in range(len(head))]
-    line = lambda r: "| " + " | ".join(str(c).ljust(w) for c, w in zip(r, widths)) + " |"  # noqa: E731
+    line = lambda r: "| " + " | ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)) + " |"  # noqa: E731
     print(line(head))
     print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
     for r in rows:
@@ -529,7 +529,7 @@ def main(argv=None) -> int:
 
     head = ("benchmark (median)", "adaptarm", "SciPy baseline", "speed-up", "target")
     widths = [max(len(str(r[i])) for r in rows + [head]) for i in range(5)]
-    line = lambda r: "| " + " | ".join(str(c).ljust(w) for c, w in zip(r, widths)) + " |"  # noqa: E731
+    line = lambda r: "| " + " | ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)) + " |"  # noqa: E731
     print(line(head))
     print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
     for r in rows:

@@ -55,8 +55,8 @@ def test_lyapunov_balance_with_general_filter():
 def test_adaptive_beats_non_adaptive_on_paper_scenario(paper_runs):
     a = paper_runs["adaptive"].metrics()
     n = paper_runs["non_adaptive"].metrics()
-    assert all(x < y for x, y in zip(a["rms_error"], n["rms_error"]))
-    assert all(x < y for x, y in zip(a["final_error"], n["final_error"]))
+    assert all(x < y for x, y in zip(a["rms_error"], n["rms_error"], strict=True))
+    assert all(x < y for x, y in zip(a["final_error"], n["final_error"], strict=True))
     P_hat = paper_runs["adaptive"].P_hat
     assert np.all(np.isfinite(P_hat)) and np.abs(P_hat).max() < 10.0
     # non-adaptive: estimate frozen at P_hat(0)

@@ -289,7 +289,7 @@ def test_standard_suite_validates_every_enabled_cell():
             ch = r.scenario["plant"]["input_scaling_change"]
             A = r.scenario["plant"]["input_scaling"]
             assert r.change_at == ch["at"]
-            assert sum(a != b for a, b in zip(A, ch["to"])) == 1  # one a_i steps
+            assert sum(a != b for a, b in zip(A, ch["to"], strict=True)) == 1  # one a_i steps
 
 
 def test_recovery_time_on_synthetic_traces():

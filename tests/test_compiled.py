@@ -302,7 +302,7 @@ def test_batch_rows_equal_single_runs():
     scns.append(bad)
     rows = run_batch(scns)
     assert rows == run_batch(scns, parallel=False)
-    for s, row in zip(scns[:6], rows):
+    for s, row in zip(scns[:6], rows[:6], strict=True):  # the 7th: the bad one
         assert row == dict(flatten_metrics(adaptarm.simulate(s).metrics()), status="ok",
                            engine="compiled")
     assert rows[-1]["status"].startswith("error: controller") and "K" in rows[-1]["status"]
@@ -435,7 +435,7 @@ def test_batch_runs_every_law_compiled():
                 del s["controller"]["gamma"]
         scns.append(s)
     rows = run_batch(scns, parallel=False)
-    for s, row in zip(scns, rows):
+    for s, row in zip(scns, rows, strict=True):
         single = adaptarm.simulate(s)
         assert single.solver["engine"] == "compiled"
         assert row == dict(flatten_metrics(single.metrics()), status="ok", engine="compiled")
@@ -455,7 +455,7 @@ def test_a_batch_member_has_the_types_of_a_single_run():
     ra = pack_run(o.plant, o.controller, o.trajectory, duration=0.01, rate_hz=1000.0,
                   output_dt=1e-3, substeps=1)
     S = stack_laws([ra.law, ra.law])
-    for name, one in zip(ra.law._fields, ra.law):
+    for name, one in zip(ra.law._fields, ra.law, strict=True):
         member = getattr(S, name)[1]
         assert numba.typeof(member) == numba.typeof(one), name
         np.testing.assert_array_equal(member, one)

@@ -46,11 +46,11 @@ def test_general_filter_reference_needs_no_acceleration():
     f = ErrorFilter.transfer_functions([[1.0, 2.0]], [[1.0, 4.0, 3.0]])
     h = 1e-6
     t0 = 0.4
-    e_fn = lambda t: np.array([np.sin(3 * t)])
-    ed_fn = lambda t: np.array([3 * np.cos(3 * t)])
+    e_fn = lambda t: np.array([np.sin(3 * t)])  # noqa: E731
+    ed_fn = lambda t: np.array([3 * np.cos(3 * t)])  # noqa: E731
     x = np.array([0.37])
-    qd_d = lambda t: np.array([np.cos(t)])
-    qdd_d = lambda t: np.array([-np.sin(t)])
+    qd_d = lambda t: np.array([np.cos(t)])  # noqa: E731
+    qdd_d = lambda t: np.array([-np.sin(t)])  # noqa: E731
     def reference(t, x_f):
         """(q_r', q_r'', x_f') for the error e_fn: q = q_d - e, q' = q_d' - e' (q_d = 0)."""
         sig, dx_f = f.signals(-e_fn(t), qd_d(t) - ed_fn(t), (np.zeros(1), qd_d(t), qdd_d(t)), x_f)

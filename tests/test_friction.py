@@ -57,7 +57,7 @@ def test_friction_parameters_sit_in_their_joint_block():
     for m in (base, model):  # each row's l_i over its block, every time it is asked
         for scale in ([2.0, 3.0], np.array([0.5, 7.0]), [1.0, 1.0]):
             want = np.concatenate([np.full(b.stop - b.start, float(l))
-                                   for b, l in zip(m.blocks, scale)])
+                                   for b, l in zip(m.blocks, scale, strict=True)])
             np.testing.assert_array_equal(m.block_scaling(scale), want)
 
 

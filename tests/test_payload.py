@@ -74,7 +74,7 @@ def test_dP_is_linear_in_the_payloads_inertial_parameters():
                                a.dynamic_parameters() + b.dynamic_parameters(), atol=1e-14)
     for model in (arm, chain):
         P = model.parameters
-        dP = lambda p: payload_parameters(model, p) - P  # noqa: E731
+        dP = lambda p: payload_parameters(model, p) - P  # noqa: B023, E731
         np.testing.assert_allclose(dP(ab), dP(a) + dP(b), rtol=0, atol=1e-12)
 
 

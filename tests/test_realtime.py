@@ -414,7 +414,7 @@ def test_numpy_numbers_are_measurements(make):
     ]
     ctrls = [make() for _ in forms]
     for k in range(4):
-        taus = [c.step(*f(k * 1e-3)) for c, f in zip(ctrls, forms)]
+        taus = [c.step(*f(k * 1e-3)) for c, f in zip(ctrls, forms, strict=True)]
         for tau in taus[1:]:
             np.testing.assert_array_equal(tau, taus[0])
     for t, q, qd in [                                       # integers: exact in float64

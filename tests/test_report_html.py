@@ -134,7 +134,7 @@ def assert_table_matches(dom: str, expected: dict[str, dict]):
                 continue
             shown = _numbers(cell)
             assert len(shown) == len(want), (run, key, shown, want)
-            for s, w in zip(shown, want):
+            for s, w in zip(shown, want, strict=True):
                 if w is None or s is None:
                     assert s is w is None or (w is None and s is None), (run, key)
                 else:
@@ -263,8 +263,8 @@ def test_animate_refreshes_report(folders, tmp_path):
     assert cli.main(["animate", str(run), "--speed", "2"]) == 0
     after = (run / "report.html").read_text()
     assert (run / "animation.gif").exists() and 'id="animation"' in after
-    strip = lambda t: re.sub(r"<!-- adaptarm:animation -->.*<!-- /adaptarm:animation -->",
-                             "", t, flags=re.S)  # noqa: E731
+    strip = lambda t: re.sub(r"<!-- adaptarm:animation -->.*<!-- /adaptarm:animation -->",  # noqa: E731
+                             "", t, flags=re.S)
     assert strip(after) == strip(before)  # the rest of the report is unchanged
 
 

@@ -37,7 +37,7 @@ def _arrays(res):
 def test_arrays_cannot_be_made_writable_again(res):
     arrays = _arrays(res)
     assert {"q", "tau", "P_hat", "V", "extra.drift_ratio"} <= set(arrays)
-    for name, a in arrays.items():
+    for a in arrays.values():
         with pytest.raises(ValueError):
             a[...] = 0.0
         with pytest.raises(ValueError):

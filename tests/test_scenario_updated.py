@@ -92,8 +92,8 @@ def test_updated_is_validate_of_the_merged_dict(name):
         chosen = rng.choice(len(keys), size=int(rng.integers(1, 4)), replace=False)
         values = {keys[i]: KEYS[keys[i]](rng, n, p) for i in sorted(chosen)}
         frozen = copy.deepcopy(base.data)
-        got = _outcome(lambda: base.updated(values))
-        want = _outcome(lambda: validate(_merged(base.data, values)))
+        got = _outcome(lambda: base.updated(values))  # noqa: B023
+        want = _outcome(lambda: validate(_merged(base.data, values)))  # noqa: B023
         assert got == want, values
         assert base.data == frozen  # the base is never changed
         seen["error" if isinstance(got, str) else "ok"] += 1

@@ -68,7 +68,7 @@ def test_rows_see_only_their_own_block(name):
     robot = get_model(name)
     rng = np.random.default_rng(3)
     assert robot.blocks[0].start == 0 and robot.blocks[-1].stop == robot.n_parameters
-    for a, b in zip(robot.blocks[:-1], robot.blocks[1:]):
+    for a, b in zip(robot.blocks[:-1], robot.blocks[1:], strict=True):
         assert a.stop == b.start
     for q, qd, qr_d, qr_dd in _states(rng, robot.dof, k=5):
         Psi = robot.regressor(q, qd, qr_d, qr_dd)

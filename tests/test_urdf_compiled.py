@@ -177,7 +177,7 @@ def test_a_batch_of_urdf_runs_on_threads_equals_the_runs_alone():
         runs.append(r)
     rows = run_batch(runs, parallel=True)
     assert all(row["engine"] == "compiled" and row["status"] == "ok" for row in rows)
-    for r, row in zip(runs, rows):
+    for r, row in zip(runs, rows, strict=True):
         alone = adaptarm.simulate(dict(r, simulation=dict(r["simulation"], engine="python")))
         m = alone.metrics()
         np.testing.assert_allclose([row[f"rms_error_{i + 1}"] for i in range(7)],

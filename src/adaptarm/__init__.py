@@ -15,7 +15,7 @@ from ._version import __version__
 from .errors import AdaptarmError, ModelError, ScenarioError, SimulationError
 
 if TYPE_CHECKING:  # imported on first use (PEP 562 __getattr__ below): `import adaptarm` is fast
-    from . import realtime
+    from . import realtime as realtime  # a module, not in __all__ (a star import stays lazy)
     from .control.law import Key, Law
     from .scenario import Scenario, load_scenario
     from .simulation.result import Result

@@ -58,7 +58,7 @@ def _flatten_into(out: dict[str, Any], metrics: dict[str, Any], prefix: str) -> 
                     _LIST_NAMES.clear()
                 names = _LIST_NAMES[name, len(val)] = tuple(
                     f"{name}_{i + 1}" for i in range(len(val)))
-            for col, v in zip(names, val):
+            for col, v in zip(names, val, strict=True):
                 out[col] = (v if type(v) is float
                             else math.nan if v is None or isinstance(v, str) else float(v))
         elif val is None:
@@ -199,7 +199,7 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
                ra.every, ra.h, ra.substeps, ra.plant_bps.tobytes())
         groups.setdefault(key, []).append((idx, ra, refs[ref_key], objs, scn))
 
-    for key, members in groups.items():
+    for members in groups.values():
         _run_group(members, ref_arrays, rows, parallel=parallel)
     return rows  # type: ignore[return-value]
 
@@ -255,7 +255,7 @@ def _run_group(members: Sequence, ref_arrays, rows, *, parallel: bool) -> None:
         # numbers do not depend on the part it is in); in a process that has not called the
         # function yet, the first part runs alone first (it compiles or loads the function)
         cuts = np.linspace(0, R, 4 * threads + 1 if threads > 1 else 2).astype(int)
-        parts = list(zip(cuts[:-1], cuts[1:]))
+        parts = list(zip(cuts[:-1], cuts[1:], strict=True))
         if len(parts) == 1 or not fn.overloads:
             fn(*parts.pop(0), *args)
         if parts:

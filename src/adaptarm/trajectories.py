@@ -152,7 +152,7 @@ class Sines(Trajectory):
             raise ModelError(f"trajectory amplitude and frequency must have one list per joint ({n})")
         self.amplitude = [np.array(a, dtype=float).reshape(-1) for a in amplitude]
         self.frequency = [np.array(f, dtype=float).reshape(-1) for f in frequency]
-        for i, (a, f) in enumerate(zip(self.amplitude, self.frequency)):
+        for i, (a, f) in enumerate(zip(self.amplitude, self.frequency, strict=True)):
             if a.shape != f.shape:
                 raise ModelError(
                     f"trajectory amplitude[{i}] and frequency[{i}] must have the same length"
@@ -163,7 +163,7 @@ class Sines(Trajectory):
         k = max((a.size for a in self.amplitude), default=0)
         self._A = np.zeros((n, k))
         self._W = np.zeros((n, k))
-        for i, (a, f) in enumerate(zip(self.amplitude, self.frequency)):
+        for i, (a, f) in enumerate(zip(self.amplitude, self.frequency, strict=True)):
             self._A[i, : a.size] = a
             self._W[i, : f.size] = 2 * np.pi * f
 

@@ -150,7 +150,7 @@ def spans_of(t, flags) -> list[tuple[float, float]]:
     x = np.concatenate(([0], np.asarray(flags, bool).astype(np.int8), [0]))
     d = np.diff(x)
     starts, stops = np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1
-    return [(float(t[a]), float(t[b])) for a, b in zip(starts, stops)]
+    return [(float(t[a]), float(t[b])) for a, b in zip(starts, stops, strict=True)]
 
 
 def _check(window, threshold, signals) -> None:

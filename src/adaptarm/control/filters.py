@@ -82,7 +82,7 @@ class ErrorFilter:
         if len(num) != len(den) or len(num) == 0:
             raise ModelError("filter num and den must be lists with one polynomial per joint")
         cs, blocks = [], []
-        for i, (nu, de) in enumerate(zip(num, den)):
+        for i, (nu, de) in enumerate(zip(num, den, strict=True)):
             N = _poly(f"num[{i}]", nu)
             D = _poly(f"den[{i}]", de)
             if D.size != N.size + 1:

@@ -475,7 +475,7 @@ def prediction_law(Psi, r, z, P_hat, xl, dxl, step, L, tau, dz, dP_hat):
 def sym_eigenvalues(A, o, m):
     """The eigenvalues of the symmetric (m, m) matrix stored row-major in A[o:o + m m], by
     cyclic Jacobi rotations, in place: they end on its diagonal A[o + a (m + 1)]."""
-    for sweep in range(60):
+    for _sweep in range(60):
         off = 0.0
         diag = 0.0
         for a in range(m):

@@ -529,7 +529,6 @@ class ConcurrentLearningController(_PredictionErrorController):
     def __init__(self, model: RobotModel, *, stack_size: int | None = None, record_tol=0.05,
                  lam_f=10.0, kappa=1.0, **kwargs):
         super().__init__(model, lam_f=lam_f, kappa=kappa, **kwargs)
-        widths = [b.stop - b.start for b in model.blocks]
         size = default_stack_size(model) if stack_size is None else stack_size
         if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 1:
             raise ModelError(f"stack_size must be a positive whole number, got {stack_size!r}")

@@ -210,7 +210,7 @@ class PlanarChain(StoredModel):
         arrs = [np.array(v, dtype=float).reshape(-1) for v in (lengths, masses, com, inertias)]
         n = arrs[0].size
         labels = ("lengths", "masses", "com", "inertias")
-        for lab, a in zip(labels, arrs):
+        for lab, a in zip(labels, arrs, strict=True):
             if a.size != n or n < 1:
                 raise ModelError(f"planar chain: {lab} must have one entry per link ({n})")
             if not np.all(np.isfinite(a)):
@@ -229,11 +229,14 @@ class PlanarChain(StoredModel):
         for i in range(n):
             start = len(P)
             for k in range(i + 1, n):
-                P.append(m[k]); names.append(f"row{i + 1}_m{k + 1}")
+                P.append(m[k])
+                names.append(f"row{i + 1}_m{k + 1}")
             for k in range(i, n):
-                P.append(h[k]); names.append(f"row{i + 1}_h{k + 1}")
+                P.append(h[k])
+                names.append(f"row{i + 1}_h{k + 1}")
             for k in range(i, n):
-                P.append(J[k]); names.append(f"row{i + 1}_J{k + 1}")
+                P.append(J[k])
+                names.append(f"row{i + 1}_J{k + 1}")
             blocks.append(slice(start, len(P)))
         self._P = np.array(P)
         self._P.setflags(write=False)

@@ -546,7 +546,7 @@ class UrdfRobot(StoredModel):
             blocks.append(slice(start, start + cols_i.size))
             start += cols_i.size
             P.append(p_i)
-            for c, comb in zip(cols_i, combined):
+            for c, comb in zip(cols_i, combined, strict=True):
                 body = self.joint_names[c // 10]
                 label = f"{self.joint_names[i]}|{body}.{DYNAMIC_PARAMETER_NAMES[c % 10]}"
                 names.append(label + ("+" if comb else ""))

@@ -210,7 +210,7 @@ class FaultyPlant(Plant):
         tau = np.ascontiguousarray(tau, dtype=float)
         out = np.empty_like(tau)
         limit = self._act["torque_limit"]
-        for row, row_out in zip(tau.reshape(-1, self.dof), out.reshape(-1, self.dof)):
+        for row, row_out in zip(tau.reshape(-1, self.dof), out.reshape(-1, self.dof), strict=True):
             K.saturate(row, limit, row_out)
         return out
 

@@ -46,7 +46,7 @@ class PinocchioPlant(Plant):
 
         pin = require("pinocchio", "urdf", "plant engine 'pinocchio'")
 
-        n = self._set_physics(robot, input_scaling, viscous, coulomb, armature)
+        self._set_physics(robot, input_scaling, viscous, coulomb, armature)
         self.coulomb_smoothing = float(coulomb_smoothing)
         self._pin = pin
         self.pin_model = pin.Model(base.pin_model)  # own copy: the armature is set on it

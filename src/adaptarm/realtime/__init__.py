@@ -690,7 +690,7 @@ class Controller:
         """The message for a measurement outside the plausible range (first offending entry)."""
         for name, v, lo, hi, unit in (("q", q, self._q_lo, self._q_hi, "rad"),
                                       ("qd", qd, [-x for x in self._qd_lim], self._qd_lim, "rad/s")):
-            for i, (e, a, b) in enumerate(zip(v.tolist(), lo, hi)):
+            for i, (e, a, b) in enumerate(zip(v.tolist(), lo, hi, strict=True)):
                 if not math.isfinite(e):
                     return MeasurementError(f"measurement {name}[{i}] = {e} is not finite")
                 if not a <= e <= b:
@@ -702,10 +702,10 @@ class Controller:
 
     def _check_range(self, q, qd) -> None:
         """Raise the range error of a measurement outside the plausible bounds (or not finite)."""
-        for e, lo, hi in zip(q.tolist(), self._q_lo, self._q_hi):
+        for e, lo, hi in zip(q.tolist(), self._q_lo, self._q_hi, strict=True):
             if not lo <= e <= hi:  # also False for NaN
                 raise self._range_error(q, qd)
-        for e, lim in zip(qd.tolist(), self._qd_lim):
+        for e, lim in zip(qd.tolist(), self._qd_lim, strict=True):
             if not -lim <= e <= lim:
                 raise self._range_error(q, qd)
 

@@ -321,7 +321,7 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None, *,
     if rob is not None and rob["kind"] == "projection" and isinstance(
         sec.out["initial_parameters"], list
     ):
-        for j, (v, lo, hi) in enumerate(zip(sec.out["initial_parameters"], rob["lower"], rob["upper"])):
+        for j, (v, lo, hi) in enumerate(zip(sec.out["initial_parameters"], rob["lower"], rob["upper"], strict=True)):
             if not lo <= v <= hi:
                 raise ScenarioError(
                     f"controller.initial_parameters[{j}]: must lie in the projection box of "
@@ -427,7 +427,7 @@ def _validate_robust(path: str, v, law: str, n: int, p: int) -> dict:
     else:
         lo = sec.take("lower", vector(p))
         hi = sec.take("upper", vector(p))
-        for j, (a, b) in enumerate(zip(lo, hi)):
+        for j, (a, b) in enumerate(zip(lo, hi, strict=True)):
             if not a < b:
                 raise ScenarioError(f"{path}.upper[{j}]: must exceed lower[{j}] ({a}), got {b}")
     out = sec.finish()
@@ -484,7 +484,7 @@ def _validate_trajectory(raw, model) -> dict:
         sec.take("offset", vector(n), default=[0.0] * n)
         amp = sec.take("amplitude", nested_lists(n))
         freq = sec.take("frequency", nested_lists(n))
-        for i, (a, f) in enumerate(zip(amp, freq)):
+        for i, (a, f) in enumerate(zip(amp, freq, strict=True)):
             if len(a) != len(f):
                 raise ScenarioError(
                     f"trajectory.frequency[{i}]: must have as many harmonics as amplitude[{i}] "

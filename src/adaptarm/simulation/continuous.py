@@ -32,7 +32,7 @@ def segments(duration: float, *breakpoint_sets) -> list[tuple[float, float]]:
     """Split [0, duration] at every breakpoint strictly inside it."""
     cuts = sorted({float(b) for bs in breakpoint_sets for b in bs if 0.0 < b < duration})
     edges = [0.0, *cuts, float(duration)]
-    return list(zip(edges[:-1], edges[1:]))
+    return list(zip(edges[:-1], edges[1:], strict=True))
 
 
 #: a stall: this many right-hand-side evaluations that move time by less than

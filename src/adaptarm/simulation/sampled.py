@@ -171,7 +171,7 @@ def simulate_sampled(
                 x = discrete_update(controller, x, dx, h)
 
                 edges = [t_k, *[b for b in plant_bps if t_k < b < t_k + h], t_k + h]
-                for a, b in zip(edges[:-1], edges[1:]):
+                for a, b in zip(edges[:-1], edges[1:], strict=True):
                     # plant.piece: a step of the plant at an edge takes the value inside [a, b]
                     y = rk4_hold(plant.piece(a, b), a, b, y, tau, substeps)
                     nfev += 4 * substeps
