@@ -9,7 +9,7 @@ The small public surface::
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from ._version import __version__
 from .errors import AdaptarmError, ModelError, ScenarioError, SimulationError
@@ -31,7 +31,7 @@ _LAZY = {
 }
 
 
-def __getattr__(name):
+def __getattr__(name: str) -> Any:
     if name in _LAZY:
         import importlib
 
@@ -43,11 +43,11 @@ def __getattr__(name):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-def __dir__():
+def __dir__() -> list[str]:
     return sorted(set(globals()) | set(_LAZY))
 
 
-def simulate(scenario) -> Result:
+def simulate(scenario: Any) -> Result:
     """Run a scenario (path, dict or :class:`Scenario`) and return its :class:`Result`
     (:func:`adaptarm.runner.simulate`)."""
     from .runner import simulate as run

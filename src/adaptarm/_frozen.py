@@ -40,7 +40,7 @@ class FrozenDict(dict):
 def _is_frozen(a: np.ndarray) -> bool:
     """True if no array on the chain of bases is writeable and the memory is a bytes object or
     a read-only memoryview (then NumPy refuses ``setflags(write=True)``)."""
-    b = a
+    b: object = a
     while isinstance(b, np.ndarray):
         if b.flags.writeable:
             return False
@@ -54,7 +54,8 @@ def frozen_buffer(nbytes: int) -> tuple[np.ndarray, memoryview]:
     (:func:`frozen_array` keeps them without a copy); the engine drops the writable buffer once
     it has filled it."""
     buf = np.empty(nbytes, dtype=np.uint8)
-    return buf, memoryview(buf).toreadonly()
+    # numpy's stubs give ndarray its __buffer__ for Python >= 3.12 only (PEP 688)
+    return buf, memoryview(buf).toreadonly()  # type: ignore[arg-type]
 
 
 def frozen_array(a, dtype=float) -> np.ndarray:

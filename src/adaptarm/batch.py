@@ -157,7 +157,7 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
 
     rows: list[dict[str, Any] | None] = []
     groups: dict[tuple, list] = {}
-    refs: dict[str, int] = {}
+    refs: dict[tuple[str, Any, Any], int] = {}
     ref_arrays: list = []
     memo: dict = {}
     for idx, spec in enumerate(scenarios):
@@ -194,6 +194,7 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
             rows[idx] = _simulate_row(scn)
             continue
         ks = kernels_for(objs.model)
+        assert ks is not None  # pack_run packed it: the model has kernels
         key = (ra.loop.__name__, ks.geometry_key(ra.geom), objs.controller.dof,
                objs.controller.n_parameters, objs.controller.n_states, ra.n_samples,
                ra.every, ra.h, ra.substeps, ra.plant_bps.tobytes())

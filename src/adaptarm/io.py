@@ -405,7 +405,7 @@ def _line(obj) -> str:
 
 
 def _safe_rel(rel) -> bool:
-    return (isinstance(rel, str) and rel and not rel.startswith("/") and "\\" not in rel
+    return (isinstance(rel, str) and rel != "" and not rel.startswith("/") and "\\" not in rel
             and all(p not in ("", ".", "..") for p in rel.split("/")))
 
 
@@ -683,6 +683,7 @@ def _rule(kind: str, shown: str, state: str, manifest: Manifest | None, *, resum
           resume: bool, fingerprint: str | None) -> None:
     if state != "output":
         return
+    assert manifest is not None  # an "output" folder is one with a manifest (_inspect)
     if not resumable:
         if manifest.kind == "sweep":
             raise OutputError(f"--out {shown}: holds an adaptarm sweep; a {kind} does not replace "
@@ -892,7 +893,7 @@ def _swap_over(tmp: Path, out: Path, shown: str, old: Manifest) -> None:
         problem = None
         if now is None or not now.same(old):
             problem = ["its manifest"]
-        elif listing.foreign:
+        elif listing is not None and listing.foreign:
             problem = listing.foreign
     except OSError:
         problem = ["(it cannot be read)"]

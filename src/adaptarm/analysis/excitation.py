@@ -64,6 +64,7 @@ import hashlib
 from collections import OrderedDict
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 
@@ -388,6 +389,7 @@ def _cache_key(model: RobotModel, arrays, window, threshold, signals, motion_key
     if ks is None:
         return None
     geometry = ks.geometry_key(ks.geometry(model))
+    digest: tuple[Any, ...] | bytes
     if motion_key is not None:  # the motion by name (its grid t is compared on a hit)
         digest = (geometry, motion_key, tuple(a.shape for a in arrays))
     else:  # the signals' bytes

@@ -54,7 +54,7 @@ _KSET = sys.modules.get(mass_matrix.py_func.__module__)
 #: their entries in registers
 _SHAPE = getattr(_KSET, "SHAPE", None)
 _FIXED = _SHAPE is not None
-_N, _P = _SHAPE if _FIXED else (1, 1)
+_N, _P = _SHAPE if _SHAPE is not None else (1, 1)
 _stack_Wn = stack_array((33, _N))
 _stack_Wp = stack_array((3, _P))
 _stack_Wnn = stack_array((3, _N, _N))

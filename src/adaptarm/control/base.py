@@ -70,6 +70,8 @@ class Controller:
     """
 
     law = "base"
+    #: P_hat(0), set by each law that adapts (the state's P_hat block starts there)
+    P_hat0: np.ndarray
 
     def kernel_signals(self, q, qd, ref: Reference, x):
         """The signals of Eqs. (1)-(3) through their kernel, as every engine computes them.

@@ -166,9 +166,9 @@ def _ordinary_parameter_map(model: RobotModel) -> tuple[np.ndarray, np.ndarray]:
             q, qd, a, b = rng.uniform(-1.5, 1.5, (4, n))
             Ps.append(model.regressor(q, qd, a, b))
             Ys.append(model.full_regressor(q, qd, a, b))
-        Ps, Ys = np.vstack(Ps), np.vstack(Ys)
-        Tn = np.linalg.lstsq(Ps, Ys, rcond=None)[0]
-        if (np.allclose(Ps @ Tn, Ys, rtol=0, atol=1e-8 * max(1.0, np.abs(Ys).max()))
+        Psi_all, Y_all = np.vstack(Ps), np.vstack(Ys)
+        Tn = np.linalg.lstsq(Psi_all, Y_all, rcond=None)[0]
+        if (np.allclose(Psi_all @ Tn, Y_all, rtol=0, atol=1e-8 * max(1.0, np.abs(Y_all).max()))
                 and np.allclose(Tn @ theta, P, rtol=1e-8, atol=1e-10)):
             Tn[np.abs(Tn) < 1e-12] = 0.0
             return Tn, theta.copy()

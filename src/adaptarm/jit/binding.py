@@ -32,13 +32,14 @@ from collections.abc import Mapping
 from pathlib import Path
 from types import ModuleType
 
-try:  # POSIX: the cross-process compile lock of first_call
-    import fcntl
-except ImportError:  # pragma: no cover - Windows: no lock
-    fcntl = None
-
 from ..errors import SimulationError
 from ..models.kernels import KernelSet
+
+fcntl: ModuleType | None  # POSIX: the cross-process compile lock of first_call
+try:
+    fcntl = importlib.import_module("fcntl")
+except ImportError:  # pragma: no cover - Windows: no lock
+    fcntl = None
 
 #: the marks of a template's import lines that :func:`bind` replaces (``KERNELS``: the model's
 #: kernel set; ``BASE``: the base set under friction columns; ``STEP``: the bound controller
@@ -50,7 +51,7 @@ MARKS = ("KERNELS", "BASE", "STEP", "LAW")
 _NOT_FOLLOWED = ("# KERNELS", "# BASE")
 
 _LOCK = threading.RLock()
-_BOUND: dict[tuple[str, str], ModuleType] = {}
+_BOUND: dict[tuple[str, str, str], ModuleType] = {}
 _SRC = Path(__file__).resolve().parents[2]  # src/
 
 
@@ -104,6 +105,7 @@ def _module_file(name: str) -> Path | None:
 def kernel_sources(kernel_module: str, template: ModuleType) -> list[Path]:
     """Every source ``template`` bound to ``kernel_module`` depends on: the template, the
     kernel module, and the adaptarm modules they import, transitively (and nothing else)."""
+    assert template.__file__ is not None  # a template is a source module
     todo = [Path(template.__file__), _module_file(kernel_module)]
     seen: dict[Path, None] = {}
     while todo:
@@ -252,6 +254,7 @@ def install(modname: str, text: str, prefix: str, *, announce=None) -> ModuleTyp
         print(f"adaptarm: compiling {what} for {target} (first run with these "
               f"sources, cached in {folder})", file=sys.stderr, flush=True)
     spec = importlib.util.spec_from_file_location(modname, path)
+    assert spec is not None and spec.loader is not None  # a .py file: a source loader
     mod = importlib.util.module_from_spec(spec)
     sys.modules[modname] = mod
     spec.loader.exec_module(mod)

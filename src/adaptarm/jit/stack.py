@@ -27,7 +27,8 @@ def stack_array(shape: tuple[int, ...]):
         raise ValueError(f"stack_array: shape must be positive integers, got {shape}")
     size = math.prod(shape)
     arrty = types.Array(types.float64, len(shape), "C")
-    strides, acc = [], 8
+    strides: list[int] = []
+    acc = 8
     for s in reversed(shape):
         strides.insert(0, acc)
         acc *= s

@@ -6,12 +6,17 @@ them.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import os
+from collections.abc import Callable, Iterable
+from typing import TYPE_CHECKING
 
 from ..errors import ModelError
 from .base import RobotModel
 from .planar_chain import PlanarChain
 from .two_link import PAPER_PARAMETERS, TwoLinkPlanar
+
+if TYPE_CHECKING:
+    from .urdf import UrdfRobot
 
 #: name -> (constructor, one-line description)
 _REGISTRY: dict[str, tuple[Callable[[], RobotModel], str]] = {
@@ -57,8 +62,9 @@ def get_model(name: str) -> RobotModel:
     return factory()
 
 
-def from_urdf(path, *, locked_joints=(), base_parameters=True, balance_inertia=False,
-              mimic="refuse"):
+def from_urdf(path: str | os.PathLike[str], *, locked_joints: Iterable[str] = (),
+              base_parameters: bool = True, balance_inertia: bool = False,
+              mimic: str = "refuse") -> UrdfRobot:
     """Robot model of a URDF file (see :func:`adaptarm.models.urdf.from_urdf`)."""
     from .urdf import from_urdf as _from_urdf
 

@@ -132,6 +132,11 @@ class StoredModel(RobotModel):
     subclasses set ``_n`` (joints), ``_P`` (true P), ``_blocks`` (one slice per row) and
     ``_names`` (labels of P); this class serves them through the interface."""
 
+    _n: int
+    _P: np.ndarray
+    _blocks: tuple[slice, ...]
+    _names: tuple[str, ...]
+
     @property
     def dof(self) -> int:
         return self._n

@@ -24,6 +24,7 @@ skew (Property 2) with the base model's C.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba
 import numpy as np
@@ -128,20 +129,21 @@ class WithFriction(StoredModel):
             raise ModelError(f"coulomb_smoothing must be finite and positive, got {coulomb_smoothing}")
         self.coulomb_smoothing = eps
         k = len(FRICTION_TERMS)
-        blocks, P, names, base_cols = [], [], [], []
+        blocks, names, base_cols = [], [], []
+        P_rows: list[Any] = []  # arrays and lists of numbers
         start = 0
         base_P = np.asarray(model.parameters, float)
         base_names = model.parameter_names
         for i, blk in enumerate(model.blocks):
             m = blk.stop - blk.start
             blocks.append(slice(start, start + m + k))
-            P += [base_P[blk], [self.armature[i], self.viscous[i], self.coulomb[i]]]
+            P_rows += [base_P[blk], [self.armature[i], self.viscous[i], self.coulomb[i]]]
             names += list(base_names[blk]) + [f"{t}_{i + 1}" for t in FRICTION_TERMS]
             base_cols.append(np.arange(start, start + m))
             start += m + k
         self._n = model.dof
         self._blocks = tuple(blocks)
-        P = np.concatenate(P)
+        P = np.concatenate(P_rows)
         P.setflags(write=False)
         self._P = P
         self._names = tuple(names)

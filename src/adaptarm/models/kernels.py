@@ -51,7 +51,7 @@ class KernelSet:
     """
 
     module: str
-    geometry: Callable[[RobotModel], Any]
+    geometry: Callable[[Any], Any]  # the registered model type -> its geometry
     base: str | None = None
     key: Callable[[Any], bytes] | None = None
     friction: str | None = None
@@ -66,7 +66,7 @@ class KernelSet:
 _KERNELS: dict[type, KernelSet] = {}
 
 
-def register_kernels(model_type: type, module: str, geometry: Callable[[RobotModel], Any], *,
+def register_kernels(model_type: type, module: str, geometry: Callable[[Any], Any], *,
                      key: Callable[[Any], bytes] | None = None, friction: str | None = None):
     """Declare the compiled kernels of ``model_type`` (:class:`KernelSet` says the arguments)."""
     _KERNELS[model_type] = KernelSet(module, geometry, key=key, friction=friction)
@@ -96,10 +96,11 @@ def kernels_for(model: RobotModel) -> KernelSet | None:
 
             mod = importlib.import_module(base.friction)
             return KernelSet(base.friction, mod.geometry, key=getattr(mod, "geometry_key", None))
-        return KernelSet(base.module + "+friction",
-                         lambda m, g=base.geometry: m.kernel_geometry(
-                             np.asarray(g(m.base), dtype=float)),
-                         base=base.module)
+
+        def geometry(m: Any, g: Callable[[Any], Any] = base.geometry) -> Any:
+            return m.kernel_geometry(np.asarray(g(m.base), dtype=float))
+
+        return KernelSet(base.module + "+friction", geometry, base=base.module)
     return None
 
 

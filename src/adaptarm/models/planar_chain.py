@@ -225,7 +225,9 @@ class PlanarChain(StoredModel):
         self.lengths, self.masses, self.com, self.inertias, self.g = l, m, lc, I, float(g)
         h = m * lc
         J = I + m * lc**2
-        P, names, blocks = [], [], []
+        P: list[float] = []
+        names: list[str] = []
+        blocks: list[slice] = []
         for i in range(n):
             start = len(P)
             for k in range(i + 1, n):

@@ -54,7 +54,7 @@ def robots_directory(what: str = "the built-in URDF robots") -> str:
         dist = metadata.distribution("example-robot-data")
     except metadata.PackageNotFoundError:
         raise missing("urdf", what) from None
-    folder = os.fspath(dist.locate_file(_ROBOTS_DIR))
+    folder = str(dist.locate_file(_ROBOTS_DIR))  # a pathlib.Path at run time
     if not os.path.isdir(folder):
         raise ModelError(f"example-robot-data is installed but has no robots folder at {folder}")
     return folder

@@ -188,8 +188,8 @@ class TwoLinkPlanar(RobotModel):
         """The paper's arm with its physical realisation (reduced gravity g = 1.25/0.63)."""
         return cls.from_physical(**PAPER_PHYSICAL)
 
-    dof = 2  # type: ignore[assignment]
-    blocks = (slice(0, 5), slice(5, 8))  # type: ignore[assignment]
+    dof = 2
+    blocks = (slice(0, 5), slice(5, 8))
 
     @property
     def parameters(self) -> np.ndarray:

@@ -516,7 +516,7 @@ class UrdfRobot(StoredModel):
         for k in range(n_samples):
             W[:, k, :] = self.full_regressor(*self._random_state(rng))
         pi = self.inertial_parameters
-        columns, blocks, P, names = [], [], [], []
+        columns, blocks, P_rows, names = [], [], [], []
         start = 0
         for i in range(n):
             joint = i + 1  # nv = 1 for every joint: row i belongs to Pinocchio joint i + 1
@@ -545,14 +545,14 @@ class UrdfRobot(StoredModel):
             columns.append(cols_i)
             blocks.append(slice(start, start + cols_i.size))
             start += cols_i.size
-            P.append(p_i)
+            P_rows.append(p_i)
             for c, comb in zip(cols_i, combined, strict=True):
                 body = self.joint_names[c // 10]
                 label = f"{self.joint_names[i]}|{body}.{DYNAMIC_PARAMETER_NAMES[c % 10]}"
                 names.append(label + ("+" if comb else ""))
         self.columns = tuple(columns)
         self._blocks = tuple(blocks)
-        P = np.concatenate(P)
+        P = np.concatenate(P_rows)
         P.setflags(write=False)
         self._P = P
         self._names = tuple(names)

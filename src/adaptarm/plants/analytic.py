@@ -36,11 +36,12 @@ class AnalyticPlant(Plant):
         self.input_scaling.setflags(write=False)
         self.payload = payload
         #: the true model once the payload is attached (None without a payload)
-        self.model_after = None if payload is None else with_payload(model, payload)
+        self.model_after: RobotModel | None = None if payload is None else with_payload(model, payload)
 
     def model_at(self, t: float) -> RobotModel:
         """The true model at time t: with the payload from ``payload.at`` on."""
-        return self.model_after if self.payload_attached(t) else self.model
+        after = self.model_after
+        return after if after is not None and self.payload_attached(t) else self.model
 
     @property
     def kernel_model(self) -> RobotModel:
@@ -53,14 +54,15 @@ class AnalyticPlant(Plant):
         (default the plant's own model): its true P, the actuators as a constant A (every
         fault off), and, where ``kernel_model`` is the rigid base of a friction model, that
         model's P and friction columns for the friction kernels."""
-        m, after = self.model, self.model_after
+        m, after, payload = self.model, self.model_after, self.payload
         change = {}
         if kernel_model is None or kernel_model is m or not isinstance(m, WithFriction):
-            if after is not None:
-                change = dict(P_after=after.parameters, payload_at=self.payload.at)
+            if after is not None and payload is not None:  # both or neither
+                change = dict(P_after=after.parameters, payload_at=payload.at)
             return K.plant_arrays(m.parameters, self.input_scaling, **change)
-        if after is not None:  # the payload changes the rigid part; friction stays
-            change = dict(P_after=after.base.parameters, payload_at=self.payload.at)
+        if after is not None and payload is not None:  # the payload changes the rigid part
+            assert isinstance(after, WithFriction)  # with_payload keeps the friction columns
+            change = dict(P_after=after.base.parameters, payload_at=payload.at)
         return K.plant_arrays(m.base.parameters, self.input_scaling, fric_P=m.parameters,
                               fric_cols=m._fric_cols, coulomb_smoothing=m.coulomb_smoothing,
                               **change)

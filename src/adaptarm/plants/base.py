@@ -10,8 +10,12 @@ with the TRUE input scaling A, which the controller never sees.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from ..models.payload import Payload
 
 
 class Plant(ABC):
@@ -29,12 +33,12 @@ class Plant(ABC):
     input_scaling: np.ndarray
     #: a rigid payload (:class:`~adaptarm.models.payload.Payload`) attached to the last link at
     #: ``payload.at``, or None
-    payload = None
+    payload: Payload | None = None
     #: whether the compiled loop's plant arrays carry the payload change (``arrays()`` gives
     #: ``P_after`` and ``payload_at``); plants that do not run payload changes in Python only
     payload_kernels = False
     #: the time that decides the payload on a :meth:`piece` (None: each call's own t)
-    _t_piece = None
+    _t_piece: float | None = None
 
     def _set_physics(self, robot, input_scaling, viscous=0.0, coulomb=0.0, armature=0.0) -> int:
         """Store the true model, A and the joint friction/armature (validated); returns n."""

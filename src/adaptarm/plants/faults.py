@@ -140,7 +140,7 @@ class FaultyPlant(Plant):
         self.disturbance = disturbance
         self.input_scaling_change = input_scaling_change
         self._act = self.actuator_arrays()
-        self._t_A = None
+        self._t_A: float | None = None
         self._w = np.empty(n)
 
     def kernel_support(self) -> str | None:
@@ -178,9 +178,17 @@ class FaultyPlant(Plant):
         """The wrapped plant's payload (None: none)."""
         return self.plant.payload
 
+    @payload.setter
+    def payload(self, value):
+        raise AttributeError("a FaultyPlant's payload is its plant's: set it there")
+
     @property
     def payload_kernels(self) -> bool:
         return self.plant.payload_kernels
+
+    @payload_kernels.setter
+    def payload_kernels(self, value):
+        raise AttributeError("a FaultyPlant's payload_kernels is its plant's: set it there")
 
     def piece(self, a: float, b: float) -> FaultyPlant:
         """This plant on one integration interval [a, b] that contains no breakpoint inside.
@@ -324,7 +332,7 @@ class Sensor:
 
     def reset(self) -> None:
         """Back to the state before the first sample (same noise sequence again)."""
-        self.rng = None  # default_rng(seed), made by the first measure() that draws noise
+        self.rng: np.random.Generator | None = None  # default_rng(seed), made by the first measure() that draws noise
         self._state = self.arrays(-1)  # settings and fresh state; noise is drawn in chunks
         self._k = 0
         self._j = 0

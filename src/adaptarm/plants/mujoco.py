@@ -251,9 +251,9 @@ class MujocoPlant(Plant):
         moments and the quaternion of the principal axes."""
         mujoco = self._mujoco
         m0, c0, d0, quat0 = self._body_inertial()
-        R0 = np.empty(9)
-        mujoco.mju_quat2Mat(R0, quat0)
-        R0 = R0.reshape(3, 3)
+        R0_flat = np.empty(9)
+        mujoco.mju_quat2Mat(R0_flat, quat0)
+        R0 = R0_flat.reshape(3, 3)
         I0 = R0 @ np.diag(d0) @ R0.T
         mp, cp, Ip = payload.mass, np.array(payload.com), payload.inertia_matrix
         m = m0 + mp

@@ -52,10 +52,12 @@ import math
 import threading
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from types import ModuleType
 from typing import Any
 
 import numba
 import numpy as np
+import numpy.typing as npt
 from numba.experimental import structref
 
 from ..control.adaptive import AdaptiveController
@@ -77,7 +79,7 @@ _F64 = np.dtype(np.float64)
 
 @structref.register
 class _StepBuffersType(numba.types.StructRef):
-    def preprocess_fields(self, fields):
+    def preprocess_fields(self, fields: Any) -> tuple[Any, ...]:
         return tuple((name, numba.types.unliteral(typ)) for name, typ in fields)
 
 
@@ -95,7 +97,7 @@ structref.define_proxy(StepBuffers, _StepBuffersType, list(_STEP_FIELDS))
 
 
 @numba.njit(cache=True)
-def _new_step_buffers(x, dx, x_new, dx_new, tau, e, ed, r, qr_d, qr_dd, a, Psi, ref, geom, L,
+def _new_step_buffers(x, dx, x_new, dx_new, tau, e, ed, r, qr_d, qr_dd, a, Psi, ref, geom, L,  # type: ignore[no-untyped-def]  # noqa: E501
                       torque_limit, q_lo, q_hi, qd_lim, traj):  # pragma: no cover - compiled
     """A :class:`StepBuffers` (the proxy's own constructor compiles anew in each process)."""
     return StepBuffers(x, dx, x_new, dx_new, tau, e, ed, r, qr_d, qr_dd, a, Psi, ref, geom, L,
@@ -123,7 +125,7 @@ class CheckpointError(AdaptarmError, ValueError):
     """A checkpoint given to :meth:`Controller.restore` does not fit this controller."""
 
 
-def step_module(kernels, law=None):
+def step_module(kernels: Any, law: Any = None) -> ModuleType:
     """The real-time step template (:mod:`adaptarm.realtime._step`) bound to a kernel set, with
     the controller's step bound to the same set
     (:func:`adaptarm.control.compiled.step_module`) in its ``STEP`` import (once per process).
@@ -151,12 +153,12 @@ def step_module(kernels, law=None):
                 tag=law_slot(law)[1], announce="the real-time step")
 
 
-def _is_real(v) -> bool:
+def _is_real(v: object) -> bool:
     """A real scalar: Python float or int, NumPy floating or integer; never bool or complex."""
     return isinstance(v, _SCALAR_TYPES) and not isinstance(v, bool)
 
 
-def _type_name(v) -> str:
+def _type_name(v: object) -> str:
     if isinstance(v, np.ndarray):
         return f"array of dtype {v.dtype}"
     return type(v).__name__
@@ -212,7 +214,7 @@ class ControllerState:
         return cls(t, arrays[0], arrays[1], fp)
 
 
-def _checkpoint_time(t, none: str) -> float | None:
+def _checkpoint_time(t: Any, none: str) -> float | None:
     """A checkpoint's time as a float (None stays None); CheckpointError for anything but a
     real number, or one beyond the float range (a Python int such as 10**400). ``none`` is how
     the checkpoint's format spells the missing time (JSON's ``null``, Python's ``None``)."""
@@ -226,7 +228,7 @@ def _checkpoint_time(t, none: str) -> float | None:
         raise CheckpointError("checkpoint t is out of the float range") from None
 
 
-def _digest(obj) -> str:
+def _digest(obj: object) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:12]
 
 
@@ -266,11 +268,19 @@ class Controller:
     See :meth:`from_scenario` and :meth:`from_law` for the other ways to make one.
     """
 
+    #: the time of the last step (None before the first one)
+    _t: float | None
+    #: the drift monitor's (window, threshold), where a scenario's [drift_monitor] gave them
+    _excitation_settings: tuple[Any, Any]
+
     def __init__(
-        self, model: RobotModel, trajectory: Callable[[float], Reference], *, A_hat=1.0, K,
-        Ki=0.0, Gamma=1.0, P_hat0=None, filter=None, adapt=True, robust=None, torque_limit=None,
-        anti_windup="none", rate_hz=None, max_dt=None, q_bounds=None, qd_limit=None,
-    ):
+        self, model: RobotModel, trajectory: Callable[[float], Reference], *,
+        A_hat: npt.ArrayLike = 1.0, K: npt.ArrayLike, Ki: npt.ArrayLike = 0.0,
+        Gamma: npt.ArrayLike = 1.0, P_hat0: npt.ArrayLike | None = None, filter: Any = None,
+        adapt: bool = True, robust: Any = None, torque_limit: Any = None,
+        anti_windup: str = "none", rate_hz: float | None = None, max_dt: float | None = None,
+        q_bounds: Any = None, qd_limit: Any = None,
+    ) -> None:
         limit = _torque_limit(model, torque_limit)
         torque_limit = "none" if limit is None else limit  # resolved: _setup keeps it as is
         law = AdaptiveController(
@@ -281,8 +291,10 @@ class Controller:
                     q_bounds=q_bounds, qd_limit=qd_limit)
 
     @classmethod
-    def from_law(cls, law: ControlLaw, trajectory, *, torque_limit=None, rate_hz=None, max_dt=None,
-                 q_bounds=None, qd_limit=None, model=None, **settings) -> Controller:
+    def from_law(cls, law: ControlLaw, trajectory: Callable[[float], Reference], *,
+                 torque_limit: Any = None, rate_hz: float | None = None,
+                 max_dt: float | None = None, q_bounds: Any = None, qd_limit: Any = None,
+                 model: RobotModel | None = None, **settings: Any) -> Controller:
         """Wrap an already built control law (any of adaptarm's, or of the
         :class:`adaptarm.control.Law` interface); the keywords as for the constructor.
 
@@ -303,8 +315,9 @@ class Controller:
         return self
 
     @classmethod
-    def from_scenario(cls, scenario, *, rate_hz=None, max_dt=None, q_bounds=None,
-                      qd_limit=None) -> Controller:
+    def from_scenario(cls, scenario: Any, *, rate_hz: float | None = None,
+                      max_dt: float | None = None, q_bounds: Any = None,
+                      qd_limit: Any = None) -> Controller:
         """From a scenario (TOML path, dict or Scenario): its ``[controller]`` and
         ``[trajectory]`` sections, ``plant.torque_limit`` (by default the robot's URDF
         efforts: :func:`adaptarm.scenario.torque_limit_of`) and ``simulation.rate_hz`` (the
@@ -326,13 +339,14 @@ class Controller:
         out._excitation_settings = excitation_settings(scn["drift_monitor"])
         return out
 
-    def _setup(self, law: ControlLaw, trajectory, torque_limit, *, rate_hz, max_dt, q_bounds,
-               qd_limit) -> None:
+    def _setup(self, law: ControlLaw, trajectory: Callable[[float], Reference], torque_limit: Any,
+               *, rate_hz: Any, max_dt: Any, q_bounds: Any, qd_limit: Any) -> None:
         self.law = law
         self.model = law.model
         self.dof = n = law.dof
-        if getattr(trajectory, "dof", n) != n:
-            raise AdaptarmError(f"trajectory has {trajectory.dof} joints, the controller {n}")
+        traj_dof = getattr(trajectory, "dof", n)
+        if traj_dof != n:
+            raise AdaptarmError(f"trajectory has {traj_dof} joints, the controller {n}")
         self.trajectory = trajectory
         self.torque_limit = _torque_limit(self.model, torque_limit)
         self._neg_limit = None if self.torque_limit is None else -self.torque_limit
@@ -351,11 +365,11 @@ class Controller:
         self._lock = threading.Lock()  # one step (or state change) at a time
         self.reset()
 
-    def _setup_guard(self, rate_hz, max_dt, q_bounds, qd_limit) -> None:
+    def _setup_guard(self, rate_hz: Any, max_dt: Any, q_bounds: Any, qd_limit: Any) -> None:
         """Check and store the clock (rate_hz, max_dt) and the plausibility bounds."""
         n = self.dof
 
-        def positive(name, v, allow_inf):
+        def positive(name: str, v: Any, allow_inf: bool) -> float:
             try:
                 f = float(v) if _is_real(v) else math.nan
             except OverflowError:
@@ -364,7 +378,7 @@ class Controller:
                 raise AdaptarmError(f"{name} must be a positive{'' if allow_inf else ' finite'} number, got {v!r}")
             return f
 
-        def vector(name, v):
+        def vector(name: str, v: Any) -> np.ndarray:
             a = np.asarray(v)
             if a.dtype.kind not in _REAL_KINDS or a.ndim > 1 or (a.ndim == 1 and a.shape != (n,)):
                 raise AdaptarmError(f"{name} must be a number or {n} numbers, got {v!r}")
@@ -415,7 +429,7 @@ class Controller:
         return ";".join(f"{k}:{_digest(v)}" for k, v in parts.items())
 
 
-    def _compiled_step(self):
+    def _compiled_step(self) -> Callable[[float, Any, Any], np.ndarray] | None:
         """The compiled guarded step (``realtime_step`` of :mod:`adaptarm.realtime._step`, bound to
         the law's kernel set by :func:`step_module`) where
         :func:`adaptarm.jit.capability.supports` finds that the law's kernels reproduce
@@ -442,6 +456,7 @@ class Controller:
             from ..models.kernels import kernels_for, pack_geometry
 
             ks = kernels_for(law.model)
+            assert ks is not None  # has_kernels (above)
             mod = step_module(ks, law)
         except (ImportError, AdaptarmError):
             return None
@@ -451,7 +466,7 @@ class Controller:
         code, *flat = flat_trajectory(self.trajectory)
         v = np.empty
 
-        def own_work(L):  # the law's numbers, with a scratch of this controller's own
+        def own_work(L: Any) -> Any:  # the law's numbers, with a scratch of this controller's own
             return L._replace(work=np.zeros_like(L.work))
 
         tau, ref = v(n), v((3, n))  # the structure holds these very arrays (shared memory)
@@ -478,13 +493,13 @@ class Controller:
         # what step() calls itself (a Python call less per step); fast is the same step
         self._entry, self._tau, self._ref, self._own_traj = entry, tau, ref, traj
 
-        def fast(t, q, qd):
+        def fast(t: float, q: Any, qd: Any) -> np.ndarray:
             last = self._t
             return self._compiled_core(t, -1.0 if last is None else t - last, q, qd)
 
         return fast
 
-    def _compiled_core(self, t, dt, q, qd):
+    def _compiled_core(self, t: float, dt: float, q: Any, qd: Any) -> np.ndarray:
         """The compiled step on checked inputs (``dt`` < 0 on the first step): raises on a
         non-zero code, else commits the time and returns a copy of tau."""
         traj = self._own_traj
@@ -498,7 +513,7 @@ class Controller:
         self._t = t
         return self._tau.copy()
 
-    def _compiled_error(self, code, t, q, qd):
+    def _compiled_error(self, code: int, t: float, q: Any, qd: Any) -> AdaptarmError:
         if code == 2:
             raise ControllerFault(
                 f"control law gave a non-finite torque or state derivative at t = {t} s"
@@ -560,11 +575,12 @@ class Controller:
         t = _checkpoint_time(state.t, "None")
         if t is not None and not math.isfinite(t):
             raise CheckpointError(f"checkpoint t = {t} is not finite")
-        for name, a, mine in (("x", state.x, self._x), ("dx", state.dx, self._dx)):
+        for name, a, own in (("x", state.x, self._x), ("dx", state.dx, self._dx)):
             if not isinstance(a, np.ndarray) or a.dtype != _F64:
                 raise CheckpointError(f"checkpoint {name} must be a float64 array, got {_type_name(a)}")
-            if a.shape != mine.shape:
-                raise CheckpointError(f"checkpoint {name} has shape {a.shape}, this controller {mine.shape}")
+            if a.shape != own.shape:
+                raise CheckpointError(f"checkpoint {name} has shape {a.shape}, this controller "
+                                      f"{own.shape}")
             if not np.isfinite(a).all():
                 raise CheckpointError(f"checkpoint {name} is not finite")
         with self._lock:
@@ -573,7 +589,7 @@ class Controller:
             self._t = t
             self._resumed = False
 
-    def __reduce__(self):
+    def __reduce__(self) -> tuple[Any, ...]:
         """Copies and pickles are rebuilt from the configuration and :meth:`state`.
 
         ``copy.copy``, ``copy.deepcopy`` and ``pickle`` give a controller with buffers of its
@@ -636,7 +652,7 @@ class Controller:
         return ratio_estimate(self._x[self.law.slice_P_hat], self.model, self.law.A_hat,
                               self.excited())
 
-    def drifted(self, tolerance: float, expected_ratio=None) -> np.ndarray:
+    def drifted(self, tolerance: float, expected_ratio: Any = None) -> np.ndarray:
         """Drift monitor flags: True for a joint whose estimated a_i / a_1 differs from
         ``expected_ratio`` (default the controller's belief ahat_i / ahat_1) by more than
         ``tolerance`` (relative). A joint without an estimate (not excited) is not flagged."""
@@ -646,7 +662,7 @@ class Controller:
             return np.abs(self.ratio_estimate() / expected - 1.0) > tolerance
 
     # ------------------------------------------------------------------------------- guard
-    def _time(self, t) -> float:
+    def _time(self, t: Any) -> float:
         """t as a float, or MeasurementError (strings, booleans, complex, arrays refused)."""
         if not _is_real(t):
             raise MeasurementError(f"t must be a real number, got {_type_name(t)}")
@@ -655,7 +671,7 @@ class Controller:
         except OverflowError:
             raise MeasurementError(f"t = {t} is out of the float range") from None
 
-    def _vector(self, v, name: str, buf: np.ndarray) -> np.ndarray:
+    def _vector(self, v: Any, name: str, buf: np.ndarray) -> np.ndarray:
         """The general path of the measurement check: v as a float64 array of shape (n,)
         (in ``buf``), or MeasurementError. Only real numbers: no strings, booleans, complex
         numbers or objects, which NumPy would otherwise convert."""
@@ -686,7 +702,7 @@ class Controller:
             buf[:] = a
         return buf
 
-    def _range_error(self, q, qd) -> MeasurementError:
+    def _range_error(self, q: np.ndarray, qd: np.ndarray) -> MeasurementError:
         """The message for a measurement outside the plausible range (first offending entry)."""
         for name, v, lo, hi, unit in (("q", q, self._q_lo, self._q_hi, "rad"),
                                       ("qd", qd, [-x for x in self._qd_lim], self._qd_lim, "rad/s")):
@@ -700,7 +716,7 @@ class Controller:
                     )
         return MeasurementError("measurement out of range")  # not reached
 
-    def _check_range(self, q, qd) -> None:
+    def _check_range(self, q: np.ndarray, qd: np.ndarray) -> None:
         """Raise the range error of a measurement outside the plausible bounds (or not finite)."""
         for e, lo, hi in zip(q.tolist(), self._q_lo, self._q_hi, strict=True):
             if not lo <= e <= hi:  # also False for NaN
@@ -721,7 +737,7 @@ class Controller:
         )
 
     # --------------------------------------------------------------------------------- step
-    def step(self, t: float, q, qd) -> np.ndarray:
+    def step(self, t: float, q: npt.ArrayLike, qd: npt.ArrayLike) -> np.ndarray:
         """One control step: the torque to apply from t until the next step.
 
         Parameters
@@ -807,8 +823,9 @@ class Controller:
                 euler_update_jit(self._x, self._dx, t - self._t, x)
                 self.law.post_update(x)
             tau, dx = self.law.evaluate(t, q, qd, self.trajectory(t), x)
-            if self.torque_limit is not None:
-                tau = np.minimum(np.maximum(tau, self._neg_limit), self.torque_limit)
+            limit, neg_limit = self.torque_limit, self._neg_limit
+            if limit is not None and neg_limit is not None:  # both or neither
+                tau = np.minimum(np.maximum(tau, neg_limit), limit)
         if not (np.isfinite(tau).all() and np.isfinite(dx).all() and np.isfinite(x).all()):
             raise ControllerFault(f"control law gave a non-finite torque or state at t = {t} s")
         self._x_new, self._x = self._x, x
@@ -817,7 +834,7 @@ class Controller:
         return tau
 
 
-def _torque_limit(model, value) -> np.ndarray | None:
+def _torque_limit(model: RobotModel, value: Any) -> np.ndarray | None:
     """The controller's torque limit: ``value`` (inf: none for that joint), by default the
     model's ``torque_limits`` (a URDF's efforts) where it has them; None for ``"none"`` or
     where no joint is limited."""
@@ -835,7 +852,8 @@ def _torque_limit(model, value) -> np.ndarray | None:
     return None if np.isinf(limit).all() else limit
 
 
-def _rebuild(law, trajectory, options, excitation_settings, state, resumed) -> Controller:
+def _rebuild(law: ControlLaw, trajectory: Callable[[float], Reference], options: dict[str, Any],
+             excitation_settings: Any, state: ControllerState, resumed: bool) -> Controller:
     """A :class:`Controller` of ``law`` in ``state`` (what :meth:`Controller.__reduce__` gives
     copies and pickles): built by :meth:`Controller.from_law`, then restored."""
     ctrl = Controller.from_law(law, trajectory, **options)
@@ -843,6 +861,7 @@ def _rebuild(law, trajectory, options, excitation_settings, state, resumed) -> C
         ctrl._excitation_settings = excitation_settings
     ctrl.restore(state)
     if resumed:
+        assert state.t is not None  # a resumed state was stepped
         ctrl.resume(state.t)
     return ctrl
 

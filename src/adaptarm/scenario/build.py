@@ -6,13 +6,14 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
 from ..errors import ModelError, ScenarioError
 
 if TYPE_CHECKING:  # (for annotations only: core imports this module)
+    from ..plants.base import Plant
     from .core import Scenario
 
 
@@ -82,9 +83,9 @@ def build_controller(ctrl: Mapping[str, Any], model, *, torque_limit=None, filte
     entry = CATALOGUE.get(ctrl["law"])
     if entry is None:  # a law of the Law interface, by its origin
         from ..control.catalogue import initial_estimates
-        from ..control.law import law_class
+        from ..control.law import Law, law_class
 
-        cls = law_class(ctrl["law"])
+        cls = cast("type[Law]", law_class(ctrl["law"]))  # law_class gives a Law subclass
         A_hat, P_hat0 = initial_estimates(ctrl, model)
         return cls(model, A_hat=A_hat, filter=filt, P_hat0=P_hat0,
                    **{k: ctrl[k] for k in cls.keys})
@@ -133,7 +134,7 @@ def build_plant(scn: Scenario, model):
     if engine == "mujoco":
         from ..plants.mujoco import MujocoPlant
 
-        base = MujocoPlant(model, plant["input_scaling"], **fric, payload=payload)
+        base: Plant = MujocoPlant(model, plant["input_scaling"], **fric, payload=payload)
     elif engine == "pinocchio":
         from ..plants.pinocchio import PinocchioPlant
 

@@ -173,6 +173,7 @@ def _law_classes_named(data: Mapping[str, Any]) -> Mapping[str, Any]:
     law = ctrl.get("law") if isinstance(ctrl, Mapping) else None
     if not isinstance(law, type):
         return data
+    assert isinstance(ctrl, Mapping)  # law came from it
     from ..control.law import Law, law_origin
 
     if not issubclass(law, Law):

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -358,10 +358,10 @@ def _validate_own_law(sec: Section, spec: str, model, n: int, p: int, built: dic
     :class:`adaptarm.control.Law` interface, whose keys (:attr:`~adaptarm.control.Law.keys`)
     are checked here as the built-in keys are, and whose function is compiled once (a broken
     file is one line naming it)."""
-    from ..control.law import REQUIRED, compile_check, law_class, resolve_law
+    from ..control.law import REQUIRED, Law, compile_check, law_class, resolve_law
 
     origin = resolve_law(spec, base_dir)
-    cls = law_class(origin)
+    cls = cast("type[Law]", law_class(origin))  # law_class gives a Law subclass
     sec.take("law", lambda path, v: origin)
     sec.take("input_scaling_estimate", vector(n, positive=True), default=[1.0] * n)
     filt: dict[str, Any] = {}
@@ -380,8 +380,10 @@ def _validate_own_law(sec: Section, spec: str, model, n: int, p: int, built: dic
         sec.take("initial_parameter_scale", number(), default=None)
         sec.take("initial_parameters", vector(p), default=[0.0] * p)
     for name, key in cls.keys.items():
-        sec.take(name, lambda path, v, key=key: key.check(path, v, n, p),
-                 default=key.default if key.default is not REQUIRED else REQUIRED)
+        def check(path: str, v: Any, key: Any = key) -> Any:
+            return key.check(path, v, n, p)
+
+        sec.take(name, check, default=key.default if key.default is not REQUIRED else REQUIRED)
     out = sec.finish()
     try:
         controller = build_controller(out, model, filter=filt.get("filter"))
@@ -420,7 +422,7 @@ def _validate_robust(path: str, v, law: str, n: int, p: int) -> dict:
         if owner != kind:
             sec.only((key,), f"with kind = {owner!r}")
     if kind in ("sigma", "e-mod"):
-        sec.take(ROBUST_KINDS[kind], number(positive=True))
+        sec.take(ROBUST_KINDS[kind] or kind, number(positive=True))  # sigma, nu: never None
     elif kind == "deadzone":
         w = sec.raw("width")
         sec.take("width", vector(n, positive=True) if isinstance(w, (list, tuple)) else number(positive=True))

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
+from typing import Any
 
 import numpy as np
 
@@ -86,7 +87,7 @@ class _Budget:
         self.clock = clock
         self.t_max = -math.inf
         self.t_low = math.inf  # the lowest time of this window's evaluations
-        self.t_mark = None
+        self.t_mark: float | None = None
 
     def spend(self, t: float) -> None:
         self.count += 1
@@ -122,6 +123,7 @@ class _Budget:
         """After PROJECT_AFTER_S of wall time: stop a run whose pace so far needs more than
         twice the evaluation budget (rather than spending all of it first)."""
         clock = self.clock
+        assert clock is not None  # called only with a clock (__call__)
         if not clock.duration or time.monotonic() - clock.start <= PROJECT_AFTER_S:
             return
         needed = self.count * clock.duration / self.t_max if self.t_max > 0 else math.inf
@@ -228,7 +230,7 @@ def simulate_continuous(
                               "needs the sampled-data loop (simulation.mode = 'sampled')")
     budget = _Budget(max_evaluations, WallClock(max_wall_s, duration))
     ts, ys = [], []
-    stats = {"method": method, "rtol": rtol, "atol": atol, "nfev": 0, "njev": 0, "nlu": 0}
+    stats: dict[str, Any] = {"method": method, "rtol": rtol, "atol": atol, "nfev": 0, "njev": 0, "nlu": 0}
     y = y0
     segs = segments(duration, trajectory.breakpoints, plant.breakpoints)
     hook = progress.current()

@@ -210,7 +210,7 @@ def drift_summary(result) -> dict[str, Any] | None:
     if "drift_flagged" in extra:
         F = extra["drift_flagged"] > 0.5
         out["flagged"] = [bool(b) for b in F[-1]]
-        since = []
+        since: list[float | None] = []
         for i in range(F.shape[1]):
             if not F[-1, i]:
                 since.append(None)

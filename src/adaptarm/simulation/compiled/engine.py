@@ -67,7 +67,7 @@ class RunArrays:
     qd0: np.ndarray
     x0: np.ndarray
     traj: tuple  # the trajectory for the loop (flat_trajectory; code TRAJ_PYTHON: read ``ref``)
-    ref: tuple[np.ndarray, np.ndarray, np.ndarray]  # (n_samples + 1, n) each, or (0, n)
+    ref: tuple[np.ndarray, ...]  # (q_d, q_d', q_d''): (n_samples + 1, n) each, or (0, n)
     h: float
     n_samples: int
     every: int
@@ -120,6 +120,7 @@ def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, ini
 
     pm = plant_kernel_model(plant, controller.model)
     ks = kernels_for(pm)
+    assert ks is not None  # the compiled engine runs models with kernels (choose_engine)
     traj = flat_trajectory(trajectory) if ref is None else SAMPLED_TRAJECTORY
     if traj[0] != TRAJ_PYTHON:
         ref = (np.empty((0, n)),) * 3
