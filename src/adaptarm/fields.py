@@ -94,7 +94,8 @@ def plain(v, path: str = "scenario", depth: int = 0):
                 k = str(k)
             if not isinstance(k, str):
                 raise ScenarioError(f"{path}: keys must be strings, got {_fmt(k)}")
-            out[k] = plain(x, f"{path}.{keyname(k)}" if path != "scenario" else keyname(k), depth + 1)
+            out[k] = plain(x, f"{path}.{keyname(k)}" if path != "scenario" else keyname(k),
+                           depth + 1)
         return out
     if isinstance(v, (list, tuple)):
         return type(v)(plain(x, f"{path}[{i}]", depth + 1) for i, x in enumerate(v))

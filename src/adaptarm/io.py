@@ -29,7 +29,8 @@ Two ways to write, both through :func:`output_folder`:
   manifest with its maker's pid *before* it is made; only names so recorded are removed as the
   leftovers of a killed command. Any other ``.adaptarm-tmp-*`` entry is foreign like any file.
 
-**Why the swap is race-free (the mechanism chosen).** Renames, and a second look after the rename, never a delete of something not looked at:
+**Why the swap is race-free (the mechanism chosen).** Renames, and a second look after the rename,
+never a delete of something not looked at:
 
 * Into a folder that was absent or empty at the check: ``rename(tmp, out)``. On POSIX a folder
   is renamed over an existing one only if that one is *empty*; anything that appeared at

@@ -48,7 +48,8 @@ def metrics_table(metrics_by_run: dict) -> str:
     out.append(
         "| V(0) → V(T) | "
         + " | ".join(
-            (f"{_fmt(metrics_by_run[r]['lyapunov']['V0'])} → {_fmt(metrics_by_run[r]['lyapunov']['V_final'])}"
+            (f"{_fmt(metrics_by_run[r]['lyapunov']['V0'])} → "
+             f"{_fmt(metrics_by_run[r]['lyapunov']['V_final'])}"
              if metrics_by_run[r]["lyapunov"]["V0"] is not None else "n/a")
             for r in runs
         )
@@ -73,12 +74,16 @@ def paper_report(results: dict, metrics: dict, figures: dict, settings=()) -> st
         "",
         "## Setup",
         "",
-        f"- true P = {_fmt(adaptive.true_parameters.tolist())}, true A = {_fmt(adaptive.input_scaling.tolist())}",
-        f"- P_hat(0) = {_fmt(ctrl['initial_parameters'])}, A_hat = {_fmt(ctrl['input_scaling_estimate'])}",
+        f"- true P = {_fmt(adaptive.true_parameters.tolist())}, true A = "
+        f"{_fmt(adaptive.input_scaling.tolist())}",
+        f"- P_hat(0) = {_fmt(ctrl['initial_parameters'])}, A_hat = "
+        f"{_fmt(ctrl['input_scaling_estimate'])}",
         f"- Gamma = {_gain(ctrl['gamma'])} (adaptive run only)",
         f"- K = {_gain(ctrl['K'])}, K_i = {_gain(ctrl['Ki'])}, "
-        f"H(s) = 1/(s + {_fmt(ctrl['filter'].get('lambda'))}): not given in the paper, adaptarm's defaults",
-        f"- desired: cubic of Eq. (27) from {scn['trajectory']['q0']} to {scn['trajectory']['qf']} rad "
+        f"H(s) = 1/(s + {_fmt(ctrl['filter'].get('lambda'))}): not given in the paper, adaptarm's "
+        "defaults",
+        f"- desired: cubic of Eq. (27) from {scn['trajectory']['q0']} "
+        f"to {scn['trajectory']['qf']} rad "
         f"in t_f = {scn['trajectory']['tf']} s, then held",
         f"- horizon {scn['simulation']['duration']} s (adaptarm's default), solve_ivp "
         f"{scn['simulation']['method']} at rtol {scn['simulation']['rtol']:g}",

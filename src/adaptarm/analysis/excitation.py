@@ -39,11 +39,12 @@ waypoints (examples/waypoints.toml)      up to 0.16 (0 held)  up to 0.48  (finit
 Sines are about q = [0.3, 0.8] rad with amplitudes 0.25 / f rad. On the Panda
 (examples/panda.toml's robot, four 2 s waypoint moves) rows 1-4 give 0 (their columns, the
 inertial parameters of every body beyond the joint, are dependent along this motion as along the
-example's cubic), rows 5 and 6 at most 9e-11 and 6e-6, row 7 9e-3. The threshold 1e-3 lies above everything a motion that cannot identify row i gives (0, and the cubic's
-closed-loop tracking transient, 5.9e-4) and below the windows of every motion on which the
-estimate converges (a single sine per joint, the weakest, sits at 3e-3 in most windows; several
-sines per joint stay above 1e-2 in every window). The measure says whether p_i is identifiable,
-not how fast it converges: that rate is lambda_min of Gamma W_i, in units (``lambda_min``).
+example's cubic), rows 5 and 6 at most 9e-11 and 6e-6, row 7 9e-3. The threshold 1e-3 lies above
+everything a motion that cannot identify row i gives (0, and the cubic's closed-loop tracking
+transient, 5.9e-4) and below the windows of every motion on which the estimate converges (a single
+sine per joint, the weakest, sits at 3e-3 in most windows; several sines per joint stay above 1e-2
+in every window). The measure says whether p_i is identifiable, not how fast it converges: that rate
+is lambda_min of Gamma W_i, in units (``lambda_min``).
 
 Which signals. By default psi_i is evaluated along the desired motion,
 Psi(q_d, q_d', q_d', q_d''), i.e. Eqs. (1)-(3) with e = 0: the limit of the closed loop's
@@ -534,6 +535,8 @@ def excitation(result, model: RobotModel, window: float = DEFAULT_WINDOW,
 
 
 __all__ = [
-    "Excitation", "ExcitationTracker", "excitation", "excitation_of", "reference_excitation", "trajectory_excitation",
-    "windowed_measure", "information_measure", "regressor_history", "spans_of", "DEFAULT_WINDOW", "DEFAULT_THRESHOLD",
+    "Excitation", "ExcitationTracker", "excitation", "excitation_of", "reference_excitation",
+    "trajectory_excitation",
+    "windowed_measure", "information_measure", "regressor_history", "spans_of", "DEFAULT_WINDOW",
+    "DEFAULT_THRESHOLD",
 ]

@@ -71,9 +71,9 @@ class AdaptiveController(Controller):
         The actuators' limits |tau_i| <= torque_limit_i, needed by ``anti_windup``.
     anti_windup : {"none", "conditional"}
         ``"conditional"``: conditional integration (clamping; K. J. Astrom and T. Hagglund,
-        Advanced PID Control, ISA, 2006, on integrator windup): z_i' = 0 while the commanded tau_i is beyond its
-        limit and K_i r pushes it further out (r_i (K_i)_ii tau_i > 0); otherwise z' = r.
-        Needs a diagonal K_i.
+        Advanced PID Control, ISA, 2006, on integrator windup): z_i' = 0 while the commanded tau_i
+        is beyond its limit and K_i r pushes it further out (r_i (K_i)_ii tau_i > 0); otherwise
+        z' = r. Needs a diagonal K_i.
 
     Notes
     -----
@@ -115,7 +115,8 @@ class AdaptiveController(Controller):
             _check_block_diagonal(self.Gamma, model.blocks)
         self._gamma_diag = self.Gamma.diagonal().copy() if diagonal else None
         self.P_hat0 = (
-            np.zeros(p) if P_hat0 is None else finite_vector("P_hat0 (initial_parameters)", P_hat0, p)
+            np.zeros(p) if P_hat0 is None
+            else finite_vector("P_hat0 (initial_parameters)", P_hat0, p)
         )
         if not self.adapt:
             self.law = "non-adaptive"
@@ -210,7 +211,8 @@ class AdaptiveController(Controller):
         out.update(
             K=self.K.tolist(),
             Ki=self.Ki.tolist(),
-            Gamma=(self._gamma_diag.tolist() if self._gamma_diag is not None else self.Gamma.tolist()),
+            Gamma=(self._gamma_diag.tolist() if self._gamma_diag is not None
+                   else self.Gamma.tolist()),
             P_hat0=self.P_hat0.tolist(),
         )
         return out

@@ -178,7 +178,8 @@ def adaptive_law(Psi, r, z, P_hat, A_hat_inv, K, Ki, gamma_mode, Gamma, robust, 
     r, z : ndarray, shape (n,)
         Composite error (Eq. 2) and its integral.
     P_hat : ndarray, shape (p,)
-    A_hat_inv, K, Ki, gamma_mode, Gamma, robust, robust_gain, P_hat0, lower, upper, eps : ndarray or int
+    A_hat_inv, K, Ki, gamma_mode, Gamma, robust, robust_gain, P_hat0, lower, upper, eps : ndarray
+        or int
         The law's gains and robust settings: fields of its :data:`LawArrays`
         (:func:`adaptive_args`), passed one by one (the compiled loop unpacks them once per
         run: a namedtuple read inside the sample loop would cost reference counting on every
@@ -363,7 +364,8 @@ def prediction_terms(law, work, n, p, step, lam_f, kappa, ls, n_stack, record_to
 
     ``xl`` / ``dxl`` are the law's states and their rates: [S (n p), tau_f (n), then Gamma
     (p p) with ``ls``, or the stack: counts (n), last slots (n), W_k (n_stack p: each row's
-    block at its place in P), A_hat tau_f,k (n_stack n)]; the rate of tau_f is :func:`torque_filter_rate`'s.
+    block at its place in P), A_hat tau_f,k (n_stack n)]; the rate of tau_f is
+    :func:`torque_filter_rate`'s.
     """
     np_ = n * p
     oW = 11 * np_

@@ -151,7 +151,8 @@ class BoxProjection(RobustModification):
             raise ModelError(f"robust lower and upper must have {p} entries, got {self.lower.size}")
         if np.any(P_hat0 < self.lower) or np.any(P_hat0 > self.upper):
             j = int(np.flatnonzero((P_hat0 < self.lower) | (P_hat0 > self.upper))[0])
-            raise ModelError(f"initial_parameters[{j}] = {P_hat0[j]} lies outside the projection box")
+            raise ModelError(f"initial_parameters[{j}] = {P_hat0[j]} lies outside the projection "
+                             "box")
         if not np.all(Gamma == np.diag(np.diag(Gamma))):
             raise ModelError("robust projection needs a diagonal gamma")
 

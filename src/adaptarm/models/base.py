@@ -114,7 +114,8 @@ class RobotModel(ABC):
         return self.coriolis_matrix(q, qd) @ qd + self.gravity(q)
 
     def block_scaling(self, scale: np.ndarray) -> np.ndarray:
-        """Diagonal of M(L) of Eq. (10) for L = diag(scale): l_i repeated over block i, shape (p,)."""
+        """Diagonal of M(L) of Eq. (10) for L = diag(scale): l_i repeated over block i, shape
+        (p,)."""
         rows = self.__dict__.get("_block_rows")
         if rows is None:  # the row of each parameter, found once (the blocks never change)
             rows = np.empty(self.n_parameters, dtype=np.intp)
@@ -124,7 +125,8 @@ class RobotModel(ABC):
         return np.asarray(scale, dtype=float)[rows]
 
     def __repr__(self) -> str:
-        return f"<{type(self).__name__} {self.name!r}: dof={self.dof}, parameters={self.n_parameters}>"
+        return (f"<{type(self).__name__} {self.name!r}: dof={self.dof}, "
+                f"parameters={self.n_parameters}>")
 
 
 class StoredModel(RobotModel):

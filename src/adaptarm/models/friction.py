@@ -126,7 +126,8 @@ class WithFriction(StoredModel):
         self.armature = _nonneg("armature", armature, n)
         eps = float(coulomb_smoothing)
         if not (np.isfinite(eps) and eps > 0):
-            raise ModelError(f"coulomb_smoothing must be finite and positive, got {coulomb_smoothing}")
+            raise ModelError("coulomb_smoothing must be finite and positive, got "
+                             f"{coulomb_smoothing}")
         self.coulomb_smoothing = eps
         k = len(FRICTION_TERMS)
         blocks, names, base_cols = [], [], []

@@ -17,8 +17,8 @@ only, so its block is p_i = [m_{i+1..n-1}, h_{i..n-1}, J_{i..n-1}] (3 (n - i) - 
 copy per row). For n = 2 this is the paper's arm with P4, P5 split into (m, h) times a known g.
 
 The equations are scalar kernels ``planar_chain_*`` (indexing and ``math`` only) in the uniform
-signature of :mod:`adaptarm.simulation.compiled`; the model calls their compiled versions, and the compiled
-closed loop compiles the same functions.
+signature of :mod:`adaptarm.simulation.compiled`; the model calls their compiled versions, and the
+compiled closed loop compiles the same functions.
 """
 
 from __future__ import annotations

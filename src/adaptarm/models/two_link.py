@@ -221,8 +221,8 @@ class TwoLinkPlanar(RobotModel):
         """dP of a payload on link 2, linear in its inertial parameters.
 
         For a :class:`~adaptarm.models.payload.Payload` with m, m c_x and I_zz at the link
-        frame's origin, link 2's m2 -> m2 + m, m2 lc2 -> m2 lc2 + m c_x, J2 = I2 + m2 lc2^2 -> J2 + I_zz, so
-        with P1 = J1 + m2 l1^2 + J2, P2 = J2, P3 = l1 m2 lc2, P4 = g (m1 lc1 + m2 l1),
+        frame's origin, link 2's m2 -> m2 + m, m2 lc2 -> m2 lc2 + m c_x, J2 = I2 + m2 lc2^2 -> J2 +
+        I_zz, so with P1 = J1 + m2 l1^2 + J2, P2 = J2, P3 = l1 m2 lc2, P4 = g (m1 lc1 + m2 l1),
         P5 = g m2 lc2:
         dP = [m l1^2 + I_zz, I_zz, l1 m c_x, g l1 m, g m c_x] and the same for P6, P7, P8.
         """

@@ -394,7 +394,8 @@ def _check_inertias(model, path: str) -> None:
         inertia = model.inertias[j]
         body = model.names[j]
         if not np.isfinite(inertia.mass) or inertia.mass <= 0:
-            raise ModelError(f"URDF {path}: the body moved by joint {body!r} has mass {inertia.mass}; it must be positive")
+            raise ModelError(f"URDF {path}: the body moved by joint {body!r} has mass "
+                             f"{inertia.mass}; it must be positive")
         eig = np.linalg.eigvalsh(np.asarray(inertia.inertia))
         if not np.all(np.isfinite(eig)) or eig.min() < -_inertia_tolerance(eig):
             raise ModelError(

@@ -2,9 +2,9 @@ r"""Compiled (Numba) rigid-body kernels of a URDF robot, packed from its Pinocch
 
 They compute what :class:`adaptarm.models.urdf.UrdfRobot` computes with Pinocchio -- D(q),
 the Christoffel C(q, q'), G(q), the row-decoupled, base-reduced regressor Psi of Eqs. (5)-(7)
-and D(q) with C q' + G in one pass for the plant -- as allocation-free ``numba.njit(cache=True)`` functions of
-plain arrays, so that a compiled loop can call them. Pinocchio stays the ground truth: the
-tests compare every kernel with it (tests/test_urdf_kernels.py).
+and D(q) with C q' + G in one pass for the plant -- as allocation-free ``numba.njit(cache=True)``
+functions of plain arrays, so that a compiled loop can call them. Pinocchio stays the ground truth:
+the tests compare every kernel with it (tests/test_urdf_kernels.py).
 
 Structure
 ---------

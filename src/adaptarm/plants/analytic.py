@@ -36,7 +36,8 @@ class AnalyticPlant(Plant):
         self.input_scaling.setflags(write=False)
         self.payload = payload
         #: the true model once the payload is attached (None without a payload)
-        self.model_after: RobotModel | None = None if payload is None else with_payload(model, payload)
+        self.model_after: RobotModel | None = (
+            None if payload is None else with_payload(model, payload))
 
     def model_at(self, t: float) -> RobotModel:
         """The true model at time t: with the payload from ``payload.at`` on."""
@@ -87,7 +88,8 @@ class AnalyticPlant(Plant):
         a subclass with its own physics is not."""
         cls = type(self)
         if (cls.acceleration is not AnalyticPlant.acceleration
-                or cls.acceleration_of_joint_torque is not AnalyticPlant.acceleration_of_joint_torque):
+                or cls.acceleration_of_joint_torque
+                is not AnalyticPlant.acceleration_of_joint_torque):
             return f"plant {type(self).__name__} has no compiled kernels"
         return None
 

@@ -61,10 +61,12 @@ class InputScalingChange:
         self.at = float(at)
         self.to = np.array(to, dtype=float).reshape(-1)
         if not np.all(np.isfinite(self.to)) or np.any(self.to <= 0):
-            raise ModelError(f"input_scaling_change to must be finite and positive, got {self.to.tolist()}")
+            raise ModelError("input_scaling_change to must be finite and positive, got "
+                             f"{self.to.tolist()}")
         if kind == "ramp":
             if duration is None or not (math.isfinite(duration) and duration > 0):
-                raise ModelError(f"input_scaling_change ramp duration must be positive, got {duration}")
+                raise ModelError("input_scaling_change ramp duration must be positive, got "
+                                 f"{duration}")
             self.duration = float(duration)
         else:
             self.duration = 0.0
@@ -76,7 +78,8 @@ class InputScalingChange:
         return (self.at,) if self.kind == "step" else (self.at, self.at + self.duration)
 
     def __call__(self, t: float, A0: np.ndarray) -> np.ndarray:
-        """A(t) for the value A0 before the change (:func:`~adaptarm.plants.kernels.input_scaling_at`)."""
+        """A(t) for the value A0 before the change
+        (:func:`~adaptarm.plants.kernels.input_scaling_at`)."""
         out = np.empty(self.to.shape[0])
         K.input_scaling_at(float(t), np.asarray(A0, float), self.code, self.at, self.to,
                            self.duration, out)
@@ -127,12 +130,14 @@ class FaultyPlant(Plant):
     input_scaling_change : InputScalingChange, optional
     """
 
-    def __init__(self, plant: Plant, *, torque_limit=None, disturbance=None, input_scaling_change=None):
+    def __init__(self, plant: Plant, *, torque_limit=None, disturbance=None,
+                 input_scaling_change=None):
         self.plant = plant
         self.model = getattr(plant, "model", None)
         self.dof = n = plant.dof
         self.input_scaling = np.asarray(plant.input_scaling, float)
-        self.torque_limit = None if torque_limit is None else limit_vector("torque_limit", torque_limit, n)
+        self.torque_limit = (None if torque_limit is None
+                             else limit_vector("torque_limit", torque_limit, n))
         if disturbance is not None and disturbance.amplitude.shape != (n,):
             raise ModelError(f"disturbance amplitude must have {n} entries")
         if input_scaling_change is not None and input_scaling_change.to.shape != (n,):
@@ -283,8 +288,10 @@ class Sensor:
         for name, v in (("position_noise", position_noise), ("velocity_noise", velocity_noise)):
             if not (math.isfinite(v) and v >= 0):
                 raise ModelError(f"{name} must be finite and >= 0, got {v}")
-        if encoder_counts is not None and not (int(encoder_counts) == encoder_counts and encoder_counts > 0):
-            raise ModelError(f"encoder_counts must be a positive whole number, got {encoder_counts}")
+        if encoder_counts is not None and not (int(encoder_counts) == encoder_counts
+                                               and encoder_counts > 0):
+            raise ModelError("encoder_counts must be a positive whole number, got "
+                             f"{encoder_counts}")
         if not (int(delay_samples) == delay_samples and delay_samples >= 0):
             raise ModelError(f"delay_samples must be a whole number >= 0, got {delay_samples}")
         self.dof = dof
@@ -332,7 +339,8 @@ class Sensor:
 
     def reset(self) -> None:
         """Back to the state before the first sample (same noise sequence again)."""
-        self.rng: np.random.Generator | None = None  # default_rng(seed), made by the first measure() that draws noise
+        # default_rng(seed), made by the first measure() that draws noise
+        self.rng: np.random.Generator | None = None
         self._state = self.arrays(-1)  # settings and fresh state; noise is drawn in chunks
         self._k = 0
         self._j = 0

@@ -246,6 +246,7 @@ def draw_noise(rng, rows: int, n: int, position: bool, velocity: bool):
 
 
 __all__ = [
-    "PlantArrays", "SensorArrays", "plant_arrays", "sensor_arrays", "no_sensor", "A_CONSTANT", "A_STEP", "A_RAMP", "D_NONE", "D_SINE", "D_CONSTANT", "input_scaling_at",
+    "PlantArrays", "SensorArrays", "plant_arrays", "sensor_arrays", "no_sensor", "A_CONSTANT",
+    "A_STEP", "A_RAMP", "D_NONE", "D_SINE", "D_CONSTANT", "input_scaling_at",
     "disturbance", "saturate", "actuator_torque", "sensor_measure", "draw_noise",
 ]

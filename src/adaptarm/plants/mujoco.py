@@ -85,7 +85,8 @@ def tree_from_pinocchio(pin_model) -> tuple[list[BodySpec], np.ndarray]:
         elif np.linalg.norm(ang) < 1e-12:
             kind, axis = "slide", lin
         else:
-            raise ModelError(f"mujoco plant: joint {pin_model.names[j]} is neither revolute nor prismatic")
+            raise ModelError(f"mujoco plant: joint {pin_model.names[j]} is neither revolute nor "
+                             "prismatic")
         M = pin_model.jointPlacements[j]
         quat = pin.Quaternion(M.rotation)
         Y = pin_model.inertias[j]
@@ -152,10 +153,12 @@ def build_mjcf(bodies, gravity, *, gear, damping, frictionloss, armature, name="
         I = np.array(b.inertia, dtype=float)
         full = (I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2])
         lines.append(f'{pad}<body name={quoteattr(b.name)} pos="{_f(b.pos)}" quat="{_f(b.quat)}">')
-        lines.append(f'{pad}  <inertial pos="{_f(b.com)}" mass="{b.mass!r}" fullinertia="{_f(full)}"/>')
+        lines.append(f'{pad}  <inertial pos="{_f(b.com)}" mass="{b.mass!r}" '
+                     f'fullinertia="{_f(full)}"/>')
         unlimited = ' limited="false"' if b.continuous else ""
         lines.append(
-            f'{pad}  <joint name={quoteattr(b.name)} type="{b.joint}" axis="{_f(b.axis)}"{unlimited} '
+            f'{pad}  <joint name={quoteattr(b.name)} type="{b.joint}" '
+            f'axis="{_f(b.axis)}"{unlimited} '
             f'damping="{float(damping[k])!r}" frictionloss="{float(frictionloss[k])!r}" '
             f'armature="{float(armature[k])!r}"/>'
         )
@@ -226,7 +229,8 @@ class MujocoPlant(Plant):
             self.mj_model = mujoco.MjModel.from_xml_string(self.xml)
         except ValueError as exc:
             msg = " ".join(str(exc).split())
-            raise ModelError(f"mujoco plant: MuJoCo rejected the model built from {base.name}: {msg}") from None
+            raise ModelError(f"mujoco plant: MuJoCo rejected the model built from {base.name}: "
+                             f"{msg}") from None
         if self.mj_model.nv != n or self.mj_model.nu != n:
             raise ModelError(f"mujoco plant: expected {n} joints, MuJoCo built {self.mj_model.nv}")
         self.mj_data = mujoco.MjData(self.mj_model)

@@ -60,14 +60,16 @@ class PinocchioPlant(Plant):
 
             self.pin_model_after = pin.Model(self.pin_model)
             j = self.pin_model_after.njoints - 1
-            self.pin_model_after.inertias[j] = self.pin_model_after.inertias[j] + pin_inertia(payload)
+            inertias = self.pin_model_after.inertias
+            inertias[j] = inertias[j] + pin_inertia(payload)
             self._data_after = self.pin_model_after.createData()
 
     def __reduce__(self):
         """Pickle as the constructor call (the engine's buffers are rebuilt), e.g. for Dask."""
         return (_rebuild, (PinocchioPlant, self.model, self.input_scaling.copy(),
                            dict(viscous=self.viscous.copy(), coulomb=self.coulomb.copy(),
-                                armature=self.armature.copy(), coulomb_smoothing=self.coulomb_smoothing,
+                                armature=self.armature.copy(),
+                                coulomb_smoothing=self.coulomb_smoothing,
                                 payload=self.payload)))
 
     @property

@@ -210,7 +210,8 @@ class ControllerState:
                 raise CheckpointError(f"checkpoint {key} is out of the float range") from None
         fp = d["fingerprint"]
         if fp is not None and not isinstance(fp, str):
-            raise CheckpointError(f"checkpoint fingerprint must be a string, got {type(fp).__name__}")
+            raise CheckpointError("checkpoint fingerprint must be a string, got "
+                                  f"{type(fp).__name__}")
         return cls(t, arrays[0], arrays[1], fp)
 
 
@@ -375,7 +376,8 @@ class Controller:
             except OverflowError:
                 f = math.inf
             if not f > 0 or (not allow_inf and not math.isfinite(f)):
-                raise AdaptarmError(f"{name} must be a positive{'' if allow_inf else ' finite'} number, got {v!r}")
+                raise AdaptarmError(f"{name} must be a positive{'' if allow_inf else ' finite'} "
+                                    f"number, got {v!r}")
             return f
 
         def vector(name: str, v: Any) -> np.ndarray:
@@ -476,7 +478,8 @@ class Controller:
         S = make(
             self._x, self._dx, self._x_new, self._dx_new, tau, v(n), v(n), v(n), v(n), v(n),
             v(n), v((n, p)), ref, pack_geometry(ks.geometry(law.model)),
-            own_work(law.arrays()), np.zeros(0) if self.torque_limit is None else self.torque_limit.copy(),
+            own_work(law.arrays()),
+            np.zeros(0) if self.torque_limit is None else self.torque_limit.copy(),
             np.array(self._q_lo), np.array(self._q_hi), np.array(self._qd_lim),
             (np.int64(code), *flat),
         )
@@ -561,7 +564,8 @@ class Controller:
         not finite float64 arrays of this controller's shape. The controller copies the arrays.
         """
         if not isinstance(state, ControllerState):
-            raise CheckpointError(f"checkpoint must be a ControllerState, got {type(state).__name__}")
+            raise CheckpointError("checkpoint must be a ControllerState, got "
+                                  f"{type(state).__name__}")
         fp = state.fingerprint
         if fp != self.fingerprint:
             if not isinstance(fp, str):
@@ -577,7 +581,8 @@ class Controller:
             raise CheckpointError(f"checkpoint t = {t} is not finite")
         for name, a, own in (("x", state.x, self._x), ("dx", state.dx, self._dx)):
             if not isinstance(a, np.ndarray) or a.dtype != _F64:
-                raise CheckpointError(f"checkpoint {name} must be a float64 array, got {_type_name(a)}")
+                raise CheckpointError(f"checkpoint {name} must be a float64 array, got "
+                                      f"{_type_name(a)}")
             if a.shape != own.shape:
                 raise CheckpointError(f"checkpoint {name} has shape {a.shape}, this controller "
                                       f"{own.shape}")
@@ -598,7 +603,8 @@ class Controller:
         stepping one never moves the other. A shallow copy shares the law, model and
         trajectory, which the controller only reads.
         """
-        options = dict(torque_limit="none" if self.torque_limit is None else self.torque_limit, rate_hz=self.rate_hz, max_dt=self.max_dt,
+        options = dict(torque_limit="none" if self.torque_limit is None else self.torque_limit,
+                       rate_hz=self.rate_hz, max_dt=self.max_dt,
                        q_bounds=self.q_bounds, qd_limit=self.qd_limit)
         with self._lock:
             resumed = self._resumed
@@ -681,7 +687,8 @@ class Controller:
                 raise MeasurementError(f"{name} must have {n} entries, got {len(v)}")
             for i, e in enumerate(v):
                 if type(e) is not float and not _is_real(e):
-                    raise MeasurementError(f"{name}[{i}] must be a real number, got {_type_name(e)}")
+                    raise MeasurementError(f"{name}[{i}] must be a real number, got "
+                                           f"{_type_name(e)}")
             try:
                 with np.errstate(over="ignore"):  # a float128 beyond float64: inf, refused below
                     buf[:] = v
@@ -693,7 +700,8 @@ class Controller:
         try:
             a = np.asarray(v)
         except Exception:  # an object NumPy cannot read: not a measurement
-            raise MeasurementError(f"{name} must be {n} real numbers, got {_type_name(v)}") from None
+            raise MeasurementError(
+                f"{name} must be {n} real numbers, got {_type_name(v)}") from None
         if a.dtype.kind not in _REAL_KINDS:
             raise MeasurementError(f"{name} must hold real numbers, got {_type_name(a)}")
         if a.shape != self._shape:
@@ -705,7 +713,8 @@ class Controller:
     def _range_error(self, q: np.ndarray, qd: np.ndarray) -> MeasurementError:
         """The message for a measurement outside the plausible range (first offending entry)."""
         for name, v, lo, hi, unit in (("q", q, self._q_lo, self._q_hi, "rad"),
-                                      ("qd", qd, [-x for x in self._qd_lim], self._qd_lim, "rad/s")):
+                                      ("qd", qd, [-x for x in self._qd_lim], self._qd_lim,
+                                       "rad/s")):
             for i, (e, a, b) in enumerate(zip(v.tolist(), lo, hi, strict=True)):
                 if not math.isfinite(e):
                     return MeasurementError(f"measurement {name}[{i}] = {e} is not finite")
@@ -733,7 +742,8 @@ class Controller:
             return MeasurementError(f"t = {t} s is {word} the last step ({last} s)")
         return MeasurementError(
             f"t = {t} s is {t - last:.6g} s after the last step ({last} s), more than max_dt = "
-            f"{self.max_dt:.6g} s: a clock glitch or a pause (call resume(t) to go on after a pause)"
+            f"{self.max_dt:.6g} s: a clock glitch or a pause "
+            "(call resume(t) to go on after a pause)"
         )
 
     # --------------------------------------------------------------------------------- step
@@ -793,7 +803,8 @@ class Controller:
                     if fast is not None:  # the bounds come first, as on the Python path
                         self._check_range(q, qd)
                     raise self._time_error(t, last)
-            if fast is not None:  # one compiled call: bounds, reference, Euler, Eqs. (17), (18), (23)
+            # one compiled call: bounds, reference, Euler, Eqs. (17), (18), (23)
+            if fast is not None:
                 if self._own_traj is None:
                     code = self._entry(t, dt, q, qd, self._buffers)
                     if code:
@@ -866,5 +877,5 @@ def _rebuild(law: ControlLaw, trajectory: Callable[[float], Reference], options:
     return ctrl
 
 
-__all__ = ["Controller", "ControllerState", "MeasurementError", "ControllerFault", "CheckpointError",
-           "MAX_DT_PERIODS", "MEASUREMENT_LIMIT"]
+__all__ = ["Controller", "ControllerState", "MeasurementError", "ControllerFault",
+           "CheckpointError", "MAX_DT_PERIODS", "MEASUREMENT_LIMIT"]

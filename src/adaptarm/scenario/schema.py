@@ -100,7 +100,8 @@ def _validate_plant(raw, model) -> dict:
     if engine == "pinocchio" and not _is_urdf(model):
         raise sec.error("engine", f"'pinocchio' needs a URDF robot, {model.name!r} is analytic")
     if engine == "mujoco" and not _is_urdf(model) and getattr(model, "physical", None) is None:
-        raise sec.error("engine", f"'mujoco' needs a URDF robot or physical link data ({model.name!r})")
+        raise sec.error("engine",
+                        f"'mujoco' needs a URDF robot or physical link data ({model.name!r})")
     for name in ("viscous", "coulomb", "armature"):
         sec.take(name, vector(n, nonneg=True), default=[0.0] * n)
     sec.take("coulomb_smoothing", number(positive=True), default=0.05)
@@ -185,7 +186,8 @@ def _validate_faults(sec: Section, n: int) -> None:
     def torque_limit(path, v):
         if isinstance(v, str):
             if v != "none":
-                raise ScenarioError(f"{path}: must be {n} positive numbers or 'none', got {_fmt(v)}")
+                raise ScenarioError(f"{path}: must be {n} positive numbers or 'none', got "
+                                    f"{_fmt(v)}")
             return v
         return vector(n, positive=True)(path, v)
 
@@ -321,7 +323,8 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None, *,
     if rob is not None and rob["kind"] == "projection" and isinstance(
         sec.out["initial_parameters"], list
     ):
-        for j, (v, lo, hi) in enumerate(zip(sec.out["initial_parameters"], rob["lower"], rob["upper"], strict=True)):
+        bounds = zip(sec.out["initial_parameters"], rob["lower"], rob["upper"], strict=True)
+        for j, (v, lo, hi) in enumerate(bounds):
             if not lo <= v <= hi:
                 raise ScenarioError(
                     f"controller.initial_parameters[{j}]: must lie in the projection box of "
@@ -425,7 +428,8 @@ def _validate_robust(path: str, v, law: str, n: int, p: int) -> dict:
         sec.take(ROBUST_KINDS[kind] or kind, number(positive=True))  # sigma, nu: never None
     elif kind == "deadzone":
         w = sec.raw("width")
-        sec.take("width", vector(n, positive=True) if isinstance(w, (list, tuple)) else number(positive=True))
+        sec.take("width", vector(n, positive=True) if isinstance(w, (list, tuple))
+                 else number(positive=True))
     else:
         lo = sec.take("lower", vector(p))
         hi = sec.take("upper", vector(p))
@@ -596,7 +600,8 @@ def _validate_simulation(raw, model) -> dict:
         )
     dt = sec.take("output_dt", number(positive=True), default=1e-3)
     if dt > duration:
-        raise ScenarioError(f"simulation.output_dt: must not exceed duration ({duration}), got {dt}")
+        raise ScenarioError(f"simulation.output_dt: must not exceed duration ({duration}), got "
+                            f"{dt}")
     if duration / dt > MAX_OUTPUT_SAMPLES:
         raise ScenarioError(
             f"simulation.output_dt: too many output samples (over {MAX_OUTPUT_SAMPLES:.0e})"
@@ -624,7 +629,8 @@ def _validate_simulation(raw, model) -> dict:
                 f"simulation.rate_hz: duration {duration} s must be a whole number of samples"
             )
         if substeps > MAX_SUBSTEPS:
-            raise ScenarioError(f"simulation.substeps: must be at most {MAX_SUBSTEPS}, got {substeps}")
+            raise ScenarioError(f"simulation.substeps: must be at most {MAX_SUBSTEPS}, got "
+                                f"{substeps}")
         if duration * rate * substeps > MAX_PLANT_STEPS:
             raise ScenarioError(
                 f"simulation.substeps: {duration * rate:.3g} samples (duration x rate_hz) x "
@@ -697,7 +703,8 @@ def _cross_check(out: dict) -> None:
             f"needs simulation.mode = 'sampled', got {sim['mode']!r}"
         )
     if ctrl.get("anti_windup", "none") != "none" and plant["torque_limit"] in (None, "none"):
-        raise ScenarioError("controller.anti_windup: needs plant.torque_limit (the limits it acts on)")
+        raise ScenarioError("controller.anti_windup: needs plant.torque_limit (the limits it acts "
+                            "on)")
     payload = plant["payload"]
     if payload is not None and payload["at"] >= sim["duration"]:
         raise ScenarioError(
@@ -707,6 +714,6 @@ def _cross_check(out: dict) -> None:
     change = plant["input_scaling_change"]
     if change is not None and change["at"] >= sim["duration"]:
         raise ScenarioError(
-            f"plant.input_scaling_change.at: must be inside the run (duration {sim['duration']} s), "
-            f"got {change['at']}"
+            "plant.input_scaling_change.at: must be inside the run "
+            f"(duration {sim['duration']} s), got {change['at']}"
         )

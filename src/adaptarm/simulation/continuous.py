@@ -61,7 +61,8 @@ class WallClock:
         elapsed = time.monotonic() - self.start
         if elapsed > self.max_wall_s:
             raise SimulationError(
-                f"over simulation.max_wall_s = {self.max_wall_s:g} s of wall time at t = {t:.6g} s: "
+                f"over simulation.max_wall_s = {self.max_wall_s:g} s of wall time "
+                f"at t = {t:.6g} s: "
                 "the closed loop is too stiff or too long to finish (gains, filter or rates too "
                 "large, or the duration too long); raise simulation.max_wall_s to wait longer"
             )
@@ -217,7 +218,8 @@ def simulate_continuous(
     n = plant.dof
     if controller.dof != n or trajectory.dof != n:
         raise SimulationError(
-            f"joint counts differ: plant {n}, controller {controller.dof}, trajectory {trajectory.dof}"
+            f"joint counts differ: plant {n}, controller {controller.dof}, trajectory "
+            f"{trajectory.dof}"
         )
     ref0 = trajectory(0.0)
     q0 = ref0.q_d.copy() if initial_q is None else np.asarray(initial_q, float)
@@ -230,7 +232,8 @@ def simulate_continuous(
                               "needs the sampled-data loop (simulation.mode = 'sampled')")
     budget = _Budget(max_evaluations, WallClock(max_wall_s, duration))
     ts, ys = [], []
-    stats: dict[str, Any] = {"method": method, "rtol": rtol, "atol": atol, "nfev": 0, "njev": 0, "nlu": 0}
+    stats: dict[str, Any] = {"method": method, "rtol": rtol, "atol": atol, "nfev": 0, "njev": 0,
+                             "nlu": 0}
     y = y0
     segs = segments(duration, trajectory.breakpoints, plant.breakpoints)
     hook = progress.current()
@@ -268,7 +271,8 @@ def simulate_continuous(
             t_fail = reached[-1] if reached.size else budget.t_max
             where = f" near t = {t_fail:.6g} s" if math.isfinite(t_fail) else ""
             raise SimulationError(
-                f"integration failed on [{a:g}, {b:g}] s{where}: {' '.join(str(sol.message).split())} (the closed loop "
+                f"integration failed on [{a:g}, {b:g}] s{where}: "
+                f"{' '.join(str(sol.message).split())} (the closed loop "
                 "diverged or is too stiff for these gains and tolerances)"
             )
         if not np.all(np.isfinite(sol.y)):

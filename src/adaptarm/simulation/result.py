@@ -300,7 +300,8 @@ def build_result(
 
             P_after = np.asarray(with_payload(model, payload).parameters, float)
             change = dict(parameter_change_at=payload.at, true_parameters_after=P_after,
-                          target_parameters_after=P_after * model.block_scaling(controller.A_hat / A))
+                          target_parameters_after=(
+                              P_after * model.block_scaling(controller.A_hat / A)))
     else:
         P = np.full(controller.n_parameters, np.nan)
         target = P

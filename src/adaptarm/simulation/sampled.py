@@ -62,7 +62,8 @@ def sample_plan(duration: float, rate_hz: float, output_dt: float) -> tuple[int,
     h = 1.0 / rate_hz
     n_samples = int(round(duration * rate_hz))
     if abs(n_samples * h - duration) > 1e-9 * max(1.0, duration):
-        raise SimulationError(f"duration {duration} s is not a whole number of samples at {rate_hz} Hz")
+        raise SimulationError(f"duration {duration} s is not a whole number of samples at "
+                              f"{rate_hz} Hz")
     every = max(1, int(round(output_dt * rate_hz)))
     return n_samples, every, h
 
@@ -177,7 +178,8 @@ def simulate_sampled(
                     nfev += 4 * substeps
                 if not (all_finite_jit(y) and all_finite_jit(x)):
                     raise SimulationError(
-                        f"the closed loop diverged: the state became non-finite at t = {t_k + h:g} s"
+                        "the closed loop diverged: the state became non-finite "
+                        f"at t = {t_k + h:g} s"
                     )
     except (ValueError, FloatingPointError, OverflowError, np.linalg.LinAlgError) as exc:
         # a diverging state reaches the model's math (cos of inf, a singular D): say so

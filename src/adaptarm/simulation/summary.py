@@ -224,4 +224,5 @@ def drift_summary(result) -> dict[str, Any] | None:
 
 __all__ = ["ROW_FIELDS", "ROW_SCALARS", "row_size", "metrics_add", "metrics_finish",
            "metrics_of", "series_row", "metrics_dict", "result_metrics", "drift_summary",
-           "NOT_EXCITED", "excitation_settings", "EXCITATION_WINDOW", "EXCITATION_THRESHOLD", "clean"]
+           "NOT_EXCITED", "excitation_settings", "EXCITATION_WINDOW", "EXCITATION_THRESHOLD",
+           "clean"]

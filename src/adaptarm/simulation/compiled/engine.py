@@ -110,7 +110,8 @@ def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, ini
     n = plant.dof
     if controller.dof != n or trajectory.dof != n:
         raise SimulationError(
-            f"joint counts differ: plant {n}, controller {controller.dof}, trajectory {trajectory.dof}"
+            f"joint counts differ: plant {n}, controller {controller.dof}, trajectory "
+            f"{trajectory.dof}"
         )
     reason = None if checked else supports(plant, controller, sensor)
     if reason:
