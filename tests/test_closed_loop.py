@@ -60,7 +60,8 @@ def test_adaptive_beats_non_adaptive_on_paper_scenario(paper_runs):
     P_hat = paper_runs["adaptive"].P_hat
     assert np.all(np.isfinite(P_hat)) and np.abs(P_hat).max() < 10.0
     # non-adaptive: estimate frozen at P_hat(0)
-    np.testing.assert_array_equal(paper_runs["non_adaptive"].P_hat[-1], paper_runs["non_adaptive"].P_hat[0])
+    np.testing.assert_array_equal(paper_runs["non_adaptive"].P_hat[-1],
+                                  paper_runs["non_adaptive"].P_hat[0])
 
 
 def test_result_signals_are_consistent(paper_runs):

@@ -213,13 +213,15 @@ BAD = [
      "suite.laws.adaptive: unknown law 'pd-gravityy'"),
     ('gamma = 1.0', 'gamma = -1.0',
      "law 'adaptive' on robot 'two-link' under condition 'scaling': controller.gamma"),
-    ('step = { joint = 1,', 'step = { joint = 3,', "conditions.drift.step.joint: must be at most 2"),
+    ('step = { joint = 1,', 'step = { joint = 3,',
+     "conditions.drift.step.joint: must be at most 2"),
     ('set = { "plant.torque_limit" = { each = 500.0 } }',
      'set = { "plant.payloadd" = { at = 0.5, mass = 1.0 } }',
      "under condition 'drift': plant.payloadd: unknown key"),
     ('[conditions.drift]', '[conditions.drift]\nrobots.three-link = { set = {} }',
      "suite.conditions.drift.robots.three-link: unknown robot 'three-link'"),
-    ('[conditions.drift]', '[conditions.drift]\nwobble = 1', "suite.conditions.drift.wobble: unknown key"),
+    ('[conditions.drift]', '[conditions.drift]\nwobble = 1',
+     "suite.conditions.drift.wobble: unknown key"),
     ('seeds = 2', 'seeds = -2', "suite.seeds: must be positive"),
     ('seeds = 2', 'seeds = 2\nrank_by = ["rms_error", "rms_eror"]',
      "suite.rank_by[1]: must be one of"),
@@ -229,10 +231,12 @@ BAD = [
     ('"plant.input_scaling" = { uniform', '"plant.input_scalin" = { uniform',
      "the base scenario has no key 'plant.input_scalin'"),
     ('robot = { model = "two-link-paper" }', 'robot = { model = "two-link-papr" }', "robot.model"),
-    ('set = { "plant.torque_limit" = { each = 500.0 } }', 'set = { "controller.law" = "composite" }',
+    ('set = { "plant.torque_limit" = { each = 500.0 } }',
+     'set = { "controller.law" = "composite" }',
      'suite.conditions.drift.set."controller.law": a condition cannot change the law'),
     ('[conditions.drift]',
-     '[conditions.drift]\nrobots.two-link = { vary = { "controller.law" = { grid = ["a", "b"] } } }',
+     '[conditions.drift]\nrobots.two-link = { vary = { "controller.law" = { grid = ["a", "b"] } } '
+     '}',
      'suite.conditions.drift.robots.two-link.vary."controller.law": a condition cannot change'),
     ('gains = { K = [25.0, 15.0] }', 'gains = { K = [25.0, 15.0], Kii = [1.0, 1.0] }',
      "suite.robots.two-link.gains.Kii: unknown law key 'Kii' (did you mean 'Ki'?)"),
@@ -244,7 +248,8 @@ BAD = [
      "plant.input_scaling_change"),
     ('step = { joint = 1, factor = 0.5, at = 0.6 }',
      'step = { joint = 1, factor = 0.5, at = 0.6 }\nchange_at = 5.0',
-     "under condition 'drift': suite.conditions.drift.change_at: must be inside the run [0, 1.2) s"),
+     "under condition 'drift': suite.conditions.drift.change_at: "
+     "must be inside the run [0, 1.2) s"),
 ]
 
 
@@ -360,7 +365,8 @@ def test_ranking_puts_failed_runs_last():
     assert ranked[2]["comparison"] == "more failed runs" and not ranked[2]["tied_with_best"]
     assert ranked[1]["mean"] == pytest.approx(0.25)
     with pytest.raises(ScenarioError, match="no law is enabled"):
-        load_suite({"laws": {"x": {"enabled": False}}, "robots": {"a": {}}, "conditions": {"n": {}}})
+        load_suite({"laws": {"x": {"enabled": False}}, "robots": {"a": {}},
+                    "conditions": {"n": {}}})
 
 
 def test_parameter_error_is_to_the_target_of_the_A_at_the_end():

@@ -69,7 +69,8 @@ def test_general_filter_full_gamma_and_frozen_law_match():
     persistently exciting trajectory with output every 2nd sample."""
     model = TwoLinkPlanar.paper()
     plant = AnalyticPlant(model, [0.8, 1.3])
-    filt = ErrorFilter.transfer_functions([[1.0, 3.0], [1.0, 2.0]], [[1.0, 8.0, 12.0], [1.0, 7.0, 10.0]])
+    filt = ErrorFilter.transfer_functions([[1.0, 3.0], [1.0, 2.0]],
+                                          [[1.0, 8.0, 12.0], [1.0, 7.0, 10.0]])
     rng = np.random.default_rng(3)
     Gamma = np.zeros((8, 8))  # full within each row's block (Theorem 3.1 needs no coupling)
     for blk in model.blocks:
@@ -139,7 +140,8 @@ def test_adaptive_law_kernel_is_eq_17_23():
     robust modification written with NumPy."""
     rng = np.random.default_rng(0)
     n, p = 3, 7
-    Psi, r, z, P_hat = rng.normal(size=(n, p)), rng.normal(size=n), rng.normal(size=n), rng.normal(size=p)
+    Psi, r, z, P_hat = (rng.normal(size=(n, p)), rng.normal(size=n), rng.normal(size=n),
+                        rng.normal(size=p))
     A_hat_inv = rng.uniform(0.5, 2.0, n)
     K, Ki = rng.normal(size=(n, n)), rng.normal(size=(n, n))
     M = rng.normal(size=(p, p))

@@ -39,7 +39,8 @@ def test_estimates_are_exact_at_the_limit_of_eq24(seed):
     A_hat = rng.uniform(0.5, 1.5, 2)
     P_hat = arm.parameters * arm.block_scaling(A_hat / A)
     np.testing.assert_allclose(ratio_estimate(P_hat, arm, A_hat), A / A[0], rtol=1e-12)
-    np.testing.assert_allclose(input_scaling_estimate(P_hat, arm, A_hat, arm.parameters)[0], A, rtol=1e-12)
+    np.testing.assert_allclose(input_scaling_estimate(P_hat, arm, A_hat, arm.parameters)[0], A,
+                               rtol=1e-12)
 
 
 class _ThreeJointChain(RobotModel):
@@ -81,7 +82,8 @@ BASE = {
     "controller": {"K": [20.0, 20.0], "Ki": [0.0, 0.0], "gamma": 5.0, "initial_parameters": P_HAT0},
     "trajectory": {"kind": "sines", "offset": [0.3, 0.8], "amplitude": [[0.8, 0.4], [0.7, 0.4]],
                    "frequency": [[0.25, 0.6], [0.35, 0.8]]},
-    "simulation": {"duration": 150.0, "mode": "sampled", "rate_hz": 250.0, "substeps": 1, "output_dt": 0.02},
+    "simulation": {"duration": 150.0, "mode": "sampled", "rate_hz": 250.0, "substeps": 1,
+                   "output_dt": 0.02},
     "drift_monitor": {"tolerance": 0.2},
 }
 
@@ -134,7 +136,8 @@ def test_common_step_of_every_gain_leaves_the_ratio():
 def test_monitor_in_results_metrics_and_plot():
     s = copy.deepcopy(BASE)
     s["simulation"].update(duration=2.0, output_dt=0.04)
-    s["drift_monitor"] = {"tolerance": 0.1, "nominal_parameters": list(TwoLinkPlanar.paper().parameters)}
+    s["drift_monitor"] = {"tolerance": 0.1,
+                          "nominal_parameters": list(TwoLinkPlanar.paper().parameters)}
     res = adaptarm.simulate(s)
     assert res.extra["drift_ratio"].shape == (res.t.size, 2)
     assert res.extra["drift_input_scaling"].shape == (res.t.size, 2)
@@ -151,7 +154,8 @@ def test_monitor_in_results_metrics_and_plot():
     # disabled, or a law that does not adapt: no monitor
     s["drift_monitor"] = {"enabled": False}
     assert "drift_monitor" not in adaptarm.simulate(s).metrics()
-    assert drift_summary(attach_drift_monitor(res, TwoLinkPlanar.paper(), {"enabled": False})) is not None
+    assert drift_summary(attach_drift_monitor(res, TwoLinkPlanar.paper(),
+                                              {"enabled": False})) is not None
 
 
 def test_unexcited_ratio_series_is_frozen_in_a_result_and_writable_from_the_function():

@@ -60,7 +60,8 @@ def test_urdf_file_scenario_without_urdf_extra(tmp_path):
 def test_mujoco_engine_without_mujoco_extra(tmp_path):
     proc = _cli(["run", EXAMPLES / "paper-mujoco.toml", "--out", tmp_path / "out"], ["mujoco"],
                 tmp_path)
-    _one_line(proc, "plant engine 'mujoco' needs the mujoco extra: pip install \"adaptarm[mujoco]\"")
+    _one_line(proc,
+              "plant engine 'mujoco' needs the mujoco extra: pip install \"adaptarm[mujoco]\"")
     assert not (tmp_path / "out").exists()
 
 

@@ -114,7 +114,8 @@ def _paper_arm_with_friction(friction_columns, *, duration=6.0, output_dt=0.01, 
         "controller": {"K": K, "gamma": gamma, "friction": friction_columns,
                        "filter": {"lambda": 5.0}, "initial_parameters": P0},
         "trajectory": traj,
-        "simulation": {"duration": duration, "output_dt": output_dt, "rtol": rtol, "atol": rtol * 1e-2},
+        "simulation": {"duration": duration, "output_dt": output_dt, "rtol": rtol,
+                       "atol": rtol * 1e-2},
     }
 
 

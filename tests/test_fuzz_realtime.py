@@ -87,7 +87,8 @@ vectors = _mostly(st.one_of(plausible.map(np.array), plausible), wild_vectors)
 # the time of the next call: usually a sample period on, else a glitch, the right time in the
 # wrong type, or a raw scalar
 glitch = st.one_of(
-    st.sampled_from([0.0, -1e-3, 4.99e-3, 5e-3, 5.01e-3, 1e9, -1e9, 1e300, np.nan, np.inf, -np.inf]),
+    st.sampled_from([0.0, -1e-3, 4.99e-3, 5e-3, 5.01e-3, 1e9, -1e9, 1e300, np.nan, np.inf,
+                     -np.inf]),
     st.floats(-1.0, 1.0),
 )
 TYPED = {"float32": np.float32, "longdouble": np.longdouble, "float64": np.float64,

@@ -40,7 +40,8 @@ numbers = st.one_of(
     st.integers(min_value=-(10**30), max_value=10**30),
 )
 numpy_values = st.one_of(
-    numbers.map(lambda x: np.float64(x) if isinstance(x, float) else np.int64(max(min(x, 2**62), -(2**62)))),
+    numbers.map(lambda x: np.float64(x) if isinstance(x, float)
+                else np.int64(max(min(x, 2**62), -(2**62)))),
     st.sampled_from([np.float32(0.5), np.float16(2.0), np.int8(3), np.uint64(7), np.bool_(True),
                      np.complex128(1 + 1j), np.array(2.0), np.array([1.0, 2.0]),
                      np.array([[1.0, 0.0], [0.0, 1.0]]), np.array([np.nan, 1.0]),
@@ -75,7 +76,8 @@ def mutations(draw):
     """(path, value) changes to apply to a copy of the paper's scenario."""
     out = []
     for _ in range(draw(st.integers(1, 4))):
-        kind = draw(st.sampled_from(["value", "value", "value", "element", "section", "key", "top"]))
+        kind = draw(st.sampled_from(["value", "value", "value", "element", "section", "key",
+                                     "top"]))
         section = draw(st.sampled_from(sorted(KEYS)))
         if kind == "section":
             out.append(((section,), draw(values)))

@@ -61,12 +61,16 @@ def test_diverging_run_from_the_command_line_is_one_line(tmp_path, capsys):
     [
         ({"simulation": {"duration": 10**400}}, "simulation.duration: must be finite"),
         ({"controller": {"K": [10**400, 1.0]}}, "controller.K[0]: must be finite"),
-        ({"simulation": {"mode": "sampled", "substeps": 10**6}}, "simulation.substeps: must be at most"),
-        ({"simulation": {"mode": "sampled", "rate_hz": 1e12, "duration": 1.0}}, "samples is over the limit"),
+        ({"simulation": {"mode": "sampled", "substeps": 10**6}},
+         "simulation.substeps: must be at most"),
+        ({"simulation": {"mode": "sampled", "rate_hz": 1e12, "duration": 1.0}},
+         "samples is over the limit"),
         ({"simulation": {"mode": "sampled", "duration": 1e5, "output_dt": 10.0, "substeps": 1000}},
          "1e+08 samples (duration x rate_hz) x 1000 substeps is 1e+11 plant steps, over the limit"),
-        ({"simulation": {"mode": "sampled", "output_dt": 0.0025}}, "whole number of sample periods"),
-        ({"simulation": {"mode": "sampled", "duration": 0.05, "output_dt": 0.003}}, "whole number of output"),
+        ({"simulation": {"mode": "sampled", "output_dt": 0.0025}},
+         "whole number of sample periods"),
+        ({"simulation": {"mode": "sampled", "duration": 0.05, "output_dt": 0.003}},
+         "whole number of output"),
         ({"simulation": {"rtol": 10.0}}, "simulation.rtol: must be below 1"),
     ],
 )
@@ -78,7 +82,8 @@ def test_out_of_range_numbers_are_scenario_errors(sections, message):
 def test_gamma_coupling_rows_is_rejected():
     G = 0.5 * np.eye(8)
     G[0, 5] = G[5, 0] = 0.1  # P1 (row 1) with P6 (row 2)
-    with pytest.raises(ScenarioError, match="controller.gamma: couples the parameter blocks of rows 1 and 2"):
+    with pytest.raises(ScenarioError,
+                       match="controller.gamma: couples the parameter blocks of rows 1 and 2"):
         adaptarm.load_scenario(_scn(controller={"gamma": G.tolist()}))
     G = 0.5 * np.eye(8)
     G[0, 1] = G[1, 0] = 0.1  # within row 1: allowed
@@ -115,7 +120,8 @@ TWO_LINK_URDF = """<robot name="r">
 """
 
 
-@pytest.mark.parametrize("m2, i, message", [(-1.0, 0.1, "mass -1"), (1.0, -0.5, "impossible inertia")])
+@pytest.mark.parametrize("m2, i, message",
+                         [(-1.0, 0.1, "mass -1"), (1.0, -0.5, "impossible inertia")])
 def test_impossible_urdf_inertias_are_rejected(tmp_path, m2, i, message):
     from adaptarm.models import from_urdf
 
@@ -167,7 +173,8 @@ def test_continuous_solver_keys_are_refused_in_sampled_mode(key, value):
     assert adaptarm.load_scenario(scn.to_dict()).to_dict() == scn.to_dict()
 
 
-@pytest.mark.parametrize("key, value", [("engine", "compiled"), ("rate_hz", 500.0), ("substeps", 2)])
+@pytest.mark.parametrize("key, value",
+                         [("engine", "compiled"), ("rate_hz", 500.0), ("substeps", 2)])
 def test_sampled_keys_are_refused_in_continuous_mode_saying_where_they_apply(key, value):
     text = _one_line_error(ScenarioError, adaptarm.load_scenario, _raw(simulation={key: value}))
     assert text == f"simulation.{key}: only with mode = 'sampled'"
@@ -184,7 +191,8 @@ def test_sampled_keys_are_refused_in_continuous_mode_saying_where_they_apply(key
         ("controller", {"law": "non-adaptive"},
          "controller.gamma: only with law = 'adaptive' or 'slotine-li' or 'composite' or "
          "'concurrent-learning'"),
-        ("trajectory", {"amplitude": [[0.1], [0.1]]}, "trajectory.amplitude: only with kind = 'sines'"),
+        ("trajectory", {"amplitude": [[0.1], [0.1]]},
+         "trajectory.amplitude: only with kind = 'sines'"),
         ("controller", {"robust": {"kind": "sigma", "sigma": 0.1, "width": 0.01}},
          "controller.robust.width: only with kind = 'deadzone'"),
         ("plant", {"disturbance": {"kind": "constant", "amplitude": [0.1, 0.1], "frequency": 2.0}},
@@ -210,7 +218,8 @@ def test_tolerance_below_what_the_solver_uses_is_refused():
 def test_numpy_scalars_and_arrays_are_taken_as_numbers_and_lists():
     plain = _raw(drift_monitor={"enabled": True})
     d = copy.deepcopy(plain)
-    d["controller"].update(K=np.array([20.0, 20.0]), Ki=np.int64(40), gamma=np.float32(0.5) * np.eye(8),
+    d["controller"].update(K=np.array([20.0, 20.0]), Ki=np.int64(40),
+                           gamma=np.float32(0.5) * np.eye(8),
                            initial_parameters=np.asarray(plain["controller"]["initial_parameters"]))
     d["plant"]["input_scaling"] = [np.float64(0.6), np.float16(0.6)]
     d["simulation"]["duration"] = np.int32(2)
@@ -366,7 +375,8 @@ def test_the_wall_time_budget_projects_the_pace(monkeypatch):
     monkeypatch.setattr(continuous, "PROJECT_AFTER_S", 0.0)
     d = _raw(simulation={"duration": 1e6, "output_dt": 1000.0, "max_wall_s": 60.0})
     text = _one_line_error(SimulationError, adaptarm.simulate, d)
-    assert text.startswith("at the pace so far (t = ") and "over simulation.max_wall_s = 60 s" in text
+    assert text.startswith("at the pace so far (t = ")
+    assert "over simulation.max_wall_s = 60 s" in text
     d["simulation"].update(max_wall_s=1e9, max_evaluations=100_000)
     text = _one_line_error(SimulationError, adaptarm.simulate, d)
     assert text.startswith("at the pace so far (t = ")
@@ -375,12 +385,14 @@ def test_the_wall_time_budget_projects_the_pace(monkeypatch):
 
 @pytest.mark.parametrize("value", [0.0, -1.0, float("inf"), "1h", True])
 def test_the_wall_time_budget_must_be_positive_and_finite(value):
-    text = _one_line_error(ScenarioError, adaptarm.load_scenario, _raw(simulation={"max_wall_s": value}))
+    text = _one_line_error(ScenarioError, adaptarm.load_scenario,
+                           _raw(simulation={"max_wall_s": value}))
     assert text.startswith("simulation.max_wall_s: must be")
 
 
 def test_a_solver_failing_before_its_first_output_is_one_line():
-    d = _raw(trajectory={"kind": "sines", "amplitude": [[1e300], [0.0]], "frequency": [[1.0], [1.0]]})
+    d = _raw(trajectory={"kind": "sines", "amplitude": [[1e300], [0.0]],
+                         "frequency": [[1.0], [1.0]]})
     for k in ("q0", "qf", "tf"):
         d["trajectory"].pop(k)
     text = _one_line_error(SimulationError, adaptarm.simulate, d)
@@ -455,7 +467,8 @@ def test_sweeps_plan_their_chunks_lazily(tmp_path, monkeypatch):
             for p in batch:
                 yield fn(p)
 
-    outcome = sweep.run_sweep(spec, tmp_path / "o", backend=Recording(), progress=False, plots=False)
+    outcome = sweep.run_sweep(spec, tmp_path / "o", backend=Recording(), progress=False,
+                              plots=False)
     assert outcome.ran == 10 and windows == [2, 2, 1]
 
 

@@ -371,7 +371,8 @@ def test_concurrent_learning_stack_size_is_bounded_in_the_api():
 
 
 def test_concurrent_learning_in_continuous_mode_is_a_scenario_error():
-    text = BASE.replace('mode = "sampled"\n', "") + '[controller]\nlaw = "concurrent-learning"\nK = 10.0\n'
+    text = (BASE.replace('mode = "sampled"\n', "")
+            + '[controller]\nlaw = "concurrent-learning"\nK = 10.0\n')
     with pytest.raises(ScenarioError, match="needs simulation.mode = 'sampled'"):
         adaptarm.load_scenario(_toml(text))
 

@@ -98,7 +98,8 @@ def test_mujoco_coulomb_friction_opposes_motion_and_is_bounded():
         q = rng.uniform(-np.pi, np.pi, n)
         qd = rng.normal(0, 1, n)
         tau = rng.normal(0, 5, n)
-        f = robot.mass_matrix(q) @ (with_f.acceleration(0, q, qd, tau) - without.acceleration(0, q, qd, tau))
+        f = robot.mass_matrix(q) @ (with_f.acceleration(0, q, qd, tau)
+                                    - without.acceleration(0, q, qd, tau))
         assert qd @ f < 0
         assert np.all(np.abs(f) <= Fc * (1 + 1e-6))
 
@@ -136,7 +137,8 @@ def _panda(engine, law):
     raw = {
         "robot": {"model": "panda"},
         "plant": {"engine": engine, "input_scaling": A.tolist(), "initial_q": PANDA_Q0},
-        "controller": {"law": law, "K": [40.0, 40.0, 20.0, 20.0, 5.0, 5.0, 2.0], "filter": {"lambda": 10.0},
+        "controller": {"law": law, "K": [40.0, 40.0, 20.0, 20.0, 5.0, 5.0, 2.0],
+                       "filter": {"lambda": 10.0},
                        "initial_parameter_scale": 0.5},
         "trajectory": {"kind": "cubic", "q0": PANDA_Q0, "qf": PANDA_QF, "tf": TF},
         "simulation": {"duration": T, "output_dt": 0.01, "rtol": 1e-6, "atol": 1e-8},
@@ -171,7 +173,8 @@ def test_panda_adaptive_tracks_with_unknown_gains(panda_runs, engine):
 
 @pytest.mark.slow
 def test_panda_engines_agree_and_non_adaptive_is_worse(panda_runs):
-    pin_run, mj_run, frozen = panda_runs["pinocchio"], panda_runs["mujoco"], panda_runs["non-adaptive"]
+    pin_run, mj_run = panda_runs["pinocchio"], panda_runs["mujoco"]
+    frozen = panda_runs["non-adaptive"]
     # two independent engines, one closed loop: same motion to integration accuracy
     np.testing.assert_allclose(mj_run.q, pin_run.q, atol=1e-5)
     worse = _settled_error(frozen).max()

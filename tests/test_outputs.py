@@ -403,7 +403,8 @@ def test_an_animation_added_to_a_run_keeps_it_adaptarms(tmp_path, scn, capsys):
     assert _cli(capsys, "run", scn, "--out", out, "--no-plots")[0] == 0
     code, err = _cli(capsys, "animate", out, "--speed", "4")
     assert code == 0, err
-    listed = {json.loads(x).get("file") for x in (out / ".adaptarm-output").read_text().splitlines()}
+    manifest = (out / ".adaptarm-output").read_text()
+    listed = {json.loads(x).get("file") for x in manifest.splitlines()}
     assert {"animation.gif", "report.html"} <= listed
     assert b"image/gif" in (out / "report.html").read_bytes()  # embedded in the report
     assert not [p for p in out.iterdir() if p.name.startswith(".adaptarm-tmp-")]

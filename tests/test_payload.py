@@ -30,7 +30,8 @@ from test_engines_agree import assert_results_agree
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "payload.toml"
 
 #: a payload with a full inertia (about its centre of mass) off the link's axis in z
-BODY = Payload(0.8, (0.9, 0.0, 0.05), ((0.012, 0.001, 0.0), (0.001, 0.02, 0.002), (0.0, 0.002, 0.018)))
+BODY = Payload(0.8, (0.9, 0.0, 0.05),
+               ((0.012, 0.001, 0.0), (0.001, 0.02, 0.002), (0.0, 0.002, 0.018)))
 
 
 def _states(n, k=5, seed=7):
@@ -84,7 +85,8 @@ def test_planar_chain_dP_matches_the_chain_rebuilt_with_the_payload():
     m, lc, I = chain.masses.copy(), chain.com.copy(), chain.inertias.copy()
     mn = m[-1] + p.mass
     lcn = (m[-1] * lc[-1] + p.mass * p.com[0]) / mn
-    I[-1] = I[-1] + m[-1] * (lc[-1] - lcn) ** 2 + p.inertia_matrix[2, 2] + p.mass * (p.com[0] - lcn) ** 2
+    I[-1] = (I[-1] + m[-1] * (lc[-1] - lcn) ** 2 + p.inertia_matrix[2, 2]
+             + p.mass * (p.com[0] - lcn) ** 2)
     m[-1], lc[-1] = mn, lcn
     direct = PlanarChain(chain.lengths, m, lc, I, g=chain.g).parameters
     np.testing.assert_allclose(payload_parameters(chain, p), direct, rtol=0, atol=1e-12)
@@ -262,7 +264,8 @@ def test_result_and_metrics_carry_the_truth_after_the_change(example_runs):
     np.testing.assert_allclose(res.true_parameters_after, P2, atol=1e-15)
     np.testing.assert_allclose(res.target_parameters_after, P2 * scale, atol=1e-14)
     at = res.target_parameters_at(res.t)
-    np.testing.assert_array_equal(at[res.t < 3.0], np.broadcast_to(res.target_parameters, (np.sum(res.t < 3.0), 8)))
+    np.testing.assert_array_equal(at[res.t < 3.0],
+                                  np.broadcast_to(res.target_parameters, (np.sum(res.t < 3.0), 8)))
     np.testing.assert_array_equal(at[res.t >= 3.0][0], res.target_parameters_after)
     m = res.metrics()["parameter_error"]
     assert m["to_scaled_true"] == pytest.approx(np.linalg.norm(res.P_hat[-1] - P2 * scale))
@@ -334,7 +337,8 @@ def test_batch_runs_payload_scenarios_with_their_change():
     rows = run_batch([raw, plain], parallel=False)
     single = adaptarm.simulate(raw).metrics()
     assert rows[0]["status"] == "ok"
-    assert rows[0]["parameter_error_to_true"] == pytest.approx(single["parameter_error"]["to_true"], rel=1e-12)
+    assert rows[0]["parameter_error_to_true"] == pytest.approx(single["parameter_error"]["to_true"],
+                                                               rel=1e-12)
     assert rows[0]["rms_error_1"] != pytest.approx(rows[1]["rms_error_1"], rel=1e-3)
 
 
@@ -345,9 +349,12 @@ BAD = [
     ({"com": [1.2, 0.0]}, "plant.payload.com: must have 3 entries"),
     ({"com": [1.2, float("inf"), 0.0]}, r"plant.payload.com\[1\]: must be finite"),
     ({"com": [1.2, 0.1, 0.0]}, r"plant.payload.com\[1\]: must be 0"),
-    ({"inertia": [[0.01, 0, 0], [0, -0.01, 0], [0, 0, 0.01]]}, "plant.payload.inertia: must be positive definite"),
-    ({"inertia": [0.01, 0.0, 0.0, 0.01, 0.0, 0.05]}, "plant.payload.inertia: violates the triangle inequality"),
-    ({"inertia": [[0.01, 0.002, 0], [0, 0.01, 0], [0, 0, 0.01]]}, "plant.payload.inertia: must be symmetric"),
+    ({"inertia": [[0.01, 0, 0], [0, -0.01, 0], [0, 0, 0.01]]},
+     "plant.payload.inertia: must be positive definite"),
+    ({"inertia": [0.01, 0.0, 0.0, 0.01, 0.0, 0.05]},
+     "plant.payload.inertia: violates the triangle inequality"),
+    ({"inertia": [[0.01, 0.002, 0], [0, 0.01, 0], [0, 0, 0.01]]},
+     "plant.payload.inertia: must be symmetric"),
     ({"inertia": [0.01, 0.01, 0.01]}, "plant.payload.inertia: must be a 3x3 matrix or 6 numbers"),
     ({"at": 10.0}, r"plant.payload.at: must be inside the run \[0, 10.0\)"),
     ({"at": -1.0}, "plant.payload.at: must not be negative"),
@@ -355,7 +362,8 @@ BAD = [
 ]
 
 
-@pytest.mark.parametrize("change, message", BAD, ids=[m.split(":")[0] + str(i) for i, (_, m) in enumerate(BAD)])
+@pytest.mark.parametrize("change, message", BAD,
+                         ids=[m.split(":")[0] + str(i) for i, (_, m) in enumerate(BAD)])
 def test_bad_payload_is_a_one_line_error(change, message):
     raw = _example()
     raw["plant"]["payload"].update(change)

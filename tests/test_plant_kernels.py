@@ -34,7 +34,8 @@ def test_actuator_torque_is_A_sat_tau_plus_d(kind, dist, limit):
     to = rng.uniform(0.3, 1.5, n)
     lim = rng.uniform(1.0, 5.0, n) if limit else None
     amp = rng.normal(size=n)
-    change = None if kind is None else InputScalingChange(kind, 1.0, to, 2.0 if kind == "ramp" else None)
+    change = None if kind is None else InputScalingChange(kind, 1.0, to,
+                                                          2.0 if kind == "ramp" else None)
     d = None if dist is None else Disturbance(dist, amp, 0.7 if dist == "sine" else None)
     plant = FaultyPlant(AnalyticPlant(_chain3(), A0), torque_limit=lim, disturbance=d,
                         input_scaling_change=change)
@@ -42,10 +43,12 @@ def test_actuator_torque_is_A_sat_tau_plus_d(kind, dist, limit):
         tau = rng.normal(0.0, 6.0, n)
         A = _A_ref(t, A0, kind, 1.0, to, 2.0)
         sat = tau if lim is None else np.clip(tau, -lim, lim)
-        dref = np.zeros(n) if dist is None else (amp * math.sin(2 * math.pi * 0.7 * t) if dist == "sine" else amp)
+        dref = np.zeros(n) if dist is None else (
+            amp * math.sin(2 * math.pi * 0.7 * t) if dist == "sine" else amp)
         np.testing.assert_array_equal(plant.input_scaling_at(t), A)
         np.testing.assert_array_equal(plant.saturate(tau), sat)
-        np.testing.assert_allclose(plant.joint_torque(t, tau), A * sat + dref, rtol=1e-15, atol=1e-15)
+        np.testing.assert_allclose(plant.joint_torque(t, tau), A * sat + dref, rtol=1e-15,
+                                   atol=1e-15)
 
 
 def _chain3():

@@ -31,7 +31,8 @@ SCENARIO = {
         "anti_windup": "conditional",
     },
     "trajectory": {"kind": "cubic", "q0": [0.0, 0.0], "qf": [1.0, 2.0], "tf": 1.0},
-    "simulation": {"duration": 1.5, "mode": "sampled", "rate_hz": 1000.0, "substeps": 1, "output_dt": 1e-3},
+    "simulation": {"duration": 1.5, "mode": "sampled", "rate_hz": 1000.0, "substeps": 1,
+                   "output_dt": 1e-3},
 }
 
 
@@ -108,7 +109,8 @@ def test_time_going_backwards_or_nan_is_a_measurement_error():
 def test_non_finite_torque_is_never_returned():
     # no torque limit, so the huge command reaches the finiteness check: a plausible
     # measurement (1e3 rad), a legal but enormous gain, an overflowing law
-    ctrl = Controller(TwoLinkPlanar.paper(), Cubic([0, 0], [1.0, 2.0], 1.0), K=1e306, Ki=5.0, Gamma=5.0, P_hat0=P_HAT0)
+    ctrl = Controller(TwoLinkPlanar.paper(), Cubic([0, 0], [1.0, 2.0], 1.0), K=1e306, Ki=5.0,
+                      Gamma=5.0, P_hat0=P_HAT0)
     ctrl.step(0.0, [0.0, 0.0], [0.0, 0.0])
     before = ctrl.state()
     with pytest.raises(ControllerFault):
@@ -175,7 +177,8 @@ def test_restore_refuses_a_checkpoint_of_another_controller_or_a_malformed_one()
         assert fine.t is None
         np.testing.assert_array_equal(fine.P_hat, P_HAT0)
     d = good.to_dict()
-    for key, value in [("t", "0.02"), ("t", math.nan), ("x", "12"), ("x", [True] * n_x), ("fingerprint", 3)]:
+    for key, value in [("t", "0.02"), ("t", math.nan), ("x", "12"), ("x", [True] * n_x),
+                       ("fingerprint", 3)]:
         broken = dict(d, **{key: value})
         with pytest.raises(AdaptarmError):
             fine.restore(ControllerState.from_dict(broken))
@@ -210,7 +213,8 @@ def test_restored_controller_and_checkpoints_hold_their_own_copies():
     saved.x[:] = 1e6                                         # the caller edits its checkpoint
     saved.dx[:] = 1e6
     np.testing.assert_array_equal(twin.state().x, x0)
-    np.testing.assert_array_equal(twin.step(0.02, [0.2, 0.0], [0.1, 0.0]), ctrl.step(0.02, [0.2, 0.0], [0.1, 0.0]))
+    np.testing.assert_array_equal(twin.step(0.02, [0.2, 0.0], [0.1, 0.0]),
+                                  ctrl.step(0.02, [0.2, 0.0], [0.1, 0.0]))
     snap = ctrl.state()
     kept = snap.x.copy()
     snap.x[:] = 0.0                                          # and a state() it was given
@@ -388,7 +392,8 @@ def test_max_dt_follows_the_rate_and_can_be_set():
     ],
     ids=["q-1e300", "qd-2e6", "q-str", "qd-bytes", "t-bool", "t-complex", "t-str", "t-array",
          "q-bools", "q-bool-array", "qd-complex", "qd-complex-array", "q-object-array",
-         "q-nested", "q-column", "q-None", "q-dict", "q-huge-int", "t-huge-int", "q-longdouble-inf"],
+         "q-nested", "q-column", "q-None", "q-dict", "q-huge-int", "t-huge-int",
+         "q-longdouble-inf"],
 )
 def test_only_real_finite_plausible_numbers_are_measurements(make, t, q, qd):
     ctrl = make()
@@ -410,7 +415,8 @@ def test_numpy_numbers_are_measurements(make):
         lambda t: (np.float64(t), list(y[:2]), tuple(y[2:])),
         lambda t: (np.longdouble(t), [np.float64(v) for v in y[:2]], y[2:].astype(np.longdouble)),
         lambda t: (t, np.array([0.0, 1.0, *y[:2]])[2:], np.array([y[2], 9.0, y[3]])[::2]),
-        lambda t: (t, np.array([y[1], y[0]])[::-1], np.array([[y[2], 0.0], [y[3], 0.0]])[:, 0]),  # strides
+        # strides
+        lambda t: (t, np.array([y[1], y[0]])[::-1], np.array([[y[2], 0.0], [y[3], 0.0]])[:, 0]),
     ]
     ctrls = [make() for _ in forms]
     for k in range(4):
@@ -522,7 +528,8 @@ def test_urdf_joint_limits_are_the_default_position_bounds():
     assert get_model("double-pendulum").joint_limits is None     # its URDF gives none
     assert not hasattr(TwoLinkPlanar.paper(), "joint_limits")
     scn = {"robot": {"model": "panda"}, "controller": {"K": 10.0},
-           "trajectory": {"kind": "cubic", "q0": [0, 0, 0, -1.5, 0, 1.5, 0], "qf": [0, 0, 0, -1.5, 0, 1.5, 0], "tf": 1.0}}
+           "trajectory": {"kind": "cubic", "q0": [0, 0, 0, -1.5, 0, 1.5, 0],
+                          "qf": [0, 0, 0, -1.5, 0, 1.5, 0], "tf": 1.0}}
     ctrl = Controller.from_scenario(scn)
     np.testing.assert_array_equal(ctrl.q_bounds[0], lo)
     q = np.array([0, 0, 0, -1.5, 0, 1.5, 0.0])
@@ -534,7 +541,8 @@ def test_urdf_joint_limits_are_the_default_position_bounds():
 
 
 def _load_example():
-    spec = importlib.util.spec_from_file_location("realtime_loop", ROOT / "examples" / "realtime_loop.py")
+    spec = importlib.util.spec_from_file_location("realtime_loop",
+                                                  ROOT / "examples" / "realtime_loop.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod

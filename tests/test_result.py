@@ -105,7 +105,8 @@ def test_readers_of_a_result_still_work(res, tmp_path):
     json.dumps(res.scenario)
     json.dumps(res.controller)
     write_run(tmp_path, res, plots=False)
-    assert json.loads((tmp_path / "scenario.json").read_text()) == json.loads(json.dumps(to_plain(res.scenario)))
+    written = json.loads((tmp_path / "scenario.json").read_text())
+    assert written == json.loads(json.dumps(to_plain(res.scenario)))
     again = adaptarm.simulate(res.scenario)                # reruns unchanged from the record
     np.testing.assert_array_equal(again.tau, res.tau)
     for other in (pickle.loads(pickle.dumps(res)), copy.deepcopy(res), copy.copy(res)):

@@ -83,21 +83,26 @@ def test_continuous_projection_keeps_the_box():
     scn = {
         "plant": {"input_scaling": [0.6, 0.6]},
         "controller": {"K": [20.0, 20.0], "gamma": 5.0, "initial_parameters": list(P_HAT0),
-                       "robust": {"kind": "projection", "lower": [1.9, 0.9, 0.4, 2.9, 1.5, 0.9, 0.4, 1.5],
+                       "robust": {"kind": "projection",
+                                  "lower": [1.9, 0.9, 0.4, 2.9, 1.5, 0.9, 0.4, 1.5],
                                   "upper": [2.1, 1.1, 0.6, 3.1, 1.7, 1.1, 0.6, 1.7]}},
         "trajectory": {"qf": [1.0, 2.0], "tf": 1.0},
         "simulation": {"duration": 2.0, "output_dt": 0.005, "rtol": 1e-8, "atol": 1e-10},
     }
     res = adaptarm.simulate(scn)
-    lo, hi = np.array(scn["controller"]["robust"]["lower"]), np.array(scn["controller"]["robust"]["upper"])
+    box = scn["controller"]["robust"]
+    lo, hi = np.array(box["lower"]), np.array(box["upper"])
     assert np.all(res.P_hat >= lo - 1e-6) and np.all(res.P_hat <= hi + 1e-6)
-    assert np.any(np.isclose(res.P_hat, hi, atol=1e-6) | np.isclose(res.P_hat, lo, atol=1e-6))  # it binds
+    # it binds
+    assert np.any(np.isclose(res.P_hat, hi, atol=1e-6) | np.isclose(res.P_hat, lo, atol=1e-6))
 
 
 # ------------------------------------------------------------------ drift over a long run
 DRIFT = {
-    "plant": {"input_scaling": [0.6, 0.6], "disturbance": {"kind": "sine", "amplitude": [2.0, 1.0], "frequency": 0.5}},
-    "controller": {"K": [20.0, 20.0], "Ki": [5.0, 5.0], "gamma": 5.0, "initial_parameters": list(P_HAT0)},
+    "plant": {"input_scaling": [0.6, 0.6],
+              "disturbance": {"kind": "sine", "amplitude": [2.0, 1.0], "frequency": 0.5}},
+    "controller": {"K": [20.0, 20.0], "Ki": [5.0, 5.0], "gamma": 5.0,
+                   "initial_parameters": list(P_HAT0)},
     # regulation: no persistent excitation, the classical setting of parameter drift
     "trajectory": {"kind": "cubic", "q0": [0.0, 0.0], "qf": [0.5, 1.0], "tf": 1.0},
     # 250 Hz and one RK4 substep keep 200 s of simulated time to about 8 s per run
@@ -151,7 +156,8 @@ def test_robust_modifications_keep_the_estimate_bounded(robust, bound):
 
 @pytest.mark.slow
 def test_projection_keeps_the_estimate_in_its_box_at_every_sample():
-    res, dist, at = _drift_run({"kind": "projection", "lower": LOWER, "upper": UPPER}, output_dt=0.004)
+    res, dist, at = _drift_run({"kind": "projection", "lower": LOWER, "upper": UPPER},
+                               output_dt=0.004)
     assert res.t.size == 200 * 250 + 1                           # every sample is in the result
     assert np.all(res.P_hat >= LOWER) and np.all(res.P_hat <= UPPER)
     # the box is active: the estimate reaches the (smooth projection's) boundary layer
@@ -163,7 +169,8 @@ def test_projection_keeps_the_estimate_in_its_box_at_every_sample():
 # --------------------------------------------------------------------------- anti-windup
 def test_conditional_integration_rule():
     arm = TwoLinkPlanar.paper()
-    ctrl = AdaptiveController(arm, K=20.0, Ki=10.0, Gamma=1.0, P_hat0=P_HAT0, torque_limit=[1.0, 1.0],
+    ctrl = AdaptiveController(arm, K=20.0, Ki=10.0, Gamma=1.0, P_hat0=P_HAT0,
+                              torque_limit=[1.0, 1.0],
                               anti_windup="conditional")
     x = ctrl.initial_state()
     ref = Reference(np.array([1.0, -1.0]), np.zeros(2), np.zeros(2))
@@ -183,9 +190,11 @@ def test_anti_windup_reduces_overshoot_after_saturation():
     # [4.72, 1.94] against [1.81, 1.23]
     base = {
         "plant": {"input_scaling": [0.6, 0.6], "torque_limit": [20.0, 8.0]},
-        "controller": {"K": [20.0, 20.0], "Ki": [20.0, 20.0], "gamma": 0.5, "initial_parameters": list(P_HAT0)},
+        "controller": {"K": [20.0, 20.0], "Ki": [20.0, 20.0], "gamma": 0.5,
+                       "initial_parameters": list(P_HAT0)},
         "trajectory": {"qf": [1.0, 2.0], "tf": 0.5},
-        "simulation": {"duration": 4.0, "mode": "sampled", "rate_hz": 500.0, "substeps": 1, "output_dt": 0.01},
+        "simulation": {"duration": 4.0, "mode": "sampled", "rate_hz": 500.0, "substeps": 1,
+                       "output_dt": 0.01},
     }
     out = {}
     for aw in ("none", "conditional"):

@@ -101,13 +101,15 @@ def test_sensor_noise_statistics():
     z = np.zeros(2)
     samples = np.array([np.concatenate(s.measure(z, z)) for _ in range(20000)])
     np.testing.assert_allclose(samples.std(axis=0), [1e-4, 1e-4, 1e-3, 1e-3], rtol=0.03)
-    assert np.all(np.abs(samples.mean(axis=0)) < 4 * np.array([1e-4, 1e-4, 1e-3, 1e-3]) / np.sqrt(20000))
+    bound = 4 * np.array([1e-4, 1e-4, 1e-3, 1e-3]) / np.sqrt(20000)
+    assert np.all(np.abs(samples.mean(axis=0)) < bound)
 
 
 def test_engine_feeds_the_controller_the_sensor_output():
     scn = copy.deepcopy(PAPER)
     scn["simulation"].update(duration=0.2, output_dt=1e-3)
-    res = adaptarm.simulate(_sampled(scn, 1000, noise={"position": 1e-4, "velocity": 0.0, "seed": 1},
+    res = adaptarm.simulate(_sampled(scn, 1000,
+                                     noise={"position": 1e-4, "velocity": 0.0, "seed": 1},
                                      encoder_counts=65536, delay_samples=1))
     qm, q = res.extra["q_measured"], res.q
     delta = 2 * math.pi / 65536
@@ -130,15 +132,19 @@ def test_faulty_plant_is_eq4_with_faults():
     rng = np.random.default_rng(4)
     for t in (0.5, 1.0, 2.0, 3.5):
         q, qd, tau = rng.normal(size=2), rng.normal(size=2), rng.normal(0, 8, 2)
-        A = A0 if t < 1.0 else (A0 + (t - 1.0) / 2.0 * (np.array([0.3, 0.9]) - A0) if t < 3 else [0.3, 0.9])
-        rhs = A * np.clip(tau, -5, 5) + np.array([2.0, 1.0]) * math.sin(math.pi * t) - arm.bias(q, qd)
-        np.testing.assert_allclose(plant.acceleration(t, q, qd, tau), np.linalg.solve(arm.mass_matrix(q), rhs), rtol=1e-12)
+        A = A0 if t < 1.0 else (A0 + (t - 1.0) / 2.0 * (np.array([0.3, 0.9]) - A0) if t < 3
+                                else [0.3, 0.9])
+        rhs = (A * np.clip(tau, -5, 5) + np.array([2.0, 1.0]) * math.sin(math.pi * t)
+               - arm.bias(q, qd))
+        np.testing.assert_allclose(plant.acceleration(t, q, qd, tau),
+                                   np.linalg.solve(arm.mass_matrix(q), rhs), rtol=1e-12)
         np.testing.assert_allclose(plant.input_scaling_at(t), A, rtol=1e-15)
 
 
 def test_step_change_time_is_a_breakpoint():
     change = InputScalingChange("step", 3.0, [0.3, 0.6])
-    plant = FaultyPlant(AnalyticPlant(TwoLinkPlanar.paper(), [0.6, 0.6]), input_scaling_change=change)
+    plant = FaultyPlant(AnalyticPlant(TwoLinkPlanar.paper(), [0.6, 0.6]),
+                        input_scaling_change=change)
     assert plant.breakpoints == (3.0,)
     np.testing.assert_array_equal(plant.input_scaling_at(2.999), [0.6, 0.6])
     np.testing.assert_array_equal(plant.input_scaling_at(3.0), [0.3, 0.6])

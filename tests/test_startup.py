@@ -80,7 +80,8 @@ def test_cold_compile_cache_says_it_is_compiling(tmp_path):
     """On a cold Numba cache (no index file beside the generated loop) one line says the loop
     is being compiled; once Numba has written its index, nothing is said."""
     err = _loop_module_stderr(tmp_path)
-    assert err.startswith("adaptarm: compiling the closed loop for adaptarm.models.kernels_two_link")
+    assert err.startswith("adaptarm: compiling the closed loop for "
+                          "adaptarm.models.kernels_two_link")
     assert err.count("\n") == 1
     loops = tmp_path / "loops"
     (generated,) = loops.glob("adaptarm_loop_*.py")

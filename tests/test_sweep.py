@@ -133,7 +133,8 @@ def test_dask_cluster_gives_the_local_table(tmp_path):
     distributed = pytest.importorskip("distributed")
     spec = load_sweep(_spec_dict(runs=30))
     run_sweep(spec, tmp_path / "local", backend=LocalBackend(1), progress=False, plots=False)
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp",
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                  protocol="tcp",
                                   host="127.0.0.1", dashboard_address=None) as cluster:
         run_sweep(spec, tmp_path / "dask", backend=DaskBackend(cluster.scheduler_address),
                   progress=False, plots=False)

@@ -18,7 +18,8 @@ POINTS = [[1.0, 2.0], [-0.5, 1.0], [0.5, -1.0]]
 
 @pytest.mark.parametrize(
     "traj",
-    [Cubic([0.0, -0.5], [1.0, 2.0], 1.3), Sines([0.3, 0.8], [[0.8, 0.4], [0.7]], [[0.25, 0.6], [0.35]]),
+    [Cubic([0.0, -0.5], [1.0, 2.0], 1.3),
+     Sines([0.3, 0.8], [[0.8, 0.4], [0.7]], [[0.25, 0.6], [0.35]]),
      Waypoints([0.2, -0.1], POINTS, [0.7, 1.1, 0.5], dwell=0.3),
      Waypoints([0.0, 0.0], POINTS, [0.9, 0.6, 0.8])],
 )
@@ -167,7 +168,8 @@ BAD_WAYPOINTS = [
     (_bad("points", [1.0, 2.0]), "trajectory.points[0]: must be a list of numbers, got 1.0"),
     (_bad("points", [[1.0, 2.0], [1.0]]), "trajectory.points[1]: must have 2 entries, got 1"),
     (_bad("points", [[1.0, "a"]]), "trajectory.points[0][1]: must be a number, got 'a'"),
-    (_bad("durations", [1.0, 1.0]), "trajectory.durations: must have one entry per point (3), got 2"),
+    (_bad("durations", [1.0, 1.0]),
+     "trajectory.durations: must have one entry per point (3), got 2"),
     (_bad("durations", [1.0, 0.0, 1.0]), "trajectory.durations[1]: must be positive, got 0.0"),
     (_bad("durations", [1.0, -2.0, 1.0]), "trajectory.durations[1]: must be positive, got -2.0"),
     (_bad("durations", 1.0), "trajectory.durations: must be a list of numbers, got 1.0"),

@@ -239,7 +239,8 @@ def test_scenario_initial_parameter_scale_and_zeros():
         (lambda d: d["plant"].update(armature=[0.1]), "plant.armature"),
         (lambda d: d["controller"].update(initial_parameters="ones", initial_parameter_scale=None)
          or d["controller"].pop("initial_parameter_scale"), "controller.initial_parameters"),
-        (lambda d: d["controller"].update(initial_parameters=[0.0]), "controller.initial_parameter_scale"),
+        (lambda d: d["controller"].update(initial_parameters=[0.0]),
+         "controller.initial_parameter_scale"),
         (lambda d: d["controller"].update(friction="yes"), "controller.friction"),
     ],
 )
@@ -396,7 +397,8 @@ def test_urdf_efforts_are_the_default_torque_limit_of_controller_and_plant(tmp_p
     from adaptarm.scenario import build_plant, load_scenario, torque_limit_of
 
     ur5 = get_model("ur5")
-    moving = [j for j in ET.parse(urdf_path("ur5")).getroot().findall("joint") if j.get("type") != "fixed"]
+    joints = ET.parse(urdf_path("ur5")).getroot().findall("joint")
+    moving = [j for j in joints if j.get("type") != "fixed"]
     efforts = [float(j.find("limit").get("effort")) for j in moving]   # a serial chain, in order
     np.testing.assert_array_equal(ur5.torque_limits, efforts)
     assert get_model("double-pendulum").torque_limits is None     # effort 0: no limit

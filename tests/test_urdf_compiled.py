@@ -159,7 +159,8 @@ def test_the_mujoco_plant_and_a_subclass_of_the_pinocchio_plant_stay_python_only
 def test_the_urdf_kernel_set_is_one_module_for_every_robot():
     a, b = kernels_for(get_model("ur5")), kernels_for(get_model("panda"))
     assert a.module == b.module == "adaptarm.models.kernels_urdf"
-    assert a.geometry_key(a.geometry(get_model("ur5"))) != b.geometry_key(b.geometry(get_model("panda")))
+    ur5, panda = get_model("ur5"), get_model("panda")
+    assert a.geometry_key(a.geometry(ur5)) != b.geometry_key(b.geometry(panda))
     ga, gb = a.geometry(get_model("ur5")), a.geometry(get_model("ur5"))
     assert a.geometry_key(ga) == a.geometry_key(gb)
     assert ga.M is not gb.M  # each geom has work arrays of its own
@@ -173,7 +174,8 @@ def test_a_batch_of_urdf_runs_on_threads_equals_the_runs_alone():
     runs = []
     for k in range(4):
         r = copy.deepcopy(base)
-        r["plant"]["input_scaling"] = (np.array(r["plant"]["input_scaling"]) * (0.8 + 0.1 * k)).tolist()
+        A = np.array(r["plant"]["input_scaling"])
+        r["plant"]["input_scaling"] = (A * (0.8 + 0.1 * k)).tolist()
         runs.append(r)
     rows = run_batch(runs, parallel=True)
     assert all(row["engine"] == "compiled" and row["status"] == "ok" for row in rows)
