@@ -252,7 +252,8 @@ def main_loop(repeat: int, sweep: bool) -> int:
             t0 = time.perf_counter()
             subprocess.run([sys.executable, "-m", "adaptarm", "sweep",
                             str(ROOT / "examples" / "sweeps" / "panda.toml"), "--out",
-                            os.path.join(tmp, "out"), "--no-plots", "--no-progress"], env=env, check=True,
+                            os.path.join(tmp, "out"), "--no-plots", "--no-progress"], env=env,
+                            check=True,
                            capture_output=True)
             t_sweep = time.perf_counter() - t0
         rows.append((f"Panda sweep: 1,000 runs of 5 s on {os.cpu_count()} cores (adaptarm sweep)",
@@ -260,7 +261,10 @@ def main_loop(repeat: int, sweep: bool) -> int:
 
     head = ("benchmark (min of N)", "compiled", "reference", "target")
     widths = [max(len(str(r[i])) for r in rows + [head]) for i in range(4)]
-    line = lambda r: "| " + " | ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)) + " |"  # noqa: E731
+    def line(r):
+        cells = (str(c).ljust(w) for c, w in zip(r, widths, strict=True))
+        return "| " + " | ".join(cells) + " |"
+
     print(line(head))
     print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
     for r in rows:

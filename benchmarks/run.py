@@ -493,7 +493,10 @@ def cold_compile() -> tuple[float, float]:
 
 def print_table(head, rows):
     widths = [max(len(str(r[i])) for r in rows + [head]) for i in range(len(head))]
-    line = lambda r: "| " + " | ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)) + " |"  # noqa: E731
+    def line(r):
+        cells = (str(c).ljust(w) for c, w in zip(r, widths, strict=True))
+        return "| " + " | ".join(cells) + " |"
+
     print(line(head))
     print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
     for r in rows:
@@ -529,7 +532,10 @@ def main(argv=None) -> int:
 
     head = ("benchmark (median)", "adaptarm", "SciPy baseline", "speed-up", "target")
     widths = [max(len(str(r[i])) for r in rows + [head]) for i in range(5)]
-    line = lambda r: "| " + " | ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)) + " |"  # noqa: E731
+    def line(r):
+        cells = (str(c).ljust(w) for c, w in zip(r, widths, strict=True))
+        return "| " + " | ".join(cells) + " |"
+
     print(line(head))
     print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
     for r in rows:
