@@ -1,11 +1,10 @@
 """Closed-loop theory on the paper's arm: Lyapunov balance (A1)-(A4), the paper's comparison,
 parameter convergence to M(A_hat A^-1) P (Eq. 24), and computed torque (Eq. 14)."""
 
-import copy
 
 import numpy as np
-import scipy.integrate
 import pytest
+import scipy.integrate
 
 import adaptarm
 from adaptarm.analysis import dissipation
@@ -56,12 +55,13 @@ def test_lyapunov_balance_with_general_filter():
 def test_adaptive_beats_non_adaptive_on_paper_scenario(paper_runs):
     a = paper_runs["adaptive"].metrics()
     n = paper_runs["non_adaptive"].metrics()
-    assert all(x < y for x, y in zip(a["rms_error"], n["rms_error"]))
-    assert all(x < y for x, y in zip(a["final_error"], n["final_error"]))
+    assert all(x < y for x, y in zip(a["rms_error"], n["rms_error"], strict=True))
+    assert all(x < y for x, y in zip(a["final_error"], n["final_error"], strict=True))
     P_hat = paper_runs["adaptive"].P_hat
     assert np.all(np.isfinite(P_hat)) and np.abs(P_hat).max() < 10.0
     # non-adaptive: estimate frozen at P_hat(0)
-    np.testing.assert_array_equal(paper_runs["non_adaptive"].P_hat[-1], paper_runs["non_adaptive"].P_hat[0])
+    np.testing.assert_array_equal(paper_runs["non_adaptive"].P_hat[-1],
+                                  paper_runs["non_adaptive"].P_hat[0])
 
 
 def test_result_signals_are_consistent(paper_runs):

@@ -13,17 +13,17 @@ import pytest
 
 import adaptarm
 from adaptarm.batch import flatten_metrics, run_batch
-from adaptarm.simulation.compiled.engine import simulate_compiled
 from adaptarm.control import kernels as laws
 from adaptarm.control.adaptive import AdaptiveController
 from adaptarm.control.filters import ErrorFilter
 from adaptarm.errors import ScenarioError
+from adaptarm.jit.capability import supports
 from adaptarm.models import TwoLinkPlanar
 from adaptarm.plants import AnalyticPlant
 from adaptarm.scenario import build, load_scenario
-from adaptarm.jit.capability import supports
+from adaptarm.simulation.compiled.engine import simulate_compiled
 from adaptarm.simulation.sampled import simulate_sampled
-from adaptarm.trajectories import Cubic, Sines
+from adaptarm.trajectories import Sines
 
 PHAT0 = [2.0, 1.0, 0.5, 3.0, 1.6, 1.0, 0.5, 1.6]
 PAPER = dict(
@@ -69,7 +69,8 @@ def test_general_filter_full_gamma_and_frozen_law_match():
     persistently exciting trajectory with output every 2nd sample."""
     model = TwoLinkPlanar.paper()
     plant = AnalyticPlant(model, [0.8, 1.3])
-    filt = ErrorFilter.transfer_functions([[1.0, 3.0], [1.0, 2.0]], [[1.0, 8.0, 12.0], [1.0, 7.0, 10.0]])
+    filt = ErrorFilter.transfer_functions([[1.0, 3.0], [1.0, 2.0]],
+                                          [[1.0, 8.0, 12.0], [1.0, 7.0, 10.0]])
     rng = np.random.default_rng(3)
     Gamma = np.zeros((8, 8))  # full within each row's block (Theorem 3.1 needs no coupling)
     for blk in model.blocks:
@@ -139,7 +140,8 @@ def test_adaptive_law_kernel_is_eq_17_23():
     robust modification written with NumPy."""
     rng = np.random.default_rng(0)
     n, p = 3, 7
-    Psi, r, z, P_hat = rng.normal(size=(n, p)), rng.normal(size=n), rng.normal(size=n), rng.normal(size=p)
+    Psi, r, z, P_hat = (rng.normal(size=(n, p)), rng.normal(size=n), rng.normal(size=n),
+                        rng.normal(size=p))
     A_hat_inv = rng.uniform(0.5, 2.0, n)
     K, Ki = rng.normal(size=(n, n)), rng.normal(size=(n, n))
     M = rng.normal(size=(p, p))
@@ -302,7 +304,7 @@ def test_batch_rows_equal_single_runs():
     scns.append(bad)
     rows = run_batch(scns)
     assert rows == run_batch(scns, parallel=False)
-    for s, row in zip(scns[:6], rows):
+    for s, row in zip(scns[:6], rows[:6], strict=True):  # the 7th: the bad one
         assert row == dict(flatten_metrics(adaptarm.simulate(s).metrics()), status="ok",
                            engine="compiled")
     assert rows[-1]["status"].startswith("error: controller") and "K" in rows[-1]["status"]
@@ -435,7 +437,7 @@ def test_batch_runs_every_law_compiled():
                 del s["controller"]["gamma"]
         scns.append(s)
     rows = run_batch(scns, parallel=False)
-    for s, row in zip(scns, rows):
+    for s, row in zip(scns, rows, strict=True):
         single = adaptarm.simulate(s)
         assert single.solver["engine"] == "compiled"
         assert row == dict(flatten_metrics(single.metrics()), status="ok", engine="compiled")
@@ -455,7 +457,7 @@ def test_a_batch_member_has_the_types_of_a_single_run():
     ra = pack_run(o.plant, o.controller, o.trajectory, duration=0.01, rate_hz=1000.0,
                   output_dt=1e-3, substeps=1)
     S = stack_laws([ra.law, ra.law])
-    for name, one in zip(ra.law._fields, ra.law):
+    for name, one in zip(ra.law._fields, ra.law, strict=True):
         member = getattr(S, name)[1]
         assert numba.typeof(member) == numba.typeof(one), name
         np.testing.assert_array_equal(member, one)

@@ -57,7 +57,7 @@ def test_friction_parameters_sit_in_their_joint_block():
     for m in (base, model):  # each row's l_i over its block, every time it is asked
         for scale in ([2.0, 3.0], np.array([0.5, 7.0]), [1.0, 1.0]):
             want = np.concatenate([np.full(b.stop - b.start, float(l))
-                                   for b, l in zip(m.blocks, scale)])
+                                   for b, l in zip(m.blocks, scale, strict=True)])
             np.testing.assert_array_equal(m.block_scaling(scale), want)
 
 
@@ -114,7 +114,8 @@ def _paper_arm_with_friction(friction_columns, *, duration=6.0, output_dt=0.01, 
         "controller": {"K": K, "gamma": gamma, "friction": friction_columns,
                        "filter": {"lambda": 5.0}, "initial_parameters": P0},
         "trajectory": traj,
-        "simulation": {"duration": duration, "output_dt": output_dt, "rtol": rtol, "atol": rtol * 1e-2},
+        "simulation": {"duration": duration, "output_dt": output_dt, "rtol": rtol,
+                       "atol": rtol * 1e-2},
     }
 
 

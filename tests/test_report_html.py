@@ -134,7 +134,7 @@ def assert_table_matches(dom: str, expected: dict[str, dict]):
                 continue
             shown = _numbers(cell)
             assert len(shown) == len(want), (run, key, shown, want)
-            for s, w in zip(shown, want):
+            for s, w in zip(shown, want, strict=True):
                 if w is None or s is None:
                     assert s is w is None or (w is None and s is None), (run, key)
                 else:
@@ -263,8 +263,8 @@ def test_animate_refreshes_report(folders, tmp_path):
     assert cli.main(["animate", str(run), "--speed", "2"]) == 0
     after = (run / "report.html").read_text()
     assert (run / "animation.gif").exists() and 'id="animation"' in after
-    strip = lambda t: re.sub(r"<!-- adaptarm:animation -->.*<!-- /adaptarm:animation -->",
-                             "", t, flags=re.S)  # noqa: E731
+    strip = lambda t: re.sub(r"<!-- adaptarm:animation -->.*<!-- /adaptarm:animation -->",  # noqa: E731
+                             "", t, flags=re.S)
     assert strip(after) == strip(before)  # the rest of the report is unchanged
 
 
@@ -283,8 +283,8 @@ def test_metrics_table_holds_every_number_folded_or_not():
 def test_metrics_table_rows_say_their_units():
     """A run's metrics with metrics.json's ``units``: each metric's row header carries its
     unit; the cells keep their keys."""
-    from adaptarm.report_html import metrics_table
     from adaptarm.analysis.metrics import METRIC_UNITS
+    from adaptarm.report_html import metrics_table
 
     m = {"rms_error": [0.1, 0.2], "max_abs_torque": [3.0, 4.0],
          "lyapunov": {"V0": 1.0, "max_increase": 0.0}, "controller": "adaptive",

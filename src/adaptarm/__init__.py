@@ -9,16 +9,15 @@ The small public surface::
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 from ._version import __version__
-
-from typing import TYPE_CHECKING
-
 from .errors import AdaptarmError, ModelError, ScenarioError, SimulationError
 
 if TYPE_CHECKING:  # imported on first use (PEP 562 __getattr__ below): `import adaptarm` is fast
-    from . import realtime
-    from .scenario import Scenario, load_scenario
+    from . import realtime as realtime  # a module, not in __all__ (a star import stays lazy)
     from .control.law import Key, Law
+    from .scenario import Scenario, load_scenario
     from .simulation.result import Result
 
 #: public name -> (module, attribute or None for the module itself), imported on first access
@@ -32,7 +31,7 @@ _LAZY = {
 }
 
 
-def __getattr__(name):
+def __getattr__(name: str) -> Any:
     if name in _LAZY:
         import importlib
 
@@ -44,11 +43,11 @@ def __getattr__(name):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-def __dir__():
+def __dir__() -> list[str]:
     return sorted(set(globals()) | set(_LAZY))
 
 
-def simulate(scenario) -> Result:
+def simulate(scenario: Any) -> Result:
     """Run a scenario (path, dict or :class:`Scenario`) and return its :class:`Result`
     (:func:`adaptarm.runner.simulate`)."""
     from .runner import simulate as run

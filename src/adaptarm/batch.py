@@ -13,18 +13,19 @@ from __future__ import annotations
 
 import json
 import math
-from typing import Any, Iterable, Sequence
+from collections.abc import Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
 from .analysis.drift import DEFAULTS, input_scaling_estimate, monitor_applies, ratio_estimate
-from .errors import AdaptarmError
 from .control.kernels import stack_laws
+from .errors import AdaptarmError
 from .jit.binding import first_call
 from .jit.capability import supports
+from .simulation.compiled.engine import SAMPLED_TRAJECTORY, STATUS, kernels_for, pack_run
 from .simulation.sampled import sample_plan, sample_times
 from .simulation.summary import ROW_FIELDS, drift_summary, metrics_dict, row_size
-from .simulation.compiled.engine import SAMPLED_TRAJECTORY, STATUS, kernels_for, pack_run
 
 
 def flatten_metrics(metrics: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -57,7 +58,7 @@ def _flatten_into(out: dict[str, Any], metrics: dict[str, Any], prefix: str) -> 
                     _LIST_NAMES.clear()
                 names = _LIST_NAMES[name, len(val)] = tuple(
                     f"{name}_{i + 1}" for i in range(len(val)))
-            for col, v in zip(names, val):
+            for col, v in zip(names, val, strict=True):
                 out[col] = (v if type(v) is float
                             else math.nan if v is None or isinstance(v, str) else float(v))
         elif val is None:
@@ -156,7 +157,7 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
 
     rows: list[dict[str, Any] | None] = []
     groups: dict[tuple, list] = {}
-    refs: dict[str, int] = {}
+    refs: dict[tuple[str, Any, Any], int] = {}
     ref_arrays: list = []
     memo: dict = {}
     for idx, spec in enumerate(scenarios):
@@ -193,12 +194,13 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
             rows[idx] = _simulate_row(scn)
             continue
         ks = kernels_for(objs.model)
+        assert ks is not None  # pack_run packed it: the model has kernels
         key = (ra.loop.__name__, ks.geometry_key(ra.geom), objs.controller.dof,
                objs.controller.n_parameters, objs.controller.n_states, ra.n_samples,
                ra.every, ra.h, ra.substeps, ra.plant_bps.tobytes())
         groups.setdefault(key, []).append((idx, ra, refs[ref_key], objs, scn))
 
-    for key, members in groups.items():
+    for members in groups.values():
         _run_group(members, ref_arrays, rows, parallel=parallel)
     return rows  # type: ignore[return-value]
 
@@ -254,7 +256,7 @@ def _run_group(members: Sequence, ref_arrays, rows, *, parallel: bool) -> None:
         # numbers do not depend on the part it is in); in a process that has not called the
         # function yet, the first part runs alone first (it compiles or loads the function)
         cuts = np.linspace(0, R, 4 * threads + 1 if threads > 1 else 2).astype(int)
-        parts = list(zip(cuts[:-1], cuts[1:]))
+        parts = list(zip(cuts[:-1], cuts[1:], strict=True))
         if len(parts) == 1 or not fn.overloads:
             fn(*parts.pop(0), *args)
         if parts:

@@ -29,7 +29,8 @@ Two ways to write, both through :func:`output_folder`:
   manifest with its maker's pid *before* it is made; only names so recorded are removed as the
   leftovers of a killed command. Any other ``.adaptarm-tmp-*`` entry is foreign like any file.
 
-**Why the swap is race-free (the mechanism chosen).** Renames, and a second look after the rename, never a delete of something not looked at:
+**Why the swap is race-free (the mechanism chosen).** Renames, and a second look after the rename,
+never a delete of something not looked at:
 
 * Into a folder that was absent or empty at the check: ``rename(tmp, out)``. On POSIX a folder
   is renamed over an existing one only if that one is *empty*; anything that appeared at
@@ -405,7 +406,7 @@ def _line(obj) -> str:
 
 
 def _safe_rel(rel) -> bool:
-    return (isinstance(rel, str) and rel and not rel.startswith("/") and "\\" not in rel
+    return (isinstance(rel, str) and rel != "" and not rel.startswith("/") and "\\" not in rel
             and all(p not in ("", ".", "..") for p in rel.split("/")))
 
 
@@ -468,7 +469,7 @@ class Manifest:
         lines += [_line({"tmp": t, "pid": pid}) for t, pid in sorted(self.tmps.items())]
         return "".join(lines)
 
-    def same(self, other: "Manifest") -> bool:
+    def same(self, other: Manifest) -> bool:
         """Whether ``other`` records exactly the same output.
 
         Parameters
@@ -485,7 +486,7 @@ class Manifest:
                 and self.dirs == other.dirs and self.tmps == other.tmps)
 
     @classmethod
-    def read(cls, folder: Path) -> "Manifest | None":
+    def read(cls, folder: Path) -> Manifest | None:
         """The manifest of ``folder``, or None if it has none or it is not one of adaptarm's.
 
         Parameters
@@ -683,6 +684,7 @@ def _rule(kind: str, shown: str, state: str, manifest: Manifest | None, *, resum
           resume: bool, fingerprint: str | None) -> None:
     if state != "output":
         return
+    assert manifest is not None  # an "output" folder is one with a manifest (_inspect)
     if not resumable:
         if manifest.kind == "sweep":
             raise OutputError(f"--out {shown}: holds an adaptarm sweep; a {kind} does not replace "
@@ -892,7 +894,7 @@ def _swap_over(tmp: Path, out: Path, shown: str, old: Manifest) -> None:
         problem = None
         if now is None or not now.same(old):
             problem = ["its manifest"]
-        elif listing.foreign:
+        elif listing is not None and listing.foreign:
             problem = listing.foreign
     except OSError:
         problem = ["(it cannot be read)"]

@@ -39,11 +39,12 @@ waypoints (examples/waypoints.toml)      up to 0.16 (0 held)  up to 0.48  (finit
 Sines are about q = [0.3, 0.8] rad with amplitudes 0.25 / f rad. On the Panda
 (examples/panda.toml's robot, four 2 s waypoint moves) rows 1-4 give 0 (their columns, the
 inertial parameters of every body beyond the joint, are dependent along this motion as along the
-example's cubic), rows 5 and 6 at most 9e-11 and 6e-6, row 7 9e-3. The threshold 1e-3 lies above everything a motion that cannot identify row i gives (0, and the cubic's
-closed-loop tracking transient, 5.9e-4) and below the windows of every motion on which the
-estimate converges (a single sine per joint, the weakest, sits at 3e-3 in most windows; several
-sines per joint stay above 1e-2 in every window). The measure says whether p_i is identifiable,
-not how fast it converges: that rate is lambda_min of Gamma W_i, in units (``lambda_min``).
+example's cubic), rows 5 and 6 at most 9e-11 and 6e-6, row 7 9e-3. The threshold 1e-3 lies above
+everything a motion that cannot identify row i gives (0, and the cubic's closed-loop tracking
+transient, 5.9e-4) and below the windows of every motion on which the estimate converges (a single
+sine per joint, the weakest, sits at 3e-3 in most windows; several sines per joint stay above 1e-2
+in every window). The measure says whether p_i is identifiable, not how fast it converges: that rate
+is lambda_min of Gamma W_i, in units (``lambda_min``).
 
 Which signals. By default psi_i is evaluated along the desired motion,
 Psi(q_d, q_d', q_d', q_d''), i.e. Eqs. (1)-(3) with e = 0: the limit of the closed loop's
@@ -64,15 +65,15 @@ import hashlib
 from collections import OrderedDict
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 
+from .._frozen import frozen_array
+from ..control.identification import EXCITATION_THRESHOLD, EXCITATION_WINDOW
 from ..errors import AdaptarmError
 from ..models.base import RobotModel
 from ..models.kernels import kernels_for
-
-from .._frozen import frozen_array
-from ..control.identification import EXCITATION_THRESHOLD, EXCITATION_WINDOW
 
 #: default sliding window T, s
 DEFAULT_WINDOW = EXCITATION_WINDOW
@@ -151,7 +152,7 @@ def spans_of(t, flags) -> list[tuple[float, float]]:
     x = np.concatenate(([0], np.asarray(flags, bool).astype(np.int8), [0]))
     d = np.diff(x)
     starts, stops = np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1
-    return [(float(t[a]), float(t[b])) for a, b in zip(starts, stops)]
+    return [(float(t[a]), float(t[b])) for a, b in zip(starts, stops, strict=True)]
 
 
 def _check(window, threshold, signals) -> None:
@@ -389,6 +390,7 @@ def _cache_key(model: RobotModel, arrays, window, threshold, signals, motion_key
     if ks is None:
         return None
     geometry = ks.geometry_key(ks.geometry(model))
+    digest: tuple[Any, ...] | bytes
     if motion_key is not None:  # the motion by name (its grid t is compared on a hit)
         digest = (geometry, motion_key, tuple(a.shape for a in arrays))
     else:  # the signals' bytes
@@ -533,6 +535,8 @@ def excitation(result, model: RobotModel, window: float = DEFAULT_WINDOW,
 
 
 __all__ = [
-    "Excitation", "ExcitationTracker", "excitation", "excitation_of", "reference_excitation", "trajectory_excitation",
-    "windowed_measure", "information_measure", "regressor_history", "spans_of", "DEFAULT_WINDOW", "DEFAULT_THRESHOLD",
+    "Excitation", "ExcitationTracker", "excitation", "excitation_of", "reference_excitation",
+    "trajectory_excitation",
+    "windowed_measure", "information_measure", "regressor_history", "spans_of", "DEFAULT_WINDOW",
+    "DEFAULT_THRESHOLD",
 ]

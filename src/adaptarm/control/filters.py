@@ -57,7 +57,7 @@ class ErrorFilter:
         self.description = description
 
     @classmethod
-    def from_table(cls, table, dof: int | None = None) -> "ErrorFilter":
+    def from_table(cls, table, dof: int | None = None) -> ErrorFilter:
         """The filter of a scenario's ``filter`` table: ``{"lambda": 5.0}`` (one or one per
         joint: :meth:`first_order`) or ``{"num": [...], "den": [...]}``
         (:meth:`transfer_functions`); ``dof`` for a single lambda."""
@@ -73,7 +73,7 @@ class ErrorFilter:
                          f"{', '.join(sorted(map(str, keys)))}")
 
     @classmethod
-    def first_order(cls, lam, dof: int | None = None) -> "ErrorFilter":
+    def first_order(cls, lam, dof: int | None = None) -> ErrorFilter:
         """H(s) = 1/(s + lambda) per joint: r = e' + lambda e (lambda scalar or one per joint;
         ``dof`` may be left out for one lambda per joint)."""
         lam = np.array(lam, dtype=float).reshape(-1)
@@ -93,7 +93,7 @@ class ErrorFilter:
         return cls(lam, description=f"H(s) = 1/(s + lambda), lambda = {lam.tolist()}")
 
     @classmethod
-    def transfer_functions(cls, num, den) -> "ErrorFilter":
+    def transfer_functions(cls, num, den) -> ErrorFilter:
         """General diagonal H_i(s) = N_i(s)/D_i(s), coefficients highest power first.
 
         Requires deg D_i = deg N_i + 1 (strictly proper, relative degree one), equal leading
@@ -103,7 +103,7 @@ class ErrorFilter:
         if len(num) != len(den) or len(num) == 0:
             raise ModelError("filter num and den must be lists with one polynomial per joint")
         cs, blocks = [], []
-        for i, (nu, de) in enumerate(zip(num, den)):
+        for i, (nu, de) in enumerate(zip(num, den, strict=True)):
             N = _poly(f"num[{i}]", nu)
             D = _poly(f"den[{i}]", de)
             if D.size != N.size + 1:

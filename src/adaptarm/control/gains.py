@@ -5,11 +5,13 @@ from __future__ import annotations
 import numpy as np
 
 from .._checks import all_finite, diagonal_matrix, filled
-from .._checks import finite_vector, positive_vector  # noqa: F401  (re-exported)
+from .._checks import finite_vector as finite_vector  # re-exported
+from .._checks import positive_vector as positive_vector  # re-exported
 from ..errors import ModelError
 
 
-def gain_matrix(name: str, value, n: int, *, definite: bool, allow_scalar: bool = True) -> np.ndarray:
+def gain_matrix(name: str, value, n: int, *, definite: bool,
+                allow_scalar: bool = True) -> np.ndarray:
     """Return ``value`` as a symmetric (n, n) matrix, checked.
 
     ``value`` may be a scalar (times identity), a length-n vector (diagonal) or an (n, n)

@@ -167,9 +167,9 @@ def _ordinary_parameter_map(model: RobotModel) -> tuple[np.ndarray, np.ndarray]:
             q, qd, a, b = rng.uniform(-1.5, 1.5, (4, n))
             Ps.append(model.regressor(q, qd, a, b))
             Ys.append(model.full_regressor(q, qd, a, b))
-        Ps, Ys = np.vstack(Ps), np.vstack(Ys)
-        Tn = np.linalg.lstsq(Ps, Ys, rcond=None)[0]
-        if (np.allclose(Ps @ Tn, Ys, rtol=0, atol=1e-8 * max(1.0, np.abs(Ys).max()))
+        Psi_all, Y_all = np.vstack(Ps), np.vstack(Ys)
+        Tn = np.linalg.lstsq(Psi_all, Y_all, rcond=None)[0]
+        if (np.allclose(Psi_all @ Tn, Y_all, rtol=0, atol=1e-8 * max(1.0, np.abs(Y_all).max()))
                 and np.allclose(Tn @ theta, P, rtol=1e-8, atol=1e-10)):
             Tn[np.abs(Tn) < 1e-12] = 0.0
             return Tn, theta.copy()
@@ -538,7 +538,6 @@ class ConcurrentLearningController(_PredictionErrorController):
     def __init__(self, model: RobotModel, *, stack_size: int | None = None, record_tol=0.05,
                  lam_f=10.0, kappa=1.0, **kwargs):
         super().__init__(model, lam_f=lam_f, kappa=kappa, **kwargs)
-        widths = [b.stop - b.start for b in model.blocks]
         size = default_stack_size(model) if stack_size is None else stack_size
         if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 1:
             raise ModelError(f"stack_size must be a positive whole number, got {stack_size!r}")

@@ -17,8 +17,8 @@ only, so its block is p_i = [m_{i+1..n-1}, h_{i..n-1}, J_{i..n-1}] (3 (n - i) - 
 copy per row). For n = 2 this is the paper's arm with P4, P5 split into (m, h) times a known g.
 
 The equations are scalar kernels ``planar_chain_*`` (indexing and ``math`` only) in the uniform
-signature of :mod:`adaptarm.simulation.compiled`; the model calls their compiled versions, and the compiled
-closed loop compiles the same functions.
+signature of :mod:`adaptarm.simulation.compiled`; the model calls their compiled versions, and the
+compiled closed loop compiles the same functions.
 """
 
 from __future__ import annotations
@@ -210,7 +210,7 @@ class PlanarChain(StoredModel):
         arrs = [np.array(v, dtype=float).reshape(-1) for v in (lengths, masses, com, inertias)]
         n = arrs[0].size
         labels = ("lengths", "masses", "com", "inertias")
-        for lab, a in zip(labels, arrs):
+        for lab, a in zip(labels, arrs, strict=True):
             if a.size != n or n < 1:
                 raise ModelError(f"planar chain: {lab} must have one entry per link ({n})")
             if not np.all(np.isfinite(a)):
@@ -225,15 +225,20 @@ class PlanarChain(StoredModel):
         self.lengths, self.masses, self.com, self.inertias, self.g = l, m, lc, I, float(g)
         h = m * lc
         J = I + m * lc**2
-        P, names, blocks = [], [], []
+        P: list[float] = []
+        names: list[str] = []
+        blocks: list[slice] = []
         for i in range(n):
             start = len(P)
             for k in range(i + 1, n):
-                P.append(m[k]); names.append(f"row{i + 1}_m{k + 1}")
+                P.append(m[k])
+                names.append(f"row{i + 1}_m{k + 1}")
             for k in range(i, n):
-                P.append(h[k]); names.append(f"row{i + 1}_h{k + 1}")
+                P.append(h[k])
+                names.append(f"row{i + 1}_h{k + 1}")
             for k in range(i, n):
-                P.append(J[k]); names.append(f"row{i + 1}_J{k + 1}")
+                P.append(J[k])
+                names.append(f"row{i + 1}_J{k + 1}")
             blocks.append(slice(start, len(P)))
         self._P = np.array(P)
         self._P.setflags(write=False)
@@ -244,7 +249,7 @@ class PlanarChain(StoredModel):
         self.name = name or f"planar-{n}link"
 
     @classmethod
-    def example(cls, n: int = 3) -> "PlanarChain":
+    def example(cls, n: int = 3) -> PlanarChain:
         """A uniform-rod chain: l = 0.5, 0.4, ... m, m = 3, 2, ... kg (example numbers)."""
         l = np.linspace(0.5, 0.3, n) if n > 1 else np.array([0.5])
         m = np.linspace(3.0, 1.0, n) if n > 1 else np.array([3.0])
@@ -270,7 +275,7 @@ class PlanarChain(StoredModel):
         """P' = P + dP with a payload on the last link (:meth:`payload_delta`)."""
         return self._P + self.payload_delta(payload)
 
-    def with_payload(self, payload) -> "PlanarChain":
+    def with_payload(self, payload) -> PlanarChain:
         """The chain with the payload rigidly attached to its last link (its mass, centre of
         mass and inertia combined; same lengths and g)."""
         m, h, J = payload.planar(f"the planar chain {self.name!r}")

@@ -184,12 +184,12 @@ class TwoLinkPlanar(RobotModel):
         return cls((P1, P2, P3, P4, P5, P2, P3, P5), physical=vals)
 
     @classmethod
-    def paper(cls) -> "TwoLinkPlanar":
+    def paper(cls) -> TwoLinkPlanar:
         """The paper's arm with its physical realisation (reduced gravity g = 1.25/0.63)."""
         return cls.from_physical(**PAPER_PHYSICAL)
 
-    dof = 2  # type: ignore[assignment]
-    blocks = (slice(0, 5), slice(5, 8))  # type: ignore[assignment]
+    dof = 2
+    blocks = (slice(0, 5), slice(5, 8))
 
     @property
     def parameters(self) -> np.ndarray:
@@ -221,8 +221,8 @@ class TwoLinkPlanar(RobotModel):
         """dP of a payload on link 2, linear in its inertial parameters.
 
         For a :class:`~adaptarm.models.payload.Payload` with m, m c_x and I_zz at the link
-        frame's origin, link 2's m2 -> m2 + m, m2 lc2 -> m2 lc2 + m c_x, J2 = I2 + m2 lc2^2 -> J2 + I_zz, so
-        with P1 = J1 + m2 l1^2 + J2, P2 = J2, P3 = l1 m2 lc2, P4 = g (m1 lc1 + m2 l1),
+        frame's origin, link 2's m2 -> m2 + m, m2 lc2 -> m2 lc2 + m c_x, J2 = I2 + m2 lc2^2 -> J2 +
+        I_zz, so with P1 = J1 + m2 l1^2 + J2, P2 = J2, P3 = l1 m2 lc2, P4 = g (m1 lc1 + m2 l1),
         P5 = g m2 lc2:
         dP = [m l1^2 + I_zz, I_zz, l1 m c_x, g l1 m, g m c_x] and the same for P6, P7, P8.
         """
@@ -236,7 +236,7 @@ class TwoLinkPlanar(RobotModel):
         """P' = P + dP with a payload on link 2 (:meth:`payload_delta`)."""
         return self._P + self.payload_delta(payload)
 
-    def with_payload(self, payload) -> "TwoLinkPlanar":
+    def with_payload(self, payload) -> TwoLinkPlanar:
         """The arm with the payload rigidly attached to link 2: parameters P + dP, link data
         m2, lc2, I2 of the combined link 2 (for plants that need the geometry)."""
         phys = dict(self._link_data())

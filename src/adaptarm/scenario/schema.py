@@ -11,15 +11,34 @@ from __future__ import annotations
 
 import math
 import os
-from typing import Any, Callable, Mapping
+from collections.abc import Callable, Mapping
+from typing import Any, cast
 
 import numpy as np
 
 from ..errors import ModelError, ScenarioError
-from ..fields import (Section, _fmt, boolean, choice, matrix_or_vector, nested_lists, number,
-                      plain, string, string_list, vector)
-from .build import (_sensor_in_use, build_controller, build_filter, build_model, build_payload,
-                    friction_model)
+from ..fields import (
+    Section,
+    _fmt,
+    boolean,
+    choice,
+    matrix_or_vector,
+    nested_lists,
+    number,
+    plain,
+    string,
+    string_list,
+    vector,
+)
+from .build import (
+    _sensor_in_use,
+    build_controller,
+    build_filter,
+    build_model,
+    build_payload,
+    friction_model,
+)
+
 
 def _locked_joints(path, v):
     """A list of joint names (locked at neutral), or a table name = position (a continuous
@@ -81,7 +100,8 @@ def _validate_plant(raw, model) -> dict:
     if engine == "pinocchio" and not _is_urdf(model):
         raise sec.error("engine", f"'pinocchio' needs a URDF robot, {model.name!r} is analytic")
     if engine == "mujoco" and not _is_urdf(model) and getattr(model, "physical", None) is None:
-        raise sec.error("engine", f"'mujoco' needs a URDF robot or physical link data ({model.name!r})")
+        raise sec.error("engine",
+                        f"'mujoco' needs a URDF robot or physical link data ({model.name!r})")
     for name in ("viscous", "coulomb", "armature"):
         sec.take(name, vector(n, nonneg=True), default=[0.0] * n)
     sec.take("coulomb_smoothing", number(positive=True), default=0.05)
@@ -166,7 +186,8 @@ def _validate_faults(sec: Section, n: int) -> None:
     def torque_limit(path, v):
         if isinstance(v, str):
             if v != "none":
-                raise ScenarioError(f"{path}: must be {n} positive numbers or 'none', got {_fmt(v)}")
+                raise ScenarioError(f"{path}: must be {n} positive numbers or 'none', got "
+                                    f"{_fmt(v)}")
             return v
         return vector(n, positive=True)(path, v)
 
@@ -305,7 +326,8 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None, *,
     if rob is not None and rob["kind"] == "projection" and isinstance(
         sec.out["initial_parameters"], list
     ):
-        for j, (v, lo, hi) in enumerate(zip(sec.out["initial_parameters"], rob["lower"], rob["upper"])):
+        bounds = zip(sec.out["initial_parameters"], rob["lower"], rob["upper"], strict=True)
+        for j, (v, lo, hi) in enumerate(bounds):
             if not lo <= v <= hi:
                 raise ScenarioError(
                     f"controller.initial_parameters[{j}]: must lie in the projection box of "
@@ -361,10 +383,10 @@ def _validate_own_law(sec: Section, spec: str, model, n: int, p: int, built: dic
     :class:`adaptarm.control.Law` interface, whose keys (:attr:`~adaptarm.control.Law.keys`)
     are checked here as the built-in keys are, and whose function is compiled once (a broken
     file is one line naming it)."""
-    from ..control.law import REQUIRED, compile_check, law_class, resolve_law
+    from ..control.law import REQUIRED, Law, compile_check, law_class, resolve_law
 
     origin = resolve_law(spec, base_dir)
-    cls = law_class(origin)
+    cls = cast("type[Law]", law_class(origin))  # law_class gives a Law subclass
     sec.take("law", lambda path, v: origin)
     sec.take("input_scaling_estimate", vector(n, positive=True), default=[1.0] * n)
     filt: dict[str, Any] = {}
@@ -383,8 +405,10 @@ def _validate_own_law(sec: Section, spec: str, model, n: int, p: int, built: dic
         sec.take("initial_parameter_scale", number(), default=None)
         sec.take("initial_parameters", vector(p), default=[0.0] * p)
     for name, key in cls.keys.items():
-        sec.take(name, lambda path, v, key=key: key.check(path, v, n, p),
-                 default=key.default if key.default is not REQUIRED else REQUIRED)
+        def check(path: str, v: Any, key: Any = key) -> Any:
+            return key.check(path, v, n, p)
+
+        sec.take(name, check, default=key.default if key.default is not REQUIRED else REQUIRED)
     out = sec.finish()
     try:
         controller = build_controller(out, model, filter=filt.get("filter"))
@@ -423,14 +447,15 @@ def _validate_robust(path: str, v, law: str, n: int, p: int) -> dict:
         if owner != kind:
             sec.only((key,), f"with kind = {owner!r}")
     if kind in ("sigma", "e-mod"):
-        sec.take(ROBUST_KINDS[kind], number(positive=True))
+        sec.take(ROBUST_KINDS[kind] or kind, number(positive=True))  # sigma, nu: never None
     elif kind == "deadzone":
         w = sec.raw("width")
-        sec.take("width", vector(n, positive=True) if isinstance(w, (list, tuple)) else number(positive=True))
+        sec.take("width", vector(n, positive=True) if isinstance(w, (list, tuple))
+                 else number(positive=True))
     else:
         lo = sec.take("lower", vector(p))
         hi = sec.take("upper", vector(p))
-        for j, (a, b) in enumerate(zip(lo, hi)):
+        for j, (a, b) in enumerate(zip(lo, hi, strict=True)):
             if not a < b:
                 raise ScenarioError(f"{path}.upper[{j}]: must exceed lower[{j}] ({a}), got {b}")
     out = sec.finish()
@@ -487,7 +512,7 @@ def _validate_trajectory(raw, model) -> dict:
         sec.take("offset", vector(n), default=[0.0] * n)
         amp = sec.take("amplitude", nested_lists(n))
         freq = sec.take("frequency", nested_lists(n))
-        for i, (a, f) in enumerate(zip(amp, freq)):
+        for i, (a, f) in enumerate(zip(amp, freq, strict=True)):
             if len(a) != len(f):
                 raise ScenarioError(
                     f"trajectory.frequency[{i}]: must have as many harmonics as amplitude[{i}] "
@@ -597,7 +622,8 @@ def _validate_simulation(raw, model) -> dict:
         )
     dt = sec.take("output_dt", number(positive=True), default=1e-3)
     if dt > duration:
-        raise ScenarioError(f"simulation.output_dt: must not exceed duration ({duration}), got {dt}")
+        raise ScenarioError(f"simulation.output_dt: must not exceed duration ({duration}), got "
+                            f"{dt}")
     if duration / dt > MAX_OUTPUT_SAMPLES:
         raise ScenarioError(
             f"simulation.output_dt: too many output samples (over {MAX_OUTPUT_SAMPLES:.0e})"
@@ -625,7 +651,8 @@ def _validate_simulation(raw, model) -> dict:
                 f"simulation.rate_hz: duration {duration} s must be a whole number of samples"
             )
         if substeps > MAX_SUBSTEPS:
-            raise ScenarioError(f"simulation.substeps: must be at most {MAX_SUBSTEPS}, got {substeps}")
+            raise ScenarioError(f"simulation.substeps: must be at most {MAX_SUBSTEPS}, got "
+                                f"{substeps}")
         if duration * rate * substeps > MAX_PLANT_STEPS:
             raise ScenarioError(
                 f"simulation.substeps: {duration * rate:.3g} samples (duration x rate_hz) x "
@@ -698,7 +725,8 @@ def _cross_check(out: dict) -> None:
             f"needs simulation.mode = 'sampled', got {sim['mode']!r}"
         )
     if ctrl.get("anti_windup", "none") != "none" and plant["torque_limit"] in (None, "none"):
-        raise ScenarioError("controller.anti_windup: needs plant.torque_limit (the limits it acts on)")
+        raise ScenarioError("controller.anti_windup: needs plant.torque_limit (the limits it acts "
+                            "on)")
     payload = plant["payload"]
     if payload is not None and payload["at"] >= sim["duration"]:
         raise ScenarioError(
@@ -708,6 +736,6 @@ def _cross_check(out: dict) -> None:
     change = plant["input_scaling_change"]
     if change is not None and change["at"] >= sim["duration"]:
         raise ScenarioError(
-            f"plant.input_scaling_change.at: must be inside the run (duration {sim['duration']} s), "
-            f"got {change['at']}"
+            "plant.input_scaling_change.at: must be inside the run "
+            f"(duration {sim['duration']} s), got {change['at']}"
         )

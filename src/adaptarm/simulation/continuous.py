@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
+from typing import Any
 
 import numpy as np
 
@@ -32,7 +33,7 @@ def segments(duration: float, *breakpoint_sets) -> list[tuple[float, float]]:
     """Split [0, duration] at every breakpoint strictly inside it."""
     cuts = sorted({float(b) for bs in breakpoint_sets for b in bs if 0.0 < b < duration})
     edges = [0.0, *cuts, float(duration)]
-    return list(zip(edges[:-1], edges[1:]))
+    return list(zip(edges[:-1], edges[1:], strict=True))
 
 
 #: a stall: this many right-hand-side evaluations that move time by less than
@@ -60,7 +61,8 @@ class WallClock:
         elapsed = time.monotonic() - self.start
         if elapsed > self.max_wall_s:
             raise SimulationError(
-                f"over simulation.max_wall_s = {self.max_wall_s:g} s of wall time at t = {t:.6g} s: "
+                f"over simulation.max_wall_s = {self.max_wall_s:g} s of wall time "
+                f"at t = {t:.6g} s: "
                 "the closed loop is too stiff or too long to finish (gains, filter or rates too "
                 "large, or the duration too long); raise simulation.max_wall_s to wait longer"
             )
@@ -86,7 +88,7 @@ class _Budget:
         self.clock = clock
         self.t_max = -math.inf
         self.t_low = math.inf  # the lowest time of this window's evaluations
-        self.t_mark = None
+        self.t_mark: float | None = None
 
     def spend(self, t: float) -> None:
         self.count += 1
@@ -122,6 +124,7 @@ class _Budget:
         """After PROJECT_AFTER_S of wall time: stop a run whose pace so far needs more than
         twice the evaluation budget (rather than spending all of it first)."""
         clock = self.clock
+        assert clock is not None  # called only with a clock (__call__)
         if not clock.duration or time.monotonic() - clock.start <= PROJECT_AFTER_S:
             return
         needed = self.count * clock.duration / self.t_max if self.t_max > 0 else math.inf
@@ -215,7 +218,8 @@ def simulate_continuous(
     n = plant.dof
     if controller.dof != n or trajectory.dof != n:
         raise SimulationError(
-            f"joint counts differ: plant {n}, controller {controller.dof}, trajectory {trajectory.dof}"
+            f"joint counts differ: plant {n}, controller {controller.dof}, trajectory "
+            f"{trajectory.dof}"
         )
     ref0 = trajectory(0.0)
     q0 = ref0.q_d.copy() if initial_q is None else np.asarray(initial_q, float)
@@ -228,7 +232,8 @@ def simulate_continuous(
                               "needs the sampled-data loop (simulation.mode = 'sampled')")
     budget = _Budget(max_evaluations, WallClock(max_wall_s, duration))
     ts, ys = [], []
-    stats = {"method": method, "rtol": rtol, "atol": atol, "nfev": 0, "njev": 0, "nlu": 0}
+    stats: dict[str, Any] = {"method": method, "rtol": rtol, "atol": atol, "nfev": 0, "njev": 0,
+                             "nlu": 0}
     y = y0
     segs = segments(duration, trajectory.breakpoints, plant.breakpoints)
     hook = progress.current()
@@ -266,7 +271,8 @@ def simulate_continuous(
             t_fail = reached[-1] if reached.size else budget.t_max
             where = f" near t = {t_fail:.6g} s" if math.isfinite(t_fail) else ""
             raise SimulationError(
-                f"integration failed on [{a:g}, {b:g}] s{where}: {' '.join(str(sol.message).split())} (the closed loop "
+                f"integration failed on [{a:g}, {b:g}] s{where}: "
+                f"{' '.join(str(sol.message).split())} (the closed loop "
                 "diverged or is too stiff for these gains and tolerances)"
             )
         if not np.all(np.isfinite(sol.y)):

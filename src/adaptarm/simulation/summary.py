@@ -210,7 +210,7 @@ def drift_summary(result) -> dict[str, Any] | None:
     if "drift_flagged" in extra:
         F = extra["drift_flagged"] > 0.5
         out["flagged"] = [bool(b) for b in F[-1]]
-        since = []
+        since: list[float | None] = []
         for i in range(F.shape[1]):
             if not F[-1, i]:
                 since.append(None)
@@ -224,4 +224,5 @@ def drift_summary(result) -> dict[str, Any] | None:
 
 __all__ = ["ROW_FIELDS", "ROW_SCALARS", "row_size", "metrics_add", "metrics_finish",
            "metrics_of", "series_row", "metrics_dict", "result_metrics", "drift_summary",
-           "NOT_EXCITED", "excitation_settings", "EXCITATION_WINDOW", "EXCITATION_THRESHOLD", "clean"]
+           "NOT_EXCITED", "excitation_settings", "EXCITATION_WINDOW", "EXCITATION_THRESHOLD",
+           "clean"]

@@ -15,14 +15,14 @@ from typing import Any
 import numpy as np
 
 from ...errors import SimulationError
+from ...jit.binding import bind, first_call
 from ...models.base import RobotModel
+from ...models.kernels import KernelSet, kernels_for, pack_geometry, register_kernels  # noqa: F401  (re-exported)
+from ...trajectories import TRAJ_PYTHON, flat_trajectory
 from ..result import Result, build_result, frozen_buffer
 from ..sampled import sample_plan, sample_times
 from ..summary import row_size
-from ...trajectories import TRAJ_PYTHON, flat_trajectory
 
-from ...jit.binding import bind, first_call
-from ...models.kernels import KernelSet, kernels_for, pack_geometry, register_kernels  # noqa: F401  (re-exported)
 
 # ------------------------------------------------------------------- binding loop to kernels
 def loop_module(kernels: KernelSet | str, law=None):
@@ -67,7 +67,7 @@ class RunArrays:
     qd0: np.ndarray
     x0: np.ndarray
     traj: tuple  # the trajectory for the loop (flat_trajectory; code TRAJ_PYTHON: read ``ref``)
-    ref: tuple[np.ndarray, np.ndarray, np.ndarray]  # (n_samples + 1, n) each, or (0, n)
+    ref: tuple[np.ndarray, ...]  # (q_d, q_d', q_d''): (n_samples + 1, n) each, or (0, n)
     h: float
     n_samples: int
     every: int
@@ -110,7 +110,8 @@ def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, ini
     n = plant.dof
     if controller.dof != n or trajectory.dof != n:
         raise SimulationError(
-            f"joint counts differ: plant {n}, controller {controller.dof}, trajectory {trajectory.dof}"
+            f"joint counts differ: plant {n}, controller {controller.dof}, trajectory "
+            f"{trajectory.dof}"
         )
     reason = None if checked else supports(plant, controller, sensor)
     if reason:
@@ -120,6 +121,7 @@ def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, ini
 
     pm = plant_kernel_model(plant, controller.model)
     ks = kernels_for(pm)
+    assert ks is not None  # the compiled engine runs models with kernels (choose_engine)
     traj = flat_trajectory(trajectory) if ref is None else SAMPLED_TRAJECTORY
     if traj[0] != TRAJ_PYTHON:
         ref = (np.empty((0, n)),) * 3
