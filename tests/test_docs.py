@@ -75,7 +75,8 @@ def _public_objects():
             names.append(f"{mod.__name__}.{obj.__qualname__}")
             if inspect.isclass(obj):
                 names += [f"{mod.__name__}.{obj.__qualname__}.{m}" for m, v in vars(obj).items()
-                          if not m.startswith("_") and (inspect.isfunction(v) or isinstance(v, property))]
+                          if not m.startswith("_")
+                          and (inspect.isfunction(v) or isinstance(v, property))]
     return sorted(set(names))
 
 
@@ -402,7 +403,8 @@ def test_tutorial_commands_parse_and_name_existing_files():
     assert seen >= 15
     named = set()
     for page in (ROOT / "docs").rglob("*.rst"):
-        named |= set(re.findall(r"(?:examples|docs/tutorials/files|benchmarks)/[\w./-]+\.(?:toml|py)",
+        named |= set(re.findall(r"(?:examples|docs/tutorials/files|benchmarks)/[\w./-]+"
+                                r"\.(?:toml|py)",
                                 page.read_text()))
     named |= set(re.findall(r"\.\./\.\./(examples/[\w./-]+)", "\n".join(
         p.read_text() for p in (ROOT / "docs").rglob("*.rst"))))
@@ -474,7 +476,8 @@ def test_tutorial_commands_run(tmp_path):
             if "--backend dask" in line:  # once the worker has registered with the scheduler
                 deadline = time.monotonic() + 180
                 while time.monotonic() < deadline and not any(
-                        "Registered to" in p.read_text() for p in tmp_path.glob("background-*.log")):
+                        "Registered to" in p.read_text()
+                        for p in tmp_path.glob("background-*.log")):
                     time.sleep(1)
             proc = subprocess.run(["bash", "-c", line], cwd=tmp_path, env=env,
                                   capture_output=True, text=True, timeout=900)

@@ -5,10 +5,10 @@ Findings of issue 11 held here: on the paper's single cubic (q_2 = 2 q_1 through
 Psi is never excited (lambda_min ~1e-14 of lambda_max 183 over the move) and the drift monitor
 says "not excited" where it used to report a_2 / a_1 = 1.46 (truth 1.0); three moves through
 [1, 2], [-0.5, 1], [0.5, -1] excite both rows (condition numbers 428 and 195, 11 and 5.8 once
-normalised by the diagonal) and the ratio is reported; gradient adaptation on that finite motion does not reach M(A_hat A^-1) P.
+normalised by the diagonal) and the ratio is reported; gradient adaptation on that finite motion
+does not reach M(A_hat A^-1) P.
 """
 
-import copy
 from pathlib import Path
 
 import numpy as np
@@ -68,7 +68,7 @@ def test_windowed_measure_is_the_eigenvalues_of_the_trapezoidal_information_matr
         for i, F in enumerate(rows):
             sel = np.flatnonzero((t >= t[k] - 1.0) & (t <= t[k]))
             W = np.zeros((F.shape[1],) * 2)
-            for a, b in zip(sel[:-1], sel[1:]):
+            for a, b in zip(sel[:-1], sel[1:], strict=True):
                 W += 0.5 * (np.outer(F[a], F[a]) + np.outer(F[b], F[b])) * (t[b] - t[a])
             ev = np.linalg.eigvalsh(W) if sel.size > 1 else np.zeros(1)
             assert lmax[k, i] == pytest.approx(max(ev[-1], 0.0), rel=1e-9, abs=1e-12)
@@ -182,7 +182,8 @@ def test_waypoint_moves_excite_both_rows_with_the_issues_condition_numbers():
     cond = 1.0 / exc.measure[-1]
     assert cond[0] == pytest.approx(11.3, rel=0.01)       # measured 11.32
     assert cond[1] == pytest.approx(5.8, rel=0.01)        # measured 5.79
-    one_move = trajectory_excitation(Cubic([0.0, 0.0], [1.0, 2.0], 1.0), ARM, 1.0, window=1.0, dt=1e-3)
+    one_move = trajectory_excitation(Cubic([0.0, 0.0], [1.0, 2.0], 1.0), ARM, 1.0, window=1.0,
+                                     dt=1e-3)
     assert one_move.measure[-1, 0] < 1e-12             # one move: row 1 singular
 
 
@@ -196,7 +197,8 @@ def test_drift_ratio_is_reported_on_the_waypoints(waypoints):
     assert drift["excited"] == [True, True]
     assert isinstance(drift["ratio_estimate"][1], float)
     R = waypoints.extra["drift_ratio"][:, 1]
-    assert np.isnan(R[waypoints.t < first[0]]).all() and np.isfinite(R[waypoints.t >= first[0]]).all()
+    assert np.isnan(R[waypoints.t < first[0]]).all()
+    assert np.isfinite(R[waypoints.t >= first[0]]).all()
 
 
 def test_gradient_adaptation_does_not_reach_the_eq24_limit_on_the_waypoints(waypoints):
@@ -210,7 +212,8 @@ def test_gradient_adaptation_does_not_reach_the_eq24_limit_on_the_waypoints(wayp
     assert d0 == pytest.approx(3.52, abs=0.01)
     assert dT == pytest.approx(3.30, abs=0.02)
     assert dT > 0.9 * d0                                   # not reached, barely closer
-    assert waypoints.metrics()["drift_monitor"]["ratio_estimate"][1] == pytest.approx(1.31, abs=0.02)
+    ratio = waypoints.metrics()["drift_monitor"]["ratio_estimate"][1]
+    assert ratio == pytest.approx(1.31, abs=0.02)
 
 
 def test_batch_rows_gate_like_single_runs():
@@ -218,7 +221,7 @@ def test_batch_rows_gate_like_single_runs():
     for s in scns:
         s["simulation"]["duration"] = 3.0
     rows = run_batch(scns, parallel=False)
-    for s, row in zip(scns, rows):
+    for s, row in zip(scns, rows, strict=True):
         assert row == dict(flatten_metrics(adaptarm.simulate(s).metrics()), status="ok",
                            engine="compiled")
     assert [r["drift_monitor_excited_1"] for r in rows] == [0.0, 1.0]
@@ -375,7 +378,8 @@ def test_panda_waypoints_excite_only_the_rows_its_motion_can_identify():
     beyond the joint) are dependent along four waypoint moves: 0, never excited."""
     from adaptarm.trajectories import Waypoints as W
 
-    model = build(adaptarm.load_scenario(read_toml(ROOT / "examples" / "panda.toml"))).controller.model
+    scn = adaptarm.load_scenario(read_toml(ROOT / "examples" / "panda.toml"))
+    model = build(scn).controller.model
     q0 = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
     points = [q0 + d for d in ([0.5, 0.385, -0.4, 0.456, 0.5, -0.371, 0.615],
                                [-0.4, 0.3, 0.4, 0.3, -0.5, 0.3, -0.6],

@@ -18,10 +18,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from adaptarm.control import (AdaptiveController, CompositeController,
-                              ComputedTorqueController, ConcurrentLearningController,
-                              ErrorFilter, PDGravityController, SlotineLiController,
-                              non_adaptive)
+from adaptarm.control import (
+    AdaptiveController,
+    CompositeController,
+    ComputedTorqueController,
+    ConcurrentLearningController,
+    ErrorFilter,
+    PDGravityController,
+    SlotineLiController,
+    non_adaptive,
+)
 from adaptarm.control.laws import ordinary_parameter_map
 from adaptarm.control.robust import BoxProjection, DeadZone, EModification, SigmaModification
 from adaptarm.models import get_model
@@ -242,11 +248,11 @@ def test_signals(name, which):
             assert_rel(qr_dd, ref.qdd_d + lam * (ref.qd_d - qd))
         assert_rel(qr_d, qd + r)  # Eq. (3): q_r' = q' + r
         out, dxf = flt.signals(q, qd, ref, x_f)
-        for got, want in zip(out, (e, ed, r, qr_d, qr_dd)):
+        for got, want in zip(out, (e, ed, r, qr_d, qr_dd), strict=True):
             assert_rel(got, want)
         assert_rel(dxf, dx_f)
         sig = ctrl.signals(q, qd, ref, x)
-        for got, want in zip(sig, (e, ed, r, qr_d, qr_dd)):
+        for got, want in zip(sig, (e, ed, r, qr_d, qr_dd), strict=True):
             assert_rel(got, want)
         _, dx = ctrl.evaluate(0.0, q, qd, ref, x)
         assert_rel(dx[ctrl.slice_z], r)
@@ -380,7 +386,7 @@ def test_dead_zone(name):
         ctrl = AdaptiveController(model, A_hat=A_hat, K=K, Ki=Ki, Gamma=Gamma, filter=flt,
                                   robust=DeadZone(width))
         ra = np.where(np.abs(r) <= width, 0.0, r - np.sign(r) * width)
-        seen.update(zip(inside.tolist(), np.sign(r).tolist()))
+        seen.update(zip(inside.tolist(), np.sign(r).tolist(), strict=True))
         orc = adaptive_oracle(model, flt, A_hat, K, Ki, Gamma, q, qd, ref, x, ra=ra)
         _, dx = check_law(ctrl, orc, q, qd, ref, x, dP_scale=np.abs(orc["dP"]).max())
         if inside.all():
@@ -696,7 +702,7 @@ def test_filtered_regressor(name):
         Ps = [f.parameters for f in fam]
         dyn = [(f.mass_matrix, f.coriolis_matrix, f.gravity) for f in fam]
         # the blocks are spanned: the products determine S' entirely
-        for i, b in enumerate(model.blocks):
+        for _i, b in enumerate(model.blocks):
             assert np.linalg.matrix_rank(np.array([P[b] for P in Ps])) == b.stop - b.start
     for _ in range(4):
         q, qd, ref = random_point(rng, n)
@@ -705,7 +711,7 @@ def test_filtered_regressor(name):
         W, dS_orc = filtered_oracle(model, q, qd, S, lam_f)
         _, dx = ctrl.evaluate(0.0, q, qd, ref, x.copy())
         dS = dx[ctrl.slice_law][:n * p].reshape(n, p)
-        for P, (D, C, G) in zip(Ps, dyn):
+        for P, (D, C, G) in zip(Ps, dyn, strict=True):
             assert_rel(W @ P, lam_f * D(q) @ qd + S @ P)
             Dd = tl_Ddot(q, qd, P) if model is TWO else d_dot_fd(D, q, qd)
             want = lam_f * (C(q, qd) @ qd + G(q) - Dd @ qd - lam_f * D(q) @ qd - S @ P)
@@ -1151,7 +1157,7 @@ def test_slotine_li_lyapunov_decrease(name):
     theta_true = np.linalg.lstsq(T, model.parameters, rcond=None)[0]
     assert_rel(T @ theta_true, model.parameters)
     a = 0.7
-    for q, qd, ref, x, theta, r, Y, dx_f in slotine_li_points(model, n, rng, flt, T, ctrl, 4):
+    for q, qd, ref, x, theta, r, _Y, _dx_f in slotine_li_points(model, n, rng, flt, T, ctrl, 4):
         tau, dx = ctrl.evaluate(0.0, q, qd, ref, x.copy())
         ed = ref.qd_d - qd
         qdd = np.linalg.solve(D(q), a * tau - C(q, qd) @ qd - G(q))

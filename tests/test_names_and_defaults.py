@@ -10,8 +10,12 @@ import pytest
 
 import adaptarm
 from adaptarm import cli
-from adaptarm.control import (AdaptiveController, CompositeController, ComputedTorqueController,
-                              SlotineLiController)
+from adaptarm.control import (
+    AdaptiveController,
+    CompositeController,
+    ComputedTorqueController,
+    SlotineLiController,
+)
 from adaptarm.control.filters import ErrorFilter
 from adaptarm.errors import DefaultWarning, ModelError
 from adaptarm.models import get_model

@@ -286,7 +286,7 @@ def _rgb(canvas):
     return Image.frombuffer("RGBA", (w, h), buf, "raw", "RGBA", 0, 1).convert("RGB")
 
 
-def _save_gif(frames: "_Frames", path: str, fps: int) -> None:
+def _save_gif(frames: _Frames, path: str, fps: int) -> None:
     """The frames as a looping GIF with one shared palette (Pillow; each frame stored as its
     difference from the one before). The background is quantised once, each frame's regions
     on their own."""
@@ -304,7 +304,7 @@ def _save_gif(frames: "_Frames", path: str, fps: int) -> None:
                   duration=round(1000 / fps), loop=0, optimize=False)
 
 
-def _save_mp4(frames: "_Frames", path: str, fps: int) -> None:
+def _save_mp4(frames: _Frames, path: str, fps: int) -> None:
     """The frames as H.264 MP4 through ffmpeg (raw RGB on its standard input)."""
     import subprocess
 
@@ -455,7 +455,7 @@ def render(motion: Motion, out, *, speed: float = 1.0, fps: int = FPS, model=Non
             moving = ghosts + arms
 
             def draw(k):
-                for ch, g, a in zip(chains, ghosts, arms):
+                for ch, g, a in zip(chains, ghosts, arms, strict=True):
                     g.set_data_3d(Pd[k, ch, 0], Pd[k, ch, 1], Pd[k, ch, 2])
                     a.set_data_3d(P[k, ch, 0], P[k, ch, 1], P[k, ch, 2])
 
@@ -620,5 +620,6 @@ def animate_folder(folder, *, out=None, speed: float = 1.0, run: str | None = No
     return {**info, "file": str(target), "embedded": embed}
 
 
-__all__ = ["animate_folder", "render", "read_run", "motion_of", "payload_points", "planar_points", "spatial_points",
+__all__ = ["animate_folder", "render", "read_run", "motion_of", "payload_points", "planar_points",
+           "spatial_points",
            "frame_times", "Motion", "AnimationError", "FPS"]

@@ -85,17 +85,27 @@ import json
 import math
 import os
 import sys
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
 from .errors import AdaptarmError, ScenarioError
 from .scenario import SECTIONS, Section, load_scenario, number, plain, read_toml, string
-from .sweep import (CHUNK_DIR, PLAN_WINDOW, SweepSpec, _flat, _validate_vary, _windows,
-                    describe_inputs, draw_inputs, run_scenario)
+from .sweep import (
+    CHUNK_DIR,
+    PLAN_WINDOW,
+    SweepSpec,
+    _flat,
+    _validate_vary,
+    _windows,
+    describe_inputs,
+    draw_inputs,
+    run_scenario,
+)
 
 #: the metrics that can rank laws (lower is better)
 RANK_METRICS = ("rms_error", "final_error", "max_error", "peak_torque", "rms_torque",
@@ -583,7 +593,8 @@ def _make_run(index, lname, rname, cname, k, spec: SweepSpec, body, threshold) -
             if isinstance(plant.get(key), Mapping) and "at" in plant[key]:
                 change_at = float(plant[key]["at"])
                 break
-    values = {c: x for v in spec.vary for c, x in zip(v.columns(), _flat(inputs[v.key]))}
+    values = {c: x for v in spec.vary
+              for c, x in zip(v.columns(), _flat(inputs[v.key]), strict=True)}
     return Run(index=index, law=lname, robot=rname, condition=cname, seed_index=k,
                seed=run_seed, scenario=scn, change_at=change_at, threshold=float(threshold),
                inputs=describe_inputs(inputs) if inputs else "", input_values=values)
@@ -988,7 +999,7 @@ def rank(table, rank_by=DEFAULT_RANK_BY, *, random_cells=None,
     seed_index = table["seed_index"].to_pylist()
     vals = {k: _metric_values(table, k) for k in rank_by}
     idx: dict[tuple, list[int]] = {}
-    for i, key in enumerate(zip(robot, cond, law)):
+    for i, key in enumerate(zip(robot, cond, law, strict=True)):
         idx.setdefault(key, []).append(i)
     out: list[dict[str, Any]] = []
     for r in dict.fromkeys(robot):
@@ -1161,7 +1172,8 @@ def summarize(table, ranking, spec: CompareSpec) -> dict[str, Any]:
     failures = [{"run": int(r), "law": lw, "robot": ro, "condition": c, "status": s}
                 for r, lw, ro, c, s in zip(table["run"].to_pylist(), table["law"].to_pylist(),
                                            table["robot"].to_pylist(),
-                                           table["condition"].to_pylist(), status) if s != "ok"]
+                                           table["condition"].to_pylist(), status,
+                                           strict=True) if s != "ok"]
     return _clean({
         "name": spec.name, "runs": int(table.num_rows), "ok": int(ok.sum()),
         "failed": int((~ok).sum()), "seed": spec.seed, "seeds": spec.seeds,
@@ -1403,7 +1415,7 @@ def html_table(rows: list[dict], columns, headers=None) -> str:
     head = "".join(f"<th>{_e(h)}</th>" for h in headers)
     body = "".join(
         "<tr>" + "".join(f'<td class="num" data-key="{_e(h)}">{_e(fmt(r.get(c)))}</td>'
-                         for c, h in zip(columns, headers)) + "</tr>" for r in rows)
+                         for c, h in zip(columns, headers, strict=True)) + "</tr>" for r in rows)
     return f'<table class="ranking"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>'
 
 

@@ -132,7 +132,7 @@ class FigurePool:
             self._executor.shutdown(wait=True, cancel_futures=cancel)
             self._executor = None
 
-    def __enter__(self) -> "FigurePool":
+    def __enter__(self) -> FigurePool:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:

@@ -13,13 +13,17 @@ from .scenario import Scenario, load_scenario, read_toml
 
 #: figure file -> (run, kind, caption)
 PAPER_FIGURES = {
-    "fig1_position_non_adaptive.png": ("non_adaptive", "position", "Fig. 1: positions, non-adaptive"),
-    "fig2_velocity_non_adaptive.png": ("non_adaptive", "velocity", "Fig. 2: velocities, non-adaptive"),
-    "fig3_control_non_adaptive.png": ("non_adaptive", "torque", "Fig. 3: control torques, non-adaptive"),
+    "fig1_position_non_adaptive.png":
+        ("non_adaptive", "position", "Fig. 1: positions, non-adaptive"),
+    "fig2_velocity_non_adaptive.png":
+        ("non_adaptive", "velocity", "Fig. 2: velocities, non-adaptive"),
+    "fig3_control_non_adaptive.png":
+        ("non_adaptive", "torque", "Fig. 3: control torques, non-adaptive"),
     "fig4_position_adaptive.png": ("adaptive", "position", "Fig. 4: positions, adaptive"),
     "fig5_velocity_adaptive.png": ("adaptive", "velocity", "Fig. 5: velocities, adaptive"),
     "fig6_control_adaptive.png": ("adaptive", "torque", "Fig. 6: control torques, adaptive"),
-    "fig7_parameters_adaptive.png": ("adaptive", "parameters", "Fig. 7: parameter estimates, adaptive"),
+    "fig7_parameters_adaptive.png":
+        ("adaptive", "parameters", "Fig. 7: parameter estimates, adaptive"),
 }
 
 
@@ -95,7 +99,7 @@ def paper_figures(folder: Path, results: dict, *, fmt: str = "png", pool=None
     finally:
         if own:
             pool.close()
-    return {name: caption for name, (_, _, _, caption, _) in zip(names, jobs)}
+    return {name: caption for name, (_, _, _, caption, _) in zip(names, jobs, strict=True)}
 
 
 def write_paper(folder: Path, results: dict, *, plots: bool = True, fmt: str = "png",
@@ -106,9 +110,9 @@ def write_paper(folder: Path, results: dict, *, plots: bool = True, fmt: str = "
     ``settings``: the changes made to the packaged scenario (``adaptarm paper --set``), each
     with ``record()`` giving ``{"key", "value"}``; listed in metrics.json's ``set`` and in
     report.md."""
+    from .analysis.metrics import annotate_metrics
     from .io import write_csv, write_json, write_text
     from .report import paper_report
-    from .analysis.metrics import annotate_metrics
 
     folder = Path(folder)
     metrics = {
@@ -119,7 +123,7 @@ def write_paper(folder: Path, results: dict, *, plots: bool = True, fmt: str = "
         "rms_error_ratio_adaptive_over_non_adaptive": [
             a / b if b else None
             for a, b in zip(metrics["runs"]["adaptive"]["rms_error"],
-                            metrics["runs"]["non_adaptive"]["rms_error"])
+                            metrics["runs"]["non_adaptive"]["rms_error"], strict=True)
         ]
     }
     metrics["units"] = {"rms_error_ratio_adaptive_over_non_adaptive": "1 (per joint)"}

@@ -19,8 +19,9 @@ import os
 import re
 import shlex
 import sys
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 REPORT = "report.html"
 ANIMATION = "animation.gif"

@@ -39,16 +39,25 @@ import math
 import os
 import sys
 import threading
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Mapping
+from typing import Any
 
 import numpy as np
 
 from .errors import AdaptarmError, ScenarioError
+from .scenario import (
+    CONTINUOUS_KEYS,
+    SAMPLED_KEYS,
+    Section,
+    load_scenario,
+    number,
+    plain,
+    read_toml,
+    string,
+)
 from .scenario import SECTIONS as _SECTIONS
-from .scenario import (CONTINUOUS_KEYS, SAMPLED_KEYS, Section, load_scenario, number, plain,
-                       read_toml, string)
 
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "scale_uniform", "scale_loguniform", "grid",
                  "choice")
@@ -84,7 +93,8 @@ class Vary:
         """Table column names of this key: ``key`` or ``key_1``, ``key_1_2``, ... per element."""
         if not self.shape:
             return [self.key]
-        return [self.key + "_" + "_".join(str(i + 1) for i in idx) for idx in np.ndindex(*self.shape)]
+        return [self.key + "_" + "_".join(str(i + 1) for i in idx)
+                for idx in np.ndindex(*self.shape)]
 
 
 @dataclass(frozen=True)
@@ -115,7 +125,8 @@ class SweepSpec:
     def chunks(self) -> Iterator[tuple[int, int]]:
         """Fixed (start, stop) run ranges of ``chunk_size`` runs (independent of workers),
         generated one at a time."""
-        return ((a, min(a + self.chunk_size, self.runs)) for a in range(0, self.runs, self.chunk_size))
+        return ((a, min(a + self.chunk_size, self.runs))
+                for a in range(0, self.runs, self.chunk_size))
 
 
 def _get(d: Mapping, path: list[str]):
@@ -189,7 +200,8 @@ def load_sweep(path_or_dict, *, source: str | None = None) -> SweepSpec:
         raw = read_toml(path_or_dict, "sweep file")
     else:
         if not isinstance(path_or_dict, Mapping):
-            raise ScenarioError(f"sweep must be a path or a table, got {type(path_or_dict).__name__}")
+            raise ScenarioError(f"sweep must be a path or a table, got "
+                                f"{type(path_or_dict).__name__}")
         raw = plain(path_or_dict, "sweep")
     sec = Section(raw, "sweep")
     if sec.has("base") and sec.has("scenario"):
@@ -202,7 +214,7 @@ def load_sweep(path_or_dict, *, source: str | None = None) -> SweepSpec:
     else:
         base_file = sec.take("base", string)
         folder = Path(source).parent if source else Path.cwd()
-        base_src = str((folder / base_file))
+        base_src = str(folder / base_file)
         base_raw = read_toml(base_src, "scenario file")
     fixed = sec.take("set", lambda p, v: v, default={})
     if not isinstance(fixed, Mapping):
@@ -331,7 +343,7 @@ def run_chunk(payload: dict[str, Any]) -> dict[str, Any]:
     seed_key = payload["seed_key"]
     rows: list = []
     valid, at = [], []
-    for i, (s, inp) in enumerate(zip(payload["seeds"], payload["inputs"])):
+    for i, (s, inp) in enumerate(zip(payload["seeds"], payload["inputs"], strict=True)):
         values = dict(inp)
         if seed_key:
             values[seed_key] = s
@@ -342,7 +354,7 @@ def run_chunk(payload: dict[str, Any]) -> dict[str, Any]:
             continue
         rows.append(None)
         at.append(i)
-    for i, row in zip(at, run_batch(valid, parallel=False)):
+    for i, row in zip(at, run_batch(valid, parallel=False), strict=True):
         rows[i] = row
     runs = list(range(payload["start"], payload["stop"]))
     cols: dict[str, list] = {"run": runs, "seed": list(payload["seeds"])}
@@ -351,7 +363,7 @@ def run_chunk(payload: dict[str, Any]) -> dict[str, Any]:
     names = [(key, Vary(key, "", None, tuple(shape)).columns()) for key, shape in payload["vary"]]
     for inp in payload["inputs"]:
         for key, keycols in names:
-            for name, x in zip(keycols, _flat(inp[key])):
+            for name, x in zip(keycols, _flat(inp[key]), strict=True):
                 cols[name].append(x)
     mcols = metric_columns(payload["n"], payload["p"])
     for name in mcols:
@@ -491,7 +503,7 @@ def _run_sweep(spec: SweepSpec, folder, *, backend, progress: bool,
                 for res in backend.map_unordered(run_chunk, payloads(window)):
                     table = pa.Table.from_pydict(res["columns"], schema=schema)
                     folder.write_with(_chunk_rel(res["start"], res["stop"]),
-                                      lambda path: pq.write_table(table, path))
+                                      lambda path, table=table: pq.write_table(table, path))
                     folder.keep = True  # finished chunks are kept for --resume
                     finished[res["start"], res["stop"]] = table
                     ran += res["stop"] - res["start"]
@@ -544,7 +556,8 @@ def summarize(table, spec: SweepSpec) -> dict[str, Any]:
     good = ok & np.isfinite(fe)
     order = [i for i in np.argsort(-np.where(good, fe, 0.0), kind="stable") if good[i]]
     worst = [int(table["run"][int(i)].as_py()) for i in order[: spec.worst]]
-    failures = [(int(r), s) for r, s in zip(table["run"].to_pylist(), status) if s != "ok"]
+    failures = [(int(r), s) for r, s in zip(table["run"].to_pylist(), status, strict=True)
+                if s != "ok"]
     return _clean({
         "runs": int(table.num_rows), "ok": int(ok.sum()), "failed": int((~ok).sum()),
         "seed": spec.seed, "inputs": spec.input_columns, "statistics": stats,

@@ -36,9 +36,9 @@ import math
 
 import numpy as np
 
-from ..models.base import RobotModel
 from .._frozen import frozen_buffer
 from ..control.identification import NOT_EXCITED, excitation_settings  # noqa: F401  (re-exported)
+from ..models.base import RobotModel
 
 DEFAULTS = {"enabled": True, "tolerance": None, "expected_ratio": None, "nominal_parameters": None,
             "excitation_window": None, "excitation_threshold": None}
@@ -170,7 +170,7 @@ def _ratio_estimate(P_hat, model: RobotModel, A_hat, excited, *, shared: bool,
         # a slice, each pattern's pseudo-inverse once
         bounds = np.concatenate(([0], change, [N]))
         patterns = [valid[a] for a in bounds[:-1]]
-        groups = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
+        groups = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
     else:
         # rows grouped by their pattern of valid pairs, each pattern packed into bytes
         codes = np.packbits(valid, axis=1)
@@ -178,7 +178,7 @@ def _ratio_estimate(P_hat, model: RobotModel, A_hat, excited, *, shared: bool,
         _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
         patterns = valid[first]
         groups = [np.asarray(inverse).reshape(-1) == u for u in range(first.size)]
-    for mask, rows in zip(patterns, groups):
+    for mask, rows in zip(patterns, groups, strict=True):
         if not mask.any():
             continue
         pinv, known = _pair_solve(B, mask)

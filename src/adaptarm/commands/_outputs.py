@@ -119,7 +119,6 @@ def write_run(folder: Path, result, *, plots: bool = True, prefix: str = "",
     order given (empty: the file as it is). ``fmt``: the figures' format (png, svg or pdf);
     ``pool``: a :class:`~adaptarm.figure_pool.FigurePool` that draws them side by side."""
     from adaptarm.analysis.metrics import annotate_metrics
-
     from adaptarm.compare import UNITS
 
     metrics = annotate_metrics(result.metrics(), result)

@@ -46,9 +46,10 @@ import os
 import sys
 import threading
 from collections import namedtuple
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, ClassVar, Mapping
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -123,32 +124,32 @@ class Key:
 
     @classmethod
     def number(cls, default=REQUIRED, *, positive: bool = False, nonneg: bool = False,
-               integer: bool = False, doc: str = "", unit: str = "") -> "Key":
+               integer: bool = False, doc: str = "", unit: str = "") -> Key:
         """A finite number (``integer``: a whole number)."""
         return cls("integer" if integer else "number", default, positive=positive,
                    nonneg=nonneg, doc=doc, unit=unit)
 
     @classmethod
     def gain(cls, size: str | int, default=REQUIRED, *, definite: bool = True, doc: str = "",
-             unit: str = "") -> "Key":
+             unit: str = "") -> Key:
         """A symmetric (size, size) gain: a scalar (times I), a vector (the diagonal) or a
         matrix; positive definite (``definite``) or semidefinite."""
         return cls("gain", default, size=size, definite=definite, doc=doc, unit=unit)
 
     @classmethod
     def vector(cls, size: str | int, default=REQUIRED, *, positive: bool = False,
-               nonneg: bool = False, doc: str = "", unit: str = "") -> "Key":
+               nonneg: bool = False, doc: str = "", unit: str = "") -> Key:
         """A vector of ``size`` finite numbers."""
         return cls("vector", default, size=size, positive=positive, nonneg=nonneg, doc=doc,
                    unit=unit)
 
     @classmethod
-    def boolean(cls, default=REQUIRED, *, doc: str = "") -> "Key":
+    def boolean(cls, default=REQUIRED, *, doc: str = "") -> Key:
         """True or false."""
         return cls("boolean", default, doc=doc)
 
     @classmethod
-    def choice(cls, *options: str, default=REQUIRED, doc: str = "") -> "Key":
+    def choice(cls, *options: str, default=REQUIRED, doc: str = "") -> Key:
         """One of ``options``."""
         return cls("choice", default, options=tuple(options), doc=doc)
 

@@ -62,8 +62,7 @@ from numba.experimental import structref
 
 from ..control.adaptive import AdaptiveController
 from ..control.base import Controller as ControlLaw
-from ..control.base import scenario_names
-from ..control.base import Reference
+from ..control.base import Reference, scenario_names
 from ..control.kernels import euler_update_jit
 from ..errors import AdaptarmError, ModelError
 from ..models.base import RobotModel
