@@ -78,7 +78,8 @@ def test_ratio_chains_through_rows_and_marks_unlinked_joints():
 
 BASE = {
     "plant": {"input_scaling": [0.6, 0.6]},
-    # plain Slotine-Li (Ki = 0): the integral of r slows the gravity copies (see NOTES)
+    # plain Slotine-Li (Ki = 0): the integral of r slows the gravity copies (see the drift
+    # study in the docs)
     "controller": {"K": [20.0, 20.0], "Ki": [0.0, 0.0], "gamma": 5.0, "initial_parameters": P_HAT0},
     "trajectory": {"kind": "sines", "offset": [0.3, 0.8], "amplitude": [[0.8, 0.4], [0.7, 0.4]],
                    "frequency": [[0.25, 0.6], [0.35, 0.8]]},

@@ -19,7 +19,8 @@ from .base import RobotModel
 #: True parameters of the paper, Table 1: P = [P1, ..., P8].
 PAPER_PARAMETERS = (1.66, 0.42, 0.63, 3.75, 1.25, 0.42, 0.63, 1.25)
 
-#: A physical arm that realises PAPER_PARAMETERS exactly (reduced gravity; see NOTES).
+#: A physical arm that realises PAPER_PARAMETERS exactly (reduced gravity; see the theory
+#: page, "The payload").
 PAPER_PHYSICAL = dict(
     l1=1.0, lc1=0.2, m1=4.2, I1=0.022, lc2=0.6, m2=1.05, I2=0.042, g=1.25 / 0.63, l2=1.2
 )

@@ -7,7 +7,8 @@ Y_id(q, v, a) pi = M(q) a + C(q, v) v + g(q) for the stacked inertial parameters
 (10 per body: m, m c, and the rotational inertia at the joint frame). It is *not* the
 Slotine-Li regressor, which needs C(q, q') q_r' with two different velocities. Because the
 Christoffel C(q, u) w is the symmetric bilinear form whose diagonal is the Coriolis vector,
-the polarisation identity gives it exactly from three calls (NOTES.md, "A general robot"):
+the polarisation identity gives it exactly from three calls (the documentation's theory page,
+"Any URDF"):
 
 .. math:: Y(q, \dot q, \dot q_r, \ddot q_r) = Y_{id}(q, 0, \ddot q_r)
           + \tfrac14\left[Y_{id}(q, \dot q + \dot q_r, 0) - Y_{id}(q, \dot q - \dot q_r, 0)\right]

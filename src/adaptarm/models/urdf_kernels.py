@@ -33,7 +33,8 @@ each body's spatial inertia I_k (6 x 6) in world coordinates. Then
   Pinocchio's ``computeCoriolisMatrix``; with composites, C_ij = S_i^T (Ic_j Sdot_j + Bc_j S_j)
   and C_ji = S_j^T (Ic_j Sdot_i + Bc_j S_i) for i an ancestor of j, Sdot_i = V_i x S_i.
 - G(q): S_i^T of the composite of I_k a_g, a_g = [-g; 0].
-- Psi: the Slotine-Li regressor of NOTES.md ("A general robot") in one recursion. The
+- Psi: the Slotine-Li regressor of the documentation's theory page ("Any URDF") in one
+  recursion. The
   polarisation identity Y = Y_id(q, 0, q_r'') + 1/4 [Y_id(q, q' + q_r', 0) - Y_id(q, q' - q_r', 0)]
   is bilinear in the velocities, so with U_k, W_k the body velocities of q' and q_r' it reads,
   body by body, f_k = I_k A_k + 1/2 (U_k x* I_k W_k + W_k x* I_k U_k) with
