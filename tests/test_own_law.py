@@ -291,7 +291,18 @@ def test_a_missing_law_file_is_one_line(tmp_path, capsys):
     (tmp_path / "arm.toml").write_text(toml)
     assert cli.main(["run", str(tmp_path / "arm.toml"), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip()
-    assert "nowhere.py: cannot be read" in err and len(err.splitlines()) == 1
+    assert "law file not found:" in err and "nowhere.py" in err and len(err.splitlines()) == 1
+
+
+def test_a_law_file_that_is_a_named_pipe_never_blocks(tmp_path, capsys):
+    import os
+
+    os.mkfifo(tmp_path / "normalized.py")
+    (tmp_path / "arm.toml").write_text(LAW_TOML.read_text())
+    assert cli.main(["run", str(tmp_path / "arm.toml"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"adaptarm: error: law file is not a regular file (a named pipe): "
+                   f"{tmp_path / 'normalized.py'}")
 
 
 @pytest.mark.slow

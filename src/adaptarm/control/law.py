@@ -54,6 +54,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..errors import ModelError, ScenarioError
+from ..io import read_input
 from ..fields import boolean, choice, matrix_or_vector, number, vector
 from ..signals import Reference
 from . import kernels as kn
@@ -61,6 +62,8 @@ from .base import Controller
 from .filters import ErrorFilter
 from .gains import finite_vector, gain_matrix
 
+#: the largest law file read, bytes
+LAW_FILE_LIMIT = 4 * 1024 * 1024
 #: ``REQUIRED`` default of a :class:`Key`: the key must be given
 REQUIRED = object()
 
@@ -649,11 +652,8 @@ def law_class(origin: str) -> type:
         path, _, name = origin.rpartition(":")
         is_file = path.endswith(".py") or os.path.isabs(path)
         if is_file:
-            try:
-                data = Path(path).read_bytes()
-            except OSError as exc:
-                raise LawError(f"law file {path}: cannot be read ({exc.strerror or exc})") \
-                    from None
+            # a regular file only, bounded (a named pipe never blocks, a device is never read)
+            data = read_input(path, what="law file", limit=LAW_FILE_LIMIT, error=LawError)
             digest = hashlib.sha1(data).hexdigest()[:16]
             key = f"{origin}@{digest}"
         else:
