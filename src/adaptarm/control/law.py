@@ -54,8 +54,8 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..errors import ModelError, ScenarioError
-from ..io import read_input
 from ..fields import boolean, choice, matrix_or_vector, number, vector
+from ..io import read_input
 from ..signals import Reference
 from . import kernels as kn
 from .base import Controller
