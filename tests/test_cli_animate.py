@@ -7,15 +7,7 @@ from pathlib import Path
 import pytest
 
 from adaptarm.cli import main
-
-ROOT = Path(__file__).resolve().parents[1]
-PAPER = ROOT / "examples" / "paper.toml"
-
-
-def _run_cli(capsys, *argv):
-    code = main([str(a) for a in argv])
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
+from test_cli_set import PAPER, ROOT, _run_cli  # noqa: F401  (the command-line helpers)
 
 
 @pytest.fixture()
