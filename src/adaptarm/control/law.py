@@ -46,15 +46,18 @@ import os
 import sys
 import threading
 from collections import namedtuple
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from types import ModuleType
 from typing import Any, ClassVar
 
 import numpy as np
+import numpy.typing as npt
 
 from ..errors import ModelError, ScenarioError
 from ..fields import boolean, choice, matrix_or_vector, number, vector
+from ..models.base import RobotModel
 from ..signals import Reference
 from . import kernels as kn
 from .base import Controller
@@ -123,33 +126,33 @@ class Key:
     unit: str = ""
 
     @classmethod
-    def number(cls, default=REQUIRED, *, positive: bool = False, nonneg: bool = False,
+    def number(cls, default: Any = REQUIRED, *, positive: bool = False, nonneg: bool = False,
                integer: bool = False, doc: str = "", unit: str = "") -> Key:
         """A finite number (``integer``: a whole number)."""
         return cls("integer" if integer else "number", default, positive=positive,
                    nonneg=nonneg, doc=doc, unit=unit)
 
     @classmethod
-    def gain(cls, size: str | int, default=REQUIRED, *, definite: bool = True, doc: str = "",
+    def gain(cls, size: str | int, default: Any = REQUIRED, *, definite: bool = True, doc: str = "",
              unit: str = "") -> Key:
         """A symmetric (size, size) gain: a scalar (times I), a vector (the diagonal) or a
         matrix; positive definite (``definite``) or semidefinite."""
         return cls("gain", default, size=size, definite=definite, doc=doc, unit=unit)
 
     @classmethod
-    def vector(cls, size: str | int, default=REQUIRED, *, positive: bool = False,
+    def vector(cls, size: str | int, default: Any = REQUIRED, *, positive: bool = False,
                nonneg: bool = False, doc: str = "", unit: str = "") -> Key:
         """A vector of ``size`` finite numbers."""
         return cls("vector", default, size=size, positive=positive, nonneg=nonneg, doc=doc,
                    unit=unit)
 
     @classmethod
-    def boolean(cls, default=REQUIRED, *, doc: str = "") -> Key:
+    def boolean(cls, default: Any = REQUIRED, *, doc: str = "") -> Key:
         """True or false."""
         return cls("boolean", default, doc=doc)
 
     @classmethod
-    def choice(cls, *options: str, default=REQUIRED, doc: str = "") -> Key:
+    def choice(cls, *options: str, default: Any = REQUIRED, doc: str = "") -> Key:
         """One of ``options``."""
         return cls("choice", default, options=tuple(options), doc=doc)
 
@@ -158,7 +161,7 @@ class Key:
         """The size of a gain or vector for n joints and p parameters."""
         return _size(self.size, n, p, "key")
 
-    def check(self, path: str, value, n: int, p: int):
+    def check(self, path: str, value: Any, n: int, p: int) -> Any:
         """The scenario value of this key at ``path``, checked (ScenarioError otherwise)."""
         if self.kind == "number":
             return number(positive=self.positive, nonneg=self.nonneg)(path, value)
@@ -178,7 +181,7 @@ class Key:
             raise ScenarioError(f"{path}: {str(exc).removeprefix(path + ' ')}") from None
         return out
 
-    def convert(self, name: str, value, n: int, p: int):
+    def convert(self, name: str, value: Any, n: int, p: int) -> Any:
         """The value the law receives (ModelError naming ``name`` when it is not one)."""
         if self.kind in ("number", "integer"):
             if isinstance(value, bool) or not isinstance(value, (int, float, np.integer,
@@ -207,16 +210,16 @@ class Key:
             return value
         size = self.length(n, p)
         if self.kind == "vector":
-            v = finite_vector(name, value, size)
-            if self.positive and not (v > 0).all():
-                raise ModelError(f"{name} must be positive, got {v.tolist()}")
-            if self.nonneg and not (v >= 0).all():
-                raise ModelError(f"{name} must not be negative, got {v.tolist()}")
-            return v
+            vec = finite_vector(name, value, size)
+            if self.positive and not (vec > 0).all():
+                raise ModelError(f"{name} must be positive, got {vec.tolist()}")
+            if self.nonneg and not (vec >= 0).all():
+                raise ModelError(f"{name} must not be negative, got {vec.tolist()}")
+            return vec
         return gain_matrix(name, value, size, definite=self.definite)
 
 
-def _size(s, n: int, p: int, what: str) -> int:
+def _size(s: object, n: int, p: int, what: str) -> int:
     if s == "n":
         return n
     if s == "p":
@@ -226,7 +229,7 @@ def _size(s, n: int, p: int, what: str) -> int:
     raise LawError(f"a {what} size must be 'n', 'p' or a whole number >= 0, got {s!r}")
 
 
-def shape_of(shape, n: int, p: int) -> tuple[int, ...]:
+def shape_of(shape: Any, n: int, p: int) -> tuple[int, ...]:
     """A declared shape (``"n"``, ``("n", "p")``, ``3``, ``()``) as numbers."""
     if isinstance(shape, (str, int, np.integer)):
         shape = (shape,)
@@ -292,9 +295,12 @@ class Law(Controller):
     regressor_at: ClassVar[tuple[str, str, str]] = ("qd", "qr_d", "qr_dd")
     allocates: ClassVar[bool] = False
     has_kernels = True
+    #: set by :func:`law_class` on a class it loaded (where other processes find it again)
+    _adaptarm_origin: ClassVar[str]
 
-    def __init__(self, model, *, A_hat=1.0, filter: ErrorFilter | None = None, P_hat0=None,
-                 **settings):
+    def __init__(self, model: RobotModel, *, A_hat: npt.ArrayLike = 1.0,
+                 filter: ErrorFilter | None = None, P_hat0: npt.ArrayLike | None = None,
+                 **settings: Any) -> None:
         cls = type(self)
         check_declaration(cls)
         # the scenario's names of A_hat and P_hat(0) (a law's own keys keep their names)
@@ -335,7 +341,7 @@ class Law(Controller):
         self._law_states(o - self.slice_x_f.stop)
 
     # ------------------------------------------------------------------ what a law writes
-    def constants(self, **settings) -> Mapping[str, Any]:
+    def constants(self, **settings: Any) -> Mapping[str, Any]:
         """The law's constants ``C`` (besides ``A_hat_inv`` and the filter's) from its keys'
         values: by default each key's value under its name. Override to precompute (the
         result is made read-only; numbers, bools and arrays of numbers)."""
@@ -346,7 +352,7 @@ class Law(Controller):
         return {}
 
     @staticmethod
-    def output_rate(*args):  # pragma: no cover - every law writes its own
+    def output_rate(*args: Any) -> None:  # pragma: no cover - every law writes its own
         """tau and the state derivative at one instant, in place; takes its inputs by name
         (module docstring). Plain Python that Numba compiles: loops, indexing and
         arithmetic over the arrays given, nothing returned, no allocation needed."""
@@ -370,7 +376,7 @@ class Law(Controller):
             x[sl] = v.ravel()
         return x
 
-    def part(self, x, name: str) -> np.ndarray:
+    def part(self, x: npt.ArrayLike, name: str) -> np.ndarray:
         """The state part ``name`` (``"z"``, ``"P_hat"`` or an own part) of the state(s) x,
         in its declared shape (rows of x: leading axes)."""
         x = np.asarray(x)
@@ -383,11 +389,11 @@ class Law(Controller):
         sl, shp = self.part_slices[name]
         return x[..., sl].reshape(x.shape[:-1] + shp)
 
-    def result_extra(self, X, t=None) -> dict:
+    def result_extra(self, X: np.ndarray, t: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Each own state part over time (Result.extra, by the part's name)."""
         return {name: self.part(X, name).copy() for name in self.part_slices}
 
-    def _make_arrays(self):
+    def _make_arrays(self) -> Any:  # the law's own constants_type, not LawArrays
         n, p = self.dof, self.n_parameters
         f = self.filter
         own = dict(self.constants(**self.settings))
@@ -415,7 +421,8 @@ class Law(Controller):
         :func:`compile_check`)."""
         return None
 
-    def evaluate(self, t, q, qd, ref: Reference, x, *, _checked: bool = False):
+    def evaluate(self, t: float, q: npt.ArrayLike, qd: npt.ArrayLike, ref: Reference,
+                 x: npt.ArrayLike, *, _checked: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """tau and x' by the law's compiled function (the one every engine runs), with the
         signals of Eqs. (1)-(3) and Psi at :attr:`regressor_at` from the model."""
         n, p = self.dof, self.n_parameters
@@ -441,7 +448,7 @@ class Law(Controller):
              C, tau, dx[:n], dx[n:n + p], dx[n + p:])
         return tau, dx
 
-    def describe(self) -> dict:
+    def describe(self) -> dict[str, Any]:
         out = super().describe()
         out["law_class"] = law_origin(type(self))
         for k, v in self.settings.items():
@@ -449,18 +456,19 @@ class Law(Controller):
         out["P_hat0"] = self.P_hat0.tolist()
         return out
 
-    def __reduce__(self):
+    def __reduce__(self) -> tuple[Any, ...]:
         # a law pickles by its class's origin (a file path or an importable module), so that
         # a worker process loads the same file; its settings travel as given
         return (_rebuild, (law_origin(type(self)), self.model, self.A_hat, self.filter,
                            self.P_hat0, self.settings))
 
 
-def _rebuild(origin, model, A_hat, filter, P_hat0, settings):
+def _rebuild(origin: str, model: RobotModel, A_hat: np.ndarray, filter: ErrorFilter,
+             P_hat0: np.ndarray, settings: dict[str, Any]) -> Law:
     return law_class(origin)(model, A_hat=A_hat, filter=filter, P_hat0=P_hat0, **settings)
 
 
-def _constant(law: str, name: str, v):
+def _constant(law: str, name: str, v: object) -> bool | int | float | np.ndarray:
     if isinstance(v, (bool, np.bool_)):
         return bool(v)
     if isinstance(v, (int, np.integer)):
@@ -476,10 +484,13 @@ def _constant(law: str, name: str, v):
     return a
 
 
-_TYPES: dict[tuple, type] = {}
+_TYPES: dict[tuple[type[Law], tuple[str, ...]], type] = {}
+#: namedtuple() called as a plain function: mypy reads a namedtuple() call as a class
+#: statement, which needs a literal name, and these types' names are made from their fields
+_tuple_type: Callable[..., type] = namedtuple
 
 
-def constants_type(cls: type, own: tuple[str, ...]) -> type:
+def constants_type(cls: type[Law], own: tuple[str, ...]) -> type:
     """The namedtuple type of a law class's ``C`` (the common fields, then its own).
 
     It lives in the law's slot module (:func:`slot_module`), under a name made of its fields:
@@ -492,22 +503,22 @@ def constants_type(cls: type, own: tuple[str, ...]) -> type:
         fields = COMMON[:-1] + own + ("work",)
         slot = slot_module(cls)
         name = "Constants_" + hashlib.sha1(" ".join(fields).encode()).hexdigest()[:12]
-        t = getattr(slot, name, None)
-        if t is None:
-            t = namedtuple(name, fields)
-            t.__module__ = slot.__name__
-            setattr(slot, name, t)
-        _TYPES[key] = t
+        made = getattr(slot, name, None)
+        if made is None:
+            made = _tuple_type(name, fields)
+            made.__module__ = slot.__name__
+            setattr(slot, name, made)
+        t = _TYPES[key] = made
     return t
 
 
-def law_at(S, r):  # pragma: no cover - compiled (its overload below)
+def law_at(S: Any, r: int) -> Any:  # pragma: no cover - compiled (its overload below)
     """Run ``r`` of a batch's stacked constants (every field with a leading run axis), as
     the law's own ``C`` type: what the batch loop hands each run's step."""
     raise NotImplementedError("law_at is compiled only")
 
 
-def _law_at_overload(S, r):
+def _law_at_overload(S: Any, r: Any) -> Any:
     fields = getattr(S, "fields", None)
     if fields is None:
         return None
@@ -527,10 +538,10 @@ _register_law_at()
 
 
 # --------------------------------------------------------------------------- declaration
-_CHECKED: dict[type, None] = {}
+_CHECKED: dict[type[Law], None] = {}
 
 
-def check_declaration(cls: type) -> None:
+def check_declaration(cls: type[Law]) -> None:
     """Raise LawError (one line, naming the law's file) when a Law class's declaration is
     wrong: no name, reserved or unknown names, bad shapes, a function whose arguments name
     nothing adaptarm gives."""
@@ -574,7 +585,7 @@ def check_declaration(cls: type) -> None:
     _CHECKED[cls] = None
 
 
-def argument_names(cls: type) -> list[str]:
+def argument_names(cls: type[Law]) -> list[str]:
     """The names output_rate takes, in order."""
     sig = inspect.signature(cls.output_rate)
     for prm in sig.parameters.values():
@@ -583,13 +594,13 @@ def argument_names(cls: type) -> list[str]:
     return list(sig.parameters)
 
 
-def _known_arguments(cls: type) -> list[str]:
+def _known_arguments(cls: type[Law]) -> list[str]:
     own = list(cls.parts)
     return [*SIGNALS, "Psi", "z", "P_hat", *own, "C", "W", "tau", "dz", "dP_hat",
             *("d" + k for k in own)]
 
 
-def _where(cls: type) -> str:
+def _where(cls: type[Law]) -> str:
     try:
         f = inspect.getsourcefile(cls)
     except TypeError:
@@ -600,10 +611,10 @@ def _where(cls: type) -> str:
 # ------------------------------------------------------------------------------- loading
 _LOCK = threading.RLock()
 #: origin -> class (laws loaded or named in this process)
-_CLASSES: dict[str, type] = {}
+_CLASSES: dict[str, type[Law]] = {}
 
 
-def law_origin(cls: type) -> str:
+def law_origin(cls: type[Law]) -> str:
     """How another process finds a Law class: ``"/abs/path.py:Class"`` for a law loaded from a
     file, ``"package.module:Class"`` for one in an importable module, ``"__main__:Class"``
     for one defined in the running script (this process only)."""
@@ -630,7 +641,7 @@ def resolve_law(spec: str, base_dir: str | os.PathLike | None = None) -> str:
     return spec
 
 
-def load_law(spec: str, base_dir: str | os.PathLike | None = None) -> type:
+def load_law(spec: str, base_dir: str | os.PathLike | None = None) -> type[Law]:
     """The Law class that ``spec`` names as a scenario's ``law`` would: ``"file.py:Class"``
     (relative to ``base_dir``, default the working folder) or ``"package.module:Class"``.
 
@@ -642,7 +653,7 @@ def load_law(spec: str, base_dir: str | os.PathLike | None = None) -> type:
     return law_class(resolve_law(spec, base_dir))
 
 
-def law_class(origin: str) -> type:
+def law_class(origin: str) -> type[Law]:
     """The Law class of an origin (:func:`law_origin`, :func:`resolve_law`), loaded once per
     process (a file is loaded again when its content changes). Raises LawError."""
     with _LOCK:
@@ -675,7 +686,7 @@ def law_class(origin: str) -> type:
                 raise LawError(f"law module {path}: cannot be imported "
                                f"({type(exc).__name__}: {exc})") from None
             where = f"law module {path}"
-        obj = module
+        obj: object = module
         for part in name.split("."):
             obj = getattr(obj, part, None)
             if obj is None:
@@ -694,7 +705,7 @@ def law_class(origin: str) -> type:
         return obj
 
 
-def _load_file(path: Path, data: bytes, digest: str):
+def _load_file(path: Path, data: bytes, digest: str) -> ModuleType:
     """Import a law file under a private module name (its digest): a changed file is a new
     module."""
     modname = f"adaptarm_user_law_{digest}"
@@ -706,6 +717,7 @@ def _load_file(path: Path, data: bytes, digest: str):
         raise LawError(f"law file {path}: syntax error at line {exc.lineno}: {exc.msg}") \
             from None
     spec = importlib.util.spec_from_loader(modname, loader=None, origin=str(path))
+    assert spec is not None  # (None only for a loader that cannot say it is a package)
     module = importlib.util.module_from_spec(spec)
     module.__file__ = str(path)
     sys.modules[modname] = module
@@ -719,10 +731,10 @@ def _load_file(path: Path, data: bytes, digest: str):
 
 
 # ---------------------------------------------------------------------------- compiling
-_SLOTS: dict[type, Any] = {}
+_SLOTS: dict[type[Law], ModuleType] = {}
 
 
-def law_digest(cls: type) -> str:
+def law_digest(cls: type[Law]) -> str:
     """Hash of what a law's compiled code depends on: its class's source file (or source)
     and name, and this module."""
     h = hashlib.sha1()
@@ -736,7 +748,7 @@ def law_digest(cls: type) -> str:
     return h.hexdigest()[:16]
 
 
-def slot_source(cls: type) -> str:
+def slot_source(cls: type[Law]) -> str:
     """The generated module that fills the law slot of the controller's step template
     (:mod:`adaptarm.control._step`'s ``LAW`` line) for one Law class: the regressor point,
     the call of its function with the state parts cut out by the declared layout, a compiled
@@ -784,13 +796,13 @@ def slot_source(cls: type) -> str:
     return "\n".join(L) + "\n"
 
 
-def _shape_code(shape) -> list[str]:
+def _shape_code(shape: Any) -> list[str]:
     if isinstance(shape, (str, int, np.integer)):
         shape = (shape,)
     return [str(s) for s in shape]
 
 
-def slot_module(cls: type):
+def slot_module(cls: type[Law]) -> ModuleType:
     """The generated law-slot module of a Law class (once per process; cached on disk under
     the law's digest, so editing the file recompiles it and nothing else)."""
     mod = _SLOTS.get(cls)
@@ -812,7 +824,7 @@ def _ident(s: str) -> str:
     return "".join(ch if ch.isalnum() else "_" for ch in s)
 
 
-_COMPILED: dict[type, None] = {}
+_COMPILED: dict[type[Law], None] = {}
 
 
 def compile_check(law: Law) -> None:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -74,9 +74,9 @@ def build_controller(ctrl: Mapping[str, Any], model, *, torque_limit=None, filte
     entry = CATALOGUE.get(ctrl["law"])
     if entry is None:  # a law of the Law interface, by its origin
         from ..control.catalogue import initial_estimates
-        from ..control.law import Law, law_class
+        from ..control.law import law_class
 
-        cls = cast("type[Law]", law_class(ctrl["law"]))  # law_class gives a Law subclass
+        cls = law_class(ctrl["law"])
         A_hat, P_hat0 = initial_estimates(ctrl, model)
         return cls(model, A_hat=A_hat, filter=filt, P_hat0=P_hat0,
                    **{k: ctrl[k] for k in cls.keys})

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable, Mapping
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 
@@ -383,10 +383,10 @@ def _validate_own_law(sec: Section, spec: str, model, n: int, p: int, built: dic
     :class:`adaptarm.control.Law` interface, whose keys (:attr:`~adaptarm.control.Law.keys`)
     are checked here as the built-in keys are, and whose function is compiled once (a broken
     file is one line naming it)."""
-    from ..control.law import REQUIRED, Law, compile_check, law_class, resolve_law
+    from ..control.law import REQUIRED, compile_check, law_class, resolve_law
 
     origin = resolve_law(spec, base_dir)
-    cls = cast("type[Law]", law_class(origin))  # law_class gives a Law subclass
+    cls = law_class(origin)
     sec.take("law", lambda path, v: origin)
     sec.take("input_scaling_estimate", vector(n, positive=True), default=[1.0] * n)
     filt: dict[str, Any] = {}
