@@ -21,10 +21,14 @@ import os
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import AdaptarmError
+
+if TYPE_CHECKING:  # (Pillow is imported where the frames are made: the animate extra)
+    from PIL import Image
 
 
 class AnimationError(AdaptarmError):
@@ -466,7 +470,7 @@ def render(motion: Motion, out, *, speed: float = 1.0, fps: int = FPS, model=Non
             mass = pay.get("mass")
             text = f"payload{f' {mass:g} kg' if isinstance(mass, (int, float)) else ''}"
             dims = 2 if kind == "planar" else 3
-            empty = [[]] * dims
+            empty: list[list[float]] = [[]] * dims
             rod = ax.plot(*empty, "-", color="C3", lw=2)[0]  # from the last joint to the payload
             carried = ax.plot(*empty, "s", color="C3", ms=10 if dims == 2 else 8,
                               label=f"{text} (t ≥ {at:g} s)")[0]
@@ -536,7 +540,7 @@ class _Frames:
     def __init__(self, canvas):
         self.background = _rgb(canvas)
         self.width, self.height = self.background.size
-        self.regions: list[list[tuple[tuple[int, int, int, int], object]]] = []
+        self.regions: list[list[tuple[tuple[int, int, int, int], Image.Image]]] = []
         self._canvas = canvas
 
     def _box(self, bbox) -> tuple[int, int, int, int] | None:

@@ -368,7 +368,7 @@ def suite_path(name: str) -> str:
     names = builtin_suites()
     if name not in names:
         raise _unknown("--suite", "built-in suite", name, names)
-    return os.fspath(resources.files(SUITES_PACKAGE) / f"{name}.toml")
+    return str(resources.files(SUITES_PACKAGE) / f"{name}.toml")  # a file of the installed package
 
 
 def builtin_suites() -> list[str]:
@@ -1266,20 +1266,20 @@ def compare_figures(table, spec: CompareSpec, folder: Path, *,
                                        "error norm")
             ax = axes[0, 0]
             for run_i in worst:
-                r = spec.runs[run_i]
+                run = spec.runs[run_i]
                 try:
-                    res = simulate(r.scenario)
+                    res = simulate(run.scenario)
                 except AdaptarmError:
                     continue
                 line, = S.plot(ax, res.t, np.linalg.norm(res.e, axis=1) + 1e-16,
-                               label=_text(f"run {run_i}: {r.law}, {r.robot}, {r.condition}"))
+                               label=_text(f"run {run_i}: {run.law}, {run.robot}, {run.condition}"))
                 events = S.run_events(res)
-                if r.change_at is not None:
-                    ax.axhline(r.threshold, color=line.get_color(), ls="--", lw=0.9,
+                if run.change_at is not None:
+                    ax.axhline(run.threshold, color=line.get_color(), ls="--", lw=0.9,
                                label="recovery threshold")
                     events = [e for e in events if e.kind != "payload"]
-                    ax.axvline(r.change_at, color=line.get_color(), ls=":", lw=1.4,
-                               label=f"the change, t = {r.change_at:g} s")
+                    ax.axvline(run.change_at, color=line.get_color(), ls=":", lw=1.4,
+                               label=f"the change, t = {run.change_at:g} s")
                 S.mark_events(ax, events)
                 ax.set_xlim(res.t[0], res.t[-1])
             S.log_axis(ax)

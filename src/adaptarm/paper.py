@@ -6,6 +6,7 @@ from __future__ import annotations
 import copy
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -115,7 +116,7 @@ def write_paper(folder: Path, results: dict, *, plots: bool = True, fmt: str = "
     from .report import paper_report
 
     folder = Path(folder)
-    metrics = {
+    metrics: dict[str, Any] = {
         "study": "paper Section 4: two-link arm, A = diag(0.6, 0.6), A_hat = I",
         "runs": {name: annotate_metrics(res.metrics(), res) for name, res in results.items()},
     }

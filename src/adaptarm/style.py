@@ -357,7 +357,7 @@ def limit_spans(t, tau, limit) -> list[list[tuple[float, float]]]:
         return [[] for _ in range(n)]
     from .analysis.excitation import spans_of
 
-    out = []
+    out: list[list[tuple[float, float]]] = []
     for i in range(n):
         lim = float(limit[i])
         if not math.isfinite(lim):

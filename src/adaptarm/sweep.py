@@ -540,7 +540,7 @@ def summarize(table, spec: SweepSpec) -> dict[str, Any]:
 
     status = table["status"].to_pylist()
     ok = np.array([s == "ok" for s in status])
-    stats = {}
+    stats: dict[str, dict[str, Any] | None] = {}
     numeric = spec.input_columns + [c for c in table.column_names
                                     if c in set(metric_columns(*_dims(table)))]
     for c in numeric:

@@ -121,11 +121,11 @@ def _ratio_estimate(P_hat, model: RobotModel, A_hat, excited, *, shared: bool,
         if G.shape != (N, n):
             G = np.broadcast_to(G, (N, n))
         # no pair has both rows excited anywhere (each pair of rows asked once)
-        rows = {(i, l) for _, _, i, l in pairs}
+        row_pairs = {(i, l) for _, _, i, l in pairs}
         if ever is not None:
-            both = any(ever[i] and ever[l] for i, l in rows)
+            both = any(ever[i] and ever[l] for i, l in row_pairs)
         else:
-            both = any((G[:, i] & G[:, l]).any() for i, l in rows)
+            both = any((G[:, i] & G[:, l]).any() for i, l in row_pairs)
         if not both:
             return _no_estimate(N, n, single, shared)
     if shared:  # written here, then kept by the Result as it is (frozen_buffer)
@@ -165,6 +165,9 @@ def _ratio_estimate(P_hat, model: RobotModel, A_hat, excited, *, shared: bool,
     for m in range(1, len(pairs)):
         step |= validT[m, 1:] != validT[m, :-1]
     change = np.flatnonzero(step) + 1
+    # each pattern of valid pairs (a row of ``valid``), and the samples that have it
+    patterns: list[np.ndarray] | np.ndarray
+    groups: list[slice | np.ndarray]
     if change.size < 64:
         # few runs of one pattern each (the excitation gate only switches pairs on): each run
         # a slice, each pattern's pseudo-inverse once
