@@ -525,8 +525,11 @@ def _law_at_overload(S: Any, r: Any) -> Any:
     fields = getattr(S, "fields", None)
     if fields is None:
         return None
-    ns = {"T": S.instance_class}
-    src = "def impl(S, r):\n    return T(" + ", ".join(f"S.{f}[r]" for f in fields) + ")\n"
+    ns = {"T": S.instance_class, "Any": Any}
+    # the same parameters, annotations included, as this typing function (Numba compares them)
+    # (exec inherits this module's postponed annotations: they read 'Any' as here)
+    src = ("def impl(S: Any, r: Any):\n    return T("
+           + ", ".join(f"S.{f}[r]" for f in fields) + ")\n")
     exec(src, ns)  # noqa: S102 - generated from the type's own field names
     return ns["impl"]
 
