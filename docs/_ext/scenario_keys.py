@@ -21,6 +21,7 @@ import copy
 import dataclasses
 import os
 import sys
+import warnings
 from typing import Any, Callable
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -352,7 +353,11 @@ def _search(robot: str):
 
     while queue and done < MAX_PROBES:
         want = queue.pop(0)
-        rec, assign = _probe(want, dims, robot)
+        with warnings.catch_warnings():  # a probe leaves keys out on purpose
+            from adaptarm.errors import DefaultWarning
+
+            warnings.simplefilter("ignore", DefaultWarning)
+            rec, assign = _probe(want, dims, robot)
         if done == 0:
             base_assign = dict(assign)
         done += 1
