@@ -838,9 +838,10 @@ def test_composite(name, gamma, robust):
         x = composite_state(rng, ctrl, model)
         Gamma = Gamma0
         if gamma == "least-squares":
-            Gamma = block_spd(rng, model)  # Gamma(t), a state
-            o = ctrl.slice_law.start + n * p + n
-            x[o:o + p * p] = Gamma.ravel()
+            Gamma = block_spd(rng, model)  # Gamma(t), a state: each row's block only
+            x[ctrl.slice_gain] = ctrl.gain_state(Gamma)
+            assert ctrl.slice_gain.stop - ctrl.slice_gain.start == sum(
+                (b.stop - b.start) ** 2 for b in model.blocks)
             assert np.array_equal(ctrl.gain(x), Gamma)
         orc = prediction_oracle(model, ctrl, flt, A_hat, K, Ki, Gamma, lam_f, kappa, q, qd, ref,
                                 x, leak_fn=leak_fn, ra_fn=ra_fn)
@@ -853,7 +854,9 @@ def test_composite(name, gamma, robust):
             W = orc["W"]
             nu = 1.0 / (1.0 + np.sum(W ** 2, axis=1))
             dG = -kappa * Gamma @ W.T @ np.diag(nu) @ W @ Gamma
-            assert_rel(law[n * p + n:].reshape(p, p), dG, RTOL_FD)
+            rate = np.zeros(ctrl.n_states)
+            rate[ctrl.slice_law] = law
+            assert_rel(ctrl.gain(rate), dG, RTOL_FD)  # zero outside the row blocks
         else:
             assert law.size == n * p + n
 

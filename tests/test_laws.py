@@ -107,6 +107,35 @@ def test_lyapunov_is_absent_where_the_theory_gives_none():
     assert np.all(np.isnan(res.V))
 
 
+def test_least_squares_gain_keeps_each_rows_block_only():
+    """Gamma(t) is block-diagonal by rows: the state holds each row's block (sum of m_i^2
+    entries, not p^2), and gain() assembles the (p, p) matrix, zero between rows."""
+    chain = PlanarChain.example(3)
+    for model in (PAPER, chain):
+        n, p = model.dof, model.n_parameters
+        sizes = [b.stop - b.start for b in model.blocks]
+        Gamma = np.diag(np.linspace(0.5, 2.0, p))
+        Gamma[model.blocks[0], model.blocks[0]] += 0.1  # a coupled row block
+        ls = CompositeController(model, K=10.0, Gamma=Gamma, least_squares=True)
+        grad = CompositeController(model, K=10.0, Gamma=Gamma)
+        assert ls.n_states - grad.n_states == sum(m * m for m in sizes) < p * p
+        assert ls.slice_gain.stop == ls.n_states
+        x0 = ls.initial_state()
+        assert np.array_equal(ls.gain(x0), Gamma)
+        X = np.stack([x0, 2.0 * x0])
+        assert ls.gain(X).shape == (2, p, p)
+        assert np.array_equal(ls.gain(X)[1], 2.0 * Gamma)
+        for b, blk in zip(model.blocks, ls.gain_blocks(X), strict=True):
+            assert np.array_equal(blk[0], Gamma[b, b])
+        coupled = Gamma.copy()
+        coupled[0, p - 1] = coupled[p - 1, 0] = 0.01
+        with pytest.raises(ModelError, match="couples rows"):
+            ls.gain_state(coupled)
+        assert kn.composite_state_size(n, p, False) == n * p + n
+        with pytest.raises(ValueError):
+            kn.composite_state_size(n, p, True)
+
+
 # ------------------------------------------------------------ convergence without PE
 def test_composite_and_concurrent_learning_reach_eq24_where_gradient_does_not():
     """Four moves that excite both rows, then rest: the identifying laws end within 2 % (LS

@@ -43,8 +43,9 @@ import numba
 #: Slotine-Li law is this kernel with a row-coupled Gamma), computed torque (Eq. 14), PD plus
 #: gravity, composite adaptation, concurrent learning (:mod:`adaptarm.control.laws`)
 LAW_ADAPTIVE, LAW_COMPUTED_TORQUE, LAW_PD_GRAVITY, LAW_COMPOSITE, LAW_CONCURRENT = 0, 1, 2, 3, 4
-#: ``LawArrays.gamma_mode``: how Eq. (23) reads Gamma
-GAMMA_FROZEN, GAMMA_DIAGONAL, GAMMA_FULL = 0, 1, 2
+#: ``LawArrays.gamma_mode``: how Eq. (23) reads Gamma (GAMMA_GRADIENT: Gamma not applied,
+#: P_hat' is the gradient itself, for a law that applies its own gain afterwards)
+GAMMA_FROZEN, GAMMA_DIAGONAL, GAMMA_FULL, GAMMA_GRADIENT = 0, 1, 2, 3
 #: ``LawArrays.robust``: the modification of Eq. (23) (:mod:`adaptarm.control.robust`)
 ROBUST_NONE, ROBUST_SIGMA, ROBUST_EMOD, ROBUST_PROJECTION, ROBUST_DEADZONE = 0, 1, 2, 3, 4
 #: ``LawArrays.windup``: integral action z' = r, or conditional integration
@@ -169,7 +170,9 @@ def adaptive_law(Psi, r, z, P_hat, A_hat_inv, K, Ki, gamma_mode, Gamma, robust, 
     P_hat' = Proj(Gamma [Psi^T r_a - l + g_x]) (23), with r_a = r, or r through the dead zone;
     the leakage l = sigma (P_hat - P_hat0) (sigma-modification), nu |r| (P_hat - P_hat0)
     (e-modification) or 0; Proj the smooth box projection or the identity. Adaptation off
-    (``gamma_mode`` GAMMA_FROZEN) gives P_hat' = 0 (Sec. 4.2).
+    (``gamma_mode`` GAMMA_FROZEN) gives P_hat' = 0 (Sec. 4.2); GAMMA_GRADIENT gives the
+    bracket itself, Psi^T r_a - l + g_x, for a caller that applies its own gain (no projection
+    then).
 
     Parameters
     ----------
@@ -242,6 +245,8 @@ def adaptive_law(Psi, r, z, P_hat, A_hat_inv, K, Ki, gamma_mode, Gamma, robust, 
         if mode == GAMMA_FULL:
             for j in range(p):
                 dP_hat[j] += Gamma[j, k] * g
+        elif mode == GAMMA_GRADIENT:
+            dP_hat[k] = g
         else:
             dP_hat[k] = Gamma[k, k] * g
     if kind == ROBUST_PROJECTION:
@@ -362,9 +367,10 @@ def prediction_terms(law, work, n, p, step, lam_f, kappa, ls, n_stack, record_to
     g_x = -kappa sum_k W_k^T nu_k (W_k P_hat - A_hat tau_f,k) over the recorded pairs of each
     row.
 
-    ``xl`` / ``dxl`` are the law's states and their rates: [S (n p), tau_f (n), then Gamma
-    (p p) with ``ls``, or the stack: counts (n), last slots (n), W_k (n_stack p: each row's
-    block at its place in P), A_hat tau_f,k (n_stack n)]; the rate of tau_f is
+    ``xl`` / ``dxl`` are the law's states and their rates: [S (n p), tau_f (n), then with
+    ``ls`` Gamma(t) as each row's (m_i, m_i) block, row-major, rows in order (sum m_i^2
+    entries, m_i from ``rows``), or the stack: counts (n), last slots (n), W_k (n_stack p:
+    each row's block at its place in P), A_hat tau_f,k (n_stack n)]; the rate of tau_f is
     :func:`torque_filter_rate`'s.
     """
     np_ = n * p
@@ -399,23 +405,26 @@ def prediction_terms(law, work, n, p, step, lam_f, kappa, ls, n_stack, record_to
             for j in range(p):
                 work[og + j] -= kappa * work[oW + i * p + j] * ei
         if ls:
-            oP = np_ + n
-            pp = p * p
-            for k in range(pp):
-                dxl[oP + k] = 0.0
+            # Gamma(t) is block-diagonal by rows (W_i is zero outside row i's block): only each
+            # row's (m_i, m_i) block is stored, row-major, one after the other
+            o = np_ + n
             for i in range(n):
-                # u = Gamma w_i; Gamma' -= kappa nu_i u u^T
+                b0 = int(rows[i])
+                m = int(rows[i + 1]) - b0
+                wi = oW + i * p + b0
+                # u = Gamma_i w_i; Gamma_i' = -kappa nu_i u u^T
                 ww = 0.0
-                for a in range(p):
+                for a in range(m):
                     acc = 0.0
-                    for b in range(p):
-                        acc += xl[oP + a * p + b] * work[oW + i * p + b]
+                    for b in range(m):
+                        acc += xl[o + a * m + b] * work[wi + b]
                     work[ov + a] = acc
-                    ww += work[oW + i * p + a] ** 2
-                for a in range(p):
+                    ww += work[wi + a] ** 2
+                for a in range(m):
                     ua = kappa * work[ov + a] / (1.0 + ww)
-                    for b in range(p):
-                        dxl[oP + a * p + b] -= ua * work[ov + b]
+                    for b in range(m):
+                        dxl[o + a * m + b] = 0.0 - ua * work[ov + b]
+                o += m * m
     elif law == LAW_CONCURRENT:
         record_stack_jit(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl)
         oc = np_ + n
@@ -459,14 +468,27 @@ def prediction_law(Psi, r, z, P_hat, xl, dxl, step, L, tau, dz, dP_hat):
     work = L.work
     prediction_terms_jit(L.law, work, n, p, step, L.lam_f, L.kappa, L.ls, L.n_stack,
                          L.record_tol, L.rows, L.A_hat_inv, P_hat, xl, dxl)
-    og = 12 * n * p + p * p + p
+    ov = 12 * n * p + p * p
+    og = ov + p
     gx = work[og:og + p]
     if L.ls:
+        # the gradient, then P_hat' = Gamma_i g over each row's block of Gamma(t) (the state)
+        adaptive_law_jit(Psi, r, z, P_hat, L.A_hat_inv, L.K, L.Ki, GAMMA_GRADIENT, L.Gamma,
+                         L.robust, L.robust_gain, L.P_hat0, L.lower, L.upper, L.eps, L.width,
+                         L.windup, L.torque_limit, gx, tau, dz, dP_hat)
+        rows = L.rows
         o = n * p + n
-        Gam = xl[o:o + p * p].reshape((p, p))
-        adaptive_law_jit(Psi, r, z, P_hat, L.A_hat_inv, L.K, L.Ki, GAMMA_FULL, Gam, L.robust,
-                         L.robust_gain, L.P_hat0, L.lower, L.upper, L.eps, L.width, L.windup,
-                         L.torque_limit, gx, tau, dz, dP_hat)
+        for i in range(n):
+            b0 = int(rows[i])
+            m = int(rows[i + 1]) - b0
+            for a in range(m):
+                work[ov + a] = dP_hat[b0 + a]
+            for a in range(m):
+                acc = 0.0
+                for b in range(m):
+                    acc += xl[o + a * m + b] * work[ov + b]
+                dP_hat[b0 + a] = acc
+            o += m * m
     else:
         adaptive_law_jit(Psi, r, z, P_hat, L.A_hat_inv, L.K, L.Ki, L.gamma_mode, L.Gamma,
                          L.robust, L.robust_gain, L.P_hat0, L.lower, L.upper, L.eps, L.width,
@@ -888,10 +910,17 @@ def adaptive_args(L: LawArrays) -> tuple:
             np.zeros(L.P_hat0.shape[0]))
 
 
-def composite_state_size(n: int, p: int, ls: bool) -> int:
-    """Length of composite adaptation's own states: S (n p), tau_f (n), Gamma(t) (p p) with
-    the least-squares gain."""
-    return n * p + n + (p * p if ls else 0)
+def composite_state_size(n: int, p: int, ls: bool, block_sizes=()) -> int:
+    """Length of composite adaptation's own states: S (n p), tau_f (n), and with the
+    least-squares gain Gamma(t) as each row's block (sum of m_i^2 over the row block sizes
+    ``block_sizes``, which must then be n sizes summing to p)."""
+    if not ls:
+        return n * p + n
+    sizes = [int(m) for m in block_sizes]
+    if len(sizes) != n or sum(sizes) != p:
+        raise ValueError(f"composite_state_size: {n} row blocks summing to {p} needed, got "
+                         f"{sizes}")
+    return n * p + n + sum(m * m for m in sizes)
 
 
 def concurrent_state_size(n: int, p: int, n_stack: int) -> int:

@@ -407,7 +407,8 @@ class CompositeController(_PredictionErrorController):
     Parameters
     ----------
     least_squares : bool
-        The least-squares gain (covariance in the controller state).
+        The least-squares gain (covariance in the controller state: each row's block of
+        Gamma(t) only, sum of m_i^2 entries; :meth:`gain` assembles the (p, p) matrix).
     lam_f : float
         Rate of the prediction filter lam_f / (s + lam_f), 1/s (``prediction_filter``).
     kappa : float
@@ -429,27 +430,73 @@ class CompositeController(_PredictionErrorController):
             raise ModelError("robust projection needs a constant diagonal Gamma: not with the "
                              "least-squares gain")
         n, p = self.dof, self.n_parameters
-        self._law_states(kn.composite_state_size(n, p, self.least_squares))
+        sizes = [b.stop - b.start for b in model.blocks]
+        self._law_states(kn.composite_state_size(n, p, self.least_squares, sizes))
+        # with the least-squares gain, where each row's block of Gamma(t) sits in x:
+        # (the block's slice of P, the slice of x holding it row-major); Gamma(t) stays
+        # block-diagonal by rows (W^T nu W is), so nothing else of it is stored
+        self._gain_blocks: tuple[tuple[slice, slice], ...] = ()
+        if self.least_squares:
+            o = self.slice_law.start + n * p + n
+            blocks = []
+            for b, m in zip(model.blocks, sizes, strict=True):
+                blocks.append((b, slice(o, o + m * m)))
+                o += m * m
+            self._gain_blocks = tuple(blocks)
 
     def _law_fields(self) -> dict:
         return {"ls": int(self.least_squares)}
 
+    @property
+    def slice_gain(self) -> slice:
+        """The slice of x holding Gamma(t) with the least-squares gain (each row's
+        (m_i, m_i) block, row-major, rows in order; empty without it)."""
+        if not self._gain_blocks:
+            return slice(self.slice_law.stop, self.slice_law.stop)
+        return slice(self._gain_blocks[0][1].start, self._gain_blocks[-1][1].stop)
+
+    def gain_state(self, Gamma) -> np.ndarray:
+        """The entries of x (:attr:`slice_gain`) that hold a block-diagonal (p, p) Gamma(t):
+        each row's block, row-major. Raises ModelError if ``Gamma`` couples rows."""
+        p = self.n_parameters
+        G = np.asarray(Gamma, float)
+        if G.shape != (p, p):
+            raise ModelError(f"Gamma(t) must be ({p}, {p}), got {G.shape}")
+        off = G.copy()
+        for b, _ in self._gain_blocks:
+            off[b, b] = 0.0
+        if off.any():
+            raise ModelError("Gamma(t) of the least-squares gain is block-diagonal by rows: "
+                             "this one couples rows")
+        parts = [G[b, b].ravel() for b, _ in self._gain_blocks]
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def gain_blocks(self, x) -> list[np.ndarray]:
+        """Each row's block of Gamma(t) of the state(s) x, (..., m_i, m_i) (views of x for an
+        array x; the constant Gamma's blocks without the least-squares gain)."""
+        if not self.least_squares:
+            return [self.Gamma[b, b] for b in self.model.blocks]
+        xa = np.asarray(x, float)
+        return [xa[..., sl].reshape(xa.shape[:-1] + (b.stop - b.start,) * 2)
+                for b, sl in self._gain_blocks]
+
     def initial_state(self) -> np.ndarray:
         x = super().initial_state()
         if self.least_squares:
-            n, p = self.dof, self.n_parameters
-            o = self.slice_law.start + n * p + n
-            x[o:o + p * p] = self.Gamma.ravel()
+            x[self.slice_gain] = self.gain_state(self.Gamma)
         return x
 
     def gain(self, x) -> np.ndarray:
-        """Gamma(t) of the state(s) x (the constant Gamma without the least-squares gain)."""
+        """Gamma(t) of the state(s) x, (..., p, p): the rows' blocks, zero elsewhere (the
+        constant Gamma without the least-squares gain)."""
         if not self.least_squares:
             return self.Gamma
-        n, p = self.dof, self.n_parameters
-        o = self.slice_law.start + n * p + n
+        p = self.n_parameters
         xa = np.asarray(x, float)
-        return xa[..., o:o + p * p].reshape(xa.shape[:-1] + (p, p))
+        G = np.zeros(xa.shape[:-1] + (p, p))
+        for (b, _), blk in zip(self._gain_blocks, self.gain_blocks(xa), strict=True):
+            G[..., b, b] = blk
+        return G
 
     def result_extra(self, X, t=None) -> dict:
         """With the least-squares gain, what the law claims to have identified: per row
@@ -459,10 +506,10 @@ class CompositeController(_PredictionErrorController):
         ``identified`` where at most :data:`LS_RESIDUAL` of it is left (Result.extra, (N, n))."""
         if not self.least_squares:
             return {}
-        G = self.gain(X)
-        out = np.empty((G.shape[0], self.dof))
-        for i, b in enumerate(self.model.blocks):
-            rel = np.linalg.solve(self.Gamma[b, b], G[:, b, b])
+        X = np.asarray(X, float)
+        out = np.empty((X.shape[0], self.dof))
+        for i, (b, G) in enumerate(zip(self.model.blocks, self.gain_blocks(X), strict=True)):
+            rel = np.linalg.solve(self.Gamma[b, b], G)
             out[:, i] = 1.0 - np.linalg.eigvals(rel).real.max(axis=-1)
         return {"identification": out, "identified": out >= 1.0 - LS_RESIDUAL}
 
