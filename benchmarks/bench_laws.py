@@ -3,14 +3,22 @@
 Runs 8 s of the four-move waypoint sequence of examples/laws.toml (8000 samples) per law after
 a warm-up run and prints the best of five wall times, in ms per run and us per sample.
 
+With ``--panda``: 5 s of the standard suite's Panda run (1 kHz, 5000 samples, its gains) per
+prediction-error law through ``adaptarm.simulate`` (compiled loop; a warm-up run first, then
+the best of three; concurrent learning only with ``--cl``, it takes minutes).
+
 Run::
 
     PYTHONPATH=src python benchmarks/bench_laws.py
+    PYTHONPATH=src python benchmarks/bench_laws.py --panda
 """
 
 from __future__ import annotations
 
+import argparse
+import copy
 import time
+import warnings
 
 import numpy as np
 
@@ -52,5 +60,51 @@ def main() -> None:
         print(f"{c.law:22s} {best * 1e3:9.1f} {best / 8000 * 1e6:12.2f}")
 
 
+#: the standard suite's Panda robot (src/adaptarm/suites/standard.toml), 5 s at 1 kHz
+_Q0 = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
+PANDA = {
+    "robot": {"model": "panda"},
+    "plant": {"input_scaling": [0.6] * 7, "initial_q": _Q0},
+    "controller": {"K": [40.0, 40.0, 20.0, 20.0, 5.0, 5.0, 2.0], "Ki": 0.0, "gamma": 1.0,
+                   "initial_parameter_scale": 0.5, "filter": {"lambda": 10.0}},
+    "trajectory": {"kind": "waypoints", "q0": _Q0,
+                   "points": [[0.5, -0.4, -0.4, -1.9, 0.5, 1.2, 1.4],
+                              [-0.3, -0.6, 0.3, -2.2, -0.3, 1.8, 0.4]],
+                   "durations": [1.0, 1.0], "dwell": 0.5},
+    "simulation": {"mode": "sampled", "engine": "compiled", "duration": 5.0, "rate_hz": 1000.0,
+                   "output_dt": 0.005},
+}
+
+
+def panda(with_cl: bool) -> None:
+    import adaptarm
+
+    laws = [("adaptive", {"law": "adaptive"}),
+            ("composite (gradient)", {"law": "composite", "least_squares": False}),
+            ("composite (LS)", {"law": "composite", "least_squares": True})]
+    if with_cl:
+        laws.append(("concurrent-learning", {"law": "concurrent-learning"}))
+    print(f"{'Panda, 5 s at 1 kHz':22s} {'s / run':>9s} {'us / sample':>12s}")
+    for name, keys in laws:
+        scn = copy.deepcopy(PANDA)
+        scn["controller"].update(keys)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            adaptarm.simulate(scn)
+            best = np.inf
+            for _ in range(1 if with_cl and keys["law"] == "concurrent-learning" else 3):
+                t0 = time.perf_counter()
+                adaptarm.simulate(scn)
+                best = min(best, time.perf_counter() - t0)
+        print(f"{name:22s} {best:9.2f} {best / 5000 * 1e6:12.1f}")
+
+
 if __name__ == "__main__":
-    main()
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--panda", action="store_true", help="the Panda's prediction-error laws")
+    ap.add_argument("--cl", action="store_true", help="with --panda: concurrent learning too")
+    a = ap.parse_args()
+    if a.panda:
+        panda(a.cl)
+    else:
+        main()

@@ -289,6 +289,10 @@ def test_standard_suite_validates_every_enabled_cell():
     for rob in spec.robots:
         ran = {r.law for r in spec.runs if r.robot == rob}
         assert ran == set(spec.laws) - ({"concurrent-learning"} if rob == "panda" else set())
+    # composite adaptation with its least-squares gain on every robot, the Panda included
+    comp = [r for r in spec.runs if r.law == "composite"]
+    assert {r.robot for r in comp} == set(spec.robots)
+    assert all(r.scenario["controller"]["least_squares"] for r in comp)
     for r in spec.runs:
         if r.condition == "drift":
             ch = r.scenario["plant"]["input_scaling_change"]
