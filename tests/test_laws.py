@@ -431,9 +431,11 @@ def test_each_law_runs_from_a_scenario(law, extra):
     lambda: PDGravityController(PAPER, Kp=[30.0, 20.0], Kv=[15.0, 8.0]),
     lambda: SlotineLiController(PAPER, K=[20.0, 10.0], Gamma=0.5, P_hat0=PHAT0),
     lambda: CompositeController(PAPER, K=[20.0, 10.0], Gamma=5.0, P_hat0=PHAT0, kappa=5.0),
+    lambda: CompositeController(PAPER, K=[20.0, 10.0], Gamma=5.0, P_hat0=PHAT0, kappa=5.0,
+                                least_squares=True),
     lambda: ConcurrentLearningController(PAPER, K=[20.0, 10.0], Gamma=2.0, P_hat0=PHAT0,
                                          kappa=5.0, stack_size=4),
-], ids=["pd-gravity", "slotine-li", "composite", "concurrent-learning"])
+], ids=["pd-gravity", "slotine-li", "composite", "composite-ls", "concurrent-learning"])
 def test_each_law_runs_in_the_real_time_controller_compiled_and_python_alike(make):
     """adaptarm.realtime.Controller runs each law in its compiled step; the Python path (the
     law's evaluate and post_update) gives the same torques and state to 1e-12."""
