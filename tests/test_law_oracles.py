@@ -28,6 +28,7 @@ from adaptarm.control import (
     SlotineLiController,
     non_adaptive,
 )
+from adaptarm.control import kernels as kn
 from adaptarm.control.laws import ordinary_parameter_map
 from adaptarm.control.robust import BoxProjection, DeadZone, EModification, SigmaModification
 from adaptarm.models import get_model
@@ -1025,6 +1026,49 @@ def test_concurrent_full_stack():
         tau, dx = ctrl.evaluate(0.0, q, qd, ref, y)
         assert_rel(y, x2, RTOL_FD)
         assert_rel(dx[ctrl.slice_P_hat], orc["dP"], RTOL_FD)
+    assert outcomes == {True, False}
+
+
+@pytest.mark.parametrize("name", ["two-link", "chain3"])
+def test_recording_search_skips_only_slots_that_cannot_win(name):
+    """The recording rule's search skips, on a stack of full rank, the slots whose Rayleigh
+    bound cannot clear the best so far: on random full stacks (rank-deficient ones too) and
+    candidates small and large, the kernel picks the slot of the full search (stack_choice)
+    or drops the candidate as it does (every outcome met)."""
+    model = MODELS[name]
+    n, p, s = model.dof, model.n_parameters, 12
+    rng = np.random.default_rng(7)
+    rows = np.array([b.start for b in model.blocks] + [p], float)
+    oW = 11 * n * p
+    oc = n * p + n
+    oWs = oc + 2 * n
+    outcomes = set()
+    for trial in range(60):
+        xl = np.zeros(kn.concurrent_state_size(n, p, s))
+        work = np.zeros(kn.work_size(n, p))
+        Ws = np.zeros((s, p))
+        cand = np.zeros((n, p))
+        for i, b in enumerate(model.blocks):
+            m = b.stop - b.start
+            if trial % 4 == 3:  # along one direction but a small part
+                Ws[:, b] = np.outer(rng.normal(size=s), rng.normal(size=m)) \
+                    + 1e-4 * rng.normal(size=(s, m))
+            else:
+                Ws[:, b] = rng.normal(size=(s, m)) * rng.uniform(0.1, 3.0, (s, 1))
+            cand[i, b] = (0.3, 1.0, 3.0)[trial % 3] * rng.normal(size=m)
+        xl[oc:oc + n] = s
+        xl[oWs:oWs + s * p] = Ws.ravel()
+        work[oW:oW + n * p] = cand.ravel()
+        kn.record_stack_jit(work, n, p, s, 1e-9, rows, np.ones(n), xl)
+        got = xl[oWs:oWs + s * p].reshape(s, p)
+        for i, b in enumerate(model.blocks):
+            slot = stack_choice(Ws[:, b], cand[i, b])
+            outcomes.add(slot is None)
+            want = Ws[:, b].copy()
+            if slot is not None:
+                want[slot] = cand[i, b]
+                assert xl[oc + n + i] == slot
+            assert np.array_equal(got[:, b], want), (trial, i, slot)
     assert outcomes == {True, False}
 
 

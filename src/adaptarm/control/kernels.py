@@ -531,6 +531,49 @@ def sym_eigenvalues(A, o, m):
                     A[o + b * m + k] = s * apk + c * aqk
 
 
+def sym_eigenvectors(A, o, m, V, ov):
+    """:func:`sym_eigenvalues` (the same rotations, so the same eigenvalues, on A's diagonal)
+    with the eigenvectors accumulated as the columns of the (m, m) matrix V[ov:ov + m m]."""
+    for a in range(m):
+        for b in range(m):
+            V[ov + a * m + b] = 1.0 if a == b else 0.0
+    for _sweep in range(60):
+        off = 0.0
+        diag = 0.0
+        for a in range(m):
+            diag += A[o + a * m + a] ** 2
+            for b in range(a + 1, m):
+                off += A[o + a * m + b] ** 2
+        if off <= 1e-30 * diag:
+            break
+        for a in range(m):
+            for b in range(a + 1, m):
+                apq = A[o + a * m + b]
+                if apq == 0.0:
+                    continue
+                theta = (A[o + b * m + b] - A[o + a * m + a]) / (2.0 * apq)
+                t = 1.0 / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                if theta < 0.0:
+                    t = -t
+                c = 1.0 / math.sqrt(t * t + 1.0)
+                s = t * c
+                for k in range(m):
+                    akp = A[o + k * m + a]
+                    akq = A[o + k * m + b]
+                    A[o + k * m + a] = c * akp - s * akq
+                    A[o + k * m + b] = s * akp + c * akq
+                for k in range(m):
+                    apk = A[o + a * m + k]
+                    aqk = A[o + b * m + k]
+                    A[o + a * m + k] = c * apk - s * aqk
+                    A[o + b * m + k] = s * apk + c * aqk
+                for k in range(m):
+                    vka = V[ov + k * m + a]
+                    vkb = V[ov + k * m + b]
+                    V[ov + k * m + a] = c * vka - s * vkb
+                    V[ov + k * m + b] = s * vka + c * vkb
+
+
 def sym_min_eig(A, o, m):
     """Smallest eigenvalue of the symmetric (m, m) matrix at A[o:o + m m] (destroyed)."""
     sym_eigenvalues_jit(A, o, m)
@@ -581,6 +624,35 @@ def _stack_information(work, xl, n, p, i, b0, b1, oWs, n_stack, skip, use_new, d
     return rank_and_floor_jit(work, oG, m, delta)
 
 
+def _stack_weakest(work, xl, n, p, b0, b1, oWs, n_stack, delta, ov):
+    """:func:`_stack_information` of the whole stack (no slot left out, no candidate): (rank,
+    smallest eigenvalue above ``delta``, the column of its eigenvector), the eigenvectors at
+    work[ov:ov + m m] (columns)."""
+    np_ = n * p
+    oG = 12 * np_
+    m = b1 - b0
+    for a in range(m * m):
+        work[oG + a] = 0.0
+    for k in range(n_stack):
+        base = oWs + k * p + b0
+        for a in range(m):
+            wa = xl[base + a]
+            for b in range(m):
+                work[oG + a * m + b] += wa * xl[base + b]
+    sym_eigenvectors_jit(work, oG, m, work, ov)
+    rank = 0
+    lo = math.inf
+    col = 0
+    for a in range(m):
+        v = work[oG + a * m + a]
+        if v > delta:
+            rank += 1
+            if v < lo:
+                lo = v
+                col = a
+    return rank, lo, col
+
+
 def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
     r"""The history stack's recording rule (Chowdhary & Johnson 2011), row by row, in place.
 
@@ -592,6 +664,13 @@ def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
     none does: the singular-value maximising rule, so the stack's rank and excitation never
     decrease (eigenvalues below 1e-9 of the trace count as zero, and a gain must exceed 1e-6
     relative, so that rounding never decides).
+
+    With the stack of full rank, a slot whose replacement cannot win is skipped without its
+    eigenvalues: with v the eigenvector of the stack's smallest eigenvalue, the Rayleigh
+    quotient v^T F_k v / v^T v of the replaced information F_k bounds its smallest eigenvalue
+    from above, so a slot whose bound (plus 1e-12 of the trace, far above the eigenvalue
+    search's rounding) does not clear the current best cannot clear it: the rule picks the
+    same slot as the full search.
     """
     np_ = n * p
     oW = 11 * np_
@@ -630,10 +709,40 @@ def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
                 for j in range(b0, b1):
                     tr += xl[base + j] ** 2
             delta = 1e-9 * tr
-            rank, best = _stack_information_jit(work, xl, n, p, i, b0, b1, oWs, n_stack, -1,
-                                                False, delta)
+            m = b1 - b0
+            # scratch beside the (m, m) slot: the regressor evaluations' part of work, free
+            # once W is formed: eigenvectors (m m), then (v . w_k)^2 per slot
+            ov = 0
+            od = m * m
+            prune = od + n_stack <= 11 * np_
+            if prune:
+                rank, best, col = _stack_weakest_jit(work, xl, n, p, b0, b1, oWs, n_stack,
+                                                     delta, ov)
+                prune = rank == m
+            else:
+                rank, best = _stack_information_jit(work, xl, n, p, i, b0, b1, oWs, n_stack, -1,
+                                                    False, delta)
+            vv = 0.0
+            vF = 0.0
+            dc = 0.0
+            margin = 1e-12 * tr
+            if prune:
+                for a in range(m):
+                    va = work[ov + a * m + col]
+                    vv += va * va
+                    dc += va * work[oW + i * p + b0 + a]
+                dc = dc * dc
+                for k in range(n_stack):
+                    base = oWs + k * p + b0
+                    d = 0.0
+                    for a in range(m):
+                        d += work[ov + a * m + col] * xl[base + a]
+                    work[od + k] = d * d
+                    vF += d * d
             slot = -1
             for k in range(n_stack):
+                if prune and (vF - work[od + k] + dc) / vv + margin <= best * (1.0 + 1e-6) + delta:
+                    continue
                 rk, v = _stack_information_jit(work, xl, n, p, i, b0, b1, oWs, n_stack, k, True,
                                                delta)
                 if rk > rank or (rk == rank and v > best * (1.0 + 1e-6) + delta):
@@ -744,9 +853,11 @@ momentum_probes_jit = _jit(momentum_probes)
 torque_filter_rate_jit = _jit(torque_filter_rate)
 # mid-level (not inlined: compiled once, called by the inlined ones)
 sym_eigenvalues_jit = numba.njit(cache=True)(sym_eigenvalues)
+sym_eigenvectors_jit = numba.njit(cache=True)(sym_eigenvectors)
 sym_min_eig_jit = numba.njit(cache=True)(sym_min_eig)
 rank_and_floor_jit = numba.njit(cache=True)(rank_and_floor)
 _stack_information_jit = numba.njit(cache=True)(_stack_information)
+_stack_weakest_jit = numba.njit(cache=True)(_stack_weakest)
 record_stack_jit = numba.njit(cache=True)(record_stack)
 prediction_terms_jit = numba.njit(cache=True)(prediction_terms)
 prediction_law_jit = numba.njit(cache=True)(prediction_law)
