@@ -43,8 +43,9 @@ import numba
 #: Slotine-Li law is this kernel with a row-coupled Gamma), computed torque (Eq. 14), PD plus
 #: gravity, composite adaptation, concurrent learning (:mod:`adaptarm.control.laws`)
 LAW_ADAPTIVE, LAW_COMPUTED_TORQUE, LAW_PD_GRAVITY, LAW_COMPOSITE, LAW_CONCURRENT = 0, 1, 2, 3, 4
-#: ``LawArrays.gamma_mode``: how Eq. (23) reads Gamma
-GAMMA_FROZEN, GAMMA_DIAGONAL, GAMMA_FULL = 0, 1, 2
+#: ``LawArrays.gamma_mode``: how Eq. (23) reads Gamma (GAMMA_GRADIENT: Gamma not applied,
+#: P_hat' is the gradient itself, for a law that applies its own gain afterwards)
+GAMMA_FROZEN, GAMMA_DIAGONAL, GAMMA_FULL, GAMMA_GRADIENT = 0, 1, 2, 3
 #: ``LawArrays.robust``: the modification of Eq. (23) (:mod:`adaptarm.control.robust`)
 ROBUST_NONE, ROBUST_SIGMA, ROBUST_EMOD, ROBUST_PROJECTION, ROBUST_DEADZONE = 0, 1, 2, 3, 4
 #: ``LawArrays.windup``: integral action z' = r, or conditional integration
@@ -169,7 +170,9 @@ def adaptive_law(Psi, r, z, P_hat, A_hat_inv, K, Ki, gamma_mode, Gamma, robust, 
     P_hat' = Proj(Gamma [Psi^T r_a - l + g_x]) (23), with r_a = r, or r through the dead zone;
     the leakage l = sigma (P_hat - P_hat0) (sigma-modification), nu |r| (P_hat - P_hat0)
     (e-modification) or 0; Proj the smooth box projection or the identity. Adaptation off
-    (``gamma_mode`` GAMMA_FROZEN) gives P_hat' = 0 (Sec. 4.2).
+    (``gamma_mode`` GAMMA_FROZEN) gives P_hat' = 0 (Sec. 4.2); GAMMA_GRADIENT gives the
+    bracket itself, Psi^T r_a - l + g_x, for a caller that applies its own gain (no projection
+    then).
 
     Parameters
     ----------
@@ -242,6 +245,8 @@ def adaptive_law(Psi, r, z, P_hat, A_hat_inv, K, Ki, gamma_mode, Gamma, robust, 
         if mode == GAMMA_FULL:
             for j in range(p):
                 dP_hat[j] += Gamma[j, k] * g
+        elif mode == GAMMA_GRADIENT:
+            dP_hat[k] = g
         else:
             dP_hat[k] = Gamma[k, k] * g
     if kind == ROBUST_PROJECTION:
@@ -362,9 +367,10 @@ def prediction_terms(law, work, n, p, step, lam_f, kappa, ls, n_stack, record_to
     g_x = -kappa sum_k W_k^T nu_k (W_k P_hat - A_hat tau_f,k) over the recorded pairs of each
     row.
 
-    ``xl`` / ``dxl`` are the law's states and their rates: [S (n p), tau_f (n), then Gamma
-    (p p) with ``ls``, or the stack: counts (n), last slots (n), W_k (n_stack p: each row's
-    block at its place in P), A_hat tau_f,k (n_stack n)]; the rate of tau_f is
+    ``xl`` / ``dxl`` are the law's states and their rates: [S (n p), tau_f (n), then with
+    ``ls`` Gamma(t) as each row's (m_i, m_i) block, row-major, rows in order (sum m_i^2
+    entries, m_i from ``rows``), or the stack: counts (n), last slots (n), W_k (n_stack p:
+    each row's block at its place in P), A_hat tau_f,k (n_stack n)]; the rate of tau_f is
     :func:`torque_filter_rate`'s.
     """
     np_ = n * p
@@ -399,23 +405,26 @@ def prediction_terms(law, work, n, p, step, lam_f, kappa, ls, n_stack, record_to
             for j in range(p):
                 work[og + j] -= kappa * work[oW + i * p + j] * ei
         if ls:
-            oP = np_ + n
-            pp = p * p
-            for k in range(pp):
-                dxl[oP + k] = 0.0
+            # Gamma(t) is block-diagonal by rows (W_i is zero outside row i's block): only each
+            # row's (m_i, m_i) block is stored, row-major, one after the other
+            o = np_ + n
             for i in range(n):
-                # u = Gamma w_i; Gamma' -= kappa nu_i u u^T
+                b0 = int(rows[i])
+                m = int(rows[i + 1]) - b0
+                wi = oW + i * p + b0
+                # u = Gamma_i w_i; Gamma_i' = -kappa nu_i u u^T
                 ww = 0.0
-                for a in range(p):
+                for a in range(m):
                     acc = 0.0
-                    for b in range(p):
-                        acc += xl[oP + a * p + b] * work[oW + i * p + b]
+                    for b in range(m):
+                        acc += xl[o + a * m + b] * work[wi + b]
                     work[ov + a] = acc
-                    ww += work[oW + i * p + a] ** 2
-                for a in range(p):
+                    ww += work[wi + a] ** 2
+                for a in range(m):
                     ua = kappa * work[ov + a] / (1.0 + ww)
-                    for b in range(p):
-                        dxl[oP + a * p + b] -= ua * work[ov + b]
+                    for b in range(m):
+                        dxl[o + a * m + b] = 0.0 - ua * work[ov + b]
+                o += m * m
     elif law == LAW_CONCURRENT:
         record_stack_jit(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl)
         oc = np_ + n
@@ -459,14 +468,27 @@ def prediction_law(Psi, r, z, P_hat, xl, dxl, step, L, tau, dz, dP_hat):
     work = L.work
     prediction_terms_jit(L.law, work, n, p, step, L.lam_f, L.kappa, L.ls, L.n_stack,
                          L.record_tol, L.rows, L.A_hat_inv, P_hat, xl, dxl)
-    og = 12 * n * p + p * p + p
+    ov = 12 * n * p + p * p
+    og = ov + p
     gx = work[og:og + p]
     if L.ls:
+        # the gradient, then P_hat' = Gamma_i g over each row's block of Gamma(t) (the state)
+        adaptive_law_jit(Psi, r, z, P_hat, L.A_hat_inv, L.K, L.Ki, GAMMA_GRADIENT, L.Gamma,
+                         L.robust, L.robust_gain, L.P_hat0, L.lower, L.upper, L.eps, L.width,
+                         L.windup, L.torque_limit, gx, tau, dz, dP_hat)
+        rows = L.rows
         o = n * p + n
-        Gam = xl[o:o + p * p].reshape((p, p))
-        adaptive_law_jit(Psi, r, z, P_hat, L.A_hat_inv, L.K, L.Ki, GAMMA_FULL, Gam, L.robust,
-                         L.robust_gain, L.P_hat0, L.lower, L.upper, L.eps, L.width, L.windup,
-                         L.torque_limit, gx, tau, dz, dP_hat)
+        for i in range(n):
+            b0 = int(rows[i])
+            m = int(rows[i + 1]) - b0
+            for a in range(m):
+                work[ov + a] = dP_hat[b0 + a]
+            for a in range(m):
+                acc = 0.0
+                for b in range(m):
+                    acc += xl[o + a * m + b] * work[ov + b]
+                dP_hat[b0 + a] = acc
+            o += m * m
     else:
         adaptive_law_jit(Psi, r, z, P_hat, L.A_hat_inv, L.K, L.Ki, L.gamma_mode, L.Gamma,
                          L.robust, L.robust_gain, L.P_hat0, L.lower, L.upper, L.eps, L.width,
@@ -507,6 +529,49 @@ def sym_eigenvalues(A, o, m):
                     aqk = A[o + b * m + k]
                     A[o + a * m + k] = c * apk - s * aqk
                     A[o + b * m + k] = s * apk + c * aqk
+
+
+def sym_eigenvectors(A, o, m, V, ov):
+    """:func:`sym_eigenvalues` (the same rotations, so the same eigenvalues, on A's diagonal)
+    with the eigenvectors accumulated as the columns of the (m, m) matrix V[ov:ov + m m]."""
+    for a in range(m):
+        for b in range(m):
+            V[ov + a * m + b] = 1.0 if a == b else 0.0
+    for _sweep in range(60):
+        off = 0.0
+        diag = 0.0
+        for a in range(m):
+            diag += A[o + a * m + a] ** 2
+            for b in range(a + 1, m):
+                off += A[o + a * m + b] ** 2
+        if off <= 1e-30 * diag:
+            break
+        for a in range(m):
+            for b in range(a + 1, m):
+                apq = A[o + a * m + b]
+                if apq == 0.0:
+                    continue
+                theta = (A[o + b * m + b] - A[o + a * m + a]) / (2.0 * apq)
+                t = 1.0 / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                if theta < 0.0:
+                    t = -t
+                c = 1.0 / math.sqrt(t * t + 1.0)
+                s = t * c
+                for k in range(m):
+                    akp = A[o + k * m + a]
+                    akq = A[o + k * m + b]
+                    A[o + k * m + a] = c * akp - s * akq
+                    A[o + k * m + b] = s * akp + c * akq
+                for k in range(m):
+                    apk = A[o + a * m + k]
+                    aqk = A[o + b * m + k]
+                    A[o + a * m + k] = c * apk - s * aqk
+                    A[o + b * m + k] = s * apk + c * aqk
+                for k in range(m):
+                    vka = V[ov + k * m + a]
+                    vkb = V[ov + k * m + b]
+                    V[ov + k * m + a] = c * vka - s * vkb
+                    V[ov + k * m + b] = s * vka + c * vkb
 
 
 def sym_min_eig(A, o, m):
@@ -559,6 +624,35 @@ def _stack_information(work, xl, n, p, i, b0, b1, oWs, n_stack, skip, use_new, d
     return rank_and_floor_jit(work, oG, m, delta)
 
 
+def _stack_weakest(work, xl, n, p, b0, b1, oWs, n_stack, delta, ov):
+    """:func:`_stack_information` of the whole stack (no slot left out, no candidate): (rank,
+    smallest eigenvalue above ``delta``, the column of its eigenvector), the eigenvectors at
+    work[ov:ov + m m] (columns)."""
+    np_ = n * p
+    oG = 12 * np_
+    m = b1 - b0
+    for a in range(m * m):
+        work[oG + a] = 0.0
+    for k in range(n_stack):
+        base = oWs + k * p + b0
+        for a in range(m):
+            wa = xl[base + a]
+            for b in range(m):
+                work[oG + a * m + b] += wa * xl[base + b]
+    sym_eigenvectors_jit(work, oG, m, work, ov)
+    rank = 0
+    lo = math.inf
+    col = 0
+    for a in range(m):
+        v = work[oG + a * m + a]
+        if v > delta:
+            rank += 1
+            if v < lo:
+                lo = v
+                col = a
+    return rank, lo, col
+
+
 def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
     r"""The history stack's recording rule (Chowdhary & Johnson 2011), row by row, in place.
 
@@ -570,6 +664,13 @@ def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
     none does: the singular-value maximising rule, so the stack's rank and excitation never
     decrease (eigenvalues below 1e-9 of the trace count as zero, and a gain must exceed 1e-6
     relative, so that rounding never decides).
+
+    With the stack of full rank, a slot whose replacement cannot win is skipped without its
+    eigenvalues: with v the eigenvector of the stack's smallest eigenvalue, the Rayleigh
+    quotient v^T F_k v / v^T v of the replaced information F_k bounds its smallest eigenvalue
+    from above, so a slot whose bound (plus 1e-12 of the trace, far above the eigenvalue
+    search's rounding) does not clear the current best cannot clear it: the rule picks the
+    same slot as the full search.
     """
     np_ = n * p
     oW = 11 * np_
@@ -608,10 +709,40 @@ def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
                 for j in range(b0, b1):
                     tr += xl[base + j] ** 2
             delta = 1e-9 * tr
-            rank, best = _stack_information_jit(work, xl, n, p, i, b0, b1, oWs, n_stack, -1,
-                                                False, delta)
+            m = b1 - b0
+            # scratch beside the (m, m) slot: the regressor evaluations' part of work, free
+            # once W is formed: eigenvectors (m m), then (v . w_k)^2 per slot
+            ov = 0
+            od = m * m
+            prune = od + n_stack <= 11 * np_
+            if prune:
+                rank, best, col = _stack_weakest_jit(work, xl, n, p, b0, b1, oWs, n_stack,
+                                                     delta, ov)
+                prune = rank == m
+            else:
+                rank, best = _stack_information_jit(work, xl, n, p, i, b0, b1, oWs, n_stack, -1,
+                                                    False, delta)
+            vv = 0.0
+            vF = 0.0
+            dc = 0.0
+            margin = 1e-12 * tr
+            if prune:
+                for a in range(m):
+                    va = work[ov + a * m + col]
+                    vv += va * va
+                    dc += va * work[oW + i * p + b0 + a]
+                dc = dc * dc
+                for k in range(n_stack):
+                    base = oWs + k * p + b0
+                    d = 0.0
+                    for a in range(m):
+                        d += work[ov + a * m + col] * xl[base + a]
+                    work[od + k] = d * d
+                    vF += d * d
             slot = -1
             for k in range(n_stack):
+                if prune and (vF - work[od + k] + dc) / vv + margin <= best * (1.0 + 1e-6) + delta:
+                    continue
                 rk, v = _stack_information_jit(work, xl, n, p, i, b0, b1, oWs, n_stack, k, True,
                                                delta)
                 if rk > rank or (rk == rank and v > best * (1.0 + 1e-6) + delta):
@@ -722,9 +853,11 @@ momentum_probes_jit = _jit(momentum_probes)
 torque_filter_rate_jit = _jit(torque_filter_rate)
 # mid-level (not inlined: compiled once, called by the inlined ones)
 sym_eigenvalues_jit = numba.njit(cache=True)(sym_eigenvalues)
+sym_eigenvectors_jit = numba.njit(cache=True)(sym_eigenvectors)
 sym_min_eig_jit = numba.njit(cache=True)(sym_min_eig)
 rank_and_floor_jit = numba.njit(cache=True)(rank_and_floor)
 _stack_information_jit = numba.njit(cache=True)(_stack_information)
+_stack_weakest_jit = numba.njit(cache=True)(_stack_weakest)
 record_stack_jit = numba.njit(cache=True)(record_stack)
 prediction_terms_jit = numba.njit(cache=True)(prediction_terms)
 prediction_law_jit = numba.njit(cache=True)(prediction_law)
@@ -888,10 +1021,17 @@ def adaptive_args(L: LawArrays) -> tuple:
             np.zeros(L.P_hat0.shape[0]))
 
 
-def composite_state_size(n: int, p: int, ls: bool) -> int:
-    """Length of composite adaptation's own states: S (n p), tau_f (n), Gamma(t) (p p) with
-    the least-squares gain."""
-    return n * p + n + (p * p if ls else 0)
+def composite_state_size(n: int, p: int, ls: bool, block_sizes=()) -> int:
+    """Length of composite adaptation's own states: S (n p), tau_f (n), and with the
+    least-squares gain Gamma(t) as each row's block (sum of m_i^2 over the row block sizes
+    ``block_sizes``, which must then be n sizes summing to p)."""
+    if not ls:
+        return n * p + n
+    sizes = [int(m) for m in block_sizes]
+    if len(sizes) != n or sum(sizes) != p:
+        raise ValueError(f"composite_state_size: {n} row blocks summing to {p} needed, got "
+                         f"{sizes}")
+    return n * p + n + sum(m * m for m in sizes)
 
 
 def concurrent_state_size(n: int, p: int, n_stack: int) -> int:
