@@ -499,36 +499,7 @@ def prediction_law(Psi, r, z, P_hat, xl, dxl, step, L, tau, dz, dP_hat):
 def sym_eigenvalues(A, o, m):
     """The eigenvalues of the symmetric (m, m) matrix stored row-major in A[o:o + m m], by
     cyclic Jacobi rotations, in place: they end on its diagonal A[o + a (m + 1)]."""
-    for _sweep in range(60):
-        off = 0.0
-        diag = 0.0
-        for a in range(m):
-            diag += A[o + a * m + a] ** 2
-            for b in range(a + 1, m):
-                off += A[o + a * m + b] ** 2
-        if off <= 1e-30 * diag:
-            break
-        for a in range(m):
-            for b in range(a + 1, m):
-                apq = A[o + a * m + b]
-                if apq == 0.0:
-                    continue
-                theta = (A[o + b * m + b] - A[o + a * m + a]) / (2.0 * apq)
-                t = 1.0 / (abs(theta) + math.sqrt(theta * theta + 1.0))
-                if theta < 0.0:
-                    t = -t
-                c = 1.0 / math.sqrt(t * t + 1.0)
-                s = t * c
-                for k in range(m):
-                    akp = A[o + k * m + a]
-                    akq = A[o + k * m + b]
-                    A[o + k * m + a] = c * akp - s * akq
-                    A[o + k * m + b] = s * akp + c * akq
-                for k in range(m):
-                    apk = A[o + a * m + k]
-                    aqk = A[o + b * m + k]
-                    A[o + a * m + k] = c * apk - s * aqk
-                    A[o + b * m + k] = s * apk + c * aqk
+    jacobi_rotations_jit(A, o, m, A, 0, False)
 
 
 def sym_eigenvectors(A, o, m, V, ov):
@@ -537,6 +508,13 @@ def sym_eigenvectors(A, o, m, V, ov):
     for a in range(m):
         for b in range(m):
             V[ov + a * m + b] = 1.0 if a == b else 0.0
+    jacobi_rotations_jit(A, o, m, V, ov, True)
+
+
+def jacobi_rotations(A, o, m, V, ov, vectors):
+    """Cyclic Jacobi rotations of the symmetric (m, m) matrix at A[o:o + m m] until it is
+    diagonal to 1e-30 of its diagonal's energy (at most 60 sweeps), in place; with ``vectors``
+    each rotation is also applied to the columns of V[ov:ov + m m]."""
     for _sweep in range(60):
         off = 0.0
         diag = 0.0
@@ -567,11 +545,12 @@ def sym_eigenvectors(A, o, m, V, ov):
                     aqk = A[o + b * m + k]
                     A[o + a * m + k] = c * apk - s * aqk
                     A[o + b * m + k] = s * apk + c * aqk
-                for k in range(m):
-                    vka = V[ov + k * m + a]
-                    vkb = V[ov + k * m + b]
-                    V[ov + k * m + a] = c * vka - s * vkb
-                    V[ov + k * m + b] = s * vka + c * vkb
+                if vectors:
+                    for k in range(m):
+                        vka = V[ov + k * m + a]
+                        vkb = V[ov + k * m + b]
+                        V[ov + k * m + a] = c * vka - s * vkb
+                        V[ov + k * m + b] = s * vka + c * vkb
 
 
 def sym_min_eig(A, o, m):
@@ -852,6 +831,7 @@ pd_gravity_jit = _jit(pd_gravity)
 momentum_probes_jit = _jit(momentum_probes)
 torque_filter_rate_jit = _jit(torque_filter_rate)
 # mid-level (not inlined: compiled once, called by the inlined ones)
+jacobi_rotations_jit = numba.njit(cache=True)(jacobi_rotations)
 sym_eigenvalues_jit = numba.njit(cache=True)(sym_eigenvalues)
 sym_eigenvectors_jit = numba.njit(cache=True)(sym_eigenvectors)
 sym_min_eig_jit = numba.njit(cache=True)(sym_min_eig)
