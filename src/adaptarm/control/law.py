@@ -60,7 +60,6 @@ from ..fields import boolean, choice, matrix_or_vector, number, vector
 from ..io import read_input
 from ..models.base import RobotModel
 from ..signals import Reference
-from . import kernels as kn
 from .base import Controller
 from .filters import ErrorFilter
 from .gains import finite_vector, gain_matrix
@@ -429,26 +428,18 @@ class Law(Controller):
         """tau and x' by the law's compiled function (the one every engine runs), with the
         signals of Eqs. (1)-(3) and Psi at :attr:`regressor_at` from the model."""
         n, p = self.dof, self.n_parameters
-        C = self.arrays()
         slot = slot_module(type(self))
         rate = slot.user_rate_checked if _checked else slot.user_rate_py
-        q = np.ascontiguousarray(q, dtype=float)
-        qd = np.ascontiguousarray(qd, dtype=float)
-        x = np.ascontiguousarray(x, dtype=float)
-        q_d = np.ascontiguousarray(ref.q_d, dtype=float)
-        qd_d = np.ascontiguousarray(ref.qd_d, dtype=float)
-        qdd_d = np.ascontiguousarray(ref.qdd_d, dtype=float)
-        e, ed, r, qr_d, qr_dd = np.empty((5, n))
-        tau = np.empty(n)
-        dx = np.empty(self.n_states)
-        kn.filter_signals_jit(q, qd, q_d, qd_d, qdd_d, x[n + p:], C.c, C.A_f, C.B_f, C.C_f, e,
-                              ed, r, qr_d, qr_dd, dx[n + p:])
-        sig = {"qd": qd, "qd_d": qd_d, "qdd_d": qdd_d, "qr_d": qr_d, "qr_dd": qr_dd,
+        # Eqs. (1)-(3) as every controller computes them (Controller.kernel_signals)
+        C, qa, qda, xa, e, ed, r, qr_d, qr_dd, tau, dx = self.kernel_signals(q, qd, ref, x)
+        q_d, qd_d, qdd_d = (np.ascontiguousarray(a, dtype=np.float64)
+                            for a in (ref.q_d, ref.qd_d, ref.qdd_d))
+        sig = {"qd": qda, "qd_d": qd_d, "qdd_d": qdd_d, "qr_d": qr_d, "qr_dd": qr_dd,
                "zeros": np.zeros(n)}
         u, v, w = (sig[k] for k in type(self).regressor_at)
-        Psi = np.ascontiguousarray(self.model.regressor(q, u, v, w), dtype=float)
-        rate(q, qd, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, Psi, x[:n], x[n:n + p], x[n + p:],
-             C, tau, dx[:n], dx[n:n + p], dx[n + p:])
+        Psi = np.ascontiguousarray(self.model.regressor(qa, u, v, w), dtype=np.float64)
+        rate(qa, qda, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, Psi, xa[:n], xa[n:n + p],
+             xa[n + p:], C, tau, dx[:n], dx[n:n + p], dx[n + p:])
         return tau, dx
 
     def describe(self) -> dict[str, Any]:
