@@ -278,24 +278,8 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None, *,
     elif "gamma" in keys:
         sec.take("gamma", matrix_or_vector(p), default=1.0)
     if "initial_parameters" in keys:
-        P_hat0 = sec.raw("initial_parameters", None)
-        scale = sec.raw("initial_parameter_scale", None)
-        if P_hat0 is not None and scale is not None:
-            raise sec.error(
-                "initial_parameter_scale", "give either it or initial_parameters, not both"
-            )
         # ordinary: theta_hat(0), or a row-decoupled P_hat(0) (its classes check)
-        p0 = None if entry.ordinary else p
-        if scale is not None:  # P_hat(0) = scale * P (the true row-decoupled P)
-            sec.take("initial_parameter_scale", number())
-            sec.take("initial_parameters", vector(p0), default=None)
-        else:
-            sec.take("initial_parameter_scale", number(), default=None)
-            if isinstance(P_hat0, str):
-                sec.take("initial_parameters", choice("zeros"))
-            else:
-                sec.take("initial_parameters", vector(p0),
-                         default=None if entry.ordinary else [0.0] * p)
+        _take_initial_parameters(sec, None if entry.ordinary else p, p)
     if "robust" in keys:
         sec.take("robust", lambda path, v: _validate_robust(path, v, law, n, p), default=None)
     if "anti_windup" in keys:
@@ -377,6 +361,26 @@ def _law_name(laws) -> Callable:
     return run
 
 
+def _take_initial_parameters(sec: Section, size: int | None, p: int) -> None:
+    """``initial_parameters`` (a vector of ``size`` entries, any length for None, or
+    ``"zeros"``) or ``initial_parameter_scale`` (P_hat(0) = scale * P, the true row-decoupled P),
+    not both; without either, P_hat(0) = 0 (p entries; None where ``size`` is None)."""
+    P_hat0 = sec.raw("initial_parameters", None)
+    scale = sec.raw("initial_parameter_scale", None)
+    if P_hat0 is not None and scale is not None:
+        raise sec.error("initial_parameter_scale", "give either it or initial_parameters, not both")
+    if scale is not None:
+        sec.take("initial_parameter_scale", number())
+        sec.take("initial_parameters", vector(size), default=None)
+    else:
+        sec.take("initial_parameter_scale", number(), default=None)
+        if isinstance(P_hat0, str):
+            sec.take("initial_parameters", choice("zeros"))
+        else:
+            sec.take("initial_parameters", vector(size),
+                     default=None if size is None else [0.0] * p)
+
+
 def _validate_own_law(sec: Section, spec: str, model, n: int, p: int, built: dict | None,
                       base_dir: str | None) -> dict:
     """``[controller] law = "file.py:Class"`` or ``"package.module:Class"``: a law of the
@@ -391,19 +395,7 @@ def _validate_own_law(sec: Section, spec: str, model, n: int, p: int, built: dic
     sec.take("input_scaling_estimate", vector(n, positive=True), default=[1.0] * n)
     filt: dict[str, Any] = {}
     sec.take("filter", lambda path, v: _validate_filter(path, v, n, filt), default={"lambda": 5.0})
-    scale = sec.raw("initial_parameter_scale", None)
-    if scale is not None:  # P_hat(0) = scale * P (the true row-decoupled P)
-        if sec.raw("initial_parameters", None) is not None:
-            raise sec.error("initial_parameter_scale",
-                            "give either it or initial_parameters, not both")
-        sec.take("initial_parameter_scale", number())
-        sec.take("initial_parameters", vector(p), default=None)
-    elif isinstance(sec.raw("initial_parameters", None), str):
-        sec.take("initial_parameter_scale", number(), default=None)
-        sec.take("initial_parameters", choice("zeros"))
-    else:
-        sec.take("initial_parameter_scale", number(), default=None)
-        sec.take("initial_parameters", vector(p), default=[0.0] * p)
+    _take_initial_parameters(sec, p, p)
     for name, key in cls.keys.items():
         def check(path: str, v: Any, key: Any = key) -> Any:
             return key.check(path, v, n, p)
