@@ -33,8 +33,19 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     tmp = tempfile.mkdtemp(prefix="adaptarm-bench-compare-")
     out = Path(args.keep) if args.keep else Path(tmp) / "out"
-    cmd = [sys.executable, "-m", "adaptarm", "compare", "--suite", args.suite, "--out", str(out),
-           "--workers", str(args.workers), "--no-progress"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "adaptarm",
+        "compare",
+        "--suite",
+        args.suite,
+        "--out",
+        str(out),
+        "--workers",
+        str(args.workers),
+        "--no-progress",
+    ]
     try:
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
@@ -49,11 +60,13 @@ def main(argv=None) -> int:
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     load = os.getloadavg()[0]
-    rows = [("standard suite, wall", f"{wall:.1f} s", f"< {TARGET_S:.0f} s on 2 cores"),
-            ("standard suite, CPU (all processes)", f"{cpu:.1f} s", ""),
-            ("runs (failed)", f"{summary['runs']} ({summary['failed']})", ""),
-            *((f"  runs on {r}", str(robots.count(r)), "") for r in dict.fromkeys(robots)),
-            ("load average (1 min) at the end", f"{load:.1f}", "")]
+    rows = [
+        ("standard suite, wall", f"{wall:.1f} s", f"< {TARGET_S:.0f} s on 2 cores"),
+        ("standard suite, CPU (all processes)", f"{cpu:.1f} s", ""),
+        ("runs (failed)", f"{summary['runs']} ({summary['failed']})", ""),
+        *((f"  runs on {r}", str(robots.count(r)), "") for r in dict.fromkeys(robots)),
+        ("load average (1 min) at the end", f"{load:.1f}", ""),
+    ]
     w = max(len(r[0]) for r in rows)
     print(f"| {'benchmark':<{w}} | {'value':>10} | target")
     print(f"|{'-' * (w + 2)}|{'-' * 12}|-------")

@@ -45,8 +45,9 @@ def main() -> None:
         PDGravityController(m, Kp=[30, 20], Kv=[15, 8]),
         SlotineLiController(m, K=[20, 10], Gamma=0.5, P_hat0=P0),
         CompositeController(m, K=[20, 10], Gamma=30.0, P_hat0=P0, kappa=30.0),
-        ConcurrentLearningController(m, K=[20, 10], Gamma=2.0, P_hat0=P0, kappa=20.0,
-                                     stack_size=10),
+        ConcurrentLearningController(
+            m, K=[20, 10], Gamma=2.0, P_hat0=P0, kappa=20.0, stack_size=10
+        ),
     ]
     kw = dict(duration=8.0, rate_hz=1000.0, output_dt=0.01, substeps=1, true_model=m)
     print(f"{'law':22s} {'ms / run':>9s} {'us / sample':>12s}")
@@ -65,23 +66,38 @@ _Q0 = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
 PANDA = {
     "robot": {"model": "panda"},
     "plant": {"input_scaling": [0.6] * 7, "initial_q": _Q0},
-    "controller": {"K": [40.0, 40.0, 20.0, 20.0, 5.0, 5.0, 2.0], "Ki": 0.0, "gamma": 1.0,
-                   "initial_parameter_scale": 0.5, "filter": {"lambda": 10.0}},
-    "trajectory": {"kind": "waypoints", "q0": _Q0,
-                   "points": [[0.5, -0.4, -0.4, -1.9, 0.5, 1.2, 1.4],
-                              [-0.3, -0.6, 0.3, -2.2, -0.3, 1.8, 0.4]],
-                   "durations": [1.0, 1.0], "dwell": 0.5},
-    "simulation": {"mode": "sampled", "engine": "compiled", "duration": 5.0, "rate_hz": 1000.0,
-                   "output_dt": 0.005},
+    "controller": {
+        "K": [40.0, 40.0, 20.0, 20.0, 5.0, 5.0, 2.0],
+        "Ki": 0.0,
+        "gamma": 1.0,
+        "initial_parameter_scale": 0.5,
+        "filter": {"lambda": 10.0},
+    },
+    "trajectory": {
+        "kind": "waypoints",
+        "q0": _Q0,
+        "points": [[0.5, -0.4, -0.4, -1.9, 0.5, 1.2, 1.4], [-0.3, -0.6, 0.3, -2.2, -0.3, 1.8, 0.4]],
+        "durations": [1.0, 1.0],
+        "dwell": 0.5,
+    },
+    "simulation": {
+        "mode": "sampled",
+        "engine": "compiled",
+        "duration": 5.0,
+        "rate_hz": 1000.0,
+        "output_dt": 0.005,
+    },
 }
 
 
 def panda(with_cl: bool) -> None:
     import adaptarm
 
-    laws = [("adaptive", {"law": "adaptive"}),
-            ("composite (gradient)", {"law": "composite", "least_squares": False}),
-            ("composite (LS)", {"law": "composite", "least_squares": True})]
+    laws = [
+        ("adaptive", {"law": "adaptive"}),
+        ("composite (gradient)", {"law": "composite", "least_squares": False}),
+        ("composite (LS)", {"law": "composite", "least_squares": True}),
+    ]
     if with_cl:
         laws.append(("concurrent-learning", {"law": "concurrent-learning"}))
     print(f"{'Panda, 5 s at 1 kHz':22s} {'s / run':>9s} {'us / sample':>12s}")

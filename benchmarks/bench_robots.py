@@ -57,13 +57,18 @@ def main(argv=None) -> int:
     from adaptarm.simulation.continuous import closed_loop_rhs
     from adaptarm.trajectories import Cubic
 
-    print(f"{'robot':<16} {'n':>2} {'p':>4} {'build ms':>9} {'Psi us':>8} {'ABA us':>8} "
-          f"{'MuJoCo us':>9} {'rhs us':>8}")
+    print(
+        f"{'robot':<16} {'n':>2} {'p':>4} {'build ms':>9} {'Psi us':>8} {'ABA us':>8} "
+        f"{'MuJoCo us':>9} {'rhs us':>8}"
+    )
     for name, (_, locked, _) in BUILTIN_ROBOTS.items():
         path = urdf_path(name)
         t0 = time.perf_counter()
-        robot = UrdfRobot(_lock_joints(_load_pinocchio_model(path), locked, path), source=path,
-                          locked_joints=locked)
+        robot = UrdfRobot(
+            _lock_joints(_load_pinocchio_model(path), locked, path),
+            source=path,
+            locked_joints=locked,
+        )
         build_ms = (time.perf_counter() - t0) * 1e3
         n = robot.dof
         rng = np.random.default_rng(0)
@@ -76,11 +81,13 @@ def main(argv=None) -> int:
         rhs = closed_loop_rhs(pp, ctrl, traj)
         y = np.concatenate((q, qd, ctrl.initial_state()))
         k = args.repeat
-        print(f"{name:<16} {n:>2} {robot.n_parameters:>4} {build_ms:>9.1f} "
-              f"{_per_call_us(lambda: robot.regressor(q, qd, qr_d, qr_dd), k):>8.1f} "  # noqa: B023
-              f"{_per_call_us(lambda: pp.acceleration(0.0, q, qd, tau), k):>8.1f} "  # noqa: B023
-              f"{_per_call_us(lambda: mj.acceleration(0.0, q, qd, tau), k):>9.1f} "  # noqa: B023
-              f"{_per_call_us(lambda: rhs(0.5, y), k):>8.1f}")  # noqa: B023
+        print(
+            f"{name:<16} {n:>2} {robot.n_parameters:>4} {build_ms:>9.1f} "
+            f"{_per_call_us(lambda: robot.regressor(q, qd, qr_d, qr_dd), k):>8.1f} "  # noqa: B023
+            f"{_per_call_us(lambda: pp.acceleration(0.0, q, qd, tau), k):>8.1f} "  # noqa: B023
+            f"{_per_call_us(lambda: mj.acceleration(0.0, q, qd, tau), k):>9.1f} "  # noqa: B023
+            f"{_per_call_us(lambda: rhs(0.5, y), k):>8.1f}"  # noqa: B023
+        )
     return 0
 
 
@@ -111,8 +118,13 @@ def _first_run_seconds(toml: Path, cache: str | None) -> float:
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
     if cache is not None:
         env["ADAPTARM_CACHE_DIR"] = cache
-    out = subprocess.run([sys.executable, "-c", _NEW_PROCESS, str(toml)], env=env, check=True,
-                         capture_output=True, text=True).stdout
+    out = subprocess.run(
+        [sys.executable, "-c", _NEW_PROCESS, str(toml)],
+        env=env,
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout
     return float(out.split()[-1])
 
 
@@ -122,8 +134,14 @@ def _panda(duration: float, engine: str, output_dt: float = 0.01) -> dict:
     raw = read_toml(ROOT / "examples" / "panda.toml")
     for key in ("method", "rtol", "atol", "max_evaluations"):
         raw["simulation"].pop(key, None)
-    raw["simulation"].update(mode="sampled", duration=duration, rate_hz=1000.0, substeps=1,
-                             output_dt=output_dt, engine=engine)
+    raw["simulation"].update(
+        mode="sampled",
+        duration=duration,
+        rate_hz=1000.0,
+        substeps=1,
+        output_dt=output_dt,
+        engine=engine,
+    )
     return raw
 
 
@@ -134,12 +152,55 @@ def _step_harness(mod):
     step = mod.loop_controller_step
 
     @numba.njit
-    def steps(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd, a, Psi,
-              tau, dz, dP_hat, dx_f, reps):
+    def steps(
+        q,
+        qd,
+        q_d,
+        qd_d,
+        qdd_d,
+        z,
+        P_hat,
+        x_f,
+        geom,
+        L,
+        e,
+        ed,
+        r,
+        qr_d,
+        qr_dd,
+        a,
+        Psi,
+        tau,
+        dz,
+        dP_hat,
+        dx_f,
+        reps,
+    ):
         for _ in range(reps):
             q[0] += 1e-9
-            step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd, a,
-                 Psi, tau, dz, dP_hat, dx_f)
+            step(
+                q,
+                qd,
+                q_d,
+                qd_d,
+                qdd_d,
+                z,
+                P_hat,
+                x_f,
+                geom,
+                L,
+                e,
+                ed,
+                r,
+                qr_d,
+                qr_dd,
+                a,
+                Psi,
+                tau,
+                dz,
+                dP_hat,
+                dx_f,
+            )
 
     return steps
 
@@ -165,9 +226,15 @@ def main_loop(repeat: int, sweep: bool) -> int:
         c_c = min(_timed(lambda: adaptarm.simulate(scn), time.process_time) for _ in range(5))  # noqa: B023
         slow = load_scenario(_panda(10.0, "python", dt))
         t_py = _timed(lambda: adaptarm.simulate(slow))  # noqa: B023
-        rows.append((f"Panda 10 s @ 1 kHz, 1 RK4 substep, adaptive, output every {dt:g} s "
-                     "(adaptarm.simulate; wall / CPU)", f"{t_c:.3f} / {c_c:.3f} s",
-                     f"{t_py:.2f} s (Python loop, wall)", "< 0.3 s"))
+        rows.append(
+            (
+                f"Panda 10 s @ 1 kHz, 1 RK4 substep, adaptive, output every {dt:g} s "
+                "(adaptarm.simulate; wall / CPU)",
+                f"{t_c:.3f} / {c_c:.3f} s",
+                f"{t_py:.2f} s (Python loop, wall)",
+                "< 0.3 s",
+            )
+        )
     raw = _panda(10.0, "compiled")
     scn = load_scenario(raw)
 
@@ -182,9 +249,24 @@ def main_loop(repeat: int, sweep: bool) -> int:
     rng = np.random.default_rng(0)
     q, qd, q_d, qd_d, qdd_d = (rng.normal(size=n) for _ in range(5))
     bufs = [np.empty(n) for _ in range(6)]
-    args = (q, qd, q_d, qd_d, qdd_d, x[:n].copy(), x[n:n + p].copy(), x[n + p:].copy(), geom,
-            law.arrays(), *bufs, np.empty((n, p)), np.empty(n), np.empty(n), np.empty(p),
-            np.empty(m - n - p))
+    args = (
+        q,
+        qd,
+        q_d,
+        qd_d,
+        qdd_d,
+        x[:n].copy(),
+        x[n : n + p].copy(),
+        x[n + p :].copy(),
+        geom,
+        law.arrays(),
+        *bufs,
+        np.empty((n, p)),
+        np.empty(n),
+        np.empty(n),
+        np.empty(p),
+        np.empty(m - n - p),
+    )
     steps(*args, 10)
     k = max(repeat, 1000)
     t_step = min(_timed(lambda: steps(*args, k)) for _ in range(5)) / k
@@ -200,10 +282,14 @@ def main_loop(repeat: int, sweep: bool) -> int:
 
     t_pin = _per_call_us(three, k) * 1e-6
     c_pin = _per_call_us(three, k, time.process_time) * 1e-6
-    rows.append(("Panda: one controller step inside the compiled loop (wall / CPU)",
-                 f"{t_step * 1e6:.1f} / {c_step * 1e6:.1f} us",
-                 f"{t_pin * 1e6:.1f} / {c_pin * 1e6:.1f} us (3 Pinocchio regressors)",
-                 f"<= 2x ({t_step / t_pin:.2f}x / {c_step / c_pin:.2f}x)"))
+    rows.append(
+        (
+            "Panda: one controller step inside the compiled loop (wall / CPU)",
+            f"{t_step * 1e6:.1f} / {c_step * 1e6:.1f} us",
+            f"{t_pin * 1e6:.1f} / {c_pin * 1e6:.1f} us (3 Pinocchio regressors)",
+            f"<= 2x ({t_step / t_pin:.2f}x / {c_step / c_pin:.2f}x)",
+        )
+    )
 
     # the real-time step
     fast = Controller.from_scenario(raw)
@@ -223,8 +309,14 @@ def main_loop(repeat: int, sweep: bool) -> int:
     c_rt = _per_call_us(lambda: rt(fast), k, time.process_time)
     clock["t"] = 0.0
     t_rt_py = _per_call_us(lambda: rt(slow), max(k // 10, 100))
-    rows.append(("Panda: realtime.Controller.step (wall / CPU)", f"{t_rt:.1f} / {c_rt:.1f} us",
-                 f"{t_rt_py:.1f} us (Python step, wall)", "< 12 us"))
+    rows.append(
+        (
+            "Panda: realtime.Controller.step (wall / CPU)",
+            f"{t_rt:.1f} / {c_rt:.1f} us",
+            f"{t_rt_py:.1f} us (Python step, wall)",
+            "< 12 us",
+        )
+    )
 
     # model build and compile
     name = "panda"
@@ -232,35 +324,74 @@ def main_loop(repeat: int, sweep: bool) -> int:
     locked = BUILTIN_ROBOTS[name][1]
 
     def build_robot():
-        UrdfRobot(_lock_joints(_load_pinocchio_model(path), locked, path), source=path,
-                  locked_joints=locked)
+        UrdfRobot(
+            _lock_joints(_load_pinocchio_model(path), locked, path),
+            source=path,
+            locked_joints=locked,
+        )
 
     t_build = min(_timed(build_robot) for _ in range(3))
-    rows.append(("Panda: model build (from_urdf, base parameters; uncached)",
-                 f"{t_build * 1e3:.0f} ms", "", ""))
+    rows.append(
+        (
+            "Panda: model build (from_urdf, base parameters; uncached)",
+            f"{t_build * 1e3:.0f} ms",
+            "",
+            "",
+        )
+    )
     with tempfile.TemporaryDirectory() as tmp:
         cold = _first_run_seconds(ROOT / "examples" / "panda.toml", tmp)
     new = _first_run_seconds(ROOT / "examples" / "xarm7.toml", None)
-    rows.append(("URDF loop: cold compile (new process, empty cache)", f"{cold:.1f} s", "",
-                 "once per kernel set"))
-    rows.append(("URDF loop: first run of another URDF robot, xArm7 (new process, cache "
-                 "filled)", f"{new:.2f} s", "", "no compile (cache load)"))
+    rows.append(
+        (
+            "URDF loop: cold compile (new process, empty cache)",
+            f"{cold:.1f} s",
+            "",
+            "once per kernel set",
+        )
+    )
+    rows.append(
+        (
+            "URDF loop: first run of another URDF robot, xArm7 (new process, cache filled)",
+            f"{new:.2f} s",
+            "",
+            "no compile (cache load)",
+        )
+    )
 
     if sweep:
         with tempfile.TemporaryDirectory() as tmp:
             env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
             t0 = time.perf_counter()
-            subprocess.run([sys.executable, "-m", "adaptarm", "sweep",
-                            str(ROOT / "examples" / "sweeps" / "panda.toml"), "--out",
-                            os.path.join(tmp, "out"), "--no-plots", "--no-progress"], env=env,
-                            check=True,
-                           capture_output=True)
+            subprocess.run(
+                [
+                    sys.executable,
+                    "-m",
+                    "adaptarm",
+                    "sweep",
+                    str(ROOT / "examples" / "sweeps" / "panda.toml"),
+                    "--out",
+                    os.path.join(tmp, "out"),
+                    "--no-plots",
+                    "--no-progress",
+                ],
+                env=env,
+                check=True,
+                capture_output=True,
+            )
             t_sweep = time.perf_counter() - t0
-        rows.append((f"Panda sweep: 1,000 runs of 5 s on {os.cpu_count()} cores (adaptarm sweep)",
-                     f"{t_sweep:.0f} s", "", "< 120 s"))
+        rows.append(
+            (
+                f"Panda sweep: 1,000 runs of 5 s on {os.cpu_count()} cores (adaptarm sweep)",
+                f"{t_sweep:.0f} s",
+                "",
+                "< 120 s",
+            )
+        )
 
     head = ("benchmark (min of N)", "compiled", "reference", "target")
     widths = [max(len(str(r[i])) for r in rows + [head]) for i in range(4)]
+
     def line(r):
         cells = (str(c).ljust(w) for c, w in zip(r, widths, strict=True))
         return "| " + " | ".join(cells) + " |"

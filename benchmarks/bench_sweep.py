@@ -37,11 +37,19 @@ def chunk_payload(spec, a: int, b: int) -> dict:
 
     model = load_scenario(spec.base).model()
     draws = [draw_inputs(spec, i) for i in range(a, b)]
-    return dict(base=spec.base, seed_key=spec.seed_key, start=a, stop=b,
-                seeds=[d[0] for d in draws], inputs=[d[1] for d in draws],
-                input_columns=spec.input_columns,
-                vary=[(v.key, list(v.shape)) for v in spec.vary], n=model.dof,
-                p=model.n_parameters, law=spec.base["controller"]["law"])
+    return dict(
+        base=spec.base,
+        seed_key=spec.seed_key,
+        start=a,
+        stop=b,
+        seeds=[d[0] for d in draws],
+        inputs=[d[1] for d in draws],
+        input_columns=spec.input_columns,
+        vary=[(v.key, list(v.shape)) for v in spec.vary],
+        n=model.dof,
+        p=model.n_parameters,
+        law=spec.base["controller"]["law"],
+    )
 
 
 def bench_chunk(runs: int, repeat: int) -> list[tuple]:
@@ -79,8 +87,11 @@ def bench_chunk(runs: int, repeat: int) -> list[tuple]:
     return [
         (f"run_chunk of {runs} runs, per run", ms(total), ""),
         ("  compiled kernel", ms(k), ""),
-        ("  Python around it (validate, build, pack, metric row)", ms(total - k),
-         f"<= {PY_TARGET_MS} ms"),
+        (
+            "  Python around it (validate, build, pack, metric row)",
+            ms(total - k),
+            f"<= {PY_TARGET_MS} ms",
+        ),
     ]
 
 
@@ -90,24 +101,40 @@ def bench_process(runs: int) -> list[tuple]:
     with tempfile.TemporaryDirectory() as tmp:
         sweep = Path(tmp) / "sweep.toml"
         sweep.write_text(text)
-        cmd = [sys.executable, "-m", "adaptarm", "sweep", str(sweep), "--out",
-               str(Path(tmp) / "out"), "--no-plots", "--no-progress"]
-        timer = shutil.which("time") or ("/usr/bin/time" if os.path.exists("/usr/bin/time")
-                                         else None)
+        cmd = [
+            sys.executable,
+            "-m",
+            "adaptarm",
+            "sweep",
+            str(sweep),
+            "--out",
+            str(Path(tmp) / "out"),
+            "--no-plots",
+            "--no-progress",
+        ]
+        timer = shutil.which("time") or (
+            "/usr/bin/time" if os.path.exists("/usr/bin/time") else None
+        )
         t0 = time.perf_counter()
-        res = subprocess.run(([timer, "-v"] if timer else []) + cmd, capture_output=True,
-                             text=True, check=True)
+        res = subprocess.run(
+            ([timer, "-v"] if timer else []) + cmd, capture_output=True, text=True, check=True
+        )
         wall = time.perf_counter() - t0
-    rows = [(f"adaptarm sweep, {runs} runs, {os.cpu_count()} workers, whole process",
-             f"{wall:.1f} s", f"< {PROCESS_TARGET_S:.0f} s" if runs == 10000 else "")]
+    rows = [
+        (
+            f"adaptarm sweep, {runs} runs, {os.cpu_count()} workers, whole process",
+            f"{wall:.1f} s",
+            f"< {PROCESS_TARGET_S:.0f} s" if runs == 10000 else "",
+        )
+    ]
     if timer:
-        cpu = sum(float(m) for m in re.findall(r"(?:User|System) time \(seconds\): ([\d.]+)",
-                                                res.stderr))
+        cpu = sum(
+            float(m) for m in re.findall(r"(?:User|System) time \(seconds\): ([\d.]+)", res.stderr)
+        )
         rss = re.search(r"Maximum resident set size \(kbytes\): (\d+)", res.stderr)
         rows.append(("  CPU time (user + system, with the workers)", f"{cpu:.1f} s", ""))
         if rss:
-            rows.append(("  largest resident set", f"{int(rss.group(1)) / 1024:.0f} MB",
-                         "< 1 GB"))
+            rows.append(("  largest resident set", f"{int(rss.group(1)) / 1024:.0f} MB", "< 1 GB"))
     return rows
 
 
@@ -125,8 +152,10 @@ def main(argv=None) -> int:
     print("|---|---|---|")
     for r in rows:
         print("| " + " | ".join(r) + " |")
-    print(f"\nload average {' '.join(f'{x:.2f}' for x in os.getloadavg())}, "
-          f"{os.cpu_count()} CPUs, OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
+    print(
+        f"\nload average {' '.join(f'{x:.2f}' for x in os.getloadavg())}, "
+        f"{os.cpu_count()} CPUs, OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}"
+    )
     return 0
 
 

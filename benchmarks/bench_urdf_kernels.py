@@ -40,8 +40,10 @@ EXTRA = {
     "so100": ("so_arm_description/urdf/so100.urdf", ()),
     "talos-left-arm": ("talos_data/robots/talos_left_arm.urdf", ("gripper_left_joint",)),
     "allegro": ("allegro_hand_description/urdf/allegro_left_hand.urdf", ()),
-    "baxter": ("baxter_description/urdf/baxter.urdf",
-               ("head_pan", "r_gripper_l_finger_joint", "r_gripper_r_finger_joint")),
+    "baxter": (
+        "baxter_description/urdf/baxter.urdf",
+        ("head_pan", "r_gripper_l_finger_joint", "r_gripper_r_finger_joint"),
+    ),
 }
 
 _COMPILE_SNIPPET = textwrap.dedent("""
@@ -64,8 +66,13 @@ def _compile_seconds(cache_dir: str | None) -> float:
     env = dict(os.environ)
     if cache_dir is not None:
         env["NUMBA_CACHE_DIR"] = cache_dir
-    out = subprocess.run([sys.executable, "-c", _COMPILE_SNIPPET], env=env, check=True,
-                         capture_output=True, text=True).stdout
+    out = subprocess.run(
+        [sys.executable, "-c", _COMPILE_SNIPPET],
+        env=env,
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout
     return float(out.split()[-1])
 
 
@@ -128,25 +135,33 @@ def main(argv=None) -> int:
         with tempfile.TemporaryDirectory() as tmp:
             cold = _compile_seconds(tmp)
         cached = _compile_seconds(None)
-        print(f"kernel compile (all kernels, one signature for every robot): cold {cold:.1f} s, "
-              f"cached {cached:.2f} s")
+        print(
+            f"kernel compile (all kernels, one signature for every robot): cold {cold:.1f} s, "
+            f"cached {cached:.2f} s"
+        )
 
     robots = {name: (urdf_path(name), locked) for name, (_, locked, _) in BUILTIN_ROBOTS.items()}
     folder = robots_directory()
-    robots.update({name: (os.path.join(folder, rel), locked)
-                   for name, (rel, locked) in EXTRA.items()})
+    robots.update(
+        {name: (os.path.join(folder, rel), locked) for name, (rel, locked) in EXTRA.items()}
+    )
     if args.robots:
         robots = {k: robots[k] for k in args.robots.split(",")}
 
     psi_loop, step_loop, mass_loop, fd_loop = _loops()
     k = args.repeat
-    print(f"{'robot':<16} {'n':>2} {'p':>4} {'build ms':>9} {'pack ms':>8} {'Psi k':>6} "
-          f"{'step k':>6} {'3 reg pin':>9} {'ratio':>5} {'Psi py':>6} {'D k':>5} {'crba':>5} "
-          f"{'FD k':>5} {'aba':>5} {'FD py':>5}")
+    print(
+        f"{'robot':<16} {'n':>2} {'p':>4} {'build ms':>9} {'pack ms':>8} {'Psi k':>6} "
+        f"{'step k':>6} {'3 reg pin':>9} {'ratio':>5} {'Psi py':>6} {'D k':>5} {'crba':>5} "
+        f"{'FD k':>5} {'aba':>5} {'FD py':>5}"
+    )
     for name, (path, locked) in robots.items():
         t0 = time.perf_counter()
-        robot = UrdfRobot(_lock_joints(_load_pinocchio_model(path), locked, path), source=path,
-                          locked_joints=locked)
+        robot = UrdfRobot(
+            _lock_joints(_load_pinocchio_model(path), locked, path),
+            source=path,
+            locked_joints=locked,
+        )
         build_ms = (time.perf_counter() - t0) * 1e3
         t0 = time.perf_counter()
         arrays = K.kernel_arrays(robot)
@@ -173,23 +188,41 @@ def main(argv=None) -> int:
 
         inner = 200
         outer = k // inner + 1
-        t_psi = _per_call_us(lambda: psi_loop(q, qd, qr_d, qr_dd, arrays, psi, inner),  # noqa: B023
-                             outer) / inner
-        t_step = _per_call_us(
-            lambda: step_loop(q, qd, qr_d, qr_dd, P_hat, r, arrays, psi, y, grad, inner),  # noqa: B023
-            outer) / inner
+        t_psi = (
+            _per_call_us(
+                lambda: psi_loop(q, qd, qr_d, qr_dd, arrays, psi, inner),  # noqa: B023
+                outer,
+            )
+            / inner
+        )
+        t_step = (
+            _per_call_us(
+                lambda: step_loop(q, qd, qr_d, qr_dd, P_hat, r, arrays, psi, y, grad, inner),  # noqa: B023
+                outer,
+            )
+            / inner
+        )
         t_pin3 = _per_call_us(three_regs, k)
         t_psi_py = _per_call_us(lambda: robot.regressor(q, qd, qr_d, qr_dd), k)  # noqa: B023
         t_D = _per_call_us(lambda: mass_loop(q, arrays, D, inner), outer) / inner  # noqa: B023
         t_crba = _per_call_us(lambda: pin.crba(m, d, cfg), k)  # noqa: B023
-        t_fd = _per_call_us(lambda: fd_loop(q, qd, u, fric_P, fric_cols, arrays, out, inner),  # noqa: B023
-                            outer) / inner
+        t_fd = (
+            _per_call_us(
+                lambda: fd_loop(q, qd, u, fric_P, fric_cols, arrays, out, inner),  # noqa: B023
+                outer,
+            )
+            / inner
+        )
         t_aba = _per_call_us(lambda: pin.aba(m, d, cfg, qd, u), k)  # noqa: B023
-        t_fd_py = _per_call_us(lambda: FD(q, qd, u, False, fric_P, fric_cols, 0.05, arrays, out),  # noqa: B023
-                               k)
-        print(f"{name:<16} {n:>2} {p:>4} {build_ms:>9.1f} {pack_ms:>8.2f} {t_psi:>6.1f} "
-              f"{t_step:>6.1f} {t_pin3:>9.1f} {t_step / t_pin3:>5.2f} {t_psi_py:>6.1f} "
-              f"{t_D:>5.1f} {t_crba:>5.1f} {t_fd:>5.1f} {t_aba:>5.1f} {t_fd_py:>5.1f}")
+        t_fd_py = _per_call_us(
+            lambda: FD(q, qd, u, False, fric_P, fric_cols, 0.05, arrays, out),  # noqa: B023
+            k,
+        )
+        print(
+            f"{name:<16} {n:>2} {p:>4} {build_ms:>9.1f} {pack_ms:>8.2f} {t_psi:>6.1f} "
+            f"{t_step:>6.1f} {t_pin3:>9.1f} {t_step / t_pin3:>5.2f} {t_psi_py:>6.1f} "
+            f"{t_D:>5.1f} {t_crba:>5.1f} {t_fd:>5.1f} {t_aba:>5.1f} {t_fd_py:>5.1f}"
+        )
     return 0
 
 

@@ -51,21 +51,29 @@ def main(argv=None) -> int:
     QD = rng.normal(0, 0.5, (1024, 2))
     h = 1e-3
 
-    plain = Controller(arm, traj, K=20.0, Ki=5.0, Gamma=5.0, P_hat0=P_HAT0,
-                       torque_limit=[60.0, 60.0])
+    plain = Controller(
+        arm, traj, K=20.0, Ki=5.0, Gamma=5.0, P_hat0=P_HAT0, torque_limit=[60.0, 60.0]
+    )
     box = BoxProjection([0.1] * 8, [10.0] * 8)
     proj = Controller(arm, traj, K=20.0, Ki=5.0, Gamma=5.0, P_hat0=P_HAT0, robust=box)
     law = plain.law
     x = law.initial_state()
 
     rows = [
-        ("Controller.step (torque limit)",
-         _per_call(lambda k: plain.step(k * h, Q[k & 1023], QD[k & 1023]), args.calls)),
-        ("Controller.step (projection box)",
-         _per_call(lambda k: proj.step(k * h, Q[k & 1023], QD[k & 1023]), args.calls)),
-        ("AdaptiveController.evaluate",
-         _per_call(lambda k: law.evaluate(k * h, Q[k & 1023], QD[k & 1023], traj(k * h), x),
-                   args.calls)),
+        (
+            "Controller.step (torque limit)",
+            _per_call(lambda k: plain.step(k * h, Q[k & 1023], QD[k & 1023]), args.calls),
+        ),
+        (
+            "Controller.step (projection box)",
+            _per_call(lambda k: proj.step(k * h, Q[k & 1023], QD[k & 1023]), args.calls),
+        ),
+        (
+            "AdaptiveController.evaluate",
+            _per_call(
+                lambda k: law.evaluate(k * h, Q[k & 1023], QD[k & 1023], traj(k * h), x), args.calls
+            ),
+        ),
         ("Sines trajectory(t)", _per_call(lambda k: traj(k * h), args.calls)),
     ]
     plant = AnalyticPlant(arm, [0.6, 0.6])

@@ -81,12 +81,21 @@ def _cases():
             scn = dict(raw, simulation=dict(raw["simulation"], engine=engine))
             yield f"short:{path.stem}:{engine}", (lambda s=scn: adaptarm.simulate(s))
     for case in MATRIX:
+
         def run(case=case, engine=None):
             plant, ctrl, traj = _case(*case)
-            kw = dict(duration=0.3, rate_hz=1000.0, output_dt=2e-3, substeps=2,
-                      initial_q=np.full(plant.dof, 0.1), true_model=plant.model)
+            kw = dict(
+                duration=0.3,
+                rate_hz=1000.0,
+                output_dt=2e-3,
+                substeps=2,
+                initial_q=np.full(plant.dof, 0.1),
+                true_model=plant.model,
+            )
             return (simulate_compiled if engine == "compiled" else simulate_sampled)(
-                plant, ctrl, traj, **kw)
+                plant, ctrl, traj, **kw
+            )
+
         for engine in ("python", "compiled"):
             yield f"matrix:{'-'.join(case)}:{engine}", (lambda r=run, e=engine: r(engine=e))
 
@@ -115,9 +124,12 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     hashes, arrays = table(args.only)
     if args.write:
-        data = {"hashes": hashes,
-                "arrays": {c: {k: np.asarray(v).tolist() for k, v in a.items()}
-                           for c, a in arrays.items()}}
+        data = {
+            "hashes": hashes,
+            "arrays": {
+                c: {k: np.asarray(v).tolist() for k, v in a.items()} for c, a in arrays.items()
+            },
+        }
         Path(args.write).write_text(json.dumps(data))
     if not args.check:
         for name, h in hashes.items():

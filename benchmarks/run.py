@@ -49,8 +49,9 @@ OWN_LAW = ROOT / "examples" / "laws" / "normalized.py"
 
 def paper(substeps: int = 1, duration: float = 5.0) -> dict:
     scn = read_toml(PAPER_TOML)
-    scn["simulation"].update(mode="sampled", rate_hz=1000.0, substeps=substeps, duration=duration,
-                             engine="compiled")
+    scn["simulation"].update(
+        mode="sampled", rate_hz=1000.0, substeps=substeps, duration=duration, engine="compiled"
+    )
     for key in ("method", "rtol", "atol", "max_evaluations"):  # continuous-only keys
         scn["simulation"].pop(key, None)
     return scn
@@ -124,22 +125,34 @@ def bench_paper(repeats: int, base_repeats: int):
         scn = load_scenario(paper(sub))
         t = median_time(lambda: adaptarm.simulate(scn), repeats)  # noqa: B023
         target = ">= 20x and < 5 ms" if sub == 1 else ""
-        rows.append(row(f"paper 5 s @ 1 kHz, RK4 x{sub}/sample: compiled", t * 1e3, "ms",
-                        base * 1e3, target))
-    rows.append(row("paper 5 s @ 1 kHz, RK4 x1: compiled loop kernel only", kernel_time(repeats)
-                    * 1e3, "ms", base * 1e3, "(no packing, no Result)"))
+        rows.append(
+            row(
+                f"paper 5 s @ 1 kHz, RK4 x{sub}/sample: compiled", t * 1e3, "ms", base * 1e3, target
+            )
+        )
+    rows.append(
+        row(
+            "paper 5 s @ 1 kHz, RK4 x1: compiled loop kernel only",
+            kernel_time(repeats) * 1e3,
+            "ms",
+            base * 1e3,
+            "(no packing, no Result)",
+        )
+    )
     py = load_scenario(dict(paper(1), simulation=dict(paper(1)["simulation"], engine="python")))
     tp = median_time(lambda: adaptarm.simulate(py), base_repeats)
-    rows.append(row("paper 5 s @ 1 kHz, RK4 x1: adaptarm Python path", tp * 1e3, "ms",
-                    base * 1e3))
+    rows.append(row("paper 5 s @ 1 kHz, RK4 x1: adaptarm Python path", tp * 1e3, "ms", base * 1e3))
     # agreement: compiled vs the SciPy baseline (same scenario, RK45 plant) and vs adaptarm's
     # Python sampled loop (same semantics), for RK4 x1 and x4
     rc = adaptarm.simulate(load_scenario(paper(1)))
     agree = {"baseline q": float(np.abs(rc.q - scipy_baseline(paper(1))).max())}
     for sub in (1, 4):
         a = adaptarm.simulate(load_scenario(paper(sub)))
-        b = adaptarm.simulate(load_scenario(dict(
-            paper(sub), simulation=dict(paper(sub)["simulation"], engine="python"))))
+        b = adaptarm.simulate(
+            load_scenario(
+                dict(paper(sub), simulation=dict(paper(sub)["simulation"], engine="python"))
+            )
+        )
         for key in ("q", "qd", "tau", "P_hat", "V"):
             agree[f"python x{sub} {key}"] = float(np.abs(getattr(a, key) - getattr(b, key)).max())
     return rows, base, agree
@@ -151,12 +164,27 @@ def kernel_time(repeats: int) -> float:
     from adaptarm.simulation.summary import row_size
 
     o = build(load_scenario(paper(1)))
-    ra = pack_run(o.plant, o.controller, o.trajectory, duration=5.0, rate_hz=1000.0,
-                  output_dt=1e-3, substeps=1)
+    ra = pack_run(
+        o.plant,
+        o.controller,
+        o.trajectory,
+        duration=5.0,
+        rate_hz=1000.0,
+        output_dt=1e-3,
+        substeps=1,
+    )
     n, N = 2, ra.n_out
-    out = dict(T=np.empty(N), Y=np.empty((N, 2 * n + o.controller.n_states)),
-               TAU=np.empty((N, n)), E=np.empty((N, n)), R=np.empty((N, n)), V=np.empty(N),
-               QM=np.empty((0, 0)), REF=np.empty((3, N, n)), metrics=np.empty(row_size(n)))
+    out = dict(
+        T=np.empty(N),
+        Y=np.empty((N, 2 * n + o.controller.n_states)),
+        TAU=np.empty((N, n)),
+        E=np.empty((N, n)),
+        R=np.empty((N, n)),
+        V=np.empty(N),
+        QM=np.empty((0, 0)),
+        REF=np.empty((3, N, n)),
+        metrics=np.empty(row_size(n)),
+    )
 
     def run():
         run_arrays(ra, ra.x0.copy(), **out)
@@ -171,39 +199,73 @@ def bench_step(repeats: int, base_per_step: float):
 
     scn = load_scenario(paper(1))
     o = build(scn)
-    ra = pack_run(o.plant, o.controller, o.trajectory, duration=5.0, rate_hz=1000.0,
-                  output_dt=1e-3, substeps=1)
+    ra = pack_run(
+        o.plant,
+        o.controller,
+        o.trajectory,
+        duration=5.0,
+        rate_hz=1000.0,
+        output_dt=1e-3,
+        substeps=1,
+    )
     loop = loop_module("adaptarm.models.kernels_two_link")
     step = loop.controller_step
 
     n, p = 2, 8
     x0 = ra.x0.copy()
     q = np.array([0.1, 0.2])
-    rest = (np.array([0.3, 0.4]), np.array([0.5, 0.6]), np.array([0.1, 0.1]),
-            np.array([0.2, 0.2]), x0[:n].copy(), x0[n:n + p].copy(), x0[n + p:].copy(), ra.geom,
-            ra.law, *np.empty((6, n)), np.empty((n, p)), np.empty(n), np.empty(n), np.empty(p),
-            np.empty(0))
+    rest = (
+        np.array([0.3, 0.4]),
+        np.array([0.5, 0.6]),
+        np.array([0.1, 0.1]),
+        np.array([0.2, 0.2]),
+        x0[:n].copy(),
+        x0[n : n + p].copy(),
+        x0[n + p :].copy(),
+        ra.geom,
+        ra.law,
+        *np.empty((6, n)),
+        np.empty((n, p)),
+        np.empty(n),
+        np.empty(n),
+        np.empty(p),
+        np.empty(0),
+    )
     args = [q, *rest]
     # the step's argument list written out (a jitted closure cannot take *args)
     names = [f"a{i}" for i in range(len(args))]
-    src = (f"def many(N, {', '.join(names)}):\n    acc = 0.0\n    for k in range(N):\n"
-           f"        a0[0] = 1e-7 * k\n        step({', '.join(names)})\n"
-           f"        acc += {names[-4]}[0] + {names[-2]}[3]\n    return acc\n")
+    src = (
+        f"def many(N, {', '.join(names)}):\n    acc = 0.0\n    for k in range(N):\n"
+        f"        a0[0] = 1e-7 * k\n        step({', '.join(names)})\n"
+        f"        acc += {names[-4]}[0] + {names[-2]}[3]\n    return acc\n"
+    )
     scope = {"step": step}
     exec(src, scope)  # noqa: S102
     many = numba.njit(scope["many"])
     N = 200_000
     t = median_time(lambda: many(N, *args), repeats) / N
     tp = median_time(lambda: step(*args), repeats, number=2000)
-    py = median_time(lambda: o.controller.evaluate(0.1, args[0], args[1],
-                                                   o.trajectory(0.1), ra.x0), repeats, 200)
+    py = median_time(
+        lambda: o.controller.evaluate(0.1, args[0], args[1], o.trajectory(0.1), ra.x0), repeats, 200
+    )
     return [
-        row("one controller step in the compiled loop (2-link)", t * 1e9, "ns",
-            base_per_step * 1e9, "< 100 ns"),
-        row("one compiled step called from Python (2-link)", tp * 1e6, "us",
-            base_per_step * 1e6, "< 5 us (real-time API)"),
-        row("one AdaptiveController.evaluate (Python, 2-link)", py * 1e6, "us",
-            base_per_step * 1e6),
+        row(
+            "one controller step in the compiled loop (2-link)",
+            t * 1e9,
+            "ns",
+            base_per_step * 1e9,
+            "< 100 ns",
+        ),
+        row(
+            "one compiled step called from Python (2-link)",
+            tp * 1e6,
+            "us",
+            base_per_step * 1e6,
+            "< 5 us (real-time API)",
+        ),
+        row(
+            "one AdaptiveController.evaluate (Python, 2-link)", py * 1e6, "us", base_per_step * 1e6
+        ),
     ]
 
 
@@ -217,17 +279,28 @@ def bench_sweep(runs: int, workers: int, base_run: float):
     spec = load_sweep(raw)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        res = run_sweep(spec, Path(tmp) / "out", backend=LocalBackend(workers), progress=False,
-                        plots=False)
+        res = run_sweep(
+            spec, Path(tmp) / "out", backend=LocalBackend(workers), progress=False, plots=False
+        )
         t = time.perf_counter() - t0
     peak_self = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     peak_child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
     est = base_run * runs / workers
     return [
-        row(f"sweep: {runs} paper runs, {workers} processes, table written", t, "s", est,
-            "< 60 s for 10,000" + (" (extrapolated baseline)")),
-        ("sweep: peak resident memory (parent / largest worker)",
-         f"{peak_self:,.0f} / {peak_child:,.0f} MB", "", "", "< 2 GB"),
+        row(
+            f"sweep: {runs} paper runs, {workers} processes, table written",
+            t,
+            "s",
+            est,
+            "< 60 s for 10,000" + (" (extrapolated baseline)"),
+        ),
+        (
+            "sweep: peak resident memory (parent / largest worker)",
+            f"{peak_self:,.0f} / {peak_child:,.0f} MB",
+            "",
+            "",
+            "< 2 GB",
+        ),
         ("sweep: failed runs", f"{res.failed} of {runs}", "", "", ""),
     ]
 
@@ -239,15 +312,23 @@ def bench_panda(repeats: int):
     if "panda" not in available_models():
         return [("panda 10 s @ 1 kHz (7 joints)", "n/a (model not available)", "", "", "< 3 s")]
     raw = read_toml(ROOT / "examples" / "panda.toml")
-    raw.setdefault("simulation", {}).update(mode="sampled", duration=10.0, rate_hz=1000.0,
-                                            substeps=1, output_dt=1e-3)
+    raw.setdefault("simulation", {}).update(
+        mode="sampled", duration=10.0, rate_hz=1000.0, substeps=1, output_dt=1e-3
+    )
     for key in ("method", "rtol", "atol", "max_evaluations"):  # continuous-only keys
         raw["simulation"].pop(key, None)
     s = load_scenario(raw)
     t = median_time(lambda: adaptarm.simulate(s), repeats)
     res = adaptarm.simulate(s)
-    return [(f"panda 10 s @ 1 kHz (7 joints), {res.solver.get('engine', 'Python/Pinocchio')} "
-             f"path", f"{t:,.3g} s", "", "", "< 3 s")]
+    return [
+        (
+            f"panda 10 s @ 1 kHz (7 joints), {res.solver.get('engine', 'Python/Pinocchio')} path",
+            f"{t:,.3g} s",
+            "",
+            "",
+            "< 3 s",
+        )
+    ]
 
 
 # ------------------------------------------------------------------- the plain C reference loop
@@ -262,9 +343,10 @@ def build_c_loop(folder: Path) -> tuple[Path | None, str]:
     if cc is None:
         return None, "no C compiler (cc) on PATH"
     exe = folder / "paper_loop"
-    for argv in ([cc, "-O2", "-o", str(exe), str(C_SOURCE), "-lm"],
-                 [cc, "-O2", "-shared", "-fPIC", "-o", str(exe.with_suffix(".so")), str(C_SOURCE),
-                  "-lm"]):
+    for argv in (
+        [cc, "-O2", "-o", str(exe), str(C_SOURCE), "-lm"],
+        [cc, "-O2", "-shared", "-fPIC", "-o", str(exe.with_suffix(".so")), str(C_SOURCE), "-lm"],
+    ):
         proc = subprocess.run(argv, capture_output=True, text=True)
         if proc.returncode != 0:
             return None, f"cc failed: {proc.stderr.strip().splitlines()[-1:]}"
@@ -299,9 +381,11 @@ def run_c_loop(exe: Path, substeps: int, repeats: int, grid: Path | None = None)
     for line in out.splitlines():
         key, *rest = line.split()
         vals[key] = np.array([float(v) for v in rest])
-    res = {"time": float(vals["time_s"][0]), "time_min": float(vals["time_min_s"][0]),
-           **{k: vals[k] for k in
-                                                ("q", "qd", "z", "P_hat", "tau", "metrics")}}
+    res = {
+        "time": float(vals["time_s"][0]),
+        "time_min": float(vals["time_min_s"][0]),
+        **{k: vals[k] for k in ("q", "qd", "z", "P_hat", "tau", "metrics")},
+    }
     if grid is not None:
         res["grid"] = np.fromfile(grid).reshape(-1, 15)
     return res
@@ -346,62 +430,126 @@ def paired(exe: Path, substeps: int, fn, rounds: int, per_round: int = 7):
 
 
 def _bench_c(exe: Path, tmp: Path, repeats: int) -> tuple[list, list[str], bool]:
-    c = {sub: run_c_loop(exe, sub, max(21, 2 * repeats), tmp / f"grid{sub}.bin")
-         for sub in (1, 4)}
+    c = {sub: run_c_loop(exe, sub, max(21, 2 * repeats), tmp / f"grid{sub}.bin") for sub in (1, 4)}
     rows, notes, agreed = [], [], True
     fmt = lambda v: f"{v * 1e3:,.3g} ms"  # noqa: E731
     for sub in (1, 4):
-        rows.append((f"C reference loop, paper 5 s @ 1 kHz, RK4 x{sub}", fmt(c[sub]["time"]),
-                     fmt(c[sub]["time"]), "1.0x", ""))
+        rows.append(
+            (
+                f"C reference loop, paper 5 s @ 1 kHz, RK4 x{sub}",
+                fmt(c[sub]["time"]),
+                fmt(c[sub]["time"]),
+                "1.0x",
+                "",
+            )
+        )
     for sub in (1, 4):
         scn = load_scenario(paper(sub))
         res = adaptarm.simulate(scn)
         engine = res.solver.get("engine", "python")
         if sub == 1:
             t, tc, ratio = paired(exe, sub, lambda: adaptarm.simulate(scn), repeats)  # noqa: B023
-            rows.append((f"adaptarm.simulate paper 5 s @ 1 kHz, RK4 x1 ({engine}), paired "
-                         f"with the C loop in one process: {repeats} rounds of min of 7", fmt(t),
-                         fmt(tc), f"{ratio:.2f}x", "<= 1.5x"))
+            rows.append(
+                (
+                    f"adaptarm.simulate paper 5 s @ 1 kHz, RK4 x1 ({engine}), paired "
+                    f"with the C loop in one process: {repeats} rounds of min of 7",
+                    fmt(t),
+                    fmt(tc),
+                    f"{ratio:.2f}x",
+                    "<= 1.5x",
+                )
+            )
         else:
             t = median_time(lambda: adaptarm.simulate(scn), repeats)  # noqa: B023
-            rows.append((f"adaptarm.simulate paper 5 s @ 1 kHz, RK4 x4 ({engine})", fmt(t),
-                         fmt(c[sub]["time"]), f"{t / c[sub]['time']:.2f}x", ""))
+            rows.append(
+                (
+                    f"adaptarm.simulate paper 5 s @ 1 kHz, RK4 x4 ({engine})",
+                    fmt(t),
+                    fmt(c[sub]["time"]),
+                    f"{t / c[sub]['time']:.2f}x",
+                    "",
+                )
+            )
         g = c[sub]["grid"]
-        diff = {"q": np.abs(g[:, 1:3] - res.q).max(), "qd": np.abs(g[:, 3:5] - res.qd).max(),
-                "tau": np.abs(g[:, 5:7] - res.tau).max(),
-                "P_hat": np.abs(g[:, 7:15] - res.P_hat).max()}
-        final = max(np.abs(c[sub]["q"] - res.q[-1]).max(),
-                    np.abs(c[sub]["P_hat"] - res.P_hat[-1]).max())
+        diff = {
+            "q": np.abs(g[:, 1:3] - res.q).max(),
+            "qd": np.abs(g[:, 3:5] - res.qd).max(),
+            "tau": np.abs(g[:, 5:7] - res.tau).max(),
+            "P_hat": np.abs(g[:, 7:15] - res.P_hat).max(),
+        }
+        final = max(
+            np.abs(c[sub]["q"] - res.q[-1]).max(), np.abs(c[sub]["P_hat"] - res.P_hat[-1]).max()
+        )
         ok = final <= 1e-12 and diff["q"] <= 1e-12 and diff["P_hat"] <= 1e-12
         agreed &= ok
-        notes.append(f"C loop vs adaptarm.simulate, RK4 x{sub}: final q/P_hat {final:.1e}, over "
-                     f"the grid " + ", ".join(f"{k} {v:.1e}" for k, v in diff.items())
-                     + ("" if ok else "  MISMATCH (> 1e-12)"))
+        notes.append(
+            f"C loop vs adaptarm.simulate, RK4 x{sub}: final q/P_hat {final:.1e}, over "
+            f"the grid "
+            + ", ".join(f"{k} {v:.1e}" for k, v in diff.items())
+            + ("" if ok else "  MISMATCH (> 1e-12)")
+        )
     # minimum of N against the C loop's minimum (the figures least disturbed by other load)
     cmin = c[1]["time_min"]
     rows.append(("C reference loop, paper RK4 x1, min", fmt(cmin), fmt(cmin), "1.0x", ""))
     tk = min_time(_kernel_run(), 3 * repeats)
-    rows.append(("compiled kernel alone (simulate_run), paper RK4 x1, min of "
-                 f"{3 * repeats}", fmt(tk), fmt(cmin), f"{tk / cmin:.2f}x", "~1-1.3x"))
+    rows.append(
+        (
+            f"compiled kernel alone (simulate_run), paper RK4 x1, min of {3 * repeats}",
+            fmt(tk),
+            fmt(cmin),
+            f"{tk / cmin:.2f}x",
+            "~1-1.3x",
+        )
+    )
     scn = load_scenario(paper(1))
     t = min_time(lambda: adaptarm.simulate(scn), 3 * repeats)
-    rows.append((f"adaptarm.simulate paper RK4 x1, min of {3 * repeats}", fmt(t), fmt(cmin),
-                 f"{t / cmin:.2f}x", "<= 1.5x"))
+    rows.append(
+        (
+            f"adaptarm.simulate paper RK4 x1, min of {3 * repeats}",
+            fmt(t),
+            fmt(cmin),
+            f"{t / cmin:.2f}x",
+            "<= 1.5x",
+        )
+    )
     scn = load_scenario(real_robot(5.0))
     engine = adaptarm.simulate(scn).solver.get("engine", "python")
     t, tc, ratio = paired(exe, 1, lambda: adaptarm.simulate(scn), repeats)
-    rows.append((f"adaptarm.simulate examples/real_robot.toml 5 s, every fault + sigma ({engine}),"
-                 f" paired with the C loop's plain run in one process: {repeats} rounds of min "
-                 f"of 7", fmt(t), fmt(tc), f"{ratio:.2f}x", "<= 2.5x"))
+    rows.append(
+        (
+            f"adaptarm.simulate examples/real_robot.toml 5 s, every fault + sigma ({engine}),"
+            f" paired with the C loop's plain run in one process: {repeats} rounds of min "
+            f"of 7",
+            fmt(t),
+            fmt(tc),
+            f"{ratio:.2f}x",
+            "<= 2.5x",
+        )
+    )
     t = min_time(lambda: adaptarm.simulate(scn), 3 * repeats)
-    rows.append((f"adaptarm.simulate examples/real_robot.toml 5 s, min of {3 * repeats}", fmt(t),
-                 fmt(cmin), f"{t / cmin:.2f}x", "<= 2.5x"))
+    rows.append(
+        (
+            f"adaptarm.simulate examples/real_robot.toml 5 s, min of {3 * repeats}",
+            fmt(t),
+            fmt(cmin),
+            f"{t / cmin:.2f}x",
+            "<= 2.5x",
+        )
+    )
     rows += _own_law_rows(exe, repeats, fmt)
     cold, warm = cold_compile()
-    rows.append(("cold compile: first adaptarm.simulate of the paper in a new process, empty "
-                 "cache", f"{cold:,.1f} s", "", "", ""))
-    rows.append(("the same with the cache filled (a second process)", f"{warm * 1e3:,.3g} ms",
-                 "", "", ""))
+    rows.append(
+        (
+            "cold compile: first adaptarm.simulate of the paper in a new process, empty cache",
+            f"{cold:,.1f} s",
+            "",
+            "",
+            "",
+        )
+    )
+    rows.append(
+        ("the same with the cache filled (a second process)", f"{warm * 1e3:,.3g} ms", "", "", "")
+    )
     return rows, notes, agreed
 
 
@@ -422,11 +570,22 @@ def _own_law_rows(exe: Path, repeats: int, fmt) -> list:
     t_b, tc_b, r_b = paired(exe, 1, lambda: adaptarm.simulate(built_in), repeats)
     t_m, tc_m, r_m = paired(exe, 1, lambda: adaptarm.simulate(mine), repeats)
     return [
-        (f"adaptarm.simulate paper 5 s, RK4 x1, built-in adaptive law, paired ({repeats} "
-         "rounds)", fmt(t_b), fmt(tc_b), f"{r_b:.2f}x", ""),
-        (f"adaptarm.simulate paper 5 s, RK4 x1, examples/laws/normalized.py ({engine}), paired "
-         f"({repeats} rounds)", fmt(t_m), fmt(tc_m), f"{r_m:.2f}x",
-         f"<= 1.3 x built-in: {r_m / r_b:.2f}"),
+        (
+            f"adaptarm.simulate paper 5 s, RK4 x1, built-in adaptive law, paired ({repeats} "
+            "rounds)",
+            fmt(t_b),
+            fmt(tc_b),
+            f"{r_b:.2f}x",
+            "",
+        ),
+        (
+            f"adaptarm.simulate paper 5 s, RK4 x1, examples/laws/normalized.py ({engine}), paired "
+            f"({repeats} rounds)",
+            fmt(t_m),
+            fmt(tc_m),
+            f"{r_m:.2f}x",
+            f"<= 1.3 x built-in: {r_m / r_b:.2f}",
+        ),
     ]
 
 
@@ -448,12 +607,27 @@ def _kernel_run():
     from adaptarm.simulation.summary import row_size
 
     o = build(load_scenario(paper(1)))
-    ra = pack_run(o.plant, o.controller, o.trajectory, duration=5.0, rate_hz=1000.0,
-                  output_dt=1e-3, substeps=1)
+    ra = pack_run(
+        o.plant,
+        o.controller,
+        o.trajectory,
+        duration=5.0,
+        rate_hz=1000.0,
+        output_dt=1e-3,
+        substeps=1,
+    )
     n, N = 2, ra.n_out
-    out = (np.empty(N), np.empty((N, 2 * n + o.controller.n_states)), np.empty((N, n)),
-           np.empty((N, n)), np.empty((N, n)), np.empty(N), np.empty((0, 0)),
-           np.empty((3, N, n)), np.empty(row_size(n)))
+    out = (
+        np.empty(N),
+        np.empty((N, 2 * n + o.controller.n_states)),
+        np.empty((N, n)),
+        np.empty((N, n)),
+        np.empty((N, n)),
+        np.empty(N),
+        np.empty((0, 0)),
+        np.empty((3, N, n)),
+        np.empty(row_size(n)),
+    )
 
     def run():
         run_arrays(ra, ra.x0.copy(), *out)
@@ -481,18 +655,24 @@ def cold_compile() -> tuple[float, float]:
     of the same in a second process with that cache filled."""
     code = _COLD.format(bench=str(ROOT / "benchmarks"))
     with tempfile.TemporaryDirectory() as tmp:
-        env = dict(os.environ, ADAPTARM_CACHE_DIR=tmp, NUMBA_CACHE_DIR=str(Path(tmp) / "nb"),
-                   PYTHONPATH=str(ROOT / "src"))
+        env = dict(
+            os.environ,
+            ADAPTARM_CACHE_DIR=tmp,
+            NUMBA_CACHE_DIR=str(Path(tmp) / "nb"),
+            PYTHONPATH=str(ROOT / "src"),
+        )
         times = []
         for _ in range(2):
-            out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
-                                 text=True, check=True).stdout
+            out = subprocess.run(
+                [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+            ).stdout
             times.append(float(out.split()[-1]))
     return times[0], times[1]
 
 
 def print_table(head, rows):
     widths = [max(len(str(r[i])) for r in rows + [head]) for i in range(len(head))]
+
     def line(r):
         cells = (str(c).ljust(w) for c, w in zip(r, widths, strict=True))
         return "| " + " | ".join(cells) + " |"
@@ -506,8 +686,10 @@ def print_table(head, rows):
 def main_c(repeats: int) -> int:
     """The table against the C loop; exit 1 when the C loop and adaptarm disagree."""
     rows, notes, agreed = bench_c(repeats)
-    print_table(("benchmark (median unless the row says min)", "time", "C loop", "ratio to C",
-                 "target"), rows)
+    print_table(
+        ("benchmark (median unless the row says min)", "time", "C loop", "ratio to C", "target"),
+        rows,
+    )
     for note in notes:
         print(note)
     return 0 if agreed else 1
@@ -532,6 +714,7 @@ def main(argv=None) -> int:
 
     head = ("benchmark (median)", "adaptarm", "SciPy baseline", "speed-up", "target")
     widths = [max(len(str(r[i])) for r in rows + [head]) for i in range(5)]
+
     def line(r):
         cells = (str(c).ljust(w) for c, w in zip(r, widths, strict=True))
         return "| " + " | ".join(cells) + " |"
@@ -540,14 +723,20 @@ def main(argv=None) -> int:
     print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
     for r in rows:
         print(line(r))
-    print(f"\ncompiled vs SciPy baseline (RK45 plant), same scenario: max |q difference| = "
-          f"{agree.pop('baseline q'):.1e} rad")
-    print("compiled vs adaptarm's Python sampled loop, max differences over 5 s: "
-          + ", ".join(f"{k} {v:.1e}" for k, v in agree.items()))
+    print(
+        f"\ncompiled vs SciPy baseline (RK45 plant), same scenario: max |q difference| = "
+        f"{agree.pop('baseline q'):.1e} rad"
+    )
+    print(
+        "compiled vs adaptarm's Python sampled loop, max differences over 5 s: "
+        + ", ".join(f"{k} {v:.1e}" for k, v in agree.items())
+    )
     print()
     c_status = main_c(repeats)
-    print(f"machine: {os.cpu_count()} CPUs, numpy {np.__version__}, scipy {scipy.__version__}, "
-          f"adaptarm {adaptarm.__version__}")
+    print(
+        f"machine: {os.cpu_count()} CPUs, numpy {np.__version__}, scipy {scipy.__version__}, "
+        f"adaptarm {adaptarm.__version__}"
+    )
     return c_status
 
 

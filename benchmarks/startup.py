@@ -46,8 +46,10 @@ def main(argv=None) -> int:
     for label, cmd in COMMANDS.items():
         ts = wall_times(cmd, args.runs)
         target = "" if label.startswith("(") else f"< {TARGET_S} s"
-        print(f"| `{label}` | {statistics.median(ts):.3f} s | {min(ts):.3f} s | {max(ts):.3f} s "
-              f"| {target} |")
+        print(
+            f"| `{label}` | {statistics.median(ts):.3f} s | {min(ts):.3f} s | {max(ts):.3f} s "
+            f"| {target} |"
+        )
     print(f"\nmachine: {os.cpu_count()} CPUs, python {sys.version.split()[0]}")
     return 0
 

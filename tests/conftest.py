@@ -43,6 +43,7 @@ def _warm_simulate(name, drop=(), **edit):
             section, _, name_ = key.partition(".")
             raw[section].pop(name_, None)
         adaptarm.simulate(_short(raw, engine="compiled"))
+
     return run
 
 
@@ -53,6 +54,7 @@ def _warm_batch(parallel):
 
         raw = _short(read_toml(_EXAMPLES / "paper.toml"))
         run_batch([raw, raw], parallel=parallel)
+
     return run
 
 
@@ -61,8 +63,14 @@ def _warm_realtime():
     from adaptarm.realtime import Controller
     from adaptarm.trajectories import Cubic
 
-    ctrl = Controller(get_model("two-link-paper"), Cubic([0.0, 0.0], [1.0, 2.0], 1.0),
-                      A_hat=1.0, K=20.0, Ki=40.0, Gamma=0.5)
+    ctrl = Controller(
+        get_model("two-link-paper"),
+        Cubic([0.0, 0.0], [1.0, 2.0], 1.0),
+        A_hat=1.0,
+        K=20.0,
+        Ki=40.0,
+        Gamma=0.5,
+    )
     ctrl.step(0.0, [0.0, 0.0], [0.0, 0.0])
 
 
@@ -74,19 +82,32 @@ def _warm_batch_urdf():
     run_batch([raw, raw], parallel=True)
 
 
-_PLANAR = dict(robot={"model": "planar-3link"}, plant={"input_scaling": [1.0] * 3},
-               controller={"K": 5.0, "gamma": 1.0},
-               trajectory={"q0": [0.0] * 3, "qf": [0.5] * 3, "tf": 1.0})
+_PLANAR = dict(
+    robot={"model": "planar-3link"},
+    plant={"input_scaling": [1.0] * 3},
+    controller={"K": 5.0, "gamma": 1.0},
+    trajectory={"q0": [0.0] * 3, "qf": [0.5] * 3, "tf": 1.0},
+)
 
 # two halves of about equal compile time (worker gw0 starts at the first, gw1 at the second)
 _WARM = [
     _warm_simulate("paper.toml"),
     _warm_batch(False),
-    _warm_simulate("paper.toml", drop=("controller.initial_parameters",),
-                   controller={"friction": True}, plant={"viscous": [0.1, 0.1]}),
+    _warm_simulate(
+        "paper.toml",
+        drop=("controller.initial_parameters",),
+        controller={"friction": True},
+        plant={"viscous": [0.1, 0.1]},
+    ),
     _warm_simulate("ur5.toml", plant={"engine": "pinocchio"}),
-    _warm_simulate(None, **dict(_PLANAR, controller={"K": 5.0, "gamma": 1.0, "friction": True},
-                                plant={"input_scaling": [1.0] * 3, "viscous": [0.1] * 3})),
+    _warm_simulate(
+        None,
+        **dict(
+            _PLANAR,
+            controller={"K": 5.0, "gamma": 1.0, "friction": True},
+            plant={"input_scaling": [1.0] * 3, "viscous": [0.1] * 3},
+        ),
+    ),
     _warm_realtime,
     _warm_simulate("ur5.toml", plant={"engine": "pinocchio"}, controller={"friction": False}),
     _warm_batch(True),
@@ -151,10 +172,27 @@ def dask_waits_end(tmp_path, silent_server):
 
     def run(command, study, address):
         t0 = time.monotonic()
-        p = subprocess.run([sys.executable, "-m", "adaptarm", command, str(study), "--out",
-                            str(tmp_path / "deep" / "o"), "--backend", "dask", "--scheduler",
-                            address, "--connect-timeout", "2", "--no-progress"],
-                           capture_output=True, text=True, timeout=120)
+        p = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "adaptarm",
+                command,
+                str(study),
+                "--out",
+                str(tmp_path / "deep" / "o"),
+                "--backend",
+                "dask",
+                "--scheduler",
+                address,
+                "--connect-timeout",
+                "2",
+                "--no-progress",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         return p.returncode, time.monotonic() - t0, p.stderr
 
     def check(command, study):
@@ -162,12 +200,12 @@ def dask_waits_end(tmp_path, silent_server):
         assert rc == 2 and err.count("\n") == 1 and took < 30, (took, err)
         assert err.startswith("adaptarm: error: --scheduler") and "cannot connect" in err
         assert not (tmp_path / "deep").exists()
-        with distributed.LocalCluster(n_workers=0, processes=False, protocol="tcp",
-                                      host="127.0.0.1", dashboard_address=None) as cluster:
+        with distributed.LocalCluster(
+            n_workers=0, processes=False, protocol="tcp", host="127.0.0.1", dashboard_address=None
+        ) as cluster:
             rc, took, err = run(command, study, cluster.scheduler_address)
         assert rc == 2 and err.count("\n") == 1 and took < 30, (took, err)
         assert "no worker" in err and "--connect-timeout" in err
         assert not (tmp_path / "deep").exists()
 
     return check
-

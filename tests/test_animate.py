@@ -23,11 +23,13 @@ def test_planar_forward_kinematics():
     q = rng.uniform(-np.pi, np.pi, (50, 3))
     P = planar_points([0.5, 0.4, 0.3], q)
     # rigid links: every segment keeps its length; the last link's direction is sum(q)
-    np.testing.assert_allclose(np.linalg.norm(np.diff(P, axis=1), axis=-1),
-                               np.tile([0.5, 0.4, 0.3], (50, 1)), rtol=1e-13)
+    np.testing.assert_allclose(
+        np.linalg.norm(np.diff(P, axis=1), axis=-1), np.tile([0.5, 0.4, 0.3], (50, 1)), rtol=1e-13
+    )
     d = P[:, 3] - P[:, 2]
-    np.testing.assert_allclose(np.arctan2(d[:, 1], d[:, 0]),
-                               np.angle(np.exp(1j * q.sum(axis=1))), atol=1e-12)
+    np.testing.assert_allclose(
+        np.arctan2(d[:, 1], d[:, 0]), np.angle(np.exp(1j * q.sum(axis=1))), atol=1e-12
+    )
 
 
 def test_spatial_points_are_rigid_and_rooted():
@@ -63,9 +65,13 @@ def run_dir(tmp_path):
     q_d = np.column_stack((t, 2 * t))
     q = q_d - 0.1 * np.exp(-3 * t)[:, None]
     header = "t,q_1,q_d_1,q_2,q_d_2"
-    np.savetxt(tmp_path / "timeseries.csv", np.column_stack((t, q[:, 0], q_d[:, 0], q[:, 1],
-                                                              q_d[:, 1])),
-               delimiter=",", header=header, comments="")
+    np.savetxt(
+        tmp_path / "timeseries.csv",
+        np.column_stack((t, q[:, 0], q_d[:, 0], q[:, 1], q_d[:, 1])),
+        delimiter=",",
+        header=header,
+        comments="",
+    )
     (tmp_path / "scenario.json").write_text(json.dumps({"robot": {"model": "two-link-paper"}}))
     return tmp_path
 
@@ -90,10 +96,13 @@ def test_animate_command_writes_a_real_time_gif(run_dir, capsys):
     assert not [p for p in run_dir.iterdir() if p.name.startswith(".")]  # no temporary left
 
 
-@pytest.mark.parametrize("argv, needle", [
-    (["--speed", "0"], "--speed must be positive"),
-    (["--out", "x.png"], "must be a .gif or an .mp4"),
-])
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["--speed", "0"], "--speed must be positive"),
+        (["--out", "x.png"], "must be a .gif or an .mp4"),
+    ],
+)
 def test_animate_errors_are_one_line(run_dir, capsys, argv, needle):
     assert cli.main(["animate", str(run_dir), *argv]) == 2
     err = capsys.readouterr().err
@@ -123,20 +132,29 @@ def _one_line(err: str) -> bool:
     return err.startswith("adaptarm: error: ") and err.count("\n") == 1
 
 
-@pytest.mark.parametrize("name, content, needle", [
-    ("timeseries.csv", "t,q_1,q_d_1,q_2,q_d_2\n", "no rows"),
-    ("scenario.json", "{}", '"robot"'),
-    ("scenario.json", "not json", "not JSON"),
-    ("scenario.json", "[1, 2]", "not an array"),
-    ("scenario.json", '{"robot": "two-link-paper"}', "not a string"),
-    ("scenario.json", '{"robot": {"model": "nope"}}', "unknown robot model"),
-    ("scenario.json", '{"robot": {"model": ["two-link-paper"]}}', "robot.model"),
-    ("timeseries.csv", "t,q_1,q_d_1,q_2,q_d_2\n0,0,0,0,0\n0.5,0,0,0,0\nnan,0,0,0,0\n",
-     "not finite"),
-    ("timeseries.csv", "t,q_1,q_d_1,q_2,q_d_2\n0,0,0,0,0\n1,0,0,0,0\n0.5,0,0,0,0\n",
-     "t decreases"),
-    ("timeseries.csv", "t,q_1,q_d_1,q_2,q_d_2\n0,0,0\n1,0,0\n", "columns"),
-])
+@pytest.mark.parametrize(
+    "name, content, needle",
+    [
+        ("timeseries.csv", "t,q_1,q_d_1,q_2,q_d_2\n", "no rows"),
+        ("scenario.json", "{}", '"robot"'),
+        ("scenario.json", "not json", "not JSON"),
+        ("scenario.json", "[1, 2]", "not an array"),
+        ("scenario.json", '{"robot": "two-link-paper"}', "not a string"),
+        ("scenario.json", '{"robot": {"model": "nope"}}', "unknown robot model"),
+        ("scenario.json", '{"robot": {"model": ["two-link-paper"]}}', "robot.model"),
+        (
+            "timeseries.csv",
+            "t,q_1,q_d_1,q_2,q_d_2\n0,0,0,0,0\n0.5,0,0,0,0\nnan,0,0,0,0\n",
+            "not finite",
+        ),
+        (
+            "timeseries.csv",
+            "t,q_1,q_d_1,q_2,q_d_2\n0,0,0,0,0\n1,0,0,0,0\n0.5,0,0,0,0\n",
+            "t decreases",
+        ),
+        ("timeseries.csv", "t,q_1,q_d_1,q_2,q_d_2\n0,0,0\n1,0,0\n", "columns"),
+    ],
+)
 def test_an_edited_run_folder_is_one_line_naming_the_file(run_dir, capsys, name, content, needle):
     (run_dir / name).write_text(content)
     assert cli.main(["animate", str(run_dir)]) == 2
@@ -150,8 +168,11 @@ def test_animate_out_must_be_a_new_file_name(run_dir, capsys):
     mine.write_bytes(b"my own animation")
     sub = run_dir / "sub.gif"
     sub.mkdir()
-    for out, needle in ((mine, "exists"), (sub, "is a folder"),
-                        (run_dir / ("a" * 300 + ".gif"), "longer than")):
+    for out, needle in (
+        (mine, "exists"),
+        (sub, "is a folder"),
+        (run_dir / ("a" * 300 + ".gif"), "longer than"),
+    ):
         assert cli.main(["animate", str(run_dir), "--out", str(out)]) == 2
         err = capsys.readouterr().err
         assert _one_line(err) and needle in err, err
@@ -179,7 +200,7 @@ def test_animation_is_at_least_640_pixels_with_the_title_clear_of_the_axes(run_d
     assert info["width"] >= 640 and info["height"] >= 640
     (w, h), (frame,) = _frames(run_dir / "a.gif", [0])
     assert (w, h) == (info["width"], info["height"])
-    dark = (frame.sum(axis=2) < 300)
+    dark = frame.sum(axis=2) < 300
     spine = np.flatnonzero(dark.mean(axis=1) > 0.5)[0]  # the axes' top edge
     text_rows = np.flatnonzero(dark[:spine].any(axis=1))
     assert text_rows.size  # the title and the time, above the axes
@@ -190,8 +211,10 @@ def test_the_payload_is_drawn_from_its_time_on(run_dir):
     from adaptarm.animate import payload_points
     from adaptarm.models import get_model
 
-    scn = {"robot": {"model": "two-link-paper"},
-           "plant": {"payload": {"at": 0.5, "mass": 1.5, "com": [1.2, 0.0, 0.0]}}}
+    scn = {
+        "robot": {"model": "two-link-paper"},
+        "plant": {"payload": {"at": 0.5, "mass": 1.5, "com": [1.2, 0.0, 0.0]}},
+    }
     (run_dir / "scenario.json").write_text(json.dumps(scn))
     motion = read_run(run_dir)
     assert motion.payload["at"] == 0.5
@@ -226,12 +249,19 @@ def test_urdf_robot_in_3d_with_equal_axes_and_the_payload_on_its_last_joint(tmp_
     com = np.array([0.0, 0.05, 0.1])
     W = payload_points(model, q, com)
     P, _ = spatial_points(model, q)
-    np.testing.assert_allclose(np.linalg.norm(W - P[:, -1], axis=1), np.linalg.norm(com),
-                               rtol=1e-12)  # rigidly on the last joint's frame
+    np.testing.assert_allclose(
+        np.linalg.norm(W - P[:, -1], axis=1), np.linalg.norm(com), rtol=1e-12
+    )  # rigidly on the last joint's frame
     t = np.linspace(0.0, 1.0, 51)
     qs = np.column_stack((np.sin(t), np.cos(t)))
-    motion = Motion(t, qs, qs, {"model": "double-pendulum"}, "dp",
-                    payload={"at": 0.5, "mass": 1.0, "com": com.tolist()})
+    motion = Motion(
+        t,
+        qs,
+        qs,
+        {"model": "double-pendulum"},
+        "dp",
+        payload={"at": 0.5, "mass": 1.0, "com": com.tolist()},
+    )
     info = render(motion, tmp_path / "dp.gif")
     assert info["kind"] == "spatial" and info["width"] >= 640
     (w, h), (frame,) = _frames(tmp_path / "dp.gif", [-1])

@@ -40,12 +40,17 @@ def test_run_writes_metrics_timeseries_and_figures(tmp_path, capsys):
     header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
     assert header[:8] == ["t", "q_1", "qd_1", "q_d_1", "qd_d_1", "e_1", "r_1", "tau_1"]
     assert header[15:24] == [f"P_hat_{j}" for j in range(1, 9)] + ["V"]
-    assert header[24:] == (["z_1", "z_2", "a_1", "a_2"] + [f"P_true_{j}" for j in range(1, 9)]
-                           + [f"P_target_{j}" for j in range(1, 9)])
+    assert header[24:] == (
+        ["z_1", "z_2", "a_1", "a_2"]
+        + [f"P_true_{j}" for j in range(1, 9)]
+        + [f"P_target_{j}" for j in range(1, 9)]
+    )
     data = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1)
     assert data.shape == (1501, 1 + 7 * 2 + 8 + 1 + 2 * 2 + 2 * 8)
-    assert m["changes"] == [] and "Before and after each change" not in (
-        out / "report.html").read_text()
+    assert (
+        m["changes"] == []
+        and "Before and after each change" not in (out / "report.html").read_text()
+    )
     assert (out / "position.png").stat().st_size > 1000
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp left
 
@@ -64,30 +69,48 @@ def test_paper_command_writes_study(tmp_path, capsys):
 
 
 BAD = [
-    ("[controller]\nlaw = \"adaptive\"\nK = [20.0, 20.0]\ngama = 0.5\n",
-     "controller.gama: unknown key (did you mean 'gamma'?)"),
-    ("[controller]\nlaw = \"adaptive\"\n", "controller.K: missing required key"),
-    ("[plant]\ninput_scaling = [0.6]\n[controller]\nK = [1.0, 1.0]\n",
-     "plant.input_scaling: must have 2 entries"),
+    (
+        '[controller]\nlaw = "adaptive"\nK = [20.0, 20.0]\ngama = 0.5\n',
+        "controller.gama: unknown key (did you mean 'gamma'?)",
+    ),
+    ('[controller]\nlaw = "adaptive"\n', "controller.K: missing required key"),
+    (
+        "[plant]\ninput_scaling = [0.6]\n[controller]\nK = [1.0, 1.0]\n",
+        "plant.input_scaling: must have 2 entries",
+    ),
     ("[controller]\nK = [20.0, -1.0]\n", "controller.K: must be positive definite"),
-    ("[controller]\nK = [20.0, 20.0]\nKi = [-1.0, 0.0]\n",
-     "controller.Ki: must be positive semidefinite"),
-    ("[controller]\nK = [20.0, 20.0]\ngamma = 0.0\n",
-     "controller.gamma: must be positive definite"),
-    ("[plant]\ninput_scaling = [0.6, 0.0]\n[controller]\nK = [1.0, 1.0]\n",
-     "plant.input_scaling[1]: must be positive"),
+    (
+        "[controller]\nK = [20.0, 20.0]\nKi = [-1.0, 0.0]\n",
+        "controller.Ki: must be positive semidefinite",
+    ),
+    (
+        "[controller]\nK = [20.0, 20.0]\ngamma = 0.0\n",
+        "controller.gamma: must be positive definite",
+    ),
+    (
+        "[plant]\ninput_scaling = [0.6, 0.0]\n[controller]\nK = [1.0, 1.0]\n",
+        "plant.input_scaling[1]: must be positive",
+    ),
     ("[controller]\nK = [20.0, nan]\n", "controller.K[1]: must be finite"),
-    ("[controller]\nK = [20.0, 20.0]\nlaw = \"magic\"\n", "controller.law: must be one of"),
-    ("[robot]\nmodel = \"nope\"\n", "robot.model: unknown robot model 'nope'"),
-    ("[controller]\nK = [20.0, 20.0]\n"
-     "filter = { num = [[1.0], [1.0]], den = [[1.0, 2.0, 1.0], [1.0, 2.0]] }\n",
-     "relative degree 1"),
-    ("[controller]\nK = [20.0, 20.0]\nfilter = { lambda = -1.0 }\n",
-     "controller.filter.lambda: must be positive"),
-    ("[controller]\nK = [20.0, 20.0]\n[simulation]\nduration = 0\n",
-     "simulation.duration: must be positive"),
-    ("[controller]\nK = [20.0, 20.0]\ninput_scaling_estimate = [1.0, -1.0]\n",
-     "input_scaling_estimate[1]: must be positive"),
+    ('[controller]\nK = [20.0, 20.0]\nlaw = "magic"\n', "controller.law: must be one of"),
+    ('[robot]\nmodel = "nope"\n', "robot.model: unknown robot model 'nope'"),
+    (
+        "[controller]\nK = [20.0, 20.0]\n"
+        "filter = { num = [[1.0], [1.0]], den = [[1.0, 2.0, 1.0], [1.0, 2.0]] }\n",
+        "relative degree 1",
+    ),
+    (
+        "[controller]\nK = [20.0, 20.0]\nfilter = { lambda = -1.0 }\n",
+        "controller.filter.lambda: must be positive",
+    ),
+    (
+        "[controller]\nK = [20.0, 20.0]\n[simulation]\nduration = 0\n",
+        "simulation.duration: must be positive",
+    ),
+    (
+        "[controller]\nK = [20.0, 20.0]\ninput_scaling_estimate = [1.0, -1.0]\n",
+        "input_scaling_estimate[1]: must be positive",
+    ),
     ("[controler]\n", "controler: unknown section (did you mean 'controller'?)"),
     ("this is = = not toml", "is not valid TOML"),
 ]
@@ -95,7 +118,7 @@ BAD = [
 
 @pytest.mark.parametrize("text, message", BAD)
 def test_bad_scenarios_get_one_line_error_and_exit_2(tmp_path, capsys, text, message):
-    base = "[trajectory]\nkind = \"cubic\"\nqf = [1.0, 2.0]\ntf = 1.0\n"
+    base = '[trajectory]\nkind = "cubic"\nqf = [1.0, 2.0]\ntf = 1.0\n'
     needs_base = "[trajectory]" not in text and "toml" not in message
     scn = _write(tmp_path, text + ("\n" + base if needs_base else ""))
     out = tmp_path / "out"
@@ -108,8 +131,9 @@ def test_bad_scenarios_get_one_line_error_and_exit_2(tmp_path, capsys, text, mes
 
 
 def test_missing_scenario_file(tmp_path, capsys):
-    code, _, err = _run_cli(capsys, "run", str(tmp_path / "none.toml"), "--out",
-                            str(tmp_path / "o"))
+    code, _, err = _run_cli(
+        capsys, "run", str(tmp_path / "none.toml"), "--out", str(tmp_path / "o")
+    )
     assert code == 2 and "scenario file not found" in err
 
 
@@ -166,9 +190,12 @@ def test_out_never_replaces_a_folder_that_is_not_adaptarm_output(tmp_path, capsy
 def test_subprocess_exit_status_and_no_traceback(tmp_path):
     scn = _write(tmp_path, "[controller]\nK = [20.0, 20.0]\nKi = 'x'\n")
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).parents[1] / "src"))
-    proc = subprocess.run([sys.executable, "-m", "adaptarm", "run", str(scn), "--out",
-                           str(tmp_path / "o")],
-                          capture_output=True, text=True, env=env)
+    proc = subprocess.run(
+        [sys.executable, "-m", "adaptarm", "run", str(scn), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     assert proc.stderr.strip() == "adaptarm: error: controller.Ki: must be a number, got 'x'"
@@ -189,5 +216,7 @@ def test_version_is_the_packages_one_version(capsys):
     assert capsys.readouterr().out.strip() == f"adaptarm {adaptarm.__version__}"
     project = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())
     assert "version" not in project["project"] and "version" in project["project"]["dynamic"]
-    assert (project["tool"]["setuptools"]["dynamic"]["version"]["attr"]
-            == "adaptarm._version.__version__")
+    assert (
+        project["tool"]["setuptools"]["dynamic"]["version"]["attr"]
+        == "adaptarm._version.__version__"
+    )

@@ -16,8 +16,9 @@ def runs(tmp_path, capsys):
     out = []
     for name in ("a", "b"):
         folder = tmp_path / name
-        code, _, err = _run_cli(capsys, "run", PAPER, "--set", "simulation.duration=0.4",
-                                "--no-plots", "--out", folder)
+        code, _, err = _run_cli(
+            capsys, "run", PAPER, "--set", "simulation.duration=0.4", "--no-plots", "--out", folder
+        )
         assert code == 0, err
         out.append(folder)
     return out
@@ -32,8 +33,10 @@ def test_help_says_which_report_is_rewritten(capsys):
         main(["animate", "--help"])
     assert info.value.code == 0
     text = " ".join(capsys.readouterr().out.split())
-    assert ("Without --out (or with --out RUN_DIR/animation.gif) it writes RUN_DIR/animation.gif "
-            "and embeds it in RUN_DIR/report.html") in text
+    assert (
+        "Without --out (or with --out RUN_DIR/animation.gif) it writes RUN_DIR/animation.gif "
+        "and embeds it in RUN_DIR/report.html"
+    ) in text
     assert "That is the only case in which a report.html is rewritten" in text
     assert "any other FILE leaves every report.html unchanged" in text
 
@@ -65,4 +68,5 @@ def test_out_elsewhere_rewrites_no_report(runs, tmp_path, capsys):
     assert 'id="animation"' in text and f"embedded it in {a / 'report.html'}" in out
     assert 'id="animation"' not in (b / "report.html").read_text()
     assert json.loads((a / "run.json").read_text())["set"] == [
-        {"key": "simulation.duration", "value": 0.4}]
+        {"key": "simulation.duration", "value": 0.4}
+    ]

@@ -62,11 +62,15 @@ def test_timeseries_holds_z_a_the_truth_and_the_target_piecewise(two_changes, tm
     assert before.any() and mid.any() and after.any()
     np.testing.assert_allclose(P[before], np.broadcast_to(res.true_parameters, P[before].shape))
     np.testing.assert_allclose(P[~before], np.broadcast_to(P_after, P[~before].shape))
-    for rows, truth, a in ((before, res.true_parameters, [0.6, 0.6]), (mid, P_after, [0.6, 0.6]),
-                           (after, P_after, [0.3, 0.6])):
-        expected = truth * model.block_scaling(A_hat / np.asarray(a))   # M(A_hat A^-1) P
-        np.testing.assert_allclose(target[rows], np.broadcast_to(expected, target[rows].shape),
-                                   rtol=1e-9)
+    for rows, truth, a in (
+        (before, res.true_parameters, [0.6, 0.6]),
+        (mid, P_after, [0.6, 0.6]),
+        (after, P_after, [0.3, 0.6]),
+    ):
+        expected = truth * model.block_scaling(A_hat / np.asarray(a))  # M(A_hat A^-1) P
+        np.testing.assert_allclose(
+            target[rows], np.broadcast_to(expected, target[rows].shape), rtol=1e-9
+        )
     from adaptarm.compare import _target_at_end
 
     np.testing.assert_allclose(res.target_parameters_series()[-1], _target_at_end(res))
@@ -87,8 +91,7 @@ def test_windows_split_at_each_change(two_changes):
     assert out[0]["before"] == {**out[0]["before"], "from": 0.0, "to": 1.0}
     assert out[0]["after"] == out[1]["before"] and out[1]["after"]["to"] == pytest.approx(3.0)
     enorm = np.linalg.norm(res.e, axis=1)
-    for w, last in ((out[0]["before"], False), (out[1]["before"], False),
-                    (out[1]["after"], True)):
+    for w, last in ((out[0]["before"], False), (out[1]["before"], False), (out[1]["after"], True)):
         upto = res.t <= w["to"] + 1e-9 if last else res.t < w["to"] - 1e-9
         inside = (res.t >= w["from"] - 1e-9) & upto
         assert w["max_error"] == pytest.approx(enorm[inside].max(), rel=1e-12)
@@ -96,7 +99,8 @@ def test_windows_split_at_each_change(two_changes):
         last = np.flatnonzero(inside)[-1]
         target = res.target_parameters_series()[last]
         assert w["parameter_error"] == pytest.approx(
-            np.linalg.norm(res.P_hat[last] - target), rel=1e-9)
+            np.linalg.norm(res.P_hat[last] - target), rel=1e-9
+        )
 
 
 def test_run_reports_metrics_before_and_after_a_payload_and_the_recovery_time(tmp_path, capsys):
@@ -110,12 +114,12 @@ def test_run_reports_metrics_before_and_after_a_payload_and_the_recovery_time(tm
     ts = _csv(out)
     t, enorm = ts["t"], np.linalg.norm(_cols(ts, "e", 2), axis=1)
     before = t < 2.0
-    assert c["before"]["rms_error"] == pytest.approx(np.sqrt(np.mean(enorm[before] ** 2)),
-                                                     rel=1e-6)
+    assert c["before"]["rms_error"] == pytest.approx(np.sqrt(np.mean(enorm[before] ** 2)), rel=1e-6)
     assert c["after"]["max_error"] == pytest.approx(enorm[~before].max(), rel=1e-6)
     last = np.flatnonzero(before)[-1]
-    assert c["before"]["parameter_error"] == pytest.approx(np.linalg.norm(
-        _cols(ts, "P_hat", 8)[last] - _cols(ts, "P_target", 8)[last]), rel=1e-6)
+    assert c["before"]["parameter_error"] == pytest.approx(
+        np.linalg.norm(_cols(ts, "P_hat", 8)[last] - _cols(ts, "P_target", 8)[last]), rel=1e-6
+    )
     # the recovery time: |e| stays below 0.02 rad from 2 s + recovery_time on, not just before
     rt = c["recovery_time"]
     assert rt > 0
@@ -123,12 +127,21 @@ def test_run_reports_metrics_before_and_after_a_payload_and_the_recovery_time(tm
     assert enorm[(t < 2.0 + rt - 1e-9) & (t >= 2.0)][-1] >= 0.02
     html = (out / "report.html").read_text()
     assert "Before and after each change" in html and "recovery time" in html
-    assert (f'data-window="after" data-key="max_error">{c["after"]["max_error"]:.6g}<'
-            in html)
+    assert f'data-window="after" data-key="max_error">{c["after"]["max_error"]:.6g}<' in html
     # a looser bound: recovered sooner
     loose = tmp_path / "loose"
-    code, _, err = _run_cli(capsys, "run", PAPER, "--set", PAYLOAD, "--out", loose, "--no-plots",
-                            "--recovery-threshold", "0.04")
+    code, _, err = _run_cli(
+        capsys,
+        "run",
+        PAPER,
+        "--set",
+        PAYLOAD,
+        "--out",
+        loose,
+        "--no-plots",
+        "--recovery-threshold",
+        "0.04",
+    )
     assert code == 0, err
     m2 = json.loads((loose / "metrics.json").read_text())
     assert m2["changes"][0]["recovery_time"] < rt and m2["recovery_threshold"] == 0.04
@@ -143,7 +156,9 @@ def test_recovery_never_when_the_error_is_above_the_bound_at_the_end(two_changes
 
 @pytest.mark.parametrize("value", ["0", "-1", "nan", "inf"])
 def test_a_bad_recovery_threshold_is_one_line(tmp_path, capsys, value):
-    code, _, err = _run_cli(capsys, "run", PAPER, "--recovery-threshold", value, "--out",
-                            tmp_path / "o")
+    code, _, err = _run_cli(
+        capsys, "run", PAPER, "--recovery-threshold", value, "--out", tmp_path / "o"
+    )
     assert code == 2 and err.strip().startswith(
-        "adaptarm: error: --recovery-threshold must be positive and finite")
+        "adaptarm: error: --recovery-threshold must be positive and finite"
+    )

@@ -1,7 +1,6 @@
 """Closed-loop theory on the paper's arm: Lyapunov balance (A1)-(A4), the paper's comparison,
 parameter convergence to M(A_hat A^-1) P (Eq. 24), and computed torque (Eq. 14)."""
 
-
 import numpy as np
 import pytest
 import scipy.integrate
@@ -42,8 +41,12 @@ def test_lyapunov_never_rises_and_balances_dissipation():
 def test_lyapunov_balance_with_general_filter():
     # H(s) = (s + 3)/((s + 2)(s + 5)): H^-1 = s + 4 - 2/(s + 3), one filter state per joint
     filt = {"num": [[1.0, 3.0], [1.0, 3.0]], "den": [[1.0, 7.0, 10.0], [1.0, 7.0, 10.0]]}
-    d = _scenario(controller__filter=filt, simulation__rtol=1e-10, simulation__atol=1e-12,
-                  simulation__duration=2.0)
+    d = _scenario(
+        controller__filter=filt,
+        simulation__rtol=1e-10,
+        simulation__atol=1e-12,
+        simulation__duration=2.0,
+    )
     res = adaptarm.simulate(d)
     ctrl = build(adaptarm.load_scenario(d)).controller
     assert ctrl.filter.order == 2
@@ -60,8 +63,9 @@ def test_adaptive_beats_non_adaptive_on_paper_scenario(paper_runs):
     P_hat = paper_runs["adaptive"].P_hat
     assert np.all(np.isfinite(P_hat)) and np.abs(P_hat).max() < 10.0
     # non-adaptive: estimate frozen at P_hat(0)
-    np.testing.assert_array_equal(paper_runs["non_adaptive"].P_hat[-1],
-                                  paper_runs["non_adaptive"].P_hat[0])
+    np.testing.assert_array_equal(
+        paper_runs["non_adaptive"].P_hat[-1], paper_runs["non_adaptive"].P_hat[0]
+    )
 
 
 def test_result_signals_are_consistent(paper_runs):
@@ -87,8 +91,12 @@ def test_estimates_converge_to_scaled_truth_under_persistent_excitation():
         simulation__rtol=1e-7,
         simulation__atol=1e-9,
     )
-    d["trajectory"] = {"kind": "sines", "offset": [0.5, 1.0], "amplitude": [[1.0, 0.5], [1.0, 0.6]],
-                       "frequency": [[0.23, 0.71], [0.37, 0.93]]}
+    d["trajectory"] = {
+        "kind": "sines",
+        "offset": [0.5, 1.0],
+        "amplitude": [[1.0, 0.5], [1.0, 0.6]],
+        "frequency": [[0.23, 0.71], [0.37, 0.93]],
+    }
     res = adaptarm.simulate(d)
     target = res.target_parameters
     np.testing.assert_allclose(target[:5], res.true_parameters[:5] / 0.6)
@@ -104,8 +112,12 @@ def test_estimates_converge_to_scaled_truth_under_persistent_excitation():
 
 def _ct(A, A_hat, duration=3.0):
     d = _scenario(plant__input_scaling=A, simulation__duration=duration)
-    d["controller"] = {"law": "computed-torque", "input_scaling_estimate": A_hat,
-                       "Kp": [100.0, 100.0], "Kv": [20.0, 20.0]}
+    d["controller"] = {
+        "law": "computed-torque",
+        "input_scaling_estimate": A_hat,
+        "Kp": [100.0, 100.0],
+        "Kv": [20.0, 20.0],
+    }
     return adaptarm.simulate(d)
 
 

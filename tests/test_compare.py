@@ -63,9 +63,14 @@ set = { "plant.torque_limit" = { each = 500.0 } }
 
 def _suite(tmp_path: Path, text: str | None = None, name="suite.toml") -> Path:
     path = tmp_path / name
-    path.write_text(text if text is not None else
-                    "seeds = 2\nseed = 3\nchunk_size = 2\nrecovery_threshold = 0.01\nworst = 2\n"
-                    + LAWS + ROBOT + CONDITIONS)
+    path.write_text(
+        text
+        if text is not None
+        else "seeds = 2\nseed = 3\nchunk_size = 2\nrecovery_threshold = 0.01\nworst = 2\n"
+        + LAWS
+        + ROBOT
+        + CONDITIONS
+    )
     return path
 
 
@@ -85,13 +90,26 @@ def test_reduced_suite_end_to_end(tmp_path, capsys):
     rows = t.to_pylist()
     # scaling is random (2 seeds), drift deterministic (1 run): 2 laws x (2 + 1)
     assert t.num_rows == 6 and [r["run"] for r in rows] == list(range(6))
-    for c in ("law", "robot", "condition", "seed", "rms_error", "final_error", "peak_torque",
-              "rms_torque", "parameter_error", "recovery_time", "recovery", "status", "failure",
-              "rms_error_joints"):
+    for c in (
+        "law",
+        "robot",
+        "condition",
+        "seed",
+        "rms_error",
+        "final_error",
+        "peak_torque",
+        "rms_torque",
+        "parameter_error",
+        "recovery_time",
+        "recovery",
+        "status",
+        "failure",
+        "rms_error_joints",
+    ):
         assert c in t.column_names
     assert {(r["law"], r["condition"], r["seed_index"]) for r in rows} == {
-        (lw, "scaling", k) for lw in ("adaptive", "frozen") for k in (0, 1)} | {
-        ("adaptive", "drift", 0), ("frozen", "drift", 0)}
+        (lw, "scaling", k) for lw in ("adaptive", "frozen") for k in (0, 1)
+    } | {("adaptive", "drift", 0), ("frozen", "drift", 0)}
     assert all(r["status"] == "ok" and r["failure"] == "" for r in rows)
     scaling = [r for r in rows if r["condition"] == "scaling"]
     for k in (0, 1):  # the same draw (seed and inputs) for every law
@@ -112,19 +130,39 @@ def test_reduced_suite_end_to_end(tmp_path, capsys):
             assert math.isnan(r["change_at"]) and r["recovery"] == "n/a"
     # the adaptive law tracks better than the frozen estimate, seed by seed
     for k in (0, 1):
-        a, f = ([r["rms_error"] for r in scaling if r["seed_index"] == k and r["law"] == lw][0]
-                for lw in ("adaptive", "frozen"))
+        a, f = (
+            [r["rms_error"] for r in scaling if r["seed_index"] == k and r["law"] == lw][0]
+            for lw in ("adaptive", "frozen")
+        )
         assert a < f
 
     ranking = pq.read_table(out / "ranking.parquet").to_pylist()
-    for c in ("robot", "condition", "law", "metric", "n", "mean", "ci_low", "ci_high", "rank",
-              "tied_with_best", "p_value"):
+    for c in (
+        "robot",
+        "condition",
+        "law",
+        "metric",
+        "n",
+        "mean",
+        "ci_low",
+        "ci_high",
+        "rank",
+        "tied_with_best",
+        "p_value",
+    ):
         assert c in ranking[0]
-    assert {e["metric"] for e in ranking} == {"rms_error", "final_error", "parameter_error",
-                                              "rms_torque"}
+    assert {e["metric"] for e in ranking} == {
+        "rms_error",
+        "final_error",
+        "parameter_error",
+        "rms_torque",
+    }
     for e in ranking:  # the statistics over the runs of that law and condition, recomputed here
-        mine = [r[e["metric"]] for r in rows if r["law"] == e["law"]
-                and r["condition"] == e["condition"]]
+        mine = [
+            r[e["metric"]]
+            for r in rows
+            if r["law"] == e["law"] and r["condition"] == e["condition"]
+        ]
         assert e["mean"] == pytest.approx(np.mean(mine))
         assert e["median"] == pytest.approx(np.median(mine))
         assert e["runs"] == e["n"] == len(mine) and e["failed"] == 0
@@ -133,7 +171,9 @@ def test_reduced_suite_end_to_end(tmp_path, capsys):
     scaling = [e for e in ranking if e["condition"] == "scaling" and e["metric"] == "rms_error"]
     # 2 seeds: no test; the adaptive law is the best, the frozen one not ranked
     assert [(e["law"], e["rank"], e["tied_with_best"]) for e in scaling] == [
-        ("adaptive", 1, True), ("frozen", None, None)]
+        ("adaptive", 1, True),
+        ("frozen", None, None),
+    ]
     assert "not enough seeds" in scaling[1]["comparison"] and math.isnan(scaling[1]["p_value"])
     drift = [e for e in ranking if e["condition"] == "drift" and e["metric"] == "rms_error"]
     # deterministic: one run each, ranked by the values
@@ -149,11 +189,15 @@ def test_reduced_suite_end_to_end(tmp_path, capsys):
     assert "## two-link, scaling" in md and "| 1 | adaptive |" in md
     assert "95 % CI of the mean (rad)" in md and "not enough seeds" in md
     html = (out / "report.html").read_text()
-    assert "<table class=\"ranking\">" in html and "two-link, drift" in html
-    assert "http://" not in html and "https://" not in html and "src=\"plots" not in html
+    assert '<table class="ranking">' in html and "two-link, drift" in html
+    assert "http://" not in html and "https://" not in html and 'src="plots' not in html
     assert {p.name for p in (out / "plots").iterdir()} == {
-        "box_rms_error.png", "box_final_error.png", "box_parameter_error.png",
-        "box_rms_torque.png", "worst_runs.png"}
+        "box_rms_error.png",
+        "box_final_error.png",
+        "box_parameter_error.png",
+        "box_rms_torque.png",
+        "worst_runs.png",
+    }
 
     # resume: a lost chunk is run again, and only that one; the table is the same
     (out / "chunks" / "runs-0000002-0000004.parquet").unlink()
@@ -163,8 +207,9 @@ def test_reduced_suite_end_to_end(tmp_path, capsys):
     assert "2 run now, 4 resumed" in capsys.readouterr().out
     _same_table(t, pq.read_table(out / "runs.parquet"))  # the same bits, NaN included
     # a changed suite does not resume this folder
-    other = _suite(tmp_path, _suite(tmp_path).read_text().replace("seed = 3", "seed = 4"),
-                   name="other.toml")
+    other = _suite(
+        tmp_path, _suite(tmp_path).read_text().replace("seed = 3", "seed = 4"), name="other.toml"
+    )
     assert _cli(other, "--out", out, "--resume") == 2
     assert "different compare" in capsys.readouterr().err
 
@@ -173,11 +218,13 @@ def test_names_like_law_or_with_dollars_reach_every_output(tmp_path, capsys):
     """A condition named ``law`` keeps the law names in summary.json's by_condition and in
     the reports; ``$...$`` in law, robot and condition names (not valid mathtext here) is drawn
     as written: the figures and --resume finish."""
-    text = ("seeds = 1\nseed = 3\nchunk_size = 2\nworst = 1\n"
-            + LAWS.replace("[laws.adaptive]", "[laws.'$\\nolaw$']\nlaw = \"adaptive\"")
-            + ROBOT.replace("[robots.two-link]", "[robots.'$r$']")
-            + "\n[conditions.law]\n\n[conditions.'$c^$']\n"
-            "step = { joint = 1, factor = 0.5, at = 0.6 }\n")
+    text = (
+        "seeds = 1\nseed = 3\nchunk_size = 2\nworst = 1\n"
+        + LAWS.replace("[laws.adaptive]", "[laws.'$\\nolaw$']\nlaw = \"adaptive\"")
+        + ROBOT.replace("[robots.two-link]", "[robots.'$r$']")
+        + "\n[conditions.law]\n\n[conditions.'$c^$']\n"
+        "step = { joint = 1, factor = 0.5, at = 0.6 }\n"
+    )
     suite = _suite(tmp_path, text)
     out = tmp_path / "out"
     assert _cli(suite, "--out", out) == 0, capsys.readouterr().err
@@ -188,14 +235,18 @@ def test_names_like_law_or_with_dollars_reach_every_output(tmp_path, capsys):
     for row in summary["by_condition"]:
         assert set(row["mean_rank"]) == {"law", "$c^$"}
         assert all(rank in (1.0, 2.0) for rank in row["mean_rank"].values())
-    ranks = {(e["law"], e["condition"]): e["rank"] for e in
-             pq.read_table(out / "ranking.parquet").to_pylist() if e["metric"] == "rms_error"}
+    ranks = {
+        (e["law"], e["condition"]): e["rank"]
+        for e in pq.read_table(out / "ranking.parquet").to_pylist()
+        if e["metric"] == "rms_error"
+    }
     for row in summary["by_condition"]:  # one robot: the mean rank is the rank
         for c, v in row["mean_rank"].items():
             assert v == ranks[(row["law"], c)]
     md = (out / "report.md").read_text()
     table = md.split("Mean rank on rms_error over the robots under each condition")[1].split(
-        "\n## ")[0]
+        "\n## "
+    )[0]
     assert "| law | law | $c^$ |" in table
     for lw in laws:
         assert f"| {lw} |" in table
@@ -209,47 +260,84 @@ def test_names_like_law_or_with_dollars_reach_every_output(tmp_path, capsys):
 
 BAD = [
     # (replace this, with this, message part)
-    ('K = 20.0\nKi = 0.0', 'K = 20.0\nKi = 0.0\nlaw = "pd-gravityy"',
-     "suite.laws.adaptive: unknown law 'pd-gravityy'"),
-    ('gamma = 1.0', 'gamma = -1.0',
-     "law 'adaptive' on robot 'two-link' under condition 'scaling': controller.gamma"),
-    ('step = { joint = 1,', 'step = { joint = 3,',
-     "conditions.drift.step.joint: must be at most 2"),
-    ('set = { "plant.torque_limit" = { each = 500.0 } }',
-     'set = { "plant.payloadd" = { at = 0.5, mass = 1.0 } }',
-     "under condition 'drift': plant.payloadd: unknown key"),
-    ('[conditions.drift]', '[conditions.drift]\nrobots.three-link = { set = {} }',
-     "suite.conditions.drift.robots.three-link: unknown robot 'three-link'"),
-    ('[conditions.drift]', '[conditions.drift]\nwobble = 1',
-     "suite.conditions.drift.wobble: unknown key"),
-    ('seeds = 2', 'seeds = -2', "suite.seeds: must be positive"),
-    ('seeds = 2', 'seeds = 2\nrank_by = ["rms_error", "rms_eror"]',
-     "suite.rank_by[1]: must be one of"),
-    ('seeds = 2', 'seeds = 2\nrank_by = []', "suite.rank_by: must be a metric name or a non-empty"),
-    ('seeds = 2', 'seeds = 2\ntie_tolerance = 1.5', "suite.tie_tolerance: must be below 1"),
-    ('uniform = [0.5, 1.5]', 'uniform = [1.5, 0.5]', "lower bound 1.5 exceeds upper bound 0.5"),
-    ('"plant.input_scaling" = { uniform', '"plant.input_scalin" = { uniform',
-     "the base scenario has no key 'plant.input_scalin'"),
+    (
+        "K = 20.0\nKi = 0.0",
+        'K = 20.0\nKi = 0.0\nlaw = "pd-gravityy"',
+        "suite.laws.adaptive: unknown law 'pd-gravityy'",
+    ),
+    (
+        "gamma = 1.0",
+        "gamma = -1.0",
+        "law 'adaptive' on robot 'two-link' under condition 'scaling': controller.gamma",
+    ),
+    (
+        "step = { joint = 1,",
+        "step = { joint = 3,",
+        "conditions.drift.step.joint: must be at most 2",
+    ),
+    (
+        'set = { "plant.torque_limit" = { each = 500.0 } }',
+        'set = { "plant.payloadd" = { at = 0.5, mass = 1.0 } }',
+        "under condition 'drift': plant.payloadd: unknown key",
+    ),
+    (
+        "[conditions.drift]",
+        "[conditions.drift]\nrobots.three-link = { set = {} }",
+        "suite.conditions.drift.robots.three-link: unknown robot 'three-link'",
+    ),
+    (
+        "[conditions.drift]",
+        "[conditions.drift]\nwobble = 1",
+        "suite.conditions.drift.wobble: unknown key",
+    ),
+    ("seeds = 2", "seeds = -2", "suite.seeds: must be positive"),
+    (
+        "seeds = 2",
+        'seeds = 2\nrank_by = ["rms_error", "rms_eror"]',
+        "suite.rank_by[1]: must be one of",
+    ),
+    ("seeds = 2", "seeds = 2\nrank_by = []", "suite.rank_by: must be a metric name or a non-empty"),
+    ("seeds = 2", "seeds = 2\ntie_tolerance = 1.5", "suite.tie_tolerance: must be below 1"),
+    ("uniform = [0.5, 1.5]", "uniform = [1.5, 0.5]", "lower bound 1.5 exceeds upper bound 0.5"),
+    (
+        '"plant.input_scaling" = { uniform',
+        '"plant.input_scalin" = { uniform',
+        "the base scenario has no key 'plant.input_scalin'",
+    ),
     ('robot = { model = "two-link-paper" }', 'robot = { model = "two-link-papr" }', "robot.model"),
-    ('set = { "plant.torque_limit" = { each = 500.0 } }',
-     'set = { "controller.law" = "composite" }',
-     'suite.conditions.drift.set."controller.law": a condition cannot change the law'),
-    ('[conditions.drift]',
-     '[conditions.drift]\nrobots.two-link = { vary = { "controller.law" = { grid = ["a", "b"] } } '
-     '}',
-     'suite.conditions.drift.robots.two-link.vary."controller.law": a condition cannot change'),
-    ('gains = { K = [25.0, 15.0] }', 'gains = { K = [25.0, 15.0], Kii = [1.0, 1.0] }',
-     "suite.robots.two-link.gains.Kii: unknown law key 'Kii' (did you mean 'Ki'?)"),
-    ('gains = { K = [25.0, 15.0] }', 'gains = { gama = 2.0 }',
-     "suite.robots.two-link.gains.gama: unknown law key 'gama' (did you mean 'gamma'?)"),
-    ('set = { "plant.torque_limit" = { each = 500.0 } }',
-     'set = { "plant.input_scaling_change" = { kind = "step", at = 0.3, to = [0.3, 0.6] } }',
-     "under condition 'drift': suite.conditions.drift.step: the scenario already has a "
-     "plant.input_scaling_change"),
-    ('step = { joint = 1, factor = 0.5, at = 0.6 }',
-     'step = { joint = 1, factor = 0.5, at = 0.6 }\nchange_at = 5.0',
-     "under condition 'drift': suite.conditions.drift.change_at: "
-     "must be inside the run [0, 1.2) s"),
+    (
+        'set = { "plant.torque_limit" = { each = 500.0 } }',
+        'set = { "controller.law" = "composite" }',
+        'suite.conditions.drift.set."controller.law": a condition cannot change the law',
+    ),
+    (
+        "[conditions.drift]",
+        "[conditions.drift]\n"
+        'robots.two-link = { vary = { "controller.law" = { grid = ["a", "b"] } } }',
+        'suite.conditions.drift.robots.two-link.vary."controller.law": a condition cannot change',
+    ),
+    (
+        "gains = { K = [25.0, 15.0] }",
+        "gains = { K = [25.0, 15.0], Kii = [1.0, 1.0] }",
+        "suite.robots.two-link.gains.Kii: unknown law key 'Kii' (did you mean 'Ki'?)",
+    ),
+    (
+        "gains = { K = [25.0, 15.0] }",
+        "gains = { gama = 2.0 }",
+        "suite.robots.two-link.gains.gama: unknown law key 'gama' (did you mean 'gamma'?)",
+    ),
+    (
+        'set = { "plant.torque_limit" = { each = 500.0 } }',
+        'set = { "plant.input_scaling_change" = { kind = "step", at = 0.3, to = [0.3, 0.6] } }',
+        "under condition 'drift': suite.conditions.drift.step: the scenario already has a "
+        "plant.input_scaling_change",
+    ),
+    (
+        "step = { joint = 1, factor = 0.5, at = 0.6 }",
+        "step = { joint = 1, factor = 0.5, at = 0.6 }\nchange_at = 5.0",
+        "under condition 'drift': suite.conditions.drift.change_at: "
+        "must be inside the run [0, 1.2) s",
+    ),
 ]
 
 
@@ -280,10 +368,26 @@ def test_standard_suite_validates_every_enabled_cell():
     the laws and conditions this adaptarm cannot run yet are listed as skipped."""
     spec = load_suite(suite_path("standard"))
     assert set(spec.robots) == {"two-link", "three-link", "panda"}
-    assert set(spec.laws) == {"adaptive", "adaptive-sigma", "non-adaptive", "computed-torque",
-                              "pd-gravity", "slotine-li", "composite", "concurrent-learning"}
-    assert set(spec.conditions) == {"nominal", "scaling", "noise", "quantisation", "delay",
-                                    "torque-limit", "drift", "payload"}
+    assert set(spec.laws) == {
+        "adaptive",
+        "adaptive-sigma",
+        "non-adaptive",
+        "computed-torque",
+        "pd-gravity",
+        "slotine-li",
+        "composite",
+        "concurrent-learning",
+    }
+    assert set(spec.conditions) == {
+        "nominal",
+        "scaling",
+        "noise",
+        "quantisation",
+        "delay",
+        "torque-limit",
+        "drift",
+        "payload",
+    }
     assert spec.skipped == {"laws": [], "conditions": []}
     # every robot runs every law but concurrent learning on the Panda (minutes per run there)
     for rob in spec.robots:
@@ -328,24 +432,61 @@ def test_recovery_time_on_synthetic_traces():
 
 def test_failures_are_rows_with_their_kind():
     """A run that diverges is a row with its failure kind and NaN metrics, not a crash."""
-    spec = load_suite({"laws": {"wild": {"law": "adaptive", "K": 5000.0, "gamma": 1.0}},
-                       "robots": {"arm": {"robot": {"model": "two-link-paper"},
-                                          "trajectory": {"qf": [1.0, 2.0], "tf": 0.5},
-                                          "simulation": {"mode": "sampled", "duration": 0.5,
-                                                         "output_dt": 0.01, "substeps": 1}}},
-                       "conditions": {"nominal": {}}})
+    spec = load_suite(
+        {
+            "laws": {"wild": {"law": "adaptive", "K": 5000.0, "gamma": 1.0}},
+            "robots": {
+                "arm": {
+                    "robot": {"model": "two-link-paper"},
+                    "trajectory": {"qf": [1.0, 2.0], "tf": 0.5},
+                    "simulation": {
+                        "mode": "sampled",
+                        "duration": 0.5,
+                        "output_dt": 0.01,
+                        "substeps": 1,
+                    },
+                }
+            },
+            "conditions": {"nominal": {}},
+        }
+    )
     r = spec.runs[0]
-    out = run_compare_chunk({"start": 0, "stop": 1, "unstable_error": 1.0, "runs": [{
-        "index": 0, "law": r.law, "robot": r.robot, "condition": r.condition, "seed_index": 0,
-        "seed": r.seed, "scenario": r.scenario, "change_at": None, "threshold": 0.01,
-        "inputs": ""}]})["columns"]
+    out = run_compare_chunk(
+        {
+            "start": 0,
+            "stop": 1,
+            "unstable_error": 1.0,
+            "runs": [
+                {
+                    "index": 0,
+                    "law": r.law,
+                    "robot": r.robot,
+                    "condition": r.condition,
+                    "seed_index": 0,
+                    "seed": r.seed,
+                    "scenario": r.scenario,
+                    "change_at": None,
+                    "threshold": 0.01,
+                    "inputs": "",
+                }
+            ],
+        }
+    )["columns"]
     assert out["failure"][0] in ("non-finite", "unstable"), out["status"]
     assert out["status"][0] != "ok" and math.isnan(out["rms_error"][0]) == (
-        out["failure"][0] == "non-finite")
-    assert failure_kind("error: the closed loop diverged: the state became non-finite at t = 1 s"
-                        ) == "non-finite"
-    assert failure_kind("error: the closed loop diverged: the inertia matrix D(q) lost positive "
-                        "definiteness at t = 1 s") == "not-definite"
+        out["failure"][0] == "non-finite"
+    )
+    assert (
+        failure_kind("error: the closed loop diverged: the state became non-finite at t = 1 s")
+        == "non-finite"
+    )
+    assert (
+        failure_kind(
+            "error: the closed loop diverged: the inertia matrix D(q) lost positive "
+            "definiteness at t = 1 s"
+        )
+        == "not-definite"
+    )
     assert failure_kind("unstable: the tracking error norm reached 3 rad") == "unstable"
     assert failure_kind("error: controller.K: must be positive") == "error"
     assert failure_kind("ok") == ""
@@ -355,22 +496,46 @@ def test_ranking_puts_failed_runs_last():
     import pyarrow as pa
 
     def row(law, rms, status="ok", seed=0):
-        return {"law": law, "robot": "r", "condition": "c", "status": status, "seed_index": seed,
-                "failure": "" if status == "ok" else "unstable", "recovery": "n/a",
-                **{k: rms for k in ("rms_error", "final_error", "max_error", "peak_torque",
-                                    "rms_torque", "parameter_error")},
-                "recovery_time": math.nan}
+        return {
+            "law": law,
+            "robot": "r",
+            "condition": "c",
+            "status": status,
+            "seed_index": seed,
+            "failure": "" if status == "ok" else "unstable",
+            "recovery": "n/a",
+            **{
+                k: rms
+                for k in (
+                    "rms_error",
+                    "final_error",
+                    "max_error",
+                    "peak_torque",
+                    "rms_torque",
+                    "parameter_error",
+                )
+            },
+            "recovery_time": math.nan,
+        }
 
-    t = pa.Table.from_pylist([row("a", 0.5), row("a", 0.1, "unstable: x", 1), row("b", 0.3),
-                              row("b", 0.2, seed=1), row("c", 0.1)])
+    t = pa.Table.from_pylist(
+        [
+            row("a", 0.5),
+            row("a", 0.1, "unstable: x", 1),
+            row("b", 0.3),
+            row("b", 0.2, seed=1),
+            row("c", 0.1),
+        ]
+    )
     ranked = rank(t, "rms_error", random_cells=set())
     assert [(e["law"], e["rank"]) for e in ranked] == [("c", 1), ("b", 2), ("a", 3)]
     assert ranked[2]["failed"] == 1 and ranked[2]["mean"] == 0.5 and ranked[2]["n"] == 1
     assert ranked[2]["comparison"] == "more failed runs" and not ranked[2]["tied_with_best"]
     assert ranked[1]["mean"] == pytest.approx(0.25)
     with pytest.raises(ScenarioError, match="no law is enabled"):
-        load_suite({"laws": {"x": {"enabled": False}}, "robots": {"a": {}},
-                    "conditions": {"n": {}}})
+        load_suite(
+            {"laws": {"x": {"enabled": False}}, "robots": {"a": {}}, "conditions": {"n": {}}}
+        )
 
 
 def test_parameter_error_is_to_the_target_of_the_A_at_the_end():
@@ -379,12 +544,16 @@ def test_parameter_error_is_to_the_target_of_the_A_at_the_end():
     from adaptarm.compare import run_metrics
     from adaptarm.runner import simulate
 
-    scn = {"robot": {"model": "two-link-paper"},
-           "plant": {"input_scaling": [0.6, 0.6], "input_scaling_change": {
-               "kind": "step", "at": 0.5, "to": [0.3, 0.6]}},
-           "controller": {"K": 20.0, "gamma": 1.0, "initial_parameter_scale": 0.5},
-           "trajectory": {"qf": [1.0, 2.0], "tf": 0.8},
-           "simulation": {"mode": "sampled", "duration": 1.0, "output_dt": 0.01}}
+    scn = {
+        "robot": {"model": "two-link-paper"},
+        "plant": {
+            "input_scaling": [0.6, 0.6],
+            "input_scaling_change": {"kind": "step", "at": 0.5, "to": [0.3, 0.6]},
+        },
+        "controller": {"K": 20.0, "gamma": 1.0, "initial_parameter_scale": 0.5},
+        "trajectory": {"qf": [1.0, 2.0], "tf": 0.8},
+        "simulation": {"mode": "sampled", "duration": 1.0, "output_dt": 0.01},
+    }
     res = simulate(scn)
     row = run_metrics(res, 0.5, 0.01, 10.0)
     P = np.asarray(res.true_parameters)
@@ -407,7 +576,8 @@ def _same_table(a, b) -> None:
             assert np.array_equal(x.view(np.int64), y.view(np.int64)), name
         else:
             assert [list(v) if isinstance(v, np.ndarray) else v for v in x] == [
-                list(v) if isinstance(v, np.ndarray) else v for v in y], name
+                list(v) if isinstance(v, np.ndarray) else v for v in y
+            ], name
 
 
 @pytest.mark.slow
@@ -419,41 +589,65 @@ def test_two_processes_and_dask_give_the_one_worker_table(tmp_path):
     spec = load_suite(_suite(tmp_path))
     run_compare(spec, tmp_path / "one", backend=LocalBackend(1), progress=False, plots=False)
     run_compare(spec, tmp_path / "two", backend=LocalBackend(2), progress=False, plots=False)
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
-                                  protocol="tcp", host="127.0.0.1",
-                                  dashboard_address=None) as cluster:
-        run_compare(spec, tmp_path / "dask", backend=DaskBackend(cluster.scheduler_address),
-                    progress=False, plots=False)
+    with distributed.LocalCluster(
+        n_workers=1,
+        threads_per_worker=2,
+        processes=False,
+        protocol="tcp",
+        host="127.0.0.1",
+        dashboard_address=None,
+    ) as cluster:
+        run_compare(
+            spec,
+            tmp_path / "dask",
+            backend=DaskBackend(cluster.scheduler_address),
+            progress=False,
+            plots=False,
+        )
     one = pq.read_table(tmp_path / "one" / "runs.parquet")
     for other in ("two", "dask"):
         _same_table(one, pq.read_table(tmp_path / other / "runs.parquet"))
 
 
 def test_dask_scheduler_that_never_answers_or_has_no_worker_ends_in_the_timeout(
-        tmp_path, dask_waits_end):
+    tmp_path, dask_waits_end
+):
     """compare --backend dask: a scheduler that never answers and one without workers each end
     in one line, exit 2, within about --connect-timeout, and leave no folder."""
     suite = _suite(tmp_path)
     dask_waits_end("compare", suite)
-    assert _cli(suite, "--out", tmp_path / "o", "--backend", "dask", "--scheduler",
-                "tcp://127.0.0.1:99999") == 2
+    assert (
+        _cli(
+            suite,
+            "--out",
+            tmp_path / "o",
+            "--backend",
+            "dask",
+            "--scheduler",
+            "tcp://127.0.0.1:99999",
+        )
+        == 2
+    )
     assert not (tmp_path / "o").exists()
 
 
 def test_a_robot_can_leave_out_one_law(tmp_path):
     """robots.<name>.laws.<law> = { enabled = false }: that robot runs every other law, the
     other robots run it, and the suite still ranks what ran."""
-    text = ("seeds = 1\nseed = 3\nchunk_size = 2\n" + LAWS + ROBOT
-            + 'laws.frozen = { enabled = false }\n'
-            + ROBOT.replace("[robots.two-link]", "[robots.other]")
-            + "\n[conditions.nominal]\n")
+    text = (
+        "seeds = 1\nseed = 3\nchunk_size = 2\n"
+        + LAWS
+        + ROBOT
+        + "laws.frozen = { enabled = false }\n"
+        + ROBOT.replace("[robots.two-link]", "[robots.other]")
+        + "\n[conditions.nominal]\n"
+    )
     spec = load_suite(_suite(tmp_path, text))
     ran = {(r.robot, r.law) for r in spec.runs}
     assert ran == {("two-link", "adaptive"), ("other", "adaptive"), ("other", "frozen")}
     bad = text.replace("laws.frozen = { enabled = false }", "laws.frozen = { enabled = 3 }")
     with pytest.raises(ScenarioError, match=r"suite.robots.two-link.laws.frozen.enabled"):
         load_suite(_suite(tmp_path, bad, name="bad.toml"))
-
 
 
 def test_identically_configured_laws_are_always_tied(tmp_path):
@@ -465,16 +659,18 @@ def test_identically_configured_laws_are_always_tied(tmp_path):
 
     from adaptarm.compare import run_compare
 
-    twin = LAWS.split("[laws.frozen]")[0].replace("[laws.adaptive]",
-                                                  "[laws.twin]\nlaw = \"adaptive\"")
-    text = ("seeds = 2\nseed = 3\nchunk_size = 4\nworst = 0\n" + LAWS + twin + ROBOT + CONDITIONS)
+    twin = LAWS.split("[laws.frozen]")[0].replace(
+        "[laws.adaptive]", '[laws.twin]\nlaw = "adaptive"'
+    )
+    text = "seeds = 2\nseed = 3\nchunk_size = 4\nworst = 0\n" + LAWS + twin + ROBOT + CONDITIONS
     spec = load_suite(_suite(tmp_path, text))
     run_compare(spec, tmp_path / "out", progress=False, plots=False)
     table = pq.read_table(tmp_path / "out" / "runs.parquet")
     twins = table.filter(pa.compute.not_equal(table["law"], "frozen"))
-    for ranking, alone in ((pq.read_table(tmp_path / "out" / "ranking.parquet").to_pylist(),
-                            False),
-                           (rank(twins, random_cells=spec.random_cells), True)):
+    for ranking, alone in (
+        (pq.read_table(tmp_path / "out" / "ranking.parquet").to_pylist(), False),
+        (rank(twins, random_cells=spec.random_cells), True),
+    ):
         pairs = {}
         for e in ranking:
             pairs.setdefault((e["condition"], e["metric"]), {})[e["law"]] = e
@@ -500,8 +696,12 @@ def test_a_clearly_worse_law_ranks_below_with_five_seeds_and_not_with_fewer(tmp_
 
     from adaptarm.compare import run_compare
 
-    text = ("seeds = 5\nseed = 3\nchunk_size = 5\nworst = 0\nrank_by = \"rms_error\"\n" + LAWS
-            + ROBOT + CONDITIONS.split("[conditions.drift]")[0])
+    text = (
+        'seeds = 5\nseed = 3\nchunk_size = 5\nworst = 0\nrank_by = "rms_error"\n'
+        + LAWS
+        + ROBOT
+        + CONDITIONS.split("[conditions.drift]")[0]
+    )
     spec = load_suite(_suite(tmp_path, text))
     run_compare(spec, tmp_path / "out", progress=False, plots=False)
     t = pq.read_table(tmp_path / "out" / "runs.parquet")
@@ -516,8 +716,9 @@ def test_a_clearly_worse_law_ranks_below_with_five_seeds_and_not_with_fewer(tmp_
     rows = t.to_pylist()
     x = [[r["rms_error"] for r in rows if r["law"] == lw] for lw in ("frozen", "adaptive")]
     assert worse["p_value"] == pytest.approx(stats.ttest_rel(*x).pvalue)
-    assert best["ci_low"] == pytest.approx(stats.t.interval(
-        0.95, 4, loc=np.mean(x[1]), scale=stats.sem(x[1]))[0])
+    assert best["ci_low"] == pytest.approx(
+        stats.t.interval(0.95, 4, loc=np.mean(x[1]), scale=stats.sem(x[1]))[0]
+    )
     few = t.filter(pa.compute.less(t["seed_index"], 3))
     ranked = {e["law"]: e for e in rank(few, "rms_error", random_cells=spec.random_cells)}
     assert ranked["adaptive"]["rank"] == 1
@@ -535,7 +736,8 @@ def test_standard_suite_runs_enough_seeds_for_a_test():
     assert spec.rank_by == ("rms_error", "final_error", "parameter_error", "rms_torque")
     for r, c in spec.random_cells:
         assert {x.seed_index for x in spec.runs if (x.robot, x.condition) == (r, c)} == set(
-            range(spec.seeds))
+            range(spec.seeds)
+        )
 
 
 @pytest.mark.slow

@@ -35,8 +35,10 @@ PAPER = dict(
 
 
 def _both(plant, controller, trajectory, **kw):
-    return (simulate_compiled(plant, controller, trajectory, **kw),
-            simulate_sampled(plant, controller, trajectory, **kw))
+    return (
+        simulate_compiled(plant, controller, trajectory, **kw),
+        simulate_sampled(plant, controller, trajectory, **kw),
+    )
 
 
 def _max_diff(a, b, keys=("q", "qd", "e", "r", "tau", "P_hat", "z", "V", "q_d", "qd_d", "qdd_d")):
@@ -69,8 +71,9 @@ def test_general_filter_full_gamma_and_frozen_law_match():
     persistently exciting trajectory with output every 2nd sample."""
     model = TwoLinkPlanar.paper()
     plant = AnalyticPlant(model, [0.8, 1.3])
-    filt = ErrorFilter.transfer_functions([[1.0, 3.0], [1.0, 2.0]],
-                                          [[1.0, 8.0, 12.0], [1.0, 7.0, 10.0]])
+    filt = ErrorFilter.transfer_functions(
+        [[1.0, 3.0], [1.0, 2.0]], [[1.0, 8.0, 12.0], [1.0, 7.0, 10.0]]
+    )
     rng = np.random.default_rng(3)
     Gamma = np.zeros((8, 8))  # full within each row's block (Theorem 3.1 needs no coupling)
     for blk in model.blocks:
@@ -79,9 +82,15 @@ def test_general_filter_full_gamma_and_frozen_law_match():
     traj = Sines([0.2, -0.3], [[0.5, 0.2], [0.4]], [[0.4, 1.1], [0.7]])
     kw = dict(duration=0.6, rate_hz=500.0, output_dt=2e-3, substeps=2, initial_q=[0.1, -0.2])
     for ctrl in (
-        AdaptiveController(model, A_hat=[1.1, 0.9], K=[[15.0, 1.0], [1.0, 12.0]],
-                           Ki=[[2.0, 0.5], [0.5, 3.0]],
-                           Gamma=Gamma, P_hat0=PHAT0, filter=filt),
+        AdaptiveController(
+            model,
+            A_hat=[1.1, 0.9],
+            K=[[15.0, 1.0], [1.0, 12.0]],
+            Ki=[[2.0, 0.5], [0.5, 3.0]],
+            Gamma=Gamma,
+            P_hat0=PHAT0,
+            filter=filt,
+        ),
         AdaptiveController(model, K=10.0, P_hat0=PHAT0, filter=filt, adapt=False),
     ):
         fast, ref = _both(plant, ctrl, traj, **kw)
@@ -94,13 +103,15 @@ def test_general_filter_full_gamma_and_frozen_law_match():
 
 def test_generated_loop_for_a_three_link_chain_matches_sampled_loop():
     """The loop bound to a second model's kernels (generated module, own disk cache)."""
-    scn = load_scenario(dict(
-        robot=dict(model="planar-3link"),
-        controller=dict(K=[6.0, 3.0, 1.0], Ki=[1.0, 1.0, 1.0], gamma=0.5),
-        plant=dict(input_scaling=[0.6, 0.8, 1.2]),
-        trajectory=dict(qf=[0.5, 1.0, -0.5], tf=0.5),
-        simulation=dict(mode="sampled", duration=0.8),
-    ))
+    scn = load_scenario(
+        dict(
+            robot=dict(model="planar-3link"),
+            controller=dict(K=[6.0, 3.0, 1.0], Ki=[1.0, 1.0, 1.0], gamma=0.5),
+            plant=dict(input_scaling=[0.6, 0.8, 1.2]),
+            trajectory=dict(qf=[0.5, 1.0, -0.5], tf=0.5),
+            simulation=dict(mode="sampled", duration=0.8),
+        )
+    )
     o = build(scn)
     kw = dict(duration=0.8, rate_hz=1000.0, output_dt=1e-3, substeps=2)
     fast, ref = _both(o.plant, o.controller, o.trajectory, **kw)
@@ -112,25 +123,54 @@ def test_generated_loop_for_a_three_link_chain_matches_sampled_loop():
 def test_rk4_substeps_converge_at_fourth_order():
     """The held-torque plant integration is classical RK4: halving the substep divides the
     error (against 64 substeps) by about 2^4."""
-    scn = load_scenario(dict(PAPER, simulation=dict(mode="sampled", duration=0.5, rate_hz=200.0,
-                                                    output_dt=5e-3)))
+    scn = load_scenario(
+        dict(PAPER, simulation=dict(mode="sampled", duration=0.5, rate_hz=200.0, output_dt=5e-3))
+    )
     o = build(scn)
     kw = dict(duration=0.5, rate_hz=200.0, output_dt=5e-3)
     ref = simulate_compiled(o.plant, o.controller, o.trajectory, substeps=64, **kw).q
-    errs = [np.abs(simulate_compiled(o.plant, o.controller, o.trajectory, substeps=s, **kw).q
-                   - ref).max() for s in (1, 2, 4)]
+    errs = [
+        np.abs(
+            simulate_compiled(o.plant, o.controller, o.trajectory, substeps=s, **kw).q - ref
+        ).max()
+        for s in (1, 2, 4)
+    ]
     orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
     assert np.all(orders > 3.8) and np.all(orders < 4.2), (errs, orders)
 
 
 def _law_arrays(n, p, **kw):
     z = lambda *shape: np.zeros(shape)  # noqa: E731
-    fields = dict(law=laws.LAW_ADAPTIVE, A_hat_inv=np.ones(n), K=z(n, n), Ki=z(n, n),
-                  Kp=z(n, n), Kv=z(n, n), gamma_mode=laws.GAMMA_FROZEN, Gamma=z(p, p),
-                  robust=laws.ROBUST_NONE, robust_gain=0.0, P_hat0=z(p), lower=z(p), upper=z(p),
-                  eps=z(p), width=z(n), windup=laws.WINDUP_NONE, torque_limit=np.full(n, np.inf),
-                  c=z(n), A_f=z(0, 0), B_f=z(0, n), C_f=z(n, 0), lam_f=0.0, kappa=0.0, ls=0,
-                  n_stack=0, record_tol=0.0, rows=z(n + 1), work=z(laws.work_size(n, p)))
+    fields = dict(
+        law=laws.LAW_ADAPTIVE,
+        A_hat_inv=np.ones(n),
+        K=z(n, n),
+        Ki=z(n, n),
+        Kp=z(n, n),
+        Kv=z(n, n),
+        gamma_mode=laws.GAMMA_FROZEN,
+        Gamma=z(p, p),
+        robust=laws.ROBUST_NONE,
+        robust_gain=0.0,
+        P_hat0=z(p),
+        lower=z(p),
+        upper=z(p),
+        eps=z(p),
+        width=z(n),
+        windup=laws.WINDUP_NONE,
+        torque_limit=np.full(n, np.inf),
+        c=z(n),
+        A_f=z(0, 0),
+        B_f=z(0, n),
+        C_f=z(n, 0),
+        lam_f=0.0,
+        kappa=0.0,
+        ls=0,
+        n_stack=0,
+        record_tol=0.0,
+        rows=z(n + 1),
+        work=z(laws.work_size(n, p)),
+    )
     fields.update(kw)
     return laws.LawArrays(**fields)
 
@@ -140,8 +180,12 @@ def test_adaptive_law_kernel_is_eq_17_23():
     robust modification written with NumPy."""
     rng = np.random.default_rng(0)
     n, p = 3, 7
-    Psi, r, z, P_hat = (rng.normal(size=(n, p)), rng.normal(size=n), rng.normal(size=n),
-                        rng.normal(size=p))
+    Psi, r, z, P_hat = (
+        rng.normal(size=(n, p)),
+        rng.normal(size=n),
+        rng.normal(size=n),
+        rng.normal(size=p),
+    )
     A_hat_inv = rng.uniform(0.5, 2.0, n)
     K, Ki = rng.normal(size=(n, n)), rng.normal(size=(n, n))
     M = rng.normal(size=(p, p))
@@ -153,12 +197,18 @@ def test_adaptive_law_kernel_is_eq_17_23():
         if mode:
             w = np.abs(r) * np.array([0.5, 2.0, 0.9])
             cases += [
-                (L._replace(robust=laws.ROBUST_SIGMA, robust_gain=0.3, P_hat0=P0),
-                 Gamma @ (Psi.T @ r - 0.3 * (P_hat - P0))),
-                (L._replace(robust=laws.ROBUST_EMOD, robust_gain=0.2, P_hat0=P0),
-                 Gamma @ (Psi.T @ r - 0.2 * np.linalg.norm(r) * (P_hat - P0))),
-                (L._replace(robust=laws.ROBUST_DEADZONE, width=w),
-                 Gamma @ (Psi.T @ (r - np.clip(r, -w, w)))),
+                (
+                    L._replace(robust=laws.ROBUST_SIGMA, robust_gain=0.3, P_hat0=P0),
+                    Gamma @ (Psi.T @ r - 0.3 * (P_hat - P0)),
+                ),
+                (
+                    L._replace(robust=laws.ROBUST_EMOD, robust_gain=0.2, P_hat0=P0),
+                    Gamma @ (Psi.T @ r - 0.2 * np.linalg.norm(r) * (P_hat - P0)),
+                ),
+                (
+                    L._replace(robust=laws.ROBUST_DEADZONE, width=w),
+                    Gamma @ (Psi.T @ (r - np.clip(r, -w, w))),
+                ),
             ]
         for La, dP_np in cases:
             for fn in (laws.adaptive_law, laws.adaptive_law_jit):
@@ -179,8 +229,16 @@ def test_anti_windup_and_projection_in_the_law_kernel():
     limit = np.array([0.1, 100.0])
     for r in (np.array([1.0, 1.0]), np.array([-1.0, 0.5])):
         z = np.sign(r) * 5.0
-        L = _law_arrays(n, p, K=np.eye(n), Ki=Ki, windup=laws.WINDUP_CONDITIONAL,
-                        torque_limit=limit, gamma_mode=laws.GAMMA_DIAGONAL, Gamma=np.eye(p))
+        L = _law_arrays(
+            n,
+            p,
+            K=np.eye(n),
+            Ki=Ki,
+            windup=laws.WINDUP_CONDITIONAL,
+            torque_limit=limit,
+            gamma_mode=laws.GAMMA_DIAGONAL,
+            Gamma=np.eye(p),
+        )
         tau, dz, dP = np.empty(n), np.empty(n), np.empty(p)
         laws.adaptive_law_jit(Psi, r, z, P_hat, *laws.adaptive_args(L), tau, dz, dP)
         wind = (np.abs(tau) > limit) & (r * np.diag(Ki) * tau > 0)
@@ -189,8 +247,16 @@ def test_anti_windup_and_projection_in_the_law_kernel():
     lower, upper = np.zeros(p), P_hat.copy()
     upper[:2] += 1.0  # parameters 2, 3 sit on their upper bound
     eps = 1e-3 * (upper - lower)
-    L = _law_arrays(n, p, gamma_mode=laws.GAMMA_DIAGONAL, Gamma=np.eye(p),
-                    robust=laws.ROBUST_PROJECTION, lower=lower, upper=upper, eps=eps)
+    L = _law_arrays(
+        n,
+        p,
+        gamma_mode=laws.GAMMA_DIAGONAL,
+        Gamma=np.eye(p),
+        robust=laws.ROBUST_PROJECTION,
+        lower=lower,
+        upper=upper,
+        eps=eps,
+    )
     r = np.array([0.7, -0.4])
     tau, dz, dP = np.empty(n), np.empty(n), np.empty(p)
     laws.adaptive_law_jit(Psi, r, np.zeros(n), P_hat, *laws.adaptive_args(L), tau, dz, dP)
@@ -202,14 +268,18 @@ def test_anti_windup_and_projection_in_the_law_kernel():
 def test_filter_kernel_matches_error_filter():
     """filter_signals against the ErrorFilter methods (Eqs. 1-3) for first- and second-order H."""
     rng = np.random.default_rng(1)
-    for filt in (ErrorFilter.first_order([3.0, 5.0], 2),
-                 ErrorFilter.transfer_functions([[1.0, 3.0], [1.0, 2.0]],
-                                                [[1.0, 8.0, 12.0], [1.0, 7.0, 10.0]])):
+    for filt in (
+        ErrorFilter.first_order([3.0, 5.0], 2),
+        ErrorFilter.transfer_functions(
+            [[1.0, 3.0], [1.0, 2.0]], [[1.0, 8.0, 12.0], [1.0, 7.0, 10.0]]
+        ),
+    ):
         q, qd, q_d, qd_d, qdd_d = rng.normal(size=(5, 2))
         x_f = rng.normal(size=filt.order)
         sig, dx_f = np.empty((5, 2)), np.empty(filt.order)
-        laws.filter_signals_jit(q, qd, q_d, qd_d, qdd_d, x_f, filt.c, filt.A_f, filt.B_f,
-                                filt.C_f, *sig, dx_f)
+        laws.filter_signals_jit(
+            q, qd, q_d, qd_d, qdd_d, x_f, filt.c, filt.A_f, filt.B_f, filt.C_f, *sig, dx_f
+        )
         # Eqs. (1)-(3) in NumPy: r = e' + c e + C_f x_f, x_f' = A_f x_f + B_f e, ...
         e, ed = q_d - q, qd_d - qd
         dx_np = filt.A_f @ x_f + filt.B_f @ e
@@ -305,8 +375,9 @@ def test_batch_rows_equal_single_runs():
     rows = run_batch(scns)
     assert rows == run_batch(scns, parallel=False)
     for s, row in zip(scns[:6], rows[:6], strict=True):  # the 7th: the bad one
-        assert row == dict(flatten_metrics(adaptarm.simulate(s).metrics()), status="ok",
-                           engine="compiled")
+        assert row == dict(
+            flatten_metrics(adaptarm.simulate(s).metrics()), status="ok", engine="compiled"
+        )
     assert rows[-1]["status"].startswith("error: controller") and "K" in rows[-1]["status"]
 
 
@@ -320,8 +391,9 @@ def test_second_process_loads_compiled_code_from_disk_cache():
         "print(sum(f.stats.cache_misses.values()), sum(f.stats.cache_hits.values()))"
     )
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                         check=True).stdout.split()
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True
+    ).stdout.split()
     assert out == ["0", "1"], out
 
 
@@ -344,16 +416,26 @@ def test_loop_module_name_follows_the_sources(tmp_path):
     assert mod.simulate_run._cache.__class__.__name__ != "NullCache"
 
     pkg = tmp_path / "src" / "adaptarm"
-    shutil.copytree(Path(adaptarm.__file__).parent, pkg,
-                    ignore=shutil.ignore_patterns("__pycache__"))
-    env = dict(os.environ, PYTHONPATH=str(tmp_path / "src"),
-               ADAPTARM_CACHE_DIR=str(tmp_path / "cache"))
-    code = ("import adaptarm; from adaptarm.simulation.compiled.engine import loop_module; "
-            f"print(adaptarm.__file__); print(loop_module({kernels!r}).__name__)")
+    shutil.copytree(
+        Path(adaptarm.__file__).parent, pkg, ignore=shutil.ignore_patterns("__pycache__")
+    )
+    env = dict(
+        os.environ, PYTHONPATH=str(tmp_path / "src"), ADAPTARM_CACHE_DIR=str(tmp_path / "cache")
+    )
+    code = (
+        "import adaptarm; from adaptarm.simulation.compiled.engine import loop_module; "
+        f"print(adaptarm.__file__); print(loop_module({kernels!r}).__name__)"
+    )
 
     def name_in_copy():
-        out = subprocess.run([sys.executable, "-c", code], env=env, cwd=tmp_path,
-                             capture_output=True, text=True, check=True).stdout.split()
+        out = subprocess.run(
+            [sys.executable, "-c", code],
+            env=env,
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.split()
         assert out[0] == str(pkg / "__init__.py")  # the copy, not the installed package
         return out[1]
 
@@ -374,6 +456,7 @@ def test_loop_module_name_follows_the_sources(tmp_path):
     src.write_text(text)
     shutil.copy(Path(adaptarm.__file__).parent / "models" / "two_link.py", model_src)
     assert name_in_copy() == mod.__name__
+
 
 def test_kernel_sources_are_exactly_the_dependencies():
     """Each kernel set's cache key hashes the sources it imports, transitively, and no others
@@ -409,8 +492,14 @@ def test_stale_generated_files_are_removed(tmp_path):
         (tmp_path / "__pycache__" / f"{stem}.simulate_run-1.py311.nbi").write_text("")
     _remove_stale(tmp_path, prefix, new)
     left = sorted(p.name for p in tmp_path.rglob("*") if p.is_file())
-    assert left == sorted([f"{new}.py", f"{other}.py", f"{new}.simulate_run-1.py311.nbi",
-                           f"{other}.simulate_run-1.py311.nbi"])
+    assert left == sorted(
+        [
+            f"{new}.py",
+            f"{other}.py",
+            f"{new}.simulate_run-1.py311.nbi",
+            f"{other}.simulate_run-1.py311.nbi",
+        ]
+    )
 
 
 def test_batch_runs_every_law_compiled():
@@ -419,8 +508,13 @@ def test_batch_runs_every_law_compiled():
     variants = [
         {"robust": {"kind": "sigma", "sigma": 0.1}},
         {"robust": {"kind": "e-mod", "nu": 0.2}},
-        {"robust": {"kind": "projection", "lower": [0.1] * 8,
-                    "upper": [2.05, 1.05, 0.55, 3.05, 1.65, 1.05, 0.55, 1.65]}},
+        {
+            "robust": {
+                "kind": "projection",
+                "lower": [0.1] * 8,
+                "upper": [2.05, 1.05, 0.55, 3.05, 1.65, 1.05, 0.55, 1.65],
+            }
+        },
         {"robust": {"kind": "deadzone", "width": 0.05}},
         {"law": "non-adaptive"},
         {"law": "computed-torque", "Kp": 100.0, "Kv": 20.0},
@@ -454,8 +548,15 @@ def test_a_batch_member_has_the_types_of_a_single_run():
     from adaptarm.simulation.compiled.engine import pack_run
 
     o = build(load_scenario(PAPER))
-    ra = pack_run(o.plant, o.controller, o.trajectory, duration=0.01, rate_hz=1000.0,
-                  output_dt=1e-3, substeps=1)
+    ra = pack_run(
+        o.plant,
+        o.controller,
+        o.trajectory,
+        duration=0.01,
+        rate_hz=1000.0,
+        output_dt=1e-3,
+        substeps=1,
+    )
     S = stack_laws([ra.law, ra.law])
     for name, one in zip(ra.law._fields, ra.law, strict=True):
         member = getattr(S, name)[1]

@@ -24,32 +24,41 @@ TURNS = 10.0  # q drawn in [-10, 10] rad: more than three turns either way
 
 def _link(name, mass, com, inertia):
     ixx, iyy, izz, ixy, ixz, iyz = inertia
-    return (f'<link name="{name}"><inertial><origin xyz="{com}" rpy="0.1 -0.2 0.3"/>'
-            f'<mass value="{mass}"/><inertia ixx="{ixx}" iyy="{iyy}" izz="{izz}" ixy="{ixy}" '
-            f'ixz="{ixz}" iyz="{iyz}"/></inertial></link>')
+    return (
+        f'<link name="{name}"><inertial><origin xyz="{com}" rpy="0.1 -0.2 0.3"/>'
+        f'<mass value="{mass}"/><inertia ixx="{ixx}" iyy="{iyy}" izz="{izz}" ixy="{ixy}" '
+        f'ixz="{ixz}" iyz="{iyz}"/></inertial></link>'
+    )
 
 
 def _joint(name, kind, parent, child, xyz, rpy, axis):
-    limit = '<limit lower="-2" upper="2" effort="10" velocity="3"/>' if kind in (
-        "revolute", "prismatic") else ""
-    return (f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
-            f'<origin xyz="{xyz}" rpy="{rpy}"/><axis xyz="{axis}"/>{limit}</joint>')
+    limit = (
+        '<limit lower="-2" upper="2" effort="10" velocity="3"/>'
+        if kind in ("revolute", "prismatic")
+        else ""
+    )
+    return (
+        f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
+        f'<origin xyz="{xyz}" rpy="{rpy}"/><axis xyz="{axis}"/>{limit}</joint>'
+    )
 
 
 #: A 4-joint arm: continuous about z, revolute about y, continuous about an unaligned axis,
 #: prismatic; non-trivial inertias and placements everywhere.
-ARM = "".join([
-    '<robot name="spinner"><link name="base"/>',
-    _link("l1", 1.3, "0.01 0.02 0.1", (0.02, 0.03, 0.015, 0.001, -0.002, 0.0015)),
-    _link("l2", 0.9, "0.15 -0.01 0.02", (0.004, 0.02, 0.021, -0.0008, 0.001, 0.0005)),
-    _link("l3", 0.6, "0.05 0.03 -0.02", (0.003, 0.004, 0.005, 0.0002, -0.0003, 0.0001)),
-    _link("l4", 0.3, "0.02 0.0 0.01", (0.001, 0.0012, 0.0009, 0.0, 0.0001, 0.0)),
-    _joint("spin", "continuous", "base", "l1", "0 0 0.1", "0 0 0", "0 0 1"),
-    _joint("shoulder", "revolute", "l1", "l2", "0.05 0 0.3", "0.3 0 0", "0 1 0"),
-    _joint("roll", "continuous", "l2", "l3", "0.4 0 0", "0 0.2 0.1", "0 0.6 0.8"),
-    _joint("slide", "prismatic", "l3", "l4", "0.1 0.05 0", "0 0 0.4", "1 0 0"),
-    "</robot>",
-])
+ARM = "".join(
+    [
+        '<robot name="spinner"><link name="base"/>',
+        _link("l1", 1.3, "0.01 0.02 0.1", (0.02, 0.03, 0.015, 0.001, -0.002, 0.0015)),
+        _link("l2", 0.9, "0.15 -0.01 0.02", (0.004, 0.02, 0.021, -0.0008, 0.001, 0.0005)),
+        _link("l3", 0.6, "0.05 0.03 -0.02", (0.003, 0.004, 0.005, 0.0002, -0.0003, 0.0001)),
+        _link("l4", 0.3, "0.02 0.0 0.01", (0.001, 0.0012, 0.0009, 0.0, 0.0001, 0.0)),
+        _joint("spin", "continuous", "base", "l1", "0 0 0.1", "0 0 0", "0 0 1"),
+        _joint("shoulder", "revolute", "l1", "l2", "0.05 0 0.3", "0.3 0 0", "0 1 0"),
+        _joint("roll", "continuous", "l2", "l3", "0.4 0 0", "0 0.2 0.1", "0 0.6 0.8"),
+        _joint("slide", "prismatic", "l3", "l4", "0.1 0.05 0", "0 0 0.4", "1 0 0"),
+        "</robot>",
+    ]
+)
 
 
 @pytest.fixture(scope="module")
@@ -79,15 +88,22 @@ def _pinocchio_terms(m, q, qd):
     cfg = _configuration(m, q)
     M = pin.crba(m, d, cfg)
     M = np.triu(M) + np.triu(M, 1).T
-    return M, pin.computeCoriolisMatrix(m, d, cfg, qd).copy(), \
-        pin.computeGeneralizedGravity(m, d, cfg).copy()
+    return (
+        M,
+        pin.computeCoriolisMatrix(m, d, cfg, qd).copy(),
+        pin.computeGeneralizedGravity(m, d, cfg).copy(),
+    )
 
 
 def _states(n, k=12, seed=3):
     rng = np.random.default_rng(seed)
     for _ in range(k):
-        yield (rng.uniform(-TURNS, TURNS, n), rng.normal(0, 2, n), rng.normal(0, 2, n),
-               rng.normal(0, 5, n))
+        yield (
+            rng.uniform(-TURNS, TURNS, n),
+            rng.normal(0, 2, n),
+            rng.normal(0, 2, n),
+            rng.normal(0, 5, n),
+        )
 
 
 def _worst_regressor_error(robot, k=12):
@@ -105,8 +121,12 @@ def test_continuous_joints_load_with_one_coordinate_each(arm_path):
     robot = from_urdf(arm_path)
     m = robot.pin_model
     kinds = [m.joints[j].shortname() for j in range(1, m.njoints)]
-    assert kinds == ["JointModelRUBZ", "JointModelRY", "JointModelRevoluteUnboundedUnaligned",
-                     "JointModelPX"]
+    assert kinds == [
+        "JointModelRUBZ",
+        "JointModelRY",
+        "JointModelRevoluteUnboundedUnaligned",
+        "JointModelPX",
+    ]
     assert (m.nq, m.nv, robot.dof) == (6, 4, 4)
     assert robot.coordinates.continuous.tolist() == [0, 2]
     kinova = get_model("kinova")
@@ -135,11 +155,13 @@ def test_mass_coriolis_gravity_are_pinocchios(arm_path, base):
     for q, qd, *_ in _states(robot.dof):
         M, C, g = _pinocchio_terms(robot.pin_model, q, qd)
         np.testing.assert_allclose(robot.mass_matrix(q), M, rtol=0, atol=1e-14 * np.abs(M).max())
-        np.testing.assert_allclose(robot.coriolis_matrix(q, qd), C, rtol=0,
-                                   atol=1e-14 * np.abs(C).max())
+        np.testing.assert_allclose(
+            robot.coriolis_matrix(q, qd), C, rtol=0, atol=1e-14 * np.abs(C).max()
+        )
         np.testing.assert_allclose(robot.gravity(q), g, rtol=0, atol=1e-14 * np.abs(g).max())
-        np.testing.assert_allclose(robot.bias(q, qd), C @ qd + g, rtol=0,
-                                   atol=1e-13 * np.abs(C @ qd + g).max())
+        np.testing.assert_allclose(
+            robot.bias(q, qd), C @ qd + g, rtol=0, atol=1e-13 * np.abs(C @ qd + g).max()
+        )
 
 
 @pytest.mark.parametrize("base", [True, False])
@@ -162,15 +184,20 @@ def test_continuous_double_pendulum_is_the_revolute_one():
     built-in revolute one, same parameters P, same Psi at any q (the angle is q itself)."""
     from adaptarm.models.robots import robots_directory
 
-    path = os.path.join(robots_directory(),
-                        "double_pendulum_description/urdf/double_pendulum_continuous.urdf")
+    path = os.path.join(
+        robots_directory(), "double_pendulum_description/urdf/double_pendulum_continuous.urdf"
+    )
     cont, rev = from_urdf(path), get_model("double-pendulum")
     assert cont.pin_model.nq == 4 and rev.pin_model.nq == 2
     assert cont.parameter_names == rev.parameter_names
     np.testing.assert_allclose(cont.parameters, rev.parameters, rtol=1e-12, atol=1e-15)
     for q, qd, qr_d, qr_dd in _states(2, 6):
-        np.testing.assert_allclose(cont.regressor(q, qd, qr_d, qr_dd),
-                                   rev.regressor(q, qd, qr_d, qr_dd), rtol=1e-12, atol=1e-13)
+        np.testing.assert_allclose(
+            cont.regressor(q, qd, qr_d, qr_dd),
+            rev.regressor(q, qd, qr_d, qr_dd),
+            rtol=1e-12,
+            atol=1e-13,
+        )
         np.testing.assert_allclose(cont.mass_matrix(q), rev.mass_matrix(q), rtol=1e-13, atol=0)
 
 
@@ -229,8 +256,9 @@ def test_pinocchio_and_mujoco_plants_agree_over_several_turns(name, arm_path):
         lhs = (M + np.diag(extra["armature"])) @ a_pin + C @ qd + g
         rhs = A * tau - extra["viscous"] * qd
         np.testing.assert_allclose(lhs, rhs, rtol=0, atol=1e-10 * np.abs(rhs).max())
-        np.testing.assert_allclose(mp.mass_matrix(q), M + np.diag(extra["armature"]),
-                                   rtol=0, atol=1e-12 * np.abs(M).max())
+        np.testing.assert_allclose(
+            mp.mass_matrix(q), M + np.diag(extra["armature"]), rtol=0, atol=1e-12 * np.abs(M).max()
+        )
 
 
 def test_models_and_plants_pickle(arm_path):
@@ -239,24 +267,42 @@ def test_models_and_plants_pickle(arm_path):
     assert again.coordinates.continuous.tolist() == [0, 2]
     plant = pickle.loads(pickle.dumps(PinocchioPlant(robot, np.ones(4))))
     q = np.array([7.0, 0.3, -9.0, 0.05])
-    np.testing.assert_array_equal(plant.acceleration(0.0, q, np.ones(4), np.ones(4)),
-                                  PinocchioPlant(robot, np.ones(4)).acceleration(
-                                      0.0, q, np.ones(4), np.ones(4)))
+    np.testing.assert_array_equal(
+        plant.acceleration(0.0, q, np.ones(4), np.ones(4)),
+        PinocchioPlant(robot, np.ones(4)).acceleration(0.0, q, np.ones(4), np.ones(4)),
+    )
 
 
 # ------------------------------------------------------------------------------ closed loops
 def _arm_scenario(path, engine="pinocchio", **sim):
     return {
         "robot": {"urdf": path},
-        "plant": {"engine": engine, "input_scaling": [0.6, 1.4, 0.8, 1.2],
-                  "armature": [0.02, 0.02, 0.01, 0.01]},
-        "controller": {"K": [5.0, 5.0, 1.0, 1.0], "gamma": 2.0, "initial_parameter_scale": 0.5,
-                       "filter": {"lambda": 10.0}},
+        "plant": {
+            "engine": engine,
+            "input_scaling": [0.6, 1.4, 0.8, 1.2],
+            "armature": [0.02, 0.02, 0.01, 0.01],
+        },
+        "controller": {
+            "K": [5.0, 5.0, 1.0, 1.0],
+            "gamma": 2.0,
+            "initial_parameter_scale": 0.5,
+            "filter": {"lambda": 10.0},
+        },
         # both continuous joints turn further than a full turn
-        "trajectory": {"kind": "cubic", "q0": [0.0, 0.2, 0.0, 0.0],
-                       "qf": [7.5, -0.3, -8.0, 0.05], "tf": 1.5},
-        "simulation": {"duration": 2.5, "output_dt": 0.01, "mode": "sampled",
-                       "rate_hz": 1000.0, "substeps": 1, **sim},
+        "trajectory": {
+            "kind": "cubic",
+            "q0": [0.0, 0.2, 0.0, 0.0],
+            "qf": [7.5, -0.3, -8.0, 0.05],
+            "tf": 1.5,
+        },
+        "simulation": {
+            "duration": 2.5,
+            "output_dt": 0.01,
+            "mode": "sampled",
+            "rate_hz": 1000.0,
+            "substeps": 1,
+            **sim,
+        },
     }
 
 
@@ -306,10 +352,16 @@ def test_a_sweep_runs_on_continuous_joints(arm_path, tmp_path):
     from adaptarm.sweep import load_sweep, run_sweep
 
     pq = pytest.importorskip("pyarrow.parquet")
-    spec = load_sweep({"scenario": _arm_scenario(arm_path, duration=1.0), "runs": 2, "seed": 1,
-                       "chunk_size": 1, "vary": {"plant.input_scaling": {"uniform": [0.5, 1.5]}}})
-    out = run_sweep(spec, tmp_path / "sweep", backend=LocalBackend(1), progress=False,
-                    plots=False)
+    spec = load_sweep(
+        {
+            "scenario": _arm_scenario(arm_path, duration=1.0),
+            "runs": 2,
+            "seed": 1,
+            "chunk_size": 1,
+            "vary": {"plant.input_scaling": {"uniform": [0.5, 1.5]}},
+        }
+    )
+    out = run_sweep(spec, tmp_path / "sweep", backend=LocalBackend(1), progress=False, plots=False)
     assert (out.ran, out.failed) == (2, 0)
     table = pq.read_table(tmp_path / "sweep" / "runs.parquet")
     assert table["status"].to_pylist() == ["ok", "ok"]
@@ -345,8 +397,9 @@ def test_locked_continuous_joint_is_the_full_robot_held_at_its_angle(arm_path, a
         M, C, g = _pinocchio_terms(full.pin_model, qf, qdf)
         ix = np.ix_(free, free)
         np.testing.assert_allclose(robot.mass_matrix(q), M[ix], rtol=0, atol=1e-14)
-        np.testing.assert_allclose(robot.coriolis_matrix(q, qd), C[ix], rtol=0,
-                                   atol=1e-13 * np.abs(C).max())
+        np.testing.assert_allclose(
+            robot.coriolis_matrix(q, qd), C[ix], rtol=0, atol=1e-13 * np.abs(C).max()
+        )
         np.testing.assert_allclose(robot.gravity(q), g[free], rtol=0, atol=1e-13 * np.abs(g).max())
         lhs = robot.regressor(q, qd, qr_d, qr_dd) @ robot.parameters
         rhs = M[ix] @ qr_dd + C[ix] @ qr_d + g[free]
@@ -367,12 +420,15 @@ def test_kinova_with_its_wrist_locked_at_an_angle():
     assert np.abs(neutral.mass_matrix(q) - robot.mass_matrix(q)).max() > 1e-5
 
 
-@pytest.mark.parametrize("locked, match", [
-    ({"roll": float("nan")}, "position must be a finite number"),
-    ({"roll": "half"}, "position must be a finite number"),
-    ([("roll", 1.0, 2.0)], "give a name or a"),
-    ({"elbow": 1.0}, "locked joint 'elbow' is not a joint"),
-])
+@pytest.mark.parametrize(
+    "locked, match",
+    [
+        ({"roll": float("nan")}, "position must be a finite number"),
+        ({"roll": "half"}, "position must be a finite number"),
+        ([("roll", 1.0, 2.0)], "give a name or a"),
+        ({"elbow": 1.0}, "locked joint 'elbow' is not a joint"),
+    ],
+)
 def test_bad_locked_positions_one_line_errors(arm_path, locked, match):
     with pytest.raises(ModelError, match=match) as exc:
         from_urdf(arm_path, locked_joints=locked)
@@ -383,14 +439,18 @@ def test_scenario_locks_a_continuous_joint_at_an_angle(arm_path, tmp_path):
     from adaptarm.errors import ScenarioError
 
     toml = tmp_path / "s.toml"
-    toml.write_text(f'[robot]\nurdf = "{arm_path}"\nlocked_joints = {{ roll = 1.1 }}\n'
-                    '[controller]\nK = 1.0\n[trajectory]\nqf = [7.0, 0.2, 0.01]\ntf = 1.0\n')
+    toml.write_text(
+        f'[robot]\nurdf = "{arm_path}"\nlocked_joints = {{ roll = 1.1 }}\n'
+        "[controller]\nK = 1.0\n[trajectory]\nqf = [7.0, 0.2, 0.01]\ntf = 1.0\n"
+    )
     scn = adaptarm.load_scenario(toml)
     assert scn["robot"]["locked_joints"] == {"roll": 1.1}
     assert scn.model() is from_urdf(arm_path, locked_joints={"roll": 1.1})
     assert adaptarm.load_scenario(scn.to_dict()).to_dict() == scn.to_dict()
-    for bad, match in [({"roll": "x"}, r"robot.locked_joints.roll: must be a number"),
-                       ({"elbow": 0.0}, r"robot.locked_joints: locked joint 'elbow'")]:
+    for bad, match in [
+        ({"roll": "x"}, r"robot.locked_joints.roll: must be a number"),
+        ({"elbow": 0.0}, r"robot.locked_joints: locked joint 'elbow'"),
+    ]:
         d = scn.to_dict()
         d["robot"]["locked_joints"] = bad
         with pytest.raises(ScenarioError, match=match):
@@ -400,18 +460,21 @@ def test_scenario_locks_a_continuous_joint_at_an_angle(arm_path, tmp_path):
 # --------------------------------------------------------------------------- multi-DoF joints
 def _multi(kind):
     axis = "0 0 1"
-    return "".join([
-        '<robot name="mover"><link name="world"/>',
-        _link("body", 2.0, "0 0 0", (0.1, 0.1, 0.1, 0, 0, 0)),
-        _link("arm", 0.5, "0.1 0 0", (0.01, 0.01, 0.01, 0, 0, 0)),
-        _joint("carrier", kind, "world", "body", "0 0 0", "0 0 0", axis),
-        _joint("wheel", "continuous", "body", "arm", "0.2 0 0", "0 0 0", "0 0 1"),
-        "</robot>",
-    ])
+    return "".join(
+        [
+            '<robot name="mover"><link name="world"/>',
+            _link("body", 2.0, "0 0 0", (0.1, 0.1, 0.1, 0, 0, 0)),
+            _link("arm", 0.5, "0.1 0 0", (0.01, 0.01, 0.01, 0, 0, 0)),
+            _joint("carrier", kind, "world", "body", "0 0 0", "0 0 0", axis),
+            _joint("wheel", "continuous", "body", "arm", "0.2 0 0", "0 0 0", "0 0 1"),
+            "</robot>",
+        ]
+    )
 
 
-@pytest.mark.parametrize("kind, shortname", [("floating", "JointModelFreeFlyer"),
-                                             ("planar", "JointModelPlanar")])
+@pytest.mark.parametrize(
+    "kind, shortname", [("floating", "JointModelFreeFlyer"), ("planar", "JointModelPlanar")]
+)
 def test_multi_dof_joints_are_a_clear_error(tmp_path, kind, shortname):
     p = tmp_path / f"{kind}.urdf"
     p.write_text(_multi(kind))
@@ -430,8 +493,9 @@ def test_multi_dof_joints_are_a_clear_error(tmp_path, kind, shortname):
 def test_cli_multi_dof_joint_exit_2_one_line(tmp_path, capsys, monkeypatch):
     (tmp_path / "robot.urdf").write_text(_multi("planar"))
     toml = tmp_path / "s.toml"
-    toml.write_text('[robot]\nurdf = "robot.urdf"\n[controller]\nK = 1.0\n'
-                    '[trajectory]\nqf = [0.1]\ntf = 1.0\n')
+    toml.write_text(
+        '[robot]\nurdf = "robot.urdf"\n[controller]\nK = 1.0\n[trajectory]\nqf = [0.1]\ntf = 1.0\n'
+    )
     monkeypatch.setattr(cli, "COMMANDS", ["run", "robots"])
     status = cli.main(["run", str(toml), "--out", str(tmp_path / "out"), "--no-plots"])
     err = capsys.readouterr().err

@@ -74,9 +74,11 @@ def _public_objects():
                 continue
             names.append(f"{mod.__name__}.{obj.__qualname__}")
             if inspect.isclass(obj):
-                names += [f"{mod.__name__}.{obj.__qualname__}.{m}" for m, v in vars(obj).items()
-                          if not m.startswith("_")
-                          and (inspect.isfunction(v) or isinstance(v, property))]
+                names += [
+                    f"{mod.__name__}.{obj.__qualname__}.{m}"
+                    for m, v in vars(obj).items()
+                    if not m.startswith("_") and (inspect.isfunction(v) or isinstance(v, property))
+                ]
     return sorted(set(names))
 
 
@@ -229,8 +231,10 @@ def test_reference_lists_every_key_of_the_examples(keys):
                 continue
             raise
         checked += 1
-        missing = sorted(set().union(*(_leaves(sec, tables, f"{name}.")
-                                       for name, sec in scn.data.items())) - paths)
+        missing = sorted(
+            set().union(*(_leaves(sec, tables, f"{name}.") for name, sec in scn.data.items()))
+            - paths
+        )
         assert not missing, f"{f.name}: keys not in the reference: {missing}"
     assert checked >= 3
 
@@ -275,8 +279,13 @@ def test_every_key_in_the_reference_is_accepted(keys, keys_mod):
 def test_defaults_are_what_validation_fills_in(keys, keys_mod):
     from adaptarm.scenario import validate
 
-    data = validate({"robot": {"model": "two-link-paper"}, "controller": {"K": [1.0, 1.0]},
-                     "trajectory": {"qf": [1.0, 1.0], "tf": 1.0}}).data
+    data = validate(
+        {
+            "robot": {"model": "two-link-paper"},
+            "controller": {"K": [1.0, 1.0]},
+            "trajectory": {"qf": [1.0, 1.0], "tf": 1.0},
+        }
+    ).data
     dims = {"n": 2, "p": 8}
     checked = 0
     for k in keys:
@@ -330,12 +339,26 @@ def test_docs_build_with_warnings_as_errors(tmp_path):
     """The site builds with -W (the command the README gives), offline."""
     for tool in ("sphinx", "numpydoc", "sphinx-mathjax-offline"):
         if importlib.util.find_spec(tool) is None:
-            pytest.skip(f"{tool} is not installed (the docs extra: pip install \".[docs]\")")
+            pytest.skip(f'{tool} is not installed (the docs extra: pip install ".[docs]")')
     out = tmp_path / "html"
     proc = subprocess.run(
-        [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
-         "-d", str(tmp_path / "doctrees"), str(ROOT / "docs"), str(out)],
-        capture_output=True, text=True, timeout=600,
+        [
+            sys.executable,
+            "-m",
+            "sphinx",
+            "-W",
+            "--keep-going",
+            "-q",
+            "-b",
+            "html",
+            "-d",
+            str(tmp_path / "doctrees"),
+            str(ROOT / "docs"),
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert proc.returncode == 0, proc.stderr[-4000:]
     for page in ("index.html", "theory.html", "reference/scenario.html"):
@@ -354,7 +377,7 @@ def _python_blocks() -> list[tuple[str, str]]:
             if line.strip() != ".. code-block:: python":
                 continue
             body = []
-            for ln in lines[i + 1:]:
+            for ln in lines[i + 1 :]:
                 if ln and not ln.startswith(" "):
                     break
                 body.append(ln[3:])
@@ -370,7 +393,7 @@ def _shell_blocks() -> list[tuple[str, str]]:
         for i, line in enumerate(lines):
             if line.strip() != ".. code-block:: sh":
                 continue
-            for body in lines[i + 1:]:
+            for body in lines[i + 1 :]:
                 if body and not body.startswith(" "):
                     break
                 if body.strip() and not body.strip().startswith("#"):
@@ -403,11 +426,19 @@ def test_tutorial_commands_parse_and_name_existing_files():
     assert seen >= 15
     named = set()
     for page in (ROOT / "docs").rglob("*.rst"):
-        named |= set(re.findall(r"(?:examples|docs/tutorials/files|benchmarks)/[\w./-]+"
-                                r"\.(?:toml|py)",
-                                page.read_text()))
-    named |= set(re.findall(r"\.\./\.\./(examples/[\w./-]+)", "\n".join(
-        p.read_text() for p in (ROOT / "docs").rglob("*.rst"))))
+        named |= set(
+            re.findall(
+                r"(?:examples|docs/tutorials/files|benchmarks)/[\w./-]+"
+                r"\.(?:toml|py)",
+                page.read_text(),
+            )
+        )
+    named |= set(
+        re.findall(
+            r"\.\./\.\./(examples/[\w./-]+)",
+            "\n".join(p.read_text() for p in (ROOT / "docs").rglob("*.rst")),
+        )
+    )
     missing = sorted(n for n in named if "<" not in n and not (ROOT / n).exists())
     assert len(named) > 10 and not missing, missing
 
@@ -454,13 +485,17 @@ def test_tutorial_commands_run(tmp_path):
 
     for extra, module in (("urdf", "pinocchio"), ("mujoco", "mujoco")):
         if importlib.util.find_spec(module) is None:
-            pytest.skip(f"the tutorials need the {extra} extra (pip install \".[all]\")")
+            pytest.skip(f'the tutorials need the {extra} extra (pip install ".[all]")')
     for name in ("examples", "docs"):
         (tmp_path / name).symlink_to(ROOT / name)
-    env = dict(os.environ, PATH=os.path.dirname(sys.executable) + os.pathsep
-               + os.environ.get("PATH", ""), MPLBACKEND="Agg")
-    lines = list(dict.fromkeys(line for _, line in _shell_blocks()
-                               if not any(s in line for s in _NOT_RUN)))
+    env = dict(
+        os.environ,
+        PATH=os.path.dirname(sys.executable) + os.pathsep + os.environ.get("PATH", ""),
+        MPLBACKEND="Agg",
+    )
+    lines = list(
+        dict.fromkeys(line for _, line in _shell_blocks() if not any(s in line for s in _NOT_RUN))
+    )
     assert any("dask worker" in ln for ln in lines) and any("my-robot" in ln for ln in lines)
     background = []
     try:
@@ -469,25 +504,44 @@ def test_tutorial_commands_run(tmp_path):
                 continue  # without the dask extra (checked where it is installed)
             if line.endswith("&"):
                 log = open(tmp_path / f"background-{len(background)}.log", "w")
-                background.append(subprocess.Popen(
-                    ["bash", "-c", line.rstrip("&").strip()], cwd=tmp_path, env=env,
-                    stdout=log, stderr=subprocess.STDOUT, start_new_session=True))
+                background.append(
+                    subprocess.Popen(
+                        ["bash", "-c", line.rstrip("&").strip()],
+                        cwd=tmp_path,
+                        env=env,
+                        stdout=log,
+                        stderr=subprocess.STDOUT,
+                        start_new_session=True,
+                    )
+                )
                 continue
             if "--backend dask" in line:  # once the worker has registered with the scheduler
                 deadline = time.monotonic() + 180
                 while time.monotonic() < deadline and not any(
-                        "Registered to" in p.read_text()
-                        for p in tmp_path.glob("background-*.log")):
+                    "Registered to" in p.read_text() for p in tmp_path.glob("background-*.log")
+                ):
                     time.sleep(1)
-            proc = subprocess.run(["bash", "-c", line], cwd=tmp_path, env=env,
-                                  capture_output=True, text=True, timeout=900)
+            proc = subprocess.run(
+                ["bash", "-c", line],
+                cwd=tmp_path,
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=900,
+            )
             assert proc.returncode == 0, f"{line}\n{proc.stderr[-3000:]}"
         # then the Python examples, in the same folder (they read what the commands wrote)
         blocks = _python_blocks()
         assert len(blocks) >= 5
         for page, code in blocks:
-            proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
-                                  capture_output=True, text=True, timeout=900)
+            proc = subprocess.run(
+                [sys.executable, "-c", code],
+                cwd=tmp_path,
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=900,
+            )
             assert proc.returncode == 0, f"{page}:\n{code}\n{proc.stderr[-3000:]}"
     finally:
         for p in reversed(background):

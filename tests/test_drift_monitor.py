@@ -39,8 +39,9 @@ def test_estimates_are_exact_at_the_limit_of_eq24(seed):
     A_hat = rng.uniform(0.5, 1.5, 2)
     P_hat = arm.parameters * arm.block_scaling(A_hat / A)
     np.testing.assert_allclose(ratio_estimate(P_hat, arm, A_hat), A / A[0], rtol=1e-12)
-    np.testing.assert_allclose(input_scaling_estimate(P_hat, arm, A_hat, arm.parameters)[0], A,
-                               rtol=1e-12)
+    np.testing.assert_allclose(
+        input_scaling_estimate(P_hat, arm, A_hat, arm.parameters)[0], A, rtol=1e-12
+    )
 
 
 class _ThreeJointChain(RobotModel):
@@ -71,7 +72,7 @@ def test_ratio_chains_through_rows_and_marks_unlinked_joints():
     P_hat = m.parameters * m.block_scaling(1.0 / A)
     np.testing.assert_allclose(ratio_estimate(P_hat, m, 1.0), A / A[0], rtol=1e-12)
     bad = P_hat.copy()
-    bad[5] = -bad[5]        # the row-2/row-3 copies disagree in sign: joint 3 is unknown
+    bad[5] = -bad[5]  # the row-2/row-3 copies disagree in sign: joint 3 is unknown
     est = ratio_estimate(bad, m, 1.0)
     assert est[1] == pytest.approx(A[1] / A[0]) and np.isnan(est[2])
 
@@ -81,10 +82,19 @@ BASE = {
     # plain Slotine-Li (Ki = 0): the integral of r slows the gravity copies (see the drift
     # study in the docs)
     "controller": {"K": [20.0, 20.0], "Ki": [0.0, 0.0], "gamma": 5.0, "initial_parameters": P_HAT0},
-    "trajectory": {"kind": "sines", "offset": [0.3, 0.8], "amplitude": [[0.8, 0.4], [0.7, 0.4]],
-                   "frequency": [[0.25, 0.6], [0.35, 0.8]]},
-    "simulation": {"duration": 150.0, "mode": "sampled", "rate_hz": 250.0, "substeps": 1,
-                   "output_dt": 0.02},
+    "trajectory": {
+        "kind": "sines",
+        "offset": [0.3, 0.8],
+        "amplitude": [[0.8, 0.4], [0.7, 0.4]],
+        "frequency": [[0.25, 0.6], [0.35, 0.8]],
+    },
+    "simulation": {
+        "duration": 150.0,
+        "mode": "sampled",
+        "rate_hz": 250.0,
+        "substeps": 1,
+        "output_dt": 0.02,
+    },
     "drift_monitor": {"tolerance": 0.2},
 }
 
@@ -109,7 +119,7 @@ def test_step_of_a1_alone_is_recovered_and_detected():
     # e: 1.92e-3 rad on [30, 50] s before the step; after it 1.04e-2 on [50, 70], 2.9e-3 on
     # [80, 100], 1.37e-3 on [100, 120], 8.2e-4 on [130, 150]: recovered within 70 s.
     pre = _rms_window(res, 30.0, 50.0)
-    assert _rms_window(res, 50.0, 70.0) > 3 * pre           # the step does disturb it
+    assert _rms_window(res, 50.0, 70.0) > 3 * pre  # the step does disturb it
     assert _rms_window(res, 100.0, 120.0) < 0.85 * pre
     assert _rms_window(res, 130.0, 150.0) < 0.6 * pre
     # before the step the estimate is near 1 (measured 0.90); 100 s after it, within 20 % of
@@ -120,7 +130,7 @@ def test_step_of_a1_alone_is_recovered_and_detected():
     assert m["ratio_estimate"][1] == pytest.approx(R[-1])
     assert m["true_ratio"] == [1.0, 2.0]
     assert m["flagged"] == [False, True]
-    assert 50.0 < m["flagged_since"][1] < 100.0            # measured 64.1 s
+    assert 50.0 < m["flagged_since"][1] < 100.0  # measured 64.1 s
 
 
 @pytest.mark.slow
@@ -137,8 +147,10 @@ def test_common_step_of_every_gain_leaves_the_ratio():
 def test_monitor_in_results_metrics_and_plot():
     s = copy.deepcopy(BASE)
     s["simulation"].update(duration=2.0, output_dt=0.04)
-    s["drift_monitor"] = {"tolerance": 0.1,
-                          "nominal_parameters": list(TwoLinkPlanar.paper().parameters)}
+    s["drift_monitor"] = {
+        "tolerance": 0.1,
+        "nominal_parameters": list(TwoLinkPlanar.paper().parameters),
+    }
     res = adaptarm.simulate(s)
     assert res.extra["drift_ratio"].shape == (res.t.size, 2)
     assert res.extra["drift_input_scaling"].shape == (res.t.size, 2)
@@ -155,8 +167,10 @@ def test_monitor_in_results_metrics_and_plot():
     # disabled, or a law that does not adapt: no monitor
     s["drift_monitor"] = {"enabled": False}
     assert "drift_monitor" not in adaptarm.simulate(s).metrics()
-    assert drift_summary(attach_drift_monitor(res, TwoLinkPlanar.paper(),
-                                              {"enabled": False})) is not None
+    assert (
+        drift_summary(attach_drift_monitor(res, TwoLinkPlanar.paper(), {"enabled": False}))
+        is not None
+    )
 
 
 def test_unexcited_ratio_series_is_frozen_in_a_result_and_writable_from_the_function():

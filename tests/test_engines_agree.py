@@ -147,8 +147,7 @@ PHAT0 = np.array([2.0, 1.0, 0.5, 3.0, 1.6, 1.0, 0.5, 1.6])
 def _model(name):
     base = PlanarChain.example(3) if name.startswith("planar-3") else TwoLinkPlanar.paper()
     if name.endswith("+friction"):  # friction and armature columns in plant and regressor
-        return WithFriction(base, viscous=[0.3, 0.1, 0.2][:base.dof], coulomb=0.2,
-                            armature=0.05)
+        return WithFriction(base, viscous=[0.3, 0.1, 0.2][: base.dof], coulomb=0.2, armature=0.05)
     return base
 
 
@@ -175,30 +174,58 @@ def _case(law, robust, windup, filt, model_name):
     n, p = model.dof, model.n_parameters
     P_hat0 = PHAT0 if model_name == "two-link" else np.asarray(model.parameters) * 1.3 + 0.01
     f = _filter(filt, n)
-    gains = dict(A_hat=np.linspace(0.9, 1.1, n), K=np.linspace(20.0, 8.0, n), Ki=4.0,
-                 Gamma=np.linspace(0.5, 2.0, p), P_hat0=P_hat0, filter=f,
-                 robust=_robust(robust, n, P_hat0))
+    gains = dict(
+        A_hat=np.linspace(0.9, 1.1, n),
+        K=np.linspace(20.0, 8.0, n),
+        Ki=4.0,
+        Gamma=np.linspace(0.5, 2.0, p),
+        P_hat0=P_hat0,
+        filter=f,
+        robust=_robust(robust, n, P_hat0),
+    )
     if law == "computed-torque":
-        ctrl = ComputedTorqueController(model, A_hat=1.0, Kp=60.0, Kv=12.0, filter=f,
-                                        model_parameters=P_hat0)
+        ctrl = ComputedTorqueController(
+            model, A_hat=1.0, Kp=60.0, Kv=12.0, filter=f, model_parameters=P_hat0
+        )
     elif law == "pd-gravity":
-        ctrl = PDGravityController(model, A_hat=np.linspace(0.9, 1.1, n), Kp=60.0, Kv=12.0,
-                                   filter=f, model_parameters=P_hat0)
+        ctrl = PDGravityController(
+            model,
+            A_hat=np.linspace(0.9, 1.1, n),
+            Kp=60.0,
+            Kv=12.0,
+            filter=f,
+            model_parameters=P_hat0,
+        )
     elif law == "slotine-li":
-        ctrl = SlotineLiController(model, K=np.linspace(20.0, 8.0, n), Gamma=0.7, filter=f,
-                                   P_hat0=ctrl_theta0(model), robust=gains["robust"])
+        ctrl = SlotineLiController(
+            model,
+            K=np.linspace(20.0, 8.0, n),
+            Gamma=0.7,
+            filter=f,
+            P_hat0=ctrl_theta0(model),
+            robust=gains["robust"],
+        )
     elif law in ("composite", "composite-ls"):
-        ctrl = CompositeController(model, least_squares=law == "composite-ls", kappa=5.0,
-                                   lam_f=12.0, **gains)
+        ctrl = CompositeController(
+            model, least_squares=law == "composite-ls", kappa=5.0, lam_f=12.0, **gains
+        )
     elif law == "concurrent-learning":
-        ctrl = ConcurrentLearningController(model, kappa=5.0, lam_f=12.0, stack_size=4,
-                                            record_tol=0.02, **gains)
+        ctrl = ConcurrentLearningController(
+            model, kappa=5.0, lam_f=12.0, stack_size=4, record_tol=0.02, **gains
+        )
     else:
         limit = np.full(n, 2.0) if windup == "conditional" else None
         ctrl = AdaptiveController(
-            model, A_hat=np.linspace(0.9, 1.1, n), K=np.linspace(20.0, 8.0, n), Ki=4.0,
-            Gamma=np.linspace(0.5, 2.0, p), P_hat0=P_hat0, filter=f,
-            adapt=law == "adaptive", robust=_robust(robust, n, P_hat0), torque_limit=limit,
+            model,
+            A_hat=np.linspace(0.9, 1.1, n),
+            K=np.linspace(20.0, 8.0, n),
+            Ki=4.0,
+            Gamma=np.linspace(0.5, 2.0, p),
+            P_hat0=P_hat0,
+            filter=f,
+            adapt=law == "adaptive",
+            robust=_robust(robust, n, P_hat0),
+            torque_limit=limit,
             anti_windup=windup,
         )
     plant = AnalyticPlant(model, np.linspace(0.6, 0.9, n))
@@ -218,8 +245,9 @@ MATRIX = [
     for model in ("two-link", "planar-3", "two-link+friction", "planar-3+friction")
     for filt in ("first-order", "second-order")
     for law in ("adaptive", "non-adaptive", "computed-torque")
-    for robust in (("none", "sigma", "e-mod", "projection", "deadzone")
-                   if law == "adaptive" else ("none",))
+    for robust in (
+        ("none", "sigma", "e-mod", "projection", "deadzone") if law == "adaptive" else ("none",)
+    )
     for windup in (("none", "conditional") if law != "computed-torque" else ("none",))
 ] + [
     # the compared laws (adaptarm.control.laws): each law on both analytic models and both
@@ -227,20 +255,33 @@ MATRIX = [
     (law, robust, "none", filt, model)
     for model in ("two-link", "planar-3")
     for filt in ("first-order", "second-order")
-    for law, robust in (("pd-gravity", "none"), ("slotine-li", "none"), ("slotine-li", "e-mod"),
-                        ("composite", "none"), ("composite", "projection"),
-                        ("composite-ls", "sigma"), ("concurrent-learning", "none"),
-                        ("concurrent-learning", "deadzone"))
+    for law, robust in (
+        ("pd-gravity", "none"),
+        ("slotine-li", "none"),
+        ("slotine-li", "e-mod"),
+        ("composite", "none"),
+        ("composite", "projection"),
+        ("composite-ls", "sigma"),
+        ("concurrent-learning", "none"),
+        ("concurrent-learning", "deadzone"),
+    )
 ]
 
 
-@pytest.mark.parametrize("law, robust, windup, filt, model", MATRIX,
-                         ids=["-".join(c) for c in MATRIX])
+@pytest.mark.parametrize(
+    "law, robust, windup, filt, model", MATRIX, ids=["-".join(c) for c in MATRIX]
+)
 def test_option_matrix_agrees(law, robust, windup, filt, model):
     plant, ctrl, traj = _case(law, robust, windup, filt, model)
     assert supports(plant, ctrl) is None
-    kw = dict(duration=0.3, rate_hz=1000.0, output_dt=2e-3, substeps=2,
-              initial_q=np.full(plant.dof, 0.1), true_model=plant.model)
+    kw = dict(
+        duration=0.3,
+        rate_hz=1000.0,
+        output_dt=2e-3,
+        substeps=2,
+        initial_q=np.full(plant.dof, 0.1),
+        true_model=plant.model,
+    )
     fast = simulate_compiled(plant, ctrl, traj, **kw)
     ref = simulate_sampled(plant, ctrl, traj, **kw)
     assert_results_agree(fast, ref)
@@ -258,16 +299,26 @@ def test_long_paper_runs_agree(robust):
     """5 s of the paper's arm at 1 kHz with each robust modification and anti-windup."""
     plant, ctrl, traj = _case("adaptive", robust, "conditional", "first-order", "two-link")
     kw = dict(duration=5.0, rate_hz=1000.0, output_dt=1e-3, substeps=1, true_model=plant.model)
-    assert_results_agree(simulate_compiled(plant, ctrl, traj, **kw),
-                         simulate_sampled(plant, ctrl, traj, **kw), tol=1e-11)
+    assert_results_agree(
+        simulate_compiled(plant, ctrl, traj, **kw),
+        simulate_sampled(plant, ctrl, traj, **kw),
+        tol=1e-11,
+    )
 
 
 def test_agreement_check_catches_a_difference():
     """The comparison is not vacuous: a changed P_hat(0) is caught."""
     plant, ctrl, traj = _case("adaptive", "none", "none", "first-order", "two-link")
-    other = AdaptiveController(ctrl.model, A_hat=ctrl.A_hat, K=ctrl.K, Ki=ctrl.Ki,
-                               Gamma=ctrl.Gamma, P_hat0=ctrl.P_hat0 * (1 + 1e-9))
+    other = AdaptiveController(
+        ctrl.model,
+        A_hat=ctrl.A_hat,
+        K=ctrl.K,
+        Ki=ctrl.Ki,
+        Gamma=ctrl.Gamma,
+        P_hat0=ctrl.P_hat0 * (1 + 1e-9),
+    )
     kw = dict(duration=0.05, rate_hz=1000.0, output_dt=1e-3, substeps=1)
     with pytest.raises(AssertionError):
-        assert_results_agree(simulate_compiled(plant, ctrl, traj, **kw),
-                             simulate_sampled(plant, other, traj, **kw))
+        assert_results_agree(
+            simulate_compiled(plant, ctrl, traj, **kw), simulate_sampled(plant, other, traj, **kw)
+        )

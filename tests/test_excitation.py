@@ -83,7 +83,7 @@ def test_windowed_measure_is_the_eigenvalues_of_the_trapezoidal_information_matr
     monkeypatch.setattr(ex, "MEMORY_BUDGET", 200 * 25 * 8.0)
     cmu, cmin, cmax = windowed_measure(t, rows, 1.0)
     changed = np.flatnonzero(np.diff(cmax[:, 0]) != 0) + 1
-    assert 0 < changed.size < 150                           # evaluated every few samples only
+    assert 0 < changed.size < 150  # evaluated every few samples only
     for k in changed:
         assert cmax[k, 0] == pytest.approx(lmax[k, 0], rel=1e-9)
         assert cmin[k, 0] == pytest.approx(lmin[k, 0], rel=1e-6, abs=1e-9)
@@ -117,22 +117,23 @@ def test_measure_is_scale_free_and_spans_are_the_true_runs():
 def test_paper_cubic_never_excites_row_1(cubic):
     # along the move q_d2 = 2 q_d1, so q_r1'' and q_r2'' of row 1 are proportional
     move = cubic.t <= 1.0
-    F = regressor_history(ARM, cubic.q_d[move], cubic.qd_d[move], cubic.qd_d[move],
-                          cubic.qdd_d[move])[0]
+    F = regressor_history(
+        ARM, cubic.q_d[move], cubic.qd_d[move], cubic.qd_d[move], cubic.qdd_d[move]
+    )[0]
     W = F.T @ F * 1e-3
     ev = np.linalg.eigvalsh(W)
-    assert ev[-1] == pytest.approx(183.0, rel=0.01)       # measured 182.8
-    assert abs(ev[0]) < 1e-12                              # measured ~1e-15 (rounding)
+    assert ev[-1] == pytest.approx(183.0, rel=0.01)  # measured 182.8
+    assert abs(ev[0]) < 1e-12  # measured ~1e-15 (rounding)
     exc = excitation(cubic, ARM)
     assert exc.excited_so_far[-1].tolist() == [False, True]
-    assert exc.measure[:, 0].max() < 1e-12                 # measured 1.3e-16
+    assert exc.measure[:, 0].max() < 1e-12  # measured 1.3e-16
     assert exc.measure[:, 1].max() > 10 * DEFAULT_THRESHOLD  # row 2 is excited: 3.6e-2
     assert exc.spans[0] == []
     # the law's own closed-loop Psi (tracking errors add a little): row 1 still not excited
     ctrl = build(adaptarm.load_scenario(_sampled("paper.toml"))).controller
     closed = excitation(cubic, ARM, signals="closed-loop", controller=ctrl)
     assert closed.excited_so_far[-1].tolist() == [False, True]
-    assert closed.measure[:, 0].max() < DEFAULT_THRESHOLD   # measured 5.9e-4
+    assert closed.measure[:, 0].max() < DEFAULT_THRESHOLD  # measured 5.9e-4
     with pytest.raises(AdaptarmError, match="needs the run's controller"):
         excitation(cubic, ARM, signals="closed-loop")
 
@@ -159,8 +160,9 @@ def test_parameter_figure_shades_only_the_excited_row(cubic):
 
     fig = parameter_figure(cubic)
     # each axis says its parameter and its unit ("P1 [kg m²]", "P4 [N m]")
-    shaded = {ax.get_ylabel().split(" [")[0]: len(ax.patches) for ax in fig.axes
-              if ax.get_visible()}
+    shaded = {
+        ax.get_ylabel().split(" [")[0]: len(ax.patches) for ax in fig.axes if ax.get_visible()
+    }
     names = ARM.parameter_names
     # P1..P5 are row 1 (never excited), P6..P8 row 2 (excited from the move on)
     assert [shaded[k] for k in names[:5]] == [0] * 5
@@ -175,16 +177,17 @@ def test_parameter_figure_shades_only_the_excited_row(cubic):
 def test_waypoint_moves_excite_both_rows_with_the_issues_condition_numbers():
     w = Waypoints([0.0, 0.0], POINTS, [1.0, 1.0, 1.0])
     exc = trajectory_excitation(w, ARM, 3.0, window=3.0, dt=1e-3)
-    raw = exc.lambda_max[-1] / exc.lambda_min[-1]         # W_i's own condition numbers
-    assert raw[0] == pytest.approx(428.0, rel=0.01)       # measured 427.2
-    assert raw[1] == pytest.approx(195.0, rel=0.01)       # measured 194.4
+    raw = exc.lambda_max[-1] / exc.lambda_min[-1]  # W_i's own condition numbers
+    assert raw[0] == pytest.approx(428.0, rel=0.01)  # measured 427.2
+    assert raw[1] == pytest.approx(195.0, rel=0.01)  # measured 194.4
     # normalised by the diagonal (the measure), the units of the columns drop out
     cond = 1.0 / exc.measure[-1]
-    assert cond[0] == pytest.approx(11.3, rel=0.01)       # measured 11.32
-    assert cond[1] == pytest.approx(5.8, rel=0.01)        # measured 5.79
-    one_move = trajectory_excitation(Cubic([0.0, 0.0], [1.0, 2.0], 1.0), ARM, 1.0, window=1.0,
-                                     dt=1e-3)
-    assert one_move.measure[-1, 0] < 1e-12             # one move: row 1 singular
+    assert cond[0] == pytest.approx(11.3, rel=0.01)  # measured 11.32
+    assert cond[1] == pytest.approx(5.8, rel=0.01)  # measured 5.79
+    one_move = trajectory_excitation(
+        Cubic([0.0, 0.0], [1.0, 2.0], 1.0), ARM, 1.0, window=1.0, dt=1e-3
+    )
+    assert one_move.measure[-1, 0] < 1e-12  # one move: row 1 singular
 
 
 def test_drift_ratio_is_reported_on_the_waypoints(waypoints):
@@ -211,7 +214,7 @@ def test_gradient_adaptation_does_not_reach_the_eq24_limit_on_the_waypoints(wayp
     dT = np.linalg.norm(waypoints.P_hat[-1] - target)
     assert d0 == pytest.approx(3.52, abs=0.01)
     assert dT == pytest.approx(3.30, abs=0.02)
-    assert dT > 0.9 * d0                                   # not reached, barely closer
+    assert dT > 0.9 * d0  # not reached, barely closer
     ratio = waypoints.metrics()["drift_monitor"]["ratio_estimate"][1]
     assert ratio == pytest.approx(1.31, abs=0.02)
 
@@ -222,25 +225,27 @@ def test_batch_rows_gate_like_single_runs():
         s["simulation"]["duration"] = 3.0
     rows = run_batch(scns, parallel=False)
     for s, row in zip(scns, rows, strict=True):
-        assert row == dict(flatten_metrics(adaptarm.simulate(s).metrics()), status="ok",
-                           engine="compiled")
+        assert row == dict(
+            flatten_metrics(adaptarm.simulate(s).metrics()), status="ok", engine="compiled"
+        )
     assert [r["drift_monitor_excited_1"] for r in rows] == [0.0, 1.0]
 
 
 # ----------------------------------------------------------------------------- real time
-@pytest.mark.parametrize("name, excited", [("paper.toml", [False, True]),
-                                           ("waypoints.toml", [True, True])])
+@pytest.mark.parametrize(
+    "name, excited", [("paper.toml", [False, True]), ("waypoints.toml", [True, True])]
+)
 def test_realtime_ratio_only_for_excited_rows(name, excited):
     s = _sampled(name)
     res = adaptarm.simulate(s)
-    ctrl = Controller.from_scenario(s, max_dt=0.02)   # the replay below steps at 100 Hz
+    ctrl = Controller.from_scenario(s, max_dt=0.02)  # the replay below steps at 100 Hz
     assert ctrl.excited().tolist() == [False, False]
-    for k in range(0, res.t.size, 10):          # replay the run's measurements at 100 Hz
+    for k in range(0, res.t.size, 10):  # replay the run's measurements at 100 Hz
         ctrl.step(res.t[k], res.q[k], res.qd[k])
     assert ctrl.excited().tolist() == excited
     ratio = ctrl.ratio_estimate()
     assert np.isfinite(ratio[1]) == all(excited)
-    assert ctrl.drifted(1e-6)[1] == all(excited)   # an unexcited joint is never flagged
+    assert ctrl.drifted(1e-6)[1] == all(excited)  # an unexcited joint is never flagged
     ctrl.reset()
     ctrl.step(0.0, res.q[0], res.qd[0])
     assert ctrl.excited().tolist() == [False, False]
@@ -335,17 +340,17 @@ def test_dependent_or_zero_columns_are_never_excited_at_any_threshold():
     rng = np.random.default_rng(2)
     live = rng.normal(size=(601, 3))
     zero_later = live.copy()
-    zero_later[t > 2.0, 1] = 0.0                         # a column that stops (a move ends)
+    zero_later[t > 2.0, 1] = 0.0  # a column that stops (a move ends)
     collinear = live.copy()
-    collinear[:, 2] = 2.0 * collinear[:, 0]              # exactly collinear all along
+    collinear[:, 2] = 2.0 * collinear[:, 0]  # exactly collinear all along
     zero = live.copy()
-    zero[:, 0] = 0.0                                     # identically zero
+    zero[:, 0] = 0.0  # identically zero
     with warnings.catch_warnings():
-        warnings.simplefilter("error")                   # no division by zero, no warning
+        warnings.simplefilter("error")  # no division by zero, no warning
         with np.errstate(all="raise"):
             mu, _, _ = windowed_measure(t, [live, zero_later, collinear, zero], 1.0)
             assert information_measure(np.zeros((2, 3, 3))).tolist() == [0.0, 0.0]
-    assert (mu[t >= 1.0, 0] > 0.1).all()                 # independent noise: well excited
+    assert (mu[t >= 1.0, 0] > 0.1).all()  # independent noise: well excited
     assert (mu[t > 3.01, 1] == 0.0).all() and (mu[(t >= 1.0) & (t <= 2.0), 1] > 0.1).all()
     assert (mu[:, 2] == 0.0).all() and (mu[:, 3] == 0.0).all()
     # the paper's cubic: row 1 exactly 0, so not excited even at a threshold of 1e-300
@@ -365,7 +370,7 @@ def test_threshold_separates_motions_that_converge_from_those_that_cannot():
     for k in (2, 3, 4):
         exc = trajectory_excitation(_sines(k), ARM, 150.0, dt=1e-2)
         full = exc.t >= exc.window
-        assert (exc.measure[full] > 10 * DEFAULT_THRESHOLD).all()   # measured >= 0.017
+        assert (exc.measure[full] > 10 * DEFAULT_THRESHOLD).all()  # measured >= 0.017
     one = trajectory_excitation(_sines(1), ARM, 150.0, dt=1e-2)
     assert np.median(one.measure[one.t >= 5.0, 0]) > DEFAULT_THRESHOLD  # weak: 3e-3
     w = Waypoints([0.0, 0.0], POINTS, [1.0, 1.0, 1.0], dwell=0.5)
@@ -381,37 +386,63 @@ def test_panda_waypoints_excite_only_the_rows_its_motion_can_identify():
     scn = adaptarm.load_scenario(read_toml(ROOT / "examples" / "panda.toml"))
     model = build(scn).controller.model
     q0 = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
-    points = [q0 + d for d in ([0.5, 0.385, -0.4, 0.456, 0.5, -0.371, 0.615],
-                               [-0.4, 0.3, 0.4, 0.3, -0.5, 0.3, -0.6],
-                               [0.3, -0.2, -0.3, -0.4, 0.6, -0.4, 0.5], np.zeros(7))]
+    points = [
+        q0 + d
+        for d in (
+            [0.5, 0.385, -0.4, 0.456, 0.5, -0.371, 0.615],
+            [-0.4, 0.3, 0.4, 0.3, -0.5, 0.3, -0.6],
+            [0.3, -0.2, -0.3, -0.4, 0.6, -0.4, 0.5],
+            np.zeros(7),
+        )
+    ]
     exc = trajectory_excitation(W(q0, points, [2.0] * 4, dwell=0.5), model, 10.0, dt=1e-2)
     peak = exc.measure.max(axis=0)
     assert (peak[:4] == 0.0).all()
-    assert exc.excited_so_far[-1].tolist() == [False] * 6 + [True]   # row 7: 9e-3
+    assert exc.excited_so_far[-1].tolist() == [False] * 6 + [True]  # row 7: 9e-3
 
 
 @pytest.mark.slow
 def test_excited_rows_approach_the_eq24_limit_and_an_unexcited_row_does_not():
     def run(trajectory, duration):
-        return adaptarm.simulate({
-            "plant": {"input_scaling": [0.6, 0.6]},
-            "controller": {"K": [20.0, 20.0], "Ki": [0.0, 0.0], "gamma": 5.0,
-                           "initial_parameters": [2.0, 1.0, 0.5, 3.0, 1.6, 1.0, 0.5, 1.6]},
-            "trajectory": trajectory,
-            "simulation": {"duration": duration, "mode": "sampled", "rate_hz": 1000.0,
-                           "substeps": 1, "output_dt": 0.02}})
+        return adaptarm.simulate(
+            {
+                "plant": {"input_scaling": [0.6, 0.6]},
+                "controller": {
+                    "K": [20.0, 20.0],
+                    "Ki": [0.0, 0.0],
+                    "gamma": 5.0,
+                    "initial_parameters": [2.0, 1.0, 0.5, 3.0, 1.6, 1.0, 0.5, 1.6],
+                },
+                "trajectory": trajectory,
+                "simulation": {
+                    "duration": duration,
+                    "mode": "sampled",
+                    "rate_hz": 1000.0,
+                    "substeps": 1,
+                    "output_dt": 0.02,
+                },
+            }
+        )
 
     def distance(res, t):
         k = min(np.searchsorted(res.t, t), res.t.size - 1)
-        return np.array([np.linalg.norm(res.P_hat[k, b] - res.target_parameters[b])
-                         for b in ARM.blocks])
+        return np.array(
+            [np.linalg.norm(res.P_hat[k, b] - res.target_parameters[b]) for b in ARM.blocks]
+        )
 
     fr = FREQUENCIES[2]
-    sines = run({"kind": "sines", "offset": OFFSET, "frequency": fr,
-                 "amplitude": [[0.25 / f for f in row] for row in fr]}, 150.0)
+    sines = run(
+        {
+            "kind": "sines",
+            "offset": OFFSET,
+            "frequency": fr,
+            "amplitude": [[0.25 / f for f in row] for row in fr],
+        },
+        150.0,
+    )
     assert sines.metrics()["drift_monitor"]["excited"] == [True, True]
     d0, d1, d2 = distance(sines, 0.0), distance(sines, 75.0), distance(sines, 150.0)
-    assert (d2 < 0.25 * d0).all() and (d2 < d1).all()          # measured 3.43 -> 0.64, 0.79 -> 0.04
+    assert (d2 < 0.25 * d0).all() and (d2 < d1).all()  # measured 3.43 -> 0.64, 0.79 -> 0.04
     cubic = run({"kind": "cubic", "q0": [0.0, 0.0], "qf": [1.0, 2.0], "tf": 1.0}, 20.0)
     assert cubic.metrics()["drift_monitor"]["excited"] == [False, True]
     c0, c1, c2 = distance(cubic, 0.0), distance(cubic, 5.0), distance(cubic, 20.0)
@@ -427,8 +458,12 @@ def test_tracker_and_batch_rows_use_the_scale_free_measure():
     sines = Sines(OFFSET, [[0.8, 0.4], [0.7, 0.4]], FREQUENCIES[2])
     assert ExcitationTracker(sines, ARM).update(30.0).tolist() == [True, True]
     s = _sampled("paper.toml")
-    s["trajectory"] = {"kind": "sines", "offset": OFFSET, "amplitude": [[0.8, 0.4], [0.7, 0.4]],
-                       "frequency": FREQUENCIES[2]}
+    s["trajectory"] = {
+        "kind": "sines",
+        "offset": OFFSET,
+        "amplitude": [[0.8, 0.4], [0.7, 0.4]],
+        "frequency": FREQUENCIES[2],
+    }
     s["simulation"]["duration"] = 12.0
     res = adaptarm.simulate(s)
     late = res.t >= 5.0

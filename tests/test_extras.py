@@ -28,8 +28,9 @@ def _cli(argv, missing, cwd):
         f"sys.exit(main({list(map(str, argv))!r}))\n"
     )
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), MPLBACKEND="Agg")
-    return subprocess.run([sys.executable, "-c", code], cwd=cwd, env=env, capture_output=True,
-                          text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-c", code], cwd=cwd, env=env, capture_output=True, text=True, timeout=120
+    )
 
 
 def _one_line(proc, needle):
@@ -39,8 +40,9 @@ def _one_line(proc, needle):
 
 
 def test_builtin_urdf_robot_without_urdf_extra(tmp_path):
-    proc = _cli(["run", EXAMPLES / "panda.toml", "--out", tmp_path / "out"], ["pinocchio"],
-                tmp_path)
+    proc = _cli(
+        ["run", EXAMPLES / "panda.toml", "--out", tmp_path / "out"], ["pinocchio"], tmp_path
+    )
     _one_line(proc, "robot 'panda' needs the urdf extra: pip install \"adaptarm[urdf]\"")
     assert not (tmp_path / "out").exists()
 
@@ -53,31 +55,45 @@ def test_urdf_file_scenario_without_urdf_extra(tmp_path):
     proc = _cli(["run", toml, "--out", tmp_path / "out"], ["pinocchio"], tmp_path)
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.startswith("adaptarm: error: URDF robot ")
-    assert proc.stderr.endswith("needs the urdf extra: pip install \"adaptarm[urdf]\"\n")
+    assert proc.stderr.endswith('needs the urdf extra: pip install "adaptarm[urdf]"\n')
     assert proc.stderr.count("\n") == 1
 
 
 def test_mujoco_engine_without_mujoco_extra(tmp_path):
-    proc = _cli(["run", EXAMPLES / "paper-mujoco.toml", "--out", tmp_path / "out"], ["mujoco"],
-                tmp_path)
-    _one_line(proc,
-              "plant engine 'mujoco' needs the mujoco extra: pip install \"adaptarm[mujoco]\"")
+    proc = _cli(
+        ["run", EXAMPLES / "paper-mujoco.toml", "--out", tmp_path / "out"], ["mujoco"], tmp_path
+    )
+    _one_line(
+        proc, "plant engine 'mujoco' needs the mujoco extra: pip install \"adaptarm[mujoco]\""
+    )
     assert not (tmp_path / "out").exists()
 
 
 def test_dask_backend_without_dask_extra(tmp_path):
-    proc = _cli(["sweep", EXAMPLES / "sweeps" / "paper.toml", "--out", tmp_path / "out",
-                 "--backend", "dask", "--scheduler", "tcp://127.0.0.1:1"],
-                ["dask", "distributed"], tmp_path)
-    _one_line(proc, "--backend dask needs the dask extra: pip install \"adaptarm[dask]\"")
+    proc = _cli(
+        [
+            "sweep",
+            EXAMPLES / "sweeps" / "paper.toml",
+            "--out",
+            tmp_path / "out",
+            "--backend",
+            "dask",
+            "--scheduler",
+            "tcp://127.0.0.1:1",
+        ],
+        ["dask", "distributed"],
+        tmp_path,
+    )
+    _one_line(proc, '--backend dask needs the dask extra: pip install "adaptarm[dask]"')
 
 
 def test_core_runs_without_any_extra(tmp_path):
     """The two-link study and the robot list need no extra (what the core install holds)."""
     missing = [m for mods in EXTRA_MODULES.values() for m in mods]
     toml = tmp_path / "short.toml"
-    toml.write_text((EXAMPLES / "paper.toml").read_text().replace("duration = 5.0",
-                                                                  "duration = 0.2"))
+    toml.write_text(
+        (EXAMPLES / "paper.toml").read_text().replace("duration = 5.0", "duration = 0.2")
+    )
     assert "duration = 0.2" in toml.read_text()
     proc = _cli(["run", toml, "--out", tmp_path / "out", "--no-plots"], missing, tmp_path)
     assert proc.returncode == 0, proc.stderr

@@ -16,15 +16,22 @@ GOOD = {
     "plant": {"input_scaling": [0.6, 0.6]},
     "controller": {"K": [20.0, 20.0], "Ki": [5.0, 5.0], "gamma": 0.5, "initial_parameters": P_HAT0},
     "trajectory": {"qf": [1.0, 2.0], "tf": 1.0},
-    "simulation": {"duration": 0.5, "mode": "sampled", "rate_hz": 1000.0, "substeps": 1,
-                   "output_dt": 0.01},
+    "simulation": {
+        "duration": 0.5,
+        "mode": "sampled",
+        "rate_hz": 1000.0,
+        "substeps": 1,
+        "output_dt": 0.01,
+    },
 }
 
 FULL = copy.deepcopy(GOOD)
 FULL["plant"].update(
-    noise={"position": 1e-4, "velocity": 1e-3, "seed": 0}, encoder_counts=65536,
+    noise={"position": 1e-4, "velocity": 1e-3, "seed": 0},
+    encoder_counts=65536,
     velocity="measured",
-    delay_samples=1, torque_limit=[60.0, 60.0],
+    delay_samples=1,
+    torque_limit=[60.0, 60.0],
     disturbance={"kind": "sine", "amplitude": [2.0, 1.0], "frequency": 0.5},
     input_scaling_change={"kind": "ramp", "at": 0.2, "to": [0.3, 0.6], "duration": 0.2},
 )
@@ -43,8 +50,10 @@ C = "controller"
 BAD = [
     (_with(P, "noise", 3), "plant.noise: must be a table"),
     (_with(P, "noise", {"position": -1.0}), "plant.noise.position: must not be negative"),
-    (_with(P, "noise", {"positon": 1e-4}),
-     "plant.noise.positon: unknown key (did you mean 'position'?)"),
+    (
+        _with(P, "noise", {"positon": 1e-4}),
+        "plant.noise.positon: unknown key (did you mean 'position'?)",
+    ),
     (_with(P, "noise", {"seed": 1.5}), "plant.noise.seed: must be a whole number"),
     (_with(P, "noise", {"velocity": "x"}), "plant.noise.velocity: must be a number"),
     (_with(P, "encoder_counts", 0), "plant.encoder_counts: must be positive"),
@@ -54,66 +63,113 @@ BAD = [
     (_with(P, "delay_samples", True), "plant.delay_samples: must be a number"),
     (_with(P, "torque_limit", [60.0]), "plant.torque_limit: must have 2 entries"),
     (_with(P, "torque_limit", [0.0, 60.0]), "plant.torque_limit[0]: must be positive"),
-    (_with(P, "disturbance", {"kind": "square", "amplitude": [1, 1]}),
-     "plant.disturbance.kind: must be one of"),
-    (_with(P, "disturbance", {"kind": "sine", "amplitude": [1, 1]}),
-     "plant.disturbance.frequency: missing required key"),
-    (_with(P, "disturbance", {"kind": "sine", "amplitude": [1, 1], "frequency": 0}),
-     "plant.disturbance.frequency: must be positive"),
-    (_with(P, "disturbance", {"kind": "constant", "amplitude": [1]}),
-     "plant.disturbance.amplitude: must have 2 entries"),
-    (_with(P, "disturbance", {"kind": "constant", "amplitude": [1, 1], "frequency": 1.0}),
-     "plant.disturbance.frequency: only with kind = 'sine'"),
-    (_with(P, "input_scaling_change", {"kind": "step", "at": 0.1, "to": [0.3]}),
-     "plant.input_scaling_change.to: must have 2 entries"),
-    (_with(P, "input_scaling_change", {"kind": "step", "at": 0.1, "to": [0.0, 0.3]}),
-     "plant.input_scaling_change.to[0]: must be positive"),
-    (_with(P, "input_scaling_change", {"kind": "ramp", "at": 0.1, "to": [0.3, 0.3]}),
-     "plant.input_scaling_change.duration: missing required key"),
-    (_with(P, "input_scaling_change", {"kind": "step", "at": 3.0, "to": [0.3, 0.3]}),
-     "plant.input_scaling_change.at: must be inside the run"),
-    (_with(P, "input_scaling_change", {"kind": "jump", "at": 0.1, "to": [0.3, 0.3]}),
-     "plant.input_scaling_change.kind: must be one of"),
+    (
+        _with(P, "disturbance", {"kind": "square", "amplitude": [1, 1]}),
+        "plant.disturbance.kind: must be one of",
+    ),
+    (
+        _with(P, "disturbance", {"kind": "sine", "amplitude": [1, 1]}),
+        "plant.disturbance.frequency: missing required key",
+    ),
+    (
+        _with(P, "disturbance", {"kind": "sine", "amplitude": [1, 1], "frequency": 0}),
+        "plant.disturbance.frequency: must be positive",
+    ),
+    (
+        _with(P, "disturbance", {"kind": "constant", "amplitude": [1]}),
+        "plant.disturbance.amplitude: must have 2 entries",
+    ),
+    (
+        _with(P, "disturbance", {"kind": "constant", "amplitude": [1, 1], "frequency": 1.0}),
+        "plant.disturbance.frequency: only with kind = 'sine'",
+    ),
+    (
+        _with(P, "input_scaling_change", {"kind": "step", "at": 0.1, "to": [0.3]}),
+        "plant.input_scaling_change.to: must have 2 entries",
+    ),
+    (
+        _with(P, "input_scaling_change", {"kind": "step", "at": 0.1, "to": [0.0, 0.3]}),
+        "plant.input_scaling_change.to[0]: must be positive",
+    ),
+    (
+        _with(P, "input_scaling_change", {"kind": "ramp", "at": 0.1, "to": [0.3, 0.3]}),
+        "plant.input_scaling_change.duration: missing required key",
+    ),
+    (
+        _with(P, "input_scaling_change", {"kind": "step", "at": 3.0, "to": [0.3, 0.3]}),
+        "plant.input_scaling_change.at: must be inside the run",
+    ),
+    (
+        _with(P, "input_scaling_change", {"kind": "jump", "at": 0.1, "to": [0.3, 0.3]}),
+        "plant.input_scaling_change.kind: must be one of",
+    ),
     (_with(C, "robust", {"kind": "sigma"}), "controller.robust.sigma: missing required key"),
-    (_with(C, "robust", {"kind": "sigma", "sigma": -0.1}),
-     "controller.robust.sigma: must be positive"),
+    (
+        _with(C, "robust", {"kind": "sigma", "sigma": -0.1}),
+        "controller.robust.sigma: must be positive",
+    ),
     (_with(C, "robust", {"kind": "leakage"}), "controller.robust.kind: must be one of"),
     (_with(C, "robust", {"kind": "e-mod", "nu": "big"}), "controller.robust.nu: must be a number"),
-    (_with(C, "robust", {"kind": "deadzone", "width": 0.0}),
-     "controller.robust.width: must be positive"),
-    (_with(C, "robust", {"kind": "deadzone", "width": [0.1]}),
-     "controller.robust.width: must have 2 entries"),
-    (_with(C, "robust", {"kind": "projection", "lower": [0.0] * 8, "upper": [5.0] * 7}),
-     "controller.robust.upper: must have 8 entries"),
-    (_with(C, "robust", {"kind": "projection", "lower": [0.0] * 8, "upper": [0.0] + [5.0] * 7}),
-     "controller.robust.upper[0]: must exceed lower[0]"),
-    (_with(C, "robust", {"kind": "projection", "lower": [0.0] * 8, "upper": [1.5] * 8}),
-     "controller.initial_parameters[0]: must lie in the projection box of controller.robust ([0.0, "
-     "1.5]), got 2.0"),
-    (_with(C, "robust", {"kind": "sigma", "sigma": 0.1, "nu": 1.0}),
-     "controller.robust.nu: only with kind = 'e-mod'"),
+    (
+        _with(C, "robust", {"kind": "deadzone", "width": 0.0}),
+        "controller.robust.width: must be positive",
+    ),
+    (
+        _with(C, "robust", {"kind": "deadzone", "width": [0.1]}),
+        "controller.robust.width: must have 2 entries",
+    ),
+    (
+        _with(C, "robust", {"kind": "projection", "lower": [0.0] * 8, "upper": [5.0] * 7}),
+        "controller.robust.upper: must have 8 entries",
+    ),
+    (
+        _with(C, "robust", {"kind": "projection", "lower": [0.0] * 8, "upper": [0.0] + [5.0] * 7}),
+        "controller.robust.upper[0]: must exceed lower[0]",
+    ),
+    (
+        _with(C, "robust", {"kind": "projection", "lower": [0.0] * 8, "upper": [1.5] * 8}),
+        "controller.initial_parameters[0]: must lie in the projection box of "
+        "controller.robust ([0.0, 1.5]), got 2.0",
+    ),
+    (
+        _with(C, "robust", {"kind": "sigma", "sigma": 0.1, "nu": 1.0}),
+        "controller.robust.nu: only with kind = 'e-mod'",
+    ),
     (_with(C, "robust", 0.1), "controller.robust: must be a table"),
     (_with(C, "anti_windup", "yes"), "controller.anti_windup: must be one of"),
     (_with(C, "anti_windup", "conditional"), "controller.anti_windup: needs plant.torque_limit"),
-    (_with(C, "Ki", [[5.0, 1.0], [1.0, 5.0]], _with(C, "anti_windup", "conditional")),
-     "controller.anti_windup: 'conditional' needs a diagonal Ki"),
-    (_with(P, "delay_samples", 1, {**GOOD, "simulation": {"duration": 0.5}}),
-     "plant.delay_samples: a sensor fault acts once per sample"),
-    (_with(P, "velocity", "differentiated", _with(P, "noise", {"velocity": 1e-3})),
-     "plant.noise.velocity: unused with plant.velocity = 'differentiated'"),
+    (
+        _with(C, "Ki", [[5.0, 1.0], [1.0, 5.0]], _with(C, "anti_windup", "conditional")),
+        "controller.anti_windup: 'conditional' needs a diagonal Ki",
+    ),
+    (
+        _with(P, "delay_samples", 1, {**GOOD, "simulation": {"duration": 0.5}}),
+        "plant.delay_samples: a sensor fault acts once per sample",
+    ),
+    (
+        _with(P, "velocity", "differentiated", _with(P, "noise", {"velocity": 1e-3})),
+        "plant.noise.velocity: unused with plant.velocity = 'differentiated'",
+    ),
     (_with("drift_monitor", "tolerance", -0.1), "drift_monitor.tolerance: must be positive"),
-    (_with("drift_monitor", "expected_ratio", [1.0]),
-     "drift_monitor.expected_ratio: must have 2 entries"),
-    (_with("drift_monitor", "nominal_parameters", [1.0] * 7),
-     "drift_monitor.nominal_parameters: must have 8 entries"),
-    (_with("drift_monitor", "tolerence", 0.1),
-     "drift_monitor.tolerence: unknown key (did you mean 'tolerance'?)"),
+    (
+        _with("drift_monitor", "expected_ratio", [1.0]),
+        "drift_monitor.expected_ratio: must have 2 entries",
+    ),
+    (
+        _with("drift_monitor", "nominal_parameters", [1.0] * 7),
+        "drift_monitor.nominal_parameters: must have 8 entries",
+    ),
+    (
+        _with("drift_monitor", "tolerence", 0.1),
+        "drift_monitor.tolerence: unknown key (did you mean 'tolerance'?)",
+    ),
     (_with("drift_monitor", "enabled", "yes"), "drift_monitor.enabled: must be true or false"),
 ]
 
 
-@pytest.mark.parametrize("scn, message", BAD,
-                         ids=[m.split(":")[0] + f"-{i}" for i, (_, m) in enumerate(BAD)])
+@pytest.mark.parametrize(
+    "scn, message", BAD, ids=[m.split(":")[0] + f"-{i}" for i, (_, m) in enumerate(BAD)]
+)
 def test_bad_value_is_a_one_line_error_naming_the_key(scn, message):
     with pytest.raises(ScenarioError) as info:
         adaptarm.load_scenario(scn)
@@ -172,7 +228,7 @@ def _toml(d) -> str:
 
 def _val(v) -> str:
     if isinstance(v, dict):
-        return "{ " + ", ".join(f'{k} = {_val(x)}' for k, x in v.items()) + " }"
+        return "{ " + ", ".join(f"{k} = {_val(x)}" for k, x in v.items()) + " }"
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, str):
@@ -212,5 +268,5 @@ def test_cli_runs_every_fault_and_reports_the_drift_monitor(tmp_path, run_cli):
     metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
     drift = metrics["drift_monitor"]
     assert len(drift["ratio_estimate"]) == 2 and drift["tolerance"] == 0.2
-    assert drift["true_ratio"] == [1.0, 2.0]            # the ramp moved a_1 to half
+    assert drift["true_ratio"] == [1.0, 2.0]  # the ramp moved a_1 to half
     assert metrics["max_abs_torque"][0] <= 60.0

@@ -51,6 +51,7 @@ def test_general_filter_reference_needs_no_acceleration():
     x = np.array([0.37])
     qd_d = lambda t: np.array([np.cos(t)])  # noqa: E731
     qdd_d = lambda t: np.array([-np.sin(t)])  # noqa: E731
+
     def reference(t, x_f):
         """(q_r', q_r'', x_f') for the error e_fn: q = q_d - e, q' = q_d' - e' (q_d = 0)."""
         sig, dx_f = f.signals(-e_fn(t), qd_d(t) - ed_fn(t), (np.zeros(1), qd_d(t), qdd_d(t)), x_f)

@@ -14,8 +14,12 @@ from adaptarm.plants import AnalyticPlant
 
 def _states(rng, n, k=20):
     for _ in range(k):
-        yield (rng.uniform(-np.pi, np.pi, n), rng.normal(0, 2, n), rng.normal(0, 2, n),
-               rng.normal(0, 5, n))
+        yield (
+            rng.uniform(-np.pi, np.pi, n),
+            rng.normal(0, 2, n),
+            rng.normal(0, 2, n),
+            rng.normal(0, 5, n),
+        )
 
 
 def _models():
@@ -34,15 +38,22 @@ def test_friction_regressor_identity_and_blocks(which):
     assert model.n_parameters == base.n_parameters + 3 * n
     for q, qd, qr_d, qr_dd in _states(rng, n):
         Psi = model.regressor(q, qd, qr_d, qr_dd)
-        expected = ((base.mass_matrix(q) + np.diag(Ia)) @ qr_dd + base.coriolis_matrix(q, qd) @ qr_d
-                    + base.gravity(q) + Fv * qr_d + Fc * np.tanh(qd / 0.02))
-        np.testing.assert_allclose(Psi @ model.parameters, expected, rtol=1e-10,
-                                   atol=1e-10 * np.abs(expected).max())
+        expected = (
+            (base.mass_matrix(q) + np.diag(Ia)) @ qr_dd
+            + base.coriolis_matrix(q, qd) @ qr_d
+            + base.gravity(q)
+            + Fv * qr_d
+            + Fc * np.tanh(qd / 0.02)
+        )
+        np.testing.assert_allclose(
+            Psi @ model.parameters, expected, rtol=1e-10, atol=1e-10 * np.abs(expected).max()
+        )
         for i, blk in enumerate(model.blocks):
             assert np.all(np.delete(Psi[i], np.arange(blk.start, blk.stop)) == 0.0)
         # plant side: D q'' + bias = A tau includes the friction torques with q' itself
         np.testing.assert_allclose(
-            model.bias(q, qd), base.bias(q, qd) + Fv * qd + Fc * np.tanh(qd / 0.02), rtol=1e-12)
+            model.bias(q, qd), base.bias(q, qd) + Fv * qd + Fc * np.tanh(qd / 0.02), rtol=1e-12
+        )
 
 
 def test_friction_parameters_sit_in_their_joint_block():
@@ -56,8 +67,9 @@ def test_friction_parameters_sit_in_their_joint_block():
     np.testing.assert_array_equal(model.block_scaling([2.0, 3.0])[model.blocks[1]], 3.0)
     for m in (base, model):  # each row's l_i over its block, every time it is asked
         for scale in ([2.0, 3.0], np.array([0.5, 7.0]), [1.0, 1.0]):
-            want = np.concatenate([np.full(b.stop - b.start, float(l))
-                                   for b, l in zip(m.blocks, scale, strict=True)])
+            want = np.concatenate(
+                [np.full(b.stop - b.start, float(l)) for b, l in zip(m.blocks, scale, strict=True)]
+            )
             np.testing.assert_array_equal(m.block_scaling(scale), want)
 
 
@@ -85,8 +97,9 @@ def test_pinocchio_plant_has_the_same_friction_law_as_the_analytic_one():
     ap = AnalyticPlant(WithFriction(robot, coulomb_smoothing=0.05, **fric), A)
     rng = np.random.default_rng(3)
     for q, qd, tau, _ in _states(rng, 2):
-        np.testing.assert_allclose(pp.acceleration(0, q, qd, tau), ap.acceleration(0, q, qd, tau),
-                                   rtol=1e-9)
+        np.testing.assert_allclose(
+            pp.acceleration(0, q, qd, tau), ap.acceleration(0, q, qd, tau), rtol=1e-9
+        )
 
 
 # ------------------------------------------------------------------------ closed loops
@@ -94,28 +107,54 @@ def test_pinocchio_plant_has_the_same_friction_law_as_the_analytic_one():
 P_HAT0_PAPER = [2.0, 1.0, 0.5, 3.0, 1.6, 1.0, 0.5, 1.6]
 
 
-def _paper_arm_with_friction(friction_columns, *, duration=6.0, output_dt=0.01, K=5.0,
-                             gamma=0.5, rigid_P_hat0=P_HAT0_PAPER, rtol=1e-9):
+def _paper_arm_with_friction(
+    friction_columns,
+    *,
+    duration=6.0,
+    output_dt=0.01,
+    K=5.0,
+    gamma=0.5,
+    rigid_P_hat0=P_HAT0_PAPER,
+    rtol=1e-9,
+):
     """The paper's arm (A = 0.6 I) on a persistently exciting sines trajectory, with viscous
     and Coulomb friction and armature in the plant; the friction columns start at zero."""
     from adaptarm.trajectories import Sines
 
-    traj = {"kind": "sines", "offset": [0.5, 1.0], "amplitude": [[0.6, 0.3], [0.5, 0.4]],
-            "frequency": [[0.3, 0.7], [0.4, 0.9]]}
+    traj = {
+        "kind": "sines",
+        "offset": [0.5, 1.0],
+        "amplitude": [[0.6, 0.3], [0.5, 0.4]],
+        "frequency": [[0.3, 0.7], [0.4, 0.9]],
+    }
     qd0 = Sines(traj["offset"], traj["amplitude"], traj["frequency"])(0.0).qd_d
     P0 = list(rigid_P_hat0)
     if friction_columns:  # block by block: [p_1, (I_a, F_v, F_c)_1, p_2, (I_a, F_v, F_c)_2]
         P0 = P0[:5] + [0.0] * 3 + P0[5:] + [0.0] * 3
     return {
         "robot": {"model": "two-link-paper"},
-        "plant": {"input_scaling": [0.6, 0.6], "viscous": [0.8, 0.5], "coulomb": [0.6, 0.4],
-                  "armature": [0.1, 0.05], "coulomb_smoothing": 0.05,
-                  "initial_qd": qd0.tolist()},  # start on the trajectory
-        "controller": {"K": K, "gamma": gamma, "friction": friction_columns,
-                       "filter": {"lambda": 5.0}, "initial_parameters": P0},
+        "plant": {
+            "input_scaling": [0.6, 0.6],
+            "viscous": [0.8, 0.5],
+            "coulomb": [0.6, 0.4],
+            "armature": [0.1, 0.05],
+            "coulomb_smoothing": 0.05,
+            "initial_qd": qd0.tolist(),
+        },  # start on the trajectory
+        "controller": {
+            "K": K,
+            "gamma": gamma,
+            "friction": friction_columns,
+            "filter": {"lambda": 5.0},
+            "initial_parameters": P0,
+        },
         "trajectory": traj,
-        "simulation": {"duration": duration, "output_dt": output_dt, "rtol": rtol,
-                       "atol": rtol * 1e-2},
+        "simulation": {
+            "duration": duration,
+            "output_dt": output_dt,
+            "rtol": rtol,
+            "atol": rtol * 1e-2,
+        },
     }
 
 
@@ -141,8 +180,13 @@ P_RIGID = [1.66, 0.42, 0.63, 3.75, 1.25, 0.42, 0.63, 1.25]
 def test_friction_columns_reduce_the_final_error():
     """Rigid-body estimates start at their scaled true values, friction is unknown: with the
     friction columns the error keeps shrinking; without them it stays at the friction level."""
-    kw = dict(duration=10.0, K=20.0, gamma=20.0, rigid_P_hat0=(np.array(P_RIGID) / 0.6).tolist(),
-              rtol=1e-7)
+    kw = dict(
+        duration=10.0,
+        K=20.0,
+        gamma=20.0,
+        rigid_P_hat0=(np.array(P_RIGID) / 0.6).tolist(),
+        rtol=1e-7,
+    )
     without = adaptarm.simulate(_paper_arm_with_friction(False, **kw))
     with_cols = adaptarm.simulate(_paper_arm_with_friction(True, **kw))
     last = without.t >= without.t[-1] - 2.0
@@ -160,8 +204,13 @@ def test_friction_columns_help_on_mujoco_too():
     """The same comparison on the MuJoCo plant (damping, frictionloss, armature), whose Coulomb
     friction is MuJoCo's soft constraint rather than the controller's tanh law."""
     pytest.importorskip("mujoco")
-    kw = dict(duration=10.0, K=20.0, gamma=20.0, rigid_P_hat0=(np.array(P_RIGID) / 0.6).tolist(),
-              rtol=1e-7)
+    kw = dict(
+        duration=10.0,
+        K=20.0,
+        gamma=20.0,
+        rigid_P_hat0=(np.array(P_RIGID) / 0.6).tolist(),
+        rtol=1e-7,
+    )
     runs = []
     for cols in (False, True):
         raw = _paper_arm_with_friction(cols, **kw)

@@ -22,8 +22,15 @@ CONTROLLERS = {
     # robust projection and anti-windup: the NumPy step
     "python": Controller.from_scenario(SCENARIO),
     # the compiled step
-    "compiled": Controller(TwoLinkPlanar.paper(), Cubic([0, 0], [1.0, 2.0], 1.0), K=20.0, Ki=5.0,
-                           Gamma=5.0, P_hat0=P_HAT0, torque_limit=[LIMIT, LIMIT]),
+    "compiled": Controller(
+        TwoLinkPlanar.paper(),
+        Cubic([0, 0], [1.0, 2.0], 1.0),
+        K=20.0,
+        Ki=5.0,
+        Gamma=5.0,
+        P_hat0=P_HAT0,
+        torque_limit=[LIMIT, LIMIT],
+    ),
 }
 
 wild_floats = st.one_of(
@@ -33,7 +40,7 @@ wild_floats = st.one_of(
 )
 scalars = st.one_of(
     wild_floats,
-    st.integers(-10**400, 10**400),
+    st.integers(-(10**400), 10**400),
     st.booleans(),
     st.complex_numbers(max_magnitude=1e3),
     st.text(max_size=3),
@@ -43,8 +50,19 @@ scalars = st.one_of(
     st.integers(-5, 5).map(np.int64),
     st.booleans().map(np.bool_),
 )
-dtypes = st.sampled_from([np.float64, np.float32, np.longdouble, np.int32, np.uint8, np.bool_,
-                          np.complex128, object, "U3"])
+dtypes = st.sampled_from(
+    [
+        np.float64,
+        np.float32,
+        np.longdouble,
+        np.int32,
+        np.uint8,
+        np.bool_,
+        np.complex128,
+        object,
+        "U3",
+    ]
+)
 
 
 @st.composite
@@ -54,8 +72,9 @@ def arrays(draw):
     if dtype in (object, "U3"):
         return np.array(draw(st.lists(scalars, min_size=2, max_size=2)), dtype=dtype)
     if np.dtype(dtype).kind in "biuc":
-        return draw(hnp.arrays(dtype, shape, elements=hnp.from_dtype(np.dtype(dtype),
-                                                                     allow_nan=True)))
+        return draw(
+            hnp.arrays(dtype, shape, elements=hnp.from_dtype(np.dtype(dtype), allow_nan=True))
+        )
     # the wild floats drawn in float64 and cast (float32 rounds them, 1e300 becomes inf):
     # hypothesis itself refuses elements that the dtype cannot hold exactly
     wide = draw(hnp.arrays(np.float64, shape, elements=wild_floats))
@@ -87,18 +106,28 @@ vectors = _mostly(st.one_of(plausible.map(np.array), plausible), wild_vectors)
 # the time of the next call: usually a sample period on, else a glitch, the right time in the
 # wrong type, or a raw scalar
 glitch = st.one_of(
-    st.sampled_from([0.0, -1e-3, 4.99e-3, 5e-3, 5.01e-3, 1e9, -1e9, 1e300, np.nan, np.inf,
-                     -np.inf]),
+    st.sampled_from(
+        [0.0, -1e-3, 4.99e-3, 5e-3, 5.01e-3, 1e9, -1e9, 1e300, np.nan, np.inf, -np.inf]
+    ),
     st.floats(-1.0, 1.0),
 )
-TYPED = {"float32": np.float32, "longdouble": np.longdouble, "float64": np.float64,
-         "complex": complex, "str": str, "bool": bool, "array": lambda t: np.array([t]),
-         "0-d array": np.array, "int": lambda t: int(round(t))}
+TYPED = {
+    "float32": np.float32,
+    "longdouble": np.longdouble,
+    "float64": np.float64,
+    "complex": complex,
+    "str": str,
+    "bool": bool,
+    "array": lambda t: np.array([t]),
+    "0-d array": np.array,
+    "int": lambda t: int(round(t)),
+}
 typed = st.sampled_from(sorted(TYPED))
 advance = _mostly(st.just(1e-3), st.one_of(glitch, typed, st.tuples(scalars)))
 calls = st.lists(
     st.tuples(advance, vectors, vectors, st.integers(0, 9).map(lambda k: k == 0)),
-    min_size=1, max_size=15,
+    min_size=1,
+    max_size=15,
 )
 
 
@@ -160,13 +189,17 @@ def test_step_returns_a_safe_torque_or_an_adaptarm_error(which, sequence):
         else:
             t = clock + when
         if resume and isinstance(t, float) and np.isfinite(t):
-            ctrl.resume(t)                           # the loop's explicit way on after a pause
+            ctrl.resume(t)  # the loop's explicit way on after a pause
             resumed = True
         before = _snapshot(ctrl)
         tf = _finite_float(t)
         last = before[0]
-        valid = (tf is not None and _is_measurement(q) and _is_measurement(qd)
-                 and (last is None or 0.0 < tf - last <= ctrl.max_dt or (resumed and tf == last)))
+        valid = (
+            tf is not None
+            and _is_measurement(q)
+            and _is_measurement(qd)
+            and (last is None or 0.0 < tf - last <= ctrl.max_dt or (resumed and tf == last))
+        )
         try:
             tau = ctrl.step(t, q, qd)
         except AdaptarmError as exc:

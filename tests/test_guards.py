@@ -46,9 +46,11 @@ def test_runaway_continuous_solver_stops_at_its_budget():
 def test_diverging_run_from_the_command_line_is_one_line(tmp_path, capsys):
     p = tmp_path / "s.toml"
     p.write_text(
-        adaptarm.paper.paper_scenario_path().read_text()
+        adaptarm.paper.paper_scenario_path()
+        .read_text()
         .replace("duration = 5.0", 'duration = 2.0\nmode = "sampled"\nrate_hz = 10.0')
-        .replace("output_dt = 0.001", "output_dt = 0.1").replace("rtol = 1e-8", "")
+        .replace("output_dt = 0.001", "output_dt = 0.1")
+        .replace("rtol = 1e-8", "")
     )
     assert main(["run", str(p), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
@@ -61,16 +63,34 @@ def test_diverging_run_from_the_command_line_is_one_line(tmp_path, capsys):
     [
         ({"simulation": {"duration": 10**400}}, "simulation.duration: must be finite"),
         ({"controller": {"K": [10**400, 1.0]}}, "controller.K[0]: must be finite"),
-        ({"simulation": {"mode": "sampled", "substeps": 10**6}},
-         "simulation.substeps: must be at most"),
-        ({"simulation": {"mode": "sampled", "rate_hz": 1e12, "duration": 1.0}},
-         "samples is over the limit"),
-        ({"simulation": {"mode": "sampled", "duration": 1e5, "output_dt": 10.0, "substeps": 1000}},
-         "1e+08 samples (duration x rate_hz) x 1000 substeps is 1e+11 plant steps, over the limit"),
-        ({"simulation": {"mode": "sampled", "output_dt": 0.0025}},
-         "whole number of sample periods"),
-        ({"simulation": {"mode": "sampled", "duration": 0.05, "output_dt": 0.003}},
-         "whole number of output"),
+        (
+            {"simulation": {"mode": "sampled", "substeps": 10**6}},
+            "simulation.substeps: must be at most",
+        ),
+        (
+            {"simulation": {"mode": "sampled", "rate_hz": 1e12, "duration": 1.0}},
+            "samples is over the limit",
+        ),
+        (
+            {
+                "simulation": {
+                    "mode": "sampled",
+                    "duration": 1e5,
+                    "output_dt": 10.0,
+                    "substeps": 1000,
+                }
+            },
+            "1e+08 samples (duration x rate_hz) x 1000 substeps is 1e+11 plant steps, "
+            "over the limit",
+        ),
+        (
+            {"simulation": {"mode": "sampled", "output_dt": 0.0025}},
+            "whole number of sample periods",
+        ),
+        (
+            {"simulation": {"mode": "sampled", "duration": 0.05, "output_dt": 0.003}},
+            "whole number of output",
+        ),
         ({"simulation": {"rtol": 10.0}}, "simulation.rtol: must be below 1"),
     ],
 )
@@ -82,8 +102,9 @@ def test_out_of_range_numbers_are_scenario_errors(sections, message):
 def test_gamma_coupling_rows_is_rejected():
     G = 0.5 * np.eye(8)
     G[0, 5] = G[5, 0] = 0.1  # P1 (row 1) with P6 (row 2)
-    with pytest.raises(ScenarioError,
-                       match="controller.gamma: couples the parameter blocks of rows 1 and 2"):
+    with pytest.raises(
+        ScenarioError, match="controller.gamma: couples the parameter blocks of rows 1 and 2"
+    ):
         adaptarm.load_scenario(_scn(controller={"gamma": G.tolist()}))
     G = 0.5 * np.eye(8)
     G[0, 1] = G[1, 0] = 0.1  # within row 1: allowed
@@ -91,8 +112,11 @@ def test_gamma_coupling_rows_is_rejected():
 
 
 def test_lyapunov_undefined_for_full_Ki_with_unequal_scaling():
-    d = _scn(plant={"input_scaling": [0.4, 1.6]}, controller={"Ki": [[40.0, 30.0], [30.0, 40.0]]},
-             simulation={"duration": 0.2})
+    d = _scn(
+        plant={"input_scaling": [0.4, 1.6]},
+        controller={"Ki": [[40.0, 30.0], [30.0, 40.0]]},
+        simulation={"duration": 0.2},
+    )
     res = adaptarm.simulate(d)
     assert np.all(np.isnan(res.V))
     d["plant"]["input_scaling"] = [0.6, 0.6]  # A A_hat^-1 = 0.6 I: symmetric again
@@ -120,8 +144,9 @@ TWO_LINK_URDF = """<robot name="r">
 """
 
 
-@pytest.mark.parametrize("m2, i, message",
-                         [(-1.0, 0.1, "mass -1"), (1.0, -0.5, "impossible inertia")])
+@pytest.mark.parametrize(
+    "m2, i, message", [(-1.0, 0.1, "mass -1"), (1.0, -0.5, "impossible inertia")]
+)
 def test_impossible_urdf_inertias_are_rejected(tmp_path, m2, i, message):
     from adaptarm.models import from_urdf
 
@@ -160,8 +185,9 @@ def _one_line_error(exc_type, fn, *args):
     return text
 
 
-@pytest.mark.parametrize("key, value", [("method", "RK45"), ("rtol", 1e-6), ("atol", 1e-9),
-                                        ("max_evaluations", 1000)])
+@pytest.mark.parametrize(
+    "key, value", [("method", "RK45"), ("rtol", 1e-6), ("atol", 1e-9), ("max_evaluations", 1000)]
+)
 def test_continuous_solver_keys_are_refused_in_sampled_mode(key, value):
     d = _raw(simulation={"mode": "sampled", key: value})
     text = _one_line_error(ScenarioError, adaptarm.load_scenario, d)
@@ -173,8 +199,9 @@ def test_continuous_solver_keys_are_refused_in_sampled_mode(key, value):
     assert adaptarm.load_scenario(scn.to_dict()).to_dict() == scn.to_dict()
 
 
-@pytest.mark.parametrize("key, value",
-                         [("engine", "compiled"), ("rate_hz", 500.0), ("substeps", 2)])
+@pytest.mark.parametrize(
+    "key, value", [("engine", "compiled"), ("rate_hz", 500.0), ("substeps", 2)]
+)
 def test_sampled_keys_are_refused_in_continuous_mode_saying_where_they_apply(key, value):
     text = _one_line_error(ScenarioError, adaptarm.load_scenario, _raw(simulation={key: value}))
     assert text == f"simulation.{key}: only with mode = 'sampled'"
@@ -183,20 +210,38 @@ def test_sampled_keys_are_refused_in_continuous_mode_saying_where_they_apply(key
 @pytest.mark.parametrize(
     "section, change, message",
     [
-        ("controller", {"law": "computed-torque", "Kp": 100.0, "Kv": 20.0},
-         "controller.K: only with law = 'adaptive' or 'non-adaptive' or 'slotine-li' or "
-         "'composite' or 'concurrent-learning'"),
-        ("controller", {"Kp": 100.0},
-         "controller.Kp: only with law = 'computed-torque' or 'pd-gravity'"),
-        ("controller", {"law": "non-adaptive"},
-         "controller.gamma: only with law = 'adaptive' or 'slotine-li' or 'composite' or "
-         "'concurrent-learning'"),
-        ("trajectory", {"amplitude": [[0.1], [0.1]]},
-         "trajectory.amplitude: only with kind = 'sines'"),
-        ("controller", {"robust": {"kind": "sigma", "sigma": 0.1, "width": 0.01}},
-         "controller.robust.width: only with kind = 'deadzone'"),
-        ("plant", {"disturbance": {"kind": "constant", "amplitude": [0.1, 0.1], "frequency": 2.0}},
-         "plant.disturbance.frequency: only with kind = 'sine'"),
+        (
+            "controller",
+            {"law": "computed-torque", "Kp": 100.0, "Kv": 20.0},
+            "controller.K: only with law = 'adaptive' or 'non-adaptive' or 'slotine-li' or "
+            "'composite' or 'concurrent-learning'",
+        ),
+        (
+            "controller",
+            {"Kp": 100.0},
+            "controller.Kp: only with law = 'computed-torque' or 'pd-gravity'",
+        ),
+        (
+            "controller",
+            {"law": "non-adaptive"},
+            "controller.gamma: only with law = 'adaptive' or 'slotine-li' or 'composite' or "
+            "'concurrent-learning'",
+        ),
+        (
+            "trajectory",
+            {"amplitude": [[0.1], [0.1]]},
+            "trajectory.amplitude: only with kind = 'sines'",
+        ),
+        (
+            "controller",
+            {"robust": {"kind": "sigma", "sigma": 0.1, "width": 0.01}},
+            "controller.robust.width: only with kind = 'deadzone'",
+        ),
+        (
+            "plant",
+            {"disturbance": {"kind": "constant", "amplitude": [0.1, 0.1], "frequency": 2.0}},
+            "plant.disturbance.frequency: only with kind = 'sine'",
+        ),
     ],
 )
 def test_keys_of_another_choice_are_refused_saying_where_they_apply(section, change, message):
@@ -218,9 +263,12 @@ def test_tolerance_below_what_the_solver_uses_is_refused():
 def test_numpy_scalars_and_arrays_are_taken_as_numbers_and_lists():
     plain = _raw(drift_monitor={"enabled": True})
     d = copy.deepcopy(plain)
-    d["controller"].update(K=np.array([20.0, 20.0]), Ki=np.int64(40),
-                           gamma=np.float32(0.5) * np.eye(8),
-                           initial_parameters=np.asarray(plain["controller"]["initial_parameters"]))
+    d["controller"].update(
+        K=np.array([20.0, 20.0]),
+        Ki=np.int64(40),
+        gamma=np.float32(0.5) * np.eye(8),
+        initial_parameters=np.asarray(plain["controller"]["initial_parameters"]),
+    )
     d["plant"]["input_scaling"] = [np.float64(0.6), np.float16(0.6)]
     d["simulation"]["duration"] = np.int32(2)
     d["drift_monitor"]["enabled"] = np.bool_(True)
@@ -290,13 +338,17 @@ def test_output_samples_beyond_the_available_memory_are_refused(monkeypatch):
 
 
 def test_duration_is_bounded():
-    text = _one_line_error(ScenarioError, adaptarm.load_scenario,
-                           _raw(simulation={"duration": 1e308, "output_dt": 1e306}))
+    text = _one_line_error(
+        ScenarioError,
+        adaptarm.load_scenario,
+        _raw(simulation={"duration": 1e308, "output_dt": 1e306}),
+    )
     assert text.startswith("simulation.duration: must be at most 1e+06 s")
 
 
-@pytest.mark.parametrize("change", [{"K": [1e308, 1e308]}, {"gamma": 1e308},
-                                    {"filter": {"lambda": 1e308}}])
+@pytest.mark.parametrize(
+    "change", [{"K": [1e308, 1e308]}, {"gamma": 1e308}, {"filter": {"lambda": 1e308}}]
+)
 def test_a_stalled_solver_stops_in_one_line_naming_the_cause(change):
     # the budget would stop these only after 2e5 evaluations (about 10 s); the stall check
     # sees after 1e4 that time no longer advances (it crept at t = 1e-305 s)
@@ -329,8 +381,15 @@ def test_the_wall_time_budget_stops_a_run(mode):
 def _long_compiled(**sim):
     """The paper's arm in the compiled sampled loop: 100 s at 1000 RK4 substeps a sample (some
     20 s or more), after a short run of the same scenario (compiles or loads the loop)."""
-    d = _raw(simulation={"mode": "sampled", "engine": "compiled", "substeps": 1000,
-                         "duration": 0.01, "output_dt": 0.01})
+    d = _raw(
+        simulation={
+            "mode": "sampled",
+            "engine": "compiled",
+            "substeps": 1000,
+            "duration": 0.01,
+            "output_dt": 0.01,
+        }
+    )
     assert adaptarm.simulate(d).solver["engine"] == "compiled"
     d["simulation"].update({"duration": 100.0, **sim})
     return d
@@ -385,14 +444,16 @@ def test_the_wall_time_budget_projects_the_pace(monkeypatch):
 
 @pytest.mark.parametrize("value", [0.0, -1.0, float("inf"), "1h", True])
 def test_the_wall_time_budget_must_be_positive_and_finite(value):
-    text = _one_line_error(ScenarioError, adaptarm.load_scenario,
-                           _raw(simulation={"max_wall_s": value}))
+    text = _one_line_error(
+        ScenarioError, adaptarm.load_scenario, _raw(simulation={"max_wall_s": value})
+    )
     assert text.startswith("simulation.max_wall_s: must be")
 
 
 def test_a_solver_failing_before_its_first_output_is_one_line():
-    d = _raw(trajectory={"kind": "sines", "amplitude": [[1e300], [0.0]],
-                         "frequency": [[1.0], [1.0]]})
+    d = _raw(
+        trajectory={"kind": "sines", "amplitude": [[1e300], [0.0]], "frequency": [[1.0], [1.0]]}
+    )
     for k in ("q0", "qf", "tf"):
         d["trajectory"].pop(k)
     text = _one_line_error(SimulationError, adaptarm.simulate, d)
@@ -467,8 +528,9 @@ def test_sweeps_plan_their_chunks_lazily(tmp_path, monkeypatch):
             for p in batch:
                 yield fn(p)
 
-    outcome = sweep.run_sweep(spec, tmp_path / "o", backend=Recording(), progress=False,
-                              plots=False)
+    outcome = sweep.run_sweep(
+        spec, tmp_path / "o", backend=Recording(), progress=False, plots=False
+    )
     assert outcome.ran == 10 and windows == [2, 2, 1]
 
 
@@ -576,8 +638,9 @@ def test_a_fifo_or_a_device_given_as_an_input_file_is_refused_without_reading_it
                 print(type(exc).__name__, exc)
     """)
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=120, env=env)
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env
+    )
     assert done.returncode == 0, done.stderr[-500:]
     lines = done.stdout.splitlines()
     assert len(lines) == 4

@@ -63,15 +63,13 @@ def assert_rel(actual, expected, rtol=RTOL, scale=None):
 def tl_D(q, P):
     """D(q) of Eq. (25), row-decoupled (valid for any P, not only P6 = P2, P7 = P3)."""
     c2 = np.cos(q[1])
-    return np.array([[P[0] + 2 * P[2] * c2, P[1] + P[2] * c2],
-                     [P[5] + P[6] * c2, P[5]]])
+    return np.array([[P[0] + 2 * P[2] * c2, P[1] + P[2] * c2], [P[5] + P[6] * c2, P[5]]])
 
 
 def tl_C(q, qd, P):
     """C(q, q') of Eq. (25)."""
     s2 = np.sin(q[1])
-    return np.array([[-P[2] * qd[1] * s2, -P[2] * (qd[0] + qd[1]) * s2],
-                     [P[6] * qd[0] * s2, 0.0]])
+    return np.array([[-P[2] * qd[1] * s2, -P[2] * (qd[0] + qd[1]) * s2], [P[6] * qd[0] * s2, 0.0]])
 
 
 def tl_G(q, P):
@@ -91,23 +89,32 @@ def tl_Psi(q, qd, v, a):
     c1, c2, s2, c12 = np.cos(q[0]), np.cos(q[1]), np.sin(q[1]), np.cos(q[0] + q[1])
     beta = (2 * a[0] + a[1]) * c2 - (qd[1] * v[0] + (qd[0] + qd[1]) * v[1]) * s2
     gamma = a[0] * c2 + qd[0] * v[0] * s2
-    return np.array([[a[0], a[1], beta, c1, c12, 0, 0, 0],
-                     [0, 0, 0, 0, 0, a[0] + a[1], gamma, c12]], dtype=float)
+    return np.array(
+        [[a[0], a[1], beta, c1, c12, 0, 0, 0], [0, 0, 0, 0, 0, a[0] + a[1], gamma, c12]],
+        dtype=float,
+    )
 
 
 def tl_momentum(q, w):
     """M(q, w) with M P = D(q) w, row by row (the acceleration columns of Psi)."""
     c2 = np.cos(q[1])
-    return np.array([[w[0], w[1], (2 * w[0] + w[1]) * c2, 0, 0, 0, 0, 0],
-                     [0, 0, 0, 0, 0, w[0] + w[1], w[0] * c2, 0]], dtype=float)
+    return np.array(
+        [
+            [w[0], w[1], (2 * w[0] + w[1]) * c2, 0, 0, 0, 0, 0],
+            [0, 0, 0, 0, 0, w[0] + w[1], w[0] * c2, 0],
+        ],
+        dtype=float,
+    )
 
 
 def tl_B(q, qd):
     """B with B P = C(q, q') q' + G(q) - D'(q, q') q' (so that d/dt(M P) + B P is Eq. 4's left
     side): in row 1 the Coriolis terms cancel exactly, row 2 keeps P7 q1' (q1' + q2') s2."""
     c1, s2, c12 = np.cos(q[0]), np.sin(q[1]), np.cos(q[0] + q[1])
-    return np.array([[0, 0, 0, c1, c12, 0, 0, 0],
-                     [0, 0, 0, 0, 0, 0, qd[0] * (qd[0] + qd[1]) * s2, c12]], dtype=float)
+    return np.array(
+        [[0, 0, 0, c1, c12, 0, 0, 0], [0, 0, 0, 0, 0, 0, qd[0] * (qd[0] + qd[1]) * s2, c12]],
+        dtype=float,
+    )
 
 
 def psi(model, q, qd, v, a):
@@ -152,20 +159,24 @@ def block_matrix(rng, model, scale=1.0):
 def random_point(rng, n):
     q = rng.uniform(-np.pi, np.pi, n)
     qd = rng.uniform(-2.0, 2.0, n)
-    ref = Reference(rng.uniform(-np.pi, np.pi, n), rng.uniform(-2.0, 2.0, n),
-                    rng.uniform(-5.0, 5.0, n))
+    ref = Reference(
+        rng.uniform(-np.pi, np.pi, n), rng.uniform(-2.0, 2.0, n), rng.uniform(-5.0, 5.0, n)
+    )
     return q, qd, ref
 
 
 def two_filters(n):
     """A first-order H(s) = 1/(s + lambda_i) and a higher-order diagonal H(s) (n channels)."""
-    tfs = [([1.0, 3.0], [1.0, 5.0, 4.0]),                        # (s + 3)/((s + 1)(s + 4))
-           ([1.0, 3.0, 2.0], [1.0, 7.5, 15.5, 6.0]),              # (s+1)(s+2)/((s+.5)(s+3)(s+4))
-           ([1.0], [1.0, 4.0])]                                   # 1/(s + 4)
+    tfs = [
+        ([1.0, 3.0], [1.0, 5.0, 4.0]),  # (s + 3)/((s + 1)(s + 4))
+        ([1.0, 3.0, 2.0], [1.0, 7.5, 15.5, 6.0]),  # (s+1)(s+2)/((s+.5)(s+3)(s+4))
+        ([1.0], [1.0, 4.0]),
+    ]  # 1/(s + 4)
     tfs = tfs[:n]
-    return {"first-order": ErrorFilter.first_order(np.linspace(3.0, 7.0, n), n),
-            "higher-order": ErrorFilter.transfer_functions([t[0] for t in tfs],
-                                                           [t[1] for t in tfs])}, tfs
+    return {
+        "first-order": ErrorFilter.first_order(np.linspace(3.0, 7.0, n), n),
+        "higher-order": ErrorFilter.transfer_functions([t[0] for t in tfs], [t[1] for t in tfs]),
+    }, tfs
 
 
 def random_state(rng, ctrl, P_hat=None):
@@ -287,8 +298,8 @@ def adaptive_oracle(model, flt, A_hat, K, Ki, Gamma, q, qd, ref, x, *, ra=None, 
     """tau = A_hat^-1 [Psi P_hat + K r + Ki z] (17)-(18), z' = r,
     P_hat' = Gamma [Psi^T r_a - l] (23), Psi = Psi(q, q', q_r', q_r'')."""
     n, p = model.dof, model.n_parameters
-    z, P_hat, x_f = x[:n], x[n:n + p], x[n + p:]
-    e, ed, r, qr_d, qr_dd, dx_f = signals_oracle(flt, q, qd, ref, x_f[:flt.order])
+    z, P_hat, x_f = x[:n], x[n : n + p], x[n + p :]
+    e, ed, r, qr_d, qr_dd, dx_f = signals_oracle(flt, q, qd, ref, x_f[: flt.order])
     Psi = psi(model, q, qd, qr_d, qr_dd)
     tau = (Psi @ P_hat + K @ r + Ki @ z) / A_hat
     g = Psi.T @ (r if ra is None else ra)
@@ -327,8 +338,7 @@ def test_adaptive(name, which, gamma):
     p = model.n_parameters
     if gamma == "diagonal":
         Gamma = np.diag(rng.uniform(0.1, 2.0, p))
-        ctrl = AdaptiveController(model, A_hat=A_hat, K=K, Ki=Ki, Gamma=np.diag(Gamma),
-                                  filter=flt)
+        ctrl = AdaptiveController(model, A_hat=A_hat, K=K, Ki=Ki, Gamma=np.diag(Gamma), filter=flt)
     elif gamma == "block-diagonal":
         Gamma = block_spd(rng, model)
         ctrl = AdaptiveController(model, A_hat=A_hat, K=K, Ki=Ki, Gamma=Gamma, filter=flt)
@@ -357,13 +367,14 @@ def test_leakage(name, kind, gamma):
     P_hat0 = rng.uniform(0.5, 1.5, p)
     gain = 0.7
     robust = SigmaModification(gain) if kind == "sigma" else EModification(gain)
-    ctrl = AdaptiveController(model, A_hat=A_hat, K=K, Ki=Ki, Gamma=Gamma, P_hat0=P_hat0,
-                              filter=flt, robust=robust)
+    ctrl = AdaptiveController(
+        model, A_hat=A_hat, K=K, Ki=Ki, Gamma=Gamma, P_hat0=P_hat0, filter=flt, robust=robust
+    )
     for _ in range(5):
         q, qd, ref = random_point(rng, n)
         x = random_state(rng, ctrl)
         r = signals_oracle(flt, q, qd, ref, x[ctrl.slice_x_f])[2]
-        s = gain if kind == "sigma" else gain * np.sqrt(np.sum(r ** 2))
+        s = gain if kind == "sigma" else gain * np.sqrt(np.sum(r**2))
         leak = s * (x[ctrl.slice_P_hat] - P_hat0)
         orc = adaptive_oracle(model, flt, A_hat, K, Ki, Gamma, q, qd, ref, x, leak=leak)
         check_law(ctrl, orc, q, qd, ref, x)
@@ -384,8 +395,9 @@ def test_dead_zone(name):
         # joints alternately inside and outside (and all inside on the last point)
         inside = np.array([(i + k) % 2 == 0 for i in range(n)]) if k < 5 else np.ones(n, bool)
         width = np.where(inside, 1.5, 0.6) * np.abs(r)
-        ctrl = AdaptiveController(model, A_hat=A_hat, K=K, Ki=Ki, Gamma=Gamma, filter=flt,
-                                  robust=DeadZone(width))
+        ctrl = AdaptiveController(
+            model, A_hat=A_hat, K=K, Ki=Ki, Gamma=Gamma, filter=flt, robust=DeadZone(width)
+        )
         ra = np.where(np.abs(r) <= width, 0.0, r - np.sign(r) * width)
         seen.update(zip(inside.tolist(), np.sign(r).tolist(), strict=True))
         orc = adaptive_oracle(model, flt, A_hat, K, Ki, Gamma, q, qd, ref, x, ra=ra)
@@ -408,8 +420,15 @@ def test_projection(name):
     upper = rng.uniform(1.0, 3.0, p)
     layer = 0.05
     eps = layer * (upper - lower)
-    ctrl = AdaptiveController(model, A_hat=A_hat, K=K, Ki=Ki, Gamma=np.diag(Gamma), filter=flt,
-                              robust=BoxProjection(lower, upper, layer=layer))
+    ctrl = AdaptiveController(
+        model,
+        A_hat=A_hat,
+        K=K,
+        Ki=Ki,
+        Gamma=np.diag(Gamma),
+        filter=flt,
+        robust=BoxProjection(lower, upper, layer=layer),
+    )
     # where each component sits, relative to the bound its rate points at
     places = ["interior", "layer-out", "on-bound", "beyond", "layer-in", "layer-out"]
     seen = set()
@@ -447,8 +466,9 @@ def test_projection(name):
         assert_rel(rate, want, 1e-9)
         orc = dict(orc, dP=rate)
         check_law(ctrl, orc, q, qd, ref, x)
-        assert ctrl.robust.project_rate(P_hat, v).tolist() == \
-            pytest.approx(rate.tolist(), rel=1e-14, abs=1e-300)
+        assert ctrl.robust.project_rate(P_hat, v).tolist() == pytest.approx(
+            rate.tolist(), rel=1e-14, abs=1e-300
+        )
         # the property that keeps Eq. (A1)'s argument: for any P in the inner box,
         # (P_hat - P)^T (projected rate - rate) <= 0
         dP = ctrl.evaluate(0.0, q, qd, ref, x.copy())[1][ctrl.slice_P_hat]
@@ -458,8 +478,9 @@ def test_projection(name):
         y = x.copy()
         ctrl.post_update(y)
         assert np.array_equal(y[ctrl.slice_P_hat], np.minimum(np.maximum(P_hat, lower), upper))
-        assert np.array_equal(np.delete(y, np.r_[ctrl.slice_P_hat]),
-                              np.delete(x, np.r_[ctrl.slice_P_hat]))
+        assert np.array_equal(
+            np.delete(y, np.r_[ctrl.slice_P_hat]), np.delete(x, np.r_[ctrl.slice_P_hat])
+        )
     assert seen == set(places)
 
 
@@ -474,8 +495,7 @@ def test_conditional_anti_windup(name):
     seen = set()
     for k in range(12):
         q, qd, ref = random_point(rng, n)
-        probe = AdaptiveController(model, A_hat=A_hat, K=K, Ki=Ki, Gamma=np.diag(Gamma),
-                                   filter=flt)
+        probe = AdaptiveController(model, A_hat=A_hat, K=K, Ki=Ki, Gamma=np.diag(Gamma), filter=flt)
         x = random_state(rng, probe)
         # a large integral with or against r: saturated joints then push out or pull in
         r = signals_oracle(flt, q, qd, ref, x[probe.slice_x_f])[2]
@@ -484,8 +504,16 @@ def test_conditional_anti_windup(name):
         tau, r = orc["tau"], orc["r"]
         saturated = np.array([(i + k) % 3 != 0 for i in range(n)])
         limit = np.where(saturated, 0.5, 2.0) * np.abs(tau)
-        ctrl = AdaptiveController(model, A_hat=A_hat, K=K, Ki=Ki, Gamma=np.diag(Gamma),
-                                  filter=flt, torque_limit=limit, anti_windup="conditional")
+        ctrl = AdaptiveController(
+            model,
+            A_hat=A_hat,
+            K=K,
+            Ki=Ki,
+            Gamma=np.diag(Gamma),
+            filter=flt,
+            torque_limit=limit,
+            anti_windup="conditional",
+        )
         dz = r.copy()
         for i in range(n):
             if abs(tau[i]) > limit[i] and r[i] * Ki[i, i] * tau[i] > 0:
@@ -509,11 +537,14 @@ def nominal(model, rng):
     if model is TWO:
         P = model.parameters * rng.uniform(0.7, 1.3, 8)
         return P, (lambda q: tl_D(q, P)), (lambda q, qd: tl_C(q, qd, P)), (lambda q: tl_G(q, P))
-    other = PlanarChain(CHAIN.lengths, CHAIN.masses * rng.uniform(0.7, 1.3, 3),
-                        CHAIN.com * rng.uniform(0.7, 1.3, 3),
-                        CHAIN.inertias * rng.uniform(0.7, 1.3, 3), g=CHAIN.g)
-    return (np.array(other.parameters), other.mass_matrix, other.coriolis_matrix,
-            other.gravity)
+    other = PlanarChain(
+        CHAIN.lengths,
+        CHAIN.masses * rng.uniform(0.7, 1.3, 3),
+        CHAIN.com * rng.uniform(0.7, 1.3, 3),
+        CHAIN.inertias * rng.uniform(0.7, 1.3, 3),
+        g=CHAIN.g,
+    )
+    return (np.array(other.parameters), other.mass_matrix, other.coriolis_matrix, other.gravity)
 
 
 @pytest.mark.parametrize("which", ["first-order", "higher-order"])
@@ -524,8 +555,9 @@ def test_computed_torque(name, which):
     model, n, rng, flt, A_hat, _, _ = law_setup(name, which, 71)
     Kp, Kv = spd(rng, n, 30.0), spd(rng, n, 8.0)
     P, D, C, G = nominal(model, rng)
-    ctrl = ComputedTorqueController(model, A_hat=A_hat, Kp=Kp, Kv=Kv, model_parameters=P,
-                                    filter=flt)
+    ctrl = ComputedTorqueController(
+        model, A_hat=A_hat, Kp=Kp, Kv=Kv, model_parameters=P, filter=flt
+    )
     for _ in range(5):
         q, qd, ref = random_point(rng, n)
         x = random_state(rng, ctrl, P_hat=P)
@@ -533,8 +565,9 @@ def test_computed_torque(name, which):
         a = ref.qdd_d + Kv @ ed + Kp @ e
         tau = (D(q) @ a + C(q, qd) @ qd + G(q)) / A_hat
         assert_rel(psi(model, q, qd, qd, a) @ P / A_hat, tau)
-        check_law(ctrl, dict(tau=tau, dz=r, dP=np.zeros(P.size), dx_f=dx_f), q, qd, ref, x,
-                  dP_scale=0.0)
+        check_law(
+            ctrl, dict(tau=tau, dz=r, dP=np.zeros(P.size), dx_f=dx_f), q, qd, ref, x, dP_scale=0.0
+        )
 
 
 @pytest.mark.parametrize("which", ["first-order", "higher-order"])
@@ -544,15 +577,15 @@ def test_pd_gravity(name, which):
     model, n, rng, flt, A_hat, _, _ = law_setup(name, which, 81)
     Kp, Kv = spd(rng, n, 30.0), spd(rng, n, 8.0)
     P, _, _, G = nominal(model, rng)
-    ctrl = PDGravityController(model, A_hat=A_hat, Kp=Kp, Kv=Kv, model_parameters=P,
-                               filter=flt)
+    ctrl = PDGravityController(model, A_hat=A_hat, Kp=Kp, Kv=Kv, model_parameters=P, filter=flt)
     for _ in range(5):
         q, qd, ref = random_point(rng, n)
         x = random_state(rng, ctrl, P_hat=P)
         e, ed, r, _, _, dx_f = signals_oracle(flt, q, qd, ref, x[ctrl.slice_x_f])
         tau = (G(q) + Kp @ e + Kv @ ed) / A_hat
-        check_law(ctrl, dict(tau=tau, dz=r, dP=np.zeros(P.size), dx_f=dx_f), q, qd, ref, x,
-                  dP_scale=0.0)
+        check_law(
+            ctrl, dict(tau=tau, dz=r, dP=np.zeros(P.size), dx_f=dx_f), q, qd, ref, x, dP_scale=0.0
+        )
 
 
 # --------------------------------------------------------------------------------- Slotine-Li
@@ -580,8 +613,7 @@ def slotine_li_case(name, which, robust, seed=91):
     Gamma_o = spd(rng, po)
     theta0 = rng.uniform(0.1, 1.0, po)
     rob = {None: None, "sigma": SigmaModification(0.4), "e-mod": EModification(0.4)}[robust]
-    ctrl = SlotineLiController(model, K=K, Gamma=Gamma_o, P_hat0=theta0, filter=flt,
-                               robust=rob)
+    ctrl = SlotineLiController(model, K=K, Gamma=Gamma_o, P_hat0=theta0, filter=flt, robust=rob)
     assert_rel(ctrl.P_hat0, T @ theta0)
     assert_rel(ctrl.Gamma, T @ Gamma_o @ T.T)
     return model, n, rng, flt, K, T, Gamma_o, theta0, ctrl
@@ -605,8 +637,7 @@ def test_slotine_li(name, which):
     model, n, rng, flt, K, T, Gamma_o, theta0, ctrl = slotine_li_case(name, which, None)
     for q, qd, ref, x, theta, r, Y, dx_f in slotine_li_points(model, n, rng, flt, T, ctrl):
         tau = Y @ theta + K @ r
-        check_law(ctrl, dict(tau=tau, dz=r, dP=T @ (Gamma_o @ (Y.T @ r)), dx_f=dx_f),
-                  q, qd, ref, x)
+        check_law(ctrl, dict(tau=tau, dz=r, dP=T @ (Gamma_o @ (Y.T @ r)), dx_f=dx_f), q, qd, ref, x)
 
 
 @pytest.mark.parametrize("robust", ["sigma", "e-mod"])
@@ -615,8 +646,7 @@ def test_slotine_li_leakage_row_coordinates(name, robust):
     """Slotine-Li with a leakage as its documentation states it: the kernel of Eq. (23) with
     Gamma = T Gamma_o T^T, so P_hat' = T Gamma_o T^T [Psi^T r - s (P_hat - P_hat0)] with
     s = sigma or nu |r|, the leakage taken in the row-decoupled coordinates."""
-    model, n, rng, flt, K, T, Gamma_o, theta0, ctrl = slotine_li_case(name, "higher-order",
-                                                                      robust)
+    model, n, rng, flt, K, T, Gamma_o, theta0, ctrl = slotine_li_case(name, "higher-order", robust)
     for q, qd, ref, x, theta, r, Y, dx_f in slotine_li_points(model, n, rng, flt, T, ctrl):
         s = 0.4 if robust == "sigma" else 0.4 * np.linalg.norm(r)
         Psi = psi(model, q, qd, *signals_oracle(flt, q, qd, ref, x[ctrl.slice_x_f])[3:5])
@@ -624,26 +654,28 @@ def test_slotine_li_leakage_row_coordinates(name, robust):
         check_law(ctrl, dict(tau=Y @ theta + K @ r, dz=r, dP=dP, dx_f=dx_f), q, qd, ref, x)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "SlotineLiController applies sigma/e-modification to the row-decoupled copies, "
-    "l = s (P_hat - P_hat0), then maps it with Gamma = T Gamma_o T^T: in the ordinary "
-    "parameters theta_hat' = Gamma_o [Y^T r - s T^T T (theta_hat - theta_hat0)], so a "
-    "physical parameter with c copies (two-link: P2, P3, P5 twice; chain: m3, h2, J2 twice, "
-    "h3, J3 three times) "
-    "leaks at c times sigma (or nu |r|), not Gamma_o [Y^T r - s (theta_hat - theta_hat0)]"))
+@pytest.mark.xfail(
+    strict=True,
+    reason=(
+        "SlotineLiController applies sigma/e-modification to the row-decoupled copies, "
+        "l = s (P_hat - P_hat0), then maps it with Gamma = T Gamma_o T^T: in the ordinary "
+        "parameters theta_hat' = Gamma_o [Y^T r - s T^T T (theta_hat - theta_hat0)], so a "
+        "physical parameter with c copies (two-link: P2, P3, P5 twice; chain: m3, h2, J2 twice, "
+        "h3, J3 three times) "
+        "leaks at c times sigma (or nu |r|), not Gamma_o [Y^T r - s (theta_hat - theta_hat0)]"
+    ),
+)
 @pytest.mark.parametrize("robust", ["sigma", "e-mod"])
 @pytest.mark.parametrize("name", ["two-link", "chain3"])
 def test_slotine_li_leakage_ordinary_parameters(name, robust):
     """The textbook leakage of Slotine-Li in its own (ordinary) parameters (Ioannou &
     Kokotovic 1984; Narendra & Annaswamy 1987): theta_hat' = Gamma_o [Y^T r -
     s (theta_hat - theta_hat0)], s = sigma or nu |r|."""
-    model, n, rng, flt, K, T, Gamma_o, theta0, ctrl = slotine_li_case(name, "higher-order",
-                                                                      robust)
+    model, n, rng, flt, K, T, Gamma_o, theta0, ctrl = slotine_li_case(name, "higher-order", robust)
     for q, qd, ref, x, theta, r, Y, dx_f in slotine_li_points(model, n, rng, flt, T, ctrl):
         s = 0.4 if robust == "sigma" else 0.4 * np.linalg.norm(r)
         dtheta = Gamma_o @ (Y.T @ r - s * (theta - theta0))
-        check_law(ctrl, dict(tau=Y @ theta + K @ r, dz=r, dP=T @ dtheta, dx_f=dx_f),
-                  q, qd, ref, x)
+        check_law(ctrl, dict(tau=Y @ theta + K @ r, dz=r, dP=T @ dtheta, dx_f=dx_f), q, qd, ref, x)
 
 
 # ------------------------------------------------------------- composite, concurrent learning
@@ -669,8 +701,15 @@ def chain_family(rng, k):
     inertias: their P span each row's block."""
     out = []
     for _ in range(k):
-        out.append(PlanarChain(CHAIN.lengths, rng.uniform(0.5, 3.0, 3), rng.uniform(0.05, 0.3, 3),
-                               rng.uniform(0.01, 0.2, 3), g=CHAIN.g))
+        out.append(
+            PlanarChain(
+                CHAIN.lengths,
+                rng.uniform(0.5, 3.0, 3),
+                rng.uniform(0.05, 0.3, 3),
+                rng.uniform(0.01, 0.2, 3),
+                g=CHAIN.g,
+            )
+        )
     return out
 
 
@@ -678,8 +717,8 @@ def composite_state(rng, ctrl, model, tau_scale=5.0):
     x = random_state(rng, ctrl)
     n, p = model.dof, model.n_parameters
     sl = ctrl.slice_law
-    x[sl.start:sl.start + n * p] = block_matrix(rng, model).ravel()
-    x[sl.start + n * p:sl.start + n * p + n] = tau_scale * rng.normal(size=n)
+    x[sl.start : sl.start + n * p] = block_matrix(rng, model).ravel()
+    x[sl.start + n * p : sl.start + n * p + n] = tau_scale * rng.normal(size=n)
     return x
 
 
@@ -696,8 +735,14 @@ def test_filtered_regressor(name):
     ctrl = CompositeController(model, K=np.ones(n), Gamma=1.0, lam_f=lam_f, kappa=2.0)
     if model is TWO:
         Ps = [model.parameters] + [rng.uniform(0.1, 2.0, 8) for _ in range(10)]
-        dyn = [(lambda q, P=P: tl_D(q, P), lambda q, qd, P=P: tl_C(q, qd, P),
-                lambda q, P=P: tl_G(q, P)) for P in Ps]
+        dyn = [
+            (
+                lambda q, P=P: tl_D(q, P),
+                lambda q, qd, P=P: tl_C(q, qd, P),
+                lambda q, P=P: tl_G(q, P),
+            )
+            for P in Ps
+        ]
     else:
         fam = [CHAIN] + chain_family(rng, 10)
         Ps = [f.parameters for f in fam]
@@ -711,7 +756,7 @@ def test_filtered_regressor(name):
         S = ctrl.filtered_pairs(x)[0]
         W, dS_orc = filtered_oracle(model, q, qd, S, lam_f)
         _, dx = ctrl.evaluate(0.0, q, qd, ref, x.copy())
-        dS = dx[ctrl.slice_law][:n * p].reshape(n, p)
+        dS = dx[ctrl.slice_law][: n * p].reshape(n, p)
         for P, (D, C, G) in zip(Ps, dyn, strict=True):
             assert_rel(W @ P, lam_f * D(q) @ qd + S @ P)
             Dd = tl_Ddot(q, qd, P) if model is TWO else d_dot_fd(D, q, qd)
@@ -719,8 +764,11 @@ def test_filtered_regressor(name):
             assert_rel(dS @ P, want, RTOL_FD)
         if dS_orc is not None:
             assert_rel(dS, dS_orc, RTOL_FD)
-            assert_rel(d_dot_fd(lambda q_: tl_D(q_, model.parameters), q, qd),
-                       tl_Ddot(q, qd, model.parameters), 1e-10)
+            assert_rel(
+                d_dot_fd(lambda q_: tl_D(q_, model.parameters), q, qd),
+                tl_Ddot(q, qd, model.parameters),
+                1e-10,
+            )
 
 
 def test_filtered_regressor_along_motion():
@@ -737,8 +785,11 @@ def test_filtered_regressor_along_motion():
     w = np.array([2.0, 3.0])
 
     def motion(t):  # q'(0) = 0
-        return (np.array([0.3, -0.2]) + (1 - np.cos(w * t)) * [0.8, 0.6],
-                np.sin(w * t) * w * [0.8, 0.6], np.cos(w * t) * w ** 2 * [0.8, 0.6])
+        return (
+            np.array([0.3, -0.2]) + (1 - np.cos(w * t)) * [0.8, 0.6],
+            np.sin(w * t) * w * [0.8, 0.6],
+            np.cos(w * t) * w**2 * [0.8, 0.6],
+        )
 
     base = ctrl.initial_state()
     sl = ctrl.slice_law
@@ -746,20 +797,36 @@ def test_filtered_regressor_along_motion():
     def rhs(t, y):
         q, qd, qdd = motion(t)
         x = base.copy()
-        x[sl.start:sl.start + n * p] = y[:n * p]
-        dS = ctrl.evaluate(t, q, qd, ref, x)[1][sl][:n * p]
-        dX = lam_f * (tl_Psi(q, qd, qd, qdd).ravel() - y[n * p:])
+        x[sl.start : sl.start + n * p] = y[: n * p]
+        dS = ctrl.evaluate(t, q, qd, ref, x)[1][sl][: n * p]
+        dX = lam_f * (tl_Psi(q, qd, qd, qdd).ravel() - y[n * p :])
         return np.r_[dS, dX]
 
-    sol = solve_ivp(rhs, (0.0, 1.5), np.zeros(2 * n * p), method="DOP853", rtol=1e-11,
-                    atol=1e-12)
+    sol = solve_ivp(rhs, (0.0, 1.5), np.zeros(2 * n * p), method="DOP853", rtol=1e-11, atol=1e-12)
     q, qd, _ = motion(1.5)
-    W = lam_f * tl_momentum(q, qd) + sol.y[:n * p, -1].reshape(n, p)
-    assert_rel(W, sol.y[n * p:, -1].reshape(n, p), 1e-8)
+    W = lam_f * tl_momentum(q, qd) + sol.y[: n * p, -1].reshape(n, p)
+    assert_rel(W, sol.y[n * p :, -1].reshape(n, p), 1e-8)
 
 
-def prediction_oracle(model, ctrl, flt, A_hat, K, Ki, Gamma, lam_f, kappa, q, qd, ref, x,
-                      *, pairs=None, leak_fn=None, ra_fn=None):
+def prediction_oracle(
+    model,
+    ctrl,
+    flt,
+    A_hat,
+    K,
+    Ki,
+    Gamma,
+    lam_f,
+    kappa,
+    q,
+    qd,
+    ref,
+    x,
+    *,
+    pairs=None,
+    leak_fn=None,
+    ra_fn=None,
+):
     """Composite adaptation (Slotine & Li 1989) in the paper's parameters:
     eps = W P_hat - A_hat tau_f, nu_i = 1 / (1 + |W_i|^2),
     P_hat' = Gamma [Psi^T r_a - l - kappa W^T nu eps], tau_f' = lam_f (tau - tau_f);
@@ -774,15 +841,16 @@ def prediction_oracle(model, ctrl, flt, A_hat, K, Ki, Gamma, lam_f, kappa, q, qd
     if leak_fn is not None:
         g = g - leak_fn(r, P_hat)
     if pairs is None:
-        nu = 1.0 / (1.0 + np.sum(W ** 2, axis=1))
+        nu = 1.0 / (1.0 + np.sum(W**2, axis=1))
         eps = W @ P_hat - A_hat * tau_f
         g = g - kappa * W.T @ (nu * eps)
     else:
         for i, b in enumerate(model.blocks):
             for wk, yk in pairs[i]:
                 g[b] -= kappa * wk * (wk @ P_hat[b] - yk) / (1.0 + wk @ wk)
-    return dict(orc, dP=Gamma @ g, W=W, dS=dS, dtau_f=lam_f * (orc["tau"] - tau_f), S=S,
-                tau_f=tau_f)
+    return dict(
+        orc, dP=Gamma @ g, W=W, dS=dS, dtau_f=lam_f * (orc["tau"] - tau_f), S=S, tau_f=tau_f
+    )
 
 
 def check_prediction(ctrl, orc, q, qd, ref, x, model):
@@ -791,8 +859,8 @@ def check_prediction(ctrl, orc, q, qd, ref, x, model):
     tau, dx = check_law(ctrl, orc, q, qd, ref, y, RTOL_FD)
     law = dx[ctrl.slice_law]
     if orc["dS"] is not None:
-        assert_rel(law[:n * p].reshape(n, p), orc["dS"], RTOL_FD)
-    assert_rel(law[n * p:n * p + n], orc["dtau_f"], RTOL_FD)
+        assert_rel(law[: n * p].reshape(n, p), orc["dS"], RTOL_FD)
+    assert_rel(law[n * p : n * p + n], orc["dtau_f"], RTOL_FD)
     return law
 
 
@@ -806,9 +874,15 @@ def project_oracle(P_hat, v, lower, upper, eps):
     return rate
 
 
-@pytest.mark.parametrize("gamma,robust", [
-    (g, r) for g in ("diagonal", "block-diagonal", "least-squares")
-    for r in (None, "sigma", "deadzone")] + [("diagonal", "e-mod"), ("diagonal", "projection")])
+@pytest.mark.parametrize(
+    "gamma,robust",
+    [
+        (g, r)
+        for g in ("diagonal", "block-diagonal", "least-squares")
+        for r in (None, "sigma", "deadzone")
+    ]
+    + [("diagonal", "e-mod"), ("diagonal", "projection")],
+)
 @pytest.mark.parametrize("name", ["two-link", "chain3"])
 def test_composite(name, gamma, robust):
     """CompositeController: tau of Eq. (17), P_hat' = Gamma [Psi^T r - kappa W^T nu eps] (with
@@ -822,16 +896,35 @@ def test_composite(name, gamma, robust):
     sigma = 0.3
     width = 0.5 * np.ones(n)
     lower, upper, layer = np.full(p, 0.1), np.full(p, 2.1), 0.3
-    rob = {None: None, "sigma": SigmaModification(sigma), "deadzone": DeadZone(width),
-           "e-mod": EModification(sigma),
-           "projection": BoxProjection(lower, upper, layer=layer)}[robust]
-    ctrl = CompositeController(model, A_hat=A_hat, K=K, Ki=Ki, Gamma=Gamma0, P_hat0=P_hat0,
-                               filter=flt, lam_f=lam_f, kappa=kappa, robust=rob,
-                               least_squares=gamma == "least-squares")
-    leak_fn = {"sigma": lambda r, P: sigma * (P - P_hat0),
-               "e-mod": lambda r, P: sigma * np.linalg.norm(r) * (P - P_hat0)}.get(robust)
-    ra_fn = (lambda r: np.where(np.abs(r) <= width, 0.0, r - np.sign(r) * width)) \
-        if robust == "deadzone" else None
+    rob = {
+        None: None,
+        "sigma": SigmaModification(sigma),
+        "deadzone": DeadZone(width),
+        "e-mod": EModification(sigma),
+        "projection": BoxProjection(lower, upper, layer=layer),
+    }[robust]
+    ctrl = CompositeController(
+        model,
+        A_hat=A_hat,
+        K=K,
+        Ki=Ki,
+        Gamma=Gamma0,
+        P_hat0=P_hat0,
+        filter=flt,
+        lam_f=lam_f,
+        kappa=kappa,
+        robust=rob,
+        least_squares=gamma == "least-squares",
+    )
+    leak_fn = {
+        "sigma": lambda r, P: sigma * (P - P_hat0),
+        "e-mod": lambda r, P: sigma * np.linalg.norm(r) * (P - P_hat0),
+    }.get(robust)
+    ra_fn = (
+        (lambda r: np.where(np.abs(r) <= width, 0.0, r - np.sign(r) * width))
+        if robust == "deadzone"
+        else None
+    )
     if gamma == "least-squares":
         assert np.array_equal(ctrl.gain(ctrl.initial_state()), Gamma0)  # Gamma(0) = Gamma
     for _ in range(4):
@@ -842,10 +935,26 @@ def test_composite(name, gamma, robust):
             Gamma = block_spd(rng, model)  # Gamma(t), a state: each row's block only
             x[ctrl.slice_gain] = ctrl.gain_state(Gamma)
             assert ctrl.slice_gain.stop - ctrl.slice_gain.start == sum(
-                (b.stop - b.start) ** 2 for b in model.blocks)
+                (b.stop - b.start) ** 2 for b in model.blocks
+            )
             assert np.array_equal(ctrl.gain(x), Gamma)
-        orc = prediction_oracle(model, ctrl, flt, A_hat, K, Ki, Gamma, lam_f, kappa, q, qd, ref,
-                                x, leak_fn=leak_fn, ra_fn=ra_fn)
+        orc = prediction_oracle(
+            model,
+            ctrl,
+            flt,
+            A_hat,
+            K,
+            Ki,
+            Gamma,
+            lam_f,
+            kappa,
+            q,
+            qd,
+            ref,
+            x,
+            leak_fn=leak_fn,
+            ra_fn=ra_fn,
+        )
         if robust == "projection":
             P_hat = x[ctrl.slice_P_hat]
             orc["dP"] = project_oracle(P_hat, orc["dP"], lower, upper, layer * (upper - lower))
@@ -853,7 +962,7 @@ def test_composite(name, gamma, robust):
         law = check_prediction(ctrl, orc, q, qd, ref, x, model)
         if gamma == "least-squares":
             W = orc["W"]
-            nu = 1.0 / (1.0 + np.sum(W ** 2, axis=1))
+            nu = 1.0 / (1.0 + np.sum(W**2, axis=1))
             dG = -kappa * Gamma @ W.T @ np.diag(nu) @ W @ Gamma
             rate = np.zeros(ctrl.n_states)
             rate[ctrl.slice_law] = law
@@ -866,9 +975,18 @@ def concurrent_setup(name, seed, stack_size, record_tol):
     model, n, rng, flt, A_hat, K, Ki = law_setup(name, "higher-order", seed)
     Gamma = block_spd(rng, model)
     lam_f, kappa = 9.0, 2.5
-    ctrl = ConcurrentLearningController(model, A_hat=A_hat, K=K, Ki=Ki, Gamma=Gamma, filter=flt,
-                                        lam_f=lam_f, kappa=kappa, stack_size=stack_size,
-                                        record_tol=record_tol)
+    ctrl = ConcurrentLearningController(
+        model,
+        A_hat=A_hat,
+        K=K,
+        Ki=Ki,
+        Gamma=Gamma,
+        filter=flt,
+        lam_f=lam_f,
+        kappa=kappa,
+        stack_size=stack_size,
+        record_tol=record_tol,
+    )
     return model, n, rng, flt, A_hat, K, Ki, Gamma, lam_f, kappa, ctrl
 
 
@@ -877,10 +995,10 @@ def put_stack(ctrl, model, x, counts, last, Ws, Ys):
     place in P), A_hat tau_f,k (stack n), after S and tau_f."""
     n, p, s = model.dof, model.n_parameters, ctrl.stack_size
     o = ctrl.slice_law.start + n * p + n
-    x[o:o + n] = counts
-    x[o + n:o + 2 * n] = last
-    x[o + 2 * n:o + 2 * n + s * p] = Ws.ravel()
-    x[o + 2 * n + s * p:o + 2 * n + s * p + s * n] = Ys.ravel()
+    x[o : o + n] = counts
+    x[o + n : o + 2 * n] = last
+    x[o + 2 * n : o + 2 * n + s * p] = Ws.ravel()
+    x[o + 2 * n + s * p : o + 2 * n + s * p + s * n] = Ys.ravel()
     counts_, W_, Y_ = ctrl.stack(x)
     assert np.array_equal(counts_, counts) and np.array_equal(Y_, Ys)
     for i, b in enumerate(model.blocks):
@@ -888,8 +1006,10 @@ def put_stack(ctrl, model, x, counts, last, Ws, Ys):
 
 
 def pairs_of(model, counts, Ws, Ys):
-    return [[(Ws[k, b].copy(), Ys[k, i]) for k in range(int(counts[i]))]
-            for i, b in enumerate(model.blocks)]
+    return [
+        [(Ws[k, b].copy(), Ys[k, i]) for k in range(int(counts[i]))]
+        for i, b in enumerate(model.blocks)
+    ]
 
 
 @pytest.mark.parametrize("name", ["two-link", "chain3"])
@@ -898,7 +1018,8 @@ def test_concurrent_given_stack(name):
     novel): P_hat' = Gamma [Psi^T r - kappa sum_k nu_k W_k^T (W_k P_hat - A_hat tau_f,k)],
     the stack's rates zero and the state untouched."""
     model, n, rng, flt, A_hat, K, Ki, Gamma, lam_f, kappa, ctrl = concurrent_setup(
-        name, 121, 6, 1e12)
+        name, 121, 6, 1e12
+    )
     p, s = model.n_parameters, ctrl.stack_size
     for k in range(4):
         q, qd, ref = random_point(rng, n)
@@ -911,11 +1032,25 @@ def test_concurrent_given_stack(name):
             Ws[:c, b] = rng.normal(size=(c, b.stop - b.start))
             Ys[:c, i] = rng.normal(size=c)
         put_stack(ctrl, model, x, counts, counts - 1, Ws, Ys)
-        orc = prediction_oracle(model, ctrl, flt, A_hat, K, Ki, Gamma, lam_f, kappa, q, qd, ref,
-                                x, pairs=pairs_of(model, counts, Ws, Ys))
+        orc = prediction_oracle(
+            model,
+            ctrl,
+            flt,
+            A_hat,
+            K,
+            Ki,
+            Gamma,
+            lam_f,
+            kappa,
+            q,
+            qd,
+            ref,
+            x,
+            pairs=pairs_of(model, counts, Ws, Ys),
+        )
         y = x.copy()
         law = check_prediction(ctrl, orc, q, qd, ref, y, model)
-        assert not law[n * p + n:].any()
+        assert not law[n * p + n :].any()
         ctrl.evaluate(0.0, q, qd, ref, y)
         assert np.array_equal(y, x)  # nothing recorded
 
@@ -926,7 +1061,8 @@ def test_concurrent_records_a_point():
     stored in its next slot with A_hat_i tau_f,i, one whose candidate is close to its last
     point is not; P_hat' then includes the new pair."""
     model, n, rng, flt, A_hat, K, Ki, Gamma, lam_f, kappa, ctrl = concurrent_setup(
-        "chain3", 131, 6, 0.05)
+        "chain3", 131, 6, 0.05
+    )
     p, s = model.n_parameters, ctrl.stack_size
     q, qd, ref = random_point(rng, n)
     x = composite_state(rng, ctrl, model)
@@ -936,9 +1072,9 @@ def test_concurrent_records_a_point():
     Ws = np.zeros((s, p))
     Ys = np.zeros((s, n))
     b0, b2 = model.blocks[0], model.blocks[2]
-    Ws[:2, b0] = rng.normal(size=(2, b0.stop - b0.start))          # row 1: the candidate is new
+    Ws[:2, b0] = rng.normal(size=(2, b0.stop - b0.start))  # row 1: the candidate is new
     Ws[:3, b2] = rng.normal(size=(3, b2.stop - b2.start))
-    Ws[1, b2] = W[2, b2] * (1 + 0.1 * rng.normal(size=2))          # row 3: close to its last
+    Ws[1, b2] = W[2, b2] * (1 + 0.1 * rng.normal(size=2))  # row 3: close to its last
     Ys[:2, 0] = rng.normal(size=2)
     Ys[:3, 2] = rng.normal(size=3)
     last = np.array([1.0, 0.0, 1.0])
@@ -955,8 +1091,22 @@ def test_concurrent_records_a_point():
     counts2 = np.array([3.0, 1.0, 3.0])
     x2 = x.copy()
     put_stack(ctrl, model, x2, counts2, np.array([2.0, 0.0, 1.0]), Ws2, Ys2)
-    orc = prediction_oracle(model, ctrl, flt, A_hat, K, Ki, Gamma, lam_f, kappa, q, qd, ref, x2,
-                            pairs=pairs_of(model, counts2, Ws2, Ys2))
+    orc = prediction_oracle(
+        model,
+        ctrl,
+        flt,
+        A_hat,
+        K,
+        Ki,
+        Gamma,
+        lam_f,
+        kappa,
+        q,
+        qd,
+        ref,
+        x2,
+        pairs=pairs_of(model, counts2, Ws2, Ys2),
+    )
     y = x.copy()
     tau, dx = ctrl.evaluate(0.0, q, qd, ref, y)  # records in place
     assert_rel(y, x2, RTOL_FD)
@@ -968,7 +1118,7 @@ def stack_choice(stack, w_new):
     """The singular-value maximising replacement (Chowdhary & Johnson 2011) as documented:
     the slot whose replacement by w_new raises the rank of sum_k w_k w_k^T, else its smallest
     eigenvalue above delta = 1e-9 trace by more than 1e-6 relative (+ delta); None: dropped."""
-    delta = 1e-9 * (np.sum(stack ** 2) + w_new @ w_new)
+    delta = 1e-9 * (np.sum(stack**2) + w_new @ w_new)
 
     def rank_floor(ws):
         ev = np.linalg.eigvalsh(ws.T @ ws)
@@ -991,7 +1141,8 @@ def test_concurrent_full_stack():
     singular-value maximising rule, or is dropped (both cases met), and P_hat' uses the
     stack after the decision."""
     model, n, rng, flt, A_hat, K, Ki, Gamma, lam_f, kappa, ctrl = concurrent_setup(
-        "two-link", 141, 4, 1e-6)
+        "two-link", 141, 4, 1e-6
+    )
     p, s = model.n_parameters, ctrl.stack_size
     outcomes = set()
     for k in range(8):
@@ -1020,8 +1171,22 @@ def test_concurrent_full_stack():
                 last2[i] = slot
         x2 = x.copy()
         put_stack(ctrl, model, x2, np.full(n, float(s)), last2, Ws2, Ys2)
-        orc = prediction_oracle(model, ctrl, flt, A_hat, K, Ki, Gamma, lam_f, kappa, q, qd,
-                                ref, x2, pairs=pairs_of(model, np.full(n, s), Ws2, Ys2))
+        orc = prediction_oracle(
+            model,
+            ctrl,
+            flt,
+            A_hat,
+            K,
+            Ki,
+            Gamma,
+            lam_f,
+            kappa,
+            q,
+            qd,
+            ref,
+            x2,
+            pairs=pairs_of(model, np.full(n, s), Ws2, Ys2),
+        )
         y = x.copy()
         tau, dx = ctrl.evaluate(0.0, q, qd, ref, y)
         assert_rel(y, x2, RTOL_FD)
@@ -1051,16 +1216,17 @@ def test_recording_search_skips_only_slots_that_cannot_win(name):
         for i, b in enumerate(model.blocks):
             m = b.stop - b.start
             if trial % 4 == 3:  # along one direction but a small part
-                Ws[:, b] = np.outer(rng.normal(size=s), rng.normal(size=m)) \
-                    + 1e-4 * rng.normal(size=(s, m))
+                Ws[:, b] = np.outer(rng.normal(size=s), rng.normal(size=m)) + 1e-4 * rng.normal(
+                    size=(s, m)
+                )
             else:
                 Ws[:, b] = rng.normal(size=(s, m)) * rng.uniform(0.1, 3.0, (s, 1))
             cand[i, b] = (0.3, 1.0, 3.0)[trial % 3] * rng.normal(size=m)
-        xl[oc:oc + n] = s
-        xl[oWs:oWs + s * p] = Ws.ravel()
-        work[oW:oW + n * p] = cand.ravel()
+        xl[oc : oc + n] = s
+        xl[oWs : oWs + s * p] = Ws.ravel()
+        work[oW : oW + n * p] = cand.ravel()
         kn.record_stack_jit(work, n, p, s, 1e-9, rows, np.ones(n), xl)
-        got = xl[oWs:oWs + s * p].reshape(s, p)
+        got = xl[oWs : oWs + s * p].reshape(s, p)
         for i, b in enumerate(model.blocks):
             slot = stack_choice(Ws[:, b], cand[i, b])
             outcomes.add(slot is None)
@@ -1077,10 +1243,18 @@ def true_dynamics(model):
     """(D, C, G, D') of the true robot: written out for the two-link arm."""
     if model is TWO:
         P = model.parameters
-        return ((lambda q: tl_D(q, P)), (lambda q, qd: tl_C(q, qd, P)), (lambda q: tl_G(q, P)),
-                (lambda q, qd: tl_Ddot(q, qd, P)))
-    return (model.mass_matrix, model.coriolis_matrix, model.gravity,
-            (lambda q, qd: d_dot_fd(model.mass_matrix, q, qd)))
+        return (
+            (lambda q: tl_D(q, P)),
+            (lambda q, qd: tl_C(q, qd, P)),
+            (lambda q: tl_G(q, P)),
+            (lambda q, qd: tl_Ddot(q, qd, P)),
+        )
+    return (
+        model.mass_matrix,
+        model.coriolis_matrix,
+        model.gravity,
+        (lambda q, qd: d_dot_fd(model.mass_matrix, q, qd)),
+    )
 
 
 def v_oracle(model, A, A_hat, Ki, Gamma, q, r, z, P_hat):
@@ -1130,13 +1304,16 @@ def v_dot(model, ctrl, A, A_hat, Ki, Gamma, q, qd, ref, x):
     eta = model.parameters - ML * x[ctrl.slice_P_hat]
     Q = ML[:, None] * Gamma
     z = x[ctrl.slice_z]
-    terms = [r @ D(q) @ rd, 0.5 * r @ Dd(q, qd) @ r, z @ (L[:, None] * Ki) @ dx[ctrl.slice_z],
-             -eta @ np.linalg.solve(Q, ML * dx[ctrl.slice_P_hat])]
+    terms = [
+        r @ D(q) @ rd,
+        0.5 * r @ Dd(q, qd) @ r,
+        z @ (L[:, None] * Ki) @ dx[ctrl.slice_z],
+        -eta @ np.linalg.solve(Q, ML * dx[ctrl.slice_P_hat]),
+    ]
     return sum(terms), max(abs(t) for t in terms), r, L
 
 
-@pytest.mark.parametrize("law", ["adaptive-diagonal", "adaptive-block", "composite",
-                                 "concurrent"])
+@pytest.mark.parametrize("law", ["adaptive-diagonal", "adaptive-block", "composite", "concurrent"])
 @pytest.mark.parametrize("which", ["first-order", "higher-order"])
 @pytest.mark.parametrize("name", ["two-link", "chain3"])
 def test_lyapunov_decrease(name, which, law):
@@ -1148,8 +1325,9 @@ def test_lyapunov_decrease(name, which, law):
     p = model.n_parameters
     K = np.diag(rng.uniform(2.0, 20.0, n))
     Ki = np.diag(rng.uniform(0.5, 5.0, n))  # diagonal: A A_hat^-1 Ki symmetric (Thm 3.1 (i))
-    Gamma = np.diag(rng.uniform(0.1, 2.0, p)) if law == "adaptive-diagonal" \
-        else block_spd(rng, model)
+    Gamma = (
+        np.diag(rng.uniform(0.1, 2.0, p)) if law == "adaptive-diagonal" else block_spd(rng, model)
+    )
     A = rng.uniform(0.4, 1.6, n)
     lam_f, kappa = 8.0, 1.3
     kw = dict(A_hat=A_hat, K=K, Ki=Ki, Gamma=Gamma, filter=flt)
@@ -1158,8 +1336,9 @@ def test_lyapunov_decrease(name, which, law):
     elif law == "composite":
         ctrl = CompositeController(model, lam_f=lam_f, kappa=kappa, **kw)
     else:
-        ctrl = ConcurrentLearningController(model, lam_f=lam_f, kappa=kappa, stack_size=4,
-                                            record_tol=1e12, **kw)
+        ctrl = ConcurrentLearningController(
+            model, lam_f=lam_f, kappa=kappa, stack_size=4, record_tol=1e12, **kw
+        )
     P = model.parameters
     for _ in range(4):
         q, qd, ref = random_point(rng, n)
@@ -1170,12 +1349,12 @@ def test_lyapunov_decrease(name, which, law):
             S, _ = ctrl.filtered_pairs(x)
             W, _ = filtered_oracle(model, q, qd, S, lam_f)
             o = ctrl.slice_law.start + n * p
-            x[o:o + n] = W @ P / A  # a_i tau_f,i = W_i P
+            x[o : o + n] = W @ P / A  # a_i tau_f,i = W_i P
             L = A / A_hat
             if law == "composite":
-                nu = 1.0 / (1.0 + np.sum(W ** 2, axis=1))
-                eps = W @ x[ctrl.slice_P_hat] - A_hat * x[o:o + n]
-                extra = -kappa * np.sum(L * nu * eps ** 2)
+                nu = 1.0 / (1.0 + np.sum(W**2, axis=1))
+                eps = W @ x[ctrl.slice_P_hat] - A_hat * x[o : o + n]
+                extra = -kappa * np.sum(L * nu * eps**2)
             else:
                 s = ctrl.stack_size
                 counts = np.array([(i % s) + 1 for i in range(n)], float)
@@ -1186,7 +1365,7 @@ def test_lyapunov_decrease(name, which, law):
                         Ws[k, b] = rng.normal(size=b.stop - b.start)
                         Ys[k, i] = Ws[k, b] @ P[b] / L[i]  # A_hat tau_f,k of the true robot
                         ek = Ws[k, b] @ x[ctrl.slice_P_hat][b] - Ys[k, i]
-                        extra -= kappa * L[i] * ek ** 2 / (1.0 + Ws[k, b] @ Ws[k, b])
+                        extra -= kappa * L[i] * ek**2 / (1.0 + Ws[k, b] @ Ws[k, b])
                 put_stack(ctrl, model, x, counts, counts - 1, Ws, Ys)
         vd, scale, r, L = v_dot(model, ctrl, A, A_hat, Ki, Gamma, q, qd, ref, x)
         want = -r @ (L[:, None] * K) @ r + extra
@@ -1198,8 +1377,9 @@ def test_lyapunov_decrease(name, which, law):
 def test_slotine_li_lyapunov_decrease(name):
     """Slotine & Li with A = a I: V = 1/2 r^T D r + 1/(2a) eta^T Gamma_o^-1 eta,
     eta = theta - a theta_hat, and V' = -a r^T K r along the closed loop."""
-    model, n, rng, flt, K, T, Gamma_o, theta0, ctrl = slotine_li_case(name, "higher-order",
-                                                                      None, seed=171)
+    model, n, rng, flt, K, T, Gamma_o, theta0, ctrl = slotine_li_case(
+        name, "higher-order", None, seed=171
+    )
     D, C, G, Dd = true_dynamics(model)
     theta_true = np.linalg.lstsq(T, model.parameters, rcond=None)[0]
     assert_rel(T @ theta_true, model.parameters)
@@ -1211,7 +1391,10 @@ def test_slotine_li_lyapunov_decrease(name):
         rd = ref.qdd_d - qdd + flt.c * ed + flt.C_f @ dx[ctrl.slice_x_f]
         eta = theta_true - a * theta
         dtheta = np.linalg.lstsq(T, dx[ctrl.slice_P_hat], rcond=None)[0]
-        terms = [r @ D(q) @ rd, 0.5 * r @ Dd(q, qd) @ r,
-                 -eta @ np.linalg.solve(Gamma_o, a * dtheta) / a]
+        terms = [
+            r @ D(q) @ rd,
+            0.5 * r @ Dd(q, qd) @ r,
+            -eta @ np.linalg.solve(Gamma_o, a * dtheta) / a,
+        ]
         want = -a * r @ K @ r
         assert_rel(sum(terms), want, RTOL_FD, scale=max(max(map(abs, terms)), abs(want)))

@@ -49,9 +49,17 @@ SINES = Sines(np.zeros(2), [[0.5, 0.3], [0.5, 0.3]], [[0.5, 1.3], [0.8, 1.7]])
 
 def _compiled(ctrl, A, traj, duration, **kw):
     plant = AnalyticPlant(PAPER, np.asarray(A, float))
-    return simulate_compiled(plant, ctrl, traj, duration=duration, rate_hz=1000.0,
-                             output_dt=kw.pop("output_dt", 0.01), substeps=1, true_model=PAPER,
-                             **kw)
+    return simulate_compiled(
+        plant,
+        ctrl,
+        traj,
+        duration=duration,
+        rate_hz=1000.0,
+        output_dt=kw.pop("output_dt", 0.01),
+        substeps=1,
+        true_model=PAPER,
+        **kw,
+    )
 
 
 def _rel_error(res):
@@ -67,13 +75,21 @@ def test_lyapunov_functions_do_not_rise_along_exact_solutions():
     plant = AnalyticPlant(PAPER, A)
     traj = Cubic([0, 0], [1.0, 2.0], 1.0)
     laws = [
-        CompositeController(PAPER, K=[20, 10], Ki=[5.0, 5.0], Gamma=1.0, P_hat0=PHAT0,
-                            least_squares=False, kappa=20.0),
+        CompositeController(
+            PAPER,
+            K=[20, 10],
+            Ki=[5.0, 5.0],
+            Gamma=1.0,
+            P_hat0=PHAT0,
+            least_squares=False,
+            kappa=20.0,
+        ),
         SlotineLiController(PAPER, K=[20, 10], Gamma=0.5, P_hat0=PHAT0),
     ]
     for ctrl in laws:
-        res = simulate_continuous(plant, ctrl, traj, duration=2.0, output_dt=0.005, rtol=1e-9,
-                                  atol=1e-11)
+        res = simulate_continuous(
+            plant, ctrl, traj, duration=2.0, output_dt=0.005, rtol=1e-9, atol=1e-11
+        )
         assert np.all(np.isfinite(res.V)), ctrl.law
         rise = np.diff(res.V).max()
         assert rise <= 1e-6 * res.V[0], (ctrl.law, rise)
@@ -85,8 +101,9 @@ def test_concurrent_learning_lyapunov_does_not_rise_in_the_sampled_loop():
     sampled loop (1 kHz, zero-order hold, where V is not exactly monotone for any law) it rises
     no more than the paper's gradient law's V on the same run, and falls to 1e-4 of V(0) (the
     parameter part of V is gone: eta -> 0)."""
-    ctrl = ConcurrentLearningController(PAPER, K=[20, 10], Gamma=2.0, P_hat0=PHAT0,
-                                        kappa=20.0, stack_size=10)
+    ctrl = ConcurrentLearningController(
+        PAPER, K=[20, 10], Gamma=2.0, P_hat0=PHAT0, kappa=20.0, stack_size=10
+    )
     grad = AdaptiveController(PAPER, K=[20, 10], Gamma=2.0, P_hat0=PHAT0)
     res = _compiled(ctrl, [0.6, 0.8], EXCITING, 5.0, output_dt=0.001)
     ref = _compiled(grad, [0.6, 0.8], EXCITING, 5.0, output_dt=0.001)
@@ -142,10 +159,12 @@ def test_composite_and_concurrent_learning_reach_eq24_where_gradient_does_not():
     composite) and 0.5 % (concurrent learning) of M(A_hat A^-1) P, the gradient law 20 % off."""
     A = [0.6, 0.8]
     grad = AdaptiveController(PAPER, K=[20, 10], Gamma=2.0, P_hat0=PHAT0)
-    comp = CompositeController(PAPER, K=[20, 10], Gamma=30.0, P_hat0=PHAT0, kappa=30.0,
-                               least_squares=True)
-    cl = ConcurrentLearningController(PAPER, K=[20, 10], Gamma=2.0, P_hat0=PHAT0, kappa=20.0,
-                                      stack_size=10)
+    comp = CompositeController(
+        PAPER, K=[20, 10], Gamma=30.0, P_hat0=PHAT0, kappa=30.0, least_squares=True
+    )
+    cl = ConcurrentLearningController(
+        PAPER, K=[20, 10], Gamma=2.0, P_hat0=PHAT0, kappa=20.0, stack_size=10
+    )
     runs = {c.law: _compiled(c, A, EXCITING, 8.0) for c in (grad, comp, cl)}
     errs = {law: _rel_error(res)[-1] for law, res in runs.items()}
     assert errs["adaptive"] > 0.2, errs
@@ -163,8 +182,9 @@ def test_the_filtered_prediction_identity_holds_along_a_run():
     """a_i tau_f,i = W_i P with W = lam_f M(q, q') + S from the controller's own states
     (exact in continuous time; here the continuous engine at rtol 1e-10)."""
     A = np.array([0.6, 0.8])
-    ctrl = CompositeController(PAPER, K=[20, 10], Gamma=1.0, P_hat0=PHAT0,
-                               least_squares=False, lam_f=8.0, kappa=5.0)
+    ctrl = CompositeController(
+        PAPER, K=[20, 10], Gamma=1.0, P_hat0=PHAT0, least_squares=False, lam_f=8.0, kappa=5.0
+    )
     plant = AnalyticPlant(PAPER, A)
     traj = Waypoints([0, 0], [[1, 2], [-0.5, 1]], [1.0, 1.0])
     import scipy.integrate
@@ -172,12 +192,18 @@ def test_the_filtered_prediction_identity_holds_along_a_run():
     from adaptarm.simulation.continuous import closed_loop_rhs
 
     y0 = np.concatenate([np.zeros(4), ctrl.initial_state()])
-    sol = scipy.integrate.solve_ivp(closed_loop_rhs(plant, ctrl, traj), (0, 2.0), y0,
-                                    method="DOP853", rtol=1e-10, atol=1e-12,
-                                    t_eval=[0.5, 1.0, 1.5, 2.0])
+    sol = scipy.integrate.solve_ivp(
+        closed_loop_rhs(plant, ctrl, traj),
+        (0, 2.0),
+        y0,
+        method="DOP853",
+        rtol=1e-10,
+        atol=1e-12,
+        t_eval=[0.5, 1.0, 1.5, 2.0],
+    )
     n = 2
     for y in sol.y.T:
-        q, qd, x = y[:n], y[n:2 * n], y[2 * n:]
+        q, qd, x = y[:n], y[n : 2 * n], y[2 * n :]
         S, tau_f = ctrl.filtered_pairs(x)
         z0 = np.zeros(n)
         M = PAPER.regressor(q, z0, z0, qd) - PAPER.regressor(q, z0, z0, z0)
@@ -195,10 +221,12 @@ def test_on_the_paper_cubic_row_1_is_not_excited_and_no_law_claims_it_falsely():
     estimate is in fact within 2 % of M(A_hat A^-1) P: no claim is false."""
     traj = Cubic([0, 0], [1.0, 2.0], 1.0)
     A = [0.6, 0.6]
-    comp = CompositeController(PAPER, K=[20, 10], Gamma=30.0, P_hat0=PHAT0, kappa=30.0,
-                               least_squares=True)
-    cl = ConcurrentLearningController(PAPER, K=[20, 10], Gamma=2.0, P_hat0=PHAT0, kappa=20.0,
-                                      stack_size=10)
+    comp = CompositeController(
+        PAPER, K=[20, 10], Gamma=30.0, P_hat0=PHAT0, kappa=30.0, least_squares=True
+    )
+    cl = ConcurrentLearningController(
+        PAPER, K=[20, 10], Gamma=2.0, P_hat0=PHAT0, kappa=20.0, stack_size=10
+    )
     blk = PAPER.blocks[0]
     for ctrl in (comp, cl):
         res = _compiled(ctrl, A, traj, 4.0)
@@ -213,8 +241,7 @@ def test_on_the_paper_cubic_row_1_is_not_excited_and_no_law_claims_it_falsely():
             closed = excitation(res, PAPER, signals="closed-loop", controller=ctrl)
             assert closed.lambda_min[:, 0].max() > 0  # the transient's own excitation
     # the gradient law, with no claim of its own, is far off on row 1
-    grad = _compiled(AdaptiveController(PAPER, K=[20, 10], Gamma=2.0, P_hat0=PHAT0), A, traj,
-                     4.0)
+    grad = _compiled(AdaptiveController(PAPER, K=[20, 10], Gamma=2.0, P_hat0=PHAT0), A, traj, 4.0)
     assert np.abs(grad.P_hat[-1, blk] - grad.target_parameters[blk]).max() > 0.1
 
 
@@ -232,8 +259,9 @@ def test_slotine_li_uses_the_ordinary_parameters():
     rng = np.random.default_rng(0)
     q, qd, a, b = rng.normal(size=(4, 2))
     Y = PAPER.regressor(q, qd, a, b) @ T
-    np.testing.assert_allclose(Y @ theta, PAPER.mass_matrix(q) @ b
-                               + PAPER.coriolis_matrix(q, qd) @ a + PAPER.gravity(q))
+    np.testing.assert_allclose(
+        Y @ theta, PAPER.mass_matrix(q) @ b + PAPER.coriolis_matrix(q, qd) @ a + PAPER.gravity(q)
+    )
     # its estimate never leaves the range of T: the copies stay equal
     ctrl = SlotineLiController(PAPER, K=[20, 10], Gamma=0.5, P_hat0=PHAT0)
     res = _compiled(ctrl, [0.6, 0.8], SINES, 2.0)
@@ -284,8 +312,9 @@ def test_pd_gravity_settles_at_the_predicted_steady_error():
 def test_concurrent_learning_needs_the_sampled_loop():
     ctrl = ConcurrentLearningController(PAPER, K=10.0)
     with pytest.raises(SimulationError, match="needs the sampled-data loop"):
-        simulate_continuous(AnalyticPlant(PAPER, [0.6, 0.6]), ctrl,
-                            Cubic([0, 0], [1, 2], 1.0), duration=0.1)
+        simulate_continuous(
+            AnalyticPlant(PAPER, [0.6, 0.6]), ctrl, Cubic([0, 0], [1, 2], 1.0), duration=0.1
+        )
 
 
 def test_recording_rule_keeps_the_most_informative_points():
@@ -301,13 +330,13 @@ def test_recording_rule_keeps_the_most_informative_points():
     oW = 11 * n * p
 
     def offer(w):
-        work[oW:oW + n * p] = w.ravel()
+        work[oW : oW + n * p] = w.ravel()
         kn.record_stack_jit(work, n, p, s, L.record_tol, L.rows, L.A_hat_inv, x)
 
     def lam_min(i):
         counts, W, _ = ctrl.stack(np.concatenate([np.zeros(n + p), x]))
         blk = model.blocks[i]
-        w = W[:counts[i], i, blk]
+        w = W[: counts[i], i, blk]
         return np.linalg.eigvalsh(w.T @ w)[0] if counts[i] else 0.0
 
     for _ in range(3):
@@ -352,30 +381,47 @@ duration = 0.2
 """
 
 
-@pytest.mark.parametrize("controller, message", [
-    ('law = "slotine"\nK = 10.0', "controller.law: must be one of"),
-    ('law = "pd-gravity"\nKp = [10.0, -1.0]\nKv = 5.0', "controller.Kp"),
-    ('law = "pd-gravity"\nKp = 10.0\nKv = 5.0\nK = 3.0', "controller.K: only with law"),
-    ('law = "slotine-li"\nK = 10.0\ngamma = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]',
-     "controller.gamma: must have 5 entries"),
-    ('law = "slotine-li"\nK = 10.0\ngamma = -1.0', "controller.gamma"),
-    ('law = "slotine-li"\nK = 10.0\ninput_scaling_estimate = [1.0, 1.0]',
-     "controller.input_scaling_estimate: only with law"),
-    ('law = "slotine-li"\nK = 10.0\nrobust = { kind = "projection", lower = [0.0, 0.0, 0.0, '
-     '0.0, 0.0, 0.0, 0.0, 0.0], upper = [9.0, 9.0, 9.0, 9.0, 9.0, 9.0, 9.0, 9.0] }',
-     "controller.robust.kind: projection"),
-    ('law = "slotine-li"\nK = 10.0\ninitial_parameters = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, '
-     '8.0]', "controller.initial_parameters: must give every copy"),
-    ('law = "composite"\nK = 10.0\nprediction_filter = -2.0', "controller.prediction_filter"),
-    ('law = "composite"\nK = 10.0\ngamma = [1.0, 1.0]', "controller.gamma: must have 8"),
-    ('law = "composite"\nK = 10.0\nstack_size = 4', "controller.stack_size: only with law"),
-    ('law = "concurrent-learning"\nK = 10.0\nstack_size = 0', "controller.stack_size: must be"),
-    ('law = "concurrent-learning"\nK = 10.0\nstack_size = 2.5', "controller.stack_size: must be"),
-    ('law = "concurrent-learning"\nK = 10.0\nstack_size = 1e9',
-     "controller.stack_size: must be at most 1000 slots per row"),
-    ('law = "concurrent-learning"\nK = 10.0\nrecord_tol = 0.0', "controller.record_tol"),
-    ('law = "concurrent-learning"\nK = -10.0', "controller.K"),
-])
+@pytest.mark.parametrize(
+    "controller, message",
+    [
+        ('law = "slotine"\nK = 10.0', "controller.law: must be one of"),
+        ('law = "pd-gravity"\nKp = [10.0, -1.0]\nKv = 5.0', "controller.Kp"),
+        ('law = "pd-gravity"\nKp = 10.0\nKv = 5.0\nK = 3.0', "controller.K: only with law"),
+        (
+            'law = "slotine-li"\nK = 10.0\ngamma = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]',
+            "controller.gamma: must have 5 entries",
+        ),
+        ('law = "slotine-li"\nK = 10.0\ngamma = -1.0', "controller.gamma"),
+        (
+            'law = "slotine-li"\nK = 10.0\ninput_scaling_estimate = [1.0, 1.0]',
+            "controller.input_scaling_estimate: only with law",
+        ),
+        (
+            'law = "slotine-li"\nK = 10.0\nrobust = { kind = "projection", lower = [0.0, 0.0, 0.0, '
+            "0.0, 0.0, 0.0, 0.0, 0.0], upper = [9.0, 9.0, 9.0, 9.0, 9.0, 9.0, 9.0, 9.0] }",
+            "controller.robust.kind: projection",
+        ),
+        (
+            'law = "slotine-li"\nK = 10.0\n'
+            "initial_parameters = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]",
+            "controller.initial_parameters: must give every copy",
+        ),
+        ('law = "composite"\nK = 10.0\nprediction_filter = -2.0', "controller.prediction_filter"),
+        ('law = "composite"\nK = 10.0\ngamma = [1.0, 1.0]', "controller.gamma: must have 8"),
+        ('law = "composite"\nK = 10.0\nstack_size = 4', "controller.stack_size: only with law"),
+        ('law = "concurrent-learning"\nK = 10.0\nstack_size = 0', "controller.stack_size: must be"),
+        (
+            'law = "concurrent-learning"\nK = 10.0\nstack_size = 2.5',
+            "controller.stack_size: must be",
+        ),
+        (
+            'law = "concurrent-learning"\nK = 10.0\nstack_size = 1e9',
+            "controller.stack_size: must be at most 1000 slots per row",
+        ),
+        ('law = "concurrent-learning"\nK = 10.0\nrecord_tol = 0.0', "controller.record_tol"),
+        ('law = "concurrent-learning"\nK = -10.0', "controller.K"),
+    ],
+)
 def test_bad_law_keys_get_one_line_error_and_exit_2(tmp_path, capsys, controller, message):
     path = tmp_path / "s.toml"
     path.write_text(BASE + "[controller]\n" + controller + "\n")
@@ -400,8 +446,10 @@ def test_concurrent_learning_stack_size_is_bounded_in_the_api():
 
 
 def test_concurrent_learning_in_continuous_mode_is_a_scenario_error():
-    text = (BASE.replace('mode = "sampled"\n', "")
-            + '[controller]\nlaw = "concurrent-learning"\nK = 10.0\n')
+    text = (
+        BASE.replace('mode = "sampled"\n', "")
+        + '[controller]\nlaw = "concurrent-learning"\nK = 10.0\n'
+    )
     with pytest.raises(ScenarioError, match="needs simulation.mode = 'sampled'"):
         adaptarm.load_scenario(_toml(text))
 
@@ -412,13 +460,21 @@ def _toml(text):
     return tomllib.loads(text)
 
 
-@pytest.mark.parametrize("law, extra", [
-    ("pd-gravity", "Kp = [30.0, 20.0]\nKv = [15.0, 8.0]"),
-    ("slotine-li", "K = [20.0, 10.0]\ngamma = 0.5\ninitial_parameters = [2.0, 1.0, 0.5, 3.0, 1.6]"),
-    ("composite", "K = [20.0, 10.0]\ngamma = 2.0\nrobust = { kind = \"sigma\", sigma = 0.1 }"),
-    ("concurrent-learning", "K = [20.0, 10.0]\ngamma = 2.0\nstack_size = 6\n"
-                            "prediction_gain = 10.0"),
-])
+@pytest.mark.parametrize(
+    "law, extra",
+    [
+        ("pd-gravity", "Kp = [30.0, 20.0]\nKv = [15.0, 8.0]"),
+        (
+            "slotine-li",
+            "K = [20.0, 10.0]\ngamma = 0.5\ninitial_parameters = [2.0, 1.0, 0.5, 3.0, 1.6]",
+        ),
+        ("composite", 'K = [20.0, 10.0]\ngamma = 2.0\nrobust = { kind = "sigma", sigma = 0.1 }'),
+        (
+            "concurrent-learning",
+            "K = [20.0, 10.0]\ngamma = 2.0\nstack_size = 6\nprediction_gain = 10.0",
+        ),
+    ],
+)
 def test_each_law_runs_from_a_scenario(law, extra):
     scn = adaptarm.load_scenario(_toml(BASE + f'[controller]\nlaw = "{law}"\n{extra}\n'))
     res = adaptarm.simulate(scn)
@@ -427,15 +483,21 @@ def test_each_law_runs_from_a_scenario(law, extra):
     assert res.solver["engine"] == "compiled"
 
 
-@pytest.mark.parametrize("make", [
-    lambda: PDGravityController(PAPER, Kp=[30.0, 20.0], Kv=[15.0, 8.0]),
-    lambda: SlotineLiController(PAPER, K=[20.0, 10.0], Gamma=0.5, P_hat0=PHAT0),
-    lambda: CompositeController(PAPER, K=[20.0, 10.0], Gamma=5.0, P_hat0=PHAT0, kappa=5.0),
-    lambda: CompositeController(PAPER, K=[20.0, 10.0], Gamma=5.0, P_hat0=PHAT0, kappa=5.0,
-                                least_squares=True),
-    lambda: ConcurrentLearningController(PAPER, K=[20.0, 10.0], Gamma=2.0, P_hat0=PHAT0,
-                                         kappa=5.0, stack_size=4),
-], ids=["pd-gravity", "slotine-li", "composite", "composite-ls", "concurrent-learning"])
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: PDGravityController(PAPER, Kp=[30.0, 20.0], Kv=[15.0, 8.0]),
+        lambda: SlotineLiController(PAPER, K=[20.0, 10.0], Gamma=0.5, P_hat0=PHAT0),
+        lambda: CompositeController(PAPER, K=[20.0, 10.0], Gamma=5.0, P_hat0=PHAT0, kappa=5.0),
+        lambda: CompositeController(
+            PAPER, K=[20.0, 10.0], Gamma=5.0, P_hat0=PHAT0, kappa=5.0, least_squares=True
+        ),
+        lambda: ConcurrentLearningController(
+            PAPER, K=[20.0, 10.0], Gamma=2.0, P_hat0=PHAT0, kappa=5.0, stack_size=4
+        ),
+    ],
+    ids=["pd-gravity", "slotine-li", "composite", "composite-ls", "concurrent-learning"],
+)
 def test_each_law_runs_in_the_real_time_controller_compiled_and_python_alike(make):
     """adaptarm.realtime.Controller runs each law in its compiled step; the Python path (the
     law's evaluate and post_update) gives the same torques and state to 1e-12."""
@@ -452,14 +514,23 @@ def test_each_law_runs_in_the_real_time_controller_compiled_and_python_alike(mak
         ref = traj(t)
         q = ref.q_d + 0.01 * np.sin(3 * t + np.arange(2))
         qd = ref.qd_d + 0.02 * rng.normal(size=2)
-        np.testing.assert_allclose(fast.step(t, q, qd), slow.step(t, q, qd), rtol=1e-12,
-                                   atol=1e-12)
+        np.testing.assert_allclose(fast.step(t, q, qd), slow.step(t, q, qd), rtol=1e-12, atol=1e-12)
     a, b = fast.state(), slow.state()
     np.testing.assert_allclose(a.x, b.x, rtol=1e-12, atol=1e-12)
 
 
-@pytest.mark.parametrize("law", ["adaptive", "non-adaptive", "computed-torque", "pd-gravity",
-                                 "slotine-li", "composite", "concurrent-learning"])
+@pytest.mark.parametrize(
+    "law",
+    [
+        "adaptive",
+        "non-adaptive",
+        "computed-torque",
+        "pd-gravity",
+        "slotine-li",
+        "composite",
+        "concurrent-learning",
+    ],
+)
 def test_controller_section_takes_the_keys_the_catalogue_declares(law):
     """Each law's validated [controller] holds the common keys and exactly the keys its catalogue
     entry declares; a key only other laws take is refused naming those laws."""
@@ -467,21 +538,28 @@ def test_controller_section_takes_the_keys_the_catalogue_declares(law):
 
     entry = CATALOGUE[law]
     gains = {"Kp": 25.0, "Kv": 10.0} if "Kp" in entry.keys else {"K": 10.0}
-    sim = ({"mode": "sampled", "duration": 1.0} if law == "concurrent-learning"
-           else {"duration": 1.0})
-    raw = {"controller": {"law": law, **gains}, "trajectory": {"qf": [0.5, 0.5], "tf": 0.5},
-           "simulation": sim}
+    sim = (
+        {"mode": "sampled", "duration": 1.0} if law == "concurrent-learning" else {"duration": 1.0}
+    )
+    raw = {
+        "controller": {"law": law, **gains},
+        "trajectory": {"qf": [0.5, 0.5], "tf": 0.5},
+        "simulation": sim,
+    }
     ctrl = adaptarm.load_scenario(raw)["controller"]
     extra = {"initial_parameter_scale"} if "initial_parameters" in entry.keys else set()
     assert set(ctrl) == {"law", "friction", "filter"} | set(entry.keys) | extra
-    assert isinstance(adaptarm.scenario.build_controller(ctrl, TwoLinkPlanar.paper()),
-                      type(adaptarm.scenario.build(adaptarm.load_scenario(raw)).controller))
+    assert isinstance(
+        adaptarm.scenario.build_controller(ctrl, TwoLinkPlanar.paper()),
+        type(adaptarm.scenario.build(adaptarm.load_scenario(raw)).controller),
+    )
     for key, owners in LAW_KEYS.items():
         if key in entry.keys:
             continue
         bad = {"controller": {**raw["controller"], key: 1.0}}
         with pytest.raises(ScenarioError) as info:
             adaptarm.load_scenario({**raw, **bad})
-        assert str(info.value) == (f"controller.{key}: only with law = "
-                                   + " or ".join(repr(o) for o in owners))
+        assert str(info.value) == (
+            f"controller.{key}: only with law = " + " or ".join(repr(o) for o in owners)
+        )
         assert law not in owners

@@ -16,8 +16,13 @@ def test_imports_point_down():
     if not Path(exe).exists():
         pytest.skip("import-linter is not installed")
     env = {"PYTHONPATH": str(ROOT / "src"), "PATH": str(Path(sys.executable).parent)}
-    out = subprocess.run([exe, "--config", str(ROOT / "pyproject.toml")], cwd=ROOT,
-                         capture_output=True, text=True, env=env)
+    out = subprocess.run(
+        [exe, "--config", str(ROOT / "pyproject.toml")],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        env=env,
+    )
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-2000:]
     assert re.search(r"Contracts: [1-9][0-9]* kept, 0 broken", out.stdout), out.stdout[-3000:]
     # the real-time controller imports nothing of the simulator (runner, batch, loops)

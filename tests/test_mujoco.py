@@ -51,8 +51,9 @@ def test_mujoco_mass_matrix_is_pinocchio_plus_armature(name):
     arm = np.linspace(0.01, 0.1, n)
     plant = MujocoPlant(robot, np.ones(n), armature=arm)
     q = np.random.default_rng(4).uniform(-np.pi, np.pi, n)
-    np.testing.assert_allclose(plant.mass_matrix(q), robot.mass_matrix(q) + np.diag(arm),
-                               rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(
+        plant.mass_matrix(q), robot.mass_matrix(q) + np.diag(arm), rtol=1e-9, atol=1e-12
+    )
 
 
 def test_motor_gear_is_the_input_scaling():
@@ -82,7 +83,8 @@ def test_two_link_mujoco_matches_analytic(friction):
     G = -arm.mass_matrix(q) @ plant.acceleration(0.0, q, np.zeros(2), np.zeros(2))
     P = arm.parameters
     np.testing.assert_allclose(
-        G, [P[3] * np.cos(q[0]) + P[4] * np.cos(q.sum()), P[7] * np.cos(q.sum())], rtol=1e-10)
+        G, [P[3] * np.cos(q[0]) + P[4] * np.cos(q.sum()), P[7] * np.cos(q.sum())], rtol=1e-10
+    )
 
 
 def test_mujoco_coulomb_friction_opposes_motion_and_is_bounded():
@@ -98,8 +100,9 @@ def test_mujoco_coulomb_friction_opposes_motion_and_is_bounded():
         q = rng.uniform(-np.pi, np.pi, n)
         qd = rng.normal(0, 1, n)
         tau = rng.normal(0, 5, n)
-        f = robot.mass_matrix(q) @ (with_f.acceleration(0, q, qd, tau)
-                                    - without.acceleration(0, q, qd, tau))
+        f = robot.mass_matrix(q) @ (
+            with_f.acceleration(0, q, qd, tau) - without.acceleration(0, q, qd, tau)
+        )
         assert qd @ f < 0
         assert np.all(np.abs(f) <= Fc * (1 + 1e-6))
 
@@ -114,8 +117,11 @@ def test_mujoco_scenario_for_two_link_paper_arm_matches_analytic_run():
     raw = {
         "robot": {"model": "two-link-paper"},
         "plant": {"input_scaling": [0.6, 0.6]},
-        "controller": {"K": 5.0, "gamma": 0.5,
-                       "initial_parameters": [2.0, 1.0, 0.5, 3.0, 1.6, 1.0, 0.5, 1.6]},
+        "controller": {
+            "K": 5.0,
+            "gamma": 0.5,
+            "initial_parameters": [2.0, 1.0, 0.5, 3.0, 1.6, 1.0, 0.5, 1.6],
+        },
         "trajectory": {"q0": [0.0, 0.0], "qf": [1.0, 2.0], "tf": 1.0},
         "simulation": {"duration": 1.5, "output_dt": 0.01, "rtol": 1e-9, "atol": 1e-11},
     }
@@ -137,9 +143,12 @@ def _panda(engine, law):
     raw = {
         "robot": {"model": "panda"},
         "plant": {"engine": engine, "input_scaling": A.tolist(), "initial_q": PANDA_Q0},
-        "controller": {"law": law, "K": [40.0, 40.0, 20.0, 20.0, 5.0, 5.0, 2.0],
-                       "filter": {"lambda": 10.0},
-                       "initial_parameter_scale": 0.5},
+        "controller": {
+            "law": law,
+            "K": [40.0, 40.0, 20.0, 20.0, 5.0, 5.0, 2.0],
+            "filter": {"lambda": 10.0},
+            "initial_parameter_scale": 0.5,
+        },
         "trajectory": {"kind": "cubic", "q0": PANDA_Q0, "qf": PANDA_QF, "tf": TF},
         "simulation": {"duration": T, "output_dt": 0.01, "rtol": 1e-6, "atol": 1e-8},
     }
@@ -206,12 +215,21 @@ def test_prismatic_joints_unlocked_panda_fingers():
     plant = MujocoPlant(robot, np.linspace(0.5, 1.5, 9), viscous=0.3, armature=0.01)
     assert [plant.mj_model.jnt_type[j] for j in (7, 8)] == [2, 2]  # mjJNT_SLIDE
     rng = np.random.default_rng(8)
-    _compare(plant, PinocchioPlant(robot, np.linspace(0.5, 1.5, 9), viscous=0.3, armature=0.01),
-             rng, 9, k=5)
+    _compare(
+        plant,
+        PinocchioPlant(robot, np.linspace(0.5, 1.5, 9), viscous=0.3, armature=0.01),
+        rng,
+        9,
+        k=5,
+    )
     q, qd, qr_d, qr_dd = (rng.normal(size=9) for _ in range(4))
     rhs = robot.mass_matrix(q) @ qr_dd + robot.coriolis_matrix(q, qd) @ qr_d + robot.gravity(q)
-    np.testing.assert_allclose(robot.regressor(q, qd, qr_d, qr_dd) @ robot.parameters, rhs,
-                               rtol=1e-9, atol=1e-9 * np.abs(rhs).max())
+    np.testing.assert_allclose(
+        robot.regressor(q, qd, qr_d, qr_dd) @ robot.parameters,
+        rhs,
+        rtol=1e-9,
+        atol=1e-9 * np.abs(rhs).max(),
+    )
 
 
 def test_time_varying_input_scaling_moves_the_gear():
@@ -225,5 +243,6 @@ def test_time_varying_input_scaling_moves_the_gear():
     args = (np.array([0.3, -0.2]), np.zeros(2))
     tau = np.array([0.2, -0.1])
     da = plant.acceleration(1.0, *args, tau) - plant.acceleration(1.0, *args, 0 * tau)
-    np.testing.assert_allclose(robot.mass_matrix(args[0]) @ da, 2.0 * plant.input_scaling * tau,
-                               rtol=1e-9)
+    np.testing.assert_allclose(
+        robot.mass_matrix(args[0]) @ da, 2.0 * plant.input_scaling * tau, rtol=1e-9
+    )

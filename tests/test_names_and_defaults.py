@@ -32,18 +32,39 @@ def _same(a, b):
 
 
 def test_controllers_take_the_scenarios_names():
-    _same(AdaptiveController(MODEL, K=20.0, Ki=5.0, gamma=[0.5] * 8, initial_parameters=P0,
-                             input_scaling_estimate=[1.0, 2.0], filter={"lambda": 4.0}),
-          AdaptiveController(MODEL, K=20.0, Ki=5.0, Gamma=[0.5] * 8, P_hat0=P0, A_hat=[1.0, 2.0],
-                             filter=ErrorFilter.first_order(4.0, 2)))
-    _same(CompositeController(MODEL, K=20.0, gamma=2.0, prediction_filter=4.0,
-                              prediction_gain=3.0, least_squares=True),
-          CompositeController(MODEL, K=20.0, Gamma=2.0, lam_f=4.0, kappa=3.0,
-                              least_squares=True))
-    _same(ComputedTorqueController(MODEL, Kp=30.0, Kv=10.0, input_scaling_estimate=0.8),
-          ComputedTorqueController(MODEL, Kp=30.0, Kv=10.0, A_hat=0.8))
-    _same(SlotineLiController(MODEL, K=10.0, gamma=0.5),
-          SlotineLiController(MODEL, K=10.0, Gamma=0.5))
+    _same(
+        AdaptiveController(
+            MODEL,
+            K=20.0,
+            Ki=5.0,
+            gamma=[0.5] * 8,
+            initial_parameters=P0,
+            input_scaling_estimate=[1.0, 2.0],
+            filter={"lambda": 4.0},
+        ),
+        AdaptiveController(
+            MODEL,
+            K=20.0,
+            Ki=5.0,
+            Gamma=[0.5] * 8,
+            P_hat0=P0,
+            A_hat=[1.0, 2.0],
+            filter=ErrorFilter.first_order(4.0, 2),
+        ),
+    )
+    _same(
+        CompositeController(
+            MODEL, K=20.0, gamma=2.0, prediction_filter=4.0, prediction_gain=3.0, least_squares=True
+        ),
+        CompositeController(MODEL, K=20.0, Gamma=2.0, lam_f=4.0, kappa=3.0, least_squares=True),
+    )
+    _same(
+        ComputedTorqueController(MODEL, Kp=30.0, Kv=10.0, input_scaling_estimate=0.8),
+        ComputedTorqueController(MODEL, Kp=30.0, Kv=10.0, A_hat=0.8),
+    )
+    _same(
+        SlotineLiController(MODEL, K=10.0, gamma=0.5), SlotineLiController(MODEL, K=10.0, Gamma=0.5)
+    )
 
 
 def test_both_names_of_one_keyword_is_one_error():
@@ -65,15 +86,27 @@ def test_the_real_time_controller_takes_the_scenarios_names():
     from adaptarm.trajectories import Cubic
 
     traj = Cubic([0.0, 0.0], [1.0, 2.0], 1.0)
-    a = Controller(MODEL, traj, K=20.0, Ki=5.0, gamma=0.5, initial_parameters=P0,
-                   input_scaling_estimate=[1.0, 1.2], filter={"lambda": 5.0})
+    a = Controller(
+        MODEL,
+        traj,
+        K=20.0,
+        Ki=5.0,
+        gamma=0.5,
+        initial_parameters=P0,
+        input_scaling_estimate=[1.0, 1.2],
+        filter={"lambda": 5.0},
+    )
     b = Controller(MODEL, traj, K=20.0, Ki=5.0, Gamma=0.5, P_hat0=P0, A_hat=[1.0, 1.2])
     q, qd = np.array([0.01, -0.02]), np.array([0.1, 0.0])
     np.testing.assert_array_equal(a.step(0.0, q, qd), b.step(0.0, q, qd))
 
 
-SCN = {"plant": {"input_scaling": [0.6, 0.6]}, "controller": {"K": 20.0},
-       "trajectory": {"qf": [1.0, 2.0], "tf": 1.0}, "simulation": {"duration": 0.1}}
+SCN = {
+    "plant": {"input_scaling": [0.6, 0.6]},
+    "controller": {"K": 20.0},
+    "trajectory": {"qf": [1.0, 2.0], "tf": 1.0},
+    "simulation": {"duration": 0.1},
+}
 
 
 def test_a_left_out_default_that_changes_the_law_is_said_once():
@@ -88,28 +121,34 @@ def test_a_left_out_default_that_changes_the_law_is_said_once():
         warnings.simplefilter("error", DefaultWarning)
         adaptarm.load_scenario(scn.to_dict())
         scn.updated({"controller.K": 10.0})
-        full = {**SCN, "controller": {"K": 20.0, "Ki": 0.0, "gamma": 1.0,
-                                      "initial_parameter_scale": 0.5}}
+        full = {
+            **SCN,
+            "controller": {"K": 20.0, "Ki": 0.0, "gamma": 1.0, "initial_parameter_scale": 0.5},
+        }
         adaptarm.load_scenario(full)
         # computed torque takes none of those keys
-        adaptarm.load_scenario({**SCN, "controller": {"law": "computed-torque", "Kp": 30.0,
-                                                      "Kv": 10.0}})
+        adaptarm.load_scenario(
+            {**SCN, "controller": {"law": "computed-torque", "Kp": 30.0, "Kv": 10.0}}
+        )
 
 
 def test_a_bad_scenario_gets_its_error_and_no_warning(tmp_path, capsys):
     path = tmp_path / "bad.toml"
-    path.write_text('[controller]\nK = 20.0\ngama = 1.0\n[trajectory]\nqf = [1.0, 2.0]\n'
-                    'tf = 1.0\n')
+    path.write_text("[controller]\nK = 20.0\ngama = 1.0\n[trajectory]\nqf = [1.0, 2.0]\ntf = 1.0\n")
     assert cli.main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
     assert capsys.readouterr().err.strip().splitlines() == [
-        "adaptarm: error: controller.gama: unknown key (did you mean 'gamma'?)"]
+        "adaptarm: error: controller.gama: unknown key (did you mean 'gamma'?)"
+    ]
 
 
 def test_the_command_line_says_the_default_in_one_line(tmp_path, capsys):
     path = tmp_path / "ok.toml"
-    path.write_text('[controller]\nK = 20.0\ngamma = 0.5\ninitial_parameter_scale = 0.5\n'
-                    '[trajectory]\nqf = [1.0, 2.0]\ntf = 1.0\n[simulation]\nduration = 0.05\n')
+    path.write_text(
+        "[controller]\nK = 20.0\ngamma = 0.5\ninitial_parameter_scale = 0.5\n"
+        "[trajectory]\nqf = [1.0, 2.0]\ntf = 1.0\n[simulation]\nduration = 0.05\n"
+    )
     assert cli.main(["run", str(path), "--out", str(tmp_path / "o"), "--no-plots"]) == 0
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["adaptarm: warning: controller: not given, so by default Ki = 0 (no integral "
-                   "action)"]
+    assert err == [
+        "adaptarm: warning: controller: not given, so by default Ki = 0 (no integral action)"
+    ]

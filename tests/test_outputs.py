@@ -37,8 +37,10 @@ def _one_line_error(code, err):
 
 def _tree(folder: Path) -> dict:
     """Every entry under ``folder`` with its bytes (None for a folder)."""
-    return {p.relative_to(folder).as_posix(): (None if p.is_dir() else p.read_bytes())
-            for p in sorted(folder.rglob("*"))}
+    return {
+        p.relative_to(folder).as_posix(): (None if p.is_dir() else p.read_bytes())
+        for p in sorted(folder.rglob("*"))
+    }
 
 
 def _sweep_file(tmp_path, runs=4, chunk=2, name="s.toml", duration=0.2):
@@ -114,9 +116,20 @@ def test_out_must_not_be_cwd_root_home_a_parent_or_a_file(tmp_path, scn, capsys,
     os.symlink(tmp_path, work / "link")
     sweep = _sweep_file(tmp_path)
     for bad in (".", "/", "~", str(home), "..", "file", "link"):
-        for argv in (["run", scn, "--out", bad, "--no-plots"],
-                     ["sweep", sweep, "--out", bad, "--resume", "--workers", "1",
-                      "--no-progress", "--no-plots"]):
+        for argv in (
+            ["run", scn, "--out", bad, "--no-plots"],
+            [
+                "sweep",
+                sweep,
+                "--out",
+                bad,
+                "--resume",
+                "--workers",
+                "1",
+                "--no-progress",
+                "--no-plots",
+            ],
+        ):
             code, err = _cli(capsys, *argv)
             assert _one_line_error(code, err), (bad, argv[0], err)
     assert sorted(p.name for p in work.iterdir()) == ["file", "link"]
@@ -174,8 +187,9 @@ def test_a_folder_appearing_at_out_during_the_run_survives(tmp_path, scn, capsys
     assert str(kept) in err and (kept / "metrics.json").exists()
 
 
-def test_a_file_added_to_an_earlier_output_during_the_run_survives(tmp_path, scn, capsys,
-                                                                    monkeypatch):
+def test_a_file_added_to_an_earlier_output_during_the_run_survives(
+    tmp_path, scn, capsys, monkeypatch
+):
     import adaptarm.commands._outputs as outputs
 
     out = tmp_path / "o"
@@ -205,8 +219,17 @@ def test_a_file_appearing_in_a_sweep_folder_is_never_overwritten(tmp_path, capsy
         return real(table, spec)
 
     monkeypatch.setattr(sweep_mod, "summarize", racing)
-    code, err = _cli(capsys, "sweep", _sweep_file(tmp_path), "--out", out, "--workers", "1",
-                     "--no-progress", "--no-plots")
+    code, err = _cli(
+        capsys,
+        "sweep",
+        _sweep_file(tmp_path),
+        "--out",
+        out,
+        "--workers",
+        "1",
+        "--no-progress",
+        "--no-plots",
+    )
     assert _one_line_error(code, err) and "runs.parquet" in err
     assert (out / "runs.parquet").read_text() == "mine\n"
 
@@ -236,8 +259,17 @@ def test_a_failed_command_leaves_no_parent_folders(tmp_path, scn, capsys, monkey
         raise SimulationError("the model cannot be built")
 
     monkeypatch.setattr(sweep_mod, "_schema", broken)  # fails before the first chunk
-    code, err = _cli(capsys, "sweep", _sweep_file(tmp_path), "--out", "deep/a/b/out",
-                     "--workers", "1", "--no-progress", "--no-plots")
+    code, err = _cli(
+        capsys,
+        "sweep",
+        _sweep_file(tmp_path),
+        "--out",
+        "deep/a/b/out",
+        "--workers",
+        "1",
+        "--no-progress",
+        "--no-plots",
+    )
     assert _one_line_error(code, err) and not (tmp_path / "deep").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml", "s.toml", "scn.toml"]
 
@@ -248,8 +280,19 @@ def test_outputs_get_the_users_permissions(tmp_path, scn, capsys, umask, fmode, 
     old = os.umask(umask)
     try:
         assert _cli(capsys, "run", scn, "--out", tmp_path / "r", "--no-plots")[0] == 0
-        assert _cli(capsys, "sweep", _sweep_file(tmp_path), "--out", tmp_path / "sw",
-                    "--workers", "1", "--no-progress")[0] == 0
+        assert (
+            _cli(
+                capsys,
+                "sweep",
+                _sweep_file(tmp_path),
+                "--out",
+                tmp_path / "sw",
+                "--workers",
+                "1",
+                "--no-progress",
+            )[0]
+            == 0
+        )
     finally:
         os.umask(old)
     mode = lambda p: stat.S_IMODE(p.stat().st_mode)  # noqa: E731
@@ -257,8 +300,13 @@ def test_outputs_get_the_users_permissions(tmp_path, scn, capsys, umask, fmode, 
     assert mode(r) == dmode and mode(sw) == dmode
     for f in ("metrics.json", "timeseries.csv", "scenario.json", "run.json", ".adaptarm-output"):
         assert mode(r / f) == fmode, f
-    for f in ("runs.parquet", "summary.json", "sweep.json", ".adaptarm-output",
-              "plots/distributions.png"):
+    for f in (
+        "runs.parquet",
+        "summary.json",
+        "sweep.json",
+        ".adaptarm-output",
+        "plots/distributions.png",
+    ):
         assert mode(sw / f) == fmode, f
     assert mode(sw / "chunks") == dmode and mode(sw / "plots") == dmode
     assert all(mode(c) == fmode for c in (sw / "chunks").iterdir())
@@ -294,8 +342,18 @@ def test_kill_9_of_a_sweep_ends_its_workers_and_frees_its_folder(tmp_path, capsy
     sweep = _sweep_file(tmp_path, runs=800, chunk=5, duration=100.0)  # ~0.1 s a run
     out = tmp_path / "sw"
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
-    cmd = [sys.executable, "-m", "adaptarm", "sweep", str(sweep), "--out", str(out),
-           "--no-plots", "--no-progress", "--workers"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "adaptarm",
+        "sweep",
+        str(sweep),
+        "--out",
+        str(out),
+        "--no-plots",
+        "--no-progress",
+        "--workers",
+    ]
     chunks = lambda: len(list((out / "chunks").glob("runs-*.parquet")))  # noqa: E731
 
     def wait_for_chunks(proc, n):
@@ -304,18 +362,20 @@ def test_kill_9_of_a_sweep_ends_its_workers_and_frees_its_folder(tmp_path, capsy
             assert proc.poll() is None, proc.stderr.read().decode()
             time.sleep(0.05)
 
-    proc = subprocess.Popen(cmd + ["2"], env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE)
+    proc = subprocess.Popen(cmd + ["2"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     problems = []
     try:
         wait_for_chunks(proc, 1)
         workers = _children(proc.pid)
         assert len(workers) >= 2
         try:  # a second sweep on the same folder while the first runs: refused at once
-            second = subprocess.run(cmd + ["1", "--resume"], env=env, capture_output=True,
-                                    text=True, timeout=60)
-            if not (_one_line_error(second.returncode, second.stderr)
-                    and "another adaptarm command" in second.stderr):
+            second = subprocess.run(
+                cmd + ["1", "--resume"], env=env, capture_output=True, text=True, timeout=60
+            )
+            if not (
+                _one_line_error(second.returncode, second.stderr)
+                and "another adaptarm command" in second.stderr
+            ):
                 problems.append(f"a second sweep was not refused ({second.stderr!r})")
         except subprocess.TimeoutExpired:
             problems.append("a second sweep on the same folder ran alongside the first")
@@ -335,8 +395,9 @@ def test_kill_9_of_a_sweep_ends_its_workers_and_frees_its_folder(tmp_path, capsy
     from adaptarm.io import output_folder
     from adaptarm.sweep import load_sweep
 
-    with output_folder(out, "sweep", fingerprint=load_sweep(sweep).fingerprint(),
-                       resume=True) as folder:
+    with output_folder(
+        out, "sweep", fingerprint=load_sweep(sweep).fingerprint(), resume=True
+    ) as folder:
         names = [p.name for p in (out / "chunks").iterdir()]  # leftovers of the kill removed
         assert names and all(folder.has(f"chunks/{name}") for name in names)
 
@@ -393,8 +454,11 @@ def test_a_killed_runs_staging_folder_is_cleared_by_the_next_run(tmp_path, scn, 
         os.close(fd)
     assert not stale.exists() and busy.exists() and (aside / "prev").exists()
     assert (mine / "thesis.txt").read_text() == "chapter 1"
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".adaptarm-tmp-o-")
-                and p not in (busy, aside, mine)]
+    assert not [
+        p
+        for p in tmp_path.iterdir()
+        if p.name.startswith(".adaptarm-tmp-o-") and p not in (busy, aside, mine)
+    ]
 
 
 def test_an_animation_added_to_a_run_keeps_it_adaptarms(tmp_path, scn, capsys):

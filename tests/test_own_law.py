@@ -47,17 +47,29 @@ def test_the_example_law_is_its_equations():
     K = np.array([[20.0, 1.0], [1.0, 15.0]])
     Ki = np.diag([40.0, 30.0])
     Gamma = np.diag(rng.uniform(0.5, 4.0, 8))
-    law = _law()(model, A_hat=[0.8, 1.3], K=K, Ki=Ki, gamma=np.diag(Gamma), nu=0.3,
-                 P_hat0=P_HAT0)
+    law = _law()(model, A_hat=[0.8, 1.3], K=K, Ki=Ki, gamma=np.diag(Gamma), nu=0.3, P_hat0=P_HAT0)
     for _ in range(20):
         q, qd, q_d, qd_d, qdd_d, z = rng.normal(size=(6, 2))
         x = law.initial_state()
         x[:2] = z
         x[2:10] = rng.normal(size=8)
         tau, dx = law.evaluate(0.0, q, qd, Reference(q_d, qd_d, qdd_d), x)
-        tau_o, r_o, dP_o = _oracle(model, q, qd, q_d, qd_d, qdd_d, z, x[2:10], lam=5.0, K=K,
-                                   Ki=Ki, Gamma=Gamma, nu=0.3,
-                                   A_hat_inv=1.0 / np.array([0.8, 1.3]))
+        tau_o, r_o, dP_o = _oracle(
+            model,
+            q,
+            qd,
+            q_d,
+            qd_d,
+            qdd_d,
+            z,
+            x[2:10],
+            lam=5.0,
+            K=K,
+            Ki=Ki,
+            Gamma=Gamma,
+            nu=0.3,
+            A_hat_inv=1.0 / np.array([0.8, 1.3]),
+        )
         np.testing.assert_allclose(tau, tau_o, rtol=1e-13, atol=1e-12)
         np.testing.assert_allclose(dx[:2], r_o, rtol=0, atol=1e-14)
         np.testing.assert_allclose(dx[2:10], dP_o, rtol=1e-13, atol=1e-14)
@@ -81,10 +93,19 @@ def test_nu_zero_is_the_papers_gradient_law():
 
 def _continuous_scenario():
     scn = adaptarm.load_scenario(LAW_TOML).to_dict()
-    sim = {k: v for k, v in scn["simulation"].items()
-           if k not in ("rate_hz", "substeps", "engine", "integrator")}
-    scn["simulation"] = {**sim, "mode": "continuous", "rtol": 1e-10, "atol": 1e-12,
-                         "duration": 2.0, "output_dt": 0.01}
+    sim = {
+        k: v
+        for k, v in scn["simulation"].items()
+        if k not in ("rate_hz", "substeps", "engine", "integrator")
+    }
+    scn["simulation"] = {
+        **sim,
+        "mode": "continuous",
+        "rtol": 1e-10,
+        "atol": 1e-12,
+        "duration": 2.0,
+        "output_dt": 0.01,
+    }
     return scn
 
 
@@ -101,15 +122,29 @@ def test_the_example_matches_an_independent_continuous_solve():
     def rhs(t, y):
         q, qd, z, P_hat = y[:2], y[2:4], y[4:6], y[6:]
         q_d, qd_d, qdd_d = traj(t)
-        tau, r, dP = _oracle(model, q, qd, q_d, qd_d, qdd_d, z, P_hat, lam=5.0, K=K, Ki=Ki,
-                             Gamma=Gamma, nu=0.3, A_hat_inv=np.ones(2))
-        qdd = np.linalg.solve(model.mass_matrix(q),
-                              A * tau - model.coriolis_matrix(q, qd) @ qd - model.gravity(q))
+        tau, r, dP = _oracle(
+            model,
+            q,
+            qd,
+            q_d,
+            qd_d,
+            qdd_d,
+            z,
+            P_hat,
+            lam=5.0,
+            K=K,
+            Ki=Ki,
+            Gamma=Gamma,
+            nu=0.3,
+            A_hat_inv=np.ones(2),
+        )
+        qdd = np.linalg.solve(
+            model.mass_matrix(q), A * tau - model.coriolis_matrix(q, qd) @ qd - model.gravity(q)
+        )
         return np.concatenate([qd, qdd, r, dP])
 
     y0 = np.concatenate([np.zeros(4), np.zeros(2), P_HAT0])
-    sol = solve_ivp(rhs, (0.0, 2.0), y0, method="DOP853", t_eval=res.t, rtol=1e-11,
-                    atol=1e-13)
+    sol = solve_ivp(rhs, (0.0, 2.0), y0, method="DOP853", t_eval=res.t, rtol=1e-11, atol=1e-13)
     assert sol.success
     np.testing.assert_allclose(res.q, sol.y[:2].T, rtol=0, atol=1e-7)
     np.testing.assert_allclose(res.P_hat, sol.y[6:].T, rtol=0, atol=1e-7)
@@ -133,8 +168,9 @@ def test_the_law_file_runs_alike_in_the_sampled_engines_and_the_real_time_step()
         assert ctl._fast is not None
         if not compiled:
             ctl._fast = None  # the Python step: the law's evaluate
-        taus = [ctl.step(t, q, qd) for t, q, qd in zip(rc.t[:200], rc.q[:200], rc.qd[:200],
-                                                      strict=True)]
+        taus = [
+            ctl.step(t, q, qd) for t, q, qd in zip(rc.t[:200], rc.q[:200], rc.qd[:200], strict=True)
+        ]
         np.testing.assert_allclose(np.array(taus), rc.tau[:200], rtol=0, atol=1e-9)
 
 
@@ -152,7 +188,8 @@ def test_the_law_file_runs_in_batch_sweep_and_compare(tmp_path):
     assert rows[0]["rms_error_1"] != rows[2]["rms_error_1"]
     # a sweep over nu on two worker processes (which import the law file themselves)
     sweep = tmp_path / "sweep.toml"
-    sweep.write_text(textwrap.dedent(f"""
+    sweep.write_text(
+        textwrap.dedent(f"""
         base = "{LAW_TOML}"
         runs = 4
         chunk_size = 2
@@ -160,9 +197,23 @@ def test_the_law_file_runs_in_batch_sweep_and_compare(tmp_path):
         "simulation.duration" = 0.3
         [vary]
         "controller.nu" = {{ uniform = [0.0, 2.0] }}
-    """))
-    assert cli.main(["sweep", str(sweep), "--out", str(tmp_path / "s"), "--workers", "2",
-                     "--no-plots", "--no-progress"]) == 0
+    """)
+    )
+    assert (
+        cli.main(
+            [
+                "sweep",
+                str(sweep),
+                "--out",
+                str(tmp_path / "s"),
+                "--workers",
+                "2",
+                "--no-plots",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     import pyarrow.parquet as pq
 
     table = pq.read_table(tmp_path / "s" / "runs.parquet")
@@ -170,7 +221,8 @@ def test_the_law_file_runs_in_batch_sweep_and_compare(tmp_path):
     # compare: the law file against the paper's law, named relative to the suite file
     shutil.copy(LAW_FILE, tmp_path / "mine.py")
     suite = tmp_path / "suite.toml"
-    suite.write_text(textwrap.dedent("""
+    suite.write_text(
+        textwrap.dedent("""
         name = "own-law"
         [laws.adaptive]
         K = 20.0
@@ -189,9 +241,23 @@ def test_the_law_file_runs_in_batch_sweep_and_compare(tmp_path):
         trajectory = { kind = "cubic", q0 = [0.0, 0.0], qf = [0.5, 1.0], tf = 0.5 }
         simulation = { mode = "sampled", duration = 0.6, rate_hz = 1000.0, output_dt = 0.01 }
         [conditions.nominal]
-    """))
-    assert cli.main(["compare", str(suite), "--out", str(tmp_path / "c"), "--workers", "1",
-                     "--no-progress", "--no-plots"]) == 0
+    """)
+    )
+    assert (
+        cli.main(
+            [
+                "compare",
+                str(suite),
+                "--out",
+                str(tmp_path / "c"),
+                "--workers",
+                "1",
+                "--no-progress",
+                "--no-plots",
+            ]
+        )
+        == 0
+    )
     import json
 
     summary = json.loads((tmp_path / "c" / "summary.json").read_text())
@@ -203,10 +269,12 @@ def test_a_copied_law_file_runs_from_a_users_own_folder(tmp_path, capsys):
     mine.mkdir()
     shutil.copy(LAW_FILE, mine / "normalized.py")
     text = LAW_TOML.read_text().replace("duration = 5.0", "duration = 0.2")
-    (mine / "arm.toml").write_text(text.replace('mode = "sampled"', 'mode = "sampled"\n'
-                                                'engine = "python"'))
-    assert cli.main(["run", str(mine / "arm.toml"), "--out", str(tmp_path / "out"),
-                     "--no-plots"]) == 0
+    (mine / "arm.toml").write_text(
+        text.replace('mode = "sampled"', 'mode = "sampled"\nengine = "python"')
+    )
+    assert (
+        cli.main(["run", str(mine / "arm.toml"), "--out", str(tmp_path / "out"), "--no-plots"]) == 0
+    )
     import json
 
     origin = f"{mine / 'normalized.py'}:NormalizedGradient"
@@ -227,8 +295,9 @@ def test_the_law_class_itself_in_python():
 
     model = get_model("two-link-paper")
     traj = adaptarm.scenario.build_trajectory(adaptarm.load_scenario(scn)["trajectory"])
-    ctl = realtime.Controller.from_law(cls, traj, model=model, K=20.0, Ki=40.0, gamma=4.0,
-                                       nu=0.3, P_hat0=P_HAT0)
+    ctl = realtime.Controller.from_law(
+        cls, traj, model=model, K=20.0, Ki=40.0, gamma=4.0, nu=0.3, P_hat0=P_HAT0
+    )
     tau = ctl.step(0.0, np.zeros(2), np.zeros(2))
     assert np.isfinite(tau).all()
 
@@ -236,22 +305,39 @@ def test_the_law_class_itself_in_python():
 _GOOD = LAW_FILE.read_text()
 _BROKEN = {
     "syntax": (_GOOD.replace("n, p = Psi.shape", "n, p = Psi.shape("), "syntax error at line"),
-    "missing class": (_GOOD.replace("class NormalizedGradient", "class NormalisedGradient"),
-                      "has no class 'NormalizedGradient' (did you mean 'NormalisedGradient'?)"),
-    "not a law": (_GOOD.replace("class NormalizedGradient(Law)", "class NormalizedGradient"),
-                  "NormalizedGradient is not a subclass of adaptarm.control.Law"),
-    "unknown argument": (_GOOD.replace("def output_rate(Psi, r,", "def output_rate(Psi, rr,"),
-                         "output_rate takes 'rr', which adaptarm does not give"),
-    "cannot compile": (_GOOD.replace("norm2 = 0.0", "norm2 = {}"),
-                       "output_rate does not compile or run"),
-    "bad part": (_GOOD.replace('scratch = "p"', 'scratch = "p"\n    parts = {"S": "q"}'),
-                 "part 'S'"),
-    "bad initial size": (_GOOD.replace('scratch = "p"', 'scratch = "p"\n    parts = {"S": "n"}\n'
-                                       '\n    def initial(self):\n'
-                                       '        return {"S": [1.0, 2.0, 3.0]}'),
-                         "part 'S' of law 'normalized' has shape (2,)"),
-    "index outside": (_GOOD.replace("tau[i] = C.A_hat_inv[i] * acc", "tau[i + 1] = acc"),
-                      "output_rate does not compile or run: index is out of bounds"),
+    "missing class": (
+        _GOOD.replace("class NormalizedGradient", "class NormalisedGradient"),
+        "has no class 'NormalizedGradient' (did you mean 'NormalisedGradient'?)",
+    ),
+    "not a law": (
+        _GOOD.replace("class NormalizedGradient(Law)", "class NormalizedGradient"),
+        "NormalizedGradient is not a subclass of adaptarm.control.Law",
+    ),
+    "unknown argument": (
+        _GOOD.replace("def output_rate(Psi, r,", "def output_rate(Psi, rr,"),
+        "output_rate takes 'rr', which adaptarm does not give",
+    ),
+    "cannot compile": (
+        _GOOD.replace("norm2 = 0.0", "norm2 = {}"),
+        "output_rate does not compile or run",
+    ),
+    "bad part": (
+        _GOOD.replace('scratch = "p"', 'scratch = "p"\n    parts = {"S": "q"}'),
+        "part 'S'",
+    ),
+    "bad initial size": (
+        _GOOD.replace(
+            'scratch = "p"',
+            'scratch = "p"\n    parts = {"S": "n"}\n'
+            "\n    def initial(self):\n"
+            '        return {"S": [1.0, 2.0, 3.0]}',
+        ),
+        "part 'S' of law 'normalized' has shape (2,)",
+    ),
+    "index outside": (
+        _GOOD.replace("tau[i] = C.A_hat_inv[i] * acc", "tau[i + 1] = acc"),
+        "output_rate does not compile or run: index is out of bounds",
+    ),
     "raises on load": (_GOOD + "\nraise RuntimeError('boom')\n", "RuntimeError while loading"),
 }
 
@@ -261,8 +347,9 @@ def test_a_broken_law_file_is_one_line_and_exit_2(tmp_path, capsys, case):
     text, message = _BROKEN[case]
     (tmp_path / "normalized.py").write_text(text)
     toml = LAW_TOML.read_text().replace("duration = 5.0", "duration = 0.1")
-    (tmp_path / "arm.toml").write_text(toml.replace('mode = "sampled"',
-                                                    'mode = "sampled"\nengine = "python"'))
+    (tmp_path / "arm.toml").write_text(
+        toml.replace('mode = "sampled"', 'mode = "sampled"\nengine = "python"')
+    )
     out = tmp_path / "out"
     assert cli.main(["run", str(tmp_path / "arm.toml"), "--out", str(out), "--no-plots"]) == 2
     err = capsys.readouterr().err.strip()
@@ -272,12 +359,15 @@ def test_a_broken_law_file_is_one_line_and_exit_2(tmp_path, capsys, case):
     assert not out.exists()
 
 
-@pytest.mark.parametrize("edit, message", [
-    ({"nu": -1.0}, "controller.nu: must not be negative"),
-    ({"nuu": 1.0}, "controller.nuu: unknown key (did you mean 'nu'?)"),
-    ({"K": [20.0, -1.0]}, "controller.K: must be positive definite"),
-    ({"gamma": [1.0, 2.0]}, "controller.gamma: must have 8 entries"),
-])
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        ({"nu": -1.0}, "controller.nu: must not be negative"),
+        ({"nuu": 1.0}, "controller.nuu: unknown key (did you mean 'nu'?)"),
+        ({"K": [20.0, -1.0]}, "controller.K: must be positive definite"),
+        ({"gamma": [1.0, 2.0]}, "controller.gamma: must have 8 entries"),
+    ],
+)
 def test_a_law_files_keys_are_checked_like_the_built_in_ones(tmp_path, capsys, edit, message):
     scn = adaptarm.load_scenario(LAW_TOML).to_dict()
     scn["controller"].update(edit)
@@ -301,8 +391,10 @@ def test_a_law_file_that_is_a_named_pipe_never_blocks(tmp_path, capsys):
     (tmp_path / "arm.toml").write_text(LAW_TOML.read_text())
     assert cli.main(["run", str(tmp_path / "arm.toml"), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip()
-    assert err == (f"adaptarm: error: law file is not a regular file (a named pipe): "
-                   f"{tmp_path / 'normalized.py'}")
+    assert err == (
+        f"adaptarm: error: law file is not a regular file (a named pipe): "
+        f"{tmp_path / 'normalized.py'}"
+    )
 
 
 @pytest.mark.slow
@@ -315,11 +407,22 @@ def test_the_law_file_runs_on_a_urdf_robot_compiled_as_in_python():
 
     scn = adaptarm.load_scenario(EXAMPLES / "panda.toml").to_dict()
     ctrl = scn["controller"]
-    scn["controller"] = {"law": f"{LAW_FILE}:NormalizedGradient", "K": ctrl["K"], "Ki": 0.0,
-                         "gamma": 2.0, "nu": 0.3, "filter": ctrl["filter"],
-                         "initial_parameter_scale": ctrl["initial_parameter_scale"]}
-    scn["simulation"] = {"mode": "sampled", "rate_hz": 1000.0, "duration": 0.3,
-                         "output_dt": 0.01, "substeps": 1}
+    scn["controller"] = {
+        "law": f"{LAW_FILE}:NormalizedGradient",
+        "K": ctrl["K"],
+        "Ki": 0.0,
+        "gamma": 2.0,
+        "nu": 0.3,
+        "filter": ctrl["filter"],
+        "initial_parameter_scale": ctrl["initial_parameter_scale"],
+    }
+    scn["simulation"] = {
+        "mode": "sampled",
+        "rate_hz": 1000.0,
+        "duration": 0.3,
+        "output_dt": 0.01,
+        "substeps": 1,
+    }
     rc = adaptarm.simulate(scn)
     scn["simulation"]["engine"] = "python"
     rp = adaptarm.simulate(scn)
@@ -329,12 +432,12 @@ def test_the_law_file_runs_on_a_urdf_robot_compiled_as_in_python():
 
 def test_the_example_imports_nothing_private():
     src = LAW_FILE.read_text()
-    imports = [ln.strip() for ln in src.splitlines() if ln.strip().startswith(("import ",
-                                                                               "from "))]
+    imports = [ln.strip() for ln in src.splitlines() if ln.strip().startswith(("import ", "from "))]
     assert imports == ["from adaptarm.control import Key, Law"]
     # and it runs when loaded in a process that has never seen it
-    code = (f"import adaptarm; s = adaptarm.load_scenario({str(LAW_TOML)!r}); "
-            "print(s['controller']['law'])")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True)
+    code = (
+        f"import adaptarm; s = adaptarm.load_scenario({str(LAW_TOML)!r}); "
+        "print(s['controller']['law'])"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip().endswith("normalized.py:NormalizedGradient")

@@ -30,8 +30,9 @@ from test_engines_agree import assert_results_agree
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "payload.toml"
 
 #: a payload with a full inertia (about its centre of mass) off the link's axis in z
-BODY = Payload(0.8, (0.9, 0.0, 0.05),
-               ((0.012, 0.001, 0.0), (0.001, 0.02, 0.002), (0.0, 0.002, 0.018)))
+BODY = Payload(
+    0.8, (0.9, 0.0, 0.05), ((0.012, 0.001, 0.0), (0.001, 0.02, 0.002), (0.0, 0.002, 0.018))
+)
 
 
 def _states(n, k=5, seed=7):
@@ -58,9 +59,17 @@ def test_two_link_dP_matches_the_arm_rebuilt_from_modified_link_data(payload):
     # the paper's example: a 1.5 kg point mass at twice lc2 on the paper's arm
     if not payload.inertia_matrix.any():
         P = payload_parameters(TwoLinkPlanar(), payload)
-        np.testing.assert_allclose(P[:5], [1.66 + 1.5 * 2.44, 0.42 + 2.16, 0.63 + 1.8,
-                                           3.75 + 1.5 * phys["g"], 1.25 + 1.8 * phys["g"]],
-                                   rtol=1e-12)
+        np.testing.assert_allclose(
+            P[:5],
+            [
+                1.66 + 1.5 * 2.44,
+                0.42 + 2.16,
+                0.63 + 1.8,
+                3.75 + 1.5 * phys["g"],
+                1.25 + 1.8 * phys["g"],
+            ],
+            rtol=1e-12,
+        )
 
 
 def test_dP_is_linear_in_the_payloads_inertial_parameters():
@@ -71,8 +80,9 @@ def test_dP_is_linear_in_the_payloads_inertial_parameters():
     I_o = a.inertia_at_origin + b.inertia_at_origin
     I_c = I_o - both_m * (float(c @ c) * np.eye(3) - np.outer(c, c))
     ab = Payload(both_m, tuple(c), I_c)
-    np.testing.assert_allclose(ab.dynamic_parameters(),
-                               a.dynamic_parameters() + b.dynamic_parameters(), atol=1e-14)
+    np.testing.assert_allclose(
+        ab.dynamic_parameters(), a.dynamic_parameters() + b.dynamic_parameters(), atol=1e-14
+    )
     for model in (arm, chain):
         P = model.parameters
         dP = lambda p: payload_parameters(model, p) - P  # noqa: B023, E731
@@ -85,8 +95,12 @@ def test_planar_chain_dP_matches_the_chain_rebuilt_with_the_payload():
     m, lc, I = chain.masses.copy(), chain.com.copy(), chain.inertias.copy()
     mn = m[-1] + p.mass
     lcn = (m[-1] * lc[-1] + p.mass * p.com[0]) / mn
-    I[-1] = (I[-1] + m[-1] * (lc[-1] - lcn) ** 2 + p.inertia_matrix[2, 2]
-             + p.mass * (p.com[0] - lcn) ** 2)
+    I[-1] = (
+        I[-1]
+        + m[-1] * (lc[-1] - lcn) ** 2
+        + p.inertia_matrix[2, 2]
+        + p.mass * (p.com[0] - lcn) ** 2
+    )
     m[-1], lc[-1] = mn, lcn
     direct = PlanarChain(chain.lengths, m, lc, I, g=chain.g).parameters
     np.testing.assert_allclose(payload_parameters(chain, p), direct, rtol=0, atol=1e-12)
@@ -99,8 +113,9 @@ def test_planar_chain_dP_matches_the_chain_rebuilt_with_the_payload():
 
 
 def test_friction_model_keeps_its_friction_columns():
-    fm = WithFriction(TwoLinkPlanar.paper(), viscous=[0.3, 0.2], coulomb=[0.1, 0.05],
-                      armature=[0.01, 0.02])
+    fm = WithFriction(
+        TwoLinkPlanar.paper(), viscous=[0.3, 0.2], coulomb=[0.1, 0.05], armature=[0.01, 0.02]
+    )
     P2 = payload_parameters(fm, BODY)
     np.testing.assert_array_equal(P2[fm._fric_cols.ravel()], fm.parameters[fm._fric_cols.ravel()])
     np.testing.assert_allclose(P2[fm._base_cols], payload_parameters(fm.base, BODY), atol=0)
@@ -116,7 +131,8 @@ def test_urdf_dP_matches_pinocchio_with_the_payload_in_the_last_body(name):
     model = pin.Model(robot.pin_model)
     j = model.njoints - 1
     model.inertias[j] = model.inertias[j] + pin.Inertia(
-        BODY.mass, np.array(BODY.com), BODY.inertia_matrix)
+        BODY.mass, np.array(BODY.com), BODY.inertia_matrix
+    )
     data = model.createData()
     assert not np.allclose(P2, robot.parameters)
     for q, qd, qr_d, qr_dd in _states(robot.dof):
@@ -127,13 +143,20 @@ def test_urdf_dP_matches_pinocchio_with_the_payload_in_the_last_body(name):
         G = pin.computeGeneralizedGravity(model, data, cfg).copy()
         rhs = M @ qr_dd + C @ qr_d + G
         # the same regressor Psi (kinematics only) times the new parameters
-        np.testing.assert_allclose(robot.regressor(q, qd, qr_d, qr_dd) @ P2, rhs, rtol=0,
-                                   atol=1e-12 * max(1.0, np.abs(rhs).max()))
+        np.testing.assert_allclose(
+            robot.regressor(q, qd, qr_d, qr_dd) @ P2,
+            rhs,
+            rtol=0,
+            atol=1e-12 * max(1.0, np.abs(rhs).max()),
+        )
     # linear in the payload: twice the mass at the same place, twice dP
     a, b = Payload(0.5, (0.0, 0.02, 0.1)), Payload(1.0, (0.0, 0.02, 0.1))
-    np.testing.assert_allclose(payload_parameters(robot, b) - robot.parameters,
-                               2 * (payload_parameters(robot, a) - robot.parameters),
-                               rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        payload_parameters(robot, b) - robot.parameters,
+        2 * (payload_parameters(robot, a) - robot.parameters),
+        rtol=0,
+        atol=1e-12,
+    )
 
 
 def test_planar_models_refuse_a_centre_of_mass_off_the_link_axis():
@@ -156,8 +179,11 @@ def test_mujoco_plant_matches_pinocchio_and_analytic_before_and_after(name):
         p = Payload(1.5, (1.2, 0.0, 0.1), BODY.inertia, at=1.0)
     A = np.linspace(0.6, 1.2, robot.dof)
     mj = MujocoPlant(robot, A, payload=p)
-    ref = AnalyticPlant(robot, A, payload=p) if name == "two-link-paper" else \
-        PinocchioPlant(robot, A, payload=p)
+    ref = (
+        AnalyticPlant(robot, A, payload=p)
+        if name == "two-link-paper"
+        else PinocchioPlant(robot, A, payload=p)
+    )
     plain = AnalyticPlant(robot, A) if name == "two-link-paper" else PinocchioPlant(robot, A)
     for q, qd, _, tau in _states(robot.dof, 3):
         for t in (0.5, 1.5, 0.5, 1.0):  # back and forth: the MjModel is rewritten each time
@@ -169,25 +195,45 @@ def test_mujoco_plant_matches_pinocchio_and_analytic_before_and_after(name):
     # on an integration piece the midpoint decides, so both ends see the same plant
     piece = mj.piece(0.999, 1.0)
     q, qd, _, tau = _states(robot.dof, 1)[0]
-    np.testing.assert_allclose(piece.acceleration(1.0, q, qd, tau),
-                               plain.acceleration(1.0, q, qd, tau), rtol=1e-6,
-                               atol=1e-6 * np.abs(a_before).max())
+    np.testing.assert_allclose(
+        piece.acceleration(1.0, q, qd, tau),
+        plain.acceleration(1.0, q, qd, tau),
+        rtol=1e-6,
+        atol=1e-6 * np.abs(a_before).max(),
+    )
     for plant in (mj, ref):  # plants pickle with their payload (parallel sweeps)
         back = pickle.loads(pickle.dumps(plant))
-        np.testing.assert_allclose(back.acceleration(2.0, q, qd, tau),
-                                   plant.acceleration(2.0, q, qd, tau), rtol=1e-12)
+        np.testing.assert_allclose(
+            back.acceleration(2.0, q, qd, tau), plant.acceleration(2.0, q, qd, tau), rtol=1e-12
+        )
 
 
 def _double_pendulum(engine):
     return {
         "robot": {"model": "double-pendulum"},
-        "plant": {"engine": engine, "input_scaling": [0.7, 1.3],
-                  "payload": {"at": 1.0, "mass": 0.2, "com": [0.0, 0.0, 0.15],
-                              "inertia": [2e-4, 0.0, 0.0, 2e-4, 0.0, 1e-4]}},
-        "controller": {"law": "adaptive", "K": [0.2, 0.1], "gamma": 0.5,
-                       "filter": {"lambda": 5.0}, "initial_parameter_scale": 0.8},
-        "trajectory": {"kind": "sines", "offset": [0.3, -0.2], "amplitude": [[0.4], [0.5]],
-                       "frequency": [[0.5], [0.8]]},
+        "plant": {
+            "engine": engine,
+            "input_scaling": [0.7, 1.3],
+            "payload": {
+                "at": 1.0,
+                "mass": 0.2,
+                "com": [0.0, 0.0, 0.15],
+                "inertia": [2e-4, 0.0, 0.0, 2e-4, 0.0, 1e-4],
+            },
+        },
+        "controller": {
+            "law": "adaptive",
+            "K": [0.2, 0.1],
+            "gamma": 0.5,
+            "filter": {"lambda": 5.0},
+            "initial_parameter_scale": 0.8,
+        },
+        "trajectory": {
+            "kind": "sines",
+            "offset": [0.3, -0.2],
+            "amplitude": [[0.4], [0.5]],
+            "frequency": [[0.5], [0.8]],
+        },
         "simulation": {"duration": 2.0, "mode": "sampled", "rate_hz": 1000.0, "output_dt": 0.01},
     }
 
@@ -201,10 +247,14 @@ def test_mujoco_and_pinocchio_closed_loops_agree_with_a_payload():
     np.testing.assert_allclose(b.q, a.q, atol=1e-8)
     np.testing.assert_allclose(b.P_hat, a.P_hat, atol=1e-8)
     assert a.parameter_change_at == b.parameter_change_at == 1.0
-    np.testing.assert_allclose(a.true_parameters_after,
-                               payload_parameters(get_model("double-pendulum"), Payload(
-                                   0.2, (0.0, 0.0, 0.15), [2e-4, 0, 0, 2e-4, 0, 1e-4])),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        a.true_parameters_after,
+        payload_parameters(
+            get_model("double-pendulum"),
+            Payload(0.2, (0.0, 0.0, 0.15), [2e-4, 0, 0, 2e-4, 0, 1e-4]),
+        ),
+        atol=1e-12,
+    )
     np.testing.assert_array_equal(a.true_parameters_after, b.true_parameters_after)
     # the payload changes the motion (by far more than the plants differ)
     raw = _double_pendulum("pinocchio")
@@ -264,8 +314,9 @@ def test_result_and_metrics_carry_the_truth_after_the_change(example_runs):
     np.testing.assert_allclose(res.true_parameters_after, P2, atol=1e-15)
     np.testing.assert_allclose(res.target_parameters_after, P2 * scale, atol=1e-14)
     at = res.target_parameters_at(res.t)
-    np.testing.assert_array_equal(at[res.t < 3.0],
-                                  np.broadcast_to(res.target_parameters, (np.sum(res.t < 3.0), 8)))
+    np.testing.assert_array_equal(
+        at[res.t < 3.0], np.broadcast_to(res.target_parameters, (np.sum(res.t < 3.0), 8))
+    )
     np.testing.assert_array_equal(at[res.t >= 3.0][0], res.target_parameters_after)
     m = res.metrics()["parameter_error"]
     assert m["to_scaled_true"] == pytest.approx(np.linalg.norm(res.P_hat[-1] - P2 * scale))
@@ -313,21 +364,41 @@ def test_compiled_and_python_loops_agree_with_a_payload():
 def test_compiled_and_python_loops_agree_on_a_planar_chain_with_a_payload():
     raw = {
         "robot": {"model": "planar-3link"},
-        "plant": {"input_scaling": [0.8, 1.1, 0.9],
-                  "payload": {"at": 0.5, "mass": 0.7, "com": [0.35, 0.0, 0.0],
-                              "inertia": [[1e-3, 0, 0], [0, 2e-3, 0], [0, 0, 2.5e-3]]}},
-        "controller": {"law": "adaptive", "K": [20.0, 10.0, 5.0], "Ki": [5.0, 2.0, 1.0],
-                       "gamma": 0.5, "initial_parameter_scale": 0.8},
-        "trajectory": {"kind": "sines", "offset": [0.2, -0.3, 0.4],
-                       "amplitude": [[0.4], [0.3], [0.5]], "frequency": [[0.4], [0.6], [0.9]]},
+        "plant": {
+            "input_scaling": [0.8, 1.1, 0.9],
+            "payload": {
+                "at": 0.5,
+                "mass": 0.7,
+                "com": [0.35, 0.0, 0.0],
+                "inertia": [[1e-3, 0, 0], [0, 2e-3, 0], [0, 0, 2.5e-3]],
+            },
+        },
+        "controller": {
+            "law": "adaptive",
+            "K": [20.0, 10.0, 5.0],
+            "Ki": [5.0, 2.0, 1.0],
+            "gamma": 0.5,
+            "initial_parameter_scale": 0.8,
+        },
+        "trajectory": {
+            "kind": "sines",
+            "offset": [0.2, -0.3, 0.4],
+            "amplitude": [[0.4], [0.3], [0.5]],
+            "frequency": [[0.4], [0.6], [0.9]],
+        },
         "simulation": {"duration": 1.0, "mode": "sampled", "rate_hz": 1000.0, "output_dt": 0.01},
     }
     py = adaptarm.simulate(dict(raw, simulation=dict(raw["simulation"], engine="python")))
     cc = adaptarm.simulate(dict(raw, simulation=dict(raw["simulation"], engine="compiled")))
     assert_results_agree(cc, py)
     chain = get_model("planar-3link")
-    np.testing.assert_allclose(cc.true_parameters_after, with_payload(chain, Payload(
-        0.7, (0.35, 0.0, 0.0), [[1e-3, 0, 0], [0, 2e-3, 0], [0, 0, 2.5e-3]])).parameters, atol=0)
+    np.testing.assert_allclose(
+        cc.true_parameters_after,
+        with_payload(
+            chain, Payload(0.7, (0.35, 0.0, 0.0), [[1e-3, 0, 0], [0, 2e-3, 0], [0, 0, 2.5e-3]])
+        ).parameters,
+        atol=0,
+    )
 
 
 def test_batch_runs_payload_scenarios_with_their_change():
@@ -337,8 +408,9 @@ def test_batch_runs_payload_scenarios_with_their_change():
     rows = run_batch([raw, plain], parallel=False)
     single = adaptarm.simulate(raw).metrics()
     assert rows[0]["status"] == "ok"
-    assert rows[0]["parameter_error_to_true"] == pytest.approx(single["parameter_error"]["to_true"],
-                                                               rel=1e-12)
+    assert rows[0]["parameter_error_to_true"] == pytest.approx(
+        single["parameter_error"]["to_true"], rel=1e-12
+    )
     assert rows[0]["rms_error_1"] != pytest.approx(rows[1]["rms_error_1"], rel=1e-3)
 
 
@@ -349,12 +421,18 @@ BAD = [
     ({"com": [1.2, 0.0]}, "plant.payload.com: must have 3 entries"),
     ({"com": [1.2, float("inf"), 0.0]}, r"plant.payload.com\[1\]: must be finite"),
     ({"com": [1.2, 0.1, 0.0]}, r"plant.payload.com\[1\]: must be 0"),
-    ({"inertia": [[0.01, 0, 0], [0, -0.01, 0], [0, 0, 0.01]]},
-     "plant.payload.inertia: must be positive definite"),
-    ({"inertia": [0.01, 0.0, 0.0, 0.01, 0.0, 0.05]},
-     "plant.payload.inertia: violates the triangle inequality"),
-    ({"inertia": [[0.01, 0.002, 0], [0, 0.01, 0], [0, 0, 0.01]]},
-     "plant.payload.inertia: must be symmetric"),
+    (
+        {"inertia": [[0.01, 0, 0], [0, -0.01, 0], [0, 0, 0.01]]},
+        "plant.payload.inertia: must be positive definite",
+    ),
+    (
+        {"inertia": [0.01, 0.0, 0.0, 0.01, 0.0, 0.05]},
+        "plant.payload.inertia: violates the triangle inequality",
+    ),
+    (
+        {"inertia": [[0.01, 0.002, 0], [0, 0.01, 0], [0, 0, 0.01]]},
+        "plant.payload.inertia: must be symmetric",
+    ),
     ({"inertia": [0.01, 0.01, 0.01]}, "plant.payload.inertia: must be a 3x3 matrix or 6 numbers"),
     ({"at": 10.0}, r"plant.payload.at: must be inside the run \[0, 10.0\)"),
     ({"at": -1.0}, "plant.payload.at: must not be negative"),
@@ -362,8 +440,9 @@ BAD = [
 ]
 
 
-@pytest.mark.parametrize("change, message", BAD,
-                         ids=[m.split(":")[0] + str(i) for i, (_, m) in enumerate(BAD)])
+@pytest.mark.parametrize(
+    "change, message", BAD, ids=[m.split(":")[0] + str(i) for i, (_, m) in enumerate(BAD)]
+)
 def test_bad_payload_is_a_one_line_error(change, message):
     raw = _example()
     raw["plant"]["payload"].update(change)
@@ -383,12 +462,15 @@ def test_bad_payload_from_the_command_line_exits_2_and_writes_nothing(tmp_path, 
     assert "Traceback" not in err and not out.exists()
 
 
-@pytest.mark.parametrize("change, key", [
-    ({"mass": 1e300}, "mass"),
-    ({"inertia": [1e300, 0.0, 0.0, 1e300, 0.0, 1e300]}, "inertia"),
-    ({"mass": 1e200, "com": [1e200, 0.0, 0.0]}, "mass"),
-    ({"com": [1e300, 0.0, 0.0]}, "com"),
-])
+@pytest.mark.parametrize(
+    "change, key",
+    [
+        ({"mass": 1e300}, "mass"),
+        ({"inertia": [1e300, 0.0, 0.0, 1e300, 0.0, 1e300]}, "inertia"),
+        ({"mass": 1e200, "com": [1e200, 0.0, 0.0]}, "mass"),
+        ({"com": [1e300, 0.0, 0.0]}, "com"),
+    ],
+)
 def test_payload_values_beyond_float_range_name_the_key_without_warnings(change, key):
     raw = _example()
     raw["plant"]["payload"].update(change)
@@ -424,12 +506,15 @@ def test_excitation_window_and_threshold_are_drift_monitor_keys():
     assert rows[0]["drift_monitor_excited_1"] == 0 and rows[1]["drift_monitor_excited_1"] == 1
 
 
-@pytest.mark.parametrize("key, value, message", [
-    ("excitation_window", 0.0, "drift_monitor.excitation_window: must be positive"),
-    ("excitation_window", "5", "drift_monitor.excitation_window: must be a number"),
-    ("excitation_threshold", 1.5, r"drift_monitor.excitation_threshold: must lie in \(0, 1\]"),
-    ("excitation_threshold", -1e-3, "drift_monitor.excitation_threshold: must be positive"),
-])
+@pytest.mark.parametrize(
+    "key, value, message",
+    [
+        ("excitation_window", 0.0, "drift_monitor.excitation_window: must be positive"),
+        ("excitation_window", "5", "drift_monitor.excitation_window: must be a number"),
+        ("excitation_threshold", 1.5, r"drift_monitor.excitation_threshold: must lie in \(0, 1\]"),
+        ("excitation_threshold", -1e-3, "drift_monitor.excitation_threshold: must be positive"),
+    ],
+)
 def test_bad_excitation_keys_are_one_line_errors(key, value, message):
     with pytest.raises(ScenarioError, match=message):
         load_scenario(_waypoints(**{key: value}))

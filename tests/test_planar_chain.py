@@ -18,8 +18,11 @@ def _pinocchio(chain: PlanarChain):
     for k in range(chain.dof):
         offset = np.array([chain.lengths[k - 1] if k else 0.0, 0.0, 0.0])
         jid = model.addJoint(parent, pin.JointModelRZ(), pin.SE3(np.eye(3), offset), f"j{k}")
-        inertia = pin.Inertia(chain.masses[k], np.array([chain.com[k], 0.0, 0.0]),
-                              np.diag([1e-3, 1e-3, chain.inertias[k]]))
+        inertia = pin.Inertia(
+            chain.masses[k],
+            np.array([chain.com[k], 0.0, 0.0]),
+            np.diag([1e-3, 1e-3, chain.inertias[k]]),
+        )
         model.appendBodyToJoint(jid, inertia, pin.SE3.Identity())
         parent = jid
     model.gravity.linear = np.array([0.0, -chain.g, 0.0])
@@ -29,8 +32,13 @@ def _pinocchio(chain: PlanarChain):
 @pytest.mark.parametrize("n", [1, 3, 7])
 def test_dynamics_match_pinocchio_and_regressor_is_row_decoupled(n):
     rng = np.random.default_rng(n)
-    chain = PlanarChain(rng.uniform(0.2, 0.8, n), rng.uniform(0.5, 4.0, n),
-                        rng.uniform(0.05, 0.3, n), rng.uniform(0.001, 0.05, n), g=9.81)
+    chain = PlanarChain(
+        rng.uniform(0.2, 0.8, n),
+        rng.uniform(0.5, 4.0, n),
+        rng.uniform(0.05, 0.3, n),
+        rng.uniform(0.001, 0.05, n),
+        g=9.81,
+    )
     model, data = _pinocchio(chain)
     for _ in range(5):
         q, qd, qr_d, qr_dd = rng.normal(size=(4, n))
@@ -51,8 +59,11 @@ def test_dynamics_match_pinocchio_and_regressor_is_row_decoupled(n):
             assert not Psi[i, mask].any()
         # Eq. (8): L Psi P = Psi M(L) P
         L = rng.uniform(0.3, 2.0, n)
-        np.testing.assert_allclose(L * (Psi @ chain.parameters),
-                                   Psi @ (chain.block_scaling(L) * chain.parameters), atol=1e-11)
+        np.testing.assert_allclose(
+            L * (Psi @ chain.parameters),
+            Psi @ (chain.block_scaling(L) * chain.parameters),
+            atol=1e-11,
+        )
     assert chain.n_parameters == sum(3 * (n - i) - 1 for i in range(n))
 
 
@@ -68,15 +79,17 @@ def test_property_2_skew_symmetry():
 
 def test_two_links_are_the_papers_arm():
     p = PAPER_PHYSICAL
-    chain = PlanarChain([p["l1"], p["l2"]], [p["m1"], p["m2"]], [p["lc1"], p["lc2"]],
-                        [p["I1"], p["I2"]], g=p["g"])
+    chain = PlanarChain(
+        [p["l1"], p["l2"]], [p["m1"], p["m2"]], [p["lc1"], p["lc2"]], [p["I1"], p["I2"]], g=p["g"]
+    )
     arm = TwoLinkPlanar.paper()
     rng = np.random.default_rng(6)
     for _ in range(5):
         q, qd = rng.normal(size=(2, 2))
         np.testing.assert_allclose(chain.mass_matrix(q), arm.mass_matrix(q), atol=1e-14)
-        np.testing.assert_allclose(chain.coriolis_matrix(q, qd), arm.coriolis_matrix(q, qd),
-                                   atol=1e-14)
+        np.testing.assert_allclose(
+            chain.coriolis_matrix(q, qd), arm.coriolis_matrix(q, qd), atol=1e-14
+        )
         np.testing.assert_allclose(chain.gravity(q), arm.gravity(q), atol=1e-14)
 
 

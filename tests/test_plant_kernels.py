@@ -34,21 +34,27 @@ def test_actuator_torque_is_A_sat_tau_plus_d(kind, dist, limit):
     to = rng.uniform(0.3, 1.5, n)
     lim = rng.uniform(1.0, 5.0, n) if limit else None
     amp = rng.normal(size=n)
-    change = None if kind is None else InputScalingChange(kind, 1.0, to,
-                                                          2.0 if kind == "ramp" else None)
+    change = (
+        None if kind is None else InputScalingChange(kind, 1.0, to, 2.0 if kind == "ramp" else None)
+    )
     d = None if dist is None else Disturbance(dist, amp, 0.7 if dist == "sine" else None)
-    plant = FaultyPlant(AnalyticPlant(_chain3(), A0), torque_limit=lim, disturbance=d,
-                        input_scaling_change=change)
+    plant = FaultyPlant(
+        AnalyticPlant(_chain3(), A0), torque_limit=lim, disturbance=d, input_scaling_change=change
+    )
     for t in rng.uniform(0.0, 4.0, 40):
         tau = rng.normal(0.0, 6.0, n)
         A = _A_ref(t, A0, kind, 1.0, to, 2.0)
         sat = tau if lim is None else np.clip(tau, -lim, lim)
-        dref = np.zeros(n) if dist is None else (
-            amp * math.sin(2 * math.pi * 0.7 * t) if dist == "sine" else amp)
+        dref = (
+            np.zeros(n)
+            if dist is None
+            else (amp * math.sin(2 * math.pi * 0.7 * t) if dist == "sine" else amp)
+        )
         np.testing.assert_array_equal(plant.input_scaling_at(t), A)
         np.testing.assert_array_equal(plant.saturate(tau), sat)
-        np.testing.assert_allclose(plant.joint_torque(t, tau), A * sat + dref, rtol=1e-15,
-                                   atol=1e-15)
+        np.testing.assert_allclose(
+            plant.joint_torque(t, tau), A * sat + dref, rtol=1e-15, atol=1e-15
+        )
 
 
 def _chain3():
@@ -60,16 +66,21 @@ def _chain3():
 def test_step_piece_reads_A_at_the_interval_midpoint():
     # RK4's last stage of the interval that ends at the step sees the value before it
     arm = TwoLinkPlanar.paper()
-    plant = FaultyPlant(AnalyticPlant(arm, [0.6, 0.6]),
-                        input_scaling_change=InputScalingChange("step", 1.0, [0.3, 0.9]))
+    plant = FaultyPlant(
+        AnalyticPlant(arm, [0.6, 0.6]),
+        input_scaling_change=InputScalingChange("step", 1.0, [0.3, 0.9]),
+    )
     before, after = plant.piece(0.999, 1.0), plant.piece(1.0, 1.001)
     np.testing.assert_array_equal(before.input_scaling_at(1.0), [0.6, 0.6])
     np.testing.assert_array_equal(after.input_scaling_at(1.0), [0.3, 0.9])
     np.testing.assert_array_equal(plant.input_scaling_at(1.0), [0.3, 0.9])
     q, qd, tau = np.array([0.2, 0.5]), np.array([0.1, -0.3]), np.array([2.0, 1.0])
     u = np.array([0.6, 0.6]) * tau
-    np.testing.assert_allclose(before.acceleration(1.0, q, qd, tau),
-                               np.linalg.solve(arm.mass_matrix(q), u - arm.bias(q, qd)), rtol=1e-14)
+    np.testing.assert_allclose(
+        before.acceleration(1.0, q, qd, tau),
+        np.linalg.solve(arm.mass_matrix(q), u - arm.bias(q, qd)),
+        rtol=1e-14,
+    )
 
 
 def test_analytic_plant_arrays_hold_the_rigid_model_and_its_friction():
@@ -96,8 +107,9 @@ def test_friction_model_is_the_tanh_law_and_the_diagonal_armature():
     fm = WithFriction(arm, viscous=Fv, coulomb=Fc, armature=Ia, coulomb_smoothing=eps)
     for _ in range(50):
         q, qd = rng.normal(size=2), rng.normal(0, 0.2, 2)
-        np.testing.assert_allclose(fm.friction(qd), Fv * qd + Fc * np.tanh(qd / eps),
-                                   rtol=1e-15, atol=1e-17)
+        np.testing.assert_allclose(
+            fm.friction(qd), Fv * qd + Fc * np.tanh(qd / eps), rtol=1e-15, atol=1e-17
+        )
         np.testing.assert_array_equal(fm.mass_matrix(q), arm.mass_matrix(q) + np.diag(Ia))
     np.testing.assert_allclose(coulomb_law(np.array([-1.0, 1.0]), 1e-3), [-1.0, 1.0])
 
@@ -155,8 +167,16 @@ def test_sensor_kernel_equals_the_numpy_sensor_bit_for_bit(opts):
     n, h, seed = 2, 1e-3, 17
     new = Sensor(n, h, seed=seed, **opts)
     res = None if "encoder_counts" not in opts else 2 * math.pi / opts["encoder_counts"]
-    old = _OldSensor(n, h, opts.get("position_noise", 0.0), opts.get("velocity_noise", 0.0), seed,
-                     res, opts.get("velocity", "measured"), opts.get("delay_samples", 0))
+    old = _OldSensor(
+        n,
+        h,
+        opts.get("position_noise", 0.0),
+        opts.get("velocity_noise", 0.0),
+        seed,
+        res,
+        opts.get("velocity", "measured"),
+        opts.get("delay_samples", 0),
+    )
     rng = np.random.default_rng(5)
     N = 2600
     Q, QD = rng.uniform(-3, 3, (N, n)), rng.normal(size=(N, n))
@@ -168,8 +188,23 @@ def test_sensor_kernel_equals_the_numpy_sensor_bit_for_bit(opts):
     qm, qdm = np.empty(n), np.empty(n)
     whole = np.empty((N, 2 * n))
     for k in range(N):
-        K.sensor_measure(Q[k], QD[k], k, a.Zq, a.Zqd, k, a.position_noise, a.velocity_noise,
-                         a.resolution, a.differentiated, a.period, a.buf, a.q_prev, qm, qdm)
+        K.sensor_measure(
+            Q[k],
+            QD[k],
+            k,
+            a.Zq,
+            a.Zqd,
+            k,
+            a.position_noise,
+            a.velocity_noise,
+            a.resolution,
+            a.differentiated,
+            a.period,
+            a.buf,
+            a.q_prev,
+            qm,
+            qdm,
+        )
         whole[k, :n], whole[k, n:] = qm, qdm
     np.testing.assert_array_equal(whole, want)
 
@@ -178,8 +213,9 @@ def test_normal_draws_equal_scaled_standard_normals():
     # the identity the up-front draw rests on: rng.normal(0, s, n) == s * rng.standard_normal(n)
     for seed in range(5):
         r1, r2 = np.random.default_rng(seed), np.random.default_rng(seed)
-        a = np.concatenate([np.concatenate((r1.normal(0, 1e-4, 3), r1.normal(0, 2e-3, 3)))
-                            for _ in range(500)])
+        a = np.concatenate(
+            [np.concatenate((r1.normal(0, 1e-4, 3), r1.normal(0, 2e-3, 3))) for _ in range(500)]
+        )
         Zq, Zqd = K.draw_noise(r2, 500, 3, True, True)
         b = np.concatenate([np.concatenate((1e-4 * Zq[k], 2e-3 * Zqd[k])) for k in range(500)])
         np.testing.assert_array_equal(a, b)
@@ -218,9 +254,24 @@ def _loop_acceleration(plant, kernel_model):
 
     def qdd(q, qd, u):
         W, M, out = np.empty((3, n)), np.empty((3, n, n)), np.full(n, np.nan)
-        assert loop.plant_derivative(q, qd, u, geom, pa.P, pa.friction, pa.fric_P, pa.fric_cols,
-                                     pa.coulomb_smoothing, M[0], M[1], W[0], M[2], W[1], W[2],
-                                     out)
+        assert loop.plant_derivative(
+            q,
+            qd,
+            u,
+            geom,
+            pa.P,
+            pa.friction,
+            pa.fric_P,
+            pa.fric_cols,
+            pa.coulomb_smoothing,
+            M[0],
+            M[1],
+            W[0],
+            M[2],
+            W[1],
+            W[2],
+            out,
+        )
         return out
 
     return qdd
@@ -231,8 +282,9 @@ def _friction(n, seed):
     return rng.uniform(0.1, 0.8, n), rng.uniform(0.1, 1.0, n), rng.uniform(0.01, 0.2, n), 0.05
 
 
-@pytest.mark.parametrize("case", [
-    "two-link", pytest.param("planar-3link-friction", marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "case", ["two-link", pytest.param("planar-3link-friction", marks=pytest.mark.slow)]
+)
 def test_plant_acceleration_is_eq4_in_numpy(case):
     """The compiled loop's plant (rigid kernels with the plant's friction arrays, and a
     friction model's own kernels) and the analytic plant against
@@ -247,8 +299,10 @@ def test_plant_acceleration_is_eq4_in_numpy(case):
         Fv, Fc, Ia, eps = _friction(n, 5)
         model = WithFriction(rigid, viscous=Fv, coulomb=Fc, armature=Ia, coulomb_smoothing=eps)
     plant = AnalyticPlant(model, np.full(n, 0.8))
-    engines = {"loop": _loop_acceleration(plant, rigid),
-               "analytic": lambda q, qd, u: plant.acceleration_of_joint_torque(0.0, q, qd, u)}
+    engines = {
+        "loop": _loop_acceleration(plant, rigid),
+        "analytic": lambda q, qd, u: plant.acceleration_of_joint_torque(0.0, q, qd, u),
+    }
     if model is not rigid:
         engines["loop, friction kernels"] = _loop_acceleration(plant, model)
     rng = np.random.default_rng(9)
@@ -256,8 +310,9 @@ def test_plant_acceleration_is_eq4_in_numpy(case):
         q, qd, u = rng.normal(0, 1.5, n), rng.normal(0, 0.3, n), rng.normal(0, 8.0, n)
         ref = _oracle(rigid, q, qd, u, Ia, Fv, Fc, eps)
         for name, f in engines.items():
-            np.testing.assert_allclose(f(q, qd, u), ref, rtol=1e-11,
-                                       atol=1e-11 * np.abs(ref).max(), err_msg=name)
+            np.testing.assert_allclose(
+                f(q, qd, u), ref, rtol=1e-11, atol=1e-11 * np.abs(ref).max(), err_msg=name
+            )
 
 
 def test_urdf_plant_acceleration_is_pinocchio_aba():
@@ -273,8 +328,9 @@ def test_urdf_plant_acceleration_is_pinocchio_aba():
     robot = get_model("panda")
     n = robot.dof
     Fv, Fc, Ia, eps = _friction(n, 6)
-    plant = PinocchioPlant(robot, np.ones(n), viscous=Fv, coulomb=Fc, armature=Ia,
-                           coulomb_smoothing=eps)
+    plant = PinocchioPlant(
+        robot, np.ones(n), viscous=Fv, coulomb=Fc, armature=Ia, coulomb_smoothing=eps
+    )
     m = pin.Model(robot.pin_model)
     m.armature = Ia
     d = m.createData()
@@ -285,8 +341,12 @@ def test_urdf_plant_acceleration_is_pinocchio_aba():
     for _ in range(10):
         q, qd, u = rng.normal(0, 1.0, n), rng.normal(0, 0.5, n), rng.normal(0, 5.0, n)
         ref = pin.aba(m, d, robot.coordinates(q), qd, u - Fv * qd - Fc * np.tanh(qd / eps))
-        np.testing.assert_allclose(_oracle(robot, q, qd, u, Ia, Fv, Fc, eps), ref, rtol=1e-10,
-                                   atol=1e-10 * np.abs(ref).max())
+        np.testing.assert_allclose(
+            _oracle(robot, q, qd, u, Ia, Fv, Fc, eps),
+            ref,
+            rtol=1e-10,
+            atol=1e-10 * np.abs(ref).max(),
+        )
         assert urdf_acceleration_jit(q, qd, u, True, pa.fric_P, pa.fric_cols, eps, arrays, out)
         for got in (loop(q, qd, u), out):
             np.testing.assert_allclose(got, ref, rtol=1e-11, atol=1e-11 * np.abs(ref).max())
@@ -306,5 +366,6 @@ def test_analytic_plant_refuses_a_mass_matrix_that_is_not_positive_definite():
     q, qd, tau = np.array([0.2, 0.4]), np.zeros(2), np.array([1.0, 2.0])
     with pytest.raises(np.linalg.LinAlgError, match="not positive definite"):
         bad.acceleration(0.0, q, qd, tau)
-    assert not np.isfinite(AnalyticPlant(arm, [1.0, 1.0]).acceleration(
-        0.0, np.array([np.nan, 0.0]), qd, tau)).any()
+    assert not np.isfinite(
+        AnalyticPlant(arm, [1.0, 1.0]).acceleration(0.0, np.array([np.nan, 0.0]), qd, tau)
+    ).any()

@@ -55,8 +55,16 @@ def test_every_axis_of_every_run_figure_says_its_unit(payload_run):
                 assert ax.get_xlabel() == "t [s]", (name, ax.get_xlabel())
         assert any(ax.get_xlabel() == "t [s]" for ax in fig.axes), name
     ylabels = {ax.get_ylabel() for ax in _time_figures(payload_run)["parameters"].axes}
-    assert ylabels == {"P1 [kg m²]", "P2 [kg m²]", "P3 [kg m²]", "P4 [N m]", "P5 [N m]",
-                       "P6 [kg m²]", "P7 [kg m²]", "P8 [N m]"}
+    assert ylabels == {
+        "P1 [kg m²]",
+        "P2 [kg m²]",
+        "P3 [kg m²]",
+        "P4 [N m]",
+        "P5 [N m]",
+        "P6 [kg m²]",
+        "P7 [kg m²]",
+        "P8 [N m]",
+    }
     assert _time_figures(payload_run)["lyapunov"].axes[0].get_ylabel() == "V [J]"
 
 
@@ -71,9 +79,13 @@ def test_parameter_units_where_they_are_known():
 
 
 def _vlines_at(ax, t):
-    return [ln for ln in ax.get_lines()
-            if len(ln.get_xdata()) == 2 and np.all(np.asarray(ln.get_xdata()) == t)
-            and ln.get_xdata()[0] == ln.get_xdata()[1]]
+    return [
+        ln
+        for ln in ax.get_lines()
+        if len(ln.get_xdata()) == 2
+        and np.all(np.asarray(ln.get_xdata()) == t)
+        and ln.get_xdata()[0] == ln.get_xdata()[1]
+    ]
 
 
 def test_every_time_plot_marks_the_payload_change(payload_run):
@@ -103,8 +115,12 @@ def test_without_a_change_no_payload_mark_but_the_rest_of_the_motion(payload_run
 def test_a_ramp_of_A_is_an_event_with_its_duration():
     raw = read_toml(EXAMPLES / "paper.toml")
     raw["simulation"].update(duration=2.0, output_dt=0.01)
-    raw["plant"]["input_scaling_change"] = {"kind": "ramp", "at": 0.5, "to": [0.3, 0.3],
-                                            "duration": 1.0}
+    raw["plant"]["input_scaling_change"] = {
+        "kind": "ramp",
+        "at": 0.5,
+        "to": [0.3, 0.3],
+        "duration": 1.0,
+    }
     res = adaptarm.simulate(raw)
     ev = [e for e in style.run_events(res) if e.kind == "scaling"]
     assert [(e.t, e.duration) for e in ev] == [(0.5, 1.0)]
@@ -127,8 +143,10 @@ def test_torque_limit_hits_are_shaded_on_the_joint_that_hits():
     a, b = spans[1][0]
     assert a == res.t[np.argmax(hit)]
     fig = plots.torque_figure(res)
-    shaded = [[p for p in ax.patches if p.get_label() == "torque limit hit"
-               or np.isclose(p.get_x(), a)] for ax in fig.axes]
+    shaded = [
+        [p for p in ax.patches if p.get_label() == "torque limit hit" or np.isclose(p.get_x(), a)]
+        for ax in fig.axes
+    ]
     assert not shaded[0] and shaded[1]
     fig = plots.error_figure(res)  # one axes for every joint: every joint's hits
     assert any(np.isclose(p.get_x(), a) for p in fig.axes[0].patches)
@@ -170,8 +188,9 @@ def test_figures_are_drawn_from_thinned_series():
     assert len(drawn) == 2
     for ln in drawn:
         assert len(ln.get_xdata()) <= 2 * cols + 2
-        assert np.max(ln.get_ydata()) == np.max(res.q[:, 0] if ln.get_label() == "joint 1"
-                                                else res.q_d[:, 0])
+        assert np.max(ln.get_ydata()) == np.max(
+            res.q[:, 0] if ln.get_label() == "joint 1" else res.q_d[:, 0]
+        )
 
 
 def test_parameter_distance_restarts_at_the_change(payload_run):
@@ -210,8 +229,10 @@ def test_parameter_distance_figure_of_a_urdf_robot(tmp_path):
     ax = fig.axes[0]
     lines = [ln for ln in ax.get_lines() if ln.get_label().startswith("row ")]
     assert len(lines) == res.dof == 6
-    assert sum(int(re.search(r"\((\d+) parameters\)", ln.get_label()).group(1))
-               for ln in lines) == res.n_parameters
+    assert (
+        sum(int(re.search(r"\((\d+) parameters\)", ln.get_label()).group(1)) for ln in lines)
+        == res.n_parameters
+    )
     dist, _ = plots.parameter_distance(res)
     k = int(np.searchsorted(res.t, 0.3))
     y = np.asarray(lines[2].get_ydata())
@@ -229,14 +250,15 @@ def test_format_option_is_the_style_modules_formats():
 @pytest.mark.parametrize("fmt", ["svg", "pdf"])
 def test_run_writes_figures_in_the_format_asked_and_the_report_shows_them(tmp_path, capsys, fmt):
     scn = tmp_path / "s.toml"
-    scn.write_text((EXAMPLES / "paper.toml").read_text().replace("duration = 5.0",
-                                                                 "duration = 1.0"))
+    scn.write_text(
+        (EXAMPLES / "paper.toml").read_text().replace("duration = 5.0", "duration = 1.0")
+    )
     out = tmp_path / "out"
-    assert main(["run", str(scn), "--out", str(out), "--format", fmt]) == 0, \
-        capsys.readouterr().err
+    assert main(["run", str(scn), "--out", str(out), "--format", fmt]) == 0, capsys.readouterr().err
     figs = sorted(p.name for p in out.glob(f"*.{fmt}"))
     assert {"position", "velocity", "torque", "error", "parameters", "lyapunov"} <= {
-        Path(f).stem for f in figs}
+        Path(f).stem for f in figs
+    }
     head = (out / figs[0]).read_bytes()[:200]
     assert (b"<svg" in head) if fmt == "svg" else head.startswith(b"%PDF")
     html = (out / "report.html").read_text()
@@ -270,8 +292,9 @@ def test_figure_workers_write_the_same_files_as_one_process(tmp_path, monkeypatc
         assert default_workers() == int(workers)
         out = tmp_path / f"w{workers}"
         assert main(["paper", "--out", str(out), "--duration", "1.2", "--quiet"]) == 0
-        outs[workers] = {p.name: p.read_bytes() for p in out.iterdir()
-                         if p.suffix in (".png", ".gif")}
+        outs[workers] = {
+            p.name: p.read_bytes() for p in out.iterdir() if p.suffix in (".png", ".gif")
+        }
     assert len(outs["1"]) == 12 and "animation.gif" in outs["1"]
     assert outs["1"] == outs["2"]
     monkeypatch.setenv("ADAPTARM_FIGURE_WORKERS", "many")
@@ -286,8 +309,11 @@ def test_a_failing_figure_job_is_raised_after_every_job_ended(tmp_path):
     from adaptarm.figure_pool import FigurePool, wait_all
 
     with FigurePool(workers=2) as pool:
-        jobs = [pool.submit(_write_after, tmp_path / "a", 0.3), pool.submit(_fail),
-                pool.submit(_write_after, tmp_path / "b", 0.0)]
+        jobs = [
+            pool.submit(_write_after, tmp_path / "a", 0.3),
+            pool.submit(_fail),
+            pool.submit(_write_after, tmp_path / "b", 0.0),
+        ]
         with pytest.raises(AdaptarmError, match="no such figure"):
             wait_all(jobs)
         assert (tmp_path / "a").exists() and (tmp_path / "b").exists()
@@ -308,17 +334,37 @@ def _fail():
 
 def test_sweep_writes_its_figures_as_svg(tmp_path, capsys):
     scn = tmp_path / "short.toml"
-    scn.write_text((EXAMPLES / "paper.toml").read_text().replace("duration = 5.0",
-                                                                 "duration = 1.0"))
+    scn.write_text(
+        (EXAMPLES / "paper.toml").read_text().replace("duration = 5.0", "duration = 1.0")
+    )
     sweep = tmp_path / "sweep.toml"
-    sweep.write_text(f'base = "{scn}"\nruns = 4\nseed = 3\nchunk_size = 2\n'
-                     '[set]\n"simulation.mode" = "sampled"\n"simulation.duration" = 0.5\n'
-                     '[vary]\n"plant.input_scaling" = { uniform = [0.4, 1.2] }\n')
+    sweep.write_text(
+        f'base = "{scn}"\nruns = 4\nseed = 3\nchunk_size = 2\n'
+        '[set]\n"simulation.mode" = "sampled"\n"simulation.duration" = 0.5\n'
+        '[vary]\n"plant.input_scaling" = { uniform = [0.4, 1.2] }\n'
+    )
     out = tmp_path / "sw"
-    assert main(["sweep", str(sweep), "--out", str(out), "--workers", "1", "--no-progress",
-                 "--format", "svg"]) == 0, capsys.readouterr().err
+    assert (
+        main(
+            [
+                "sweep",
+                str(sweep),
+                "--out",
+                str(out),
+                "--workers",
+                "1",
+                "--no-progress",
+                "--format",
+                "svg",
+            ]
+        )
+        == 0
+    ), capsys.readouterr().err
     assert {p.name for p in (out / "plots").iterdir()} == {
-        "final_error_vs_inputs.svg", "distributions.svg", "worst_runs.svg"}
+        "final_error_vs_inputs.svg",
+        "distributions.svg",
+        "worst_runs.svg",
+    }
     assert (out / "report.html").read_text().count('src="data:image/svg+xml;base64,') == 3
 
 

@@ -66,8 +66,7 @@ def test_bar_on_a_terminal_only(tmp_path, monkeypatch):
     assert "simulating" in shown and "t = " in shown and "s/s" in shown  # time, rate
     term = _Terminal()
     monkeypatch.setattr(sys, "stderr", term)
-    assert cli.main(["run", str(toml), "--out", str(tmp_path / "b"), "--no-plots",
-                     "--quiet"]) == 0
+    assert cli.main(["run", str(toml), "--out", str(tmp_path / "b"), "--no-plots", "--quiet"]) == 0
     assert term.getvalue() == ""
     pipe = io.StringIO()  # not a terminal
     monkeypatch.setattr(sys, "stderr", pipe)
@@ -80,6 +79,5 @@ def test_bar_waits_before_showing(tmp_path, monkeypatch):
     monkeypatch.setattr(_progress, "DELAY", 60.0)
     term = _Terminal()
     monkeypatch.setattr(sys, "stderr", term)
-    assert cli.main(["run", str(_short(tmp_path)), "--out", str(tmp_path / "a"),
-                     "--no-plots"]) == 0
+    assert cli.main(["run", str(_short(tmp_path)), "--out", str(tmp_path / "a"), "--no-plots"]) == 0
     assert term.getvalue() == ""

@@ -25,14 +25,25 @@ ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = {
     "plant": {"input_scaling": [0.6, 0.6], "torque_limit": [25.0, 25.0]},
     "controller": {
-        "K": [20.0, 20.0], "Ki": [5.0, 5.0], "gamma": 5.0, "initial_parameters": P_HAT0,
-        "robust": {"kind": "projection", "lower": [0.5, 0.2, 0.2, 2.0, 0.5, 0.2, 0.2, 0.5],
-                   "upper": [2.5, 1.2, 1.0, 4.0, 2.0, 1.2, 1.0, 2.0]},
+        "K": [20.0, 20.0],
+        "Ki": [5.0, 5.0],
+        "gamma": 5.0,
+        "initial_parameters": P_HAT0,
+        "robust": {
+            "kind": "projection",
+            "lower": [0.5, 0.2, 0.2, 2.0, 0.5, 0.2, 0.2, 0.5],
+            "upper": [2.5, 1.2, 1.0, 4.0, 2.0, 1.2, 1.0, 2.0],
+        },
         "anti_windup": "conditional",
     },
     "trajectory": {"kind": "cubic", "q0": [0.0, 0.0], "qf": [1.0, 2.0], "tf": 1.0},
-    "simulation": {"duration": 1.5, "mode": "sampled", "rate_hz": 1000.0, "substeps": 1,
-                   "output_dt": 1e-3},
+    "simulation": {
+        "duration": 1.5,
+        "mode": "sampled",
+        "rate_hz": 1000.0,
+        "substeps": 1,
+        "output_dt": 1e-3,
+    },
 }
 
 
@@ -51,7 +62,7 @@ def _drive(ctrl, plant, rate, n_steps, y0, substeps=1, start=0):
 
 
 def test_realtime_controller_is_the_sampled_engine_controller():
-    res = adaptarm.simulate(SCENARIO)          # projection, anti-windup, torque limit active
+    res = adaptarm.simulate(SCENARIO)  # projection, anti-windup, torque limit active
     assert np.abs(res.tau).max() == pytest.approx(25.0)
     ctrl = Controller.from_scenario(SCENARIO)
     plant = adaptarm.scenario.build_plant(adaptarm.load_scenario(SCENARIO), TwoLinkPlanar.paper())
@@ -109,8 +120,14 @@ def test_time_going_backwards_or_nan_is_a_measurement_error():
 def test_non_finite_torque_is_never_returned():
     # no torque limit, so the huge command reaches the finiteness check: a plausible
     # measurement (1e3 rad), a legal but enormous gain, an overflowing law
-    ctrl = Controller(TwoLinkPlanar.paper(), Cubic([0, 0], [1.0, 2.0], 1.0), K=1e306, Ki=5.0,
-                      Gamma=5.0, P_hat0=P_HAT0)
+    ctrl = Controller(
+        TwoLinkPlanar.paper(),
+        Cubic([0, 0], [1.0, 2.0], 1.0),
+        K=1e306,
+        Ki=5.0,
+        Gamma=5.0,
+        P_hat0=P_HAT0,
+    )
     ctrl.step(0.0, [0.0, 0.0], [0.0, 0.0])
     before = ctrl.state()
     with pytest.raises(ControllerFault):
@@ -124,7 +141,7 @@ def test_checkpoint_and_resume_are_exact():
     plant = adaptarm.scenario.build_plant(adaptarm.load_scenario(SCENARIO), TwoLinkPlanar.paper())
     ctrl = _ctrl()
     _, _, y = _drive(ctrl, plant, 1000.0, 300, np.zeros(4))
-    saved = json.loads(json.dumps(ctrl.state().to_dict()))        # through a file, say
+    saved = json.loads(json.dumps(ctrl.state().to_dict()))  # through a file, say
     taus_a, P_a, _ = _drive(ctrl, plant, 1000.0, 200, y, start=300)
     resumed = _ctrl()
     resumed.restore(ControllerState.from_dict(saved))
@@ -147,7 +164,7 @@ def test_restore_refuses_a_checkpoint_of_another_controller_or_a_malformed_one()
     other_scn["controller"].update(K=[30.0, 30.0], gamma=2.0)
     other = Controller.from_scenario(other_scn)
     fresh = other.state()
-    with pytest.raises(AdaptarmError, match="gains") as info:   # same shapes, other K and Gamma
+    with pytest.raises(AdaptarmError, match="gains") as info:  # same shapes, other K and Gamma
         other.restore(good)
     assert "\n" not in str(info.value)
     _same_state(other.state(), fresh)
@@ -177,8 +194,13 @@ def test_restore_refuses_a_checkpoint_of_another_controller_or_a_malformed_one()
         assert fine.t is None
         np.testing.assert_array_equal(fine.P_hat, P_HAT0)
     d = good.to_dict()
-    for key, value in [("t", "0.02"), ("t", math.nan), ("x", "12"), ("x", [True] * n_x),
-                       ("fingerprint", 3)]:
+    for key, value in [
+        ("t", "0.02"),
+        ("t", math.nan),
+        ("x", "12"),
+        ("x", [True] * n_x),
+        ("fingerprint", 3),
+    ]:
         broken = dict(d, **{key: value})
         with pytest.raises(AdaptarmError):
             fine.restore(ControllerState.from_dict(broken))
@@ -192,8 +214,12 @@ def test_a_checkpoint_beyond_the_float_range_is_a_checkpoint_error():
     ctrl = _ctrl()
     d = ctrl.state().to_dict()
     d["t"] = 0.0
-    for key, value in [("t", 10**400), ("t", -10**400), ("x", [10**400] + d["x"][1:]),
-                       ("dx", d["dx"][:-1] + [-10**400])]:
+    for key, value in [
+        ("t", 10**400),
+        ("t", -(10**400)),
+        ("x", [10**400] + d["x"][1:]),
+        ("dx", d["dx"][:-1] + [-(10**400)]),
+    ]:
         with pytest.raises(CheckpointError, match=f"checkpoint {key} ") as info:
             ControllerState.from_dict(dict(d, **{key: value}))
         assert "\n" not in str(info.value)
@@ -210,14 +236,15 @@ def test_restored_controller_and_checkpoints_hold_their_own_copies():
     x0 = saved.x.copy()
     twin = _ctrl()
     twin.restore(saved)
-    saved.x[:] = 1e6                                         # the caller edits its checkpoint
+    saved.x[:] = 1e6  # the caller edits its checkpoint
     saved.dx[:] = 1e6
     np.testing.assert_array_equal(twin.state().x, x0)
-    np.testing.assert_array_equal(twin.step(0.02, [0.2, 0.0], [0.1, 0.0]),
-                                  ctrl.step(0.02, [0.2, 0.0], [0.1, 0.0]))
+    np.testing.assert_array_equal(
+        twin.step(0.02, [0.2, 0.0], [0.1, 0.0]), ctrl.step(0.02, [0.2, 0.0], [0.1, 0.0])
+    )
     snap = ctrl.state()
     kept = snap.x.copy()
-    snap.x[:] = 0.0                                          # and a state() it was given
+    snap.x[:] = 0.0  # and a state() it was given
     np.testing.assert_array_equal(ctrl.state().x, kept)
 
 
@@ -251,8 +278,8 @@ def test_drift_monitor_flags_a_changed_gain_ratio_and_only_that():
     ctrl.restore(ControllerState(3.0, x, np.zeros_like(x), ctrl.fingerprint))
     assert ctrl.excited().tolist() == [True, True]
     np.testing.assert_allclose(ctrl.ratio_estimate(), [1.0, 0.5], rtol=1e-12)
-    assert ctrl.drifted(0.2).tolist() == [False, True]       # 50 % off: flagged
-    assert ctrl.drifted(0.6).tolist() == [False, False]      # within a 60 % tolerance
+    assert ctrl.drifted(0.2).tolist() == [False, True]  # 50 % off: flagged
+    assert ctrl.drifted(0.6).tolist() == [False, False]  # within a 60 % tolerance
     assert ctrl.drifted(0.2, expected_ratio=[1.0, 0.5]).tolist() == [False, False]
     assert ctrl.drifted(0.2, expected_ratio=[1.0, 0.8]).tolist() == [False, True]
     # P_hat(0) of Eq. (28), its copies equal: no drift, though both rows are excited
@@ -292,7 +319,7 @@ def test_excitation_and_ratio_cost_is_bounded_by_the_window_not_by_the_clock(mon
         ctrl = started_at(t0)
         np.testing.assert_array_equal(ctrl.excited(), expected)
         assert ctrl.ratio_estimate().shape == (2,)
-        ctrl.resume(t0 + 3600.0)                  # an hour later
+        ctrl.resume(t0 + 3600.0)  # an hour later
         np.testing.assert_array_equal(ctrl.excited(), expected)
     assert max(spans) <= 2.0 * window + 1e-6
 
@@ -300,8 +327,15 @@ def test_excitation_and_ratio_cost_is_bounded_by_the_window_not_by_the_clock(mon
 # ------------------------------------------------------------------ the guard of a real robot
 def _plain(**kw):
     # the compiled path applies (no robust modification, no anti-windup)
-    return Controller(TwoLinkPlanar.paper(), Cubic([0, 0], [1.0, 2.0], 1.0), K=20.0, Ki=5.0,
-                      Gamma=5.0, P_hat0=P_HAT0, **kw)
+    return Controller(
+        TwoLinkPlanar.paper(),
+        Cubic([0, 0], [1.0, 2.0], 1.0),
+        K=20.0,
+        Ki=5.0,
+        Gamma=5.0,
+        P_hat0=P_HAT0,
+        **kw,
+    )
 
 
 def _same_state(a, b):
@@ -322,17 +356,17 @@ def _python(**kw):
 def test_a_clock_glitch_is_refused_and_resume_goes_on_without_integrating_the_gap(make):
     ctrl = make()
     assert (ctrl._fast is None) == (make is _python)
-    assert ctrl.max_dt == pytest.approx(5e-3)                # 5 periods at 1 kHz
+    assert ctrl.max_dt == pytest.approx(5e-3)  # 5 periods at 1 kHz
     y = np.array([0.01, -0.02, 0.3, 0.1])
     ctrl.step(0.0, y[:2], y[2:])
     ctrl.step(1e-3, y[:2], y[2:])
     before = ctrl.state()
-    for t in (1e9, 1e-3 + 5.1e-3, 1e-3):                     # glitch, a late sample, a repeat
+    for t in (1e9, 1e-3 + 5.1e-3, 1e-3):  # glitch, a late sample, a repeat
         with pytest.raises(MeasurementError, match="max_dt|the time of") as info:
             ctrl.step(t, y[:2], y[2:])
         assert "\n" not in str(info.value)
         _same_state(ctrl.state(), before)
-    tau = ctrl.step(1e-3 + 5e-3, y[:2], y[2:])               # max_dt itself is accepted
+    tau = ctrl.step(1e-3 + 5e-3, y[:2], y[2:])  # max_dt itself is accepted
     assert np.all(np.abs(tau) < 100.0)
     # a pause: refused, then resumed explicitly; the estimate is kept, nothing is integrated
     held = ctrl.state()
@@ -346,7 +380,7 @@ def test_a_clock_glitch_is_refused_and_resume_goes_on_without_integrating_the_ga
     twin = make()
     twin.restore(ControllerState(None, held.x, np.zeros_like(held.x), twin.fingerprint))
     np.testing.assert_array_equal(tau, twin.step(30.0, y[:2], y[2:]))
-    with pytest.raises(MeasurementError):                    # only once: then time must advance
+    with pytest.raises(MeasurementError):  # only once: then time must advance
         ctrl.step(30.0, y[:2], y[2:])
     ctrl.step(30.001, y[:2], y[2:])
 
@@ -369,11 +403,11 @@ def test_max_dt_follows_the_rate_and_can_be_set():
 @pytest.mark.parametrize(
     "t, q, qd",
     [
-        (5e-3, [1e300, 0.0], [0.0, 0.0]),                    # finite, but no robot's
+        (5e-3, [1e300, 0.0], [0.0, 0.0]),  # finite, but no robot's
         (5e-3, [0.0, 0.0], [0.0, -2e6]),
-        (5e-3, "12", [0.0, 0.0]),                            # NumPy would make [1.0, 2.0]
+        (5e-3, "12", [0.0, 0.0]),  # NumPy would make [1.0, 2.0]
         (5e-3, [0.0, 0.0], b"12"),
-        (True, [0.0, 0.0], [0.0, 0.0]),                      # NumPy would make 1.0
+        (True, [0.0, 0.0], [0.0, 0.0]),  # NumPy would make 1.0
         (5e-3 + 0j, [0.0, 0.0], [0.0, 0.0]),
         ("0.005", [0.0, 0.0], [0.0, 0.0]),
         (np.array([5e-3]), [0.0, 0.0], [0.0, 0.0]),
@@ -390,10 +424,28 @@ def test_max_dt_follows_the_rate_and_can_be_set():
         (10**400, [0.0, 0.0], [0.0, 0.0]),
         (5e-3, np.array([1e4000, 0.0], dtype=np.longdouble), [0.0, 0.0]),
     ],
-    ids=["q-1e300", "qd-2e6", "q-str", "qd-bytes", "t-bool", "t-complex", "t-str", "t-array",
-         "q-bools", "q-bool-array", "qd-complex", "qd-complex-array", "q-object-array",
-         "q-nested", "q-column", "q-None", "q-dict", "q-huge-int", "t-huge-int",
-         "q-longdouble-inf"],
+    ids=[
+        "q-1e300",
+        "qd-2e6",
+        "q-str",
+        "qd-bytes",
+        "t-bool",
+        "t-complex",
+        "t-str",
+        "t-array",
+        "q-bools",
+        "q-bool-array",
+        "qd-complex",
+        "qd-complex-array",
+        "q-object-array",
+        "q-nested",
+        "q-column",
+        "q-None",
+        "q-dict",
+        "q-huge-int",
+        "t-huge-int",
+        "q-longdouble-inf",
+    ],
 )
 def test_only_real_finite_plausible_numbers_are_measurements(make, t, q, qd):
     ctrl = make()
@@ -411,7 +463,7 @@ def test_only_real_finite_plausible_numbers_are_measurements(make, t, q, qd):
 def test_numpy_numbers_are_measurements(make):
     y = np.array([0.01, -0.02, 0.3, 0.1])
     forms = [
-        lambda t: (t, y[:2], y[2:]),                                          # the reference
+        lambda t: (t, y[:2], y[2:]),  # the reference
         lambda t: (np.float64(t), list(y[:2]), tuple(y[2:])),
         lambda t: (np.longdouble(t), [np.float64(v) for v in y[:2]], y[2:].astype(np.longdouble)),
         lambda t: (t, np.array([0.0, 1.0, *y[:2]])[2:], np.array([y[2], 9.0, y[3]])[::2]),
@@ -423,7 +475,7 @@ def test_numpy_numbers_are_measurements(make):
         taus = [c.step(*f(k * 1e-3)) for c, f in zip(ctrls, forms, strict=True)]
         for tau in taus[1:]:
             np.testing.assert_array_equal(tau, taus[0])
-    for t, q, qd in [                                       # integers: exact in float64
+    for t, q, qd in [  # integers: exact in float64
         (np.int64(0), np.array([0, 1], dtype=np.int32), [np.int64(0), 1]),
         (0, [0, np.float32(0.5)], np.array([0.25, 0.5], dtype=np.float32)),
         (np.uint8(0), np.array([0, 1], dtype=np.uint16), [np.int8(-1), 0]),
@@ -438,8 +490,11 @@ def test_plausibility_bounds_on_q_and_qd():
     ctrl = _plain(q_bounds=([-1.0, -2.0], [1.0, 2.0]), qd_limit=3.0)
     ctrl.step(0.0, [0.9, -1.9], [2.9, -2.9])
     before = ctrl.state()
-    for q, qd, word in [([1.1, 0.0], [0.0, 0.0], "q\\[0\\]"), ([0.0, -2.5], [0.0, 0.0], "q\\[1\\]"),
-                        ([0.0, 0.0], [0.0, -3.5], "qd\\[1\\]")]:
+    for q, qd, word in [
+        ([1.1, 0.0], [0.0, 0.0], "q\\[0\\]"),
+        ([0.0, -2.5], [0.0, 0.0], "q\\[1\\]"),
+        ([0.0, 0.0], [0.0, -3.5], "qd\\[1\\]"),
+    ]:
         with pytest.raises(MeasurementError, match=word):
             ctrl.step(1e-3, q, qd)
         _same_state(ctrl.state(), before)
@@ -467,12 +522,12 @@ def test_concurrent_steps_take_turns_and_integrate_each_interval_once(make):
             t = next(clock) * 1e-4
             try:
                 ctrl.step(t, q, qd)
-            except MeasurementError:           # overtaken by the other thread: refused
+            except MeasurementError:  # overtaken by the other thread: refused
                 continue
             accepted[me].append(t)
 
     old = sys.getswitchinterval()
-    sys.setswitchinterval(1e-6)                # switch threads as often as possible
+    sys.setswitchinterval(1e-6)  # switch threads as often as possible
     try:
         threads = [threading.Thread(target=loop, args=(k,)) for k in range(2)]
         for th in threads:
@@ -483,7 +538,7 @@ def test_concurrent_steps_take_turns_and_integrate_each_interval_once(make):
         sys.setswitchinterval(old)
     times = sorted(accepted[0] + accepted[1])
     assert len(times) > 100 and ctrl.t == times[-1]  # the clock never went back
-    twin = make(max_dt=math.inf)               # the accepted steps, one after the other
+    twin = make(max_dt=math.inf)  # the accepted steps, one after the other
     for t in times:
         twin.step(t, q, qd)
     _same_state(ctrl.state(), twin.state())
@@ -501,19 +556,20 @@ def test_copies_and_pickles_have_their_own_state_and_go_on_like_the_original(mak
     for other in copies:
         _same_state(other.state(), held)
         assert other.fingerprint == ctrl.fingerprint
-    for k in range(10, 20):                    # stepping a copy leaves the original alone
+    for k in range(10, 20):  # stepping a copy leaves the original alone
         for other in copies:
             other.step(k * 1e-3, [0.01 * k, 0.0], [0.1, 0.0])
         _same_state(ctrl.state(), held)
-    for k in range(10, 20):                    # which then goes the same way
+    for k in range(10, 20):  # which then goes the same way
         ctrl.step(k * 1e-3, [0.01 * k, 0.0], [0.1, 0.0])
     for other in copies:
         _same_state(other.state(), ctrl.state())
     # a resumed controller: its copy accepts the resume time too
     ctrl.resume(50.0)
     again = pickle.loads(pickle.dumps(ctrl))
-    np.testing.assert_array_equal(again.step(50.0, [0.1, 0.0], [0.0, 0.0]),
-                                  ctrl.step(50.0, [0.1, 0.0], [0.0, 0.0]))
+    np.testing.assert_array_equal(
+        again.step(50.0, [0.1, 0.0], [0.0, 0.0]), ctrl.step(50.0, [0.1, 0.0], [0.0, 0.0])
+    )
 
 
 def test_urdf_joint_limits_are_the_default_position_bounds():
@@ -525,24 +581,32 @@ def test_urdf_joint_limits_are_the_default_position_bounds():
     assert lo[3] == pytest.approx(-3.0718) and hi[3] == pytest.approx(-0.0698)
     with pytest.raises(ValueError):
         lo[0] = 0.0
-    assert get_model("double-pendulum").joint_limits is None     # its URDF gives none
+    assert get_model("double-pendulum").joint_limits is None  # its URDF gives none
     assert not hasattr(TwoLinkPlanar.paper(), "joint_limits")
-    scn = {"robot": {"model": "panda"}, "controller": {"K": 10.0},
-           "trajectory": {"kind": "cubic", "q0": [0, 0, 0, -1.5, 0, 1.5, 0],
-                          "qf": [0, 0, 0, -1.5, 0, 1.5, 0], "tf": 1.0}}
+    scn = {
+        "robot": {"model": "panda"},
+        "controller": {"K": 10.0},
+        "trajectory": {
+            "kind": "cubic",
+            "q0": [0, 0, 0, -1.5, 0, 1.5, 0],
+            "qf": [0, 0, 0, -1.5, 0, 1.5, 0],
+            "tf": 1.0,
+        },
+    }
     ctrl = Controller.from_scenario(scn)
     np.testing.assert_array_equal(ctrl.q_bounds[0], lo)
     q = np.array([0, 0, 0, -1.5, 0, 1.5, 0.0])
     assert np.all(np.isfinite(ctrl.step(0.0, q, np.zeros(7))))
     with pytest.raises(MeasurementError, match="q\\[3\\]"):
-        ctrl.step(1e-3, np.zeros(7), np.zeros(7))            # joint 4 of a Panda cannot be at 0
+        ctrl.step(1e-3, np.zeros(7), np.zeros(7))  # joint 4 of a Panda cannot be at 0
     free = Controller.from_scenario(scn, q_bounds=(-np.inf, np.inf))
     assert np.all(np.isfinite(free.step(0.0, np.zeros(7), np.zeros(7))))
 
 
 def _load_example():
-    spec = importlib.util.spec_from_file_location("realtime_loop",
-                                                  ROOT / "examples" / "realtime_loop.py")
+    spec = importlib.util.spec_from_file_location(
+        "realtime_loop", ROOT / "examples" / "realtime_loop.py"
+    )
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
@@ -555,26 +619,35 @@ def test_example_mujoco_loop_agrees_with_the_analytic_sampled_engine():
     out = ex.run(1.0, 1000.0, 4, step_at=0.5, step_to=(0.3, 0.6), output_every=1)
     arm = TwoLinkPlanar.paper()
     traj = ex.exciting_trajectory()
-    plant = FaultyPlant(AnalyticPlant(arm, [0.6, 0.6]),
-                        input_scaling_change=InputScalingChange("step", 0.5, [0.3, 0.6]))
+    plant = FaultyPlant(
+        AnalyticPlant(arm, [0.6, 0.6]),
+        input_scaling_change=InputScalingChange("step", 0.5, [0.3, 0.6]),
+    )
     law = Controller(arm, traj, K=20.0, Ki=5.0, Gamma=5.0, P_hat0=ex.P_HAT0).law
-    res = simulate_sampled(plant, law, traj, duration=1.0, rate_hz=1000.0, substeps=4,
-                           initial_qd=traj(0.0).qd_d)
+    res = simulate_sampled(
+        plant, law, traj, duration=1.0, rate_hz=1000.0, substeps=4, initial_qd=traj(0.0).qd_d
+    )
     np.testing.assert_allclose(out["q"], res.q, rtol=0, atol=1e-9)
     np.testing.assert_allclose(out["tau"], res.tau, rtol=0, atol=1e-7)
     np.testing.assert_allclose(out["P_hat"], res.P_hat, rtol=0, atol=1e-9)
 
 
-@pytest.mark.parametrize("traj", [
-    Cubic([0.1, -0.2], [1.0, 2.0], 0.04),
-    Waypoints([0.0, 0.0], [[0.5, 1.0], [0.2, -0.3]], [0.02, 0.015], dwell=0.005),
-    Sines([0.3, 0.8], [[0.8, 0.4], [0.7]], [[2.5, 6.0], [3.5]]),
-], ids=["cubic", "waypoints", "sines"])
+@pytest.mark.parametrize(
+    "traj",
+    [
+        Cubic([0.1, -0.2], [1.0, 2.0], 0.04),
+        Waypoints([0.0, 0.0], [[0.5, 1.0], [0.2, -0.3]], [0.02, 0.015], dwell=0.005),
+        Sines([0.3, 0.8], [[0.8, 0.4], [0.7]], [[2.5, 6.0], [3.5]]),
+    ],
+    ids=["cubic", "waypoints", "sines"],
+)
 def test_the_reference_evaluated_in_the_compiled_step_is_the_trajectorys(traj):
     # the compiled step evaluates these classes itself; a wrapper (any callable) goes through
     # Python: both must give the same torques and states over moves, dwells and the hold
-    ctrls = [Controller(TwoLinkPlanar.paper(), tr, K=20.0, Ki=5.0, Gamma=5.0, P_hat0=P_HAT0)
-             for tr in (traj, lambda t: traj(t))]
+    ctrls = [
+        Controller(TwoLinkPlanar.paper(), tr, K=20.0, Ki=5.0, Gamma=5.0, P_hat0=P_HAT0)
+        for tr in (traj, lambda t: traj(t))
+    ]
     assert all(c._fast is not None for c in ctrls)
     rng = np.random.default_rng(3)
     for k in range(60):

@@ -50,10 +50,21 @@ def _need_chromium():
 
 def _chromium(*args: str, timeout: float = 90) -> subprocess.CompletedProcess:
     with tempfile.TemporaryDirectory() as profile:
-        cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu",
-               "--disable-background-networking", "--disable-component-update", "--disable-sync",
-               "--no-first-run", f"--user-data-dir={profile}", "--enable-logging=stderr",
-               "--v=0", "--host-resolver-rules=MAP * ~NOTFOUND", *args]
+        cmd = [
+            CHROMIUM,
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--no-first-run",
+            f"--user-data-dir={profile}",
+            "--enable-logging=stderr",
+            "--v=0",
+            "--host-resolver-rules=MAP * ~NOTFOUND",
+            *args,
+        ]
         return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
 
 
@@ -74,9 +85,13 @@ def browser_check(report: Path, tmp: Path) -> tuple[list[dict], list[str], str]:
 def screenshot(report: Path, png: Path) -> np.ndarray:
     import matplotlib.image
 
-    proc = _chromium("--virtual-time-budget=5000", "--run-all-compositor-stages-before-draw",
-                     f"--screenshot={png}",
-                     "--window-size=1200,900", report.as_uri())
+    proc = _chromium(
+        "--virtual-time-budget=5000",
+        "--run-all-compositor-stages-before-draw",
+        f"--screenshot={png}",
+        "--window-size=1200,900",
+        report.as_uri(),
+    )
     assert png.exists(), proc.stderr[-2000:]
     return matplotlib.image.imread(png)
 
@@ -110,8 +125,10 @@ class _Cells(HTMLParser):
 
 
 def _numbers(text: str) -> list[float | None]:
-    return [None if tok == "n/a" else float(tok)
-            for tok in re.findall(r"n/a|[-+]?(?:\d+\.?\d*|\.\d+)(?:e[-+]?\d+)?|nan|inf", text)]
+    return [
+        None if tok == "n/a" else float(tok)
+        for tok in re.findall(r"n/a|[-+]?(?:\d+\.?\d*|\.\d+)(?:e[-+]?\d+)?|nan|inf", text)
+    ]
 
 
 def assert_table_matches(dom: str, expected: dict[str, dict]):
@@ -150,16 +167,22 @@ def folders(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("reports")
     assert cli.main(["paper", "--out", str(tmp / "paper"), "--duration", "1.5", "--quiet"]) == 0
     scn = tmp / "short.toml"
-    scn.write_text((EXAMPLES / "paper.toml").read_text().replace("duration = 5.0",
-                                                                 "duration = 1.0"))
+    scn.write_text(
+        (EXAMPLES / "paper.toml").read_text().replace("duration = 5.0", "duration = 1.0")
+    )
     assert cli.main(["run", str(scn), "--out", str(tmp / "run"), "--quiet"]) == 0
     sweep = tmp / "sweep.toml"
     sweep.write_text(
         f'base = "{scn}"\nruns = 4\nseed = 3\nchunk_size = 2\n'
         '[set]\n"simulation.mode" = "sampled"\n"simulation.duration" = 0.5\n'
-        '[vary]\n"plant.input_scaling" = { uniform = [0.4, 1.2] }\n')
-    assert cli.main(["sweep", str(sweep), "--out", str(tmp / "sweep"), "--workers", "1",
-                     "--no-progress"]) == 0
+        '[vary]\n"plant.input_scaling" = { uniform = [0.4, 1.2] }\n'
+    )
+    assert (
+        cli.main(
+            ["sweep", str(sweep), "--out", str(tmp / "sweep"), "--workers", "1", "--no-progress"]
+        )
+        == 0
+    )
     return {"paper": tmp / "paper", "run": tmp / "run", "sweep": tmp / "sweep"}
 
 
@@ -168,8 +191,11 @@ def _expected_metrics(kind: str, folder: Path) -> dict[str, dict]:
         return json.loads((folder / "metrics.json").read_text())["runs"]
     if kind == "run":  # the changes have a section of their own (tests/test_cli_changes.py)
         m = json.loads((folder / "metrics.json").read_text())
-        return {m["controller"]: {k: v for k, v in m.items()
-                                  if k not in ("changes", "recovery_threshold")}}
+        return {
+            m["controller"]: {
+                k: v for k, v in m.items() if k not in ("changes", "recovery_threshold")
+            }
+        }
     stats = json.loads((folder / "summary.json").read_text())["statistics"]
     out: dict[str, dict] = {}
     for col, st in stats.items():
@@ -224,8 +250,10 @@ def test_browser_check_sees_broken_pages(tmp_path):
     _need_chromium()
     bad = tmp_path / "bad" / "report.html"
     bad.parent.mkdir()
-    bad.write_text('<!DOCTYPE html><html><body><img src="data:image/png;base64,AAAA">'
-                   '<script>console.error("boom"); undefinedFunction();</script></body></html>')
+    bad.write_text(
+        '<!DOCTYPE html><html><body><img src="data:image/png;base64,AAAA">'
+        '<script>console.error("boom"); undefinedFunction();</script></body></html>'
+    )
     images, console, _ = browser_check(bad, tmp_path)
     assert images[0]["complete"] and images[0]["w"] == 0
     assert any("boom" in c for c in console) and any("Uncaught" in c for c in console)
@@ -243,8 +271,16 @@ def test_scenario_toml_round_trips():
         return {k: strip(v) if isinstance(v, dict) else v for k, v in d.items() if v is not None}
 
     assert back == strip(scn)
-    odd = {"title": 'a "quoted" \\ name', "sec": {"dotted.key": [1, 2.5, -0.0], "flag": True,
-           "inline": {"lambda": 5.0, "x y": "z"}, "big": 1e300, "inf": float("inf")}}
+    odd = {
+        "title": 'a "quoted" \\ name',
+        "sec": {
+            "dotted.key": [1, 2.5, -0.0],
+            "flag": True,
+            "inline": {"lambda": 5.0, "x y": "z"},
+            "big": 1e300,
+            "inf": float("inf"),
+        },
+    }
     assert tomllib.loads(to_toml(odd)) == odd
 
 
@@ -263,16 +299,26 @@ def test_animate_refreshes_report(folders, tmp_path):
     assert cli.main(["animate", str(run), "--speed", "2"]) == 0
     after = (run / "report.html").read_text()
     assert (run / "animation.gif").exists() and 'id="animation"' in after
-    strip = lambda t: re.sub(r"<!-- adaptarm:animation -->.*<!-- /adaptarm:animation -->",  # noqa: E731
-                             "", t, flags=re.S)
+
+    def strip(t):
+        return re.sub(
+            r"<!-- adaptarm:animation -->.*<!-- /adaptarm:animation -->", "", t, flags=re.S
+        )
+
     assert strip(after) == strip(before)  # the rest of the report is unchanged
 
 
 def test_metrics_table_holds_every_number_folded_or_not():
     from adaptarm.report_html import metrics_table
 
-    m = {"run": {"final_parameters": [0.1 * k - 1.0 for k in range(20)], "V": {"V0": 7.25},
-                 "law": "adaptive", "missing": None}}
+    m = {
+        "run": {
+            "final_parameters": [0.1 * k - 1.0 for k in range(20)],
+            "V": {"V0": 7.25},
+            "law": "adaptive",
+            "missing": None,
+        }
+    }
     table = metrics_table(m)
     assert "<details><summary>20 values</summary>" in table
     assert_table_matches(table, m)
@@ -286,9 +332,13 @@ def test_metrics_table_rows_say_their_units():
     from adaptarm.analysis.metrics import METRIC_UNITS
     from adaptarm.report_html import metrics_table
 
-    m = {"rms_error": [0.1, 0.2], "max_abs_torque": [3.0, 4.0],
-         "lyapunov": {"V0": 1.0, "max_increase": 0.0}, "controller": "adaptive",
-         "units": {k: METRIC_UNITS[k] for k in ("rms_error", "max_abs_torque", "lyapunov")}}
+    m = {
+        "rms_error": [0.1, 0.2],
+        "max_abs_torque": [3.0, 4.0],
+        "lyapunov": {"V0": 1.0, "max_increase": 0.0},
+        "controller": "adaptive",
+        "units": {k: METRIC_UNITS[k] for k in ("rms_error", "max_abs_torque", "lyapunov")},
+    }
     table = metrics_table({"adaptive": m})
     assert "<th>rms_error (rad)</th>" in table and "<th>max_abs_torque (N m)</th>" in table
     assert "<th>lyapunov.V0 (J (V of Eq. A1))</th>" in table and "<th>controller</th>" in table
@@ -301,8 +351,9 @@ def test_svg_figures_show_in_headless_chromium(tmp_path):
     every one of them."""
     _need_chromium()
     scn = tmp_path / "short.toml"
-    scn.write_text((EXAMPLES / "paper.toml").read_text().replace("duration = 5.0",
-                                                                 "duration = 1.0"))
+    scn.write_text(
+        (EXAMPLES / "paper.toml").read_text().replace("duration = 5.0", "duration = 1.0")
+    )
     out = tmp_path / "svg"
     assert cli.main(["run", str(scn), "--out", str(out), "--format", "svg", "--quiet"]) == 0
     report = out / "report.html"

@@ -28,8 +28,11 @@ def res():
 
 
 def _arrays(res):
-    out = {f.name: getattr(res, f.name) for f in dataclasses.fields(res)
-           if isinstance(getattr(res, f.name), np.ndarray)}
+    out = {
+        f.name: getattr(res, f.name)
+        for f in dataclasses.fields(res)
+        if isinstance(getattr(res, f.name), np.ndarray)
+    }
     out.update({f"extra.{k}": v for k, v in res.extra.items()})
     return out
 
@@ -43,7 +46,7 @@ def test_arrays_cannot_be_made_writable_again(res):
         with pytest.raises(ValueError):
             a.setflags(write=True)
         base = a.base
-        while isinstance(base, np.ndarray):               # nor any array it is a view of
+        while isinstance(base, np.ndarray):  # nor any array it is a view of
             with pytest.raises(ValueError):
                 base.setflags(write=True)
             base = base.base
@@ -53,9 +56,14 @@ def test_mappings_are_read_only_all_the_way_down(res):
     for name in ("scenario", "controller", "solver", "extra"):
         m = getattr(res, name)
         assert isinstance(m, dict) and isinstance(m, FrozenDict)
-        for change in (lambda m: m.__setitem__("new", 1), lambda m: m.pop(next(iter(m))),
-                       lambda m: m.update(new=1), m.clear, lambda m: m.setdefault("new", 1),
-                       lambda m: m.__delitem__(next(iter(m)))):
+        for change in (
+            lambda m: m.__setitem__("new", 1),
+            lambda m: m.pop(next(iter(m))),
+            lambda m: m.update(new=1),
+            m.clear,
+            lambda m: m.setdefault("new", 1),
+            lambda m: m.__delitem__(next(iter(m))),
+        ):
             with pytest.raises(TypeError):
                 change(m)
     ctrl = res.scenario["controller"]
@@ -65,7 +73,7 @@ def test_mappings_are_read_only_all_the_way_down(res):
     assert isinstance(res.parameter_names, tuple)
     with pytest.raises(dataclasses.FrozenInstanceError):
         res.q = np.zeros(3)
-    plain = to_plain(res.scenario)                         # a mutable copy on request
+    plain = to_plain(res.scenario)  # a mutable copy on request
     plain["controller"]["K"][0] = 1.0
     assert type(plain) is dict and res.scenario["controller"]["K"][0] == 20.0
 
@@ -86,7 +94,7 @@ def test_with_extra_is_replace_with_a_new_frozen_extra(res):
     r = res.with_extra({**res.extra, "new": new})
     assert type(r) is type(res) and r.q is res.q and r.scenario is res.scenario
     assert r.extra["drift_ratio"] is res.extra["drift_ratio"] and "new" not in res.extra
-    new[:] = -1.0                                          # copied, and frozen
+    new[:] = -1.0  # copied, and frozen
     np.testing.assert_array_equal(r.extra["new"], [0.0, 1.0, 2.0])
     with pytest.raises(ValueError):
         r.extra["new"].setflags(write=True)
@@ -101,13 +109,13 @@ def test_readers_of_a_result_still_work(res, tmp_path):
     assert res.metrics()["controller"] == "adaptive"
     header, table = res.columns()
     assert table.shape == (res.t.size, len(header))
-    assert "drift_flagged" in res.extra                    # attach_drift_monitor ran
+    assert "drift_flagged" in res.extra  # attach_drift_monitor ran
     json.dumps(res.scenario)
     json.dumps(res.controller)
     write_run(tmp_path, res, plots=False)
     written = json.loads((tmp_path / "scenario.json").read_text())
     assert written == json.loads(json.dumps(to_plain(res.scenario)))
-    again = adaptarm.simulate(res.scenario)                # reruns unchanged from the record
+    again = adaptarm.simulate(res.scenario)  # reruns unchanged from the record
     np.testing.assert_array_equal(again.tau, res.tau)
     for other in (pickle.loads(pickle.dumps(res)), copy.deepcopy(res), copy.copy(res)):
         np.testing.assert_array_equal(other.P_hat, res.P_hat)
@@ -128,7 +136,7 @@ def test_a_scenario_is_frozen_once_and_the_copy_is_its_data():
     assert scn.frozen() is f and to_plain(f) == scn.data
     with pytest.raises(TypeError):
         f["controller"]["gamma"] = 1.0
-    back = pickle.loads(pickle.dumps(scn))                  # made again, not pickled
+    back = pickle.loads(pickle.dumps(scn))  # made again, not pickled
     assert "frozen" not in back._cache and to_plain(back.frozen()) == scn.data
 
 
@@ -150,9 +158,15 @@ def test_a_scenario_names_its_motion_once_and_by_its_trajectory():
 def test_freeze_keeps_values_and_nesting():
     from adaptarm.simulation.result import freeze
 
-    value = {"law": "adaptive", "K": [[20.0, 0.0], [0.0, 20]], "gamma": [1.0, 2.0], "flag": True,
-             "robust": {"kind": "sigma", "sigma": 0.1, "rows": (1, [2, 3])}, "none": None,
-             "arr": np.arange(3.0)}
+    value = {
+        "law": "adaptive",
+        "K": [[20.0, 0.0], [0.0, 20]],
+        "gamma": [1.0, 2.0],
+        "flag": True,
+        "robust": {"kind": "sigma", "sigma": 0.1, "rows": (1, [2, 3])},
+        "none": None,
+        "arr": np.arange(3.0),
+    }
     f = freeze(value)
     assert f["K"] == ((20.0, 0.0), (0.0, 20)) and f["gamma"] == (1.0, 2.0)
     assert f["robust"]["rows"] == (1, (2, 3)) and f["flag"] is True and f["none"] is None

@@ -46,7 +46,7 @@ def test_leakage_laws_match_their_formulas(robust, leak):
         Psi = arm.regressor(q, qd, sig.qr_d, sig.qr_dd)
         P = x[ctrl.slice_P_hat]
         _, dx = ctrl.evaluate(0.0, q, qd, ref, x)
-        expected = gamma * (Psi.T @ sig.r - leak(sig.r, P))     # Gamma (Psi^T r - l)
+        expected = gamma * (Psi.T @ sig.r - leak(sig.r, P))  # Gamma (Psi^T r - l)
         np.testing.assert_allclose(dx[ctrl.slice_P_hat], expected, rtol=1e-12, atol=1e-12)
 
 
@@ -64,7 +64,7 @@ def test_projection_operator_stops_only_outward_motion():
     box = BoxProjection(LOWER, UPPER)
     P = np.array(UPPER, float)
     P[1] = LOWER[1]
-    P[2] = 1.0                                   # inside
+    P[2] = 1.0  # inside
     rate = np.array([1.0, -1.0, 3.0, -2.0, 1.0, 1.0, 1.0, 1.0])
     out = box.project_rate(P, rate)
     # at upper and moving up -> 0; at lower and moving down -> 0; inside or inward unchanged
@@ -75,17 +75,28 @@ def test_projection_operator_stops_only_outward_motion():
     with pytest.raises(ModelError, match="outside the projection box"):
         AdaptiveController(TwoLinkPlanar.paper(), K=20.0, P_hat0=np.array(UPPER) + 0.1, robust=box)
     with pytest.raises(ModelError, match="diagonal gamma"):
-        AdaptiveController(TwoLinkPlanar.paper(), K=20.0, P_hat0=P_HAT0, robust=box,
-                           Gamma=np.eye(8) + np.pad(0.01 * (np.ones((5, 5)) - np.eye(5)), (0, 3)))
+        AdaptiveController(
+            TwoLinkPlanar.paper(),
+            K=20.0,
+            P_hat0=P_HAT0,
+            robust=box,
+            Gamma=np.eye(8) + np.pad(0.01 * (np.ones((5, 5)) - np.eye(5)), (0, 3)),
+        )
 
 
 def test_continuous_projection_keeps_the_box():
     scn = {
         "plant": {"input_scaling": [0.6, 0.6]},
-        "controller": {"K": [20.0, 20.0], "gamma": 5.0, "initial_parameters": list(P_HAT0),
-                       "robust": {"kind": "projection",
-                                  "lower": [1.9, 0.9, 0.4, 2.9, 1.5, 0.9, 0.4, 1.5],
-                                  "upper": [2.1, 1.1, 0.6, 3.1, 1.7, 1.1, 0.6, 1.7]}},
+        "controller": {
+            "K": [20.0, 20.0],
+            "gamma": 5.0,
+            "initial_parameters": list(P_HAT0),
+            "robust": {
+                "kind": "projection",
+                "lower": [1.9, 0.9, 0.4, 2.9, 1.5, 0.9, 0.4, 1.5],
+                "upper": [2.1, 1.1, 0.6, 3.1, 1.7, 1.1, 0.6, 1.7],
+            },
+        },
         "trajectory": {"qf": [1.0, 2.0], "tf": 1.0},
         "simulation": {"duration": 2.0, "output_dt": 0.005, "rtol": 1e-8, "atol": 1e-10},
     }
@@ -99,10 +110,16 @@ def test_continuous_projection_keeps_the_box():
 
 # ------------------------------------------------------------------ drift over a long run
 DRIFT = {
-    "plant": {"input_scaling": [0.6, 0.6],
-              "disturbance": {"kind": "sine", "amplitude": [2.0, 1.0], "frequency": 0.5}},
-    "controller": {"K": [20.0, 20.0], "Ki": [5.0, 5.0], "gamma": 5.0,
-                   "initial_parameters": list(P_HAT0)},
+    "plant": {
+        "input_scaling": [0.6, 0.6],
+        "disturbance": {"kind": "sine", "amplitude": [2.0, 1.0], "frequency": 0.5},
+    },
+    "controller": {
+        "K": [20.0, 20.0],
+        "Ki": [5.0, 5.0],
+        "gamma": 5.0,
+        "initial_parameters": list(P_HAT0),
+    },
     # regulation: no persistent excitation, the classical setting of parameter drift
     "trajectory": {"kind": "cubic", "q0": [0.0, 0.0], "qf": [0.5, 1.0], "tf": 1.0},
     # 250 Hz and one RK4 substep keep 200 s of simulated time to about 8 s per run
@@ -128,7 +145,7 @@ def test_plain_gradient_adaptation_drifts_under_a_bounded_disturbance():
     assert at[100.0] > at[50.0] + 1.0
     assert at[150.0] > at[100.0] + 0.8
     assert at[200.0] > at[150.0] + 0.6
-    assert np.all(np.diff(dist[res.t >= 20.0][::100]) > 0)      # monotone, once per 2 s period
+    assert np.all(np.diff(dist[res.t >= 20.0][::100]) > 0)  # monotone, once per 2 s period
     assert np.all(np.isfinite(res.q)) and np.abs(res.e[res.t > 100]).max() < 0.05
 
 
@@ -156,9 +173,10 @@ def test_robust_modifications_keep_the_estimate_bounded(robust, bound):
 
 @pytest.mark.slow
 def test_projection_keeps_the_estimate_in_its_box_at_every_sample():
-    res, dist, at = _drift_run({"kind": "projection", "lower": LOWER, "upper": UPPER},
-                               output_dt=0.004)
-    assert res.t.size == 200 * 250 + 1                           # every sample is in the result
+    res, dist, at = _drift_run(
+        {"kind": "projection", "lower": LOWER, "upper": UPPER}, output_dt=0.004
+    )
+    assert res.t.size == 200 * 250 + 1  # every sample is in the result
     assert np.all(res.P_hat >= LOWER) and np.all(res.P_hat <= UPPER)
     # the box is active: the estimate reaches the (smooth projection's) boundary layer
     width = np.array(UPPER) - np.array(LOWER)
@@ -169,9 +187,15 @@ def test_projection_keeps_the_estimate_in_its_box_at_every_sample():
 # --------------------------------------------------------------------------- anti-windup
 def test_conditional_integration_rule():
     arm = TwoLinkPlanar.paper()
-    ctrl = AdaptiveController(arm, K=20.0, Ki=10.0, Gamma=1.0, P_hat0=P_HAT0,
-                              torque_limit=[1.0, 1.0],
-                              anti_windup="conditional")
+    ctrl = AdaptiveController(
+        arm,
+        K=20.0,
+        Ki=10.0,
+        Gamma=1.0,
+        P_hat0=P_HAT0,
+        torque_limit=[1.0, 1.0],
+        anti_windup="conditional",
+    )
     x = ctrl.initial_state()
     ref = Reference(np.array([1.0, -1.0]), np.zeros(2), np.zeros(2))
     tau, dx = ctrl.evaluate(0.0, np.zeros(2), np.zeros(2), ref, x)
@@ -190,11 +214,20 @@ def test_anti_windup_reduces_overshoot_after_saturation():
     # [4.72, 1.94] against [1.81, 1.23]
     base = {
         "plant": {"input_scaling": [0.6, 0.6], "torque_limit": [20.0, 8.0]},
-        "controller": {"K": [20.0, 20.0], "Ki": [20.0, 20.0], "gamma": 0.5,
-                       "initial_parameters": list(P_HAT0)},
+        "controller": {
+            "K": [20.0, 20.0],
+            "Ki": [20.0, 20.0],
+            "gamma": 0.5,
+            "initial_parameters": list(P_HAT0),
+        },
         "trajectory": {"qf": [1.0, 2.0], "tf": 0.5},
-        "simulation": {"duration": 4.0, "mode": "sampled", "rate_hz": 500.0, "substeps": 1,
-                       "output_dt": 0.01},
+        "simulation": {
+            "duration": 4.0,
+            "mode": "sampled",
+            "rate_hz": 500.0,
+            "substeps": 1,
+            "output_dt": 0.01,
+        },
     }
     out = {}
     for aw in ("none", "conditional"):

@@ -74,7 +74,7 @@ def test_encoder_quantisation_and_differentiated_velocity():
     for _ in range(50):
         q = rng.uniform(-3, 3, 2)
         qm, qdm = s.measure(q, np.zeros(2))
-        assert np.all(np.abs(qm - q) <= delta / 2 + 1e-15)        # nearest count
+        assert np.all(np.abs(qm - q) <= delta / 2 + 1e-15)  # nearest count
         np.testing.assert_allclose(qm / delta, np.round(qm / delta), atol=1e-9)
         if prev is not None:
             np.testing.assert_allclose(qdm, (qm - prev) / h, rtol=1e-12)
@@ -87,13 +87,13 @@ def test_sensor_delay_is_exact_and_noise_repeatable():
     out = [s.measure(q, 2 * q)[0] for q in q_true]
     s.reset()
     again = [s.measure(q, 2 * q)[0] for q in q_true]
-    np.testing.assert_array_equal(np.array(out), np.array(again))       # same seed, same noise
+    np.testing.assert_array_equal(np.array(out), np.array(again))  # same seed, same noise
     ref = Sensor(2, 1e-3, position_noise=1e-3, velocity_noise=1e-2, seed=7)
     undelayed = [ref.measure(q, 2 * q)[0] for q in q_true]
     for k in range(3, 20):
         np.testing.assert_array_equal(out[k], undelayed[k - 3])
     for k in range(3):
-        np.testing.assert_array_equal(out[k], undelayed[0])             # first sample held
+        np.testing.assert_array_equal(out[k], undelayed[0])  # first sample held
 
 
 def test_sensor_noise_statistics():
@@ -108,16 +108,22 @@ def test_sensor_noise_statistics():
 def test_engine_feeds_the_controller_the_sensor_output():
     scn = copy.deepcopy(PAPER)
     scn["simulation"].update(duration=0.2, output_dt=1e-3)
-    res = adaptarm.simulate(_sampled(scn, 1000,
-                                     noise={"position": 1e-4, "velocity": 0.0, "seed": 1},
-                                     encoder_counts=65536, delay_samples=1))
+    res = adaptarm.simulate(
+        _sampled(
+            scn,
+            1000,
+            noise={"position": 1e-4, "velocity": 0.0, "seed": 1},
+            encoder_counts=65536,
+            delay_samples=1,
+        )
+    )
     qm, q = res.extra["q_measured"], res.q
     delta = 2 * math.pi / 65536
-    np.testing.assert_allclose(qm / delta, np.round(qm / delta), atol=1e-6)       # on counts
-    dq = qm[1:] - q[:-1]                                                          # one sample late
+    np.testing.assert_allclose(qm / delta, np.round(qm / delta), atol=1e-6)  # on counts
+    dq = qm[1:] - q[:-1]  # one sample late
     assert np.abs(dq).max() < 5 * 1e-4 + delta / 2
-    assert 0.7e-4 < dq.std() < 1.3e-4                                             # the noise
-    np.testing.assert_array_equal(res.extra["qd_measured"][1:], res.qd[:-1])       # exact velocity
+    assert 0.7e-4 < dq.std() < 1.3e-4  # the noise
+    np.testing.assert_array_equal(res.extra["qd_measured"][1:], res.qd[:-1])  # exact velocity
 
 
 # ---------------------------------------------------------------------- actuator-side faults
@@ -126,25 +132,35 @@ def test_faulty_plant_is_eq4_with_faults():
     A0 = np.array([0.6, 0.6])
     change = InputScalingChange("ramp", 1.0, [0.3, 0.9], duration=2.0)
     dist = Disturbance("sine", [2.0, 1.0], 0.5)
-    plant = FaultyPlant(AnalyticPlant(arm, A0), torque_limit=[5.0, 5.0], disturbance=dist,
-                        input_scaling_change=change)
+    plant = FaultyPlant(
+        AnalyticPlant(arm, A0),
+        torque_limit=[5.0, 5.0],
+        disturbance=dist,
+        input_scaling_change=change,
+    )
     assert plant.breakpoints == (1.0, 3.0)
     rng = np.random.default_rng(4)
     for t in (0.5, 1.0, 2.0, 3.5):
         q, qd, tau = rng.normal(size=2), rng.normal(size=2), rng.normal(0, 8, 2)
-        A = A0 if t < 1.0 else (A0 + (t - 1.0) / 2.0 * (np.array([0.3, 0.9]) - A0) if t < 3
-                                else [0.3, 0.9])
-        rhs = (A * np.clip(tau, -5, 5) + np.array([2.0, 1.0]) * math.sin(math.pi * t)
-               - arm.bias(q, qd))
-        np.testing.assert_allclose(plant.acceleration(t, q, qd, tau),
-                                   np.linalg.solve(arm.mass_matrix(q), rhs), rtol=1e-12)
+        A = (
+            A0
+            if t < 1.0
+            else (A0 + (t - 1.0) / 2.0 * (np.array([0.3, 0.9]) - A0) if t < 3 else [0.3, 0.9])
+        )
+        rhs = (
+            A * np.clip(tau, -5, 5) + np.array([2.0, 1.0]) * math.sin(math.pi * t) - arm.bias(q, qd)
+        )
+        np.testing.assert_allclose(
+            plant.acceleration(t, q, qd, tau), np.linalg.solve(arm.mass_matrix(q), rhs), rtol=1e-12
+        )
         np.testing.assert_allclose(plant.input_scaling_at(t), A, rtol=1e-15)
 
 
 def test_step_change_time_is_a_breakpoint():
     change = InputScalingChange("step", 3.0, [0.3, 0.6])
-    plant = FaultyPlant(AnalyticPlant(TwoLinkPlanar.paper(), [0.6, 0.6]),
-                        input_scaling_change=change)
+    plant = FaultyPlant(
+        AnalyticPlant(TwoLinkPlanar.paper(), [0.6, 0.6]), input_scaling_change=change
+    )
     assert plant.breakpoints == (3.0,)
     np.testing.assert_array_equal(plant.input_scaling_at(2.999), [0.6, 0.6])
     np.testing.assert_array_equal(plant.input_scaling_at(3.0), [0.3, 0.6])
@@ -157,8 +173,10 @@ def test_paper_arm_tracks_under_noise_quantisation_delay_and_torque_limits():
     # measured (4 s): rms e = [0.0145, 0.0069] rad adaptive, [0.0205, 0.0141] non-adaptive;
     # final |e| = [1.9e-3, 3.6e-3] against [3.6e-3, 4.6e-3]; max |e| after 3 s 4.7e-3 rad.
     faults = dict(
-        noise={"position": 1e-4, "velocity": 1e-3, "seed": 0}, encoder_counts=65536,
-        delay_samples=1, torque_limit=[60.0, 60.0],
+        noise={"position": 1e-4, "velocity": 1e-3, "seed": 0},
+        encoder_counts=65536,
+        delay_samples=1,
+        torque_limit=[60.0, 60.0],
     )
     scn = copy.deepcopy(PAPER)
     scn["simulation"]["duration"] = 4.0
@@ -171,8 +189,8 @@ def test_paper_arm_tracks_under_noise_quantisation_delay_and_torque_limits():
         for arr in (res.q, res.qd, res.tau, res.P_hat, res.z):
             assert np.all(np.isfinite(arr))
         assert np.abs(res.tau).max() <= 60.0
-    assert np.abs(adaptive.P_hat).max() < 5.0                       # bounded estimates
-    assert np.abs(adaptive.e[adaptive.t >= 3.0]).max() < 1e-2        # tracks after the move
+    assert np.abs(adaptive.P_hat).max() < 5.0  # bounded estimates
+    assert np.abs(adaptive.e[adaptive.t >= 3.0]).max() < 1e-2  # tracks after the move
     m_a, m_n = adaptive.metrics(), non_adaptive.metrics()
     assert np.all(np.array(m_a["rms_error"]) < 0.8 * np.array(m_n["rms_error"]))
     assert np.all(np.array(m_a["final_error"]) < np.array(m_n["final_error"]))
@@ -191,16 +209,18 @@ FAULTS = {
     "sine": {"disturbance": {"kind": "sine", "amplitude": [0.5, 0.25], "frequency": 0.7}},
     "constant": {"disturbance": {"kind": "constant", "amplitude": [0.5, -0.25]}},
     "step": {"input_scaling_change": {"kind": "step", "at": 0.2005, "to": [0.3, 0.9]}},
-    "ramp": {"input_scaling_change": {"kind": "ramp", "at": 0.1, "to": [0.3, 0.9],
-                                      "duration": 0.2503}},
+    "ramp": {
+        "input_scaling_change": {"kind": "ramp", "at": 0.1, "to": [0.3, 0.9], "duration": 0.2503}
+    },
     "friction": {"viscous": [0.3, 0.2], "coulomb": [0.2, 0.1], "armature": [0.05, 0.02]},
 }
 
 
 def _fault_case(model, fault):
     s = copy.deepcopy(PAPER)
-    s["simulation"].update(mode="sampled", rate_hz=1000.0, substeps=2, duration=0.4,
-                           output_dt=0.002)
+    s["simulation"].update(
+        mode="sampled", rate_hz=1000.0, substeps=2, duration=0.4, output_dt=0.002
+    )
     for key in ("rtol", "atol"):  # the continuous solver's tolerances do not apply
         s["simulation"].pop(key, None)
     f = copy.deepcopy(FAULTS[fault])
@@ -241,8 +261,9 @@ def _assert_same_result(a, b, tol=1e-12):
                     np.testing.assert_array_equal(ya, xa, err_msg=k)
         elif f.name == "solver":
             drop = ("engine", "nfev")
-            assert {k: v for k, v in x.items() if k not in drop} == \
-                   {k: v for k, v in y.items() if k not in drop}
+            assert {k: v for k, v in x.items() if k not in drop} == {
+                k: v for k, v in y.items() if k not in drop
+            }
         elif f.name != "scenario":
             assert x == y, f.name
 
@@ -266,15 +287,18 @@ def test_compiled_loop_runs_each_fault_as_the_python_loop(model, fault):
 def test_compiled_loop_runs_the_real_robot_example_as_the_python_loop():
     # every fault at once, sigma-modification; its step of A moved inside the 1.5 s
     raw = __import__("adaptarm.scenario", fromlist=["read_toml"]).read_toml(
-        EXAMPLES / "real_robot.toml")
+        EXAMPLES / "real_robot.toml"
+    )
     raw["simulation"]["duration"] = 1.5
     raw["plant"]["input_scaling_change"]["at"] = 0.75
     a, b = _both_engines(raw)
     _assert_same_result(a, b)
     assert np.any(np.abs(a.tau) == 60.0) or np.abs(a.tau).max() < 60.0
     np.testing.assert_array_equal(b.extra["q_measured"], a.extra["q_measured"])  # same noise
-    raw["plant"].update(velocity="differentiated", input_scaling_change={
-        "kind": "ramp", "at": 0.5, "to": [0.3, 0.6], "duration": 0.8})
+    raw["plant"].update(
+        velocity="differentiated",
+        input_scaling_change={"kind": "ramp", "at": 0.5, "to": [0.3, 0.6], "duration": 0.8},
+    )
     raw["plant"]["noise"]["velocity"] = 0.0
     _assert_same_result(*_both_engines(raw))
 

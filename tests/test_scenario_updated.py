@@ -38,18 +38,21 @@ KEYS = {
     "plant.viscous": lambda r, n, p: _vec(r, n, -0.1, 0.5),
     "plant.torque_limit": lambda r, n, p: None if r.random() < 0.5 else _vec(r, n, 1, 50),
     "plant.velocity": lambda r, n, p: ["measured", "differentiated"][int(r.integers(2))],
-    "controller.gamma": lambda r, n, p: float(r.normal(1.0, 1.0)) if r.random() < 0.8
-    else _vec(r, p, 0.1, 2),
+    "controller.gamma": lambda r, n, p: (
+        float(r.normal(1.0, 1.0)) if r.random() < 0.8 else _vec(r, p, 0.1, 2)
+    ),
     "controller.K": lambda r, n, p: _vec(r, n, -2, 30),
     "controller.Ki": lambda r, n, p: float(r.uniform(-1, 5)),
     "controller.initial_parameters": lambda r, n, p: _vec(r, p if r.random() < 0.9 else p - 1),
-    "controller.law": lambda r, n, p: ["adaptive", "non-adaptive", "composite",
-                                       "computed-torque"][int(r.integers(4))],
+    "controller.law": lambda r, n, p: ["adaptive", "non-adaptive", "composite", "computed-torque"][
+        int(r.integers(4))
+    ],
     "controller.friction": lambda r, n, p: bool(r.random() < 0.5),
     "controller.anti_windup": lambda r, n, p: ["none", "conditional"][int(r.integers(2))],
     "controller.filter.lambda": lambda r, n, p: float(r.uniform(-1, 10)),
-    "controller.robust": lambda r, n, p: None if r.random() < 0.5 else {
-        "kind": "sigma", "sigma": float(r.uniform(-0.1, 1))},
+    "controller.robust": lambda r, n, p: (
+        None if r.random() < 0.5 else {"kind": "sigma", "sigma": float(r.uniform(-0.1, 1))}
+    ),
     "trajectory.tf": lambda r, n, p: float(r.uniform(-0.5, 3)),
     "trajectory.qf": lambda r, n, p: _vec(r, n, -2, 2),
     "simulation.duration": lambda r, n, p: [0.5, 1.0, 0.0015, -1.0][int(r.integers(4))],
@@ -69,9 +72,14 @@ def _outcome(fn):
         return f"error: {exc}"
     c = objs.controller
     limit = getattr(c, "torque_limit", None)
-    return (scn.data, c.describe(), c.model.parameters.tolist(), c.n_parameters,
-            np.asarray(objs.plant.input_scaling).tolist(),
-            None if limit is None else limit.tolist())
+    return (
+        scn.data,
+        c.describe(),
+        c.model.parameters.tolist(),
+        c.n_parameters,
+        np.asarray(objs.plant.input_scaling).tolist(),
+        None if limit is None else limit.tolist(),
+    )
 
 
 @pytest.mark.parametrize("name", ["paper.toml", "waypoints.toml", "real_robot.toml", "friction"])
@@ -106,7 +114,7 @@ def test_updated_shares_untouched_sections_and_builds_the_controller_once():
     assert scn["controller"]["gamma"] == 2.5 and base["controller"]["gamma"] != 2.5
     assert scn["trajectory"] is base["trajectory"] and scn["plant"] is base["plant"]
     assert scn.model() is base.model()
-    objs = build(scn)                       # the controller validation built, taken once
+    objs = build(scn)  # the controller validation built, taken once
     again = build(scn)
     assert objs.controller is not again.controller
     assert np.array_equal(objs.controller.Gamma, again.controller.Gamma)
@@ -127,15 +135,19 @@ def test_anti_windup_controller_takes_the_plant_torque_limit():
     assert build(validate(aw.to_dict())).controller.torque_limit.tolist() == [50.0, 50.0]
 
 
-@pytest.mark.parametrize("values", [
-    {"controller.robust": {1: 0.5}},                                   # a key that is no string
-    {"controller.gamma": np.float64(2.0), "plant.input_scaling": np.array([0.5, 0.7])},
-    {"controller.robust": {2: 0.5}, "plant.noise": {3: 0.1}},          # two: plant's comes first
-    {"trajectory.qf": [[[[[[[[[[[[[[[[[1.0]]]]]]]]]]]]]]]]]},          # nested too deep
-    {"controller": {"law": "adaptive", "K": 5.0}},                      # a whole section
-    {"sensor.noise": 1.0},                                              # no such section
-])
+@pytest.mark.parametrize(
+    "values",
+    [
+        {"controller.robust": {1: 0.5}},  # a key that is no string
+        {"controller.gamma": np.float64(2.0), "plant.input_scaling": np.array([0.5, 0.7])},
+        {"controller.robust": {2: 0.5}, "plant.noise": {3: 0.1}},  # two: plant's comes first
+        {"trajectory.qf": [[[[[[[[[[[[[[[[[1.0]]]]]]]]]]]]]]]]]},  # nested too deep
+        {"controller": {"law": "adaptive", "K": 5.0}},  # a whole section
+        {"sensor.noise": 1.0},  # no such section
+    ],
+)
 def test_updated_odd_values_like_validate(values):
     base = load_scenario(EXAMPLES / "paper.toml")
     assert _outcome(lambda: base.updated(values)) == _outcome(
-        lambda: validate(_merged(base.data, values)))
+        lambda: validate(_merged(base.data, values))
+    )

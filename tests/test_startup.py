@@ -13,8 +13,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-HEAVY = ("numpy", "scipy", "matplotlib", "numba", "pinocchio", "mujoco", "dask", "pyarrow",
-         "tqdm")
+HEAVY = ("numpy", "scipy", "matplotlib", "numba", "pinocchio", "mujoco", "dask", "pyarrow", "tqdm")
 
 
 def _loaded_after(code: str) -> list[str]:
@@ -27,18 +26,22 @@ def _loaded_after(code: str) -> list[str]:
         f"sys.stderr.write('\\nLOADED ' + json.dumps([m for m in {HEAVY!r} if m in sys.modules]))\n"
     )
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
-    proc = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True,
-                          timeout=60)
+    proc = subprocess.run(
+        [sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=60
+    )
     assert proc.returncode == 0, proc.stderr
     return json.loads(proc.stderr.rsplit("LOADED ", 1)[1])
 
 
-@pytest.mark.parametrize("code", [
-    "import adaptarm",
-    "from adaptarm.cli import main\nmain(['--help'])",
-    "from adaptarm.cli import main\nmain(['robots'])",
-    "from adaptarm.cli import main\nmain(['run', '--help'])",
-])
+@pytest.mark.parametrize(
+    "code",
+    [
+        "import adaptarm",
+        "from adaptarm.cli import main\nmain(['--help'])",
+        "from adaptarm.cli import main\nmain(['robots'])",
+        "from adaptarm.cli import main\nmain(['run', '--help'])",
+    ],
+)
 def test_fast_paths_import_nothing_heavy(code):
     assert _loaded_after(code) == []
 
@@ -67,11 +70,14 @@ def test_stored_robot_table_matches_the_built_robots():
 
 
 def _loop_module_stderr(cache: Path) -> str:
-    code = ("from adaptarm.simulation.compiled.engine import loop_module\n"
-            "loop_module('adaptarm.models.kernels_two_link')\n")
+    code = (
+        "from adaptarm.simulation.compiled.engine import loop_module\n"
+        "loop_module('adaptarm.models.kernels_two_link')\n"
+    )
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), ADAPTARM_CACHE_DIR=str(cache))
-    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                          timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120
+    )
     assert proc.returncode == 0, proc.stderr
     return proc.stderr
 
@@ -80,8 +86,9 @@ def test_cold_compile_cache_says_it_is_compiling(tmp_path):
     """On a cold Numba cache (no index file beside the generated loop) one line says the loop
     is being compiled; once Numba has written its index, nothing is said."""
     err = _loop_module_stderr(tmp_path)
-    assert err.startswith("adaptarm: compiling the closed loop for "
-                          "adaptarm.models.kernels_two_link")
+    assert err.startswith(
+        "adaptarm: compiling the closed loop for adaptarm.models.kernels_two_link"
+    )
     assert err.count("\n") == 1
     loops = tmp_path / "loops"
     (generated,) = loops.glob("adaptarm_loop_*.py")

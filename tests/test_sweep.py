@@ -42,8 +42,12 @@ def _identical(a, b) -> bool:
 def _spec_dict(runs=40, duration=0.4, chunk_size=10, **vary):
     base = {
         "plant": {"input_scaling": [0.6, 0.6]},
-        "controller": {"K": [20.0, 20.0], "Ki": [5.0, 5.0], "gamma": 0.5,
-                       "initial_parameters": [2.0, 1.0, 0.5, 3.0, 1.6, 1.0, 0.5, 1.6]},
+        "controller": {
+            "K": [20.0, 20.0],
+            "Ki": [5.0, 5.0],
+            "gamma": 0.5,
+            "initial_parameters": [2.0, 1.0, 0.5, 3.0, 1.6, 1.0, 0.5, 1.6],
+        },
         "trajectory": {"qf": [1.0, 2.0], "tf": 1.0},
         "simulation": {"mode": "sampled", "duration": duration, "substeps": 1},
     }
@@ -65,7 +69,8 @@ def test_draws_follow_their_distributions_and_depend_only_on_run_index():
     g = np.log([d["controller.gamma"] for d in draws])
     assert abs(g.mean() - 0.5 * (np.log(0.1) + np.log(10.0))) < 0.1
     ratio = np.array([d["controller.initial_parameters"] for d in draws]) / np.array(
-        spec.base["controller"]["initial_parameters"])
+        spec.base["controller"]["initial_parameters"]
+    )
     assert ratio.min() >= 0.5 and ratio.max() < 1.5
     assert [d["controller.K"] for d in draws[:4]] == [[10.0, 10.0], [20.0, 20.0]] * 2
     # run i's inputs come from its own stream: the same whatever else is drawn
@@ -114,14 +119,18 @@ def test_same_table_whatever_the_workers_and_resume(tmp_path):
     summary = json.loads((tmp_path / "w2" / "summary.json").read_text())
     assert summary["ok"] == 30 and summary["failed"] == 10
     assert {p.name for p in (tmp_path / "w2" / "plots").iterdir()} == {
-        "final_error_vs_inputs.png", "distributions.png", "worst_runs.png"}
+        "final_error_vs_inputs.png",
+        "distributions.png",
+        "worst_runs.png",
+    }
 
     chunk = tmp_path / "w1" / "chunks" / "runs-0000010-0000020.parquet"
     chunk.unlink()
     with pytest.raises(OutputError, match="--resume"):
         run_sweep(spec, tmp_path / "w1", backend=LocalBackend(1), progress=False, plots=False)
-    r3 = run_sweep(spec, tmp_path / "w1", backend=LocalBackend(1), resume=True, progress=False,
-                   plots=False)
+    r3 = run_sweep(
+        spec, tmp_path / "w1", backend=LocalBackend(1), resume=True, progress=False, plots=False
+    )
     assert (r3.ran, r3.reused) == (10, 30)
     assert _identical(pq.read_table(tmp_path / "w1" / "runs.parquet"), t1)
     other = load_sweep({**d, "seed": 8})
@@ -133,13 +142,25 @@ def test_dask_cluster_gives_the_local_table(tmp_path):
     distributed = pytest.importorskip("distributed")
     spec = load_sweep(_spec_dict(runs=30))
     run_sweep(spec, tmp_path / "local", backend=LocalBackend(1), progress=False, plots=False)
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
-                                  protocol="tcp",
-                                  host="127.0.0.1", dashboard_address=None) as cluster:
-        run_sweep(spec, tmp_path / "dask", backend=DaskBackend(cluster.scheduler_address),
-                  progress=False, plots=False)
-    assert _identical(pq.read_table(tmp_path / "dask" / "runs.parquet"),
-                      pq.read_table(tmp_path / "local" / "runs.parquet"))
+    with distributed.LocalCluster(
+        n_workers=1,
+        threads_per_worker=2,
+        processes=False,
+        protocol="tcp",
+        host="127.0.0.1",
+        dashboard_address=None,
+    ) as cluster:
+        run_sweep(
+            spec,
+            tmp_path / "dask",
+            backend=DaskBackend(cluster.scheduler_address),
+            progress=False,
+            plots=False,
+        )
+    assert _identical(
+        pq.read_table(tmp_path / "dask" / "runs.parquet"),
+        pq.read_table(tmp_path / "local" / "runs.parquet"),
+    )
 
 
 def test_example_sweep_file_and_fixed_settings():
@@ -159,47 +180,78 @@ def test_cli_errors_exit_2(tmp_path, monkeypatch, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("adaptarm: error: scenario file not found") and "\n" not in err
     good = tmp_path / "good.toml"
-    good.write_text(f'base = "{EXAMPLES / "paper.toml"}"\nruns = 2\n'
-                    '[set]\n"simulation.mode" = "sampled"\n')
+    good.write_text(
+        f'base = "{EXAMPLES / "paper.toml"}"\nruns = 2\n[set]\n"simulation.mode" = "sampled"\n'
+    )
     assert cli.main(["sweep", str(good), "--out", str(tmp_path / "o"), "--backend", "dask"]) == 2
     assert "--scheduler" in capsys.readouterr().err
-    assert cli.main(["sweep", str(good), "--out", str(tmp_path / "o"), "--backend", "dask",
-                     "--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "1"]) == 2
+    assert (
+        cli.main(
+            [
+                "sweep",
+                str(good),
+                "--out",
+                str(tmp_path / "o"),
+                "--backend",
+                "dask",
+                "--scheduler",
+                "tcp://127.0.0.1:9",
+                "--connect-timeout",
+                "1",
+            ]
+        )
+        == 2
+    )
     assert "cannot connect" in capsys.readouterr().err
 
 
 def _good_sweep(tmp_path: Path) -> Path:
     good = tmp_path / "good.toml"
-    good.write_text(f'base = "{EXAMPLES / "paper.toml"}"\nruns = 2\n'
-                    '[set]\n"simulation.mode" = "sampled"\n')
+    good.write_text(
+        f'base = "{EXAMPLES / "paper.toml"}"\nruns = 2\n[set]\n"simulation.mode" = "sampled"\n'
+    )
     return good
 
 
 def test_dask_scheduler_that_never_answers_or_has_no_worker_ends_in_the_timeout(
-        tmp_path, dask_waits_end):
+    tmp_path, dask_waits_end
+):
     """A scheduler address that accepts and never answers, and a scheduler without workers:
     each one line and exit 2 within about --connect-timeout, and no output folder."""
     good = _good_sweep(tmp_path)
     dask_waits_end("sweep", good)
 
 
-@pytest.mark.parametrize("option,value,message", [
-    ("--connect-timeout", "nan", "--connect-timeout must be a finite number of seconds > 0"),
-    ("--connect-timeout", "inf", "--connect-timeout must be a finite number of seconds > 0"),
-    ("--connect-timeout", "-1", "--connect-timeout must be a finite number of seconds > 0"),
-    ("--connect-timeout", "0", "--connect-timeout must be a finite number of seconds > 0"),
-    ("--scheduler", "tcp://127.0.0.1:99999", "the port must be in 1..65535, got 99999"),
-    ("--scheduler", "tcp://127.0.0.1:0", "the port must be in 1..65535, got 0"),
-    ("--scheduler", "127.0.0.1", "--scheduler must be a Dask scheduler address"),
-    ("--scheduler", "tcp://127.0.0.1", "--scheduler must be a Dask scheduler address"),
-])
-def test_bad_connect_timeout_or_scheduler_address_is_one_line(tmp_path, capsys, monkeypatch,
-                                                               option, value, message):
+@pytest.mark.parametrize(
+    "option,value,message",
+    [
+        ("--connect-timeout", "nan", "--connect-timeout must be a finite number of seconds > 0"),
+        ("--connect-timeout", "inf", "--connect-timeout must be a finite number of seconds > 0"),
+        ("--connect-timeout", "-1", "--connect-timeout must be a finite number of seconds > 0"),
+        ("--connect-timeout", "0", "--connect-timeout must be a finite number of seconds > 0"),
+        ("--scheduler", "tcp://127.0.0.1:99999", "the port must be in 1..65535, got 99999"),
+        ("--scheduler", "tcp://127.0.0.1:0", "the port must be in 1..65535, got 0"),
+        ("--scheduler", "127.0.0.1", "--scheduler must be a Dask scheduler address"),
+        ("--scheduler", "tcp://127.0.0.1", "--scheduler must be a Dask scheduler address"),
+    ],
+)
+def test_bad_connect_timeout_or_scheduler_address_is_one_line(
+    tmp_path, capsys, monkeypatch, option, value, message
+):
     pytest.importorskip("distributed")
     monkeypatch.setattr(cli, "COMMANDS", ["sweep"])
     args = {"--scheduler": "tcp://127.0.0.1:9", "--connect-timeout": "1", option: value}
-    rc = cli.main(["sweep", str(_good_sweep(tmp_path)), "--out", str(tmp_path / "o"),
-                   "--backend", "dask", *(x for kv in args.items() for x in kv)])
+    rc = cli.main(
+        [
+            "sweep",
+            str(_good_sweep(tmp_path)),
+            "--out",
+            str(tmp_path / "o"),
+            "--backend",
+            "dask",
+            *(x for kv in args.items() for x in kv),
+        ]
+    )
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1 and err.startswith("adaptarm: error: ")
     assert message in err, err
@@ -207,13 +259,22 @@ def test_bad_connect_timeout_or_scheduler_address_is_one_line(tmp_path, capsys, 
 
 
 @pytest.mark.parametrize("value", ["nan", "inf", "-1"])
-def test_bad_connect_timeout_is_refused_with_the_local_backend_too(tmp_path, capsys,
-                                                                   monkeypatch, value):
+def test_bad_connect_timeout_is_refused_with_the_local_backend_too(
+    tmp_path, capsys, monkeypatch, value
+):
     """A --connect-timeout that no backend could use is refused before any run, whichever
     backend is asked for."""
     monkeypatch.setattr(cli, "COMMANDS", ["sweep"])
-    rc = cli.main(["sweep", str(_good_sweep(tmp_path)), "--out", str(tmp_path / "o"),
-                   "--connect-timeout", value])
+    rc = cli.main(
+        [
+            "sweep",
+            str(_good_sweep(tmp_path)),
+            "--out",
+            str(tmp_path / "o"),
+            "--connect-timeout",
+            value,
+        ]
+    )
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1, err
     assert "--connect-timeout must be a finite number of seconds > 0" in err, err
@@ -233,9 +294,19 @@ def test_interrupted_sweep_keeps_chunks_and_resumes(tmp_path):
     )
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
     out = tmp_path / "out"
-    cmd = [sys.executable, "-c", "import sys; from adaptarm import cli; cli.COMMANDS = ['sweep'];"
-           " sys.exit(cli.main(sys.argv[1:]))", "sweep", str(sweep), "--out", str(out),
-           "--workers", "1", "--no-plots"]
+    cmd = [
+        sys.executable,
+        "-c",
+        "import sys; from adaptarm import cli; cli.COMMANDS = ['sweep'];"
+        " sys.exit(cli.main(sys.argv[1:]))",
+        "sweep",
+        str(sweep),
+        "--out",
+        str(out),
+        "--workers",
+        "1",
+        "--no-plots",
+    ]
     # Ctrl-C as a terminal sends it: SIGINT unblocked and at its default in the child, whatever
     # the test process's thread inherited (a blocked or ignored SIGINT passes to a child)
     inherited = (signal.pthread_sigmask(signal.SIG_BLOCK, []), signal.getsignal(signal.SIGINT))
@@ -244,8 +315,9 @@ def test_interrupted_sweep_keeps_chunks_and_resumes(tmp_path):
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
         signal.signal(signal.SIGINT, signal.SIG_DFL)
 
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            preexec_fn=terminal_sigint)
+    proc = subprocess.Popen(
+        cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, preexec_fn=terminal_sigint
+    )
     deadline = time.time() + 60
     while time.time() < deadline and not list((out / "chunks").glob("runs-*.parquet")):
         time.sleep(0.02)
@@ -255,10 +327,25 @@ def test_interrupted_sweep_keeps_chunks_and_resumes(tmp_path):
     kept = list((out / "chunks").glob("runs-*.parquet"))
     assert 1 <= len(kept) < 100 and not (out / "runs.parquet").exists()
     assert subprocess.run(cmd + ["--resume", "--no-progress"], env=env).returncode == 0
-    assert subprocess.run(cmd[:4] + [str(sweep), "--out", str(tmp_path / "fresh"), "--workers",
-                                     "1", "--no-plots", "--no-progress"], env=env).returncode == 0
-    assert _identical(pq.read_table(out / "runs.parquet"),
-                      pq.read_table(tmp_path / "fresh" / "runs.parquet"))
+    assert (
+        subprocess.run(
+            cmd[:4]
+            + [
+                str(sweep),
+                "--out",
+                str(tmp_path / "fresh"),
+                "--workers",
+                "1",
+                "--no-plots",
+                "--no-progress",
+            ],
+            env=env,
+        ).returncode
+        == 0
+    )
+    assert _identical(
+        pq.read_table(out / "runs.parquet"), pq.read_table(tmp_path / "fresh" / "runs.parquet")
+    )
 
 
 def test_chunk_rows_equal_single_runs_through_simulate():
@@ -277,11 +364,21 @@ def test_chunk_rows_equal_single_runs_through_simulate():
     spec = load_sweep(d)
     n, p = 2, 8
     draws = [draw_inputs(spec, i) for i in range(12)]
-    res = run_chunk(dict(base=spec.base, seed_key=spec.seed_key, start=0, stop=12,
-                         seeds=[s for s, _ in draws], inputs=[i for _, i in draws],
-                         input_columns=spec.input_columns,
-                         vary=[(v.key, list(v.shape)) for v in spec.vary], n=n, p=p,
-                         law="adaptive"))
+    res = run_chunk(
+        dict(
+            base=spec.base,
+            seed_key=spec.seed_key,
+            start=0,
+            stop=12,
+            seeds=[s for s, _ in draws],
+            inputs=[i for _, i in draws],
+            input_columns=spec.input_columns,
+            vary=[(v.key, list(v.shape)) for v in spec.vary],
+            n=n,
+            p=p,
+            law="adaptive",
+        )
+    )
     cols = res["columns"]
     failed = 0
     for r, (seed, inputs) in enumerate(draws):
@@ -323,8 +420,10 @@ def test_local_backend_starts_no_more_workers_than_chunks(monkeypatch, capsys):
 @pytest.mark.parametrize("workers", ["0", "-3"])
 def test_workers_below_one_is_a_one_line_error(tmp_path, capsys, workers):
     sweep = tmp_path / "s.toml"
-    sweep.write_text(f'base = "{EXAMPLES / "paper.toml"}"\nruns = 2\nseed = 1\n'
-                     '[vary]\n"plant.input_scaling" = { uniform = [0.3, 1.5] }\n')
+    sweep.write_text(
+        f'base = "{EXAMPLES / "paper.toml"}"\nruns = 2\nseed = 1\n'
+        '[vary]\n"plant.input_scaling" = { uniform = [0.3, 1.5] }\n'
+    )
     out = tmp_path / "out"
     assert cli.main(["sweep", str(sweep), "--out", str(out), "--workers", workers]) == 2
     err = capsys.readouterr().err.strip().splitlines()

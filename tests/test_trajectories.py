@@ -18,10 +18,12 @@ POINTS = [[1.0, 2.0], [-0.5, 1.0], [0.5, -1.0]]
 
 @pytest.mark.parametrize(
     "traj",
-    [Cubic([0.0, -0.5], [1.0, 2.0], 1.3),
-     Sines([0.3, 0.8], [[0.8, 0.4], [0.7]], [[0.25, 0.6], [0.35]]),
-     Waypoints([0.2, -0.1], POINTS, [0.7, 1.1, 0.5], dwell=0.3),
-     Waypoints([0.0, 0.0], POINTS, [0.9, 0.6, 0.8])],
+    [
+        Cubic([0.0, -0.5], [1.0, 2.0], 1.3),
+        Sines([0.3, 0.8], [[0.8, 0.4], [0.7]], [[0.25, 0.6], [0.35]]),
+        Waypoints([0.2, -0.1], POINTS, [0.7, 1.1, 0.5], dwell=0.3),
+        Waypoints([0.0, 0.0], POINTS, [0.9, 0.6, 0.8]),
+    ],
 )
 def test_derivatives_match_finite_differences(traj):
     h = 1e-6
@@ -100,12 +102,15 @@ def test_waypoints_scalar_and_sampled_evaluation_agree(dwell):
         np.testing.assert_array_equal(S.qdd_d[k], r.qdd_d)
 
 
-@pytest.mark.parametrize("args, match", [
-    (([0, 0], [[1, 2, 3]], [1.0]), "points must be a list of joint vectors of 2"),
-    (([0, 0], POINTS, [1.0, 1.0]), "durations must have one entry per point"),
-    (([0, 0], POINTS, [1.0, 0.0, 1.0]), "durations must be finite and positive"),
-    (([0, 0], POINTS, [1.0, 1.0, 1.0], -0.1), "dwell must be finite and not negative"),
-])
+@pytest.mark.parametrize(
+    "args, match",
+    [
+        (([0, 0], [[1, 2, 3]], [1.0]), "points must be a list of joint vectors of 2"),
+        (([0, 0], POINTS, [1.0, 1.0]), "durations must have one entry per point"),
+        (([0, 0], POINTS, [1.0, 0.0, 1.0]), "durations must be finite and positive"),
+        (([0, 0], POINTS, [1.0, 1.0, 1.0], -0.1), "dwell must be finite and not negative"),
+    ],
+)
 def test_waypoints_constructor_rejects_bad_arguments(args, match):
     with pytest.raises(ModelError, match=match):
         Waypoints(*args)
@@ -126,10 +131,13 @@ def test_moves_shorter_than_the_shortest_are_refused_saying_the_bound(T):
     assert all(np.isfinite(x).all() for x in ref)
 
 
-@pytest.mark.parametrize("key, value, message", [
-    ("durations", [1.0, 5e-324, 1.0], "trajectory.durations[1]: must be at least 1e-06 s"),
-    ("tf", 5e-324, "trajectory.tf: must be at least 1e-06 s"),
-])
+@pytest.mark.parametrize(
+    "key, value, message",
+    [
+        ("durations", [1.0, 5e-324, 1.0], "trajectory.durations[1]: must be at least 1e-06 s"),
+        ("tf", 5e-324, "trajectory.tf: must be at least 1e-06 s"),
+    ],
+)
 def test_scenario_moves_shorter_than_the_shortest_name_the_key(key, value, message):
     traj = copy.deepcopy(WAYPOINTS) if key == "durations" else {"qf": [1.0, 1.0], "tf": 1.0}
     traj[key] = value
@@ -138,16 +146,26 @@ def test_scenario_moves_shorter_than_the_shortest_name_the_key(key, value, messa
     assert str(exc.value).startswith(message)
 
 
-WAYPOINTS = {"kind": "waypoints", "q0": [0.0, 0.0], "points": POINTS, "durations": [1.0, 1.0, 1.0],
-             "dwell": 0.5}
+WAYPOINTS = {
+    "kind": "waypoints",
+    "q0": [0.0, 0.0],
+    "points": POINTS,
+    "durations": [1.0, 1.0, 1.0],
+    "dwell": 0.5,
+}
 
 
 def test_waypoints_scenario_defaults_and_build():
     traj = dict(WAYPOINTS)
     del traj["q0"], traj["dwell"]
     scn = load_scenario({"controller": {"K": 20.0}, "trajectory": traj})
-    assert scn["trajectory"] == {"kind": "waypoints", "q0": [0.0, 0.0], "points": POINTS,
-                                 "durations": [1.0, 1.0, 1.0], "dwell": 0.0}
+    assert scn["trajectory"] == {
+        "kind": "waypoints",
+        "q0": [0.0, 0.0],
+        "points": POINTS,
+        "durations": [1.0, 1.0, 1.0],
+        "dwell": 0.0,
+    }
     w = build_trajectory(scn["trajectory"])
     assert isinstance(w, Waypoints) and w.breakpoints == (1.0, 2.0, 3.0)
     assert load_scenario(scn.to_dict())["trajectory"] == scn["trajectory"]  # validates again
@@ -168,8 +186,10 @@ BAD_WAYPOINTS = [
     (_bad("points", [1.0, 2.0]), "trajectory.points[0]: must be a list of numbers, got 1.0"),
     (_bad("points", [[1.0, 2.0], [1.0]]), "trajectory.points[1]: must have 2 entries, got 1"),
     (_bad("points", [[1.0, "a"]]), "trajectory.points[0][1]: must be a number, got 'a'"),
-    (_bad("durations", [1.0, 1.0]),
-     "trajectory.durations: must have one entry per point (3), got 2"),
+    (
+        _bad("durations", [1.0, 1.0]),
+        "trajectory.durations: must have one entry per point (3), got 2",
+    ),
     (_bad("durations", [1.0, 0.0, 1.0]), "trajectory.durations[1]: must be positive, got 0.0"),
     (_bad("durations", [1.0, -2.0, 1.0]), "trajectory.durations[1]: must be positive, got -2.0"),
     (_bad("durations", 1.0), "trajectory.durations: must be a list of numbers, got 1.0"),
@@ -177,8 +197,11 @@ BAD_WAYPOINTS = [
     (_bad("dwell", float("inf")), "trajectory.dwell: must be finite, got inf"),
     (_bad("q0", [0.0]), "trajectory.q0: must have 2 entries, got 1"),
     (_bad("qf", [1.0, 2.0]), "trajectory.qf: only with kind = 'cubic'"),
-    (_bad("kind", "waypoint"), "trajectory.kind: must be one of 'cubic', 'waypoints', 'sines', "
-                               "got 'waypoint' (did you mean 'waypoints'?)"),
+    (
+        _bad("kind", "waypoint"),
+        "trajectory.kind: must be one of 'cubic', 'waypoints', 'sines', "
+        "got 'waypoint' (did you mean 'waypoints'?)",
+    ),
 ]
 
 
@@ -193,7 +216,7 @@ def test_cli_bad_waypoints_exit_2_with_one_line(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(cli, "COMMANDS", ["run"])
     path = tmp_path / "bad.toml"
     path.write_text(
-        "[controller]\nK = 20.0\n[trajectory]\nkind = \"waypoints\"\n"
+        '[controller]\nK = 20.0\n[trajectory]\nkind = "waypoints"\n'
         "points = [[1.0, 2.0], [-0.5, 1.0]]\ndurations = [1.0, 0.0]\n"
     )
     code = cli.main(["run", str(path), "--out", str(tmp_path / "out"), "--no-plots"])
@@ -220,6 +243,7 @@ def test_any_waypoint_sequence_is_c1_and_rests_at_its_points(seed):
         np.testing.assert_allclose(w(w.ends[k]).q_d, Q[k + 1], atol=1e-12)
         np.testing.assert_array_equal(w(w.ends[k]).qd_d, np.zeros(3))
         np.testing.assert_array_equal(w(w.starts[k]).qd_d, np.zeros(3))
-        np.testing.assert_allclose(w(w.starts[k] + durations[k] / 2).q_d, (Q[k] + Q[k + 1]) / 2,
-                                   atol=1e-12)
+        np.testing.assert_allclose(
+            w(w.starts[k] + durations[k] / 2).q_d, (Q[k] + Q[k + 1]) / 2, atol=1e-12
+        )
     np.testing.assert_array_equal(w(w.ends[-1] + 10.0).q_d, Q[-1])

@@ -14,13 +14,18 @@ def arm():
 
 def _random_states(rng, n=2, k=50):
     for _ in range(k):
-        yield (rng.uniform(-np.pi, np.pi, n), rng.normal(0, 2, n), rng.normal(0, 2, n),
-               rng.normal(0, 5, n))
+        yield (
+            rng.uniform(-np.pi, np.pi, n),
+            rng.normal(0, 2, n),
+            rng.normal(0, 2, n),
+            rng.normal(0, 5, n),
+        )
 
 
 def test_paper_parameters_realised_by_physical_arm(arm):
-    np.testing.assert_allclose(arm.parameters, [1.66, 0.42, 0.63, 3.75, 1.25, 0.42, 0.63, 1.25],
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        arm.parameters, [1.66, 0.42, 0.63, 3.75, 1.25, 0.42, 0.63, 1.25], atol=1e-12
+    )
 
 
 def test_regressor_times_parameters_is_dynamics(arm):

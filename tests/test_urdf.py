@@ -21,8 +21,12 @@ ROBOTS = sorted(BUILTIN_ROBOTS)
 
 def _states(rng, n, k=15):
     for _ in range(k):
-        yield (rng.uniform(-np.pi, np.pi, n), rng.normal(0, 2, n), rng.normal(0, 2, n),
-               rng.normal(0, 5, n))
+        yield (
+            rng.uniform(-np.pi, np.pi, n),
+            rng.normal(0, 2, n),
+            rng.normal(0, 2, n),
+            rng.normal(0, 5, n),
+        )
 
 
 def _pinocchio_dynamics(robot, q, qd, qr_d, qr_dd):
@@ -54,8 +58,13 @@ def test_builtins_are_listed_with_expected_joint_counts():
 @pytest.mark.parametrize("name", ROBOTS)
 @pytest.mark.parametrize("base", [True, False])
 def test_regressor_times_parameters_is_pinocchio_dynamics(name, base):
-    robot = get_model(name) if base else from_urdf(
-        urdf_path(name), locked_joints=BUILTIN_ROBOTS[name][1], base_parameters=False)
+    robot = (
+        get_model(name)
+        if base
+        else from_urdf(
+            urdf_path(name), locked_joints=BUILTIN_ROBOTS[name][1], base_parameters=False
+        )
+    )
     rng = np.random.default_rng(7)
     for q, qd, qr_d, qr_dd in _states(rng, robot.dof):
         lhs = robot.regressor(q, qd, qr_d, qr_dd) @ robot.parameters
@@ -90,8 +99,9 @@ def test_base_parameters_lose_nothing_and_are_independent(name):
         Psi_b = base.regressor(q, qd, qr_d, qr_dd)
         Psi_f = full.regressor(q, qd, qr_d, qr_dd)
         scale = np.abs(Psi_f @ full.parameters).max()
-        np.testing.assert_allclose(Psi_b @ base.parameters, Psi_f @ full.parameters,
-                                   rtol=0, atol=1e-10 * scale)
+        np.testing.assert_allclose(
+            Psi_b @ base.parameters, Psi_f @ full.parameters, rtol=0, atol=1e-10 * scale
+        )
         W.append(Psi_b)
     # every row's base columns are linearly independent over states: full column rank per block
     W = np.array(W)
@@ -208,8 +218,10 @@ def test_scenario_urdf_relative_to_file(tmp_path):
 
     shutil.copy(urdf_path("double-pendulum"), tmp_path / "dp.urdf")
     toml = tmp_path / "s.toml"
-    toml.write_text('[robot]\nurdf = "dp.urdf"\n[controller]\nK = 1.0\n'
-                    '[trajectory]\nqf = [0.1, 0.2]\ntf = 1.0\n')
+    toml.write_text(
+        '[robot]\nurdf = "dp.urdf"\n[controller]\nK = 1.0\n'
+        "[trajectory]\nqf = [0.1, 0.2]\ntf = 1.0\n"
+    )
     scn = adaptarm.load_scenario(toml)
     assert scn["robot"]["urdf"] == os.path.normpath(tmp_path / "dp.urdf")
     assert scn["robot"]["base_parameters"] is True
@@ -237,10 +249,17 @@ def test_scenario_initial_parameter_scale_and_zeros():
         (lambda d: d["plant"].update(engine="bullet"), "plant.engine"),
         (lambda d: d["plant"].update(viscous=[0.1, -1.0]), "plant.viscous[1]"),
         (lambda d: d["plant"].update(armature=[0.1]), "plant.armature"),
-        (lambda d: d["controller"].update(initial_parameters="ones", initial_parameter_scale=None)
-         or d["controller"].pop("initial_parameter_scale"), "controller.initial_parameters"),
-        (lambda d: d["controller"].update(initial_parameters=[0.0]),
-         "controller.initial_parameter_scale"),
+        (
+            lambda d: (
+                d["controller"].update(initial_parameters="ones", initial_parameter_scale=None)
+                or d["controller"].pop("initial_parameter_scale")
+            ),
+            "controller.initial_parameters",
+        ),
+        (
+            lambda d: d["controller"].update(initial_parameters=[0.0]),
+            "controller.initial_parameter_scale",
+        ),
         (lambda d: d["controller"].update(friction="yes"), "controller.friction"),
     ],
 )
@@ -275,9 +294,10 @@ def test_cli_bad_urdf_exit_2_one_line(tmp_path, capsys, monkeypatch, urdf_text, 
     elif urdf_text is not None:
         urdf.write_text(urdf_text)
     toml = tmp_path / "s.toml"
-    toml.write_text(f'[robot]\nurdf = "robot.urdf"\nlocked_joints = {locked!r}\n'
-                    '[controller]\nK = 1.0\n[trajectory]\nqf = [0.1, 0.2]\ntf = 1.0\n'
-                    .replace("'", '"'))
+    toml.write_text(
+        f'[robot]\nurdf = "robot.urdf"\nlocked_joints = {locked!r}\n'
+        "[controller]\nK = 1.0\n[trajectory]\nqf = [0.1, 0.2]\ntf = 1.0\n".replace("'", '"')
+    )
     monkeypatch.setattr(cli, "COMMANDS", ["run", "robots"])
     status = cli.main(["run", str(toml), "--out", str(tmp_path / "out"), "--no-plots"])
     err = capsys.readouterr().err
@@ -399,12 +419,15 @@ def test_urdf_efforts_are_the_default_torque_limit_of_controller_and_plant(tmp_p
     ur5 = get_model("ur5")
     joints = ET.parse(urdf_path("ur5")).getroot().findall("joint")
     moving = [j for j in joints if j.get("type") != "fixed"]
-    efforts = [float(j.find("limit").get("effort")) for j in moving]   # a serial chain, in order
+    efforts = [float(j.find("limit").get("effort")) for j in moving]  # a serial chain, in order
     np.testing.assert_array_equal(ur5.torque_limits, efforts)
-    assert get_model("double-pendulum").torque_limits is None     # effort 0: no limit
-    scn = {"robot": {"model": "ur5"}, "controller": {"K": 10.0},
-           "trajectory": {"kind": "cubic", "q0": [0.0] * 6, "qf": [0.1] * 6, "tf": 1.0}}
-    q, qd = np.full(6, 0.5), np.full(6, 20.0)                    # far off: a huge command
+    assert get_model("double-pendulum").torque_limits is None  # effort 0: no limit
+    scn = {
+        "robot": {"model": "ur5"},
+        "controller": {"K": 10.0},
+        "trajectory": {"kind": "cubic", "q0": [0.0] * 6, "qf": [0.1] * 6, "tf": 1.0},
+    }
+    q, qd = np.full(6, 0.5), np.full(6, 20.0)  # far off: a huge command
     ctrl = Controller.from_scenario(scn)
     tau = ctrl.step(0.0, q, qd)
     assert np.all(np.abs(tau) <= ur5.torque_limits) and np.any(np.abs(tau) == ur5.torque_limits)
@@ -413,7 +436,7 @@ def test_urdf_efforts_are_the_default_torque_limit_of_controller_and_plant(tmp_p
     free = Controller.from_scenario(off)
     assert np.any(np.abs(free.step(0.0, q, qd)) > ur5.torque_limits)
     assert "torque_limit=none" in repr(free)
-    python = Controller(ur5, ctrl.trajectory, K=10.0)             # the Python argument too
+    python = Controller(ur5, ctrl.trajectory, K=10.0)  # the Python argument too
     np.testing.assert_array_equal(python.torque_limit, ur5.torque_limits)
     assert Controller(ur5, ctrl.trajectory, K=10.0, torque_limit="none").torque_limit is None
     # the plant saturates to the same limits, unless switched off
@@ -427,9 +450,11 @@ def test_urdf_efforts_are_the_default_torque_limit_of_controller_and_plant(tmp_p
         load_scenario(dict(scn, plant={"torque_limit": "off"}))
     # run.json reports the limit the plant used
     toml = tmp_path / "s.toml"
-    toml.write_text('[plant]\ninput_scaling = [0.6, 0.6]\ntorque_limit = [30.0, 40.0]\n'
-                    '[controller]\nK = 20.0\n[trajectory]\nqf = [1.0, 2.0]\ntf = 0.2\n'
-                    '[simulation]\nduration = 0.2\n')
+    toml.write_text(
+        "[plant]\ninput_scaling = [0.6, 0.6]\ntorque_limit = [30.0, 40.0]\n"
+        "[controller]\nK = 20.0\n[trajectory]\nqf = [1.0, 2.0]\ntf = 0.2\n"
+        "[simulation]\nduration = 0.2\n"
+    )
     assert cli.main(["run", str(toml), "--out", str(tmp_path / "o"), "--no-plots", "--quiet"]) == 0
     capsys.readouterr()
     assert json.loads((tmp_path / "o" / "run.json").read_text())["torque_limit"] == [30.0, 40.0]
@@ -456,13 +481,17 @@ def _arm(tmp_path, **kw):
     return _write(tmp_path, "arm.urdf", ARM.format(**fields))
 
 
-@pytest.mark.parametrize("change, needle", [
-    ({"axis": "0 0 0"}, "joint 'j2' has axis xyz='0 0 0'"),
-    ({"lower": 3.5}, "joint 'j2' has limit lower=3.5 > upper=3"),
-    ({"mimic": '<mimic joint="j1" multiplier="1"/>'}, "joint 'j2' mimics joint 'j1'"),
-])
-def test_joints_the_urdf_parser_would_misread_are_refused_naming_the_joint(tmp_path, change,
-                                                                          needle):
+@pytest.mark.parametrize(
+    "change, needle",
+    [
+        ({"axis": "0 0 0"}, "joint 'j2' has axis xyz='0 0 0'"),
+        ({"lower": 3.5}, "joint 'j2' has limit lower=3.5 > upper=3"),
+        ({"mimic": '<mimic joint="j1" multiplier="1"/>'}, "joint 'j2' mimics joint 'j1'"),
+    ],
+)
+def test_joints_the_urdf_parser_would_misread_are_refused_naming_the_joint(
+    tmp_path, change, needle
+):
     with pytest.raises(ModelError, match=needle) as exc:
         from_urdf(_arm(tmp_path, **change))
     assert "\n" not in str(exc.value)
@@ -526,10 +555,11 @@ def test_the_balancing_warning_is_one_line_on_the_command_line(tmp_path, capsys)
     scn = tmp_path / "s.toml"
     scn.write_text(
         f'[robot]\nurdf = "{urdf}"\nbalance_inertia = true\n'
-        '[plant]\ninput_scaling = [0.6, 1.4]\n'
-        '[controller]\nK = 0.5\ngamma = 1.0\ninitial_parameter_scale = 0.5\n'
-        '[trajectory]\nq0 = [0.0, 0.0]\nqf = [0.5, -0.5]\ntf = 0.2\n'
-        '[simulation]\nduration = 0.2\noutput_dt = 0.05\n')
+        "[plant]\ninput_scaling = [0.6, 1.4]\n"
+        "[controller]\nK = 0.5\ngamma = 1.0\ninitial_parameter_scale = 0.5\n"
+        "[trajectory]\nq0 = [0.0, 0.0]\nqf = [0.5, -0.5]\ntf = 0.2\n"
+        "[simulation]\nduration = 0.2\noutput_dt = 0.05\n"
+    )
     assert cli.main(["run", str(scn), "--out", str(tmp_path / "o")]) == 0
     err = capsys.readouterr().err
     lines = [ln for ln in err.splitlines() if "inertia balanced" in ln]

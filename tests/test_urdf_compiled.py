@@ -34,8 +34,9 @@ def _sampled(raw, duration, output_dt=1e-3, substeps=1):
     sim = raw.setdefault("simulation", {})
     for key in ("method", "rtol", "atol", "max_evaluations"):
         sim.pop(key, None)
-    sim.update(mode="sampled", duration=duration, rate_hz=1000.0, substeps=substeps,
-               output_dt=output_dt)
+    sim.update(
+        mode="sampled", duration=duration, rate_hz=1000.0, substeps=substeps, output_dt=output_dt
+    )
     return raw
 
 
@@ -71,21 +72,37 @@ OPTIONS = {
     "friction-columns": {},
     # a rigid controller on a plant with friction and armature (the plant's own arrays)
     "rigid-controller": {"controller": {"friction": False}},
-    "faults": {"plant": {"torque_limit": [60.0] * 6,
-                         "disturbance": {"kind": "sine", "amplitude": [1.0] * 6,
-                                         "frequency": 2.0},
-                         "input_scaling_change": {"kind": "step", "at": 0.25,
-                                                  "to": [0.5, 1.0, 0.6, 1.0, 0.4, 1.2]}},
-               "controller": {"friction": False}},
-    "sigma-anti-windup": {"plant": {"torque_limit": [60.0] * 6},
-                          "controller": {"robust": {"kind": "sigma", "sigma": 0.1},
-                                         "anti_windup": "conditional"}},
-    "computed-torque": {"controller": {"law": "computed-torque", "friction": False,
-                                       "Kp": 100.0, "Kv": 20.0, "K": None, "gamma": None,
-                                       "initial_parameter_scale": None,
-                                       "model_parameters": None}},
-    "sensor": {"plant": {"noise": {"position": 1e-4, "velocity": 1e-3, "seed": 3},
-                         "delay_samples": 1}},
+    "faults": {
+        "plant": {
+            "torque_limit": [60.0] * 6,
+            "disturbance": {"kind": "sine", "amplitude": [1.0] * 6, "frequency": 2.0},
+            "input_scaling_change": {
+                "kind": "step",
+                "at": 0.25,
+                "to": [0.5, 1.0, 0.6, 1.0, 0.4, 1.2],
+            },
+        },
+        "controller": {"friction": False},
+    },
+    "sigma-anti-windup": {
+        "plant": {"torque_limit": [60.0] * 6},
+        "controller": {"robust": {"kind": "sigma", "sigma": 0.1}, "anti_windup": "conditional"},
+    },
+    "computed-torque": {
+        "controller": {
+            "law": "computed-torque",
+            "friction": False,
+            "Kp": 100.0,
+            "Kv": 20.0,
+            "K": None,
+            "gamma": None,
+            "initial_parameter_scale": None,
+            "model_parameters": None,
+        }
+    },
+    "sensor": {
+        "plant": {"noise": {"position": 1e-4, "velocity": 1e-3, "seed": 3}, "delay_samples": 1}
+    },
 }
 
 
@@ -98,8 +115,11 @@ def _merge(raw, extra):
             else:
                 out[sec][k] = v
     if out["controller"].get("law") == "computed-torque":
-        out["controller"] = {k: v for k, v in out["controller"].items()
-                             if k in ("law", "Kp", "Kv", "filter", "friction")}
+        out["controller"] = {
+            k: v
+            for k, v in out["controller"].items()
+            if k in ("law", "Kp", "Kv", "filter", "friction")
+        }
         out["controller"].pop("filter", None)
     return out
 
@@ -120,9 +140,10 @@ def test_a_locked_joint_robot_with_a_projection_law_is_the_same_compiled_and_in_
     from adaptarm.models.robots import urdf_path
 
     raw = _sampled(read_toml(EXAMPLES / "panda.toml"), 0.3)
-    raw["robot"] = {"urdf": urdf_path("panda"),
-                    "locked_joints": ["panda_finger_joint1", "panda_finger_joint2",
-                                      "panda_joint7"]}
+    raw["robot"] = {
+        "urdf": urdf_path("panda"),
+        "locked_joints": ["panda_finger_joint1", "panda_finger_joint2", "panda_joint7"],
+    }
     for key in ("input_scaling", "initial_q"):
         raw["plant"][key] = raw["plant"][key][:6]
     raw["controller"]["input_scaling_estimate"] = [1.0] * 6
@@ -130,9 +151,11 @@ def test_a_locked_joint_robot_with_a_projection_law_is_the_same_compiled_and_in_
     raw["trajectory"]["q0"] = raw["trajectory"]["q0"][:6]
     raw["trajectory"]["qf"] = raw["trajectory"]["qf"][:6]
     P = build(load_scenario(raw)).model.parameters
-    raw["controller"]["robust"] = {"kind": "projection",
-                                   "lower": (-3 * np.abs(P) - 1).tolist(),
-                                   "upper": (3 * np.abs(P) + 1).tolist()}
+    raw["controller"]["robust"] = {
+        "kind": "projection",
+        "lower": (-3 * np.abs(P) - 1).tolist(),
+        "upper": (3 * np.abs(P) + 1).tolist(),
+    }
     co, py = _both(raw)
     assert co.q.shape[1] == 6
     assert_results_agree(co, py, tol=TOL)
@@ -182,8 +205,9 @@ def test_a_batch_of_urdf_runs_on_threads_equals_the_runs_alone():
     for r, row in zip(runs, rows, strict=True):
         alone = adaptarm.simulate(dict(r, simulation=dict(r["simulation"], engine="python")))
         m = alone.metrics()
-        np.testing.assert_allclose([row[f"rms_error_{i + 1}"] for i in range(7)],
-                                   m["rms_error"], rtol=1e-9, atol=0)
+        np.testing.assert_allclose(
+            [row[f"rms_error_{i + 1}"] for i in range(7)], m["rms_error"], rtol=1e-9, atol=0
+        )
 
 
 def test_the_realtime_controller_on_the_panda_runs_the_compiled_step_as_the_python_step():
@@ -218,7 +242,7 @@ def test_a_second_process_pays_no_compilation_for_another_robot(tmp_path):
         from adaptarm.simulation.compiled.engine import loop_module
         from adaptarm.models.kernels import kernels_for
         from adaptarm.models import get_model
-        raw = read_toml({str(EXAMPLES / 'ur5.toml')!r})
+        raw = read_toml({str(EXAMPLES / "ur5.toml")!r})
         raw["plant"]["engine"] = "pinocchio"
         raw["controller"]["friction"] = False
         for k in ("rtol", "atol"):
@@ -230,8 +254,9 @@ def test_a_second_process_pays_no_compilation_for_another_robot(tmp_path):
         print(sum(st.cache_hits.values()), sum(st.cache_misses.values()))
     """)
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                         timeout=300)
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300
+    )
     assert out.returncode == 0, out.stderr
     hits, misses = map(int, out.stdout.split()[-2:])
     assert hits >= 1 and misses == 0

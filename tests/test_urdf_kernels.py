@@ -27,8 +27,10 @@ OTHER_ROBOTS = {
     # a tree of four fingers, one joint about an unaligned axis
     "allegro": ("allegro_hand_description/urdf/allegro_left_hand.urdf", ()),
     # two arms on one torso (a tree), the left gripper's prismatic fingers kept
-    "baxter": ("baxter_description/urdf/baxter.urdf",
-               ("head_pan", "r_gripper_l_finger_joint", "r_gripper_r_finger_joint")),
+    "baxter": (
+        "baxter_description/urdf/baxter.urdf",
+        ("head_pan", "r_gripper_l_finger_joint", "r_gripper_r_finger_joint"),
+    ),
     # the Panda with its prismatic fingers free
     "panda-fingers": ("panda_description/urdf/panda.urdf", ()),
 }
@@ -44,8 +46,9 @@ def _robot(name):
         return get_model(name)
     rel, locked = OTHER_ROBOTS[name]
     # the fingers' <mimic> kept as independent joints: the dynamics are compared joint by joint
-    return from_urdf(os.path.join(robots_directory(), rel), locked_joints=locked,
-                     mimic="independent")
+    return from_urdf(
+        os.path.join(robots_directory(), rel), locked_joints=locked, mimic="independent"
+    )
 
 
 def _rel(x, ref):
@@ -57,8 +60,12 @@ def _states(robot, k=3, seed=None):
     n = robot.dof
     for _ in range(k):
         # angles beyond +-pi too (continuous joints are unbounded)
-        yield (rng.uniform(-4.0, 4.0, n), rng.normal(0, 2, n), rng.normal(0, 2, n),
-               rng.normal(0, 5, n))
+        yield (
+            rng.uniform(-4.0, 4.0, n),
+            rng.normal(0, 2, n),
+            rng.normal(0, 2, n),
+            rng.normal(0, 5, n),
+        )
 
 
 @pytest.mark.parametrize("name", ROBOT_PARAMS)
@@ -72,8 +79,9 @@ def test_kernels_match_pinocchio(name):
     G, h, entries = np.full(n, np.nan), np.full(n, np.nan), np.full(p, np.nan)
     Psi, Y = np.full((n, p), np.nan), np.full((n, 10 * n), np.nan)
     # every column each row sees (base_parameters=False): P is the inertial parameters exactly
-    full = from_urdf(robot.source, locked_joints=robot._locked_spec(), base_parameters=False,
-                     mimic=robot.mimic)
+    full = from_urdf(
+        robot.source, locked_joints=robot._locked_spec(), base_parameters=False, mimic=robot.mimic
+    )
     full_arrays = K.kernel_arrays(full)
     Psi_full = np.full((n, full.parameters.size), np.nan)
     for q, qd, qr_d, qr_dd in _states(robot):
@@ -131,11 +139,17 @@ def test_forward_dynamics_match_pinocchio_aba(name):
         assert urdf_acceleration_jit(q, qd, u, True, only_armature, cols, eps, arrays, out)
         assert _rel(out, pin.aba(m, d, robot.coordinates(q), qd, u)) < TOL
         assert urdf_acceleration_jit(q, qd, u, False, pa.fric_P, cols, eps, arrays, out)
-        assert _rel(out, pin.aba(robot.pin_model, robot.pin_model.createData(),
-                                 robot.coordinates(q), qd, u)) < TOL
+        assert (
+            _rel(
+                out,
+                pin.aba(robot.pin_model, robot.pin_model.createData(), robot.coordinates(q), qd, u),
+            )
+            < TOL
+        )
         tau = rng.normal(0, 5, n)
-        assert urdf_acceleration_jit(q, qd, a * tau, True, pa.fric_P, pa.fric_cols, eps,
-                                     arrays, out)
+        assert urdf_acceleration_jit(
+            q, qd, a * tau, True, pa.fric_P, pa.fric_cols, eps, arrays, out
+        )
         assert _rel(out, plant.acceleration(0.0, q, qd, tau)) < TOL
 
 

@@ -36,8 +36,9 @@ def _sincos(typingctx, x):
         c = cgutils.alloca_once(builder, dbl)
         arg = context.cast(builder, args[0], signature.args[0], types.float64)
         builder.call(fn, [arg, s, c])
-        return context.make_tuple(builder, signature.return_type,
-                                  [builder.load(s), builder.load(c)])
+        return context.make_tuple(
+            builder, signature.return_type, [builder.load(s), builder.load(c)]
+        )
 
     return sig, codegen
 
@@ -45,8 +46,10 @@ def _sincos(typingctx, x):
 @overload(sincos, inline="always")
 def _sincos_overload(x):
     if isinstance(x, (types.Float, types.Integer)):
+
         def impl(x):
             return _sincos(float(x))
+
         return impl
     return None
 

@@ -98,8 +98,14 @@ def motion_of(result, label: str) -> Motion:
     robot = dict(scn.get("robot") or {"model": "two-link-paper"})
     payload = (scn.get("plant") or {}).get("payload")
     payload = _plain(payload) if payload is not None else None
-    return Motion(t=np.asarray(result.t), q=np.asarray(result.q), q_d=np.asarray(result.q_d),
-                  robot=_plain(robot), label=label, payload=payload)
+    return Motion(
+        t=np.asarray(result.t),
+        q=np.asarray(result.q),
+        q_d=np.asarray(result.q_d),
+        robot=_plain(robot),
+        label=label,
+        payload=payload,
+    )
 
 
 def _plain(v):
@@ -112,8 +118,15 @@ def _plain(v):
 
 
 def _json_kind(v) -> str:
-    kinds = {dict: "an object", list: "an array", str: "a string", bool: "true or false",
-             type(None): "null", int: "a number", float: "a number"}
+    kinds = {
+        dict: "an object",
+        list: "an array",
+        str: "a string",
+        bool: "true or false",
+        type(None): "null",
+        int: "a number",
+        float: "a number",
+    }
     return kinds.get(type(v), type(v).__name__)
 
 
@@ -133,14 +146,17 @@ def _read_scenario(path: Path) -> tuple[dict, dict | None]:
     except RecursionError:
         raise AnimationError(f"{path}: is nested too deeply to be a scenario") from None
     if not isinstance(scn, dict):
-        raise AnimationError(f"{path}: must hold the scenario as a JSON object, not "
-                             f"{_json_kind(scn)}")
+        raise AnimationError(
+            f"{path}: must hold the scenario as a JSON object, not {_json_kind(scn)}"
+        )
     if "robot" not in scn:
         raise AnimationError(f'{path}: has no "robot" (the scenario\'s robot table)')
     robot = scn["robot"]
     if not isinstance(robot, dict):
-        raise AnimationError(f'{path}: "robot" must be an object such as '
-                             f'{{"model": "two-link-paper"}}, not {_json_kind(robot)}')
+        raise AnimationError(
+            f'{path}: "robot" must be an object such as '
+            f'{{"model": "two-link-paper"}}, not {_json_kind(robot)}'
+        )
     plant = scn.get("plant")
     payload = plant.get("payload") if isinstance(plant, dict) else None
     if not (isinstance(payload, dict) and _payload_ok(payload)):
@@ -151,9 +167,13 @@ def _read_scenario(path: Path) -> tuple[dict, dict | None]:
 def _payload_ok(payload: dict) -> bool:
     """A payload table the animation can draw: a finite time and a com of 3 numbers."""
     at, com = payload.get("at"), payload.get("com")
-    return (isinstance(at, (int, float)) and np.isfinite(at) and isinstance(com, list)
-            and len(com) == 3 and all(isinstance(c, (int, float)) and np.isfinite(c)
-                                      for c in com))
+    return (
+        isinstance(at, (int, float))
+        and np.isfinite(at)
+        and isinstance(com, list)
+        and len(com) == 3
+        and all(isinstance(c, (int, float)) and np.isfinite(c) for c in com)
+    )
 
 
 def _read_table(csv: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -167,31 +187,37 @@ def _read_table(csv: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     except OSError as exc:
         raise AnimationError(f"{csv}: cannot be read ({exc.strerror or exc})") from None
     except ValueError as exc:  # a bad number, ragged rows or bytes that are not text
-        raise AnimationError(f"{csv}: not a numeric table ({str(exc).splitlines()[0]})"
-                             ) from None
+        raise AnimationError(f"{csv}: not a numeric table ({str(exc).splitlines()[0]})") from None
     col = {name: i for i, name in enumerate(header)}
     n = sum(1 for h in header if h.startswith("q_") and h[2:].isdigit())
-    if "t" not in col or n == 0 or any(f"q_{i}" not in col or f"q_d_{i}" not in col
-                                       for i in range(1, n + 1)):
+    if (
+        "t" not in col
+        or n == 0
+        or any(f"q_{i}" not in col or f"q_d_{i}" not in col for i in range(1, n + 1))
+    ):
         raise AnimationError(f"{csv}: needs columns t, q_1.., q_d_1..")
     if data.shape[0] == 0:
         raise AnimationError(f"{csv}: has a header but no rows")
     if data.shape[1] != len(header):
-        raise AnimationError(f"{csv}: its rows have {data.shape[1]} columns, its header "
-                             f"{len(header)}")
+        raise AnimationError(
+            f"{csv}: its rows have {data.shape[1]} columns, its header {len(header)}"
+        )
     t = data[:, col["t"]]
     q = data[:, [col[f"q_{i}"] for i in range(1, n + 1)]]
     q_d = data[:, [col[f"q_d_{i}"] for i in range(1, n + 1)]]
     bad = ~(np.isfinite(t) & np.isfinite(q).all(axis=1) & np.isfinite(q_d).all(axis=1))
     if bad.any():
         k = int(np.argmax(bad))
-        raise AnimationError(f"{csv}: line {k + 2} (t = {t[k]:g}) holds a time or joint angle "
-                             "that is not finite; it cannot be drawn")
+        raise AnimationError(
+            f"{csv}: line {k + 2} (t = {t[k]:g}) holds a time or joint angle "
+            "that is not finite; it cannot be drawn"
+        )
     back = np.diff(t) < 0
     if back.any():
         k = int(np.argmax(back)) + 1
-        raise AnimationError(f"{csv}: t decreases at line {k + 2} (t = {t[k]:g} after "
-                             f"{t[k - 1]:g})")
+        raise AnimationError(
+            f"{csv}: t decreases at line {k + 2} (t = {t[k]:g} after {t[k - 1]:g})"
+        )
     return t, q, q_d
 
 
@@ -242,8 +268,9 @@ def spatial_points(model, q) -> tuple[np.ndarray, list[int]]:
 
 
 # -------------------------------------------------------------------------------------- frames
-def frame_times(t: np.ndarray, speed: float = 1.0, fps: int = FPS,
-                max_frames: int = MAX_FRAMES) -> tuple[np.ndarray, float]:
+def frame_times(
+    t: np.ndarray, speed: float = 1.0, fps: int = FPS, max_frames: int = MAX_FRAMES
+) -> tuple[np.ndarray, float]:
     """Indices into ``t`` of the frames (``speed / fps`` s of simulated time apart) and the
     speed actually used (raised where the run would need more than ``max_frames``)."""
     span = float(t[-1] - t[0])
@@ -265,18 +292,22 @@ def _check_out(path: Path) -> str:
     except (OSError, ValueError):
         limit = 255
     if len(os.fsencode(path.name)) > limit:
-        raise AnimationError(f"--out {path.name[:40]}...: the file name is longer than the "
-                             f"{limit} bytes the file system allows")
+        raise AnimationError(
+            f"--out {path.name[:40]}...: the file name is longer than the "
+            f"{limit} bytes the file system allows"
+        )
     if os.path.isdir(path):
-        raise AnimationError(f"--out {path}: is a folder; give the animation's file name "
-                             "(.gif or .mp4)")
+        raise AnimationError(
+            f"--out {path}: is a folder; give the animation's file name (.gif or .mp4)"
+        )
     suffix = path.suffix.lower()
     if suffix == ".gif":
         return "gif"
     if suffix == ".mp4":
         if shutil.which("ffmpeg") is None:
-            raise AnimationError(f"--out {path}: MP4 needs ffmpeg, which is not installed "
-                                 "(write a .gif instead)")
+            raise AnimationError(
+                f"--out {path}: MP4 needs ffmpeg, which is not installed (write a .gif instead)"
+            )
         return "mp4"
     raise AnimationError(f"--out {path}: the animation must be a .gif or an .mp4 file")
 
@@ -304,8 +335,15 @@ def _save_gif(frames: _Frames, path: str, fps: int) -> None:
     palette = sample.quantize(colors=64, method=Image.Quantize.FASTOCTREE)
     base = frames.background.quantize(palette=palette, dither=Image.Dither.NONE)
     quant = [frames.image(k, base) for k in range(n)]
-    quant[0].save(path, format="GIF", save_all=True, append_images=quant[1:],
-                  duration=round(1000 / fps), loop=0, optimize=False)
+    quant[0].save(
+        path,
+        format="GIF",
+        save_all=True,
+        append_images=quant[1:],
+        duration=round(1000 / fps),
+        loop=0,
+        optimize=False,
+    )
 
 
 def _save_mp4(frames: _Frames, path: str, fps: int) -> None:
@@ -314,9 +352,30 @@ def _save_mp4(frames: _Frames, path: str, fps: int) -> None:
 
     w, h = frames.width, frames.height
     h2, w2 = h - h % 2, w - w % 2  # yuv420p needs even sizes
-    cmd = ["ffmpeg", "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24",
-           "-s", f"{w2}x{h2}", "-r", str(fps), "-i", "-", "-an", "-c:v", "libx264",
-           "-pix_fmt", "yuv420p", "-f", "mp4", path]
+    cmd = [
+        "ffmpeg",
+        "-y",
+        "-loglevel",
+        "error",
+        "-f",
+        "rawvideo",
+        "-pix_fmt",
+        "rgb24",
+        "-s",
+        f"{w2}x{h2}",
+        "-r",
+        str(fps),
+        "-i",
+        "-",
+        "-an",
+        "-c:v",
+        "libx264",
+        "-pix_fmt",
+        "yuv420p",
+        "-f",
+        "mp4",
+        path,
+    ]
     data = b"".join(frames.image(k).crop((0, 0, w2, h2)).tobytes() for k in range(len(frames)))
     proc = subprocess.run(cmd, input=data, capture_output=True)
     if proc.returncode:
@@ -408,8 +467,9 @@ def render(motion: Motion, out, *, speed: float = 1.0, fps: int = FPS, model=Non
     if model is None:
         model = _model(motion)
     if model.dof != motion.q.shape[1]:
-        raise AnimationError(f"the robot has {model.dof} joints, the time series "
-                             f"{motion.q.shape[1]}")
+        raise AnimationError(
+            f"the robot has {model.dof} joints, the time series {motion.q.shape[1]}"
+        )
     idx, used_speed = frame_times(motion.t, speed, fps)
     lengths = link_lengths(model)
     pay = motion.payload
@@ -428,8 +488,8 @@ def render(motion: Motion, out, *, speed: float = 1.0, fps: int = FPS, model=Non
             ax.set_aspect("equal", adjustable="box")
             ax.set_xlabel("x [m]")
             ax.set_ylabel("y [m]")
-            ghost, = ax.plot([], [], "o--", color="0.6", lw=3, alpha=0.6, label="desired")
-            arm, = ax.plot([], [], "o-", color="C0", lw=4, ms=7, label="actual")
+            (ghost,) = ax.plot([], [], "o--", color="0.6", lw=3, alpha=0.6, label="desired")
+            (arm,) = ax.plot([], [], "o-", color="C0", lw=4, ms=7, label="actual")
             moving = [ghost, arm]
 
             def draw(k):
@@ -451,8 +511,9 @@ def render(motion: Motion, out, *, speed: float = 1.0, fps: int = FPS, model=Non
             ax.set_ylabel("y [m]", labelpad=6)
             ax.set_zlabel("z [m]", labelpad=6)
             chains = _chains(parents)
-            ghosts = [ax.plot([], [], [], "o--", color="0.6", lw=2, alpha=0.6, ms=3)[0]
-                      for _ in chains]
+            ghosts = [
+                ax.plot([], [], [], "o--", color="0.6", lw=2, alpha=0.6, ms=3)[0] for _ in chains
+            ]
             arms = [ax.plot([], [], [], "o-", color="C0", lw=3, ms=4)[0] for _ in chains]
             ghosts[0].set_label("desired")
             arms[0].set_label("actual")
@@ -472,8 +533,9 @@ def render(motion: Motion, out, *, speed: float = 1.0, fps: int = FPS, model=Non
             dims = 2 if kind == "planar" else 3
             empty: list[list[float]] = [[]] * dims
             rod = ax.plot(*empty, "-", color="C3", lw=2)[0]  # from the last joint to the payload
-            carried = ax.plot(*empty, "s", color="C3", ms=10 if dims == 2 else 8,
-                              label=f"{text} (t ≥ {at:g} s)")[0]
+            carried = ax.plot(
+                *empty, "s", color="C3", ms=10 if dims == 2 else 8, label=f"{text} (t ≥ {at:g} s)"
+            )[0]
             moving += [rod, carried]
             shown = motion.t[idx] >= at
             base_draw = draw
@@ -491,14 +553,21 @@ def render(motion: Motion, out, *, speed: float = 1.0, fps: int = FPS, model=Non
                     put(carried, empty)
                     return
                 put(rod, [np.array([tip[k, d], W[k, d]]) for d in range(dims)])
-                put(carried, [W[k, d:d + 1] for d in range(dims)])
+                put(carried, [W[k, d : d + 1] for d in range(dims)])
 
         ax.legend(loc="upper right", fontsize=8.5)
         name = motion.robot.get("model") or Path(str(motion.robot.get("urdf", "robot"))).stem
-        fig.text(0.02, 1 - 0.1 / SIZE_IN, f"adaptarm: {name}, {motion.label}", fontsize=12,
-                 va="top", ha="left")
-        stamp = fig.text(0.98, 1 - 0.12 / SIZE_IN, "", fontsize=11, va="top", ha="right",
-                         family="monospace")
+        fig.text(
+            0.02,
+            1 - 0.1 / SIZE_IN,
+            f"adaptarm: {name}, {motion.label}",
+            fontsize=12,
+            va="top",
+            ha="left",
+        )
+        stamp = fig.text(
+            0.98, 1 - 0.12 / SIZE_IN, "", fontsize=11, va="top", ha="right", family="monospace"
+        )
         from matplotlib.backends.backend_agg import FigureCanvasAgg
 
         canvas = FigureCanvasAgg(fig)
@@ -516,11 +585,22 @@ def render(motion: Motion, out, *, speed: float = 1.0, fps: int = FPS, model=Non
             for artist in moving:
                 ax.draw_artist(artist)
             fig.draw_artist(stamp)
-            frames.add([_union([a.get_window_extent(renderer) for a in moving]),
-                        stamp.get_window_extent(renderer)])
+            frames.add(
+                [
+                    _union([a.get_window_extent(renderer) for a in moving]),
+                    stamp.get_window_extent(renderer),
+                ]
+            )
     write_new(out, lambda tmp: (_save_gif if fmt == "gif" else _save_mp4)(frames, tmp, fps))
-    return {"frames": int(len(idx)), "fps": fps, "speed": used_speed, "kind": kind,
-            "file": str(out), "width": frames.width, "height": frames.height}
+    return {
+        "frames": int(len(idx)),
+        "fps": fps,
+        "speed": used_speed,
+        "kind": kind,
+        "file": str(out),
+        "width": frames.width,
+        "height": frames.height,
+    }
 
 
 def _union(boxes):
@@ -548,8 +628,12 @@ class _Frames:
             return None
         (x0, y0), (x1, y1) = bbox.get_points()
         p, w, h = self.PAD, self.width, self.height
-        box = (max(0, int(np.floor(x0)) - p), max(0, int(np.floor(h - y1)) - p),
-               min(w, int(np.ceil(x1)) + p), min(h, int(np.ceil(h - y0)) + p))
+        box = (
+            max(0, int(np.floor(x0)) - p),
+            max(0, int(np.floor(h - y1)) - p),
+            min(w, int(np.ceil(x1)) + p),
+            min(h, int(np.ceil(h - y0)) + p),
+        )
         return box if box[2] > box[0] and box[3] > box[1] else None
 
     def add(self, bboxes) -> None:
@@ -612,8 +696,9 @@ def animate_folder(folder, *, out=None, speed: float = 1.0, run: str | None = No
     rel = Path(os.path.abspath(target)).relative_to(root).as_posix()
     model = _model(motion)
     with add_to_output(root) as own, own.staged() as stage:
-        embed = (rel == ANIMATION and own.has(REPORT)
-                 and os.path.samefile(root, folder))  # the run's own report, no other
+        embed = (
+            rel == ANIMATION and own.has(REPORT) and os.path.samefile(root, folder)
+        )  # the run's own report, no other
         (stage / rel).parent.mkdir(parents=True, exist_ok=True)
         info = render(motion, stage / rel, speed=speed, model=model)
         if embed:
@@ -624,6 +709,16 @@ def animate_folder(folder, *, out=None, speed: float = 1.0, run: str | None = No
     return {**info, "file": str(target), "embedded": embed}
 
 
-__all__ = ["animate_folder", "render", "read_run", "motion_of", "payload_points", "planar_points",
-           "spatial_points",
-           "frame_times", "Motion", "AnimationError", "FPS"]
+__all__ = [
+    "animate_folder",
+    "render",
+    "read_run",
+    "motion_of",
+    "payload_points",
+    "planar_points",
+    "spatial_points",
+    "frame_times",
+    "Motion",
+    "AnimationError",
+    "FPS",
+]

@@ -57,10 +57,16 @@ def _flatten_into(out: dict[str, Any], metrics: dict[str, Any], prefix: str) -> 
                 if len(_LIST_NAMES) > 4096:
                     _LIST_NAMES.clear()
                 names = _LIST_NAMES[name, len(val)] = tuple(
-                    f"{name}_{i + 1}" for i in range(len(val)))
+                    f"{name}_{i + 1}" for i in range(len(val))
+                )
             for col, v in zip(names, val, strict=True):
-                out[col] = (v if type(v) is float
-                            else math.nan if v is None or isinstance(v, str) else float(v))
+                out[col] = (
+                    v
+                    if type(v) is float
+                    else math.nan
+                    if v is None or isinstance(v, str)
+                    else float(v)
+                )
         elif val is None:
             out[name] = math.nan
         elif isinstance(val, str):
@@ -75,8 +81,14 @@ def metric_columns(n: int, p: int) -> list[str]:
     for key in ROW_FIELDS:
         cols += [f"{key}_{i + 1}" for i in range(n)]
     cols += [f"final_parameters_{j + 1}" for j in range(p)]
-    cols += ["parameter_error_to_true", "parameter_error_to_scaled_true", "lyapunov_V0",
-             "lyapunov_V_final", "lyapunov_max_increase", "duration"]
+    cols += [
+        "parameter_error_to_true",
+        "parameter_error_to_scaled_true",
+        "lyapunov_V0",
+        "lyapunov_V_final",
+        "lyapunov_max_increase",
+        "duration",
+    ]
     for key in DRIFT_VECTORS:
         cols += [f"drift_monitor_{key}_{i + 1}" for i in range(n)]
     cols.append("drift_monitor_tolerance")
@@ -84,8 +96,15 @@ def metric_columns(n: int, p: int) -> list[str]:
 
 
 #: per-joint entries of metrics.json's ``drift_monitor`` (NaN where the monitor is off)
-DRIFT_VECTORS = ("ratio_estimate", "expected_ratio", "true_ratio", "flagged", "flagged_since",
-                 "input_scaling_estimate", "excited")
+DRIFT_VECTORS = (
+    "ratio_estimate",
+    "expected_ratio",
+    "true_ratio",
+    "flagged",
+    "flagged_since",
+    "input_scaling_estimate",
+    "excited",
+)
 
 
 def _json_key(obj, memo: dict) -> str:
@@ -108,29 +127,47 @@ def _reference_excited(ra, model, cache: dict, key, drift_monitor=None) -> np.nd
 
         idx = np.arange(ra.n_out) * ra.every
         window, threshold = excitation_settings(drift_monitor)
-        exc = reference_excitation(idx * ra.h, model, ra.ref[0][idx], ra.ref[1][idx],
-                                   ra.ref[2][idx], window=window, threshold=threshold)
+        exc = reference_excitation(
+            idx * ra.h,
+            model,
+            ra.ref[0][idx],
+            ra.ref[1][idx],
+            ra.ref[2][idx],
+            window=window,
+            threshold=threshold,
+        )
         cache[key] = exc.excited_so_far[-1]
     return cache[key]
 
 
-def _kernel_metrics(row, x_final, controller, model, A, n_out, last_t,
-                    drift=None) -> dict[str, Any]:
+def _kernel_metrics(
+    row, x_final, controller, model, A, n_out, last_t, drift=None
+) -> dict[str, Any]:
     """The metrics.json dict of one run from the kernel's metric row and final state (the
     same :func:`adaptarm.simulation.summary.metrics_dict` as for a Result)."""
     P = np.asarray(model.parameters, float)
     return metrics_dict(
-        row, n_out, P_final=x_final[controller.slice_P_hat], true_parameters=P,
+        row,
+        n_out,
+        P_final=x_final[controller.slice_P_hat],
+        true_parameters=P,
         target_parameters=P * model.block_scaling(controller.A_hat / np.asarray(A, float)),
-        law=controller.law, duration=last_t, drift=drift,
+        law=controller.law,
+        duration=last_t,
+        drift=drift,
     )
 
 
 def _sim_kwargs(scn) -> dict[str, Any]:
     sim, plant = scn["simulation"], scn["plant"]
-    return dict(duration=sim["duration"], rate_hz=sim["rate_hz"], output_dt=sim["output_dt"],
-                substeps=sim["substeps"], initial_q=plant["initial_q"],
-                initial_qd=plant["initial_qd"])
+    return dict(
+        duration=sim["duration"],
+        rate_hz=sim["rate_hz"],
+        output_dt=sim["output_dt"],
+        substeps=sim["substeps"],
+        initial_q=plant["initial_q"],
+        initial_qd=plant["initial_qd"],
+    )
 
 
 def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, Any]]:
@@ -172,8 +209,14 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
         from .scenario import build_sensor  # noqa: I001
 
         sensor = build_sensor(scn)
-        reason = supports(objs.plant, objs.controller, sensor, mode=sim["mode"],
-                          metrics_only=True, drift_monitor=scn.data.get("drift_monitor"))
+        reason = supports(
+            objs.plant,
+            objs.controller,
+            sensor,
+            mode=sim["mode"],
+            metrics_only=True,
+            drift_monitor=scn.data.get("drift_monitor"),
+        )
         if sim.get("engine") == "python" or reason is not None:
             rows[idx] = _simulate_row(scn)
             continue
@@ -185,8 +228,15 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
                 ref = objs.trajectory.sample(sample_times(n_samples, h))
                 refs[ref_key] = len(ref_arrays)
                 ref_arrays.append(tuple(np.ascontiguousarray(a, float) for a in ref))
-            ra = pack_run(objs.plant, objs.controller, objs.trajectory, true_model=objs.model,
-                          ref=ref_arrays[refs[ref_key]], checked=True, **kw)
+            ra = pack_run(
+                objs.plant,
+                objs.controller,
+                objs.trajectory,
+                true_model=objs.model,
+                ref=ref_arrays[refs[ref_key]],
+                checked=True,
+                **kw,
+            )
         except AdaptarmError as exc:
             rows[idx] = {"status": f"error: {exc}", "engine": "compiled"}
             continue
@@ -195,9 +245,18 @@ def run_batch(scenarios: Iterable, *, parallel: bool = True) -> list[dict[str, A
             continue
         ks = kernels_for(objs.model)
         assert ks is not None  # pack_run packed it: the model has kernels
-        key = (ra.loop.__name__, ks.geometry_key(ra.geom), objs.controller.dof,
-               objs.controller.n_parameters, objs.controller.n_states, ra.n_samples,
-               ra.every, ra.h, ra.substeps, ra.plant_bps.tobytes())
+        key = (
+            ra.loop.__name__,
+            ks.geometry_key(ra.geom),
+            objs.controller.dof,
+            objs.controller.n_parameters,
+            objs.controller.n_states,
+            ra.n_samples,
+            ra.every,
+            ra.h,
+            ra.substeps,
+            ra.plant_bps.tobytes(),
+        )
         groups.setdefault(key, []).append((idx, ra, refs[ref_key], objs, scn))
 
     for members in groups.values():
@@ -242,11 +301,34 @@ def _run_group(members: Sequence, ref_arrays, rows, *, parallel: bool) -> None:
     ctl = np.zeros(3)  # ctl[0] = 1 stops the running parts (simulate_run)
     P = stack(lambda ra: ra.P)
     P.setflags(write=False)  # as a single run's P: the batch shares that run's compiled loop
-    args = (SAMPLED_TRAJECTORY, stack(lambda ra: ra.q0), stack(lambda ra: ra.qd0), X0,
-            np.array([local[m[2]] for m in members], dtype=np.int64), Qd, QDd, QDDd, ra0.h,
-            ra0.n_samples, ra0.every, ra0.substeps, ra0.plant_bps, P, ra0.geom,
-            stack(lambda ra: ra.A), S, lyap["want_V"], lyap["LKi"], lyap["ML"], lyap["Q_inv"],
-            metrics, X_final, status, k_done, ctl)
+    args = (
+        SAMPLED_TRAJECTORY,
+        stack(lambda ra: ra.q0),
+        stack(lambda ra: ra.qd0),
+        X0,
+        np.array([local[m[2]] for m in members], dtype=np.int64),
+        Qd,
+        QDd,
+        QDDd,
+        ra0.h,
+        ra0.n_samples,
+        ra0.every,
+        ra0.substeps,
+        ra0.plant_bps,
+        P,
+        ra0.geom,
+        stack(lambda ra: ra.A),
+        S,
+        lyap["want_V"],
+        lyap["LKi"],
+        lyap["ML"],
+        lyap["Q_inv"],
+        metrics,
+        X_final,
+        status,
+        k_done,
+        ctl,
+    )
     fn = loop.simulate_batch
     from numba import config
 
@@ -277,28 +359,50 @@ def _run_group(members: Sequence, ref_arrays, rows, *, parallel: bool) -> None:
     memo: dict = {}
     for r, (idx, ra, _, objs, scn) in enumerate(members):
         if status[r]:
-            rows[idx] = {"status": f"error: {STATUS[int(status[r])]} at t = "
-                                   f"{k_done[r] * ra.h:g} s", "engine": "compiled"}
+            rows[idx] = {
+                "status": f"error: {STATUS[int(status[r])]} at t = {k_done[r] * ra.h:g} s",
+                "engine": "compiled",
+            }
             continue
         dm = scn["drift_monitor"]
         ctrl = objs.controller
-        gate_key = (members[r][2], ra.every, _json_key(scn["robot"], memo),
-                    dm.get("excitation_window"), dm.get("excitation_threshold"))
+        gate_key = (
+            members[r][2],
+            ra.every,
+            _json_key(scn["robot"], memo),
+            dm.get("excitation_window"),
+            dm.get("excitation_threshold"),
+        )
         drift = final_drift_summary(
-            X_final[r][ctrl.slice_P_hat], objs.model, dm, law=ctrl.law, A_hat=ctrl.A_hat,
+            X_final[r][ctrl.slice_P_hat],
+            objs.model,
+            dm,
+            law=ctrl.law,
+            A_hat=ctrl.A_hat,
             input_scaling=objs.plant.input_scaling,
             excited=lambda ra=ra, objs=objs, k=gate_key, dm=dm: _reference_excited(
-                ra, objs.model, gates, k, dm),
+                ra, objs.model, gates, k, dm
+            ),
         )
-        row = flatten_metrics(_kernel_metrics(metrics[r], X_final[r], objs.controller,
-                                              objs.model, objs.plant.input_scaling, n_out,
-                                              last_t, drift))
+        row = flatten_metrics(
+            _kernel_metrics(
+                metrics[r],
+                X_final[r],
+                objs.controller,
+                objs.model,
+                objs.plant.input_scaling,
+                n_out,
+                last_t,
+                drift,
+            )
+        )
         row.update(status="ok", engine="compiled")
         rows[idx] = row
 
 
-def final_drift_summary(P_final, model, config: dict | None, *, law: str | None,
-                        A_hat, input_scaling, excited) -> dict[str, Any] | None:
+def final_drift_summary(
+    P_final, model, config: dict | None, *, law: str | None, A_hat, input_scaling, excited
+) -> dict[str, Any] | None:
     """metrics.json's ``drift_monitor`` entry of a run from its final estimate alone: what
     :func:`adaptarm.simulation.summary.drift_summary` gives for the Result that
     :func:`adaptarm.analysis.drift.attach_drift_monitor` returns,
@@ -335,17 +439,21 @@ def final_drift_summary(P_final, model, config: dict | None, *, law: str | None,
     P_hat = np.asarray(P_final, float)[None, :]
     A_hat = np.asarray(A_hat, float)
     G = np.asarray(excited(), bool)[None, :]
-    extra = {"drift_excited": G.astype(float),
-             "drift_ratio": ratio_estimate(P_hat, model, A_hat, G)}
+    extra = {
+        "drift_excited": G.astype(float),
+        "drift_ratio": ratio_estimate(P_hat, model, A_hat, G),
+    }
     if cfg.get("nominal_parameters") is not None:
         extra["drift_input_scaling"] = input_scaling_estimate(
-            P_hat, model, A_hat, cfg["nominal_parameters"], G)
+            P_hat, model, A_hat, cfg["nominal_parameters"], G
+        )
     from types import SimpleNamespace
 
     # the fields of a one-sample Result that drift_summary reads
-    last = SimpleNamespace(extra=extra, scenario={"drift_monitor": config},
-                           input_scaling_estimate=A_hat,
-                           input_scaling=np.asarray(input_scaling, float))
+    last = SimpleNamespace(
+        extra=extra,
+        scenario={"drift_monitor": config},
+        input_scaling_estimate=A_hat,
+        input_scaling=np.asarray(input_scaling, float),
+    )
     return drift_summary(last)
-
-

@@ -44,9 +44,13 @@ def build_parser() -> argparse.ArgumentParser:
         importlib.import_module(f".commands.{name}", __package__).add_parser(sub)
     for name in (n for n in FIGURE_COMMANDS if n in sub.choices):
         sub.choices[name].add_argument(
-            "--format", choices=FIGURE_FORMATS, default="png", dest="figure_format",
+            "--format",
+            choices=FIGURE_FORMATS,
+            default="png",
+            dest="figure_format",
             help="file format of the figures (default png; with pdf a PNG beside each figure "
-                 "for report.html)")
+            "for report.html)",
+        )
     return parser
 
 

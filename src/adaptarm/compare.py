@@ -108,14 +108,28 @@ from .sweep import (
 )
 
 #: the metrics that can rank laws (lower is better)
-RANK_METRICS = ("rms_error", "final_error", "max_error", "peak_torque", "rms_torque",
-                "parameter_error", "recovery_time")
+RANK_METRICS = (
+    "rms_error",
+    "final_error",
+    "max_error",
+    "peak_torque",
+    "rms_torque",
+    "parameter_error",
+    "recovery_time",
+)
 #: the metrics ranked by default, each on its own
 DEFAULT_RANK_BY = ("rms_error", "final_error", "parameter_error", "rms_torque")
 #: units of the metrics of a run (parameter_error is a norm over the entries of P, whose units
 #: differ from entry to entry: kg m^2, kg m, ...)
-UNITS = {"rms_error": "rad", "final_error": "rad", "max_error": "rad", "peak_torque": "N m",
-         "rms_torque": "N m", "parameter_error": "units of P", "recovery_time": "s"}
+UNITS = {
+    "rms_error": "rad",
+    "final_error": "rad",
+    "max_error": "rad",
+    "peak_torque": "N m",
+    "rms_torque": "N m",
+    "parameter_error": "units of P",
+    "recovery_time": "s",
+}
 #: the fewest paired seeds for a test of a difference between two laws
 MIN_SEEDS = 5
 #: the level of the intervals (1 - ALPHA) and of the paired tests
@@ -176,10 +190,24 @@ class CompareSpec:
 
     def fingerprint(self) -> str:
         """Hash of everything that determines the table (not chunk layout or workers)."""
-        data = dict(runs=[[r.law, r.robot, r.condition, r.seed_index, r.seed, r.scenario,
-                           r.change_at, r.threshold] for r in self.runs],
-                    unstable_error=self.unstable_error, chunk_size=self.chunk_size,
-                    input_columns=list(self.input_columns))
+        data = dict(
+            runs=[
+                [
+                    r.law,
+                    r.robot,
+                    r.condition,
+                    r.seed_index,
+                    r.seed,
+                    r.scenario,
+                    r.change_at,
+                    r.threshold,
+                ]
+                for r in self.runs
+            ],
+            unstable_error=self.unstable_error,
+            chunk_size=self.chunk_size,
+            input_columns=list(self.input_columns),
+        )
         return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
     def chunks(self) -> list[tuple[int, int]]:
@@ -227,8 +255,10 @@ def _set_path(d: dict, parts: list[str], value) -> None:
 def _dotted(path: str, key: str) -> list[str]:
     parts = str(key).split(".")
     if len(parts) < 2 or parts[0] not in SECTIONS or not all(parts):
-        raise ScenarioError(f'{path}."{key}": must be a dotted scenario key such as '
-                            f'"plant.delay_samples" (sections: {", ".join(SECTIONS)})')
+        raise ScenarioError(
+            f'{path}."{key}": must be a dotted scenario key such as '
+            f'"plant.delay_samples" (sections: {", ".join(SECTIONS)})'
+        )
     return parts
 
 
@@ -261,12 +291,15 @@ def _read_robot(path: str, raw: Mapping, folder: Path) -> dict:
         if sec.has(name):
             part = sec.take(name, _table)
             if name == "controller" and "law" in part:
-                raise ScenarioError(f"{path}.controller.law: the law comes from [laws]; give a "
-                                    "robot's changes to one law in robots.<name>.laws.<law>")
+                raise ScenarioError(
+                    f"{path}.controller.law: the law comes from [laws]; give a "
+                    "robot's changes to one law in robots.<name>.laws.<law>"
+                )
             base = _merge(base, {name: part})
     if "robot" not in base:
-        raise ScenarioError(f"{path}: needs a robot section (robot = {{ model = ... }}) or a base "
-                            "scenario file")
+        raise ScenarioError(
+            f"{path}: needs a robot section (robot = {{ model = ... }}) or a base scenario file"
+        )
     gains = sec.take("gains", _table, default={})
     laws = sec.take("laws", lambda p, v: _names(p, v), default={})
     laws, skip = dict(laws), []
@@ -277,8 +310,7 @@ def _read_robot(path: str, raw: Mapping, folder: Path) -> dict:
         laws[lname] = table
     threshold = sec.take("recovery_threshold", number(positive=True), default=None)
     sec.finish()
-    return {"base": base, "gains": gains, "laws": laws, "skip": tuple(skip),
-            "threshold": threshold}
+    return {"base": base, "gains": gains, "laws": laws, "skip": tuple(skip), "threshold": threshold}
 
 
 def _read_condition(path: str, raw: Mapping, robots: Mapping) -> dict:
@@ -308,8 +340,10 @@ def _condition_key(path: str, key: str) -> list[str]:
     """A condition's dotted key; never the law (a run's law is its label in the table)."""
     parts = _dotted(path, key)
     if parts[:2] == ["controller", "law"]:
-        raise ScenarioError(f'{path}."{key}": a condition cannot change the law (the law '
-                            "comes from [laws]; add a law there instead)")
+        raise ScenarioError(
+            f'{path}."{key}": a condition cannot change the law (the law '
+            "comes from [laws]; add a law there instead)"
+        )
     return parts
 
 
@@ -331,8 +365,7 @@ def _condition_body(sec: Section, path: str) -> dict:
         s.take("at", number(nonneg=True))
         step = s.finish()
     change_at = sec.take("change_at", number(nonneg=True), default=None)
-    return {"set": fixed, "vary": vary, "seed_key": seed_key, "step": step,
-            "change_at": change_at}
+    return {"set": fixed, "vary": vary, "seed_key": seed_key, "step": step, "change_at": change_at}
 
 
 def _unknown(path: str, what: str, name: str, known) -> ScenarioError:
@@ -340,8 +373,10 @@ def _unknown(path: str, what: str, name: str, known) -> ScenarioError:
 
     hint = difflib.get_close_matches(str(name), list(known), n=1)
     extra = f" (did you mean {hint[0]!r}?)" if hint else ""
-    return ScenarioError(f"{path}: unknown {what} {name!r}{extra}; the suite defines "
-                         f"{', '.join(map(repr, known)) or 'none'}")
+    return ScenarioError(
+        f"{path}: unknown {what} {name!r}{extra}; the suite defines "
+        f"{', '.join(map(repr, known)) or 'none'}"
+    )
 
 
 def _load_quiet(scn):
@@ -390,8 +425,9 @@ def load_suite(path_or_dict, *, source: str | None = None) -> CompareSpec:
         raw = read_toml(path_or_dict, what="suite file")
     else:
         if not isinstance(path_or_dict, Mapping):
-            raise ScenarioError(f"suite must be a path or a table, got "
-                                f"{type(path_or_dict).__name__}")
+            raise ScenarioError(
+                f"suite must be a path or a table, got {type(path_or_dict).__name__}"
+            )
         raw = plain(path_or_dict, "suite")
     folder = Path(source).parent if source else Path.cwd()
     sec = Section(raw, "suite")
@@ -405,8 +441,9 @@ def load_suite(path_or_dict, *, source: str | None = None) -> CompareSpec:
     rank_by = sec.take("rank_by", _rank_by, default=DEFAULT_RANK_BY)
     tie_tolerance = sec.take("tie_tolerance", number(nonneg=True), default=0.01)
     if tie_tolerance >= 1.0:
-        raise ScenarioError(f"suite.tie_tolerance: must be below 1 (a relative difference), got "
-                            f"{tie_tolerance:g}")
+        raise ScenarioError(
+            f"suite.tie_tolerance: must be below 1 (a relative difference), got {tie_tolerance:g}"
+        )
     chunk = sec.take("chunk_size", number(positive=True, integer=True), default=6)
     worst = sec.take("worst", number(nonneg=True, integer=True), default=3)
     if worst > 20:
@@ -434,14 +471,16 @@ def load_suite(path_or_dict, *, source: str | None = None) -> CompareSpec:
         elif not isinstance(law, str) or (known and law not in known):
             raise ScenarioError(
                 f"suite.laws.{lname}: unknown law {law!r}; this adaptarm has "
-                f"{', '.join(map(repr, known))} (set enabled = false to keep it listed)")
+                f"{', '.join(map(repr, known))} (set enabled = false to keep it listed)"
+            )
         laws[lname] = table
     if not laws:
         raise ScenarioError("suite.laws: no law is enabled")
     robots = {r: _read_robot(f"suite.robots.{r}", t, folder) for r, t in robots_raw.items()}
     # a robot's gains replace the keys a law has: a key no law has would be ignored
-    law_keys = list(dict.fromkeys(k for t in laws_raw.values() for k in t
-                                  if k not in ("law", "enabled")))
+    law_keys = list(
+        dict.fromkeys(k for t in laws_raw.values() for k in t if k not in ("law", "enabled"))
+    )
     for r, rob in robots.items():
         for lname in rob["laws"]:
             if lname not in laws_raw:
@@ -463,34 +502,67 @@ def load_suite(path_or_dict, *, source: str | None = None) -> CompareSpec:
     random_cells = set()
     for rname, rob in robots.items():
         for cname, cond in conditions.items():
-            random = bool(cond["vary"] or cond["seed_key"]
-                          or any(c["vary"] or c["seed_key"] for c in cond["robots"].values()))
+            random = bool(
+                cond["vary"]
+                or cond["seed_key"]
+                or any(c["vary"] or c["seed_key"] for c in cond["robots"].values())
+            )
             if random:
                 random_cells.add((rname, cname))
             n_seeds = seeds if random else 1
-            cells = {lname: _cell(lname, laws[lname], rname, rob, cname, cond, seed)
-                     for lname in laws if lname not in rob["skip"]}
+            cells = {
+                lname: _cell(lname, laws[lname], rname, rob, cname, cond, seed)
+                for lname in laws
+                if lname not in rob["skip"]
+            }
             for k in range(n_seeds):
                 for lname, (spec, body) in cells.items():
-                    runs.append(_make_run(len(runs), lname, rname, cname, k, spec, body,
-                                          rob["threshold"] or threshold))
+                    runs.append(
+                        _make_run(
+                            len(runs),
+                            lname,
+                            rname,
+                            cname,
+                            k,
+                            spec,
+                            body,
+                            rob["threshold"] or threshold,
+                        )
+                    )
                     if len(runs) > MAX_RUNS:
-                        raise ScenarioError(f"suite: more than {MAX_RUNS} runs; fewer seeds, "
-                                            "laws, robots or conditions")
+                        raise ScenarioError(
+                            f"suite: more than {MAX_RUNS} runs; fewer seeds, "
+                            "laws, robots or conditions"
+                        )
     input_columns = tuple(dict.fromkeys(c for r in runs for c in r.input_values))
-    return CompareSpec(runs=tuple(runs), laws=tuple(laws), robots=tuple(robots),
-                       conditions=tuple(conditions), seeds=seeds, seed=seed, rank_by=rank_by,
-                       unstable_error=unstable, chunk_size=chunk, worst=worst, source=source,
-                       name=name, skipped=skipped, input_columns=input_columns,
-                       tie_tolerance=float(tie_tolerance), random_cells=frozenset(random_cells))
+    return CompareSpec(
+        runs=tuple(runs),
+        laws=tuple(laws),
+        robots=tuple(robots),
+        conditions=tuple(conditions),
+        seeds=seeds,
+        seed=seed,
+        rank_by=rank_by,
+        unstable_error=unstable,
+        chunk_size=chunk,
+        worst=worst,
+        source=source,
+        name=name,
+        skipped=skipped,
+        input_columns=input_columns,
+        tie_tolerance=float(tie_tolerance),
+        random_cells=frozenset(random_cells),
+    )
 
 
 def _rank_by(path, v) -> tuple[str, ...]:
     """``rank_by``: one metric name or a list of them (each ranked on its own)."""
     names = [v] if isinstance(v, str) else v
     if not isinstance(names, (list, tuple)) or not names:
-        raise ScenarioError(f"{path}: must be a metric name or a non-empty list of them "
-                            f"({', '.join(map(repr, RANK_METRICS))}), got {v!r}")
+        raise ScenarioError(
+            f"{path}: must be a metric name or a non-empty list of them "
+            f"({', '.join(map(repr, RANK_METRICS))}), got {v!r}"
+        )
     for k, x in enumerate(names):
         _choice(f"{path}[{k}]" if not isinstance(v, str) else path, x, RANK_METRICS)
     if len(set(names)) != len(names):
@@ -540,22 +612,36 @@ def _cell(lname, law, rname, rob, cname, cond, seed: int = 0):
     except ScenarioError as exc:
         raise ScenarioError(f"{where}: {exc}") from None
     try:
-        vary = tuple(_validate_vary(f'suite.conditions.{cname}.vary."{k}"', k, v, base)
-                     for k, v in body["vary"].items())
+        vary = tuple(
+            _validate_vary(f'suite.conditions.{cname}.vary."{k}"', k, v, base)
+            for k, v in body["vary"].items()
+        )
     except ScenarioError as exc:
         raise ScenarioError(f"{where}: {exc}") from None
     if body["seed_key"] is not None and _lookup(base, body["seed_key"]) is KeyError:
-        raise ScenarioError(f"{where}: suite.conditions.{cname}.seed_key: the scenario has no "
-                            f"key {body['seed_key']!r} (set it in the condition's set)")
+        raise ScenarioError(
+            f"{where}: suite.conditions.{cname}.seed_key: the scenario has no "
+            f"key {body['seed_key']!r} (set it in the condition's set)"
+        )
     if body["step"] is not None and body["step"]["joint"] > n:
-        raise ScenarioError(f"{where}: suite.conditions.{cname}.step.joint: must be at most "
-                            f"{n} (the robot's joints), got {body['step']['joint']}")
+        raise ScenarioError(
+            f"{where}: suite.conditions.{cname}.step.joint: must be at most "
+            f"{n} (the robot's joints), got {body['step']['joint']}"
+        )
     if body["step"] is not None and base["plant"].get("input_scaling_change") is not None:
-        raise ScenarioError(f"{where}: suite.conditions.{cname}.step: the scenario already has a "
-                            "plant.input_scaling_change (from the condition's set or the robot); "
-                            "give one or the other")
-    spec = SweepSpec(base=base, runs=1, seed=0, vary=vary, seed_key=body["seed_key"],
-                     extra={"where": where, "key": [seed, rname, cname]})
+        raise ScenarioError(
+            f"{where}: suite.conditions.{cname}.step: the scenario already has a "
+            "plant.input_scaling_change (from the condition's set or the robot); "
+            "give one or the other"
+        )
+    spec = SweepSpec(
+        base=base,
+        runs=1,
+        seed=0,
+        vary=vary,
+        seed_key=body["seed_key"],
+        extra={"where": where, "key": [seed, rname, cname]},
+    )
     return spec, body
 
 
@@ -585,19 +671,32 @@ def _make_run(index, lname, rname, cname, k, spec: SweepSpec, body, threshold) -
     change_at = body["change_at"]
     duration = float(scn["simulation"]["duration"])
     if change_at is not None and change_at >= duration:
-        raise ScenarioError(f"{spec.extra['where']}: suite.conditions.{cname}.change_at: must be "
-                            f"inside the run [0, {duration:g}) s, got {change_at:g}")
+        raise ScenarioError(
+            f"{spec.extra['where']}: suite.conditions.{cname}.change_at: must be "
+            f"inside the run [0, {duration:g}) s, got {change_at:g}"
+        )
     if change_at is None:
         plant = scn["plant"]
         for key in ("input_scaling_change", "payload"):
             if isinstance(plant.get(key), Mapping) and "at" in plant[key]:
                 change_at = float(plant[key]["at"])
                 break
-    values = {c: x for v in spec.vary
-              for c, x in zip(v.columns(), _flat(inputs[v.key]), strict=True)}
-    return Run(index=index, law=lname, robot=rname, condition=cname, seed_index=k,
-               seed=run_seed, scenario=scn, change_at=change_at, threshold=float(threshold),
-               inputs=describe_inputs(inputs) if inputs else "", input_values=values)
+    values = {
+        c: x for v in spec.vary for c, x in zip(v.columns(), _flat(inputs[v.key]), strict=True)
+    }
+    return Run(
+        index=index,
+        law=lname,
+        robot=rname,
+        condition=cname,
+        seed_index=k,
+        seed=run_seed,
+        scenario=scn,
+        change_at=change_at,
+        threshold=float(threshold),
+        inputs=describe_inputs(inputs) if inputs else "",
+        input_values=values,
+    )
 
 
 # ----------------------------------------------------------------------------- the metrics
@@ -649,9 +748,19 @@ def failure_kind(status: str) -> str:
     return "error"
 
 
-SCALARS = ("rms_error", "final_error", "max_error", "peak_torque", "rms_torque",
-           "parameter_error", "parameter_error_to_true", "recovery_time", "change_at",
-           "lyapunov_max_increase", "duration")
+SCALARS = (
+    "rms_error",
+    "final_error",
+    "max_error",
+    "peak_torque",
+    "rms_torque",
+    "parameter_error",
+    "parameter_error_to_true",
+    "recovery_time",
+    "change_at",
+    "lyapunov_max_increase",
+    "duration",
+)
 JOINT_LISTS = ("rms_error_joints", "final_error_joints", "peak_torque_joints")
 
 
@@ -672,8 +781,9 @@ def _target_at_end(res) -> np.ndarray:
     return target * model.block_scaling(A0 / A_T)
 
 
-def run_metrics(res, run_change_at: float | None, threshold: float,
-                unstable_error: float) -> dict[str, Any]:
+def run_metrics(
+    res, run_change_at: float | None, threshold: float, unstable_error: float
+) -> dict[str, Any]:
     """The comparison row of one finished run (see the module notes)."""
     m = res.metrics()
     rms = np.asarray(m["rms_error"], float)
@@ -693,7 +803,8 @@ def run_metrics(res, run_change_at: float | None, threshold: float,
         "parameter_error_to_true": float(m["parameter_error"]["to_true"]),
         "lyapunov_max_increase": math.nan if lyap is None else float(lyap),
         "duration": float(m["duration"]),
-        "rms_error_joints": rms.tolist(), "final_error_joints": fin.tolist(),
+        "rms_error_joints": rms.tolist(),
+        "final_error_joints": fin.tolist(),
         "peak_torque_joints": peak.tolist(),
         "change_at": math.nan if run_change_at is None else float(run_change_at),
     }
@@ -707,8 +818,10 @@ def run_metrics(res, run_change_at: float | None, threshold: float,
     if not finite:
         row["status"] = "unstable: non-finite error or torque in the output"
     elif row["max_error"] > unstable_error:
-        row["status"] = (f"unstable: the tracking error norm reached {row['max_error']:.3g} rad "
-                         f"(over unstable_error = {unstable_error:g})")
+        row["status"] = (
+            f"unstable: the tracking error norm reached {row['max_error']:.3g} rad "
+            f"(over unstable_error = {unstable_error:g})"
+        )
     else:
         row["status"] = "ok"
     return row
@@ -744,9 +857,16 @@ def run_compare_chunk(payload: dict[str, Any]) -> dict[str, Any]:
             row = _failed_row(f"error: {type(exc).__name__}: {exc}", r["change_at"])
             row["engine"] = ""
         row["failure"] = failure_kind(row["status"])
-        row.update(run=r["index"], law=r["law"], robot=r["robot"], condition=r["condition"],
-                   seed_index=r["seed_index"], seed=r["seed"], inputs=r["inputs"],
-                   dof=len(r["scenario"]["plant"]["input_scaling"]))
+        row.update(
+            run=r["index"],
+            law=r["law"],
+            robot=r["robot"],
+            condition=r["condition"],
+            seed_index=r["seed_index"],
+            seed=r["seed"],
+            inputs=r["inputs"],
+            dof=len(r["scenario"]["plant"]["input_scaling"]),
+        )
         values = r.get("input_values") or {}
         row.update({c: float(values.get(c, math.nan)) for c in payload.get("input_columns", ())})
         rows.append(row)
@@ -760,15 +880,21 @@ def _schema(input_columns=()):
     NaN in a run that does not vary it), the metrics, the status."""
     import pyarrow as pa
 
-    fields = [pa.field("run", pa.int64()), pa.field("law", pa.string()),
-              pa.field("robot", pa.string()), pa.field("condition", pa.string()),
-              pa.field("seed_index", pa.int64()), pa.field("seed", pa.int64()),
-              pa.field("dof", pa.int64())]
+    fields = [
+        pa.field("run", pa.int64()),
+        pa.field("law", pa.string()),
+        pa.field("robot", pa.string()),
+        pa.field("condition", pa.string()),
+        pa.field("seed_index", pa.int64()),
+        pa.field("seed", pa.int64()),
+        pa.field("dof", pa.int64()),
+    ]
     fields += [pa.field(c, pa.float64()) for c in input_columns]
     fields += [pa.field(c, pa.float64()) for c in SCALARS]
     fields += [pa.field(c, pa.list_(pa.float64())) for c in JOINT_LISTS]
-    fields += [pa.field(c, pa.string()) for c in ("recovery", "status", "failure", "engine",
-                                                  "inputs")]
+    fields += [
+        pa.field(c, pa.string()) for c in ("recovery", "status", "failure", "engine", "inputs")
+    ]
     return pa.schema(fields)
 
 
@@ -789,19 +915,41 @@ def _chunk_rel(a: int, b: int) -> str:
 
 
 def _payload(spec: CompareSpec, a: int, b: int) -> dict[str, Any]:
-    return {"start": a, "stop": b, "unstable_error": spec.unstable_error,
-            "input_columns": list(spec.input_columns),
-            "runs": [{"index": r.index, "law": r.law, "robot": r.robot,
-                      "condition": r.condition, "seed_index": r.seed_index, "seed": r.seed,
-                      "scenario": r.scenario, "change_at": r.change_at,
-                      "threshold": r.threshold, "inputs": r.inputs,
-                      "input_values": r.input_values}
-                     for r in spec.runs[a:b]]}
+    return {
+        "start": a,
+        "stop": b,
+        "unstable_error": spec.unstable_error,
+        "input_columns": list(spec.input_columns),
+        "runs": [
+            {
+                "index": r.index,
+                "law": r.law,
+                "robot": r.robot,
+                "condition": r.condition,
+                "seed_index": r.seed_index,
+                "seed": r.seed,
+                "scenario": r.scenario,
+                "change_at": r.change_at,
+                "threshold": r.threshold,
+                "inputs": r.inputs,
+                "input_values": r.input_values,
+            }
+            for r in spec.runs[a:b]
+        ],
+    }
 
 
-def run_compare(spec: CompareSpec, out, *, backend=None, resume: bool = False,
-                progress: bool = True, plots: bool = True, command: str | None = None,
-                fmt: str = "png") -> CompareOutcome:
+def run_compare(
+    spec: CompareSpec,
+    out,
+    *,
+    backend=None,
+    resume: bool = False,
+    progress: bool = True,
+    plots: bool = True,
+    command: str | None = None,
+    fmt: str = "png",
+) -> CompareOutcome:
     """Run (or finish, with ``resume``) a comparison into folder ``out``.
 
     Chunks of runs are written to ``chunks/`` as they finish (kept for ``--resume``), then
@@ -821,15 +969,28 @@ def run_compare(spec: CompareSpec, out, *, backend=None, resume: bool = False,
     schema = _schema(spec.input_columns)
     with output_folder(out, "compare", fingerprint=spec.fingerprint(), resume=resume) as folder:
         if not folder.has(STATE_FILE):
-            folder.write_json(STATE_FILE, {"fingerprint": spec.fingerprint(),
-                                           "runs": len(spec.runs), "source": spec.source,
-                                           "name": spec.name})
+            folder.write_json(
+                STATE_FILE,
+                {
+                    "fingerprint": spec.fingerprint(),
+                    "runs": len(spec.runs),
+                    "source": spec.source,
+                    "name": spec.name,
+                },
+            )
         folder.ensure_dir(CHUNK_DIR)
         done = {c for c in spec.chunks() if folder.has(_chunk_rel(*c))}
         reused = sum(b - a for a, b in done)
         todo = (c for c in spec.chunks() if c not in done)
-        bar = tqdm(total=len(spec.runs), initial=reused, unit="run", desc="compare",
-                   file=sys.stderr, disable=not progress, dynamic_ncols=True)
+        bar = tqdm(
+            total=len(spec.runs),
+            initial=reused,
+            unit="run",
+            desc="compare",
+            file=sys.stderr,
+            disable=not progress,
+            dynamic_ncols=True,
+        )
         ran = 0
         try:
             with backend:
@@ -837,29 +998,36 @@ def run_compare(spec: CompareSpec, out, *, backend=None, resume: bool = False,
                     payloads = (_payload(spec, a, b) for a, b in window)
                     for res in backend.map_unordered(run_compare_chunk, payloads):
                         table = pa.Table.from_pydict(res["columns"], schema=schema)
-                        folder.write_with(_chunk_rel(res["start"], res["stop"]),
-                                          lambda path, t=table: pq.write_table(t, path))
+                        folder.write_with(
+                            _chunk_rel(res["start"], res["stop"]),
+                            lambda path, t=table: pq.write_table(t, path),
+                        )
                         folder.keep = True
                         ran += res["stop"] - res["start"]
                         bar.update(res["stop"] - res["start"])
         finally:
             bar.close()
-        table = pa.concat_tables([pq.read_table(folder.path / _chunk_rel(a, b), schema=schema)
-                                  for a, b in spec.chunks()])
-        ranking = rank(table, spec.rank_by, random_cells=spec.random_cells,
-                       tie_tolerance=spec.tie_tolerance)
+        table = pa.concat_tables(
+            [pq.read_table(folder.path / _chunk_rel(a, b), schema=schema) for a, b in spec.chunks()]
+        )
+        ranking = rank(
+            table, spec.rank_by, random_cells=spec.random_cells, tie_tolerance=spec.tie_tolerance
+        )
         summary = summarize(table, ranking, spec)
         with folder.staged() as stage:
             pq.write_table(table, stage / TABLE)
             pq.write_table(pa.Table.from_pylist(ranking), stage / RANKING)
             write_json(stage / "summary.json", summary)
             figures = compare_figures(table, spec, stage / "plots", fmt=fmt) if plots else []
-            (stage / "report.md").write_text(report_markdown(summary, ranking, figures, spec,
-                                                             command=command))
-            (stage / "report.html").write_text(report_html(
-                summary, ranking, figures, spec, command=command))
-    return CompareOutcome(out=Path(out), runs=len(spec.runs), ran=ran, reused=reused,
-                          failed=summary["failed"])
+            (stage / "report.md").write_text(
+                report_markdown(summary, ranking, figures, spec, command=command)
+            )
+            (stage / "report.html").write_text(
+                report_html(summary, ranking, figures, spec, command=command)
+            )
+    return CompareOutcome(
+        out=Path(out), runs=len(spec.runs), ran=ran, reused=reused, failed=summary["failed"]
+    )
 
 
 # ------------------------------------------------------------------------ ranking, summary
@@ -886,8 +1054,14 @@ def describe_values(x) -> dict[str, Any]:
     x = np.asarray(x, float)
     x = x[np.isfinite(x)]
     n = int(x.size)
-    out = {"n": n, "mean": math.nan, "median": math.nan, "std": math.nan,
-           "ci_low": math.nan, "ci_high": math.nan}
+    out = {
+        "n": n,
+        "mean": math.nan,
+        "median": math.nan,
+        "std": math.nan,
+        "ci_low": math.nan,
+        "ci_high": math.nan,
+    }
     if n == 0:
         return out
     out.update(mean=float(np.mean(x)), median=float(np.median(x)))
@@ -913,18 +1087,25 @@ def paired_difference(x, y) -> dict[str, Any]:
     ok = np.isfinite(x) & np.isfinite(y)
     x, y = x[ok], y[ok]
     d = x - y
-    out = {"n_pairs": int(d.size), "diff": float(np.mean(d)) if d.size else math.nan,
-           "diff_ci_low": math.nan, "diff_ci_high": math.nan, "p_value": math.nan}
+    out = {
+        "n_pairs": int(d.size),
+        "diff": float(np.mean(d)) if d.size else math.nan,
+        "diff_ci_low": math.nan,
+        "diff_ci_high": math.nan,
+        "p_value": math.nan,
+    }
     if d.size < 2:
         return out
     if np.all(d == d[0]):  # no spread: the difference is exact
-        out.update(diff_ci_low=float(d[0]), diff_ci_high=float(d[0]),
-                   p_value=1.0 if d[0] == 0 else 0.0)
+        out.update(
+            diff_ci_low=float(d[0]), diff_ci_high=float(d[0]), p_value=1.0 if d[0] == 0 else 0.0
+        )
     else:
         res = stats.ttest_rel(x, y)
         ci = res.confidence_interval(1.0 - ALPHA)
-        out.update(diff_ci_low=float(ci.low), diff_ci_high=float(ci.high),
-                   p_value=float(res.pvalue))
+        out.update(
+            diff_ci_low=float(ci.low), diff_ci_high=float(ci.high), p_value=float(res.pvalue)
+        )
     if d.size < MIN_SEEDS:
         out["p_value"] = math.nan
     return out
@@ -938,8 +1119,11 @@ def _versus(a: dict, ref: dict, random: bool, tol: float) -> tuple[bool | None, 
         return False, "more failed runs", pair
     ma, mr = a["stats"]["mean"], ref["stats"]["mean"]
     if math.isnan(ma) and math.isnan(mr):
-        return True, "tied: no value on either side (the metric does not apply, or no run " \
-            "succeeded)", pair
+        return (
+            True,
+            "tied: no value on either side (the metric does not apply, or no run succeeded)",
+            pair,
+        )
     if math.isnan(ma) or math.isnan(mr):
         return False, "no value (no successful run)", pair
     if abs(ma - mr) <= tol * abs(mr):
@@ -953,8 +1137,9 @@ def _versus(a: dict, ref: dict, random: bool, tol: float) -> tuple[bool | None, 
     return False, f"worse (paired t-test, p = {pair['p_value']:.2g})", pair
 
 
-def rank(table, rank_by=DEFAULT_RANK_BY, *, random_cells=None,
-         tie_tolerance: float = 0.01) -> list[dict[str, Any]]:
+def rank(
+    table, rank_by=DEFAULT_RANK_BY, *, random_cells=None, tie_tolerance: float = 0.01
+) -> list[dict[str, Any]]:
     """Per robot, condition and metric of ``rank_by``, the laws ranked with ties.
 
     The laws of a cell are ordered by their share of failed runs, then by the mean of the metric
@@ -1008,34 +1193,52 @@ def rank(table, rank_by=DEFAULT_RANK_BY, *, random_cells=None,
             if not laws:
                 continue
             seeds = sorted({seed_index[i] for lw in laws for i in idx[(r, c, lw)]})
-            random = ((r, c) in random_cells if random_cells is not None else len(seeds) > 1)
+            random = (r, c) in random_cells if random_cells is not None else len(seeds) > 1
             for metric in rank_by:
                 group = []
                 for lw in laws:
                     rows = idx[(r, c, lw)]
                     by_seed = {seed_index[i]: i for i in rows}
-                    x = np.array([vals[metric][by_seed[k]] if k in by_seed
-                                  and status[by_seed[k]] == "ok" else math.nan for k in seeds])
+                    x = np.array(
+                        [
+                            vals[metric][by_seed[k]]
+                            if k in by_seed and status[by_seed[k]] == "ok"
+                            else math.nan
+                            for k in seeds
+                        ]
+                    )
                     kinds: dict[str, int] = {}
                     for i in rows:
                         if failure[i]:
                             kinds[failure[i]] = kinds.get(failure[i], 0) + 1
                     ok = sum(status[i] == "ok" for i in rows)
-                    group.append({"law": lw, "x": x, "runs": len(rows), "ok": ok,
-                                  "failed": len(rows) - ok, "stats": describe_values(x),
-                                  "failures": ", ".join(f"{k} {v}"
-                                                        for k, v in sorted(kinds.items())),
-                                  "never": sum(1 for i in rows if status[i] == "ok"
-                                               and recovery[i] == "never")})
-                group.sort(key=lambda e: (e["failed"] / e["runs"],
-                                          math.inf if math.isnan(e["stats"]["mean"])
-                                          else e["stats"]["mean"]))
+                    group.append(
+                        {
+                            "law": lw,
+                            "x": x,
+                            "runs": len(rows),
+                            "ok": ok,
+                            "failed": len(rows) - ok,
+                            "stats": describe_values(x),
+                            "failures": ", ".join(f"{k} {v}" for k, v in sorted(kinds.items())),
+                            "never": sum(
+                                1 for i in rows if status[i] == "ok" and recovery[i] == "never"
+                            ),
+                        }
+                    )
+                group.sort(
+                    key=lambda e: (
+                        e["failed"] / e["runs"],
+                        math.inf if math.isnan(e["stats"]["mean"]) else e["stats"]["mean"],
+                    )
+                )
                 best = group[0]
                 for e in group:
                     e["tied"], e["comparison"], e["pair"] = (
-                        (True, "best", {**paired_difference(e["x"], e["x"]),
-                                        "p_value": math.nan}) if e is best
-                        else _versus(e, best, random, tie_tolerance))
+                        (True, "best", {**paired_difference(e["x"], e["x"]), "p_value": math.nan})
+                        if e is best
+                        else _versus(e, best, random, tie_tolerance)
+                    )
                 if any(e["tied"] is None for e in group):  # no test possible below the best
                     for e in group:
                         e["rank"] = 1 if e["tied"] else None
@@ -1043,35 +1246,57 @@ def rank(table, rank_by=DEFAULT_RANK_BY, *, random_cells=None,
                     todo, above = list(group), 0
                     while todo:
                         ref = todo[0]
-                        members = [ref] + [e for e in todo[1:] if (
-                            e["tied"] if ref is best
-                            else _versus(e, ref, random, tie_tolerance)[0])]
+                        members = [ref] + [
+                            e
+                            for e in todo[1:]
+                            if (
+                                e["tied"]
+                                if ref is best
+                                else _versus(e, ref, random, tie_tolerance)[0]
+                            )
+                        ]
                         for e in members:
                             e["rank"] = above + 1
                         above += len(members)
                         todo = [e for e in todo if all(e is not m for m in members)]
                 for e in group:
-                    out.append({"robot": r, "condition": c, "law": e["law"], "metric": metric,
-                                "unit": UNITS[metric], "runs": e["runs"], "ok": e["ok"],
-                                "failed": e["failed"], "failures": e["failures"],
-                                **e["stats"], "best": best["law"],
-                                **{k: e["pair"][k] for k in ("diff", "diff_ci_low",
-                                                             "diff_ci_high", "p_value")},
-                                "rank": e["rank"],
-                                "tied_with_best": e["tied"],
-                                "comparison": e["comparison"],
-                                "never_recovered": e["never"] if metric == "recovery_time"
-                                else 0})
+                    out.append(
+                        {
+                            "robot": r,
+                            "condition": c,
+                            "law": e["law"],
+                            "metric": metric,
+                            "unit": UNITS[metric],
+                            "runs": e["runs"],
+                            "ok": e["ok"],
+                            "failed": e["failed"],
+                            "failures": e["failures"],
+                            **e["stats"],
+                            "best": best["law"],
+                            **{
+                                k: e["pair"][k]
+                                for k in ("diff", "diff_ci_low", "diff_ci_high", "p_value")
+                            },
+                            "rank": e["rank"],
+                            "tied_with_best": e["tied"],
+                            "comparison": e["comparison"],
+                            "never_recovered": e["never"] if metric == "recovery_time" else 0,
+                        }
+                    )
     return out
 
 
 def _ranked(ranking, metric: str) -> list[dict[str, Any]]:
     """The rows of ``metric`` in the cells where every law is ranked (no "not enough
     seeds")."""
-    open_cells = {(e["robot"], e["condition"]) for e in ranking
-                  if e["metric"] == metric and e["rank"] is None}
-    return [e for e in ranking if e["metric"] == metric
-            and (e["robot"], e["condition"]) not in open_cells]
+    open_cells = {
+        (e["robot"], e["condition"]) for e in ranking if e["metric"] == metric and e["rank"] is None
+    }
+    return [
+        e
+        for e in ranking
+        if e["metric"] == metric and (e["robot"], e["condition"]) not in open_cells
+    ]
 
 
 def overall(ranking: list[dict[str, Any]], table, rank_by=DEFAULT_RANK_BY) -> list[dict[str, Any]]:
@@ -1089,9 +1314,12 @@ def overall(ranking: list[dict[str, Any]], table, rank_by=DEFAULT_RANK_BY) -> li
     out = []
     for lw in laws:
         first = [e for e in ranking if e["law"] == lw and e["metric"] == rank_by[0]]
-        row: dict[str, Any] = {"law": lw, "cells": len(first),
-                               "runs": sum(e["runs"] for e in first),
-                               "failed": sum(e["failed"] for e in first)}
+        row: dict[str, Any] = {
+            "law": lw,
+            "cells": len(first),
+            "runs": sum(e["runs"] for e in first),
+            "failed": sum(e["failed"] for e in first),
+        }
         for m in rank_by:
             ranks = [e["rank"] for e in ranked[m] if e["law"] == lw]
             x = values[m][ok & (law_col == lw)]
@@ -1110,13 +1338,15 @@ def overall_columns(rank_by) -> tuple[list[str], list[str]]:
     cols, heads = ["law", "cells", "runs", "failed"], ["law", "cells", "runs", "failed runs"]
     for m in rank_by:
         cols += [f"{m}_mean_rank", f"{m}_wins", f"{m}_median"]
-        heads += [f"{m}: mean rank over ranked cells", f"{m}: ranked cells at rank 1",
-                  f"{m}: median over runs ({UNITS[m]})"]
+        heads += [
+            f"{m}: mean rank over ranked cells",
+            f"{m}: ranked cells at rank 1",
+            f"{m}: median over runs ({UNITS[m]})",
+        ]
     return cols, heads
 
 
-def by_condition(ranking: list[dict[str, Any]], overall_rows, metric: str
-                 ) -> list[dict[str, Any]]:
+def by_condition(ranking: list[dict[str, Any]], overall_rows, metric: str) -> list[dict[str, Any]]:
     """Per law (in the order of :func:`overall`), its mean rank on ``metric`` over the robots
     under each condition (over the cells where every law is ranked; NaN where none is):
     ``{"law": name, "mean_rank": {condition: mean rank}}`` (the conditions in a table of their
@@ -1136,23 +1366,25 @@ def by_condition(ranking: list[dict[str, Any]], overall_rows, metric: str
 def _by_condition_table(summary: dict, conditions) -> tuple[list[dict], list, list[str]]:
     """The rows, column keys and headers of the table of :func:`by_condition` (a law column,
     then one per condition; the condition columns keyed apart from ``law``)."""
-    rows = [{"law": row["law"], **{("condition", c): v for c, v in row["mean_rank"].items()}}
-            for row in summary["by_condition"]]
+    rows = [
+        {"law": row["law"], **{("condition", c): v for c, v in row["mean_rank"].items()}}
+        for row in summary["by_condition"]
+    ]
     return rows, ["law", *(("condition", c) for c in conditions)], ["law", *conditions]
 
 
 #: what the statistics of summary.json and the reports are
 STATISTICS = {
     "mean, median, std": "over the successful runs (seeds) of a law, robot and condition "
-                         "(std with ddof 1)",
+    "(std with ddof 1)",
     "ci_low, ci_high": "95 % t interval of that mean (scipy.stats.t)",
     "diff, diff_ci_low, diff_ci_high": "mean difference to the best law of the cell, paired by "
-                                       "seed, and its 95 % t interval",
+    "seed, and its 95 % t interval",
     "p_value": "two-sided paired t-test of that difference (scipy.stats.ttest_rel); none in a "
-               f"deterministic condition (one run per law); a test needs {MIN_SEEDS} paired "
-               "seeds",
+    f"deterministic condition (one run per law); a test needs {MIN_SEEDS} paired "
+    "seeds",
     "rank": "1 + the laws ranked above; laws tied with the best of their group share its rank "
-            "(tied: relative difference of the means within tie_tolerance, or p >= 0.05)",
+    "(tied: relative difference of the means within tie_tolerance, or p >= 0.05)",
     "mean_rank": "mean rank over the cells where every law is ranked",
     "median": "median over the successful runs of every robot and condition",
 }
@@ -1169,25 +1401,49 @@ def summarize(table, ranking, spec: CompareSpec) -> dict[str, Any]:
     ok = np.array([s == "ok" for s in status])
     worst = worst_runs(table, spec.rank_by[0], spec.worst)
     rows = overall(ranking, table, spec.rank_by)
-    failures = [{"run": int(r), "law": lw, "robot": ro, "condition": c, "status": s}
-                for r, lw, ro, c, s in zip(table["run"].to_pylist(), table["law"].to_pylist(),
-                                           table["robot"].to_pylist(),
-                                           table["condition"].to_pylist(), status,
-                                           strict=True) if s != "ok"]
-    return _clean({
-        "name": spec.name, "runs": int(table.num_rows), "ok": int(ok.sum()),
-        "failed": int((~ok).sum()), "seed": spec.seed, "seeds": spec.seeds,
-        "rank_by": list(spec.rank_by), "tie_tolerance": spec.tie_tolerance,
-        "min_seeds": MIN_SEEDS, "alpha": ALPHA, "laws": list(spec.laws),
-        "robots": list(spec.robots), "conditions": list(spec.conditions),
-        "skipped": spec.skipped, "unstable_error": spec.unstable_error,
-        "recovery_threshold": sorted({r.threshold for r in spec.runs}),
-        "units": {**{m: UNITS[m] for m in RANK_METRICS}, "unstable_error": "rad",
-                  "recovery_threshold": "rad"},
-        "statistics": STATISTICS,
-        "overall": rows, "by_condition": by_condition(ranking, rows, spec.rank_by[0]),
-        "ranking": ranking, "worst_runs": worst, "failures": failures[:50],
-    })
+    failures = [
+        {"run": int(r), "law": lw, "robot": ro, "condition": c, "status": s}
+        for r, lw, ro, c, s in zip(
+            table["run"].to_pylist(),
+            table["law"].to_pylist(),
+            table["robot"].to_pylist(),
+            table["condition"].to_pylist(),
+            status,
+            strict=True,
+        )
+        if s != "ok"
+    ]
+    return _clean(
+        {
+            "name": spec.name,
+            "runs": int(table.num_rows),
+            "ok": int(ok.sum()),
+            "failed": int((~ok).sum()),
+            "seed": spec.seed,
+            "seeds": spec.seeds,
+            "rank_by": list(spec.rank_by),
+            "tie_tolerance": spec.tie_tolerance,
+            "min_seeds": MIN_SEEDS,
+            "alpha": ALPHA,
+            "laws": list(spec.laws),
+            "robots": list(spec.robots),
+            "conditions": list(spec.conditions),
+            "skipped": spec.skipped,
+            "unstable_error": spec.unstable_error,
+            "recovery_threshold": sorted({r.threshold for r in spec.runs}),
+            "units": {
+                **{m: UNITS[m] for m in RANK_METRICS},
+                "unstable_error": "rad",
+                "recovery_threshold": "rad",
+            },
+            "statistics": STATISTICS,
+            "overall": rows,
+            "by_condition": by_condition(ranking, rows, spec.rank_by[0]),
+            "ranking": ranking,
+            "worst_runs": worst,
+            "failures": failures[:50],
+        }
+    )
 
 
 def worst_runs(table, rank_by: str, k: int) -> list[int]:
@@ -1211,8 +1467,9 @@ def _text(name) -> str:
     return str(name).replace("$", r"\$")
 
 
-def compare_figures(table, spec: CompareSpec, folder: Path, *,
-                    fmt: str = "png") -> list[tuple[Path, str]]:
+def compare_figures(
+    table, spec: CompareSpec, folder: Path, *, fmt: str = "png"
+) -> list[tuple[Path, str]]:
     """Box plots of the RMS error (and of ``rank_by``) per law, one panel per robot and
     condition; the worst runs' error norms over time (re-run with every signal kept), with
     the look of :mod:`adaptarm.style`, in format ``fmt`` (:data:`adaptarm.style.FORMATS`)."""
@@ -1223,8 +1480,9 @@ def compare_figures(table, spec: CompareSpec, folder: Path, *,
     folder.mkdir(parents=True, exist_ok=True)
     out: list[tuple[Path, str]] = []
     ok = np.array([s == "ok" for s in table["status"].to_pylist()])
-    law, robot, cond = (np.array(table[c].to_pylist(), dtype=object)
-                        for c in ("law", "robot", "condition"))
+    law, robot, cond = (
+        np.array(table[c].to_pylist(), dtype=object) for c in ("law", "robot", "condition")
+    )
     metrics = list(dict.fromkeys(["rms_error", *spec.rank_by]))
     longest = max((len(_text(lw)) for lw in spec.laws), default=4)
     with S.context():
@@ -1233,12 +1491,22 @@ def compare_figures(table, spec: CompareSpec, folder: Path, *,
             nr, nc = len(spec.robots), len(spec.conditions)
             panel_w = max(2.6, 0.42 * len(spec.laws) + 0.8)
             bottom = 0.35 + 0.075 * longest  # room for the rotated law names
-            fig, axes = S.figure(nr, nc, width=panel_w * nc + 0.35 * (nc - 1) + 1.5,
-                                 row_height=2.8, sharey="row", xlabels_every_row=True,
-                                 title=f"{metric} per law (successful runs), rows robots, "
-                                       "columns conditions",
-                                 margin={"left": 1.25, "wspace": 0.35, "bottom": bottom,
-                                         "title": 0.85, "hspace_labels": bottom + 0.3})
+            fig, axes = S.figure(
+                nr,
+                nc,
+                width=panel_w * nc + 0.35 * (nc - 1) + 1.5,
+                row_height=2.8,
+                sharey="row",
+                xlabels_every_row=True,
+                title=f"{metric} per law (successful runs), rows robots, columns conditions",
+                margin={
+                    "left": 1.25,
+                    "wspace": 0.35,
+                    "bottom": bottom,
+                    "title": 0.85,
+                    "hspace_labels": bottom + 0.3,
+                },
+            )
             for i, r in enumerate(spec.robots):
                 for j, c in enumerate(spec.conditions):
                     ax = axes[i, j]
@@ -1248,8 +1516,13 @@ def compare_figures(table, spec: CompareSpec, folder: Path, *,
                         data.append(x[sel] if sel.any() else np.array([np.nan]))
                         labels.append(_text(lw))
                     ax.boxplot(data, showfliers=True)
-                    ax.set_xticks(range(1, len(labels) + 1), labels, rotation=60, ha="right",
-                                  rotation_mode="anchor")
+                    ax.set_xticks(
+                        range(1, len(labels) + 1),
+                        labels,
+                        rotation=60,
+                        ha="right",
+                        rotation_mode="anchor",
+                    )
                     finite = np.concatenate([d[np.isfinite(d)] for d in data])
                     if finite.size and np.all(finite > 0):
                         S.log_axis(ax)
@@ -1261,9 +1534,13 @@ def compare_figures(table, spec: CompareSpec, folder: Path, *,
             out.append((path, f"{metric} per law, robot and condition (box plots over seeds)"))
         worst = worst_runs(table, spec.rank_by[0], 1 if spec.worst else 0)
         if worst:
-            fig, axes = S.figure(1, 1, width=8.5, row_height=3.4,
-                                 title=f"each law's worst run by {spec.rank_by[0]}: tracking "
-                                       "error norm")
+            fig, axes = S.figure(
+                1,
+                1,
+                width=8.5,
+                row_height=3.4,
+                title=f"each law's worst run by {spec.rank_by[0]}: tracking error norm",
+            )
             ax = axes[0, 0]
             for run_i in worst:
                 run = spec.runs[run_i]
@@ -1271,15 +1548,29 @@ def compare_figures(table, spec: CompareSpec, folder: Path, *,
                     res = simulate(run.scenario)
                 except AdaptarmError:
                     continue
-                line, = S.plot(ax, res.t, np.linalg.norm(res.e, axis=1) + 1e-16,
-                               label=_text(f"run {run_i}: {run.law}, {run.robot}, {run.condition}"))
+                (line,) = S.plot(
+                    ax,
+                    res.t,
+                    np.linalg.norm(res.e, axis=1) + 1e-16,
+                    label=_text(f"run {run_i}: {run.law}, {run.robot}, {run.condition}"),
+                )
                 events = S.run_events(res)
                 if run.change_at is not None:
-                    ax.axhline(run.threshold, color=line.get_color(), ls="--", lw=0.9,
-                               label="recovery threshold")
+                    ax.axhline(
+                        run.threshold,
+                        color=line.get_color(),
+                        ls="--",
+                        lw=0.9,
+                        label="recovery threshold",
+                    )
                     events = [e for e in events if e.kind != "payload"]
-                    ax.axvline(run.change_at, color=line.get_color(), ls=":", lw=1.4,
-                               label=f"the change, t = {run.change_at:g} s")
+                    ax.axvline(
+                        run.change_at,
+                        color=line.get_color(),
+                        ls=":",
+                        lw=1.4,
+                        label=f"the change, t = {run.change_at:g} s",
+                    )
                 S.mark_events(ax, events)
                 ax.set_xlim(res.t[0], res.t[-1])
             S.log_axis(ax)
@@ -1304,15 +1595,21 @@ def fmt(x) -> str:
 
 
 def _interval(lo, hi) -> str:
-    return "-" if lo is None or hi is None or math.isnan(lo) or math.isnan(hi) else \
-        f"[{fmt(lo)}, {fmt(hi)}]"
+    return (
+        "-"
+        if lo is None or hi is None or math.isnan(lo) or math.isnan(hi)
+        else f"[{fmt(lo)}, {fmt(hi)}]"
+    )
 
 
 def cell_rows(ranking: list[dict], robot: str, condition: str, metric: str) -> list[dict]:
     """The rows of one robot, condition and metric for the report tables (intervals as
     text, best first)."""
-    rows = [dict(e) for e in ranking
-            if e["robot"] == robot and e["condition"] == condition and e["metric"] == metric]
+    rows = [
+        dict(e)
+        for e in ranking
+        if e["robot"] == robot and e["condition"] == condition and e["metric"] == metric
+    ]
     for e in rows:
         e["ci"] = _interval(e["ci_low"], e["ci_high"])
         e["diff_ci"] = _interval(e["diff_ci_low"], e["diff_ci_high"])
@@ -1320,24 +1617,51 @@ def cell_rows(ranking: list[dict], robot: str, condition: str, metric: str) -> l
     return rows
 
 
-RANK_COLUMNS = ("rank", "law", "n", "failed", "mean", "ci", "median", "std", "diff", "diff_ci",
-                "p", "tied_with_best", "comparison")
+RANK_COLUMNS = (
+    "rank",
+    "law",
+    "n",
+    "failed",
+    "mean",
+    "ci",
+    "median",
+    "std",
+    "diff",
+    "diff_ci",
+    "p",
+    "tied_with_best",
+    "comparison",
+)
 
 
 def rank_headers(metric: str) -> list[str]:
     """The headers of :data:`RANK_COLUMNS` for ``metric``, with its unit."""
     u = UNITS[metric]
-    return ["rank", "law", "n (seeds)", "failed runs", f"mean ({u})", f"95 % CI of the mean ({u})",
-            f"median ({u})", f"std ({u})", f"paired diff to best ({u})",
-            f"95 % CI of the diff ({u})", "p (paired t-test)", "tied with best", "comparison"]
+    return [
+        "rank",
+        "law",
+        "n (seeds)",
+        "failed runs",
+        f"mean ({u})",
+        f"95 % CI of the mean ({u})",
+        f"median ({u})",
+        f"std ({u})",
+        f"paired diff to best ({u})",
+        f"95 % CI of the diff ({u})",
+        "p (paired t-test)",
+        "tied with best",
+        "comparison",
+    ]
 
 
 def markdown_table(rows: list[dict], columns, headers=None) -> str:
     """A Markdown table of ``rows`` (dicts) with ``columns`` (the keys; shown as ``headers``,
     default the keys)."""
     headers = list(columns) if headers is None else list(headers)
-    lines = ["| " + " | ".join(map(str, headers)) + " |",
-             "|" + "|".join("---" for _ in columns) + "|"]
+    lines = [
+        "| " + " | ".join(map(str, headers)) + " |",
+        "|" + "|".join("---" for _ in columns) + "|",
+    ]
     for r in rows:
         lines.append("| " + " | ".join(fmt(r.get(c)) for c in columns) + " |")
     return "\n".join(lines)
@@ -1347,20 +1671,22 @@ def describe(summary: dict) -> str:
     """One paragraph: what ran and how it is ranked."""
     sk = summary.get("skipped") or {}
     skipped = "; ".join(f"{k} not enabled: {', '.join(v)}" for k, v in sk.items() if v)
-    return (f"{summary['runs']} runs ({summary['ok']} ok, {summary['failed']} failed): laws "
-            f"{', '.join(summary['laws'])} on robots {', '.join(summary['robots'])} under "
-            f"conditions {', '.join(summary['conditions'])}; {summary['seeds']} seed(s) for a "
-            f"random condition, seed {summary['seed']}. Per robot, condition and metric "
-            f"({', '.join(summary['rank_by'])}, each ranked on its own) the laws are ordered "
-            "by fewest failed runs, then by the mean over the successful runs, and compared with "
-            "the best paired by seed (every law meets the same draws): a paired t-test "
-            f"(scipy.stats.ttest_rel) with at least {summary['min_seeds']} seeds, 95 % t "
-            "intervals. Laws tied with the best of their group share its rank: within "
-            f"tie_tolerance = {summary['tie_tolerance']:g} (relative difference of the means) "
-            f"or p >= {summary['alpha']:g}; a deterministic condition runs once, ranked by its "
-            f"values with the tolerance; with fewer than {summary['min_seeds']} seeds only the "
-            "best and its tolerance ties are ranked (\"not enough seeds\")."
-            + (f" ({skipped}.)" if skipped else ""))
+    return (
+        f"{summary['runs']} runs ({summary['ok']} ok, {summary['failed']} failed): laws "
+        f"{', '.join(summary['laws'])} on robots {', '.join(summary['robots'])} under "
+        f"conditions {', '.join(summary['conditions'])}; {summary['seeds']} seed(s) for a "
+        f"random condition, seed {summary['seed']}. Per robot, condition and metric "
+        f"({', '.join(summary['rank_by'])}, each ranked on its own) the laws are ordered "
+        "by fewest failed runs, then by the mean over the successful runs, and compared with "
+        "the best paired by seed (every law meets the same draws): a paired t-test "
+        f"(scipy.stats.ttest_rel) with at least {summary['min_seeds']} seeds, 95 % t "
+        "intervals. Laws tied with the best of their group share its rank: within "
+        f"tie_tolerance = {summary['tie_tolerance']:g} (relative difference of the means) "
+        f"or p >= {summary['alpha']:g}; a deterministic condition runs once, ranked by its "
+        f"values with the tolerance; with fewer than {summary['min_seeds']} seeds only the "
+        'best and its tolerance ties are ranked ("not enough seeds").'
+        + (f" ({skipped}.)" if skipped else "")
+    )
 
 
 METRIC_NOTES = (
@@ -1368,7 +1694,8 @@ METRIC_NOTES = (
     "of the tracking error norm |e| (rad); rms_torque the RMS of |tau| and peak_torque max "
     "|tau_i| (N m); parameter_error |P_hat(T) - M(A_hat A^-1) P| (Eq. 24; units of P, which "
     "differ from entry to entry); recovery_time the time after the change until |e| stays "
-    "below the threshold (s; a run that never recovers counts as the rest of the run).")
+    "below the threshold (s; a run that never recovers counts as the rest of the run)."
+)
 
 
 def _cells(spec: CompareSpec, ranking):
@@ -1376,28 +1703,44 @@ def _cells(spec: CompareSpec, ranking):
     return [(r, c) for r in spec.robots for c in spec.conditions if (r, c) in have]
 
 
-def report_markdown(summary: dict, ranking: list[dict], figures, spec: CompareSpec, *,
-                    command: str | None = None) -> str:
+def report_markdown(
+    summary: dict, ranking: list[dict], figures, spec: CompareSpec, *, command: str | None = None
+) -> str:
     """report.md: the overall ranking, per robot and condition each metric's laws with their
     statistics and ranks, failures."""
     parts = [f"# adaptarm compare: {spec.name}", ""]
     if command:
         parts += [f"Made by `{command}`.", ""]
-    parts += [describe(summary), "", METRIC_NOTES, "",
-              "## Overall", "", markdown_table(summary["overall"], *overall_columns(spec.rank_by)),
-              "", f"Mean rank on {spec.rank_by[0]} over the robots under each condition (cells "
-              "where every law is ranked):", "",
-              markdown_table(*_by_condition_table(summary, spec.conditions)), ""]
+    parts += [
+        describe(summary),
+        "",
+        METRIC_NOTES,
+        "",
+        "## Overall",
+        "",
+        markdown_table(summary["overall"], *overall_columns(spec.rank_by)),
+        "",
+        f"Mean rank on {spec.rank_by[0]} over the robots under each condition (cells "
+        "where every law is ranked):",
+        "",
+        markdown_table(*_by_condition_table(summary, spec.conditions)),
+        "",
+    ]
     for r, c in _cells(spec, ranking):
         parts += [f"## {r}, {c}", ""]
         for m in spec.rank_by:
-            parts += [f"### {m} ({UNITS[m]})", "",
-                      markdown_table(cell_rows(ranking, r, c, m), RANK_COLUMNS, rank_headers(m)),
-                      ""]
+            parts += [
+                f"### {m} ({UNITS[m]})",
+                "",
+                markdown_table(cell_rows(ranking, r, c, m), RANK_COLUMNS, rank_headers(m)),
+                "",
+            ]
     if summary.get("failures"):
         parts += ["## Failed runs", ""]
-        parts += [f"- run {f['run']} ({f['law']}, {f['robot']}, {f['condition']}): "
-                  f"{f['status']}" for f in summary["failures"]]
+        parts += [
+            f"- run {f['run']} ({f['law']}, {f['robot']}, {f['condition']}): {f['status']}"
+            for f in summary["failures"]
+        ]
         parts.append("")
     if figures:
         parts += ["## Figures", ""]
@@ -1414,38 +1757,89 @@ def html_table(rows: list[dict], columns, headers=None) -> str:
     headers = list(columns) if headers is None else list(headers)
     head = "".join(f"<th>{_e(h)}</th>" for h in headers)
     body = "".join(
-        "<tr>" + "".join(f'<td class="num" data-key="{_e(h)}">{_e(fmt(r.get(c)))}</td>'
-                         for c, h in zip(columns, headers, strict=True)) + "</tr>" for r in rows)
+        "<tr>"
+        + "".join(
+            f'<td class="num" data-key="{_e(h)}">{_e(fmt(r.get(c)))}</td>'
+            for c, h in zip(columns, headers, strict=True)
+        )
+        + "</tr>"
+        for r in rows
+    )
     return f'<table class="ranking"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>'
 
 
-def report_html(summary: dict, ranking: list[dict], figures, spec: CompareSpec, *,
-                command: str | None = None) -> str:
+def report_html(
+    summary: dict, ranking: list[dict], figures, spec: CompareSpec, *, command: str | None = None
+) -> str:
     """report.html: the page of :func:`adaptarm.report_html.build_html` with the overall
     ranking, per robot and condition each metric's ranked laws with their statistics, the
     failed runs and the figures."""
     from .report_html import _e, _version, build_html, command_line
 
-    sections = [("Overall ranking", f"<p>{_e(METRIC_NOTES)}</p>"
-                 + html_table(summary["overall"], *overall_columns(spec.rank_by))),
-                (f"Mean rank on {spec.rank_by[0]} over the robots under each condition",
-                 html_table(*_by_condition_table(summary, spec.conditions)))]
+    sections = [
+        (
+            "Overall ranking",
+            f"<p>{_e(METRIC_NOTES)}</p>"
+            + html_table(summary["overall"], *overall_columns(spec.rank_by)),
+        ),
+        (
+            f"Mean rank on {spec.rank_by[0]} over the robots under each condition",
+            html_table(*_by_condition_table(summary, spec.conditions)),
+        ),
+    ]
     for r, c in _cells(spec, ranking):
-        sections.append((f"{r}, {c}", "".join(
-            f"<h3>{_e(m)} ({_e(UNITS[m])})</h3>"
-            + html_table(cell_rows(ranking, r, c, m), RANK_COLUMNS, rank_headers(m))
-            for m in spec.rank_by)))
+        sections.append(
+            (
+                f"{r}, {c}",
+                "".join(
+                    f"<h3>{_e(m)} ({_e(UNITS[m])})</h3>"
+                    + html_table(cell_rows(ranking, r, c, m), RANK_COLUMNS, rank_headers(m))
+                    for m in spec.rank_by
+                ),
+            )
+        )
     if summary.get("failures"):
-        sections.append(("Failed runs", "<ul>" + "".join(
-            f"<li>run {f['run']} ({_e(f['law'])}, {_e(f['robot'])}, {_e(f['condition'])}): "
-            f"{_e(f['status'])}</li>" for f in summary["failures"]) + "</ul>"))
+        sections.append(
+            (
+                "Failed runs",
+                "<ul>"
+                + "".join(
+                    f"<li>run {f['run']} ({_e(f['law'])}, {_e(f['robot'])}, {_e(f['condition'])}): "
+                    f"{_e(f['status'])}</li>"
+                    for f in summary["failures"]
+                )
+                + "</ul>",
+            )
+        )
     return build_html(
-        title=f"adaptarm compare: {spec.name}", summary=describe(summary), metrics={},
-        scenarios={}, gains={}, figures=list(figures), animation=None, version=_version(),
-        command=command or command_line(), sections=sections)
+        title=f"adaptarm compare: {spec.name}",
+        summary=describe(summary),
+        metrics={},
+        scenarios={},
+        gains={},
+        figures=list(figures),
+        animation=None,
+        version=_version(),
+        command=command or command_line(),
+        sections=sections,
+    )
 
 
-__all__ = ["CompareSpec", "Run", "load_suite", "run_compare", "rank", "overall",
-           "paired_difference", "describe_values", "DEFAULT_RANK_BY", "UNITS",
-           "recovery_time", "failure_kind", "run_compare_chunk", "builtin_suites", "suite_path",
-           "CompareError"]
+__all__ = [
+    "CompareSpec",
+    "Run",
+    "load_suite",
+    "run_compare",
+    "rank",
+    "overall",
+    "paired_difference",
+    "describe_values",
+    "DEFAULT_RANK_BY",
+    "UNITS",
+    "recovery_time",
+    "failure_kind",
+    "run_compare_chunk",
+    "builtin_suites",
+    "suite_path",
+    "CompareError",
+]

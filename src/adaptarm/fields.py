@@ -94,8 +94,9 @@ def plain(v, path: str = "scenario", depth: int = 0):
                 k = str(k)
             if not isinstance(k, str):
                 raise ScenarioError(f"{path}: keys must be strings, got {_fmt(k)}")
-            out[k] = plain(x, f"{path}.{keyname(k)}" if path != "scenario" else keyname(k),
-                           depth + 1)
+            out[k] = plain(
+                x, f"{path}.{keyname(k)}" if path != "scenario" else keyname(k), depth + 1
+            )
         return out
     if isinstance(v, (list, tuple)):
         return type(v)(plain(x, f"{path}[{i}]", depth + 1) for i, x in enumerate(v))
@@ -176,12 +177,14 @@ class Section:
 
 def _fine_float(v, positive: bool, nonneg: bool) -> bool:
     """Whether float ``v`` passes :func:`number` as it is (the common case, tested first)."""
-    return (type(v) is float and math.isfinite(v) and (not positive or v > 0)
-            and (not nonneg or v >= 0))
+    return (
+        type(v) is float and math.isfinite(v) and (not positive or v > 0) and (not nonneg or v >= 0)
+    )
 
 
 def number(*, positive=False, nonneg=False, integer=False) -> Callable:
     """Check: a finite number (optionally positive, non-negative or whole)."""
+
     def check(path, v):
         if not integer and _fine_float(v, positive, nonneg):
             return v
@@ -206,6 +209,7 @@ def number(*, positive=False, nonneg=False, integer=False) -> Callable:
 
 def choice(*options: str) -> Callable:
     """Check: one of the given strings."""
+
     def check(path, v):
         v = plain(v, path)
         if not isinstance(v, str) or v not in options:
@@ -241,11 +245,14 @@ def vector(n: int | None = None, *, positive=False, nonneg=False, min_len=1) -> 
 
     def check(path, v):
         v = plain(v, path)
-        if type(v) is not list and (isinstance(v, (str, bytes, Mapping))
-                                    or not hasattr(v, "__len__")):
+        if type(v) is not list and (
+            isinstance(v, (str, bytes, Mapping)) or not hasattr(v, "__len__")
+        ):
             raise ScenarioError(f"{path}: must be a list of numbers, got {_fmt(v)}")
-        vals = [x if _fine_float(x, positive, nonneg) else num(f"{path}[{i}]", x)
-                for i, x in enumerate(v)]
+        vals = [
+            x if _fine_float(x, positive, nonneg) else num(f"{path}[{i}]", x)
+            for i, x in enumerate(v)
+        ]
         if n is not None and len(vals) != n:
             raise ScenarioError(f"{path}: must have {n} entries, got {len(vals)}")
         if len(vals) < min_len:

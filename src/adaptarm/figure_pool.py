@@ -111,8 +111,10 @@ class FigurePool:
             from concurrent.futures import ProcessPoolExecutor
 
             self._executor = ProcessPoolExecutor(
-                max_workers=self.workers, mp_context=multiprocessing.get_context("fork"),
-                initializer=_warm)
+                max_workers=self.workers,
+                mp_context=multiprocessing.get_context("fork"),
+                initializer=_warm,
+            )
             # start every worker now, so that each loads Matplotlib while the caller simulates
             for _ in range(self.workers):
                 self._executor.submit(os.getpid)

@@ -138,9 +138,13 @@ def _mkdtemp(prefix: str, parent: Path) -> Path:
 
 # ------------------------------------------------------------------------------ input files
 #: what :func:`read_input` reports for each kind of file that is not a regular one
-_NOT_REGULAR = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a named pipe"),
-                (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
-                (stat.S_ISSOCK, "a socket"))
+_NOT_REGULAR = (
+    (stat.S_ISDIR, "a directory"),
+    (stat.S_ISFIFO, "a named pipe"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISSOCK, "a socket"),
+)
 
 
 def shown_path(path) -> str:
@@ -156,8 +160,9 @@ def _mib(limit: int) -> str:
     return f"{limit / 2**20:g} MiB"
 
 
-def read_input(path: str | os.PathLike, *, what: str, limit: int,
-               error: type[AdaptarmError] = AdaptarmError) -> bytes:
+def read_input(
+    path: str | os.PathLike, *, what: str, limit: int, error: type[AdaptarmError] = AdaptarmError
+) -> bytes:
     """The bytes of an input file (scenario, sweep, suite, URDF), read safely.
 
     Only a regular file is read (a symbolic link is followed): the file is opened with
@@ -219,8 +224,9 @@ def read_input(path: str | os.PathLike, *, what: str, limit: int,
             raise error(f"{what} is larger than {_mib(limit)}: {shown}")
         return b"".join(chunks)
     except OSError as exc:
-        raise error(f"{what} cannot be read ({(exc.strerror or str(exc)).lower()}): "
-                    f"{shown}") from None
+        raise error(
+            f"{what} cannot be read ({(exc.strerror or str(exc)).lower()}): {shown}"
+        ) from None
     finally:
         os.close(fd)
 
@@ -249,8 +255,13 @@ def _link_new(tmp, target) -> None:
     except FileExistsError:
         raise
     except OSError as exc:
-        if exc.errno not in (errno.EPERM, errno.EOPNOTSUPP, errno.EXDEV, errno.EMLINK,
-                             errno.ENOSYS):
+        if exc.errno not in (
+            errno.EPERM,
+            errno.EOPNOTSUPP,
+            errno.EXDEV,
+            errno.EMLINK,
+            errno.ENOSYS,
+        ):
             raise
         if os.path.lexists(target):  # no hard links here: check, then rename
             raise FileExistsError(errno.EEXIST, os.strerror(errno.EEXIST), str(target)) from None
@@ -276,8 +287,10 @@ def check_new(path: str | os.PathLike, shown: str | None = None) -> None:
         Something exists at ``path``.
     """
     if os.path.lexists(path):
-        raise OutputError(f"{shown or path}: exists and is not a file adaptarm recorded as its "
-                          "own, so it is not overwritten; remove it or choose another name")
+        raise OutputError(
+            f"{shown or path}: exists and is not a file adaptarm recorded as its "
+            "own, so it is not overwritten; remove it or choose another name"
+        )
 
 
 def write_new(path: str | os.PathLike, write) -> None:
@@ -308,8 +321,10 @@ def write_new(path: str | os.PathLike, write) -> None:
         os.chmod(tmp, file_mode())  # mkstemp makes 0600
         _link_new(tmp, path)
     except FileExistsError:
-        raise OutputError(f"{path}: appeared while adaptarm was writing and was left as it is; "
-                          "nothing was written") from None
+        raise OutputError(
+            f"{path}: appeared while adaptarm was writing and was left as it is; "
+            "nothing was written"
+        ) from None
     except OSError as exc:
         raise OutputError(f"{path}: cannot be written ({exc.strerror or exc})") from None
     finally:
@@ -377,8 +392,12 @@ def write_csv(path: str | os.PathLike, header: list[str], table: np.ndarray) -> 
     table : numpy.ndarray
         Rows of numbers.
     """
-    _atomic_write(path, lambda fh: np.savetxt(fh, table, delimiter=",", header=",".join(header),
-                                              comments="", fmt="%.10g"))
+    _atomic_write(
+        path,
+        lambda fh: np.savetxt(
+            fh, table, delimiter=",", header=",".join(header), comments="", fmt="%.10g"
+        ),
+    )
 
 
 # ------------------------------------------------------------------------------ manifests
@@ -406,8 +425,13 @@ def _line(obj) -> str:
 
 
 def _safe_rel(rel) -> bool:
-    return (isinstance(rel, str) and rel != "" and not rel.startswith("/") and "\\" not in rel
-            and all(p not in ("", ".", "..") for p in rel.split("/")))
+    return (
+        isinstance(rel, str)
+        and rel != ""
+        and not rel.startswith("/")
+        and "\\" not in rel
+        and all(p not in ("", ".", "..") for p in rel.split("/"))
+    )
 
 
 class Manifest:
@@ -426,8 +450,13 @@ class Manifest:
         only ``.adaptarm-tmp-*`` entries it ever removes there).
     """
 
-    def __init__(self, header: dict, files: dict | None = None, dirs: set | None = None,
-                 tmps: dict | None = None):
+    def __init__(
+        self,
+        header: dict,
+        files: dict | None = None,
+        dirs: set | None = None,
+        tmps: dict | None = None,
+    ):
         self.header = header
         self.files: dict[str, list[dict]] = files or {}  # every digest recorded for a path
         self.dirs: set[str] = dirs or set()
@@ -482,8 +511,12 @@ class Manifest:
         bool
             True if header, files, folders and temporary names are the same.
         """
-        return (self.header == other.header and self.files == other.files
-                and self.dirs == other.dirs and self.tmps == other.tmps)
+        return (
+            self.header == other.header
+            and self.files == other.files
+            and self.dirs == other.dirs
+            and self.tmps == other.tmps
+        )
 
     @classmethod
     def read(cls, folder: Path) -> Manifest | None:
@@ -513,20 +546,30 @@ class Manifest:
             lines.pop()  # a last line cut short by a kill: it was never acted on
         try:
             head = json.loads(lines[0]) if lines else None
-            if not (isinstance(head, dict) and head.get("adaptarm_output") == FORMAT
-                    and isinstance(head.get("kind"), str)):
+            if not (
+                isinstance(head, dict)
+                and head.get("adaptarm_output") == FORMAT
+                and isinstance(head.get("kind"), str)
+            ):
                 return None
             m = cls(head)
             for line in lines[1:]:
                 e = json.loads(line)
                 if "dir" in e and _safe_rel(e["dir"]):
                     m.dirs.add(e["dir"])
-                elif ("file" in e and _safe_rel(e["file"]) and isinstance(e.get("size"), int)
-                      and isinstance(e.get("sha256"), str)):
+                elif (
+                    "file" in e
+                    and _safe_rel(e["file"])
+                    and isinstance(e.get("size"), int)
+                    and isinstance(e.get("sha256"), str)
+                ):
                     m.add_file(e["file"], {"size": e["size"], "sha256": e["sha256"]})
-                elif ("tmp" in e and _safe_rel(e["tmp"])
-                      and e["tmp"].rsplit("/", 1)[-1].startswith(TMP)
-                      and isinstance(e.get("pid"), int)):
+                elif (
+                    "tmp" in e
+                    and _safe_rel(e["tmp"])
+                    and e["tmp"].rsplit("/", 1)[-1].startswith(TMP)
+                    and isinstance(e.get("pid"), int)
+                ):
                     m.tmps[e["tmp"]] = e["pid"]
                 else:
                     return None
@@ -554,7 +597,7 @@ class _Listing:
     """What a folder holds, measured against its manifest."""
 
     def __init__(self):
-        self.foreign: list[str] = []   # entries adaptarm did not write (or changed since)
+        self.foreign: list[str] = []  # entries adaptarm did not write (or changed since)
         self.present: set[str] = set()  # manifest files present with a recorded digest
         self.leftovers: list[str] = []  # temporary names recorded in the manifest (a killed write)
 
@@ -567,8 +610,12 @@ def _list(root: Path, manifest: Manifest | None) -> _Listing:
             rel = prefix + e.name
             if not prefix and e.name == MANIFEST and manifest is not None:
                 continue
-            if (not prefix and e.name == LOCK and manifest is not None
-                    and e.is_file(follow_symlinks=False)):
+            if (
+                not prefix
+                and e.name == LOCK
+                and manifest is not None
+                and e.is_file(follow_symlinks=False)
+            ):
                 continue
             if manifest is not None and rel in manifest.tmps:  # recorded before it was made
                 out.leftovers.append(rel)
@@ -632,7 +679,8 @@ def _inspect(out: Path, shown):
         if _old_marker(out / MANIFEST):
             raise OutputError(
                 f"--out {shown}: was written by an adaptarm without manifests, which cannot tell "
-                "your files from its own there; move it away or choose another folder")
+                "your files from its own there; move it away or choose another folder"
+            )
         raise _foreign_error(shown, entries)
     listing = _list(out, manifest)
     if listing.foreign:
@@ -676,32 +724,51 @@ def _check_parent(path: Path, shown: str) -> None:
         os.rmdir(tempfile.mkdtemp(prefix=f"{TMP}probe-", dir=anc))
     except OSError as exc:
         where = "" if anc == path.parent else f" in {anc}"
-        raise OutputError(f"--out {shown}: cannot be written ({exc.strerror or exc}{where})"
-                          ) from None
+        raise OutputError(
+            f"--out {shown}: cannot be written ({exc.strerror or exc}{where})"
+        ) from None
 
 
-def _rule(kind: str, shown: str, state: str, manifest: Manifest | None, *, resumable: bool,
-          resume: bool, fingerprint: str | None) -> None:
+def _rule(
+    kind: str,
+    shown: str,
+    state: str,
+    manifest: Manifest | None,
+    *,
+    resumable: bool,
+    resume: bool,
+    fingerprint: str | None,
+) -> None:
     if state != "output":
         return
     assert manifest is not None  # an "output" folder is one with a manifest (_inspect)
     if not resumable:
         if manifest.kind == "sweep":
-            raise OutputError(f"--out {shown}: holds an adaptarm sweep; a {kind} does not replace "
-                              "it: choose another folder or remove it")
+            raise OutputError(
+                f"--out {shown}: holds an adaptarm sweep; a {kind} does not replace "
+                "it: choose another folder or remove it"
+            )
         if manifest.kind not in REPLACEABLE:
-            raise OutputError(f"--out {shown}: holds an adaptarm {manifest.kind} output that a "
-                              f"{kind} does not replace")
+            raise OutputError(
+                f"--out {shown}: holds an adaptarm {manifest.kind} output that a "
+                f"{kind} does not replace"
+            )
         return
     if manifest.kind != kind:
-        raise OutputError(f"--out {shown}: holds an adaptarm {manifest.kind} output; a {kind} "
-                          f"writes only into a new or empty folder or resumes its own")
+        raise OutputError(
+            f"--out {shown}: holds an adaptarm {manifest.kind} output; a {kind} "
+            f"writes only into a new or empty folder or resumes its own"
+        )
     if not resume:
-        raise OutputError(f"--out {shown}: holds a {kind} already; pass --resume to finish it or "
-                          "choose another folder")
+        raise OutputError(
+            f"--out {shown}: holds a {kind} already; pass --resume to finish it or "
+            "choose another folder"
+        )
     if manifest.fingerprint != fingerprint:
-        raise OutputError(f"--out {shown}: was made by a different {kind} (file, base scenario "
-                          "or seed changed); cannot resume it")
+        raise OutputError(
+            f"--out {shown}: was made by a different {kind} (file, base scenario "
+            "or seed changed); cannot resume it"
+        )
 
 
 def _lock_holder(out: Path) -> int | None:
@@ -732,12 +799,19 @@ def _read_pid(fd: int) -> int:
 
 def _busy_error(shown: str, pid: int) -> OutputError:
     who = f" (pid {pid})" if pid else ""
-    return OutputError(f"--out {shown}: another adaptarm command{who} is writing there; wait "
-                       "for it to end or choose another folder")
+    return OutputError(
+        f"--out {shown}: another adaptarm command{who} is writing there; wait "
+        "for it to end or choose another folder"
+    )
 
 
-def check_output_dir(out: str | os.PathLike, kind: str = "run", *, resume: bool = False,
-                     fingerprint: str | None = None) -> Path:
+def check_output_dir(
+    out: str | os.PathLike,
+    kind: str = "run",
+    *,
+    resume: bool = False,
+    fingerprint: str | None = None,
+) -> Path:
     """Check an ``--out`` folder before any work is done (nothing is created); return it.
 
     Parameters
@@ -770,8 +844,15 @@ def check_output_dir(out: str | os.PathLike, kind: str = "run", *, resume: bool 
 def _check(out, kind: str, *, resume: bool = False, fingerprint: str | None = None):
     path, shown = _out_path(out)
     state, manifest, _ = _inspect(path, shown)
-    _rule(kind, shown, state, manifest, resumable=fingerprint is not None, resume=resume,
-          fingerprint=fingerprint)
+    _rule(
+        kind,
+        shown,
+        state,
+        manifest,
+        resumable=fingerprint is not None,
+        resume=resume,
+        fingerprint=fingerprint,
+    )
     if state != "absent":
         pid = _lock_holder(path)
         if pid is not None:
@@ -844,8 +925,10 @@ def _swap_in(tmp: Path, out: Path, shown: str, old: Manifest | None) -> None:
             raise
         except OSError:
             where = _keep_aside(tmp, out)
-            raise OutputError(f"--out {shown}: something appeared there while adaptarm was "
-                              f"writing and was left as it is; {_kept(where)}") from None
+            raise OutputError(
+                f"--out {shown}: something appeared there while adaptarm was "
+                f"writing and was left as it is; {_kept(where)}"
+            ) from None
     with _held_lock(out) as busy:  # an adaptarm command adding files there: leave it be
         if busy is not None:
             where = _keep_aside(tmp, out)
@@ -906,15 +989,19 @@ def _swap_over(tmp: Path, out: Path, shown: str, old: Manifest) -> None:
         except OSError:
             back = f"it was moved to {prev}"
         where = _keep_aside(tmp, out)
-        raise OutputError(f"--out {shown}: changed while adaptarm was writing "
-                          f"({_names(problem)}); {back}; {_kept(where)}")
+        raise OutputError(
+            f"--out {shown}: changed while adaptarm was writing "
+            f"({_names(problem)}); {back}; {_kept(where)}"
+        )
     try:
         os.rename(tmp, out)
     except OSError:
         where = _keep_aside(tmp, out)
         shutil.rmtree(aside, ignore_errors=True)  # verified: exactly the earlier output
-        raise OutputError(f"--out {shown}: something appeared there while adaptarm was "
-                          f"writing and was left as it is; {_kept(where)}") from None
+        raise OutputError(
+            f"--out {shown}: something appeared there while adaptarm was "
+            f"writing and was left as it is; {_kept(where)}"
+        ) from None
     shutil.rmtree(aside, ignore_errors=True)
 
 
@@ -1013,8 +1100,10 @@ class ResumableFolder:
                     os.mkdir(p)
                 continue
             if os.path.lexists(p):
-                raise OutputError(f"--out {self._shown}: {sub} appeared while adaptarm was "
-                                  "writing and was left as it is")
+                raise OutputError(
+                    f"--out {self._shown}: {sub} appeared while adaptarm was "
+                    "writing and was left as it is"
+                )
             self._append({"dir": sub})
             self.manifest.dirs.add(sub)
             os.mkdir(p)
@@ -1098,8 +1187,10 @@ class ResumableFolder:
         self.manifest.add_file(rel, digest)
         if os.path.lexists(target):
             if not recorded:
-                raise OutputError(f"--out {self._shown}: {rel} appeared while adaptarm was "
-                                  "writing and was left as it is")
+                raise OutputError(
+                    f"--out {self._shown}: {rel} appeared while adaptarm was "
+                    "writing and was left as it is"
+                )
             aside = self._record_tmp(rel.rpartition("/")[0], self._tmp_name(f"old-{target.name}"))
             os.rename(target, aside)
             if aside.is_symlink() or not aside.is_file() or _digest(aside) not in recorded:
@@ -1109,8 +1200,9 @@ class ResumableFolder:
                     left = "left as it is"
                 except OSError:
                     left = f"it is now {aside}"
-                raise OutputError(f"--out {self._shown}: {rel} was changed while adaptarm was "
-                                  f"writing; {left}")
+                raise OutputError(
+                    f"--out {self._shown}: {rel} was changed while adaptarm was writing; {left}"
+                )
             self._place(tmp, target, rel)
             os.unlink(aside)
         else:
@@ -1121,8 +1213,10 @@ class ResumableFolder:
         try:
             _link_new(tmp, target)
         except FileExistsError:
-            raise OutputError(f"--out {self._shown}: {rel} appeared while adaptarm was writing "
-                              "and was left as it is") from None
+            raise OutputError(
+                f"--out {self._shown}: {rel} appeared while adaptarm was writing "
+                "and was left as it is"
+            ) from None
 
     @contextlib.contextmanager
     def staged(self):
@@ -1218,8 +1312,9 @@ def _resumable(out, kind: str, fingerprint: str | None, resume: bool, extend: bo
         if extend:
             _must_be_output(state, shown)
         else:
-            _rule(kind, shown, state, manifest, resumable=True, resume=resume,
-                  fingerprint=fingerprint)
+            _rule(
+                kind, shown, state, manifest, resumable=True, resume=resume, fingerprint=fingerprint
+            )
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
         if state == "output":
@@ -1265,8 +1360,9 @@ def _resumable(out, kind: str, fingerprint: str | None, resume: bool, extend: bo
 
 # ------------------------------------------------------------------------------ one entry
 @contextlib.contextmanager
-def output_folder(out: str | os.PathLike, kind: str, *, fingerprint: str | None = None,
-                  resume: bool = False):
+def output_folder(
+    out: str | os.PathLike, kind: str, *, fingerprint: str | None = None, resume: bool = False
+):
     """The one way a command writes its ``--out`` folder (see the module docstring).
 
     Parameters
@@ -1346,8 +1442,11 @@ def _clear_stale(parent: Path, prefix: str) -> None:
     import fcntl
 
     try:
-        entries = [e for e in os.scandir(parent) if e.name.startswith(prefix)
-                   and e.is_dir(follow_symlinks=False)]
+        entries = [
+            e
+            for e in os.scandir(parent)
+            if e.name.startswith(prefix) and e.is_dir(follow_symlinks=False)
+        ]
     except OSError:
         return
     for e in entries:
@@ -1395,6 +1494,20 @@ def atomic_output_dir(out: str | os.PathLike, kind: str = "run"):
     return output_folder(out, kind)
 
 
-__all__ = ["OutputError", "read_input", "output_folder", "add_to_output", "check_output_dir",
-           "ResumableFolder", "Manifest", "output_root", "check_new",
-           "write_json", "write_text", "write_csv", "write_new", "MANIFEST", "LOCK"]
+__all__ = [
+    "OutputError",
+    "read_input",
+    "output_folder",
+    "add_to_output",
+    "check_output_dir",
+    "ResumableFolder",
+    "Manifest",
+    "output_root",
+    "check_new",
+    "write_json",
+    "write_text",
+    "write_csv",
+    "write_new",
+    "MANIFEST",
+    "LOCK",
+]

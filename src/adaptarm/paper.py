@@ -14,17 +14,29 @@ from .scenario import Scenario, load_scenario, read_toml
 
 #: figure file -> (run, kind, caption)
 PAPER_FIGURES = {
-    "fig1_position_non_adaptive.png":
-        ("non_adaptive", "position", "Fig. 1: positions, non-adaptive"),
-    "fig2_velocity_non_adaptive.png":
-        ("non_adaptive", "velocity", "Fig. 2: velocities, non-adaptive"),
-    "fig3_control_non_adaptive.png":
-        ("non_adaptive", "torque", "Fig. 3: control torques, non-adaptive"),
+    "fig1_position_non_adaptive.png": (
+        "non_adaptive",
+        "position",
+        "Fig. 1: positions, non-adaptive",
+    ),
+    "fig2_velocity_non_adaptive.png": (
+        "non_adaptive",
+        "velocity",
+        "Fig. 2: velocities, non-adaptive",
+    ),
+    "fig3_control_non_adaptive.png": (
+        "non_adaptive",
+        "torque",
+        "Fig. 3: control torques, non-adaptive",
+    ),
     "fig4_position_adaptive.png": ("adaptive", "position", "Fig. 4: positions, adaptive"),
     "fig5_velocity_adaptive.png": ("adaptive", "velocity", "Fig. 5: velocities, adaptive"),
     "fig6_control_adaptive.png": ("adaptive", "torque", "Fig. 6: control torques, adaptive"),
-    "fig7_parameters_adaptive.png":
-        ("adaptive", "parameters", "Fig. 7: parameter estimates, adaptive"),
+    "fig7_parameters_adaptive.png": (
+        "adaptive",
+        "parameters",
+        "Fig. 7: parameter estimates, adaptive",
+    ),
 }
 
 
@@ -63,8 +75,7 @@ def run_paper(duration: float | None = None, *, scenarios: dict | None = None) -
     return {name: simulate(scn) for name, scn in scenarios.items()}
 
 
-def paper_figures(folder: Path, results: dict, *, fmt: str = "png", pool=None
-                  ) -> dict[str, str]:
+def paper_figures(folder: Path, results: dict, *, fmt: str = "png", pool=None) -> dict[str, str]:
     """Figures 1-7 of the study, V(t), each run's |e(t)| and the adaptive run's parameter
     distance, in format ``fmt`` (:data:`adaptarm.style.FORMATS`), drawn by ``pool`` (a
     :class:`~adaptarm.figure_pool.FigurePool`; default one after the other, here); returns
@@ -77,34 +88,62 @@ def paper_figures(folder: Path, results: dict, *, fmt: str = "png", pool=None
     for name, res in results.items():  # inf: no limit (no job looks for one again)
         lim = S.torque_limit(res)
         limits[name] = lim if lim is not None else np.full(res.dof, np.inf)
-    jobs = [(kind, results[run], fname, caption, {"title": caption, "tau_limit": limits[run]})
-            for fname, (run, kind, caption) in PAPER_FIGURES.items()]
+    jobs = [
+        (kind, results[run], fname, caption, {"title": caption, "tau_limit": limits[run]})
+        for fname, (run, kind, caption) in PAPER_FIGURES.items()
+    ]
     adaptive = results["adaptive"]
     jobs += [
-        ("lyapunov", {"adaptive": adaptive}, "lyapunov.png",
-         "Lyapunov function V(t) of Eq. (A1), adaptive run", {"tau_limit": limits["adaptive"]}),
-        ("parameter_distance", adaptive, "parameter_distance_adaptive.png",
-         "each row's distance ||P_hat_i - M(A_hat A^-1) P_i|| / ||M(A_hat A^-1) P_i||, adaptive",
-         {"title": "Parameter estimates, adaptive: distance to the target",
-          "tau_limit": limits["adaptive"]}),
-        ("error", adaptive, "error_adaptive.png", "|e(t)|, adaptive",
-         {"title": "Tracking error, adaptive", "tau_limit": limits["adaptive"]}),
-        ("error", results["non_adaptive"], "error_non_adaptive.png", "|e(t)|, non-adaptive",
-         {"title": "Tracking error, non-adaptive", "tau_limit": limits["non_adaptive"]}),
+        (
+            "lyapunov",
+            {"adaptive": adaptive},
+            "lyapunov.png",
+            "Lyapunov function V(t) of Eq. (A1), adaptive run",
+            {"tau_limit": limits["adaptive"]},
+        ),
+        (
+            "parameter_distance",
+            adaptive,
+            "parameter_distance_adaptive.png",
+            "each row's distance ||P_hat_i - M(A_hat A^-1) P_i|| / ||M(A_hat A^-1) P_i||, adaptive",
+            {
+                "title": "Parameter estimates, adaptive: distance to the target",
+                "tau_limit": limits["adaptive"],
+            },
+        ),
+        (
+            "error",
+            adaptive,
+            "error_adaptive.png",
+            "|e(t)|, adaptive",
+            {"title": "Tracking error, adaptive", "tau_limit": limits["adaptive"]},
+        ),
+        (
+            "error",
+            results["non_adaptive"],
+            "error_non_adaptive.png",
+            "|e(t)|, non-adaptive",
+            {"title": "Tracking error, non-adaptive", "tau_limit": limits["non_adaptive"]},
+        ),
     ]
     own = pool is None
     pool = FigurePool(enabled=False) if own else pool
     try:
-        names = wait_all([pool.submit(P.draw, kind, data, Path(folder) / fname, fmt, **kw)
-                          for kind, data, fname, _, kw in jobs])
+        names = wait_all(
+            [
+                pool.submit(P.draw, kind, data, Path(folder) / fname, fmt, **kw)
+                for kind, data, fname, _, kw in jobs
+            ]
+        )
     finally:
         if own:
             pool.close()
     return {name: caption for name, (_, _, _, caption, _) in zip(names, jobs, strict=True)}
 
 
-def write_paper(folder: Path, results: dict, *, plots: bool = True, fmt: str = "png",
-                pool=None, settings=()) -> dict:
+def write_paper(
+    folder: Path, results: dict, *, plots: bool = True, fmt: str = "png", pool=None, settings=()
+) -> dict:
     """Write figures (in format ``fmt``, drawn by ``pool``: :func:`paper_figures`),
     metrics.json, time series and report.md of the study into ``folder``.
 
@@ -123,8 +162,11 @@ def write_paper(folder: Path, results: dict, *, plots: bool = True, fmt: str = "
     metrics["comparison"] = {
         "rms_error_ratio_adaptive_over_non_adaptive": [
             a / b if b else None
-            for a, b in zip(metrics["runs"]["adaptive"]["rms_error"],
-                            metrics["runs"]["non_adaptive"]["rms_error"], strict=True)
+            for a, b in zip(
+                metrics["runs"]["adaptive"]["rms_error"],
+                metrics["runs"]["non_adaptive"]["rms_error"],
+                strict=True,
+            )
         ]
     }
     metrics["units"] = {"rms_error_ratio_adaptive_over_non_adaptive": "1 (per joint)"}
@@ -136,6 +178,7 @@ def write_paper(folder: Path, results: dict, *, plots: bool = True, fmt: str = "
     figures = {}
     if plots:
         figures = paper_figures(folder, results, fmt=fmt, pool=pool)
-    write_text(folder / "report.md", paper_report(results, metrics, figures,
-                                                  settings=metrics["set"]))
+    write_text(
+        folder / "report.md", paper_report(results, metrics, figures, settings=metrics["set"])
+    )
     return metrics

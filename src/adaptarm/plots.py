@@ -18,8 +18,7 @@ from . import style as S
 
 
 @S.styled
-def _joint_plot(result, actual, desired, quantity: str, unit: str, title: str, *,
-                tau_limit=None):
+def _joint_plot(result, actual, desired, quantity: str, unit: str, title: str, *, tau_limit=None):
     n = actual.shape[1]
     fig, axes = S.figure(n, 1, row_height=1.9, sharex=True, title=title)
     for i, ax in enumerate(axes[:, 0]):
@@ -42,8 +41,7 @@ def position_figure(result, title="Joint positions", *, tau_limit=None):
 
 def velocity_figure(result, title="Joint velocities", *, tau_limit=None):
     """q'_i(t) against q_d,i'(t), rad/s."""
-    return _joint_plot(result, result.qd, result.qd_d, "q{i}'", "rad/s", title,
-                       tau_limit=tau_limit)
+    return _joint_plot(result, result.qd, result.qd_d, "q{i}'", "rad/s", title, tau_limit=tau_limit)
 
 
 def torque_figure(result, title="Control torques", *, tau_limit=None):
@@ -88,8 +86,9 @@ def _excited_rows(result):
                 model = friction_model(model, scn["plant"])
         except (AdaptarmError, KeyError):
             model = None
-        if model is not None and (model.n_parameters != result.n_parameters
-                                  or model.dof != result.dof):
+        if model is not None and (
+            model.n_parameters != result.n_parameters or model.dof != result.dof
+        ):
             model = None
     if sum(sizes) != result.n_parameters and model is not None:
         sizes = tuple(blk.stop - blk.start for blk in model.blocks)
@@ -109,8 +108,14 @@ def _shade_excited(ax, t, flags, label: bool) -> None:
     from .analysis.excitation import spans_of
 
     for k, (a, b) in enumerate(spans_of(t, flags)):
-        ax.axvspan(a, b, color="C2", alpha=0.12, lw=0,
-                   label="row excited (window)" if label and k == 0 else None)
+        ax.axvspan(
+            a,
+            b,
+            color="C2",
+            alpha=0.12,
+            lw=0,
+            label="row excited (window)" if label and k == 0 else None,
+        )
 
 
 def _broken(t, y, at):
@@ -140,8 +145,9 @@ def parameter_figure(result, title="Parameter estimates", *, tau_limit=None):
     excited, row = _excited_rows(result)
     cols = 2 if p > 4 else 1
     rows = int(np.ceil(p / cols))
-    fig, axes = S.figure(rows, cols, width=9.8 if cols == 2 else 7.0, row_height=1.45,
-                         sharex=True, title=title)
+    fig, axes = S.figure(
+        rows, cols, width=9.8 if cols == 2 else 7.0, row_height=1.45, sharex=True, title=title
+    )
     robot = S.robot_name(result)
     events = S.run_events(result)
     hits = S.hits_of(result, tau_limit)
@@ -157,16 +163,23 @@ def parameter_figure(result, title="Parameter estimates", *, tau_limit=None):
         if np.isfinite(result.target_parameters[j]) and change is not None:
             # a payload change: the truth is piecewise constant
             tt = np.array([result.t[0], change, change, result.t[-1]])
-            for get, style in ((result.target_parameters_at, dict(ls="--", color="C1")),
-                               (result.true_parameters_at, dict(ls=":", color="0.3"))):
+            for get, style in (
+                (result.target_parameters_at, dict(ls="--", color="C1")),
+                (result.true_parameters_at, dict(ls=":", color="0.3")),
+            ):
                 v = get(tt)[:, j]
                 v[1] = np.nan  # no vertical segment: the target switches, not the estimate
-                ax.plot(tt, v, lw=1.1,
-                        label="M(A_hat A^-1) P" if style["color"] == "C1" else "true P",
-                        **style)
+                ax.plot(
+                    tt,
+                    v,
+                    lw=1.1,
+                    label="M(A_hat A^-1) P" if style["color"] == "C1" else "true P",
+                    **style,
+                )
         elif np.isfinite(result.target_parameters[j]):
-            ax.axhline(result.target_parameters[j], ls="--", color="C1", lw=1.1,
-                       label="M(A_hat A^-1) P")
+            ax.axhline(
+                result.target_parameters[j], ls="--", color="C1", lw=1.1, label="M(A_hat A^-1) P"
+            )
             ax.axhline(result.true_parameters[j], ls=":", color="0.3", lw=1.1, label="true P")
         unit = S.parameter_unit(result.parameter_names[j], robot)
         ax.set_ylabel(S.label(result.parameter_names[j], unit))
@@ -207,25 +220,39 @@ def parameter_distance(result) -> tuple[np.ndarray, list[int]]:
 
 
 @S.styled
-def parameter_distance_figure(result, title="Parameter estimates: distance to the target", *,
-                              tau_limit=None):
+def parameter_distance_figure(
+    result, title="Parameter estimates: distance to the target", *, tau_limit=None
+):
     """Per row i of Eq. (7), ||P_hat_i - target_i|| / ||target_i|| over time (log scale),
     target_i = M(A_hat A^-1) P of Eq. (24) for that row's block; after a payload change the
     distance is to the new target and its line starts again there (the step is the target's,
     not the estimate's). Readable at any number of parameters: one line per joint row."""
     dist, rows = parameter_distance(result)
-    fig, axes = S.figure(1, 1, width=9.4, row_height=3.4, title=title,
-                         margin={"right": 2.6})  # the legend beside the axes
+    fig, axes = S.figure(
+        1, 1, width=9.4, row_height=3.4, title=title, margin={"right": 2.6}
+    )  # the legend beside the axes
     ax = axes[0, 0]
     sizes = tuple(result.block_sizes) or (result.n_parameters,)
     t, d = _broken(np.asarray(result.t), dist, result.parameter_change_at)
     for i in rows:
         m = sizes[i] if i < len(sizes) else result.n_parameters
-        S.plot(ax, t, np.maximum(d[:, i], 1e-16), color=f"C{i % 10}",
-               ls="-" if i < 10 else "--", label=f"row {i + 1} ({m} parameters)")
+        S.plot(
+            ax,
+            t,
+            np.maximum(d[:, i], 1e-16),
+            color=f"C{i % 10}",
+            ls="-" if i < 10 else "--",
+            label=f"row {i + 1} ({m} parameters)",
+        )
     if not rows:
-        ax.text(0.5, 0.5, "no target known (the run has no true model)",
-                transform=ax.transAxes, ha="center", va="center")
+        ax.text(
+            0.5,
+            0.5,
+            "no target known (the run has no true model)",
+            transform=ax.transAxes,
+            ha="center",
+            va="center",
+        )
     else:
         S.log_axis(ax)
     S.mark_run([ax], result, tau_limit=tau_limit)
@@ -246,11 +273,16 @@ def lyapunov_figure(results: dict, title="Lyapunov function V(t), Eq. (A1)", *, 
     first = True
     for label, res in results.items():
         if np.all(np.isfinite(res.V)):
-            line, = S.plot(ax, res.t, res.V, label=label)
+            (line,) = S.plot(ax, res.t, res.V, label=label)
             at = getattr(res, "parameter_change_at", None)
             if at is not None:
-                ax.axvline(at, color=line.get_color(), ls=":", lw=1.4,
-                           label=f"payload change at t = {at:g} s (V jumps: new truth)")
+                ax.axvline(
+                    at,
+                    color=line.get_color(),
+                    ls=":",
+                    lw=1.4,
+                    label=f"payload change at t = {at:g} s (V jumps: new truth)",
+                )
             events = [e for e in S.run_events(res) if e.kind != "payload"]
             S.mark_events(ax, events, S.hits_of(res, tau_limit), legend=first)
             first = False
@@ -273,9 +305,13 @@ def _drift_figure(result, **_):
 
 #: the figures :func:`draw` makes, by name
 MAKERS = {
-    "position": position_figure, "velocity": velocity_figure, "torque": torque_figure,
-    "error": error_figure, "parameters": parameter_figure,
-    "parameter_distance": parameter_distance_figure, "lyapunov": lyapunov_figure,
+    "position": position_figure,
+    "velocity": velocity_figure,
+    "torque": torque_figure,
+    "error": error_figure,
+    "parameters": parameter_figure,
+    "parameter_distance": parameter_distance_figure,
+    "lyapunov": lyapunov_figure,
     "drift_monitor": _drift_figure,
 }
 
@@ -287,8 +323,9 @@ def draw(maker: str, data, path, fmt: str | None = None, **kwargs) -> str:
     return save(MAKERS[maker](data, **kwargs), path, fmt).name
 
 
-def run_figures(result, folder: Path, prefix: str = "", *, fmt: str = "png",
-                tau_limit=None, pool=None) -> list[str]:
+def run_figures(
+    result, folder: Path, prefix: str = "", *, fmt: str = "png", tau_limit=None, pool=None
+) -> list[str]:
     """The standard figures of one run, written into ``folder`` in format ``fmt``; returns
     the file names. ``tau_limit``: the plant's torque limits (default: the scenario's);
     ``pool``: a :class:`~adaptarm.figure_pool.FigurePool` that draws them side by side
@@ -302,8 +339,13 @@ def run_figures(result, folder: Path, prefix: str = "", *, fmt: str = "png",
     if tau_limit is None:  # none: said so, so that no job looks for the robot's own again
         tau_limit = np.full(result.dof, np.inf)
     kw = {"tau_limit": tau_limit}
-    jobs = [("position", result, kw), ("velocity", result, kw), ("torque", result, kw),
-            ("error", result, kw), ("parameters", result, kw)]
+    jobs = [
+        ("position", result, kw),
+        ("velocity", result, kw),
+        ("torque", result, kw),
+        ("error", result, kw),
+        ("parameters", result, kw),
+    ]
     if result.n_parameters <= MAX_PANELS:  # the per-parameter figure, and each row's distance
         jobs.append(("parameter_distance", result, kw))
     if np.all(np.isfinite(result.V)):
@@ -313,8 +355,12 @@ def run_figures(result, folder: Path, prefix: str = "", *, fmt: str = "png",
     own = pool is None
     pool = FigurePool(enabled=False) if own else pool
     try:
-        return wait_all([pool.submit(draw, key, data, folder / f"{prefix}{key}.{fmt}", fmt, **k)
-                         for key, data, k in jobs])
+        return wait_all(
+            [
+                pool.submit(draw, key, data, folder / f"{prefix}{key}.{fmt}", fmt, **k)
+                for key, data, k in jobs
+            ]
+        )
     finally:
         if own:
             pool.close()

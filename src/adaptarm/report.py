@@ -38,7 +38,8 @@ def metrics_table(metrics_by_run: dict) -> str:
         out.append(f"| {label} | " + " | ".join(_fmt(metrics_by_run[r][key]) for r in runs) + " |")
     out.append(
         "| ‖P_hat(T) - P‖ | "
-        + " | ".join(_fmt(metrics_by_run[r]["parameter_error"]["to_true"]) for r in runs) + " |"
+        + " | ".join(_fmt(metrics_by_run[r]["parameter_error"]["to_true"]) for r in runs)
+        + " |"
     )
     out.append(
         "| ‖P_hat(T) - M(A_hat A^-1) P‖ | "
@@ -48,9 +49,12 @@ def metrics_table(metrics_by_run: dict) -> str:
     out.append(
         "| V(0) → V(T) | "
         + " | ".join(
-            (f"{_fmt(metrics_by_run[r]['lyapunov']['V0'])} → "
-             f"{_fmt(metrics_by_run[r]['lyapunov']['V_final'])}"
-             if metrics_by_run[r]["lyapunov"]["V0"] is not None else "n/a")
+            (
+                f"{_fmt(metrics_by_run[r]['lyapunov']['V0'])} → "
+                f"{_fmt(metrics_by_run[r]['lyapunov']['V_final'])}"
+                if metrics_by_run[r]["lyapunov"]["V0"] is not None
+                else "n/a"
+            )
             for r in runs
         )
         + " |"
@@ -89,8 +93,14 @@ def paper_report(results: dict, metrics: dict, figures: dict, settings=()) -> st
         f"{scn['simulation']['method']} at rtol {scn['simulation']['rtol']:g}",
         f"- the limit of P_hat under persistent excitation, M(A_hat A^-1) P (Eq. 24) = "
         f"{_fmt(adaptive.target_parameters.tolist())}",
-        *(["- changed from the paper's scenario by --set: "
-           + ", ".join(f"{s['key']} = {_fmt(s['value'])}" for s in settings)] if settings else []),
+        *(
+            [
+                "- changed from the paper's scenario by --set: "
+                + ", ".join(f"{s['key']} = {_fmt(s['value'])}" for s in settings)
+            ]
+            if settings
+            else []
+        ),
         "",
         "## Metrics",
         "",

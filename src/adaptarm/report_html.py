@@ -175,8 +175,11 @@ def metrics_table(columns: dict[str, dict]) -> str:
         unit = units.get(k.split(".")[0])
         return f"{k} ({unit})" if unit and not k.startswith("units.") else k
 
-    out = ['<table class="metrics"><thead><tr><th>metric</th>'
-           + "".join(f"<th>{_e(c)}</th>" for c in flat) + "</tr></thead><tbody>"]
+    out = [
+        '<table class="metrics"><thead><tr><th>metric</th>'
+        + "".join(f"<th>{_e(c)}</th>" for c in flat)
+        + "</tr></thead><tbody>"
+    ]
     for k in keys:
         cells = "".join(
             f'<td class="num" data-run="{_e(c)}" data-key="{_e(k)}">{_cell(m.get(k))}</td>'
@@ -190,8 +193,9 @@ def metrics_table(columns: dict[str, dict]) -> str:
 def _gain_text(v) -> str:
     if isinstance(v, (list, tuple)) and v and all(isinstance(r, (list, tuple)) for r in v):
         n = len(v)
-        if all(len(r) == n for r in v) and all(v[i][j] == 0 for i in range(n) for j in range(n)
-                                                if i != j):
+        if all(len(r) == n for r in v) and all(
+            v[i][j] == 0 for i in range(n) for j in range(n) if i != j
+        ):
             return "diag(" + ", ".join(fmt_number(float(v[i][i])) for i in range(n)) + ")"
     return fmt_value(v)
 
@@ -210,11 +214,17 @@ def gains_table(gains: dict[str, dict]) -> str:
     keys: list[str] = []
     for g in gains.values():
         keys += [k for k in g if k not in keys]
-    out = ['<table class="gains"><thead><tr><th>gain</th>'
-           + "".join(f"<th>{_e(c)}</th>" for c in gains) + "</tr></thead><tbody>"]
+    out = [
+        '<table class="gains"><thead><tr><th>gain</th>'
+        + "".join(f"<th>{_e(c)}</th>" for c in gains)
+        + "</tr></thead><tbody>"
+    ]
     for k in keys:
-        out.append(f"<tr><th>{_e(k)}</th>" + "".join(
-            f'<td class="num">{_gain_cell(g.get(k))}</td>' for g in gains.values()) + "</tr>")
+        out.append(
+            f"<tr><th>{_e(k)}</th>"
+            + "".join(f'<td class="num">{_gain_cell(g.get(k))}</td>' for g in gains.values())
+            + "</tr>"
+        )
     out.append("</tbody></table>")
     return "\n".join(out)
 
@@ -226,10 +236,12 @@ def animation_section(animation: Path | None) -> str:
     """The "Motion" section with the animation embedded (only the markers when there is none)."""
     body = ""
     if animation is not None:
-        body = ("<h2>Motion</h2>"
-                f'<figure><img id="animation" src="{data_uri(animation)}" alt="animation of the '
-                f'arm (solid) and the desired motion (ghost)"><figcaption>the arm (solid) and the '
-                f'desired motion (ghost), {_e(animation.name)}</figcaption></figure>')
+        body = (
+            "<h2>Motion</h2>"
+            f'<figure><img id="animation" src="{data_uri(animation)}" alt="animation of the '
+            f'arm (solid) and the desired motion (ghost)"><figcaption>the arm (solid) and the '
+            f"desired motion (ghost), {_e(animation.name)}</figcaption></figure>"
+        )
     return _ANIM_START + body + _ANIM_END
 
 
@@ -243,14 +255,23 @@ def refresh_animation(folder) -> None:
     if a < 0 or b < a:
         return
     section = animation_section(_animation(Path(folder)))
-    write_text(path, text[:a] + section + text[b + len(_ANIM_END):])
+    write_text(path, text[:a] + section + text[b + len(_ANIM_END) :])
 
 
-def build_html(*, title: str, summary: str, metrics: dict[str, dict], scenarios: dict[str, dict],
-               gains: dict[str, dict], figures: list[tuple[Path, str]],
-               animation: Path | None, version: str, command: str,
-               metrics_caption: str = "Metrics",
-               sections: Iterable[tuple[str, str]] = ()) -> str:
+def build_html(
+    *,
+    title: str,
+    summary: str,
+    metrics: dict[str, dict],
+    scenarios: dict[str, dict],
+    gains: dict[str, dict],
+    figures: list[tuple[Path, str]],
+    animation: Path | None,
+    version: str,
+    command: str,
+    metrics_caption: str = "Metrics",
+    sections: Iterable[tuple[str, str]] = (),
+) -> str:
     """The report page: a standalone HTML document (no external resource of any kind).
 
     ``sections``: (heading, HTML body) pairs shown after the metrics (bodies are trusted
@@ -276,11 +297,15 @@ def build_html(*, title: str, summary: str, metrics: dict[str, dict], scenarios:
     if figures:
         parts.append("<h2>Figures</h2>")
         for path, caption in figures:
-            parts.append(f'<figure><img src="{data_uri(path)}" alt="{_e(caption)}">'
-                         f"<figcaption>{_e(caption)} ({_e(path.name)})</figcaption></figure>")
+            parts.append(
+                f'<figure><img src="{data_uri(path)}" alt="{_e(caption)}">'
+                f"<figcaption>{_e(caption)} ({_e(path.name)})</figcaption></figure>"
+            )
     for label, scn in scenarios.items():
-        parts += [f"<h2>Scenario{(' ' + _e(label)) if label else ''} (TOML)</h2>",
-                  f"<pre>{_e(to_toml(scn))}</pre>"]
+        parts += [
+            f"<h2>Scenario{(' ' + _e(label)) if label else ''} (TOML)</h2>",
+            f"<pre>{_e(to_toml(scn))}</pre>",
+        ]
     parts.append("</body></html>\n")
     return "\n".join(p for p in parts if p)
 
@@ -314,10 +339,14 @@ def _version() -> str:
 
 
 #: what the "Before and after each change" table shows: (key, label, unit)
-CHANGE_ROWS = (("rms_error", "RMS of |e|", "rad"), ("final_error", "|e| at the end", "rad"),
-               ("max_error", "max |e|", "rad"), ("peak_torque", "max |tau_i|", "N m"),
-               ("rms_torque", "RMS of |tau|", "N m"),
-               ("parameter_error", "|P_hat - M(A_hat A^-1) P| at the end", "units of P"))
+CHANGE_ROWS = (
+    ("rms_error", "RMS of |e|", "rad"),
+    ("final_error", "|e| at the end", "rad"),
+    ("max_error", "max |e|", "rad"),
+    ("peak_torque", "max |tau_i|", "N m"),
+    ("rms_torque", "RMS of |tau|", "N m"),
+    ("parameter_error", "|P_hat - M(A_hat A^-1) P| at the end", "units of P"),
+)
 
 
 def changes_section(changes: list[dict], threshold) -> str:
@@ -326,17 +355,32 @@ def changes_section(changes: list[dict], threshold) -> str:
     out = []
     for c in changes:
         rt = c.get("recovery_time")
-        rec = (f"recovery time {fmt_number(rt)} s" if rt is not None else
-               "not recovered by the end of the run")
-        out.append(f"<p><b>{_e(c.get('change'))} at t = {_e(fmt_number(c.get('at')))} s</b>: "
-                   f"{_e(rec)} (until |e| stays below {_e(fmt_number(threshold))} rad).</p>")
+        rec = (
+            f"recovery time {fmt_number(rt)} s"
+            if rt is not None
+            else "not recovered by the end of the run"
+        )
+        out.append(
+            f"<p><b>{_e(c.get('change'))} at t = {_e(fmt_number(c.get('at')))} s</b>: "
+            f"{_e(rec)} (until |e| stays below {_e(fmt_number(threshold))} rad).</p>"
+        )
         wins = [(name, c.get(name)) for name in ("before", "after")]
-        out.append('<table class="changes"><thead><tr><th>metric</th>' + "".join(
-            f"<th>{name} ({_e(fmt_number(w['from']))} to {_e(fmt_number(w['to']))} s)</th>"
-            if w else f"<th>{name} (no sample)</th>" for name, w in wins) + "</tr></thead><tbody>")
+        out.append(
+            '<table class="changes"><thead><tr><th>metric</th>'
+            + "".join(
+                f"<th>{name} ({_e(fmt_number(w['from']))} to {_e(fmt_number(w['to']))} s)</th>"
+                if w
+                else f"<th>{name} (no sample)</th>"
+                for name, w in wins
+            )
+            + "</tr></thead><tbody>"
+        )
         for key, label, unit in CHANGE_ROWS:
-            cells = "".join(f'<td class="num" data-window="{name}" data-key="{key}">'
-                            f"{_e(fmt_number((w or {}).get(key)))}</td>" for name, w in wins)
+            cells = "".join(
+                f'<td class="num" data-window="{name}" data-key="{key}">'
+                f"{_e(fmt_number((w or {}).get(key)))}</td>"
+                for name, w in wins
+            )
             out.append(f"<tr><th>{_e(label)} ({_e(unit)})</th>{cells}</tr>")
         out.append("</tbody></table>")
     return "\n".join(out)
@@ -358,33 +402,44 @@ def run_report(folder, *, command: str | None = None) -> str:
     what = robot.get("model") or robot.get("urdf") or "robot"
     return build_html(
         title=f"adaptarm run: {what}, {law}",
-        summary=(f"One run of {what} under the {law} law, {fmt_number(metrics.get('duration'))} s "
-                 f"({mode} simulation)." if mode else "."),
-        metrics={law: metrics}, scenarios={"": scenario} if scenario else {},
+        summary=(
+            f"One run of {what} under the {law} law, {fmt_number(metrics.get('duration'))} s "
+            f"({mode} simulation)."
+            if mode
+            else "."
+        ),
+        metrics={law: metrics},
+        scenarios={"": scenario} if scenario else {},
         gains={law: run["controller"]} if run.get("controller") else {},
-        figures=_figures(folder), animation=_animation(folder),
+        figures=_figures(folder),
+        animation=_animation(folder),
         version=run.get("adaptarm_version") or _version(),
         command=command or command_line(),
         sections=[("Before and after each change", changes_section(changes, threshold))]
-        if changes else (),
+        if changes
+        else (),
     )
 
 
-def paper_report(folder, results: dict, *, figures: dict[str, str] | None = None,
-                 command: str | None = None) -> str:
+def paper_report(
+    folder, results: dict, *, figures: dict[str, str] | None = None, command: str | None = None
+) -> str:
     """report.html of the ``adaptarm paper`` folder (``results``: run name -> Result)."""
     folder = Path(folder)
     metrics = _read_json(folder / "metrics.json") or {}
     return build_html(
         title="adaptarm: the paper's Section 4 study",
-        summary=("Planar two-link arm (Eq. 25, Table 1) whose actuators deliver only 60 % of the "
-                 "commanded torque (true A = diag(0.6, 0.6)), controlled with the fixed guess "
-                 "A_hat = I: without adaptation (P_hat = P_hat(0), Sec. 4.2) and with the "
-                 "adaptive law of Eqs. (17), (18) and (23)."),
+        summary=(
+            "Planar two-link arm (Eq. 25, Table 1) whose actuators deliver only 60 % of the "
+            "commanded torque (true A = diag(0.6, 0.6)), controlled with the fixed guess "
+            "A_hat = I: without adaptation (P_hat = P_hat(0), Sec. 4.2) and with the "
+            "adaptive law of Eqs. (17), (18) and (23)."
+        ),
         metrics=metrics.get("runs", {}),
         scenarios={name: res.scenario for name, res in results.items() if res.scenario},
         gains={name: res.controller for name, res in results.items()},
-        figures=_figures(folder, figures), animation=_animation(folder),
+        figures=_figures(folder, figures),
+        animation=_animation(folder),
         version=next(iter(results.values())).version if results else _version(),
         command=command or command_line(),
     )
@@ -401,22 +456,33 @@ def sweep_report(folder, *, command: str | None = None) -> str:
         for name, val in st.items():
             columns.setdefault(name, {})[col] = val
     base = state.get("base")
-    counts = (f"{summary.get('runs', '?')} runs, {summary.get('ok', '?')} ok, "
-              f"{summary.get('failed', '?')} failed, seed {summary.get('seed', '?')}; worst runs "
-              f"by final error: {summary.get('worst_runs_by_final_error', [])}.")
+    counts = (
+        f"{summary.get('runs', '?')} runs, {summary.get('ok', '?')} ok, "
+        f"{summary.get('failed', '?')} failed, seed {summary.get('seed', '?')}; worst runs "
+        f"by final error: {summary.get('worst_runs_by_final_error', [])}."
+    )
     return build_html(
         title="adaptarm sweep" + (f": {Path(state['source']).name}" if state.get("source") else ""),
         summary=counts,
-        metrics=columns, metrics_caption="Statistics over the successful runs",
+        metrics=columns,
+        metrics_caption="Statistics over the successful runs",
         scenarios={"(base)": base} if base else {},
         gains={"base": base["controller"]} if base and "controller" in base else {},
         figures=_figures(folder / "plots") + _figures(folder),
-        animation=_animation(folder), version=_version(), command=command or command_line(),
+        animation=_animation(folder),
+        version=_version(),
+        command=command or command_line(),
     )
 
 
-def write_report(folder, kind: str, *, results: dict | None = None,
-                 figures: dict[str, str] | None = None, command: str | None = None) -> Path:
+def write_report(
+    folder,
+    kind: str,
+    *,
+    results: dict | None = None,
+    figures: dict[str, str] | None = None,
+    command: str | None = None,
+) -> Path:
     """Write ``folder/report.html`` (atomically) for a ``paper``, ``run`` or ``sweep`` folder."""
     from .io import write_text
 
@@ -433,5 +499,15 @@ def write_report(folder, kind: str, *, results: dict | None = None,
     return folder / REPORT
 
 
-__all__ = ["write_report", "build_html", "to_toml", "metrics_table", "fmt_value", "flatten",
-           "refresh_animation", "command_line", "REPORT", "ANIMATION"]
+__all__ = [
+    "write_report",
+    "build_html",
+    "to_toml",
+    "metrics_table",
+    "fmt_value",
+    "flatten",
+    "refresh_animation",
+    "command_line",
+    "REPORT",
+    "ANIMATION",
+]

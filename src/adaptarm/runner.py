@@ -28,13 +28,22 @@ def simulate(scenario) -> Result:
     plant = scn["plant"]
     engine = simulate_continuous
     if sim["mode"] == "continuous":
-        extra = {"method": sim["method"], "rtol": sim["rtol"], "atol": sim["atol"],
-                 "max_evaluations": sim["max_evaluations"], "max_wall_s": sim["max_wall_s"]}
+        extra = {
+            "method": sim["method"],
+            "rtol": sim["rtol"],
+            "atol": sim["atol"],
+            "max_evaluations": sim["max_evaluations"],
+            "max_wall_s": sim["max_wall_s"],
+        }
     else:
         sensor = build_sensor(scn)
         engine = choose_engine(scn, objs, simulate_sampled, sensor)
-        extra = dict(rate_hz=sim["rate_hz"], substeps=sim["substeps"], sensor=sensor,
-                     max_wall_s=sim["max_wall_s"])
+        extra = dict(
+            rate_hz=sim["rate_hz"],
+            substeps=sim["substeps"],
+            sensor=sensor,
+            max_wall_s=sim["max_wall_s"],
+        )
         if engine is not simulate_sampled:  # choose_engine has asked supports() about these
             extra["checked"] = True
     result = engine(
@@ -53,8 +62,9 @@ def simulate(scenario) -> Result:
 
     # the desired motion by its specification (it was built from it): the drift monitor's
     # excitation is then cached without hashing the reference's samples
-    return attach_drift_monitor(result, objs.model, scn["drift_monitor"],
-                                motion_key=scn.motion_key())
+    return attach_drift_monitor(
+        result, objs.model, scn["drift_monitor"], motion_key=scn.motion_key()
+    )
 
 
 __all__ = ["simulate"]

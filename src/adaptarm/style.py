@@ -53,8 +53,16 @@ RC = {
 #: fixed margins of a figure, inches: left (y tick labels and label), right, bottom (x tick
 #: labels and label), top without and with a title, between rows (without and with x labels),
 #: between columns
-MARGIN = {"left": 0.95, "right": 0.2, "bottom": 0.55, "top": 0.2, "title": 0.5,
-          "hspace": 0.18, "hspace_labels": 0.6, "wspace": 0.95}
+MARGIN = {
+    "left": 0.95,
+    "right": 0.2,
+    "bottom": 0.55,
+    "top": 0.2,
+    "title": 0.5,
+    "hspace": 0.18,
+    "hspace_labels": 0.6,
+    "wspace": 0.95,
+}
 
 #: the points per pixel column a thinned series keeps (its minimum and maximum)
 POINTS_PER_COLUMN = 2
@@ -85,9 +93,19 @@ def styled(make):
     return wrapper
 
 
-def figure(nrows: int = 1, ncols: int = 1, *, width: float = 7.0, height: float | None = None,
-           row_height: float = 2.0, sharex: bool = False, sharey=False, title: str | None = None,
-           xlabels_every_row: bool = False, margin: dict | None = None):
+def figure(
+    nrows: int = 1,
+    ncols: int = 1,
+    *,
+    width: float = 7.0,
+    height: float | None = None,
+    row_height: float = 2.0,
+    sharex: bool = False,
+    sharey=False,
+    title: str | None = None,
+    xlabels_every_row: bool = False,
+    margin: dict | None = None,
+):
     """A Figure with an (nrows, ncols) grid of axes and fixed margins.
 
     Parameters
@@ -127,9 +145,14 @@ def figure(nrows: int = 1, ncols: int = 1, *, width: float = 7.0, height: float 
     inner_w = width - m["left"] - m["right"]
     row_h = (inner_h - (nrows - 1) * hspace) / nrows
     col_w = (inner_w - (ncols - 1) * m["wspace"]) / ncols
-    fig.subplots_adjust(left=m["left"] / width, right=1 - m["right"] / width,
-                        bottom=m["bottom"] / height, top=1 - top / height,
-                        hspace=hspace / max(row_h, 1e-3), wspace=m["wspace"] / max(col_w, 1e-3))
+    fig.subplots_adjust(
+        left=m["left"] / width,
+        right=1 - m["right"] / width,
+        bottom=m["bottom"] / height,
+        top=1 - top / height,
+        hspace=hspace / max(row_h, 1e-3),
+        wspace=m["wspace"] / max(col_w, 1e-3),
+    )
     if title:
         fig.suptitle(title, y=1 - 0.12 / height, va="top", fontsize=RC["figure.titlesize"])
     return fig, axes
@@ -205,8 +228,18 @@ def plot(ax, t, y, *args, **kwargs):
 
 # ------------------------------------------------------------------------------------ units
 _TWO_LINK_UNITS = ("kg m²", "kg m²", "kg m²", "N m", "N m", "kg m²", "kg m²", "N m")
-_URDF_UNITS = {"m": "kg", "mx": "kg m", "my": "kg m", "mz": "kg m", "Ixx": "kg m²",
-               "Ixy": "kg m²", "Iyy": "kg m²", "Ixz": "kg m²", "Iyz": "kg m²", "Izz": "kg m²"}
+_URDF_UNITS = {
+    "m": "kg",
+    "mx": "kg m",
+    "my": "kg m",
+    "mz": "kg m",
+    "Ixx": "kg m²",
+    "Ixy": "kg m²",
+    "Iyy": "kg m²",
+    "Ixz": "kg m²",
+    "Iyz": "kg m²",
+    "Izz": "kg m²",
+}
 _FRICTION_UNITS = {"armature": "kg m²", "viscous": "N m s/rad", "coulomb": "N m"}
 
 
@@ -217,7 +250,7 @@ def parameter_unit(name: str, robot: str | None = None) -> str:
     they are named by) and the friction columns (armature kg m², viscous N m s/rad, Coulomb
     N m; for a revolute joint)."""
     head = name.rsplit("_", 1)[0]
-    if head in _FRICTION_UNITS and name[len(head) + 1:].isdigit():
+    if head in _FRICTION_UNITS and name[len(head) + 1 :].isdigit():
         return _FRICTION_UNITS[head]
     if "|" in name and "." in name:
         return _URDF_UNITS.get(name.rsplit(".", 1)[1].rstrip("+"), "")
@@ -398,8 +431,9 @@ def mark_events(ax, events, spans=(), *, legend: bool = True) -> None:
         if ev.duration > 0:
             ax.axvspan(ev.t, ev.t + ev.duration, color=style["color"], alpha=0.08, lw=0)
     for k, (a, b) in enumerate(spans):
-        ax.axvspan(a, b, label="torque limit hit" if legend and k == 0 else None, zorder=0.5,
-                   **LIMIT_STYLE)
+        ax.axvspan(
+            a, b, label="torque limit hit" if legend and k == 0 else None, zorder=0.5, **LIMIT_STYLE
+        )
 
 
 def mark_run(axes, result, *, tau_limit=None, per_joint: bool = False) -> None:
@@ -438,7 +472,7 @@ def _log_formatter():
             if not (x > 0 and math.isfinite(x)):
                 return ""
             k = math.floor(math.log10(x) + 1e-9)
-            mant = x / 10.0 ** k
+            mant = x / 10.0**k
             if abs(mant - 1.0) < 1e-6:
                 return _power(k)
             lo, hi = sorted(self.axis.get_view_interval()) if self.axis is not None else (1, 1e9)
@@ -503,8 +537,9 @@ def save(fig, path, fmt: str | None = None) -> Path:
         kw = {"pil_kwargs": {"compress_level": 3}} if fmt == "png" else {}
         fig.savefig(path, format=fmt, dpi=DPI, metadata=_metadata(fmt), **kw)
         if fmt == "pdf":
-            fig.savefig(path.with_suffix(".png"), format="png", dpi=DPI,
-                        pil_kwargs={"compress_level": 3})
+            fig.savefig(
+                path.with_suffix(".png"), format="png", dpi=DPI, pil_kwargs={"compress_level": 3}
+            )
     _close(fig)
     return path
 
@@ -526,6 +561,24 @@ def _close(fig) -> None:
         plt.close(fig)
 
 
-__all__ = ["FORMATS", "DPI", "RC", "figure", "thin", "plot", "save", "run_events", "Event",
-           "mark_events", "mark_run", "torque_limit", "limit_spans", "log_axis",
-           "parameter_unit", "label", "check_format", "context", "styled"]
+__all__ = [
+    "FORMATS",
+    "DPI",
+    "RC",
+    "figure",
+    "thin",
+    "plot",
+    "save",
+    "run_events",
+    "Event",
+    "mark_events",
+    "mark_run",
+    "torque_limit",
+    "limit_spans",
+    "log_axis",
+    "parameter_unit",
+    "label",
+    "check_format",
+    "context",
+    "styled",
+]

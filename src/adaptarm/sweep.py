@@ -59,8 +59,15 @@ from .scenario import (
 )
 from .scenario import SECTIONS as _SECTIONS
 
-DISTRIBUTIONS = ("uniform", "loguniform", "normal", "scale_uniform", "scale_loguniform", "grid",
-                 "choice")
+DISTRIBUTIONS = (
+    "uniform",
+    "loguniform",
+    "normal",
+    "scale_uniform",
+    "scale_loguniform",
+    "grid",
+    "choice",
+)
 #: limits checked before anything is drawn or allocated (a run is a table row; a chunk is a file
 #: and one worker task; the worst runs are simulated again for the figures)
 MAX_RUNS = 10_000_000
@@ -93,8 +100,9 @@ class Vary:
         """Table column names of this key: ``key`` or ``key_1``, ``key_1_2``, ... per element."""
         if not self.shape:
             return [self.key]
-        return [self.key + "_" + "_".join(str(i + 1) for i in idx)
-                for idx in np.ndindex(*self.shape)]
+        return [
+            self.key + "_" + "_".join(str(i + 1) for i in idx) for idx in np.ndindex(*self.shape)
+        ]
 
 
 @dataclass(frozen=True)
@@ -117,16 +125,22 @@ class SweepSpec:
 
     def fingerprint(self) -> str:
         """Hash of everything that determines the table (not chunk layout or workers)."""
-        data = dict(base=self.base, runs=self.runs, seed=self.seed, chunk_size=self.chunk_size,
-                    seed_key=self.seed_key,
-                    vary=[[v.key, v.dist, v.args, list(v.shape)] for v in self.vary])
+        data = dict(
+            base=self.base,
+            runs=self.runs,
+            seed=self.seed,
+            chunk_size=self.chunk_size,
+            seed_key=self.seed_key,
+            vary=[[v.key, v.dist, v.args, list(v.shape)] for v in self.vary],
+        )
         return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
     def chunks(self) -> Iterator[tuple[int, int]]:
         """Fixed (start, stop) run ranges of ``chunk_size`` runs (independent of workers),
         generated one at a time."""
-        return ((a, min(a + self.chunk_size, self.runs))
-                for a in range(0, self.runs, self.chunk_size))
+        return (
+            (a, min(a + self.chunk_size, self.runs)) for a in range(0, self.runs, self.chunk_size)
+        )
 
 
 def _get(d: Mapping, path: list[str]):
@@ -141,14 +155,18 @@ def _set(d: dict, path: list[str], value) -> None:
     for i, k in enumerate(path[:-1]):
         d = d.setdefault(k, {})
         if not isinstance(d, dict):  # (a [set] key through a value: one line, no TypeError)
-            raise ScenarioError(f"{'.'.join(path)}: {'.'.join(path[:i + 1])} is not a table")
+            raise ScenarioError(f"{'.'.join(path)}: {'.'.join(path[: i + 1])} is not a table")
     d[path[-1]] = value
 
 
 def _numeric_shape(path: str, value) -> tuple[int, ...]:
     arr = np.asarray(value, dtype=object)
-    if arr.dtype == object and arr.size and not all(
-        isinstance(x, (int, float)) and not isinstance(x, bool) for x in arr.reshape(-1)
+    if (
+        arr.dtype == object
+        and arr.size
+        and not all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in arr.reshape(-1)
+        )
     ):
         raise ScenarioError(f"{path}: the base value {value!r} is not numeric")
     return tuple(arr.shape)
@@ -159,7 +177,7 @@ def _validate_vary(path: str, key: str, spec, base: dict) -> Vary:
         raise ScenarioError(
             f"{path}: must be a table with one distribution ({', '.join(DISTRIBUTIONS)})"
         )
-    (dist, args), = spec.items()
+    ((dist, args),) = spec.items()
     kpath = f"{path}.{dist}"
     if dist not in DISTRIBUTIONS:
         import difflib
@@ -200,8 +218,9 @@ def load_sweep(path_or_dict, *, source: str | None = None) -> SweepSpec:
         raw = read_toml(path_or_dict, "sweep file")
     else:
         if not isinstance(path_or_dict, Mapping):
-            raise ScenarioError(f"sweep must be a path or a table, got "
-                                f"{type(path_or_dict).__name__}")
+            raise ScenarioError(
+                f"sweep must be a path or a table, got {type(path_or_dict).__name__}"
+            )
         raw = plain(path_or_dict, "sweep")
     sec = Section(raw, "sweep")
     if sec.has("base") and sec.has("scenario"):
@@ -218,13 +237,14 @@ def load_sweep(path_or_dict, *, source: str | None = None) -> SweepSpec:
         base_raw = read_toml(base_src, "scenario file")
     fixed = sec.take("set", lambda p, v: v, default={})
     if not isinstance(fixed, Mapping):
-        raise ScenarioError("sweep.set: must be a table of \"section.key\" = value")
+        raise ScenarioError('sweep.set: must be a table of "section.key" = value')
     base_raw = copy.deepcopy(dict(base_raw))
     for key, val in fixed.items():
         parts = str(key).split(".")
         if len(parts) < 2 or parts[0] not in base_raw and parts[0] not in _SECTIONS:
-            raise ScenarioError(f'sweep.set."{key}": must be a dotted scenario key such as '
-                                f'"simulation.mode"')
+            raise ScenarioError(
+                f'sweep.set."{key}": must be a dotted scenario key such as "simulation.mode"'
+            )
         _set(base_raw, parts, val)
     mode = fixed.get("simulation.mode")
     if isinstance(base_raw.get("simulation"), dict) and mode in ("continuous", "sampled"):
@@ -261,9 +281,17 @@ def load_sweep(path_or_dict, *, source: str | None = None) -> SweepSpec:
     vary = tuple(_validate_vary(f'sweep.vary."{k}"', k, v, base) for k, v in vary_raw.items())
     if seed_key is not None and _get(base, seed_key.split(".")) is KeyError:
         raise ScenarioError(f"sweep.seed_key: the base scenario has no key {seed_key!r}")
-    spec = SweepSpec(base=base, runs=runs, seed=seed, vary=vary, chunk_size=chunk,
-                     seed_key=seed_key, worst=worst, source=source,
-                     extra={"base_file": base_src})
+    spec = SweepSpec(
+        base=base,
+        runs=runs,
+        seed=seed,
+        vary=vary,
+        chunk_size=chunk,
+        seed_key=seed_key,
+        worst=worst,
+        source=source,
+        extra={"base_file": base_src},
+    )
     # every varied key must give a valid scenario: check the first run now, not 10,000 later
     run_seed, inputs = draw_inputs(spec, 0)
     try:
@@ -435,15 +463,31 @@ def _prepare_out(spec: SweepSpec, folder) -> set[tuple[int, int]]:
     """Record the spec in ``sweep.json`` and return the chunks already written (verified
     against the folder's manifest by :func:`adaptarm.io.output_folder`)."""
     if not folder.has(STATE_FILE):
-        folder.write_json(STATE_FILE, {"fingerprint": spec.fingerprint(), "runs": spec.runs,
-                                       "seed": spec.seed, "chunk_size": spec.chunk_size,
-                                       "source": spec.source, "base": spec.base})
+        folder.write_json(
+            STATE_FILE,
+            {
+                "fingerprint": spec.fingerprint(),
+                "runs": spec.runs,
+                "seed": spec.seed,
+                "chunk_size": spec.chunk_size,
+                "source": spec.source,
+                "base": spec.base,
+            },
+        )
     folder.ensure_dir(CHUNK_DIR)
     return {(a, b) for a, b in spec.chunks() if folder.has(_chunk_rel(a, b))}
 
 
-def run_sweep(spec: SweepSpec, out, *, backend=None, resume: bool = False,
-              progress: bool = True, plots: bool = True, fmt: str = "png") -> SweepOutcome:
+def run_sweep(
+    spec: SweepSpec,
+    out,
+    *,
+    backend=None,
+    resume: bool = False,
+    progress: bool = True,
+    plots: bool = True,
+    fmt: str = "png",
+) -> SweepOutcome:
     """Run (or finish) a sweep into folder ``out``.
 
     Writes ``chunks/runs-START-STOP.parquet`` as chunks finish, then ``runs.parquet`` (all
@@ -456,14 +500,14 @@ def run_sweep(spec: SweepSpec, out, *, backend=None, resume: bool = False,
     from .io import output_folder
 
     with output_folder(out, "sweep", fingerprint=spec.fingerprint(), resume=resume) as folder:
-        outcome = _run_sweep(spec, folder, backend=backend, progress=progress, plots=plots,
-                             fmt=fmt)
+        outcome = _run_sweep(spec, folder, backend=backend, progress=progress, plots=plots, fmt=fmt)
     outcome.out = Path(out)
     return outcome
 
 
-def _run_sweep(spec: SweepSpec, folder, *, backend, progress: bool,
-               plots: bool, fmt: str = "png") -> SweepOutcome:
+def _run_sweep(
+    spec: SweepSpec, folder, *, backend, progress: bool, plots: bool, fmt: str = "png"
+) -> SweepOutcome:
     """The sweep itself, writing through ``folder`` (an :class:`adaptarm.io.ResumableFolder`)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -485,14 +529,30 @@ def _run_sweep(spec: SweepSpec, folder, *, backend, progress: bool,
         # drawn when handed to the backend, PLAN_WINDOW chunks at a time (never all runs)
         for a, b in window:
             draws = [draw_inputs(spec, i) for i in range(a, b)]
-            yield dict(base=spec.base, seed_key=spec.seed_key, start=a, stop=b,
-                       seeds=[d[0] for d in draws], inputs=[d[1] for d in draws],
-                       input_columns=spec.input_columns,
-                       vary=[(v.key, list(v.shape)) for v in spec.vary], n=n, p=p,
-                       law=spec.base["controller"]["law"])
+            yield dict(
+                base=spec.base,
+                seed_key=spec.seed_key,
+                start=a,
+                stop=b,
+                seeds=[d[0] for d in draws],
+                inputs=[d[1] for d in draws],
+                input_columns=spec.input_columns,
+                vary=[(v.key, list(v.shape)) for v in spec.vary],
+                n=n,
+                p=p,
+                law=spec.base["controller"]["law"],
+            )
 
-    bar = tqdm(total=spec.runs, initial=reused, unit="run", desc="sweep", file=sys.stderr,
-               disable=not progress, dynamic_ncols=True, smoothing=0.05)
+    bar = tqdm(
+        total=spec.runs,
+        initial=reused,
+        unit="run",
+        desc="sweep",
+        file=sys.stderr,
+        disable=not progress,
+        dynamic_ncols=True,
+        smoothing=0.05,
+    )
     ran = 0
     finished: dict[tuple[int, int], Any] = {}  # the chunks of this run, as written
     try:
@@ -502,8 +562,10 @@ def _run_sweep(spec: SweepSpec, folder, *, backend, progress: bool,
             for window in _windows(todo, window_size):
                 for res in backend.map_unordered(run_chunk, payloads(window)):
                     table = pa.Table.from_pydict(res["columns"], schema=schema)
-                    folder.write_with(_chunk_rel(res["start"], res["stop"]),
-                                      lambda path, table=table: pq.write_table(table, path))
+                    folder.write_with(
+                        _chunk_rel(res["start"], res["stop"]),
+                        lambda path, table=table: pq.write_table(table, path),
+                    )
                     folder.keep = True  # finished chunks are kept for --resume
                     finished[res["start"], res["stop"]] = table
                     ran += res["stop"] - res["start"]
@@ -521,8 +583,7 @@ def _run_sweep(spec: SweepSpec, folder, *, backend, progress: bool,
         write_json(stage / "summary.json", summary)
         if plots:
             sweep_figures(table, spec, stage / "plots", summary, fmt=fmt)
-    return SweepOutcome(out=out, runs=spec.runs, ran=ran, reused=reused,
-                        failed=summary["failed"])
+    return SweepOutcome(out=out, runs=spec.runs, ran=ran, reused=reused, failed=summary["failed"])
 
 
 # --------------------------------------------------------------------------- summary, plots
@@ -541,8 +602,9 @@ def summarize(table, spec: SweepSpec) -> dict[str, Any]:
     status = table["status"].to_pylist()
     ok = np.array([s == "ok" for s in status])
     stats: dict[str, dict[str, Any] | None] = {}
-    numeric = spec.input_columns + [c for c in table.column_names
-                                    if c in set(metric_columns(*_dims(table)))]
+    numeric = spec.input_columns + [
+        c for c in table.column_names if c in set(metric_columns(*_dims(table)))
+    ]
     for c in numeric:
         x = table[c].to_numpy(zero_copy_only=False)[ok]
         x = x[np.isfinite(x)]
@@ -550,19 +612,28 @@ def summarize(table, spec: SweepSpec) -> dict[str, Any]:
             stats[c] = None
             continue
         q = np.quantile(x, [0.05, 0.5, 0.95])
-        stats[c] = dict(mean=x.mean(), std=x.std(), min=x.min(), p05=q[0], p50=q[1], p95=q[2],
-                        max=x.max())
+        stats[c] = dict(
+            mean=x.mean(), std=x.std(), min=x.min(), p05=q[0], p50=q[1], p95=q[2], max=x.max()
+        )
     fe = _final_error_norm(table)
     good = ok & np.isfinite(fe)
     order = [i for i in np.argsort(-np.where(good, fe, 0.0), kind="stable") if good[i]]
     worst = [int(table["run"][int(i)].as_py()) for i in order[: spec.worst]]
-    failures = [(int(r), s) for r, s in zip(table["run"].to_pylist(), status, strict=True)
-                if s != "ok"]
-    return _clean({
-        "runs": int(table.num_rows), "ok": int(ok.sum()), "failed": int((~ok).sum()),
-        "seed": spec.seed, "inputs": spec.input_columns, "statistics": stats,
-        "worst_runs_by_final_error": worst, "first_failures": failures[:10],
-    })
+    failures = [
+        (int(r), s) for r, s in zip(table["run"].to_pylist(), status, strict=True) if s != "ok"
+    ]
+    return _clean(
+        {
+            "runs": int(table.num_rows),
+            "ok": int(ok.sum()),
+            "failed": int((~ok).sum()),
+            "seed": spec.seed,
+            "inputs": spec.input_columns,
+            "statistics": stats,
+            "worst_runs_by_final_error": worst,
+            "first_failures": failures[:10],
+        }
+    )
 
 
 def _dims(table) -> tuple[int, int]:
@@ -571,8 +642,9 @@ def _dims(table) -> tuple[int, int]:
     return n, p
 
 
-def sweep_figures(table, spec: SweepSpec, folder: Path, summary: dict, *,
-                  fmt: str = "png") -> list[Path]:
+def sweep_figures(
+    table, spec: SweepSpec, folder: Path, summary: dict, *, fmt: str = "png"
+) -> list[Path]:
     """final_error_vs_inputs, distributions and worst_runs (the worst runs re-run with every
     signal kept, their events marked) in format ``fmt`` (:data:`adaptarm.style.FORMATS`), with
     the look of :mod:`adaptarm.style`."""
@@ -586,34 +658,59 @@ def sweep_figures(table, spec: SweepSpec, folder: Path, summary: dict, *,
     col = lambda c: table[c].to_numpy(zero_copy_only=False)[ok]  # noqa: E731
     paths = []
     inputs = spec.input_columns
-    log_inputs = {c for v in spec.vary if v.dist in ("loguniform", "scale_loguniform")
-                  for c in v.columns()}
+    log_inputs = {
+        c for v in spec.vary if v.dist in ("loguniform", "scale_loguniform") for c in v.columns()
+    }
     with S.context():
         if inputs:
-            fig, axes = S.figure(len(inputs), n, width=4.2 * n + 0.4, row_height=2.4,
-                                 title="final tracking error against each varied input",
-                                 xlabels_every_row=True)
+            fig, axes = S.figure(
+                len(inputs),
+                n,
+                width=4.2 * n + 0.4,
+                row_height=2.4,
+                title="final tracking error against each varied input",
+                xlabels_every_row=True,
+            )
             for r, c in enumerate(inputs):
                 for i in range(n):
                     ax = axes[r, i]
                     # one path of markers (not a scatter: 10,000 points draw at once)
-                    ax.plot(col(c), col(f"final_error_{i + 1}"), ".", ms=2.5, alpha=0.4,
-                            color="C0", lw=0)
+                    ax.plot(
+                        col(c),
+                        col(f"final_error_{i + 1}"),
+                        ".",
+                        ms=2.5,
+                        alpha=0.4,
+                        color="C0",
+                        lw=0,
+                    )
                     S.log_axis(ax)
                     if c in log_inputs:
                         S.log_axis(ax, "x")
                     ax.set_xlabel(c)
                     ax.set_ylabel(f"|e_{i + 1}(T)| [rad]")
             paths.append(S.save(fig, folder / "final_error_vs_inputs", fmt))
-        names = ([f"rms_error_{i + 1}" for i in range(n)]
-                 + [f"final_error_{i + 1}" for i in range(n)]
-                 + [f"max_abs_torque_{i + 1}" for i in range(n)]
-                 + ["parameter_error_to_scaled_true"])
-        units = {"rms_error": "rad", "final_error": "rad", "max_abs_torque": "N m",
-                 "parameter_error_to_scaled": "units of P"}  # (metrics.json's units)
-        fig, axes = S.figure(4, n, width=4.2 * n + 0.4, row_height=1.9,
-                             title=f"distributions over {int(ok.sum())} runs",
-                             xlabels_every_row=True, margin={"left": 0.8})
+        names = (
+            [f"rms_error_{i + 1}" for i in range(n)]
+            + [f"final_error_{i + 1}" for i in range(n)]
+            + [f"max_abs_torque_{i + 1}" for i in range(n)]
+            + ["parameter_error_to_scaled_true"]
+        )
+        units = {
+            "rms_error": "rad",
+            "final_error": "rad",
+            "max_abs_torque": "N m",
+            "parameter_error_to_scaled": "units of P",
+        }  # (metrics.json's units)
+        fig, axes = S.figure(
+            4,
+            n,
+            width=4.2 * n + 0.4,
+            row_height=1.9,
+            title=f"distributions over {int(ok.sum())} runs",
+            xlabels_every_row=True,
+            margin={"left": 0.8},
+        )
         for k, name in enumerate(names):
             ax = axes.flat[k]
             x = col(name)
@@ -626,13 +723,19 @@ def sweep_figures(table, spec: SweepSpec, folder: Path, summary: dict, *,
                 ax.hist(x, bins=50, histtype="stepfilled")
             ax.set_xlabel(S.label(name, units[name.rsplit("_", 1)[0]]))
             ax.set_ylabel("runs")
-        for ax in list(axes.flat)[len(names):]:
+        for ax in list(axes.flat)[len(names) :]:
             ax.set_visible(False)
         paths.append(S.save(fig, folder / "distributions", fmt))
         worst = summary.get("worst_runs_by_final_error") or []
         if worst:
-            fig, axes = S.figure(2, n, width=4.6 * n + 0.4, row_height=2.3, sharex=True,
-                                 title="worst runs by final error")
+            fig, axes = S.figure(
+                2,
+                n,
+                width=4.6 * n + 0.4,
+                row_height=2.3,
+                sharex=True,
+                title="worst runs by final error",
+            )
             first = True
             for run in worst:
                 seed, inputs_ = draw_inputs(spec, run)
@@ -655,5 +758,13 @@ def sweep_figures(table, spec: SweepSpec, folder: Path, summary: dict, *,
     return paths
 
 
-__all__ = ["SweepSpec", "load_sweep", "draw_inputs", "run_scenario", "run_chunk", "run_sweep",
-           "summarize", "SweepError"]
+__all__ = [
+    "SweepSpec",
+    "load_sweep",
+    "draw_inputs",
+    "run_scenario",
+    "run_chunk",
+    "run_sweep",
+    "summarize",
+    "SweepError",
+]

@@ -111,8 +111,9 @@ class Cubic(Trajectory):
         self.q0 = np.array(q0, dtype=float).reshape(-1)
         self.qf = np.array(qf, dtype=float).reshape(-1)
         if self.q0.shape != self.qf.shape:
-            raise ModelError(f"trajectory q0 and qf lengths differ ({self.q0.size} and "
-                             f"{self.qf.size})")
+            raise ModelError(
+                f"trajectory q0 and qf lengths differ ({self.q0.size} and {self.qf.size})"
+            )
         if not (np.isfinite(tf) and tf > 0):
             raise ModelError(f"trajectory tf must be finite and positive, got {tf}")
         if tf < MIN_DURATION:
@@ -150,8 +151,9 @@ class Sines(Trajectory):
         self.offset = np.array(offset, dtype=float).reshape(-1)
         n = self.offset.size
         if len(amplitude) != n or len(frequency) != n:
-            raise ModelError("trajectory amplitude and frequency must have one list per joint "
-                             f"({n})")
+            raise ModelError(
+                f"trajectory amplitude and frequency must have one list per joint ({n})"
+            )
         self.amplitude = [np.array(a, dtype=float).reshape(-1) for a in amplitude]
         self.frequency = [np.array(f, dtype=float).reshape(-1) for f in frequency]
         for i, (a, f) in enumerate(zip(self.amplitude, self.frequency, strict=True)):
@@ -246,8 +248,9 @@ class Waypoints(Trajectory):
         n = self.q0.size
         pts = np.array(points, dtype=float)
         if pts.ndim != 2 or pts.shape[0] < 1 or pts.shape[1] != n:
-            raise ModelError(f"trajectory points must be a list of joint vectors of {n} entries "
-                             "each")
+            raise ModelError(
+                f"trajectory points must be a list of joint vectors of {n} entries each"
+            )
         self.points = pts
         self.durations = np.array(durations, dtype=float).reshape(-1)
         if self.durations.size != pts.shape[0]:
@@ -256,11 +259,14 @@ class Waypoints(Trajectory):
                 f"got {self.durations.size}"
             )
         if not np.all(np.isfinite(self.durations) & (self.durations > 0)):
-            raise ModelError("trajectory durations must be finite and positive, got "
-                             f"{self.durations.tolist()}")
+            raise ModelError(
+                f"trajectory durations must be finite and positive, got {self.durations.tolist()}"
+            )
         if np.any(self.durations < MIN_DURATION):
-            raise ModelError(f"trajectory durations must be at least {MIN_DURATION:g} s, got "
-                             f"{self.durations.tolist()}")
+            raise ModelError(
+                f"trajectory durations must be at least {MIN_DURATION:g} s, got "
+                f"{self.durations.tolist()}"
+            )
         if not (np.isfinite(dwell) and dwell >= 0):
             raise ModelError(f"trajectory dwell must be finite and not negative, got {dwell}")
         self.dwell = float(dwell)
@@ -282,8 +288,9 @@ class Waypoints(Trajectory):
 
     def sample(self, t) -> Reference:
         """The moves on a time grid; q_d' = q_d'' = 0 while resting."""
-        return _on_grid(_waypoints_grid, t, self.dof, self._Q, self.starts, self.ends,
-                        self.durations)
+        return _on_grid(
+            _waypoints_grid, t, self.dof, self._Q, self.starts, self.ends, self.durations
+        )
 
 
 def flat_trajectory(traj) -> tuple:
@@ -303,8 +310,15 @@ def flat_trajectory(traj) -> tuple:
     if type(traj) is Sines:
         return TRAJ_SINES, 0.0, c(traj.offset, float), e1, e1, c(traj._A, float), c(traj._W, float)
     if type(traj) is Waypoints:
-        return (TRAJ_WAYPOINTS, 0.0, c(traj.starts, float), c(traj.ends, float),
-                c(traj.durations, float), c(traj._Q, float), e2)
+        return (
+            TRAJ_WAYPOINTS,
+            0.0,
+            c(traj.starts, float),
+            c(traj.ends, float),
+            c(traj.durations, float),
+            c(traj._Q, float),
+            e2,
+        )
     return TRAJ_PYTHON, 0.0, e1, e1, e1, e2, e2
 
 

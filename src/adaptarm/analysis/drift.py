@@ -40,8 +40,14 @@ from .._frozen import frozen_buffer
 from ..control.identification import NOT_EXCITED, excitation_settings  # noqa: F401  (re-exported)
 from ..models.base import RobotModel
 
-DEFAULTS = {"enabled": True, "tolerance": None, "expected_ratio": None, "nominal_parameters": None,
-            "excitation_window": None, "excitation_threshold": None}
+DEFAULTS = {
+    "enabled": True,
+    "tolerance": None,
+    "expected_ratio": None,
+    "nominal_parameters": None,
+    "excitation_window": None,
+    "excitation_threshold": None,
+}
 
 
 def _row_of(model: RobotModel, j: int) -> int:
@@ -102,8 +108,9 @@ def ratio_estimate(P_hat: np.ndarray, model: RobotModel, A_hat, excited=None) ->
     return _ratio_estimate(P_hat, model, A_hat, excited, shared=False)
 
 
-def _ratio_estimate(P_hat, model: RobotModel, A_hat, excited, *, shared: bool,
-                    ever=None) -> np.ndarray:
+def _ratio_estimate(
+    P_hat, model: RobotModel, A_hat, excited, *, shared: bool, ever=None
+) -> np.ndarray:
     """:func:`ratio_estimate`; with ``shared``, where no pair of copies counts anywhere, one
     read-only row repeated over the samples (what a Result keeps without a copy). ``ever``
     (n,) may say which rows ``excited`` has at some sample when it is a gate that only
@@ -209,8 +216,9 @@ def _pair_solve(B: np.ndarray, mask: np.ndarray):
     return _SOLVED[code]
 
 
-def input_scaling_estimate(P_hat: np.ndarray, model: RobotModel, A_hat, nominal,
-                           excited=None) -> np.ndarray:
+def input_scaling_estimate(
+    P_hat: np.ndarray, model: RobotModel, A_hat, nominal, excited=None
+) -> np.ndarray:
     """Estimates of each a_i given a nominal P: a_i = ahat_i / c_i, c_i = <P_i, P_hat_i>/<P_i, P_i>.
 
     Returns NaN for a joint whose c_i is not positive, or (with ``excited``, (N, n) or (n,)
@@ -246,8 +254,13 @@ def _flags(extra, cfg, A_hat) -> np.ndarray | None:
     return flag
 
 
-def attach_drift_monitor(result, model: RobotModel, config: dict | None = None, excited=None,
-                         motion_key: str | None = None):
+def attach_drift_monitor(
+    result,
+    model: RobotModel,
+    config: dict | None = None,
+    excited=None,
+    motion_key: str | None = None,
+):
     """Return ``result`` with the drift monitor's time series in ``extra`` (one new Result).
 
     ``extra["drift_ratio"]`` (N, n): a_i / a_1 estimates, NaN where no pair of copies has both
@@ -279,8 +292,9 @@ def attach_drift_monitor(result, model: RobotModel, config: dict | None = None, 
         excited = np.broadcast_to(np.asarray(excited, bool), result.q.shape)
         extra["drift_excited"] = excited.astype(float)
         ever = None
-    extra["drift_ratio"] = _ratio_estimate(result.P_hat, model, A_hat, excited, shared=True,
-                                           ever=ever)
+    extra["drift_ratio"] = _ratio_estimate(
+        result.P_hat, model, A_hat, excited, shared=True, ever=ever
+    )
     if cfg.get("nominal_parameters") is not None:
         extra["drift_input_scaling"] = input_scaling_estimate(
             result.P_hat, model, A_hat, cfg["nominal_parameters"], excited
@@ -302,8 +316,13 @@ def plot_drift(result):
         raise ValueError("result has no drift monitor (extra['drift_ratio'])")
     has_abs = "drift_input_scaling" in result.extra
     with S.context():
-        fig, axes = S.figure(2 if has_abs else 1, 1, row_height=2.4, sharex=True,
-                             title="Input-scaling drift monitor (Eq. 24)")
+        fig, axes = S.figure(
+            2 if has_abs else 1,
+            1,
+            row_height=2.4,
+            sharex=True,
+            title="Input-scaling drift monitor (Eq. 24)",
+        )
         axes = axes[:, 0]
         t = result.t
         A_t = result.extra.get("input_scaling")
@@ -311,21 +330,39 @@ def plot_drift(result):
             A_t = np.broadcast_to(result.input_scaling, (t.size, result.dof))
         ax = axes[0]
         for i in range(1, result.dof):
-            (line,) = S.plot(ax, t, result.extra["drift_ratio"][:, i],
-                             label=f"estimate a{i + 1}/a1")
-            S.plot(ax, t, A_t[:, i] / A_t[:, 0], "--", color=line.get_color(),
-                   label=f"true a{i + 1}/a1")
-        missing = [i for i in range(1, result.dof) if "drift_excited" in result.extra
-                   and not np.isfinite(result.extra["drift_ratio"][:, i]).any()]
+            (line,) = S.plot(
+                ax, t, result.extra["drift_ratio"][:, i], label=f"estimate a{i + 1}/a1"
+            )
+            S.plot(
+                ax,
+                t,
+                A_t[:, i] / A_t[:, 0],
+                "--",
+                color=line.get_color(),
+                label=f"true a{i + 1}/a1",
+            )
+        missing = [
+            i
+            for i in range(1, result.dof)
+            if "drift_excited" in result.extra
+            and not np.isfinite(result.extra["drift_ratio"][:, i]).any()
+        ]
         if missing:  # no estimate at all: the motion never excited the rows it needs
-            ax.text(0.02, 0.95, ", ".join(f"a{i + 1}/a1" for i in missing) + ": not excited",
-                    transform=ax.transAxes, va="top", fontsize="small")
+            ax.text(
+                0.02,
+                0.95,
+                ", ".join(f"a{i + 1}/a1" for i in missing) + ": not excited",
+                transform=ax.transAxes,
+                va="top",
+                fontsize="small",
+            )
         ax.set_ylabel("a_i / a_1 [1]")
         if has_abs:
             ax = axes[1]
             for i in range(result.dof):
-                (line,) = S.plot(ax, t, result.extra["drift_input_scaling"][:, i],
-                                 label=f"estimate a{i + 1}")
+                (line,) = S.plot(
+                    ax, t, result.extra["drift_input_scaling"][:, i], label=f"estimate a{i + 1}"
+                )
                 S.plot(ax, t, A_t[:, i], "--", color=line.get_color(), label=f"true a{i + 1}")
             ax.set_ylabel("a_i [1]")
         S.mark_run(axes, result)
@@ -337,8 +374,12 @@ def plot_drift(result):
 
 
 __all__ = [
-    "ratio_estimate", "input_scaling_estimate", "shared_pairs", "attach_drift_monitor",
-    "plot_drift", "excitation_settings",
+    "ratio_estimate",
+    "input_scaling_estimate",
+    "shared_pairs",
+    "attach_drift_monitor",
+    "plot_drift",
+    "excitation_settings",
 ]
 
 

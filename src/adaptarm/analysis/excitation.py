@@ -184,10 +184,16 @@ def regressor_history(model: RobotModel, q, qd, qr_d, qr_dd) -> list[np.ndarray]
         buf = np.empty((min(N, step), model.dof, model.n_parameters))
         for a in range(0, N, step):
             b = min(N, a + step)
-            grid(asc(q[a:b], dtype=float), asc(qd[a:b], dtype=float),
-                 asc(qr_d[a:b], dtype=float), asc(qr_dd[a:b], dtype=float), geom, buf[:b - a])
+            grid(
+                asc(q[a:b], dtype=float),
+                asc(qd[a:b], dtype=float),
+                asc(qr_d[a:b], dtype=float),
+                asc(qr_dd[a:b], dtype=float),
+                geom,
+                buf[: b - a],
+            )
             for i, blk in enumerate(model.blocks):
-                rows[i][a:b] = buf[:b - a, i, blk]
+                rows[i][a:b] = buf[: b - a, i, blk]
         return rows
     buf = np.empty((model.dof, model.n_parameters))
     for k in range(N):
@@ -205,7 +211,7 @@ MEMORY_BUDGET = 64e6
 def _chunk(F, w, a: int, b: int) -> np.ndarray:
     """Trapezoidal integral of psi psi^T over the samples a..b (intervals a+1..b)."""
     wa = w[a:b]
-    return (F[a:b].T * wa) @ F[a:b] + (F[a + 1:b + 1].T * wa) @ F[a + 1:b + 1]
+    return (F[a:b].T * wa) @ F[a:b] + (F[a + 1 : b + 1].T * wa) @ F[a + 1 : b + 1]
 
 
 def information_measure(W, noise=None) -> np.ndarray:
@@ -336,9 +342,19 @@ def windowed_measure(t, rows, window: float):
     return mu, lmin, lmax
 
 
-def excitation_of(t, model: RobotModel, q, qd, qr_d, qr_dd, *, window: float = DEFAULT_WINDOW,
-                  threshold: float = DEFAULT_THRESHOLD, signals: str = "desired",
-                  motion_key: str | None = None) -> Excitation:
+def excitation_of(
+    t,
+    model: RobotModel,
+    q,
+    qd,
+    qr_d,
+    qr_dd,
+    *,
+    window: float = DEFAULT_WINDOW,
+    threshold: float = DEFAULT_THRESHOLD,
+    signals: str = "desired",
+    motion_key: str | None = None,
+) -> Excitation:
     """:class:`Excitation` of the regressor Psi(q, q', q_r', q_r'') sampled on the grid ``t``.
 
     For a model with compiled kernels the answer is remembered (its arrays read-only) for the
@@ -360,17 +376,27 @@ def excitation_of(t, model: RobotModel, q, qd, qr_d, qr_dd, *, window: float = D
     mu, lmin, lmax = windowed_measure(t, rows, window)
     exc = mu >= threshold
     out = Excitation(
-        t=np.array(t, float), measure=mu, lambda_min=lmin, lambda_max=lmax, excited=exc,
-        excited_so_far=np.logical_or.accumulate(exc, axis=0), window=float(window),
-        threshold=float(threshold), signals=signals,
+        t=np.array(t, float),
+        measure=mu,
+        lambda_min=lmin,
+        lambda_max=lmax,
+        excited=exc,
+        excited_so_far=np.logical_or.accumulate(exc, axis=0),
+        window=float(window),
+        threshold=float(threshold),
+        signals=signals,
     )
     if key is not None:  # remembered: every array frozen (a Result's extra keeps them uncopied)
         out = Excitation(
-            t=frozen_array(out.t), measure=frozen_array(out.measure),
-            lambda_min=frozen_array(out.lambda_min), lambda_max=frozen_array(out.lambda_max),
+            t=frozen_array(out.t),
+            measure=frozen_array(out.measure),
+            lambda_min=frozen_array(out.lambda_min),
+            lambda_max=frozen_array(out.lambda_max),
             excited=frozen_array(out.excited, bool),
-            excited_so_far=frozen_array(out.excited_so_far, bool), window=out.window,
-            threshold=out.threshold, signals=out.signals,
+            excited_so_far=frozen_array(out.excited_so_far, bool),
+            window=out.window,
+            threshold=out.threshold,
+            signals=out.signals,
         )
         _CACHE[key] = out
         while len(_CACHE) > CACHE_SIZE:
@@ -420,8 +446,15 @@ def _reference_on(trajectory, t):
     return tuple(np.array([r[j] for r in refs]) for j in range(3))
 
 
-def trajectory_excitation(trajectory, model: RobotModel, t_end: float, *, dt: float | None = None,
-                          t_start: float = 0.0, **kwargs) -> Excitation:
+def trajectory_excitation(
+    trajectory,
+    model: RobotModel,
+    t_end: float,
+    *,
+    dt: float | None = None,
+    t_start: float = 0.0,
+    **kwargs,
+) -> Excitation:
     """Excitation of a desired trajectory (a :class:`adaptarm.trajectories.Trajectory` or any
     callable t -> (q_d, q_d', q_d'')) on the grid k dt inside [t_start, t_end] (default dt:
     window / 500, at most 10 ms)."""
@@ -448,8 +481,14 @@ class ExcitationTracker:
     resumed late) or a long gap between updates therefore does not evaluate the trajectory
     back to 0 or over the whole gap."""
 
-    def __init__(self, trajectory, model: RobotModel, *, window: float = DEFAULT_WINDOW,
-                 threshold: float = DEFAULT_THRESHOLD):
+    def __init__(
+        self,
+        trajectory,
+        model: RobotModel,
+        *,
+        window: float = DEFAULT_WINDOW,
+        threshold: float = DEFAULT_THRESHOLD,
+    ):
         _check(window, threshold, "desired")
         self.trajectory, self.model = trajectory, model
         self.window, self.threshold = float(window), float(threshold)
@@ -475,8 +514,15 @@ class ExcitationTracker:
         if t - 2.0 * self.window > start:  # bounded: only the full windows ending in the last one
             start = t - 2.0 * self.window
             first = max(first, start + self.window)
-        exc = trajectory_excitation(self.trajectory, self.model, t, dt=self.dt, t_start=start,
-                                    window=self.window, threshold=self.threshold)
+        exc = trajectory_excitation(
+            self.trajectory,
+            self.model,
+            t,
+            dt=self.dt,
+            t_start=start,
+            window=self.window,
+            threshold=self.threshold,
+        )
         new = exc.t >= first
         if new.any():
             self._so_far |= exc.excited[new].any(axis=0)
@@ -485,9 +531,16 @@ class ExcitationTracker:
         return self._so_far.copy()
 
 
-def excitation(result, model: RobotModel, window: float = DEFAULT_WINDOW,
-               threshold: float = DEFAULT_THRESHOLD, *, signals: str = "desired",
-               controller=None, motion_key: str | None = None) -> Excitation:
+def excitation(
+    result,
+    model: RobotModel,
+    window: float = DEFAULT_WINDOW,
+    threshold: float = DEFAULT_THRESHOLD,
+    *,
+    signals: str = "desired",
+    controller=None,
+    motion_key: str | None = None,
+) -> Excitation:
     """Per-row excitation of a run's regressor over a sliding window.
 
     Parameters
@@ -513,13 +566,23 @@ def excitation(result, model: RobotModel, window: float = DEFAULT_WINDOW,
     """
     _check(window, threshold, signals)
     if signals == "desired":
-        return reference_excitation(result.t, model, result.q_d, result.qd_d, result.qdd_d,
-                                    window=window, threshold=threshold, motion_key=motion_key)
+        return reference_excitation(
+            result.t,
+            model,
+            result.q_d,
+            result.qd_d,
+            result.qdd_d,
+            window=window,
+            threshold=threshold,
+            motion_key=motion_key,
+        )
     if controller is None or not hasattr(controller, "signals"):
         raise AdaptarmError("excitation with signals='closed-loop' needs the run's controller")
     if controller.filter.order:
-        raise AdaptarmError("excitation with signals='closed-loop' needs a static H(s) "
-                            "(the result does not record the filter state)")
+        raise AdaptarmError(
+            "excitation with signals='closed-loop' needs a static H(s) "
+            "(the result does not record the filter state)"
+        )
     from ..control.base import Reference
 
     N = result.t.size
@@ -527,16 +590,34 @@ def excitation(result, model: RobotModel, window: float = DEFAULT_WINDOW,
     qr_dd = np.empty((N, model.dof))
     x = controller.initial_state()
     for k in range(N):
-        sig = controller.signals(result.q[k], result.qd[k],
-                                 Reference(result.q_d[k], result.qd_d[k], result.qdd_d[k]), x)
+        sig = controller.signals(
+            result.q[k], result.qd[k], Reference(result.q_d[k], result.qd_d[k], result.qdd_d[k]), x
+        )
         qr_d[k], qr_dd[k] = sig.qr_d, sig.qr_dd
-    return excitation_of(result.t, model, result.q, result.qd, qr_d, qr_dd, window=window,
-                         threshold=threshold, signals="closed-loop")
+    return excitation_of(
+        result.t,
+        model,
+        result.q,
+        result.qd,
+        qr_d,
+        qr_dd,
+        window=window,
+        threshold=threshold,
+        signals="closed-loop",
+    )
 
 
 __all__ = [
-    "Excitation", "ExcitationTracker", "excitation", "excitation_of", "reference_excitation",
+    "Excitation",
+    "ExcitationTracker",
+    "excitation",
+    "excitation_of",
+    "reference_excitation",
     "trajectory_excitation",
-    "windowed_measure", "information_measure", "regressor_history", "spans_of", "DEFAULT_WINDOW",
+    "windowed_measure",
+    "information_measure",
+    "regressor_history",
+    "spans_of",
+    "DEFAULT_WINDOW",
     "DEFAULT_THRESHOLD",
 ]

@@ -31,9 +31,14 @@ def compute_metrics(result) -> dict[str, Any]:
 #: units of the entries of metrics.json (``units`` beside the metrics); the parameters of P
 #: carry the units of their entries (kg m^2, kg m, ...: one per row of the model's layout)
 METRIC_UNITS = {
-    "rms_error": "rad", "max_abs_error": "rad", "final_error": "rad", "max_abs_torque": "N m",
-    "final_parameters": "units of the entries of P", "parameter_error": "units of P",
-    "lyapunov": "J (V of Eq. A1)", "duration": "s",
+    "rms_error": "rad",
+    "max_abs_error": "rad",
+    "final_error": "rad",
+    "max_abs_torque": "N m",
+    "final_parameters": "units of the entries of P",
+    "parameter_error": "units of P",
+    "lyapunov": "J (V of Eq. A1)",
+    "duration": "s",
     "drift_monitor": "1 (ratios and input scaling a_i), s (flagged_since, excitation_window)",
 }
 
@@ -48,9 +53,13 @@ def annotate_metrics(metrics: dict[str, Any], result) -> dict[str, Any]:
     at = getattr(result, "parameter_change_at", None)
     lyap = out.get("lyapunov")
     if at is not None and isinstance(lyap, dict) and lyap.get("max_increase") is not None:
-        out["lyapunov"] = {**lyap, "max_increase_excludes": (
-            f"the step of V at the payload change at t = {float(at):g} s (expected: V measures "
-            "the distance to the new truth from there)")}
+        out["lyapunov"] = {
+            **lyap,
+            "max_increase_excludes": (
+                f"the step of V at the payload change at t = {float(at):g} s (expected: V measures "
+                "the distance to the new truth from there)"
+            ),
+        }
     return out
 
 

@@ -133,14 +133,22 @@ class LocalBackend:
         count = min(self.workers, max(1, n_items))
         cpus = os.cpu_count() or 1
         if self.workers > cpus:
-            what = (f"starting {count} worker processes (at most one per chunk)" if count > 1
-                    else "one chunk: it runs in this process")
-            print(f"adaptarm: --workers {self.workers} is more than the {cpus} CPUs; {what}",
-                  file=sys.stderr, flush=True)
+            what = (
+                f"starting {count} worker processes (at most one per chunk)"
+                if count > 1
+                else "one chunk: it runs in this process"
+            )
+            print(
+                f"adaptarm: --workers {self.workers} is more than the {cpus} CPUs; {what}",
+                file=sys.stderr,
+                flush=True,
+            )
         if count > 1:
             self._pool = cf.ProcessPoolExecutor(
-                max_workers=count, mp_context=multiprocessing.get_context("spawn"),
-                initializer=_worker_init, initargs=(os.getpid(),),
+                max_workers=count,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_worker_init,
+                initargs=(os.getpid(),),
             )
 
     def map_unordered(self, fn: Callable[[Any], Any], payloads: Iterable[Any]) -> Iterator[Any]:
@@ -182,8 +190,9 @@ def _dask_address(address) -> str:
     if host.startswith("[") and host.endswith("]"):  # IPv6 in brackets
         host = host[1:-1]
     if not sep or scheme not in DASK_SCHEMES or not colon or not host or not port.isdigit():
-        raise BackendError(f"--scheduler must be a Dask scheduler address such as "
-                           f"tcp://HOST:PORT, got {text!r}")
+        raise BackendError(
+            f"--scheduler must be a Dask scheduler address such as tcp://HOST:PORT, got {text!r}"
+        )
     if not 1 <= int(port) <= 65535:
         raise BackendError(f"--scheduler {text}: the port must be in 1..65535, got {int(port)}")
     return text
@@ -198,8 +207,9 @@ def _connect_timeout(timeout) -> float:
     except (TypeError, ValueError):
         t = math.nan
     if not (math.isfinite(t) and t > 0):
-        raise BackendError(f"--connect-timeout must be a finite number of seconds > 0, "
-                           f"got {timeout!r}")
+        raise BackendError(
+            f"--connect-timeout must be a finite number of seconds > 0, got {timeout!r}"
+        )
     return t
 
 
@@ -257,17 +267,21 @@ class DaskBackend:
             # accepts and never answers would hold Client() forever; run it under ours first
             # (in a thread of its own, so a caller inside an event loop can use the backend)
             with cf.ThreadPoolExecutor(1) as pool:
-                probe = pool.submit(asyncio.run, asyncio.wait_for(
-                    _handshake(self.scheduler, self.timeout), self.timeout))
+                probe = pool.submit(
+                    asyncio.run,
+                    asyncio.wait_for(_handshake(self.scheduler, self.timeout), self.timeout),
+                )
                 try:
                     probe.result()
                 except (OSError, TimeoutError, ValueError) as exc:
-                    reason = (f"no Dask scheduler answered within {self.timeout:g} s"
-                              if isinstance(exc, (TimeoutError, asyncio.TimeoutError)) else exc)
+                    reason = (
+                        f"no Dask scheduler answered within {self.timeout:g} s"
+                        if isinstance(exc, (TimeoutError, asyncio.TimeoutError))
+                        else exc
+                    )
                     raise BackendError(f"{fail} ({reason})") from None
             try:
-                self.client = Client(self.scheduler,
-                                     timeout=max(deadline - time.monotonic(), 0.1))
+                self.client = Client(self.scheduler, timeout=max(deadline - time.monotonic(), 0.1))
             except (OSError, TimeoutError, ValueError) as exc:
                 raise BackendError(f"{fail} ({exc})") from None
             self._own = True
@@ -276,11 +290,14 @@ class DaskBackend:
         except (OSError, TimeoutError) as exc:
             self.__exit__(None, None, None)
             if not isinstance(exc, TimeoutError):  # (a TimeoutError is an OSError)
-                raise BackendError(f"--scheduler {self.scheduler}: lost the Dask scheduler "
-                                   f"({exc})") from None
-            raise BackendError(f"--scheduler {self.scheduler}: the Dask scheduler has no "
-                               f"worker after {self.timeout:g} s (--connect-timeout); start "
-                               "workers with dask worker ADDRESS") from None
+                raise BackendError(
+                    f"--scheduler {self.scheduler}: lost the Dask scheduler ({exc})"
+                ) from None
+            raise BackendError(
+                f"--scheduler {self.scheduler}: the Dask scheduler has no "
+                f"worker after {self.timeout:g} s (--connect-timeout); start "
+                "workers with dask worker ADDRESS"
+            ) from None
         return self
 
     def __exit__(self, exc_type, exc, tb):

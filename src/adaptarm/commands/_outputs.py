@@ -47,8 +47,9 @@ def _window(result, a: int, b: int):
     """``result`` cut to its output samples ``a:b`` (every time series, ``extra``'s too)."""
     N = result.t.size
     cut = {k: getattr(result, k)[a:b] for k in _SERIES}
-    extra = {k: (v[a:b] if np.ndim(v) and np.shape(v)[0] == N else v)
-             for k, v in result.extra.items()}
+    extra = {
+        k: (v[a:b] if np.ndim(v) and np.shape(v)[0] == N else v) for k, v in result.extra.items()
+    }
     return dataclasses.replace(result, **cut, extra=extra)
 
 
@@ -97,14 +98,31 @@ def change_metrics(result, threshold: float = RECOVERY_THRESHOLD) -> list[dict[s
     out = []
     for k, (what, at) in enumerate(changes):
         rt = recovery_time(t, result.e, at, threshold)
-        out.append({"change": what, "at": at, "before": wins[k], "after": wins[k + 1],
-                    "recovery_time": rt, "recovery": "never" if math.isnan(rt) else "recovered"})
+        out.append(
+            {
+                "change": what,
+                "at": at,
+                "before": wins[k],
+                "after": wins[k + 1],
+                "recovery_time": rt,
+                "recovery": "never" if math.isnan(rt) else "recovered",
+            }
+        )
     return clean(out)
 
 
-def write_run(folder: Path, result, *, plots: bool = True, prefix: str = "",
-              torque_limit=None, settings=(), recovery_threshold: float = RECOVERY_THRESHOLD,
-              fmt: str = "png", pool=None) -> dict:
+def write_run(
+    folder: Path,
+    result,
+    *,
+    plots: bool = True,
+    prefix: str = "",
+    torque_limit=None,
+    settings=(),
+    recovery_threshold: float = RECOVERY_THRESHOLD,
+    fmt: str = "png",
+    pool=None,
+) -> dict:
     """Write ``metrics.json`` (with the ``units`` of its entries, and ``changes``: the metrics
     before and after each change of the plant and the recovery time, :func:`change_metrics`
     with ``recovery_threshold`` in rad), ``timeseries.csv`` (the columns of
@@ -124,26 +142,38 @@ def write_run(folder: Path, result, *, plots: bool = True, prefix: str = "",
     metrics = annotate_metrics(result.metrics(), result)
     metrics["changes"] = change_metrics(result, recovery_threshold)
     metrics["recovery_threshold"] = float(recovery_threshold)
-    metrics["units"] = {**metrics["units"], "recovery_threshold": "rad", "changes": (
-        "s (at, from, to, recovery_time); " + ", ".join(
-            f"{k}: {UNITS[k]}" for k in UNITS if k != "recovery_time"))}
+    metrics["units"] = {
+        **metrics["units"],
+        "recovery_threshold": "rad",
+        "changes": (
+            "s (at, from, to, recovery_time); "
+            + ", ".join(f"{k}: {UNITS[k]}" for k in UNITS if k != "recovery_time")
+        ),
+    }
     write_json(folder / f"{prefix}metrics.json", metrics)
     if result.scenario is not None:  # what made the run: it reruns unchanged
         write_json(folder / f"{prefix}scenario.json", result.scenario)
-    write_json(folder / f"{prefix}run.json", {
-        "adaptarm_version": result.version,
-        "controller": result.controller,
-        "torque_limit": None if torque_limit is None else [
-            float(v) if math.isfinite(v) else None for v in np.asarray(torque_limit, float).tolist()
-        ],
-        "solver": result.solver,
-        "set": [s.record() for s in settings],
-    })
+    write_json(
+        folder / f"{prefix}run.json",
+        {
+            "adaptarm_version": result.version,
+            "controller": result.controller,
+            "torque_limit": None
+            if torque_limit is None
+            else [
+                float(v) if math.isfinite(v) else None
+                for v in np.asarray(torque_limit, float).tolist()
+            ],
+            "solver": result.solver,
+            "set": [s.record() for s in settings],
+        },
+    )
     header, table = result.columns()
     write_csv(folder / f"{prefix}timeseries.csv", header, table)
     if plots:
         from adaptarm import plots as _plots
 
-        _plots.run_figures(result, folder, prefix=prefix, fmt=fmt, tau_limit=torque_limit,
-                           pool=pool)
+        _plots.run_figures(
+            result, folder, prefix=prefix, fmt=fmt, tau_limit=torque_limit, pool=pool
+        )
     return metrics

@@ -34,10 +34,13 @@ def keyname(k: str) -> str:
 
     return _keyname(k)
 
+
 #: what ``--help`` says of ``--set`` (each command adds what its keys address)
-HELP = ("change one key of the input before it is validated (VALUE is TOML: 2.0, '[10, 10]', "
-        "'{ lambda = 5 }'; a bare word is a string); repeatable, a later one of the same key "
-        "wins")
+HELP = (
+    "change one key of the input before it is validated (VALUE is TOML: 2.0, '[10, 10]', "
+    "'{ lambda = 5 }'; a bare word is a string); repeatable, a later one of the same key "
+    "wins"
+)
 
 # a VALUE that starts like one of TOML's compound or quoted values is not taken as a word
 _NOT_A_WORD = tuple("[{\"'")
@@ -87,7 +90,7 @@ def _key_path(key: str) -> tuple[str, ...] | None:
     while isinstance(node, dict):
         if len(node) != 1:
             return None
-        (k, node), = node.items()
+        ((k, node),) = node.items()
         parts.append(k)
     return tuple(parts) if type(node) is int and node == 0 else None
 
@@ -95,15 +98,16 @@ def _key_path(key: str) -> tuple[str, ...] | None:
 def _value(text: str, given: str):
     """VALUE as TOML, or as a string where it is a bare word that TOML does not read."""
     if not text:
-        raise ScenarioError(f"--set {given}: VALUE is empty (write \"\" for an empty string)")
+        raise ScenarioError(f'--set {given}: VALUE is empty (write "" for an empty string)')
     if "\n" in text or "\r" in text:
         raise ScenarioError(f"--set {given}: VALUE must be one TOML value on one line")
     try:
         doc = tomllib.loads(f"v = {text}")
     except tomllib.TOMLDecodeError as exc:
         if text.startswith(_NOT_A_WORD):
-            raise ScenarioError(f"--set {given}: VALUE {text!r} is not a valid TOML value "
-                                f"({exc})") from None
+            raise ScenarioError(
+                f"--set {given}: VALUE {text!r} is not a valid TOML value ({exc})"
+            ) from None
         return text  # a bare word: a string
     if list(doc) != ["v"]:
         raise ScenarioError(f"--set {given}: VALUE must be one TOML value")
@@ -128,12 +132,14 @@ def parse_setting(text: str) -> Setting:
     if "=" not in text:
         raise ScenarioError(f"--set {shown}: must be KEY=VALUE, e.g. --set controller.gamma=2.0")
     for m in re.finditer("=", text):
-        path = _key_path(text[:m.start()].strip())
+        path = _key_path(text[: m.start()].strip())
         if path is not None:
-            return Setting(shown, path, _value(text[m.end():].strip(), shown))
+            return Setting(shown, path, _value(text[m.end() :].strip(), shown))
     key = text.split("=", 1)[0].strip()
-    raise ScenarioError(f"--set {shown}: {key!r} is not a key (give a dotted name such as "
-                        f"controller.gamma, with \"quotes\" around a part that holds a dot)")
+    raise ScenarioError(
+        f"--set {shown}: {key!r} is not a key (give a dotted name such as "
+        f'controller.gamma, with "quotes" around a part that holds a dot)'
+    )
 
 
 def _put(table: dict, setting: Setting, path: tuple[str, ...]) -> None:
@@ -143,17 +149,22 @@ def _put(table: dict, setting: Setting, path: tuple[str, ...]) -> None:
         if sub is None and part not in node:
             sub = node[part] = {}
         if not isinstance(sub, dict):
-            where = ".".join(keyname(p) for p in path[:i + 1])
-            raise ScenarioError(f"--set {setting.text}: {where} is not a table (it is "
-                                f"{' '.join(repr(sub).split())[:60]}), so it has no key "
-                                f"{keyname(path[i + 1])!r}")
+            where = ".".join(keyname(p) for p in path[: i + 1])
+            raise ScenarioError(
+                f"--set {setting.text}: {where} is not a table (it is "
+                f"{' '.join(repr(sub).split())[:60]}), so it has no key "
+                f"{keyname(path[i + 1])!r}"
+            )
         node = sub
     node[path[-1]] = copy.deepcopy(setting.value)
 
 
-def apply_settings(table: Mapping[str, Any], texts: Sequence[str], *,
-                   route: Callable[[tuple[str, ...]], tuple[str, ...]] | None = None
-                   ) -> tuple[dict, list[Setting]]:
+def apply_settings(
+    table: Mapping[str, Any],
+    texts: Sequence[str],
+    *,
+    route: Callable[[tuple[str, ...]], tuple[str, ...]] | None = None,
+) -> tuple[dict, list[Setting]]:
     """Parse every ``--set`` text and apply them in order to a copy of ``table``.
 
     Parameters
@@ -196,10 +207,12 @@ def _names(message: str, setting: Setting) -> bool:
     return False
 
 
-def load_with_settings(load: Callable[[Callable[[dict], dict] | None], T],
-                       texts: Sequence[str], *,
-                       route: Callable[[tuple[str, ...]], tuple[str, ...]] | None = None
-                       ) -> tuple[T, list[Setting]]:
+def load_with_settings(
+    load: Callable[[Callable[[dict], dict] | None], T],
+    texts: Sequence[str],
+    *,
+    route: Callable[[tuple[str, ...]], tuple[str, ...]] | None = None,
+) -> tuple[T, list[Setting]]:
     """Validate an input with its ``--set`` changes, naming the ``--set`` in an error.
 
     Parameters
@@ -256,9 +269,21 @@ def load_with_settings(load: Callable[[Callable[[dict], dict] | None], T],
 def add_set_option(p, addresses: str) -> None:
     """Add the repeatable ``--set KEY=VALUE`` to the argparse parser ``p``; ``addresses``
     says what its keys address (appended to :data:`HELP`)."""
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="set",
-                   help=f"{HELP}; {addresses}")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        dest="set",
+        help=f"{HELP}; {addresses}",
+    )
 
 
-__all__ = ["Setting", "parse_setting", "apply_settings", "load_with_settings", "add_set_option",
-           "HELP"]
+__all__ = [
+    "Setting",
+    "parse_setting",
+    "apply_settings",
+    "load_with_settings",
+    "add_set_option",
+    "HELP",
+]

@@ -32,10 +32,17 @@ class Bar:
         from tqdm import tqdm
 
         self.close()
-        self._bar = tqdm(total=round(duration, 6), desc=self.desc, unit="s", file=self.file,
-                         delay=self.delay, dynamic_ncols=True, leave=False,
-                         bar_format="{desc}: {percentage:3.0f}%|{bar}| t = {n:.3g}/{total:.3g} s "
-                                    "[{elapsed}<{remaining}, {rate_fmt}]")
+        self._bar = tqdm(
+            total=round(duration, 6),
+            desc=self.desc,
+            unit="s",
+            file=self.file,
+            delay=self.delay,
+            dynamic_ncols=True,
+            leave=False,
+            bar_format="{desc}: {percentage:3.0f}%|{bar}| t = {n:.3g}/{total:.3g} s "
+            "[{elapsed}<{remaining}, {rate_fmt}]",
+        )
         self._last = 0.0
         self._next = 0.0
 

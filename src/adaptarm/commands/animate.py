@@ -18,17 +18,32 @@ def add_parser(sub) -> None:
     """Register ``adaptarm animate``."""
     import argparse
 
-    p = sub.add_parser("animate", help="animate a run folder (GIF or MP4)", description=__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "animate",
+        help="animate a run folder (GIF or MP4)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("run_dir", metavar="RUN_DIR", help="output folder of adaptarm run or paper")
-    p.add_argument("--speed", type=float, default=1.0,
-                   help="simulated seconds per second of animation (default 1: real time)")
-    p.add_argument("--out", default=None, metavar="FILE",
-                   help="animation file, .gif or .mp4 (default RUN_DIR/animation.gif, the only "
-                        "one embedded in RUN_DIR/report.html; any other FILE leaves every "
-                        "report.html unchanged)")
-    p.add_argument("--run", default=None,
-                   help="which run of a paper folder (adaptive or non_adaptive; default adaptive)")
+    p.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        help="simulated seconds per second of animation (default 1: real time)",
+    )
+    p.add_argument(
+        "--out",
+        default=None,
+        metavar="FILE",
+        help="animation file, .gif or .mp4 (default RUN_DIR/animation.gif, the only "
+        "one embedded in RUN_DIR/report.html; any other FILE leaves every "
+        "report.html unchanged)",
+    )
+    p.add_argument(
+        "--run",
+        default=None,
+        help="which run of a paper folder (adaptive or non_adaptive; default adaptive)",
+    )
     p.set_defaults(func=main)
 
 
@@ -40,12 +55,16 @@ def main(args) -> int:
     from adaptarm.report_html import ANIMATION, REPORT
 
     info = animate_folder(args.run_dir, out=args.out, speed=args.speed, run=args.run)
-    print(f"adaptarm: wrote {info['file']} ({info['frames']} frames at {info['fps']} fps, "
-          f"{info['speed']:.3g}x real time)")
+    print(
+        f"adaptarm: wrote {info['file']} ({info['frames']} frames at {info['fps']} fps, "
+        f"{info['speed']:.3g}x real time)"
+    )
     report = Path(args.run_dir) / REPORT
     if info["embedded"]:
         print(f"adaptarm: embedded it in {report}")
     elif report.exists():
-        print(f"adaptarm: {report} is unchanged (it embeds only "
-              f"{Path(args.run_dir) / ANIMATION}, the default --out)")
+        print(
+            f"adaptarm: {report} is unchanged (it embeds only "
+            f"{Path(args.run_dir) / ANIMATION}, the default --out)"
+        )
     return 0

@@ -10,14 +10,22 @@ from ._study import add_study_options
 
 def add_parser(sub) -> None:
     """Register ``adaptarm compare``."""
-    p = sub.add_parser("compare", help="compare control laws over robots, conditions and seeds",
-                       description=__doc__)
+    p = sub.add_parser(
+        "compare",
+        help="compare control laws over robots, conditions and seeds",
+        description=__doc__,
+    )
     p.add_argument("suite_file", nargs="?", metavar="SUITE.toml", help="suite TOML file")
-    p.add_argument("--suite", default=None, metavar="NAME",
-                   help="a built-in suite instead of a file (e.g. 'standard')")
+    p.add_argument(
+        "--suite",
+        default=None,
+        metavar="NAME",
+        help="a built-in suite instead of a file (e.g. 'standard')",
+    )
     p.add_argument("--out", required=True, help="output folder")
-    add_set_option(p, "KEY is a key of the suite file's tables: --set seeds=5, "
-                      "--set laws.adaptive.gamma=2.0")
+    add_set_option(
+        p, "KEY is a key of the suite file's tables: --set seeds=5, --set laws.adaptive.gamma=2.0"
+    )
     add_study_options(p)
     p.set_defaults(func=main)
 
@@ -35,22 +43,34 @@ def main(args) -> int:
         raise CompareError("give either a suite file or --suite NAME (e.g. --suite standard)")
     path = args.suite_file if args.suite is None else suite_path(args.suite)
     spec, _ = load_with_settings(lambda edit: _load(path, edit), args.set)
-    backend = make_backend(args.backend, workers=args.workers, scheduler=args.scheduler,
-                           timeout=args.connect_timeout)
+    backend = make_backend(
+        args.backend, workers=args.workers, scheduler=args.scheduler, timeout=args.connect_timeout
+    )
     try:
-        res = run_compare(spec, args.out, backend=backend, resume=args.resume,
-                          progress=not args.no_progress, plots=not args.no_plots,
-                          command=getattr(args, "command_line", None),
-                          fmt=getattr(args, "figure_format", "png"))
+        res = run_compare(
+            spec,
+            args.out,
+            backend=backend,
+            resume=args.resume,
+            progress=not args.no_progress,
+            plots=not args.no_plots,
+            command=getattr(args, "command_line", None),
+            fmt=getattr(args, "figure_format", "png"),
+        )
     except KeyboardInterrupt:
         from pathlib import Path
 
         if (Path(args.out).expanduser() / "chunks").is_dir():
-            print(f"adaptarm: compare interrupted; finished chunks are kept in {args.out}/chunks, "
-                  f"rerun with --resume to finish", file=sys.stderr)
+            print(
+                f"adaptarm: compare interrupted; finished chunks are kept in {args.out}/chunks, "
+                f"rerun with --resume to finish",
+                file=sys.stderr,
+            )
         raise
-    print(f"adaptarm: wrote {res.out} ({res.runs} runs: {res.ran} run now, {res.reused} "
-          f"resumed, {res.failed} failed)")
+    print(
+        f"adaptarm: wrote {res.out} ({res.runs} runs: {res.ran} run now, {res.reused} "
+        f"resumed, {res.failed} failed)"
+    )
     return 0
 
 

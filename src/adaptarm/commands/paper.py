@@ -13,13 +13,20 @@ def add_parser(sub) -> None:
     p = sub.add_parser("paper", help="reproduce the paper's Section 4 study", description=__doc__)
     p.add_argument("--out", default="paper-out", help="output folder (default: paper-out)")
     p.add_argument("--duration", type=float, default=None, help="horizon in s (default 5)")
-    add_set_option(p, "KEY is a key of the paper's scenario (as examples/paper.toml), changed "
-                      "in both runs: --set 'controller.Ki=[0, 0]'")
+    add_set_option(
+        p,
+        "KEY is a key of the paper's scenario (as examples/paper.toml), changed "
+        "in both runs: --set 'controller.Ki=[0, 0]'",
+    )
     p.add_argument("--no-plots", action="store_true", help="skip the figures (and animation)")
-    p.add_argument("--no-animation", action="store_true",
-                   help="skip animation.gif (the adaptive run's motion)")
-    p.add_argument("--quiet", action="store_true",
-                   help="no progress bar (shown on a terminal for runs longer than 2 s)")
+    p.add_argument(
+        "--no-animation", action="store_true", help="skip animation.gif (the adaptive run's motion)"
+    )
+    p.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress bar (shown on a terminal for runs longer than 2 s)",
+    )
     p.set_defaults(func=main)
 
 
@@ -36,12 +43,15 @@ def main(args) -> int:
     if args.duration is not None and not (args.duration > 0 and args.duration < float("inf")):
         raise ScenarioError(f"--duration must be positive and finite, got {args.duration}")
     if args.duration is not None and any(
-            parse_setting(text).path == ("simulation", "duration") for text in args.set):
-        raise ScenarioError("give the horizon by --duration or by --set simulation.duration, "
-                            "not both")
+        parse_setting(text).path == ("simulation", "duration") for text in args.set
+    ):
+        raise ScenarioError(
+            "give the horizon by --duration or by --set simulation.duration, not both"
+        )
     check_output_dir(args.out, "paper")
     scenarios, settings = load_with_settings(
-        lambda edit: paper_scenarios(args.duration, edit=edit), args.set)
+        lambda edit: paper_scenarios(args.duration, edit=edit), args.set
+    )
     plots = not args.no_plots
     # the figure workers load Matplotlib while the runs are simulated
     with FigurePool(enabled=plots) as pool:
@@ -52,12 +62,18 @@ def main(args) -> int:
             if plots and not args.no_animation:  # the longest job: first
                 from adaptarm.animate import motion_of, render
 
-                animation = pool.submit(render, motion_of(results["adaptive"], "adaptive"),
-                                        Path(tmp) / "animation.gif")
+                animation = pool.submit(
+                    render, motion_of(results["adaptive"], "adaptive"), Path(tmp) / "animation.gif"
+                )
             try:
-                metrics = write_paper(Path(tmp), results, plots=plots, pool=pool,
-                                      fmt=getattr(args, "figure_format", "png"),
-                                      settings=settings)
+                metrics = write_paper(
+                    Path(tmp),
+                    results,
+                    plots=plots,
+                    pool=pool,
+                    fmt=getattr(args, "figure_format", "png"),
+                    settings=settings,
+                )
             finally:
                 wait_all([animation] if animation is not None else [])
             _report(Path(tmp), results, command=getattr(args, "command_line", None))
@@ -74,7 +90,11 @@ def _report(folder: Path, results: dict, *, command: str | None) -> None:
     from adaptarm.report_html import write_report
 
     captions = {fname: caption for fname, (_, _, caption) in PAPER_FIGURES.items()}
-    captions.update({"lyapunov.png": "Lyapunov function V(t) of Eq. (A1), adaptive run",
-                     "error_adaptive.png": "|e(t)|, adaptive",
-                     "error_non_adaptive.png": "|e(t)|, non-adaptive"})
+    captions.update(
+        {
+            "lyapunov.png": "Lyapunov function V(t) of Eq. (A1), adaptive run",
+            "error_adaptive.png": "|e(t)|, adaptive",
+            "error_non_adaptive.png": "|e(t)|, non-adaptive",
+        }
+    )
     write_report(folder, "paper", results=results, figures=captions, command=command)

@@ -8,13 +8,21 @@ from __future__ import annotations
 #: works on the core install.
 BUILTIN_TABLE: tuple[tuple[str, int, int, str], ...] = (
     ("two-link-paper", 2, 8, "planar two-link arm of the paper's Section 4 (Table 1), analytic"),
-    ("planar-3link", 3, 15,
-     "planar three-link chain in a vertical plane (example link data), analytic"),
+    (
+        "planar-3link",
+        3,
+        15,
+        "planar three-link chain in a vertical plane (example link data), analytic",
+    ),
     ("panda", 7, 185, "Franka Emika Panda, 7 arm joints (fingers locked), example-robot-data URDF"),
     ("ur5", 6, 136, "Universal Robots UR5, 6 joints, example-robot-data URDF"),
     ("xarm7", 7, 188, "UFactory xArm7, 7 joints, example-robot-data URDF"),
-    ("kinova", 6, 137,
-     "Kinova Jaco 2 (j2s6s200), 6 joints of which 3 continuous, example-robot-data URDF"),
+    (
+        "kinova",
+        6,
+        137,
+        "Kinova Jaco 2 (j2s6s200), 6 joints of which 3 continuous, example-robot-data URDF",
+    ),
     ("double-pendulum", 2, 9, "2-DoF double pendulum in a vertical plane, example-robot-data URDF"),
 )
 
@@ -26,7 +34,8 @@ def add_parser(sub) -> None:
         "--markdown", action="store_true", help="print a Markdown table (for the README)"
     )
     p.add_argument(
-        "--compute", action="store_true",
+        "--compute",
+        action="store_true",
         help="build every robot and count its parameters (needs the urdf extra; slower)",
     )
     p.set_defaults(func=main)

@@ -18,14 +18,25 @@ def add_parser(sub) -> None:
     p = sub.add_parser("run", help="run one scenario file", description=__doc__)
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--out", required=True, help="output folder (replaced atomically)")
-    add_set_option(p, "KEY is a key of the scenario file: --set controller.gamma=2.0, "
-                      "--set 'controller.K=[10, 10]'")
-    p.add_argument("--recovery-threshold", type=float, default=RECOVERY_THRESHOLD, metavar="RAD",
-                   help="bound on |e| of the recovery time after a payload change or a step of "
-                        f"A (default {RECOVERY_THRESHOLD:g} rad, as adaptarm compare)")
+    add_set_option(
+        p,
+        "KEY is a key of the scenario file: --set controller.gamma=2.0, "
+        "--set 'controller.K=[10, 10]'",
+    )
+    p.add_argument(
+        "--recovery-threshold",
+        type=float,
+        default=RECOVERY_THRESHOLD,
+        metavar="RAD",
+        help="bound on |e| of the recovery time after a payload change or a step of "
+        f"A (default {RECOVERY_THRESHOLD:g} rad, as adaptarm compare)",
+    )
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
-    p.add_argument("--quiet", action="store_true",
-                   help="no progress bar (shown on a terminal for runs longer than 2 s)")
+    p.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress bar (shown on a terminal for runs longer than 2 s)",
+    )
     p.set_defaults(func=main)
 
 
@@ -44,8 +55,10 @@ def main(args) -> int:
     from ._progress import progress_bar
 
     if not (args.recovery_threshold > 0 and math.isfinite(args.recovery_threshold)):
-        raise ScenarioError(f"--recovery-threshold must be positive and finite (rad), got "
-                            f"{args.recovery_threshold:g}")
+        raise ScenarioError(
+            f"--recovery-threshold must be positive and finite (rad), got "
+            f"{args.recovery_threshold:g}"
+        )
     check_output_dir(args.out, "run")
     scn, settings = load_with_settings(lambda edit: _load(args.scenario, edit), args.set)
     # the figure workers load Matplotlib while the run is simulated
@@ -53,10 +66,16 @@ def main(args) -> int:
         with progress_bar(args.quiet):
             result = adaptarm.simulate(scn)
         with output_folder(args.out, "run") as tmp:
-            write_run(Path(tmp), result, plots=not args.no_plots,
-                      torque_limit=torque_limit_of(scn), settings=settings,
-                      recovery_threshold=args.recovery_threshold, pool=pool,
-                      fmt=getattr(args, "figure_format", "png"))
+            write_run(
+                Path(tmp),
+                result,
+                plots=not args.no_plots,
+                torque_limit=torque_limit_of(scn),
+                settings=settings,
+                recovery_threshold=args.recovery_threshold,
+                pool=pool,
+                fmt=getattr(args, "figure_format", "png"),
+            )
             _report(Path(tmp), getattr(args, "command_line", None))
     print(f"adaptarm: wrote {args.out}")
     return 0

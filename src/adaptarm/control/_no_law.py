@@ -22,6 +22,7 @@ def user_point(q, qd, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, a):  # pragma: no
 
 
 @njit(inline="always")
-def user_rate(q, qd, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, Psi, z, P_hat, x_f, C, tau, dz,
-              dP_hat, dx_f):  # pragma: no cover - never called (USER is False)
+def user_rate(
+    q, qd, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, Psi, z, P_hat, x_f, C, tau, dz, dP_hat, dx_f
+):  # pragma: no cover - never called (USER is False)
     pass

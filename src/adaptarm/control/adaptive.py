@@ -116,7 +116,8 @@ class AdaptiveController(Controller):
             _check_block_diagonal(self.Gamma, model.blocks)
         self._gamma_diag = self.Gamma.diagonal().copy() if diagonal else None
         self.P_hat0 = (
-            np.zeros(p) if P_hat0 is None
+            np.zeros(p)
+            if P_hat0 is None
             else finite_vector("P_hat0 (initial_parameters)", P_hat0, p)
         )
         if not self.adapt:
@@ -152,8 +153,9 @@ class AdaptiveController(Controller):
         L, q, qd, x, e, ed, r, qr_d, qr_dd, tau, dx = self.kernel_signals(q, qd, ref, x)
         Psi = np.ascontiguousarray(self.model.regressor(q, qd, qr_d, qr_dd), dtype=float)
         ints, F = self.flat_arrays()
-        kn.adaptive_law_flat(Psi, r, x[:n], x[n:n + p], ints, F, self.filter.order, tau, dx[:n],
-                             dx[n:n + p])
+        kn.adaptive_law_flat(
+            Psi, r, x[:n], x[n : n + p], ints, F, self.filter.order, tau, dx[:n], dx[n : n + p]
+        )
         return tau, dx
 
     @property
@@ -165,8 +167,14 @@ class AdaptiveController(Controller):
 
     def _make_arrays(self) -> kn.LawArrays:
         p = self.n_parameters
-        fields = dict(law=kn.LAW_ADAPTIVE, K=self.K, Ki=self.Ki, gamma_mode=self.gamma_mode,
-                      Gamma=self.Gamma, P_hat0=self.P_hat0)
+        fields = dict(
+            law=kn.LAW_ADAPTIVE,
+            K=self.K,
+            Ki=self.Ki,
+            gamma_mode=self.gamma_mode,
+            Gamma=self.Gamma,
+            P_hat0=self.P_hat0,
+        )
         if self.robust is not None:
             fields.update(self.robust.arrays(self.dof, p))
         if self.anti_windup == "conditional":
@@ -196,7 +204,7 @@ class AdaptiveController(Controller):
             q = ML * gd
             if (q != 0).all():
                 Q_inv = np.zeros((q.size, q.size))
-                Q_inv.flat[::q.size + 1] = 1.0 / q
+                Q_inv.flat[:: q.size + 1] = 1.0 / q
                 return np.ascontiguousarray(LKi), ML, Q_inv
         Q = ML[:, None] * self.Gamma
         if not _symmetric(Q):
@@ -212,8 +220,9 @@ class AdaptiveController(Controller):
         out.update(
             K=self.K.tolist(),
             Ki=self.Ki.tolist(),
-            Gamma=(self._gamma_diag.tolist() if self._gamma_diag is not None
-                   else self.Gamma.tolist()),
+            Gamma=(
+                self._gamma_diag.tolist() if self._gamma_diag is not None else self.Gamma.tolist()
+            ),
             P_hat0=self.P_hat0.tolist(),
         )
         return out

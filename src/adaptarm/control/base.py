@@ -43,23 +43,50 @@ def _law_defaults(n: int, p: int) -> dict:
     that every law of that size shares (made once)."""
     d = _DEFAULTS.get((n, p))
     if d is None:
-        zn, zp, znn, zpp, tl = np.zeros(n), np.zeros(p), np.zeros((n, n)), np.zeros((p, p)), \
-            np.full(n, np.inf)
+        zn, zp, znn, zpp, tl = (
+            np.zeros(n),
+            np.zeros(p),
+            np.zeros((n, n)),
+            np.zeros((p, p)),
+            np.full(n, np.inf),
+        )
         for a in (zn, zp, znn, zpp, tl):
             a.setflags(write=False)
         d = _DEFAULTS[(n, p)] = dict(
-            lam_f=0.0, kappa=0.0, ls=0, n_stack=0, record_tol=0.0, law=kn.LAW_ADAPTIVE,
-            K=znn, Ki=znn, Kp=znn, Kv=znn, gamma_mode=kn.GAMMA_FROZEN, Gamma=zpp,
-            robust=kn.ROBUST_NONE, robust_gain=0.0, P_hat0=zp, lower=zp, upper=zp, eps=zp,
-            width=zn, windup=kn.WINDUP_NONE, torque_limit=tl,
+            lam_f=0.0,
+            kappa=0.0,
+            ls=0,
+            n_stack=0,
+            record_tol=0.0,
+            law=kn.LAW_ADAPTIVE,
+            K=znn,
+            Ki=znn,
+            Kp=znn,
+            Kv=znn,
+            gamma_mode=kn.GAMMA_FROZEN,
+            Gamma=zpp,
+            robust=kn.ROBUST_NONE,
+            robust_gain=0.0,
+            P_hat0=zp,
+            lower=zp,
+            upper=zp,
+            eps=zp,
+            width=zn,
+            windup=kn.WINDUP_NONE,
+            torque_limit=tl,
         )
     return d
 
 
 #: the scenario's names of a controller's keywords -> the names the classes had first (both
 #: work; :func:`scenario_names`)
-ALIASES = {"gamma": "Gamma", "initial_parameters": "P_hat0", "input_scaling_estimate": "A_hat",
-           "prediction_filter": "lam_f", "prediction_gain": "kappa"}
+ALIASES = {
+    "gamma": "Gamma",
+    "initial_parameters": "P_hat0",
+    "input_scaling_estimate": "A_hat",
+    "prediction_filter": "lam_f",
+    "prediction_gain": "kappa",
+}
 
 
 def scenario_names(init):
@@ -116,10 +143,24 @@ class Controller:
         e, ed, r, qr_d, qr_dd = np.empty((5, n))
         tau = np.empty(n)
         dx = np.empty(self.n_states)
-        kn.filter_signals_jit(q, qd, np.ascontiguousarray(ref.q_d, dtype=float),
-                              np.ascontiguousarray(ref.qd_d, dtype=float),
-                              np.ascontiguousarray(ref.qdd_d, dtype=float), x[n + p:], L.c,
-                              L.A_f, L.B_f, L.C_f, e, ed, r, qr_d, qr_dd, dx[n + p:])
+        kn.filter_signals_jit(
+            q,
+            qd,
+            np.ascontiguousarray(ref.q_d, dtype=float),
+            np.ascontiguousarray(ref.qd_d, dtype=float),
+            np.ascontiguousarray(ref.qdd_d, dtype=float),
+            x[n + p :],
+            L.c,
+            L.A_f,
+            L.B_f,
+            L.C_f,
+            e,
+            ed,
+            r,
+            qr_d,
+            qr_dd,
+            dx[n + p :],
+        )
         return L, q, qd, x, e, ed, r, qr_d, qr_dd, tau, dx
 
     def __init__(self, model: RobotModel, *, A_hat=1.0, filter: ErrorFilter | None = None):
@@ -185,8 +226,11 @@ class Controller:
         f = self.filter
         base = dict(_law_defaults(n, p))
         own = dict(
-            rows=[b.start for b in self.model.blocks] + [p], A_hat_inv=self.A_hat_inv, c=f.c,
-            A_f=f.A_f.reshape(f.order, f.order), B_f=f.B_f.reshape(f.order, n),
+            rows=[b.start for b in self.model.blocks] + [p],
+            A_hat_inv=self.A_hat_inv,
+            c=f.c,
+            A_f=f.A_f.reshape(f.order, f.order),
+            B_f=f.B_f.reshape(f.order, n),
             C_f=f.C_f.reshape(n, f.order),
         )
         own.update(fields)

@@ -70,40 +70,65 @@ def initial_estimates(ctrl: Mapping[str, Any], model) -> tuple[Any, Any]:
 
 def _computed_torque(cls, ctrl, model, *, filter: ErrorFilter, torque_limit=None) -> Controller:
     A_hat, _ = initial_estimates(ctrl, model)
-    return cls(model, A_hat=A_hat, Kp=ctrl["Kp"], Kv=ctrl["Kv"],
-               model_parameters=ctrl["model_parameters"], filter=filter)
+    return cls(
+        model,
+        A_hat=A_hat,
+        Kp=ctrl["Kp"],
+        Kv=ctrl["Kv"],
+        model_parameters=ctrl["model_parameters"],
+        filter=filter,
+    )
 
 
-def _adaptive(ctrl, model, *, filter: ErrorFilter, torque_limit=None,
-              adapt: bool = True) -> Controller:
+def _adaptive(
+    ctrl, model, *, filter: ErrorFilter, torque_limit=None, adapt: bool = True
+) -> Controller:
     A_hat, P_hat0 = initial_estimates(ctrl, model)
     robust = make_robust(ctrl.get("robust"), model.dof)
     anti_windup = ctrl.get("anti_windup", "none")
     return AdaptiveController(
-        model, Gamma=ctrl["gamma"] if adapt else 1.0, adapt=adapt, robust=robust,
-        torque_limit=torque_limit if anti_windup != "none" else None, anti_windup=anti_windup,
-        A_hat=A_hat, K=ctrl["K"], Ki=ctrl["Ki"], P_hat0=P_hat0, filter=filter,
+        model,
+        Gamma=ctrl["gamma"] if adapt else 1.0,
+        adapt=adapt,
+        robust=robust,
+        torque_limit=torque_limit if anti_windup != "none" else None,
+        anti_windup=anti_windup,
+        A_hat=A_hat,
+        K=ctrl["K"],
+        Ki=ctrl["Ki"],
+        P_hat0=P_hat0,
+        filter=filter,
     )
 
 
 def _slotine_li(ctrl, model, *, filter: ErrorFilter, torque_limit=None) -> Controller:
     _, P_hat0 = initial_estimates(ctrl, model)
     robust = make_robust(ctrl.get("robust"), model.dof)
-    return SlotineLiController(model, K=ctrl["K"], Gamma=ctrl["gamma"], P_hat0=P_hat0,
-                               filter=filter, robust=robust)
+    return SlotineLiController(
+        model, K=ctrl["K"], Gamma=ctrl["gamma"], P_hat0=P_hat0, filter=filter, robust=robust
+    )
 
 
 def _prediction_error(ctrl, model, *, filter: ErrorFilter, torque_limit=None) -> Controller:
     """Composite adaptation or concurrent learning (the laws with a prediction error)."""
     A_hat, P_hat0 = initial_estimates(ctrl, model)
     robust = make_robust(ctrl.get("robust"), model.dof)
-    common = dict(A_hat=A_hat, K=ctrl["K"], Ki=ctrl["Ki"], P_hat0=P_hat0, filter=filter,
-                  Gamma=ctrl["gamma"], robust=robust, lam_f=ctrl["prediction_filter"],
-                  kappa=ctrl["prediction_gain"])
+    common = dict(
+        A_hat=A_hat,
+        K=ctrl["K"],
+        Ki=ctrl["Ki"],
+        P_hat0=P_hat0,
+        filter=filter,
+        Gamma=ctrl["gamma"],
+        robust=robust,
+        lam_f=ctrl["prediction_filter"],
+        kappa=ctrl["prediction_gain"],
+    )
     if ctrl["law"] == "composite":
         return CompositeController(model, least_squares=ctrl["least_squares"], **common)
-    return ConcurrentLearningController(model, stack_size=ctrl["stack_size"],
-                                        record_tol=ctrl["record_tol"], **common)
+    return ConcurrentLearningController(
+        model, stack_size=ctrl["stack_size"], record_tol=ctrl["record_tol"], **common
+    )
 
 
 _ADAPTIVE = ("K", "Ki", "initial_parameters", "input_scaling_estimate")
@@ -111,17 +136,26 @@ _MODEL_BASED = ("Kp", "Kv", "model_parameters", "input_scaling_estimate")
 _PREDICTION = _ADAPTIVE + ("gamma", "robust", "prediction_filter", "prediction_gain")
 
 #: the built-in laws by name, in the order the messages list them
-CATALOGUE: dict[str, Law] = {law.name: law for law in (
-    Law("adaptive", _ADAPTIVE + ("anti_windup", "gamma", "robust"), _adaptive),
-    Law("non-adaptive", _ADAPTIVE + ("anti_windup",), functools.partial(_adaptive, adapt=False)),
-    Law("computed-torque", _MODEL_BASED,
-        functools.partial(_computed_torque, ComputedTorqueController)),
-    Law("pd-gravity", _MODEL_BASED, functools.partial(_computed_torque, PDGravityController)),
-    Law("slotine-li", ("K", "initial_parameters", "gamma", "robust"), _slotine_li,
-        ordinary=True),
-    Law("composite", _PREDICTION + ("least_squares",), _prediction_error),
-    Law("concurrent-learning", _PREDICTION + ("stack_size", "record_tol"), _prediction_error),
-)}
+CATALOGUE: dict[str, Law] = {
+    law.name: law
+    for law in (
+        Law("adaptive", _ADAPTIVE + ("anti_windup", "gamma", "robust"), _adaptive),
+        Law(
+            "non-adaptive", _ADAPTIVE + ("anti_windup",), functools.partial(_adaptive, adapt=False)
+        ),
+        Law(
+            "computed-torque",
+            _MODEL_BASED,
+            functools.partial(_computed_torque, ComputedTorqueController),
+        ),
+        Law("pd-gravity", _MODEL_BASED, functools.partial(_computed_torque, PDGravityController)),
+        Law(
+            "slotine-li", ("K", "initial_parameters", "gamma", "robust"), _slotine_li, ordinary=True
+        ),
+        Law("composite", _PREDICTION + ("least_squares",), _prediction_error),
+        Law("concurrent-learning", _PREDICTION + ("stack_size", "record_tol"), _prediction_error),
+    )
+}
 
 LAWS = tuple(CATALOGUE)
 #: the laws with gradient adaptation of P_hat: they take gamma and the robust options
@@ -130,9 +164,23 @@ GRADIENT_LAWS = tuple(name for name, law in CATALOGUE.items() if "gamma" in law.
 #: keys of some laws only -> the laws that take them (in the order the schema reads them)
 LAW_KEYS: dict[str, tuple[str, ...]] = {
     key: tuple(name for name, law in CATALOGUE.items() if key in law.keys)
-    for key in ("K", "Ki", "initial_parameters", "anti_windup", "gamma", "robust", "Kp", "Kv",
-                "model_parameters", "input_scaling_estimate", "least_squares",
-                "prediction_filter", "prediction_gain", "stack_size", "record_tol")
+    for key in (
+        "K",
+        "Ki",
+        "initial_parameters",
+        "anti_windup",
+        "gamma",
+        "robust",
+        "Kp",
+        "Kv",
+        "model_parameters",
+        "input_scaling_estimate",
+        "least_squares",
+        "prediction_filter",
+        "prediction_gain",
+        "stack_size",
+        "record_tol",
+    )
 }
 
 

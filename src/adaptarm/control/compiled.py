@@ -52,8 +52,14 @@ def step_module(kernels: KernelSet | str, *, announce: bool = True, law=None):
     from . import _step
 
     slot, tag = law_slot(law)
-    return bind(_step, kernels, "step", extra={"LAW": slot} if slot else None, tag=tag,
-                announce="the controller step" if announce else None)
+    return bind(
+        _step,
+        kernels,
+        "step",
+        extra={"LAW": slot} if slot else None,
+        tag=tag,
+        announce="the controller step" if announce else None,
+    )
 
 
 def controller_step_for(model, law=None):

@@ -72,14 +72,30 @@ class ComputedTorqueController(Controller):
         tau = np.empty(n)
         dx = np.empty(self.n_states)
         qdd_d = np.ascontiguousarray(ref.qdd_d, dtype=float)
-        kn.filter_signals_jit(q, qd, np.ascontiguousarray(ref.q_d, dtype=float),
-                              np.ascontiguousarray(ref.qd_d, dtype=float), qdd_d, x[n + p:],
-                              L.c, L.A_f, L.B_f, L.C_f, e, ed, r, qr_d, qr_dd, dx[n + p:])
+        kn.filter_signals_jit(
+            q,
+            qd,
+            np.ascontiguousarray(ref.q_d, dtype=float),
+            np.ascontiguousarray(ref.qd_d, dtype=float),
+            qdd_d,
+            x[n + p :],
+            L.c,
+            L.A_f,
+            L.B_f,
+            L.C_f,
+            e,
+            ed,
+            r,
+            qr_d,
+            qr_dd,
+            dx[n + p :],
+        )
         kn.ct_acceleration_jit(qdd_d, e, ed, L.Kp, L.Kv, a)
         Psi = np.ascontiguousarray(self.model.regressor(q, qd, qd, a), dtype=float)
         ints, F = self.flat_arrays()
-        kn.computed_torque_flat(Psi, r, x[n:n + p], ints, F, self.filter.order, tau, dx[:n],
-                                dx[n:n + p])
+        kn.computed_torque_flat(
+            Psi, r, x[n : n + p], ints, F, self.filter.order, tau, dx[:n], dx[n : n + p]
+        )
         return tau, dx
 
     def _make_arrays(self) -> kn.LawArrays:

@@ -25,7 +25,7 @@ def _poly(name: str, coeffs) -> np.ndarray:
     nz = np.flatnonzero(arr)
     if nz.size == 0:
         raise ModelError(f"filter {name} must not be the zero polynomial")
-    return arr[nz[0]:]
+    return arr[nz[0] :]
 
 
 class ErrorFilter:
@@ -62,15 +62,18 @@ class ErrorFilter:
         joint: :meth:`first_order`) or ``{"num": [...], "den": [...]}``
         (:meth:`transfer_functions`); ``dof`` for a single lambda."""
         if not hasattr(table, "keys"):
-            raise ModelError(f"filter must be an ErrorFilter or a table such as "
-                             f"{{'lambda': 5.0}}, got {type(table).__name__}")
+            raise ModelError(
+                f"filter must be an ErrorFilter or a table such as "
+                f"{{'lambda': 5.0}}, got {type(table).__name__}"
+            )
         keys = set(table.keys())
         if keys <= {"lambda"}:
             return cls.first_order(table.get("lambda", 5.0), dof)
         if keys == {"num", "den"}:
             return cls.transfer_functions(table["num"], table["den"])
-        raise ModelError(f"filter table takes lambda, or num and den; got "
-                         f"{', '.join(sorted(map(str, keys)))}")
+        raise ModelError(
+            f"filter table takes lambda, or num and den; got {', '.join(sorted(map(str, keys)))}"
+        )
 
     @classmethod
     def first_order(cls, lam, dof: int | None = None) -> ErrorFilter:
@@ -143,9 +146,9 @@ class ErrorFilter:
         k = 0
         for i, (a, b, cc) in enumerate(blocks):
             o = a.shape[0]
-            A_f[k:k + o, k:k + o] = a
-            B_f[k:k + o, i] = b
-            C_f[i, k:k + o] = cc
+            A_f[k : k + o, k : k + o] = a
+            B_f[k : k + o, i] = b
+            C_f[i, k : k + o] = cc
             k += o
         return cls(cs, A_f, B_f, C_f, description=f"H(s) = N(s)/D(s), num = {num}, den = {den}")
 
@@ -173,10 +176,20 @@ class ErrorFilter:
         asc = np.ascontiguousarray
         out = np.empty((5, self.dof))
         dx_f = np.empty(self.order)
-        filter_signals_jit(asc(q, dtype=float), asc(qd, dtype=float), asc(ref[0], dtype=float),
-                           asc(ref[1], dtype=float), asc(ref[2], dtype=float),
-                           asc(x_f, dtype=float), self.c, self.A_f, self.B_f, self.C_f, *out,
-                           dx_f)
+        filter_signals_jit(
+            asc(q, dtype=float),
+            asc(qd, dtype=float),
+            asc(ref[0], dtype=float),
+            asc(ref[1], dtype=float),
+            asc(ref[2], dtype=float),
+            asc(x_f, dtype=float),
+            self.c,
+            self.A_f,
+            self.B_f,
+            self.C_f,
+            *out,
+            dx_f,
+        )
         return out, dx_f
 
     def __repr__(self) -> str:

@@ -10,8 +10,9 @@ from .._checks import positive_vector as positive_vector  # re-exported
 from ..errors import ModelError
 
 
-def gain_matrix(name: str, value, n: int, *, definite: bool,
-                allow_scalar: bool = True) -> np.ndarray:
+def gain_matrix(
+    name: str, value, n: int, *, definite: bool, allow_scalar: bool = True
+) -> np.ndarray:
     """Return ``value`` as a symmetric (n, n) matrix, checked.
 
     ``value`` may be a scalar (times identity), a length-n vector (diagonal) or an (n, n)

@@ -23,8 +23,10 @@ def excitation_settings(config: dict | None) -> tuple[float, float]:
     ``excitation_threshold`` (default :data:`EXCITATION_THRESHOLD`)."""
     cfg = config or {}
     w, th = cfg.get("excitation_window"), cfg.get("excitation_threshold")
-    return (EXCITATION_WINDOW if w is None else float(w),
-            EXCITATION_THRESHOLD if th is None else float(th))
+    return (
+        EXCITATION_WINDOW if w is None else float(w),
+        EXCITATION_THRESHOLD if th is None else float(th),
+    )
 
 
 __all__ = ["NOT_EXCITED", "EXCITATION_WINDOW", "EXCITATION_THRESHOLD", "excitation_settings"]

@@ -65,11 +65,39 @@ WINDUP_NONE, WINDUP_CONDITIONAL = 0, 1
 #:   the least-squares gain, ``n_stack`` the history stack's size, ``record_tol`` its novelty
 #:   threshold; ``rows`` (n + 1,) the offsets of the row blocks in P (as floats);
 #: - ``work`` (:func:`work_size`): writable scratch of the law's kernels (nothing allocates).
-LawArrays = namedtuple("LawArrays", (
-    "law", "A_hat_inv", "K", "Ki", "Kp", "Kv", "gamma_mode", "Gamma", "robust", "robust_gain",
-    "P_hat0", "lower", "upper", "eps", "width", "windup", "torque_limit", "c", "A_f", "B_f", "C_f",
-    "lam_f", "kappa", "ls", "n_stack", "record_tol", "rows", "work",
-))
+LawArrays = namedtuple(
+    "LawArrays",
+    (
+        "law",
+        "A_hat_inv",
+        "K",
+        "Ki",
+        "Kp",
+        "Kv",
+        "gamma_mode",
+        "Gamma",
+        "robust",
+        "robust_gain",
+        "P_hat0",
+        "lower",
+        "upper",
+        "eps",
+        "width",
+        "windup",
+        "torque_limit",
+        "c",
+        "A_f",
+        "B_f",
+        "C_f",
+        "lam_f",
+        "kappa",
+        "ls",
+        "n_stack",
+        "record_tol",
+        "rows",
+        "work",
+    ),
+)
 
 
 def work_size(n: int, p: int) -> int:
@@ -159,9 +187,30 @@ def clip_box(P_hat, lower, upper):
         P_hat[j] = min(max(P_hat[j], lower[j]), upper[j])
 
 
-def adaptive_law(Psi, r, z, P_hat, A_hat_inv, K, Ki, gamma_mode, Gamma, robust, robust_gain,
-                 P_hat0, lower, upper, eps, width, windup, torque_limit, g_extra, tau, dz,
-                 dP_hat):
+def adaptive_law(
+    Psi,
+    r,
+    z,
+    P_hat,
+    A_hat_inv,
+    K,
+    Ki,
+    gamma_mode,
+    Gamma,
+    robust,
+    robust_gain,
+    P_hat0,
+    lower,
+    upper,
+    eps,
+    width,
+    windup,
+    torque_limit,
+    g_extra,
+    tau,
+    dz,
+    dP_hat,
+):
     r"""Output and state derivative of the paper's controller, Eqs. (17), (18) and (23).
 
     tau = A_hat^-1 [Psi P_hat + K r + Ki z] (17)-(18); z' = r, or with conditional
@@ -337,8 +386,9 @@ def momentum_probes(q, qd, work, o):
     return s
 
 
-def prediction_terms(law, work, n, p, step, lam_f, kappa, ls, n_stack, record_tol, rows,
-                     A_hat_inv, P_hat, xl, dxl):
+def prediction_terms(
+    law, work, n, p, step, lam_f, kappa, ls, n_stack, record_tol, rows, A_hat_inv, P_hat, xl, dxl
+):
     r"""Filtered regressor, prediction error and the law-state rates of composite adaptation
     and concurrent learning (:mod:`adaptarm.control.laws`); the gradient term goes to
     ``work``'s g_x slot for :func:`adaptive_law`.
@@ -466,16 +516,52 @@ def prediction_law(Psi, r, z, P_hat, xl, dxl, step, L, tau, dz, dP_hat):
     n = Psi.shape[0]
     p = Psi.shape[1]
     work = L.work
-    prediction_terms_jit(L.law, work, n, p, step, L.lam_f, L.kappa, L.ls, L.n_stack,
-                         L.record_tol, L.rows, L.A_hat_inv, P_hat, xl, dxl)
+    prediction_terms_jit(
+        L.law,
+        work,
+        n,
+        p,
+        step,
+        L.lam_f,
+        L.kappa,
+        L.ls,
+        L.n_stack,
+        L.record_tol,
+        L.rows,
+        L.A_hat_inv,
+        P_hat,
+        xl,
+        dxl,
+    )
     ov = 12 * n * p + p * p
     og = ov + p
-    gx = work[og:og + p]
+    gx = work[og : og + p]
     if L.ls:
         # the gradient, then P_hat' = Gamma_i g over each row's block of Gamma(t) (the state)
-        adaptive_law_jit(Psi, r, z, P_hat, L.A_hat_inv, L.K, L.Ki, GAMMA_GRADIENT, L.Gamma,
-                         L.robust, L.robust_gain, L.P_hat0, L.lower, L.upper, L.eps, L.width,
-                         L.windup, L.torque_limit, gx, tau, dz, dP_hat)
+        adaptive_law_jit(
+            Psi,
+            r,
+            z,
+            P_hat,
+            L.A_hat_inv,
+            L.K,
+            L.Ki,
+            GAMMA_GRADIENT,
+            L.Gamma,
+            L.robust,
+            L.robust_gain,
+            L.P_hat0,
+            L.lower,
+            L.upper,
+            L.eps,
+            L.width,
+            L.windup,
+            L.torque_limit,
+            gx,
+            tau,
+            dz,
+            dP_hat,
+        )
         rows = L.rows
         o = n * p + n
         for i in range(n):
@@ -490,9 +576,30 @@ def prediction_law(Psi, r, z, P_hat, xl, dxl, step, L, tau, dz, dP_hat):
                 dP_hat[b0 + a] = acc
             o += m * m
     else:
-        adaptive_law_jit(Psi, r, z, P_hat, L.A_hat_inv, L.K, L.Ki, L.gamma_mode, L.Gamma,
-                         L.robust, L.robust_gain, L.P_hat0, L.lower, L.upper, L.eps, L.width,
-                         L.windup, L.torque_limit, gx, tau, dz, dP_hat)
+        adaptive_law_jit(
+            Psi,
+            r,
+            z,
+            P_hat,
+            L.A_hat_inv,
+            L.K,
+            L.Ki,
+            L.gamma_mode,
+            L.Gamma,
+            L.robust,
+            L.robust_gain,
+            L.P_hat0,
+            L.lower,
+            L.upper,
+            L.eps,
+            L.width,
+            L.windup,
+            L.torque_limit,
+            gx,
+            tau,
+            dz,
+            dP_hat,
+        )
     torque_filter_rate_jit(tau, xl, L.lam_f, n, p, dxl)
 
 
@@ -695,12 +802,14 @@ def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
             od = m * m
             prune = od + n_stack <= 11 * np_
             if prune:
-                rank, best, col = _stack_weakest_jit(work, xl, n, p, b0, b1, oWs, n_stack,
-                                                     delta, ov)
+                rank, best, col = _stack_weakest_jit(
+                    work, xl, n, p, b0, b1, oWs, n_stack, delta, ov
+                )
                 prune = rank == m
             else:
-                rank, best = _stack_information_jit(work, xl, n, p, i, b0, b1, oWs, n_stack, -1,
-                                                    False, delta)
+                rank, best = _stack_information_jit(
+                    work, xl, n, p, i, b0, b1, oWs, n_stack, -1, False, delta
+                )
             vv = 0.0
             vF = 0.0
             dc = 0.0
@@ -722,8 +831,9 @@ def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
             for k in range(n_stack):
                 if prune and (vF - work[od + k] + dc) / vv + margin <= best * (1.0 + 1e-6) + delta:
                     continue
-                rk, v = _stack_information_jit(work, xl, n, p, i, b0, b1, oWs, n_stack, k, True,
-                                               delta)
+                rk, v = _stack_information_jit(
+                    work, xl, n, p, i, b0, b1, oWs, n_stack, k, True, delta
+                )
                 if rk > rank or (rk == rank and v > best * (1.0 + 1e-6) + delta):
                     rank = rk
                     best = v
@@ -743,8 +853,9 @@ def euler_update(x, dx, h, out):
         out[k] = x[k] + h * dx[k]
 
 
-def discrete_update(z, P_hat, x_f, dz, dP_hat, dx_f, h, robust, lower, upper, z_out, P_hat_out,
-                    x_f_out):
+def discrete_update(
+    z, P_hat, x_f, dz, dP_hat, dx_f, h, robust, lower, upper, z_out, P_hat_out, x_f_out
+):
     """The controller's update over one sample period h, in every sampled engine: forward
     Euler x_{k+1} = x_k + h x' of each part of x = [z, P_hat, x_f] (:func:`euler_update`;
     the outputs may be the inputs), then :func:`post_update` of P_hat (the projection clip)."""
@@ -853,10 +964,34 @@ is_diagonal_jit = _jit(is_diagonal)
 def law_at(S, r):  # pragma: no cover - compiled
     """Run ``r`` of a stacked :data:`LawArrays` (every field with a leading run axis)."""
     return LawArrays(
-        S.law[r], S.A_hat_inv[r], S.K[r], S.Ki[r], S.Kp[r], S.Kv[r], S.gamma_mode[r], S.Gamma[r],
-        S.robust[r], S.robust_gain[r], S.P_hat0[r], S.lower[r], S.upper[r], S.eps[r],
-        S.width[r], S.windup[r], S.torque_limit[r], S.c[r], S.A_f[r], S.B_f[r], S.C_f[r],
-        S.lam_f[r], S.kappa[r], S.ls[r], S.n_stack[r], S.record_tol[r], S.rows[r], S.work[r],
+        S.law[r],
+        S.A_hat_inv[r],
+        S.K[r],
+        S.Ki[r],
+        S.Kp[r],
+        S.Kv[r],
+        S.gamma_mode[r],
+        S.Gamma[r],
+        S.robust[r],
+        S.robust_gain[r],
+        S.P_hat0[r],
+        S.lower[r],
+        S.upper[r],
+        S.eps[r],
+        S.width[r],
+        S.windup[r],
+        S.torque_limit[r],
+        S.c[r],
+        S.A_f[r],
+        S.B_f[r],
+        S.C_f[r],
+        S.lam_f[r],
+        S.kappa[r],
+        S.ls[r],
+        S.n_stack[r],
+        S.record_tol[r],
+        S.rows[r],
+        S.work[r],
     )
 
 
@@ -895,8 +1030,26 @@ def flatten_law(L: LawArrays):
     return ints, np.ascontiguousarray(np.concatenate(parts), dtype=float)
 
 
-_ARRAY_FIELDS = ("A_hat_inv", "K", "Ki", "Kp", "Kv", "Gamma", "P_hat0", "lower", "upper", "eps",
-                 "width", "torque_limit", "c", "A_f", "B_f", "C_f", "rows", "work")
+_ARRAY_FIELDS = (
+    "A_hat_inv",
+    "K",
+    "Ki",
+    "Kp",
+    "Kv",
+    "Gamma",
+    "P_hat0",
+    "lower",
+    "upper",
+    "eps",
+    "width",
+    "torque_limit",
+    "c",
+    "A_f",
+    "B_f",
+    "C_f",
+    "rows",
+    "work",
+)
 
 
 @numba.njit(cache=True, inline="always")
@@ -904,61 +1057,108 @@ def unflatten_law(ints, F, n, p, m):  # pragma: no cover - compiled
     """The :data:`LawArrays` of :func:`flatten_law` for n joints, p parameters and m filter
     states, as views of ``F`` (nothing copied)."""
     o = 4
-    A_hat_inv = F[o:o + n]
+    A_hat_inv = F[o : o + n]
     o += n
-    K = F[o:o + n * n].reshape((n, n))
+    K = F[o : o + n * n].reshape((n, n))
     o += n * n
-    Ki = F[o:o + n * n].reshape((n, n))
+    Ki = F[o : o + n * n].reshape((n, n))
     o += n * n
-    Kp = F[o:o + n * n].reshape((n, n))
+    Kp = F[o : o + n * n].reshape((n, n))
     o += n * n
-    Kv = F[o:o + n * n].reshape((n, n))
+    Kv = F[o : o + n * n].reshape((n, n))
     o += n * n
-    Gamma = F[o:o + p * p].reshape((p, p))
+    Gamma = F[o : o + p * p].reshape((p, p))
     o += p * p
-    P_hat0 = F[o:o + p]
+    P_hat0 = F[o : o + p]
     o += p
-    lower = F[o:o + p]
+    lower = F[o : o + p]
     o += p
-    upper = F[o:o + p]
+    upper = F[o : o + p]
     o += p
-    eps = F[o:o + p]
+    eps = F[o : o + p]
     o += p
-    width = F[o:o + n]
+    width = F[o : o + n]
     o += n
-    torque_limit = F[o:o + n]
+    torque_limit = F[o : o + n]
     o += n
-    c = F[o:o + n]
+    c = F[o : o + n]
     o += n
-    A_f = F[o:o + m * m].reshape((m, m))
+    A_f = F[o : o + m * m].reshape((m, m))
     o += m * m
-    B_f = F[o:o + m * n].reshape((m, n))
+    B_f = F[o : o + m * n].reshape((m, n))
     o += m * n
-    C_f = F[o:o + n * m].reshape((n, m))
+    C_f = F[o : o + n * m].reshape((n, m))
     o += n * m
-    rows = F[o:o + n + 1]
+    rows = F[o : o + n + 1]
     o += n + 1
-    work = F[o:o + 12 * n * p + p * p + 2 * p + 33 * n]
-    return LawArrays(ints[0], A_hat_inv, K, Ki, Kp, Kv, ints[1], Gamma, ints[2], F[0], P_hat0,
-                     lower, upper, eps, width, ints[3], torque_limit, c, A_f, B_f, C_f, F[1],
-                     F[2], ints[4], ints[5], F[3], rows, work)
+    work = F[o : o + 12 * n * p + p * p + 2 * p + 33 * n]
+    return LawArrays(
+        ints[0],
+        A_hat_inv,
+        K,
+        Ki,
+        Kp,
+        Kv,
+        ints[1],
+        Gamma,
+        ints[2],
+        F[0],
+        P_hat0,
+        lower,
+        upper,
+        eps,
+        width,
+        ints[3],
+        torque_limit,
+        c,
+        A_f,
+        B_f,
+        C_f,
+        F[1],
+        F[2],
+        ints[4],
+        ints[5],
+        F[3],
+        rows,
+        work,
+    )
 
 
 @numba.njit(cache=True, inline="always")
 def _zero_gradient(work, n, p):  # pragma: no cover - compiled
     """g_x = 0 for Eq. (23): the work's g_x slot, which only the prediction-error laws write."""
     og = 12 * n * p + p * p + p
-    return work[og:og + p]
+    return work[og : og + p]
 
 
 @numba.njit(cache=True)
 def adaptive_law_flat(Psi, r, z, P_hat, ints, F, m, tau, dz, dP_hat):  # pragma: no cover
     """:func:`adaptive_law` with the law flattened (:func:`flatten_law`; the NumPy path)."""
     L = unflatten_law(ints, F, Psi.shape[0], Psi.shape[1], m)
-    adaptive_law_jit(Psi, r, z, P_hat, L.A_hat_inv, L.K, L.Ki, L.gamma_mode, L.Gamma, L.robust,
-                     L.robust_gain, L.P_hat0, L.lower, L.upper, L.eps, L.width, L.windup,
-                     L.torque_limit, _zero_gradient(L.work, Psi.shape[0], Psi.shape[1]), tau, dz,
-                     dP_hat)
+    adaptive_law_jit(
+        Psi,
+        r,
+        z,
+        P_hat,
+        L.A_hat_inv,
+        L.K,
+        L.Ki,
+        L.gamma_mode,
+        L.Gamma,
+        L.robust,
+        L.robust_gain,
+        L.P_hat0,
+        L.lower,
+        L.upper,
+        L.eps,
+        L.width,
+        L.windup,
+        L.torque_limit,
+        _zero_gradient(L.work, Psi.shape[0], Psi.shape[1]),
+        tau,
+        dz,
+        dP_hat,
+    )
 
 
 @numba.njit(cache=True)
@@ -976,8 +1176,9 @@ def pd_gravity_flat(Psi, e, ed, r, P_hat, ints, F, m, tau, dz, dP_hat):  # pragm
 
 
 @numba.njit(cache=True)
-def prediction_law_flat(R7, Psi, r, z, P_hat, xl, dxl, step, ints, F, m, tau, dz,
-                        dP_hat):  # pragma: no cover
+def prediction_law_flat(
+    R7, Psi, r, z, P_hat, xl, dxl, step, ints, F, m, tau, dz, dP_hat
+):  # pragma: no cover
     """:func:`prediction_law` with the law flattened and its eleven regressor evaluations
     given as ``R7`` (11, n, p) (the NumPy path evaluates them with the model's methods)."""
     n = Psi.shape[0]
@@ -996,9 +1197,23 @@ def adaptive_args(L: LawArrays) -> tuple:
     g_x = 0 (Eq. 23 itself)."""
     import numpy as np
 
-    return (L.A_hat_inv, L.K, L.Ki, L.gamma_mode, L.Gamma, L.robust, L.robust_gain, L.P_hat0,
-            L.lower, L.upper, L.eps, L.width, L.windup, L.torque_limit,
-            np.zeros(L.P_hat0.shape[0]))
+    return (
+        L.A_hat_inv,
+        L.K,
+        L.Ki,
+        L.gamma_mode,
+        L.Gamma,
+        L.robust,
+        L.robust_gain,
+        L.P_hat0,
+        L.lower,
+        L.upper,
+        L.eps,
+        L.width,
+        L.windup,
+        L.torque_limit,
+        np.zeros(L.P_hat0.shape[0]),
+    )
 
 
 def composite_state_size(n: int, p: int, ls: bool, block_sizes=()) -> int:
@@ -1009,8 +1224,7 @@ def composite_state_size(n: int, p: int, ls: bool, block_sizes=()) -> int:
         return n * p + n
     sizes = [int(m) for m in block_sizes]
     if len(sizes) != n or sum(sizes) != p:
-        raise ValueError(f"composite_state_size: {n} row blocks summing to {p} needed, got "
-                         f"{sizes}")
+        raise ValueError(f"composite_state_size: {n} row blocks summing to {p} needed, got {sizes}")
     return n * p + n + sum(m * m for m in sizes)
 
 

@@ -79,11 +79,21 @@ POINTS = ("qd", "qd_d", "qdd_d", "qr_d", "qr_dd", "zeros")
 #: ``work``, the scratch
 COMMON = ("law", "A_hat_inv", "c", "A_f", "B_f", "C_f", "robust", "lower", "upper", "work")
 #: the keys of ``[controller]`` that every law takes, handled by adaptarm
-COMMON_KEYS = ("law", "friction", "filter", "input_scaling_estimate", "initial_parameters",
-               "initial_parameter_scale")
+COMMON_KEYS = (
+    "law",
+    "friction",
+    "filter",
+    "input_scaling_estimate",
+    "initial_parameters",
+    "initial_parameter_scale",
+)
 #: names a law may not give its own keys, constants or state parts
-RESERVED = frozenset(COMMON + COMMON_KEYS + SIGNALS + ("z", "P_hat", "x_f", "Psi", "C", "W",
-                                                         "tau", "dz", "dP_hat", "dx_f", "t"))
+RESERVED = frozenset(
+    COMMON
+    + COMMON_KEYS
+    + SIGNALS
+    + ("z", "P_hat", "x_f", "Psi", "C", "W", "tau", "dz", "dP_hat", "dx_f", "t")
+)
 
 
 class LawError(ScenarioError):
@@ -128,25 +138,55 @@ class Key:
     unit: str = ""
 
     @classmethod
-    def number(cls, default: Any = REQUIRED, *, positive: bool = False, nonneg: bool = False,
-               integer: bool = False, doc: str = "", unit: str = "") -> Key:
+    def number(
+        cls,
+        default: Any = REQUIRED,
+        *,
+        positive: bool = False,
+        nonneg: bool = False,
+        integer: bool = False,
+        doc: str = "",
+        unit: str = "",
+    ) -> Key:
         """A finite number (``integer``: a whole number)."""
-        return cls("integer" if integer else "number", default, positive=positive,
-                   nonneg=nonneg, doc=doc, unit=unit)
+        return cls(
+            "integer" if integer else "number",
+            default,
+            positive=positive,
+            nonneg=nonneg,
+            doc=doc,
+            unit=unit,
+        )
 
     @classmethod
-    def gain(cls, size: str | int, default: Any = REQUIRED, *, definite: bool = True, doc: str = "",
-             unit: str = "") -> Key:
+    def gain(
+        cls,
+        size: str | int,
+        default: Any = REQUIRED,
+        *,
+        definite: bool = True,
+        doc: str = "",
+        unit: str = "",
+    ) -> Key:
         """A symmetric (size, size) gain: a scalar (times I), a vector (the diagonal) or a
         matrix; positive definite (``definite``) or semidefinite."""
         return cls("gain", default, size=size, definite=definite, doc=doc, unit=unit)
 
     @classmethod
-    def vector(cls, size: str | int, default: Any = REQUIRED, *, positive: bool = False,
-               nonneg: bool = False, doc: str = "", unit: str = "") -> Key:
+    def vector(
+        cls,
+        size: str | int,
+        default: Any = REQUIRED,
+        *,
+        positive: bool = False,
+        nonneg: bool = False,
+        doc: str = "",
+        unit: str = "",
+    ) -> Key:
         """A vector of ``size`` finite numbers."""
-        return cls("vector", default, size=size, positive=positive, nonneg=nonneg, doc=doc,
-                   unit=unit)
+        return cls(
+            "vector", default, size=size, positive=positive, nonneg=nonneg, doc=doc, unit=unit
+        )
 
     @classmethod
     def boolean(cls, default: Any = REQUIRED, *, doc: str = "") -> Key:
@@ -174,8 +214,9 @@ class Key:
         if self.kind == "choice":
             return choice(*self.options)(path, value)
         if self.kind == "vector":
-            return vector(self.length(n, p), positive=self.positive, nonneg=self.nonneg)(path,
-                                                                                        value)
+            return vector(self.length(n, p), positive=self.positive, nonneg=self.nonneg)(
+                path, value
+            )
         out = matrix_or_vector(self.length(n, p))(path, value)
         try:
             self.convert(path, out, n, p)
@@ -186,8 +227,9 @@ class Key:
     def convert(self, name: str, value: Any, n: int, p: int) -> Any:
         """The value the law receives (ModelError naming ``name`` when it is not one)."""
         if self.kind in ("number", "integer"):
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer,
-                                                                 np.floating)):
+            if isinstance(value, bool) or not isinstance(
+                value, (int, float, np.integer, np.floating)
+            ):
                 raise ModelError(f"{name} must be a number, got {value!r}")
             v = float(value)
             if not math.isfinite(v):
@@ -207,8 +249,9 @@ class Key:
             return bool(value)
         if self.kind == "choice":
             if value not in self.options:
-                raise ModelError(f"{name} must be one of {', '.join(map(repr, self.options))}, "
-                                 f"got {value!r}")
+                raise ModelError(
+                    f"{name} must be one of {', '.join(map(repr, self.options))}, got {value!r}"
+                )
             return value
         size = self.length(n, p)
         if self.kind == "vector":
@@ -300,9 +343,15 @@ class Law(Controller):
     #: set by :func:`law_class` on a class it loaded (where other processes find it again)
     _adaptarm_origin: ClassVar[str]
 
-    def __init__(self, model: RobotModel, *, A_hat: npt.ArrayLike = 1.0,
-                 filter: ErrorFilter | None = None, P_hat0: npt.ArrayLike | None = None,
-                 **settings: Any) -> None:
+    def __init__(
+        self,
+        model: RobotModel,
+        *,
+        A_hat: npt.ArrayLike = 1.0,
+        filter: ErrorFilter | None = None,
+        P_hat0: npt.ArrayLike | None = None,
+        **settings: Any,
+    ) -> None:
         cls = type(self)
         check_declaration(cls)
         # the scenario's names of A_hat and P_hat(0) (a law's own keys keep their names)
@@ -330,8 +379,11 @@ class Law(Controller):
                 values[k] = key.convert(k, key.default, n, p)
         #: the law's keys, converted (what :meth:`constants` receives)
         self.settings = values
-        self.P_hat0 = (np.zeros(p) if P_hat0 is None
-                       else finite_vector("P_hat0 (initial_parameters)", P_hat0, p))
+        self.P_hat0 = (
+            np.zeros(p)
+            if P_hat0 is None
+            else finite_vector("P_hat0 (initial_parameters)", P_hat0, p)
+        )
         #: name -> (slice of the state, shape) of each own part
         self.part_slices: dict[str, tuple[slice, tuple[int, ...]]] = {}
         o = self.slice_x_f.stop
@@ -368,13 +420,16 @@ class Law(Controller):
         given = self.initial()
         for name, value in given.items():
             if name not in self.part_slices:
-                raise ModelError(f"initial(): {name!r} is not a state part of law "
-                                 f"{self.law!r} (parts: {', '.join(self.part_slices) or 'none'})")
+                raise ModelError(
+                    f"initial(): {name!r} is not a state part of law "
+                    f"{self.law!r} (parts: {', '.join(self.part_slices) or 'none'})"
+                )
             sl, shp = self.part_slices[name]
             v = np.asarray(value, dtype=float)
             if v.size != sl.stop - sl.start:
-                raise ModelError(f"initial(): part {name!r} of law {self.law!r} has shape {shp}, "
-                                 f"got {v.shape}")
+                raise ModelError(
+                    f"initial(): part {name!r} of law {self.law!r} has shape {shp}, got {v.shape}"
+                )
             x[sl] = v.ravel()
         return x
 
@@ -401,13 +456,20 @@ class Law(Controller):
         own = dict(self.constants(**self.settings))
         clash = sorted(set(own) & set(COMMON))
         if clash:
-            raise LawError(f"law {self.law!r}: constants may not be named {', '.join(clash)} "
-                           "(adaptarm's own)")
+            raise LawError(
+                f"law {self.law!r}: constants may not be named {', '.join(clash)} (adaptarm's own)"
+            )
         Ctype = constants_type(type(self), tuple(own))
         vals: dict[str, Any] = dict(
-            law=-1, A_hat_inv=self.A_hat_inv, c=f.c, A_f=f.A_f.reshape(f.order, f.order),
-            B_f=f.B_f.reshape(f.order, n), C_f=f.C_f.reshape(n, f.order), robust=0,
-            lower=np.zeros(p), upper=np.zeros(p),
+            law=-1,
+            A_hat_inv=self.A_hat_inv,
+            c=f.c,
+            A_f=f.A_f.reshape(f.order, f.order),
+            B_f=f.B_f.reshape(f.order, n),
+            C_f=f.C_f.reshape(n, f.order),
+            robust=0,
+            lower=np.zeros(p),
+            upper=np.zeros(p),
         )
         for k, v in own.items():
             vals[k] = _constant(self.law, k, v)
@@ -423,8 +485,16 @@ class Law(Controller):
         :func:`compile_check`)."""
         return None
 
-    def evaluate(self, t: float, q: npt.ArrayLike, qd: npt.ArrayLike, ref: Reference,
-                 x: npt.ArrayLike, *, _checked: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    def evaluate(
+        self,
+        t: float,
+        q: npt.ArrayLike,
+        qd: npt.ArrayLike,
+        ref: Reference,
+        x: npt.ArrayLike,
+        *,
+        _checked: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """tau and x' by the law's compiled function (the one every engine runs), with the
         signals of Eqs. (1)-(3) and Psi at :attr:`regressor_at` from the model."""
         n, p = self.dof, self.n_parameters
@@ -432,14 +502,40 @@ class Law(Controller):
         rate = slot.user_rate_checked if _checked else slot.user_rate_py
         # Eqs. (1)-(3) as every controller computes them (Controller.kernel_signals)
         C, qa, qda, xa, e, ed, r, qr_d, qr_dd, tau, dx = self.kernel_signals(q, qd, ref, x)
-        q_d, qd_d, qdd_d = (np.ascontiguousarray(a, dtype=np.float64)
-                            for a in (ref.q_d, ref.qd_d, ref.qdd_d))
-        sig = {"qd": qda, "qd_d": qd_d, "qdd_d": qdd_d, "qr_d": qr_d, "qr_dd": qr_dd,
-               "zeros": np.zeros(n)}
+        q_d, qd_d, qdd_d = (
+            np.ascontiguousarray(a, dtype=np.float64) for a in (ref.q_d, ref.qd_d, ref.qdd_d)
+        )
+        sig = {
+            "qd": qda,
+            "qd_d": qd_d,
+            "qdd_d": qdd_d,
+            "qr_d": qr_d,
+            "qr_dd": qr_dd,
+            "zeros": np.zeros(n),
+        }
         u, v, w = (sig[k] for k in type(self).regressor_at)
         Psi = np.ascontiguousarray(self.model.regressor(qa, u, v, w), dtype=np.float64)
-        rate(qa, qda, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, Psi, xa[:n], xa[n:n + p],
-             xa[n + p:], C, tau, dx[:n], dx[n:n + p], dx[n + p:])
+        rate(
+            qa,
+            qda,
+            q_d,
+            qd_d,
+            qdd_d,
+            e,
+            ed,
+            r,
+            qr_d,
+            qr_dd,
+            Psi,
+            xa[:n],
+            xa[n : n + p],
+            xa[n + p :],
+            C,
+            tau,
+            dx[:n],
+            dx[n : n + p],
+            dx[n + p :],
+        )
         return tau, dx
 
     def describe(self) -> dict[str, Any]:
@@ -453,12 +549,27 @@ class Law(Controller):
     def __reduce__(self) -> tuple[Any, ...]:
         # a law pickles by its class's origin (a file path or an importable module), so that
         # a worker process loads the same file; its settings travel as given
-        return (_rebuild, (law_origin(type(self)), self.model, self.A_hat, self.filter,
-                           self.P_hat0, self.settings))
+        return (
+            _rebuild,
+            (
+                law_origin(type(self)),
+                self.model,
+                self.A_hat,
+                self.filter,
+                self.P_hat0,
+                self.settings,
+            ),
+        )
 
 
-def _rebuild(origin: str, model: RobotModel, A_hat: np.ndarray, filter: ErrorFilter,
-             P_hat0: np.ndarray, settings: dict[str, Any]) -> Law:
+def _rebuild(
+    origin: str,
+    model: RobotModel,
+    A_hat: np.ndarray,
+    filter: ErrorFilter,
+    P_hat0: np.ndarray,
+    settings: dict[str, Any],
+) -> Law:
     return law_class(origin)(model, A_hat=A_hat, filter=filter, P_hat0=P_hat0, **settings)
 
 
@@ -472,8 +583,10 @@ def _constant(law: str, name: str, v: object) -> bool | int | float | np.ndarray
     try:
         a = np.array(v, dtype=float, order="C")
     except (TypeError, ValueError):
-        raise LawError(f"law {law!r}: constant {name!r} must be a number or an array of numbers, "
-                       f"got {type(v).__name__}") from None
+        raise LawError(
+            f"law {law!r}: constant {name!r} must be a number or an array of numbers, "
+            f"got {type(v).__name__}"
+        ) from None
     a.setflags(write=False)
     return a
 
@@ -519,8 +632,9 @@ def _law_at_overload(S: Any, r: Any) -> Any:
     ns = {"T": S.instance_class, "Any": Any}
     # the same parameters, annotations included, as this typing function (Numba compares them)
     # (exec inherits this module's postponed annotations: they read 'Any' as here)
-    src = ("def impl(S: Any, r: Any):\n    return T("
-           + ", ".join(f"S.{f}[r]" for f in fields) + ")\n")
+    src = (
+        "def impl(S: Any, r: Any):\n    return T(" + ", ".join(f"S.{f}[r]" for f in fields) + ")\n"
+    )
     exec(src, ns)  # noqa: S102 - generated from the type's own field names
     return ns["impl"]
 
@@ -577,8 +691,9 @@ def check_declaration(cls: type[Law]) -> None:
     if bad:
         hint = difflib.get_close_matches(bad[0], _known_arguments(cls), n=1)
         extra = f" (did you mean {hint[0]!r}?)" if hint else ""
-        raise LawError(f"{where}: output_rate takes {bad[0]!r}, which adaptarm does not give"
-                       f"{extra}")
+        raise LawError(
+            f"{where}: output_rate takes {bad[0]!r}, which adaptarm does not give{extra}"
+        )
     _CHECKED[cls] = None
 
 
@@ -593,8 +708,19 @@ def argument_names(cls: type[Law]) -> list[str]:
 
 def _known_arguments(cls: type[Law]) -> list[str]:
     own = list(cls.parts)
-    return [*SIGNALS, "Psi", "z", "P_hat", *own, "C", "W", "tau", "dz", "dP_hat",
-            *("d" + k for k in own)]
+    return [
+        *SIGNALS,
+        "Psi",
+        "z",
+        "P_hat",
+        *own,
+        "C",
+        "W",
+        "tau",
+        "dz",
+        "dP_hat",
+        *("d" + k for k in own),
+    ]
 
 
 def _where(cls: type[Law]) -> str:
@@ -629,8 +755,10 @@ def resolve_law(spec: str, base_dir: str | os.PathLike | None = None) -> str:
     or the module's name. Raises LawError when it names no Law class."""
     path, _, name = spec.rpartition(":")
     if not path or not name:
-        raise LawError(f"controller.law: {spec!r} is neither a built-in law nor 'file.py:Class' "
-                       "or 'package.module:Class'")
+        raise LawError(
+            f"controller.law: {spec!r} is neither a built-in law nor 'file.py:Class' "
+            "or 'package.module:Class'"
+        )
     if path.endswith(".py") or os.sep in path or "/" in path:
         full = Path(base_dir or os.getcwd()) / os.path.expanduser(path)
         spec = f"{os.path.abspath(full)}:{name}"
@@ -671,24 +799,35 @@ def law_class(origin: str) -> type[Law]:
             where = f"law file {path}"
         else:
             if path == "__main__" and name and origin not in _CLASSES:
-                raise LawError(f"law {name} is defined in the running script, which another "
-                               "process cannot import: put it in a file and name it as "
-                               f"'file.py:{name}'")
+                raise LawError(
+                    f"law {name} is defined in the running script, which another "
+                    "process cannot import: put it in a file and name it as "
+                    f"'file.py:{name}'"
+                )
             try:
                 module = importlib.import_module(path)
             except Exception as exc:  # noqa: BLE001 - the user's module: one line, named
-                raise LawError(f"law module {path}: cannot be imported "
-                               f"({type(exc).__name__}: {exc})") from None
+                raise LawError(
+                    f"law module {path}: cannot be imported ({type(exc).__name__}: {exc})"
+                ) from None
             where = f"law module {path}"
         obj: object = module
         for part in name.split("."):
             obj = getattr(obj, part, None)
             if obj is None:
-                have = [k for k, v in vars(module).items()
-                        if isinstance(v, type) and issubclass(v, Law) and v is not Law]
+                have = [
+                    k
+                    for k, v in vars(module).items()
+                    if isinstance(v, type) and issubclass(v, Law) and v is not Law
+                ]
                 hint = difflib.get_close_matches(name, have, n=1)
-                extra = (f" (did you mean {hint[0]!r}?)" if hint else
-                         f"; it has {', '.join(have)}" if have else "")
+                extra = (
+                    f" (did you mean {hint[0]!r}?)"
+                    if hint
+                    else f"; it has {', '.join(have)}"
+                    if have
+                    else ""
+                )
                 raise LawError(f"{where}: has no class {name!r}{extra}")
         if not (isinstance(obj, type) and issubclass(obj, Law)) or obj is Law:
             raise LawError(f"{where}: {name} is not a subclass of adaptarm.control.Law")
@@ -708,8 +847,7 @@ def _load_file(path: Path, data: bytes, digest: str) -> ModuleType:
     try:
         code = compile(data, str(path), "exec")
     except SyntaxError as exc:
-        raise LawError(f"law file {path}: syntax error at line {exc.lineno}: {exc.msg}") \
-            from None
+        raise LawError(f"law file {path}: syntax error at line {exc.lineno}: {exc.msg}") from None
     spec = importlib.util.spec_from_loader(modname, loader=None, origin=str(path))
     assert spec is not None  # (None only for a loader that cannot say it is a package)
     module = importlib.util.module_from_spec(spec)
@@ -719,8 +857,7 @@ def _load_file(path: Path, data: bytes, digest: str) -> ModuleType:
         exec(code, module.__dict__)  # noqa: S102 - the user's law file, named by them
     except Exception as exc:  # noqa: BLE001 - the user's code: one line, named
         del sys.modules[modname]
-        raise LawError(f"law file {path}: {type(exc).__name__} while loading it: {exc}") \
-            from None
+        raise LawError(f"law file {path}: {type(exc).__name__} while loading it: {exc}") from None
     return module
 
 
@@ -768,25 +905,43 @@ def slot_source(cls: type[Law]) -> str:
     if zeros:
         L += ["    for i in range(a.shape[0]):", "        a[i] = 0.0"]
     L += [f"    return {pt[0]}, {pt[1]}, {pt[2]}", "", ""]
-    head = ("q, qd, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, Psi, z, P_hat, x_f, C, tau, dz, "
-            "dP_hat, dx_f")
-    L += ["@njit(inline='always', cache=True)", f"def user_rate({head}):",
-          "    n = q.shape[0]", "    p = P_hat.shape[0]", "    o = C.A_f.shape[0]",
-          "    W = C.work"]
+    head = (
+        "q, qd, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, Psi, z, P_hat, x_f, C, tau, dz, "
+        "dP_hat, dx_f"
+    )
+    L += [
+        "@njit(inline='always', cache=True)",
+        f"def user_rate({head}):",
+        "    n = q.shape[0]",
+        "    p = P_hat.shape[0]",
+        "    o = C.A_f.shape[0]",
+        "    W = C.work",
+    ]
     for name, shape in cls.parts.items():
         dims = _shape_code(shape)
         size = " * ".join(dims) if dims else "1"
         L += [f"    {name} = x_f[o:o + {size}]", f"    d{name} = dx_f[o:o + {size}]"]
         if len(dims) > 1:
-            L += [f"    {name} = {name}.reshape(({', '.join(dims)},))",
-                  f"    d{name} = d{name}.reshape(({', '.join(dims)},))"]
+            L += [
+                f"    {name} = {name}.reshape(({', '.join(dims)},))",
+                f"    d{name} = d{name}.reshape(({', '.join(dims)},))",
+            ]
         L += [f"    o += {size}"]
-    L += [f"    _rate({', '.join(args)})", "", "",
-          f"@njit(cache=True, _nrt={bool(cls.allocates)})", f"def user_rate_py({head}):",
-          f"    user_rate({head})", "", "",
-          "# the same with every index checked: what compile_check runs once",
-          f"@njit(cache=True, boundscheck=True, _nrt={bool(cls.allocates)})",
-          f"def user_rate_checked({head}):", f"    user_rate({head})", ""]
+    L += [
+        f"    _rate({', '.join(args)})",
+        "",
+        "",
+        f"@njit(cache=True, _nrt={bool(cls.allocates)})",
+        f"def user_rate_py({head}):",
+        f"    user_rate({head})",
+        "",
+        "",
+        "# the same with every index checked: what compile_check runs once",
+        f"@njit(cache=True, boundscheck=True, _nrt={bool(cls.allocates)})",
+        f"def user_rate_checked({head}):",
+        f"    user_rate({head})",
+        "",
+    ]
     return "\n".join(L) + "\n"
 
 
@@ -833,17 +988,32 @@ def compile_check(law: Law) -> None:
     rng = np.random.default_rng(0)
     q, qd, q_d, qd_d, qdd_d = 0.1 * rng.standard_normal((5, n))
     try:
-        tau, dx = law.evaluate(0.0, q, qd, Reference(q_d, qd_d, qdd_d), law.initial_state(),
-                               _checked=True)
+        tau, dx = law.evaluate(
+            0.0, q, qd, Reference(q_d, qd_d, qdd_d), law.initial_state(), _checked=True
+        )
     except LawError:
         raise
     except Exception as exc:  # noqa: BLE001 - Numba's typing errors: the first line, named
         first = next((ln for ln in str(exc).splitlines() if ln.strip()), type(exc).__name__)
-        raise LawError(f"{_where(cls)}: output_rate does not compile or run: "
-                       f"{first.strip()}") from None
+        raise LawError(
+            f"{_where(cls)}: output_rate does not compile or run: {first.strip()}"
+        ) from None
     _COMPILED[cls] = None
 
 
-__all__ = ["Law", "Key", "LawError", "REQUIRED", "SIGNALS", "POINTS", "load_law", "law_class",
-           "law_origin", "resolve_law", "slot_module", "compile_check", "constants_type",
-           "law_at"]
+__all__ = [
+    "Law",
+    "Key",
+    "LawError",
+    "REQUIRED",
+    "SIGNALS",
+    "POINTS",
+    "load_law",
+    "law_class",
+    "law_origin",
+    "resolve_law",
+    "slot_module",
+    "compile_check",
+    "constants_type",
+    "law_at",
+]

@@ -85,14 +85,25 @@ class PDGravityController(Controller):
     has_kernels = True
 
     @scenario_names
-    def __init__(self, model: RobotModel, *, A_hat=1.0, Kp, Kv, model_parameters=None,
-                 filter: ErrorFilter | None = None):
+    def __init__(
+        self,
+        model: RobotModel,
+        *,
+        A_hat=1.0,
+        Kp,
+        Kv,
+        model_parameters=None,
+        filter: ErrorFilter | None = None,
+    ):
         super().__init__(model, A_hat=A_hat, filter=filter)
         n, p = self.dof, self.n_parameters
         self.Kp = gain_matrix("Kp", Kp, n, definite=True)
         self.Kv = gain_matrix("Kv", Kv, n, definite=True)
-        self.P_hat0 = (np.array(model.parameters, dtype=float) if model_parameters is None
-                       else finite_vector("model_parameters", model_parameters, p))
+        self.P_hat0 = (
+            np.array(model.parameters, dtype=float)
+            if model_parameters is None
+            else finite_vector("model_parameters", model_parameters, p)
+        )
 
     def evaluate(self, t, q, qd, ref: Reference, x):
         n, p = self.dof, self.n_parameters
@@ -100,8 +111,9 @@ class PDGravityController(Controller):
         z0 = np.zeros(n)
         Psi = np.ascontiguousarray(self.model.regressor(q, z0, z0, z0), dtype=float)
         ints, F = self.flat_arrays()
-        kn.pd_gravity_flat(Psi, e, ed, r, x[n:n + p], ints, F, self.filter.order, tau, dx[:n],
-                           dx[n:n + p])
+        kn.pd_gravity_flat(
+            Psi, e, ed, r, x[n : n + p], ints, F, self.filter.order, tau, dx[:n], dx[n : n + p]
+        )
         return tau, dx
 
     def _make_arrays(self) -> kn.LawArrays:
@@ -169,8 +181,9 @@ def _ordinary_parameter_map(model: RobotModel) -> tuple[np.ndarray, np.ndarray]:
             Ys.append(model.full_regressor(q, qd, a, b))
         Psi_all, Y_all = np.vstack(Ps), np.vstack(Ys)
         Tn = np.linalg.lstsq(Psi_all, Y_all, rcond=None)[0]
-        if (np.allclose(Psi_all @ Tn, Y_all, rtol=0, atol=1e-8 * max(1.0, np.abs(Y_all).max()))
-                and np.allclose(Tn @ theta, P, rtol=1e-8, atol=1e-10)):
+        if np.allclose(
+            Psi_all @ Tn, Y_all, rtol=0, atol=1e-8 * max(1.0, np.abs(Y_all).max())
+        ) and np.allclose(Tn @ theta, P, rtol=1e-8, atol=1e-10):
             Tn[np.abs(Tn) < 1e-12] = 0.0
             return Tn, theta.copy()
     parent = list(range(p))
@@ -200,8 +213,10 @@ def _ordinary_parameter_map(model: RobotModel) -> tuple[np.ndarray, np.ndarray]:
                 T[j, c] = 1.0
     theta = np.linalg.lstsq(T, P, rcond=None)[0]
     if not np.allclose(T @ theta, P, rtol=1e-9, atol=1e-12):
-        raise ModelError(f"slotine-li: model {model.name!r} gives no ordinary parameter vector "
-                         "(its row-decoupled copies disagree)")
+        raise ModelError(
+            f"slotine-li: model {model.name!r} gives no ordinary parameter vector "
+            "(its row-decoupled copies disagree)"
+        )
     return T, theta
 
 
@@ -248,8 +263,16 @@ class SlotineLiController(AdaptiveController):
     has_kernels = True
 
     @scenario_names
-    def __init__(self, model: RobotModel, *, K, Gamma=1.0, P_hat0=None,
-                 filter: ErrorFilter | None = None, robust=None):
+    def __init__(
+        self,
+        model: RobotModel,
+        *,
+        K,
+        Gamma=1.0,
+        P_hat0=None,
+        filter: ErrorFilter | None = None,
+        robust=None,
+    ):
         Controller.__init__(self, model, A_hat=1.0, filter=filter)
         n, p = self.dof, self.n_parameters
         T, theta = ordinary_parameter_map(model)
@@ -274,17 +297,22 @@ class SlotineLiController(AdaptiveController):
                 v = finite_vector("P_hat0 (initial_parameters)", v, p)
                 th0 = self.T_pinv @ v
                 if not np.allclose(T @ th0, v, rtol=1e-9, atol=1e-12):
-                    raise ModelError("P_hat0 (initial_parameters) must give every copy of a "
-                                     "physical parameter one value for law 'slotine-li'")
+                    raise ModelError(
+                        "P_hat0 (initial_parameters) must give every copy of a "
+                        "physical parameter one value for law 'slotine-li'"
+                    )
             else:
-                raise ModelError(f"P_hat0 (initial_parameters) must have {po} (ordinary) or {p} "
-                                 f"entries, got {v.size}")
+                raise ModelError(
+                    f"P_hat0 (initial_parameters) must have {po} (ordinary) or {p} "
+                    f"entries, got {v.size}"
+                )
         self.theta0 = th0
         self.P_hat0 = T @ th0
         if robust is not None:
             if getattr(robust, "kind", None) == "projection":
-                raise ModelError("robust projection acts on the row-decoupled copies: not for "
-                                 "law 'slotine-li'")
+                raise ModelError(
+                    "robust projection acts on the row-decoupled copies: not for law 'slotine-li'"
+                )
             robust.check(p, self.P_hat0, self.Gamma)
             if getattr(robust, "width", None) is not None and robust.width.shape != (n,):
                 raise ModelError(f"robust width must have {n} entries")
@@ -304,8 +332,9 @@ class SlotineLiController(AdaptiveController):
         if not np.allclose(A, A[0], rtol=1e-12, atol=0.0):
             return None
         P = np.asarray(model.parameters, float)
-        if P.size != self.n_parameters or not np.allclose(self.T @ (self.T_pinv @ P), P,
-                                                            rtol=1e-9, atol=1e-12):
+        if P.size != self.n_parameters or not np.allclose(
+            self.T @ (self.T_pinv @ P), P, rtol=1e-9, atol=1e-12
+        ):
             return None
         a = float(A[0])
         Tp = self.T_pinv
@@ -317,8 +346,12 @@ class SlotineLiController(AdaptiveController):
         out = Controller.describe(self)
         if self.robust is not None:
             out["robust"] = self.robust.describe()
-        out.update(K=self.K.tolist(), Gamma=self.Gamma_o.tolist(), theta_hat0=self.theta0.tolist(),
-                   P_hat0=self.P_hat0.tolist())
+        out.update(
+            K=self.K.tolist(),
+            Gamma=self.Gamma_o.tolist(),
+            theta_hat0=self.theta0.tolist(),
+            P_hat0=self.P_hat0.tolist(),
+        )
         return out
 
 
@@ -340,8 +373,10 @@ class _PredictionErrorController(AdaptiveController):
         if not (np.isfinite(self.kappa) and self.kappa > 0):
             raise ModelError(f"prediction_gain must be positive, got {kappa!r}")
         if self.anti_windup != "none":
-            raise ModelError(f"anti_windup is not for law {self.law!r}: its prediction error "
-                             "needs the commanded torque applied")
+            raise ModelError(
+                f"anti_windup is not for law {self.law!r}: its prediction error "
+                "needs the commanded torque applied"
+            )
 
     def evaluate(self, t, q, qd, ref: Reference, x):
         # Eqs. (1)-(3), the regressor, the eleven evaluations of the filtered dynamics, then the
@@ -353,12 +388,27 @@ class _PredictionErrorController(AdaptiveController):
         Psi = np.ascontiguousarray(reg(q, qd, qr_d, qr_dd), dtype=float)
         table = np.empty(33 * n)
         s = kn.momentum_probes_jit(q, qd, table, 0)
-        R7 = np.ascontiguousarray(np.stack(
-            [reg(X, Y, Y, Z) for X, Y, Z in table.reshape(11, 3, n)]), dtype=float)
+        R7 = np.ascontiguousarray(
+            np.stack([reg(X, Y, Y, Z) for X, Y, Z in table.reshape(11, 3, n)]), dtype=float
+        )
         ints, F = self.flat_arrays()
         sl = self.slice_law
-        kn.prediction_law_flat(R7, Psi, r, x[:n], x[n:n + p], x[sl], dx[sl], s, ints, F,
-                               self.filter.order, tau, dx[:n], dx[n:n + p])
+        kn.prediction_law_flat(
+            R7,
+            Psi,
+            r,
+            x[:n],
+            x[n : n + p],
+            x[sl],
+            dx[sl],
+            s,
+            ints,
+            F,
+            self.filter.order,
+            tau,
+            dx[:n],
+            dx[n : n + p],
+        )
         return tau, dx
 
     def _law_fields(self) -> dict:
@@ -374,7 +424,7 @@ class _PredictionErrorController(AdaptiveController):
         """(S, tau_f) of the state(s) x: S (..., n, p) and tau_f (..., n)."""
         n, p = self.dof, self.n_parameters
         xl = np.asarray(x, float)[..., self.slice_law]
-        return xl[..., :n * p].reshape(xl.shape[:-1] + (n, p)), xl[..., n * p:n * p + n]
+        return xl[..., : n * p].reshape(xl.shape[:-1] + (n, p)), xl[..., n * p : n * p + n]
 
     def describe(self) -> dict:
         out = super().describe()
@@ -422,13 +472,15 @@ class CompositeController(_PredictionErrorController):
     _code = kn.LAW_COMPOSITE
 
     @scenario_names
-    def __init__(self, model: RobotModel, *, least_squares: bool = False, lam_f=10.0,
-                 kappa=1.0, **kwargs):
+    def __init__(
+        self, model: RobotModel, *, least_squares: bool = False, lam_f=10.0, kappa=1.0, **kwargs
+    ):
         super().__init__(model, lam_f=lam_f, kappa=kappa, **kwargs)
         self.least_squares = bool(least_squares)
         if self.least_squares and self.robust is not None and self.robust.kind == "projection":
-            raise ModelError("robust projection needs a constant diagonal Gamma: not with the "
-                             "least-squares gain")
+            raise ModelError(
+                "robust projection needs a constant diagonal Gamma: not with the least-squares gain"
+            )
         n, p = self.dof, self.n_parameters
         sizes = [b.stop - b.start for b in model.blocks]
         self._law_states(kn.composite_state_size(n, p, self.least_squares, sizes))
@@ -466,8 +518,10 @@ class CompositeController(_PredictionErrorController):
         for b, _ in self._gain_blocks:
             off[b, b] = 0.0
         if off.any():
-            raise ModelError("Gamma(t) of the least-squares gain is block-diagonal by rows: "
-                             "this one couples rows")
+            raise ModelError(
+                "Gamma(t) of the least-squares gain is block-diagonal by rows: "
+                "this one couples rows"
+            )
         parts = [G[b, b].ravel() for b, _ in self._gain_blocks]
         return np.concatenate(parts) if parts else np.zeros(0)
 
@@ -477,8 +531,10 @@ class CompositeController(_PredictionErrorController):
         if not self.least_squares:
             return [self.Gamma[b, b] for b in self.model.blocks]
         xa = np.asarray(x, float)
-        return [xa[..., sl].reshape(xa.shape[:-1] + (b.stop - b.start,) * 2)
-                for b, sl in self._gain_blocks]
+        return [
+            xa[..., sl].reshape(xa.shape[:-1] + (b.stop - b.start,) * 2)
+            for b, sl in self._gain_blocks
+        ]
 
     def initial_state(self) -> np.ndarray:
         x = super().initial_state()
@@ -582,15 +638,24 @@ class ConcurrentLearningController(_PredictionErrorController):
     _code = kn.LAW_CONCURRENT
 
     @scenario_names
-    def __init__(self, model: RobotModel, *, stack_size: int | None = None, record_tol=0.05,
-                 lam_f=10.0, kappa=1.0, **kwargs):
+    def __init__(
+        self,
+        model: RobotModel,
+        *,
+        stack_size: int | None = None,
+        record_tol=0.05,
+        lam_f=10.0,
+        kappa=1.0,
+        **kwargs,
+    ):
         super().__init__(model, lam_f=lam_f, kappa=kappa, **kwargs)
         size = default_stack_size(model) if stack_size is None else stack_size
         if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 1:
             raise ModelError(f"stack_size must be a positive whole number, got {stack_size!r}")
         if size > MAX_STACK_SIZE:
-            raise ModelError(f"stack_size must be at most {MAX_STACK_SIZE} slots per row, got "
-                             f"{stack_size!r}")
+            raise ModelError(
+                f"stack_size must be at most {MAX_STACK_SIZE} slots per row, got {stack_size!r}"
+            )
         self.stack_size = int(size)
         self.record_tol = float(record_tol)
         if not (np.isfinite(self.record_tol) and self.record_tol > 0):
@@ -607,13 +672,13 @@ class ConcurrentLearningController(_PredictionErrorController):
         n, p, s = self.dof, self.n_parameters, self.stack_size
         xl = np.asarray(x, float)[self.slice_law]
         o = n * p + n
-        counts = xl[o:o + n].astype(int)
+        counts = xl[o : o + n].astype(int)
         o += 2 * n
-        flat = xl[o:o + s * p].reshape(s, p)
+        flat = xl[o : o + s * p].reshape(s, p)
         W = np.zeros((s, n, p))
         for i, b in enumerate(self.model.blocks):
             W[:, i, b] = flat[:, b]
-        Y = xl[o + s * p:o + s * p + s * n].reshape(s, n)
+        Y = xl[o + s * p : o + s * p + s * n].reshape(s, n)
         return counts, W, Y
 
     def result_extra(self, X, t=None) -> dict:
@@ -627,9 +692,9 @@ class ConcurrentLearningController(_PredictionErrorController):
         xl = np.asarray(X, float)[:, self.slice_law]
         N = xl.shape[0]
         o = n * p + n
-        counts = xl[:, o:o + n]
+        counts = xl[:, o : o + n]
         o += 2 * n
-        W = xl[:, o:o + s * p].reshape(N, s, p)
+        W = xl[:, o : o + s * p].reshape(N, s, p)
         out = np.empty((N, n))
         for i, b in enumerate(self.model.blocks):
             w = W[:, :, b]
@@ -642,8 +707,9 @@ class ConcurrentLearningController(_PredictionErrorController):
             claim = np.zeros((N, n), bool)
         else:
             dt = np.diff(np.asarray(t, float))[:, None]
-            done = np.concatenate([np.zeros((1, n)),
-                                   np.cumsum(0.5 * (out[1:] + out[:-1]) * dt, axis=0)])
+            done = np.concatenate(
+                [np.zeros((1, n)), np.cumsum(0.5 * (out[1:] + out[:-1]) * dt, axis=0)]
+            )
             claim = done >= CL_CLAIM
         return {"identification": out, "identified": claim, "stack_count": counts.copy()}
 
@@ -652,7 +718,7 @@ class ConcurrentLearningController(_PredictionErrorController):
         counts, W, _ = self.stack(x)
         out = []
         for i, blk in enumerate(self.model.blocks):
-            w = W[:counts[i], i, blk]
+            w = W[: counts[i], i, blk]
             out.append(float(np.linalg.eigvalsh(w.T @ w)[0]) if counts[i] else 0.0)
         return out
 
@@ -662,5 +728,11 @@ class ConcurrentLearningController(_PredictionErrorController):
         return out
 
 
-__all__ = ["PDGravityController", "SlotineLiController", "CompositeController",
-           "ConcurrentLearningController", "ordinary_parameter_map", "LAW_NAMES"]
+__all__ = [
+    "PDGravityController",
+    "SlotineLiController",
+    "CompositeController",
+    "ConcurrentLearningController",
+    "ordinary_parameter_map",
+    "LAW_NAMES",
+]

@@ -49,6 +49,5 @@ def lyapunov(model: RobotModel, controller, A, q, r, z, P_hat, P=None) -> np.nda
     V = np.empty(N)
     for k in range(N):
         D = asc(model.mass_matrix(q[k]), dtype=float)
-        V[k] = lyapunov_value_jit(D, r[k], z[k], P_hat[k], P, LKi, ML, Q_inv, diagonal,
-                                  eta)
+        V[k] = lyapunov_value_jit(D, r[k], z[k], P_hat[k], P, LKi, ML, Q_inv, diagonal, eta)
     return V

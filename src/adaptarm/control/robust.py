@@ -151,16 +151,18 @@ class BoxProjection(RobustModification):
             raise ModelError(f"robust lower and upper must have {p} entries, got {self.lower.size}")
         if np.any(P_hat0 < self.lower) or np.any(P_hat0 > self.upper):
             j = int(np.flatnonzero((P_hat0 < self.lower) | (P_hat0 > self.upper))[0])
-            raise ModelError(f"initial_parameters[{j}] = {P_hat0[j]} lies outside the projection "
-                             "box")
+            raise ModelError(
+                f"initial_parameters[{j}] = {P_hat0[j]} lies outside the projection box"
+            )
         if not np.all(Gamma == np.diag(np.diag(Gamma))):
             raise ModelError("robust projection needs a diagonal gamma")
 
     def project_rate(self, P_hat, rate):
         """The continuous-time projected rate (kernel ``project_rate``), a new array."""
         out = np.array(rate, dtype=float)
-        kn.project_rate_jit(np.ascontiguousarray(P_hat, dtype=float), out, self.lower,
-                            self.upper, self._eps)
+        kn.project_rate_jit(
+            np.ascontiguousarray(P_hat, dtype=float), out, self.lower, self.upper, self._eps
+        )
         return out
 
     def project(self, P_hat):
@@ -228,6 +230,10 @@ def make_robust(spec: dict | None, n: int) -> RobustModification | None:
 
 
 __all__ = [
-    "RobustModification", "SigmaModification", "EModification", "BoxProjection", "DeadZone",
+    "RobustModification",
+    "SigmaModification",
+    "EModification",
+    "BoxProjection",
+    "DeadZone",
     "make_robust",
 ]

@@ -114,8 +114,12 @@ def kernel_sources(kernel_module: str, template: ModuleType) -> list[Path]:
             continue
         seen[f] = None
         todo += [_module_file(m) for m in _adaptarm_imports(f)]
-    return sorted(seen, key=lambda f: str(f.resolve().relative_to(_SRC))
-                  if f.resolve().is_relative_to(_SRC) else str(f))
+    return sorted(
+        seen,
+        key=lambda f: (
+            str(f.resolve().relative_to(_SRC)) if f.resolve().is_relative_to(_SRC) else str(f)
+        ),
+    )
 
 
 def source_digest(kernel_module: str, template: ModuleType) -> str:
@@ -132,10 +136,13 @@ def _remove_stale(folder: Path, prefix: str, keep: str) -> None:
     """Delete generated files of one template and kernel set other than ``keep`` (older
     digests), with their Numba cache entries."""
     for old in folder.glob(f"{prefix}*.py"):
-        if old.stem == keep or not old.stem[len(prefix):].isalnum():
+        if old.stem == keep or not old.stem[len(prefix) :].isalnum():
             continue
-        for f in [old, *folder.glob(f"{old.stem}.*.lock"),
-                  *(folder / "__pycache__").glob(f"{old.stem}.*")]:
+        for f in [
+            old,
+            *folder.glob(f"{old.stem}.*.lock"),
+            *(folder / "__pycache__").glob(f"{old.stem}.*"),
+        ]:
             try:
                 f.unlink()
             except OSError:
@@ -180,8 +187,14 @@ def _stable(name: str) -> str:
     return re.sub(r"_[0-9a-f]{16}$", "", name)
 
 
-def generate(template: ModuleType, lines: Mapping[str, str], prefix: str,
-             kernel_module: str, *, announce: str | None = None) -> ModuleType:
+def generate(
+    template: ModuleType,
+    lines: Mapping[str, str],
+    prefix: str,
+    kernel_module: str,
+    *,
+    announce: str | None = None,
+) -> ModuleType:
     """Write ``template``'s source with its marked import lines replaced into the cache folder
     under ``prefix`` + the digest of its sources (stale digests of the same prefix removed),
     and import it.
@@ -251,8 +264,12 @@ def install(modname: str, text: str, prefix: str, *, announce=None) -> ModuleTyp
         ) from None
     if announce and not any((folder / "__pycache__").glob(f"{modname}.*.nbi")):
         what, target = announce
-        print(f"adaptarm: compiling {what} for {target} (first run with these "
-              f"sources, cached in {folder})", file=sys.stderr, flush=True)
+        print(
+            f"adaptarm: compiling {what} for {target} (first run with these "
+            f"sources, cached in {folder})",
+            file=sys.stderr,
+            flush=True,
+        )
     spec = importlib.util.spec_from_file_location(modname, path)
     assert spec is not None and spec.loader is not None  # a .py file: a source loader
     mod = importlib.util.module_from_spec(spec)
@@ -277,15 +294,25 @@ def kernel_module(kernels: KernelSet | str) -> str:
     with _LOCK:
         mod = generate(
             kernels_friction,
-            {"BASE": f"from {kernels.base} import coriolis_matrix as base_coriolis, gravity as "
-                     "base_gravity, mass_matrix as base_mass, regressor as base_regressor"},
-            "adaptarm_kernels_friction_" + kernels.base.replace(".", "_") + "_", kernels.base)
+            {
+                "BASE": f"from {kernels.base} import coriolis_matrix as base_coriolis, gravity as "
+                "base_gravity, mass_matrix as base_mass, regressor as base_regressor"
+            },
+            "adaptarm_kernels_friction_" + kernels.base.replace(".", "_") + "_",
+            kernels.base,
+        )
     return mod.__name__
 
 
-def bind(template: ModuleType, kernels: KernelSet | str, name: str, *,
-         extra: Mapping[str, str] | None = None, announce: str | None = None,
-         tag: str = "") -> ModuleType:
+def bind(
+    template: ModuleType,
+    kernels: KernelSet | str,
+    name: str,
+    *,
+    extra: Mapping[str, str] | None = None,
+    announce: str | None = None,
+    tag: str = "",
+) -> ModuleType:
     """``template`` bound to a kernel set (once per process): its ``# KERNELS`` line imports
     the set's ``coriolis_matrix, friction, gravity, mass_matrix, regressor``, and each mark of
     ``extra`` gets its line.
@@ -312,16 +339,33 @@ def bind(template: ModuleType, kernels: KernelSet | str, name: str, *,
         if got is not None:
             return got
         mod_name = kernel_module(kernels)
-        lines = {"KERNELS": f"from {mod_name} import coriolis_matrix, friction, gravity, "
-                            "mass_matrix, regressor"}
+        lines = {
+            "KERNELS": f"from {mod_name} import coriolis_matrix, friction, gravity, "
+            "mass_matrix, regressor"
+        }
         lines.update(extra or {})
-        mod = generate(template, lines,
-                       f"adaptarm_{name}_" + (f"{tag}_" if tag else "")
-                       + _stable(mod_name).replace(".", "_") + "_",
-                       mod_name, announce=announce)
+        mod = generate(
+            template,
+            lines,
+            f"adaptarm_{name}_"
+            + (f"{tag}_" if tag else "")
+            + _stable(mod_name).replace(".", "_")
+            + "_",
+            mod_name,
+            announce=announce,
+        )
         _BOUND[(name, key_module, tag)] = mod
         return mod
 
 
-__all__ = ["cache_dir", "kernel_sources", "source_digest", "first_call", "generate",
-           "install", "kernel_module", "bind", "MARKS"]
+__all__ = [
+    "cache_dir",
+    "kernel_sources",
+    "source_digest",
+    "first_call",
+    "generate",
+    "install",
+    "kernel_module",
+    "bind",
+    "MARKS",
+]

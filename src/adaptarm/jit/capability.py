@@ -44,8 +44,15 @@ def plant_kernel_model(plant, controller_model):
     return rigid
 
 
-def supports(plant, controller, sensor=None, *, mode: str = "sampled",
-             metrics_only: bool = False, drift_monitor: dict | None = None) -> str | None:
+def supports(
+    plant,
+    controller,
+    sensor=None,
+    *,
+    mode: str = "sampled",
+    metrics_only: bool = False,
+    drift_monitor: dict | None = None,
+) -> str | None:
     """Why the compiled loop cannot run this closed loop, or None when it can.
 
     Parameters

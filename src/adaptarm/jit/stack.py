@@ -39,8 +39,14 @@ def stack_array(shape: tuple[int, ...]):
             ary = make_array(arrty)(context, builder)
             data = cgutils.alloca_once(builder, context.get_value_type(types.float64), size=size)
             intp = lambda v: context.get_constant(types.intp, v)  # noqa: E731
-            populate_array(ary, data=data, shape=[intp(v) for v in shape],
-                           strides=[intp(v) for v in strides], itemsize=intp(8), meminfo=None)
+            populate_array(
+                ary,
+                data=data,
+                shape=[intp(v) for v in shape],
+                strides=[intp(v) for v in strides],
+                itemsize=intp(8),
+                meminfo=None,
+            )
             return ary._getvalue()
 
         return arrty(), codegen

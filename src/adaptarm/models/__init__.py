@@ -59,8 +59,8 @@ def model_of(robot: Mapping[str, Any]) -> RobotModel:
     if "urdf" in robot:
         locked = robot.get("locked_joints", ())
         return from_urdf(
-            robot["urdf"], locked_joints=(dict(locked) if isinstance(locked, Mapping)
-                                          else tuple(locked)),
+            robot["urdf"],
+            locked_joints=(dict(locked) if isinstance(locked, Mapping) else tuple(locked)),
             base_parameters=robot.get("base_parameters", True),
             balance_inertia=robot.get("balance_inertia", False),
         )
@@ -77,14 +77,24 @@ def get_model(name: str) -> RobotModel:
     return factory()
 
 
-def from_urdf(path: str | os.PathLike[str], *, locked_joints: Iterable[str] = (),
-              base_parameters: bool = True, balance_inertia: bool = False,
-              mimic: str = "refuse") -> UrdfRobot:
+def from_urdf(
+    path: str | os.PathLike[str],
+    *,
+    locked_joints: Iterable[str] = (),
+    base_parameters: bool = True,
+    balance_inertia: bool = False,
+    mimic: str = "refuse",
+) -> UrdfRobot:
     """Robot model of a URDF file (see :func:`adaptarm.models.urdf.from_urdf`)."""
     from .urdf import from_urdf as _from_urdf
 
-    return _from_urdf(path, locked_joints=locked_joints, base_parameters=base_parameters,
-                      balance_inertia=balance_inertia, mimic=mimic)
+    return _from_urdf(
+        path,
+        locked_joints=locked_joints,
+        base_parameters=base_parameters,
+        balance_inertia=balance_inertia,
+        mimic=mimic,
+    )
 
 
 __all__ = [

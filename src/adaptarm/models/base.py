@@ -125,8 +125,9 @@ class RobotModel(ABC):
         return np.asarray(scale, dtype=float)[rows]
 
     def __repr__(self) -> str:
-        return (f"<{type(self).__name__} {self.name!r}: dof={self.dof}, "
-                f"parameters={self.n_parameters}>")
+        return (
+            f"<{type(self).__name__} {self.name!r}: dof={self.dof}, parameters={self.n_parameters}>"
+        )
 
 
 class StoredModel(RobotModel):

@@ -114,8 +114,15 @@ class WithFriction(StoredModel):
     is the base plant with friction and armature.
     """
 
-    def __init__(self, model: RobotModel, *, viscous=0.0, coulomb=0.0, armature=0.0,
-                 coulomb_smoothing: float = DEFAULT_COULOMB_SMOOTHING):
+    def __init__(
+        self,
+        model: RobotModel,
+        *,
+        viscous=0.0,
+        coulomb=0.0,
+        armature=0.0,
+        coulomb_smoothing: float = DEFAULT_COULOMB_SMOOTHING,
+    ):
         if isinstance(model, WithFriction):
             raise ModelError("friction model: the base model already has friction columns")
         n = model.dof
@@ -126,8 +133,9 @@ class WithFriction(StoredModel):
         self.armature = _nonneg("armature", armature, n)
         eps = float(coulomb_smoothing)
         if not (np.isfinite(eps) and eps > 0):
-            raise ModelError("coulomb_smoothing must be finite and positive, got "
-                             f"{coulomb_smoothing}")
+            raise ModelError(
+                f"coulomb_smoothing must be finite and positive, got {coulomb_smoothing}"
+            )
         self.coulomb_smoothing = eps
         k = len(FRICTION_TERMS)
         blocks, names, base_cols = [], [], []
@@ -149,9 +157,9 @@ class WithFriction(StoredModel):
         self._P = P
         self._names = tuple(names)
         self._base_cols = np.concatenate(base_cols)
-        self._fric_cols = np.array([[b.stop - k + j for j in range(k)] for b in blocks],
-                                   dtype=np.int64).reshape(n, k)
-
+        self._fric_cols = np.array(
+            [[b.stop - k + j for j in range(k)] for b in blocks], dtype=np.int64
+        ).reshape(n, k)
 
     def __getattr__(self, name):  # pin_model, physical, source, ... of the base model
         if name == "base":
@@ -174,8 +182,13 @@ class WithFriction(StoredModel):
     def friction(self, qd) -> np.ndarray:
         """F_v q' + F_c sigma(q'), per joint (kernel :func:`friction_torque`)."""
         out = np.empty(self.dof)
-        friction_torque_jit(np.ascontiguousarray(qd, dtype=float), self._P,
-                            self.coulomb_smoothing, self._fric_cols, out)
+        friction_torque_jit(
+            np.ascontiguousarray(qd, dtype=float),
+            self._P,
+            self.coulomb_smoothing,
+            self._fric_cols,
+            out,
+        )
         return out
 
     def bias(self, q, qd):
@@ -194,16 +207,29 @@ class WithFriction(StoredModel):
         Psi = np.zeros((n, self._P.size))
         Psi[:, self._base_cols] = self.base.regressor(q, qd, qr_d, qr_dd)
         asc = np.ascontiguousarray
-        friction_columns_jit(asc(qd, dtype=float), asc(qr_d, dtype=float), asc(qr_dd, dtype=float),
-                             self.coulomb_smoothing, self._fric_cols, Psi)
+        friction_columns_jit(
+            asc(qd, dtype=float),
+            asc(qr_d, dtype=float),
+            asc(qr_dd, dtype=float),
+            self.coulomb_smoothing,
+            self._fric_cols,
+            Psi,
+        )
         return Psi
 
     def kernel_geometry(self, base_geom) -> np.ndarray:
         """``geom`` of the compiled friction kernels (:mod:`adaptarm.models.kernels_friction`):
         [len(base_geom), base_geom, epsilon, p_base, base_cols, fric_cols] as floats."""
-        return np.concatenate(([len(base_geom)], base_geom, [self.coulomb_smoothing],
-                               [self._base_cols.size], self._base_cols,
-                               self._fric_cols.ravel())).astype(float)
+        return np.concatenate(
+            (
+                [len(base_geom)],
+                base_geom,
+                [self.coulomb_smoothing],
+                [self._base_cols.size],
+                self._base_cols,
+                self._fric_cols.ravel(),
+            )
+        ).astype(float)
 
     def __repr__(self) -> str:
         return f"<WithFriction of {self.base!r}: parameters={self.n_parameters}>"

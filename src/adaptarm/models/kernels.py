@@ -66,8 +66,14 @@ class KernelSet:
 _KERNELS: dict[type, KernelSet] = {}
 
 
-def register_kernels(model_type: type, module: str, geometry: Callable[[Any], Any], *,
-                     key: Callable[[Any], bytes] | None = None, friction: str | None = None):
+def register_kernels(
+    model_type: type,
+    module: str,
+    geometry: Callable[[Any], Any],
+    *,
+    key: Callable[[Any], bytes] | None = None,
+    friction: str | None = None,
+):
     """Declare the compiled kernels of ``model_type`` (:class:`KernelSet` says the arguments)."""
     _KERNELS[model_type] = KernelSet(module, geometry, key=key, friction=friction)
 
@@ -108,10 +114,12 @@ def _register_builtin() -> None:
     from .planar_chain import PlanarChain
     from .two_link import TwoLinkPlanar
 
-    register_kernels(TwoLinkPlanar, "adaptarm.models.kernels_two_link",
-                     lambda model: np.zeros(0))
-    register_kernels(PlanarChain, "adaptarm.models.kernels_planar_chain",
-                     lambda model: np.asarray(model.geometry, float))
+    register_kernels(TwoLinkPlanar, "adaptarm.models.kernels_two_link", lambda model: np.zeros(0))
+    register_kernels(
+        PlanarChain,
+        "adaptarm.models.kernels_planar_chain",
+        lambda model: np.asarray(model.geometry, float),
+    )
 
 
 _register_builtin()

@@ -18,7 +18,6 @@ gravity = numba.njit(cache=True, inline="always")(planar_chain_gravity)
 regressor = numba.njit(cache=True, inline="always")(planar_chain_regressor)
 
 
-
 #: the rigid model has no joint friction: :func:`friction` gives zeros, which the compiled loop
 #: then skips instead of adding
 FRICTION = False

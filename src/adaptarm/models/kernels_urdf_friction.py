@@ -74,9 +74,12 @@ def geometry(model):
     """The ``geom`` of a WithFriction model of a URDF robot (module docstring)."""
     from adaptarm.models.urdf_kernels import kernel_arrays
 
-    return (kernel_arrays(model.base, private=True), np.array([model.coulomb_smoothing]),
-            np.ascontiguousarray(model._base_cols, dtype=np.int64),
-            np.ascontiguousarray(model._fric_cols, dtype=np.int64))
+    return (
+        kernel_arrays(model.base, private=True),
+        np.array([model.coulomb_smoothing]),
+        np.ascontiguousarray(model._base_cols, dtype=np.int64),
+        np.ascontiguousarray(model._fric_cols, dtype=np.int64),
+    )
 
 
 def geometry_key(geom) -> bytes:

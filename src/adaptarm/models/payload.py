@@ -48,8 +48,10 @@ def _inertia_matrix(inertia) -> np.ndarray:
         ixx, ixy, ixz, iyy, iyz, izz = a
         return np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
     if a.shape != (3, 3):
-        raise ModelError(f"payload inertia: must be 3x3 or 6 numbers [ixx, ixy, ixz, iyy, iyz, "
-                         f"izz], got shape {a.shape}")
+        raise ModelError(
+            f"payload inertia: must be 3x3 or 6 numbers [ixx, ixy, ixz, iyy, iyz, "
+            f"izz], got shape {a.shape}"
+        )
     return a
 
 
@@ -81,8 +83,11 @@ class Payload:
 
     def __post_init__(self):
         m = self.mass
-        if isinstance(m, bool) or not isinstance(m, (int, float, np.number)) \
-                or not math.isfinite(m):
+        if (
+            isinstance(m, bool)
+            or not isinstance(m, (int, float, np.number))
+            or not math.isfinite(m)
+        ):
             raise ModelError(f"payload mass: must be a finite number, got {m!r}")
         if m <= 0:
             raise ModelError(f"payload mass: must be positive, got {m}")
@@ -104,22 +109,31 @@ class Payload:
         if not np.all(np.isfinite(inertia)):
             raise ModelError("payload inertia: must be finite")
         if float(np.abs(inertia).max()) > PAYLOAD_LIMIT:
-            raise ModelError(f"payload inertia: entries must be at most {PAYLOAD_LIMIT:g} kg m^2 "
-                             f"in magnitude, got {inertia.tolist()}")
+            raise ModelError(
+                f"payload inertia: entries must be at most {PAYLOAD_LIMIT:g} kg m^2 "
+                f"in magnitude, got {inertia.tolist()}"
+            )
         scale = max(1.0, float(np.abs(inertia).max()))
         if not np.allclose(inertia, inertia.T, rtol=0.0, atol=1e-12 * scale):
             raise ModelError("payload inertia: must be symmetric")
         if np.any(inertia):  # a point mass is the default; a given inertia must be physical
             eig = np.linalg.eigvalsh(inertia)
             if eig.min() <= 0:
-                raise ModelError(f"payload inertia: must be positive definite (principal moments "
-                                 f"{np.round(eig, 12).tolist()})")
+                raise ModelError(
+                    f"payload inertia: must be positive definite (principal moments "
+                    f"{np.round(eig, 12).tolist()})"
+                )
             if 2 * eig.max() > eig.sum() * (1 + 1e-12):
-                raise ModelError(f"payload inertia: violates the triangle inequality of its "
-                                 f"principal moments {np.round(eig, 12).tolist()}")
+                raise ModelError(
+                    f"payload inertia: violates the triangle inequality of its "
+                    f"principal moments {np.round(eig, 12).tolist()}"
+                )
         at = self.at
-        if isinstance(at, bool) or not isinstance(at, (int, float, np.number)) \
-                or not (math.isfinite(at) and at >= 0):
+        if (
+            isinstance(at, bool)
+            or not isinstance(at, (int, float, np.number))
+            or not (math.isfinite(at) and at >= 0)
+        ):
             raise ModelError(f"payload at: must be a finite time >= 0, got {at!r}")
         object.__setattr__(self, "mass", float(m))
         object.__setattr__(self, "com", tuple(float(x) for x in com))
@@ -174,10 +188,15 @@ def urdf_with_payload(robot, payload: Payload):
     model = pin.Model(robot.pin_model)
     j = model.njoints - 1
     model.inertias[j] = model.inertias[j] + pin_inertia(payload)
-    out = UrdfRobot(model, source=robot.source, locked_joints=robot._locked_spec(),
-                    base_parameters=robot.base_parameters, name=robot.name,
-                    description=getattr(robot, "description", ""),
-                    balance_inertia=getattr(robot, "balance_inertia", False))
+    out = UrdfRobot(
+        model,
+        source=robot.source,
+        locked_joints=robot._locked_spec(),
+        base_parameters=robot.base_parameters,
+        name=robot.name,
+        description=getattr(robot, "description", ""),
+        balance_inertia=getattr(robot, "balance_inertia", False),
+    )
     if out.parameter_names != robot.parameter_names:  # the reduction depends on kinematics only
         raise ModelError(f"{robot.name}: the payload changed the robot's base parameters")
     return out
@@ -196,9 +215,13 @@ def with_payload(model, payload: Payload):
     from .friction import WithFriction
 
     if isinstance(model, WithFriction):  # the base model carries it, the friction is unchanged
-        return WithFriction(with_payload(model.base, payload), viscous=model.viscous,
-                            coulomb=model.coulomb, armature=model.armature,
-                            coulomb_smoothing=model.coulomb_smoothing)
+        return WithFriction(
+            with_payload(model.base, payload),
+            viscous=model.viscous,
+            coulomb=model.coulomb,
+            armature=model.armature,
+            coulomb_smoothing=model.coulomb_smoothing,
+        )
     own = getattr(type(model), "with_payload", None)
     if own is not None:
         return own(model, payload)

@@ -217,8 +217,9 @@ class PlanarChain(StoredModel):
                 raise ModelError(f"planar chain: {lab} must be finite")
         l, m, lc, I = arrs
         if np.any(l <= 0) or np.any(m <= 0) or np.any(I < 0) or np.any(lc < 0):
-            raise ModelError("planar chain: lengths and masses must be positive, com and "
-                             "inertias non-negative")
+            raise ModelError(
+                "planar chain: lengths and masses must be positive, com and inertias non-negative"
+            )
         if not math.isfinite(g):
             raise ModelError("planar chain: g must be finite")
         self._n = n
@@ -255,7 +256,6 @@ class PlanarChain(StoredModel):
         m = np.linspace(3.0, 1.0, n) if n > 1 else np.array([3.0])
         return cls(l, m, l / 2, m * l**2 / 12, name=f"planar-{n}link")
 
-
     # ------------------------------------------------------------------------------ payload
     def payload_delta(self, payload) -> np.ndarray:
         """dP of a payload on the last link (:class:`~adaptarm.models.payload.Payload`), linear
@@ -268,7 +268,7 @@ class PlanarChain(StoredModel):
         add = {f"_m{n}": m, f"_h{n}": h, f"_J{n}": J}
         dP = np.zeros(self._P.size)
         for j, name in enumerate(self._names):
-            dP[j] = add.get(name[name.index("_"):], 0.0)
+            dP[j] = add.get(name[name.index("_") :], 0.0)
         return dP
 
     def payload_parameters(self, payload) -> np.ndarray:
@@ -302,5 +302,11 @@ class PlanarChain(StoredModel):
         return _gravity_jit(self._q(q), self._P, self.geometry, np.empty(self._n))
 
     def regressor(self, q, qd, qr_d, qr_dd):
-        return _regressor_jit(self._q(q), self._q(qd), self._q(qr_d), self._q(qr_dd),
-                              self.geometry, np.empty((self._n, self._P.size)))
+        return _regressor_jit(
+            self._q(q),
+            self._q(qd),
+            self._q(qr_d),
+            self._q(qr_dd),
+            self.geometry,
+            np.empty((self._n, self._P.size)),
+        )

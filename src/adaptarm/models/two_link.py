@@ -215,8 +215,10 @@ class TwoLinkPlanar(RobotModel):
             return self.physical
         if np.allclose(self._P, PAPER_PARAMETERS, rtol=0.0, atol=1e-15):
             return dict(PAPER_PHYSICAL)
-        raise ModelError("two-link model: a payload needs the arm's link data (l1, g): build "
-                         "it with TwoLinkPlanar.from_physical")
+        raise ModelError(
+            "two-link model: a payload needs the arm's link data (l1, g): build "
+            "it with TwoLinkPlanar.from_physical"
+        )
 
     def payload_delta(self, payload) -> np.ndarray:
         """dP of a payload on link 2, linear in its inertial parameters.

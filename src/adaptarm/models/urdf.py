@@ -87,7 +87,7 @@ def _first_error_line(text: str) -> str:
     for line in text.splitlines():
         line = line.strip()
         if line.startswith("Error:"):
-            return line[len("Error:"):].strip()
+            return line[len("Error:") :].strip()
     return ""
 
 
@@ -158,8 +158,11 @@ def _check_inertial_numbers(root, path: str) -> None:
     "nan" or "inf" as 0 or keeps it, so the model's own check would report a wrong value."""
     for link in root.iter("link"):
         for inertial in link.findall("inertial"):
-            for tag, attrs in (("mass", ("value",)), ("origin", ("xyz", "rpy")),
-                               ("inertia", ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"))):
+            for tag, attrs in (
+                ("mass", ("value",)),
+                ("origin", ("xyz", "rpy")),
+                ("inertia", ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")),
+            ):
                 for el in inertial.findall(tag):
                     for attr in attrs:
                         text = el.get(attr)
@@ -186,16 +189,21 @@ def _check_joints(root, path: str, locked: set) -> dict:
             continue
         for axis in joint.findall("axis"):
             xyz = _numbers(axis.get("xyz", "1 0 0"))
-            if xyz is None or len(xyz) != 3 or not all(np.isfinite(xyz)) \
-                    or not any(xyz):
+            if xyz is None or len(xyz) != 3 or not all(np.isfinite(xyz)) or not any(xyz):
                 raise ModelError(
                     f"URDF {path}: joint {name!r} has axis xyz={axis.get('xyz')!r}; it must "
                     "be three finite numbers, not all zero"
                 )
         for limit in joint.findall("limit") if joint.get("type") != "continuous" else ():
             lo, hi = (_numbers(limit.get(k, "0")) for k in ("lower", "upper"))
-            if lo is None or hi is None or len(lo) != 1 or len(hi) != 1 \
-                    or np.isnan(lo[0]) or np.isnan(hi[0]):
+            if (
+                lo is None
+                or hi is None
+                or len(lo) != 1
+                or len(hi) != 1
+                or np.isnan(lo[0])
+                or np.isnan(hi[0])
+            ):
                 raise ModelError(
                     f"URDF {path}: joint {name!r} has limit lower={limit.get('lower')!r} "
                     f"upper={limit.get('upper')!r}; they must be numbers"
@@ -224,8 +232,14 @@ def _check_mimic(model, mimics: dict, path: str) -> None:
 
 
 #: the six entries of a URDF ``<inertia>``, and where each sits in the matrix
-_INERTIA_ENTRIES = (("ixx", 0, 0), ("iyy", 1, 1), ("izz", 2, 2), ("ixy", 0, 1), ("ixz", 0, 2),
-                    ("iyz", 1, 2))
+_INERTIA_ENTRIES = (
+    ("ixx", 0, 0),
+    ("iyy", 1, 1),
+    ("izz", 2, 2),
+    ("ixy", 0, 1),
+    ("ixz", 0, 2),
+    ("iyz", 1, 2),
+)
 
 
 def _inertia_tolerance(eig: np.ndarray) -> float:
@@ -280,8 +294,11 @@ def _balance_inertias(root, path: str) -> bool:
 def is_continuous(joint_model) -> bool:
     """Whether a Pinocchio joint is a continuous (unbounded revolute) joint: nq = 2, nv = 1."""
     kind = joint_model.shortname()
-    return (joint_model.nq == 2 and joint_model.nv == 1
-            and ("RUB" in kind or "RevoluteUnbounded" in kind))
+    return (
+        joint_model.nq == 2
+        and joint_model.nv == 1
+        and ("RUB" in kind or "RevoluteUnbounded" in kind)
+    )
 
 
 class JointCoordinates:
@@ -375,7 +392,7 @@ def _lock_joints(model, locked_joints, path: str):
             continue
         jm = model.joints[j]
         if is_continuous(jm):
-            reference[jm.idx_q:jm.idx_q + 2] = np.cos(position), np.sin(position)
+            reference[jm.idx_q : jm.idx_q + 2] = np.cos(position), np.sin(position)
         elif jm.nq == 1 and jm.nv == 1:
             reference[jm.idx_q] = position
         else:
@@ -395,8 +412,10 @@ def _check_inertias(model, path: str) -> None:
         inertia = model.inertias[j]
         body = model.names[j]
         if not np.isfinite(inertia.mass) or inertia.mass <= 0:
-            raise ModelError(f"URDF {path}: the body moved by joint {body!r} has mass "
-                             f"{inertia.mass}; it must be positive")
+            raise ModelError(
+                f"URDF {path}: the body moved by joint {body!r} has mass "
+                f"{inertia.mass}; it must be positive"
+            )
         eig = np.linalg.eigvalsh(np.asarray(inertia.inertia))
         if not np.all(np.isfinite(eig)) or eig.min() < -_inertia_tolerance(eig):
             raise ModelError(
@@ -468,8 +487,17 @@ class UrdfRobot(StoredModel):
     marks a base parameter that absorbs other columns (p_i = pi_b + beta pi_d).
     """
 
-    def __init__(self, pin_model, *, source: str, locked_joints=(), base_parameters=True,
-                 name: str | None = None, description: str = "", balance_inertia=False):
+    def __init__(
+        self,
+        pin_model,
+        *,
+        source: str,
+        locked_joints=(),
+        base_parameters=True,
+        name: str | None = None,
+        description: str = "",
+        balance_inertia=False,
+    ):
         _check_structure(pin_model, source, locked_joints)
         _check_inertias(pin_model, source)
         self.pin_model = pin_model
@@ -506,8 +534,12 @@ class UrdfRobot(StoredModel):
     # ------------------------------------------------------------------ construction helpers
     def _random_state(self, rng):
         n = self._n
-        return (rng.uniform(-np.pi, np.pi, n), rng.normal(0.0, 2.0, n), rng.normal(0.0, 2.0, n),
-                rng.normal(0.0, 5.0, n))
+        return (
+            rng.uniform(-np.pi, np.pi, n),
+            rng.normal(0.0, 2.0, n),
+            rng.normal(0.0, 2.0, n),
+            rng.normal(0.0, 5.0, n),
+        )
 
     def _build_blocks(self) -> None:
         model, n = self.pin_model, self._n
@@ -619,8 +651,11 @@ class UrdfRobot(StoredModel):
             P = self._P
             shared = []
             for idx in groups.values():
-                if len(idx) > 1 and np.allclose(P[idx], P[idx[0]], rtol=1e-9, atol=0.0) \
-                        and abs(P[idx[0]]) > 1e-12:
+                if (
+                    len(idx) > 1
+                    and np.allclose(P[idx], P[idx[0]], rtol=1e-9, atol=0.0)
+                    and abs(P[idx[0]]) > 1e-12
+                ):
                     shared.append(tuple(idx))
             self._shared = tuple(shared)
         return self._shared
@@ -688,16 +723,32 @@ class UrdfRobot(StoredModel):
         return tuple((k, pos[k]) if k in pos else k for k in self.locked_joints)
 
     def __reduce__(self):
-        return (_rebuild, (self.source, self._locked_spec(), self.base_parameters, self.name,
-                           self.description, self.balance_inertia, self.mimic))
+        return (
+            _rebuild,
+            (
+                self.source,
+                self._locked_spec(),
+                self.base_parameters,
+                self.name,
+                self.description,
+                self.balance_inertia,
+                self.mimic,
+            ),
+        )
 
 
-def _rebuild(source, locked_joints, base_parameters, name, description, balance_inertia=False,
-             mimic="refuse"):
+def _rebuild(
+    source, locked_joints, base_parameters, name, description, balance_inertia=False, mimic="refuse"
+):
     with warnings.catch_warnings():  # the balancing was reported where the robot was built
         warnings.simplefilter("ignore")
-        robot = from_urdf(source, locked_joints=locked_joints, base_parameters=base_parameters,
-                          balance_inertia=balance_inertia, mimic=mimic)
+        robot = from_urdf(
+            source,
+            locked_joints=locked_joints,
+            base_parameters=base_parameters,
+            balance_inertia=balance_inertia,
+            mimic=mimic,
+        )
     if robot.name == name and robot.description == description:
         return robot
     return _named(robot, name, description)
@@ -716,14 +767,25 @@ def _named(robot: UrdfRobot, name: str, description: str) -> UrdfRobot:
 
 
 @functools.lru_cache(maxsize=64)
-def _cached(path: str, stamp: tuple, locked: tuple, base_parameters: bool,
-            balance_inertia: bool, mimic: str = "refuse") -> UrdfRobot:
+def _cached(
+    path: str,
+    stamp: tuple,
+    locked: tuple,
+    base_parameters: bool,
+    balance_inertia: bool,
+    mimic: str = "refuse",
+) -> UrdfRobot:
     model, mimics = _load_pinocchio_model(path, locked, balance_inertia)
     model = _lock_joints(model, locked, path)
     if mimic == "refuse":
         _check_mimic(model, mimics, path)
-    robot = UrdfRobot(model, source=path, locked_joints=locked, base_parameters=base_parameters,
-                      balance_inertia=balance_inertia)
+    robot = UrdfRobot(
+        model,
+        source=path,
+        locked_joints=locked,
+        base_parameters=base_parameters,
+        balance_inertia=balance_inertia,
+    )
     robot.mimic = mimic
     return robot
 
@@ -750,8 +812,11 @@ def _locked_spec(locked_joints) -> tuple:
         name, position = item
         if position is None:
             spec.append(name)
-        elif isinstance(position, bool) or not isinstance(position, (int, float, np.number)) \
-                or not np.isfinite(position):
+        elif (
+            isinstance(position, bool)
+            or not isinstance(position, (int, float, np.number))
+            or not np.isfinite(position)
+        ):
             raise ModelError(
                 f"locked joint {name!r}: the position must be a finite number, got {position!r}"
             )
@@ -760,8 +825,14 @@ def _locked_spec(locked_joints) -> tuple:
     return tuple(spec)
 
 
-def from_urdf(path, *, locked_joints=(), base_parameters: bool = True,
-              balance_inertia: bool = False, mimic: str = "refuse") -> UrdfRobot:
+def from_urdf(
+    path,
+    *,
+    locked_joints=(),
+    base_parameters: bool = True,
+    balance_inertia: bool = False,
+    mimic: str = "refuse",
+) -> UrdfRobot:
     """Robot model of a URDF file: D, C, G and the row-decoupled regressor of Eqs. (5)-(7).
 
     Parameters
@@ -834,7 +905,12 @@ def _geometry_key(geom) -> bytes:
 
 from .kernels import register_kernels  # noqa: E402  (the model registers its kernel set)
 
-register_kernels(UrdfRobot, "adaptarm.models.kernels_urdf", _geometry, key=_geometry_key,
-                 friction="adaptarm.models.kernels_urdf_friction")
+register_kernels(
+    UrdfRobot,
+    "adaptarm.models.kernels_urdf",
+    _geometry,
+    key=_geometry_key,
+    friction="adaptarm.models.kernels_urdf_friction",
+)
 
 __all__ = ["UrdfRobot", "from_urdf", "JointCoordinates", "is_continuous", "DYNAMIC_PARAMETER_NAMES"]

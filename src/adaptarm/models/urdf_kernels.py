@@ -71,36 +71,36 @@ PRISMATIC = 1
 class KernelArrays(NamedTuple):
     """The packed model of one URDF robot and the kernels' work arrays (module docstring)."""
 
-    parent: np.ndarray      # (n,) int64: parent joint, -1 for the root
-    kind: np.ndarray        # (n,) int64: REVOLUTE or PRISMATIC
-    axis: np.ndarray        # (n, 3): joint axis in the joint frame
-    place_R: np.ndarray     # (n, 3, 3): joint placement in the parent joint frame
-    place_p: np.ndarray     # (n, 3)
-    mass: np.ndarray        # (n,)
-    lever: np.ndarray       # (n, 3): centre of mass in the joint frame
-    inertia: np.ndarray     # (n, 3, 3): rotational inertia about the centre of mass
-    gravity: np.ndarray     # (3,)
-    psi_rows: np.ndarray    # (p,) int64: row of Psi of each entry of P
-    psi_cols: np.ndarray    # (p,) int64: column of the full regressor Y it takes
+    parent: np.ndarray  # (n,) int64: parent joint, -1 for the root
+    kind: np.ndarray  # (n,) int64: REVOLUTE or PRISMATIC
+    axis: np.ndarray  # (n, 3): joint axis in the joint frame
+    place_R: np.ndarray  # (n, 3, 3): joint placement in the parent joint frame
+    place_p: np.ndarray  # (n, 3)
+    mass: np.ndarray  # (n,)
+    lever: np.ndarray  # (n, 3): centre of mass in the joint frame
+    inertia: np.ndarray  # (n, 3, 3): rotational inertia about the centre of mass
+    gravity: np.ndarray  # (3,)
+    psi_rows: np.ndarray  # (p,) int64: row of Psi of each entry of P
+    psi_cols: np.ndarray  # (p,) int64: column of the full regressor Y it takes
     # work arrays
-    R0: np.ndarray          # (n, 3, 3) world placements
-    p0: np.ndarray          # (n, 3)
-    S: np.ndarray           # (n, 6) motion subspaces in world coordinates
-    Sd: np.ndarray          # (n, 6) their time derivatives V_i x S_i
-    V: np.ndarray           # (n, 6) body velocities
-    W: np.ndarray           # (n, 6) second body velocities (regressor)
-    Acc: np.ndarray         # (n, 6) body accelerations
-    I0: np.ndarray          # (n, 6, 6) world spatial inertias (composites after CRBA)
-    B0: np.ndarray          # (n, 6, 6) Coriolis factors B_k (composites)
-    F: np.ndarray           # (n, 6) body forces (composites)
-    Y: np.ndarray           # (n, 10 n) full regressor
-    blk: np.ndarray         # (3, 6, 10) regressor blocks of one body
-    M: np.ndarray           # (n, n) mass matrix / Cholesky factor
-    h: np.ndarray           # (n,) bias / right-hand side
-    v6: np.ndarray          # (4, 6) small vectors
-    m3: np.ndarray          # (2, 3, 3) small matrices
-    v3: np.ndarray          # (3,) small vector
-    u: np.ndarray           # (n,) effective torque (plant)
+    R0: np.ndarray  # (n, 3, 3) world placements
+    p0: np.ndarray  # (n, 3)
+    S: np.ndarray  # (n, 6) motion subspaces in world coordinates
+    Sd: np.ndarray  # (n, 6) their time derivatives V_i x S_i
+    V: np.ndarray  # (n, 6) body velocities
+    W: np.ndarray  # (n, 6) second body velocities (regressor)
+    Acc: np.ndarray  # (n, 6) body accelerations
+    I0: np.ndarray  # (n, 6, 6) world spatial inertias (composites after CRBA)
+    B0: np.ndarray  # (n, 6, 6) Coriolis factors B_k (composites)
+    F: np.ndarray  # (n, 6) body forces (composites)
+    Y: np.ndarray  # (n, 10 n) full regressor
+    blk: np.ndarray  # (3, 6, 10) regressor blocks of one body
+    M: np.ndarray  # (n, n) mass matrix / Cholesky factor
+    h: np.ndarray  # (n,) bias / right-hand side
+    v6: np.ndarray  # (4, 6) small vectors
+    m3: np.ndarray  # (2, 3, 3) small matrices
+    v3: np.ndarray  # (3,) small vector
+    u: np.ndarray  # (n,) effective torque (plant)
 
 
 #: the leading fields of KernelArrays that say the robot (the rest are work arrays)
@@ -155,12 +155,34 @@ def _pack(robot) -> KernelArrays:
     rows = np.concatenate([np.full(c.size, i, np.int64) for i, c in enumerate(robot.columns)])
     cols = np.concatenate([np.asarray(c, np.int64) for c in robot.columns])
     arrays = KernelArrays(
-        parent, kind, axis, place_R, place_p, mass, lever, inertia,
-        np.array(model.gravity.linear, dtype=float), rows, cols,
-        np.zeros((n, 3, 3)), np.zeros((n, 3)), np.zeros((n, 6)), np.zeros((n, 6)),
-        np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6, 6)),
-        np.zeros((n, 6, 6)), np.zeros((n, 6)), np.zeros((n, 10 * n)), np.zeros((3, 6, 10)),
-        np.zeros((n, n)), np.zeros(n), np.zeros((4, 6)), np.zeros((2, 3, 3)), np.zeros(3),
+        parent,
+        kind,
+        axis,
+        place_R,
+        place_p,
+        mass,
+        lever,
+        inertia,
+        np.array(model.gravity.linear, dtype=float),
+        rows,
+        cols,
+        np.zeros((n, 3, 3)),
+        np.zeros((n, 3)),
+        np.zeros((n, 6)),
+        np.zeros((n, 6)),
+        np.zeros((n, 6)),
+        np.zeros((n, 6)),
+        np.zeros((n, 6)),
+        np.zeros((n, 6, 6)),
+        np.zeros((n, 6, 6)),
+        np.zeros((n, 6)),
+        np.zeros((n, 10 * n)),
+        np.zeros((3, 6, 10)),
+        np.zeros((n, n)),
+        np.zeros(n),
+        np.zeros((4, 6)),
+        np.zeros((2, 3, 3)),
+        np.zeros(3),
         np.zeros(n),
     )
     for a in arrays[:STRUCTURE]:
@@ -176,8 +198,9 @@ def _fresh_work(arrays: KernelArrays) -> KernelArrays:
 def structure_key(arrays: KernelArrays) -> bytes:
     """What identifies the robot packed in ``arrays``: its kinematic tree, inertias and Psi
     layout as bytes (the work arrays left out); equal keys, equal kernels' results."""
-    return b"".join(np.ascontiguousarray(a).tobytes() + str(np.shape(a)).encode()
-                    for a in arrays[:STRUCTURE])
+    return b"".join(
+        np.ascontiguousarray(a).tobytes() + str(np.shape(a)).encode() for a in arrays[:STRUCTURE]
+    )
 
 
 def kernel_arrays(robot, *, private: bool = False) -> KernelArrays:
@@ -206,6 +229,7 @@ def kernel_arrays(robot, *, private: bool = False) -> KernelArrays:
 
 
 # ----------------------------------------------------------------------------- spatial algebra
+
 
 @numba.njit(cache=True)
 def _cross_motion(a, b, out):
@@ -287,11 +311,13 @@ def _kinematics(q, arrays):
                     R0[k, r, cc] = lR[r, cc]
         else:
             for r in range(3):
-                p0[k, r] = (p0[i, r] + R0[i, r, 0] * lp[0] + R0[i, r, 1] * lp[1]
-                            + R0[i, r, 2] * lp[2])
+                p0[k, r] = (
+                    p0[i, r] + R0[i, r, 0] * lp[0] + R0[i, r, 1] * lp[1] + R0[i, r, 2] * lp[2]
+                )
                 for cc in range(3):
-                    R0[k, r, cc] = (R0[i, r, 0] * lR[0, cc] + R0[i, r, 1] * lR[1, cc]
-                                    + R0[i, r, 2] * lR[2, cc])
+                    R0[k, r, cc] = (
+                        R0[i, r, 0] * lR[0, cc] + R0[i, r, 1] * lR[1, cc] + R0[i, r, 2] * lR[2, cc]
+                    )
         zx = R0[k, 0, 0] * ax + R0[k, 0, 1] * ay + R0[k, 0, 2] * az
         zy = R0[k, 1, 0] * ax + R0[k, 1, 1] * ay + R0[k, 1, 2] * az
         zz = R0[k, 2, 0] * ax + R0[k, 2, 1] * ay + R0[k, 2, 2] * az
@@ -315,14 +341,21 @@ def _spatial_inertias(arrays):
         m = arrays.mass[k]
         c = arrays.v3
         for r in range(3):
-            c[r] = p0[k, r] + R0[k, r, 0] * arrays.lever[k, 0] + R0[k, r, 1] * arrays.lever[k, 1] \
+            c[r] = (
+                p0[k, r]
+                + R0[k, r, 0] * arrays.lever[k, 0]
+                + R0[k, r, 1] * arrays.lever[k, 1]
                 + R0[k, r, 2] * arrays.lever[k, 2]
+            )
         # R Ic R^T + m (|c|^2 1 - c c^T)
         RI = arrays.m3[1]
         for r in range(3):
             for cc in range(3):
-                RI[r, cc] = (R0[k, r, 0] * Ic[k, 0, cc] + R0[k, r, 1] * Ic[k, 1, cc]
-                             + R0[k, r, 2] * Ic[k, 2, cc])
+                RI[r, cc] = (
+                    R0[k, r, 0] * Ic[k, 0, cc]
+                    + R0[k, r, 1] * Ic[k, 1, cc]
+                    + R0[k, r, 2] * Ic[k, 2, cc]
+                )
         c2 = c[0] * c[0] + c[1] * c[1] + c[2] * c[2]
         for r in range(3):
             for cc in range(3):
@@ -343,6 +376,7 @@ def _spatial_inertias(arrays):
 
 
 # --------------------------------------------------------------------------------- D, C, G
+
 
 @numba.njit(cache=True)
 def _mass_from_kinematics(arrays, out):
@@ -532,6 +566,7 @@ def _bias_from_kinematics(qd, arrays, out):
 
 # ------------------------------------------------------------------------------- regressor
 
+
 @numba.njit(cache=True)
 def _inertia_block(R0, p0, k, x, blk, b):
     """blk[b] (6, 10): I_k x as a linear map of body k's 10 parameters (joint frame), for x a
@@ -605,8 +640,8 @@ def full_regressor(q, qd, qr_d, qr_dd, arrays, out):
             # f = I a + 1/2 (U x* (I W) + W x* (I U)), in body coordinates
             for r in range(6):
                 col[r] = blk[0, r, c]
-                t1[r] = blk[2, r, c]   # I W column
-                t2[r] = blk[1, r, c]   # I U column
+                t1[r] = blk[2, r, c]  # I W column
+                t2[r] = blk[1, r, c]  # I U column
             _cross_force(ub, t1, col, 0.5)
             ub[0], ub[1], ub[2], ub[3], ub[4], ub[5] = w0, w1, w2, w3, w4, w5
             _cross_force(ub, t2, col, 0.5)
@@ -616,16 +651,37 @@ def full_regressor(q, qd, qr_d, qr_dd, arrays, out):
             fy = R0[k, 1, 0] * col[0] + R0[k, 1, 1] * col[1] + R0[k, 1, 2] * col[2]
             fz = R0[k, 2, 0] * col[0] + R0[k, 2, 1] * col[1] + R0[k, 2, 2] * col[2]
             px, py, pz = p0[k, 0], p0[k, 1], p0[k, 2]
-            nx = (R0[k, 0, 0] * col[3] + R0[k, 0, 1] * col[4] + R0[k, 0, 2] * col[5]
-                  + py * fz - pz * fy)
-            ny = (R0[k, 1, 0] * col[3] + R0[k, 1, 1] * col[4] + R0[k, 1, 2] * col[5]
-                  + pz * fx - px * fz)
-            nz = (R0[k, 2, 0] * col[3] + R0[k, 2, 1] * col[4] + R0[k, 2, 2] * col[5]
-                  + px * fy - py * fx)
+            nx = (
+                R0[k, 0, 0] * col[3]
+                + R0[k, 0, 1] * col[4]
+                + R0[k, 0, 2] * col[5]
+                + py * fz
+                - pz * fy
+            )
+            ny = (
+                R0[k, 1, 0] * col[3]
+                + R0[k, 1, 1] * col[4]
+                + R0[k, 1, 2] * col[5]
+                + pz * fx
+                - px * fz
+            )
+            nz = (
+                R0[k, 2, 0] * col[3]
+                + R0[k, 2, 1] * col[4]
+                + R0[k, 2, 2] * col[5]
+                + px * fy
+                - py * fx
+            )
             j = k
             while j >= 0:
-                out[j, 10 * k + c] = (S[j, 0] * fx + S[j, 1] * fy + S[j, 2] * fz
-                                      + S[j, 3] * nx + S[j, 4] * ny + S[j, 5] * nz)
+                out[j, 10 * k + c] = (
+                    S[j, 0] * fx
+                    + S[j, 1] * fy
+                    + S[j, 2] * fz
+                    + S[j, 3] * nx
+                    + S[j, 4] * ny
+                    + S[j, 5] * nz
+                )
                 j = parent[j]
 
 
@@ -663,6 +719,7 @@ def regressor_at(q, qd, qr_d, qr_dd, arrays, dest, out):
 
 # ------------------------------------------------------------------- the plant's D and C q' + G
 
+
 @numba.njit(cache=True)
 def mass_and_bias(q, qd, arrays, D, h):
     """D(q) into ``D`` (n, n) and C(q, q') q' + G(q) into ``h`` (n,) from one kinematics pass:
@@ -676,6 +733,15 @@ def mass_and_bias(q, qd, arrays, D, h):
 
 
 __all__ = [
-    "KernelArrays", "kernel_arrays", "mass_matrix", "coriolis_matrix", "gravity", "bias",
-    "full_regressor", "regressor", "regressor_at", "regressor_entries", "mass_and_bias",
+    "KernelArrays",
+    "kernel_arrays",
+    "mass_matrix",
+    "coriolis_matrix",
+    "gravity",
+    "bias",
+    "full_regressor",
+    "regressor",
+    "regressor_at",
+    "regressor_entries",
+    "mass_and_bias",
 ]

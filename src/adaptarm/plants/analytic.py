@@ -37,7 +37,8 @@ class AnalyticPlant(Plant):
         self.payload = payload
         #: the true model once the payload is attached (None without a payload)
         self.model_after: RobotModel | None = (
-            None if payload is None else with_payload(model, payload))
+            None if payload is None else with_payload(model, payload)
+        )
 
     def model_at(self, t: float) -> RobotModel:
         """The true model at time t: with the payload from ``payload.at`` on."""
@@ -64,9 +65,14 @@ class AnalyticPlant(Plant):
         if after is not None and payload is not None:  # the payload changes the rigid part
             assert isinstance(after, WithFriction)  # with_payload keeps the friction columns
             change = dict(P_after=after.base.parameters, payload_at=payload.at)
-        return K.plant_arrays(m.base.parameters, self.input_scaling, fric_P=m.parameters,
-                              fric_cols=m._fric_cols, coulomb_smoothing=m.coulomb_smoothing,
-                              **change)
+        return K.plant_arrays(
+            m.base.parameters,
+            self.input_scaling,
+            fric_P=m.parameters,
+            fric_cols=m._fric_cols,
+            coulomb_smoothing=m.coulomb_smoothing,
+            **change,
+        )
 
     def acceleration_of_joint_torque(self, t, q, qd, u):
         """q'' = D^-1 (u - C q' - G), Eq. (4) for the joint torque u = A tau (the model with
@@ -87,9 +93,10 @@ class AnalyticPlant(Plant):
         :attr:`kernel_model`), with the friction and armature of a WithFriction model;
         a subclass with its own physics is not."""
         cls = type(self)
-        if (cls.acceleration is not AnalyticPlant.acceleration
-                or cls.acceleration_of_joint_torque
-                is not AnalyticPlant.acceleration_of_joint_torque):
+        if (
+            cls.acceleration is not AnalyticPlant.acceleration
+            or cls.acceleration_of_joint_torque is not AnalyticPlant.acceleration_of_joint_torque
+        ):
             return f"plant {type(self).__name__} has no compiled kernels"
         return None
 

@@ -62,8 +62,9 @@ class Plant(ABC):
         """True A at time t (constant unless a plant models drifting actuators)."""
         return self.input_scaling
 
-    def acceleration_of_joint_torque(self, t: float, q: np.ndarray, qd: np.ndarray,
-                                     u: np.ndarray) -> np.ndarray:
+    def acceleration_of_joint_torque(
+        self, t: float, q: np.ndarray, qd: np.ndarray, u: np.ndarray
+    ) -> np.ndarray:
         """q'' under the joint torque u the actuators already produce (u = A tau): by default
         :meth:`acceleration` of tau = A^-1 u; plants that can take u directly override this."""
         return self.acceleration(t, q, qd, np.asarray(u, float) / self.input_scaling)

@@ -93,8 +93,9 @@ def spd_solve(D, b, L, out):
 spd_solve_jit = _jit(spd_solve)
 
 
-def joint_acceleration(qd, u, D, h, friction_on, fric_P, fric_cols, coulomb_smoothing, L, f,
-                       rhs, out):
+def joint_acceleration(
+    qd, u, D, h, friction_on, fric_P, fric_cols, coulomb_smoothing, L, f, rhs, out
+):
     """q'' of Eq. (4) into ``out`` (n,): (D + diag I_a) q'' = u - (h + F_v q' + F_c sigma(q')).
 
     Parameters
@@ -138,8 +139,7 @@ def joint_acceleration(qd, u, D, h, friction_on, fric_P, fric_cols, coulomb_smoo
 joint_acceleration_jit = _jit(joint_acceleration)
 
 
-def urdf_acceleration(q, qd, u, friction_on, fric_P, fric_cols, coulomb_smoothing, arrays,
-                      out):
+def urdf_acceleration(q, qd, u, friction_on, fric_P, fric_cols, coulomb_smoothing, arrays, out):
     """q'' of Eq. (4) of a URDF robot into ``out`` (n,): D(q) by the composite-rigid-body
     algorithm and C q' + G by recursive Newton-Euler (:func:`adaptarm.models.urdf_kernels.
     mass_and_bias`), then :func:`joint_acceleration`; what
@@ -153,8 +153,9 @@ def urdf_acceleration(q, qd, u, friction_on, fric_P, fric_cols, coulomb_smoothin
     """
     M, h, w = arrays.M, arrays.h, arrays.u
     urdf_mass_and_bias(q, qd, arrays, M, h)
-    return joint_acceleration_jit(qd, u, M, h, friction_on, fric_P, fric_cols,
-                                  coulomb_smoothing, M, out, w, out)
+    return joint_acceleration_jit(
+        qd, u, M, h, friction_on, fric_P, fric_cols, coulomb_smoothing, M, out, w, out
+    )
 
 
 urdf_acceleration_jit = numba.njit(cache=True)(urdf_acceleration)
@@ -173,9 +174,20 @@ def acceleration(D, h, u):
     M = np.array(D, dtype=float, order="C")  # a copy: the factor is written into it
     n = M.shape[0]
     out = np.empty(n)
-    if not joint_acceleration_jit(out, np.ascontiguousarray(u, dtype=float), M,
-                                  np.ascontiguousarray(h, dtype=float), False, _NO_P,
-                                  _NO_COLS, 1.0, M, out, np.empty(n), out):
+    if not joint_acceleration_jit(
+        out,
+        np.ascontiguousarray(u, dtype=float),
+        M,
+        np.ascontiguousarray(h, dtype=float),
+        False,
+        _NO_P,
+        _NO_COLS,
+        1.0,
+        M,
+        out,
+        np.empty(n),
+        out,
+    ):
         if not np.all(np.isfinite(D)):  # a diverged state: q'' is not a number either
             out[:] = np.nan
             return out
@@ -244,5 +256,9 @@ def zoh_rk4(stage_acceleration):
 
 
 __all__ = [
-    "spd_solve", "joint_acceleration", "urdf_acceleration", "acceleration", "zoh_rk4",
+    "spd_solve",
+    "joint_acceleration",
+    "urdf_acceleration",
+    "acceleration",
+    "zoh_rk4",
 ]

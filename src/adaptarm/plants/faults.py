@@ -61,12 +61,14 @@ class InputScalingChange:
         self.at = float(at)
         self.to = np.array(to, dtype=float).reshape(-1)
         if not np.all(np.isfinite(self.to)) or np.any(self.to <= 0):
-            raise ModelError("input_scaling_change to must be finite and positive, got "
-                             f"{self.to.tolist()}")
+            raise ModelError(
+                f"input_scaling_change to must be finite and positive, got {self.to.tolist()}"
+            )
         if kind == "ramp":
             if duration is None or not (math.isfinite(duration) and duration > 0):
-                raise ModelError("input_scaling_change ramp duration must be positive, got "
-                                 f"{duration}")
+                raise ModelError(
+                    f"input_scaling_change ramp duration must be positive, got {duration}"
+                )
             self.duration = float(duration)
         else:
             self.duration = 0.0
@@ -81,8 +83,9 @@ class InputScalingChange:
         """A(t) for the value A0 before the change
         (:func:`~adaptarm.plants.kernels.input_scaling_at`)."""
         out = np.empty(self.to.shape[0])
-        K.input_scaling_at(float(t), np.asarray(A0, float), self.code, self.at, self.to,
-                           self.duration, out)
+        K.input_scaling_at(
+            float(t), np.asarray(A0, float), self.code, self.at, self.to, self.duration, out
+        )
         return out
 
 
@@ -130,14 +133,16 @@ class FaultyPlant(Plant):
     input_scaling_change : InputScalingChange, optional
     """
 
-    def __init__(self, plant: Plant, *, torque_limit=None, disturbance=None,
-                 input_scaling_change=None):
+    def __init__(
+        self, plant: Plant, *, torque_limit=None, disturbance=None, input_scaling_change=None
+    ):
         self.plant = plant
         self.model = getattr(plant, "model", None)
         self.dof = n = plant.dof
         self.input_scaling = np.asarray(plant.input_scaling, float)
-        self.torque_limit = (None if torque_limit is None
-                             else limit_vector("torque_limit", torque_limit, n))
+        self.torque_limit = (
+            None if torque_limit is None else limit_vector("torque_limit", torque_limit, n)
+        )
         if disturbance is not None and disturbance.amplitude.shape != (n,):
             raise ModelError(f"disturbance amplitude must have {n} entries")
         if input_scaling_change is not None and input_scaling_change.to.shape != (n,):
@@ -164,15 +169,31 @@ class FaultyPlant(Plant):
         :func:`~adaptarm.plants.kernels.actuator_torque` (A0 and the A(t), sat, d(t) settings)."""
         ch, dist = self.input_scaling_change, self.disturbance
         a = K.plant_arrays(
-            np.zeros(0), self.input_scaling, torque_limit=self.torque_limit,
-            a_kind=K.A_CONSTANT if ch is None else ch.code, a_at=0.0 if ch is None else ch.at,
-            a_to=None if ch is None else ch.to, a_duration=0.0 if ch is None else ch.duration,
+            np.zeros(0),
+            self.input_scaling,
+            torque_limit=self.torque_limit,
+            a_kind=K.A_CONSTANT if ch is None else ch.code,
+            a_at=0.0 if ch is None else ch.at,
+            a_to=None if ch is None else ch.to,
+            a_duration=0.0 if ch is None else ch.duration,
             d_kind=K.D_NONE if dist is None else dist.code,
             d_amplitude=None if dist is None else dist.amplitude,
             d_omega=0.0 if dist is None else dist.omega,
         )
-        return {f: getattr(a, f) for f in ("A0", "torque_limit", "a_kind", "a_at", "a_to",
-                                           "a_duration", "d_kind", "d_amplitude", "d_omega")}
+        return {
+            f: getattr(a, f)
+            for f in (
+                "A0",
+                "torque_limit",
+                "a_kind",
+                "a_at",
+                "a_to",
+                "a_duration",
+                "d_kind",
+                "d_amplitude",
+                "d_omega",
+            )
+        }
 
     def arrays(self, kernel_model=None) -> K.PlantArrays:
         """The wrapped plant's arrays with the actuator faults in place of its constant A."""
@@ -230,8 +251,15 @@ class FaultyPlant(Plant):
     def input_scaling_at(self, t: float) -> np.ndarray:
         a = self._act
         out = np.empty(self.dof)
-        K.input_scaling_at(float(t) if self._t_A is None else self._t_A, a["A0"], a["a_kind"],
-                           a["a_at"], a["a_to"], a["a_duration"], out)
+        K.input_scaling_at(
+            float(t) if self._t_A is None else self._t_A,
+            a["A0"],
+            a["a_kind"],
+            a["a_at"],
+            a["a_to"],
+            a["a_duration"],
+            out,
+        )
         return out
 
     def joint_torque(self, t: float, tau: np.ndarray) -> np.ndarray:
@@ -239,9 +267,22 @@ class FaultyPlant(Plant):
         a = self._act
         t = float(t)
         u = np.empty(self.dof)
-        K.actuator_torque(t, t if self._t_A is None else self._t_A, np.asarray(tau, float),
-                          a["A0"], a["torque_limit"], a["a_kind"], a["a_at"], a["a_to"],
-                          a["a_duration"], a["d_kind"], a["d_amplitude"], a["d_omega"], self._w, u)
+        K.actuator_torque(
+            t,
+            t if self._t_A is None else self._t_A,
+            np.asarray(tau, float),
+            a["A0"],
+            a["torque_limit"],
+            a["a_kind"],
+            a["a_at"],
+            a["a_to"],
+            a["a_duration"],
+            a["d_kind"],
+            a["d_amplitude"],
+            a["d_omega"],
+            self._w,
+            u,
+        )
         return u
 
     def acceleration(self, t, q, qd, tau):
@@ -280,18 +321,28 @@ class Sensor:
     """
 
     def __init__(
-        self, dof: int, period: float, *, position_noise=0.0, velocity_noise=0.0, seed=0,
-        encoder_counts=None, velocity="measured", delay_samples=0,
+        self,
+        dof: int,
+        period: float,
+        *,
+        position_noise=0.0,
+        velocity_noise=0.0,
+        seed=0,
+        encoder_counts=None,
+        velocity="measured",
+        delay_samples=0,
     ):
         if velocity not in ("measured", "differentiated"):
             raise ModelError(f"velocity must be 'measured' or 'differentiated', got {velocity!r}")
         for name, v in (("position_noise", position_noise), ("velocity_noise", velocity_noise)):
             if not (math.isfinite(v) and v >= 0):
                 raise ModelError(f"{name} must be finite and >= 0, got {v}")
-        if encoder_counts is not None and not (int(encoder_counts) == encoder_counts
-                                               and encoder_counts > 0):
-            raise ModelError("encoder_counts must be a positive whole number, got "
-                             f"{encoder_counts}")
+        if encoder_counts is not None and not (
+            int(encoder_counts) == encoder_counts and encoder_counts > 0
+        ):
+            raise ModelError(
+                f"encoder_counts must be a positive whole number, got {encoder_counts}"
+            )
         if not (int(delay_samples) == delay_samples and delay_samples >= 0):
             raise ModelError(f"delay_samples must be a whole number >= 0, got {delay_samples}")
         self.dof = dof
@@ -307,6 +358,7 @@ class Sensor:
     def kernel_support(self) -> str | None:
         """None: the sensor is one kernel (:func:`~adaptarm.plants.kernels.sensor_measure`)."""
         return None
+
     #: samples of noise drawn at a time by :meth:`measure`
     _CHUNK = 1024
 
@@ -323,9 +375,14 @@ class Sensor:
         rng = np.random.default_rng(self.seed) if rows > 0 else None  # none drawn: no generator
         Zq, Zqd = K.draw_noise(rng, rows, n, *self._draws())
         return K.sensor_arrays(
-            n, Zq, Zqd, position_noise=self.position_noise, velocity_noise=self.velocity_noise,
+            n,
+            Zq,
+            Zqd,
+            position_noise=self.position_noise,
+            velocity_noise=self.velocity_noise,
             resolution=0.0 if self.resolution is None else self.resolution,
-            differentiated=self.velocity == "differentiated", period=self.period,
+            differentiated=self.velocity == "differentiated",
+            period=self.period,
             delay_samples=self.delay_samples,
         )
 
@@ -333,8 +390,11 @@ class Sensor:
     def ideal(self) -> bool:
         """True when the sensor returns the true state unchanged."""
         return (
-            self.position_noise == 0 and self.velocity_noise == 0 and self.resolution is None
-            and self.velocity == "measured" and self.delay_samples == 0
+            self.position_noise == 0
+            and self.velocity_noise == 0
+            and self.resolution is None
+            and self.velocity == "measured"
+            and self.delay_samples == 0
         )
 
     def reset(self) -> None:
@@ -360,9 +420,23 @@ class Sensor:
             self._j, self._rows = 0, self._CHUNK
         q_m = np.empty(n)
         qd_m = np.empty(n)
-        K.sensor_measure(np.asarray(q, float), np.asarray(qd, float), self._k, st.Zq, st.Zqd,
-                         self._j, st.position_noise, st.velocity_noise, st.resolution,
-                         st.differentiated, st.period, st.buf, st.q_prev, q_m, qd_m)
+        K.sensor_measure(
+            np.asarray(q, float),
+            np.asarray(qd, float),
+            self._k,
+            st.Zq,
+            st.Zqd,
+            self._j,
+            st.position_noise,
+            st.velocity_noise,
+            st.resolution,
+            st.differentiated,
+            st.period,
+            st.buf,
+            st.q_prev,
+            q_m,
+            qd_m,
+        )
         self._k += 1
         self._j += 1
         return q_m, qd_m
@@ -370,8 +444,11 @@ class Sensor:
     def describe(self) -> dict:
         """Settings of the sensor, for the result's solver statistics."""
         return {
-            "position_noise": self.position_noise, "velocity_noise": self.velocity_noise,
-            "seed": self.seed, "resolution": self.resolution, "velocity": self.velocity,
+            "position_noise": self.position_noise,
+            "velocity_noise": self.velocity_noise,
+            "seed": self.seed,
+            "resolution": self.resolution,
+            "velocity": self.velocity,
             "delay_samples": self.delay_samples,
         }
 

@@ -45,26 +45,69 @@ D_NONE, D_SINE, D_CONSTANT = 0, 1, 2
 #: and, where that model is the rigid base of a friction model, the friction model's P and
 #: columns for its kernels in :mod:`adaptarm.models.friction` (``friction`` False: none),
 #: and a payload change: the true P becomes ``P_after`` from ``payload_at`` on (inf: never).
-PlantArrays = namedtuple("PlantArrays", (
-    "P", "A0", "torque_limit", "a_kind", "a_at", "a_to", "a_duration", "d_kind", "d_amplitude",
-    "d_omega", "friction", "fric_P", "fric_cols", "coulomb_smoothing", "P_after", "payload_at",
-))
+PlantArrays = namedtuple(
+    "PlantArrays",
+    (
+        "P",
+        "A0",
+        "torque_limit",
+        "a_kind",
+        "a_at",
+        "a_to",
+        "a_duration",
+        "d_kind",
+        "d_amplitude",
+        "d_omega",
+        "friction",
+        "fric_P",
+        "fric_cols",
+        "coulomb_smoothing",
+        "P_after",
+        "payload_at",
+    ),
+)
 
 #: A sensor as the compiled loop sees it (``sensor.arrays(n_samples)``): the arguments of
 #: :func:`sensor_measure`, with the run's noise and fresh state; ``enabled`` False: the
 #: controller reads the true state (:func:`no_sensor`).
-SensorArrays = namedtuple("SensorArrays", (
-    "enabled", "Zq", "Zqd", "position_noise", "velocity_noise", "resolution", "differentiated",
-    "period", "buf", "q_prev",
-))
+SensorArrays = namedtuple(
+    "SensorArrays",
+    (
+        "enabled",
+        "Zq",
+        "Zqd",
+        "position_noise",
+        "velocity_noise",
+        "resolution",
+        "differentiated",
+        "period",
+        "buf",
+        "q_prev",
+    ),
+)
 
 
-def plant_arrays(P, A0, *, torque_limit=None, a_kind=A_CONSTANT, a_at=0.0, a_to=None,
-                 a_duration=0.0, d_kind=D_NONE, d_amplitude=None, d_omega=0.0, fric_P=None,
-                 fric_cols=None, coulomb_smoothing=1.0, P_after=None,
-                 payload_at=math.inf) -> PlantArrays:
+def plant_arrays(
+    P,
+    A0,
+    *,
+    torque_limit=None,
+    a_kind=A_CONSTANT,
+    a_at=0.0,
+    a_to=None,
+    a_duration=0.0,
+    d_kind=D_NONE,
+    d_amplitude=None,
+    d_omega=0.0,
+    fric_P=None,
+    fric_cols=None,
+    coulomb_smoothing=1.0,
+    P_after=None,
+    payload_at=math.inf,
+) -> PlantArrays:
     """A :data:`PlantArrays` with fixed types (contiguous float arrays, int kinds, float
     times): one compiled signature for every plant (``P_after`` defaults to P: no change)."""
+
     def vec(v, default):
         return np.array(default if v is None else v, dtype=float).reshape(-1)
 
@@ -72,26 +115,42 @@ def plant_arrays(P, A0, *, torque_limit=None, a_kind=A_CONSTANT, a_at=0.0, a_to=
     n = A0.shape[0]
     friction = fric_P is not None
     return PlantArrays(
-        P=vec(P, None), A0=A0, torque_limit=vec(torque_limit, np.zeros(0)),
-        a_kind=int(a_kind), a_at=float(a_at), a_to=vec(a_to, A0), a_duration=float(a_duration),
-        d_kind=int(d_kind), d_amplitude=vec(d_amplitude, np.zeros(n)), d_omega=float(d_omega),
-        friction=bool(friction), fric_P=vec(fric_P, np.zeros(0)),
-        fric_cols=np.array(np.zeros((n, 3)) if fric_cols is None else fric_cols,
-                           dtype=np.int64).reshape(n, 3),
-        coulomb_smoothing=float(coulomb_smoothing), P_after=vec(P_after, P),
+        P=vec(P, None),
+        A0=A0,
+        torque_limit=vec(torque_limit, np.zeros(0)),
+        a_kind=int(a_kind),
+        a_at=float(a_at),
+        a_to=vec(a_to, A0),
+        a_duration=float(a_duration),
+        d_kind=int(d_kind),
+        d_amplitude=vec(d_amplitude, np.zeros(n)),
+        d_omega=float(d_omega),
+        friction=bool(friction),
+        fric_P=vec(fric_P, np.zeros(0)),
+        fric_cols=np.array(
+            np.zeros((n, 3)) if fric_cols is None else fric_cols, dtype=np.int64
+        ).reshape(n, 3),
+        coulomb_smoothing=float(coulomb_smoothing),
+        P_after=vec(P_after, P),
         payload_at=float(payload_at),
     )
 
 
-def sensor_arrays(n, Zq, Zqd, *, position_noise, velocity_noise, resolution, differentiated,
-                  period, delay_samples) -> SensorArrays:
+def sensor_arrays(
+    n, Zq, Zqd, *, position_noise, velocity_noise, resolution, differentiated, period, delay_samples
+) -> SensorArrays:
     """A :data:`SensorArrays` with fixed types and fresh state (ring buffer, previous q_m)."""
     return SensorArrays(
-        enabled=True, Zq=np.ascontiguousarray(Zq, dtype=float),
-        Zqd=np.ascontiguousarray(Zqd, dtype=float), position_noise=float(position_noise),
-        velocity_noise=float(velocity_noise), resolution=float(resolution),
-        differentiated=bool(differentiated), period=float(period),
-        buf=np.zeros((int(delay_samples) + 1, 2, n)), q_prev=np.zeros(n),
+        enabled=True,
+        Zq=np.ascontiguousarray(Zq, dtype=float),
+        Zqd=np.ascontiguousarray(Zqd, dtype=float),
+        position_noise=float(position_noise),
+        velocity_noise=float(velocity_noise),
+        resolution=float(resolution),
+        differentiated=bool(differentiated),
+        period=float(period),
+        buf=np.zeros((int(delay_samples) + 1, 2, n)),
+        q_prev=np.zeros(n),
     )
 
 
@@ -99,8 +158,9 @@ def no_sensor(n: int) -> SensorArrays:
     """The :data:`SensorArrays` of exact measurement (the controller reads the true state):
     the types of :func:`sensor_arrays`, no noise, ``enabled`` False."""
     none = np.zeros((0, n))
-    return SensorArrays(False, none, none, 0.0, 0.0, 0.0, False, 1.0, np.zeros((1, 2, n)),
-                        np.zeros(n))
+    return SensorArrays(
+        False, none, none, 0.0, 0.0, 0.0, False, 1.0, np.zeros((1, 2, n)), np.zeros(n)
+    )
 
 
 @_jit
@@ -150,8 +210,22 @@ def saturate(tau, torque_limit, out):
 
 
 @_jit
-def actuator_torque(t, t_A, tau, A0, torque_limit, a_kind, a_at, a_to, a_duration, d_kind,
-                    d_amplitude, d_omega, w, out):
+def actuator_torque(
+    t,
+    t_A,
+    tau,
+    A0,
+    torque_limit,
+    a_kind,
+    a_at,
+    a_to,
+    a_duration,
+    d_kind,
+    d_amplitude,
+    d_omega,
+    w,
+    out,
+):
     """The joint torque the actuators produce, u = A(t_A) sat(tau) + d(t), into ``out`` (n,).
 
     ``t_A`` is the time at which A is read: t itself, except for a step of A, which an
@@ -170,8 +244,23 @@ def actuator_torque(t, t_A, tau, A0, torque_limit, a_kind, a_at, a_to, a_duratio
 
 
 @_jit
-def sensor_measure(q, qd, k, Zq, Zqd, j, position_noise, velocity_noise, resolution,
-                   differentiated, period, buf, q_prev, q_m, qd_m):
+def sensor_measure(
+    q,
+    qd,
+    k,
+    Zq,
+    Zqd,
+    j,
+    position_noise,
+    velocity_noise,
+    resolution,
+    differentiated,
+    period,
+    buf,
+    q_prev,
+    q_m,
+    qd_m,
+):
     """The measurement (q_m, qd_m) of sample ``k`` (0, 1, ... in time order) into q_m, qd_m.
 
     Parameters
@@ -241,12 +330,26 @@ def draw_noise(rng, rows: int, n: int, position: bool, velocity: bool):
     Z = rng.standard_normal((rows, w)) if w and rows else np.zeros((rows, w))
     empty = np.zeros((0, n))
     Zq = np.ascontiguousarray(Z[:, :n]) if position else empty
-    Zqd = np.ascontiguousarray(Z[:, n * int(position):]) if velocity else empty
+    Zqd = np.ascontiguousarray(Z[:, n * int(position) :]) if velocity else empty
     return Zq, Zqd
 
 
 __all__ = [
-    "PlantArrays", "SensorArrays", "plant_arrays", "sensor_arrays", "no_sensor", "A_CONSTANT",
-    "A_STEP", "A_RAMP", "D_NONE", "D_SINE", "D_CONSTANT", "input_scaling_at",
-    "disturbance", "saturate", "actuator_torque", "sensor_measure", "draw_noise",
+    "PlantArrays",
+    "SensorArrays",
+    "plant_arrays",
+    "sensor_arrays",
+    "no_sensor",
+    "A_CONSTANT",
+    "A_STEP",
+    "A_RAMP",
+    "D_NONE",
+    "D_SINE",
+    "D_CONSTANT",
+    "input_scaling_at",
+    "disturbance",
+    "saturate",
+    "actuator_torque",
+    "sensor_measure",
+    "draw_noise",
 ]

@@ -85,23 +85,26 @@ def tree_from_pinocchio(pin_model) -> tuple[list[BodySpec], np.ndarray]:
         elif np.linalg.norm(ang) < 1e-12:
             kind, axis = "slide", lin
         else:
-            raise ModelError(f"mujoco plant: joint {pin_model.names[j]} is neither revolute nor "
-                             "prismatic")
+            raise ModelError(
+                f"mujoco plant: joint {pin_model.names[j]} is neither revolute nor prismatic"
+            )
         M = pin_model.jointPlacements[j]
         quat = pin.Quaternion(M.rotation)
         Y = pin_model.inertias[j]
-        bodies.append(BodySpec(
-            name=pin_model.names[j],
-            parent=int(pin_model.parents[j]) - 1,
-            pos=tuple(M.translation),
-            quat=(quat.w, quat.x, quat.y, quat.z),
-            joint=kind,
-            axis=tuple(axis),
-            mass=float(Y.mass),
-            com=tuple(Y.lever),
-            inertia=tuple(map(tuple, np.array(Y.inertia))),
-            continuous=is_continuous(jm),
-        ))
+        bodies.append(
+            BodySpec(
+                name=pin_model.names[j],
+                parent=int(pin_model.parents[j]) - 1,
+                pos=tuple(M.translation),
+                quat=(quat.w, quat.x, quat.y, quat.z),
+                joint=kind,
+                axis=tuple(axis),
+                mass=float(Y.mass),
+                com=tuple(Y.lever),
+                inertia=tuple(map(tuple, np.array(Y.inertia))),
+                continuous=is_continuous(jm),
+            )
+        )
     return bodies, np.array(pin_model.gravity.linear, dtype=float)
 
 
@@ -118,17 +121,44 @@ def tree_from_two_link(physical: dict) -> tuple[list[BodySpec], np.ndarray]:
     I1 = max(I1, 1e-9)  # MuJoCo needs a positive inertia; I = 0 is a point mass
     I2 = max(I2, 1e-9)
     bodies = [
-        BodySpec("link1", -1, (0.0, 0.0, 0.0), eye, "hinge", z, float(physical["m1"]),
-                 (float(physical["lc1"]), 0.0, 0.0), tuple(map(tuple, np.eye(3) * I1))),
-        BodySpec("link2", 0, (float(physical["l1"]), 0.0, 0.0), eye, "hinge", z,
-                 float(physical["m2"]), (float(physical["lc2"]), 0.0, 0.0),
-                 tuple(map(tuple, np.eye(3) * I2))),
+        BodySpec(
+            "link1",
+            -1,
+            (0.0, 0.0, 0.0),
+            eye,
+            "hinge",
+            z,
+            float(physical["m1"]),
+            (float(physical["lc1"]), 0.0, 0.0),
+            tuple(map(tuple, np.eye(3) * I1)),
+        ),
+        BodySpec(
+            "link2",
+            0,
+            (float(physical["l1"]), 0.0, 0.0),
+            eye,
+            "hinge",
+            z,
+            float(physical["m2"]),
+            (float(physical["lc2"]), 0.0, 0.0),
+            tuple(map(tuple, np.eye(3) * I2)),
+        ),
     ]
     return bodies, np.array([0.0, -float(physical["g"]), 0.0])
 
 
-def build_mjcf(bodies, gravity, *, gear, damping, frictionloss, armature, name="adaptarm",
-               timestep: float = 1e-3, integrator: str = "Euler") -> str:
+def build_mjcf(
+    bodies,
+    gravity,
+    *,
+    gear,
+    damping,
+    frictionloss,
+    armature,
+    name="adaptarm",
+    timestep: float = 1e-3,
+    integrator: str = "Euler",
+) -> str:
     """MJCF text of a tree of bodies with one motor per joint (gear a_i), no geometry.
 
     ``timestep`` and ``integrator`` (MuJoCo's ``Euler``, ``RK4``, ``implicit``, ...) matter only
@@ -153,8 +183,9 @@ def build_mjcf(bodies, gravity, *, gear, damping, frictionloss, armature, name="
         I = np.array(b.inertia, dtype=float)
         full = (I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2])
         lines.append(f'{pad}<body name={quoteattr(b.name)} pos="{_f(b.pos)}" quat="{_f(b.quat)}">')
-        lines.append(f'{pad}  <inertial pos="{_f(b.com)}" mass="{b.mass!r}" '
-                     f'fullinertia="{_f(full)}"/>')
+        lines.append(
+            f'{pad}  <inertial pos="{_f(b.com)}" mass="{b.mass!r}" fullinertia="{_f(full)}"/>'
+        )
         unlimited = ' limited="false"' if b.continuous else ""
         lines.append(
             f'{pad}  <joint name={quoteattr(b.name)} type="{b.joint}" '
@@ -171,7 +202,7 @@ def build_mjcf(bodies, gravity, *, gear, damping, frictionloss, armature, name="
     lines += ["  </worldbody>", "  <actuator>"]
     for k, b in enumerate(bodies):
         lines.append(
-            f'    <motor name={quoteattr("motor_" + b.name)} joint={quoteattr(b.name)} '
+            f"    <motor name={quoteattr('motor_' + b.name)} joint={quoteattr(b.name)} "
             f'gear="{float(gear[k])!r}" ctrllimited="false"/>'
         )
     lines += ["  </actuator>", "</mujoco>"]
@@ -204,8 +235,9 @@ class MujocoPlant(Plant):
         The generated MJCF.
     """
 
-    def __init__(self, robot, input_scaling, *, viscous=0.0, coulomb=0.0, armature=0.0,
-                 payload=None):
+    def __init__(
+        self, robot, input_scaling, *, viscous=0.0, coulomb=0.0, armature=0.0, payload=None
+    ):
         from .._extras import require
 
         mujoco = require("mujoco", "mujoco", "plant engine 'mujoco'")
@@ -222,31 +254,42 @@ class MujocoPlant(Plant):
             )
         n = self._set_physics(robot, input_scaling, viscous, coulomb, armature)
         self.xml = build_mjcf(
-            bodies, gravity, gear=self.input_scaling, damping=self.viscous,
-            frictionloss=self.coulomb, armature=self.armature, name=base.name,
+            bodies,
+            gravity,
+            gear=self.input_scaling,
+            damping=self.viscous,
+            frictionloss=self.coulomb,
+            armature=self.armature,
+            name=base.name,
         )
         try:
             self.mj_model = mujoco.MjModel.from_xml_string(self.xml)
         except ValueError as exc:
             msg = " ".join(str(exc).split())
-            raise ModelError(f"mujoco plant: MuJoCo rejected the model built from {base.name}: "
-                             f"{msg}") from None
+            raise ModelError(
+                f"mujoco plant: MuJoCo rejected the model built from {base.name}: {msg}"
+            ) from None
         if self.mj_model.nv != n or self.mj_model.nu != n:
             raise ModelError(f"mujoco plant: expected {n} joints, MuJoCo built {self.mj_model.nv}")
         self.mj_data = mujoco.MjData(self.mj_model)
         self._mujoco = mujoco
         self.payload = payload
         if payload is not None:
-            self._last_body = mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_BODY,
-                                                bodies[-1].name)
+            self._last_body = mujoco.mj_name2id(
+                self.mj_model, mujoco.mjtObj.mjOBJ_BODY, bodies[-1].name
+            )
             self._inertial = (self._body_inertial(), self._combined_inertial(payload))
             self._attached = [False]  # shared by this plant's pieces, as the MjModel is
 
     def _body_inertial(self) -> tuple:
         """(mass, ipos, inertia, iquat) of the last body as the MjModel holds them."""
         m, b = self.mj_model, self._last_body
-        return (float(m.body_mass[b]), m.body_ipos[b].copy(), m.body_inertia[b].copy(),
-                m.body_iquat[b].copy())
+        return (
+            float(m.body_mass[b]),
+            m.body_ipos[b].copy(),
+            m.body_inertia[b].copy(),
+            m.body_iquat[b].copy(),
+        )
 
     def _combined_inertial(self, payload) -> tuple:
         """(mass, ipos, principal inertia, iquat) of the last body with the payload rigidly
@@ -289,9 +332,20 @@ class MujocoPlant(Plant):
 
     def __reduce__(self):
         """Pickle as the constructor call (the engine's buffers are rebuilt), e.g. for Dask."""
-        return (_rebuild, (MujocoPlant, self.model, self.input_scaling.copy(),
-                           dict(viscous=self.viscous.copy(), coulomb=self.coulomb.copy(),
-                                armature=self.armature.copy(), payload=self.payload)))
+        return (
+            _rebuild,
+            (
+                MujocoPlant,
+                self.model,
+                self.input_scaling.copy(),
+                dict(
+                    viscous=self.viscous.copy(),
+                    coulomb=self.coulomb.copy(),
+                    armature=self.armature.copy(),
+                    payload=self.payload,
+                ),
+            ),
+        )
 
     #: MuJoCo resets its state (and warns) when a position, velocity or control exceeds this
     HUGE = 1e10

@@ -34,8 +34,17 @@ class PinocchioPlant(Plant):
         (:func:`adaptarm.models.payload.pin_inertia`).
     """
 
-    def __init__(self, robot, input_scaling, *, viscous=0.0, coulomb=0.0, armature=0.0,
-                 coulomb_smoothing: float = DEFAULT_COULOMB_SMOOTHING, payload=None):
+    def __init__(
+        self,
+        robot,
+        input_scaling,
+        *,
+        viscous=0.0,
+        coulomb=0.0,
+        armature=0.0,
+        coulomb_smoothing: float = DEFAULT_COULOMB_SMOOTHING,
+        payload=None,
+    ):
         base = getattr(robot, "base", robot)
         if not hasattr(base, "pin_model"):
             raise ModelError(
@@ -66,11 +75,21 @@ class PinocchioPlant(Plant):
 
     def __reduce__(self):
         """Pickle as the constructor call (the engine's buffers are rebuilt), e.g. for Dask."""
-        return (_rebuild, (PinocchioPlant, self.model, self.input_scaling.copy(),
-                           dict(viscous=self.viscous.copy(), coulomb=self.coulomb.copy(),
-                                armature=self.armature.copy(),
-                                coulomb_smoothing=self.coulomb_smoothing,
-                                payload=self.payload)))
+        return (
+            _rebuild,
+            (
+                PinocchioPlant,
+                self.model,
+                self.input_scaling.copy(),
+                dict(
+                    viscous=self.viscous.copy(),
+                    coulomb=self.coulomb.copy(),
+                    armature=self.armature.copy(),
+                    coulomb_smoothing=self.coulomb_smoothing,
+                    payload=self.payload,
+                ),
+            ),
+        )
 
     @property
     def kernel_model(self):
@@ -91,8 +110,12 @@ class PinocchioPlant(Plant):
             from ..models.friction import WithFriction
 
             fm = self._friction_model = WithFriction(
-                self.kernel_model, viscous=self.viscous, coulomb=self.coulomb,
-                armature=self.armature, coulomb_smoothing=self.coulomb_smoothing)
+                self.kernel_model,
+                viscous=self.viscous,
+                coulomb=self.coulomb,
+                armature=self.armature,
+                coulomb_smoothing=self.coulomb_smoothing,
+            )
         return fm
 
     def kernel_support(self) -> str | None:
@@ -120,9 +143,13 @@ class PinocchioPlant(Plant):
             return K.plant_arrays(P, self.input_scaling)
         n = self.dof
         fric = np.column_stack((self.armature, self.viscous, self.coulomb)).ravel()
-        return K.plant_arrays(P, self.input_scaling, fric_P=fric,
-                              fric_cols=np.arange(3 * n).reshape(n, 3),
-                              coulomb_smoothing=self.coulomb_smoothing)
+        return K.plant_arrays(
+            P,
+            self.input_scaling,
+            fric_P=fric,
+            fric_cols=np.arange(3 * n).reshape(n, 3),
+            coulomb_smoothing=self.coulomb_smoothing,
+        )
 
     def acceleration(self, t, q, qd, tau):
         qd = np.asarray(qd, float)
@@ -130,11 +157,11 @@ class PinocchioPlant(Plant):
         if np.any(self.coulomb):
             u = u - self.coulomb * coulomb_law(qd, self.coulomb_smoothing)
         if self.payload_attached(t):
-            return self._pin.aba(self.pin_model_after, self._data_after, self._configuration(q),
-                                 qd, u).copy()
+            return self._pin.aba(
+                self.pin_model_after, self._data_after, self._configuration(q), qd, u
+            ).copy()
         return self._pin.aba(self.pin_model, self._data, self._configuration(q), qd, u).copy()
 
 
 def _rebuild(cls, model, input_scaling, kwargs):
     return cls(model, input_scaling, **kwargs)
-

@@ -91,17 +91,77 @@ class StepBuffers(structref.StructRefProxy):
     q_lo, q_hi, qd_lim; the trajectory's ``flat_trajectory`` tuple."""
 
 
-_STEP_FIELDS = ("x", "dx", "x_new", "dx_new", "tau", "e", "ed", "r", "qr_d", "qr_dd", "a", "Psi",
-                "ref", "geom", "L", "torque_limit", "q_lo", "q_hi", "qd_lim", "traj")
+_STEP_FIELDS = (
+    "x",
+    "dx",
+    "x_new",
+    "dx_new",
+    "tau",
+    "e",
+    "ed",
+    "r",
+    "qr_d",
+    "qr_dd",
+    "a",
+    "Psi",
+    "ref",
+    "geom",
+    "L",
+    "torque_limit",
+    "q_lo",
+    "q_hi",
+    "qd_lim",
+    "traj",
+)
 structref.define_proxy(StepBuffers, _StepBuffersType, list(_STEP_FIELDS))
 
 
 @numba.njit(cache=True)
-def _new_step_buffers(x, dx, x_new, dx_new, tau, e, ed, r, qr_d, qr_dd, a, Psi, ref, geom, L,  # type: ignore[no-untyped-def]  # noqa: E501
-                      torque_limit, q_lo, q_hi, qd_lim, traj):  # pragma: no cover - compiled
+def _new_step_buffers(  # type: ignore[no-untyped-def]
+    x,
+    dx,
+    x_new,
+    dx_new,
+    tau,
+    e,
+    ed,
+    r,
+    qr_d,
+    qr_dd,
+    a,
+    Psi,
+    ref,
+    geom,
+    L,
+    torque_limit,
+    q_lo,
+    q_hi,
+    qd_lim,
+    traj,
+):  # pragma: no cover - compiled
     """A :class:`StepBuffers` (the proxy's own constructor compiles anew in each process)."""
-    return StepBuffers(x, dx, x_new, dx_new, tau, e, ed, r, qr_d, qr_dd, a, Psi, ref, geom, L,
-                       torque_limit, q_lo, q_hi, qd_lim, traj)
+    return StepBuffers(
+        x,
+        dx,
+        x_new,
+        dx_new,
+        tau,
+        e,
+        ed,
+        r,
+        qr_d,
+        qr_dd,
+        a,
+        Psi,
+        ref,
+        geom,
+        L,
+        torque_limit,
+        q_lo,
+        q_hi,
+        qd_lim,
+        traj,
+    )
 
 
 #: the same, not cached on disk: for a law of the Law interface, whose constants' type lives in
@@ -149,8 +209,14 @@ def step_module(kernels: Any, law: Any = None) -> ModuleType:
     from . import _step
 
     step = control_step(kernels, announce=False, law=law)
-    return bind(_step, kernels, "realtime", extra={"STEP": step.__name__},
-                tag=law_slot(law)[1], announce="the real-time step")
+    return bind(
+        _step,
+        kernels,
+        "realtime",
+        extra={"STEP": step.__name__},
+        tag=law_slot(law)[1],
+        announce="the real-time step",
+    )
 
 
 def _is_real(v: object) -> bool:
@@ -187,8 +253,12 @@ class ControllerState:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-Python form (JSON-serialisable)."""
-        return {"t": self.t, "x": np.asarray(self.x).tolist(), "dx": np.asarray(self.dx).tolist(),
-                "fingerprint": self.fingerprint}
+        return {
+            "t": self.t,
+            "x": np.asarray(self.x).tolist(),
+            "dx": np.asarray(self.dx).tolist(),
+            "fingerprint": self.fingerprint,
+        }
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> ControllerState:
@@ -210,8 +280,9 @@ class ControllerState:
                 raise CheckpointError(f"checkpoint {key} is out of the float range") from None
         fp = d["fingerprint"]
         if fp is not None and not isinstance(fp, str):
-            raise CheckpointError("checkpoint fingerprint must be a string, got "
-                                  f"{type(fp).__name__}")
+            raise CheckpointError(
+                f"checkpoint fingerprint must be a string, got {type(fp).__name__}"
+            )
         return cls(t, arrays[0], arrays[1], fp)
 
 
@@ -276,27 +347,64 @@ class Controller:
 
     @scenario_names
     def __init__(
-        self, model: RobotModel, trajectory: Callable[[float], Reference], *,
-        A_hat: npt.ArrayLike = 1.0, K: npt.ArrayLike, Ki: npt.ArrayLike = 0.0,
-        Gamma: npt.ArrayLike = 1.0, P_hat0: npt.ArrayLike | None = None, filter: Any = None,
-        adapt: bool = True, robust: Any = None, torque_limit: Any = None,
-        anti_windup: str = "none", rate_hz: float | None = None, max_dt: float | None = None,
-        q_bounds: Any = None, qd_limit: Any = None,
+        self,
+        model: RobotModel,
+        trajectory: Callable[[float], Reference],
+        *,
+        A_hat: npt.ArrayLike = 1.0,
+        K: npt.ArrayLike,
+        Ki: npt.ArrayLike = 0.0,
+        Gamma: npt.ArrayLike = 1.0,
+        P_hat0: npt.ArrayLike | None = None,
+        filter: Any = None,
+        adapt: bool = True,
+        robust: Any = None,
+        torque_limit: Any = None,
+        anti_windup: str = "none",
+        rate_hz: float | None = None,
+        max_dt: float | None = None,
+        q_bounds: Any = None,
+        qd_limit: Any = None,
     ) -> None:
         limit = _torque_limit(model, torque_limit)
         torque_limit = "none" if limit is None else limit  # resolved: _setup keeps it as is
         law = AdaptiveController(
-            model, A_hat=A_hat, K=K, Ki=Ki, Gamma=Gamma, P_hat0=P_hat0, filter=filter,
-            adapt=adapt, robust=robust, torque_limit=limit, anti_windup=anti_windup,
+            model,
+            A_hat=A_hat,
+            K=K,
+            Ki=Ki,
+            Gamma=Gamma,
+            P_hat0=P_hat0,
+            filter=filter,
+            adapt=adapt,
+            robust=robust,
+            torque_limit=limit,
+            anti_windup=anti_windup,
         )
-        self._setup(law, trajectory, torque_limit, rate_hz=rate_hz, max_dt=max_dt,
-                    q_bounds=q_bounds, qd_limit=qd_limit)
+        self._setup(
+            law,
+            trajectory,
+            torque_limit,
+            rate_hz=rate_hz,
+            max_dt=max_dt,
+            q_bounds=q_bounds,
+            qd_limit=qd_limit,
+        )
 
     @classmethod
-    def from_law(cls, law: ControlLaw, trajectory: Callable[[float], Reference], *,
-                 torque_limit: Any = None, rate_hz: float | None = None,
-                 max_dt: float | None = None, q_bounds: Any = None, qd_limit: Any = None,
-                 model: RobotModel | None = None, **settings: Any) -> Controller:
+    def from_law(
+        cls,
+        law: ControlLaw,
+        trajectory: Callable[[float], Reference],
+        *,
+        torque_limit: Any = None,
+        rate_hz: float | None = None,
+        max_dt: float | None = None,
+        q_bounds: Any = None,
+        qd_limit: Any = None,
+        model: RobotModel | None = None,
+        **settings: Any,
+    ) -> Controller:
         """Wrap an already built control law (any of adaptarm's, or of the
         :class:`adaptarm.control.Law` interface); the keywords as for the constructor.
 
@@ -305,21 +413,36 @@ class Controller:
         trajectory, model=model, K=20.0, gamma=4.0, nu=0.3)``."""
         if isinstance(law, type):
             if model is None:
-                raise ModelError(f"from_law({law.__qualname__}, ...): give the model= to build "
-                                 "the law on")
+                raise ModelError(
+                    f"from_law({law.__qualname__}, ...): give the model= to build the law on"
+                )
             law = law(model, **settings)
         elif model is not None or settings:
-            raise ModelError("from_law: model= and law settings are for a Law class, not a "
-                             "built law")
+            raise ModelError(
+                "from_law: model= and law settings are for a Law class, not a built law"
+            )
         self = cls.__new__(cls)
-        self._setup(law, trajectory, torque_limit, rate_hz=rate_hz, max_dt=max_dt,
-                    q_bounds=q_bounds, qd_limit=qd_limit)
+        self._setup(
+            law,
+            trajectory,
+            torque_limit,
+            rate_hz=rate_hz,
+            max_dt=max_dt,
+            q_bounds=q_bounds,
+            qd_limit=qd_limit,
+        )
         return self
 
     @classmethod
-    def from_scenario(cls, scenario: Any, *, rate_hz: float | None = None,
-                      max_dt: float | None = None, q_bounds: Any = None,
-                      qd_limit: Any = None) -> Controller:
+    def from_scenario(
+        cls,
+        scenario: Any,
+        *,
+        rate_hz: float | None = None,
+        max_dt: float | None = None,
+        q_bounds: Any = None,
+        qd_limit: Any = None,
+    ) -> Controller:
         """From a scenario (TOML path, dict or Scenario): its ``[controller]`` and
         ``[trajectory]`` sections, ``plant.torque_limit`` (by default the robot's URDF
         efforts: :func:`adaptarm.scenario.torque_limit_of`) and ``simulation.rate_hz`` (the
@@ -335,14 +458,29 @@ class Controller:
         from ..analysis.drift import excitation_settings
 
         law = build_controller(scn["controller"], scn.model(), torque_limit=limit)
-        out = cls.from_law(law, build_trajectory(scn["trajectory"]),
-                           torque_limit="none" if limit is None else limit,
-                           rate_hz=rate_hz, max_dt=max_dt, q_bounds=q_bounds, qd_limit=qd_limit)
+        out = cls.from_law(
+            law,
+            build_trajectory(scn["trajectory"]),
+            torque_limit="none" if limit is None else limit,
+            rate_hz=rate_hz,
+            max_dt=max_dt,
+            q_bounds=q_bounds,
+            qd_limit=qd_limit,
+        )
         out._excitation_settings = excitation_settings(scn["drift_monitor"])
         return out
 
-    def _setup(self, law: ControlLaw, trajectory: Callable[[float], Reference], torque_limit: Any,
-               *, rate_hz: Any, max_dt: Any, q_bounds: Any, qd_limit: Any) -> None:
+    def _setup(
+        self,
+        law: ControlLaw,
+        trajectory: Callable[[float], Reference],
+        torque_limit: Any,
+        *,
+        rate_hz: Any,
+        max_dt: Any,
+        q_bounds: Any,
+        qd_limit: Any,
+    ) -> None:
         self.law = law
         self.model = law.model
         self.dof = n = law.dof
@@ -377,8 +515,9 @@ class Controller:
             except OverflowError:
                 f = math.inf
             if not f > 0 or (not allow_inf and not math.isfinite(f)):
-                raise AdaptarmError(f"{name} must be a positive{'' if allow_inf else ' finite'} "
-                                    f"number, got {v!r}")
+                raise AdaptarmError(
+                    f"{name} must be a positive{'' if allow_inf else ' finite'} number, got {v!r}"
+                )
             return f
 
         def vector(name: str, v: Any) -> np.ndarray:
@@ -391,8 +530,9 @@ class Controller:
             return a
 
         self.rate_hz = positive("rate_hz", DEFAULT_RATE_HZ if rate_hz is None else rate_hz, False)
-        self.max_dt = (MAX_DT_PERIODS / self.rate_hz if max_dt is None
-                       else positive("max_dt", max_dt, True))
+        self.max_dt = (
+            MAX_DT_PERIODS / self.rate_hz if max_dt is None else positive("max_dt", max_dt, True)
+        )
         if q_bounds is None:
             q_bounds = getattr(self.model, "joint_limits", None)
         if q_bounds is None:
@@ -421,16 +561,19 @@ class Controller:
         law, model = self.law, self.model
         d = dict(law.describe())
         parts = {
-            "model": [getattr(model, "name", type(model).__name__), self.dof,
-                      getattr(law, "n_parameters", None), law.n_states],
+            "model": [
+                getattr(model, "name", type(model).__name__),
+                self.dof,
+                getattr(law, "n_parameters", None),
+                law.n_states,
+            ],
             "gains": [d.pop(k, None) for k in ("K", "Ki", "Gamma", "A_hat")],
             "filter": d.pop("filter", None),
             "law options": [d.get(k) for k in ("law", "robust", "anti_windup")]
-                           + [None if self.torque_limit is None else self.torque_limit.tolist()],
+            + [None if self.torque_limit is None else self.torque_limit.tolist()],
             "clock": [self.rate_hz, self.max_dt],
         }
         return ";".join(f"{k}:{_digest(v)}" for k, v in parts.items())
-
 
     def _compiled_step(self) -> Callable[[float, Any, Any], np.ndarray] | None:
         """The compiled guarded step (``realtime_step`` of :mod:`adaptarm.realtime._step`, bound to
@@ -477,11 +620,25 @@ class Controller:
 
         make = _new_own_step_buffers if isinstance(law, Law) else _new_step_buffers
         S = make(
-            self._x, self._dx, self._x_new, self._dx_new, tau, v(n), v(n), v(n), v(n), v(n),
-            v(n), v((n, p)), ref, pack_geometry(ks.geometry(law.model)),
+            self._x,
+            self._dx,
+            self._x_new,
+            self._dx_new,
+            tau,
+            v(n),
+            v(n),
+            v(n),
+            v(n),
+            v(n),
+            v(n),
+            v((n, p)),
+            ref,
+            pack_geometry(ks.geometry(law.model)),
             own_work(law.arrays()),
             np.zeros(0) if self.torque_limit is None else self.torque_limit.copy(),
-            np.array(self._q_lo), np.array(self._q_hi), np.array(self._qd_lim),
+            np.array(self._q_lo),
+            np.array(self._q_hi),
+            np.array(self._qd_lim),
             (np.int64(code), *flat),
         )
         kernel = mod.realtime_step
@@ -565,8 +722,9 @@ class Controller:
         not finite float64 arrays of this controller's shape. The controller copies the arrays.
         """
         if not isinstance(state, ControllerState):
-            raise CheckpointError("checkpoint must be a ControllerState, got "
-                                  f"{type(state).__name__}")
+            raise CheckpointError(
+                f"checkpoint must be a ControllerState, got {type(state).__name__}"
+            )
         fp = state.fingerprint
         if fp != self.fingerprint:
             if not isinstance(fp, str):
@@ -582,11 +740,13 @@ class Controller:
             raise CheckpointError(f"checkpoint t = {t} is not finite")
         for name, a, own in (("x", state.x, self._x), ("dx", state.dx, self._dx)):
             if not isinstance(a, np.ndarray) or a.dtype != _F64:
-                raise CheckpointError(f"checkpoint {name} must be a float64 array, got "
-                                      f"{_type_name(a)}")
+                raise CheckpointError(
+                    f"checkpoint {name} must be a float64 array, got {_type_name(a)}"
+                )
             if a.shape != own.shape:
-                raise CheckpointError(f"checkpoint {name} has shape {a.shape}, this controller "
-                                      f"{own.shape}")
+                raise CheckpointError(
+                    f"checkpoint {name} has shape {a.shape}, this controller {own.shape}"
+                )
             if not np.isfinite(a).all():
                 raise CheckpointError(f"checkpoint {name} is not finite")
         with self._lock:
@@ -604,21 +764,39 @@ class Controller:
         stepping one never moves the other. A shallow copy shares the law, model and
         trajectory, which the controller only reads.
         """
-        options = dict(torque_limit="none" if self.torque_limit is None else self.torque_limit,
-                       rate_hz=self.rate_hz, max_dt=self.max_dt,
-                       q_bounds=self.q_bounds, qd_limit=self.qd_limit)
+        options = dict(
+            torque_limit="none" if self.torque_limit is None else self.torque_limit,
+            rate_hz=self.rate_hz,
+            max_dt=self.max_dt,
+            q_bounds=self.q_bounds,
+            qd_limit=self.qd_limit,
+        )
         with self._lock:
             resumed = self._resumed
             state = ControllerState(self._t, self._x.copy(), self._dx.copy(), self.fingerprint)
-        return (_rebuild, (self.law, self.trajectory, options,
-                           getattr(self, "_excitation_settings", None), state, resumed))
+        return (
+            _rebuild,
+            (
+                self.law,
+                self.trajectory,
+                options,
+                getattr(self, "_excitation_settings", None),
+                state,
+                resumed,
+            ),
+        )
 
     def __repr__(self) -> str:
-        limit = ("none" if self.torque_limit is None
-                 else "[" + ", ".join(f"{v:g}" for v in self.torque_limit.tolist()) + "]")
+        limit = (
+            "none"
+            if self.torque_limit is None
+            else "[" + ", ".join(f"{v:g}" for v in self.torque_limit.tolist()) + "]"
+        )
         name = getattr(self.model, "name", type(self.model).__name__)
-        return (f"<Controller {name}: {self.dof} joints, {type(self.law).__name__}, "
-                f"rate_hz={self.rate_hz:g}, torque_limit={limit}>")
+        return (
+            f"<Controller {name}: {self.dof} joints, {type(self.law).__name__}, "
+            f"rate_hz={self.rate_hz:g}, torque_limit={limit}>"
+        )
 
     @property
     def t(self) -> float | None:
@@ -656,8 +834,9 @@ class Controller:
         to joint 1 by copies whose rows have both been excited (:meth:`excited`)."""
         from ..analysis.drift import ratio_estimate
 
-        return ratio_estimate(self._x[self.law.slice_P_hat], self.model, self.law.A_hat,
-                              self.excited())
+        return ratio_estimate(
+            self._x[self.law.slice_P_hat], self.model, self.law.A_hat, self.excited()
+        )
 
     def drifted(self, tolerance: float, expected_ratio: Any = None) -> np.ndarray:
         """Drift monitor flags: True for a joint whose estimated a_i / a_1 differs from
@@ -688,8 +867,9 @@ class Controller:
                 raise MeasurementError(f"{name} must have {n} entries, got {len(v)}")
             for i, e in enumerate(v):
                 if type(e) is not float and not _is_real(e):
-                    raise MeasurementError(f"{name}[{i}] must be a real number, got "
-                                           f"{_type_name(e)}")
+                    raise MeasurementError(
+                        f"{name}[{i}] must be a real number, got {_type_name(e)}"
+                    )
             try:
                 with np.errstate(over="ignore"):  # a float128 beyond float64: inf, refused below
                     buf[:] = v
@@ -702,7 +882,8 @@ class Controller:
             a = np.asarray(v)
         except Exception:  # an object NumPy cannot read: not a measurement
             raise MeasurementError(
-                f"{name} must be {n} real numbers, got {_type_name(v)}") from None
+                f"{name} must be {n} real numbers, got {_type_name(v)}"
+            ) from None
         if a.dtype.kind not in _REAL_KINDS:
             raise MeasurementError(f"{name} must hold real numbers, got {_type_name(a)}")
         if a.shape != self._shape:
@@ -713,9 +894,10 @@ class Controller:
 
     def _range_error(self, q: np.ndarray, qd: np.ndarray) -> MeasurementError:
         """The message for a measurement outside the plausible range (first offending entry)."""
-        for name, v, lo, hi, unit in (("q", q, self._q_lo, self._q_hi, "rad"),
-                                      ("qd", qd, [-x for x in self._qd_lim], self._qd_lim,
-                                       "rad/s")):
+        for name, v, lo, hi, unit in (
+            ("q", q, self._q_lo, self._q_hi, "rad"),
+            ("qd", qd, [-x for x in self._qd_lim], self._qd_lim, "rad/s"),
+        ):
             for i, (e, a, b) in enumerate(zip(v.tolist(), lo, hi, strict=True)):
                 if not math.isfinite(e):
                     return MeasurementError(f"measurement {name}[{i}] = {e} is not finite")
@@ -864,8 +1046,14 @@ def _torque_limit(model: RobotModel, value: Any) -> np.ndarray | None:
     return None if np.isinf(limit).all() else limit
 
 
-def _rebuild(law: ControlLaw, trajectory: Callable[[float], Reference], options: dict[str, Any],
-             excitation_settings: Any, state: ControllerState, resumed: bool) -> Controller:
+def _rebuild(
+    law: ControlLaw,
+    trajectory: Callable[[float], Reference],
+    options: dict[str, Any],
+    excitation_settings: Any,
+    state: ControllerState,
+    resumed: bool,
+) -> Controller:
     """A :class:`Controller` of ``law`` in ``state`` (what :meth:`Controller.__reduce__` gives
     copies and pickles): built by :meth:`Controller.from_law`, then restored."""
     ctrl = Controller.from_law(law, trajectory, **options)
@@ -878,5 +1066,12 @@ def _rebuild(law: ControlLaw, trajectory: Callable[[float], Reference], options:
     return ctrl
 
 
-__all__ = ["Controller", "ControllerState", "MeasurementError", "ControllerFault",
-           "CheckpointError", "MAX_DT_PERIODS", "MEASUREMENT_LIMIT"]
+__all__ = [
+    "Controller",
+    "ControllerState",
+    "MeasurementError",
+    "ControllerFault",
+    "CheckpointError",
+    "MAX_DT_PERIODS",
+    "MEASUREMENT_LIMIT",
+]

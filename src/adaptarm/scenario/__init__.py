@@ -64,15 +64,55 @@ from .schema import available_memory as available_memory
 from .schema import output_bytes as output_bytes
 
 __all__ = [
-    "AdaptarmError", "MAX_DEPTH", "REQUIRED", "TOML_LIMIT", "Section", "boolean", "choice",
-    "keyname", "matrix_or_vector", "nested_lists", "number", "plain", "read_toml", "string",
-    "string_list", "table", "vector", "RunObjects", "build", "build_controller", "build_filter",
-    "build_model", "build_payload", "build_plant", "build_sensor", "build_trajectory",
-    "friction_model", "torque_limit_of", "SECTIONS", "Scenario", "load_scenario", "validate",
-    "CONTINUOUS_KEYS", "DEFAULT_MAX_EVALUATIONS", "DEFAULT_MAX_WALL_S", "ENGINES",
-    "MAX_DURATION", "MAX_OUTPUT_SAMPLES", "MAX_PLANT_STEPS",
-    "MAX_SAMPLES", "MAX_SUBSTEPS", "MEMORY_FRACTION", "METHODS", "MIN_RTOL",
-    "SAMPLED_KEYS", "SENSOR_KEYS", "_validate_robot", "available_memory", "output_bytes",
+    "AdaptarmError",
+    "MAX_DEPTH",
+    "REQUIRED",
+    "TOML_LIMIT",
+    "Section",
+    "boolean",
+    "choice",
+    "keyname",
+    "matrix_or_vector",
+    "nested_lists",
+    "number",
+    "plain",
+    "read_toml",
+    "string",
+    "string_list",
+    "table",
+    "vector",
+    "RunObjects",
+    "build",
+    "build_controller",
+    "build_filter",
+    "build_model",
+    "build_payload",
+    "build_plant",
+    "build_sensor",
+    "build_trajectory",
+    "friction_model",
+    "torque_limit_of",
+    "SECTIONS",
+    "Scenario",
+    "load_scenario",
+    "validate",
+    "CONTINUOUS_KEYS",
+    "DEFAULT_MAX_EVALUATIONS",
+    "DEFAULT_MAX_WALL_S",
+    "ENGINES",
+    "MAX_DURATION",
+    "MAX_OUTPUT_SAMPLES",
+    "MAX_PLANT_STEPS",
+    "MAX_SAMPLES",
+    "MAX_SUBSTEPS",
+    "MEMORY_FRACTION",
+    "METHODS",
+    "MIN_RTOL",
+    "SAMPLED_KEYS",
+    "SENSOR_KEYS",
+    "_validate_robot",
+    "available_memory",
+    "output_bytes",
 ]
 
 #: names of the law catalogue (adaptarm.control.catalogue), imported on first use (PEP 562
@@ -98,7 +138,10 @@ def __dir__():
 # source through its module)
 for _name in __all__:
     _obj = globals().get(_name)
-    if (not _name.startswith("_") and inspect.isfunction(_obj)
-            and _obj.__module__.startswith(__name__ + ".")):
+    if (
+        not _name.startswith("_")
+        and inspect.isfunction(_obj)
+        and _obj.__module__.startswith(__name__ + ".")
+    ):
         _obj.__module__ = __name__
 del _name, _obj

@@ -39,7 +39,10 @@ def friction_model(model, plant: Mapping[str, Any]):
     from ..models.friction import WithFriction
 
     return WithFriction(
-        model, viscous=plant["viscous"], coulomb=plant["coulomb"], armature=plant["armature"],
+        model,
+        viscous=plant["viscous"],
+        coulomb=plant["coulomb"],
+        armature=plant["armature"],
         coulomb_smoothing=plant["coulomb_smoothing"],
     )
 
@@ -78,8 +81,7 @@ def build_controller(ctrl: Mapping[str, Any], model, *, torque_limit=None, filte
 
         cls = law_class(ctrl["law"])
         A_hat, P_hat0 = initial_estimates(ctrl, model)
-        return cls(model, A_hat=A_hat, filter=filt, P_hat0=P_hat0,
-                   **{k: ctrl[k] for k in cls.keys})
+        return cls(model, A_hat=A_hat, filter=filt, P_hat0=P_hat0, **{k: ctrl[k] for k in cls.keys})
     return entry.build(ctrl, model, filter=filt, torque_limit=torque_limit)
 
 
@@ -129,8 +131,13 @@ def build_plant(scn: Scenario, model):
     elif engine == "pinocchio":
         from ..plants.pinocchio import PinocchioPlant
 
-        base = PinocchioPlant(model, plant["input_scaling"], **fric,
-                              coulomb_smoothing=plant["coulomb_smoothing"], payload=payload)
+        base = PinocchioPlant(
+            model,
+            plant["input_scaling"],
+            **fric,
+            coulomb_smoothing=plant["coulomb_smoothing"],
+            payload=payload,
+        )
     else:
         if any(_nonzero(v) for v in fric.values()):
             model = friction_model(model, plant)
@@ -142,12 +149,12 @@ def build_plant(scn: Scenario, model):
     return FaultyPlant(
         base,
         torque_limit=limit,
-        disturbance=None if dist is None else Disturbance(
-            dist["kind"], dist["amplitude"], dist.get("frequency")
-        ),
-        input_scaling_change=None if change is None else InputScalingChange(
-            change["kind"], change["at"], change["to"], change.get("duration")
-        ),
+        disturbance=None
+        if dist is None
+        else Disturbance(dist["kind"], dist["amplitude"], dist.get("frequency")),
+        input_scaling_change=None
+        if change is None
+        else InputScalingChange(change["kind"], change["at"], change["to"], change.get("duration")),
     )
 
 
@@ -176,9 +183,14 @@ def build_sensor(scn: Scenario):
         return None
     nz = plant.get("noise") or {"position": 0.0, "velocity": 0.0, "seed": 0}
     return Sensor(
-        scn.model().dof, 1.0 / sim["rate_hz"], position_noise=nz["position"],
-        velocity_noise=nz["velocity"], seed=nz["seed"], encoder_counts=plant["encoder_counts"],
-        velocity=plant["velocity"], delay_samples=plant["delay_samples"],
+        scn.model().dof,
+        1.0 / sim["rate_hz"],
+        position_noise=nz["position"],
+        velocity_noise=nz["velocity"],
+        seed=nz["seed"],
+        encoder_counts=plant["encoder_counts"],
+        velocity=plant["velocity"],
+        delay_samples=plant["delay_samples"],
     )
 
 
@@ -192,10 +204,12 @@ def build(scn: Scenario) -> RunObjects:
         if validated is not None:
             cmodel, controller = validated
         else:
-            cmodel = (friction_model(model, scn["plant"]) if scn["controller"].get("friction")
-                      else model)
-            controller = build_controller(scn["controller"], cmodel,
-                                          torque_limit=torque_limit_of(scn))
+            cmodel = (
+                friction_model(model, scn["plant"]) if scn["controller"].get("friction") else model
+            )
+            controller = build_controller(
+                scn["controller"], cmodel, torque_limit=torque_limit_of(scn)
+            )
         return RunObjects(
             model=cmodel,
             plant=build_plant(scn, model),

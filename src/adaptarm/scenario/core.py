@@ -80,16 +80,18 @@ class Scenario:
         it (like :meth:`frozen`, it assumes :attr:`data` is not changed in place)."""
         key = self._cache.get("motion_key")
         if key is None:
-            key = self._cache["motion_key"] = json.dumps(self.data["trajectory"],
-                                                         sort_keys=True, default=str)
+            key = self._cache["motion_key"] = json.dumps(
+                self.data["trajectory"], sort_keys=True, default=str
+            )
         return key
 
     def __getstate__(self):
         # the controller built while validating is for this process's first build() only;
         # the frozen copy is made again where it is needed
         state = dict(self.__dict__)
-        state["_cache"] = {k: v for k, v in self._cache.items()
-                           if k not in ("controller", "frozen")}
+        state["_cache"] = {
+            k: v for k, v in self._cache.items() if k not in ("controller", "frozen")
+        }
         return state
 
     def updated(self, values: Mapping[str, Any]) -> Scenario:
@@ -108,8 +110,12 @@ class Scenario:
         for key, val in values.items():
             parts = key.split(".") if isinstance(key, str) else []
             sec = parts[0] if parts else None
-            if (len(parts) < 2 or sec == "robot" or sec not in SECTIONS
-                    or type(data.get(sec)) is not dict):
+            if (
+                len(parts) < 2
+                or sec == "robot"
+                or sec not in SECTIONS
+                or type(data.get(sec)) is not dict
+            ):
                 # a robot, a whole section or an unknown one: the whole scenario anew
                 return validate(_merged(data, values), self.source)
             try:  # the rest of the data is plain already
@@ -126,10 +132,14 @@ class Scenario:
         if "plant" in touched:
             new["plant"] = _validate_plant(new["plant"], model)
         if "plant" in touched or "controller" in touched:
-            new["controller"] = _validate_controller(new["controller"], model, new["plant"],
-                                                     built=built)
-        for sec, fn in (("trajectory", _validate_trajectory), ("simulation", _validate_simulation),
-                        ("drift_monitor", _validate_drift_monitor)):
+            new["controller"] = _validate_controller(
+                new["controller"], model, new["plant"], built=built
+            )
+        for sec, fn in (
+            ("trajectory", _validate_trajectory),
+            ("simulation", _validate_simulation),
+            ("drift_monitor", _validate_drift_monitor),
+        ):
             if sec in touched:
                 new[sec] = fn(new[sec], model)
         out = {sec: new[sec] for sec in SECTIONS}
@@ -160,8 +170,10 @@ def _merged(data: Mapping[str, Any], values: Mapping[str, Any]) -> dict[str, Any
     out = dict(data)
     for key, val in values.items():
         if not isinstance(key, str) or not key:
-            raise ScenarioError(f"scenario update: keys must be dotted paths such as "
-                                f"'controller.gamma', got {_fmt(key)}")
+            raise ScenarioError(
+                f"scenario update: keys must be dotted paths such as "
+                f"'controller.gamma', got {_fmt(key)}"
+            )
         out = _with_path(out, key.split("."), val, key)
     return out
 
@@ -178,8 +190,9 @@ def _law_classes_named(data: Mapping[str, Any]) -> Mapping[str, Any]:
     from ..control.law import Law, law_origin
 
     if not issubclass(law, Law):
-        raise ScenarioError(f"controller.law: {law.__qualname__} is not a subclass of "
-                            "adaptarm.control.Law")
+        raise ScenarioError(
+            f"controller.law: {law.__qualname__} is not a subclass of adaptarm.control.Law"
+        )
     return {**data, "controller": {**ctrl, "law": law_origin(law)}}
 
 
@@ -201,8 +214,9 @@ def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
     out = {
         "robot": robot,
         "plant": plant,
-        "controller": _validate_controller(data.get("controller"), model, plant, built=built,
-                                           base_dir=base_dir),
+        "controller": _validate_controller(
+            data.get("controller"), model, plant, built=built, base_dir=base_dir
+        ),
         "trajectory": _validate_trajectory(data.get("trajectory"), model),
         "simulation": _validate_simulation(data.get("simulation"), model),
         "drift_monitor": _validate_drift_monitor(data.get("drift_monitor"), model),

@@ -100,8 +100,9 @@ def _validate_plant(raw, model) -> dict:
     if engine == "pinocchio" and not _is_urdf(model):
         raise sec.error("engine", f"'pinocchio' needs a URDF robot, {model.name!r} is analytic")
     if engine == "mujoco" and not _is_urdf(model) and getattr(model, "physical", None) is None:
-        raise sec.error("engine",
-                        f"'mujoco' needs a URDF robot or physical link data ({model.name!r})")
+        raise sec.error(
+            "engine", f"'mujoco' needs a URDF robot or physical link data ({model.name!r})"
+        )
     for name in ("viscous", "coulomb", "armature"):
         sec.take(name, vector(n, nonneg=True), default=[0.0] * n)
     sec.take("coulomb_smoothing", number(positive=True), default=0.05)
@@ -118,8 +119,10 @@ def _payload_inertia(path, v):
             raise ScenarioError(f"{path}: must be 3x3, got {len(v)} rows")
         return [vector(3)(f"{path}[{i}]", row) for i, row in enumerate(v)]
     if isinstance(v, (list, tuple)) and len(v) != 6:
-        raise ScenarioError(f"{path}: must be a 3x3 matrix or 6 numbers [ixx, ixy, ixz, iyy, "
-                            f"iyz, izz], got {len(v)} numbers")
+        raise ScenarioError(
+            f"{path}: must be a 3x3 matrix or 6 numbers [ixx, ixy, ixz, iyy, "
+            f"iyz, izz], got {len(v)} numbers"
+        )
     return vector(6)(path, v)
 
 
@@ -139,7 +142,7 @@ def _validate_payload(path: str, v, model) -> dict:
     except ModelError as exc:
         msg = str(exc)
         if msg.startswith("payload "):  # "payload <key>: ..." names the key at fault
-            raise ScenarioError(f"{path}.{msg[len('payload '):]}") from None
+            raise ScenarioError(f"{path}.{msg[len('payload ') :]}") from None
         raise ScenarioError(f"{path}: {msg}") from None
     return out
 
@@ -183,11 +186,13 @@ def _validate_faults(sec: Section, n: int) -> None:
     sec.take("encoder_counts", number(positive=True, integer=True), default=None)
     vel = sec.take("velocity", choice("measured", "differentiated"), default="measured")
     sec.take("delay_samples", number(nonneg=True, integer=True), default=0)
+
     def torque_limit(path, v):
         if isinstance(v, str):
             if v != "none":
-                raise ScenarioError(f"{path}: must be {n} positive numbers or 'none', got "
-                                    f"{_fmt(v)}")
+                raise ScenarioError(
+                    f"{path}: must be {n} positive numbers or 'none', got {_fmt(v)}"
+                )
             return v
         return vector(n, positive=True)(path, v)
 
@@ -227,8 +232,14 @@ def _validate_filter(path: str, v, n: int, built: dict | None = None) -> dict:
     return out
 
 
-def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None, *,
-                         built: dict | None = None, base_dir: str | None = None) -> dict:
+def _validate_controller(
+    raw,
+    model,
+    plant: Mapping[str, Any] | None = None,
+    *,
+    built: dict | None = None,
+    base_dir: str | None = None,
+) -> dict:
     """``[controller]``, checked by building the controller; ``built`` (a dict) receives
     ``"controller"``: (its model, the controller) where :func:`build` may use that one (no
     anti-windup, so the plant's torque limit does not enter it). ``base_dir``: the folder a
@@ -293,22 +304,31 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None, *,
     if "stack_size" in keys:
         from ..control.laws import MAX_STACK_SIZE, default_stack_size
 
-        size = sec.take("stack_size", number(positive=True, integer=True),
-                        default=default_stack_size(model))
+        size = sec.take(
+            "stack_size", number(positive=True, integer=True), default=default_stack_size(model)
+        )
         if size > MAX_STACK_SIZE:
             m = max(b.stop - b.start for b in model.blocks)
-            raise sec.error("stack_size", f"must be at most {MAX_STACK_SIZE} slots per row "
-                            f"(full rank needs the largest row block, {m}), got {size:g}")
+            raise sec.error(
+                "stack_size",
+                f"must be at most {MAX_STACK_SIZE} slots per row "
+                f"(full rank needs the largest row block, {m}), got {size:g}",
+            )
     if "record_tol" in keys:
         sec.take("record_tol", number(positive=True), default=0.05)
     Ki = sec.out.get("Ki", 0.0)
-    if sec.out.get("anti_windup", "none") != "none" and isinstance(Ki, list) \
-            and isinstance(Ki[0], list):
+    if (
+        sec.out.get("anti_windup", "none") != "none"
+        and isinstance(Ki, list)
+        and isinstance(Ki[0], list)
+    ):
         if any(Ki[i][j] != 0 for i in range(n) for j in range(n) if i != j):
             raise ScenarioError("controller.anti_windup: 'conditional' needs a diagonal Ki")
     rob = sec.out.get("robust")
-    if rob is not None and rob["kind"] == "projection" and isinstance(
-        sec.out["initial_parameters"], list
+    if (
+        rob is not None
+        and rob["kind"] == "projection"
+        and isinstance(sec.out["initial_parameters"], list)
     ):
         bounds = zip(sec.out["initial_parameters"], rob["lower"], rob["upper"], strict=True)
         for j, (v, lo, hi) in enumerate(bounds):
@@ -319,8 +339,7 @@ def _validate_controller(raw, model, plant: Mapping[str, Any] | None = None, *,
                 )
     out = sec.finish()
     try:
-        controller = build_controller(out, model, torque_limit=[1.0] * n,
-                                      filter=filt.get("filter"))
+        controller = build_controller(out, model, torque_limit=[1.0] * n, filter=filt.get("filter"))
     except ModelError as exc:
         raise ScenarioError(_controller_message(str(exc))) from None
     if built is not None and out.get("anti_windup", "none") == "none":
@@ -341,9 +360,13 @@ def _defaults_said(sec: Section, keys) -> str | None:
     changes the law (:data:`DEFAULTS_SAID`), or None; :func:`adaptarm.scenario.validate`
     says it (a :class:`~adaptarm.errors.DefaultWarning`) once the whole scenario is valid. A
     validated scenario has every key, so it never says it again."""
-    left = [said for key, said in DEFAULTS_SAID.items()
-            if key in keys and not sec.has(key)
-            and not (key == "initial_parameters" and sec.has("initial_parameter_scale"))]
+    left = [
+        said
+        for key, said in DEFAULTS_SAID.items()
+        if key in keys
+        and not sec.has(key)
+        and not (key == "initial_parameters" and sec.has("initial_parameter_scale"))
+    ]
     return f"controller: not given, so by default {'; '.join(left)}" if left else None
 
 
@@ -355,8 +378,9 @@ def _law_name(laws) -> Callable:
         try:
             return check(path, v)
         except ScenarioError as exc:
-            raise ScenarioError(f"{exc}; or a law of your own: 'file.py:Class' or "
-                                "'package.module:Class'") from None
+            raise ScenarioError(
+                f"{exc}; or a law of your own: 'file.py:Class' or 'package.module:Class'"
+            ) from None
 
     return run
 
@@ -377,12 +401,14 @@ def _take_initial_parameters(sec: Section, size: int | None, p: int) -> None:
         if isinstance(P_hat0, str):
             sec.take("initial_parameters", choice("zeros"))
         else:
-            sec.take("initial_parameters", vector(size),
-                     default=None if size is None else [0.0] * p)
+            sec.take(
+                "initial_parameters", vector(size), default=None if size is None else [0.0] * p
+            )
 
 
-def _validate_own_law(sec: Section, spec: str, model, n: int, p: int, built: dict | None,
-                      base_dir: str | None) -> dict:
+def _validate_own_law(
+    sec: Section, spec: str, model, n: int, p: int, built: dict | None, base_dir: str | None
+) -> dict:
     """``[controller] law = "file.py:Class"`` or ``"package.module:Class"``: a law of the
     :class:`adaptarm.control.Law` interface, whose keys (:attr:`~adaptarm.control.Law.keys`)
     are checked here as the built-in keys are, and whose function is compiled once (a broken
@@ -397,6 +423,7 @@ def _validate_own_law(sec: Section, spec: str, model, n: int, p: int, built: dic
     sec.take("filter", lambda path, v: _validate_filter(path, v, n, filt), default={"lambda": 5.0})
     _take_initial_parameters(sec, p, p)
     for name, key in cls.keys.items():
+
         def check(path: str, v: Any, key: Any = key) -> Any:
             return key.check(path, v, n, p)
 
@@ -418,7 +445,7 @@ def _controller_message(msg: str) -> str:
 
     for label, key in GAIN_KEYS.items():
         if msg.startswith(label + " "):
-            return f"{key}: {msg[len(label) + 1:]}"
+            return f"{key}: {msg[len(label) + 1 :]}"
     return f"controller: {msg}"
 
 
@@ -427,23 +454,34 @@ def _validate_robust(path: str, v, law: str, n: int, p: int) -> dict:
     from ..control.catalogue import CATALOGUE, GRADIENT_LAWS, ROBUST_KINDS
 
     if law not in GRADIENT_LAWS:
-        raise ScenarioError(f"{path}: only for a gradient law ({', '.join(GRADIENT_LAWS)}), "
-                            f"got law = {law!r}")
+        raise ScenarioError(
+            f"{path}: only for a gradient law ({', '.join(GRADIENT_LAWS)}), got law = {law!r}"
+        )
     sec = Section(v, path)
     kind = sec.take("kind", choice(*ROBUST_KINDS))
     if kind == "projection" and CATALOGUE[law].ordinary:
-        raise sec.error("kind", "projection acts on the row-decoupled copies: not for law "
-                                f"{law!r} (use sigma, e-mod or deadzone)")
-    for key, owner in (("sigma", "sigma"), ("nu", "e-mod"), ("width", "deadzone"),
-                       ("lower", "projection"), ("upper", "projection")):
+        raise sec.error(
+            "kind",
+            "projection acts on the row-decoupled copies: not for law "
+            f"{law!r} (use sigma, e-mod or deadzone)",
+        )
+    for key, owner in (
+        ("sigma", "sigma"),
+        ("nu", "e-mod"),
+        ("width", "deadzone"),
+        ("lower", "projection"),
+        ("upper", "projection"),
+    ):
         if owner != kind:
             sec.only((key,), f"with kind = {owner!r}")
     if kind in ("sigma", "e-mod"):
         sec.take(ROBUST_KINDS[kind] or kind, number(positive=True))  # sigma, nu: never None
     elif kind == "deadzone":
         w = sec.raw("width")
-        sec.take("width", vector(n, positive=True) if isinstance(w, (list, tuple))
-                 else number(positive=True))
+        sec.take(
+            "width",
+            vector(n, positive=True) if isinstance(w, (list, tuple)) else number(positive=True),
+        )
     else:
         lo = sec.take("lower", vector(p))
         hi = sec.take("upper", vector(p))
@@ -614,8 +652,9 @@ def _validate_simulation(raw, model) -> dict:
         )
     dt = sec.take("output_dt", number(positive=True), default=1e-3)
     if dt > duration:
-        raise ScenarioError(f"simulation.output_dt: must not exceed duration ({duration}), got "
-                            f"{dt}")
+        raise ScenarioError(
+            f"simulation.output_dt: must not exceed duration ({duration}), got {dt}"
+        )
     if duration / dt > MAX_OUTPUT_SAMPLES:
         raise ScenarioError(
             f"simulation.output_dt: too many output samples (over {MAX_OUTPUT_SAMPLES:.0e})"
@@ -643,8 +682,9 @@ def _validate_simulation(raw, model) -> dict:
                 f"simulation.rate_hz: duration {duration} s must be a whole number of samples"
             )
         if substeps > MAX_SUBSTEPS:
-            raise ScenarioError(f"simulation.substeps: must be at most {MAX_SUBSTEPS}, got "
-                                f"{substeps}")
+            raise ScenarioError(
+                f"simulation.substeps: must be at most {MAX_SUBSTEPS}, got {substeps}"
+            )
         if duration * rate * substeps > MAX_PLANT_STEPS:
             raise ScenarioError(
                 f"simulation.substeps: {duration * rate:.3g} samples (duration x rate_hz) x "
@@ -677,8 +717,9 @@ def _validate_simulation(raw, model) -> dict:
                 f"smallest solve_ivp uses), got {rtol:g}"
             )
         sec.take("atol", number(positive=True), default=1e-10)
-        sec.take("max_evaluations", number(positive=True, integer=True),
-                 default=DEFAULT_MAX_EVALUATIONS)
+        sec.take(
+            "max_evaluations", number(positive=True, integer=True), default=DEFAULT_MAX_EVALUATIONS
+        )
     out = sec.finish()
     _check_output_memory(n_out, model)
     return out
@@ -697,8 +738,9 @@ def _validate_drift_monitor(raw, model) -> dict:
     sec.take("excitation_window", number(positive=True), default=5.0)
     threshold = sec.take("excitation_threshold", number(positive=True), default=1e-3)
     if threshold > 1.0:
-        raise sec.error("excitation_threshold",
-                        f"must lie in (0, 1] (a ratio of eigenvalues), got {threshold}")
+        raise sec.error(
+            "excitation_threshold", f"must lie in (0, 1] (a ratio of eigenvalues), got {threshold}"
+        )
     return sec.finish()
 
 
@@ -717,8 +759,9 @@ def _cross_check(out: dict) -> None:
             f"needs simulation.mode = 'sampled', got {sim['mode']!r}"
         )
     if ctrl.get("anti_windup", "none") != "none" and plant["torque_limit"] in (None, "none"):
-        raise ScenarioError("controller.anti_windup: needs plant.torque_limit (the limits it acts "
-                            "on)")
+        raise ScenarioError(
+            "controller.anti_windup: needs plant.torque_limit (the limits it acts on)"
+        )
     payload = plant["payload"]
     if payload is not None and payload["at"] >= sim["duration"]:
         raise ScenarioError(

@@ -228,12 +228,20 @@ def simulate_continuous(
     t_out = output_grid(duration, output_dt)
 
     if getattr(controller, "sampled_only", False):  # a law with sample-time events
-        raise SimulationError(f"law {controller.law!r} updates its state at the samples: it "
-                              "needs the sampled-data loop (simulation.mode = 'sampled')")
+        raise SimulationError(
+            f"law {controller.law!r} updates its state at the samples: it "
+            "needs the sampled-data loop (simulation.mode = 'sampled')"
+        )
     budget = _Budget(max_evaluations, WallClock(max_wall_s, duration))
     ts, ys = [], []
-    stats: dict[str, Any] = {"method": method, "rtol": rtol, "atol": atol, "nfev": 0, "njev": 0,
-                             "nlu": 0}
+    stats: dict[str, Any] = {
+        "method": method,
+        "rtol": rtol,
+        "atol": atol,
+        "nfev": 0,
+        "njev": 0,
+        "nlu": 0,
+    }
     y = y0
     segs = segments(duration, trajectory.breakpoints, plant.breakpoints)
     hook = progress.current()
@@ -255,11 +263,21 @@ def simulate_continuous(
             warnings.simplefilter("ignore", RuntimeWarning)
             try:
                 sol = scipy.integrate.solve_ivp(
-                    rhs, (a, b), y, method=method, rtol=rtol, atol=atol, t_eval=t_eval,
+                    rhs,
+                    (a, b),
+                    y,
+                    method=method,
+                    rtol=rtol,
+                    atol=atol,
+                    t_eval=t_eval,
                     **solver_options,
                 )
-            except (FloatingPointError, OverflowError, ZeroDivisionError,
-                    np.linalg.LinAlgError) as exc:
+            except (
+                FloatingPointError,
+                OverflowError,
+                ZeroDivisionError,
+                np.linalg.LinAlgError,
+            ) as exc:
                 # a diverging state reaching the model's math (a singular D, an overflow)
                 raise SimulationError(
                     f"the closed loop diverged near t = {budget.t_max:.6g} s "
@@ -287,14 +305,31 @@ def simulate_continuous(
     t = np.concatenate(ts)
     Y = np.vstack(ys)
     return assemble_result(
-        t, Y, plant, controller, trajectory, true_model=true_model, scenario=scenario,
-        solver=stats, version=__version__,
+        t,
+        Y,
+        plant,
+        controller,
+        trajectory,
+        true_model=true_model,
+        scenario=scenario,
+        solver=stats,
+        version=__version__,
     )
 
 
 def assemble_result(
-    t, Y, plant, controller, trajectory, *, true_model=None, scenario=None, solver=None,
-    version="", tau=None, extra=None,
+    t,
+    Y,
+    plant,
+    controller,
+    trajectory,
+    *,
+    true_model=None,
+    scenario=None,
+    solver=None,
+    version="",
+    tau=None,
+    extra=None,
 ) -> Result:
     """Recompute every signal on the output grid from the states ``Y`` (N, 2n + n_states) and
     build the Result (:func:`adaptarm.simulation.result.build_result`).
@@ -323,20 +358,46 @@ def assemble_result(
         tau_out = plant.saturate(tau_out)
     model = true_model if true_model is not None else getattr(plant, "model", None)
     if model is not None:
-        V = lyapunov(model, controller, plant.input_scaling, q, r, X[:, controller.slice_z],
-                     X[:, controller.slice_P_hat])
+        V = lyapunov(
+            model,
+            controller,
+            plant.input_scaling,
+            q,
+            r,
+            X[:, controller.slice_z],
+            X[:, controller.slice_P_hat],
+        )
         payload = getattr(plant, "payload", None)
         after = np.zeros(N, bool) if payload is None else t >= payload.at
         if after.any():  # with the payload attached: D and P of the model that carries it
             from ..models.payload import with_payload
 
-            V[after] = lyapunov(with_payload(model, payload), controller, plant.input_scaling,
-                                q[after], r[after], X[after][:, controller.slice_z],
-                                X[after][:, controller.slice_P_hat])
+            V[after] = lyapunov(
+                with_payload(model, payload),
+                controller,
+                plant.input_scaling,
+                q[after],
+                r[after],
+                X[after][:, controller.slice_z],
+                X[after][:, controller.slice_P_hat],
+            )
     else:
         V = np.full(N, np.nan)
     return build_result(
-        t=t, q=q, qd=qd, X=X, ref=ref, e=e, r=r, tau=tau_out, V=V, plant=plant,
-        controller=controller, true_model=true_model, scenario=scenario, solver=solver,
-        version=version, extra=extra,
+        t=t,
+        q=q,
+        qd=qd,
+        X=X,
+        ref=ref,
+        e=e,
+        r=r,
+        tau=tau_out,
+        V=V,
+        plant=plant,
+        controller=controller,
+        true_model=true_model,
+        scenario=scenario,
+        solver=solver,
+        version=version,
+        extra=extra,
     )

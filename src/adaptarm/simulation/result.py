@@ -96,8 +96,9 @@ class Result:
 
     def __post_init__(self):
         d = self.__dict__  # a frozen dataclass: its fields are set through __dict__ here
-        names = (_ARRAY_FIELDS if type(self) is Result
-                 else [f.name for f in dataclasses.fields(self)])  # (a subclass's own fields)
+        names = (
+            _ARRAY_FIELDS if type(self) is Result else [f.name for f in dataclasses.fields(self)]
+        )  # (a subclass's own fields)
         for name in names:
             v = d[name]
             if isinstance(v, np.ndarray):
@@ -162,8 +163,9 @@ class Result:
         A_t = self.extra.get("input_scaling") if self.extra else None
         if A_t is not None:
             return np.array(A_t, dtype=float)
-        return np.broadcast_to(np.asarray(self.input_scaling, float),
-                               (self.t.size, self.dof)).copy()
+        return np.broadcast_to(
+            np.asarray(self.input_scaling, float), (self.t.size, self.dof)
+        ).copy()
 
     def target_parameters_series(self) -> np.ndarray:
         """M(A_hat A(t)^-1) P(t) (Eq. 24) at every output time, shape (N, p): the limit of
@@ -207,9 +209,26 @@ class Result:
 
 
 #: the Result's array fields (each kept as a :func:`frozen_array`; the optional ones may be None)
-_ARRAY_FIELDS = ("t", "q", "qd", "q_d", "qd_d", "qdd_d", "e", "r", "tau", "P_hat", "z", "V",
-                 "true_parameters", "target_parameters", "input_scaling",
-                 "input_scaling_estimate", "true_parameters_after", "target_parameters_after")
+_ARRAY_FIELDS = (
+    "t",
+    "q",
+    "qd",
+    "q_d",
+    "qd_d",
+    "qdd_d",
+    "e",
+    "r",
+    "tau",
+    "P_hat",
+    "z",
+    "V",
+    "true_parameters",
+    "target_parameters",
+    "input_scaling",
+    "input_scaling_estimate",
+    "true_parameters_after",
+    "target_parameters_after",
+)
 
 
 def _input_scaling_series(plant, t) -> np.ndarray:
@@ -219,8 +238,15 @@ def _input_scaling_series(plant, t) -> np.ndarray:
     if act is None or getattr(plant, "_t_A", True) is not None:
         return np.array([plant.input_scaling_at(float(tk)) for tk in t])
     out = np.empty((len(t), plant.dof))
-    _scaling_grid(np.ascontiguousarray(t, dtype=float), act["A0"], act["a_kind"], act["a_at"],
-                  act["a_to"], act["a_duration"], out)
+    _scaling_grid(
+        np.ascontiguousarray(t, dtype=float),
+        act["A0"],
+        act["a_kind"],
+        act["a_at"],
+        act["a_to"],
+        act["a_duration"],
+        out,
+    )
     return out
 
 
@@ -245,8 +271,23 @@ _scaling_grid_jit = None
 
 
 def build_result(
-    *, t, q, qd, X, ref, e, r, tau, V, plant, controller, true_model=None, scenario=None,
-    solver=None, version: str = "", extra=None,
+    *,
+    t,
+    q,
+    qd,
+    X,
+    ref,
+    e,
+    r,
+    tau,
+    V,
+    plant,
+    controller,
+    true_model=None,
+    scenario=None,
+    solver=None,
+    version: str = "",
+    extra=None,
 ) -> Result:
     """The one :class:`Result` builder every engine calls with its raw arrays.
 
@@ -299,19 +340,39 @@ def build_result(
             from ..models.payload import with_payload
 
             P_after = np.asarray(with_payload(model, payload).parameters, float)
-            change = dict(parameter_change_at=payload.at, true_parameters_after=P_after,
-                          target_parameters_after=(
-                              P_after * model.block_scaling(controller.A_hat / A)))
+            change = dict(
+                parameter_change_at=payload.at,
+                true_parameters_after=P_after,
+                target_parameters_after=(P_after * model.block_scaling(controller.A_hat / A)),
+            )
     else:
         P = np.full(controller.n_parameters, np.nan)
         target = P
         names = tuple(f"p{j + 1}" for j in range(controller.n_parameters))
         sizes = tuple(blk.stop - blk.start for blk in controller.model.blocks)
     return Result(
-        t=t, q=q, qd=qd, q_d=ref[0], qd_d=ref[1], qdd_d=ref[2], e=e, r=r, tau=tau,
-        P_hat=X[:, controller.slice_P_hat], z=X[:, controller.slice_z], V=V,
-        parameter_names=names, true_parameters=P, target_parameters=target, input_scaling=A,
-        input_scaling_estimate=controller.A_hat, controller=controller.describe(),
-        scenario=scenario, solver=dict(solver or {}), extra=extra, version=version,
-        block_sizes=sizes, **change,
+        t=t,
+        q=q,
+        qd=qd,
+        q_d=ref[0],
+        qd_d=ref[1],
+        qdd_d=ref[2],
+        e=e,
+        r=r,
+        tau=tau,
+        P_hat=X[:, controller.slice_P_hat],
+        z=X[:, controller.slice_z],
+        V=V,
+        parameter_names=names,
+        true_parameters=P,
+        target_parameters=target,
+        input_scaling=A,
+        input_scaling_estimate=controller.A_hat,
+        controller=controller.describe(),
+        scenario=scenario,
+        solver=dict(solver or {}),
+        extra=extra,
+        version=version,
+        block_sizes=sizes,
+        **change,
     )

@@ -62,8 +62,9 @@ def sample_plan(duration: float, rate_hz: float, output_dt: float) -> tuple[int,
     h = 1.0 / rate_hz
     n_samples = int(round(duration * rate_hz))
     if abs(n_samples * h - duration) > 1e-9 * max(1.0, duration):
-        raise SimulationError(f"duration {duration} s is not a whole number of samples at "
-                              f"{rate_hz} Hz")
+        raise SimulationError(
+            f"duration {duration} s is not a whole number of samples at {rate_hz} Hz"
+        )
     every = max(1, int(round(output_dt * rate_hz)))
     return n_samples, every, h
 
@@ -187,14 +188,27 @@ def simulate_sampled(
             f"the closed loop diverged at t = {t_k:g} s ({type(exc).__name__}: {exc})"
         ) from None
     solver = {
-        "mode": "sampled", "engine": "python", "rate_hz": rate_hz, "method": "RK4",
+        "mode": "sampled",
+        "engine": "python",
+        "rate_hz": rate_hz,
+        "method": "RK4",
         "substeps": substeps,
-        "nfev": nfev, "success": True, "message": "integration successful",
+        "nfev": nfev,
+        "success": True,
+        "message": "integration successful",
     }
     if sensor is not None:
         solver["sensor"] = sensor.describe()
     return assemble_result(
-        T[:j], Y[:j], plant, controller, trajectory, true_model=true_model, scenario=scenario,
-        solver=solver, version=__version__, tau=TAU[:j],
+        T[:j],
+        Y[:j],
+        plant,
+        controller,
+        trajectory,
+        true_model=true_model,
+        scenario=scenario,
+        solver=solver,
+        version=__version__,
+        tau=TAU[:j],
         extra=None if QM is None else {"q_measured": QM[:j, :n], "qd_measured": QM[:j, n:]},
     )

@@ -77,8 +77,7 @@ def series_row(e, tau, V) -> np.ndarray:
     """The metric row of a run's output-grid series."""
     e = np.ascontiguousarray(e, dtype=float)
     row = np.empty(row_size(e.shape[1]))
-    metrics_of(e, np.ascontiguousarray(tau, dtype=float), np.ascontiguousarray(V, dtype=float),
-               row)
+    metrics_of(e, np.ascontiguousarray(tau, dtype=float), np.ascontiguousarray(V, dtype=float), row)
     return row
 
 
@@ -98,8 +97,17 @@ def clean(x):
     return x
 
 
-def metrics_dict(row, n_out: int, *, P_final, true_parameters, target_parameters, law: str,
-                 duration: float, drift: dict | None = None) -> dict[str, Any]:
+def metrics_dict(
+    row,
+    n_out: int,
+    *,
+    P_final,
+    true_parameters,
+    target_parameters,
+    law: str,
+    duration: float,
+    drift: dict | None = None,
+) -> dict[str, Any]:
     """metrics.json of one run from its metric row (see the module notes).
 
     Keys: ``rms_error``, ``max_abs_error``, ``final_error`` (per joint, rad), ``max_abs_torque``
@@ -118,8 +126,11 @@ def metrics_dict(row, n_out: int, *, P_final, true_parameters, target_parameters
         lyap = {"V0": None, "V_final": None, "max_increase": None}
     P_final = np.asarray(P_final, float)
     out = {
-        "rms_error": row[:n], "max_abs_error": row[n:2 * n], "final_error": row[2 * n:3 * n],
-        "max_abs_torque": row[3 * n:4 * n], "final_parameters": P_final,
+        "rms_error": row[:n],
+        "max_abs_error": row[n : 2 * n],
+        "final_error": row[2 * n : 3 * n],
+        "max_abs_torque": row[3 * n : 4 * n],
+        "final_parameters": P_final,
         "parameter_error": {
             "to_true": float(np.linalg.norm(P_final - true_parameters)),
             "to_scaled_true": float(np.linalg.norm(P_final - target_parameters)),
@@ -143,11 +154,14 @@ def result_metrics(result) -> dict[str, Any]:
     in ``lyapunov.max_increase``.
     """
     out = metrics_dict(
-        series_row(result.e, result.tau, result.V), result.t.size,
-        P_final=result.P_hat[-1], true_parameters=result.true_parameters_at(result.t[-1]),
+        series_row(result.e, result.tau, result.V),
+        result.t.size,
+        P_final=result.P_hat[-1],
+        true_parameters=result.true_parameters_at(result.t[-1]),
         target_parameters=result.target_parameters_at(result.t[-1]),
         law=result.controller.get("law"),
-        duration=float(result.t[-1]), drift=drift_summary(result),
+        duration=float(result.t[-1]),
+        drift=drift_summary(result),
     )
     at, lyap = result.parameter_change_at, out["lyapunov"]
     k = None if at is None else int(np.searchsorted(result.t, at))
@@ -222,7 +236,20 @@ def drift_summary(result) -> dict[str, Any] | None:
     return out
 
 
-__all__ = ["ROW_FIELDS", "ROW_SCALARS", "row_size", "metrics_add", "metrics_finish",
-           "metrics_of", "series_row", "metrics_dict", "result_metrics", "drift_summary",
-           "NOT_EXCITED", "excitation_settings", "EXCITATION_WINDOW", "EXCITATION_THRESHOLD",
-           "clean"]
+__all__ = [
+    "ROW_FIELDS",
+    "ROW_SCALARS",
+    "row_size",
+    "metrics_add",
+    "metrics_finish",
+    "metrics_of",
+    "series_row",
+    "metrics_dict",
+    "result_metrics",
+    "drift_summary",
+    "NOT_EXCITED",
+    "excitation_settings",
+    "EXCITATION_WINDOW",
+    "EXCITATION_THRESHOLD",
+    "clean",
+]

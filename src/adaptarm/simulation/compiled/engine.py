@@ -90,13 +90,32 @@ class RunArrays:
         """The analytic plant of Eq. (4) with exact measurements: no actuator fault, friction,
         armature or sensor (what a batch runs; ``P`` and ``A`` then say all of the plant)."""
         pa = self.plant
-        return (not self.sensor.enabled and pa.a_kind == 0 and pa.d_kind == 0
-                and pa.torque_limit.size == 0 and not pa.friction and pa.payload_at == np.inf)
+        return (
+            not self.sensor.enabled
+            and pa.a_kind == 0
+            and pa.d_kind == 0
+            and pa.torque_limit.size == 0
+            and not pa.friction
+            and pa.payload_at == np.inf
+        )
 
 
-def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, initial_q=None,
-             initial_qd=None, substeps=4, true_model=None, ref=None, sensor=None,
-             checked=False) -> RunArrays:
+def pack_run(
+    plant,
+    controller,
+    trajectory,
+    *,
+    duration,
+    rate_hz,
+    output_dt,
+    initial_q=None,
+    initial_qd=None,
+    substeps=4,
+    true_model=None,
+    ref=None,
+    sensor=None,
+    checked=False,
+) -> RunArrays:
     """Arrays of one run (raises SimulationError where the compiled loop does not apply;
     ``checked``: the caller has had :func:`~adaptarm.jit.capability.supports` find
     nothing against these objects already, so it is not asked again).
@@ -145,14 +164,25 @@ def pack_run(plant, controller, trajectory, *, duration, rate_hz, output_dt, ini
     if payload is not None:  # V reads the plant's P and P_after: one layout for both
         from ...models.payload import with_payload
 
-        if not (np.array_equal(P, pa.P)
-                and np.array_equal(with_payload(model, payload).parameters, pa.P_after)):
-            raise SimulationError("compiled engine: with a payload the true model's parameters "
-                                  "must be the plant's kernel parameters")
+        if not (
+            np.array_equal(P, pa.P)
+            and np.array_equal(with_payload(model, payload).parameters, pa.P_after)
+        ):
+            raise SimulationError(
+                "compiled engine: with a payload the true model's parameters "
+                "must be the plant's kernel parameters"
+            )
     return RunArrays(
-        loop=loop_module(ks, controller), q0=q0, qd0=qd0, x0=controller.initial_state(), traj=traj,
-        ref=tuple(np.ascontiguousarray(a, dtype=float) for a in ref), h=h,
-        n_samples=n_samples, every=every, substeps=int(substeps),
+        loop=loop_module(ks, controller),
+        q0=q0,
+        qd0=qd0,
+        x0=controller.initial_state(),
+        traj=traj,
+        ref=tuple(np.ascontiguousarray(a, dtype=float) for a in ref),
+        h=h,
+        n_samples=n_samples,
+        every=every,
+        substeps=int(substeps),
         plant_bps=np.array(sorted(float(b) for b in plant.breakpoints), dtype=float),
         P=P,
         geom=pack_geometry(ks.geometry(pm)),
@@ -171,8 +201,9 @@ WATCH_STEPS = 200_000
 POLL_S = 0.02
 
 
-def run_arrays(ra: RunArrays, x, T, Y, TAU, E, R, V, QM, REF, metrics, store=True,
-               max_wall_s: float = math.inf):
+def run_arrays(
+    ra: RunArrays, x, T, Y, TAU, E, R, V, QM, REF, metrics, store=True, max_wall_s: float = math.inf
+):
     """The compiled loop on one run's arrays (``simulate_run`` of ``ra.loop``), with ``x``
     the controller state, updated in place, and the output arrays it writes (T (N,), Y
     (N, 2n + s), TAU, E, R (N, n), V (N,), QM (N, 2n) or (0, 0) without a sensor, REF
@@ -193,15 +224,42 @@ def run_arrays(ra: RunArrays, x, T, Y, TAU, E, R, V, QM, REF, metrics, store=Tru
     lyap = ra.lyap
     run = ra.loop.simulate_run
     ctl = np.zeros(3)
-    args = (ra.q0, ra.qd0, x, ra.traj, *ra.ref, ra.h, ra.n_samples, ra.every, ra.substeps,
-            ra.plant_bps, ra.geom, ra.plant, ra.sensor, ra.law, lyap["want_V"], ra.P,
-            lyap["LKi"], lyap["ML"], lyap["Q_inv"], store, T, Y, TAU, E, R, V, QM, REF, metrics,
-            ctl)
+    args = (
+        ra.q0,
+        ra.qd0,
+        x,
+        ra.traj,
+        *ra.ref,
+        ra.h,
+        ra.n_samples,
+        ra.every,
+        ra.substeps,
+        ra.plant_bps,
+        ra.geom,
+        ra.plant,
+        ra.sensor,
+        ra.law,
+        lyap["want_V"],
+        ra.P,
+        lyap["LKi"],
+        lyap["ML"],
+        lyap["Q_inv"],
+        store,
+        T,
+        Y,
+        TAU,
+        E,
+        R,
+        V,
+        QM,
+        REF,
+        metrics,
+        ctl,
+    )
     with first_call(ra.loop, run):
         if ra.n_samples * ra.substeps < WATCH_STEPS:
             return run(*args)
-        return watched(run, args, ctl, h=ra.h, duration=ra.n_samples * ra.h,
-                       max_wall_s=max_wall_s)
+        return watched(run, args, ctl, h=ra.h, duration=ra.n_samples * ra.h, max_wall_s=max_wall_s)
 
 
 def watched(fn, args, ctl, *, h: float, duration: float, max_wall_s: float = math.inf):
@@ -246,9 +304,11 @@ def watched(fn, args, ctl, *, h: float, duration: float, max_wall_s: float = mat
     return out["value"]
 
 
-STATUS = {1: "the closed loop diverged: the state became non-finite",
-          2: "the closed loop diverged: the inertia matrix D(q) lost positive definiteness",
-          3: "the closed loop was stopped"}
+STATUS = {
+    1: "the closed loop diverged: the state became non-finite",
+    2: "the closed loop diverged: the inertia matrix D(q) lost positive definiteness",
+    3: "the closed loop was stopped",
+}
 _STATUS = STATUS
 
 
@@ -257,11 +317,23 @@ _STATUS = STATUS
 SAMPLED_TRAJECTORY = flat_trajectory(None)
 
 
-def simulate_compiled(plant, controller, trajectory, *, duration: float, rate_hz: float = 1000.0,
-                      output_dt: float = 1e-3, initial_q=None, initial_qd=None,
-                      substeps: int = 4, true_model: RobotModel | None = None,
-                      scenario: dict | None = None, sensor=None, checked: bool = False,
-                      max_wall_s: float = math.inf) -> Result:
+def simulate_compiled(
+    plant,
+    controller,
+    trajectory,
+    *,
+    duration: float,
+    rate_hz: float = 1000.0,
+    output_dt: float = 1e-3,
+    initial_q=None,
+    initial_qd=None,
+    substeps: int = 4,
+    true_model: RobotModel | None = None,
+    scenario: dict | None = None,
+    sensor=None,
+    checked: bool = False,
+    max_wall_s: float = math.inf,
+) -> Result:
     """Sampled-data closed loop in compiled code; same semantics and Result as
     :func:`adaptarm.simulation.sampled.simulate_sampled` (``checked``: as for
     :func:`pack_run`; ``max_wall_s``: the budget of wall time, s, ``simulation.max_wall_s``,
@@ -277,9 +349,20 @@ def simulate_compiled(plant, controller, trajectory, *, duration: float, rate_hz
     """
     from ..._version import __version__
 
-    ra = pack_run(plant, controller, trajectory, duration=duration, rate_hz=rate_hz,
-                  output_dt=output_dt, initial_q=initial_q, initial_qd=initial_qd,
-                  substeps=substeps, true_model=true_model, sensor=sensor, checked=checked)
+    ra = pack_run(
+        plant,
+        controller,
+        trajectory,
+        duration=duration,
+        rate_hz=rate_hz,
+        output_dt=output_dt,
+        initial_q=initial_q,
+        initial_qd=initial_qd,
+        substeps=substeps,
+        true_model=true_model,
+        sensor=sensor,
+        checked=checked,
+    )
     n = plant.dof
     N = ra.n_out
     s = controller.n_states
@@ -292,33 +375,61 @@ def simulate_compiled(plant, controller, trajectory, *, duration: float, rate_hz
     whole, whole_ro = np.frombuffer(buf, float), np.frombuffer(ro, float)
     views, frozen, o = [], [], 0
     for w in widths:  # (contiguous slices of the buffer: C arrays, the loop's types)
-        views.append(whole[o:o + N * w].reshape(N, w))
-        frozen.append(whole_ro[o:o + N * w].reshape(N, w))
+        views.append(whole[o : o + N * w].reshape(N, w))
+        frozen.append(whole_ro[o : o + N * w].reshape(N, w))
         o += N * w
     T, Y, TAU, E, R, V, QM = views[:7]
     # the reference on the output grid (written by the loop): q_d, q_d', q_d'' one block
     o = N * sum(widths[:7])
-    REF = whole[o:o + 3 * N * n].reshape(3, N, n)
+    REF = whole[o : o + 3 * N * n].reshape(3, N, n)
     metrics = np.empty(row_size(n))
     x = ra.x0.copy()
-    status, k_done, nfev = run_arrays(ra, x, T[:, 0], Y, TAU, E, R, V[:, 0],
-                                      QM if sensed else _NO_QM, REF, metrics,
-                                      max_wall_s=max_wall_s)
+    status, k_done, nfev = run_arrays(
+        ra,
+        x,
+        T[:, 0],
+        Y,
+        TAU,
+        E,
+        R,
+        V[:, 0],
+        QM if sensed else _NO_QM,
+        REF,
+        metrics,
+        max_wall_s=max_wall_s,
+    )
     del views, T, Y, TAU, E, R, V, QM, REF, buf, whole
     if status:
         raise SimulationError(f"{STATUS[status]} at t = {k_done * ra.h:g} s")
     T, Y, TAU, E, R, V, QM = frozen[:7]
     solver = {
-        "mode": "sampled", "engine": "compiled", "rate_hz": rate_hz, "method": "RK4",
-        "substeps": substeps, "nfev": int(nfev), "success": True,
+        "mode": "sampled",
+        "engine": "compiled",
+        "rate_hz": rate_hz,
+        "method": "RK4",
+        "substeps": substeps,
+        "nfev": int(nfev),
+        "success": True,
         "message": "integration successful",
     }
     if sensed:
         solver["sensor"] = sensor.describe()
     return build_result(
-        t=T[:, 0], q=Y[:, :n], qd=Y[:, n:2 * n], X=Y[:, 2 * n:], ref=tuple(frozen[7:]), e=E,
-        r=R, tau=TAU, V=V[:, 0], plant=plant, controller=controller, true_model=true_model,
-        scenario=scenario, solver=solver, version=__version__,
+        t=T[:, 0],
+        q=Y[:, :n],
+        qd=Y[:, n : 2 * n],
+        X=Y[:, 2 * n :],
+        ref=tuple(frozen[7:]),
+        e=E,
+        r=R,
+        tau=TAU,
+        V=V[:, 0],
+        plant=plant,
+        controller=controller,
+        true_model=true_model,
+        scenario=scenario,
+        solver=solver,
+        version=__version__,
         extra=None if not sensed else {"q_measured": QM[:, :n], "qd_measured": QM[:, n:]},
     )
 
