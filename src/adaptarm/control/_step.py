@@ -18,26 +18,19 @@ It holds what a controller does at one sample, whatever runs it:
   fixed shape in the compiled frame (:func:`adaptarm.jit.stack.stack_array`), which the loop
   and the real-time step take from here too.
 
-Its law kernels are :mod:`adaptarm.control.kernels`: a law packs its numbers as one
-``LawArrays`` namedtuple ``L`` (``law.arrays()``), and :func:`controller_step` hands the law
-kernels the fields they read (at most 30 arguments per call: CPython compiles longer calls to a
-star-args call, which Numba cannot inline).
+The law is the slot's (the import marked ``LAW``, bound like the kernel set by
+:func:`adaptarm.control.compiled.step_module`): the generated module of a law set
+(:func:`adaptarm.control.law.slot_source`), whose constants ``L`` (``law.arrays()``) are the
+one argument the law's functions read its numbers from.
 """
 
 import sys
 
 from numba import njit
 
-from adaptarm.control.kernels import adaptive_law_jit as adaptive_law
-from adaptarm.control.kernels import computed_torque_jit as computed_torque
-from adaptarm.control.kernels import ct_acceleration_jit as ct_acceleration
 from adaptarm.control.kernels import filter_signals_jit as filter_signals
-from adaptarm.control.kernels import momentum_probes_jit as momentum_probes
-from adaptarm.control.kernels import pd_gravity_jit as pd_gravity
-from adaptarm.control.kernels import prediction_law_jit as prediction_law
-from adaptarm.control.kernels import LAW_COMPOSITE, LAW_COMPUTED_TORQUE, LAW_PD_GRAVITY
 from adaptarm.jit.stack import stack_array
-from adaptarm.control._no_law import ALLOCATES, USER, law_at, user_point, user_rate  # LAW
+from adaptarm.control._no_law import ALLOCATES, PROBES, law_at, law_point, law_probe_storage, law_probes, law_rate  # LAW
 from adaptarm.models.kernels_two_link import coriolis_matrix, friction, gravity, mass_matrix, regressor  # KERNELS
 
 #: Numba's disk cache keys a function on its own file only, not on the files of the kernels it
@@ -75,71 +68,35 @@ _KERNELS_ALLOCATE = (getattr(sys.modules.get(mass_matrix.py_func.__module__), "A
 @njit(cache=_CACHE, inline="always")
 def controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd, a,
                     Psi, tau, dz, dP_hat, dx_f):
-    """One controller evaluation: signals (Eqs. 1-3), regressor Psi (5-7), then the law by
-    ``L.law``: tau and x' of Eqs. (17), (18), (23) (the paper's law, non-adaptive, Slotine-Li),
-    of computed torque (14), of PD plus gravity, or of composite adaptation / concurrent
-    learning (their filtered regressor from eleven more regressor evaluations into ``L.work``,
-    :func:`adaptarm.control.kernels.prediction_law`).
+    """One controller evaluation: signals (Eqs. 1-3), the regressor Psi (5-7) at the law's
+    point, at its probes if it has any, then the law: tau and x' by the law slot's functions
+    (the ``LAW`` line's module, :func:`adaptarm.control.law.slot_source`: a law of the
+    :class:`adaptarm.control.Law` interface, or the built-in laws chosen by ``L.law``: the
+    paper's law (Eqs. 17, 18, 23), non-adaptive, Slotine-Li, computed torque (14), PD plus
+    gravity, composite adaptation and concurrent learning, whose filtered regressor takes
+    eleven more regressor evaluations).
 
     Inputs: measurement q, qd; reference q_d, qd_d, qdd_d; controller state z (n), P_hat (p),
     x_f (m: the filter's states, then the law's own, which concurrent learning's recording
-    rule updates in place); ``L`` the law's LawArrays. Outputs, all preallocated: e, ed, r,
+    rule updates in place); ``L`` the law's constants. Outputs, all preallocated: e, ed, r,
     qr_d, qr_dd, a (n), Psi (n, p), tau (n) and the state derivative dz, dP_hat, dx_f.
     Allocates nothing.
     """
     filter_signals(q, qd, q_d, qd_d, qdd_d, x_f, L.c, L.A_f, L.B_f, L.C_f, e, ed, r, qr_d,
                    qr_dd, dx_f)
-    if USER:
-        # a law of the Law interface (adaptarm.control.law): its regressor point, one call
-        # site of the regressor kernel, then its function (the LAW line's module)
-        u, v, w = user_point(q, qd, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, a)
-        regressor(q, u, v, w, geom, Psi)
-        user_rate(q, qd, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, Psi, z, P_hat, x_f, L, tau, dz,
-                  dP_hat, dx_f)
-    else:
-        law = L.law
-        # one call site of the (inlined) regressor kernel for every law's Psi: the arguments
-        # (q, q', q_r', q_r'') of Eqs. (5)-(7); (q, q', q', a) for computed torque; (q, 0, 0, 0)
-        # for PD plus gravity, whose G_nom(q) = Psi(q, 0, 0, 0) P_nom
-        u = qd
-        v = qr_d
-        w = qr_dd
-        if law == LAW_COMPUTED_TORQUE:
-            ct_acceleration(qdd_d, e, ed, L.Kp, L.Kv, a)
-            v = qd
-            w = a
-        elif law == LAW_PD_GRAVITY:
-            for i in range(a.shape[0]):
-                a[i] = 0.0
-            u = a
-            v = a
-            w = a
-        regressor(q, u, v, w, geom, Psi)
-        if law == LAW_COMPUTED_TORQUE:
-            computed_torque(Psi, r, P_hat, L.A_hat_inv, tau, dz, dP_hat)
-        elif law == LAW_PD_GRAVITY:
-            pd_gravity(Psi, e, ed, r, P_hat, L.A_hat_inv, L.Kp, L.Kv, tau, dz, dP_hat)
-        elif law >= LAW_COMPOSITE:
-            n = q.shape[0]
-            p = P_hat.shape[0]
-            np_ = n * p
-            wk = L.work
-            oz = 12 * np_ + p * p + 2 * p
-            s = momentum_probes(q, qd, wk, oz)
-            for k in range(11):  # the evaluations of prediction_terms, one call site
-                o = oz + 3 * k * n
-                regressor(wk[o:o + n], wk[o + n:o + 2 * n], wk[o + n:o + 2 * n],
-                          wk[o + 2 * n:o + 3 * n], geom, wk[k * np_:(k + 1) * np_].reshape((n, p)))
-            mf = L.A_f.shape[0]
-            prediction_law(Psi, r, z, P_hat, x_f[mf:], dx_f[mf:], s, L, tau, dz, dP_hat)
-        else:
-            # g_x = 0: the work's g_x slot, which only the prediction-error laws ever write
-            n = q.shape[0]
-            p = P_hat.shape[0]
-            og = 12 * n * p + p * p + p
-            adaptive_law(Psi, r, z, P_hat, L.A_hat_inv, L.K, L.Ki, L.gamma_mode, L.Gamma, L.robust,
-                         L.robust_gain, L.P_hat0, L.lower, L.upper, L.eps, L.width, L.windup,
-                         L.torque_limit, L.work[og:og + p], tau, dz, dP_hat)
+    # one call site of the (inlined) regressor kernel for every law's Psi, at the law's point:
+    # (q, q', q_r', q_r'') of Eqs. (5)-(7); (q, q', q', a) for computed torque; (q, 0, 0, 0)
+    # for PD plus gravity, whose G_nom(q) = Psi(q, 0, 0, 0) P_nom
+    u, v, w = law_point(q, qd, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, a, L)
+    regressor(q, u, v, w, geom, Psi)
+    step = 0.0
+    if PROBES:  # a law of the slot evaluates Psi at further points (pruned when none does)
+        count, step = law_probes(q, qd, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, L)
+        points, values = law_probe_storage(L)
+        for k in range(count):  # one call site
+            regressor(points[k, 0], points[k, 1], points[k, 2], points[k, 3], geom, values[k])
+    law_rate(q, qd, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, Psi, z, P_hat, x_f, L, tau, dz,
+             dP_hat, dx_f, step)
 
 
 #: :func:`controller_step` compiled on its own (what ``benchmarks/bench_robots.py`` times one

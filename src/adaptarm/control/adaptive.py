@@ -8,9 +8,10 @@ from .._checks import limit_vector
 from ..errors import ModelError
 from ..models.base import RobotModel
 from . import kernels as kn
-from .base import Controller, Reference, scenario_names
+from .base import scenario_names
 from .filters import ErrorFilter
 from .gains import finite_vector, gain_matrix
+from .law import BuiltinLaw
 
 
 def _check_block_diagonal(Gamma: np.ndarray, blocks) -> None:
@@ -31,7 +32,7 @@ def gamma_matrix(Gamma, p: int) -> np.ndarray:
     return gain_matrix("Gamma (gamma)", Gamma, p, definite=True)
 
 
-class AdaptiveController(Controller):
+class AdaptiveController(BuiltinLaw):
     r"""Slotine-Li-type adaptive law with fixed A_hat and integral action.
 
     Output, Eqs. (17)-(18):
@@ -84,7 +85,8 @@ class AdaptiveController(Controller):
     P_hat -> M(A_hat A^-1) P (Eq. 24).
     """
 
-    law = "adaptive"
+    law = name = "adaptive"
+    law_codes = (kn.LAW_ADAPTIVE,)
 
     @scenario_names
     def __init__(
@@ -146,17 +148,38 @@ class AdaptiveController(Controller):
 
     has_kernels = True
 
-    def evaluate(self, t, q, qd, ref: Reference, x):
-        # Eqs. (1)-(3), (17)-(18), (23) with the robust modification and anti-windup: the
-        # kernels of adaptarm.control.kernels, which every compiled engine runs too
-        n, p = self.dof, self.n_parameters
-        L, q, qd, x, e, ed, r, qr_d, qr_dd, tau, dx = self.kernel_signals(q, qd, ref, x)
-        Psi = np.ascontiguousarray(self.model.regressor(q, qd, qr_d, qr_dd), dtype=float)
-        ints, F = self.flat_arrays()
-        kn.adaptive_law_flat(
-            Psi, r, x[:n], x[n : n + p], ints, F, self.filter.order, tau, dx[:n], dx[n : n + p]
+    @staticmethod
+    def output_rate(Psi, r, z, P_hat, C, tau, dz, dP_hat):  # pragma: no cover - compiled
+        """tau of Eqs. (17)-(18), z' = r (or conditional integration) and P_hat' of Eq. (23)
+        with the law's robust modification (:func:`adaptarm.control.kernels.adaptive_law`),
+        with g_x = 0: the work's g_x slot, which only the prediction-error laws ever write."""
+        n = Psi.shape[0]
+        p = Psi.shape[1]
+        og = 12 * n * p + p * p + p
+        kn.adaptive_law_jit(
+            Psi,
+            r,
+            z,
+            P_hat,
+            C.A_hat_inv,
+            C.K,
+            C.Ki,
+            C.gamma_mode,
+            C.Gamma,
+            C.robust,
+            C.robust_gain,
+            C.P_hat0,
+            C.lower,
+            C.upper,
+            C.eps,
+            C.width,
+            C.windup,
+            C.torque_limit,
+            C.work[og : og + p],
+            tau,
+            dz,
+            dP_hat,
         )
-        return tau, dx
 
     @property
     def gamma_mode(self) -> int:

@@ -128,41 +128,6 @@ class Controller:
     #: P_hat(0), set by each law that adapts (the state's P_hat block starts there)
     P_hat0: np.ndarray
 
-    def kernel_signals(self, q, qd, ref: Reference, x):
-        """The signals of Eqs. (1)-(3) through their kernel, as every engine computes them.
-
-        Returns ``(L, q, qd, x, e, ed, r, qr_d, qr_dd, tau, dx)``: the law's LawArrays, the
-        inputs as contiguous float arrays, the signals, and ``tau`` (n) and ``dx``
-        (``n_states``) for the law's kernel, with the filter's part of ``dx`` filled.
-        """
-        n, p = self.dof, self.n_parameters
-        L = self.arrays()
-        q = np.ascontiguousarray(q, dtype=float)
-        qd = np.ascontiguousarray(qd, dtype=float)
-        x = np.ascontiguousarray(x, dtype=float)
-        e, ed, r, qr_d, qr_dd = np.empty((5, n))
-        tau = np.empty(n)
-        dx = np.empty(self.n_states)
-        kn.filter_signals_jit(
-            q,
-            qd,
-            np.ascontiguousarray(ref.q_d, dtype=float),
-            np.ascontiguousarray(ref.qd_d, dtype=float),
-            np.ascontiguousarray(ref.qdd_d, dtype=float),
-            x[n + p :],
-            L.c,
-            L.A_f,
-            L.B_f,
-            L.C_f,
-            e,
-            ed,
-            r,
-            qr_d,
-            qr_dd,
-            dx[n + p :],
-        )
-        return L, q, qd, x, e, ed, r, qr_d, qr_dd, tau, dx
-
     def __init__(self, model: RobotModel, *, A_hat=1.0, filter: ErrorFilter | None = None):
         self.model = model
         self.dof = n = model.dof
@@ -253,14 +218,6 @@ class Controller:
         cached = self.__dict__.get("_arrays")
         if cached is None:
             cached = self._arrays = self._make_arrays()
-        return cached
-
-    def flat_arrays(self):
-        """``arrays()`` flattened (:func:`~adaptarm.control.kernels.flatten_law`), computed once:
-        what the NumPy path passes to the kernels (cheaper to box than the namedtuple)."""
-        cached = self.__dict__.get("_flat")
-        if cached is None:
-            cached = self._flat = kn.flatten_law(self.arrays())
         return cached
 
     def _make_arrays(self) -> kn.LawArrays:

@@ -20,6 +20,7 @@ from .adaptive import AdaptiveController
 from .base import Controller
 from .computed_torque import ComputedTorqueController
 from .filters import ErrorFilter
+from .law import BuiltinLaw
 from .laws import (
     CompositeController,
     ConcurrentLearningController,
@@ -30,13 +31,16 @@ from .robust import make_robust
 
 
 @dataclass(frozen=True)
-class Law:
+class Entry:
     """One built-in law of the ``[controller]`` section.
 
     Attributes
     ----------
     name : str
         The scenario's ``law`` value.
+    cls : type
+        Its class, a :class:`~adaptarm.control.law.BuiltinLaw` (declared through the Law
+        interface; several names may share one, as ``adaptive`` and ``non-adaptive`` do).
     keys : tuple of str
         The keys of :data:`LAW_KEYS` the law takes (``initial_parameter_scale`` goes with
         ``initial_parameters``).
@@ -51,6 +55,7 @@ class Law:
     """
 
     name: str
+    cls: type[BuiltinLaw]
     keys: tuple[str, ...]
     build: Callable[..., Controller]
     ordinary: bool = False
@@ -136,28 +141,60 @@ _MODEL_BASED = ("Kp", "Kv", "model_parameters", "input_scaling_estimate")
 _PREDICTION = _ADAPTIVE + ("gamma", "robust", "prediction_filter", "prediction_gain")
 
 #: the built-in laws by name, in the order the messages list them
-CATALOGUE: dict[str, Law] = {
+CATALOGUE: dict[str, Entry] = {
     law.name: law
     for law in (
-        Law("adaptive", _ADAPTIVE + ("anti_windup", "gamma", "robust"), _adaptive),
-        Law(
-            "non-adaptive", _ADAPTIVE + ("anti_windup",), functools.partial(_adaptive, adapt=False)
+        Entry(
+            "adaptive",
+            AdaptiveController,
+            _ADAPTIVE + ("anti_windup", "gamma", "robust"),
+            _adaptive,
         ),
-        Law(
+        Entry(
+            "non-adaptive",
+            AdaptiveController,
+            _ADAPTIVE + ("anti_windup",),
+            functools.partial(_adaptive, adapt=False),
+        ),
+        Entry(
             "computed-torque",
+            ComputedTorqueController,
             _MODEL_BASED,
             functools.partial(_computed_torque, ComputedTorqueController),
         ),
-        Law("pd-gravity", _MODEL_BASED, functools.partial(_computed_torque, PDGravityController)),
-        Law(
-            "slotine-li", ("K", "initial_parameters", "gamma", "robust"), _slotine_li, ordinary=True
+        Entry(
+            "pd-gravity",
+            PDGravityController,
+            _MODEL_BASED,
+            functools.partial(_computed_torque, PDGravityController),
         ),
-        Law("composite", _PREDICTION + ("least_squares",), _prediction_error),
-        Law("concurrent-learning", _PREDICTION + ("stack_size", "record_tol"), _prediction_error),
+        Entry(
+            "slotine-li",
+            SlotineLiController,
+            ("K", "initial_parameters", "gamma", "robust"),
+            _slotine_li,
+            ordinary=True,
+        ),
+        Entry(
+            "composite", CompositeController, _PREDICTION + ("least_squares",), _prediction_error
+        ),
+        Entry(
+            "concurrent-learning",
+            ConcurrentLearningController,
+            _PREDICTION + ("stack_size", "record_tol"),
+            _prediction_error,
+        ),
     )
 }
 
 LAWS = tuple(CATALOGUE)
+
+#: the built-in laws' classes, compiled together in one law slot (chosen by ``LawArrays.law``;
+#: :func:`adaptarm.control.law.slot_source`), in the catalogue's order: the first (the paper's
+#: law) is the default branch
+BUILTIN_LAWS: tuple[type[BuiltinLaw], ...] = tuple(
+    dict.fromkeys(law.cls for law in CATALOGUE.values())
+)
 #: the laws with gradient adaptation of P_hat: they take gamma and the robust options
 GRADIENT_LAWS = tuple(name for name, law in CATALOGUE.items() if "gamma" in law.keys)
 

@@ -12,19 +12,18 @@ from ..jit.binding import bind
 from ..models.kernels import KernelSet, kernels_for
 
 
-def law_slot(law) -> tuple[str | None, str]:
+def law_slot(law) -> tuple[str, str]:
     """(the law slot's module, the tag of the modules bound to it) of a controller or law
-    class: a law of the :class:`adaptarm.control.Law` interface has a generated slot
-    (:func:`adaptarm.control.law.slot_module`); the built-in laws run in the template's own
-    (None, "")."""
-    from .law import Law
+    class: a law of the :class:`adaptarm.control.Law` interface has a generated slot of its
+    own (:func:`adaptarm.control.law.slot_module`), tagged with its name and digest; the
+    built-in laws (and None) share one, the built-in law set's, untagged."""
+    from .catalogue import BUILTIN_LAWS
+    from .law import Law, slot_module
 
     cls = law if isinstance(law, type) else type(law)
-    if law is None or not issubclass(cls, Law):
-        return None, ""
-    from .law import slot_module
-
-    mod = slot_module(cls)
+    if law is None or not issubclass(cls, Law) or cls.builtin:
+        return slot_module(BUILTIN_LAWS).__name__, ""
+    mod = slot_module(cls.law_set())
     return mod.__name__, mod.__name__.removeprefix("adaptarm_law_")
 
 
@@ -41,7 +40,7 @@ def step_module(kernels: KernelSet | str, *, announce: bool = True, law=None):
     law : Controller or type, optional
         The law it runs: a law of the :class:`adaptarm.control.Law` interface binds the
         template's ``LAW`` line to its slot (:func:`law_slot`); None or a built-in law: the
-        built-in laws.
+        built-in laws' slot.
 
     Returns
     -------
@@ -56,7 +55,7 @@ def step_module(kernels: KernelSet | str, *, announce: bool = True, law=None):
         _step,
         kernels,
         "step",
-        extra={"LAW": slot} if slot else None,
+        extra={"LAW": slot},
         tag=tag,
         announce="the controller step" if announce else None,
     )

@@ -6,12 +6,13 @@ import numpy as np
 
 from ..models.base import RobotModel
 from . import kernels as kn
-from .base import Controller, Reference, scenario_names
+from .base import scenario_names
 from .filters import ErrorFilter
 from .gains import finite_vector, gain_matrix
+from .law import BuiltinLaw
 
 
-class ComputedTorqueController(Controller):
+class ComputedTorqueController(BuiltinLaw):
     r"""Computed torque with A_hat, Eq. (14).
 
     .. math:: \tau = \hat A^{-1}\left[D(q)(\ddot q_d + K_v \dot e + K_p e) + C(q, \dot q)\dot q
@@ -36,7 +37,8 @@ class ComputedTorqueController(Controller):
         Only used to report r.
     """
 
-    law = "computed-torque"
+    law = name = "computed-torque"
+    law_codes = (kn.LAW_COMPUTED_TORQUE,)
 
     @scenario_names
     def __init__(
@@ -61,42 +63,17 @@ class ComputedTorqueController(Controller):
 
     has_kernels = True
 
-    def evaluate(self, t, q, qd, ref: Reference, x):
-        # Eqs. (1)-(3) and (14): the kernels of adaptarm.control.kernels, as in every engine
-        n, p = self.dof, self.n_parameters
-        L = self.arrays()
-        q = np.ascontiguousarray(q, dtype=float)
-        qd = np.ascontiguousarray(qd, dtype=float)
-        x = np.ascontiguousarray(x, dtype=float)
-        e, ed, r, qr_d, qr_dd, a = np.empty((6, n))
-        tau = np.empty(n)
-        dx = np.empty(self.n_states)
-        qdd_d = np.ascontiguousarray(ref.qdd_d, dtype=float)
-        kn.filter_signals_jit(
-            q,
-            qd,
-            np.ascontiguousarray(ref.q_d, dtype=float),
-            np.ascontiguousarray(ref.qd_d, dtype=float),
-            qdd_d,
-            x[n + p :],
-            L.c,
-            L.A_f,
-            L.B_f,
-            L.C_f,
-            e,
-            ed,
-            r,
-            qr_d,
-            qr_dd,
-            dx[n + p :],
-        )
-        kn.ct_acceleration_jit(qdd_d, e, ed, L.Kp, L.Kv, a)
-        Psi = np.ascontiguousarray(self.model.regressor(q, qd, qd, a), dtype=float)
-        ints, F = self.flat_arrays()
-        kn.computed_torque_flat(
-            Psi, r, x[n : n + p], ints, F, self.filter.order, tau, dx[:n], dx[n : n + p]
-        )
-        return tau, dx
+    @staticmethod
+    def regressor_point(qd, e, ed, qdd_d, C, a):  # pragma: no cover - compiled
+        """Psi(q, q', q', a) with a = q_d'' + K_v e' + K_p e, the acceleration of Eq. (14)."""
+        kn.ct_acceleration_jit(qdd_d, e, ed, C.Kp, C.Kv, a)
+        return qd, qd, a
+
+    @staticmethod
+    def output_rate(Psi, r, P_hat, C, tau, dz, dP_hat):  # pragma: no cover - compiled
+        """tau of Eq. (14), A_hat^-1 Psi(q, q', q', a) P (:func:`~adaptarm.control.kernels.
+        computed_torque`); nothing integrates."""
+        kn.computed_torque_jit(Psi, r, P_hat, C.A_hat_inv, tau, dz, dP_hat)
 
     def _make_arrays(self) -> kn.LawArrays:
         return self._pack(law=kn.LAW_COMPUTED_TORQUE, Kp=self.Kp, Kv=self.Kv)

@@ -103,14 +103,14 @@ LawArrays = namedtuple(
 def work_size(n: int, p: int) -> int:
     """Length of ``LawArrays.work`` for n joints and p parameters: the eleven regressor
     evaluations of :func:`prediction_terms` and the filtered regressor W (n, p each), a (p, p)
-    matrix, two p-vectors (the last one g_x) and the evaluations' argument table (33
+    matrix, two p-vectors (the last one g_x) and the evaluations' points (11 x 4
     n-vectors, :func:`momentum_probes`)."""
-    return 12 * n * p + p * p + 2 * p + 33 * n
+    return 12 * n * p + p * p + 2 * p + 44 * n
 
 
 def work_offsets(n: int, p: int):
     """Offsets in ``work``: the k-th regressor at k n p, W, the (p, p) matrix, the p-vector,
-    g_x, then the argument table of :func:`momentum_probes`."""
+    g_x, then the points of :func:`momentum_probes`."""
     np_ = n * p
     oW = 11 * np_
     oG = 12 * np_
@@ -357,13 +357,13 @@ def pd_gravity(Psi, e, ed, r, P_hat, A_hat_inv, Kp, Kv, tau, dz, dP_hat):
 N_EVALUATIONS = 11
 
 
-def momentum_probes(q, qd, work, o):
-    r"""The argument table of the eleven regressor evaluations of :func:`prediction_terms`,
-    into ``work[o:]``, and the probe step s.
+def momentum_probes(q, qd, points):
+    r"""The points of the eleven regressor evaluations of :func:`prediction_terms`, into
+    ``points`` (11, 4, n), and the probe step s.
 
-    Evaluation k is Psi(X_k, Y_k, Y_k, Z_k) with X_k, Y_k, Z_k at ``work[o + 3 k n:]``,
-    ``[o + (3 k + 1) n:]``, ``[o + (3 k + 2) n:]``: (q, 0, q'), (q, 0, 0), (q, q', 0), then
-    (q_c, 0, q') and (q_c, 0, 0) at the probes q_c = q + c s q', c = 1, -1, 2, -2.
+    Evaluation k is Psi(points[k, 0], points[k, 1], points[k, 2], points[k, 3]) =
+    Psi(X_k, Y_k, Y_k, Z_k): (X, Y, Z) = (q, 0, q'), (q, 0, 0), (q, q', 0), then (q_c, 0, q')
+    and (q_c, 0, 0) at the probes q_c = q + c s q', c = 1, -1, 2, -2.
     s = 1e-3 / max(1, max |q'_i|) (s), so the probes move q by at most 2e-3 rad; the
     five-point central difference of :func:`prediction_terms` then errs by about s^4 / 30
     (truncation) plus 1e-16 / s (rounding) relative: about 1e-13.
@@ -378,11 +378,12 @@ def momentum_probes(q, qd, work, o):
         if k >= 3:
             c = (1.0, -1.0, 2.0, -2.0)[(k - 3) // 2] * s
         vel = k == 0 or (k >= 3 and k % 2 == 1)
-        base = o + 3 * k * n
         for i in range(n):
-            work[base + i] = q[i] + c * qd[i]
-            work[base + n + i] = qd[i] if k == 2 else 0.0
-            work[base + 2 * n + i] = qd[i] if vel else 0.0
+            y = qd[i] if k == 2 else 0.0
+            points[k, 0, i] = q[i] + c * qd[i]
+            points[k, 1, i] = y
+            points[k, 2, i] = y
+            points[k, 3, i] = qd[i] if vel else 0.0
     return s
 
 
@@ -960,41 +961,6 @@ lyapunov_value_jit = _jit(lyapunov_value)
 is_diagonal_jit = _jit(is_diagonal)
 
 
-@numba.njit(cache=True)
-def law_at(S, r):  # pragma: no cover - compiled
-    """Run ``r`` of a stacked :data:`LawArrays` (every field with a leading run axis)."""
-    return LawArrays(
-        S.law[r],
-        S.A_hat_inv[r],
-        S.K[r],
-        S.Ki[r],
-        S.Kp[r],
-        S.Kv[r],
-        S.gamma_mode[r],
-        S.Gamma[r],
-        S.robust[r],
-        S.robust_gain[r],
-        S.P_hat0[r],
-        S.lower[r],
-        S.upper[r],
-        S.eps[r],
-        S.width[r],
-        S.windup[r],
-        S.torque_limit[r],
-        S.c[r],
-        S.A_f[r],
-        S.B_f[r],
-        S.C_f[r],
-        S.lam_f[r],
-        S.kappa[r],
-        S.ls[r],
-        S.n_stack[r],
-        S.record_tol[r],
-        S.rows[r],
-        S.work[r],
-    )
-
-
 def stack_laws(laws):
     """Many runs' :data:`LawArrays` (same shapes), or constants of one law of the
     :class:`adaptarm.control.Law` interface, as one of the same type, each field with a
@@ -1014,182 +980,8 @@ def stack_laws(laws):
             out[name] = np.ascontiguousarray(np.stack(vals), dtype=float)
             # read-only as each run's own arrays are (``work`` aside): a batch member then has
             # the types of a single run, and the batch reuses that run's compiled loop
-            out[name].setflags(write=name == "work")
+            out[name].setflags(write=name in ("work", "probe_points", "probe_values"))
     return type(laws[0])(**out)
-
-
-def flatten_law(L: LawArrays):
-    """A :data:`LawArrays` as one int64 array of its codes and one float64 buffer of its numbers
-    (``robust_gain``, then every array field in order, flattened): two arguments instead of a
-    namedtuple, whose boxing costs microseconds per call from Python (the real-time step)."""
-    import numpy as np
-
-    ints = np.array([L.law, L.gamma_mode, L.robust, L.windup, L.ls, L.n_stack], dtype=np.int64)
-    parts = [np.array([L.robust_gain, L.lam_f, L.kappa, L.record_tol], float)]
-    parts += [np.ravel(getattr(L, f)) for f in _ARRAY_FIELDS]
-    return ints, np.ascontiguousarray(np.concatenate(parts), dtype=float)
-
-
-_ARRAY_FIELDS = (
-    "A_hat_inv",
-    "K",
-    "Ki",
-    "Kp",
-    "Kv",
-    "Gamma",
-    "P_hat0",
-    "lower",
-    "upper",
-    "eps",
-    "width",
-    "torque_limit",
-    "c",
-    "A_f",
-    "B_f",
-    "C_f",
-    "rows",
-    "work",
-)
-
-
-@numba.njit(cache=True, inline="always")
-def unflatten_law(ints, F, n, p, m):  # pragma: no cover - compiled
-    """The :data:`LawArrays` of :func:`flatten_law` for n joints, p parameters and m filter
-    states, as views of ``F`` (nothing copied)."""
-    o = 4
-    A_hat_inv = F[o : o + n]
-    o += n
-    K = F[o : o + n * n].reshape((n, n))
-    o += n * n
-    Ki = F[o : o + n * n].reshape((n, n))
-    o += n * n
-    Kp = F[o : o + n * n].reshape((n, n))
-    o += n * n
-    Kv = F[o : o + n * n].reshape((n, n))
-    o += n * n
-    Gamma = F[o : o + p * p].reshape((p, p))
-    o += p * p
-    P_hat0 = F[o : o + p]
-    o += p
-    lower = F[o : o + p]
-    o += p
-    upper = F[o : o + p]
-    o += p
-    eps = F[o : o + p]
-    o += p
-    width = F[o : o + n]
-    o += n
-    torque_limit = F[o : o + n]
-    o += n
-    c = F[o : o + n]
-    o += n
-    A_f = F[o : o + m * m].reshape((m, m))
-    o += m * m
-    B_f = F[o : o + m * n].reshape((m, n))
-    o += m * n
-    C_f = F[o : o + n * m].reshape((n, m))
-    o += n * m
-    rows = F[o : o + n + 1]
-    o += n + 1
-    work = F[o : o + 12 * n * p + p * p + 2 * p + 33 * n]
-    return LawArrays(
-        ints[0],
-        A_hat_inv,
-        K,
-        Ki,
-        Kp,
-        Kv,
-        ints[1],
-        Gamma,
-        ints[2],
-        F[0],
-        P_hat0,
-        lower,
-        upper,
-        eps,
-        width,
-        ints[3],
-        torque_limit,
-        c,
-        A_f,
-        B_f,
-        C_f,
-        F[1],
-        F[2],
-        ints[4],
-        ints[5],
-        F[3],
-        rows,
-        work,
-    )
-
-
-@numba.njit(cache=True, inline="always")
-def _zero_gradient(work, n, p):  # pragma: no cover - compiled
-    """g_x = 0 for Eq. (23): the work's g_x slot, which only the prediction-error laws write."""
-    og = 12 * n * p + p * p + p
-    return work[og : og + p]
-
-
-@numba.njit(cache=True)
-def adaptive_law_flat(Psi, r, z, P_hat, ints, F, m, tau, dz, dP_hat):  # pragma: no cover
-    """:func:`adaptive_law` with the law flattened (:func:`flatten_law`; the NumPy path)."""
-    L = unflatten_law(ints, F, Psi.shape[0], Psi.shape[1], m)
-    adaptive_law_jit(
-        Psi,
-        r,
-        z,
-        P_hat,
-        L.A_hat_inv,
-        L.K,
-        L.Ki,
-        L.gamma_mode,
-        L.Gamma,
-        L.robust,
-        L.robust_gain,
-        L.P_hat0,
-        L.lower,
-        L.upper,
-        L.eps,
-        L.width,
-        L.windup,
-        L.torque_limit,
-        _zero_gradient(L.work, Psi.shape[0], Psi.shape[1]),
-        tau,
-        dz,
-        dP_hat,
-    )
-
-
-@numba.njit(cache=True)
-def computed_torque_flat(Psi, r, P_hat, ints, F, m, tau, dz, dP_hat):  # pragma: no cover
-    """:func:`computed_torque` with the law flattened (:func:`flatten_law`)."""
-    L = unflatten_law(ints, F, Psi.shape[0], Psi.shape[1], m)
-    computed_torque_jit(Psi, r, P_hat, L.A_hat_inv, tau, dz, dP_hat)
-
-
-@numba.njit(cache=True)
-def pd_gravity_flat(Psi, e, ed, r, P_hat, ints, F, m, tau, dz, dP_hat):  # pragma: no cover
-    """:func:`pd_gravity` with the law flattened (:func:`flatten_law`)."""
-    L = unflatten_law(ints, F, Psi.shape[0], Psi.shape[1], m)
-    pd_gravity_jit(Psi, e, ed, r, P_hat, L.A_hat_inv, L.Kp, L.Kv, tau, dz, dP_hat)
-
-
-@numba.njit(cache=True)
-def prediction_law_flat(
-    R7, Psi, r, z, P_hat, xl, dxl, step, ints, F, m, tau, dz, dP_hat
-):  # pragma: no cover
-    """:func:`prediction_law` with the law flattened and its eleven regressor evaluations
-    given as ``R7`` (11, n, p) (the NumPy path evaluates them with the model's methods)."""
-    n = Psi.shape[0]
-    p = Psi.shape[1]
-    L = unflatten_law(ints, F, n, p, m)
-    work = L.work
-    for k in range(11):
-        for i in range(n):
-            for j in range(p):
-                work[(k * n + i) * p + j] = R7[k, i, j]
-    prediction_law_jit(Psi, r, z, P_hat, xl, dxl, step, L, tau, dz, dP_hat)
 
 
 def adaptive_args(L: LawArrays) -> tuple:

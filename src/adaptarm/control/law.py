@@ -52,8 +52,10 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any, ClassVar
 
+import numba
 import numpy as np
 import numpy.typing as npt
+from numba.experimental import structref
 
 from ..errors import ModelError, ScenarioError
 from ..fields import boolean, choice, matrix_or_vector, number, vector
@@ -92,7 +94,8 @@ RESERVED = frozenset(
     COMMON
     + COMMON_KEYS
     + SIGNALS
-    + ("z", "P_hat", "x_f", "Psi", "C", "W", "tau", "dz", "dP_hat", "dx_f", "t")
+    + ("z", "P_hat", "x_f", "Psi", "C", "W", "tau", "dz", "dP_hat", "dx_f", "t", "a")
+    + ("points", "probes", "probe_step", "probe_points", "probe_values")
 )
 
 
@@ -327,10 +330,26 @@ class Law(Controller):
         (u, v, w) of Psi(q, u, v, w): the default ``("qd", "qr_d", "qr_dd")`` is Psi(q, q',
         q_r', q_r'') of Eqs. (5)-(7); each may be a signal of :data:`POINTS` (``"zeros"``:
         the zero vector).
+    regressor_point : staticmethod, optional
+        Psi's point computed by the law, in place of ``regressor_at``: takes signals, ``C``,
+        ``W`` and ``a`` (a writable n-vector) by name, returns ``(u, v, w)`` (computed
+        torque's (q', q', a) with a = q_d'' + K_v e' + K_p e).
+    probes : int
+        Further regressor evaluations per instant (default 0). ``probe_points`` (a
+        staticmethod taking signals, ``C``, ``W`` and ``points`` by name) writes evaluation
+        k's (q, u, v, w) into ``points[k]`` (shape (probes, 4, n)) and returns a number;
+        ``output_rate`` may then take ``probes`` (the evaluations, (probes, n, p)) and
+        ``probe_step`` (that number).
     allocates : bool
         Whether the function makes arrays of its own (``np.empty``, ...). False (the
         default) compiles the loop without reference counting, as the built-in laws are: use
         the scratch ``W`` for work arrays.
+
+    Notes
+    -----
+    A last part may be of free size (``...``): :meth:`rest_size` gives its size for the
+    law's settings. The built-in laws are Laws too (:class:`BuiltinLaw`), compiled together in
+    one slot (:meth:`law_set`) and chosen by ``C.law`` (:attr:`law_codes`).
     """
 
     name: ClassVar[str] = ""
@@ -338,8 +357,27 @@ class Law(Controller):
     parts: ClassVar[Mapping[str, Any]] = {}
     scratch: ClassVar[Any] = ()
     regressor_at: ClassVar[tuple[str, str, str]] = ("qd", "qr_d", "qr_dd")
+    #: optional ``@staticmethod regressor_point(...) -> (u, v, w)``: Psi's point computed by
+    #: the law (inputs by name: the signals, ``C``, ``W`` and ``a``, a writable n-vector it may
+    #: fill and return); it replaces :attr:`regressor_at`
+    regressor_point: ClassVar[Any] = None
+    #: how many more regressor evaluations the law needs per instant (``probes``, below)
+    probes: ClassVar[int] = 0
+    #: with ``probes`` > 0: ``@staticmethod probe_points(...) -> float``, which writes the
+    #: points into ``points`` (probes, 4, n): evaluation k is Psi(points[k, 0], points[k, 1],
+    #: points[k, 2], points[k, 3]); what it returns reaches output_rate as ``probe_step``,
+    #: and the evaluations as ``probes`` (probes, n, p)
+    probe_points: ClassVar[Any] = None
+    #: optional ``@staticmethod probe_storage(C) -> (points, values)``: where the probes' points
+    #: and values live in the law's constants (default: adaptarm's own, two arrays of ``C``)
+    probe_storage: ClassVar[Any] = None
     allocates: ClassVar[bool] = False
     has_kernels = True
+    #: the values of ``C.law`` this class runs under in a law set compiled together (the
+    #: built-in laws: :data:`adaptarm.control.catalogue.BUILTIN_LAWS`); -1 for a law alone
+    law_codes: ClassVar[tuple[int, ...]] = (-1,)
+    #: True on adaptarm's built-in laws (compiled together, pickled as objects)
+    builtin: ClassVar[bool] = False
     #: set by :func:`law_class` on a class it loaded (where other processes find it again)
     _adaptarm_origin: ClassVar[str]
 
@@ -388,11 +426,24 @@ class Law(Controller):
         self.part_slices: dict[str, tuple[slice, tuple[int, ...]]] = {}
         o = self.slice_x_f.stop
         for name, shape in cls.parts.items():
-            shp = shape_of(shape, n, p)
+            shp = (self.rest_size(),) if shape is ... else shape_of(shape, n, p)
             size = int(np.prod(shp, dtype=np.int64))
             self.part_slices[name] = (slice(o, o + size), shp)
             o += size
         self._law_states(o - self.slice_x_f.stop)
+
+    @classmethod
+    def law_set(cls) -> tuple[type[Law], ...]:
+        """The laws compiled together with this one (one slot, dispatched on ``C.law``): a law
+        alone, or the built-in laws."""
+        return (cls,)
+
+    def rest_size(self) -> int:
+        """The size of a last state part declared of free size (``...``): a law that declares
+        one says here how large it is for its settings."""
+        raise LawError(
+            f"{_where(type(self))}: a part of free size (...) needs the law's rest_size()"
+        )
 
     # ------------------------------------------------------------------ what a law writes
     def constants(self, **settings: Any) -> Mapping[str, Any]:
@@ -477,6 +528,10 @@ class Law(Controller):
             if isinstance(vals[k], np.ndarray):
                 vals[k] = np.array(vals[k], dtype=float, order="C")
                 vals[k].setflags(write=False)
+        if _own_probe_storage(type(self)):
+            n_probes = int(type(self).probes)
+            vals["probe_points"] = np.zeros((n_probes, 4, n))
+            vals["probe_values"] = np.zeros((n_probes, n, p))
         vals["work"] = np.zeros(shape_of(type(self).scratch, n, p) or (0,))
         return Ctype(**vals)
 
@@ -495,47 +550,47 @@ class Law(Controller):
         *,
         _checked: bool = False,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """tau and x' by the law's compiled function (the one every engine runs), with the
-        signals of Eqs. (1)-(3) and Psi at :attr:`regressor_at` from the model."""
-        n, p = self.dof, self.n_parameters
-        slot = slot_module(type(self))
-        rate = slot.user_rate_checked if _checked else slot.user_rate_py
-        # Eqs. (1)-(3) as every controller computes them (Controller.kernel_signals)
-        C, qa, qda, xa, e, ed, r, qr_d, qr_dd, tau, dx = self.kernel_signals(q, qd, ref, x)
-        q_d, qd_d, qdd_d = (
-            np.ascontiguousarray(a, dtype=np.float64) for a in (ref.q_d, ref.qd_d, ref.qdd_d)
-        )
-        sig = {
-            "qd": qda,
-            "qd_d": qd_d,
-            "qdd_d": qdd_d,
-            "qr_d": qr_d,
-            "qr_dd": qr_dd,
-            "zeros": np.zeros(n),
-        }
-        u, v, w = (sig[k] for k in type(self).regressor_at)
-        Psi = np.ascontiguousarray(self.model.regressor(qa, u, v, w), dtype=np.float64)
-        rate(
-            qa,
-            qda,
-            q_d,
-            qd_d,
-            qdd_d,
-            e,
-            ed,
-            r,
-            qr_d,
-            qr_dd,
-            Psi,
-            xa[:n],
-            xa[n : n + p],
-            xa[n + p :],
-            C,
-            tau,
-            dx[:n],
-            dx[n : n + p],
-            dx[n + p :],
-        )
+        """tau and x' by the law's compiled functions (the ones every engine runs), with the
+        signals of Eqs. (1)-(3), and Psi at the law's point (and at its probes) from the
+        model's regressor."""
+        n = self.dof
+        cls = type(self)
+        got = self.__dict__.get("_slot")
+        if got is None:
+            slot = slot_module(cls.law_set())
+            got = self._slot = (slot, slot.hold(self.arrays()))
+        slot, H = got
+        rate = slot.law_rate_checked if _checked else slot.law_rate_py
+        f64 = np.float64
+        q = np.ascontiguousarray(q, dtype=f64)
+        qd = np.ascontiguousarray(qd, dtype=f64)
+        x = np.ascontiguousarray(x, dtype=f64)
+        q_d = np.ascontiguousarray(ref.q_d, dtype=f64)
+        qd_d = np.ascontiguousarray(ref.qd_d, dtype=f64)
+        qdd_d = np.ascontiguousarray(ref.qdd_d, dtype=f64)
+        # the signals of Eqs. (1)-(3) into E = (e, e', r, q_r', q_r'', a) and x_f' into dx
+        E = np.empty((6, n))
+        tau = np.empty(n)
+        dx = np.empty(self.n_states)
+        slot.law_signals_py(q, qd, q_d, qd_d, qdd_d, x, H, E, dx)
+        if cls.regressor_point is not None:
+            # (writable arrays: the function may return its own a beside them)
+            qv = qd if qd.flags.writeable else qd.copy()
+            u, v, w = slot.law_point_py(q, qv, q_d, qd_d, qdd_d, E, H)
+        else:
+            named = dict(qd=qd, qd_d=qd_d, qdd_d=qdd_d, qr_d=E[3], qr_dd=E[4], zeros=E[5])
+            if "zeros" in cls.regressor_at:
+                E[5] = 0.0
+            u, v, w = (named[k] for k in cls.regressor_at)
+        reg = self.model.regressor
+        Psi = np.ascontiguousarray(reg(q, u, v, w), dtype=f64)
+        step = 0.0
+        if cls.probes:
+            count, step = slot.law_probes_py(q, qd, q_d, qd_d, qdd_d, E, H)
+            points, values = slot.law_probe_storage_py(H)
+            for k in range(count):
+                values[k] = reg(*points[k])
+        rate(q, qd, q_d, qd_d, qdd_d, E, Psi, x, H, tau, dx, step)
         return tau, dx
 
     def describe(self) -> dict[str, Any]:
@@ -560,6 +615,53 @@ class Law(Controller):
                 self.settings,
             ),
         )
+
+
+class BuiltinLaw(Law):
+    """Base of adaptarm's built-in laws: declared as any :class:`Law` is (their functions,
+    state parts and regressor points), compiled together in one slot
+    (:data:`adaptarm.control.catalogue.BUILTIN_LAWS`, chosen by ``C.law``), their constants one
+    :data:`~adaptarm.control.kernels.LawArrays` shared by all. Each builds itself from its own
+    constructor arguments (not :attr:`Law.keys`) and describes and pickles itself as a plain
+    controller."""
+
+    builtin = True
+    __init__ = Controller.__init__
+    kernel_support = Controller.kernel_support
+    describe = Controller.describe
+    initial_state = Controller.initial_state
+    __reduce__ = object.__reduce__  # type: ignore[assignment]
+
+    def __getstate__(self) -> dict[str, Any]:
+        # without the compiled slot and its held constants (this process's objects)
+        return {k: v for k, v in self.__dict__.items() if k != "_slot"}
+
+    @classmethod
+    def law_set(cls) -> tuple[type[Law], ...]:
+        from .catalogue import BUILTIN_LAWS
+
+        return BUILTIN_LAWS
+
+    @property
+    def part_slices(self) -> dict[str, tuple[slice, tuple[int, ...]]]:  # type: ignore[override]
+        """name -> (slice of the state, shape) of each own part (a free-size last part: the
+        rest of the state)."""
+        out: dict[str, tuple[slice, tuple[int, ...]]] = {}
+        o = self.slice_x_f.stop
+        for name, shape in type(self).parts.items():
+            if shape is ...:
+                size = self.n_states - o
+                shp: tuple[int, ...] = (size,)
+            else:
+                shp = shape_of(shape, self.dof, self.n_parameters)
+                size = int(np.prod(shp, dtype=np.int64))
+            out[name] = (slice(o, o + size), shp)
+            o += size
+        return out
+
+    def result_extra(self, X: np.ndarray, t: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """None of the raw state parts (a built-in law says what it identifies itself)."""
+        return {}
 
 
 def _rebuild(
@@ -591,6 +693,21 @@ def _constant(law: str, name: str, v: object) -> bool | int | float | np.ndarray
     return a
 
 
+@structref.register
+class _HeldType(numba.types.StructRef):
+    def preprocess_fields(self, fields: Any) -> tuple[Any, ...]:
+        return tuple((name, numba.types.unliteral(typ)) for name, typ in fields)
+
+
+class Held(structref.StructRefProxy):
+    """A law's constants ``C`` held in one compiled structure: what the Python engines pass to
+    the law's compiled entries, one object to unbox per call instead of every field of ``C``
+    (made by the law slot's ``hold``)."""
+
+
+structref.define_proxy(Held, _HeldType, ["C"])
+
+
 _TYPES: dict[tuple[type[Law], tuple[str, ...]], type] = {}
 #: namedtuple() called as a plain function: mypy reads a namedtuple() call as a class
 #: statement, which needs a literal name, and these types' names are made from their fields
@@ -607,8 +724,9 @@ def constants_type(cls: type[Law], own: tuple[str, ...]) -> type:
     key = (cls, own)
     t = _TYPES.get(key)
     if t is None:
-        fields = COMMON[:-1] + own + ("work",)
-        slot = slot_module(cls)
+        probe = ("probe_points", "probe_values") if _own_probe_storage(cls) else ()
+        fields = COMMON[:-1] + own + probe + ("work",)
+        slot = slot_module(cls.law_set())
         name = "Constants_" + hashlib.sha1(" ".join(fields).encode()).hexdigest()[:12]
         made = getattr(slot, name, None)
         if made is None:
@@ -617,6 +735,15 @@ def constants_type(cls: type[Law], own: tuple[str, ...]) -> type:
             setattr(slot, name, made)
         t = _TYPES[key] = made
     return t
+
+
+def _own_probe_storage(cls: type[Law]) -> bool:
+    """Whether the law's probes live in two arrays of its ``C`` that adaptarm makes."""
+    return bool(cls.probes) and cls.probe_storage is None
+
+
+#: the fields of a law's constants that its compiled code writes (a batch stacks them writable)
+WRITABLE = ("work", "probe_points", "probe_values")
 
 
 def law_at(S: Any, r: int) -> Any:  # pragma: no cover - compiled (its overload below)
@@ -670,7 +797,12 @@ def check_declaration(cls: type[Law]) -> None:
     for k, key in cls.keys.items():
         if not isinstance(key, Key):
             raise LawError(f"{where}: key {k!r} must be a Key (Key.number, Key.gain, ...)")
+    part_names = list(cls.parts)
     for k, shape in cls.parts.items():
+        if shape is ...:
+            if k != part_names[-1]:
+                raise LawError(f"{where}: part {k!r}: only the last part may be of free size")
+            continue
         try:
             shape_of(shape, 1, 1)
         except LawError as exc:
@@ -687,26 +819,42 @@ def check_declaration(cls: type[Law]) -> None:
         raise LawError(f"{where}: output_rate must be a @staticmethod of the law")
     if fn.__func__ is Law.__dict__["output_rate"].__func__:
         raise LawError(f"{where}: the law writes no output_rate")
-    bad = [a for a in argument_names(cls) if a not in _known_arguments(cls)]
-    if bad:
-        hint = difflib.get_close_matches(bad[0], _known_arguments(cls), n=1)
-        extra = f" (did you mean {hint[0]!r}?)" if hint else ""
-        raise LawError(
-            f"{where}: output_rate takes {bad[0]!r}, which adaptarm does not give{extra}"
-        )
+    n_probes = cls.probes
+    if isinstance(n_probes, bool) or not isinstance(n_probes, int) or n_probes < 0:
+        raise LawError(f"{where}: probes must be a whole number >= 0, got {n_probes!r}")
+    for what in ("regressor_point", "probe_points", "probe_storage"):
+        got = inspect.getattr_static(cls, what)
+        if got is not None and not isinstance(got, staticmethod):
+            raise LawError(f"{where}: {what} must be a @staticmethod of the law")
+    if n_probes and cls.probe_points is None:
+        raise LawError(f"{where}: a law with probes writes their points in probe_points")
+    for what in ("output_rate", "regressor_point", "probe_points"):
+        if getattr(cls, what) is None:
+            continue
+        known = _known_arguments(cls, what)
+        bad = [a for a in argument_names(cls, what) if a not in known]
+        if bad:
+            hint = difflib.get_close_matches(bad[0], known, n=1)
+            extra = f" (did you mean {hint[0]!r}?)" if hint else ""
+            raise LawError(f"{where}: {what} takes {bad[0]!r}, which adaptarm does not give{extra}")
     _CHECKED[cls] = None
 
 
-def argument_names(cls: type[Law]) -> list[str]:
-    """The names output_rate takes, in order."""
-    sig = inspect.signature(cls.output_rate)
+def argument_names(cls: type[Law], what: str = "output_rate") -> list[str]:
+    """The names a law's function (``output_rate``, ``regressor_point``, ``probe_points``)
+    takes, in order."""
+    sig = inspect.signature(getattr(cls, what))
     for prm in sig.parameters.values():
         if prm.kind not in (prm.POSITIONAL_ONLY, prm.POSITIONAL_OR_KEYWORD):
-            raise LawError(f"{_where(cls)}: output_rate takes plain named arguments only")
+            raise LawError(f"{_where(cls)}: {what} takes plain named arguments only")
     return list(sig.parameters)
 
 
-def _known_arguments(cls: type[Law]) -> list[str]:
+def _known_arguments(cls: type[Law], what: str = "output_rate") -> list[str]:
+    if what == "regressor_point":
+        return [*SIGNALS, "C", "W", "a"]
+    if what == "probe_points":
+        return [*SIGNALS, "C", "W", "points"]
     own = list(cls.parts)
     return [
         *SIGNALS,
@@ -720,6 +868,7 @@ def _known_arguments(cls: type[Law]) -> list[str]:
         "dz",
         "dP_hat",
         *("d" + k for k in own),
+        *(("probes", "probe_step") if cls.probes else ()),
     ]
 
 
@@ -862,86 +1011,214 @@ def _load_file(path: Path, data: bytes, digest: str) -> ModuleType:
 
 
 # ---------------------------------------------------------------------------- compiling
-_SLOTS: dict[type[Law], ModuleType] = {}
+_SLOTS: dict[tuple[type[Law], ...], ModuleType] = {}
+
+#: the arguments of the slot's functions (what the controller's step template passes)
+_SIG_POINT = "q, qd, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, a, C"
+_SIG_PROBES = "q, qd, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, C"
+_SIG_RATE = (
+    "q, qd, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, Psi, z, P_hat, x_f, C, tau, dz, dP_hat, "
+    "dx_f, probe_step"
+)
 
 
-def law_digest(cls: type[Law]) -> str:
-    """Hash of what a law's compiled code depends on: its class's source file (or source)
-    and name, and this module."""
+def law_digest(classes: tuple[type[Law], ...]) -> str:
+    """Hash of what a law set's compiled code depends on: each class's source file (or
+    source) and name, the adaptarm modules those files import (transitively), and this
+    module."""
+    from ..jit.binding import dependency_digest
+
     h = hashlib.sha1()
-    try:
-        f = inspect.getsourcefile(cls)
-        h.update(Path(f).read_bytes() if f else inspect.getsource(cls).encode())
-    except (OSError, TypeError):
-        h.update(inspect.getsource(cls.output_rate).encode())
-    h.update(cls.__qualname__.encode())
-    h.update(Path(__file__).read_bytes())
+    files = [Path(__file__)]
+    for cls in classes:
+        h.update(cls.__qualname__.encode())
+        try:
+            f = inspect.getsourcefile(cls)
+        except TypeError:
+            f = None
+        if f and os.path.isfile(f):
+            files.append(Path(f))
+        else:
+            h.update(inspect.getsource(cls.output_rate).encode())
+    h.update(dependency_digest(files).encode())
     return h.hexdigest()[:16]
 
 
-def slot_source(cls: type[Law]) -> str:
+def _groups(classes: tuple[type[Law], ...]) -> list[tuple[tuple[int, ...], type[Law]]]:
+    """The law set's branches: classes with the same functions and layout share one (their
+    codes together), in the order of first appearance."""
+    out: dict[tuple[Any, ...], tuple[list[int], type[Law]]] = {}
+    for cls in classes:
+        check_declaration(cls)
+        key = (
+            cls.output_rate,
+            cls.regressor_point,
+            None if cls.regressor_point is not None else cls.regressor_at,
+            cls.probes,
+            cls.probe_points,
+            cls.probe_storage,
+            tuple((k, v) for k, v in cls.parts.items()),
+        )
+        codes, _ = out.setdefault(key, ([], cls))
+        codes += [c for c in cls.law_codes if c not in codes]
+    return [(tuple(codes), cls) for codes, cls in out.values()]
+
+
+def _call(fn: str, cls: type[Law], what: str, given: Mapping[str, str]) -> str:
+    return f"{fn}({', '.join(given.get(a, a) for a in argument_names(cls, what))})"
+
+
+def slot_source(classes: tuple[type[Law], ...]) -> str:
     """The generated module that fills the law slot of the controller's step template
-    (:mod:`adaptarm.control._step`'s ``LAW`` line) for one Law class: the regressor point,
-    the call of its function with the state parts cut out by the declared layout, a compiled
-    entry for the Python engines, and the batch's ``law_at``."""
-    origin = law_origin(cls)
-    args = argument_names(cls)
-    u, v, w = cls.regressor_at
-    zeros = "zeros" in (u, v, w)
-    pt = ["a" if s == "zeros" else s for s in (u, v, w)]
+    (:mod:`adaptarm.control._step`'s ``LAW`` line) for a law set: one law, or the built-in
+    laws compiled together and chosen by ``C.law``. Its functions: ``law_point`` (Psi's
+    point), ``law_probes`` and ``law_probe_storage`` (further regressor evaluations),
+    ``law_rate`` (tau and the state derivative, the state parts cut out of x by each law's
+    declared layout), their compiled entries for the Python engines (``*_py``), a
+    bounds-checked ``law_rate_checked`` (what :func:`compile_check` runs once), and the batch's
+    ``law_at``."""
+    groups = _groups(classes)
+    many = len(groups) > 1
     L = [
-        f"# generated by adaptarm.control.law for {origin}; law {law_digest(cls)}",
+        "# generated by adaptarm.control.law for "
+        + ", ".join(law_origin(c) for c in classes)
+        + f"; law {law_digest(classes)}",
         "from numba import njit",
-        "from adaptarm.control.law import law_class, law_at",
-        f"_Law = law_class({origin!r})",
-        "_rate = njit(inline='always')(_Law.output_rate)",
-        "USER = True",
-        f"ALLOCATES = {bool(cls.allocates)}",
-        "",
-        "",
-        "@njit(inline='always', cache=True)",
-        "def user_point(q, qd, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, a):",
+        "from adaptarm.control.kernels import filter_signals_jit as filter_signals",
+        "from adaptarm.control.law import Held, law_class, law_at",
     ]
-    if zeros:
-        L += ["    for i in range(a.shape[0]):", "        a[i] = 0.0"]
-    L += [f"    return {pt[0]}, {pt[1]}, {pt[2]}", "", ""]
-    head = (
-        "q, qd, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, Psi, z, P_hat, x_f, C, tau, dz, "
-        "dP_hat, dx_f"
-    )
+    for g, (_, cls) in enumerate(groups):
+        L += [f"_L{g} = law_class({law_origin(cls)!r})"]
+        L += [f"_rate{g} = njit(inline='always')(_L{g}.output_rate)"]
+        if cls.regressor_point is not None:
+            L += [f"_point{g} = njit(inline='always')(_L{g}.regressor_point)"]
+        if cls.probes:
+            L += [f"_probe{g} = njit(inline='always')(_L{g}.probe_points)"]
+            if cls.probe_storage is not None:
+                L += [f"_storage{g} = njit(inline='always')(_L{g}.probe_storage)"]
+    probing = [g for g, (_, c) in enumerate(groups) if c.probes]
     L += [
-        "@njit(inline='always', cache=True)",
-        f"def user_rate({head}):",
-        "    n = q.shape[0]",
-        "    p = P_hat.shape[0]",
-        "    o = C.A_f.shape[0]",
-        "    W = C.work",
+        f"ALLOCATES = {any(c.allocates for _, c in groups)}",
+        "#: whether a law of the set evaluates the regressor at further points",
+        f"PROBES = {bool(probing)}",
+        "",
+        "",
     ]
-    for name, shape in cls.parts.items():
-        dims = _shape_code(shape)
-        size = " * ".join(dims) if dims else "1"
-        L += [f"    {name} = x_f[o:o + {size}]", f"    d{name} = dx_f[o:o + {size}]"]
-        if len(dims) > 1:
-            L += [
-                f"    {name} = {name}.reshape(({', '.join(dims)},))",
-                f"    d{name} = d{name}.reshape(({', '.join(dims)},))",
-            ]
-        L += [f"    o += {size}"]
+
+    def branches(body: Callable[[int, type[Law]], list[str]]) -> list[str]:
+        # the first group is the default branch (the last one written)
+        if not many:
+            return ["    " + ln for ln in body(0, groups[0][1])]
+        out: list[str] = []
+        order = list(range(1, len(groups))) + [0]
+        for k, g in enumerate(order):
+            codes, cls = groups[g]
+            if k == len(order) - 1:
+                out.append("    else:")
+            else:
+                cond = " or ".join(f"C.law == {c}" for c in codes)
+                out.append(f"    {'if' if k == 0 else 'elif'} {cond}:")
+            out += ["        " + ln for ln in body(g, cls)]
+        return out
+
+    def point(g: int, cls: type[Law]) -> list[str]:
+        if cls.regressor_point is not None:
+            return [f"return {_call(f'_point{g}', cls, 'regressor_point', {'W': 'C.work'})}"]
+        u, v, w = ("a" if s == "zeros" else s for s in cls.regressor_at)
+        zero = ["for i in range(a.shape[0]):", "    a[i] = 0.0"]
+        return (zero if "zeros" in cls.regressor_at else []) + [f"return {u}, {v}, {w}"]
+
+    def storage(g: int, cls: type[Law]) -> str:
+        if cls.probe_storage is not None:
+            return f"_storage{g}(C)"
+        return "C.probe_points, C.probe_values"
+
+    def probes(g: int, cls: type[Law]) -> list[str]:
+        if not cls.probes:
+            return ["return 0, 0.0"]
+        call = _call(f"_probe{g}", cls, "probe_points", {"W": "C.work", "points": "points"})
+        return [f"points, values = {storage(g, cls)}", f"return {int(cls.probes)}, {call}"]
+
+    def rate(g: int, cls: type[Law]) -> list[str]:
+        takes = set(argument_names(cls, "output_rate"))
+        sizes = {d for sh in cls.parts.values() if sh is not ... for d in _shape_code(sh)}
+        out = ["n = q.shape[0]"] if "n" in sizes else []
+        out += ["p = P_hat.shape[0]"] if "p" in sizes else []
+        out += ["o = C.A_f.shape[0]"] if cls.parts else []
+        out += ["W = C.work"] if "W" in takes else []
+        if "probes" in takes:
+            out += [f"points, probes = {storage(g, cls)}"]
+        for name, shape in cls.parts.items():
+            if shape is ...:
+                out += [f"{name} = x_f[o:]", f"d{name} = dx_f[o:]"]
+                continue
+            dims = _shape_code(shape)
+            size = " * ".join(dims) if dims else "1"
+            out += [f"{name} = x_f[o:o + {size}]", f"d{name} = dx_f[o:o + {size}]"]
+            if len(dims) > 1:
+                out += [
+                    f"{name} = {name}.reshape(({', '.join(dims)},))",
+                    f"d{name} = d{name}.reshape(({', '.join(dims)},))",
+                ]
+            out += [f"o += {size}"]
+        return out + [_call(f"_rate{g}", cls, "output_rate", {})]
+
+    L += ["@njit(inline='always', cache=True)", f"def law_point({_SIG_POINT}):"]
+    L += branches(point) + ["", ""]
+    L += ["@njit(inline='always', cache=True)", f"def law_probes({_SIG_PROBES}):"]
+    L += branches(probes) + ["", ""]
+    L += ["@njit(inline='always', cache=True)", "def law_probe_storage(C):"]
+    if probing:
+        g = probing[0]
+        L += [f"    return {storage(g, groups[g][1])}", "", ""]
+    else:
+        L += ["    return None, None  # (never compiled: no law of the set probes)", "", ""]
+    L += ["@njit(inline='always', cache=True)", f"def law_rate({_SIG_RATE}):"]
+    L += branches(rate) + ["", ""]
     L += [
-        f"    _rate({', '.join(args)})",
+        "# compiled entries for the Python engines: the constants come held (Held, one",
+        "# object to unbox per call), the signals as rows of E = (e, e', r, q_r', q_r'', a)",
+        "@njit(cache=True)",
+        "def hold(C):",
+        "    return Held(C)",
         "",
         "",
-        f"@njit(cache=True, _nrt={bool(cls.allocates)})",
-        f"def user_rate_py({head}):",
-        f"    user_rate({head})",
+        "@njit(cache=True)",
+        "def law_signals_py(q, qd, q_d, qd_d, qdd_d, x, H, E, dx):",
+        "    C = H.C",
+        "    o = q.shape[0] + C.lower.shape[0]",
+        "    filter_signals(q, qd, q_d, qd_d, qdd_d, x[o:], C.c, C.A_f, C.B_f, C.C_f, E[0], E[1],",
+        "                   E[2], E[3], E[4], dx[o:])",
         "",
         "",
-        "# the same with every index checked: what compile_check runs once",
-        f"@njit(cache=True, boundscheck=True, _nrt={bool(cls.allocates)})",
-        f"def user_rate_checked({head}):",
-        f"    user_rate({head})",
+        "@njit(cache=True)",
+        "def law_point_py(q, qd, q_d, qd_d, qdd_d, E, H):",
+        "    return law_point(q, qd, q_d, qd_d, qdd_d, E[0], E[1], E[2], E[3], E[4], E[5], H.C)",
+        "",
+        "",
+        "@njit(cache=True)",
+        "def law_probes_py(q, qd, q_d, qd_d, qdd_d, E, H):",
+        "    return law_probes(q, qd, q_d, qd_d, qdd_d, E[0], E[1], E[2], E[3], E[4], H.C)",
+        "",
+        "",
+        "@njit(cache=True)",
+        "def law_probe_storage_py(H):",
+        "    return law_probe_storage(H.C)",
+        "",
         "",
     ]
+    for name, opts in (("law_rate_py", ""), ("law_rate_checked", ", boundscheck=True")):
+        L += [
+            f"@njit(cache=True{opts})",
+            f"def {name}(q, qd, q_d, qd_d, qdd_d, E, Psi, x, H, tau, dx, probe_step):",
+            "    n = q.shape[0]",
+            "    p = Psi.shape[1]",
+            "    law_rate(q, qd, q_d, qd_d, qdd_d, E[0], E[1], E[2], E[3], E[4], Psi, x[:n],",
+            "             x[n:n + p], x[n + p:], H.C, tau, dx[:n], dx[n:n + p], dx[n + p:],",
+            "             probe_step)",
+            "",
+            "",
+        ]
     return "\n".join(L) + "\n"
 
 
@@ -951,21 +1228,24 @@ def _shape_code(shape: Any) -> list[str]:
     return [str(s) for s in shape]
 
 
-def slot_module(cls: type[Law]) -> ModuleType:
-    """The generated law-slot module of a Law class (once per process; cached on disk under
-    the law's digest, so editing the file recompiles it and nothing else)."""
-    mod = _SLOTS.get(cls)
+def slot_module(classes: tuple[type[Law], ...] | type[Law]) -> ModuleType:
+    """The generated law-slot module of a law set (:meth:`Law.law_set`; a class: its set),
+    once per process, cached on disk under the set's digest, so editing a law's file
+    recompiles it and nothing else."""
+    if isinstance(classes, type):
+        classes = classes.law_set()
+    mod = _SLOTS.get(classes)
     if mod is not None:
         return mod
     from ..jit.binding import install
 
     with _LOCK:
-        mod = _SLOTS.get(cls)
+        mod = _SLOTS.get(classes)
         if mod is None:
-            check_declaration(cls)
-            name = f"adaptarm_law_{_ident(cls.__qualname__)}_{law_digest(cls)}"
-            mod = install(name, slot_source(cls), f"adaptarm_law_{_ident(cls.__qualname__)}_")
-            _SLOTS[cls] = mod
+            stem = "builtin" if all(c.builtin for c in classes) else _ident(classes[0].__qualname__)
+            name = f"adaptarm_law_{stem}_{law_digest(classes)}"
+            mod = install(name, slot_source(classes), f"adaptarm_law_{stem}_")
+            _SLOTS[classes] = mod
     return mod
 
 
@@ -982,7 +1262,7 @@ def compile_check(law: Law) -> None:
     outside an array or a wrong size is one line (LawError naming the file) when the law is
     named, not in the middle of a run."""
     cls = type(law)
-    if cls in _COMPILED:
+    if cls in _COMPILED or cls.builtin:
         return
     n = law.dof
     rng = np.random.default_rng(0)
@@ -1003,6 +1283,7 @@ def compile_check(law: Law) -> None:
 
 __all__ = [
     "Law",
+    "BuiltinLaw",
     "Key",
     "LawError",
     "REQUIRED",

@@ -38,9 +38,10 @@ from ..errors import ModelError
 from ..models.base import RobotModel
 from . import kernels as kn
 from .adaptive import AdaptiveController
-from .base import Controller, Reference, scenario_names
+from .base import Controller, scenario_names
 from .filters import ErrorFilter
 from .gains import finite_vector, gain_matrix
+from .law import BuiltinLaw
 
 LAW_NAMES = ("pd-gravity", "slotine-li", "composite", "concurrent-learning")
 #: concurrent learning counts a row as identified once the rate at which its stack alone pulls
@@ -54,7 +55,7 @@ CL_CLAIM = 4.0
 LS_RESIDUAL = 0.1
 
 
-class PDGravityController(Controller):
+class PDGravityController(BuiltinLaw):
     r"""PD control plus gravity compensation with the nominal model and A_hat.
 
     .. math:: \tau = \hat A^{-1}\left[G_{nom}(q) + K_p e + K_v \dot e\right],\quad
@@ -81,8 +82,11 @@ class PDGravityController(Controller):
         Only used to report r.
     """
 
-    law = "pd-gravity"
+    law = name = "pd-gravity"
     has_kernels = True
+    law_codes = (kn.LAW_PD_GRAVITY,)
+    #: G_nom(q) = Psi(q, 0, 0, 0) P_nom
+    regressor_at = ("zeros", "zeros", "zeros")
 
     @scenario_names
     def __init__(
@@ -105,16 +109,11 @@ class PDGravityController(Controller):
             else finite_vector("model_parameters", model_parameters, p)
         )
 
-    def evaluate(self, t, q, qd, ref: Reference, x):
-        n, p = self.dof, self.n_parameters
-        L, q, qd, x, e, ed, r, qr_d, qr_dd, tau, dx = self.kernel_signals(q, qd, ref, x)
-        z0 = np.zeros(n)
-        Psi = np.ascontiguousarray(self.model.regressor(q, z0, z0, z0), dtype=float)
-        ints, F = self.flat_arrays()
-        kn.pd_gravity_flat(
-            Psi, e, ed, r, x[n : n + p], ints, F, self.filter.order, tau, dx[:n], dx[n : n + p]
-        )
-        return tau, dx
+    @staticmethod
+    def output_rate(Psi, e, ed, r, P_hat, C, tau, dz, dP_hat):  # pragma: no cover - compiled
+        """tau = A_hat^-1 [G_nom(q) + K_p e + K_v e'] (:func:`~adaptarm.control.kernels.
+        pd_gravity`); nothing integrates."""
+        kn.pd_gravity_jit(Psi, e, ed, r, P_hat, C.A_hat_inv, C.Kp, C.Kv, tau, dz, dP_hat)
 
     def _make_arrays(self) -> kn.LawArrays:
         return self._pack(law=kn.LAW_PD_GRAVITY, Kp=self.Kp, Kv=self.Kv)
@@ -259,7 +258,7 @@ class SlotineLiController(AdaptiveController):
         s (theta_hat - theta_hat0).
     """
 
-    law = "slotine-li"
+    law = name = "slotine-li"
     has_kernels = True
 
     @scenario_names
@@ -362,6 +361,34 @@ class _PredictionErrorController(AdaptiveController):
     filtered dynamics (module docstring; kernel :func:`adaptarm.control.kernels.prediction_law`)."""
 
     _code = kn.LAW_COMPOSITE
+    #: the law's own states after the filter's (filtered regressor, torque, and the gain or
+    #: stack of each law), sized by its settings
+    parts = {"xl": ...}
+    #: the eleven regressor evaluations of :func:`adaptarm.control.kernels.prediction_terms`
+    probes = kn.N_EVALUATIONS
+
+    @staticmethod
+    def probe_points(q, qd, points):  # pragma: no cover - compiled
+        """The eleven evaluations' points (:func:`~adaptarm.control.kernels.momentum_probes`);
+        returns the probe step."""
+        return kn.momentum_probes_jit(q, qd, points)
+
+    @staticmethod
+    def probe_storage(C):  # pragma: no cover - compiled
+        """The points and the evaluations in the work of the law's constants, where
+        :func:`~adaptarm.control.kernels.prediction_terms` reads the evaluations."""
+        n = C.A_hat_inv.shape[0]
+        p = C.P_hat0.shape[0]
+        o = 12 * n * p + p * p + 2 * p  # (kernels.work_offsets)
+        points = C.work[o : o + 4 * kn.N_EVALUATIONS * n].reshape((kn.N_EVALUATIONS, 4, n))
+        values = C.work[: kn.N_EVALUATIONS * n * p].reshape((kn.N_EVALUATIONS, n, p))
+        return points, values
+
+    @staticmethod
+    def output_rate(Psi, r, z, P_hat, xl, C, tau, dz, dP_hat, dxl, probe_step):  # pragma: no cover
+        """Composite adaptation or concurrent learning after their regressor evaluations
+        (:func:`~adaptarm.control.kernels.prediction_law`)."""
+        kn.prediction_law_jit(Psi, r, z, P_hat, xl, dxl, probe_step, C, tau, dz, dP_hat)
 
     @scenario_names
     def __init__(self, model: RobotModel, *, lam_f=10.0, kappa=1.0, **kwargs):
@@ -377,39 +404,6 @@ class _PredictionErrorController(AdaptiveController):
                 f"anti_windup is not for law {self.law!r}: its prediction error "
                 "needs the commanded torque applied"
             )
-
-    def evaluate(self, t, q, qd, ref: Reference, x):
-        # Eqs. (1)-(3), the regressor, the eleven evaluations of the filtered dynamics, then the
-        # law's kernel (:func:`adaptarm.control.kernels.prediction_law`), as in every engine.
-        # Concurrent learning's recording rule updates x in place (a sample-time event).
-        n, p = self.dof, self.n_parameters
-        L, q, qd, x, e, ed, r, qr_d, qr_dd, tau, dx = self.kernel_signals(q, qd, ref, x)
-        reg = self.model.regressor
-        Psi = np.ascontiguousarray(reg(q, qd, qr_d, qr_dd), dtype=float)
-        table = np.empty(33 * n)
-        s = kn.momentum_probes_jit(q, qd, table, 0)
-        R7 = np.ascontiguousarray(
-            np.stack([reg(X, Y, Y, Z) for X, Y, Z in table.reshape(11, 3, n)]), dtype=float
-        )
-        ints, F = self.flat_arrays()
-        sl = self.slice_law
-        kn.prediction_law_flat(
-            R7,
-            Psi,
-            r,
-            x[:n],
-            x[n : n + p],
-            x[sl],
-            dx[sl],
-            s,
-            ints,
-            F,
-            self.filter.order,
-            tau,
-            dx[:n],
-            dx[n : n + p],
-        )
-        return tau, dx
 
     def _law_fields(self) -> dict:
         return {}
@@ -467,9 +461,10 @@ class CompositeController(_PredictionErrorController):
         As :class:`AdaptiveController` (A_hat, K, Ki, Gamma, P_hat0, filter, robust).
     """
 
-    law = "composite"
+    law = name = "composite"
     has_kernels = True
     _code = kn.LAW_COMPOSITE
+    law_codes = (kn.LAW_COMPOSITE,)
 
     @scenario_names
     def __init__(
@@ -632,10 +627,11 @@ class ConcurrentLearningController(_PredictionErrorController):
         As :class:`AdaptiveController` (A_hat, K, Ki, Gamma, P_hat0, filter, robust).
     """
 
-    law = "concurrent-learning"
+    law = name = "concurrent-learning"
     has_kernels = True
     sampled_only = True
     _code = kn.LAW_CONCURRENT
+    law_codes = (kn.LAW_CONCURRENT,)
 
     @scenario_names
     def __init__(

@@ -618,7 +618,9 @@ class Controller:
         tau, ref = v(n), v((3, n))  # the structure holds these very arrays (shared memory)
         from ..control.law import Law
 
-        make = _new_own_step_buffers if isinstance(law, Law) else _new_step_buffers
+        # a law of its own: a structure typed for its constants (the built-ins' is cached)
+        own = isinstance(law, Law) and not law.builtin
+        make = _new_own_step_buffers if own else _new_step_buffers
         S = make(
             self._x,
             self._dx,

@@ -193,6 +193,10 @@ def _law_classes_named(data: Mapping[str, Any]) -> Mapping[str, Any]:
         raise ScenarioError(
             f"controller.law: {law.__qualname__} is not a subclass of adaptarm.control.Law"
         )
+    if law.builtin:
+        raise ScenarioError(
+            f"controller.law: {law.__qualname__} is a built-in law: name it {law.name!r}"
+        )
     return {**data, "controller": {**ctrl, "law": law_origin(law)}}
 
 
