@@ -555,12 +555,14 @@ class Law(Controller):
         model's regressor."""
         n = self.dof
         cls = type(self)
-        got = self.__dict__.get("_slot")
+        got: tuple[Any, ...] | None = self.__dict__.get("_slot")
         if got is None:
             slot = slot_module(cls.law_set())
-            got = self._slot = (slot, slot.hold(self.arrays()))
-        slot, H = got
-        rate = slot.law_rate_checked if _checked else slot.law_rate_py
+            g = slot.GROUPS[law_origin(cls)]  # its branch's own compiled entries
+            entries = (getattr(slot, f"law_{k}_{g}") for k in ("point_py", "probes_py"))
+            got = self._slot = (slot, slot.hold(self.arrays()), *entries, g)
+        slot, H, point_py, probes_py, g = got
+        rate = getattr(slot, f"law_rate_checked_{g}" if _checked else f"law_rate_py_{g}")
         f64 = np.float64
         q = np.ascontiguousarray(q, dtype=f64)
         qd = np.ascontiguousarray(qd, dtype=f64)
@@ -576,7 +578,7 @@ class Law(Controller):
         if cls.regressor_point is not None:
             # (writable arrays: the function may return its own a beside them)
             qv = qd if qd.flags.writeable else qd.copy()
-            u, v, w = slot.law_point_py(q, qv, q_d, qd_d, qdd_d, E, H)
+            u, v, w = point_py(q, qv, q_d, qd_d, qdd_d, E, H)
         else:
             named = dict(qd=qd, qd_d=qd_d, qdd_d=qdd_d, qr_d=E[3], qr_dd=E[4], zeros=E[5])
             if "zeros" in cls.regressor_at:
@@ -586,7 +588,7 @@ class Law(Controller):
         Psi = np.ascontiguousarray(reg(q, u, v, w), dtype=f64)
         step = 0.0
         if cls.probes:
-            count, step = slot.law_probes_py(q, qd, q_d, qd_d, qdd_d, E, H)
+            count, step = probes_py(q, qd, q_d, qd_d, qdd_d, E, H)
             points, values = slot.law_probe_storage_py(H)
             for k in range(count):
                 values[k] = reg(*points[k])
@@ -727,7 +729,10 @@ def constants_type(cls: type[Law], own: tuple[str, ...]) -> type:
         probe = ("probe_points", "probe_values") if _own_probe_storage(cls) else ()
         fields = COMMON[:-1] + own + probe + ("work",)
         slot = slot_module(cls.law_set())
-        name = "Constants_" + hashlib.sha1(" ".join(fields).encode()).hexdigest()[:12]
+        # (named by its slot too: Numba knows a type by its printed name, and the Held
+        # structure of two laws' constants with the same fields must not be one type)
+        key = " ".join((slot.__name__, *fields))
+        name = "Constants_" + hashlib.sha1(key.encode()).hexdigest()[:12]
         made = getattr(slot, name, None)
         if made is None:
             made = _tuple_type(name, fields)
@@ -1044,24 +1049,33 @@ def law_digest(classes: tuple[type[Law], ...]) -> str:
     return h.hexdigest()[:16]
 
 
+def _group_key(cls: type[Law]) -> tuple[Any, ...]:
+    return (
+        cls.output_rate,
+        cls.regressor_point,
+        None if cls.regressor_point is not None else cls.regressor_at,
+        cls.probes,
+        cls.probe_points,
+        cls.probe_storage,
+        tuple(cls.parts.items()),
+    )
+
+
 def _groups(classes: tuple[type[Law], ...]) -> list[tuple[tuple[int, ...], type[Law]]]:
     """The law set's branches: classes with the same functions and layout share one (their
     codes together), in the order of first appearance."""
     out: dict[tuple[Any, ...], tuple[list[int], type[Law]]] = {}
     for cls in classes:
         check_declaration(cls)
-        key = (
-            cls.output_rate,
-            cls.regressor_point,
-            None if cls.regressor_point is not None else cls.regressor_at,
-            cls.probes,
-            cls.probe_points,
-            cls.probe_storage,
-            tuple((k, v) for k, v in cls.parts.items()),
-        )
-        codes, _ = out.setdefault(key, ([], cls))
+        codes, _ = out.setdefault(_group_key(cls), ([], cls))
         codes += [c for c in cls.law_codes if c not in codes]
     return [(tuple(codes), cls) for codes, cls in out.values()]
+
+
+def _group_index(classes: tuple[type[Law], ...]) -> dict[str, int]:
+    """The branch of each class of a law set (:func:`_groups`), by origin."""
+    keys = list(dict.fromkeys(_group_key(c) for c in classes))
+    return {law_origin(c): keys.index(_group_key(c)) for c in classes}
 
 
 def _call(fn: str, cls: type[Law], what: str, given: Mapping[str, str]) -> str:
@@ -1105,22 +1119,6 @@ def slot_source(classes: tuple[type[Law], ...]) -> str:
         "",
     ]
 
-    def branches(body: Callable[[int, type[Law]], list[str]]) -> list[str]:
-        # the first group is the default branch (the last one written)
-        if not many:
-            return ["    " + ln for ln in body(0, groups[0][1])]
-        out: list[str] = []
-        order = list(range(1, len(groups))) + [0]
-        for k, g in enumerate(order):
-            codes, cls = groups[g]
-            if k == len(order) - 1:
-                out.append("    else:")
-            else:
-                cond = " or ".join(f"C.law == {c}" for c in codes)
-                out.append(f"    {'if' if k == 0 else 'elif'} {cond}:")
-            out += ["        " + ln for ln in body(g, cls)]
-        return out
-
     def point(g: int, cls: type[Law]) -> list[str]:
         if cls.regressor_point is not None:
             return [f"return {_call(f'_point{g}', cls, 'regressor_point', {'W': 'C.work'})}"]
@@ -1163,21 +1161,43 @@ def slot_source(classes: tuple[type[Law], ...]) -> str:
             out += [f"o += {size}"]
         return out + [_call(f"_rate{g}", cls, "output_rate", {})]
 
-    L += ["@njit(inline='always', cache=True)", f"def law_point({_SIG_POINT}):"]
-    L += branches(point) + ["", ""]
-    L += ["@njit(inline='always', cache=True)", f"def law_probes({_SIG_PROBES}):"]
-    L += branches(probes) + ["", ""]
+    kinds = (
+        ("law_point", _SIG_POINT, point, "return "),
+        ("law_probes", _SIG_PROBES, probes, "return "),
+        ("law_rate", _SIG_RATE, rate, ""),
+    )
+    # each group's functions (inlined), then the set's: a branch on C.law per group, the
+    # first group (the paper's law among the built-ins) the default
+    for fn, sig, body, ret in kinds:
+        for g, (_, cls) in enumerate(groups):
+            L += ["@njit(inline='always', cache=True)", f"def {fn}_{g}({sig}):"]
+            L += ["    " + ln for ln in body(g, cls)] + ["", ""]
+        L += ["@njit(inline='always', cache=True)", f"def {fn}({sig}):"]
+        order = list(range(1, len(groups))) + [0]
+        for k, g in enumerate(order):
+            call = f"{ret}{fn}_{g}({sig})"
+            if not many:
+                L += [f"    {call}"]
+            elif k == len(order) - 1:
+                L += ["    else:", f"        {call}"]
+            else:
+                cond = " or ".join(f"C.law == {c}" for c in groups[g][0])
+                L += [f"    {'if' if k == 0 else 'elif'} {cond}:", f"        {call}"]
+        L += ["", ""]
     L += ["@njit(inline='always', cache=True)", "def law_probe_storage(C):"]
     if probing:
         g = probing[0]
         L += [f"    return {storage(g, groups[g][1])}", "", ""]
     else:
         L += ["    return None, None  # (never compiled: no law of the set probes)", "", ""]
-    L += ["@njit(inline='always', cache=True)", f"def law_rate({_SIG_RATE}):"]
-    L += branches(rate) + ["", ""]
     L += [
-        "# compiled entries for the Python engines: the constants come held (Held, one",
-        "# object to unbox per call), the signals as rows of E = (e, e', r, q_r', q_r'', a)",
+        "# compiled entries for the Python engines, one per group (a law compiles only its",
+        "# own): the constants come held (Held, one object to unbox per call), the signals as",
+        "# rows of E = (e, e', r, q_r', q_r'', a)",
+        "#: the group of each law of the set, by origin",
+        f"GROUPS = {_group_index(classes)!r}",
+        "",
+        "",
         "@njit(cache=True)",
         "def hold(C):",
         "    return Held(C)",
@@ -1192,33 +1212,38 @@ def slot_source(classes: tuple[type[Law], ...]) -> str:
         "",
         "",
         "@njit(cache=True)",
-        "def law_point_py(q, qd, q_d, qd_d, qdd_d, E, H):",
-        "    return law_point(q, qd, q_d, qd_d, qdd_d, E[0], E[1], E[2], E[3], E[4], E[5], H.C)",
-        "",
-        "",
-        "@njit(cache=True)",
-        "def law_probes_py(q, qd, q_d, qd_d, qdd_d, E, H):",
-        "    return law_probes(q, qd, q_d, qd_d, qdd_d, E[0], E[1], E[2], E[3], E[4], H.C)",
-        "",
-        "",
-        "@njit(cache=True)",
         "def law_probe_storage_py(H):",
         "    return law_probe_storage(H.C)",
         "",
         "",
     ]
-    for name, opts in (("law_rate_py", ""), ("law_rate_checked", ", boundscheck=True")):
+    for g in range(len(groups)):
         L += [
-            f"@njit(cache=True{opts})",
-            f"def {name}(q, qd, q_d, qd_d, qdd_d, E, Psi, x, H, tau, dx, probe_step):",
-            "    n = q.shape[0]",
-            "    p = Psi.shape[1]",
-            "    law_rate(q, qd, q_d, qd_d, qdd_d, E[0], E[1], E[2], E[3], E[4], Psi, x[:n],",
-            "             x[n:n + p], x[n + p:], H.C, tau, dx[:n], dx[n:n + p], dx[n + p:],",
-            "             probe_step)",
+            "@njit(cache=True)",
+            f"def law_point_py_{g}(q, qd, q_d, qd_d, qdd_d, E, H):",
+            f"    return law_point_{g}(q, qd, q_d, qd_d, qdd_d, E[0], E[1], E[2], E[3], E[4], "
+            "E[5], H.C)",
+            "",
+            "",
+            "@njit(cache=True)",
+            f"def law_probes_py_{g}(q, qd, q_d, qd_d, qdd_d, E, H):",
+            f"    return law_probes_{g}(q, qd, q_d, qd_d, qdd_d, E[0], E[1], E[2], E[3], E[4], "
+            "H.C)",
             "",
             "",
         ]
+        for name, opts in (("law_rate_py", ""), ("law_rate_checked", ", boundscheck=True")):
+            L += [
+                f"@njit(cache=True{opts})",
+                f"def {name}_{g}(q, qd, q_d, qd_d, qdd_d, E, Psi, x, H, tau, dx, probe_step):",
+                "    n = q.shape[0]",
+                "    p = Psi.shape[1]",
+                f"    law_rate_{g}(q, qd, q_d, qd_d, qdd_d, E[0], E[1], E[2], E[3], E[4], Psi,",
+                "                 x[:n], x[n:n + p], x[n + p:], H.C, tau, dx[:n], dx[n:n + p],",
+                "                 dx[n + p:], probe_step)",
+                "",
+                "",
+            ]
     return "\n".join(L) + "\n"
 
 
