@@ -731,8 +731,8 @@ def constants_type(cls: type[Law], own: tuple[str, ...]) -> type:
         slot = slot_module(cls.law_set())
         # (named by its slot too: Numba knows a type by its printed name, and the Held
         # structure of two laws' constants with the same fields must not be one type)
-        key = " ".join((slot.__name__, *fields))
-        name = "Constants_" + hashlib.sha1(key.encode()).hexdigest()[:12]
+        label = " ".join((slot.__name__, *fields))
+        name = "Constants_" + hashlib.sha1(label.encode()).hexdigest()[:12]
         made = getattr(slot, name, None)
         if made is None:
             made = _tuple_type(name, fields)
