@@ -558,7 +558,7 @@ class Law(Controller):
         got: tuple[Any, ...] | None = self.__dict__.get("_slot")
         if got is None:
             slot = slot_module(cls.law_set())
-            g = slot.GROUPS[law_origin(cls)]  # its branch's own compiled entries
+            g = _group_index(cls.law_set(), cls)  # its branch's own compiled entries
             entries = (getattr(slot, f"law_{k}_{g}") for k in ("point_py", "probes_py"))
             got = self._slot = (slot, slot.hold(self.arrays()), *entries, g)
         slot, H, point_py, probes_py, g = got
@@ -1072,10 +1072,11 @@ def _groups(classes: tuple[type[Law], ...]) -> list[tuple[tuple[int, ...], type[
     return [(tuple(codes), cls) for codes, cls in out.values()]
 
 
-def _group_index(classes: tuple[type[Law], ...]) -> dict[str, int]:
-    """The branch of each class of a law set (:func:`_groups`), by origin."""
+def _group_index(classes: tuple[type[Law], ...], cls: type[Law]) -> int:
+    """The branch of ``cls`` in its law set (:func:`_groups`): the index of its entries
+    ``law_rate_py_<g>``... in the set's slot."""
     keys = list(dict.fromkeys(_group_key(c) for c in classes))
-    return {law_origin(c): keys.index(_group_key(c)) for c in classes}
+    return keys.index(_group_key(cls))
 
 
 def _call(fn: str, cls: type[Law], what: str, given: Mapping[str, str]) -> str:
@@ -1194,8 +1195,6 @@ def slot_source(classes: tuple[type[Law], ...]) -> str:
         "# compiled entries for the Python engines, one per group (a law compiles only its",
         "# own): the constants come held (Held, one object to unbox per call), the signals as",
         "# rows of E = (e, e', r, q_r', q_r'', a)",
-        "#: the group of each law of the set, by origin",
-        f"GROUPS = {_group_index(classes)!r}",
         "",
         "",
         "@njit(cache=True)",
