@@ -66,86 +66,130 @@ def paper_scenarios(duration: float | None = None, *, edit=None) -> dict[str, Sc
     }
 
 
-def run_paper(duration: float | None = None, *, scenarios: dict | None = None) -> dict:
+def run_paper(duration: float | None = None, *, scenarios: dict | None = None, done=None) -> dict:
     """Simulate both runs (``scenarios``: those of :func:`paper_scenarios`, default made from
-    ``duration``); returns {"adaptive": Result, "non_adaptive": Result}."""
+    ``duration``); returns {"adaptive": Result, "non_adaptive": Result}.
+
+    ``done``: called as ``done(name, result)`` as soon as each run is simulated, before the
+    next one starts (``adaptarm paper`` hands the run's figures to its figure workers there,
+    so that they are drawn while the next run is simulated)."""
     from .runner import simulate
 
     scenarios = paper_scenarios(duration) if scenarios is None else scenarios
-    return {name: simulate(scn) for name, scn in scenarios.items()}
+    results = {}
+    for name, scn in scenarios.items():
+        results[name] = simulate(scn)
+        if done is not None:
+            done(name, results[name])
+    return results
 
 
-def paper_figures(folder: Path, results: dict, *, fmt: str = "png", pool=None) -> dict[str, str]:
+#: the study's further figures: file -> (run, kind, caption, title; None: the figure's own)
+FURTHER_FIGURES = {
+    "lyapunov.png": (
+        "adaptive",
+        "lyapunov",
+        "Lyapunov function V(t) of Eq. (A1), adaptive run",
+        None,
+    ),
+    "parameter_distance_adaptive.png": (
+        "adaptive",
+        "parameter_distance",
+        "each row's distance ||P_hat_i - M(A_hat A^-1) P_i|| / ||M(A_hat A^-1) P_i||, adaptive",
+        "Parameter estimates, adaptive: distance to the target",
+    ),
+    "error_adaptive.png": ("adaptive", "error", "|e(t)|, adaptive", "Tracking error, adaptive"),
+    "error_non_adaptive.png": (
+        "non_adaptive",
+        "error",
+        "|e(t)|, non-adaptive",
+        "Tracking error, non-adaptive",
+    ),
+}
+
+_ALL_FIGURES = {
+    **{f: (run, kind) for f, (run, kind, _) in PAPER_FIGURES.items()},
+    **{f: (run, kind) for f, (run, kind, _, _) in FURTHER_FIGURES.items()},
+}
+
+#: the figures of one run, the longest to draw first (a pool's workers then end together)
+_FIRST = ("parameters",)
+
+
+def figure_jobs(name: str, result) -> list[tuple]:
+    """The figures of run ``name`` of the study (:data:`PAPER_FIGURES`,
+    :data:`FURTHER_FIGURES`), as ``(kind, data, file, caption, kwargs)`` of
+    :func:`adaptarm.plots.draw`, the longest to draw first."""
+    from . import style as S
+
+    lim = S.torque_limit(result)
+    if lim is None:  # inf: no limit (no job looks for one again)
+        lim = np.full(result.dof, np.inf)
+    jobs = [
+        (kind, result, fname, caption, {"title": caption, "tau_limit": lim})
+        for fname, (run, kind, caption) in PAPER_FIGURES.items()
+        if run == name
+    ]
+    for fname, (run, kind, caption, title) in FURTHER_FIGURES.items():
+        if run != name:
+            continue
+        kw = {"tau_limit": lim} if title is None else {"title": title, "tau_limit": lim}
+        jobs.append((kind, {name: result} if kind == "lyapunov" else result, fname, caption, kw))
+    return sorted(jobs, key=lambda job: job[0] not in _FIRST)
+
+
+def submit_figures(folder: Path, name: str, result, *, fmt: str = "png", pool) -> dict:
+    """Hand the figures of run ``name`` (:func:`figure_jobs`) to ``pool`` (a
+    :class:`~adaptarm.figure_pool.FigurePool`); returns file -> (job, caption)."""
+    from . import plots as P
+
+    return {
+        fname: (pool.submit(P.draw, kind, data, Path(folder) / fname, fmt, **kw), caption)
+        for kind, data, fname, caption, kw in figure_jobs(name, result)
+    }
+
+
+def paper_figures(
+    folder: Path, results: dict, *, fmt: str = "png", pool=None, submitted: dict | None = None
+) -> dict[str, str]:
     """Figures 1-7 of the study, V(t), each run's |e(t)| and the adaptive run's parameter
     distance, in format ``fmt`` (:data:`adaptarm.style.FORMATS`), drawn by ``pool`` (a
     :class:`~adaptarm.figure_pool.FigurePool`; default one after the other, here); returns
-    file -> caption."""
-    from . import plots as P
-    from . import style as S
+    file -> caption, in the order of :data:`PAPER_FIGURES` and :data:`FURTHER_FIGURES`.
+
+    ``submitted``: the figures already handed to ``pool`` (file -> (job, caption), of
+    :func:`submit_figures`); the others are submitted here."""
     from .figure_pool import FigurePool, wait_all
 
-    limits = {}
-    for name, res in results.items():  # inf: no limit (no job looks for one again)
-        lim = S.torque_limit(res)
-        limits[name] = lim if lim is not None else np.full(res.dof, np.inf)
-    jobs = [
-        (kind, results[run], fname, caption, {"title": caption, "tau_limit": limits[run]})
-        for fname, (run, kind, caption) in PAPER_FIGURES.items()
-    ]
-    adaptive = results["adaptive"]
-    jobs += [
-        (
-            "lyapunov",
-            {"adaptive": adaptive},
-            "lyapunov.png",
-            "Lyapunov function V(t) of Eq. (A1), adaptive run",
-            {"tau_limit": limits["adaptive"]},
-        ),
-        (
-            "parameter_distance",
-            adaptive,
-            "parameter_distance_adaptive.png",
-            "each row's distance ||P_hat_i - M(A_hat A^-1) P_i|| / ||M(A_hat A^-1) P_i||, adaptive",
-            {
-                "title": "Parameter estimates, adaptive: distance to the target",
-                "tau_limit": limits["adaptive"],
-            },
-        ),
-        (
-            "error",
-            adaptive,
-            "error_adaptive.png",
-            "|e(t)|, adaptive",
-            {"title": "Tracking error, adaptive", "tau_limit": limits["adaptive"]},
-        ),
-        (
-            "error",
-            results["non_adaptive"],
-            "error_non_adaptive.png",
-            "|e(t)|, non-adaptive",
-            {"title": "Tracking error, non-adaptive", "tau_limit": limits["non_adaptive"]},
-        ),
-    ]
     own = pool is None
     pool = FigurePool(enabled=False) if own else pool
+    pending = dict(submitted or {})
     try:
-        names = wait_all(
-            [
-                pool.submit(P.draw, kind, data, Path(folder) / fname, fmt, **kw)
-                for kind, data, fname, _, kw in jobs
-            ]
-        )
+        started = {_ALL_FIGURES[f][0] for f in pending}
+        for name, res in results.items():
+            if name not in started:
+                pending.update(submit_figures(folder, name, res, fmt=fmt, pool=pool))
+        order = [f for f in _ALL_FIGURES if f in pending]
+        names = wait_all([pending[f][0] for f in order])
     finally:
         if own:
             pool.close()
-    return {name: caption for name, (_, _, _, caption, _) in zip(names, jobs, strict=True)}
+    return {name: pending[f][1] for name, f in zip(names, order, strict=True)}
 
 
 def write_paper(
-    folder: Path, results: dict, *, plots: bool = True, fmt: str = "png", pool=None, settings=()
+    folder: Path,
+    results: dict,
+    *,
+    plots: bool = True,
+    fmt: str = "png",
+    pool=None,
+    settings=(),
+    submitted: dict | None = None,
 ) -> dict:
-    """Write figures (in format ``fmt``, drawn by ``pool``: :func:`paper_figures`),
-    metrics.json, time series and report.md of the study into ``folder``.
+    """Write figures (in format ``fmt``, drawn by ``pool``: :func:`paper_figures`; those of
+    ``submitted`` already handed to it), metrics.json, time series and report.md of the
+    study into ``folder``.
 
     ``settings``: the changes made to the packaged scenario (``adaptarm paper --set``), each
     with ``record()`` giving ``{"key", "value"}``; listed in metrics.json's ``set`` and in
@@ -177,7 +221,7 @@ def write_paper(
         write_csv(folder / f"timeseries_{name}.csv", header, table)
     figures = {}
     if plots:
-        figures = paper_figures(folder, results, fmt=fmt, pool=pool)
+        figures = paper_figures(folder, results, fmt=fmt, pool=pool, submitted=submitted)
     write_text(
         folder / "report.md", paper_report(results, metrics, figures, settings=metrics["set"])
     )

@@ -35,7 +35,7 @@ def main(args) -> int:
     from adaptarm.errors import ScenarioError
     from adaptarm.figure_pool import FigurePool, wait_all
     from adaptarm.io import check_output_dir, output_folder
-    from adaptarm.paper import paper_scenarios, run_paper, write_paper
+    from adaptarm.paper import paper_scenarios, run_paper, submit_figures, write_paper
 
     from ._overrides import load_with_settings, parse_setting
     from ._progress import progress_bar
@@ -53,30 +53,40 @@ def main(args) -> int:
         lambda edit: paper_scenarios(args.duration, edit=edit), args.set
     )
     plots = not args.no_plots
-    # the figure workers load Matplotlib while the runs are simulated
-    with FigurePool(enabled=plots) as pool:
-        with progress_bar(args.quiet):
-            results = run_paper(scenarios=scenarios)
-        with output_folder(args.out, "paper") as tmp:
-            animation = None
-            if plots and not args.no_animation:  # the longest job: first
+    fmt = getattr(args, "figure_format", "png")
+    # the figure workers load Matplotlib while the runs are simulated, and draw each run's
+    # figures (the adaptive run's animation first: the longest job) while the next is
+    with FigurePool(enabled=plots) as pool, output_folder(args.out, "paper") as tmp:
+        folder = Path(tmp)
+        jobs: list = []  # every job ends before the folder is installed or removed
+        submitted: dict = {}
+
+        def draw(name: str, result) -> None:
+            if not plots:
+                return
+            if name == "adaptive" and not args.no_animation:
                 from adaptarm.animate import motion_of, render
 
-                animation = pool.submit(
-                    render, motion_of(results["adaptive"], "adaptive"), Path(tmp) / "animation.gif"
-                )
-            try:
-                metrics = write_paper(
-                    Path(tmp),
-                    results,
-                    plots=plots,
-                    pool=pool,
-                    fmt=getattr(args, "figure_format", "png"),
-                    settings=settings,
-                )
-            finally:
-                wait_all([animation] if animation is not None else [])
-            _report(Path(tmp), results, command=getattr(args, "command_line", None))
+                jobs.append(pool.submit(render, motion_of(result, name), folder / "animation.gif"))
+            figures = submit_figures(folder, name, result, fmt=fmt, pool=pool)
+            submitted.update(figures)
+            jobs.extend(job for job, _ in figures.values())
+
+        try:
+            with progress_bar(args.quiet):
+                results = run_paper(scenarios=scenarios, done=draw)
+            metrics = write_paper(
+                folder,
+                results,
+                plots=plots,
+                pool=pool,
+                fmt=fmt,
+                settings=settings,
+                submitted=submitted,
+            )
+        finally:
+            wait_all(jobs)
+        _report(folder, results, command=getattr(args, "command_line", None))
     a = metrics["runs"]["adaptive"]["rms_error"]
     b = metrics["runs"]["non_adaptive"]["rms_error"]
     print(f"adaptarm: RMS tracking error  adaptive {a}  non-adaptive {b} rad")
