@@ -268,3 +268,45 @@ def test_urdf_robot_in_3d_with_equal_axes_and_the_payload_on_its_last_joint(tmp_
     # every label inside the frame: nothing drawn on the outermost pixels
     border = np.concatenate((frame[0], frame[-1], frame[:, 0], frame[:, -1]))
     assert (border.sum(axis=1) > 600).all()
+
+
+@pytest.mark.parametrize("speed", [1.0, 3.0])
+def test_time_stamps_made_of_cells_are_the_ones_drawn(run_dir, monkeypatch, speed):
+    """Each frame's ``t = ... s`` is put together from its characters, each drawn once per
+    place: the GIF is the one of drawing every stamp (at real time and with the speed shown)."""
+    import adaptarm.animate as A
+
+    made = []
+    real_region = A._Stamps.region
+    monkeypatch.setattr(
+        A._Stamps,
+        "region",
+        lambda self, k, avoid=None: made.append(k) or real_region(self, k, avoid),
+    )
+    motion = read_run(run_dir)
+    render(motion, run_dir / "cells.gif", speed=speed)
+    assert made  # the stamps were made of cells
+    monkeypatch.setattr(A._Stamps, "region", lambda self, k, avoid=None: None)
+    render(motion, run_dir / "drawn.gif", speed=speed)
+    assert (run_dir / "cells.gif").read_bytes() == (run_dir / "drawn.gif").read_bytes()
+
+
+def test_a_stamp_whose_size_may_change_is_drawn():
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from adaptarm.animate import _Frames, _Stamps
+
+    fig = Figure(figsize=(3, 1), dpi=100)
+    text = fig.text(0.9, 0.5, "", ha="right", family="monospace", animated=True)
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    background = canvas.copy_from_bbox(fig.bbox)
+    frames = _Frames(canvas)
+    fixed = [f"t = {x:5.2f} s" for x in np.arange(0, 1, 0.1)]
+    moving_end = [f"{x:.2f}" for x in np.arange(0, 1, 0.11)]  # the last character changes
+    stamps = _Stamps(canvas, background, text, fixed + moving_end, frames)
+    assert all(stamps.region(k) is not None for k in range(len(fixed)))
+    assert all(stamps.region(len(fixed) + k) is None for k in range(len(moving_end)))
+    box, _ = stamps.region(0)
+    assert stamps.region(0, avoid=box) is None  # a moving artist reaches it: drawn

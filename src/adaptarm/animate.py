@@ -578,19 +578,21 @@ def render(motion: Motion, out, *, speed: float = 1.0, fps: int = FPS, model=Non
         frames = _Frames(canvas)
         renderer = canvas.get_renderer()
         rate = f"  ({used_speed:.3g}x)" if abs(used_speed - 1.0) > 1e-9 else ""
+        texts = [f"t = {motion.t[i]:5.2f} s{rate}" for i in idx]
+        stamps = _Stamps(canvas, background, stamp, texts, frames)
         for k in range(len(idx)):
             canvas.restore_region(background)
             draw(k)
-            stamp.set_text(f"t = {motion.t[idx[k]]:5.2f} s{rate}")
             for artist in moving:
                 ax.draw_artist(artist)
+            arm_box = _union([a.get_window_extent(renderer) for a in moving])
+            cached = stamps.region(k, frames._box(arm_box))
+            if cached is not None:
+                frames.add([arm_box], [cached])
+                continue
+            stamp.set_text(texts[k])
             fig.draw_artist(stamp)
-            frames.add(
-                [
-                    _union([a.get_window_extent(renderer) for a in moving]),
-                    stamp.get_window_extent(renderer),
-                ]
-            )
+            frames.add([arm_box, stamp.get_window_extent(renderer)])
     write_new(out, lambda tmp: (_save_gif if fmt == "gif" else _save_mp4)(frames, tmp, fps))
     return {
         "frames": int(len(idx)),
@@ -636,14 +638,15 @@ class _Frames:
         )
         return box if box[2] > box[0] and box[3] > box[1] else None
 
-    def add(self, bboxes) -> None:
-        """Record the canvas now: the pixels inside ``bboxes`` (display coordinates)."""
+    def add(self, bboxes, regions=()) -> None:
+        """Record the canvas now: the pixels inside ``bboxes`` (display coordinates), then
+        ``regions`` as they are (``(box, RGB image)`` pairs, pasted over those)."""
         from PIL import Image
 
         buf = self._canvas.buffer_rgba()
         whole = Image.frombuffer("RGBA", (self.width, self.height), buf, "raw", "RGBA", 0, 1)
         boxes = [b for b in (self._box(bb) for bb in bboxes) if b is not None]
-        self.regions.append([(b, whole.crop(b).convert("RGB")) for b in boxes])
+        self.regions.append([(b, whole.crop(b).convert("RGB")) for b in boxes] + list(regions))
 
     def __len__(self) -> int:
         return len(self.regions)
@@ -658,6 +661,91 @@ class _Frames:
                 img = img.quantize(palette=base, dither=0)
             out.paste(img, box[:2])
         return out
+
+
+def _overlap(a, b) -> bool:
+    """Whether pixel boxes ``(x0, y0, x1, y1)`` ``a`` and ``b`` share a pixel."""
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+
+class _Stamps:
+    """The time stamps of the frames (one line of monospace text each, such as
+    ``t =  1.24 s``), drawn by Matplotlib once per character shown at each place instead of
+    once per frame.
+
+    The stamps of one length whose first and last characters never change keep their size and
+    place, each character its cell: a stamp is the one with blanks at the places that change,
+    plus, at each such place, what drawing its own character there adds (its glyph, alone on
+    the figure's background). Stamps that do not keep their size, and a frame whose moving
+    artists reach the stamp, are drawn as they are (:meth:`region` gives None)."""
+
+    def __init__(self, canvas, background, text, texts: list[str], frames: _Frames):
+        self._texts = texts
+        self._parts: dict[int, tuple] = {}  # length -> (box, base, {(place, char): delta})
+        by_length: dict[int, list[str]] = {}
+        for s in texts:
+            by_length.setdefault(len(s), []).append(s)
+        renderer = canvas.get_renderer()
+        fig = text.get_figure()
+
+        def render(s: str):
+            canvas.restore_region(background)
+            text.set_text(s)
+            fig.draw_artist(text)
+            box = frames._box(text.get_window_extent(renderer))
+            if box is None:
+                return None, None
+            x0, y0, x1, y1 = box
+            pixels = np.asarray(canvas.buffer_rgba())[y0:y1, x0:x1, :3].astype(np.int16)
+            return box, pixels
+
+        for n, group in by_length.items():
+            if len(group) < 4:  # as many draws either way
+                continue
+            places = [i for i in range(n) if len({s[i] for s in group}) > 1]
+            if not places or places[0] == 0 or places[-1] == n - 1:
+                continue  # the first or last character changes: so may the size
+            blank = list(group[0])
+            for i in places:
+                blank[i] = " "
+            box, base = render("".join(blank))
+            if box is None:
+                continue
+            deltas = {}
+            for i in places:
+                for c in sorted({s[i] for s in group} - {" "}):
+                    one = blank.copy()
+                    one[i] = c
+                    b, pixels = render("".join(one))
+                    if b != box:
+                        break
+                    deltas[i, c] = pixels - base
+                else:
+                    continue
+                break
+            else:
+                self._parts[n] = (box, base, deltas)
+        canvas.restore_region(background)
+        text.set_text("")
+
+    def region(self, k: int, avoid=None):
+        """The stamp of frame ``k`` as ``(box, RGB image)``, or None: it is to be drawn (not
+        made of cells, or ``avoid``, a pixel box that moving artists cover, reaches it)."""
+        from PIL import Image
+
+        s = self._texts[k]
+        parts = self._parts.get(len(s))
+        if parts is None:
+            return None
+        box, base, deltas = parts
+        if avoid is not None and _overlap(box, avoid):
+            return None
+        pixels = base.copy()
+        for (i, c), delta in deltas.items():
+            if s[i] == c:
+                pixels += delta
+        rgb = np.clip(pixels, 0, 255).astype(np.uint8)
+        return box, Image.fromarray(rgb, "RGB")
 
 
 def animate_folder(folder, *, out=None, speed: float = 1.0, run: str | None = None) -> dict:
