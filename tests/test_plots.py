@@ -4,6 +4,7 @@ distance to its target, and the figure formats of the command line and report.ht
 
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 
@@ -317,6 +318,38 @@ def test_a_failing_figure_job_is_raised_after_every_job_ended(tmp_path):
         with pytest.raises(AdaptarmError, match="no such figure"):
             wait_all(jobs)
         assert (tmp_path / "a").exists() and (tmp_path / "b").exists()
+
+
+def test_figure_workers_are_forked_from_the_first_once_it_has_loaded_matplotlib():
+    """Matplotlib is imported once: the further workers are forked from the first worker."""
+    from adaptarm.figure_pool import FigurePool, wait_all
+
+    with FigurePool(workers=2) as pool:
+        infos = wait_all([pool.submit(_worker_info, 0.5) for _ in range(2)])
+    pids = {pid for pid, _, _ in infos}
+    assert len(pids) == 2 and os.getpid() not in pids
+    assert any(parent in pids for _, parent, _ in infos)  # one worker forked the other
+    assert all(loaded for _, _, loaded in infos)
+
+
+def test_a_worker_that_ends_fails_its_job_and_the_others_still_run(tmp_path):
+    from adaptarm.errors import AdaptarmError
+    from adaptarm.figure_pool import FigurePool, wait_all
+
+    with FigurePool(workers=2) as pool:
+        jobs = [pool.submit(os._exit, 3)]
+        jobs += [pool.submit(_write_after, tmp_path / f"{k}", 0.05) for k in range(3)]
+        with pytest.raises(AdaptarmError, match="ended before it finished"):
+            wait_all(jobs)
+    assert all((tmp_path / f"{k}").exists() for k in range(3))
+
+
+def _worker_info(delay):
+    import sys
+    import time
+
+    time.sleep(delay)
+    return os.getpid(), os.getppid(), "matplotlib.figure" in sys.modules
 
 
 def _write_after(path, delay):

@@ -1,12 +1,13 @@
 """Figures drawn in worker processes while the command goes on.
 
 A command that writes figures (``adaptarm paper``, ``adaptarm run``) opens a
-:class:`FigurePool` before it simulates: its workers import Matplotlib and load the fonts on the
-other cores meanwhile, and then draw the figures and the animation side by side, each figure in
-one worker (a figure is independent of the others). Where processes cannot be forked (Windows,
-macOS's default), with one usable core, on a busy machine (:func:`default_workers`), or with
-``ADAPTARM_FIGURE_WORKERS=1``, each job runs in the calling process as it is submitted: the
-same files, one after the other.
+:class:`FigurePool` before it simulates: its first worker imports Matplotlib and loads the fonts
+on another core meanwhile, and the further workers are forked from it once it has (Matplotlib
+is loaded once, not once per worker); they then draw the figures and the animation side by
+side, each figure in one worker (a figure is independent of the others). Where processes
+cannot be forked (Windows, macOS's default), with one usable core, on a busy machine
+(:func:`default_workers`), or with ``ADAPTARM_FIGURE_WORKERS=1``, each job runs in the
+calling process as it is submitted: the same files, one after the other.
 
 A job's exception is raised again by :meth:`Job.result` (an adaptarm error keeps its one-line
 message).
@@ -93,6 +94,162 @@ class Job:
         return self._value
 
 
+class _Workers:
+    """``n`` worker processes, each serving jobs on a pipe of its own: the first is forked from
+    the caller and warmed (:func:`_warm`), the others are forked from it then, so that each
+    starts with Matplotlib loaded. A thread of the caller hands each job to a worker that is
+    free and sets its future when the worker answers."""
+
+    def __init__(self, n: int):
+        import threading
+        from collections import deque
+        from multiprocessing.connection import Pipe
+
+        ends = [Pipe(duplex=True) for _ in range(n)]
+        wake_r, wake_w = os.pipe()
+        for stream in (sys.stdout, sys.stderr):  # nothing buffered is written twice
+            stream.flush()
+        pid = os.fork()
+        if pid == 0:  # the first worker (it never returns into the caller's code)
+            try:
+                os.close(wake_r)
+                os.close(wake_w)
+                for mine, _ in ends:
+                    mine.close()
+                _first_worker([theirs for _, theirs in ends])
+            finally:
+                os._exit(0)
+        self._pid = pid
+        for _, theirs in ends:
+            theirs.close()
+        self._conns = [mine for mine, _ in ends]
+        self._wake_r, self._wake_w = wake_r, wake_w
+        self._lock = threading.Lock()
+        self._queue: deque = deque()
+        self._busy: dict = {}  # conn -> future of the job it runs
+        self._stopping = False
+        self._thread = threading.Thread(target=self._dispatch, name="adaptarm-figures", daemon=True)
+        self._thread.start()
+
+    def submit(self, fn, args, kwargs):
+        from concurrent.futures import Future
+
+        future: Future = Future()
+        with self._lock:
+            if self._stopping:
+                raise RuntimeError("the figure pool is closed")
+            self._queue.append((future, (fn, args, kwargs)))
+        os.write(self._wake_w, b"j")
+        return future
+
+    def _dispatch(self) -> None:
+        from multiprocessing.connection import wait
+
+        live = list(self._conns)
+        while True:
+            with self._lock:
+                idle = [c for c in live if c not in self._busy]
+                while idle and self._queue:
+                    future, job = self._queue.popleft()
+                    if not future.set_running_or_notify_cancel():
+                        continue
+                    conn = idle.pop()
+                    try:
+                        conn.send(job)
+                    except Exception as exc:  # the job does not pickle, or the worker ended
+                        future.set_exception(exc)
+                        continue
+                    self._busy[conn] = future
+                if not live or (self._stopping and not self._queue and not self._busy):
+                    for future, _ in self._queue:  # no worker is left to run them
+                        if future.set_running_or_notify_cancel():
+                            future.set_exception(_broken())
+                    self._queue.clear()
+                    return
+            ready = wait([*live, self._wake_r])
+            for r in ready:
+                if r == self._wake_r:
+                    os.read(self._wake_r, 4096)
+                    continue
+                try:
+                    ok, value = r.recv()
+                except (EOFError, OSError):
+                    live.remove(r)
+                    with self._lock:
+                        future = self._busy.pop(r, None)
+                    if future is not None:
+                        future.set_exception(_broken())
+                    continue
+                with self._lock:
+                    future = self._busy.pop(r)
+                (future.set_result if ok else future.set_exception)(value)
+
+    def close(self, cancel: bool = False) -> None:
+        with self._lock:
+            self._stopping = True
+            if cancel:
+                for future, _ in self._queue:
+                    future.cancel()
+                self._queue.clear()
+        os.write(self._wake_w, b"s")
+        self._thread.join()
+        for conn in self._conns:
+            conn.close()  # each worker reads the end of its pipe and ends
+        os.waitpid(self._pid, 0)  # the first worker waits for the others
+        os.close(self._wake_r)
+        os.close(self._wake_w)
+
+
+def _broken():
+    from .errors import AdaptarmError
+
+    return AdaptarmError("a figure worker ended before it finished its figure")
+
+
+def _first_worker(conns) -> None:
+    """The first worker: warm, fork the others from here, serve, then wait for them."""
+    _warm()
+    children = []
+    for k in range(1, len(conns)):
+        pid = os.fork()
+        if pid == 0:
+            try:
+                for j, conn in enumerate(conns):
+                    if j != k:
+                        conn.close()
+                _serve(conns[k])
+            finally:
+                os._exit(0)
+        children.append(pid)
+    for conn in conns[1:]:
+        conn.close()
+    try:
+        _serve(conns[0])
+    finally:
+        for pid in children:
+            os.waitpid(pid, 0)
+
+
+def _serve(conn) -> None:
+    """Run the jobs that arrive on ``conn`` and answer each (True, value) or (False, error),
+    until the caller closes its end."""
+    while True:
+        try:
+            fn, args, kwargs = conn.recv()
+        except (EOFError, OSError):
+            return
+        try:
+            reply = (True, fn(*args, **kwargs))
+        except BaseException as exc:  # raised again by the caller's Job.result
+            reply = (False, exc)
+        try:
+            conn.send(reply)
+        except (EOFError, OSError):
+            return
+        except Exception as exc:  # the value or the error does not pickle
+            conn.send((False, RuntimeError(f"{type(exc).__name__}: {exc}")))
+
+
 class FigurePool:
     """Worker processes that draw figures (a context manager).
 
@@ -108,16 +265,8 @@ class FigurePool:
         self.workers = (default_workers() if workers is None else int(workers)) if enabled else 1
         self._executor = None
         if self.workers > 1:
-            from concurrent.futures import ProcessPoolExecutor
-
-            self._executor = ProcessPoolExecutor(
-                max_workers=self.workers,
-                mp_context=multiprocessing.get_context("fork"),
-                initializer=_warm,
-            )
-            # start every worker now, so that each loads Matplotlib while the caller simulates
-            for _ in range(self.workers):
-                self._executor.submit(os.getpid)
+            # started now, so that Matplotlib is loaded while the caller simulates
+            self._executor = _Workers(self.workers)
 
     def submit(self, fn, *args, **kwargs) -> Job:
         """Run ``fn(*args, **kwargs)`` in a worker (in this process without workers)."""
@@ -126,12 +275,12 @@ class FigurePool:
                 return Job(value=fn(*args, **kwargs))
             except Exception as exc:  # raised again by Job.result, as a worker's would be
                 return Job(error=exc)
-        return Job(future=self._executor.submit(fn, *args, **kwargs))
+        return Job(future=self._executor.submit(fn, args, kwargs))
 
     def close(self, cancel: bool = False) -> None:
         """Wait for the workers to finish (``cancel``: drop the jobs not yet started)."""
         if self._executor is not None:
-            self._executor.shutdown(wait=True, cancel_futures=cancel)
+            self._executor.close(cancel=cancel)
             self._executor = None
 
     def __enter__(self) -> FigurePool:
