@@ -64,11 +64,16 @@ def _can_fork() -> bool:
 
 
 def _warm() -> None:
-    """A worker's start: Matplotlib, its fonts and adaptarm's figure modules, loaded once."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    """A worker's start: Matplotlib, its fonts (the animation's monospace too), the PNG
+    writer and the modules its jobs use (adaptarm's figure modules, the excitation the
+    parameter figure shades, the Result the jobs unpickle), loaded once."""
+    import io
+
     from matplotlib.figure import Figure
 
     from . import animate, plots, style  # noqa: F401
+    from .analysis import excitation  # noqa: F401
+    from .simulation import result  # noqa: F401
 
     with style.context():
         fig = Figure(figsize=(1, 1))
@@ -76,7 +81,8 @@ def _warm() -> None:
         ax.plot([0, 1], [0, 1], label="x")
         ax.set_xlabel("t [s]")
         ax.legend()
-        FigureCanvasAgg(fig).draw()
+        fig.text(0.5, 0.5, "t = 0.00 s", family="monospace")
+        fig.savefig(io.BytesIO(), format="png", dpi=style.DPI)
 
 
 class Job:
