@@ -134,6 +134,7 @@ class _Workers:
         self._queue: deque = deque()
         self._busy: dict = {}  # conn -> future of the job it runs
         self._stopping = False
+        self._ended = False  # the thread has returned: no job is run any more
         self._thread = threading.Thread(target=self._dispatch, name="adaptarm-figures", daemon=True)
         self._thread.start()
 
@@ -144,6 +145,9 @@ class _Workers:
         with self._lock:
             if self._stopping:
                 raise RuntimeError("the figure pool is closed")
+            if self._ended:  # every worker has ended
+                future.set_exception(_broken())
+                return future
             self._queue.append((future, (fn, args, kwargs)))
         os.write(self._wake_w, b"j")
         return future
@@ -171,6 +175,7 @@ class _Workers:
                         if future.set_running_or_notify_cancel():
                             future.set_exception(_broken())
                     self._queue.clear()
+                    self._ended = True
                     return
             ready = wait([*live, self._wake_r])
             for r in ready:
