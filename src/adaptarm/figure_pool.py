@@ -15,6 +15,7 @@ message).
 
 from __future__ import annotations
 
+import gc
 import multiprocessing
 import os
 import sys
@@ -36,8 +37,9 @@ def default_workers() -> int:
     the calling process) where processes cannot be forked or only one core is usable.
 
     A busy machine gets workers too: Matplotlib is loaded once, by the first worker (the
-    others are forked from it) and not by the caller, so the workers do the caller's own work
-    and no more; they draw side by side whenever a core is free."""
+    others are forked from it) and not by the caller, so the workers do about the caller's
+    own work (the forks and the jobs' pickles aside), and draw side by side whenever a core
+    is free."""
     raw = os.environ.get("ADAPTARM_FIGURE_WORKERS", "").strip()
     if raw:
         try:
@@ -113,6 +115,7 @@ class _Workers:
         pid = os.fork()
         if pid == 0:  # the first worker (it never returns into the caller's code)
             try:
+                gc.freeze()  # no collection here scans (and so copies) the caller's objects
                 os.close(wake_r)
                 os.close(wake_w)
                 for mine, _ in ends:
@@ -215,6 +218,7 @@ def _broken():
 def _first_worker(conns) -> None:
     """The first worker: warm, fork the others from here, serve, then wait for them."""
     _warm()
+    gc.freeze()  # (Matplotlib's objects too, for the workers forked from here)
     children = []
     for k in range(1, len(conns)):
         pid = os.fork()

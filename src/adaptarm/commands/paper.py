@@ -52,6 +52,11 @@ def main(args) -> int:
     scenarios, settings = load_with_settings(
         lambda edit: paper_scenarios(args.duration, edit=edit), args.set
     )
+    import gc
+
+    # what is loaded so far (modules, the scenarios) lives to the end of the command: the
+    # garbage collector need not scan it again (nor each figure worker, forked from here)
+    gc.freeze()
     plots = not args.no_plots
     fmt = getattr(args, "figure_format", "png")
     # the figure workers load Matplotlib while the runs are simulated, and draw each run's
@@ -62,6 +67,7 @@ def main(args) -> int:
         submitted: dict = {}
 
         def draw(name: str, result) -> None:
+            gc.freeze()  # (what the run loaded, Numba's compiled kernels above all)
             if not plots:
                 return
             if name == "adaptive" and not args.no_animation:
