@@ -1,5 +1,6 @@
 """Command line and scenario validation: outputs, and one-line errors with exit status 2."""
 
+import gc
 import json
 import os
 import subprocess
@@ -66,6 +67,7 @@ def test_paper_command_writes_study(tmp_path, capsys):
     assert (out / "lyapunov.png").exists()
     report = (out / "report.md").read_text()
     assert "K = diag(" in report and "fig7_parameters_adaptive.png" in report
+    assert gc.get_freeze_count() == 0  # the command's caller gets its collector back
 
 
 BAD = [

@@ -32,13 +32,13 @@ def add_parser(sub) -> None:
 
 def main(args) -> int:
     """Run the ``paper`` subcommand; returns the exit status."""
+    import gc
+
     from adaptarm.errors import ScenarioError
-    from adaptarm.figure_pool import FigurePool, wait_all
-    from adaptarm.io import check_output_dir, output_folder
-    from adaptarm.paper import paper_scenarios, run_paper, submit_figures, write_paper
+    from adaptarm.io import check_output_dir
+    from adaptarm.paper import paper_scenarios
 
     from ._overrides import load_with_settings, parse_setting
-    from ._progress import progress_bar
 
     if args.duration is not None and not (args.duration > 0 and args.duration < float("inf")):
         raise ScenarioError(f"--duration must be positive and finite, got {args.duration}")
@@ -52,11 +52,34 @@ def main(args) -> int:
     scenarios, settings = load_with_settings(
         lambda edit: paper_scenarios(args.duration, edit=edit), args.set
     )
+    # what is loaded so far (modules, the scenarios) and each run's compiled kernels live to
+    # the end of the command: the garbage collector need not scan them again (nor the figure
+    # workers, forked from here); a caller of main() gets its collector back as it was
+    thawed = gc.get_freeze_count() == 0
+    gc.freeze()
+    try:
+        metrics = _study(args, scenarios, settings)
+    finally:
+        if thawed:
+            gc.unfreeze()
+    a = metrics["runs"]["adaptive"]["rms_error"]
+    b = metrics["runs"]["non_adaptive"]["rms_error"]
+    print(f"adaptarm: RMS tracking error  adaptive {a}  non-adaptive {b} rad")
+    print(f"adaptarm: wrote {args.out} (report.html, report.md, metrics.json, figures)")
+    return 0
+
+
+def _study(args, scenarios: dict, settings) -> dict:
+    """Simulate the study, write its folder (figures drawn by a figure pool meanwhile) and
+    return its metrics."""
     import gc
 
-    # what is loaded so far (modules, the scenarios) lives to the end of the command: the
-    # garbage collector need not scan it again (nor each figure worker, forked from here)
-    gc.freeze()
+    from adaptarm.figure_pool import FigurePool, wait_all
+    from adaptarm.io import output_folder
+    from adaptarm.paper import run_paper, submit_figures, write_paper
+
+    from ._progress import progress_bar
+
     plots = not args.no_plots
     fmt = getattr(args, "figure_format", "png")
     # the figure workers load Matplotlib while the runs are simulated, and draw each run's
@@ -93,11 +116,7 @@ def main(args) -> int:
         finally:
             wait_all(jobs)
         _report(folder, results, command=getattr(args, "command_line", None))
-    a = metrics["runs"]["adaptive"]["rms_error"]
-    b = metrics["runs"]["non_adaptive"]["rms_error"]
-    print(f"adaptarm: RMS tracking error  adaptive {a}  non-adaptive {b} rad")
-    print(f"adaptarm: wrote {args.out} (report.html, report.md, metrics.json, figures)")
-    return 0
+    return metrics
 
 
 def _report(folder: Path, results: dict, *, command: str | None) -> None:
