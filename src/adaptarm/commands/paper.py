@@ -32,13 +32,13 @@ def add_parser(sub) -> None:
 
 def main(args) -> int:
     """Run the ``paper`` subcommand; returns the exit status."""
+    import gc
+
     from adaptarm.errors import ScenarioError
-    from adaptarm.figure_pool import FigurePool, wait_all
-    from adaptarm.io import check_output_dir, output_folder
-    from adaptarm.paper import paper_scenarios, run_paper, write_paper
+    from adaptarm.io import check_output_dir
+    from adaptarm.paper import paper_scenarios
 
     from ._overrides import load_with_settings, parse_setting
-    from ._progress import progress_bar
 
     if args.duration is not None and not (args.duration > 0 and args.duration < float("inf")):
         raise ScenarioError(f"--duration must be positive and finite, got {args.duration}")
@@ -52,36 +52,71 @@ def main(args) -> int:
     scenarios, settings = load_with_settings(
         lambda edit: paper_scenarios(args.duration, edit=edit), args.set
     )
-    plots = not args.no_plots
-    # the figure workers load Matplotlib while the runs are simulated
-    with FigurePool(enabled=plots) as pool:
-        with progress_bar(args.quiet):
-            results = run_paper(scenarios=scenarios)
-        with output_folder(args.out, "paper") as tmp:
-            animation = None
-            if plots and not args.no_animation:  # the longest job: first
-                from adaptarm.animate import motion_of, render
-
-                animation = pool.submit(
-                    render, motion_of(results["adaptive"], "adaptive"), Path(tmp) / "animation.gif"
-                )
-            try:
-                metrics = write_paper(
-                    Path(tmp),
-                    results,
-                    plots=plots,
-                    pool=pool,
-                    fmt=getattr(args, "figure_format", "png"),
-                    settings=settings,
-                )
-            finally:
-                wait_all([animation] if animation is not None else [])
-            _report(Path(tmp), results, command=getattr(args, "command_line", None))
+    # what is loaded so far (modules, the scenarios) and each run's compiled kernels live to
+    # the end of the command: the garbage collector need not scan them again (nor the figure
+    # workers, forked from here); a caller of main() gets its collector back as it was
+    thawed = gc.get_freeze_count() == 0
+    gc.freeze()
+    try:
+        metrics = _study(args, scenarios, settings)
+    finally:
+        if thawed:
+            gc.unfreeze()
     a = metrics["runs"]["adaptive"]["rms_error"]
     b = metrics["runs"]["non_adaptive"]["rms_error"]
     print(f"adaptarm: RMS tracking error  adaptive {a}  non-adaptive {b} rad")
     print(f"adaptarm: wrote {args.out} (report.html, report.md, metrics.json, figures)")
     return 0
+
+
+def _study(args, scenarios: dict, settings) -> dict:
+    """Simulate the study, write its folder (figures drawn by a figure pool meanwhile) and
+    return its metrics."""
+    import gc
+
+    from adaptarm.figure_pool import FigurePool, wait_all
+    from adaptarm.io import output_folder
+    from adaptarm.paper import run_paper, submit_figures, write_paper
+
+    from ._progress import progress_bar
+
+    plots = not args.no_plots
+    fmt = getattr(args, "figure_format", "png")
+    # the figure workers load Matplotlib while the runs are simulated, and draw each run's
+    # figures (the adaptive run's animation first: the longest job) while the next is
+    with FigurePool(enabled=plots) as pool, output_folder(args.out, "paper") as tmp:
+        folder = Path(tmp)
+        jobs: list = []  # every job ends before the folder is installed or removed
+        submitted: dict = {}
+
+        def draw(name: str, result) -> None:
+            gc.freeze()  # (what the run loaded, Numba's compiled kernels above all)
+            if not plots:
+                return
+            if name == "adaptive" and not args.no_animation:
+                from adaptarm.animate import motion_of, render
+
+                jobs.append(pool.submit(render, motion_of(result, name), folder / "animation.gif"))
+            figures = submit_figures(folder, name, result, fmt=fmt, pool=pool)
+            submitted.update(figures)
+            jobs.extend(job for job, _ in figures.values())
+
+        try:
+            with progress_bar(args.quiet):
+                results = run_paper(scenarios=scenarios, done=draw)
+            metrics = write_paper(
+                folder,
+                results,
+                plots=plots,
+                pool=pool,
+                fmt=fmt,
+                settings=settings,
+                submitted=submitted,
+            )
+        finally:
+            wait_all(jobs)
+        _report(folder, results, command=getattr(args, "command_line", None))
+    return metrics
 
 
 def _report(folder: Path, results: dict, *, command: str | None) -> None:
