@@ -401,9 +401,7 @@ def test_sweep_writes_its_figures_as_svg(tmp_path, capsys):
     assert (out / "report.html").read_text().count('src="data:image/svg+xml;base64,') == 3
 
 
-def test_figure_workers_on_every_usable_core_busy_or_not(monkeypatch):
-    """Workers cost no more than drawing in the caller (Matplotlib is loaded once, by the
-    first worker): a busy machine gets them too; one core, or no fork, gets none."""
+def test_figure_workers_only_on_idle_cores(monkeypatch):
     import adaptarm.figure_pool as fp
 
     monkeypatch.delenv("ADAPTARM_FIGURE_WORKERS", raising=False)
@@ -411,9 +409,7 @@ def test_figure_workers_on_every_usable_core_busy_or_not(monkeypatch):
     monkeypatch.setattr(fp, "_usable_cores", lambda: 2)
     monkeypatch.setattr(fp.os, "getloadavg", lambda: (0.2, 0.2, 0.2))
     assert fp.default_workers() == 2
-    monkeypatch.setattr(fp.os, "getloadavg", lambda: (3.5, 3.0, 3.0))  # both cores taken
-    assert fp.default_workers() == 2
-    monkeypatch.setattr(fp, "_usable_cores", lambda: 1)
+    monkeypatch.setattr(fp.os, "getloadavg", lambda: (1.5, 1.0, 1.0))  # one core taken
     assert fp.default_workers() == 1
     monkeypatch.setattr(fp, "_usable_cores", lambda: 16)
     assert fp.default_workers() == fp.MAX_WORKERS

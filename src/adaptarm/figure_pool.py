@@ -5,9 +5,9 @@ A command that writes figures (``adaptarm paper``, ``adaptarm run``) opens a
 on another core meanwhile, and the further workers are forked from it once it has (Matplotlib
 is loaded once, not once per worker); they then draw the figures and the animation side by
 side, each figure in one worker (a figure is independent of the others). Where processes
-cannot be forked (Windows, macOS's default), with one usable core (:func:`default_workers`),
-or with ``ADAPTARM_FIGURE_WORKERS=1``, each job runs in the calling process as it is
-submitted: the same files, one after the other.
+cannot be forked (Windows, macOS's default), with one usable core, on a busy machine
+(:func:`default_workers`), or with ``ADAPTARM_FIGURE_WORKERS=1``, each job runs in the
+calling process as it is submitted: the same files, one after the other.
 
 A job's exception is raised again by :meth:`Job.result` (an adaptarm error keeps its one-line
 message).
@@ -34,12 +34,10 @@ def _usable_cores() -> int:
 def default_workers() -> int:
     """Worker processes a pool uses: ``ADAPTARM_FIGURE_WORKERS`` where set (a positive
     integer), else the usable cores, at most :data:`MAX_WORKERS`; 1 (no workers: jobs run in
-    the calling process) where processes cannot be forked or only one core is usable.
-
-    A busy machine gets workers too: Matplotlib is loaded once, by the first worker (the
-    others are forked from it) and not by the caller, so the workers do about the caller's
-    own work (the forks and the jobs' pickles aside), and draw side by side whenever a core
-    is free."""
+    the calling process) where processes cannot be forked or the machine is busy (its load
+    average over the last minute leaves less than one core free: the workers' forks and the
+    jobs' pickles then compete with the command's own drawing, as on a test machine running
+    other work)."""
     raw = os.environ.get("ADAPTARM_FIGURE_WORKERS", "").strip()
     if raw:
         try:
@@ -53,7 +51,14 @@ def default_workers() -> int:
         return n if _can_fork() else 1
     if not _can_fork():
         return 1
-    return max(1, min(MAX_WORKERS, _usable_cores()))
+    cores = _usable_cores()
+    try:
+        busy = os.getloadavg()[0]
+    except (AttributeError, OSError):
+        busy = 0.0
+    if busy + 1.0 > cores:  # the cores are taken: workers would only compete for them
+        return 1
+    return max(1, min(MAX_WORKERS, cores))
 
 
 def _can_fork() -> bool:
