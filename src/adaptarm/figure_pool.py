@@ -156,7 +156,8 @@ class _Workers:
         return future
 
     def _dispatch(self) -> None:
-        from multiprocessing.connection import wait
+        from multiprocessing.connection import Connection, wait
+        from typing import cast
 
         live = list(self._conns)
         while True:
@@ -181,10 +182,11 @@ class _Workers:
                     self._ended = True
                     return
             ready = wait([*live, self._wake_r])
-            for r in ready:
-                if r == self._wake_r:
+            for ready_one in ready:
+                if ready_one == self._wake_r:
                     os.read(self._wake_r, 4096)
                     continue
+                r = cast(Connection, ready_one)  # one of the workers' pipes (live)
                 try:
                     ok, value = r.recv()
                 except (EOFError, OSError):
