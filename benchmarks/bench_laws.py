@@ -7,10 +7,15 @@ With ``--panda``: 5 s of the standard suite's Panda run (1 kHz, 5000 samples, it
 prediction-error law through ``adaptarm.simulate`` (compiled loop; a warm-up run first, then
 the best of three; concurrent learning only with ``--cl``, it takes minutes).
 
+With ``--python-step``: the cost of one ``Controller.evaluate`` (what the continuous engine and
+the Python sampled loop call at every evaluation: the signals, the model's regressor and the
+law's compiled function) per law on the paper's arm, the median of seven rounds of 2000 calls.
+
 Run::
 
     PYTHONPATH=src python benchmarks/bench_laws.py
     PYTHONPATH=src python benchmarks/bench_laws.py --panda
+    PYTHONPATH=src python benchmarks/bench_laws.py --python-step
 """
 
 from __future__ import annotations
@@ -115,12 +120,48 @@ def panda(with_cl: bool) -> None:
         print(f"{name:22s} {best:9.2f} {best / 5000 * 1e6:12.1f}")
 
 
+def python_step() -> None:
+    """us per Controller.evaluate of each law on the paper's arm."""
+    import statistics
+
+    from adaptarm.control import ComputedTorqueController
+    from adaptarm.signals import Reference
+
+    m = TwoLinkPlanar.paper()
+    P0 = np.array([2.0, 1.0, 0.5, 3.0, 1.6, 1.0, 0.5, 1.6])
+    laws = {
+        "adaptive": AdaptiveController(m, K=20.0, Ki=40.0, Gamma=0.5, P_hat0=P0),
+        "computed-torque": ComputedTorqueController(m, Kp=100.0, Kv=20.0),
+        "pd-gravity": PDGravityController(m, Kp=100.0, Kv=20.0),
+        "slotine-li": SlotineLiController(m, K=20.0, Gamma=0.5),
+        "composite": CompositeController(m, K=20.0, Ki=40.0, Gamma=0.5, P_hat0=P0),
+    }
+    ref = Reference(np.array([0.4, 0.8]), np.array([0.3, 0.6]), np.array([0.1, -0.2]))
+    q, qd = np.array([0.35, 0.7]), np.array([0.2, 0.5])
+    print(f"{'law':22s} {'us/evaluate':>12s}")
+    for name, law in laws.items():
+        x = law.initial_state()
+        law.evaluate(0.0, q, qd, ref, x)  # compiles (or loads) the law's entries
+        rounds = []
+        for _ in range(7):
+            t0 = time.perf_counter()
+            for _ in range(2000):
+                law.evaluate(0.0, q, qd, ref, x)
+            rounds.append((time.perf_counter() - t0) / 2000 * 1e6)
+        print(f"{name:22s} {statistics.median(rounds):12.1f}")
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--panda", action="store_true", help="the Panda's prediction-error laws")
     ap.add_argument("--cl", action="store_true", help="with --panda: concurrent learning too")
+    ap.add_argument(
+        "--python-step", action="store_true", help="us per Controller.evaluate of each law"
+    )
     a = ap.parse_args()
-    if a.panda:
+    if a.python_step:
+        python_step()
+    elif a.panda:
         panda(a.cl)
     else:
         main()

@@ -13,6 +13,7 @@ PROBES = False
 
 
 def _unbound(*args):  # pragma: no cover - never called: every bound copy replaces the slot
+    """The law slot's functions before binding (the template itself never runs): an error."""
     raise RuntimeError("the controller step template's law slot is not bound")
 
 
