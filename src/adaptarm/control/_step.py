@@ -92,9 +92,11 @@ def controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, q
     step = 0.0
     if PROBES:  # a law of the slot evaluates Psi at further points (pruned when none does)
         count, step = law_probes(q, qd, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, L)
-        points, values = law_probe_storage(L)
-        for k in range(count):  # one call site
-            regressor(points[k, 0], points[k, 1], points[k, 2], points[k, 3], geom, values[k])
+        if count > 0:  # (this law does)
+            points, values = law_probe_storage(L)
+            for k in range(count):  # one call site
+                regressor(points[k, 0], points[k, 1], points[k, 2], points[k, 3], geom,
+                          values[k])
     law_rate(q, qd, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, Psi, z, P_hat, x_f, L, tau, dz,
              dP_hat, dx_f, step)
 

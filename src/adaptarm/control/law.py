@@ -1027,14 +1027,17 @@ _SIG_RATE = (
 )
 
 
+_DIGESTS: dict[tuple[type[Law], ...], str] = {}
+
+
 def law_digest(classes: tuple[type[Law], ...]) -> str:
     """Hash of what a law set's compiled code depends on: each class's source file (or
-    source) and name, the adaptarm modules those files import (transitively), and this
-    module."""
-    from ..jit.binding import dependency_digest
-
+    source) and name, and every source file of adaptarm (read, not parsed: a change anywhere
+    in the package makes the slot anew, as it does the loops). Once per process."""
+    got = _DIGESTS.get(classes)
+    if got is not None:
+        return got
     h = hashlib.sha1()
-    files = [Path(__file__)]
     for cls in classes:
         h.update(cls.__qualname__.encode())
         try:
@@ -1042,11 +1045,27 @@ def law_digest(classes: tuple[type[Law], ...]) -> str:
         except TypeError:
             f = None
         if f and os.path.isfile(f):
-            files.append(Path(f))
+            h.update(Path(f).read_bytes())
         else:
             h.update(inspect.getsource(cls.output_rate).encode())
-    h.update(dependency_digest(files).encode())
-    return h.hexdigest()[:16]
+    h.update(_package_digest().encode())
+    got = _DIGESTS[classes] = h.hexdigest()[:16]
+    return got
+
+
+_PACKAGE: list[str] = []
+
+
+def _package_digest() -> str:
+    """Hash of every adaptarm source file (names and bytes), once per process."""
+    if not _PACKAGE:
+        root = Path(__file__).resolve().parents[1]
+        h = hashlib.sha1()
+        for f in sorted(root.rglob("*.py")):
+            h.update(str(f.relative_to(root)).encode())
+            h.update(f.read_bytes())
+        _PACKAGE.append(h.hexdigest())
+    return _PACKAGE[0]
 
 
 def _group_key(cls: type[Law]) -> tuple[Any, ...]:

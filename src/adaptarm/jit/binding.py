@@ -123,24 +123,6 @@ def kernel_sources(kernel_module: str, template: ModuleType) -> list[Path]:
     )
 
 
-def dependency_digest(files: list[Path]) -> str:
-    """Hash of ``files`` and of every adaptarm module they import, transitively: what a
-    generated module whose text names only these files' objects depends on."""
-    todo: list[Path | None] = list(files)
-    seen: dict[Path, None] = {}
-    while todo:
-        f = todo.pop()
-        if f is None or f in seen:
-            continue
-        seen[f] = None
-        todo += [_module_file(m) for m in _adaptarm_imports(f)]
-    h = hashlib.sha1()
-    for f in sorted(seen, key=str):
-        h.update(f.name.encode())
-        h.update(f.read_bytes())
-    return h.hexdigest()[:16]
-
-
 def source_digest(kernel_module: str, template: ModuleType) -> str:
     """Hash of exactly the sources ``template`` bound to ``kernel_module`` depends on
     (:func:`kernel_sources`)."""
@@ -383,7 +365,6 @@ __all__ = [
     "cache_dir",
     "kernel_sources",
     "source_digest",
-    "dependency_digest",
     "first_call",
     "generate",
     "install",
