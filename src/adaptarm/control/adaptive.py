@@ -155,7 +155,7 @@ class AdaptiveController(BuiltinLaw):
         with g_x = 0: the work's g_x slot, which only the prediction-error laws ever write."""
         n = Psi.shape[0]
         p = Psi.shape[1]
-        og = 12 * n * p + p * p + p
+        og = kn.work_offsets_jit(n, p)[3]
         kn.adaptive_law_jit(
             Psi,
             r,

@@ -425,10 +425,7 @@ def prediction_terms(
     :func:`torque_filter_rate`'s.
     """
     np_ = n * p
-    oW = 11 * np_
-    oG = 12 * np_
-    ov = oG + p * p
-    og = ov + p
+    oW, oG, ov, og, _ = work_offsets_jit(n, p)
     inv12s = 1.0 / (12.0 * step)
     for k in range(np_):
         M = work[k] - work[np_ + k]
@@ -534,8 +531,7 @@ def prediction_law(Psi, r, z, P_hat, xl, dxl, step, L, tau, dz, dP_hat):
         xl,
         dxl,
     )
-    ov = 12 * n * p + p * p
-    og = ov + p
+    _, _, ov, og, _ = work_offsets_jit(n, p)
     gx = work[og : og + p]
     if L.ls:
         # the gradient, then P_hat' = Gamma_i g over each row's block of Gamma(t) (the state)
@@ -933,6 +929,7 @@ def is_diagonal(M):
 # its mid-level functions stay separate so that compilation stays short
 _jit = numba.njit(cache=True, inline="always")
 filter_signals_jit = _jit(filter_signals)
+work_offsets_jit = _jit(work_offsets)
 dead_zone_error_jit = _jit(dead_zone_error)
 project_rate_jit = _jit(project_rate)
 clip_box_jit = _jit(clip_box)

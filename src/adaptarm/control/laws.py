@@ -379,7 +379,7 @@ class _PredictionErrorController(AdaptiveController):
         :func:`~adaptarm.control.kernels.prediction_terms` reads the evaluations."""
         n = C.A_hat_inv.shape[0]
         p = C.P_hat0.shape[0]
-        o = 12 * n * p + p * p + 2 * p  # (kernels.work_offsets)
+        o = kn.work_offsets_jit(n, p)[4]
         points = C.work[o : o + 4 * kn.N_EVALUATIONS * n].reshape((kn.N_EVALUATIONS, 4, n))
         values = C.work[: kn.N_EVALUATIONS * n * p].reshape((kn.N_EVALUATIONS, n, p))
         return points, values
