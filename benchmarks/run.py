@@ -3,6 +3,7 @@
     PYTHONPATH=src python benchmarks/run.py            # full table (about 3 minutes on 2 cores)
     PYTHONPATH=src python benchmarks/run.py --quick    # smaller sweep, fewer repeats
     PYTHONPATH=src python benchmarks/run.py --c-only   # only the table against the C loop
+    PYTHONPATH=src python benchmarks/run.py --compile  # each kernel set's first run, cold
 
 Every figure is a median over repeats and stands next to a baseline measured in the same run, so
 that ratios hold on a noisy machine. The baseline is a plain SciPy closed loop of the same
@@ -670,6 +671,118 @@ def cold_compile() -> tuple[float, float]:
     return times[0], times[1]
 
 
+#: one scenario per kernel set, each as a user first runs it (sampled at 1 kHz, compiled): the
+#: paper's arm, the arm with friction columns (examples/real_robot.toml, 90 s), a planar
+#: three-link chain, a URDF robot (the Panda, 5 s) and the Panda with a payload change
+_COMPILE_CASES = {
+    "two-link (paper.toml, sampled 5 s)": "paper",
+    "two-link + friction (real_robot.toml, 90 s)": "real_robot",
+    "planar chain (planar-3link, 5 s)": "planar",
+    "URDF (panda.toml, sampled 5 s)": "panda",
+    "URDF, payload at 2.5 s (panda.toml, 5 s)": "panda-payload",
+}
+
+_COLD_CASE = """
+import sys, time
+t0 = time.perf_counter()
+sys.path.insert(0, {bench!r})
+import adaptarm
+from run import compile_case
+scn = compile_case({case!r})
+t1 = time.perf_counter()
+res = adaptarm.simulate(scn)
+t2 = time.perf_counter()
+assert res.solver.get("engine") == "compiled", res.solver
+print(t2 - t0, t2 - t1)
+"""
+
+
+def compile_case(case: str) -> dict:
+    """The scenario of one row of :func:`bench_compile`."""
+    if case == "paper":
+        return paper(1)
+    if case == "real_robot":
+        return read_toml(REAL_ROBOT_TOML)
+    sampled = dict(mode="sampled", rate_hz=1000.0, substeps=1, duration=5.0, output_dt=0.01)
+    if case == "planar":
+        return {
+            "robot": {"model": "planar-3link"},
+            "plant": {"input_scaling": [0.6, 0.6, 0.6]},
+            "controller": {"law": "adaptive", "K": [20.0, 10.0, 3.0], "Ki": [5.0, 2.0, 1.0]},
+            "trajectory": {
+                "kind": "sines",
+                "offset": [0.2, -0.3, 0.4],
+                "amplitude": [[0.4], [0.3], [0.5]],
+                "frequency": [[0.4], [0.6], [0.9]],
+            },
+            "simulation": sampled,
+        }
+    raw = read_toml(ROOT / "examples" / "panda.toml")
+    for key in ("method", "rtol", "atol", "max_evaluations"):  # continuous-only keys
+        raw["simulation"].pop(key, None)
+    raw["simulation"].update(sampled)
+    if case == "panda-payload":
+        raw["plant"]["payload"] = {"at": 2.5, "mass": 1.0, "com": [0.0, 0.0, 0.05]}
+    return raw
+
+
+def bench_compile(with_numba_copy: bool) -> list[tuple]:
+    """Each kernel set's first compiled run in a new process with an empty cache (the whole
+    process, and the simulate call alone), then the same in a second process with that cache
+    filled; with ``with_numba_copy`` also the first run with Numba's own IR copy in its inliner
+    (``ADAPTARM_INLINE_COPY=0``), measured in turns with the default."""
+    rows = []
+    for label, case in _COMPILE_CASES.items():
+        code = _COLD_CASE.format(bench=str(ROOT / "benchmarks"), case=case)
+
+        def run(tmp, code=code, **extra):
+            env = dict(os.environ, ADAPTARM_CACHE_DIR=tmp, PYTHONPATH=str(ROOT / "src"), **extra)
+            env["NUMBA_CACHE_DIR"] = str(Path(tmp) / "nb")
+            out = subprocess.run(
+                [sys.executable, "-c", code], env=env, capture_output=True, text=True
+            )
+            if out.returncode:
+                return None, out.stderr.strip().splitlines()[-1]
+            whole, call = (float(v) for v in out.stdout.split()[-2:])
+            return (whole, call), ""
+
+        with tempfile.TemporaryDirectory() as tmp:
+            cold, err = run(tmp)
+            warm, _ = run(tmp) if cold else (None, "")
+        own = None
+        if with_numba_copy and cold:
+            with tempfile.TemporaryDirectory() as tmp:
+                own, _ = run(tmp, ADAPTARM_INLINE_COPY="0")
+        if cold is None:
+            rows.append((label, f"failed: {err}", "", "", ""))
+            continue
+        rows.append(
+            (
+                label,
+                f"{cold[0]:.1f} s ({cold[1]:.1f} s in simulate)",
+                f"{warm[0]:.2f} s" if warm else "",
+                f"{own[0]:.1f} s" if own else "",
+                "< 10 s" if case == "real_robot" else "< 20 s" if case == "panda" else "",
+            )
+        )
+    return rows
+
+
+def main_compile(with_numba_copy: bool) -> int:
+    rows = bench_compile(with_numba_copy)
+    print_table(
+        (
+            "first compiled run, new process, empty cache",
+            "whole process",
+            "second process",
+            "Numba's own IR copy",
+            "target",
+        ),
+        rows,
+    )
+    return 0 if all(not r[1].startswith("failed") for r in rows) else 1
+
+
 def print_table(head, rows):
     widths = [max(len(str(r[i])) for r in rows + [head]) for i in range(len(head))]
 
@@ -701,7 +814,17 @@ def main(argv=None) -> int:
     ap.add_argument("--sweep-runs", type=int, default=None)
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--c-only", action="store_true", help="only the table against the C loop")
+    ap.add_argument(
+        "--compile", action="store_true", help="only the cold-compile table, per kernel set"
+    )
+    ap.add_argument(
+        "--numba-copy",
+        action="store_true",
+        help="with --compile: each first run again with Numba's own IR copy in its inliner",
+    )
     args = ap.parse_args(argv)
+    if args.compile:
+        return main_compile(args.numba_copy)
     repeats, base_repeats = (5, 1) if args.quick else (15, 3)
     if args.c_only:
         return main_c(repeats)

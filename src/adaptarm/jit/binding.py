@@ -24,10 +24,12 @@ import hashlib
 import importlib
 import importlib.util
 import inspect
+import math
 import os
 import re
 import sys
 import threading
+import time
 from collections.abc import Mapping
 from pathlib import Path
 from types import ModuleType
@@ -177,9 +179,41 @@ def _compile_lock(module, dispatcher):
     with fh:
         fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
         try:
+            t0 = time.perf_counter()
             yield
+            took = time.perf_counter() - t0
+            if took > _COMPILED_AFTER and dispatcher.overloads:
+                _record_compile(took)
         finally:
             fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+
+
+#: a first call longer than this compiled (a load from Numba's disk cache takes milliseconds)
+_COMPILED_AFTER = 2.0
+
+
+def _last_compile_file() -> Path:
+    return cache_dir() / "last-compile-seconds"
+
+
+def _record_compile(seconds: float) -> None:
+    """Keep how long the last compile took here (what the next announcement quotes)."""
+    path = _last_compile_file()
+    tmp = path.with_suffix(f".{os.getpid()}.tmp")
+    with contextlib.suppress(OSError):
+        tmp.write_text(f"{seconds:.1f}\n")
+        os.replace(tmp, path)
+
+
+def _compile_estimate() -> str:
+    """What the announcement says of the compile's length: the last one here, if known."""
+    try:
+        last = float(_last_compile_file().read_text())
+    except (OSError, ValueError):
+        last = math.nan
+    if not (math.isfinite(last) and last > 0.0):
+        return "tens of seconds, once"
+    return f"the last compile here took {last:.0f} s; once"
 
 
 def _stable(name: str) -> str:
@@ -251,6 +285,9 @@ def install(modname: str, text: str, prefix: str, *, announce=None) -> ModuleTyp
     """
     if modname in sys.modules:
         return sys.modules[modname]
+    from .inline_copy import install as fast_inline_copy
+
+    fast_inline_copy()  # before anything of it compiles
     folder = cache_dir()
     try:
         folder.mkdir(parents=True, exist_ok=True)
@@ -269,7 +306,7 @@ def install(modname: str, text: str, prefix: str, *, announce=None) -> ModuleTyp
         what, target = announce
         print(
             f"adaptarm: compiling {what} for {target} (first run with these "
-            f"sources, cached in {folder})",
+            f"sources: {_compile_estimate()}; cached in {folder})",
             file=sys.stderr,
             flush=True,
         )
