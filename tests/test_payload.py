@@ -243,7 +243,8 @@ def test_mujoco_and_pinocchio_closed_loops_agree_with_a_payload():
     pytest.importorskip("mujoco")
     runs = {e: adaptarm.simulate(_double_pendulum(e)) for e in ("pinocchio", "mujoco")}
     a, b = runs["pinocchio"], runs["mujoco"]
-    assert a.solver["engine"] == b.solver["engine"] == "python"
+    # the Pinocchio plant's payload runs in the compiled loop, MuJoCo's in the Python loop
+    assert (a.solver["engine"], b.solver["engine"]) == ("compiled", "python")
     np.testing.assert_allclose(b.q, a.q, atol=1e-8)
     np.testing.assert_allclose(b.P_hat, a.P_hat, atol=1e-8)
     assert a.parameter_change_at == b.parameter_change_at == 1.0
@@ -262,18 +263,31 @@ def test_mujoco_and_pinocchio_closed_loops_agree_with_a_payload():
     assert np.abs(adaptarm.simulate(raw).q - a.q).max() > 1e-4
 
 
-def test_urdf_payload_runs_in_the_python_loop_and_says_why_not_compiled():
+@pytest.mark.parametrize("friction", [False, True])
+def test_urdf_payload_runs_compiled_and_agrees_with_the_python_loop(friction):
+    """The compiled loop's URDF plant switches to the bodies' inertias with the payload (its
+    kernels read them from the robot's geometry) and V to P' at payload.at, inside a sample
+    period: the Python loop, whose plant is Pinocchio's ABA on the model with the payload,
+    gives the same run; with friction the plant's friction columns stay as they were."""
     raw = _double_pendulum("pinocchio")
-    raw["simulation"]["duration"] = 1.2
+    raw["simulation"]["duration"] = 1.6
+    raw["plant"]["payload"]["at"] = 1.0005
+    if friction:
+        raw["plant"].update(viscous=[0.02, 0.01], coulomb=[0.01, 0.005])
     scn = load_scenario(raw)
     o = build(scn)
-    reason = supports(o.plant, o.controller, build_sensor(scn))
-    assert reason is not None
-    res = adaptarm.simulate(raw)
-    assert res.solver["engine"] == "python" and res.parameter_change_at == 1.0
-    raw["simulation"]["engine"] = "compiled"
-    with pytest.raises(ScenarioError, match="'compiled' does not apply here"):
-        adaptarm.simulate(raw)
+    assert supports(o.plant, o.controller, build_sensor(scn)) is None
+    py = adaptarm.simulate(dict(raw, simulation=dict(raw["simulation"], engine="python")))
+    cc = adaptarm.simulate(dict(raw, simulation=dict(raw["simulation"], engine="compiled")))
+    assert cc.solver["engine"] == "compiled" and py.solver["engine"] == "python"
+    assert_results_agree(cc, py)
+    assert cc.parameter_change_at == 1.0005
+    # the payload changes the motion, by far more than the engines differ
+    del raw["plant"]["payload"]
+    bare = adaptarm.simulate(dict(raw, simulation=dict(raw["simulation"], engine="compiled")))
+    t = cc.t
+    np.testing.assert_array_equal(bare.q[t <= 1.0], cc.q[t <= 1.0])
+    assert np.abs(bare.q - cc.q).max() > 1e-4
 
 
 # ------------------------------------------------------------------------------- closed loop

@@ -118,6 +118,9 @@ class PinocchioPlant(Plant):
             )
         return fm
 
+    #: the compiled loop switches to the payload's P' and inertias at payload.at (arrays())
+    payload_kernels = True
+
     def kernel_support(self) -> str | None:
         """None: the compiled loop's URDF kernels are exactly this plant's q'' (Eq. 4 with
         A, friction and armature; tests/test_urdf_kernels.py holds them to Pinocchio), which
@@ -137,10 +140,13 @@ class PinocchioPlant(Plant):
         from . import kernels as K
 
         if kernel_model is not None and kernel_model is getattr(self, "_friction_model", None):
-            return K.plant_arrays(kernel_model.parameters, self.input_scaling)
+            return K.plant_arrays(
+                kernel_model.parameters, self.input_scaling, **self._change(kernel_model)
+            )
         P = self.kernel_model.parameters
+        change = self._change(self.kernel_model)
         if not (np.any(self.viscous) or np.any(self.coulomb) or np.any(self.armature)):
-            return K.plant_arrays(P, self.input_scaling)
+            return K.plant_arrays(P, self.input_scaling, **change)
         n = self.dof
         fric = np.column_stack((self.armature, self.viscous, self.coulomb)).ravel()
         return K.plant_arrays(
@@ -149,6 +155,20 @@ class PinocchioPlant(Plant):
             fric_P=fric,
             fric_cols=np.arange(3 * n).reshape(n, 3),
             coulomb_smoothing=self.coulomb_smoothing,
+            **change,
+        )
+
+    def _change(self, kernel_model) -> dict:
+        """The payload change of the compiled loop's plant arrays: P' of ``kernel_model`` with
+        the payload, from ``payload.at`` on (none without a payload). The bodies' inertias
+        after it reach the loop's URDF kernels in their own geometry (``geom_after``)."""
+        if self.payload is None:
+            return {}
+        from ..models.payload import with_payload
+
+        return dict(
+            P_after=with_payload(kernel_model, self.payload).parameters,
+            payload_at=self.payload.at,
         )
 
     def acceleration(self, t, q, qd, tau):

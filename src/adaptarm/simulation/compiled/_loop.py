@@ -217,7 +217,7 @@ def lyapunov_value(q, r, z, P_hat, P, geom, LKi, ML, Q_inv, q_diagonal, D, eta):
 
 @njit(cache=_CACHE, nogil=True)
 def simulate_run(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, geom,
-                 PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V, QM, REF,
+                 geom_after, PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V, QM, REF,
                  metrics, ctl):
     """One sampled-data run. ``x`` (controller state [z, P_hat, x_f]) is updated in place to
     its value at the end.
@@ -258,6 +258,7 @@ def simulate_run(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, p
     if _FIXED and (n != _N or p != _P):
         raise ValueError("the kernel set's SHAPE differs from the run's joints and parameters")
     geom = workspace(geom)  # the run's own work arrays, where the kernel set has any
+    geom_after = workspace(geom_after)
     # the workspace: 33 vectors of n, 3 of p, 3 of m, 3 (n, n) matrices (empty where the loop
     # keeps all but the m-vectors in its own frame: a fixed-size kernel set)
     e = 0 if _FIXED else 1
@@ -267,13 +268,13 @@ def simulate_run(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, p
     Wnn = np.empty((3 * e, n, n))
     Psi = np.empty((n * e, p))
     return sample_loop(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps,
-                       geom, PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V,
+                       geom, geom_after, PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V,
                        QM, REF, metrics, ctl, Wn, Wp, Wm, Wnn, Psi)
 
 
 @njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE, error_model="numpy")
 def sample_loop(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, geom,
-                PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V, QM, REF, metrics,
+                geom_after, PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V, QM, REF, metrics,
                 ctl, Wn, Wp, Wm, Wnn, Psi):
     """The sample loop of :func:`simulate_run` on preallocated workspace (Wn (33, n), Wp
     (3, p), Wm (3, m), Wnn (3, n, n), Psi (n, p); with a fixed-size kernel set, all but Wm are
@@ -312,7 +313,9 @@ def sample_loop(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, pl
         x_f[j] = x[n + p + j]
     sensed = SA.enabled
     plim = PA.torque_limit
-    # a payload change: the true P (plant and V) is PA.P_after from PA.payload_at on
+    # a payload change: the true P (plant and V) is PA.P_after from PA.payload_at on, and the
+    # plant's geometry geom_after (a kernel set that reads the inertias from geom: a URDF
+    # robot's; geom itself where the geometry does not change)
     pPa, ppat = PA.P_after, PA.payload_at
     n_out = 0
     to_out = 1  # samples until the next output point
@@ -353,8 +356,10 @@ def sample_loop(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, pl
                     e_t[i] = e[i]
                     r_t[i] = r[i]
             if want_V:
-                Pv = P if t_k < ppat else pPa
-                v = lyapunov_value(q, r_t, z, P_hat, Pv, geom, LKi, ML, Q_inv, q_diag, D, eta)
+                before = t_k < ppat
+                Pv = P if before else pPa
+                gv = geom if before else geom_after
+                v = lyapunov_value(q, r_t, z, P_hat, Pv, gv, LKi, ML, Q_inv, q_diag, D, eta)
             else:
                 v = np.nan
             saturate(tau, plim, tau_s)
@@ -403,8 +408,10 @@ def sample_loop(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, pl
                 if a < bp < t_next:
                     b = bp
                     break
-            Pk = PA.P if 0.5 * (a + b) < ppat else pPa
-            ok &= rk4_hold(q, qd, tau, a, b, substeps, geom, PA, Pk, a1, a2, a3, a4, qs, vs, D,
+            before = 0.5 * (a + b) < ppat
+            Pk = PA.P if before else pPa
+            gk = geom if before else geom_after
+            ok &= rk4_hold(q, qd, tau, a, b, substeps, gk, PA, Pk, a1, a2, a3, a4, qs, vs, D,
                            Cm, G, Lw, u, w, f, rhs)
             nfev += 4 * substeps
             if b == t_next:
@@ -457,7 +464,7 @@ def _batch_member(r, e0, e2, e3, TR, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_sa
     P_r = P[r]
     st, kd, nf = simulate_run(
         q0[r], qd0[r], X_final[r], TR, Qd[u], QDd[u], QDDd[u], h, n_samples, every, substeps,
-        plant_bps, geom, _plain_plant(P_r.copy(), A[r]), _no_sensor(n), law_at(S, r),
+        plant_bps, geom, geom, _plain_plant(P_r.copy(), A[r]), _no_sensor(n), law_at(S, r),
         want_V[r], P_r, LKi[r], ML[r], Q_inv[r], store, e0, e2, e2, e2, e2, e0, e2, e3,
         metrics[r], ctl)
     status[r] = st

@@ -75,6 +75,7 @@ class RunArrays:
     plant_bps: np.ndarray
     P: np.ndarray
     geom: Any  # the kernel set's geom (a float array, or a structure of arrays)
+    geom_after: Any  # the plant's geom after a payload change (geom itself without one)
     A: np.ndarray
     law: Any
     lyap: dict[str, Any]
@@ -172,6 +173,13 @@ def pack_run(
                 "compiled engine: with a payload the true model's parameters "
                 "must be the plant's kernel parameters"
             )
+    geom = pack_geometry(ks.geometry(pm))
+    geom_after = geom
+    if payload is not None:  # the plant's own geometry with the payload (a URDF robot's
+        # kernels read the bodies' inertias from it; the analytic ones read P_after)
+        from ...models.payload import with_payload
+
+        geom_after = pack_geometry(ks.geometry(with_payload(pm, payload)))
     return RunArrays(
         loop=loop_module(ks, controller),
         q0=q0,
@@ -185,7 +193,8 @@ def pack_run(
         substeps=int(substeps),
         plant_bps=np.array(sorted(float(b) for b in plant.breakpoints), dtype=float),
         P=P,
-        geom=pack_geometry(ks.geometry(pm)),
+        geom=geom,
+        geom_after=geom_after,
         A=np.ascontiguousarray(plant.input_scaling, dtype=float),
         law=controller.arrays(),
         lyap=lyapunov_arrays(model, controller, plant.input_scaling),
@@ -236,6 +245,7 @@ def run_arrays(
         ra.substeps,
         ra.plant_bps,
         ra.geom,
+        ra.geom_after,
         ra.plant,
         ra.sensor,
         ra.law,
