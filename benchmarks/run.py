@@ -430,6 +430,38 @@ def paired(exe: Path, substeps: int, fn, rounds: int, per_round: int = 7):
     return statistics.median(ts), statistics.median(cs), statistics.median(ratios)
 
 
+def distinct_paired(exe: Path, rounds: int, per_round: int = 7):
+    """As :func:`paired`, with a new scenario for each call of ``adaptarm.simulate`` (the
+    paper's, its gain K differing by 1e-4 from every other call's, given as a dict: what an
+    optimiser or a user's own loop does), and the median of a round's calls, not their least.
+    Returns (median of the rounds' medians, median of the C times, median of the ratios)."""
+    import copy
+
+    c_once = c_loop_in_process(exe)
+    base = paper(1)
+    scenarios = []
+    for k in range(rounds * per_round + 1):
+        scn = copy.deepcopy(base)
+        scn["controller"]["K"] = [20.0 + 1e-4 * k, 20.0]
+        scenarios.append(scn)
+    adaptarm.simulate(scenarios.pop())
+    c_once(1)
+    ts, cs, ratios = [], [], []
+    for _ in range(rounds):
+        tc = min(c_once(1) for _ in range(per_round))
+        times = []
+        for _ in range(per_round):
+            scn = scenarios.pop()
+            t0 = time.perf_counter()
+            adaptarm.simulate(scn)
+            times.append(time.perf_counter() - t0)
+        t = statistics.median(times)
+        ts.append(t)
+        cs.append(tc)
+        ratios.append(t / tc)
+    return statistics.median(ts), statistics.median(cs), statistics.median(ratios)
+
+
 def _bench_c(exe: Path, tmp: Path, repeats: int) -> tuple[list, list[str], bool]:
     c = {sub: run_c_loop(exe, sub, max(21, 2 * repeats), tmp / f"grid{sub}.bin") for sub in (1, 4)}
     rows, notes, agreed = [], [], True
@@ -454,6 +486,18 @@ def _bench_c(exe: Path, tmp: Path, repeats: int) -> tuple[list, list[str], bool]
                 (
                     f"adaptarm.simulate paper 5 s @ 1 kHz, RK4 x1 ({engine}), paired "
                     f"with the C loop in one process: {repeats} rounds of min of 7",
+                    fmt(t),
+                    fmt(tc),
+                    f"{ratio:.2f}x",
+                    "<= 1.5x",
+                )
+            )
+            t, tc, ratio = distinct_paired(exe, repeats)
+            rows.append(
+                (
+                    "adaptarm.simulate of a new paper scenario each call (a dict, K differing "
+                    f"by 1e-4), paired with the C loop: {repeats} rounds, median of 7 calls "
+                    "against the least of 7 C runs",
                     fmt(t),
                     fmt(tc),
                     f"{ratio:.2f}x",

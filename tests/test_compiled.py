@@ -603,3 +603,26 @@ def test_only_a_fixed_size_kernel_set_runs_on_stack_arrays():
     assert two._FIXED and (two._N, two._P) == (2, 8)
     chain = loop_module(kernels_for(PlanarChain.example(3)))
     assert not chain._FIXED
+
+
+def test_the_compile_announcement_quotes_the_last_compile_of_its_family(tmp_path, monkeypatch):
+    from adaptarm.jit import binding
+
+    monkeypatch.setenv("ADAPTARM_CACHE_DIR", str(tmp_path))
+    loop = "adaptarm_loop_adaptarm_models_kernels_two_link_"
+    assert binding._compile_estimate(loop + "0123456789abcdef") == "tens of seconds, once"
+    binding.cache_dir().mkdir(parents=True)
+    binding._record_compile(loop + "0123456789abcdef", 23.44)
+    binding._record_compile("adaptarm_step_adaptarm_models_kernels_urdf_fedcba9876543210", 41.0)
+    # the same family under a newer digest (edited sources), another family, none
+    assert binding._compile_estimate(loop + "ffffffffffffffff") == (
+        "the last compile of it here took 23 s"
+    )
+    other = "adaptarm_loop_adaptarm_models_kernels_planar_chain_0000000000000000"
+    assert binding._compile_estimate(other) == "compiles here took up to 41 s"
+    assert not list(binding.cache_dir().glob("*.tmp"))  # written atomically
+    # a damaged record is no record
+    binding._compile_times_file().write_text("{not json")
+    assert binding._compile_estimate(loop + "ffffffffffffffff") == "tens of seconds, once"
+    binding._compile_times_file().write_text('{"x": "nan", "y": -1, "z": 1e400}')
+    assert binding._compile_estimate(other) == "tens of seconds, once"

@@ -24,6 +24,7 @@ import hashlib
 import importlib
 import importlib.util
 import inspect
+import json
 import math
 import os
 import re
@@ -183,7 +184,7 @@ def _compile_lock(module, dispatcher):
             yield
             took = time.perf_counter() - t0
             if took > _COMPILED_AFTER and dispatcher.overloads:
-                _record_compile(took)
+                _record_compile(module.__name__, took)
         finally:
             fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
 
@@ -192,28 +193,46 @@ def _compile_lock(module, dispatcher):
 _COMPILED_AFTER = 2.0
 
 
-def _last_compile_file() -> Path:
-    return cache_dir() / "last-compile-seconds"
+def _compile_times_file() -> Path:
+    return cache_dir() / "compile-seconds.json"
 
 
-def _record_compile(seconds: float) -> None:
-    """Keep how long the last compile took here (what the next announcement quotes)."""
-    path = _last_compile_file()
+def _compile_times() -> dict[str, float]:
+    try:
+        times = json.loads(_compile_times_file().read_text())
+    except (OSError, ValueError):
+        return {}
+    if not isinstance(times, dict):
+        return {}
+    return {
+        k: float(v)
+        for k, v in times.items()
+        if isinstance(v, (int, float)) and math.isfinite(v) and v > 0
+    }
+
+
+def _record_compile(module: str, seconds: float) -> None:
+    """Keep how long the first call of a generated module's function took here, compile
+    included (what the next announcement of its family quotes), written atomically."""
+    times = _compile_times()
+    times[_stable(module)] = round(seconds, 1)
+    path = _compile_times_file()
     tmp = path.with_suffix(f".{os.getpid()}.tmp")
     with contextlib.suppress(OSError):
-        tmp.write_text(f"{seconds:.1f}\n")
+        tmp.write_text(json.dumps(times, indent=0, sort_keys=True))
         os.replace(tmp, path)
 
 
-def _compile_estimate() -> str:
-    """What the announcement says of the compile's length: the last one here, if known."""
-    try:
-        last = float(_last_compile_file().read_text())
-    except (OSError, ValueError):
-        last = math.nan
-    if not (math.isfinite(last) and last > 0.0):
-        return "tens of seconds, once"
-    return f"the last compile here took {last:.0f} s; once"
+def _compile_estimate(module: str) -> str:
+    """What the announcement says of the compile's length: its family's last compile here,
+    else the longest of any known, else a rough figure."""
+    times = _compile_times()
+    own = times.get(_stable(module))
+    if own is not None:
+        return f"the last compile of it here took {own:.0f} s"
+    if times:
+        return f"compiles here took up to {max(times.values()):.0f} s"
+    return "tens of seconds, once"
 
 
 def _stable(name: str) -> str:
@@ -306,7 +325,7 @@ def install(modname: str, text: str, prefix: str, *, announce=None) -> ModuleTyp
         what, target = announce
         print(
             f"adaptarm: compiling {what} for {target} (first run with these "
-            f"sources: {_compile_estimate()}; cached in {folder})",
+            f"sources: {_compile_estimate(modname)}; cached in {folder})",
             file=sys.stderr,
             flush=True,
         )
