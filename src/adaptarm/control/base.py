@@ -210,8 +210,12 @@ class Controller:
             else:
                 base[k] = float(v)
         # the kernels' scratch: this law's own, writable
-        base["work"] = np.zeros(kn.work_size(n, p))
+        base["work"] = np.zeros(kn.work_size(n, p) + self._work_memo_size())
         return kn.LawArrays(**base)
+
+    def _work_memo_size(self) -> int:
+        """Room a law's kernels keep after their scratch in ``work`` (none by default)."""
+        return 0
 
     def arrays(self) -> kn.LawArrays:
         """The law's numbers for its kernels (computed once; the gains never change)."""

@@ -736,6 +736,87 @@ def _stack_weakest(work, xl, n, p, b0, b1, oWs, n_stack, delta, ov):
     return rank, lo, col
 
 
+def replaced_count(work, oL, ls, m, oa, ob, nu):
+    r"""How many eigenvalues below ``nu`` the information matrix has once one slot's point is
+    replaced, from the stack's eigen-decomposition F = V diag(l) V^T: in V's basis the
+    replaced matrix is diag(l) + a a^T - b b^T (a = V^T w the new point, b = V^T w_k the
+    replaced one; l_j at work[oL + j ls], a and b at work[oa:], work[ob:]), and by the
+    inertia of the Schur complements of [[D, W], [W^T, -S]] (D = diag(l) - nu I, W = [a, b],
+    S = diag(1, -1)),
+
+    .. math:: \#\{\lambda < \nu\} = \#\{l_j < \nu\} + \#neg(T) - 1,\quad
+              T = -S - W^T D^{-1} W \;(2 \times 2),
+
+    O(m) work instead of an eigenvalue search of the (m, m) matrix."""
+    neg = 0
+    s_aa = 0.0
+    s_ab = 0.0
+    s_bb = 0.0
+    for j in range(m):
+        d = work[oL + j * ls] - nu
+        if d < 0.0:
+            neg += 1
+        elif d == 0.0:
+            d = 1e-300  # nu on an eigenvalue of F: just above it
+        aj = work[oa + j]
+        bj = work[ob + j]
+        s_aa += aj * aj / d
+        s_ab += aj * bj / d
+        s_bb += bj * bj / d
+    t00 = -1.0 - s_aa
+    t11 = 1.0 - s_bb
+    det = t00 * t11 - s_ab * s_ab
+    if det < 0.0:
+        nt = 1
+    elif det > 0.0:
+        nt = 2 if t00 < 0.0 else 0
+    else:
+        nt = 1 if t00 + t11 < 0.0 else 0
+    return neg + nt - 1
+
+
+def replaced_floor(work, oL, ls, m, oa, ob, below, delta):
+    """The smallest eigenvalue above ``delta`` of :func:`replaced_count`'s matrix, of which
+    ``below`` lie below delta: bisection on the count, geometric in (delta, an upper bound of
+    every eigenvalue), to 1e-14 relative."""
+    hi = 0.0
+    for j in range(m):
+        hi = max(hi, work[oL + j * ls])
+    for j in range(m):
+        hi += work[oa + j] ** 2  # diag(l) + a a^T - b b^T <= (max l + |a|^2) I
+    hi = hi * (1.0 + 1e-9) + delta
+    lo = delta  # count(lo) <= below < below + 1 <= count(hi) = m
+    for _ in range(200):
+        mid = math.sqrt(lo * hi)
+        if not lo < mid < hi:
+            break
+        if replaced_count_jit(work, oL, ls, m, oa, ob, mid) > below:
+            hi = mid
+        else:
+            lo = mid
+        if hi - lo <= 1e-14 * hi:
+            break
+    return hi
+
+
+def replaced_rank_floor(work, oL, ls, m, oa, ob, delta):
+    """(rank, smallest eigenvalue above ``delta``) of :func:`replaced_count`'s matrix, as
+    :func:`rank_and_floor` gives them for a matrix itself: the rank counts the eigenvalues
+    above delta (0, inf if none)."""
+    below = replaced_count_jit(work, oL, ls, m, oa, ob, delta)
+    if below >= m:
+        return 0, math.inf
+    return m - below, replaced_floor_jit(work, oL, ls, m, oa, ob, below, delta)
+
+
+def stack_memo_size(block_sizes, n_stack: int) -> int:
+    """Room after ``work``'s scratch (:func:`work_size`) for concurrent learning's memo of
+    each row's stack eigen-decomposition (:func:`record_stack`): per row of block size m, a
+    flag, m eigenvalues, the (m, m) eigenvectors, the stack's block as it was (m n_stack) and
+    its projections on the eigenvectors (m n_stack)."""
+    return sum(1 + m + m * m + 2 * m * n_stack for m in block_sizes)
+
+
 def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
     r"""The history stack's recording rule (Chowdhary & Johnson 2011), row by row, in place.
 
@@ -754,6 +835,11 @@ def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
     from above, so a slot whose bound (plus 1e-12 of the trace, far above the eigenvalue
     search's rounding) does not clear the current best cannot clear it: the rule picks the
     same slot as the full search.
+
+    Each slot's replacement is evaluated from one eigen-decomposition of the stack's
+    information (:func:`replaced_rank_floor`: O(m) per count of eigenvalues below a value,
+    instead of an eigenvalue search of the replaced matrix per slot); where the scratch is too
+    small for it, by an eigenvalue search per slot.
     """
     np_ = n * p
     oW = 11 * np_
@@ -762,6 +848,7 @@ def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
     ol = oc + n
     oWs = ol + n
     oYs = oWs + n_stack * p
+    oC = 12 * np_ + p * p + 2 * p + 44 * n  # after the scratch of work_size: the rows' memos
     for i in range(n):
         b0 = int(rows[i])
         b1 = int(rows[i + 1])
@@ -794,15 +881,80 @@ def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
             delta = 1e-9 * tr
             m = b1 - b0
             # scratch beside the (m, m) slot: the regressor evaluations' part of work, free
-            # once W is formed: eigenvectors (m m), then (v . w_k)^2 per slot
+            # once W is formed: eigenvectors (m m), a = V^T w, b = V^T w_k (m each), then
+            # (v . w_k)^2 per slot
             ov = 0
-            od = m * m
-            prune = od + n_stack <= 11 * np_
-            if prune:
-                rank, best, col = _stack_weakest_jit(
-                    work, xl, n, p, b0, b1, oWs, n_stack, delta, ov
-                )
+            oa = m * m
+            ob = oa + m
+            od = ob + m
+            fast = od + n_stack <= 11 * np_
+            prune = False
+            oL = 12 * np_  # the stack's eigenvalues: on the (m, m) slot's diagonal, or memo's
+            ls = m + 1
+            oV = ov
+            oB = -1
+            if fast:
+                # the row's memo of its stack's eigen-decomposition, after the scratch (where
+                # the law's work has room for it: stack_memo_size): used while the stack is
+                # what it was made from, to the bit
+                om = oC
+                for i2 in range(i):
+                    m2 = int(rows[i2 + 1]) - int(rows[i2])
+                    om += 1 + m2 + m2 * m2 + 2 * m2 * n_stack
+                memo = om + 1 + m + m * m + 2 * m * n_stack <= work.shape[0]
+                if memo:
+                    oV = om + 1 + m
+                    oS = oV + m * m
+                    oB = oS + m * n_stack
+                    valid = work[om] == 1.0
+                    for k in range(n_stack):
+                        if not valid:
+                            break
+                        base = oWs + k * p + b0
+                        for a in range(m):
+                            if work[oS + k * m + a] != xl[base + a]:
+                                valid = False
+                                break
+                    if not valid:
+                        _stack_weakest_jit(work, xl, n, p, b0, b1, oWs, n_stack, delta, ov)
+                        for a in range(m):
+                            work[om + 1 + a] = work[oL + a * ls]
+                        for a in range(m * m):
+                            work[oV + a] = work[ov + a]
+                        for k in range(n_stack):
+                            base = oWs + k * p + b0
+                            for a in range(m):
+                                work[oS + k * m + a] = xl[base + a]
+                            for c in range(m):
+                                acc = 0.0
+                                for a in range(m):
+                                    acc += work[oV + a * m + c] * xl[base + a]
+                                work[oB + k * m + c] = acc
+                        work[om] = 1.0
+                    oL = om + 1
+                    ls = 1
+                    # rank, smallest eigenvalue above delta and its column, as
+                    # _stack_weakest gives them (delta is this candidate's)
+                    rank = 0
+                    best = math.inf
+                    col = 0
+                    for a in range(m):
+                        v = work[oL + a]
+                        if v > delta:
+                            rank += 1
+                            if v < best:
+                                best = v
+                                col = a
+                else:
+                    rank, best, col = _stack_weakest_jit(
+                        work, xl, n, p, b0, b1, oWs, n_stack, delta, ov
+                    )
                 prune = rank == m
+                for c in range(m):
+                    acc = 0.0
+                    for a in range(m):
+                        acc += work[oV + a * m + c] * work[oW + i * p + b0 + a]
+                    work[oa + c] = acc
             else:
                 rank, best = _stack_information_jit(
                     work, xl, n, p, i, b0, b1, oWs, n_stack, -1, False, delta
@@ -813,24 +965,47 @@ def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
             margin = 1e-12 * tr
             if prune:
                 for a in range(m):
-                    va = work[ov + a * m + col]
+                    va = work[oV + a * m + col]
                     vv += va * va
                     dc += va * work[oW + i * p + b0 + a]
                 dc = dc * dc
                 for k in range(n_stack):
-                    base = oWs + k * p + b0
-                    d = 0.0
-                    for a in range(m):
-                        d += work[ov + a * m + col] * xl[base + a]
+                    if oB >= 0:
+                        d = work[oB + k * m + col]
+                    else:
+                        base = oWs + k * p + b0
+                        d = 0.0
+                        for a in range(m):
+                            d += work[oV + a * m + col] * xl[base + a]
                     work[od + k] = d * d
                     vF += d * d
             slot = -1
             for k in range(n_stack):
                 if prune and (vF - work[od + k] + dc) / vv + margin <= best * (1.0 + 1e-6) + delta:
                     continue
-                rk, v = _stack_information_jit(
-                    work, xl, n, p, i, b0, b1, oWs, n_stack, k, True, delta
-                )
+                if fast:
+                    if oB >= 0:
+                        obk = oB + k * m
+                    else:
+                        obk = ob
+                        base = oWs + k * p + b0
+                        for c in range(m):
+                            acc = 0.0
+                            for a in range(m):
+                                acc += work[oV + a * m + c] * xl[base + a]
+                            work[ob + c] = acc
+                    below = replaced_count_jit(work, oL, ls, m, oa, obk, delta)
+                    rk = m - below
+                    if rk < rank or rk == 0:
+                        continue
+                    bar = best * (1.0 + 1e-6) + delta
+                    if rk == rank and replaced_count_jit(work, oL, ls, m, oa, obk, bar) > below:
+                        continue  # its smallest eigenvalue above delta is below the bar
+                    v = replaced_floor_jit(work, oL, ls, m, oa, obk, below, delta)
+                else:
+                    rk, v = _stack_information_jit(
+                        work, xl, n, p, i, b0, b1, oWs, n_stack, k, True, delta
+                    )
                 if rk > rank or (rk == rank and v > best * (1.0 + 1e-6) + delta):
                     rank = rk
                     best = v
@@ -947,6 +1122,9 @@ sym_min_eig_jit = numba.njit(cache=True)(sym_min_eig)
 rank_and_floor_jit = numba.njit(cache=True)(rank_and_floor)
 _stack_information_jit = numba.njit(cache=True)(_stack_information)
 _stack_weakest_jit = numba.njit(cache=True)(_stack_weakest)
+replaced_count_jit = numba.njit(cache=True)(replaced_count)
+replaced_floor_jit = numba.njit(cache=True)(replaced_floor)
+replaced_rank_floor_jit = numba.njit(cache=True)(replaced_rank_floor)
 record_stack_jit = numba.njit(cache=True)(record_stack)
 prediction_terms_jit = numba.njit(cache=True)(prediction_terms)
 prediction_law_jit = numba.njit(cache=True)(prediction_law)

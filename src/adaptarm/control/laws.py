@@ -662,6 +662,11 @@ class ConcurrentLearningController(_PredictionErrorController):
     def _law_fields(self) -> dict:
         return {"n_stack": self.stack_size, "record_tol": self.record_tol}
 
+    def _work_memo_size(self) -> int:
+        # each row's memo of its stack's eigen-decomposition (kernels.record_stack)
+        sizes = [b.stop - b.start for b in self.model.blocks]
+        return kn.stack_memo_size(sizes, self.stack_size)
+
     def stack(self, x):
         """(counts (n,), W_k (stack_size, n, p), A_hat tau_f,k (stack_size, n)) of a state x
         (W_k row i zero outside its block)."""
@@ -693,12 +698,18 @@ class ConcurrentLearningController(_PredictionErrorController):
         W = xl[:, o : o + s * p].reshape(N, s, p)
         out = np.empty((N, n))
         for i, b in enumerate(self.model.blocks):
-            w = W[:, :, b]
+            # the stack changes at few of the output points: each distinct stack once
+            w_all = W[:, :, b]
+            starts = np.flatnonzero(
+                np.concatenate(([True], np.any(w_all[1:] != w_all[:-1], axis=(1, 2))))
+            )
+            w = w_all[starts]
             nu = 1.0 / (1.0 + np.einsum("tka,tka->tk", w, w))
             info = np.einsum("tk,tka,tkb->tab", nu, w, w)
             Lc = np.linalg.cholesky(self.Gamma[b, b])
             M = np.einsum("ab,tbc,cd->tad", Lc.T, info, Lc)
-            out[:, i] = self.kappa * np.linalg.eigvalsh(M)[:, 0]
+            rate = self.kappa * np.linalg.eigvalsh(M)[:, 0]
+            out[:, i] = np.repeat(rate, np.diff(np.append(starts, N)))
         if t is None or N < 2:
             claim = np.zeros((N, n), bool)
         else:
