@@ -3,9 +3,9 @@
 Runs 8 s of the four-move waypoint sequence of examples/laws.toml (8000 samples) per law after
 a warm-up run and prints the best of five wall times, in ms per run and us per sample.
 
-With ``--panda``: 5 s of the standard suite's Panda run (1 kHz, 5000 samples, its gains) per
-prediction-error law through ``adaptarm.simulate`` (compiled loop; a warm-up run first, then
-the best of three; concurrent learning only with ``--cl``, it takes minutes).
+With ``--panda``: 5 s of the standard suite's Panda run (1 kHz, 5000 samples, its gains) for
+the paper's law and each prediction-error law through ``adaptarm.simulate`` (compiled loop; a
+warm-up run first, then the best of three).
 
 With ``--python-step``: the cost of one ``Controller.evaluate`` (what the continuous engine and
 the Python sampled loop call at every evaluation: the signals, the model's regressor and the
@@ -95,7 +95,7 @@ PANDA = {
 }
 
 
-def panda(with_cl: bool) -> None:
+def panda() -> None:
     import adaptarm
 
     laws = [
@@ -103,8 +103,7 @@ def panda(with_cl: bool) -> None:
         ("composite (gradient)", {"law": "composite", "least_squares": False}),
         ("composite (LS)", {"law": "composite", "least_squares": True}),
     ]
-    if with_cl:
-        laws.append(("concurrent-learning", {"law": "concurrent-learning"}))
+    laws.append(("concurrent-learning", {"law": "concurrent-learning"}))
     print(f"{'Panda, 5 s at 1 kHz':22s} {'s / run':>9s} {'us / sample':>12s}")
     for name, keys in laws:
         scn = copy.deepcopy(PANDA)
@@ -113,7 +112,7 @@ def panda(with_cl: bool) -> None:
             warnings.simplefilter("ignore")
             adaptarm.simulate(scn)
             best = np.inf
-            for _ in range(1 if with_cl and keys["law"] == "concurrent-learning" else 3):
+            for _ in range(3):
                 t0 = time.perf_counter()
                 adaptarm.simulate(scn)
                 best = min(best, time.perf_counter() - t0)
@@ -154,7 +153,6 @@ def python_step() -> None:
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--panda", action="store_true", help="the Panda's prediction-error laws")
-    ap.add_argument("--cl", action="store_true", help="with --panda: concurrent learning too")
     ap.add_argument(
         "--python-step", action="store_true", help="us per Controller.evaluate of each law"
     )
@@ -162,6 +160,6 @@ if __name__ == "__main__":
     if a.python_step:
         python_step()
     elif a.panda:
-        panda(a.cl)
+        panda()
     else:
         main()

@@ -389,10 +389,10 @@ def test_standard_suite_validates_every_enabled_cell():
         "payload",
     }
     assert spec.skipped == {"laws": [], "conditions": []}
-    # every robot runs every law but concurrent learning on the Panda (minutes per run there)
+    # every robot runs every law, the Panda concurrent learning too
     for rob in spec.robots:
         ran = {r.law for r in spec.runs if r.robot == rob}
-        assert ran == set(spec.laws) - ({"concurrent-learning"} if rob == "panda" else set())
+        assert ran == set(spec.laws)
     # composite adaptation with its least-squares gain on every robot, the Panda included
     comp = [r for r in spec.runs if r.law == "composite"]
     assert {r.robot for r in comp} == set(spec.robots)

@@ -1194,12 +1194,48 @@ def test_concurrent_full_stack():
     assert outcomes == {True, False}
 
 
+def test_replaced_stack_rank_and_floor_match_numpy_eigenvalues():
+    """kernels.replaced_rank_floor, from the stack's eigen-decomposition and the counts of its
+    2x2 Schur complement, against NumPy's eigenvalues of the replaced information
+    F - w_k w_k^T + w w^T: the same rank (eigenvalues above 1e-9 of the trace) and smallest
+    eigenvalue above it to 1e-12 of the trace, on random stacks, rank-deficient ones too."""
+    rng = np.random.default_rng(11)
+    for trial in range(300):
+        m = int(rng.integers(1, 12))
+        s = int(rng.integers(1, 2 * m + 2))
+        Ws = rng.normal(size=(s, m))
+        if trial % 3 == 0:  # points in a subspace
+            r = int(rng.integers(1, m + 1))
+            Ws = Ws[:, :r] @ rng.normal(size=(r, m))
+        w = rng.normal(size=m) * rng.uniform(0.1, 3.0)
+        F = Ws.T @ Ws
+        lam, V = np.linalg.eigh(F)
+        k = int(rng.integers(s))
+        ev = np.linalg.eigvalsh(F - np.outer(Ws[k], Ws[k]) + np.outer(w, w))
+        tr = np.trace(F) + w @ w
+        delta = 1e-9 * tr
+        work = np.zeros(m * m + 2 * m)
+        work[0 : m * m : m + 1] = lam  # on a diagonal, as record_stack leaves them
+        work[m * m : m * m + m] = V.T @ w
+        work[m * m + m :] = V.T @ Ws[k]
+        rank, floor = kn.replaced_rank_floor_jit(work, 0, m + 1, m, m * m, m * m + m, delta)
+        assert rank == (ev > delta).sum(), trial
+        if rank:
+            assert floor == pytest.approx(ev[ev > delta].min(), abs=1e-12 * tr), trial
+        else:
+            assert floor == np.inf
+
+
+@pytest.mark.parametrize("memo", [False, True])
 @pytest.mark.parametrize("name", ["two-link", "chain3"])
-def test_recording_search_skips_only_slots_that_cannot_win(name):
+def test_recording_search_skips_only_slots_that_cannot_win(name, memo):
     """The recording rule's search skips, on a stack of full rank, the slots whose Rayleigh
-    bound cannot clear the best so far: on random full stacks (rank-deficient ones too) and
-    candidates small and large, the kernel picks the slot of the full search (stack_choice)
-    or drops the candidate as it does (every outcome met)."""
+    bound cannot clear the best so far, and judges the others from the stack's one
+    eigen-decomposition: on random full stacks (rank-deficient ones too) and candidates small
+    and large, the kernel picks the slot of the full search (stack_choice) or drops the
+    candidate as it does (every outcome met). With room for the memo of that decomposition
+    (kept in work from one call to the next, so that each trial meets the memo of another
+    stack first, then its own), the same."""
     model = MODELS[name]
     n, p, s = model.dof, model.n_parameters, 12
     rng = np.random.default_rng(7)
@@ -1208,9 +1244,12 @@ def test_recording_search_skips_only_slots_that_cannot_win(name):
     oc = n * p + n
     oWs = oc + 2 * n
     outcomes = set()
+    sizes = [b.stop - b.start for b in model.blocks]
+    extra = kn.stack_memo_size(sizes, s) if memo else 0
+    kept = np.zeros(kn.work_size(n, p) + extra)
     for trial in range(60):
         xl = np.zeros(kn.concurrent_state_size(n, p, s))
-        work = np.zeros(kn.work_size(n, p))
+        work = kept if memo else np.zeros(kn.work_size(n, p))
         Ws = np.zeros((s, p))
         cand = np.zeros((n, p))
         for i, b in enumerate(model.blocks):
@@ -1224,6 +1263,12 @@ def test_recording_search_skips_only_slots_that_cannot_win(name):
             cand[i, b] = (0.3, 1.0, 3.0)[trial % 3] * rng.normal(size=m)
         xl[oc : oc + n] = s
         xl[oWs : oWs + s * p] = Ws.ravel()
+        if memo:  # a first candidate that changes nothing (a multiple of a recorded point)
+            other = xl.copy()
+            work[oW : oW + n * p] = 0.0
+            for i, b in enumerate(model.blocks):
+                work[oW + i * p + b.start : oW + i * p + b.stop] = 1e-3 * Ws[0, b]
+            kn.record_stack_jit(work, n, p, s, 1e-9, rows, np.ones(n), other)
         work[oW : oW + n * p] = cand.ravel()
         kn.record_stack_jit(work, n, p, s, 1e-9, rows, np.ones(n), xl)
         got = xl[oWs : oWs + s * p].reshape(s, p)
