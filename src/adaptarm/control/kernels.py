@@ -738,11 +738,12 @@ def _stack_weakest(work, xl, n, p, b0, b1, oWs, n_stack, delta, ov):
 
 def replaced_count(work, oL, ls, m, oa, ob, nu):
     r"""How many eigenvalues below ``nu`` the information matrix has once one slot's point is
-    replaced, from the stack's eigen-decomposition F = V diag(l) V^T: in V's basis the
-    replaced matrix is diag(l) + a a^T - b b^T (a = V^T w the new point, b = V^T w_k the
-    replaced one; l_j at work[oL + j ls], a and b at work[oa:], work[ob:]), and by the
-    inertia of the Schur complements of [[D, W], [W^T, -S]] (D = diag(l) - nu I, W = [a, b],
-    S = diag(1, -1)),
+    replaced.
+
+    From the stack's eigen-decomposition F = V diag(l) V^T: in V's basis the replaced matrix
+    is diag(l) + a a^T - b b^T (a = V^T w the new point, b = V^T w_k the replaced one; l_j at
+    work[oL + j ls], a and b at work[oa:], work[ob:]), and by the inertia of the Schur
+    complements of [[D, W], [W^T, -S]] (D = diag(l) - nu I, W = [a, b], S = diag(1, -1)),
 
     .. math:: \#\{\lambda < \nu\} = \#\{l_j < \nu\} + \#neg(T) - 1,\quad
               T = -S - W^T D^{-1} W \;(2 \times 2),
