@@ -709,7 +709,8 @@ class ConcurrentLearningController(_PredictionErrorController):
             Lc = np.linalg.cholesky(self.Gamma[b, b])
             M = np.einsum("ab,tbc,cd->tad", Lc.T, info, Lc)
             rate = self.kappa * np.linalg.eigvalsh(M)[:, 0]
-            out[:, i] = np.repeat(rate, np.diff(np.append(starts, N)))
+            ends = [*starts[1:].tolist(), N]
+            out[:, i] = np.repeat(rate, [e - a for a, e in zip(starts.tolist(), ends, strict=True)])
         if t is None or N < 2:
             claim = np.zeros((N, n), bool)
         else:
