@@ -810,6 +810,16 @@ def replaced_rank_floor(work, oL, ls, m, oa, ob, delta):
     return m - below, replaced_floor_jit(work, oL, ls, m, oa, ob, below, delta)
 
 
+def project_eigvecs(V, oV, m, x, ox, out, oo):
+    """out[oo + c] = sum_a V[oV + a m + c] x[ox + a] for c < m: the coordinates V^T x of the
+    m-vector at x[ox:] in the columns of the (m, m) eigenvector matrix at V[oV:]."""
+    for c in range(m):
+        acc = 0.0
+        for a in range(m):
+            acc += V[oV + a * m + c] * x[ox + a]
+        out[oo + c] = acc
+
+
 def stack_memo_size(block_sizes, n_stack: int) -> int:
     """Room after ``work``'s scratch (:func:`work_size`) for concurrent learning's memo of
     each row's stack eigen-decomposition (:func:`record_stack`): per row of block size m, a
@@ -926,11 +936,7 @@ def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
                             base = oWs + k * p + b0
                             for a in range(m):
                                 work[oS + k * m + a] = xl[base + a]
-                            for c in range(m):
-                                acc = 0.0
-                                for a in range(m):
-                                    acc += work[oV + a * m + c] * xl[base + a]
-                                work[oB + k * m + c] = acc
+                            project_eigvecs_jit(work, oV, m, xl, base, work, oB + k * m)
                         work[om] = 1.0
                     oL = om + 1
                     ls = 1
@@ -951,11 +957,7 @@ def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
                         work, xl, n, p, b0, b1, oWs, n_stack, delta, ov
                     )
                 prune = rank == m
-                for c in range(m):
-                    acc = 0.0
-                    for a in range(m):
-                        acc += work[oV + a * m + c] * work[oW + i * p + b0 + a]
-                    work[oa + c] = acc
+                project_eigvecs_jit(work, oV, m, work, oW + i * p + b0, work, oa)
             else:
                 rank, best = _stack_information_jit(
                     work, xl, n, p, i, b0, b1, oWs, n_stack, -1, False, delta
@@ -989,12 +991,7 @@ def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
                         obk = oB + k * m
                     else:
                         obk = ob
-                        base = oWs + k * p + b0
-                        for c in range(m):
-                            acc = 0.0
-                            for a in range(m):
-                                acc += work[oV + a * m + c] * xl[base + a]
-                            work[ob + c] = acc
+                        project_eigvecs_jit(work, oV, m, xl, oWs + k * p + b0, work, ob)
                     below = replaced_count_jit(work, oL, ls, m, oa, obk, delta)
                     rk = m - below
                     if rk < rank or rk == 0:
@@ -1114,6 +1111,7 @@ ct_acceleration_jit = _jit(ct_acceleration)
 computed_torque_jit = _jit(computed_torque)
 pd_gravity_jit = _jit(pd_gravity)
 momentum_probes_jit = _jit(momentum_probes)
+project_eigvecs_jit = _jit(project_eigvecs)
 torque_filter_rate_jit = _jit(torque_filter_rate)
 # mid-level (not inlined: compiled once, called by the inlined ones)
 jacobi_rotations_jit = numba.njit(cache=True)(jacobi_rotations)

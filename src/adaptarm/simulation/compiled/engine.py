@@ -162,6 +162,8 @@ def pack_run(
     pa = plant.arrays(pm)
     P = np.ascontiguousarray(model.parameters, dtype=float)
     payload = getattr(plant, "payload", None)
+    geom = pack_geometry(ks.geometry(pm))
+    geom_after = geom
     if payload is not None:  # V reads the plant's P and P_after: one layout for both
         from ...models.payload import with_payload
 
@@ -173,12 +175,8 @@ def pack_run(
                 "compiled engine: with a payload the true model's parameters "
                 "must be the plant's kernel parameters"
             )
-    geom = pack_geometry(ks.geometry(pm))
-    geom_after = geom
-    if payload is not None:  # the plant's own geometry with the payload (a URDF robot's
-        # kernels read the bodies' inertias from it; the analytic ones read P_after)
-        from ...models.payload import with_payload
-
+        # the plant's own geometry with the payload (a URDF robot's kernels read the bodies'
+        # inertias from it; the analytic ones read P_after)
         geom_after = pack_geometry(ks.geometry(with_payload(pm, payload)))
     return RunArrays(
         loop=loop_module(ks, controller),
