@@ -89,7 +89,8 @@ _PLANAR = dict(
     trajectory={"q0": [0.0] * 3, "qf": [0.5] * 3, "tf": 1.0},
 )
 
-# two halves of about equal compile time (worker gw0 starts at the first, gw1 at the second)
+# two halves of about equal compile time (worker gw0 starts at the first, gw1 at the second);
+# each item the first run of a loop (a kernel set and a law set) or of a batch
 _WARM = [
     _warm_simulate("paper.toml"),
     _warm_batch(False),
@@ -109,10 +110,14 @@ _WARM = [
         ),
     ),
     _warm_realtime,
+    # the loop of the laws that probe (composite adaptation, concurrent learning), on the
+    # models the tests run them on
+    _warm_simulate("laws.toml"),
     _warm_simulate("ur5.toml", plant={"engine": "pinocchio"}, controller={"friction": False}),
     _warm_batch(True),
     _warm_simulate(None, **_PLANAR),
     _warm_batch_urdf,
+    _warm_simulate(None, **dict(_PLANAR, controller={"law": "composite", "K": 5.0, "gamma": 1.0})),
 ]
 
 

@@ -13,7 +13,8 @@ import pytest
 
 import adaptarm
 from adaptarm.control import _step
-from adaptarm.control.catalogue import BUILTIN_LAWS, CATALOGUE
+from adaptarm.control.adaptive import AdaptiveController
+from adaptarm.control.catalogue import BUILTIN_LAW_SETS, BUILTIN_LAWS, CATALOGUE
 from adaptarm.control.law import (
     BuiltinLaw,
     Law,
@@ -21,6 +22,7 @@ from adaptarm.control.law import (
     _groups,
     check_declaration,
     law_class,
+    slot_module,
     slot_source,
 )
 from adaptarm.models import get_model
@@ -170,6 +172,35 @@ def test_the_built_in_laws_are_laws_of_the_interface():
     # in each of law_point, law_probes and law_rate: three conditions (one of two codes), the
     # paper's law the last branch
     assert src.count("C.law ==") == 3 * 4 and src.count("    else:") == 3
+
+
+def test_the_built_in_laws_that_probe_compile_in_a_loop_of_their_own():
+    """The built-in laws are two law sets, each its own slot and loop: the laws that probe
+    (composite adaptation, concurrent learning) and the others, the paper's law first (the
+    default branch; None's set); a run compiles its own set's branches only."""
+    from adaptarm.control.compiled import law_slot, step_module
+    from adaptarm.control.laws import CompositeController, ConcurrentLearningController
+    from adaptarm.models.kernels import kernels_for
+    from adaptarm.simulation.compiled.engine import loop_module
+
+    tracking, probing = BUILTIN_LAW_SETS
+    assert set(tracking) | set(probing) == set(BUILTIN_LAWS) and not set(tracking) & set(probing)
+    assert tracking[0] is AdaptiveController and not any(cls.probes for cls in tracking)
+    assert set(probing) == {CompositeController, ConcurrentLearningController}
+    for cls in BUILTIN_LAWS:
+        assert cls.law_set() == (probing if cls.probes else tracking)
+    assert law_slot(None) == law_slot(AdaptiveController) == (slot_module(tracking).__name__, "")
+    name, tag = law_slot(ConcurrentLearningController)
+    assert name == slot_module(probing).__name__ and tag
+    assert slot_module(tracking).PROBES is False and slot_module(probing).PROBES is True
+    # the two sets' loops and steps differ
+    ks = kernels_for(get_model("two-link-paper"))
+    assert [codes for codes, _ in _groups(tracking)] == [(0,), (1,), (2,)]
+    assert [codes for codes, _ in _groups(probing)] == [(3, 4)]
+    assert "C.law ==" not in slot_source(probing)  # (one branch: no choice to make)
+    loops = {loop_module(ks, cls).__name__ for cls in BUILTIN_LAWS}
+    steps = {step_module(ks, announce=False, law=cls).__name__ for cls in BUILTIN_LAWS}
+    assert len(loops) == len(steps) == 2
 
 
 def test_the_step_template_names_no_law():

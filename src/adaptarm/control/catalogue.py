@@ -195,6 +195,15 @@ LAWS = tuple(CATALOGUE)
 BUILTIN_LAWS: tuple[type[BuiltinLaw], ...] = tuple(
     dict.fromkeys(law.cls for law in CATALOGUE.values())
 )
+#: the built-in laws as their law sets, each compiled in a slot (and so a loop) of its own, so
+#: that a run compiles the branches of its own set only: the laws that evaluate the regressor
+#: at probes (composite adaptation, concurrent learning; their branch is half the compile
+#: time of a loop that carries every built-in law) apart from the others (the paper's law, the
+#: first of the first set, is that set's default branch)
+BUILTIN_LAW_SETS: tuple[tuple[type[BuiltinLaw], ...], ...] = (
+    tuple(cls for cls in BUILTIN_LAWS if not cls.probes),
+    tuple(cls for cls in BUILTIN_LAWS if cls.probes),
+)
 #: the laws with gradient adaptation of P_hat: they take gamma and the robust options
 GRADIENT_LAWS = tuple(name for name, law in CATALOGUE.items() if "gamma" in law.keys)
 

@@ -15,15 +15,20 @@ from ..models.kernels import KernelSet, kernels_for
 def law_slot(law) -> tuple[str, str]:
     """(the law slot's module, the tag of the modules bound to it) of a controller or law
     class: a law of the :class:`adaptarm.control.Law` interface has a generated slot of its
-    own (:func:`adaptarm.control.law.slot_module`), tagged with its name and digest; the
-    built-in laws (and None) share one, the built-in law set's, untagged."""
-    from .catalogue import BUILTIN_LAWS
+    own (:func:`adaptarm.control.law.slot_module`), tagged with its name and digest; a built-in
+    law has its set's (:data:`adaptarm.control.catalogue.BUILTIN_LAW_SETS`), the first set's
+    (that of None and of the controllers outside the Law interface) untagged, the others tagged
+    as a law's."""
+    from .catalogue import BUILTIN_LAW_SETS
     from .law import Law, slot_module
 
     cls = law if isinstance(law, type) else type(law)
-    if law is None or not issubclass(cls, Law) or cls.builtin:
-        return slot_module(BUILTIN_LAWS).__name__, ""
-    mod = slot_module(cls.law_set())
+    if law is None or not issubclass(cls, Law):
+        return slot_module(BUILTIN_LAW_SETS[0]).__name__, ""
+    classes = cls.law_set()
+    mod = slot_module(classes)
+    if classes == BUILTIN_LAW_SETS[0]:
+        return mod.__name__, ""
     return mod.__name__, mod.__name__.removeprefix("adaptarm_law_")
 
 

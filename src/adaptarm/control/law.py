@@ -640,9 +640,11 @@ class BuiltinLaw(Law):
 
     @classmethod
     def law_set(cls) -> tuple[type[Law], ...]:
-        from .catalogue import BUILTIN_LAWS
+        """Its set of :data:`adaptarm.control.catalogue.BUILTIN_LAW_SETS`: the built-in laws
+        that probe, or the others."""
+        from .catalogue import BUILTIN_LAW_SETS
 
-        return BUILTIN_LAWS
+        return BUILTIN_LAW_SETS[1 if cls.probes else 0]
 
     @property
     def part_slices(self) -> dict[str, tuple[slice, tuple[int, ...]]]:  # type: ignore[override]

@@ -42,7 +42,14 @@ def loop_module(kernels: KernelSet | str, law=None):
     tag = law_slot(law)[1]
     what = "the closed loop"
     if tag:
-        what += f" of law {(law if isinstance(law, type) else type(law)).__qualname__}"
+        from ...control.law import Law
+
+        cls = law if isinstance(law, type) else type(law)
+        assert issubclass(cls, Law)  # (a tag: a law of the interface)
+        if cls.builtin:  # a built-in law set's loop (not the first set's)
+            what += " of laws " + ", ".join(dict.fromkeys(str(c.name) for c in cls.law_set()))
+        else:
+            what += f" of law {cls.__qualname__}"
     return bind(_loop, kernels, "loop", extra={"STEP": step.__name__}, tag=tag, announce=what)
 
 
