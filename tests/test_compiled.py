@@ -412,7 +412,9 @@ def test_loop_module_name_follows_the_sources(tmp_path):
 
     kernels = "adaptarm.models.kernels_two_link"
     mod = loop_module(kernels)
-    assert mod.__name__.endswith(source_digest(kernels, _loop))
+    assert mod.__name__.startswith("adaptarm_loop_adaptarm_models_kernels_two_link_")
+    # its digest: the loop's own sources, then its bound step's line (the step's digest)
+    assert not mod.__name__.endswith(source_digest(kernels, _loop))
     assert mod.simulate_run._cache.__class__.__name__ != "NullCache"
 
     pkg = tmp_path / "src" / "adaptarm"
@@ -452,6 +454,13 @@ def test_loop_module_name_follows_the_sources(tmp_path):
     model_src.write_text(model_src.read_text() + "\n# edited\n")
     after_model = name_in_copy()
     assert len({mod.__name__, after_kernel, after_model}) == 3
+    # an edit of a built-in law's file, which the loop's own sources do not import: its step
+    # (bound to the law slot) is new, and so the loop is
+    laws_src = pkg / "control" / "laws.py"
+    laws_src.write_text(laws_src.read_text() + "\n# edited\n")
+    after_law = name_in_copy()
+    assert len({mod.__name__, after_kernel, after_model, after_law}) == 4
+    shutil.copy(Path(adaptarm.__file__).parent / "control" / "laws.py", laws_src)
     # and the untouched sources give back the module the package uses
     src.write_text(text)
     shutil.copy(Path(adaptarm.__file__).parent / "models" / "two_link.py", model_src)

@@ -201,6 +201,11 @@ def test_the_built_in_laws_that_probe_compile_in_a_loop_of_their_own():
     loops = {loop_module(ks, cls).__name__ for cls in BUILTIN_LAWS}
     steps = {step_module(ks, announce=False, law=cls).__name__ for cls in BUILTIN_LAWS}
     assert len(loops) == len(steps) == 2
+    # each set's generated files are a family of their own: neither removes the other's
+    from adaptarm.jit.binding import cache_dir
+
+    for name in (slot_module(tracking).__name__, slot_module(probing).__name__, *loops, *steps):
+        assert (cache_dir() / f"{name}.py").is_file(), name
 
 
 def test_the_step_template_names_no_law():

@@ -349,7 +349,7 @@ class Law(Controller):
     -----
     A last part may be of free size (``...``): :meth:`rest_size` gives its size for the
     law's settings. The built-in laws are Laws too (:class:`BuiltinLaw`), compiled together in
-    one slot (:meth:`law_set`) and chosen by ``C.law`` (:attr:`law_codes`).
+    two slots (:meth:`law_set`) and chosen by ``C.law`` (:attr:`law_codes`).
     """
 
     name: ClassVar[str] = ""
@@ -374,7 +374,7 @@ class Law(Controller):
     allocates: ClassVar[bool] = False
     has_kernels = True
     #: the values of ``C.law`` this class runs under in a law set compiled together (the
-    #: built-in laws: :data:`adaptarm.control.catalogue.BUILTIN_LAWS`); -1 for a law alone
+    #: built-in laws: :data:`adaptarm.control.catalogue.BUILTIN_LAW_SETS`); -1 for a law alone
     law_codes: ClassVar[tuple[int, ...]] = (-1,)
     #: True on adaptarm's built-in laws (compiled together, pickled as objects)
     builtin: ClassVar[bool] = False
@@ -435,7 +435,7 @@ class Law(Controller):
     @classmethod
     def law_set(cls) -> tuple[type[Law], ...]:
         """The laws compiled together with this one (one slot, dispatched on ``C.law``): a law
-        alone, or the built-in laws."""
+        alone, or a set of the built-in laws."""
         return (cls,)
 
     def rest_size(self) -> int:
@@ -621,8 +621,8 @@ class Law(Controller):
 
 class BuiltinLaw(Law):
     """Base of adaptarm's built-in laws: declared as any :class:`Law` is (their functions,
-    state parts and regressor points), compiled together in one slot
-    (:data:`adaptarm.control.catalogue.BUILTIN_LAWS`, chosen by ``C.law``), their constants one
+    state parts and regressor points), compiled together in the slot of their set
+    (:data:`adaptarm.control.catalogue.BUILTIN_LAW_SETS`, chosen by ``C.law``), their constants one
     :data:`~adaptarm.control.kernels.LawArrays` shared by all. Each builds itself from its own
     constructor arguments (not :attr:`Law.keys`) and describes and pickles itself as a plain
     controller."""
@@ -1106,8 +1106,8 @@ def _call(fn: str, cls: type[Law], what: str, given: Mapping[str, str]) -> str:
 
 def slot_source(classes: tuple[type[Law], ...]) -> str:
     """The generated module that fills the law slot of the controller's step template
-    (:mod:`adaptarm.control._step`'s ``LAW`` line) for a law set: one law, or the built-in
-    laws compiled together and chosen by ``C.law``. Its functions: ``law_point`` (Psi's
+    (:mod:`adaptarm.control._step`'s ``LAW`` line) for a law set: one law, or a set of the
+    built-in laws compiled together and chosen by ``C.law``. Its functions: ``law_point`` (Psi's
     point), ``law_probes`` and ``law_probe_storage`` (further regressor evaluations),
     ``law_rate`` (tau and the state derivative, the state parts cut out of x by each law's
     declared layout), their compiled entries for the Python engines (``*_py``), a
@@ -1287,7 +1287,10 @@ def slot_module(classes: tuple[type[Law], ...] | type[Law]) -> ModuleType:
     with _LOCK:
         mod = _SLOTS.get(classes)
         if mod is None:
-            stem = "builtin" if all(c.builtin for c in classes) else _ident(classes[0].__qualname__)
+            # a built-in set by its first law's name: each set's files are a family of their
+            # own (installing one never removes the other's as stale)
+            first = classes[0]
+            stem = f"builtin_{_ident(first.name)}" if first.builtin else _ident(first.__qualname__)
             name = f"adaptarm_law_{stem}_{law_digest(classes)}"
             mod = install(name, slot_source(classes), f"adaptarm_law_{stem}_")
             _SLOTS[classes] = mod

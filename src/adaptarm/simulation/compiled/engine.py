@@ -33,7 +33,8 @@ def loop_module(kernels: KernelSet | str, law=None):
     :func:`adaptarm.jit.binding.cache_dir` under a name hashing every source it depends on
     (written only when absent, so Numba's on-disk cache stays valid) and imported. ``law``
     (a controller or Law class): a law of the :class:`adaptarm.control.Law` interface gets a
-    loop of its own, bound to its slot; None or a built-in law: the built-in laws' loop.
+    loop of its own, bound to its slot; a built-in law: its law set's loop
+    (:data:`adaptarm.control.catalogue.BUILTIN_LAW_SETS`); None: the first set's.
     """
     from ...control.compiled import law_slot, step_module
     from . import _loop
