@@ -497,18 +497,34 @@ def run_sweep(
     and only in a folder of the same sweep (its manifest holds the spec's fingerprint). The
     folder is locked while the sweep runs: a second sweep on it is refused.
     """
+    from .figure_pool import FigurePool
     from .io import output_folder
 
-    with output_folder(out, "sweep", fingerprint=spec.fingerprint(), resume=resume) as folder:
-        outcome = _run_sweep(spec, folder, backend=backend, progress=progress, plots=plots, fmt=fmt)
+    # the figure workers start (and load Matplotlib) before the runs, forked while this process
+    # has no other thread (the backend starts its workers and connections within)
+    with (
+        output_folder(out, "sweep", fingerprint=spec.fingerprint(), resume=resume) as folder,
+        FigurePool(enabled=plots) as pool,
+    ):
+        outcome = _run_sweep(
+            spec, folder, backend=backend, progress=progress, plots=plots, fmt=fmt, pool=pool
+        )
     outcome.out = Path(out)
     return outcome
 
 
 def _run_sweep(
-    spec: SweepSpec, folder, *, backend, progress: bool, plots: bool, fmt: str = "png"
+    spec: SweepSpec,
+    folder,
+    *,
+    backend,
+    progress: bool,
+    plots: bool,
+    fmt: str = "png",
+    pool=None,
 ) -> SweepOutcome:
-    """The sweep itself, writing through ``folder`` (an :class:`adaptarm.io.ResumableFolder`)."""
+    """The sweep itself, writing through ``folder`` (an :class:`adaptarm.io.ResumableFolder`),
+    its figures drawn by ``pool`` (:func:`sweep_figures`)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
     from tqdm import tqdm
@@ -582,7 +598,7 @@ def _run_sweep(
         pq.write_table(table, stage / TABLE)
         write_json(stage / "summary.json", summary)
         if plots:
-            sweep_figures(table, spec, stage / "plots", summary, fmt=fmt)
+            sweep_figures(table, spec, stage / "plots", summary, fmt=fmt, pool=pool)
     return SweepOutcome(out=out, runs=spec.runs, ran=ran, reused=reused, failed=summary["failed"])
 
 
@@ -643,12 +659,15 @@ def _dims(table) -> tuple[int, int]:
 
 
 def sweep_figures(
-    table, spec: SweepSpec, folder: Path, summary: dict, *, fmt: str = "png"
+    table, spec: SweepSpec, folder: Path, summary: dict, *, fmt: str = "png", pool=None
 ) -> list[Path]:
     """final_error_vs_inputs, distributions and worst_runs (the worst runs re-run with every
     signal kept, their events marked) in format ``fmt`` (:data:`adaptarm.style.FORMATS`), with
-    the look of :mod:`adaptarm.style`."""
+    the look of :mod:`adaptarm.style`, drawn by ``pool`` (a
+    :class:`~adaptarm.figure_pool.FigurePool`: each figure in a worker, the worst runs
+    simulated here meanwhile; default one after the other, here)."""
     from . import style as S
+    from .figure_pool import FigurePool, wait_all
     from .runner import simulate
 
     S.check_format(fmt)
@@ -656,64 +675,104 @@ def sweep_figures(
     n, _ = _dims(table)
     ok = np.array([s == "ok" for s in table["status"].to_pylist()])
     col = lambda c: table[c].to_numpy(zero_copy_only=False)[ok]  # noqa: E731
-    paths = []
-    inputs = spec.input_columns
-    log_inputs = {
-        c for v in spec.vary if v.dist in ("loguniform", "scale_loguniform") for c in v.columns()
-    }
-    with S.context():
+    own = pool is None
+    pool = FigurePool(enabled=False) if own else pool
+    jobs = []
+    try:
+        inputs = spec.input_columns
         if inputs:
-            fig, axes = S.figure(
-                len(inputs),
-                n,
-                width=4.2 * n + 0.4,
-                row_height=2.4,
-                title="final tracking error against each varied input",
-                xlabels_every_row=True,
-            )
-            for r, c in enumerate(inputs):
-                for i in range(n):
-                    ax = axes[r, i]
-                    # one path of markers (not a scatter: 10,000 points draw at once)
-                    ax.plot(
-                        col(c),
-                        col(f"final_error_{i + 1}"),
-                        ".",
-                        ms=2.5,
-                        alpha=0.4,
-                        color="C0",
-                        lw=0,
-                    )
-                    S.log_axis(ax)
-                    if c in log_inputs:
-                        S.log_axis(ax, "x")
-                    ax.set_xlabel(c)
-                    ax.set_ylabel(f"|e_{i + 1}(T)| [rad]")
-            paths.append(S.save(fig, folder / "final_error_vs_inputs", fmt))
+            log_inputs = {
+                c
+                for v in spec.vary
+                if v.dist in ("loguniform", "scale_loguniform")
+                for c in v.columns()
+            }
+            data = {c: col(c) for c in inputs}
+            errors = [col(f"final_error_{i + 1}") for i in range(n)]
+            path = folder / "final_error_vs_inputs"
+            jobs.append(pool.submit(_draw_inputs, path, fmt, data, errors, log_inputs))
         names = (
             [f"rms_error_{i + 1}" for i in range(n)]
             + [f"final_error_{i + 1}" for i in range(n)]
             + [f"max_abs_torque_{i + 1}" for i in range(n)]
             + ["parameter_error_to_scaled_true"]
         )
-        units = {
-            "rms_error": "rad",
-            "final_error": "rad",
-            "max_abs_torque": "N m",
-            "parameter_error_to_scaled": "units of P",
-        }  # (metrics.json's units)
+        values = {name: col(name) for name in names}
+        path = folder / "distributions"
+        jobs.append(pool.submit(_draw_distributions, path, fmt, values, n, int(ok.sum())))
+        results = []
+        for run in summary.get("worst_runs_by_final_error") or []:
+            seed, inputs_ = draw_inputs(spec, run)
+            try:
+                results.append((run, simulate(run_scenario(spec, seed, inputs_))))
+            except AdaptarmError:
+                continue
+        if summary.get("worst_runs_by_final_error"):
+            jobs.append(pool.submit(_draw_worst, folder / "worst_runs", fmt, results, n))
+        return wait_all(jobs)
+    except BaseException:
+        for job in jobs:  # every job ends before the folder is removed
+            try:
+                job.result()
+            except Exception:  # noqa: BLE001 - the error being raised is the one to report
+                pass
+        raise
+    finally:
+        if own:
+            pool.close()
+
+
+def _draw_inputs(path: Path, fmt: str, data: dict, errors: list, log_inputs: set) -> Path:
+    """final_error_vs_inputs: |e_i(T)| of each run against each varied input (``data``:
+    column -> values, ``errors[i]``: |e_i(T)|)."""
+    from . import style as S
+
+    n = len(errors)
+    with S.context():
+        fig, axes = S.figure(
+            len(data),
+            n,
+            width=4.2 * n + 0.4,
+            row_height=2.4,
+            title="final tracking error against each varied input",
+            xlabels_every_row=True,
+        )
+        for r, (c, x) in enumerate(data.items()):
+            for i in range(n):
+                ax = axes[r, i]
+                # one path of markers (not a scatter: 10,000 points draw at once)
+                ax.plot(x, errors[i], ".", ms=2.5, alpha=0.4, color="C0", lw=0)
+                S.log_axis(ax)
+                if c in log_inputs:
+                    S.log_axis(ax, "x")
+                ax.set_xlabel(c)
+                ax.set_ylabel(f"|e_{i + 1}(T)| [rad]")
+        return S.save(fig, path, fmt)
+
+
+def _draw_distributions(path: Path, fmt: str, values: dict, n: int, count: int) -> Path:
+    """distributions: a histogram of each metric over the ``count`` runs that finished
+    (``values``: metric -> values)."""
+    from . import style as S
+
+    units = {
+        "rms_error": "rad",
+        "final_error": "rad",
+        "max_abs_torque": "N m",
+        "parameter_error_to_scaled": "units of P",
+    }  # (metrics.json's units)
+    with S.context():
         fig, axes = S.figure(
             4,
             n,
             width=4.2 * n + 0.4,
             row_height=1.9,
-            title=f"distributions over {int(ok.sum())} runs",
+            title=f"distributions over {count} runs",
             xlabels_every_row=True,
             margin={"left": 0.8},
         )
-        for k, name in enumerate(names):
+        for k, (name, x) in enumerate(values.items()):
             ax = axes.flat[k]
-            x = col(name)
             x = x[np.isfinite(x)]
             if x.size and "error" in name and np.all(x > 0) and x.max() > 100 * x.min():
                 # errors span decades: log-spaced bins on a log axis
@@ -723,39 +782,39 @@ def sweep_figures(
                 ax.hist(x, bins=50, histtype="stepfilled")
             ax.set_xlabel(S.label(name, units[name.rsplit("_", 1)[0]]))
             ax.set_ylabel("runs")
-        for ax in list(axes.flat)[len(names) :]:
+        for ax in list(axes.flat)[len(values) :]:
             ax.set_visible(False)
-        paths.append(S.save(fig, folder / "distributions", fmt))
-        worst = summary.get("worst_runs_by_final_error") or []
-        if worst:
-            fig, axes = S.figure(
-                2,
-                n,
-                width=4.6 * n + 0.4,
-                row_height=2.3,
-                sharex=True,
-                title="worst runs by final error",
-            )
-            first = True
-            for run in worst:
-                seed, inputs_ = draw_inputs(spec, run)
-                try:
-                    res = simulate(run_scenario(spec, seed, inputs_))
-                except AdaptarmError:
-                    continue
-                for i in range(n):
-                    S.plot(axes[0, i], res.t, res.e[:, i], label=f"run {run}")
-                    S.plot(axes[1, i], res.t, res.tau[:, i], label=f"run {run}")
-                    axes[0, i].set_ylabel(f"e_{i + 1} [rad]")
-                    axes[1, i].set_ylabel(f"τ_{i + 1} [N m]")
-                    axes[1, i].set_xlabel("t [s]")
-                    axes[1, i].set_xlim(res.t[0], res.t[-1])
-                for k, ax in enumerate(axes.flat):
-                    S.mark_events(ax, S.run_events(res), legend=first and k == 0)
-                first = False
-            axes[0, 0].legend(loc="best")
-            paths.append(S.save(fig, folder / "worst_runs", fmt))
-    return paths
+        return S.save(fig, path, fmt)
+
+
+def _draw_worst(path: Path, fmt: str, results: list, n: int) -> Path:
+    """worst_runs: e(t) and tau(t) of the worst runs (``results``: (run, Result) pairs), their
+    events marked."""
+    from . import style as S
+
+    with S.context():
+        fig, axes = S.figure(
+            2,
+            n,
+            width=4.6 * n + 0.4,
+            row_height=2.3,
+            sharex=True,
+            title="worst runs by final error",
+        )
+        first = True
+        for run, res in results:
+            for i in range(n):
+                S.plot(axes[0, i], res.t, res.e[:, i], label=f"run {run}")
+                S.plot(axes[1, i], res.t, res.tau[:, i], label=f"run {run}")
+                axes[0, i].set_ylabel(f"e_{i + 1} [rad]")
+                axes[1, i].set_ylabel(f"τ_{i + 1} [N m]")
+                axes[1, i].set_xlabel("t [s]")
+                axes[1, i].set_xlim(res.t[0], res.t[-1])
+            for k, ax in enumerate(axes.flat):
+                S.mark_events(ax, S.run_events(res), legend=first and k == 0)
+            first = False
+        axes[0, 0].legend(loc="best")
+        return S.save(fig, path, fmt)
 
 
 __all__ = [
