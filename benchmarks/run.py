@@ -721,6 +721,7 @@ def cold_compile() -> tuple[float, float]:
 _COMPILE_CASES = {
     "two-link (paper.toml, sampled 5 s)": "paper",
     "two-link + friction (real_robot.toml, 90 s)": "real_robot",
+    "two-link, concurrent learning (laws.toml, 8 s)": "laws",
     "planar chain (planar-3link, 5 s)": "planar",
     "URDF (panda.toml, sampled 5 s)": "panda",
     "URDF, payload at 2.5 s (panda.toml, 5 s)": "panda-payload",
@@ -747,6 +748,8 @@ def compile_case(case: str) -> dict:
         return paper(1)
     if case == "real_robot":
         return read_toml(REAL_ROBOT_TOML)
+    if case == "laws":  # the loop of the built-in laws that probe
+        return read_toml(ROOT / "examples" / "laws.toml")
     sampled = dict(mode="sampled", rate_hz=1000.0, substeps=1, duration=5.0, output_dt=0.01)
     if case == "planar":
         return {

@@ -49,6 +49,16 @@ def _need_chromium():
 
 
 def _chromium(*args: str, timeout: float = 90) -> subprocess.CompletedProcess:
+    """Headless Chromium on a page; a browser that hangs (seen once in about twenty CI runs
+    of a loaded machine, a screenshot that never ended) is killed and started once more, on
+    a new profile."""
+    try:
+        return _chromium_once(*args, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return _chromium_once(*args, timeout=timeout)
+
+
+def _chromium_once(*args: str, timeout: float) -> subprocess.CompletedProcess:
     with tempfile.TemporaryDirectory() as profile:
         cmd = [
             CHROMIUM,
