@@ -31,6 +31,7 @@ chunks that are missing.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import hashlib
 import itertools
@@ -700,22 +701,22 @@ def sweep_figures(
         values = {name: col(name) for name in names}
         path = folder / "distributions"
         jobs.append(pool.submit(_draw_distributions, path, fmt, values, n, int(ok.sum())))
+        worst = summary.get("worst_runs_by_final_error") or []
         results = []
-        for run in summary.get("worst_runs_by_final_error") or []:
+        for run in worst:
             seed, inputs_ = draw_inputs(spec, run)
             try:
                 results.append((run, simulate(run_scenario(spec, seed, inputs_))))
             except AdaptarmError:
                 continue
-        if summary.get("worst_runs_by_final_error"):
+        if worst:
             jobs.append(pool.submit(_draw_worst, folder / "worst_runs", fmt, results, n))
         return wait_all(jobs)
     except BaseException:
-        for job in jobs:  # every job ends before the folder is removed
-            try:
-                job.result()
-            except Exception:  # noqa: BLE001 - the error being raised is the one to report
-                pass
+        # every job ends before the folder is removed; the error being raised is the one to
+        # report
+        with contextlib.suppress(Exception):
+            wait_all(jobs)
         raise
     finally:
         if own:

@@ -195,14 +195,21 @@ LAWS = tuple(CATALOGUE)
 BUILTIN_LAWS: tuple[type[BuiltinLaw], ...] = tuple(
     dict.fromkeys(law.cls for law in CATALOGUE.values())
 )
+
+
 #: the built-in laws as their law sets, each compiled in a slot (and so a loop) of its own, so
 #: that a run compiles the branches of its own set only: the laws that evaluate the regressor
 #: at probes (composite adaptation, concurrent learning; their branch is half the compile
 #: time of a loop that carries every built-in law) apart from the others (the paper's law, the
 #: first of the first set, is that set's default branch)
-BUILTIN_LAW_SETS: tuple[tuple[type[BuiltinLaw], ...], ...] = (
-    tuple(cls for cls in BUILTIN_LAWS if not cls.probes),
-    tuple(cls for cls in BUILTIN_LAWS if cls.probes),
+def law_set_index(cls: type[BuiltinLaw]) -> int:
+    """The index in :data:`BUILTIN_LAW_SETS` of a built-in law's set: 1 for a law that
+    probes, else 0."""
+    return 1 if cls.probes else 0
+
+
+BUILTIN_LAW_SETS: tuple[tuple[type[BuiltinLaw], ...], ...] = tuple(
+    tuple(cls for cls in BUILTIN_LAWS if law_set_index(cls) == k) for k in (0, 1)
 )
 #: the laws with gradient adaptation of P_hat: they take gamma and the robust options
 GRADIENT_LAWS = tuple(name for name, law in CATALOGUE.items() if "gamma" in law.keys)

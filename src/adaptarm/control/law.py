@@ -642,9 +642,9 @@ class BuiltinLaw(Law):
     def law_set(cls) -> tuple[type[Law], ...]:
         """Its set of :data:`adaptarm.control.catalogue.BUILTIN_LAW_SETS`: the built-in laws
         that probe, or the others."""
-        from .catalogue import BUILTIN_LAW_SETS
+        from .catalogue import BUILTIN_LAW_SETS, law_set_index
 
-        return BUILTIN_LAW_SETS[1 if cls.probes else 0]
+        return BUILTIN_LAW_SETS[law_set_index(cls)]
 
     @property
     def part_slices(self) -> dict[str, tuple[slice, tuple[int, ...]]]:  # type: ignore[override]
