@@ -407,14 +407,37 @@ def test_figure_workers_only_on_idle_cores(monkeypatch):
     monkeypatch.delenv("ADAPTARM_FIGURE_WORKERS", raising=False)
     monkeypatch.setattr(fp, "_can_fork", lambda: True)
     monkeypatch.setattr(fp, "_usable_cores", lambda: 2)
-    monkeypatch.setattr(fp.os, "getloadavg", lambda: (0.2, 0.2, 0.2))
+    monkeypatch.setattr(fp, "_others_running", lambda: 0.0)
     assert fp.default_workers() == 2
-    monkeypatch.setattr(fp.os, "getloadavg", lambda: (1.5, 1.0, 1.0))  # one core taken
+    monkeypatch.setattr(fp, "_others_running", lambda: 1.0)  # one core taken
     assert fp.default_workers() == 1
     monkeypatch.setattr(fp, "_usable_cores", lambda: 16)
     assert fp.default_workers() == fp.MAX_WORKERS
     monkeypatch.setattr(fp, "_can_fork", lambda: False)
     assert fp.default_workers() == 1
+
+
+def test_the_threads_running_now_are_counted_without_the_caller():
+    """Two processes spinning beside the caller are seen (the instant's count, not a load
+    average that lags by a minute)."""
+    import subprocess
+    import sys
+    import time
+
+    import adaptarm.figure_pool as fp
+
+    if not os.path.exists("/proc/loadavg"):
+        pytest.skip("no /proc/loadavg")
+    spin = "import time\nend = time.time() + 20\nwhile time.time() < end: pass"
+    spinners = [subprocess.Popen([sys.executable, "-c", spin]) for _ in range(2)]
+    try:
+        time.sleep(0.3)
+        seen = max(fp._others_running() for _ in range(20))
+    finally:
+        for proc in spinners:
+            proc.kill()
+            proc.wait()
+    assert seen >= 1.0
 
 
 def test_compare_writes_pdf_figures_and_its_report_shows_their_pngs(tmp_path, capsys):

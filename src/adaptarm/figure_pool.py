@@ -34,10 +34,10 @@ def _usable_cores() -> int:
 def default_workers() -> int:
     """Worker processes a pool uses: ``ADAPTARM_FIGURE_WORKERS`` where set (a positive
     integer), else the usable cores, at most :data:`MAX_WORKERS`; 1 (no workers: jobs run in
-    the calling process) where processes cannot be forked or the machine is busy (its load
-    average over the last minute leaves less than one core free: the workers' forks and the
-    jobs' pickles then compete with the command's own drawing, as on a test machine running
-    other work)."""
+    the calling process) where processes cannot be forked or the machine is busy (the threads
+    running now, :func:`_others_running`, leave no core free beside the command's own: the
+    workers' forks and the jobs' pickles would then compete with its drawing, as on a test
+    machine running other work)."""
     raw = os.environ.get("ADAPTARM_FIGURE_WORKERS", "").strip()
     if raw:
         try:
@@ -52,13 +52,26 @@ def default_workers() -> int:
     if not _can_fork():
         return 1
     cores = _usable_cores()
-    try:
-        busy = os.getloadavg()[0]
-    except (AttributeError, OSError):
-        busy = 0.0
-    if busy + 1.0 > cores:  # the cores are taken: workers would only compete for them
+    if _others_running() + 1 >= cores:  # no core is free for a worker: it would only compete
         return 1
     return max(1, min(MAX_WORKERS, cores))
+
+
+def _others_running() -> float:
+    """How many other threads run now: the kernel's count of runnable threads
+    (``/proc/loadavg``), less this one. An instant's count, not the load average, which
+    still holds a command that ended seconds ago (``adaptarm paper`` run twice in a row)."""
+    try:
+        counts = []
+        for _ in range(3):  # the least of three reads: a thread that wakes for an instant
+            with open("/proc/loadavg") as f:  # is not a busy core
+                counts.append(float(f.read().split()[3].split("/")[0]))
+        return max(0.0, min(counts) - 1.0)
+    except (OSError, IndexError, ValueError):  # (not Linux: no forked workers anyway)
+        try:
+            return os.getloadavg()[0]
+        except (AttributeError, OSError):
+            return 0.0
 
 
 def _can_fork() -> bool:
