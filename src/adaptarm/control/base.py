@@ -247,6 +247,35 @@ class Controller:
         """Commanded torque tau."""
         return self.evaluate(t, q, qd, ref, x)[0]
 
+    def trace(self, t, q, qd, ref: Reference, X, *, output: bool = True):
+        """e, r (Eqs. 1-2) and, with ``output``, tau at each of N times.
+
+        Parameters
+        ----------
+        t : ndarray, shape (N,)
+        q, qd : ndarray, shape (N, n)
+        ref : Reference
+            (q_d, q_d', q_d''), each of shape (N, n).
+        X : ndarray, shape (N, n_states)
+
+        Returns
+        -------
+        e, r : ndarray, shape (N, n)
+        tau : ndarray, shape (N, n), or None without ``output``
+        """
+        N, n = np.shape(q)
+        e = np.empty((N, n))
+        r = np.empty((N, n))
+        tau = np.empty((N, n)) if output else None
+        for k in range(N):
+            rk = type(ref)(ref.q_d[k], ref.qd_d[k], ref.qdd_d[k])
+            sig = self.signals(q[k], qd[k], rk, X[k])
+            e[k] = sig.e
+            r[k] = sig.r
+            if tau is not None:
+                tau[k] = self.output(t[k], q[k], qd[k], rk, X[k])
+        return e, r, tau
+
     def derivative(self, t, q, qd, ref: Reference, x) -> np.ndarray:
         """State derivative x'."""
         return self.evaluate(t, q, qd, ref, x)[1]

@@ -553,23 +553,74 @@ class Law(Controller):
         """tau and x' by the law's compiled functions (the ones every engine runs), with the
         signals of Eqs. (1)-(3), and Psi at the law's point (and at its probes) from the
         model's regressor."""
-        n = self.dof
+        f64 = np.float64
+        tau, dx, _ = self._at(
+            np.ascontiguousarray(q, dtype=f64),
+            np.ascontiguousarray(qd, dtype=f64),
+            np.ascontiguousarray(ref.q_d, dtype=f64),
+            np.ascontiguousarray(ref.qd_d, dtype=f64),
+            np.ascontiguousarray(ref.qdd_d, dtype=f64),
+            np.ascontiguousarray(x, dtype=f64),
+            self._entries(_checked),
+        )
+        return tau, dx
+
+    def trace(
+        self,
+        t: npt.ArrayLike,
+        q: npt.ArrayLike,
+        qd: npt.ArrayLike,
+        ref: Reference,
+        X: npt.ArrayLike,
+        *,
+        output: bool = True,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """e, r (Eqs. 1-2) and tau at each of the N times t, by the functions of
+        :meth:`evaluate` (one signals evaluation per time serves e, r and tau)."""
+        f64 = np.float64
+        q, qd, X = (np.ascontiguousarray(a, dtype=f64) for a in (q, qd, X))
+        q_d, qd_d, qdd_d = (np.ascontiguousarray(a, dtype=f64) for a in ref)
+        N, n = q.shape
+        e = np.empty((N, n))
+        r = np.empty((N, n))
+        tau = np.empty((N, n)) if output else None
+        entries = self._entries(False)
+        for k in range(N):
+            tau_k, _, E = self._at(q[k], qd[k], q_d[k], qd_d[k], qdd_d[k], X[k], entries)
+            e[k] = E[0]
+            r[k] = E[2]
+            if tau is not None:
+                tau[k] = tau_k
+        return e, r, tau
+
+    def _entries(self, checked: bool) -> tuple[Any, ...]:
+        """The law's compiled entries for the Python engines (its slot module's, for its
+        group) and its constants held once."""
         cls = type(self)
         got: tuple[Any, ...] | None = self.__dict__.get("_slot")
         if got is None:
             slot = slot_module(cls.law_set())
             g = _group_index(cls.law_set(), cls)  # its branch's own compiled entries
             entries = (getattr(slot, f"law_{k}_{g}") for k in ("point_py", "probes_py"))
-            got = self._slot = (slot, slot.hold(self.arrays()), *entries, g)
-        slot, H, point_py, probes_py, g = got
-        rate = getattr(slot, f"law_rate_checked_{g}" if _checked else f"law_rate_py_{g}")
-        f64 = np.float64
-        q = np.ascontiguousarray(q, dtype=f64)
-        qd = np.ascontiguousarray(qd, dtype=f64)
-        x = np.ascontiguousarray(x, dtype=f64)
-        q_d = np.ascontiguousarray(ref.q_d, dtype=f64)
-        qd_d = np.ascontiguousarray(ref.qd_d, dtype=f64)
-        qdd_d = np.ascontiguousarray(ref.qdd_d, dtype=f64)
+            rates = (getattr(slot, f"law_rate_{k}_{g}") for k in ("py", "checked"))
+            got = self._slot = (slot, slot.hold(self.arrays()), *entries, *rates)
+        return got[:4] + (got[5] if checked else got[4],)
+
+    def _at(
+        self,
+        q: np.ndarray,
+        qd: np.ndarray,
+        q_d: np.ndarray,
+        qd_d: np.ndarray,
+        qdd_d: np.ndarray,
+        x: np.ndarray,
+        entries: tuple[Any, ...],
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """tau, x' and the signals E = (e, e', r, q_r', q_r'', a) at one point (C-contiguous
+        float arrays), by the law's compiled functions."""
+        slot, H, point_py, probes_py, rate = entries
+        cls = type(self)
+        n = self.dof
         # the signals of Eqs. (1)-(3) into E = (e, e', r, q_r', q_r'', a) and x_f' into dx
         E = np.empty((6, n))
         tau = np.empty(n)
@@ -585,7 +636,7 @@ class Law(Controller):
                 E[5] = 0.0
             u, v, w = (named[k] for k in cls.regressor_at)
         reg = self.model.regressor
-        Psi = np.ascontiguousarray(reg(q, u, v, w), dtype=f64)
+        Psi = np.ascontiguousarray(reg(q, u, v, w), dtype=np.float64)
         step = 0.0
         if cls.probes:
             count, step = probes_py(q, qd, q_d, qd_d, qdd_d, E, H)
@@ -593,7 +644,7 @@ class Law(Controller):
             for k in range(count):
                 values[k] = reg(*points[k])
         rate(q, qd, q_d, qd_d, qdd_d, E, Psi, x, H, tau, dx, step)
-        return tau, dx
+        return tau, dx, E
 
     def describe(self) -> dict[str, Any]:
         out = super().describe()

@@ -335,8 +335,9 @@ def assemble_result(
     build the Result (:func:`adaptarm.simulation.result.build_result`).
 
     ``tau`` may be given (sampled-data runs hold it between samples); otherwise the controller's
-    output is re-evaluated at each output time. e and r come from the filter kernel, V from the
-    kernel of Eq. (A1), as in the compiled loop.
+    output is re-evaluated at each output time
+    (:meth:`adaptarm.control.base.Controller.trace`). e and r come from
+    the filter kernel, V from the kernel of Eq. (A1), as in the compiled loop.
     """
     n = plant.dof
     N = t.size
@@ -344,18 +345,8 @@ def assemble_result(
     qd = Y[:, n : 2 * n]
     X = Y[:, 2 * n :]
     ref = trajectory.sample(t)
-    e = np.empty((N, n))
-    r = np.empty((N, n))
-    tau_out = np.empty((N, n)) if tau is None else np.asarray(tau, float)
-    for k in range(N):
-        rk = type(ref)(ref.q_d[k], ref.qd_d[k], ref.qdd_d[k])
-        sig = controller.signals(q[k], qd[k], rk, X[k])
-        e[k] = sig.e
-        r[k] = sig.r
-        if tau is None:
-            tau_out[k] = controller.output(t[k], q[k], qd[k], rk, X[k])
-    if tau is None:
-        tau_out = plant.saturate(tau_out)
+    e, r, tau_out = controller.trace(t, q, qd, ref, X, output=tau is None)
+    tau_out = plant.saturate(tau_out) if tau is None else np.asarray(tau, float)
     model = true_model if true_model is not None else getattr(plant, "model", None)
     if model is not None:
         V = lyapunov(
