@@ -465,6 +465,11 @@ def test_loop_module_name_follows_the_sources(tmp_path):
     src.write_text(text)
     shutil.copy(Path(adaptarm.__file__).parent / "models" / "two_link.py", model_src)
     assert name_in_copy() == mod.__name__
+    # an edit of a module that neither the loop nor the laws import (the scenario checks,
+    # the sweep) compiles nothing anew: the same module
+    for rel in ("scenario/schema.py", "sweep.py"):
+        (pkg / rel).write_text((pkg / rel).read_text() + "\n# edited\n")
+    assert name_in_copy() == mod.__name__
 
 
 def test_kernel_sources_are_exactly_the_dependencies():

@@ -1084,13 +1084,17 @@ _DIGESTS: dict[tuple[type[Law], ...], str] = {}
 
 
 def law_digest(classes: tuple[type[Law], ...]) -> str:
-    """Hash of what a law set's compiled code depends on: each class's source file (or
-    source) and name, and every source file of adaptarm (read, not parsed: a change anywhere
-    in the package makes the slot anew, as it does the loops). Once per process."""
+    """Hash of what a law set's compiled code depends on: each class's name and source file
+    (or source), this module (the slot's template) and every adaptarm module those import,
+    transitively (:func:`adaptarm.jit.binding.source_closure`; an edit elsewhere in the package
+    keeps the slot, as it keeps the loops). Once per process."""
     got = _DIGESTS.get(classes)
     if got is not None:
         return got
+    from ..jit.binding import files_digest, source_closure
+
     h = hashlib.sha1()
+    files = [Path(__file__).resolve()]
     for cls in classes:
         h.update(cls.__qualname__.encode())
         try:
@@ -1098,27 +1102,12 @@ def law_digest(classes: tuple[type[Law], ...]) -> str:
         except TypeError:
             f = None
         if f and os.path.isfile(f):
-            h.update(Path(f).read_bytes())
+            files.append(Path(f).resolve())
         else:
             h.update(inspect.getsource(cls.output_rate).encode())
-    h.update(_package_digest().encode())
+    h.update(files_digest(source_closure(dict.fromkeys(files))).encode())
     got = _DIGESTS[classes] = h.hexdigest()[:16]
     return got
-
-
-_PACKAGE: list[str] = []
-
-
-def _package_digest() -> str:
-    """Hash of every adaptarm source file (names and bytes), once per process."""
-    if not _PACKAGE:
-        root = Path(__file__).resolve().parents[1]
-        h = hashlib.sha1()
-        for f in sorted(root.rglob("*.py")):
-            h.update(str(f.relative_to(root)).encode())
-            h.update(f.read_bytes())
-        _PACKAGE.append(h.hexdigest())
-    return _PACKAGE[0]
 
 
 def _group_key(cls: type[Law]) -> tuple[Any, ...]:

@@ -111,7 +111,13 @@ def kernel_sources(kernel_module: str, template: ModuleType) -> list[Path]:
     """Every source ``template`` bound to ``kernel_module`` depends on: the template, the
     kernel module, and the adaptarm modules they import, transitively (and nothing else)."""
     assert template.__file__ is not None  # a template is a source module
-    todo = [Path(template.__file__), _module_file(kernel_module)]
+    return source_closure([Path(template.__file__), _module_file(kernel_module)])
+
+
+def source_closure(files) -> list[Path]:
+    """The source files ``files`` (None entries skipped) and the adaptarm modules they
+    import, transitively (and nothing else), in a fixed order."""
+    todo = list(files)
     seen: dict[Path, None] = {}
     while todo:
         f = todo.pop()
@@ -130,8 +136,13 @@ def kernel_sources(kernel_module: str, template: ModuleType) -> list[Path]:
 def source_digest(kernel_module: str, template: ModuleType) -> str:
     """Hash of exactly the sources ``template`` bound to ``kernel_module`` depends on
     (:func:`kernel_sources`)."""
+    return files_digest(kernel_sources(kernel_module, template))
+
+
+def files_digest(files) -> str:
+    """Hash of the names and bytes of the source files ``files``, in their order."""
     h = hashlib.sha1()
-    for f in kernel_sources(kernel_module, template):
+    for f in files:
         h.update(f.name.encode())
         h.update(f.read_bytes())
     return h.hexdigest()[:16]
