@@ -551,3 +551,24 @@ def test_an_animation_into_another_runs_folder_is_recorded_there(tmp_path, scn, 
     assert (c1 / "notes.gif").read_bytes() == b"mine"
     (c1 / "notes.gif").unlink()
     assert _cli(capsys, "run", scn, "--out", c1, "--no-plots")[0] == 0  # still replaceable
+
+
+def test_csv_is_what_savetxt_writes(tmp_path):
+    """The time series' CSV, written a block of rows per formatting, is byte for byte what
+    numpy.savetxt writes with the same format (NaN, infinities, -0, tiny and huge numbers, a
+    block boundary inside the table, and a single column)."""
+    import io as _io
+
+    import numpy as np
+
+    from adaptarm.io import write_csv
+
+    rng = np.random.default_rng(4)
+    table = rng.normal(size=(1300, 7)) * np.logspace(-300, 300, 7)
+    table[3, 1], table[600, 2], table[700, 3], table[1299, 6] = np.nan, np.inf, -np.inf, -0.0
+    for t in (table, table[:, :1], table[:0]):
+        header = [f"c{i}" for i in range(t.shape[1])]
+        write_csv(tmp_path / "t.csv", header, t)
+        want = _io.StringIO()
+        np.savetxt(want, t, delimiter=",", header=",".join(header), comments="", fmt="%.10g")
+        assert (tmp_path / "t.csv").read_text() == want.getvalue()

@@ -392,12 +392,20 @@ def write_csv(path: str | os.PathLike, header: list[str], table: np.ndarray) -> 
     table : numpy.ndarray
         Rows of numbers.
     """
-    _atomic_write(
-        path,
-        lambda fh: np.savetxt(
-            fh, table, delimiter=",", header=",".join(header), comments="", fmt="%.10g"
-        ),
-    )
+    _atomic_write(path, lambda fh: _csv_rows(fh, header, np.asarray(table)))
+
+
+def _csv_rows(fh, header: list[str], table: np.ndarray) -> None:
+    """The header line, then each row's numbers as ``%.10g`` joined by commas (what
+    :func:`numpy.savetxt` writes with that format, a block of rows per formatting)."""
+    if table.ndim != 2:
+        np.savetxt(fh, table, delimiter=",", header=",".join(header), comments="", fmt="%.10g")
+        return
+    fh.write(",".join(header) + "\n")
+    row = ",".join(["%.10g"] * table.shape[1]) + "\n"
+    for start in range(0, table.shape[0], 512):
+        block = table[start : start + 512]
+        fh.write((row * block.shape[0]) % tuple(block.ravel().tolist()))
 
 
 # ------------------------------------------------------------------------------ manifests
