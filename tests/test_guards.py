@@ -335,6 +335,12 @@ def test_output_samples_beyond_the_available_memory_are_refused(monkeypatch):
     d["simulation"]["output_dt"] = 1e-2  # 2e5 samples: 96 MB
     adaptarm.load_scenario(d)
     assert scenario.output_bytes(2_000_000, 2, 8) == 2_000_000 * 60 * 8
+    # an output under SMALL_OUTPUT_BYTES (5 s at 1 ms: 2.4 MB) is not weighed at all
+    monkeypatch.setattr(scenario, "available_memory", lambda: 0)
+    d["simulation"].update(duration=5.0, output_dt=1e-3)
+    adaptarm.load_scenario(d)
+    d["simulation"]["duration"] = 200.0  # 96 MB: weighed, and refused with nothing free
+    assert "need about" in _one_line_error(ScenarioError, adaptarm.load_scenario, d)
 
 
 def test_duration_is_bounded():

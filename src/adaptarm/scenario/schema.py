@@ -628,11 +628,18 @@ def output_bytes(n_out: int, n: int, p: int) -> int:
     return int(n_out) * (17 * n + 3 * p + 2) * 8
 
 
+#: an output smaller than this is not checked against the available memory (a machine
+#: without twice as much free fails anyway; the check reads /proc/meminfo, a cost per run)
+SMALL_OUTPUT_BYTES = 64 * 2**20
+
+
 def _check_output_memory(n_out: float, model) -> None:
     # available_memory as adaptarm.scenario holds it, where a caller may put its own
     from . import available_memory
 
     need = output_bytes(int(n_out), model.dof, model.n_parameters)
+    if need < SMALL_OUTPUT_BYTES:
+        return
     avail = available_memory()
     if avail is not None and need > MEMORY_FRACTION * avail:
         raise ScenarioError(
