@@ -214,23 +214,3 @@ def dask_waits_end(tmp_path, silent_server):
         assert not (tmp_path / "deep").exists()
 
     return check
-
-
-if __name__ == "__main__":
-    # ``python tests/conftest.py``: the warm-up list in this one process, started before the
-    # suite (.ci/run does, on the cores its first steps leave idle). It takes the items the
-    # workers reach last first (each half from its end, in turn), so that a worker finds them
-    # compiled instead of waiting at their locks; each item's time is printed.
-    import itertools
-    import time
-
-    half = len(_WARM) // 2
-    ends = itertools.zip_longest(reversed(_WARM[:half]), reversed(_WARM[half:]))
-    for k, item in enumerate(i for pair in ends for i in pair if i is not None):
-        t0 = time.perf_counter()
-        try:
-            item()
-            how = "done"
-        except Exception as exc:  # noqa: BLE001 - the tests that need the item report it
-            how = f"failed ({type(exc).__name__}: {exc})"
-        print(f"warm-up item {k + 1} of {len(_WARM)}: {time.perf_counter() - t0:.1f} s, {how}")
