@@ -407,9 +407,9 @@ def test_figure_workers_only_on_idle_cores(monkeypatch):
     monkeypatch.delenv("ADAPTARM_FIGURE_WORKERS", raising=False)
     monkeypatch.setattr(fp, "_can_fork", lambda: True)
     monkeypatch.setattr(fp, "_usable_cores", lambda: 2)
-    monkeypatch.setattr(fp, "_others_running", lambda: 0.0)
+    monkeypatch.setattr(fp, "_others_busy", lambda: 0.1)
     assert fp.default_workers() == 2
-    monkeypatch.setattr(fp, "_others_running", lambda: 1.0)  # one core taken
+    monkeypatch.setattr(fp, "_others_busy", lambda: 0.8)  # most of the other core taken
     assert fp.default_workers() == 1
     monkeypatch.setattr(fp, "_usable_cores", lambda: 16)
     assert fp.default_workers() == fp.MAX_WORKERS
@@ -417,27 +417,41 @@ def test_figure_workers_only_on_idle_cores(monkeypatch):
     assert fp.default_workers() == 1
 
 
-def test_the_threads_running_now_are_counted_without_the_caller():
-    """Two processes spinning beside the caller are seen (the instant's count, not a load
-    average that lags by a minute)."""
+def test_the_cores_other_work_keeps_busy_are_measured_without_the_caller():
+    """As many processes spinning as there are cores are seen as (nearly) every core busy;
+    the caller's own work is not counted; and on a machine left alone, right after other
+    work ended, the window sees the cores free (not a load average that lags by a minute)."""
     import subprocess
     import sys
     import time
 
     import adaptarm.figure_pool as fp
 
-    if not os.path.exists("/proc/loadavg"):
-        pytest.skip("no /proc/loadavg")
+    if fp._cpu_times() is None:
+        pytest.skip("no /proc/stat")
+    cores = os.cpu_count() or 1
     spin = "import time\nend = time.time() + 20\nwhile time.time() < end: pass"
-    spinners = [subprocess.Popen([sys.executable, "-c", spin]) for _ in range(2)]
+    spinners = [subprocess.Popen([sys.executable, "-c", spin]) for _ in range(cores)]
     try:
         time.sleep(0.3)
-        seen = max(fp._others_running() for _ in range(20))
+        fp.mark()
+        busy = fp._others_busy()
     finally:
         for proc in spinners:
             proc.kill()
             proc.wait()
-    assert seen >= 1.0
+    assert busy > cores - 0.6
+    fp.mark()
+    time.sleep(0.3)
+    before = fp._others_busy()  # the rest of the machine (a parallel test run's other worker)
+    fp.mark()
+    end = time.process_time() + 0.3
+    while time.process_time() < end:  # this process busy: its own core is not "other work"
+        pass
+    spinning = fp._others_busy()
+    assert spinning < cores - 0.7  # (its own core would make it about every core)
+    if before < 0.3:  # a machine left alone: the spinning caller is seen as nothing else
+        assert spinning < 0.6
 
 
 def test_compare_writes_pdf_figures_and_its_report_shows_their_pngs(tmp_path, capsys):

@@ -16,9 +16,9 @@ message).
 from __future__ import annotations
 
 import gc
-import multiprocessing
 import os
 import sys
+import time
 
 #: at most this many worker processes (figures are few; more would only compete)
 MAX_WORKERS = 4
@@ -34,10 +34,10 @@ def _usable_cores() -> int:
 def default_workers() -> int:
     """Worker processes a pool uses: ``ADAPTARM_FIGURE_WORKERS`` where set (a positive
     integer), else the usable cores, at most :data:`MAX_WORKERS`; 1 (no workers: jobs run in
-    the calling process) where processes cannot be forked or the machine is busy (the threads
-    running now, :func:`_others_running`, leave no core free beside the command's own: the
-    workers' forks and the jobs' pickles would then compete with its drawing, as on a test
-    machine running other work)."""
+    the calling process) where processes cannot be forked or the machine is busy (its other
+    work, :func:`_others_busy`, leaves less than half a core free beside the command's own:
+    the workers' forks and the jobs' pickles would then compete with its drawing, as on a
+    test machine running other work)."""
     raw = os.environ.get("ADAPTARM_FIGURE_WORKERS", "").strip()
     if raw:
         try:
@@ -52,29 +52,72 @@ def default_workers() -> int:
     if not _can_fork():
         return 1
     cores = _usable_cores()
-    if _others_running() + 1 >= cores:  # no core is free for a worker: it would only compete
+    if cores - 1.0 - _others_busy() < 0.5:  # no core is free for a worker: it would compete
         return 1
     return max(1, min(MAX_WORKERS, cores))
 
 
-def _others_running() -> float:
-    """How many other threads run now: the kernel's count of runnable threads
-    (``/proc/loadavg``), less this one. An instant's count, not the load average, which
-    still holds a command that ended seconds ago (``adaptarm paper`` run twice in a row)."""
+def _cpu_times() -> tuple[float, float] | None:
+    """(idle, total) CPU time of the machine so far, in clock ticks (the ``cpu`` line of
+    ``/proc/stat``: idle and iowait; user to steal), or None where there is none."""
     try:
-        counts = []
-        for _ in range(3):  # the least of three reads: a thread that wakes for an instant
-            with open("/proc/loadavg") as f:  # is not a busy core
-                counts.append(float(f.read().split()[3].split("/")[0]))
-        return max(0.0, min(counts) - 1.0)
-    except (OSError, IndexError, ValueError):  # (not Linux: no forked workers anyway)
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        ticks = [float(v) for v in fields[1:9]]
+    except (OSError, ValueError):
+        return None
+    if not fields or fields[0] != "cpu" or len(ticks) < 5:
+        return None
+    return ticks[3] + ticks[4], sum(ticks)
+
+
+def mark() -> None:
+    """Start the window over which :func:`default_workers` judges the machine (when this
+    module is loaded; the command line loads it first)."""
+    global _SINCE
+    _SINCE = (time.monotonic(), time.process_time(), _cpu_times())
+
+
+_SINCE: tuple[float, float, tuple[float, float] | None] = (0.0, 0.0, None)
+mark()
+
+#: the shortest window :func:`_others_busy` looks over, s (the clock ticks are 10 ms apart),
+#: and the longest: an older start (a long-lived process) is moved to now
+MIN_WINDOW_S = 0.1
+MAX_WINDOW_S = 2.0
+
+
+def _others_busy() -> float:
+    """How many cores the machine's other work kept busy since :func:`mark`, over
+    :data:`MIN_WINDOW_S` to :data:`MAX_WINDOW_S` (waited for where the window is shorter, begun
+    anew where it is longer): the machine's busy CPU time
+    less this process's own, per second. A window of this command's own time, not the load
+    average, which still holds a command that ended seconds ago (``adaptarm paper`` run twice
+    in a row), nor an instant's count of running threads, which misses a process that is
+    busy but waiting for a moment (as a parallel test run's other worker does)."""
+    if time.monotonic() - _SINCE[0] > MAX_WINDOW_S:
+        mark()
+    t0, own0, c0 = _SINCE
+    if c0 is None:  # (not Linux: no forked workers anyway)
         try:
             return os.getloadavg()[0]
         except (AttributeError, OSError):
             return 0.0
+    wait = MIN_WINDOW_S - (time.monotonic() - t0)
+    if wait > 0:
+        time.sleep(wait)
+    c1 = _cpu_times()
+    wall = time.monotonic() - t0
+    if c1 is None or c1[1] <= c0[1] or wall <= 0:
+        return 0.0
+    busy = (1.0 - (c1[0] - c0[0]) / (c1[1] - c0[1])) * (os.cpu_count() or 1)
+    own = (time.process_time() - own0) / wall
+    return max(0.0, busy - own)
 
 
 def _can_fork() -> bool:
+    import multiprocessing
+
     return sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods()
 
 
