@@ -90,11 +90,12 @@ MAX_WINDOW_S = 2.0
 def _others_busy() -> float:
     """How many cores the machine's other work kept busy since :func:`mark`, over
     :data:`MIN_WINDOW_S` to :data:`MAX_WINDOW_S` (waited for where the window is shorter, begun
-    anew where it is longer): the machine's busy CPU time
-    less this process's own, per second. A window of this command's own time, not the load
-    average, which still holds a command that ended seconds ago (``adaptarm paper`` run twice
-    in a row), nor an instant's count of running threads, which misses a process that is
-    busy but waiting for a moment (as a parallel test run's other worker does)."""
+    anew where it is longer): the machine's busy CPU time (all its CPUs, as ``/proc/stat``
+    counts them) less this process's own, per second. A window of this command's own time,
+    not the load average, which still holds a command that ended seconds ago (``adaptarm
+    paper`` run twice in a row), nor an instant's count of running threads, which misses a
+    process that is busy but waiting for a moment (as a parallel test run's other worker
+    does)."""
     if time.monotonic() - _SINCE[0] > MAX_WINDOW_S:
         mark()
     t0, own0, c0 = _SINCE
