@@ -52,7 +52,7 @@ def default_workers() -> int:
     if not _can_fork():
         return 1
     cores = _usable_cores()
-    if cores - 1.0 - _others_busy() < 0.5:  # no core is free for a worker: it would compete
+    if cores < 2 or cores - 1.0 - _others_busy() < 0.5:  # no core free for a worker
         return 1
     return max(1, min(MAX_WORKERS, cores))
 
