@@ -572,3 +572,34 @@ def test_csv_is_what_savetxt_writes(tmp_path):
         want = _io.StringIO()
         np.savetxt(want, t, delimiter=",", header=",".join(header), comments="", fmt="%.10g")
         assert (tmp_path / "t.csv").read_text() == want.getvalue()
+
+
+def test_metrics_are_json_safe_whatever_numbers_they_hold():
+    """metrics.json's values (simulation.summary.clean): NaN and infinities become null, NumPy
+    scalars and arrays (0-d, 1-d, 2-d) plain numbers and lists, tuples lists, the rest as is."""
+    import math
+
+    import numpy as np
+
+    from adaptarm.simulation.summary import clean
+
+    got = clean(
+        {
+            "a": [1.0, math.nan, -math.inf, 2],
+            "b": np.array([[0.5, np.nan], [np.inf, -0.0]]),
+            "c": (np.float64(3.0), np.float32(np.nan), np.int64(7), True, None, "not excited"),
+            "d": {"e": np.array(4.0), "f": np.array([], float), "g": -0.0},
+            "h": math.inf,
+        }
+    )
+    assert got == {
+        "a": [1.0, None, None, 2],
+        "b": [[0.5, None], [None, -0.0]],
+        "c": [3.0, None, 7, True, None, "not excited"],
+        "d": {"e": 4.0, "f": [], "g": -0.0},
+        "h": None,
+    }
+    assert type(got["c"][0]) is float and type(got["c"][2]) is int and got["c"][3] is True
+    assert math.copysign(1.0, got["b"][1][1]) == -1.0
+    json_text = __import__("json").dumps(got, allow_nan=False)  # strict JSON
+    assert "NaN" not in json_text and "Infinity" not in json_text

@@ -36,6 +36,19 @@ def loop_module(kernels: KernelSet | str, law=None):
     loop of its own, bound to its slot; a built-in law: its law set's loop
     (:data:`adaptarm.control.catalogue.BUILTIN_LAW_SETS`); None: the first set's.
     """
+    cls = law if law is None or isinstance(law, type) else type(law)
+    key = (kernels.module if isinstance(kernels, KernelSet) else kernels, cls)
+    got = _LOOPS.get(key)
+    if got is None:
+        got = _LOOPS[key] = _loop_module(kernels, law)
+    return got
+
+
+#: (kernel module, law class) -> the bound loop module, once per process (as ``bind`` binds)
+_LOOPS: dict[tuple[str, Any], Any] = {}
+
+
+def _loop_module(kernels: KernelSet | str, law):
     from ...control.compiled import law_slot, step_module
     from . import _loop
 
