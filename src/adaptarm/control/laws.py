@@ -560,8 +560,10 @@ class CompositeController(_PredictionErrorController):
         X = np.asarray(X, float)
         out = np.empty((X.shape[0], self.dof))
         for i, (b, G) in enumerate(zip(self.model.blocks, self.gain_blocks(X), strict=True)):
-            rel = np.linalg.solve(self.Gamma[b, b], G)
-            out[:, i] = 1.0 - np.linalg.eigvals(rel).real.max(axis=-1)
+            # with Gamma(0) = L L^T, Gamma(0)^-1 Gamma(t) has the eigenvalues of the symmetric
+            # L^-1 Gamma(t) L^-T: one symmetric eigenvalue search per output point
+            L_inv = np.linalg.inv(np.linalg.cholesky(self.Gamma[b, b]))
+            out[:, i] = 1.0 - np.linalg.eigvalsh(L_inv @ G @ L_inv.T)[:, -1]
         return {"identification": out, "identified": out >= 1.0 - LS_RESIDUAL}
 
     def lyapunov_weights(self, model: RobotModel, A):
@@ -705,10 +707,11 @@ class ConcurrentLearningController(_PredictionErrorController):
             )
             w = w_all[starts]
             nu = 1.0 / (1.0 + np.einsum("tka,tka->tk", w, w))
-            info = np.einsum("tk,tka,tkb->tab", nu, w, w)
+            # sum_k nu_k w_k w_k^T, then Gamma_i^1/2 (.) Gamma_i^1/2 (Cholesky factor): by
+            # matrix products (a three-operand einsum loops over every index, 8x slower)
+            info = np.matmul((w * nu[:, :, None]).transpose(0, 2, 1), w)
             Lc = np.linalg.cholesky(self.Gamma[b, b])
-            M = np.einsum("ab,tbc,cd->tad", Lc.T, info, Lc)
-            rate = self.kappa * np.linalg.eigvalsh(M)[:, 0]
+            rate = self.kappa * np.linalg.eigvalsh(Lc.T @ info @ Lc)[:, 0]
             ends = [*starts[1:].tolist(), N]
             out[:, i] = np.repeat(rate, [e - a for a, e in zip(starts.tolist(), ends, strict=True)])
         if t is None or N < 2:
