@@ -81,3 +81,16 @@ def test_bar_waits_before_showing(tmp_path, monkeypatch):
     monkeypatch.setattr(sys, "stderr", term)
     assert cli.main(["run", str(_short(tmp_path)), "--out", str(tmp_path / "a"), "--no-plots"]) == 0
     assert term.getvalue() == ""
+
+
+@pytest.mark.parametrize("command", ["run", "paper", "sweep", "compare"])
+def test_every_command_takes_both_spellings_of_no_bar(command):
+    """``--quiet`` and ``--no-progress`` mean the same on each command that shows a bar (run and
+    paper said one, sweep and compare the other)."""
+    parser = cli.build_parser()
+    need = [] if command == "paper" else ["x.toml"]
+    need += ["--out", "o"]
+    dest = "no_progress" if command in ("sweep", "compare") else "quiet"
+    for flag in ("--quiet", "--no-progress"):
+        assert getattr(parser.parse_args([command, *need, flag]), dest) is True
+    assert getattr(parser.parse_args([command, *need]), dest) is False

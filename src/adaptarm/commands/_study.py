@@ -32,5 +32,11 @@ def add_study_options(p) -> None:
         help="seconds to wait for the Dask scheduler and its first worker (default 10)",
     )
     p.add_argument("--resume", action="store_true", help="run only the chunks not yet written")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--no-progress",
+        "--quiet",
+        action="store_true",
+        dest="no_progress",
+        help="no progress bar (--quiet, as run and paper say it)",
+    )
     p.add_argument("--no-plots", action="store_true", help="skip the figures")

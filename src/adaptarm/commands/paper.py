@@ -24,8 +24,11 @@ def add_parser(sub) -> None:
     )
     p.add_argument(
         "--quiet",
+        "--no-progress",
         action="store_true",
-        help="no progress bar (shown on a terminal for runs longer than 2 s)",
+        dest="quiet",
+        help="no progress bar (shown on a terminal for runs longer than 2 s; --no-progress, "
+        "as sweep and compare say it)",
     )
     p.set_defaults(func=main)
 
