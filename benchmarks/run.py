@@ -539,7 +539,7 @@ def _bench_c(exe: Path, tmp: Path, repeats: int) -> tuple[list, list[str], bool]
     tk = min_time(_kernel_run(), 3 * repeats)
     rows.append(
         (
-            f"compiled kernel alone (simulate_run), paper RK4 x1, min of {3 * repeats}",
+            f"compiled kernel alone (run_arrays), paper RK4 x1, min of {3 * repeats}",
             fmt(tk),
             fmt(cmin),
             f"{tk / cmin:.2f}x",

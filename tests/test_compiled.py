@@ -387,7 +387,7 @@ def test_second_process_loads_compiled_code_from_disk_cache():
     code = (
         "import adaptarm; from adaptarm.simulation.compiled.engine import loop_module;"
         f"adaptarm.simulate({PAPER!r});"
-        "f = loop_module('adaptarm.models.kernels_two_link').simulate_run;"
+        "f = loop_module('adaptarm.models.kernels_two_link').sample_loop;"
         "print(sum(f.stats.cache_misses.values()), sum(f.stats.cache_hits.values()))"
     )
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
@@ -415,7 +415,7 @@ def test_loop_module_name_follows_the_sources(tmp_path):
     assert mod.__name__.startswith("adaptarm_loop_adaptarm_models_kernels_two_link_")
     # its digest: the loop's own sources, then its bound step's line (the step's digest)
     assert not mod.__name__.endswith(source_digest(kernels, _loop))
-    assert mod.simulate_run._cache.__class__.__name__ != "NullCache"
+    assert mod.sample_loop._cache.__class__.__name__ != "NullCache"
 
     pkg = tmp_path / "src" / "adaptarm"
     shutil.copytree(

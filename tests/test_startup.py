@@ -93,6 +93,6 @@ def test_cold_compile_cache_says_it_is_compiling(tmp_path):
     loops = tmp_path / "loops"
     (generated,) = loops.glob("adaptarm_loop_*.py")
     (loops / "__pycache__").mkdir(exist_ok=True)
-    # the name Numba gives the index of simulate_run (as it writes it on the first call)
-    (loops / "__pycache__" / f"{generated.stem}.simulate_run-169.py311.nbi").write_bytes(b"")
+    # the name Numba gives the index of sample_loop (as it writes it on the first call)
+    (loops / "__pycache__" / f"{generated.stem}.sample_loop-169.py311.nbi").write_bytes(b"")
     assert _loop_module_stderr(tmp_path) == ""

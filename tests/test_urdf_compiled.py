@@ -250,7 +250,7 @@ def test_a_second_process_pays_no_compilation_for_another_robot(tmp_path):
         raw["simulation"].update(mode="sampled", duration=0.01, engine="compiled")
         adaptarm.simulate(raw)
         mod = loop_module(kernels_for(get_model("ur5")))
-        st = mod.simulate_run.stats
+        st = mod.sample_loop.stats
         print(sum(st.cache_hits.values()), sum(st.cache_misses.values()))
     """)
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))

@@ -298,7 +298,7 @@ def _run_group(members: Sequence, ref_arrays, rows, *, parallel: bool) -> None:
     X_final = np.empty_like(X0)
     status = np.zeros(R, dtype=np.int64)
     k_done = np.zeros(R, dtype=np.int64)
-    ctl = np.zeros(3)  # ctl[0] = 1 stops the running parts (simulate_run)
+    ctl = np.zeros(3)  # ctl[0] = 1 stops the running parts (simulate_batch)
     P = stack(lambda ra: ra.P)
     P.setflags(write=False)  # as a single run's P: the batch shares that run's compiled loop
     args = (

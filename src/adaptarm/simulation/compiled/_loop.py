@@ -252,27 +252,48 @@ def simulate_run(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, p
     nfev : int
         Plant right-hand-side evaluations.
     """
-    n = q0.shape[0]
-    p = P.shape[0]
-    m = x.shape[0] - n - p
-    if _FIXED and (n != _N or p != _P):
-        raise ValueError("the kernel set's SHAPE differs from the run's joints and parameters")
     geom = workspace(geom)  # the run's own work arrays, where the kernel set has any
     geom_after = workspace(geom_after)
-    # the workspace: 33 vectors of n, 3 of p, 3 of m, 3 (n, n) matrices (empty where the loop
-    # keeps all but the m-vectors in its own frame: a fixed-size kernel set)
-    e = 0 if _FIXED else 1
-    Wn = np.empty((33 * e, n))
-    Wp = np.empty((3 * e, p))
-    Wm = np.empty((3, m))
-    Wnn = np.empty((3 * e, n, n))
-    Psi = np.empty((n * e, p))
+    Wn, Wp, Wm, Wnn, Psi = run_workspace(q0, x, P)
     return sample_loop(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps,
                        geom, geom_after, PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V,
                        QM, REF, metrics, ctl, Wn, Wp, Wm, Wnn, Psi)
 
 
-@njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE, error_model="numpy")
+@njit(cache=_CACHE, inline="always")
+def run_workspace(q0, x, P):
+    """The workspace :func:`simulate_run` gives :func:`sample_loop`: 33 vectors of n, 3 of p,
+    3 of m, 3 (n, n) matrices and Psi (n, p) (empty where the loop keeps all but the m-vectors
+    in its own frame: a fixed-size kernel set). Plain NumPy: :func:`run_one` runs it as
+    Python."""
+    n = q0.shape[0]
+    p = P.shape[0]
+    m = x.shape[0] - n - p
+    if _FIXED and (n != _N or p != _P):
+        raise ValueError("the kernel set's SHAPE differs from the run's joints and parameters")
+    e = 0 if _FIXED else 1
+    return (np.empty((33 * e, n)), np.empty((3 * e, p)), np.empty((3, m)),
+            np.empty((3 * e, n, n)), np.empty((n * e, p)))
+
+
+def run_one(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, geom,
+            geom_after, PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V, QM, REF,
+            metrics, ctl):
+    """:func:`simulate_run` called from Python (its arguments, its returns): the workspace
+    made here, by :func:`run_workspace` as Python, then :func:`sample_loop`. A single run so
+    compiles the sample loop alone: a compiled :func:`simulate_run` holds its own copy of the
+    loop's code, compiled and optimised once more (some 10 % of a cold compile); the batch,
+    which calls it per run, compiles it."""
+    if workspace is not _same_workspace:  # (a kernel set's own, compiled and cached with it)
+        geom = workspace(geom)
+        geom_after = workspace(geom_after)
+    Wn, Wp, Wm, Wnn, Psi = run_workspace.py_func(q0, x, P)
+    return sample_loop(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps,
+                       geom, geom_after, PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V,
+                       QM, REF, metrics, ctl, Wn, Wp, Wm, Wnn, Psi)
+
+
+@njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE, error_model="numpy", nogil=True)
 def sample_loop(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, geom,
                 geom_after, PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V, QM, REF, metrics,
                 ctl, Wn, Wp, Wm, Wnn, Psi):

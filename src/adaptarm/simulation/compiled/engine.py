@@ -232,7 +232,7 @@ POLL_S = 0.02
 def run_arrays(
     ra: RunArrays, x, T, Y, TAU, E, R, V, QM, REF, metrics, store=True, max_wall_s: float = math.inf
 ):
-    """The compiled loop on one run's arrays (``simulate_run`` of ``ra.loop``), with ``x``
+    """The compiled loop on one run's arrays (``run_one`` of ``ra.loop``), with ``x``
     the controller state, updated in place, and the output arrays it writes (T (N,), Y
     (N, 2n + s), TAU, E, R (N, n), V (N,), QM (N, 2n) or (0, 0) without a sensor, REF
     (3, N, n), metrics (``row_size(n)``); with ``store`` False only x and metrics are
@@ -250,7 +250,7 @@ def run_arrays(
         On Ctrl-C during the run (the loop stopped; its outputs are incomplete).
     """
     lyap = ra.lyap
-    run = ra.loop.simulate_run
+    run = ra.loop.run_one
     ctl = np.zeros(3)
     args = (
         ra.q0,
@@ -285,7 +285,7 @@ def run_arrays(
         metrics,
         ctl,
     )
-    with first_call(ra.loop, run):
+    with first_call(ra.loop, ra.loop.sample_loop):
         if ra.n_samples * ra.substeps < WATCH_STEPS:
             return run(*args)
         return watched(run, args, ctl, h=ra.h, duration=ra.n_samples * ra.h, max_wall_s=max_wall_s)
@@ -293,7 +293,7 @@ def run_arrays(
 
 def watched(fn, args, ctl, *, h: float, duration: float, max_wall_s: float = math.inf):
     """``fn(*args)``, a compiled loop that releases the GIL and takes the control array
-    ``ctl`` (see ``simulate_run``), on a thread of its own while this thread watches it.
+    ``ctl`` (see the loop's ``simulate_run``), on a thread of its own while this thread watches it.
 
     From the moment the loop starts (``ctl[2]``: compilation is not counted) the wall time is
     checked by :class:`adaptarm.simulation.continuous.WallClock` at the loop's progress
