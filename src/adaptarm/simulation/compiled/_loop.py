@@ -30,7 +30,7 @@ Every equation is a kernel owned by its concept's module; this template only com
   :func:`plant_derivative` never forms C), ``dynamics(q, qd, P, geom, D, Cm, G)`` (D, C, G in
   one pass, sharing their sines and cosines), ``FRICTION = False`` (a rigid model: its zero
   ``friction`` is skipped), ``workspace(geom)`` (the run's own work arrays,
-  taken once in :func:`simulate_run`) and ``SHAPE = (n, p)`` (a model of one size: the
+  taken once in :func:`run_one`) and ``SHAPE = (n, p)`` (a model of one size: the
   sample loop's work arrays live in its stack frame in that shape, which lets the compiler
   keep small vectors in registers; the paper's arm runs 18-36 % faster so).
   A model with friction columns gets its set from :mod:`adaptarm.models.kernels_friction`
@@ -85,7 +85,7 @@ from adaptarm.models.kernels_two_link import coriolis_matrix, friction, gravity,
 #: see adaptarm.simulation.compiled.engine.loop_module) are cached; this template itself never is.
 _CACHE = __name__ != "adaptarm.simulation.compiled._loop"
 
-#: status codes of :func:`simulate_run` (STOPPED: the caller asked the loop to stop)
+#: status codes of :func:`run_one` (STOPPED: the caller asked the loop to stop)
 OK, NONFINITE, NOT_DEFINITE, STOPPED = 0, 1, 2, 3
 #: plant RK4 steps between two looks of the sample loop at its control array ``ctl``: every
 #: 1000 samples with one substep, every sample with 1000
@@ -215,10 +215,25 @@ def lyapunov_value(q, r, z, P_hat, P, geom, LKi, ML, Q_inv, q_diagonal, D, eta):
     return lyapunov_kernel(D, r, z, P_hat, P, LKi, ML, Q_inv, q_diagonal, eta)
 
 
-@njit(cache=_CACHE, nogil=True)
-def simulate_run(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, geom,
-                 geom_after, PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V, QM, REF,
-                 metrics, ctl):
+@njit(cache=_CACHE, inline="always")
+def run_workspace(q0, x, P):
+    """The workspace :func:`run_one` gives :func:`sample_loop`: 33 vectors of n, 3 of p, 3 of
+    m, 3 (n, n) matrices and Psi (n, p) (empty where the loop keeps all but the m-vectors in
+    its own frame: a fixed-size kernel set). Plain NumPy: :func:`run_one` runs it as Python,
+    :func:`simulate_batch` compiled."""
+    n = q0.shape[0]
+    p = P.shape[0]
+    m = x.shape[0] - n - p
+    if _FIXED and (n != _N or p != _P):
+        raise ValueError("the kernel set's SHAPE differs from the run's joints and parameters")
+    e = 0 if _FIXED else 1
+    return (np.empty((33 * e, n)), np.empty((3 * e, p)), np.empty((3, m)),
+            np.empty((3 * e, n, n)), np.empty((n * e, p)))
+
+
+def run_one(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, geom,
+            geom_after, PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V, QM, REF,
+            metrics, ctl):
     """One sampled-data run. ``x`` (controller state [z, P_hat, x_f]) is updated in place to
     its value at the end.
 
@@ -240,8 +255,11 @@ def simulate_run(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, p
     samples writes the samples completed to ``ctl[1]`` and, if ``ctl[0]`` is nonzero (set by
     another thread: a wall-time budget spent, Ctrl-C), returns STOPPED.
 
-    The workspace is allocated here, once; the sample loop itself (:func:`sample_loop`) runs
-    without reference counting where the model's kernels allocate nothing.
+    The workspace is made here, once (:func:`run_workspace`, run as Python), then the sample
+    loop (:func:`sample_loop`, compiled; it runs without reference counting where the model's
+    kernels allocate nothing). A single run so compiles the sample loop alone, and the batch
+    (:func:`simulate_batch`) calls it the same way: a compiled wrapper holding the loop would
+    compile and optimise the loop's code once more (some 10 % of a cold compile).
 
     Returns
     -------
@@ -252,39 +270,7 @@ def simulate_run(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, p
     nfev : int
         Plant right-hand-side evaluations.
     """
-    geom = workspace(geom)  # the run's own work arrays, where the kernel set has any
-    geom_after = workspace(geom_after)
-    Wn, Wp, Wm, Wnn, Psi = run_workspace(q0, x, P)
-    return sample_loop(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps,
-                       geom, geom_after, PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V,
-                       QM, REF, metrics, ctl, Wn, Wp, Wm, Wnn, Psi)
-
-
-@njit(cache=_CACHE, inline="always")
-def run_workspace(q0, x, P):
-    """The workspace :func:`simulate_run` gives :func:`sample_loop`: 33 vectors of n, 3 of p,
-    3 of m, 3 (n, n) matrices and Psi (n, p) (empty where the loop keeps all but the m-vectors
-    in its own frame: a fixed-size kernel set). Plain NumPy: :func:`run_one` runs it as
-    Python."""
-    n = q0.shape[0]
-    p = P.shape[0]
-    m = x.shape[0] - n - p
-    if _FIXED and (n != _N or p != _P):
-        raise ValueError("the kernel set's SHAPE differs from the run's joints and parameters")
-    e = 0 if _FIXED else 1
-    return (np.empty((33 * e, n)), np.empty((3 * e, p)), np.empty((3, m)),
-            np.empty((3 * e, n, n)), np.empty((n * e, p)))
-
-
-def run_one(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, geom,
-            geom_after, PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V, QM, REF,
-            metrics, ctl):
-    """:func:`simulate_run` called from Python (its arguments, its returns): the workspace
-    made here, by :func:`run_workspace` as Python, then :func:`sample_loop`. A single run so
-    compiles the sample loop alone: a compiled :func:`simulate_run` holds its own copy of the
-    loop's code, compiled and optimised once more (some 10 % of a cold compile); the batch,
-    which calls it per run, compiles it."""
-    if workspace is not _same_workspace:  # (a kernel set's own, compiled and cached with it)
+    if workspace is not _same_workspace:  # the run's own work arrays (compiled with its set)
         geom = workspace(geom)
         geom_after = workspace(geom_after)
     Wn, Wp, Wm, Wnn, Psi = run_workspace.py_func(q0, x, P)
@@ -297,7 +283,7 @@ def run_one(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_
 def sample_loop(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps, geom,
                 geom_after, PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V, QM, REF, metrics,
                 ctl, Wn, Wp, Wm, Wnn, Psi):
-    """The sample loop of :func:`simulate_run` on preallocated workspace (Wn (33, n), Wp
+    """The sample loop of :func:`run_one` on preallocated workspace (Wn (33, n), Wp
     (3, p), Wm (3, m), Wnn (3, n, n), Psi (n, p); with a fixed-size kernel set, all but Wm are
     taken from this function's stack frame instead); allocates nothing."""
     if _FIXED:  # the same work in this function's frame (the model's size, fixed)
@@ -457,7 +443,7 @@ def sample_loop(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, pl
     return status, k_done, nfev
 
 
-@njit(cache=_CACHE)
+@njit(cache=_CACHE, inline="always")
 def _plain_plant(P, A):
     """The PlantArrays of the analytic plant of Eq. (4): true P, constant A, no fault or
     friction (a batch runs only these)."""
@@ -466,14 +452,14 @@ def _plain_plant(P, A):
                        False, np.zeros(0), np.zeros((n, 3), dtype=np.int64), 1.0, P, np.inf)
 
 
-@njit(cache=_CACHE)
+@njit(cache=_CACHE, inline="always")
 def _no_sensor(n):
     """The SensorArrays of exact measurement."""
     return SensorArrays(False, np.empty((0, n)), np.empty((0, n)), 0.0, 0.0, 0.0, False, 1.0,
                         np.zeros((1, 2, n)), np.zeros(n))
 
 
-@njit(cache=_CACHE)
+@njit(cache=_CACHE, inline="always")
 def _batch_member(r, e0, e2, e3, TR, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every,
                   substeps, plant_bps, P, geom, A, S, want_V, LKi, ML, Q_inv, metrics, X_final,
                   status, k_done, ctl):
@@ -483,11 +469,15 @@ def _batch_member(r, e0, e2, e3, TR, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_sa
     n = q0.shape[1]
     store = r < 0  # False, as a value: a literal False would type (and compile) a second loop
     P_r = P[r]
-    st, kd, nf = simulate_run(
-        q0[r], qd0[r], X_final[r], TR, Qd[u], QDd[u], QDDd[u], h, n_samples, every, substeps,
-        plant_bps, geom, geom, _plain_plant(P_r.copy(), A[r]), _no_sensor(n), law_at(S, r),
+    x = X_final[r]
+    # as run_one: the run's own work arrays (two, as a run with a payload has), its workspace
+    g, g_after = workspace(geom), workspace(geom)
+    Wn, Wp, Wm, Wnn, Psi = run_workspace(q0[r], x, P_r)
+    st, kd, nf = sample_loop(
+        q0[r], qd0[r], x, TR, Qd[u], QDd[u], QDDd[u], h, n_samples, every, substeps,
+        plant_bps, g, g_after, _plain_plant(P_r.copy(), A[r]), _no_sensor(n), law_at(S, r),
         want_V[r], P_r, LKi[r], ML[r], Q_inv[r], store, e0, e2, e2, e2, e2, e0, e2, e3,
-        metrics[r], ctl)
+        metrics[r], ctl, Wn, Wp, Wm, Wnn, Psi)
     status[r] = st
     k_done[r] = kd
 
@@ -496,14 +486,14 @@ def _batch_member(r, e0, e2, e3, TR, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_sa
 def simulate_batch(lo, hi, TR, q0, qd0, X0, ref_id, Qd, QDd, QDDd, h, n_samples, every, substeps,
                    plant_bps, P, geom, A, S, want_V, LKi, ML, Q_inv, metrics, X_final, status,
                    k_done, ctl):
-    """Runs r = lo..hi-1 of :func:`simulate_run`, metrics only, without holding the GIL (the
+    """Runs r = lo..hi-1 of :func:`run_one`, metrics only, without holding the GIL (the
     batch runner spreads a batch over threads by calling this on parts of it).
 
     Per-run arrays carry a leading run axis (``S``: the stacked LawArrays); ``ref_id[r]``
     selects the run's reference from Qd, QDd, QDDd (U, n_samples + 1, n) (``TR`` the
     ``TRAJ_PYTHON`` flat trajectory: the runs read these arrays). Writes metric rows
     (R, row_size(n)), the final controller state X_final (R, n_states), status (R,) and the
-    samples completed (R,); ``ctl`` is shared by the runs (:func:`simulate_run`: a nonzero
+    samples completed (R,); ``ctl`` is shared by the runs (:func:`run_one`: a nonzero
     ``ctl[0]`` stops the run in progress, and each later one at its first look). Each run is computed exactly as alone, so results do not depend on
     how runs are grouped or threaded.
     """

@@ -293,7 +293,7 @@ def run_arrays(
 
 def watched(fn, args, ctl, *, h: float, duration: float, max_wall_s: float = math.inf):
     """``fn(*args)``, a compiled loop that releases the GIL and takes the control array
-    ``ctl`` (see the loop's ``simulate_run``), on a thread of its own while this thread watches it.
+    ``ctl`` (see the loop's ``run_one``), on a thread of its own while this thread watches it.
 
     From the moment the loop starts (``ctl[2]``: compilation is not counted) the wall time is
     checked by :class:`adaptarm.simulation.continuous.WallClock` at the loop's progress
