@@ -86,18 +86,14 @@ def clean(x):
     kind = type(x)  # the common types first, by identity (a run's metrics are mostly these)
     if kind is float:
         return x if math.isfinite(x) else None
-    if kind is np.ndarray:
-        return clean(x.tolist())  # (a list, or a scalar for a 0-d array)
     if kind is list:
         return [v if type(v) is float and math.isfinite(v) else clean(v) for v in x]
-    if kind is dict:
-        return {k: clean(v) for k, v in x.items()}
     if isinstance(x, dict):
         return {k: clean(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
         return [clean(v) for v in x]
     if isinstance(x, np.ndarray):
-        return clean(x.tolist())
+        return clean(x.tolist())  # (a list, or a scalar for a 0-d array)
     if isinstance(x, (float, np.floating)):
         x = float(x)
         return x if math.isfinite(x) else None
