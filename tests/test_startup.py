@@ -69,17 +69,27 @@ def test_stored_robot_table_matches_the_built_robots():
     assert robot_table(compute=True) == list(BUILTIN_TABLE)
 
 
-def _loop_module_stderr(cache: Path) -> str:
+def _loop_module_run(cache: Path, numba_cache: Path | None = None) -> tuple[str, str]:
+    """(stdout, stderr) of a process that imports the two-link loop module: stdout is the
+    folder Numba's cache of its ``sample_loop`` is in."""
     code = (
         "from adaptarm.simulation.compiled.engine import loop_module\n"
-        "loop_module('adaptarm.models.kernels_two_link')\n"
+        "m = loop_module('adaptarm.models.kernels_two_link')\n"
+        "print(m.sample_loop._cache._cache_path)\n"
     )
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), ADAPTARM_CACHE_DIR=str(cache))
+    env.pop("NUMBA_CACHE_DIR", None)
+    if numba_cache is not None:
+        env["NUMBA_CACHE_DIR"] = str(numba_cache)
     proc = subprocess.run(
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120
     )
     assert proc.returncode == 0, proc.stderr
-    return proc.stderr
+    return proc.stdout.strip(), proc.stderr
+
+
+def _loop_module_stderr(cache: Path) -> str:
+    return _loop_module_run(cache)[1]
 
 
 def test_cold_compile_cache_says_it_is_compiling(tmp_path):
@@ -96,3 +106,16 @@ def test_cold_compile_cache_says_it_is_compiling(tmp_path):
     # the name Numba gives the index of sample_loop (as it writes it on the first call)
     (loops / "__pycache__" / f"{generated.stem}.sample_loop-169.py311.nbi").write_bytes(b"")
     assert _loop_module_stderr(tmp_path) == ""
+
+
+def test_compile_announcement_finds_the_index_where_numba_cache_dir_puts_it(tmp_path):
+    """With ``NUMBA_CACHE_DIR`` set, Numba keeps its index away from the generated module:
+    a warm cache there says nothing (it once said "compiling" on every run)."""
+    nb = tmp_path / "numba"
+    where, err = _loop_module_run(tmp_path / "c", nb)
+    assert err.startswith("adaptarm: compiling the closed loop")
+    assert Path(where).is_relative_to(nb)
+    (generated,) = (tmp_path / "c" / "loops").glob("adaptarm_loop_*.py")
+    Path(where).mkdir(parents=True, exist_ok=True)
+    (Path(where) / f"{generated.stem}.sample_loop-169.py311.nbi").write_bytes(b"")
+    assert _loop_module_run(tmp_path / "c", nb) == (where, "")

@@ -336,7 +336,14 @@ def install(modname: str, text: str, prefix: str, *, announce=None) -> ModuleTyp
             f"compiled engine: cache folder {folder} is not writable ({exc}); set "
             f"ADAPTARM_CACHE_DIR"
         ) from None
-    if announce and not any((folder / "__pycache__").glob(f"{modname}.*.nbi")):
+    spec = importlib.util.spec_from_file_location(modname, path)
+    assert spec is not None and spec.loader is not None  # a .py file: a source loader
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[modname] = mod
+    spec.loader.exec_module(mod)  # defines its compiled functions; none compiles yet
+    if announce and not any(
+        any(index.glob(f"{modname}.*.nbi")) for index in _index_folders(mod, folder)
+    ):
         what, target = announce
         print(
             f"adaptarm: compiling {what} for {target} (first run with these "
@@ -344,12 +351,19 @@ def install(modname: str, text: str, prefix: str, *, announce=None) -> ModuleTyp
             file=sys.stderr,
             flush=True,
         )
-    spec = importlib.util.spec_from_file_location(modname, path)
-    assert spec is not None and spec.loader is not None  # a .py file: a source loader
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[modname] = mod
-    spec.loader.exec_module(mod)
     return mod
+
+
+def _index_folders(mod: ModuleType, folder: Path) -> list[Path]:
+    """Where Numba keeps the disk cache of the generated module ``mod``'s compiled functions:
+    the folders its dispatchers' caches name (``NUMBA_CACHE_DIR`` moves them), else
+    ``__pycache__`` beside the module, Numba's default."""
+    found = {
+        Path(p)
+        for obj in vars(mod).values()
+        if isinstance(p := getattr(getattr(obj, "_cache", None), "_cache_path", None), str)
+    }
+    return sorted(found) or [folder / "__pycache__"]
 
 
 #: the import line of a template bound to the two-link kernels
