@@ -7,6 +7,7 @@ import copy
 import os
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -490,6 +491,37 @@ def test_kernel_sources_are_exactly_the_dependencies():
         assert other not in chain
     for unrelated in ("engine.py", "adaptive.py", "scenario.py", "sampled.py"):
         assert unrelated not in two | chain
+
+
+def test_the_imports_of_a_source_are_remembered_until_it_is_written_again(tmp_path, monkeypatch):
+    """What a source imports is parsed once, then read back (another process too: from the
+    cache folder) while the file is untouched; a file written anew with the same size and
+    modification time is parsed again (its change time moves)."""
+    from adaptarm.jit import binding
+
+    monkeypatch.setenv("ADAPTARM_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(binding, "_IMPORTS", None)
+    src = tmp_path / "gen.py"
+    src.write_text("from adaptarm.fields import plain\n")
+    st = src.stat()
+    assert binding.source_closure([src])[0] == src
+    assert binding._adaptarm_imports(src) == ["adaptarm.fields", "adaptarm.fields.plain"]
+    assert (tmp_path / "cache" / "loops" / "imports.json").is_file()
+    monkeypatch.setattr(binding, "_IMPORTS", None)  # as a new process finds it
+
+    def no_parse(path):
+        raise AssertionError(f"{path} parsed again")
+
+    with monkeypatch.context() as m:
+        m.setattr(binding, "_parse_imports", no_parse)
+        assert binding._adaptarm_imports(src) == ["adaptarm.fields", "adaptarm.fields.plain"]
+    time.sleep(0.01)
+    tmp = tmp_path / "gen.new"
+    tmp.write_text("from adaptarm.errors import plain\n")  # the same size
+    os.utime(tmp, ns=(st.st_atime_ns, st.st_mtime_ns))
+    os.replace(tmp, src)
+    assert src.stat().st_size == st.st_size and src.stat().st_mtime_ns == st.st_mtime_ns
+    assert binding._adaptarm_imports(src) == ["adaptarm.errors", "adaptarm.errors.plain"]
 
 
 def test_stale_generated_files_are_removed(tmp_path):

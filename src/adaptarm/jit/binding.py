@@ -68,8 +68,79 @@ def cache_dir() -> Path:
     return Path(root) / "loops"
 
 
+#: path -> (stamp, imports): :func:`_adaptarm_imports` of this process and the ones before it
+#: (``imports.json`` in :func:`cache_dir`), loaded at its first use; the stamp is the file's
+#: modification and change times, size and inode (a file written anew, as an install or a
+#: checkout writes it, has a new change time whatever its modification time says)
+_IMPORTS: dict[str, tuple[list[int], list[str]]] | None = None
+#: files parsed since the remembered imports were last written
+_IMPORTS_NEW: set[str] = set()
+
+
 def _adaptarm_imports(path: Path) -> list[str]:
-    """The adaptarm modules one source file imports (absolute and relative, at any depth)."""
+    """The adaptarm modules one source file imports (absolute and relative, at any depth),
+    remembered across processes for the file's stamp (parsing the sources of a loop's digest
+    took about 0.1 s of every process that runs one)."""
+    global _IMPORTS
+    if _IMPORTS is None:
+        _IMPORTS = _load_imports()
+    try:
+        st = path.stat()
+    except OSError:
+        return _parse_imports(path)
+    key = str(path.resolve())
+    stamp = [st.st_mtime_ns, st.st_ctime_ns, st.st_size, st.st_ino]
+    known = _IMPORTS.get(key)
+    if known is not None and known[0] == stamp:
+        return list(known[1])
+    out = _parse_imports(path)
+    _IMPORTS[key] = (stamp, out)
+    _IMPORTS_NEW.add(key)
+    return list(out)
+
+
+def _save_imports() -> None:
+    """Write the remembered imports (atomically; a read-only cache: not at all)."""
+    if _IMPORTS is None:
+        return
+    _IMPORTS_NEW.clear()
+    text = json.dumps(dict(_IMPORTS), sort_keys=True)  # (a copy: another thread may add)
+    tmp = _imports_file().with_suffix(f".{os.getpid()}.{threading.get_ident()}.tmp")
+    with contextlib.suppress(OSError):
+        tmp.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_text(text)
+        os.replace(tmp, _imports_file())
+
+
+def _imports_file() -> Path:
+    return cache_dir() / "imports.json"
+
+
+def _load_imports() -> dict[str, tuple[list[int], list[str]]]:
+    """The remembered imports of :func:`_adaptarm_imports` (an unreadable or malformed file:
+    none)."""
+    try:
+        data = json.loads(_imports_file().read_text())
+    except (OSError, ValueError):
+        return {}
+    if not isinstance(data, dict):
+        return {}
+    out = {}
+    for k, v in data.items():
+        if (
+            isinstance(v, list)
+            and len(v) == 2
+            and isinstance(v[0], list)
+            and all(type(x) is int for x in v[0])
+            and isinstance(v[1], list)
+            and all(isinstance(m, str) for m in v[1])
+        ):
+            out[k] = (v[0], v[1])
+    return out
+
+
+def _parse_imports(path: Path) -> list[str]:
+    """:func:`_adaptarm_imports` read from the source itself."""
     text = path.read_text()
     tree = ast.parse(text)
     lines = text.splitlines()
@@ -125,6 +196,8 @@ def source_closure(files) -> list[Path]:
             continue
         seen[f] = None
         todo += [_module_file(m) for m in _adaptarm_imports(f)]
+    if _IMPORTS_NEW:
+        _save_imports()
     return sorted(
         seen,
         key=lambda f: (
