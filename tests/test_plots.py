@@ -449,8 +449,15 @@ def test_the_cores_other_work_keeps_busy_are_measured_without_the_caller():
     while time.process_time() < end:  # this process busy: its own core is not "other work"
         pass
     spinning = fp._others_busy()
-    assert spinning < cores - 0.7  # (its own core would make it about every core)
-    if before < 0.3:  # a machine left alone: the spinning caller is seen as nothing else
+    fp.mark()
+    time.sleep(0.3)
+    after = fp._others_busy()
+    # its own core is not counted: no more than the rest of the machine does just before and
+    # after (its own core counted would add about one). Not against the core count: under
+    # contention (a parallel test run's other worker and its processes) the caller gets less
+    # than a core, and the others rightly keep more than cores - 1 busy
+    assert spinning < max(before, after) + 0.7
+    if max(before, after) < 0.3:  # a machine left alone: the spinning caller is seen as nothing
         assert spinning < 0.6
 
 
