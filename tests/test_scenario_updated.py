@@ -151,3 +151,46 @@ def test_updated_odd_values_like_validate(values):
     assert _outcome(lambda: base.updated(values)) == _outcome(
         lambda: validate(_merged(base.data, values))
     )
+
+
+def test_unchanged_sections_are_checked_once_and_each_scenario_has_its_own():
+    """validate remembers the [robot], [plant] and [trajectory] tables it checked: a second
+    scenario with the same tables gets the same normalised data and the same robot model, but
+    tables of its own; a table checked against another robot, or a robot name that now
+    stands for another factory, is checked anew."""
+    from adaptarm.models import _REGISTRY, TwoLinkPlanar, register_model
+    from adaptarm.scenario import core
+
+    raw = {
+        "plant": {"input_scaling": [0.6, 0.6]},
+        "controller": {"K": [20.0, 20.0], "Ki": [5.0, 5.0], "gamma": 0.5},
+        "trajectory": {"qf": [1.0, 2.0], "tf": 1.0},
+    }
+    a = validate(copy.deepcopy(raw))
+    calls = []
+    real = core._validate_plant
+    try:
+        core._validate_plant = lambda *args: calls.append(args) or real(*args)
+        b = validate(copy.deepcopy(raw))
+    finally:
+        core._validate_plant = real
+    assert calls == [] and a.data == b.data
+    assert b.model() is a.model()
+    for sec in ("robot", "plant", "trajectory"):
+        assert b[sec] is not a[sec]
+    b["plant"]["input_scaling"][0] = 99.0  # (read them, do not change them: still, no harm)
+    assert validate(copy.deepcopy(raw))["plant"]["input_scaling"] == [0.6, 0.6]
+    # the same [plant] against a three-joint robot: checked again
+    with pytest.raises(ScenarioError, match=r"plant\.input_scaling: must have 3 entries"):
+        validate({**copy.deepcopy(raw), "robot": {"model": "planar-3link"}})
+    # a name registered anew: its new factory's model
+    saved = _REGISTRY["two-link-paper"]
+    try:
+        made = []
+        register_model(
+            "two-link-paper", lambda: made.append(1) or TwoLinkPlanar.paper(), "the same, again"
+        )
+        c = validate(copy.deepcopy(raw))
+        assert made == [1] and c.model() is not a.model()
+    finally:
+        _REGISTRY["two-link-paper"] = saved

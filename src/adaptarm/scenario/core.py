@@ -9,12 +9,14 @@ import copy
 import difflib
 import json
 import os
+import threading
+from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 from ..errors import ScenarioError
-from ..fields import _fmt, keyname, plain, read_toml
+from ..fields import _SCALARS, _fmt, keyname, plain, read_toml
 from .build import build_model
 from .schema import (
     _cross_check,
@@ -200,8 +202,84 @@ def _law_classes_named(data: Mapping[str, Any]) -> Mapping[str, Any]:
     return {**data, "controller": {**ctrl, "law": law_origin(law)}}
 
 
+#: the sections :func:`validate` checked last, by (section, the exact text of the table given,
+#: the model it was checked against) -> (the validated table, the model): a caller that
+#: validates many scenarios differing in a few keys (an optimiser's loop, ``adaptarm.simulate``
+#: of a new dict each call) checks each unchanged table once. Only ``[robot]`` naming a
+#: built-in robot, ``[plant]`` and ``[trajectory]``, whose checks read nothing but the table
+#: and the model (not a URDF file, a law file, the memory free now or a built controller);
+#: each scenario gets its own copy of the validated table
+_SEEN: OrderedDict[tuple, tuple[dict, Any]] = OrderedDict()
+#: tables :data:`_SEEN` holds at most
+SEEN_MAX = 24
+_SEEN_LOCK = threading.Lock()
+
+
+def _copy_table(v):
+    """A copy of a validated table (dicts, lists and scalars) that shares nothing mutable."""
+    t = type(v)
+    if t is dict:
+        return {k: _copy_table(x) for k, x in v.items()}
+    if t is list:
+        return [x if type(x) in _SCALARS else _copy_table(x) for x in v]
+    return v
+
+
+def _recall(key) -> tuple[dict, Any] | None:
+    with _SEEN_LOCK:
+        hit = _SEEN.get(key)
+        if hit is not None:
+            _SEEN.move_to_end(key)
+    return hit
+
+
+def _remember(key, value: tuple[dict, Any]) -> None:
+    with _SEEN_LOCK:
+        _SEEN[key] = value
+        while len(_SEEN) > SEEN_MAX:
+            _SEEN.popitem(last=False)
+
+
+def _seen(section: str, check, raw, model) -> dict:
+    """``check(raw, model)``, the validated table, remembered (:data:`_SEEN`)."""
+    key = (section, repr(raw), id(model))
+    hit = _recall(key)
+    if hit is not None and hit[1] is model:
+        return _copy_table(hit[0])
+    out = check(raw, model)
+    _remember(key, (out, model))
+    return _copy_table(out)
+
+
+def _robot_seen(raw, base_dir: str | None) -> tuple[dict, Any]:
+    """``_validate_robot(raw, base_dir)``: (the table, the model), remembered (:data:`_SEEN`)
+    for a built-in robot while its name stands for the same factory (a URDF file is read
+    again each time)."""
+    from ..models import _REGISTRY
+
+    if raw is not None and (type(raw) is not dict or "urdf" in raw):
+        return _validate_robot(raw, base_dir)
+    name = (raw or {}).get("model", "two-link-paper")
+    factory = _REGISTRY.get(name, (None,))[0] if isinstance(name, str) else None
+    key = ("robot", repr(raw), id(factory))
+    hit = _recall(key)
+    if hit is not None and factory is not None:
+        out, (made_by, model) = hit
+        if made_by is factory:
+            return _copy_table(out), model
+    out, model = _validate_robot(raw, base_dir)
+    if factory is not None:
+        _remember(key, (out, (factory, model)))
+    return _copy_table(out), model
+
+
 def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
-    """Validate a scenario mapping; raise :class:`ScenarioError` with a one-line message."""
+    """Validate a scenario mapping; raise :class:`ScenarioError` with a one-line message.
+
+    A ``[robot]`` table naming a built-in robot, a ``[plant]`` or a ``[trajectory]`` table
+    equal to one of the last validated is not checked again (its validated table is copied);
+    scenarios with the same built-in ``[robot]`` table then share its robot model, as
+    :meth:`Scenario.updated` shares it."""
     if not isinstance(data, Mapping):
         raise ScenarioError(f"scenario must be a table of sections, got {_fmt(data)}")
     data = _law_classes_named(data)
@@ -212,8 +290,8 @@ def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
             extra = f" (did you mean {hint[0]!r}?)" if hint else ""
             raise ScenarioError(f"{keyname(key)}: unknown section{extra}")
     base_dir = os.path.dirname(os.path.abspath(source)) if source else None
-    robot, model = _validate_robot(data.get("robot"), base_dir)
-    plant = _validate_plant(data.get("plant"), model)
+    robot, model = _robot_seen(data.get("robot"), base_dir)
+    plant = _seen("plant", _validate_plant, data.get("plant"), model)
     built: dict[str, Any] = {}
     out = {
         "robot": robot,
@@ -221,7 +299,7 @@ def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
         "controller": _validate_controller(
             data.get("controller"), model, plant, built=built, base_dir=base_dir
         ),
-        "trajectory": _validate_trajectory(data.get("trajectory"), model),
+        "trajectory": _seen("trajectory", _validate_trajectory, data.get("trajectory"), model),
         "simulation": _validate_simulation(data.get("simulation"), model),
         "drift_monitor": _validate_drift_monitor(data.get("drift_monitor"), model),
     }
