@@ -489,7 +489,7 @@ def _bench_c(exe: Path, tmp: Path, repeats: int) -> tuple[list, list[str], bool]
                     fmt(t),
                     fmt(tc),
                     f"{ratio:.2f}x",
-                    "<= 1.5x",
+                    "<= 1.3x",
                 )
             )
             t, tc, ratio = distinct_paired(exe, repeats)
@@ -568,7 +568,7 @@ def _bench_c(exe: Path, tmp: Path, repeats: int) -> tuple[list, list[str], bool]
             fmt(t),
             fmt(tc),
             f"{ratio:.2f}x",
-            "<= 2.5x",
+            "<= 2x",
         )
     )
     t = min_time(lambda: adaptarm.simulate(scn), 3 * repeats)
@@ -578,7 +578,7 @@ def _bench_c(exe: Path, tmp: Path, repeats: int) -> tuple[list, list[str], bool]
             fmt(t),
             fmt(cmin),
             f"{t / cmin:.2f}x",
-            "<= 2.5x",
+            "<= 2x",
         )
     )
     rows += _own_law_rows(exe, repeats, fmt)
