@@ -104,12 +104,25 @@ def _save_imports() -> None:
     if _IMPORTS is None:
         return
     _IMPORTS_NEW.clear()
-    text = json.dumps(dict(_IMPORTS), sort_keys=True)  # (a copy: another thread may add)
-    tmp = _imports_file().with_suffix(f".{os.getpid()}.{threading.get_ident()}.tmp")
+    _write_json(_imports_file(), dict(_IMPORTS))  # (a copy: another thread may add)
+
+
+def _read_json(path: Path) -> dict:
+    """The JSON object in ``path`` (an unreadable or malformed file, or not an object: {})."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def _write_json(path: Path, data: dict) -> None:
+    """Write ``data`` as JSON into ``path`` atomically (a read-only cache folder: not at all)."""
+    tmp = path.with_suffix(f".{os.getpid()}.{threading.get_ident()}.tmp")
     with contextlib.suppress(OSError):
         tmp.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_text(text)
-        os.replace(tmp, _imports_file())
+        tmp.write_text(json.dumps(data, indent=0, sort_keys=True))
+        os.replace(tmp, path)
 
 
 def _imports_file() -> Path:
@@ -119,14 +132,8 @@ def _imports_file() -> Path:
 def _load_imports() -> dict[str, tuple[list[int], list[str]]]:
     """The remembered imports of :func:`_adaptarm_imports` (an unreadable or malformed file:
     none)."""
-    try:
-        data = json.loads(_imports_file().read_text())
-    except (OSError, ValueError):
-        return {}
-    if not isinstance(data, dict):
-        return {}
     out = {}
-    for k, v in data.items():
+    for k, v in _read_json(_imports_file()).items():
         if (
             isinstance(v, list)
             and len(v) == 2
@@ -283,15 +290,9 @@ def _compile_times_file() -> Path:
 
 
 def _compile_times() -> dict[str, float]:
-    try:
-        times = json.loads(_compile_times_file().read_text())
-    except (OSError, ValueError):
-        return {}
-    if not isinstance(times, dict):
-        return {}
     return {
         k: float(v)
-        for k, v in times.items()
+        for k, v in _read_json(_compile_times_file()).items()
         if isinstance(v, (int, float)) and math.isfinite(v) and v > 0
     }
 
@@ -301,11 +302,7 @@ def _record_compile(module: str, seconds: float) -> None:
     included (what the next announcement of its family quotes), written atomically."""
     times = _compile_times()
     times[_stable(module)] = round(seconds, 1)
-    path = _compile_times_file()
-    tmp = path.with_suffix(f".{os.getpid()}.tmp")
-    with contextlib.suppress(OSError):
-        tmp.write_text(json.dumps(times, indent=0, sort_keys=True))
-        os.replace(tmp, path)
+    _write_json(_compile_times_file(), times)
 
 
 def _compile_estimate(module: str) -> str:
