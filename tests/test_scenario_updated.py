@@ -194,3 +194,28 @@ def test_unchanged_sections_are_checked_once_and_each_scenario_has_its_own():
         assert made == [1] and c.model() is not a.model()
     finally:
         _REGISTRY["two-link-paper"] = saved
+
+
+def test_a_table_of_values_whose_text_is_not_all_of_them_is_checked_each_time():
+    """A value that plain Python types do not hold (its text could stand for another) is not
+    remembered: each validation checks it."""
+    from adaptarm.scenario import core
+
+    class Vague(float):
+        def __repr__(self):
+            return "1.0"
+
+    raw = {
+        "plant": {"input_scaling": [Vague(0.7), 0.7]},
+        "controller": {"K": [20.0, 20.0], "Ki": [5.0, 5.0], "gamma": 0.5},
+        "trajectory": {"qf": [1.0, 2.0], "tf": 1.0},
+    }
+    calls = []
+    real = core._validate_plant
+    try:
+        core._validate_plant = lambda *args: calls.append(args) or real(*args)
+        for _ in range(2):
+            assert validate(copy.deepcopy(raw))["plant"]["input_scaling"] == [0.7, 0.7]
+    finally:
+        core._validate_plant = real
+    assert len(calls) == 2

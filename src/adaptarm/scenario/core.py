@@ -225,6 +225,19 @@ def _copy_table(v):
     return v
 
 
+def _plain_only(v) -> bool:
+    """Whether ``v`` holds only dicts, lists and the scalars whose text says all of them (what
+    a table's ``repr`` can stand for exactly)."""
+    t = type(v)
+    if t in _SCALARS:
+        return True
+    if t is dict:
+        return all(type(k) is str and _plain_only(x) for k, x in v.items())
+    if t is list:
+        return all(type(x) in _SCALARS or _plain_only(x) for x in v)
+    return False
+
+
 def _recall(key) -> tuple[dict, Any] | None:
     with _SEEN_LOCK:
         hit = _SEEN.get(key)
@@ -241,7 +254,10 @@ def _remember(key, value: tuple[dict, Any]) -> None:
 
 
 def _seen(section: str, check, raw, model) -> dict:
-    """``check(raw, model)``, the validated table, remembered (:data:`_SEEN`)."""
+    """``check(raw, model)``, the validated table, remembered (:data:`_SEEN`) where the table
+    holds only plain values."""
+    if not _plain_only(raw):
+        return check(raw, model)
     key = (section, repr(raw), id(model))
     hit = _recall(key)
     if hit is not None and hit[1] is model:
@@ -257,7 +273,7 @@ def _robot_seen(raw, base_dir: str | None) -> tuple[dict, Any]:
     again each time)."""
     from ..models import _REGISTRY
 
-    if raw is not None and (type(raw) is not dict or "urdf" in raw):
+    if raw is not None and (type(raw) is not dict or "urdf" in raw or not _plain_only(raw)):
         return _validate_robot(raw, base_dir)
     name = (raw or {}).get("model", "two-link-paper")
     factory = _REGISTRY.get(name, (None,))[0] if isinstance(name, str) else None
