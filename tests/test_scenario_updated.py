@@ -219,3 +219,29 @@ def test_a_table_of_values_whose_text_is_not_all_of_them_is_checked_each_time():
     finally:
         core._validate_plant = real
     assert len(calls) == 2
+
+
+def test_with_another_section_class_every_table_is_checked(monkeypatch):
+    """A tool that records what the validators take puts its own Section in place (the
+    documentation's key reference does): then nothing is remembered, every table is read."""
+    from adaptarm import fields
+    from adaptarm.scenario import schema
+
+    raw = {
+        "plant": {"input_scaling": [0.6, 0.6]},
+        "controller": {"K": [20.0, 20.0], "Ki": [5.0, 5.0], "gamma": 0.5},
+        "trajectory": {"qf": [1.0, 2.0], "tf": 1.0},
+    }
+    validate(copy.deepcopy(raw))  # (remembered now)
+    taken = []
+
+    class Recording(fields.Section):
+        def take(self, name, check, default=fields.REQUIRED):
+            taken.append(self.key(name))
+            return super().take(name, check, default)
+
+    monkeypatch.setattr(schema, "Section", Recording)
+    for _ in range(2):
+        validate(copy.deepcopy(raw))
+    for key in ("robot.model", "plant.input_scaling", "trajectory.qf"):
+        assert taken.count(key) == 2

@@ -238,6 +238,16 @@ def _plain_only(v) -> bool:
     return False
 
 
+def _remembering() -> bool:
+    """Whether the validators read tables with adaptarm's own ``Section`` (a tool that records
+    what they take, as the documentation's key reference does, puts its own in place: then
+    every table is checked, each time)."""
+    from .. import fields
+    from . import schema
+
+    return schema.Section is fields.Section
+
+
 def _recall(key) -> tuple[dict, Any] | None:
     with _SEEN_LOCK:
         hit = _SEEN.get(key)
@@ -256,7 +266,7 @@ def _remember(key, value: tuple[dict, Any]) -> None:
 def _seen(section: str, check, raw, model) -> dict:
     """``check(raw, model)``, the validated table, remembered (:data:`_SEEN`) where the table
     holds only plain values."""
-    if not _plain_only(raw):
+    if not _plain_only(raw) or not _remembering():
         return check(raw, model)
     key = (section, repr(raw), id(model))
     hit = _recall(key)
@@ -273,7 +283,11 @@ def _robot_seen(raw, base_dir: str | None) -> tuple[dict, Any]:
     again each time)."""
     from ..models import _REGISTRY
 
-    if raw is not None and (type(raw) is not dict or "urdf" in raw or not _plain_only(raw)):
+    if (
+        raw is not None
+        and (type(raw) is not dict or "urdf" in raw or not _plain_only(raw))
+        or not _remembering()
+    ):
         return _validate_robot(raw, base_dir)
     name = (raw or {}).get("model", "two-link-paper")
     factory = _REGISTRY.get(name, (None,))[0] if isinstance(name, str) else None
