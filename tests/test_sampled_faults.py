@@ -318,3 +318,36 @@ def test_compiled_loop_measures_as_the_sensor_class():
     other["plant"]["noise"]["seed"] = 4
     c = adaptarm.simulate(dict(other, simulation=dict(other["simulation"], engine="compiled")))
     assert np.abs(c.extra["qd_measured"][1:] - c.qd[:-1] - noise_a).max() > 1e-3
+
+
+def test_a_run_with_the_seed_of_one_before_copies_its_noise(monkeypatch):
+    """The noise of a run drawn up front is kept for the next run with the same seed and
+    length: the same numbers as a fresh draw, in arrays of each run's own; another seed or
+    length draws anew."""
+    from adaptarm.plants import faults
+    from adaptarm.plants import kernels as PK
+
+    monkeypatch.setattr(faults, "_NOISE", faults.OrderedDict())
+    s = Sensor(2, 1e-3, position_noise=1e-4, velocity_noise=1e-3, seed=11)
+    first = s.arrays(999)
+    drawn = []
+    real = PK.draw_noise
+    monkeypatch.setattr(
+        PK, "draw_noise", lambda rng, rows, *a: drawn.append(rows) or real(rng, rows, *a)
+    )
+    again = Sensor(2, 1e-3, position_noise=1e-4, velocity_noise=1e-3, seed=11).arrays(999)
+    assert drawn == [0]  # (the new sensor's reset draws nothing; no noise drawn for the run)
+    fresh = PK.draw_noise(np.random.default_rng(11), 1000, 2, True, True)
+    for a, b, c in zip((first.Zq, first.Zqd), (again.Zq, again.Zqd), fresh, strict=True):
+        np.testing.assert_array_equal(a, c)
+        np.testing.assert_array_equal(b, c)
+        assert a.flags.writeable and b.flags.writeable and not np.shares_memory(a, b)
+    first.Zq[:] = 0.0  # one run's arrays are its own
+    third = Sensor(2, 1e-3, position_noise=1e-4, velocity_noise=1e-3, seed=11).arrays(999)
+    np.testing.assert_array_equal(third.Zq, fresh[0])
+    drawn.clear()
+    other = Sensor(2, 1e-3, position_noise=1e-4, velocity_noise=1e-3, seed=12).arrays(999)
+    longer = Sensor(2, 1e-3, position_noise=1e-4, velocity_noise=1e-3, seed=11).arrays(1999)
+    assert 1000 in drawn and 2000 in drawn
+    assert np.abs(other.Zq - fresh[0]).max() > 0.1
+    np.testing.assert_array_equal(longer.Zq[:1000], fresh[0])

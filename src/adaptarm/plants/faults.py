@@ -26,6 +26,8 @@ does.
 from __future__ import annotations
 
 import math
+import threading
+from collections import OrderedDict
 
 import numpy as np
 
@@ -294,6 +296,38 @@ class FaultyPlant(Plant):
         return tuple(sorted({*self.plant.breakpoints, *extra}))
 
 
+#: the noise of the last runs drawn up front: (seed, rows, n, position, velocity) -> (Zq, Zqd).
+#: A run with the seed and length of one before it (an optimiser's loop over the gains of one
+#: noisy scenario) copies them instead of drawing them again (20,000 normals of a 5 s run at
+#: 1 kHz take about 0.2 ms; a copy a tenth of that); each run gets arrays of its own
+_NOISE: OrderedDict[tuple, tuple[np.ndarray, np.ndarray]] = OrderedDict()
+#: the bytes of noise :data:`_NOISE` holds at most (a longer run's noise is not kept)
+NOISE_KEPT_BYTES = 32 * 2**20
+_NOISE_LOCK = threading.Lock()
+
+
+def _run_noise(seed: int, rows: int, n: int, position: bool, velocity: bool):
+    """:func:`~adaptarm.plants.kernels.draw_noise` of ``default_rng(seed)`` for a run of
+    ``rows`` samples (none drawn for ``rows`` 0), remembered (:data:`_NOISE`)."""
+    if rows <= 0 or not (position or velocity):
+        return K.draw_noise(None, max(rows, 0), n, position, velocity)
+    key = (seed, rows, n, position, velocity)
+    with _NOISE_LOCK:
+        kept = _NOISE.get(key)
+        if kept is not None:
+            _NOISE.move_to_end(key)
+    if kept is not None:
+        return kept[0].copy(), kept[1].copy()
+    Zq, Zqd = K.draw_noise(np.random.default_rng(seed), rows, n, position, velocity)
+    size = Zq.nbytes + Zqd.nbytes
+    if size <= NOISE_KEPT_BYTES // 4:
+        with _NOISE_LOCK:
+            _NOISE[key] = (Zq.copy(), Zqd.copy())
+            while sum(a.nbytes + b.nbytes for a, b in _NOISE.values()) > NOISE_KEPT_BYTES:
+                _NOISE.popitem(last=False)
+    return Zq, Zqd
+
+
 class Sensor:
     """The measurement a sampled-data controller gets at each sample (see the module notes).
 
@@ -372,8 +406,7 @@ class Sensor:
         up front from ``default_rng(seed)`` (the numbers :meth:`measure` would draw)."""
         n = self.dof
         rows = int(n_samples) + 1
-        rng = np.random.default_rng(self.seed) if rows > 0 else None  # none drawn: no generator
-        Zq, Zqd = K.draw_noise(rng, rows, n, *self._draws())
+        Zq, Zqd = _run_noise(self.seed, rows, n, *self._draws())
         return K.sensor_arrays(
             n,
             Zq,
