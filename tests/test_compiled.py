@@ -524,6 +524,20 @@ def test_the_imports_of_a_source_are_remembered_until_it_is_written_again(tmp_pa
     assert binding._adaptarm_imports(src) == ["adaptarm.errors", "adaptarm.errors.plain"]
 
 
+def test_a_cache_file_that_cannot_be_replaced_leaves_nothing_behind(tmp_path, monkeypatch):
+    """A folder where the remembered imports' file should be (or a full disk): the imports
+    are parsed as before, and no temporary file is left in the cache folder."""
+    from adaptarm.jit import binding
+
+    monkeypatch.setenv("ADAPTARM_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(binding, "_IMPORTS", None)
+    (tmp_path / "loops" / "imports.json").mkdir(parents=True)
+    src = tmp_path / "gen.py"
+    src.write_text("from adaptarm.fields import plain\n")
+    assert binding.source_closure([src])[0] == src
+    assert sorted(p.name for p in (tmp_path / "loops").iterdir()) == ["imports.json"]
+
+
 def test_stale_generated_files_are_removed(tmp_path):
     """A newer digest of a kernel set removes the older generated files and their Numba cache
     entries, and leaves other kernel sets alone."""

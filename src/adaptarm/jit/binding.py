@@ -119,10 +119,13 @@ def _read_json(path: Path) -> dict:
 def _write_json(path: Path, data: dict) -> None:
     """Write ``data`` as JSON into ``path`` atomically (a read-only cache folder: not at all)."""
     tmp = path.with_suffix(f".{os.getpid()}.{threading.get_ident()}.tmp")
-    with contextlib.suppress(OSError):
+    try:
         tmp.parent.mkdir(parents=True, exist_ok=True)
         tmp.write_text(json.dumps(data, indent=0, sort_keys=True))
         os.replace(tmp, path)
+    except OSError:  # (a full disk, or a folder in the file's place): no file left behind
+        with contextlib.suppress(OSError):
+            tmp.unlink()
 
 
 def _imports_file() -> Path:
