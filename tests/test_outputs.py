@@ -603,3 +603,16 @@ def test_metrics_are_json_safe_whatever_numbers_they_hold():
     assert math.copysign(1.0, got["b"][1][1]) == -1.0
     json_text = __import__("json").dumps(got, allow_nan=False)  # strict JSON
     assert "NaN" not in json_text and "Infinity" not in json_text
+
+
+def test_recent_values_drop_the_one_used_longest_ago_past_the_limit():
+    from adaptarm._recent import Recent
+
+    kept = Recent(10, size=len)
+    kept.put("a", "xxxx")
+    kept.put("b", "xxxx")
+    assert kept.get("a") == "xxxx"  # now used more recently than "b"
+    kept.put("c", "xxxx")  # 12 > 10: "b" goes
+    assert kept.get("b") is None and kept.get("a") and kept.get("c") and len(kept) == 2
+    kept.put("a", "x" * 11)  # larger than the limit alone: not kept, nor anything else
+    assert kept.get("a") is None and len(kept) == 0

@@ -327,7 +327,7 @@ def test_a_run_with_the_seed_of_one_before_copies_its_noise(monkeypatch):
     from adaptarm.plants import faults
     from adaptarm.plants import kernels as PK
 
-    monkeypatch.setattr(faults, "_NOISE", faults.OrderedDict())
+    monkeypatch.setattr(faults, "_NOISE", faults.Recent(faults.NOISE_KEPT_BYTES))
     s = Sensor(2, 1e-3, position_noise=1e-4, velocity_noise=1e-3, seed=11)
     first = s.arrays(999)
     drawn = []

@@ -107,6 +107,13 @@ def freeze(value):
 
 def to_plain(value):
     """A plain, mutable copy of a (frozen) value: dicts, lists, and writable arrays."""
+    kind = type(value)
+    if kind in _SCALARS:  # (most leaves, tested first)
+        return value
+    if kind is list:
+        return [v if type(v) in _SCALARS else to_plain(v) for v in value]
+    if kind is dict:
+        return {k: v if type(v) in _SCALARS else to_plain(v) for k, v in value.items()}
     if isinstance(value, Mapping):
         return {k: to_plain(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):

@@ -62,7 +62,6 @@ excited: lambda_min about 1e-14 of lambda_max 183 over the run, mu_1 = 0.
 from __future__ import annotations
 
 import hashlib
-from collections import OrderedDict
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
@@ -70,6 +69,7 @@ from typing import Any
 import numpy as np
 
 from .._frozen import frozen_array
+from .._recent import Recent
 from ..control.identification import EXCITATION_THRESHOLD, EXCITATION_WINDOW
 from ..errors import AdaptarmError
 from ..models.base import RobotModel
@@ -369,7 +369,6 @@ def excitation_of(
     key = _cache_key(model, arrays, window, threshold, signals, motion_key)
     hit = _CACHE.get(key) if key is not None else None
     if hit is not None and (motion_key is None or bool((hit.t == arrays[0]).all())):
-        _CACHE.move_to_end(key)
         return hit
     t, q, qd, qr_d, qr_dd = arrays
     rows = regressor_history(model, q, qd, qr_d, qr_dd)
@@ -398,15 +397,13 @@ def excitation_of(
             threshold=out.threshold,
             signals=out.signals,
         )
-        _CACHE[key] = out
-        while len(_CACHE) > CACHE_SIZE:
-            _CACHE.popitem(last=False)
+        _CACHE.put(key, out)
     return out
 
 
 #: how many answers of :func:`excitation_of` are remembered
 CACHE_SIZE = 8
-_CACHE: OrderedDict = OrderedDict()
+_CACHE = Recent(CACHE_SIZE)
 
 
 def _cache_key(model: RobotModel, arrays, window, threshold, signals, motion_key=None):

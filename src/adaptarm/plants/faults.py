@@ -26,12 +26,11 @@ does.
 from __future__ import annotations
 
 import math
-import threading
-from collections import OrderedDict
 
 import numpy as np
 
 from .._checks import limit_vector
+from .._recent import Recent
 from ..errors import ModelError
 from . import kernels as K
 from .base import Plant
@@ -299,11 +298,10 @@ class FaultyPlant(Plant):
 #: the noise of the last runs drawn up front: (seed, rows, n, position, velocity) -> (Zq, Zqd).
 #: A run with the seed and length of one before it (an optimiser's loop over the gains of one
 #: noisy scenario) copies them instead of drawing them again (20,000 normals of a 5 s run at
-#: 1 kHz take about 0.2 ms; a copy a tenth of that); each run gets arrays of its own
-_NOISE: OrderedDict[tuple, tuple[np.ndarray, np.ndarray]] = OrderedDict()
-#: the bytes of noise :data:`_NOISE` holds at most (a longer run's noise is not kept)
+#: 1 kHz take about 0.2 ms; a copy a tenth of that); each run gets arrays of its own. At most
+#: ``NOISE_KEPT_BYTES`` in all, none over a quarter of it
 NOISE_KEPT_BYTES = 32 * 2**20
-_NOISE_LOCK = threading.Lock()
+_NOISE = Recent(NOISE_KEPT_BYTES, size=lambda Z: Z[0].nbytes + Z[1].nbytes)
 
 
 def _run_noise(seed: int, rows: int, n: int, position: bool, velocity: bool):
@@ -312,19 +310,12 @@ def _run_noise(seed: int, rows: int, n: int, position: bool, velocity: bool):
     if rows <= 0 or not (position or velocity):
         return K.draw_noise(None, max(rows, 0), n, position, velocity)
     key = (seed, rows, n, position, velocity)
-    with _NOISE_LOCK:
-        kept = _NOISE.get(key)
-        if kept is not None:
-            _NOISE.move_to_end(key)
+    kept = _NOISE.get(key)
     if kept is not None:
         return kept[0].copy(), kept[1].copy()
     Zq, Zqd = K.draw_noise(np.random.default_rng(seed), rows, n, position, velocity)
-    size = Zq.nbytes + Zqd.nbytes
-    if size <= NOISE_KEPT_BYTES // 4:
-        with _NOISE_LOCK:
-            _NOISE[key] = (Zq.copy(), Zqd.copy())
-            while sum(a.nbytes + b.nbytes for a, b in _NOISE.values()) > NOISE_KEPT_BYTES:
-                _NOISE.popitem(last=False)
+    if Zq.nbytes + Zqd.nbytes <= NOISE_KEPT_BYTES // 4:
+        _NOISE.put(key, (Zq.copy(), Zqd.copy()))
     return Zq, Zqd
 
 

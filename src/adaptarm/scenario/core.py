@@ -9,12 +9,12 @@ import copy
 import difflib
 import json
 import os
-import threading
-from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from .._frozen import to_plain
+from .._recent import Recent
 from ..errors import ScenarioError
 from ..fields import _SCALARS, _fmt, keyname, plain, read_toml
 from .build import build_model
@@ -209,20 +209,7 @@ def _law_classes_named(data: Mapping[str, Any]) -> Mapping[str, Any]:
 #: built-in robot, ``[plant]`` and ``[trajectory]``, whose checks read nothing but the table
 #: and the model (not a URDF file, a law file, the memory free now or a built controller);
 #: each scenario gets its own copy of the validated table
-_SEEN: OrderedDict[tuple, tuple[dict, Any]] = OrderedDict()
-#: tables :data:`_SEEN` holds at most
-SEEN_MAX = 24
-_SEEN_LOCK = threading.Lock()
-
-
-def _copy_table(v):
-    """A copy of a validated table (dicts, lists and scalars) that shares nothing mutable."""
-    t = type(v)
-    if t is dict:
-        return {k: _copy_table(x) for k, x in v.items()}
-    if t is list:
-        return [x if type(x) in _SCALARS else _copy_table(x) for x in v]
-    return v
+_SEEN = Recent(24)
 
 
 def _plain_only(v) -> bool:
@@ -248,33 +235,18 @@ def _remembering() -> bool:
     return schema.Section is fields.Section
 
 
-def _recall(key) -> tuple[dict, Any] | None:
-    with _SEEN_LOCK:
-        hit = _SEEN.get(key)
-        if hit is not None:
-            _SEEN.move_to_end(key)
-    return hit
-
-
-def _remember(key, value: tuple[dict, Any]) -> None:
-    with _SEEN_LOCK:
-        _SEEN[key] = value
-        while len(_SEEN) > SEEN_MAX:
-            _SEEN.popitem(last=False)
-
-
 def _seen(section: str, check, raw, model) -> dict:
     """``check(raw, model)``, the validated table, remembered (:data:`_SEEN`) where the table
     holds only plain values."""
     if not _plain_only(raw) or not _remembering():
         return check(raw, model)
     key = (section, repr(raw), id(model))
-    hit = _recall(key)
+    hit = _SEEN.get(key)
     if hit is not None and hit[1] is model:
-        return _copy_table(hit[0])
+        return to_plain(hit[0])
     out = check(raw, model)
-    _remember(key, (out, model))
-    return _copy_table(out)
+    _SEEN.put(key, (out, model))
+    return to_plain(out)
 
 
 def _robot_seen(raw, base_dir: str | None) -> tuple[dict, Any]:
@@ -292,15 +264,15 @@ def _robot_seen(raw, base_dir: str | None) -> tuple[dict, Any]:
     name = (raw or {}).get("model", "two-link-paper")
     factory = _REGISTRY.get(name, (None,))[0] if isinstance(name, str) else None
     key = ("robot", repr(raw), id(factory))
-    hit = _recall(key)
+    hit = _SEEN.get(key)
     if hit is not None and factory is not None:
         out, (made_by, model) = hit
         if made_by is factory:
-            return _copy_table(out), model
+            return to_plain(out), model
     out, model = _validate_robot(raw, base_dir)
     if factory is not None:
-        _remember(key, (out, (factory, model)))
-    return _copy_table(out), model
+        _SEEN.put(key, (out, (factory, model)))
+    return to_plain(out), model
 
 
 def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
