@@ -773,11 +773,12 @@ def compile_case(case: str) -> dict:
     return raw
 
 
-def bench_compile(with_numba_copy: bool) -> list[tuple]:
+def bench_compile(with_numba_own: bool) -> list[tuple]:
     """Each kernel set's first compiled run in a new process with an empty cache (the whole
     process, and the simulate call alone), then the same in a second process with that cache
-    filled; with ``with_numba_copy`` also the first run with Numba's own IR copy in its inliner
-    (``ADAPTARM_INLINE_COPY=0``), measured in turns with the default."""
+    filled; with ``with_numba_own`` also the first run with Numba's own IR copy in its inliner
+    and its own IR analyses (``ADAPTARM_INLINE_COPY=0``, ``ADAPTARM_IR_ANALYSES=0``), measured
+    in turns with the default."""
     rows = []
     for label, case in _COMPILE_CASES.items():
         code = _COLD_CASE.format(bench=str(ROOT / "benchmarks"), case=case)
@@ -797,9 +798,9 @@ def bench_compile(with_numba_copy: bool) -> list[tuple]:
             cold, err = run(tmp)
             warm, _ = run(tmp) if cold else (None, "")
         own = None
-        if with_numba_copy and cold:
+        if with_numba_own and cold:
             with tempfile.TemporaryDirectory() as tmp:
-                own, _ = run(tmp, ADAPTARM_INLINE_COPY="0")
+                own, _ = run(tmp, ADAPTARM_INLINE_COPY="0", ADAPTARM_IR_ANALYSES="0")
         if cold is None:
             rows.append((label, f"failed: {err}", "", "", ""))
             continue
@@ -815,14 +816,14 @@ def bench_compile(with_numba_copy: bool) -> list[tuple]:
     return rows
 
 
-def main_compile(with_numba_copy: bool) -> int:
-    rows = bench_compile(with_numba_copy)
+def main_compile(with_numba_own: bool) -> int:
+    rows = bench_compile(with_numba_own)
     print_table(
         (
             "first compiled run, new process, empty cache",
             "whole process",
             "second process",
-            "Numba's own IR copy",
+            "Numba's own IR copy and analyses",
             "target",
         ),
         rows,
@@ -865,13 +866,13 @@ def main(argv=None) -> int:
         "--compile", action="store_true", help="only the cold-compile table, per kernel set"
     )
     ap.add_argument(
-        "--numba-copy",
+        "--numba-own",
         action="store_true",
-        help="with --compile: each first run again with Numba's own IR copy in its inliner",
+        help="with --compile: each first run again with Numba's own IR copy and IR analyses",
     )
     args = ap.parse_args(argv)
     if args.compile:
-        return main_compile(args.numba_copy)
+        return main_compile(args.numba_own)
     repeats, base_repeats = (5, 1) if args.quick else (15, 3)
     if args.c_only:
         return main_c(repeats)

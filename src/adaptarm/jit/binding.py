@@ -393,8 +393,10 @@ def install(modname: str, text: str, prefix: str, *, announce=None) -> ModuleTyp
     if modname in sys.modules:
         return sys.modules[modname]
     from .inline_copy import install as fast_inline_copy
+    from .ir_analyses import install as fast_ir_analyses
 
     fast_inline_copy()  # before anything of it compiles
+    fast_ir_analyses()
     folder = cache_dir()
     try:
         folder.mkdir(parents=True, exist_ok=True)
