@@ -473,3 +473,27 @@ def test_tracker_and_batch_rows_use_the_scale_free_measure():
     row = run_batch([s], parallel=False)[0]
     assert row["drift_monitor_excited_1"] == 1.0 and row["drift_monitor_excited_2"] == 1.0
     assert res.metrics()["drift_monitor"]["excited"] == [True, True]
+
+
+def test_read_only_histories_call_the_compiled_regressor_with_the_closed_loops_types():
+    # a Result's arrays are read-only; the regressor over them is called on writable copies,
+    # so the compiled regressor of a URDF robot (a function of its own, not inlined) is not
+    # compiled a second time for read-only arguments
+    from adaptarm.control.compiled import step_module
+    from adaptarm.models.kernels import kernels_for
+
+    model = TwoLinkPlanar.paper()
+    t = np.linspace(0.0, 2.0, 301)
+    q = np.column_stack([np.sin(t), np.cos(2 * t)])
+    series = [q, np.gradient(q, axis=0), np.cos(q), np.sin(3 * q)]
+    for x in series:
+        x.flags.writeable = False
+    rows = regressor_history(model, *series)
+    grid = step_module(kernels_for(model)).regressor_grid
+    assert grid.signatures and all(a.mutable for sig in grid.signatures for a in sig[:4])
+    # the same rows as the model's own regressor, sample by sample
+    out = np.empty((model.dof, model.n_parameters))
+    for k in (0, 150, 300):
+        model.regressor_into(*(x[k] for x in series), out)
+        for i, blk in enumerate(model.blocks):
+            np.testing.assert_allclose(rows[i][k], out[i, blk], rtol=1e-13, atol=1e-13)

@@ -179,16 +179,21 @@ def regressor_history(model: RobotModel, q, qd, qr_d, qr_dd) -> list[np.ndarray]
         from ..models.kernels import pack_geometry
 
         geom = pack_geometry(ks.geometry(model))
-        asc = np.ascontiguousarray
         step = 4096
         buf = np.empty((min(N, step), model.dof, model.n_parameters))
+        # the inputs copied into writable chunks: the compiled regressor then has the types of
+        # the closed loop's call (a Result's arrays are read-only, and a read-only argument
+        # compiles a URDF robot's regressor a second time: some 5 s of a first Panda run)
+        ins = np.empty((4, min(N, step), model.dof))
         for a in range(0, N, step):
             b = min(N, a + step)
+            for j, x in enumerate((q, qd, qr_d, qr_dd)):
+                ins[j, : b - a] = x[a:b]
             grid(
-                asc(q[a:b], dtype=float),
-                asc(qd[a:b], dtype=float),
-                asc(qr_d[a:b], dtype=float),
-                asc(qr_dd[a:b], dtype=float),
+                ins[0, : b - a],
+                ins[1, : b - a],
+                ins[2, : b - a],
+                ins[3, : b - a],
                 geom,
                 buf[: b - a],
             )
