@@ -22,8 +22,10 @@ proportion to (blocks x variables) at every repetition:
 :func:`install` puts both in place once per process, only where Numba's functions are exactly
 the ones this was written for (their sources' digests below); with any other Numba it does
 nothing, and compiling takes as long as Numba's own analyses take. ``ADAPTARM_IR_ANALYSES=0``
-turns it off. The compiled code is the same either way (a test compares the two analyses on
-the loop's own IR, and the loop's Results with and without them).
+turns it off. The compiled code is the same either way: ``tests/test_ir_analyses.py`` runs both
+analyses, Numba's and these, at every call of a compile of kernels inlined into one another and
+compares their answers, and the compiled arithmetic; ``benchmarks/result_hashes.py`` compares
+every Result with a table written without them.
 """
 
 from __future__ import annotations
@@ -34,21 +36,20 @@ import os
 import threading
 from typing import Any
 
+#: Numba's ``compute_live_map`` by its digest -> which blocks its fixed points visit: every
+#: block (0.59-0.66), or the blocks the entry reaches, in topological order (0.68)
+_LIVE_MAP_NODES = {"bab161d1e0743ec5": "all", "c3ebc82fe4f20a98": "reached"}
 #: the digests (sha1 of the source, first 16 hex digits) of the Numba functions whose answers
 #: these replace or whose handlers' behaviour :func:`_run_block_rewrite` relies on, as
 #: ``{qualified name: digests known}``
 _KNOWN = {
-    "analysis.compute_live_map": set(),  # (its digests are the keys of _LIVE_MAP_NODES)
+    "analysis.compute_live_map": set(_LIVE_MAP_NODES),
     "ssa._run_ssa": {"ced14dd329beb8c8", "22102bcc7ff17cf0"},  # (0.59-0.60, 0.61-0.68)
     "ssa._run_block_rewrite": {"e6885daa20445c93"},
     "ssa._run_ssa_block_pass": {"2018fc188def9df0"},
     "ssa._FreshVarHandler": {"9375fbb5a5d452a1"},
     "ssa._FixSSAVars": {"7cd257acded87c74"},
 }
-#: Numba's ``compute_live_map`` by its digest -> which blocks its fixed points visit: every
-#: block (0.59-0.66), or the blocks the entry reaches, in topological order (0.68)
-_LIVE_MAP_NODES = {"bab161d1e0743ec5": "all", "c3ebc82fe4f20a98": "reached"}
-_KNOWN["analysis.compute_live_map"] = set(_LIVE_MAP_NODES)
 
 _LOCK = threading.Lock()
 _INSTALLED: list[bool] = []

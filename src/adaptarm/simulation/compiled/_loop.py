@@ -120,6 +120,7 @@ own_dynamics = getattr(_KSET, "dynamics", _no_dynamics)
 #: ``FRICTION = False``: the plant then skips it)
 _MODEL_FRICTION = getattr(_KSET, "FRICTION", True)
 workspace = getattr(_KSET, "workspace", _same_workspace)
+_workspace_py = getattr(workspace, "py_func", workspace)
 @njit(cache=_CACHE, inline="always")
 def mass_and_bias(q, qd, P, geom, D, Cm, h):
     """D(q) into ``D`` and C(q, q') q' + G(q) into ``h``: the kernel set's own ``mass_bias``
@@ -270,9 +271,11 @@ def run_one(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_
     nfev : int
         Plant right-hand-side evaluations.
     """
-    if workspace is not _same_workspace:  # the run's own work arrays (compiled with its set)
-        geom = workspace(geom)
-        geom_after = workspace(geom_after)
+    if workspace is not _same_workspace:  # the run's own work arrays
+        # (run as Python, NumPy's allocations: compiled, the hook would compile for this call
+        # alone, 1.6 s of a URDF robot's first run; the batch compiles it with the loop)
+        geom = _workspace_py(geom)
+        geom_after = _workspace_py(geom_after)
     Wn, Wp, Wm, Wnn, Psi = run_workspace.py_func(q0, x, P)
     return sample_loop(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps,
                        geom, geom_after, PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V,
