@@ -21,17 +21,16 @@ from __future__ import annotations
 
 import copy
 import inspect
-import os
 import threading
 from typing import Any
+
+from ._once import installer
 
 #: the lines of ``InlineWorker.inline_ir``'s ``copy_ir`` whose effect this changes: the
 #: function's copy, then a deepcopy of each of its blocks
 _COPY_LINES = ("the_ir.copy()", "copy.deepcopy(the_ir.blocks[block_label])")
 
 _STATE = threading.local()
-_INSTALLED: list[bool] = []
-_LOCK = threading.Lock()
 
 
 class _SharedMemoCopy:
@@ -49,20 +48,7 @@ class _SharedMemoCopy:
         return copy.deepcopy(x, memo)
 
 
-def install() -> bool:
-    """Install the shared-memo copy into Numba's inliner (once per process); True if it is
-    in place."""
-    if _INSTALLED:
-        return _INSTALLED[0]
-    with _LOCK:
-        if not _INSTALLED:
-            _INSTALLED.append(_install())
-    return _INSTALLED[0]
-
-
 def _install() -> bool:
-    if os.environ.get("ADAPTARM_INLINE_COPY", "1") == "0":
-        return False
     try:
         from numba.core import inline_closurecall as icc
         from numba.core import ir
@@ -98,3 +84,8 @@ def _install() -> bool:
     ir.FunctionIR.copy = function_ir_copy
     icc.copy = _SharedMemoCopy()
     return True
+
+
+#: Install the shared-memo copy into Numba's inliner (once per process); True if it is in place.
+#: ``ADAPTARM_INLINE_COPY=0``: never.
+install = installer("ADAPTARM_INLINE_COPY", _install)

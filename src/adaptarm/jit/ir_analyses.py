@@ -32,9 +32,10 @@ from __future__ import annotations
 
 import hashlib
 import inspect
-import os
 import threading
 from typing import Any
+
+from ._once import installer
 
 #: Numba's ``compute_live_map`` by its digest -> which blocks its fixed points visit: every
 #: block (0.59-0.66), or the blocks the entry reaches, in topological order (0.68)
@@ -51,8 +52,6 @@ _KNOWN = {
     "ssa._FixSSAVars": {"7cd257acded87c74"},
 }
 
-_LOCK = threading.Lock()
-_INSTALLED: list[bool] = []
 #: per thread: label -> the names of the variables each block of the function whose SSA form
 #: is being reconstructed names (None outside :func:`_run_ssa`)
 _STATE = threading.local()
@@ -177,19 +176,7 @@ def _wrap_block_rewrite(block_rewrite, ir):
     return _run_block_rewrite
 
 
-def install() -> bool:
-    """Put the two analyses in place in Numba (once per process); True if they are."""
-    if _INSTALLED:
-        return _INSTALLED[0]
-    with _LOCK:
-        if not _INSTALLED:
-            _INSTALLED.append(_install())
-    return _INSTALLED[0]
-
-
 def _install() -> bool:
-    if os.environ.get("ADAPTARM_IR_ANALYSES", "1") == "0":
-        return False
     try:
         from numba.core import analysis, ir, ir_utils, ssa
 
@@ -218,3 +205,8 @@ def _install() -> bool:
     ssa._run_ssa = _wrap_run_ssa(ssa._run_ssa)
     ssa._run_block_rewrite = _wrap_block_rewrite(ssa._run_block_rewrite, ir)
     return True
+
+
+#: Put the two analyses in place in Numba (once per process); True if they are.
+#: ``ADAPTARM_IR_ANALYSES=0``: never.
+install = installer("ADAPTARM_IR_ANALYSES", _install)
