@@ -394,9 +394,11 @@ def install(modname: str, text: str, prefix: str, *, announce=None) -> ModuleTyp
         return sys.modules[modname]
     from .inline_copy import install as fast_inline_copy
     from .ir_analyses import install as fast_ir_analyses
+    from .llvm_dce import install as llvm_dce
 
     fast_inline_copy()  # before anything of it compiles
     fast_ir_analyses()
+    llvm_dce()
     folder = cache_dir()
     try:
         folder.mkdir(parents=True, exist_ok=True)
