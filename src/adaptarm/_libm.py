@@ -4,6 +4,11 @@ The model kernels need sin q_i and cos q_i of the same angle. Under Numba, :func
 one call of the C library's ``sincos`` (the same routines as ``sin`` and ``cos``, one range
 reduction for both), which is what a C compiler makes of the pair; in plain Python it is
 ``math.sin`` and ``math.cos``.
+
+It is typed and lowered as a builtin of Numba's (``type_callable``, ``lower_builtin``), not
+inlined as an overload: a function that inlines an overload has Numba's typed inlining pass
+rerun its dead-code elimination over the whole function, about 1 s of the compiled loop's
+compile.
 """
 
 from __future__ import annotations
@@ -13,7 +18,7 @@ import math
 from llvmlite import ir
 from numba import types
 from numba.core import cgutils
-from numba.extending import intrinsic, overload
+from numba.extending import lower_builtin, type_callable
 
 
 def sincos(x: float) -> tuple[float, float]:
@@ -21,37 +26,28 @@ def sincos(x: float) -> tuple[float, float]:
     return math.sin(x), math.cos(x)
 
 
-@intrinsic
-def _sincos(typingctx, x):
-    """The C library's ``void sincos(double x, double *s, double *c)``."""
-    if not isinstance(x, types.Float):
+@type_callable(sincos)
+def _sincos_typer(context):
+    def typer(x):
+        if isinstance(x, (types.Float, types.Integer)):
+            return types.UniTuple(types.float64, 2)
         return None
-    sig = types.UniTuple(types.float64, 2)(types.float64)
 
-    def codegen(context, builder, signature, args):
-        dbl = ir.DoubleType()
-        fnty = ir.FunctionType(ir.VoidType(), [dbl, dbl.as_pointer(), dbl.as_pointer()])
-        fn = cgutils.get_or_insert_function(builder.module, fnty, "sincos")
-        s = cgutils.alloca_once(builder, dbl)
-        c = cgutils.alloca_once(builder, dbl)
-        arg = context.cast(builder, args[0], signature.args[0], types.float64)
-        builder.call(fn, [arg, s, c])
-        return context.make_tuple(
-            builder, signature.return_type, [builder.load(s), builder.load(c)]
-        )
-
-    return sig, codegen
+    return typer
 
 
-@overload(sincos, inline="always")
-def _sincos_overload(x):
-    if isinstance(x, (types.Float, types.Integer)):
-
-        def impl(x):
-            return _sincos(float(x))
-
-        return impl
-    return None
+@lower_builtin(sincos, types.Float)
+@lower_builtin(sincos, types.Integer)
+def _sincos_lowering(context, builder, signature, args):
+    """The C library's ``void sincos(double x, double *s, double *c)`` on float(x)."""
+    dbl = ir.DoubleType()
+    fnty = ir.FunctionType(ir.VoidType(), [dbl, dbl.as_pointer(), dbl.as_pointer()])
+    fn = cgutils.get_or_insert_function(builder.module, fnty, "sincos")
+    s = cgutils.alloca_once(builder, dbl)
+    c = cgutils.alloca_once(builder, dbl)
+    arg = context.cast(builder, args[0], signature.args[0], types.float64)
+    builder.call(fn, [arg, s, c])
+    return context.make_tuple(builder, signature.return_type, [builder.load(s), builder.load(c)])
 
 
 __all__ = ["sincos"]

@@ -28,13 +28,15 @@ PAPER_PHYSICAL = dict(
 
 # ----------------------------------------------------------------------------- scalar kernels
 # (the ``*_at`` pieces are registered with Numba so that the compiled kernels may call them;
-# in plain Python they are the functions themselves)
+# in plain Python they are the functions themselves. They are compiled as calls, which LLVM
+# inlines, not inlined by Numba: inlining a registered function has Numba rerun its dead-code
+# elimination over the whole calling function, about 1 s of the compiled loop's compile)
 def two_link_mass_matrix(q, P, out):
     """D(q) of Eq. (25) into ``out`` (2, 2): [[P1 + 2 P3 c2, P2 + P3 c2], [P6 + P7 c2, P6]]."""
     return two_link_mass_at(math.cos(q[1]), P, out)
 
 
-@register_jitable(inline="always")
+@register_jitable
 def two_link_mass_at(c2, P, out):
     """D(q) of Eq. (25) from c2 = cos q2 (the equation of :func:`two_link_mass_matrix`)."""
     out[0, 0] = P[0] + 2.0 * P[2] * c2
@@ -49,7 +51,7 @@ def two_link_coriolis_matrix(q, qd, P, out):
     return two_link_coriolis_at(math.sin(q[1]), qd, P, out)
 
 
-@register_jitable(inline="always")
+@register_jitable
 def two_link_coriolis_at(s2, qd, P, out):
     """C(q, q') of Eq. (25) from s2 = sin q2 (the equation of :func:`two_link_coriolis_matrix`)."""
     out[0, 0] = -P[2] * qd[1] * s2
@@ -64,7 +66,7 @@ def two_link_gravity(q, P, out):
     return two_link_gravity_at(math.cos(q[0]), math.cos(q[0] + q[1]), P, out)
 
 
-@register_jitable(inline="always")
+@register_jitable
 def two_link_gravity_at(c1, c12, P, out):
     """G(q) of Eq. (25) from c1 = cos q1, c12 = cos(q1 + q2) (the equation of
     :func:`two_link_gravity`)."""
