@@ -568,9 +568,11 @@ def _bias_from_kinematics(qd, arrays, out):
 
 
 @numba.njit(cache=True)
-def _inertia_block(R0, p0, k, x, blk, b):
-    """blk[b] (6, 10): I_k x as a linear map of body k's 10 parameters (joint frame), for x a
-    motion vector in world coordinates; the block's rows are in body coordinates."""
+def _inertia_block(R0, p0, k, x, B):
+    """B (6, 10): I_k x as a linear map of body k's 10 parameters (joint frame), for x a
+    motion vector in world coordinates; the block's rows are in body coordinates. (B is an
+    array, not an index into a stack of blocks: a constant index would compile this once per
+    value.)"""
     # to body coordinates: w_l = R^T w, v_l = R^T (v + w x p)
     wx, wy, wz = x[3], x[4], x[5]
     px, py, pz = p0[k, 0], p0[k, 1], p0[k, 2]
@@ -583,7 +585,6 @@ def _inertia_block(R0, p0, k, x, blk, b):
     aw0 = R0[k, 0, 0] * wx + R0[k, 1, 0] * wy + R0[k, 2, 0] * wz
     aw1 = R0[k, 0, 1] * wx + R0[k, 1, 1] * wy + R0[k, 2, 1] * wz
     aw2 = R0[k, 0, 2] * wx + R0[k, 1, 2] * wy + R0[k, 2, 2] * wz
-    B = blk[b]
     for r in range(6):
         for c in range(10):
             B[r, c] = 0.0
@@ -630,9 +631,9 @@ def full_regressor(q, qd, qr_d, qr_dd, arrays, out):
             else:
                 base = -g[r] if r < 3 else 0.0
             Acc[k, r] = base + S[k, r] * qr_dd[k] + 0.5 * (t1[r] * qr_d[k] + t2[r] * qd[k])
-        _inertia_block(R0, p0, k, Acc[k], blk, 0)
-        u0, u1, u2, u3, u4, u5 = _inertia_block(R0, p0, k, U[k], blk, 1)
-        w0, w1, w2, w3, w4, w5 = _inertia_block(R0, p0, k, W[k], blk, 2)
+        _inertia_block(R0, p0, k, Acc[k], blk[0])
+        u0, u1, u2, u3, u4, u5 = _inertia_block(R0, p0, k, U[k], blk[1])
+        w0, w1, w2, w3, w4, w5 = _inertia_block(R0, p0, k, W[k], blk[2])
         # body-coordinate U and W (returned by _inertia_block) for the cross products
         ub = arrays.v6[3]
         ub[0], ub[1], ub[2], ub[3], ub[4], ub[5] = u0, u1, u2, u3, u4, u5
