@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-from numba.core import typed_passes
+from numba.core import typed_passes, types
 
 from adaptarm._libm import sincos
 from adaptarm.models import kernels_two_link as k2
@@ -52,3 +52,23 @@ def test_no_overload_is_inlined_into_the_kernels(monkeypatch):
     np.testing.assert_array_equal(G, G0)
     s, c = sincos(0.3)  # plain Python: math.sin, math.cos
     assert got == s * c
+
+
+def test_constants_do_not_compile_a_kernel_once_per_value():
+    # a constant argument of a kernel that is compiled as a function of its own is typed as
+    # its literal value, and the kernel compiles once per value: the eigenvalue kernels pass
+    # plain ints and bools to the Jacobi rotations, which compile once for both uses
+    from adaptarm.control import kernels
+
+    A = np.array([[2.0, 0.5, 0.1], [0.5, 1.0, 0.2], [0.1, 0.2, 3.0]]).ravel()
+    ev = A.copy()
+    kernels.sym_eigenvalues_jit(ev, 0, 3)
+    V = np.empty(9)
+    ev2 = A.copy()
+    kernels.sym_eigenvectors_jit(ev2, 0, 3, V, 0)
+    sigs = kernels.jacobi_rotations_jit.signatures
+    assert sigs and all(not isinstance(a, types.Literal) for s in sigs for a in s)
+    assert len({tuple(types.unliteral(a) for a in s) for s in sigs}) == len(sigs)
+    # the same rotations either way: the same eigenvalues, and they are A's
+    np.testing.assert_array_equal(ev[::4], ev2[::4])
+    np.testing.assert_allclose(np.sort(ev[::4]), np.linalg.eigvalsh(A.reshape(3, 3)), rtol=1e-12)

@@ -600,10 +600,13 @@ def prediction_law(Psi, r, z, P_hat, xl, dxl, step, L, tau, dz, dP_hat):
     torque_filter_rate_jit(tau, xl, L.lam_f, n, p, dxl)
 
 
+# A constant passed to a compiled kernel that is not inlined has Numba compile that kernel once
+# per constant value (the argument is typed as the literal value). bool(...) and int(...) pass a
+# plain bool or int, so that jacobi_rotations and _stack_information compile once each.
 def sym_eigenvalues(A, o, m):
     """The eigenvalues of the symmetric (m, m) matrix stored row-major in A[o:o + m m], by
     cyclic Jacobi rotations, in place: they end on its diagonal A[o + a (m + 1)]."""
-    jacobi_rotations_jit(A, o, m, A, 0, False)
+    jacobi_rotations_jit(A, o, m, A, int(0), bool(False))  # noqa: UP018 - one compile (above)
 
 
 def sym_eigenvectors(A, o, m, V, ov):
@@ -612,7 +615,7 @@ def sym_eigenvectors(A, o, m, V, ov):
     for a in range(m):
         for b in range(m):
             V[ov + a * m + b] = 1.0 if a == b else 0.0
-    jacobi_rotations_jit(A, o, m, V, ov, True)
+    jacobi_rotations_jit(A, o, m, V, ov, bool(True))  # noqa: UP018 - one compile (above)
 
 
 def jacobi_rotations(A, o, m, V, ov, vectors):
@@ -959,8 +962,9 @@ def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
                 prune = rank == m
                 project_eigvecs_jit(work, oV, m, work, oW + i * p + b0, work, oa)
             else:
+                no_skip, no_new = int(-1), bool(False)  # noqa: UP018 - plain: one compile
                 rank, best = _stack_information_jit(
-                    work, xl, n, p, i, b0, b1, oWs, n_stack, -1, False, delta
+                    work, xl, n, p, i, b0, b1, oWs, n_stack, no_skip, no_new, delta
                 )
             vv = 0.0
             vF = 0.0
@@ -983,6 +987,7 @@ def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
                     work[od + k] = d * d
                     vF += d * d
             slot = -1
+            with_new = bool(True)  # noqa: UP018 - a plain bool: one compile
             for k in range(n_stack):
                 if prune and (vF - work[od + k] + dc) / vv + margin <= best * (1.0 + 1e-6) + delta:
                     continue
@@ -1002,7 +1007,7 @@ def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
                     v = replaced_floor_jit(work, oL, ls, m, oa, obk, below, delta)
                 else:
                     rk, v = _stack_information_jit(
-                        work, xl, n, p, i, b0, b1, oWs, n_stack, k, True, delta
+                        work, xl, n, p, i, b0, b1, oWs, n_stack, k, with_new, delta
                     )
                 if rk > rank or (rk == rank and v > best * (1.0 + 1e-6) + delta):
                     rank = rk
