@@ -422,6 +422,7 @@ def install(modname: str, text: str, prefix: str, *, announce=None) -> ModuleTyp
         any(index.glob(f"{modname}.*.nbi")) for index in _index_folders(mod, folder)
     ):
         what, target = announce
+        _FIRST.add(modname)
         print(
             f"adaptarm: compiling {what} for {target} (first run with these "
             f"sources: {_compile_estimate(modname)}; cached in {folder})",
@@ -429,6 +430,20 @@ def install(modname: str, text: str, prefix: str, *, announce=None) -> ModuleTyp
             flush=True,
         )
     return mod
+
+
+#: the generated modules that :func:`install` found with no compiled cache (announced)
+_FIRST: set[str] = set()
+
+
+def compiles_first(mod: ModuleType) -> bool:
+    """Whether the generated module ``mod`` had no compiled cache when this process installed
+    it (its first compile on this machine); True once, then False."""
+    with _LOCK:
+        if mod.__name__ in _FIRST:
+            _FIRST.discard(mod.__name__)
+            return True
+    return False
 
 
 def _index_folders(mod: ModuleType, folder: Path) -> list[Path]:

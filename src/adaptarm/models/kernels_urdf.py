@@ -118,3 +118,19 @@ def workspace(geom):
         np.zeros_like(geom.v3),
         np.zeros_like(geom.u),
     )
+
+
+def prewarm(geom):
+    """Call the recursions the compiled loop calls as compiled functions of their own, from
+    Python, with the argument types the loop gives them (``geom`` through :func:`workspace`,
+    C-contiguous float vectors and matrices), in the reverse of the order in which the loop's
+    compile reaches them: Numba compiles them into its disk cache, where the loop's compile
+    in another process finds them (:mod:`adaptarm.jit.prewarm`)."""
+    g = workspace.py_func(geom)
+    n = g.parent.shape[0]
+    p = g.psi_rows.shape[0]
+    q, qd = np.zeros(n), np.zeros(n)
+    D, h = np.empty((n, n)), np.empty(n)
+    urdf_mass_and_bias(q, qd, g, D, h)
+    urdf_mass(q, g, D)
+    urdf_regressor(q, qd, qd, qd, g, np.empty((n, p)))

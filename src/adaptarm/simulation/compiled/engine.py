@@ -15,7 +15,8 @@ from typing import Any
 import numpy as np
 
 from ...errors import SimulationError
-from ...jit.binding import bind, first_call
+from ...jit.binding import bind, compiles_first, first_call, kernel_module
+from ...jit.prewarm import start as start_prewarm
 from ...models.base import RobotModel
 from ...models.kernels import KernelSet, kernels_for, pack_geometry, register_kernels  # noqa: F401  (re-exported)
 from ...trajectories import TRAJ_PYTHON, flat_trajectory
@@ -199,8 +200,11 @@ def pack_run(
         # the plant's own geometry with the payload (a URDF robot's kernels read the bodies'
         # inertias from it; the analytic ones read P_after)
         geom_after = pack_geometry(ks.geometry(with_payload(pm, payload)))
+    loop = loop_module(ks, controller)
+    if compiles_first(loop):  # its kernel set's own functions compiled beside it
+        start_prewarm(kernel_module(ks), geom)
     return RunArrays(
-        loop=loop_module(ks, controller),
+        loop=loop,
         q0=q0,
         qd0=qd0,
         x0=controller.initial_state(),
