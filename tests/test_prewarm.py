@@ -46,24 +46,35 @@ def test_the_hook_compiles_the_signatures_the_loop_calls():
         assert sigs and set(f.signatures) == sigs, f.py_func.__name__  # nothing new compiled
 
 
+_ENTRY = "adaptarm.simulation.compiled.engine:warm_first_run"
+
+
 def test_the_second_process_fills_the_cache(tmp_path, monkeypatch):
-    _, geom = _geom()
+    robot, geom = _geom()
     cache = tmp_path / "nb"
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(cache))  # the child's cache only
     monkeypatch.setattr(prewarm, "_STARTED", set())
     monkeypatch.setattr(prewarm, "_usable_cores", lambda: 2)
-    proc = prewarm.start("adaptarm.models.kernels_urdf", geom)
+    ks = "adaptarm.models.kernels_urdf"
+    args = (ks, geom, ks, geom, robot.dof, robot.n_parameters)
+    proc = prewarm.start(_ENTRY, *args)
     assert proc is not None
     assert proc.wait(timeout=600) == 0
-    for name in ("mass_and_bias", "mass_matrix", "regressor"):
-        assert list(cache.rglob(f"urdf_kernels.{name}-*.nbi")), name
-    # once per kernel module and process, and never where it is turned off or has no hook
-    assert prewarm.start("adaptarm.models.kernels_urdf", geom) is None
+    for name in (
+        "urdf_kernels.mass_and_bias",
+        "urdf_kernels.mass_matrix",
+        "urdf_kernels.regressor",
+        "trajectories._sines_kernel",
+        "trajectories._waypoints_kernel",
+        "summary.metrics_of",
+        "regressor_grid",
+    ):
+        assert list(cache.rglob(f"*{name}-*.nbi")), name
+    # once per entry and process, and never where it is turned off
+    assert prewarm.start(_ENTRY, *args) is None
     monkeypatch.setattr(prewarm, "_STARTED", set())
     monkeypatch.setenv("ADAPTARM_PREWARM", "0")
-    assert prewarm.start("adaptarm.models.kernels_urdf", geom) is None
-    monkeypatch.delenv("ADAPTARM_PREWARM")
-    assert prewarm.start("adaptarm.models.kernels_two_link", np.zeros(1)) is None
+    assert prewarm.start(_ENTRY, *args) is None
 
 
 def test_read_only_arrays_come_back_read_only():
@@ -82,3 +93,63 @@ def test_a_bad_payload_exits_with_status_2():
         timeout=120,
     )
     assert out.returncode == 2 and not out.stderr
+
+
+_FIRST_RUN = """
+import sys, json
+from adaptarm.jit import prewarm
+start = prewarm.start
+def start_and_wait(*a):  # the second process to its end first: then nothing is left to race
+    proc = start(*a)
+    assert proc is not None and proc.wait(timeout=600) == 0, proc
+    return proc
+prewarm.start = start_and_wait
+import adaptarm.simulation.compiled.engine as engine
+engine.start_prewarm = start_and_wait
+from adaptarm.scenario import read_toml
+import adaptarm
+scn = read_toml(sys.argv[1])
+scn["simulation"]["duration"] = 1.0
+scn["plant"]["input_scaling_change"]["at"] = 0.5
+res = adaptarm.simulate(scn)
+res.metrics()
+from adaptarm import trajectories as T
+from adaptarm.simulation import summary
+from adaptarm.control.compiled import step_module
+from adaptarm.models.kernels import kernels_for
+from adaptarm.models import get_model
+fs = [T._cubic_kernel, T._sines_kernel, T._waypoints_kernel, summary.metrics_of,
+      step_module(kernels_for(get_model("two-link-paper"))).regressor_grid]
+print(json.dumps({f.py_func.__name__: [len(f._cache_hits), len(f._cache_misses)] for f in fs}))
+"""
+
+
+@pytest.mark.slow
+def test_a_first_run_loads_what_the_second_process_compiled(tmp_path):
+    # a first compiled run of the real robot's scenario (drift monitor, metrics) on an empty
+    # cache: every function the second process compiled is loaded from the cache, none
+    # compiled again (the same argument types)
+    env = dict(
+        os.environ,
+        ADAPTARM_CACHE_DIR=str(tmp_path),
+        NUMBA_CACHE_DIR=str(tmp_path / "nb"),
+        ADAPTARM_PREWARM="1",
+    )
+    toml = os.path.join(os.path.dirname(__file__), "..", "examples", "real_robot.toml")
+    out = subprocess.run(
+        [sys.executable, "-c", _FIRST_RUN, toml],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=900,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    import json
+
+    stats = json.loads(out.stdout.strip().splitlines()[-1])
+    # (the run's trajectory, sines, is evaluated from Python once before the loop compiles:
+    # that call compiles its kernel, for the loop's types, before the second process starts)
+    hits, misses = stats.pop("_sines_kernel")
+    assert misses <= 1
+    for name, (hits, misses) in stats.items():
+        assert hits >= 1 and misses == 0, (name, hits, misses)

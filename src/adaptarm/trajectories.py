@@ -322,6 +322,18 @@ def flat_trajectory(traj) -> tuple:
     return TRAJ_PYTHON, 0.0, e1, e1, e1, e2, e2
 
 
+def compile_kernels(out) -> None:
+    """Compile the three trajectory kernels for the argument types :func:`reference_flat`
+    gives them (a :func:`flat_trajectory`'s arrays, ``out`` the caller's (3, n) array), without
+    running them: what a compiled loop's compile reaches (run beside it by
+    :mod:`adaptarm.jit.prewarm`)."""
+    f, v, m = numba.typeof(0.0), numba.typeof(np.zeros(1)), numba.typeof(np.zeros((1, 1)))
+    o = numba.typeof(out)
+    _cubic_kernel.compile((f, v, v, f, o))
+    _sines_kernel.compile((f, v, m, m, o))
+    _waypoints_kernel.compile((f, m, v, v, v, o))
+
+
 @numba.njit(cache=True, inline="always")
 def reference_flat(code, s, v0, v1, v2, A, W, t, out):  # pragma: no cover - compiled
     """The reference of a :func:`flat_trajectory` at time t into ``out`` (3, n), by the kernel

@@ -173,32 +173,15 @@ def regressor_history(model: RobotModel, q, qd, qr_d, qr_dd) -> list[np.ndarray]
 
     ks = kernels_for(model)
     if ks is not None:  # the model's compiled regressor over the series, in chunks
-        from ..control.compiled import step_module
-
-        grid = step_module(ks).regressor_grid
+        from ..control.compiled import regressor_series
         from ..models.kernels import pack_geometry
 
         geom = pack_geometry(ks.geometry(model))
-        step = 4096
-        buf = np.empty((min(N, step), model.dof, model.n_parameters))
-        # the inputs copied into writable chunks: the compiled regressor then has the types of
-        # the closed loop's call (a Result's arrays are read-only, and a read-only argument
-        # compiles a URDF robot's regressor a second time: some 5 s of a first Panda run)
-        ins = np.empty((4, min(N, step), model.dof))
-        for a in range(0, N, step):
-            b = min(N, a + step)
-            for j, x in enumerate((q, qd, qr_d, qr_dd)):
-                ins[j, : b - a] = x[a:b]
-            grid(
-                ins[0, : b - a],
-                ins[1, : b - a],
-                ins[2, : b - a],
-                ins[3, : b - a],
-                geom,
-                buf[: b - a],
-            )
+        for a, b, Psi in regressor_series(
+            ks, geom, q, qd, qr_d, qr_dd, model.dof, model.n_parameters
+        ):
             for i, blk in enumerate(model.blocks):
-                rows[i][a:b] = buf[: b - a, i, blk]
+                rows[i][a:b] = Psi[:, i, blk]
         return rows
     buf = np.empty((model.dof, model.n_parameters))
     for k in range(N):

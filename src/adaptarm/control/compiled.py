@@ -85,3 +85,26 @@ def controller_step_for(model, law=None):
 
 
 __all__ = ["step_module", "controller_step_for", "law_slot"]
+
+
+def regressor_series(kernels, geom, q, qd, qr_d, qr_dd, n: int, p: int, *, step: int = 4096):
+    """Psi(q, q', q_r', q_r'') of a kernel set at every row of the (N, n) series, by its
+    compiled ``regressor_grid``, in chunks of ``step`` rows: yields (a, b, Psi[a:b]) with
+    Psi (b - a, n, p), a view of a buffer the next chunk overwrites.
+
+    The series are copied into writable chunks first, so that the compiled regressor has the
+    argument types of the closed loop's call (a Result's arrays are read-only, and a read-only
+    argument would compile a URDF robot's regressor a second time: some 5 s of a first Panda
+    run)."""
+    import numpy as np
+
+    N = np.shape(q)[0]
+    grid = step_module(kernels).regressor_grid
+    buf = np.empty((min(N, step), n, p))
+    ins = np.empty((4, min(N, step), n))
+    for a in range(0, N, step):
+        b = min(N, a + step)
+        for j, x in enumerate((q, qd, qr_d, qr_dd)):
+            ins[j, : b - a] = x[a:b]
+        grid(ins[0, : b - a], ins[1, : b - a], ins[2, : b - a], ins[3, : b - a], geom, buf[: b - a])
+        yield a, b, buf[: b - a]

@@ -1,19 +1,20 @@
-"""A kernel set's separately compiled functions compiled in a second process, beside the loop.
+"""What a first compiled run compiles besides its loop, compiled in a second process meanwhile.
 
-A URDF robot's compiled loop calls the robot's recursions (``mass_and_bias``, ``mass_matrix``,
-the regressor) as compiled functions of their own: Numba compiles each when the loop's type
-inference reaches its call, one after the other in the one process, about 11 s of a first
-Panda run. The machine's other cores are idle meanwhile. :func:`start` hands the kernel set's
-``prewarm(geom)`` hook (the kernels called from Python with the loop's argument types, in the
-reverse of the order in which the loop reaches them) to a new Python process, which compiles
-them into Numba's disk cache. When the loop's type inference reaches a call, Numba looks in
-that cache first and loads what the second process has finished, or compiles it itself as
-before: the compiled code is the same either way (Numba links the cached function's code into
-the loop as it links a function it has just compiled).
+A compiled loop's first compile on a machine takes seconds, in one process, and the machine's
+other cores are idle meanwhile. Some of what the run compiles is compiled functions of their
+own, each compiled when first reached: a URDF robot's recursions (``mass_and_bias``,
+``mass_matrix``, the regressor: some 11 s of a first Panda run, when the loop's type inference
+reaches their calls), the trajectory kernels the loop calls, and after the loop the drift
+monitor's regressor over the run and the Result's metric row. :func:`start` runs an entry that
+compiles them (``adaptarm.simulation.compiled.engine.warm_first_run``: each with the argument
+types the run gives it) in a new Python process, which writes them to Numba's disk cache. When
+the run reaches one, Numba looks in that cache first and loads what the second process has
+finished, or compiles it itself as before: the compiled code is the same either way (Numba
+links a cached function's code into the loop as it links one it has just compiled).
 
-It starts only for a loop that compiles for the first time (with no cache of it yet), on a
-machine with more than one core, and for a kernel set that has the hook; it is stopped when
-the process that started it exits. ``ADAPTARM_PREWARM=0`` turns it off.
+The engine starts it only for a loop that compiles for the first time (no cache of it yet),
+where the machine has more than one core; it is stopped when the process that started it
+exits. ``ADAPTARM_PREWARM=0`` turns it off.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from typing import Any
 
 _LOCK = threading.Lock()
 _RUNNING: list[subprocess.Popen] = []
-#: the kernel modules handed to a second process in this process (once each)
+#: the entries handed to a second process in this process (once each)
 _STARTED: set[str] = set()
 
 
@@ -50,34 +51,32 @@ def _flags(geom: Any) -> Any:
 
 def _restore(geom: Any, flags: Any) -> Any:
     if isinstance(geom, tuple):
-        return type(geom)(*(_restore(g, f) for g, f in zip(geom, flags, strict=True)))
+        items = [_restore(g, f) for g, f in zip(geom, flags, strict=True)]
+        return type(geom)(*items) if hasattr(geom, "_fields") else tuple(items)
     if hasattr(geom, "setflags") and not flags:
         geom.setflags(write=False)
     return geom
 
 
-def start(kernel_module: str, geom: Any) -> subprocess.Popen | None:
-    """Compile ``kernel_module``'s ``prewarm(geom)`` kernels in a new process (module
-    docstring); None where it does not start (no hook, one core, already started here,
-    ``ADAPTARM_PREWARM=0``, or the process cannot be made)."""
+def start(entry: str, *args: Any) -> subprocess.Popen | None:
+    """Run ``entry`` (``"module:function"``) on ``args`` in a new process, to compile what it
+    calls into Numba's disk cache (module docstring); None where it does not start (one
+    core, already started here, ``ADAPTARM_PREWARM=0``, or the process cannot be made)."""
     if os.environ.get("ADAPTARM_PREWARM", "1") == "0" or _usable_cores() < 2:
         return None
-    mod = sys.modules.get(kernel_module)
-    if mod is None or not callable(getattr(mod, "prewarm", None)):
-        return None
     with _LOCK:
-        if kernel_module in _STARTED:
+        if entry in _STARTED:
             return None
-        _STARTED.add(kernel_module)
+        _STARTED.add(entry)
         try:
-            payload = pickle.dumps((kernel_module, _flags(geom), geom))
+            payload = pickle.dumps((entry, _flags(args), args))
             proc = subprocess.Popen(
                 [sys.executable, "-m", "adaptarm.jit.prewarm"],
                 stdin=subprocess.PIPE,
                 stdout=subprocess.DEVNULL,
                 stderr=subprocess.DEVNULL,
             )
-        except (OSError, pickle.PicklingError, TypeError, ValueError):
+        except (OSError, pickle.PicklingError, TypeError, ValueError, AttributeError):
             return None
         if not _RUNNING:
             atexit.register(stop)
@@ -105,10 +104,11 @@ def stop() -> None:
 
 
 def _main() -> int:
-    """The second process: read (kernel module, flags, geom) from stdin, compile."""
+    """The second process: read (entry, flags, args) from stdin and run the entry."""
     try:
-        kernel_module, flags, geom = pickle.load(sys.stdin.buffer)
-    except (EOFError, pickle.UnpicklingError, ValueError):
+        entry, flags, args = pickle.load(sys.stdin.buffer)
+        module, _, name = entry.partition(":")
+    except (EOFError, pickle.UnpicklingError, ValueError, AttributeError):
         return 2
     from .inline_copy import install as fast_inline_copy
     from .ir_analyses import install as fast_ir_analyses
@@ -117,7 +117,7 @@ def _main() -> int:
     fast_inline_copy()
     fast_ir_analyses()
     llvm_dce()
-    importlib.import_module(kernel_module).prewarm(_restore(geom, flags))
+    getattr(importlib.import_module(module), name)(*_restore(args, flags))
     return 0
 
 

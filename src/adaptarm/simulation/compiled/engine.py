@@ -201,8 +201,17 @@ def pack_run(
         # inertias from it; the analytic ones read P_after)
         geom_after = pack_geometry(ks.geometry(with_payload(pm, payload)))
     loop = loop_module(ks, controller)
-    if compiles_first(loop):  # its kernel set's own functions compiled beside it
-        start_prewarm(kernel_module(ks), geom)
+    if compiles_first(loop):  # what the run compiles besides the loop, compiled beside it
+        kernels_of = kernels_for(controller.model)
+        start_prewarm(
+            "adaptarm.simulation.compiled.engine:warm_first_run",
+            kernel_module(ks),
+            geom,
+            None if kernels_of is None else kernel_module(kernels_of),
+            None if kernels_of is None else pack_geometry(kernels_of.geometry(controller.model)),
+            n,
+            controller.n_parameters,
+        )
     return RunArrays(
         loop=loop,
         q0=q0,
@@ -224,6 +233,46 @@ def pack_run(
         plant=pa,
         sensor=no_sensor(n) if sensor is None else sensor.arrays(n_samples),
     )
+
+
+def warm_first_run(kernels: str, geom, own: str | None, own_geom, n: int, p: int) -> None:
+    """Compile what a first compiled run compiles besides its loop, with the argument types
+    the run gives each (run in a second process while the loop compiles,
+    :mod:`adaptarm.jit.prewarm`), in the order the run reaches them: the trajectory kernels the
+    loop calls, the loop's kernel set's own functions (its ``prewarm(geom)`` hook, where it has
+    one), then the controller model's regressor over a series (``own``, ``own_geom``: the drift
+    monitor's excitation measure) and the metric row of a Result's read-only series."""
+    import importlib
+
+    from ...control.compiled import regressor_series
+    from ...trajectories import compile_kernels
+    from ..summary import series_row
+
+    def own_regressor():
+        z = np.zeros((1, n))
+        for _ in regressor_series(own, own_geom, z, z, z, z, n, p):
+            pass
+
+    def metric_row():
+        e = np.zeros((1, n))
+        e.setflags(write=False)
+        V = np.zeros((1, 1))[:, 0]
+        V.setflags(write=False)
+        series_row(e, e, V)
+
+    steps = [
+        lambda: compile_kernels(np.empty((3, n))),
+        lambda: getattr(importlib.import_module(kernels), "prewarm", lambda g: None)(geom),
+        own_regressor if own is not None else None,
+        metric_row,
+    ]
+    for step in steps:
+        if step is None:
+            continue
+        try:
+            step()
+        except Exception:  # noqa: BLE001 - only a cache left colder: the run compiles it
+            continue
 
 
 #: a run of fewer plant RK4 steps (samples x substeps) than this is called directly: it ends
