@@ -776,9 +776,10 @@ def compile_case(case: str) -> dict:
 def bench_compile(with_numba_own: bool) -> list[tuple]:
     """Each kernel set's first compiled run in a new process with an empty cache (the whole
     process, and the simulate call alone), then the same in a second process with that cache
-    filled; with ``with_numba_own`` also the first run with Numba's own IR copy in its inliner
-    and its own IR analyses (``ADAPTARM_INLINE_COPY=0``, ``ADAPTARM_IR_ANALYSES=0``), measured
-    in turns with the default."""
+    filled; with ``with_numba_own`` also the first run as Numba compiles on its own: its own IR
+    copy in its inliner, its own IR analyses, no dead-instruction removal ahead of LLVM's
+    passes and no second process (``ADAPTARM_INLINE_COPY=0``, ``ADAPTARM_IR_ANALYSES=0``,
+    ``ADAPTARM_LLVM_DCE=0``, ``ADAPTARM_PREWARM=0``), measured in turns with the default."""
     rows = []
     for label, case in _COMPILE_CASES.items():
         code = _COLD_CASE.format(bench=str(ROOT / "benchmarks"), case=case)
@@ -800,7 +801,13 @@ def bench_compile(with_numba_own: bool) -> list[tuple]:
         own = None
         if with_numba_own and cold:
             with tempfile.TemporaryDirectory() as tmp:
-                own, _ = run(tmp, ADAPTARM_INLINE_COPY="0", ADAPTARM_IR_ANALYSES="0")
+                own, _ = run(
+                    tmp,
+                    ADAPTARM_INLINE_COPY="0",
+                    ADAPTARM_IR_ANALYSES="0",
+                    ADAPTARM_LLVM_DCE="0",
+                    ADAPTARM_PREWARM="0",
+                )
         if cold is None:
             rows.append((label, f"failed: {err}", "", "", ""))
             continue
@@ -823,7 +830,7 @@ def main_compile(with_numba_own: bool) -> int:
             "first compiled run, new process, empty cache",
             "whole process",
             "second process",
-            "Numba's own IR copy and analyses",
+            "Numba on its own (one process)",
             "target",
         ),
         rows,
@@ -868,7 +875,7 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--numba-own",
         action="store_true",
-        help="with --compile: each first run again with Numba's own IR copy and IR analyses",
+        help="with --compile: each first run again as Numba compiles on its own, one process",
     )
     args = ap.parse_args(argv)
     if args.compile:

@@ -7,6 +7,8 @@ simulator's loop and the real-time controller's step inline at each sample.
 
 from __future__ import annotations
 
+import numpy as np
+
 from ..errors import ModelError
 from ..jit.binding import bind
 from ..models.kernels import KernelSet, kernels_for
@@ -84,9 +86,6 @@ def controller_step_for(model, law=None):
     return step_module(ks, law=law).controller_step
 
 
-__all__ = ["step_module", "controller_step_for", "law_slot"]
-
-
 def regressor_series(kernels, geom, q, qd, qr_d, qr_dd, n: int, p: int, *, step: int = 4096):
     """Psi(q, q', q_r', q_r'') of a kernel set at every row of the (N, n) series, by its
     compiled ``regressor_grid``, in chunks of ``step`` rows: yields (a, b, Psi[a:b]) with
@@ -96,8 +95,6 @@ def regressor_series(kernels, geom, q, qd, qr_d, qr_dd, n: int, p: int, *, step:
     argument types of the closed loop's call (a Result's arrays are read-only, and a read-only
     argument would compile a URDF robot's regressor a second time: some 5 s of a first Panda
     run)."""
-    import numpy as np
-
     N = np.shape(q)[0]
     grid = step_module(kernels).regressor_grid
     buf = np.empty((min(N, step), n, p))
@@ -108,3 +105,6 @@ def regressor_series(kernels, geom, q, qd, qr_d, qr_dd, n: int, p: int, *, step:
             ins[j, : b - a] = x[a:b]
         grid(ins[0, : b - a], ins[1, : b - a], ins[2, : b - a], ins[3, : b - a], geom, buf[: b - a])
         yield a, b, buf[: b - a]
+
+
+__all__ = ["step_module", "controller_step_for", "law_slot", "regressor_series"]
