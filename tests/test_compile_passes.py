@@ -54,21 +54,37 @@ def test_no_overload_is_inlined_into_the_kernels(monkeypatch):
     assert got == s * c
 
 
+def _calls_typed(py_func, args, callee):
+    """The argument types with which a new compile of ``py_func`` (not cached) types its
+    calls of the dispatcher ``callee``."""
+    fresh = numba.njit(py_func)
+    fresh(*args)
+    cres = fresh.overloads[fresh.signatures[0]]
+    return [
+        sig.args
+        for expr, sig in cres.type_annotation.calltypes.items()
+        if getattr(expr, "op", None) == "call"
+        and getattr(cres.type_annotation.typemap.get(expr.func.name), "dispatcher", None) is callee
+    ]
+
+
 def test_constants_do_not_compile_a_kernel_once_per_value():
     # a constant argument of a kernel that is compiled as a function of its own is typed as
     # its literal value, and the kernel compiles once per value: the eigenvalue kernels pass
-    # plain ints and bools to the Jacobi rotations, which compile once for both uses
+    # plain ints and bools to the Jacobi rotations, and the recording rule to the stack's
+    # information, so each compiles once for both uses
     from adaptarm.control import kernels
 
     A = np.array([[2.0, 0.5, 0.1], [0.5, 1.0, 0.2], [0.1, 0.2, 3.0]]).ravel()
-    ev = A.copy()
-    kernels.sym_eigenvalues_jit(ev, 0, 3)
-    V = np.empty(9)
-    ev2 = A.copy()
-    kernels.sym_eigenvectors_jit(ev2, 0, 3, V, 0)
-    sigs = kernels.jacobi_rotations_jit.signatures
-    assert sigs and all(not isinstance(a, types.Literal) for s in sigs for a in s)
-    assert len({tuple(types.unliteral(a) for a in s) for s in sigs}) == len(sigs)
+    jac = kernels.jacobi_rotations_jit
+    plain = _calls_typed(kernels.sym_eigenvalues, (A.copy(), 0, 3), jac)
+    vectors = _calls_typed(kernels.sym_eigenvectors, (A.copy(), 0, 3, np.empty(9), 0), jac)
+    assert len(plain) == len(vectors) == 1
+    assert plain == vectors  # one signature for both
+    assert not any(isinstance(a, types.Literal) for a in plain[0])
     # the same rotations either way: the same eigenvalues, and they are A's
+    ev, ev2 = A.copy(), A.copy()
+    kernels.sym_eigenvalues_jit(ev, 0, 3)
+    kernels.sym_eigenvectors_jit(ev2, 0, 3, np.empty(9), 0)
     np.testing.assert_array_equal(ev[::4], ev2[::4])
     np.testing.assert_allclose(np.sort(ev[::4]), np.linalg.eigvalsh(A.reshape(3, 3)), rtol=1e-12)

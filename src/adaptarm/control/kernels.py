@@ -897,7 +897,7 @@ def record_stack(work, n, p, n_stack, record_tol, rows, A_hat_inv, xl):
             # scratch beside the (m, m) slot: the regressor evaluations' part of work, free
             # once W is formed: eigenvectors (m m), a = V^T w, b = V^T w_k (m each), then
             # (v . w_k)^2 per slot
-            ov = 0
+            ov = int(0)  # noqa: UP018 - a plain int: its kernels compile once (above)
             oa = m * m
             ob = oa + m
             od = ob + m

@@ -13,8 +13,8 @@ finished, or compiles it itself as before: the compiled code is the same either 
 links a cached function's code into the loop as it links one it has just compiled).
 
 The engine starts it only for a loop that compiles for the first time (no cache of it yet),
-where the machine has more than one core; it is stopped when the process that started it
-exits. ``ADAPTARM_PREWARM=0`` turns it off.
+where the machine has more than one core; it runs at a lower priority (``nice`` 10) and is
+stopped when the process that started it exits. ``ADAPTARM_PREWARM=0`` turns it off.
 """
 
 from __future__ import annotations
@@ -104,7 +104,13 @@ def stop() -> None:
 
 
 def _main() -> int:
-    """The second process: read (entry, flags, args) from stdin and run the entry."""
+    """The second process: read (entry, flags, args) from stdin and run the entry, at a lower
+    priority than the run's own process (it uses a core the run leaves idle, and yields one
+    that other work needs)."""
+    try:
+        os.nice(10)
+    except (AttributeError, OSError):
+        pass
     try:
         entry, flags, args = pickle.load(sys.stdin.buffer)
         module, _, name = entry.partition(":")
