@@ -54,7 +54,8 @@ def test_the_second_process_fills_the_cache(tmp_path, monkeypatch):
     cache = tmp_path / "nb"
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(cache))  # the child's cache only
     monkeypatch.setattr(prewarm, "_STARTED", set())
-    monkeypatch.setattr(prewarm, "_usable_cores", lambda: 2)
+    monkeypatch.setattr(prewarm, "usable_cores", lambda: 2)
+    monkeypatch.setattr(prewarm, "others_busy", lambda: 0.0)
     ks = "adaptarm.models.kernels_urdf"
     args = (ks, geom, ks, geom, robot.dof, robot.n_parameters)
     proc = prewarm.start(_ENTRY, *args)
@@ -74,6 +75,13 @@ def test_the_second_process_fills_the_cache(tmp_path, monkeypatch):
     assert prewarm.start(_ENTRY, *args) is None
     monkeypatch.setattr(prewarm, "_STARTED", set())
     monkeypatch.setenv("ADAPTARM_PREWARM", "0")
+    assert prewarm.start(_ENTRY, *args) is None
+    # nor where the machine's other core is busy, unless asked for
+    monkeypatch.delenv("ADAPTARM_PREWARM")
+    monkeypatch.setattr(prewarm, "others_busy", lambda: 0.8)
+    assert prewarm.start(_ENTRY, *args) is None
+    monkeypatch.setattr(prewarm, "usable_cores", lambda: 1)
+    monkeypatch.setenv("ADAPTARM_PREWARM", "1")
     assert prewarm.start(_ENTRY, *args) is None
 
 

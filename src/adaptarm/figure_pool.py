@@ -18,17 +18,14 @@ from __future__ import annotations
 import gc
 import os
 import sys
-import time
+
+from ._machine import cpu_times as _cpu_times  # noqa: F401  (tests read it here)
+from ._machine import mark as mark
+from ._machine import others_busy as _others_busy
+from ._machine import usable_cores as _usable_cores
 
 #: at most this many worker processes (figures are few; more would only compete)
 MAX_WORKERS = 4
-
-
-def _usable_cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):  # not on every platform
-        return os.cpu_count() or 1
 
 
 def default_workers() -> int:
@@ -55,65 +52,6 @@ def default_workers() -> int:
     if cores < 2 or cores - 1.0 - _others_busy() < 0.5:  # no core free for a worker
         return 1
     return max(1, min(MAX_WORKERS, cores))
-
-
-def _cpu_times() -> tuple[float, float] | None:
-    """(idle, total) CPU time of the machine so far, in clock ticks (the ``cpu`` line of
-    ``/proc/stat``: idle and iowait; user to steal), or None where there is none."""
-    try:
-        with open("/proc/stat") as f:
-            fields = f.readline().split()
-        ticks = [float(v) for v in fields[1:9]]
-    except (OSError, ValueError):
-        return None
-    if not fields or fields[0] != "cpu" or len(ticks) < 5:
-        return None
-    return ticks[3] + ticks[4], sum(ticks)
-
-
-def mark() -> None:
-    """Start the window over which :func:`default_workers` judges the machine (when this
-    module is loaded; the command line loads it first)."""
-    global _SINCE
-    _SINCE = (time.monotonic(), time.process_time(), _cpu_times())
-
-
-_SINCE: tuple[float, float, tuple[float, float] | None] = (0.0, 0.0, None)
-mark()
-
-#: the shortest window :func:`_others_busy` looks over, s (the clock ticks are 10 ms apart),
-#: and the longest: an older start (a long-lived process) is moved to now
-MIN_WINDOW_S = 0.1
-MAX_WINDOW_S = 2.0
-
-
-def _others_busy() -> float:
-    """How many cores the machine's other work kept busy since :func:`mark`, over
-    :data:`MIN_WINDOW_S` to :data:`MAX_WINDOW_S` (waited for where the window is shorter, begun
-    anew where it is longer): the machine's busy CPU time (all its CPUs, as ``/proc/stat``
-    counts them) less this process's own, per second. A window of this command's own time,
-    not the load average, which still holds a command that ended seconds ago (``adaptarm
-    paper`` run twice in a row), nor an instant's count of running threads, which misses a
-    process that is busy but waiting for a moment (as a parallel test run's other worker
-    does)."""
-    if time.monotonic() - _SINCE[0] > MAX_WINDOW_S:
-        mark()
-    t0, own0, c0 = _SINCE
-    if c0 is None:  # (not Linux: no forked workers anyway)
-        try:
-            return os.getloadavg()[0]
-        except (AttributeError, OSError):
-            return 0.0
-    wait = MIN_WINDOW_S - (time.monotonic() - t0)
-    if wait > 0:
-        time.sleep(wait)
-    c1 = _cpu_times()
-    wall = time.monotonic() - t0
-    if c1 is None or c1[1] <= c0[1] or wall <= 0:
-        return 0.0
-    busy = (1.0 - (c1[0] - c0[0]) / (c1[1] - c0[1])) * (os.cpu_count() or 1)
-    own = (time.process_time() - own0) / wall
-    return max(0.0, busy - own)
 
 
 def _can_fork() -> bool:

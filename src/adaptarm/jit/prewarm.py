@@ -13,8 +13,10 @@ finished, or compiles it itself as before: the compiled code is the same either 
 links a cached function's code into the loop as it links one it has just compiled).
 
 The engine starts it only for a loop that compiles for the first time (no cache of it yet),
-where the machine has more than one core; it runs at a lower priority (``nice`` 10) and is
-stopped when the process that started it exits. ``ADAPTARM_PREWARM=0`` turns it off.
+where the machine has a core free beside the run (not where other work, a parallel test run
+or a sweep's workers, keeps it busy); it runs at a lower priority (``nice`` 10) and is stopped
+when the process that started it exits. ``ADAPTARM_PREWARM=0`` turns it off, ``=1`` starts it
+wherever the machine has more than one core.
 """
 
 from __future__ import annotations
@@ -28,17 +30,12 @@ import sys
 import threading
 from typing import Any
 
+from .._machine import others_busy, usable_cores
+
 _LOCK = threading.Lock()
 _RUNNING: list[subprocess.Popen] = []
 #: the entries handed to a second process in this process (once each)
 _STARTED: set[str] = set()
-
-
-def _usable_cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
 
 
 def _flags(geom: Any) -> Any:
@@ -60,10 +57,15 @@ def _restore(geom: Any, flags: Any) -> Any:
 
 def start(entry: str, *args: Any) -> subprocess.Popen | None:
     """Run ``entry`` (``"module:function"``) on ``args`` in a new process, to compile what it
-    calls into Numba's disk cache (module docstring); None where it does not start (one
-    core, already started here, ``ADAPTARM_PREWARM=0``, or the process cannot be made)."""
-    if os.environ.get("ADAPTARM_PREWARM", "1") == "0" or _usable_cores() < 2:
+    calls into Numba's disk cache (module docstring); None where it does not start: one core,
+    or no core free beside this process (the machine's other work, as the figure pool judges
+    it; ``ADAPTARM_PREWARM=1`` starts it all the same), already started here,
+    ``ADAPTARM_PREWARM=0``, or the process cannot be made."""
+    mode = os.environ.get("ADAPTARM_PREWARM", "").strip()
+    if mode == "0" or usable_cores() < 2:
         return None
+    if mode != "1" and usable_cores() - 1.0 - others_busy() < 0.5:
+        return None  # no core free beside this process (a parallel test run, a sweep)
     with _LOCK:
         if entry in _STARTED:
             return None
