@@ -11,6 +11,7 @@ import time
 
 
 def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity, else the machine's count)."""
     try:
         return len(os.sched_getaffinity(0))
     except (AttributeError, OSError):  # not on every platform
