@@ -248,10 +248,19 @@ def warm_first_run(kernels: str, geom, own: str | None, own_geom, n: int, p: int
     from ...trajectories import compile_kernels
     from ..summary import series_row
 
+    def trajectory_kernels():
+        compile_kernels(np.empty((3, n)))
+
+    def kernel_set_hook():
+        hook = getattr(importlib.import_module(kernels), "prewarm", None)
+        if hook is not None:
+            hook(geom)
+
     def own_regressor():
-        z = np.zeros((1, n))
-        for _ in regressor_series(own, own_geom, z, z, z, z, n, p):
-            pass
+        if own is not None:
+            z = np.zeros((1, n))
+            for _ in regressor_series(own, own_geom, z, z, z, z, n, p):
+                pass
 
     def metric_row():
         e = np.zeros((1, n))
@@ -260,19 +269,11 @@ def warm_first_run(kernels: str, geom, own: str | None, own_geom, n: int, p: int
         V.setflags(write=False)
         series_row(e, e, V)
 
-    steps = [
-        lambda: compile_kernels(np.empty((3, n))),
-        lambda: getattr(importlib.import_module(kernels), "prewarm", lambda g: None)(geom),
-        own_regressor if own is not None else None,
-        metric_row,
-    ]
-    for step in steps:
-        if step is None:
-            continue
+    for step in (trajectory_kernels, kernel_set_hook, own_regressor, metric_row):
         try:
             step()
         except Exception:  # noqa: BLE001 - only a cache left colder: the run compiles it
-            continue
+            pass
 
 
 #: a run of fewer plant RK4 steps (samples x substeps) than this is called directly: it ends
