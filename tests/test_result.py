@@ -155,6 +155,40 @@ def test_a_scenario_names_its_motion_once_and_by_its_trajectory():
     assert pickle.loads(pickle.dumps(scn)).motion_key() == key
 
 
+def test_scenarios_with_equal_tables_share_their_read_only_copies(monkeypatch):
+    """Two dict scenarios that differ in one controller key: the tables validated once
+    ([robot], [plant], [trajectory], [simulation], [drift_monitor]) are frozen once and their
+    read-only copies shared, each scenario's frozen copy is still its own data, its data its
+    own to change, and the memory check of [simulation] is made for each scenario."""
+    from pathlib import Path
+
+    from adaptarm import scenario
+    from adaptarm.errors import ScenarioError
+    from adaptarm.scenario import load_scenario, schema
+    from adaptarm.simulation.result import freeze
+
+    raw = scenario.read_toml(Path(__file__).resolve().parents[1] / "examples" / "paper.toml")
+    raw["controller"]["K"] = [20.0, 20.0]
+    one = load_scenario(copy.deepcopy(raw))
+    raw["controller"]["K"] = [21.0, 20.0]
+    two = load_scenario(copy.deepcopy(raw))
+    f1, f2 = one.frozen(), two.frozen()
+    for sec in ("robot", "plant", "trajectory", "simulation", "drift_monitor"):
+        assert f1[sec] is f2[sec], sec
+    assert f1["controller"] != f2["controller"]
+    for scn, f in ((one, f1), (two, f2)):
+        assert to_plain(f) == scn.data and f == freeze(scn.data)
+    assert one.motion_key() is two.motion_key()
+    one.data["plant"]["initial_q"] = [9.0, 9.0]  # a scenario's data is its own
+    assert two.data["plant"]["initial_q"] != [9.0, 9.0]
+    assert load_scenario(copy.deepcopy(raw))["plant"] == two["plant"]
+    # a remembered [simulation] table is still weighed against the memory free now
+    monkeypatch.setattr(schema, "SMALL_OUTPUT_BYTES", 0)
+    monkeypatch.setattr(scenario, "available_memory", lambda: 0)
+    with pytest.raises(ScenarioError, match="need about"):
+        load_scenario(copy.deepcopy(raw))
+
+
 def test_freeze_keeps_values_and_nesting():
     from adaptarm.simulation.result import freeze
 

@@ -12,6 +12,7 @@ import pytest
 
 from adaptarm.errors import ScenarioError
 from adaptarm.scenario import build, load_scenario, validate
+from adaptarm.simulation.result import to_plain
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -122,6 +123,11 @@ def test_updated_shares_untouched_sections_and_builds_the_controller_once():
     with pytest.raises(ScenarioError, match=r"^controller.gamma: .*negative|^controller.gamma"):
         base.updated({"controller.gamma": -1.0})
     assert base.updated({}) is base
+    # and their read-only copies (the Result's scenario): made once for both
+    frozen = scn.frozen()
+    assert frozen["trajectory"] is base.frozen()["trajectory"]
+    assert frozen["controller"]["gamma"] == 2.5 and to_plain(frozen) == scn.data
+    assert scn.updated({"simulation.duration": 4.0}).frozen()["plant"] is frozen["plant"]
 
 
 def test_anti_windup_controller_takes_the_plant_torque_limit():

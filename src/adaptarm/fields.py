@@ -90,10 +90,14 @@ def plain(v, path: str = "scenario", depth: int = 0):
     if t is dict or isinstance(v, Mapping):
         out = {}
         for k, x in v.items():
-            if isinstance(k, np.str_):
-                k = str(k)
-            if not isinstance(k, str):
-                raise ScenarioError(f"{path}: keys must be strings, got {_fmt(k)}")
+            if type(k) is not str:
+                if isinstance(k, np.str_):
+                    k = str(k)
+                if not isinstance(k, str):
+                    raise ScenarioError(f"{path}: keys must be strings, got {_fmt(k)}")
+            if type(x) in _SCALARS:  # (most values: no path to name)
+                out[k] = x
+                continue
             out[k] = plain(
                 x, f"{path}.{keyname(k)}" if path != "scenario" else keyname(k), depth + 1
             )

@@ -13,19 +13,24 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from .._frozen import to_plain
+from .. import fields as _fields
+from .._frozen import freeze, to_plain
 from .._recent import Recent
 from ..errors import ScenarioError
 from ..fields import _SCALARS, _fmt, keyname, plain, read_toml
+from . import schema as _schema
 from .build import build_model
 from .schema import (
+    _check_output_memory,
     _cross_check,
+    _simulation_table,
     _validate_controller,
     _validate_drift_monitor,
     _validate_plant,
     _validate_robot,
     _validate_simulation,
     _validate_trajectory,
+    output_samples,
 )
 
 SECTIONS = ("robot", "plant", "controller", "trajectory", "simulation", "drift_monitor")
@@ -70,11 +75,15 @@ class Scenario:
         made once per scenario: what the Result of each of its runs records. Like
         :meth:`model`, it assumes :attr:`data` is not changed in place (a new value is a new
         scenario: :meth:`updated`)."""
-        if "frozen" not in self._cache:
-            from .._frozen import freeze
-
-            self._cache["frozen"] = freeze(self.data)
-        return self._cache["frozen"]
+        got = self._cache.get("frozen")
+        if got is None:
+            # the sections validated before (and frozen then) as they are: freeze() keeps
+            # what it made
+            parts = self._cache.get("frozen_parts", {})
+            got = self._cache["frozen"] = freeze(
+                {sec: parts[sec][0] if sec in parts else v for sec, v in self.data.items()}
+            )
+        return got
 
     def motion_key(self) -> str:
         """The desired motion by its specification (the ``[trajectory]`` section as sorted
@@ -82,9 +91,14 @@ class Scenario:
         it (like :meth:`frozen`, it assumes :attr:`data` is not changed in place)."""
         key = self._cache.get("motion_key")
         if key is None:
-            key = self._cache["motion_key"] = json.dumps(
-                self.data["trajectory"], sort_keys=True, default=str
-            )
+            part = self._cache.get("frozen_parts", {}).get("trajectory")
+            derived = part[1] if part is not None else {}  # (shared with equal tables)
+            key = derived.get("motion_key")
+            if key is None:
+                key = derived["motion_key"] = json.dumps(
+                    self.data["trajectory"], sort_keys=True, default=str
+                )
+            self._cache["motion_key"] = key
         return key
 
     def __getstate__(self):
@@ -92,7 +106,9 @@ class Scenario:
         # the frozen copy is made again where it is needed
         state = dict(self.__dict__)
         state["_cache"] = {
-            k: v for k, v in self._cache.items() if k not in ("controller", "frozen")
+            k: v
+            for k, v in self._cache.items()
+            if k not in ("controller", "frozen", "frozen_parts")
         }
         return state
 
@@ -150,6 +166,16 @@ class Scenario:
         scn = Scenario(out, self.source)
         scn._cache["model"] = model
         scn._cache.update(built)
+        # the sections shared with this scenario share their read-only copies too
+        mine = self._cache.get("frozen_parts", {})
+        whole = self._cache.get("frozen")
+        parts = {
+            sec: mine[sec] if sec in mine else (whole[sec], {})
+            for sec in SECTIONS
+            if out[sec] is data[sec] and (sec in mine or whole is not None)
+        }
+        if parts:
+            scn._cache["frozen_parts"] = parts
         return scn
 
 
@@ -203,12 +229,13 @@ def _law_classes_named(data: Mapping[str, Any]) -> Mapping[str, Any]:
 
 
 #: the sections :func:`validate` checked last, by (section, the exact text of the table given,
-#: the model it was checked against) -> (the validated table, the model): a caller that
-#: validates many scenarios differing in a few keys (an optimiser's loop, ``adaptarm.simulate``
-#: of a new dict each call) checks each unchanged table once. Only ``[robot]`` naming a
-#: built-in robot, ``[plant]`` and ``[trajectory]``, whose checks read nothing but the table
-#: and the model (not a URDF file, a law file, the memory free now or a built controller);
-#: each scenario gets its own copy of the validated table
+#: the model it was checked against) -> (the validated table, the model, (its read-only copy,
+#: what is derived from it))): a caller that validates many scenarios differing in a few keys
+#: (an optimiser's loop, ``adaptarm.simulate`` of a new dict each call) checks each unchanged
+#: table once. Only ``[robot]`` naming a built-in robot, ``[plant]``, ``[trajectory]``,
+#: ``[drift_monitor]`` and the table checks of ``[simulation]``, which read nothing but the
+#: table and the model (not a URDF file, a law file, the memory free now or a built
+#: controller); each scenario gets its own copy of the validated table
 _SEEN = Recent(24)
 
 
@@ -219,9 +246,15 @@ def _plain_only(v) -> bool:
     if t in _SCALARS:
         return True
     if t is dict:
-        return all(type(k) is str and _plain_only(x) for k, x in v.items())
+        for k, x in v.items():
+            if type(k) is not str or (type(x) not in _SCALARS and not _plain_only(x)):
+                return False
+        return True
     if t is list:
-        return all(type(x) in _SCALARS or _plain_only(x) for x in v)
+        for x in v:
+            if type(x) not in _SCALARS and not _plain_only(x):
+                return False
+        return True
     return False
 
 
@@ -229,30 +262,31 @@ def _remembering() -> bool:
     """Whether the validators read tables with adaptarm's own ``Section`` (a tool that records
     what they take, as the documentation's key reference does, puts its own in place: then
     every table is checked, each time)."""
-    from .. import fields
-    from . import schema
-
-    return schema.Section is fields.Section
+    return _schema.Section is _fields.Section
 
 
-def _seen(section: str, check, raw, model) -> dict:
+def _seen(section: str, check, raw, model, parts: dict | None = None) -> dict:
     """``check(raw, model)``, the validated table, remembered (:data:`_SEEN`) where the table
-    holds only plain values."""
+    holds only plain values; ``parts[section]`` then receives (its read-only copy, a dict of
+    what is derived from it), kept with it: what :meth:`Scenario.frozen` and
+    :meth:`Scenario.motion_key` of every scenario with this table share."""
     if not _plain_only(raw) or not _remembering():
         return check(raw, model)
     key = (section, repr(raw), id(model))
     hit = _SEEN.get(key)
-    if hit is not None and hit[1] is model:
-        return to_plain(hit[0])
-    out = check(raw, model)
-    _SEEN.put(key, (out, model))
-    return to_plain(out)
+    if hit is None or hit[1] is not model:
+        out = check(raw, model)
+        hit = (out, model, (freeze(out), {}))
+        _SEEN.put(key, hit)
+    if parts is not None:
+        parts[section] = hit[2]
+    return to_plain(hit[0])
 
 
-def _robot_seen(raw, base_dir: str | None) -> tuple[dict, Any]:
+def _robot_seen(raw, base_dir: str | None, parts: dict | None = None) -> tuple[dict, Any]:
     """``_validate_robot(raw, base_dir)``: (the table, the model), remembered (:data:`_SEEN`)
     for a built-in robot while its name stands for the same factory (a URDF file is read
-    again each time)."""
+    again each time); ``parts["robot"]`` as in :func:`_seen`."""
     from ..models import _REGISTRY
 
     if (
@@ -265,13 +299,16 @@ def _robot_seen(raw, base_dir: str | None) -> tuple[dict, Any]:
     factory = _REGISTRY.get(name, (None,))[0] if isinstance(name, str) else None
     key = ("robot", repr(raw), id(factory))
     hit = _SEEN.get(key)
-    if hit is not None and factory is not None:
-        out, (made_by, model) = hit
-        if made_by is factory:
+    if hit is not None and factory is not None and hit[1][0] is factory:
+        out, (_, model), part = hit
+    else:
+        out, model = _validate_robot(raw, base_dir)
+        if factory is None:
             return to_plain(out), model
-    out, model = _validate_robot(raw, base_dir)
-    if factory is not None:
-        _SEEN.put(key, (out, (factory, model)))
+        part = (freeze(out), {})
+        _SEEN.put(key, (out, (factory, model), part))
+    if parts is not None:
+        parts["robot"] = part
     return to_plain(out), model
 
 
@@ -292,8 +329,9 @@ def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
             extra = f" (did you mean {hint[0]!r}?)" if hint else ""
             raise ScenarioError(f"{keyname(key)}: unknown section{extra}")
     base_dir = os.path.dirname(os.path.abspath(source)) if source else None
-    robot, model = _robot_seen(data.get("robot"), base_dir)
-    plant = _seen("plant", _validate_plant, data.get("plant"), model)
+    parts: dict[str, Any] = {}  # the read-only copies of the tables validated before
+    robot, model = _robot_seen(data.get("robot"), base_dir, parts)
+    plant = _seen("plant", _validate_plant, data.get("plant"), model, parts)
     built: dict[str, Any] = {}
     out = {
         "robot": robot,
@@ -301,10 +339,16 @@ def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
         "controller": _validate_controller(
             data.get("controller"), model, plant, built=built, base_dir=base_dir
         ),
-        "trajectory": _seen("trajectory", _validate_trajectory, data.get("trajectory"), model),
-        "simulation": _validate_simulation(data.get("simulation"), model),
-        "drift_monitor": _validate_drift_monitor(data.get("drift_monitor"), model),
+        "trajectory": _seen(
+            "trajectory", _validate_trajectory, data.get("trajectory"), model, parts
+        ),
+        "simulation": _seen("simulation", _simulation_table, data.get("simulation"), model, parts),
+        "drift_monitor": _seen(
+            "drift_monitor", _validate_drift_monitor, data.get("drift_monitor"), model, parts
+        ),
     }
+    # (what _validate_simulation checks beside its table: the memory free now)
+    _check_output_memory(output_samples(out["simulation"]), model)
     _cross_check(out)
     said = built.pop("defaults_said", None)
     if said:  # the user's file left out a key whose default changes the law: say so once
@@ -316,6 +360,8 @@ def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
     scn = Scenario(out, source)
     scn._cache["model"] = model
     scn._cache.update(built)
+    if parts:
+        scn._cache["frozen_parts"] = parts
     return scn
 
 

@@ -650,6 +650,24 @@ def _check_output_memory(n_out: float, model) -> None:
 
 
 def _validate_simulation(raw, model) -> dict:
+    """``[simulation]``: the table's checks (:func:`_simulation_table`), then whether the
+    output of such a run fits in the memory free now."""
+    out = _simulation_table(raw, model)
+    _check_output_memory(output_samples(out), model)
+    return out
+
+
+def output_samples(sim: Mapping[str, Any]) -> int:
+    """The number of output samples of a validated ``[simulation]`` table's run (an upper
+    bound for the continuous mode's grid)."""
+    duration, dt = sim["duration"], sim["output_dt"]
+    if sim["mode"] == "sampled":
+        return round(duration / dt) + 1
+    return math.floor(duration / dt + 1e-9) + 2
+
+
+def _simulation_table(raw, model) -> dict:
+    """``[simulation]``'s checks that read the table alone (``model`` unused)."""
     sec = Section(raw, "simulation")
     duration = sec.take("duration", number(positive=True), default=5.0)
     if duration > MAX_DURATION:
@@ -668,7 +686,6 @@ def _validate_simulation(raw, model) -> dict:
         )
     mode = sec.take("mode", choice("continuous", "sampled"), default="continuous")
     sec.take("max_wall_s", number(positive=True), default=DEFAULT_MAX_WALL_S)
-    n_out = math.floor(duration / dt + 1e-9) + 2
     if mode == "sampled":
         sec.only(CONTINUOUS_KEYS, "with mode = 'continuous'")
         rate = sec.take("rate_hz", number(positive=True), default=1000.0)
@@ -683,10 +700,6 @@ def _validate_simulation(raw, model) -> dict:
             raise ScenarioError(
                 f"simulation.rate_hz: {duration * rate:.3g} samples is over the limit of "
                 f"{MAX_SAMPLES:.0e}; shorten the run or lower the rate"
-            )
-        if abs(round(duration * rate) - duration * rate) > 1e-6:
-            raise ScenarioError(
-                f"simulation.rate_hz: duration {duration} s must be a whole number of samples"
             )
         if substeps > MAX_SUBSTEPS:
             raise ScenarioError(
@@ -711,7 +724,6 @@ def _validate_simulation(raw, model) -> dict:
                 f"simulation.output_dt: duration {duration} s must be a whole number of output "
                 f"steps in sampled mode, got output_dt = {dt}"
             )
-        n_out = round(n_out) + 1
     else:
         sec.only(SAMPLED_KEYS, "with mode = 'sampled'")
         sec.take("method", choice(*METHODS), default="DOP853")
@@ -727,9 +739,7 @@ def _validate_simulation(raw, model) -> dict:
         sec.take(
             "max_evaluations", number(positive=True, integer=True), default=DEFAULT_MAX_EVALUATIONS
         )
-    out = sec.finish()
-    _check_output_memory(n_out, model)
-    return out
+    return sec.finish()
 
 
 def _validate_drift_monitor(raw, model) -> dict:
