@@ -670,7 +670,7 @@ def test_the_compile_announcement_quotes_the_last_compile_of_its_family(tmp_path
 
     monkeypatch.setenv("ADAPTARM_CACHE_DIR", str(tmp_path))
     loop = "adaptarm_loop_adaptarm_models_kernels_two_link_"
-    assert binding._compile_estimate(loop + "0123456789abcdef") == "tens of seconds, once"
+    assert binding._compile_estimate(loop + "0123456789abcdef") == binding.FIRST_COMPILE
     binding.cache_dir().mkdir(parents=True)
     binding._record_compile(loop + "0123456789abcdef", 23.44)
     binding._record_compile("adaptarm_step_adaptarm_models_kernels_urdf_fedcba9876543210", 41.0)
@@ -683,6 +683,6 @@ def test_the_compile_announcement_quotes_the_last_compile_of_its_family(tmp_path
     assert not list(binding.cache_dir().glob("*.tmp"))  # written atomically
     # a damaged record is no record
     binding._compile_times_file().write_text("{not json")
-    assert binding._compile_estimate(loop + "ffffffffffffffff") == "tens of seconds, once"
+    assert binding._compile_estimate(loop + "ffffffffffffffff") == binding.FIRST_COMPILE
     binding._compile_times_file().write_text('{"x": "nan", "y": -1, "z": 1e400}')
-    assert binding._compile_estimate(other) == "tens of seconds, once"
+    assert binding._compile_estimate(other) == binding.FIRST_COMPILE

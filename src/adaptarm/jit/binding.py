@@ -310,14 +310,19 @@ def _record_compile(module: str, seconds: float) -> None:
 
 def _compile_estimate(module: str) -> str:
     """What the announcement says of the compile's length: its family's last compile here,
-    else the longest of any known, else a rough figure."""
+    else the longest of any known, else a rough figure (:data:`FIRST_COMPILE`)."""
     times = _compile_times()
     own = times.get(_stable(module))
     if own is not None:
         return f"the last compile of it here took {own:.0f} s"
     if times:
         return f"compiles here took up to {max(times.values()):.0f} s"
-    return "tens of seconds, once"
+    return FIRST_COMPILE
+
+
+#: what the first announcement on a new machine says of a compile's length: the first runs of
+#: the benchmarks' kernel sets compile for 6 to 28 s on the 2-core machines measured
+FIRST_COMPILE = "about 5 to 30 s, once"
 
 
 def _stable(name: str) -> str:
