@@ -1,5 +1,6 @@
 """The standard comparison suite end to end: ``adaptarm compare --suite standard`` on 2 local
-worker processes, wall and CPU time against the 10-minute target, runs per robot.
+worker processes, wall and CPU time against its target (every law on every robot in
+2.5 minutes), runs per robot.
 
     python benchmarks/bench_compare.py [--suite standard] [--workers 2] [--keep DIR]
 
@@ -22,7 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
-TARGET_S = 600.0
+TARGET_S = 150.0
 
 
 def main(argv=None) -> int:
