@@ -167,15 +167,15 @@ class Scenario:
         scn._cache["model"] = model
         scn._cache.update(built)
         # the sections shared with this scenario share their read-only copies too
-        mine = self._cache.get("frozen_parts", {})
-        whole = self._cache.get("frozen")
-        parts = {
+        mine: dict[str, Any] = self._cache.get("frozen_parts", {})
+        whole: Mapping[str, Any] = self._cache.get("frozen") or {}
+        shared: dict[str, Any] = {
             sec: mine[sec] if sec in mine else (whole[sec], {})
             for sec in SECTIONS
-            if out[sec] is data[sec] and (sec in mine or whole is not None)
+            if out[sec] is data[sec] and (sec in mine or sec in whole)
         }
-        if parts:
-            scn._cache["frozen_parts"] = parts
+        if shared:
+            scn._cache["frozen_parts"] = shared
         return scn
 
 
