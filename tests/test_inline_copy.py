@@ -47,10 +47,8 @@ def test_installed_exactly_where_numba_has_the_copy_it_changes():
     assert inline_copy.install() is expected
 
 
-def _count_copies(monkeypatch, inline_ir):
-    """(inlined calls, the callees' blocks, scope copies made by the IR copies themselves) of
-    compiling a new function over the inlined callees with ``inline_ir`` as Numba's."""
-    counts = {"inlines": 0, "blocks": 0, "scopes": 0}
+def _scope_counter(counts):
+    """A ``Scope.__deepcopy__`` that counts the scopes it copies in ``counts["scopes"]``."""
     depth = [0]
 
     def counted_scope_copy(self, memo):
@@ -64,6 +62,16 @@ def _count_copies(monkeypatch, inline_ir):
             return new
         finally:
             depth[0] -= 1
+
+    return counted_scope_copy
+
+
+def _count_copies(monkeypatch, inline_ir):
+    """(inlined calls, the callees' blocks, scope copies made by the IR copies themselves) of
+    compiling a new function over the inlined callees with ``inline_ir`` as Numba's (called
+    from a wrapper here: not from one of Numba's callers that drop its second copy)."""
+    counts = {"inlines": 0, "blocks": 0, "scopes": 0}
+    counted_scope_copy = _scope_counter(counts)
 
     def counted_inline_ir(self, caller_ir, block, i, callee_ir, *args, **kwargs):
         counts["inlines"] += 1
@@ -99,3 +107,32 @@ def test_each_inlined_copy_copies_the_scope_once(monkeypatch):
     assert got == got_own == expect
     np.testing.assert_array_equal(out, out_py)
     np.testing.assert_array_equal(out_own, out_py)
+
+
+def test_the_copy_that_numba_drops_is_not_made(monkeypatch):
+    """Called from Numba's inliner, ``inline_ir`` makes one copy of each callee (its scope
+    copied once), not the second one that the inliner drops; the same arithmetic."""
+    if not inline_copy.install():
+        pytest.skip("this Numba's inliner copies its IR otherwise")
+    through, dropping = inline_copy._dropping_callers(inline_closurecall)
+    if not dropping:
+        pytest.skip("this Numba's callers of inline_ir are not the ones the skip was written for")
+    from numba.core.typed_passes import InlineOverloads
+    from numba.core.untyped_passes import InlineInlinables
+
+    assert dropping == {InlineInlinables._do_work.__code__, InlineOverloads._run_inliner.__code__}
+    assert through is inline_closurecall.InlineWorker.inline_function.__code__
+    # from a wrapper (another caller): both copies, as Numba makes them
+    wrapped, got_wrapped, _ = _count_copies(monkeypatch, inline_closurecall.InlineWorker.inline_ir)
+    assert wrapped["scopes"] == 2 * wrapped["inlines"] >= 6
+    # from Numba's inliner itself: one
+    counts = {"scopes": 0}
+    with monkeypatch.context() as m:
+        m.setattr(ir.Scope, "__deepcopy__", _scope_counter(counts), raising=False)
+        x = np.linspace(-1.0, 1.0, 7)
+        out = np.empty(7)
+        got = numba.njit(_caller)(x, out)
+    assert counts["scopes"] == wrapped["inlines"]
+    out_py = np.empty(7)
+    assert got == got_wrapped == _caller(x, out_py)
+    np.testing.assert_array_equal(out, out_py)

@@ -15,12 +15,20 @@ into the same IR (a test checks that the compiled loop's Results are bit-identic
 without it). It applies only where Numba's source is the one it was written for (the copy
 line below, in ``inline_ir``, and the module's ``copy`` global); with any other Numba it does
 nothing, and compiling is as slow as it was. ``ADAPTARM_INLINE_COPY=0`` turns it off.
+
+``inline_ir`` makes a second copy, the callee's IR before it is changed, and returns it; both of
+Numba's callers (``InlineInlinables``, which inlines ``inline="always"`` functions, and
+``InlineOverloads``) drop it. Where ``inline_ir`` is called from one of them, that copy's
+blocks are the callee's own (not copied): what they drop is then made in no time. Called from
+anywhere else, or where their sources differ from the lines below, the copy is made as Numba
+makes it.
 """
 
 from __future__ import annotations
 
 import copy
 import inspect
+import sys
 import threading
 from typing import Any
 
@@ -29,6 +37,15 @@ from ._once import installer
 #: the lines of ``InlineWorker.inline_ir``'s ``copy_ir`` whose effect this changes: the
 #: function's copy, then a deepcopy of each of its blocks
 _COPY_LINES = ("the_ir.copy()", "copy.deepcopy(the_ir.blocks[block_label])")
+#: the lines of ``inline_ir`` that make its two copies: the one it changes, then the one it
+#: returns first
+_TWO_COPIES = ("callee_ir = copy_ir(callee_ir)", "callee_ir_original = copy_ir(callee_ir)")
+#: the lines of Numba's two callers of ``inline_ir`` (through ``inline_function`` for the
+#: first) that drop that returned copy
+_DROPPED = (
+    "_, _, _, new_blocks = \\ inline_worker.inline_function(",
+    "_, _, _, new_blocks = inline_worker.inline_ir(",
+)
 
 _STATE = threading.local()
 
@@ -42,10 +59,45 @@ class _SharedMemoCopy:
 
     @staticmethod
     def deepcopy(x: Any, memo: dict[int, Any] | None = None) -> Any:
+        if memo is None and getattr(_STATE, "dropped", False):
+            return x  # a block of the copy that inline_ir's caller drops
         shared = getattr(_STATE, "memo", None)
         if memo is None and shared is not None:
             return copy.deepcopy(x, shared)
         return copy.deepcopy(x, memo)
+
+
+def _squeezed(source: str) -> str:
+    """``source`` with each run of whitespace one space (lines compared whatever their
+    indentation and breaks)."""
+    return " ".join(source.split())
+
+
+def _dropping_callers(icc: Any) -> tuple[Any, frozenset]:
+    """(the code of ``InlineWorker.inline_function``, the codes of Numba's functions that call
+    ``inline_ir`` directly or through it and drop the copy it returns first): empty where
+    their sources are not the ones this was written for."""
+    try:
+        from numba.core.typed_passes import InlineOverloads
+        from numba.core.untyped_passes import InlineInlinables
+
+        ir_source = _squeezed(inspect.getsource(icc.InlineWorker.inline_ir))
+        fn_source = _squeezed(inspect.getsource(icc.InlineWorker.inline_function))
+        callers = (InlineInlinables._do_work, InlineOverloads._run_inliner)
+        sources = [_squeezed(inspect.getsource(f)) for f in callers]
+    except (ImportError, AttributeError, OSError, TypeError):
+        return None, frozenset()
+    first, second = (_squeezed(line) for line in _TWO_COPIES)
+    ok = (
+        ir_source.count(first) == 1
+        and ir_source.count(second) == 1
+        and ir_source.index(first) < ir_source.index(second)
+        and "return self.inline_ir(" in fn_source
+        and all(_squeezed(line) in src for line, src in zip(_DROPPED, sources, strict=True))
+    )
+    if not ok:
+        return None, frozenset()
+    return icc.InlineWorker.inline_function.__code__, frozenset(f.__code__ for f in callers)
 
 
 def _install() -> bool:
@@ -61,21 +113,36 @@ def _install() -> bool:
     if not all(line in source for line in _COPY_LINES) or getattr(icc, "copy", None) is not copy:
         return False
     inline_ir = worker.inline_ir
+    through, dropping = _dropping_callers(icc)
 
     def shared_inline_ir(self: Any, *args: Any, **kwargs: Any) -> Any:
-        saved = getattr(_STATE, "memo", None)
+        saved = (
+            getattr(_STATE, "memo", None),
+            getattr(_STATE, "copies", 0),
+            getattr(_STATE, "drops", False),
+            getattr(_STATE, "dropped", False),
+        )
+        caller = sys._getframe(1)
+        if caller.f_code is through and caller.f_back is not None:
+            caller = caller.f_back
         _STATE.inlining = getattr(_STATE, "inlining", 0) + 1
         _STATE.memo = None
+        _STATE.copies = 0
+        _STATE.drops = caller.f_code in dropping  # the caller drops the second copy
+        _STATE.dropped = False
         try:
             return inline_ir(self, *args, **kwargs)
         finally:
             _STATE.inlining -= 1
-            _STATE.memo = saved
+            _STATE.memo, _STATE.copies, _STATE.drops, _STATE.dropped = saved
 
     def function_ir_copy(self: Any) -> Any:
-        # inline_ir's copy_ir: the function's copy, then its blocks; a new memo for each
+        # inline_ir's copy_ir: the function's copy, then its blocks; a new memo for each (the
+        # second, where the caller drops it: the blocks themselves)
         if getattr(_STATE, "inlining", 0):
             _STATE.memo = {}
+            _STATE.copies += 1
+            _STATE.dropped = _STATE.drops and _STATE.copies == 2
         return ir_copy(self)
 
     shared_inline_ir.__wrapped__ = inline_ir  # type: ignore[attr-defined]
