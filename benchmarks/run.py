@@ -776,10 +776,11 @@ def compile_case(case: str) -> dict:
 def bench_compile(with_numba_own: bool) -> list[tuple]:
     """Each kernel set's first compiled run in a new process with an empty cache (the whole
     process, and the simulate call alone), then the same in a second process with that cache
-    filled; with ``with_numba_own`` also the first run as Numba compiles on its own: its own IR
-    copy in its inliner, its own IR analyses, no dead-instruction removal ahead of LLVM's
-    passes and no second process (``ADAPTARM_INLINE_COPY=0``, ``ADAPTARM_IR_ANALYSES=0``,
-    ``ADAPTARM_LLVM_DCE=0``, ``ADAPTARM_PREWARM=0``), measured in turns with the default."""
+    filled; with ``with_numba_own`` also the first run as Numba compiles on its own: its own
+    flags key, its own IR copy in its inliner, its own IR analyses, no dead-instruction
+    removal ahead of LLVM's passes and no second process (``ADAPTARM_FLAGS_KEY=0``,
+    ``ADAPTARM_INLINE_COPY=0``, ``ADAPTARM_IR_ANALYSES=0``, ``ADAPTARM_LLVM_DCE=0``,
+    ``ADAPTARM_PREWARM=0``), measured in turns with the default."""
     rows = []
     for label, case in _COMPILE_CASES.items():
         code = _COLD_CASE.format(bench=str(ROOT / "benchmarks"), case=case)
@@ -803,6 +804,7 @@ def bench_compile(with_numba_own: bool) -> list[tuple]:
             with tempfile.TemporaryDirectory() as tmp:
                 own, _ = run(
                     tmp,
+                    ADAPTARM_FLAGS_KEY="0",
                     ADAPTARM_INLINE_COPY="0",
                     ADAPTARM_IR_ANALYSES="0",
                     ADAPTARM_LLVM_DCE="0",

@@ -397,12 +397,14 @@ def install(modname: str, text: str, prefix: str, *, announce=None) -> ModuleTyp
     """
     if modname in sys.modules:
         return sys.modules[modname]
+    from .flags_key import install as fast_flags_key
     from .inline_copy import install as fast_inline_copy
     from .ir_analyses import install as fast_ir_analyses
     from .llvm_dce import install as llvm_dce
 
     fast_inline_copy()  # before anything of it compiles
     fast_ir_analyses()
+    fast_flags_key()
     llvm_dce()
     folder = cache_dir()
     try:
