@@ -14,7 +14,8 @@ without the properties:
 - the hash: Numba's is that of the sorted option *names*, the same for every ``Flags``; it is
   computed once;
 - equality: two ``Flags`` with the same options set to the same values are equal; otherwise
-  each one's values (set, or the option's default) are compared, as Numba compares them.
+  the values (set, or the option's default) of the options either one sets are compared, as
+  Numba compares the values of all of them (the others are their defaults in both).
 
 Other configuration classes, and a ``Flags`` compared with one of them, keep Numba's methods.
 It applies only where Numba's methods are the ones it was written for (their sources below, and
@@ -60,19 +61,27 @@ def _install() -> bool:
     defaults = {name: option.default for name, option in options.items()}
     numba_hash, numba_eq = base.__hash__, base.__eq__
 
-    def values(flags: Any) -> dict[str, Any]:
-        own = flags._values
-        return {name: own.get(name, default) for name, default in defaults.items()}
-
     def flags_hash(self: Any) -> int:
         if type(self) is Flags:
             return key
         return numba_hash(self)
 
     def flags_eq(self: Any, other: Any) -> Any:
-        if type(self) is Flags and type(other) is Flags:
-            return self._values == other._values or values(self) == values(other)
-        return numba_eq(self, other)
+        if type(self) is not Flags or type(other) is not Flags:
+            return numba_eq(self, other)
+        mine, theirs = self._values, other._values
+        if mine == theirs:
+            return True
+        # the options either one sets (the others are their defaults on both sides), compared
+        # as the dicts of Numba's values() compare them
+        for name in mine.keys() | theirs.keys():
+            if name not in defaults:
+                return numba_eq(self, other)
+            default = defaults[name]
+            a, b = mine.get(name, default), theirs.get(name, default)
+            if not (a is b or a == b):
+                return False
+        return True
 
     flags_hash.__wrapped__ = numba_hash  # type: ignore[attr-defined]
     flags_eq.__wrapped__ = numba_eq  # type: ignore[attr-defined]
