@@ -524,6 +524,40 @@ def test_the_imports_of_a_source_are_remembered_until_it_is_written_again(tmp_pa
     assert binding._adaptarm_imports(src) == ["adaptarm.errors", "adaptarm.errors.plain"]
 
 
+def test_the_imports_are_found_wherever_a_statement_can_stand(tmp_path):
+    """The statements' walk finds every import that a walk of the whole tree finds: in each of
+    adaptarm's sources, and in a file with imports in every kind of nested block."""
+    import ast
+    from pathlib import Path
+
+    from adaptarm.jit import binding
+
+    nested = tmp_path / "nested.py"
+    nested.write_text(
+        "import adaptarm.a\n"
+        "def f():\n    import adaptarm.b\n    class C:\n        import adaptarm.c\n"
+        "if x:\n    pass\nelse:\n    from adaptarm import d\n"
+        "for i in y:\n    pass\nelse:\n    import adaptarm.e\n"
+        "while z:\n    import adaptarm.f\n"
+        "with w:\n    import adaptarm.g\n"
+        "try:\n    import adaptarm.h\nexcept E:\n    import adaptarm.i\n"
+        "finally:\n    import adaptarm.j\n"
+        "match v:\n    case 1:\n        import adaptarm.k\n"
+        "async def g():\n    async with w:\n        import adaptarm.l\n"
+    )
+    root = Path(binding.__file__).resolve().parents[1]
+    for path in [nested, *sorted(root.rglob("*.py"))]:
+        tree = ast.parse(path.read_text())
+
+        def found(nodes):
+            kinds = ast.Import | ast.ImportFrom
+            return sorted((n.lineno, n.col_offset) for n in nodes if isinstance(n, kinds))
+
+        assert found(binding._statements(tree.body)) == found(ast.walk(tree)), path
+    got = binding._parse_imports(nested)
+    assert {m for m in got if m.count(".") == 1} == {f"adaptarm.{c}" for c in "abcdefghijkl"}
+
+
 def test_a_cache_file_that_cannot_be_replaced_leaves_nothing_behind(tmp_path, monkeypatch):
     """A folder where the remembered imports' file should be (or a full disk): the imports
     are parsed as before, and no temporary file is left in the cache folder."""

@@ -160,7 +160,7 @@ def _parse_imports(path: Path) -> list[str]:
     else:  # a generated module: top level, absolute imports only
         pkg = []
     out = []
-    for node in ast.walk(tree):
+    for node in _statements(tree.body):
         if isinstance(node, ast.Import):
             out += [a.name for a in node.names if a.name.split(".")[0] == "adaptarm"]
         elif isinstance(node, ast.ImportFrom):
@@ -176,6 +176,19 @@ def _parse_imports(path: Path) -> list[str]:
                 # "from adaptarm.x import y" may name a submodule y
                 out += [f"{mod}.{a.name}" for a in node.names]
     return out
+
+
+def _statements(body: list[ast.stmt]):
+    """Every statement of ``body`` and of the statements' own bodies, at any depth (where an
+    import can stand: not inside an expression), without visiting the expressions."""
+    for node in body:
+        yield node
+        for field in ("body", "orelse", "finalbody"):
+            sub = getattr(node, field, None)
+            if type(sub) is list:
+                yield from _statements(sub)
+        for part in [*getattr(node, "handlers", ()), *getattr(node, "cases", ())]:  # except, case
+            yield from _statements(part.body)
 
 
 def _module_file(name: str) -> Path | None:
