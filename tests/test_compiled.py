@@ -398,6 +398,45 @@ def test_second_process_loads_compiled_code_from_disk_cache():
     assert out == ["0", "1"], out
 
 
+def test_a_second_process_compiles_nothing_for_a_run_with_every_fault():
+    """Every compiled function a run calls, the loop and what the Result and the drift monitor
+    compute around it (the A(t) series of a changing A among them), is loaded from the disk
+    cache in a second process: Numba compiles nothing there (a function it cannot cache, a
+    closure say, would compile in every process)."""
+    from pathlib import Path
+
+    from adaptarm.scenario import read_toml
+
+    raw = read_toml(Path(__file__).resolve().parents[1] / "examples" / "real_robot.toml")
+    raw["simulation"]["duration"] = 1.0
+    raw["plant"]["input_scaling_change"]["at"] = 0.5
+    assert adaptarm.simulate(raw).solver["engine"] == "compiled"  # the cache filled
+    code = (
+        "import json, sys\n"
+        "from numba.core import event\n"
+        "seen = []\n"
+        "class Listener(event.Listener):\n"
+        "    def on_start(self, ev): seen.append(str(ev.data['dispatcher'].py_func.__qualname__))\n"
+        "    def on_end(self, ev): pass\n"
+        "event.register('numba:compile', Listener())\n"
+        "import adaptarm\n"
+        "res = adaptarm.simulate(json.loads(sys.argv[1]))\n"
+        "print(json.dumps([res.extra['input_scaling'].shape[0], seen]))\n"
+    )
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path), ADAPTARM_PREWARM="0")
+    import json
+
+    out = subprocess.run(
+        [sys.executable, "-c", code, json.dumps(raw)],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=True,
+    ).stdout
+    rows, compiled = json.loads(out.splitlines()[-1])
+    assert rows > 1 and compiled == []
+
+
 def test_loop_module_name_follows_the_sources(tmp_path):
     """An edited kernel gets a new loop module (so never a stale disk cache): the package is
     copied, a kernel edited in the copy, and the copy names its loop module in a subprocess."""

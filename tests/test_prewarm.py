@@ -126,8 +126,10 @@ from adaptarm.simulation import summary
 from adaptarm.control.compiled import step_module
 from adaptarm.models.kernels import kernels_for
 from adaptarm.models import get_model
+from adaptarm.plants import kernels as PK
 fs = [T._cubic_kernel, T._sines_kernel, T._waypoints_kernel, summary.metrics_of,
-      step_module(kernels_for(get_model("two-link-paper"))).regressor_grid]
+      step_module(kernels_for(get_model("two-link-paper"))).regressor_grid,
+      PK.input_scaling_grid]
 print(json.dumps({f.py_func.__name__: [len(f._cache_hits), len(f._cache_misses)] for f in fs}))
 """
 

@@ -180,6 +180,14 @@ def input_scaling_at(t, A0, a_kind, a_at, a_to, a_duration, out):
             out[i] = A0[i] + s * (a_to[i] - A0[i])
 
 
+@numba.njit(cache=True)
+def input_scaling_grid(t, A0, a_kind, a_at, a_to, a_duration, out):  # pragma: no cover - compiled
+    """:func:`input_scaling_at` at every point of the grid ``t`` (N,) into the rows of ``out``
+    (N, n): the A(t) series of a Result (cached on disk like every kernel, so a run loads it)."""
+    for k in range(t.shape[0]):
+        input_scaling_at(t[k], A0, a_kind, a_at, a_to, a_duration, out[k])
+
+
 @_jit
 def disturbance(t, d_kind, d_amplitude, d_omega, out):
     """Disturbance torque d(t) into ``out`` (n,): amplitude sin(omega t), the amplitude, or 0."""
@@ -347,6 +355,7 @@ __all__ = [
     "D_SINE",
     "D_CONSTANT",
     "input_scaling_at",
+    "input_scaling_grid",
     "disturbance",
     "saturate",
     "actuator_torque",

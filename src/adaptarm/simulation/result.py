@@ -237,8 +237,10 @@ def _input_scaling_series(plant, t) -> np.ndarray:
     act = getattr(plant, "_act", None)
     if act is None or getattr(plant, "_t_A", True) is not None:
         return np.array([plant.input_scaling_at(float(tk)) for tk in t])
+    from ..plants.kernels import input_scaling_grid
+
     out = np.empty((len(t), plant.dof))
-    _scaling_grid(
+    input_scaling_grid(
         np.ascontiguousarray(t, dtype=float),
         act["A0"],
         act["a_kind"],
@@ -248,26 +250,6 @@ def _input_scaling_series(plant, t) -> np.ndarray:
         out,
     )
     return out
-
-
-def _scaling_grid(t, A0, a_kind, a_at, a_to, a_duration, out):
-    """:func:`adaptarm.plants.kernels.input_scaling_at` at every point of ``t`` into ``out``."""
-    global _scaling_grid_jit
-    if _scaling_grid_jit is None:
-        import numba
-
-        from ..plants.kernels import input_scaling_at
-
-        @numba.njit(cache=True)
-        def grid(t, A0, a_kind, a_at, a_to, a_duration, out):  # pragma: no cover - compiled
-            for k in range(t.shape[0]):
-                input_scaling_at(t[k], A0, a_kind, a_at, a_to, a_duration, out[k])
-
-        _scaling_grid_jit = grid
-    _scaling_grid_jit(t, A0, a_kind, a_at, a_to, a_duration, out)
-
-
-_scaling_grid_jit = None
 
 
 def build_result(

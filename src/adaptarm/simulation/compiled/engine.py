@@ -211,6 +211,7 @@ def pack_run(
             None if kernels_of is None else pack_geometry(kernels_of.geometry(controller.model)),
             n,
             controller.n_parameters,
+            getattr(plant, "input_scaling_change", None) is not None,
         )
     return RunArrays(
         loop=loop,
@@ -235,16 +236,20 @@ def pack_run(
     )
 
 
-def warm_first_run(kernels: str, geom, own: str | None, own_geom, n: int, p: int) -> None:
+def warm_first_run(
+    kernels: str, geom, own: str | None, own_geom, n: int, p: int, changing_A: bool = False
+) -> None:
     """Compile what a first compiled run compiles besides its loop, with the argument types
     the run gives each (run in a second process while the loop compiles,
     :mod:`adaptarm.jit.prewarm`), in the order the run reaches them: the trajectory kernels the
     loop calls, the loop's kernel set's own functions (its ``prewarm(geom)`` hook, where it has
     one), then the controller model's regressor over a series (``own``, ``own_geom``: the drift
-    monitor's excitation measure) and the metric row of a Result's read-only series."""
+    monitor's excitation measure), the metric row of a Result's read-only series and, for a
+    plant whose A changes (``changing_A``), the Result's A(t) series."""
     import importlib
 
     from ...control.compiled import regressor_series
+    from ...plants.kernels import A_STEP, input_scaling_grid
     from ...trajectories import compile_kernels
     from ..summary import series_row
 
@@ -269,7 +274,14 @@ def warm_first_run(kernels: str, geom, own: str | None, own_geom, n: int, p: int
         V.setflags(write=False)
         series_row(e, e, V)
 
-    for step in (trajectory_kernels, kernel_set_hook, own_regressor, metric_row):
+    def scaling_series():
+        if changing_A:  # (the Result's grid: a read-only series; the plant's arrays)
+            t = np.zeros(2)
+            t.setflags(write=False)
+            A = np.ones(n)
+            input_scaling_grid(t, A, int(A_STEP), 0.0, A.copy(), 0.0, np.empty((2, n)))
+
+    for step in (trajectory_kernels, kernel_set_hook, own_regressor, metric_row, scaling_series):
         try:
             step()
         except Exception:  # noqa: BLE001 - only a cache left colder: the run compiles it
