@@ -283,6 +283,14 @@ def _seen(section: str, check, raw, model, parts: dict | None = None) -> dict:
     return to_plain(hit[0])
 
 
+def _simulation_seen(raw, model, parts: dict) -> dict:
+    """``_validate_simulation(raw, model)``: its table's checks remembered as in :func:`_seen`,
+    then, for each scenario, whether the run's output fits in the memory free now."""
+    out = _seen("simulation", _simulation_table, raw, model, parts)
+    _check_output_memory(output_samples(out), model)
+    return out
+
+
 def _robot_seen(raw, base_dir: str | None, parts: dict | None = None) -> tuple[dict, Any]:
     """``_validate_robot(raw, base_dir)``: (the table, the model), remembered (:data:`_SEEN`)
     for a built-in robot while its name stands for the same factory (a URDF file is read
@@ -342,13 +350,11 @@ def validate(data: Mapping[str, Any], source: str | None = None) -> Scenario:
         "trajectory": _seen(
             "trajectory", _validate_trajectory, data.get("trajectory"), model, parts
         ),
-        "simulation": _seen("simulation", _simulation_table, data.get("simulation"), model, parts),
+        "simulation": _simulation_seen(data.get("simulation"), model, parts),
         "drift_monitor": _seen(
             "drift_monitor", _validate_drift_monitor, data.get("drift_monitor"), model, parts
         ),
     }
-    # (what _validate_simulation checks beside its table: the memory free now)
-    _check_output_memory(output_samples(out["simulation"]), model)
     _cross_check(out)
     said = built.pop("defaults_said", None)
     if said:  # the user's file left out a key whose default changes the law: say so once
