@@ -10,6 +10,7 @@ import numba
 import numpy as np
 import pytest
 from numba.core import inline_closurecall, ir
+from numba.extending import overload
 
 from adaptarm.jit import inline_copy
 
@@ -109,9 +110,41 @@ def test_each_inlined_copy_copies_the_scope_once(monkeypatch):
     np.testing.assert_array_equal(out_own, out_py)
 
 
-def test_the_copy_that_numba_drops_is_not_made(monkeypatch):
-    """Called from Numba's inliner, ``inline_ir`` makes one copy of each callee (its scope
-    copied once), not the second one that the inliner drops; the same arithmetic."""
+def _ov_target(x):
+    """A function that only an overload gives a body (inlined by Numba's InlineOverloads)."""
+
+
+@overload(_ov_target, inline="always")
+def _ov_impl(x):
+    def impl(x):
+        acc = 0.0
+        for k in range(x.shape[0]):
+            acc += x[k] if x[k] > 0.0 else -2.0 * x[k]
+        return acc
+
+    return impl
+
+
+def _overloads_caller(x):
+    return _ov_target(x) + _ov_target(x[1:])
+
+
+def _scopes_copied(monkeypatch, fn, x, out=None):
+    """(scope copies made compiling a new function over ``fn``, its value)."""
+    counts = {"scopes": 0}
+    with monkeypatch.context() as m:
+        m.setattr(ir.Scope, "__deepcopy__", _scope_counter(counts), raising=False)
+        got = numba.njit(fn)(x) if out is None else numba.njit(fn)(x, out)
+    return counts["scopes"], got
+
+
+# (Numba's SSA check warns of the overload's inlined variables, with or without adaptarm's copy)
+@pytest.mark.filterwarnings("ignore::numba.core.errors.NumbaIRAssumptionWarning")
+def test_no_copy_is_made_that_nothing_needs(monkeypatch):
+    """Called from Numba's inliner, ``inline_ir`` copies no new IR of an ``inline="always"``
+    function (it changes the one ``inline_function`` has just made) and never makes the
+    second copy, which both of Numba's callers drop; an overload's IR, which Numba keeps for
+    every call site, is copied once per inlining. The same arithmetic."""
     if not inline_copy.install():
         pytest.skip("this Numba's inliner copies its IR otherwise")
     through, dropping = inline_copy._dropping_callers(inline_closurecall)
@@ -125,14 +158,18 @@ def test_the_copy_that_numba_drops_is_not_made(monkeypatch):
     # from a wrapper (another caller): both copies, as Numba makes them
     wrapped, got_wrapped, _ = _count_copies(monkeypatch, inline_closurecall.InlineWorker.inline_ir)
     assert wrapped["scopes"] == 2 * wrapped["inlines"] >= 6
-    # from Numba's inliner itself: one
-    counts = {"scopes": 0}
-    with monkeypatch.context() as m:
-        m.setattr(ir.Scope, "__deepcopy__", _scope_counter(counts), raising=False)
-        x = np.linspace(-1.0, 1.0, 7)
-        out = np.empty(7)
-        got = numba.njit(_caller)(x, out)
-    assert counts["scopes"] == wrapped["inlines"]
+    # from Numba's inliner itself: none
+    x = np.linspace(-1.0, 1.0, 7)
+    out = np.empty(7)
+    scopes, got = _scopes_copied(monkeypatch, _caller, x, out)
+    assert scopes == 0
     out_py = np.empty(7)
     assert got == got_wrapped == _caller(x, out_py)
     np.testing.assert_array_equal(out, out_py)
+    # an overload inlined at two call sites: its kept IR copied once for each
+    scopes, got = _scopes_copied(monkeypatch, _overloads_caller, x)
+    assert scopes == 2
+    ref = float(
+        np.sum(np.where(x > 0, x, -2.0 * x)) + np.sum(np.where(x[1:] > 0, x[1:], -2.0 * x[1:]))
+    )
+    assert got == pytest.approx(ref, rel=1e-15)

@@ -19,9 +19,13 @@ nothing, and compiling is as slow as it was. ``ADAPTARM_INLINE_COPY=0`` turns it
 ``inline_ir`` makes a second copy, the callee's IR before it is changed, and returns it; both of
 Numba's callers (``InlineInlinables``, which inlines ``inline="always"`` functions, and
 ``InlineOverloads``) drop it. Where ``inline_ir`` is called from one of them, that copy's
-blocks are the callee's own (not copied): what they drop is then made in no time. Called from
-anywhere else, or where their sources differ from the lines below, the copy is made as Numba
-makes it.
+blocks are the callee's own (not copied): what they drop is then made in no time. The first
+copy, the one it changes, protects an IR that its caller keeps (``InlineOverloads`` inlines
+one IR of an overload at every call site); ``inline_function`` (``InlineInlinables``' way in)
+hands it an IR just made from the function's bytecode, which nothing else holds: there the
+first copy too takes the blocks as they are, and ``inline_ir`` changes that IR itself. Called
+from anywhere else, or where the sources differ from the lines below, both copies are made as
+Numba makes them.
 """
 
 from __future__ import annotations
@@ -46,6 +50,8 @@ _DROPPED = (
     "_, _, _, new_blocks = \\ inline_worker.inline_function(",
     "_, _, _, new_blocks = inline_worker.inline_ir(",
 )
+#: the line of ``inline_function`` that makes the IR it hands to ``inline_ir``: a new one
+_FRESH = "callee_ir = self.run_untyped_passes(function)"
 
 _STATE = threading.local()
 
@@ -88,11 +94,14 @@ def _dropping_callers(icc: Any) -> tuple[Any, frozenset]:
     except (ImportError, AttributeError, OSError, TypeError):
         return None, frozenset()
     first, second = (_squeezed(line) for line in _TWO_COPIES)
+    fresh = _squeezed(_FRESH)
     ok = (
         ir_source.count(first) == 1
         and ir_source.count(second) == 1
         and ir_source.index(first) < ir_source.index(second)
-        and "return self.inline_ir(" in fn_source
+        and fn_source.count("self.inline_ir(") == 1
+        and fresh in fn_source
+        and fn_source.index(fresh) < fn_source.index("self.inline_ir(")
         and all(_squeezed(line) in src for line, src in zip(_DROPPED, sources, strict=True))
     )
     if not ok:
@@ -119,30 +128,35 @@ def _install() -> bool:
         saved = (
             getattr(_STATE, "memo", None),
             getattr(_STATE, "copies", 0),
+            getattr(_STATE, "fresh", False),
             getattr(_STATE, "drops", False),
             getattr(_STATE, "dropped", False),
         )
         caller = sys._getframe(1)
-        if caller.f_code is through and caller.f_back is not None:
+        fresh = caller.f_code is through  # the IR is inline_function's new one
+        if fresh and caller.f_back is not None:
             caller = caller.f_back
         _STATE.inlining = getattr(_STATE, "inlining", 0) + 1
         _STATE.memo = None
         _STATE.copies = 0
+        _STATE.fresh = fresh and through is not None
         _STATE.drops = caller.f_code in dropping  # the caller drops the second copy
         _STATE.dropped = False
         try:
             return inline_ir(self, *args, **kwargs)
         finally:
             _STATE.inlining -= 1
-            _STATE.memo, _STATE.copies, _STATE.drops, _STATE.dropped = saved
+            _STATE.memo, _STATE.copies, _STATE.fresh, _STATE.drops, _STATE.dropped = saved
 
     def function_ir_copy(self: Any) -> Any:
         # inline_ir's copy_ir: the function's copy, then its blocks; a new memo for each (the
-        # second, where the caller drops it: the blocks themselves)
+        # blocks themselves for the first copy of a new IR, and for the second where the
+        # caller drops it)
         if getattr(_STATE, "inlining", 0):
             _STATE.memo = {}
             _STATE.copies += 1
-            _STATE.dropped = _STATE.drops and _STATE.copies == 2
+            first = _STATE.copies == 1
+            _STATE.dropped = (first and _STATE.fresh) or (_STATE.copies == 2 and _STATE.drops)
         return ir_copy(self)
 
     shared_inline_ir.__wrapped__ = inline_ir  # type: ignore[attr-defined]
