@@ -429,6 +429,11 @@ def test_files_added_to_an_earlier_output_keep_it_adaptarms(tmp_path, scn, capsy
         code, err = _cli(capsys, "run", scn, "--out", out, "--no-plots")
         assert _one_line_error(code, err) and "another adaptarm command" in err
         assert _tree(out) == before
+        # a file that command has written and not yet recorded: still its, not a foreign one
+        (out / "written-not-recorded.csv").write_text("t\n")
+        code, err = _cli(capsys, "run", scn, "--out", out, "--no-plots")
+        assert _one_line_error(code, err) and "another adaptarm command" in err
+        (out / "written-not-recorded.csv").unlink()
 
 
 def test_a_killed_runs_staging_folder_is_cleared_by_the_next_run(tmp_path, scn, capsys):

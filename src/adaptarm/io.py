@@ -851,7 +851,15 @@ def check_output_dir(
 
 def _check(out, kind: str, *, resume: bool = False, fingerprint: str | None = None):
     path, shown = _out_path(out)
-    state, manifest, _ = _inspect(path, shown)
+    try:
+        state, manifest, _ = _inspect(path, shown)
+    except OutputError:
+        # a file the command writing there has made but not yet recorded looks foreign: the
+        # lock's holder is the answer then, not the file
+        pid = _lock_holder(path) if path.is_dir() else None
+        if pid is not None:
+            raise _busy_error(shown, pid) from None
+        raise
     _rule(
         kind,
         shown,
