@@ -133,13 +133,14 @@ def _install() -> bool:
             getattr(_STATE, "dropped", False),
         )
         caller = sys._getframe(1)
-        fresh = caller.f_code is through  # the IR is inline_function's new one
+        # the IR is inline_function's new one (never where through is None: no code is None)
+        fresh = caller.f_code is through
         if fresh and caller.f_back is not None:
             caller = caller.f_back
         _STATE.inlining = getattr(_STATE, "inlining", 0) + 1
         _STATE.memo = None
         _STATE.copies = 0
-        _STATE.fresh = fresh and through is not None
+        _STATE.fresh = fresh
         _STATE.drops = caller.f_code in dropping  # the caller drops the second copy
         _STATE.dropped = False
         try:
@@ -155,8 +156,8 @@ def _install() -> bool:
         if getattr(_STATE, "inlining", 0):
             _STATE.memo = {}
             _STATE.copies += 1
-            first = _STATE.copies == 1
-            _STATE.dropped = (first and _STATE.fresh) or (_STATE.copies == 2 and _STATE.drops)
+            n = _STATE.copies
+            _STATE.dropped = (n == 1 and _STATE.fresh) or (n == 2 and _STATE.drops)
         return ir_copy(self)
 
     shared_inline_ir.__wrapped__ = inline_ir  # type: ignore[attr-defined]
