@@ -6,7 +6,8 @@ sits above the scenario and analysis layers and below the studies.
 
 from __future__ import annotations
 
-from .scenario import load_scenario
+from .scenario import build, build_sensor, load_scenario
+from .simulation.continuous import simulate_continuous
 from .simulation.result import Result
 
 
@@ -17,9 +18,7 @@ def simulate(scenario) -> Result:
     The sampled-data engine is the one ``simulation.engine`` asks for (``"auto"``: the compiled
     loop where :func:`adaptarm.jit.capability.supports` finds nothing against it).
     """
-    from .scenario import build, build_sensor
     from .simulation.compiled.engine import choose_engine
-    from .simulation.continuous import simulate_continuous
     from .simulation.sampled import simulate_sampled
 
     scn = load_scenario(scenario)

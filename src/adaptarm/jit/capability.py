@@ -12,6 +12,8 @@ an older compiled law.
 
 from __future__ import annotations
 
+from ..models.kernels import kernels_for
+
 
 def _declared(obj, what: str) -> str | None:
     ask = getattr(obj, "kernel_support", None)
@@ -25,8 +27,6 @@ def plant_kernel_model(plant, controller_model):
     the plant's own model where it has the controller's kernel set (friction columns
     included), otherwise its rigid ``kernel_model`` (the plant's friction then comes in its
     arrays, :meth:`adaptarm.plants.AnalyticPlant.arrays`)."""
-    from ..models.kernels import kernels_for
-
     full = getattr(plant, "model", None)
     rigid = getattr(plant, "kernel_model", full)
     # a plant whose friction is its own (the Pinocchio plant) offers it as a model with
@@ -68,8 +68,6 @@ def supports(
     drift_monitor : dict, optional
         The scenario's ``[drift_monitor]`` section.
     """
-    from ..models.kernels import kernels_for
-
     if mode != "sampled":
         return "the compiled loop is sampled-data only (simulation.mode = 'sampled')"
     for obj, what in ((plant, "plant"), (controller, "controller"), (sensor, "sensor")):

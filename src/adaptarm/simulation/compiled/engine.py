@@ -14,11 +14,14 @@ from typing import Any
 
 import numpy as np
 
-from ...errors import SimulationError
+from ..._version import __version__
+from ...errors import ScenarioError, SimulationError
 from ...jit.binding import bind, compiles_first, first_call, kernel_module
+from ...jit.capability import plant_kernel_model, supports
 from ...jit.prewarm import start as start_prewarm
 from ...models.base import RobotModel
 from ...models.kernels import KernelSet, kernels_for, pack_geometry, register_kernels  # noqa: F401  (re-exported)
+from ...plants.kernels import no_sensor
 from ...trajectories import TRAJ_PYTHON, flat_trajectory
 from ..result import Result, build_result, frozen_buffer
 from ..sampled import sample_plan, sample_times
@@ -147,8 +150,6 @@ def pack_run(
     Otherwise a trajectory that :func:`adaptarm.trajectories.flat_trajectory` knows is
     evaluated inside the loop, sample by sample, and any other is sampled here.
     """
-    from ...jit.capability import supports
-
     n = plant.dof
     if controller.dof != n or trajectory.dof != n:
         raise SimulationError(
@@ -159,8 +160,6 @@ def pack_run(
     if reason:
         raise SimulationError(f"compiled engine: {reason}")
     n_samples, every, h = sample_plan(duration, rate_hz, output_dt)
-    from ...jit.capability import plant_kernel_model
-
     pm = plant_kernel_model(plant, controller.model)
     ks = kernels_for(pm)
     assert ks is not None  # the compiled engine runs models with kernels (choose_engine)
@@ -179,8 +178,6 @@ def pack_run(
             f"compiled engine: the true model has {model.n_parameters} parameters and the "
             f"controller {controller.n_parameters}; pass true_model in the controller's layout"
         )
-    from ...plants.kernels import no_sensor
-
     pa = plant.arrays(pm)
     P = np.ascontiguousarray(model.parameters, dtype=float)
     payload = getattr(plant, "payload", None)
@@ -442,8 +439,6 @@ def simulate_compiled(
     KeyboardInterrupt
         On Ctrl-C: the loop stops within a block of samples, and no Result is made.
     """
-    from ..._version import __version__
-
     ra = pack_run(
         plant,
         controller,
@@ -544,9 +539,6 @@ def choose_engine(scn, objs, fallback, sensor=None):
     ``"python"`` always ``fallback``; ``"compiled"`` raises a ScenarioError naming the reason
     when the compiled loop does not apply.
     """
-    from ...errors import ScenarioError
-    from ...jit.capability import supports
-
     choice = scn["simulation"].get("engine", "auto")
     if choice == "python":
         return fallback
