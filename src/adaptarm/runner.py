@@ -6,9 +6,12 @@ sits above the scenario and analysis layers and below the studies.
 
 from __future__ import annotations
 
+from .analysis.drift import attach_drift_monitor
 from .scenario import build, build_sensor, load_scenario
+from .simulation.compiled.engine import choose_engine
 from .simulation.continuous import simulate_continuous
 from .simulation.result import Result
+from .simulation.sampled import simulate_sampled
 
 
 def simulate(scenario) -> Result:
@@ -18,9 +21,6 @@ def simulate(scenario) -> Result:
     The sampled-data engine is the one ``simulation.engine`` asks for (``"auto"``: the compiled
     loop where :func:`adaptarm.jit.capability.supports` finds nothing against it).
     """
-    from .simulation.compiled.engine import choose_engine
-    from .simulation.sampled import simulate_sampled
-
     scn = load_scenario(scenario)
     objs = build(scn)
     sim = scn["simulation"]
@@ -57,8 +57,6 @@ def simulate(scenario) -> Result:
         true_model=objs.model,
         scenario=scn.frozen(),  # the Result's read-only copy, made once per scenario
     )
-    from .analysis.drift import attach_drift_monitor
-
     # the desired motion by its specification (it was built from it): the drift monitor's
     # excitation is then cached without hashing the reference's samples
     return attach_drift_monitor(

@@ -39,6 +39,7 @@ import numpy as np
 from .._frozen import frozen_buffer
 from ..control.identification import NOT_EXCITED, excitation_settings  # noqa: F401  (re-exported)
 from ..models.base import RobotModel
+from .excitation import excitation
 
 DEFAULTS = {
     "enabled": True,
@@ -281,8 +282,6 @@ def attach_drift_monitor(
     A_hat = result.input_scaling_estimate
     extra = dict(result.extra)
     if excited is None:
-        from .excitation import excitation
-
         exc = excitation(result, model, *excitation_settings(cfg), motion_key=motion_key)
         excited = exc.excited_so_far
         ever = excited[-1].tolist() if excited.shape[0] else None  # (a gate that only opens)
