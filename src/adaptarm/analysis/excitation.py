@@ -62,6 +62,7 @@ excited: lambda_min about 1e-14 of lambda_max 183 over the run, mu_1 = 0.
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
@@ -156,6 +157,9 @@ def spans_of(t, flags) -> list[tuple[float, float]]:
 
 
 def _check(window, threshold, signals) -> None:
+    if type(window) is float and type(threshold) is float and signals in SIGNALS:
+        if 0 < window < math.inf and 0 < threshold <= 1:  # (the common case; NaN fails)
+            return
     if not (np.isfinite(window) and window > 0):
         raise AdaptarmError(f"excitation window must be finite and positive, got {window}")
     if not (np.isfinite(threshold) and 0 < threshold <= 1):

@@ -252,13 +252,15 @@ class AdaptiveController(BuiltinLaw):
 
 
 def _symmetric(M: np.ndarray) -> bool:
-    """M = M^T to rounding (exactly, as for diagonal gains, checked first)."""
-    return bool((M == M.T).all() or np.allclose(M, M.T, rtol=1e-12, atol=1e-14))
+    """M = M^T to rounding (exactly, as for diagonal gains, checked first: a small matrix by
+    its entries as Python floats, without NumPy's reduction machinery)."""
+    exact = M.tolist() == M.T.tolist() if M.size <= 64 else bool((M == M.T).all())
+    return exact or bool(np.allclose(M, M.T, rtol=1e-12, atol=1e-14))
 
 
 def _is_diagonal(M: np.ndarray) -> bool:
     # every nonzero entry on the diagonal (NaN counts as nonzero)
-    return bool(np.count_nonzero(M) == np.count_nonzero(np.diagonal(M)))
+    return bool(np.count_nonzero(M) == np.count_nonzero(M.diagonal()))
 
 
 def non_adaptive(model: RobotModel, **kwargs) -> AdaptiveController:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .._checks import all_finite, diagonal_matrix, filled
@@ -37,7 +39,7 @@ def gain_matrix(
         raise ModelError(f"{name} must be a scalar, a vector or a matrix")
     # a diagonal matrix's eigenvalues are its entries
     eig = arr if arr.ndim == 1 else np.linalg.eigvalsh(mat) if n else np.zeros(0)
-    low = eig.min(initial=np.inf)
+    low = min(eig.tolist(), default=math.inf)  # (finite: checked above)
     if definite and low <= 0:
         raise ModelError(f"{name} must be positive definite, has eigenvalue {eig.min():.6g}")
     if not definite and low < 0 and low < -1e-12 * max(1.0, np.abs(eig).max(initial=0.0)):
