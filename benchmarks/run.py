@@ -462,6 +462,44 @@ def distinct_paired(exe: Path, rounds: int, per_round: int = 7):
     return statistics.median(ts), statistics.median(cs), statistics.median(ratios)
 
 
+def python_per_call(calls: int = 1500) -> float:
+    """The median over ``calls`` distinct paper scenarios (as :func:`distinct_paired` makes
+    them) of a call's time less its compiled loop's (``run_arrays``, timed around it): the
+    Python of ``adaptarm.simulate`` outside the kernel, s."""
+    import copy
+
+    from adaptarm.simulation.compiled import engine
+
+    base = paper(1)
+    scenarios = []
+    for k in range(calls + 20):
+        scn = copy.deepcopy(base)
+        scn["controller"]["K"] = [20.0 + 1e-4 * k + 0.5, 20.0]  # (none of distinct_paired's)
+        scenarios.append(scn)
+    inside = [0.0]
+    run_arrays = engine.run_arrays
+
+    def timed(*args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return run_arrays(*args, **kwargs)
+        finally:
+            inside[0] += time.perf_counter() - t0
+
+    outside = []
+    engine.run_arrays = timed
+    try:
+        for i, scn in enumerate(scenarios):
+            inside[0] = 0.0
+            t0 = time.perf_counter()
+            adaptarm.simulate(scn)
+            if i >= 20:  # (the first calls warm the caches)
+                outside.append(time.perf_counter() - t0 - inside[0])
+    finally:
+        engine.run_arrays = run_arrays
+    return statistics.median(outside)
+
+
 def _bench_c(exe: Path, tmp: Path, repeats: int) -> tuple[list, list[str], bool]:
     c = {sub: run_c_loop(exe, sub, max(21, 2 * repeats), tmp / f"grid{sub}.bin") for sub in (1, 4)}
     rows, notes, agreed = [], [], True
@@ -502,6 +540,17 @@ def _bench_c(exe: Path, tmp: Path, repeats: int) -> tuple[list, list[str], bool]
                     fmt(tc),
                     f"{ratio:.2f}x",
                     "<= 1.5x",
+                )
+            )
+            t_py = python_per_call()
+            rows.append(
+                (
+                    "Python of adaptarm.simulate outside the compiled loop, a new paper "
+                    "scenario each call: median of 1,500 calls, each less its loop's time",
+                    fmt(t_py),
+                    fmt(tc),
+                    f"{t_py / tc:.2f}x",
+                    "<= 0.3 ms",
                 )
             )
         else:

@@ -82,3 +82,36 @@ def test_rejects_filters_outside_theory(num, den, match):
 def test_rejects_non_positive_lambda():
     with pytest.raises(ModelError, match="lambda"):
         ErrorFilter.first_order(0.0, 2)
+
+
+def test_equal_filter_tables_give_each_controller_a_filter_of_its_own():
+    """A filter table equal to one validated before is not built again, but each scenario's
+    controller still owns its filter: changing one in place leaves the other as it was; a
+    wrong table is refused each time it is given."""
+    from adaptarm.errors import ScenarioError
+    from adaptarm.scenario import build, load_scenario
+
+    def scenario(filt):
+        return {
+            "controller": {"K": 20.0, "Ki": 10.0, "gamma": 0.5, "filter": filt},
+            "trajectory": {"kind": "cubic", "q0": [0.0, 0.0], "qf": [1.0, 2.0], "tf": 2.0},
+            "simulation": {"duration": 1.0},
+        }
+
+    from adaptarm.scenario import schema
+
+    table = {"lambda": [3.0, 7.0]}
+    first = build(load_scenario(scenario(table))).controller
+    assert schema._FILTERS.get((2, repr(table))) is not None  # (remembered)
+    second = build(load_scenario(scenario(table))).controller
+    assert first.filter is not second.filter
+    for name in ("c", "A_f", "B_f", "C_f"):
+        a, b = getattr(first.filter, name), getattr(second.filter, name)
+        assert a is not b and np.array_equal(a, b) and a.flags.writeable
+    first.filter.c[:] = 99.0
+    again = build(load_scenario(scenario(table))).controller
+    np.testing.assert_array_equal(again.filter.c, second.filter.c)
+    assert again.filter.c[0] != 99.0
+    for _ in range(2):
+        with pytest.raises(ScenarioError, match="controller.filter"):
+            load_scenario(scenario({"lambda": -1.0}))

@@ -192,5 +192,15 @@ class ErrorFilter:
         )
         return out, dx_f
 
+    def copy(self) -> ErrorFilter:
+        """This filter with arrays of its own (c, A_f, B_f, C_f copied)."""
+        out = object.__new__(type(self))
+        out.__dict__.update(self.__dict__)
+        out.c = self.c.copy()
+        out.A_f = self.A_f.copy()
+        out.B_f = self.B_f.copy()
+        out.C_f = self.C_f.copy()
+        return out
+
     def __repr__(self) -> str:
         return f"<ErrorFilter {self.description}>"

@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from .. import fields as _fields
+from .._recent import Recent
 from ..errors import ModelError, ScenarioError
 from ..fields import (
     Section,
@@ -208,8 +210,43 @@ def _validate_faults(sec: Section, n: int) -> None:
         )
 
 
+#: the filter tables validated last: (n, the table's repr) -> (the table, its ErrorFilter; each
+#: controller gets a copy of it)
+_FILTERS = Recent(16)
+
+
+def _numbers_only(v) -> bool:
+    """Whether a filter table holds only floats, ints and lists of them (what its ``repr``
+    stands for exactly)."""
+    for x in v.values():
+        if type(x) is list:
+            if not all(type(y) is float or type(y) is int for y in x):
+                return False
+        elif type(x) is not float and type(x) is not int:
+            return False
+    return True
+
+
 def _validate_filter(path: str, v, n: int, built: dict | None = None) -> dict:
-    """A filter table, checked by building the filter (given to ``built["filter"]``)."""
+    """A filter table, checked by building the filter (given to ``built["filter"]``); a table
+    equal to one of the last validated is not checked or built again."""
+    key = None
+    if type(v) is dict and Section is _fields.Section and _numbers_only(v):
+        key = (n, repr(v))
+        hit = _FILTERS.get(key)
+        if hit is not None:
+            if built is not None:
+                built["filter"] = hit[1].copy()
+            return {k: list(x) if type(x) is list else x for k, x in hit[0].items()}
+    out = _checked_filter(path, v, n, built)
+    if key is not None and built is not None:
+        table = {k: list(x) if type(x) is list else x for k, x in out.items()}
+        _FILTERS.put(key, (table, built["filter"].copy()))
+    return out
+
+
+def _checked_filter(path: str, v, n: int, built: dict | None) -> dict:
+    """:func:`_validate_filter` of a table not seen before."""
     sec = Section(v, path)
     if sec.has("lambda") and (sec.has("num") or sec.has("den")):
         raise ScenarioError(f"{path}: give either lambda or num/den, not both")
