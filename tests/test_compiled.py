@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -612,27 +613,57 @@ def test_a_cache_file_that_cannot_be_replaced_leaves_nothing_behind(tmp_path, mo
 
 
 def test_stale_generated_files_are_removed(tmp_path):
-    """A newer digest of a kernel set removes the older generated files and their Numba cache
-    entries, and leaves other kernel sets alone."""
-    from adaptarm.jit.binding import _remove_stale
+    """A newer digest of a kernel set removes the generated files and Numba cache entries of
+    the digests used longest ago (all but the KEEP_VERSIONS used last, which another install
+    sharing the cache folder may still run), and leaves other kernel sets alone."""
+    import os
+
+    from adaptarm.jit.binding import KEEP_VERSIONS, _remove_stale
 
     prefix = "adaptarm_loop_adaptarm_compiled_kernels_two_link_"
     (tmp_path / "__pycache__").mkdir()
-    old, new = prefix + "0123456789abcdef", prefix + "fedcba9876543210"
+    olds = [prefix + f"{k:016x}" for k in range(KEEP_VERSIONS + 2)]  # used longest ago first
+    new = prefix + "fedcba9876543210"
     other = "adaptarm_loop_adaptarm_compiled_kernels_planar_chain_0123456789abcdef"
-    for stem in (old, new, other):
+    for k, stem in enumerate([*olds, new, other]):
         (tmp_path / f"{stem}.py").write_text("")
+        (tmp_path / f"{stem}.used").write_text("")
+        (tmp_path / f"{stem}.sample_loop.lock").write_text("")
         (tmp_path / "__pycache__" / f"{stem}.simulate_run-1.py311.nbi").write_text("")
+        os.utime(tmp_path / f"{stem}.used", (1e9 + k, 1e9 + k))
+    # the module's own time says nothing: the first was written last, but used longest ago
+    os.utime(tmp_path / f"{olds[0]}.py", (2e9, 2e9))
     _remove_stale(tmp_path, prefix, new)
-    left = sorted(p.name for p in tmp_path.rglob("*") if p.is_file())
-    assert left == sorted(
-        [
-            f"{new}.py",
-            f"{other}.py",
-            f"{new}.simulate_run-1.py311.nbi",
-            f"{other}.simulate_run-1.py311.nbi",
-        ]
-    )
+    left = {p.name for p in tmp_path.rglob("*") if p.is_file()}
+    kept = [*olds[-KEEP_VERSIONS:], new, other]
+    assert left == {
+        name
+        for stem in kept
+        for name in (
+            f"{stem}.py",
+            f"{stem}.used",
+            f"{stem}.sample_loop.lock",
+            f"{stem}.simulate_run-1.py311.nbi",
+        )
+    }
+
+
+def test_a_second_version_in_one_cache_folder_keeps_the_first_compiled(tmp_path, monkeypatch):
+    """Two versions of a kernel set's loop (two installs or checkouts sharing a cache folder)
+    each keep their generated module and its Numba cache: switching back to the first finds
+    its module as it was (its time stamp, which Numba's cache checks, untouched)."""
+    from adaptarm.jit import binding
+
+    monkeypatch.setenv("ADAPTARM_CACHE_DIR", str(tmp_path))
+    prefix = "adaptarm_test_family_"
+    text = "X = {}\n"
+    first = binding.install(prefix + "1" * 16, text.format(1), prefix)
+    path = Path(first.__file__)
+    stamp = path.stat().st_mtime_ns
+    binding.install(prefix + "2" * 16, text.format(2), prefix)
+    assert path.exists()
+    again = binding.install(prefix + "1" * 16, text.format(1), prefix)
+    assert again.X == 1 and path.stat().st_mtime_ns == stamp
 
 
 def test_batch_runs_every_law_compiled():

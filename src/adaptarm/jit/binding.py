@@ -244,14 +244,31 @@ def files_digest(files) -> str:
     return h.hexdigest()[:16]
 
 
+#: generated versions of one template and kernel set kept besides the one in use (the most
+#: recently used): two installs of adaptarm, or two checkouts, that share a cache folder then
+#: each keep their compiled loops instead of deleting each other's at every run
+KEEP_VERSIONS = 2
+
+
 def _remove_stale(folder: Path, prefix: str, keep: str) -> None:
-    """Delete generated files of one template and kernel set other than ``keep`` (older
-    digests), with their Numba cache entries."""
+    """Delete generated files of one template and kernel set other than ``keep`` and the
+    :data:`KEEP_VERSIONS` used most recently (by their modification time: :func:`install`
+    touches a ``.used`` file beside each version it imports), with their Numba cache
+    entries."""
+    others = []
     for old in folder.glob(f"{prefix}*.py"):
         if old.stem == keep or not old.stem[len(prefix) :].isalnum():
             continue
+        used = old.with_suffix(".used")
+        try:
+            others.append((used.stat().st_mtime if used.exists() else old.stat().st_mtime, old))
+        except OSError:  # (removed meanwhile by another process)
+            continue
+    others.sort(reverse=True)
+    for _, old in others[KEEP_VERSIONS:]:
         for f in [
             old,
+            old.with_suffix(".used"),
             *folder.glob(f"{old.stem}.*.lock"),
             *(folder / "__pycache__").glob(f"{old.stem}.*"),
         ]:
@@ -427,6 +444,9 @@ def install(modname: str, text: str, prefix: str, *, announce=None) -> ModuleTyp
             tmp = path.with_suffix(f".{os.getpid()}.tmp")
             tmp.write_text(text)
             os.replace(tmp, path)
+        # used now (kept before older versions, _remove_stale): a file of its own says so, as
+        # the module's own time stamp is part of Numba's cache key
+        path.with_suffix(".used").touch()
         _remove_stale(folder, prefix, modname)
     except OSError as exc:
         raise SimulationError(
