@@ -75,15 +75,26 @@ def shared_pairs(model: RobotModel) -> list[tuple[int, int, int, int]]:
     return pairs
 
 
+#: (N, n) -> :func:`_no_estimate`'s shared answer (read-only: one for every run of that size)
+_NO_ESTIMATES: dict[tuple[int, int], np.ndarray] = {}
+
+
 def _no_estimate(N: int, n: int, single: bool, shared: bool) -> np.ndarray:
     """The ratios where no pair of copies counts: 1 for joint 1, NaN for the others, at every
     sample (``shared``: read-only, one frozen row repeated without N copies of it)."""
+    if shared and not single:
+        got = _NO_ESTIMATES.get((N, n))
+        if got is not None:
+            return got
     row = np.full(n, np.nan)
     row[0] = 1.0
     if single:
         return row
     if shared:  # a view of immutable bytes: what frozen_array keeps as it is
-        return np.ndarray((N, n), dtype=float, buffer=row.tobytes(), strides=(0, 8))
+        got = np.ndarray((N, n), dtype=float, buffer=row.tobytes(), strides=(0, 8))
+        if len(_NO_ESTIMATES) < 64:
+            _NO_ESTIMATES[(N, n)] = got
+        return got
     return np.tile(row, (N, 1))
 
 
@@ -129,7 +140,10 @@ def _ratio_estimate(
         if G.shape != (N, n):
             G = np.broadcast_to(G, (N, n))
         # no pair has both rows excited anywhere (each pair of rows asked once)
-        row_pairs = {(i, l) for _, _, i, l in pairs}
+        row_pairs = model.__dict__.get("_shared_row_pairs")
+        if row_pairs is None:
+            row_pairs = frozenset((i, l) for _, _, i, l in pairs)
+            model.__dict__["_shared_row_pairs"] = row_pairs
         if ever is not None:
             both = any(ever[i] and ever[l] for i, l in row_pairs)
         else:
