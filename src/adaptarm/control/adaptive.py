@@ -225,7 +225,7 @@ class AdaptiveController(BuiltinLaw):
         gd = self._gamma_diag
         if gd is not None:  # a diagonal Gamma (the paper's): Q diagonal, its inverse 1 / q_jj
             q = ML * gd
-            if (q != 0).all():
+            if 0.0 not in q.tolist():  # (every entry nonzero: NaN counts as nonzero)
                 Q_inv = np.zeros((q.size, q.size))
                 Q_inv.flat[:: q.size + 1] = 1.0 / q
                 return np.ascontiguousarray(LKi), ML, Q_inv

@@ -120,6 +120,10 @@ def two_link_regressor(q, qd, qr_d, qr_dd, out):
 
 
 # ----------------------------------------------------------------------------------- the model
+#: the names of the entries of P, P1 ... P8
+_NAMES = tuple(f"P{j}" for j in range(1, 9))
+
+
 class TwoLinkPlanar(RobotModel):
     """Planar two-link arm of the paper's Section 4.
 
@@ -200,7 +204,7 @@ class TwoLinkPlanar(RobotModel):
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
-        return tuple(f"P{j}" for j in range(1, 9))
+        return _NAMES
 
     @property
     def shared_parameters(self) -> tuple[tuple[int, ...], ...]:
