@@ -38,12 +38,11 @@ class FrozenDict(dict):
 
 
 def _is_frozen(a: np.ndarray) -> bool:
-    """True if no array on the chain of bases is writeable and the memory is a bytes object or
-    a read-only memoryview (then NumPy refuses ``setflags(write=True)``)."""
-    b: object = a
+    """True if the memory at the end of the chain of bases is a bytes object or a read-only
+    memoryview: then no array on the chain is writeable, and NumPy refuses
+    ``setflags(write=True)`` on each (so their flags need not be read)."""
+    b: object = a.base
     while isinstance(b, np.ndarray):
-        if b.flags.writeable:
-            return False
         b = b.base
     return type(b) is bytes or (type(b) is memoryview and b.readonly)
 
