@@ -404,7 +404,9 @@ def _cache_key(model: RobotModel, arrays, window, threshold, signals, motion_key
     ks = kernels_for(model)
     if ks is None:
         return None
-    geometry = ks.geometry_key(ks.geometry(model))
+    geometry = model.__dict__.get("_geometry_key")  # (a model's geometry never changes)
+    if geometry is None:
+        geometry = model.__dict__["_geometry_key"] = ks.geometry_key(ks.geometry(model))
     digest: tuple[Any, ...] | bytes
     if motion_key is not None:  # the motion by name (its grid t is compared on a hit)
         digest = (geometry, motion_key, tuple(a.shape for a in arrays))
