@@ -666,6 +666,23 @@ def test_a_second_version_in_one_cache_folder_keeps_the_first_compiled(tmp_path,
     assert again.X == 1 and path.stat().st_mtime_ns == stamp
 
 
+def test_a_cache_folder_that_takes_no_new_file_still_serves_its_modules(tmp_path, monkeypatch):
+    """A generated module already in a cache folder that cannot take the file marking its use
+    (a read-only folder filled beforehand) is imported as before."""
+    from adaptarm.jit import binding
+
+    monkeypatch.setenv("ADAPTARM_CACHE_DIR", str(tmp_path))
+    prefix = "adaptarm_test_readonly_"
+    binding.install(prefix + "1" * 16, "X = 1\n", prefix)
+    del sys.modules[prefix + "1" * 16]
+
+    def refuse(self, *args, **kwargs):
+        raise PermissionError(13, "Permission denied", str(self))
+
+    monkeypatch.setattr(Path, "touch", refuse)
+    assert binding.install(prefix + "1" * 16, "X = 1\n", prefix).X == 1
+
+
 def test_batch_runs_every_law_compiled():
     """Robust modifications, computed torque and the non-adaptive law run in one compiled batch
     group (their options are numbers in the stacked law arrays) and give each run's metrics."""

@@ -445,8 +445,12 @@ def install(modname: str, text: str, prefix: str, *, announce=None) -> ModuleTyp
             tmp.write_text(text)
             os.replace(tmp, path)
         # used now (kept before older versions, _remove_stale): a file of its own says so, as
-        # the module's own time stamp is part of Numba's cache key
-        path.with_suffix(".used").touch()
+        # the module's own time stamp is part of Numba's cache key; a folder that cannot take
+        # it (read-only, filled beforehand) still serves the module
+        try:
+            path.with_suffix(".used").touch()
+        except OSError:
+            pass
         _remove_stale(folder, prefix, modname)
     except OSError as exc:
         raise SimulationError(
