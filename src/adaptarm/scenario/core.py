@@ -13,16 +13,16 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from .. import fields as _fields
 from .._frozen import freeze, to_plain
 from .._recent import Recent
 from ..errors import ScenarioError
-from ..fields import _SCALARS, _fmt, keyname, plain, read_toml
-from . import schema as _schema
+from ..fields import _fmt, keyname, plain, read_toml
 from .build import build_model
 from .schema import (
     _check_output_memory,
     _cross_check,
+    _plain_only,
+    _remembering,
     _simulation_table,
     _validate_controller,
     _validate_drift_monitor,
@@ -237,32 +237,6 @@ def _law_classes_named(data: Mapping[str, Any]) -> Mapping[str, Any]:
 #: table and the model (not a URDF file, a law file, the memory free now or a built
 #: controller); each scenario gets its own copy of the validated table
 _SEEN = Recent(24)
-
-
-def _plain_only(v) -> bool:
-    """Whether ``v`` holds only dicts, lists and the scalars whose text says all of them (what
-    a table's ``repr`` can stand for exactly)."""
-    t = type(v)
-    if t in _SCALARS:
-        return True
-    if t is dict:
-        for k, x in v.items():
-            if type(k) is not str or (type(x) not in _SCALARS and not _plain_only(x)):
-                return False
-        return True
-    if t is list:
-        for x in v:
-            if type(x) not in _SCALARS and not _plain_only(x):
-                return False
-        return True
-    return False
-
-
-def _remembering() -> bool:
-    """Whether the validators read tables with adaptarm's own ``Section`` (a tool that records
-    what they take, as the documentation's key reference does, puts its own in place: then
-    every table is checked, each time)."""
-    return _schema.Section is _fields.Section
 
 
 def _seen(section: str, check, raw, model, parts: dict | None = None) -> dict:

@@ -17,9 +17,11 @@ from typing import Any
 import numpy as np
 
 from .. import fields as _fields
+from .._frozen import freeze, to_plain
 from .._recent import Recent
 from ..errors import ModelError, ScenarioError
 from ..fields import (
+    _SCALARS,
     Section,
     _fmt,
     boolean,
@@ -215,33 +217,46 @@ def _validate_faults(sec: Section, n: int) -> None:
 _FILTERS = Recent(16)
 
 
-def _numbers_only(v) -> bool:
-    """Whether a filter table holds only floats, ints and lists of them (what its ``repr``
-    stands for exactly)."""
-    for x in v.values():
-        if type(x) is list:
-            if not all(type(y) is float or type(y) is int for y in x):
+def _plain_only(v) -> bool:
+    """Whether ``v`` holds only dicts, lists and the scalars whose text says all of them (what
+    a table's ``repr`` can stand for exactly)."""
+    t = type(v)
+    if t in _SCALARS:
+        return True
+    if t is dict:
+        for k, x in v.items():
+            if type(k) is not str or (type(x) not in _SCALARS and not _plain_only(x)):
                 return False
-        elif type(x) is not float and type(x) is not int:
-            return False
-    return True
+        return True
+    if t is list:
+        for x in v:
+            if type(x) not in _SCALARS and not _plain_only(x):
+                return False
+        return True
+    return False
+
+
+def _remembering() -> bool:
+    """Whether the validators read tables with adaptarm's own ``Section`` (a tool that records
+    what they take, as the documentation's key reference does, puts its own in place: then
+    every table is checked, each time)."""
+    return Section is _fields.Section
 
 
 def _validate_filter(path: str, v, n: int, built: dict | None = None) -> dict:
     """A filter table, checked by building the filter (given to ``built["filter"]``); a table
     equal to one of the last validated is not checked or built again."""
     key = None
-    if type(v) is dict and Section is _fields.Section and _numbers_only(v):
+    if type(v) is dict and _plain_only(v) and _remembering():
         key = (n, repr(v))
         hit = _FILTERS.get(key)
         if hit is not None:
             if built is not None:
                 built["filter"] = hit[1].copy()
-            return {k: list(x) if type(x) is list else x for k, x in hit[0].items()}
+            return to_plain(hit[0])
     out = _checked_filter(path, v, n, built)
     if key is not None and built is not None:
-        table = {k: list(x) if type(x) is list else x for k, x in out.items()}
-        _FILTERS.put(key, (table, built["filter"].copy()))
+        _FILTERS.put(key, (freeze(out), built["filter"].copy()))
     return out
 
 
