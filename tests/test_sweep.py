@@ -399,6 +399,46 @@ def test_chunk_rows_equal_single_runs_through_simulate():
     assert 0 < failed < 12
 
 
+class _Recording(LocalBackend):
+    """A LocalBackend that records the name of each function it maps."""
+
+    def __init__(self, workers):
+        super().__init__(workers)
+        self.mapped = []
+
+    def map_unordered(self, fn, payloads):
+        self.mapped.append(fn.__name__)
+        return super().map_unordered(fn, payloads)
+
+
+def test_worst_runs_are_rerun_by_the_sweeps_workers_as_they_run_here(tmp_path):
+    """The worst runs' figure reruns its runs on the workers that ran the chunks (their compiled
+    loop is loaded), and those Results are the ones this process gives, bit for bit; a sweep
+    that ran nothing (all resumed) reruns them here; the figure is written either way."""
+    from adaptarm.sweep import worst_results
+
+    spec = load_sweep(_spec_dict(runs=40))
+    backend = _Recording(2)
+    run_sweep(spec, tmp_path / "s", backend=backend, progress=False)
+    assert backend.mapped == ["run_chunk", "rerun"]
+    assert (tmp_path / "s" / "plots" / "worst_runs.png").stat().st_size > 0
+    summary = json.loads((tmp_path / "s" / "summary.json").read_text())
+    assert len(summary["worst_runs_by_final_error"]) == 3
+    here = worst_results(spec, summary)
+    with LocalBackend(2) as workers:
+        there = worst_results(spec, summary, workers)
+        assert workers._pool is not None  # (three runs: two worker processes)
+    assert [r for r, _ in here] == [r for r, _ in there] == summary["worst_runs_by_final_error"]
+    for (_, a), (_, b) in zip(here, there, strict=True):
+        for name in ("t", "q", "qd", "e", "r", "tau", "P_hat", "z", "V"):
+            x, y = getattr(a, name), getattr(b, name)
+            assert np.array_equal(x.view(np.int64), y.view(np.int64)), name
+    again = _Recording(2)
+    r = run_sweep(spec, tmp_path / "s", backend=again, resume=True, progress=False)
+    assert (r.ran, again.mapped) == (0, [])
+    assert (tmp_path / "s" / "plots" / "worst_runs.png").stat().st_size > 0
+
+
 def test_local_backend_starts_no_more_workers_than_chunks(monkeypatch, capsys):
     """Workers are capped at the payloads: one chunk runs in this process, three chunks start
     three processes whatever --workers asks; asking beyond the CPUs says so in one line."""

@@ -572,6 +572,7 @@ def _run_sweep(
     )
     ran = 0
     finished: dict[tuple[int, int], Any] = {}  # the chunks of this run, as written
+    worst = None  # the worst runs with every signal, where the chunks' workers re-ran them
     try:
         with backend:
             # a lazy backend takes every chunk at once (no pause between windows)
@@ -587,19 +588,26 @@ def _run_sweep(
                     finished[res["start"], res["stop"]] = table
                     ran += res["stop"] - res["start"]
                     bar.update(res["stop"] - res["start"])
+            bar.close()
+            tables = []
+            for a, b in spec.chunks():  # the resumed ones read back
+                t = finished.pop((a, b), None)
+                tables.append(
+                    t if t is not None else pq.read_table(out / _chunk_rel(a, b), schema=schema)
+                )
+            table = pa.concat_tables(tables)
+            summary = summarize(table, spec)
+            if plots and ran:
+                # by the workers that ran the chunks: their compiled loop is loaded already (this
+                # process would load it first, most of a second)
+                worst = worst_results(spec, summary, backend)
     finally:
         bar.close()
-    tables = []
-    for a, b in spec.chunks():  # the resumed ones read back
-        t = finished.pop((a, b), None)
-        tables.append(t if t is not None else pq.read_table(out / _chunk_rel(a, b), schema=schema))
-    table = pa.concat_tables(tables)
-    summary = summarize(table, spec)
     with folder.staged() as stage:  # the final products, installed once all are written
         pq.write_table(table, stage / TABLE)
         write_json(stage / "summary.json", summary)
         if plots:
-            sweep_figures(table, spec, stage / "plots", summary, fmt=fmt, pool=pool)
+            sweep_figures(table, spec, stage / "plots", summary, fmt=fmt, pool=pool, reruns=worst)
     return SweepOutcome(out=out, runs=spec.runs, ran=ran, reused=reused, failed=summary["failed"])
 
 
@@ -659,17 +667,48 @@ def _dims(table) -> tuple[int, int]:
     return n, p
 
 
+def rerun(payload: tuple[int, dict[str, Any]]) -> tuple[int, Any]:
+    """Worker entry point: one run of a sweep simulated again with every signal kept,
+    ``payload`` its (run, scenario dict): (run, its Result), or (run, None) where the run fails
+    with an adaptarm error (a run that failed in its chunk)."""
+    from .runner import simulate
+
+    run, scn = payload
+    try:
+        return run, simulate(scn)
+    except AdaptarmError:
+        return run, None
+
+
+def worst_results(spec: SweepSpec, summary: dict, backend=None) -> list[tuple[int, Any]]:
+    """The worst runs of ``summary`` (``worst_runs_by_final_error``) simulated again with every
+    signal kept (:func:`rerun`): their (run, Result) pairs, worst first, without those that
+    fail; by ``backend`` (its ``map_unordered``) where given, otherwise here."""
+    worst = summary.get("worst_runs_by_final_error") or []
+    payloads = [(run, run_scenario(spec, *draw_inputs(spec, run))) for run in worst]
+    done = dict(map(rerun, payloads) if backend is None else backend.map_unordered(rerun, payloads))
+    return [(run, done[run]) for run in worst if done.get(run) is not None]
+
+
 def sweep_figures(
-    table, spec: SweepSpec, folder: Path, summary: dict, *, fmt: str = "png", pool=None
+    table,
+    spec: SweepSpec,
+    folder: Path,
+    summary: dict,
+    *,
+    fmt: str = "png",
+    pool=None,
+    reruns: list | None = None,
 ) -> list[Path]:
     """final_error_vs_inputs, distributions and worst_runs (the worst runs re-run with every
     signal kept, their events marked) in format ``fmt`` (:data:`adaptarm.style.FORMATS`), with
     the look of :mod:`adaptarm.style`, drawn by ``pool`` (a
     :class:`~adaptarm.figure_pool.FigurePool`: each figure in a worker, the worst runs
-    simulated here meanwhile; default one after the other, here)."""
+    simulated here meanwhile; default one after the other, here). ``reruns``: the worst runs'
+    (run, Result) pairs where they were simulated again already (:func:`worst_results`: a sweep
+    has the workers that ran its chunks simulate them), then none is simulated here."""
     from . import style as S
     from .figure_pool import FigurePool, wait_all
-    from .runner import simulate
 
     S.check_format(fmt)
     folder.mkdir(parents=True, exist_ok=True)
@@ -702,14 +741,8 @@ def sweep_figures(
         path = folder / "distributions"
         jobs.append(pool.submit(_draw_distributions, path, fmt, values, n, int(ok.sum())))
         worst = summary.get("worst_runs_by_final_error") or []
-        results = []
-        for run in worst:
-            seed, inputs_ = draw_inputs(spec, run)
-            try:
-                results.append((run, simulate(run_scenario(spec, seed, inputs_))))
-            except AdaptarmError:
-                continue
         if worst:
+            results = reruns if reruns is not None else worst_results(spec, summary)
             jobs.append(pool.submit(_draw_worst, folder / "worst_runs", fmt, results, n))
         return wait_all(jobs)
     except BaseException:
@@ -824,6 +857,8 @@ __all__ = [
     "draw_inputs",
     "run_scenario",
     "run_chunk",
+    "rerun",
+    "worst_results",
     "run_sweep",
     "summarize",
     "SweepError",
