@@ -572,7 +572,6 @@ def _run_sweep(
     )
     ran = 0
     finished: dict[tuple[int, int], Any] = {}  # the chunks of this run, as written
-    worst = None  # the worst runs with every signal, where the chunks' workers re-ran them
     try:
         with backend:
             # a lazy backend takes every chunk at once (no pause between windows)
@@ -597,17 +596,24 @@ def _run_sweep(
                 )
             table = pa.concat_tables(tables)
             summary = summarize(table, spec)
-            if plots and ran:
-                # by the workers that ran the chunks: their compiled loop is loaded already (this
-                # process would load it first, most of a second)
-                worst = worst_results(spec, summary, backend)
+            with folder.staged() as stage:  # the final products, installed once all are written
+                pq.write_table(table, stage / TABLE)
+                write_json(stage / "summary.json", summary)
+                if plots:
+                    # the worst runs simulated again by the workers that ran the chunks: their
+                    # compiled loop is loaded already (this process would load it first, most
+                    # of a second)
+                    sweep_figures(
+                        table,
+                        spec,
+                        stage / "plots",
+                        summary,
+                        fmt=fmt,
+                        pool=pool,
+                        backend=backend if ran else None,
+                    )
     finally:
         bar.close()
-    with folder.staged() as stage:  # the final products, installed once all are written
-        pq.write_table(table, stage / TABLE)
-        write_json(stage / "summary.json", summary)
-        if plots:
-            sweep_figures(table, spec, stage / "plots", summary, fmt=fmt, pool=pool, reruns=worst)
     return SweepOutcome(out=out, runs=spec.runs, ran=ran, reused=reused, failed=summary["failed"])
 
 
@@ -698,15 +704,15 @@ def sweep_figures(
     *,
     fmt: str = "png",
     pool=None,
-    reruns: list | None = None,
+    backend=None,
 ) -> list[Path]:
     """final_error_vs_inputs, distributions and worst_runs (the worst runs re-run with every
     signal kept, their events marked) in format ``fmt`` (:data:`adaptarm.style.FORMATS`), with
     the look of :mod:`adaptarm.style`, drawn by ``pool`` (a
     :class:`~adaptarm.figure_pool.FigurePool`: each figure in a worker, the worst runs
-    simulated here meanwhile; default one after the other, here). ``reruns``: the worst runs'
-    (run, Result) pairs where they were simulated again already (:func:`worst_results`: a sweep
-    has the workers that ran its chunks simulate them), then none is simulated here."""
+    simulated meanwhile; default one after the other, here). ``backend``: where the worst runs
+    are simulated again (:func:`worst_results`; a sweep gives the one whose workers ran its
+    chunks), default here."""
     from . import style as S
     from .figure_pool import FigurePool, wait_all
 
@@ -742,7 +748,7 @@ def sweep_figures(
         jobs.append(pool.submit(_draw_distributions, path, fmt, values, n, int(ok.sum())))
         worst = summary.get("worst_runs_by_final_error") or []
         if worst:
-            results = reruns if reruns is not None else worst_results(spec, summary)
+            results = worst_results(spec, summary, backend)
             jobs.append(pool.submit(_draw_worst, folder / "worst_runs", fmt, results, n))
         return wait_all(jobs)
     except BaseException:
