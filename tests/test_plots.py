@@ -461,6 +461,52 @@ def test_the_cores_other_work_keeps_busy_are_measured_without_the_caller():
         assert spinning < 0.6
 
 
+def test_the_commands_own_helper_processes_are_not_other_work():
+    """A process this command registered as its helper (the figure pool's first worker does
+    so) and the process it started, both spinning: their cores are not the machine's other work
+    once registered (the second process of a first compile starts beside a figure worker that
+    loads Matplotlib), and are before."""
+    import subprocess
+    import sys
+    import time
+
+    import adaptarm._machine as M
+
+    if M.cpu_times() is None or M._proc_ticks(os.getpid()) is None:
+        pytest.skip("no /proc")
+    spin = "import time\nend = time.time() + 20\nwhile time.time() < end: pass"
+    helper = (
+        "import subprocess, sys\n"
+        f"child = subprocess.Popen([sys.executable, '-c', {spin!r}])\n"
+        f"{spin}\nchild.kill()"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", helper])
+    try:
+        deadline = time.monotonic() + 10
+        while not M._children(proc.pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.3)
+        M.mark()
+        time.sleep(0.4)
+        other = M.others_busy()
+        M.add_helper(proc.pid)
+        assert set(M.helper_ticks()) == {proc.pid, *M._children(proc.pid)}
+        assert len(M.helper_ticks()) == 2
+        M.mark()
+        time.sleep(0.4)
+        own = M.others_busy()
+    finally:
+        M.remove_helper(proc.pid)
+        for pid in M._children(proc.pid):
+            os.kill(pid, 9)
+        proc.kill()
+        proc.wait()
+    assert not M._HELPERS
+    # the two spinners take most of the two cores (a share of them under a parallel test
+    # run): counted as other work, then not
+    assert other > own + 0.5, (other, own)
+
+
 def test_compare_writes_pdf_figures_and_its_report_shows_their_pngs(tmp_path, capsys):
     from test_compare import _cli, _suite
 

@@ -163,3 +163,59 @@ def test_a_first_run_loads_what_the_second_process_compiled(tmp_path):
     assert misses <= 1
     for name, (hits, misses) in stats.items():
         assert hits >= 1 and misses == 0, (name, hits, misses)
+
+
+_FIRST_CONTINUOUS_RUN = """
+import sys, json
+import numba.core.dispatcher as nd
+from adaptarm.jit import prewarm
+import adaptarm.runner as runner
+start = prewarm.start
+def start_and_wait(*a):  # the second process to its end first: then nothing is left to race
+    proc = start(*a)
+    assert proc is not None and proc.wait(timeout=600) == 0, proc
+    return proc
+runner.start_prewarm = start_and_wait
+from adaptarm.scenario import read_toml
+scn = read_toml(sys.argv[1])
+scn["simulation"]["duration"] = 1.0
+res = runner.simulate(scn)
+res.metrics()
+used = {}
+for mod in list(sys.modules.values()):
+    for name, f in list(vars(mod).items()) if mod is not None else ():
+        if isinstance(f, nd.Dispatcher) and (f._cache_hits or f._cache_misses):
+            used[f"{f.py_func.__module__}.{f.py_func.__name__}"] = [
+                sum(f._cache_hits.values()), sum(f._cache_misses.values())]
+print(json.dumps(used))
+"""
+
+
+@pytest.mark.slow
+def test_a_first_continuous_run_loads_what_the_second_process_compiled(tmp_path):
+    """A first continuous run (the paper's scenario, its drift monitor and metrics) on an empty
+    cache starts the second process (runner.warm_continuous_run); once that one has ended,
+    every compiled function the run calls is loaded from the cache, none compiled again: the
+    second process compiled each with the run's argument types."""
+    env = dict(
+        os.environ,
+        ADAPTARM_CACHE_DIR=str(tmp_path),
+        NUMBA_CACHE_DIR=str(tmp_path / "nb"),
+        ADAPTARM_PREWARM="1",
+    )
+    toml = os.path.join(os.path.dirname(__file__), "..", "examples", "paper.toml")
+    out = subprocess.run(
+        [sys.executable, "-c", _FIRST_CONTINUOUS_RUN, toml],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=900,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    import json
+
+    used = json.loads(out.stdout.strip().splitlines()[-1])
+    for part in ("metrics_of", "regressor_grid", "lyapunov_value", "law_signals_py", "_grid"):
+        assert any(part in name for name in used), (part, sorted(used))
+    compiled = {name: hm for name, hm in used.items() if hm[1]}
+    assert not compiled, compiled

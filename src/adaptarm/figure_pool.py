@@ -19,6 +19,7 @@ import gc
 import os
 import sys
 
+from ._machine import add_helper, remove_helper
 from ._machine import cpu_times as _cpu_times  # noqa: F401  (tests read it here)
 from ._machine import mark as mark
 from ._machine import others_busy as _others_busy
@@ -124,6 +125,7 @@ class _Workers:
             finally:
                 os._exit(0)
         self._pid = pid
+        add_helper(pid)  # its work (and its forks') is this command's own, not other work
         for _, theirs in ends:
             theirs.close()
         self._conns = [mine for mine, _ in ends]
@@ -207,6 +209,7 @@ class _Workers:
         for conn in self._conns:
             conn.close()  # each worker reads the end of its pipe and ends
         os.waitpid(self._pid, 0)  # the first worker waits for the others
+        remove_helper(self._pid)
         os.close(self._wake_r)
         os.close(self._wake_w)
 

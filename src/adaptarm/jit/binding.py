@@ -462,9 +462,7 @@ def install(modname: str, text: str, prefix: str, *, announce=None) -> ModuleTyp
     mod = importlib.util.module_from_spec(spec)
     sys.modules[modname] = mod
     spec.loader.exec_module(mod)  # defines its compiled functions; none compiles yet
-    if announce and not any(
-        any(index.glob(f"{modname}.*.nbi")) for index in _index_folders(mod, folder)
-    ):
+    if announce and not compiled_before(mod):
         what, target = announce
         _FIRST.add(modname)
         print(
@@ -478,6 +476,14 @@ def install(modname: str, text: str, prefix: str, *, announce=None) -> ModuleTyp
 
 #: the generated modules that :func:`install` found with no compiled cache (announced)
 _FIRST: set[str] = set()
+
+
+def compiled_before(mod: ModuleType, function: str | None = None) -> bool:
+    """Whether Numba's disk cache holds a compiled function of the generated module ``mod``
+    (``function``: that one, by its name): whether something of it was compiled on this
+    machine before."""
+    pattern = f"{mod.__name__}.{'*' if function is None else function + '-*'}.nbi"
+    return any(any(index.glob(pattern)) for index in _index_folders(mod, cache_dir()))
 
 
 def compiles_first(mod: ModuleType) -> bool:
