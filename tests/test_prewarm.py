@@ -103,14 +103,21 @@ def test_a_bad_payload_exits_with_status_2():
     assert out.returncode == 2 and not out.stderr
 
 
-_FIRST_RUN = """
+#: the first lines of a first run's script: the second process is run to its end before the
+#: run goes on (then nothing is left to race)
+_WAIT_FOR_THE_SECOND = """
 import sys, json
 from adaptarm.jit import prewarm
 start = prewarm.start
-def start_and_wait(*a):  # the second process to its end first: then nothing is left to race
+def start_and_wait(*a):
     proc = start(*a)
     assert proc is not None and proc.wait(timeout=600) == 0, proc
     return proc
+"""
+
+_FIRST_RUN = (
+    _WAIT_FOR_THE_SECOND
+    + """
 prewarm.start = start_and_wait
 import adaptarm.simulation.compiled.engine as engine
 engine.start_prewarm = start_and_wait
@@ -132,6 +139,26 @@ fs = [T._cubic_kernel, T._sines_kernel, T._waypoints_kernel, summary.metrics_of,
       PK.input_scaling_grid]
 print(json.dumps({f.py_func.__name__: [len(f._cache_hits), len(f._cache_misses)] for f in fs}))
 """
+)
+
+
+def _first_run(tmp_path, script: str, example: str) -> dict:
+    """What ``script`` prints last (JSON), run on ``examples/EXAMPLE`` in a new process with
+    empty caches and the second process asked for."""
+    import json
+
+    env = dict(
+        os.environ,
+        ADAPTARM_CACHE_DIR=str(tmp_path),
+        NUMBA_CACHE_DIR=str(tmp_path / "nb"),
+        ADAPTARM_PREWARM="1",
+    )
+    toml = os.path.join(os.path.dirname(__file__), "..", "examples", example)
+    out = subprocess.run(
+        [sys.executable, "-c", script, toml], capture_output=True, text=True, env=env, timeout=900
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 @pytest.mark.slow
@@ -139,24 +166,7 @@ def test_a_first_run_loads_what_the_second_process_compiled(tmp_path):
     # a first compiled run of the real robot's scenario (drift monitor, metrics) on an empty
     # cache: every function the second process compiled is loaded from the cache, none
     # compiled again (the same argument types)
-    env = dict(
-        os.environ,
-        ADAPTARM_CACHE_DIR=str(tmp_path),
-        NUMBA_CACHE_DIR=str(tmp_path / "nb"),
-        ADAPTARM_PREWARM="1",
-    )
-    toml = os.path.join(os.path.dirname(__file__), "..", "examples", "real_robot.toml")
-    out = subprocess.run(
-        [sys.executable, "-c", _FIRST_RUN, toml],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=900,
-    )
-    assert out.returncode == 0, out.stderr[-2000:]
-    import json
-
-    stats = json.loads(out.stdout.strip().splitlines()[-1])
+    stats = _first_run(tmp_path, _FIRST_RUN, "real_robot.toml")
     # (the run's trajectory, sines, is evaluated from Python once before the loop compiles:
     # that call compiles its kernel, for the loop's types, before the second process starts)
     hits, misses = stats.pop("_sines_kernel")
@@ -165,16 +175,11 @@ def test_a_first_run_loads_what_the_second_process_compiled(tmp_path):
         assert hits >= 1 and misses == 0, (name, hits, misses)
 
 
-_FIRST_CONTINUOUS_RUN = """
-import sys, json
+_FIRST_CONTINUOUS_RUN = (
+    _WAIT_FOR_THE_SECOND
+    + """
 import numba.core.dispatcher as nd
-from adaptarm.jit import prewarm
 import adaptarm.runner as runner
-start = prewarm.start
-def start_and_wait(*a):  # the second process to its end first: then nothing is left to race
-    proc = start(*a)
-    assert proc is not None and proc.wait(timeout=600) == 0, proc
-    return proc
 runner.start_prewarm = start_and_wait
 from adaptarm.scenario import read_toml
 scn = read_toml(sys.argv[1])
@@ -189,6 +194,7 @@ for mod in list(sys.modules.values()):
                 sum(f._cache_hits.values()), sum(f._cache_misses.values())]
 print(json.dumps(used))
 """
+)
 
 
 @pytest.mark.slow
@@ -197,24 +203,7 @@ def test_a_first_continuous_run_loads_what_the_second_process_compiled(tmp_path)
     cache starts the second process (runner.warm_continuous_run); once that one has ended,
     every compiled function the run calls is loaded from the cache, none compiled again: the
     second process compiled each with the run's argument types."""
-    env = dict(
-        os.environ,
-        ADAPTARM_CACHE_DIR=str(tmp_path),
-        NUMBA_CACHE_DIR=str(tmp_path / "nb"),
-        ADAPTARM_PREWARM="1",
-    )
-    toml = os.path.join(os.path.dirname(__file__), "..", "examples", "paper.toml")
-    out = subprocess.run(
-        [sys.executable, "-c", _FIRST_CONTINUOUS_RUN, toml],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=900,
-    )
-    assert out.returncode == 0, out.stderr[-2000:]
-    import json
-
-    used = json.loads(out.stdout.strip().splitlines()[-1])
+    used = _first_run(tmp_path, _FIRST_CONTINUOUS_RUN, "paper.toml")
     for part in ("metrics_of", "regressor_grid", "lyapunov_value", "law_signals_py", "_grid"):
         assert any(part in name for name in used), (part, sorted(used))
     compiled = {name: hm for name, hm in used.items() if hm[1]}
