@@ -764,10 +764,13 @@ def cold_compile() -> tuple[float, float]:
     return times[0], times[1]
 
 
-#: one scenario per kernel set, each as a user first runs it (sampled at 1 kHz, compiled): the
-#: paper's arm, the arm with friction columns (examples/real_robot.toml, 90 s), a planar
-#: three-link chain, a URDF robot (the Panda, 5 s) and the Panda with a payload change
+#: the paper's scenario as it is (continuous: the first run of ``adaptarm paper``, which compiles
+#: the law's, the plant's and the post-processing's functions but no loop), then one scenario
+#: per kernel set, each as a user first runs it (sampled at 1 kHz, compiled): the paper's arm,
+#: the arm with friction columns (examples/real_robot.toml, 90 s), a planar three-link chain, a
+#: URDF robot (the Panda, 5 s) and the Panda with a payload change
 _COMPILE_CASES = {
+    "two-link, continuous (paper.toml as it is, 5 s; no loop)": "paper-continuous",
     "two-link (paper.toml, sampled 5 s)": "paper",
     "two-link + friction (real_robot.toml, 90 s)": "real_robot",
     "two-link, concurrent learning (laws.toml, 8 s)": "laws",
@@ -786,7 +789,7 @@ scn = compile_case({case!r})
 t1 = time.perf_counter()
 res = adaptarm.simulate(scn)
 t2 = time.perf_counter()
-assert res.solver.get("engine") == "compiled", res.solver
+assert res.solver.get("engine", "continuous") == {engine!r}, res.solver
 print(t2 - t0, t2 - t1)
 """
 
@@ -795,6 +798,8 @@ def compile_case(case: str) -> dict:
     """The scenario of one row of :func:`bench_compile`."""
     if case == "paper":
         return paper(1)
+    if case == "paper-continuous":  # (the first run of adaptarm paper: the continuous engine)
+        return read_toml(ROOT / "examples" / "paper.toml")
     if case == "real_robot":
         return read_toml(REAL_ROBOT_TOML)
     if case == "laws":  # the loop of the built-in laws that probe
@@ -832,7 +837,8 @@ def bench_compile(with_numba_own: bool) -> list[tuple]:
     ``ADAPTARM_PREWARM=0``), measured in turns with the default."""
     rows = []
     for label, case in _COMPILE_CASES.items():
-        code = _COLD_CASE.format(bench=str(ROOT / "benchmarks"), case=case)
+        engine = "continuous" if case == "paper-continuous" else "compiled"
+        code = _COLD_CASE.format(bench=str(ROOT / "benchmarks"), case=case, engine=engine)
 
         def run(tmp, code=code, **extra):
             env = dict(os.environ, ADAPTARM_CACHE_DIR=tmp, PYTHONPATH=str(ROOT / "src"), **extra)
