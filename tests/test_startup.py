@@ -119,3 +119,68 @@ def test_compile_announcement_finds_the_index_where_numba_cache_dir_puts_it(tmp_
     Path(where).mkdir(parents=True, exist_ok=True)
     (Path(where) / f"{generated.stem}.sample_loop-169.py311.nbi").write_bytes(b"")
     assert _loop_module_run(tmp_path / "c", nb) == (where, "")
+
+
+def _regressor_run(cache: Path) -> str:
+    """stderr of a process that evaluates the two-link arm's regressor over a short series
+    (what the drift monitor does after a run)."""
+    code = (
+        "import numpy as np\n"
+        "from adaptarm.analysis.excitation import regressor_history\n"
+        "from adaptarm.models import TwoLinkPlanar\n"
+        "z = np.zeros((3, 2))\n"
+        "regressor_history(TwoLinkPlanar.paper(), z, z, z, z)\n"
+    )
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), ADAPTARM_CACHE_DIR=str(cache))
+    env.pop("NUMBA_CACHE_DIR", None)
+    proc = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 0, proc.stderr
+    return proc.stderr
+
+
+def test_the_regressor_over_a_run_announces_itself_with_its_own_compile_time(tmp_path):
+    """The regressor over a run (a function of the controller step's module) says that it
+    compiles as itself, with its own estimate, not as the loop with the loop's 5 to 30 s; its
+    compile time is kept under its own name and quoted next time; with a cache it is silent."""
+    from adaptarm.jit import binding
+
+    first = _regressor_run(tmp_path)
+    assert first == (
+        "adaptarm: compiling the regressor over the run for adaptarm.models.kernels_two_link "
+        f"(first run with these sources: {binding.FIRST_FUNCTION_COMPILE}; cached in "
+        f"{tmp_path / 'loops'})\n"
+    )
+    times = json.loads((tmp_path / "loops" / "compile-seconds.json").read_text())
+    key = "adaptarm_step_adaptarm_models_kernels_two_link.regressor_grid"
+    assert list(times) == [key] and 0 < times[key] < 60
+    assert _regressor_run(tmp_path) == ""  # loaded from Numba's cache
+    # a new machine's cache without the compiled function, with a record of 3.2 s
+    for f in (tmp_path / "loops" / "__pycache__").glob("*regressor_grid*"):
+        f.unlink()
+    (tmp_path / "loops" / "compile-seconds.json").write_text(json.dumps({key: 3.2}))
+    assert "(first run with these sources: the last compile of it here took 3 s;" in (
+        _regressor_run(tmp_path)
+    )
+
+
+def test_a_function_that_compiled_in_under_a_second_here_compiles_without_a_word(
+    tmp_path, monkeypatch, capsys
+):
+    from types import SimpleNamespace
+
+    from adaptarm.jit import binding
+
+    monkeypatch.setenv("ADAPTARM_CACHE_DIR", str(tmp_path))
+    binding.cache_dir().mkdir(parents=True)
+    mod = SimpleNamespace(
+        __name__="adaptarm_step_adaptarm_models_kernels_two_link_0123456789abcdef"
+    )
+    binding._record_compile(mod.__name__ + ".regressor_grid", 0.4)
+    binding._announce_function(mod, "regressor_grid", "the regressor over the run", "x")
+    binding._announce_function(mod, "other", "another function", "x")
+    assert capsys.readouterr().err == (
+        "adaptarm: compiling another function for x (first run with these sources: "
+        f"{binding.FIRST_FUNCTION_COMPILE}; cached in {binding.cache_dir()})\n"
+    )

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ModelError
-from ..jit.binding import bind
+from ..jit.binding import bind, first_call, kernel_module
 from ..models.kernels import KernelSet, kernels_for
 
 
@@ -96,14 +96,24 @@ def regressor_series(kernels, geom, q, qd, qr_d, qr_dd, n: int, p: int, *, step:
     argument would compile a URDF robot's regressor a second time: some 5 s of a first Panda
     run)."""
     N = np.shape(q)[0]
-    grid = step_module(kernels).regressor_grid
+    mod = step_module(kernels, announce=False)
+    grid = mod.regressor_grid
+    what = ("the regressor over the run", kernel_module(kernels))
     buf = np.empty((min(N, step), n, p))
     ins = np.empty((4, min(N, step), n))
     for a in range(0, N, step):
         b = min(N, a + step)
         for j, x in enumerate((q, qd, qr_d, qr_dd)):
             ins[j, : b - a] = x[a:b]
-        grid(ins[0, : b - a], ins[1, : b - a], ins[2, : b - a], ins[3, : b - a], geom, buf[: b - a])
+        with first_call(mod, grid, announce=what):  # a cold cache: one process compiles it
+            grid(
+                ins[0, : b - a],
+                ins[1, : b - a],
+                ins[2, : b - a],
+                ins[3, : b - a],
+                geom,
+                buf[: b - a],
+            )
         yield a, b, buf[: b - a]
 
 

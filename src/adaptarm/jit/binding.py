@@ -282,36 +282,71 @@ def _remove_stale(folder: Path, prefix: str, keep: str) -> None:
 _NO_LOCK = contextlib.nullcontext()
 
 
-def first_call(module, dispatcher):
+def first_call(module, dispatcher, *, announce: tuple[str, str] | None = None):
     """A context for the first call of a compiled function of a generated ``module`` in this
     process: it holds the function's lock file (``<module>.<function>.lock`` beside it), so
     that processes starting together on a cold cache (a process pool's workers, a parallel
     test run) compile each function once, the others then loading it from Numba's disk cache.
     Once the function has a compiled signature here, nothing is locked (a context that does
-    nothing, without a generator per call)."""
+    nothing, without a generator per call).
+
+    ``announce`` (what compiles, for what): once the lock is held, a function with no compiled
+    cache yet is said on stderr, with its own last compile time here (:func:`_announce_function`),
+    and that time is kept; a module's own announcement (:func:`install`) is for its loop."""
     if dispatcher.overloads or fcntl is None:
         return _NO_LOCK
-    return _compile_lock(module, dispatcher)
+    return _compile_lock(module, dispatcher, announce)
 
 
 @contextlib.contextmanager
-def _compile_lock(module, dispatcher):
+def _compile_lock(module, dispatcher, announce=None):
     """The lock file of :func:`first_call`, held while the body runs."""
+    function = dispatcher.py_func.__name__
     try:
-        fh = open(Path(module.__file__).with_suffix(f".{dispatcher.py_func.__name__}.lock"), "a")
+        fh = open(Path(module.__file__).with_suffix(f".{function}.lock"), "a")
     except OSError:  # a read-only cache folder: no lock, compile as before
         yield
         return
     with fh:
         fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
         try:
+            # (checked with the lock held: a process that compiled it meanwhile left a cache)
+            compiles = announce is not None and not compiled_before(module, function)
+            if compiles:
+                _announce_function(module, function, *announce)
             t0 = time.perf_counter()
             yield
             took = time.perf_counter() - t0
-            if took > _COMPILED_AFTER and dispatcher.overloads:
+            if compiles and dispatcher.overloads:
+                _record_compile(f"{module.__name__}.{function}", took)
+            elif took > _COMPILED_AFTER and dispatcher.overloads:
                 _record_compile(module.__name__, took)
         finally:
             fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+
+
+#: a function whose last compile here took less than this is compiled without a word
+_SAY_AFTER = 1.0
+
+#: what the first announcement of one function says of its length, with no compile of it here
+FIRST_FUNCTION_COMPILE = "at most about 10 s, once"
+
+
+def _announce_function(module, function: str, what: str, target: str) -> None:
+    """Say on stderr that ``function`` of ``module`` compiles (``what``, for ``target``), with
+    the last compile of it here; nothing when that took under :data:`_SAY_AFTER`."""
+    own = _compile_times().get(_stable(module.__name__) + "." + function)
+    if own is not None and own < _SAY_AFTER:
+        return
+    estimate = (
+        FIRST_FUNCTION_COMPILE if own is None else f"the last compile of it here took {own:.0f} s"
+    )
+    print(
+        f"adaptarm: compiling {what} for {target} (first run with these sources: {estimate}; "
+        f"cached in {cache_dir()})",
+        file=sys.stderr,
+        flush=True,
+    )
 
 
 #: a first call longer than this compiled (a load from Numba's disk cache takes milliseconds)
@@ -357,8 +392,8 @@ FIRST_COMPILE = "about 5 to 30 s, once"
 
 def _stable(name: str) -> str:
     """A kernel module's name without the digest of a generated module (so that a newer
-    digest replaces the older files)."""
-    return re.sub(r"_[0-9a-f]{16}$", "", name)
+    digest replaces the older files); a function's key keeps its ``.function``."""
+    return re.sub(r"_[0-9a-f]{16}(?=$|\.)", "", name)
 
 
 def generate(
