@@ -203,6 +203,41 @@ def test_subprocess_exit_status_and_no_traceback(tmp_path):
     assert proc.stderr.strip() == "adaptarm: error: controller.Ki: must be a number, got 'x'"
 
 
+def test_the_command_line_entry_freezes_its_objects_only_as_it_ends(tmp_path):
+    """``adaptarm`` (``adaptarm.cli:console``, as ``python -m adaptarm``) returns the
+    command's status with every object it loaded frozen out of the collector (no last scan
+    at exit), its output written; :func:`adaptarm.cli.main` called from Python leaves the
+    caller's collector as it was."""
+    import tomllib
+
+    scripts = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
+    assert scripts["project"]["scripts"] == {"adaptarm": "adaptarm.cli:console"}
+    code = (
+        "import gc, json, sys\n"
+        "from adaptarm.cli import console, main\n"
+        "short = ['--set', 'simulation.duration=0.2', '--no-plots', '--quiet']\n"
+        "a = main(['run', sys.argv[1], '--out', sys.argv[2] + '-a', *short])\n"
+        "thawed = gc.get_freeze_count()\n"
+        "b = console(['run', sys.argv[1], '--out', sys.argv[2], *short])\n"
+        "bad = console(['run', sys.argv[1] + '.missing', '--out', sys.argv[2] + '-x'])\n"
+        "print(json.dumps([a, thawed, b, bad, gc.get_freeze_count(), gc.isenabled()]))\n"
+    )
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).parents[1] / "src"))
+    proc = subprocess.run(
+        [sys.executable, "-c", code, str(paper_scenario_path()), str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    a, thawed, b, bad, frozen, enabled = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert (a, thawed, b, bad) == (0, 0, 0, 2)
+    assert frozen > 10_000 and enabled  # (the collector still runs for what comes later)
+    assert (tmp_path / "o" / "metrics.json").is_file()
+    assert json.loads((tmp_path / "o" / "metrics.json").read_text())
+
+
 def test_version_is_the_packages_one_version(capsys):
     """``adaptarm --version`` prints adaptarm/_version.py's version, which pyproject takes as
     its own (``dynamic``), so the wheel, the package and the command line cannot disagree."""

@@ -89,5 +89,24 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def console(argv: list[str] | None = None) -> int:
+    """The ``adaptarm`` command's entry point (and ``python -m adaptarm``'s): :func:`main`,
+    then the process's objects are frozen out of the garbage collector (:func:`gc.freeze`)
+    before it exits.
+
+    The interpreter's last collection at exit would scan every object the command loaded
+    (Numba's compiled functions and their types, SciPy, Matplotlib): 0.4-0.5 s of a 3 s
+    ``adaptarm paper``. What the exit does for a user is still done: the exit handlers run,
+    standard output and error are flushed, and each output file was already written and
+    closed (atomically) by the command. Code that calls :func:`main` itself keeps its
+    collector as it was."""
+    import gc
+
+    try:
+        return main(argv)
+    finally:
+        gc.freeze()
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    sys.exit(console())
