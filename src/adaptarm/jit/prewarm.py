@@ -130,7 +130,14 @@ def _main() -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover - run as the second process
+    import gc
+
     try:
-        sys.exit(_main())
+        status = _main()
     except KeyboardInterrupt:
-        sys.exit(130)
+        status = 130
+    # what it compiled is in Numba's cache (written and closed): it ends without the
+    # interpreter's last collection of the compiler's objects, which would hold the core the
+    # run may need for a few tenths of a second more
+    gc.freeze()
+    sys.exit(status)
