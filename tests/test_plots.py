@@ -244,6 +244,38 @@ def test_parameter_distance_figure_of_a_urdf_robot(tmp_path):
     assert "parameters.png" in names and "parameter_distance.png" not in names
 
 
+def test_a_runs_parameter_figure_is_handed_out_first_and_the_names_keep_their_order(tmp_path):
+    """The run's longest figure (a panel per parameter) goes to the workers first, so that
+    they end together; the files come back in the figures' own order, the same files as drawn
+    one after the other."""
+    from adaptarm.figure_pool import FigurePool, Job
+
+    raw = read_toml(EXAMPLES / "paper.toml")
+    raw["simulation"]["duration"] = 0.5
+    res = adaptarm.simulate(raw)
+    handed = []
+
+    class Recording:
+        def submit(self, fn, key, data, path, fmt, **kw):
+            handed.append(key)
+            return Job(value=fn(key, data, path, fmt, **kw))
+
+    for sub in ("a", "b"):
+        (tmp_path / sub).mkdir()
+    names = plots.run_figures(res, tmp_path / "a", pool=Recording())
+    assert handed[0] == "parameters" and sorted(handed) == sorted(set(handed))
+    with FigurePool(enabled=False) as alone:
+        alone_names = plots.run_figures(res, tmp_path / "b", pool=alone)
+    assert [Path(n).name for n in alone_names] == [Path(n).name for n in names]
+    assert [Path(n).stem for n in names][:5] == [
+        "position",
+        "velocity",
+        "torque",
+        "error",
+        "parameters",
+    ]
+
+
 def test_format_option_is_the_style_modules_formats():
     assert FIGURE_FORMATS == style.FORMATS
 

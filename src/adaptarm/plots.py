@@ -355,12 +355,14 @@ def run_figures(
     own = pool is None
     pool = FigurePool(enabled=False) if own else pool
     try:
-        return wait_all(
-            [
-                pool.submit(draw, key, data, folder / f"{prefix}{key}.{fmt}", fmt, **k)
-                for key, data, k in jobs
-            ]
-        )
+        # the longest to draw (one panel per parameter) handed out first, so that the workers
+        # end together; the names come back in the figures' own order
+        order = sorted(range(len(jobs)), key=lambda j: jobs[j][0] != "parameters")
+        submitted = {}
+        for j in order:
+            key, data, k = jobs[j]
+            submitted[j] = pool.submit(draw, key, data, folder / f"{prefix}{key}.{fmt}", fmt, **k)
+        return wait_all([submitted[j] for j in range(len(jobs))])
     finally:
         if own:
             pool.close()
