@@ -167,10 +167,9 @@ def test_a_first_run_loads_what_the_second_process_compiled(tmp_path):
     # cache: every function the second process compiled is loaded from the cache, none
     # compiled again (the same argument types)
     stats = _first_run(tmp_path, _FIRST_RUN, "real_robot.toml")
-    # (the run's trajectory, sines, is evaluated from Python once before the loop compiles:
-    # that call compiles its kernel, for the loop's types, before the second process starts)
-    hits, misses = stats.pop("_sines_kernel")
-    assert misses <= 1
+    # the run's trajectory (sines) included: its initial q is found without compiling its
+    # kernel (adaptarm.trajectories.flat_start), so the loop loads the second process's
+    assert "_sines_kernel" in stats
     for name, (hits, misses) in stats.items():
         assert hits >= 1 and misses == 0, (name, hits, misses)
 

@@ -247,3 +247,34 @@ def test_any_waypoint_sequence_is_c1_and_rests_at_its_points(seed):
             w(w.starts[k] + durations[k] / 2).q_d, (Q[k] + Q[k + 1]) / 2, atol=1e-12
         )
     np.testing.assert_array_equal(w(w.ends[-1] + 10.0).q_d, Q[-1])
+
+
+@pytest.mark.parametrize(
+    "traj",
+    [
+        Cubic([0.0, -0.5], [1.0, 2.0], 1.3),
+        Cubic([-0.0, 0.25], [-0.0, -1.0], 0.7),
+        Sines([0.3, 0.8], [[0.8, 0.4], [0.7]], [[0.25, 0.6], [0.35]]),
+        Sines([-0.0, 0.0], [[-0.8, 0.4], []], [[0.25, 0.6], []]),
+        Waypoints([0.2, -0.1], POINTS, [0.7, 1.1, 0.5], dwell=0.3),
+        Waypoints([-0.0, 0.0], POINTS, [0.9, 0.6, 0.8]),
+    ],
+)
+def test_the_start_of_a_flat_trajectory_is_its_kernels_bit_for_bit_with_no_compile(traj):
+    """q_d(0) as the compiled loop's first compiled run finds it (the kernel's Python
+    function) is the compiled kernel's q_d(0) bit for bit, signed zeros included, and
+    evaluating it compiles nothing."""
+    import numba
+
+    from adaptarm import trajectories as T
+
+    kernels = (T._cubic_kernel, T._sines_kernel, T._waypoints_kernel)
+    before = [len(k.overloads) for k in kernels]
+    with numba.core.event.install_recorder("numba:compile") as compiles:
+        got = T.flat_start(T.flat_trajectory(traj))
+    assert not compiles.buffer and [len(k.overloads) for k in kernels] == before
+    want = traj(0.0).q_d
+    assert got.dtype == want.dtype and got.shape == want.shape
+    assert np.array_equal(got.view(np.int64), want.view(np.int64))  # the same bits
+    with pytest.raises(ValueError, match="from Python"):
+        T.flat_start(T.flat_trajectory(None))

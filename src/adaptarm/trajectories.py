@@ -322,6 +322,27 @@ def flat_trajectory(traj) -> tuple:
     return TRAJ_PYTHON, 0.0, e1, e1, e1, e2, e2
 
 
+def flat_start(flat: tuple) -> np.ndarray:
+    """q_d(0) of a :func:`flat_trajectory` (not ``TRAJ_PYTHON``): its kernel's own Python
+    function at t = 0, the same arithmetic as the compiled kernel, so that nothing compiles.
+
+    A first compiled run finds its initial q with it before its loop compiles: the kernel is
+    then compiled by the second process beside the loop's first passes
+    (:mod:`adaptarm.jit.prewarm`), and the loop loads it from the cache."""
+    code, s, v0, v1, v2, A, W = flat
+    n = A.shape[1] if code == TRAJ_WAYPOINTS else v0.shape[0]
+    out = np.empty((3, n))
+    if code == TRAJ_CUBIC:
+        _cubic_kernel.py_func(0.0, v0, v1, s, out)
+    elif code == TRAJ_SINES:
+        _sines_kernel.py_func(0.0, v0, A, W, out)
+    elif code == TRAJ_WAYPOINTS:
+        _waypoints_kernel.py_func(0.0, A, v0, v1, v2, out)
+    else:
+        raise ValueError("flat_start: a trajectory the compiled loop evaluates from Python")
+    return out[0]
+
+
 def compile_kernels(out) -> None:
     """Compile the three trajectory kernels for the argument types :func:`reference_flat`
     gives them (a :func:`flat_trajectory`'s arrays, ``out`` the caller's (3, n) array), without

@@ -22,7 +22,7 @@ from ...jit.prewarm import start as start_prewarm
 from ...models.base import RobotModel
 from ...models.kernels import KernelSet, kernels_for, pack_geometry, register_kernels  # noqa: F401  (re-exported)
 from ...plants.kernels import no_sensor
-from ...trajectories import TRAJ_PYTHON, flat_trajectory
+from ...trajectories import TRAJ_PYTHON, flat_start, flat_trajectory
 from ..result import Result, build_result, frozen_buffer
 from ..sampled import sample_plan, sample_times
 from ..summary import row_size
@@ -166,8 +166,8 @@ def pack_run(
     traj = flat_trajectory(trajectory) if ref is None else SAMPLED_TRAJECTORY
     if traj[0] != TRAJ_PYTHON:
         ref = (np.empty((0, n)),) * 3
-        if initial_q is None:
-            initial_q = trajectory(0.0)[0]
+        if initial_q is None:  # q_d(0), with no compile before the loop's
+            initial_q = flat_start(traj)
     elif ref is None:
         ref = trajectory.sample(sample_times(n_samples, h))
     q0 = np.array(ref[0][0], float) if initial_q is None else np.array(initial_q, float)
