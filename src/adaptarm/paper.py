@@ -112,14 +112,12 @@ _ALL_FIGURES = {
     **{f: (run, kind) for f, (run, kind, _, _) in FURTHER_FIGURES.items()},
 }
 
-#: the figures of one run, the longest to draw first (a pool's workers then end together)
-_FIRST = ("parameters",)
-
 
 def figure_jobs(name: str, result) -> list[tuple]:
     """The figures of run ``name`` of the study (:data:`PAPER_FIGURES`,
     :data:`FURTHER_FIGURES`), as ``(kind, data, file, caption, kwargs)`` of
-    :func:`adaptarm.plots.draw`, the longest to draw first."""
+    :func:`adaptarm.plots.draw`, the longest to draw first (:data:`adaptarm.plots.DRAWN_FIRST`)."""
+    from . import plots as P
     from . import style as S
 
     lim = S.torque_limit(result)
@@ -135,7 +133,7 @@ def figure_jobs(name: str, result) -> list[tuple]:
             continue
         kw = {"tau_limit": lim} if title is None else {"title": title, "tau_limit": lim}
         jobs.append((kind, {name: result} if kind == "lyapunov" else result, fname, caption, kw))
-    return sorted(jobs, key=lambda job: job[0] not in _FIRST)
+    return sorted(jobs, key=lambda job: job[0] not in P.DRAWN_FIRST)
 
 
 def submit_figures(folder: Path, name: str, result, *, fmt: str = "png", pool) -> dict:

@@ -323,6 +323,11 @@ def draw(maker: str, data, path, fmt: str | None = None, **kwargs) -> str:
     return save(MAKERS[maker](data, **kwargs), path, fmt).name
 
 
+#: the figure kinds that take longest to draw (one panel per parameter), handed to a figure
+#: pool's workers first, so that they end together
+DRAWN_FIRST = ("parameters",)
+
+
 def run_figures(
     result, folder: Path, prefix: str = "", *, fmt: str = "png", tau_limit=None, pool=None
 ) -> list[str]:
@@ -355,9 +360,9 @@ def run_figures(
     own = pool is None
     pool = FigurePool(enabled=False) if own else pool
     try:
-        # the longest to draw (one panel per parameter) handed out first, so that the workers
-        # end together; the names come back in the figures' own order
-        order = sorted(range(len(jobs)), key=lambda j: jobs[j][0] != "parameters")
+        # the longest to draw handed out first (the workers end together); the names come
+        # back in the figures' own order
+        order = sorted(range(len(jobs)), key=lambda j: jobs[j][0] not in DRAWN_FIRST)
         submitted = {}
         for j in order:
             key, data, k = jobs[j]

@@ -324,7 +324,8 @@ def flat_trajectory(traj) -> tuple:
 
 def flat_start(flat: tuple) -> np.ndarray:
     """q_d(0) of a :func:`flat_trajectory` (not ``TRAJ_PYTHON``): its kernel's own Python
-    function at t = 0, the same arithmetic as the compiled kernel, so that nothing compiles.
+    function at t = 0 (given the arguments :func:`reference_flat` gives it), the same
+    arithmetic as the compiled kernel, so that nothing compiles.
 
     A first compiled run finds its initial q with it before its loop compiles: the kernel is
     then compiled by the second process beside the loop's first passes
