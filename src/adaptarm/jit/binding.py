@@ -462,15 +462,9 @@ def install(modname: str, text: str, prefix: str, *, announce=None) -> ModuleTyp
     """
     if modname in sys.modules:
         return sys.modules[modname]
-    from .flags_key import install as fast_flags_key
-    from .inline_copy import install as fast_inline_copy
-    from .ir_analyses import install as fast_ir_analyses
-    from .llvm_dce import install as llvm_dce
+    from .compile_changes import install as compile_changes
 
-    fast_inline_copy()  # before anything of it compiles
-    fast_ir_analyses()
-    fast_flags_key()
-    llvm_dce()
+    compile_changes()  # before anything of it compiles
     folder = cache_dir()
     try:
         folder.mkdir(parents=True, exist_ok=True)

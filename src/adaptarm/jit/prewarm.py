@@ -118,13 +118,9 @@ def _main() -> int:
         module, _, name = entry.partition(":")
     except (EOFError, pickle.UnpicklingError, ValueError, AttributeError):
         return 2
-    from .inline_copy import install as fast_inline_copy
-    from .ir_analyses import install as fast_ir_analyses
-    from .llvm_dce import install as llvm_dce
+    from .compile_changes import install as compile_changes
 
-    fast_inline_copy()
-    fast_ir_analyses()
-    llvm_dce()
+    compile_changes()
     getattr(importlib.import_module(module), name)(*_restore(args, flags))
     return 0
 
