@@ -801,6 +801,12 @@ def test_the_compile_announcement_quotes_the_last_compile_of_its_family(tmp_path
     )
     other = "adaptarm_loop_adaptarm_models_kernels_planar_chain_0000000000000000"
     assert binding._compile_estimate(other) == "compiles here took up to 41 s"
+    # one function's compile, or a module's of under a second, is no estimate of another's
+    binding._compile_times_file().write_text(
+        '{"adaptarm_step_adaptarm_models_kernels_two_link.regressor_grid": 57.0,'
+        ' "adaptarm_law_builtin_adaptive": 0.3}'
+    )
+    assert binding._compile_estimate(other) == binding.FIRST_COMPILE
     assert not list(binding.cache_dir().glob("*.tmp"))  # written atomically
     # a damaged record is no record
     binding._compile_times_file().write_text("{not json")

@@ -375,13 +375,17 @@ def _record_compile(module: str, seconds: float) -> None:
 
 def _compile_estimate(module: str) -> str:
     """What the announcement says of the compile's length: its family's last compile here,
-    else the longest of any known, else a rough figure (:data:`FIRST_COMPILE`)."""
+    else the longest of another family's known here (a generated module's compile, not one
+    function's, and of a second or more: a function's own compile of a fraction of a second
+    says nothing of a loop's), else a rough figure (:data:`FIRST_COMPILE`)."""
     times = _compile_times()
     own = times.get(_stable(module))
     if own is not None:
         return f"the last compile of it here took {own:.0f} s"
-    if times:
-        return f"compiles here took up to {max(times.values()):.0f} s"
+    # (a function's record is kept under its module's name and ".function")
+    longest = max((v for k, v in times.items() if "." not in k), default=0.0)
+    if longest >= _SAY_AFTER:
+        return f"compiles here took up to {longest:.0f} s"
     return FIRST_COMPILE
 
 
