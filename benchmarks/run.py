@@ -832,10 +832,11 @@ def bench_compile(with_numba_own: bool) -> list[tuple]:
     process, and the simulate call alone), then the same in a second process with that cache
     filled; with ``with_numba_own`` also the first run as Numba compiles on its own: its own
     flags key, its own IR copy in its inliner, its own IR analyses, no dead-instruction
-    removal ahead of LLVM's passes, llvmlite's own search of the entry block and no second
-    process (``ADAPTARM_FLAGS_KEY=0``, ``ADAPTARM_INLINE_COPY=0``, ``ADAPTARM_IR_ANALYSES=0``,
-    ``ADAPTARM_LLVM_DCE=0``, ``ADAPTARM_ENTRY_BLOCK=0``, ``ADAPTARM_PREWARM=0``), measured in
-    turns with the default."""
+    removal ahead of LLVM's passes, llvmlite's own search of the entry block, the controller
+    step inlined into the loop by Numba and no second process (``ADAPTARM_FLAGS_KEY=0``,
+    ``ADAPTARM_INLINE_COPY=0``, ``ADAPTARM_IR_ANALYSES=0``, ``ADAPTARM_LLVM_DCE=0``,
+    ``ADAPTARM_ENTRY_BLOCK=0``, ``ADAPTARM_LLVM_INLINE=0``, ``ADAPTARM_PREWARM=0``), measured
+    in turns with the default."""
     rows = []
     for label, case in _COMPILE_CASES.items():
         engine = "continuous" if case == "paper-continuous" else "compiled"
@@ -865,6 +866,7 @@ def bench_compile(with_numba_own: bool) -> list[tuple]:
                     ADAPTARM_IR_ANALYSES="0",
                     ADAPTARM_LLVM_DCE="0",
                     ADAPTARM_ENTRY_BLOCK="0",
+                    ADAPTARM_LLVM_INLINE="0",
                     ADAPTARM_PREWARM="0",
                 )
         if cold is None:

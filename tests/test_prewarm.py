@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -134,9 +135,9 @@ from adaptarm.control.compiled import step_module
 from adaptarm.models.kernels import kernels_for
 from adaptarm.models import get_model
 from adaptarm.plants import kernels as PK
+step = step_module(kernels_for(get_model("two-link-paper")))
 fs = [T._cubic_kernel, T._sines_kernel, T._waypoints_kernel, summary.metrics_of,
-      step_module(kernels_for(get_model("two-link-paper"))).regressor_grid,
-      PK.input_scaling_grid]
+      step.regressor_grid, step.controller_step, PK.input_scaling_grid]
 print(json.dumps({f.py_func.__name__: [len(f._cache_hits), len(f._cache_misses)] for f in fs}))
 """
 )
@@ -168,8 +169,9 @@ def test_a_first_run_loads_what_the_second_process_compiled(tmp_path):
     # compiled again (the same argument types)
     stats = _first_run(tmp_path, _FIRST_RUN, "real_robot.toml")
     # the run's trajectory (sines) included: its initial q is found without compiling its
-    # kernel (adaptarm.trajectories.flat_start), so the loop loads the second process's
-    assert "_sines_kernel" in stats
+    # kernel (adaptarm.trajectories.flat_start), so the loop loads the second process's;
+    # the controller step too, with the argument types the loop calls it with
+    assert "_sines_kernel" in stats and "controller_step" in stats
     for name, (hits, misses) in stats.items():
         assert hits >= 1 and misses == 0, (name, hits, misses)
 
@@ -207,3 +209,102 @@ def test_a_first_continuous_run_loads_what_the_second_process_compiled(tmp_path)
         assert any(part in name for name in used), (part, sorted(used))
     compiled = {name: hm for name, hm in used.items() if hm[1]}
     assert not compiled, compiled
+
+
+_HOLDER = """
+import fcntl, sys
+fh = open(sys.argv[1], "a")
+fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+print("held", flush=True)
+sys.stdin.readline()  # until told
+"""
+
+
+def _holder(path):
+    """A process that holds the lock file ``path`` until a line on its stdin."""
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _HOLDER, str(path)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
+def test_a_shared_compile_waits_for_the_process_that_holds_its_lock(tmp_path):
+    import threading
+
+    from adaptarm.jit import binding
+
+    path = tmp_path / "m.controller_step.lock"
+    proc = _holder(path)
+    entered = threading.Event()
+
+    def body():
+        with binding._shared_lock(path):
+            entered.set()
+
+    thread = threading.Thread(target=body)
+    thread.start()
+    try:
+        assert not entered.wait(0.5)  # the other process holds it: this one waits
+        proc.stdin.write("go\n")
+        proc.stdin.flush()
+        assert entered.wait(30)  # released: the body runs
+    finally:
+        proc.kill()
+        thread.join(30)
+
+
+def test_a_shared_compile_stops_waiting_and_compiles_here(tmp_path, monkeypatch):
+    from adaptarm.jit import binding
+
+    monkeypatch.setattr(binding, "SHARED_WAIT_S", 0.2)
+    path = tmp_path / "m.controller_step.lock"
+    proc = _holder(path)
+    try:
+        ran = []
+        with binding._shared_lock(path):  # (never released by the holder: given up)
+            ran.append(True)
+        assert ran == [True]
+    finally:
+        proc.kill()
+
+
+def test_the_steps_compile_holds_its_shared_lock():
+    # every compile of the step module's controller step (the loop's nested one included) goes
+    # through its lock file: a compile asked for while another process holds it waits
+    import threading
+
+    from numba import types
+
+    from adaptarm.control.compiled import step_module
+    from adaptarm.models.kernels import kernels_for
+
+    step = step_module(kernels_for(get_model("two-link-paper")))
+    wrapped = vars(step.controller_step)["compile"]
+    step_module(kernels_for(get_model("two-link-paper")))
+    assert vars(step.controller_step)["compile"] is wrapped  # (not wrapped twice)
+    path = Path(step.__file__).with_suffix(".controller_step.lock")
+    proc = _holder(path)
+    done = threading.Event()
+    errors = []
+
+    def compile_bad():
+        try:
+            step.controller_step.compile((types.float64,))  # (a wrong signature: fails fast)
+        except Exception as exc:  # noqa: BLE001
+            errors.append(exc)
+        done.set()
+
+    thread = threading.Thread(target=compile_bad)
+    thread.start()
+    try:
+        assert not done.wait(0.5)  # waiting for the lock, not compiling
+        proc.stdin.write("go\n")
+        proc.stdin.flush()
+        assert done.wait(60) and errors  # then it compiles (and the bad signature fails)
+    finally:
+        proc.kill()
+        thread.join(60)

@@ -10,8 +10,9 @@ It holds what a controller does at one sample, whatever runs it:
 
 - :func:`controller_step`: the signals of Eqs. (1)-(3), the regressor Psi (5)-(7) from the
   model's kernel, then the law (Eqs. 14, 17, 18, 23 and the compared laws) into tau and the
-  state derivative; the simulator's sample loop and the real-time step
-  (:mod:`adaptarm.realtime._step`) inline it;
+  state derivative; compiled as a function of its own (a first run's second process can
+  compile it while the loop compiles) that LLVM inlines into the simulator's sample loop and
+  the real-time step (:mod:`adaptarm.realtime._step`);
 - :func:`loop_controller_step` (:func:`controller_step` compiled on its own) and
   :func:`regressor_grid` (Psi over a time series, for the excitation measure);
 - the kernel set's shape: a set of one model size (``SHAPE = (n, p)``) gives the work arrays a
@@ -29,6 +30,7 @@ import sys
 from numba import njit
 
 from adaptarm.control.kernels import filter_signals_jit as filter_signals
+from adaptarm.jit import llvm_inline
 from adaptarm.jit.stack import stack_array
 from adaptarm.control._no_law import ALLOCATES, PROBES, law_at, law_point, law_probe_storage, law_probes, law_rate  # LAW
 from adaptarm.models.kernels_two_link import coriolis_matrix, friction, gravity, mass_matrix, regressor  # KERNELS
@@ -65,7 +67,20 @@ _KERNELS_ALLOCATE = (getattr(sys.modules.get(mass_matrix.py_func.__module__), "A
 
 
 
-@njit(cache=_CACHE, inline="always")
+#: :func:`controller_step` is compiled on its own and inlined by LLVM into each caller
+#: (:func:`adaptarm.jit.llvm_inline.inline_into_callers`: the same machine arithmetic as
+#: inlined into the loop's Numba IR, the loop's run time unchanged, a shorter first compile):
+#: a first run's second process can compile it into Numba's disk cache while the loop compiles
+#: (:func:`adaptarm.simulation.compiled.engine.warm_first_run`), and the loop's compile waits
+#: for it (:func:`adaptarm.jit.binding.compile_shared`) and loads it. Its options are the
+#: sample loop's (no reference counting where the kernels allocate nothing; NumPy's division
+#: semantics). Where the kernel set's own functions are what a second process compiles first
+#: (its ``prewarm`` hook: a URDF robot's recursions, which the step calls), it is inlined into
+#: the loop's Numba IR as before.
+_OWN_STEP = not hasattr(_KSET, "prewarm") and llvm_inline.available()
+
+
+@njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE, error_model="numpy", **llvm_inline.options(_OWN_STEP))
 def controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd, a,
                     Psi, tau, dz, dP_hat, dx_f):
     """One controller evaluation: signals (Eqs. 1-3), the regressor Psi (5-7) at the law's
@@ -99,6 +114,10 @@ def controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, q
                           values[k])
     law_rate(q, qd, q_d, qd_d, qdd_d, e, ed, r, qr_d, qr_dd, Psi, z, P_hat, x_f, L, tau, dz,
              dP_hat, dx_f, step)
+
+
+if _OWN_STEP:
+    llvm_inline.inline_into_callers(controller_step)
 
 
 #: :func:`controller_step` compiled on its own (what ``benchmarks/bench_robots.py`` times one

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ModelError
-from ..jit.binding import bind, first_call, kernel_module
+from ..jit.binding import bind, compile_shared, first_call, kernel_module
 from ..models.kernels import KernelSet, kernels_for
 
 
@@ -58,7 +58,7 @@ def step_module(kernels: KernelSet | str, *, announce: bool = True, law=None):
     from . import _step
 
     slot, tag = law_slot(law)
-    return bind(
+    mod = bind(
         _step,
         kernels,
         "step",
@@ -66,6 +66,9 @@ def step_module(kernels: KernelSet | str, *, announce: bool = True, law=None):
         tag=tag,
         announce="the controller step" if announce else None,
     )
+    # a loop's first compile waits for the step where a second process compiles it
+    compile_shared(mod, mod.controller_step)
+    return mod
 
 
 def controller_step_for(model, law=None):

@@ -325,6 +325,67 @@ def _compile_lock(module, dispatcher, announce=None):
             fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
 
 
+#: how long a compile of a function that another process is compiling waits for it (and then
+#: loads it from Numba's disk cache) before it compiles the function here all the same, s
+SHARED_WAIT_S = 30.0
+#: seconds between two tries of a shared function's lock
+_SHARED_POLL_S = 0.02
+
+
+def compile_shared(module, dispatcher) -> None:
+    """Have each compile of ``dispatcher``, a compiled function of the generated ``module``,
+    hold the function's lock file (``<module>.<function>.lock``, as :func:`first_call`), the
+    compiles that another function's compile reaches too (the loop's type inference reaching
+    the controller step it calls): a process that reaches it while another process compiles it
+    (the second process of a first run, :mod:`adaptarm.jit.prewarm`) waits for that compile and
+    loads it from Numba's disk cache instead of compiling it again. The wait is bounded
+    (:data:`SHARED_WAIT_S`; then it compiles here), and it holds Numba's own compiler lock
+    first, so that two threads of one process cannot each hold one of the two. Once per
+    dispatcher; a function that has a compiled signature is compiled for a new one under the
+    same lock."""
+    if fcntl is None or "compile" in vars(dispatcher):
+        return
+    from numba.core.compiler_lock import global_compiler_lock
+
+    own = dispatcher.compile
+    path = Path(module.__file__).with_suffix(f".{dispatcher.py_func.__name__}.lock")
+
+    def compile(sig):
+        with global_compiler_lock, _shared_lock(path):
+            return own(sig)
+
+    dispatcher.compile = compile
+
+
+@contextlib.contextmanager
+def _shared_lock(path: Path):
+    """The lock file ``path`` held while the body runs, waited for at most
+    :data:`SHARED_WAIT_S` (the body then runs without it); none where it cannot be opened."""
+    try:
+        fh = open(path, "a")
+    except OSError:  # a read-only cache folder: no lock
+        yield
+        return
+    assert fcntl is not None  # (compile_shared wraps nothing without it)
+    with fh:
+        held = False
+        deadline = time.monotonic() + SHARED_WAIT_S
+        while True:
+            try:
+                fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+                held = True
+                break
+            except OSError:
+                if time.monotonic() >= deadline:
+                    break
+                time.sleep(_SHARED_POLL_S)
+        try:
+            yield
+        finally:
+            if held:
+                fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+
+
 #: a function whose last compile here took less than this is compiled without a word
 _SAY_AFTER = 1.0
 

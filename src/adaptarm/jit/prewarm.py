@@ -2,7 +2,9 @@
 
 A compiled loop's first compile on a machine takes seconds, in one process, and the machine's
 other cores are idle meanwhile. Some of what the run compiles is compiled functions of their
-own, each compiled when first reached: a URDF robot's recursions (``mass_and_bias``,
+own, each compiled when first reached: on an analytic robot the controller step (of the
+paper's law and its comparisons; the loop's compile waits for it,
+:func:`adaptarm.jit.binding.compile_shared`), a URDF robot's recursions (``mass_and_bias``,
 ``mass_matrix``, the regressor: some 11 s of a first Panda run, when the loop's type inference
 reaches their calls), the trajectory kernels the loop calls, and after the loop the drift
 monitor's regressor over the run and the Result's metric row. :func:`start` runs an entry that

@@ -77,7 +77,7 @@ from adaptarm.plants.dynamics import zoh_rk4
 from adaptarm.simulation.summary import metrics_add_jit as metrics_add
 from adaptarm.simulation.summary import metrics_finish_jit as metrics_finish
 from adaptarm.trajectories import TRAJ_PYTHON, reference_flat
-from adaptarm.control._step import controller_step, law_at, _FIXED, _N, _P, _KERNELS_ALLOCATE, _stack_Wn, _stack_Wp, _stack_Wnn, _stack_Psi  # STEP
+from adaptarm.control._step import controller_step, law_at, _FIXED, _N, _P, _KERNELS_ALLOCATE, _OWN_STEP, _stack_Wn, _stack_Wp, _stack_Wnn, _stack_Psi  # STEP
 from adaptarm.models.kernels_two_link import coriolis_matrix, friction, gravity, mass_matrix, regressor  # KERNELS
 
 #: Numba's disk cache keys a function on its own file only, not on the files of the kernels it
@@ -280,6 +280,26 @@ def run_one(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_
     return sample_loop(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_bps,
                        geom, geom_after, PA, SA, L, want_V, P, LKi, ML, Q_inv, store, T, Y, TAU, E, R, V,
                        QM, REF, metrics, ctl, Wn, Wp, Wm, Wnn, Psi)
+
+
+def step_types(q0, x, geom, L, P):
+    """The Numba types :func:`sample_loop` calls :func:`controller_step` with, for a run of
+    initial state ``q0`` and controller state ``x``, ``geom`` and ``L`` as :func:`run_one`
+    takes them and the true parameters ``P``: what a second process compiles the step for
+    while the loop compiles (:func:`adaptarm.simulation.compiled.engine.warm_first_run`; the
+    loop then loads it from Numba's disk cache). Plain Python."""
+    from numba import typeof
+
+    if workspace is not _same_workspace:  # (as run_one gives the loop its geometry)
+        geom = _workspace_py(geom)
+    n = q0.shape[0]
+    p = P.shape[0]
+    m = x.shape[0] - n - p
+    vn, vp, vm = typeof(np.empty(n)), typeof(np.empty(p)), typeof(np.empty(m))
+    # (q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd, a, Psi, tau,
+    # dz, dP_hat, dx_f): rows of the loop's work arrays, each a C vector, and Psi (n, p)
+    return ((vn,) * 6 + (vp, vm, typeof(geom), typeof(L)) + (vn,) * 6
+            + (typeof(np.empty((n, p))), vn, vn, vp, vm))
 
 
 @njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE, error_model="numpy", nogil=True)

@@ -8,6 +8,7 @@ it applies to is :func:`adaptarm.jit.capability.supports`; the binding machinery
 from __future__ import annotations
 
 import math
+import sys
 import threading
 from dataclasses import dataclass
 from typing import Any
@@ -200,6 +201,20 @@ def pack_run(
     loop = loop_module(ks, controller)
     if compiles_first(loop):  # what the run compiles besides the loop, compiled beside it
         kernels_of = kernels_for(controller.model)
+        # the controller step where it is compiled on its own, for the first built-in law
+        # set's (the paper's law and its comparisons; a larger set's step, concurrent
+        # learning's, would keep the loop waiting longer than it takes to compile it here)
+        from ...control.compiled import law_slot
+
+        law = type(controller)
+        step = None
+        if (
+            loop._OWN_STEP
+            and getattr(sys.modules.get(law.__module__), law.__qualname__, None) is law
+            and not law_slot(law)[1]
+        ):
+            x0 = controller.initial_state()
+            step = (law, np.zeros(n), x0, controller.arrays(), np.zeros(model.n_parameters))
         start_prewarm(
             "adaptarm.simulation.compiled.engine:warm_first_run",
             kernel_module(ks),
@@ -209,6 +224,7 @@ def pack_run(
             n,
             controller.n_parameters,
             getattr(plant, "input_scaling_change", None) is not None,
+            step,
         )
     return RunArrays(
         loop=loop,
@@ -234,21 +250,37 @@ def pack_run(
 
 
 def warm_first_run(
-    kernels: str, geom, own: str | None, own_geom, n: int, p: int, changing_A: bool = False
+    kernels: str,
+    geom,
+    own: str | None,
+    own_geom,
+    n: int,
+    p: int,
+    changing_A: bool = False,
+    step=None,
 ) -> None:
     """Compile what a first compiled run compiles besides its loop, with the argument types
     the run gives each (run in a second process while the loop compiles,
-    :mod:`adaptarm.jit.prewarm`), in the order the run reaches them: the trajectory kernels the
-    loop calls, the loop's kernel set's own functions (its ``prewarm(geom)`` hook, where it has
-    one), then the controller model's regressor over a series (``own``, ``own_geom``: the drift
-    monitor's excitation measure), the metric row of a Result's read-only series and, for a
-    plant whose A changes (``changing_A``), the Result's A(t) series."""
+    :mod:`adaptarm.jit.prewarm`): first the controller step (``step``: the law's class, and
+    q0, x0, ``L`` and the true P of the run, as
+    :func:`~adaptarm.simulation.compiled._loop.step_types` takes them; the largest, which the
+    loop's compile waits for), then in the order the run reaches them the trajectory kernels
+    the loop calls, the loop's kernel set's own functions (its ``prewarm(geom)`` hook, where it
+    has one), then the controller model's regressor over a series (``own``, ``own_geom``: the
+    drift monitor's excitation measure), the metric row of a Result's read-only series and, for
+    a plant whose A changes (``changing_A``), the Result's A(t) series."""
     import importlib
 
     from ...control.compiled import regressor_series
     from ...plants.kernels import A_STEP, input_scaling_grid
     from ...trajectories import compile_kernels
     from ..summary import series_row
+
+    def controller_step():
+        if step is not None:
+            law, q0, x0, L, P = step
+            loop = loop_module(kernels, law)
+            loop.controller_step.compile(loop.step_types(q0, x0, geom, L, P))
 
     def trajectory_kernels():
         compile_kernels(np.empty((3, n)))
@@ -278,9 +310,16 @@ def warm_first_run(
             A = np.ones(n)
             input_scaling_grid(t, A, int(A_STEP), 0.0, A.copy(), 0.0, np.empty((2, n)))
 
-    for step in (trajectory_kernels, kernel_set_hook, own_regressor, metric_row, scaling_series):
+    for work in (
+        controller_step,
+        trajectory_kernels,
+        kernel_set_hook,
+        own_regressor,
+        metric_row,
+        scaling_series,
+    ):
         try:
-            step()
+            work()
         except Exception:  # noqa: BLE001 - only a cache left colder: the run compiles it
             pass
 
