@@ -10,9 +10,10 @@ It holds what a controller does at one sample, whatever runs it:
 
 - :func:`controller_step`: the signals of Eqs. (1)-(3), the regressor Psi (5)-(7) from the
   model's kernel, then the law (Eqs. 14, 17, 18, 23 and the compared laws) into tau and the
-  state derivative; compiled as a function of its own (a first run's second process can
-  compile it while the loop compiles) that LLVM inlines into the simulator's sample loop and
-  the real-time step (:mod:`adaptarm.realtime._step`);
+  state derivative; on an analytic robot compiled as a function of its own (a first run's
+  second process can compile it while the loop compiles) that LLVM inlines into the
+  simulator's sample loop and the real-time step (:mod:`adaptarm.realtime._step`), on a URDF
+  robot inlined into their Numba IR;
 - :func:`loop_controller_step` (:func:`controller_step` compiled on its own) and
   :func:`regressor_grid` (Psi over a time series, for the excitation measure);
 - the kernel set's shape: a set of one model size (``SHAPE = (n, p)``) gives the work arrays a
@@ -67,7 +68,7 @@ _KERNELS_ALLOCATE = (getattr(sys.modules.get(mass_matrix.py_func.__module__), "A
 
 
 
-#: :func:`controller_step` is compiled on its own and inlined by LLVM into each caller
+#: whether :func:`controller_step` is compiled on its own and inlined by LLVM into each caller
 #: (:func:`adaptarm.jit.llvm_inline.inline_into_callers`: the same machine arithmetic as
 #: inlined into the loop's Numba IR, the loop's run time unchanged, a shorter first compile):
 #: a first run's second process can compile it into Numba's disk cache while the loop compiles
