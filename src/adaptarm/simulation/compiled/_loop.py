@@ -282,19 +282,17 @@ def run_one(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_
                        QM, REF, metrics, ctl, Wn, Wp, Wm, Wnn, Psi)
 
 
-def step_types(q0, x, geom, L, P):
+def step_types(n, p, m, geom, L):
     """The Numba types :func:`sample_loop` calls :func:`controller_step` with, for a run of
-    initial state ``q0`` and controller state ``x``, ``geom`` and ``L`` as :func:`run_one`
-    takes them and the true parameters ``P``: what a second process compiles the step for
-    while the loop compiles (:func:`adaptarm.simulation.compiled.engine.warm_first_run`; the
-    loop then loads it from Numba's disk cache). Plain Python."""
+    ``n`` joints, ``p`` parameters and ``m`` further controller states (the controller state
+    [z, P_hat, x_f] of n + p + m), ``geom`` and ``L`` as :func:`run_one` takes them: what a
+    second process compiles the step for while the loop compiles
+    (:func:`adaptarm.simulation.compiled.engine.warm_first_run`; the loop then loads it from
+    Numba's disk cache). Plain Python."""
     from numba import typeof
 
     if workspace is not _same_workspace:  # (as run_one gives the loop its geometry)
         geom = _workspace_py(geom)
-    n = q0.shape[0]
-    p = P.shape[0]
-    m = x.shape[0] - n - p
     vn, vp, vm = typeof(np.empty(n)), typeof(np.empty(p)), typeof(np.empty(m))
     # (q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd, a, Psi, tau,
     # dz, dP_hat, dx_f): rows of the loop's work arrays, each a C vector, and Psi (n, p)

@@ -213,8 +213,8 @@ def pack_run(
             and getattr(sys.modules.get(law.__module__), law.__qualname__, None) is law
             and not law_slot(law)[1]
         ):
-            x0 = controller.initial_state()
-            step = (law, np.zeros(n), x0, controller.arrays(), np.zeros(model.n_parameters))
+            p = controller.n_parameters
+            step = (law, controller.n_states - n - p, controller.arrays())
         start_prewarm(
             "adaptarm.simulation.compiled.engine:warm_first_run",
             kernel_module(ks),
@@ -261,10 +261,10 @@ def warm_first_run(
 ) -> None:
     """Compile what a first compiled run compiles besides its loop, with the argument types
     the run gives each (run in a second process while the loop compiles,
-    :mod:`adaptarm.jit.prewarm`): first the controller step (``step``: the law's class, and
-    q0, x0, ``L`` and the true P of the run, as
-    :func:`~adaptarm.simulation.compiled._loop.step_types` takes them; the largest, which the
-    loop's compile waits for), then in the order the run reaches them the trajectory kernels
+    :mod:`adaptarm.jit.prewarm`): first the controller step (``step``: the law's class, the
+    number of the controller's states after z and P_hat and its ``L``, for
+    :func:`~adaptarm.simulation.compiled._loop.step_types`; the largest, which the loop's
+    compile waits for), then in the order the run reaches them the trajectory kernels
     the loop calls, the loop's kernel set's own functions (its ``prewarm(geom)`` hook, where it
     has one), then the controller model's regressor over a series (``own``, ``own_geom``: the
     drift monitor's excitation measure), the metric row of a Result's read-only series and, for
@@ -278,9 +278,9 @@ def warm_first_run(
 
     def controller_step():
         if step is not None:
-            law, q0, x0, L, P = step
+            law, m, L = step
             loop = loop_module(kernels, law)
-            loop.controller_step.compile(loop.step_types(q0, x0, geom, L, P))
+            loop.controller_step.compile(loop.step_types(n, p, m, geom, L))
 
     def trajectory_kernels():
         compile_kernels(np.empty((3, n)))
