@@ -10,7 +10,8 @@ from collections.abc import Callable
 def installer(switch: str, install: Callable[[], bool]) -> Callable[[], bool]:
     """A function that runs ``install`` (which puts a change in place and says whether it
     did) at its first call in the process, unless the environment variable ``switch`` is
-    ``0``, and gives that answer at every call."""
+    ``0``, and gives that answer at every call; its ``ran()`` says whether it has been
+    called in this process."""
     done: list[bool] = []
     lock = threading.Lock()
 
@@ -21,4 +22,5 @@ def installer(switch: str, install: Callable[[], bool]) -> Callable[[], bool]:
                     done.append(os.environ.get(switch, "1") != "0" and install())
         return done[0]
 
+    run.ran = lambda: bool(done)  # type: ignore[attr-defined]  # (whether it has been called)
     return run

@@ -527,9 +527,9 @@ def install(modname: str, text: str, prefix: str, *, announce=None) -> ModuleTyp
     """
     if modname in sys.modules:
         return sys.modules[modname]
-    from .compile_changes import install as compile_changes
+    from .compile_changes import install_before_compiling
 
-    compile_changes()  # before anything of it compiles
+    install_before_compiling()  # before anything of it compiles
     folder = cache_dir()
     try:
         folder.mkdir(parents=True, exist_ok=True)

@@ -9,12 +9,14 @@ its switch and its test: :mod:`~adaptarm.jit.inline_copy` (``ADAPTARM_INLINE_COP
 
 from __future__ import annotations
 
+import threading
+
 
 def install() -> None:
     """Put every change in place (once per process; each where its switch is not ``0`` and the
-    installed Numba or llvmlite is the one it was written for). Called before adaptarm's
-    generated code compiles, in the run's process and in the second process of
-    :mod:`adaptarm.jit.prewarm`."""
+    installed Numba or llvmlite is the one it was written for). Called at the first compile of
+    a process that imports adaptarm's generated code (:func:`install_before_compiling`) and by
+    the second process of :mod:`adaptarm.jit.prewarm` before it compiles."""
     from .entry_block import install as entry_block
     from .flags_key import install as flags_key
     from .inline_copy import install as inline_copy
@@ -26,3 +28,32 @@ def install() -> None:
     flags_key()
     llvm_dce()
     entry_block()
+
+
+_HOOK_LOCK = threading.Lock()
+_HOOKED: list[bool] = []
+
+
+def install_before_compiling() -> None:
+    """Have :func:`install` run when Numba first compiles in this process (its
+    ``compiler.compile_extra``, which every compile of a function that no disk cache holds
+    goes through), not before: a run whose functions all load from Numba's disk cache does not
+    put the changes in place (some 90 ms of each warm process, checking the sources of the
+    Numba functions they change). Once per process."""
+    with _HOOK_LOCK:
+        if _HOOKED:
+            return
+        _HOOKED.append(True)
+        try:
+            from numba.core import compiler
+        except ImportError:  # pragma: no cover - Numba is a dependency
+            return
+        numba_compile = compiler.compile_extra
+
+        def compile_extra(*args, **kwargs):
+            install()  # (once: each change's installer answers at once after its first call)
+            if compiler.compile_extra is compile_extra:
+                compiler.compile_extra = numba_compile
+            return numba_compile(*args, **kwargs)
+
+        compiler.compile_extra = compile_extra
