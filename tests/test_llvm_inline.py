@@ -1,6 +1,6 @@
-"""The controller step compiled on its own and inlined by LLVM (adaptarm.jit.llvm_inline): only
-the functions named are marked, the loop's code calls no step, and the Results are those of
-the step inlined into the loop's Numba IR."""
+"""The controller step and the plant's RK4 steps compiled on their own and inlined by LLVM
+(adaptarm.jit.llvm_inline): only the functions named are marked, the loop's code calls
+neither, and the Results are those of both inlined into the loop's Numba IR."""
 
 from __future__ import annotations
 
@@ -73,7 +73,8 @@ scn["plant"]["input_scaling_change"]["at"] = 0.5
 res = adaptarm.simulate(scn)
 loop = [m for n, m in sys.modules.items() if n.startswith("adaptarm_loop")][0]
 (text,) = loop.sample_loop.inspect_llvm().values()
-calls = sum("controller_step" in line for line in text.splitlines() if " call " in line)
+calls = {name: sum(name in line for line in text.splitlines() if " call " in line)
+         for name in ("controller_step", "rk4_hold")}
 digest = hashlib.sha256(b"".join(getattr(res, f).tobytes() for f in
                                  ("q", "qd", "tau", "P_hat", "z", "V", "e", "r"))).hexdigest()
 print(json.dumps({"calls": calls, "own": loop._OWN_STEP, "digest": digest}))
@@ -106,5 +107,6 @@ def test_the_loop_calls_no_step_and_its_results_are_those_of_the_step_inlined_by
     assert not inlined["own"]
     if not llvm_inline.available():
         pytest.skip("another Numba: the step is inlined into the loop's Numba IR instead")
-    assert own["own"] and own["calls"] == 0  # LLVM put the step's body into the loop
+    # LLVM put the bodies of the controller step and the plant's RK4 steps into the loop
+    assert own["own"] and own["calls"] == {"controller_step": 0, "rk4_hold": 0}
     assert own["digest"] == inlined["digest"]  # the same arithmetic, bit for bit

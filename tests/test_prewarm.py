@@ -135,9 +135,12 @@ from adaptarm.control.compiled import step_module
 from adaptarm.models.kernels import kernels_for
 from adaptarm.models import get_model
 from adaptarm.plants import kernels as PK
-step = step_module(kernels_for(get_model("two-link-paper")))
+from adaptarm.simulation.compiled.engine import loop_module
+ks = kernels_for(get_model("two-link-paper"))
+step = step_module(ks)
 fs = [T._cubic_kernel, T._sines_kernel, T._waypoints_kernel, summary.metrics_of,
       step.regressor_grid, step.controller_step, PK.input_scaling_grid]
+fs += [loop_module(ks).rk4_hold] if loop_module(ks)._OWN_STEP else []
 print(json.dumps({f.py_func.__name__: [len(f._cache_hits), len(f._cache_misses)] for f in fs}))
 """
 )
@@ -170,8 +173,13 @@ def test_a_first_run_loads_what_the_second_process_compiled(tmp_path):
     stats = _first_run(tmp_path, _FIRST_RUN, "real_robot.toml")
     # the run's trajectory (sines) included: its initial q is found without compiling its
     # kernel (adaptarm.trajectories.flat_start), so the loop loads the second process's;
-    # the controller step too, with the argument types the loop calls it with
+    # the controller step and the plant's RK4 steps too, with the argument types the loop
+    # calls them with
     assert "_sines_kernel" in stats and "controller_step" in stats
+    from adaptarm.jit import llvm_inline
+
+    if llvm_inline.available():  # (compiled on their own, else inlined into the loop)
+        assert "rk4_hold" in stats
     for name, (hits, misses) in stats.items():
         assert hits >= 1 and misses == 0, (name, hits, misses)
 

@@ -72,7 +72,9 @@ def step_module(kernels: KernelSet | str, *, announce: bool = True, law=None):
 
 
 def controller_step_for(model, law=None):
-    """The compiled ``controller_step`` of ``model``'s kernel set.
+    """The compiled ``controller_step`` of ``model``'s kernel set, to be called on its own
+    (``loop_controller_step``: the step inlined into a function optimised on its own; the
+    step itself is compiled to be inlined into its callers).
 
     Signature: ``controller_step(q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r,
     qr_d, qr_dd, a, Psi, tau, dz, dP_hat, dx_f)`` with ``L = law.arrays()``, every output
@@ -86,7 +88,7 @@ def controller_step_for(model, law=None):
     ks = kernels_for(model)
     if ks is None:
         raise ModelError(f"robot model {type(model).__name__} has no compiled kernels")
-    return step_module(ks, law=law).controller_step
+    return step_module(ks, law=law).loop_controller_step
 
 
 def regressor_series(kernels, geom, q, qd, qr_d, qr_dd, n: int, p: int, *, step: int = 4096):

@@ -11,6 +11,15 @@ caller's module, and LLVM's inliner then puts its body in each caller before the
 code is optimised, so the machine code is that of the inlined function (the same
 floating-point operations, in the same order: without fast-math flags LLVM reorders none).
 
+A function so marked is left unoptimised in its own library (Numba's module-level passes,
+``CPUCodeLibrary._optimize_final_module``, are skipped there; its function-level passes run):
+its caller's optimisation then works on the function's code as written, with what the caller
+knows (the fixed shapes of its work arrays, the loop around the call), as it works on a
+function inlined into its Numba IR. Optimised beforehand on its own (vectorised for any
+length, unrolled, its loops rotated), the plant's RK4 steps ran 12-20 % slower inlined into
+the loop; and the function's own compile is shorter. It is never run on its own (only its
+callers' copies are).
+
 Numba's own ``forceinline`` option marks a function so too, but every function compiled from
 inside it inherits the option (the concurrent-learning law's recording rule, its eigenvalue
 searches...), and LLVM then inlines all of them into the loop: a first compile 1.5 times
@@ -28,8 +37,10 @@ from typing import Any
 
 from ._once import installer
 
-#: (module, qualified name) of the functions marked
+#: (module, qualified name) of the functions marked, and the symbols of their compiled
+#: definitions (the names Numba gives each compile of one)
 _MARKED: set[tuple[str, str]] = set()
+_SYMBOLS: set[str] = set()
 
 #: the digests (sha1 of the source, first 16 hex digits) of Numba's ``declare_function`` this
 #: was written for (0.68)
@@ -56,10 +67,30 @@ def _install() -> bool:
             fn.attributes.add("alwaysinline")
             fn.attributes.discard("noinline")
             fn.attributes.discard("optnone")
+            _SYMBOLS.add(fndesc.mangled_name)
         return fn
 
     declare_function.__wrapped__ = own  # type: ignore[attr-defined]
     base.BaseContext.declare_function = declare_function
+    try:
+        from llvmlite import binding as ll
+        from numba.core import codegen
+
+        lib_cls = codegen.CPUCodeLibrary
+        own_opt = lib_cls._optimize_final_module
+    except (ImportError, AttributeError):  # (marked, and optimised beforehand as before)
+        return True
+
+    def optimize_final_module(self: Any) -> Any:
+        # a marked function's own library defines it with external linkage; a caller's holds
+        # a linked copy (linkonce_odr), optimised with the caller
+        for fn in self._final_module.functions:
+            if fn.name in _SYMBOLS and not fn.is_declaration and fn.linkage == ll.Linkage.external:
+                return None
+        return own_opt(self)
+
+    optimize_final_module.__wrapped__ = own_opt  # type: ignore[attr-defined]
+    lib_cls._optimize_final_module = optimize_final_module
     return True
 
 

@@ -3,13 +3,14 @@
 A compiled loop's first compile on a machine takes seconds, in one process, and the machine's
 other cores are idle meanwhile. Some of what the run compiles is compiled functions of their
 own, each compiled when first reached: on an analytic robot the controller step (of the
-paper's law and its comparisons; the loop's compile waits for it,
-:func:`adaptarm.jit.binding.compile_shared`), a URDF robot's recursions (``mass_and_bias``,
-``mass_matrix``, the regressor: some 11 s of a first Panda run, when the loop's type inference
-reaches their calls), the trajectory kernels the loop calls, and after the loop the drift
-monitor's regressor over the run and the Result's metric row. :func:`start` runs an entry that
-compiles them (``adaptarm.simulation.compiled.engine.warm_first_run``: each with the argument
-types the run gives it) in a new Python process, which writes them to Numba's disk cache. When
+paper's law and its comparisons) and the plant's RK4 steps (of a built-in law's loop; the
+loop's compile waits for each, :func:`adaptarm.jit.binding.compile_shared`), a URDF robot's
+recursions (``mass_and_bias``, ``mass_matrix``, the regressor: some 11 s of a first Panda
+run, when the loop's type inference reaches their calls), the trajectory kernels the loop
+calls, and after the loop the drift monitor's regressor over the run and the Result's metric
+row. :func:`start` runs an entry that compiles them
+(``adaptarm.simulation.compiled.engine.warm_first_run``: each with the argument types the run
+gives it) in a new Python process, which writes them to Numba's disk cache. When
 the run reaches one, Numba looks in that cache first and loads what the second process has
 finished, or compiles it itself as before: the compiled code is the same either way (Numba
 links a cached function's code into the loop as it links one it has just compiled).

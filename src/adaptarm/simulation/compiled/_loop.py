@@ -65,6 +65,8 @@ import sys
 import numpy as np
 from numba import njit
 
+from adaptarm.jit import llvm_inline
+
 from adaptarm.control.kernels import all_finite_jit as all_finite
 from adaptarm.control.kernels import discrete_update_jit as discrete_update
 from adaptarm.control.kernels import filter_signals_jit as filter_signals
@@ -191,22 +193,32 @@ def plant_stage(t, stage, q, qd, tau, S, out):
 _rk4_steps = njit(_nrt=_KERNELS_ALLOCATE, inline="always")(zoh_rk4(plant_stage))
 
 
-@njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE, inline="always")
+@njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE, error_model="numpy", **llvm_inline.options(_OWN_STEP))
 def rk4_hold(q, qd, tau, a, b, substeps, geom, PA, P, a1, a2, a3, a4, qs, vs, D, Cm, G, Lw, u,
              w, f, rhs):
     """``substeps`` classical RK4 steps of the plant from a to b with tau held, in place on
     (q, qd); a1..a4 (n) receive the stage accelerations, qs, vs the stage states. ``PA`` is
     the plant's PlantArrays (its actuators for ``actuator_torque`` at each stage time, its
     friction for :func:`plant_derivative`) and ``P`` its true parameters over
-    [a, b] (``PA.P``, or ``PA.P_after`` after a payload change). Inlined into the sample loop
-    (at most 30 arguments, so that Numba can inline the call). The steps are
+    [a, b] (``PA.P``, or ``PA.P_after`` after a payload change). The steps are
     :func:`adaptarm.plants.dynamics.zoh_rk4` over :func:`plant_stage`.
+
+    On an analytic robot compiled as a function of its own that LLVM inlines into the sample
+    loop and the batch, as the controller step
+    (:func:`adaptarm.jit.llvm_inline.inline_into_callers`: compiled once, by a first run's
+    second process while the loop compiles, the loop's machine code that of the function
+    inlined); on a URDF robot inlined into their Numba IR (at most 30 arguments, so that
+    Numba can inline the call).
 
     [a, b] holds no plant breakpoint inside; a step of A is read at its midpoint, as
     :meth:`adaptarm.plants.faults.FaultyPlant.piece` does.
     """
     S = (geom, PA, P, 0.5 * (a + b), D, Cm, G, Lw, u, w, f, rhs)
     return _rk4_steps(q, qd, tau, a, b, substeps, S, a1, a2, a3, a4, qs, vs)
+
+
+if _OWN_STEP:
+    llvm_inline.inline_into_callers(rk4_hold)
 
 
 @njit(cache=_CACHE, inline="always")
@@ -298,6 +310,22 @@ def step_types(n, p, m, geom, L):
     # dz, dP_hat, dx_f): rows of the loop's work arrays, each a C vector, and Psi (n, p)
     return ((vn,) * 6 + (vp, vm, typeof(geom), typeof(L)) + (vn,) * 6
             + (typeof(np.empty((n, p))), vn, vn, vp, vm))
+
+
+def plant_types(n, geom, PA):
+    """The Numba types :func:`sample_loop` calls :func:`rk4_hold` with, for a run of ``n``
+    joints on a plant of PlantArrays ``PA``, ``geom`` as :func:`run_one` takes it: what a
+    second process compiles the plant's steps for while the loop compiles (as
+    :func:`step_types` for the controller step). Plain Python."""
+    from numba import typeof
+
+    if workspace is not _same_workspace:
+        geom = _workspace_py(geom)
+    vn, mn, f8 = typeof(np.empty(n)), typeof(np.empty((n, n))), typeof(0.0)
+    # (q, qd, tau, a, b, substeps, geom, PA, P, a1, a2, a3, a4, qs, vs, D, Cm, G, Lw, u, w, f,
+    # rhs): rows of the loop's work arrays (C vectors and (n, n) matrices)
+    return ((vn,) * 3 + (f8, f8, typeof(1), typeof(geom), typeof(PA), typeof(PA.P)) + (vn,) * 6
+            + (mn, mn, vn, mn) + (vn,) * 4)
 
 
 @njit(cache=_CACHE, _nrt=_KERNELS_ALLOCATE, error_model="numpy", nogil=True)

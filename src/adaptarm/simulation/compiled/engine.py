@@ -17,7 +17,7 @@ import numpy as np
 
 from ..._version import __version__
 from ...errors import ScenarioError, SimulationError
-from ...jit.binding import bind, compiles_first, first_call, kernel_module
+from ...jit.binding import bind, compile_shared, compiles_first, first_call, kernel_module
 from ...jit.capability import plant_kernel_model, supports
 from ...jit.prewarm import start as start_prewarm
 from ...models.base import RobotModel
@@ -69,7 +69,10 @@ def _loop_module(kernels: KernelSet | str, law):
             what += " of laws " + ", ".join(dict.fromkeys(str(c.name) for c in cls.law_set()))
         else:
             what += f" of law {cls.__qualname__}"
-    return bind(_loop, kernels, "loop", extra={"STEP": step.__name__}, tag=tag, announce=what)
+    loop = bind(_loop, kernels, "loop", extra={"STEP": step.__name__}, tag=tag, announce=what)
+    if loop._OWN_STEP:  # the loop's first compile waits for the plant's steps too
+        compile_shared(loop, loop.rk4_hold)
+    return loop
 
 
 # ----------------------------------------------------------------------------------- packing
@@ -207,14 +210,16 @@ def pack_run(
         from ...control.compiled import law_slot
 
         law = type(controller)
-        step = None
+        step = plant_steps = None
+        # (a law class the second process imports by its name: a built-in law)
         if (
             loop._OWN_STEP
             and getattr(sys.modules.get(law.__module__), law.__qualname__, None) is law
-            and not law_slot(law)[1]
         ):
-            p = controller.n_parameters
-            step = (law, controller.n_states - n - p, controller.arrays())
+            plant_steps = (law, pa)  # the plant's RK4 steps, in this law set's loop
+            if not law_slot(law)[1]:
+                p = controller.n_parameters
+                step = (law, controller.n_states - n - p, controller.arrays())
         start_prewarm(
             "adaptarm.simulation.compiled.engine:warm_first_run",
             kernel_module(ks),
@@ -225,6 +230,7 @@ def pack_run(
             controller.n_parameters,
             getattr(plant, "input_scaling_change", None) is not None,
             step,
+            plant_steps,
         )
     return RunArrays(
         loop=loop,
@@ -258,13 +264,16 @@ def warm_first_run(
     p: int,
     changing_A: bool = False,
     step=None,
+    plant=None,
 ) -> None:
     """Compile what a first compiled run compiles besides its loop, with the argument types
     the run gives each (run in a second process while the loop compiles,
     :mod:`adaptarm.jit.prewarm`): first the controller step (``step``: the law's class, the
     number of the controller's states after z and P_hat and its ``L``, for
-    :func:`~adaptarm.simulation.compiled._loop.step_types`; the largest, which the loop's
-    compile waits for), then in the order the run reaches them the trajectory kernels
+    :func:`~adaptarm.simulation.compiled._loop.step_types`) and the plant's RK4 steps
+    (``plant``: the law's class and the plant's PlantArrays, for
+    :func:`~adaptarm.simulation.compiled._loop.plant_types`), the largest, which the loop's
+    compile waits for, then in the order the run reaches them the trajectory kernels
     the loop calls, the loop's kernel set's own functions (its ``prewarm(geom)`` hook, where it
     has one), then the controller model's regressor over a series (``own``, ``own_geom``: the
     drift monitor's excitation measure), the metric row of a Result's read-only series and, for
@@ -281,6 +290,12 @@ def warm_first_run(
             law, m, L = step
             loop = loop_module(kernels, law)
             loop.controller_step.compile(loop.step_types(n, p, m, geom, L))
+
+    def plant_steps():
+        if plant is not None:
+            law, PA = plant
+            loop = loop_module(kernels, law)
+            loop.rk4_hold.compile(loop.plant_types(n, geom, PA))
 
     def trajectory_kernels():
         compile_kernels(np.empty((3, n)))
@@ -312,6 +327,7 @@ def warm_first_run(
 
     for work in (
         controller_step,
+        plant_steps,
         trajectory_kernels,
         kernel_set_hook,
         own_regressor,
