@@ -16,9 +16,10 @@ A function so marked is left unoptimised in its own library (Numba's module-leve
 its caller's optimisation then works on the function's code as written, with what the caller
 knows (the fixed shapes of its work arrays, the loop around the call), as it works on a
 function inlined into its Numba IR. Optimised beforehand on its own (vectorised for any
-length, unrolled, its loops rotated), the plant's RK4 steps ran 12-20 % slower inlined into
-the loop; and the function's own compile is shorter. It is never run on its own (only its
-callers' copies are).
+length, unrolled, its loops rotated), the plant's RK4 steps made the paper's loop 16-29 %
+slower and ``real_robot.toml``'s 10-15 %. It is never run on its own (only its callers'
+copies are: :func:`adaptarm.control.compiled.controller_step_for` gives the step compiled to
+be called).
 
 Numba's own ``forceinline`` option marks a function so too, but every function compiled from
 inside it inherits the option (the concurrent-learning law's recording rule, its eigenvalue
