@@ -65,13 +65,12 @@ import sys
 import numpy as np
 from numba import njit
 
-from adaptarm.jit import llvm_inline
-
 from adaptarm.control.kernels import all_finite_jit as all_finite
 from adaptarm.control.kernels import discrete_update_jit as discrete_update
 from adaptarm.control.kernels import filter_signals_jit as filter_signals
 from adaptarm.control.kernels import is_diagonal_jit as is_diagonal
 from adaptarm.control.kernels import lyapunov_value_jit as lyapunov_kernel
+from adaptarm.jit import llvm_inline
 from adaptarm.plants.kernels import A_CONSTANT, A_STEP, D_NONE, PlantArrays, SensorArrays
 from adaptarm.plants.kernels import actuator_torque, saturate, sensor_measure
 from adaptarm.plants.dynamics import joint_acceleration_jit as joint_acceleration
@@ -294,6 +293,12 @@ def run_one(q0, qd0, x, TR, Qd, QDd, QDDd, h, n_samples, every, substeps, plant_
                        QM, REF, metrics, ctl, Wn, Wp, Wm, Wnn, Psi)
 
 
+def _as_run_one_gives(geom):
+    """``geom`` as :func:`run_one` gives it to the loop (with the kernel set's private work
+    arrays, where it has a ``workspace`` hook)."""
+    return geom if workspace is _same_workspace else _workspace_py(geom)
+
+
 def step_types(n, p, m, geom, L):
     """The Numba types :func:`sample_loop` calls :func:`controller_step` with, for a run of
     ``n`` joints, ``p`` parameters and ``m`` further controller states (the controller state
@@ -303,8 +308,7 @@ def step_types(n, p, m, geom, L):
     Numba's disk cache). Plain Python."""
     from numba import typeof
 
-    if workspace is not _same_workspace:  # (as run_one gives the loop its geometry)
-        geom = _workspace_py(geom)
+    geom = _as_run_one_gives(geom)
     vn, vp, vm = typeof(np.empty(n)), typeof(np.empty(p)), typeof(np.empty(m))
     # (q, qd, q_d, qd_d, qdd_d, z, P_hat, x_f, geom, L, e, ed, r, qr_d, qr_dd, a, Psi, tau,
     # dz, dP_hat, dx_f): rows of the loop's work arrays, each a C vector, and Psi (n, p)
@@ -319,8 +323,7 @@ def plant_types(n, geom, PA):
     :func:`step_types` for the controller step). Plain Python."""
     from numba import typeof
 
-    if workspace is not _same_workspace:
-        geom = _workspace_py(geom)
+    geom = _as_run_one_gives(geom)
     vn, mn, f8 = typeof(np.empty(n)), typeof(np.empty((n, n))), typeof(0.0)
     # (q, qd, tau, a, b, substeps, geom, PA, P, a1, a2, a3, a4, qs, vs, D, Cm, G, Lw, u, w, f,
     # rhs): rows of the loop's work arrays (C vectors and (n, n) matrices)
